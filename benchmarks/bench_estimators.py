@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from compasscal import crlb  # noqa: E402
 from compasscal.estimators import axis, full, full_accel, sphere  # noqa: E402
-from compasscal.simulate import R_body_to_ned_from_euler, field_ned, simulate  # noqa: E402
+from compasscal.simulation import field_ned, simulate  # noqa: E402
+from compasscal.geometry.rotations import R_body_to_ned_from_euler  # noqa: E402
 
 ESTIMATORS = (sphere, axis, full, full_accel)
 SCENARIOS = (("sphere", 0.0), ("sphere", 1.5), ("tilt", 1.5))

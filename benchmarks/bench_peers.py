@@ -12,7 +12,7 @@ Peers (``benchmarks/peers/``, each a re-implementation that cites the source it 
 * MATLAB ``magcal`` 'auto', re-implemented from MathWorks' documentation (not MATLAB itself);
 * compasscal ``calibrate(recording, field_strength=50.0)`` (auto, with the accelerometer) and ``use_accel=False``.
 
-Data: ``compasscal.simulate.simulate`` with motion "sphere" and "tilt" (max_tilt_deg 20), N = 300 and 1000,
+Data: ``compasscal.simulation.simulate`` with motion "sphere" and "tilt" (max_tilt_deg 20), N = 300 and 1000,
 noise 0.3 uT, 50 uT field (dip 60 deg), misalignment_deg 1.5 (magnetometer vs accelerometer/body), simulator
 defaults otherwise (|hard iron| 50 uT, +-5 % soft iron, 2 deg non-orthogonality), seeds 0..19.
 
@@ -39,10 +39,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from compasscal.calibrate import calibrate  # noqa: E402
+from compasscal.pipeline import calibrate  # noqa: E402
 from compasscal.errors import CompassCalError  # noqa: E402
 from compasscal.heading import tilt_compensated_heading, wrap180  # noqa: E402
-from compasscal.simulate import R_body_to_ned_from_euler, field_ned, simulate  # noqa: E402
+from compasscal.simulation import field_ned, simulate  # noqa: E402
+from compasscal.geometry.rotations import R_body_to_ned_from_euler  # noqa: E402
 from peers import PeerResult, ardupilot, magcal, px4  # noqa: E402
 
 FIELD_UT = 50.0

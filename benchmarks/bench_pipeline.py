@@ -24,9 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from compasscal.calibrate import run_calibration  # noqa: E402
+from compasscal.pipeline import run_calibration  # noqa: E402
 from compasscal.io.csv import read_csv, write_table  # noqa: E402
-from compasscal.simulate import simulate  # noqa: E402
+from compasscal.simulation import simulate  # noqa: E402
 
 NS = (1000, 10000, 100000, 1000000)
 SCENARIOS = (("sphere", "full sphere"), ("tilt", "tilt-limited 20 deg"))

@@ -22,9 +22,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from compasscal.calibrate import run_calibration  # noqa: E402
-from compasscal.vehicle import core, methods, simulate_vehicle, worst_heading_error_deg  # noqa: E402
-from compasscal.vehicle.simulation import SIM_SITE  # noqa: E402
+from compasscal.pipeline import run_calibration  # noqa: E402
+from compasscal import gravity
+from compasscal.vehicle import methods, steps, simulate_vehicle, worst_heading_error_deg  # noqa: E402
+from compasscal.simulation.vehicle import SIM_SITE  # noqa: E402
 
 SITE = methods.Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
 ORDER = ("full rotation (reference)", "paper", "tilt-aware", "turn-only (WMM)", "known heading")
@@ -32,8 +33,8 @@ ORDER = ("full rotation (reference)", "paper", "tilt-aware", "turn-only (WMM)", 
 
 def run_all(seed: int, tilt_deg: float = 3.0, soft_iron: float = 0.0) -> tuple[dict, dict]:
     sim = simulate_vehicle(seed=seed, tilt_deg=tilt_deg, vehicle_soft_iron=soft_iron)
-    p = {k: core.prepare(k, r) for k, r in sim.recordings.items()}
-    bench = core.bench_step(p["bench"])
+    p = {k: steps.prepare(k, r) for k, r in sim.recordings.items()}
+    bench = steps.bench_step(p["bench"])
     out: dict[str, dict] = {}
     t0 = time.perf_counter()
     ref = run_calibration(sim.recordings["reference"], model="full").calibration

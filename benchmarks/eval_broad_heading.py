@@ -34,13 +34,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from compasscal.axes import check_conventions, parse_axes, remap  # noqa: E402
-from compasscal.calibrate import run_calibration  # noqa: E402
+from compasscal.axes import parse_axes, remap  # noqa: E402
+from compasscal.checks import check_conventions  # noqa: E402
+from compasscal.pipeline import run_calibration  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
 from compasscal.errors import CompassCalError  # noqa: E402
-from compasscal.heading import (  # noqa: E402
-    _as_rotation_matrix, compute_heading, heading_from_rotation, pitch_roll_from_accel, wrap180,
-)
+from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
+from compasscal.heading import heading_from_rotation, pitch_roll_from_accel, wrap180  # noqa: E402
+from compasscal.heading_table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
 from compasscal.preprocess import quasi_static_mask  # noqa: E402
 
@@ -321,7 +322,7 @@ def render(a: dict) -> str:
          "tests/data/ATTRIBUTION.md.\n",
          "## How it was measured\n",
          f"- Calibration: the first {100 * CAL_FRACTION:.0f} % of the samples (0-{k - 1}, t {t[0]:.1f}-{t[k - 1]:.1f} s), "
-         f"contiguous, with `compasscal.calibrate.run_calibration` (auto; and model=\"full\", use_accel=False). Heading: "
+         f"contiguous, with `compasscal.pipeline.run_calibration` (auto; and model=\"full\", use_accel=False). Heading: "
          f"the remaining {n - k} samples (t {t[k]:.1f}-{t[-1]:.1f} s), held out; {a['n_valid']} of them have a mocap "
          f"attitude with |pitch| < {GIMBAL_EXCLUDE_DEG:g} deg and are evaluated.",
          "- IMU mapped to body FRD with `remap(rec, \"flu\")`. Reference: ZYX yaw of `R_body_to_ned = T_ned_enu R(q) "

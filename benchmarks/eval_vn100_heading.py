@@ -22,7 +22,7 @@ Calibration:
   circles (standing + straight + first circle). It is refused at the default --max-heading-error (its predicted
   heading error is several degrees); the rows labelled --max-heading-error 10 show what it gives when accepted.
   paper and tilt-aware are not applicable: they need a bench rotation of the module off the car (step 1).
-* "pipeline auto": compasscal.calibrate.calibrate(model="auto") if it exists; its refusal is reported as a result.
+* "pipeline auto": compasscal.pipeline.calibrate(model="auto") if it exists; its refusal is reported as a result.
 
 Run:  .venv/bin/python benchmarks/eval_vn100_heading.py [--write benchmarks/results_vn100.md]
 """
@@ -38,15 +38,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from compasscal.axes import check_conventions  # noqa: E402
+from compasscal.checks import check_conventions  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
 from compasscal.heading import (  # noqa: E402
-    compute_heading, heading_from_rotation, level_from_body_matrix, pitch_roll_from_accel, tilt_compensated_heading,
-    wrap180,
+    heading_from_rotation, level_from_body_matrix, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
 )
-from compasscal.heading import _as_rotation_matrix  # noqa: E402
+from compasscal.heading_table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
-from compasscal.simulate import euler_from_R  # noqa: E402
+from compasscal.geometry.rotations import euler_from_R  # noqa: E402
 
 DATA = ROOT / "tests" / "data" / "vn100_car_circles_aryaman.csv"
 REF = ROOT / "tests" / "data" / "vn100_car_circles_aryaman.ref.csv"
@@ -235,7 +235,7 @@ def main(argv=None) -> int:
         cals[f"compasscal vehicle {name}"] = ("not applicable: needs step 1 (--bench), a rotation of the module off "
                                               "the car, which this recording does not have")
     try:
-        from compasscal.calibrate import calibrate
+        from compasscal.pipeline import calibrate
     except ImportError as exc:
         cals["pipeline auto"] = f"not available ({exc})"
     else:

@@ -7,7 +7,7 @@ The API the command line is built on::
     cal = calibrate(rec)                               # raises FitRefused when the data do not support it
     cal.save("cal.json"); b = cal.apply(rec.mag)       # calibrated = W @ (raw - o)
 
-    from compasscal.heading import compute_heading     # tilt-compensated magnetic / true heading
+    from compasscal.heading_table import compute_heading  # tilt-compensated magnetic / true heading
     from compasscal.geomag import field                # WMM2025, WMMHR2025, IGRF-14
     from compasscal.vehicle import run_vehicle         # vehicles that cannot be tipped over
     from compasscal.export import export_calibration   # ArduPilot, PX4, C header
@@ -15,12 +15,12 @@ The API the command line is built on::
 
 __version__ = "0.1.0"
 
-from .calibrate import CalibrationRun, calibrate, run_calibration  # noqa: E402
+from .pipeline import CalibrationRun, calibrate, run_calibration  # noqa: E402
 from .calibration import Calibration  # noqa: E402
 from .errors import CalibrationFileError, CompassCalError, FieldModelError, FitRefused, InputError  # noqa: E402
 from .io import read_recording  # noqa: E402
 from .recording import GpsFix, Recording  # noqa: E402
-from .simulate import scenario, simulate  # noqa: E402
+from .simulation import scenario, simulate  # noqa: E402
 
 __all__ = ["Calibration", "CalibrationFileError", "CalibrationRun", "CompassCalError", "FieldModelError",
            "FitRefused", "GpsFix", "InputError", "Recording", "calibrate", "read_recording", "run_calibration",

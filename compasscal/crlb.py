@@ -142,7 +142,7 @@ def _joint_chunk(D, b, g, sigma_mag, sigma_grav, field_strength, dip_deg):
 
 def hard_iron_crlb(sim, model: str = "mag", *, sigma: float | None = None, sigma_accel_dir: float | None = None,
                    accel_noise_mps2: float = 0.02, g: float = 9.80665) -> dict:
-    """Bound for a ``compasscal.simulate.Simulation``: ``model`` "mag" (full ellipsoid, magnetometer only) or
+    """Bound for a ``compasscal.simulation.Simulation``: ``model`` "mag" (full ellipsoid, magnetometer only) or
     "joint" (with accelerometer). ``sigma`` defaults to the simulation's noise, the gravity-direction noise to
     accel_noise / g (the simulator's default accel noise 0.02 m/s^2)."""
     t = sim.truth

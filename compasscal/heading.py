@@ -17,52 +17,30 @@ with ``Hx sin phi`` in the numerator (is ``Hz sin phi``), ``Hy sin theta cos phi
 ``arctan(Hy/Hx)`` measures the angle counter-clockwise for a y-right frame; the clockwise heading that eq. (3)
 computes needs ``atan2(-Hy, Hx)``.
 
-Every function is vectorised over leading axes and returns degrees in [0, 360). Where a heading cannot be trusted
+The per-recording table (``compute_heading``: tilt source, site and date, true heading, disturbance flags) is
+``compasscal.heading_table``; this module is the maths. Every function is vectorised over leading axes and returns degrees in [0, 360). Where a heading cannot be trusted
 (pitch near +-90 deg, a horizontal field too weak to point, no gravity reading, non-finite input) it is still
 returned and flagged in ``unreliable`` -- never a crash or an unannounced NaN.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .calibration import Calibration
-from .errors import FitRefused, InputError
-from .recording import Recording
-from .units import STANDARD_GRAVITY_MPS2, convert_field, unit_to_ut
+from .errors import InputError
+from .geometry.attitude import pitch_roll_from_accel, wrap180, wrap360
+from .geometry.rotations import as_rotation_matrix
+from .units import STANDARD_GRAVITY_MPS2
 
 #: |pitch| above which heading is flagged: roll, and so the heading, is ill-defined at +-90 deg and the heading's
 #: sensitivity to a pitch/roll error grows like tan(pitch) (29x at 88 deg).
 GIMBAL_LIMIT_DEG = 88.0
 #: the horizontal field must be at least this fraction of |b| to define a direction (|dip| < ~87 deg).
 MIN_HORIZONTAL_FRACTION = 0.05
-#: a specific force further than this from g is not a tilt measurement (acceleration, free fall, bad scale).
-ACCEL_TOLERANCE_PCT = 5.0
-FIELD_TOLERANCE_PCT = 5.0
-#: where pitch and roll come from (see compute_heading)
-TILT_SOURCES = ("accel", "mean", "level")
-#: one level frame is refused for a recording whose quasi-static samples tilt more than this (90th percentile):
-#: (a car circling at 0.2 g shows ~7 deg; a sensor really tilting 10 deg would be off by ~17 deg of heading)
-MEAN_FRAME_MAX_TILT_DEG = 12.0
-#: beyond this share of unreliable per-sample tilts, suggest one level frame
-DYNAMIC_SHARE = 0.2
-DIP_TOLERANCE_DEG = 5.0
-
-
-def wrap360(angle_deg: np.ndarray | float) -> np.ndarray:
-    """Angles in [0, 360). (``np.mod(-1e-17, 360)`` is 360.0 in floating point; that is folded to 0.)"""
-    a = np.mod(np.asarray(angle_deg, dtype=np.float64), 360.0)
-    return np.where(a >= 360.0, 0.0, a)
-
-
-def wrap180(angle_deg: np.ndarray | float) -> np.ndarray:
-    """Angle differences in [-180, 180)."""
-    return wrap360(np.asarray(angle_deg, dtype=np.float64) + 180.0) - 180.0
 
 
 @dataclass(frozen=True)
@@ -81,20 +59,6 @@ class HeadingResult:
     unreliable: np.ndarray
 
 
-# ---------------------------------------------------------------------------------------------------- attitude
-def pitch_roll_from_accel(accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pitch and roll (deg) from specific force in FRD (at rest ``f = R^T (0, 0, -g)``, level reads (0, 0, -g)).
-
-    ``theta = atan2(fx, hypot(fy, fz))`` in [-90, 90], ``phi = atan2(-fy, -fz)`` in (-180, 180]. The unit of
-    ``accel`` does not matter. Only valid while the sensor is not accelerating (quasi-static).
-    """
-    f = np.asarray(accel, dtype=np.float64)
-    if f.shape[-1] != 3:
-        raise InputError(f"accelerometer samples must have 3 columns, got shape {f.shape}")
-    fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
-    pitch = np.degrees(np.arctan2(fx, np.hypot(fy, fz)))
-    roll = np.degrees(np.arctan2(-fy, -fz))
-    return pitch, roll
 
 
 def level_from_body_matrix(pitch_deg, roll_deg) -> np.ndarray:
@@ -106,27 +70,6 @@ def level_from_body_matrix(pitch_deg, roll_deg) -> np.ndarray:
     return np.stack([np.stack([ct, st * sp, st * cp], -1),
                      np.stack([z, cp, -sp], -1),
                      np.stack([-st, ct * sp, ct * cp], -1)], -2)
-
-
-def _as_rotation_matrix(attitude: Any) -> np.ndarray:
-    """R_body_to_ned (..., 3, 3) from a scipy Rotation, (..., 4) quaternions (w, x, y, z) or (..., 3, 3) matrices."""
-    if hasattr(attitude, "as_matrix") and callable(attitude.as_matrix):  # scipy.spatial.transform.Rotation
-        return np.asarray(attitude.as_matrix(), dtype=np.float64)
-    a = np.asarray(attitude, dtype=np.float64)
-    if a.shape[-2:] == (3, 3):
-        return a
-    if a.shape[-1] == 4:
-        norm = np.linalg.norm(a, axis=-1, keepdims=True)
-        # a zero quaternion has no rotation: leave it as NaN so the sample is flagged, not silently identity
-        q = np.divide(a, norm, out=np.full_like(a, np.nan), where=norm > 0)
-        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-        return np.stack([
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ], -2)
-    raise InputError("attitude must be a scipy Rotation, quaternions (..., 4) as w, x, y, z, or rotation matrices "
-                     f"(..., 3, 3) body->NED; got shape {a.shape}")
 
 
 # ---------------------------------------------------------------------------------------------------- heading
@@ -196,7 +139,7 @@ def heading_from_rotation(field_body: np.ndarray, attitude: Any, *,
     (..., 4) as (w, x, y, z) of the same rotation, or matrices R_body_to_ned (..., 3, 3). The level frame needs only
     the third row of R (``(-sin theta, cos theta sin phi, cos theta cos phi)``, the body's view of "down").
     """
-    R = _as_rotation_matrix(attitude)
+    R = as_rotation_matrix(attitude)
     down = R[..., 2, :]
     pitch = np.degrees(np.arctan2(-down[..., 0], np.hypot(down[..., 1], down[..., 2])))
     roll = np.degrees(np.arctan2(down[..., 1], down[..., 2]))
@@ -225,319 +168,8 @@ def measured_dip_deg(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(along, across))
 
 
-# ---------------------------------------------------------------------------------------------------- recordings
-@dataclass(frozen=True)
-class HeadingTable:
-    """Per-sample heading of a recording with its disturbance indicators and summary figures."""
-
-    heading_mag_deg: np.ndarray
-    pitch_deg: np.ndarray
-    roll_deg: np.ndarray
-    #: |b| / expected field (the model's total field in the calibration's units, else calibration.field_strength)
-    field_ratio: np.ndarray
-    #: measured dip - reference dip (model inclination, else the recording's median dip); NaN without accelerometer
-    dip_error_deg: np.ndarray
-    disturbed: np.ndarray
-    unreliable: np.ndarray
-    t_s: np.ndarray | None = None
-    #: None when location or date is unknown
-    heading_true_deg: np.ndarray | None = None
-    #: 1-sigma of the true heading per sample: RSS of the calibration's predicted error and the model's declination
-    #: uncertainty; None when there is no true heading
-    heading_true_uncertainty_deg: np.ndarray | None = None
-    declination_deg: float | None = None
-    declination_uncertainty_deg: float | None = None
-    inclination_deg: float | None = None
-    #: the field |b| is compared with, in ``field_units``
-    expected_field: float = float("nan")
-    expected_field_source: str = ""
-    field_units: str = ""
-    reference_dip_deg: float | None = None
-    reference_dip_source: str = ""
-    level_assumed: bool = False
-    #: the calibration's predicted heading error at this recording's tilt (deg), None if the calibration has none
-    calibration_heading_error_deg: float | None = None
-    #: summary 1-sigma of the true heading (deg) at the recording's median tilt
-    heading_true_uncertainty_summary_deg: float | None = None
-    model: str | None = None
-    notes: tuple[str, ...] = ()
-    warnings: tuple[str, ...] = ()
-    thresholds: dict[str, float] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.heading_mag_deg.shape[0])
-
-    @property
-    def disturbed_fraction(self) -> float:
-        return float(np.mean(self.disturbed)) if len(self) else 0.0
-
-    @property
-    def unreliable_fraction(self) -> float:
-        return float(np.mean(self.unreliable)) if len(self) else 0.0
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """The per-sample columns for ``compasscal.io.write_table`` (flags as 0/1)."""
-        out: dict[str, np.ndarray] = {}
-        if self.t_s is not None:
-            out["t"] = self.t_s
-        # 6 decimals (well inside a CSV's 9 digits) so that 359.99999999 is written as 0, never as "360"
-        out["heading_mag_deg"] = wrap360(np.round(self.heading_mag_deg, 6))
-        if self.heading_true_deg is not None:
-            out["heading_true_deg"] = wrap360(np.round(self.heading_true_deg, 6))
-        out["pitch_deg"] = self.pitch_deg
-        out["roll_deg"] = self.roll_deg
-        out["field_ratio"] = self.field_ratio
-        out["dip_error_deg"] = self.dip_error_deg
-        out["disturbed"] = self.disturbed.astype(np.float64)
-        out["unreliable"] = self.unreliable.astype(np.float64)
-        if self.heading_true_uncertainty_deg is not None:
-            out["heading_true_uncertainty_deg"] = self.heading_true_uncertainty_deg
-        return out
-
-    def summary_lines(self) -> list[str]:
-        """Human-readable summary (what the CLI prints)."""
-        lines = [f"samples: {len(self)}"]
-        if self.declination_deg is not None:
-            unc = self.declination_uncertainty_deg
-            unc_text = f" +- {unc:.2f}" if unc is not None and math.isfinite(unc) else ""
-            lines.append(f"declination ({self.model}): {self.declination_deg:+.2f}{unc_text} deg (east positive); "
-                         f"inclination {self.inclination_deg:+.2f} deg")
-        else:
-            lines.append("declination: unknown (no location/date): magnetic heading only")
-        if self.calibration_heading_error_deg is not None:
-            lines.append(f"calibration's predicted heading error at this tilt: {self.calibration_heading_error_deg:.2f} deg")
-        if self.heading_true_uncertainty_summary_deg is not None:
-            parts = ("calibration + declination, RSS" if self.calibration_heading_error_deg is not None
-                     else "declination only: the calibration predicts no heading error, so this is a lower bound")
-            lines.append(f"true-heading uncertainty (1 sigma, {parts}): "
-                         f"{self.heading_true_uncertainty_summary_deg:.2f} deg")
-        lines.append(f"expected field: {self.expected_field:.6g} {self.field_units} ({self.expected_field_source}); "
-                     f"median field ratio {np.nanmedian(self.field_ratio):.4f}")
-        if self.reference_dip_deg is not None:
-            lines.append(f"reference dip: {self.reference_dip_deg:+.2f} deg ({self.reference_dip_source}); "
-                         f"median dip error {np.nanmedian(self.dip_error_deg):+.2f} deg")
-        tol = self.thresholds
-        lines.append(f"disturbed samples (|field ratio - 1| > {tol.get('field_tolerance_pct', float('nan')):g} % or "
-                     f"|dip error| > {tol.get('dip_tolerance_deg', float('nan')):g} deg): "
-                     f"{int(np.sum(self.disturbed))} ({100 * self.disturbed_fraction:.1f} %)")
-        lines.append(f"unreliable samples (pitch near +-90 deg, weak horizontal field, accelerating): "
-                     f"{int(np.sum(self.unreliable))} ({100 * self.unreliable_fraction:.1f} %)")
-        lines.extend(f"note: {n}" for n in self.notes)
-        lines.extend(f"warning: {w}" for w in self.warnings)
-        return lines
 
 
-def _model_field(lat_deg: float, lon_deg: float, alt_km: float, date: Any, model: str,
-                 allow_extrapolation: bool = False):
-    """The geomagnetic model at one point (lazy import: the model's coefficient files are only read when needed)."""
-    from .geomag import field as geomag_field
-    return geomag_field(lat_deg, lon_deg, alt_km, date, model=model, allow_extrapolation=allow_extrapolation)
-
-
-def _scalar(value: Any) -> float:
-    return float(np.mean(np.asarray(value, dtype=np.float64)))
-
-
-def _date_from_gps(time: Any) -> _dt.date | None:
-    if time is None:
-        return None
-    try:
-        return np.datetime64(time, "D").astype(_dt.date)
-    except (TypeError, ValueError):
-        return None
-
-
-def _predicted_calibration_error(calibration: Calibration, tilt_deg: np.ndarray) -> np.ndarray | None:
-    """The calibration's predicted heading error per sample, interpolated linearly in tilt between its "level" and
-    "tilt30" figures (held at "tilt30" beyond 30 deg). None when the calibration carries no prediction."""
-    pred = (calibration.quality or {}).get("predicted_heading_error_deg")
-    if not isinstance(pred, dict):
-        return None
-    level, tilt30 = pred.get("level"), pred.get("tilt30")
-    values = [v for v in (level, tilt30) if isinstance(v, (int, float)) and math.isfinite(v)]
-    if not values:
-        return None
-    if not (isinstance(level, (int, float)) and math.isfinite(level)):
-        level = tilt30
-    if not (isinstance(tilt30, (int, float)) and math.isfinite(tilt30)):
-        tilt30 = level
-    frac = np.clip(np.nan_to_num(tilt_deg, nan=30.0) / 30.0, 0.0, 1.0)
-    return float(level) + (float(tilt30) - float(level)) * frac
-
-
-def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: float | None = None,
-                    lon_deg: float | None = None, alt_km: float | None = None, date: Any = None,
-                    model: str = "wmm2025", field_tolerance_pct: float = FIELD_TOLERANCE_PCT,
-                    dip_tolerance_deg: float = DIP_TOLERANCE_DEG, accel_tolerance_pct: float = ACCEL_TOLERANCE_PCT,
-                    gimbal_limit_deg: float = GIMBAL_LIMIT_DEG, check: bool = True,
-                    allow_extrapolation: bool = False, tilt: str = "accel") -> HeadingTable:
-    """Per-sample magnetic (and, with location and date, true) heading of a recording in body FRD axes.
-
-    Pitch and roll come from the accelerometer (quasi-static: samples whose |f| is more than
-    ``accel_tolerance_pct`` from g are flagged unreliable); with no accelerometer the recording is assumed level
-    (and the table says so). Location and date default to the recording's GPS fix. ``disturbed`` marks samples
-    whose |b| differs from the expected field by more than ``field_tolerance_pct`` or whose dip differs from the
-    reference dip by more than ``dip_tolerance_deg``. ``check`` adds ``compasscal.axes.check_conventions`` warnings.
-    ``tilt``: "accel" (pitch/roll per sample), "mean" (one level frame from the mean specific force of the
-    quasi-static samples: better on a ground vehicle, whose accelerations fake tilt) or "level" (pitch = roll = 0).
-    """
-    if tilt not in TILT_SOURCES:
-        raise InputError(f"unknown tilt source {tilt!r}; use one of {', '.join(TILT_SOURCES)}")
-    notes: list[str] = []
-    warnings_: list[str] = list(calibration.warnings)
-    mag = recording.mag
-    if recording.units != calibration.units:
-        if unit_to_ut(recording.units) is None or unit_to_ut(calibration.units) is None:
-            raise InputError(f"the recording is in {recording.units} but the calibration in {calibration.units}; "
-                             "pass --units to read the recording in the calibration's unit")
-        mag = convert_field(mag, recording.units, calibration.units)
-        notes.append(f"recording converted from {recording.units} to the calibration's {calibration.units}")
-    field_body = calibration.apply(mag)
-    if calibration.frame == "sensor" and recording.has_accel:
-        notes.append("calibration frame is 'sensor': a magnetometer-accelerometer misalignment is not corrected")
-
-    n = len(recording)
-    level_assumed = not recording.has_accel or tilt == "level"
-    if level_assumed:
-        res = tilt_compensated_heading(field_body, np.zeros(n), np.zeros(n), gimbal_limit_deg=gimbal_limit_deg)
-        notes.append(("no accelerometer: " if not recording.has_accel else "")
-                     + "the sensor is assumed level (pitch = roll = 0); any tilt is a heading error")
-    elif tilt == "mean":
-        # the same level frame the vehicle workflow uses: quasi-static samples taken while not turning
-        from .vehicle.core import prepare, turn_gravity
-
-        frame = turn_gravity(prepare("turn", recording), "mean")
-        if frame.mode != "mean level frame":
-            raise InputError("--tilt mean needs quasi-static accelerometer samples; the recording has none")
-        spread = frame.info.get("tilt_of_all_quasi_static_deg", 0.0)
-        if spread > MEAN_FRAME_MAX_TILT_DEG:
-            raise FitRefused(f"--tilt mean is for a vehicle that stays near level, but 10% of this recording's "
-                             f"quasi-static samples tilt more than {spread:.0f} deg from the mean frame: use "
-                             "--tilt accel")
-        pitch, roll = pitch_roll_from_accel(-frame.frame[2])
-        res = tilt_compensated_heading(field_body, np.full(n, float(pitch)), np.full(n, float(roll)),
-                                       gimbal_limit_deg=gimbal_limit_deg)
-        notes.append(f"tilt: one level frame for the whole recording (pitch {float(pitch):+.2f}, roll "
-                     f"{float(roll):+.2f} deg, from {frame.n_frame} quasi-static samples)")
-    else:
-        from .preprocess import quasi_static_mask, recording_gravity
-
-        # |f| is judged against the recording's own g, as the calibration judged it (scale errors are common)
-        g = recording_gravity(recording)
-        res = heading_from_accel(field_body, recording.accel_mps2, gimbal_limit_deg=gimbal_limit_deg,
-                                 accel_tolerance_pct=accel_tolerance_pct,
-                                 gravity=g if math.isfinite(g) else STANDARD_GRAVITY_MPS2)
-
-        moving = 1.0 - float(np.mean(quasi_static_mask(recording))) if n else 0.0
-        if moving > DYNAMIC_SHARE:
-            warnings_.append(f"{100 * moving:.0f}% of samples are not quasi-static (|accel| within 2 % of the "
-                             "recording's g and turning slower than 2 rad/s), so their tilt is uncertain: on a ground "
-                             "vehicle use --tilt mean (one level frame)")
-
-    # ---- where and when: explicit arguments first, then the log's GPS fix
-    gps = recording.gps
-    if lat_deg is None and gps is not None:
-        lat_deg = gps.lat_deg
-    if lon_deg is None and gps is not None:
-        lon_deg = gps.lon_deg
-    if alt_km is None:
-        alt_km = gps.alt_km if gps is not None and gps.alt_km is not None else 0.0
-    if date is None and gps is not None:
-        date = _date_from_gps(gps.time)
-    if date is None and lat_deg is not None and lon_deg is not None:
-        date = _dt.datetime.now(_dt.timezone.utc).date()
-        warnings_.append(f"no date given and none in the log: the field model is evaluated for today ({date}); "
-                         "give --date for an old recording (declination changes by up to ~0.2 deg a year)")
-    geo = None
-    if lat_deg is not None and lon_deg is not None and date is not None:
-        geo = _model_field(float(lat_deg), float(lon_deg), float(alt_km), date, model, allow_extrapolation)
-    elif lat_deg is not None or lon_deg is not None or date is not None:
-        missing = [name for name, v in (("latitude", lat_deg), ("longitude", lon_deg), ("date", date)) if v is None]
-        notes.append(f"no true heading: {', '.join(missing)} unknown")
-
-    declination = dec_unc = inclination = None
-    if geo is not None:
-        declination = _scalar(geo.declination_deg)
-        inclination = _scalar(geo.inclination_deg)
-        dec_unc = _scalar(getattr(geo, "declination_uncertainty_deg", float("nan")))
-        if bool(np.any(getattr(geo, "blackout", False))):
-            warnings_.append("the location is in the model's blackout zone (horizontal field < 2000 nT): "
-                             "compass heading is unreliable there")
-        elif bool(np.any(getattr(geo, "caution", False))):
-            warnings_.append("the location is in the model's caution zone (horizontal field < 6000 nT): "
-                             "compass heading degrades there")
-
-    # ---- field strength: the model's total field when the calibration is in physical units
-    units = calibration.units
-    if geo is not None and unit_to_ut(units) is not None:
-        expected = float(convert_field(_scalar(geo.total_nT), "nT", units))
-        expected_source = f"{model} total field"
-        if calibration.field_strength > 0 and abs(calibration.field_strength / expected - 1) > field_tolerance_pct / 100:
-            warnings_.append(f"the calibration's field strength {calibration.field_strength:.6g} {units} differs from "
-                             f"the model's {expected:.6g} {units} by more than {field_tolerance_pct:g} %: calibrated "
-                             "elsewhere, or a scale error")
-    else:
-        expected = float(calibration.field_strength)
-        expected_source = "calibration field strength" + (" (counts)" if unit_to_ut(units) is None else "")
-    magnitude = np.linalg.norm(field_body, axis=1)
-    field_ratio = magnitude / expected if expected > 0 else np.full(n, np.nan)
-    if n:
-        calibration.check_magnitude(field_body, expected, f" ({expected_source})")
-
-    # ---- dip
-    reference_dip = None
-    reference_dip_source = ""
-    if recording.has_accel:
-        dip = measured_dip_deg(field_body, recording.accel_mps2)
-        if inclination is not None:
-            reference_dip, reference_dip_source = inclination, f"{model} inclination"
-        else:
-            reference_dip = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
-            reference_dip_source = "median measured dip (no model)"
-        dip_error = dip - reference_dip
-    else:
-        dip_error = np.full(n, np.nan)
-        notes.append("no accelerometer: dip (disturbance indicator) not measurable")
-
-    with np.errstate(invalid="ignore"):
-        disturbed = (np.abs(field_ratio - 1.0) > field_tolerance_pct / 100.0) | (np.abs(dip_error) > dip_tolerance_deg)
-        disturbed |= ~np.isfinite(field_ratio)
-
-    # ---- true heading and its uncertainty
-    heading_true = true_unc = None
-    cal_err_summary = unc_summary = None
-    tilt_angle_deg = np.degrees(np.arccos(np.clip(np.cos(np.radians(res.pitch_deg)) * np.cos(np.radians(res.roll_deg)),
-                                        -1.0, 1.0)))
-    cal_err = _predicted_calibration_error(calibration, tilt_angle_deg)
-    if cal_err is not None:
-        cal_err_summary = float(np.nanmedian(cal_err)) if n else None
-    else:
-        notes.append("the calibration carries no predicted heading error: the true-heading uncertainty counts the "
-                     "declination only")
-    if declination is not None:
-        heading_true = true_heading(res.heading_deg, declination)
-        dec_term = dec_unc if dec_unc is not None and math.isfinite(dec_unc) else 0.0
-        cal_term = cal_err if cal_err is not None else np.zeros(n)
-        true_unc = np.hypot(cal_term, dec_term)
-        unc_summary = float(math.hypot(cal_err_summary or 0.0, dec_term))
-
-    if check:
-        from .axes import check_conventions
-        warnings_.extend(check_conventions(recording, calibration, expected_inclination_deg=inclination))
-
-    return HeadingTable(
-        heading_mag_deg=res.heading_deg, pitch_deg=res.pitch_deg, roll_deg=res.roll_deg, field_ratio=field_ratio,
-        dip_error_deg=dip_error, disturbed=np.asarray(disturbed), unreliable=np.asarray(res.unreliable),
-        t_s=recording.t_s, heading_true_deg=heading_true, heading_true_uncertainty_deg=true_unc,
-        declination_deg=declination, declination_uncertainty_deg=dec_unc, inclination_deg=inclination,
-        expected_field=expected, expected_field_source=expected_source, field_units=units,
-        reference_dip_deg=reference_dip, reference_dip_source=reference_dip_source, level_assumed=level_assumed,
-        calibration_heading_error_deg=cal_err_summary, heading_true_uncertainty_summary_deg=unc_summary,
-        model=model if geo is not None else None, notes=tuple(notes), warnings=tuple(dict.fromkeys(warnings_)),
-        thresholds={"field_tolerance_pct": field_tolerance_pct, "dip_tolerance_deg": dip_tolerance_deg,
-                    "accel_tolerance_pct": accel_tolerance_pct, "gimbal_limit_deg": gimbal_limit_deg})
-
-
-__all__ = ["HeadingResult", "HeadingTable", "pitch_roll_from_accel", "level_from_body_matrix", "level_heading",
+__all__ = ["HeadingResult", "pitch_roll_from_accel", "level_from_body_matrix", "level_heading",
            "tilt_compensated_heading", "heading_from_accel", "heading_from_rotation", "true_heading",
-           "measured_dip_deg", "compute_heading", "wrap360", "wrap180"]
+           "measured_dip_deg", "wrap360", "wrap180"]

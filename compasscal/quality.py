@@ -7,6 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .geometry.rotations import R_body_to_ned_from_euler, rot_z
+from .limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
+from .units import unit_to_ut
+
 #: number of equal-area cells the unit sphere is divided into for coverage
 COVERAGE_CELLS = 100
 #: a cell counts as covered when it holds at least this many samples
@@ -125,10 +129,42 @@ def matrix_condition(matrix: np.ndarray) -> dict:
             "symmetric_part_positive_definite": bool(np.all(np.linalg.eigvalsh(sym) > 0))}
 
 
+def judge_matrix(offset: np.ndarray, matrix: np.ndarray, field_strength: float, units: str, *,
+                 max_condition: float, symmetric: bool = False) -> tuple[list[str], dict]:
+    """The plausibility of a calibration (o, W, F) whatever produced it: finite, det W > 0, condition number of W
+    at most ``max_condition`` (real soft iron stays well below 3:1), (symmetric part) positive definite when
+    ``symmetric``, and -- in physical units -- the field the fit sees, ``F / det(W)^(1/3)``, within Earth's range.
+
+    Returns the problems as phrases (the caller adds what to do) and the figures (``matrix_condition`` and the
+    fitted radius)."""
+    figures: dict = {}
+    W = np.asarray(matrix, dtype=np.float64)
+    if not (np.all(np.isfinite(W)) and np.all(np.isfinite(offset))):
+        return ["the fit did not converge to finite numbers"], figures
+    figures.update(matrix_condition(W))
+    problems: list[str] = []
+    if figures["determinant"] <= 0:
+        problems.append("the fitted matrix has a non-positive determinant (a negated or collapsed solution)")
+    if symmetric and not figures["symmetric_part_positive_definite"]:
+        problems.append("the fitted matrix is not positive definite")
+    if figures["condition_number"] > max_condition:
+        problems.append(f"the fitted matrix is near-singular (condition number {figures['condition_number']:.3g} > "
+                        f"{max_condition:g}; a degenerate fit looks perfect but is wrong)")
+    if figures["determinant"] > 0:
+        radius = field_strength / figures["determinant"] ** (1.0 / 3.0)
+        figures["fitted_radius"] = radius
+        to_ut = unit_to_ut(units)
+        if to_ut is not None:
+            figures["fitted_radius_uT"] = radius * to_ut
+            if not EARTH_FIELD_UT[0] <= radius * to_ut <= EARTH_FIELD_UT[1]:
+                problems.append(f"implausible field strength {radius * to_ut:.1f} uT (Earth's field is "
+                                f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units or magnetic "
+                                "disturbances near the sensor")
+    return problems, figures
+
+
 #: tilt used for the "tilted" predicted heading error
 PREDICTION_TILT_DEG = 30.0
-#: dip assumed for the prediction when the data do not give one (mid-latitudes)
-DEFAULT_DIP_DEG = 60.0
 
 
 def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: float, tilt_deg: float,
@@ -140,8 +176,6 @@ def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: f
     Attitudes: every yaw, and at ``tilt_deg`` every tilt direction. The true field is b = F (cos dip, 0, sin dip)
     rotated into the body; calibrated b' = W (m - o) with m = W^-1 b + o, so db' = dW W^-1 b - W do.
     """
-    from .simulate import R_body_to_ned_from_euler
-
     yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
     if tilt_deg == 0:
         pitch = roll = np.zeros(1)
@@ -155,7 +189,6 @@ def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: f
     b_ned = field_strength * np.array([np.cos(dip), 0.0, np.sin(dip)])
     b_body = np.einsum("nji,j->ni", R, b_ned)
     # level frame: remove yaw only, h = Rz(yaw)^T R b = Ry(pitch) Rx(roll) b
-    from .simulate import rot_z
     R_level = np.einsum("nji,njk->nik", rot_z(Y.ravel()), R)
     h = np.einsum("nij,nj->ni", R_level, b_body)
     H2 = h[:, 0] ** 2 + h[:, 1] ** 2
@@ -168,9 +201,11 @@ def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: f
     return np.concatenate([grad_o, grad_W], 1)
 
 
-def predicted_heading_error_deg(offset: np.ndarray, matrix: np.ndarray, covariance: np.ndarray | None,
-                                field_strength: float, dip_deg: float | None = None) -> dict:
-    """Worst 1-sigma heading error over 360 deg of yaw that the parameter covariance predicts, level and tilted."""
+def predicted_heading_error_deg(matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
+                                dip_deg: float | None = None) -> dict:
+    """Worst 1-sigma heading error over 360 deg of yaw that the parameter covariance predicts, level and tilted.
+
+    The offset's value does not enter (the error is linear in its deviation), only its covariance."""
     if covariance is None:
         return {"level": None, "tilt30": None, "dip_deg_assumed": dip_deg}
     dip = DEFAULT_DIP_DEG if dip_deg is None else dip_deg

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as _dt
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -19,6 +20,35 @@ class GpsFix:
     alt_km: float
     #: UTC time of the fix as numpy datetime64, or None if the log has position only.
     time: np.datetime64 | None = None
+
+    @property
+    def date(self) -> _dt.date | None:
+        """UTC date of the fix, or None."""
+        if self.time is None:
+            return None
+        try:
+            return np.datetime64(self.time, "D").astype(_dt.date)
+        except (TypeError, ValueError):
+            return None
+
+
+def site_from_gps(lat_deg: float | None, lon_deg: float | None, alt_km: float | None, date: Any,
+                  gps: GpsFix | None) -> tuple[float | None, float | None, float, Any, list[str]]:
+    """Where and when, for the field model: explicit values first, then the log's GPS fix.
+
+    Returns (lat, lon, alt_km, date, notes); the notes say what came from the log. A missing altitude is 0 km; a
+    date that neither the caller nor the log gives stays None (the caller decides what "today" means for it)."""
+    notes: list[str] = []
+    if gps is not None and (lat_deg is None or lon_deg is None):
+        lat_deg = gps.lat_deg if lat_deg is None else lat_deg
+        lon_deg = gps.lon_deg if lon_deg is None else lon_deg
+        notes.append(f"location from the log's GPS fix: {lat_deg:.5f}, {lon_deg:.5f}")
+        if alt_km is None and gps.alt_km is not None:
+            alt_km = gps.alt_km
+    if date is None and gps is not None and gps.date is not None:
+        date = gps.date
+        notes.append(f"date from the log's GPS time: {date.isoformat()}")
+    return lat_deg, lon_deg, float(alt_km) if alt_km is not None else 0.0, date, notes
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from compasscal.axes import check_conventions, describe_axes, parse_axes, remap
+from compasscal.axes import describe_axes, parse_axes, remap
+from compasscal.checks import check_conventions
 from compasscal.calibration import Calibration
 from compasscal.errors import InputError
-from compasscal.heading import compute_heading, wrap180
-from compasscal.simulate import simulate
+from compasscal.geometry.attitude import wrap180
+from compasscal.heading_table import compute_heading
+from compasscal.simulation import simulate
 
 
 @pytest.mark.parametrize("spec, explicit", [

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from compasscal.calibrate import MAX_CONDITION_NUMBER, calibrate, run_calibration
 from compasscal.errors import FitRefused, InputError
+from compasscal.estimators import alignment
+from compasscal.pipeline import MAX_CONDITION_NUMBER, calibrate, run_calibration
 from compasscal.recording import Recording
-from compasscal.simulate import scenario, simulate
+from compasscal.simulation import scenario, simulate
 
 
 def mag_only(sim):
@@ -128,9 +129,7 @@ def test_accelerometer_recovers_the_mag_to_body_rotation():
 
 
 def test_rotation_not_validated_on_held_back_samples_falls_back(monkeypatch):
-    from compasscal.estimators import full_accel
-
-    real = full_accel.holdout_dip_std
+    real = alignment.holdout_dip_std
 
     def worse(*args, **kwargs):
         out = real(*args, **kwargs)
@@ -138,7 +137,7 @@ def test_rotation_not_validated_on_held_back_samples_falls_back(monkeypatch):
         out["improves"] = False
         return out
 
-    monkeypatch.setattr(full_accel, "holdout_dip_std", worse)
+    monkeypatch.setattr(alignment, "holdout_dip_std", worse)
     sim = simulate(1500, motion="sphere", misalignment_deg=1.0, seed=12)
     cal = calibrate(sim.recording, model="full")
     assert cal.model == "full" and cal.frame == "sensor"
@@ -235,16 +234,14 @@ def test_full_accel_without_quasi_static_samples_refused():
 
 
 def test_full_accel_asked_for_by_name_is_still_checked(monkeypatch):
-    from compasscal.estimators import full_accel
-
-    real = full_accel.holdout_dip_std
+    real = alignment.holdout_dip_std
 
     def worse(*args, **kwargs):
         out = real(*args, **kwargs)
         out["dip_std_with_rotation_deg"] = out["dip_std_without_rotation_deg"] * 1.2
         return out
 
-    monkeypatch.setattr(full_accel, "holdout_dip_std", worse)
+    monkeypatch.setattr(alignment, "holdout_dip_std", worse)
     cal = calibrate(simulate(1500, motion="sphere", seed=21).recording, model="full-accel")
     assert cal.model == "full-accel"
     assert any("does not hold up" in w for w in cal.warnings)

@@ -1,7 +1,7 @@
 import numpy as np
 
 from compasscal import crlb
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 
 def test_schur_complement_equals_normalised_residual_information():

@@ -11,12 +11,14 @@ from scipy.spatial.transform import Rotation
 
 from compasscal.calibration import Calibration
 from compasscal.errors import InputError
+from compasscal.heading_table import compute_heading
 from compasscal.heading import (
-    compute_heading, heading_from_accel, heading_from_rotation, level_from_body_matrix, level_heading,
+    heading_from_accel, heading_from_rotation, level_from_body_matrix, level_heading,
     measured_dip_deg, pitch_roll_from_accel, tilt_compensated_heading, true_heading, wrap180, wrap360,
 )
 from compasscal.recording import GpsFix, Recording
-from compasscal.simulate import R_body_to_ned_from_euler, field_ned, rot_x, rot_y, simulate
+from compasscal.simulation import field_ned, simulate
+from compasscal.geometry.rotations import R_body_to_ned_from_euler, rot_x, rot_y
 
 G = 9.80665
 

@@ -1,7 +1,8 @@
 import numpy as np
 
 from compasscal import quality
-from compasscal.simulate import R_body_to_ned_from_euler, field_ned, random_rotation, rot_z
+from compasscal.simulation import field_ned
+from compasscal.geometry.rotations import R_body_to_ned_from_euler, random_rotation, rot_z
 
 
 def test_cells_are_nearly_equal_area(rng):
@@ -66,12 +67,12 @@ def test_predicted_heading_error_scales_with_covariance():
     W, o = np.eye(3), np.zeros(3)
     cov = np.zeros((12, 12))
     cov[:3, :3] = np.eye(3) * 0.1 ** 2  # 0.1 uT offset std per axis
-    pred = quality.predicted_heading_error_deg(o, W, cov, 50.0, 60.0)
+    pred = quality.predicted_heading_error_deg(W, cov, 50.0, 60.0)
     # level: heading error = offset error across the horizontal field / H, H = 25 uT
     assert abs(pred["level"] - np.degrees(0.1 / 25.0)) < 1e-9
-    pred4 = quality.predicted_heading_error_deg(o, W, 4 * cov, 50.0, 60.0)
+    pred4 = quality.predicted_heading_error_deg(W, 4 * cov, 50.0, 60.0)
     assert abs(pred4["tilt30"] - 2 * pred["tilt30"]) < 1e-12
-    assert quality.predicted_heading_error_deg(o, W, None, 50.0)["level"] is None
+    assert quality.predicted_heading_error_deg(W, None, 50.0)["level"] is None
 
 
 def test_matrix_condition_flags_negated_and_collapsed():

@@ -7,8 +7,8 @@ import pytest
 
 from compasscal import quality
 from compasscal.errors import InputError
-from compasscal.simulate import (PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, R_body_to_ned_from_euler,
-                                 body_rate, field_ned, scenario, simulate)
+from compasscal.simulation import PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, body_rate, field_ned, scenario, simulate
+from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.units import STANDARD_GRAVITY_MPS2
 
 

@@ -17,15 +17,16 @@ from compasscal.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.errors import FitRefused, InputError
 from compasscal.vehicle import load_plan, run_vehicle, simulate_vehicle, worst_heading_error_deg
-from compasscal.vehicle import core, methods
-from compasscal.vehicle.simulation import SIM_SITE
+from compasscal import gravity
+from compasscal.vehicle import methods, steps
+from compasscal.simulation.vehicle import SIM_SITE
 
 NOISE = 1.5
 SITE = methods.Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
 
 
 def prepared(sim):
-    return {k: core.prepare(k, r) for k, r in sim.recordings.items()}
+    return {k: steps.prepare(k, r) for k, r in sim.recordings.items()}
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +41,7 @@ def preps(sim):
 
 @pytest.fixture(scope="module")
 def bench(preps):
-    return core.bench_step(preps["bench"])
+    return steps.bench_step(preps["bench"])
 
 
 # ------------------------------------------------------------------------------------------------ simulation
@@ -67,7 +68,7 @@ def test_bench_step_recovers_scales_offset_and_dip(sim, bench):
 def test_tilt_aware_within_1p5_counts_with_3deg_tilt(seed):
     s = simulate_vehicle(seed=seed, tilt_deg=3.0)
     p = prepared(s)
-    b = core.bench_step(p["bench"])
+    b = steps.bench_step(p["bench"])
     r = methods.tilt_aware(b, p["turn"], p["vehicle_level"], p["bench_level"])
     err = r.offset - s.total_offset
     assert np.all(np.abs(err) < 1.5), err
@@ -94,7 +95,7 @@ def test_paper_method_biased_by_tilt_and_says_so(sim, preps, bench):
 def test_paper_method_exact_when_level(sim):
     s = simulate_vehicle(seed=5, tilt_deg=0.0)
     p = prepared(s)
-    b = core.bench_step(p["bench"])
+    b = steps.bench_step(p["bench"])
     r = methods.paper(b, p["bench_level"], p["turn"], p["vehicle_level"])
     err = r.offset - s.total_offset
     # level poses of 200 samples: the Z means carry ~1.5 / sqrt(200) ~ 0.1 counts each
@@ -105,7 +106,7 @@ def test_paper_sign_erratum_hz2_minus_hz1():
     """Additive offsets: the vehicle's Z hard iron is Hz2 - Hz1 (the paper's 788 - 747 = +41, printed -41)."""
     s = simulate_vehicle(seed=7, tilt_deg=0.0, sensor_offset=(0.0, 0.0, -2.5), total_offset=(18.5, 18.0, 38.5))
     p = prepared(s)
-    b = core.bench_step(p["bench"])
+    b = steps.bench_step(p["bench"])
     r = methods.paper(b, p["bench_level"], p["turn"], p["vehicle_level"])
     dz = r.quality["hz2"] - r.quality["hz1"]
     assert dz == pytest.approx(41.0, abs=0.6)
@@ -163,11 +164,11 @@ def test_vehicle_soft_iron_is_reported(preps, bench):
     for r in (methods.tilt_aware(bench, p["turn"], p["vehicle_level"], vehicle_soft_iron="off"),
               methods.paper(bench, p["bench_level"], p["turn"], p["vehicle_level"])):
         assert any("soft iron" in w and "cannot see" in w for w in r.warnings), r.warnings
-        assert r.quality["scatter_ratio"] > core.SOFT_IRON_SCATTER_RATIO
+        assert r.quality["scatter_ratio"] > steps.SOFT_IRON_SCATTER_RATIO
         assert worst_heading_error_deg(r.offset, r.matrix, s.truth) > 2.0
     # tilt-aware (auto) fits the horizontal part of the vehicle's soft iron from the turn, and says what it cannot see
     r = methods.tilt_aware(bench, p["turn"], p["vehicle_level"])
-    assert r.quality["scatter_ratio_before"] > core.SOFT_IRON_SCATTER_RATIO > r.quality["scatter_ratio"]
+    assert r.quality["scatter_ratio_before"] > steps.SOFT_IRON_SCATTER_RATIO > r.quality["scatter_ratio"]
     assert any("coupling with the vertical cannot be seen" in w for w in r.warnings)
     assert np.all(np.abs(r.offset - s.total_offset) < 1.5), r.offset - s.total_offset
     assert worst_heading_error_deg(r.offset, r.matrix, s.truth) < 0.3
@@ -190,7 +191,7 @@ def test_short_turn_refused_without_gyro(bench):
     s = simulate_vehicle(seed=3, turn_deg=210.0)
     turn = dataclasses.replace(s.recordings["turn"], gyro_rad_s=None)
     with pytest.raises(FitRefused, match=r"covers only 2\d\d deg.*magnetometer"):
-        methods.paper(bench, *[core.prepare(k, r) for k, r in (("bench_level", s.recordings["bench_level"]),
+        methods.paper(bench, *[steps.prepare(k, r) for k, r in (("bench_level", s.recordings["bench_level"]),
                                                               ("turn", turn),
                                                               ("vehicle_level", s.recordings["vehicle_level"]))])
 
@@ -209,7 +210,7 @@ def test_tilted_level_refused(bench):
 def test_bench_with_poor_coverage_refused():
     s = simulate_vehicle(seed=3, bench_motion="turn")
     with pytest.raises(FitRefused, match=r"step 1 \(--bench\)"):
-        core.bench_step(core.prepare("bench", s.recordings["bench"]))
+        steps.bench_step(steps.prepare("bench", s.recordings["bench"]))
 
 
 def test_missing_step_named(sim):
@@ -378,10 +379,10 @@ def test_car_like_turn_uses_mean_level_frame():
     Per-sample tilt then shifts the offset by ~Z sin(5.8 deg) ~ 40 counts; the mean level frame of the quasi-static
     samples (the car standing before and after) does not."""
     s = simulate_vehicle(seed=4, distortion=np.diag([490.0, 490.0, 490.0]), centripetal_mps2=1.0, tilt_deg=1.0)
-    turn = core.prepare("turn", s.recordings["turn"])
-    g = core.turn_gravity(turn)
+    turn = steps.prepare("turn", s.recordings["turn"])
+    g = gravity.turn_gravity(turn)
     assert g.mode == "mean level frame" and any("centripetal" in r for r in g.reasons)
-    assert g.n_frame >= core.LEVEL_FRAME_MIN_SAMPLES and "level_frame_note" not in g.info
+    assert g.n_frame >= gravity.LEVEL_FRAME_MIN_SAMPLES and "level_frame_note" not in g.info
     r = methods.turn_only(turn, SITE)
     assert r.quality["gravity_mode"] == "mean level frame"
     assert any("mean level frame" in st for st in r.steps)
@@ -396,13 +397,13 @@ def test_car_like_turn_uses_mean_level_frame():
     assert np.linalg.norm(forced.offset[:2] - s.total_offset[:2]) > 20
     # tilt-aware (bench W and dip) with the same turn: the mean frame keeps it within the spec's 1.5 counts
     p = prepared(s)
-    ta = methods.tilt_aware(core.bench_step(p["bench"]), p["turn"], p["vehicle_level"])
+    ta = methods.tilt_aware(steps.bench_step(p["bench"]), p["turn"], p["vehicle_level"])
     assert ta.quality["gravity_mode"] == "mean level frame"
     assert np.all(np.abs(ta.offset - s.total_offset) < 1.5), ta.offset - s.total_offset
 
 
 def test_static_turn_keeps_per_sample_gravity(preps):
-    assert core.turn_gravity(preps["turn"]).mode == "per-sample"
+    assert gravity.turn_gravity(preps["turn"]).mode == "per-sample"
 
 
 # ------------------------------------------------------------------------------------------------ real data

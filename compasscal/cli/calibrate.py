@@ -7,7 +7,7 @@ from dataclasses import replace
 import os
 from importlib import resources
 
-from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
+from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
 from ..summary import format_calibration
 from .common import Progress, add_input_options, input_axes, load_input

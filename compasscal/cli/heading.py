@@ -57,7 +57,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from ..calibration import Calibration
-    from ..heading import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
+    from ..heading_table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
     from ..io import write_table
 
     if (args.lat is None) != (args.lon is None):

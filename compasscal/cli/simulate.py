@@ -9,7 +9,7 @@ from pathlib import Path
 from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..io import write_table
-from ..simulate import MOTIONS, SCENARIOS, scenario, simulate
+from ..simulation import MOTIONS, SCENARIOS, scenario, simulate
 
 
 def truth_path(output: str) -> Path:

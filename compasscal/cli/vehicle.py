@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..calibrate import MAX_HEADING_ERROR_DEG
+from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..errors import InputError
 from ..units import normalise_unit
 from .common import add_input_options, load_input

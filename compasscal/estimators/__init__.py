@@ -3,7 +3,7 @@
 ``minmax``: the paper's eq. (7); ``sphere``: offset + radius; ``axis``: the paper's eq. (6), offset + three scale
 factors; ``full``: offset + symmetric W (algebraic start, maximum-likelihood refinement); ``full-accel``: offset +
 full 3x3 W including the magnetometer-to-accelerometer rotation, from the constant angle between gravity and field.
-``auto`` is not an estimator but a choice made by ``compasscal.calibrate``.
+``auto`` is not an estimator but a choice made by ``compasscal.pipeline``.
 """
 
 from __future__ import annotations

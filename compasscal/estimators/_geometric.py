@@ -2,16 +2,22 @@
 
 * Conditioning: every estimator works on ``x = (m - c) / s`` (``c`` the data mean, ``s`` the RMS distance from it),
   so the problem is the same whatever the unit of the data (uT, gauss, counts).
-* Levenberg-Marquardt whose normal equations ``J^T J`` and ``J^T r`` are accumulated chunk by chunk
+* Levenberg-Marquardt (``geometry.solvers``) whose normal equations ``J^T J`` and ``J^T r`` are accumulated chunk by chunk
   (``CHUNK`` rows at a time): memory stays flat and the cost is linear in N, with no per-sample Python loop.
-* Mapping of a fit's own parameter covariance onto the 12x12 covariance of ``(offset, W row-major)`` in data units.
+* The shared end of every fit (``finish_fit``): noise, the mapping of a fit's own parameter covariance onto the 12x12 covariance of ``(offset, W row-major)`` in data units.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Callable, Sequence
 
 import numpy as np
+
+from ..errors import InputError
+from ..geometry import solvers
+from ..limits import MAX_JACOBIAN_CONDITION
+from .base import FitResult
 
 CHUNK = 65536
 
@@ -59,8 +65,6 @@ def condition(mag: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def check_mag(mag, weights=None) -> tuple[np.ndarray, np.ndarray | None]:
-    from ..errors import InputError
-
     mag = np.ascontiguousarray(mag, dtype=np.float64)
     if mag.ndim != 2 or mag.shape[1] != 3:
         raise InputError(f"magnetometer samples must have shape (N, 3), got {mag.shape}")
@@ -94,109 +98,29 @@ def accumulate(fun: ResJac, p: np.ndarray, arrays: Sequence[np.ndarray | None], 
     return H, g, cost
 
 
-#: damping beyond which Levenberg-Marquardt gives up (the problem is singular where it stands)
-MAX_DAMPING = 1e12
-
-
-def damped_step(H: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray | None:
-    """Levenberg-Marquardt step solving (H + lam diag(H)) dp = -g (Marquardt's scaling makes it unit-free);
-    None when the system is singular or the step not finite, so the caller raises the damping."""
-    d = np.diag(H).copy()
-    d[d <= 0] = 1e-30
-    try:
-        step = -np.linalg.solve(H + lam * np.diag(d), g)
-    except np.linalg.LinAlgError:
-        return None
-    return step if np.all(np.isfinite(step)) else None
-
-
 def levenberg_marquardt(fun: ResJac, p0: np.ndarray, arrays: Sequence[np.ndarray | None], n: int, *,
                         max_iter: int = 60, ftol: float = 1e-12, xtol: float = 1e-11, lam0: float = 1e-4,
                         chunk: int = CHUNK, progress: Callable[[float], None] | None = None,
                         stat_tol: float = 1e-6, blind_tol: float = 1e-2) -> dict:
-    """Levenberg-Marquardt (Marquardt's diagonal scaling) on chunk-accumulated normal equations.
+    """``geometry.solvers.levenberg_marquardt`` on chunk-accumulated normal equations (one pass over the data per
+    trial step). Returns p, H (= J^T J at p), g, cost, iterations, lambda, converged."""
 
-    One pass over the data per trial step (the residual, cost and Jacobian of a trial point are computed
-    together, and reused when the step is accepted). Returns p, H (= J^T J at p), cost, iterations, lambda,
-    converged.
-    """
-    p = np.asarray(p0, dtype=np.float64).copy()
-    P = p.size
-    H, g, cost = accumulate(fun, p, arrays, n, chunk)
-    lam = lam0
-    converged = False
-    it = 0
-    for it in range(1, max_iter + 1):
-        step = damped_step(H, g, lam)
-        if step is None:
-            lam *= 10
-            if lam > MAX_DAMPING:
-                break
-            continue
-        p_new = p + step
-        H_new, g_new, cost_new = accumulate(fun, p_new, arrays, n, chunk)
-        if np.isfinite(cost_new) and cost_new <= cost:
-            # statistical convergence: the step moved the parameters by a negligible fraction of their standard
-            # deviation (step^T H step / sigma^2 < stat_tol, sigma^2 = cost / (n - P))
-            # (or the Gauss-Newton step from the new point, g^T H^-1 g, would be negligible: saves a pass)
-            sig2 = cost_new / max(n - P, 1)
-            try:
-                decrement = float(g_new @ np.linalg.solve(H_new, g_new))
-            except np.linalg.LinAlgError:
-                decrement = np.inf
-            small = (cost - cost_new) <= ftol * max(cost, 1e-300) or \
-                np.max(np.abs(step)) <= xtol * (np.max(np.abs(p)) + xtol) or \
-                float(step @ H @ step) <= stat_tol * sig2
-            p, H, g, cost = p_new, H_new, g_new, cost_new
-            if not small and decrement <= blind_tol * sig2:
-                # the remaining Gauss-Newton step is below 10 % of a standard deviation: take it without another
-                # pass over the data (the cost changes by <= decrement, H by O(step))
-                p = p - np.linalg.solve(H, g)
-                small = True
-            lam = max(lam / 10, 1e-12)
-            if progress is not None:
-                progress(min(it / max_iter, 0.99))
-            if small:
-                converged = True
-                break
-        else:
-            lam *= 10
-            if lam > 1e12:
-                # no step lowers a finite cost any more: a (numerical) minimum; a non-finite trial cost
-                # means the fit left the region where the model is defined: not converged
-                converged = bool(np.isfinite(cost_new))
-                break
-    return {"p": p, "H": H, "g": g, "cost": cost, "iterations": it, "lambda": lam, "converged": converged}
+    def evaluate(p, _state):
+        return (*accumulate(fun, p, arrays, n, chunk), None)
 
-
-def safe_inverse(H: np.ndarray) -> tuple[np.ndarray, float]:
-    """Inverse of a PSD normal matrix (pseudo-inverse if singular) and its condition number."""
-    lam = np.linalg.eigvalsh((H + H.T) / 2)
-    cond = float(lam[-1] / lam[0]) if lam[0] > 0 else float("inf")
-    try:
-        if not np.isfinite(cond) or cond > 1e15:
-            raise np.linalg.LinAlgError
-        inv = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        inv = np.linalg.pinv(H, rcond=1e-15, hermitian=True)
-    return (inv + inv.T) / 2, cond
+    p0 = np.asarray(p0, dtype=np.float64)
+    return solvers.levenberg_marquardt(evaluate, p0, dof=max(n - p0.size, 1), max_iter=max_iter, lam0=lam0,
+                                       ftol=ftol, xtol=xtol, stat_tol=stat_tol, blind_tol=blind_tol,
+                                       progress=progress).as_dict()
 
 
 def output_jacobian(to_output: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], p: np.ndarray,
                     rel_step: float = 1e-6) -> np.ndarray:
     """d(offset, W row-major)/d(p), (12, P), by central differences (P small, the map is cheap and smooth)."""
-    cols = []
-    for k in range(p.size):
-        h = rel_step * max(1.0, abs(p[k]))
-        pp, pm = p.copy(), p.copy()
-        pp[k] += h
-        pm[k] -= h
-        op, Wp = to_output(pp)
-        om, Wm = to_output(pm)
-        cols.append((np.concatenate([op, Wp.ravel()]) - np.concatenate([om, Wm.ravel()])) / (2 * h))
-    return np.stack(cols, 1)
-
-
+    def flat(q):
+        o, W = to_output(q)
+        return np.concatenate([o, W.ravel()])
+    return solvers.numeric_jacobian(flat, p, solvers.relative_steps(p, rel_step))
 
 
 def output_covariance(to_output: Callable, p: np.ndarray, cov_params: np.ndarray, *,
@@ -208,6 +132,7 @@ def output_covariance(to_output: Callable, p: np.ndarray, cov_params: np.ndarray
     if flipped:
         Jo[3:12] *= -1.0
     return Jo @ cov_params @ Jo.T
+
 
 def matrix_diagnostics(W: np.ndarray, info: dict, warnings: list[str], *, symmetric_expected: bool) -> None:
     """Record condition number, determinant and definiteness of W (never fixes them silently)."""
@@ -227,19 +152,68 @@ def matrix_diagnostics(W: np.ndarray, info: dict, warnings: list[str], *, symmet
                         f"det {det:.3g})")
 
 
-#: condition number of the Jacobian of the conditioned (unit-scale) problem above which a fit is flagged; full-sphere
-#: data give ~2-3, tilt-limited (20 deg) magnetometer-only data ~250, yaw-only turns > 1e3
 def diagnose(W: np.ndarray, info: dict, warnings: list[str], *, converged: bool, iterations: int,
-             symmetric_expected: bool, jacobian_limit: float = 50.0, solver: str = "Levenberg-Marquardt") -> None:
+             symmetric_expected: bool, jacobian_limit: float = MAX_JACOBIAN_CONDITION,
+             solver: str = "Levenberg-Marquardt") -> None:
     """Everything a fit reports about itself: W's condition, the Jacobian's, and whether the solver converged."""
     matrix_diagnostics(W, info, warnings, symmetric_expected=symmetric_expected)
-    jacobian_warning(info, warnings, limit=jacobian_limit)
+    jc = info.get("jacobian_condition", 0.0)
+    if not np.isfinite(jc) or jc > jacobian_limit:
+        warnings.append(f"ill-conditioned fit (Jacobian condition {jc:.3g} > {jacobian_limit:g}): the samples do not "
+                        "cover enough orientations to determine every parameter; see the covariance")
     if not converged:
         warnings.append(f"{solver} did not converge in {iterations} iterations")
 
 
-def jacobian_warning(info: dict, warnings: list[str], limit: float = 50.0) -> None:
-    jc = info.get("jacobian_condition", 0.0)
-    if not np.isfinite(jc) or jc > limit:
-        warnings.append(f"ill-conditioned fit (Jacobian condition {jc:.3g}): the samples do not cover enough "
-                        "orientations to determine every parameter; see the covariance")
+def finish_fit(*, name: str, n_params: int, lm: dict, to_output: Callable, fitted_strength: float,
+               field_strength: float | None, n: int, weights: np.ndarray | None, s: float, warnings: list[str],
+               info: dict, t0: float, progress: Callable[[float], None] | None = None,
+               may_flip: bool = True, covariance_info: Callable[[np.ndarray], dict] | None = None) -> FitResult:
+    """The shared end of the magnetometer-only geometric fits (sphere, axis, full).
+
+    Noise variance from the residual cost (weights are relative inverse variances, so scale-free), parameter
+    covariance ``sigma^2 (J^T J)^-1`` mapped onto (offset, W), the sign flip of a negated W (``|W (m - o)|`` cannot
+    tell W from -W), the self-diagnosis and the FitResult. ``fitted_strength`` is the strength the fit found (used
+    when ``field_strength`` is None); ``s`` the conditioning scale; ``info`` the estimator's own figures, to which
+    ``covariance_info(cov_params)`` may add figures from the covariance of its own parameters."""
+    p = lm["p"]
+    n_used = n if weights is None else int(np.count_nonzero(weights))
+    sigma2_n = lm["cost"] / max(n_used - n_params, 1)
+    Hinv, hcond = solvers.safe_inverse(lm["H"])
+    o, W = to_output(p)
+    flipped = bool(may_flip and np.linalg.det(W) < 0)
+    if flipped:
+        W = -W
+        info["sign_flipped"] = True
+    cov = output_covariance(to_output, p, sigma2_n * Hinv, flipped=flipped)
+    info.update({"jacobian_condition": float(np.sqrt(hcond)), "iterations": lm["iterations"], "lambda": lm["lambda"],
+                 "final_cost": lm["cost"] * s * s, "noise_std": float(np.sqrt(sigma2_n) * s)})
+    if covariance_info is not None:
+        info.update(covariance_info(sigma2_n * Hinv))
+    info["time_s"] = time.perf_counter() - t0
+    diagnose(W, info, warnings, converged=lm["converged"], iterations=lm["iterations"], symmetric_expected=True)
+    if progress is not None:
+        progress(1.0)
+    F = float(field_strength) if field_strength is not None else float(fitted_strength)
+    return FitResult(model=name, offset=o, matrix=W, field_strength=F, n_params=n_params, n_samples=n,
+                     frame="sensor", covariance=cov, converged=lm["converged"], iterations=lm["iterations"],
+                     warnings=warnings, info=info)
+
+
+def refine(resjac, p0, x, sw, n, *, chunk=CHUNK, progress=None, max_iter=60, subsample_above=4 * CHUNK):
+    """LM to convergence; for large N first on an evenly strided subsample, then on all data (the full-data
+    passes then only polish a nearly converged point, so the cost stays ~2-3 passes over the data)."""
+    xT = np.ascontiguousarray(x.T)
+    if n > subsample_above:
+        stride = subsample_stride(n, CHUNK)
+        xs = np.ascontiguousarray(xT[:, ::stride])
+        ss = None if sw is None else np.ascontiguousarray(sw[::stride])
+        sub = levenberg_marquardt(resjac, p0, (xs, ss), xs.shape[1], chunk=chunk, max_iter=max_iter)
+        if progress is not None:
+            progress(0.5)
+        p0 = sub["p"]
+        lm = levenberg_marquardt(resjac, p0, (xT, sw), n, chunk=chunk, max_iter=max_iter, ftol=1e-10,
+                                   lam0=1e-8)
+        lm["iterations"] += sub["iterations"]
+        return lm
+    return levenberg_marquardt(resjac, p0, (xT, sw), n, chunk=chunk, progress=progress, max_iter=max_iter)

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from . import _geometric as G
+from ._algebraic import algebraic_sphere_from_scatter, als_noise_variance, quadric_to_ellipsoid, scatter
 from .base import FitResult
 
 NAME = "axis"
@@ -51,9 +52,6 @@ def _resjac(p, xT, sw):
 
 def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callable[[float], None] | None = None,
         chunk: int = G.CHUNK) -> FitResult:
-    from .full import als_noise_variance, quadric_to_ellipsoid, refine, scatter
-    from .sphere import algebraic_sphere_from_scatter
-
     t0 = time.perf_counter()
     mag, weights = G.check_mag(mag, weights)
     n = mag.shape[0]
@@ -70,11 +68,8 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
         cn, rn = algebraic_sphere_from_scatter(S)
         p0 = np.concatenate([cn, np.full(3, 1 / rn)])
     sw = None if weights is None else np.sqrt(weights)
-    lm = refine(_resjac, p0, x, sw, n, chunk=chunk, progress=progress)
+    lm = G.refine(_resjac, p0, x, sw, n, chunk=chunk, progress=progress)
     p = lm["p"]
-    n_used = n if weights is None else int(np.count_nonzero(weights))
-    sigma2_n = lm["cost"] / max(n_used - N_PARAMS, 1)  # weights: relative inverse variances (scale-free)
-    Hinv, hcond = G.safe_inverse(lm["H"])
 
     def to_output(q):
         Wd = np.diag(q[3:])
@@ -83,20 +78,9 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
         det = float(np.prod(q[3:]))
         return c + s * q[:3], Wd / np.cbrt(det) if det != 0 else Wd
 
-    o, W = to_output(p)
     det_n = float(np.prod(p[3:]))
-    F = float(field_strength) if field_strength is not None else (float(s / np.cbrt(det_n)) if det_n > 0
-                                                                   else float("nan"))
-    info: dict = {}
-    if np.linalg.det(W) < 0:
-        W = -W
-        info["sign_flipped"] = True
-    cov = G.output_covariance(to_output, p, sigma2_n * Hinv, flipped=info.get("sign_flipped", False))
-    info.update({"jacobian_condition": float(np.sqrt(hcond)), "iterations": lm["iterations"], "lambda": lm["lambda"],
-                 "final_cost": lm["cost"] * s * s, "noise_std": float(np.sqrt(sigma2_n) * s),
-                 "als_noise_std": float(np.sqrt(max(s2, 0.0)) * s), "scale_factors": (s / np.abs(p[3:])).tolist(),
-                 "time_s": time.perf_counter() - t0})
-    G.diagnose(W, info, warnings, converged=lm["converged"], iterations=lm["iterations"], symmetric_expected=True)
-    return FitResult(model=NAME, offset=o, matrix=W, field_strength=F, n_params=N_PARAMS, n_samples=n,
-                     frame="sensor", covariance=cov, converged=lm["converged"], iterations=lm["iterations"],
-                     warnings=warnings, info=info)
+    info = {"als_noise_std": float(np.sqrt(max(s2, 0.0)) * s), "scale_factors": (s / np.abs(p[3:])).tolist()}
+    return G.finish_fit(name=NAME, n_params=N_PARAMS, lm=lm, to_output=to_output,
+                        fitted_strength=float(s / np.cbrt(det_n)) if det_n > 0 else float("nan"),
+                        field_strength=field_strength, n=n, weights=weights, s=s, warnings=warnings, info=info,
+                        t0=t0, progress=progress)

@@ -4,7 +4,7 @@ An estimator is a module with ``NAME``, ``N_PARAMS``, ``NEEDS_ACCEL`` and
 ``fit(mag, *, accel=None, field_strength=None, weights=None) -> FitResult``: it takes raw magnetometer samples
 (N, 3) in any unit (and, if it uses them, specific-force samples (N, 3)) and returns offset ``o`` and matrix ``W``
 with ``|W (m - o)| ~ field_strength``. ``field_strength`` fixes the scale of W; when None the estimator picks the
-fitted mean radius. Estimators never decide whether a fit is good enough: ``compasscal.calibrate`` does that from
+fitted mean radius. Estimators never decide whether a fit is good enough: ``compasscal.pipeline`` does that from
 the FitResult.
 """
 
@@ -42,8 +42,9 @@ class FitResult:
         """|W (m - o)| - F per sample, in the data's units."""
         return np.linalg.norm(self.calibrated(mag), axis=1) - self.field_strength
 
-    def noise_std(self, mag: np.ndarray) -> float:
-        """Noise estimate from the radial residual, corrected for the degrees of freedom used by the fit."""
-        r = self.radial_residual(mag)
+    def noise_std(self, mag: np.ndarray | None = None, *, residual: np.ndarray | None = None) -> float:
+        """Noise estimate from the radial residual (of ``mag``, or given), corrected for the degrees of freedom used
+        by the fit."""
+        r = self.radial_residual(mag) if residual is None else np.asarray(residual, dtype=np.float64)
         dof = max(r.size - self.n_params, 1)
         return float(np.sqrt(np.sum(r * r) / dof))

@@ -40,6 +40,12 @@ from typing import Callable
 import numpy as np
 
 from . import _geometric as G
+from ..errors import InputError
+from ..geometry import solvers
+from ..geometry.attitude import down_from_specific_force, robust_relative_spread
+from ..geometry.rotations import matrix_from_rotation_vector, polar_rotation_deg, rodrigues_coefficients
+from ..limits import MAX_JACOBIAN_CONDITION, MAX_JACOBIAN_CONDITION_JOINT
+from . import full, sphere
 from .base import FitResult
 
 NAME = "full-accel"
@@ -49,39 +55,15 @@ NEEDS_ACCEL = True
 _EPS_LATENT = 1e-10  # relative to the scale of the latent block
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def _rodrigues(v: np.ndarray) -> np.ndarray:
-    th = np.sqrt(np.einsum("...i,...i->...", v, v))
-    K = _skew(v)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5, (1 - np.cos(ths)) / (ths * ths))
-    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
-
-
 def gravity_directions(accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit 'down' vectors -f/|f| (N, 3) and the mask of rows that have one (finite, non-zero accel)."""
-    accel = np.asarray(accel, dtype=np.float64)
-    with np.errstate(invalid="ignore", over="ignore"):
-        norm = np.sqrt(np.einsum("ij,ij->i", accel, accel))  # NaN / inf for rows with a NaN / inf component
-        ok = np.isfinite(norm) & (norm > 0)
-        g = np.zeros_like(accel)
-        np.divide(accel, -norm[:, None], out=g, where=ok[:, None])
-    return g, ok
+    return down_from_specific_force(accel)
 
 
 def accel_direction_noise(accel: np.ndarray, ok: np.ndarray) -> float:
     """Accelerometer direction noise (rad) from the robust spread of |f| (isotropic noise: same per axis)."""
-    nf = np.linalg.norm(accel[ok], axis=1)
-    med = float(np.median(nf))
-    mad = 1.4826 * float(np.median(np.abs(nf - med)))
-    return float(np.clip(mad / med, 1e-5, 0.2)) if med > 0 else 1e-3
+    spread = robust_relative_spread(np.linalg.norm(accel[ok], axis=1))
+    return float(np.clip(spread, 1e-5, 0.2)) if np.isfinite(spread) else 1e-3
 
 
 #: rows per chunk of the per-sample work (~100 arrays of this length stay in cache)
@@ -108,15 +90,7 @@ def _unit(v):
 
 def _rotate(k, *vs):
     """Rotate the columns of every (3, n) array in vs by the per-sample rotation vector k (3, n) (Rodrigues)."""
-    th2 = k[0] * k[0] + k[1] * k[1] + k[2] * k[2]
-    if float(th2.max(initial=0.0)) < 1e-4:  # series to th^4: relative error < th^6 / 5040 ~ 2e-16
-        a = 1 - th2 / 6 * (1 - th2 / 20)
-        b = 0.5 - th2 / 24 * (1 - th2 / 30)
-    else:
-        small = th2 < 1e-4
-        th = np.sqrt(np.where(small, 1.0, th2))
-        a = np.where(small, 1 - th2 / 6 * (1 - th2 / 20), np.sin(th) / th)
-        b = np.where(small, 0.5 - th2 / 24 * (1 - th2 / 30), (1 - np.cos(th)) / (th * th))
+    a, b = rodrigues_coefficients(k[0] * k[0] + k[1] * k[1] + k[2] * k[2])
     out = []
     for v in vs:
         kv = _cross(k, v)
@@ -306,7 +280,7 @@ def align_rotation(b: np.ndarray, ghat: np.ndarray, iters: int = 8) -> tuple[np.
         X = np.concatenate([np.cross(bq, ghat), -np.ones((b.shape[0], 1))], 1)
         y = -np.einsum("ij,ij->i", bq, ghat)
         sol = np.linalg.lstsq(X, y, rcond=1e-10)[0]
-        Q = _rodrigues(sol[:3]) @ Q
+        Q = matrix_from_rotation_vector(sol[:3]) @ Q
         t = float(sol[3])
         if np.max(np.abs(sol[:3])) < 1e-12:
             break
@@ -315,56 +289,12 @@ def align_rotation(b: np.ndarray, ghat: np.ndarray, iters: int = 8) -> tuple[np.
 
 def _levenberg_marquardt(evaluate, p, dof, *, max_iter, lam0=1e-4, ftol=1e-11, xtol=1e-11, stat_tol=1e-6,
                          blind_tol=1e-2, progress=None):
-    """LM on the reduced normal equations with the statistical stopping rule of ``_geometric.levenberg_marquardt``.
-
-    ``evaluate(p, state) -> (H, g, cost, state)``; ``state`` carries the attitudes of the last accepted point (or
-    None). Stops when the step moved the parameters by a negligible fraction of their standard deviation
-    (step^T H step < stat_tol sigma^2, sigma^2 = cost / dof), or when the remaining Gauss-Newton step is below
-    sqrt(blind_tol) standard deviations: that step is then taken without another pass over the data."""
-    H, g, cost, st = evaluate(p, None)
-    lam = lam0
-    converged = False
-    it = 0
-
-    def decrement(H_, g_):
-        try:
-            return float(g_ @ np.linalg.solve(H_, g_))
-        except np.linalg.LinAlgError:
-            return np.inf
-
-    if decrement(H, g) <= blind_tol * cost / dof:
-        return p - np.linalg.solve(H, g), H, g, cost, 0, lam, True
-    for it in range(1, max_iter + 1):
-        dp = G.damped_step(H, g, lam)
-        if dp is None:
-            lam *= 10
-            if lam > G.MAX_DAMPING:
-                break
-            continue
-        p_new = p + dp
-        H_new, g_new, cost_new, st_new = evaluate(p_new, st)
-        if np.isfinite(cost_new) and cost_new <= cost:
-            sig2 = cost_new / dof
-            small = (cost - cost_new) <= ftol * cost or np.max(np.abs(dp)) <= xtol * (np.max(np.abs(p)) + xtol) \
-                or float(dp @ H @ dp) <= stat_tol * sig2
-            p, H, g, cost, st = p_new, H_new, g_new, cost_new, st_new
-            if not small and decrement(H, g) <= blind_tol * sig2:
-                p = p - np.linalg.solve(H, g)
-                small = True
-            lam = max(lam / 10, 1e-12)
-            if progress is not None:
-                progress(min(it / max_iter, 0.99))
-            if small:
-                converged = True
-                break
-        else:
-            lam *= 10
-            if lam > 1e12:
-                # no step lowers a finite cost any more: a (numerical) minimum; a non-finite trial cost
-                # means the fit left the region where the model is defined: not converged
-                converged = bool(np.isfinite(cost_new))
-                break
-    return p, H, g, cost, it, lam, converged
+    """``geometry.solvers.levenberg_marquardt`` on the reduced normal equations, tried blind from the start point
+    (a warm start is often within a tenth of a standard deviation). ``evaluate(p, state) -> (H, g, cost, state)``;
+    ``state`` carries the attitudes of the last accepted point (or None)."""
+    lm = solvers.levenberg_marquardt(evaluate, p, dof=dof, max_iter=max_iter, lam0=lam0, ftol=ftol, xtol=xtol,
+                                     stat_tol=stat_tol, blind_tol=blind_tol, blind_start=True, progress=progress)
+    return lm.p, lm.H, lm.g, lm.cost, lm.iterations, lm.lam, lm.converged
 
 
 def _polish(prob: _Problem, p, dof, *, max_iter, blind_tol=1e-2):
@@ -400,10 +330,8 @@ def _polish(prob: _Problem, p, dof, *, max_iter, blind_tol=1e-2):
 def _start(mag, weights, c, s, ghat, ok):
     """Magnetometer-only start (full, or sphere when that is ill-conditioned) and the rotation into the accelerometer
     frame, as normalised global parameters (o, D = W^-1, dip), with sigma_m (normalised) and the start fit."""
-    from . import full, sphere
-
     start = full.fit(mag, weights=weights)
-    if start.info["jacobian_condition"] > 50 or start.info.get("min_eigenvalue", 1) <= 0:
+    if start.info["jacobian_condition"] > MAX_JACOBIAN_CONDITION or start.info.get("min_eigenvalue", 1) <= 0:
         sph = sphere.fit(mag, weights=weights)
         if not (start.info.get("min_eigenvalue", 1) > 0) or np.linalg.norm(sph.offset - start.offset) > \
                 0.2 * sph.field_strength:
@@ -449,7 +377,6 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
     evenly strided subsample of ~``subsample`` rows first and then polishes on all data (defaults
     ``SUBSAMPLE_ABOVE``, ``SUBSAMPLE``; the result is the all-data optimum either way, to a small fraction of its
     standard deviation)."""
-    from ..errors import InputError
 
     t0 = time.perf_counter()
     mag, weights = G.check_mag(mag, weights)
@@ -510,7 +437,7 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
     # --- results in data units
     dof = _dof(weights, ok)
     chi2 = cost / dof
-    Hinv, hcond = G.safe_inverse(H)
+    Hinv, hcond = solvers.safe_inverse(H)
 
     def to_output(q):
         Wn = np.linalg.inv(q[3:12].reshape(3, 3))
@@ -532,16 +459,14 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
         warnings.append("the magnetometer appears mirrored against the accelerometer (det W < 0): returned -W and "
                         "the negated dip; check the axis mapping")
     cov = G.output_covariance(to_output, p, chi2 * Hinv, flipped=info.get("sign_flipped", False))
-    Wsym = G.sqrtm_psd(W.T @ W)[0]
-    Rmis = W @ np.linalg.inv(Wsym)
-    rot_deg = float(np.degrees(np.arccos(np.clip((np.trace(Rmis) - 1) / 2, -1, 1))))
+    rot_deg = polar_rotation_deg(W)
     info.update({"jacobian_condition": float(np.sqrt(hcond)), "iterations": it, "lambda": lam,
                  "final_cost": cost, "chi2_per_dof": chi2, "noise_std": float(sig_m * s),
                  "accel_direction_noise_rad": sig_g, "n_static": n_static, "start_model": start.model,
                  "rotation_deg": rot_deg, "dip_std_deg": float(np.degrees(np.sqrt(chi2 * Hinv[12, 12]))),
                  "mode": mode, "subsample_stride": stride, "time_s": time.perf_counter() - t0})
     G.diagnose(W, info, warnings, converged=converged, iterations=it, symmetric_expected=False,
-               jacobian_limit=100.0, solver="joint fit")
+               jacobian_limit=MAX_JACOBIAN_CONDITION_JOINT, solver="joint fit")
     if progress is not None:
         progress(1.0)
     return FitResult(model=NAME, offset=o, matrix=W, field_strength=F, n_params=N_PARAMS, n_samples=n,
@@ -549,90 +474,3 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
                      warnings=warnings, info=info)
 
 
-#: the second-largest eigenvalue of the gravity-direction scatter below which a rotation about the mean vertical
-#: is treated as unobservable (~ 6 deg RMS of tilt about the second axis)
-OBSERVABLE_EIGENVALUE = 0.01
-
-
-def observability(accel, field_body=None) -> dict:
-    """Attitude diversity of a recording, for deciding whether the mag-accel rotation can be estimated.
-
-    ``eigenvalues``: of the scatter matrix mean(ghat ghat^T) of the gravity directions (sum 1); a rotation about the
-    vertical is observable only if gravity spans more than one axis (second eigenvalue large enough).
-    ``roll_std_deg`` / ``pitch_std_deg``: spread of tilt about body x and y. With ``field_body`` (calibrated field in
-    the accelerometer frame) also ``rotation_information``: eigenvalues of the (normalised) information
-    mean((b x g)(b x g)^T)/|b|^2 that the dot-product constraint holds about a rotation of W, and its per-body-axis
-    diagonal (the weakest direction is the one an overfitted rotation lives in).
-    """
-    accel = np.asarray(accel, dtype=np.float64)
-    g, ok = gravity_directions(accel)
-    g = g[ok]
-    out: dict = {"n_static": int(ok.sum())}
-    if g.shape[0] < 2:
-        out.update({"eigenvalues": [1.0, 0.0, 0.0], "rotation_observable": False})
-        return out
-    S = g.T @ g / g.shape[0]
-    lam, V = np.linalg.eigh(S)
-    lam, V = lam[::-1], V[:, ::-1]
-    f = -g  # specific force direction
-    roll = np.degrees(np.arctan2(-f[:, 1], -f[:, 2]))
-    pitch = np.degrees(np.arctan2(f[:, 0], np.hypot(f[:, 1], f[:, 2])))
-    out.update({"eigenvalues": lam.tolist(), "mean_vertical": V[:, 0].tolist(),
-                "roll_std_deg": float(np.std(roll)), "pitch_std_deg": float(np.std(pitch)),
-                "roll_range_deg": float(np.ptp(roll)), "pitch_range_deg": float(np.ptp(pitch)),
-                "rotation_observable": bool(lam[1] >= OBSERVABLE_EIGENVALUE),
-                "threshold": OBSERVABLE_EIGENVALUE})
-    if field_body is not None:
-        b = np.asarray(field_body, dtype=np.float64)[ok]
-        bxg = np.cross(b, g) / np.linalg.norm(b, axis=1, keepdims=True)
-        I = bxg.T @ bxg / b.shape[0]
-        out["rotation_information"] = np.linalg.eigvalsh(I)[::-1].tolist()
-        out["rotation_information_per_axis"] = np.diag(I).tolist()
-    return out
-
-
-def _dip_std(res: FitResult, mag, ghat) -> float:
-    b = res.calibrated(mag)
-    sd = np.einsum("ij,ij->i", b, ghat) / np.linalg.norm(b, axis=1)
-    return float(np.degrees(np.std(np.arcsin(np.clip(sd, -1, 1)))))
-
-
-def holdout_dip_std(mag, accel, fit_with_rotation=None, fit_without_rotation=None, fraction: float = 0.3,
-                    seed: int = 0, n_blocks: int = 10) -> dict:
-    """Validate the fitted rotation on held-back data.
-
-    The recording is cut into ``n_blocks`` blocks of consecutive samples (real data are correlated in time, so
-    random rows would leak); ``round(fraction * n_blocks)`` blocks chosen with ``seed`` are held back. Both fits run on
-    the rest: ``fit_with_rotation(mag, accel)`` (default: this module's joint fit) and ``fit_without_rotation(mag,
-    accel)`` (default: the symmetric magnetometer-only ``full`` fit, i.e. the rotation-free alignment). On the
-    held-back quasi-static samples the std of the dip angle (angle between b = W (m - o) and gravity) is compared:
-    the rotation is worth using only if it is observable and ``improves`` is True.
-    """
-    from . import full
-
-    mag = np.asarray(mag, dtype=np.float64)
-    accel = np.asarray(accel, dtype=np.float64)
-    n = mag.shape[0]
-    fit_with_rotation = fit_with_rotation or (lambda m, a: fit(m, accel=a))
-    fit_without_rotation = fit_without_rotation or (lambda m, a: full.fit(m))
-    edges = np.linspace(0, n, n_blocks + 1).astype(int)
-    k = int(np.clip(round(fraction * n_blocks), 1, n_blocks - 1))
-    test_blocks = np.sort(np.random.default_rng(seed).choice(n_blocks, size=k, replace=False))
-    test = np.zeros(n, dtype=bool)
-    for bidx in test_blocks:
-        test[edges[bidx]:edges[bidx + 1]] = True
-    train = ~test
-    r_rot = fit_with_rotation(mag[train], accel[train])
-    r_sym = fit_without_rotation(mag[train], accel[train])
-    ghat, ok = gravity_directions(accel[test])
-    mt = mag[test][ok]
-    gt = ghat[ok]
-    with_rot = _dip_std(r_rot, mt, gt)
-    without = _dip_std(r_sym, mt, gt)
-    Wsym = G.sqrtm_psd(r_rot.matrix.T @ r_rot.matrix)[0]
-    Rm = r_rot.matrix @ np.linalg.inv(Wsym)
-    return {"dip_std_with_rotation_deg": with_rot, "dip_std_without_rotation_deg": without,
-            "improves": bool(with_rot < without), "rotation_deg": float(np.degrees(np.arccos(np.clip(
-                (np.trace(Rm) - 1) / 2, -1, 1)))), "test_blocks": test_blocks.tolist(),
-            "n_train": int(train.sum()), "n_test": int(ok.sum()),
-            "fit_with_rotation": r_rot, "fit_without_rotation": r_sym}

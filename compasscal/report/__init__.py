@@ -2,7 +2,7 @@
 
 Calibration report::
 
-    from compasscal.calibrate import run_calibration
+    from compasscal.pipeline import run_calibration
     from compasscal.report import write_calibration_report, report_metrics, format_report_metrics
     run = run_calibration(recording)
     page = write_calibration_report(run, "report/")      # report/index.html + report/*.png + report_metrics.json
@@ -16,7 +16,7 @@ attributes (e.g. ``<td data-key="offset_x" data-value="18.5">``) so scripts can 
 
 Heading report (``compasscal heading --report DIR``)::
 
-    from compasscal.heading import compute_heading
+    from compasscal.heading_table import compute_heading
     from compasscal.report import write_heading_report
     page = write_heading_report(compute_heading(recording, calibration), recording, calibration, "out/")
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..calibration import Calibration
-from ..heading import HeadingTable
+from ..heading_table import HeadingTable
 from ..recording import Recording
 from .figures import AFTER, BEFORE, MAX_POINTS, REFERENCE, decimate, new_figure, to_png
 from .metrics import reference_deviation

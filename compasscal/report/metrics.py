@@ -81,12 +81,12 @@ def ellipse_axes(form: np.ndarray, level: float = 1.0) -> tuple[float, float, fl
 
 
 def fit_ellipse(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
-    """Ellipse through points: the same fit the vehicle workflow uses (``compasscal.vehicle.core.ellipse_fit_2d``:
+    """Ellipse through points: the same fit the vehicle workflow uses (``compasscal.geometry.solvers.ellipse_fit_2d``:
     centre and scale first, algebraic start, geometric refinement of the normalised radial residual).
 
     Returns centre, a >= b, angle_deg (as ``ellipse_axes``), flattening, eccentricity and the number of points.
     """
-    from ..vehicle.core import ellipse_fit_2d
+    from ..geometry.solvers import ellipse_fit_2d
 
     x = np.asarray(x, dtype=np.float64).ravel()
     y = np.asarray(y, dtype=np.float64).ravel()

@@ -6,13 +6,14 @@
     vr = run_vehicle({"bench": b, "bench_level": l1, "turn": t, "vehicle_level": l2})   # Recordings
     vr.calibration.save("cal.json"); print(vr.text())
 
-Modules: ``core`` (the bench step, level readings, turn coverage, solvers), ``methods`` (paper, tilt-aware,
-turn-only, known-heading), ``workflow`` (method choice, reference check, TOML plan, report), ``simulation`` (a
-simulated vehicle with known truth; ``compasscal simulate --scenario vehicle``).
+Modules: ``steps`` (the bench step, level readings, turn coverage, covariance, soft-iron check), one module per
+method (``paper``, ``tilt_aware``, ``turn_only``, ``known_heading``; registry ``methods``, shared pieces ``common`` and
+``whitening``), ``workflow`` (method choice, reference check, TOML plan, report). The simulated vehicle with known
+truth (``compasscal simulate --scenario vehicle``) is ``compasscal.simulation.vehicle``.
 """
 
 from .methods import METHODS, MethodResult, Site
-from .simulation import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
+from ..simulation.vehicle import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
                          write_vehicle_simulation)
 from .workflow import VehicleResult, load_plan, run_vehicle, write_vehicle_report
 

@@ -13,12 +13,18 @@ from typing import Any
 import numpy as np
 
 from .. import quality as _quality
-from ..calibrate import FIELD_RANGE_UT, MAX_HEADING_ERROR_DEG, run_calibration
 from ..calibration import Calibration
 from ..errors import CompassCalError, FitRefused, InputError
-from ..recording import Recording
-from . import core, methods
-from .methods import METHODS, MethodResult, Site
+from ..gravity import Prepared
+from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..recording import Recording, site_from_gps
+from .common import MethodResult, Site, fmt_vector
+from .known_heading import known_heading
+from .paper import paper
+from .methods import METHODS
+from .steps import MAX_SCALE_RATIO, STEP_NAMES, Bench, bench_step, prepare
+from .tilt_aware import tilt_aware
+from .turn_only import turn_only
 
 RECORDING_KEYS = ("bench", "bench_level", "turn", "vehicle_level", "reference")
 PATH_KEYS = RECORDING_KEYS + ("output", "report")
@@ -115,26 +121,18 @@ def check_location(lat: Any, lon: Any, alt_km: Any) -> None:
 
 def resolve_site(lat: float | None, lon: float | None, alt_km: float | None, date: Any, recordings: dict,
                  model: str = "wmm2025") -> tuple[Site | None, list[str]]:
-    notes: list[str] = []
-    fix = None
-    for rec in recordings.values():
-        if rec is not None and rec.gps is not None:
-            fix = rec.gps
-            break
+    """The site for the field model: the options first, then the first recording with a GPS fix; no date means
+    today (said in a note)."""
+    fix = next((rec.gps for rec in recordings.values() if rec is not None and rec.gps is not None), None)
+    lat, lon, alt_km, date, notes = site_from_gps(lat, lon, alt_km, date, fix)
     if lat is None or lon is None:
-        if fix is None:
-            return None, notes
-        lat, lon = fix.lat_deg, fix.lon_deg
-        alt_km = fix.alt_km if alt_km is None else alt_km
-        notes.append(f"location from the log's GPS fix: {lat:.5f}, {lon:.5f}")
+        return None, notes
     if date is None:
-        if fix is not None and fix.time is not None:
-            date = str(np.datetime_as_string(fix.time, unit="D"))
-            notes.append(f"date from the log's GPS time: {date}")
-        else:
-            date = _dt.datetime.now(_dt.timezone.utc).date().isoformat()
-            notes.append(f"no date given: using today ({date}) for the field model")
-    return Site(float(lat), float(lon), float(alt_km or 0.0), date, model), notes
+        date = _dt.datetime.now(_dt.timezone.utc).date().isoformat()
+        notes.append(f"no date given: using today ({date}) for the field model")
+    elif isinstance(date, _dt.date):
+        date = date.isoformat()
+    return Site(float(lat), float(lon), float(alt_km), date, model), notes
 
 
 # ---------------------------------------------------------------------------------------------------- result
@@ -147,18 +145,18 @@ class VehicleResult:
     reference: Calibration | None = None
     comparison: dict[str, dict] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-    bench: core.Bench | None = None
-    prepared: dict[str, core.Prepared | None] = field(default_factory=dict)
+    bench: Bench | None = None
+    prepared: dict[str, Prepared | None] = field(default_factory=dict)
 
     def text(self) -> str:
         r = self.result
         u = r.units
         lines = [f"compasscal vehicle: method {self.method}"]
         lines += ["  " + s for s in r.steps]
-        lines.append(f"  result: total offset {methods._fmt(r.offset, r.offset_std)} {u}")
+        lines.append(f"  result: total offset {fmt_vector(r.offset, r.offset_std)} {u}")
         if r.vehicle_hard_iron is not None:
-            lines.append(f"          = sensor offset {methods._fmt(r.sensor_offset)} + vehicle hard iron "
-                         f"{methods._fmt(r.vehicle_hard_iron)}")
+            lines.append(f"          = sensor offset {fmt_vector(r.sensor_offset)} + vehicle hard iron "
+                         f"{fmt_vector(r.vehicle_hard_iron)}")
         ph = self.calibration.quality.get("predicted_heading_error_deg") or {}
         if ph.get("level") is not None:
             lines.append(f"  predicted 1-sigma heading error from the calibration's uncertainty: level "
@@ -168,7 +166,7 @@ class VehicleResult:
         if self.comparison:
             lines.append("  check against the full rotation (--reference):")
             for name, c in self.comparison.items():
-                lines.append(f"    {name:<14} offset difference {methods._fmt(np.asarray(c['difference']))} {u} "
+                lines.append(f"    {name:<14} offset difference {fmt_vector(np.asarray(c['difference']))} {u} "
                              f"(|dz| = {abs(c['difference'][2]):.2f} = {c['z_difference_pct']:.2f}% of F; "
                              f"RMS {c['sigmas']:.1f} sigma over x, y, z)")
         alts = {k: v for k, v in self.alternatives.items() if k != self.method}
@@ -176,7 +174,7 @@ class VehicleResult:
             lines.append("  other methods:")
             for name, alt in alts.items():
                 if isinstance(alt, MethodResult):
-                    lines.append(f"    {name:<14} offset {methods._fmt(alt.offset, alt.offset_std)}")
+                    lines.append(f"    {name:<14} offset {fmt_vector(alt.offset, alt.offset_std)}")
                 else:
                     lines.append(f"    {name:<14} not possible: {alt}")
         for n in self.notes:
@@ -187,7 +185,7 @@ class VehicleResult:
 
 
 # ---------------------------------------------------------------------------------------------------- run
-def _default_method(preps: dict[str, core.Prepared | None], site: Site | None, heading_deg) -> str:
+def _default_method(preps: dict[str, Prepared | None], site: Site | None, heading_deg) -> str:
     bench, turn = preps.get("bench"), preps.get("turn")
     if bench is not None:
         if bench.recording.has_accel and turn is not None and turn.has_gravity:
@@ -202,19 +200,19 @@ def _default_method(preps: dict[str, core.Prepared | None], site: Site | None, h
                      "--heading (known-heading)")
 
 
-def run_method(name: str, preps: dict, bench: core.Bench | None, site: Site | None, *, heading_deg=None,
+def run_method(name: str, preps: dict, bench: Bench | None, site: Site | None, *, heading_deg=None,
                heading_std_deg: float = DEFAULT_HEADING_STD_DEG, gain: float | None = None) -> MethodResult:
     if name in ("paper", "tilt-aware") and bench is None:
         raise InputError(f"method {name}: step 1 (--bench) is missing; the bench rotation gives the scale factors "
                          "(use --method turn-only or known-heading without it)")
     if name == "paper":
-        return methods.paper(bench, preps.get("bench_level"), preps.get("turn"), preps.get("vehicle_level"))
+        return paper(bench, preps.get("bench_level"), preps.get("turn"), preps.get("vehicle_level"))
     if name == "tilt-aware":
-        return methods.tilt_aware(bench, preps.get("turn"), preps.get("vehicle_level"), preps.get("bench_level"))
+        return tilt_aware(bench, preps.get("turn"), preps.get("vehicle_level"), preps.get("bench_level"))
     if name == "turn-only":
-        return methods.turn_only(preps.get("turn"), site, gain=gain)
+        return turn_only(preps.get("turn"), site, gain=gain)
     if name == "known-heading":
-        return methods.known_heading(preps.get("vehicle_level"), site, heading_deg, heading_std_deg=heading_std_deg,
+        return known_heading(preps.get("vehicle_level"), site, heading_deg, heading_std_deg=heading_std_deg,
                                      bench=bench, gain=gain)
     raise InputError(f"unknown method {name!r}; use one of {', '.join(METHODS)}")
 
@@ -233,29 +231,19 @@ def judge(result: MethodResult, max_heading_error_deg: float = MAX_HEADING_ERROR
     """Refuse (FitRefused) a method result that is implausible or too uncertain; return its predicted heading error.
 
     The threshold applies to the level figure: a vehicle that cannot be tipped over operates near level (the
-    30-deg figure is reported, not judged). Implausible: scales differing more than ``core.MAX_SCALE_RATIO``
-    (singular values of W), a non-positive determinant, or -- in physical units -- a field seen by the fit outside
-    ``compasscal.calibrate.FIELD_RANGE_UT``."""
+    30-deg figure is reported, not judged). Implausible (``quality.judge_matrix``, the pipeline's own test): scales
+    differing more than ``MAX_SCALE_RATIO`` (condition number of W), a non-positive determinant, or -- in physical
+    units -- a field seen by the fit outside ``limits.EARTH_FIELD_UT``."""
     name = result.method
-    W = np.asarray(result.matrix, dtype=float)
-    if not (np.all(np.isfinite(W)) and np.all(np.isfinite(result.offset))):
-        raise FitRefused(f"method {name}: the fit did not converge to finite numbers; {_REMEDY[name]}")
-    det = float(np.linalg.det(W))
-    if det <= 0:
-        raise FitRefused(f"method {name}: the fitted matrix has a non-positive determinant (a negated or collapsed "
-                         f"solution); {_REMEDY[name]}")
-    sv = np.linalg.svd(W, compute_uv=False)
-    if sv[0] / sv[-1] > core.MAX_SCALE_RATIO:
-        raise FitRefused(f"method {name}: implausible fit: its scales differ {sv[0] / sv[-1]:.1f}x (more than "
-                         f"{core.MAX_SCALE_RATIO:g}x is not soft iron); {_REMEDY[name]}")
-    to_ut = methods._physical(result.units)
-    if to_ut is not None:
-        seen = result.field_strength / det ** (1.0 / 3.0) * to_ut
-        if not FIELD_RANGE_UT[0] <= seen <= FIELD_RANGE_UT[1]:
-            raise FitRefused(f"method {name}: implausible field strength {seen:.1f} uT seen by the fit (Earth's "
-                             f"field is {FIELD_RANGE_UT[0]:g}-{FIELD_RANGE_UT[1]:g} uT): check --units, or move the "
-                             "compass away from steel")
-    pred = _quality.predicted_heading_error_deg(result.offset, result.matrix, result.covariance,
+    problems, figures = _quality.judge_matrix(result.offset, result.matrix, result.field_strength, result.units,
+                                              max_condition=MAX_SCALE_RATIO)
+    if problems:
+        why = problems[0]
+        if why.startswith("the fitted matrix is near-singular"):
+            why = (f"implausible fit: its scales differ {figures['condition_number']:.1f}x (more than "
+                   f"{MAX_SCALE_RATIO:g}x is not soft iron)")
+        raise FitRefused(f"method {name}: {why}; {_REMEDY[name]}")
+    pred = _quality.predicted_heading_error_deg(result.matrix, result.covariance,
                                                 result.field_strength, result.dip_deg)
     level = pred.get("level")
     if level is not None and (not np.isfinite(level) or level > max_heading_error_deg):
@@ -292,7 +280,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     """Run the vehicle procedure on recordings keyed bench, bench_level, turn, vehicle_level, reference.
 
     Every method's result is judged (``judge``): refused when implausible or when its predicted level heading error
-    exceeds ``max_heading_error_deg`` (default ``compasscal.calibrate.MAX_HEADING_ERROR_DEG``)."""
+    exceeds ``max_heading_error_deg`` (default ``compasscal.pipeline.MAX_HEADING_ERROR_DEG``)."""
     max_heading_error_deg = MAX_HEADING_ERROR_DEG if max_heading_error_deg is None else float(max_heading_error_deg)
     _positive("--max-heading-error", max_heading_error_deg, "deg")
     if gain is not None:
@@ -311,7 +299,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     if method is not None and method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     heading_std_deg = DEFAULT_HEADING_STD_DEG if heading_std_deg is None else float(heading_std_deg)
-    preps = {k: core.prepare(k, recordings.get(k)) for k in RECORDING_KEYS}
+    preps = {k: prepare(k, recordings.get(k)) for k in RECORDING_KEYS}
     units = {p.recording.units for k, p in preps.items() if p is not None}
     if len(units) > 1:
         raise InputError(f"the recordings are in different units ({', '.join(sorted(units))}); record them all the "
@@ -321,7 +309,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     chosen = method or _default_method(preps, site, heading_deg)
     if method is None:
         notes.append(f"method {chosen} chosen ({'accelerometer data present' if chosen == 'tilt-aware' else 'default for the recordings given'})")
-    bench = core.bench_step(preps["bench"], model=bench_model) if preps["bench"] is not None else None
+    bench = bench_step(preps["bench"], model=bench_model) if preps["bench"] is not None else None
     kw = dict(heading_deg=heading_deg, heading_std_deg=heading_std_deg, gain=gain)
     result = run_method(chosen, preps, bench, site, **kw)
     judge(result, max_heading_error_deg)
@@ -341,7 +329,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
         try:
             reference = run_calibration(preps["reference"].recording, model="full").calibration
         except CompassCalError as err:
-            raise type(err)(f"{core.STEP_NAMES['reference']}: the full rotation of the mounted compass could not be "
+            raise type(err)(f"{STEP_NAMES['reference']}: the full rotation of the mounted compass could not be "
                             f"calibrated: {err}") from None
         for name, alt in alternatives.items():
             if isinstance(alt, MethodResult):
@@ -349,7 +337,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
         mine = comparison.get(chosen)
         if mine is not None and mine["sigmas"] > REFERENCE_MAX_SIGMA:
             raise FitRefused(f"method {chosen}: its offset differs from the full rotation (--reference) by "
-                             f"{methods._fmt(np.asarray(mine['difference']))}, {mine['sigmas']:.1f} sigma (RMS over "
+                             f"{fmt_vector(np.asarray(mine['difference']))}, {mine['sigmas']:.1f} sigma (RMS over "
                              f"x, y, z; at most {REFERENCE_MAX_SIGMA:g} accepted): a step is wrong (known heading, "
                              "mounting, a moved compass) -- or calibrate the reference recording itself")
     cal = _calibration(result, alternatives, comparison, notes, bench, site)
@@ -359,7 +347,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
 
 
 def _calibration(result: MethodResult, alternatives: dict, comparison: dict, notes: list[str],
-                 bench: core.Bench | None, site: Site | None) -> Calibration:
+                 bench: Bench | None, site: Site | None) -> Calibration:
     q: dict[str, Any] = {"vehicle_method": result.method, "steps": list(result.steps),
                          "assumptions": list(result.assumptions), "offset_std": result.offset_std}
     if result.sensor_offset is not None:
@@ -367,7 +355,7 @@ def _calibration(result: MethodResult, alternatives: dict, comparison: dict, not
         q["vehicle_hard_iron"] = result.vehicle_hard_iron
     q.update({f"method_{k}": v for k, v in result.quality.items()})
     q["predicted_heading_error_deg"] = _quality.predicted_heading_error_deg(
-        result.offset, result.matrix, result.covariance, result.field_strength, result.dip_deg)
+        result.matrix, result.covariance, result.field_strength, result.dip_deg)
     if result.dip_deg is not None:
         q["dip_deg"] = result.dip_deg
     if comparison:

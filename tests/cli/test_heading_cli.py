@@ -14,7 +14,7 @@ from compasscal.cli import heading as heading_cli
 from compasscal.errors import CompassCalError, InputError
 from compasscal.heading import wrap180
 from compasscal.io import write_table
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 
 def _run(argv: list[str]) -> int:

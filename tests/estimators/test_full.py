@@ -14,7 +14,7 @@ from scipy import stats
 from compasscal import crlb
 from compasscal.estimators import full
 from compasscal.estimators._geometric import SYM_INDEX
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 K = 30
 

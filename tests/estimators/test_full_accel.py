@@ -10,7 +10,7 @@ from scipy import stats
 
 from compasscal import crlb
 from compasscal.estimators import full_accel
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 K = 30
 
@@ -71,27 +71,6 @@ def test_unit_agnostic_and_scale_rule():
     np.testing.assert_allclose(b.matrix, a.matrix, atol=1e-7)
     assert abs(np.linalg.det(a.matrix) - 1) < 1e-9
     assert abs(b.dip_deg - a.dip_deg) < 1e-6
-
-
-def test_observability():
-    turn = simulate(1000, motion="turn", seed=0)
-    sph = simulate(1000, motion="sphere", seed=0)
-    tilt = simulate(1000, motion="tilt", max_tilt_deg=20, seed=0)
-    assert not full_accel.observability(turn.recording.accel_mps2)["rotation_observable"]
-    assert full_accel.observability(sph.recording.accel_mps2)["rotation_observable"]
-    o = full_accel.observability(tilt.recording.accel_mps2, tilt.field_body)
-    assert o["rotation_observable"] and 10 < o["roll_std_deg"] < 20 and len(o["rotation_information"]) == 3
-
-
-def test_holdout_prefers_the_rotation_when_it_is_real():
-    sim = simulate(3000, motion="sphere", noise_std=0.3, misalignment_deg=1.5, seed=9)
-    h = full_accel.holdout_dip_std(sim.recording.mag, sim.recording.accel_mps2)
-    assert h["improves"] and h["n_test"] == 900 and h["rotation_deg"] > 1.0
-    # without any misalignment or non-orthogonality there is nothing to gain
-    sim = simulate(3000, motion="sphere", noise_std=0.3, nonorthogonality_deg=0.0, seed=9)
-    h = full_accel.holdout_dip_std(sim.recording.mag, sim.recording.accel_mps2)
-    assert abs(h["dip_std_with_rotation_deg"] - h["dip_std_without_rotation_deg"]) < 0.05
-    assert h["rotation_deg"] < 0.5
 
 
 def test_interface():

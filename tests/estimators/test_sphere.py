@@ -5,7 +5,7 @@ import numpy as np
 from scipy import stats
 
 from compasscal.estimators import sphere
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 K = 30
 

@@ -10,9 +10,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from compasscal.calibrate import run_calibration
+from compasscal.pipeline import run_calibration
 from compasscal.report import write_calibration_report
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 LIMIT_S = 10.0
 

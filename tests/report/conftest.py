@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compasscal.calibrate import CalibrationRun, run_calibration
+from compasscal.pipeline import CalibrationRun, run_calibration
 from compasscal.cli.calibrate import example_path
 from compasscal.io.csv import read_csv
-from compasscal.simulate import scenario, simulate
+from compasscal.simulation import scenario, simulate
 
 DATA = Path(__file__).parent / "data"
 TOMI = DATA / "tomisuarez_qmc5883l_filtered_raw_dec8.csv"

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from compasscal.cli.main import main
-from compasscal.heading import compute_heading
+from compasscal.heading_table import compute_heading
 from compasscal.io import write_table
 from compasscal.report import write_heading_report
 from compasscal.report.heading_report import heading_report_numbers
 from compasscal.report.page import fmt
-from compasscal.simulate import simulate
+from compasscal.simulation import simulate
 
 from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest.py)
 

@@ -7,7 +7,7 @@ import pytest
 from compasscal.report import eccentricity, ellipse_axes, flattening, format_report_metrics, report_metrics
 from compasscal.report.metrics import (ellipsoid_projection, ellipsoid_section, fit_ellipse,
                                        reference_deviation, turn_deviation)
-from compasscal.simulate import PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS
+from compasscal.simulation import PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS
 
 
 def test_circle_has_zero_flattening_and_eccentricity():

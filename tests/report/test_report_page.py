@@ -10,7 +10,7 @@ from compasscal.io.csv import write_table
 from compasscal.report import Figure, Section, html_page, num, table, write_calibration_report, write_page
 from compasscal.report.figures import MAX_POINTS, decimate, new_figure, to_png
 from compasscal.report.page import fmt
-from compasscal.simulate import scenario
+from compasscal.simulation import scenario
 
 from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest.py)
 
@@ -113,8 +113,8 @@ def test_report_turn_with_reference_override(turn_run, tmp_path):
 
 
 def test_missing_orientations_are_named(tmp_path):
-    from compasscal.calibrate import run_calibration
-    from compasscal.simulate import simulate
+    from compasscal.pipeline import run_calibration
+    from compasscal.simulation import simulate
     # a half-sphere-ish recording: tilts up to 70 deg, the sensor never upside down
     run = run_calibration(simulate(4000, motion="tilt", max_tilt_deg=70, seed=2).recording, model="full",
                           use_accel=False, max_heading_error_deg=10)

@@ -18,13 +18,16 @@ from typing import Any
 
 import numpy as np
 
+from .. import geomag
 from ..atomic import write_text_atomic
 from ..errors import InputError
-from ..heading import wrap180, wrap360
+from ..geometry.attitude import wrap180, wrap360
+from ..geometry.rotations import R_body_to_ned_from_euler
+from ..heading import tilt_compensated_heading
+from ..io import write_table
 from ..recording import Recording
-from ..simulate import (PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, R_body_to_ned_from_euler, attitude_trajectory,
-                        body_rate, field_ned)
 from ..units import STANDARD_GRAVITY_MPS2
+from .sensor import PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, attitude_trajectory, body_rate, field_ned
 
 #: the sensor's own bias (counts); with the vehicle's hard iron it adds up to Table 1's total (18.5, 18, -43.5),
 #: so the vehicle's Z hard iron is -41 (the paper's printed value; see the sign erratum for its Hz2 - Hz1 = +41)
@@ -59,8 +62,6 @@ def vehicle_soft_iron_matrix(amount: float) -> np.ndarray:
 
 def site_field(site: dict | None = None) -> tuple[float, float]:
     """(inclination, declination) in degrees from WMM2025 at the site."""
-    from .. import geomag
-
     s = site or SIM_SITE
     r = geomag.field(s["lat"], s["lon"], s["alt_km"], s["date"])
     return float(r.inclination_deg), float(r.declination_deg)
@@ -202,8 +203,6 @@ def write_vehicle_simulation(output, *, seed: int = 0, noise_std: float | None =
     reference rotation, N/10 (at least 2) in each level pose; default 2000 and 200. ``n_bench`` (bench and
     reference), ``n_turn`` and ``n_level`` set one count each (see ``sample_counts``).
     ``compasscal vehicle <stem>.plan.toml`` then runs the procedure on them."""
-    from ..io import write_table
-
     counts = sample_counts(samples, n_bench=n_bench, n_turn=n_turn, n_level=n_level)
     out = Path(output)
     stem = out.stem if out.suffix else out.name
@@ -261,8 +260,6 @@ def heading_errors_deg(offset: np.ndarray, matrix: np.ndarray, truth: dict, *, t
     b = np.einsum("nji,j->ni", R, b_ned)
     m = b @ D.T + o_t
     c = (m - np.asarray(offset)) @ np.asarray(matrix).T
-    from ..heading import tilt_compensated_heading
-
     psi_cal = tilt_compensated_heading(c, np.degrees(pitch), np.degrees(roll)).heading_deg
     psi_true = tilt_compensated_heading(b, np.degrees(pitch), np.degrees(roll)).heading_deg
     return wrap180(psi_cal - psi_true)

@@ -14,65 +14,20 @@ from typing import Any
 
 import numpy as np
 
-from .calibration import Calibration
-from .errors import InputError
-from .heading import wrap360
-from .recording import Recording
-from .units import STANDARD_GRAVITY_MPS2
+from ..calibration import Calibration
+from ..errors import InputError
+from ..geometry.attitude import wrap360
+from ..geometry.rotations import R_body_to_ned_from_euler, euler_from_R, random_rotation, small_rotation
+from ..recording import Recording
+from ..units import STANDARD_GRAVITY_MPS2
 
 MOTIONS = ("sphere", "tilt", "turn", "random")
-
-
-def rot_x(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
-
-
-def rot_y(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
-
-
-def rot_z(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
-
-
-def R_body_to_ned_from_euler(yaw_rad, pitch_rad, roll_rad) -> np.ndarray:
-    """ZYX Euler angles (heading, pitch, roll) -> rotation matrices (..., 3, 3) taking body FRD to NED."""
-    yaw, pitch, roll = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (yaw_rad, pitch_rad, roll_rad)))
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
 def field_ned(field_strength: float, dip_deg: float, declination_deg: float = 0.0) -> np.ndarray:
     """Earth field vector in NED from strength, dip (positive down) and declination (positive east)."""
     dip, dec = np.radians(dip_deg), np.radians(declination_deg)
     return field_strength * np.array([np.cos(dip) * np.cos(dec), np.cos(dip) * np.sin(dec), np.sin(dip)])
-
-
-def random_rotation(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-    """Uniformly distributed rotation matrices (from random unit quaternions)."""
-    q = rng.normal(size=(1 if n is None else n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-    return R[0] if n is None else R
-
-
-def small_rotation(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
-    """A rotation by ``angle_deg`` about a random axis."""
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    a = np.radians(angle_deg)
-    return np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * (k @ k)
 
 
 def random_distortion(rng: np.random.Generator, soft_iron: float = 0.05, nonorthogonality_deg: float = 2.0,
@@ -121,15 +76,6 @@ def attitude_trajectory(motion: str, n: int, rng: np.random.Generator, *, max_ti
         return np.stack([yaw, pitch, roll], 1)
     R = random_rotation(rng, n)
     return euler_from_R(R)
-
-
-def euler_from_R(R_body_to_ned: np.ndarray) -> np.ndarray:
-    """(yaw, pitch, roll) in rad from rotation matrices (..., 3, 3), ZYX convention."""
-    R = R_body_to_ned
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1, 1))
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    return np.stack([yaw, pitch, roll], -1)
 
 
 def body_rate(R: np.ndarray, dt_s: float) -> np.ndarray:

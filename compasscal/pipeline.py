@@ -15,7 +15,11 @@ import numpy as np
 from . import estimators, quality
 from .calibration import Calibration
 from .errors import FitRefused, InputError
+from .estimators import alignment
 from .estimators.base import FitResult
+from .geometry.attitude import tilt_deg_about
+from .geometry.rotations import polar_rotation_deg
+from .limits import EARTH_FIELD_UT
 from .preprocess import clean, quasi_static_mask, require_samples
 from .recording import Recording
 from .units import unit_to_ut
@@ -26,8 +30,6 @@ MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel
 MAX_HEADING_ERROR_DEG = 1.0
 #: condition number of W beyond which the fit is degenerate (real soft iron stays well below 3:1)
 MAX_CONDITION_NUMBER = 10.0
-#: plausible geomagnetic field strength at the surface, uT (ArduPilot accepts 150-950 mGauss)
-FIELD_RANGE_UT = (15.0, 100.0)
 #: a recording whose attitude tilts less than this (with accel) in 90 % of its samples is a yaw-only turn
 YAW_ONLY_TILT_DEG = 8.0
 YAW_ONLY_TILT_PERCENTILE = 90.0
@@ -64,40 +66,43 @@ def _field_ut(value: float, units: str) -> float | None:
 MAX_PLAUSIBLE_ROTATION_DEG = 20.0
 
 
-def _rotation_angle_deg(matrix: np.ndarray) -> float:
-    """Angle of the rotation R in the polar decomposition W = R S."""
-    U, _, Vt = np.linalg.svd(matrix)
-    R = U @ Vt
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def _check_field_strength(value: float, units: str) -> None:
     if not (math.isfinite(value) and value > 0):
         raise InputError(f"--field-strength must be a positive number in the recording's units, not {value}")
     value_ut = _field_ut(value, units)
-    if value_ut is not None and not FIELD_RANGE_UT[0] <= value_ut <= FIELD_RANGE_UT[1]:
+    if value_ut is not None and not EARTH_FIELD_UT[0] <= value_ut <= EARTH_FIELD_UT[1]:
         shown = f"{value:g} {units}" if units == "uT" else f"{value:g} {units} is {value_ut:.4g} uT,"
         raise InputError(f"--field-strength {shown} outside Earth's "
-                         f"{FIELD_RANGE_UT[0]:g}-{FIELD_RANGE_UT[1]:g} uT: check the value and --units")
+                         f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT: check the value and --units")
 
 
 def _is_yaw_only(rec: Recording, static: np.ndarray) -> tuple[bool, str]:
     if rec.accel_mps2 is not None and static.sum() >= MIN_STATIC_SAMPLES:
         down = -rec.accel_mps2[static]
         down = down / np.linalg.norm(down, axis=1, keepdims=True)
-        # tilt relative to the mean attitude: a turn on a slope is still a turn
-        mean = down.mean(axis=0)
-        mean /= np.linalg.norm(mean)
-        # a percentile, not the maximum: on a moving vehicle accelerations fake brief tilts
-        tilt = float(np.percentile(np.degrees(np.arccos(np.clip(down @ mean, -1, 1))), YAW_ONLY_TILT_PERCENTILE))
-        return tilt < YAW_ONLY_TILT_DEG, f"90% of samples tilt less than {tilt:.1f} deg"
+        # tilt relative to the mean attitude (a turn on a slope is still a turn); a percentile, not the maximum:
+        # on a moving vehicle accelerations fake brief tilts
+        tilt = float(np.percentile(tilt_deg_about(down, down.mean(axis=0)), YAW_ONLY_TILT_PERCENTILE))
+        return tilt < YAW_ONLY_TILT_DEG, f"{YAW_ONLY_TILT_PERCENTILE:g}% of samples tilt less than {tilt:.1f} deg"
     spread = np.linalg.eigvalsh(np.cov(rec.mag.T))
     flat = math.sqrt(max(spread[0], 0.0) / spread[-1]) if spread[-1] > 0 else 0.0
     return flat < YAW_ONLY_FLATNESS, f"the readings lie in a plane (flatness {flat:.3f})"
 
 
+@dataclass
+class Verdict:
+    """A candidate fit judged: the reasons to refuse it (empty when it is usable) and its quality figures."""
+
+    problems: list[str]
+    quality: dict
+
+    @property
+    def usable(self) -> bool:
+        return not self.problems
+
+
 def _judge(fit: FitResult, rec: Recording, max_heading_error_deg: float,
-           static: np.ndarray | None = None) -> tuple[list[str], dict]:
+           static: np.ndarray | None = None) -> Verdict:
     """Reasons to refuse this fit (empty when it is usable), and its quality figures.
 
     The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
@@ -105,34 +110,15 @@ def _judge(fit: FitResult, rec: Recording, max_heading_error_deg: float,
     autocorrelation rho the variance of a mean grows by (1 + rho) / (1 - rho), and the covariance is inflated by
     that factor so that the predicted heading error stays honest.
     """
-    problems: list[str] = []
-    cond = quality.matrix_condition(fit.matrix)
-    q: dict = dict(cond)
-    if not np.all(np.isfinite(fit.matrix)) or not np.all(np.isfinite(fit.offset)):
-        return ["the fit did not converge to finite numbers"], q
-    if cond["determinant"] <= 0:
-        problems.append("the fitted matrix has a non-positive determinant (a negated or collapsed solution); "
-                        f"{_MORE_DATA}")
-    if fit.frame == "sensor" and not cond["symmetric_part_positive_definite"]:
-        problems.append(f"the fitted matrix is not positive definite; {_MORE_DATA}")
-    if cond["condition_number"] > MAX_CONDITION_NUMBER:
-        problems.append(f"the fitted matrix is near-singular (condition number {cond['condition_number']:.3g} > "
-                        f"{MAX_CONDITION_NUMBER:g}; a degenerate fit looks perfect but is wrong); {_MORE_DATA}")
-    if cond["determinant"] > 0:
-        radius = fit.field_strength / cond["determinant"] ** (1.0 / 3.0)
-        q["fitted_radius"] = radius
-        radius_ut = _field_ut(radius, rec.units)
-        if radius_ut is not None:
-            q["fitted_radius_uT"] = radius_ut
-            if not FIELD_RANGE_UT[0] <= radius_ut <= FIELD_RANGE_UT[1]:
-                problems.append(f"implausible field strength {radius_ut:.1f} uT (Earth's field is "
-                                f"{FIELD_RANGE_UT[0]:g}-{FIELD_RANGE_UT[1]:g} uT): check --units or magnetic "
-                                "disturbances near the sensor")
+    problems, q = quality.judge_matrix(fit.offset, fit.matrix, fit.field_strength, rec.units,
+                                       max_condition=MAX_CONDITION_NUMBER, symmetric=fit.frame == "sensor")
+    if "determinant" not in q:  # not finite: nothing else to measure
+        return Verdict(problems, q)
+    problems = [p if p.startswith("implausible field") else f"{p}; {_MORE_DATA}" for p in problems]
     # one pass over the samples for every residual figure (this runs for each candidate model)
-    radius = np.linalg.norm(fit.calibrated(rec.mag), axis=1)
-    residual = radius - fit.field_strength
-    q["field_scatter_pct"] = quality.field_scatter_pct(radius, fit.field_strength)
-    q["noise_std"] = float(np.sqrt(np.sum(residual ** 2) / max(residual.size - fit.n_params, 1)))
+    residual = fit.radial_residual(rec.mag)
+    q["field_scatter_pct"] = quality.field_scatter_pct(residual + fit.field_strength, fit.field_strength)
+    q["noise_std"] = fit.noise_std(residual=residual)
     q["radial_rms"] = float(np.sqrt(np.mean(residual ** 2))) if residual.size else float("nan")
     rho = _lag1_autocorrelation(residual)
     q["residual_lag1_autocorrelation"] = rho
@@ -150,7 +136,7 @@ def _judge(fit: FitResult, rec: Recording, max_heading_error_deg: float,
         if np.isfinite(sin_dip).any():
             dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
             q["dip_deg_measured"] = dip
-    pred = quality.predicted_heading_error_deg(fit.offset, fit.matrix, fit.covariance, fit.field_strength, dip)
+    pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
     q["predicted_heading_error_deg"] = pred
     if fit.covariance is not None:
         std = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
@@ -161,7 +147,7 @@ def _judge(fit: FitResult, rec: Recording, max_heading_error_deg: float,
             problems.append(f"the data determine it too poorly: predicted heading error {worst:.3g} deg > "
                             f"{max_heading_error_deg:g} deg; {_MORE_DATA}, or raise --max-heading-error")
     q["bic"] = _bic(residual, fit.n_params)
-    return problems, q
+    return Verdict(problems, q)
 
 
 #: autocorrelation is clipped here: beyond it the residual is a drift, and the inflation would be meaningless
@@ -197,10 +183,8 @@ ROTATION_HOLDOUT_GAIN = 0.0
 def _rotation_supported(rec: Recording, static: np.ndarray, mag_only_usable: bool) -> tuple[bool, str, dict]:
     """Whether the data support the magnetometer-to-accelerometer rotation: observable and validated on held-back
     samples (real recordings have shown rotations that look better in-sample and worse out of it)."""
-    from .estimators import full_accel
-
     accel = np.where(static[:, None], rec.accel_mps2, np.nan)
-    obs = full_accel.observability(rec.accel_mps2[static])
+    obs = alignment.observability(rec.accel_mps2[static])
     info: dict = {"observability": {k: v for k, v in obs.items() if k in (
         "eigenvalues", "roll_std_deg", "pitch_std_deg", "rotation_observable")}}
     if not mag_only_usable:
@@ -211,7 +195,7 @@ def _rotation_supported(rec: Recording, static: np.ndarray, mag_only_usable: boo
                        f"{', '.join(f'{e:.3f}' for e in obs['eigenvalues'])})"), info
     # the check compares two fits on held-back blocks; beyond HOLDOUT_MAX_SAMPLES evenly spaced ones decide it as well
     stride = max(1, math.ceil(len(rec) / HOLDOUT_MAX_SAMPLES))
-    hold = full_accel.holdout_dip_std(rec.mag[::stride], accel[::stride])
+    hold = alignment.holdout_dip_std(rec.mag[::stride], accel[::stride])
     info["holdout"] = {k: hold[k] for k in ("dip_std_with_rotation_deg", "dip_std_without_rotation_deg",
                                              "improves", "rotation_deg", "n_train", "n_test")}
     gain = 1 - hold["dip_std_with_rotation_deg"] / hold["dip_std_without_rotation_deg"]
@@ -219,12 +203,12 @@ def _rotation_supported(rec: Recording, static: np.ndarray, mag_only_usable: boo
     if gain <= ROTATION_HOLDOUT_GAIN:
         return False, (f"on held-back samples it makes the dip-angle std worse "
                        f"({hold['dip_std_with_rotation_deg']:.3f} vs {hold['dip_std_without_rotation_deg']:.3f} deg"
-                       f" without it; the rotation fitted on the other 70 % of the samples: "
+                       f" without it; the rotation fitted on the other {100 * (1 - alignment.HOLDOUT_FRACTION):.0f} % of the samples: "
                        f"{hold['rotation_deg']:.2f} deg)"), info
     return True, "", info
 
 
-def _add_model_misfit(candidates: dict[str, FitResult], verdicts: dict, rec: Recording,
+def _add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], rec: Recording,
                       max_heading_error_deg: float, references: dict[str, tuple[FitResult, dict]]) -> None:
     """Add to a simpler model's predicted heading error what its misfit costs.
 
@@ -235,7 +219,8 @@ def _add_model_misfit(candidates: dict[str, FitResult], verdicts: dict, rec: Rec
     """
     reference = None
     for name in ("full-accel", "full"):
-        fit, q = references[name] if name in references else (candidates.get(name), verdicts.get(name, ([], {}))[1])
+        fit, q = references[name] if name in references else \
+            (candidates.get(name), verdicts[name].quality if name in verdicts else {})
         if fit is not None and q.get("condition_number", np.inf) <= MAX_CONDITION_NUMBER \
                 and q.get("determinant", -1) > 0:
             reference, ref_fit, ref_q = name, fit, q
@@ -246,9 +231,9 @@ def _add_model_misfit(candidates: dict[str, FitResult], verdicts: dict, rec: Rec
     for name, fit in candidates.items():
         if fit.n_params >= ref_fit.n_params:
             continue
-        excess = math.sqrt(max(verdicts[name][1]["radial_rms"] ** 2 - ref_rms ** 2, 0.0))
+        excess = math.sqrt(max(verdicts[name].quality["radial_rms"] ** 2 - ref_rms ** 2, 0.0))
         misfit_deg = math.degrees(math.sqrt(2.0) * excess / fit.field_strength)
-        problems, q = verdicts[name]
+        problems, q = verdicts[name].problems, verdicts[name].quality
         pred = q.get("predicted_heading_error_deg") or {}
         pred["from_model_misfit"] = misfit_deg
         pred["misfit_reference_model"] = reference
@@ -327,7 +312,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     else:
         order = [model]
     candidates: dict[str, FitResult] = {}
-    verdicts: dict[str, tuple[list[str], dict]] = {}
+    verdicts: dict[str, Verdict] = {}
     stages = len(order) + 1  # every candidate fit, then the checks
 
     def stage(k: int):
@@ -343,20 +328,20 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
         # a simpler model asked for is still measured against the full one: what it leaves out costs heading
         ref = _fit("full", rec, static, field_strength, None)
-        references["full"] = (ref, _judge(ref, rec, max_heading_error_deg, static)[1])
+        references["full"] = (ref, _judge(ref, rec, max_heading_error_deg, static).quality)
     _add_model_misfit(candidates, verdicts, rec, max_heading_error_deg, references)
     # coverage of the field directions as the first well-conditioned fit calibrates them
-    sound = [f for n, f in candidates.items() if verdicts[n][1].get("condition_number", np.inf) <= MAX_CONDITION_NUMBER
-             and verdicts[n][1].get("determinant", -1) > 0]
+    sound = [f for n, f in candidates.items() if verdicts[n].quality.get("condition_number", np.inf) <= MAX_CONDITION_NUMBER
+             and verdicts[n].quality.get("determinant", -1) > 0]
     reference = candidates.get("full") if "full" in candidates and candidates["full"] in sound else \
         (sound[0] if sound else next(iter(candidates.values()), None))
     cov_field = quality.coverage(reference.calibrated(rec.mag) if reference is not None else rec.mag,
                                  rec.accel_mps2[static] if has_gravity else None)
     for name in candidates:
         if cov_field.field_fraction < MIN_COVERAGE[name]:
-            verdicts[name][0].append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below the "
+            verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below the "
                                      f"{100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {_MORE_DATA}")
-    usable = [n for n in candidates if not verdicts[n][0]]
+    usable = [n for n in candidates if not verdicts[n].problems]
     rotation_check: dict = {}
     if "full-accel" in usable and len(order) > 1:
         supported, why, rotation_check = _rotation_supported(rec, static, "full" in usable)
@@ -375,29 +360,29 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         if model != "auto" and first in verdicts:
             missing = cov_field.missing_attitudes or cov_field.missing_field_regions
             hint = f" (missing: {', '.join(missing)})" if missing else ""
-            raise FitRefused(f"model {requested}: {verdicts[first][0][0]}{hint}")
+            raise FitRefused(f"model {requested}: {verdicts[first].problems[0]}{hint}")
         by_reason: dict[str, list[str]] = {}
         for n in candidates:
-            if verdicts[n][0]:
-                by_reason.setdefault(verdicts[n][0][0], []).append(n)
+            if verdicts[n].problems:
+                by_reason.setdefault(verdicts[n].problems[0], []).append(n)
         reasons = "; ".join(f"{', '.join(names)}: {reason}" for reason, names in by_reason.items())
         raise FitRefused(f"no model is supported by the data ({reasons or 'too few samples'})")
     if "full-accel" in usable:
         chosen = "full-accel"
     else:
-        chosen = min(usable, key=lambda n: verdicts[n][1]["bic"])
+        chosen = min(usable, key=lambda n: verdicts[n].quality["bic"])
     for n in order[:order.index(chosen)]:
         if n not in verdicts:
             continue
-        if verdicts[n][0]:
-            notes.append(f"{'auto' if model == 'auto' else model}: {n} model not used: {verdicts[n][0][0]}")
+        if verdicts[n].problems:
+            notes.append(f"{'auto' if model == 'auto' else model}: {n} model not used: {verdicts[n].problems[0]}")
         elif n != "full-accel":
             notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
     if progress is not None:
         progress(1.0)
     fit = candidates[chosen]
-    q = verdicts[chosen][1]
-    if chosen in ("sphere", "axis") and verdicts.get("full", ([], {}))[0]:
+    q = verdicts[chosen].quality
+    if chosen in ("sphere", "axis") and ("full" in verdicts and not verdicts["full"].usable):
         unseen = "soft iron and scale factors" if chosen == "sphere" else "soft iron (axis coupling)"
         notes.append(f"fell back to the {chosen} model: these data do not determine the {unseen}; their effect is "
                      "not in the predicted heading error (a few % of soft iron costs several degrees) -- check the "
@@ -406,7 +391,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         notes.append("min/max (the paper's eq. 7) has no uncertainty estimate: its extremes are noise peaks and it "
                      "assumes every axis was pointed along the field; the predicted heading error is unknown")
     if fit.frame == "accelerometer":
-        rotation = _rotation_angle_deg(fit.matrix)
+        rotation = polar_rotation_deg(fit.matrix)
         q["rotation_deg"] = rotation
         if rotation > MAX_PLAUSIBLE_ROTATION_DEG:
             notes.append(f"the magnetometer's axes are rotated {rotation:.1f} deg against the accelerometer's: check "
@@ -430,8 +415,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
               "dropped": dict(rec.dropped), "model_requested": requested})
     if fit.dip_deg is not None:
         q["dip_deg"] = fit.dip_deg
-    q["candidates"] = {n: {"bic": verdicts[n][1]["bic"], "refused": verdicts[n][0][:1],
-                           "field_scatter_pct": verdicts[n][1]["field_scatter_pct"]} for n in candidates}
+    q["candidates"] = {n: {"bic": verdicts[n].quality["bic"], "refused": verdicts[n].problems[:1],
+                           "field_scatter_pct": verdicts[n].quality["field_scatter_pct"]} for n in candidates}
     warnings = notes + list(fit.warnings)
     cal = Calibration(offset=fit.offset, matrix=fit.matrix, field_strength=fit.field_strength, units=rec.units,
                       model=chosen, quality=q, frame=fit.frame, covariance=fit.covariance, warnings=warnings,

@@ -1,0 +1,31 @@
+"""Every plausibility limit and default that more than one part of compasscal decides with, named once.
+
+Layer 0: no project imports. A module that judges with one of these imports it from here, so that the pipeline,
+the calibration file, export and the vehicle workflow can never disagree about what is plausible.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: Earth's field strength anywhere on the surface (uT), with margin (the WMM spans ~22-67 uT; ArduPilot accepts
+#: 150-950 mGauss): a fitted or stored field outside it means wrong units or a disturbed site
+EARTH_FIELD_UT = (15.0, 100.0)
+#: dip (inclination) assumed when neither the data nor a location give one (mid-latitudes; the predicted heading
+#: error grows with dip, so 60 deg is a cautious middle)
+DEFAULT_DIP_DEG = 60.0
+#: beyond this share of samples that are not quasi-static (the vehicle accelerates), per-sample tilt from the
+#: accelerometer is unreliable and one mean level frame is suggested / used
+DYNAMIC_SHARE = 0.2
+#: gravity-direction uncertainty (rad) assumed for a recording without accelerometer that is taken as level
+ASSUMED_LEVEL_STD_RAD = math.radians(2.0)
+#: condition number of the Jacobian of a conditioned (unit-scale) magnetometer fit above which it is flagged as
+#: ill-conditioned: full-sphere data give ~2-3, tilt-limited (20 deg) magnetometer-only data ~250, yaw-only > 1e3
+MAX_JACOBIAN_CONDITION = 50.0
+#: the same for the joint magnetometer-accelerometer fit (13 parameters, the dip among them)
+MAX_JACOBIAN_CONDITION_JOINT = 100.0
+#: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
+MAX_RESAMPLE_GAP_S = 0.2
+
+__all__ = ["EARTH_FIELD_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
+           "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]

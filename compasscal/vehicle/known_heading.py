@@ -1,0 +1,140 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+from ..units import unit_to_ut
+from ..gravity import Prepared
+from ..geometry.attitude import pitch_roll_from_accel
+from ..geometry.rotations import R_body_to_ned_from_euler
+from .steps import Bench, full_covariance, level_step
+from ..geometry.solvers import numeric_jacobian
+from .common import WMM_SIGMA_NT
+from .common import MethodResult
+from .common import fmt_vector
+from .common import bench_lines
+from .common import level_tilt_text
+from .common import Site
+from .common import wmm
+
+
+#: tilt uncertainty of the accelerometer's attitude for known-heading (deg): accelerometer calibration and mounting
+TILT_STD_DEG = 0.2
+
+
+# ================================================================================================== known heading
+def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float | None, *,
+                  heading_std_deg: float = 0.5, bench: Bench | None = None, gain: float | None = None) -> MethodResult:
+    """Offset from one pose at a known true heading: ``o = mean(m_i - W^-1 R_i^T b_ned)``.
+
+    ``R_i = Rz(heading) Ry(pitch_i) Rx(roll_i)`` with pitch and roll from the accelerometer; ``b_ned`` the WMM field
+    (true-north frame, so ``heading`` is a true heading: GNSS dual-antenna heading or a surveyed line). ArduPilot's
+    ``Compass::mag_cal_fixed_yaw`` (AP_Compass_Calibration.cpp) computes ``offsets = field - measurement`` from the
+    WMM field rotated by the AHRS roll/pitch and the given yaw, with its additive sign (corrected = raw + offsets)
+    and resets the diagonal/off-diagonal scale to identity; compasscal's offset is subtracted, so it is
+    ``measurement - field``. W comes from the bench when there is one, else identity (the sensor's own scale).
+    """
+    if pose is None:
+        raise InputError("method known-heading: needs the vehicle standing at a known heading: step 4 "
+                         "(--vehicle-level) is missing")
+    if heading_deg is None:
+        raise InputError("method known-heading: --heading (the vehicle's true heading in the vehicle-level pose, deg "
+                         "clockwise from true north) is missing")
+    if gain is not None and not (math.isfinite(gain) and gain > 0):
+        raise InputError(f"--gain must be a positive finite number (raw units per uT), got {gain:g}")
+    if not (math.isfinite(heading_std_deg) and heading_std_deg > 0):
+        raise InputError(f"--heading-std must be a positive finite number of degrees, got {heading_std_deg:g}")
+    if site is None:
+        raise InputError("method known-heading: needs the location and date for the World Magnetic Model (--lat, "
+                         "--lon, --date, or a log with a GPS fix)")
+    units = pose.recording.units
+    to_ut = unit_to_ut(units)
+    field_ = wmm(site)
+    F_uT = field_["total_nT"] / 1000.0
+    warnings: list[str] = []
+    if bench is not None:
+        W = bench.matrix
+        F = bench.field_strength
+        frame = bench.frame
+        scale_how = "W and field strength from the bench, field direction from the WMM"
+        if bench.frame != "accelerometer":
+            warnings.append("known-heading: the bench W is magnetometer-only (no accelerometer): its rotation against "
+                            "the vehicle's axes is unknown and goes straight into the offset")
+    elif to_ut is not None:
+        W = np.eye(3)
+        F = F_uT / to_ut
+        frame = "sensor"
+        scale_how = f"W = identity (the sensor's own {units} scale), field from the WMM"
+    elif gain is not None:
+        W = np.eye(3)
+        F = gain * F_uT
+        frame = "sensor"
+        scale_how = f"W = identity at --gain {gain:g} counts/uT, field from the WMM"
+    else:
+        raise InputError("method known-heading: the recording is in raw counts; give --bench (for the scale factors) "
+                         "or --gain (counts per uT)")
+    level = level_step(pose, W)
+    mag = pose.mag
+    if pose.has_gravity:
+        rows = pose.gravity_rows()
+        f = -pose.down[rows]
+        mag = mag[rows]
+        pitch, roll = pitch_roll_from_accel(f)
+    else:
+        pitch = roll = np.zeros(len(mag))
+        warnings.append("known-heading: no accelerometer: the pose is assumed exactly level")
+
+    def estimate(x: np.ndarray) -> np.ndarray:
+        # x = (heading, declination, inclination, F scale, pitch bias, roll bias, o_s(3), W(9), dip)
+        psi, dec, inc, fs, dp, dr = x[:6]
+        Wt = x[9:18].reshape(3, 3) if bench is not None else W
+        b_ned = F * fs * np.array([math.cos(math.radians(inc)) * math.cos(math.radians(dec)),
+                                   math.cos(math.radians(inc)) * math.sin(math.radians(dec)),
+                                   math.sin(math.radians(inc))])
+        R = R_body_to_ned_from_euler(np.radians(psi), np.radians(pitch + dp), np.radians(roll + dr))
+        b_body = np.einsum("nji,j->ni", R, b_ned)
+        return np.mean(mag - np.linalg.solve(Wt, b_body.T).T, axis=0)
+
+    dec = field_["declination_deg"]
+    inc = field_["inclination_deg"]
+    theta = bench.theta() if bench is not None else np.zeros(13)
+    x0 = np.concatenate([[heading_deg, dec, inc, 1.0, 0.0, 0.0], theta])
+    o = estimate(x0)
+    f_rel = 0.0 if bench is not None else WMM_SIGMA_NT["F"] / field_["total_nT"]
+    sd = np.array([heading_std_deg, field_["declination_std_deg"], field_["inclination_std_deg"], f_rel,
+                   TILT_STD_DEG, TILT_STD_DEG])
+    cov_x = np.zeros((19, 19))
+    cov_x[:6, :6] = np.diag(sd ** 2)
+    if bench is not None:
+        cov_x[6:, 6:] = bench.theta_covariance()
+    steps_x = np.sqrt(np.diag(cov_x))
+    steps_x = np.where(steps_x > 0, steps_x, 0.0)
+    J = numeric_jacobian(estimate, x0, steps_x)
+    resid = mag - np.mean(mag, axis=0)
+    cov_noise = np.cov(resid.T) / max(len(mag), 1) if len(mag) > 1 else np.zeros((3, 3))
+    cov_o = cov_noise + J @ cov_x @ J.T
+    by_source = {name: np.abs(J[:, k] * sd[k]) for k, name in enumerate(
+        ("heading", "declination", "inclination", "field_strength", "pitch", "roll"))}
+    cov12 = full_covariance(cov_o, J[:, 6:] if bench is not None else None, bench)
+    H = F * math.cos(math.radians(inc))
+    std = np.sqrt(np.diag(cov_o))
+    warnings.append("known-heading: a single pose gives the hard-iron offset only; it cannot see soft iron or scale "
+                    f"errors ({'taken from the bench' if bench is not None else 'assumed absent, as ArduPilot does'}), "
+                    f"and every degree of heading error moves the offset by {H * math.radians(1):.2g} {units}")
+    steps = (bench_lines(bench) if bench is not None else []) + [
+        f"field model {field_['model']} at {site.lat_deg:.4f}, {site.lon_deg:.4f}, {site.date}: D {dec:.2f} +- "
+        f"{field_['declination_std_deg']:.2f} deg, I {inc:.2f} +- {field_['inclination_std_deg']:.2f} deg",
+        f"step 4 pose at known true heading {heading_deg:.2f} +- {heading_std_deg:.2f} deg: {len(mag)} samples, "
+        f"tilt {level_tilt_text(level)}; {scale_how}",
+        f"known-heading: offset {fmt_vector(o, std)}; from the heading {fmt_vector(by_source['heading'])}, the declination "
+        f"{fmt_vector(by_source['declination'])}",
+    ]
+    q = {"wmm": field_, "heading_deg": heading_deg, "heading_std_deg": heading_std_deg,
+         "pose_tilt_deg": level.tilt_mean_deg, "offset_std_by_source": by_source, "n_samples": int(len(mag))}
+    return MethodResult(method="known-heading", offset=o, matrix=np.array(W, dtype=float), field_strength=F,
+                        units=units, frame=frame, offset_cov=cov_o, covariance=cov12, dip_deg=inc,
+                        sensor_offset=None if bench is None else bench.offset.copy(), steps=steps, warnings=warnings,
+                        assumptions=["the heading is true (GNSS or surveyed), the field is the WMM's, W is "
+                                     + ("the bench's" if bench is not None else "identity")], quality=q)

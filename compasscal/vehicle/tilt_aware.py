@@ -1,0 +1,177 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import FitRefused, InputError
+from ..gravity import Prepared
+from .steps import Bench, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
+from ..gravity import accel_direction_noise, turn_gravity
+from ..geometry.solvers import gauss_newton, numeric_jacobian
+from .common import MethodResult
+from .common import fmt_vector
+from .common import bench_lines
+from .common import horizontal_from_dip
+from .common import level_tilt_text
+from .common import theta_steps
+from .whitening import whitening
+from .whitening import whitened_residual
+from .whitening import fit_offset_with_gravity
+
+
+# ================================================================================================== tilt-aware
+def _soft_matrix(e: np.ndarray) -> np.ndarray:
+    return np.array([[1.0 + e[0], e[2], 0.0], [e[2], 1.0 + e[1], 0.0], [0.0, 0.0, 1.0]])
+
+
+def fit_horizontal_soft_iron(mag: np.ndarray, down: np.ndarray, W_b: np.ndarray, F: float, dip_deg: float,
+                             sigma_raw: float, sigma_g: float, o0: np.ndarray, passes: int = 3):
+    """Offset and a horizontal soft-iron correction S (symmetric, x/y block) with W = S W_bench, from the turn.
+
+    A turn sees the horizontal field at every heading, so the 2x2 horizontal block of the vehicle's soft iron is
+    observable (its scale too: |b| = F and b.g = F sin(dip) fix H); its coupling with z is not. Parameters
+    p = (o, e_xx, e_yy, e_xy); numerical Jacobian, weights fixed per pass. Returns (o, S, cov_p 6x6, chi2)."""
+    sin_dip = math.sin(math.radians(dip_deg))
+    has = np.isfinite(down).all(axis=1)
+    g = np.where(has[:, None], down, 0.0)
+    p = np.concatenate([o0, np.zeros(3)])
+    Hinv, chi2 = np.eye(6), float("nan")
+
+    def raw_res(q):
+        Wq = _soft_matrix(q[3:]) @ W_b
+        cc = (mag - q[:3]) @ Wq.T
+        return np.linalg.norm(cc, axis=1) - F, np.sum(cc * g, 1) - F * sin_dip
+
+    for _ in range(passes):
+        Wp = _soft_matrix(p[3:]) @ W_b
+        wts = whitening((mag - p[:3]) @ Wp.T, down, Wp, sigma_raw, sigma_g)
+
+        residual = whitened_residual(raw_res, wts, has, lambda q: [1e-6 * F] * 3 + [1e-7] * 3)
+        p, Hinv, chi2, _, _ = gauss_newton(residual, p, max_iter=30)
+    return p[:3], _soft_matrix(p[3:]), Hinv * max(chi2, 1.0), chi2
+
+
+def tilt_aware(bench: Bench, turn: Prepared | None, vehicle_level: Prepared | None,
+               bench_level: Prepared | None = None, *, vehicle_soft_iron: str = "auto") -> MethodResult:
+    """``vehicle_soft_iron``: "auto" (fit a horizontal soft-iron correction from the turn when the field-strength
+    scatter shows one), "on" (always) or "off" (hard iron only, like the paper)."""
+    if vehicle_soft_iron not in ("auto", "on", "off"):
+        raise InputError(f"vehicle_soft_iron must be auto, on or off, got {vehicle_soft_iron!r}")
+    if turn is None:
+        raise InputError("method tilt-aware: step 3 (--turn) is missing; it needs the turn on the ground (with "
+                         "accelerometer) and optionally the vehicle-level pose")
+    if bench.dip_deg is None:
+        raise FitRefused("method tilt-aware: step 1 (--bench) has no accelerometer data, so the dip angle is unknown; "
+                         "record the bench rotation with the accelerometer or use --method paper")
+    if not turn.has_gravity:
+        raise FitRefused("method tilt-aware: step 3 (--turn) has no quasi-static accelerometer samples; record the "
+                         "turn with the accelerometer (slowly) or use --method paper")
+    W = bench.matrix
+    cov_turn = turn_coverage(turn, W)
+    require_turn(cov_turn)
+    levels = []
+    parts = [turn]
+    if vehicle_level is not None:
+        levels.append(level_step(vehicle_level, W))
+        parts.append(vehicle_level)
+    if bench_level is not None:
+        levels.append(level_step(bench_level, W))
+    # the turn's gravity: per sample when reliable, else the mean level frame of its quasi-static samples
+    grav = turn_gravity(turn)
+    mag = np.vstack([p.mag for p in parts])
+    down = np.vstack([grav.down] + [p.down if p.down is not None else np.full_like(p.mag, np.nan)
+                                    for p in parts[1:]])
+    sigma_g = grav.sigma_rad if grav.mode == "mean level frame" else accel_direction_noise(turn)
+    F = bench.field_strength
+
+    o0 = None
+
+    def estimate(theta: np.ndarray) -> np.ndarray:
+        Wt = theta[3:12].reshape(3, 3)
+        o, *_ = fit_offset_with_gravity(mag, down, Wt, F, float(theta[12]), bench.noise_std_raw, sigma_g, o0=o0,
+                                        passes=2)
+        return o
+
+    o, cov_noise, chi2, info = fit_offset_with_gravity(mag, down, W, F, bench.dip_deg, bench.noise_std_raw, sigma_g)
+    o0 = o
+    theta = bench.theta()
+    J = numeric_jacobian(estimate, theta, theta_steps(bench))
+    cov_o = cov_noise + J @ bench.theta_covariance() @ J.T
+    cov12 = full_covariance(cov_o, J, bench)
+    H = horizontal_from_dip(bench)
+    warnings = list(cov_turn.notes)
+    if grav.mode == "mean level frame":
+        warnings.append(f"tilt-aware: {grav.describe()}")
+    si, warn = soft_iron_check(mag, o, W, F, bench.noise_std_raw, horizontal=H)
+    assumptions = ["the vehicle adds a hard-iron offset only (no soft iron): W and the dip are those of the bench"]
+    soft_line = None
+    matrix_cov = None
+    if vehicle_soft_iron == "on" or (vehicle_soft_iron == "auto" and warn):
+        o2, S, cov_p, chi2_s = fit_horizontal_soft_iron(mag, down, W, F, bench.dip_deg, bench.noise_std_raw,
+                                                        sigma_g, o)
+        W2 = S @ W
+        si2, warn2 = soft_iron_check(mag, o2, W2, F, bench.noise_std_raw, horizontal=H)
+        if vehicle_soft_iron == "on" or si2["scatter_ratio"] < si["scatter_ratio"]:
+            # covariance: the fit's own (o, e) plus the bench's W propagated through the hard-iron-only sensitivity
+            Jw = numeric_jacobian(lambda q: np.concatenate([q[:3], (_soft_matrix(q[3:]) @ W).ravel()]),
+                                       np.concatenate([o2, [S[0, 0] - 1, S[1, 1] - 1, S[0, 1]]]),
+                                       np.full(6, 1e-6))
+            cov12_s = Jw @ cov_p @ Jw.T
+            if bench.covariance is not None:
+                Sk = np.kron(S, np.eye(3))  # vec(S W) = (S x I) vec(W), row-major
+                cov12_s[3:, 3:] += Sk @ bench.covariance[3:, 3:] @ Sk.T
+            cov12_s[:3, :3] += J @ bench.theta_covariance() @ J.T
+            o, W, chi2 = o2, W2, chi2_s
+            cov_o = cov12_s[:3, :3]
+            cov12 = cov12_s
+            soft_line = (f"vehicle soft iron: the field strength scattered {si['scatter_ratio']:.1f}x the bench noise; "
+                         f"a horizontal correction S = [[{S[0, 0]:.4f}, {S[0, 1]:.4f}], [{S[1, 0]:.4f}, {S[1, 1]:.4f}]] "
+                         f"(W = S W_bench) brings it to {si2['scatter_ratio']:.1f}x")
+            assumptions = ["the vehicle's soft iron is horizontal (x/y block): its coupling with z cannot be seen in a "
+                           "turn on the ground; the dip is the bench's"]
+            si = {**si2, "scatter_ratio_before": si["scatter_ratio"], "soft_iron_matrix": S}
+            warn = warn2
+            warnings.append("tilt-aware: the vehicle distorts the field (soft iron); its horizontal part was fitted "
+                            "from the turn, its coupling with the vertical cannot be seen without tipping the "
+                            "vehicle: check against a full rotation (--reference) if ever possible")
+    if warn:
+        warnings.append(warn)
+    # the dip seen over the vehicle recordings with the fitted offset (a check of the bench dip and of alignment)
+    c = (mag - o) @ W.T
+    rows = np.isfinite(down).all(axis=1)
+    dips = np.degrees(np.arcsin(np.clip(np.sum(c[rows] * down[rows], 1) / np.linalg.norm(c[rows], axis=1), -1, 1)))
+    vh = o - bench.offset
+    std = np.sqrt(np.diag(cov_o))
+    steps = bench_lines(bench) + [
+        f"step 3 turn: {cov_turn.span_deg:.0f} deg of heading (from the {cov_turn.source}), tilt up to "
+        f"{cov_turn.tilt_max_deg:.1f} deg{' (apparent: accelerations)' if grav.mode == 'mean level frame' else ''}, "
+        f"{len(turn.mag)} samples ({int(turn.gravity_rows().sum())} quasi-static); {grav.describe()}",
+    ]
+    if bench_level is not None:
+        lv = levels[-1]
+        cb = (bench_level.mag - bench.offset) @ W.T
+        rows_b = bench_level.gravity_rows()
+        if rows_b.any():
+            dz = float(np.mean(np.sum(cb[rows_b] * bench_level.down[rows_b], 1)) - F * math.sin(
+                math.radians(bench.dip_deg)))
+            steps.insert(1, f"step 2 bench level (check only): the bench calibration reads the vertical field "
+                            f"{dz:+.2f} {bench.units} off F sin(dip) at tilt {level_tilt_text(lv)}")
+    if vehicle_level is not None:
+        steps.append(f"step 4 vehicle level: {len(vehicle_level.mag)} samples, tilt {level_tilt_text(levels[0])} (used as "
+                     "samples, not as one mean Z)")
+    if soft_line:
+        steps.append(soft_line)
+    steps.append(f"tilt-aware fit: {info['n_field']} field + {info['n_gravity']} gravity residuals, chi2/dof "
+                 f"{chi2:.2f}; total offset {fmt_vector(o, std)} = sensor {fmt_vector(bench.offset)} + vehicle hard iron "
+                 f"{fmt_vector(vh)}")
+    q = {"turn_span_deg": cov_turn.span_deg, "turn_span_source": cov_turn.source, "chi2_per_dof": chi2,
+         "turn_tilt_max_deg": cov_turn.tilt_max_deg, "vehicle_dip_deg": float(np.mean(dips)),
+         "vehicle_dip_std_deg": float(np.std(dips)), "accel_direction_noise_rad": sigma_g,
+         "gravity_mode": grav.mode}
+    q.update(info)
+    q.update(si)
+    return MethodResult(method="tilt-aware", offset=o, matrix=W.copy(), field_strength=F, units=bench.units,
+                        frame=bench.frame, offset_cov=cov_o, covariance=cov12, dip_deg=bench.dip_deg,
+                        sensor_offset=bench.offset.copy(), steps=steps, warnings=warnings,
+                        assumptions=assumptions, quality=q)

@@ -1,0 +1,352 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import FitRefused, InputError
+from ..units import unit_to_ut
+from ..limits import EARTH_FIELD_UT
+from ..gravity import Prepared
+from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
+from ..gravity import turn_gravity
+from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
+from .common import WMM_SIGMA_NT
+from .common import MethodResult
+from .common import fmt_vector
+from .common import Site
+from .common import wmm
+from .whitening import whitening
+from .whitening import whitened_residual
+
+
+#: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
+ISOTROPY_MIN_REL = 0.02
+
+
+#: relative uncertainty of a user-given gain (raw units per uT)
+GAIN_REL_STD = 0.02
+
+
+#: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
+#: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
+#: sensitivity tolerance of real magnetometers is typically +-5..10 % of nominal (datasheet "sensitivity
+#: tolerance"; the paper's own Table 1 has z 7 % above x), and a vehicle's soft iron / shielding changes the
+#: horizontal scale the turn sees by a few % more, so up to ~20 % is physics; a wrong gain is a factor: a range
+#: setting (2x, 4x), milligauss or gauss for uT (10x, 100x).
+GAIN_MISMATCH_REFUSE = 0.20
+
+
+#: above this (but within the refusal tolerance) the disagreement is reported as a warning with both numbers
+GAIN_MISMATCH_WARN = 0.10
+
+
+# ================================================================================================== turn-only
+#: turn-only warns when the field its fit sees differs from the model's total field by more than this (relative):
+#: more than local anomalies and a vehicle's soft iron usually explain, so most likely a wrong --units, a shielded or
+#: steel-enclosed sensor or a gain error, any of which W silently absorbs by scaling the readings to the model's F
+#: (``compasscal heading`` warns at 5 % for a calibration's field strength against the model)
+FIELD_MISMATCH_WARN = 0.20
+
+
+def _block_se(x: np.ndarray, blocks: int = 20) -> tuple[float, float]:
+    """Standard error of the mean of a correlated series from the spread of ``blocks`` consecutive block means, and
+    the variance inflation over white noise (>= 1): a vehicle's field changes slowly, its residuals are not white."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    white = float(np.std(x) / math.sqrt(max(n, 1)))
+    if n < 4 * blocks:
+        return white, 1.0
+    means = np.array([b.mean() for b in np.array_split(x, blocks)])
+    se = float(np.std(means, ddof=1) / math.sqrt(blocks))
+    return max(se, white), max((se / white) ** 2 if white > 0 else 1.0, 1.0)
+
+
+def _rotate_frame(frame: np.ndarray, ax: float, ay: float) -> np.ndarray:
+    """The level frame tilted by small angles ax (about its x axis) and ay (about its y axis), rad."""
+    cx, sx, cy, sy = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    return Rx @ Ry @ frame
+
+
+def _check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: float, units: str) -> dict:
+    """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``hs``: its two
+    principal scales in raw units per |B|); refuse (FitRefused) a disagreement beyond ``GAIN_MISMATCH_REFUSE`` plus
+    the horizontal spread, warn beyond ``GAIN_MISMATCH_WARN``. The Z offset moves by -Z (gain - horizontal gain)."""
+    h_gain = float(math.sqrt(hs[0] * hs[1]) / F_uT)
+    ratio = gain / h_gain
+    mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %
+    tol = GAIN_MISMATCH_REFUSE + spread
+    shift = -Z_uT * (gain - h_gain)   # Z offset = mean(m_z) - Z gain
+    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.2f} {units}/uT (ellipse axes "
+            f"{hs[0] / F_uT:.2f} and {hs[1] / F_uT:.2f}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
+    info = {"gain": float(gain), "horizontal_gain": h_gain, "ratio": float(ratio), "mismatch_rel": mismatch,
+            "tolerance_rel": tol, "z_offset_shift": float(shift), "warning": None}
+    if mismatch > tol:
+        raise FitRefused(f"method turn-only: {both}, beyond the {100 * tol:.0f}% that a real sensor's z-vs-horizontal "
+                         f"gain tolerance and the vehicle's soft iron explain; it would move the Z offset by "
+                         f"{shift:+.0f} {units}. Check the gain's units (per uT, not per gauss or milligauss: 1 G = "
+                         "100 uT, 1 mG = 0.1 uT) and the sensor's range setting; or leave --gain out (z scale = the "
+                         "horizontal one), or add --bench for the z scale (tilt-aware)")
+    if mismatch > GAIN_MISMATCH_WARN:
+        info["warning"] = (f"turn-only: {both}; the Z offset rests on the given gain ({shift:+.0f} {units} against "
+                           "assuming the horizontal scale): check it against the datasheet")
+    return info
+
+
+def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = None,
+              gravity: str = "auto") -> MethodResult:
+    """No bench: in the level frame, W = [[a, b, 0], [b, d, 0], [0, 0, w_z]] and the offset from the turn and the WMM.
+
+    ``w_z`` (the z scale) cannot be seen in a turn: it is assumed equal to the horizontal scale (``sqrt(ad - b^2)``,
+    isotropic), or taken from ``gain`` (raw units per uT, e.g. counts per uT from the datasheet; 1.0 trusts a uT
+    sensor's z gain). In the isotropic case no counts-per-uT scale is needed even in raw counts: the fit works in
+    units of |B|, and the Z offset is ``mean(m_z) - R_h tan(I)`` (R_h the horizontal radius in raw units, I the WMM
+    inclination) -- the ratio of vertical to horizontal field, not its size.
+
+    Gravity comes from quasi-static samples only (``turn_gravity``). The horizontal ellipse is fitted first
+    (centre and scale from a circle, shape from an algebraic conic, then a geometric refinement), the Z offset in
+    closed form. With reliable per-sample tilt a joint fit over |b| = 1 and b.g = sin(I) then refines all six
+    parameters from that start; on a vehicle whose accelerations make per-sample tilt unreliable (centripetal
+    acceleration in circles) the mean level frame of the quasi-static samples is used for every sample instead.
+    """
+    if turn is None:
+        raise InputError("method turn-only: step 3 (--turn) is missing")
+    if site is None:
+        raise InputError("method turn-only: needs the location and date for the World Magnetic Model (--lat, --lon, "
+                         "--date, or a log with a GPS fix)")
+    units = turn.recording.units
+    to_ut = unit_to_ut(units)
+    field_ = wmm(site)
+    F_uT = field_["total_nT"] / 1000.0
+    cov_turn = turn_coverage(turn, None)
+    require_turn(cov_turn)
+    if gain is not None and not (math.isfinite(gain) and gain > 0):
+        raise InputError(f"--gain must be a positive finite number (raw units per uT), got {gain:g}")
+    grav = turn_gravity(turn, gravity)
+    warnings = list(cov_turn.notes)
+    if grav.mode == "assumed level":
+        warnings.append("turn-only: no accelerometer in the turn, so it is assumed level; every degree of tilt moves "
+                        "the Z offset by about 1.7% of the horizontal field")
+    elif grav.mode == "mean level frame":
+        warnings.append(f"turn-only: {grav.describe()}")
+        if "level_frame_note" in grav.info:
+            warnings.append("turn-only: " + grav.info["level_frame_note"])
+    mag = turn.mag
+    n = len(mag)
+    per_sample = grav.mode == "per-sample"
+
+    def build(p, zfac, f_ut):
+        a, b, d = p[3], p[4], p[5]
+        det = a * d - b * b
+        wz = math.sqrt(max(det, 1e-300)) * zfac if gain is None else zfac / (gain * f_ut)
+        return np.array([[a, b, 0.0], [b, d, 0.0], [0.0, 0.0, wz]])
+
+    def start(incl_deg, zfac, f_ut, frame):
+        """Closed form in the level frame: ellipse (horizontal) + Z offset; p = (o_level, a, b, d)."""
+        u = mag @ frame.T
+        c_h, A, cov_e, rms = ellipse_fit_2d(u[:, :2])
+        ci, si = math.cos(math.radians(incl_deg)), math.sin(math.radians(incl_deg))
+        p = np.array([c_h[0], c_h[1], 0.0, ci * A[0, 0], ci * A[0, 1], ci * A[1, 1]])
+        wz = build(p, zfac, f_ut)[2, 2]
+        p[2] = float(np.mean(u[:, 2]) - si / wz)
+        return p, u, cov_e, rms
+
+    def refine(p0, u, incl_deg, zfac, f_ut, frame):
+        """Joint fit with per-sample gravity (level-frame coordinates), weights fixed per pass."""
+        s_i = math.sin(math.radians(incl_deg))
+        g = grav.down @ frame.T
+        has = np.isfinite(g).all(axis=1)
+        gz = np.where(has[:, None], g, 0.0)
+        p = p0.copy()
+        Wn = build(p, zfac, f_ut)
+        cc = (u - p[:3]) @ Wn.T
+        uW = (cc / np.linalg.norm(cc, axis=1)[:, None]) @ Wn
+        sigma = max(float(np.sqrt(np.mean((np.linalg.norm(cc, axis=1) - 1) ** 2) / np.mean(np.sum(uW * uW, 1)))),
+                    1e-12)
+        Hinv, chi2 = np.eye(6), float("nan")
+        for _ in range(3):
+            Wn = build(p, zfac, f_ut)
+            wts = whitening((u - p[:3]) @ Wn.T, np.where(has[:, None], g, np.nan), Wn, sigma, grav.sigma_rad)
+
+            def raw_res(q):
+                Wq = build(q, zfac, f_ut)
+                c2 = (u - q[:3]) @ Wq.T
+                return np.linalg.norm(c2, axis=1) - 1.0, np.sum(c2 * gz, 1) - s_i
+
+            residual = whitened_residual(
+                raw_res, wts, has,
+                lambda q: [1e-6 / max(abs(q[3]), 1e-300)] * 3 + [1e-6 * max(abs(q[3]), 1e-300)] * 3)
+            p, Hinv, chi2, _, _ = gauss_newton(residual, p, max_iter=30)
+            Wn = build(p, zfac, f_ut)
+            cc = (u - p[:3]) @ Wn.T
+            uW = (cc / np.linalg.norm(cc, axis=1)[:, None]) @ Wn
+            sigma = float(np.sqrt(np.mean((np.linalg.norm(cc, axis=1) - 1) ** 2) / np.mean(np.sum(uW * uW, 1))))
+        return p, Hinv * max(chi2, 1.0), chi2
+
+    def solve(incl_deg, zfac, f_ut, frame):
+        p, u, cov_e, rms = start(incl_deg, zfac, f_ut, frame)
+        if per_sample:
+            p, cov_p, chi2 = refine(p, u, incl_deg, zfac, f_ut, frame)
+            return p, cov_p, chi2, rms
+        return p, None, float("nan"), rms
+
+    incl = field_["inclination_deg"]
+    frame = grav.frame
+    p, cov_p, chi2, rms = solve(incl, 1.0, F_uT, frame)
+    u = mag @ frame.T
+    if cov_p is None:
+        # closed form: covariance of (c_h, A, mean u_z) -> p, inflated for correlated residuals
+        c_h, A, cov_e, _ = ellipse_fit_2d(u[:, :2])
+        Wtmp = build(p, 1.0, F_uT)
+        resid = np.linalg.norm((u[:, :2] - c_h) @ A, axis=1) - 1.0
+        _, inflate = _block_se(resid)
+        se_z, _ = _block_se(u[:, 2])
+        ci, si = math.cos(math.radians(incl)), math.sin(math.radians(incl))
+
+        def from_x(x):
+            q = np.array([x[0], x[1], 0.0, ci * x[2], ci * x[3], ci * x[4]])
+            q[2] = x[5] - si / build(q, 1.0, F_uT)[2, 2]
+            return q
+
+        x0 = np.array([c_h[0], c_h[1], A[0, 0], A[0, 1], A[1, 1], float(np.mean(u[:, 2]))])
+        cov_x = np.zeros((6, 6))
+        cov_x[:5, :5] = cov_e * inflate
+        cov_x[5, 5] = se_z ** 2
+        Jx = numeric_jacobian(from_x, x0, np.maximum(np.sqrt(np.clip(np.diag(cov_x), 0, None)), 1e-12))
+        cov_p = Jx @ cov_x @ Jx.T
+        chi2 = float(rms ** 2)
+        del Wtmp
+    Wn = build(p, 1.0, F_uT)
+
+    def out_scale(q, zfac, f_ut) -> float:
+        if to_ut is not None:
+            return f_ut / to_ut
+        if gain is not None:
+            return gain * f_ut
+        return float(np.linalg.det(build(q, zfac, f_ut)) ** (-1.0 / 3.0))
+
+    def output(q, zfac=1.0, f_ut=F_uT, fr=frame) -> np.ndarray:
+        Wq = build(q, zfac, f_ut)
+        return np.concatenate([fr.T @ q[:3], (out_scale(q, zfac, f_ut) * (fr.T @ Wq @ fr)).ravel()])
+
+    Jp = numeric_jacobian(output, p, np.maximum(np.sqrt(np.clip(np.diag(cov_p), 0, None)), 1e-12))
+    cov12 = Jp @ cov_p @ Jp.T
+    # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
+    hs = np.sort(1.0 / np.linalg.eigvalsh(Wn[:2, :2]))
+    spread = float(abs(hs[1] - hs[0]) / (hs[1] + hs[0]))
+    iso_rel = max(ISOTROPY_MIN_REL, spread) if gain is None else GAIN_REL_STD
+    gain_check = None
+    if gain is not None:
+        gain_check = _check_gain(gain, hs, spread, F_uT, field_["down_nT"] / 1000.0, units)
+        if gain_check["warning"]:
+            warnings.append(gain_check["warning"])
+    base = output(p)
+    sys_terms = {"inclination": field_["inclination_std_deg"], "z_scale": iso_rel,
+                 "field_strength": WMM_SIGMA_NT["F"] / 1000.0}
+    if not per_sample:
+        sys_terms["level_frame_x"] = grav.frame_std_rad
+        sys_terms["level_frame_y"] = grav.frame_std_rad
+    contributions = {}
+    for name, sd in sys_terms.items():
+        outs = []
+        for sign in (1.0, -1.0):
+            kw = {"incl_deg": incl, "zfac": 1.0, "f_ut": F_uT, "frame": frame}
+            if name == "inclination":
+                kw["incl_deg"] = incl + sign * sd
+            elif name == "z_scale":
+                kw["zfac"] = 1.0 + sign * sd
+            elif name == "field_strength":
+                kw["f_ut"] = F_uT + sign * sd
+            else:
+                kw["frame"] = _rotate_frame(frame, sign * sd if name.endswith("x") else 0.0,
+                                            sign * sd if name.endswith("y") else 0.0)
+            q, *_ = solve(**kw)
+            outs.append(output(q, kw["zfac"], kw["f_ut"], kw["frame"]))
+        d = (outs[0] - outs[1]) / 2.0
+        cov12 += np.outer(d, d)
+        contributions[name] = d[:3]
+    if not per_sample:
+        # the vehicle's own tilt about the mean frame during the turn (bumps, body roll) leaks the vertical field
+        # into the horizontal one; when it follows the heading it shifts the centre by up to Z * tilt
+        z_raw = math.sin(math.radians(incl)) / Wn[2, 2]
+        v = (z_raw * grav.sigma_rad) ** 2
+        tilt_cov = frame.T @ np.diag([v, v, 0.0]) @ frame
+        cov12[:3, :3] += tilt_cov
+        contributions["vehicle_tilt"] = np.sqrt(np.diag(tilt_cov))
+    F_out = out_scale(p, 1.0, F_uT)
+    W_out = base[3:].reshape(3, 3)
+    o = base[:3]
+    cov_o = cov12[:3, :3]
+    std = np.sqrt(np.diag(cov_o))
+    R_h = math.cos(math.radians(incl)) / math.sqrt(max(Wn[0, 0] * Wn[1, 1] - Wn[0, 1] ** 2, 1e-300))
+    # plausibility: a real horizontal ellipse is nearly a circle; the field inside a vehicle is Earth's, shielded
+    ratio = float(hs[1] / hs[0])
+    if ratio > MAX_SCALE_RATIO:
+        raise FitRefused(f"method turn-only: implausible fit: the horizontal scales differ {ratio:.1f}x "
+                         f"({hs[0]:.3g}, {hs[1]:.3g} {units} per |B|; more than {MAX_SCALE_RATIO:g}x is not "
+                         "soft iron): drive slow, complete circles on level ground, away from steel and traffic")
+    R_raw = float(np.linalg.det(Wn) ** (-1.0 / 3.0))
+    if to_ut is not None and not EARTH_FIELD_UT[0] <= R_raw * to_ut <= EARTH_FIELD_UT[1]:
+        raise FitRefused(f"method turn-only: implausible field strength {R_raw * to_ut:.1f} uT seen by the fit "
+                         f"(Earth's field is {EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units, or move "
+                         "the compass away from the vehicle's steel")
+    if to_ut is not None and abs(R_raw * to_ut / F_uT - 1.0) > FIELD_MISMATCH_WARN:
+        # W scales what the fit sees to the model's F: a large factor is a unit, shielding or gain problem, not a fit
+        warnings.append(f"turn-only: the field the fit sees, {R_raw * to_ut:.1f} uT, differs from the model's total "
+                        f"field F {F_uT:.2f} uT by {100 * (R_raw * to_ut / F_uT - 1.0):+.0f} % (more than "
+                        f"{100 * FIELD_MISMATCH_WARN:.0f} %), so W scales the readings by {F_uT / (R_raw * to_ut):.2f}: "
+                        "check --units, a sensor shielded or surrounded by steel, or a sensor gain error")
+    if gain is None:
+        z_how = (f"z scale assumed equal to the horizontal mean scale (isotropic, +-{100 * iso_rel:.1f}%): "
+                 f"Z offset = mean(mz) - R_h tan(I) with R_h = {R_h:.3g} {units}, I = {incl:.2f} deg")
+    else:
+        z_how = f"z scale from --gain {gain:g} {units}/uT (+-{100 * GAIN_REL_STD:.0f}%)"
+    if grav.mode == "per-sample":
+        tilt_txt = (f"tilt up to {cov_turn.tilt_max_deg:.1f} deg" if cov_turn.tilt_max_deg is not None else "")
+    elif grav.mode == "mean level frame":
+        tilt_txt = (f"apparent tilt of the quasi-static samples up to {cov_turn.tilt_max_deg:.1f} deg "
+                    "(accelerations, not attitude)")
+    else:
+        tilt_txt = "no accelerometer"
+    steps = [
+        f"field model {field_['model']} at {site.lat_deg:.4f}, {site.lon_deg:.4f}, {site.date}: F {F_uT:.2f} uT, "
+        f"H {field_['horizontal_nT'] / 1000:.2f} uT, Z {field_['down_nT'] / 1000:.2f} uT, I {incl:.2f} +- "
+        f"{field_['inclination_std_deg']:.2f} deg",
+        f"step 3 turn: {cov_turn.span_deg:.0f} deg of heading (from the {cov_turn.source}), {n} samples, {tilt_txt}",
+        f"turn-only gravity: {grav.describe()}",
+        f"turn-only horizontal ellipse (circle, algebraic conic, geometric refinement): scales {hs[0]:.3g}, "
+        f"{hs[1]:.3g} {units} per |B| (ratio {ratio:.2f}), rms residual {100 * rms:.2f}% of the radius"
+        + ("" if to_ut is None else f", field seen {R_raw * to_ut:.1f} uT (isotropic)"),
+        f"turn-only: {z_how}",
+        f"turn-only fit: {'joint |b| and b.g refinement, chi2/dof %.2f' % chi2 if per_sample else 'closed form'}, "
+        f"offset {fmt_vector(o, std, 3)}; Z offset uncertainty from the WMM inclination "
+        f"{abs(contributions['inclination'][2]):.3g}, from the z-scale assumption {abs(contributions['z_scale'][2]):.3g}"
+        f" {units}",
+    ]
+    assumptions = [
+        "W has no coupling between z and the horizontal axes (in the level frame) and no magnetometer-to-"
+        "accelerometer rotation",
+        ("the z-axis scale equals the horizontal mean scale (isotropic); its uncertainty is taken as the "
+         f"horizontal scale spread, {100 * iso_rel:.1f}%") if gain is None else
+        f"the z-axis gain is the given {gain:g} {units} per uT",
+        "the local field equals the WMM (its stated uncertainty is included; local anomalies near steel or ore bodies "
+        "are not)",
+    ]
+    if grav.mode == "mean level frame":
+        assumptions.append("the vehicle turned on level ground: its real tilt during the turn is that of the mean "
+                           "level frame")
+    warnings.append("turn-only: the Z offset rests on the WMM inclination and the z-scale assumption "
+                    f"(+-{std[2]:.2g} {units}); check against a full rotation when one is ever possible")
+    q = {"wmm": field_, "turn_span_deg": cov_turn.span_deg, "chi2_per_dof": chi2, "rms_residual_rel": rms,
+         "horizontal_scales": hs, "horizontal_scale_ratio": ratio, "isotropy_rel_std": iso_rel,
+         "gravity_mode": grav.mode, "gravity_info": dict(grav.info), "gravity_reasons": list(grav.reasons),
+         "level_frame_down": grav.frame[2], "offset_std_by_source": {k: np.abs(v) for k, v in contributions.items()}}
+    if to_ut is not None:
+        q["field_seen_uT"] = R_raw * to_ut
+    if gain_check is not None:
+        q["gain_check"] = {k: v for k, v in gain_check.items() if k != "warning"}
+    return MethodResult(method="turn-only", offset=o, matrix=W_out, field_strength=F_out, units=units,
+                        frame="accelerometer" if turn.has_gravity else "sensor", offset_cov=cov_o, covariance=cov12,
+                        dip_deg=incl, steps=steps, warnings=warnings, assumptions=assumptions, quality=q)
