@@ -13,7 +13,7 @@ The API the command line is built on::
     from compasscal.export import export_calibration   # ArduPilot, PX4, C header
 """
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from .pipeline import CalibrationRun, calibrate, run_calibration  # noqa: E402
 from .calibration import Calibration  # noqa: E402

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .atomic import write_text_atomic
 from .errors import CalibrationFileError, InputError
 from .units import normalise_unit, unit_to_ut

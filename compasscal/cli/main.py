@@ -12,7 +12,7 @@ import importlib
 import sys
 import warnings
 
-from .. import __version__
+from .._version import __version__
 from ..errors import CompassCalError
 
 SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export")

@@ -95,7 +95,8 @@ def _merge(args: argparse.Namespace, plan: dict) -> argparse.Namespace:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..vehicle.workflow import RECORDING_KEYS, load_plan, run_vehicle, write_vehicle_report
+    from ..report.vehicle_report import write_vehicle_report
+    from ..vehicle.workflow import RECORDING_KEYS, load_plan, run_vehicle
 
     plan = load_plan(args.plan) if args.plan else {}
     a = _merge(args, plan)

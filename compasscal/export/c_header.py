@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import re
 
-from .. import __version__
+from .._version import __version__
 from ..atomic import write_text_atomic
 from ..calibration import Calibration
 from ..errors import ExportError

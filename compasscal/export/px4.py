@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 
-from .. import __version__
+from .._version import __version__
 from ..atomic import write_text_atomic
 from ..calibration import Calibration
 from . import PX4_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form, check_instance, fmt_float

@@ -37,8 +37,10 @@ Building other reports (vehicle, heading, ...) with the same page machinery::
 
 from .calibration_report import write_calibration_report
 from .heading_report import write_heading_report
+from .vehicle_report import write_vehicle_report
 from .metrics import eccentricity, ellipse_axes, flattening, format_report_metrics, report_metrics
 from .page import Figure, Section, esc, fmt, html_page, num, table, write_page
 
-__all__ = ["write_calibration_report", "write_heading_report", "report_metrics", "format_report_metrics", "ellipse_axes", "flattening",
-           "eccentricity", "Figure", "Section", "html_page", "write_page", "table", "num", "esc", "fmt"]
+__all__ = ["write_calibration_report", "write_heading_report", "write_vehicle_report", "report_metrics",
+           "format_report_metrics", "ellipse_axes", "flattening", "eccentricity", "Figure", "Section", "html_page",
+           "write_page", "table", "num", "esc", "fmt"]

@@ -8,15 +8,15 @@
 
 Modules: ``steps`` (the bench step, level readings, turn coverage, covariance, soft-iron check), one module per
 method (``paper``, ``tilt_aware``, ``turn_only``, ``known_heading``; registry ``methods``, shared pieces ``common`` and
-``whitening``), ``workflow`` (method choice, reference check, TOML plan, report). The simulated vehicle with known
+``whitening``), ``workflow`` (method choice, reference check, TOML plan); its report is ``compasscal.report.vehicle_report``. The simulated vehicle with known
 truth (``compasscal simulate --scenario vehicle``) is ``compasscal.simulation.vehicle``.
 """
 
 from .methods import METHODS, MethodResult, Site
 from ..simulation.vehicle import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
                          write_vehicle_simulation)
-from .workflow import VehicleResult, load_plan, run_vehicle, write_vehicle_report
+from .workflow import VehicleResult, load_plan, run_vehicle
 
 __all__ = ["METHODS", "MethodResult", "Site", "VehicleSimulation", "VehicleResult", "heading_errors_deg",
-           "load_plan", "run_vehicle", "simulate_vehicle", "worst_heading_error_deg", "write_vehicle_report",
+           "load_plan", "run_vehicle", "simulate_vehicle", "worst_heading_error_deg",
            "write_vehicle_simulation"]
