@@ -24,6 +24,7 @@ import numpy as np
 from ._version import __version__
 from .atomic import write_text_atomic
 from .errors import CalibrationFileError, InputError
+from .limits import EARTH_FIELD_UT
 from .units import normalise_unit, unit_to_ut
 
 FORMAT = "compasscal/1"
@@ -33,8 +34,6 @@ FORMAT = "compasscal/1"
 #: (body) frame, estimated from the angle between gravity and the field.
 FRAMES = ("sensor", "accelerometer")
 
-#: field strengths a calibration file in physical units may hold (Earth's field, with margin)
-PLAUSIBLE_FIELD_UT = (15.0, 100.0)
 #: a typical |calibrated| / field strength outside this range is a unit or sensor mismatch, not a disturbance
 MAGNITUDE_RATIO_RANGE = (0.5, 2.0)
 #: a stored matrix this ill-conditioned is a collapsed fit, whatever wrote it
@@ -167,9 +166,9 @@ class Calibration:
             scale_ut = unit_to_ut(data["units"])
         except InputError:
             raise CalibrationFileError(f"{source}: unknown units {data['units']!r}") from None
-        if scale_ut is not None and not PLAUSIBLE_FIELD_UT[0] <= strength * scale_ut <= PLAUSIBLE_FIELD_UT[1]:
+        if scale_ut is not None and not EARTH_FIELD_UT[0] <= strength * scale_ut <= EARTH_FIELD_UT[1]:
             raise CalibrationFileError(f"{source}: field_strength {strength:g} {data['units']} is not an Earth field "
-                                       f"({PLAUSIBLE_FIELD_UT[0]:g}-{PLAUSIBLE_FIELD_UT[1]:g} uT)")
+                                       f"({EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT)")
         with np.errstate(all="ignore"):
             det = np.linalg.det(matrix)
         if not np.isfinite(det):

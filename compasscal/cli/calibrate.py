@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
                              use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
                              progress=Progress("fitting"))
-    from ..report import format_report_metrics, report_metrics  # matplotlib: loaded only when needed
+    from ..report.metrics import format_report_metrics, report_metrics  # no matplotlib: it loads with --report
 
     cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": input_axes(args)})
     # files first: a closed pipe on stdout must not cost the user the calibration

@@ -29,6 +29,9 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import ExportError
+from ..geometry.rotations import polar_decomposition as geometry_polar
+from ..geometry.rotations import rotation_angle_deg
+from ..limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
 from ..units import normalise_unit, unit_to_ut
 
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
@@ -57,8 +60,6 @@ _IDENTITY_OFFDIAG = 0.2
 
 #: a rotation smaller than this (deg) is floating-point noise, not a rotation the file cannot express
 _ROTATION_TOL_DEG = 1e-6
-#: dip used for the heading-cost figure when the calibration does not state one (mid-latitudes)
-_DEFAULT_DIP_DEG = 60.0
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,8 @@ class AutopilotForm:
     notes: list[str] = field(default_factory=list)
 
 
-#: Earth's field strength anywhere on the surface, gauss (with margin; ArduPilot accepts 0.15-0.95)
-EARTH_FIELD_GAUSS = (0.15, 1.0)
+#: Earth's field strength anywhere on the surface, gauss (``limits.EARTH_FIELD_UT``; 1 gauss = 100 uT)
+EARTH_FIELD_GAUSS = (EARTH_FIELD_UT[0] / 100.0, EARTH_FIELD_UT[1] / 100.0)
 
 
 def check_counts_per_gauss(cal: Calibration, counts_per_gauss: float | None) -> None:
@@ -128,17 +129,11 @@ def check_instance(fmt: str, instance: int | None) -> None:
 
 
 def polar_decomposition(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``W = R S`` with R a proper rotation and S symmetric positive definite (via the SVD; needs det W > 0)."""
-    u, sigma, vt = np.linalg.svd(w)
-    r = u @ vt
+    """``W = R S`` (``geometry.rotations.polar_decomposition``), refusing a W whose R is not a proper rotation."""
+    r, s = geometry_polar(w)
     if np.linalg.det(r) < 0:  # cannot happen for det W > 0, kept so a bad input fails loudly, not silently
         raise ExportError("the calibration matrix has a negative determinant; recalibrate")
-    s = vt.T @ np.diag(sigma) @ vt
     return r, 0.5 * (s + s.T)
-
-
-def rotation_angle_deg(r: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))))
 
 
 def heading_cost(w: np.ndarray, s: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> float:
@@ -177,12 +172,12 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     notes: list[str] = []
     if np.allclose(w, w.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(w))))):
         s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0
-        dip = _dip_of(cal) or _DEFAULT_DIP_DEG
+        dip = _dip_of(cal) or DEFAULT_DIP_DEG
     else:
         r, s = polar_decomposition(w)
         angle = rotation_angle_deg(r)
         dip_known = _dip_of(cal)
-        dip = _DEFAULT_DIP_DEG if dip_known is None else dip_known
+        dip = DEFAULT_DIP_DEG if dip_known is None else dip_known
         cost = heading_cost(w, s, dip)
         if angle < _ROTATION_TOL_DEG:
             s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, LogFormatError
+from ..limits import MAX_RESAMPLE_GAP_S
 from ..recording import Recording
 from .csv import read_csv, write_table
 
@@ -115,7 +116,8 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
 
 
 # ---------------------------------------------------------------------------------------------- shared helpers
-def resample(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray, *, max_gap_s: float) -> np.ndarray:
+def resample(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray, *,
+             max_gap_s: float = MAX_RESAMPLE_GAP_S) -> np.ndarray:
     """Linearly interpolate rows of ``values`` (N, k) sampled at ``t_src`` onto ``t_dst`` (M,), vectorised.
 
     Destinations farther than ``max_gap_s`` from the nearest source sample become NaN, rather than being clamped

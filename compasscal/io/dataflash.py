@@ -41,7 +41,6 @@ from ..recording import GpsFix, Recording
 from . import library_error, resample
 
 _MIN_SCALE, _MAX_SCALE = 0.85, 1.4  # ArduPilot CompassCalibrator.h COMPASS_MIN/MAX_SCALE_FACTOR
-_MAX_GAP_S = 0.2
 #: GPS - UTC leap seconds, by the UTC date they took effect (IERS Bulletin C); ArduPilot logs GPS time.
 _LEAP_SECONDS = (("2006-01-01", 14), ("2009-01-01", 15), ("2012-07-01", 16), ("2015-07-01", 17),
                  ("2017-01-01", 18))
@@ -130,8 +129,8 @@ def read_dataflash(path: str | os.PathLike, *, instance: int | None = None) -> R
     accel = gyro = None
     if len(imu_rows) >= 2:
         imu = np.asarray(imu_rows, dtype=np.float64)
-        accel = resample(imu[:, 0] * 1e-6, imu[:, 1:4], t_s, max_gap_s=_MAX_GAP_S)
-        gyro = resample(imu[:, 0] * 1e-6, imu[:, 4:7], t_s, max_gap_s=_MAX_GAP_S)
+        accel = resample(imu[:, 0] * 1e-6, imu[:, 1:4], t_s)
+        gyro = resample(imu[:, 0] * 1e-6, imu[:, 4:7], t_s)
     gps = None
     if gps_rows:
         lat, lon, alt, week, ms = gps_rows[0]

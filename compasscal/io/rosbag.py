@@ -24,7 +24,6 @@ from . import library_error, resample
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 FIX_TYPE = "sensor_msgs/msg/NavSatFix"
-_MAX_GAP_S = 0.2
 
 
 def _bag_path(path: Path) -> Path:
@@ -114,8 +113,8 @@ def read_rosbag(path: str | os.PathLike, *, instance: int | None = None) -> Reco
     accel = gyro = None
     if len(imu_t) >= 2:
         ti = np.asarray(imu_t, dtype=np.float64)
-        accel = resample(ti, np.asarray(acc_v), t, max_gap_s=_MAX_GAP_S)
-        gyro = resample(ti, np.asarray(gyr_v), t, max_gap_s=_MAX_GAP_S)
+        accel = resample(ti, np.asarray(acc_v), t)
+        gyro = resample(ti, np.asarray(gyr_v), t)
     note = (f"{name}: ROS data are in FLU body axes (REP-103); compasscal expects FRD -- pass --axes flu "
             "to remap (not done automatically)")
     warnings.warn(note, stacklevel=3)

@@ -43,8 +43,6 @@ _TOPICS = ["sensor_mag", "vehicle_magnetometer", "sensor_combined", "sensor_acce
            "vehicle_gps_position", "sensor_gps"]
 #: ULog marks an invalid *_timestamp_relative with INT32_MAX (uORB sensor_combined.msg RELATIVE_TIMESTAMP_INVALID)
 _RELATIVE_INVALID = 2147483647
-#: longest gap over which accel/gyro are interpolated onto a magnetometer time stamp
-_MAX_GAP_S = 0.2
 
 
 #: ULog message types (ULog file format spec: definitions and data section); the framing walk stops at others
@@ -234,9 +232,9 @@ def _imu(topics, t_us: np.ndarray, *, raw_frame: bool):
         if acc is not None and acc.shape[0] >= 2:
             rel = np.asarray(d.get("accelerometer_timestamp_relative", np.zeros_like(t)), dtype=np.int64)
             ok = rel != _RELATIVE_INVALID
-            a_out = resample((t[ok] + rel[ok]) * 1e-6, acc[ok], t_dst, max_gap_s=_MAX_GAP_S)
+            a_out = resample((t[ok] + rel[ok]) * 1e-6, acc[ok], t_dst)
         if gyr is not None and gyr.shape[0] >= 2:
-            g_out = resample(t * 1e-6, gyr, t_dst, max_gap_s=_MAX_GAP_S)
+            g_out = resample(t * 1e-6, gyr, t_dst)
         return a_out, g_out
 
     def from_raw(topic):
@@ -247,7 +245,7 @@ def _imu(topics, t_us: np.ndarray, *, raw_frame: bool):
         if v is None or v.shape[0] < 2:
             return None
         t = np.asarray(d.get("timestamp_sample", d["timestamp"]), dtype=np.int64)
-        return resample(t * 1e-6, v, t_dst, max_gap_s=_MAX_GAP_S)
+        return resample(t * 1e-6, v, t_dst)
 
     if raw_frame:
         acc, gyr = from_raw("sensor_accel"), from_raw("sensor_gyro")

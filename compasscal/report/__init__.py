@@ -35,11 +35,22 @@ Building other reports (vehicle, heading, ...) with the same page machinery::
 ``Figure(name, png, caption="", alt="")``: ``name`` is the PNG's file stem and must be unique on the page.
 """
 
-from .calibration_report import write_calibration_report
-from .heading_report import write_heading_report
-from .vehicle_report import write_vehicle_report
+import importlib
+
 from .metrics import eccentricity, ellipse_axes, flattening, format_report_metrics, report_metrics
 from .page import Figure, Section, esc, fmt, html_page, num, table, write_page
+
+#: the page writers draw figures with matplotlib: imported on first use, so that the report's numbers
+#: (``report_metrics``) cost no matplotlib import
+_WRITERS = {"write_calibration_report": ".calibration_report", "write_heading_report": ".heading_report",
+            "write_vehicle_report": ".vehicle_report"}
+
+
+def __getattr__(name: str):
+    if name in _WRITERS:
+        return getattr(importlib.import_module(_WRITERS[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["write_calibration_report", "write_heading_report", "write_vehicle_report", "report_metrics",
            "format_report_metrics", "ellipse_axes", "flattening", "eccentricity", "Figure", "Section", "html_page",
