@@ -8,7 +8,6 @@ error under the predicted covariance: its mean over K seeds is chi^2_{dK}/K.
 """
 
 import numpy as np
-import pytest
 from scipy import stats
 
 from compasscal import crlb

@@ -10,7 +10,7 @@ import pytest
 from compasscal.errors import ExportError
 from compasscal.export import export_calibration, heading_cost, polar_decomposition
 from compasscal.export.ardupilot import ardupilot_parameters
-from exporthelpers_for_tests import S_UT, make_cal, raw_samples, rel_diff, rotation
+from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation
 
 
 def load_param_file(path):

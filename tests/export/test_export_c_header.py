@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from compasscal.export import export_calibration
-from exporthelpers_for_tests import S_UT, make_cal, raw_samples, rel_diff, rotation
+from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation
 
 GCC = shutil.which("gcc")
 

@@ -10,7 +10,7 @@ import pytest
 
 from compasscal.errors import ExportError
 from compasscal.export import export_calibration
-from exporthelpers_for_tests import S_UT, make_cal
+from _support.export_helpers import S_UT, make_cal
 
 # compasscal calibrate /work/shared/data/real/tomisuarez_qmc5883l_filtered_raw.csv (QMC5883L, raw counts)
 QMC_OFFSET = (6194.22319907, 248.7807636, 3479.28752306)

@@ -11,7 +11,7 @@ import pytest
 from compasscal.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
 from compasscal.io.dataflash import gps_to_utc
-from logwriters_for_tests import DataFlashWriter, write_dataflash
+from _support.log_writers import DataFlashWriter, write_dataflash
 
 DATA = Path(__file__).parent / "data"
 SAMPLE = DATA / "ardupilot_plane_test.BIN"

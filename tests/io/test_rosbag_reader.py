@@ -9,7 +9,7 @@ import pytest
 
 from compasscal.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
-from logwriters_for_tests import write_ros2_bag
+from _support.log_writers import write_ros2_bag
 
 
 def field(n):

@@ -10,7 +10,7 @@ import pytest
 
 from compasscal.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
-from logwriters_for_tests import ULogWriter, write_modern_ulog
+from _support.log_writers import ULogWriter, write_modern_ulog
 
 DATA = Path(__file__).parent / "data"
 SAMPLE = DATA / "px4_sample.ulg"

@@ -407,7 +407,7 @@ def test_static_turn_keeps_per_sample_gravity(preps):
 
 
 # ------------------------------------------------------------------------------------------------ real data
-VN100 = __import__("pathlib").Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv"
+VN100 = __import__("pathlib").Path(__file__).parents[1] / "data" / "vn100_car_circles_aryaman.csv"
 #: ASSUMED site/date of the VN-100 recording (not in the log; see benchmarks/results_vn100.md)
 VN_SITE = dict(lat=42.339, lon=-71.089, date="2024-03-01", field_model="igrf14")
 #: horizontal centre of the benchmark-local ellipse fit (level-projected, calibration window), gauss

@@ -1,6 +1,6 @@
 """Benchmark-ish check (not collected by pytest): the calibration report for 1e6 samples in <= 10 s.
 
-    .venv/bin/python tests/report/bench_report.py [n_samples]
+    .venv/bin/python benchmarks/bench_report.py [n_samples]
 """
 
 from __future__ import annotations

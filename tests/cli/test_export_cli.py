@@ -12,7 +12,7 @@ import pytest
 from compasscal.calibration import Calibration
 from compasscal.errors import CompassCalError
 from compasscal.io import read_csv
-from exporthelpers_for_tests import S_UT, make_cal, rotation
+from _support.export_helpers import S_UT, make_cal, rotation
 
 LOGS = Path(__file__).parent.parent / "io" / "data"
 
