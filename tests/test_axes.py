@@ -12,6 +12,7 @@ from compasscal.calibration import Calibration
 from compasscal.errors import InputError
 from compasscal.heading import compute_heading, wrap180
 from compasscal.simulate import simulate
+from _support.shared_data import shared_data
 
 
 @pytest.mark.parametrize("spec, explicit", [
@@ -144,10 +145,8 @@ def test_check_conventions_gyro_against_magnetometer():
 
 def test_vn100_real_log_follows_frd_conventions():
     """The VN-100 car log (FRD body, specific force, gyro z down) raises no convention warning."""
-    from pathlib import Path
-
     from compasscal.io import read_recording
-    rec = read_recording(Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv", units="gauss")
+    rec = read_recording(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
     assert check_conventions(rec) == []
     # an offset-only horizontal calibration: circle centre of x, y over the turns (algebraic fit), z untouched
     turning = rec.t_s > 66.0

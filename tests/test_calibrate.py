@@ -7,6 +7,7 @@ from compasscal.calibrate import MAX_CONDITION_NUMBER, calibrate, run_calibratio
 from compasscal.errors import FitRefused, InputError
 from compasscal.recording import Recording
 from compasscal.simulate import scenario, simulate
+from _support.shared_data import shared_data
 
 
 def mag_only(sim):
@@ -154,11 +155,9 @@ def test_tilt_limited_with_accelerometer_is_solvable():
 
 
 def test_car_driven_in_circles_is_recognised_as_yaw_only():
-    from pathlib import Path
-
     from compasscal.io import read_csv
 
-    rec = read_csv(Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv", units="gauss")
+    rec = read_csv(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
     with pytest.raises(FitRefused, match="yaw-only"):
         calibrate(rec)
 

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _support.shared_data import shared_data
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "eval_broad_heading.py"
 MARGIN = 1.25
@@ -35,6 +37,8 @@ ACCEL = "accelerometer (compute_heading)"
 
 @pytest.fixture(scope="module")
 def analysis():
+    shared_data("real/broad_02_undisturbed_slow_rotation_B.csv")  # skip (fail under CI) without ../shared/data
+    shared_data("real/broad_02_undisturbed_slow_rotation_B.ref.csv")
     spec = importlib.util.spec_from_file_location("eval_broad_heading", SCRIPT)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -19,6 +19,7 @@ from compasscal.errors import FitRefused, InputError
 from compasscal.vehicle import load_plan, run_vehicle, simulate_vehicle, worst_heading_error_deg
 from compasscal.vehicle import core, methods
 from compasscal.vehicle.simulation import SIM_SITE
+from _support.shared_data import shared_data
 
 NOISE = 1.5
 SITE = methods.Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
@@ -406,7 +407,6 @@ def test_static_turn_keeps_per_sample_gravity(preps):
 
 
 # ------------------------------------------------------------------------------------------------ real data
-VN100 = __import__("pathlib").Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv"
 #: ASSUMED site/date of the VN-100 recording (not in the log; see benchmarks/results_vn100.md)
 VN_SITE = dict(lat=42.339, lon=-71.089, date="2024-03-01", field_model="igrf14")
 #: horizontal centre of the benchmark-local ellipse fit (level-projected, calibration window), gauss
@@ -417,7 +417,7 @@ VN_SIMPLE_CENTRE = (-0.1459, -0.0624)
 def vn100():
     from compasscal.io import read_recording
 
-    return read_recording(VN100, units="gauss")
+    return read_recording(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
 
 
 def test_vn100_turn_only(vn100):

@@ -12,9 +12,8 @@ import pytest
 from compasscal.calibration import Calibration
 from compasscal.errors import CompassCalError
 from compasscal.io import read_csv
+from _support.shared_data import shared_data
 from exporthelpers_for_tests import S_UT, make_cal, rotation
-
-LOGS = Path(__file__).parent.parent / "io" / "data"
 
 
 def cli(argv):
@@ -73,7 +72,7 @@ def test_export_rotation_warns_on_stderr(tmp_path):
 def test_extract_ulog(tmp_path):
     out = tmp_path / "table.csv"
     with pytest.warns(UserWarning):
-        assert cli(["extract", str(LOGS / "px4_sample.ulg"), "-o", str(out)]) == 0
+        assert cli(["extract", str(shared_data("logs/px4_sample.ulg")), "-o", str(out)]) == 0
     header = out.read_text().splitlines()[0]
     assert header == "t,mx,my,mz,ax,ay,az,gx,gy,gz"
     rec = read_csv(out, units="gauss")
@@ -84,7 +83,7 @@ def test_extract_ulog(tmp_path):
 
 def test_extract_dataflash_gps_in_sidecar(tmp_path):
     out = tmp_path / "ap.csv"
-    assert cli(["extract", str(LOGS / "ardupilot_plane_test.BIN"), "--instance", "1", "-o", str(out)]) == 0
+    assert cli(["extract", str(shared_data("logs/ardupilot_plane_test.BIN")), "--instance", "1", "-o", str(out)]) == 0
     meta = json.loads(Path(f"{out}.meta.json").read_text())
     assert meta["units"] == "mgauss" and meta["metadata"]["instance"] == 1
     assert meta["gps"]["lat_deg"] == pytest.approx(-35.3626277)

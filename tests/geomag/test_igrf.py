@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,17 +12,29 @@ from compasscal.geomag import FieldModelWarning, field
 from compasscal.geomag.coefficients import load_model, parse_cof
 from compasscal.geomag.synthesis import synthesize
 
-DATA = Path(__file__).parent / "data"
-
 
 def _igrf14syn_rows():
-    """Values from the IAGA reference routine igrf14syn (see the file header for the source). The generator
-    printed the altitude rounded to 0.01 km from r - 6378.137 with r on a 0.01 km grid, so the true altitude
-    is the printed one + 0.003 km. igrf14syn's spheroid (b^2 = 40408296 km^2) differs from WGS84 by 0.3 m,
-    which with its arithmetic accounts for the remaining <= 0.02 nT; hence the 0.03 nT tolerance."""
-    rows = np.loadtxt(DATA / "IGRF14_igrf14syn_geodetic.txt", comments="#")
-    date, alt, colat, lon = rows[:, 0], rows[:, 1] + 0.003, rows[:, 2], rows[:, 3]
-    return date, alt, 90.0 - colat, lon, rows[:, 4:7], rows[:, 7]
+    """Reference values from the IAGA reference synthesis routine igrf14syn (geodetic input, itype=1) as ported
+    line by line to Python by pyIGRF14 1.0.4 (test dependency; its own copy of IAGA's coefficient table, not the
+    .shc file compasscal ships), at seeded random points: 60 inside the validity, 10 extrapolated to 2030-2035,
+    30 above 850 km. When these replaced a copied table of the Fortran routine's printed output (JuliaSpace
+    IGRF_Test, 100 rows), the port reproduced all 100 printed values to 0.010 nT. igrf14syn's spheroid
+    (b^2 = 40408296 km^2) differs from WGS84 by 0.3 m, which with its arithmetic accounts for <= 0.02 nT; hence
+    the 0.03 nT tolerance."""
+    import contextlib
+    import io
+
+    from pyIGRF14.calculate import igrf12syn  # the port keeps the routine's old name; it synthesises IGRF-14
+
+    rng = np.random.default_rng(14)
+    date = np.concatenate([rng.uniform(1900.0, 2030.0, 60), rng.uniform(2030.01, 2035.0, 10),
+                           rng.uniform(1900.0, 2035.0, 30)])
+    alt = np.concatenate([rng.uniform(0.0, 850.0, 70), rng.uniform(850.5, 1600.0, 30)])
+    lat = np.degrees(np.arcsin(rng.uniform(-1.0, 1.0, 100)))     # uniform over the sphere
+    lon = rng.uniform(0.0, 360.0, 100)
+    with contextlib.redirect_stdout(io.StringIO()):              # it prints a notice for every date after 2030
+        values = np.array([igrf12syn(d, 1, h, la, lo) for d, h, la, lo in zip(date, alt, lat, lon)])
+    return date, alt, lat, lon, values[:, :3], values[:, 3]
 
 
 TOLERANCE_NT = 0.03

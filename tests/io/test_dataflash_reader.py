@@ -11,10 +11,13 @@ import pytest
 from compasscal.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
 from compasscal.io.dataflash import gps_to_utc
+from _support.shared_data import shared_data
 from logwriters_for_tests import DataFlashWriter, write_dataflash
 
-DATA = Path(__file__).parent / "data"
-SAMPLE = DATA / "ardupilot_plane_test.BIN"
+
+def sample() -> Path:
+    """The real pymavlink test log, read from ../shared/data."""
+    return shared_data("logs/ardupilot_plane_test.BIN")
 
 
 def read_quiet(path, **kw):
@@ -35,9 +38,9 @@ def correct_field(raw, ofs, dia, odi, scale, mot=(0, 0, 0)):
 def test_real_sample_three_compasses():
     from pymavlink import mavutil
 
-    assert detect_format(SAMPLE) == "dataflash"
+    assert detect_format(sample()) == "dataflash"
     # independent read of the logged (corrected) fields with pymavlink
-    conn = mavutil.mavlink_connection(str(SAMPLE))
+    conn = mavutil.mavlink_connection(str(sample()))
     logged = {"MAG": [], "MAG2": [], "MAG3": []}
     params = {}
     while (m := conn.recv_match(type=["MAG", "MAG2", "MAG3", "PARM"])) is not None:
@@ -47,7 +50,7 @@ def test_real_sample_three_compasses():
             logged[m.get_type()].append((m.MagX, m.MagY, m.MagZ))
     conn.close()
     for inst, kind in enumerate(("MAG", "MAG2", "MAG3")):
-        rec = read_quiet(SAMPLE, instance=inst)
+        rec = read_quiet(sample(), instance=inst)
         assert rec.units == "mgauss" and len(rec) == 8
         sfx = "" if inst == 0 else str(inst + 1)
         ofs = np.array([params[f"COMPASS_OFS{sfx}_{a}"] for a in "XYZ"])
@@ -61,7 +64,7 @@ def test_real_sample_three_compasses():
         assert rec.gps is not None and rec.gps.lat_deg == pytest.approx(-35.3626277)
         assert rec.gps.time == np.datetime64("2017-10-29T01:47:10", "ms")  # GWk 1973, GMS 6448000, 18 leap s
     # compass 1 has a soft-iron matrix in this log: the undo is not a mere offset subtraction
-    rec0 = read_quiet(SAMPLE, instance=0)
+    rec0 = read_quiet(sample(), instance=0)
     assert not np.allclose(rec0.mag, np.asarray(logged["MAG"], float) - ofs_of(params, ""), atol=1.0)
 
 
@@ -116,13 +119,13 @@ def test_log_without_mag(tmp_path):
 
 def test_missing_instance():
     with pytest.raises(LogFormatError, match="instance 5 .*instances present: 0, 1, 2"):
-        read_quiet(SAMPLE, instance=5)
+        read_quiet(sample(), instance=5)
 
 
 @pytest.mark.parametrize("size", [2, 3, 50, 1000])
 def test_truncated_real_log(tmp_path, size):
     path = tmp_path / "cut.bin"
-    path.write_bytes(SAMPLE.read_bytes()[:size])
+    path.write_bytes(sample().read_bytes()[:size])
     with pytest.raises(LogFormatError, match="cut.bin"):
         read_quiet(path)
 
@@ -140,7 +143,7 @@ def test_gps_time():
 
 
 def test_truncated_log_warns_and_is_marked(tmp_path):
-    data = SAMPLE.read_bytes()
+    data = sample().read_bytes()
     path = tmp_path / "half.bin"
     path.write_bytes(data[:len(data) // 2])
     with pytest.warns(UserWarning, match=r"half.bin: the log is truncated: it ends with \d+ bytes at byte \d+ of "
@@ -157,7 +160,7 @@ def test_truncated_log_warns_and_is_marked(tmp_path):
     # the bundled sample itself is exactly 64 KiB, cut inside its last (AHR2) message: it says so
     with pytest.warns(UserWarning, match=r"truncated: it ends with 24 bytes at byte 65512 of 65536 that are not a "
                                          r"complete message \(an incomplete AHR2 message of 45 bytes\)"):
-        assert read_recording(SAMPLE).metadata["truncated"] is True
+        assert read_recording(sample()).metadata["truncated"] is True
 
 
 def test_written_log_cut_inside_the_last_message(tmp_path):

@@ -4,21 +4,19 @@ from __future__ import annotations
 
 import shutil
 import warnings
-from pathlib import Path
 
 import pytest
 
 from compasscal.errors import InputError, LogFormatError
 from compasscal.io import detect_format, read_recording
-
-DATA = Path(__file__).parent / "data"
+from _support.shared_data import shared_data
 
 
 def test_content_not_extension(tmp_path):
     ulog = tmp_path / "flight.dat"
-    shutil.copy(DATA / "px4_sample.ulg", ulog)
+    shutil.copy(shared_data("logs/px4_sample.ulg"), ulog)
     df = tmp_path / "flight.csv"  # a DataFlash log with a misleading extension
-    shutil.copy(DATA / "ardupilot_plane_test.BIN", df)
+    shutil.copy(shared_data("logs/ardupilot_plane_test.BIN"), df)
     assert detect_format(ulog) == "ulog"
     assert detect_format(df) == "dataflash"
     with warnings.catch_warnings():
@@ -66,4 +64,4 @@ def test_corrupt_ros1_bag(tmp_path):
 
 def test_negative_instance(tmp_path):
     with pytest.raises(InputError, match="--instance"):
-        read_recording(DATA / "ardupilot_plane_test.BIN", instance=-1)
+        read_recording(shared_data("logs/ardupilot_plane_test.BIN"), instance=-1)

@@ -10,10 +10,13 @@ import pytest
 
 from compasscal.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
+from _support.shared_data import shared_data
 from logwriters_for_tests import ULogWriter, write_modern_ulog
 
-DATA = Path(__file__).parent / "data"
-SAMPLE = DATA / "px4_sample.ulg"
+
+def sample() -> Path:
+    """The real PX4/pyulog sample log, read from ../shared/data."""
+    return shared_data("logs/px4_sample.ulg")
 
 
 def read_quiet(path, **kw):
@@ -24,8 +27,8 @@ def read_quiet(path, **kw):
 
 def test_real_sample_legacy_sensor_combined():
     with pytest.warns(UserWarning, match="already has PX4's onboard calibration"):
-        rec = read_recording(SAMPLE)
-    assert detect_format(SAMPLE) == "ulog"
+        rec = read_recording(sample())
+    assert detect_format(sample()) == "ulog"
     assert rec.units == "gauss"
     assert rec.metadata["topic"] == "sensor_combined"
     assert 5000 < len(rec) < 7000  # ~100 Hz over 60 s, repeats at the IMU rate removed
@@ -98,20 +101,20 @@ def test_ulog_without_magnetometer_names_what_it_found(tmp_path):
 @pytest.mark.parametrize("size", [7, 16, 300, 5000])
 def test_truncated_real_ulog(tmp_path, size):
     path = tmp_path / "cut.ulg"
-    path.write_bytes(SAMPLE.read_bytes()[:size])
+    path.write_bytes(sample().read_bytes()[:size])
     with pytest.raises(LogFormatError, match="cut.ulg"):
         read_quiet(path)
 
 
 def test_truncated_in_the_data_still_reads_what_is_there(tmp_path):
     path = tmp_path / "half.ulg"
-    path.write_bytes(SAMPLE.read_bytes()[:2_000_000])
+    path.write_bytes(sample().read_bytes()[:2_000_000])
     rec = read_quiet(path)
     assert 1000 < len(rec) < 6000
 
 
 def test_truncated_ulog_warns_and_is_marked(tmp_path):
-    data = SAMPLE.read_bytes()
+    data = sample().read_bytes()
     path = tmp_path / "half.ulg"
     path.write_bytes(data[:len(data) // 2])
     with pytest.warns(UserWarning, match=r"half.ulg: the ULog is truncated: it ends mid-message at byte \d+ of "
@@ -124,7 +127,7 @@ def test_truncated_ulog_warns_and_is_marked(tmp_path):
     # the complete sample and a log cut exactly on a message boundary are not flagged
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        full = read_recording(SAMPLE)
+        full = read_recording(sample())
     assert full.metadata["truncated"] is False and not any("truncated" in str(w.message) for w in caught)
     boundary = tmp_path / "boundary.ulg"
     boundary.write_bytes(data[:rec.metadata["truncated_at_byte"]])

@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from compasscal.calibrate import CalibrationRun, run_calibration
-from compasscal.cli.calibrate import example_path
 from compasscal.io.csv import read_csv
 from compasscal.simulate import scenario, simulate
+from _support.shared_data import shared_data
 
-DATA = Path(__file__).parent / "data"
-TOMI = DATA / "tomisuarez_qmc5883l_filtered_raw_dec8.csv"
+#: the report tests use every 8th sample of the QMC5883L log (2,844 of 22,745): the same coverage, 8x faster
+TOMI_DECIMATION = 8
 CHROMIUM = "/usr/bin/chromium"
 
 
@@ -33,14 +33,15 @@ def paper_run() -> CalibrationRun:
 
 @pytest.fixture(scope="session")
 def ck_run() -> CalibrationRun:
-    """The bundled real recording (CK-Explorer, 12,000 samples), magnetometer-only fit."""
-    return run_calibration(read_csv(example_path()), use_accel=False)
+    """Real recording (CK-Explorer, 12,000 samples, whole sphere, large hard iron), magnetometer-only fit."""
+    return run_calibration(read_csv(shared_data("real/ckexplorer_acc_mag_log.csv")), use_accel=False)
 
 
 @pytest.fixture(scope="session")
 def tomi_run() -> CalibrationRun:
-    """Real QMC5883L recording (strongly distorted, mag only, 50 Hz)."""
-    return run_calibration(read_csv(TOMI, units="counts"))
+    """Real QMC5883L recording (strongly distorted, mag only, 50 Hz), decimated here at test time."""
+    rec = read_csv(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
+    return run_calibration(rec.select(slice(None, None, TOMI_DECIMATION)))
 
 
 def truth_run(sim) -> CalibrationRun:
