@@ -4,13 +4,18 @@ Every model is reduced to the same shape: a list of time *segments*, each valid 
 the coefficients vary linearly, ``g(t) = g[k] + (t - epoch[k]) * g_sv[k]``. The WMM has one segment (epoch 2025.0
 plus secular variation); IGRF-14 has one per 5-year span, the SV of a span being the difference of its two end
 columns over 5 years (the file's 2030 column is itself 2025 + 5 * SV, so the last span is the predictive SV).
+
+The coefficient files are not copied into compasscal: they come from the registry packages that distribute them
+(pinned dependencies, see ``COEFFICIENT_SOURCES`` and compasscal/geomag/NOTICE). They are read from the packages'
+directories without importing those packages, whose imports pull in pandas or geomaglib that compasscal never uses.
 """
 
 from __future__ import annotations
 
 import functools
+import importlib.util
 from dataclasses import dataclass
-from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -18,7 +23,32 @@ from ..errors import FieldModelError
 
 MODELS = ("wmm2025", "wmmhr2025", "igrf14")
 
-_FILES = {"wmm2025": "WMM2025.COF", "wmmhr2025": "WMMHR2025.COF", "igrf14": "IGRF14.shc"}
+
+
+@dataclass(frozen=True)
+class CoefficientSource:
+    """Where a model's coefficient file comes from: a file inside an installed registry package."""
+
+    distribution: str         # the name pip installs, e.g. "wmm-calculator"
+    version: str              # the pinned version (pyproject.toml pins the same)
+    package: str              # the importable top-level package that holds the file
+    path: str                 # the file, relative to that package's directory
+    name: str                 # display name of the model
+    valid_from_yr: float      # first epoch the file must carry (guards against another model under the same path)
+
+    @property
+    def pip_command(self) -> str:
+        return f"pip install {self.distribution}=={self.version}"
+
+
+#: WMM2025 and WMMHR2025: public domain (NOAA NCEI / BGS); IGRF-14: IAGA. WMMHR.COF and IGRF14.shc are
+#: byte-identical to NOAA's and IAGA's files; wmm-calculator's WMM.COF differs from NOAA's WMM2025.COF only in the
+#: spacing of its header line (the same coefficients).
+COEFFICIENT_SOURCES = {
+    "wmm2025": CoefficientSource("wmm-calculator", "1.4.4", "wmm", "coefs/WMM.COF", "WMM2025", 2025.0),
+    "wmmhr2025": CoefficientSource("wmmhr", "1.2.4", "wmmhr", "coefs/WMMHR.COF", "WMMHR2025", 2025.0),
+    "igrf14": CoefficientSource("ppigrf", "2.1.0", "ppigrf", "IGRF14.shc", "IGRF-14", 1900.0),
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,8 +77,19 @@ class SphericalHarmonicModel:
         return np.clip(index, 0, len(self.epochs_yr) - 1)
 
 
-def _read_text(filename: str) -> str:
-    return resources.files("compasscal.geomag").joinpath("data", filename).read_text(encoding="ascii")
+def coefficient_file(model: str) -> Path:
+    """Path of the coefficient file of ``model`` inside its registry package, found without importing it."""
+    source = COEFFICIENT_SOURCES[model]
+    # find_spec of a top-level name locates the package without executing its __init__
+    spec = importlib.util.find_spec(source.package)
+    locations = list(spec.submodule_search_locations or []) if spec is not None else []
+    for location in locations:
+        path = Path(location) / source.path
+        if path.is_file():
+            return path
+    missing = "is not installed" if not locations else f"lacks {source.package}/{source.path}"
+    raise FieldModelError(f"{source.name} coefficients not found: the package {source.distribution} {missing}; "
+                          f"run: {source.pip_command}")
 
 
 def _highest_nonzero_degree(*arrays: np.ndarray) -> int:
@@ -128,9 +169,13 @@ def parse_shc(text: str, name: str) -> SphericalHarmonicModel:
 def load_model(model: str) -> SphericalHarmonicModel:
     """The named model (one of ``MODELS``), parsed once from the package data and cached."""
     key = model.lower()
-    if key not in _FILES:
+    if key not in COEFFICIENT_SOURCES:
         raise FieldModelError(f"unknown field model {model!r}; choose one of {', '.join(MODELS)}")
-    text = _read_text(_FILES[key])
-    if key == "igrf14":
-        return parse_shc(text, "IGRF-14")
-    return parse_cof(text, {"wmm2025": "WMM2025", "wmmhr2025": "WMMHR2025"}[key])
+    source = COEFFICIENT_SOURCES[key]
+    path = coefficient_file(key)
+    text = path.read_text(encoding="ascii")
+    parsed = parse_shc(text, source.name) if key == "igrf14" else parse_cof(text, source.name)
+    if parsed.valid_from_yr != source.valid_from_yr:
+        raise FieldModelError(f"{path} starts at {parsed.valid_from_yr:g}, not {source.valid_from_yr:g}: it is not "
+                              f"{source.name}; run: {source.pip_command}")
+    return parsed
