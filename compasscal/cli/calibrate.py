@@ -3,21 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import replace
 import os
-from importlib import resources
 
 from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
+from ..simulate import Simulation, scenario
 from ..summary import format_calibration
 from .common import Progress, add_input_options, input_axes, load_input
 
-EXAMPLE = "ckexplorer_acc_mag_log.csv"
+#: what --example calibrates, named as the recording's source (and so in the report and the calibration file):
+#: compasscal ships no recording of anybody else's, so the example is made here and says so
+EXAMPLE_SOURCE = "SIMULATED example, not a real recording: the paper's compass (Table 1 offsets and scales)"
+#: fixed, so that the example prints the same numbers on every machine
+EXAMPLE_SEED = 0
+#: input options and their "not given" values: none applies to the simulated example
+_INPUT_DEFAULTS = {"units": None, "columns": None, "accel_units": "auto", "gyro_units": "rad/s", "instance": None,
+                   "mag_axes": None, "accel_axes": None}
 
 
-def example_path() -> str:
-    """Path of the bundled real recording (Apache-2.0, CK-Explorer; see compasscal/examples/ATTRIBUTION.md)."""
-    return str(resources.files("compasscal.examples") / EXAMPLE)
+def example_simulation() -> Simulation:
+    """The example: the simulator's paper compass (Dai et al. 2012, Table 1: hard-iron offsets and axis scales in
+    raw counts, the site's dip and declination), turned through every orientation, with accelerometer and gyro."""
+    sim = scenario("paper", seed=EXAMPLE_SEED)
+    return replace(sim, recording=replace(sim.recording, source=EXAMPLE_SOURCE))
+
+
+def _example_truth_line(sim: Simulation) -> str:
+    truth = sim.truth
+    offset = ", ".join(f"{v:g}" for v in truth.offset)
+    scales = ", ".join(f"{v:g}" for v in truth.distortion.diagonal())
+    return (f"simulated truth: offset {offset} {truth.units}, axis scales {scales} {truth.units} per unit field, "
+            f"dip {truth.dip_deg:.2f} deg, noise {truth.noise_std:g} {truth.units}")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "rotation; refuse what the data do not support.")
     p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag")
     p.add_argument("--example", action="store_true",
-                   help=f"calibrate the bundled real recording ({EXAMPLE}) and write a report")
+                   help="calibrate a simulated example (the paper's compass, Table 1 distortions; not a real "
+                        "recording) and write a report")
     p.add_argument("-o", "--output", help="calibration file to write (JSON, format compasscal/1)")
     p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
     p.add_argument("--no-accel", action="store_true",
@@ -42,12 +61,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.example == bool(args.input):
-        raise InputError("give a recording to calibrate, or --example for the bundled one")
-    path = example_path() if args.example else args.input
+        raise InputError("give a recording to calibrate, or --example for a simulated one")
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
     if report_dir and os.path.exists(report_dir) and not os.path.isdir(report_dir):
         raise InputError(f"--report {report_dir}: exists and is not a directory")
-    rec = load_input(args, path)
+    if args.example:
+        given = [name for name, default in _INPUT_DEFAULTS.items() if getattr(args, name) != default]
+        if given:
+            raise InputError(f"--example simulates its own recording: drop the input option(s) "
+                             f"{', '.join('--' + n.replace('_', '-').replace('mag-axes', 'axes') for n in given)}")
+        print("compasscal: --example calibrates a SIMULATED recording (the paper's compass, Table 1 distortions), "
+              "not a real one", file=sys.stderr)
+        sim = example_simulation()
+        rec = sim.recording
+    else:
+        rec = load_input(args, args.input)
     result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
                              use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
                              progress=Progress("fitting"))
@@ -60,8 +88,14 @@ def run(args: argparse.Namespace) -> int:
     page = None
     if report_dir:
         from ..report import write_calibration_report
-        page = write_calibration_report(result, report_dir)
-    print(f"{path}: {len(rec)} samples read")
+        title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
+            if args.example else None
+        page = write_calibration_report(result, report_dir, title=title)
+    if args.example:
+        print(f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated")
+        print(_example_truth_line(sim))
+    else:
+        print(f"{args.input}: {len(rec)} samples read")
     print(format_calibration(cal))
     print(format_report_metrics(report_metrics(result)))
     if args.output:
