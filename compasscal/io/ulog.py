@@ -18,7 +18,7 @@ So: ``sensor_mag`` without ``x_raw`` is read as raw; anything else is returned a
 ``metadata["onboard_calibration"]["applied"] = True`` with a warning -- the rotation needed to undo it is not fully
 recoverable from the log (board rotation plus SENS_BOARD_*_OFF levelling), so we do not guess.
 
-The bundled sample ``px4_sample.ulg`` (PX4 fd483321, 2016, AUAV-X21) is of the second kind: it has neither
+The PX4/pyulog sample ``px4_sample.ulg`` (PX4 fd483321, 2016, AUAV-X21) is of the second kind: it has neither
 ``sensor_mag`` nor ``vehicle_magnetometer``, only ``sensor_combined.magnetometer_ga`` (about 0.48 G, repeated at
 the sensor_combined rate; deduplicated here by magnetometer timestamp) and CAL_MAG0_XOFF.. offsets.
 

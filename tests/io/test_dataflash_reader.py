@@ -157,7 +157,7 @@ def test_truncated_log_warns_and_is_marked(tmp_path):
     boundary = tmp_path / "boundary.bin"
     boundary.write_bytes(data[:at])
     assert read_quiet(boundary).metadata["truncated"] is False
-    # the bundled sample itself is exactly 64 KiB, cut inside its last (AHR2) message: it says so
+    # the pymavlink sample itself is exactly 64 KiB, cut inside its last (AHR2) message: it says so
     with pytest.warns(UserWarning, match=r"truncated: it ends with 24 bytes at byte 65512 of 65536 that are not a "
                                          r"complete message \(an incomplete AHR2 message of 45 bytes\)"):
         assert read_recording(sample()).metadata["truncated"] is True

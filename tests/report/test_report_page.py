@@ -86,7 +86,7 @@ def test_report_simulated_paper(paper_run, tmp_path):
     assert metrics["horizontal"]["before"]["flattening"] == pytest.approx(0.0645, abs=0.003)
 
 
-def test_report_real_bundled_example(ck_run, tmp_path):
+def test_report_real_ckexplorer(ck_run, tmp_path):
     _check_report(ck_run, tmp_path / "ck")
 
 
