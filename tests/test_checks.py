@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import numpy as np
 import pytest
+from _support.shared_data import shared_data
 from compasscal.checks import check_conventions
 from compasscal.calibration import Calibration
 from compasscal.simulation import simulate
@@ -59,10 +60,8 @@ def test_check_conventions_gyro_against_magnetometer():
 
 def test_vn100_real_log_follows_frd_conventions():
     """The VN-100 car log (FRD body, specific force, gyro z down) raises no convention warning."""
-    from pathlib import Path
-
     from compasscal.io import read_recording
-    rec = read_recording(Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv", units="gauss")
+    rec = read_recording(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
     assert check_conventions(rec) == []
     # an offset-only horizontal calibration: circle centre of x, y over the turns (algebraic fit), z untouched
     turning = rec.t_s > 66.0

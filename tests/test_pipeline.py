@@ -8,6 +8,7 @@ from compasscal.estimators import alignment
 from compasscal.pipeline import MAX_CONDITION_NUMBER, calibrate, run_calibration
 from compasscal.recording import Recording
 from compasscal.simulation import scenario, simulate
+from _support.shared_data import shared_data
 
 
 def mag_only(sim):
@@ -153,11 +154,9 @@ def test_tilt_limited_with_accelerometer_is_solvable():
 
 
 def test_car_driven_in_circles_is_recognised_as_yaw_only():
-    from pathlib import Path
-
     from compasscal.io import read_csv
 
-    rec = read_csv(Path(__file__).parent / "data" / "vn100_car_circles_aryaman.csv", units="gauss")
+    rec = read_csv(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
     with pytest.raises(FitRefused, match="yaw-only"):
         calibrate(rec)
 

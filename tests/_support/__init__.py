@@ -1,1 +1,1 @@
-"""Helpers shared by the tests (not tests themselves)."""
+"""Helpers shared by tests in several directories (imported as ``_support``: tests/ is on sys.path via conftest)."""
