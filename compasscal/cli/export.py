@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
+from ..export.rotation import ROTATION_MODES
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -13,10 +14,12 @@ def register(subparsers) -> argparse.ArgumentParser:
         "export", help="write a calibration as autopilot parameters, a C header or JSON",
         description="Export a compasscal calibration: ardupilot (.param, COMPASS_OFS/DIA/ODI/SCALE in mGauss), "
                     "px4 (QGC .params, CAL_MAGn_*OFF/*SCALE/*ODIAG in gauss), c (C99 header with "
-                    "<prefix>_apply()), json (compasscal/1). Autopilots take only a symmetric matrix: a "
-                    "calibration that holds a rotation is exported as its symmetric part, with a warning "
-                    "giving the heading error that costs. Parameters the autopilot itself would reject (ArduPilot: "
-                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX 1800 mGauss) are "
+                    "<prefix>_apply()), json (compasscal/1). Autopilots take a symmetric matrix and an orientation: "
+                    "the rotation a calibration holds (frame accelerometer) is written as the nearest "
+                    "COMPASS_ORIENTn / CAL_MAGn_ROT entry, or exactly with --rotation custom; if what the file "
+                    "cannot carry costs more than --max-heading-error of heading, the export is refused (exit 3). "
+                    "Parameters the autopilot itself would reject (ArduPilot: "
+                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max) are "
                     "refused; ones it would flag (PX4: offsets over 1.3 gauss) and a matrix far from identity are "
                     "warned about.")
     parser.add_argument("calibration", metavar="CAL.json", help="calibration file (compasscal/1)")
@@ -36,6 +39,22 @@ def register(subparsers) -> argparse.ArgumentParser:
                         help="--format c only: C identifier prefix of the header's symbols (NAME_offset, "
                              "NAME_matrix, NAME_apply) and of its include guard NAME_CALIBRATION_H; give each "
                              "compass its own to include several headers in one file (default compasscal)")
+    parser.add_argument("--rotation", choices=ROTATION_MODES, default="enum",
+                        help="how ardupilot/px4 carry the calibration's mounting rotation: enum (default) the "
+                             "nearest COMPASS_ORIENTn / CAL_MAGn_ROT entry; custom the exact roll/pitch/yaw "
+                             "(ArduPilot 4.2+: COMPASS_ORIENTn=101 with CUST_ROT1_*; PX4 1.15+: CAL_MAGn_ROT=100 "
+                             "with CAL_MAGn_ROLL/PITCH/YAW)")
+    parser.add_argument("--max-heading-error", type=float, default=1.0, metavar="DEG",
+                        help="refuse (exit 3) when the rotation the file cannot carry costs more heading than this "
+                             "(deg at level, default %(default)s)")
+    parser.add_argument("--allow-rotation-loss", action="store_true",
+                        help="write the file even then, stating the cost in it and on stderr")
+    parser.add_argument("--offsets-max", type=float, default=None, metavar="MGAUSS",
+                        help="ardupilot: the vehicle's COMPASS_OFFS_MAX (500..3000 mGauss, default 1800) the "
+                             "offsets are checked against")
+    parser.add_argument("--sysid", type=int, default=1, metavar="N",
+                        help="px4: QGroundControl vehicle id (MAV_SYS_ID; QGC rejects a file for another, default 1)")
+    parser.add_argument("--compid", type=int, default=1, metavar="N", help="px4: component id (default 1)")
     parser.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write (atomically)")
     parser.set_defaults(func=run)
     return parser
@@ -43,12 +62,20 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from ..calibration import Calibration
-    from ..export import check_instance, export_calibration
+    from ..errors import ExportError
+    from ..export import ExportOptions, check_instance, export_calibration
 
     check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
+    if args.offsets_max is not None and args.export_format != "ardupilot":
+        raise ExportError("--offsets-max applies only to --format ardupilot (COMPASS_OFFS_MAX)")
+    if (args.sysid, args.compid) != (1, 1) and args.export_format != "px4":
+        raise ExportError("--sysid / --compid apply only to --format px4 (QGroundControl .params)")
+    options = ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
+                            allow_rotation_loss=args.allow_rotation_loss, offsets_max_mgauss=args.offsets_max,
+                            sysid=args.sysid, compid=args.compid)
     cal = Calibration.load(args.calibration)
     notes = export_calibration(cal, args.export_format, args.output, instance=args.instance,
-                               counts_per_gauss=args.counts_per_gauss, prefix=args.prefix)
+                               counts_per_gauss=args.counts_per_gauss, prefix=args.prefix, options=options)
     print(f"compasscal export: {args.export_format} -> {args.output}"
           f"{' (' + str(len(notes)) + ' warning(s), see above)' if notes else ''}", file=sys.stderr)
     return 0

@@ -4,10 +4,13 @@ compasscal's calibration is ``calibrated = W @ (raw - o)`` with W a general 3x3 
 accept less:
 
 * ArduPilot (``COMPASS_OFS*/DIA*/ODI*/SCALE*``) and PX4 (``CAL_MAGn_*OFF/*SCALE/*ODIAG``) take a **symmetric**
-  matrix. When W is not symmetric (it holds a rotation, e.g. the magnetometer-to-accelerometer alignment of a
-  ``frame="accelerometer"`` fit), the exporters write the nearest expressible form, the symmetric positive definite
-  factor S of the polar decomposition ``W = R S``, warn, put a comment into the file and report the heading error
-  that costs (``heading_cost``).
+  matrix and a separate rotation (COMPASS_ORIENTn / CAL_MAGn_ROT). W is split by its polar decomposition
+  ``W = R S``: S goes into the matrix, R into the orientation parameter as the firmware can express it
+  (``compasscal.export.rotation``: the nearest enum entry, or with ``rotation="custom"`` the exact Euler angles).
+  What the file cannot carry is measured as heading error; above ``max_heading_error_deg`` the export is refused
+  (RotationLossError, exit 3) unless ``allow_rotation_loss``. Each firmware applies the parameters in its own
+  frame: PX4 ``R (S (raw - off))`` in the sensor's axes, ArduPilot ``M (R raw + OFS)`` in the body's, so ArduPilot
+  gets ``M = R S R^T`` and ``OFS = -R o``.
 * Units: ArduPilot works in mGauss, PX4 in gauss. A calibration in uT/nT/gauss/mgauss is converted; one in raw
   counts needs ``counts_per_gauss`` (ExportError otherwise).
 
@@ -29,11 +32,15 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import ExportError
+from ..geomag import field as geomag_field
+from ..orientations import rotation_heading_cost_deg
 from ..units import normalise_unit, unit_to_ut
+from .rotation import (ROTATION_MODES, FirmwareRotation, RotationLossError, describe_loss, plan_rotation,
+                       polar_decomposition)
 
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
            "PX4_LIMITS", "autopilot_form", "check_autopilot_form", "check_counts_per_gauss", "check_instance",
-           "polar_decomposition", "heading_cost", "export_calibration"]
+           "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError"]
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json")
 
@@ -55,24 +62,55 @@ COUNTS_PER_GAUSS_RANGE = (10.0, 100000.0)
 _IDENTITY_DIAG = (0.8, 1.2)
 _IDENTITY_OFFDIAG = 0.2
 
-#: a rotation smaller than this (deg) is floating-point noise, not a rotation the file cannot express
-_ROTATION_TOL_DEG = 1e-6
 #: dip used for the heading-cost figure when the calibration does not state one (mid-latitudes)
 _DEFAULT_DIP_DEG = 60.0
 
 
 @dataclass(frozen=True)
-class AutopilotForm:
-    """What an autopilot with a symmetric-matrix calibration can be given, in ``unit``."""
+class ExportOptions:
+    """How an autopilot export treats what the firmware cannot express (see the module docstring)."""
 
-    offset: np.ndarray        # o, in ``unit`` (the autopilot's own sign convention is applied by the writer)
-    matrix: np.ndarray        # S: W itself when symmetric, else the polar factor
+    rotation: str = "enum"                  # "enum" (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom"
+    max_heading_error_deg: float = 1.0      # refuse when the unexpressed rotation costs more heading than this
+    allow_rotation_loss: bool = False       # write it anyway, stating the cost
+    offsets_max_mgauss: float | None = None  # ArduPilot COMPASS_OFFS_MAX (500..3000; default 1800)
+    sysid: int = 1                          # QGroundControl .params vehicle id (MAV_SYS_ID)
+    compid: int = 1                         # ... and component id
+
+    def __post_init__(self) -> None:
+        if self.rotation not in ROTATION_MODES:
+            raise ExportError(f"unknown --rotation {self.rotation!r}; use one of {', '.join(ROTATION_MODES)}")
+        if not (math.isfinite(self.max_heading_error_deg) and self.max_heading_error_deg > 0):
+            raise ExportError(f"--max-heading-error must be a positive number of degrees, not "
+                              f"{self.max_heading_error_deg}")
+        if self.offsets_max_mgauss is not None and not 500 <= self.offsets_max_mgauss <= 3000:
+            raise ExportError(f"--offsets-max {self.offsets_max_mgauss:g} is outside ArduPilot's COMPASS_OFFS_MAX "
+                              "range 500..3000 mGauss; give the value set on the vehicle")
+        for name, value in (("--sysid", self.sysid), ("--compid", self.compid)):
+            if not 1 <= value <= 255:
+                raise ExportError(f"{name} must be a MAVLink id 1..255 (the vehicle's MAV_SYS_ID / component), "
+                                  f"not {value}")
+
+
+@dataclass(frozen=True)
+class AutopilotForm:
+    """What an autopilot with a symmetric matrix and a rotation parameter can be given, in ``unit``."""
+
+    offset: np.ndarray        # o in the frame the firmware corrects in (its own sign convention: the writer)
+    matrix: np.ndarray        # the symmetric matrix in that frame
     unit: str
-    field_strength: float     # |matrix (raw - offset)| in ``unit``
-    rotation_deg: float       # angle of the dropped rotation R (0 when W was symmetric)
-    heading_cost_deg: float   # worst heading change over yaw at level from dropping R
-    dip_deg: float            # dip used for heading_cost_deg
+    field_strength: float     # |firmware output| in ``unit``
+    rotation: FirmwareRotation
+    field_source: str         # where the field strength comes from (fitted radius or geomagnetic model)
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def rotation_deg(self) -> float:
+        return self.rotation.lost_deg
+
+    @property
+    def heading_cost_deg(self) -> float:
+        return self.rotation.heading_cost_deg
 
 
 #: Earth's field strength anywhere on the surface, gauss (with margin; ArduPilot accepts 0.15-0.95)
@@ -127,36 +165,14 @@ def check_instance(fmt: str, instance: int | None) -> None:
         raise ExportError(f"--instance {instance} is out of range for --format {fmt}: valid {lo}..{hi} ({what})")
 
 
-def polar_decomposition(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``W = R S`` with R a proper rotation and S symmetric positive definite (via the SVD; needs det W > 0)."""
-    u, sigma, vt = np.linalg.svd(w)
-    r = u @ vt
-    if np.linalg.det(r) < 0:  # cannot happen for det W > 0, kept so a bad input fails loudly, not silently
-        raise ExportError("the calibration matrix has a negative determinant; recalibrate")
-    s = vt.T @ np.diag(sigma) @ vt
-    return r, 0.5 * (s + s.T)
-
-
-def rotation_angle_deg(r: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))))
-
-
 def heading_cost(w: np.ndarray, s: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> float:
-    """Worst |heading(S (m - o)) - heading(W (m - o))| (deg) over every yaw at level flight.
+    """Worst |heading(S (m - o)) - heading(W (m - o))| (deg) over every yaw at level flight (W = R S).
 
-    With ``W = R S``, ``S (m - o) = R^T c`` where ``c = W (m - o)`` is compasscal's calibrated body-frame (FRD)
-    field. At level with yaw psi, c = Rz(psi)^T b, b = (cos dip, 0, sin dip) (magnetic NED, unit strength), and the
-    heading of a level FRD vector v is atan2(-v_y, v_x). Vectorised over yaw.
+    ``S (m - o) = R^T c`` with ``c = W (m - o)`` compasscal's calibrated body-frame field, so this is the heading
+    cost of the error rotation R^T (``compasscal.orientations.rotation_heading_cost_deg``).
     """
     r_t = np.linalg.solve(s.T, w.T)  # (W S^-1)^T = R^T, exact also when S is nearly singular in one axis
-    psi = np.linspace(0.0, 2 * math.pi, n_yaw, endpoint=False)
-    dip = math.radians(dip_deg)
-    c = np.stack([math.cos(dip) * np.cos(psi), -math.cos(dip) * np.sin(psi), np.full_like(psi, math.sin(dip))],
-                 axis=1)
-    v = c @ r_t.T
-    err = np.arctan2(-v[:, 1], v[:, 0]) - np.arctan2(-c[:, 1], c[:, 0])
-    err = (err + math.pi) % (2 * math.pi) - math.pi
-    return float(np.degrees(np.max(np.abs(err))))
+    return rotation_heading_cost_deg(r_t, dip_deg, n_yaw)
 
 
 def _dip_of(cal: Calibration) -> float | None:
@@ -168,35 +184,60 @@ def _dip_of(cal: Calibration) -> float | None:
     return None
 
 
-def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float | None, *,
-                   label: str) -> AutopilotForm:
-    """The symmetric-matrix form of ``cal`` in ``target_unit`` (see the module docstring)."""
+def _site_field(cal: Calibration, target_unit: str) -> tuple[float | None, str]:
+    """The geomagnetic model's intensity at the calibration's recorded site, in ``target_unit`` (None without one)."""
+    site = (cal.metadata.get("provenance") or {}).get("site") if isinstance(cal.metadata, dict) else None
+    if not isinstance(site, dict) or not all(k in site for k in ("lat_deg", "lon_deg", "date")):
+        return None, ("the fitted field strength (the calibration file records no site; with one, the geomagnetic "
+                      "model's intensity there is used, as ArduPilot's fix_radius does)")
+    f = geomag_field(site["lat_deg"], site["lon_deg"], site.get("alt_km", 0.0), site["date"],
+                     model=site.get("model", "wmm2025"))
+    total_ut = float(np.asarray(f.total_nT)) * 1e-3
+    where = (f"{site.get('model', 'wmm2025').upper()} intensity {total_ut:.2f} uT at the calibration's site "
+             f"({site['lat_deg']:.4f}, {site['lon_deg']:.4f}, {site['date']})")
+    return total_ut / unit_to_ut(target_unit), where
+
+
+def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float | None, *, label: str,
+                   correction_frame: str, options: ExportOptions = ExportOptions(),
+                   custom_param: str = "") -> AutopilotForm:
+    """The firmware form of ``cal`` in ``target_unit``: S and o in the frame the firmware corrects in
+    (``correction_frame`` "sensor" for PX4, "body" for ArduPilot), the rotation it applies, and what is lost.
+
+    Raises RotationLossError when the unexpressed rotation costs more than ``options.max_heading_error_deg``
+    (unless ``options.allow_rotation_loss``).
+    """
     k = unit_factor(cal, target_unit, counts_per_gauss)
-    w = cal.matrix
+    dip_known = _dip_of(cal)
+    dip = _DEFAULT_DIP_DEG if dip_known is None else dip_known
+    rot, s = plan_rotation(cal.matrix, cal.frame, options.rotation, dip)
     offset = cal.offset * k
+    strength = float(cal.field_strength) * k
+    model_strength, field_source = _site_field(cal, target_unit)
+    if model_strength is not None:
+        # the fit's radius is only the scale it was normalised to; the firmware's field should be Earth's there
+        s = s * (model_strength / strength)
+        strength = model_strength
     notes: list[str] = []
-    if np.allclose(w, w.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(w))))):
-        s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0
-        dip = _dip_of(cal) or _DEFAULT_DIP_DEG
-    else:
-        r, s = polar_decomposition(w)
-        angle = rotation_angle_deg(r)
-        dip_known = _dip_of(cal)
-        dip = _DEFAULT_DIP_DEG if dip_known is None else dip_known
-        cost = heading_cost(w, s, dip)
-        if angle < _ROTATION_TOL_DEG:
-            s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0
-        else:
-            why = ("it includes the magnetometer-to-accelerometer alignment (frame=accelerometer)"
-                   if cal.frame == "accelerometer" else "the fit returned a non-symmetric matrix")
-            notes.append(f"{label} takes only a symmetric matrix but the calibration matrix holds a "
-                         f"{angle:.3f} deg rotation ({why}); exported its symmetric part S of W = R S. Heading "
-                         f"differs from compasscal's by up to {cost:.3f} deg at level (dip "
-                         f"{dip:.0f} deg{'' if dip_known is not None else ' assumed'}); set the sensor's "
-                         "orientation parameter to carry the rotation, or use --format c/json to keep it")
-    return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit),
-                         field_strength=float(cal.field_strength) * k, rotation_deg=angle, heading_cost_deg=cost,
-                         dip_deg=dip, notes=notes)
+    if rot.heading_cost_deg > 0.0:
+        text = describe_loss(rot, label)
+        fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
+        if rot.heading_cost_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
+            raise RotationLossError(f"{text}, more than --max-heading-error {options.max_heading_error_deg:g} deg; "
+                                    f"nothing written: {fix + ', or ' if fix else ''}pass --allow-rotation-loss to "
+                                    "write it anyway")
+        within = rot.heading_cost_deg <= options.max_heading_error_deg
+        notes.append(f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
+                     + (f"; to carry it exactly {fix}" if fix else ""))
+    if correction_frame == "body":
+        # ArduPilot corrects after rotating: M (E raw + OFS) = E S (raw - o) with M = E S E^T, OFS = -E o
+        offset = rot.matrix @ offset
+        s = rot.matrix @ s @ rot.matrix.T
+        s = 0.5 * (s + s.T)
+    elif correction_frame != "sensor":
+        raise ValueError(f"correction_frame must be 'sensor' or 'body', not {correction_frame!r}")
+    return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit), field_strength=strength,
+                         rotation=rot, field_source=field_source, notes=notes)
 
 
 @dataclass(frozen=True)
@@ -274,12 +315,15 @@ def fmt_float(value: float) -> str:
 
 
 def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
-                       counts_per_gauss: float | None = None, prefix: str = "compasscal") -> list[str]:
+                       counts_per_gauss: float | None = None, prefix: str = "compasscal",
+                       options: ExportOptions | None = None) -> list[str]:
     """Write ``cal`` as ``fmt`` (one of EXPORT_FORMATS) to ``path`` atomically; return the warnings issued.
 
     ``instance`` follows INSTANCE_NUMBERING (ArduPilot 1..3, PX4 0..3, none for c/json); ``prefix`` names the C
-    header's symbols and include guard (c only).
+    header's symbols and include guard (c only); ``options`` how the autopilot formats treat the rotation and
+    their limits (ExportOptions; c and json keep the full matrix and take none).
     """
+    options = ExportOptions() if options is None else options
     fmt = fmt.lower()
     if fmt not in EXPORT_FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; use one of {', '.join(EXPORT_FORMATS)}")
@@ -293,11 +337,11 @@ def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, i
     if fmt == "ardupilot":
         from .ardupilot import write_param_file
         notes = write_param_file(cal, path, instance=1 if instance is None else instance,
-                                 counts_per_gauss=counts_per_gauss)
+                                 counts_per_gauss=counts_per_gauss, options=options)
     elif fmt == "px4":
         from .px4 import write_params_file
         notes = write_params_file(cal, path, instance=0 if instance is None else instance,
-                                  counts_per_gauss=counts_per_gauss)
+                                  counts_per_gauss=counts_per_gauss, options=options)
     elif fmt == "c":
         from .c_header import write_header
         notes = write_header(cal, path, counts_per_gauss=counts_per_gauss, prefix=prefix)

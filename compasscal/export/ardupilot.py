@@ -8,11 +8,14 @@ ArduPilot's correction (libraries/AP_Compass/AP_Compass_Backend.cpp, ``AP_Compas
     mag = mat * mag;
     mag += motor_offset;                  // COMPASS_MOT*, not touched here
 
-so with compasscal's ``W (raw - o)``: OFS = -o (mGauss), DIA = diag(S), ODI = (S01, S02, S12), SCALE = 1.
+so with compasscal's ``W (raw - o)`` = ``R S (raw - o)`` and the firmware's rotation E (COMPASS_ORIENTn; see
+``compasscal.export.rotation``): OFS = -E o (mGauss, body axes), [DIA, ODI] = E S E^T, SCALE = 1, ORIENT = E.
 Parameter names per compass (AP_Compass.cpp ``Compass::var_info``): "OFS", "OFS2", "OFS3", "DIA"/"DIA2"/"DIA3",
 "ODI"/"ODI2"/"ODI3", "SCALE"/"SCALE2"/"SCALE3"; vector parameters get _X/_Y/_Z. The correction is applied after
-``rotate_field`` (COMPASS_ORIENTn / AHRS_ORIENTATION), i.e. in body axes: the calibration must be of readings in
-those axes (as the DataFlash reader returns them).
+``rotate_field`` (COMPASS_ORIENTn for an external compass, AHRS_ORIENTATION for an internal one), i.e. in body axes.
+A calibration with ``frame="accelerometer"`` carries the rotation (written as COMPASS_ORIENTn); one with
+``frame="sensor"`` determines none, so its readings must already be in body axes (as the DataFlash reader returns
+them) and COMPASS_ORIENTn is left as it is.
 
 File format: one ``NAME,VALUE`` per line, ``#`` comments -- what Mission Planner writes and both Mission Planner
 and MAVProxy/pymavlink (``mavparm.MAVParmDict.load``: strips ``#`` comments, accepts ',' or blanks) load.
@@ -20,12 +23,18 @@ and MAVProxy/pymavlink (``mavparm.MAVParmDict.load``: strips ``#`` comments, acc
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 from .. import __version__
 from ..atomic import write_text_atomic
 from ..calibration import Calibration
-from . import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form, check_instance, fmt_float
+from ..orientations import CUSTOM_ARDUPILOT
+from . import (ARDUPILOT_LIMITS, AutopilotForm, ExportOptions, autopilot_form, check_autopilot_form, check_instance,
+               fmt_float)
+
+#: ArduPilot 4.2 and later (AP_CustomRotations): CUST_ROT_ENABLE, CUST_ROT1_ROLL/PITCH/YAW select ROTATION_CUSTOM_1
+CUSTOM_SLOT = 1
 
 
 def _suffix(instance: int) -> str:
@@ -33,11 +42,17 @@ def _suffix(instance: int) -> str:
     return "" if instance == 1 else str(instance)
 
 
-def ardupilot_parameters(cal: Calibration, *, instance: int = 1,
-                         counts_per_gauss: float | None = None) -> tuple[dict[str, float], AutopilotForm]:
+def custom_param_text(instance: int) -> str:
+    return (f"COMPASS_ORIENT{_suffix(instance)} = {CUSTOM_ARDUPILOT} with CUST_ROT_ENABLE = 1 and "
+            f"CUST_ROT{CUSTOM_SLOT}_ROLL/PITCH/YAW (ArduPilot 4.2 or later; reboot after setting CUST_ROT_ENABLE)")
+
+
+def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
+                         options: ExportOptions = ExportOptions()) -> tuple[dict[str, float], AutopilotForm]:
     """Parameter name -> value for compass ``instance`` (1..3), and the form they express."""
     sfx = _suffix(instance)
-    form = autopilot_form(cal, "mgauss", counts_per_gauss, label="ArduPilot")
+    form = autopilot_form(cal, "mgauss", counts_per_gauss, label="ArduPilot", correction_frame="body",
+                          options=options, custom_param=custom_param_text(instance))
     s, o = form.matrix, form.offset
     params: dict[str, float] = {}
     for i, axis in enumerate("XYZ"):
@@ -47,28 +62,61 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1,
     for axis, (i, j) in zip("XYZ", ((0, 1), (0, 2), (1, 2))):
         params[f"COMPASS_ODI{sfx}_{axis}"] = float(s[i, j])
     params[f"COMPASS_SCALE{sfx}"] = 1.0
+    rot = form.rotation
+    if rot.mode == "enum":
+        params[f"COMPASS_ORIENT{sfx}"] = float(rot.nearest.value)
+    elif rot.mode == "custom":
+        params[f"COMPASS_ORIENT{sfx}"] = float(CUSTOM_ARDUPILOT)
+        params["CUST_ROT_ENABLE"] = 1.0
+        for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
+            params[f"CUST_ROT{CUSTOM_SLOT}_{name}"] = value
     return params, form
 
 
-def param_file_text(cal: Calibration, *, instance: int = 1,
-                    counts_per_gauss: float | None = None) -> tuple[str, list[str]]:
-    params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss)
-    notes = list(form.notes) + check_autopilot_form(form, ARDUPILOT_LIMITS)
+def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:
+    rot, sfx = form.rotation, _suffix(instance)
+    if rot.mode == "keep":
+        return [f"# COMPASS_ORIENT{sfx} is left as it is: this calibration (frame sensor) determined no rotation, so "
+                "its readings must be in the axes ArduPilot corrects in (body, after COMPASS_ORIENT)."]
+    lines = [f"# mounting rotation {rot.fitted_deg:.2f} deg; nearest orientation {rot.nearest.label}"]
+    if rot.mode == "custom":
+        lines.append(f"# written exactly as ROTATION_CUSTOM_{CUSTOM_SLOT}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
+                     f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll)); "
+                     "needs ArduPilot 4.2 or later and a reboot after CUST_ROT_ENABLE")
+    lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass (COMPASS_EXTERN{sfx} 1 or 2); an internal one "
+                 f"follows AHRS_ORIENTATION instead: set COMPASS_EXTERN{sfx} = 2 to use this orientation.")
+    return lines
+
+
+def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
+                    options: ExportOptions = ExportOptions()) -> tuple[str, list[str]]:
+    params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
+    limits = ARDUPILOT_LIMITS
+    if options.offsets_max_mgauss is not None:
+        limits = dataclasses.replace(
+            limits, offset_max=float(options.offsets_max_mgauss),
+            offset_source=f"COMPASS_OFFS_MAX {options.offsets_max_mgauss:g} mGauss (--offsets-max; the pre-arm check "
+                          "fails with 'Compass offsets too high')")
+    notes = list(form.notes) + check_autopilot_form(form, limits)
     lines = [
         f"# compasscal {__version__}: magnetometer calibration for ArduPilot compass {instance}",
-        f"# model {cal.model}, frame {cal.frame}, field strength {form.field_strength:.6g} mGauss",
-        "# ArduPilot applies (AP_Compass_Backend.cpp correct_field): field += OFS; field *= SCALE;",
+        f"# model {cal.model}, frame {cal.frame}, field strength {form.field_strength:.6g} mGauss: {form.field_source}",
+        "# ArduPilot applies (AP_Compass_Backend.cpp): field = rotate_field(raw) (COMPASS_ORIENT), then correct_field:",
+        "#   field += OFS; field *= SCALE;",
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
-        "# COMPASS_MOT* (motor compensation) and COMPASS_ORIENT* are left as they are.",
+        "# COMPASS_MOT* (motor compensation) is left as it is.",
     ]
+    lines += _rotation_comment(form, instance)
+    if options.offsets_max_mgauss is not None:
+        lines.append(f"# offsets checked against COMPASS_OFFS_MAX {options.offsets_max_mgauss:g} (set it on the vehicle)")
     lines += [f"# WARNING: {n}" for n in notes]
     lines += [f"{name},{fmt_float(value)}" for name, value in params.items()]
     return "\n".join(lines) + "\n", notes
 
 
 def write_param_file(cal: Calibration, path: str | os.PathLike, *, instance: int = 1,
-                     counts_per_gauss: float | None = None) -> list[str]:
+                     counts_per_gauss: float | None = None, options: ExportOptions = ExportOptions()) -> list[str]:
     """Write the .param file atomically; return the warnings (also written into the file as comments)."""
-    text, notes = param_file_text(cal, instance=instance, counts_per_gauss=counts_per_gauss)
+    text, notes = param_file_text(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
     write_text_atomic(path, text)
     return notes

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from compasscal.errors import ExportError
-from compasscal.export import export_calibration, heading_cost, polar_decomposition
+from compasscal.export import ExportOptions, RotationLossError, export_calibration, heading_cost, polar_decomposition
 from compasscal.export.ardupilot import ardupilot_parameters
 from exporthelpers_for_tests import S_UT, make_cal, raw_samples, rel_diff, rotation
 
@@ -44,6 +44,7 @@ def test_symmetric_calibration_round_trip(tmp_path, units, to_mgauss):
     path = tmp_path / "compass.param"
     assert export_calibration(cal, "ardupilot", path) == []
     p = load_param_file(path)
+    # frame sensor: no rotation determined, COMPASS_ORIENT left as it is
     assert set(p) == {f"COMPASS_{s}_{a}" for s in ("OFS", "DIA", "ODI") for a in "XYZ"} | {"COMPASS_SCALE"}
     out = ardupilot_correct_field(raw * to_mgauss, p)
     assert rel_diff(out, cal.apply(raw) * to_mgauss) <= 1e-6
@@ -79,14 +80,18 @@ def test_bad_instance(tmp_path, instance):
     assert not (tmp_path / "x.param").exists()
 
 
-def test_rotation_exports_symmetric_part_with_warning(tmp_path):
+def test_rotation_loss_refused_then_written_with_its_cost(tmp_path):
     r = rotation([0.3, -0.2, 1.0], 4.0)
     cal = make_cal(matrix=r @ S_UT, frame="accelerometer", quality={"dip_deg": 65.0})
     path = tmp_path / "rot.param"
-    with pytest.warns(UserWarning, match="holds a 4.000 deg rotation"):
-        notes = export_calibration(cal, "ardupilot", path)
+    with pytest.raises(RotationLossError, match=r"ROTATION_NONE nearest .* leaves 4\.000 deg unexpressed.*"
+                                                r"more than --max-heading-error 1 deg.*COMPASS_ORIENT = 101") as err:
+        export_calibration(cal, "ardupilot", path)
+    assert err.value.exit_code == 3 and not path.exists()
+    with pytest.warns(UserWarning, match="leaves 4.000 deg unexpressed"):
+        notes = export_calibration(cal, "ardupilot", path, options=ExportOptions(allow_rotation_loss=True))
     text = path.read_text()
-    assert "# WARNING: ArduPilot takes only a symmetric matrix" in text
+    assert "# WARNING: ArduPilot: the orientation 0 ROTATION_NONE" in text and "--allow-rotation-loss" in text
     r_got, s = polar_decomposition(cal.matrix)
     np.testing.assert_allclose(s, S_UT, atol=1e-12)
     np.testing.assert_allclose(r_got, r, atol=1e-12)
@@ -97,7 +102,7 @@ def test_rotation_exports_symmetric_part_with_warning(tmp_path):
     assert rel_diff(out, cal.apply(raw) * 10) > 1e-3
     # the reported heading cost is the worst heading change over yaw at level at the stated dip
     cost = heading_cost(cal.matrix, s, 65.0)
-    assert f"{cost:.3f} deg at level (dip 65 deg)" in notes[0]
+    assert f"{cost:.3f} deg of heading at level (dip 65 deg)" in notes[0]
     psi = np.radians(np.arange(0, 360, 0.05))
     dip = np.radians(65.0)
     c = np.column_stack([np.cos(dip) * np.cos(psi), -np.cos(dip) * np.sin(psi), np.full_like(psi, np.sin(dip))])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from compasscal.errors import ExportError
-from compasscal.export import export_calibration, polar_decomposition
+from compasscal.export import ExportOptions, export_calibration, polar_decomposition
 from exporthelpers_for_tests import S_UT, make_cal, raw_samples, rel_diff, rotation
 
 
@@ -17,8 +17,10 @@ def load_qgc_params(path):
         if not line.strip() or line.startswith("#"):
             continue
         vehicle, component, name, value, ptype = line.split("\t")
-        assert (vehicle, component, ptype) == ("1", "1", "9")  # MAV_PARAM_TYPE_REAL32
-        params[name] = float(np.float32(value))  # PX4 stores float32
+        assert (vehicle, component) == ("1", "1")
+        # MAV_PARAM_TYPE_INT32 for CAL_MAGn_ROT, REAL32 (PX4 stores float32) for the rest
+        assert ptype == ("6" if name.endswith("_ROT") else "9")
+        params[name] = int(value) if ptype == "6" else float(np.float32(value))
     return params
 
 
@@ -61,8 +63,8 @@ def test_rotation_symmetric_part(tmp_path):
     r = rotation([1.0, 0.5, 0.2], 2.5)
     cal = make_cal(matrix=r @ S_UT, frame="accelerometer")
     path = tmp_path / "rot.params"
-    with pytest.warns(UserWarning, match="PX4 takes only a symmetric matrix"):
-        export_calibration(cal, "px4", path)
+    with pytest.warns(UserWarning, match="ROTATION_NONE nearest the calibration's 2.50 deg mounting rotation"):
+        export_calibration(cal, "px4", path, options=ExportOptions(allow_rotation_loss=True))
     assert "# WARNING:" in path.read_text()
     _, s = polar_decomposition(cal.matrix)
     raw = raw_samples(cal)

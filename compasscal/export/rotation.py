@@ -1,0 +1,108 @@
+"""The rotation an autopilot export carries: the calibration's mounting rotation as the firmware can express it.
+
+compasscal's ``W = R S`` (polar decomposition) holds the rotation R from the magnetometer's axes to the
+accelerometer's, which compasscal takes as the vehicle's body axes (FRD). The autopilots rotate a compass with an
+entry of the shared rotation enum (``compasscal.orientations``) or, in newer firmware, with custom Euler angles:
+
+* ``enum`` (default): the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
+  worst heading error at level is computed, and the export is refused above ``max_heading_error_deg`` unless
+  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning).
+* ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot 4.2+: COMPASS_ORIENTn = 101 and CUST_ROT1_*;
+  PX4 1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.
+* a calibration in the ``sensor`` frame (magnetometer only) determines no rotation: the orientation parameter is
+  left as it is (``keep``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import ExportError
+from ..orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
+                            rotation_heading_cost_deg)
+
+ROTATION_MODES = ("enum", "custom")
+
+#: a rotation smaller than this (deg) is rounding (float32 parameters: ~1e-5 deg), not a rotation the file cannot
+#: express; a thousandth of a degree changes no heading
+ROTATION_TOL_DEG = 1e-3
+
+
+class RotationLossError(ExportError):
+    """The firmware cannot express the calibration's rotation well enough: a refusal (exit 3), not bad input."""
+
+    exit_code = 3
+
+
+@dataclass(frozen=True)
+class FirmwareRotation:
+    """The rotation an export writes, and what it leaves out."""
+
+    mode: str                                   # "keep", "enum" or "custom"
+    fitted: np.ndarray                          # R of W = R S (sensor -> body)
+    matrix: np.ndarray                          # the rotation the firmware will apply (identity for "keep")
+    nearest: Orientation | None                 # enum entry nearest R (None for "keep")
+    custom_rpy_deg: tuple[float, float, float] | None   # roll, pitch, yaw written for "custom" (float32 values)
+    lost_deg: float                             # angle of matrix R^T: the rotation the file does not carry
+    heading_cost_deg: float                     # worst heading error at level from that
+    dip_deg: float
+
+    @property
+    def fitted_deg(self) -> float:
+        return rotation_angle_deg(self.fitted)
+
+
+def polar_decomposition(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``W = R S`` with R a proper rotation and S symmetric positive definite (via the SVD; needs det W > 0)."""
+    u, sigma, vt = np.linalg.svd(w)
+    r = u @ vt
+    if np.linalg.det(r) < 0:
+        raise ExportError("the calibration matrix has a negative determinant (a mirrored axis); fix the axis "
+                          "mapping (--axes / --accel-axes) and recalibrate")
+    s = vt.T @ np.diag(sigma) @ vt
+    return r, 0.5 * (s + s.T)
+
+
+def custom_angles_deg(r: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (deg, float32 like the parameters) with ``Rz(yaw) Ry(pitch) Rx(roll) = r``."""
+    yaw, pitch, roll = Rotation.from_matrix(r).as_euler("ZYX", degrees=True)
+    return tuple(float(np.float32(a)) for a in (roll, pitch, yaw))  # type: ignore[return-value]
+
+
+def plan_rotation(w: np.ndarray, frame: str, mode: str, dip_deg: float) -> tuple[FirmwareRotation, np.ndarray]:
+    """The rotation to write for calibration matrix ``w`` of ``frame``, and the symmetric factor S of W = R S."""
+    if mode not in ROTATION_MODES:
+        raise ExportError(f"unknown --rotation {mode!r}; use one of {', '.join(ROTATION_MODES)}")
+    if np.allclose(w, w.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(w))))):
+        r, s = np.eye(3), 0.5 * (w + w.T)
+    else:
+        r, s = polar_decomposition(w)
+    if frame != "accelerometer":
+        # no rotation was determined; a non-symmetric sensor-frame W is a fit artefact, dropped at its cost
+        angle = rotation_angle_deg(r)
+        cost = 0.0 if angle < ROTATION_TOL_DEG else rotation_heading_cost_deg(r.T, dip_deg)
+        return FirmwareRotation("keep", r, np.eye(3), None, None, angle if cost else 0.0, cost, dip_deg), s
+    nearest, _ = nearest_orientation(r)
+    if mode == "custom":
+        rpy = custom_angles_deg(r)
+        applied = orientation_matrix(*rpy)
+    else:
+        rpy, applied = None, nearest.matrix
+    error = applied @ r.T  # the firmware's body field = error @ compasscal's
+    lost = rotation_angle_deg(error)
+    cost = 0.0 if lost < ROTATION_TOL_DEG else rotation_heading_cost_deg(error, dip_deg)
+    return FirmwareRotation(mode, r, applied, nearest, rpy, lost, cost, dip_deg), s
+
+
+def describe_loss(rot: FirmwareRotation, label: str) -> str:
+    """What the file leaves out and what it costs."""
+    if rot.mode == "keep":
+        return (f"{label}: the calibration matrix holds a {rot.lost_deg:.3f} deg rotation but its frame is "
+                f"'sensor' (no rotation was determined): exported its symmetric part; heading differs from "
+                f"compasscal's by up to {rot.heading_cost_deg:.3f} deg at level (dip {rot.dip_deg:.0f} deg)")
+    return (f"{label}: the orientation {rot.nearest.label} nearest the calibration's {rot.fitted_deg:.2f} deg "
+            f"mounting rotation leaves {rot.lost_deg:.3f} deg unexpressed, which costs up to "
+            f"{rot.heading_cost_deg:.3f} deg of heading at level (dip {rot.dip_deg:.0f} deg)")
