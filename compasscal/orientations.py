@@ -85,8 +85,10 @@ _MATRICES = np.stack([o.matrix for o in ORIENTATIONS])
 
 
 def rotation_angle_deg(r: np.ndarray) -> float:
-    """Angle of a rotation matrix (deg, 0..180)."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
+    """Angle of a rotation matrix (deg, 0..180); atan2 of sine and cosine, accurate also near 0 (arccos is not)."""
+    r = np.asarray(r, dtype=np.float64)
+    sin2 = np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    return float(np.degrees(np.arctan2(sin2, np.trace(r) - 1.0)))
 
 
 def nearest_orientation(r: np.ndarray) -> tuple[Orientation, float]:
@@ -94,7 +96,7 @@ def nearest_orientation(r: np.ndarray) -> tuple[Orientation, float]:
     # angle of M^T r for every entry at once: trace(M^T r) = sum(M * r)
     cos = np.clip((np.einsum("kij,ij->k", _MATRICES, r) - 1.0) / 2.0, -1.0, 1.0)
     k = int(np.argmax(cos))
-    return ORIENTATIONS[k], float(np.degrees(np.arccos(cos[k])))
+    return ORIENTATIONS[k], rotation_angle_deg(_MATRICES[k].T @ r)
 
 
 def rotation_heading_cost_deg(error: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> float:

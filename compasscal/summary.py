@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .calibration import Calibration
+from .orientations import classify_matrix
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -13,6 +14,15 @@ def _fmt(value, digits: int = 4) -> str:
     if isinstance(value, float) and not np.isfinite(value):
         return "inf"
     return f"{value:.{digits}g}"
+
+
+def mounting_text(matrix) -> str:
+    """The rotation W holds (magnetometer -> accelerometer/body axes) and the autopilot orientation nearest it."""
+    info = classify_matrix(matrix)
+    if info.reflection:
+        return info.describe()
+    return (f"{info.angle_deg:.2f} deg; nearest autopilot orientation {info.nearest.label} "
+            f"(COMPASS_ORIENT / CAL_MAGn_ROT), {info.residual_deg:.2f} deg from it")
 
 
 def format_calibration(cal: Calibration) -> str:
@@ -46,6 +56,8 @@ def format_calibration(cal: Calibration) -> str:
         rows.append(("residual correlation", f"lag-1 {q['residual_lag1_autocorrelation']:.2f}: uncertainties "
                                              f"widened x{q['covariance_inflation'] ** 0.5:.2f} (fewer independent "
                                              "samples than recorded)"))
+    if cal.frame == "accelerometer":
+        rows.append(("mounting rotation", mounting_text(cal.matrix)))
     if q.get("dip_deg") is not None:
         rows.append(("dip angle", f"{_fmt(q.get('dip_deg'), 4)} deg"))
     if q.get("missing_attitudes"):
