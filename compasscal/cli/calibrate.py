@@ -9,6 +9,7 @@ from importlib import resources
 
 from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
+from ..provenance import provenance_from_recording
 from ..summary import format_calibration
 from .common import Progress, add_input_options, input_axes, load_input
 
@@ -53,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
                              progress=Progress("fitting"))
     from ..report import format_report_metrics, report_metrics  # matplotlib: loaded only when needed
 
-    cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": input_axes(args)})
+    axes = input_axes(args)
+    cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": axes,
+                                                "provenance": provenance_from_recording(rec, axes)})
     # files first: a closed pipe on stdout must not cost the user the calibration
     if args.output:
         cal.save(args.output)

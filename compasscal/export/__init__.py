@@ -34,13 +34,16 @@ from ..calibration import Calibration
 from ..errors import ExportError
 from ..geomag import field as geomag_field
 from ..orientations import rotation_heading_cost_deg
+from ..provenance import read_provenance
 from ..units import normalise_unit, unit_to_ut
+from .provenance import ResidualRefused, firmware_input
 from .rotation import (ROTATION_MODES, FirmwareRotation, RotationLossError, describe_loss, plan_rotation,
                        polar_decomposition)
 
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
            "PX4_LIMITS", "autopilot_form", "check_autopilot_form", "check_counts_per_gauss", "check_instance",
-           "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError"]
+           "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError",
+           "ResidualRefused", "recorded_instance"]
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json")
 
@@ -210,7 +213,9 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     k = unit_factor(cal, target_unit, counts_per_gauss)
     dip_known = _dip_of(cal)
     dip = _DEFAULT_DIP_DEG if dip_known is None else dip_known
-    rot, s = plan_rotation(cal.matrix, cal.frame, options.rotation, dip)
+    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4")
+    cal = source.cal
+    rot, s = plan_rotation(cal.matrix, source.rotatable, options.rotation, dip, source.fixed_reason)
     offset = cal.offset * k
     strength = float(cal.field_strength) * k
     model_strength, field_source = _site_field(cal, target_unit)
@@ -218,7 +223,7 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
         # the fit's radius is only the scale it was normalised to; the firmware's field should be Earth's there
         s = s * (model_strength / strength)
         strength = model_strength
-    notes: list[str] = []
+    notes: list[str] = list(source.notes)
     if rot.heading_cost_deg > 0.0:
         text = describe_loss(rot, label)
         fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
@@ -314,6 +319,19 @@ def fmt_float(value: float) -> str:
     return "0" if text in ("-0", "0") else text
 
 
+def recorded_instance(cal: Calibration, fmt: str) -> int | None:
+    """The compass the calibration was recorded from, in ``fmt``'s numbering (None when unknown or not a log of
+    that autopilot): ArduPilot 1-based compass number, PX4 the CAL_MAGn slot its device id matched."""
+    if fmt not in ("ardupilot", "px4"):
+        return None
+    prov = read_provenance(cal.metadata)
+    if not prov or prov.get("autopilot") != fmt:
+        return None
+    if fmt == "ardupilot":
+        return None if prov.get("instance") is None else int(prov["instance"]) + 1
+    return prov.get("calibration_slot")
+
+
 def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
                        counts_per_gauss: float | None = None, prefix: str = "compasscal",
                        options: ExportOptions | None = None) -> list[str]:
@@ -324,6 +342,8 @@ def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, i
     their limits (ExportOptions; c and json keep the full matrix and take none).
     """
     options = ExportOptions() if options is None else options
+    if instance is None:
+        instance = recorded_instance(cal, fmt)  # default: the compass the readings came from
     fmt = fmt.lower()
     if fmt not in EXPORT_FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; use one of {', '.join(EXPORT_FORMATS)}")

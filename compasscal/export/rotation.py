@@ -49,6 +49,7 @@ class FirmwareRotation:
     lost_deg: float                             # angle of matrix R^T: the rotation the file does not carry
     heading_cost_deg: float                     # worst heading error at level from that
     dip_deg: float
+    fixed_reason: str = ""                      # for "keep": why the orientation parameter is not written
 
     @property
     def fitted_deg(self) -> float:
@@ -72,19 +73,21 @@ def custom_angles_deg(r: np.ndarray) -> tuple[float, float, float]:
     return tuple(float(np.float32(a)) for a in (roll, pitch, yaw))  # type: ignore[return-value]
 
 
-def plan_rotation(w: np.ndarray, frame: str, mode: str, dip_deg: float) -> tuple[FirmwareRotation, np.ndarray]:
-    """The rotation to write for calibration matrix ``w`` of ``frame``, and the symmetric factor S of W = R S."""
+def plan_rotation(w: np.ndarray, rotatable: bool, mode: str, dip_deg: float,
+                  fixed_reason: str = "") -> tuple[FirmwareRotation, np.ndarray]:
+    """The rotation to write for calibration matrix ``w``, and the symmetric factor S of W = R S. When the rotation
+    cannot be written (``rotatable`` false, because of ``fixed_reason``) it is kept out and its cost measured."""
     if mode not in ROTATION_MODES:
         raise ExportError(f"unknown --rotation {mode!r}; use one of {', '.join(ROTATION_MODES)}")
     if np.allclose(w, w.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(w))))):
         r, s = np.eye(3), 0.5 * (w + w.T)
     else:
         r, s = polar_decomposition(w)
-    if frame != "accelerometer":
-        # no rotation was determined; a non-symmetric sensor-frame W is a fit artefact, dropped at its cost
+    if not rotatable:
         angle = rotation_angle_deg(r)
         cost = 0.0 if angle < ROTATION_TOL_DEG else rotation_heading_cost_deg(r.T, dip_deg)
-        return FirmwareRotation("keep", r, np.eye(3), None, None, angle if cost else 0.0, cost, dip_deg), s
+        return FirmwareRotation("keep", r, np.eye(3), None, None, angle if cost else 0.0, cost, dip_deg,
+                                fixed_reason), s
     nearest, _ = nearest_orientation(r)
     if mode == "custom":
         rpy = custom_angles_deg(r)
@@ -100,9 +103,10 @@ def plan_rotation(w: np.ndarray, frame: str, mode: str, dip_deg: float) -> tuple
 def describe_loss(rot: FirmwareRotation, label: str) -> str:
     """What the file leaves out and what it costs."""
     if rot.mode == "keep":
-        return (f"{label}: the calibration matrix holds a {rot.lost_deg:.3f} deg rotation but its frame is "
-                f"'sensor' (no rotation was determined): exported its symmetric part; heading differs from "
-                f"compasscal's by up to {rot.heading_cost_deg:.3f} deg at level (dip {rot.dip_deg:.0f} deg)")
+        return (f"{label}: the calibration matrix holds a {rot.lost_deg:.3f} deg rotation that the orientation "
+                f"parameter cannot carry ({rot.fixed_reason or 'no rotation was determined'}): exported its "
+                f"symmetric part, which costs up to {rot.heading_cost_deg:.3f} deg of heading at level (dip "
+                f"{rot.dip_deg:.0f} deg)")
     return (f"{label}: the orientation {rot.nearest.label} nearest the calibration's {rot.fitted_deg:.2f} deg "
             f"mounting rotation leaves {rot.lost_deg:.3f} deg unexpressed, which costs up to "
             f"{rot.heading_cost_deg:.3f} deg of heading at level (dip {rot.dip_deg:.0f} deg)")

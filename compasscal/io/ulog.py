@@ -143,6 +143,8 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         "sys_name": ulog.msg_info_dict.get("sys_name"),
         "ver_sw": ulog.msg_info_dict.get("ver_sw"),
         "ver_hw": ulog.msg_info_dict.get("ver_hw"),
+        # the rotation PX4 applies to raw sensor_accel (and internal magnetometers): exporters compose with it
+        "board_rotation": params.get("SENS_BOARD_ROT"),
         "notes": notes,
     }
     return Recording(mag=values, units="gauss", t_s=(t_us - t_us[0]) * 1e-6, accel_mps2=accel, gyro_rad_s=gyro,

@@ -22,6 +22,7 @@ from test_export_px4 import load_qgc_params, px4_correct
 
 # libraries/AP_Math/vector3.cpp Vector3<T>::rotate, the entries these tests use, as matrices (v' = M v)
 ARDUPILOT_ROTATE = {
+    0: np.eye(3),                                               # NONE
     2: np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], float),    # YAW_90: tmp = x; x = -y; y = tmp
     8: np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float),   # ROLL_180: y = -y; z = -z
     10: np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1]], float),   # ROLL_180_YAW_90: tmp = x; x = y; y = tmp; z = -z
@@ -163,7 +164,7 @@ def test_field_strength_from_the_model_at_a_recorded_site(tmp_path):
     from compasscal.geomag import field
 
     site = {"lat_deg": 47.4, "lon_deg": 8.5, "alt_km": 0.5, "date": "2026-05-01"}
-    cal = make_cal(metadata={"provenance": {"site": site}})
+    cal = make_cal(metadata={"provenance": {"source_format": "csv", "site": site}})
     export_calibration(cal, "px4", tmp_path / "s.params")
     text = (tmp_path / "s.params").read_text()
     assert "WMM2025 intensity" in text
