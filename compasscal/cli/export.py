@@ -9,6 +9,15 @@ from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
 from ..export.rotation import ROTATION_MODES
 
 
+def _instance(text: str) -> int | str:
+    if text.strip().lower() == "all":
+        return "all"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--instance takes a number or 'all', not {text!r}") from None
+
+
 def register(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "export", help="write a calibration as autopilot parameters, a C header or JSON",
@@ -22,10 +31,14 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max) are "
                     "refused; ones it would flag (PX4: offsets over 1.3 gauss) and a matrix far from identity are "
                     "warned about.")
-    parser.add_argument("calibration", metavar="CAL.json", help="calibration file (compasscal/1)")
+    parser.add_argument("calibration", metavar="CAL.json", nargs="+",
+                        help="calibration file (compasscal/1); several with --instance all")
     parser.add_argument("--format", required=True, choices=EXPORT_FORMATS, dest="export_format")
-    parser.add_argument("--instance", type=int, default=None, metavar="N",
-                        help="which sensor, in the autopilot's own numbering, which differs per format: "
+    parser.add_argument("--instance", type=_instance, default=None, metavar="N|all",
+                        help="which sensor (default: the one the calibration was recorded from, when it was "
+                             "fitted to a log of that autopilot), in the autopilot's own numbering, which differs "
+                             "per format; 'all': every calibration given, each at its recorded compass, into one "
+                             "file: "
                              "ardupilot is 1-based, 1..3 (default 1; e.g. --instance 2 writes COMPASS_OFS2_X, "
                              "COMPASS_DIA2_X, ...); px4 is 0-based, 0..3 (default 0; e.g. --instance 2 writes "
                              "CAL_MAG2_XOFF, ...); c and json take no --instance. Log readers (compasscal extract "
@@ -63,9 +76,13 @@ def register(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from ..calibration import Calibration
     from ..errors import ExportError
-    from ..export import ExportOptions, check_instance, export_calibration
+    from ..export import ExportOptions, check_instance, export_calibration, export_calibrations
 
-    check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
+    every = args.instance == "all"
+    if len(args.calibration) > 1 and not every:
+        raise ExportError("several calibration files go into one parameter file only with --instance all")
+    if not every:
+        check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
     if args.offsets_max is not None and args.export_format != "ardupilot":
         raise ExportError("--offsets-max applies only to --format ardupilot (COMPASS_OFFS_MAX)")
     if (args.sysid, args.compid) != (1, 1) and args.export_format != "px4":
@@ -73,9 +90,13 @@ def run(args: argparse.Namespace) -> int:
     options = ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
                             allow_rotation_loss=args.allow_rotation_loss, offsets_max_mgauss=args.offsets_max,
                             sysid=args.sysid, compid=args.compid)
-    cal = Calibration.load(args.calibration)
-    notes = export_calibration(cal, args.export_format, args.output, instance=args.instance,
-                               counts_per_gauss=args.counts_per_gauss, prefix=args.prefix, options=options)
+    cals = [Calibration.load(path) for path in args.calibration]
+    if every:
+        notes = export_calibrations(cals, args.export_format, args.output, counts_per_gauss=args.counts_per_gauss,
+                                    options=options)
+    else:
+        notes = export_calibration(cals[0], args.export_format, args.output, instance=args.instance,
+                                   counts_per_gauss=args.counts_per_gauss, prefix=args.prefix, options=options)
     print(f"compasscal export: {args.export_format} -> {args.output}"
           f"{' (' + str(len(notes)) + ' warning(s), see above)' if notes else ''}", file=sys.stderr)
     return 0

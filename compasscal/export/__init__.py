@@ -26,10 +26,11 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..atomic import write_text_atomic
 from ..calibration import Calibration
 from ..errors import ExportError
 from ..geomag import field as geomag_field
@@ -43,7 +44,7 @@ from .rotation import (ROTATION_MODES, FirmwareRotation, RotationLossError, desc
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
            "PX4_LIMITS", "autopilot_form", "check_autopilot_form", "check_counts_per_gauss", "check_instance",
            "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError",
-           "ResidualRefused", "recorded_instance"]
+           "ResidualRefused", "recorded_instance", "export_calibrations"]
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json")
 
@@ -79,6 +80,7 @@ class ExportOptions:
     offsets_max_mgauss: float | None = None  # ArduPilot COMPASS_OFFS_MAX (500..3000; default 1800)
     sysid: int = 1                          # QGroundControl .params vehicle id (MAV_SYS_ID)
     compid: int = 1                         # ... and component id
+    custom_slot: int = 1                    # ArduPilot CUST_ROTn slot for --rotation custom (1 or 2)
 
     def __post_init__(self) -> None:
         if self.rotation not in ROTATION_MODES:
@@ -89,6 +91,9 @@ class ExportOptions:
         if self.offsets_max_mgauss is not None and not 500 <= self.offsets_max_mgauss <= 3000:
             raise ExportError(f"--offsets-max {self.offsets_max_mgauss:g} is outside ArduPilot's COMPASS_OFFS_MAX "
                               "range 500..3000 mGauss; give the value set on the vehicle")
+        if self.custom_slot not in (1, 2):
+            raise ExportError(f"ArduPilot has custom rotation slots 1 and 2 (CUST_ROT1_*, CUST_ROT2_*), not "
+                              f"{self.custom_slot}")
         for name, value in (("--sysid", self.sysid), ("--compid", self.compid)):
             if not 1 <= value <= 255:
                 raise ExportError(f"{name} must be a MAVLink id 1..255 (the vehicle's MAV_SYS_ID / component), "
@@ -368,6 +373,49 @@ def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, i
     else:  # json
         cal.save(path)
         notes = []
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    return notes
+
+
+def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLike, *,
+                        counts_per_gauss: float | None = None, options: ExportOptions | None = None) -> list[str]:
+    """Several compasses into one parameter file (``--instance all``), each at the instance it was recorded from.
+
+    Refused (ExportError) when a calibration does not record its compass or two record the same one. With
+    ``rotation="custom"`` ArduPilot's two custom rotation slots are given out in order (a third is refused).
+    """
+    options = ExportOptions() if options is None else options
+    if fmt not in ("ardupilot", "px4"):
+        raise ExportError(f"--instance all applies to --format ardupilot and px4 (parameter files), not {fmt}")
+    instances = [recorded_instance(cal, fmt) for cal in cals]
+    for k, inst in enumerate(instances):
+        if inst is None:
+            raise ExportError(f"calibration {k + 1} does not record which {fmt} compass it is from (no provenance "
+                              f"from a {fmt} log); export it with --instance N")
+    if len(set(instances)) != len(instances):
+        raise ExportError(f"two calibrations are of the same compass ({fmt} instances {instances}); give one per "
+                          "compass")
+    texts: list[str] = []
+    notes: list[str] = []
+    slot = 0
+    for cal, inst in zip(cals, instances):
+        opts = options
+        if fmt == "ardupilot":
+            from .ardupilot import param_file_text
+            if options.rotation == "custom" and cal.frame == "accelerometer":
+                slot += 1
+                if slot > 2:
+                    raise ExportError("ArduPilot has two custom rotation slots (CUST_ROT1, CUST_ROT2); a third "
+                                      "compass with --rotation custom cannot be written: use --rotation enum for it")
+                opts = replace(options, custom_slot=slot)
+            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+        else:
+            from .px4 import params_file_text
+            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+        texts.append(text)
+        notes += found
+    write_text_atomic(path, "".join(texts))
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes

@@ -33,8 +33,8 @@ from ..orientations import CUSTOM_ARDUPILOT
 from . import (ARDUPILOT_LIMITS, AutopilotForm, ExportOptions, autopilot_form, check_autopilot_form, check_instance,
                fmt_float)
 
-#: ArduPilot 4.2 and later (AP_CustomRotations): CUST_ROT_ENABLE, CUST_ROT1_ROLL/PITCH/YAW select ROTATION_CUSTOM_1
-CUSTOM_SLOT = 1
+#: ArduPilot 4.2 and later (AP_CustomRotations): CUST_ROT_ENABLE and CUST_ROTn_ROLL/PITCH/YAW define
+#: ROTATION_CUSTOM_n = 100 + n, n = 1 or 2 (ExportOptions.custom_slot)
 
 
 def _suffix(instance: int) -> str:
@@ -42,9 +42,9 @@ def _suffix(instance: int) -> str:
     return "" if instance == 1 else str(instance)
 
 
-def custom_param_text(instance: int) -> str:
-    return (f"COMPASS_ORIENT{_suffix(instance)} = {CUSTOM_ARDUPILOT} with CUST_ROT_ENABLE = 1 and "
-            f"CUST_ROT{CUSTOM_SLOT}_ROLL/PITCH/YAW (ArduPilot 4.2 or later; reboot after setting CUST_ROT_ENABLE)")
+def custom_param_text(instance: int, slot: int = 1) -> str:
+    return (f"COMPASS_ORIENT{_suffix(instance)} = {CUSTOM_ARDUPILOT - 1 + slot} with CUST_ROT_ENABLE = 1 and "
+            f"CUST_ROT{slot}_ROLL/PITCH/YAW (ArduPilot 4.2 or later; reboot after setting CUST_ROT_ENABLE)")
 
 
 def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
@@ -52,7 +52,7 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
     """Parameter name -> value for compass ``instance`` (1..3), and the form they express."""
     sfx = _suffix(instance)
     form = autopilot_form(cal, "mgauss", counts_per_gauss, label="ArduPilot", correction_frame="body",
-                          options=options, custom_param=custom_param_text(instance))
+                          options=options, custom_param=custom_param_text(instance, options.custom_slot))
     s, o = form.matrix, form.offset
     params: dict[str, float] = {}
     for i, axis in enumerate("XYZ"):
@@ -66,21 +66,21 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
     if rot.mode == "enum":
         params[f"COMPASS_ORIENT{sfx}"] = float(rot.nearest.value)
     elif rot.mode == "custom":
-        params[f"COMPASS_ORIENT{sfx}"] = float(CUSTOM_ARDUPILOT)
+        params[f"COMPASS_ORIENT{sfx}"] = float(CUSTOM_ARDUPILOT - 1 + options.custom_slot)
         params["CUST_ROT_ENABLE"] = 1.0
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
-            params[f"CUST_ROT{CUSTOM_SLOT}_{name}"] = value
+            params[f"CUST_ROT{options.custom_slot}_{name}"] = value
     return params, form
 
 
-def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:
+def _rotation_comment(form: AutopilotForm, instance: int, slot: int) -> list[str]:
     rot, sfx = form.rotation, _suffix(instance)
     if rot.mode == "keep":
         return [f"# COMPASS_ORIENT{sfx} is left as it is: this calibration (frame sensor) determined no rotation, so "
                 "its readings must be in the axes ArduPilot corrects in (body, after COMPASS_ORIENT)."]
     lines = [f"# mounting rotation {rot.fitted_deg:.2f} deg; nearest orientation {rot.nearest.label}"]
     if rot.mode == "custom":
-        lines.append(f"# written exactly as ROTATION_CUSTOM_{CUSTOM_SLOT}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
+        lines.append(f"# written exactly as ROTATION_CUSTOM_{slot}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
                      f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll)); "
                      "needs ArduPilot 4.2 or later and a reboot after CUST_ROT_ENABLE")
     lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass (COMPASS_EXTERN{sfx} 1 or 2); an internal one "
@@ -106,7 +106,7 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
         "# COMPASS_MOT* (motor compensation) is left as it is.",
     ]
-    lines += _rotation_comment(form, instance)
+    lines += _rotation_comment(form, instance, options.custom_slot)
     if options.offsets_max_mgauss is not None:
         lines.append(f"# offsets checked against COMPASS_OFFS_MAX {options.offsets_max_mgauss:g} (set it on the vehicle)")
     lines += [f"# WARNING: {n}" for n in notes]

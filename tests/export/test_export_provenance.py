@@ -118,3 +118,29 @@ def test_provenance_from_a_recording_round_trips(tmp_path):
     del data["provenance"]
     path.write_text(json.dumps(data))
     assert read_provenance(Calibration.load(path).metadata) is None
+
+
+def test_instance_all_writes_every_compass(tmp_path):
+    from compasscal.export import export_calibrations
+    from test_export_cli import cli
+
+    _, truth = mounted(181.0, 2.0, 92.0)
+    first, _ = ardupilot_log_cal(truth, orient=2, instance=0)
+    second, _ = ardupilot_log_cal(truth, orient=10, instance=2)
+    export_calibrations([first, second], "ardupilot", tmp_path / "all.param", options=CUSTOM)
+    p = load_param_file(tmp_path / "all.param")
+    assert p["COMPASS_ORIENT"] == 101 and p["COMPASS_ORIENT3"] == 102   # two custom slots
+    assert {"CUST_ROT1_YAW", "CUST_ROT2_YAW", "COMPASS_OFS_X", "COMPASS_OFS3_X"} <= set(p)
+    with pytest.raises(Exception, match="same compass"):
+        export_calibrations([first, first], "ardupilot", tmp_path / "dup.param")
+    with pytest.raises(Exception, match="does not record which ardupilot compass"):
+        export_calibrations([first, make_cal()], "ardupilot", tmp_path / "none.param")
+    paths = []
+    for k, cal in enumerate((first, second)):
+        paths.append(str(tmp_path / f"c{k}.json"))
+        cal.save(paths[-1])
+    out = tmp_path / "cli.param"
+    assert cli(["export", *paths, "--format", "ardupilot", "--rotation", "custom", "--instance", "all", "-o",
+                str(out)]) == 0
+    assert load_param_file(out) == p
+    assert cli(["export", *paths, "--format", "ardupilot", "-o", str(out)]) == 2  # several files need 'all'
