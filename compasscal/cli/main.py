@@ -15,6 +15,9 @@ import warnings
 from .. import __version__
 from ..errors import CompassCalError
 
+#: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
+EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report"}
+
 SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export")
 
 
@@ -51,6 +54,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         where = f"{err.filename}: " if err.filename else ""
         print(f"compasscal {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as err:
+        top = (err.name or "").split(".")[0]
+        if top not in EXTRAS:
+            raise
+        print(f"compasscal {args.command}: error: this needs {top}, which is not installed: "
+              f"pip install 'compasscal[{EXTRAS[top]}]' (or 'compasscal[all]')", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("compasscal: interrupted", file=sys.stderr)

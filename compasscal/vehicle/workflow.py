@@ -5,7 +5,10 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10 (ROS 2 Humble): the same parser as the tomli package
+    import tomli as tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any

@@ -1,0 +1,48 @@
+"""Packaging: the licence, the typing marker, the extras and the one-line error for a missing extra."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_licence_and_typing_marker():
+    text = (ROOT / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text and "END OF TERMS AND CONDITIONS" in text
+    assert (ROOT / "compasscal" / "py.typed").is_file()
+    py = (ROOT / "pyproject.toml").read_text()
+    assert 'requires-python = ">=3.10"' in py and '"py.typed"' in py
+
+
+def test_core_dependencies_and_extras():
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:
+        import tomli as tomllib
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    core = {d.split(">")[0].split("=")[0].split(";")[0].strip() for d in project["dependencies"]}
+    assert core == {"numpy", "scipy", "tomli"}
+    extras = project["optional-dependencies"]
+    assert {d.split(">")[0] for d in extras["logs"]} == {"pyulog", "pymavlink", "rosbags"}
+    assert {d.split(">")[0] for d in extras["report"]} == {"matplotlib"}
+    # requirements.lock (README commands 1 and 2) still holds every extra
+    lock = {ln.split("==")[0].lower() for ln in (ROOT / "requirements.lock").read_text().splitlines()
+            if "==" in ln and not ln.startswith("#")}
+    assert {"pyulog", "pymavlink", "rosbags", "matplotlib", "numpy", "scipy"} <= lock
+
+
+def test_missing_extra_is_one_line_naming_the_pip_command(monkeypatch, capsys):
+    from compasscal.cli.main import main
+
+    monkeypatch.setitem(sys.modules, "pyulog", None)  # as if the 'logs' extra were not installed
+    log = ROOT / "tests" / "io" / "data" / "px4_sample.ulg"
+    if not log.exists():
+        pytest.skip("tests/io/data/px4_sample.ulg not present")
+    assert main(["calibrate", str(log)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["compasscal calibrate: error: this needs pyulog, which is not installed: "
+                   "pip install 'compasscal[logs]' (or 'compasscal[all]')"]
