@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 import os
+import sys
+from dataclasses import replace
 from importlib import resources
 
 from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
@@ -28,7 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag")
     p.add_argument("--example", action="store_true",
                    help=f"calibrate the bundled real recording ({EXAMPLE}) and write a report")
-    p.add_argument("-o", "--output", help="calibration file to write (JSON, format compasscal/1)")
+    p.add_argument("-o", "--output", help="calibration file to write (JSON, format compasscal/1); '-' for standard "
+                                          "output (the summary then goes to standard error)")
+    p.add_argument("--json", action="store_true",
+                   help="print the calibration (compasscal/1 JSON) as the only thing on standard output; the "
+                        "summary and messages go to standard error")
     p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
     p.add_argument("--no-accel", action="store_true",
                    help="ignore the accelerometer (magnetometer-only fit; the rotation to the body stays unknown)")
@@ -57,18 +62,23 @@ def run(args: argparse.Namespace) -> int:
     axes = input_axes(args)
     cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": axes,
                                                 "provenance": provenance_from_recording(rec, axes)})
+    to_stdout = args.json or args.output == "-"
     # files first: a closed pipe on stdout must not cost the user the calibration
-    if args.output:
+    if args.output and args.output != "-":
         cal.save(args.output)
     page = None
     if report_dir:
         from ..report import write_calibration_report
         page = write_calibration_report(result, report_dir)
-    print(f"{path}: {len(rec)} samples read")
-    print(format_calibration(cal))
-    print(format_report_metrics(report_metrics(result)))
-    if args.output:
-        print(f"calibration written to {args.output}")
+    out = sys.stderr if to_stdout else sys.stdout
+    print(f"{path}: {len(rec)} samples read", file=out)
+    print(format_calibration(cal), file=out)
+    print(format_report_metrics(report_metrics(result)), file=out)
+    if args.output and args.output != "-":
+        print(f"calibration written to {args.output}", file=out)
     if page:
-        print(f"report written to {page}")
+        print(f"report written to {page}", file=out)
+    if to_stdout:
+        sys.stdout.write(cal.to_json())
+        sys.stdout.flush()
     return 0

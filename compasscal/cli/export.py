@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
@@ -68,7 +69,11 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--sysid", type=int, default=1, metavar="N",
                         help="px4: QGroundControl vehicle id (MAV_SYS_ID; QGC rejects a file for another, default 1)")
     parser.add_argument("--compid", type=int, default=1, metavar="N", help="px4: component id (default 1)")
-    parser.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write (atomically)")
+    parser.add_argument("-o", "--output", required=True, metavar="FILE",
+                        help="file to write (atomically); '-' writes it to standard output")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON document on standard output: the parameters written (ardupilot, px4), "
+                             "the orientation chosen and the warnings (needs -o FILE, not -o -)")
     parser.set_defaults(func=run)
     return parser
 
@@ -90,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     options = ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
                             allow_rotation_loss=args.allow_rotation_loss, offsets_max_mgauss=args.offsets_max,
                             sysid=args.sysid, compid=args.compid)
+    if args.json and args.output == "-":
+        raise ExportError("--json prints its document on standard output; write the file with -o FILE")
     cals = [Calibration.load(path) for path in args.calibration]
     if every:
         notes = export_calibrations(cals, args.export_format, args.output, counts_per_gauss=args.counts_per_gauss,
@@ -97,6 +104,35 @@ def run(args: argparse.Namespace) -> int:
     else:
         notes = export_calibration(cals[0], args.export_format, args.output, instance=args.instance,
                                    counts_per_gauss=args.counts_per_gauss, prefix=args.prefix, options=options)
+    if args.json:
+        print(json.dumps(_json_document(cals, args, options, notes), indent=2, allow_nan=False))
     print(f"compasscal export: {args.export_format} -> {args.output}"
           f"{' (' + str(len(notes)) + ' warning(s), see above)' if notes else ''}", file=sys.stderr)
     return 0
+
+
+def _json_document(cals, args, options, notes) -> dict:
+    """What --json prints: per calibration the parameters written and the orientation chosen."""
+    from ..calibration import jsonable
+    from ..export import recorded_instance
+    from ..export.ardupilot import ardupilot_parameters
+    from ..export.px4 import px4_parameters
+
+    compasses = []
+    for cal in cals if args.export_format in ("ardupilot", "px4") else []:
+        instance = args.instance if isinstance(args.instance, int) else recorded_instance(cal, args.export_format)
+        if args.export_format == "ardupilot":
+            params, form = ardupilot_parameters(cal, instance=1 if instance is None else instance,
+                                                counts_per_gauss=args.counts_per_gauss, options=options)
+        else:
+            params, form = px4_parameters(cal, instance=0 if instance is None else instance,
+                                          counts_per_gauss=args.counts_per_gauss, options=options)
+        rot = form.rotation
+        compasses.append({"parameters": params, "field_strength": form.field_strength, "unit": form.unit,
+                          "orientation": {"mode": rot.mode, "value": None if rot.nearest is None else
+                                          (rot.nearest.value if rot.mode == "enum" else None),
+                                          "nearest": None if rot.nearest is None else rot.nearest.label,
+                                          "fitted_rotation_deg": rot.fitted_deg, "unexpressed_deg": rot.lost_deg,
+                                          "heading_cost_deg": rot.heading_cost_deg}})
+    return jsonable({"format": args.export_format, "output": args.output, "compasses": compasses,
+                     "warnings": list(notes)})

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import warnings
 from dataclasses import dataclass, field, replace
 
@@ -44,7 +45,7 @@ from .rotation import (ROTATION_MODES, FirmwareRotation, RotationLossError, desc
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
            "PX4_LIMITS", "autopilot_form", "check_autopilot_form", "check_counts_per_gauss", "check_instance",
            "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError",
-           "ResidualRefused", "recorded_instance", "export_calibrations"]
+           "ResidualRefused", "recorded_instance", "export_calibrations", "export_text"]
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json")
 
@@ -337,21 +338,21 @@ def recorded_instance(cal: Calibration, fmt: str) -> int | None:
     return prov.get("calibration_slot")
 
 
-def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
-                       counts_per_gauss: float | None = None, prefix: str = "compasscal",
-                       options: ExportOptions | None = None) -> list[str]:
-    """Write ``cal`` as ``fmt`` (one of EXPORT_FORMATS) to ``path`` atomically; return the warnings issued.
+def export_text(cal: Calibration, fmt: str, *, instance: int | None = None, counts_per_gauss: float | None = None,
+                prefix: str = "compasscal", options: ExportOptions | None = None) -> tuple[str, list[str]]:
+    """The text of ``cal`` as ``fmt`` (one of EXPORT_FORMATS) and the warnings it carries (see export_calibration).
 
-    ``instance`` follows INSTANCE_NUMBERING (ArduPilot 1..3, PX4 0..3, none for c/json); ``prefix`` names the C
-    header's symbols and include guard (c only); ``options`` how the autopilot formats treat the rotation and
-    their limits (ExportOptions; c and json keep the full matrix and take none).
+    ``instance`` follows INSTANCE_NUMBERING (ArduPilot 1..3, PX4 0..3, none for c/json; default: the compass the
+    calibration was recorded from, else the first); ``prefix`` names the C header's symbols and include guard
+    (c only); ``options`` how the autopilot formats treat the rotation and their limits (ExportOptions; c and json
+    keep the full matrix and take none).
     """
     options = ExportOptions() if options is None else options
-    if instance is None:
-        instance = recorded_instance(cal, fmt)  # default: the compass the readings came from
     fmt = fmt.lower()
     if fmt not in EXPORT_FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; use one of {', '.join(EXPORT_FORMATS)}")
+    if instance is None:
+        instance = recorded_instance(cal, fmt)
     check_instance(fmt, instance)
     check_counts_per_gauss(cal, counts_per_gauss)
     if fmt == "json" and counts_per_gauss is not None:
@@ -360,22 +361,38 @@ def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, i
     if prefix != "compasscal" and fmt != "c":
         raise ExportError(f"--prefix applies only to --format c, not {fmt}")
     if fmt == "ardupilot":
-        from .ardupilot import write_param_file
-        notes = write_param_file(cal, path, instance=1 if instance is None else instance,
-                                 counts_per_gauss=counts_per_gauss, options=options)
-    elif fmt == "px4":
-        from .px4 import write_params_file
-        notes = write_params_file(cal, path, instance=0 if instance is None else instance,
-                                  counts_per_gauss=counts_per_gauss, options=options)
-    elif fmt == "c":
-        from .c_header import write_header
-        notes = write_header(cal, path, counts_per_gauss=counts_per_gauss, prefix=prefix)
-    else:  # json
-        cal.save(path)
-        notes = []
+        from .ardupilot import param_file_text
+        return param_file_text(cal, instance=1 if instance is None else instance, counts_per_gauss=counts_per_gauss,
+                               options=options)
+    if fmt == "px4":
+        from .px4 import params_file_text
+        return params_file_text(cal, instance=0 if instance is None else instance, counts_per_gauss=counts_per_gauss,
+                                options=options)
+    if fmt == "c":
+        from .c_header import header_text
+        return header_text(cal, counts_per_gauss=counts_per_gauss, prefix=prefix), []
+    return cal.to_json(), []
+
+
+def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
+                       counts_per_gauss: float | None = None, prefix: str = "compasscal",
+                       options: ExportOptions | None = None) -> list[str]:
+    """Write ``cal`` as ``fmt`` to ``path`` atomically (``"-"``: standard output); return the warnings issued
+    (also written into autopilot files as comments). Arguments as export_text."""
+    text, notes = export_text(cal, fmt, instance=instance, counts_per_gauss=counts_per_gauss, prefix=prefix,
+                              options=options)
+    _write(path, text)
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes
+
+
+def _write(path: str | os.PathLike, text: str) -> None:
+    if str(path) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        write_text_atomic(path, text)
 
 
 def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLike, *,
@@ -415,7 +432,7 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
             text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
         texts.append(text)
         notes += found
-    write_text_atomic(path, "".join(texts))
+    _write(path, "".join(texts))
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes

@@ -114,3 +114,36 @@ def test_through_main_when_every_subcommand_exists(tmp_path):
     cal_path = tmp_path / "cal.json"
     make_cal().save(cal_path)
     assert main_mod.main(["export", str(cal_path), "--format", "ardupilot", "-o", str(tmp_path / "a.param")]) == 0
+
+
+def test_export_json_and_stdout(tmp_path, capsys):
+    from compasscal.orientations import orientation_matrix
+
+    cal_path = tmp_path / "r.json"
+    make_cal(matrix=orientation_matrix(0, 0, 90) @ S_UT, frame="accelerometer").save(cal_path)
+    out = tmp_path / "r.param"
+    assert cli(["export", str(cal_path), "--format", "ardupilot", "--json", "-o", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)  # exactly one JSON document on stdout
+    (compass,) = doc["compasses"]
+    assert compass["parameters"]["COMPASS_ORIENT"] == 2 and compass["orientation"]["nearest"] == "2 ROTATION_YAW_90"
+    assert compass["orientation"]["heading_cost_deg"] == 0.0 and doc["warnings"] == []
+    assert cli(["export", str(cal_path), "--format", "px4", "-o", "-"]) == 0
+    printed = capsys.readouterr().out
+    assert "CAL_MAG0_ROT\t2\t6" in printed and not (tmp_path / "-").exists()
+    assert cli(["export", str(cal_path), "--format", "px4", "--json", "-o", "-"]) == 2
+
+
+def test_calibrate_json_is_the_calibration_and_records_provenance(tmp_path, capsys):
+    from compasscal.cli.main import main
+    path = tmp_path / "sim.csv"
+    assert main(["simulate", "--motion", "sphere", "-n", "1500", "--seed", "2", "-o", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", str(path), "--units", "uT", "--json"]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)  # the only thing on stdout
+    cal = Calibration.from_dict(data)
+    assert "model " in captured.err and cal.frame == "accelerometer"
+    assert data["provenance"]["source_format"] == "csv" and data["provenance"]["axes"] == {"mag": "frd",
+                                                                                           "accel": "frd"}
+    assert main(["calibrate", str(path), "--units", "uT", "-o", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["format"] == "compasscal/1"
