@@ -38,15 +38,26 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
 
 
 def load_input(args: argparse.Namespace, path: str) -> Recording:
-    """Read ``path`` with the input options and map its axes to body FRD."""
+    """Read ``path`` with the input options and map its axes to body FRD.
+
+    A reader that knows its axes are FLU (ROS sensor_msgs, REP-103) gets them mapped to FRD by default; --axes
+    overrides. The mapping used is left in ``args.mag_axes`` so that it is recorded with the calibration.
+    """
     from ..io import read_recording
 
-    with warnings.catch_warnings():
-        if args.mag_axes or args.accel_axes:
-            # the reader's advice to pass --axes is moot once the user has
-            warnings.filterwarnings("ignore", message=r".*pass --axes")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         rec = read_recording(path, columns=args.columns, units=args.units, accel_units=args.accel_units,
                              gyro_units=args.gyro_units, instance=args.instance)
+    auto = not (args.mag_axes or args.accel_axes) and rec.metadata.get("axes") == "flu"
+    for w in caught:
+        # the reader's advice to pass --axes is moot once the user has, or once it is applied here
+        if not ((args.mag_axes or args.accel_axes or auto) and "pass --axes" in str(w.message)):
+            warnings.warn(w.message, w.category, stacklevel=2)
+    if auto:
+        args.mag_axes = "flu"
+        print(f"note: {rec.metadata.get('format', 'the input')} data are in FLU body axes (REP-103): mapped to FRD "
+              "(--axes flu); pass --axes to override", file=sys.stderr)
     if args.mag_axes or args.accel_axes:
         from ..axes import remap
         rec = remap(rec, mag_axes=args.mag_axes, accel_axes=args.accel_axes)

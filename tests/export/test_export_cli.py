@@ -147,3 +147,21 @@ def test_calibrate_json_is_the_calibration_and_records_provenance(tmp_path, caps
                                                                                            "accel": "frd"}
     assert main(["calibrate", str(path), "--units", "uT", "-o", "-"]) == 0
     assert json.loads(capsys.readouterr().out)["format"] == "compasscal/1"
+
+
+def test_flu_input_is_mapped_to_frd_by_default(monkeypatch, capsys):
+    import compasscal.io as io
+    from compasscal.cli.common import add_input_options, load_input
+    from compasscal.recording import Recording
+
+    mag = np.array([[10.0, 20.0, 30.0]] * 3)
+    fake = Recording(mag=mag, units="uT", metadata={"format": "rosbag", "axes": "flu"})
+    monkeypatch.setattr(io, "read_recording", lambda *a, **k: fake)
+    parser = argparse.ArgumentParser()
+    add_input_options(parser)
+    args = parser.parse_args([])
+    rec = load_input(args, "bag")
+    np.testing.assert_allclose(rec.mag[0], [10.0, -20.0, -30.0])  # FLU -> FRD
+    assert args.mag_axes == "flu" and "mapped to FRD" in capsys.readouterr().err
+    args = parser.parse_args(["--axes", "frd"])  # --axes overrides
+    np.testing.assert_allclose(load_input(args, "bag").mag[0], [10.0, 20.0, 30.0])
