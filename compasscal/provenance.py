@@ -17,20 +17,50 @@ Keys (all optional except ``source_format``)::
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .axes import describe_axes, parse_axes
 from .errors import CalibrationFileError
 from .recording import Recording
 
 KEY = "provenance"
 
 
+def _extracted(rec: Recording) -> tuple[dict[str, Any], dict[str, str | None]] | None:
+    """The metadata and axis remapping of the log a CSV was extracted from (``compasscal extract`` writes them to
+    ``<csv>.meta.json``): an extracted ArduPilot table is still in body axes after COMPASS_ORIENTn."""
+    if (rec.metadata or {}).get("format") or not rec.source:
+        return None
+    side = Path(f"{rec.source}.meta.json")
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("metadata"), dict):
+        return None
+    return data["metadata"], dict(data.get("remapped") or {})
+
+
+def _then(first: str | None, second: str) -> str:
+    """The axis spec of mapping ``first`` followed by ``second``."""
+    return describe_axes(parse_axes(second, allow_left_handed=True) @ parse_axes(first, allow_left_handed=True))
+
+
 def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None) -> dict[str, Any]:
-    """The provenance of a calibration fitted to ``rec`` (as read, before cleaning) with the axis mapping ``axes``."""
+    """The provenance of a calibration fitted to ``rec`` (as read, before cleaning) with the axis mapping ``axes``;
+    for a CSV that ``compasscal extract`` wrote, that of the log it came from."""
     meta = rec.metadata or {}
+    extracted = _extracted(rec)
+    if extracted is not None:
+        meta, remapped = extracted
+        mag = _then(remapped.get("axes"), (axes or {}).get("mag", "frd"))
+        accel = _then(remapped.get("accel_axes") or remapped.get("axes"), (axes or {}).get("accel", "frd"))
+        axes = {"mag": mag, "accel": accel}
     onboard = meta.get("onboard_calibration") or {}
     out: dict[str, Any] = {
         "source_format": str(meta.get("format") or ("csv" if str(rec.source).lower().endswith(".csv") else "other")),
@@ -57,6 +87,8 @@ def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None
             out["onboard_parameters"] = {k: v for k, v in params.items() if k.startswith(f"CAL_MAG{slot}_")}
         if meta.get("board_rotation") is not None:
             out["board_rotation"] = int(meta["board_rotation"])
+    if extracted is not None:
+        out["extracted_table"] = str(rec.source)
     if rec.gps is not None and rec.gps.time is not None:
         out["site"] = {"lat_deg": float(rec.gps.lat_deg), "lon_deg": float(rec.gps.lon_deg),
                        "alt_km": float(rec.gps.alt_km), "date": str(np.datetime64(rec.gps.time, "D"))}

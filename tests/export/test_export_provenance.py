@@ -144,3 +144,19 @@ def test_instance_all_writes_every_compass(tmp_path):
                 str(out)]) == 0
     assert load_param_file(out) == p
     assert cli(["export", *paths, "--format", "ardupilot", "-o", str(out)]) == 2  # several files need 'all'
+
+
+def test_a_table_extracted_from_a_log_keeps_the_logs_provenance(tmp_path):
+    from pathlib import Path
+
+    from compasscal.io import read_csv
+    from test_export_cli import LOGS, cli
+
+    out = tmp_path / "ap.csv"
+    assert cli(["extract", str(LOGS / "ardupilot_plane_test.BIN"), "--instance", "1", "-o", str(out)]) == 0
+    prov = provenance_from_recording(read_csv(out, units="mgauss"), {"mag": "frd", "accel": "frd"})
+    assert prov["source_format"] == "dataflash" and prov["autopilot"] == "ardupilot" and prov["instance"] == 1
+    assert prov["extracted_table"] == str(out) and prov["axes"] == {"mag": "x,y,z", "accel": "x,y,z"}
+    assert "COMPASS_ORIENT2" in prov["onboard_parameters"]
+    Path(f"{out}.meta.json").unlink()  # without the sidecar: a plain CSV
+    assert provenance_from_recording(read_csv(out, units="mgauss"))["source_format"] == "csv"
