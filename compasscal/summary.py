@@ -56,6 +56,10 @@ def format_calibration(cal: Calibration) -> str:
         rows.append(("residual correlation", f"lag-1 {q['residual_lag1_autocorrelation']:.2f}: uncertainties "
                                              f"widened x{q['covariance_inflation'] ** 0.5:.2f} (fewer independent "
                                              "samples than recorded)"))
+    axes = (cal.metadata or {}).get("input_axes") or {}
+    if axes and (axes.get("mag"), axes.get("accel")) != ("frd", "frd"):
+        rows.append(("input axes", f"magnetometer {axes.get('mag')}, accelerometer {axes.get('accel')} "
+                                   "(mapped to body FRD; --axes / --accel-axes)"))
     if cal.frame == "accelerometer":
         rows.append(("mounting rotation", mounting_text(cal.matrix)))
     if q.get("dip_deg") is not None:

@@ -65,3 +65,12 @@ def test_summary_names_the_rotation_and_nearest_orientation():
     assert "mounting rotation" in text and "nearest autopilot orientation 10 ROTATION_ROLL_180_YAW_90" in text
     assert "1.00 deg from it" in text
     assert "mounting rotation" not in format_calibration(make_cal())  # frame sensor: no rotation determined
+
+
+def test_summary_names_an_axis_mapping():
+    from compasscal.summary import format_calibration
+    from exporthelpers_for_tests import make_cal
+
+    text = format_calibration(make_cal(metadata={"input_axes": {"mag": "flu", "accel": "flu"}}))
+    assert "input axes" in text and "magnetometer flu, accelerometer flu (mapped to body FRD" in text
+    assert "input axes" not in format_calibration(make_cal(metadata={"input_axes": {"mag": "frd", "accel": "frd"}}))
