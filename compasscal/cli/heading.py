@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import sys
+
+import numpy as np
 
 from ..errors import InputError
 from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
@@ -48,6 +52,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                         help="flag samples whose dip differs from the expected one by more (default: 5)")
     parser.add_argument("-o", "--output", default=None, metavar="HEADING.csv",
                         help="per-sample table to write (written atomically); without it only the summary is printed")
+    parser.add_argument("--json", action="store_true",
+                        help="print the summary as one JSON document on standard output (messages go to standard "
+                             "error)")
     parser.add_argument("--report", default=None, metavar="DIR",
                         help="write an HTML heading report with figures into DIR")
     add_input_options(parser)
@@ -79,12 +86,39 @@ def run(args: argparse.Namespace) -> int:
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg)
     if args.output:
         write_table(args.output, table.columns())
-    for line in table.summary_lines():
-        print(line)
+    out = sys.stderr if args.json else sys.stdout
+    if not args.json:
+        for line in table.summary_lines():
+            print(line)
     if args.output:
-        print(f"wrote {args.output}")
+        print(f"wrote {args.output}", file=out)
+    page = None
     if args.report:
         from ..report import write_heading_report  # matplotlib: loaded only when needed
         page = write_heading_report(table, recording, calibration, args.report)
-        print(f"report written to {page}")
+        print(f"report written to {page}", file=out)
+    if args.json:
+        print(json.dumps(summary_document(table, args.output, page), indent=2, allow_nan=False))
     return 0
+
+
+def summary_document(table, output, page) -> dict:
+    """What ``heading --json`` prints: the figures of ``HeadingTable.summary_lines`` (NaN -> null)."""
+    from ..calibration import jsonable
+
+    return jsonable({
+        "samples": len(table), "model": table.model, "declination_deg": table.declination_deg,
+        "declination_uncertainty_deg": table.declination_uncertainty_deg, "inclination_deg": table.inclination_deg,
+        "calibration_heading_error_deg": table.calibration_heading_error_deg,
+        "heading_true_uncertainty_deg": table.heading_true_uncertainty_summary_deg,
+        "expected_field": table.expected_field, "field_units": table.field_units,
+        "expected_field_source": table.expected_field_source,
+        "median_field_ratio": float(np.nanmedian(table.field_ratio)) if len(table) else None,
+        "reference_dip_deg": table.reference_dip_deg, "reference_dip_source": table.reference_dip_source,
+        "median_dip_error_deg": (float(np.nanmedian(table.dip_error_deg))
+                                 if len(table) and np.any(np.isfinite(table.dip_error_deg)) else None),
+        "disturbed_samples": int(np.sum(table.disturbed)), "disturbed_fraction": table.disturbed_fraction,
+        "unreliable_samples": int(np.sum(table.unreliable)), "unreliable_fraction": table.unreliable_fraction,
+        "level_assumed": table.level_assumed, "thresholds": dict(table.thresholds),
+        "notes": list(table.notes), "warnings": list(table.warnings), "output": output,
+        "report": None if page is None else str(page)})

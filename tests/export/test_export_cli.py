@@ -165,3 +165,21 @@ def test_flu_input_is_mapped_to_frd_by_default(monkeypatch, capsys):
     assert args.mag_axes == "flu" and "mapped to FRD" in capsys.readouterr().err
     args = parser.parse_args(["--axes", "frd"])  # --axes overrides
     np.testing.assert_allclose(load_input(args, "bag").mag[0], [10.0, 20.0, 30.0])
+
+
+def test_heading_json_is_one_document(tmp_path, capsys):
+    from compasscal.cli.main import main
+    from compasscal.simulate import simulate
+
+    sim = simulate(600, motion="tilt", field_strength=48.0, dip_deg=63.0, declination_deg=2.5, seed=8)
+    cal_path, rec_path = tmp_path / "cal.json", tmp_path / "rec.csv"
+    sim.truth.calibration().save(cal_path)
+    assert main(["simulate", "--motion", "tilt", "-n", "600", "--seed", "8", "-o", str(rec_path)]) == 0
+    capsys.readouterr()
+    assert main(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--lat", "47.4", "--lon",
+                 "8.5", "--date", "2026-06-15", "--json", "-o", str(tmp_path / "h.csv")]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["samples"] == 600 and doc["model"] == "wmm2025" and doc["output"] == str(tmp_path / "h.csv")
+    assert isinstance(doc["declination_deg"], float) and 0.0 <= doc["disturbed_fraction"] <= 1.0
+    assert "wrote" in captured.err
