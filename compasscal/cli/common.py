@@ -67,9 +67,14 @@ def load_input(args: argparse.Namespace, path: str) -> Recording:
 class Progress:
     """A one-line progress indicator on stderr (only when stderr is a terminal, or forced)."""
 
+    #: set by --verbose (True): shown even when stderr is not a terminal
+    force: bool | None = None
+
     def __init__(self, label: str, enabled: bool | None = None) -> None:
         self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        if enabled is None:
+            enabled = Progress.force if Progress.force is not None else sys.stderr.isatty()
+        self.enabled = enabled
         self._last = -1
 
     def __call__(self, fraction: float) -> None:

@@ -183,3 +183,21 @@ def test_heading_json_is_one_document(tmp_path, capsys):
     assert doc["samples"] == 600 and doc["model"] == "wmm2025" and doc["output"] == str(tmp_path / "h.csv")
     assert isinstance(doc["declination_deg"], float) and 0.0 <= doc["disturbed_fraction"] <= 1.0
     assert "wrote" in captured.err
+
+
+def test_quiet_and_verbose(tmp_path, capsys):
+    from compasscal.cli.main import main
+
+    cal_path = tmp_path / "rot.json"
+    make_cal(matrix=rotation([0, 0, 1], 0.5) @ S_UT, frame="accelerometer").save(cal_path)
+    out = tmp_path / "r.params"
+    assert main(["export", str(cal_path), "--format", "px4", "-q", "-o", str(out)]) == 0
+    assert capsys.readouterr().err == "" and out.exists()   # the 0.5 deg rotation loss is not shown
+    assert main(["export", str(tmp_path / "none.json"), "--format", "px4", "-q", "-o", str(out)]) == 2
+    assert "no such calibration file" in capsys.readouterr().err  # a failure still is
+    rec = tmp_path / "sim.csv"
+    assert main(["simulate", "-n", "400", "-o", str(rec)]) == 0
+    assert main(["calibrate", str(rec), "--units", "uT", "-v", "-o", str(tmp_path / "c.json")]) == 0
+    assert "fitting: 100%" in capsys.readouterr().err   # progress although stderr is not a terminal
+    with pytest.raises(SystemExit):
+        main(["export", str(cal_path), "--format", "px4", "-q", "-v", "-o", str(out)])
