@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["Orientation", "ORIENTATIONS", "CUSTOM_ARDUPILOT", "CUSTOM_PX4", "orientation_matrix",
+__all__ = ["Orientation", "ORIENTATIONS", "ARDUPILOT_EXTRA", "CUSTOM_ARDUPILOT", "CUSTOM_PX4", "orientation_matrix",
            "nearest_orientation", "rotation_angle_deg", "rotation_heading_cost_deg", "MatrixRotation",
            "classify_matrix"]
 
@@ -81,6 +81,10 @@ class Orientation:
 
 
 ORIENTATIONS: tuple[Orientation, ...] = tuple(Orientation(v, n, r, p, y) for v, n, r, p, y in _TABLE)
+#: ArduPilot's own entries beyond MAVLink's (rotations.h; newer firmware only, PX4 has none): read from a log's
+#: COMPASS_ORIENTn, never chosen as the nearest orientation
+ARDUPILOT_EXTRA: tuple[Orientation, ...] = (Orientation(41, "PITCH_7", 0, 7, 0), Orientation(42, "ROLL_45", 45, 0, 0),
+                                            Orientation(43, "ROLL_315", 315, 0, 0))
 _MATRICES = np.stack([o.matrix for o in ORIENTATIONS])
 
 

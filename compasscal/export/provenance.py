@@ -30,10 +30,11 @@ import numpy as np
 from ..axes import parse_axes
 from ..calibration import Calibration
 from ..errors import ExportError
-from ..orientations import CUSTOM_ARDUPILOT, ORIENTATIONS
+from ..orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
 from ..provenance import read_provenance
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
+_BY_VALUE_ARDUPILOT = {**_BY_VALUE, **{o.value: o for o in ARDUPILOT_EXTRA}}
 
 
 class ResidualRefused(ExportError):
@@ -53,9 +54,9 @@ class FirmwareInput:
     notes: list[str] = field(default_factory=list)
 
 
-def _enum_matrix(value, what: str) -> np.ndarray:
+def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
     try:
-        return _BY_VALUE[int(value)].matrix
+        return table[int(value)].matrix
     except (KeyError, TypeError, ValueError):
         raise ResidualRefused(f"the log's {what} is {value!r}, which is not an orientation of the shared enum "
                               f"(custom rotations {CUSTOM_ARDUPILOT - 1}..{CUSTOM_ARDUPILOT + 1} keep their angles "
@@ -116,7 +117,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         if int(extern) == 0:
             return FirmwareInput(cal, False, f"an internal compass (COMPASS_EXTERN{sfx} = 0) follows "
                                              "AHRS_ORIENTATION, not COMPASS_ORIENT", recorded)
-        r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}")
+        r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
         return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {int(onboard[f'COMPASS_ORIENT{sfx}'])}"),
                              True, recorded_instance=recorded)
     # px4: raw sensor_mag, paired with raw sensor_accel

@@ -160,3 +160,20 @@ def test_a_table_extracted_from_a_log_keeps_the_logs_provenance(tmp_path):
     assert "COMPASS_ORIENT2" in prov["onboard_parameters"]
     Path(f"{out}.meta.json").unlink()  # without the sidecar: a plain CSV
     assert provenance_from_recording(read_csv(out, units="mgauss"))["source_format"] == "csv"
+
+
+def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
+    # a log whose compass was set to ArduPilot's PITCH_7 (41): composed with Ry(7), exported as the enum entry the
+    # whole mounting is nearest
+    _, truth = mounted(0, 0, 90)
+    r_cur = from_euler_f32(0, 7, 0)
+    prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": 0,
+            "onboard_parameters": {"COMPASS_ORIENT": 41, "COMPASS_EXTERN": 1}}
+    cal = make_cal(matrix=truth.matrix @ r_cur.T, offset=r_cur @ truth.offset, frame="accelerometer",
+                   metadata={"provenance": prov})
+    export_calibration(cal, "ardupilot", tmp_path / "p.param")
+    assert load_param_file(tmp_path / "p.param")["COMPASS_ORIENT"] == 2
+    prov["onboard_parameters"]["COMPASS_ORIENT"] = 38   # not orthonormal in ArduPilot: refused, not guessed
+    with pytest.raises(ResidualRefused, match="COMPASS_ORIENT is 38"):
+        export_calibration(make_cal(frame="accelerometer", metadata={"provenance": prov}), "ardupilot",
+                           tmp_path / "q.param")
