@@ -12,7 +12,6 @@ from compasscal.errors import InputError
 from compasscal.geometry.attitude import wrap180
 from compasscal.heading_table import compute_heading
 from compasscal.simulation import simulate
-from _support.shared_data import shared_data
 
 
 @pytest.mark.parametrize("spec, explicit", [

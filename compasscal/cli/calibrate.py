@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import replace
-import os
 
-from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
+from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
+from ..provenance import provenance_from_recording
 from ..simulation import Simulation, scenario
 from ..summary import format_calibration
 from .common import Progress, add_input_options, input_axes, load_input
@@ -46,7 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--example", action="store_true",
                    help="calibrate a simulated example (the paper's compass, Table 1 distortions; not a real "
                         "recording) and write a report")
-    p.add_argument("-o", "--output", help="calibration file to write (JSON, format compasscal/1)")
+    p.add_argument("-o", "--output", help="calibration file to write (JSON, format compasscal/1); '-' for standard "
+                                          "output (the summary then goes to standard error)")
+    p.add_argument("--json", action="store_true",
+                   help="print the calibration (compasscal/1 JSON) as the only thing on standard output; the "
+                        "summary and messages go to standard error")
     p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
     p.add_argument("--no-accel", action="store_true",
                    help="ignore the accelerometer (magnetometer-only fit; the rotation to the body stays unknown)")
@@ -81,9 +86,12 @@ def run(args: argparse.Namespace) -> int:
                              progress=Progress("fitting"))
     from ..report.metrics import format_report_metrics, report_metrics  # no matplotlib: it loads with --report
 
-    cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": input_axes(args)})
+    axes = input_axes(args)
+    cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": axes,
+                                                "provenance": provenance_from_recording(rec, axes)})
+    to_stdout = args.json or args.output == "-"
     # files first: a closed pipe on stdout must not cost the user the calibration
-    if args.output:
+    if args.output and args.output != "-":
         cal.save(args.output)
     page = None
     if report_dir:
@@ -91,15 +99,19 @@ def run(args: argparse.Namespace) -> int:
         title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
             if args.example else None
         page = write_calibration_report(result, report_dir, title=title)
+    out = sys.stderr if to_stdout else sys.stdout
     if args.example:
-        print(f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated")
-        print(_example_truth_line(sim))
+        print(f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated", file=out)
+        print(_example_truth_line(sim), file=out)
     else:
-        print(f"{args.input}: {len(rec)} samples read")
-    print(format_calibration(cal))
-    print(format_report_metrics(report_metrics(result)))
-    if args.output:
-        print(f"calibration written to {args.output}")
+        print(f"{args.input}: {len(rec)} samples read", file=out)
+    print(format_calibration(cal), file=out)
+    print(format_report_metrics(report_metrics(result)), file=out)
+    if args.output and args.output != "-":
+        print(f"calibration written to {args.output}", file=out)
     if page:
-        print(f"report written to {page}")
+        print(f"report written to {page}", file=out)
+    if to_stdout:
+        sys.stdout.write(cal.to_json())
+        sys.stdout.flush()
     return 0

@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
+from ..export.rotation import ROTATION_MODES
+
+
+def _instance(text: str) -> int | str:
+    if text.strip().lower() == "all":
+        return "all"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--instance takes a number or 'all', not {text!r}") from None
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -13,16 +24,22 @@ def register(subparsers) -> argparse.ArgumentParser:
         "export", help="write a calibration as autopilot parameters, a C header or JSON",
         description="Export a compasscal calibration: ardupilot (.param, COMPASS_OFS/DIA/ODI/SCALE in mGauss), "
                     "px4 (QGC .params, CAL_MAGn_*OFF/*SCALE/*ODIAG in gauss), c (C99 header with "
-                    "<prefix>_apply()), json (compasscal/1). Autopilots take only a symmetric matrix: a "
-                    "calibration that holds a rotation is exported as its symmetric part, with a warning "
-                    "giving the heading error that costs. Parameters the autopilot itself would reject (ArduPilot: "
-                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX 1800 mGauss) are "
+                    "<prefix>_apply()), json (compasscal/1). Autopilots take a symmetric matrix and an orientation: "
+                    "the rotation a calibration holds (frame accelerometer) is written as the nearest "
+                    "COMPASS_ORIENTn / CAL_MAGn_ROT entry, or exactly with --rotation custom; if what the file "
+                    "cannot carry costs more than --max-heading-error of heading, the export is refused (exit 3). "
+                    "Parameters the autopilot itself would reject (ArduPilot: "
+                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max) are "
                     "refused; ones it would flag (PX4: offsets over 1.3 gauss) and a matrix far from identity are "
                     "warned about.")
-    parser.add_argument("calibration", metavar="CAL.json", help="calibration file (compasscal/1)")
+    parser.add_argument("calibration", metavar="CAL.json", nargs="+",
+                        help="calibration file (compasscal/1); several with --instance all")
     parser.add_argument("--format", required=True, choices=EXPORT_FORMATS, dest="export_format")
-    parser.add_argument("--instance", type=int, default=None, metavar="N",
-                        help="which sensor, in the autopilot's own numbering, which differs per format: "
+    parser.add_argument("--instance", type=_instance, default=None, metavar="N|all",
+                        help="which sensor (default: the one the calibration was recorded from, when it was "
+                             "fitted to a log of that autopilot), in the autopilot's own numbering, which differs "
+                             "per format; 'all': every calibration given, each at its recorded compass, into one "
+                             "file: "
                              "ardupilot is 1-based, 1..3 (default 1; e.g. --instance 2 writes COMPASS_OFS2_X, "
                              "COMPASS_DIA2_X, ...); px4 is 0-based, 0..3 (default 0; e.g. --instance 2 writes "
                              "CAL_MAG2_XOFF, ...); c and json take no --instance. Log readers (compasscal extract "
@@ -36,19 +53,86 @@ def register(subparsers) -> argparse.ArgumentParser:
                         help="--format c only: C identifier prefix of the header's symbols (NAME_offset, "
                              "NAME_matrix, NAME_apply) and of its include guard NAME_CALIBRATION_H; give each "
                              "compass its own to include several headers in one file (default compasscal)")
-    parser.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write (atomically)")
+    parser.add_argument("--rotation", choices=ROTATION_MODES, default="enum",
+                        help="how ardupilot/px4 carry the calibration's mounting rotation: enum (default) the "
+                             "nearest COMPASS_ORIENTn / CAL_MAGn_ROT entry; custom the exact roll/pitch/yaw "
+                             "(ArduPilot 4.2+: COMPASS_ORIENTn=101 with CUST_ROT1_*; PX4 1.15+: CAL_MAGn_ROT=100 "
+                             "with CAL_MAGn_ROLL/PITCH/YAW)")
+    parser.add_argument("--max-heading-error", type=float, default=1.0, metavar="DEG",
+                        help="refuse (exit 3) when the rotation the file cannot carry costs more heading than this "
+                             "(deg at level, default %(default)s)")
+    parser.add_argument("--allow-rotation-loss", action="store_true",
+                        help="write the file even then, stating the cost in it and on stderr")
+    parser.add_argument("--offsets-max", type=float, default=None, metavar="MGAUSS",
+                        help="ardupilot: the vehicle's COMPASS_OFFS_MAX (500..3000 mGauss, default 1800) the "
+                             "offsets are checked against")
+    parser.add_argument("--sysid", type=int, default=1, metavar="N",
+                        help="px4: QGroundControl vehicle id (MAV_SYS_ID; QGC rejects a file for another, default 1)")
+    parser.add_argument("--compid", type=int, default=1, metavar="N", help="px4: component id (default 1)")
+    parser.add_argument("-o", "--output", required=True, metavar="FILE",
+                        help="file to write (atomically); '-' writes it to standard output")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON document on standard output: the parameters written (ardupilot, px4), "
+                             "the orientation chosen and the warnings (needs -o FILE, not -o -)")
     parser.set_defaults(func=run)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     from ..calibration import Calibration
-    from ..export import check_instance, export_calibration
+    from ..errors import ExportError
+    from ..export import ExportOptions, check_instance, export_calibration, export_calibrations
 
-    check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
-    cal = Calibration.load(args.calibration)
-    notes = export_calibration(cal, args.export_format, args.output, instance=args.instance,
-                               counts_per_gauss=args.counts_per_gauss, prefix=args.prefix)
+    every = args.instance == "all"
+    if len(args.calibration) > 1 and not every:
+        raise ExportError("several calibration files go into one parameter file only with --instance all")
+    if not every:
+        check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
+    if args.offsets_max is not None and args.export_format != "ardupilot":
+        raise ExportError("--offsets-max applies only to --format ardupilot (COMPASS_OFFS_MAX)")
+    if (args.sysid, args.compid) != (1, 1) and args.export_format != "px4":
+        raise ExportError("--sysid / --compid apply only to --format px4 (QGroundControl .params)")
+    options = ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
+                            allow_rotation_loss=args.allow_rotation_loss, offsets_max_mgauss=args.offsets_max,
+                            sysid=args.sysid, compid=args.compid)
+    if args.json and args.output == "-":
+        raise ExportError("--json prints its document on standard output; write the file with -o FILE")
+    cals = [Calibration.load(path) for path in args.calibration]
+    if every:
+        notes = export_calibrations(cals, args.export_format, args.output, counts_per_gauss=args.counts_per_gauss,
+                                    options=options)
+    else:
+        notes = export_calibration(cals[0], args.export_format, args.output, instance=args.instance,
+                                   counts_per_gauss=args.counts_per_gauss, prefix=args.prefix, options=options)
+    if args.json:
+        print(json.dumps(_json_document(cals, args, options, notes), indent=2, allow_nan=False))
     print(f"compasscal export: {args.export_format} -> {args.output}"
           f"{' (' + str(len(notes)) + ' warning(s), see above)' if notes else ''}", file=sys.stderr)
     return 0
+
+
+def _json_document(cals, args, options, notes) -> dict:
+    """What --json prints: per calibration the parameters written and the orientation chosen."""
+    from ..calibration import jsonable
+    from ..export import recorded_instance
+    from ..export.ardupilot import ardupilot_parameters
+    from ..export.px4 import px4_parameters
+
+    compasses = []
+    for cal in cals if args.export_format in ("ardupilot", "px4") else []:
+        instance = args.instance if isinstance(args.instance, int) else recorded_instance(cal, args.export_format)
+        if args.export_format == "ardupilot":
+            params, form = ardupilot_parameters(cal, instance=1 if instance is None else instance,
+                                                counts_per_gauss=args.counts_per_gauss, options=options)
+        else:
+            params, form = px4_parameters(cal, instance=0 if instance is None else instance,
+                                          counts_per_gauss=args.counts_per_gauss, options=options)
+        rot = form.rotation
+        compasses.append({"parameters": params, "field_strength": form.field_strength, "unit": form.unit,
+                          "orientation": {"mode": rot.mode, "value": None if rot.nearest is None else
+                                          (rot.nearest.value if rot.mode == "enum" else None),
+                                          "nearest": None if rot.nearest is None else rot.nearest.label,
+                                          "fitted_rotation_deg": rot.fitted_deg, "unexpressed_deg": rot.lost_deg,
+                                          "heading_cost_deg": rot.heading_cost_deg}})
+    return jsonable({"format": args.export_format, "output": args.output, "compasses": compasses,
+                     "warnings": list(notes)})

@@ -4,10 +4,13 @@ compasscal's calibration is ``calibrated = W @ (raw - o)`` with W a general 3x3 
 accept less:
 
 * ArduPilot (``COMPASS_OFS*/DIA*/ODI*/SCALE*``) and PX4 (``CAL_MAGn_*OFF/*SCALE/*ODIAG``) take a **symmetric**
-  matrix. When W is not symmetric (it holds a rotation, e.g. the magnetometer-to-accelerometer alignment of a
-  ``frame="accelerometer"`` fit), the exporters write the nearest expressible form, the symmetric positive definite
-  factor S of the polar decomposition ``W = R S``, warn, put a comment into the file and report the heading error
-  that costs (``heading_cost``).
+  matrix and a separate rotation (COMPASS_ORIENTn / CAL_MAGn_ROT). W is split by its polar decomposition
+  ``W = R S``: S goes into the matrix, R into the orientation parameter as the firmware can express it
+  (``compasscal.export.rotation``: the nearest enum entry, or with ``rotation="custom"`` the exact Euler angles).
+  What the file cannot carry is measured as heading error; above ``max_heading_error_deg`` the export is refused
+  (RotationLossError, exit 3) unless ``allow_rotation_loss``. Each firmware applies the parameters in its own
+  frame: PX4 ``R (S (raw - off))`` in the sensor's axes, ArduPilot ``M (R raw + OFS)`` in the body's, so ArduPilot
+  gets ``M = R S R^T`` and ``OFS = -R o``.
 * Units: ArduPilot works in mGauss, PX4 in gauss. A calibration in uT/nT/gauss/mgauss is converted; one in raw
   counts needs ``counts_per_gauss`` (ExportError otherwise).
 
@@ -15,28 +18,43 @@ Scale convention (all formats): the exported matrix maps raw readings in the aut
 in the **same physical unit** (``|S (raw - o)|`` = the field strength in mGauss or gauss). W is dimensionless under a
 change of unit, so it is exported as it is (no renormalisation), the offsets are converted, and the exported
 parameters reproduce ``Calibration.apply`` exactly (to float32 precision). Diagonals are near 1 when the raw unit
-is already close to physical units; ArduPilot's COMPASS_SCALE is written as 1.
+is already close to physical units; ArduPilot's COMPASS_SCALE is written as 1. When the calibration file records
+the site it was made at (``provenance.site``, from a log's GPS fix), S is scaled so that the field strength is the
+geomagnetic model's intensity there (what ArduPilot's ``fix_radius`` does) instead of the fitted radius; the file
+says which.
+
+Provenance (``compasscal.export.provenance``): a calibration fitted to an autopilot log is first re-expressed for
+that firmware's raw input (composed with the orientation or board rotation the log's readings already had), a
+residual fitted to onboard-calibrated data is refused (ResidualRefused, exit 3), and the compass it was recorded
+from is the default ``instance``.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import sys
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..atomic import write_text_atomic
 from ..calibration import Calibration
 from ..errors import ExportError
-from ..geometry.rotations import polar_decomposition as geometry_polar
-from ..geometry.rotations import rotation_angle_deg
+from ..geomag import field as geomag_field
 from ..limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
+from ..geometry.orientations import rotation_heading_cost_deg
+from ..provenance import read_provenance
 from ..units import normalise_unit, unit_to_ut
+from .provenance import ResidualRefused, firmware_input
+from .rotation import (ROTATION_MODES, FirmwareRotation, RotationLossError, describe_loss, plan_rotation,
+                       polar_decomposition)
 
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS",
            "PX4_LIMITS", "autopilot_form", "check_autopilot_form", "check_counts_per_gauss", "check_instance",
-           "polar_decomposition", "heading_cost", "export_calibration"]
+           "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError",
+           "ResidualRefused", "recorded_instance", "export_calibrations", "export_text"]
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json")
 
@@ -58,22 +76,57 @@ COUNTS_PER_GAUSS_RANGE = (10.0, 100000.0)
 _IDENTITY_DIAG = (0.8, 1.2)
 _IDENTITY_OFFDIAG = 0.2
 
-#: a rotation smaller than this (deg) is floating-point noise, not a rotation the file cannot express
-_ROTATION_TOL_DEG = 1e-6
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """How an autopilot export treats what the firmware cannot express (see the module docstring)."""
+
+    rotation: str = "enum"                  # "enum" (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom"
+    max_heading_error_deg: float = 1.0      # refuse when the unexpressed rotation costs more heading than this
+    allow_rotation_loss: bool = False       # write it anyway, stating the cost
+    offsets_max_mgauss: float | None = None  # ArduPilot COMPASS_OFFS_MAX (500..3000; default 1800)
+    sysid: int = 1                          # QGroundControl .params vehicle id (MAV_SYS_ID)
+    compid: int = 1                         # ... and component id
+    custom_slot: int = 1                    # ArduPilot CUST_ROTn slot for --rotation custom (1 or 2)
+
+    def __post_init__(self) -> None:
+        if self.rotation not in ROTATION_MODES:
+            raise ExportError(f"unknown --rotation {self.rotation!r}; use one of {', '.join(ROTATION_MODES)}")
+        if not (math.isfinite(self.max_heading_error_deg) and self.max_heading_error_deg > 0):
+            raise ExportError(f"--max-heading-error must be a positive number of degrees, not "
+                              f"{self.max_heading_error_deg}")
+        if self.offsets_max_mgauss is not None and not 500 <= self.offsets_max_mgauss <= 3000:
+            raise ExportError(f"--offsets-max {self.offsets_max_mgauss:g} is outside ArduPilot's COMPASS_OFFS_MAX "
+                              "range 500..3000 mGauss; give the value set on the vehicle")
+        if self.custom_slot not in (1, 2):
+            raise ExportError(f"ArduPilot has custom rotation slots 1 and 2 (CUST_ROT1_*, CUST_ROT2_*), not "
+                              f"{self.custom_slot}")
+        for name, value in (("--sysid", self.sysid), ("--compid", self.compid)):
+            if not 1 <= value <= 255:
+                raise ExportError(f"{name} must be a MAVLink id 1..255 (the vehicle's MAV_SYS_ID / component), "
+                                  f"not {value}")
 
 
 @dataclass(frozen=True)
 class AutopilotForm:
-    """What an autopilot with a symmetric-matrix calibration can be given, in ``unit``."""
+    """What an autopilot with a symmetric matrix and a rotation parameter can be given, in ``unit``."""
 
-    offset: np.ndarray        # o, in ``unit`` (the autopilot's own sign convention is applied by the writer)
-    matrix: np.ndarray        # S: W itself when symmetric, else the polar factor
+    offset: np.ndarray        # o in the frame the firmware corrects in (its own sign convention: the writer)
+    matrix: np.ndarray        # the symmetric matrix in that frame
     unit: str
-    field_strength: float     # |matrix (raw - offset)| in ``unit``
-    rotation_deg: float       # angle of the dropped rotation R (0 when W was symmetric)
-    heading_cost_deg: float   # worst heading change over yaw at level from dropping R
-    dip_deg: float            # dip used for heading_cost_deg
+    field_strength: float     # |firmware output| in ``unit``
+    rotation: FirmwareRotation
+    field_source: str         # where the field strength comes from (fitted radius or geomagnetic model)
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def rotation_deg(self) -> float:
+        return self.rotation.lost_deg
+
+    @property
+    def heading_cost_deg(self) -> float:
+        return self.rotation.heading_cost_deg
 
 
 #: Earth's field strength anywhere on the surface, gauss (``limits.EARTH_FIELD_UT``; 1 gauss = 100 uT)
@@ -128,30 +181,14 @@ def check_instance(fmt: str, instance: int | None) -> None:
         raise ExportError(f"--instance {instance} is out of range for --format {fmt}: valid {lo}..{hi} ({what})")
 
 
-def polar_decomposition(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``W = R S`` (``geometry.rotations.polar_decomposition``), refusing a W whose R is not a proper rotation."""
-    r, s = geometry_polar(w)
-    if np.linalg.det(r) < 0:  # cannot happen for det W > 0, kept so a bad input fails loudly, not silently
-        raise ExportError("the calibration matrix has a negative determinant; recalibrate")
-    return r, 0.5 * (s + s.T)
-
-
 def heading_cost(w: np.ndarray, s: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> float:
-    """Worst |heading(S (m - o)) - heading(W (m - o))| (deg) over every yaw at level flight.
+    """Worst |heading(S (m - o)) - heading(W (m - o))| (deg) over every yaw at level flight (W = R S).
 
-    With ``W = R S``, ``S (m - o) = R^T c`` where ``c = W (m - o)`` is compasscal's calibrated body-frame (FRD)
-    field. At level with yaw psi, c = Rz(psi)^T b, b = (cos dip, 0, sin dip) (magnetic NED, unit strength), and the
-    heading of a level FRD vector v is atan2(-v_y, v_x). Vectorised over yaw.
+    ``S (m - o) = R^T c`` with ``c = W (m - o)`` compasscal's calibrated body-frame field, so this is the heading
+    cost of the error rotation R^T (``compasscal.geometry.orientations.rotation_heading_cost_deg``).
     """
     r_t = np.linalg.solve(s.T, w.T)  # (W S^-1)^T = R^T, exact also when S is nearly singular in one axis
-    psi = np.linspace(0.0, 2 * math.pi, n_yaw, endpoint=False)
-    dip = math.radians(dip_deg)
-    c = np.stack([math.cos(dip) * np.cos(psi), -math.cos(dip) * np.sin(psi), np.full_like(psi, math.sin(dip))],
-                 axis=1)
-    v = c @ r_t.T
-    err = np.arctan2(-v[:, 1], v[:, 0]) - np.arctan2(-c[:, 1], c[:, 0])
-    err = (err + math.pi) % (2 * math.pi) - math.pi
-    return float(np.degrees(np.max(np.abs(err))))
+    return rotation_heading_cost_deg(r_t, dip_deg, n_yaw)
 
 
 def _dip_of(cal: Calibration) -> float | None:
@@ -163,35 +200,62 @@ def _dip_of(cal: Calibration) -> float | None:
     return None
 
 
-def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float | None, *,
-                   label: str) -> AutopilotForm:
-    """The symmetric-matrix form of ``cal`` in ``target_unit`` (see the module docstring)."""
+def _site_field(cal: Calibration, target_unit: str) -> tuple[float | None, str]:
+    """The geomagnetic model's intensity at the calibration's recorded site, in ``target_unit`` (None without one)."""
+    site = (cal.metadata.get("provenance") or {}).get("site") if isinstance(cal.metadata, dict) else None
+    if not isinstance(site, dict) or not all(k in site for k in ("lat_deg", "lon_deg", "date")):
+        return None, ("the fitted field strength (the calibration file records no site; with one, the geomagnetic "
+                      "model's intensity there is used, as ArduPilot's fix_radius does)")
+    f = geomag_field(site["lat_deg"], site["lon_deg"], site.get("alt_km", 0.0), site["date"],
+                     model=site.get("model", "wmm2025"))
+    total_ut = float(np.asarray(f.total_nT)) * 1e-3
+    where = (f"{site.get('model', 'wmm2025').upper()} intensity {total_ut:.2f} uT at the calibration's site "
+             f"({site['lat_deg']:.4f}, {site['lon_deg']:.4f}, {site['date']})")
+    return total_ut / unit_to_ut(target_unit), where
+
+
+def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float | None, *, label: str,
+                   correction_frame: str, options: ExportOptions = ExportOptions(),
+                   custom_param: str = "") -> AutopilotForm:
+    """The firmware form of ``cal`` in ``target_unit``: S and o in the frame the firmware corrects in
+    (``correction_frame`` "sensor" for PX4, "body" for ArduPilot), the rotation it applies, and what is lost.
+
+    Raises RotationLossError when the unexpressed rotation costs more than ``options.max_heading_error_deg``
+    (unless ``options.allow_rotation_loss``).
+    """
     k = unit_factor(cal, target_unit, counts_per_gauss)
-    w = cal.matrix
+    dip_known = _dip_of(cal)
+    dip = DEFAULT_DIP_DEG if dip_known is None else dip_known
+    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4")
+    cal = source.cal
+    rot, s = plan_rotation(cal.matrix, source.rotatable, options.rotation, dip, source.fixed_reason)
     offset = cal.offset * k
-    notes: list[str] = []
-    if np.allclose(w, w.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(w))))):
-        s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0
-        dip = _dip_of(cal) or DEFAULT_DIP_DEG
-    else:
-        r, s = polar_decomposition(w)
-        angle = rotation_angle_deg(r)
-        dip_known = _dip_of(cal)
-        dip = DEFAULT_DIP_DEG if dip_known is None else dip_known
-        cost = heading_cost(w, s, dip)
-        if angle < _ROTATION_TOL_DEG:
-            s, angle, cost = 0.5 * (w + w.T), 0.0, 0.0
-        else:
-            why = ("it includes the magnetometer-to-accelerometer alignment (frame=accelerometer)"
-                   if cal.frame == "accelerometer" else "the fit returned a non-symmetric matrix")
-            notes.append(f"{label} takes only a symmetric matrix but the calibration matrix holds a "
-                         f"{angle:.3f} deg rotation ({why}); exported its symmetric part S of W = R S. Heading "
-                         f"differs from compasscal's by up to {cost:.3f} deg at level (dip "
-                         f"{dip:.0f} deg{'' if dip_known is not None else ' assumed'}); set the sensor's "
-                         "orientation parameter to carry the rotation, or use --format c/json to keep it")
-    return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit),
-                         field_strength=float(cal.field_strength) * k, rotation_deg=angle, heading_cost_deg=cost,
-                         dip_deg=dip, notes=notes)
+    strength = float(cal.field_strength) * k
+    model_strength, field_source = _site_field(cal, target_unit)
+    if model_strength is not None:
+        # the fit's radius is only the scale it was normalised to; the firmware's field should be Earth's there
+        s = s * (model_strength / strength)
+        strength = model_strength
+    notes: list[str] = list(source.notes)
+    if rot.heading_cost_deg > 0.0:
+        text = describe_loss(rot, label)
+        fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
+        if rot.heading_cost_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
+            raise RotationLossError(f"{text}, more than --max-heading-error {options.max_heading_error_deg:g} deg; "
+                                    f"nothing written: {fix + ', or ' if fix else ''}pass --allow-rotation-loss to "
+                                    "write it anyway")
+        within = rot.heading_cost_deg <= options.max_heading_error_deg
+        notes.append(f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
+                     + (f"; to carry it exactly {fix}" if fix else ""))
+    if correction_frame == "body":
+        # ArduPilot corrects after rotating: M (E raw + OFS) = E S (raw - o) with M = E S E^T, OFS = -E o
+        offset = rot.matrix @ offset
+        s = rot.matrix @ s @ rot.matrix.T
+        s = 0.5 * (s + s.T)
+    elif correction_frame != "sensor":
+        raise ValueError(f"correction_frame must be 'sensor' or 'body', not {correction_frame!r}")
+    return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit), field_strength=strength,
+                         rotation=rot, field_source=field_source, notes=notes)
 
 
 @dataclass(frozen=True)
@@ -268,16 +332,34 @@ def fmt_float(value: float) -> str:
     return "0" if text in ("-0", "0") else text
 
 
-def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
-                       counts_per_gauss: float | None = None, prefix: str = "compasscal") -> list[str]:
-    """Write ``cal`` as ``fmt`` (one of EXPORT_FORMATS) to ``path`` atomically; return the warnings issued.
+def recorded_instance(cal: Calibration, fmt: str) -> int | None:
+    """The compass the calibration was recorded from, in ``fmt``'s numbering (None when unknown or not a log of
+    that autopilot): ArduPilot 1-based compass number, PX4 the CAL_MAGn slot its device id matched."""
+    if fmt not in ("ardupilot", "px4"):
+        return None
+    prov = read_provenance(cal.metadata)
+    if not prov or prov.get("autopilot") != fmt:
+        return None
+    if fmt == "ardupilot":
+        return None if prov.get("instance") is None else int(prov["instance"]) + 1
+    return prov.get("calibration_slot")
 
-    ``instance`` follows INSTANCE_NUMBERING (ArduPilot 1..3, PX4 0..3, none for c/json); ``prefix`` names the C
-    header's symbols and include guard (c only).
+
+def export_text(cal: Calibration, fmt: str, *, instance: int | None = None, counts_per_gauss: float | None = None,
+                prefix: str = "compasscal", options: ExportOptions | None = None) -> tuple[str, list[str]]:
+    """The text of ``cal`` as ``fmt`` (one of EXPORT_FORMATS) and the warnings it carries (see export_calibration).
+
+    ``instance`` follows INSTANCE_NUMBERING (ArduPilot 1..3, PX4 0..3, none for c/json; default: the compass the
+    calibration was recorded from, else the first); ``prefix`` names the C header's symbols and include guard
+    (c only); ``options`` how the autopilot formats treat the rotation and their limits (ExportOptions; c and json
+    keep the full matrix and take none).
     """
+    options = ExportOptions() if options is None else options
     fmt = fmt.lower()
     if fmt not in EXPORT_FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; use one of {', '.join(EXPORT_FORMATS)}")
+    if instance is None:
+        instance = recorded_instance(cal, fmt)
     check_instance(fmt, instance)
     check_counts_per_gauss(cal, counts_per_gauss)
     if fmt == "json" and counts_per_gauss is not None:
@@ -286,19 +368,78 @@ def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, i
     if prefix != "compasscal" and fmt != "c":
         raise ExportError(f"--prefix applies only to --format c, not {fmt}")
     if fmt == "ardupilot":
-        from .ardupilot import write_param_file
-        notes = write_param_file(cal, path, instance=1 if instance is None else instance,
-                                 counts_per_gauss=counts_per_gauss)
-    elif fmt == "px4":
-        from .px4 import write_params_file
-        notes = write_params_file(cal, path, instance=0 if instance is None else instance,
-                                  counts_per_gauss=counts_per_gauss)
-    elif fmt == "c":
-        from .c_header import write_header
-        notes = write_header(cal, path, counts_per_gauss=counts_per_gauss, prefix=prefix)
-    else:  # json
-        cal.save(path)
-        notes = []
+        from .ardupilot import param_file_text
+        return param_file_text(cal, instance=1 if instance is None else instance, counts_per_gauss=counts_per_gauss,
+                               options=options)
+    if fmt == "px4":
+        from .px4 import params_file_text
+        return params_file_text(cal, instance=0 if instance is None else instance, counts_per_gauss=counts_per_gauss,
+                                options=options)
+    if fmt == "c":
+        from .c_header import header_text
+        return header_text(cal, counts_per_gauss=counts_per_gauss, prefix=prefix), []
+    return cal.to_json(), []
+
+
+def export_calibration(cal: Calibration, fmt: str, path: str | os.PathLike, *, instance: int | None = None,
+                       counts_per_gauss: float | None = None, prefix: str = "compasscal",
+                       options: ExportOptions | None = None) -> list[str]:
+    """Write ``cal`` as ``fmt`` to ``path`` atomically (``"-"``: standard output); return the warnings issued
+    (also written into autopilot files as comments). Arguments as export_text."""
+    text, notes = export_text(cal, fmt, instance=instance, counts_per_gauss=counts_per_gauss, prefix=prefix,
+                              options=options)
+    _write(path, text)
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    return notes
+
+
+def _write(path: str | os.PathLike, text: str) -> None:
+    if str(path) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        write_text_atomic(path, text)
+
+
+def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLike, *,
+                        counts_per_gauss: float | None = None, options: ExportOptions | None = None) -> list[str]:
+    """Several compasses into one parameter file (``--instance all``), each at the instance it was recorded from.
+
+    Refused (ExportError) when a calibration does not record its compass or two record the same one. With
+    ``rotation="custom"`` ArduPilot's two custom rotation slots are given out in order (a third is refused).
+    """
+    options = ExportOptions() if options is None else options
+    if fmt not in ("ardupilot", "px4"):
+        raise ExportError(f"--instance all applies to --format ardupilot and px4 (parameter files), not {fmt}")
+    instances = [recorded_instance(cal, fmt) for cal in cals]
+    for k, inst in enumerate(instances):
+        if inst is None:
+            raise ExportError(f"calibration {k + 1} does not record which {fmt} compass it is from (no provenance "
+                              f"from a {fmt} log); export it with --instance N")
+    if len(set(instances)) != len(instances):
+        raise ExportError(f"two calibrations are of the same compass ({fmt} instances {instances}); give one per "
+                          "compass")
+    texts: list[str] = []
+    notes: list[str] = []
+    slot = 0
+    for cal, inst in zip(cals, instances):
+        opts = options
+        if fmt == "ardupilot":
+            from .ardupilot import param_file_text
+            if options.rotation == "custom" and cal.frame == "accelerometer":
+                slot += 1
+                if slot > 2:
+                    raise ExportError("ArduPilot has two custom rotation slots (CUST_ROT1, CUST_ROT2); a third "
+                                      "compass with --rotation custom cannot be written: use --rotation enum for it")
+                opts = replace(options, custom_slot=slot)
+            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+        else:
+            from .px4 import params_file_text
+            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+        texts.append(text)
+        notes += found
+    _write(path, "".join(texts))
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes

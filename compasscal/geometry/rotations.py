@@ -128,9 +128,11 @@ def polar_decomposition(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray | float:
-    """Angle (deg) of rotation matrices (..., 3, 3): ``arccos((trace R - 1) / 2)``."""
+    """Angle (deg, 0..180) of rotation matrices (..., 3, 3): atan2 of twice its sine (the skew part) and twice its
+    cosine (trace - 1), accurate also near 0 deg, where ``arccos`` loses ~1e-6 deg."""
     R = np.asarray(R, dtype=np.float64)
-    angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)))
+    skew_part = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    angle = np.degrees(np.arctan2(np.linalg.norm(skew_part, axis=-1), np.trace(R, axis1=-2, axis2=-1) - 1.0))
     return float(angle) if np.ndim(angle) == 0 else angle
 
 

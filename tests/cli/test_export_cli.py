@@ -62,11 +62,18 @@ def test_export_errors_are_one_line_and_leave_no_file(tmp_path, capsys):
     assert cli(["export", str(tmp_path / "missing.json"), "--format", "px4", "-o", str(out)]) == 2
 
 
-def test_export_rotation_warns_on_stderr(tmp_path):
+def test_export_rotation_loss_is_a_refusal(tmp_path, capsys):
     cal_path = tmp_path / "rot.json"
     make_cal(matrix=rotation([0, 0, 1], 2.0) @ S_UT, frame="accelerometer").save(cal_path)
-    with pytest.warns(UserWarning, match="2.000 deg rotation"):
-        assert cli(["export", str(cal_path), "--format", "px4", "-o", str(tmp_path / "r.params")]) == 0
+    out = tmp_path / "r.params"
+    assert cli(["export", str(cal_path), "--format", "px4", "-o", str(out)]) == 3
+    err = capsys.readouterr().out  # this helper prints errors on stdout; main prints them on stderr
+    assert "costs up to 2.000 deg of heading" in err and "CAL_MAG0_ROT = 100" in err and not out.exists()
+    with pytest.warns(UserWarning, match="2.000 deg unexpressed"):
+        assert cli(["export", str(cal_path), "--format", "px4", "--allow-rotation-loss", "-o", str(out)]) == 0
+    assert cli(["export", str(cal_path), "--format", "px4", "--max-heading-error", "2.5", "-o", str(out)]) == 0
+    assert cli(["export", str(cal_path), "--format", "px4", "--rotation", "custom", "-o", str(out)]) == 0
+    assert "CAL_MAG0_YAW\t2\t9" in out.read_text()
 
 
 def test_extract_ulog(tmp_path):
@@ -106,3 +113,90 @@ def test_through_main_when_every_subcommand_exists(tmp_path):
     cal_path = tmp_path / "cal.json"
     make_cal().save(cal_path)
     assert main_mod.main(["export", str(cal_path), "--format", "ardupilot", "-o", str(tmp_path / "a.param")]) == 0
+
+
+def test_export_json_and_stdout(tmp_path, capsys):
+    from compasscal.geometry.orientations import orientation_matrix
+
+    cal_path = tmp_path / "r.json"
+    make_cal(matrix=orientation_matrix(0, 0, 90) @ S_UT, frame="accelerometer").save(cal_path)
+    out = tmp_path / "r.param"
+    assert cli(["export", str(cal_path), "--format", "ardupilot", "--json", "-o", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)  # exactly one JSON document on stdout
+    (compass,) = doc["compasses"]
+    assert compass["parameters"]["COMPASS_ORIENT"] == 2 and compass["orientation"]["nearest"] == "2 ROTATION_YAW_90"
+    assert compass["orientation"]["heading_cost_deg"] == 0.0 and doc["warnings"] == []
+    assert cli(["export", str(cal_path), "--format", "px4", "-o", "-"]) == 0
+    printed = capsys.readouterr().out
+    assert "CAL_MAG0_ROT\t2\t6" in printed and not (tmp_path / "-").exists()
+    assert cli(["export", str(cal_path), "--format", "px4", "--json", "-o", "-"]) == 2
+
+
+def test_calibrate_json_is_the_calibration_and_records_provenance(tmp_path, capsys):
+    from compasscal.cli.main import main
+    path = tmp_path / "sim.csv"
+    assert main(["simulate", "--motion", "sphere", "-n", "1500", "--seed", "2", "-o", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", str(path), "--units", "uT", "--json"]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)  # the only thing on stdout
+    cal = Calibration.from_dict(data)
+    assert "model " in captured.err and cal.frame == "accelerometer"
+    assert data["provenance"]["source_format"] == "csv" and data["provenance"]["axes"] == {"mag": "frd",
+                                                                                           "accel": "frd"}
+    assert main(["calibrate", str(path), "--units", "uT", "-o", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["format"] == "compasscal/1"
+
+
+def test_flu_input_is_mapped_to_frd_by_default(monkeypatch, capsys):
+    import compasscal.io as io
+    from compasscal.cli.common import add_input_options, load_input
+    from compasscal.recording import Recording
+
+    mag = np.array([[10.0, 20.0, 30.0]] * 3)
+    fake = Recording(mag=mag, units="uT", metadata={"format": "rosbag", "axes": "flu"})
+    monkeypatch.setattr(io, "read_recording", lambda *a, **k: fake)
+    parser = argparse.ArgumentParser()
+    add_input_options(parser)
+    args = parser.parse_args([])
+    rec = load_input(args, "bag")
+    np.testing.assert_allclose(rec.mag[0], [10.0, -20.0, -30.0])  # FLU -> FRD
+    assert args.mag_axes == "flu" and "mapped to FRD" in capsys.readouterr().err
+    args = parser.parse_args(["--axes", "frd"])  # --axes overrides
+    np.testing.assert_allclose(load_input(args, "bag").mag[0], [10.0, 20.0, 30.0])
+
+
+def test_heading_json_is_one_document(tmp_path, capsys):
+    from compasscal.cli.main import main
+    from compasscal.simulation import simulate
+
+    sim = simulate(600, motion="tilt", field_strength=48.0, dip_deg=63.0, declination_deg=2.5, seed=8)
+    cal_path, rec_path = tmp_path / "cal.json", tmp_path / "rec.csv"
+    sim.truth.calibration().save(cal_path)
+    assert main(["simulate", "--motion", "tilt", "-n", "600", "--seed", "8", "-o", str(rec_path)]) == 0
+    capsys.readouterr()
+    assert main(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--lat", "47.4", "--lon",
+                 "8.5", "--date", "2026-06-15", "--json", "-o", str(tmp_path / "h.csv")]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["samples"] == 600 and doc["model"] == "wmm2025" and doc["output"] == str(tmp_path / "h.csv")
+    assert isinstance(doc["declination_deg"], float) and 0.0 <= doc["disturbed_fraction"] <= 1.0
+    assert "wrote" in captured.err
+
+
+def test_quiet_and_verbose(tmp_path, capsys):
+    from compasscal.cli.main import main
+
+    cal_path = tmp_path / "rot.json"
+    make_cal(matrix=rotation([0, 0, 1], 0.5) @ S_UT, frame="accelerometer").save(cal_path)
+    out = tmp_path / "r.params"
+    assert main(["export", str(cal_path), "--format", "px4", "-q", "-o", str(out)]) == 0
+    assert capsys.readouterr().err == "" and out.exists()   # the 0.5 deg rotation loss is not shown
+    assert main(["export", str(tmp_path / "none.json"), "--format", "px4", "-q", "-o", str(out)]) == 2
+    assert "no such calibration file" in capsys.readouterr().err  # a failure still is
+    rec = tmp_path / "sim.csv"
+    assert main(["simulate", "-n", "400", "-o", str(rec)]) == 0
+    assert main(["calibrate", str(rec), "--units", "uT", "-v", "-o", str(tmp_path / "c.json")]) == 0
+    assert "fitting: 100%" in capsys.readouterr().err   # progress although stderr is not a terminal
+    with pytest.raises(SystemExit):
+        main(["export", str(cal_path), "--format", "px4", "-q", "-v", "-o", str(out)])
