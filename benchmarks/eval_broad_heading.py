@@ -34,16 +34,22 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from compasscal.axes import parse_axes, remap  # noqa: E402
+from compasscal.axes import remap  # noqa: E402
 from compasscal.checks import check_conventions  # noqa: E402
 from compasscal.pipeline import run_calibration  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
 from compasscal.errors import CompassCalError  # noqa: E402
 from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
-from compasscal.heading import heading_from_rotation, pitch_roll_from_accel, wrap180  # noqa: E402
+from compasscal.heading import heading_from_rotation, wrap180  # noqa: E402
 from compasscal.heading_table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
 from compasscal.preprocess import quasi_static_mask  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks" / "real"))
+from realdata import (  # noqa: E402
+    angle_deg, body_to_ned as _body_to_ned, kabsch, mag_to_body_rotation, remove_offset, smoothed, so3_log, stats,
+    white_noise_std, yaw_pitch_tilt,
+)
 
 DATA = ROOT / "tests" / "data" / "broad_02_undisturbed_slow_rotation_B.csv"
 REF = ROOT / "tests" / "data" / "broad_02_undisturbed_slow_rotation_B.ref.csv"
@@ -51,8 +57,6 @@ AXES = "flu"                 # IMU x forward, y left, z up (verified below)
 CAL_FRACTION = 0.6
 TILT_BINS = ((0.0, 30.0), (30.0, 60.0), (60.0, 180.0))
 GIMBAL_EXCLUDE_DEG = 88.0
-#: ENU -> NED (swap x/y, negate z)
-T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
@@ -65,70 +69,16 @@ def load():
 
 
 def body_to_ned(q_wxyz: np.ndarray) -> np.ndarray:
-    """R_body(FRD)_to_NED from the mocap quaternions (IMU->ENU, w first): v_ned = T R v_imu, v_imu = M^T v_frd."""
-    M = parse_axes(AXES)
-    return T_NED_ENU @ _as_rotation_matrix(q_wxyz) @ M.T
-
-
-def yaw_pitch_tilt(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ZYX yaw (deg, clockwise from north), pitch (deg) and tilt (angle of body z from down, deg)."""
-    yaw = np.degrees(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
-    pitch = np.degrees(np.arcsin(np.clip(-R[:, 2, 0], -1, 1)))
-    tilt = np.degrees(np.arccos(np.clip(R[:, 2, 2], -1, 1)))
-    return yaw, pitch, tilt
-
-
-def so3_log(M: np.ndarray) -> np.ndarray:
-    """Rotation vectors (rad) of rotation matrices (..., 3, 3)."""
-    ang = np.arccos(np.clip((np.trace(M, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
-    v = np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], -1)
-    s = np.sin(ang)
-    f = np.where(s > 1e-12, ang / (2 * np.where(s > 1e-12, s, 1)), 0.5)
-    return v * f[..., None]
-
-
-def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation Q minimising sum |Q a_i - b_i|^2 (rows are vectors)."""
-    U, _, Vt = np.linalg.svd(b.T @ a)
-    d = np.sign(np.linalg.det(U @ Vt))
-    return U @ np.diag([1, 1, d]) @ Vt
-
-
-def angle_deg(Q: np.ndarray) -> float:
-    return float(np.degrees(np.linalg.norm(so3_log(Q))))
-
-
-def mag_to_body_rotation(b_body: np.ndarray, R: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation Q (magnetometer axes -> mocap body axes) making R_k Q b_k most constant; and the world field."""
-    Q = np.eye(3)
-    for _ in range(iterations):
-        world = np.einsum("nij,jk,nk->ni", R, Q, b_body).mean(axis=0)
-        Q = kabsch(b_body, np.einsum("nji,j->ni", R, world))
-    return Q, np.einsum("nij,jk,nk->ni", R, Q, b_body).mean(axis=0)
-
-
-def stats(d: np.ndarray) -> dict:
-    if d.size == 0:
-        return {"n": 0, "rms": np.nan, "p95": np.nan, "max": np.nan}
-    return {"n": int(d.size), "rms": float(np.sqrt(np.mean(d * d))), "p95": float(np.percentile(np.abs(d), 95)),
-            "max": float(np.max(np.abs(d)))}
+    return _body_to_ned(q_wxyz, AXES)
 
 
 SMOOTH_S = 1.0
 
 
-def smoothed(r: np.ndarray, n_win: int) -> np.ndarray:
-    """Moving average over n_win samples (centred; 'valid' part): the white noise averages out, what is left is
-    the systematic heading error."""
-    return np.convolve(r, np.ones(n_win) / n_win, mode="valid")
-
-
 def compare(h: np.ndarray, yaw_ref: np.ndarray, tilt: np.ndarray, valid: np.ndarray, static: np.ndarray | None = None,
             n_win: int = 71) -> dict:
     """Offset (circular mean of h - ref over valid samples, removed) and stats overall and per tilt bin."""
-    d = np.radians(wrap180(h[valid] - yaw_ref[valid]))
-    offset = float(np.degrees(np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d)))))
-    r = wrap180(np.degrees(d) - offset)
+    r, offset = remove_offset(h[valid] - yaw_ref[valid])
     out = {"offset": offset, "all": stats(r)}
     for lo, hi in TILT_BINS:
         m = (tilt[valid] >= lo) & (tilt[valid] < hi)
@@ -138,12 +88,6 @@ def compare(h: np.ndarray, yaw_ref: np.ndarray, tilt: np.ndarray, valid: np.ndar
     out["smoothed"] = stats(smoothed(r, n_win))
     out["residual"] = r
     return out
-
-
-def white_noise_std(x: np.ndarray, rest: np.ndarray) -> np.ndarray:
-    """Per-axis white-noise std from successive differences over samples at rest (std(diff)/sqrt 2)."""
-    both = rest[1:] & rest[:-1]
-    return np.std(np.diff(x, axis=0)[both], axis=0) / np.sqrt(2)
 
 
 # ---------------------------------------------------------------------------------------------------- analysis

@@ -42,11 +42,14 @@ from compasscal.checks import check_conventions  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
 from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
 from compasscal.heading import (  # noqa: E402
-    heading_from_rotation, level_from_body_matrix, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
+    heading_from_rotation, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
 )
 from compasscal.heading_table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
 from compasscal.geometry.rotations import euler_from_R  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks" / "real"))
+from realdata import horizontal_calibration, static_level, stats_vs_reference  # noqa: E402
 
 DATA = ROOT / "tests" / "data" / "vn100_car_circles_aryaman.csv"
 REF = ROOT / "tests" / "data" / "vn100_car_circles_aryaman.ref.csv"
@@ -58,68 +61,7 @@ SITE = {"lat_deg": 42.339, "lon_deg": -71.089, "alt_km": 0.01, "date": "2024-03-
 PRODUCT_MAX_HEADING_ERROR_DEG = 10.0
 
 
-# ---------------------------------------------------------------------------------------------------- local fit
-def fit_ellipse_2d(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centre c and symmetric Q with (p - c)^T Q (p - c) = 1 for the best algebraic ellipse through points (N, 2).
-
-    Smallest right singular vector of [x^2, xy, y^2, x, y, 1] on centred, scaled data (for conditioning).
-    """
-    mu = xy.mean(axis=0)
-    s = xy.std(axis=0).mean()
-    x, y = ((xy - mu) / s).T
-    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
-    a, b, c, d, e, f = np.linalg.svd(design, full_matrices=False)[2][-1]
-    Q0 = np.array([[a, b / 2], [b / 2, c]])
-    centre = np.linalg.solve(2 * Q0, [-d, -e])
-    k = -(centre @ Q0 @ centre + d * centre[0] + e * centre[1] + f)
-    Q = Q0 / k
-    if np.any(np.linalg.eigvalsh(Q) <= 0):
-        raise RuntimeError("the horizontal points do not lie on an ellipse")
-    return mu + s * centre, Q / s ** 2
-
-
-def static_level(rec) -> tuple[float, float, int]:
-    """Pitch/roll of the sensor on the (assumed flat) ground: mean specific force of the quasi-static samples
-    (|gyro| < 0.02 rad/s, |f| within 1 % of its median). While circling, the centripetal acceleration would tilt a
-    mean taken over the turns by ~5 deg."""
-    f = rec.accel_mps2
-    norm = np.linalg.norm(f, axis=1)
-    static = (np.linalg.norm(rec.gyro_rad_s, axis=1) < 0.02) & (np.abs(norm / np.median(norm) - 1) < 0.01)
-    pitch, roll = pitch_roll_from_accel(f[static].mean(axis=0))
-    return float(pitch), float(roll), int(static.sum())
-
-
-def horizontal_calibration(rec, H_gauss: float, Z_gauss: float, pitch: float, roll: float) -> tuple[Calibration, dict]:
-    """The benchmark-local yaw-only calibration as a compasscal Calibration (body frame, gauss), fitted in the level
-    frame given by ``pitch``/``roll``."""
-    L = level_from_body_matrix(pitch, roll)                  # body -> mean level frame
-    level = rec.mag @ L.T
-    centre, Q = fit_ellipse_2d(level[:, :2])
-    w, V = np.linalg.eigh(Q)
-    W2 = H_gauss * (V * np.sqrt(w)) @ V.T                    # symmetric: no rotation is invented
-    B = np.eye(3)
-    B[:2, :2] = W2
-    oz = float(level[:, 2].mean() - Z_gauss)                 # not observable from a level turn: set by the model
-    offset_level = np.array([centre[0], centre[1], oz])
-    cal = Calibration(offset=L.T @ offset_level, matrix=L.T @ B @ L, field_strength=float(np.hypot(H_gauss, Z_gauss)),
-                      units="gauss", model="horizontal-ellipse (benchmark-local)", frame="sensor")
-    radii = 1 / np.sqrt(w)
-    info = {"mean_pitch_deg": float(pitch), "mean_roll_deg": float(roll), "centre_level_gauss": centre.tolist(),
-            "z_offset_level_gauss": oz, "radii_gauss": sorted(radii.tolist()),
-            "flattening": float(1 - radii.min() / radii.max())}
-    return cal, info
-
-
 # ---------------------------------------------------------------------------------------------------- metrics
-def stats_vs_reference(heading_deg: np.ndarray, ref_deg: np.ndarray) -> dict:
-    """Constant offset (circular mean of the difference), then RMS and max |.| of what remains."""
-    d = np.radians(wrap180(heading_deg - ref_deg))
-    offset = float(np.degrees(np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d)))))
-    r = wrap180(np.degrees(d) - offset)
-    return {"offset": offset, "mean": float(np.mean(r)), "rms": float(np.sqrt(np.mean(r ** 2))),
-            "max": float(np.max(np.abs(r))), "p95": float(np.percentile(np.abs(r), 95))}
-
-
 def stats_vs_gyro(heading_deg: np.ndarray, gyro_heading_deg: np.ndarray, t: np.ndarray) -> dict:
     """Against the integrated gyro: remove offset + linear drift (gyro bias) by least squares."""
     d = np.degrees(np.unwrap(np.radians(wrap180(heading_deg - gyro_heading_deg))))
@@ -296,7 +238,7 @@ def main(argv=None) -> int:
     h_floor = tilt_compensated_heading(cal_floor.apply(rec.mag), mean_pitch, mean_roll).heading_deg
     rows.append(("in-sample floor: local fit on the evaluated circles (not held out)", "static level frame (constant)",
                  evaluate(h_floor)))
-    shift = float(np.hypot(*(np.subtract(info_floor["centre_level_gauss"], info["centre_level_gauss"]))))
+    shift = float(np.hypot(*(np.subtract(info_floor["centre_level"], info["centre_level"]))))
     offset_main = stats_vs_reference(h_main[ev_after], yaw_vn[ev_after])["offset"]
 
     # ---- report
@@ -318,9 +260,9 @@ def main(argv=None) -> int:
                  f"the recording (constant pitch/roll from the mean specific force of its {n_static} quasi-static samples: "
                  "the car on flat ground), the VN-100's own pitch/roll (quaternion).")
     lines.append(f"- Local fit: static level frame pitch {info['mean_pitch_deg']:+.2f}, roll {info['mean_roll_deg']:+.2f} deg; "
-                 f"horizontal centre ({info['centre_level_gauss'][0]:+.4f}, {info['centre_level_gauss'][1]:+.4f}) gauss, "
-                 f"radii {info['radii_gauss'][0]:.4f} / {info['radii_gauss'][1]:.4f} gauss (flattening "
-                 f"{info['flattening']:.3f}); Z offset {info['z_offset_level_gauss']:+.4f} gauss set from the model's "
+                 f"horizontal centre ({info['centre_level'][0]:+.4f}, {info['centre_level'][1]:+.4f}) gauss, "
+                 f"radii {info['radii'][0]:.4f} / {info['radii'][1]:.4f} gauss (flattening "
+                 f"{info['flattening']:.3f}); Z offset {info['z_offset_level']:+.4f} gauss set from the model's "
                  f"vertical field (not observable from a level turn).")
     lines.append(f"- ASSUMED site/date for the model (not in the log): {SITE['lat_deg']} N, {-SITE['lon_deg']} W "
                  f"(Boston), {SITE['date']}, {SITE['model']}: H = {H_g:.4f} gauss, Z = {Z_g:+.4f} gauss, "
@@ -373,8 +315,8 @@ def main(argv=None) -> int:
                  "constant over the held-out circles and the straight part. It is not a mirror (the heading turns with the "
                  "gyro: gyro RMS equals VN RMS), i.e. a 180 deg rotation about z: either the VN-100's own magnetic "
                  "reference/hard-iron state in this car is off by ~180 deg (the car's hard iron, "
-                 f"{np.hypot(*info['centre_level_gauss']):.3f} gauss horizontally, is larger than the horizontal field "
-                 f"inside the car, ~{np.mean(info['radii_gauss']):.3f} gauss, so an uncompensated or stale VN-100 "
+                 f"{np.hypot(*info['centre_level']):.3f} gauss horizontally, is larger than the horizontal field "
+                 f"inside the car, ~{np.mean(info['radii']):.3f} gauss, so an uncompensated or stale VN-100 "
                  "compensation can point anywhere) or its magnetometer x/y are negated against its body axes. The log "
                  "cannot tell which (no GPS track); compasscal's convention checks cannot see a proper 180 deg rotation "
                  "either (dip and rotation sense are unchanged). Treated as mounting/reference offset, as specified.")
@@ -382,8 +324,8 @@ def main(argv=None) -> int:
                  f"revolution: first harmonic {diag['first_deg']:.1f} deg, second {diag['second_deg']:.1f} deg, "
                  f"{diag['rms_after_deg']:.1f} deg RMS after removing both. That is a hard-iron change: the circle "
                  f"centre fitted on the evaluated circles is {shift * 1e3:.1f} mgauss from the calibration window's "
-                 f"({100 * shift / np.mean(info['radii_gauss']):.0f} % of the in-car horizontal field), and its radii "
-                 f"differ by ~{100 * (np.mean(info_floor['radii_gauss']) / np.mean(info['radii_gauss']) - 1):.0f} % "
+                 f"({100 * shift / np.mean(info['radii']):.0f} % of the in-car horizontal field), and its radii "
+                 f"differ by ~{100 * (np.mean(info_floor['radii']) / np.mean(info['radii']) - 1):.0f} % "
                  "(the car's own field or the lot's field changes between circles).")
     lines.append("- Tilt: per-sample tilt from the accelerometer is much worse on a circling car (centripetal "
                  "acceleration up to ~4 m/s^2 tilts the apparent gravity by ~20 deg, which, with the vertical field, "

@@ -1,0 +1,221 @@
+"""Shared pieces of the real-data benchmarks: where the recordings are, their frames, the baseline fits, the scores.
+
+Used by ``benchmarks/real/bench_real.py`` (every recording, every method, the issue-12 targets) and by the two
+single-recording studies ``benchmarks/eval_broad_heading.py`` and ``benchmarks/eval_vn100_heading.py``.
+
+Frames (verified on the data by ``eval_broad_heading.py`` / ``eval_vn100_heading.py``, see their results files):
+
+* BROAD (myon aktos-t): the IMU's axes are x forward, y left, z up (read with axes ``flu``); the optical quaternion
+  (w, x, y, z) maps IMU axes to ENU, so ``R_body(FRD)_to_NED = T_ned_enu R(q) M_flu^T``. The optical frame's
+  "north" is not magnetic north: heading is compared after removing one constant offset.
+* VN-100 (car): FRD body, the reference yaw is a clockwise NED heading (``yaw_deg``); its magnetic reference is off
+  by ~180 deg from the magnetometer's heading (a constant the log cannot resolve), removed as an offset.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from compasscal.axes import parse_axes
+from compasscal.calibration import Calibration
+from compasscal.geometry.rotations import as_rotation_matrix
+from compasscal.heading import level_from_body_matrix, pitch_roll_from_accel, wrap180
+
+ROOT = Path(__file__).resolve().parents[2]
+#: the shared data directory (never copied into the repository)
+DATA = ROOT / ".." / "shared" / "data"
+REAL = DATA / "real"
+#: ENU -> NED (swap x/y, negate z)
+T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+# ---------------------------------------------------------------------------------------------------- frames
+def body_to_ned(q_wxyz: np.ndarray, axes: str = "flu") -> np.ndarray:
+    """R_body(FRD)_to_NED from optical quaternions (IMU->ENU, w first) of an IMU read with ``axes``."""
+    M = parse_axes(axes)
+    return T_NED_ENU @ as_rotation_matrix(q_wxyz) @ M.T
+
+
+def yaw_pitch_tilt(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZYX yaw (deg, clockwise from north), pitch (deg) and tilt (angle of body z from down, deg)."""
+    yaw = np.degrees(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    pitch = np.degrees(np.arcsin(np.clip(-R[:, 2, 0], -1, 1)))
+    tilt = np.degrees(np.arccos(np.clip(R[:, 2, 2], -1, 1)))
+    return yaw, pitch, tilt
+
+
+def so3_log(M: np.ndarray) -> np.ndarray:
+    """Rotation vectors (rad) of rotation matrices (..., 3, 3); NaN where a matrix is not finite."""
+    M = np.asarray(M, dtype=np.float64)
+    flat = M.reshape(-1, 3, 3)
+    out = np.full((flat.shape[0], 3), np.nan)
+    ok = np.all(np.isfinite(flat), axis=(1, 2))
+    if ok.any():
+        out[ok] = Rotation.from_matrix(flat[ok]).as_rotvec()
+    return out.reshape(M.shape[:-2] + (3,))
+
+
+def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation Q minimising sum |Q a_i - b_i|^2 (rows are vectors)."""
+    return Rotation.align_vectors(b, a)[0].as_matrix()
+
+
+def angle_deg(Q: np.ndarray) -> float:
+    return float(np.degrees(np.linalg.norm(so3_log(Q))))
+
+
+def mag_to_body_rotation(b_body: np.ndarray, R: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation Q (magnetometer axes -> reference body axes) making R_k Q b_k most constant; and the world field."""
+    Q = np.eye(3)
+    for _ in range(iterations):
+        world = np.einsum("nij,jk,nk->ni", R, Q, b_body).mean(axis=0)
+        Q = kabsch(b_body, np.einsum("nji,j->ni", R, world))
+    return Q, np.einsum("nij,jk,nk->ni", R, Q, b_body).mean(axis=0)
+
+
+# ---------------------------------------------------------------------------------------------------- scores
+def stats(d: np.ndarray) -> dict:
+    """n, RMS, p95 and max of |d| (degrees)."""
+    d = np.asarray(d, dtype=np.float64)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return {"n": 0, "rms": np.nan, "p95": np.nan, "max": np.nan}
+    return {"n": int(d.size), "rms": float(np.sqrt(np.mean(d * d))), "p95": float(np.percentile(np.abs(d), 95)),
+            "max": float(np.max(np.abs(d)))}
+
+
+def remove_offset(diff_deg: np.ndarray) -> tuple[np.ndarray, float]:
+    """(diff minus its circular mean, wrapped to +-180; the circular mean in degrees)."""
+    d = np.radians(wrap180(np.asarray(diff_deg, dtype=np.float64)))
+    offset = float(np.degrees(np.arctan2(np.nanmean(np.sin(d)), np.nanmean(np.cos(d)))))
+    return wrap180(np.degrees(d) - offset), offset
+
+
+def smoothed(r: np.ndarray, n_win: int) -> np.ndarray:
+    """Moving average over n_win samples (centred; 'valid' part): the white noise averages out, what is left is
+    the systematic heading error."""
+    return np.convolve(r, np.ones(n_win) / n_win, mode="valid")
+
+
+def binned_means(t_s: np.ndarray, r: np.ndarray, width_s: float = 1.0, min_share: float = 0.5) -> np.ndarray:
+    """Means of r over consecutive ``width_s`` bins of time; bins with fewer than ``min_share`` of the bin's
+    typical sample count of finite values are dropped (a gap in the reference does not make a short, noisy bin)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    ok = np.isfinite(r) & np.isfinite(t)
+    if not ok.any():
+        return np.zeros(0)
+    bins = np.floor((t - t[ok][0]) / width_s).astype(np.int64)
+    b = bins[ok]
+    b -= b.min()
+    count = np.bincount(b)
+    total = np.bincount(b, weights=r[ok])
+    per_bin = width_s / np.median(np.diff(t[ok])) if ok.sum() > 1 else 1.0
+    keep = count >= min_share * per_bin
+    return total[keep] / count[keep]
+
+
+def stats_vs_reference(heading_deg: np.ndarray, ref_deg: np.ndarray) -> dict:
+    """Constant offset (circular mean of the difference), then RMS and max |.| of what remains."""
+    r, offset = remove_offset(heading_deg - ref_deg)
+    return {"offset": offset, "mean": float(np.mean(r)), "rms": float(np.sqrt(np.mean(r ** 2))),
+            "max": float(np.max(np.abs(r))), "p95": float(np.percentile(np.abs(r), 95))}
+
+
+def white_noise_std(x: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Per-axis white-noise std from successive differences over samples at rest (std(diff)/sqrt 2)."""
+    both = rest[1:] & rest[:-1]
+    return np.std(np.diff(x, axis=0)[both], axis=0) / np.sqrt(2)
+
+
+def dip_deg(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """Angle (deg) between the field and the gravity direction -f/|f| per sample."""
+    down = -np.asarray(accel, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.einsum("ij,ij->i", field_body, down) / (np.linalg.norm(field_body, axis=1) *
+                                                       np.linalg.norm(down, axis=1))
+    return np.degrees(np.arcsin(np.clip(s, -1, 1)))
+
+
+# ---------------------------------------------------------------------------------------------------- baselines
+def fit_ellipsoid_algebraic(mag: np.ndarray, units: str) -> Calibration:
+    """The plain baseline: least-squares quadric x^T A x + b^T x + c = 0 (smallest right singular vector of the
+    design matrix on centred, scaled data), centre -A^-1 b / 2, W = sqrtm(A / k) scaled to the geometric-mean
+    radius. No bias correction, no refinement, no checks beyond A being positive definite."""
+    mu = mag.mean(axis=0)
+    s = float(np.linalg.norm(mag - mu, axis=1).mean())
+    x, y, z = ((mag - mu) / s).T
+    D = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, x, y, z, np.ones_like(x)])
+    v = np.linalg.svd(D, full_matrices=False)[2][-1]
+    A = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    if np.linalg.eigvalsh(A)[0] < 0 < np.linalg.eigvalsh(A)[-1]:
+        raise ValueError("the plain quadric fit is not an ellipsoid")
+    if np.linalg.eigvalsh(A)[-1] < 0:
+        A, v = -A, -v
+    c = np.linalg.solve(A, -v[6:9] / 2)
+    k = c @ A @ c - v[9]
+    w, V = np.linalg.eigh(A / k)
+    if np.any(w <= 0):
+        raise ValueError("the plain quadric fit is not an ellipsoid")
+    radius = s * float(np.prod(1 / np.sqrt(w))) ** (1 / 3)
+    W = radius / s * (V * np.sqrt(w)) @ V.T
+    return Calibration(offset=mu + s * c, matrix=W, field_strength=radius, units=units, model="plain ellipsoid")
+
+
+def fit_ellipse_2d(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre c and symmetric Q with (p - c)^T Q (p - c) = 1 for the best algebraic ellipse through points (N, 2).
+
+    Smallest right singular vector of [x^2, xy, y^2, x, y, 1] on centred, scaled data (for conditioning).
+    """
+    mu = xy.mean(axis=0)
+    s = xy.std(axis=0).mean()
+    x, y = ((xy - mu) / s).T
+    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
+    a, b, c, d, e, f = np.linalg.svd(design, full_matrices=False)[2][-1]
+    Q0 = np.array([[a, b / 2], [b / 2, c]])
+    centre = np.linalg.solve(2 * Q0, [-d, -e])
+    k = -(centre @ Q0 @ centre + d * centre[0] + e * centre[1] + f)
+    Q = Q0 / k
+    if np.any(np.linalg.eigvalsh(Q) <= 0):
+        raise RuntimeError("the horizontal points do not lie on an ellipse")
+    return mu + s * centre, Q / s ** 2
+
+
+#: quasi-static for a ground vehicle's level frame: body rate below this (rad/s) and |f| within this share of median
+LEVEL_STILL_RAD_S = 0.02
+LEVEL_ACCEL_SHARE = 0.01
+
+
+def static_level(rec) -> tuple[float, float, int]:
+    """Pitch/roll of the sensor on the (assumed flat) ground: mean specific force of the quasi-static samples.
+    While circling, the centripetal acceleration would tilt a mean taken over the turns by ~5 deg."""
+    f = rec.accel_mps2
+    norm = np.linalg.norm(f, axis=1)
+    static = (np.linalg.norm(rec.gyro_rad_s, axis=1) < LEVEL_STILL_RAD_S) & \
+        (np.abs(norm / np.median(norm) - 1) < LEVEL_ACCEL_SHARE)
+    pitch, roll = pitch_roll_from_accel(f[static].mean(axis=0))
+    return float(pitch), float(roll), int(static.sum())
+
+
+def horizontal_calibration(rec, H: float, Z: float, pitch: float, roll: float) -> tuple[Calibration, dict]:
+    """The yaw-only baseline as a compasscal Calibration (body frame, the recording's units), fitted in the level
+    frame given by ``pitch``/``roll``: a 2-D ellipse of the horizontal components mapped to a circle of radius H;
+    the Z offset is not observable from a level turn and is set so that the mean level Z equals ``Z``."""
+    L = level_from_body_matrix(pitch, roll)                  # body -> mean level frame
+    level = rec.mag @ L.T
+    centre, Q = fit_ellipse_2d(level[:, :2])
+    w, V = np.linalg.eigh(Q)
+    W2 = H * (V * np.sqrt(w)) @ V.T                          # symmetric: no rotation is invented
+    B = np.eye(3)
+    B[:2, :2] = W2
+    oz = float(level[:, 2].mean() - Z)
+    offset_level = np.array([centre[0], centre[1], oz])
+    cal = Calibration(offset=L.T @ offset_level, matrix=L.T @ B @ L, field_strength=float(math.hypot(H, Z)),
+                      units=rec.units, model="horizontal-ellipse (benchmark-local)", frame="sensor")
+    radii = 1 / np.sqrt(w)
+    info = {"mean_pitch_deg": float(pitch), "mean_roll_deg": float(roll), "centre_level": centre.tolist(),
+            "z_offset_level": oz, "radii": sorted(radii.tolist()), "flattening": float(1 - radii.min() / radii.max())}
+    return cal, info
