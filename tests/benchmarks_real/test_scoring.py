@@ -1,0 +1,55 @@
+"""The real-data benchmark's scoring helpers (benchmarks/real/realdata.py, bench_real.py) on one short recording."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve().parents[2] / "benchmarks" / "real"
+sys.path.insert(0, str(HERE))
+
+import realdata as RD  # noqa: E402
+
+
+def test_plain_ellipsoid_recovers_a_known_ellipsoid():
+    """Noise-free points on W^-1 S^2 + o: the algebraic fit must return o and W up to a rotation (|W m| constant)."""
+    rng = np.random.default_rng(7)
+    u = rng.normal(size=(500, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    D = np.array([[1.10, 0.05, 0.02], [0.05, 0.95, -0.03], [0.02, -0.03, 1.02]]) * 45.0
+    o = np.array([12.0, -30.0, 7.0])
+    cal = RD.fit_ellipsoid_algebraic(u @ D.T + o, "uT")
+    np.testing.assert_allclose(cal.offset, o, atol=1e-8)
+    radius = np.linalg.norm(cal.apply(u @ D.T + o), axis=1)
+    assert np.ptp(radius) / radius.mean() < 1e-10
+
+
+def test_binned_means_drop_sparse_bins_and_average_the_rest():
+    t = np.arange(0, 3, 0.01)
+    r = np.where(t < 1, 1.0, 3.0)
+    r[(t > 2.05) & (t < 2.95)] = np.nan     # bin 2 keeps 15 % of its samples: dropped
+    np.testing.assert_allclose(RD.binned_means(t, r), [1.0, 3.0])
+
+
+def test_remove_offset_is_circular():
+    r, off = RD.remove_offset(np.array([179.0, -179.0, 181.0]))
+    assert abs(abs(off) - 180.0) < 1.0 and np.max(np.abs(r)) < 2.0
+
+
+def test_broad_frames_give_a_small_heading_error():
+    """BROAD trial 02 read with axes flu, optical R_body_to_ned: the maker-calibrated readings' heading follows the
+    optical yaw to a few degrees (per-sample magnetometer noise alone is 2.8 deg here; a wrong axis or quaternion
+    convention gives tens of degrees)."""
+    if not (RD.REAL / "broad_02_undisturbed_slow_rotation_B.csv").exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"shared data missing at {RD.REAL}")
+        pytest.skip(f"shared data not at {RD.REAL}")
+    import bench_real as B
+    case = next(c for c in B.load_cases(True) if c.name == "broad_02")
+    s = B.score(case, B.identity(case.fit))
+    assert s["n"] > 4000
+    assert s["realised"] < s["rms"] < 5.0
