@@ -1,7 +1,7 @@
 """Real-data benchmark (issue 12): every recording with a reference in ../shared/data, every method, the targets.
 
-Run:  .venv/bin/python benchmarks/real/bench_real.py [--quick] [--write benchmarks/real/results.md]
-(prints a Markdown table; writes benchmarks/real/results.md unless --no-write; progress on stderr)
+Run:  .venv/bin/python benchmarks/real/bench_real.py [--quick] [--compensate-lag] [--write FILE | --no-write]
+(prints a Markdown table; writes benchmarks/real/results.md by default; progress on stderr)
 
 Protocol, every recording: fit on the first 60 % of the samples (contiguous, in time), score on the remaining 40 %.
 
@@ -29,6 +29,10 @@ Scores:
 * heading RMS and p95 per sample; *realised* = RMS of the 1-s bin means of the offset-free error (systematic part);
   *predicted* = max(level, tilt30) of the calibration's ``quality.predicted_heading_error_deg``; ratio = realised
   / predicted.
+* timing: the BROAD magnetometer lags its gyro (and so the optical attitude, which is aligned with the gyro) by
+  ~11 ms (``realdata.kinematic_lag_s``, printed per recording). By default every method is scored as logged (the
+  lag is then part of every heading error); ``--compensate-lag`` scores every method with the held-back
+  magnetometer resampled by the lag measured on the fitting part, which isolates the calibrations.
 * full-sphere sets without heading truth: held-back field scatter (std |b| / mean |b|, %) and dip scatter (std of
   the angle between b and gravity over the held-back quasi-static samples, deg). The targets use the dip scatter as
   the "heading error" where an accelerometer exists, else the field scatter as an angle (100 % = 1 rad).
@@ -65,8 +69,8 @@ from compasscal.heading import heading_from_rotation, tilt_compensated_heading  
 from compasscal.preprocess import quasi_static_mask  # noqa: E402
 
 from realdata import (  # noqa: E402
-    REAL, binned_means, body_to_ned, dip_deg, fit_ellipsoid_algebraic, horizontal_calibration, remove_offset,
-    static_level, stats, yaw_pitch_tilt,
+    REAL, binned_means, body_to_ned, dip_deg, fit_ellipsoid_algebraic, horizontal_calibration, kinematic_lag_s,
+    remove_offset, static_level, stats, yaw_pitch_tilt,
 )
 
 FIT_FRACTION = 0.6
@@ -221,9 +225,15 @@ def predicted_deg(cal: Calibration) -> float:
     return max(values) if values else float("nan")
 
 
-def score(case: Case, cal: Calibration) -> dict:
-    """Held-back scores of one calibration on one case."""
-    b = cal.apply(case.score.mag)
+def score(case: Case, cal: Calibration, lag_s: float | None = None) -> dict:
+    """Held-back scores of one calibration on one case; ``lag_s``: the magnetometer's lag to compensate in scoring
+    (default: only the lag a calibration says it measured, ``quality["mag_lag_s"]``)."""
+    mag = case.score.mag
+    lag = (cal.quality or {}).get("mag_lag_s", lag_s)
+    if lag:  # a calibration that measured the magnetometer's lag: heading from the field at the attitude's instant
+        t = case.score.t_s
+        mag = np.column_stack([np.interp(t - lag, t, mag[:, i]) for i in range(3)])
+    b = cal.apply(mag)
     if case.kind == "scatter":
         norm = np.linalg.norm(b, axis=1)
         out = {"scatter_pct": float(100 * np.std(norm) / np.mean(norm)), "dip_std": float("nan")}
@@ -247,12 +257,20 @@ def score(case: Case, cal: Calibration) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------- targets
-def evaluate(case: Case) -> dict:
+def evaluate(case: Case, compensate_lag: bool = False) -> dict:
+    """Every method's calibration and scores on one case, and the targets. ``compensate_lag``: score every method
+    with the magnetometer resampled by the lag measured on the fitting part (a property of the recording, not of a
+    calibration), so that the comparison isolates the calibrations."""
     cals = calibrations(case)
-    res = {"case": case, "cals": cals, "scores": {}}
+    res = {"case": case, "cals": cals, "scores": {}, "lag_ms": float("nan")}
+    if case.fit.gyro_rad_s is not None and case.fit.t_s is not None:
+        ref = next((cals[m] for m in ("auto", "plain ellipsoid", "2-D ellipse", "as logged")
+                    if isinstance(cals.get(m), Calibration)), None)
+        res["lag_ms"] = 1e3 * kinematic_lag_s(ref.apply(case.fit.mag), case.fit.gyro_rad_s, case.fit.t_s)
+    lag_s = 1e-3 * res["lag_ms"] if compensate_lag and np.isfinite(res["lag_ms"]) else None
     for name, cal in cals.items():
         if isinstance(cal, Calibration):
-            res["scores"][name] = score(case, cal)
+            res["scores"][name] = score(case, cal, lag_s)
     sc = res["scores"]
     auto = cals["auto"]
     plain = sc.get("plain ellipsoid", {}).get("rms", np.inf)
@@ -289,10 +307,12 @@ def short_reason(text: str) -> str:
     return "refused"
 
 
-def render(results: list[dict], elapsed: float, quick: bool) -> str:
+def render(results: list[dict], elapsed: float, quick: bool, compensate_lag: bool = False) -> str:
+    flags = (" --quick" if quick else "") + (" --compensate-lag" if compensate_lag else "")
     L = ["# Real-data benchmark (issue 12)\n",
-         f"Generated by `python benchmarks/real/bench_real.py{' --quick' if quick else ''}` in {elapsed:.0f} s; "
-         "protocol and definitions in the script's docstring. Fit on the first 60 %, scored on the last 40 %. "
+         f"Generated by `python benchmarks/real/bench_real.py{flags}` in {elapsed:.0f} s; "
+         + ("every method scored with the magnetometer's measured lag removed; " if compensate_lag else "")
+         + "protocol and definitions in the script's docstring. Fit on the first 60 %, scored on the last 40 %. "
          "Heading RMS / p95 per sample and *realised* (RMS of 1-s means) in degrees, offset to the reference removed "
          "per method; full-sphere sets: held-back dip-angle std (deg) / field scatter (%).\n",
          "| recording | auto | auto RMS | p95 | realised | predicted | ratio | full RMS | as logged | plain ellipsoid "
@@ -343,6 +363,9 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
                      + extra + (f"; {c.note}" if c.note else ""))
         elif c.note:
             L.append(f"- {c.name}: {c.note}")
+        if np.isfinite(r["lag_ms"]):
+            L.append(f"- {c.name}: the magnetometer {'lags' if r['lag_ms'] < 0 else 'leads'} the gyro by "
+                     f"{abs(r['lag_ms']):.1f} ms (`realdata.kinematic_lag_s`, d b/dt = -omega x b on the fitting part)")
     return "\n".join(L) + "\n"
 
 
@@ -352,6 +375,8 @@ def main(argv=None) -> int:
     ap.add_argument("--write", default=str(Path(__file__).resolve().parent / "results.md"),
                     help="Markdown output (default benchmarks/real/results.md)")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--compensate-lag", action="store_true",
+                    help="score every method with the magnetometer's measured lag behind the gyro removed")
     args = ap.parse_args(argv)
     if not REAL.is_dir():
         print(f"the shared recordings are not at {REAL.resolve()} (../shared/data relative to the repository)",
@@ -363,9 +388,9 @@ def main(argv=None) -> int:
     results = []
     for k, case in enumerate(cases, 1):
         t1 = time.perf_counter()
-        results.append(evaluate(case))
+        results.append(evaluate(case, compensate_lag=args.compensate_lag))
         log(f"[{k}/{len(cases)}] {case.name}: {time.perf_counter() - t1:.1f} s")
-    text = render(results, time.perf_counter() - t0, args.quick)
+    text = render(results, time.perf_counter() - t0, args.quick, args.compensate_lag)
     print(text)
     if not args.no_write:
         write_text_atomic(args.write, text)

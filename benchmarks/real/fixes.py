@@ -1,8 +1,12 @@
-"""Candidate fixes for issue 12, as monkeypatches of the current pipeline (compasscal/calibrate.py), so that the
-benchmark numbers with each fix are known before the pipeline is changed. ``python benchmarks/real/fixes.py``
-runs bench_real with every patch combination and prints the tables' summary lines.
+"""Candidate fixes for issue 12 as monkeypatches of today's pipeline (compasscal/calibrate.py), so that the benchmark's
+numbers with each fix are known before the pipeline is changed (see DIAGNOSIS.md).
 
-Each patch names the function it replaces and the rule it proposes; nothing here is tuned on one recording.
+    .venv/bin/python benchmarks/real/fixes.py      # ~4 min: the target summary for each combination of patches
+
+Patches: ``yaw`` (fix 1, ``_is_yaw_only``), ``rotation`` (fix 2 ii, ``_rotation_supported``), ``misfit`` (fix 4,
+``_add_model_misfit``), and wrappers around ``run_calibration`` as the benchmark calls it: ``prediction`` (fix 3),
+``identity`` (fix 5), ``lag`` (fix 2 i). Each names the function it replaces and the named threshold it proposes;
+none is tuned on one recording.
 """
 from __future__ import annotations
 
@@ -17,7 +21,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bench_real as B  # noqa: E402
+import realdata as RD  # noqa: E402
 from compasscal import quality  # noqa: E402
+from compasscal.calibration import Calibration  # noqa: E402
 
 P = importlib.import_module("compasscal.calibrate")
 
@@ -124,37 +131,150 @@ def add_model_misfit_fixed(candidates, verdicts, rec, max_heading_error_deg, ref
                 problems[:] = saved[n]
 
 
+# ---------------------------------------------------------------------------------------------------- fix 3
+#: 1-sigma prior per axis of the magnetometer-to-body rotation a sensor-frame fit cannot see (README: 1-2 deg are
+#: common on real boards; the optical truth shows 0.8-2.2 deg on the BROAD trials)
+MISALIGNMENT_PRIOR_DEG = 1.0
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def predicted_with_misalignment(cal: Calibration) -> dict:
+    """The predicted heading error with the unknown mag-to-body rotation added, per attitude, to the parameter
+    covariance (dW = [e_k]x W per axis k), then combined with the model-misfit part."""
+    pred = dict(cal.quality["predicted_heading_error_deg"])
+    dip = pred.get("dip_deg_assumed") or quality.DEFAULT_DIP_DEG
+    s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
+    for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
+        g = quality.heading_error_gradient(cal.matrix, cal.field_strength, dip, tilt)
+        var = np.einsum("ni,ij,nj->n", g, cal.covariance, g)
+        var_rot = sum((g[:, 3:] @ (_skew(np.eye(3)[k]) @ cal.matrix).ravel()) ** 2 for k in range(3)) * s2
+        pred[f"{key}_from_unknown_rotation"] = float(np.degrees(np.sqrt(var_rot.max())))
+        pred[key] = float(math.hypot(np.degrees(np.sqrt((var + var_rot).max())), pred.get("from_model_misfit", 0.0)))
+    return pred
+
+
+def prediction_fixed(prev):
+    """After the fit (the refusal threshold is unchanged): a sensor-frame calibration's reported prediction
+    includes the rotation it cannot see."""
+    def run(recording, **kw):
+        out = prev(recording, **kw)
+        cal = out.calibration
+        if cal.frame == "sensor" and cal.covariance is not None:
+            cal.quality["predicted_heading_error_deg"] = predicted_with_misalignment(cal)
+        return out
+    return run
+
+
+# ---------------------------------------------------------------------------------------------------- fix 5
+def identity_candidate(prev):
+    """auto also tries the input as it is: on the rotation check's held-back blocks (10 blocks, 3 held back, seed 0)
+    the chosen model fitted on the other 7 must have a lower field scatter than the identity, else the input is
+    returned unchanged (with a note) -- only where the input's |m| is a plausible field in physical units."""
+    def run(recording, **kw):
+        out = prev(recording, **kw)
+        cal, rec = out.calibration, out.recording
+        if kw.get("model", "auto") != "auto":
+            return out
+        f_ut = P._field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
+        if f_ut is None or not P.FIELD_RANGE_UT[0] <= f_ut <= P.FIELD_RANGE_UT[1]:
+            return out
+        n = len(rec)
+        edges = np.linspace(0, n, 11).astype(int)
+        test = np.zeros(n, dtype=bool)
+        for b in np.random.default_rng(0).choice(10, size=3, replace=False):
+            test[edges[b]:edges[b + 1]] = True
+        static = out.static_mask if out.static_mask is not None else np.zeros(n, dtype=bool)
+        fit = P._fit(cal.model, rec.select(~test), static[~test], None, None)
+
+        def scatter(b):
+            r = np.linalg.norm(b, axis=1)
+            return float(np.std(r) / np.mean(r))
+        s_fit, s_id = scatter(fit.calibrated(rec.mag[test])), scatter(rec.mag[test])
+        if s_id <= s_fit:
+            q = dict(cal.quality)
+            q["identity_check"] = {"scatter_fit_pct": 100 * s_fit, "scatter_identity_pct": 100 * s_id}
+            note = (f"auto: the input is already calibrated: on held-back samples the {cal.model} fit does not beat "
+                    f"it (field scatter {100 * s_fit:.2f} % vs {100 * s_id:.2f} % as logged); returned unchanged")
+            out.calibration = Calibration(offset=np.zeros(3), matrix=np.eye(3), units=cal.units, model="identity",
+                                          field_strength=float(np.median(np.linalg.norm(rec.mag, axis=1))),
+                                          quality=q, covariance=cal.covariance, warnings=(note,) + cal.warnings)
+        return out
+    return run
+
+
+# ---------------------------------------------------------------------------------------------------- fix 2 (i)
+def lag_compensated(prev):
+    """With a gyro: estimate the magnetometer's lag behind the gyro (kinematics of the calibrated field), resample
+    the magnetometer onto the gyro/accelerometer clock and fit again; the calibration records the lag
+    (quality["mag_lag_s"]) so that heading uses the magnetometer at the same instant as the attitude."""
+    from dataclasses import replace
+
+    def shift(rec, lag):
+        t = rec.t_s
+        return replace(rec, mag=np.column_stack([np.interp(t - lag, t, rec.mag[:, i]) for i in range(3)]))
+
+    def run(recording, **kw):
+        out = prev(recording, **kw)
+        rec = out.recording
+        if rec.gyro_rad_s is None or rec.t_s is None:
+            return out
+        lag = RD.kinematic_lag_s(out.calibration.apply(rec.mag), rec.gyro_rad_s, rec.t_s)
+        if abs(lag) < 0.25 * float(np.median(np.diff(rec.t_s))):
+            return out
+        out = prev(shift(recording, lag), **kw)
+        out.calibration.quality["mag_lag_s"] = lag
+        return out
+    return run
+
+
+def _replace(fn):
+    return lambda prev: fn
+
+
+PATCHES = {"yaw": [(P, "_is_yaw_only", _replace(is_yaw_only_fixed))],
+           "rotation": [(P, "_rotation_supported", _replace(rotation_supported_fixed))],
+           "misfit": [(P, "_add_model_misfit", _replace(add_model_misfit_fixed))],
+           "prediction": [(B, "run_calibration", prediction_fixed)],
+           "identity": [(B, "run_calibration", identity_candidate)],
+           "lag": [(B, "run_calibration", lag_compensated)]}
 ORIGINAL = {"_is_yaw_only": P._is_yaw_only, "_rotation_supported": P._rotation_supported,
             "_add_model_misfit": P._add_model_misfit}
-PATCHES = {"yaw": {"_is_yaw_only": is_yaw_only_fixed}, "rotation": {"_rotation_supported": rotation_supported_fixed},
-           "misfit": {"_add_model_misfit": add_model_misfit_fixed}}
 
 
 @contextmanager
 def patched(*names):
-    saved = {}
+    """Apply the named patches in order (wrappers wrap what the previous patches left); undo them on exit."""
+    saved: dict = {}
     try:
         for n in names:
-            for attr, fn in PATCHES[n].items():
-                saved.setdefault(attr, getattr(P, attr))
-                setattr(P, attr, fn)
+            for module, attr, factory in PATCHES[n]:
+                saved.setdefault((module, attr), getattr(module, attr))
+                setattr(module, attr, factory(getattr(module, attr)))
         yield
     finally:
-        for attr, fn in saved.items():
-            setattr(P, attr, fn)
+        for (module, attr), fn in saved.items():
+            setattr(module, attr, fn)
 
 
 def main() -> int:
     """The benchmark's summary line with each combination of the patches above (current code first)."""
-    import bench_real as B
     cases = B.load_cases(False)
-    for combo in ((), ("yaw",), ("yaw", "misfit"), ("yaw", "misfit", "rotation")):
-        with patched(*combo):
-            results = [B.evaluate(c) for c in cases]
-        text = B.render(results, 0.0, False)
-        summary = next(line for line in text.splitlines() if line.startswith("Target"))
-        refused = [r["case"].name for r in results if not isinstance(r["cals"]["auto"], B.Calibration)]
-        print(f"patches {'+'.join(combo) or 'none'}: {summary}\n  auto refuses: {', '.join(refused)}")
+    for combo in ((), ("yaw",), ("yaw", "misfit"), ("yaw", "misfit", "rotation"),
+                  ("yaw", "misfit", "rotation", "prediction"), ("yaw", "misfit", "rotation", "prediction", "identity"),
+                  ("yaw", "misfit", "rotation", "lag", "prediction", "identity")):
+        for compensate in (False, True):
+            with patched(*combo):
+                results = [B.evaluate(c, compensate_lag=compensate) for c in cases]
+            text = B.render(results, 0.0, False)
+            summary = next(line for line in text.splitlines() if line.startswith("Target"))
+            refused = [r["case"].name for r in results if not isinstance(r["cals"]["auto"], B.Calibration)]
+            print(f"patches {'+'.join(combo) or 'none'}{', every method scored lag-compensated' if compensate else ''}:"
+                  f" {summary}\n  auto refuses: {', '.join(refused)}", flush=True)
+            if compensate and len(combo) == 6:
+                print("\n".join(line for line in text.splitlines() if line.startswith("| broad")))
     return 0
 
 
