@@ -8,7 +8,7 @@ Protocol, every recording: fit on the first 60 % of the samples (contiguous, in 
 Methods:
 * ``auto``: ``compasscal.run_calibration(rec)`` (the default a new user gets).
 * ``full``: the magnetometer-only symmetric fit. ``run_calibration(model="full")`` silently becomes ``full-accel``
-  whenever the recording has >= 100 quasi-static accelerometer samples (calibrate.py: ``if model == "full" and
+  whenever the recording has >= 100 quasi-static accelerometer samples (pipeline.py: ``if model == "full" and
   has_gravity: model = "full-accel"``, falling back to ``full`` only when the rotation check fails), so it is forced
   with ``use_accel=False``. Side effect: the predicted heading error then uses the default dip of 60 deg (there is
   no gravity to measure it from).

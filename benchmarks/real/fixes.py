@@ -1,4 +1,4 @@
-"""Candidate fixes for issue 12 as monkeypatches of today's pipeline (compasscal/calibrate.py), so that the benchmark's
+"""Candidate fixes for issue 12 as monkeypatches of today's pipeline (compasscal/pipeline.py), so that the benchmark's
 numbers with each fix are known before the pipeline is changed (see DIAGNOSIS.md).
 
     .venv/bin/python benchmarks/real/fixes.py      # ~4 min: the target summary for each combination of patches
@@ -25,8 +25,9 @@ import bench_real as B  # noqa: E402
 import realdata as RD  # noqa: E402
 from compasscal import quality  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT  # noqa: E402
 
-P = importlib.import_module("compasscal.calibrate")
+P = importlib.import_module("compasscal.pipeline")
 
 # ---------------------------------------------------------------------------------------------------- fix 1
 #: with a gyro: a yaw-only turn rotates (almost) only about gravity; the share of the rotation (integrated |omega|)
@@ -40,7 +41,7 @@ YAW_ONLY_CELL_TILT_DEG = 25.0
 
 
 def is_yaw_only_fixed(rec, static):
-    """Replacement for calibrate._is_yaw_only: judge attitude diversity from distinct attitudes (gyro where present,
+    """Replacement for pipeline._is_yaw_only: judge attitude diversity from distinct attitudes (gyro where present,
     else gravity coverage cells), never from the count of samples in one pose."""
     if rec.accel_mps2 is not None and static.sum() >= P.MIN_STATIC_SAMPLES:
         f = rec.accel_mps2
@@ -89,16 +90,16 @@ def rotation_vector_covariance(fit) -> np.ndarray:
 
 
 def rotation_supported_fixed(rec, static, mag_only_usable):
-    """Replacement for calibrate._rotation_supported: never unvalidated (also when the magnetometer-only fit is
+    """Replacement for pipeline._rotation_supported: never unvalidated (also when the magnetometer-only fit is
     refused), and the rotation must be stable: train (70 %) vs all within ROTATION_STABILITY_CHI2."""
     from scipy.spatial.transform import Rotation
-    from compasscal.estimators import full_accel
+    from compasscal.estimators import alignment, full_accel
     ok, why, info = ORIGINAL["_rotation_supported"](rec, static, True)
     if not ok:
         return False, why, info
     accel = np.where(static[:, None], rec.accel_mps2, np.nan)
     every = full_accel.fit(rec.mag, accel=accel)
-    hold = full_accel.holdout_dip_std(rec.mag, accel)
+    hold = alignment.holdout_dip_std(rec.mag, accel)
     train = hold["fit_with_rotation"]
     d = Rotation.from_matrix(_polar(train.matrix) @ _polar(every.matrix).T).as_rotvec()
     cov = rotation_vector_covariance(train) + rotation_vector_covariance(every)
@@ -112,23 +113,26 @@ def rotation_supported_fixed(rec, static, mag_only_usable):
 
 # ---------------------------------------------------------------------------------------------------- fix 4
 def add_model_misfit_fixed(candidates, verdicts, rec, max_heading_error_deg, references):
-    """Replacement for calibrate._add_model_misfit: the reference must itself be usable (not refused), and the
+    """Replacement for pipeline._add_model_misfit: the reference must itself be usable (not refused), and the
     reason becomes 'cannot represent the distortion' only when the misfit alone exceeds the threshold and is at
     least the parameter part; otherwise the parameter-uncertainty reason stays."""
-    usable_refs = {n: v for n, v in verdicts.items() if not v[0]}
-    saved = {n: list(v[0]) for n, v in verdicts.items()}
-    fake = {n: (v if n in usable_refs or n not in ("full-accel", "full") else ([], {})) for n, v in verdicts.items()}
-    ORIGINAL["_add_model_misfit"](candidates, fake, rec, max_heading_error_deg, references)
-    for n, (problems, q) in verdicts.items():
-        pred = q.get("predicted_heading_error_deg") or {}
+    saved = {n: list(v.problems) for n, v in verdicts.items()}
+    # a refused rich fit is hidden from the reference search (its quality is still there for the others)
+    hidden = {n: verdicts.pop(n) for n in ("full-accel", "full") if n in verdicts and not verdicts[n].usable}
+    hidden_fits = {n: candidates.pop(n) for n in hidden}
+    try:
+        ORIGINAL["_add_model_misfit"](candidates, verdicts, rec, max_heading_error_deg, references)
+    finally:
+        candidates.update(hidden_fits)
+        verdicts.update(hidden)
+    for n, v in verdicts.items():
+        pred = v.quality.get("predicted_heading_error_deg") or {}
         misfit = pred.get("from_model_misfit")
         if misfit is None:
             continue
         param = max((pred.get(k) or 0.0) for k in ("level_from_parameters", "tilt30_from_parameters"))
-        if not (misfit > max_heading_error_deg and misfit >= param):
-            problems[:] = [p for p in problems if "cannot represent" not in p] or saved[n]
-            if not problems and max(pred.get("level") or 0, pred.get("tilt30") or 0) > max_heading_error_deg:
-                problems[:] = saved[n]
+        if saved[n] and not (misfit > max_heading_error_deg and misfit >= param):
+            v.problems[:] = saved[n]   # refused for its parameters already: that stays the reason
 
 
 # ---------------------------------------------------------------------------------------------------- fix 3
@@ -145,7 +149,7 @@ def predicted_with_misalignment(cal: Calibration) -> dict:
     """The predicted heading error with the unknown mag-to-body rotation added, per attitude, to the parameter
     covariance (dW = [e_k]x W per axis k), then combined with the model-misfit part."""
     pred = dict(cal.quality["predicted_heading_error_deg"])
-    dip = pred.get("dip_deg_assumed") or quality.DEFAULT_DIP_DEG
+    dip = pred.get("dip_deg_assumed") or DEFAULT_DIP_DEG
     s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
         g = quality.heading_error_gradient(cal.matrix, cal.field_strength, dip, tilt)
@@ -179,7 +183,7 @@ def identity_candidate(prev):
         if kw.get("model", "auto") != "auto":
             return out
         f_ut = P._field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
-        if f_ut is None or not P.FIELD_RANGE_UT[0] <= f_ut <= P.FIELD_RANGE_UT[1]:
+        if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1]:
             return out
         n = len(rec)
         edges = np.linspace(0, n, 11).astype(int)
