@@ -1,0 +1,122 @@
+"""The linear calibration model of the in-flight fit, solved from weighted moments.
+
+With features ``phi = (raw_x, raw_y, raw_z, -1[, -s])`` the calibrated field is ``phi @ Theta`` where column i of
+Theta holds row i of W, k_i = (W o)_i and q_i = (W c)_i. Every structure of W is a linear restriction
+``vec(Theta) = T theta + t0``: general (rotation), symmetric (iron), a I (scale), I (offsets). The weighted least-
+squares objective then depends on the data only through the moments ``G = sum w phi phi^T`` (m x m),
+``H = sum w phi b^T`` (m x 3) and ``sum w |b|^2`` -- per time block, so that the fit on all blocks but one and the
+residual on the one held back are small matrix algebra: one pass over the samples serves every model and fold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STRUCTURES = ("offsets", "scale", "iron", "rotation")
+_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))   # ArduPilot's DIA_X..Z, ODI_X (xy), ODI_Y (xz), ODI_Z (yz)
+
+
+def features(raw: np.ndarray, s: np.ndarray | None) -> np.ndarray:
+    cols = [raw, -np.ones((raw.shape[0], 1))]
+    if s is not None:
+        cols.append(-s.reshape(-1, 1))
+    return np.hstack(cols)
+
+
+def restriction(structure: str, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(T, t0) with vec(Theta) = T theta + t0; vec stacks the columns of Theta (axis i: entries i*m .. i*m+m-1).
+
+    theta = (W part, k_x, k_y, k_z[, q_x, q_y, q_z]); the W part is nothing (offsets), a (scale), the six
+    entries of a symmetric W in _SYM order (iron), or W row-major (rotation)."""
+    n_w = {"offsets": 0, "scale": 1, "iron": 6, "rotation": 9}[structure]
+    n_extra = 3 * (m - 3)
+    T = np.zeros((3 * m, n_w + n_extra))
+    t0 = np.zeros(3 * m)
+    if structure == "offsets":
+        for i in range(3):
+            t0[i * m + i] = 1.0
+    elif structure == "scale":
+        for i in range(3):
+            T[i * m + i, 0] = 1.0
+    elif structure == "iron":
+        for col, (i, j) in enumerate(_SYM):
+            T[i * m + j, col] = 1.0
+            T[j * m + i, col] = 1.0
+    else:
+        for i in range(3):
+            for j in range(3):
+                T[i * m + j, 3 * i + j] = 1.0
+    for e in range(m - 3):            # k (e = 0) and q (e = 1)
+        for i in range(3):
+            T[i * m + 3 + e, n_w + 3 * e + i] = 1.0
+    return T, t0
+
+
+def moments(phi: np.ndarray, b: np.ndarray, w: np.ndarray, blocks: np.ndarray, n_blocks: int):
+    """Per-block (G (K, m, m), H (K, m, 3), bb (K,), wsum (K,))."""
+    m = phi.shape[1]
+    G = np.zeros((n_blocks, m, m))
+    H = np.zeros((n_blocks, m, 3))
+    bb = np.zeros(n_blocks)
+    ws = np.zeros(n_blocks)
+    # blocks are contiguous in time: slice rather than mask
+    edges = np.searchsorted(blocks, np.arange(n_blocks + 1))
+    for k in range(n_blocks):
+        sl = slice(edges[k], edges[k + 1])
+        pw = phi[sl] * w[sl, None]
+        G[k] = pw.T @ phi[sl]
+        H[k] = pw.T @ b[sl]
+        bb[k] = float(np.sum(w[sl] * np.einsum("ij,ij->i", b[sl], b[sl])))
+        ws[k] = float(np.sum(w[sl]))
+    return G, H, bb, ws
+
+
+def solve_moments(G: np.ndarray, H: np.ndarray, T: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """theta minimising sum w |phi Theta - b|^2 given the summed moments."""
+    N_full = np.kron(np.eye(3), G)
+    rhs_full = H.T.reshape(-1)                      # column i of H (axis i) is block i of vec(Theta)
+    N = T.T @ N_full @ T
+    rhs = T.T @ (rhs_full - N_full @ t0)
+    try:
+        return np.linalg.solve(N, rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(N, rhs, rcond=None)[0]
+
+
+def theta_matrix(theta: np.ndarray, T: np.ndarray, t0: np.ndarray, m: int) -> np.ndarray:
+    """Theta (m, 3) from theta."""
+    return (T @ theta + t0).reshape(3, m).T
+
+
+def sum_squares(Theta: np.ndarray, G: np.ndarray, H: np.ndarray, bb: float) -> float:
+    """sum w |phi Theta - b|^2 from the moments."""
+    return float(np.trace(Theta.T @ G @ Theta) - 2 * np.trace(Theta.T @ H) + bb)
+
+
+def normal_matrix(G: np.ndarray, T: np.ndarray) -> np.ndarray:
+    return T.T @ np.kron(np.eye(3), G) @ T
+
+
+def unpack(theta: np.ndarray, structure: str, with_signal: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(W, o, c) from theta: the calibration is W (raw - o - c s)."""
+    if structure == "offsets":
+        W, rest = np.eye(3), theta
+    elif structure == "scale":
+        W, rest = theta[0] * np.eye(3), theta[1:]
+    elif structure == "iron":
+        W = np.zeros((3, 3))
+        for value, (i, j) in zip(theta[:6], _SYM):
+            W[i, j] = W[j, i] = value
+        rest = theta[6:]
+    else:
+        W, rest = theta[:9].reshape(3, 3), theta[9:]
+    W_inv = np.linalg.inv(W)
+    q = rest[3:6] if with_signal else np.zeros(3)
+    return W, W_inv @ rest[:3], W_inv @ q
+
+
+def rows_jacobian(phi: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """d(calibrated)/d(theta) at each row: (n, 3, p)."""
+    m = phi.shape[1]
+    Tm = T.reshape(3, m, -1)                         # axis i, feature j, parameter
+    return np.einsum("nj,ijp->nip", phi, Tm)
