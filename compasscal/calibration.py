@@ -58,6 +58,9 @@ class Calibration:
     covariance: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: optional interference term {"signal": "current"|"throttle", "coefficients": [cx, cy, cz], "units": "..."}:
+    #: calibrated = W (raw - o - c s), c in the calibration's units per A or per unit throttle (raw frame)
+    interference: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         offset = np.asarray(self.offset, dtype=np.float64).reshape(3)
@@ -72,12 +75,20 @@ class Calibration:
             raise CalibrationFileError(f"unknown calibration frame {self.frame!r}; expected one of {FRAMES}")
 
     # ------------------------------------------------------------------ use
-    def apply(self, raw: np.ndarray) -> np.ndarray:
-        """Calibrate raw readings (..., 3) in ``units``: ``W @ (raw - o)`` per row. NaN rows stay NaN."""
+    def apply(self, raw: np.ndarray, signal: np.ndarray | None = None) -> np.ndarray:
+        """Calibrate raw readings (..., 3) in ``units``: ``W @ (raw - o)`` per row, ``W @ (raw - o - c s)`` with an
+        interference term (``signal``: the current in A or throttle 0-1 per row, required then). NaN stays NaN."""
         raw = np.asarray(raw, dtype=np.float64)
         if raw.shape[-1] != 3:
             raise ValueError(f"raw readings must have 3 columns, got shape {raw.shape}")
-        return (raw - self.offset) @ self.matrix.T
+        x = raw - self.offset
+        if self.interference is not None:
+            name = self.interference["signal"]
+            if signal is None:
+                raise InputError(f"the calibration has a {name} interference term: the recording needs a "
+                                 f"{'current_a' if name == 'current' else 'throttle'} column (or the log's {name})")
+            x = x - np.asarray(signal, dtype=np.float64)[..., None] * np.asarray(self.interference["coefficients"])
+        return x @ self.matrix.T
 
     def check_magnitude(self, calibrated: np.ndarray, expected: float | None = None, what: str = "") -> float:
         """The typical |calibrated| / expected (default: field_strength); InputError when it is outside
@@ -123,6 +134,8 @@ class Calibration:
         }
         if self.covariance is not None:
             out["covariance"] = self.covariance.tolist()
+        if self.interference is not None:
+            out["interference"] = jsonable(self.interference)
         meta = {"tool": "compasscal", "tool_version": __version__,
                 "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
         meta.update(self.metadata)
@@ -200,11 +213,12 @@ class Calibration:
             if cov is None or cov.shape != (12, 12) or not np.all(np.isfinite(cov)):
                 raise CalibrationFileError(f"{source}: covariance must be 12 rows of 12 finite numbers "
                                            "(offset, matrix)")
-        known = set(REQUIRED_KEYS) | {"frame", "covariance", "warnings"}
+        known = set(REQUIRED_KEYS) | {"frame", "covariance", "warnings", "interference"}
         return cls(offset=offset, matrix=matrix, field_strength=strength, units=data["units"],
                    model=str(data["model"]), quality=dict(data["quality"]), frame=frame, covariance=cov,
                    warnings=tuple(warnings),
-                   metadata={k: v for k, v in data.items() if k not in known})
+                   metadata={k: v for k, v in data.items() if k not in known},
+                   interference=interference_from(data.get("interference"), source))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Calibration":
@@ -219,6 +233,27 @@ class Calibration:
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise CalibrationFileError(f"{path}: not a JSON calibration file ({exc.__class__.__name__})") from None
         return cls.from_dict(data, source=str(path))
+
+
+INTERFERENCE_SIGNALS = ("current", "throttle")
+
+
+def interference_from(value: Any, source: str = "calibration") -> dict[str, Any] | None:
+    """The optional "interference" key, checked: signal, three finite coefficients, units text."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or value.get("signal") not in INTERFERENCE_SIGNALS:
+        raise CalibrationFileError(f"{source}: interference must be an object with signal "
+                                   f"{' or '.join(INTERFERENCE_SIGNALS)}, coefficients and units")
+    try:
+        coef = np.asarray(value.get("coefficients"), dtype=np.float64)
+    except (TypeError, ValueError):
+        coef = np.zeros(0)
+    if coef.shape != (3,) or not np.all(np.isfinite(coef)):
+        raise CalibrationFileError(f"{source}: interference coefficients must be 3 finite numbers")
+    if not isinstance(value.get("units"), str):
+        raise CalibrationFileError(f"{source}: interference units must be text, e.g. 'uT per A'")
+    return {"signal": value["signal"], "coefficients": coef.tolist(), "units": value["units"]}
 
 
 def jsonable(value: Any) -> Any:

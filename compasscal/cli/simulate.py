@@ -9,6 +9,7 @@ from pathlib import Path
 from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..io import write_table
+from ..flight.simulation import DATE as FLIGHT_DATE, write_flight_csv
 from ..simulate import MOTIONS, SCENARIOS, scenario, simulate
 
 
@@ -21,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="write a synthetic recording with known truth",
                        description="Simulate a distorted magnetometer with accelerometer and gyro; the truth is "
                                    "written beside the CSV as <name>.truth.json.")
-    p.add_argument("--scenario", choices=SCENARIOS + ("vehicle",), help="a named simulation (paper: the paper's "
+    p.add_argument("--scenario", choices=SCENARIOS + ("vehicle", "flight"), help="a named simulation (paper: the paper's "
                    "compass in raw counts)")
     p.add_argument("--motion", choices=MOTIONS, default="sphere")
     p.add_argument("-n", "--samples", type=int, default=None, help="number of samples")
@@ -42,6 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.samples is not None and args.samples < 1:
         raise InputError("--samples must be at least 1")
+    if args.scenario == "flight":
+        csv_path, tpath = write_flight_csv(args.output, seed=args.seed, noise_ut=args.noise)
+        print(f"simulated 10-min flight -> {csv_path} (fit with: compasscal flight {csv_path} --date "
+              f"{FLIGHT_DATE.astype('datetime64[D]')}); truth -> {tpath}")
+        return 0
     if args.scenario == "vehicle":
         from ..vehicle import write_vehicle_simulation
         paths = write_vehicle_simulation(args.output, seed=args.seed, noise_std=args.noise,

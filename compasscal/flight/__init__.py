@@ -7,3 +7,10 @@ CSV into a ``FlightLog``), ``fit`` (the estimator), ``magfit`` (a faithful re-im
 fits, the benchmark's comparator), ``simulation`` (a flight with its truth), ``export_params`` (COMPASS_MOT* /
 CAL_MAGn_*COMP lines) and ``workflow`` (``run_flight``).
 """
+
+from .fit import FlightFit, FlightSamples, fit_flight, prepare_samples
+from .inputs import FlightLog, MagStream, Series, read_flight
+from .workflow import FlightResult, run_flight
+
+__all__ = ["FlightFit", "FlightLog", "FlightResult", "FlightSamples", "MagStream", "Series", "fit_flight",
+           "prepare_samples", "read_flight", "run_flight"]

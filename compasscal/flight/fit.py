@@ -332,6 +332,8 @@ class FlightFit:
     field_strength: float
     rotation_deg: float           # angle of W's rotation part
     n_samples: int
+    huber_delta: float            # the Huber threshold of the held-back measure, samples' units
+    heldout_plain: float          # plain coverage-weighted held-back RMS (MAGFit's measure)
     notes: list[str] = field(default_factory=list)
     lag: dict[str, Any] = field(default_factory=dict)
 
@@ -389,7 +391,7 @@ def _signal_check(samples: FlightSamples, det: dict, with_signal: bool | None, n
     return False
 
 
-def drop_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
+def without_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
     """The samples without disturbed segments (see DISTURBED_FACTOR), and a note saying what was left out."""
     b = samples.expected_body(0.0)
     n = b.shape[0]
@@ -412,16 +414,18 @@ def drop_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
 
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
-               lag_s: float | None = None) -> FlightFit:
+               lag_s: float | None = None, drop_disturbed: bool = True) -> FlightFit:
     """Fit compass samples. ``structure``: one of STRUCTURES or "auto" (held-back choice); ``with_signal``: None
     chooses on held-back blocks, True requires the interference term (refused when the flight does not determine
-    it), False leaves it out. ``lag_s``: the magnetometer-to-attitude lag, None estimates it."""
+    it), False leaves it out. ``lag_s``: the magnetometer-to-attitude lag, None estimates it. ``drop_disturbed``:
+    leave out disturbed segments first (``without_disturbed``)."""
     if structure != "auto" and structure not in STRUCTURES:
         raise InputError(f"unknown model {structure!r}; use auto or one of {', '.join(STRUCTURES)}")
     notes = list(samples.notes)
-    samples, dropped = drop_disturbed(samples)
-    if dropped:
-        notes.append(dropped)
+    if drop_disturbed:
+        samples, dropped = without_disturbed(samples)
+        if dropped:
+            notes.append(dropped)
     b0 = samples.expected_body(0.0)
     w0, _ = coverage_weights(b0)
     det = _determinacy(b0, samples.signal, w0)
@@ -492,7 +496,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     return FlightFit(chosen.structure, chosen.with_signal, samples.signal_name if chosen.with_signal else None,
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
                      weighted_rms(res, w_cov), chosen.heldout_rms, heading, coverage, det["direction_spread_deg"],
-                     float(np.median(np.linalg.norm(b, axis=1))), rot_deg, int(raw.shape[0]), notes, lag)
+                     float(np.median(np.linalg.norm(b, axis=1))), rot_deg, int(raw.shape[0]), float(delta),
+                     chosen.heldout_plain, notes, lag)
 
 
 def _jackknife(prob: _Problem, structure: str, w: np.ndarray) -> np.ndarray:

@@ -1,0 +1,104 @@
+"""``compasscal flight``: calibrate compasses from an ordinary flight log (logged attitude + geomagnetic model)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from ..flight import run_flight
+from ..flight.linear import STRUCTURES
+from ..units import convert_field
+from .heading import parse_date
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("flight", help="calibrate from a flight log (attitude + field model, motor current)",
+                       description="Fit raw = D b + o + c s to a flight log: the geomagnetic model's field rotated "
+                                   "into the body by the logged attitude, s the battery current (or throttle). "
+                                   "Nested models are chosen on held-back time blocks.")
+    p.add_argument("log", help="ArduPilot .bin, PX4 .ulg, MAVLink .tlog or CSV (t, mx.., qw.. or roll.., lat, "
+                               "lon, alt_m, current_a, throttle)")
+    p.add_argument("-o", "--output", required=True,
+                   help="calibration file to write; with --instance all a directory (compass<N>.json)")
+    p.add_argument("--instance", default="0", help="compass instance (0-based) or 'all' (default 0)")
+    p.add_argument("--signal", default="auto", choices=("auto", "current", "throttle", "none"),
+                   help="interference signal (default: current if logged, else throttle)")
+    p.add_argument("--interference", default="auto", choices=("auto", "yes", "no"),
+                   help="fit the interference term: chosen on held-back blocks (auto), required (yes), or not")
+    p.add_argument("--model", default="auto", choices=("auto",) + STRUCTURES,
+                   help="calibration model (default: chosen on held-back time blocks)")
+    p.add_argument("--field-model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
+                   help="geomagnetic model (default: WMM2025 in 2025-2030, else IGRF-14)")
+    p.add_argument("--date", default=None, help="YYYY-MM-DD or decimal year when the log has no GPS time")
+    p.add_argument("--lat", type=float, default=None, help="latitude, deg, when the log has no position")
+    p.add_argument("--lon", type=float, default=None, help="longitude, deg east, when the log has no position")
+    p.add_argument("--alt-km", type=float, default=0.0, help="height above the ellipsoid, km (with --lat/--lon)")
+    p.add_argument("--start", type=float, default=None, help="use the log from this many seconds")
+    p.add_argument("--end", type=float, default=None, help="use the log up to this many seconds")
+    p.add_argument("--lag", type=float, default=None, help="magnetometer-to-attitude lag, s (default: estimated)")
+    p.add_argument("--units", default=None, help="magnetometer unit of a CSV (default: from its header, else uT)")
+    p.set_defaults(func=run)
+
+
+def _print_result(result) -> None:
+    for inst, r in sorted(result.compasses.items()):
+        f = r.fit
+        mg = convert_field(1.0, f.units, "mgauss")
+        term = ""
+        if f.with_signal:
+            term = f", {f.signal_name} term {convert_field(f.coefficients, f.units, 'mgauss').round(3).tolist()} " \
+                   f"mGauss per {'A' if f.signal_name == 'current' else 'unit throttle'}"
+        print(f"compass {inst}: model {f.structure}{' + interference' if f.with_signal else ''}{term}; held-back "
+              f"residual {f.heldout_rms * mg:.1f} mGauss, predicted heading error {f.predicted_heading_error_deg:.2f} "
+              f"deg, lag {f.lag_s * 1e3:.0f} ms{'' if f.lag.get('estimated') else ' (not resolved)'}, attitude "
+              f"coverage {f.coverage:.0%}, mounting rotation {f.rotation_deg:.1f} deg")
+        print("  models (held-back residual, mGauss): " + ", ".join(
+            f"{sc.name} {sc.heldout_rms * mg:.1f}" if sc.determined else f"{sc.name} undetermined"
+            for sc in f.scores))
+        print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg")
+        for note in f.notes:
+            print(f"  note: {note}")
+    for inst, why in sorted(result.refused.items()):
+        print(f"compass {inst}: refused: {why}")
+    for pair in result.inter_compass:
+        a, b = pair["compasses"]
+        print(f"compasses {a} and {b}: angle between their fields median {pair['median_deg']:.1f} deg (95 % "
+              f"{pair['p95_deg']:.1f}) after calibration, {pair['median_before_deg']:.1f} deg before")
+    if len(result.compasses) > 1:
+        print(f"trust compass {result.trusted} (lowest held-back residual)")
+    yr = result.yaw_reference
+    if yr.get("course_check") == "done":
+        print(f"reference: logged yaw - GPS course in straight flight: median {yr['yaw_minus_course_median_deg']:.1f}"
+              f" deg over {yr['straight_samples']} samples ({yr['caveat']})")
+    print(f"reference: {yr['note']}")
+
+
+def run(args: argparse.Namespace) -> int:
+    instance = args.instance.strip().lower()
+    if instance != "all" and not instance.isdigit():
+        raise InputError(f"--instance must be a number or 'all', not {args.instance!r}")
+    position = None
+    if args.lat is not None or args.lon is not None:
+        if args.lat is None or args.lon is None:
+            raise InputError("give both --lat and --lon")
+        position = (args.lat, args.lon, args.alt_km)
+    result = run_flight(args.log, instances="all" if instance == "all" else int(instance),
+                        signal=None if args.signal == "none" else args.signal, structure=args.model,
+                        with_signal={"auto": None, "yes": True, "no": False}[args.interference],
+                        date=parse_date(args.date), position=position, field_model=args.field_model,
+                        start_s=args.start, end_s=args.end, lag_s=args.lag, units=args.units)
+    if not result.compasses:
+        raise InputError("no compass could be calibrated: " + "; ".join(f"{k}: {v}"
+                                                                        for k, v in result.refused.items()))
+    _print_result(result)
+    out = Path(args.output)
+    if instance == "all":
+        out.mkdir(parents=True, exist_ok=True)
+        for inst, r in sorted(result.compasses.items()):
+            r.calibration.save(out / f"compass{inst}.json")
+        print(f"calibrations -> {out}/compass<N>.json")
+    else:
+        result.compasses[int(instance)].calibration.save(out)
+        print(f"calibration -> {out}")
+    return 0

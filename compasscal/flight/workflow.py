@@ -1,0 +1,202 @@
+"""``run_flight``: read a flight log, fit each requested compass, compare the compasses, build calibration files."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..calibration import Calibration
+from ..errors import CompassCalError, InputError
+from ..io import resample
+from ..units import convert_field
+from .fit import FlightFit, FlightSamples, fit_flight, prepare_samples
+from .inputs import FlightLog, read_flight
+
+#: straight, fast flight for the EKF-yaw check: ground speed above this and course steady
+COURSE_MIN_SPEED_M_S = 5.0
+COURSE_MAX_TURN_DEG_S = 3.0
+
+
+@dataclass
+class CompassResult:
+    instance: int
+    fit: FlightFit
+    calibration: Calibration
+    samples: FlightSamples
+    heading_vs_logged_yaw_deg: dict[str, float]
+
+
+@dataclass
+class FlightResult:
+    log: FlightLog
+    compasses: dict[int, CompassResult]
+    refused: dict[int, str]
+    inter_compass: list[dict[str, Any]]
+    yaw_reference: dict[str, Any]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def trusted(self) -> int | None:
+        """The compass with the lowest held-back residual (in mGauss)."""
+        if not self.compasses:
+            return None
+        return min(self.compasses, key=lambda i: convert_field(self.compasses[i].fit.heldout_rms,
+                                                               self.compasses[i].fit.units, "mgauss"))
+
+
+def _window(samples: FlightSamples, start_s: float | None, end_s: float | None, t0: float) -> FlightSamples:
+    if start_s is None and end_s is None:
+        return samples
+    lo = -np.inf if start_s is None else t0 + start_s
+    hi = np.inf if end_s is None else t0 + end_s
+    keep = (samples.t_s >= lo) & (samples.t_s <= hi)
+    if np.count_nonzero(keep) < 20:
+        raise InputError(f"--start/--end leave {np.count_nonzero(keep)} samples; the log spans "
+                         f"0-{samples.t_s[-1] - t0:.1f} s")
+    return replace(samples, t_s=samples.t_s[keep], raw=samples.raw[keep], field_ned=samples.field_ned[keep],
+                   signal=None if samples.signal is None else samples.signal[keep])
+
+
+def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int) -> Calibration:
+    """The fit as a compasscal/1 calibration (with the "interference" key when the model has the term)."""
+    interference = None
+    if fit.with_signal:
+        per = "per A" if fit.signal_name == "current" else "per unit throttle"
+        interference = {"signal": fit.signal_name, "coefficients": fit.coefficients.tolist(),
+                        "units": f"{fit.units} {per}"}
+    to_mg = convert_field(1.0, fit.units, "mgauss")
+    quality = {
+        "heldout_residual_mgauss": fit.heldout_rms * to_mg, "heldout_residual_plain_mgauss": fit.heldout_plain * to_mg,
+        "residual_mgauss": fit.residual_rms * to_mg, "predicted_heading_error_deg": fit.predicted_heading_error_deg,
+        "attitude_coverage": fit.coverage, "direction_spread_deg": fit.direction_spread_deg,
+        "lag_s": fit.lag_s, "rotation_deg": fit.rotation_deg, "samples": fit.n_samples,
+        "models": [{"model": sc.name, "heldout_residual_mgauss": sc.heldout_rms * to_mg,
+                    "heldout_residual_plain_mgauss": sc.heldout_plain * to_mg,
+                    "insample_residual_mgauss": sc.insample_rms * to_mg, "determined": sc.determined,
+                    "reason": sc.reason} for sc in fit.scores],
+    }
+    if fit.with_signal:
+        quality["interference_std"] = fit.coefficient_std.tolist()
+    warnings = list(fit.notes)
+    if samples.residual_mode:
+        warnings.append("residual calibration: the log's field was already calibrated onboard; apply this on top of "
+                        "the stored calibration, do not replace it")
+    meta = {"flight": {"source": log.source, "format": log.format, "instance": instance,
+                       "attitude_source": log.attitude_source, "residual_mode": samples.residual_mode,
+                       "orientation_zyx_deg": fit.orientation["euler_zyx_deg"],
+                       "orientation_changed": fit.orientation["changed"]},
+            "input_axes": {"mag": "frd", "accel": "frd"}}
+    frame = "accelerometer" if fit.structure == "rotation" or fit.orientation["changed"] else "sensor"
+    return Calibration(offset=fit.offset, matrix=fit.W, field_strength=fit.field_strength, units=fit.units,
+                       model=f"flight-{fit.structure}", quality=quality, frame=frame, covariance=fit.covariance,
+                       warnings=tuple(warnings), metadata=meta, interference=interference)
+
+
+def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
+    """How far the new calibration's heading is from the logged yaw: the angle about the vertical between the
+    calibrated field rotated to NED by the logged attitude and the model field (median, 95th percentile)."""
+    cal = fit.apply(samples.raw, samples.signal)
+    t = np.clip(samples.t_s - fit.lag_s, samples.attitude.times[0], samples.attitude.times[-1])
+    ned = samples.attitude(t).apply(cal)
+    d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(samples.field_ned[:, 1], samples.field_ned[:, 0]))
+    d = (d + 180) % 360 - 180
+    return {"median_deg": float(np.median(d)), "p95_abs_deg": float(np.percentile(np.abs(d), 95))}
+
+
+def yaw_reference_check(log: FlightLog, t_range: tuple[float, float]) -> dict[str, Any]:
+    """Logged yaw against the GPS ground course in straight, fast flight (where such flight exists)."""
+    out: dict[str, Any] = {"note": "the logged yaw comes from an EKF that fused the old compass calibration: a "
+                           "yaw error of the reference maps into the fitted rotation (and, where the yaw error "
+                           "changes with heading, into the offsets)"}
+    g = log.ground_course
+    if g is None:
+        out["course_check"] = "no GPS ground course in the log"
+        return out
+    keep = (g.t_s >= t_range[0]) & (g.t_s <= t_range[1])
+    t, course, speed = g.t_s[keep], g.values[keep, 0], g.values[keep, 1]
+    if t.size < 10:
+        out["course_check"] = "too little GPS data in the flight"
+        return out
+    turn = np.abs(np.gradient(np.unwrap(np.radians(course)), t)) if t.size > 2 else np.zeros(t.size)
+    straight = (speed > COURSE_MIN_SPEED_M_S) & (np.degrees(turn) < COURSE_MAX_TURN_DEG_S)
+    if np.count_nonzero(straight) < 10:
+        out["course_check"] = (f"no straight flight above {COURSE_MIN_SPEED_M_S:g} m/s to compare the logged yaw "
+                               "with the GPS course")
+        return out
+    yaw = np.degrees(log.attitude[np.clip(np.searchsorted(log.attitude_t_s, t[straight]), 0,
+                                          log.attitude_t_s.size - 1)].as_euler("ZYX")[:, 0])
+    d = (yaw - course[straight] + 180) % 360 - 180
+    out.update({"course_check": "done", "straight_samples": int(np.count_nonzero(straight)),
+                "yaw_minus_course_median_deg": float(np.median(d)),
+                "yaw_minus_course_iqr_deg": float(np.subtract(*np.percentile(d, [75, 25]))),
+                "caveat": "a multicopter may fly sideways and wind makes a plane crab: a difference is a bound on the "
+                          "reference's yaw error only on a windless straight forward leg"})
+    return out
+
+
+def inter_compass(results: dict[int, CompassResult]) -> list[dict[str, Any]]:
+    """For each pair of compasses: the angle between their calibrated fields over the flight, before (as read)
+    and after calibration -- what the autopilot's "compasses inconsistent" pre-arm check measures."""
+    out = []
+    keys = sorted(results)
+    for a_i, a in enumerate(keys):
+        for b in keys[a_i + 1:]:
+            ra, rb = results[a], results[b]
+            t = ra.samples.t_s
+
+            def angle(x, y):
+                c = np.sum(x * y, 1) / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1))
+                return np.degrees(np.arccos(np.clip(c, -1, 1)))
+            cal_a = ra.fit.apply(ra.samples.raw, ra.samples.signal)
+            cal_b = resample(rb.samples.t_s, rb.fit.apply(rb.samples.raw, rb.samples.signal), t, max_gap_s=0.5)
+            raw_b = resample(rb.samples.t_s, rb.samples.raw, t, max_gap_s=0.5)
+            raw_b = convert_field(raw_b, rb.fit.units, ra.fit.units)
+            cal_b = convert_field(cal_b, rb.fit.units, ra.fit.units)
+            ok = np.all(np.isfinite(cal_b), axis=1)
+            if np.count_nonzero(ok) < 10:
+                continue
+            after = angle(cal_a[ok], cal_b[ok])
+            before = angle(ra.samples.raw[ok], raw_b[ok])
+            out.append({"compasses": (a, b), "t_s": t[ok], "angle_deg": after, "angle_before_deg": before,
+                        "median_deg": float(np.median(after)), "p95_deg": float(np.percentile(after, 95)),
+                        "median_before_deg": float(np.median(before)),
+                        "p95_before_deg": float(np.percentile(before, 95))})
+    return out
+
+
+def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0, signal: str | None = "auto",
+               structure: str = "auto", with_signal: bool | None = None, date: Any = None,
+               position: tuple[float, float, float] | None = None, field_model: str = "auto",
+               start_s: float | None = None, end_s: float | None = None, lag_s: float | None = None,
+               units: str | None = None) -> FlightResult:
+    """Calibrate compass(es) from a flight log.
+
+    ``instances``: an index, a list, or "all". ``signal``: "current", "throttle", None, or "auto". ``structure``:
+    "auto" or offsets / scale / iron / rotation. ``start_s``/``end_s``: a window in seconds from the first
+    magnetometer sample. A compass the flight cannot calibrate is in ``refused`` with the reason (with one compass
+    requested, the FitRefused is raised instead)."""
+    log = read_flight(path, units=units)
+    wanted = sorted(log.mags) if instances == "all" else ([int(instances)] if np.isscalar(instances)
+                                                            else [int(i) for i in instances])
+    t0 = min(m.t_s[0] for m in log.mags.values())
+    results: dict[int, CompassResult] = {}
+    refused: dict[int, str] = {}
+    for inst in wanted:
+        try:
+            samples = prepare_samples(log, inst, signal=signal, date=date, position=position, model=field_model)
+            samples = _window(samples, start_s, end_s, t0)
+            fit = fit_flight(samples, structure=structure, with_signal=with_signal, lag_s=lag_s)
+        except CompassCalError as err:
+            if len(wanted) == 1:
+                raise
+            refused[inst] = str(err)
+            continue
+        results[inst] = CompassResult(inst, fit, to_calibration(fit, samples, log, inst), samples,
+                                      heading_vs_logged_yaw(fit, samples))
+    span = (min(r.samples.t_s[0] for r in results.values()), max(r.samples.t_s[-1] for r in results.values())) \
+        if results else (t0, t0)
+    return FlightResult(log, results, refused, inter_compass(results), yaw_reference_check(log, span),
+                        list(log.notes))
