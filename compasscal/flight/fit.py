@@ -31,6 +31,7 @@ from ..geomag import field as geomag_field
 from ..io import resample
 from ..units import convert_field
 from .inputs import FlightLog
+from .reference import YAW_KNOT_S, heldout_and_jackknife, solve_with_yaw
 from .linear import (STRUCTURES, features, moments, normal_matrix, restriction, rows_jacobian, solve_moments,
                      sum_squares, theta_matrix, unpack)
 
@@ -72,8 +73,11 @@ class FlightSamples:
 
     def expected_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The model field in the body frame; ``lag_s`` > 0: the magnetometer lags the attitude by that much."""
+        return self.to_body(self.field_ned[rows], lag_s, rows)
+
+    def to_body(self, ned: np.ndarray, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         t = np.clip(self.t_s[rows] - lag_s, self.attitude.times[0], self.attitude.times[-1])
-        return self.attitude(t).inv().apply(self.field_ned[rows])
+        return self.attitude(t).inv().apply(ned)
 
 
 def _date_of(log: FlightLog, date: Any) -> float:
@@ -336,6 +340,7 @@ class FlightFit:
     heldout_plain: float          # plain coverage-weighted held-back RMS (MAGFit's measure)
     notes: list[str] = field(default_factory=list)
     lag: dict[str, Any] = field(default_factory=dict)
+    reference_yaw: dict[str, Any] = field(default_factory=dict)   # the fitted wander of the logged yaw
 
     def apply(self, raw: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
         x = raw - self.offset
@@ -414,7 +419,7 @@ def without_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
 
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
-               lag_s: float | None = None, drop_disturbed: bool = True) -> FlightFit:
+               lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True) -> FlightFit:
     """Fit compass samples. ``structure``: one of STRUCTURES or "auto" (held-back choice); ``with_signal``: None
     chooses on held-back blocks, True requires the interference term (refused when the flight does not determine
     it), False leaves it out. ``lag_s``: the magnetometer-to-attitude lag, None estimates it. ``drop_disturbed``:
@@ -477,6 +482,24 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     chosen = next(sc for sc in usable if sc.heldout_rms <= best * (1 + SIMPLER_WITHIN))
     prob, theta, Theta, wr = fits[(chosen.structure, chosen.with_signal)]
     res = prob.phi @ Theta - b
+    heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
+    if yaw_nuisance:
+        f = samples.field_ned
+        u = samples.to_body(np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])]), lag["lag_s"])
+        th_y, beta, wr_y, res_y = solve_with_yaw(prob.phi, b, u, samples.t_s, w_cov, wr, theta, chosen.structure,
+                                                 delta)
+        jblocks = np.minimum((np.arange(raw.shape[0]) * JACKKNIFE_BLOCKS) // raw.shape[0], JACKKNIFE_BLOCKS - 1)
+        r_held, jack_y = heldout_and_jackknife(prob.phi, b, u, samples.t_s, w_cov, wr_y, th_y, chosen.structure,
+                                               delta, blocks, N_BLOCKS, jblocks, JACKKNIFE_BLOCKS)
+        held_y = huber_rms(r_held, w_cov, delta)
+        yaw_info = {"knot_s": YAW_KNOT_S, "rms_deg": float(np.degrees(np.sqrt(np.mean(beta ** 2)))),
+                    "mean_deg": float(np.degrees(np.mean(beta))), "heldout_with": held_y,
+                    "heldout_without": chosen.heldout_rms}
+        # always modelled: a prior, not a calibration term -- with no wander in the reference beta stays near 0;
+        # the held-back residual cannot judge it (each held-back block carries its own wander either way)
+        theta, wr, res, jack = th_y, wr_y, res_y, jack_y
+        heldout = held_y
+        heldout_plain = float(np.sqrt(np.sum(w_cov * r_held ** 2) / np.sum(w_cov)))
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
     # covariance of theta: sigma^2 (sum w A^T A)^-1, inflated for the residuals' correlation in time
@@ -486,7 +509,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     dof = max(3 * raw.shape[0] - theta.size, 1)
     sigma2 = float(np.sum(wr * np.sum(res ** 2, 1)) / dof)
     cov_theta = sigma2 * np.linalg.pinv(normal_matrix(G[0], T)) * _inflation(res)
-    jack = _jackknife(prob, chosen.structure, wr)
+    jack = _jackknife(prob, chosen.structure, wr) if jack is None else jack
     if np.trace(jack) > np.trace(cov_theta):   # errors correlated over seconds (a wandering EKF yaw)
         cov_theta = jack
     cov12, c_std = _propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
@@ -495,9 +518,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     rot_deg = float(np.degrees(Rotation.from_matrix(U @ Vt).magnitude()))
     return FlightFit(chosen.structure, chosen.with_signal, samples.signal_name if chosen.with_signal else None,
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
-                     weighted_rms(res, w_cov), chosen.heldout_rms, heading, coverage, det["direction_spread_deg"],
+                     weighted_rms(res, w_cov), heldout, heading, coverage, det["direction_spread_deg"],
                      float(np.median(np.linalg.norm(b, axis=1))), rot_deg, int(raw.shape[0]), float(delta),
-                     chosen.heldout_plain, notes, lag)
+                     heldout_plain, notes, lag, yaw_info)
 
 
 def _jackknife(prob: _Problem, structure: str, w: np.ndarray) -> np.ndarray:
