@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 from scipy.ndimage import median_filter
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import FitRefused, InputError
@@ -31,7 +32,7 @@ from ..geomag import field as geomag_field
 from ..io import resample
 from ..units import convert_field
 from .inputs import FlightLog
-from .reference import YAW_KNOT_S, heldout_and_jackknife, solve_with_yaw
+from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
 from .linear import (STRUCTURES, features, moments, normal_matrix, restriction, rows_jacobian, solve_moments,
                      sum_squares, theta_matrix, unpack)
 
@@ -39,11 +40,11 @@ N_CELLS = 80                   # coverage cells on the sphere (the Fibonacci lat
 N_BLOCKS = 5                   # held-back time blocks
 JACKKNIFE_BLOCKS = 10          # time blocks of the jackknife covariance
 HUBER_K = 2.0                  # Huber threshold in robust standard deviations of the 3-D residual norm
-IRLS_ITERATIONS = 8
+IRLS_ITERATIONS = 6
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
 #: 1 - mean(s)^2 / mean(s^2) (the share of the signal's power that is variation) is below this
-MIN_SIGNAL_VARIATION = 0.02
+MIN_SIGNAL_VARIATION = 0.002
 #: iron / rotation need the expected-field direction to span the sphere: smallest eigenvalue of its scatter
 MIN_DIRECTION_EIGENVALUE = 1e-3
 #: below this rms angle of the expected-field direction about its mean, the flight did not turn
@@ -53,6 +54,7 @@ MIN_DIRECTION_SPREAD_DEG = 10.0
 DISTURBED_FACTOR = 5.0
 DISTURBED_WINDOW_S = 2.0
 LAG_GRID_S = np.arange(-0.20, 0.2001, 0.01)
+LAG_MAX_POINTS = 50000         # the lag search uses at most this many samples, evenly spread
 MAX_GEOMAG_POINTS = 200        # the model field is evaluated at this many points along the track, then interpolated
 
 
@@ -76,8 +78,12 @@ class FlightSamples:
         return self.to_body(self.field_ned[rows], lag_s, rows)
 
     def to_body(self, ned: np.ndarray, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        return self.ned_to_body(lag_s, rows).apply(ned)
+
+    def ned_to_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> Rotation:
+        """R_body_to_ned^T at the magnetometer times (minus the lag): slerp once, apply to several vectors."""
         t = np.clip(self.t_s[rows] - lag_s, self.attitude.times[0], self.attitude.times[-1])
-        return self.attitude(t).inv().apply(ned)
+        return self.attitude(t).inv()
 
 
 def _date_of(log: FlightLog, date: Any) -> float:
@@ -154,10 +160,14 @@ def _cells() -> np.ndarray:
     return np.column_stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)])
 
 
+_CELL_TREE = cKDTree(_cells())
+
+
 def coverage_cells(directions: np.ndarray) -> np.ndarray:
-    """Index of the nearest of the 80 cells for each (unnormalised) direction."""
+    """Index of the nearest of the 80 cells for each (unnormalised) direction (a k-d tree: the dense n x 80
+    comparison is memory-bound for long logs)."""
     unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-    return np.argmax(unit @ _cells().T, axis=1)
+    return _CELL_TREE.query(unit)[1]
 
 
 def coverage_weights(directions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -233,7 +243,7 @@ def heldout_rms(prob: _Problem, structure: str, w: np.ndarray, delta: float) -> 
     r_in = np.linalg.norm(prob.phi @ theta_matrix(theta, T, t0, prob.m) - prob.b, axis=1)
     wc = prob.w_cov
     return {"heldout": huber_rms(r, wc, delta), "heldout_plain": float(np.sqrt(np.sum(wc * r * r) / wc.sum())),
-            "insample": huber_rms(r_in, wc, delta)}
+            "insample": huber_rms(r_in, wc, delta), "theta": theta, "Theta": theta_matrix(theta, T, t0, prob.m)}
 
 
 def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
@@ -279,8 +289,10 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     """Magnetometer-to-attitude lag minimising the residual of the richest determined model over LAG_GRID_S
     (parabolic refinement). The expected field at t - lag is taken to first order, b(t) - lag db/dt, with db/dt
     from a central difference of the slerped attitude (exact enough for lags << the rotation time scale)."""
+    rows = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
     h = 0.005
-    bdot = (samples.expected_body(-h) - samples.expected_body(h)) / (2 * h)
+    bdot = (samples.expected_body(-h, rows) - samples.expected_body(h, rows)) / (2 * h)
+    phi, b0, w = phi[rows], b0[rows], w[rows]
     costs = np.array([_least_squares_rms(phi, b0 - lag * bdot, w, structure) for lag in LAG_GRID_S])
     i = int(np.argmin(costs))
     lag = float(LAG_GRID_S[i])
@@ -386,8 +398,8 @@ def _signal_check(samples: FlightSamples, det: dict, with_signal: bool | None, n
     lo, hi = det["signal_range"]
     unit = "A" if samples.signal_name == "current" else "(throttle 0-1)"
     msg = (f"the offsets and the {samples.signal_name} term are collinear: the {samples.signal_name} stayed at "
-           f"{lo:.3g}-{hi:.3g} {unit} (its variation is {det['signal_variation']:.1%} of its power, "
-           f"{MIN_SIGNAL_VARIATION:.0%} needed); fly with varying throttle (climbs, descents, fast forward legs) "
+           f"{lo:.3g}-{hi:.3g} {unit} (its variation is {det['signal_variation']:.2%} of its power, "
+           f"{MIN_SIGNAL_VARIATION:.1%} needed); fly with varying throttle (climbs, descents, fast forward legs) "
            "as well as slow yaw turns")
     if with_signal:
         raise FitRefused(msg)
@@ -396,9 +408,11 @@ def _signal_check(samples: FlightSamples, det: dict, with_signal: bool | None, n
     return False
 
 
-def without_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
-    """The samples without disturbed segments (see DISTURBED_FACTOR), and a note saying what was left out."""
-    b = samples.expected_body(0.0)
+def without_disturbed(samples: FlightSamples, b: np.ndarray | None = None
+                      ) -> tuple[FlightSamples, str, np.ndarray | None]:
+    """The samples without disturbed segments (see DISTURBED_FACTOR), and a note saying what was left out.
+    ``b``: the expected body field at lag 0 when already computed."""
+    b = samples.expected_body(0.0) if b is None else b
     n = b.shape[0]
     prob = _Problem(features(samples.raw, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
     _, Theta, _ = robust_fit(prob, "scale")
@@ -407,7 +421,7 @@ def without_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
     running = median_filter(r, size=max(3, int(rate * DISTURBED_WINDOW_S) | 1), mode="nearest")
     bad = running > DISTURBED_FACTOR * np.median(r)
     if not np.any(bad) or np.mean(bad) > 0.5:
-        return samples, ""
+        return samples, "", None
     keep = ~bad
     t_bad = samples.t_s[bad]
     edges = np.flatnonzero(np.diff(bad.astype(np.int8)) != 0)
@@ -415,7 +429,7 @@ def without_disturbed(samples: FlightSamples) -> tuple[FlightSamples, str]:
             f"{(edges.size + 1) // 2 or 1} segment(s)) left out as disturbed: their residual exceeded "
             f"{DISTURBED_FACTOR:g} times the flight's median for {DISTURBED_WINDOW_S:g} s or more")
     return replace(samples, t_s=samples.t_s[keep], raw=samples.raw[keep], field_ned=samples.field_ned[keep],
-                   signal=None if samples.signal is None else samples.signal[keep]), note
+                   signal=None if samples.signal is None else samples.signal[keep]), note, keep
 
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
@@ -427,11 +441,12 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     if structure != "auto" and structure not in STRUCTURES:
         raise InputError(f"unknown model {structure!r}; use auto or one of {', '.join(STRUCTURES)}")
     notes = list(samples.notes)
-    if drop_disturbed:
-        samples, dropped = without_disturbed(samples)
-        if dropped:
-            notes.append(dropped)
     b0 = samples.expected_body(0.0)
+    if drop_disturbed:
+        samples, dropped, keep = without_disturbed(samples, b0)
+        if keep is not None:
+            notes.append(dropped)
+            b0 = b0[keep]
     w0, _ = coverage_weights(b0)
     det = _determinacy(b0, samples.signal, w0)
     if det["direction_spread_deg"] < MIN_DIRECTION_SPREAD_DEG:
@@ -442,7 +457,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     signal_ok = _signal_check(samples, det, with_signal, notes)
     s = samples.signal if signal_ok else None
     iron_ok = det["direction_eigenvalues"][0] >= MIN_DIRECTION_EIGENVALUE
-    R0_info = check_orientation(samples.raw, b0, s, w0)
+    sub = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
+    R0_info = check_orientation(samples.raw[sub], b0[sub], None if s is None else s[sub], w0[sub])
     R0 = R0_info["R0"]
     if R0_info["changed"]:
         notes.append(f"the magnetometer axes fit a right-angle rotation (ZYX {R0_info['euler_zyx_deg']} deg) "
@@ -454,26 +470,28 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         lag = estimate_lag(samples, phi_full, b0, w0, "rotation" if iron_ok else "offsets")
     else:
         lag = {"lag_s": float(lag_s), "estimated": False, "given": True}
-    b = samples.expected_body(lag["lag_s"]) if lag["lag_s"] else b0
+    to_body = samples.ned_to_body(lag["lag_s"]) if lag["lag_s"] else None
+    b = to_body.apply(samples.field_ned) if to_body is not None else b0
     w_cov, coverage = coverage_weights(b)
     blocks = _blocks(raw.shape[0])
     candidates = [st for st in STRUCTURES if structure in ("auto", st)]
     sig_options = ([False, True] if signal_ok else [False]) if with_signal is None else [bool(with_signal)]
     scores: list[ModelScore] = []
     fits: dict[tuple[str, bool], tuple] = {}
-    delta = None
+    # the robust weights come from the richest determined model, shared by all: a simpler model would otherwise
+    # flag its own misfit as outliers; one set of weights also lets one pass of moments serve every model
+    richest = "rotation" if iron_ok else "scale"
+    _, Theta_r, wr_all = robust_fit(_Problem(phi_full, b, w_cov, blocks), richest)
+    delta = _huber_delta(np.linalg.norm(phi_full @ Theta_r - b, axis=1))
     for st, ws in itertools.product(candidates, sig_options):
         if st in ("iron", "rotation") and not iron_ok:
             scores.append(ModelScore(st, ws, np.nan, np.nan, False, "the flight's attitudes do not span enough "
                                      "field directions for the iron terms"))
             continue
-        prob = _Problem(phi_full if ws else features(raw, None), b, w_cov, blocks)
-        theta, Theta, wr = robust_fit(prob, st)
-        if delta is None:   # one Huber threshold for every model: that of the simplest fit's residual
-            delta = _huber_delta(np.linalg.norm(prob.phi @ Theta - b, axis=1))
-        sc = heldout_rms(prob, st, wr, delta)
+        prob = _Problem(phi_full if ws else phi_full[:, :4], b, w_cov, blocks)
+        sc = heldout_rms(prob, st, wr_all, delta)
         scores.append(ModelScore(st, ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"]))
-        fits[(st, ws)] = (prob, theta, Theta, wr)
+        fits[(st, ws)] = (prob, sc["theta"], sc["Theta"], wr_all)
     usable = [sc for sc in scores if sc.determined]
     if not usable:
         raise FitRefused("no requested model is determined by this flight: " + "; ".join(
@@ -485,12 +503,11 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
     if yaw_nuisance:
         f = samples.field_ned
-        u = samples.to_body(np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])]), lag["lag_s"])
-        th_y, beta, wr_y, res_y = solve_with_yaw(prob.phi, b, u, samples.t_s, w_cov, wr, theta, chosen.structure,
-                                                 delta)
+        u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
+        u = to_body.apply(u_ned) if to_body is not None else samples.to_body(u_ned)
         jblocks = np.minimum((np.arange(raw.shape[0]) * JACKKNIFE_BLOCKS) // raw.shape[0], JACKKNIFE_BLOCKS - 1)
-        r_held, jack_y = heldout_and_jackknife(prob.phi, b, u, samples.t_s, w_cov, wr_y, th_y, chosen.structure,
-                                               delta, blocks, N_BLOCKS, jblocks, JACKKNIFE_BLOCKS)
+        yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
+        th_y, beta, wr_y, res_y, r_held, jack_y = fit_with_yaw(yp, w_cov, wr, theta, delta, blocks, N_BLOCKS)
         held_y = huber_rms(r_held, w_cov, delta)
         yaw_info = {"knot_s": YAW_KNOT_S, "rms_deg": float(np.degrees(np.sqrt(np.mean(beta ** 2)))),
                     "mean_deg": float(np.degrees(np.mean(beta))), "heldout_with": held_y,

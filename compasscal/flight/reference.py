@@ -7,9 +7,14 @@ reference turns the expected body field by delta about the vertical: to first or
 parameters theta and knot values beta solve one regularised least-squares system, whose calibration part is no
 longer pulled by the wander where the heading changes within a knot interval (a yaw turn). What remains is what
 no flight can tell: the mean yaw error, which a mounting rotation about the body's z axis mimics when level.
+
+The system's sums are kept per time block, so that the fits leaving blocks out (held-back residual, jackknife)
+are sums of blocks and one small solve each.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,77 +25,104 @@ YAW_PRIOR_DEG = 2.0
 IRLS_ITERATIONS = 3
 
 
-def _hats(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    x = (t - t[0]) / YAW_KNOT_S
-    j0 = np.floor(x).astype(np.int64)
-    return j0, x - j0, int(j0.max()) + 2
+@dataclass
+class _Sums:
+    G: np.ndarray        # (K, m, m)
+    H: np.ndarray        # (K, m, 3)
+    S: np.ndarray        # (K, J, 3m): sum w B_j vec(phi u^T)
+    d: np.ndarray        # (K, J) diagonal of the beta block
+    off: np.ndarray      # (K, J) first off-diagonal
+    rb: np.ndarray       # (K, J)
 
 
-def solve_with_yaw(phi: np.ndarray, b: np.ndarray, u: np.ndarray, t: np.ndarray, w_cov: np.ndarray,
-                   w_start: np.ndarray, theta_start: np.ndarray, structure: str,
-                   huber_delta: float, iterations: int = IRLS_ITERATIONS
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(theta, beta_rad per knot, final weights, residual (n, 3)) of the calibration with the yaw nuisance.
+class YawProblem:
+    """phi Theta - delta(t) u = b, delta piecewise linear in t, with the blocks' sums."""
 
-    Starts from the fit without it (``theta_start`` with weights ``w_start``) and reweights the coverage weights
-    ``w_cov`` by Huber with ``huber_delta``."""
-    m = phi.shape[1]
-    T, t0 = restriction(structure, m)
-    p = T.shape[1]
-    j0, a, J = _hats(t)
-    y = b - phi @ theta_matrix(np.zeros(p), T, t0, m)
-    uu = np.einsum("ij,ij->i", u, u)
-    prior = np.radians(YAW_PRIOR_DEG) ** -2
-    wk = w_start.copy()
-    theta = theta_start
-    for _ in range(iterations):
-        G = (phi * wk[:, None]).T @ phi
-        H = (phi * wk[:, None]).T @ y
-        X = (wk[:, None, None] * phi[:, :, None] * u[:, None, :]).reshape(-1, 3 * m)   # phi u^T per sample
-        S = np.zeros((J, 3 * m))
-        for lo, frac in ((j0, 1 - a), (j0 + 1, a)):
+    def __init__(self, phi, b, u, t, structure: str, blocks: np.ndarray, n_blocks: int) -> None:
+        self.phi, self.b, self.u = phi, b, u
+        self.m = phi.shape[1]
+        self.T, self.t0 = restriction(structure, self.m)
+        x = (t - t[0]) / YAW_KNOT_S
+        self.j0 = np.floor(x).astype(np.int64)
+        self.a = x - self.j0
+        self.J = int(self.j0.max()) + 2
+        self.blocks, self.K = blocks, n_blocks
+        self.y = b - phi @ theta_matrix(np.zeros(self.T.shape[1]), self.T, self.t0, self.m)
+        self.uu = np.einsum("ij,ij->i", u, u)
+
+    def _bin(self, values: np.ndarray, index: np.ndarray) -> np.ndarray:
+        return np.bincount(self.blocks * self.J + index, weights=values, minlength=self.K * self.J).reshape(
+            self.K, self.J)
+
+    def sums(self, w: np.ndarray) -> _Sums:
+        m, K, J = self.m, self.K, self.J
+        G = np.zeros((K, m, m))
+        H = np.zeros((K, m, 3))
+        edges = np.searchsorted(self.blocks, np.arange(K + 1))
+        for k in range(K):
+            sl = slice(edges[k], edges[k + 1])
+            pw = self.phi[sl] * w[sl, None]
+            G[k], H[k] = pw.T @ self.phi[sl], pw.T @ self.y[sl]
+        # vec(phi u^T) in Theta's column-stacked layout: entry i*m + l = phi_l u_i
+        X = (w[:, None, None] * self.u[:, :, None] * self.phi[:, None, :]).reshape(-1, 3 * m)
+        S = np.zeros((K, J, 3 * m))
+        for hat, frac in ((self.j0, 1 - self.a), (np.minimum(self.j0 + 1, J - 1), self.a)):
             for c in range(3 * m):
-                S[:, c] += np.bincount(lo, weights=frac * X[:, c], minlength=J)
-        # S[j] is (m, 3) row-major; vec(Theta) stacks columns of Theta (axis blocks): transpose each
-        S_vec = S.reshape(J, m, 3).transpose(0, 2, 1).reshape(J, 3 * m)
-        N_tt = T.T @ np.kron(np.eye(3), G) @ T
-        N_tb = -T.T @ S_vec.T
-        d = wk * uu
-        N_bb = np.diag(np.bincount(j0, weights=d * (1 - a) ** 2, minlength=J)
-                       + np.bincount(j0 + 1, weights=d * a ** 2, minlength=J))
-        off = np.bincount(j0, weights=d * a * (1 - a), minlength=J)[:J - 1]
-        N_bb += np.diag(off, 1) + np.diag(off, -1)
-        uy = wk * np.einsum("ij,ij->i", u, y)
-        r_b = -(np.bincount(j0, weights=uy * (1 - a), minlength=J) + np.bincount(j0 + 1, weights=uy * a, minlength=J))
-        r_t = T.T @ H.T.reshape(-1)
+                S[:, :, c] += self._bin(frac * X[:, c], hat)
+        dw = w * self.uu
+        j1 = np.minimum(self.j0 + 1, J - 1)
+        d = self._bin(dw * (1 - self.a) ** 2, self.j0) + self._bin(dw * self.a ** 2, j1)
+        off = self._bin(dw * self.a * (1 - self.a), self.j0)
+        uy = w * np.einsum("ij,ij->i", self.u, self.y)
+        rb = -(self._bin(uy * (1 - self.a), self.j0) + self._bin(uy * self.a, j1))
+        return _Sums(G, H, S, d, off, rb)
+
+    def solve(self, sums: _Sums, keep: np.ndarray, sigma2: float) -> tuple[np.ndarray, np.ndarray]:
+        """(theta, beta) from the blocks in ``keep`` (bool (K,)); ``sigma2``: residual variance per axis."""
+        G, H = sums.G[keep].sum(0), sums.H[keep].sum(0)
+        S = sums.S[keep].sum(0)
+        N_full = np.kron(np.eye(3), G)
+        N_tt = self.T.T @ N_full @ self.T
+        N_tb = -self.T.T @ S.T
+        off = sums.off[keep].sum(0)[:self.J - 1]
         # the prior in the objective's units: sum w |r|^2 + (sigma_axis^2 / sigma_yaw^2) |beta|^2
-        res0 = phi @ theta_matrix(theta, T, t0, m) - b
-        sigma2 = float(np.sum(wk * np.sum(res0 ** 2, 1)) / (3 * np.sum(wk)))
-        N = np.block([[N_tt, N_tb], [N_tb.T, N_bb + sigma2 * prior * np.eye(J)]])
-        x = np.linalg.solve(N, np.concatenate([r_t, r_b]))
-        theta, beta = x[:p], x[p:]
-        delta = beta[j0] * (1 - a) + beta[np.minimum(j0 + 1, J - 1)] * a
-        res = phi @ theta_matrix(theta, T, t0, m) - delta[:, None] * u - b
-        r = np.linalg.norm(res, axis=1)
-        wk = w_cov * np.minimum(1.0, huber_delta / np.maximum(r, 1e-300))
-    return theta, beta, wk, res
+        N_bb = np.diag(sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2) + np.diag(off, 1) \
+            + np.diag(off, -1)
+        N = np.block([[N_tt, N_tb], [N_tb.T, N_bb]])
+        rhs = np.concatenate([self.T.T @ H.T.reshape(-1), sums.rb[keep].sum(0)])
+        x = np.linalg.solve(N, rhs)
+        p = self.T.shape[1]
+        return x[:p], x[p:]
+
+    def residual(self, theta: np.ndarray, beta: np.ndarray | None) -> np.ndarray:
+        res = self.phi @ theta_matrix(theta, self.T, self.t0, self.m) - self.b
+        if beta is not None:
+            delta = beta[self.j0] * (1 - self.a) + beta[np.minimum(self.j0 + 1, self.J - 1)] * self.a
+            res -= delta[:, None] * self.u
+        return res
 
 
-def heldout_and_jackknife(phi, b, u, t, w_cov, w_fit, theta, structure, huber_delta, blocks, n_blocks,
-                          jack_blocks, n_jack) -> tuple[np.ndarray, np.ndarray]:
-    """Held-back residual norms (each of ``n_blocks`` time blocks predicted with the reference as logged by the fit
-    with the yaw nuisance on the other blocks) and the delete-one-block jackknife covariance of theta."""
-    m = phi.shape[1]
-    T, t0 = restriction(structure, m)
-    r = np.empty(phi.shape[0])
-    for k in range(n_blocks):
-        test = blocks == k
-        th, _, _, _ = solve_with_yaw(phi, b, u, t, w_cov * ~test, w_fit * ~test, theta, structure, huber_delta, 1)
-        r[test] = np.linalg.norm(phi[test] @ theta_matrix(th, T, t0, m) - b[test], axis=1)
-    thetas = []
-    for k in range(n_jack):
-        keep = jack_blocks != k
-        th, _, _, _ = solve_with_yaw(phi, b, u, t, w_cov * keep, w_fit * keep, theta, structure, huber_delta, 1)
-        thetas.append(th)
-    d = np.array(thetas) - np.mean(thetas, axis=0)
-    return r, (n_jack - 1) / n_jack * d.T @ d
+def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, theta_start: np.ndarray,
+                 huber_delta: float, cv_blocks: np.ndarray, n_cv: int):
+    """IRLS of the calibration with the yaw nuisance; returns (theta, beta, weights, residual, held-back residual
+    norms per sample (each CV block predicted with the reference as logged by the fit on the others), jackknife
+    covariance of theta over the problem's blocks). ``cv_blocks`` must be unions of the problem's blocks."""
+    w, theta = w_start, theta_start
+    every = np.ones(problem.K, dtype=bool)
+    for _ in range(IRLS_ITERATIONS):
+        res0 = problem.residual(theta, None)
+        sigma2 = float(np.sum(w * np.sum(res0 ** 2, 1)) / (3 * np.sum(w)))
+        sums = problem.sums(w)
+        theta, beta = problem.solve(sums, every, sigma2)
+        res = problem.residual(theta, beta)
+        w = w_cov * np.minimum(1.0, huber_delta / np.maximum(np.linalg.norm(res, axis=1), 1e-300))
+    block_of_cv = np.array([cv_blocks[np.searchsorted(problem.blocks, k)] for k in range(problem.K)])
+    r_held = np.empty(problem.phi.shape[0])
+    for k in range(n_cv):
+        th, _ = problem.solve(sums, block_of_cv != k, sigma2)
+        test = cv_blocks == k
+        r_held[test] = np.linalg.norm(problem.residual(th, None)[test], axis=1)
+    thetas = np.array([problem.solve(sums, np.arange(problem.K) != k, sigma2)[0] for k in range(problem.K)])
+    dev = thetas - thetas.mean(axis=0)
+    jack = (problem.K - 1) / problem.K * dev.T @ dev
+    return theta, beta, w, res, r_held, jack
