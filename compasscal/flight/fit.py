@@ -527,8 +527,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     sigma2 = float(np.sum(wr * np.sum(res ** 2, 1)) / dof)
     cov_theta = sigma2 * np.linalg.pinv(normal_matrix(G[0], T)) * _inflation(res)
     jack = _jackknife(prob, chosen.structure, wr) if jack is None else jack
-    if np.trace(jack) > np.trace(cov_theta):   # errors correlated over seconds (a wandering EKF yaw)
-        cov_theta = jack
+    # the jackknife sees errors correlated over seconds (a wandering EKF yaw) that the formula does not, but with
+    # 10 blocks it is itself uncertain (9 degrees of freedom): the sum of both is the stated covariance
+    cov_theta = cov_theta + jack
     cov12, c_std = _propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = _heading_error(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
     U, _, Vt = np.linalg.svd(W)

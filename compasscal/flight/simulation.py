@@ -59,22 +59,29 @@ def _smooth_noise(rng: np.random.Generator, n: int, sigma_samples: float, rms: f
 def simulate_flight(*, seed: int = 0, duration_s: float = 600.0, rate_hz: float = 50.0, hard_iron_ut: float = 40.0,
                     soft_iron: float = 0.06, mount_deg: float | None = None, interference_ut_at_40a: float = 10.0,
                     lag_s: float | None = None, attitude_noise_deg: float = 0.3, yaw_wander_deg: float = 1.0,
-                    mag_noise_ut: float = 0.1, hover_only: bool = False) -> tuple[FlightLog, FlightTruth]:
-    """The flight as a ``FlightLog`` (CSV-like: one clock, attitude at the magnetometer times) and its truth."""
+                    mag_noise_ut: float = 0.1, hover_only: bool = False, hover_yaw_turns: bool = True,
+                    agility: float = 1.0) -> tuple[FlightLog, FlightTruth]:
+    """The flight as a ``FlightLog`` (CSV-like: one clock, attitude at the magnetometer times) and its truth.
+
+    ``hover_only``: a level hover at constant throttle (with slow yaw turns unless ``hover_yaw_turns`` is False),
+    the case that cannot separate the offsets from the current term. ``agility``: rotation-rate multiplier."""
     rng = np.random.default_rng(seed)
     n = int(duration_s * rate_hz)
     t = np.arange(n) / rate_hz
     phase = 2 * np.pi * t / duration_s
     if hover_only:
-        yaw = np.radians(20.0 + 2.0 * np.sin(3 * phase))
+        # a level hover at constant throttle, with (or without) a few slow yaw turns
+        yaw = (3 * phase if hover_yaw_turns else np.radians(20.0)) + np.radians(2.0) * np.sin(3 * phase)
         roll = np.radians(1.0 * np.sin(37 * phase))
         pitch = np.radians(1.0 * np.sin(29 * phase))
-        throttle = 0.5 + 0.01 * np.sin(11 * phase)
+        throttle = 0.5 + 0.002 * np.sin(11 * phase)
     else:
-        # yaw: several slow full turns plus wandering; banked circuits; forward legs with pitch
-        yaw = 6 * phase + 0.8 * np.sin(5 * phase) + 0.3 * np.sin(17 * phase)
-        roll = np.radians(25.0 * np.sin(9 * phase) * np.abs(np.sin(2 * phase)) + 4.0 * np.sin(41 * phase))
-        pitch = np.radians(-15.0 * np.sin(7 * phase) ** 2 + 6.0 * np.sin(23 * phase))
+        # yaw: several full turns plus wandering; banked circuits; forward legs with pitch. ``agility`` speeds
+        # every rotation up (a lag shows only against fast rotation)
+        k = agility
+        yaw = 6 * k * phase + 0.8 * np.sin(5 * k * phase) + 0.3 * np.sin(17 * k * phase)
+        roll = np.radians(25.0 * np.sin(9 * k * phase) * np.abs(np.sin(2 * phase)) + 4.0 * np.sin(41 * k * phase))
+        pitch = np.radians(-15.0 * np.sin(7 * k * phase) ** 2 + 6.0 * np.sin(23 * k * phase))
         throttle = np.clip(0.55 + 0.25 * np.sin(3 * phase) + 0.12 * np.sin(13 * phase), 0.3, 0.92)
     current = 5.0 + 55.0 * (throttle - 0.3) / 0.62                   # 5-60 A
     true_att = Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
