@@ -370,7 +370,8 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                     model: str = "wmm2025", field_tolerance_pct: float = FIELD_TOLERANCE_PCT,
                     dip_tolerance_deg: float = DIP_TOLERANCE_DEG, accel_tolerance_pct: float = ACCEL_TOLERANCE_PCT,
                     gimbal_limit_deg: float = GIMBAL_LIMIT_DEG, check: bool = True,
-                    allow_extrapolation: bool = False, tilt: str = "accel") -> HeadingTable:
+                    allow_extrapolation: bool = False, tilt: str = "accel",
+                    signal: np.ndarray | None = None) -> HeadingTable:
     """Per-sample magnetic (and, with location and date, true) heading of a recording in body FRD axes.
 
     Pitch and roll come from the accelerometer (quasi-static: samples whose |f| is more than
@@ -380,6 +381,7 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     reference dip by more than ``dip_tolerance_deg``. ``check`` adds ``compasscal.axes.check_conventions`` warnings.
     ``tilt``: "accel" (pitch/roll per sample), "mean" (one level frame from the mean specific force of the
     quasi-static samples: better on a ground vehicle, whose accelerations fake tilt) or "level" (pitch = roll = 0).
+    ``signal``: the current (A) or throttle per sample, required by a calibration with an interference term.
     """
     if tilt not in TILT_SOURCES:
         raise InputError(f"unknown tilt source {tilt!r}; use one of {', '.join(TILT_SOURCES)}")
@@ -392,7 +394,7 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                              "pass --units to read the recording in the calibration's unit")
         mag = convert_field(mag, recording.units, calibration.units)
         notes.append(f"recording converted from {recording.units} to the calibration's {calibration.units}")
-    field_body = calibration.apply(mag)
+    field_body = calibration.apply(mag, signal)
     if calibration.frame == "sensor" and recording.has_accel:
         notes.append("calibration frame is 'sensor': a magnetometer-accelerometer misalignment is not corrected")
 

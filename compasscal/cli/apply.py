@@ -8,6 +8,7 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import InputError
+from ..flight.inputs import recording_signal
 from ..io import write_table
 from ..units import convert_field
 from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
@@ -35,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
                              f"pass --units {cal.units} if the readings are in fact in {cal.units}") from None
     else:
         mag = rec.mag
-    out = cal.apply(mag)
+    signal = recording_signal(args.input, cal.interference["signal"], rec) if cal.interference else None
+    out = cal.apply(mag, signal)
     cal.check_magnitude(out)
     columns: dict[str, np.ndarray] = {}
     if rec.t_s is not None:

@@ -6,6 +6,7 @@ import argparse
 import math
 
 from ..errors import InputError
+from ..flight.inputs import recording_signal
 from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
 
 
@@ -72,11 +73,14 @@ def run(args: argparse.Namespace) -> int:
     calibration = Calibration.load(args.cal)
     warn_if_axes_differ(calibration, args)
     recording = adopt_calibration_units(load_input(args, args.recording), calibration.units)
+    signal = recording_signal(args.recording, calibration.interference["signal"], recording) \
+        if calibration.interference else None
     table = compute_heading(
         recording, calibration, lat_deg=args.lat, lon_deg=args.lon, alt_km=args.alt_km, date=parse_date(args.date),
         model=args.model, allow_extrapolation=args.allow_extrapolation, tilt=args.tilt,
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
-        dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg)
+        dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
+        signal=signal)
     if args.output:
         write_table(args.output, table.columns())
     for line in table.summary_lines():

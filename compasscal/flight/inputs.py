@@ -560,3 +560,38 @@ def signal_at(log: FlightLog, name: str, t_s: np.ndarray, *, max_gap_s: float = 
     if s is None:
         return None
     return resample(s.t_s, s.values, t_s, max_gap_s=max_gap_s)[:, 0]
+
+
+_SIGNAL_COLUMNS = {"current": ("current_a", "current"), "throttle": ("throttle",)}
+
+
+def recording_signal(path: str | os.PathLike, name: str, recording) -> np.ndarray:
+    """The current (A) or throttle of a recording's samples, for a calibration with an interference term: a CSV's
+    current_a / throttle column (matched by its t column, else row by row), or the log's battery current /
+    throttle interpolated to the magnetometer times. InputError, naming the column, when there is none."""
+    p = Path(path)
+    wanted = _SIGNAL_COLUMNS[name]
+    if detect_format(p) == "csv" and p.suffix.lower() != ".tlog":
+        lines = [ln for ln in p.read_text(encoding="utf-8", errors="replace").splitlines()
+                 if ln.strip() and not ln.lstrip().startswith("#")]
+        header = [h.strip().lower() for h in next(_csv.reader([lines[0]]))]
+        col = next((header.index(c) for c in wanted if c in header), None)
+        if col is None:
+            raise InputError(f"{p.name}: the calibration has a {name} interference term but the recording has no "
+                             f"{wanted[0]} column (found: {', '.join(header)})")
+        rows = list(_csv.reader(lines[1:]))
+        values = np.array([float(r[col]) if col < len(r) and r[col].strip() else np.nan for r in rows])
+        if "t" in header and recording.t_s is not None:
+            t = np.array([float(r[header.index("t")]) for r in rows])
+            return resample(t, values, recording.t_s + (t[0] if recording.t_s[0] == 0 else 0.0),
+                            max_gap_s=2.0)[:, 0]
+        if values.size != len(recording):
+            raise InputError(f"{p.name}: {values.size} rows of {wanted[0]} for {len(recording)} samples; give the "
+                             "CSV a t column")
+        return values
+    log = read_flight(p)
+    series = log.signal(name)
+    if series is None or recording.t_s is None:
+        raise InputError(f"{p.name}: the calibration has a {name} interference term but the log has no {name}")
+    t0 = recording.metadata.get("t0_us", 0) * 1e-6
+    return resample(series.t_s, series.values, recording.t_s + t0, max_gap_s=2.0)[:, 0]

@@ -70,7 +70,9 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     to_mg = convert_field(1.0, fit.units, "mgauss")
     quality = {
         "heldout_residual_mgauss": fit.heldout_rms * to_mg, "heldout_residual_plain_mgauss": fit.heldout_plain * to_mg,
-        "residual_mgauss": fit.residual_rms * to_mg, "predicted_heading_error_deg": fit.predicted_heading_error_deg,
+        "residual_mgauss": fit.residual_rms * to_mg,
+        # the form compasscal.heading reads; the flight fit predicts it for level flight only
+        "predicted_heading_error_deg": {"level": fit.predicted_heading_error_deg, "tilt30": None},
         "attitude_coverage": fit.coverage, "direction_spread_deg": fit.direction_spread_deg,
         "lag_s": fit.lag_s, "rotation_deg": fit.rotation_deg, "samples": fit.n_samples,
         "models": [{"model": sc.name, "heldout_residual_mgauss": sc.heldout_rms * to_mg,
@@ -137,6 +139,11 @@ def yaw_reference_check(log: FlightLog, t_range: tuple[float, float]) -> dict[st
     return out
 
 
+def _angle_deg(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    c = np.sum(x * y, 1) / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1))
+    return np.degrees(np.arccos(np.clip(c, -1, 1)))
+
+
 def inter_compass(results: dict[int, CompassResult]) -> list[dict[str, Any]]:
     """For each pair of compasses: the angle between their calibrated fields over the flight, before (as read)
     and after calibration -- what the autopilot's "compasses inconsistent" pre-arm check measures."""
@@ -147,9 +154,6 @@ def inter_compass(results: dict[int, CompassResult]) -> list[dict[str, Any]]:
             ra, rb = results[a], results[b]
             t = ra.samples.t_s
 
-            def angle(x, y):
-                c = np.sum(x * y, 1) / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1))
-                return np.degrees(np.arccos(np.clip(c, -1, 1)))
             cal_a = ra.fit.apply(ra.samples.raw, ra.samples.signal)
             cal_b = resample(rb.samples.t_s, rb.fit.apply(rb.samples.raw, rb.samples.signal), t, max_gap_s=0.5)
             raw_b = resample(rb.samples.t_s, rb.samples.raw, t, max_gap_s=0.5)
@@ -158,8 +162,8 @@ def inter_compass(results: dict[int, CompassResult]) -> list[dict[str, Any]]:
             ok = np.all(np.isfinite(cal_b), axis=1)
             if np.count_nonzero(ok) < 10:
                 continue
-            after = angle(cal_a[ok], cal_b[ok])
-            before = angle(ra.samples.raw[ok], raw_b[ok])
+            after = _angle_deg(cal_a[ok], cal_b[ok])
+            before = _angle_deg(ra.samples.raw[ok], raw_b[ok])
             out.append({"compasses": (a, b), "t_s": t[ok], "angle_deg": after, "angle_before_deg": before,
                         "median_deg": float(np.median(after)), "p95_deg": float(np.percentile(after, 95)),
                         "median_before_deg": float(np.median(before)),

@@ -1,0 +1,74 @@
+"""``compasscal flight`` and ``simulate --scenario flight`` end to end, and apply / heading with the interference."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from compasscal.calibration import Calibration
+from compasscal.cli.main import main
+
+from flight_helpers import real_log
+
+
+def test_simulate_fit_apply_heading(tmp_path, capsys):
+    csv = tmp_path / "f.csv"
+    assert main(["simulate", "--scenario", "flight", "-o", str(csv), "--seed", "1"]) == 0
+    truth = json.loads((tmp_path / "f.truth.json").read_text())
+    cal_path = tmp_path / "cal.json"
+    assert main(["flight", str(csv), "-o", str(cal_path), "--date", "2026-06-01"]) == 0
+    out = capsys.readouterr().out
+    assert "model rotation + interference" in out and "held-back residual" in out
+    cal = Calibration.load(cal_path)
+    assert cal.interference["signal"] == "current" and cal.interference["units"] == "uT per A"
+    assert np.linalg.norm(cal.offset - truth["offset_uT"]) < 0.6
+    c_true = np.array(truth["interference"]["coefficients"])
+    assert np.linalg.norm(np.array(cal.interference["coefficients"]) - c_true) < 0.05 * np.linalg.norm(c_true)
+    applied = tmp_path / "applied.csv"
+    assert main(["apply", str(cal_path), str(csv), "-o", str(applied)]) == 0
+    data = np.genfromtxt(applied, delimiter=",", names=True)
+    field = np.linalg.norm(np.column_stack([data["mx"], data["my"], data["mz"]]), axis=1)
+    assert abs(np.median(field) - np.linalg.norm(truth["field_ned_uT"])) < 0.5
+    assert main(["heading", str(csv), "--cal", str(cal_path), "--date", "2026-06-01", "--lat", "-35.36",
+                 "--lon", "149.17"]) == 0
+
+
+def test_apply_refuses_a_recording_without_the_signal(tmp_path, capsys):
+    csv = tmp_path / "f.csv"
+    main(["simulate", "--scenario", "flight", "-o", str(csv)])
+    cal_path = tmp_path / "cal.json"
+    main(["flight", str(csv), "-o", str(cal_path), "--date", "2026-06-01"])
+    lines = csv.read_text().splitlines()
+    (tmp_path / "nocur.csv").write_text("\n".join(",".join(ln.split(",")[:4]) for ln in lines) + "\n")
+    capsys.readouterr()
+    assert main(["apply", str(cal_path), str(tmp_path / "nocur.csv"), "-o", str(tmp_path / "x.csv")]) == 2
+    assert "no current_a column" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_bad_input_exit_codes(tmp_path, capsys):
+    assert main(["flight", str(tmp_path / "missing.bin"), "-o", str(tmp_path / "c.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    csv = tmp_path / "noatt.csv"
+    csv.write_text("t,mx,my,mz\n0,1,2,3\n1,1,2,3\n2,1,2,3\n")
+    assert main(["flight", str(csv), "-o", str(tmp_path / "c.json")]) == 2
+    assert "no attitude columns" in capsys.readouterr().err
+    assert main(["flight", str(csv), "-o", str(tmp_path / "c.json"), "--instance", "x"]) == 2
+
+
+def test_instance_all_on_dronekit(tmp_path, capsys):
+    log = real_log("dronekit_la_log171.bin")
+    out = tmp_path / "cals"
+    assert main(["flight", str(log), "--instance", "all", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "compasses 0 and 1" in text and "trust compass" in text
+    for i in range(3):
+        cal = Calibration.load(out / f"compass{i}.json")
+        assert cal.units == "mgauss" and cal.metadata["flight"]["instance"] == i
+
+
+def test_stationary_log_exit_3(tmp_path, capsys):
+    assert main(["flight", str(real_log("px4_sitl_tagged_params.ulg")), "-o", str(tmp_path / "c.json")]) == 3
+    assert "barely turned" in capsys.readouterr().err
+    assert not (tmp_path / "c.json").exists()

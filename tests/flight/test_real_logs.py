@@ -1,0 +1,77 @@
+"""The flight reader and fit on the real logs in ../shared/data/logs (skipped without them, failing under CI)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from compasscal.errors import FitRefused
+from compasscal.flight import read_flight, run_flight
+from compasscal.flight.fit import fit_flight, prepare_samples, without_disturbed
+from compasscal.flight.magfit import best_valid, magfit_scores
+
+from flight_helpers import real_log
+
+
+def _read(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read_flight(real_log(name))
+
+
+def test_dronekit_three_compasses_current_and_attitude():
+    log = _read("dronekit_la_log171.bin")
+    assert sorted(log.mags) == [0, 1, 2]
+    assert all(m.units == "mgauss" and not m.residual_mode for m in log.mags.values())
+    # CURR.Curr is an integer of centiamps in ArduCopter 3.3: 0.5-27 A
+    assert 0.3 < log.current_a.values.min() < 1.0 and 25 < log.current_a.values.max() < 30
+    assert 0.0 <= log.throttle.values.min() and log.throttle.values.max() <= 1.0
+    assert log.attitude_source.startswith("ATT")
+    assert str(log.utc_at_zero)[:4] == "2015"
+    assert -36 < log.position.values[0, 0] < -35
+
+
+def test_px4_calibrated_topic_is_residual_mode():
+    log = _read("px4_esc_status_log.ulg")
+    assert log.mags[0].topic == "vehicle_magnetometer" and log.mags[0].residual_mode
+    assert 25 < log.current_a.values.max() < 80
+    assert any("residual" in n for n in log.notes)
+
+
+def test_tlog_undone_with_logged_parameters():
+    log = _read("arduplane_sitl_vtol.tlog")
+    assert log.format == "tlog" and 0 in log.mags
+    assert log.mags[0].units == "mgauss"
+    assert log.utc_at_zero is not None and log.position is not None
+
+
+def test_stationary_sitl_log_refused():
+    with pytest.raises(FitRefused, match="barely turned"):
+        run_flight(real_log("px4_sitl_tagged_params.ulg"))
+
+
+@pytest.mark.parametrize("name", ["dronekit_la_log171.bin", "arduplane_sitl_vtol.tlog", "px4_esc_status_log.ulg",
+                                  "arduplane_423_center_0003.bin"])
+def test_not_worse_than_magfit_on_held_back_blocks(name):
+    log = _read(name)
+    for inst in sorted(log.mags):
+        samples, _, _ = without_disturbed(prepare_samples(log, inst))
+        fit = fit_flight(samples, drop_disturbed=False)
+        best = best_valid(magfit_scores(samples, fit.huber_delta))
+        assert best is not None
+        assert fit.heldout_plain <= best.heldout_rms * 1.0005, (name, inst, fit.heldout_plain, best.heldout_rms)
+
+
+def test_dronekit_all_compasses_compared():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = run_flight(real_log("dronekit_la_log171.bin"), instances="all")
+    assert sorted(result.compasses) == [0, 1, 2]
+    pairs = {p["compasses"]: p for p in result.inter_compass}
+    assert set(pairs) == {(0, 1), (0, 2), (1, 2)}
+    # calibrating brings compass 0 and 1 closer together than they were as read
+    assert pairs[(0, 1)]["median_deg"] < pairs[(0, 1)]["median_before_deg"]
+    assert result.trusted == 0
+    assert np.isfinite(result.compasses[0].heading_vs_logged_yaw_deg["median_deg"])
