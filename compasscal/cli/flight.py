@@ -37,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", type=float, default=None, help="use the log from this many seconds")
     p.add_argument("--end", type=float, default=None, help="use the log up to this many seconds")
     p.add_argument("--lag", type=float, default=None, help="magnetometer-to-attitude lag, s (default: estimated)")
+    p.add_argument("--report", default=None, metavar="DIR", help="write an HTML report with figures into DIR")
     p.add_argument("--units", default=None, help="magnetometer unit of a CSV (default: from its header, else uT)")
     p.set_defaults(func=run)
 
@@ -64,7 +65,8 @@ def _print_result(result) -> None:
     for pair in result.inter_compass:
         a, b = pair["compasses"]
         print(f"compasses {a} and {b}: angle between their fields median {pair['median_deg']:.1f} deg (95 % "
-              f"{pair['p95_deg']:.1f}) after calibration, {pair['median_before_deg']:.1f} deg before")
+              f"{pair['p95_deg']:.1f}) after calibration, {pair['median_before_deg']:.1f} deg raw (onboard "
+              "calibration undone)")
     if len(result.compasses) > 1:
         print(f"trust compass {result.trusted} (lowest held-back residual)")
     yr = result.yaw_reference
@@ -101,4 +103,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         result.compasses[int(instance)].calibration.save(out)
         print(f"calibration -> {out}")
+    if args.report:
+        from ..report.flight_report import write_flight_report  # matplotlib: loaded only when needed
+        print(f"report -> {write_flight_report(result, args.report)}")
     return 0

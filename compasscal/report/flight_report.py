@@ -1,0 +1,101 @@
+"""The ``compasscal flight --report`` page: per compass the calibrated vs expected field over time, the residual
+beside the current / throttle, the nested models' held-back residuals and the orientation; the inter-compass angle."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..units import convert_field
+from .figures import AFTER, BEFORE, REFERENCE, decimate, new_figure, to_png
+from .page import Figure, Section, esc, table, write_page
+
+
+def _field_figure(t, calibrated, expected, units: str) -> bytes:
+    fig = new_figure(11, 6)
+    axes = fig.subplots(3, 1, sharex=True)
+    idx = decimate(t.size)
+    for i, (ax, name) in enumerate(zip(axes, "xyz")):
+        ax.plot(t[idx], expected[idx, i], color=REFERENCE, lw=1.2, label="expected (model field, logged attitude)")
+        ax.plot(t[idx], calibrated[idx, i], color=AFTER, lw=0.7, label="calibrated")
+        ax.set_ylabel(f"{name} ({units})")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    return to_png(fig)
+
+
+def _residual_figure(t, residual_mg, signal, signal_name) -> bytes:
+    fig = new_figure(11, 3.2)
+    ax = fig.subplots()
+    idx = decimate(t.size)
+    ax.plot(t[idx], residual_mg[idx], color=BEFORE, lw=0.7, label="|calibrated - expected|")
+    ax.set_ylabel("residual (mGauss)")
+    ax.set_xlabel("time (s)")
+    if signal is not None:
+        ax2 = ax.twinx()
+        ax2.plot(t[idx], signal[idx], color="#555", lw=0.8, label=signal_name)
+        ax2.set_ylabel("current (A)" if signal_name == "current" else "throttle (0-1)")
+    return to_png(fig)
+
+
+def _angle_figure(pairs) -> bytes:
+    fig = new_figure(11, 3.2)
+    ax = fig.subplots()
+    for p in pairs:
+        idx = decimate(p["t_s"].size)
+        a, b = p["compasses"]
+        ax.plot(p["t_s"][idx], p["angle_deg"][idx], lw=0.8, label=f"{a}-{b} calibrated")
+        ax.plot(p["t_s"][idx], p["angle_before_deg"][idx], lw=0.6, ls=":", label=f"{a}-{b} raw")
+    ax.set_ylabel("angle between fields (deg)")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=8)
+    return to_png(fig)
+
+
+def write_flight_report(result, directory: str | os.PathLike) -> Path:
+    """Write the report of a ``compasscal.flight.FlightResult`` into ``directory``; returns the page's path."""
+    sections: list[Section] = []
+    for inst, r in sorted(result.compasses.items()):
+        f, s = r.fit, r.samples
+        mg = convert_field(1.0, f.units, "mgauss")
+        cal = f.apply(s.raw, s.signal)
+        expected = s.expected_body(f.lag_s)
+        resid = np.linalg.norm(cal - expected, axis=1) * mg
+        rows = [[esc(sc.name), f"{sc.heldout_rms * mg:.1f}" if sc.determined else "-",
+                 f"{sc.heldout_plain * mg:.1f}" if sc.determined else "-",
+                 f"{sc.insample_rms * mg:.1f}" if sc.determined else "-", esc(sc.reason or "")] for sc in f.scores]
+        facts = [["chosen model", esc(f.structure + (" + " + f.signal_name if f.with_signal else ""))],
+                 ["held-back residual (Huber / plain)", f"{f.heldout_rms * mg:.1f} / {f.heldout_plain * mg:.1f} mGauss"],
+                 ["predicted heading error (level)", f"{f.predicted_heading_error_deg:.2f} deg"],
+                 ["lag (magnetometer after attitude)", f"{f.lag_s * 1e3:.0f} ms"
+                  + ("" if f.lag.get("estimated") else " (not resolved by the flight)")],
+                 ["orientation", esc(f"right-angle rotation ZYX {f.orientation['euler_zyx_deg']} deg "
+                                     f"({'changed' if f.orientation['changed'] else 'as logged'}), plus "
+                                     f"{f.rotation_deg:.2f} deg in W")],
+                 ["attitude coverage", f"{f.coverage:.0%} of 80 cells"],
+                 ["logged yaw wander (fitted)", f"{f.reference_yaw.get('rms_deg', float('nan')):.2f} deg rms"],
+                 ["new heading - logged yaw", f"{r.heading_vs_logged_yaw_deg['median_deg']:.2f} deg median"]]
+        html = table(facts, cells_are_html=True) + table(rows, ["model", "held-back Huber (mG)", "held-back plain (mG)",
+                                                               "in-sample (mG)", "undetermined because"],
+                                                         cells_are_html=True)
+        html += "".join(f'<p class="warning">{esc(n)}</p>' for n in f.notes)
+        figs = [Figure(f"field_{inst}", _field_figure(s.t_s, cal, expected, f.units),
+                       "calibrated vs expected body-frame field per axis"),
+                Figure(f"residual_{inst}", _residual_figure(s.t_s, resid, s.signal, s.signal_name),
+                       "residual over time beside the interference signal")]
+        sections.append(Section(f"Compass {inst}", html, figs))
+    for inst, why in sorted(result.refused.items()):
+        sections.append(Section(f"Compass {inst}: refused", f"<p>{esc(why)}</p>"))
+    if result.inter_compass:
+        rows = [[f"{p['compasses'][0]}-{p['compasses'][1]}", f"{p['median_deg']:.2f}", f"{p['p95_deg']:.2f}",
+                 f"{p['median_before_deg']:.2f}"] for p in result.inter_compass]
+        html = table(rows, ["pair", "median (deg)", "95 % (deg)", "median raw, uncalibrated (deg)"], cells_are_html=True)
+        html += f"<p>Trust compass {result.trusted} (lowest held-back residual).</p>"
+        sections.append(Section("Compasses compared", html, [Figure("inter_compass", _angle_figure(
+            result.inter_compass), "angle between the compasses' fields over the flight")]))
+    yr = result.yaw_reference
+    sections.append(Section("Reference", f"<p>{esc(yr['note'])}</p><p>GPS course check: "
+                            f"{esc(yr.get('course_check'))}</p>"))
+    return write_page(directory, f"compasscal flight: {Path(result.log.source).name}", sections)
