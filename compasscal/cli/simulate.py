@@ -9,7 +9,7 @@ from pathlib import Path
 from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..io import write_table
-from ..flight.simulation import DATE as FLIGHT_DATE, write_flight_csv
+from ..flight.simulation import DATE as FLIGHT_DATE, RATE_HZ as FLIGHT_RATE_HZ, write_flight_csv
 from ..simulate import MOTIONS, SCENARIOS, scenario, simulate
 
 
@@ -44,8 +44,9 @@ def run(args: argparse.Namespace) -> int:
     if args.samples is not None and args.samples < 1:
         raise InputError("--samples must be at least 1")
     if args.scenario == "flight":
-        csv_path, tpath = write_flight_csv(args.output, seed=args.seed, noise_ut=args.noise)
-        print(f"simulated 10-min flight -> {csv_path} (fit with: compasscal flight {csv_path} --date "
+        duration = 600.0 if args.samples is None else args.samples / FLIGHT_RATE_HZ
+        csv_path, tpath = write_flight_csv(args.output, seed=args.seed, noise_ut=args.noise, duration_s=duration)
+        print(f"simulated {duration / 60:.1f}-min flight at {FLIGHT_RATE_HZ:g} Hz -> {csv_path} (fit with: compasscal flight {csv_path} --date "
               f"{FLIGHT_DATE.astype('datetime64[D]')}); truth -> {tpath}")
         return 0
     if args.scenario == "vehicle":

@@ -193,10 +193,6 @@ class _Problem:
         return self.phi.shape[1]
 
 
-def _phi_for(raw: np.ndarray, s: np.ndarray | None, m: int) -> np.ndarray:
-    return features(raw, s if m == 5 else None)
-
-
 def _huber_delta(r: np.ndarray) -> float:
     """HUBER_K robust standard deviations of a 3-D residual, from its norms (isotropic Gaussian: the median of
     |r| is 1.538 sigma and |r| is about sqrt(3) sigma)."""

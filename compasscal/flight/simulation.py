@@ -27,6 +27,7 @@ from .inputs import FlightLog, MagStream, Series
 
 SITE = (-35.36, 149.17, 0.6)      # lat_deg, lon_deg, alt_km (a field of 57 uT, dip -66 deg)
 DATE = np.datetime64("2026-06-01T10:00:00", "ms")
+RATE_HZ = 50.0
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ def _smooth_noise(rng: np.random.Generator, n: int, sigma_samples: float, rms: f
     return x * (rms / np.std(x))
 
 
-def simulate_flight(*, seed: int = 0, duration_s: float = 600.0, rate_hz: float = 50.0, hard_iron_ut: float = 40.0,
+def simulate_flight(*, seed: int = 0, duration_s: float = 600.0, rate_hz: float = RATE_HZ, hard_iron_ut: float = 40.0,
                     soft_iron: float = 0.06, mount_deg: float | None = None, interference_ut_at_40a: float = 10.0,
                     lag_s: float | None = None, attitude_noise_deg: float = 0.3, yaw_wander_deg: float = 1.0,
                     mag_noise_ut: float = 0.1, hover_only: bool = False, hover_yaw_turns: bool = True,

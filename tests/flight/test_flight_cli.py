@@ -8,6 +8,8 @@ import numpy as np
 
 from compasscal.calibration import Calibration
 from compasscal.cli.main import main
+from compasscal.flight.simulation import simulate_flight
+from compasscal.io import write_table
 
 from flight_helpers import real_log
 
@@ -72,3 +74,21 @@ def test_stationary_log_exit_3(tmp_path, capsys):
     assert main(["flight", str(real_log("px4_sitl_tagged_params.ulg")), "-o", str(tmp_path / "c.json")]) == 3
     assert "barely turned" in capsys.readouterr().err
     assert not (tmp_path / "c.json").exists()
+
+
+def test_report_and_euler_csv(tmp_path, capsys):
+    """A CSV with roll/pitch/yaw in degrees instead of quaternions; the --report page and its figures."""
+    log, _ = simulate_flight(seed=8, duration_s=240.0)
+    m = log.mags[0]
+    ypr = log.attitude.as_euler("ZYX", degrees=True)
+    write_table(tmp_path / "e.csv", {"t": m.t_s, "mx_uT": m.field[:, 0], "my_uT": m.field[:, 1],
+                                     "mz_uT": m.field[:, 2], "roll": ypr[:, 2], "pitch": ypr[:, 1],
+                                     "yaw": ypr[:, 0], "lat": np.full(m.t_s.size, -35.36),
+                                     "lon": np.full(m.t_s.size, 149.17), "alt_m": np.full(m.t_s.size, 600.0),
+                                     "current_a": log.current_a.values}, precision=10)
+    report = tmp_path / "rep"
+    assert main(["flight", str(tmp_path / "e.csv"), "-o", str(tmp_path / "c.json"), "--date", "2026-06-01",
+                 "--report", str(report)]) == 0
+    page = (report / "index.html").read_text()
+    assert "Compass 0" in page and "held-back" in page
+    assert (report / "field_0.png").stat().st_size > 1000 and (report / "residual_0.png").exists()
