@@ -42,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _lag_tag(lag: dict) -> str:
+    return "" if lag.get("estimated") else (" (given)" if lag.get("given") else " (not resolved by the flight)")
+
+
 def _print_result(result) -> None:
     for inst, r in sorted(result.compasses.items()):
         f = r.fit
@@ -52,9 +56,9 @@ def _print_result(result) -> None:
                    f"mGauss per {'A' if f.signal_name == 'current' else 'unit throttle'}"
         print(f"compass {inst}: model {f.structure}{' + interference' if f.with_signal else ''}{term}; held-back "
               f"residual {f.heldout_rms * mg:.1f} mGauss, predicted heading error {f.predicted_heading_error_deg:.2f} "
-              f"deg, lag {f.lag_s * 1e3:.0f} ms{'' if f.lag.get('estimated') else ' (not resolved)'}, attitude "
+              f"deg, lag {f.lag_s * 1e3:.0f} ms{_lag_tag(f.lag)}, attitude "
               f"coverage {f.coverage:.0%}, mounting rotation {f.rotation_deg:.1f} deg")
-        print("  models (held-back residual, mGauss): " + ", ".join(
+        print("  models (held-back residual before modelling the logged yaw's wander, mGauss): " + ", ".join(
             f"{sc.name} {sc.heldout_rms * mg:.1f}" if sc.determined else f"{sc.name} undetermined"
             for sc in f.scores))
         print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg")
