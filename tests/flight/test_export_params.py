@@ -20,14 +20,19 @@ def _cal(units: str, signal: str, rng) -> tuple[Calibration, np.ndarray]:
     return cal, c
 
 
+def _samples(signal: str, field_scale: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """200 raw readings and their current (0-40 A) or throttle (0-1)."""
+    raw = rng.uniform(-field_scale, field_scale, (200, 3))
+    return raw, rng.uniform(0, 40 if signal == "current" else 1, 200)
+
+
 @pytest.mark.parametrize("signal", ["current", "throttle"])
 def test_ardupilot_correct_field_reproduces_the_calibration(signal, rng):
     cal, _ = _cal("mgauss", signal, rng)
     params = dict(ardupilot_motor_params(cal, instance=2))
     assert params["COMPASS_MOTCT"] == (2.0 if signal == "current" else 1.0)
     mot = np.array([params[f"COMPASS_MOT2_{a}"] for a in "XYZ"])
-    raw = rng.uniform(-600, 600, (200, 3))
-    s = rng.uniform(0, 40, 200) if signal == "current" else rng.uniform(0, 1, 200)
+    raw, s = _samples(signal, 600.0, rng)
     # AP_Compass_Backend::correct_field: mag += offsets; mag = mat * mag; mag += mot * (current | throttle)
     ofs = -cal.offset
     mat = cal.matrix
@@ -41,8 +46,7 @@ def test_px4_correct_reproduces_the_calibration(signal, rng):
     params = dict(px4_motor_params(cal, index=1))
     assert params["CAL_MAG_COMP_TYP"] == (2.0 if signal == "current" else 1.0)
     comp = np.array([params[f"CAL_MAG1_{a}COMP"] for a in "XYZ"])
-    raw = rng.uniform(-0.6, 0.6, (200, 3))
-    s = rng.uniform(0, 40, 200) if signal == "current" else rng.uniform(0, 1, 200)
+    raw, s = _samples(signal, 0.6, rng)
     # Magnetometer::Correct: R * (S * ((data + power * comp) - offset)); power = current_a * 0.001 or throttle
     power = s * 0.001 if signal == "current" else s
     firmware = ((raw + power[:, None] * comp) - cal.offset) @ cal.matrix.T
