@@ -20,7 +20,7 @@ from .common import Progress
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
 EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report"}
 
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export")
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -284,7 +284,7 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
     if units:
         unit, unit_source = normalise_unit(units), "option"
     else:
-        unit = _unit_from_header(header[selected["mag"][0]])
+        unit = unit_from_header(header[selected["mag"][0]])
         unit_source = "default" if unit is None else "header"
         unit = unit or "counts"
     return Recording(mag=mag, units=unit, t_s=t, accel_mps2=accel, gyro_rad_s=gyro,
@@ -319,7 +319,7 @@ def _is_number(text: str) -> bool:
         return False
 
 
-def _unit_from_header(name: str) -> str | None:
+def unit_from_header(name: str) -> str | None:
     """A unit written into the column name ("mx_uT", "mag_x [gauss]"), else None."""
     m = re.search(r"(?:[_\s\[(])(ut|nt|gauss|mgauss|mg|ga|counts|lsb)\]?\)?$", name.strip().lower())
     return normalise_unit(m.group(1)) if m else None

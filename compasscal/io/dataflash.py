@@ -121,7 +121,7 @@ def read_dataflash(path: str | os.PathLike, *, instance: int | None = None) -> R
     order = np.argsort(t_us, kind="stable")
     rows, t_us = rows[order], t_us[order]
     logged, logged_ofs, mot = rows[:, 1:4], rows[:, 4:7], rows[:, 7:10]
-    raw, onboard, notes = _undo_correction(logged, logged_ofs, mot, params, want, name)
+    raw, onboard, notes = undo_correction(logged, logged_ofs, mot, params, want, name)
     notes.extend(f"{name}: parameter {k} changed during the log; the first logged value is used"
                  for k in sorted(changed) if k.startswith("COMPASS_"))
 
@@ -184,7 +184,7 @@ def dataflash_truncation(log) -> dict[str, Any] | None:
     return None
 
 
-def _undo_correction(logged: np.ndarray, logged_ofs: np.ndarray, mot: np.ndarray, params: dict[str, float],
+def undo_correction(logged: np.ndarray, logged_ofs: np.ndarray, mot: np.ndarray, params: dict[str, float],
                      instance: int, name: str) -> tuple[np.ndarray, dict, list[str]]:
     """Invert AP_Compass_Backend::correct_field: raw = mat^-1 (logged - mot) / scale - offsets (vectorised)."""
     sfx = _suffix(instance)
