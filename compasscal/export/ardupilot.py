@@ -29,6 +29,7 @@ import os
 from .._version import __version__
 from ..atomic import write_text_atomic
 from ..calibration import Calibration
+from ..flight.export_params import ardupilot_motor_params
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from . import (ARDUPILOT_LIMITS, AutopilotForm, ExportOptions, autopilot_form, check_autopilot_form, check_instance,
                fmt_float)
@@ -70,6 +71,8 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
         params["CUST_ROT_ENABLE"] = 1.0
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
             params[f"CUST_ROT{options.custom_slot}_{name}"] = value
+    if cal.interference is not None:  # motor compensation only when the fit has the term (never reset a vehicle's)
+        params.update(ardupilot_motor_params(cal, instance=instance))
     return params, form
 
 

@@ -25,6 +25,7 @@ import os
 from .._version import __version__
 from ..atomic import write_text_atomic
 from ..calibration import Calibration
+from ..flight.export_params import px4_motor_params
 from ..geometry.orientations import CUSTOM_PX4
 from . import PX4_LIMITS, AutopilotForm, ExportOptions, autopilot_form, check_autopilot_form, check_instance, fmt_float
 
@@ -58,6 +59,8 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
         params[f"CAL_MAG{instance}_ROT"] = CUSTOM_PX4
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
             params[f"CAL_MAG{instance}_{name}"] = value
+    if cal.interference is not None:  # power compensation only when the fit has the term (never reset a vehicle's)
+        params.update(px4_motor_params(cal, index=instance))
     return params, form
 
 

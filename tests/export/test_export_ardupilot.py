@@ -139,3 +139,16 @@ def test_far_from_identity_warns(tmp_path):
         warnings.simplefilter("always")
         export_calibration(cal, "ardupilot", tmp_path / "u.param")
     assert any("far from identity" in str(w.message) for w in caught)
+
+
+def test_motor_compensation_is_written_with_the_iron_only_when_the_fit_has_it(tmp_path):
+    from compasscal.flight.export_params import ardupilot_motor_params
+
+    export_calibration(make_cal(), "ardupilot", tmp_path / "a.param")
+    assert not any(k.startswith("COMPASS_MOT") for k in load_param_file(tmp_path / "a.param"))
+    cal = make_cal(interference={"signal": "current", "coefficients": [0.2, -0.1, 0.05], "units": "uT per A"})
+    export_calibration(cal, "ardupilot", tmp_path / "b.param")
+    written = load_param_file(tmp_path / "b.param")
+    for name, value in ardupilot_motor_params(cal, instance=1):
+        assert written[name] == pytest.approx(value, rel=1e-6, abs=1e-9)
+    assert written["COMPASS_MOTCT"] == 2.0

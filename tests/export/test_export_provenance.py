@@ -124,7 +124,7 @@ def test_provenance_from_a_recording_round_trips(tmp_path):
 
 def test_instance_all_writes_every_compass(tmp_path):
     from compasscal.export import export_calibrations
-    from test_export_cli import cli
+    from compasscal.cli.main import main as cli
 
     _, truth = mounted(181.0, 2.0, 92.0)
     first, _ = ardupilot_log_cal(truth, orient=2, instance=0)
