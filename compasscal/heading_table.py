@@ -172,6 +172,65 @@ def _predicted_calibration_error(calibration: Calibration, tilt_deg: np.ndarray)
     return float(level) + (float(tilt30) - float(level)) * frac
 
 
+def _heading_with_tilt(recording: Recording, field_body: np.ndarray, tilt: str, level_assumed: bool,
+                       gimbal_limit_deg: float, accel_tolerance_pct: float, notes: list[str], warnings_: list[str]):
+    """The magnetic heading with pitch and roll from the chosen source (see ``compute_heading``'s ``tilt``)."""
+    n = len(recording)
+    if level_assumed:
+        res = tilt_compensated_heading(field_body, np.zeros(n), np.zeros(n), gimbal_limit_deg=gimbal_limit_deg)
+        notes.append(("no accelerometer: " if not recording.has_accel else "")
+                     + "the sensor is assumed level (pitch = roll = 0); any tilt is a heading error")
+    elif tilt == "mean":
+        # the same level frame the vehicle workflow uses: quasi-static samples taken while not turning
+        frame = turn_gravity(prepare("turn", recording), "mean")
+        if frame.mode != "mean level frame":
+            raise InputError("--tilt mean needs quasi-static accelerometer samples; the recording has none")
+        spread = frame.info.get("tilt_of_all_quasi_static_deg", 0.0)
+        if spread > MEAN_FRAME_MAX_TILT_DEG:
+            raise FitRefused(f"--tilt mean is for a vehicle that stays near level, but "
+                             f"{100 - LEVEL_FRAME_TILT_PERCENTILE:g}% of this recording's "
+                             f"quasi-static samples tilt more than {spread:.0f} deg from the mean frame: use "
+                             "--tilt accel")
+        pitch, roll = pitch_roll_from_accel(-frame.frame[2])
+        res = tilt_compensated_heading(field_body, np.full(n, float(pitch)), np.full(n, float(roll)),
+                                       gimbal_limit_deg=gimbal_limit_deg)
+        notes.append(f"tilt: one level frame for the whole recording (pitch {float(pitch):+.2f}, roll "
+                     f"{float(roll):+.2f} deg, from {frame.n_frame} quasi-static samples)")
+    else:
+        # |f| is judged against the recording's own g, as the calibration judged it (scale errors are common)
+        g = recording_gravity(recording)
+        res = heading_from_accel(field_body, recording.accel_mps2, gimbal_limit_deg=gimbal_limit_deg,
+                                 accel_tolerance_pct=accel_tolerance_pct,
+                                 gravity=g if math.isfinite(g) else STANDARD_GRAVITY_MPS2)
+
+        moving = 1.0 - float(np.mean(quasi_static_mask(recording))) if n else 0.0
+        if moving > DYNAMIC_SHARE:
+            warnings_.append(f"{100 * moving:.0f}% of samples are not quasi-static (|accel| within "
+                             f"{100 * STATIC_ACCEL_TOLERANCE:g} % of the recording's g and turning slower than "
+                             f"{STATIC_GYRO_RAD_S:g} rad/s), so their tilt is uncertain: on a ground "
+                             "vehicle use --tilt mean (one level frame)")
+    return res
+
+
+def _field_model_at_site(recording: Recording, lat_deg, lon_deg, alt_km, date, model: str,
+                         allow_extrapolation: bool, notes: list[str], warnings_: list[str]):
+    """The geomagnetic model where and when the recording was made (arguments first, then the log's GPS fix), or
+    None when the location or date is unknown (said in the notes)."""
+    lat_deg, lon_deg, alt_km, date, _ = site_from_gps(lat_deg, lon_deg, alt_km, date, recording.gps)
+    if date is None and lat_deg is not None and lon_deg is not None:
+        date = _dt.datetime.now(_dt.timezone.utc).date()
+        warnings_.append(f"no date given and none in the log: the field model is evaluated for today ({date}); "
+                         "give --date for an old recording (declination changes by up to ~0.2 deg a year)")
+    geo = None
+    if lat_deg is not None and lon_deg is not None and date is not None:
+        geo = geomag_field(float(lat_deg), float(lon_deg), float(alt_km), date, model=model,
+                           allow_extrapolation=allow_extrapolation)
+    elif lat_deg is not None or lon_deg is not None or date is not None:
+        missing = [name for name, v in (("latitude", lat_deg), ("longitude", lon_deg), ("date", date)) if v is None]
+        notes.append(f"no true heading: {', '.join(missing)} unknown")
+    return geo
+
+
 def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: float | None = None,
                     lon_deg: float | None = None, alt_km: float | None = None, date: Any = None,
                     model: str = "wmm2025", field_tolerance_pct: float = FIELD_TOLERANCE_PCT,
@@ -207,54 +266,12 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
 
     n = len(recording)
     level_assumed = not recording.has_accel or tilt == "level"
-    if level_assumed:
-        res = tilt_compensated_heading(field_body, np.zeros(n), np.zeros(n), gimbal_limit_deg=gimbal_limit_deg)
-        notes.append(("no accelerometer: " if not recording.has_accel else "")
-                     + "the sensor is assumed level (pitch = roll = 0); any tilt is a heading error")
-    elif tilt == "mean":
-        # the same level frame the vehicle workflow uses: quasi-static samples taken while not turning
-        frame = turn_gravity(prepare("turn", recording), "mean")
-        if frame.mode != "mean level frame":
-            raise InputError("--tilt mean needs quasi-static accelerometer samples; the recording has none")
-        spread = frame.info.get("tilt_of_all_quasi_static_deg", 0.0)
-        if spread > MEAN_FRAME_MAX_TILT_DEG:
-            raise FitRefused(f"--tilt mean is for a vehicle that stays near level, but "
-                             f"{100 - LEVEL_FRAME_TILT_PERCENTILE:g}% of this recording's "
-                             f"quasi-static samples tilt more than {spread:.0f} deg from the mean frame: use "
-                             "--tilt accel")
-        pitch, roll = pitch_roll_from_accel(-frame.frame[2])
-        res = tilt_compensated_heading(field_body, np.full(n, float(pitch)), np.full(n, float(roll)),
-                                       gimbal_limit_deg=gimbal_limit_deg)
-        notes.append(f"tilt: one level frame for the whole recording (pitch {float(pitch):+.2f}, roll "
-                     f"{float(roll):+.2f} deg, from {frame.n_frame} quasi-static samples)")
-    else:
-        # |f| is judged against the recording's own g, as the calibration judged it (scale errors are common)
-        g = recording_gravity(recording)
-        res = heading_from_accel(field_body, recording.accel_mps2, gimbal_limit_deg=gimbal_limit_deg,
-                                 accel_tolerance_pct=accel_tolerance_pct,
-                                 gravity=g if math.isfinite(g) else STANDARD_GRAVITY_MPS2)
-
-        moving = 1.0 - float(np.mean(quasi_static_mask(recording))) if n else 0.0
-        if moving > DYNAMIC_SHARE:
-            warnings_.append(f"{100 * moving:.0f}% of samples are not quasi-static (|accel| within "
-                             f"{100 * STATIC_ACCEL_TOLERANCE:g} % of the recording's g and turning slower than "
-                             f"{STATIC_GYRO_RAD_S:g} rad/s), so their tilt is uncertain: on a ground "
-                             "vehicle use --tilt mean (one level frame)")
+    res = _heading_with_tilt(recording, field_body, tilt, level_assumed, gimbal_limit_deg, accel_tolerance_pct,
+                             notes, warnings_)
 
     # ---- where and when: explicit arguments first, then the log's GPS fix
-    lat_deg, lon_deg, alt_km, date, _ = site_from_gps(lat_deg, lon_deg, alt_km, date, recording.gps)
-    if date is None and lat_deg is not None and lon_deg is not None:
-        date = _dt.datetime.now(_dt.timezone.utc).date()
-        warnings_.append(f"no date given and none in the log: the field model is evaluated for today ({date}); "
-                         "give --date for an old recording (declination changes by up to ~0.2 deg a year)")
-    geo = None
-    if lat_deg is not None and lon_deg is not None and date is not None:
-        geo = geomag_field(float(lat_deg), float(lon_deg), float(alt_km), date, model=model,
-                           allow_extrapolation=allow_extrapolation)
-    elif lat_deg is not None or lon_deg is not None or date is not None:
-        missing = [name for name, v in (("latitude", lat_deg), ("longitude", lon_deg), ("date", date)) if v is None]
-        notes.append(f"no true heading: {', '.join(missing)} unknown")
-
+    geo = _field_model_at_site(recording, lat_deg, lon_deg, alt_km, date, model, allow_extrapolation, notes,
+                               warnings_)
     declination = dec_unc = inclination = None
     if geo is not None:
         declination = _scalar(geo.declination_deg)

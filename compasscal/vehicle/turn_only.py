@@ -95,6 +95,125 @@ def _check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: f
     return info
 
 
+class _TurnModel:
+    """The turn-only model in the level frame: parameters p = (o_level (3), a, b, d), W = [[a, b, 0], [b, d, 0],
+    [0, 0, w_z]] with w_z from the horizontal scale (isotropic, times ``zfac``) or from ``gain``."""
+
+    def __init__(self, mag: np.ndarray, grav, gain: float | None, to_ut: float | None):
+        self.mag, self.grav, self.gain, self.to_ut = mag, grav, gain, to_ut
+        self.per_sample = grav.mode == "per-sample"
+
+    def build(self, p, zfac, f_ut) -> np.ndarray:
+        a, b, d = p[3], p[4], p[5]
+        det = a * d - b * b
+        wz = math.sqrt(max(det, 1e-300)) * zfac if self.gain is None else zfac / (self.gain * f_ut)
+        return np.array([[a, b, 0.0], [b, d, 0.0], [0.0, 0.0, wz]])
+
+    def start(self, incl_deg, zfac, f_ut, frame):
+        """Closed form in the level frame: ellipse (horizontal) + Z offset."""
+        u = self.mag @ frame.T
+        c_h, A, cov_e, rms = ellipse_fit_2d(u[:, :2])
+        ci, si = math.cos(math.radians(incl_deg)), math.sin(math.radians(incl_deg))
+        p = np.array([c_h[0], c_h[1], 0.0, ci * A[0, 0], ci * A[0, 1], ci * A[1, 1]])
+        wz = self.build(p, zfac, f_ut)[2, 2]
+        p[2] = float(np.mean(u[:, 2]) - si / wz)
+        return p, u, cov_e, rms
+
+    def _noise(self, p, u, zfac, f_ut) -> float:
+        Wn = self.build(p, zfac, f_ut)
+        cc = (u - p[:3]) @ Wn.T
+        uW = (cc / np.linalg.norm(cc, axis=1)[:, None]) @ Wn
+        return float(np.sqrt(np.mean((np.linalg.norm(cc, axis=1) - 1) ** 2) / np.mean(np.sum(uW * uW, 1))))
+
+    def refine(self, p0, u, incl_deg, zfac, f_ut, frame):
+        """Joint fit with per-sample gravity (level-frame coordinates), weights fixed per pass."""
+        s_i = math.sin(math.radians(incl_deg))
+        g = self.grav.down @ frame.T
+        has = np.isfinite(g).all(axis=1)
+        gz = np.where(has[:, None], g, 0.0)
+        p = p0.copy()
+        sigma = max(self._noise(p, u, zfac, f_ut), 1e-12)
+        Hinv, chi2 = np.eye(6), float("nan")
+
+        def raw_res(q):
+            c2 = (u - q[:3]) @ self.build(q, zfac, f_ut).T
+            return np.linalg.norm(c2, axis=1) - 1.0, np.sum(c2 * gz, 1) - s_i
+
+        def steps(q):
+            return [1e-6 / max(abs(q[3]), 1e-300)] * 3 + [1e-6 * max(abs(q[3]), 1e-300)] * 3
+
+        for _ in range(3):
+            Wn = self.build(p, zfac, f_ut)
+            wts = whitening((u - p[:3]) @ Wn.T, np.where(has[:, None], g, np.nan), Wn, sigma, self.grav.sigma_rad)
+            p, Hinv, chi2, _, _ = gauss_newton(whitened_residual(raw_res, wts, has, steps), p, max_iter=30)
+            sigma = self._noise(p, u, zfac, f_ut)
+        return p, Hinv * max(chi2, 1.0), chi2
+
+    def solve(self, incl_deg, zfac, f_ut, frame):
+        p, u, cov_e, rms = self.start(incl_deg, zfac, f_ut, frame)
+        if self.per_sample:
+            p, cov_p, chi2 = self.refine(p, u, incl_deg, zfac, f_ut, frame)
+            return p, cov_p, chi2, rms
+        return p, None, float("nan"), rms
+
+    def closed_form_covariance(self, p, incl, f_ut, frame, rms) -> tuple[np.ndarray, float]:
+        """Covariance of the closed form: (c_h, A, mean u_z) -> p, inflated for correlated residuals."""
+        u = self.mag @ frame.T
+        c_h, A, cov_e, _ = ellipse_fit_2d(u[:, :2])
+        resid = np.linalg.norm((u[:, :2] - c_h) @ A, axis=1) - 1.0
+        _, inflate = _block_se(resid)
+        se_z, _ = _block_se(u[:, 2])
+        ci, si = math.cos(math.radians(incl)), math.sin(math.radians(incl))
+
+        def from_x(x):
+            q = np.array([x[0], x[1], 0.0, ci * x[2], ci * x[3], ci * x[4]])
+            q[2] = x[5] - si / self.build(q, 1.0, f_ut)[2, 2]
+            return q
+
+        x0 = np.array([c_h[0], c_h[1], A[0, 0], A[0, 1], A[1, 1], float(np.mean(u[:, 2]))])
+        cov_x = np.zeros((6, 6))
+        cov_x[:5, :5] = cov_e * inflate
+        cov_x[5, 5] = se_z ** 2
+        Jx = numeric_jacobian(from_x, x0, np.maximum(np.sqrt(np.clip(np.diag(cov_x), 0, None)), 1e-12))
+        return Jx @ cov_x @ Jx.T, float(rms ** 2)
+
+    def out_scale(self, q, zfac, f_ut) -> float:
+        if self.to_ut is not None:
+            return f_ut / self.to_ut
+        if self.gain is not None:
+            return self.gain * f_ut
+        return float(np.linalg.det(self.build(q, zfac, f_ut)) ** (-1.0 / 3.0))
+
+    def output_function(self, f_ut_default, frame_default):
+        """p -> (offset, W row-major) in body axes and output units."""
+        def output(q, zfac=1.0, f_ut=f_ut_default, fr=frame_default) -> np.ndarray:
+            Wq = self.build(q, zfac, f_ut)
+            return np.concatenate([fr.T @ q[:3], (self.out_scale(q, zfac, f_ut) * (fr.T @ Wq @ fr)).ravel()])
+        return output
+
+    def systematic_contributions(self, sys_terms: dict[str, float], incl, f_ut, frame) -> dict[str, np.ndarray]:
+        """Each systematic term's effect on (offset, W): half the difference of the solutions at +-1 sigma."""
+        output = self.output_function(f_ut, frame)
+        out = {}
+        for name, sd in sys_terms.items():
+            outs = []
+            for sign in (1.0, -1.0):
+                kw = {"incl_deg": incl, "zfac": 1.0, "f_ut": f_ut, "frame": frame}
+                if name == "inclination":
+                    kw["incl_deg"] = incl + sign * sd
+                elif name == "z_scale":
+                    kw["zfac"] = 1.0 + sign * sd
+                elif name == "field_strength":
+                    kw["f_ut"] = f_ut + sign * sd
+                else:
+                    kw["frame"] = _rotate_frame(frame, sign * sd if name.endswith("x") else 0.0,
+                                                sign * sd if name.endswith("y") else 0.0)
+                q, *_ = self.solve(**kw)
+                outs.append(output(q, kw["zfac"], kw["f_ut"], kw["frame"]))
+            out[name] = (outs[0] - outs[1]) / 2.0
+        return out
+
+
 def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = None,
               gravity: str = "auto") -> MethodResult:
     """No bench: in the level frame, W = [[a, b, 0], [b, d, 0], [0, 0, w_z]] and the offset from the turn and the WMM.
@@ -136,101 +255,14 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     mag = turn.mag
     n = len(mag)
     per_sample = grav.mode == "per-sample"
-
-    def build(p, zfac, f_ut):
-        a, b, d = p[3], p[4], p[5]
-        det = a * d - b * b
-        wz = math.sqrt(max(det, 1e-300)) * zfac if gain is None else zfac / (gain * f_ut)
-        return np.array([[a, b, 0.0], [b, d, 0.0], [0.0, 0.0, wz]])
-
-    def start(incl_deg, zfac, f_ut, frame):
-        """Closed form in the level frame: ellipse (horizontal) + Z offset; p = (o_level, a, b, d)."""
-        u = mag @ frame.T
-        c_h, A, cov_e, rms = ellipse_fit_2d(u[:, :2])
-        ci, si = math.cos(math.radians(incl_deg)), math.sin(math.radians(incl_deg))
-        p = np.array([c_h[0], c_h[1], 0.0, ci * A[0, 0], ci * A[0, 1], ci * A[1, 1]])
-        wz = build(p, zfac, f_ut)[2, 2]
-        p[2] = float(np.mean(u[:, 2]) - si / wz)
-        return p, u, cov_e, rms
-
-    def refine(p0, u, incl_deg, zfac, f_ut, frame):
-        """Joint fit with per-sample gravity (level-frame coordinates), weights fixed per pass."""
-        s_i = math.sin(math.radians(incl_deg))
-        g = grav.down @ frame.T
-        has = np.isfinite(g).all(axis=1)
-        gz = np.where(has[:, None], g, 0.0)
-        p = p0.copy()
-        Wn = build(p, zfac, f_ut)
-        cc = (u - p[:3]) @ Wn.T
-        uW = (cc / np.linalg.norm(cc, axis=1)[:, None]) @ Wn
-        sigma = max(float(np.sqrt(np.mean((np.linalg.norm(cc, axis=1) - 1) ** 2) / np.mean(np.sum(uW * uW, 1)))),
-                    1e-12)
-        Hinv, chi2 = np.eye(6), float("nan")
-        for _ in range(3):
-            Wn = build(p, zfac, f_ut)
-            wts = whitening((u - p[:3]) @ Wn.T, np.where(has[:, None], g, np.nan), Wn, sigma, grav.sigma_rad)
-
-            def raw_res(q):
-                Wq = build(q, zfac, f_ut)
-                c2 = (u - q[:3]) @ Wq.T
-                return np.linalg.norm(c2, axis=1) - 1.0, np.sum(c2 * gz, 1) - s_i
-
-            residual = whitened_residual(
-                raw_res, wts, has,
-                lambda q: [1e-6 / max(abs(q[3]), 1e-300)] * 3 + [1e-6 * max(abs(q[3]), 1e-300)] * 3)
-            p, Hinv, chi2, _, _ = gauss_newton(residual, p, max_iter=30)
-            Wn = build(p, zfac, f_ut)
-            cc = (u - p[:3]) @ Wn.T
-            uW = (cc / np.linalg.norm(cc, axis=1)[:, None]) @ Wn
-            sigma = float(np.sqrt(np.mean((np.linalg.norm(cc, axis=1) - 1) ** 2) / np.mean(np.sum(uW * uW, 1))))
-        return p, Hinv * max(chi2, 1.0), chi2
-
-    def solve(incl_deg, zfac, f_ut, frame):
-        p, u, cov_e, rms = start(incl_deg, zfac, f_ut, frame)
-        if per_sample:
-            p, cov_p, chi2 = refine(p, u, incl_deg, zfac, f_ut, frame)
-            return p, cov_p, chi2, rms
-        return p, None, float("nan"), rms
-
+    model = _TurnModel(mag, grav, gain, to_ut)
     incl = field_["inclination_deg"]
     frame = grav.frame
-    p, cov_p, chi2, rms = solve(incl, 1.0, F_uT, frame)
-    u = mag @ frame.T
+    p, cov_p, chi2, rms = model.solve(incl, 1.0, F_uT, frame)
     if cov_p is None:
-        # closed form: covariance of (c_h, A, mean u_z) -> p, inflated for correlated residuals
-        c_h, A, cov_e, _ = ellipse_fit_2d(u[:, :2])
-        Wtmp = build(p, 1.0, F_uT)
-        resid = np.linalg.norm((u[:, :2] - c_h) @ A, axis=1) - 1.0
-        _, inflate = _block_se(resid)
-        se_z, _ = _block_se(u[:, 2])
-        ci, si = math.cos(math.radians(incl)), math.sin(math.radians(incl))
-
-        def from_x(x):
-            q = np.array([x[0], x[1], 0.0, ci * x[2], ci * x[3], ci * x[4]])
-            q[2] = x[5] - si / build(q, 1.0, F_uT)[2, 2]
-            return q
-
-        x0 = np.array([c_h[0], c_h[1], A[0, 0], A[0, 1], A[1, 1], float(np.mean(u[:, 2]))])
-        cov_x = np.zeros((6, 6))
-        cov_x[:5, :5] = cov_e * inflate
-        cov_x[5, 5] = se_z ** 2
-        Jx = numeric_jacobian(from_x, x0, np.maximum(np.sqrt(np.clip(np.diag(cov_x), 0, None)), 1e-12))
-        cov_p = Jx @ cov_x @ Jx.T
-        chi2 = float(rms ** 2)
-        del Wtmp
-    Wn = build(p, 1.0, F_uT)
-
-    def out_scale(q, zfac, f_ut) -> float:
-        if to_ut is not None:
-            return f_ut / to_ut
-        if gain is not None:
-            return gain * f_ut
-        return float(np.linalg.det(build(q, zfac, f_ut)) ** (-1.0 / 3.0))
-
-    def output(q, zfac=1.0, f_ut=F_uT, fr=frame) -> np.ndarray:
-        Wq = build(q, zfac, f_ut)
-        return np.concatenate([fr.T @ q[:3], (out_scale(q, zfac, f_ut) * (fr.T @ Wq @ fr)).ravel()])
-
+        cov_p, chi2 = model.closed_form_covariance(p, incl, F_uT, frame, rms)
+    Wn = model.build(p, 1.0, F_uT)
+    output = model.output_function(F_uT, frame)
     Jp = numeric_jacobian(output, p, np.maximum(np.sqrt(np.clip(np.diag(cov_p), 0, None)), 1e-12))
     cov12 = Jp @ cov_p @ Jp.T
     # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
@@ -248,25 +280,10 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     if not per_sample:
         sys_terms["level_frame_x"] = grav.frame_std_rad
         sys_terms["level_frame_y"] = grav.frame_std_rad
-    contributions = {}
-    for name, sd in sys_terms.items():
-        outs = []
-        for sign in (1.0, -1.0):
-            kw = {"incl_deg": incl, "zfac": 1.0, "f_ut": F_uT, "frame": frame}
-            if name == "inclination":
-                kw["incl_deg"] = incl + sign * sd
-            elif name == "z_scale":
-                kw["zfac"] = 1.0 + sign * sd
-            elif name == "field_strength":
-                kw["f_ut"] = F_uT + sign * sd
-            else:
-                kw["frame"] = _rotate_frame(frame, sign * sd if name.endswith("x") else 0.0,
-                                            sign * sd if name.endswith("y") else 0.0)
-            q, *_ = solve(**kw)
-            outs.append(output(q, kw["zfac"], kw["f_ut"], kw["frame"]))
-        d = (outs[0] - outs[1]) / 2.0
+    contributions = model.systematic_contributions(sys_terms, incl, F_uT, frame)
+    for d in contributions.values():
         cov12 += np.outer(d, d)
-        contributions[name] = d[:3]
+    contributions = {k: d[:3] for k, d in contributions.items()}
     if not per_sample:
         # the vehicle's own tilt about the mean frame during the turn (bumps, body roll) leaks the vertical field
         # into the horizontal one; when it follows the heading it shifts the centre by up to Z * tilt
@@ -275,7 +292,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         tilt_cov = frame.T @ np.diag([v, v, 0.0]) @ frame
         cov12[:3, :3] += tilt_cov
         contributions["vehicle_tilt"] = np.sqrt(np.diag(tilt_cov))
-    F_out = out_scale(p, 1.0, F_uT)
+    F_out = model.out_scale(p, 1.0, F_uT)
     W_out = base[3:].reshape(3, 3)
     o = base[:3]
     cov_o = cov12[:3, :3]
