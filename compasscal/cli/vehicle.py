@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..errors import InputError
+from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..units import normalise_unit
+from ..vehicle.turn_only import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
+from ..vehicle.workflow import DEFAULT_HEADING_STD_DEG
 from .common import add_input_options, load_input
 
 DESCRIPTION = """\
@@ -60,12 +62,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--heading", dest="heading_deg", type=float,
                    help="known-heading: true heading of the vehicle-level pose, deg clockwise from true north "
                         "(0..360; -180..0 is wrapped with a note)")
-    m.add_argument("--heading-std", dest="heading_std_deg", type=float,
-                   help="its 1-sigma uncertainty, deg, > 0 (default 0.5)")
     m.add_argument("--gain", type=float, help="raw units per uT (counts per uT): the z gain for turn-only instead "
-                                              "of the isotropy assumption (refused, exit 3, when more than ~20%% off "
-                                              "the turn's horizontal scale; warned beyond 10%%); the scale for "
+                                              "of the isotropy assumption (refused, exit 3, when more than "
+                                              f"~{100 * GAIN_MISMATCH_REFUSE:.0f}%% off the turn's horizontal scale; "
+                                              f"warned beyond {100 * GAIN_MISMATCH_WARN:.0f}%%); the scale for "
                                               "known-heading without bench")
+    m.add_argument("--heading-std", dest="heading_std_deg", type=float,
+                   help=f"its 1-sigma uncertainty, deg, > 0 (default {DEFAULT_HEADING_STD_DEG:g})")
     m.add_argument("--max-heading-error", dest="max_heading_error", type=float, default=None,
                    help="refuse (exit 3, no file) when the predicted 1-sigma heading error, level, exceeds this (deg; "
                         f"default {MAX_HEADING_ERROR_DEG:g})")
