@@ -13,7 +13,6 @@ from .calibration import Calibration
 from .heading import heading_from_accel, measured_dip_deg
 from .recording import Recording
 
-
 #: a sample counts as "level" when gravity is within this angle of the body z axis
 _LEVEL_DEG = 45.0
 

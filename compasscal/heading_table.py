@@ -21,8 +21,7 @@ from .errors import FitRefused, InputError
 from .geomag import field as geomag_field
 from .geometry.attitude import pitch_roll_from_accel, tilt_from_pitch_roll_deg, wrap360
 from .gravity import LEVEL_FRAME_TILT_PERCENTILE, prepare, turn_gravity
-from .heading import (GIMBAL_LIMIT_DEG, heading_from_accel, measured_dip_deg, tilt_compensated_heading,
-                      true_heading)
+from .heading import GIMBAL_LIMIT_DEG, heading_from_accel, measured_dip_deg, tilt_compensated_heading, true_heading
 from .limits import DYNAMIC_SHARE
 from .preprocess import STATIC_ACCEL_TOLERANCE, STATIC_GYRO_RAD_S, quasi_static_mask, recording_gravity
 from .recording import Recording, site_from_gps
@@ -30,15 +29,9 @@ from .units import STANDARD_GRAVITY_MPS2, convert_field, unit_to_ut
 
 #: a specific force further than this from g is not a tilt measurement (acceleration, free fall, bad scale).
 ACCEL_TOLERANCE_PCT = 5.0
-
-
 FIELD_TOLERANCE_PCT = 5.0
-
-
 #: where pitch and roll come from (see compute_heading)
 TILT_SOURCES = ("accel", "mean", "level")
-
-
 #: one level frame is refused for a recording whose quasi-static samples tilt more than this (90th percentile):
 #: (a car circling at 0.2 g shows ~7 deg; a sensor really tilting 10 deg would be off by ~17 deg of heading)
 MEAN_FRAME_MAX_TILT_DEG = 12.0

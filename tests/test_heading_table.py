@@ -7,9 +7,7 @@ import pytest
 from compasscal.calibration import Calibration
 from compasscal.errors import InputError
 from compasscal.heading_table import compute_heading
-from compasscal.heading import (
-    wrap180,
-)
+from compasscal.heading import wrap180
 from compasscal.recording import GpsFix, Recording
 from compasscal.simulation import field_ned, simulate
 from compasscal.geometry.rotations import R_body_to_ned_from_euler

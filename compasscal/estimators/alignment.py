@@ -17,8 +17,6 @@ from .full_accel import gravity_directions
 
 #: share of the recording (in blocks of consecutive samples) held back to validate a fitted rotation
 HOLDOUT_FRACTION = 0.3
-
-
 #: the second-largest eigenvalue of the gravity-direction scatter below which a rotation about the mean vertical
 #: is treated as unobservable (~ 6 deg RMS of tilt about the second axis)
 OBSERVABLE_EIGENVALUE = 0.01

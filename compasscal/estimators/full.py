@@ -21,8 +21,14 @@ from typing import Callable
 import numpy as np
 
 from . import _geometric as G
-from ._algebraic import (algebraic_normalised, algebraic_sphere_from_scatter, algebraic_start,  # noqa: F401
-                         als_noise_variance, quadric_to_ellipsoid, scatter)
+from ._algebraic import (  # noqa: F401
+    algebraic_normalised,
+    algebraic_sphere_from_scatter,
+    algebraic_start,
+    als_noise_variance,
+    quadric_to_ellipsoid,
+    scatter,
+)
 from .base import FitResult
 
 NAME = "full"

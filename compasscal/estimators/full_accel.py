@@ -39,12 +39,12 @@ from typing import Callable
 
 import numpy as np
 
-from . import _geometric as G
 from ..errors import InputError
 from ..geometry import solvers
 from ..geometry.attitude import down_from_specific_force, robust_relative_spread
 from ..geometry.rotations import matrix_from_rotation_vector, polar_rotation_deg, rodrigues_coefficients
 from ..limits import MAX_JACOBIAN_CONDITION, MAX_JACOBIAN_CONDITION_JOINT
+from . import _geometric as G
 from . import full, sphere
 from .base import FitResult
 

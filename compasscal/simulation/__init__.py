@@ -6,9 +6,9 @@
 (``compasscal simulate --scenario vehicle``).
 """
 
-from .sensor import (MOTIONS, PAPER_DECLINATION_DEG, PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS,
-                     SCENARIOS, Simulation, SimulationTruth, attitude_trajectory, body_rate, field_ned,
-                     random_distortion, scenario, simulate)
+from .sensor import (MOTIONS, PAPER_DECLINATION_DEG, PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, SCENARIOS,
+                     Simulation, SimulationTruth, attitude_trajectory, body_rate, field_ned, random_distortion,
+                     scenario, simulate)
 from .vehicle import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
                       write_vehicle_simulation)
 

@@ -12,9 +12,9 @@ method (``paper``, ``tilt_aware``, ``turn_only``, ``known_heading``; registry ``
 truth (``compasscal simulate --scenario vehicle``) is ``compasscal.simulation.vehicle``.
 """
 
-from .methods import METHODS, MethodResult, Site
 from ..simulation.vehicle import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
-                         write_vehicle_simulation)
+                                  write_vehicle_simulation)
+from .methods import METHODS, MethodResult, Site
 from .workflow import VehicleResult, load_plan, run_vehicle
 
 __all__ = ["METHODS", "MethodResult", "Site", "VehicleSimulation", "VehicleResult", "heading_errors_deg",

@@ -1,3 +1,5 @@
+"""What the vehicle methods share: their result, the site and its field model, the bench summary line."""
+
 from __future__ import annotations
 
 import math
@@ -6,12 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Calibration
-from ..errors import FieldModelError
 from .. import geomag
+from ..calibration import Calibration
+from ..errors import FieldModelError, InputError
 from ..limits import DEFAULT_DIP_DEG
 from .steps import Bench, Level
-
 
 #: WMM2025 error model, global averages (NOAA/BGS technical report): intensity 1-sigma in nT. Local crustal
 #: anomalies beyond the model can be much larger (steel structures, ore bodies).
@@ -108,3 +109,12 @@ def wmm(site: Site) -> dict[str, float]:
             "declination_deg": float(r.declination_deg), "inclination_deg": float(r.inclination_deg),
             "declination_std_deg": float(r.declination_uncertainty_deg),
             "inclination_std_deg": float(r.inclination_uncertainty_deg), "model": site.model}
+
+
+def site_field(method: str, site: Site | None) -> tuple[dict[str, float], float]:
+    """The field model at the site for a method that needs one, and its total field in uT; InputError without."""
+    if site is None:
+        raise InputError(f"method {method}: needs the location and date for the World Magnetic Model (--lat, "
+                         "--lon, --date, or a log with a GPS fix)")
+    field_ = wmm(site)
+    return field_, field_["total_nT"] / 1000.0

@@ -1,3 +1,6 @@
+"""Known heading: one pose at a known (true) heading, offset = m - W^-1 R^T b_WMM (ArduPilot's large-vehicle
+``mag_cal_fixed_yaw``, which writes ``offsets = field - measurement`` with its additive sign)."""
+
 from __future__ import annotations
 
 import math
@@ -5,20 +8,13 @@ import math
 import numpy as np
 
 from ..errors import InputError
-from ..units import unit_to_ut
-from ..gravity import Prepared
 from ..geometry.attitude import pitch_roll_from_accel
 from ..geometry.rotations import R_body_to_ned_from_euler
-from .steps import Bench, full_covariance, level_step
 from ..geometry.solvers import numeric_jacobian
-from .common import WMM_SIGMA_NT
-from .common import MethodResult
-from .common import fmt_vector
-from .common import bench_lines
-from .common import level_tilt_text
-from .common import Site
-from .common import wmm
-
+from ..gravity import Prepared
+from ..units import unit_to_ut
+from .common import WMM_SIGMA_NT, MethodResult, Site, bench_lines, fmt_vector, level_tilt_text, site_field
+from .steps import Bench, full_covariance, level_step
 
 #: tilt uncertainty of the accelerometer's attitude for known-heading (deg): accelerometer calibration and mounting
 TILT_STD_DEG = 0.2
@@ -46,13 +42,9 @@ def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float |
         raise InputError(f"--gain must be a positive finite number (raw units per uT), got {gain:g}")
     if not (math.isfinite(heading_std_deg) and heading_std_deg > 0):
         raise InputError(f"--heading-std must be a positive finite number of degrees, got {heading_std_deg:g}")
-    if site is None:
-        raise InputError("method known-heading: needs the location and date for the World Magnetic Model (--lat, "
-                         "--lon, --date, or a log with a GPS fix)")
     units = pose.recording.units
     to_ut = unit_to_ut(units)
-    field_ = wmm(site)
-    F_uT = field_["total_nT"] / 1000.0
+    field_, F_uT = site_field("known-heading", site)
     warnings: list[str] = []
     if bench is not None:
         W = bench.matrix

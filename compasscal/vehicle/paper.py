@@ -1,3 +1,7 @@
+"""The paper's sec. 4.2 procedure (Dai et al. 2012): bench scale factors, Hz1 (bench, level), X/Y hard iron from a
+turn on the ground, Hz2 (vehicle, level); Z hard iron = Hz2 - Hz1 (additive offsets: the sign erratum), with the
+full bench model and Hz read as ``(W m)_z`` (heading-independent)."""
+
 from __future__ import annotations
 
 import math
@@ -5,14 +9,11 @@ import math
 import numpy as np
 
 from ..errors import InputError
-from ..gravity import Prepared
-from .steps import Bench, LEVEL_WARN_TILT_DEG, STEP_NAMES, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
 from ..geometry.solvers import circle_fit, numeric_jacobian
-from .common import MethodResult
-from .common import bench_lines
-from .common import horizontal_from_dip
-from .common import level_tilt_text
-from .common import theta_steps
+from ..gravity import Prepared
+from .common import MethodResult, bench_lines, horizontal_from_dip, level_tilt_text, theta_steps
+from .steps import (LEVEL_WARN_TILT_DEG, STEP_NAMES, Bench, full_covariance, level_step, require_turn, soft_iron_check,
+                    turn_coverage)
 
 
 # ================================================================================================== paper

@@ -1,3 +1,6 @@
+"""Tilt-aware: bench W and dip fixed, the vehicle's hard iron by weighted Gauss-Newton over every turn and
+vehicle-level sample (|W (m - o)| = F and W (m - o) . g_hat = F sin(dip)); optionally the horizontal soft iron."""
+
 from __future__ import annotations
 
 import math
@@ -5,19 +8,11 @@ import math
 import numpy as np
 
 from ..errors import FitRefused, InputError
-from ..gravity import Prepared
-from .steps import Bench, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
-from ..gravity import accel_direction_noise, turn_gravity
 from ..geometry.solvers import gauss_newton, numeric_jacobian
-from .common import MethodResult
-from .common import fmt_vector
-from .common import bench_lines
-from .common import horizontal_from_dip
-from .common import level_tilt_text
-from .common import theta_steps
-from .whitening import whitening
-from .whitening import whitened_residual
-from .whitening import fit_offset_with_gravity
+from ..gravity import Prepared, accel_direction_noise, turn_gravity
+from .common import MethodResult, bench_lines, fmt_vector, horizontal_from_dip, level_tilt_text, theta_steps
+from .steps import Bench, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
+from .whitening import fit_offset_with_gravity, whitened_residual, whitening
 
 
 # ================================================================================================== tilt-aware

@@ -1,3 +1,6 @@
+"""Turn-only: no bench; the turn fixes the horizontal ellipse, the WMM inclination the Z offset, with W assumed free
+of z-horizontal coupling and its z scale equal to the horizontal one (isotropic) or given (--gain)."""
+
 from __future__ import annotations
 
 import math
@@ -5,29 +8,18 @@ import math
 import numpy as np
 
 from ..errors import FitRefused, InputError
-from ..units import unit_to_ut
-from ..limits import EARTH_FIELD_UT
-from ..gravity import Prepared
-from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
-from ..gravity import turn_gravity
 from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
-from .common import WMM_SIGMA_NT
-from .common import MethodResult
-from .common import fmt_vector
-from .common import Site
-from .common import wmm
-from .whitening import whitening
-from .whitening import whitened_residual
-
+from ..gravity import Prepared, turn_gravity
+from ..limits import EARTH_FIELD_UT
+from ..units import unit_to_ut
+from .common import WMM_SIGMA_NT, MethodResult, Site, fmt_vector, site_field
+from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
+from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
 ISOTROPY_MIN_REL = 0.02
-
-
 #: relative uncertainty of a user-given gain (raw units per uT)
 GAIN_REL_STD = 0.02
-
-
 #: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
 #: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
 #: sensitivity tolerance of real magnetometers is typically +-5..10 % of nominal (datasheet "sensitivity
@@ -35,8 +27,6 @@ GAIN_REL_STD = 0.02
 #: horizontal scale the turn sees by a few % more, so up to ~20 % is physics; a wrong gain is a factor: a range
 #: setting (2x, 4x), milligauss or gauss for uT (10x, 100x).
 GAIN_MISMATCH_REFUSE = 0.20
-
-
 #: above this (but within the refusal tolerance) the disagreement is reported as a warning with both numbers
 GAIN_MISMATCH_WARN = 0.10
 
@@ -232,13 +222,9 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     """
     if turn is None:
         raise InputError("method turn-only: step 3 (--turn) is missing")
-    if site is None:
-        raise InputError("method turn-only: needs the location and date for the World Magnetic Model (--lat, --lon, "
-                         "--date, or a log with a GPS fix)")
     units = turn.recording.units
     to_ut = unit_to_ut(units)
-    field_ = wmm(site)
-    F_uT = field_["total_nT"] / 1000.0
+    field_, F_uT = site_field("turn-only", site)
     cov_turn = turn_coverage(turn, None)
     require_turn(cov_turn)
     if gain is not None and not (math.isfinite(gain) and gain > 0):

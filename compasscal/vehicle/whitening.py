@@ -1,3 +1,6 @@
+"""Weighted Gauss-Newton over |b| = F and b.g = F sin(dip) per sample, with the two residuals whitened together
+(their noise is correlated through the calibration matrix): the solver of tilt-aware and turn-only."""
+
 from __future__ import annotations
 
 import math

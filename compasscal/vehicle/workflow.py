@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
+
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10 (ROS 2 Humble): the same parser as the tomli package
@@ -23,8 +24,8 @@ from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..recording import Recording, site_from_gps
 from .common import MethodResult, Site, fmt_vector
 from .known_heading import known_heading
-from .paper import paper
 from .methods import METHODS
+from .paper import paper
 from .steps import MAX_SCALE_RATIO, STEP_NAMES, Bench, bench_step, prepare
 from .tilt_aware import tilt_aware
 from .turn_only import turn_only
