@@ -15,7 +15,7 @@ import warnings
 from .. import __version__
 from ..errors import CompassCalError
 
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export")
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export", "live")
 
 
 def build_parser() -> argparse.ArgumentParser:

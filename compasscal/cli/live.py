@@ -1,0 +1,142 @@
+"""``compasscal live``: stream samples in, watch the sphere fill on a local page, save when the fit is good."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import ipaddress
+import sys
+import threading
+import time
+import webbrowser
+
+from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS
+from ..errors import InputError
+from ..export import export_calibration
+from ..live import LiveOptions, LiveSession, make_source, parse_source
+from ..live.buffer import DEFAULT_CAPACITY
+from ..live.server import bind, make_server, new_token
+from .common import add_input_options
+
+DEFAULT_PORT = 8765
+#: the --no-browser status line is rewritten this often
+STATUS_PERIOD_S = 1.0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("live", help="live calibration in a local web page (serial, UDP, stdin, MAVLink, replay)",
+                       description="Read samples as they arrive, keep a thinned buffer spread over the sphere, refit "
+                                   "it in the background exactly as 'calibrate' would, and show the points, the "
+                                   "coverage and the verdict on a local page; save when it is good.")
+    p.add_argument("--source", required=True, metavar="SPEC",
+                   help="serial:DEVICE, udp:HOST:PORT, stdin, mavlink:CONNECTION (a pymavlink connection string, "
+                        "e.g. udpin:127.0.0.1:14550) or replay:FILE (any recording 'calibrate' reads)")
+    p.add_argument("--baud", type=int, default=115200, help="serial (and serial MAVLink) baud rate (default 115200)")
+    p.add_argument("--speed", type=float, default=1.0, help="replay: times real time (default 1)")
+    p.add_argument("-o", "--output", help="calibration file the Save button writes (exports go beside it)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help="port of the page (default %(default)s)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1; any other is reachable from elsewhere: a warning "
+                        "is printed)")
+    p.add_argument("--token", help="token every request must carry as ?token= (default: random, printed)")
+    p.add_argument("--no-browser", action="store_true",
+                   help="do not open a browser; print a status line instead (the page is still served)")
+    p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
+    p.add_argument("--no-accel", action="store_true", help="ignore the accelerometer (magnetometer-only fit)")
+    p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
+    p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
+                   help="'good' needs a predicted heading error below this (deg, default %(default)s), as calibrate")
+    p.add_argument("--counts-per-gauss", type=float, default=None, metavar="X",
+                   help="sensor scale for the ArduPilot/PX4/C exports of a calibration in raw counts")
+    p.add_argument("--buffer", type=int, default=DEFAULT_CAPACITY,
+                   help="samples kept for the fit, spread over the sphere (default %(default)s)")
+    add_input_options(p)
+    p.set_defaults(func=run)
+
+
+def _check_host(host: str) -> None:
+    try:
+        loopback = ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        print(f"compasscal live: warning: listening on {host}: the page (and saving files) is reachable from other "
+              "machines by anyone who has the token", file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0 <= args.port < 65536:
+        raise InputError(f"--port {args.port}: use 1-65535 (0 picks a free one)")
+    spec = parse_source(args.source)
+    options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,
+                          max_heading_error_deg=args.max_heading_error, mag_axes=args.mag_axes,
+                          accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
+                          exporter=functools.partial(_export, counts_per_gauss=args.counts_per_gauss))
+    sock = bind(args.host, args.port)  # before anything else: a port in use is a one-line error
+    try:
+        _check_host(args.host)
+        factory = functools.partial(make_source, spec, baud=args.baud, speed=args.speed, units=args.units,
+                                    columns=args.columns, accel_units=args.accel_units, gyro_units=args.gyro_units,
+                                    instance=args.instance)
+        session = LiveSession(lambda sink: factory(sink), options)
+    except BaseException:
+        sock.close()
+        raise
+    token = args.token or new_token()
+    host, port = sock.getsockname()[:2]
+    shown = f"[{host}]" if ":" in host else host
+    url = f"http://{shown}:{port}/?token={token}"
+    print(f"compasscal live: {url}", flush=True)
+    print(f"compasscal live: reading {args.source}; Ctrl-C stops", file=sys.stderr, flush=True)
+    server = make_server(session, token, sock)
+    session.start()
+    done = threading.Event()
+    if args.no_browser:
+        threading.Thread(target=_status_loop, args=(session, done), daemon=True).start()
+    else:
+        threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+    try:
+        server.run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass  # uvicorn re-raises the Ctrl-C it handled once it has shut down
+    finally:
+        done.set()
+        session.stop()
+        sock.close()
+    print("\ncompasscal live: stopped" if args.no_browser and sys.stdout.isatty() else "compasscal live: stopped",
+          file=sys.stderr)
+    return 0
+
+
+def _export(cal, fmt: str, path: str, *, counts_per_gauss: float | None) -> list[str]:
+    return export_calibration(cal, fmt, path, counts_per_gauss=counts_per_gauss)
+
+
+def status_line(state: dict) -> str:
+    """One line of text for a terminal: state, samples, coverage, model, predicted error, what is missing."""
+    pred = state["predicted_heading_error_deg"]
+    cov = state["coverage_pct"]
+    parts = [f"{state['state']:<10}", f"{state['samples']} samples ({state['samples_kept']} kept, "
+             f"{state['input_rate_hz']:.0f}/s)", f"coverage {'-' if cov is None else f'{cov:.0f}%'}",
+             f"model {state['model'] or '-'}", f"heading error {'-' if pred is None else f'{pred:.2f} deg'}",
+             state["verdict"]]
+    src = state["source"]
+    if src["silent"] or not src["connected"]:
+        parts.append(src["status"])
+    if src["malformed_lines"]:
+        parts.append(f"{src['malformed_lines']} malformed")
+    return " | ".join(parts)
+
+
+def _status_loop(session: LiveSession, done: threading.Event) -> None:
+    tty = sys.stdout.isatty()
+    last, last_at = "", 0.0
+    while not done.wait(STATUS_PERIOD_S):
+        line = status_line(session.state())
+        if tty:
+            sys.stdout.write("\r" + line[:200].ljust(min(len(last), 200)))
+            sys.stdout.flush()
+        elif line != last or time.monotonic() - last_at > 10:
+            print(line, flush=True)  # a log, not a terminal: a line when something changed
+            last_at = time.monotonic()
+        last = line

@@ -1,0 +1,131 @@
+"""A bounded buffer of samples spread over the sphere, so that an hour of streaming costs no more than a minute.
+
+Like ArduPilot's ``CompassCalibrator::accept_sample``, a new sample is kept only if it lies farther from every kept
+sample than the spacing of ``capacity`` points spread evenly over a sphere of the current radius (ArduPilot's
+formula for a geodesic of 2N - 4 faces). Unlike ArduPilot, which stops at its buffer size, a full buffer keeps
+taking samples: each one that is accepted replaces the oldest sample of the most crowded of the ~100 coverage
+cells (``compasscal.quality``), so the buffer stays spread out and follows a sensor whose surroundings change.
+Samples are handed to the fit in arrival order (the residual-correlation check reads them as a time series).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import quality
+from .lines import Samples
+
+#: samples kept by default: ~15 per coverage cell; a full fit on them takes tens of milliseconds
+DEFAULT_CAPACITY = 1500
+
+
+def min_spacing(radius: float, capacity: int) -> float:
+    """ArduPilot's minimum distance between accepted samples for ``capacity`` samples on a sphere of ``radius``."""
+    faces = 2 * capacity - 4
+    a = 4.0 * math.pi / (3.0 * faces) + math.pi / 3.0
+    theta = 0.5 * math.acos(math.cos(a) / (1.0 - math.cos(a)))
+    return radius * 2.0 * math.sin(theta / 2.0)
+
+
+class ThinnedBuffer:
+    """Fixed arrays of ``capacity`` rows: raw magnetometer, accelerometer (m/s^2), gyro (rad/s), arrival number."""
+
+    def __init__(self, capacity: int = DEFAULT_CAPACITY) -> None:
+        if capacity < 50:
+            raise ValueError("the live buffer needs room for at least 50 samples")
+        self.capacity = int(capacity)
+        self.mag = np.full((capacity, 3), np.nan)
+        self.accel = np.full((capacity, 3), np.nan)
+        self.gyro = np.full((capacity, 3), np.nan)
+        self.order = np.full(capacity, -1, dtype=np.int64)
+        self.n = 0
+        self.offered = 0
+        self.accepted = 0
+        self.replaced = 0
+        self.version = 0  # changes whenever the kept samples change
+
+    def clear(self) -> None:
+        self.__init__(self.capacity)
+
+    def offer(self, batch: Samples, centre: np.ndarray | None, radius: float | None) -> int:
+        """Keep the samples of ``batch`` that are far enough from the kept ones; return how many were kept.
+
+        ``centre``/``radius``: the current estimate of the raw sphere (None before any): they set the spacing and
+        the coverage cells of the eviction rule.
+        """
+        mag = batch.mag
+        ok = np.isfinite(mag).all(axis=1)
+        index = np.flatnonzero(ok)
+        self.offered += int(ok.sum())
+        if index.size == 0:
+            return 0
+        spacing = min_spacing(radius, self.capacity) if radius and np.isfinite(radius) else 0.0
+        if self.n and spacing > 0:
+            # vectorised: distance of every new sample to every kept one (batch x capacity)
+            d2 = _sq_distances(mag[index], self.mag[:self.n])
+            index = index[d2.min(axis=1) > spacing * spacing]
+        if index.size == 0:
+            return 0
+        chosen = _greedy_spread(mag[index], spacing)  # new samples must also be apart from each other
+        index = index[chosen]
+        new = mag[index]
+        evict = max(0, self.n + index.size - self.capacity)
+        slots = list(range(self.n, self.n + index.size - evict))
+        if evict:
+            slots += self._evict(new[index.size - evict:], centre)
+        self.n += index.size - evict
+        slots = np.asarray(slots, dtype=np.int64)
+        self.mag[slots] = new
+        self.accel[slots] = batch.accel_mps2[index]
+        self.gyro[slots] = batch.gyro_rad_s[index]
+        self.order[slots] = self.accepted + np.arange(index.size)
+        self.accepted += index.size
+        self.replaced += evict
+        self.version += 1
+        return int(index.size)
+
+    def _evict(self, incoming: np.ndarray, centre: np.ndarray | None) -> list[int]:
+        """Slots to overwrite: for each incoming sample the oldest one of the most crowded coverage cell (cells
+        of the kept samples computed once per batch, then counted as the incoming ones take their places)."""
+        middle = np.nanmedian(self.mag, axis=0) if centre is None else centre
+        cells = quality.cell_index(self.mag - middle)
+        counts = np.bincount(cells[cells >= 0], minlength=quality.COVERAGE_CELLS)
+        incoming_cells = quality.cell_index(incoming - middle)
+        order = self.order.copy()
+        slots = []
+        for cell in incoming_cells:  # only the accepted samples of a full buffer
+            crowded = int(np.argmax(counts))
+            members = np.flatnonzero(cells == crowded)
+            slot = int(members[np.argmin(order[members])])
+            slots.append(slot)
+            order[slot] = np.iinfo(np.int64).max  # not chosen twice in one batch
+            counts[crowded] -= 1
+            if cell >= 0:
+                counts[cell] += 1
+            cells[slot] = cell
+        return slots
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the kept samples in arrival order: (mag, accel, gyro)."""
+        rows = np.argsort(self.order[:self.n], kind="stable")
+        return self.mag[rows].copy(), self.accel[rows].copy(), self.gyro[rows].copy()
+
+
+def _sq_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
+
+
+def _greedy_spread(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices of a subset of ``points`` whose pairwise distances exceed ``spacing``, earliest first."""
+    if spacing <= 0 or points.shape[0] < 2:
+        return np.arange(points.shape[0])
+    close = _sq_distances(points, points) <= spacing * spacing
+    keep = np.ones(points.shape[0], dtype=bool)
+    for i in range(points.shape[0]):  # over candidates only: already far from the kept ones, so few
+        if keep[i]:
+            after = close[i].copy()
+            after[:i + 1] = False
+            keep &= ~after
+    return np.flatnonzero(keep)

@@ -1,0 +1,221 @@
+"""Text lines from a serial port, UDP or stdin -> magnetometer (and accelerometer, gyro) samples.
+
+Formats, recognised line by line (a stream may switch between them; anything else is counted as malformed and
+shown, never fatal):
+
+* CSV with a header naming the columns (found by name as in ``compasscal.io.csv``: ``mx,my,mz``, ``mag_x``, ...;
+  ``--columns`` picks them by name); a unit in the header (``mx_uT``) is used as in a CSV file;
+* positional numbers ``mx,my,mz[,ax,ay,az[,gx,gy,gz]]`` (comma, semicolon, tab or space separated);
+* PJRC MotionCal's ``Raw:ax,ay,az,gx,gy,gz,mx,my,mz`` (int16; MotionCal's scales: 8192 counts per g, 16 counts per
+  deg/s, 10 counts per uT, i.e. its G_PER_COUNT, DEG_PER_SEC_PER_COUNT and UT_PER_COUNT), and Adafruit's
+  ``Uni:`` variant of the same nine values in m/s^2, rad/s and uT;
+* ``key=value`` pairs (``mx=1.2 my=-3 mz=40 ax=0 ...``, keys matched like CSV header names).
+
+Units: the magnetometer unit is ``--units`` (else the header's, else raw counts); MotionCal lines are in uT
+whatever the option says. The accelerometer unit is ``--accel-units`` or, with ``auto``, detected from the median
+magnitude of the first samples (as the CSV reader does); the gyro is in ``--gyro-units``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.csv import GYRO_UNITS, _accel_scale, _find, _key, _unit_from_header
+from ..units import STANDARD_GRAVITY_MPS2, normalise_unit
+
+#: MotionCal's fixed scales of its "Raw:" integers (imuread.h: G_PER_COUNT = 1/8192, DEG_PER_SEC_PER_COUNT = 1/16,
+#: UT_PER_COUNT = 0.1)
+MOTIONCAL_G_PER_COUNT = 1.0 / 8192.0
+MOTIONCAL_DPS_PER_COUNT = 1.0 / 16.0
+MOTIONCAL_UT_PER_COUNT = 0.1
+#: accelerometer samples looked at before the unit is detected with --accel-units auto
+ACCEL_DETECT_SAMPLES = 20
+#: malformed lines kept (the newest) to show the user what arrived
+MALFORMED_KEEP = 5
+
+_SPLIT = re.compile(r"[,;\t ]+")
+_KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
+
+
+@dataclass
+class Samples:
+    """A batch of samples, one row each: ``mag`` in ``units``; accelerometer in m/s^2, gyro in rad/s (NaN rows
+    where a line had none)."""
+
+    mag: np.ndarray
+    accel_mps2: np.ndarray
+    gyro_rad_s: np.ndarray
+    units: str
+
+    def __len__(self) -> int:
+        return self.mag.shape[0]
+
+
+def empty_samples(units: str) -> Samples:
+    nan = np.empty((0, 3))
+    return Samples(nan, nan.copy(), nan.copy(), units)
+
+
+class LineParser:
+    """Stateful parser: remembers the CSV header, the detected accelerometer unit and counts malformed lines."""
+
+    def __init__(self, *, units: str | None = None, columns: str | None = None, accel_units: str = "auto",
+                 gyro_units: str = "rad/s") -> None:
+        self.units_option = normalise_unit(units) if units else None
+        self.header_units: str | None = None
+        self.motioncal = False
+        self.columns = [c.strip() for c in columns.split(",")] if columns else None
+        if self.columns is not None and len(self.columns) not in (3, 6, 9):
+            raise InputError("--columns takes 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro) column names")
+        if gyro_units not in GYRO_UNITS:
+            raise InputError(f"unknown gyro unit {gyro_units!r}; use rad/s or deg/s")
+        self.accel_units = accel_units
+        self.gyro_scale = np.pi / 180.0 if gyro_units == "deg/s" else 1.0
+        self.accel_scale: float | None = None if accel_units == "auto" else _accel_scale(None, accel_units, "")
+        self._accel_pending: list[np.ndarray] = []
+        self.header: list[int] | None = None  # column indices: 3, 6 or 9 of them
+        self.lines = 0
+        self.malformed = 0
+        self.malformed_examples: list[str] = []
+        self.notes: list[str] = []
+
+    @property
+    def units(self) -> str:
+        if self.motioncal:
+            return "uT"
+        return self.units_option or self.header_units or "counts"
+
+    @property
+    def units_source(self) -> str:
+        return "option" if self.units_option or self.motioncal else ("header" if self.header_units else "default")
+
+    def _bad(self, line: str) -> None:
+        self.malformed += 1
+        self.malformed_examples = (self.malformed_examples + [line[:80]])[-MALFORMED_KEEP:]
+
+    def parse(self, lines: list[str]) -> Samples:
+        """Parse complete lines (without their line ends); return the samples they hold."""
+        rows: list[list[float]] = []
+        motion: list[list[float]] = []
+        for raw in lines:
+            line = raw.strip().strip("\x00")
+            if not line or line.startswith("#"):
+                continue
+            self.lines += 1
+            head = line[:4]
+            if head in ("Raw:", "Uni:"):
+                values = _numbers(_SPLIT.split(line[4:].strip()))
+                if values is None or len(values) != 9:
+                    self._bad(line)
+                    continue
+                if head == "Raw:":
+                    values = [v * MOTIONCAL_G_PER_COUNT * STANDARD_GRAVITY_MPS2 for v in values[0:3]] + \
+                             [np.radians(v * MOTIONCAL_DPS_PER_COUNT) for v in values[3:6]] + \
+                             [v * MOTIONCAL_UT_PER_COUNT for v in values[6:9]]
+                self.motioncal = True
+                motion.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
+                continue
+            if "=" in line:
+                row = self._key_values(line)
+                if row is None:
+                    self._bad(line)
+                else:
+                    rows.append(row)
+                continue
+            cells = _SPLIT.split(line)
+            values = _numbers(cells)
+            if values is None:
+                if not self._take_header(cells):
+                    self._bad(line)
+                continue
+            if self.header is not None:
+                if len(values) <= max(self.header):
+                    self._bad(line)
+                    continue
+                values = [values[i] for i in self.header]
+            elif len(values) not in (3, 6, 9):
+                self._bad(line)
+                continue
+            rows.append(values)
+        out = [self._assemble(rows, convert=True), self._assemble(motion, convert=False)]
+        out = [s for s in out if len(s)]
+        if not out:
+            return empty_samples(self.units)
+        if len(out) == 1:
+            return out[0]
+        return Samples(np.vstack([o.mag for o in out]), np.vstack([o.accel_mps2 for o in out]),
+                       np.vstack([o.gyro_rad_s for o in out]), self.units)
+
+    def _take_header(self, cells: list[str]) -> bool:
+        names = [c.strip() for c in cells if c.strip()]
+        keys = [_key(c) for c in names]
+        if self.columns is not None:
+            if not all(c in names for c in self.columns):
+                return False
+            idx = [names.index(c) for c in self.columns]
+        else:
+            mag = _find(keys, "mag")
+            if mag is None:
+                return False
+            idx = mag + (_find(keys, "accel") or [])
+            gyro = _find(keys, "gyro")
+            if len(idx) == 6 and gyro is not None:
+                idx += gyro
+        self.header = idx
+        self.header_units = _unit_from_header(names[idx[0]])
+        return True
+
+    def _key_values(self, line: str) -> list[float] | None:
+        pairs = _KV.findall(line)
+        if not pairs:
+            return None
+        keys = [_key(k) for k, _ in pairs]
+        values = _numbers([v for _, v in pairs])
+        mag = _find(keys, "mag")
+        if values is None or mag is None:
+            return None
+        accel, gyro = _find(keys, "accel"), _find(keys, "gyro")
+        idx = mag + (accel or []) + ((gyro or []) if accel else [])
+        return [values[i] for i in idx]
+
+    def _assemble(self, rows: list[list[float]], convert: bool) -> Samples:
+        """Rows of 3, 6 or 9 values (mag, accel, gyro) -> arrays; NaN-padded where a row has fewer."""
+        n = len(rows)
+        table = np.full((n, 9), np.nan)
+        for width in (3, 6, 9):  # one vectorised assignment per row width
+            sel = [i for i, r in enumerate(rows) if len(r) == width]
+            if sel:
+                table[sel, :width] = np.array([rows[i] for i in sel], dtype=np.float64)
+        accel, gyro = table[:, 3:6], table[:, 6:9] * (self.gyro_scale if convert else 1.0)
+        if convert:
+            accel = self._accel_mps2(accel)
+        return Samples(table[:, 0:3], accel, gyro, self.units)
+
+    def _accel_mps2(self, accel: np.ndarray) -> np.ndarray:
+        """Scale to m/s^2; with --accel-units auto hold the first samples until their magnitude tells the unit."""
+        if self.accel_scale is not None:
+            return accel * self.accel_scale
+        have = np.isfinite(accel).all(axis=1)
+        if have.any():
+            self._accel_pending.append(accel[have])
+            seen = np.vstack(self._accel_pending)
+            if seen.shape[0] >= ACCEL_DETECT_SAMPLES:
+                try:
+                    self.accel_scale = _accel_scale(seen, "auto", "stream")
+                except InputError as err:  # not fatal live: the magnetometer-only fit still works
+                    self.accel_scale = float("nan")
+                    self.notes.append(f"{err} (accelerometer ignored)")
+                self._accel_pending = []
+                return accel * self.accel_scale
+        return np.full_like(accel, np.nan)  # until the unit is known: magnetometer only
+
+
+def _numbers(cells: list[str]) -> list[float] | None:
+    try:
+        return [float(c) for c in cells if c != ""]
+    except ValueError:
+        return None

@@ -1,0 +1,375 @@
+"""A live calibration: samples in, a thinned buffer, a background refit with the pipeline ``calibrate`` uses.
+
+"good" means exactly what ``compasscal calibrate`` would accept on the samples kept so far: the refit calls
+``run_calibration`` with the same model, thresholds and ``--max-heading-error``; saving writes that calibration with
+``Calibration.save`` (atomic), and nothing is saved while the state is not good.
+
+States: ``collecting`` (the pipeline refuses, and more orientations can fix it: the verdict names what is missing),
+``good`` (it accepts: save), ``refused`` (it refuses for a reason turning cannot fix -- a field strength impossible
+for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline still refusing).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import quality
+from ..axes import parse_axes
+from ..calibrate import FIELD_RANGE_UT, MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES, CalibrationRun, \
+    run_calibration
+from ..calibration import Calibration
+from ..errors import CompassCalError, FitRefused, InputError
+from ..estimators import sphere
+from ..preprocess import quasi_static_mask
+from ..recording import Recording
+from ..units import unit_to_ut
+from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
+from .lines import Samples
+
+#: the background refit runs at most this often (and only when the kept samples changed)
+REFIT_INTERVAL_S = 0.3
+#: newest raw samples kept for the page (the dot that follows the sensor, the trail behind it)
+RECENT_KEEP = 256
+#: the input rate is measured over this window
+RATE_WINDOW_S = 2.0
+#: export file name beside the -o path, per format
+EXPORT_SUFFIX = {"ardupilot": ".param", "px4": ".params", "c": ".h"}
+
+
+@dataclass
+class LiveOptions:
+    """The calibration options, as ``calibrate`` takes them, and where to save."""
+
+    model: str = "auto"
+    field_strength: float | None = None
+    use_accel: bool = True
+    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG
+    mag_axes: str | None = None
+    accel_axes: str | None = None
+    output: str | None = None
+    capacity: int = DEFAULT_CAPACITY
+    #: writes a calibration as ardupilot / px4 / c to a path and returns its warnings (the CLI passes
+    #: ``compasscal.export.export_calibration``: exporters sit in a layer above this one)
+    exporter: Callable[[Calibration, str, str], list[str]] | None = None
+
+
+@dataclass
+class FitView:
+    """What the page shows of the newest refit."""
+
+    state: str = "collecting"
+    verdict: str = "keep turning: no samples yet"
+    reason: str = ""
+    run: CalibrationRun | None = None
+    preview_offset: np.ndarray | None = None
+    preview_radius: float | None = None
+    coverage: quality.Coverage | None = None
+    n_fitted: int = 0
+    seconds: float = 0.0
+    refits: int = 0
+    at: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+
+class LiveSession:
+    """Thread-safe: sources call ``ingest`` from their threads, the server reads ``state``/``points``."""
+
+    def __init__(self, source_factory, options: LiveOptions | None = None) -> None:
+        self.options = options or LiveOptions()
+        self._mag_axes = parse_axes(self.options.mag_axes)
+        self._accel_axes = parse_axes(self.options.accel_axes if self.options.accel_axes else self.options.mag_axes)
+        self.buffer = ThinnedBuffer(self.options.capacity)
+        self.source = source_factory(self.ingest)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._refit_thread = threading.Thread(target=self._refit_loop, name="compasscal-live-refit", daemon=True)
+        self._fit_version = -1
+        self.view = FitView()
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self.received = 0
+        self.recent = np.full((RECENT_KEEP, 3), np.nan)
+        self._arrivals: deque[tuple[float, int]] = deque()
+        self.started = time.monotonic()
+
+    # ------------------------------------------------------------------------------------------------ lifecycle
+    def start(self) -> "LiveSession":
+        self._refit_thread.start()
+        self.source.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.source.stop()
+        if self._refit_thread.is_alive():
+            self._refit_thread.join(2.0)
+
+    def reset(self) -> None:
+        """Forget every sample and fit (the source keeps running)."""
+        with self._lock:
+            self.buffer.clear()
+            self.view = FitView()
+            self._fit_version = -1
+            self._reset_counters()
+
+    # ------------------------------------------------------------------------------------------------ input
+    def ingest(self, batch: Samples) -> None:
+        """Take a batch from the source: map its axes to body FRD, keep it in the thinned buffer."""
+        batch = Samples(batch.mag @ self._mag_axes.T, batch.accel_mps2 @ self._accel_axes.T,
+                        batch.gyro_rad_s @ self._accel_axes.T, batch.units)
+        now = time.monotonic()
+        with self._lock:
+            centre, radius = self._sphere_estimate()
+            self.buffer.offer(batch, centre, radius)
+            k = len(batch)
+            self.received += k
+            self.recent = np.vstack([self.recent, batch.mag[-RECENT_KEEP:]])[-RECENT_KEEP:]
+            self._arrivals.append((now, k))
+            while self._arrivals and self._arrivals[0][0] < now - RATE_WINDOW_S:
+                self._arrivals.popleft()
+
+    def _sphere_estimate(self) -> tuple[np.ndarray | None, float | None]:
+        """Centre and radius of the raw cloud: the latest fit's, else half the extent of the kept samples."""
+        v = self.view
+        if v.run is not None:
+            cal = v.run.calibration
+            return cal.offset, cal.field_strength / abs(np.linalg.det(cal.matrix)) ** (1.0 / 3.0)
+        if v.preview_offset is not None:
+            return v.preview_offset, v.preview_radius
+        if self.buffer.n < 2:
+            return None, None
+        kept = self.buffer.mag[:self.buffer.n]
+        low, high = kept.min(axis=0), kept.max(axis=0)
+        return (low + high) / 2.0, float(np.mean(high - low) / 2.0)
+
+    @property
+    def input_rate_hz(self) -> float:
+        now = time.monotonic()
+        with self._lock:
+            while self._arrivals and self._arrivals[0][0] < now - RATE_WINDOW_S:
+                self._arrivals.popleft()
+            if not self._arrivals:
+                return 0.0
+            span = min(max(now - self.started, 0.25), RATE_WINDOW_S)
+            return sum(k for _, k in self._arrivals) / span
+
+    # ------------------------------------------------------------------------------------------------ refit
+    def _refit_loop(self) -> None:
+        while not self._stop.wait(REFIT_INTERVAL_S):
+            if self.buffer.version != self._fit_version or (self.source.finished and self.view.state == "collecting"):
+                try:
+                    self.refit()
+                except Exception as err:  # never let a bug in one refit stop the live view
+                    self.view.reason = f"internal error in the refit: {err.__class__.__name__}: {err}"
+
+    def recording(self) -> Recording:
+        """The kept samples as a Recording, in arrival order (what the refit calibrates)."""
+        with self._lock:
+            mag, accel, gyro = self.buffer.snapshot()
+            self._fit_version = self.buffer.version
+        has_accel = np.isfinite(accel).all(axis=1).any()
+        has_gyro = np.isfinite(gyro).all(axis=1).any()
+        return Recording(mag=mag, units=self.source.units, accel_mps2=accel if has_accel else None,
+                         gyro_rad_s=gyro if has_gyro else None, source=f"compasscal live ({self.source.kind})",
+                         metadata={"units_source": self.source.units_source})
+
+    def refit(self) -> FitView:
+        """Calibrate the kept samples now, as ``calibrate`` would; update and return the view."""
+        t0 = time.perf_counter()
+        rec = self.recording()
+        view = FitView(n_fitted=len(rec), refits=self.view.refits + 1, at=time.monotonic())
+        o = self.options
+        if len(rec) >= MIN_SAMPLES["minmax"]:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    view.run = run_calibration(rec, model=o.model, field_strength=o.field_strength,
+                                               use_accel=o.use_accel, max_heading_error_deg=o.max_heading_error_deg)
+            except CompassCalError as err:
+                view.reason = str(err)
+        self._preview(rec, view)
+        self._judge(rec, view)
+        view.seconds = time.perf_counter() - t0
+        with self._lock:
+            self.view = view
+        return view
+
+    def _preview(self, rec: Recording, view: FitView) -> None:
+        """A sphere fit for the picture while the pipeline refuses (never saved), and the coverage cells."""
+        static = quasi_static_mask(rec) if rec.has_accel and self.options.use_accel else np.zeros(len(rec), bool)
+        gravity = rec.accel_mps2[static] if static.any() else None
+        if view.run is not None:
+            view.coverage = view.run.coverage
+            return
+        if len(rec) < 10:
+            return
+        try:
+            fit = sphere.fit(rec.mag)
+        except Exception:  # a degenerate cloud (all samples alike): nothing to show yet
+            return
+        if not (np.all(np.isfinite(fit.offset)) and np.isfinite(fit.field_strength) and fit.field_strength > 0):
+            return
+        view.preview_offset, view.preview_radius = fit.offset, float(fit.field_strength)
+        view.coverage = quality.coverage(rec.mag - fit.offset, gravity)
+
+    def _judge(self, rec: Recording, view: FitView) -> None:
+        if view.run is not None:
+            view.state, view.verdict = "good", "good: save"
+            return
+        n = len(rec)
+        smallest = MIN_SAMPLES["sphere"] if self.options.model == "auto" else MIN_SAMPLES.get(self.options.model, 0)
+        if n < smallest:
+            view.state = "refused" if self.source.finished else "collecting"
+            view.verdict = f"keep turning: {n} of the {smallest} well-spread samples needed so far"
+            view.reason = view.reason or f"too few samples ({n}, need {smallest})"
+            return
+        scale = unit_to_ut(rec.units)
+        if view.preview_radius is not None and scale is not None:
+            radius_ut = view.preview_radius * scale
+            if not FIELD_RANGE_UT[0] <= radius_ut <= FIELD_RANGE_UT[1]:
+                view.state = "refused"
+                view.verdict = (f"refused: the field strength is {radius_ut:.3g} uT, impossible for Earth "
+                                f"({FIELD_RANGE_UT[0]:g}-{FIELD_RANGE_UT[1]:g} uT): check --units")
+                return
+        missing = []
+        if view.coverage is not None:
+            missing = view.coverage.missing_attitudes or view.coverage.missing_field_regions
+        if self.source.finished:
+            view.state = "refused"
+            view.verdict = f"refused: {view.reason}"
+        else:
+            view.state = "collecting"
+            view.verdict = f"keep turning: {', '.join(missing)} missing" if missing else \
+                f"keep turning: {view.reason}"
+        if rec.has_accel and self.options.use_accel and int(quasi_static_mask(rec).sum()) < MIN_STATIC_SAMPLES:
+            view.notes.append("hold the sensor still for a moment in each orientation: the accelerometer needs "
+                              f"{MIN_STATIC_SAMPLES} quasi-static samples for the mag-to-body rotation")
+
+    # ------------------------------------------------------------------------------------------------ output
+    def calibration(self) -> Calibration:
+        """The calibration ``calibrate`` would write now; FitRefused with the reason while the state is not good."""
+        v = self.view
+        if v.state != "good" or v.run is None:
+            raise FitRefused(f"not saved: the calibration is not good yet ({v.verdict}"
+                             + (f"; {v.reason}" if v.reason and v.reason not in v.verdict else "") + ")")
+        cal = v.run.calibration
+        axes = {"mag": self.options.mag_axes or "frd",
+                "accel": self.options.accel_axes or self.options.mag_axes or "frd"}
+        return replace(cal, metadata={**cal.metadata, "input_axes": axes})
+
+    def save(self, path: str | None = None) -> str:
+        """Write the calibration (compasscal/1) atomically to ``path`` (default: the -o path)."""
+        target = path or self.options.output
+        if not target:
+            raise InputError("no output file: start compasscal live with -o FILE to save the calibration")
+        self.calibration().save(target)
+        return str(target)
+
+    def export(self, fmt: str) -> tuple[str, list[str]]:
+        """Write the calibration as ``fmt`` (ardupilot, px4, c) beside the -o path; return the path and warnings."""
+        if self.options.exporter is None:
+            raise InputError("export is not available in this session (no exporter given)")
+        if fmt not in EXPORT_SUFFIX:
+            raise InputError(f"unknown export format {fmt!r}; use one of {', '.join(EXPORT_SUFFIX)}")
+        if not self.options.output:
+            raise InputError("no output file: start compasscal live with -o FILE; exports are written beside it")
+        cal = self.calibration()
+        path = str(Path(self.options.output).with_suffix(EXPORT_SUFFIX[fmt]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            notes = self.options.exporter(cal, fmt, path)
+        return path, notes
+
+    # ------------------------------------------------------------------------------------------------ views
+    def state(self) -> dict:
+        """The contract of ``GET /api/state``: state, samples, coverage_pct, model, predicted_heading_error_deg,
+        missing, warnings, and what the page shows besides (fit, source, rates)."""
+        v = self.view
+        src = self.source
+        run = v.run
+        cal = run.calibration if run is not None else None
+        q = cal.quality if cal is not None else {}
+        pred = q.get("predicted_heading_error_deg") or {}
+        worst = [pred[k] for k in ("level", "tilt30") if pred.get(k) is not None]
+        cov = v.coverage
+        missing = (cov.missing_attitudes or cov.missing_field_regions) if cov is not None else []
+        fit = None
+        if cal is not None:
+            fit = {"preview": False, "offset": cal.offset.tolist(), "matrix": cal.matrix.tolist(),
+                   "field_strength": cal.field_strength, "units": cal.units, "frame": cal.frame,
+                   "field_scatter_pct": q.get("field_scatter_pct"), "condition_number": q.get("condition_number"),
+                   "predicted_heading_error_deg": {"level": pred.get("level"), "tilt30": pred.get("tilt30")},
+                   "offset_std": None if cal.offset_std is None else cal.offset_std.tolist()}
+        elif v.preview_offset is not None:
+            fit = {"preview": True, "model": "sphere", "offset": v.preview_offset.tolist(),
+                   "field_strength": v.preview_radius, "units": src.units}
+        warnings_out = list(cal.warnings) if cal is not None else []
+        warnings_out += v.notes + src.parser.notes + src.notes
+        if src.parser.malformed:
+            warnings_out.append(f"{src.parser.malformed} malformed line(s) ignored; last: "
+                                f"{src.parser.malformed_examples[-1]!r}")
+        if src.silent:
+            warnings_out.append(f"source: {src.status}")
+        if src.units_source == "default":
+            warnings_out.append("no unit given or found in the header: readings taken as raw counts (pass --units)")
+        return {
+            "state": v.state, "verdict": v.verdict, "reason": v.reason,
+            "samples": self.received, "samples_kept": self.buffer.n, "samples_fitted": v.n_fitted,
+            "coverage_pct": None if cov is None else 100.0 * cov.field_fraction,
+            "attitude_coverage_pct": None if cov is None or cov.gravity_fraction is None
+            else 100.0 * cov.gravity_fraction,
+            "missing": list(missing), "model": cal.model if cal is not None else None,
+            "predicted_heading_error_deg": max(worst) if worst else None,
+            "max_heading_error_deg": self.options.max_heading_error_deg,
+            "fit": fit, "warnings": warnings_out,
+            "source": {"kind": src.kind, "status": src.status, "connected": src.connected, "silent": src.silent,
+                       "finished": src.finished, "lines": src.parser.lines, "malformed_lines": src.parser.malformed,
+                       "malformed_examples": list(src.parser.malformed_examples), "units": src.units},
+            "input_rate_hz": self.input_rate_hz,
+            "refit": {"count": v.refits, "seconds": v.seconds,
+                      "age_s": None if not v.at else time.monotonic() - v.at},
+            "output": self.options.output, "can_save": v.state == "good" and bool(self.options.output),
+        }
+
+    def display(self, recent: int = 0, kept: bool = False) -> dict:
+        """Points for the 3-D view in display units (the fitted sphere has radius 1): the ``recent`` newest raw
+        samples and, with ``kept``, every kept sample, each raw (centred) and calibrated; the cell counts."""
+        v = self.view
+        with self._lock:
+            rec_raw = self.recent[-recent:] if recent else np.empty((0, 3))
+            kept_raw = self.buffer.mag[:self.buffer.n].copy() if kept else None
+            version = self.buffer.version
+        out: dict = {"seq": self.received, "version": version}
+        if v.run is not None:
+            cal = v.run.calibration
+            centre, scale = cal.offset, cal.matrix / cal.field_strength
+            radius = cal.field_strength / abs(np.linalg.det(cal.matrix)) ** (1.0 / 3.0)
+        elif v.preview_offset is not None:
+            centre, radius = v.preview_offset, v.preview_radius
+            scale = np.eye(3) / radius
+        else:
+            centre, radius = self._sphere_estimate()
+            if centre is None or not radius:
+                centre, radius = np.zeros(3), 1.0
+            scale = np.eye(3) / radius
+
+        def both(raw: np.ndarray) -> dict:
+            ok = raw[np.isfinite(raw).all(axis=1)]
+            return {"raw": np.round((ok - centre) / radius, 4).tolist(),
+                    "cal": np.round((ok - centre) @ scale.T, 4).tolist()}
+
+        out["recent"] = both(rec_raw)
+        if kept_raw is not None:
+            out["kept"] = both(kept_raw)
+        if v.coverage is not None:
+            out["cells"] = v.coverage.field_counts.tolist()
+        return out
