@@ -69,7 +69,7 @@ class ThinnedBuffer:
         if index.size == 0:
             return 0
         chosen = _greedy_spread(mag[index], spacing)  # new samples must also be apart from each other
-        index = index[chosen]
+        index = index[chosen][:self.capacity]
         new = mag[index]
         evict = max(0, self.n + index.size - self.capacity)
         slots = list(range(self.n, self.n + index.size - evict))
@@ -93,18 +93,18 @@ class ThinnedBuffer:
         cells = quality.cell_index(self.mag - middle)
         counts = np.bincount(cells[cells >= 0], minlength=quality.COVERAGE_CELLS)
         incoming_cells = quality.cell_index(incoming - middle)
-        order = self.order.copy()
         slots = []
         for cell in incoming_cells:  # only the accepted samples of a full buffer
-            crowded = int(np.argmax(counts))
-            members = np.flatnonzero(cells == crowded)
-            slot = int(members[np.argmin(order[members])])
+            for crowded in np.argsort(-counts, kind="stable"):
+                members = np.flatnonzero(cells == crowded)
+                if members.size:
+                    break
+            slot = int(members[np.argmin(self.order[members])])
             slots.append(slot)
-            order[slot] = np.iinfo(np.int64).max  # not chosen twice in one batch
+            cells[slot] = -2  # taken: not chosen twice in one batch
             counts[crowded] -= 1
             if cell >= 0:
                 counts[cell] += 1
-            cells[slot] = cell
         return slots
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

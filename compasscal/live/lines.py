@@ -100,7 +100,7 @@ class LineParser:
     def parse(self, lines: list[str]) -> Samples:
         """Parse complete lines (without their line ends); return the samples they hold."""
         rows: list[list[float]] = []
-        motion: list[list[float]] = []
+        motion: list[bool] = []  # MotionCal rows are already in uT, m/s^2, rad/s
         for raw in lines:
             line = raw.strip().strip("\x00")
             if not line or line.startswith("#"):
@@ -117,14 +117,16 @@ class LineParser:
                              [np.radians(v * MOTIONCAL_DPS_PER_COUNT) for v in values[3:6]] + \
                              [v * MOTIONCAL_UT_PER_COUNT for v in values[6:9]]
                 self.motioncal = True
-                motion.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
+                rows.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
+                motion.append(True)
                 continue
-            if "=" in line:
+            if "=" in line or (":" in line and _KV.match(line)):
                 row = self._key_values(line)
                 if row is None:
                     self._bad(line)
                 else:
                     rows.append(row)
+                    motion.append(False)
                 continue
             cells = _SPLIT.split(line)
             values = _numbers(cells)
@@ -141,14 +143,8 @@ class LineParser:
                 self._bad(line)
                 continue
             rows.append(values)
-        out = [self._assemble(rows, convert=True), self._assemble(motion, convert=False)]
-        out = [s for s in out if len(s)]
-        if not out:
-            return empty_samples(self.units)
-        if len(out) == 1:
-            return out[0]
-        return Samples(np.vstack([o.mag for o in out]), np.vstack([o.accel_mps2 for o in out]),
-                       np.vstack([o.gyro_rad_s for o in out]), self.units)
+            motion.append(False)
+        return self._assemble(rows, np.array(motion, dtype=bool))
 
     def _take_header(self, cells: list[str]) -> bool:
         names = [c.strip() for c in cells if c.strip()]
@@ -182,18 +178,22 @@ class LineParser:
         idx = mag + (accel or []) + ((gyro or []) if accel else [])
         return [values[i] for i in idx]
 
-    def _assemble(self, rows: list[list[float]], convert: bool) -> Samples:
-        """Rows of 3, 6 or 9 values (mag, accel, gyro) -> arrays; NaN-padded where a row has fewer."""
+    def _assemble(self, rows: list[list[float]], motioncal: np.ndarray) -> Samples:
+        """Rows of 3, 6 or 9 values (mag, accel, gyro), in arrival order -> arrays; NaN-padded where a row has
+        fewer. Rows not from MotionCal lines are scaled to m/s^2 and rad/s here."""
         n = len(rows)
+        if n == 0:
+            return empty_samples(self.units)
         table = np.full((n, 9), np.nan)
         for width in (3, 6, 9):  # one vectorised assignment per row width
             sel = [i for i, r in enumerate(rows) if len(r) == width]
             if sel:
                 table[sel, :width] = np.array([rows[i] for i in sel], dtype=np.float64)
-        accel, gyro = table[:, 3:6], table[:, 6:9] * (self.gyro_scale if convert else 1.0)
-        if convert:
-            accel = self._accel_mps2(accel)
-        return Samples(table[:, 0:3], accel, gyro, self.units)
+        plain = ~motioncal
+        if plain.any():
+            table[plain, 6:9] *= self.gyro_scale
+            table[plain, 3:6] = self._accel_mps2(table[plain, 3:6])
+        return Samples(table[:, 0:3], table[:, 3:6], table[:, 6:9], self.units)
 
     def _accel_mps2(self, accel: np.ndarray) -> np.ndarray:
         """Scale to m/s^2; with --accel-units auto hold the first samples until their magnitude tells the unit."""

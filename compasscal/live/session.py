@@ -268,10 +268,11 @@ class LiveSession:
 
     def save(self, path: str | None = None) -> str:
         """Write the calibration (compasscal/1) atomically to ``path`` (default: the -o path)."""
+        cal = self.calibration()
         target = path or self.options.output
         if not target:
             raise InputError("no output file: start compasscal live with -o FILE to save the calibration")
-        self.calibration().save(target)
+        cal.save(target)
         return str(target)
 
     def export(self, fmt: str) -> tuple[str, list[str]]:

@@ -1,0 +1,107 @@
+"""The HTTP/websocket contract of compasscal live on a replayed simulation: state, token, save, export, reset."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+import websockets.sync.client as ws_client
+from websockets.exceptions import InvalidStatus
+
+from compasscal.calibrate import run_calibration
+from compasscal.calibration import Calibration
+from compasscal.errors import FitRefused
+from compasscal.export import export_calibration
+from compasscal.live.server import PUSH_HZ
+from compasscal.simulate import simulate
+
+from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
+
+STATE_FIELDS = {"state", "samples", "coverage_pct", "model", "predicted_heading_error_deg", "missing", "warnings"}
+
+
+def test_state_grows_to_good_and_matches_calibrate(served_replay):
+    status, first = served_replay.request("/api/state")
+    assert status == 200 and STATE_FIELDS <= set(first)
+    assert first["state"] in ("collecting", "good", "refused")
+    good = served_replay.wait_for(lambda s: s["state"] == "good" and s["source"]["finished"], what="good")
+    assert good["samples"] == 1500 and good["coverage_pct"] >= 90 and good["missing"] == []
+    assert good["model"] == "full-accel" and good["predicted_heading_error_deg"] < 1.0
+    # "good" is what calibrate accepts on the samples kept: the same pipeline on the same samples agrees
+    rec = served_replay.session.recording()
+    run = run_calibration(rec)
+    assert run.calibration.model == good["model"]
+    assert good["samples_kept"] == len(rec) < good["samples"]  # thinned
+
+
+def test_every_request_needs_the_token(served_replay):
+    for path, method in (("/", "GET"), ("/api/state", "GET"), ("/api/save", "POST"), ("/static/app.js", "GET"),
+                         ("/api/reset", "POST")):
+        assert served_replay.request(path, method, token=None)[0] == 401, path
+        assert served_replay.request(path, method, token="wrong")[0] == 403, path
+    base = served_replay.url.replace("http", "ws") + "/ws"
+    for query in ("", "?token=wrong"):
+        with pytest.raises(InvalidStatus) as refused:
+            ws_client.connect(base + query, open_timeout=5)
+        assert refused.value.response.status_code == 403
+    status, page = served_replay.request("/")
+    assert status == 200 and "compasscal live" in page["text"] and TOKEN in page["text"]
+
+
+def test_websocket_pushes_at_least_5_hz_with_new_samples(served_replay):
+    with ws_client.connect(served_replay.url.replace("http", "ws") + f"/ws?token={TOKEN}", open_timeout=5) as ws:
+        cells = json.loads(ws.recv(timeout=5))
+        assert cells["type"] == "cells" and len(cells["centres"]) == 100
+        times, seqs = [], []
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.5:
+            msg = json.loads(ws.recv(timeout=5))
+            assert msg["type"] == "update" and STATE_FIELDS <= set(msg["state"])
+            times.append(time.monotonic())
+            seqs.append(msg["points"]["seq"])
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert rate >= 5.0 and rate <= PUSH_HZ * 1.5
+    assert seqs == sorted(seqs) and seqs[-1] > seqs[0]  # the replay keeps delivering
+
+
+def test_save_is_refused_until_good_then_writes_a_loadable_file(replay_factory, tmp_path):
+    out = tmp_path / "cal.json"
+    session = replay_factory(simulate(1500, motion="sphere", seed=5).recording, 20.0, output=str(out),
+                             exporter=export_calibration)
+    for served in serve(session):
+        status, body = served.request("/api/save", "POST")  # at the start: not good yet
+        assert status == 409 and body["saved"] is False and "not good yet" in body["error"]
+        assert not out.exists()
+        served.wait_for(lambda s: s["state"] == "good", what="good")
+        status, body = served.request("/api/save", "POST")
+        assert status == 200 and body == {"saved": True, "path": str(out)}
+        cal = Calibration.load(out)
+        assert cal.model in ("full-accel", "full", "axis") and cal.metadata.get("input_axes") == \
+            {"mag": "frd", "accel": "frd"}
+        status, body = served.request("/api/export?format=c", "POST")
+        assert status == 200 and body["path"].endswith(".h") and "compasscal_apply" in open(body["path"]).read()
+        status, body = served.request("/api/export?format=nonsense", "POST")
+        assert status == 400 and "unknown export format" in body["error"]
+        status, _ = served.request("/api/reset", "POST")
+        _, state = served.request("/api/state")
+        assert status == 200 and state["samples_kept"] < 200
+
+
+def test_a_yaw_only_turn_is_never_good(replay_factory):
+    rec = simulate(1200, motion="turn", seed=2).recording
+    with pytest.raises(FitRefused):
+        run_calibration(rec)  # calibrate refuses it ...
+    for served in serve(replay_factory(rec, 100.0)):
+        end = served.wait_for(lambda s: s["source"]["finished"] and s["refit"]["count"] > 0
+                              and s["state"] == "refused", what="refused")
+        assert "yaw-only" in end["reason"]  # ... and so does live, with calibrate's reason
+        status, body = served.request("/api/save", "POST")
+        assert status == 409 and "not good" in body["error"]
+
+
+def test_impossible_field_strength_is_refused_not_collecting(replay_factory):
+    rec = simulate(800, motion="sphere", seed=3, field_strength=5000.0, noise_std=3.0, hard_iron=500.0).recording
+    for served in serve(replay_factory(rec, 200.0)):
+        state = served.wait_for(lambda s: s["state"] == "refused", what="refused")
+        assert "check --units" in state["verdict"]
