@@ -1,0 +1,93 @@
+"""The live page in headless Chromium (Playwright, the system's chromium): coverage grows during a replay, the
+verdict reaches "good", the Save button writes a file Calibration.load accepts, the view turns with the mouse, and
+the console stays clean.
+
+Needs the Debian package ``chromium`` (.ci/install-chromium.sh): without it the test skips, or fails when CI is set.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import time
+
+import pytest
+
+from compasscal.calibration import Calibration
+from compasscal.simulate import simulate
+
+from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture
+def chromium() -> str:
+    exe = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed but CI is set: run .ci/install-chromium.sh "
+                        "(apt-get install chromium) before the tests")
+        pytest.skip("chromium not installed (apt-get install chromium); this test fails instead when CI is set")
+    return exe
+
+
+def _number(text: str) -> float | None:
+    m = re.match(r"\s*([0-9.]+)", text)
+    return float(m.group(1)) if m else None
+
+
+def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
+    from playwright.sync_api import expect, sync_playwright
+
+    out = tmp_path / "live-cal.json"
+    rec = simulate(1500, motion="sphere", noise_std=0.3, seed=21).recording  # 120 s of turning
+    session = replay_factory(rec, 24.0, output=str(out))  # 5 s
+    problems: list[str] = []
+    for served in serve(session):
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                        args=["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+                        if m.type in ("error", "warning") else None)
+                page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+                page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
+                page.goto(f"{served.url}/?token={TOKEN}")
+                coverage: list[float] = []
+                deadline = time.monotonic() + 20
+                while time.monotonic() < deadline:
+                    value = _number(page.text_content("#coverage") or "")
+                    if value is not None:
+                        coverage.append(value)
+                    if page.get_attribute("#verdict", "data-state") == "good" and session.source.finished:
+                        break
+                    page.wait_for_timeout(150)
+                assert page.get_attribute("#verdict", "data-state") == "good", page.text_content("#verdict")
+                assert page.text_content("#verdict") == "good: save"
+                assert len(coverage) >= 5 and coverage[0] < coverage[-1] and coverage[-1] >= 90, coverage
+                assert page.evaluate("window.compasscalLive.updates()") >= 10
+                # the 3-D view turns with the mouse
+                page.wait_for_timeout(600)  # the last kept points have arrived
+                canvas = page.locator("#view3d")
+                before = canvas.screenshot()
+                box = canvas.bounding_box()
+                page.mouse.move(box["x"] + 200, box["y"] + 200)
+                page.mouse.down()
+                page.mouse.move(box["x"] + 350, box["y"] + 260, steps=8)
+                page.mouse.up()
+                page.wait_for_timeout(100)
+                assert canvas.screenshot() != before
+                page.screenshot(path=str(tmp_path / "live.png"))
+                # save
+                assert page.is_enabled("#save")
+                page.click("#save")
+                expect(page.locator("#message")).to_contain_text("saved to", timeout=5000)
+                assert str(out) in page.text_content("#message")
+            finally:
+                browser.close()
+    cal = Calibration.load(out)
+    assert cal.model == "full-accel" and cal.quality["predicted_heading_error_deg"]["tilt30"] < 1.0
+    assert problems == [], problems
