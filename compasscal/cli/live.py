@@ -16,6 +16,7 @@ from ..export import export_calibration
 from ..live import LiveOptions, LiveSession, make_source, parse_source
 from ..live.buffer import DEFAULT_CAPACITY
 from ..live.server import bind, make_server, new_token
+from ..live.session import stop_worker
 from .common import add_input_options
 
 DEFAULT_PORT = 8765
@@ -102,9 +103,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         done.set()
         session.stop()
+        stop_worker()
         sock.close()
-    print("\ncompasscal live: stopped" if args.no_browser and sys.stdout.isatty() else "compasscal live: stopped",
-          file=sys.stderr)
+    if args.no_browser:  # the last word: where the calibration stood when stopped
+        print(("\n" if sys.stdout.isatty() else "") + status_line(session.state()), flush=True)
+    print("compasscal live: stopped", file=sys.stderr)
     return 0
 
 

@@ -13,12 +13,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .. import quality
 from .lines import Samples
 
 #: samples kept by default: ~15 per coverage cell; a full fit on them takes tens of milliseconds
 DEFAULT_CAPACITY = 1500
+#: samples compared with the kept ones at a time
+OFFER_CHUNK = 256
 
 
 def min_spacing(radius: float, capacity: int) -> float:
@@ -53,8 +57,17 @@ class ThinnedBuffer:
         """Keep the samples of ``batch`` that are far enough from the kept ones; return how many were kept.
 
         ``centre``/``radius``: the current estimate of the raw sphere (None before any): they set the spacing and
-        the coverage cells of the eviction rule.
+        the coverage cells of the eviction rule. A large batch (a replay catching up) is taken in chunks, so the
+        distance matrices stay small (OFFER_CHUNK x capacity).
         """
+        kept = 0
+        for start in range(0, len(batch), OFFER_CHUNK):
+            rows = slice(start, start + OFFER_CHUNK)
+            kept += self._offer(Samples(batch.mag[rows], batch.accel_mps2[rows], batch.gyro_rad_s[rows],
+                                        batch.units), centre, radius)
+        return kept
+
+    def _offer(self, batch: Samples, centre: np.ndarray | None, radius: float | None) -> int:
         mag = batch.mag
         ok = np.isfinite(mag).all(axis=1)
         index = np.flatnonzero(ok)
@@ -63,9 +76,9 @@ class ThinnedBuffer:
             return 0
         spacing = min_spacing(radius, self.capacity) if radius and np.isfinite(radius) else 0.0
         if self.n and spacing > 0:
-            # vectorised: distance of every new sample to every kept one (batch x capacity)
-            d2 = _sq_distances(mag[index], self.mag[:self.n])
-            index = index[d2.min(axis=1) > spacing * spacing]
+            # vectorised: distance of every new sample to its nearest kept one
+            nearest, _ = cKDTree(self.mag[:self.n]).query(mag[index], k=1, distance_upper_bound=spacing)
+            index = index[~np.isfinite(nearest)]  # nothing kept within the spacing
         if index.size == 0:
             return 0
         chosen = _greedy_spread(mag[index], spacing)  # new samples must also be apart from each other
@@ -114,7 +127,8 @@ class ThinnedBuffer:
 
 
 def _sq_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
+    # cdist, not the |a|^2 + |b|^2 - 2ab expansion: exact, and no BLAS threads spinning up for a tiny product
+    return cdist(a, b, "sqeuclidean")
 
 
 def _greedy_spread(points: np.ndarray, spacing: float) -> np.ndarray:

@@ -11,10 +11,15 @@ for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline s
 
 from __future__ import annotations
 
+import multiprocessing
+import signal
 import threading
 import time
 import warnings
 from collections import deque
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -59,6 +64,8 @@ class LiveOptions:
     #: writes a calibration as ardupilot / px4 / c to a path and returns its warnings (the CLI passes
     #: ``compasscal.export.export_calibration``: exporters sit in a layer above this one)
     exporter: Callable[[Calibration, str, str], list[str]] | None = None
+    #: refit in a worker process (see LiveSession.refit); False: in a thread of this process
+    refit_worker: bool = True
 
 
 @dataclass
@@ -73,6 +80,7 @@ class FitView:
     preview_radius: float | None = None
     coverage: quality.Coverage | None = None
     n_fitted: int = 0
+    n_static: int = 0
     seconds: float = 0.0
     refits: int = 0
     at: float = 0.0
@@ -92,6 +100,7 @@ class LiveSession:
         self._stop = threading.Event()
         self._refit_thread = threading.Thread(target=self._refit_loop, name="compasscal-live-refit", daemon=True)
         self._fit_version = -1
+        self._generation = 0
         self.view = FitView()
         self._reset_counters()
 
@@ -119,6 +128,7 @@ class LiveSession:
             self.buffer.clear()
             self.view = FitView()
             self._fit_version = -1
+            self._generation += 1
             self._reset_counters()
 
     # ------------------------------------------------------------------------------------------------ input
@@ -168,6 +178,8 @@ class LiveSession:
             if self.buffer.version != self._fit_version or (self.source.finished and self.view.state == "collecting"):
                 try:
                     self.refit()
+                except _Stopped:
+                    return
                 except Exception as err:  # never let a bug in one refit stop the live view
                     self.view.reason = f"internal error in the refit: {err.__class__.__name__}: {err}"
 
@@ -183,43 +195,39 @@ class LiveSession:
                          metadata={"units_source": self.source.units_source})
 
     def refit(self) -> FitView:
-        """Calibrate the kept samples now, as ``calibrate`` would; update and return the view."""
+        """Calibrate the kept samples now, as ``calibrate`` would; update and return the view.
+
+        The numbers are computed in a worker process (``options.refit_worker``): a fit holds the interpreter for
+        tens of milliseconds at a time, which would delay the source and the page updates in this one.
+        """
         t0 = time.perf_counter()
         rec = self.recording()
-        view = FitView(n_fitted=len(rec), refits=self.view.refits + 1, at=time.monotonic())
         o = self.options
-        if len(rec) >= MIN_SAMPLES["minmax"]:
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    view.run = run_calibration(rec, model=o.model, field_strength=o.field_strength,
-                                               use_accel=o.use_accel, max_heading_error_deg=o.max_heading_error_deg)
-            except CompassCalError as err:
-                view.reason = str(err)
-        self._preview(rec, view)
+        args = (rec, o.model, o.field_strength, o.use_accel, o.max_heading_error_deg)
+        generation = self._generation
+        view = self._in_worker(args) if o.refit_worker else fit_view(*args)
+        view.refits, view.at = self.view.refits + 1, time.monotonic()
         self._judge(rec, view)
         view.seconds = time.perf_counter() - t0
         with self._lock:
-            self.view = view
+            if generation == self._generation:  # not from before a reset
+                self.view = view
         return view
 
-    def _preview(self, rec: Recording, view: FitView) -> None:
-        """A sphere fit for the picture while the pipeline refuses (never saved), and the coverage cells."""
-        static = quasi_static_mask(rec) if rec.has_accel and self.options.use_accel else np.zeros(len(rec), bool)
-        gravity = rec.accel_mps2[static] if static.any() else None
-        if view.run is not None:
-            view.coverage = view.run.coverage
-            return
-        if len(rec) < 10:
-            return
-        try:
-            fit = sphere.fit(rec.mag)
-        except Exception:  # a degenerate cloud (all samples alike): nothing to show yet
-            return
-        if not (np.all(np.isfinite(fit.offset)) and np.isfinite(fit.field_strength) and fit.field_strength > 0):
-            return
-        view.preview_offset, view.preview_radius = fit.offset, float(fit.field_strength)
-        view.coverage = quality.coverage(rec.mag - fit.offset, gravity)
+    def _in_worker(self, args: tuple) -> FitView:
+        global _POOL
+        future = _worker_pool().submit(fit_view, *args)
+        while True:
+            try:
+                return future.result(timeout=0.1)
+            except FutureTimeout:
+                if self._stop.is_set():  # stopping: do not wait for the fit
+                    future.cancel()
+                    raise _Stopped from None
+            except BrokenProcessPool:  # the worker died (killed, out of memory): start a new one next time
+                with _POOL_LOCK:
+                    _POOL = None
+                raise
 
     def _judge(self, rec: Recording, view: FitView) -> None:
         if view.run is not None:
@@ -250,7 +258,7 @@ class LiveSession:
             view.state = "collecting"
             view.verdict = f"keep turning: {', '.join(missing)} missing" if missing else \
                 f"keep turning: {view.reason}"
-        if rec.has_accel and self.options.use_accel and int(quasi_static_mask(rec).sum()) < MIN_STATIC_SAMPLES:
+        if rec.has_accel and self.options.use_accel and view.n_static < MIN_STATIC_SAMPLES:
             view.notes.append("hold the sensor still for a moment in each orientation: the accelerometer needs "
                               f"{MIN_STATIC_SAMPLES} quasi-static samples for the mag-to-body rotation")
 
@@ -374,3 +382,72 @@ class LiveSession:
         if v.coverage is not None:
             out["cells"] = v.coverage.field_counts.tolist()
         return out
+
+
+# ---------------------------------------------------------------------------------------------------- the refit
+def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel: bool,
+             max_heading_error_deg: float) -> FitView:
+    """The pipeline's verdict on ``rec`` (``run_calibration`` with calibrate's options), a sphere preview for the
+    picture while it refuses (never saved), and the coverage cells. Picklable in and out (runs in a worker)."""
+    view = FitView(n_fitted=len(rec))
+    if len(rec) >= MIN_SAMPLES["minmax"]:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                view.run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
+                                           max_heading_error_deg=max_heading_error_deg)
+        except CompassCalError as err:
+            view.reason = str(err)
+    static = quasi_static_mask(rec) if rec.has_accel and use_accel else np.zeros(len(rec), bool)
+    view.n_static = int(static.sum())
+    if view.run is not None:
+        view.coverage = view.run.coverage
+        return view
+    if len(rec) < 10:
+        return view
+    try:
+        fit = sphere.fit(rec.mag)
+    except Exception:  # a degenerate cloud (all samples alike): nothing to show yet
+        return view
+    if np.all(np.isfinite(fit.offset)) and np.isfinite(fit.field_strength) and fit.field_strength > 0:
+        view.preview_offset, view.preview_radius = fit.offset, float(fit.field_strength)
+        view.coverage = quality.coverage(rec.mag - fit.offset, rec.accel_mps2[static] if static.any() else None)
+    return view
+
+
+class _Stopped(Exception):
+    """The session stopped while a refit was running."""
+
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _worker_pool() -> ProcessPoolExecutor:
+    """One worker process for every session of this process, started on first use (spawned: this process has
+    threads, which fork does not copy safely)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_ignore_sigint)
+        return _POOL
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the main process stops the worker, not the signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def stop_worker() -> None:
+    """Stop the refit worker without waiting for a fit in progress (at the end of the command)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is not None:
+            # the worker holds no state worth a clean exit, and its interpreter takes ~1 s to tear down
+            # numpy/scipy: terminate it (concurrent.futures has no public call for that)
+            workers = list(getattr(_POOL, "_processes", {}).values())
+            _POOL.shutdown(wait=False, cancel_futures=True)
+            for worker in workers:
+                worker.terminate()
+            _POOL = None

@@ -25,7 +25,8 @@ def test_state_grows_to_good_and_matches_calibrate(served_replay):
     status, first = served_replay.request("/api/state")
     assert status == 200 and STATE_FIELDS <= set(first)
     assert first["state"] in ("collecting", "good", "refused")
-    good = served_replay.wait_for(lambda s: s["state"] == "good" and s["source"]["finished"], what="good")
+    good = served_replay.wait_for(lambda s: s["state"] == "good" and s["source"]["finished"]
+                                  and s["samples_fitted"] == s["samples_kept"], what="good on every sample")
     assert good["samples"] == 1500 and good["coverage_pct"] >= 90 and good["missing"] == []
     assert good["model"] == "full-accel" and good["predicted_heading_error_deg"] < 1.0
     # "good" is what calibrate accepts on the samples kept: the same pipeline on the same samples agrees

@@ -43,7 +43,7 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
 
     out = tmp_path / "live-cal.json"
     rec = simulate(1500, motion="sphere", noise_std=0.3, seed=21).recording  # 120 s of turning
-    session = replay_factory(rec, 24.0, output=str(out))  # 5 s
+    session = replay_factory(rec, 40.0, output=str(out))  # 3 s
     problems: list[str] = []
     for served in serve(session):
         with sync_playwright() as p:
@@ -62,7 +62,10 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
                     value = _number(page.text_content("#coverage") or "")
                     if value is not None:
                         coverage.append(value)
-                    if page.get_attribute("#verdict", "data-state") == "good" and session.source.finished:
+                    if page.get_attribute("#verdict", "data-state") == "good" and session.source.finished \
+                            and session.view.n_fitted == session.buffer.n:
+                        page.wait_for_timeout(300)  # that refit has reached the page
+                        coverage.append(_number(page.text_content("#coverage") or ""))
                         break
                     page.wait_for_timeout(150)
                 assert page.get_attribute("#verdict", "data-state") == "good", page.text_content("#verdict")
