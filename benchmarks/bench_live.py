@@ -35,13 +35,26 @@ TICK = os.sysconf("SC_CLK_TCK")
 WINDOW_S = 5.0
 
 
-def proc_usage(pid: int) -> tuple[float, float]:
-    """(CPU seconds used so far, resident memory in MiB) of a process, from /proc."""
+def _one(pid: int) -> tuple[float, float, int]:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
-    cpu = (int(fields[11]) + int(fields[12])) / TICK
     with open(f"/proc/{pid}/status") as f:
         rss = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+    return (int(fields[11]) + int(fields[12])) / TICK, rss, int(fields[1])
+
+
+def proc_usage(pid: int) -> tuple[float, float]:
+    """(CPU seconds used so far, resident memory in MiB) of a process and its children (the refit worker), from
+    /proc."""
+    cpu, rss, _ = _one(pid)
+    for entry in os.listdir("/proc"):
+        if entry.isdigit() and int(entry) != pid:
+            try:
+                c, r, parent = _one(int(entry))
+            except (OSError, StopIteration, IndexError):
+                continue  # gone meanwhile, or a kernel thread
+            if parent == pid:
+                cpu, rss = cpu + c, rss + r
     return cpu, rss
 
 
@@ -158,6 +171,7 @@ def phase_replay(minutes: float, speed: float) -> dict:
         t0 = time.monotonic()
         seconds = minutes * 60 / speed
         windows(proc.pid, t0, seconds, marks)
+        time.sleep(1.5)  # the last samples reach the page
         client.stop.set()
         client.join(3)
         proc.send_signal(2)
@@ -168,7 +182,7 @@ def phase_replay(minutes: float, speed: float) -> dict:
 
 
 def table(marks: list) -> str:
-    rows = ["| t (s) | CPU (% of one core) | RSS (MiB) |", "|---|---|---|"]
+    rows = ["| t (s) | CPU (% of one core, with the refit worker) | RSS (MiB, with the worker) |", "|---|---|---|"]
     rows += [f"| {t:.0f} | {cpu:.0f} | {rss:.1f} |" for t, cpu, rss in marks]
     return "\n".join(rows)
 

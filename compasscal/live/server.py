@@ -153,8 +153,9 @@ def create_app(session: LiveSession, token: str) -> TokenGuard:
                 points_now = session.display(recent=RECENT_PER_PUSH, kept=want_kept)
                 if want_kept:
                     kept_version, kept_at = points_now["version"], now
-                message = {"type": "update", "state": session.state(), "points": points_now}
-                await ws.send_text(json.dumps(_finite(message), separators=(",", ":")))
+                # points are finite by construction (LiveSession.display drops other rows): only the state is cleaned
+                message = {"type": "update", "state": _finite(session.state()), "points": points_now}
+                await ws.send_text(json.dumps(message, separators=(",", ":")))
                 await asyncio.sleep(max(0.0, period - (loop.time() - now)))
         except (WebSocketDisconnect, RuntimeError, OSError, asyncio.CancelledError):
             return

@@ -40,6 +40,14 @@ def wait(predicate, timeout=5.0):
     return False
 
 
+def free_udp_port() -> int:
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    return port
+
+
 @pytest.fixture
 def fast_silence(monkeypatch):
     monkeypatch.setattr(sources, "SILENCE_S", 0.4)
@@ -92,10 +100,7 @@ def test_serial_reads_lines_survives_unplugging_and_recovers(fast_silence, tmp_p
 
 
 def test_udp_lines_silence_and_recovery(fast_silence):
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port()
     got = Collector()
     src = UdpSource(got, f"127.0.0.1:{port}", LineParser(units="uT"))
     src.start()
@@ -128,10 +133,7 @@ def test_stdin_reads_to_the_end():
 def test_mavlink_scaled_and_highres_imu(fast_silence):
     from pymavlink import mavutil
 
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port()
     got = Collector()
     src = MavlinkSource(got, f"udpin:127.0.0.1:{port}")
     src.start()
