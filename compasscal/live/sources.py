@@ -20,8 +20,9 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InputError
-from ..units import STANDARD_GRAVITY_MPS2
+from ..io import read_recording
 from .lines import LineParser, Samples, empty_samples
+from .mavlink import MAVLINK_MESSAGES, ImuSelector, read_tlog
 
 #: a source that delivered nothing for this long is shown as silent ("no data for N s")
 SILENCE_S = 2.0
@@ -248,20 +249,6 @@ class StdinSource(_LineSource):
             self._alive("stdin")
 
 
-#: MAVLink messages read, with the scale of their accelerometer (to m/s^2), gyro (to rad/s) and magnetometer
-#: fields and the magnetometer unit: SCALED_IMU* in mG, mrad/s, mgauss; HIGHRES_IMU in m/s^2, rad/s, gauss;
-#: RAW_IMU as ArduPilot fills it (mG, mrad/s, mgauss: AP_Compass field), the sensor's raw counts elsewhere
-MAVLINK_MESSAGES = {
-    "SCALED_IMU": (STANDARD_GRAVITY_MPS2 / 1000.0, 1e-3, "mgauss", 0),
-    "SCALED_IMU2": (STANDARD_GRAVITY_MPS2 / 1000.0, 1e-3, "mgauss", 1),
-    "SCALED_IMU3": (STANDARD_GRAVITY_MPS2 / 1000.0, 1e-3, "mgauss", 2),
-    "HIGHRES_IMU": (1.0, 1.0, "gauss", None),
-    "RAW_IMU": (STANDARD_GRAVITY_MPS2 / 1000.0, 1e-3, "mgauss", None),
-}
-#: HIGHRES_IMU fields_updated bits of xmag, ymag, zmag
-HIGHRES_MAG_BITS = 0x1C0
-
-
 class MavlinkSource(Source):
     """RAW_IMU / SCALED_IMU / SCALED_IMU2 / SCALED_IMU3 / HIGHRES_IMU from a pymavlink connection.
 
@@ -275,34 +262,21 @@ class MavlinkSource(Source):
                  baud: int = 115200) -> None:
         super().__init__(sink, LineParser(units=units))
         self.connection = connection
-        self.instance = 0 if instance is None else instance
+        self.selector = ImuSelector(instance)
         self.baud = baud
-        self.message: str | None = None
         self._units_option = units
 
     @property
+    def message(self) -> str | None:
+        return self.selector.message
+
+    @property
     def units(self) -> str:
-        if self._units_option:
-            return self._units_option
-        return MAVLINK_MESSAGES[self.message][2] if self.message else "mgauss"
+        return self._units_option or self.selector.units or "mgauss"
 
     @property
     def units_source(self) -> str:
         return "option" if self._units_option else "header"
-
-    def _wanted(self, msg) -> bool:
-        name = msg.get_type()
-        if name not in MAVLINK_MESSAGES or (self.message is not None and name != self.message):
-            return False
-        fixed = MAVLINK_MESSAGES[name][3]
-        index = fixed if fixed is not None else int(getattr(msg, "id", 0) or 0)
-        if index != self.instance:
-            return False
-        if name == "HIGHRES_IMU" and not (msg.fields_updated & HIGHRES_MAG_BITS):
-            return False  # no new magnetometer reading in this message
-        if self.message is None:
-            self.message = name
-        return True
 
     def run(self) -> None:
         from pymavlink import mavutil
@@ -329,19 +303,16 @@ class MavlinkSource(Source):
     def _read(self, link) -> None:
         types = list(MAVLINK_MESSAGES)
         while not self._stop.is_set():
-            rows = []
+            wanted = []
             deadline = time.monotonic() + REPLAY_TICK_S
             while time.monotonic() < deadline:  # gather what is waiting into one batch
                 msg = link.recv_match(type=types, blocking=True, timeout=POLL_S)
                 if msg is None:
                     break
-                if self._wanted(msg):
-                    rows.append((msg.xmag, msg.ymag, msg.zmag, msg.xacc, msg.yacc, msg.zacc,
-                                 msg.xgyro, msg.ygyro, msg.zgyro))
-            if rows:
-                table = np.asarray(rows, dtype=np.float64)
-                acc, gyr, _, _ = MAVLINK_MESSAGES[self.message]
-                self.emit(Samples(table[:, 0:3], table[:, 3:6] * acc, table[:, 6:9] * gyr, self.units))
+                if self.selector.wanted(msg):
+                    wanted.append(msg)
+            if wanted:
+                self.emit(Samples(*self.selector.rows(wanted), self.units))
             self._alive(f"mavlink {self.connection}" + (f" ({self.message})" if self.message else ""))
 
 
@@ -411,8 +382,8 @@ def make_source(spec: SourceSpec, sink: Sink, *, baud: int = 115200, speed: floa
         return StdinSource(sink, parser())
     if spec.kind == "mavlink":
         return MavlinkSource(sink, spec.target, instance=instance, units=units, baud=baud)
-    from ..io import read_recording
-
+    if spec.target.lower().endswith(".tlog"):  # a ground station's telemetry log: the same messages, replayed
+        return ReplaySource(sink, read_tlog(spec.target, instance=instance, units=units), speed)
     rec = read_recording(spec.target, columns=columns, units=units, accel_units=accel_units,
                          gyro_units=gyro_units, instance=instance)
     return ReplaySource(sink, rec, speed)

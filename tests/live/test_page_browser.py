@@ -43,18 +43,18 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
 
     out = tmp_path / "live-cal.json"
     rec = simulate(1500, motion="sphere", noise_std=0.3, seed=21).recording  # 120 s of turning
-    session = replay_factory(rec, 40.0, output=str(out))  # 3 s
+    session = replay_factory(rec, 30.0, output=str(out))  # 4 s
     problems: list[str] = []
-    for served in serve(session):
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=chromium, headless=True,
-                                        args=["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                    args=["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+                if m.type in ("error", "warning") else None)
+        page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+        page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
+        for served in serve(session):  # the replay starts once the browser is up
             try:
-                page = browser.new_page(viewport={"width": 1280, "height": 900})
-                page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
-                        if m.type in ("error", "warning") else None)
-                page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
-                page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
                 page.goto(f"{served.url}/?token={TOKEN}")
                 coverage: list[float] = []
                 deadline = time.monotonic() + 20

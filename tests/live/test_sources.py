@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from compasscal.errors import InputError
+from compasscal.errors import InputError, LogFormatError
 from compasscal.live import sources
 from compasscal.live.lines import LineParser
 from compasscal.live.sources import MavlinkSource, SerialSource, StdinSource, UdpSource, parse_source
@@ -158,7 +158,7 @@ def test_mavlink_scaled_and_highres_imu(fast_silence):
     # HIGHRES_IMU (gauss, m/s^2, rad/s) counts only messages with a new magnetometer reading
     got = Collector()
     hi = MavlinkSource(got, f"udpin:127.0.0.1:{port}")
-    accepted = [hi._wanted(m) for m in (_highres(0x1C0), _highres(0x007))]
+    accepted = [hi.selector.wanted(m) for m in (_highres(0x1C0), _highres(0x007))]
     assert accepted == [True, False] and hi.units == "gauss"
 
 
@@ -166,3 +166,36 @@ def _highres(fields_updated):
     from pymavlink.dialects.v20 import common
 
     return common.MAVLink_highres_imu_message(0, 0, 0, -9.8, 0, 0, 0, 0.2, 0.1, 0.4, 0, 0, 0, 20, fields_updated, 0)
+
+
+def test_tlog_replay(tmp_path):
+    """A ground station's .tlog (8-byte big-endian microsecond time stamp before each packet) replays like any
+    recording: SCALED_IMU in mG, mrad/s, mgauss."""
+    import struct
+
+    from pymavlink.dialects.v20 import common
+
+    from compasscal.live.mavlink import read_tlog
+    from compasscal.simulate import simulate
+
+    rec = simulate(300, motion="sphere", seed=9, duration_s=30.0).recording  # 10 Hz
+    mav = common.MAVLink(None, srcSystem=1)
+    path = tmp_path / "flight.tlog"
+    with open(path, "wb") as f:
+        for k in range(len(rec)):
+            mag = np.round(rec.mag[k] * 10).astype(int)  # uT -> mgauss
+            acc = np.round(rec.accel_mps2[k] / 9.80665 * 1000).astype(int)
+            gyr = np.round(rec.gyro_rad_s[k] * 1000).astype(int)
+            msg = common.MAVLink_scaled_imu_message(k * 100, *acc, *gyr, *mag, 0)
+            f.write(struct.pack(">Q", int(1.7e15) + k * 100_000) + msg.pack(mav))
+    tlog = read_tlog(path)
+    assert len(tlog) == 300 and tlog.units == "mgauss" and tlog.metadata["mavlink_message"] == "SCALED_IMU"
+    np.testing.assert_allclose(tlog.mag * 0.1, rec.mag, atol=0.051)  # mgauss -> uT, rounding
+    np.testing.assert_allclose(np.diff(tlog.t_s), 0.1, atol=1e-6)
+    got = Collector()
+    src = sources.make_source(parse_source(f"replay:{path}"), got, speed=100.0)
+    src.start()
+    assert wait(lambda: src.finished)
+    assert len(got.mag) == 300 and src.units == "mgauss"
+    with pytest.raises(LogFormatError, match=r"\(instance 2\) in this .tlog"):
+        read_tlog(path, instance=2)
