@@ -15,6 +15,7 @@ import time
 import pytest
 
 from compasscal.calibration import Calibration
+from compasscal.export import export_calibration
 from compasscal.simulate import simulate
 
 from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
@@ -43,7 +44,7 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
 
     out = tmp_path / "live-cal.json"
     rec = simulate(1500, motion="sphere", noise_std=0.3, seed=21).recording  # 120 s of turning
-    session = replay_factory(rec, 30.0, output=str(out))  # 4 s
+    session = replay_factory(rec, 30.0, output=str(out), exporter=export_calibration)  # 4 s
     problems: list[str] = []
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, headless=True,
@@ -89,6 +90,9 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
                 page.click("#save")
                 expect(page.locator("#message")).to_contain_text("saved to", timeout=5000)
                 assert str(out) in page.text_content("#message")
+                page.click("#export-px4")
+                expect(page.locator("#message")).to_contain_text("px4 written to", timeout=5000)
+                assert "CAL_MAG0_XOFF" in out.with_suffix(".params").read_text()
             finally:
                 browser.close()
     cal = Calibration.load(out)

@@ -55,11 +55,11 @@
     setText("refit", s.refit.count + " refits, last " + fmt(s.refit.seconds * 1000, 3) + " ms on " +
             s.samples_fitted + " samples");
     setText("reason", s.state === "good" ? "" : s.reason);
-    var list = $("warnings"), html = s.warnings.map(function (w) { return w; });
-    if (list.getAttribute("data-n") !== JSON.stringify(html)) {
-      list.setAttribute("data-n", JSON.stringify(html));
+    var list = $("warnings"), shown = JSON.stringify(s.warnings);
+    if (list.getAttribute("data-shown") !== shown) {  // rebuilt only when the warnings change
+      list.setAttribute("data-shown", shown);
       while (list.firstChild) list.removeChild(list.firstChild);
-      html.forEach(function (w) { var li = document.createElement("li"); li.textContent = w; list.appendChild(li); });
+      s.warnings.forEach(function (w) { var li = document.createElement("li"); li.textContent = w; list.appendChild(li); });
     }
     $("save").disabled = !s.can_save;
     var exports = document.querySelectorAll("button.export");
@@ -95,9 +95,9 @@
     };
   }
 
-  function post(path, done) {
+  function post(path, params, done) {
     var xhr = new XMLHttpRequest();
-    xhr.open("POST", path + q + (path.indexOf("?") >= 0 ? "" : ""));
+    xhr.open("POST", path + q + params);
     xhr.onload = function () {
       var body = {};
       try { body = JSON.parse(xhr.responseText); } catch (err) { body = {error: xhr.responseText}; }
@@ -109,7 +109,7 @@
   function message(text, ok) { var m = $("message"); m.textContent = text; m.className = "message " + (ok ? "ok" : "error"); }
 
   $("save").addEventListener("click", function () {
-    post("api/save", function (status, body) {
+    post("api/save", "", function (status, body) {
       if (status === 200) message("saved to " + body.path, true); else message(body.error || "not saved", false);
     });
   });
@@ -117,18 +117,17 @@
   for (var i = 0; i < exports.length; i++) {
     exports[i].addEventListener("click", function (e) {
       var fmtName = e.target.getAttribute("data-format");
-      var xhr = new XMLHttpRequest();
-      xhr.open("POST", "api/export" + q + "&format=" + encodeURIComponent(fmtName));
-      xhr.onload = function () {
-        var body = JSON.parse(xhr.responseText);
-        if (xhr.status === 200) message(fmtName + " written to " + body.path + (body.warnings.length ? " (" + body.warnings.join("; ") + ")" : ""), true);
-        else message(body.error || "not exported", false);
-      };
-      xhr.send();
+      post("api/export", "&format=" + encodeURIComponent(fmtName), function (status, body) {
+        if (status === 200) {
+          message(fmtName + " written to " + body.path + (body.warnings.length ? " (" + body.warnings.join("; ") + ")" : ""), true);
+        } else {
+          message(body.error || "not exported", false);
+        }
+      });
     });
   }
   $("reset").addEventListener("click", function () {
-    post("api/reset", function (status) { message(status === 200 ? "all samples forgotten" : "reset failed", status === 200); });
+    post("api/reset", "", function (status) { message(status === 200 ? "all samples forgotten" : "reset failed", status === 200); });
   });
   ["raw", "cal", "cells"].forEach(function (name) {
     $("show-" + name).addEventListener("change", function (e) { view.show(name, e.target.checked); });
