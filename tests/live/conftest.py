@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import threading
 import time
 import urllib.error
@@ -18,6 +19,15 @@ from compasscal.live.sources import ReplaySource
 from compasscal.simulate import simulate
 
 TOKEN = "test-token"
+
+
+def free_udp_port() -> int:
+    """A UDP port on loopback that nothing listens on (now)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    return port
 
 
 def sphere_recording(n: int = 1500, seed: int = 11):
@@ -83,6 +93,6 @@ def replay_factory():
 
 @pytest.fixture
 def served_replay(replay_factory, tmp_path):
-    """A full-sphere simulation (1500 samples, 120 s) replayed at x60 (2 s), saving to tmp_path/cal.json."""
-    session = replay_factory(sphere_recording(), 60.0, output=str(tmp_path / "cal.json"))
+    """A full-sphere simulation (1500 samples, 120 s) replayed at x80 (1.5 s), saving to tmp_path/cal.json."""
+    session = replay_factory(sphere_recording(), 80.0, output=str(tmp_path / "cal.json"))
     yield from serve(session)

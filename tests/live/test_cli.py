@@ -40,7 +40,7 @@ def url_of(proc) -> str:
 
 
 def test_url_with_random_token_then_ctrl_c_stops_within_two_seconds(recording_csv, tmp_path):
-    proc = start(["--source", f"replay:{recording_csv}", "--speed", "50", "--port", "0", "--no-browser",
+    proc = start(["--source", f"replay:{recording_csv}", "--speed", "100", "--port", "0", "--no-browser",
                   "-o", str(tmp_path / "cal.json")])
     try:
         url = url_of(proc)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import time
 
 import pytest
@@ -13,10 +14,11 @@ from compasscal.calibrate import run_calibration
 from compasscal.calibration import Calibration
 from compasscal.errors import FitRefused
 from compasscal.export import export_calibration
+from compasscal.live import LineParser, LiveOptions, LiveSession, sources
 from compasscal.live.server import PUSH_HZ
 from compasscal.simulate import simulate
 
-from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
+from conftest import TOKEN, free_udp_port, serve  # noqa: E402  (tests/live/conftest.py)
 
 STATE_FIELDS = {"state", "samples", "coverage_pct", "model", "predicted_heading_error_deg", "missing", "warnings"}
 
@@ -106,3 +108,28 @@ def test_impossible_field_strength_is_refused_not_collecting(replay_factory):
     for served in serve(replay_factory(rec, 200.0)):
         state = served.wait_for(lambda s: s["state"] == "refused", what="refused")
         assert "check --units" in state["verdict"]
+
+
+def test_udp_malformed_lines_and_silence_are_shown_and_recovered(monkeypatch):
+    monkeypatch.setattr(sources, "SILENCE_S", 0.5)
+    port = free_udp_port()
+    rec = simulate(400, motion="sphere", seed=8).recording
+    session = LiveSession(lambda sink: sources.UdpSource(sink, f"127.0.0.1:{port}", LineParser(units="uT")),
+                          LiveOptions())
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for served in serve(session):
+            lines = [",".join(f"{v:.6g}" for v in row) for row in rec.mag[:200]]
+            lines[10] = "mx=oops"
+            lines[20] = "\x00\x01garbage"
+            for k in range(0, 200, 20):
+                out.sendto("\n".join(lines[k:k + 20]).encode(), ("127.0.0.1", port))
+            state = served.wait_for(lambda s: s["samples"] == 198 and s["source"]["silent"], what="silence")
+            assert state["source"]["malformed_lines"] == 2
+            assert any("2 malformed line(s)" in w for w in state["warnings"])
+            assert any("no data for" in w for w in state["warnings"])
+            out.sendto("\n".join(lines[:5]).encode(), ("127.0.0.1", port))  # data return
+            state = served.wait_for(lambda s: not s["source"]["silent"], what="recovery")
+            assert state["samples"] == 203 and "streaming" in state["source"]["status"]
+    finally:
+        out.close()

@@ -44,7 +44,7 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
 
     out = tmp_path / "live-cal.json"
     rec = simulate(1500, motion="sphere", noise_std=0.3, seed=21).recording  # 120 s of turning
-    session = replay_factory(rec, 30.0, output=str(out), exporter=export_calibration)  # 4 s
+    session = replay_factory(rec, 40.0, output=str(out), exporter=export_calibration)  # 3 s
     problems: list[str] = []
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, headless=True,

@@ -15,6 +15,8 @@ from compasscal.live import sources
 from compasscal.live.lines import LineParser
 from compasscal.live.sources import MavlinkSource, SerialSource, StdinSource, UdpSource, parse_source
 
+from conftest import free_udp_port  # noqa: E402  (tests/live/conftest.py)
+
 
 class Collector:
     def __init__(self):
@@ -38,14 +40,6 @@ def wait(predicate, timeout=5.0):
             return True
         time.sleep(0.02)
     return False
-
-
-def free_udp_port() -> int:
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
-    return port
 
 
 @pytest.fixture
