@@ -101,6 +101,7 @@ class LiveSession:
         self._refit_thread = threading.Thread(target=self._refit_loop, name="compasscal-live-refit", daemon=True)
         self._fit_version = -1
         self._generation = 0
+        self.worker_note = ""
         self.view = FitView()
         self._reset_counters()
 
@@ -205,7 +206,16 @@ class LiveSession:
         o = self.options
         args = (rec, o.model, o.field_strength, o.use_accel, o.max_heading_error_deg)
         generation = self._generation
-        view = self._in_worker(args) if o.refit_worker else fit_view(*args)
+        view = None
+        if o.refit_worker:
+            try:
+                view = self._in_worker(args)
+            except RuntimeError as err:
+                # e.g. a script without an ``if __name__ == "__main__":`` guard cannot spawn: refit here instead
+                o.refit_worker = False
+                self.worker_note = f"refits run in this process (no worker process: {str(err).split('.')[0]})"
+        if view is None:
+            view = fit_view(*args)
         view.refits, view.at = self.view.refits + 1, time.monotonic()
         self._judge(rec, view)
         view.seconds = time.perf_counter() - t0
@@ -322,7 +332,7 @@ class LiveSession:
             fit = {"preview": True, "model": "sphere", "offset": v.preview_offset.tolist(),
                    "field_strength": v.preview_radius, "units": src.units}
         warnings_out = list(cal.warnings) if cal is not None else []
-        warnings_out += v.notes + src.parser.notes + src.notes
+        warnings_out += v.notes + src.parser.notes + src.notes + ([self.worker_note] if self.worker_note else [])
         if src.parser.malformed:
             warnings_out.append(f"{src.parser.malformed} malformed line(s) ignored; last: "
                                 f"{src.parser.malformed_examples[-1]!r}")
