@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import gc
 import ipaddress
 import sys
 import threading
@@ -90,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"compasscal live: {url}", flush=True)
     print(f"compasscal live: reading {args.source}; Ctrl-C stops", file=sys.stderr, flush=True)
     server = make_server(session, token, sock)
+    # the modules loaded so far (numpy, scipy, starlette, ...) are never garbage: keep the collector from walking
+    # them on every full collection, which stalls the page updates by tens of milliseconds
+    gc.freeze()
     session.start()
     done = threading.Event()
     if args.no_browser:

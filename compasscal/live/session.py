@@ -12,6 +12,7 @@ for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline s
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import threading
 import time
@@ -430,6 +431,7 @@ class _Stopped(Exception):
 
 
 _POOL: ProcessPoolExecutor | None = None
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _POOL_LOCK = threading.Lock()
 
 
@@ -441,6 +443,19 @@ def _worker_pool() -> ProcessPoolExecutor:
         if _POOL is None:
             _POOL = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_ignore_sigint)
+            # a fit of ~1500 samples gains nothing from BLAS threads, and on a small machine their spinning
+            # takes the cores the source and the page need: the worker (started by this first task, and
+            # inheriting the environment then) runs single-threaded BLAS
+            saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+            os.environ.update({k: "1" for k in _BLAS_THREADS})
+            try:
+                _POOL.submit(int).result()
+            finally:
+                for key, value in saved.items():
+                    if value is None:
+                        os.environ.pop(key, None)
+                    else:
+                        os.environ[key] = value
         return _POOL
 
 
