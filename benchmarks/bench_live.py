@@ -14,6 +14,7 @@ Prints a table per phase and a summary; ``python benchmarks/bench_live.py [--sec
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import socket
@@ -194,6 +195,8 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=60.0, help="replay speed (60: one hour in one minute)")
     args = parser.parse_args()
 
+    # this process plays the sensor and the page: its own garbage collection must not delay the time stamps
+    gc.disable()
     udp = phase_udp(args.seconds)
     print(f"## UDP input at 1000 samples/s for {args.seconds:g} s\n")
     print("| figure | measured | target |\n|---|---|---|")
