@@ -23,12 +23,6 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import parse_qs
 
-from starlette.applications import Starlette
-from starlette.requests import Request
-from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Response
-from starlette.routing import Route, WebSocketRoute
-from starlette.websockets import WebSocket, WebSocketDisconnect
-
 from .. import quality
 from ..errors import CompassCalError, InputError
 from .session import LiveSession
@@ -71,12 +65,10 @@ class TokenGuard:
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008, "reason": text})
             return
-        await JSONResponse({"error": text}, status_code=status)(scope, receive, send)
-
-
-def _json(data, status: int = 200) -> Response:
-    return Response(json.dumps(_finite(data), separators=(",", ":")), status_code=status,
-                    media_type="application/json", headers={"Cache-Control": "no-store"})
+        body = json.dumps({"error": text}).encode()
+        await send({"type": "http.response.start", "status": status,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
 
 
 def _finite(value):
@@ -92,6 +84,16 @@ def _finite(value):
 
 def create_app(session: LiveSession, token: str) -> TokenGuard:
     """The ASGI application for ``session``, guarded by ``token``."""
+    # starlette is imported here, when a page is served: every other compasscal command starts without it
+    from starlette.applications import Starlette
+    from starlette.requests import Request
+    from starlette.responses import FileResponse, HTMLResponse, Response
+    from starlette.routing import Route, WebSocketRoute
+    from starlette.websockets import WebSocket, WebSocketDisconnect
+
+    def _json(data, status: int = 200) -> Response:
+        return Response(json.dumps(_finite(data), separators=(",", ":")), status_code=status,
+                        media_type="application/json", headers={"Cache-Control": "no-store"})
 
     def csp(request: Request) -> str:
         host = request.headers.get("host", "")

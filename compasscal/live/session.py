@@ -338,7 +338,8 @@ class LiveSession:
             warnings_out.append(f"{src.parser.malformed} malformed line(s) ignored; last: "
                                 f"{src.parser.malformed_examples[-1]!r}")
         if src.silent:
-            warnings_out.append(f"source: {src.status}")
+            warnings_out.append(f"source {src.kind}: no data for {time.monotonic() - src.last_data:.1f} s "
+                                "(disconnected or silent; it is picked up again when data return)")
         if src.units_source == "default":
             warnings_out.append("no unit given or found in the header: readings taken as raw counts (pass --units)")
         return {
