@@ -18,9 +18,10 @@ from ..errors import CompassCalError
 from .common import Progress
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
-EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report"}
+EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report", "starlette": "live",
+          "uvicorn": "live", "serial": "live"}
 
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export")
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export", "live")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -35,7 +35,7 @@ GYRO_UNITS = ("rad/s", "deg/s")
 _UNIT_SUFFIX = re.compile(r"[_\s](ut|nt|gauss|mgauss|mg|ga|counts|lsb|g|mps2|ms2|rads|rad/s|dps|degs|deg/s|s|us|ms)$")
 
 
-def _key(name: str) -> str:
+def column_key(name: str) -> str:
     name = re.sub(r"\[.*?\]|\(.*?\)", "", name.strip().lower()).strip()
     name = _UNIT_SUFFIX.sub("", name)
     return re.sub(r"[\s_\-.]", "", name)
@@ -51,7 +51,7 @@ def _time_scale(name: str) -> float:
     return 1.0
 
 
-def _find(keys: list[str], quantity: str) -> list[int] | None:
+def find_columns(keys: list[str], quantity: str) -> list[int] | None:
     for pattern in _PATTERNS[quantity]:
         idx = [keys.index(pattern.format(a=a)) if pattern.format(a=a) in keys else -1 for a in _AXES]
         if all(i >= 0 for i in idx):
@@ -141,7 +141,7 @@ def _numeric_fast(text: str, path, columns: str | None):
     if delimiter not in ",;\t":
         return None
     header = [h.strip() for h in next(csv.reader([line], delimiter=delimiter, skipinitialspace=True))]
-    keys = [_key(h) for h in header]
+    keys = [column_key(h) for h in header]
     if all(_is_number(h) for h in header if h):
         return None
     selected = _select_columns(header, keys, columns, path)
@@ -227,7 +227,7 @@ def _parse_careful(text: str, path, columns: str | None):
     reader = csv.reader(io.StringIO("\n".join(lines)), delimiter=delimiter, skipinitialspace=True)
     rows = list(reader)
     header = [h.strip() for h in rows[0]]
-    keys = [_key(h) for h in header]
+    keys = [column_key(h) for h in header]
     if all(_is_number(h) for h in header if h):
         raise InputError(f"{path}: the first row holds numbers, not column names; add a header like 't,mx,my,mz'")
     body = rows[1:]
@@ -264,7 +264,7 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
     if gyro is not None and np.all(np.isnan(gyro)):
         gyro = None
     if accel is not None:
-        accel = accel * _accel_scale(accel, accel_units, path)
+        accel = accel * accel_scale(accel, accel_units, path)
     if gyro is not None:
         if gyro_units not in GYRO_UNITS:
             raise InputError(f"unknown gyro unit {gyro_units!r}; use rad/s or deg/s")
@@ -304,7 +304,7 @@ def _select_columns(header: list[str], keys: list[str], columns: str | None, pat
         selected = {"mag": idx[0:3], "accel": idx[3:6] or None, "gyro": idx[6:9] or None}
     else:
         for quantity in ("mag", "accel", "gyro"):
-            selected[quantity] = _find(keys, quantity)
+            selected[quantity] = find_columns(keys, quantity)
         if selected["mag"] is None:
             raise InputError(f"{path}: no magnetometer columns found in header ({', '.join(header)}); "
                              "name them mx,my,mz or pass --columns")
@@ -325,7 +325,7 @@ def unit_from_header(name: str) -> str | None:
     return normalise_unit(m.group(1)) if m else None
 
 
-def _accel_scale(accel: np.ndarray, accel_units: str, path) -> float:
+def accel_scale(accel: np.ndarray, accel_units: str, path) -> float:
     if accel_units not in ACCEL_UNITS:
         raise InputError(f"unknown accelerometer unit {accel_units!r}; use g, mps2 or auto")
     if accel_units == "g":
