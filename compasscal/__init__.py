@@ -15,13 +15,26 @@ The API the command line is built on::
 
 __version__ = "0.1.0"
 
-from .calibrate import CalibrationRun, calibrate, run_calibration  # noqa: E402
-from .calibration import Calibration  # noqa: E402
-from .errors import CalibrationFileError, CompassCalError, FieldModelError, FitRefused, InputError  # noqa: E402
-from .io import read_recording  # noqa: E402
-from .recording import GpsFix, Recording  # noqa: E402
-from .simulate import scenario, simulate  # noqa: E402
+# Names are imported on first use (PEP 562), so that ``compasscal`` itself loads instantly: the command line can
+# then catch a Ctrl-C that arrives while numpy and scipy are still loading, and print one line instead of a traceback.
+_EXPORTS = {"CalibrationRun": ".calibrate", "calibrate": ".calibrate", "run_calibration": ".calibrate",
+            "Calibration": ".calibration", "CalibrationFileError": ".errors", "CompassCalError": ".errors",
+            "FieldModelError": ".errors", "FitRefused": ".errors", "InputError": ".errors",
+            "read_recording": ".io", "GpsFix": ".recording", "Recording": ".recording", "scenario": ".simulate",
+            "simulate": ".simulate"}
 
-__all__ = ["Calibration", "CalibrationFileError", "CalibrationRun", "CompassCalError", "FieldModelError",
-           "FitRefused", "GpsFix", "InputError", "Recording", "calibrate", "read_recording", "run_calibration",
-           "scenario", "simulate", "__version__"]
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        import importlib
+
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'compasscal' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,37 +1,207 @@
-"""Atomic file output: a reader never sees a half-written file, and a failure leaves no file behind."""
+"""Atomic file output: a reader never sees a half-written file, and a failure leaves no file behind.
+
+What ``atomic_open`` guarantees, and why:
+
+* the file appears under its name only complete (written to a temporary in the same folder, then renamed);
+* a symlink at the path is written *through*: its target is replaced, the link stays (replacing the link itself
+  would leave the file it points to stale);
+* FIFOs, devices, sockets and directories are refused (a rename would turn ``/dev/full`` into a JSON file), and so
+  is a read-only file (root may rename over it, but its mode says "do not change me");
+* the permissions of a file being replaced are kept; a new file gets those of an ordinary ``open()``;
+* the temporary cannot outlive the process on Linux: it is an anonymous ``O_TMPFILE`` inode that gets a name
+  (``linkat``) only to be renamed over the target. Elsewhere, or on a file system without ``O_TMPFILE``, it is named
+  ``.<name>.<random>.compasscal-<pid>.tmp`` and any such file whose process is gone is removed by the next write
+  into that folder (a SIGKILL cannot be caught).
+
+``check_output`` runs the same checks without writing, so a command can check every output path before it writes
+the first one (and refuse an output that is one of its inputs).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
-import tempfile
+import re
+import secrets
+import stat
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Iterable, Iterator
+
+from .errors import InputError
+
+#: marks our named temporaries (with the writer's pid) so a later run can tell a stale one from someone's file
+TMP_TAG = "compasscal"
+_TMP_NAME = re.compile(r"^\..+\.[0-9a-f]{8}\." + TMP_TAG + r"-(\d+)\.tmp$")
+_PROC_FD = "/proc/self/fd"
+
+_KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def output_target(path: str | os.PathLike) -> Path:
+    """The file that writing ``path`` creates or replaces: the final target of a symlink (chain), else ``path``."""
+    return Path(os.path.realpath(os.fspath(path)))
+
+
+def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = ()) -> Path:
+    """Refuse (InputError, one line naming the fix) an output path that cannot be written atomically, or that is
+    one of ``inputs`` (by resolved path or inode: writing it would destroy the input). Returns the target."""
+    shown = os.fspath(path)
+    if not shown:
+        raise InputError("the output file name is empty")
+    target = output_target(path)
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"{shown}: cannot be written ({exc.strerror})") from None
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{shown}: is a directory; give a file name to write")
+        for test, kind in _KINDS:
+            if test(st.st_mode):
+                raise InputError(f"{shown}: is {kind}, not a regular file; compasscal writes regular files only "
+                                 "(atomically, by rename): give a file name")
+        if not st.st_mode & 0o222 or not os.access(target, os.W_OK):
+            raise InputError(f"{shown}: the file is read-only; make it writable (chmod u+w) or write elsewhere")
+    for source in inputs:
+        if source is not None and _same_file(target, source):
+            raise InputError(f"{shown}: is also an input ({os.fspath(source)}); writing it would destroy the "
+                             "input: give another output name")
+    folder = target.parent
+    if not folder.is_dir():
+        raise InputError(f"{shown}: the folder {folder} does not exist; create it first")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: cannot write in {folder} (permission denied)")
+    return target
+
+
+def check_output_dir(path: str | os.PathLike) -> Path:
+    """Refuse a directory to be written into (``--report DIR``) that is a file or cannot be created or written."""
+    shown = os.fspath(path)
+    directory = Path(os.path.realpath(shown))
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"{shown}: {existing} exists and is not a directory; give a folder for the report")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: cannot write in {existing} (permission denied)")
+    return directory
+
+
+def _same_file(target: Path, source: str | os.PathLike) -> bool:
+    if output_target(source) == target:
+        return True
+    try:
+        return os.path.samefile(target, source)  # hard links, bind mounts
+    except OSError:
+        return False
 
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
-    """Open a temporary file beside ``path``; rename it over ``path`` only if the block finishes without error."""
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(21, "is a directory; give a file name to write", str(path))
-    directory = path.parent if str(path.parent) else Path(".")
+    """Open a temporary file beside ``path``'s target; put it in place only if the block finishes without error."""
+    target = check_output(path)
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:  # name the file the user asked for, not our temporary one
-        raise OSError(exc.errno, f"cannot write here ({exc.strerror})", str(path)) from None
+        mode_bits = stat.S_IMODE(os.stat(target).st_mode)  # keep the permissions of the file we replace
+    except FileNotFoundError:
+        mode_bits = 0o666 & ~_umask()
+    remove_stale_temporaries(target.parent)
+    fd, tmp_name = _temporary(target)
     try:
-        # mkstemp makes the file owner-only; give it the permissions an ordinary open() would
-        os.chmod(tmp_name, 0o666 & ~_umask())
-        with os.fdopen(fd, mode, **kwargs) as handle:
+        os.fchmod(fd, mode_bits)
+        with os.fdopen(fd, mode, closefd=False, **kwargs) as handle:
             yield handle
             handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp_name)
-        raise
+            os.fsync(fd)
+        if tmp_name is None:  # anonymous inode: give it a name only now, and rename it at once
+            tmp_name = _link_name(target)
+            _link_anonymous(fd, tmp_name)
+        os.replace(tmp_name, target)
+        tmp_name = None
+        _fsync_dir(target.parent)
+    finally:
+        os.close(fd)
+        if tmp_name is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp_name)
+
+
+def _temporary(target: Path) -> tuple[int, str | None]:
+    """(fd, name): an anonymous O_TMPFILE inode (name None) where the system has it, else a named temporary."""
+    folder = target.parent
+    if hasattr(os, "O_TMPFILE") and os.path.isdir(_PROC_FD):
+        try:
+            return os.open(folder, os.O_TMPFILE | os.O_WRONLY, 0o600), None
+        except OSError as exc:
+            if exc.errno not in (errno.EOPNOTSUPP, errno.EISDIR, errno.EINVAL, errno.ENOENT):
+                raise _named_error(exc, target) from None
+    name = _link_name(target)
+    try:
+        return os.open(name, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600), name
+    except OSError as exc:
+        raise _named_error(exc, target) from None
+
+
+def _link_anonymous(fd: int, name: str) -> None:
+    """linkat(/proc/self/fd/N, name, AT_SYMLINK_FOLLOW); os.link uses linkat (not link) only with a dir fd."""
+    dir_fd = os.open(os.path.dirname(name), os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.link(f"{_PROC_FD}/{fd}", os.path.basename(name), dst_dir_fd=dir_fd, follow_symlinks=True)
+    finally:
+        os.close(dir_fd)
+
+
+def _named_error(exc: OSError, target: Path) -> OSError:
+    # name the file the user asked for, not our temporary one
+    return OSError(exc.errno, f"cannot write here ({exc.strerror})", str(target))
+
+
+def _link_name(target: Path) -> str:
+    return str(target.parent / f".{target.name}.{secrets.token_hex(4)}.{TMP_TAG}-{os.getpid()}.tmp")
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove our named temporaries in ``folder`` whose writing process no longer exists (killed by SIGKILL or a
+    power cut before it could clean up); returns what was removed. Files of running processes are left alone."""
+    removed = []
+    try:
+        names = [n for n in os.listdir(folder) if n.endswith(".tmp") and f".{TMP_TAG}-" in n]
+    except OSError:
+        return removed
+    for name in names:
+        match = _TMP_NAME.match(name)
+        if not match or _alive(int(match.group(1))):
+            continue
+        path = Path(folder) / name
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists but is not ours (EPERM)
+        return True
+    return True
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def _umask() -> int:

@@ -10,7 +10,7 @@ from ..calibration import Calibration
 from ..errors import InputError
 from ..io import write_table
 from ..units import convert_field
-from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
+from .common import add_input_options, adopt_calibration_units, check_outputs, load_input, warn_if_axes_differ
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs(files=[args.output], inputs=[args.calibration, args.input])
     cal = Calibration.load(args.calibration)
     warn_if_axes_differ(cal, args)
     rec = adopt_calibration_units(load_input(args, args.input), cal.units)

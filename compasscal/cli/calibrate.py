@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-import os
 from importlib import resources
 
 from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
 from ..summary import format_calibration
-from .common import Progress, add_input_options, input_axes, load_input
+from .common import Progress, add_input_options, check_outputs, input_axes, load_input
 
 EXAMPLE = "ckexplorer_acc_mag_log.csv"
 
@@ -45,8 +44,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give a recording to calibrate, or --example for the bundled one")
     path = example_path() if args.example else args.input
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
-    if report_dir and os.path.exists(report_dir) and not os.path.isdir(report_dir):
-        raise InputError(f"--report {report_dir}: exists and is not a directory")
+    check_outputs(files=[args.output], dirs=[report_dir], inputs=[path])
     rec = load_input(args, path)
     result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
                              use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
@@ -54,16 +52,17 @@ def run(args: argparse.Namespace) -> int:
     from ..report import format_report_metrics, report_metrics  # matplotlib: loaded only when needed
 
     cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": input_axes(args)})
-    # files first: a closed pipe on stdout must not cost the user the calibration
-    if args.output:
-        cal.save(args.output)
+    # everything that can fail comes before the calibration file, which is written last: a file delivered is
+    # never followed by a failure (and a closed pipe on stdout must not cost the user the calibration)
+    text = "\n".join([f"{path}: {len(rec)} samples read", format_calibration(cal),
+                      format_report_metrics(report_metrics(result))])
     page = None
     if report_dir:
         from ..report import write_calibration_report
         page = write_calibration_report(result, report_dir)
-    print(f"{path}: {len(rec)} samples read")
-    print(format_calibration(cal))
-    print(format_report_metrics(report_metrics(result)))
+    if args.output:
+        cal.save(args.output)
+    print(text)
     if args.output:
         print(f"calibration written to {args.output}")
     if page:

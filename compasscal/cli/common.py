@@ -6,6 +6,7 @@ import argparse
 import sys
 import warnings
 
+from ..atomic import check_output, check_output_dir, output_target
 from ..recording import Recording
 from ..errors import InputError
 from ..units import FIELD_UNITS_UT, normalise_unit
@@ -98,3 +99,18 @@ def warn_if_axes_differ(calibration, args: argparse.Namespace) -> None:
         print(f"compasscal: warning: the calibration was fitted to readings mapped with --axes {stored['mag']} "
               f"--accel-axes {stored['accel']}, these are read with --axes {input_axes(args)['mag']} --accel-axes "
               f"{input_axes(args)['accel']}: pass the same mapping", file=sys.stderr)
+
+
+def check_outputs(files=(), dirs=(), inputs=()) -> None:
+    """Check every output before the first is written: each file writable atomically and none of them an input
+    (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    files = [f for f in files if f]
+    inputs = [i for i in inputs if i]
+    for path in files:
+        check_output(path, inputs)
+    for directory in dirs:
+        if directory:
+            check_output_dir(directory)
+    targets = [output_target(f) for f in files]
+    if len(set(targets)) < len(targets):
+        raise InputError(f"two outputs name the same file ({', '.join(files)}): give each its own name")

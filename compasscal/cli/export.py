@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
+from .common import check_outputs
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -46,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from ..export import check_instance, export_calibration
 
     check_instance(args.export_format, args.instance)  # before reading the file: a usage error is one line
+    check_outputs(files=[args.output], inputs=[args.calibration])
     cal = Calibration.load(args.calibration)
     notes = export_calibration(cal, args.export_format, args.output, instance=args.instance,
                                counts_per_gauss=args.counts_per_gauss, prefix=args.prefix)

@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from .common import add_input_options, load_input
+from .common import add_input_options, check_outputs, load_input
 
 COLUMNS = ("t", "mx", "my", "mz", "ax", "ay", "az", "gx", "gy", "gz")
 
@@ -66,12 +66,14 @@ def run(args: argparse.Namespace) -> int:
     from ..atomic import write_text_atomic
     from ..io import write_table
 
+    meta_path = None if args.no_meta else f"{args.output}.meta.json"
+    check_outputs(files=[args.output, meta_path], inputs=[args.log])
     rec = load_input(args, args.log)
+    # the sidecar's text is made before anything is written: a value JSON cannot hold fails before any file
+    meta_text = None if meta_path is None else json.dumps(sidecar(rec, args), indent=2, allow_nan=False) + "\n"
     write_table(args.output, table_columns(rec))
-    meta_path = None
-    if not args.no_meta:
-        meta_path = f"{args.output}.meta.json"
-        write_text_atomic(meta_path, json.dumps(sidecar(rec, args), indent=2, allow_nan=False) + "\n")
+    if meta_path is not None:
+        write_text_atomic(meta_path, meta_text)
     extra = []
     if rec.has_accel:
         extra.append("accel")

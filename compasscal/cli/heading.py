@@ -6,7 +6,7 @@ import argparse
 import math
 
 from ..errors import InputError
-from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
+from .common import add_input_options, adopt_calibration_units, check_outputs, load_input, warn_if_axes_differ
 
 
 def parse_date(text: str | None):
@@ -69,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
                         ("--dip-tolerance-deg", args.dip_tolerance_deg)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"{name} {value}: expected a positive number")
+    check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
     calibration = Calibration.load(args.cal)
     warn_if_axes_differ(calibration, args)
     recording = adopt_calibration_units(load_input(args, args.recording), calibration.units)
@@ -77,14 +78,18 @@ def run(args: argparse.Namespace) -> int:
         model=args.model, allow_extrapolation=args.allow_extrapolation, tilt=args.tilt,
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg)
-    if args.output:
-        write_table(args.output, table.columns())
-    for line in table.summary_lines():
-        print(line)
-    if args.output:
-        print(f"wrote {args.output}")
+    # the report (which can still fail) before the table, the table last: no failure after a file is delivered
+    lines = table.summary_lines()
+    page = None
     if args.report:
         from ..report import write_heading_report  # matplotlib: loaded only when needed
         page = write_heading_report(table, recording, calibration, args.report)
+    if args.output:
+        write_table(args.output, table.columns())
+    for line in lines:
+        print(line)
+    if args.output:
+        print(f"wrote {args.output}")
+    if page:
         print(f"report written to {page}")
     return 0

@@ -10,6 +10,7 @@ from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..io import write_table
 from ..simulate import MOTIONS, SCENARIOS, scenario, simulate
+from .common import check_outputs
 
 
 def truth_path(output: str) -> Path:
@@ -42,6 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.samples is not None and args.samples < 1:
         raise InputError("--samples must be at least 1")
+    if args.scenario != "vehicle":
+        check_outputs(files=[args.output, truth_path(args.output)])
     if args.scenario == "vehicle":
         from ..vehicle import write_vehicle_simulation
         paths = write_vehicle_simulation(args.output, seed=args.seed, noise_std=args.noise,

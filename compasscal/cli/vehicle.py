@@ -12,7 +12,7 @@ import json
 from ..calibrate import MAX_HEADING_ERROR_DEG
 from ..errors import InputError
 from ..units import normalise_unit
-from .common import add_input_options, load_input
+from .common import add_input_options, check_outputs, load_input
 
 DESCRIPTION = """\
 The paper's procedure for vehicles too large to stand on end, as four recordings:
@@ -99,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
 
     plan = load_plan(args.plan) if args.plan else {}
     a = _merge(args, plan)
+    check_outputs(files=[a.output], dirs=[a.report],
+                  inputs=[args.plan] + [getattr(a, key, None) for key in RECORDING_KEYS])
     recordings = {}
     for key in RECORDING_KEYS:
         path = getattr(a, key, None)
@@ -111,15 +113,17 @@ def run(args: argparse.Namespace) -> int:
                      heading_deg=a.heading_deg, heading_std_deg=a.heading_std_deg, gain=a.gain,
                      field_model=a.field_model or "wmm2025", bench_model=a.bench_model or "full",
                      compare=bool(a.compare), max_heading_error_deg=a.max_heading_error)
-    if a.output:
-        vr.calibration.save(a.output)
-    page = write_vehicle_report(vr, a.report) if a.report else None
     if args.json:
         out = vr.calibration.to_dict()
         out.pop("covariance", None)
-        print(json.dumps(out, indent=2, allow_nan=False))
+        text = json.dumps(out, indent=2, allow_nan=False)
     else:
-        print(vr.text())
+        text = vr.text()
+    page = write_vehicle_report(vr, a.report) if a.report else None  # before the file: see calibrate
+    if a.output:
+        vr.calibration.save(a.output)
+    print(text)
+    if not args.json:
         if a.output:
             print(f"calibration -> {a.output}")
         if page is not None:

@@ -1,0 +1,152 @@
+"""Outputs never destroy inputs, special files or read-only files, and a failure never follows a delivered file."""
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from compasscal.cli.main import EXIT_TERMINATED, main
+
+LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs"
+
+
+def digest(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("outputs")
+    rec = folder / "rec.csv"
+    assert main(["simulate", "--motion", "sphere", "-n", "600", "--seed", "4", "-o", str(rec)]) == 0
+    cal = folder / "cal.json"
+    assert main(["calibrate", str(rec), "-o", str(cal)]) == 0
+    return rec, cal
+
+
+def one_error_line(capsys, *words):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    for word in words:
+        assert word in err[0], err
+    return err[0]
+
+
+@pytest.mark.parametrize("command", ["calibrate", "apply-cal", "apply-rec", "heading-cal", "heading-rec",
+                                     "export", "extract"])
+def test_output_equal_to_an_input_is_refused(files, tmp_path, capsys, command):
+    rec, cal = files
+    alias = tmp_path / "alias"
+    alias.symlink_to(rec if command.endswith("rec") or command in ("calibrate", "extract") else cal)
+    argv = {"calibrate": ["calibrate", str(rec), "-o", str(alias)],
+            "apply-cal": ["apply", str(cal), str(rec), "-o", str(alias)],
+            "apply-rec": ["apply", str(cal), str(rec), "-o", str(alias)],
+            "heading-cal": ["heading", str(rec), "--cal", str(cal), "-o", str(alias)],
+            "heading-rec": ["heading", str(rec), "--cal", str(cal), "-o", str(alias)],
+            "export": ["export", str(cal), "--format", "json", "-o", str(alias)],
+            "extract": ["extract", str(rec), "-o", str(alias)]}[command]
+    before = digest(rec), digest(cal)
+    capsys.readouterr()
+    assert main(argv) == 2
+    one_error_line(capsys, "also an input")
+    assert (digest(rec), digest(cal)) == before
+
+
+def test_fifo_device_directory_and_read_only_outputs_refused(files, tmp_path, capsys):
+    _, cal = files
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    locked = tmp_path / "locked.param"
+    locked.write_text("mine")
+    locked.chmod(0o444)
+    for out, word in ((fifo, "FIFO"), ("/dev/full", "character device"), (tmp_path, "directory"),
+                      (locked, "read-only")):
+        assert main(["export", str(cal), "--format", "ardupilot", "-o", str(out)]) == 2
+        one_error_line(capsys, word)
+    assert Path("/dev/full").is_char_device()
+    assert locked.read_text() == "mine" and Path(fifo).is_fifo()
+
+
+def test_symlink_output_is_written_through(files, tmp_path):
+    _, cal = files
+    real = tmp_path / "real.param"
+    link = tmp_path / "link.param"
+    link.symlink_to(real)
+    assert main(["export", str(cal), "--format", "ardupilot", "-o", str(link)]) == 0
+    assert link.is_symlink() and "COMPASS_OFS_X" in real.read_text()
+
+
+def test_report_path_that_is_a_file_is_refused_before_the_calibration_is_written(files, tmp_path, capsys):
+    rec, _ = files
+    blocker = tmp_path / "report"
+    blocker.write_text("a file")
+    out = tmp_path / "new.json"
+    assert main(["calibrate", str(rec), "-o", str(out), "--report", str(blocker)]) == 2
+    one_error_line(capsys, "not a directory")
+    assert not out.exists()
+
+
+def test_missing_output_folder_refused_before_reading(files, tmp_path, capsys):
+    rec, cal = files
+    assert main(["apply", str(cal), str(rec), "-o", str(tmp_path / "nope" / "x.csv")]) == 2
+    one_error_line(capsys, "does not exist")
+
+
+def test_extract_sidecar_checked_before_the_table_is_written(files, tmp_path, capsys):
+    rec, _ = files
+    out = tmp_path / "table.csv"
+    (tmp_path / "table.csv.meta.json").mkdir()
+    assert main(["extract", str(rec), "-o", str(out)]) == 2
+    one_error_line(capsys, "directory")
+    assert not out.exists()
+
+
+def test_sigterm_while_writing_removes_the_temporary_and_exits_143(files, tmp_path, capsys, monkeypatch):
+    rec, cal = files
+    from compasscal import atomic  # write_table imports atomic_open when it writes
+
+    original = atomic.atomic_open
+
+    def killed_midway(path, mode="w", **kwargs):
+        cm = original(path, mode, **kwargs)
+
+        class Wrapper:
+            def __enter__(self):
+                handle = cm.__enter__()
+                handle.write("t,mx\n")
+                os.kill(os.getpid(), signal.SIGTERM)  # delivered now: the handler raises here
+                return handle
+
+            def __exit__(self, *exc):
+                return cm.__exit__(*exc)
+        return Wrapper()
+
+    monkeypatch.setattr(atomic, "atomic_open", killed_midway)
+    out = tmp_path / "out.csv"
+    assert main(["apply", str(cal), str(rec), "-o", str(out)]) == EXIT_TERMINATED
+    one_error_line(capsys, "terminated")
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_ctrl_c_during_start_up_is_one_line(tmp_path):
+    """SIGINT at several moments of start-up (imports of numpy and scipy included): never a traceback."""
+    argv = [sys.executable, "-c", "import sys; from compasscal.cli.main import main; sys.exit(main())",
+            "field", "--lat", "47", "--lon", "8", "--date", "2026-05-01"]
+    outcomes = []
+    for delay in (0.08, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4):
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        assert "Traceback" not in err, (delay, err)
+        assert proc.returncode in (0, 130), (delay, proc.returncode, err)
+        if proc.returncode == 130:
+            assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+        outcomes.append(proc.returncode)
+    assert 130 in outcomes  # at least one interrupt landed while the command ran
