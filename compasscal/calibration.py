@@ -42,6 +42,30 @@ MAX_FILE_CONDITION = 1e3
 
 REQUIRED_KEYS = ("format", "offset", "matrix", "field_strength", "units", "model", "quality")
 
+#: figures that other code reads from a file, with the range a real calibration can hold (checked at load)
+_FIGURE_RANGES = {
+    "quality.field_scatter_pct": (0.0, math.inf), "quality.field_coverage_pct": (0.0, 100.0),
+    "quality.attitude_coverage_pct": (0.0, 100.0), "quality.condition_number": (1.0 - 1e-9, math.inf),
+    "quality.predicted_heading_error_deg.level": (0.0, 180.0),
+    "quality.predicted_heading_error_deg.tilt30": (0.0, 180.0),
+    "quality.predicted_heading_error_deg.dip_deg_assumed": (-90.0, 90.0),
+    "quality.dip_deg": (-90.0, 90.0), "quality.inclination_deg": (-90.0, 90.0),
+    "quality.dip_deg_assumed": (-90.0, 90.0), "dip_deg": (-90.0, 90.0), "inclination_deg": (-90.0, 90.0),
+    "dip_deg_assumed": (-90.0, 90.0), "n_samples": (0.0, math.inf), "quality.n_samples": (0.0, math.inf),
+}
+#: figures that must be objects / lists of strings when present
+_OBJECT_KEYS = ("quality.predicted_heading_error_deg", "quality.parameter_std", "quality.candidates",
+                "quality.rotation_check", "input_axes")
+_STRING_LIST_KEYS = ("quality.missing_attitudes", "quality.missing_field_directions")
+_STRING_KEYS = ("model", "units", "frame", "source", "created", "tool", "tool_version", "input_axes.mag",
+                "input_axes.accel")
+#: JSON integers longer than this are read as floats (which then overflow to inf and are refused by name) instead
+#: of Python ints, which have a digit limit (ValueError) and overflow in float arithmetic later (OverflowError)
+_MAX_INT_DIGITS = 20
+#: a calibration file is a few kB; nested deeper than this, or larger, it is not one
+_MAX_DEPTH = 32
+_MAX_FILE_BYTES = 16 * 1024 * 1024
+
 
 @dataclass(frozen=True)
 class Calibration:
@@ -147,6 +171,7 @@ class Calibration:
         missing = [k for k in REQUIRED_KEYS if k not in data]
         if missing:
             raise CalibrationFileError(f"{source}: missing key(s) {', '.join(missing)}")
+        validate_document(data, source)
         if isinstance(data["field_strength"], bool) or not isinstance(data["field_strength"], (int, float)):
             raise CalibrationFileError(f"{source}: field_strength must be a number, not {data['field_strength']!r}")
         if not isinstance(data["model"], str) or not data["model"]:
@@ -210,15 +235,91 @@ class Calibration:
     def load(cls, path: str | os.PathLike) -> "Calibration":
         """Read a calibration file, refusing other formats with a message that names what is wrong."""
         try:
-            with open(path, "r", encoding="utf-8") as handle:
-                data = json.load(handle)
+            with open(path, "rb") as handle:
+                raw = handle.read(_MAX_FILE_BYTES + 1)
         except FileNotFoundError:
             raise CalibrationFileError(f"{path}: no such calibration file") from None
         except IsADirectoryError:
             raise CalibrationFileError(f"{path}: is a directory, not a calibration file") from None
+        if len(raw) > _MAX_FILE_BYTES:
+            raise CalibrationFileError(f"{path}: over {_MAX_FILE_BYTES >> 20} MB, not a calibration file")
+        try:
+            data = json.loads(raw.decode("utf-8-sig"), parse_int=_parse_int, parse_constant=_parse_constant)
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise CalibrationFileError(f"{path}: not a JSON calibration file ({exc.__class__.__name__})") from None
+        except RecursionError:
+            raise CalibrationFileError(f"{path}: nested too deeply to be a calibration file") from None
         return cls.from_dict(data, source=str(path))
+
+
+def _parse_int(text: str) -> int | float:
+    return int(text) if len(text.lstrip("-")) <= _MAX_INT_DIGITS else float(text)
+
+
+def _parse_constant(name: str) -> float:
+    """NaN, Infinity and -Infinity are not JSON; Python's reader takes them, we refuse them (named at the key)."""
+    return float(name.replace("Infinity", "inf"))
+
+
+def validate_document(data: dict, source: str) -> None:
+    """Every value another part of compasscal reads from a calibration file, checked once, here: numbers finite
+    and in range, objects and strings where they belong, no deeper nesting than a calibration has. Raises
+    CalibrationFileError naming the key."""
+    def walk(value: Any, key: str, depth: int) -> None:
+        if depth > _MAX_DEPTH:
+            raise CalibrationFileError(f"{source}: {key} is nested too deeply to be a calibration figure")
+        if isinstance(value, bool) or value is None or isinstance(value, str):
+            pass
+        elif isinstance(value, (int, float)):
+            try:
+                number = float(value)
+            except OverflowError:
+                number = math.inf
+            if not math.isfinite(number):
+                raise CalibrationFileError(f"{source}: {key} = {_short(value)} is not a finite number")
+            low, high = _FIGURE_RANGES.get(key, (-math.inf, math.inf))
+            if not low <= number <= high:
+                raise CalibrationFileError(f"{source}: {key} = {number:g} is outside {low:g}..{high:g}")
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{key}.{k}" if key else str(k), depth + 1)
+        elif isinstance(value, list):
+            for i, v in enumerate(value):
+                walk(v, f"{key}[{i}]", depth + 1)
+        else:
+            raise CalibrationFileError(f"{source}: {key} holds a {type(value).__name__}, not a JSON value")
+
+    walk(data, "", 0)
+    for key in _OBJECT_KEYS:
+        value = _lookup(data, key)
+        if value is not None and not isinstance(value, dict):
+            raise CalibrationFileError(f"{source}: {key} must be an object, not {_short(value)}")
+    for key in _STRING_KEYS:
+        value = _lookup(data, key)
+        if value is not None and not isinstance(value, str):
+            raise CalibrationFileError(f"{source}: {key} must be a string, not {_short(value)}")
+    for key in _STRING_LIST_KEYS:
+        value = _lookup(data, key)
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise CalibrationFileError(f"{source}: {key} must be a list of strings")
+    axes = data.get("input_axes")
+    if axes is not None and set(axes) != {"mag", "accel"}:
+        raise CalibrationFileError(f"{source}: input_axes must be an object with the keys mag and accel (the "
+                                   "--axes and --accel-axes the calibration was fitted with)")
+
+
+def _lookup(data: dict, dotted: str) -> Any:
+    value: Any = data
+    for part in dotted.split("."):
+        if not isinstance(value, dict):
+            return None
+        value = value.get(part)
+    return value
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def jsonable(value: Any) -> Any:
