@@ -139,12 +139,17 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     argv = [sys.executable, "-c", "import sys; from compasscal.cli.main import main; sys.exit(main())",
             "field", "--lat", "47", "--lon", "8", "--date", "2026-05-01"]
     outcomes = []
-    for delay in (0.08, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4):
+    for delay in (0.1, 0.13, 0.16, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5):
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
+        if "init_import_site" in err:
+            continue  # Python's own start-up (site-packages), before any line of compasscal ran
         assert "Traceback" not in err, (delay, err)
+        if proc.returncode == -signal.SIGINT:  # arrived after main() returned, while Python shut down
+            assert "total F" in out and not err, (delay, out, err)
+            continue
         assert proc.returncode in (0, 130), (delay, proc.returncode, err)
         if proc.returncode == 130:
             assert len(err.strip().splitlines()) == 1 and "interrupted" in err

@@ -1,0 +1,30 @@
+"""The ``compasscal`` argument parser, built from the subcommand modules.
+
+Each subcommand lives in ``compasscal/cli/<name>.py`` with ``register(subparsers)``; the function it sets as
+``func`` returns the exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+from .. import __version__
+
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "extract", "export")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="compasscal",
+        description="Calibrate a three-axis magnetometer, compute tilt-compensated true heading, export to autopilots.")
+    parser.add_argument("--version", action="version", version=f"compasscal {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"compasscal.cli.{name}")
+        module.register(sub)
+    return parser
+
+
+def format_warning(message, category, filename, lineno, line=None):  # one line, no source excerpt
+    return f"compasscal: warning: {message}\n"
