@@ -102,8 +102,9 @@ def test_extract_bad_log_exit_code(tmp_path, capsys):
 
 def test_through_main_when_every_subcommand_exists(tmp_path):
     import compasscal.cli.main as main_mod
+    from compasscal.cli.parser import build_parser
 
-    assert main_mod.build_parser() is not None
+    assert build_parser() is not None
     cal_path = tmp_path / "cal.json"
     make_cal().save(cal_path)
     assert main_mod.main(["export", str(cal_path), "--format", "ardupilot", "-o", str(tmp_path / "a.param")]) == 0
