@@ -51,8 +51,8 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
     if not shown:
         raise InputError("the output file name is empty")
     target = output_target(path)
-    try:
-        st = os.stat(target)
+    try:  # the path itself, followed: /dev/stdout resolves to "pipe:[N]", which has no name to stat
+        st = os.stat(path)
     except FileNotFoundError:
         st = None
     except OSError as exc:

@@ -70,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(files=[args.output, meta_path], inputs=[args.log])
     rec = load_input(args, args.log)
     # the sidecar's text is made before anything is written: a value JSON cannot hold fails before any file
-    meta_text = None if meta_path is None else json.dumps(sidecar(rec, args), indent=2, allow_nan=False) + "\n"
+    meta_text = None if meta_path is None else json.dumps(sidecar(rec, args), indent=2, allow_nan=False,
+                                                     default=repr) + "\n"
     write_table(args.output, table_columns(rec))
     if meta_path is not None:
         write_text_atomic(meta_path, meta_text)

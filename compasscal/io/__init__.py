@@ -19,7 +19,11 @@ and for logs without magnetometer data, naming what it found instead.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import stat
+import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +41,10 @@ SQLITE_MAGIC = b"SQLite format 3\x00"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 FORMATS = ("ulog", "dataflash", "rosbag2", "rosbag1", "csv")
+
+#: most a pipe or device (``/dev/stdin``, ``<(...)``) may deliver; it is copied to a temporary file to be read
+MAX_STREAM_BYTES = 4 << 30
+_STREAM_CHUNK = 1 << 20
 
 #: what a file with this extension is expected to be (used only to word the error when the content is not it)
 _LOG_EXTENSIONS = {".ulg": "ulog", ".ulog": "ulog", ".bin": "dataflash", ".bag": "rosbag1", ".db3": "rosbag2",
@@ -94,6 +102,11 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
     ``instance``: which magnetometer of a log with several (0-based: ULog multi_id, DataFlash MAG instance,
     n-th MagneticField topic of a bag by name); default the first.
     """
+    if _is_stream(path):
+        with _spooled(path) as copy:
+            rec = read_recording(copy, columns=columns, units=units, accel_units=accel_units,
+                                 gyro_units=gyro_units, instance=instance)
+        return replace(rec, source=str(path))
     fmt = detect_format(path)
     if fmt == "csv":
         return read_csv(path, columns=columns, units=units, accel_units=accel_units, gyro_units=gyro_units)
@@ -109,9 +122,44 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         from .rosbag import read_rosbag
         rec = read_rosbag(path, instance=instance)
     if units:
-        from dataclasses import replace
         rec = replace(rec, units=units)
     return rec
+
+
+def _is_stream(path: str | os.PathLike) -> bool:
+    """A pipe, FIFO, socket or device: readable once, so format detection must not consume what the reader needs."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+@contextlib.contextmanager
+def _spooled(path: str | os.PathLike):
+    """Copy a stream into a temporary file of the same name (so messages name it), at most MAX_STREAM_BYTES; one
+    that starts with NUL bytes and no log's magic (``/dev/zero``, ``/dev/urandom``) is refused at once."""
+    name = Path(path).name or "stdin"
+    shown = os.fspath(path)
+    with tempfile.TemporaryDirectory(prefix="compasscal-stream-") as folder, open(path, "rb") as source:
+        copy = Path(folder) / name
+        with open(copy, "wb") as sink:
+            first = source.read(_STREAM_CHUNK)
+            if not first:
+                raise LogFormatError(f"{shown}: the stream is empty (nothing was piped in)")
+            magic = (ULOG_MAGIC, DATAFLASH_HEAD, ROSBAG1_MAGIC, SQLITE_MAGIC, MCAP_MAGIC)
+            if b"\x00" in first[:4096] and not first.startswith(magic):
+                raise LogFormatError(f"{shown}: binary data that is no log compasscal reads (it starts with "
+                                     f"{first[:8]!r}); give a CSV recording or a log file")
+            sink.write(first)
+            total = len(first)
+            while chunk := source.read(_STREAM_CHUNK):
+                total += len(chunk)
+                if total > MAX_STREAM_BYTES:
+                    raise InputError(f"{shown}: the stream gives more than {MAX_STREAM_BYTES >> 30} GiB; save the "
+                                     "recording to a file and read that")
+                sink.write(chunk)
+        yield copy
 
 
 # ---------------------------------------------------------------------------------------------- shared helpers

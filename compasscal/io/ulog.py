@@ -27,6 +27,8 @@ Units: gauss for every PX4 magnetometer topic; accelerometer m/s^2 (specific for
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import warnings
 from pathlib import Path
@@ -50,6 +52,42 @@ _MAX_GAP_S = 0.2
 #: ULog message types (ULog file format spec: definitions and data section); the framing walk stops at others
 _ULOG_TYPES = frozenset(b"BFIMPQARDLCSO")
 _ULOG_HEADER_LEN = 16  # magic (7), version (1), timestamp (8)
+#: message types pyulog's definitions loop handles; 'A', 'L', 'C' start the data section
+_DEFINITION_TYPES = frozenset(b"BFIMPQ")
+_DATA_START_TYPES = frozenset(b"ALC")
+#: pyulog's own test for a corrupt header (ULog._check_packet_corruption)
+_CORRUPT_SIZE = 10000
+#: repeats of one magnetometer sample in sensor_combined carry time stamps (timestamp + relative) this close
+_REPEAT_JITTER_US = 20
+
+
+def check_definitions(data: bytes, name: str) -> None:
+    """Refuse a definitions section that pyulog would never finish reading, naming the byte.
+
+    pyulog's ``_read_file_definitions`` steps over a corrupt header (unknown type, size 0 or > 10000) by reading the
+    message and seeking back all but one byte; when such a header's message runs past the end of the file (a log
+    ending in erased flash, 0xFF, which is what SD cards and flash chips hold after the last write) the read is
+    short and the seek goes backwards: it loops forever. This walks the same steps, without reading, until the data
+    section starts."""
+    n = len(data)
+    pos = _ULOG_HEADER_LEN
+    while pos + 3 <= n:
+        size = data[pos] | (data[pos + 1] << 8)
+        kind = data[pos + 2]
+        if kind in _DATA_START_TYPES:
+            return
+        if kind in _DEFINITION_TYPES:
+            pos += 3 + size
+            continue
+        if kind == 0 or size == 0 or size > _CORRUPT_SIZE:  # corrupt: pyulog advances by one byte
+            if pos + 3 + size > n:
+                raise LogFormatError(f"{name}: corrupt ULog at byte {pos}: the definitions section runs into "
+                                     f"damaged bytes (0x{data[pos]:02X} 0x{data[pos + 1]:02X} 0x{kind:02X}...: "
+                                     "erased flash or a cut write) and no data follows; the log holds no "
+                                     "readable data")
+            pos += 1
+        else:  # an unknown but well-formed message: skipped
+            pos += 3 + size
 
 
 def ulog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
@@ -60,7 +98,10 @@ def ulog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
     pyulog stops silently at a message whose declared size runs past the end of the file ("file is most likely
     cut"); this walks the message framing (3-byte header: uint16 size, uint8 type) to find it. A walk that meets an
     unknown message type stops without a verdict -- that is corruption, which pyulog reports itself."""
-    data = Path(path).read_bytes()
+    return _truncation(Path(path).read_bytes())
+
+
+def _truncation(data: bytes) -> dict[str, int] | None:
     n = len(data)
     pos = _ULOG_HEADER_LEN
     if n < pos:
@@ -85,20 +126,23 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
     from pyulog import ULog
 
     name = Path(path).name
+    data = Path(path).read_bytes()
+    check_definitions(data, name)
+    said = io.StringIO()
     try:
-        with warnings.catch_warnings():
+        # pyulog prints its diagnostics to stdout, which holds our output: they are kept and shown as one warning
+        with warnings.catch_warnings(), contextlib.redirect_stdout(said):
             warnings.simplefilter("ignore")
-            ulog = ULog(str(path), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
+            ulog = ULog(io.BytesIO(data), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
     except Exception as exc:  # pyulog raises anything from struct.error to IndexError on damaged files
         raise library_error(path, "a PX4 ULog", exc) from None
     notes: list[str] = []
     corrupt = bool(getattr(ulog, "file_corruption", False))
     if corrupt:
         notes.append(f"{name}: the ULog is corrupt (pyulog skipped damaged bytes); using the messages it could read")
-    try:
-        cut = ulog_truncation(path)
-    except OSError:
-        cut = None
+    elif said.getvalue().strip():
+        notes.append(f"{name}: pyulog: {said.getvalue().strip().splitlines()[0][:160]}")
+    cut = _truncation(data)
 
     topics: dict[str, list[Any]] = {}
     for d in ulog.data_list:
@@ -140,13 +184,22 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         "t0_us": int(t_us[0]),
         "axes": "frd" if source_topic != "sensor_mag" or applied else "sensor",
         "onboard_calibration": onboard,
-        "sys_name": ulog.msg_info_dict.get("sys_name"),
-        "ver_sw": ulog.msg_info_dict.get("ver_sw"),
-        "ver_hw": ulog.msg_info_dict.get("ver_hw"),
+        "sys_name": _text(ulog.msg_info_dict.get("sys_name")),
+        "ver_sw": _text(ulog.msg_info_dict.get("ver_sw")),
+        "ver_hw": _text(ulog.msg_info_dict.get("ver_hw")),
         "notes": notes,
     }
     return Recording(mag=values, units="gauss", t_s=(t_us - t_us[0]) * 1e-6, accel_mps2=accel, gyro_rad_s=gyro,
                      gps=gps, source=str(path), metadata=metadata)
+
+
+def _text(value: Any) -> str | None:
+    """An info string as text: a damaged byte makes pyulog return bytes (or a number) instead of str."""
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value).decode("utf-8", errors="replace")
+    return str(value)
 
 
 # ---------------------------------------------------------------------------------------------- magnetometer
@@ -190,11 +243,12 @@ def _pick_mag(ulog, topics, instance, name, path):
                 rel = np.asarray(rel, dtype=np.int64)
                 ok = rel != _RELATIVE_INVALID
                 t, values = t[ok] + rel[ok], values[ok]
-            # the relative stamp jitters by a microsecond between repeats of one sample, so a repeat is
-            # recognised by its identical value rather than its time stamp
+            # sensor_combined repeats the last magnetometer sample at the IMU rate: a repeat has the same
+            # timestamp + magnetometer_timestamp_relative (within a few microseconds of jitter); a reading that
+            # did not change but has a new time stamp is a new sample, and is kept
             order = np.argsort(t, kind="stable")
             t, values = t[order], values[order]
-            fresh = np.concatenate(([True], np.any(values[1:] != values[:-1], axis=1)))
+            fresh = np.concatenate(([True], np.diff(t) > _REPEAT_JITTER_US))
             return t[fresh], values[fresh], "sensor_combined", True, None, 0
     found = _all_topics(path)
     raise LogFormatError(f"{name}: ULog has no magnetometer topic{f' instance {want}' if want else ''}: it needs "
@@ -206,7 +260,7 @@ def _all_topics(path) -> list[str]:
     """Every logged topic name, for the error message (a second, unfiltered parse: only on the error path)."""
     from pyulog import ULog
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             return sorted({d.name for d in ULog(str(path), disable_str_exceptions=True).data_list})
     except Exception:

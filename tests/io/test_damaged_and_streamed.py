@@ -1,0 +1,107 @@
+"""Damaged logs end in one line (never a hang, never pyulog's prints on stdout); pipes and devices are read once."""
+
+import os
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compasscal.cli.main import main
+from compasscal.errors import LogFormatError
+from compasscal.io import read_recording
+from compasscal.io.ulog import _text, check_definitions
+
+LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs"
+
+
+def real_log(name):
+    path = LOGS / name
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{path} is missing (CI must have ../shared/data)")
+        pytest.skip(f"{path} not present (shared data)")
+    return path
+
+
+def definitions_end(data: bytes) -> int:
+    pos = 16
+    while data[pos + 2] not in b"ALC":
+        pos += 3 + (data[pos] | data[pos + 1] << 8)
+    return pos
+
+
+@pytest.mark.parametrize("cut", ["header", "definitions"])
+@pytest.mark.parametrize("fill", [b"\xff", b"\x00"])
+def test_erased_flash_after_the_header_is_refused_at_once(tmp_path, cut, fill):
+    data = real_log("px4_sample.ulg").read_bytes()
+    keep = 16 if cut == "header" else definitions_end(data) // 2
+    bad = tmp_path / "erased.ulg"
+    bad.write_bytes(data[:keep] + fill * 5000)
+    start = time.monotonic()
+    if fill == b"\xff":
+        with pytest.raises(LogFormatError, match=r"corrupt ULog at byte \d+"):
+            read_recording(bad)
+    else:  # NUL headers advance one byte at a time and end: pyulog finishes, finds nothing usable
+        with pytest.raises(LogFormatError):
+            read_recording(bad)
+    assert time.monotonic() - start < 10
+
+
+def test_definitions_walk_accepts_every_real_ulog():
+    for name in ("px4_sample.ulg", "px4_esc_status_log.ulg", "px4_sitl_tagged_params.ulg"):
+        check_definitions(real_log(name).read_bytes(), name)
+
+
+def test_info_values_that_are_not_text_become_text():
+    assert _text(b"v1.\xff") == "v1.\ufffd" and _text(12) == "12" and _text(None) is None and _text("x") == "x"
+
+
+def test_pyulog_prints_stay_off_stdout(tmp_path, capsys):
+    data = bytearray(real_log("px4_sample.ulg").read_bytes())
+    start = definitions_end(bytes(data))
+    data[start + 5000:start + 5400] = b"\xfe" * 400  # damaged data section: pyulog prints and recovers
+    bad = tmp_path / "damaged.ulg"
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "table.csv"
+    with pytest.warns(UserWarning, match="corrupt"):
+        assert main(["extract", str(bad), "-o", str(out)]) == 0
+    assert capsys.readouterr().out == ""
+
+
+def test_sensor_combined_repeats_by_time_stamp_not_value():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = read_recording(real_log("px4_sample.ulg"))
+    assert len(rec) == 6759  # distinct timestamp + magnetometer_timestamp_relative
+    assert np.sum(np.all(np.diff(rec.mag, axis=0) == 0, axis=1)) > 700  # unchanged readings, kept
+
+
+def test_pipe_into_dev_stdin(tmp_path):
+    rec = tmp_path / "rec.csv"
+    assert main(["simulate", "-n", "500", "--seed", "3", "-o", str(rec)]) == 0
+    cal = tmp_path / "cal.json"
+    done = subprocess.run([sys.executable, "-m", "compasscal.cli.main", "calibrate", "/dev/stdin", "-o", str(cal)],
+                          input=rec.read_bytes(), capture_output=True)
+    assert done.returncode == 0, done.stderr
+    assert b"500 samples read" in done.stdout and cal.exists()
+
+
+def test_ulog_through_a_pipe(tmp_path):
+    log = real_log("px4_sample.ulg")
+    out = tmp_path / "t.csv"
+    done = subprocess.run([sys.executable, "-m", "compasscal.cli.main", "extract", "/dev/stdin", "-o", str(out)],
+                          input=log.read_bytes(), capture_output=True)
+    assert done.returncode == 0, done.stderr
+    assert len(out.read_text().splitlines()) == 6760
+
+
+def test_dev_zero_refused_at_once(tmp_path, capsys):
+    start = time.monotonic()
+    assert main(["calibrate", "/dev/zero", "-o", str(tmp_path / "c.json")]) == 2
+    assert time.monotonic() - start < 5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "/dev/zero" in err[0] and not (tmp_path / "c.json").exists()
