@@ -9,7 +9,7 @@ from importlib import resources
 from ..calibrate import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..errors import InputError
 from ..summary import format_calibration
-from .common import Progress, add_input_options, check_outputs, input_axes, load_input
+from .common import Progress, add_input_options, check_number, check_outputs, input_axes, load_input
 
 EXAMPLE = "ckexplorer_acc_mag_log.csv"
 
@@ -44,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give a recording to calibrate, or --example for the bundled one")
     path = example_path() if args.example else args.input
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
+    check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")
+    check_number("--max-heading-error", args.max_heading_error, 1e-6, 180.0, "deg")
     check_outputs(files=[args.output], dirs=[report_dir], inputs=[path])
     rec = load_input(args, path)
     result = run_calibration(rec, model=args.model, field_strength=args.field_strength,

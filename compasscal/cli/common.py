@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 
@@ -114,3 +115,22 @@ def check_outputs(files=(), dirs=(), inputs=()) -> None:
     targets = [output_target(f) for f in files]
     if len(set(targets)) < len(targets):
         raise InputError(f"two outputs name the same file ({', '.join(files)}): give each its own name")
+
+
+def check_number(option: str, value: float | None, low: float = -math.inf, high: float = math.inf,
+                 unit: str = "") -> None:
+    """InputError unless ``value`` (None: option not given) is a finite number in [low, high]."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and low <= value <= high):
+        span = (f">= {low:g}" if math.isinf(high) else f"<= {high:g}" if math.isinf(low)
+                else f"in [{low:g}, {high:g}]")
+        raise InputError(f"{option} {value:g}: expected a finite number {span}{' ' + unit if unit else ''}")
+
+
+def check_location(lat: float | None, lon: float | None, alt_km: float | None = None) -> None:
+    """Latitude -90..90 and longitude -180..360 deg (east positive), a finite height (its range is the field
+    model's to judge: it may be extrapolated on request)."""
+    check_number("--lat", lat, -90.0, 90.0, "deg")
+    check_number("--lon", lon, -180.0, 360.0, "deg")
+    check_number("--alt-km", alt_km, unit="km above the WGS84 ellipsoid")

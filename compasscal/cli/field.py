@@ -8,6 +8,7 @@ import json
 
 from ..errors import InputError
 from ..geomag import MODELS, decimal_year, field
+from .common import check_location
 
 _HELP = "geomagnetic field (WMM2025, WMMHR2025 or IGRF-14) at a place and date: declination, inclination, intensity"
 
@@ -33,16 +34,13 @@ def _parse_date(text: str | None) -> float:
     if text is None:
         return decimal_year(_dt.datetime.now(_dt.timezone.utc).date())
     try:
-        return float(text)
-    except ValueError:
-        pass
-    try:
         return decimal_year(text)
-    except InputError:
-        raise InputError(f"--date {text!r}: give YYYY-MM-DD or a decimal year such as 2026.5") from None
+    except InputError as err:
+        raise InputError(f"--date: {err}") from None
 
 
 def run(args: argparse.Namespace) -> int:
+    check_location(args.lat, args.lon, args.alt_km)
     date_yr = _parse_date(args.date)
     result = field(args.lat, args.lon, args.alt_km, date_yr, model=args.model,
                    allow_extrapolation=args.allow_extrapolation)

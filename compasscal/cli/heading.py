@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 from ..errors import InputError
-from .common import add_input_options, adopt_calibration_units, check_outputs, load_input, warn_if_axes_differ
+from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
+                     load_input, warn_if_axes_differ)
 
 
 def parse_date(text: str | None):
@@ -62,13 +62,9 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.lat is None) != (args.lon is None):
         raise InputError("give both --lat and --lon (or neither, to use the log's GPS)")
-    for name, value, low, high in (("--lat", args.lat, -90.0, 90.0), ("--lon", args.lon, -180.0, 360.0)):
-        if value is not None and not (math.isfinite(value) and low <= value <= high):
-            raise InputError(f"{name} {value}: expected degrees in [{low:g}, {high:g}]")
-    for name, value in (("--field-tolerance-pct", args.field_tolerance_pct),
-                        ("--dip-tolerance-deg", args.dip_tolerance_deg)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise InputError(f"{name} {value}: expected a positive number")
+    check_location(args.lat, args.lon, args.alt_km)
+    check_number("--field-tolerance-pct", args.field_tolerance_pct, 1e-6, 1e3, "%")
+    check_number("--dip-tolerance-deg", args.dip_tolerance_deg, 1e-6, 90.0, "deg")
     check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
     calibration = Calibration.load(args.cal)
     warn_if_axes_differ(calibration, args)

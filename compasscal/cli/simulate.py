@@ -10,7 +10,15 @@ from ..atomic import write_text_atomic
 from ..errors import InputError
 from ..io import write_table
 from ..simulate import MOTIONS, SCENARIOS, scenario, simulate
-from .common import check_outputs
+from .common import check_number, check_outputs
+
+
+#: the simulated angular rate is a finite difference of the attitudes: it needs two samples
+MIN_SAMPLES = 2
+#: a vehicle that "cannot be tipped" stands within this of level; beyond it the procedure is the wrong one
+MAX_VEHICLE_TILT_DEG = 45.0
+#: vehicle soft iron as a relative size: beyond 50 % the field is no longer a perturbed Earth field
+MAX_VEHICLE_SOFT_IRON = 0.5
 
 
 def truth_path(output: str) -> Path:
@@ -41,8 +49,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.samples is not None and args.samples < 1:
-        raise InputError("--samples must be at least 1")
+    if args.samples is not None and args.samples < MIN_SAMPLES:
+        raise InputError(f"--samples {args.samples}: a simulation needs at least {MIN_SAMPLES} samples")
+    if args.seed < 0:
+        raise InputError(f"--seed {args.seed}: give a non-negative integer")
+    check_number("--noise", args.noise, 0.0, unit="(data units)")
+    if args.scenario == "vehicle":
+        check_number("--vehicle-tilt", args.vehicle_tilt, 0.0, MAX_VEHICLE_TILT_DEG, "deg")
+        check_number("--vehicle-soft-iron", args.vehicle_soft_iron, 0.0, MAX_VEHICLE_SOFT_IRON,
+                     "(relative size, e.g. 0.05)")
     if args.scenario != "vehicle":
         check_outputs(files=[args.output, truth_path(args.output)])
     if args.scenario == "vehicle":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import re
 from typing import Any
 
 import numpy as np
@@ -20,19 +21,35 @@ def _datetime64_to_decimal_year(values: np.ndarray) -> np.ndarray:
     return year + (instants - start_us) / length_us
 
 
+#: dates as text: ISO 8601 extended (2026-05-01, optionally with a time) or basic (20260501), or a decimal year
+_ISO_EXTENDED = re.compile(r"^\d{4}-\d{2}(-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?)?)?$")
+_ISO_BASIC = re.compile(r"^(\d{4})(\d{2})(\d{2})$")
+_DECIMAL_YEAR = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)$")
+#: decimal years given as text outside this are a mistyped date (the field models cover 1900-2030)
+TEXT_YEAR_RANGE = (1000.0, 3000.0)
+
+
 def _parse_string(text: str) -> np.datetime64 | float:
-    """An ISO date/time, or a decimal year written as text ("2026.5")."""
-    try:
-        return np.datetime64(text.strip(), "us")
-    except ValueError:
-        pass
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"date {text!r} is not an ISO date (YYYY-MM-DD) or a decimal year") from None
-    if not np.isfinite(value):
-        raise InputError(f"date {text!r} is not an ISO date (YYYY-MM-DD) or a decimal year")
-    return value
+    """An ISO date/time, or a decimal year written as text ("2026.5"); anything else is an InputError.
+
+    numpy alone would read "20260501" as the year 20,260,501 (and overflow); it is ISO 8601's basic form of
+    2026-05-01 and is read as that."""
+    stripped = text.strip()
+    basic = _ISO_BASIC.match(stripped)
+    if basic:
+        stripped = "-".join(basic.groups())
+    if _ISO_EXTENDED.match(stripped):
+        try:
+            return np.datetime64(stripped.replace(" ", "T"), "us")
+        except ValueError:
+            raise InputError(f"date {text!r} is not a calendar date (month 1-12, day within the month)") from None
+    if _DECIMAL_YEAR.match(stripped):
+        value = float(stripped)
+        if TEXT_YEAR_RANGE[0] <= value <= TEXT_YEAR_RANGE[1]:
+            return value
+        raise InputError(f"date {text!r}: a decimal year must lie in {TEXT_YEAR_RANGE[0]:g}-{TEXT_YEAR_RANGE[1]:g}; "
+                         "write a date as YYYY-MM-DD")
+    raise InputError(f"date {text!r} is not an ISO date (YYYY-MM-DD) or a decimal year")
 
 
 def decimal_year(date: Any) -> np.ndarray | float:

@@ -34,28 +34,39 @@ def load_plan(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     try:
         with open(path, "rb") as handle:
-            data = tomllib.load(handle)
+            text = handle.read(_MAX_PLAN_BYTES + 1)
     except FileNotFoundError:
         raise InputError(f"{path}: no such plan file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, not a TOML plan") from None
+    if len(text) > _MAX_PLAN_BYTES:
+        raise InputError(f"{path}: over {_MAX_PLAN_BYTES >> 10} kB, not a vehicle plan")
+    try:
+        data = tomllib.loads(text.decode("utf-8-sig"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text; save the plan as UTF-8 TOML") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not a valid TOML plan ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deeply to be a vehicle plan") from None
     if "vehicle" in data and isinstance(data["vehicle"], dict):  # a [vehicle] table is accepted too
         data = {**{k: v for k, v in data.items() if k != "vehicle"}, **data["vehicle"]}
     unknown = sorted(set(data) - set(PLAN_KEYS))
     if unknown:
         raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; a plan may hold {', '.join(PLAN_KEYS)}")
+    for key, value in data.items():
+        kinds = _PLAN_TYPES.get(key, (str,))
+        # TOML's true/false are Python bools, which are ints: "lat = true" must not become latitude 1.0
+        if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+            wanted = _KIND_NAMES.get(kinds, "a string")
+            raise InputError(f"{path}: {key} must be {wanted}, got {value!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(f"{path}: {key} must be a finite number, got {value!r}")
     folder = path.resolve().parent
     for key in PATH_KEYS:
         if key in data:
-            if not isinstance(data[key], str):
-                raise InputError(f"{path}: {key} must be a file name (string), got {data[key]!r}")
             p = Path(data[key]).expanduser()
             data[key] = str(p if p.is_absolute() else folder / p)
-    for key in ("lat", "lon", "alt_km", "heading_deg", "heading_std_deg", "gain", "max_heading_error"):
-        if key in data and not isinstance(data[key], (int, float)):
-            raise InputError(f"{path}: {key} must be a number, got {data[key]!r}")
-    if "date" in data and not isinstance(data["date"], (str, _dt.date, int, float)):
-        raise InputError(f"{path}: date must be an ISO date (YYYY-MM-DD) or a decimal year")
     if isinstance(data.get("date"), _dt.datetime):
         data["date"] = data["date"].date().isoformat()
     elif isinstance(data.get("date"), _dt.date):
@@ -63,6 +74,18 @@ def load_plan(path: str | os.PathLike) -> dict[str, Any]:
     if "method" in data and data["method"] not in METHODS:
         raise InputError(f"{path}: method {data['method']!r} is not one of {', '.join(METHODS)}")
     return data
+
+
+#: the type each plan key may have (default: a string)
+_NUMBER = (int, float)
+_PLAN_TYPES: dict[str, tuple[type, ...]] = {
+    **{k: _NUMBER for k in ("lat", "lon", "alt_km", "heading_deg", "heading_std_deg", "gain",
+                            "max_heading_error")},
+    "instance": (int,), "compare": (bool,), "date": (str, _dt.date, int, float),
+}
+_KIND_NAMES = {_NUMBER: "a number", (int,): "a whole number", (bool,): "true or false",
+               (str, _dt.date, int, float): "a date (YYYY-MM-DD) or a decimal year"}
+_MAX_PLAN_BYTES = 1 << 20
 
 
 def _positive(option: str, value: Any, unit: str) -> float:
