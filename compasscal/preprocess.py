@@ -24,6 +24,21 @@ SATURATION_NEIGHBOURS = 5
 INT16_LIMITS = (-32768.0, 32767.0)
 #: this many identical consecutive readings means the sensor stopped updating
 STUCK_RUN = 10
+#: no magnetometer reading in any unit reaches this (Earth's field is 5e4 nT; 32-bit counts stop at 2e9): a
+#: corrupted cell, dropped before anything is computed from it
+MAX_READING = 1e12
+#: an isolated outlier lies this many typical sizes from the recording's robust centre (the median reading), the
+#: typical size being the larger of the median distance from that centre and the median |reading|: a recording
+#: that mostly rests in one pose has a tiny median distance, but its real readings all lie within twice the field
+#: (plus hard iron, which |reading| includes) of each other
+OUTLIER_RADII = 10.0
+#: ... and only a minority can be outliers: more than this share far out is another population (a disturbance),
+#: which is left for the fit's own checks
+OUTLIER_MAX_SHARE = 0.05
+#: without time stamps, this many consecutive rows that all repeat earlier rows at one lag are a repeated block
+DUPLICATE_BLOCK = 20
+#: Recording.metadata key a reader sets when each row is a distinct sensor sample by the sensor's time stamps
+DISTINCT_IN_TIME = "samples_distinct_in_time"
 #: quasi-static: |accel| within this share of the recording's median |accel| ...
 STATIC_ACCEL_TOLERANCE = 0.02
 #: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
@@ -46,24 +61,44 @@ class Cleaned:
 
 
 def clean(rec: Recording) -> Cleaned:
-    """Drop rows with NaN/inf magnetometer readings, saturated readings and repeated (stuck) readings."""
+    """Drop rows with NaN/inf or impossible magnetometer readings, isolated outliers, duplicated samples (a
+    repeated block, or a time stamp and reading seen before), saturated readings and repeated (stuck) readings."""
     mag = rec.mag
     n = len(rec)
     notes: list[str] = []
     bad_value = ~np.all(np.isfinite(mag), axis=1)
-    saturated = _saturated(np.where(bad_value[:, None], 0.0, mag), rec.units == "counts") & ~bad_value
-    keep = ~(bad_value | saturated)
+    with np.errstate(invalid="ignore"):
+        implausible = np.any(np.abs(mag) >= MAX_READING, axis=1) & ~bad_value
+    usable = ~(bad_value | implausible)
+    # clipping first: a plateau far out is a saturated sensor (with its own advice), not a scatter of glitches
+    saturated = _saturated(np.where(usable[:, None], mag, 0.0), rec.units == "counts") & usable
+    usable &= ~saturated
+    outlier = _outliers(mag, usable)
+    duplicate = _duplicates(rec, usable & ~outlier, notes)
+    keep = usable & ~(outlier | duplicate)
     # a sample identical to the previous one carries no new information (logs often sample faster than the
-    # sensor updates); long runs of identical readings mean a stuck sensor
+    # sensor updates) -- unless the reader has already told samples apart by the sensor's own time stamps, when an
+    # unchanged reading is a real one; long runs of identical readings mean a stuck sensor either way
     same_as_previous = np.zeros(n, dtype=bool)
     same_as_previous[1:] = np.all(mag[1:] == mag[:-1], axis=1)
-    repeated = same_as_previous & keep
+    repeated = same_as_previous & keep & (not rec.metadata.get(DISTINCT_IN_TIME, False))
     longest = _longest_run(same_as_previous)
     if longest + 1 >= STUCK_RUN:
         notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
     keep &= ~repeated
-    dropped = {"nan_or_inf": int(bad_value.sum()), "saturated": int(saturated.sum()), "repeated": int(repeated.sum())}
+    dropped = {"nan_or_inf": int(bad_value.sum()), "implausible": int(implausible.sum()),
+               "outlier": int(outlier.sum()), "duplicate": int(duplicate.sum()), "saturated": int(saturated.sum()),
+               "repeated": int(repeated.sum())}
     dropped = {k: v for k, v in dropped.items() if v}
+    if dropped.get("implausible"):
+        notes.append(f"{dropped['implausible']} samples with a magnetometer value of {MAX_READING:g} or more dropped "
+                     "(no sensor reads that: corrupted cells)")
+    if dropped.get("outlier"):
+        notes.append(f"{dropped['outlier']} isolated outlier samples dropped (over {OUTLIER_RADII:g} times the "
+                     "typical field away from the median reading: glitches or corrupted cells)")
+    if dropped.get("duplicate"):
+        notes.append(f"{dropped['duplicate']} duplicated samples dropped (repeated blocks of the recording carry no "
+                     "new information)")
     if dropped.get("saturated"):
         notes.append(f"{dropped['saturated']} saturated samples dropped (the field exceeded the sensor's range: "
                      "reduce the hard iron near the sensor or use a larger range)")
@@ -73,6 +108,63 @@ def clean(rec: Recording) -> Cleaned:
         if not accel_ok.all():
             notes.append(f"{int((~accel_ok).sum())} samples without a valid accelerometer reading")
     return Cleaned(recording=out, dropped=dropped, notes=tuple(notes))
+
+
+def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Isolated gross outliers: far from the median reading in units of the median distance from it (both robust
+    to the outliers themselves), and few (see OUTLIER_MAX_SHARE)."""
+    flags = np.zeros(mag.shape[0], dtype=bool)
+    if usable.sum() < 10:
+        return flags
+    good = mag[usable]
+    centre = np.median(good, axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        radius = np.linalg.norm(good - centre, axis=1)
+        size = np.linalg.norm(good, axis=1)
+    typical = max(float(np.median(radius)), float(np.median(size)))
+    if not typical > 0:
+        return flags
+    far = ~(radius <= OUTLIER_RADII * typical)
+    if far.sum() > OUTLIER_MAX_SHARE * good.shape[0]:
+        return flags
+    flags[np.flatnonzero(usable)[far]] = True
+    return flags
+
+
+def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndarray:
+    """Samples recorded twice. With time stamps: a (time, reading) pair seen before. Without: a block of at least
+    DUPLICATE_BLOCK rows that repeats earlier rows at one lag (a recording pasted in again; single repeated
+    readings happen in quantised data and are not flagged here)."""
+    n = len(rec)
+    flags = np.zeros(n, dtype=bool)
+    index = np.flatnonzero(usable)
+    if index.size < 2:
+        return flags
+    columns = [rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None]
+    t = rec.t_s
+    has_time = t is not None and np.isfinite(t[index]).all()
+    if has_time:
+        columns.insert(0, t[:, None])
+        backwards = int(np.sum(np.diff(t[index]) < 0))
+    rows = np.column_stack(columns)[index]
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    lag = np.arange(index.size) - first[inverse.ravel()]
+    if has_time:
+        repeat = lag > 0
+        if backwards and not repeat.any():
+            notes.append(f"time goes backwards {backwards} time(s) (recordings joined or re-ordered?); samples "
+                         "kept in file order")
+    else:
+        repeat = np.zeros(index.size, dtype=bool)
+        same = np.concatenate(([False], (lag[1:] == lag[:-1]) & (lag[1:] > 0)))
+        starts = same & ~np.concatenate(([False], same[:-1]))  # second row of each constant-lag run
+        run_id = np.cumsum(starts) * same
+        if run_id.any():
+            length = np.bincount(run_id)  # rows in each run after its first
+            long_run = length[run_id] + 1 >= DUPLICATE_BLOCK
+            repeat = (same & long_run) | np.concatenate((long_run[1:] & same[1:] & starts[1:], [False]))
+    flags[index[repeat]] = True
+    return flags
 
 
 def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:

@@ -10,6 +10,7 @@ import csv
 import io
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,46 @@ def _time_scale(name: str) -> float:
         if squashed.endswith(suffixes) and squashed not in ("ts", "times"):
             return scale
     return 1.0
+
+
+#: sampling rates a magnetometer recording can have (Hz): a time column whose spacing means another rate in the unit
+#: its header implies is in another unit
+PLAUSIBLE_RATE_HZ = (0.2, 20000.0)
+#: the unit of a time column is inferred only from this many sample spacings (two samples prove nothing)
+MIN_STEPS_TO_INFER = 10
+_TIME_UNITS = ((1.0, "seconds"), (1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds"))
+
+
+def _time_seconds(values: np.ndarray, name: str, path) -> np.ndarray | None:
+    """A time column in seconds, or None (with a warning) when it cannot be a time axis (constant, no finite
+    value). Without a unit in its header the unit is inferred from the sample spacing: the first of s, ms, us, ns
+    in which the median spacing is a plausible sampling rate (a ``timestamp`` in microseconds read as seconds would
+    claim one sample every few hours), with a warning naming the unit taken."""
+    finite = values[np.isfinite(values)]
+    if finite.size < 2 or not np.ptp(finite) > 0:
+        warnings.warn(f"{Path(path).name}: column {name!r} is constant or empty, not a time axis; it is ignored",
+                      stacklevel=4)
+        return None
+    scale = _time_scale(name)
+    steps = np.diff(finite)
+    steps = steps[steps > 0]
+    if scale == 1.0 and not _says_seconds(name) and steps.size >= MIN_STEPS_TO_INFER:
+        spacing = float(np.median(steps))
+        for factor, unit in _TIME_UNITS:
+            if PLAUSIBLE_RATE_HZ[0] <= 1.0 / (spacing * factor) <= PLAUSIBLE_RATE_HZ[1]:
+                if factor != 1.0:
+                    warnings.warn(f"{Path(path).name}: column {name!r} read as {unit} (its median spacing "
+                                  f"{spacing:g} would be {1.0 / spacing:.3g} Hz in seconds, "
+                                  f"{1.0 / (spacing * factor):.3g} Hz in {unit}); name the column e.g. "
+                                  f"{name}_s or {name}_us to say which", stacklevel=4)
+                scale = factor
+                break
+    return values * scale
+
+
+def _says_seconds(name: str) -> bool:
+    """The header names seconds explicitly ("t_s", "time [s]", "time_sec")."""
+    return re.search(r"([_\s\-]s|\[s\]|\(s\)|sec|seconds)$", name.strip().lower()) is not None
 
 
 def _find(keys: list[str], quantity: str) -> list[int] | None:
@@ -274,7 +315,7 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
     for name in _TIME:
         if name in keys:
             col = keys.index(name)
-            t = column_block([col])[:, 0] * _time_scale(header[col])
+            t = _time_seconds(column_block([col])[:, 0], header[col], path)
             break
     heading = None
     for name in _HEADING:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
+from ..preprocess import DISTINCT_IN_TIME
 from ..recording import GpsFix, Recording
 from . import library_error, resample
 
@@ -188,6 +189,8 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         "ver_sw": _text(ulog.msg_info_dict.get("ver_sw")),
         "ver_hw": _text(ulog.msg_info_dict.get("ver_hw")),
         "notes": notes,
+        # one row per sensor sample (repeats removed by time stamp above): an unchanged reading is a real one
+        DISTINCT_IN_TIME: True,
     }
     return Recording(mag=values, units="gauss", t_s=(t_us - t_us[0]) * 1e-6, accel_mps2=accel, gyro_rad_s=gyro,
                      gps=gps, source=str(path), metadata=metadata)
