@@ -20,9 +20,12 @@ and for logs without magnetometer data, naming what it found instead.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import stat
+import sys
 import tempfile
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -184,6 +187,47 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray, *, max_ga
         nearest = np.minimum(np.abs(t_dst - t_src[left]), np.abs(t_src[right] - t_dst))
         out[~(nearest <= max_gap_s)] = np.nan
     return out
+
+
+@contextlib.contextmanager
+def quiet_library(name: str, library: str):
+    """Keep a parsing library's prints off stdout (which holds our output) and stderr (thousands of lines of
+    "bad header" on a damaged log); what it said becomes one warning. Our own warnings inside are passed on."""
+    said = io.StringIO()
+    with tempfile.TemporaryFile() as sink:
+        with warnings.catch_warnings(record=True) as caught:
+            with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said), _file_descriptors_to(sink):
+                yield
+        sink.seek(0)
+        said.write(sink.read().decode("utf-8", errors="replace"))
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    lines = [line for line in said.getvalue().splitlines() if line.strip()]
+    if lines:
+        more = f" (and {len(lines) - 1} more line(s))" if len(lines) > 1 else ""
+        warnings.warn(f"{name}: {library} reported: {lines[0].strip()[:160]}{more}", stacklevel=3)
+
+
+@contextlib.contextmanager
+def _file_descriptors_to(sink):
+    """Point file descriptors 1 and 2 at ``sink`` (C extensions such as pymavlink's indexer print there, past
+    ``sys.stdout``), and back afterwards."""
+    for stream in (sys.__stdout__, sys.__stderr__):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    saved = []
+    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+            except OSError:  # closed: nothing to protect
+                continue
+            os.dup2(sink.fileno(), fd)
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
 def library_error(path: str | os.PathLike, what: str, exc: BaseException) -> LogFormatError:

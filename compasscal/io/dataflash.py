@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import InputError, LogFormatError
 from ..recording import GpsFix, Recording
-from . import library_error, resample
+from . import library_error, quiet_library, resample
 
 _MIN_SCALE, _MAX_SCALE = 0.85, 1.4  # ArduPilot CompassCalibrator.h COMPASS_MIN/MAX_SCALE_FACTOR
 _MAX_GAP_S = 0.2
@@ -58,6 +58,11 @@ def read_dataflash(path: str | os.PathLike, *, instance: int | None = None) -> R
 
     ``instance``: 0-based compass (MAG, MAG2, MAG3 in older logs; MAG with I=n in newer ones). Default 0.
     """
+    with quiet_library(Path(path).name, "pymavlink"):
+        return _read_dataflash(path, instance)
+
+
+def _read_dataflash(path: str | os.PathLike, instance: int | None) -> Recording:
     from pymavlink import DFReader
 
     name = Path(path).name
