@@ -70,11 +70,9 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
         if source is not None and _same_file(target, source):
             raise InputError(f"{shown}: is also an input ({os.fspath(source)}); writing it would destroy the "
                              "input: give another output name")
-    folder = target.parent
-    if not folder.is_dir():
-        raise InputError(f"{shown}: the folder {folder} does not exist; create it first")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"{shown}: cannot write in {folder} (permission denied)")
+    if not target.parent.is_dir():
+        raise InputError(f"{shown}: the folder {target.parent} does not exist; create it first")
+    _require_writable(shown, target.parent)
     return target
 
 
@@ -87,9 +85,13 @@ def check_output_dir(path: str | os.PathLike) -> Path:
         existing = existing.parent
     if not existing.is_dir():
         raise InputError(f"{shown}: {existing} exists and is not a directory; give a folder for the report")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"{shown}: cannot write in {existing} (permission denied)")
+    _require_writable(shown, existing)
     return directory
+
+
+def _require_writable(shown: str, folder: Path) -> None:
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: cannot write in {folder} (permission denied)")
 
 
 def _same_file(target: Path, source: str | os.PathLike) -> bool:

@@ -90,24 +90,24 @@ def clean(rec: Recording) -> Cleaned:
                "outlier": int(outlier.sum()), "duplicate": int(duplicate.sum()), "saturated": int(saturated.sum()),
                "repeated": int(repeated.sum())}
     dropped = {k: v for k, v in dropped.items() if v}
-    if dropped.get("implausible"):
-        notes.append(f"{dropped['implausible']} samples with a magnetometer value of {MAX_READING:g} or more dropped "
-                     "(no sensor reads that: corrupted cells)")
-    if dropped.get("outlier"):
-        notes.append(f"{dropped['outlier']} isolated outlier samples dropped (over {OUTLIER_RADII:g} times the "
-                     "typical field away from the median reading: glitches or corrupted cells)")
-    if dropped.get("duplicate"):
-        notes.append(f"{dropped['duplicate']} duplicated samples dropped (repeated blocks of the recording carry no "
-                     "new information)")
-    if dropped.get("saturated"):
-        notes.append(f"{dropped['saturated']} saturated samples dropped (the field exceeded the sensor's range: "
-                     "reduce the hard iron near the sensor or use a larger range)")
+    notes += [_DROP_NOTES[reason].format(n=count) for reason, count in dropped.items() if reason in _DROP_NOTES]
     out = rec.select(keep).with_dropped(**dropped)
     if out.accel_mps2 is not None:
         accel_ok = np.all(np.isfinite(out.accel_mps2), axis=1)
         if not accel_ok.all():
             notes.append(f"{int((~accel_ok).sum())} samples without a valid accelerometer reading")
     return Cleaned(recording=out, dropped=dropped, notes=tuple(notes))
+
+
+_DROP_NOTES = {
+    "implausible": f"{{n}} samples with a magnetometer value of {MAX_READING:g} or more dropped (no sensor reads that: "
+                   "corrupted cells)",
+    "outlier": f"{{n}} isolated outlier samples dropped (over {OUTLIER_RADII:g} times the typical field away from the "
+               "median reading: glitches or corrupted cells)",
+    "duplicate": "{n} duplicated samples dropped (repeated blocks of the recording carry no new information)",
+    "saturated": "{n} saturated samples dropped (the field exceeded the sensor's range: reduce the hard iron near the "
+                 "sensor or use a larger range)",
+}
 
 
 def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:

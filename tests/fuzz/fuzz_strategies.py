@@ -131,10 +131,10 @@ def csv_text(draw, base_text: str) -> bytes:
             header.pop(c)
             rows = [row[:c] + row[c + 1:] for row in rows]
         elif action == "constant_time":
-            rows = [["5"] + row[1:] for row in rows]
+            rows = [["5"] + row[1:] if row else row for row in rows]
         elif action == "time_scale":
             k = draw(st.sampled_from([1e3, 1e6, 1e9, -1.0, 0.0]))
-            rows = [[_scaled(row[0], k)] + row[1:] for row in rows]
+            rows = [[_scaled(row[0], k)] + row[1:] if row else row for row in rows]
         elif action == "blank" and rows:
             rows.insert(draw(st.integers(0, len(rows))), [])
         elif action == "ragged" and rows:
