@@ -30,7 +30,7 @@ from fuzz_strategies import SURFACES, Workspace, case_strategy, read_logs  # noq
 
 
 def run_surface(surface: str, ws: Workspace, originals, cases: int, seed: int | None, time_limit_s: float,
-                show: int) -> tuple[collections.Counter, list[str], float]:
+                show: int, keep: Path | None = None) -> tuple[collections.Counter, list[str], float]:
     tally: collections.Counter = collections.Counter()
     failures: list[str] = []
     slowest = [0.0]
@@ -46,8 +46,15 @@ def run_surface(surface: str, ws: Workspace, originals, cases: int, seed: int | 
         clear_outputs(case.outputs)
         tally[outcome.kind] += 1
         slowest[0] = max(slowest[0], outcome.seconds)
-        if outcome.kind in ("hang", "traceback", "violation") and len(failures) < show:
-            failures.append(describe(outcome, case.argv))
+        if outcome.kind in ("hang", "traceback", "violation"):
+            if len(failures) < show:
+                failures.append(describe(outcome, case.argv))
+            if keep is not None:  # the inputs that failed, to replay with the printed argv
+                folder = keep / f"{surface}-{sum(tally.values()):05d}"
+                folder.mkdir(parents=True, exist_ok=True)
+                for path, data in case.files.items():
+                    (folder / path.name).write_bytes(data)
+                (folder / "argv.txt").write_text(" ".join(case.argv) + "\n")
 
     if seed is not None:
         one = hypothesis_seed(seed)(one)
@@ -62,6 +69,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: derandomised, repeatable)")
     parser.add_argument("--time-limit", type=float, default=30.0, help="seconds per case before it is a hang")
     parser.add_argument("--show", type=int, default=5, help="failures printed in full per surface")
+    parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                        help="save the input files of every failing case under DIR (to replay them)")
     args = parser.parse_args()
     surfaces = [s.strip() for s in args.surfaces.split(",") if s.strip()]
     unknown = set(surfaces) - set(SURFACES)
@@ -80,7 +89,7 @@ def main() -> int:
                 continue
             start = time.monotonic()
             tally, failures, slowest = run_surface(surface, ws, originals, args.cases, args.seed, args.time_limit,
-                                                   args.show)
+                                                   args.show, args.keep)
             bad = tally["traceback"] + tally["hang"] + tally["violation"]
             failed += bad
             rows.append(f"{surface:<9}{sum(tally.values()):>7}{tally['exit 0']:>8}{tally['exit 2']:>8}"

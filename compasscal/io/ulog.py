@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,10 @@ _DEFINITION_TYPES = frozenset(b"BFIMPQ")
 _DATA_START_TYPES = frozenset(b"ALC")
 #: pyulog's own test for a corrupt header (ULog._check_packet_corruption)
 _CORRUPT_SIZE = 10000
+#: message types pyulog's data loop handles; any other type with size 0 or > 10000 (or type 0) is corrupt there
+_DATA_TYPES = frozenset(b"IMPQARDLCOS")
+#: a run of erased (0xFF) or zeroed bytes this long is cut out before pyulog reads the file (see without_erased_runs)
+_ERASED_RUN = re.compile(rb"\x00{16,}|\xff{16,}")
 #: repeats of one magnetometer sample in sensor_combined carry time stamps (timestamp + relative) this close
 _REPEAT_JITTER_US = 20
 
@@ -102,6 +107,40 @@ def ulog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
     return _truncation(Path(path).read_bytes())
 
 
+def without_erased_runs(data: bytes) -> tuple[bytes, int]:
+    """The log with every run of 0x00 / 0xFF bytes that breaks the message framing cut out, and how many bytes
+    were cut.
+
+    pyulog steps through a corrupt region one byte at a time (read a header, see it is corrupt, seek back): a few
+    microseconds per byte, so a few MB of erased flash or zeroed sectors take minutes. Inside such a run every
+    offset is a corrupt header (type 0, or size 0xFFFF of type 0xFF), so pyulog would skip it byte by byte and
+    resume exactly where the run ends; cutting the run (all but its last two bytes, whose headers reach past it)
+    gives pyulog the same messages at once. Runs inside well-framed messages (zero-filled payloads) are kept: only
+    a run where the framing walk meets a corrupt header is cut."""
+    n = len(data)
+    pos = _ULOG_HEADER_LEN
+    pieces, start, cut = [], 0, 0
+    while pos + 3 <= n:
+        size = data[pos] | (data[pos + 1] << 8)
+        kind = data[pos + 2]
+        if kind in _DATA_TYPES or kind in _DEFINITION_TYPES:
+            pos += 3 + size
+        elif kind == 0 or size == 0 or size > _CORRUPT_SIZE:
+            run = _ERASED_RUN.match(data, pos)
+            if run and run.end() - 2 > pos:
+                pieces.append(data[start:pos])
+                cut += run.end() - 2 - pos
+                start = pos = run.end() - 2
+            else:
+                pos += 1
+        else:
+            pos += 3 + size
+    if not cut:
+        return data, 0
+    pieces.append(data[start:])
+    return b"".join(pieces), cut
+
+
 def _truncation(data: bytes) -> dict[str, int] | None:
     n = len(data)
     pos = _ULOG_HEADER_LEN
@@ -129,18 +168,21 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
     name = Path(path).name
     data = Path(path).read_bytes()
     check_definitions(data, name)
+    readable, erased = without_erased_runs(data)
     said = io.StringIO()
     try:
         # pyulog prints its diagnostics to stdout, which holds our output: they are kept and shown as one warning
         with warnings.catch_warnings(), contextlib.redirect_stdout(said):
             warnings.simplefilter("ignore")
-            ulog = ULog(io.BytesIO(data), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
+            ulog = ULog(io.BytesIO(readable), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
     except Exception as exc:  # pyulog raises anything from struct.error to IndexError on damaged files
         raise library_error(path, "a PX4 ULog", exc) from None
     notes: list[str] = []
-    corrupt = bool(getattr(ulog, "file_corruption", False))
+    corrupt = bool(getattr(ulog, "file_corruption", False)) or erased > 0
     if corrupt:
-        notes.append(f"{name}: the ULog is corrupt (pyulog skipped damaged bytes); using the messages it could read")
+        notes.append(f"{name}: the ULog is corrupt (damaged bytes skipped"
+                     f"{f', {erased} of them erased or zeroed' if erased else ''}); using the messages that could "
+                     "be read")
     elif said.getvalue().strip():
         notes.append(f"{name}: pyulog: {said.getvalue().strip().splitlines()[0][:160]}")
     cut = _truncation(data)
@@ -152,7 +194,7 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         lst.sort(key=lambda d: d.multi_id)
 
     params = dict(ulog.initial_parameters)
-    mag = _pick_mag(ulog, topics, instance, name, path)
+    mag = _pick_mag(ulog, topics, instance, name, readable)
     t_us, values, source_topic, applied, device_id, multi_id = mag
     # sort and drop exact duplicates (sensor_combined repeats the last magnetometer sample at the IMU rate)
     t_us, first = np.unique(t_us, return_index=True)
@@ -212,7 +254,7 @@ def _vec(data: dict, names: tuple[str, str, str]) -> np.ndarray | None:
     return None
 
 
-def _pick_mag(ulog, topics, instance, name, path):
+def _pick_mag(ulog, topics, instance, name, data: bytes):
     """(t_us, values, topic, calibration_applied, device_id, multi_id) of the requested magnetometer."""
     want = 0 if instance is None else int(instance)
     if "sensor_mag" in topics:
@@ -253,19 +295,19 @@ def _pick_mag(ulog, topics, instance, name, path):
             t, values = t[order], values[order]
             fresh = np.concatenate(([True], np.diff(t) > _REPEAT_JITTER_US))
             return t[fresh], values[fresh], "sensor_combined", True, None, 0
-    found = _all_topics(path)
+    found = _all_topics(data)
     raise LogFormatError(f"{name}: ULog has no magnetometer topic{f' instance {want}' if want else ''}: it needs "
                          "sensor_mag (raw), vehicle_magnetometer or, in PX4 before v1.11, sensor_combined "
                          f"(magnetometer_ga, instance 0 only) (found: {', '.join(found) or 'no topics'})")
 
 
-def _all_topics(path) -> list[str]:
+def _all_topics(data: bytes) -> list[str]:
     """Every logged topic name, for the error message (a second, unfiltered parse: only on the error path)."""
     from pyulog import ULog
     try:
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            return sorted({d.name for d in ULog(str(path), disable_str_exceptions=True).data_list})
+            return sorted({d.name for d in ULog(io.BytesIO(data), disable_str_exceptions=True).data_list})
     except Exception:
         return []
 

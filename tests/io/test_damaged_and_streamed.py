@@ -105,3 +105,25 @@ def test_dev_zero_refused_at_once(tmp_path, capsys):
     assert time.monotonic() - start < 5
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "/dev/zero" in err[0] and not (tmp_path / "c.json").exists()
+
+
+@pytest.mark.parametrize("fill", [b"\x00", b"\xff"])
+def test_megabytes_of_erased_bytes_in_the_data_are_skipped_at_once(tmp_path, fill):
+    """pyulog steps through such a run byte by byte (minutes for a few MB); the run is cut out before it reads."""
+    data = real_log("px4_sample.ulg").read_bytes()
+    start = definitions_end(data)
+    middle = start + (len(data) - start) // 2
+    cases = {"most": data[:start + 100] + fill * (len(data) - start - 100),
+             "middle": data[:middle] + fill * 1_500_000 + data[middle + 1_500_000:]}
+    for label, damaged in cases.items():
+        bad = tmp_path / f"{label}.ulg"
+        bad.write_bytes(damaged)
+        began = time.monotonic()
+        if label == "most":  # nothing left to read
+            with pytest.raises(LogFormatError, match="no magnetometer"):
+                read_recording(bad)
+        else:
+            with pytest.warns(UserWarning, match="erased or zeroed"):
+                rec = read_recording(bad)
+            assert 2000 < len(rec) < 6759
+        assert time.monotonic() - began < 10, label
