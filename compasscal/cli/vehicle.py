@@ -12,7 +12,7 @@ import json
 from ..calibrate import MAX_HEADING_ERROR_DEG
 from ..errors import InputError
 from ..units import normalise_unit
-from .common import add_input_options, check_location, check_number, check_outputs, load_input
+from .common import add_input_options, check_outputs, load_input
 
 DESCRIPTION = """\
 The paper's procedure for vehicles too large to stand on end, as four recordings:
@@ -99,8 +99,6 @@ def run(args: argparse.Namespace) -> int:
 
     plan = load_plan(args.plan) if args.plan else {}
     a = _merge(args, plan)
-    check_location(a.lat, a.lon, a.alt_km)
-    check_number("--max-heading-error", a.max_heading_error, 1e-6, 180.0, "deg")
     check_outputs(files=[a.output], dirs=[a.report],
                   inputs=[args.plan] + [getattr(a, key, None) for key in RECORDING_KEYS])
     recordings = {}
