@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import replace
 
@@ -12,7 +11,7 @@ from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..provenance import provenance_from_recording
 from ..simulation import Simulation, scenario
 from ..summary import format_calibration
-from .common import Progress, add_input_options, input_axes, load_input
+from .common import Progress, add_input_options, check_number, check_outputs, input_axes, load_input
 
 #: what --example calibrates, named as the recording's source (and so in the report and the calibration file):
 #: compasscal ships no recording of anybody else's, so the example is made here and says so
@@ -68,8 +67,11 @@ def run(args: argparse.Namespace) -> int:
     if args.example == bool(args.input):
         raise InputError("give a recording to calibrate, or --example for a simulated one")
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
-    if report_dir and os.path.exists(report_dir) and not os.path.isdir(report_dir):
-        raise InputError(f"--report {report_dir}: exists and is not a directory")
+    check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")
+    check_number("--max-heading-error", args.max_heading_error, 1e-6, 180.0, "deg")
+    to_stdout = args.json or args.output == "-"
+    file_out = args.output if args.output and args.output != "-" else None
+    check_outputs(files=[file_out], dirs=[report_dir], inputs=[args.input])
     if args.example:
         given = [name for name, default in _INPUT_DEFAULTS.items() if getattr(args, name) != default]
         if given:
@@ -89,29 +91,27 @@ def run(args: argparse.Namespace) -> int:
     axes = input_axes(args)
     cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": axes,
                                                 "provenance": provenance_from_recording(rec, axes)})
-    to_stdout = args.json or args.output == "-"
-    # files first: a closed pipe on stdout must not cost the user the calibration
-    if args.output and args.output != "-":
-        cal.save(args.output)
+    # everything that can fail comes before the calibration file, which is written last: a file delivered is
+    # never followed by a failure (and a closed pipe on stdout must not cost the user the calibration)
+    source = (f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated\n{_example_truth_line(sim)}" if args.example
+              else f"{args.input}: {len(rec)} samples read")
+    text = "\n".join([source, format_calibration(cal), format_report_metrics(report_metrics(result))])
+    document = cal.to_json() if to_stdout else None
     page = None
     if report_dir:
         from ..report import write_calibration_report
         title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
             if args.example else None
         page = write_calibration_report(result, report_dir, title=title)
+    if file_out:
+        cal.save(file_out)
     out = sys.stderr if to_stdout else sys.stdout
-    if args.example:
-        print(f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated", file=out)
-        print(_example_truth_line(sim), file=out)
-    else:
-        print(f"{args.input}: {len(rec)} samples read", file=out)
-    print(format_calibration(cal), file=out)
-    print(format_report_metrics(report_metrics(result)), file=out)
-    if args.output and args.output != "-":
-        print(f"calibration written to {args.output}", file=out)
+    print(text, file=out)
+    if file_out:
+        print(f"calibration written to {file_out}", file=out)
     if page:
         print(f"report written to {page}", file=out)
-    if to_stdout:
-        sys.stdout.write(cal.to_json())
+    if document is not None:
+        sys.stdout.write(document)
         sys.stdout.flush()
     return 0

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 
+from ..atomic import check_output, check_output_dir, output_target
 from ..recording import Recording
 from ..errors import InputError
 from ..units import FIELD_UNITS_UT, normalise_unit
@@ -114,3 +116,37 @@ def warn_if_axes_differ(calibration, args: argparse.Namespace) -> None:
         print(f"compasscal: warning: the calibration was fitted to readings mapped with --axes {stored['mag']} "
               f"--accel-axes {stored['accel']}, these are read with --axes {input_axes(args)['mag']} --accel-axes "
               f"{input_axes(args)['accel']}: pass the same mapping", file=sys.stderr)
+
+
+def check_outputs(files=(), dirs=(), inputs=()) -> None:
+    """Check every output before the first is written: each file writable atomically and none of them an input
+    (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    files = [f for f in files if f]
+    inputs = [i for i in inputs if i]
+    for path in files:
+        check_output(path, inputs)
+    for directory in dirs:
+        if directory:
+            check_output_dir(directory)
+    targets = [output_target(f) for f in files]
+    if len(set(targets)) < len(targets):
+        raise InputError(f"two outputs name the same file ({', '.join(files)}): give each its own name")
+
+
+def check_number(option: str, value: float | None, low: float = -math.inf, high: float = math.inf,
+                 unit: str = "") -> None:
+    """InputError unless ``value`` (None: option not given) is a finite number in [low, high]."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and low <= value <= high):
+        span = (f">= {low:g}" if math.isinf(high) else f"<= {high:g}" if math.isinf(low)
+                else f"in [{low:g}, {high:g}]")
+        raise InputError(f"{option} {value:g}: expected a finite number {span}{' ' + unit if unit else ''}")
+
+
+def check_location(lat: float | None, lon: float | None, alt_km: float | None = None) -> None:
+    """Latitude -90..90 and longitude -180..360 deg (east positive), a finite height (its range is the field
+    model's to judge: it may be extrapolated on request)."""
+    check_number("--lat", lat, -90.0, 90.0, "deg")
+    check_number("--lon", lon, -180.0, 360.0, "deg")
+    check_number("--alt-km", alt_km, unit="km above the WGS84 ellipsoid")

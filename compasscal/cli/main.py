@@ -1,98 +1,123 @@
-"""``compasscal`` entry point: builds the argument parser from the subcommand modules and maps errors to exit codes.
+"""``compasscal`` entry point: maps errors, interrupts and signals to one line on stderr and an exit code.
 
-Each subcommand lives in ``compasscal/cli/<name>.py`` with ``register(subparsers)``; the function it sets as
-``func`` returns the exit code. API exceptions (``CompassCalError``) become one line on stderr and their exit code:
-2 for bad input, 3 for a calibration the data do not support.
+API exceptions (``CompassCalError``) become one line and their exit code: 2 for bad input, 3 for a calibration the
+data do not support. Ctrl-C exits 130 and SIGTERM 143 (128 + signal number, as a shell reports them), after the
+temporaries of any file being written are removed (``compasscal.atomic``).
+
+This module imports only ``sys`` and ``signal`` at load time, and everything else inside ``main`` once its handlers
+are in place: a Ctrl-C while numpy and scipy are still loading is then one line, not a traceback (or numpy's
+misleading "C-extensions failed to import", which is how an interrupted extension import surfaces).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import os
+import signal
 import sys
-import warnings
-
-from .._version import __version__
-from ..errors import CompassCalError
-from .common import Progress
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
 EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report", "starlette": "live",
           "uvicorn": "live", "serial": "live"}
-
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export", "live")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="compasscal",
-        description="Calibrate a three-axis magnetometer, compute tilt-compensated true heading, export to autopilots.")
-    parser.add_argument("--version", action="version", version=f"compasscal {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in SUBCOMMANDS:
-        module = importlib.import_module(f"compasscal.cli.{name}")
-        module.register(sub)
-    for command in sub.choices.values():
-        talk = command.add_mutually_exclusive_group()
-        talk.add_argument("-q", "--quiet", action="store_true",
-                          help="nothing on standard error but a failure's one-line error (no warnings, notes or "
-                               "progress)")
-        talk.add_argument("-v", "--verbose", action="store_true",
-                          help="progress on standard error even when it is not a terminal, and every warning, "
-                               "repeated ones too")
-    return parser
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 
 
-def _format_warning(message, category, filename, lineno, line=None):  # one line, no source excerpt
-    return f"compasscal: warning: {message}\n"
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that open temporaries are removed as for Ctrl-C."""
+
+
+class _Signals:
+    """Our SIGINT/SIGTERM handlers while ``main`` runs; remembers that one fired (C code may turn the exception
+    into an ImportError), and restores the previous handlers afterwards."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self.previous: dict[int, object] = {}
+
+    def _handle(self, signum, frame):
+        self.received = signum
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    def __enter__(self) -> "_Signals":
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous = signal.getsignal(signum)
+            if signum == signal.SIGINT and previous is not signal.default_int_handler:
+                continue  # someone (a test runner, an embedding program) chose its own Ctrl-C handling
+            try:
+                self.previous[signum] = signal.signal(signum, self._handle)
+            except ValueError:  # not the main thread: signals stay as they are
+                break
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, previous in self.previous.items():
+            signal.signal(signum, previous)
 
 
 def main(argv: list[str] | None = None) -> int:
-    warnings.formatwarning = _format_warning
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    errors = sys.stderr  # a failure is reported even with --quiet
-    with warnings.catch_warnings(), open(os.devnull, "w") as devnull:
-        if getattr(args, "quiet", False):
-            warnings.simplefilter("ignore")
-            sys.stderr = devnull
-        elif getattr(args, "verbose", False):
-            warnings.simplefilter("always")
-            Progress.force = True
+    with _Signals() as signals:
+        command = "compasscal"
+        errors = sys.stderr  # a failure is reported even with --quiet
         try:
-            return _run(args, errors)
-        finally:
-            sys.stderr = errors
-            Progress.force = None
+            import os
+            import warnings
 
+            from ..errors import CompassCalError
+            from .common import Progress
+            from .parser import build_parser, format_warning
 
-def _run(args: argparse.Namespace, errors) -> int:
-    """The subcommand, with API errors as one line on ``errors`` and their exit code."""
-    try:
-        return int(args.func(args) or 0)
-    except CompassCalError as err:
-        print(f"compasscal {args.command}: error: {err}", file=errors)
-        return err.exit_code
-    except OSError as err:  # a path the user gave cannot be read or written
-        if isinstance(err, BrokenPipeError):
-            return 0
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"compasscal {args.command}: error: {where}{err.strerror or err}", file=errors)
-        return 2
-    except ModuleNotFoundError as err:
-        top = (err.name or "").split(".")[0]
-        if top not in EXTRAS:
-            raise
-        print(f"compasscal {args.command}: error: this needs {top}, which is not installed: "
-              f"pip install 'compasscal[{EXTRAS[top]}]' (or 'compasscal[all]')", file=errors)
-        return 2
-    except KeyboardInterrupt:
-        print("compasscal: interrupted", file=errors)
-        return 130
+            warnings.formatwarning = format_warning
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            if not getattr(args, "func", None):
+                parser.print_help()
+                return 2
+            command = f"compasscal {args.command}"
+            with warnings.catch_warnings(), open(os.devnull, "w") as devnull:
+                if getattr(args, "quiet", False):
+                    warnings.simplefilter("ignore")
+                    sys.stderr = devnull
+                elif getattr(args, "verbose", False):
+                    warnings.simplefilter("always")
+                    Progress.force = True
+                try:
+                    return int(args.func(args) or 0)
+                except CompassCalError as err:
+                    print(f"{command}: error: {err}", file=errors)
+                    return err.exit_code
+                finally:
+                    sys.stderr = errors
+                    Progress.force = None
+        except OSError as err:  # a path the user gave cannot be read or written
+            if isinstance(err, BrokenPipeError):
+                return 0
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"{command}: error: {where}{err.strerror or err}", file=errors)
+            return 2
+        except Terminated:
+            print(f"{command}: terminated (SIGTERM); no partial output was left", file=errors)
+            return EXIT_TERMINATED
+        except KeyboardInterrupt:
+            print(f"{command}: interrupted; no partial output was left", file=errors)
+            return EXIT_INTERRUPTED
+        except ModuleNotFoundError as err:
+            top = (err.name or "").split(".")[0]
+            if top in EXTRAS:
+                print(f"{command}: error: this needs {top}, which is not installed: "
+                      f"pip install 'compasscal[{EXTRAS[top]}]' (or 'compasscal[all]')", file=errors)
+                return 2
+            if signals.received is None:
+                raise
+            print(f"{command}: interrupted while starting up", file=errors)
+            return EXIT_TERMINATED if signals.received == signal.SIGTERM else EXIT_INTERRUPTED
+        except ImportError:
+            if signals.received is None:
+                raise
+            print(f"{command}: interrupted while starting up", file=errors)
+            return EXIT_TERMINATED if signals.received == signal.SIGTERM else EXIT_INTERRUPTED
+        except (MemoryError, RecursionError) as err:
+            print(f"{command}: error: the input is too large or too deeply nested to handle "
+                  f"({err.__class__.__name__})", file=errors)
+            return 2
 
 
 if __name__ == "__main__":

@@ -11,6 +11,15 @@ from ..errors import InputError
 from ..io import write_table
 from ..flight.simulation import DATE as FLIGHT_DATE, RATE_HZ as FLIGHT_RATE_HZ, write_flight_csv
 from ..simulation import MOTIONS, SCENARIOS, scenario, simulate
+from .common import check_number, check_outputs
+
+
+#: the simulated angular rate is a finite difference of the attitudes: it needs two samples
+MIN_SAMPLES = 2
+#: a vehicle that "cannot be tipped" stands within this of level; beyond it the procedure is the wrong one
+MAX_VEHICLE_TILT_DEG = 45.0
+#: vehicle soft iron as a relative size: beyond 50 % the field is no longer a perturbed Earth field
+MAX_VEHICLE_SOFT_IRON = 0.5
 
 
 def truth_path(output: str) -> Path:
@@ -41,13 +50,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.samples is not None and args.samples < 1:
-        raise InputError("--samples must be at least 1")
+    if args.samples is not None and args.samples < MIN_SAMPLES:
+        raise InputError(f"--samples {args.samples}: a simulation needs at least {MIN_SAMPLES} samples")
+    if args.seed < 0:
+        raise InputError(f"--seed {args.seed}: give a non-negative integer")
+    check_number("--noise", args.noise, 0.0, unit="(data units)")
+    if args.scenario == "vehicle":
+        check_number("--vehicle-tilt", args.vehicle_tilt, 0.0, MAX_VEHICLE_TILT_DEG, "deg")
+        check_number("--vehicle-soft-iron", args.vehicle_soft_iron, 0.0, MAX_VEHICLE_SOFT_IRON,
+                     "(relative size, e.g. 0.05)")
+    if args.scenario != "vehicle":
+        check_outputs(files=[args.output, truth_path(args.output)])
     if args.scenario == "flight":
         duration = 600.0 if args.samples is None else args.samples / FLIGHT_RATE_HZ
         csv_path, tpath = write_flight_csv(args.output, seed=args.seed, noise_ut=args.noise, duration_s=duration)
-        print(f"simulated {duration / 60:.1f}-min flight at {FLIGHT_RATE_HZ:g} Hz -> {csv_path} (fit with: compasscal flight {csv_path} --date "
-              f"{FLIGHT_DATE.astype('datetime64[D]')}); truth -> {tpath}")
+        print(f"simulated {duration / 60:.1f}-min flight at {FLIGHT_RATE_HZ:g} Hz -> {csv_path} (fit with: "
+              f"compasscal flight {csv_path} --date {FLIGHT_DATE.astype('datetime64[D]')}); truth -> {tpath}")
         return 0
     if args.scenario == "vehicle":
         from ..vehicle import write_vehicle_simulation

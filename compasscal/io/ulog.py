@@ -27,7 +27,10 @@ Units: gauss for every PX4 magnetometer topic; accelerometer m/s^2 (specific for
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -35,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
+from ..preprocess import DISTINCT_IN_TIME
 from ..recording import GpsFix, Recording
 from . import library_error, resample
 
@@ -48,6 +52,46 @@ _RELATIVE_INVALID = 2147483647
 #: ULog message types (ULog file format spec: definitions and data section); the framing walk stops at others
 _ULOG_TYPES = frozenset(b"BFIMPQARDLCSO")
 _ULOG_HEADER_LEN = 16  # magic (7), version (1), timestamp (8)
+#: message types pyulog's definitions loop handles; 'A', 'L', 'C' start the data section
+_DEFINITION_TYPES = frozenset(b"BFIMPQ")
+_DATA_START_TYPES = frozenset(b"ALC")
+#: pyulog's own test for a corrupt header (ULog._check_packet_corruption)
+_CORRUPT_SIZE = 10000
+#: message types pyulog's data loop handles; any other type with size 0 or > 10000 (or type 0) is corrupt there
+_DATA_TYPES = frozenset(b"IMPQARDLCOS")
+#: a run of erased (0xFF) or zeroed bytes this long is cut out before pyulog reads the file (see without_erased_runs)
+_ERASED_RUN = re.compile(rb"\x00{16,}|\xff{16,}")
+#: repeats of one magnetometer sample in sensor_combined carry time stamps (timestamp + relative) this close
+_REPEAT_JITTER_US = 20
+
+
+def check_definitions(data: bytes, name: str) -> None:
+    """Refuse a definitions section that pyulog would never finish reading, naming the byte.
+
+    pyulog's ``_read_file_definitions`` steps over a corrupt header (unknown type, size 0 or > 10000) by reading the
+    message and seeking back all but one byte; when such a header's message runs past the end of the file (a log
+    ending in erased flash, 0xFF, which is what SD cards and flash chips hold after the last write) the read is
+    short and the seek goes backwards: it loops forever. This walks the same steps, without reading, until the data
+    section starts."""
+    n = len(data)
+    pos = _ULOG_HEADER_LEN
+    while pos + 3 <= n:
+        size = data[pos] | (data[pos + 1] << 8)
+        kind = data[pos + 2]
+        if kind in _DATA_START_TYPES:
+            return
+        if kind in _DEFINITION_TYPES:
+            pos += 3 + size
+            continue
+        if kind == 0 or size == 0 or size > _CORRUPT_SIZE:  # corrupt: pyulog advances by one byte
+            if pos + 3 + size > n:
+                raise LogFormatError(f"{name}: corrupt ULog at byte {pos}: the definitions section runs into "
+                                     f"damaged bytes (0x{data[pos]:02X} 0x{data[pos + 1]:02X} 0x{kind:02X}...: "
+                                     "erased flash or a cut write) and no data follows; the log holds no "
+                                     "readable data")
+            pos += 1
+        else:  # an unknown but well-formed message: skipped
+            pos += 3 + size
 
 
 def ulog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
@@ -58,7 +102,44 @@ def ulog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
     pyulog stops silently at a message whose declared size runs past the end of the file ("file is most likely
     cut"); this walks the message framing (3-byte header: uint16 size, uint8 type) to find it. A walk that meets an
     unknown message type stops without a verdict -- that is corruption, which pyulog reports itself."""
-    data = Path(path).read_bytes()
+    return _truncation(Path(path).read_bytes())
+
+
+def without_erased_runs(data: bytes) -> tuple[bytes, int]:
+    """The log with every run of 0x00 / 0xFF bytes that breaks the message framing cut out, and how many bytes
+    were cut.
+
+    pyulog steps through a corrupt region one byte at a time (read a header, see it is corrupt, seek back): a few
+    microseconds per byte, so a few MB of erased flash or zeroed sectors take minutes. Inside such a run every
+    offset is a corrupt header (type 0, or size 0xFFFF of type 0xFF), so pyulog would skip it byte by byte and
+    resume exactly where the run ends; cutting the run (all but its last two bytes, whose headers reach past it)
+    gives pyulog the same messages at once. Runs inside well-framed messages (zero-filled payloads) are kept: only
+    a run where the framing walk meets a corrupt header is cut."""
+    n = len(data)
+    pos = _ULOG_HEADER_LEN
+    pieces, start, cut = [], 0, 0
+    while pos + 3 <= n:
+        size = data[pos] | (data[pos + 1] << 8)
+        kind = data[pos + 2]
+        if kind in _DATA_TYPES or kind in _DEFINITION_TYPES:
+            pos += 3 + size
+        elif kind == 0 or size == 0 or size > _CORRUPT_SIZE:
+            run = _ERASED_RUN.match(data, pos)
+            if run and run.end() - 2 > pos:
+                pieces.append(data[start:pos])
+                cut += run.end() - 2 - pos
+                start = pos = run.end() - 2
+            else:
+                pos += 1
+        else:
+            pos += 3 + size
+    if not cut:
+        return data, 0
+    pieces.append(data[start:])
+    return b"".join(pieces), cut
+
+
+def _truncation(data: bytes) -> dict[str, int] | None:
     n = len(data)
     pos = _ULOG_HEADER_LEN
     if n < pos:
@@ -83,20 +164,26 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
     from pyulog import ULog
 
     name = Path(path).name
+    data = Path(path).read_bytes()
+    check_definitions(data, name)
+    readable, erased = without_erased_runs(data)
+    said = io.StringIO()
     try:
-        with warnings.catch_warnings():
+        # pyulog prints its diagnostics to stdout, which holds our output: they are kept and shown as one warning
+        with warnings.catch_warnings(), contextlib.redirect_stdout(said):
             warnings.simplefilter("ignore")
-            ulog = ULog(str(path), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
+            ulog = ULog(io.BytesIO(readable), message_name_filter_list=_TOPICS, disable_str_exceptions=True)
     except Exception as exc:  # pyulog raises anything from struct.error to IndexError on damaged files
         raise library_error(path, "a PX4 ULog", exc) from None
     notes: list[str] = []
-    corrupt = bool(getattr(ulog, "file_corruption", False))
+    corrupt = bool(getattr(ulog, "file_corruption", False)) or erased > 0
     if corrupt:
-        notes.append(f"{name}: the ULog is corrupt (pyulog skipped damaged bytes); using the messages it could read")
-    try:
-        cut = ulog_truncation(path)
-    except OSError:
-        cut = None
+        notes.append(f"{name}: the ULog is corrupt (damaged bytes skipped"
+                     f"{f', {erased} of them erased or zeroed' if erased else ''}); using the messages that could "
+                     "be read")
+    elif said.getvalue().strip():
+        notes.append(f"{name}: pyulog: {said.getvalue().strip().splitlines()[0][:160]}")
+    cut = _truncation(data)
 
     topics: dict[str, list[Any]] = {}
     for d in ulog.data_list:
@@ -105,7 +192,7 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         lst.sort(key=lambda d: d.multi_id)
 
     params = dict(ulog.initial_parameters)
-    mag = _pick_mag(ulog, topics, instance, name, path)
+    mag = _pick_mag(ulog, topics, instance, name, readable)
     t_us, values, source_topic, applied, device_id, multi_id = mag
     # sort and drop exact duplicates (sensor_combined repeats the last magnetometer sample at the IMU rate)
     t_us, first = np.unique(t_us, return_index=True)
@@ -138,15 +225,26 @@ def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Record
         "t0_us": int(t_us[0]),
         "axes": "frd" if source_topic != "sensor_mag" or applied else "sensor",
         "onboard_calibration": onboard,
-        "sys_name": ulog.msg_info_dict.get("sys_name"),
-        "ver_sw": ulog.msg_info_dict.get("ver_sw"),
-        "ver_hw": ulog.msg_info_dict.get("ver_hw"),
+        "sys_name": _text(ulog.msg_info_dict.get("sys_name")),
+        "ver_sw": _text(ulog.msg_info_dict.get("ver_sw")),
+        "ver_hw": _text(ulog.msg_info_dict.get("ver_hw")),
         # the rotation PX4 applies to raw sensor_accel (and internal magnetometers): exporters compose with it
         "board_rotation": params.get("SENS_BOARD_ROT"),
         "notes": notes,
+        # one row per sensor sample (repeats removed by time stamp above): an unchanged reading is a real one
+        DISTINCT_IN_TIME: True,
     }
     return Recording(mag=values, units="gauss", t_s=(t_us - t_us[0]) * 1e-6, accel_mps2=accel, gyro_rad_s=gyro,
                      gps=gps, source=str(path), metadata=metadata)
+
+
+def _text(value: Any) -> str | None:
+    """An info string as text: a damaged byte makes pyulog return bytes (or a number) instead of str."""
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value).decode("utf-8", errors="replace")
+    return str(value)
 
 
 # ---------------------------------------------------------------------------------------------- magnetometer
@@ -156,7 +254,7 @@ def _vec(data: dict, names: tuple[str, str, str]) -> np.ndarray | None:
     return None
 
 
-def _pick_mag(ulog, topics, instance, name, path):
+def _pick_mag(ulog, topics, instance, name, data: bytes):
     """(t_us, values, topic, calibration_applied, device_id, multi_id) of the requested magnetometer."""
     want = 0 if instance is None else int(instance)
     if "sensor_mag" in topics:
@@ -190,25 +288,26 @@ def _pick_mag(ulog, topics, instance, name, path):
                 rel = np.asarray(rel, dtype=np.int64)
                 ok = rel != _RELATIVE_INVALID
                 t, values = t[ok] + rel[ok], values[ok]
-            # the relative stamp jitters by a microsecond between repeats of one sample, so a repeat is
-            # recognised by its identical value rather than its time stamp
+            # sensor_combined repeats the last magnetometer sample at the IMU rate: a repeat has the same
+            # timestamp + magnetometer_timestamp_relative (within a few microseconds of jitter); a reading that
+            # did not change but has a new time stamp is a new sample, and is kept
             order = np.argsort(t, kind="stable")
             t, values = t[order], values[order]
-            fresh = np.concatenate(([True], np.any(values[1:] != values[:-1], axis=1)))
+            fresh = np.concatenate(([True], np.diff(t) > _REPEAT_JITTER_US))
             return t[fresh], values[fresh], "sensor_combined", True, None, 0
-    found = _all_topics(path)
+    found = _all_topics(data)
     raise LogFormatError(f"{name}: ULog has no magnetometer topic{f' instance {want}' if want else ''}: it needs "
                          "sensor_mag (raw), vehicle_magnetometer or, in PX4 before v1.11, sensor_combined "
                          f"(magnetometer_ga, instance 0 only) (found: {', '.join(found) or 'no topics'})")
 
 
-def _all_topics(path) -> list[str]:
+def _all_topics(data: bytes) -> list[str]:
     """Every logged topic name, for the error message (a second, unfiltered parse: only on the error path)."""
     from pyulog import ULog
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            return sorted({d.name for d in ULog(str(path), disable_str_exceptions=True).data_list})
+            return sorted({d.name for d in ULog(io.BytesIO(data), disable_str_exceptions=True).data_list})
     except Exception:
         return []
 
