@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from .errors import FitRefused
 from .recording import Recording
 from .units import STANDARD_GRAVITY_MPS2
 
@@ -148,8 +148,10 @@ def quasi_static_mask(rec: Recording) -> np.ndarray:
 
 
 def require_samples(rec: Recording, minimum: int, model: str) -> None:
+    """FitRefused (exit 3) when fewer than ``minimum`` usable samples are left: the input is readable, the data
+    just cannot support the model -- a refusal, like poor coverage, not an input error."""
     if len(rec) < minimum:
         dropped = ", ".join(f"{v} {k}" for k, v in rec.dropped.items())
         extra = f" after dropping {dropped}" if dropped else ""
-        raise InputError(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}: "
+        raise FitRefused(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}: "
                          "record longer while rotating the sensor through all orientations")

@@ -1,0 +1,67 @@
+"""The magnetometer's time lag behind the gyro/accelerometer, from the kinematics of a constant world field.
+
+For a constant world vector seen in a rotating body, d b / dt = -omega x b. If the magnetometer's sample at t shows
+the field of the attitude at t + lag, that relation holds best with the gyro shifted by the lag. On real boards the
+magnetometer is often read late (BROAD trials: 9-12 ms, i.e. most of a 70 Hz sample, benchmarks/real/DIAGNOSIS.md);
+while turning at 2 rad/s 10 ms tilts the field by 1.1 deg against gravity, which is as large as the mounting rotation
+the joint fit estimates, and it moves the heading as much.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: the gyro is shifted by up to this many samples either way; a minimum at the edge is not a lag estimate
+MAX_LAG_SAMPLES = 8
+#: only samples turning faster than this (rad/s) carry timing information above the noise of d b / dt
+LAG_MIN_RATE_RAD_S = 0.5
+
+
+def kinematic_lag_s(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
+                    max_lag: int = MAX_LAG_SAMPLES, min_rate_rad_s: float = LAG_MIN_RATE_RAD_S) -> float:
+    """Time lag (s) of a body-frame vector of a constant world field (the calibrated magnetometer) behind the gyro.
+
+    The gyro is shifted by -max_lag..max_lag samples; the shift with the smallest mean residual of
+    d b / dt + omega x b (central differences, samples turning faster than ``min_rate_rad_s``) is refined by a
+    parabola through its neighbours. Negative: the vector is late (its sample at t shows the attitude at t + |lag|).
+    NaN when too few samples turn fast enough, or when the best shift is at the edge of the searched range.
+    """
+    b = np.asarray(field_body, dtype=np.float64)
+    w_all = np.asarray(gyro_rad_s, dtype=np.float64)
+    t = np.asarray(t_s, dtype=np.float64)
+    if b.shape[0] < 2 * max_lag + 3 or not np.all(np.diff(t) > 0):
+        return float("nan")
+    dt = float(np.median(np.diff(t)))
+    db = (b[2:] - b[:-2]) / (t[2:] - t[:-2])[:, None]
+    mid = b[1:-1]
+    cost = np.full(2 * max_lag + 1, np.nan)
+    for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the samples
+        w = np.roll(w_all, -k, axis=0)[1:-1]
+        m = np.linalg.norm(w, axis=1) > min_rate_rad_s
+        m[:max_lag] = m[-max_lag:] = False
+        m &= np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(db), axis=1)
+        if m.sum() >= 10:
+            cost[i] = float(np.mean(np.sum((db[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
+    if not np.all(np.isfinite(cost)):
+        return float("nan")
+    i = int(np.argmin(cost))
+    if i in (0, cost.size - 1):
+        return float("nan")
+    curvature = cost[i - 1] - 2 * cost[i] + cost[i + 1]
+    frac = 0.5 * (cost[i - 1] - cost[i + 1]) / curvature if curvature > 0 else 0.0
+    return float((i - max_lag + frac) * dt)
+
+
+def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (N, k) resampled at t - lag (linear interpolation), i.e. what they would read at the instant
+    of the other sensors if they lag by ``lag_s`` (negative = late); and the mask of the samples whose resampled
+    time lies inside the recording (the others would be extrapolated and are to be dropped)."""
+    v = np.asarray(values, dtype=np.float64)
+    t = np.asarray(t_s, dtype=np.float64)
+    at = t - lag_s
+    inside = (at >= t[0]) & (at <= t[-1])
+    out = np.column_stack([np.interp(at, t, v[:, i]) for i in range(v.shape[1])])
+    return out, inside
+
+
+__all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "kinematic_lag_s", "shift_in_time"]

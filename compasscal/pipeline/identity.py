@@ -1,0 +1,58 @@
+"""Leave it as it is? Does the chosen fit beat the input as logged on held-back samples?
+
+A recording that is already calibrated (BROAD: by its maker) can be made worse by a fit that absorbs what is not
+hard or soft iron (dynamics, timing, a non-uniform field). auto compares the chosen model, fitted on 7 of 10 blocks
+of consecutive samples, with the identity on the other 3 (the blocks of the rotation check,
+``estimators.alignment``), on the held-back field scatter std|b| / mean|b|: every axis's offset and scale shows in
+it wherever the field points along that axis. Only where the readings are in physical units with a plausible
+|field|: raw counts are never "already calibrated".
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ..estimators.base import FitResult
+from ..limits import EARTH_FIELD_UT
+from ..recording import Recording
+from .judge import field_ut
+
+#: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a
+#: tie keeps the input (no change is the safer answer: the fit's parameters have to earn their place)
+IDENTITY_MIN_GAIN = 0.0
+#: blocks and held-back blocks (as the rotation check, so the two checks see the same split)
+_BLOCKS, _HELD_BACK, _SEED = 10, 3, 0
+
+
+def _scatter(b: np.ndarray) -> float:
+    r = np.linalg.norm(b, axis=1)
+    return float(np.std(r) / np.mean(r))
+
+
+def held_back_rows(n: int) -> np.ndarray:
+    """Mask of the held-back samples: 3 of 10 blocks of consecutive samples (real data are correlated in time)."""
+    edges = np.linspace(0, n, _BLOCKS + 1).astype(int)
+    test = np.zeros(n, dtype=bool)
+    for b in np.random.default_rng(_SEED).choice(_BLOCKS, size=_HELD_BACK, replace=False):
+        test[edges[b]:edges[b + 1]] = True
+    return test
+
+
+def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult]) -> dict | None:
+    """Held-back field scatter (%) of the chosen model refitted on the training blocks (``refit(train_mask)``) and
+    of the input unchanged, and whether the input is kept; None where the check does not apply (units not physical
+    or |field| implausible)."""
+    f_ut = field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
+    if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
+        return None
+    test = held_back_rows(len(rec))
+    fit = refit(~test)
+    s_fit, s_id = _scatter(fit.calibrated(rec.mag[test])), _scatter(rec.mag[test])
+    gain = 1.0 - s_fit / s_id if s_id > 0 else 0.0
+    return {"scatter_fit_pct": 100 * s_fit, "scatter_identity_pct": 100 * s_id, "gain": gain,
+            "keep_input": bool(not gain > IDENTITY_MIN_GAIN), "threshold": IDENTITY_MIN_GAIN}
+
+
+__all__ = ["IDENTITY_MIN_GAIN", "held_back_rows", "identity_check"]

@@ -1,0 +1,176 @@
+"""Judging one candidate fit: the reasons to refuse it and its quality figures; and what a simpler model's misfit
+costs in heading."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import quality
+from ..estimators.base import FitResult
+from ..recording import Recording
+from ..units import unit_to_ut
+
+#: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, predicted from the
+#: parameter covariance (and a simpler model's misfit); what no fit can determine is reported, not refused on
+MAX_HEADING_ERROR_DEG = 1.0
+#: condition number of W beyond which the fit is degenerate (real soft iron stays well below 3:1)
+MAX_CONDITION_NUMBER = 10.0
+#: minimum quasi-static samples for gravity to enter a fit
+MIN_STATIC_SAMPLES = 100
+#: autocorrelation is clipped here: beyond it the residual is a drift, and the inflation would be meaningless
+MAX_AUTOCORRELATION = 0.95
+
+MORE_DATA = "rotate the sensor through more orientations or use a simpler --model (if there is one)"
+
+
+@dataclass
+class Verdict:
+    """A candidate fit judged: the reasons to refuse it (empty when it is usable) and its quality figures."""
+
+    problems: list[str]
+    quality: dict
+
+    @property
+    def usable(self) -> bool:
+        return not self.problems
+
+
+def field_ut(value: float, units: str) -> float | None:
+    """``value`` in uT, or None when the units are not physical (raw counts)."""
+    scale = unit_to_ut(units)
+    return None if scale is None else value * scale
+
+
+def sound(verdict: Verdict) -> bool:
+    """Well-conditioned and proper (det > 0): fit enough to serve as a reference for coverage or misfit."""
+    q = verdict.quality
+    return q.get("condition_number", np.inf) <= MAX_CONDITION_NUMBER and q.get("determinant", -1) > 0
+
+
+def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: np.ndarray | None = None) -> Verdict:
+    """Reasons to refuse this fit (empty when it is usable), and its quality figures.
+
+    The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
+    (a field that is not uniform where the sensor moved, slow drifts) carry less information: with lag-1
+    autocorrelation rho the variance of a mean grows by (1 + rho) / (1 - rho), and the covariance is inflated by
+    that factor so that the predicted heading error stays honest.
+    """
+    problems, q = quality.judge_matrix(fit.offset, fit.matrix, fit.field_strength, rec.units,
+                                       max_condition=MAX_CONDITION_NUMBER, symmetric=fit.frame == "sensor")
+    if "determinant" not in q:  # not finite: nothing else to measure
+        return Verdict(problems, q)
+    problems = [p if p.startswith("implausible field") else f"{p}; {MORE_DATA}" for p in problems]
+    # one pass over the samples for every residual figure (this runs for each candidate model)
+    residual = fit.radial_residual(rec.mag)
+    q["field_scatter_pct"] = quality.field_scatter_pct(residual + fit.field_strength, fit.field_strength)
+    q["noise_std"] = fit.noise_std(residual=residual)
+    q["radial_rms"] = float(np.sqrt(np.mean(residual ** 2))) if residual.size else float("nan")
+    rho = lag1_autocorrelation(residual)
+    q["residual_lag1_autocorrelation"] = rho
+    inflation = max(1.0, (1.0 + rho) / (1.0 - rho))
+    q["covariance_inflation"] = inflation
+    if fit.covariance is not None and inflation > 1.0:
+        fit.covariance = fit.covariance * inflation  # the Calibration hands out this, honest, covariance
+    dip = fit.dip_deg
+    if dip is None and static is not None and static.sum() >= MIN_STATIC_SAMPLES and rec.accel_mps2 is not None:
+        # the heading error depends on the horizontal field: measure the dip rather than assume one
+        b = fit.calibrated(rec.mag[static])
+        down = -rec.accel_mps2[static]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sin_dip = np.einsum("ij,ij->i", b, down) / (np.linalg.norm(b, axis=1) * np.linalg.norm(down, axis=1))
+        if np.isfinite(sin_dip).any():
+            dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
+            q["dip_deg_measured"] = dip
+    pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
+    for key in ("level", "tilt30"):
+        pred[f"{key}_from_parameters"] = pred[key]
+    q["predicted_heading_error_deg"] = pred
+    if fit.covariance is not None:
+        std = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
+        q["parameter_std"] = {"offset": std[:3], "matrix": std[3:].reshape(3, 3)}
+        worst = parameter_part(pred)
+        if worst > max_heading_error_deg:
+            problems.append(f"the data determine it too poorly: predicted heading error {worst:.3g} deg > "
+                            f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
+    q["bic"] = bic(residual, fit.n_params)
+    return Verdict(problems, q)
+
+
+def parameter_part(pred: dict) -> float:
+    """Worst of the level and tilted heading error from parameter uncertainty alone (inf when not finite)."""
+    both = np.array([pred.get("level_from_parameters"), pred.get("tilt30_from_parameters")], dtype=np.float64)
+    return float(np.max(both)) if np.all(np.isfinite(both)) else float("inf")  # NaN is not "small"
+
+
+def lag1_autocorrelation(residual: np.ndarray) -> float:
+    """Lag-1 autocorrelation of the residual in time order (0 for white noise), clipped to MAX_AUTOCORRELATION."""
+    r = residual[np.isfinite(residual)]
+    if r.size < 3:
+        return 0.0
+    r = r - r.mean()
+    denom = float(np.dot(r, r))
+    rho = float(np.dot(r[1:], r[:-1]) / denom) if denom > 0 else 0.0
+    return float(min(max(rho, -1.0), MAX_AUTOCORRELATION))
+
+
+def bic(residual: np.ndarray, n_params: int) -> float:
+    """Bayesian information criterion of the radial residual (Gaussian), for choosing among models."""
+    n = residual.size
+    rss = float(np.sum(residual * residual))
+    if rss <= 0 or n == 0:
+        return float("-inf")
+    return n * math.log(rss / n) + n_params * math.log(n)
+
+
+def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], max_heading_error_deg: float,
+                     references: dict[str, tuple[FitResult, Verdict]]) -> None:
+    """Add to a simpler model's predicted heading error what its misfit costs.
+
+    Parameter uncertainty says nothing about distortion a model cannot represent (soft iron left in by a sphere
+    fit). The residual it leaves beyond the richest usable fit's is that distortion: an ellipse with relative
+    semi-axis deviations +-e leaves a radial RMS of e/sqrt(2) and a heading error of up to e rad, so the misfit
+    costs about sqrt(2) * excess_rms / F. It is a lower bound (it cannot see a rotation).
+
+    Only a usable (unrefused) fit may be the reference: a refused one (implausible field, say) can leave a larger
+    residual than the simpler model it would judge. The refusal reason becomes "cannot represent the distortion"
+    only when the misfit alone exceeds the threshold and is at least the parameter part; a fit refused for its
+    parameters keeps that reason.
+    """
+    reference = None
+    for name in ("full-accel", "full"):
+        fit, verdict = references[name] if name in references else (candidates.get(name), verdicts.get(name))
+        if fit is not None and verdict is not None and verdict.usable and sound(verdict):
+            reference, ref_fit, ref_q = name, fit, verdict.quality
+            break
+    if reference is None:
+        return
+    ref_rms = ref_q["radial_rms"]
+    for name, fit in candidates.items():
+        if fit.n_params >= ref_fit.n_params or "radial_rms" not in verdicts[name].quality:
+            continue
+        excess = math.sqrt(max(verdicts[name].quality["radial_rms"] ** 2 - ref_rms ** 2, 0.0))
+        misfit_deg = math.degrees(math.sqrt(2.0) * excess / fit.field_strength)
+        problems, q = verdicts[name].problems, verdicts[name].quality
+        pred = q.setdefault("predicted_heading_error_deg", {})
+        pred["from_model_misfit"] = misfit_deg
+        pred["misfit_reference_model"] = reference
+        for key in ("level", "tilt30"):
+            if pred.get(key) is not None:
+                pred[key] = math.hypot(pred[key], misfit_deg)
+        worst = max((pred[k] for k in ("level", "tilt30") if pred.get(k) is not None), default=misfit_deg)
+        param = parameter_part(pred) if pred.get("level_from_parameters") is not None else 0.0
+        refused_for_parameters = bool(problems)
+        if worst > max_heading_error_deg and (not refused_for_parameters or
+                                              (misfit_deg > max_heading_error_deg and misfit_deg >= param)):
+            # the misfit is the root cause: it also correlates the residuals, which inflated the parameter part
+            problems[:] = [p for p in problems if "determine it too poorly" not in p]
+            problems.append(f"it cannot represent the distortion in the data: predicted heading error {worst:.3g} "
+                            f"deg > {max_heading_error_deg:g} deg (its residual exceeds the {reference} model's); "
+                            f"{MORE_DATA.replace('a simpler', 'a richer')}")
+
+
+__all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
+           "judge", "add_model_misfit", "field_ut", "sound", "parameter_part", "lag1_autocorrelation", "bic"]
