@@ -6,6 +6,7 @@ import pytest
 from compasscal.errors import FitRefused, InputError
 from compasscal.estimators import alignment
 from compasscal.pipeline import MAX_CONDITION_NUMBER, calibrate, run_calibration
+from compasscal.pipeline.prediction import MISALIGNMENT_PRIOR_DEG
 from compasscal.recording import Recording
 from compasscal.simulation import scenario, simulate
 from _support.shared_data import shared_data
@@ -25,7 +26,13 @@ def test_full_sphere_auto_recovers_truth_within_its_own_uncertainty():
     assert np.all(np.abs(err) < 4 * cal.offset_std), (err, cal.offset_std)
     q = cal.quality
     assert q["field_coverage_pct"] > 90
-    assert q["predicted_heading_error_deg"]["level"] < 0.2
+    pred = q["predicted_heading_error_deg"]
+    assert pred["level_from_parameters"] < 0.2
+    # the reported figure adds the mag-to-body rotation a sensor-frame fit cannot see: a small rotation e moves
+    # the heading by e_down + tan(dip) e_north, so per axis prior the worst is between prior and prior (1 + tan dip)
+    prior, tan_dip = MISALIGNMENT_PRIOR_DEG, np.tan(np.radians(pred["dip_deg_assumed"]))
+    assert prior <= pred["level_from_unknown_rotation"] <= prior * (1 + tan_dip)
+    assert pred["level"] >= pred["level_from_unknown_rotation"]
     assert 0.2 < q["noise_std"] < 0.4
     assert any("rotation between magnetometer and body" in w for w in cal.warnings)
 
@@ -45,7 +52,7 @@ def test_paper_scenario_in_counts():
 
 def test_too_few_samples_refused():
     sim = simulate(30, motion="sphere", seed=1)
-    with pytest.raises(InputError, match="only 30 usable samples"):
+    with pytest.raises(FitRefused, match="only 30 usable samples"):
         calibrate(mag_only(sim), model="full")
 
 
@@ -140,7 +147,7 @@ def test_rotation_not_validated_on_held_back_samples_falls_back(monkeypatch):
 
     monkeypatch.setattr(alignment, "holdout_dip_std", worse)
     sim = simulate(1500, motion="sphere", misalignment_deg=1.0, seed=12)
-    cal = calibrate(sim.recording, model="full")
+    cal = calibrate(sim.recording)
     assert cal.model == "full" and cal.frame == "sensor"
     assert any("rotation is not used: on held-back samples" in w for w in cal.warnings)
 
@@ -217,7 +224,11 @@ def test_inverted_magnetometer_axis_is_flagged():
     cal = calibrate(mirrored)
     # a mirrored axis fits as a rotation near 180 deg with the dip reversed: it must not pass silently
     assert cal.frame == "accelerometer" and cal.quality["rotation_deg"] > 150
-    assert any("check the axis mapping" in w for w in cal.warnings)
+    # the joint fit keeps W proper: the mirror shows as a ~180 deg rotation with the dip reversed, which only the
+    # site's inclination can tell from an upside-down mount; the note says so and names the options
+    assert not cal.quality["mounting"]["reflection"] and cal.quality["mounting"]["nearest_orientation"] != 0
+    assert cal.quality["dip_deg"] < 0 < sim.truth.dip_deg
+    assert any("dip's sign reversed" in w and "--axes" in w and "--accel-sign" in w for w in cal.warnings)
 
 
 def test_full_accel_without_quasi_static_samples_refused():

@@ -75,7 +75,12 @@ def test_conventions_quaternion_is_imu_to_enu_and_imu_is_flu(analysis):
 
 def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
     auto = analysis["cals"]["product auto"]
-    assert auto.model == "full" and auto.frame == "sensor"
+    # the maker's calibration is better on held-back samples than any fit: auto hands the input back unchanged,
+    # says so with both figures, and the joint fit's rotation was refused on the way
+    assert auto.model == "identity" and auto.frame == "sensor"
+    check = auto.quality["identity_check"]
+    assert check["keep_input"] and check["scatter_identity_pct"] <= check["scatter_fit_pct"]
+    assert any("already calibrated" in w for w in auto.warnings)
     assert any("rotation is not used" in w for w in auto.warnings)
     c = analysis["conv"]
     # applying the candidate's rotation would put the magnetometer farther from the accelerometer's frame (as the

@@ -23,6 +23,7 @@ MIN_STATIC_SAMPLES = 100
 #: autocorrelation is clipped here: beyond it the residual is a drift, and the inflation would be meaningless
 MAX_AUTOCORRELATION = 0.95
 
+_IMPRECISE = "the data determine it too poorly"
 MORE_DATA = "rotate the sensor through more orientations or use a simpler --model (if there is one)"
 
 
@@ -93,7 +94,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         q["parameter_std"] = {"offset": std[:3], "matrix": std[3:].reshape(3, 3)}
         worst = parameter_part(pred)
         if worst > max_heading_error_deg:
-            problems.append(f"the data determine it too poorly: predicted heading error {worst:.3g} deg > "
+            problems.append(f"{_IMPRECISE}: predicted heading error {worst:.3g} deg > "
                             f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
     q["bic"] = bic(residual, fit.n_params)
     return Verdict(problems, q)
@@ -125,6 +126,10 @@ def bic(residual: np.ndarray, n_params: int) -> float:
     return n * math.log(rss / n) + n_params * math.log(n)
 
 
+def _reference_ok(verdict: Verdict) -> bool:
+    return sound(verdict) and all(p.startswith(_IMPRECISE) for p in verdict.problems)
+
+
 def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], max_heading_error_deg: float,
                      references: dict[str, tuple[FitResult, Verdict]]) -> None:
     """Add to a simpler model's predicted heading error what its misfit costs.
@@ -134,15 +139,16 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
     semi-axis deviations +-e leaves a radial RMS of e/sqrt(2) and a heading error of up to e rad, so the misfit
     costs about sqrt(2) * excess_rms / F. It is a lower bound (it cannot see a rotation).
 
-    Only a usable (unrefused) fit may be the reference: a refused one (implausible field, say) can leave a larger
-    residual than the simpler model it would judge. The refusal reason becomes "cannot represent the distortion"
+    The reference must be sound and refused for nothing but its precision: a fit refused as implausible (field
+    strength, say) can leave a larger residual than the simpler model it would judge, while an imprecise one still
+    measures what the simpler model leaves out. The refusal reason becomes "cannot represent the distortion"
     only when the misfit alone exceeds the threshold and is at least the parameter part; a fit refused for its
     parameters keeps that reason.
     """
     reference = None
     for name in ("full-accel", "full"):
         fit, verdict = references[name] if name in references else (candidates.get(name), verdicts.get(name))
-        if fit is not None and verdict is not None and verdict.usable and sound(verdict):
+        if fit is not None and verdict is not None and _reference_ok(verdict):
             reference, ref_fit, ref_q = name, fit, verdict.quality
             break
     if reference is None:
@@ -166,7 +172,7 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
         if worst > max_heading_error_deg and (not refused_for_parameters or
                                               (misfit_deg > max_heading_error_deg and misfit_deg >= param)):
             # the misfit is the root cause: it also correlates the residuals, which inflated the parameter part
-            problems[:] = [p for p in problems if "determine it too poorly" not in p]
+            problems[:] = [p for p in problems if not p.startswith(_IMPRECISE)]
             problems.append(f"it cannot represent the distortion in the data: predicted heading error {worst:.3g} "
                             f"deg > {max_heading_error_deg:g} deg (its residual exceeds the {reference} model's); "
                             f"{MORE_DATA.replace('a simpler', 'a richer')}")

@@ -94,14 +94,24 @@ def rotation_supported(rec: Recording, static: np.ndarray, joint: FitResult,
     return True, "", info
 
 
-def mounting(matrix: np.ndarray) -> tuple[dict, str | None]:
-    """The mounting figures of an accelerometer-frame W (``quality["mounting"]``) and, for a reflection, the
-    warning that names the axis mapping."""
+def mounting(matrix: np.ndarray, dip_deg: float | None) -> tuple[dict, str | None]:
+    """The mounting figures of an accelerometer-frame W (``quality["mounting"]``) and the note to give: for a
+    reflection, the one naming the axis mapping; for a rotation away from NONE, the mounting and how a mirrored
+    axis would look (a proper rotation of ~180 deg with the dip's sign reversed -- only the site's inclination can
+    tell the two apart)."""
     info = classify_matrix(matrix)
     figures = {"rotation_deg": info.angle_deg, "nearest_orientation": info.nearest.value,
                "nearest_orientation_name": info.nearest.name, "from_nearest_deg": info.residual_deg,
                "reflection": info.reflection}
-    return figures, (info.describe() if info.reflection else None)
+    dip = f" (fitted dip {dip_deg:+.1f} deg)" if dip_deg is not None else ""
+    if info.reflection:
+        return figures, info.describe() + dip
+    if info.nearest.value == 0:
+        return figures, None
+    return figures, (f"{info.describe()}: if the sensor is not mounted so, an axis is mirrored -- that fits as a "
+                     f"rotation near 180 deg with the dip's sign reversed{dip}; the dip must have the sign of the "
+                     "site's inclination (positive in the northern magnetic hemisphere): check the axis mapping "
+                     "(--axes / --accel-axes) and the accelerometer's sign (--accel-sign)")
 
 
 __all__ = ["HOLDOUT_MAX_SAMPLES", "ROTATION_HOLDOUT_GAIN", "ROTATION_STABILITY_CHI2", "rotation_vector_covariance",

@@ -292,10 +292,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
     q = p.verdicts[chosen].quality
     notes = p.notes + _choice_notes(p, model)
     if fit.frame == "accelerometer":
-        q["mounting"], reflection = mounting(fit.matrix)
+        q["mounting"], note = mounting(fit.matrix, fit.dip_deg)
         q["rotation_deg"] = q["mounting"]["rotation_deg"]
-        if reflection:
-            notes.append(reflection + (f" (fitted dip {fit.dip_deg:+.1f} deg)" if fit.dip_deg is not None else ""))
+        if note:
+            notes.append(note)
     if recording.metadata.get("units_source") == "default":
         notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
                      "cannot be checked for plausibility; pass --units if they are uT, gauss, ...")

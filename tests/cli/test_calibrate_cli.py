@@ -70,7 +70,8 @@ def test_apply_refuses_readings_in_other_units(tmp_path, capsys):
     ("mx,my,mz\n1,2,x\n", 2, "is not a number"),
     ("", 2, "empty"),
     ("a,b,c\n1,2,3\n", 2, "no magnetometer columns"),
-    ("mx,my,mz\n1,2,3\n2,3,4\n", 2, "usable samples"),
+    # readable, but too few samples for any model: a refusal (exit 3), not an input error
+    ("mx,my,mz\n1,2,3\n2,3,4\n", 3, "usable samples"),
 ])
 def test_bad_input_is_one_line_and_exit_2_and_no_output(tmp_path, capsys, content, code, message):
     src = tmp_path / "bad.csv"
