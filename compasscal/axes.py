@@ -118,4 +118,20 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
 
 
 
-__all__ = ["parse_axes", "describe_axes", "remap"]
+__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "as_specific_force"]
+
+
+#: what an accelerometer logs: specific force (reads about -g along body down at rest, the FRD convention every
+#: part of compasscal assumes) or the gravity direction (the opposite sign, some IMU drivers)
+ACCEL_SIGNS = ("specific-force", "gravity")
+
+
+def as_specific_force(recording: Recording, accel_sign: str = "specific-force") -> Recording:
+    """The recording with its accelerometer as specific force: ``accel_sign="gravity"`` negates the accelerometer
+    only (the gyro measures rotation, which does not change sign with the accelerometer's convention)."""
+    if accel_sign not in ACCEL_SIGNS:
+        raise InputError(f"accelerometer sign {accel_sign!r}: use one of {', '.join(ACCEL_SIGNS)}")
+    if accel_sign == "specific-force" or recording.accel_mps2 is None:
+        return recording
+    return dataclasses.replace(recording, accel_mps2=-recording.accel_mps2)
+

@@ -47,8 +47,8 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
             out.append(
                 f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
                 "about -9.8 at rest. Either its z axis points up (FLU/ENU sensor: pass --accel-axes flu or enu), or "
-                "it logs the gravity direction instead of specific force (negate the accelerometer columns before "
-                "reading; the gyro is not affected)")
+                "it logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates the "
+                "accelerometer only, the gyro is not affected)")
 
     if calibration is None:
         return out
@@ -63,8 +63,9 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
             out.append(
                 f"the measured dip {median_dip:+.1f} deg has the opposite sign of the model inclination "
                 f"{expected_inclination_deg:+.1f} deg: the magnetometer's z axis is probably inverted against the "
-                "accelerometer's; check --axes (e.g. a z-up magnetometer needs --axes flu or enu while the "
-                "accelerometer keeps --accel-axes frd)")
+                "accelerometer's, or the accelerometer logs the gravity direction instead of specific force; "
+                "check --axes (e.g. a z-up magnetometer needs --axes flu or enu while the accelerometer keeps "
+                "--accel-axes frd) and --accel-sign (gravity negates the accelerometer only)")
         elif abs(median_dip - expected_inclination_deg) > 15.0:
             out.append(
                 f"the measured dip {median_dip:+.1f} deg differs from the model inclination "

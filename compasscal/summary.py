@@ -25,6 +25,18 @@ def mounting_text(matrix) -> str:
             f"(COMPASS_ORIENT / CAL_MAGn_ROT), {info.residual_deg:.2f} deg from it")
 
 
+def _prediction_parts(pred: dict) -> str:
+    """The parts of the predicted heading error (tilted, else level), each 1 sigma, for the summary."""
+    key = "tilt30" if pred.get("tilt30_from_parameters") is not None else "level"
+    labels = ((f"{key}_from_parameters", "parameters"),
+              (f"{key}_from_unknown_rotation", "unknown mag-to-body rotation"),
+              ("from_model_misfit", "model misfit"), ("from_lag", "uncompensated timing lag"))
+    text = [f"{label} {pred[k]:.2f} deg" for k, label in labels if pred.get(k) is not None]
+    if pred.get("unpredicted"):
+        text.append("not predicted: " + "; ".join(pred["unpredicted"]))
+    return ", ".join(text)
+
+
 def format_calibration(cal: Calibration) -> str:
     """Offset, matrix (with 1-sigma uncertainties), field strength and every quality figure and warning."""
     q = cal.quality
@@ -52,6 +64,20 @@ def format_calibration(cal: Calibration) -> str:
         ("matrix condition", f"{_fmt(q.get('condition_number'), 4)}, determinant {_fmt(q.get('determinant'), 4)}"),
         ("noise (radial residual)", f"{_fmt(q.get('noise_std'), 3)} {cal.units}"),
     ]
+    parts = _prediction_parts(pred)
+    if parts:  # right below the figure it splits
+        rows.insert(next(i for i, r in enumerate(rows) if r[0] == "predicted heading error") + 1, ("  of which", parts))
+    if q.get("mag_lag_measured_s") is not None:
+        lag = q["mag_lag_measured_s"]
+        rows.append(("magnetometer timing", f"{'lags' if lag < 0 else 'leads'} the gyro by {1e3 * abs(lag):.1f} ms; "
+                                            + ("compensated (resampled and refitted; quality mag_lag_s)"
+                                               if q.get("mag_lag_s") is not None else "below a quarter sample: "
+                                               "not compensated")))
+    check = q.get("identity_check")
+    if check:
+        rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "
+                                                f"{check['scatter_identity_pct']:.3g} % as logged"
+                                                + (": input returned unchanged" if check["keep_input"] else "")))
     if (q.get("covariance_inflation") or 1.0) > 1.0:
         rows.append(("residual correlation", f"lag-1 {q['residual_lag1_autocorrelation']:.2f}: uncertainties "
                                              f"widened x{q['covariance_inflation'] ** 0.5:.2f} (fewer independent "

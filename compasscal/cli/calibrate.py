@@ -21,7 +21,7 @@ EXAMPLE_SOURCE = "SIMULATED example, not a real recording: the paper's compass (
 EXAMPLE_SEED = 0
 #: input options and their "not given" values: none applies to the simulated example
 _INPUT_DEFAULTS = {"units": None, "columns": None, "accel_units": "auto", "gyro_units": "rad/s", "instance": None,
-                   "mag_axes": None, "accel_axes": None}
+                   "mag_axes": None, "accel_axes": None, "accel_sign": "specific-force"}
 
 
 def example_simulation() -> Simulation:
@@ -52,7 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="print the calibration (compasscal/1 JSON) as the only thing on standard output; the "
                         "summary and messages go to standard error")
-    p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
+    p.add_argument("--model", default="auto", choices=MODELS,
+                   help="error model (default: auto). auto: the richest model the data support (the joint fit with "
+                        "the accelerometer only where its rotation is validated; the input unchanged when no fit "
+                        "beats it on held-back samples); full: always the magnetometer-only symmetric fit (no "
+                        "rotation to the body); full-accel: the joint fit, including the magnetometer-to-"
+                        "accelerometer rotation; axis, sphere, minmax: simpler models")
     p.add_argument("--no-accel", action="store_true",
                    help="ignore the accelerometer (magnetometer-only fit; the rotation to the body stays unknown)")
     p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")

@@ -6,6 +6,7 @@ import argparse
 import sys
 import warnings
 
+from ..axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..recording import Recording
 from ..errors import InputError
 from ..units import FIELD_UNITS_UT, normalise_unit
@@ -19,7 +20,9 @@ def _unit(text: str) -> str:
 
 
 def add_input_options(parser: argparse.ArgumentParser) -> None:
-    """--units, --columns, --accel-units, --gyro-units, --instance, --axes (magnetometer), --accel-axes."""
+    """--units, --columns, --accel-units, --gyro-units, --instance, --axes (magnetometer), --accel-axes,
+    --accel-sign. A signed spec may follow --axes / --accel-axes as its own word (``--axes -x,y,z``, see
+    ``join_signed_axes``)."""
     group = parser.add_argument_group("input")
     group.add_argument("--units", type=_unit, metavar="|".join(sorted(FIELD_UNITS_UT, key=str.lower)),
                        help="magnetometer unit of the input (default: from the log, or a unit in the CSV header, "
@@ -35,6 +38,9 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
                             "or x,-y,-z")
     group.add_argument("--accel-axes", default=None, metavar="SPEC",
                        help="the same for the accelerometer and gyro (default: same as --axes)")
+    group.add_argument("--accel-sign", default="specific-force", choices=ACCEL_SIGNS,
+                       help="what the accelerometer logs: specific force (reads -g along down at rest; default) or "
+                            "the gravity direction (negated on reading; the gyro is not affected)")
 
 
 def load_input(args: argparse.Namespace, path: str) -> Recording:
@@ -59,9 +65,37 @@ def load_input(args: argparse.Namespace, path: str) -> Recording:
         print(f"note: {rec.metadata.get('format', 'the input')} data are in FLU body axes (REP-103): mapped to FRD "
               "(--axes flu); pass --axes to override", file=sys.stderr)
     if args.mag_axes or args.accel_axes:
-        from ..axes import remap
         rec = remap(rec, mag_axes=args.mag_axes, accel_axes=args.accel_axes)
-    return rec
+    return as_specific_force(rec, getattr(args, "accel_sign", "specific-force"))
+
+
+#: options whose value is an axis spec, which may start with a minus sign
+_AXES_OPTIONS = ("--axes", "--accel-axes")
+
+
+def join_signed_axes(argv: list[str]) -> list[str]:
+    """``--axes -x,y,z`` -> ``--axes=-x,y,z`` (also --accel-axes). argparse takes any word that starts with '-'
+    and is not a negative number for an option, so it would stop at ``-x,y,z`` with "expected one argument";
+    this pre-pass joins the option and the following word when that word parses as an axis spec."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        word = argv[i]
+        if word in _AXES_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and _is_spec(argv[i + 1]):
+            out.append(f"{word}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(word)
+        i += 1
+    return out
+
+
+def _is_spec(word: str) -> bool:
+    try:
+        parse_axes(word, allow_left_handed=True)  # a mirror is refused later, with its own message
+    except InputError:
+        return False
+    return True
 
 
 class Progress:

@@ -15,7 +15,7 @@ import warnings
 
 from .._version import __version__
 from ..errors import CompassCalError
-from .common import Progress
+from .common import Progress, join_signed_axes
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
 EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report"}
@@ -50,7 +50,7 @@ def _format_warning(message, category, filename, lineno, line=None):  # one line
 def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = _format_warning
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_signed_axes(sys.argv[1:] if argv is None else list(argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
