@@ -71,8 +71,8 @@ def format_calibration(cal: Calibration) -> str:
         lag = q["mag_lag_measured_s"]
         rows.append(("magnetometer timing", f"{'lags' if lag < 0 else 'leads'} the gyro by {1e3 * abs(lag):.1f} ms; "
                                             + ("compensated (resampled and refitted; quality mag_lag_s)"
-                                               if q.get("mag_lag_s") is not None else "below a quarter sample: "
-                                               "not compensated")))
+                                               if q.get("mag_lag_s") is not None else "not significant (below a quarter "
+                                               "sample or 3 standard errors): not compensated")))
     check = q.get("identity_check")
     if check:
         rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "

@@ -7,11 +7,8 @@ Protocol, every recording: fit on the first 60 % of the samples (contiguous, in 
 
 Methods:
 * ``auto``: ``compasscal.run_calibration(rec)`` (the default a new user gets).
-* ``full``: the magnetometer-only symmetric fit. ``run_calibration(model="full")`` silently becomes ``full-accel``
-  whenever the recording has >= 100 quasi-static accelerometer samples (pipeline.py: ``if model == "full" and
-  has_gravity: model = "full-accel"``, falling back to ``full`` only when the rotation check fails), so it is forced
-  with ``use_accel=False``. Side effect: the predicted heading error then uses the default dip of 60 deg (there is
-  no gravity to measure it from).
+* ``full``: the magnetometer-only symmetric fit, ``run_calibration(model="full")`` (always magnetometer-only since
+  issue 12; it measures the dip from the accelerometer for its prediction and compensates the lag like auto).
 * ``as logged``: identity calibration (BROAD is calibrated by its maker; the other sets are raw).
 * ``plain ellipsoid``: ``realdata.fit_ellipsoid_algebraic`` (least-squares quadric, a dozen lines of numpy).
 * ``2-D ellipse`` (car only): ``realdata.horizontal_calibration`` in the static level frame.
@@ -30,7 +27,7 @@ Scores:
   *predicted* = max(level, tilt30) of the calibration's ``quality.predicted_heading_error_deg``; ratio = realised
   / predicted.
 * timing: the BROAD magnetometer lags its gyro (and so the optical attitude, which is aligned with the gyro) by
-  ~11 ms (``realdata.kinematic_lag_s``, printed per recording). By default every method is scored as logged (the
+  ~11 ms (``compasscal.estimators.timing.kinematic_lag_s``, printed per recording; auto measures and compensates it itself, ``quality["mag_lag_s"]``). By default every method is scored as logged (the
   lag is then part of every heading error); ``--compensate-lag`` scores every method with the held-back
   magnetometer resampled by the lag measured on the fitting part, which isolates the calibrations.
 * full-sphere sets without heading truth: held-back field scatter (std |b| / mean |b|, %) and dip scatter (std of
@@ -66,10 +63,12 @@ from compasscal.axes import remap  # noqa: E402
 from compasscal.calibration import Calibration  # noqa: E402
 from compasscal.errors import CompassCalError  # noqa: E402
 from compasscal.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
+from compasscal.estimators.timing import kinematic_lag_s  # noqa: E402
+from compasscal.pipeline.attitudes import YAW_ONLY_TILT_ROTATION_SHARE, horizontal_rotation_share  # noqa: E402
 from compasscal.preprocess import quasi_static_mask  # noqa: E402
 
 from realdata import (  # noqa: E402
-    REAL, binned_means, body_to_ned, dip_deg, fit_ellipsoid_algebraic, horizontal_calibration, kinematic_lag_s,
+    REAL, binned_means, body_to_ned, dip_deg, fit_ellipsoid_algebraic, horizontal_calibration,
     remove_offset, static_level, stats, yaw_pitch_tilt,
 )
 
@@ -195,7 +194,7 @@ def identity(rec) -> Calibration:
 def calibrations(case: Case) -> dict[str, Calibration | str]:
     """Each method's calibration on the fitting part, or its refusal ("Refused: reason")."""
     out: dict[str, Calibration | str] = {}
-    for name, kw in (("auto", {}), ("full", {"model": "full", "use_accel": False})):
+    for name, kw in (("auto", {}), ("full", {"model": "full"})):
         try:
             out[name] = run_calibration(case.fit, **kw).calibration
         except CompassCalError as exc:
@@ -363,9 +362,14 @@ def render(results: list[dict], elapsed: float, quick: bool, compensate_lag: boo
                      + extra + (f"; {c.note}" if c.note else ""))
         elif c.note:
             L.append(f"- {c.name}: {c.note}")
+        fit = c.fit
+        if fit.gyro_rad_s is not None and fit.accel_mps2 is not None:
+            share = horizontal_rotation_share(fit.accel_mps2, fit.gyro_rad_s)
+            L.append(f"- {c.name}: the gyro says {100 * share:.0f} % of the rotation is about horizontal axes "
+                     f"(yaw-only below {100 * YAW_ONLY_TILT_ROTATION_SHARE:.0f} %)")
         if np.isfinite(r["lag_ms"]):
             L.append(f"- {c.name}: the magnetometer {'lags' if r['lag_ms'] < 0 else 'leads'} the gyro by "
-                     f"{abs(r['lag_ms']):.1f} ms (`realdata.kinematic_lag_s`, d b/dt = -omega x b on the fitting part)")
+                     f"{abs(r['lag_ms']):.1f} ms (`compasscal.estimators.timing.kinematic_lag_s`, d b/dt = -omega x b on the fitting part)")
     return "\n".join(L) + "\n"
 
 

@@ -219,25 +219,3 @@ def horizontal_calibration(rec, H: float, Z: float, pitch: float, roll: float) -
     info = {"mean_pitch_deg": float(pitch), "mean_roll_deg": float(roll), "centre_level": centre.tolist(),
             "z_offset_level": oz, "radii": sorted(radii.tolist()), "flattening": float(1 - radii.min() / radii.max())}
     return cal, info
-
-
-def kinematic_lag_s(vec_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray, max_lag: int = 8,
-                    min_rate_rad_s: float = 0.5) -> float:
-    """Time lag (s) of a body-frame vector of a constant world field (magnetometer) behind the gyro.
-
-    For a constant world vector, d x / dt = -omega x x in the body. The gyro is shifted by -max_lag..max_lag samples
-    and the lag with the smallest residual of that relation (samples turning faster than ``min_rate_rad_s``) is
-    refined by a parabola. Negative: the vector is late (its sample at t shows the attitude at t + lag)."""
-    dt = float(np.median(np.diff(t_s)))
-    dx = (vec_body[2:] - vec_body[:-2]) / (2 * dt)
-    mid = vec_body[1:-1]
-    cost = []
-    for k in range(-max_lag, max_lag + 1):
-        w = np.roll(gyro_rad_s, -k, axis=0)[1:-1]
-        m = np.linalg.norm(w, axis=1) > min_rate_rad_s
-        m[:max_lag] = m[-max_lag:] = False
-        cost.append(np.mean(np.sum((dx[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
-    c = np.array(cost)
-    i = int(np.argmin(c))
-    frac = 0.5 * (c[i - 1] - c[i + 1]) / (c[i - 1] - 2 * c[i] + c[i + 1]) if 0 < i < c.size - 1 else 0.0
-    return (i - max_lag + frac) * dt

@@ -9,6 +9,9 @@ the joint fit estimates, and it moves the heading as much.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 #: the gyro is shifted by up to this many samples either way; a minimum at the edge is not a lag estimate
@@ -17,39 +20,64 @@ MAX_LAG_SAMPLES = 8
 LAG_MIN_RATE_RAD_S = 0.5
 
 
-def kinematic_lag_s(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
-                    max_lag: int = MAX_LAG_SAMPLES, min_rate_rad_s: float = LAG_MIN_RATE_RAD_S) -> float:
-    """Time lag (s) of a body-frame vector of a constant world field (the calibrated magnetometer) behind the gyro.
+@dataclass(frozen=True)
+class LagEstimate:
+    """The kinematic lag estimate: ``lag_s`` (negative = the magnetometer is late), its standard error ``std_s``
+    and the number of fast-turning samples it rests on (NaN / 0 when it could not be estimated)."""
 
-    The gyro is shifted by -max_lag..max_lag samples; the shift with the smallest mean residual of
+    lag_s: float
+    std_s: float
+    n_fast: int
+
+
+def kinematic_lag(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
+                  max_lag: int = MAX_LAG_SAMPLES, min_rate_rad_s: float = LAG_MIN_RATE_RAD_S) -> LagEstimate:
+    """Time lag of a body-frame vector of a constant world field (the calibrated magnetometer) behind the gyro.
+
+    The gyro is shifted by -max_lag..max_lag samples; the shift with the smallest mean residual c(k) of
     d b / dt + omega x b (central differences, samples turning faster than ``min_rate_rad_s``) is refined by a
-    parabola through its neighbours. Negative: the vector is late (its sample at t shows the attitude at t + |lag|).
-    NaN when too few samples turn fast enough, or when the best shift is at the edge of the searched range.
+    parabola c0 + a (k - k0)^2 through its neighbours. The residual is linear in a small timing error, so its
+    least-squares standard error is sqrt(c0 / (a N)) samples for N white residuals (an optimistic figure for
+    correlated ones: judge significance with a margin). NaN when too few samples turn fast enough, or when the
+    best shift is at the edge of the searched range.
     """
+    none = LagEstimate(float("nan"), float("nan"), 0)
     b = np.asarray(field_body, dtype=np.float64)
     w_all = np.asarray(gyro_rad_s, dtype=np.float64)
     t = np.asarray(t_s, dtype=np.float64)
     if b.shape[0] < 2 * max_lag + 3 or not np.all(np.diff(t) > 0):
-        return float("nan")
+        return none
     dt = float(np.median(np.diff(t)))
     db = (b[2:] - b[:-2]) / (t[2:] - t[:-2])[:, None]
     mid = b[1:-1]
     cost = np.full(2 * max_lag + 1, np.nan)
+    count = np.zeros(2 * max_lag + 1, dtype=int)
     for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the samples
         w = np.roll(w_all, -k, axis=0)[1:-1]
         m = np.linalg.norm(w, axis=1) > min_rate_rad_s
         m[:max_lag] = m[-max_lag:] = False
         m &= np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(db), axis=1)
-        if m.sum() >= 10:
+        count[i] = int(m.sum())
+        if count[i] >= 10:
             cost[i] = float(np.mean(np.sum((db[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
     if not np.all(np.isfinite(cost)):
-        return float("nan")
+        return none
     i = int(np.argmin(cost))
     if i in (0, cost.size - 1):
-        return float("nan")
+        return none
     curvature = cost[i - 1] - 2 * cost[i] + cost[i + 1]
-    frac = 0.5 * (cost[i - 1] - cost[i + 1]) / curvature if curvature > 0 else 0.0
-    return float((i - max_lag + frac) * dt)
+    if not curvature > 0:
+        return none
+    frac = 0.5 * (cost[i - 1] - cost[i + 1]) / curvature
+    std_samples = math.sqrt(max(cost[i], 0.0) / (0.5 * curvature * count[i]))
+    return LagEstimate(float((i - max_lag + frac) * dt), float(std_samples * dt), int(count[i]))
+
+
+def kinematic_lag_s(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
+                    max_lag: int = MAX_LAG_SAMPLES, min_rate_rad_s: float = LAG_MIN_RATE_RAD_S) -> float:
+    """``kinematic_lag(...).lag_s``: the lag alone (s; negative = the vector's sample at t shows the attitude at
+    t - |lag|)."""
+    return kinematic_lag(field_body, gyro_rad_s, t_s, max_lag, min_rate_rad_s).lag_s
 
 
 def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -64,4 +92,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
     return out, inside
 
 
-__all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "kinematic_lag_s", "shift_in_time"]
+__all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LagEstimate", "kinematic_lag", "kinematic_lag_s", "shift_in_time"]

@@ -16,7 +16,7 @@ from .. import estimators, quality
 from ..calibration import Calibration
 from ..errors import FitRefused, InputError
 from ..estimators.base import FitResult
-from ..estimators.timing import kinematic_lag_s, shift_in_time
+from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
 from ..limits import EARTH_FIELD_UT
 from ..preprocess import clean, quasi_static_mask, require_samples
 from ..recording import Recording
@@ -33,8 +33,12 @@ MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
 #: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
 #: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
-#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/test_pipeline_lag.py)
+#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/test_pipeline_lag.py) ...
 LAG_MIN_SAMPLES = 0.25
+#: ... and at least this many of its standard errors: the standard error assumes white residuals, and a slow,
+#: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD
+#: trials give 0.6-0.8 +- 0.02-0.09 samples
+LAG_SIGNIFICANCE_SIGMA = 3.0
 
 MODELS = ("auto",) + estimators.MODEL_NAMES
 
@@ -184,12 +188,12 @@ def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.C
     return quality.coverage(field_body, rec.accel_mps2[static] if has_gravity else None)
 
 
-def _measure_lag(p: _Pass) -> float | None:
-    """The magnetometer's lag behind the gyro (s, negative = late) from the chosen fit; None without gyro/time."""
+def _measure_lag(p: _Pass) -> LagEstimate | None:
+    """The magnetometer's lag behind the gyro from the chosen fit; None without gyro or time stamps."""
     rec = p.rec
     if rec.gyro_rad_s is None or rec.t_s is None:
         return None
-    return kinematic_lag_s(p.candidates[p.chosen].calibrated(rec.mag), rec.gyro_rad_s, rec.t_s)
+    return kinematic_lag(p.candidates[p.chosen].calibrated(rec.mag), rec.gyro_rad_s, rec.t_s)
 
 
 def _shifted(recording: Recording, lag_s: float) -> Recording:
@@ -209,7 +213,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     ``field_strength`` (in the recording's units) fixes |calibrated field|; default: the fitted radius.
 
     With a gyro and time stamps, the magnetometer's lag behind the gyro is measured after a first fit; when it
-    is at least LAG_MIN_SAMPLES of a sample, the magnetometer is resampled onto the gyro's instants and fitted
+    is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer is resampled onto the gyro's instants and fitted
     again, and the lag is stored in ``quality["mag_lag_s"]`` (heading must pair the readings the same way).
     """
     if model not in MODELS:
@@ -220,20 +224,22 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         _check_field_strength(field_strength, recording.units)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    lag = _measure_lag(first)
+    estimate = _measure_lag(first)
     lag_info: dict = {}
     p = first
-    if lag is not None and math.isfinite(lag):
+    if estimate is not None and math.isfinite(estimate.lag_s):
         dt = float(np.median(np.diff(first.rec.t_s)))
-        lag_info = {"lag_s": lag, "sample_interval_s": dt, "compensated": False}
-        if abs(lag) >= LAG_MIN_SAMPLES * dt and np.all(np.diff(recording.t_s) > 0):
+        lag = estimate.lag_s
+        lag_info = {"lag_s": lag, "std_s": estimate.std_s, "sample_interval_s": dt, "compensated": False}
+        if abs(lag) >= max(LAG_MIN_SAMPLES * dt, LAG_SIGNIFICANCE_SIGMA * estimate.std_s) and \
+                np.all(np.diff(recording.t_s) > 0):
             try:
                 p = _fit_pass(_shifted(recording, lag), *args, None)
                 lag_info["compensated"] = True
             except FitRefused as exc:
                 first.notes.append(f"the magnetometer lags the gyro by {1e3 * -lag:.1f} ms, but the fit with it "
                                    f"compensated is refused ({exc}); the uncompensated fit is used")
-    elif lag is not None:
+    elif estimate is not None:
         first.notes.append("the magnetometer's timing against the gyro could not be measured (too little fast "
                            "rotation, or a lag beyond the searched range): it is not in the predicted heading error")
     if progress is not None:
@@ -324,6 +330,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
     if lag_info:
         q["mag_lag_s"] = lag_info["lag_s"] if lag_info["compensated"] else None
         q["mag_lag_measured_s"] = lag_info["lag_s"]
+        q["mag_lag_std_s"] = lag_info["std_s"]
     q.update({"n_samples": len(rec), "n_input_samples": len(recording), "n_quasi_static": int(p.static.sum()),
               "dropped": dict(rec.dropped), "model_requested": model})
     if fit.dip_deg is not None:

@@ -54,21 +54,3 @@ def test_broad_frames_give_a_small_heading_error():
     assert s["n"] > 4000
     assert s["realised"] < s["rms"] < 5.0
 
-
-def test_kinematic_lag_recovers_a_known_delay():
-    """A constant world field seen by a body turning about changing axes, the magnetometer delayed by 0.6 samples:
-    the lag estimate must return it to a small fraction of a sample (noise-free; the parabola's bias is ~0.05)."""
-    from scipy.spatial.transform import Rotation
-    dt, tau = 0.01, 0.006
-    t = np.arange(0, 20, dt)
-
-    def attitude(tt):
-        return Rotation.from_rotvec(np.column_stack([1.5 * np.sin(0.7 * tt), 1.2 * np.sin(0.5 * tt + 1),
-                                                     2.0 * np.sin(0.3 * tt + 2)]))
-    # body rate from R(t - h)^T R(t + h) (central difference)
-    h = 1e-4
-    gyro = (attitude(t - h).inv() * attitude(t + h)).as_rotvec() / (2 * h)
-    world = np.array([20.0, 0.0, 40.0])
-    mag = attitude(t - tau).inv().apply(world)
-    lag = RD.kinematic_lag_s(mag, gyro, t)
-    assert abs(lag + tau) < 0.1 * dt

@@ -1,0 +1,28 @@
+"""The kinematic lag estimator (d b/dt = -omega x b) on a known, noise-free lag."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from compasscal.estimators.timing import kinematic_lag, kinematic_lag_s
+
+
+def test_kinematic_lag_recovers_a_known_delay():
+    """A constant world field seen by a body turning about changing axes, the magnetometer delayed by 0.6 samples:
+    the lag estimate must return it to a small fraction of a sample (noise-free; the parabola's bias is ~0.05)."""
+    from scipy.spatial.transform import Rotation
+    dt, tau = 0.01, 0.006
+    t = np.arange(0, 20, dt)
+
+    def attitude(tt):
+        return Rotation.from_rotvec(np.column_stack([1.5 * np.sin(0.7 * tt), 1.2 * np.sin(0.5 * tt + 1),
+                                                     2.0 * np.sin(0.3 * tt + 2)]))
+    # body rate from R(t - h)^T R(t + h) (central difference)
+    h = 1e-4
+    gyro = (attitude(t - h).inv() * attitude(t + h)).as_rotvec() / (2 * h)
+    world = np.array([20.0, 0.0, 40.0])
+    mag = attitude(t - tau).inv().apply(world)
+    lag = kinematic_lag_s(mag, gyro, t)
+    assert abs(lag + tau) < 0.1 * dt
+    est = kinematic_lag(mag, gyro, t)
+    assert est.lag_s == lag and est.n_fast > 100 and est.std_s < 0.1 * dt
