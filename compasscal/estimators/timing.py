@@ -18,6 +18,9 @@ import numpy as np
 MAX_LAG_SAMPLES = 8
 #: only samples turning faster than this (rad/s) carry timing information above the noise of d b / dt
 LAG_MIN_RATE_RAD_S = 0.5
+#: evaluation points of the kinematic cost at most (evenly spaced): 1e5 give a standard error of ~0.01 sample on
+#: hand-held motion, far below the quarter sample the pipeline acts on
+LAG_MAX_POINTS = 100_000
 
 
 @dataclass(frozen=True)
@@ -48,15 +51,18 @@ def kinematic_lag(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarra
     if b.shape[0] < 2 * max_lag + 3 or not np.all(np.diff(t) > 0):
         return none
     dt = float(np.median(np.diff(t)))
-    db = (b[2:] - b[:-2]) / (t[2:] - t[:-2])[:, None]
-    mid = b[1:-1]
+    # evaluation points: every sample whose neighbours and shifted gyro exist, evenly thinned to at most
+    # LAG_MAX_POINTS (each point uses its own neighbours, so thinning loses nothing but count)
+    idx = np.arange(max_lag + 1, b.shape[0] - max_lag - 1)
+    idx = idx[::max(1, math.ceil(idx.size / LAG_MAX_POINTS))]
+    db = (b[idx + 1] - b[idx - 1]) / (t[idx + 1] - t[idx - 1])[:, None]
+    mid = b[idx]
+    finite = np.all(np.isfinite(db), axis=1)
     cost = np.full(2 * max_lag + 1, np.nan)
     count = np.zeros(2 * max_lag + 1, dtype=int)
-    for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the samples
-        w = np.roll(w_all, -k, axis=0)[1:-1]
-        m = np.linalg.norm(w, axis=1) > min_rate_rad_s
-        m[:max_lag] = m[-max_lag:] = False
-        m &= np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(db), axis=1)
+    for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the points
+        w = w_all[idx + k]
+        m = finite & (np.linalg.norm(w, axis=1) > min_rate_rad_s) & np.all(np.isfinite(w), axis=1)
         count[i] = int(m.sum())
         if count[i] >= 10:
             cost[i] = float(np.mean(np.sum((db[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
@@ -92,4 +98,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
     return out, inside
 
 
-__all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LagEstimate", "kinematic_lag", "kinematic_lag_s", "shift_in_time"]
+__all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s", "shift_in_time"]

@@ -10,6 +10,7 @@ it wherever the field points along that axis. Only where the readings are in phy
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -22,6 +23,8 @@ from .judge import field_ut
 #: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a
 #: tie keeps the input (no change is the safer answer: the fit's parameters have to earn their place)
 IDENTITY_MIN_GAIN = 0.0
+#: samples the check uses at most (evenly spaced in time): the refit is one more fit of the chosen model
+IDENTITY_MAX_SAMPLES = 200_000
 #: blocks and held-back blocks (as the rotation check, so the two checks see the same split)
 _BLOCKS, _HELD_BACK, _SEED = 10, 3, 0
 
@@ -47,8 +50,12 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult]) -> 
     f_ut = field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
     if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
         return None
-    test = held_back_rows(len(rec))
-    fit = refit(~test)
+    n = len(rec)
+    used = np.zeros(n, dtype=bool)
+    used[::max(1, math.ceil(n / IDENTITY_MAX_SAMPLES))] = True   # evenly spaced, as the rotation check
+    test = held_back_rows(n)
+    fit = refit(~test & used)
+    test &= used
     s_fit, s_id = _scatter(fit.calibrated(rec.mag[test])), _scatter(rec.mag[test])
     gain = 1.0 - s_fit / s_id if s_id > 0 else 0.0
     return {"scatter_fit_pct": 100 * s_fit, "scatter_identity_pct": 100 * s_id, "gain": gain,
