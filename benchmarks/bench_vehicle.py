@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from compasscal.pipeline import run_calibration  # noqa: E402
+from compasscal.pipeline import run_joint_or_full  # noqa: E402
 from compasscal import gravity
 from compasscal.vehicle import methods, steps, simulate_vehicle, worst_heading_error_deg  # noqa: E402
 from compasscal.simulation.vehicle import SIM_SITE  # noqa: E402
@@ -37,7 +37,7 @@ def run_all(seed: int, tilt_deg: float = 3.0, soft_iron: float = 0.0) -> tuple[d
     bench = steps.bench_step(p["bench"])
     out: dict[str, dict] = {}
     t0 = time.perf_counter()
-    ref = run_calibration(sim.recordings["reference"], model="full").calibration
+    ref = run_joint_or_full(sim.recordings["reference"]).calibration
     out[ORDER[0]] = {"offset": ref.offset, "matrix": ref.matrix, "std": ref.offset_std,
                      "time": time.perf_counter() - t0}
     runs = {

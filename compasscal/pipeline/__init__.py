@@ -9,7 +9,9 @@ determine; ``identity`` checks whether a fit beats the input as logged.
 from __future__ import annotations
 
 from .judge import MAX_CONDITION_NUMBER, MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, Verdict
-from .run import LAG_MIN_SAMPLES, MIN_COVERAGE, MIN_SAMPLES, MODELS, CalibrationRun, calibrate, run_calibration
+from .run import (LAG_MIN_SAMPLES, MIN_COVERAGE, MIN_SAMPLES, MODELS, CalibrationRun, calibrate, run_calibration,
+                  run_joint_or_full)
 
 __all__ = ["MAX_CONDITION_NUMBER", "MAX_HEADING_ERROR_DEG", "MIN_STATIC_SAMPLES", "MIN_COVERAGE", "MIN_SAMPLES",
-           "MODELS", "LAG_MIN_SAMPLES", "Verdict", "CalibrationRun", "calibrate", "run_calibration"]
+           "MODELS", "LAG_MIN_SAMPLES", "Verdict", "CalibrationRun", "calibrate", "run_calibration",
+           "run_joint_or_full"]

@@ -167,6 +167,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     if "full-accel" in usable:
         inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
         supported, why, rotation_check = rotation_supported(rec, static, candidates["full-accel"], inflation)
+        rotation_check["supported"] = supported
         if not supported and len(order) > 1:
             usable.remove("full-accel")
             notes.append(f"auto: the magnetometer-to-accelerometer rotation is not used: {why}")
@@ -342,6 +343,20 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
                       metadata={"source": recording.source, "n_samples": len(rec)})
     return CalibrationRun(calibration=cal, recording=rec, fit=fit, candidates=p.candidates, static_mask=p.static,
                           coverage=p.coverage, notes=notes)
+
+
+def run_joint_or_full(recording: Recording, **options) -> CalibrationRun:
+    """The joint full-accel fit where the recording has an accelerometer and supports its rotation (observable,
+    validated on held-back samples, stable), else the magnetometer-only full fit: the richest soft-iron model
+    without auto's simpler fall-backs (what the vehicle workflow's bench and reference steps need)."""
+    if options.get("use_accel", True) and recording.has_accel:
+        try:
+            run = run_calibration(recording, model="full-accel", **options)
+        except FitRefused:
+            run = None
+        if run is not None and run.calibration.quality.get("rotation_check", {}).get("supported"):
+            return run
+    return run_calibration(recording, model="full", **options)
 
 
 def calibrate(recording: Recording, **options) -> Calibration:

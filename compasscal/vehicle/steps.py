@@ -18,7 +18,7 @@ from ..geometry.attitude import tilt_deg_about
 from ..geometry.solvers import circle_fit, numeric_jacobian
 from ..gravity import Prepared, level_basis
 from ..gravity import prepare as prepare_recording
-from ..pipeline import CalibrationRun, run_calibration
+from ..pipeline import CalibrationRun, run_calibration, run_joint_or_full
 from ..recording import Recording
 
 #: a "level" recording may be tilted at most this much (deg) -- beyond it the user's claim of level is wrong
@@ -88,7 +88,9 @@ class Bench:
 def bench_step(prep: Prepared, *, model: str = "full") -> Bench:
     step = STEP_NAMES["bench"]
     try:
-        run = run_calibration(prep.recording, model=model)
+        # "full": the joint fit where its rotation holds up, else the magnetometer-only one (as before issue 12,
+        # when --model full meant that; it now means magnetometer-only)
+        run = run_joint_or_full(prep.recording) if model == "full" else run_calibration(prep.recording, model=model)
     except FitRefused as err:
         raise FitRefused(f"{step}: the module must be rotated through all orientations off the vehicle; {err}") \
             from None

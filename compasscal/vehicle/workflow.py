@@ -19,7 +19,7 @@ from .. import quality as _quality
 from ..calibration import Calibration
 from ..errors import CompassCalError, FitRefused, InputError
 from ..gravity import Prepared
-from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..pipeline import MAX_HEADING_ERROR_DEG, run_joint_or_full
 from ..recording import Recording, site_from_gps
 from .common import MethodResult, Site, fmt_vector
 from .known_heading import known_heading
@@ -330,7 +330,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     comparison: dict[str, dict] = {}
     if preps["reference"] is not None:
         try:
-            reference = run_calibration(preps["reference"].recording, model="full").calibration
+            reference = run_joint_or_full(preps["reference"].recording).calibration
         except CompassCalError as err:
             raise type(err)(f"{STEP_NAMES['reference']}: the full rotation of the mounted compass could not be "
                             f"calibrated: {err}") from None
