@@ -84,24 +84,23 @@ def test_rotation_stability_is_chi2_of_two_fits_and_a_perturbed_train_fit_fails_
 
 
 def test_rotation_is_validated_also_when_the_magnetometer_only_fit_is_refused(monkeypatch):
-    # tilt-limited, no soft iron the magnetometer alone could see: full is refused for its precision
-    sim = simulate(1200, motion="tilt", max_tilt_deg=25.0, misalignment_deg=1.0, seed=33)
+    # tilt-limited to 15 deg: the magnetometer-only full fit is refused for its precision, the joint fit is not
+    sim = simulate(1000, motion="tilt", max_tilt_deg=15.0, misalignment_deg=1.0, seed=13)
+    run = run_calibration(sim.recording)
+    assert run.calibration.model == "full-accel" and run.calibration.quality["candidates"]["full"]["refused"]
+    assert run.calibration.quality["rotation_check"]["supported"]
     real = alignment.holdout_dip_std
-    calls = []
 
     def worse(*args, **kwargs):
         out = real(*args, **kwargs)
-        calls.append(1)
         out["dip_std_with_rotation_deg"] = out["dip_std_without_rotation_deg"] * 1.2
         return out
 
     monkeypatch.setattr(alignment, "holdout_dip_std", worse)
-    try:
-        cal = calibrate(sim.recording, max_heading_error_deg=5.0)
-    except FitRefused:
-        cal = None
-    assert calls, "the rotation check must run"
-    assert cal is None or cal.model != "full-accel"
+    # the rotation that fails the held-back check is not used although nothing else is left, and the refusal says so
+    with pytest.raises(FitRefused, match="full-accel: its magnetometer-to-accelerometer rotation is not used: on "
+                                         "held-back samples"):
+        calibrate(sim.recording)
 
 
 # ---------------------------------------------------------------------------------------------------- misfit

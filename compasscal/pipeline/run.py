@@ -169,8 +169,8 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         supported, why, rotation_check = rotation_supported(rec, static, candidates["full-accel"], inflation)
         rotation_check["supported"] = supported
         if not supported and len(order) > 1:
-            usable.remove("full-accel")
-            notes.append(f"auto: the magnetometer-to-accelerometer rotation is not used: {why}")
+            usable.remove("full-accel")   # a refusal reason of its own: it is named if no model is left
+            verdicts["full-accel"].problems.append(f"its magnetometer-to-accelerometer rotation is not used: {why}")
         elif not supported:
             # asked for by name: used as asked, but checked all the same, and the user is told it does not hold up
             notes.append(f"full-accel was asked for, but the magnetometer-to-accelerometer rotation it applies does "
