@@ -59,3 +59,11 @@ def test_shift_in_time_interpolates_and_marks_the_extrapolated_ends():
     v = np.column_stack([t, 2 * t, -t])
     out, inside = shift_in_time(v, t, -1.5)   # late by 1.5: read at t + 1.5
     assert np.allclose(out[inside, 0], t[inside] + 1.5) and inside.sum() == 8 and not inside[-2:].any()
+
+
+def test_a_lag_that_cannot_be_measured_is_named_as_not_predicted():
+    # a slow tilt-limited sweep: too few samples turn faster than the estimator needs
+    cal = run_calibration(simulate(1000, motion="tilt", max_tilt_deg=20.0, seed=5).recording).calibration
+    pred = cal.quality["predicted_heading_error_deg"]
+    assert "mag_lag_s" not in cal.quality and any("timing" in u for u in pred["unpredicted"])
+    assert any("leaves out the magnetometer's timing" in w for w in cal.warnings)

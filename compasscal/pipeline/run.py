@@ -214,8 +214,9 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     ``field_strength`` (in the recording's units) fixes |calibrated field|; default: the fitted radius.
 
     With a gyro and time stamps, the magnetometer's lag behind the gyro is measured after a first fit; when it
-    is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer is resampled onto the gyro's instants and fitted
-    again, and the lag is stored in ``quality["mag_lag_s"]`` (heading must pair the readings the same way).
+    is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer
+    is resampled onto the gyro's instants and fitted again, and the lag is stored in ``quality["mag_lag_s"]``
+    (heading must pair the readings the same way).
     """
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}; use one of: {', '.join(MODELS)}")
@@ -238,11 +239,12 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
                 p = _fit_pass(_shifted(recording, lag), *args, None)
                 lag_info["compensated"] = True
             except FitRefused as exc:
-                first.notes.append(f"the magnetometer lags the gyro by {1e3 * -lag:.1f} ms, but the fit with it "
-                                   f"compensated is refused ({exc}); the uncompensated fit is used")
+                first.notes.append(f"the magnetometer {'lags' if lag < 0 else 'leads'} the gyro by "
+                                   f"{1e3 * abs(lag):.1f} ms, but the fit with it compensated is refused ({exc}); "
+                                   "the uncompensated fit is used")
     elif estimate is not None:
-        first.notes.append("the magnetometer's timing against the gyro could not be measured (too little fast "
-                           "rotation, or a lag beyond the searched range): it is not in the predicted heading error")
+        lag_info = {"unmeasured": "the magnetometer's timing (too little fast rotation to measure it against the "
+                                  "gyro, or a lag beyond the searched range)"}
     if progress is not None:
         progress(1.0)
     return _finish(p, recording, model, lag_info)
@@ -279,6 +281,8 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
 
 def _lag_notes(lag_info: dict, rec: Recording) -> tuple[list[str], float | None, list[str]]:
     """(notes, the uncompensated lag's heading part, what could not be predicted)."""
+    if "unmeasured" in lag_info:
+        return [], None, [lag_info["unmeasured"]]
     if not lag_info:
         if rec.accel_mps2 is not None and rec.gyro_rad_s is None:
             return [], None, ["the magnetometer's timing against the accelerometer (no gyro to measure it)"]
@@ -328,7 +332,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
     q.update(p.coverage.to_dict())
     if p.rotation_check:
         q["rotation_check"] = p.rotation_check
-    if lag_info:
+    if "lag_s" in lag_info:
         q["mag_lag_s"] = lag_info["lag_s"] if lag_info["compensated"] else None
         q["mag_lag_measured_s"] = lag_info["lag_s"]
         q["mag_lag_std_s"] = lag_info["std_s"]
