@@ -349,17 +349,16 @@ def render(a: dict) -> str:
                      f"flagged dropped) | {s['n']} | {fmt(s['rms'])} | {fmt(s['p95'])} | {fmt(s['max'])} |")
     L.append("")
     L.append("## What it means\n")
-    L.append("- The calibration's effect (tilt from the mocap): the product's fit (auto = full, sensor frame) gives "
-             "3.9 deg RMS on the held-out samples, the maker-calibrated readings 3.5 deg and a fit against the truth "
-             "itself 3.5 deg. Most of it is magnetometer white noise (2.8 deg per sample at rest); the systematic part "
-             "(1-s average) is 2.4 deg for the product vs 1.7 deg maker / 1.6 deg floor. On these already-calibrated "
-             "data the product's fit does not improve the heading and costs ~1.6 deg of systematic error (RSS "
-             "difference), while it predicts 0.3-0.4 deg (after widening for correlated residuals). The misalignment (~1 deg magnetometer-to-body, up to ~2.5 deg of "
-             "heading at this dip) is common to the maker's and the product's sensor-frame heading, so the extra "
-             "1.6 deg is the fit itself (its offset of -0.46 uT in z and ~1.5 % axis scales against the maker's): "
-             "the predicted error, parameter uncertainty of the ellipsoid fit, does not cover it. The cause is not "
-             "determined here (candidates: a hand-held, uneven sweep of a lab field that is not quite uniform). "
-             "auto and full/use_accel=False give the same calibration (auto refused the rotation).")
+    L.append("- The calibration's effect (tilt from the mocap): auto hands the maker-calibrated readings back unchanged "
+             "(model identity: on held-back samples its full fit does not beat them, field scatter 4.9 % fitted vs "
+             "1.6 % as logged), so it scores the maker's 3.5 deg RMS on the held-out samples (1.7 deg systematic, "
+             "1-s average), next to 3.5 / 1.6 deg for a fit against the truth itself. Most of it is magnetometer "
+             "white noise (2.8 deg per sample at rest). The magnetometer-only full fit (scored here as logged, "
+             "without the 11 ms lag its calibration compensates) gives 3.9 / 2.4 deg: ~1.6 deg of systematic error "
+             "(RSS difference) from the fit itself (its offset of -0.46 uT in z and ~1.5 % axis scales against the "
+             "maker's), the reason auto keeps the input. Its predicted heading error (~2 deg) now includes the ~1 deg "
+             "magnetometer-to-body misalignment a sensor-frame fit cannot see (up to ~2.5 deg of heading at this dip); "
+             "the parameter part alone is 0.3-0.4 deg. benchmarks/real/ measures the same on every recording.")
     L.append("- The rotation check's refusal of the full-accel rotation is right here: the candidate's rotation "
              "is farther from the mocap's magnetometer-vs-accelerometer rotation than no rotation, and with mocap "
              "tilt it is worse at 30-90 deg of tilt.")
