@@ -4,21 +4,25 @@ API exceptions (``CompassCalError``) become one line and their exit code: 2 for 
 data do not support. Ctrl-C exits 130 and SIGTERM 143 (128 + signal number, as a shell reports them), after the
 temporaries of any file being written are removed (``compasscal.atomic``).
 
-This module imports only ``sys`` and ``signal`` at load time, and everything else inside ``main`` once its handlers
+This module imports only ``os``, ``signal``, ``sys`` and ``threading`` (all already loaded or cheap) at load time, and everything else inside ``main`` once its handlers
 are in place: a Ctrl-C while numpy and scipy are still loading is then one line, not a traceback (or numpy's
 misleading "C-extensions failed to import", which is how an interrupted extension import surfaces).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import threading
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
 EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report", "starlette": "live",
           "uvicorn": "live", "serial": "live"}
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
+#: a signal that arrives inside the import machinery is delivered again after this long (s)
+REDELIVER_S = 0.01
 
 
 class Terminated(KeyboardInterrupt):
@@ -35,6 +39,11 @@ class _Signals:
 
     def _handle(self, signum, frame):
         self.received = signum
+        if frame is not None and frame.f_code.co_filename.startswith("<frozen importlib"):
+            # an exception raised inside the import machinery's own callbacks is printed by Python as "Exception
+            # ignored ... Traceback" and lost: deliver the signal again a moment later, outside them
+            threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
+            return
         raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
     def __enter__(self) -> "_Signals":
@@ -62,12 +71,12 @@ def main(argv: list[str] | None = None) -> int:
             import warnings
 
             from ..errors import CompassCalError
-            from .common import Progress
+            from .common import Progress, join_signed_axes
             from .parser import build_parser, format_warning
 
             warnings.formatwarning = format_warning
             parser = build_parser()
-            args = parser.parse_args(argv)
+            args = parser.parse_args(join_signed_axes(sys.argv[1:] if argv is None else list(argv)))
             if not getattr(args, "func", None):
                 parser.print_help()
                 return 2

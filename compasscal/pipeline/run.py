@@ -1,0 +1,368 @@
+"""The calibration run: clean -> check samples and coverage -> fit -> judge -> choose -> (lag: refit) -> Calibration.
+
+Like ArduPilot's CompassCalibrator, every decision has a named threshold, and a refusal says which one failed
+and what to do. Estimators only fit; this package decides whether the fit is good enough to hand out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from .. import estimators, quality
+from ..calibration import Calibration
+from ..errors import FitRefused, InputError
+from ..estimators.base import FitResult
+from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
+from ..limits import EARTH_FIELD_UT
+from ..preprocess import clean, quasi_static_mask, require_samples
+from ..recording import Recording
+from .attitudes import is_yaw_only
+from .identity import identity_check
+from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
+                    judge, sound)
+from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction, lag_part_deg
+from .rotation import mounting, rotation_supported
+
+#: usable samples each model needs (NXP AN4246 recommends 40-50 / 100 / 150 for 4 / 7 / 10 parameters)
+MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel": 150}
+#: coverage the magnetometer-only ellipsoid models need (share of the ~100 equal-area cells)
+MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
+#: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
+#: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
+#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/test_pipeline_lag.py) ...
+LAG_MIN_SAMPLES = 0.25
+#: ... and at least this many of its standard errors: the standard error assumes white residuals, and a slow,
+#: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD
+#: trials give 0.6-0.8 +- 0.02-0.09 samples
+LAG_SIGNIFICANCE_SIGMA = 3.0
+
+MODELS = ("auto",) + estimators.MODEL_NAMES
+
+
+@dataclass
+class CalibrationRun:
+    """Everything a calibration produced: the cleaned input, every fit tried and the chosen Calibration."""
+
+    calibration: Calibration
+    recording: Recording
+    fit: FitResult
+    candidates: dict[str, FitResult] = field(default_factory=dict)
+    static_mask: np.ndarray | None = None
+    coverage: quality.Coverage | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _Pass:
+    """One pass of fitting and judging over a (possibly lag-compensated) recording."""
+
+    rec: Recording
+    static: np.ndarray
+    notes: list[str]
+    order: list[str]
+    candidates: dict[str, FitResult]
+    verdicts: dict[str, Verdict]
+    coverage: quality.Coverage
+    rotation_check: dict
+    chosen: str
+
+
+def _check_field_strength(value: float, units: str) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"--field-strength must be a positive number in the recording's units, not {value}")
+    value_ut = field_ut(value, units)
+    if value_ut is not None and not EARTH_FIELD_UT[0] <= value_ut <= EARTH_FIELD_UT[1]:
+        shown = f"{value:g} {units}" if units == "uT" else f"{value:g} {units} is {value_ut:.4g} uT,"
+        raise InputError(f"--field-strength {shown} outside Earth's "
+                         f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT: check the value and --units")
+
+
+def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float | None, progress,
+         rows: np.ndarray | None = None) -> FitResult:
+    module = estimators.get(model)
+    mag = rec.mag if rows is None else rec.mag[rows]
+    accel = None
+    if module.NEEDS_ACCEL:
+        accel = np.where(static[:, None], rec.accel_mps2, np.nan)
+        accel = accel if rows is None else accel[rows]
+    return module.fit(mag, accel=accel, field_strength=field_strength, progress=progress)
+
+
+def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool) -> tuple[list[str], bool]:
+    """The models to try, richest first, and whether gravity enters (FitRefused when a named model cannot run)."""
+    has_gravity = use_accel and rec.has_accel and int(static.sum()) >= MIN_STATIC_SAMPLES
+    if model == "full-accel" and not has_gravity:
+        if not rec.has_accel:
+            raise FitRefused("model full-accel needs an accelerometer; the recording has none: use --model full")
+        if not use_accel:
+            raise FitRefused("model full-accel needs the accelerometer, which --no-accel switched off")
+        raise FitRefused(f"model full-accel needs at least {MIN_STATIC_SAMPLES} quasi-static accelerometer samples, "
+                         f"the recording has {int(static.sum())}: hold the sensor still in each orientation for a "
+                         "moment, or use a magnetometer-only --model")
+    if model == "auto":
+        return (["full-accel"] if has_gravity else []) + ["full", "axis", "sphere"], has_gravity
+    return [model], has_gravity
+
+
+def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: quality.Coverage) -> FitRefused:
+    missing = cov.missing_attitudes or cov.missing_field_regions
+    hint = f" (missing: {', '.join(missing)})" if missing else ""
+    first = order[0]
+    if model != "auto" and first in verdicts:
+        return FitRefused(f"model {model}: {verdicts[first].problems[0]}{hint}")
+    by_reason: dict[str, list[str]] = {}
+    for n, v in verdicts.items():
+        if v.problems:
+            by_reason.setdefault(v.problems[0], []).append(n)
+    reasons = "; ".join(f"{', '.join(names)}: {reason}" for reason, names in by_reason.items())
+    return FitRefused(f"no model is supported by the data ({reasons or 'too few samples'}){hint}")
+
+
+def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
+              max_heading_error_deg: float, progress) -> _Pass:
+    cleaned = clean(recording)
+    rec = cleaned.recording
+    notes = list(cleaned.notes)
+    static = quasi_static_mask(rec) if use_accel else np.zeros(len(rec), dtype=bool)
+    order, has_gravity = _model_order(model, rec, static, use_accel)
+    if use_accel and rec.has_accel and not has_gravity:
+        notes.append(f"only {int(static.sum())} quasi-static accelerometer samples (need {MIN_STATIC_SAMPLES}): "
+                     "the magnetometer-to-accelerometer rotation cannot be estimated")
+    smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
+    require_samples(rec, MIN_SAMPLES[smallest], smallest)
+    yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
+    if yaw_only and model != "minmax":
+        raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
+                         "cannot determine the Z offset or scale; tip the sensor through all orientations, or use "
+                         "the procedure for vehicles that cannot be tipped over: 'compasscal vehicle --help'")
+    candidates: dict[str, FitResult] = {}
+    verdicts: dict[str, Verdict] = {}
+    stages = len(order) + 1  # every candidate fit, then the checks
+
+    def stage(k: int):
+        return None if progress is None else (lambda f: progress((k + min(max(f, 0.0), 1.0)) / stages))
+
+    for k, name in enumerate(order):
+        if len(rec) < MIN_SAMPLES[name]:
+            continue
+        candidates[name] = _fit(name, rec, static, field_strength, stage(k))
+        verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
+    references: dict[str, tuple[FitResult, Verdict]] = {}
+    if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
+        # a simpler model asked for is still measured against the full one: what it leaves out costs heading
+        ref = _fit("full", rec, static, field_strength, None)
+        references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
+    add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
+    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    for name in candidates:
+        if cov_field.field_fraction < MIN_COVERAGE[name]:
+            verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below "
+                                           f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
+    usable = [n for n in candidates if verdicts[n].usable]
+    rotation_check: dict = {}
+    if "full-accel" in usable:
+        inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
+        supported, why, rotation_check = rotation_supported(rec, static, candidates["full-accel"], inflation)
+        rotation_check["supported"] = supported
+        if not supported and len(order) > 1:
+            usable.remove("full-accel")   # a refusal reason of its own: it is named if no model is left
+            verdicts["full-accel"].problems.append(f"its magnetometer-to-accelerometer rotation is not used: {why}")
+        elif not supported:
+            # asked for by name: used as asked, but checked all the same, and the user is told it does not hold up
+            notes.append(f"full-accel was asked for, but the magnetometer-to-accelerometer rotation it applies does "
+                         f"not hold up: {why}; --model full would leave it out")
+    if not usable:
+        raise _refusal(model, order, verdicts, cov_field)
+    chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
+    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen)
+
+
+def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
+    """Coverage of the field directions as the first well-conditioned fit calibrates them (full preferred)."""
+    fine = [n for n in candidates if sound(verdicts[n])]
+    name = "full" if "full" in fine else (fine[0] if fine else next(iter(candidates), None))
+    field_body = candidates[name].calibrated(rec.mag) if name is not None else rec.mag
+    return quality.coverage(field_body, rec.accel_mps2[static] if has_gravity else None)
+
+
+def _measure_lag(p: _Pass) -> LagEstimate | None:
+    """The magnetometer's lag behind the gyro from the chosen fit; None without gyro or time stamps."""
+    rec = p.rec
+    if rec.gyro_rad_s is None or rec.t_s is None:
+        return None
+    return kinematic_lag(p.candidates[p.chosen].calibrated(rec.mag), rec.gyro_rad_s, rec.t_s)
+
+
+def _shifted(recording: Recording, lag_s: float) -> Recording:
+    """The recording with its magnetometer resampled onto the other sensors' instants (extrapolated ends dropped)."""
+    mag, inside = shift_in_time(recording.mag, recording.t_s, lag_s)
+    return replace(recording, mag=mag).select(inside)
+
+
+def run_calibration(recording: Recording, *, model: str = "auto", field_strength: float | None = None,
+                    use_accel: bool = True, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG,
+                    progress: Callable[[float], None] | None = None) -> CalibrationRun:
+    """Calibrate a recording; raise FitRefused (with the reason and what to do) when the data cannot support it.
+
+    ``model``: auto (the richest model the data support, and the input unchanged when no fit beats it on held-back
+    samples), minmax, sphere, axis, full (always the magnetometer-only symmetric fit: no rotation to the body) or
+    full-accel (the joint fit with the accelerometer: W includes the magnetometer-to-accelerometer rotation).
+    ``field_strength`` (in the recording's units) fixes |calibrated field|; default: the fitted radius.
+
+    With a gyro and time stamps, the magnetometer's lag behind the gyro is measured after a first fit; when it
+    is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer
+    is resampled onto the gyro's instants and fitted again, and the lag is stored in ``quality["mag_lag_s"]``
+    (heading must pair the readings the same way).
+    """
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r}; use one of: {', '.join(MODELS)}")
+    if not (math.isfinite(max_heading_error_deg) and max_heading_error_deg > 0):
+        raise InputError(f"--max-heading-error must be a positive number of degrees, not {max_heading_error_deg}")
+    if field_strength is not None:
+        _check_field_strength(field_strength, recording.units)
+    args = (model, field_strength, use_accel, max_heading_error_deg)
+    first = _fit_pass(recording, *args, progress)
+    estimate = _measure_lag(first)
+    lag_info: dict = {}
+    p = first
+    if estimate is not None and math.isfinite(estimate.lag_s):
+        dt = float(np.median(np.diff(first.rec.t_s)))
+        lag = estimate.lag_s
+        lag_info = {"lag_s": lag, "std_s": estimate.std_s, "sample_interval_s": dt, "compensated": False}
+        if abs(lag) >= max(LAG_MIN_SAMPLES * dt, LAG_SIGNIFICANCE_SIGMA * estimate.std_s) and \
+                np.all(np.diff(recording.t_s) > 0):
+            try:
+                p = _fit_pass(_shifted(recording, lag), *args, None)
+                lag_info["compensated"] = True
+            except FitRefused as exc:
+                first.notes.append(f"the magnetometer {'lags' if lag < 0 else 'leads'} the gyro by "
+                                   f"{1e3 * abs(lag):.1f} ms, but the fit with it compensated is refused ({exc}); "
+                                   "the uncompensated fit is used")
+    elif estimate is not None:
+        lag_info = {"unmeasured": "the magnetometer's timing (too little fast rotation to measure it against the "
+                                  "gyro, or a lag beyond the searched range)"}
+    if progress is not None:
+        progress(1.0)
+    return _finish(p, recording, model, lag_info)
+
+
+def _choice_notes(p: _Pass, model: str) -> list[str]:
+    notes = []
+    for n in p.order[:p.order.index(p.chosen)]:
+        if n not in p.verdicts:
+            continue
+        if p.verdicts[n].problems:
+            notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
+        elif n != "full-accel":
+            notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
+    fit = p.candidates[p.chosen]
+    if p.chosen in ("sphere", "axis") and ("full" in p.verdicts and not p.verdicts["full"].usable):
+        unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
+        notes.append(f"fell back to the {p.chosen} model: these data do not determine the {unseen}; their effect is "
+                     "not in the predicted heading error (a few % of soft iron costs several degrees) -- check the "
+                     "heading against a known reference or record more orientations")
+    if p.chosen == "minmax":
+        notes.append("min/max (the paper's eq. 7) has no uncertainty estimate: its extremes are noise peaks and it "
+                     "assumes every axis was pointed along the field; the predicted heading error is unknown")
+    if fit.frame == "sensor":
+        check = p.rotation_check
+        advice = ("these data did not validate it (see the note above)" if check.get("holdout") or
+                  (check and not check.get("observability", {}).get("rotation_observable", True))
+                  else "fit it with an accelerometer (--model auto or full-accel with ax, ay, az) to estimate it")
+        notes.append("magnetometer-only fit: the rotation between magnetometer and body (accelerometer) axes is "
+                     f"unknown; 1-2 deg of misalignment, common on real boards, costs up to ~3 deg of heading "
+                     f"(the predicted heading error includes {MISALIGNMENT_PRIOR_DEG:g} deg per axis); " + advice)
+    return notes
+
+
+def _lag_notes(lag_info: dict, rec: Recording) -> tuple[list[str], float | None, list[str]]:
+    """(notes, the uncompensated lag's heading part, what could not be predicted)."""
+    if "unmeasured" in lag_info:
+        return [], None, [lag_info["unmeasured"]]
+    if not lag_info:
+        if rec.accel_mps2 is not None and rec.gyro_rad_s is None:
+            return [], None, ["the magnetometer's timing against the accelerometer (no gyro to measure it)"]
+        return [], None, []
+    lag = lag_info["lag_s"]
+    if lag_info["compensated"]:
+        word = "lags" if lag < 0 else "leads"
+        return [f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag):.1f} ms "
+                f"({abs(lag) / lag_info['sample_interval_s']:.2f} samples): it was resampled onto their instants "
+                f"and fitted again; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'}"
+                f" {1e3 * abs(lag):.1f} ms when computing heading (quality mag_lag_s)"], None, []
+    return [], lag_part_deg(rec.gyro_rad_s, lag), []
+
+
+def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> CalibrationRun:
+    rec, chosen = p.rec, p.chosen
+    fit = p.candidates[chosen]
+    q = p.verdicts[chosen].quality
+    notes = p.notes + _choice_notes(p, model)
+    if fit.frame == "accelerometer":
+        q["mounting"], note = mounting(fit.matrix, fit.dip_deg)
+        q["rotation_deg"] = q["mounting"]["rotation_deg"]
+        if note:
+            notes.append(note)
+    if recording.metadata.get("units_source") == "default":
+        notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
+                     "cannot be checked for plausibility; pass --units if they are uT, gauss, ...")
+    offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
+    if model == "auto":
+        check = identity_check(rec, lambda rows: _fit(chosen, rec, p.static, None, None, rows))
+        if check is not None:
+            q["identity_check"] = check
+            if check["keep_input"]:
+                notes.insert(0, f"auto: the input is already calibrated: on held-back samples the {chosen} fit does "
+                                f"not beat it (field scatter {check['scatter_fit_pct']:.2f} % fitted vs "
+                                f"{check['scatter_identity_pct']:.2f} % as logged): it is returned unchanged "
+                                f"(identity); the predicted heading error is the {chosen} fit's")
+                offset, matrix, name, frame = np.zeros(3), np.eye(3), "identity", "sensor"
+                field_strength = float(np.median(np.linalg.norm(rec.mag, axis=1)))
+    lag_notes, lag_deg, unpredicted = _lag_notes(lag_info, rec)
+    notes += lag_notes
+    if unpredicted:
+        notes.append("the predicted heading error leaves out " + "; ".join(unpredicted))
+    q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
+                                                           fit.covariance, fit.field_strength, frame, lag_deg,
+                                                           unpredicted)
+    q.update(p.coverage.to_dict())
+    if p.rotation_check:
+        q["rotation_check"] = p.rotation_check
+    if "lag_s" in lag_info:
+        q["mag_lag_s"] = lag_info["lag_s"] if lag_info["compensated"] else None
+        q["mag_lag_measured_s"] = lag_info["lag_s"]
+        q["mag_lag_std_s"] = lag_info["std_s"]
+    q.update({"n_samples": len(rec), "n_input_samples": len(recording), "n_quasi_static": int(p.static.sum()),
+              "dropped": dict(rec.dropped), "model_requested": model})
+    if fit.dip_deg is not None:
+        q["dip_deg"] = fit.dip_deg
+    q["candidates"] = {n: {"bic": v.quality.get("bic"), "refused": v.problems[:1],
+                           "field_scatter_pct": v.quality.get("field_scatter_pct")} for n, v in p.verdicts.items()}
+    cal = Calibration(offset=offset, matrix=matrix, field_strength=field_strength, units=rec.units, model=name,
+                      quality=q, frame=frame, covariance=fit.covariance, warnings=notes + list(fit.warnings),
+                      metadata={"source": recording.source, "n_samples": len(rec)})
+    return CalibrationRun(calibration=cal, recording=rec, fit=fit, candidates=p.candidates, static_mask=p.static,
+                          coverage=p.coverage, notes=notes)
+
+
+def run_joint_or_full(recording: Recording, **options) -> CalibrationRun:
+    """The joint full-accel fit where the recording has an accelerometer and supports its rotation (observable,
+    validated on held-back samples, stable), else the magnetometer-only full fit: the richest soft-iron model
+    without auto's simpler fall-backs (what the vehicle workflow's bench and reference steps need)."""
+    if options.get("use_accel", True) and recording.has_accel:
+        try:
+            run = run_calibration(recording, model="full-accel", **options)
+        except FitRefused:
+            run = None
+        if run is not None and run.calibration.quality.get("rotation_check", {}).get("supported"):
+            return run
+    return run_calibration(recording, model="full", **options)
+
+
+def calibrate(recording: Recording, **options) -> Calibration:
+    """Calibrate a recording and return the Calibration (see ``run_calibration`` for the options)."""
+    return run_calibration(recording, **options).calibration
