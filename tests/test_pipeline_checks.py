@@ -182,3 +182,18 @@ def test_prediction_reports_its_parts_and_refuses_on_the_parameter_part_only():
     no_gyro = calibrate(replace(rec, gyro_rad_s=None))
     assert no_gyro.quality["predicted_heading_error_deg"]["unpredicted"]
     assert any("leaves out the magnetometer's timing" in w for w in no_gyro.warnings)
+
+
+def test_an_accelerometer_logging_the_gravity_direction_is_named_without_a_location():
+    """Issue 13: gravity instead of specific force cannot be proved without a location, but a recording that rests
+    mostly "upside down" is the sign: the calibration warns and names --accel-sign."""
+    import dataclasses
+
+    from compasscal.pipeline import run_calibration
+    from compasscal.simulation import simulate
+
+    rec = simulate(1500, motion="tilt", max_tilt_deg=20, seed=3).recording
+    clean = run_calibration(rec).calibration.warnings
+    flipped = run_calibration(dataclasses.replace(rec, accel_mps2=-rec.accel_mps2)).calibration.warnings
+    assert not any("gravity direction" in w for w in clean)
+    assert any("gravity direction" in w and "--accel-sign gravity" in w for w in flipped)

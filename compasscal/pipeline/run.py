@@ -14,6 +14,7 @@ import numpy as np
 
 from .. import estimators, quality
 from ..calibration import Calibration
+from ..checks import check_conventions
 from ..errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
@@ -307,6 +308,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
         q["rotation_deg"] = q["mounting"]["rotation_deg"]
         if note:
             notes.append(note)
+    if rec.has_accel:
+        # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
+        # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
+        notes.extend(check_conventions(rec))
     if recording.metadata.get("units_source") == "default":
         notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
                      "cannot be checked for plausibility; pass --units if they are uT, gauss, ...")
