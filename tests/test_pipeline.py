@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from _support.pipeline_helpers import rotation_fails_held_back_check
 from compasscal.errors import FitRefused, InputError
-from compasscal.estimators import alignment
 from compasscal.pipeline import MAX_CONDITION_NUMBER, calibrate, run_calibration
 from compasscal.pipeline.prediction import MISALIGNMENT_PRIOR_DEG
 from compasscal.recording import Recording
@@ -137,15 +137,7 @@ def test_accelerometer_recovers_the_mag_to_body_rotation():
 
 
 def test_rotation_not_validated_on_held_back_samples_falls_back(monkeypatch):
-    real = alignment.holdout_dip_std
-
-    def worse(*args, **kwargs):
-        out = real(*args, **kwargs)
-        out["dip_std_with_rotation_deg"] = out["dip_std_without_rotation_deg"] * 1.2
-        out["improves"] = False
-        return out
-
-    monkeypatch.setattr(alignment, "holdout_dip_std", worse)
+    rotation_fails_held_back_check(monkeypatch)
     sim = simulate(1500, motion="sphere", misalignment_deg=1.0, seed=12)
     cal = calibrate(sim.recording)
     assert cal.model == "full" and cal.frame == "sensor"
@@ -244,14 +236,7 @@ def test_full_accel_without_quasi_static_samples_refused():
 
 
 def test_full_accel_asked_for_by_name_is_still_checked(monkeypatch):
-    real = alignment.holdout_dip_std
-
-    def worse(*args, **kwargs):
-        out = real(*args, **kwargs)
-        out["dip_std_with_rotation_deg"] = out["dip_std_without_rotation_deg"] * 1.2
-        return out
-
-    monkeypatch.setattr(alignment, "holdout_dip_std", worse)
+    rotation_fails_held_back_check(monkeypatch)
     cal = calibrate(simulate(1500, motion="sphere", seed=21).recording, model="full-accel")
     assert cal.model == "full-accel"
     assert any("does not hold up" in w for w in cal.warnings)

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from _support.pipeline_helpers import rotation_fails_held_back_check
 from compasscal.axes import remap
 from compasscal.errors import FitRefused
 from compasscal.estimators import alignment, full_accel
@@ -89,14 +90,7 @@ def test_rotation_is_validated_also_when_the_magnetometer_only_fit_is_refused(mo
     run = run_calibration(sim.recording)
     assert run.calibration.model == "full-accel" and run.calibration.quality["candidates"]["full"]["refused"]
     assert run.calibration.quality["rotation_check"]["supported"]
-    real = alignment.holdout_dip_std
-
-    def worse(*args, **kwargs):
-        out = real(*args, **kwargs)
-        out["dip_std_with_rotation_deg"] = out["dip_std_without_rotation_deg"] * 1.2
-        return out
-
-    monkeypatch.setattr(alignment, "holdout_dip_std", worse)
+    rotation_fails_held_back_check(monkeypatch)
     # the rotation that fails the held-back check is not used although nothing else is left, and the refusal says so
     with pytest.raises(FitRefused, match="full-accel: its magnetometer-to-accelerometer rotation is not used: on "
                                          "held-back samples"):
