@@ -1,0 +1,95 @@
+"""The fleet's results: a Parquet dataset under ``<out>/results/`` (one file per batch part) and the calibration
+JSON of every ok row under ``<out>/calibrations/<sha256>-<instance>.json``.
+
+Parts are written to a hidden temporary name and renamed into place, so a reader (or a crashed batch) never sees a
+half-written part: Parquet readers skip names starting with "." or "_". Every part has the same schema
+(``SCHEMA``); a re-run with ``--force`` appends new rows, and ``latest`` keeps the newest row per log, job and
+compass instance.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+from typing import Any, Iterable
+
+from ..atomic import write_text_atomic
+
+RESULTS = "results"
+CALIBRATIONS = "calibrations"
+
+_STR = ("source", "sha256", "vehicle", "vehicle_source", "log_time", "run_at", "job", "status", "message", "model",
+        "units", "interference_signal", "residual_kind")
+_FLOAT = ("duration_s", "task_s", "lat_deg", "lon_deg", "field_strength",
+          *(f"offset_{a}" for a in "xyz"), *(f"offset_std_{a}" for a in "xyz"),
+          *(f"m{i}{j}" for i in range(3) for j in range(3)),
+          *(f"interference_{a}" for a in "xyz"), *(f"interference_std_{a}" for a in "xyz"),
+          "predicted_heading_error_deg", "residual_mgauss", "compass_disagreement_deg")
+_INT = ("instance",)
+#: every column, in this order
+COLUMNS = _STR[:3] + ("vehicle_source", "instance") + tuple(c for c in _STR[3:] if c != "vehicle_source") + _FLOAT
+
+
+def schema():
+    import pyarrow as pa
+
+    types = {**{c: pa.string() for c in _STR}, **{c: pa.float64() for c in _FLOAT}, **{c: pa.int64() for c in _INT}}
+    return pa.schema([(c, types[c]) for c in COLUMNS])
+
+
+def calibration_path(out: str | os.PathLike, sha256: str, instance: Any) -> Path:
+    return Path(out) / CALIBRATIONS / f"{sha256}-{'x' if instance is None else int(instance)}.json"
+
+
+def write_part(out: str | os.PathLike, rows: list[dict[str, Any]]) -> Path | None:
+    """Append ``rows`` as one new part of the dataset (and their calibration files); None when there are none."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not rows:
+        return None
+    out = Path(out)
+    (out / RESULTS).mkdir(parents=True, exist_ok=True)
+    for row in rows:
+        text = row.get("calibration_json")
+        if text:
+            path = calibration_path(out, row["sha256"], row.get("instance"))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(path, text)
+    table = pa.Table.from_pylist([{c: r.get(c) for c in COLUMNS} for r in rows], schema=schema())
+    name = f"part-{uuid.uuid4().hex}.parquet"
+    tmp = out / RESULTS / f".{name}.tmp"
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, out / RESULTS / name)  # the calibration files exist before the rows that name them
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out / RESULTS / name
+
+
+def read_rows(out: str | os.PathLike, columns: Iterable[str] | None = None) -> list[dict[str, Any]]:
+    """Every row of the dataset (all parts), [] when there is none yet."""
+    import pyarrow.parquet as pq
+
+    folder = Path(out) / RESULTS
+    parts = sorted(folder.glob("part-*.parquet")) if folder.is_dir() else []
+    if not parts:
+        return []
+    return pq.read_table([str(p) for p in parts], columns=list(columns) if columns else None,
+                         schema=schema()).to_pylist()
+
+
+def done_keys(out: str | os.PathLike) -> set[tuple[str, str]]:
+    """(sha256, job) of every log the dataset already has a row for (what a resumed batch skips)."""
+    return {(r["sha256"], r["job"]) for r in read_rows(out, ("sha256", "job"))}
+
+
+def latest(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The newest row per (sha256, job, instance): what a re-run with --force superseded is dropped."""
+    best: dict[tuple, dict[str, Any]] = {}
+    for r in rows:
+        key = (r["sha256"], r["job"], r["instance"])
+        if key not in best or (r["run_at"] or "") >= (best[key]["run_at"] or ""):
+            best[key] = r
+    return list(best.values())

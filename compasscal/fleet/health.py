@@ -1,0 +1,241 @@
+"""Compass health per vehicle, from the fleet dataset's rows (pure functions: no I/O, no cluster).
+
+Each vehicle's compasses are compared with their own history: the newest calibration against the median of the
+earlier ones, per (vehicle, job, compass instance) in log-time order. Findings:
+
+- offset drift: the newest offsets minus the history's median, in units of the fits' sigma (the newest fit's offset
+  sigma and the history's median sigma, added in quadrature), flagged beyond ``drift_sigma`` sigma when the change
+  is also at least ``drift_min_ut`` (a sigma-significant change too small to move the heading is not news);
+- growing interference: the motor-current (or throttle) term's magnitude against its history's median, flagged
+  when it grew by ``interference_ratio`` and by ``interference_sigma`` of its sigma;
+- compasses disagreeing: the median angle between two compasses' calibrated fields over the newest flight beyond
+  ``disagreement_deg``;
+- field anomaly at a site: a log's calibrated field strength (or, for flight fits, which fix the field to the
+  model, the held-back residual) far from the median of every log at the same site (lat/lon to ``site_deg``);
+- the newest log of a compass failed (refused or error).
+
+Each finding's ``severity`` is its value over its threshold (1 = at the threshold); a vehicle's score is its worst
+severity, and ``fleet_health`` lists the vehicles with findings first, worst first.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import CompassCalError
+from ..units import convert_field
+
+
+@dataclass(frozen=True)
+class HealthThresholds:
+    drift_sigma: float = 5.0
+    #: 0.5 uT moves the heading up to 1.4 deg in a 20 uT horizontal field
+    drift_min_ut: float = 0.5
+    interference_ratio: float = 1.5
+    interference_sigma: float = 3.0
+    #: ArduPilot's pre-arm consistency check allows far more; beyond this the heading of one compass is suspect
+    disagreement_deg: float = 5.0
+    field_anomaly_pct: float = 5.0
+    residual_anomaly_ratio: float = 3.0
+    site_deg: float = 0.01                 # about 1 km
+    min_site_logs: int = 3
+
+
+@dataclass
+class Finding:
+    vehicle: str
+    instance: int | None
+    kind: str
+    severity: float
+    message: str
+    source: str = ""
+
+
+@dataclass
+class Trend:
+    """One compass's calibrations in log-time order (offsets and interference in mGauss, per A or unit throttle)."""
+
+    job: str
+    instance: int | None
+    log_time: list[str | None]
+    source: list[str]
+    offset_mgauss: np.ndarray            # (n, 3)
+    offset_std_mgauss: np.ndarray        # (n, 3), NaN where the fit gave no covariance
+    interference_mgauss: np.ndarray      # (n,) magnitude, NaN without the term
+    interference_std_mgauss: np.ndarray  # (n,) norm of the per-axis sigmas: bounds the magnitude's sigma
+    residual_mgauss: np.ndarray          # (n,)
+    drift_sigma: np.ndarray              # (n,) each calibration against the median of those before it
+
+
+@dataclass
+class VehicleHealth:
+    vehicle: str
+    logs: int
+    ok_rows: int
+    failed_rows: int
+    findings: list[Finding] = field(default_factory=list)
+    trends: list[Trend] = field(default_factory=list)
+
+    @property
+    def score(self) -> float:
+        return max((f.severity for f in self.findings), default=0.0)
+
+    @property
+    def needs_attention(self) -> bool:
+        return self.score >= 1.0
+
+
+def _mg(value: Any, units: str | None) -> float:
+    if value is None or units is None:
+        return float("nan")
+    try:
+        return float(convert_field(float(value), units, "mgauss"))
+    except CompassCalError:  # raw counts: not comparable with anything
+        return float("nan")
+
+
+def _order(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return sorted(rows, key=lambda r: (r.get("log_time") or "", r.get("source") or ""))
+
+
+def trend(rows: list[dict[str, Any]]) -> Trend:
+    """The ok rows of one (vehicle, job, instance), in order, with every calibration's drift against the median
+    of those before it (NaN for the first and where the sigmas are unknown)."""
+    rows = _order(rows)
+    n = len(rows)
+    off = np.array([[_mg(r.get(f"offset_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
+    std = np.array([[_mg(r.get(f"offset_std_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
+    inter, inter_std = (np.array([np.linalg.norm([_mg(r.get(f"{name}_{a}"), r.get("units")) for a in "xyz"])
+                                  for r in rows]) for name in ("interference", "interference_std"))
+    drift = np.full(n, np.nan)
+    for i in range(1, n):
+        sigma = np.hypot(std[i], np.nanmedian(std[:i], axis=0)) if np.isfinite(std[:i]).any() else std[i]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            drift[i] = np.nanmax(np.abs(off[i] - np.nanmedian(off[:i], axis=0)) / sigma) \
+                if np.isfinite(sigma).all() else np.nan
+    return Trend(rows[0]["job"], rows[0].get("instance"), [r.get("log_time") for r in rows],
+                 [r.get("source") or "" for r in rows], off, std, inter, inter_std,
+                 np.array([r.get("residual_mgauss") if r.get("residual_mgauss") is not None else np.nan
+                           for r in rows], dtype=float), drift)
+
+
+def _compass_findings(vehicle: str, tr: Trend, th: HealthThresholds) -> list[Finding]:
+    out: list[Finding] = []
+    last = len(tr.source) - 1
+    where = f"compass {tr.instance} ({tr.job})"
+    if last >= 1:
+        change_ut = float(np.linalg.norm(tr.offset_mgauss[last] - np.nanmedian(tr.offset_mgauss[:last], axis=0))) / 10
+        z = tr.drift_sigma[last]
+        if np.isfinite(z) and z >= th.drift_sigma and change_ut >= th.drift_min_ut:
+            out.append(Finding(vehicle, tr.instance, "offset drift", float(z / th.drift_sigma),
+                               f"{where}: offsets moved {change_ut:.2f} uT ({z:.1f} sigma) from the median of "
+                               f"{last} earlier calibration(s)", tr.source[last]))
+        c = tr.interference_mgauss
+        prev = np.nanmedian(c[:last]) if np.isfinite(c[:last]).any() else np.nan
+        if np.isfinite(c[last]) and np.isfinite(prev) and prev > 0:
+            ratio = c[last] / prev
+            sigma = tr.interference_std_mgauss[last]
+            z_c = (c[last] - prev) / sigma if np.isfinite(sigma) and sigma > 0 else np.inf
+            if ratio >= th.interference_ratio and z_c >= th.interference_sigma:
+                out.append(Finding(vehicle, tr.instance, "growing interference",
+                                   float(min(ratio / th.interference_ratio, z_c / th.interference_sigma)),
+                                   f"{where}: interference term {c[last]:.2f} mGauss per unit signal, {ratio:.1f}x "
+                                   f"its earlier median {prev:.2f}", tr.source[last]))
+    return out
+
+
+def _trends(rows: list[dict[str, Any]]) -> list[Trend]:
+    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if r.get("status") == "ok":
+            groups[(r["job"], r.get("instance"))].append(r)
+    return [trend(groups[k]) for k in sorted(groups, key=lambda k: (k[0], -1 if k[1] is None else k[1]))]
+
+
+def _compass_name(row: dict[str, Any]) -> str:
+    return row["job"] if row.get("instance") is None else f"compass {row['instance']} ({row['job']})"
+
+
+def _failed_findings(vehicle: str, rows: list[dict[str, Any]]) -> list[Finding]:
+    """The newest log of each (job, instance) failed: a compass that no longer calibrates is news."""
+    newest: dict[tuple, dict[str, Any]] = {}
+    for r in _order(rows):
+        newest[(r["job"], r.get("instance"))] = r
+    return [Finding(vehicle, r.get("instance"), f"latest log {r['status']}", 1.0,
+                    f"{_compass_name(r)}: {r.get('message') or r['status']}", r.get("source") or "")
+            for r in newest.values() if r.get("status") != "ok"]
+
+
+def _disagreement(vehicle: str, rows: list[dict[str, Any]], th: HealthThresholds) -> list[Finding]:
+    flights = [r for r in _order(rows) if r.get("status") == "ok" and r.get("compass_disagreement_deg") is not None]
+    if not flights:
+        return []
+    newest_log = flights[-1]["sha256"]
+    out = []
+    for r in flights:
+        angle = r["compass_disagreement_deg"]
+        if r["sha256"] == newest_log and angle >= th.disagreement_deg:
+            out.append(Finding(vehicle, r.get("instance"), "compasses disagree", angle / th.disagreement_deg,
+                               f"compass {r.get('instance')}: its calibrated field is {angle:.1f} deg from another "
+                               "compass's (median over the newest flight)", r.get("source") or ""))
+    return out
+
+
+def site_anomalies(rows: list[dict[str, Any]], th: HealthThresholds = HealthThresholds()) -> list[Finding]:
+    """Logs whose field strength (calibrate) or held-back residual (flight) is far from the median of every log
+    at the same site, over the whole fleet (a site needs ``min_site_logs`` logs)."""
+    sites: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if r.get("status") == "ok" and r.get("lat_deg") is not None and r.get("lon_deg") is not None:
+            sites[(round(r["lat_deg"] / th.site_deg), round(r["lon_deg"] / th.site_deg), r["job"])].append(r)
+    out = []
+    for (lat_i, lon_i, job), group in sites.items():
+        if len({r["sha256"] for r in group}) < th.min_site_logs:
+            continue
+        where = f"site {lat_i * th.site_deg:.2f}, {lon_i * th.site_deg:.2f}"
+        if job == "calibrate":
+            f = np.array([_mg(r.get("field_strength"), r.get("units")) for r in group])
+            median = np.nanmedian(f) if np.isfinite(f).any() else np.nan
+            for r, v in zip(group, f):
+                pct = 100 * abs(v - median) / median if np.isfinite(v) and median > 0 else 0.0
+                if pct >= th.field_anomaly_pct:
+                    out.append(Finding(r["vehicle"], r.get("instance"), "field anomaly", pct / th.field_anomaly_pct,
+                                       f"field {v / 10:.1f} uT is {pct:.0f} % from the {median / 10:.1f} uT median of "
+                                       f"{len(group)} calibrations at {where}", r.get("source") or ""))
+        else:
+            res = np.array([r.get("residual_mgauss") or np.nan for r in group], dtype=float)
+            median = np.nanmedian(res) if np.isfinite(res).any() else np.nan
+            for r, v in zip(group, res):
+                ratio = v / median if np.isfinite(v) and median > 0 else 0.0
+                if ratio >= th.residual_anomaly_ratio:
+                    out.append(Finding(r["vehicle"], r.get("instance"), "field anomaly",
+                                       ratio / th.residual_anomaly_ratio,
+                                       f"held-back residual {v:.1f} mGauss is {ratio:.1f}x the {median:.1f} mGauss "
+                                       f"median of {len(group)} flights at {where}", r.get("source") or ""))
+    return out
+
+
+def fleet_health(rows: list[dict[str, Any]], thresholds: HealthThresholds = HealthThresholds()) -> list[VehicleHealth]:
+    """Every vehicle's health from the dataset's rows (already reduced to the newest row per log with
+    ``dataset.latest``), the vehicles that need attention first, worst first, then by name."""
+    by_vehicle: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by_vehicle[r.get("vehicle") or "?"].append(r)
+    sites = defaultdict(list)
+    for f in site_anomalies(rows, thresholds):
+        sites[f.vehicle].append(f)
+    out = []
+    for vehicle, vrows in by_vehicle.items():
+        trends = _trends(vrows)
+        findings = [f for tr in trends for f in _compass_findings(vehicle, tr, thresholds)]
+        findings += _disagreement(vehicle, vrows, thresholds) + _failed_findings(vehicle, vrows) + sites[vehicle]
+        findings.sort(key=lambda f: -f.severity)
+        out.append(VehicleHealth(vehicle, len({r["sha256"] for r in vrows}),
+                                 sum(r.get("status") == "ok" for r in vrows),
+                                 sum(r.get("status") != "ok" for r in vrows), findings, trends))
+    out.sort(key=lambda v: (-v.score if v.needs_attention else 0.0, v.vehicle))
+    return out

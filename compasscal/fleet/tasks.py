@@ -1,0 +1,206 @@
+"""What one worker does for one log: identify it, calibrate it with the existing workflows, and return plain rows.
+
+A task never raises: a log that cannot be read or calibrated becomes a row with ``status`` "refused" (the data do
+not support a calibration: ``FitRefused``) or "error" (anything else, with a one-line ``Type: message``), so one bad
+log never stops the batch. Rows are plain dicts of str / float / int / None (cheap to send back to the client); an
+ok row carries its calibration's JSON under ``calibration_json`` for the client to write beside the dataset.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import glob
+import hashlib
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..axes import remap
+from ..calibration import Calibration
+from ..errors import CompassCalError, FitRefused, InputError
+from ..flight import run_flight
+from ..io import read_recording
+from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..units import convert_field
+from .identity import vehicle_of
+
+#: the log formats a fleet batch picks up (compared case-insensitively)
+LOG_SUFFIXES = (".bin", ".ulg", ".tlog", ".csv")
+JOBS = ("calibrate", "flight")
+_HASH_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class FleetOptions:
+    """The input options of ``calibrate`` / ``flight`` that apply to every log of a batch."""
+
+    job: str = "flight"
+    units: str | None = None
+    date: Any = None                        # a date or decimal year for logs without GPS time
+    axes: str | None = None                 # calibrate: magnetometer axes to body FRD
+    accel_axes: str | None = None
+    model: str = "auto"                     # calibrate: the model; flight: the structure
+    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # calibrate: refuse a fit predicted worse than this
+    instance: str = "all"                   # flight: an index or "all"; calibrate: an index (default the first)
+    signal: str | None = "auto"             # flight: interference signal
+    field_model: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.job not in JOBS:
+            raise InputError(f"unknown job {self.job!r}; use one of: {', '.join(JOBS)}")
+        inst = str(self.instance).strip().lower()
+        if inst != "all" and not inst.isdigit():
+            raise InputError(f"--instance must be a number or 'all', not {self.instance!r}")
+        if self.job == "calibrate" and inst == "all":
+            object.__setattr__(self, "instance", "0")  # calibrate fits one magnetometer per run: the first
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: (str(v) if v is not None else None) for k, v in asdict(self).items()}
+
+
+def discover(spec: str | os.PathLike) -> list[str]:
+    """The logs a batch covers: every .bin/.ulg/.tlog/.csv below a folder (recursively), or the files a glob
+    matches (``**`` recurses), or one file. Sorted, so a batch's order and parts are reproducible."""
+    text = str(spec)
+    p = Path(text)
+    if p.is_dir():
+        found = [str(f) for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES]
+    elif p.is_file():
+        found = [text]
+    elif glob.has_magic(text):
+        found = [f for f in glob.glob(text, recursive=True) if os.path.isfile(f)]
+    else:
+        raise InputError(f"{text}: no such folder, file or glob")
+    # sidecar files of the simulator (<name>.truth.json) and such are not logs
+    found = sorted(f for f in found if Path(f).suffix.lower() in LOG_SUFFIXES)
+    if not found:
+        raise InputError(f"{text}: no logs ({'/'.join(LOG_SUFFIXES)}) found")
+    return found
+
+
+def sha256_file(path: str) -> str:
+    """The file's SHA-256 (hex), read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(_HASH_CHUNK), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def one_line(err: BaseException) -> str:
+    """An exception as one line: the message for compasscal's own errors, ``Type: message`` for any other."""
+    text = " ".join(str(err).split()) or "(no message)"
+    return text if isinstance(err, CompassCalError) else f"{type(err).__name__}: {text}"
+
+
+def _iso(t: Any) -> str | None:
+    if t is None:
+        return None
+    try:
+        return str(np.datetime_as_string(np.datetime64(t, "s"), unit="s")) + "Z"
+    except (TypeError, ValueError):
+        return None
+
+
+def _finite(x: Any) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
+def calibration_columns(cal: Calibration) -> dict[str, Any]:
+    """The dataset's columns of one calibration (offsets, matrix, field, their sigmas, interference, quality)."""
+    q = cal.quality
+    row: dict[str, Any] = {"model": cal.model, "units": cal.units, "field_strength": _finite(cal.field_strength)}
+    std = cal.offset_std
+    for i, axis in enumerate("xyz"):
+        row[f"offset_{axis}"] = _finite(cal.offset[i])
+        row[f"offset_std_{axis}"] = None if std is None else _finite(std[i])
+    for i in range(3):
+        for j in range(3):
+            row[f"m{i}{j}"] = _finite(cal.matrix[i, j])
+    inter = cal.interference or {}
+    coef = inter.get("coefficients") or [None] * 3
+    coef_std = q.get("interference_std") or [None] * 3
+    row["interference_signal"] = inter.get("signal")
+    for i, axis in enumerate("xyz"):
+        row[f"interference_{axis}"] = _finite(coef[i])
+        row[f"interference_std_{axis}"] = _finite(coef_std[i])
+    pred = q.get("predicted_heading_error_deg")
+    row["predicted_heading_error_deg"] = _finite(pred.get("level") if isinstance(pred, dict) else pred)
+    held = q.get("heldout_residual_mgauss")
+    if held is None and q.get("radial_rms") is not None and cal.units not in ("counts",):
+        # calibrate holds nothing back: its radial residual stands in (the column says which)
+        try:
+            held = convert_field(float(q["radial_rms"]), cal.units, "mgauss")
+        except CompassCalError:
+            held = None
+    row["residual_mgauss"] = _finite(held)
+    row["residual_kind"] = "held-back" if "heldout_residual_mgauss" in q else "radial (in-sample)"
+    return row
+
+
+def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
+    rec = read_recording(path, units=opts.units, instance=int(opts.instance))
+    if opts.axes or opts.accel_axes:
+        rec = remap(rec, mag_axes=opts.axes, accel_axes=opts.accel_axes)
+    run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg)
+    t = rec.t_s
+    gps = rec.gps
+    row = {"instance": int(opts.instance), "status": "ok", "message": "", "log_time": _iso(gps and gps.time),
+           "duration_s": _finite(t[-1] - t[0]) if t is not None and t.size else None,
+           "lat_deg": _finite(gps.lat_deg) if gps else None, "lon_deg": _finite(gps.lon_deg) if gps else None,
+           "compass_disagreement_deg": None, **calibration_columns(run.calibration),
+           "calibration_json": run.calibration.to_json()}
+    return [row]
+
+
+def _flight_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
+    inst = "all" if str(opts.instance).lower() == "all" else int(opts.instance)
+    result = run_flight(path, instances=inst, signal=opts.signal, structure=opts.model, date=opts.date,
+                        field_model=opts.field_model, units=opts.units)
+    log = result.log
+    log_time = _iso(log.utc_at_zero)
+    lat = lon = None
+    if log.position is not None and log.position.values.size:
+        lat, lon = (_finite(v) for v in np.nanmedian(log.position.values[:, :2], axis=0))
+    # the worst angle between this compass's calibrated field and another's (median over the flight)
+    worst: dict[int, float] = {}
+    for pair in result.inter_compass:
+        for k in pair["compasses"]:
+            worst[k] = max(worst.get(k, 0.0), pair["median_deg"])
+    rows = []
+    for k, r in sorted(result.compasses.items()):
+        rows.append({"instance": k, "status": "ok", "message": "; ".join(r.fit.notes)[:500], "log_time": log_time,
+                     "duration_s": _finite(r.samples.t_s[-1] - r.samples.t_s[0]), "lat_deg": lat, "lon_deg": lon,
+                     "compass_disagreement_deg": _finite(worst.get(k)), **calibration_columns(r.calibration),
+                     "calibration_json": r.calibration.to_json()})
+    for k, why in sorted(result.refused.items()):
+        rows.append({"instance": k, "status": "refused", "message": " ".join(why.split()), "log_time": log_time})
+    return rows
+
+
+def calibrate_log(path: str, sha256: str, opts: FleetOptions) -> list[dict[str, Any]]:
+    """The rows of one log (one per compass instance; one "refused"/"error" row when the log fails as a whole)."""
+    start = time.perf_counter()
+    base = {"source": str(path), "sha256": sha256, "job": opts.job,
+            "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
+    vehicle, vehicle_source = vehicle_of(path)
+    base.update(vehicle=vehicle, vehicle_source=vehicle_source)
+    try:
+        rows = (_calibrate_rows if opts.job == "calibrate" else _flight_rows)(path, opts)
+    except FitRefused as err:
+        rows = [{"status": "refused", "message": one_line(err)}]
+    except Exception as err:  # noqa: BLE001 - any failure of one log is that log's row, never the batch's end
+        rows = [{"status": "error", "message": one_line(err)}]
+    elapsed = time.perf_counter() - start
+    for row in rows:
+        row.update(base, task_s=elapsed / len(rows))
+        row.setdefault("instance", None if opts.instance == "all" else int(opts.instance))
+    return rows
