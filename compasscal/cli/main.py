@@ -18,9 +18,10 @@ from ..errors import CompassCalError
 from .common import Progress
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
-EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report"}
+EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report",
+          "dask": "fleet", "distributed": "fleet", "pyarrow": "fleet"}
 
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export")
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export", "fleet")
 
 
 def build_parser() -> argparse.ArgumentParser:

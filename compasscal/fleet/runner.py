@@ -55,7 +55,8 @@ class FleetRun:
     dashboard: str | None = None
 
 
-def _dashboard(client) -> str | None:
+def dashboard_of(client) -> str | None:
+    """The Dask dashboard's address, or None when there is none."""
     # distributed serves the dashboard only with bokeh installed; without it the link would lead nowhere
     if importlib.util.find_spec("bokeh") is None:
         return None
@@ -122,4 +123,4 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
         n_rows += len(buffer)
     return FleetRun(found=len(paths), skipped=len(paths) - len(todo), run=len(unique), rows=n_rows, ok=n_ok,
                     failed_logs=state.failed, parts=parts, seconds=time.perf_counter() - start,
-                    dashboard=_dashboard(client))
+                    dashboard=dashboard_of(client))

@@ -1,0 +1,142 @@
+"""``compasscal fleet``: calibrate every log of a fleet on a Dask cluster; the fleet's compass-health page."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from ..errors import InputError
+from ..fleet import FleetOptions, fleet_health, latest, open_client, read_rows, run_fleet
+from ..fleet.runner import dashboard_of
+from ..fleet.tasks import JOBS, LOG_SUFFIXES
+from ..flight.linear import STRUCTURES
+from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
+from .common import Progress
+from .heading import parse_date
+
+STORAGE_NOTE = ("Workers read the logs by path: on a cluster of several machines the logs must be on storage every "
+                "worker mounts under the same path (NFS, a shared volume); the results are written by this process "
+                "only.")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fleet", help="calibrate a fleet's logs on a Dask cluster; compass health per vehicle",
+                       description="Calibrate every log of a fleet (one task per log on a Dask cluster), append the "
+                                   "results to a Parquet dataset, and rank the vehicles whose compasses need "
+                                   "attention. " + STORAGE_NOTE,
+                       epilog="examples: compasscal fleet logs/ --out fleet/ | compasscal fleet 'logs/**/*.ulg' "
+                              "--out fleet/ --workers 8 --job calibrate | compasscal fleet logs/ --out fleet/ "
+                              "--scheduler tcp://HOST:8786 | compasscal fleet --report fleet/")
+    p.add_argument("inputs", nargs="*", metavar="LOGS",
+                   help=f"folders (searched recursively for {'/'.join(LOG_SUFFIXES)}), globs (quote them; ** "
+                        "recurses) or files")
+    p.add_argument("--out", metavar="DIR", help="the fleet dataset: results/*.parquet and calibrations/*.json")
+    p.add_argument("--report", metavar="DIR", nargs="?", const="",
+                   help="write the fleet page (DIR/report/index.html) from the dataset in DIR (default: --out)")
+    p.add_argument("--job", default="flight", choices=JOBS,
+                   help="flight: in-flight fit from the logged attitude (default); calibrate: the calibration "
+                        "manoeuvre fit of 'compasscal calibrate'")
+    cluster = p.add_argument_group("cluster")
+    cluster.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                         help="local cluster: worker processes, one thread each (default: the cores, %(default)s)")
+    cluster.add_argument("--scheduler", metavar="ADDRESS",
+                         help="use a running Dask cluster (e.g. tcp://10.0.0.5:8786) instead of a local one; its "
+                              "workers need compasscal installed and the logs at the same paths")
+    cluster.add_argument("--force", action="store_true", help="calibrate again logs already in the dataset")
+    inputs = p.add_argument_group("input options (applied to every log)")
+    inputs.add_argument("--units", default=None, help="magnetometer unit of CSV logs (default: from the header)")
+    inputs.add_argument("--date", default=None, help="YYYY-MM-DD or decimal year for logs without GPS time")
+    inputs.add_argument("--axes", default=None, metavar="SPEC", help="calibrate: magnetometer axes to body FRD")
+    inputs.add_argument("--accel-axes", default=None, metavar="SPEC", help="calibrate: the same for the IMU")
+    inputs.add_argument("--instance", default=None,
+                        help="compass instance (0-based) or 'all' (default: all for flight, the first for calibrate)")
+    inputs.add_argument("--model", default="auto",
+                        help=f"calibrate: {', '.join(MODELS)}; flight: auto, {', '.join(STRUCTURES)} (default auto)")
+    inputs.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
+                        help="calibrate: refuse a fit whose predicted heading error exceeds this (deg, default "
+                             "%(default)s)")
+    inputs.add_argument("--signal", default="auto", choices=("auto", "current", "throttle", "none"),
+                        help="flight: interference signal (default: current if logged, else throttle)")
+    inputs.add_argument("--field-model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
+                        help="flight: geomagnetic model")
+    p.set_defaults(func=run)
+
+
+def _options(args: argparse.Namespace) -> FleetOptions:
+    allowed = MODELS if args.job == "calibrate" else ("auto",) + STRUCTURES
+    if args.model not in allowed:
+        raise InputError(f"--model {args.model!r} is not a {args.job} model; use one of: {', '.join(allowed)}")
+    return FleetOptions(job=args.job, units=args.units, date=parse_date(args.date), axes=args.axes,
+                        accel_axes=args.accel_axes, model=args.model, max_heading_error_deg=args.max_heading_error,
+                        instance=args.instance or ("all" if args.job == "flight" else "0"),
+                        signal=None if args.signal == "none" else args.signal, field_model=args.field_model)
+
+
+class _Reporter:
+    """Progress on stderr: a bar on a terminal (or with --verbose), else a line at most every 10 s."""
+
+    def __init__(self) -> None:
+        self.bar = Progress.force if Progress.force is not None else sys.stderr.isatty()
+        self._last = 0.0
+
+    def __call__(self, s) -> None:
+        now = time.monotonic()
+        final = s.remaining == 0
+        text = (f"{s.done} done, {s.failed} failed, {s.remaining} remaining, {s.logs_per_min:.1f} logs/min")
+        if self.bar:
+            filled = int(30 * (s.done + s.failed) / max(s.total, 1))
+            sys.stderr.write(f"\rfleet [{'#' * filled}{'.' * (30 - filled)}] {text}" + ("\n" if final else ""))
+            sys.stderr.flush()
+        elif final or now - self._last >= 10.0:
+            self._last = now
+            print(f"fleet: {text}", file=sys.stderr)
+
+
+def _batch(args: argparse.Namespace) -> None:
+    options = _options(args)
+    client = open_client(scheduler=args.scheduler, workers=args.workers)
+    link = dashboard_of(client)
+    if link:
+        print(f"dashboard: {link}", file=sys.stderr)
+    try:
+        result = run_fleet(args.inputs, args.out, options, client=client, force=args.force, progress=_Reporter())
+    finally:
+        client.close()
+        if client.cluster is not None and not args.scheduler:
+            client.cluster.close()
+    print(f"{result.found} logs found, {result.skipped} already in the dataset (skipped), {result.run} calibrated in "
+          f"{result.seconds:.1f} s: {result.ok} ok rows, {result.failed_logs} logs refused or failed -> "
+          f"{args.out}/results ({len(result.parts)} new part(s))")
+
+
+def _report(directory: str) -> None:
+    from ..report.fleet_report import write_fleet_report  # matplotlib: loaded only when needed
+
+    rows = latest(read_rows(directory))
+    if not rows:
+        raise InputError(f"{directory}: no fleet results (results/*.parquet); run compasscal fleet LOGS --out "
+                         f"{directory} first")
+    vehicles = fleet_health(rows)
+    attention = [v for v in vehicles if v.needs_attention]
+    print(f"{len(vehicles)} vehicles, {len(attention)} need attention" + (":" if attention else ""))
+    for v in attention[:10]:
+        print(f"  {v.vehicle}: {v.findings[0].message}" + (f" (+{len(v.findings) - 1} more)"
+                                                          if len(v.findings) > 1 else ""))
+    print(f"report -> {write_fleet_report(vehicles, os.path.join(directory, 'report'), rows=len(rows))}")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.inputs:
+        if not args.out:
+            raise InputError("give --out DIR for the results (the fleet dataset)")
+        _batch(args)
+    elif args.report is None:
+        raise InputError("give the logs to calibrate (folders, globs or files) with --out DIR, or --report DIR")
+    if args.report is not None:
+        directory = args.report or args.out
+        if not directory:
+            raise InputError("--report needs the dataset's folder: --report DIR (or --out DIR)")
+        _report(directory)
+    return 0
