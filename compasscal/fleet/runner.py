@@ -77,7 +77,7 @@ def open_client(*, scheduler: str | None = None, workers: int = 2, processes: bo
     if workers < 1:
         raise InputError(f"--workers must be at least 1, not {workers}")
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
-                           dashboard_address=":0" if importlib.util.find_spec("bokeh") else None)
+                           dashboard_address=":0")  # any free port: never collide with a running cluster
     return Client(cluster)
 
 

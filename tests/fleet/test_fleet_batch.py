@@ -1,0 +1,119 @@
+"""A fleet batch on an in-process LocalCluster: real and simulated logs, a corrupt one, resume, --force, the page."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("distributed")
+pytest.importorskip("pyarrow")
+
+from _support.shared_data import shared_data  # noqa: E402
+
+from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.cli.main import main  # noqa: E402
+from compasscal.fleet import FleetOptions, discover, latest, open_client, read_rows, run_fleet  # noqa: E402
+from compasscal.fleet.dataset import calibration_path  # noqa: E402
+from compasscal.flight.simulation import write_flight_csv  # noqa: E402
+
+#: 2-minute simulated flights: long enough for the flight fit, short enough for a quick test
+SIM_S = 120.0
+
+
+@pytest.fixture(scope="module")
+def client():
+    c = open_client(workers=2, processes=False)
+    yield c
+    c.close()
+    c.cluster.close()
+
+
+@pytest.fixture
+def fleet_logs(tmp_path):
+    logs = tmp_path / "logs"
+    for vehicle, seed in (("uav-a", 1), ("uav-b", 2)):
+        (logs / vehicle).mkdir(parents=True)
+        write_flight_csv(logs / vehicle / "flight.csv", seed=seed, duration_s=SIM_S)
+    (logs / "uav-b" / "corrupt.bin").write_bytes(b"\xa3\x95 not a dataflash log" * 40)
+    real = [str(shared_data("logs/arduplane_sitl_vtol.tlog")), str(shared_data("logs/arduplane_423_center_0003.bin"))]
+    return logs, real
+
+
+def test_discover_folder_glob_and_file(tmp_path):
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    for name in ("a/x.BIN", "a/b/y.ulg", "a/b/z.tlog", "a/w.csv", "a/w.truth.json", "a/notes.txt"):
+        (tmp_path / name).write_bytes(b"x")
+    assert [p[len(str(tmp_path)) + 1:] for p in discover(tmp_path / "a")] == ["a/b/y.ulg", "a/b/z.tlog", "a/w.csv",
+                                                                             "a/x.BIN"]
+    assert [p[len(str(tmp_path)) + 1:] for p in discover(f"{tmp_path}/**/*.ulg")] == ["a/b/y.ulg"]
+    assert discover(tmp_path / "a" / "w.csv") == [str(tmp_path / "a" / "w.csv")]
+    from compasscal.errors import InputError
+    with pytest.raises(InputError, match="no such folder, file or glob"):
+        discover(tmp_path / "missing")
+    with pytest.raises(InputError, match="no logs"):
+        discover(f"{tmp_path}/**/*.txt")
+
+
+def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path):
+    logs, real = fleet_logs
+    out = tmp_path / "fleet"
+    opts = FleetOptions(job="flight", date=2025.5)
+    seen = []
+    run = run_fleet([str(logs), *real], str(out), opts, client=client, progress=lambda s: seen.append(s.remaining))
+    assert (run.found, run.skipped, run.run, run.failed_logs) == (5, 0, 5, 1)
+    assert seen[-1] == 0 and len(seen) == 5
+    rows = {(r["source"].rsplit("/", 2)[-2] + "/" + r["source"].rsplit("/", 1)[-1], r["instance"]): r
+            for r in read_rows(out)}
+    bad = rows[("uav-b/corrupt.bin", None)]
+    assert bad["status"] == "error" and "\n" not in bad["message"] and "corrupt.bin" in bad["message"]
+    assert bad["vehicle"] == "uav-b" and bad["vehicle_source"] == "folder"
+    sim = rows[("uav-a/flight.csv", 0)]
+    assert sim["status"] == "ok" and sim["vehicle"] == "uav-a" and sim["model"].startswith("flight-")
+    assert 0.99 * SIM_S < sim["duration_s"] <= SIM_S
+    # the row is the calibration file beside it, and the file is a loadable compasscal calibration
+    cal = Calibration.load(calibration_path(out, sim["sha256"], 0))
+    assert cal.offset[0] == pytest.approx(sim["offset_x"]) and cal.matrix[2, 1] == pytest.approx(sim["m21"])
+    assert sim["interference_x"] == pytest.approx(cal.interference["coefficients"][0])
+    # the tlog has two compasses: a row each, their disagreement, the vehicle from its MAVLink system id
+    tlog = [r for (name, _), r in rows.items() if name.endswith(".tlog")]
+    assert sorted(r["instance"] for r in tlog) == [0, 1] and all(r["status"] == "ok" for r in tlog)
+    assert all(r["vehicle"].endswith("/sysid1") and r["compass_disagreement_deg"] >= 0 for r in tlog)
+    assert all(r["log_time"].startswith("2018-08-08T") for r in tlog)
+    dataflash = [r for (name, _), r in rows.items() if name.endswith(".bin") and r["status"] == "ok"]
+    assert dataflash and dataflash[0]["vehicle_source"] == "board serial"
+
+    again = run_fleet([str(logs), *real], str(out), opts, client=client)
+    assert (again.skipped, again.run, again.rows, again.parts) == (5, 0, 0, [])
+    assert len(read_rows(out)) == len(rows)
+
+    (logs / "uav-a" / "flight2.csv").write_bytes((logs / "uav-a" / "flight.csv").read_bytes())  # same content
+    forced = run_fleet([str(logs / "uav-a")], str(out), opts, client=client, force=True)
+    assert (forced.found, forced.run) == (2, 1)            # identical files (one sha256) are calibrated once
+    all_rows = read_rows(out)
+    assert len(all_rows) == len(rows) + 1 and len(latest(all_rows)) == len(rows)
+
+
+def test_calibrate_job_refuses_a_flight_csv(client, fleet_logs, tmp_path):
+    logs, _ = fleet_logs
+    run = run_fleet([str(logs / "uav-a")], str(tmp_path / "out"), FleetOptions(job="calibrate"), client=client)
+    [row] = read_rows(tmp_path / "out")
+    assert run.failed_logs == 1 and row["status"] in ("refused", "error") and row["message"]
+    assert row["job"] == "calibrate" and row["instance"] == 0
+
+
+def test_cli_batch_and_report(fleet_logs, tmp_path, capsys):
+    logs, _ = fleet_logs
+    out = tmp_path / "fleet"
+    assert main(["fleet", str(logs), "--out", str(out), "--workers", "1", "--date", "2025-07-01", "--report"]) == 0
+    text = capsys.readouterr().out
+    assert "3 logs found, 0 already in the dataset (skipped), 3 calibrated" in text
+    assert "2 vehicles, 1 need attention" in text and "uav-b" in text
+    page = (out / "report" / "index.html").read_text()
+    assert page.index("Needs attention") < page.index("Vehicles") and "corrupt.bin" in page
+    assert (out / "report" / "vehicle-0001.png").stat().st_size > 1000
+    json.loads(next((out / "calibrations").glob("*-0.json")).read_text())
+    assert main(["fleet", "--report", str(tmp_path / "empty")]) == 2
+    assert "no fleet results" in capsys.readouterr().err
+    assert main(["fleet", str(logs), "--out", str(out), "--job", "calibrate", "--model", "orientation"]) == 2
+    assert "not a calibrate model" in capsys.readouterr().err
