@@ -30,10 +30,12 @@ def test_core_dependencies_and_extras():
     extras = project["optional-dependencies"]
     assert {d.split(">")[0] for d in extras["logs"]} == {"pyulog", "pymavlink", "rosbags"}
     assert {d.split(">")[0] for d in extras["report"]} == {"matplotlib"}
+    assert {d.split(">")[0] for d in extras["fleet"]} == {"dask", "distributed", "pyarrow"}
+    assert extras["all"] == ["compasscal[logs,report,fleet]"]
     # requirements.lock (README commands 1 and 2) still holds every extra
     lock = {ln.split("==")[0].lower() for ln in (ROOT / "requirements.lock").read_text().splitlines()
             if "==" in ln and not ln.startswith("#")}
-    assert {"pyulog", "pymavlink", "rosbags", "matplotlib", "numpy", "scipy"} <= lock
+    assert {"pyulog", "pymavlink", "rosbags", "matplotlib", "numpy", "scipy", "dask", "distributed", "pyarrow"} <= lock
 
 
 def test_missing_extra_is_one_line_naming_the_pip_command(monkeypatch, capsys):

@@ -86,10 +86,16 @@ def done_keys(out: str | os.PathLike) -> set[tuple[str, str]]:
 
 
 def latest(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The newest row per (sha256, job, instance): what a re-run with --force superseded is dropped."""
+    """The newest row per (sha256, job, instance): what a re-run with --force superseded is dropped, and so is the
+    error row of a file that could not be read once a later run has read it."""
     best: dict[tuple, dict[str, Any]] = {}
     for r in rows:
-        key = (r["sha256"], r["job"], r["instance"])
+        key = (r["sha256"] or r["source"], r["job"], r["instance"])  # an unreadable log has no sha256
         if key not in best or (r["run_at"] or "") >= (best[key]["run_at"] or ""):
             best[key] = r
-    return list(best.values())
+    # an unreadable log's row is superseded once a later run could read (and hash) the file
+    read_at = {}
+    for r in best.values():
+        if r["sha256"]:
+            read_at[r["source"]] = max(read_at.get(r["source"], ""), r["run_at"] or "")
+    return [r for r in best.values() if r["sha256"] or read_at.get(r["source"], "") < (r["run_at"] or "")]

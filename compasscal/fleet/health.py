@@ -67,6 +67,7 @@ class Trend:
     offset_std_mgauss: np.ndarray        # (n, 3), NaN where the fit gave no covariance
     interference_mgauss: np.ndarray      # (n,) magnitude, NaN without the term
     interference_std_mgauss: np.ndarray  # (n,) norm of the per-axis sigmas: bounds the magnitude's sigma
+    interference_signal: list[str | None]  # "current" (per A) or "throttle" (per unit throttle)
     residual_mgauss: np.ndarray          # (n,)
     drift_sigma: np.ndarray              # (n,) each calibration against the median of those before it
 
@@ -119,6 +120,7 @@ def trend(rows: list[dict[str, Any]]) -> Trend:
                 if np.isfinite(sigma).all() else np.nan
     return Trend(rows[0]["job"], rows[0].get("instance"), [r.get("log_time") for r in rows],
                  [r.get("source") or "" for r in rows], off, std, inter, inter_std,
+                 [r.get("interference_signal") for r in rows],
                  np.array([r.get("residual_mgauss") if r.get("residual_mgauss") is not None else np.nan
                            for r in rows], dtype=float), drift)
 
@@ -134,8 +136,11 @@ def _compass_findings(vehicle: str, tr: Trend, th: HealthThresholds) -> list[Fin
             out.append(Finding(vehicle, tr.instance, "offset drift", float(z / th.drift_sigma),
                                f"{where}: offsets moved {change_ut:.2f} uT ({z:.1f} sigma) from the median of "
                                f"{last} earlier calibration(s)", tr.source[last]))
+        # only terms of the same signal compare: mGauss per A and per unit throttle are different quantities
+        signal = tr.interference_signal[last]
         c = tr.interference_mgauss
-        prev = np.nanmedian(c[:last]) if np.isfinite(c[:last]).any() else np.nan
+        same = np.array([s == signal for s in tr.interference_signal[:last]], dtype=bool)
+        prev = np.nanmedian(c[:last][same]) if np.isfinite(c[:last][same]).any() else np.nan
         if np.isfinite(c[last]) and np.isfinite(prev) and prev > 0:
             ratio = c[last] / prev
             sigma = tr.interference_std_mgauss[last]
@@ -143,8 +148,9 @@ def _compass_findings(vehicle: str, tr: Trend, th: HealthThresholds) -> list[Fin
             if ratio >= th.interference_ratio and z_c >= th.interference_sigma:
                 out.append(Finding(vehicle, tr.instance, "growing interference",
                                    float(min(ratio / th.interference_ratio, z_c / th.interference_sigma)),
-                                   f"{where}: interference term {c[last]:.2f} mGauss per unit signal, {ratio:.1f}x "
-                                   f"its earlier median {prev:.2f}", tr.source[last]))
+                                   f"{where}: interference term {c[last]:.2f} mGauss per "
+                                   f"{'A' if signal == 'current' else 'unit throttle'}, {ratio:.1f}x its earlier "
+                                   f"median {prev:.2f}", tr.source[last]))
     return out
 
 

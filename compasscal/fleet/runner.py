@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from ..errors import InputError
 from .dataset import done_keys, write_part
-from .tasks import FleetOptions, calibrate_log, discover, one_line, sha256_file
+from .tasks import FleetOptions, calibrate_log, discover, failure_row, one_line, try_sha256
 
 #: rows per Parquet part: small enough that a crash loses little, large enough that parts stay few
 PART_ROWS = 200
@@ -89,38 +89,42 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
 
     start = time.perf_counter()
     paths = sorted({p for spec in inputs for p in discover(spec)})
-    hashes = dict(zip(paths, client.gather(client.map(sha256_file, paths, pure=False))))
+    hashed = dict(zip(paths, client.gather(client.map(try_sha256, paths, pure=False))))
+    unreadable = [failure_row(p, None, options.job, why) for p, (sha, why) in hashed.items() if sha is None]
+    hashes = {p: sha for p, (sha, _) in hashed.items() if sha is not None}
     have = set() if force else done_keys(out)
-    todo = [p for p in paths if (hashes[p], options.job) not in have]
+    todo = [p for p in hashes if (hashes[p], options.job) not in have]
     # one task per log; identical files (same sha256) are calibrated once
     unique = list({hashes[p]: p for p in todo}.items())
-    state = Progress(total=len(unique))
+    state = Progress(total=len(unique) + len(unreadable), failed=len(unreadable))
     futures = {client.submit(calibrate_log, path, sha, options, pure=False): (path, sha) for sha, path in unique}
     parts: list[str] = []
-    buffer: list[dict[str, Any]] = []
+    buffer: list[dict[str, Any]] = list(unreadable)  # retried by the next run: they have no sha256 to skip by
     n_rows = n_ok = 0
-    for future in as_completed(futures):
-        path, sha = futures[future]
-        try:
-            rows = future.result()
-        except Exception as err:  # noqa: BLE001 - a worker that died on this log (KilledWorker, ...) is its row
-            rows = [{"source": path, "sha256": sha, "job": options.job, "status": "error",
-                     "message": one_line(err)}]
-        future.release()
-        ok = any(r["status"] == "ok" for r in rows)
-        state.done += ok
-        state.failed += not ok
-        n_ok += sum(r["status"] == "ok" for r in rows)
-        buffer.extend(rows)
-        if len(buffer) >= part_rows:
+    try:
+        for future in as_completed(futures):
+            path, sha = futures[future]
+            try:
+                rows = future.result()
+            except Exception as err:  # noqa: BLE001 - a worker that died on this log (KilledWorker, ...) is its row
+                rows = [failure_row(path, sha, options.job, one_line(err))]
+            future.release()
+            ok = any(r["status"] == "ok" for r in rows)
+            state.done += ok
+            state.failed += not ok
+            n_ok += sum(r["status"] == "ok" for r in rows)
+            buffer.extend(rows)
+            if len(buffer) >= part_rows:
+                parts.append(str(write_part(out, buffer)))
+                n_rows += len(buffer)
+                buffer = []
+            if progress:
+                progress(state)
+    finally:
+        # an interrupted batch keeps what finished: the re-run resumes after it
+        if buffer:
             parts.append(str(write_part(out, buffer)))
             n_rows += len(buffer)
-            buffer = []
-        if progress:
-            progress(state)
-    if buffer:
-        parts.append(str(write_part(out, buffer)))
-        n_rows += len(buffer)
-    return FleetRun(found=len(paths), skipped=len(paths) - len(todo), run=len(unique), rows=n_rows, ok=n_ok,
+    return FleetRun(found=len(paths), skipped=len(hashes) - len(todo), run=len(unique), rows=n_rows, ok=n_ok,
                     failed_logs=state.failed, parts=parts, seconds=time.perf_counter() - start,
                     dashboard=dashboard_of(client))

@@ -91,6 +91,21 @@ def sha256_file(path: str) -> str:
     return h.hexdigest()
 
 
+def try_sha256(path: str) -> tuple[str | None, str | None]:
+    """(sha256, None), or (None, the one-line error) for a file that cannot be read."""
+    try:
+        return sha256_file(path), None
+    except OSError as err:
+        return None, one_line(err)
+
+
+def failure_row(path: str, sha256: str | None, job: str, message: str) -> dict[str, Any]:
+    """The row of a log that never reached its task's own error handling (unreadable, or its worker died)."""
+    return {"source": str(path), "sha256": sha256, "job": job, "status": "error", "message": message,
+            "vehicle": Path(path).parent.name or ".", "vehicle_source": "folder",
+            "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
+
+
 def one_line(err: BaseException) -> str:
     """An exception as one line: the message for compasscal's own errors, ``Type: message`` for any other."""
     text = " ".join(str(err).split()) or "(no message)"

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from ..fleet.health import VehicleHealth
 from .figures import AFTER, BEFORE, REFERENCE, new_figure, to_png
@@ -14,21 +15,24 @@ from .page import Figure, Section, esc, num, table, write_page
 #: vehicles drawn (in rank order); the rest are in the tables only, so a large fleet's page stays readable
 MAX_VEHICLE_FIGURES = 60
 AXIS_COLOURS = (BEFORE, REFERENCE, AFTER)
+COMPASS_MARKERS = ("o", "s", "^", "D")
 
 
 def trends_figure(health: VehicleHealth) -> bytes:
     """Per compass: offsets (mGauss, each axis), interference magnitude and residual over the vehicle's logs."""
     fig = new_figure(11, 6.5)
     ax_off, ax_drift, ax_int, ax_res = fig.subplots(4, 1, sharex=True)
-    for tr in health.trends:
+    for n, tr in enumerate(health.trends):
         x = np.arange(len(tr.source))
         tag = f"compass {tr.instance} ({tr.job})"
+        marker = COMPASS_MARKERS[n % len(COMPASS_MARKERS)]
         for k, axis in enumerate("xyz"):
-            ax_off.errorbar(x, tr.offset_mgauss[:, k], yerr=np.nan_to_num(tr.offset_std_mgauss[:, k]), marker="o",
-                            ms=3, color=AXIS_COLOURS[k], label=f"{tag} {axis}")
-        ax_drift.plot(x, tr.drift_sigma, marker="o", ms=3, label=tag)
-        ax_int.plot(x, tr.interference_mgauss, marker="o", ms=3, label=tag)
-        ax_res.plot(x, tr.residual_mgauss, marker="o", ms=3, label=tag)
+            ax_off.errorbar(x, tr.offset_mgauss[:, k], yerr=np.nan_to_num(tr.offset_std_mgauss[:, k]), marker=marker,
+                            ms=4, color=AXIS_COLOURS[k], label=f"{tag} {axis}")
+        ax_drift.plot(x, tr.drift_sigma, marker=marker, ms=4, label=tag)
+        ax_int.plot(x, tr.interference_mgauss, marker=marker, ms=4, label=tag)
+        ax_res.plot(x, tr.residual_mgauss, marker=marker, ms=4, label=tag)
+    ax_res.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_off.set_ylabel("offset, mGauss")
     ax_drift.set_ylabel("drift, sigma")
     ax_int.set_ylabel("|interference|,\nmGauss per unit")
@@ -63,7 +67,8 @@ def write_fleet_report(vehicles: list[VehicleHealth], directory: str | os.PathLi
                 Section("Vehicles", _overview(vehicles))]
     for i, v in enumerate(vehicles):
         figures = []
-        if v.trends and i < MAX_VEHICLE_FIGURES:
+        # a trend needs two calibrations of one compass at least
+        if any(len(tr.source) > 1 for tr in v.trends) and i < MAX_VEHICLE_FIGURES:
             figures.append(Figure(f"vehicle-{i:04d}", trends_figure(v), f"{v.vehicle}: calibrations in log-time order"))
         detail = table([[esc(tr.job), num(tr.instance), num(len(tr.source)), esc(tr.log_time[0] or "-"),
                          esc(tr.log_time[-1] or "-")] for tr in v.trends],

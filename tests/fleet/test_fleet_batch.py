@@ -117,3 +117,26 @@ def test_cli_batch_and_report(fleet_logs, tmp_path, capsys):
     assert "no fleet results" in capsys.readouterr().err
     assert main(["fleet", str(logs), "--out", str(out), "--job", "calibrate", "--model", "orientation"]) == 2
     assert "not a calibrate model" in capsys.readouterr().err
+
+
+def test_an_unreadable_log_is_an_error_row_and_is_retried(client, fleet_logs, tmp_path, monkeypatch):
+    import compasscal.fleet.tasks as tasks
+
+    logs, _ = fleet_logs
+    real_hash = tasks.sha256_file
+
+    def flaky(path):  # root reads any file, so the permission error is simulated (the cluster is in-process)
+        if path.endswith("uav-a/flight.csv"):
+            raise PermissionError(13, "Permission denied", path)
+        return real_hash(path)
+
+    monkeypatch.setattr(tasks, "sha256_file", flaky)
+    out = tmp_path / "out"
+    first = run_fleet([str(logs / "uav-a")], str(out), FleetOptions(date=2025.5), client=client)
+    [row] = read_rows(out)
+    assert (first.failed_logs, row["status"], row["sha256"]) == (1, "error", None)
+    assert row["message"].startswith("PermissionError: [Errno 13] Permission denied")
+    monkeypatch.setattr(tasks, "sha256_file", real_hash)
+    second = run_fleet([str(logs / "uav-a")], str(out), FleetOptions(date=2025.5), client=client)
+    assert (second.skipped, second.run, second.ok) == (0, 1, 1)
+    assert len(read_rows(out)) == 2 and [r["status"] for r in latest(read_rows(out))] == ["ok"]

@@ -18,7 +18,8 @@ def _row(vehicle: str, k: int, offset_ut, *, job="flight", instance=0, interfere
            "vehicle": vehicle, "instance": instance, "job": job, "status": status, "message": "",
            "log_time": f"2026-01-{k + 1:02d}T10:00:00Z", "run_at": "2026-02-01T00:00:00.000000+00:00",
            "units": "uT", "field_strength": field_ut, "residual_mgauss": residual_mg,
-           "compass_disagreement_deg": disagreement, "lat_deg": site[0], "lon_deg": site[1]}
+           "compass_disagreement_deg": disagreement, "lat_deg": site[0], "lon_deg": site[1],
+           "interference_signal": "current"}
     for a, o, c in zip("xyz", offset_ut, interference):
         row.update({f"offset_{a}": o, f"offset_std_{a}": SIGMA_UT, f"interference_{a}": c,
                     f"interference_std_{a}": interference_std})
@@ -65,12 +66,21 @@ def test_growing_interference_and_disagreement_and_failure_rank_first():
     health = fleet_health(rows)
     by = {v.vehicle: v for v in health}
     assert [f.kind for f in by["motor"].findings] == ["growing interference"]
-    assert by["motor"].findings[0].severity == pytest.approx(3.0 / 1.5, rel=0.05)  # ratio-bound: the 3x growth is ~30 sigma
+    # severity bound by the ratio: the 3x growth is ~30 sigma
+    assert by["motor"].findings[0].severity == pytest.approx(3.0 / 1.5, rel=0.05)
+    assert "mGauss per A" in by["motor"].findings[0].message
     assert [f.kind for f in by["pair"].findings] == ["compasses disagree"]
     assert by["pair"].findings[0].severity == pytest.approx(12.0 / HealthThresholds().disagreement_deg)
     assert [f.kind for f in by["broken"].findings] == ["latest log error"]
     # ranked by severity; the vehicles without findings last
     assert [v.vehicle for v in health] == ["pair", "motor", "broken", "quiet"]
+
+
+def test_interference_of_another_signal_is_not_compared():
+    rng = np.random.default_rng(7)
+    rows = _history("v", 5, rng)
+    rows.append({**_row("v", 5, [12.0, -30.0, 5.0], interference=(3.0, 1.0, 2.0)), "interference_signal": "throttle"})
+    assert fleet_health(rows)[0].findings == []
 
 
 def test_field_anomaly_at_a_site():
