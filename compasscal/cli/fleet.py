@@ -13,7 +13,7 @@ from ..fleet.runner import dashboard_of
 from ..fleet.tasks import JOBS, LOG_SUFFIXES
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
-from .common import Progress
+from .common import Progress, _unit
 from .heading import parse_date
 
 STORAGE_NOTE = ("Workers read the logs by path: on a cluster of several machines the logs must be on storage every "
@@ -46,8 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                               "workers need compasscal installed and the logs at the same paths")
     cluster.add_argument("--force", action="store_true", help="calibrate again logs already in the dataset")
     inputs = p.add_argument_group("input options (applied to every log)")
-    inputs.add_argument("--units", default=None, help="magnetometer unit of CSV logs (default: from the header)")
-    inputs.add_argument("--date", default=None, help="YYYY-MM-DD or decimal year for logs without GPS time")
+    inputs.add_argument("--units", type=_unit, default=None,
+                        help="magnetometer unit of CSV logs (default: from the header)")
+    inputs.add_argument("--date", default=None, help="flight: YYYY-MM-DD or decimal year for logs without GPS time")
     inputs.add_argument("--axes", default=None, metavar="SPEC", help="calibrate: magnetometer axes to body FRD")
     inputs.add_argument("--accel-axes", default=None, metavar="SPEC", help="calibrate: the same for the IMU")
     inputs.add_argument("--instance", default=None,

@@ -13,7 +13,7 @@ import glob
 import hashlib
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,8 +58,6 @@ class FleetOptions:
         if self.job == "calibrate" and inst == "all":
             object.__setattr__(self, "instance", "0")  # calibrate fits one magnetometer per run: the first
 
-    def to_dict(self) -> dict[str, Any]:
-        return {k: (str(v) if v is not None else None) for k, v in asdict(self).items()}
 
 
 def discover(spec: str | os.PathLike) -> list[str]:

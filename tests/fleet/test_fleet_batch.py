@@ -94,24 +94,37 @@ def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path):
     assert len(all_rows) == len(rows) + 1 and len(latest(all_rows)) == len(rows)
 
 
-def test_calibrate_job_refuses_a_flight_csv(client, fleet_logs, tmp_path):
+def test_calibrate_job_on_a_real_recording_and_a_flight_csv(client, fleet_logs, tmp_path):
     logs, _ = fleet_logs
-    run = run_fleet([str(logs / "uav-a")], str(tmp_path / "out"), FleetOptions(job="calibrate"), client=client)
-    [row] = read_rows(tmp_path / "out")
-    assert run.failed_logs == 1 and row["status"] in ("refused", "error") and row["message"]
-    assert row["job"] == "calibrate" and row["instance"] == 0
+    real = shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv")
+    run = run_fleet([str(logs / "uav-a"), str(real)], str(tmp_path / "out"), FleetOptions(job="calibrate"),
+                    client=client)
+    rows = {r["source"].rsplit("/", 1)[1]: r for r in read_rows(tmp_path / "out")}
+    assert (run.found, run.failed_logs) == (2, 1)
+    ok = rows[real.name]
+    assert ok["status"] == "ok" and ok["job"] == "calibrate" and ok["instance"] == 0 and ok["units"] == "counts"
+    assert ok["residual_kind"] == "radial (in-sample)" and ok["residual_mgauss"] is None  # counts: no mGauss
+    cal = Calibration.load(calibration_path(tmp_path / "out", ok["sha256"], 0))
+    assert cal.model == ok["model"] and cal.field_strength == pytest.approx(ok["field_strength"])
+    bad = rows["flight.csv"]
+    assert bad["status"] in ("refused", "error") and bad["message"] and "\n" not in bad["message"]
 
 
 def test_cli_batch_and_report(fleet_logs, tmp_path, capsys):
     logs, _ = fleet_logs
+    # another seed is another hard iron: to uav-a's history, its second flight's offsets jumped
+    write_flight_csv(logs / "uav-a" / "flight-2.csv", seed=3, duration_s=SIM_S)
     out = tmp_path / "fleet"
     assert main(["fleet", str(logs), "--out", str(out), "--workers", "1", "--date", "2025-07-01", "--report"]) == 0
     text = capsys.readouterr().out
-    assert "3 logs found, 0 already in the dataset (skipped), 3 calibrated" in text
-    assert "2 vehicles, 1 need attention" in text and "uav-b" in text
+    assert "4 logs found, 0 already in the dataset (skipped), 4 calibrated" in text
+    assert "2 vehicles, 2 need attention" in text
+    assert text.index("uav-a: compass 0 (flight): offsets moved") < text.index("uav-b: flight: corrupt.bin")
     page = (out / "report" / "index.html").read_text()
     assert page.index("Needs attention") < page.index("Vehicles") and "corrupt.bin" in page
-    assert (out / "report" / "vehicle-0001.png").stat().st_size > 1000
+    # uav-a (first: the drift is the worse finding) has two calibrations; uav-b one, no trend to draw
+    assert (out / "report" / "vehicle-0000.png").stat().st_size > 1000
+    assert not (out / "report" / "vehicle-0001.png").exists()
     json.loads(next((out / "calibrations").glob("*-0.json")).read_text())
     assert main(["fleet", "--report", str(tmp_path / "empty")]) == 2
     assert "no fleet results" in capsys.readouterr().err
