@@ -1,7 +1,8 @@
 """Compass health per vehicle, from the fleet dataset's rows (pure functions: no I/O, no cluster).
 
 Each vehicle's compasses are compared with their own history: the newest calibration against the median of the
-earlier ones, per (vehicle, job, compass instance) in log-time order. Findings:
+earlier ones, per (vehicle, job, compass instance) in log-time order (by path for logs without GPS time).
+Findings:
 
 - offset drift: the newest offsets minus the history's median, in units of the fits' sigma (the newest fit's offset
   sigma and the history's median sigma, added in quadrature), flagged beyond ``drift_sigma`` sigma when the change
