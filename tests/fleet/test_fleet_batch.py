@@ -116,7 +116,10 @@ def test_cli_batch_and_report(fleet_logs, tmp_path, capsys):
     write_flight_csv(logs / "uav-a" / "flight-2.csv", seed=3, duration_s=SIM_S)
     out = tmp_path / "fleet"
     assert main(["fleet", str(logs), "--out", str(out), "--workers", "1", "--date", "2025-07-01", "--report"]) == 0
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
+    # not a terminal: no bar, a progress line at the end (and at most every 10 s before it)
+    assert "fleet: 3 done, 1 failed, 0 remaining, " in captured.err and "[#" not in captured.err
     assert "4 logs found, 0 already in the dataset (skipped), 4 calibrated" in text
     assert "2 vehicles, 2 need attention" in text
     assert text.index("uav-a: compass 0 (flight): offsets moved") < text.index("uav-b: flight: corrupt.bin")
