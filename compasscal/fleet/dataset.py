@@ -26,9 +26,10 @@ _FLOAT = ("duration_s", "task_s", "lat_deg", "lon_deg", "field_strength",
           *(f"m{i}{j}" for i in range(3) for j in range(3)),
           *(f"interference_{a}" for a in "xyz"), *(f"interference_std_{a}" for a in "xyz"),
           "predicted_heading_error_deg", "residual_mgauss", "compass_disagreement_deg")
-_INT = ("instance",)
+_INT = ("instance", "size_bytes", "mtime_ns")
 #: every column, in this order
-COLUMNS = _STR[:3] + ("vehicle_source", "instance") + tuple(c for c in _STR[3:] if c != "vehicle_source") + _FLOAT
+COLUMNS = _STR[:3] + ("vehicle_source", "instance") + tuple(c for c in _STR[3:] if c != "vehicle_source") + _FLOAT \
+    + ("size_bytes", "mtime_ns")
 
 
 def schema():
@@ -83,6 +84,14 @@ def read_rows(out: str | os.PathLike, columns: Iterable[str] | None = None) -> l
 def done_keys(out: str | os.PathLike) -> set[tuple[str, str]]:
     """(sha256, job) of every log the dataset already has a row for (what a resumed batch skips)."""
     return {(r["sha256"], r["job"]) for r in read_rows(out, ("sha256", "job"))}
+
+
+def known_hashes(out: str | os.PathLike) -> dict[tuple[str, int, int], str]:
+    """(source, size, mtime) -> sha256 of every log the dataset has read: a file unchanged since then is not read
+    again to be hashed (a new day's batch hashes the new logs only)."""
+    return {(r["source"], r["size_bytes"], r["mtime_ns"]): r["sha256"]
+            for r in read_rows(out, ("source", "size_bytes", "mtime_ns", "sha256"))
+            if r["sha256"] and r["size_bytes"] is not None}
 
 
 def latest(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -1,6 +1,7 @@
 """``run_fleet``: a batch of logs on a Dask cluster, results appended to the fleet dataset.
 
-The client hashes nothing itself: SHA-256 and calibration both run on the workers, which read the logs by path.
+The client hashes nothing itself: SHA-256 and calibration both run on the workers, which read the logs by path (a
+log whose size and modification time match a row of the dataset keeps that row's SHA-256 and is not read again).
 On a real cluster the logs must therefore be on storage every worker sees under the same path (a shared file
 system); the dataset and the calibration files are written by the client only. Rows come back as the tasks finish
 and are written in parts of ``part_size`` rows, so a crash loses at most one part and a re-run resumes.
@@ -14,8 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from ..errors import InputError
-from .dataset import done_keys, write_part
-from .tasks import FleetOptions, calibrate_log, discover, failure_row, one_line, try_sha256
+from .dataset import done_keys, known_hashes, write_part
+from .tasks import FleetOptions, calibrate_log, discover, failure_row, file_stamp, one_line, try_sha256
 
 #: rows per Parquet part: small enough that a crash loses little, large enough that parts stay few
 PART_ROWS = 200
@@ -89,9 +90,14 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
 
     start = time.perf_counter()
     paths = sorted({p for spec in inputs for p in discover(spec)})
-    hashed = dict(zip(paths, client.gather(client.map(try_sha256, paths, pure=False))))
+    # a file unchanged since the dataset read it keeps its sha256; only the others are read to be hashed
+    known = known_hashes(out)
+    keys = {p: (p, *file_stamp(p)) for p in paths}
+    hashed = {p: (known[keys[p]], None) for p in paths if keys[p] in known}
+    fresh = [p for p in paths if p not in hashed]
+    hashed.update(zip(fresh, client.gather(client.map(try_sha256, fresh, pure=False))))
     unreadable = [failure_row(p, None, options.job, why) for p, (sha, why) in hashed.items() if sha is None]
-    hashes = {p: sha for p, (sha, _) in hashed.items() if sha is not None}
+    hashes = {p: sha for p, (sha, _) in sorted(hashed.items()) if sha is not None}
     have = set() if force else done_keys(out)
     todo = [p for p in hashes if (hashes[p], options.job) not in have]
     # one task per log; identical files (same sha256) are calibrated once

@@ -89,6 +89,15 @@ def sha256_file(path: str) -> str:
     return h.hexdigest()
 
 
+def file_stamp(path: str) -> tuple[int | None, int | None]:
+    """(size in bytes, modification time in ns), or (None, None) when the file cannot be stat'ed."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None, None
+    return st.st_size, st.st_mtime_ns
+
+
 def try_sha256(path: str) -> tuple[str | None, str | None]:
     """(sha256, None), or (None, the one-line error) for a file that cannot be read."""
     try:
@@ -205,7 +214,8 @@ def calibrate_log(path: str, sha256: str, opts: FleetOptions) -> list[dict[str, 
     base = {"source": str(path), "sha256": sha256, "job": opts.job,
             "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
     vehicle, vehicle_source = vehicle_of(path)
-    base.update(vehicle=vehicle, vehicle_source=vehicle_source)
+    size, mtime = file_stamp(path)
+    base.update(vehicle=vehicle, vehicle_source=vehicle_source, size_bytes=size, mtime_ns=mtime)
     try:
         rows = (_calibrate_rows if opts.job == "calibrate" else _flight_rows)(path, opts)
     except FitRefused as err:

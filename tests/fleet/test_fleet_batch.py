@@ -55,7 +55,9 @@ def test_discover_folder_glob_and_file(tmp_path):
         discover(f"{tmp_path}/**/*.txt")
 
 
-def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path):
+def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path, monkeypatch):
+    import compasscal.fleet.tasks as tasks
+
     logs, real = fleet_logs
     out = tmp_path / "fleet"
     opts = FleetOptions(job="flight", date=2025.5)
@@ -83,8 +85,13 @@ def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path):
     dataflash = [r for (name, _), r in rows.items() if name.endswith(".bin") and r["status"] == "ok"]
     assert dataflash and dataflash[0]["vehicle_source"] == "board serial"
 
+    real_hash = tasks.sha256_file
+    read_again = []
+    monkeypatch.setattr(tasks, "sha256_file", lambda p: read_again.append(p) or real_hash(p))
     again = run_fleet([str(logs), *real], str(out), opts, client=client)
     assert (again.skipped, again.run, again.rows, again.parts) == (5, 0, 0, [])
+    # unchanged files keep their sha256 (size and mtime match); the corrupt log's row has them too
+    assert read_again == []
     assert len(read_rows(out)) == len(rows)
 
     (logs / "uav-a" / "flight2.csv").write_bytes((logs / "uav-a" / "flight.csv").read_bytes())  # same content
