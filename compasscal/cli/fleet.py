@@ -17,8 +17,8 @@ from .common import Progress, _unit
 from .heading import parse_date
 
 STORAGE_NOTE = ("Workers read the logs by path: on a cluster of several machines the logs must be on storage every "
-                "worker mounts under the same path (NFS, a shared volume); the results are written by this process "
-                "only.")
+                "worker mounts under the same path (NFS, a shared volume; object-store URLs are not read: mount them "
+                "first); the results are written by this process only.")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
