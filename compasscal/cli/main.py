@@ -18,7 +18,7 @@ import threading
 
 #: optional dependencies -> the extra that installs them (pyproject.toml [project.optional-dependencies])
 EXTRAS = {"pyulog": "logs", "pymavlink": "logs", "rosbags": "logs", "matplotlib": "report", "starlette": "live",
-          "uvicorn": "live", "serial": "live"}
+          "uvicorn": "live", "serial": "live", "dask": "fleet", "distributed": "fleet", "pyarrow": "fleet"}
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 #: a signal that arrives inside the import machinery is delivered again after this long (s)

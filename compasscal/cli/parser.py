@@ -11,7 +11,8 @@ import importlib
 
 from .._version import __version__
 
-SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export", "live")
+SUBCOMMANDS = ("calibrate", "apply", "simulate", "field", "heading", "vehicle", "flight", "extract", "export", "live",
+               "fleet")
 
 
 def build_parser() -> argparse.ArgumentParser:
