@@ -7,7 +7,7 @@ import os
 import sys
 from dataclasses import replace
 
-from ..errors import InputError
+from ..errors import FitRefused, InputError
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..provenance import provenance_from_recording
 from ..simulation import Simulation, scenario
@@ -81,9 +81,19 @@ def run(args: argparse.Namespace) -> int:
         rec = sim.recording
     else:
         rec = load_input(args, args.input)
-    result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
-                             use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
-                             progress=Progress("fitting"))
+    title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
+        if args.example else None
+    try:
+        result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
+                                 use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
+                                 progress=Progress("fitting"))
+    except FitRefused as why:
+        if not report_dir:
+            raise
+        # the coverage map is what a refused user needs: the report is written, the refusal still exits 3
+        from ..report import write_refusal_report
+        page = write_refusal_report(rec, str(why), report_dir, use_accel=not args.no_accel, title=title)
+        raise FitRefused(f"{why} (refusal report: {page})") from None
     from ..report.metrics import format_report_metrics, report_metrics  # no matplotlib: it loads with --report
 
     axes = input_axes(args)
@@ -96,9 +106,8 @@ def run(args: argparse.Namespace) -> int:
     page = None
     if report_dir:
         from ..report import write_calibration_report
-        title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
-            if args.example else None
-        page = write_calibration_report(result, report_dir, title=title)
+        saved = args.output if args.output and args.output != "-" else None
+        page = write_calibration_report(result, report_dir, title=title, calibration_path=saved)
     out = sys.stderr if to_stdout else sys.stdout
     if args.example:
         print(f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated", file=out)

@@ -43,7 +43,8 @@ from .page import Figure, Section, esc, fmt, html_page, num, table, write_page
 #: the page writers draw figures with matplotlib: imported on first use, so that the report's numbers
 #: (``report_metrics``) cost no matplotlib import
 _WRITERS = {"write_calibration_report": ".calibration_report", "write_heading_report": ".heading_report",
-            "write_vehicle_report": ".vehicle_report"}
+            "write_vehicle_report": ".vehicle_report",
+            "write_refusal_report": ".refusal_report"}
 
 
 def __getattr__(name: str):
@@ -52,6 +53,7 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["write_calibration_report", "write_heading_report", "write_vehicle_report", "report_metrics",
+__all__ = ["write_calibration_report", "write_heading_report", "write_vehicle_report", "write_refusal_report",
+           "report_metrics",
            "format_report_metrics", "ellipse_axes", "flattening", "eccentricity", "Figure", "Section", "html_page",
            "write_page", "table", "num", "esc", "fmt"]

@@ -14,7 +14,7 @@ from ..calibration import jsonable
 from ..summary import format_calibration
 from . import figures
 from .metrics import compute, format_report_metrics, report_metrics
-from .page import Figure, Section, esc, num, table, write_page
+from .page import Figure, Section, esc, fmt, num, table, verdict_html, write_page
 
 PAGE_NAME = "index.html"
 METRICS_NAME = "report_metrics.json"
@@ -130,7 +130,7 @@ def _heading_html(m: dict) -> str:
     hd = m["heading"]
     turn = hd["turn"]
     rows = []
-    for key in ("before", "after"):
+    for key in ("before", "after") if turn["applicable"] else ():
         t = turn[key]
         rows.append([f"uniform rotation, {key}", num(t["max_deg"], f"turn_{key}_max_deg", 4, "deg"),
                      num(t["rms_deg"], f"turn_{key}_rms_deg", 4, "deg"),
@@ -142,20 +142,54 @@ def _heading_html(m: dict) -> str:
             rows.append([f"vs reference heading, {key}", num(r["max_deg"], f"reference_{key}_max_deg", 4, "deg"),
                          num(r["rms_deg"], f"reference_{key}_rms_deg", 4, "deg"),
                          num(r["mean_offset_deg"], f"reference_{key}_mean_offset_deg", 4, "deg mean offset")])
-    applicable = ("<p>" if turn["applicable"] else '<p class="warning">') + esc(
-        "Constant-rate turn: " + turn["why"]) + "</p>"
+    applicable = esc("Constant-rate turn: " + turn["why"]) if turn["applicable"] else esc(
+        "The deviation from uniform rotation is left out: the recording is no constant-rate level turn ("
+        + turn["why"] + ").")
     return (f"<p>Heading method: {esc(hd['method'])}; against {esc(hd['time_axis'])}. A constant-rate turn must "
             "give a straight heading line after calibration (paper Fig. 6): the deviation is the residual of a "
             "line fitted to the unwrapped heading. Against a reference heading the mean offset (declination, "
-            "mounting) is removed first.</p>" + applicable
+            f"mounting) is removed first.</p><p>{applicable}</p>"
             + table(rows, ["comparison", "max |deviation|", "RMS", "rate / offset"], cells_are_html=True))
 
 
+def _accepted_verdict_html(cal, calibration_path: str | None) -> str:
+    q = cal.quality
+    pred = q.get("predicted_heading_error_deg") or {}
+    level, tilt30 = pred.get("level"), pred.get("tilt30")
+    if level is None and tilt30 is None:
+        headline = f"model {cal.model}; predicted heading error unknown (this model gives no uncertainty)"
+    else:
+        headline = (f"model {cal.model}; predicted heading error {fmt(level, 2)} deg level, {fmt(tilt30, 2)} deg at "
+                    "30 deg tilt (1 sigma, worst over yaw)")
+    details = [f"Field-strength scatter {esc(fmt(q.get('field_scatter_pct'), 3))} %; sphere coverage "
+               f"{esc(fmt(q.get('field_coverage_pct'), 3))} % of cells."]
+    if cal.warnings:
+        details.append(f'<a href="#warnings">{len(cal.warnings)} warning(s)</a>: read them before flying on it.')
+    cal_arg = calibration_path or "cal.json"
+    saved = "" if calibration_path else " (after saving the calibration with <code>-o cal.json</code>)"
+    steps = [f"ArduPilot: <code>compasscal export {esc(cal_arg)} --format ardupilot -o compass.param</code>{saved}",
+             f"PX4: <code>compasscal export {esc(cal_arg)} --format px4 -o compass.params</code>",
+             f"Heading: <code>compasscal heading RECORDING --cal {esc(cal_arg)} --lat LAT --lon LON --date "
+             "YYYY-MM-DD</code>"]
+    return verdict_html(True, headline, details, steps)
+
+
+def _left_out_html(left_out: list[str]) -> str:
+    if not left_out:
+        return ""
+    return ('<p class="note" data-key="left_out">Left out, as they do not apply to this recording: '
+            + "; ".join(esc(x) for x in left_out) + ".</p>")
+
+
 def write_calibration_report(run, directory: str | os.PathLike, *, title: str | None = None,
-                             reference_heading_deg: np.ndarray | None = None) -> Path:
+                             reference_heading_deg: np.ndarray | None = None,
+                             calibration_path: str | None = None) -> Path:
     """Write the calibration report into ``directory``: ``index.html`` (self-contained, images embedded), the PNG
     figures and ``report_metrics.json`` beside it, each file atomically. Returns the page's path.
 
+    The page opens with the verdict and what to do next (the export commands name ``calibration_path``, where the
+    calibration was saved). Figures that do not apply to the recording (the heading comparison of Fig. 6 without
+    a constant-rate level turn or a reference heading) are left out, and the page says so.
     ``reference_heading_deg`` (one value per sample of ``run.recording``, the cleaned recording) replaces the
     recording's own reference heading column for the heading comparison.
     """
@@ -184,13 +218,24 @@ def write_calibration_report(run, directory: str | os.PathLike, *, title: str | 
         gravity_counts = figures.cell_counts(-rec.accel_mps2[static])
 
     terminal = format_calibration(cal) + "\n" + format_report_metrics(metrics)
+    hd = c["heading"]
+    heading_applies = bool(hd["turn"]["applicable"]) or hd.get("reference") is not None
+    left_out = [] if heading_applies else [
+        "the heading comparison (Fig. 6): the recording is no constant-rate level turn (" + hd["turn"]["why"]
+        + ") and has no reference heading"]
+    _, x_label = figures.x_axis(t, len(rec))
+    heading_section = [Section("Heading (Fig. 6)", _heading_html(metrics),
+                               [Figure("heading", figures.heading_figure(hd), "Heading before/after and its deviation")],
+                               anchor="heading")] if heading_applies else []
     sections = [
         Section("Summary", _quality_html(cal) + "<h3>Report metrics</h3>" + f"<pre>{esc(format_report_metrics(metrics))}</pre>",
                 anchor="summary"),
         Section("Parameters", _parameters_html(cal), anchor="parameters"),
         Section("Warnings", _warnings_html(cal), anchor="warnings"),
         Section("Candidate models", _candidates_html(cal), anchor="candidates"),
-        Section("Field components (Fig. 4)", f'<p class="note">Raw m and calibrated b = W (m - o) per axis.{note}</p>',
+        Section("Field components (Fig. 4)",
+                f'<p class="note">Raw m and calibrated b = W (m - o) per axis, against '
+                f'<span data-key="x_axis">{esc(x_label)}</span>.{note}</p>',
                 [Figure("components", figures.components_figure(raw, calibrated, t, units, F),
                         "Field components before (raw) and after (calibrated), all three axes")],
                 anchor="components"),
@@ -198,9 +243,7 @@ def write_calibration_report(run, directory: str | os.PathLike, *, title: str | 
                 [Figure("horizontal", figures.horizontal_figure(raw, calibrated, c["horizontal"], units),
                         "Horizontal distribution before/after with the fitted ellipses")],
                 anchor="horizontal"),
-        Section("Heading (Fig. 6)", _heading_html(metrics),
-                [Figure("heading", figures.heading_figure(c["heading"]),
-                        "Heading before/after and its deviation")], anchor="heading"),
+        *heading_section,
         Section("Point clouds and coverage",
                 f'<p class="note">The fitted ellipsoid |W (m - o)| = F projected onto each coordinate plane.{note}</p>',
                 [Figure("clouds", figures.clouds_figure(raw, calibrated, cal.offset, cal.matrix, F, units),
@@ -213,8 +256,9 @@ def write_calibration_report(run, directory: str | os.PathLike, *, title: str | 
                                                "Histogram of |b| - F after calibration")], anchor="residual"),
         Section("Terminal summary", f"<pre>{esc(terminal)}</pre>", anchor="terminal"),
     ]
-    intro = (f"<p>Source: <code>{esc(source)}</code>; {len(rec)} samples after cleaning; units {esc(units)}; "
-             f"model <b>{esc(cal.model)}</b>. Calibrated field b = W (m - o).</p>")
+    intro = (_accepted_verdict_html(cal, calibration_path)
+             + f"<p>Source: <code>{esc(source)}</code>; {len(rec)} samples after cleaning; units {esc(units)}; "
+             f"model <b>{esc(cal.model)}</b>. Calibrated field b = W (m - o).</p>" + _left_out_html(left_out))
     directory = Path(directory)
     page = write_page(directory, title, sections, filename=PAGE_NAME, intro_html=intro)
     write_text_atomic(directory / METRICS_NAME, json.dumps(jsonable(metrics), indent=2, allow_nan=False) + "\n")

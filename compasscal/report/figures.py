@@ -45,22 +45,38 @@ def to_png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def _x_axis(t: np.ndarray | None, n: int) -> tuple[np.ndarray, str]:
+def x_axis(t: np.ndarray | None, n: int) -> tuple[np.ndarray, str]:
+    """The x values and label of a trace over ``n`` samples: time when every sample has a finite time stamp,
+    else the sample number (labelled "sample": a recording without time stamps has no seconds to show)."""
     if t is not None:
-        return np.asarray(t, dtype=np.float64), "time (s)"
-    return np.arange(n, dtype=np.float64), "sample index"
+        t = np.asarray(t, dtype=np.float64)
+        if t.shape == (n,) and np.isfinite(t).all():
+            return t, "time (s)"
+    return np.arange(n, dtype=np.float64), "sample"
+
+
+def break_at_wraps(x: np.ndarray, y: np.ndarray, period: float = 360.0) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``y`` with a NaN put between neighbours whose ``y`` jumps by more than half a ``period``, so an
+    angle wrapping at +-180 deg (or 0/360) is drawn as a broken line, not as a bar across the whole axis."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    jumps = np.flatnonzero(np.abs(np.diff(y)) > period / 2) + 1
+    return np.insert(x, jumps, np.nan), np.insert(y, jumps, np.nan)
 
 
 # ------------------------------------------------------------------------------------------------ figure 4
-def components_figure(raw: np.ndarray, calibrated: np.ndarray, t: np.ndarray | None, units: str,
-                      field_strength: float) -> bytes:
-    """Field components before/after against time or sample index, one panel per axis (paper Fig. 4)."""
+def components_figure(raw: np.ndarray, calibrated: np.ndarray | None, t: np.ndarray | None, units: str,
+                      field_strength: float | None) -> bytes:
+    """Field components before/after against time or sample number, one panel per axis (paper Fig. 4); without
+    ``calibrated`` (a refused fit) the raw components alone."""
     idx = decimate(raw.shape[0])
-    x, xlabel = _x_axis(t, raw.shape[0])
-    fig = new_figure(12, 7.5)
-    axes = fig.subplots(3, 2, sharex=True)
-    for col, (pts, label, colour, sym) in enumerate(((raw, "before (raw m)", BEFORE, "m"),
-                                                     (calibrated, "after (calibrated b = W (m - o))", AFTER, "b"))):
+    x, xlabel = x_axis(t, raw.shape[0])
+    columns = [(raw, "before (raw m)", BEFORE, "m")]
+    if calibrated is not None:
+        columns.append((calibrated, "after (calibrated b = W (m - o))", AFTER, "b"))
+    fig = new_figure(12 if calibrated is not None else 8, 7.5)
+    axes = fig.subplots(3, len(columns), sharex=True, squeeze=False)
+    for col, (pts, label, colour, sym) in enumerate(columns):
         for i, name in enumerate("xyz"):
             ax = axes[i, col]
             ax.plot(x[idx], pts[idx, i], color=colour, lw=0.7, label=label)
@@ -73,7 +89,8 @@ def components_figure(raw: np.ndarray, calibrated: np.ndarray, t: np.ndarray | N
         axes[0, col].set_title(label)
         axes[0, col].legend(loc="upper right", fontsize=8)
         axes[-1, col].set_xlabel(xlabel)
-    fig.suptitle("Field components before and after calibration (cf. paper Fig. 4)")
+    fig.suptitle("Field components before and after calibration (cf. paper Fig. 4)" if calibrated is not None
+                 else "Raw field components (no calibration: the fit was refused)")
     return to_png(fig)
 
 
@@ -119,10 +136,11 @@ def heading_figure(hd: dict) -> bytes:
     from uniform rotation (when the recording is a constant-rate level turn, or has no reference) and from the
     reference heading (when there is one)."""
     before, after, t = hd["before_deg"], hd["after_deg"], hd["t"]
-    x, xlabel = _x_axis(t, before.size)
+    x, xlabel = x_axis(t, before.size)
     idx = decimate(before.size)
     turn, ref = hd["turn"], hd.get("reference")
-    show_turn = turn["applicable"] or ref is None
+    # the deviation from uniform rotation says something only about a constant-rate level turn: otherwise left out
+    show_turn = bool(turn["applicable"])
     n = 1 + int(show_turn) + int(ref is not None)
     fig = new_figure(11, 2.2 + 2.6 * n)
     axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
@@ -150,10 +168,7 @@ def heading_figure(hd: dict) -> bytes:
             ax.scatter(r["t"][sel], r["residual"][sel], s=2, color=colour, lw=0,
                        label=f"{key}: max {r['max_deg']:.3g}, RMS {r['rms_deg']:.3g} deg")
         ax.set_ylabel("unwrapped heading\n- fitted line (deg)")
-        title = "deviation from uniform rotation (line fitted to the unwrapped heading)"
-        if not turn["applicable"]:
-            title += " -- NOT a constant-rate level turn: not meaningful"
-        ax.set_title(title, fontsize=9)
+        ax.set_title("deviation from uniform rotation (line fitted to the unwrapped heading)", fontsize=9)
     if ref is not None:
         ax = axes[k]
         for key, colour in (("before", BEFORE), ("after", AFTER)):
@@ -233,10 +248,22 @@ def _centres_deg() -> tuple[np.ndarray, np.ndarray]:
     return np.degrees(np.arctan2(c[:, 1], c[:, 0])), np.degrees(np.arcsin(np.clip(c[:, 2], -1, 1)))
 
 
+def coverage_title(label: str, counts: np.ndarray, missing_regions: list[str]) -> str:
+    """A coverage panel's title: the covered and empty cells it marks, counted from the same ``counts``, and the
+    regions named missing (those where most cells are empty, as ``quality.coverage`` names them)."""
+    counts = np.asarray(counts)
+    empty = int(np.sum(counts < quality.COVERAGE_MIN_SAMPLES))
+    covered = counts.size - empty
+    regions = f"missing regions: {', '.join(missing_regions)}" if missing_regions else "no whole region missing"
+    return (f"{label}: {covered} of {counts.size} cells covered ({100 * covered / counts.size:.0f}%), "
+            f"{empty} empty (x)\n{regions}")
+
+
 def coverage_figure(field_counts: np.ndarray, missing_field: list[str], gravity_counts: np.ndarray | None,
-                    missing_attitudes: list[str]) -> bytes:
+                    missing_attitudes: list[str], *,
+                    field_label: str = "calibrated field direction in sensor axes") -> bytes:
     """Azimuth/elevation map of the ~100 equal-area coverage cells, coloured by sample count; empty cells marked."""
-    panels = [("calibrated field direction in sensor axes", field_counts, missing_field)]
+    panels = [(field_label, field_counts, missing_field)]
     if gravity_counts is not None:
         panels.append(("gravity direction in body axes (attitude; +z = level)", gravity_counts, missing_attitudes))
     fig = new_figure(11, 4.4 * len(panels) + 0.4)
@@ -255,7 +282,7 @@ def coverage_figure(field_counts: np.ndarray, missing_field: list[str], gravity_
                        interpolation="nearest")
         empty = counts < quality.COVERAGE_MIN_SAMPLES
         ax.plot(lon_c[empty], lat_c[empty], "x", color="#d62728", ms=7, mew=1.6,
-                label=f"missing cell ({int(empty.sum())} of {counts.size})")
+                label=f"empty cell ({int(empty.sum())} of {counts.size})")
         ax.plot(lon_c[~empty], lat_c[~empty], ".", color="k", ms=2, label="covered cell centre")
         for name, (lo, la) in {"+x": (0, 0), "-x": (180, 0), "+y": (90, 0), "-y": (-90, 0), "+z": (0, 90),
                                "-z": (0, -90)}.items():
@@ -267,13 +294,11 @@ def coverage_figure(field_counts: np.ndarray, missing_field: list[str], gravity_
         ax.set_yticks(range(-90, 91, 30))
         ax.set_xlabel("azimuth atan2(y, x) (deg)")
         ax.set_ylabel("elevation asin(z/|v|) (deg)")
-        cov = 100 * float(np.mean(~empty))
-        miss = ", ".join(missing) if missing else "none"
-        ax.set_title(f"{title}: {cov:.0f}% of cells covered; missing regions: {miss}", fontsize=9)
+        ax.set_title(coverage_title(title, counts, missing), fontsize=9)
         ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
         cb = fig.colorbar(im, ax=ax, shrink=0.9)
         cb.set_label("samples per cell")
-    fig.suptitle("Sphere coverage (equal-area cells; an x marks an orientation never visited)")
+    fig.suptitle("Sphere coverage (equal-area cells; an x marks a cell no sample fell in)")
     return to_png(fig)
 
 

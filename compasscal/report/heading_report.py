@@ -22,19 +22,17 @@ import numpy as np
 from ..calibration import Calibration
 from ..heading_table import HeadingTable
 from ..recording import Recording
-from .figures import AFTER, BEFORE, MAX_POINTS, REFERENCE, decimate, new_figure, to_png
+from matplotlib.figure import Figure as MplFigure
+
+from .figures import AFTER, BEFORE, MAX_POINTS, break_at_wraps, decimate, new_figure, to_png, x_axis
 from .metrics import reference_deviation
 from .page import Figure, Section, esc, fmt, num, write_page
 from .page import table as html_table
 
 TITLE = "compasscal heading report"
 FLAGGED = "#d62728"
-
-
-def _x_axis(t: np.ndarray | None, n: int) -> tuple[np.ndarray, str]:
-    if t is not None and np.asarray(t).shape == (n,):
-        return np.asarray(t, dtype=np.float64), "time (s)"
-    return np.arange(n, dtype=np.float64), "sample index"
+#: true heading: another colour and line style than the magnetic heading (AFTER, solid)
+TRUE_HEADING = "#ff7f0e"
 
 
 def _finite_or_none(value: Any) -> float | None:
@@ -100,16 +98,18 @@ def heading_report_numbers(table: HeadingTable, recording: Recording | None = No
 
 
 # ------------------------------------------------------------------------------------------------ figures
-def heading_figure(table: HeadingTable) -> bytes:
+def heading_plot(table: HeadingTable) -> MplFigure:
+    """Magnetic heading (solid) and true heading (dashed, another colour), each broken where it wraps at 0/360."""
     n = len(table)
-    x, xlabel = _x_axis(table.t_s, n)
+    x, xlabel = x_axis(table.t_s, n)
     idx = decimate(n)
     fig = new_figure(11, 4.2)
     ax = fig.subplots()
-    ax.scatter(x[idx], table.heading_mag_deg[idx], s=3, lw=0, color=AFTER, label="magnetic heading")
+    ax.plot(*break_at_wraps(x[idx], table.heading_mag_deg[idx]), lw=0.9, ls="-", color=AFTER,
+            label="magnetic heading")
     if table.heading_true_deg is not None:
-        ax.scatter(x[idx], table.heading_true_deg[idx], s=3, lw=0, color=REFERENCE,
-                   label=f"true heading (declination {table.declination_deg:+.2f} deg)")
+        ax.plot(*break_at_wraps(x[idx], table.heading_true_deg[idx]), lw=0.9, ls="--", color=TRUE_HEADING,
+                label=f"true heading (declination {table.declination_deg:+.2f} deg)")
     bad = np.flatnonzero(table.unreliable)
     if bad.size:
         sel = bad[decimate(bad.size)]
@@ -123,17 +123,23 @@ def heading_figure(table: HeadingTable) -> bytes:
     ax.legend(loc="upper right", fontsize=8, markerscale=3)
     ax.set_title("tilt-compensated heading" + (" (level assumed: no accelerometer)" if table.level_assumed else ""),
                  fontsize=10)
-    return to_png(fig)
+    return fig
 
 
-def attitude_figure(table: HeadingTable) -> bytes:
+def heading_figure(table: HeadingTable) -> bytes:
+    return to_png(heading_plot(table))
+
+
+def attitude_plot(table: HeadingTable) -> MplFigure:
+    """Pitch and roll; roll is broken where it wraps at +-180 deg (upside down) rather than drawn across."""
     n = len(table)
-    x, xlabel = _x_axis(table.t_s, n)
+    x, xlabel = x_axis(table.t_s, n)
     idx = decimate(n)
     fig = new_figure(11, 3.6)
     ax = fig.subplots()
     ax.plot(x[idx], table.pitch_deg[idx], lw=0.8, color=AFTER, label="pitch (nose up +)")
-    ax.plot(x[idx], table.roll_deg[idx], lw=0.8, color=BEFORE, label="roll (right wing down +)")
+    ax.plot(*break_at_wraps(x[idx], table.roll_deg[idx]), lw=0.8, ls="-.", color=BEFORE,
+            label="roll (right wing down +)")
     ax.axhline(0, color="0.5", lw=0.6)
     ax.set_ylabel("angle (deg)")
     ax.set_xlabel(xlabel)
@@ -141,12 +147,16 @@ def attitude_figure(table: HeadingTable) -> bytes:
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("pitch and roll " + ("(assumed level: no accelerometer)" if table.level_assumed
                                       else "from the accelerometer"), fontsize=10)
-    return to_png(fig)
+    return fig
+
+
+def attitude_figure(table: HeadingTable) -> bytes:
+    return to_png(attitude_plot(table))
 
 
 def disturbance_figure(table: HeadingTable) -> bytes:
     n = len(table)
-    x, xlabel = _x_axis(table.t_s, n)
+    x, xlabel = x_axis(table.t_s, n)
     idx = decimate(n)
     ftol = float(table.thresholds.get("field_tolerance_pct", float("nan")))
     dtol = float(table.thresholds.get("dip_tolerance_deg", float("nan")))
@@ -181,7 +191,7 @@ def disturbance_figure(table: HeadingTable) -> bytes:
 
 def reference_figure(table: HeadingTable, ref: dict[str, Any]) -> bytes:
     n = len(table)
-    x, xlabel = _x_axis(table.t_s, n)
+    x, xlabel = x_axis(table.t_s, n)
     idx = decimate(n)
     fig = new_figure(11, 4.0)
     ax = fig.subplots()
@@ -262,15 +272,22 @@ def write_heading_report(table: HeadingTable, recording: Recording, calibration:
     numbers = heading_report_numbers(table, recording)
     ref = _reference(table, recording)
     decimated = f" At most {MAX_POINTS} evenly spaced samples are drawn." if n > MAX_POINTS else ""
+    _, x_label = x_axis(table.t_s, n)
+    against = "time" if x_label.startswith("time") else "sample number (the recording has no time stamps)"
+    heading_note = ('<p class="note">Magnetic heading (tilt-compensated with the accelerometer\'s pitch and roll, '
+                    'solid) and, with location and date, true heading = magnetic + declination (dashed), against '
+                    f'<span data-key="x_axis">{esc(x_label)}</span>.</p>')
     sections = [
         Section("Summary", _summary_html(table, numbers, calibration, recording), anchor="summary"),
-        Section("Heading", '<p class="note">Magnetic heading (tilt-compensated with the accelerometer\'s pitch and '
-                'roll) and, with location and date, true heading = magnetic + declination.</p>',
-                [Figure("heading", heading_figure(table), "Magnetic and true heading against time." + decimated)],
-                anchor="heading"),
-        Section("Pitch and roll", "", [Figure("attitude", attitude_figure(table),
-                                              "Pitch and roll used for the tilt compensation." + decimated)],
-                anchor="attitude"),
+        Section("Heading", heading_note,
+                [Figure("heading", heading_figure(table), f"Magnetic and true heading against {against}."
+                        + decimated)], anchor="heading"),
+    ]
+    if not table.level_assumed:  # without an accelerometer pitch and roll are zero by assumption: nothing to draw
+        sections.append(Section("Pitch and roll", "", [Figure("attitude", attitude_figure(table),
+                                                              "Pitch and roll used for the tilt compensation."
+                                                              + decimated)], anchor="attitude"))
+    sections += [
         Section("Disturbance indicators",
                 '<p class="note">A local disturbance (iron nearby, a current) changes |b| and the dip angle; samples '
                 'beyond either threshold are flagged <em>disturbed</em> and drawn in red.</p>',

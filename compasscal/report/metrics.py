@@ -272,9 +272,9 @@ def compute(run) -> dict[str, Any]:
     sweep = ta["sweep_deg"] or 0.0
     is_turn = level and sweep >= TURN_MIN_SWEEP_DEG
     turn_why = (f"level ({level_why}) and the heading sweeps {sweep:.0f} deg" if is_turn else
-                f"not a constant-rate level turn ({level_why}; heading sweep {sweep:.0f} deg, needs level and >= "
-                f"{TURN_MIN_SWEEP_DEG:g} deg): the deviation from uniform rotation is not meaningful here")
-    heading: dict[str, Any] = {"method": h_method, "time_axis": "t (s)" if t is not None else "sample index",
+                f"{level_why}; heading sweep {sweep:.0f} deg; a turn is level and sweeps >= "
+                f"{TURN_MIN_SWEEP_DEG:g} deg")
+    heading: dict[str, Any] = {"method": h_method, "time_axis": "t (s)" if t is not None else "sample",
                                "turn": {"applicable": bool(is_turn), "why": turn_why, "before": tb, "after": ta},
                                "reference": None, "before_deg": hb, "after_deg": ha, "t": t}
     if rec.reference_heading_deg is not None and np.isfinite(rec.reference_heading_deg).any():

@@ -38,6 +38,11 @@ pre { white-space: pre-wrap; overflow-wrap: anywhere; background: #f7f7f7; paddi
 .note { color: #555; font-size: .92em; }
 nav a { margin-right: 1em; }
 footer { margin-top: 3em; font-size: .85em; color: #666; }
+.verdict { border: 2px solid; border-radius: 6px; padding: .6em 1em; margin: 1em 0; }
+.verdict.accepted { border-color: #2ca02c; background: #eef8ee; }
+.verdict.refused { border-color: #d62728; background: #fdeeee; }
+.verdict h2 { margin: 0 0 .3em; border: 0; font-size: 1.3em; }
+.verdict ul { margin: .3em 0; }
 """
 
 
@@ -124,6 +129,22 @@ def table(rows: Iterable[Sequence[str]], header: Sequence[str] | None = None, *,
                 cells.append(f"<td>{esc(c)}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
+    return "\n".join(out)
+
+
+def verdict_html(accepted: bool, headline: str, details: Sequence[str] = (), next_steps: Sequence[str] = ()) -> str:
+    """The box at the top of a report: accepted or refused (``data-key="verdict"``, value ``accepted`` or
+    ``refused``), a one-line headline, details and what to do next. ``details`` and ``next_steps`` are trusted HTML
+    (escape text with ``esc``; a command in ``<code>``)."""
+    state = "accepted" if accepted else "refused"
+    out = [f'<div class="verdict {state}" data-key="verdict" data-value="{state}">',
+           f'<h2>{"Accepted" if accepted else "Refused"}: <span data-key="verdict_headline">{esc(headline)}</span></h2>']
+    if details:
+        out.append("<ul>" + "".join(f"<li>{d}</li>" for d in details) + "</ul>")
+    if next_steps:
+        out.append('<p><b>Next:</b></p><ul data-key="next_steps">' + "".join(f"<li>{n}</li>" for n in next_steps)
+                   + "</ul>")
+    out.append("</div>")
     return "\n".join(out)
 
 

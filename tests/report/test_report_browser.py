@@ -23,7 +23,8 @@ def test_real_report_opens_in_chromium(browser, tomi_run, tmp_path):
     page = write_calibration_report(tomi_run, tmp_path / "rep")
     check = browser.check(page, screenshot=False)
     assert check.errors == [] and check.stderr_errors == []
-    assert check.images == 6 and check.broken == 0
+    # mag only, no turn, no reference: Fig. 6 does not apply and is left out
+    assert check.images == 5 and check.broken == 0
 
 
 def test_checker_catches_a_javascript_error(browser, tmp_path):

@@ -7,7 +7,8 @@ import pytest
 
 from compasscal.cli.main import main
 from compasscal.io.csv import write_table
-from compasscal.report import Figure, Section, html_page, num, table, write_calibration_report, write_page
+from compasscal.report import (Figure, Section, html_page, num, report_metrics, table, write_calibration_report,
+                               write_page)
 from compasscal.report.figures import MAX_POINTS, decimate, new_figure, to_png
 from compasscal.report.page import fmt
 from compasscal.simulation import scenario
@@ -17,19 +18,27 @@ from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest
 FIGURES = ("components", "horizontal", "heading", "clouds", "coverage", "residual")
 
 
+def expected_figures(run) -> tuple[str, ...]:
+    """The figures that apply: Fig. 6 (heading) only for a constant-rate level turn or with a reference heading."""
+    hd = report_metrics(run)["heading"]
+    applies = hd["turn"]["applicable"] or hd["reference"] is not None
+    return tuple(f for f in FIGURES if f != "heading" or applies)
+
+
 def _check_report(run, directory):
     page = write_calibration_report(run, directory)
     assert page == directory / "index.html"
+    figures = expected_figures(run)
     names = sorted(p.name for p in directory.iterdir())
-    assert names == sorted([f"{f}.png" for f in FIGURES] + ["index.html", "report_metrics.json"]), names
-    for f in FIGURES:
+    assert names == sorted([f"{f}.png" for f in figures] + ["index.html", "report_metrics.json"]), names
+    for f in figures:
         size, std = png_stats(directory / f"{f}.png")
         assert size[0] >= 600 and size[1] >= 350, (f, size)
         assert std > 10, f"{f}.png looks blank (grey std {std:.1f})"
     doc = parse_page(page)
     # self-contained: every image embedded and identical to the PNG beside the page, no scripts, no remote links
-    assert len(doc.images) == len(FIGURES)
-    on_disk = {(directory / f"{f}.png").read_bytes() for f in FIGURES}
+    assert len(doc.images) == len(figures)
+    on_disk = {(directory / f"{f}.png").read_bytes() for f in figures}
     for src in doc.images:
         assert src.startswith("data:image/png;base64,")
         assert base64.b64decode(src.split(",", 1)[1]) in on_disk
@@ -72,7 +81,19 @@ def _check_report(run, directory):
     assert shown("section_before_eccentricity") == fmt(s["eccentricity"], 4)
     if metrics["horizontal"]["after"] is not None:
         assert shown("horizontal_after_flattening") == fmt(metrics["horizontal"]["after"]["flattening"], 4)
-    assert shown("turn_after_rms_deg") == fmt(metrics["heading"]["turn"]["after"]["rms_deg"], 4)
+    if metrics["heading"]["turn"]["applicable"]:
+        assert shown("turn_after_rms_deg") == fmt(metrics["heading"]["turn"]["after"]["rms_deg"], 4)
+    else:  # no figure or table row under a caption saying it is not meaningful
+        assert "turn_after_rms_deg" not in values
+        assert "not meaningful" not in page.read_text(encoding="utf-8")
+    # the verdict box comes first and states the predicted heading error
+    assert values["verdict"]["value"] == "accepted"
+    text = page.read_text(encoding="utf-8")
+    assert text.index('data-key="verdict"') < text.index("<nav>")
+    pred = q.get("predicted_heading_error_deg") or {}
+    if pred.get("level") is not None:
+        assert f"{fmt(pred['level'], 2)} deg level" in values["verdict_headline"]["text"]
+    assert "compasscal export cal.json --format ardupilot" in values["next_steps"]["text"]
     # atomic writes leave no temporary files behind
     assert not list(directory.glob(".*.tmp"))
     return page, doc, metrics
