@@ -36,6 +36,12 @@ def test_core_dependencies_and_extras():
     lock = {ln.split("==")[0].lower() for ln in (ROOT / "requirements.lock").read_text().splitlines()
             if "==" in ln and not ln.startswith("#")}
     assert {"pyulog", "pymavlink", "rosbags", "matplotlib", "numpy", "scipy", "starlette", "uvicorn", "pyserial"} <= lock
+    # the docs extra is pinned, and locked at the same versions (CI builds the site with them: tests/test_docs.py)
+    docs = dict(d.split("==") for d in extras["docs"])
+    assert set(docs) == {"mkdocs", "mkdocs-material", "mkdocstrings", "mkdocstrings-python"}
+    locked = dict(ln.split("==") for ln in (ROOT / "requirements.lock").read_text().splitlines()
+                  if "==" in ln and not ln.startswith("#"))
+    assert all(locked.get(name) == version for name, version in docs.items()), (docs, locked)
 
 
 def test_missing_extra_is_one_line_naming_the_pip_command(monkeypatch, capsys):

@@ -1,0 +1,146 @@
+"""The documentation site: ``mkdocs build --strict`` passes (any warning fails: a broken link, a page left out of
+the navigation, a docstring mkdocstrings cannot render), and every tutorial's commands work as written.
+
+The commands are the ```` ```sh ```` blocks of each page, run in order in a fresh directory, one line each:
+``# exit N`` at the end of a line is the exit code it must give (default 0), a trailing ``&`` starts it in the
+background (stopped with Ctrl-C, SIGINT, when the page is done), ```` ```python title="NAME" ```` blocks are written
+to ``NAME`` and untitled ```` ```python ```` blocks are run. ``../shared/data`` is the shared data beside the
+repository; the live page's port is replaced by a free one.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+SHARED = (ROOT / ".." / "shared" / "data").resolve()
+DOCS_PACKAGES = ("mkdocs", "mkdocstrings", "mkdocstrings_handlers.python", "material")
+BLOCK = re.compile(r"^```(\w+)([^\n]*)\n(.*?)^```", re.M | re.S)
+EXIT = re.compile(r"\s+#\s*exit\s+(\d+)\s*$")
+PAGES = sorted(p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md"))
+#: the port the live tutorial names
+LIVE_PORT = "8765"
+
+
+def _require_mkdocs() -> None:
+    missing = [m for m in DOCS_PACKAGES if importlib.util.find_spec(m.split(".")[0]) is None
+               or importlib.util.find_spec(m) is None]
+    if missing:
+        msg = f"{', '.join(missing)} not installed (pip install -e '.[docs]')"
+        if os.environ.get("CI"):
+            pytest.fail(msg + " but CI is set: the docs build is part of CI")
+        pytest.skip(msg + "; this test fails instead when CI is set")
+
+
+def test_docs_build_strict(tmp_path):
+    _require_mkdocs()
+    site = tmp_path / "site"
+    start = time.monotonic()
+    res = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
+                          str(ROOT / "mkdocs.yml"), "--site-dir", str(site)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    elapsed = time.monotonic() - start
+    assert res.returncode == 0, res.stderr[-4000:]
+    assert not re.search(r"^(WARNING|ERROR)", res.stderr, re.M), res.stderr[-4000:]
+    # every page was built, and the API reference holds the docstrings, not just a heading
+    for page in PAGES:
+        built = site / (page[:-3] + "/index.html" if page != "index.md" else "index.html")
+        assert built.exists(), page
+    pipeline = (site / "reference" / "pipeline" / "index.html").read_text(encoding="utf-8")
+    assert "run_calibration" in pipeline and "raise FitRefused" in pipeline
+    assert "compute_heading" in (site / "reference" / "heading_table" / "index.html").read_text(encoding="utf-8")
+    print(f"mkdocs build --strict: {elapsed:.1f} s")
+
+
+# ------------------------------------------------------------------------------------------------ tutorials
+def _free_port() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return str(s.getsockname()[1])
+
+
+def _steps(text: str) -> list[tuple[str, str, str]]:
+    """(kind, name, body) in page order: ("run", "", command line), ("file", name, text), ("python", "", code)."""
+    steps = []
+    for lang, info, body in BLOCK.findall(text):
+        if lang == "sh":
+            steps += [("run", "", ln.strip()) for ln in body.splitlines() if ln.strip()]
+        elif lang == "python":
+            title = re.search(r'title="([^"]+)"', info)
+            steps.append(("file", title.group(1), body) if title else ("python", "", body))
+    return steps
+
+
+def _output_path(cmd: str) -> str | None:
+    words = shlex.split(cmd.split(" #")[0])
+    for flag in ("-o", "--output"):
+        if flag in words[:-1]:
+            return words[words.index(flag) + 1]
+    return None
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Ctrl-C, as the tutorial says, to the process group this test started; killed if it does not stop."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if "```sh" in (DOCS / p).read_text(encoding="utf-8")])
+def test_tutorial_commands_work_as_written(page, tmp_path):
+    text = (DOCS / page).read_text(encoding="utf-8")
+    if "../shared/data" in text and not SHARED.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"{SHARED} is missing but CI is set")
+        pytest.skip(f"{page} uses ../shared/data, which is absent; this test fails instead when CI is set")
+    port = _free_port()
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    env.pop("CI", None)  # the commands run as a user runs them
+    background: list[subprocess.Popen] = []
+    try:
+        for kind, name, body in _steps(text):
+            if kind == "file":
+                (tmp_path / name).write_text(body, encoding="utf-8")
+                continue
+            if kind == "python":
+                res = subprocess.run([sys.executable, "-"], input=body, cwd=tmp_path, env=env,
+                                     capture_output=True, text=True, timeout=300)
+                assert res.returncode == 0, f"{page}: python block failed:\n{body}\n{res.stderr[-3000:]}"
+                continue
+            m = EXIT.search(body)
+            want = int(m.group(1)) if m else 0
+            cmd = EXIT.sub("", body).replace("../shared/data", str(SHARED)).replace(LIVE_PORT, port)
+            if cmd.endswith("&"):
+                background.append(subprocess.Popen(cmd[:-1], shell=True, cwd=tmp_path, env=env,
+                                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                                   start_new_session=True))
+                continue
+            res = subprocess.run(cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True,
+                                 timeout=300)
+            assert res.returncode == want, (f"{page}: `{body}` exited {res.returncode}, the page says {want}:\n"
+                                            f"{res.stderr[-3000:]}")
+            out = _output_path(body)
+            if out is not None and want == 0:  # (simulate --scenario vehicle writes <stem>_bench.csv, ...)
+                written = (tmp_path / out).exists() or any(tmp_path.glob(Path(out).stem + "_*"))
+                assert written, f"{page}: `{body}` did not write {out}"
+            if want != 0 and out is not None and "calibrate" in body:
+                assert not (tmp_path / out).exists(), f"{page}: `{body}` refused but wrote {out}"
+    finally:
+        for proc in background:
+            _stop(proc)
