@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("apply", help="apply a calibration file to a recording",
                        description="Write calibrated readings W @ (raw - o); rows with NaN stay NaN.")
     p.add_argument("calibration", help="calibration file (compasscal/1 JSON)")
-    p.add_argument("input", help="recording to calibrate")
+    p.add_argument("input", help="recording to calibrate; '-' reads a CSV from standard input")
     p.add_argument("-o", "--output", required=True, help="CSV to write (t, mx, my, mz, [ax, ay, az, gx, gy, gz])")
     add_input_options(p)
     p.set_defaults(func=run)

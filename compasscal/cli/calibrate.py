@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="fit a calibration to a recording",
                        description="Fit hard iron, soft iron, scale and (with an accelerometer) the mag-to-body "
                                    "rotation; refuse what the data do not support.")
-    p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag")
+    p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag; "
+                                            "'-' reads a CSV from standard input")
     p.add_argument("--example", action="store_true",
                    help="calibrate a simulated example (the paper's compass, Table 1 distortions; not a real "
                         "recording) and write a report")

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import warnings
+from dataclasses import replace
+from typing import Callable
 
 from ..recording import Recording
 from ..errors import InputError
@@ -37,6 +41,28 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
                        help="the same for the accelerometer and gyro (default: same as --axes)")
 
 
+#: the recording's source when it came from standard input ("-")
+STDIN_SOURCE = "<standard input>"
+
+
+def _read_stdin(read: Callable[[str], Recording]) -> Recording:
+    """``-``: the recording (a CSV table, as in a file) from standard input. The readers take a path, so the bytes
+    go to a private temporary file first; the recording names standard input as its source."""
+    if sys.stdin is None or sys.stdin.isatty():
+        raise InputError("'-' reads the recording from standard input, which is a terminal: pipe a CSV in, "
+                         "e.g. 'compasscal calibrate - < rec.csv'")
+    data = sys.stdin.buffer.read()
+    if not data:
+        raise InputError("'-': standard input is empty: pipe a CSV recording in, e.g. 'compasscal calibrate - < rec.csv'")
+    with tempfile.TemporaryDirectory(prefix="compasscal-stdin-") as tmp:
+        path = os.path.join(tmp, "stdin")
+        with open(path, "wb") as handle:
+            handle.write(data)
+        rec = read(path)
+    # a CSV read from a file is known as one by its name; this one has none
+    return replace(rec, source=STDIN_SOURCE, metadata={"format": "csv", **(rec.metadata or {})})
+
+
 def load_input(args: argparse.Namespace, path: str) -> Recording:
     """Read ``path`` with the input options and map its axes to body FRD.
 
@@ -47,8 +73,13 @@ def load_input(args: argparse.Namespace, path: str) -> Recording:
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        rec = read_recording(path, columns=args.columns, units=args.units, accel_units=args.accel_units,
-                             gyro_units=args.gyro_units, instance=args.instance)
+        if path == "-":
+            rec = _read_stdin(lambda p: read_recording(p, columns=args.columns, units=args.units,
+                                                       accel_units=args.accel_units, gyro_units=args.gyro_units,
+                                                       instance=args.instance))
+        else:
+            rec = read_recording(path, columns=args.columns, units=args.units, accel_units=args.accel_units,
+                                 gyro_units=args.gyro_units, instance=args.instance)
     auto = not (args.mag_axes or args.accel_axes) and rec.metadata.get("axes") == "flu"
     for w in caught:
         # the reader's advice to pass --axes is moot once the user has, or once it is applied here

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
+from typing import TextIO
 
+from ..calibration import jsonable
 from ..errors import InputError
 from ..flight import run_flight
 from ..flight.linear import STRUCTURES
@@ -39,6 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lag", type=float, default=None, help="magnetometer-to-attitude lag, s (default: estimated)")
     p.add_argument("--report", default=None, metavar="DIR", help="write an HTML report with figures into DIR")
     p.add_argument("--units", default=None, help="magnetometer unit of a CSV (default: from its header, else uT)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON document on standard output: the calibration (compasscal/1), or with "
+                        "--instance all {compasses: {N: calibration}, refused: {N: reason}, trusted: N}; the "
+                        "summary and messages go to standard error")
     p.set_defaults(func=run)
 
 
@@ -46,7 +54,7 @@ def _lag_tag(lag: dict) -> str:
     return "" if lag.get("estimated") else (" (given)" if lag.get("given") else " (not resolved by the flight)")
 
 
-def _print_result(result) -> None:
+def _print_result(result, out: TextIO) -> None:
     for inst, r in sorted(result.compasses.items()):
         f = r.fit
         mg = convert_field(1.0, f.units, "mgauss")
@@ -57,27 +65,27 @@ def _print_result(result) -> None:
         print(f"compass {inst}: model {f.structure}{' + interference' if f.with_signal else ''}{term}; held-back "
               f"residual {f.heldout_rms * mg:.1f} mGauss, predicted heading error {f.predicted_heading_error_deg:.2f} "
               f"deg, lag {f.lag_s * 1e3:.0f} ms{_lag_tag(f.lag)}, attitude "
-              f"coverage {f.coverage:.0%}, mounting rotation {f.rotation_deg:.1f} deg")
+              f"coverage {f.coverage:.0%}, mounting rotation {f.rotation_deg:.1f} deg", file=out)
         print("  models (held-back residual before modelling the logged yaw's wander, mGauss): " + ", ".join(
             f"{sc.name} {sc.heldout_rms * mg:.1f}" if sc.determined else f"{sc.name} undetermined"
-            for sc in f.scores))
-        print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg")
+            for sc in f.scores), file=out)
+        print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg", file=out)
         for note in f.notes:
-            print(f"  note: {note}")
+            print(f"  note: {note}", file=out)
     for inst, why in sorted(result.refused.items()):
-        print(f"compass {inst}: refused: {why}")
+        print(f"compass {inst}: refused: {why}", file=out)
     for pair in result.inter_compass:
         a, b = pair["compasses"]
         print(f"compasses {a} and {b}: angle between their fields median {pair['median_deg']:.1f} deg (95 % "
               f"{pair['p95_deg']:.1f}) after calibration, {pair['median_before_deg']:.1f} deg raw (onboard "
-              "calibration undone)")
+              "calibration undone)", file=out)
     if len(result.compasses) > 1:
-        print(f"trust compass {result.trusted} (lowest held-back residual)")
+        print(f"trust compass {result.trusted} (lowest held-back residual)", file=out)
     yr = result.yaw_reference
     if yr.get("course_check") == "done":
         print(f"reference: logged yaw - GPS course in straight flight: median {yr['yaw_minus_course_median_deg']:.1f}"
-              f" deg over {yr['straight_samples']} samples ({yr['caveat']})")
-    print(f"reference: {yr['note']}")
+              f" deg over {yr['straight_samples']} samples ({yr['caveat']})", file=out)
+    print(f"reference: {yr['note']}", file=out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,17 +105,26 @@ def run(args: argparse.Namespace) -> int:
     if not result.compasses:
         raise InputError("no compass could be calibrated: " + "; ".join(f"{k}: {v}"
                                                                         for k, v in result.refused.items()))
-    _print_result(result)
+    talk = sys.stderr if args.json else sys.stdout
+    _print_result(result, talk)
     out = Path(args.output)
     if instance == "all":
         out.mkdir(parents=True, exist_ok=True)
         for inst, r in sorted(result.compasses.items()):
             r.calibration.save(out / f"compass{inst}.json")
-        print(f"calibrations -> {out}/compass<N>.json")
+        print(f"calibrations -> {out}/compass<N>.json", file=talk)
     else:
         result.compasses[int(instance)].calibration.save(out)
-        print(f"calibration -> {out}")
+        print(f"calibration -> {out}", file=talk)
     if args.report:
         from ..report.flight_report import write_flight_report  # matplotlib: loaded only when needed
-        print(f"report -> {write_flight_report(result, args.report)}")
+        print(f"report -> {write_flight_report(result, args.report)}", file=talk)
+    if args.json:  # after the files: a closed pipe must not cost the user the calibration
+        if instance == "all":
+            doc = {"compasses": {str(i): r.calibration.to_dict() for i, r in sorted(result.compasses.items())},
+                   "refused": {str(i): why for i, why in sorted(result.refused.items())}, "trusted": result.trusted}
+            sys.stdout.write(json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n")
+        else:
+            sys.stdout.write(result.compasses[int(instance)].calibration.to_json())
+        sys.stdout.flush()
     return 0

@@ -32,7 +32,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         description="Apply a calibration to a recording and compute per-sample magnetic heading (tilt from the "
                     "accelerometer, level if there is none) and, with location and date (options or the log's GPS), "
                     "true heading from the geomagnetic model; flag disturbed and unreliable samples.")
-    parser.add_argument("recording", help="recording (CSV or log)")
+    parser.add_argument("recording", help="recording (CSV or log); '-' reads a CSV from standard input")
     parser.add_argument("--cal", required=True, metavar="CAL.json", help="calibration file (compasscal/1)")
     parser.add_argument("--lat", type=float, default=None, help="latitude, deg (default: from the log's GPS)")
     parser.add_argument("--lon", type=float, default=None, help="longitude, deg east (default: from the log's GPS)")
