@@ -1,7 +1,9 @@
 """The documentation site: ``mkdocs build --strict`` passes (any warning fails: a broken link, a page left out of
 the navigation, a docstring mkdocstrings cannot render), and every tutorial's commands work as written.
 
-The commands are the ```` ```sh ```` blocks of each page, run in order in a fresh directory, one line each:
+The commands are the ```` ```sh ```` blocks of each page, run in order in a fresh directory, one line each (a
+plain ``compasscal ...`` line through ``compasscal.cli.main.main`` in this process, a line with a pipe,
+redirection or ``&`` in a shell):
 ``# exit N`` at the end of a line is the exit code it must give (default 0), a trailing ``&`` starts it in the
 background (stopped with Ctrl-C, SIGINT, when the page is done), ```` ```python title="NAME" ```` blocks are written
 to ``NAME`` and untitled ```` ```python ```` blocks are run. ``../shared/data`` is the shared data beside the
@@ -102,8 +104,26 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=5)
 
 
+def _run_command(cmd: str, cwd: Path, env: dict, monkeypatch, capfd) -> tuple[int, str]:
+    """Exit code and standard error of one command line. A plain ``compasscal ...`` line runs in this process
+    (``main``, as the console script does: the same code without a second of interpreter start-up per command);
+    a line with a pipe or redirection runs in a shell."""
+    if cmd.startswith("compasscal ") and not re.search(r"[|<>&;$`]", cmd):
+        from compasscal.cli.main import main
+
+        monkeypatch.chdir(cwd)
+        capfd.readouterr()
+        try:
+            rc = main(shlex.split(cmd)[1:])
+        except SystemExit as exit_:  # argparse
+            rc = exit_.code if isinstance(exit_.code, int) else 2
+        return rc, capfd.readouterr().err
+    res = subprocess.run(cmd, shell=True, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    return res.returncode, res.stderr
+
+
 @pytest.mark.parametrize("page", [p for p in PAGES if "```sh" in (DOCS / p).read_text(encoding="utf-8")])
-def test_tutorial_commands_work_as_written(page, tmp_path):
+def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
     text = (DOCS / page).read_text(encoding="utf-8")
     if "../shared/data" in text and not SHARED.is_dir():
         if os.environ.get("CI"):
@@ -131,10 +151,8 @@ def test_tutorial_commands_work_as_written(page, tmp_path):
                                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                                    start_new_session=True))
                 continue
-            res = subprocess.run(cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True,
-                                 timeout=300)
-            assert res.returncode == want, (f"{page}: `{body}` exited {res.returncode}, the page says {want}:\n"
-                                            f"{res.stderr[-3000:]}")
+            rc, err = _run_command(cmd, tmp_path, env, monkeypatch, capfd)
+            assert rc == want, f"{page}: `{body}` exited {rc}, the page says {want}:\n{err[-3000:]}"
             out = _output_path(body)
             if out is not None and want == 0:  # (simulate --scenario vehicle writes <stem>_bench.csv, ...)
                 written = (tmp_path / out).exists() or any(tmp_path.glob(Path(out).stem + "_*"))
