@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,9 @@ import numpy as np
 from .. import quality
 from ..atomic import write_text_atomic
 from ..calibration import jsonable
+from ..errors import ExportError
+from ..export import export_text
+from ..export.rotation import RotationLossError
 from ..summary import format_calibration
 from . import figures
 from .metrics import compute, format_report_metrics, report_metrics
@@ -165,13 +169,38 @@ def _accepted_verdict_html(cal, calibration_path: str | None) -> str:
                f"{esc(fmt(q.get('field_coverage_pct'), 3))} % of cells."]
     if cal.warnings:
         details.append(f'<a href="#warnings">{len(cal.warnings)} warning(s)</a>: read them before flying on it.')
-    cal_arg = calibration_path or "cal.json"
+    cal_arg = shlex.quote(calibration_path or "cal.json")
     saved = "" if calibration_path else " (after saving the calibration with <code>-o cal.json</code>)"
-    steps = [f"ArduPilot: <code>compasscal export {esc(cal_arg)} --format ardupilot -o compass.param</code>{saved}",
-             f"PX4: <code>compasscal export {esc(cal_arg)} --format px4 -o compass.params</code>",
+    steps = [_export_step(cal, "ardupilot", "ArduPilot", cal_arg, "compass.param") + saved,
+             _export_step(cal, "px4", "PX4", cal_arg, "compass.params"),
              f"Heading: <code>compasscal heading RECORDING --cal {esc(cal_arg)} --lat LAT --lon LON --date "
              "YYYY-MM-DD</code>"]
+    if cal.units == "counts":
+        steps.append("LSB_PER_GAUSS: the magnetometer's counts per gauss at the gain it ran at, from its data sheet "
+                     "(e.g. 1090 for an HMC5883L at its default gain); the autopilots take mGauss or gauss.")
     return verdict_html(True, headline, details, steps)
+
+
+#: a field strength in gauss typical of the Earth, to try an export of a calibration in raw counts: the rotation
+#: the firmware cannot carry costs the same heading whatever the scale
+_TRIAL_GAUSS = 0.5
+
+
+def _export_step(cal, fmt: str, label: str, cal_arg: str, out_name: str) -> str:
+    """The export command that works for this calibration: tried here, so that it asks for --rotation custom when
+    the nearest orientation entry would cost more heading than export allows, and says so when export refuses."""
+    counts = cal.units == "counts"
+    options = " --counts-per-gauss LSB_PER_GAUSS" if counts else ""
+    note = ""
+    try:
+        export_text(cal, fmt, counts_per_gauss=float(cal.field_strength) / _TRIAL_GAUSS if counts else None)
+    except RotationLossError:
+        options += " --rotation custom"
+        note = " (the nearest orientation entry would leave out more heading than allowed: the exact rotation)"
+    except ExportError as err:
+        if not counts:  # with the real scale unknown, a limit on the offsets cannot be judged here
+            return f"{label}: export refuses this calibration: {esc(err)}"
+    return f"{label}: <code>compasscal export {esc(cal_arg)} --format {fmt}{options} -o {out_name}</code>{note}"
 
 
 def _left_out_html(left_out: list[str]) -> str:
@@ -225,7 +254,8 @@ def write_calibration_report(run, directory: str | os.PathLike, *, title: str | 
         + ") and has no reference heading"]
     _, x_label = figures.x_axis(t, len(rec))
     heading_section = [Section("Heading (Fig. 6)", _heading_html(metrics),
-                               [Figure("heading", figures.heading_figure(hd), "Heading before/after and its deviation")],
+                               [Figure("heading", figures.heading_figure(hd),
+                                       "Heading before/after and its deviation")],
                                anchor="heading")] if heading_applies else []
     sections = [
         Section("Summary", _quality_html(cal) + "<h3>Report metrics</h3>" + f"<pre>{esc(format_report_metrics(metrics))}</pre>",

@@ -138,7 +138,8 @@ def verdict_html(accepted: bool, headline: str, details: Sequence[str] = (), nex
     (escape text with ``esc``; a command in ``<code>``)."""
     state = "accepted" if accepted else "refused"
     out = [f'<div class="verdict {state}" data-key="verdict" data-value="{state}">',
-           f'<h2>{"Accepted" if accepted else "Refused"}: <span data-key="verdict_headline">{esc(headline)}</span></h2>']
+           f'<h2>{"Accepted" if accepted else "Refused"}: '
+           f'<span data-key="verdict_headline">{esc(headline)}</span></h2>']
     if details:
         out.append("<ul>" + "".join(f"<li>{d}</li>" for d in details) + "</ul>")
     if next_steps:

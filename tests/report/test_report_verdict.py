@@ -5,6 +5,8 @@ time axis of a recording without time stamps."""
 from __future__ import annotations
 
 import dataclasses
+import re
+import shlex
 
 import numpy as np
 import pytest
@@ -97,7 +99,9 @@ def test_accepted_verdict_names_the_saved_calibration(tmp_path, capsys):
     capsys.readouterr()
     v = parse_page(tmp_path / "rep" / "index.html").values
     assert v["verdict"]["value"] == "accepted"
-    assert f"compasscal export {cal} --format ardupilot" in v["next_steps"]["text"]
+    # raw counts: the autopilots need the sensor's scale, so the command asks for it
+    assert (f"compasscal export {shlex.quote(str(cal))} --format ardupilot --counts-per-gauss LSB_PER_GAUSS"
+            in v["next_steps"]["text"])
     # no time stamps in the CSV: the traces are drawn against the sample number, labelled so
     assert v["x_axis"]["text"] == "sample"
 
@@ -113,6 +117,24 @@ def test_heading_figure_left_out_without_turn_or_reference(tmp_path, capsys):
     v = parse_page(tmp_path / "rep" / "index.html").values
     assert "Fig. 6" in v["left_out"]["text"]
     assert v["x_axis"]["text"] == "time (s)"
+
+
+def test_suggested_export_commands_work(tmp_path, capsys, monkeypatch):
+    """A compass mounted 5 deg off: the nearest orientation entry would cost more than 1 deg of heading, so the
+    verdict's commands ask for the exact rotation, and each works as printed."""
+    csv = tmp_path / "tilted.csv"
+    assert main(["simulate", "--motion", "sphere", "-n", "1500", "--misalignment", "5", "--seed", "3",
+                 "-o", str(csv)]) == 0
+    cal = tmp_path / "cal.json"
+    assert main(["calibrate", str(csv), "-o", str(cal), "--report", str(tmp_path / "rep")]) == 0
+    steps = parse_page(tmp_path / "rep" / "index.html").values["next_steps"]["text"]
+    commands = re.findall(r"compasscal export [^\n]*?-o compass\.params?", steps)
+    assert len(commands) == 2 and all("--rotation custom" in c for c in commands), steps
+    assert main(["export", str(cal), "--format", "ardupilot", "-o", str(tmp_path / "plain.param")]) == 3
+    monkeypatch.chdir(tmp_path)            # the commands write compass.param(s) where they run
+    for command in commands:
+        assert main(shlex.split(command)[1:]) == 0, command
+    capsys.readouterr()
 
 
 # ------------------------------------------------------------------------------------------------ figure parts
