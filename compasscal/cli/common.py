@@ -53,7 +53,8 @@ def _read_stdin(read: Callable[[str], Recording]) -> Recording:
                          "e.g. 'compasscal calibrate - < rec.csv'")
     data = sys.stdin.buffer.read()
     if not data:
-        raise InputError("'-': standard input is empty: pipe a CSV recording in, e.g. 'compasscal calibrate - < rec.csv'")
+        raise InputError("'-': standard input is empty: pipe a CSV recording in, "
+                         "e.g. 'compasscal calibrate - < rec.csv'")
     with tempfile.TemporaryDirectory(prefix="compasscal-stdin-") as tmp:
         path = os.path.join(tmp, "stdin")
         with open(path, "wb") as handle:
