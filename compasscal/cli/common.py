@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -10,6 +11,8 @@ import warnings
 from dataclasses import replace
 from typing import Callable
 
+from ..atomic import check_output, check_output_dir, output_target
+from ..axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..recording import Recording
 from ..errors import InputError
 from ..units import FIELD_UNITS_UT, normalise_unit
@@ -23,7 +26,9 @@ def _unit(text: str) -> str:
 
 
 def add_input_options(parser: argparse.ArgumentParser) -> None:
-    """--units, --columns, --accel-units, --gyro-units, --instance, --axes (magnetometer), --accel-axes."""
+    """--units, --columns, --accel-units, --gyro-units, --instance, --axes (magnetometer), --accel-axes,
+    --accel-sign. A signed spec may follow --axes / --accel-axes as its own word (``--axes -x,y,z``, see
+    ``join_signed_axes``)."""
     group = parser.add_argument_group("input")
     group.add_argument("--units", type=_unit, metavar="|".join(sorted(FIELD_UNITS_UT, key=str.lower)),
                        help="magnetometer unit of the input (default: from the log, or a unit in the CSV header, "
@@ -39,6 +44,9 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
                             "or x,-y,-z")
     group.add_argument("--accel-axes", default=None, metavar="SPEC",
                        help="the same for the accelerometer and gyro (default: same as --axes)")
+    group.add_argument("--accel-sign", default="specific-force", choices=ACCEL_SIGNS,
+                       help="what the accelerometer logs: specific force (reads -g along down at rest; default) or "
+                            "the gravity direction (negated on reading; the gyro is not affected)")
 
 
 #: the recording's source when it came from standard input ("-")
@@ -91,9 +99,37 @@ def load_input(args: argparse.Namespace, path: str) -> Recording:
         print(f"note: {rec.metadata.get('format', 'the input')} data are in FLU body axes (REP-103): mapped to FRD "
               "(--axes flu); pass --axes to override", file=sys.stderr)
     if args.mag_axes or args.accel_axes:
-        from ..axes import remap
         rec = remap(rec, mag_axes=args.mag_axes, accel_axes=args.accel_axes)
-    return rec
+    return as_specific_force(rec, getattr(args, "accel_sign", "specific-force"))
+
+
+#: options whose value is an axis spec, which may start with a minus sign
+_AXES_OPTIONS = ("--axes", "--accel-axes")
+
+
+def join_signed_axes(argv: list[str]) -> list[str]:
+    """``--axes -x,y,z`` -> ``--axes=-x,y,z`` (also --accel-axes). argparse takes any word that starts with '-'
+    and is not a negative number for an option, so it would stop at ``-x,y,z`` with "expected one argument";
+    this pre-pass joins the option and the following word when that word parses as an axis spec."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        word = argv[i]
+        if word in _AXES_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and _is_spec(argv[i + 1]):
+            out.append(f"{word}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(word)
+        i += 1
+    return out
+
+
+def _is_spec(word: str) -> bool:
+    try:
+        parse_axes(word, allow_left_handed=True)  # a mirror is refused later, with its own message
+    except InputError:
+        return False
+    return True
 
 
 class Progress:
@@ -146,3 +182,37 @@ def warn_if_axes_differ(calibration, args: argparse.Namespace) -> None:
         print(f"compasscal: warning: the calibration was fitted to readings mapped with --axes {stored['mag']} "
               f"--accel-axes {stored['accel']}, these are read with --axes {input_axes(args)['mag']} --accel-axes "
               f"{input_axes(args)['accel']}: pass the same mapping", file=sys.stderr)
+
+
+def check_outputs(files=(), dirs=(), inputs=()) -> None:
+    """Check every output before the first is written: each file writable atomically and none of them an input
+    (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    files = [f for f in files if f]
+    inputs = [i for i in inputs if i]
+    for path in files:
+        check_output(path, inputs)
+    for directory in dirs:
+        if directory:
+            check_output_dir(directory)
+    targets = [output_target(f) for f in files]
+    if len(set(targets)) < len(targets):
+        raise InputError(f"two outputs name the same file ({', '.join(files)}): give each its own name")
+
+
+def check_number(option: str, value: float | None, low: float = -math.inf, high: float = math.inf,
+                 unit: str = "") -> None:
+    """InputError unless ``value`` (None: option not given) is a finite number in [low, high]."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and low <= value <= high):
+        span = (f">= {low:g}" if math.isinf(high) else f"<= {high:g}" if math.isinf(low)
+                else f"in [{low:g}, {high:g}]")
+        raise InputError(f"{option} {value:g}: expected a finite number {span}{' ' + unit if unit else ''}")
+
+
+def check_location(lat: float | None, lon: float | None, alt_km: float | None = None) -> None:
+    """Latitude -90..90 and longitude -180..360 deg (east positive), a finite height (its range is the field
+    model's to judge: it may be extrapolated on request)."""
+    check_number("--lat", lat, -90.0, 90.0, "deg")
+    check_number("--lon", lon, -180.0, 360.0, "deg")
+    check_number("--alt-km", alt_km, unit="km above the WGS84 ellipsoid")

@@ -8,6 +8,7 @@ import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
 from ..export.rotation import ROTATION_MODES
+from .common import check_outputs
 
 
 def _instance(text: str) -> int | str:
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
                             sysid=args.sysid, compid=args.compid)
     if args.json and args.output == "-":
         raise ExportError("--json prints its document on standard output; write the file with -o FILE")
+    check_outputs(files=[None if args.output == "-" else args.output], inputs=list(args.calibration))
     cals = [Calibration.load(path) for path in args.calibration]
     if every:
         notes = export_calibrations(cals, args.export_format, args.output, counts_per_gauss=args.counts_per_gauss,

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 import numpy as np
 
 from ..errors import InputError
 from ..flight.inputs import recording_signal
-from .common import add_input_options, adopt_calibration_units, load_input, warn_if_axes_differ
+from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
+                     load_input, warn_if_axes_differ)
 
 
 def parse_date(text: str | None):
@@ -70,13 +70,10 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.lat is None) != (args.lon is None):
         raise InputError("give both --lat and --lon (or neither, to use the log's GPS)")
-    for name, value, low, high in (("--lat", args.lat, -90.0, 90.0), ("--lon", args.lon, -180.0, 360.0)):
-        if value is not None and not (math.isfinite(value) and low <= value <= high):
-            raise InputError(f"{name} {value}: expected degrees in [{low:g}, {high:g}]")
-    for name, value in (("--field-tolerance-pct", args.field_tolerance_pct),
-                        ("--dip-tolerance-deg", args.dip_tolerance_deg)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise InputError(f"{name} {value}: expected a positive number")
+    check_location(args.lat, args.lon, args.alt_km)
+    check_number("--field-tolerance-pct", args.field_tolerance_pct, 1e-6, 1e3, "%")
+    check_number("--dip-tolerance-deg", args.dip_tolerance_deg, 1e-6, 90.0, "deg")
+    check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
     calibration = Calibration.load(args.cal)
     warn_if_axes_differ(calibration, args)
     recording = adopt_calibration_units(load_input(args, args.recording), calibration.units)
@@ -88,18 +85,21 @@ def run(args: argparse.Namespace) -> int:
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
         signal=signal)
-    if args.output:
-        write_table(args.output, table.columns())
-    out = sys.stderr if args.json else sys.stdout
-    if not args.json:
-        for line in table.summary_lines():
-            print(line)
-    if args.output:
-        print(f"wrote {args.output}", file=out)
+    # the report (which can still fail) before the table, the table last: no failure after a file is delivered
+    lines = table.summary_lines()
     page = None
     if args.report:
         from ..report import write_heading_report  # matplotlib: loaded only when needed
         page = write_heading_report(table, recording, calibration, args.report)
+    if args.output:
+        write_table(args.output, table.columns())
+    out = sys.stderr if args.json else sys.stdout
+    if not args.json:
+        for line in lines:
+            print(line)
+    if args.output:
+        print(f"wrote {args.output}", file=out)
+    if page:
         print(f"report written to {page}", file=out)
     if args.json:
         print(json.dumps(summary_document(table, args.output, page), indent=2, allow_nan=False))
