@@ -6,7 +6,7 @@ import argparse
 import sys
 from dataclasses import replace
 
-from ..errors import InputError
+from ..errors import FitRefused, InputError
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..provenance import provenance_from_recording
 from ..simulation import Simulation, scenario
@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="fit a calibration to a recording",
                        description="Fit hard iron, soft iron, scale and (with an accelerometer) the mag-to-body "
                                    "rotation; refuse what the data do not support.")
-    p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag")
+    p.add_argument("input", nargs="?", help="recording: CSV, PX4 ULog, ArduPilot DataFlash .bin or ROS 2 bag; "
+                                            "'-' reads a CSV from standard input")
     p.add_argument("--example", action="store_true",
                    help="calibrate a simulated example (the paper's compass, Table 1 distortions; not a real "
                         "recording) and write a report")
@@ -88,9 +89,19 @@ def run(args: argparse.Namespace) -> int:
         rec = sim.recording
     else:
         rec = load_input(args, args.input)
-    result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
-                             use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
-                             progress=Progress("fitting"))
+    title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
+        if args.example else None
+    try:
+        result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
+                                 use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
+                                 progress=Progress("fitting"))
+    except FitRefused as why:
+        if not report_dir:
+            raise
+        # the coverage map is what a refused user needs: the report is written, the refusal still exits 3
+        from ..report import write_refusal_report
+        page = write_refusal_report(rec, str(why), report_dir, use_accel=not args.no_accel, title=title)
+        raise FitRefused(f"{why} (refusal report: {page})") from None
     from ..report.metrics import format_report_metrics, report_metrics  # no matplotlib: it loads with --report
 
     axes = input_axes(args)
@@ -105,9 +116,7 @@ def run(args: argparse.Namespace) -> int:
     page = None
     if report_dir:
         from ..report import write_calibration_report
-        title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
-            if args.example else None
-        page = write_calibration_report(result, report_dir, title=title)
+        page = write_calibration_report(result, report_dir, title=title, calibration_path=file_out)
     if file_out:
         cal.save(file_out)
     out = sys.stderr if to_stdout else sys.stdout
