@@ -64,12 +64,13 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
     return params, form
 
 
-def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:
+def _rotation_comment(form: AutopilotForm, instance: int, compensation: bool) -> list[str]:
     rot = form.rotation
+    kept = "_ID, _PRIO" + ("" if compensation else " and _COMP*")
     if rot.mode == "keep":
-        return [f"# CAL_MAG{instance}_ID, _ROT, _PRIO and _COMP* are left as they are: this calibration (frame "
-                "sensor) determined no rotation."]
-    lines = [f"# CAL_MAG{instance}_ID, _PRIO and _COMP* are left as they are.",
+        return [f"# CAL_MAG{instance}{kept}, _ROT are left as they are: this calibration (frame sensor) determined "
+                "no rotation."]
+    lines = [f"# CAL_MAG{instance}{kept} are left as they are.",
              f"# mounting rotation {rot.fitted_deg:.2f} deg; nearest orientation {rot.nearest.label}"]
     if rot.mode == "custom":
         lines.append(f"# written exactly as ROTATION_CUSTOM: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
@@ -88,7 +89,7 @@ def params_file_text(cal: Calibration, *, instance: int = 0, counts_per_gauss: f
         "# PX4 applies (sensor_calibration/Magnetometer.hpp Correct): rotation * (scale * (data - OFF)),",
         "#   scale = [[XSCALE,XODIAG,YODIAG],[XODIAG,YSCALE,ZODIAG],[YODIAG,ZODIAG,ZSCALE]] (gauss)",
     ]
-    lines += _rotation_comment(form, instance)
+    lines += _rotation_comment(form, instance, cal.interference is not None)
     lines += [f"# WARNING: {n}" for n in notes]
     lines += ["#", "# Vehicle-Id Component-Id Name Value Type"]
     for name, value in params.items():

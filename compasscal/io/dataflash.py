@@ -52,6 +52,19 @@ def _suffix(instance: int) -> str:
     return "" if instance == 0 else str(instance + 1)
 
 
+def _time_us(msg) -> float:
+    """Message time in microseconds: ``TimeUS`` (ArduPilot 3.4 and later) or ``TimeMS`` (older logs, e.g. 3.3)."""
+    t = getattr(msg, "TimeUS", None)
+    return float(t) if t is not None else 1000.0 * float(msg.TimeMS)
+
+
+def _motor_offsets(msg) -> tuple[float, float, float]:
+    """The logged motor compensation: ``MOfsX..`` (older layout) or ``MOX..`` (4.x MAG with instance field I)."""
+    if getattr(msg, "MOfsX", None) is not None:
+        return msg.MOfsX, msg.MOfsY, msg.MOfsZ
+    return getattr(msg, "MOX", 0.0), getattr(msg, "MOY", 0.0), getattr(msg, "MOZ", 0.0)
+
+
 def read_dataflash(path: str | os.PathLike, *, instance: int | None = None) -> Recording:
     """Read an ArduPilot DataFlash log into a Recording of raw body-frame readings in mGauss.
 
@@ -99,11 +112,11 @@ def _read_dataflash(path: str | os.PathLike, instance: int | None) -> Recording:
                     inst = (int(kind[3:]) - 1 if len(kind) > 3 else 0) if inst is None else int(inst)
                     seen.add(inst)
                     if inst == want:
-                        mag_rows.append((msg.TimeUS, msg.MagX, msg.MagY, msg.MagZ, msg.OfsX, msg.OfsY, msg.OfsZ,
-                                         msg.MOfsX, msg.MOfsY, msg.MOfsZ))
+                        mag_rows.append((_time_us(msg), msg.MagX, msg.MagY, msg.MagZ, msg.OfsX, msg.OfsY, msg.OfsZ,
+                                         *_motor_offsets(msg)))
                 elif kind == "IMU":
                     if int(getattr(msg, "I", 0)) == 0:
-                        imu_rows.append((msg.TimeUS, msg.AccX, msg.AccY, msg.AccZ, msg.GyrX, msg.GyrY, msg.GyrZ))
+                        imu_rows.append((_time_us(msg), msg.AccX, msg.AccY, msg.AccZ, msg.GyrX, msg.GyrY, msg.GyrZ))
                 elif kind == "GPS":
                     if int(getattr(msg, "I", 0)) == 0 and not gps_rows and int(msg.Status) >= 3:
                         gps_rows.append((msg.Lat, msg.Lng, msg.Alt, getattr(msg, "GWk", 0), getattr(msg, "GMS", 0)))

@@ -179,3 +179,13 @@ def test_written_log_cut_inside_the_last_message(tmp_path):
     tail.write_bytes(data + b"\xa3")
     with pytest.warns(UserWarning, match=r"ends with 1 bytes"):
         assert read_recording(tail).metadata["truncated"] is True
+
+
+@pytest.mark.parametrize("name, layout", [("dronekit_la_log171.bin", "TimeMS, MOfsX (ArduCopter 3.3)"),
+                                          ("arduplane_423_center_0003.bin", "MAG with I, MOX (ArduPlane 4.2)")])
+def test_old_and_new_message_layouts_are_read(name, layout):
+    """Both DataFlash layouts of the MAG/IMU messages: time stamps in ms or us, motor offsets MOfs* or MO*."""
+    rec = read_recording(shared_data(f"logs/{name}"))
+    assert len(rec) > 100, layout
+    dt = np.diff(rec.t_s)
+    assert np.all(np.isfinite(rec.mag)) and np.all(dt >= 0) and 0.005 < np.median(dt) < 0.5, layout
