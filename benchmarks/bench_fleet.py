@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from compasscal.flight import run_flight  # noqa: E402
 from compasscal.flight.simulation import DATE, write_flight_csv  # noqa: E402
 from compasscal.fleet import FleetOptions, open_client, read_rows, run_fleet  # noqa: E402
+from compasscal.fleet.tasks import calibrate_log  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results_fleet.md"
 TARGETS = {"scaling": 1.8, "overhead_pct": 5.0}
@@ -65,6 +66,22 @@ def direct(paths: list[Path]) -> float:
     for p in paths:
         run_flight(p, instances="all", date=DATE)
     return time.perf_counter() - start
+
+
+def wrapper_overhead(paths: list[Path], k: int = 5) -> tuple[float, float]:
+    """(fit s, task s) per log in this warm process for ``k`` logs: what the fleet task adds to the fit itself
+    (identity, rows, calibration JSON), without worker start-up, transfers or a different thread count."""
+    opts = FleetOptions(job="flight", date=DATE)
+    sample = paths[:k]
+    fit = task = 0.0
+    for p in sample:
+        t0 = time.perf_counter()
+        run_flight(p, instances="all", date=DATE)
+        t1 = time.perf_counter()
+        calibrate_log(str(p), "bench", opts)
+        task += time.perf_counter() - t1
+        fit += t1 - t0
+    return fit / len(sample), task / len(sample)
 
 
 def batch(folder: Path, out: Path, workers: int) -> dict:
@@ -104,14 +121,15 @@ def main() -> None:
         print(f"{args.logs} simulated {args.minutes:g}-min flights written in {time.perf_counter() - t:.0f} s "
               f"({sum(p.stat().st_size for p in paths) / 2 ** 20:.0f} MiB)")
         fit_s = direct(paths)
+        warm = wrapper_overhead(paths)
         runs = [batch(root / "logs", root / f"fleet-{w}", w) for w in (1, 2)]
-        report(args, fit_s, runs, root / "fleet-1")
+        report(args, fit_s, runs, root / "fleet-1", warm)
     finally:
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)
 
 
-def report(args, fit_s: float, runs: list[dict], dataset: Path) -> None:
+def report(args, fit_s: float, runs: list[dict], dataset: Path, warm: tuple[float, float]) -> None:
     n = args.logs
     one, two = runs
     scaling = two["logs_per_min"] / one["logs_per_min"]
@@ -134,6 +152,12 @@ def report(args, fit_s: float, runs: list[dict], dataset: Path) -> None:
               f"{overhead_pct:.1f} % of the {1e3 * fit_s / n:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); "
               "it includes hashing the log, reading its identity, the worker's first imports and the Parquet writes, "
               "and any change in the machine's load between the two runs",
+              f"- the fleet task itself in a warm process (identity, rows, JSON; same threads): "
+              f"{1e3 * (warm[1] - warm[0]):+.0f} ms = {100 * (warm[1] - warm[0]) / warm[0]:+.1f} % of the "
+              f"{1e3 * warm[0]:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); the rest of the gap above is in the "
+              f"worker: a task ran {1e3 * one['inside_s'] / n:.0f} ms there against {1e3 * warm[1]:.0f} ms here "
+              "(worker start-up amortised over the batch, and a slower fit inside the worker process: not the "
+              "thread count, which changes this process's fit by < 5 %; cause not determined)",
               f"- scheduling overhead (1 worker): wall time beyond the time inside the tasks, {sched_s * 1e3:.0f} ms "
               f"per task = {sched_pct:.1f} % of the {1e3 * one['inside_s'] / n:.0f} ms a task ran "
               f"(target <= {TARGETS['overhead_pct']:g} %)",
