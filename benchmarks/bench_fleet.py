@@ -154,10 +154,9 @@ def report(args, fit_s: float, runs: list[dict], dataset: Path, warm: tuple[floa
               "and any change in the machine's load between the two runs",
               f"- the fleet task itself in a warm process (identity, rows, JSON; same threads): "
               f"{1e3 * (warm[1] - warm[0]):+.0f} ms = {100 * (warm[1] - warm[0]) / warm[0]:+.1f} % of the "
-              f"{1e3 * warm[0]:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); the rest of the gap above is in the "
-              f"worker: a task ran {1e3 * one['inside_s'] / n:.0f} ms there against {1e3 * warm[1]:.0f} ms here "
-              "(worker start-up amortised over the batch, and a slower fit inside the worker process: not the "
-              "thread count, which changes this process's fit by < 5 %; cause not determined)",
+              f"{1e3 * warm[0]:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); a task ran "
+              f"{1e3 * one['inside_s'] / n:.0f} ms in the worker against {1e3 * warm[1]:.0f} ms here (the workers run "
+              "without Dask's MALLOC_TRIM_THRESHOLD_, which made every fit ~35 % slower: compasscal.fleet.open_client)",
               f"- scheduling overhead (1 worker): wall time beyond the time inside the tasks, {sched_s * 1e3:.0f} ms "
               f"per task = {sched_pct:.1f} % of the {1e3 * one['inside_s'] / n:.0f} ms a task ran "
               f"(target <= {TARGETS['overhead_pct']:g} %)",

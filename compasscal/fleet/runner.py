@@ -67,6 +67,7 @@ def dashboard_of(client) -> str | None:
 def open_client(*, scheduler: str | None = None, workers: int = 2, processes: bool = True):
     """A dask.distributed Client: to the scheduler at ``scheduler``, else to a new LocalCluster of ``workers``
     single-threaded workers (the fits are numpy/scipy: one thread each avoids oversubscribing the cores)."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -77,8 +78,14 @@ def open_client(*, scheduler: str | None = None, workers: int = 2, processes: bo
                              "'dask scheduler' (and 'dask worker ADDRESS'), or leave out --scheduler") from None
     if workers < 1:
         raise InputError(f"--workers must be at least 1, not {workers}")
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
-                           dashboard_address=":0")  # any free port: never collide with a running cluster
+    # Dask's nannies set MALLOC_TRIM_THRESHOLD_ for their workers; setting it at all switches off glibc's dynamic
+    # mmap threshold, so every large numpy array is mapped and faulted in afresh: the flight fit ran 35 % slower in
+    # a worker than in a plain process (0.55 vs 0.41 s per 10-min log). The nanny reads this once, when it starts.
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+               if k != "MALLOC_TRIM_THRESHOLD_"}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
+                               dashboard_address=":0")  # any free port: never collide with a running cluster
     return Client(cluster)
 
 
