@@ -4,25 +4,16 @@ simulated flights (cached: each takes about a second)."""
 from __future__ import annotations
 
 import functools
-import os
 from pathlib import Path
 
-import pytest
 
+from _support.shared_data import shared_data
 from compasscal.flight.fit import fit_flight, prepare_samples
 from compasscal.flight.simulation import simulate_flight
 
-LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs"
-
-
 def real_log(name: str) -> Path:
-    """Path of a real log; skipped when absent, a failure when CI is set."""
-    path = LOGS / name
-    if not path.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{path} is missing (CI must have ../shared/data)")
-        pytest.skip(f"{name} not in ../shared/data/logs; this test fails instead when CI is set")
-    return path
+    """Path of a real log in ../shared/data/logs (``shared_data``: skipped when absent, a failure under CI)."""
+    return shared_data(f"logs/{name}")
 
 
 @functools.lru_cache(maxsize=None)

@@ -1,6 +1,5 @@
 """Damaged logs end in one line (never a hang, never pyulog's prints on stdout); pipes and devices are read once."""
 
-import os
 import subprocess
 import sys
 import time
@@ -10,21 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _support.shared_data import shared_data
 from compasscal.cli.main import main
 from compasscal.errors import LogFormatError
 from compasscal.io import read_recording
 from compasscal.io.ulog import _text, check_definitions
 
-LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs"
-
-
-def real_log(name):
-    path = LOGS / name
-    if not path.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{path} is missing (CI must have ../shared/data)")
-        pytest.skip(f"{path} not present (shared data)")
-    return path
+def real_log(name: str) -> Path:
+    """Path of a real log in ../shared/data/logs (``shared_data``: skipped when absent, a failure under CI)."""
+    return shared_data(f"logs/{name}")
 
 
 def definitions_end(data: bytes) -> int:
