@@ -12,6 +12,7 @@ from .. import quality
 from ..estimators.base import FitResult
 from ..recording import Recording
 from ..units import unit_to_ut
+from .consistency import check_model, model_problems
 
 #: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, predicted from the
 #: parameter covariance (and a simpler model's misfit); what no fit can determine is reported, not refused on
@@ -65,7 +66,8 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         return Verdict(problems, q)
     problems = [p if p.startswith("implausible field") else f"{p}; {MORE_DATA}" for p in problems]
     # one pass over the samples for every residual figure (this runs for each candidate model)
-    residual = fit.radial_residual(rec.mag)
+    field_body = fit.calibrated(rec.mag)
+    residual = np.linalg.norm(field_body, axis=1) - fit.field_strength
     q["field_scatter_pct"] = quality.field_scatter_pct(residual + fit.field_strength, fit.field_strength)
     q["noise_std"] = fit.noise_std(residual=residual)
     q["radial_rms"] = float(np.sqrt(np.mean(residual ** 2))) if residual.size else float("nan")
@@ -75,10 +77,16 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["covariance_inflation"] = inflation
     if fit.covariance is not None and inflation > 1.0:
         fit.covariance = fit.covariance * inflation  # the Calibration hands out this, honest, covariance
+    accel_static = None
+    if static is not None and rec.accel_mps2 is not None:
+        accel_static = np.where(static[:, None], rec.accel_mps2, np.nan)
+    # whatever the covariance says: a fit whose samples are no steady field is refused (pipeline.consistency)
+    q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static)
+    problems += model_problems(q["model_check"])
     dip = fit.dip_deg
     if dip is None and static is not None and static.sum() >= MIN_STATIC_SAMPLES and rec.accel_mps2 is not None:
         # the heading error depends on the horizontal field: measure the dip rather than assume one
-        b = fit.calibrated(rec.mag[static])
+        b = field_body[static]
         down = -rec.accel_mps2[static]
         with np.errstate(invalid="ignore", divide="ignore"):
             sin_dip = np.einsum("ij,ij->i", b, down) / (np.linalg.norm(b, axis=1) * np.linalg.norm(down, axis=1))

@@ -1,0 +1,146 @@
+"""Does the model describe the data at all? Tests a fit must pass whatever its parameter covariance says.
+
+The covariance an estimator reports assumes that the model is right and only the noise is random: with many
+samples it shrinks to nothing even when the samples are not a distorted sphere at all (uniform noise in a cube,
+field directions unrelated to the attitude). Two figures catch that, both in radians of field direction so that one
+limit serves both:
+
+* field scatter s = RMS(|b| - F) / F, the radial misfit. Whatever causes it (noise or an unmodelled distortion), a
+  radial error of s F comes with a transverse one of the same order, so the direction of a calibrated sample, and
+  with it the heading, is uncertain by at least s rad (s F / H >= s).
+* dip scatter: the robust spread (1.4826 x MAD, which tolerates up to half of the samples disturbed, e.g. by
+  accelerations that the quasi-static mask let through) of the angle between the calibrated field and the
+  accelerometer's down vector on quasi-static samples. Where the model holds, that angle is the site's dip, the
+  same in every attitude.
+
+Either above MODEL_MISFIT_LIMIT_RAD refuses the fit (see the limit for the argument). Below it, the radial residual
+is compared with the sensor noise floor from sample-to-sample differences: a residual significantly larger than
+the noise (chi-square test) whose excess costs more heading than allowed and than predicted gives a loud warning (the model does not
+describe all of the data) rather than a refusal, because the noise floor from differences is itself unreliable
+on recordings of isolated static shots.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import chi2
+
+#: largest field scatter (relative RMS of |b| - F) and dip-angle scatter (rad) a fit may leave: 0.1, i.e. 10 % of
+#: the field or 5.7 deg. Argument: a magnetometer's white noise is below ~1 % of Earth's field (datasheets: 0.2-0.5
+#: uT against 25-65 uT; 16-bit quantisation far below), and the real recordings in ../shared/data leave at most
+#: 2.8 % scatter (QMC5883L stress case) and 1.9 deg robust dip scatter (benchmarks/results_modelcheck.md): 10 % is
+#: 3x the worst real set. Beyond it a single calibrated sample's heading is uncertain by more than 5.7 deg whatever
+#: the cause, and the linearised covariance behind the predicted error no longer holds (its noise bias sigma^2 / F
+#: reaches 1 % of F): the model does not describe the data.
+MODEL_MISFIT_LIMIT_RAD = 0.1
+#: significance of the chi-square test of the radial residual against the noise floor (one false alarm in 1000)
+RESIDUAL_TEST_ALPHA = 1e-3
+#: quasi-static samples the dip test needs (as many as gravity needs to enter a fit)
+MIN_DIP_SAMPLES = 100
+#: 1.4826 x MAD estimates a Gaussian standard deviation
+_MAD_TO_STD = 1.4826
+
+
+def robust_std(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """1.4826 x median absolute deviation: a standard deviation that ignores up to half of the samples."""
+    return _MAD_TO_STD * np.median(np.abs(x - np.median(x, axis=axis)), axis=axis)
+
+
+def noise_floor(values: np.ndarray) -> float:
+    """White-noise std per axis from second differences x[k+1] - 2 x[k] + x[k-1] in time order, robust
+    (1.4826 MAD / sqrt 6: white noise gives them variance 6 sigma^2), RMS over axes; NaN with fewer than 10.
+
+    Second rather than first differences: a sensor turning steadily moves its reading by a similar step every
+    sample, which first differences take for noise (a 1000-sample sweep of the sphere: 4x the true noise) and
+    second differences cancel; what remains of the motion (its curvature) only adds, so this is still an upper
+    bound. Independent samples (isolated static shots) give the spread of the data, not the noise."""
+    x = np.asarray(values, dtype=np.float64)
+    d = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    d = d[np.all(np.isfinite(d), axis=1)]
+    if d.shape[0] < 10:
+        return float("nan")
+    return float(np.sqrt(np.mean(robust_std(d) ** 2)) / math.sqrt(6.0))
+
+
+def dip_angles_rad(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """Angle (rad) between each calibrated field vector and the down vector -accel (NaN where undefined)."""
+    down = -np.asarray(accel, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.einsum("ij,ij->i", field_body, down) / (np.linalg.norm(field_body, axis=1) *
+                                                       np.linalg.norm(down, axis=1))
+    return np.arcsin(np.clip(s, -1.0, 1.0))
+
+
+def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: float, inflation: float,
+                accel_static: np.ndarray | None) -> dict:
+    """The consistency figures of one fit: field and dip scatter against MODEL_MISFIT_LIMIT_RAD, the residual
+    against the noise floor. ``field_body`` = the calibrated samples in time order, ``residual`` = |b| - F,
+    ``inflation`` = the variance inflation of correlated residuals ((1 + rho) / (1 - rho)), ``accel_static`` = the
+    accelerometer on the same rows with NaN where a sample is not quasi-static (or None)."""
+    out: dict = {"model_misfit_limit_rad": MODEL_MISFIT_LIMIT_RAD}
+    r = residual[np.isfinite(residual)]
+    if r.size == 0 or not field_strength > 0:
+        return out
+    rms = float(np.sqrt(np.mean(r * r)))
+    out["relative_field_scatter"] = rms / field_strength
+    sigma = noise_floor(field_body)
+    out["noise_floor"] = sigma
+    if math.isfinite(sigma) and sigma > 0:
+        # radial residual of isotropic white noise: variance sigma^2 per sample; correlated residuals carry fewer
+        # independent samples, N / inflation
+        dof = max(r.size / max(inflation, 1.0), 1.0)
+        ratio = (rms / sigma) ** 2
+        limit = float(chi2.ppf(1.0 - RESIDUAL_TEST_ALPHA, dof) / dof)
+        excess = math.sqrt(max(rms * rms - sigma * sigma, 0.0)) / field_strength
+        out.update({"residual_to_noise_variance_ratio": ratio, "residual_to_noise_limit": limit,
+                    "residual_beyond_noise": ratio > limit,
+                    # the same conversion as a simpler model's misfit (judge.add_model_misfit): sqrt(2) e rad
+                    "misfit_heading_deg": math.degrees(math.sqrt(2.0) * excess)})
+    if accel_static is not None:
+        ok = np.all(np.isfinite(accel_static), axis=1) & np.all(np.isfinite(field_body), axis=1)
+        if ok.sum() >= MIN_DIP_SAMPLES:
+            dip = dip_angles_rad(field_body[ok], accel_static[ok])
+            dip = dip[np.isfinite(dip)]
+            if dip.size >= MIN_DIP_SAMPLES:
+                out["dip_scatter_rad"] = float(robust_std(dip))
+                out["dip_samples"] = int(dip.size)
+    return out
+
+
+def model_problems(check: dict) -> list[str]:
+    """Refusal reasons: field or dip scatter beyond MODEL_MISFIT_LIMIT_RAD (empty when both are within it)."""
+    limit = MODEL_MISFIT_LIMIT_RAD
+    problems = []
+    scatter = check.get("relative_field_scatter", 0.0)
+    if not scatter <= limit:
+        problems.append(f"the model does not describe the data: the calibrated field strength scatters by "
+                        f"{100 * scatter:.3g} % (limit {100 * limit:g} %), so no sample's direction is known to better "
+                        f"than {math.degrees(scatter):.2g} deg whatever the parameter uncertainty says; these readings "
+                        "are not a magnetometer turned in a steady field (noise, a moving magnet, the wrong columns?)")
+    dip = check.get("dip_scatter_rad", 0.0)
+    if not dip <= limit:
+        problems.append(f"the model does not describe the data: the angle between the calibrated field and gravity "
+                        f"wanders by {math.degrees(dip):.3g} deg (robust std over {check['dip_samples']} quasi-static "
+                        f"samples; limit {math.degrees(limit):.2g} deg), but it is the site's dip, the same in every "
+                        "attitude; check that the magnetometer and accelerometer columns belong together and share "
+                        "axes (--columns, --axes, --accel-axes), or calibrate without it (--no-accel)")
+    return problems
+
+
+def misfit_warning(check: dict, allowed_deg: float) -> str | None:
+    """A loud warning when the residual is significantly beyond the noise floor and its excess costs more heading
+    than ``allowed_deg`` (the caller passes the larger of --max-heading-error and the predicted heading error,
+    which comes from the parameters and priors and does not carry this misfit)."""
+    if not check.get("residual_beyond_noise") or not check["misfit_heading_deg"] > allowed_deg:
+        return None
+    return (f"WARNING: the fit leaves a residual {math.sqrt(check['residual_to_noise_variance_ratio']):.2g}x the "
+            f"sensor's sample-to-sample noise (field scatter {100 * check['relative_field_scatter']:.2g} %): the model "
+            f"does not describe all of the data (a field that is not uniform where the sensor moved, iron that moves "
+            f"with it, a disturbance); what it leaves may cost up to {check['misfit_heading_deg']:.2g} deg of "
+            "heading, which the predicted heading error does not include -- check the heading against a reference")
+
+
+__all__ = ["MODEL_MISFIT_LIMIT_RAD", "RESIDUAL_TEST_ALPHA", "MIN_DIP_SAMPLES", "robust_std", "noise_floor",
+           "dip_angles_rad", "check_model", "model_problems", "misfit_warning"]
