@@ -11,6 +11,9 @@ import math
 #: Earth's field strength anywhere on the surface (uT), with margin (the WMM spans ~22-67 uT; ArduPilot accepts
 #: 150-950 mGauss): a fitted or stored field outside it means wrong units or a disturbed site
 EARTH_FIELD_UT = (15.0, 100.0)
+#: Earth's main field strength over the surface by the WMM (uT, rounded out): a fitted field is matched against
+#: this range in each candidate unit to name the unit a recording is likely in
+EARTH_FIELD_WMM_UT = (22.0, 67.0)
 #: dip (inclination) assumed when neither the data nor a location give one (mid-latitudes; the predicted heading
 #: error grows with dip, so 60 deg is a cautious middle)
 DEFAULT_DIP_DEG = 60.0
@@ -27,5 +30,5 @@ MAX_JACOBIAN_CONDITION_JOINT = 100.0
 #: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
 MAX_RESAMPLE_GAP_S = 0.2
 
-__all__ = ["EARTH_FIELD_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
+__all__ = ["EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
            "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]

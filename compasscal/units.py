@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from .errors import InputError
+from .limits import EARTH_FIELD_WMM_UT
 
 #: Magnetic units a recording or calibration may be in, with their size in microtesla (None: raw counts).
 FIELD_UNITS_UT: dict[str, float | None] = {
@@ -48,6 +51,52 @@ def convert_field(values, from_unit: str, to_unit: str):
             return values
         raise InputError(f"cannot convert raw counts to {to_unit} without a counts-per-unit scale")
     return values * (a / b)
+
+
+#: counts per uT of common magnetometers at their usual range (datasheets), to name when raw counts are likely
+COUNTS_PER_UT = {
+    "HMC5883L at +-1.3 G (1090 LSB/G)": 10.9,
+    "LSM303DLHC / LSM9DS1 at +-4 G": 11.0,
+    "QMC5883L at +-2 G (12000 LSB/G)": 120.0,
+    "QMC5883L at +-8 G (3000 LSB/G)": 30.0,
+    "LIS3MDL at +-4 G (6842 LSB/G)": 68.42,
+    "AK8963 16-bit (MPU-9250, 0.15 uT/LSB)": 1.0 / 0.15,
+    "AK8963 14-bit (0.6 uT/LSB)": 1.0 / 0.6,
+    "BMM150 (16 LSB/uT)": 16.0,
+    "MotionCal Raw: lines (10 per uT)": 10.0,
+}
+
+
+def likely_units(field_size: float, units: str) -> list[tuple[str, float]]:
+    """Units in which ``field_size`` (a fitted field strength, e.g. the sphere radius, as a number in ``units``)
+    lies in Earth's range ``limits.EARTH_FIELD_WMM_UT``: (unit, or "counts (sensor)", the field in uT), the one
+    nearest the range's (geometric) middle first; the given unit is left out. Use the *fitted* field, never |raw|:
+    a large hard iron dominates the raw magnitude but not the radius."""
+    given = normalise_unit(units)
+    if not 0 < field_size < math.inf:
+        return []
+    lo, hi = EARTH_FIELD_WMM_UT
+    found = [(name, field_size * size) for name, size in FIELD_UNITS_UT.items()
+             if size is not None and name != given and lo <= field_size * size <= hi]
+    if given != "counts":
+        found += [(f"counts ({sensor})", field_size / per_ut) for sensor, per_ut in COUNTS_PER_UT.items()
+                  if lo <= field_size / per_ut <= hi]
+    middle = math.sqrt(lo * hi)
+    # a physical unit first (it needs no sensor to be assumed), then the nearest to the middle of the range
+    return sorted(found, key=lambda item: (item[0].startswith("counts"), abs(math.log(item[1] / middle))))
+
+
+def units_hint(field_size: float, units: str) -> str:
+    """A clause for a message naming the likeliest unit of ``field_size`` and the option, '' when none fits."""
+    options = likely_units(field_size, units)
+    if not options:
+        return ""
+    unit, ut = options[0]
+    option = "counts" if unit.startswith("counts") else unit
+    also = [u for u, _ in options[1:] if u.startswith("counts")][:1]
+    return (f"; the fitted field {field_size:.4g} {units} would be {ut:.3g} uT in {unit}, within Earth's "
+            f"{EARTH_FIELD_WMM_UT[0]:g}-{EARTH_FIELD_WMM_UT[1]:g} uT: likely --units {option}"
+            + (f" (or raw {also[0]})" if also and option != "counts" else ""))
 
 
 STANDARD_GRAVITY_MPS2 = 9.80665

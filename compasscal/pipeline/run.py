@@ -21,7 +21,9 @@ from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
 from ..limits import EARTH_FIELD_UT
 from ..preprocess import clean, quasi_static_mask, require_samples
 from ..recording import Recording
+from ..units import likely_units
 from .attitudes import is_yaw_only
+from .consistency import misfit_warning
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
@@ -248,7 +250,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
                                   "gyro, or a lag beyond the searched range)"}
     if progress is not None:
         progress(1.0)
-    return _finish(p, recording, model, lag_info)
+    return _finish(p, recording, model, lag_info, max_heading_error_deg)
 
 
 def _choice_notes(p: _Pass, model: str) -> list[str]:
@@ -298,7 +300,7 @@ def _lag_notes(lag_info: dict, rec: Recording) -> tuple[list[str], float | None,
     return [], lag_part_deg(rec.gyro_rad_s, lag), []
 
 
-def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> CalibrationRun:
+def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict, max_heading_error_deg: float) -> CalibrationRun:
     rec, chosen = p.rec, p.chosen
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
@@ -313,8 +315,12 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
         # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
         notes.extend(check_conventions(rec))
     if recording.metadata.get("units_source") == "default":
+        physical = [(u, ut) for u, ut in likely_units(q.get("fitted_radius", math.nan), rec.units)
+                    if not u.startswith("counts")]
+        guess = (f" (the fitted field would be {physical[0][1]:.3g} uT in {physical[0][0]}: --units "
+                 f"{physical[0][0]} if that is their unit)" if physical else "")
         notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
-                     "cannot be checked for plausibility; pass --units if they are uT, gauss, ...")
+                     f"cannot be checked for plausibility; pass --units if they are uT, gauss, ...{guess}")
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
         check = identity_check(rec, lambda rows: _fit(chosen, rec, p.static, None, None, rows))
@@ -334,6 +340,11 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
     q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
                                                            fit.covariance, fit.field_strength, frame, lag_deg,
                                                            unpredicted)
+    pred = q["predicted_heading_error_deg"]
+    stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
+    warning = misfit_warning(q.get("model_check", {}), max(max_heading_error_deg, stated))
+    if warning:  # a misfit the prediction does not carry, larger than what it states and than what is allowed
+        notes.append(warning)
     q.update(p.coverage.to_dict())
     if p.rotation_check:
         q["rotation_check"] = p.rotation_check
