@@ -81,7 +81,13 @@ def clean(rec: Recording) -> Cleaned:
     # unchanged reading is a real one; long runs of identical readings mean a stuck sensor either way
     same_as_previous = np.zeros(n, dtype=bool)
     same_as_previous[1:] = np.all(mag[1:] == mag[:-1], axis=1)
-    repeated = same_as_previous & keep & (not rec.metadata.get(DISTINCT_IN_TIME, False))
+    # a new time stamp is a new sample even when the reading did not change (a quantised sensor at rest); an exact
+    # repeat of (time, reading) is a duplicate, found above
+    new_time = np.zeros(n, dtype=bool)
+    if rec.t_s is not None:
+        with np.errstate(invalid="ignore"):
+            new_time[1:] = np.isfinite(rec.t_s[1:]) & np.isfinite(rec.t_s[:-1]) & (rec.t_s[1:] != rec.t_s[:-1])
+    repeated = same_as_previous & keep & ~new_time & (not rec.metadata.get(DISTINCT_IN_TIME, False))
     longest = _longest_run(same_as_previous)
     if longest + 1 >= STUCK_RUN:
         notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
@@ -132,39 +138,41 @@ def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
 
 
 def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndarray:
-    """Samples recorded twice. With time stamps: a (time, reading) pair seen before. Without: a block of at least
-    DUPLICATE_BLOCK rows that repeats earlier rows at one lag (a recording pasted in again; single repeated
-    readings happen in quantised data and are not flagged here)."""
+    """Samples recorded twice: a block of at least DUPLICATE_BLOCK rows whose readings repeat earlier rows at one
+    lag (a recording pasted in again, with or without new time stamps; single repeated readings happen in quantised
+    data and are not flagged here), and with time stamps also any (time, reading) pair seen before."""
     n = len(rec)
     flags = np.zeros(n, dtype=bool)
     index = np.flatnonzero(usable)
     if index.size < 2:
         return flags
-    columns = [rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None]
+    readings = np.column_stack([rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None])[index]
+    repeat = _repeated_blocks(readings)
     t = rec.t_s
-    has_time = t is not None and np.isfinite(t[index]).all()
-    if has_time:
-        columns.insert(0, t[:, None])
+    if t is not None and np.isfinite(t[index]).all():
         backwards = int(np.sum(np.diff(t[index]) < 0))
-    rows = np.column_stack(columns)[index]
-    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
-    lag = np.arange(index.size) - first[inverse.ravel()]
-    if has_time:
-        repeat = lag > 0
+        _, first, inverse = np.unique(np.column_stack([t[index], readings]), axis=0, return_index=True,
+                                      return_inverse=True)
+        repeat |= np.arange(index.size) > first[inverse.ravel()]
         if backwards and not repeat.any():
             notes.append(f"time goes backwards {backwards} time(s) (recordings joined or re-ordered?); samples "
                          "kept in file order")
-    else:
-        repeat = np.zeros(index.size, dtype=bool)
-        same = np.concatenate(([False], (lag[1:] == lag[:-1]) & (lag[1:] > 0)))
-        starts = same & ~np.concatenate(([False], same[:-1]))  # second row of each constant-lag run
-        run_id = np.cumsum(starts) * same
-        if run_id.any():
-            length = np.bincount(run_id)  # rows in each run after its first
-            long_run = length[run_id] + 1 >= DUPLICATE_BLOCK
-            repeat = (same & long_run) | np.concatenate((long_run[1:] & same[1:] & starts[1:], [False]))
     flags[index[repeat]] = True
     return flags
+
+
+def _repeated_blocks(rows: np.ndarray) -> np.ndarray:
+    """Rows in runs of at least DUPLICATE_BLOCK consecutive rows that each repeat an earlier row at the same lag."""
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    lag = np.arange(rows.shape[0]) - first[inverse.ravel()]
+    same = np.concatenate(([False], (lag[1:] == lag[:-1]) & (lag[1:] > 0)))
+    starts = same & ~np.concatenate(([False], same[:-1]))  # second row of each constant-lag run
+    run_id = np.cumsum(starts) * same
+    if not run_id.any():
+        return np.zeros(rows.shape[0], dtype=bool)
+    length = np.bincount(run_id)  # rows in each run after its first
+    long_run = length[run_id] + 1 >= DUPLICATE_BLOCK
+    return (same & long_run) | np.concatenate((long_run[1:] & same[1:] & starts[1:], [False]))
 
 
 def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:

@@ -104,3 +104,46 @@ def test_seconds_named_in_the_header_are_never_reinterpreted(paper, tmp_path):
         warnings.simplefilter("error")
         rec = read_csv(path)
     np.testing.assert_allclose(rec.t_s, paper.t_s * 1e6)
+
+
+def test_an_unchanged_reading_with_a_new_time_stamp_is_a_new_sample(paper):
+    # a quantised sensor at rest reads the same value at successive time stamps: each is a real sample
+    mag = paper.mag.copy()
+    mag[200:230] = mag[200]
+    timed = clean(copy(paper, mag=mag))
+    assert "repeated" not in timed.dropped and len(timed.recording) == len(paper)
+    assert any("stuck" in n for n in timed.notes)  # a long run is still named
+    # without time stamps nothing tells them apart: the repeats are dropped as before
+    untimed = clean(copy(paper, mag=mag, t_s=None))
+    assert untimed.dropped == {"repeated": 29}
+
+
+def test_exact_repeats_of_time_and_reading_are_duplicates(paper):
+    keep = np.arange(len(paper))
+    again = np.sort(np.concatenate([keep, keep[100:140]]))  # rows 100-139 logged twice, in place
+    rec = copy(paper, mag=paper.mag[again], t_s=paper.t_s[again], accel_mps2=paper.accel_mps2[again],
+               gyro_rad_s=paper.gyro_rad_s[again])
+    out = clean(rec)
+    assert out.dropped == {"duplicate": 40}
+    np.testing.assert_array_equal(out.recording.t_s, paper.t_s)
+
+
+def test_a_recording_pasted_in_again_with_new_time_stamps_is_a_duplicate(paper):
+    n = len(paper)
+    dt = float(np.median(np.diff(paper.t_s)))
+    t = np.concatenate([paper.t_s + k * (paper.t_s[-1] - paper.t_s[0] + dt) for k in range(5)])  # time goes on
+    tile = {"mag": np.tile(paper.mag, (5, 1)), "accel_mps2": np.tile(paper.accel_mps2, (5, 1)),
+            "gyro_rad_s": np.tile(paper.gyro_rad_s, (5, 1))}
+    out = clean(Recording(units="counts", t_s=t, **tile))
+    assert out.dropped == {"duplicate": 4 * n}
+
+
+def test_repeating_a_recording_5x_does_not_shrink_the_predicted_error(paper):
+    from compasscal import run_calibration
+
+    once = run_calibration(paper).calibration.quality["predicted_heading_error_deg"]
+    tiled = {k: (np.tile(v, (5, 1)) if v.ndim == 2 else np.tile(v, 5)) for k, v in
+             {"mag": paper.mag, "t_s": paper.t_s, "accel_mps2": paper.accel_mps2,
+              "gyro_rad_s": paper.gyro_rad_s}.items()}
+    five = run_calibration(Recording(units="counts", **tiled)).calibration.quality["predicted_heading_error_deg"]
+    assert five["tilt30"] == pytest.approx(once["tilt30"], rel=1e-6)
