@@ -11,6 +11,7 @@ from ..errors import InputError
 from ..io import write_table
 from ..flight.simulation import DATE as FLIGHT_DATE, RATE_HZ as FLIGHT_RATE_HZ, write_flight_csv
 from ..simulation import MOTIONS, SCENARIOS, scenario, simulate
+from ..simulation.vehicle import vehicle_simulation_paths
 from .common import check_number, check_outputs
 
 
@@ -59,7 +60,11 @@ def run(args: argparse.Namespace) -> int:
         check_number("--vehicle-tilt", args.vehicle_tilt, 0.0, MAX_VEHICLE_TILT_DEG, "deg")
         check_number("--vehicle-soft-iron", args.vehicle_soft_iron, 0.0, MAX_VEHICLE_SOFT_IRON,
                      "(relative size, e.g. 0.05)")
-    if args.scenario != "vehicle":
+    if args.scenario == "vehicle":
+        csv_paths, truth_file, plan_file = vehicle_simulation_paths(args.output)
+        # every file it will write, checked before the first is written (as for the other scenarios)
+        check_outputs(files=[*map(str, csv_paths.values()), str(truth_file), str(plan_file)])
+    else:
         check_outputs(files=[args.output, truth_path(args.output)])
     if args.scenario == "flight":
         duration = 600.0 if args.samples is None else args.samples / FLIGHT_RATE_HZ

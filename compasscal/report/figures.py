@@ -115,7 +115,7 @@ def horizontal_figure(raw: np.ndarray, calibrated: np.ndarray, hz: dict, units: 
         if fit is not None:
             xy = ellipse_points(fit["centre"], fit["a"], fit["b"], fit["angle_deg"])
             ax.plot(xy[:, 0], xy[:, 1], color="k", lw=1.2, label=_ellipse_label("fitted ellipse", fit))
-        if ax is axes[0]:
+        if ax is axes[0] and section is not None:
             xy = ellipse_points(section["centre"], section["a"], section["b"], section["angle_deg"])
             ax.plot(xy[:, 0], xy[:, 1], color="0.4", lw=1.0, ls="--",
                     label=_ellipse_label("model section z = o_z", section))
@@ -203,10 +203,14 @@ def clouds_figure(raw: np.ndarray, calibrated: np.ndarray, offset, matrix, field
         for col, (i, j) in enumerate(pairs):
             ax = axes[row, col]
             ax.scatter(pts[idx, i], pts[idx, j], s=2, color=colour, alpha=0.4, lw=0, label=f"{label} samples")
-            e = ellipsoid_projection(o, W, field_strength, (i, j))
-            xy = ellipse_points(e["centre"], e["a"], e["b"], e["angle_deg"])
-            ax.plot(xy[:, 0], xy[:, 1], color="k", lw=1.1,
-                    label="fitted ellipsoid (outline)" if row == 0 else f"sphere |b| = F = {field_strength:.4g}")
+            try:
+                e = ellipsoid_projection(o, W, field_strength, (i, j))
+            except (ValueError, np.linalg.LinAlgError):
+                e = None  # a degenerate matrix has no outline: the samples are still shown
+            if e is not None:
+                xy = ellipse_points(e["centre"], e["a"], e["b"], e["angle_deg"])
+                ax.plot(xy[:, 0], xy[:, 1], color="k", lw=1.1,
+                        label="fitted ellipsoid (outline)" if row == 0 else f"sphere |b| = F = {field_strength:.4g}")
             ax.plot(*o[[i, j]], "k+", ms=10)
             ax.set_aspect("equal", adjustable="datalim")
             ax.set_xlabel(f"{'xyz'[i]} ({units})")

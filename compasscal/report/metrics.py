@@ -188,7 +188,12 @@ def turn_deviation(heading_deg: np.ndarray, t: np.ndarray | None = None) -> dict
         return {"max_deg": None, "rms_deg": None, "rate_deg_per_unit": None, "sweep_deg": None, "n": int(ok.sum())}
     hu = np.unwrap(h[ok], period=360.0)
     tt = t[ok]
-    coef = np.polyfit(tt - tt[0], hu, 1)
+    if not np.ptp(tt) > 0:  # a constant time axis (all samples at one instant) defines no rate
+        return {"max_deg": None, "rms_deg": None, "rate_deg_per_unit": None, "sweep_deg": None, "n": int(ok.sum())}
+    try:
+        coef = np.polyfit(tt - tt[0], hu, 1)
+    except (ValueError, np.linalg.LinAlgError):  # degenerate values (e.g. huge time stamps): no line, no metric
+        return {"max_deg": None, "rms_deg": None, "rate_deg_per_unit": None, "sweep_deg": None, "n": int(ok.sum())}
     resid = hu - np.polyval(coef, tt - tt[0])
     return {"max_deg": float(np.max(np.abs(resid))), "rms_deg": float(np.sqrt(np.mean(resid ** 2))),
             "rate_deg_per_unit": float(coef[0]), "sweep_deg": float(abs(coef[0]) * (tt[-1] - tt[0])),
@@ -235,8 +240,13 @@ def compute(run) -> dict[str, Any]:
                            "field_strength": F}
 
     # horizontal ellipse
-    section = ellipsoid_section(cal.offset, cal.matrix, F)
-    m_before, m_after, method = horizontal_samples(raw, calibrated, cal.offset, cal.matrix, F)
+    try:
+        section = ellipsoid_section(cal.offset, cal.matrix, F)
+        m_before, m_after, method = horizontal_samples(raw, calibrated, cal.offset, cal.matrix, F)
+    except (ValueError, np.linalg.LinAlgError, ZeroDivisionError):
+        # a degenerate matrix (a refused or identity-like fit of odd data) has no ellipse: the metric is skipped
+        section, m_before, m_after = None, None, None
+        method = "n/a: the fitted matrix is degenerate (no ellipsoid to cut or project)"
     before = after = None
     if m_before is not None:
         try:
@@ -286,8 +296,11 @@ def compute(run) -> dict[str, Any]:
     # |b| residual after calibration
     r = np.linalg.norm(calibrated, axis=1) - F
     r = r[np.isfinite(r)]
-    out["residual"] = {"mean": float(np.mean(r)), "std": float(np.std(r)), "max_abs": float(np.max(np.abs(r))),
-                       "std_pct": float(100 * np.std(r) / F), "values": r}
+    if r.size:
+        out["residual"] = {"mean": float(np.mean(r)), "std": float(np.std(r)), "max_abs": float(np.max(np.abs(r))),
+                           "std_pct": float(100 * np.std(r) / F), "values": r}
+    else:  # no finite calibrated sample: nothing to show, never an exception
+        out["residual"] = {"mean": None, "std": None, "max_abs": None, "std_pct": None, "values": r}
     out["calibrated"] = calibrated
     return out
 
@@ -331,8 +344,9 @@ def format_report_metrics(metrics: dict[str, Any]) -> str:
     rows: list[tuple[str, str]] = []
     h = metrics["horizontal"]
     s = h["model_section"]
-    rows.append(("horizontal ellipse (model)", f"flattening 1-b/a {_f(s['flattening'])}, eccentricity "
-                                               f"{_f(s['eccentricity'])} (before; section z = o_z)"))
+    rows.append(("horizontal ellipse (model)", "n/a: " + h["method"] if s is None else
+                 f"flattening 1-b/a {_f(s['flattening'])}, eccentricity {_f(s['eccentricity'])} (before; section "
+                 "z = o_z)"))
     if h["before"] is not None:
         b, a = h["before"], h["after"]
         rows.append(("horizontal ellipse (data)", f"flattening 1-b/a {_f(b['flattening'])} -> {_f(a['flattening'])}, "

@@ -193,6 +193,15 @@ def sample_counts(samples: int | None = None, *, n_bench: int | None = None, n_t
             "n_level": count("n_level", n_level, level_default)}
 
 
+def vehicle_simulation_paths(output) -> tuple[dict[str, Path], Path, Path]:
+    """The files ``write_vehicle_simulation(output)`` writes: {part: <stem>_<part>.csv}, the truth and the plan
+    (so that a caller can check every one of them before the first is written)."""
+    out = Path(output)
+    stem = out.stem if out.suffix else out.name
+    return ({part: out.parent / f"{stem}_{part}.csv" for part in PARTS}, out.parent / f"{stem}.truth.json",
+            out.parent / f"{stem}.plan.toml")
+
+
 def write_vehicle_simulation(output, *, seed: int = 0, noise_std: float | None = None, tilt_deg: float = 3.0,
                              vehicle_soft_iron: float = 0.0, samples: int | None = None, n_bench: int | None = None,
                              n_turn: int | None = None, n_level: int | None = None) -> list[Path]:
@@ -204,9 +213,8 @@ def write_vehicle_simulation(output, *, seed: int = 0, noise_std: float | None =
     reference), ``n_turn`` and ``n_level`` set one count each (see ``sample_counts``).
     ``compasscal vehicle <stem>.plan.toml`` then runs the procedure on them."""
     counts = sample_counts(samples, n_bench=n_bench, n_turn=n_turn, n_level=n_level)
-    out = Path(output)
-    stem = out.stem if out.suffix else out.name
-    folder = out.parent
+    csv_paths, truth_path, plan_path = vehicle_simulation_paths(output)
+    folder, stem = truth_path.parent, truth_path.name[:-len(".truth.json")]
     folder.mkdir(parents=True, exist_ok=True)
     sim = simulate_vehicle(seed=seed, noise_std=noise_std, tilt_deg=tilt_deg, vehicle_soft_iron=vehicle_soft_iron,
                            **counts)
@@ -214,14 +222,13 @@ def write_vehicle_simulation(output, *, seed: int = 0, noise_std: float | None =
     names: dict[str, str] = {}
     for part in PARTS:
         rec = sim.recordings[part]
-        path = folder / f"{stem}_{part}.csv"
+        path = csv_paths[part]
         cols = {"t": rec.t_s, "mx": rec.mag[:, 0], "my": rec.mag[:, 1], "mz": rec.mag[:, 2],
                 "ax": rec.accel_mps2[:, 0], "ay": rec.accel_mps2[:, 1], "az": rec.accel_mps2[:, 2],
                 "gx": rec.gyro_rad_s[:, 0], "gy": rec.gyro_rad_s[:, 1], "gz": rec.gyro_rad_s[:, 2]}
         write_table(path, cols, precision=12)
         paths.append(path)
         names[part] = path.name
-    truth_path = folder / f"{stem}.truth.json"
     truth = dict(sim.truth)
     truth["files"] = names
     truth["samples"] = {part: len(sim.recordings[part]) for part in PARTS}
@@ -234,7 +241,6 @@ def write_vehicle_simulation(output, *, seed: int = 0, noise_std: float | None =
              f"{counts['n_turn']} turn / {counts['n_level']} level samples)",
              "# run with: compasscal vehicle " + f"{stem}.plan.toml -o {stem}.cal.json", ""]
     lines += [f"{k} = {_toml_value(v)}" for k, v in plan.items()]
-    plan_path = folder / f"{stem}.plan.toml"
     write_text_atomic(plan_path, "\n".join(lines) + "\n")
     paths.append(plan_path)
     return paths

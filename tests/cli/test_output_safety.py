@@ -155,3 +155,11 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
             assert len(err.strip().splitlines()) == 1 and "interrupted" in err
         outcomes.append(proc.returncode)
     assert 130 in outcomes  # at least one interrupt landed while the command ran
+
+
+@pytest.mark.parametrize("blocked", ["sim_turn.csv", "sim.plan.toml"])
+def test_simulate_vehicle_checks_every_output_before_writing_any(tmp_path, capsys, blocked):
+    (tmp_path / blocked).mkdir()  # one of the seven files it would write is a directory
+    assert main(["simulate", "--scenario", "vehicle", "-n", "100", "-o", str(tmp_path / "sim.csv")]) == 2
+    assert blocked in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [blocked]  # nothing written
