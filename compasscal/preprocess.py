@@ -39,6 +39,9 @@ OUTLIER_MAX_SHARE = 0.05
 DUPLICATE_BLOCK = 20
 #: Recording.metadata key a reader sets when each row is a distinct sensor sample by the sensor's time stamps
 DISTINCT_IN_TIME = "samples_distinct_in_time"
+#: Recording.metadata "format" of logs whose time stamp is the logging loop's, not the sensor's (ArduPilot writes MAG
+#: at its loop rate with the latest reading): there an unchanged reading at a new time may be a stale one
+LOGGER_TIMED_FORMATS = ("dataflash",)
 #: quasi-static: |accel| within this share of the recording's median |accel| ...
 STATIC_ACCEL_TOLERANCE = 0.02
 #: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
@@ -84,7 +87,7 @@ def clean(rec: Recording) -> Cleaned:
     # a new time stamp is a new sample even when the reading did not change (a quantised sensor at rest); an exact
     # repeat of (time, reading) is a duplicate, found above
     new_time = np.zeros(n, dtype=bool)
-    if rec.t_s is not None:
+    if rec.t_s is not None and not _time_is_the_loggers(rec):
         with np.errstate(invalid="ignore"):
             new_time[1:] = np.isfinite(rec.t_s[1:]) & np.isfinite(rec.t_s[:-1]) & (rec.t_s[1:] != rec.t_s[:-1])
     repeated = same_as_previous & keep & ~new_time & (not rec.metadata.get(DISTINCT_IN_TIME, False))
@@ -114,6 +117,12 @@ _DROP_NOTES = {
     "saturated": "{n} saturated samples dropped (the field exceeded the sensor's range: reduce the hard iron near the "
                  "sensor or use a larger range)",
 }
+
+
+def _time_is_the_loggers(rec: Recording) -> bool:
+    """True when the time stamps say when a log wrote the reading rather than when the sensor took it (DataFlash,
+    MAVLink messages), so that a new time stamp does not make an unchanged reading a new sample."""
+    return rec.metadata.get("format") in LOGGER_TIMED_FORMATS or "mavlink_message" in rec.metadata
 
 
 def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:

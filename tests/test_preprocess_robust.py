@@ -116,6 +116,9 @@ def test_an_unchanged_reading_with_a_new_time_stamp_is_a_new_sample(paper):
     # without time stamps nothing tells them apart: the repeats are dropped as before
     untimed = clean(copy(paper, mag=mag, t_s=None))
     assert untimed.dropped == {"repeated": 29}
+    # a DataFlash log stamps the logging loop, which writes the latest (possibly stale) reading again
+    logged = clean(Recording(mag=mag, units="counts", t_s=paper.t_s, metadata={"format": "dataflash"}))
+    assert logged.dropped == {"repeated": 29}
 
 
 def test_exact_repeats_of_time_and_reading_are_duplicates(paper):
