@@ -30,5 +30,6 @@ MAX_JACOBIAN_CONDITION_JOINT = 100.0
 #: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
 MAX_RESAMPLE_GAP_S = 0.2
 
-__all__ = ["EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
+__all__ = ["EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD",
+           "MAX_JACOBIAN_CONDITION",
            "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]

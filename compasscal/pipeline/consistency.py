@@ -15,9 +15,9 @@ limit serves both:
 
 Either above MODEL_MISFIT_LIMIT_RAD refuses the fit (see the limit for the argument). Below it, the radial residual
 is compared with the sensor noise floor from sample-to-sample differences: a residual significantly larger than
-the noise (chi-square test) whose excess costs more heading than allowed and than predicted gives a loud warning (the model does not
-describe all of the data) rather than a refusal, because the noise floor from differences is itself unreliable
-on recordings of isolated static shots.
+the noise (chi-square test) whose excess costs more heading than allowed and than predicted gives a loud warning
+(the model does not describe all of the data) rather than a refusal, because the noise floor from differences is
+itself unreliable on recordings of isolated static shots.
 """
 
 from __future__ import annotations

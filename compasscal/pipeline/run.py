@@ -300,7 +300,8 @@ def _lag_notes(lag_info: dict, rec: Recording) -> tuple[list[str], float | None,
     return [], lag_part_deg(rec.gyro_rad_s, lag), []
 
 
-def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict, max_heading_error_deg: float) -> CalibrationRun:
+def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
+            max_heading_error_deg: float) -> CalibrationRun:
     rec, chosen = p.rec, p.chosen
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
