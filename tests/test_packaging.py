@@ -31,7 +31,7 @@ def test_core_dependencies_and_extras():
     assert {d.split(">")[0] for d in extras["logs"]} == {"pyulog", "pymavlink", "rosbags"}
     assert {d.split(">")[0] for d in extras["report"]} == {"matplotlib"}
     assert {d.split(">")[0] for d in extras["live"]} == {"starlette", "uvicorn[standard]", "pyserial"}
-    assert {d.split(">")[0] for d in extras["fleet"]} == {"dask", "distributed", "pyarrow"}
+    assert {d.split(">")[0] for d in extras["fleet"]} == {"dask", "distributed", "pyarrow", "fsspec", "bokeh"}
     assert extras["all"] == ["compasscal[logs,report,live,fleet]"]
     # requirements.lock (README commands 1 and 2) still holds every extra
     lock = {ln.split("==")[0].lower() for ln in (ROOT / "requirements.lock").read_text().splitlines()

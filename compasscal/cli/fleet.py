@@ -17,8 +17,9 @@ from .common import Progress, _unit
 from .heading import parse_date
 
 STORAGE_NOTE = ("Workers read the logs by path: on a cluster of several machines the logs must be on storage every "
-                "worker mounts under the same path (NFS, a shared volume; object-store URLs are not read: mount them "
-                "first); the results are written by this process only.")
+                "worker mounts under the same path (NFS, a shared volume), or at URLs fsspec reads (s3://, gs://, "
+                "az://, ... with s3fs, gcsfs, adlfs installed on the workers), each copied to the worker once; the "
+                "results are written by this process only.")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                               "--scheduler tcp://HOST:8786 | compasscal fleet --report fleet/")
     p.add_argument("inputs", nargs="*", metavar="LOGS",
                    help=f"folders (searched recursively for {'/'.join(LOG_SUFFIXES)}), globs (quote them; ** "
-                        "recurses) or files")
+                        "recurses) or files; local paths or fsspec URLs (s3://bucket/logs/)")
     p.add_argument("--out", metavar="DIR", help="the fleet dataset: results/*.parquet and calibrations/*.json")
     p.add_argument("--report", metavar="DIR", nargs="?", const="",
                    help="write the fleet page (DIR/report/index.html) from the dataset in DIR (default: --out)")

@@ -18,11 +18,12 @@ _BOARD_UID = re.compile(r"^(?P<board>\S+)\s+(?P<uid>(?:[0-9A-F]{8}\s*){3})$")
 _MAX_HEADER_MESSAGES = 20_000
 
 
-def vehicle_of(path: str | os.PathLike) -> tuple[str, str]:
+def vehicle_of(path: str | os.PathLike, folder: str | None = None) -> tuple[str, str]:
     """(vehicle id, where it came from: "board serial" | "sys_uuid" | "SYSID_THISMAV" | "mavlink sysid" |
-    "folder"). Never raises: a log whose header cannot be read is named by its folder."""
+    "folder"). ``folder`` names the log's folder when ``path`` is a temporary copy (default: ``path``'s folder).
+    Never raises: a log whose header cannot be read is named by its folder."""
     p = Path(path)
-    folder = p.parent.name or "."
+    folder = folder or p.parent.name or "."
     try:
         suffix = p.suffix.lower()
         found = None

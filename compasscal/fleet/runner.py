@@ -1,9 +1,10 @@
 """``run_fleet``: a batch of logs on a Dask cluster, results appended to the fleet dataset.
 
-The client hashes nothing itself: SHA-256 and calibration both run on the workers, which read the logs by path (a
-log whose size and modification time match a row of the dataset keeps that row's SHA-256 and is not read again).
-On a real cluster the logs must therefore be on storage every worker sees under the same path (a shared file
-system); the dataset and the calibration files are written by the client only. Rows come back as the tasks finish
+The client reads no log: one task per log, on a worker, reads it once (a URL's log is copied to the worker first),
+hashes it and calibrates it (``tasks.process_log``). A log whose size and modification time match a row of the
+dataset keeps that row's SHA-256, and is skipped without a task when the dataset has its result. On a real cluster
+the logs must therefore be on storage every worker sees under the same path (a shared file system) or at URLs
+fsspec reads (an object store); the dataset and the calibration files are written by the client only. Rows come back as the tasks finish
 and are written in parts of ``part_size`` rows, so a crash loses at most one part and a re-run resumes.
 """
 
@@ -16,10 +17,17 @@ from typing import Any, Callable
 
 from ..errors import InputError
 from .dataset import done_keys, known_hashes, write_part
-from .tasks import FleetOptions, calibrate_log, discover, failure_row, file_stamp, one_line, try_sha256
+from .tasks import FleetOptions, failure_row, list_logs, one_line, process_log
 
 #: rows per Parquet part: small enough that a crash loses little, large enough that parts stay few
 PART_ROWS = 200
+
+#: the configuration of the workers of a local cluster. Dask's statistical profiler samples every thread each
+#: 10 ms and keeps 1000 s of call trees; the system monitor keeps an hour of 2-Hz samples; the low-level logs keep
+#: 1000 transitions: all of it grows with the batch (+50 MiB per worker over 1000 logs), none of it is used here.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.system-monitor.log-length": 120,
+                 "distributed.admin.low-level-log-length": 100}
 
 
 @dataclass
@@ -54,6 +62,7 @@ class FleetRun:
     parts: list[str]
     seconds: float
     dashboard: str | None = None
+    duplicates: int = 0                       # logs identical (same sha256) to another of the batch: not repeated
 
 
 def dashboard_of(client) -> str | None:
@@ -81,9 +90,10 @@ def open_client(*, scheduler: str | None = None, workers: int = 2, processes: bo
     # Dask's nannies set MALLOC_TRIM_THRESHOLD_ for their workers; setting it at all switches off glibc's dynamic
     # mmap threshold, so every large numpy array is mapped and faulted in afresh: the flight fit ran 35 % slower in
     # a worker than in a plain process (0.55 vs 0.41 s per 10-min log). The nanny reads this once, when it starts.
+    # Memory stays flat instead through tasks.release_memory (malloc_trim after every task) and WORKER_CONFIG.
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **WORKER_CONFIG}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
                                dashboard_address=":0")  # any free port: never collide with a running cluster
     return Client(cluster)
@@ -96,37 +106,54 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
     from distributed import as_completed
 
     start = time.perf_counter()
-    paths = sorted({p for spec in inputs for p in discover(spec)})
-    # a file unchanged since the dataset read it keeps its sha256; only the others are read to be hashed
-    known = known_hashes(out)
-    keys = {p: (p, *file_stamp(p)) for p in paths}
-    hashed = {p: (known[keys[p]], None) for p in paths if keys[p] in known}
-    fresh = [p for p in paths if p not in hashed]
-    hashed.update(zip(fresh, client.gather(client.map(try_sha256, fresh, pure=False))))
-    unreadable = [failure_row(p, None, options.job, why) for p, (sha, why) in hashed.items() if sha is None]
-    hashes = {p: sha for p, (sha, _) in sorted(hashed.items()) if sha is not None}
+    listed: dict[str, tuple[int | None, int | None]] = {}
+    for spec in inputs:
+        listed.update(list_logs(spec))
+    paths = sorted(listed)
     have = set() if force else done_keys(out)
-    todo = [p for p in hashes if (hashes[p], options.job) not in have]
-    # one task per log; identical files (same sha256) are calibrated once
-    unique = list({hashes[p]: p for p in todo}.items())
-    state = Progress(total=len(unique) + len(unreadable), failed=len(unreadable))
-    futures = {client.submit(calibrate_log, path, sha, options, pure=False): (path, sha) for sha, path in unique}
+    # a file unchanged since the dataset read it keeps its sha256; if the dataset has its result, no task at all
+    known = known_hashes(out)
+    sha_of = {p: known.get((p, *listed[p])) for p in paths}
+    skipped = {p for p in paths if sha_of[p] and (sha_of[p], options.job) in have}
+    todo, queued = [], set()
+    for p in (p for p in paths if p not in skipped):
+        if sha_of[p] in queued:
+            continue  # identical files (same sha256) are calibrated once
+        if sha_of[p]:
+            queued.add(sha_of[p])
+        todo.append(p)
+    done = frozenset(have)
+    # every task needs the set (a new file's sha256 is learnt on the worker): sent to each worker once
+    done_ref = client.scatter([done], broadcast=True)[0] if done else done
+    state = Progress(total=len(todo))
+    futures = {client.submit(process_log, p, sha_of[p], options, done_ref, pure=False): p for p in todo}
     parts: list[str] = []
-    buffer: list[dict[str, Any]] = list(unreadable)  # retried by the next run: they have no sha256 to skip by
-    n_rows = n_ok = 0
+    buffer: list[dict[str, Any]] = []
+    written: set[str] = set()
+    n_rows = n_ok = n_run = duplicates = 0
+    n_skipped = len(skipped)
     try:
         for future in as_completed(futures):
-            path, sha = futures[future]
+            path = futures[future]
             try:
-                rows = future.result()
+                sha, rows = future.result()
             except Exception as err:  # noqa: BLE001 - a worker that died on this log (KilledWorker, ...) is its row
-                rows = [failure_row(path, sha, options.job, one_line(err))]
+                sha, rows = sha_of[path], [failure_row(path, sha_of[path], options.job, one_line(err))]
             future.release()
-            ok = any(r["status"] == "ok" for r in rows)
-            state.done += ok
-            state.failed += not ok
-            n_ok += sum(r["status"] == "ok" for r in rows)
-            buffer.extend(rows)
+            failed = False
+            if not rows:                      # changed stamp, same content: the dataset has it
+                n_skipped += 1
+            elif sha is not None and sha in written:
+                duplicates += 1               # a copy of a log this batch already calibrated
+            else:
+                if sha is not None:
+                    written.add(sha)
+                n_run += 1
+                n_ok += sum(r["status"] == "ok" for r in rows)
+                failed = not any(r["status"] == "ok" for r in rows)
+                buffer.extend(rows)
+            state.failed += failed
+            state.done += not failed
             if len(buffer) >= part_rows:
                 parts.append(str(write_part(out, buffer)))
                 n_rows += len(buffer)
@@ -138,6 +165,6 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
         if buffer:
             parts.append(str(write_part(out, buffer)))
             n_rows += len(buffer)
-    return FleetRun(found=len(paths), skipped=len(hashes) - len(todo), run=len(unique), rows=n_rows, ok=n_ok,
+    return FleetRun(found=len(paths), skipped=n_skipped, run=n_run, rows=n_rows, ok=n_ok,
                     failed_logs=state.failed, parts=parts, seconds=time.perf_counter() - start,
-                    dashboard=dashboard_of(client))
+                    dashboard=dashboard_of(client), duplicates=duplicates)

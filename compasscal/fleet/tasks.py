@@ -8,13 +8,14 @@ ok row carries its calibration's JSON under ``calibration_json`` for the client 
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import datetime as _dt
-import glob
+import functools
 import hashlib
 import os
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ from ..io import read_recording
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..units import convert_field
 from .identity import vehicle_of
+from .storage import find, folder_of, local_file, stamp
 
 #: the log formats a fleet batch picks up (compared case-insensitively)
 LOG_SUFFIXES = (".bin", ".ulg", ".tlog", ".csv")
@@ -60,24 +62,19 @@ class FleetOptions:
 
 
 
-def discover(spec: str | os.PathLike) -> list[str]:
-    """The logs a batch covers: every .bin/.ulg/.tlog/.csv below a folder (recursively), or the files a glob
-    matches (``**`` recurses), or one file. Sorted, so a batch's order and parts are reproducible."""
-    text = str(spec)
-    p = Path(text)
-    if p.is_dir():
-        found = [str(f) for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES]
-    elif p.is_file():
-        found = [text]
-    elif glob.has_magic(text):
-        found = [f for f in glob.glob(text, recursive=True) if os.path.isfile(f)]
-    else:
-        raise InputError(f"{text}: no such folder, file or glob")
-    # sidecar files of the simulator (<name>.truth.json) and such are not logs
-    found = sorted(f for f in found if Path(f).suffix.lower() in LOG_SUFFIXES)
+def list_logs(spec: str) -> dict[str, tuple[int | None, int | None]]:
+    """The logs a batch covers, with their (size, mtime ns): every .bin/.ulg/.tlog/.csv below a folder
+    (recursively), the files a glob matches (``**`` recurses), or one file; a local path or an fsspec URL.
+    Sorted, so a batch's order and parts are reproducible."""
+    found = find(str(spec), LOG_SUFFIXES)
     if not found:
-        raise InputError(f"{text}: no logs ({'/'.join(LOG_SUFFIXES)}) found")
+        raise InputError(f"{spec}: no logs ({'/'.join(LOG_SUFFIXES)}) found")
     return found
+
+
+def discover(spec: str | os.PathLike) -> list[str]:
+    """The paths (or URLs) of the logs ``spec`` covers (see ``list_logs``)."""
+    return list(list_logs(str(spec)))
 
 
 def sha256_file(path: str) -> str:
@@ -91,25 +88,13 @@ def sha256_file(path: str) -> str:
 
 def file_stamp(path: str) -> tuple[int | None, int | None]:
     """(size in bytes, modification time in ns), or (None, None) when the file cannot be stat'ed."""
-    try:
-        st = os.stat(path)
-    except OSError:
-        return None, None
-    return st.st_size, st.st_mtime_ns
-
-
-def try_sha256(path: str) -> tuple[str | None, str | None]:
-    """(sha256, None), or (None, the one-line error) for a file that cannot be read."""
-    try:
-        return sha256_file(path), None
-    except OSError as err:
-        return None, one_line(err)
+    return stamp(path)
 
 
 def failure_row(path: str, sha256: str | None, job: str, message: str) -> dict[str, Any]:
     """The row of a log that never reached its task's own error handling (unreadable, or its worker died)."""
     return {"source": str(path), "sha256": sha256, "job": job, "status": "error", "message": message,
-            "vehicle": Path(path).parent.name or ".", "vehicle_source": "folder",
+            "vehicle": folder_of(str(path)), "vehicle_source": "folder",
             "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
 
 
@@ -208,13 +193,15 @@ def _flight_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     return rows
 
 
-def calibrate_log(path: str, sha256: str, opts: FleetOptions) -> list[dict[str, Any]]:
-    """The rows of one log (one per compass instance; one "refused"/"error" row when the log fails as a whole)."""
+def calibrate_log(path: str, sha256: str, opts: FleetOptions, *, source: str | None = None) -> list[dict[str, Any]]:
+    """The rows of one log (one per compass instance; one "refused"/"error" row when the log fails as a whole).
+    ``source`` is what the rows name (a URL) when ``path`` is its local copy."""
     start = time.perf_counter()
-    base = {"source": str(path), "sha256": sha256, "job": opts.job,
+    source = source or str(path)
+    base = {"source": source, "sha256": sha256, "job": opts.job,
             "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
-    vehicle, vehicle_source = vehicle_of(path)
-    size, mtime = file_stamp(path)
+    vehicle, vehicle_source = vehicle_of(path, folder=folder_of(source))
+    size, mtime = stamp(source)
     base.update(vehicle=vehicle, vehicle_source=vehicle_source, size_bytes=size, mtime_ns=mtime)
     try:
         rows = (_calibrate_rows if opts.job == "calibrate" else _flight_rows)(path, opts)
@@ -226,4 +213,43 @@ def calibrate_log(path: str, sha256: str, opts: FleetOptions) -> list[dict[str, 
     for row in rows:
         row.update(base, task_s=elapsed / len(rows))
         row.setdefault("instance", None if opts.instance == "all" else int(opts.instance))
+        if source != str(path):  # messages and calibration files name the URL, not the temporary copy
+            for key in ("message", "calibration_json"):
+                if row.get(key):
+                    row[key] = row[key].replace(str(path), source)
     return rows
+
+
+def process_log(path: str, sha256: str | None, opts: FleetOptions,
+                done: frozenset[tuple[str, str]] = frozenset()) -> tuple[str | None, list[dict[str, Any]]]:
+    """One log on a worker, reading it once: copy a URL's log here, hash it (unless ``sha256`` is known from the
+    dataset), and calibrate it unless (sha256, job) is in ``done``. (sha256, rows); rows are [] for a log already
+    in the dataset, one error row (sha256 None, so the next run retries it) for a log that cannot be read."""
+    try:
+        with local_file(path) as local:
+            sha256 = sha256 or sha256_file(local)
+            if (sha256, opts.job) in done:
+                return sha256, []
+            return sha256, calibrate_log(local, sha256, opts, source=path)
+    except (OSError, CompassCalError) as err:
+        return None, [failure_row(path, None, opts.job, one_line(err))]
+    finally:
+        release_memory()
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim():
+    name = ctypes.util.find_library("c")
+    try:
+        return getattr(ctypes.CDLL(name), "malloc_trim", None) if name else None
+    except OSError:
+        return None
+
+
+def release_memory() -> None:
+    """Give the memory freed by a task back to the system (glibc's malloc_trim; nothing elsewhere): a worker's
+    resident size then stays flat over a batch instead of keeping every task's high-water mark. It costs
+    microseconds, and unlike Dask's MALLOC_TRIM_THRESHOLD_ it leaves glibc's dynamic mmap threshold on."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
