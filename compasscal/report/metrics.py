@@ -276,7 +276,8 @@ def compute(run) -> dict[str, Any]:
         level = bool(np.nanpercentile(tilt, 95) <= TURN_MAX_TILT_DEG)
         level_why = f"95% of tilts <= {np.nanpercentile(tilt, 95):.1f} deg"
     else:
-        spread = float(np.nanstd(calibrated[:, 2]) / F)
+        z = calibrated[np.isfinite(calibrated[:, 2]), 2]
+        spread = float(np.std(z) / F) if z.size > 1 else float("nan")  # no finite sample: not level (no warning)
         level = spread <= TURN_MAX_Z_SPREAD
         level_why = f"calibrated z spread {100 * spread:.1f}% of F"
     sweep = ta["sweep_deg"] or 0.0
