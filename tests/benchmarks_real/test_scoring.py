@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
+from _support.shared_data import shared_data
 
 HERE = Path(__file__).resolve().parents[2] / "benchmarks" / "real"
 sys.path.insert(0, str(HERE))
@@ -44,10 +43,7 @@ def test_broad_frames_give_a_small_heading_error():
     """BROAD trial 02 read with axes flu, optical R_body_to_ned: the maker-calibrated readings' heading follows the
     optical yaw to a few degrees (per-sample magnetometer noise alone is 2.8 deg here; a wrong axis or quaternion
     convention gives tens of degrees)."""
-    if not (RD.REAL / "broad_02_undisturbed_slow_rotation_B.csv").exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"shared data missing at {RD.REAL}")
-        pytest.skip(f"shared data not at {RD.REAL}")
+    shared_data("real/broad_02_undisturbed_slow_rotation_B.csv")  # skips (fails under CI) without the data
     import bench_real as B
     case = next(c for c in B.load_cases(True) if c.name == "broad_02")
     s = B.score(case, B.identity(case.fit))

@@ -150,7 +150,3 @@ def describe(outcome: Outcome, argv: list[str]) -> str:
 
 def real_logs_folder() -> Path:
     return Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs"
-
-
-def environment_has_ci() -> bool:
-    return bool(os.environ.get("CI"))

@@ -8,7 +8,8 @@ from __future__ import annotations
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from fuzz_harness import clear_outputs, describe, environment_has_ci, real_logs_folder, run_case
+from _support.shared_data import skip_or_fail
+from fuzz_harness import clear_outputs, describe, real_logs_folder, run_case
 from fuzz_strategies import Workspace, case_strategy, read_logs
 
 #: examples per surface in the default suite: the whole file stays well under a minute
@@ -25,9 +26,7 @@ def workspace(tmp_path_factory):
 def originals():
     logs = read_logs(real_logs_folder())
     if not logs:
-        if environment_has_ci():
-            pytest.fail(f"no real logs in {real_logs_folder()} (CI must have ../shared/data)")
-        pytest.skip(f"real logs not present in {real_logs_folder()}")
+        skip_or_fail(f"no real logs in {real_logs_folder()}")
     return logs
 
 
