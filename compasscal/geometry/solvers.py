@@ -172,10 +172,27 @@ def relative_steps(x: np.ndarray, rel_step: float = 1e-6) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------- 2-D fits
+#: points whose spread across their main direction is below this share of the spread along it lie on a line: a
+#: circle through them has any radius from ~1e6 times their extent up, with a residual of rounding error only
+MIN_PLANAR_SPREAD = 1e-6
+
+
+def _require_curve(xy: np.ndarray) -> None:
+    """Refuse points that define no circle or ellipse: fewer than 5, or (numerically) on one line."""
+    if len(xy) < 5 or not np.all(np.isfinite(xy)):
+        raise FitRefused(f"{len(xy)} points (finite ones needed, at least 5) define no circle or ellipse")
+    s = np.linalg.svd(xy - xy.mean(axis=0), compute_uv=False)
+    if not s[0] > 0 or s[1] < MIN_PLANAR_SPREAD * s[0]:
+        raise FitRefused("the horizontal field lies on a line, not a circle or ellipse (the vehicle did not turn, "
+                         "or the readings barely change): turn the vehicle through a full circle")
+
+
 def circle_fit(xy: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     """Least-squares circle: algebraic (Kasa) start, geometric Gauss-Newton refinement.
 
-    Returns centre (2,), radius and the 3x3 covariance of (cx, cy, r) from the geometric residuals."""
+    Returns centre (2,), radius and the 3x3 covariance of (cx, cy, r) from the geometric residuals. Raises
+    FitRefused for points on a line (``MIN_PLANAR_SPREAD``)."""
+    _require_curve(xy)
     x, y = xy[:, 0], xy[:, 1]
     A = np.stack([2 * x, 2 * y, np.ones_like(x)], 1)
     sol, *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)

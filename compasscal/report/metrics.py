@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import FitRefused
 from ..heading import level_heading, pitch_roll_from_accel, tilt_compensated_heading, wrap180
 
 #: half-width of the equatorial band, as a fraction of the z semi-axis (sin 8.6 deg)
@@ -94,9 +95,10 @@ def fit_ellipse(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
     x, y = x[ok], y[ok]
     if x.size < 6:
         raise ValueError(f"an ellipse fit needs at least 6 points, got {x.size}")
-    if np.linalg.matrix_rank(np.column_stack([x - x.mean(), y - y.mean()])) < 2:
-        raise ValueError("ellipse fit failed: the points do not determine an ellipse")
-    centre, A, _, _ = ellipse_fit_2d(np.column_stack([x, y]))
+    try:
+        centre, A, _, _ = ellipse_fit_2d(np.column_stack([x, y]))
+    except FitRefused as err:  # points on a line: the report shows no ellipse, with the reason
+        raise ValueError(f"ellipse fit failed: {err}") from None
     a, b, angle = ellipse_axes(A.T @ A)  # |A (p - c)| = 1  <=>  (p - c)^T A^T A (p - c) = 1
     return {"centre": np.asarray(centre, dtype=np.float64), "a": a, "b": b, "angle_deg": angle,
             "flattening": flattening(a, b), "eccentricity": eccentricity(a, b), "n_points": int(x.size)}

@@ -74,3 +74,21 @@ def test_safe_inverse_of_a_singular_matrix_is_a_pseudo_inverse():
     inv, cond = solvers.safe_inverse(np.diag([1.0, 0.0]))
     assert cond == float("inf")
     np.testing.assert_allclose(inv, np.diag([1.0, 0.0]))
+
+
+def test_points_on_a_line_define_no_circle_or_ellipse():
+    # a circle through collinear points has a radius of millions and a residual of rounding error: refused, not fitted
+    from compasscal.errors import FitRefused
+    from compasscal.geometry.solvers import circle_fit, ellipse_fit_2d
+
+    t = np.linspace(0.0, 1.0, 100)
+    line = np.column_stack([t, 2 * t + 1])
+    for fit in (circle_fit, ellipse_fit_2d):
+        with pytest.raises(FitRefused, match="lies on a line"):
+            fit(line)
+        with pytest.raises(FitRefused, match="at least 5"):
+            fit(line[:4])
+    # a short arc is still a curve: fitted, its centre poorly known (the covariance says so), not refused
+    arc = np.column_stack([np.cos(0.3 * t), np.sin(0.3 * t)])
+    centre, radius, cov = circle_fit(arc)
+    assert radius == pytest.approx(1.0, rel=1e-6) and np.all(np.abs(centre) < 1e-6)
