@@ -146,13 +146,19 @@ def _heading_html(m: dict) -> str:
             rows.append([f"vs reference heading, {key}", num(r["max_deg"], f"reference_{key}_max_deg", 4, "deg"),
                          num(r["rms_deg"], f"reference_{key}_rms_deg", 4, "deg"),
                          num(r["mean_offset_deg"], f"reference_{key}_mean_offset_deg", 4, "deg mean offset")])
+        noise = hd["reference"].get("noise_rms_deg")
+        if noise is not None:
+            rows.append(["of which the magnetometer's sample noise", "", num(noise, "reference_noise_rms_deg", 4,
+                                                                               "deg"), ""])
     applicable = esc("Constant-rate turn: " + turn["why"]) if turn["applicable"] else esc(
         "The deviation from uniform rotation is left out: the recording is no constant-rate level turn ("
         + turn["why"] + ").")
     return (f"<p>Heading method: {esc(hd['method'])}; against {esc(hd['time_axis'])}. A constant-rate turn must "
             "give a straight heading line after calibration (paper Fig. 6): the deviation is the residual of a "
             "line fitted to the unwrapped heading. Against a reference heading the mean offset (declination, "
-            f"mounting) is removed first.</p><p>{applicable}</p>"
+            "mounting) is removed first; sample by sample the comparison also holds the sensor's noise (its "
+            "magnetometer part is shown), which the predicted heading error leaves out: that is the calibration's "
+            f"own error, shared by every sample.</p><p>{applicable}</p>"
             + table(rows, ["comparison", "max |deviation|", "RMS", "rate / offset"], cells_are_html=True))
 
 

@@ -214,6 +214,25 @@ def reference_deviation(heading_deg: np.ndarray, reference_deg: np.ndarray) -> d
             "mean_offset_deg": float(offset), "n": int(ok.sum()), "residual": r}
 
 
+def heading_noise_deg(calibrated: np.ndarray, accel: np.ndarray | None, F: float) -> float | None:
+    """The RMS heading scatter the magnetometer's own noise causes sample by sample: the radial residual's robust
+    sigma over the horizontal field (across the accelerometer's down, or the x-y plane without one). A heading
+    compared with a reference sample by sample cannot agree better than this, whatever the calibration; the
+    predicted heading error is the calibration's part alone (what every sample shares)."""
+    r = np.linalg.norm(calibrated, axis=1) - F
+    if accel is not None:
+        down = accel / np.linalg.norm(accel, axis=1, keepdims=True)
+        horizontal = np.linalg.norm(np.cross(calibrated, down), axis=1)
+    else:
+        horizontal = np.linalg.norm(calibrated[:, :2], axis=1)
+    ok = np.isfinite(r) & np.isfinite(horizontal)
+    if ok.sum() < 10:
+        return None
+    sigma = 1.4826 * float(np.median(np.abs(r[ok] - np.median(r[ok]))))
+    h = float(np.sqrt(np.mean(horizontal[ok] ** -2.0)) ** -1) if np.all(horizontal[ok] > 0) else 0.0
+    return math.degrees(sigma / h) if h > 0 else None
+
+
 # ------------------------------------------------------------------------------------------------ the whole set
 def _strip(d: dict | None) -> dict | None:
     """Drop per-sample arrays and turn numpy values into plain floats/lists."""
@@ -292,7 +311,8 @@ def compute(run) -> dict[str, Any]:
                                "reference": None, "before_deg": hb, "after_deg": ha, "t": t}
     if rec.reference_heading_deg is not None and np.isfinite(rec.reference_heading_deg).any():
         ref = np.where(ok, rec.reference_heading_deg, np.nan)
-        heading["reference"] = {"before": reference_deviation(hb, ref), "after": reference_deviation(ha, ref)}
+        heading["reference"] = {"before": reference_deviation(hb, ref), "after": reference_deviation(ha, ref),
+                                "noise_rms_deg": heading_noise_deg(calibrated, accel, F)}
         heading["reference_deg"] = rec.reference_heading_deg
     out["heading"] = heading
 
@@ -315,7 +335,8 @@ def report_metrics(run, _computed: dict | None = None) -> dict[str, Any]:
     Keys: ``model, units, n_samples, field_strength``, ``horizontal`` {``method``, ``model_section``, ``before``,
     ``after``} each {a, b, angle_deg, flattening, eccentricity, ...} or None, ``heading`` {``method``,
     ``time_axis``, ``turn`` {applicable, why, before, after: {max_deg, rms_deg, rate_deg_per_unit, sweep_deg}},
-    ``reference`` None or {before, after: {max_deg, rms_deg, mean_offset_deg}}}, ``residual`` {mean, std, max_abs,
+    ``reference`` None or {before, after: {max_deg, rms_deg, mean_offset_deg}, noise_rms_deg: the scatter the
+    magnetometer noise alone causes (``heading_noise_deg``)}}, ``residual`` {mean, std, max_abs,
     std_pct}.
     """
     c = compute(run) if _computed is None else _computed
@@ -329,7 +350,8 @@ def report_metrics(run, _computed: dict | None = None) -> dict[str, Any]:
                     "turn": {"applicable": hd["turn"]["applicable"], "why": hd["turn"]["why"],
                              "before": _strip(hd["turn"]["before"]), "after": _strip(hd["turn"]["after"])},
                     "reference": None if hd["reference"] is None else
-                    {"before": _strip(hd["reference"]["before"]), "after": _strip(hd["reference"]["after"])}},
+                    {"before": _strip(hd["reference"]["before"]), "after": _strip(hd["reference"]["after"]),
+                     "noise_rms_deg": hd["reference"].get("noise_rms_deg")}},
         "residual": {k: v for k, v in c["residual"].items() if k != "values"},
     }
 
@@ -369,6 +391,11 @@ def format_report_metrics(metrics: dict[str, Any]) -> str:
         rows.append(("heading vs reference", f"max {_f(b['max_deg'], 3)} -> {_f(a['max_deg'], 3)} deg, RMS "
                                              f"{_f(b['rms_deg'], 3)} -> {_f(a['rms_deg'], 3)} deg (mean offset "
                                              f"{_f(a['mean_offset_deg'], 3)} deg removed)"))
+        noise = hd["reference"].get("noise_rms_deg")
+        if noise is not None:
+            rows.append(("  of which sample noise", f"{_f(noise, 3)} deg RMS: the magnetometer's noise over the "
+                                                   "horizontal field, in every sample; the predicted heading error "
+                                                   "is the calibration's own, shared by all samples"))
     r = metrics["residual"]
     rows.append(("|b| residual after", f"std {_f(r['std'], 3)} {metrics['units']} ({_f(r['std_pct'], 3)} % of F), "
                                        f"max {_f(r['max_abs'], 3)} {metrics['units']}"))

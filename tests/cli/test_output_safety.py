@@ -139,7 +139,13 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     argv = [sys.executable, "-c", "import sys; from compasscal.cli.main import main; sys.exit(main())",
             "field", "--lat", "47", "--lon", "8", "--date", "2026-05-01"]
     outcomes = []
-    for delay in (0.1, 0.13, 0.16, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5):
+    # the moments are shares of an uninterrupted run's duration, so a loaded machine (slower start-up) still has
+    # interrupts landing inside compasscal's start-up rather than all in Python's own
+    start = time.monotonic()
+    subprocess.run(argv, capture_output=True, timeout=120, check=True)
+    whole_s = time.monotonic() - start
+    for share in (0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9):
+        delay = share * whole_s
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)

@@ -3,6 +3,7 @@
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from compasscal.calibration import Calibration
 from compasscal.report import format_report_metrics, report_metrics
@@ -31,3 +32,22 @@ def test_no_finite_calibrated_sample_leaves_the_residual_empty():
     metrics = report_metrics(SimpleNamespace(calibration=cal, recording=rec))
     assert metrics["residual"]["std"] is None
     assert "n/a" in format_report_metrics(metrics)
+
+
+def test_sample_noise_of_the_heading_is_the_noise_over_the_horizontal_field():
+    # a calibrated field of 50 uT at 60 deg dip (horizontal 25 uT) with 0.25 uT of noise per axis: a heading
+    # compared sample by sample scatters by 0.25 / 25 rad = 0.57 deg, whatever the calibration
+    from compasscal.report.metrics import heading_noise_deg
+
+    rng = np.random.default_rng(3)
+    n = 20_000
+    yaw = rng.uniform(0, 2 * np.pi, n)
+    dip = np.radians(60.0)
+    b = 50.0 * np.column_stack([np.cos(dip) * np.cos(yaw), np.cos(dip) * np.sin(yaw), np.full(n, np.sin(dip))])
+    accel = np.tile([0.0, 0.0, -9.81], (n, 1))
+    noisy = b + rng.normal(0.0, 0.25, (n, 3))
+    expected = np.degrees(0.25 / 25.0)
+    # the radial residual's sigma and the horizontal field are estimated: 2 % covers both for 20k samples
+    assert heading_noise_deg(noisy, accel, 50.0) == pytest.approx(expected, rel=0.02)
+    assert heading_noise_deg(noisy, None, 50.0) == pytest.approx(expected, rel=0.02)
+    assert heading_noise_deg(noisy[:5], accel[:5], 50.0) is None  # too few samples to say
