@@ -50,10 +50,10 @@ def run_surface(surface: str, ws: Workspace, originals, cases: int, seed: int | 
             if len(failures) < show:
                 failures.append(describe(outcome, case.argv))
             if keep is not None:  # the inputs that failed, to replay with the printed argv
-                folder = keep / f"{surface}-{sum(tally.values()):05d}"
+                folder = keep / f"{surface}-seed{seed}-{sum(tally.values()):05d}"
                 folder.mkdir(parents=True, exist_ok=True)
-                for path, data in case.files.items():
-                    (folder / path.name).write_bytes(data)
+                for path in case.files:
+                    (folder / path.name).write_bytes(case.content(path))
                 (folder / "argv.txt").write_text(" ".join(case.argv) + "\n")
 
     if seed is not None:
@@ -66,7 +66,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=1000, help="cases per surface (default 1000)")
     parser.add_argument("--surfaces", default=",".join(SURFACES), help=f"comma-separated, of {','.join(SURFACES)}")
-    parser.add_argument("--seed", type=int, default=None, help="random seed (default: derandomised, repeatable)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default 0; every run is repeatable)")
+    parser.add_argument("--batch", type=int, default=500, help="cases per Hypothesis run (default 500)")
     parser.add_argument("--time-limit", type=float, default=30.0, help="seconds per case before it is a hang")
     parser.add_argument("--show", type=int, default=5, help="failures printed in full per surface")
     parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
@@ -88,8 +89,16 @@ def main() -> int:
                 rows.append(f"{surface:<9} skipped: no logs in {real_logs_folder()}")
                 continue
             start = time.monotonic()
-            tally, failures, slowest = run_surface(surface, ws, originals, args.cases, args.seed, args.time_limit,
-                                                   args.show, args.keep)
+            tally, failures, slowest = collections.Counter(), [], 0.0
+            # Hypothesis keeps state for every case of a run: batches of --batch cases, each its own run with its
+            # own seed (from --seed, so the whole long run is repeatable), keep the memory bounded
+            for b, first in enumerate(range(0, args.cases, args.batch)):
+                t, f, s = run_surface(surface, ws, originals, min(args.batch, args.cases - first),
+                                      (args.seed or 0) * 100_003 + b, args.time_limit, args.show - len(failures),
+                                      args.keep)
+                tally.update(t)
+                failures += f
+                slowest = max(slowest, s)
             bad = tally["traceback"] + tally["hang"] + tally["violation"]
             failed += bad
             rows.append(f"{surface:<9}{sum(tally.values()):>7}{tally['exit 0']:>8}{tally['exit 2']:>8}"

@@ -15,6 +15,7 @@ import json
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from hypothesis import strategies as st
 
@@ -31,11 +32,17 @@ class Case:
     inputs: list[Path]
     outputs: list[Path]
     quiet_stdout: bool = False
-    files: dict[Path, bytes] = field(default_factory=dict)  # written before the run
+    # written before the run: the bytes, or a function making them (a mutated multi-MB log is made when the case
+    # runs, so Hypothesis, which keeps every generated value, holds a recipe of a few numbers instead)
+    files: dict[Path, bytes | Callable[[], bytes]] = field(default_factory=dict)
+
+    def content(self, path: Path) -> bytes:
+        data = self.files[path]
+        return data() if callable(data) else data
 
     def prepare(self) -> None:
-        for path, data in self.files.items():
-            path.write_bytes(data)
+        for path in self.files:
+            path.write_bytes(self.content(path))
 
 
 class Workspace:
@@ -349,23 +356,34 @@ def options_case(draw, ws: Workspace) -> Case:
 
 # ---------------------------------------------------------------------------------------------- logs
 @st.composite
-def mutated_log(draw, original: bytes) -> bytes:
-    data = bytearray(original)
+def mutated_log(draw, original: bytes) -> Callable[[], bytes]:
+    """A function making a mutated copy of ``original``: truncations, bit flips, 0xFF/0x00 runs (drawn now, applied
+    when called)."""
+    ops, size = [], len(original)
     for _ in range(draw(st.integers(1, 4))):
         action = draw(st.sampled_from(["truncate", "flip", "flip", "run_ff", "run_00", "run_ff_to_end"]))
-        if not data:
+        if not size:
             break
-        at = draw(st.integers(0, len(data) - 1))
-        if action == "truncate":
-            del data[at:]
-        elif action == "flip":
-            data[at] ^= 1 << draw(st.integers(0, 7))
-        elif action in ("run_ff", "run_00"):
-            length = draw(st.integers(1, 70000))
-            data[at:at + length] = (b"\xff" if action == "run_ff" else b"\x00") * min(length, len(data) - at)
-        else:
-            data[at:] = b"\xff" * (len(data) - at)
-    return bytes(data)
+        at = draw(st.integers(0, size - 1))
+        arg = draw(st.integers(0, 7)) if action == "flip" else draw(st.integers(1, 70000)) \
+            if action in ("run_ff", "run_00") else 0
+        ops.append((action, at, arg))
+        size = at if action == "truncate" else size
+
+    def make() -> bytes:
+        data = bytearray(original)
+        for action, at, arg in ops:
+            if action == "truncate":
+                del data[at:]
+            elif action == "flip":
+                data[at] ^= 1 << arg
+            elif action in ("run_ff", "run_00"):
+                data[at:at + arg] = (b"\xff" if action == "run_ff" else b"\x00") * min(arg, len(data) - at)
+            else:
+                data[at:] = b"\xff" * (len(data) - at)
+        return bytes(data)
+
+    return make
 
 
 @st.composite
