@@ -27,5 +27,11 @@ MAX_JACOBIAN_CONDITION_JOINT = 100.0
 #: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
 MAX_RESAMPLE_GAP_S = 0.2
 
-__all__ = ["EARTH_FIELD_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
+#: ``compasscal calibrate`` fits at most this many samples: a longer CSV is thinned while it is read (a
+#: pseudo-random share by reading, compasscal.io.csv_stream.thin_recording). At 1e6 samples the parameters'
+#: part of the predicted heading error is ~0.003 deg, far below what the model's own misfit adds; 10x more data
+#: would cost 10x the time and memory for nothing a user can see (benchmarks/results_scale.md)
+MAX_FIT_SAMPLES = 1_000_000
+
+__all__ = ["MAX_FIT_SAMPLES", "EARTH_FIELD_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE", "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
            "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]

@@ -7,6 +7,8 @@ import sys
 from dataclasses import replace
 
 from ..errors import FitRefused, InputError
+from ..io.csv_stream import THINNED
+from ..limits import MAX_FIT_SAMPLES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
 from ..provenance import provenance_from_recording
 from ..simulation import Simulation, scenario
@@ -36,6 +38,13 @@ def _example_truth_line(sim: Simulation) -> str:
     scales = ", ".join(f"{v:g}" for v in truth.distortion.diagonal())
     return (f"simulated truth: offset {offset} {truth.units}, axis scales {scales} {truth.units} per unit field, "
             f"dip {truth.dip_deg:.2f} deg, noise {truth.noise_std:g} {truth.units}")
+
+
+def _rows_read(rec) -> str:
+    thinned = rec.metadata.get(THINNED)
+    if not thinned:
+        return f"{len(rec)} samples read"
+    return f"{thinned['rows']} samples read, {thinned['kept']} of them fitted (at most {MAX_FIT_SAMPLES} are)"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -88,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         sim = example_simulation()
         rec = sim.recording
     else:
-        rec = load_input(args, args.input)
+        rec = load_input(args, args.input, max_samples=MAX_FIT_SAMPLES)
     title = "Calibration report: SIMULATED example (the paper's compass), not a real recording" \
         if args.example else None
     try:
@@ -110,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     # everything that can fail comes before the calibration file, which is written last: a file delivered is
     # never followed by a failure (and a closed pipe on stdout must not cost the user the calibration)
     source = (f"{EXAMPLE_SOURCE}: {len(rec)} samples simulated\n{_example_truth_line(sim)}" if args.example
-              else f"{args.input}: {len(rec)} samples read")
+              else f"{args.input}: {_rows_read(rec)}")
     text = "\n".join([source, format_calibration(cal), format_report_metrics(report_metrics(result))])
     document = cal.to_json() if to_stdout else None
     page = None

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import shutil
 import sys
 import tempfile
 import warnings
 from dataclasses import replace
-from typing import Callable
+from typing import Callable, Iterator
 
 from ..atomic import check_output, check_output_dir, output_target
 from ..axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
@@ -53,27 +55,46 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
 STDIN_SOURCE = "<standard input>"
 
 
-def _read_stdin(read: Callable[[str], Recording]) -> Recording:
-    """``-``: the recording (a CSV table, as in a file) from standard input. The readers take a path, so the bytes
-    go to a private temporary file first; the recording names standard input as its source."""
+@contextlib.contextmanager
+def stdin_copy() -> Iterator[str]:
+    """``-``: standard input (a CSV table, as in a file) copied to a private temporary file, whose path the readers
+    take; copied in pieces, so a long recording is never held in memory."""
     if sys.stdin is None or sys.stdin.isatty():
         raise InputError("'-' reads the recording from standard input, which is a terminal: pipe a CSV in, "
-                         "e.g. 'compasscal calibrate - < rec.csv'")
-    data = sys.stdin.buffer.read()
-    if not data:
-        raise InputError("'-': standard input is empty: pipe a CSV recording in, "
                          "e.g. 'compasscal calibrate - < rec.csv'")
     with tempfile.TemporaryDirectory(prefix="compasscal-stdin-") as tmp:
         path = os.path.join(tmp, "stdin")
         with open(path, "wb") as handle:
-            handle.write(data)
+            shutil.copyfileobj(sys.stdin.buffer, handle, 1 << 20)
+        if not os.path.getsize(path):
+            raise InputError("'-': standard input is empty: pipe a CSV recording in, "
+                             "e.g. 'compasscal calibrate - < rec.csv'")
+        yield path
+
+
+@contextlib.contextmanager
+def input_path(path: str) -> Iterator[str]:
+    """A path the readers can open more than once: ``path`` itself, or a temporary copy of standard input
+    (``-``) or of a pipe or device."""
+    from ..io import regular_file
+
+    if path == "-":
+        with stdin_copy() as copy:
+            yield copy
+    else:
+        with regular_file(path) as copy:
+            yield str(copy)
+
+
+def _read_stdin(read: Callable[[str], Recording]) -> Recording:
+    with stdin_copy() as path:
         rec = read(path)
     # a CSV read from a file is known as one by its name; this one has none
     return replace(rec, source=STDIN_SOURCE, metadata={"format": "csv", **(rec.metadata or {})})
 
 
-def load_input(args: argparse.Namespace, path: str) -> Recording:
-    """Read ``path`` with the input options and map its axes to body FRD.
+def load_input(args: argparse.Namespace, path: str, max_samples: int | None = None) -> Recording:
+    """Read ``path`` with the input options and map its axes to body FRD (``max_samples``: see read_recording).
 
     A reader that knows its axes are FLU (ROS sensor_msgs, REP-103) gets them mapped to FRD by default; --axes
     overrides. The mapping used is left in ``args.mag_axes`` so that it is recorded with the calibration.
@@ -85,10 +106,10 @@ def load_input(args: argparse.Namespace, path: str) -> Recording:
         if path == "-":
             rec = _read_stdin(lambda p: read_recording(p, columns=args.columns, units=args.units,
                                                        accel_units=args.accel_units, gyro_units=args.gyro_units,
-                                                       instance=args.instance))
+                                                       instance=args.instance, max_samples=max_samples))
         else:
             rec = read_recording(path, columns=args.columns, units=args.units, accel_units=args.accel_units,
-                                 gyro_units=args.gyro_units, instance=args.instance)
+                                 gyro_units=args.gyro_units, instance=args.instance, max_samples=max_samples)
     auto = not (args.mag_axes or args.accel_axes) and rec.metadata.get("axes") == "flu"
     for w in caught:
         # the reader's advice to pass --axes is moot once the user has, or once it is applied here

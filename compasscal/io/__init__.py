@@ -35,8 +35,9 @@ from ..errors import InputError, LogFormatError
 from ..limits import MAX_RESAMPLE_GAP_S
 from ..recording import Recording
 from .csv import read_csv, write_table
+from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
 
-__all__ = ["read_recording", "read_csv", "write_table", "detect_format", "FORMATS"]
+__all__ = ["read_recording", "read_csv", "write_table", "detect_format", "regular_file", "FORMATS"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
@@ -98,22 +99,30 @@ def _describe_magic(fmt: str) -> str:
 
 
 def read_recording(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
-                   accel_units: str = "auto", gyro_units: str = "rad/s", instance: int | None = None) -> Recording:
+                   accel_units: str = "auto", gyro_units: str = "rad/s", instance: int | None = None,
+                   max_samples: int | None = None) -> Recording:
     """Read a recording of any supported format (CSV, PX4 ULog, ArduPilot DataFlash, ROS 1/2 bag).
 
     ``columns``, ``accel_units`` and ``gyro_units`` apply to CSV only (logs name their fields and units).
     ``units`` overrides the magnetometer unit (for logs: only to correct a unit the log gets wrong).
     ``instance``: which magnetometer of a log with several (0-based: ULog multi_id, DataFlash MAG instance,
     n-th MagneticField topic of a bag by name); default the first.
+    ``max_samples``: at most this many rows, thinned as ``thin_recording`` explains (``metadata["thinned"]`` says
+    so); a large CSV is thinned while it is read, block by block, so that memory stays flat.
     """
     if _is_stream(path):
         with _spooled(path) as copy:
             rec = read_recording(copy, columns=columns, units=units, accel_units=accel_units,
-                                 gyro_units=gyro_units, instance=instance)
+                                 gyro_units=gyro_units, instance=instance, max_samples=max_samples)
         return replace(rec, source=str(path))
     fmt = detect_format(path)
     if fmt == "csv":
-        return read_csv(path, columns=columns, units=units, accel_units=accel_units, gyro_units=gyro_units)
+        options = dict(columns=columns, units=units, accel_units=accel_units, gyro_units=gyro_units)
+        rec = None
+        if os.path.getsize(path) >= STREAM_MIN_BYTES:
+            rec = read_csv_streamed(path, max_samples=max_samples, **options)
+        rec = read_csv(path, **options) if rec is None else rec
+        return rec if max_samples is None else thin_recording(rec, max_samples)
     if instance is not None and instance < 0:
         raise InputError(f"--instance must be >= 0, got {instance}")
     if fmt == "ulog":
@@ -127,7 +136,7 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         rec = read_rosbag(path, instance=instance)
     if units:
         rec = replace(rec, units=units)
-    return rec
+    return rec if max_samples is None else thin_recording(rec, max_samples)
 
 
 def _is_stream(path: str | os.PathLike) -> bool:
@@ -137,6 +146,17 @@ def _is_stream(path: str | os.PathLike) -> bool:
     except OSError:
         return False
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+@contextlib.contextmanager
+def regular_file(path: str | os.PathLike):
+    """``path`` itself, or for a pipe or device a temporary copy of what it gives (see ``_spooled``): a path that
+    can be opened more than once (format detection, then the reader)."""
+    if _is_stream(path):
+        with _spooled(path) as copy:
+            yield copy
+    else:
+        yield Path(path)
 
 
 @contextlib.contextmanager

@@ -11,6 +11,7 @@ import io
 import os
 import re
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -60,19 +61,42 @@ MIN_STEPS_TO_INFER = 10
 _TIME_UNITS = ((1.0, "seconds"), (1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds"))
 
 
-def _time_seconds(values: np.ndarray, name: str, path) -> np.ndarray | None:
+def time_evidence(values: np.ndarray) -> TimeEvidence:
+    """What the unit inference needs from a (whole) time column."""
+    finite = values[np.isfinite(values)]
+    steps = np.diff(finite)
+    return TimeEvidence(finite.size, float(np.ptp(finite)) if finite.size else 0.0, steps[steps > 0])
+
+
+@dataclass(frozen=True)
+class TimeEvidence:
+    """A time column summarised for ``_time_seconds``: a block-wise reader gathers it without the whole column."""
+
+    n_finite: int
+    span: float
+    #: the positive spacings between consecutive finite values (all of them, or a fair sample)
+    steps: np.ndarray
+
+
+def _time_seconds(values: np.ndarray, name: str, path, evidence: TimeEvidence | None = None) -> np.ndarray | None:
     """A time column in seconds, or None (with a warning) when it cannot be a time axis (constant, no finite
     value). Without a unit in its header the unit is inferred from the sample spacing: the first of s, ms, us, ns
     in which the median spacing is a plausible sampling rate (a ``timestamp`` in microseconds read as seconds would
-    claim one sample every few hours), with a warning naming the unit taken."""
-    finite = values[np.isfinite(values)]
-    if finite.size < 2 or not np.ptp(finite) > 0:
+    claim one sample every few hours), with a warning naming the unit taken. ``evidence``: the whole column's
+    summary when ``values`` are only some of its rows (a thinned read)."""
+    evidence = time_evidence(values) if evidence is None else evidence
+    if evidence.n_finite < 2 or not evidence.span > 0:
         warnings.warn(f"{Path(path).name}: column {name!r} is constant or empty, not a time axis; it is ignored",
                       stacklevel=4)
         return None
+    scale = time_scale(evidence, name, path)
+    return values * scale
+
+
+def time_scale(evidence: TimeEvidence, name: str, path) -> float:
+    """Seconds per unit of a time column: from its header, else inferred from the spacing (see _time_seconds)."""
     scale = _time_scale(name)
-    steps = np.diff(finite)
-    steps = steps[steps > 0]
+    steps = evidence.steps
     if scale == 1.0 and not _says_seconds(name) and steps.size >= MIN_STEPS_TO_INFER:
         spacing = float(np.median(steps))
         for factor, unit in _TIME_UNITS:
@@ -81,10 +105,10 @@ def _time_seconds(values: np.ndarray, name: str, path) -> np.ndarray | None:
                     warnings.warn(f"{Path(path).name}: column {name!r} read as {unit} (its median spacing "
                                   f"{spacing:g} would be {1.0 / spacing:.3g} Hz in seconds, "
                                   f"{1.0 / (spacing * factor):.3g} Hz in {unit}); name the column e.g. "
-                                  f"{name}_s or {name}_us to say which", stacklevel=4)
+                                  f"{name}_s or {name}_us to say which", stacklevel=5)
                 scale = factor
                 break
-    return values * scale
+    return scale
 
 
 def _says_seconds(name: str) -> bool:
@@ -296,7 +320,8 @@ def _parse_careful(text: str, path, columns: str | None):
     return header, selected, keys, column_block
 
 
-def _assemble(path, header, selected, keys, column_block, units, accel_units, gyro_units) -> Recording:
+def _assemble(path, header, selected, keys, column_block, units, accel_units, gyro_units,
+              time_evidence: TimeEvidence | None = None) -> Recording:
     mag = column_block(selected["mag"])
     accel = column_block(selected["accel"]) if selected.get("accel") else None
     gyro = column_block(selected["gyro"]) if selected.get("gyro") else None
@@ -315,7 +340,7 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
     for name in _TIME:
         if name in keys:
             col = keys.index(name)
-            t = _time_seconds(column_block([col])[:, 0], header[col], path)
+            t = _time_seconds(column_block([col])[:, 0], header[col], path, time_evidence)
             break
     heading = None
     for name in _HEADING:

@@ -17,6 +17,7 @@ from ..calibration import Calibration
 from ..checks import check_conventions
 from ..errors import FitRefused, InputError
 from ..estimators.base import FitResult
+from ..io.csv_stream import THINNED
 from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
 from ..limits import EARTH_FIELD_UT
 from ..preprocess import clean, quasi_static_mask, require_samples
@@ -312,6 +313,11 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
         # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
         # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
         notes.extend(check_conventions(rec))
+    thinned = recording.metadata.get(THINNED)
+    if thinned:
+        notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "
+                     "%, a pseudo-random selection by reading: repeats stay together); the predicted heading error "
+                     "is that of the rows fitted")
     if recording.metadata.get("units_source") == "default":
         notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
                      "cannot be checked for plausibility; pass --units if they are uT, gauss, ...")
@@ -343,6 +349,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict) -> Calib
         q["mag_lag_std_s"] = lag_info["std_s"]
     q.update({"n_samples": len(rec), "n_input_samples": len(recording), "n_quasi_static": int(p.static.sum()),
               "dropped": dict(rec.dropped), "model_requested": model})
+    if thinned:
+        q["n_rows_read"] = thinned["rows"]
     if fit.dip_deg is not None:
         q["dip_deg"] = fit.dip_deg
     q["candidates"] = {n: {"bic": v.quality.get("bic"), "refused": v.problems[:1],

@@ -1,0 +1,139 @@
+"""Calibrated readings written as CSV: ``compasscal apply`` as an API, streamed block by block for a plain CSV.
+
+Every block is read, mapped to body axes, calibrated and written before the next is read, so a recording of any
+length costs the memory of one block; the output goes to a temporary file that is renamed into place only when the
+last block is written (``compasscal.atomic``). A recording that is not a plain CSV (a log, a CSV the careful parser
+must read) is read whole and written by the same writer: the output is the same text either way.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..axes import as_specific_force, remap
+from ..calibration import Calibration
+from ..errors import InputError
+from ..recording import Recording
+from ..units import convert_field
+from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
+
+#: the magnitude check uses every this-many-th calibrated row of a streamed recording (its median is stable)
+_CHECK_EVERY = 8
+
+
+@dataclass(frozen=True)
+class ApplyOptions:
+    """How to read the recording (as ``compasscal.io.read_recording``) and map it to body FRD (as
+    ``compasscal.axes.remap`` and ``as_specific_force``)."""
+
+    columns: str | None = None
+    units: str | None = None
+    accel_units: str = "auto"
+    gyro_units: str = "rad/s"
+    mag_axes: str | None = None
+    accel_axes: str | None = None
+    accel_sign: str = "specific-force"
+
+
+@dataclass(frozen=True)
+class ApplySummary:
+    rows: int
+    #: rows written with empty magnetometer cells (a reading that was missing)
+    rows_missing: int
+    #: the unit the readings were taken in when none was given or found (None: their own)
+    adopted_units: str | None
+    streamed: bool
+
+
+def write_calibrated_csv(calibration: Calibration, source: str | os.PathLike, output: str | os.PathLike,
+                         options: ApplyOptions = ApplyOptions(), *, block_bytes: int = BLOCK_BYTES,
+                         read_whole: Callable[[], Recording] | None = None,
+                         signal_of: Callable[[Recording], np.ndarray] | None = None) -> ApplySummary:
+    """Write ``W @ (raw - o)`` for every row of ``source`` to ``output`` (t, mx, my, mz, [ax, ay, az, gx, gy, gz]).
+
+    A plain CSV streams; anything else is read by ``read_whole()`` (default: ``read_recording`` with
+    ``options``) and must already be mapped to body axes. A calibration with an interference term needs the
+    recording's current or throttle per row: ``signal_of(recording)`` gives it, and the recording is read whole.
+    InputError when the calibrated field does not have the calibration's magnitude (units or sensor mismatch).
+    """
+    if calibration.interference is not None and signal_of is None:
+        raise InputError(f"the calibration has a {calibration.interference['signal']} interference term: give "
+                         "signal_of, the current or throttle of each row")
+    blocks = None if calibration.interference is not None else iter_csv_recordings(source, columns=options.columns, units=options.units,
+                                 accel_units=options.accel_units, gyro_units=options.gyro_units,
+                                 block_bytes=block_bytes)
+    if blocks is not None:
+        try:
+            return _write(calibration, (_mapped(b, options) for b in blocks), output, streamed=True)
+        except NotPlain:
+            pass  # a block the careful parser must read: start again with the whole file (nothing was written)
+    if read_whole is None:
+        from . import read_recording
+
+        def read_whole() -> Recording:
+            rec = read_recording(source, columns=options.columns, units=options.units,
+                                 accel_units=options.accel_units, gyro_units=options.gyro_units)
+            return _mapped(rec, options)
+    return _write(calibration, [read_whole()], output, streamed=False, signal_of=signal_of)
+
+
+def _mapped(rec: Recording, options: ApplyOptions) -> Recording:
+    if options.mag_axes or options.accel_axes:
+        rec = remap(rec, mag_axes=options.mag_axes, accel_axes=options.accel_axes)
+    return as_specific_force(rec, options.accel_sign)
+
+
+def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: bool,
+           signal_of: Callable[[Recording], np.ndarray] | None = None) -> ApplySummary:
+    rows = missing = 0
+    adopted: str | None = None
+    checked: list[np.ndarray] = []
+    writer = None
+    from ..atomic import atomic_open  # looked up when writing (tests replace it)
+
+    with atomic_open(output, "w", encoding="ascii", newline="") as handle:
+        for rec in blocks:
+            if rec.metadata.get("units_source") == "default" and rec.units != cal.units:
+                adopted = cal.units  # an assumed unit: take the calibration's (as compasscal apply always did)
+                rec = replace(rec, units=cal.units)
+            out = cal.apply(_in_calibration_units(rec, cal), None if signal_of is None else signal_of(rec))
+            columns = _columns(rec, out)
+            if writer is None:
+                writer = CsvBlockWriter(handle, list(columns))
+            writer.write(columns)
+            checked.append(out[::_CHECK_EVERY] if streamed else out)
+            rows += len(rec)
+            missing += int(np.sum(~np.all(np.isfinite(out), axis=1)))
+        if writer is None:
+            raise InputError(f"{output}: nothing to write: the recording has no rows")
+        cal.check_magnitude(np.concatenate(checked))  # before the output is put in place
+    return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
+
+
+def _in_calibration_units(rec: Recording, cal: Calibration) -> np.ndarray:
+    if rec.units == cal.units:
+        return rec.mag
+    try:
+        return convert_field(rec.mag, rec.units, cal.units)
+    except InputError:
+        raise InputError(f"the recording is in {rec.units} but the calibration in {cal.units}; "
+                         f"pass --units {cal.units} if the readings are in fact in {cal.units}") from None
+
+
+def _columns(rec: Recording, out: np.ndarray) -> dict[str, np.ndarray]:
+    columns: dict[str, np.ndarray] = {}
+    if rec.t_s is not None:
+        columns["t"] = rec.t_s
+    columns.update({"mx": out[:, 0], "my": out[:, 1], "mz": out[:, 2]})
+    if rec.accel_mps2 is not None:
+        columns.update({"ax": rec.accel_mps2[:, 0], "ay": rec.accel_mps2[:, 1], "az": rec.accel_mps2[:, 2]})
+    if rec.gyro_rad_s is not None:
+        columns.update({"gx": rec.gyro_rad_s[:, 0], "gy": rec.gyro_rad_s[:, 1], "gz": rec.gyro_rad_s[:, 2]})
+    return columns
+
+
+__all__ = ["ApplyOptions", "ApplySummary", "write_calibrated_csv"]

@@ -1,0 +1,425 @@
+"""Large CSV recordings, read in blocks: memory stays flat however long the file.
+
+A plain numeric CSV (one header row, ``,`` ``;`` or tab between cells, numbers or empty cells) is parsed block by
+block with pyarrow's streaming CSV reader on one thread; only the columns compasscal uses are converted. Anything
+else -- quotes, comments after the header, a ragged row, a cell that is not a number, text that is not ASCII --
+makes these functions return None (or raise ``NotPlain``), and the caller reads the file with the whole-file reader
+of ``compasscal.io.csv``, which gives the exact result or the exact error message. None is never a verdict on the
+file.
+
+Two uses:
+
+* ``read_csv_streamed``: the whole recording as one ``Recording``, optionally thinned to at most ``max_samples``
+  rows (``thin_recording`` explains the selection), without ever holding the file's text;
+* ``iter_csv_recordings``: one ``Recording`` per block, all read with the units, accelerometer scale and time unit
+  decided on the first block (``compasscal apply`` streams through these).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import warnings
+from dataclasses import dataclass, replace
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import InputError
+from ..recording import Recording
+from ..units import STANDARD_GRAVITY_MPS2
+from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _is_number,
+                  _select_columns, column_key)
+
+#: files at least this large are read block by block (below it the whole-file reader is as fast and as lean)
+STREAM_MIN_BYTES = 32 << 20
+#: bytes of CSV text parsed at a time (pyarrow's block size): ~100,000 rows of a 10-column recording
+BLOCK_BYTES = 16 << 20
+#: the header must lie in the file's first this many bytes (comment lines before it included)
+_HEAD_BYTES = 1 << 20
+#: Recording.metadata key of a thinned read: {"rows": rows read, "kept": rows kept, "fraction": kept share}
+THINNED = "thinned"
+#: each thinning level keeps this share of the previous level's rows (2**-1/4: at least 84 % of the cap is used)
+_LEVEL_FACTOR = 2.0 ** -0.25
+
+
+class NotPlain(Exception):
+    """The file needs the careful whole-file parser (raised inside the block reader, never to the user)."""
+
+
+@dataclass(frozen=True)
+class CsvLayout:
+    """Where a plain CSV's header is and which of its columns hold what."""
+
+    path: str
+    header: list[str]
+    keys: list[str]
+    selected: dict[str, list[int] | None]
+    delimiter: str
+    #: byte offset of the first row after the header
+    body_offset: int
+    time_col: int | None
+    heading_col: int | None
+
+    @property
+    def read_cols(self) -> list[int]:
+        """The columns converted to numbers: magnetometer, accelerometer, gyro, time, reference heading."""
+        cols = [c for idx in self.selected.values() for c in (idx or [])]
+        cols += [c for c in (self.time_col, self.heading_col) if c is not None]
+        return sorted(set(cols))
+
+
+def csv_layout(path: str | os.PathLike, columns: str | None = None) -> CsvLayout | None:
+    """The layout of a plain CSV, or None when the careful parser must read it (see the module's docstring).
+    InputError when the header lacks the magnetometer (or the ``columns`` named), as the whole-file reader says."""
+    with open(path, "rb") as handle:
+        head = handle.read(_HEAD_BYTES)
+    pos = 3 if head.startswith(b"\xef\xbb\xbf") else 0
+    while True:  # the header: the first line that is neither blank nor a comment
+        end = head.find(b"\n", pos)
+        if end < 0:
+            return None
+        line = head[pos:end]
+        if line.strip() and not line.lstrip().startswith(b"#"):
+            break
+        pos = end + 1
+    line = line[:-1] if line.endswith(b"\r") else line
+    if not line.isascii() or any(ch in line for ch in b'"#\r\x00\x0b\x0c\x1c\x1d\x1e'):
+        return None
+    text = line.decode("ascii")
+    try:
+        delimiter = csv.Sniffer().sniff(text, delimiters=",;\t ").delimiter
+    except csv.Error:
+        delimiter = ","
+    if delimiter not in ",;\t":
+        return None
+    header = [h.strip() for h in next(csv.reader([text], delimiter=delimiter, skipinitialspace=True))]
+    if all(_is_number(h) for h in header if h):
+        return None
+    keys = [column_key(h) for h in header]
+    selected = _select_columns(header, keys, columns, path)
+    time_name = next((n for n in _TIME if n in keys), None)
+    heading_name = next((n for n in _HEADING if n in keys), None)
+    return CsvLayout(str(path), header, keys, selected, delimiter, end + 1,
+                     None if time_name is None else keys.index(time_name),
+                     None if heading_name is None else keys.index(heading_name))
+
+
+def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[dict[int, np.ndarray]]:
+    """The used columns of successive blocks of rows, float64, empty cells as NaN. Raises NotPlain on anything
+    the careful parser must judge (a cell that is not a number, a ragged row, a row of empty cells).
+
+    The file is read ``block_bytes`` at a time, cut after its last line break, and each piece parsed by
+    ``pyarrow.csv.read_csv`` on one thread: pyarrow's own streaming reader reads far ahead of what it returns
+    (RSS ~700 MB on a 1.5 GB file), this holds one piece."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+    except ImportError:  # the whole-file reader does without
+        raise NotPlain("pyarrow is not installed") from None
+    cols = layout.read_cols
+    names = [f"c{i}" for i in range(len(layout.header))]
+    read = pacsv.ReadOptions(use_threads=False, block_size=1 << 30, column_names=names)
+    # no quoting: a quoted cell is not a number and goes to the careful parser, like every other oddity
+    parse = pacsv.ParseOptions(delimiter=layout.delimiter, quote_char=False, ignore_empty_lines=True)
+    convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
+                                   column_types={names[c]: pa.float64() for c in cols}, null_values=[""],
+                                   strings_can_be_null=False, quoted_strings_can_be_null=False)
+    with open(layout.path, "rb") as handle:
+        handle.seek(layout.body_offset)
+        rest = b""
+        while True:
+            chunk = handle.read(block_bytes)
+            data = rest + chunk if rest else chunk
+            cut = data.rfind(b"\n") + 1 if chunk else len(data)
+            if not data:
+                return
+            if cut == 0:  # no line break yet: read on
+                rest = data
+                continue
+            piece, rest = (data[:cut], data[cut:]) if cut < len(data) else (data, b"")
+            try:
+                table = pacsv.read_csv(pa.py_buffer(piece), read_options=read, parse_options=parse,
+                                       convert_options=convert)
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+                raise NotPlain(str(exc)) from None
+            if table.num_rows == 0:
+                continue
+            block = {c: table.column(j).to_numpy() for j, c in enumerate(cols)}
+            if np.isnan(np.column_stack(list(block.values()))).all(axis=1).any():
+                raise NotPlain("a row without any value (dropped by the careful parser, not counted as NaN)")
+            yield block
+
+
+# ------------------------------------------------------------------------------------------------- thinning
+def thinning_keys(mag: np.ndarray, first_row: int = 0) -> np.ndarray:
+    """A pseudo-random uint64 per row, from the reading's bits: rows with the same magnetometer reading get the
+    same key, so a thinned recording keeps repeats, duplicated blocks and stuck runs together (or drops them
+    together) and ``compasscal.preprocess.clean`` still sees them. Rows without a finite reading are keyed by
+    their row number, so that their share survives thinning too."""
+    bits = np.ascontiguousarray(np.asarray(mag, dtype=np.float64) + 0.0).view(np.uint64).reshape(-1, 3)  # -0 -> 0
+    key = _mix(bits[:, 0] ^ _mix(bits[:, 1] ^ _mix(bits[:, 2])))
+    bad = ~np.all(np.isfinite(mag), axis=1)
+    if bad.any():
+        key[bad] = _mix(np.flatnonzero(bad).astype(np.uint64) + np.uint64(first_row))
+    return key
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser (unsigned arithmetic wraps modulo 2**64 in numpy arrays, as intended here)."""
+    x = np.asarray(x, dtype=np.uint64)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def _keep(keys: np.ndarray, level: int) -> np.ndarray:
+    """Rows a thinning ``level`` keeps: about _LEVEL_FACTOR**level of them; each level keeps a subset of the rows
+    of the level below (so a block-wise reader may raise the level as it goes)."""
+    if level == 0:
+        return np.ones(keys.shape, dtype=bool)
+    return (keys >> np.uint64(11)) < np.uint64(int(_LEVEL_FACTOR ** level * 2.0 ** 53))
+
+
+def thinning_level(keys: np.ndarray, max_samples: int) -> int:
+    """The lowest level that keeps at most ``max_samples`` of the rows with these keys."""
+    level = 0
+    while np.count_nonzero(_keep(keys, level)) > max_samples:
+        level += max(1, int(math.log(max_samples / np.count_nonzero(_keep(keys, level))) / math.log(_LEVEL_FACTOR)))
+    while level > 0 and np.count_nonzero(_keep(keys, level - 1)) <= max_samples:
+        level -= 1
+    return level
+
+
+def thin_recording(rec: Recording, max_samples: int) -> Recording:
+    """At most ``max_samples`` rows of ``rec``, chosen by a hash of the magnetometer reading (``thinning_keys``):
+    a pseudo-random share of every part of the recording, attitude and time alike, the rows in file order. The
+    fit on them is the fit of a recording that many times shorter; its predicted error is that of the samples
+    kept (larger, never smaller, than the full recording's). ``metadata["thinned"]`` says how many were kept."""
+    if max_samples < 1:
+        raise InputError(f"max_samples must be at least 1, got {max_samples}")
+    if len(rec) <= max_samples:
+        return rec
+    keys = thinning_keys(rec.mag)
+    keep = _keep(keys, thinning_level(keys, max_samples))
+    return _mark_thinned(rec.select(keep), len(rec))
+
+
+def _mark_thinned(rec: Recording, rows: int) -> Recording:
+    if len(rec) == rows:
+        return rec
+    return replace(rec, metadata={**rec.metadata, THINNED: {"rows": rows, "kept": len(rec),
+                                                            "fraction": len(rec) / rows}})
+
+
+# ------------------------------------------------------------------------------------------ whole recordings
+def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
+                      accel_units: str = "auto", gyro_units: str = "rad/s", max_samples: int | None = None,
+                      block_bytes: int = BLOCK_BYTES) -> Recording | None:
+    """``compasscal.io.read_csv``'s result for a plain CSV, read block by block (None: use ``read_csv``).
+
+    With ``max_samples`` the recording is thinned while it is read, to what ``thin_recording`` would keep of the
+    whole recording (the same rows); time-unit inference and the "constant time" check use every row.
+    """
+    layout = csv_layout(path, columns)
+    if layout is None:
+        return None
+    cols = layout.read_cols
+    mag_cols = layout.selected["mag"]
+    kept: list[dict[int, np.ndarray]] = []
+    kept_keys: list[np.ndarray] = []
+    level, rows = 0, 0
+    time = _TimeSummary()
+    try:
+        for block in iter_blocks(layout, block_bytes):
+            n = block[cols[0]].shape[0]
+            if layout.time_col is not None:
+                time.add(block[layout.time_col])
+            if max_samples is None:
+                kept.append(block)
+            else:
+                keys = thinning_keys(np.column_stack([block[c] for c in mag_cols]), rows)
+                keep = _keep(keys, level)
+                kept.append({c: v[keep] for c, v in block.items()})
+                kept_keys.append(keys[keep])
+                total = sum(k.size for k in kept_keys)
+                if total > max_samples:  # raise the level: keep the subset the higher level keeps
+                    level = max(level, thinning_level(np.concatenate(kept_keys), max_samples))
+                    masks = [_keep(k, level) for k in kept_keys]
+                    kept = [{c: v[m] for c, v in b.items()} for b, m in zip(kept, masks)]
+                    kept_keys = [k[m] for k, m in zip(kept_keys, masks)]
+            rows += n
+    except NotPlain:
+        return None
+    if rows == 0:
+        return None  # "a header but no data rows": the careful parser's message
+    values = {c: np.concatenate([b[c] for b in kept]) for c in cols}
+    del kept
+
+    def column_block(idx: list[int]) -> np.ndarray:
+        return np.column_stack([values[c] for c in idx])
+
+    rec = _assemble(path, layout.header, layout.selected, layout.keys, column_block, units, accel_units,
+                    gyro_units, time.evidence())
+    return _mark_thinned(rec, rows)
+
+
+class _TimeSummary:
+    """A time column's TimeEvidence gathered block by block: its span and (a fair sample of) its spacings."""
+
+    #: at most this many spacings are kept from each block (their median decides the time unit)
+    STEPS_PER_BLOCK = 10_000
+
+    def __init__(self) -> None:
+        self.n_finite, self.low, self.high = 0, math.inf, -math.inf
+        self.last: float | None = None
+        self.steps: list[np.ndarray] = []
+
+    def add(self, t: np.ndarray) -> None:
+        finite = t[np.isfinite(t)]
+        if not finite.size:
+            return
+        self.n_finite += finite.size
+        self.low, self.high = min(self.low, float(finite.min())), max(self.high, float(finite.max()))
+        steps = np.diff(finite if self.last is None else np.concatenate(([self.last], finite)))
+        steps = steps[steps > 0]
+        self.steps.append(steps[::max(1, steps.size // self.STEPS_PER_BLOCK)])
+        self.last = float(finite[-1])
+
+    def evidence(self) -> TimeEvidence:
+        steps = np.concatenate(self.steps) if self.steps else np.empty(0)
+        return TimeEvidence(self.n_finite, self.high - self.low if self.n_finite else 0.0, steps)
+
+
+# ------------------------------------------------------------------------------------------ block recordings
+def iter_csv_recordings(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
+                        accel_units: str = "auto", gyro_units: str = "rad/s",
+                        block_bytes: int = BLOCK_BYTES) -> Iterator[Recording] | None:
+    """One Recording per block of a plain CSV (None: not plain from its header on, read it whole).
+
+    The magnetometer unit, the accelerometer's scale (``accel_units="auto"``) and the time column's unit are
+    decided on the first block and kept for all. The first block falls back (NotPlain) when it cannot decide them
+    as the whole file would: no finite accelerometer or gyro value, or a constant time column in it. A later
+    block that needs the careful parser raises NotPlain; the caller starts over with the whole-file reader.
+    """
+    layout = csv_layout(path, columns)
+    if layout is None:
+        return None
+    return _block_recordings(layout, units, accel_units, gyro_units, block_bytes)
+
+
+def _block_recordings(layout: CsvLayout, units, accel_units, gyro_units, block_bytes) -> Iterator[Recording]:
+    first: Recording | None = None
+    factors: dict[str, float] = {}
+    for block in iter_blocks(layout, block_bytes):
+        if first is None:
+            first = _first_block(layout, block, units, accel_units, gyro_units)
+            factors = _factors(layout, block, first)
+            yield first
+            continue
+        yield _block(layout, block, first, factors)
+    if first is None:
+        raise NotPlain("no data rows")
+
+
+def _first_block(layout: CsvLayout, block, units, accel_units, gyro_units) -> Recording:
+    for quantity in ("accel", "gyro"):
+        idx = layout.selected.get(quantity)
+        if idx and np.isnan(np.column_stack([block[c] for c in idx])).all():
+            raise NotPlain(f"no {quantity} value in the first block: only the whole file tells whether it has one")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = _assemble(layout.path, layout.header, layout.selected, layout.keys,
+                        lambda idx: np.column_stack([block[c] for c in idx]), units, accel_units, gyro_units)
+    if layout.time_col is not None and rec.t_s is None:
+        raise NotPlain("a constant time column in the first block")
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return rec
+
+
+def _factors(layout: CsvLayout, block, first: Recording) -> dict[str, float]:
+    """The scale factors the first block was read with (accelerometer g or m/s^2, gyro deg/s or rad/s, the time
+    unit), so that every block is read alike."""
+    out: dict[str, float] = {}
+    for name, scaled, raw_cols in (("accel", first.accel_mps2, layout.selected.get("accel")),
+                                   ("gyro", first.gyro_rad_s, layout.selected.get("gyro")),
+                                   ("time", first.t_s, [layout.time_col])):
+        if scaled is None:
+            continue
+        raw = np.column_stack([block[c] for c in raw_cols]).reshape(scaled.shape)
+        usable = np.isfinite(raw) & (raw != 0)
+        ratio = float(np.median(scaled[usable] / raw[usable])) if usable.any() else 1.0
+        # the factor is one of a few constants; snapped to it, a block is scaled bit for bit like the first
+        out[name] = min(_KNOWN_FACTORS, key=lambda f: abs(f - ratio) / f)
+    return out
+
+
+#: what _assemble multiplies a column by: 1, g, deg -> rad, ms/us/ns -> s
+_KNOWN_FACTORS = (1.0, STANDARD_GRAVITY_MPS2, math.pi / 180.0, 1e-3, 1e-6, 1e-9)
+
+
+def _block(layout: CsvLayout, block, first: Recording, factors: dict[str, float]) -> Recording:
+    def take(idx, factor=1.0):
+        values = np.column_stack([block[c] for c in idx])
+        return values if factor == 1.0 else values * factor
+
+    accel = take(layout.selected["accel"], factors["accel"]) if "accel" in factors else None
+    gyro = take(layout.selected["gyro"], factors["gyro"]) if "gyro" in factors else None
+    t = take([layout.time_col], factors["time"])[:, 0] if "time" in factors else None
+    heading = block[layout.heading_col] if first.reference_heading_deg is not None else None
+    return Recording(mag=take(layout.selected["mag"]), units=first.units, t_s=t, accel_mps2=accel, gyro_rad_s=gyro,
+                     reference_heading_deg=heading, source=first.source, metadata=dict(first.metadata))
+
+
+# --------------------------------------------------------------------------------------------------- writing
+class CsvBlockWriter:
+    """Named float columns written to a text handle block by block (pyarrow's C++ CSV writer, through the
+    handle's binary buffer).
+
+    Each value is rounded to ``precision`` significant digits (``LARGE_VALUE_DIGITS`` from ``LARGE_VALUE`` on, so
+    that a Unix time of 1.7e9 s still resolves 10 us) and written in its shortest form; NaN is an empty cell. The
+    rounding depends on the value only, so the text is the same however the rows are split into blocks.
+    """
+
+    def __init__(self, handle, names: list[str], *, precision: int = 9) -> None:
+        import pyarrow.csv as pacsv
+
+        self._handle, self._names, self._precision = handle, list(names), precision
+        self._options = pacsv.WriteOptions(include_header=False)
+        handle.write(",".join(self._names) + "\n")
+
+    def write(self, columns: dict[str, np.ndarray]) -> None:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+
+        arrays = []
+        for name in self._names:
+            values = significant(np.asarray(columns[name], dtype=np.float64), self._precision)
+            arrays.append(pa.array(values, mask=np.isnan(values)))
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(pa.Table.from_arrays(arrays, names=self._names), sink, self._options)
+        self._handle.flush()  # what the text layer holds goes first
+        self._handle.buffer.write(sink.getvalue())
+
+
+def significant(values: np.ndarray, precision: int) -> np.ndarray:
+    """``values`` rounded to ``precision`` significant digits (``LARGE_VALUE_DIGITS`` for |value| >=
+    ``LARGE_VALUE``), vectorised; 0, NaN, inf and values too small to scale stay as they are."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        size = np.abs(values)
+        digits = np.where(size >= LARGE_VALUE, LARGE_VALUE_DIGITS, precision)
+        decimals = digits - 1 - np.floor(np.log10(size))
+        ok = np.isfinite(decimals) & (np.abs(decimals) <= 300)
+        power = np.power(10.0, np.where(ok, np.abs(decimals), 0.0))
+        # dividing by an exact power of ten (not multiplying by its inexact inverse) gives the double nearest the
+        # rounded decimal, which pyarrow then writes in at most `digits` digits
+        up = decimals >= 0
+        rounded = np.where(up, np.rint(values * power) / power, np.rint(values / power) * power)
+    return np.where(ok, rounded, values)
+
+
+__all__ = ["STREAM_MIN_BYTES", "BLOCK_BYTES", "THINNED", "NotPlain", "CsvLayout", "csv_layout", "iter_blocks",
+           "thinning_keys", "thinning_level", "thin_recording", "read_csv_streamed", "iter_csv_recordings",
+           "CsvBlockWriter", "significant"]
