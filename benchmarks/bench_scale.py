@@ -74,11 +74,41 @@ def timed(argv: list[str]) -> tuple[float, float, str]:
     return wall, peak_kib / 1024.0, done.stdout
 
 
+def honesty(rows: int = 1_000_000, caps=(100_000, 10_000)) -> None:
+    """Is a thinned fit honest? The full-data fit of a ``rows``-row simulation against fits of the same recording
+    thinned to each cap (``thin_recording``): the largest parameter difference in the thinned fit's own standard
+    deviations (honest: ~1-3), and both predicted heading errors (the thinned one should be larger, by about
+    sqrt(rows / kept) in its parameters' part)."""
+    from compasscal.io.csv_stream import thin_recording
+    from compasscal.pipeline import run_calibration
+
+    rec = simulate(rows, seed=3, misalignment_deg=1.5).recording
+    fits = {rows: (rows, run_calibration(rec).calibration)}
+    for cap in caps:
+        thin = thin_recording(rec, cap)
+        fits[cap] = (len(thin), run_calibration(thin).calibration)
+    full = fits[rows][1]
+    p_full = np.concatenate([full.offset, full.matrix.ravel()])
+    print(f"thinning honesty on a {rows}-row simulation (the full-data fit as reference):")
+    print("| rows fitted | model | max abs(p - p_full) / sigma | predicted deg at 30 deg tilt (parameters part) |")
+    print("|---|---|---|---|")
+    for kept, cal in fits.values():
+        p = np.concatenate([cal.offset, cal.matrix.ravel()])
+        z = np.max(np.abs(p - p_full) / np.sqrt(np.diag(cal.covariance)))
+        pred = cal.quality["predicted_heading_error_deg"]
+        print(f"| {kept} | {cal.model} | {z:.2f} | {pred['tilt30']:.4f} ({pred['tilt30_from_parameters']:.4f}) |")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rows", type=float, default=1e7, help="rows of the CSV (default 1e7)")
     parser.add_argument("--keep", metavar="DIR", help="write the CSV into DIR and keep it (reused when present)")
+    parser.add_argument("--honesty", action="store_true",
+                        help="instead: compare thinned fits with the full-data fit of a 1e6-row simulation")
     args = parser.parse_args()
+    if args.honesty:
+        honesty()
+        return 0
     rows = int(args.rows)
     tool = str(Path(sys.executable).with_name("compasscal"))
     with tempfile.TemporaryDirectory(prefix="compasscal-scale-") as tmp:

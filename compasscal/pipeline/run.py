@@ -228,9 +228,15 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         _check_field_strength(field_strength, recording.units)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    estimate = _measure_lag(first)
+    thinned = bool(recording.metadata.get(THINNED))
+    # a thinned recording's rows are irregularly spaced in time, and the lag estimate from them is biased (a spurious
+    # 2.5 ms "lag", compensated, moved the matrix 8 sigma from the full-data fit at 1 row in 107 kept)
+    estimate = None if thinned else _measure_lag(first)
     lag_info: dict = {}
     p = first
+    if thinned and first.rec.gyro_rad_s is not None and first.rec.t_s is not None:
+        lag_info = {"unmeasured": "the magnetometer's timing (not measured on a thinned recording, whose rows are "
+                                  "irregularly spaced: calibrate a section of the recording to measure it)"}
     if estimate is not None and math.isfinite(estimate.lag_s):
         dt = float(np.median(np.diff(first.rec.t_s)))
         lag = estimate.lag_s
