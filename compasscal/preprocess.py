@@ -39,6 +39,9 @@ OUTLIER_MAX_SHARE = 0.05
 DUPLICATE_BLOCK = 20
 #: Recording.metadata key a reader sets when each row is a distinct sensor sample by the sensor's time stamps
 DISTINCT_IN_TIME = "samples_distinct_in_time"
+#: Recording.metadata key a thinning reader sets: the longest run of readings equal to the one before, among all
+#: rows read (the rows kept may not show it)
+LONGEST_REPEAT = "longest_repeat_run"
 #: quasi-static: |accel| within this share of the recording's median |accel| ...
 STATIC_ACCEL_TOLERANCE = 0.02
 #: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
@@ -82,7 +85,8 @@ def clean(rec: Recording) -> Cleaned:
     same_as_previous = np.zeros(n, dtype=bool)
     same_as_previous[1:] = np.all(mag[1:] == mag[:-1], axis=1)
     repeated = same_as_previous & keep & (not rec.metadata.get(DISTINCT_IN_TIME, False))
-    longest = _longest_run(same_as_previous)
+    # a thinned recording keeps or drops a run of identical readings whole: the reader measured the longest run
+    longest = max(_longest_run(same_as_previous), int(rec.metadata.get(LONGEST_REPEAT, 0)))
     if longest + 1 >= STUCK_RUN:
         notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
     keep &= ~repeated
@@ -189,6 +193,11 @@ def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:
             if counts[end] >= need and counts[end] >= SATURATION_PILEUP * max(typical, 1.0):
                 flags |= mag[:, axis] == values[end]
     return flags
+
+
+def longest_run(flags: np.ndarray) -> int:
+    """The longest run of True in ``flags``."""
+    return _longest_run(flags)
 
 
 def _longest_run(flags: np.ndarray) -> int:

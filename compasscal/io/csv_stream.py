@@ -27,6 +27,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import InputError
+from ..preprocess import LONGEST_REPEAT, longest_run
 from ..recording import Recording
 from ..units import STANDARD_GRAVITY_MPS2
 from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _is_number,
@@ -138,16 +139,21 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
             if cut == 0:  # no line break yet: read on
                 rest = data
                 continue
-            piece, rest = (data[:cut], data[cut:]) if cut < len(data) else (data, b"")
-            try:
-                table = pacsv.read_csv(pa.py_buffer(piece), read_options=read, parse_options=parse,
-                                       convert_options=convert)
+            rest = data[cut:]
+            try:  # the piece as a view: no copy of the text
+                table = pacsv.read_csv(pa.py_buffer(memoryview(data)[:cut]), read_options=read,
+                                       parse_options=parse, convert_options=convert)
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
                 raise NotPlain(str(exc)) from None
+            del data
             if table.num_rows == 0:
                 continue
             block = {c: table.column(j).to_numpy() for j, c in enumerate(cols)}
-            if np.isnan(np.column_stack(list(block.values()))).all(axis=1).any():
+            del table
+            empty = np.ones(len(block[cols[0]]), dtype=bool)
+            for column in block.values():
+                empty &= np.isnan(column)
+            if empty.any():
                 raise NotPlain("a row without any value (dropped by the careful parser, not counted as NaN)")
             yield block
 
@@ -203,14 +209,40 @@ def thin_recording(rec: Recording, max_samples: int) -> Recording:
         return rec
     keys = thinning_keys(rec.mag)
     keep = _keep(keys, thinning_level(keys, max_samples))
-    return _mark_thinned(rec.select(keep), len(rec))
+    runs = _Repeats()
+    runs.add(rec.mag)
+    return _mark_thinned(rec.select(keep), len(rec), runs.longest)
 
 
-def _mark_thinned(rec: Recording, rows: int) -> Recording:
+def _mark_thinned(rec: Recording, rows: int, longest_repeat: int) -> Recording:
     if len(rec) == rows:
         return rec
-    return replace(rec, metadata={**rec.metadata, THINNED: {"rows": rows, "kept": len(rec),
-                                                            "fraction": len(rec) / rows}})
+    return replace(rec, metadata={**rec.metadata, LONGEST_REPEAT: longest_repeat,
+                                  THINNED: {"rows": rows, "kept": len(rec), "fraction": len(rec) / rows}})
+
+
+class _Repeats:
+    """The longest run of magnetometer readings equal to the one before, over blocks (what clean() calls stuck)."""
+
+    def __init__(self) -> None:
+        self.longest, self._current = 0, 0
+        self._last: np.ndarray | None = None
+
+    def add(self, mag: np.ndarray) -> None:
+        if not mag.shape[0]:
+            return
+        previous = mag[:1] if self._last is None else self._last
+        same = np.all(mag == np.concatenate([previous, mag[:-1]]), axis=1)
+        if self._last is None:
+            same[0] = False
+        breaks = np.flatnonzero(~same)
+        if breaks.size == 0:  # the whole block continues the current run
+            self._current += same.size
+        else:
+            self.longest = max(self.longest, self._current + int(breaks[0]), longest_run(same))
+            self._current = same.size - 1 - int(breaks[-1])
+        self.longest = max(self.longest, self._current)
+        self._last = mag[-1:].copy()
 
 
 # ------------------------------------------------------------------------------------------ whole recordings
@@ -231,6 +263,7 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
     kept_keys: list[np.ndarray] = []
     level, rows = 0, 0
     time = _TimeSummary()
+    runs = _Repeats()
     try:
         for block in iter_blocks(layout, block_bytes):
             n = block[cols[0]].shape[0]
@@ -239,7 +272,9 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
             if max_samples is None:
                 kept.append(block)
             else:
-                keys = thinning_keys(np.column_stack([block[c] for c in mag_cols]), rows)
+                mag = np.column_stack([block[c] for c in mag_cols])
+                runs.add(mag)
+                keys = thinning_keys(mag, rows)
                 keep = _keep(keys, level)
                 kept.append({c: v[keep] for c, v in block.items()})
                 kept_keys.append(keys[keep])
@@ -254,7 +289,7 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
         return None
     if rows == 0:
         return None  # "a header but no data rows": the careful parser's message
-    values = {c: np.concatenate([b[c] for b in kept]) for c in cols}
+    values = {c: np.concatenate([b.pop(c) for b in kept]) for c in cols}  # each block's column freed as it goes
     del kept
 
     def column_block(idx: list[int]) -> np.ndarray:
@@ -262,7 +297,7 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
 
     rec = _assemble(path, layout.header, layout.selected, layout.keys, column_block, units, accel_units,
                     gyro_units, time.evidence())
-    return _mark_thinned(rec, rows)
+    return _mark_thinned(rec, rows, runs.longest)
 
 
 class _TimeSummary:
