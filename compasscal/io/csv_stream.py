@@ -334,7 +334,7 @@ def iter_csv_recordings(path: str | os.PathLike, *, columns: str | None = None, 
     """One Recording per block of a plain CSV (None: not plain from its header on, read it whole).
 
     The magnetometer unit, the accelerometer's scale (``accel_units="auto"``) and the time column's unit are
-    decided on the first block and kept for all. The first block falls back (NotPlain) when it cannot decide them
+    decided on the first FIRST_ROWS rows (the first Recording) and kept for all. The first block falls back (NotPlain) when it cannot decide them
     as the whole file would: no finite accelerometer or gyro value, or a constant time column in it. A later
     block that needs the careful parser raises NotPlain; the caller starts over with the whole-file reader.
     """
@@ -344,18 +344,33 @@ def iter_csv_recordings(path: str | os.PathLike, *, columns: str | None = None, 
     return _block_recordings(layout, units, accel_units, gyro_units, block_bytes)
 
 
+#: the units and scales of a streamed recording are decided on its first this many rows (or all, if fewer)
+FIRST_ROWS = 20_000
+
+
 def _block_recordings(layout: CsvLayout, units, accel_units, gyro_units, block_bytes) -> Iterator[Recording]:
     first: Recording | None = None
     factors: dict[str, float] = {}
+    pending: list[dict[int, np.ndarray]] = []
     for block in iter_blocks(layout, block_bytes):
         if first is None:
+            pending.append(block)
+            if sum(len(b[layout.read_cols[0]]) for b in pending) < FIRST_ROWS:
+                continue
+            block = _joined(pending)
             first = _first_block(layout, block, units, accel_units, gyro_units)
             factors = _factors(layout, block, first)
             yield first
             continue
         yield _block(layout, block, first, factors)
     if first is None:
-        raise NotPlain("no data rows")
+        if not pending:
+            raise NotPlain("no data rows")
+        yield _first_block(layout, _joined(pending), units, accel_units, gyro_units)
+
+
+def _joined(blocks: list[dict[int, np.ndarray]]) -> dict[int, np.ndarray]:
+    return {c: np.concatenate([b[c] for b in blocks]) for c in blocks[0]}
 
 
 def _first_block(layout: CsvLayout, block, units, accel_units, gyro_units) -> Recording:
