@@ -25,8 +25,9 @@ def test_core_dependencies_and_extras():
         import tomli as tomllib
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     core = {d.split(">")[0].split("=")[0].split(";")[0].strip() for d in project["dependencies"]}
-    # numerics, and the geomagnetic model coefficients compasscal ships no copy of (compasscal/geomag/NOTICE)
-    assert core == {"numpy", "scipy", "tomli", "wmm-calculator", "wmmhr", "ppigrf"}
+    # numerics, the geomagnetic model coefficients compasscal ships no copy of (compasscal/geomag/NOTICE), and
+    # pyarrow's CSV reader and writer for long recordings (compasscal.io.csv_stream)
+    assert core == {"numpy", "scipy", "tomli", "wmm-calculator", "wmmhr", "ppigrf", "pyarrow"}
     extras = project["optional-dependencies"]
     assert {d.split(">")[0] for d in extras["logs"]} == {"pyulog", "pymavlink", "rosbags"}
     assert {d.split(">")[0] for d in extras["report"]} == {"matplotlib"}

@@ -55,17 +55,20 @@ def write_calibrated_csv(calibration: Calibration, source: str | os.PathLike, ou
                          signal_of: Callable[[Recording], np.ndarray] | None = None) -> ApplySummary:
     """Write ``W @ (raw - o)`` for every row of ``source`` to ``output`` (t, mx, my, mz, [ax, ay, az, gx, gy, gz]).
 
-    A plain CSV streams, ``block_bytes`` of text at a time (default BLOCK_BYTES); anything else is read by ``read_whole()`` (default: ``read_recording`` with
-    ``options``) and must already be mapped to body axes. A calibration with an interference term needs the
+    A plain CSV streams, ``block_bytes`` of text at a time (default BLOCK_BYTES); anything else is read by
+    ``read_whole()`` (default: ``read_recording`` with ``options``) and must already be mapped to body axes. A calibration with an interference term needs the
     recording's current or throttle per row: ``signal_of(recording)`` gives it, and the recording is read whole.
     InputError when the calibrated field does not have the calibration's magnitude (units or sensor mismatch).
     """
     if calibration.interference is not None and signal_of is None:
         raise InputError(f"the calibration has a {calibration.interference['signal']} interference term: give "
                          "signal_of, the current or throttle of each row")
-    blocks = None if calibration.interference is not None else iter_csv_recordings(source, columns=options.columns, units=options.units,
-                                 accel_units=options.accel_units, gyro_units=options.gyro_units,
-                                 block_bytes=BLOCK_BYTES if block_bytes is None else block_bytes)
+    blocks = None
+    if calibration.interference is None:  # the signal is the whole recording's: no streaming then
+        blocks = iter_csv_recordings(source, columns=options.columns, units=options.units,
+                                     accel_units=options.accel_units, gyro_units=options.gyro_units,
+                                     block_bytes=BLOCK_BYTES if block_bytes is None else block_bytes,
+                                     reference_heading=False)
     if blocks is not None:
         try:
             return _write(calibration, (_mapped(b, options) for b in blocks), output, streamed=True)

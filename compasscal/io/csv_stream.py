@@ -35,8 +35,9 @@ from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence
 
 #: files at least this large are read block by block (below it the whole-file reader is as fast and as lean)
 STREAM_MIN_BYTES = 32 << 20
-#: bytes of CSV text parsed at a time (pyarrow's block size): ~100,000 rows of a 10-column recording
-BLOCK_BYTES = 16 << 20
+#: bytes of CSV text parsed at a time: ~27,000 rows of an 11-column recording (4 MiB: the same speed as 16 MiB,
+#: 80 MiB less peak memory, measured on 1e6 rows)
+BLOCK_BYTES = 4 << 20
 #: the header must lie in the file's first this many bytes (comment lines before it included)
 _HEAD_BYTES = 1 << 20
 #: Recording.metadata key of a thinned read: {"rows": rows read, "kept": rows kept, "fraction": kept share}
@@ -289,11 +290,24 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
         return None
     if rows == 0:
         return None  # "a header but no data rows": the careful parser's message
-    values = {c: np.concatenate([b.pop(c) for b in kept]) for c in cols}  # each block's column freed as it goes
-    del kept
+    # the arrays the recording holds, filled block by block, each block freed once copied: the peak is the
+    # recording plus one block, not twice the recording
+    groups = [tuple(idx) for idx in layout.selected.values() if idx]
+    groups += [(c,) for c in (layout.time_col, layout.heading_col) if c is not None]
+    total = sum(len(b[cols[0]]) for b in kept)
+    built = {g: np.empty((total, len(g))) for g in groups}
+    start = 0
+    for i, block in enumerate(kept):
+        n = len(block[cols[0]])
+        for g in groups:
+            for j, c in enumerate(g):
+                built[g][start:start + n, j] = block[c]
+        kept[i] = None
+        start += n
+    del kept, block
 
     def column_block(idx: list[int]) -> np.ndarray:
-        return np.column_stack([values[c] for c in idx])
+        return built[tuple(idx)]
 
     rec = _assemble(path, layout.header, layout.selected, layout.keys, column_block, units, accel_units,
                     gyro_units, time.evidence())
@@ -329,18 +343,21 @@ class _TimeSummary:
 
 # ------------------------------------------------------------------------------------------ block recordings
 def iter_csv_recordings(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
-                        accel_units: str = "auto", gyro_units: str = "rad/s",
-                        block_bytes: int = BLOCK_BYTES) -> Iterator[Recording] | None:
+                        accel_units: str = "auto", gyro_units: str = "rad/s", block_bytes: int = BLOCK_BYTES,
+                        reference_heading: bool = True) -> Iterator[Recording] | None:
     """One Recording per block of a plain CSV (None: not plain from its header on, read it whole).
 
     The magnetometer unit, the accelerometer's scale (``accel_units="auto"``) and the time column's unit are
-    decided on the first FIRST_ROWS rows (the first Recording) and kept for all. The first block falls back (NotPlain) when it cannot decide them
-    as the whole file would: no finite accelerometer or gyro value, or a constant time column in it. A later
-    block that needs the careful parser raises NotPlain; the caller starts over with the whole-file reader.
+    decided on the first FIRST_ROWS rows (the first Recording) and kept for all. Those rows raise NotPlain when
+    they cannot decide them as the whole file would: no finite accelerometer or gyro value, or a constant time
+    column. A later block that needs the careful parser raises NotPlain too; the caller then starts over with
+    the whole-file reader. ``reference_heading=False``: a reference heading column is not even converted.
     """
     layout = csv_layout(path, columns)
     if layout is None:
         return None
+    if not reference_heading:  # not converted at all (``compasscal apply`` writes none)
+        layout = replace(layout, heading_col=None)
     return _block_recordings(layout, units, accel_units, gyro_units, block_bytes)
 
 

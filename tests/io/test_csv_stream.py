@@ -1,7 +1,6 @@
 """Large CSVs read in blocks (compasscal.io.csv_stream): the same recording as the whole-file reader, thinning that
 keeps what the cleaning needs, and memory that does not grow with the file."""
 
-import resource
 import subprocess
 import sys
 import textwrap
@@ -158,7 +157,7 @@ def test_significant_matches_printf_to_the_last_digit():
 
 
 _READ_PEAK = textwrap.dedent("""
-    import resource, sys
+    import sys
     import numpy as np
     from compasscal.io import read_recording
     from compasscal.io.csv_stream import CsvBlockWriter
@@ -167,7 +166,9 @@ _READ_PEAK = textwrap.dedent("""
     if sys.argv[3] != "write":
         rec = read_recording(path, units="uT", max_samples=int(sys.argv[3]) or None)
         assert len(rec) > 0
-        print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss >> 10)
+        # the peak of this process's own memory: VmHWM (ru_maxrss would keep the forking pytest's peak)
+        status = open("/proc/self/status").read()
+        print(int(status.split("VmHWM:")[1].split()[0]) >> 10)
         sys.exit(0)
     with open(path, "w", encoding="ascii", newline="") as handle:
         writer = CsvBlockWriter(handle, ["t", "mx", "my", "mz", "ax", "ay", "az"], precision=12)
@@ -180,9 +181,11 @@ _READ_PEAK = textwrap.dedent("""
 """)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the peak memory from /proc/self/status")
 def test_reading_a_million_rows_stays_within_a_bounded_memory(tmp_path):
-    """1e6 rows x 7 columns (~90 MB of text, 56 MB as float64): the whole-file reader held the text, its bytes and
-    every column (> 600 MiB); read in blocks it is the arrays plus a few blocks, and thinned it is flat."""
+    """1e6 rows x 7 columns (~96 MB of text, 56 MB as float64): read in blocks the peak is the arrays plus a block
+    or two, thinned it is flat. (The whole-file reader peaks at ~270 MiB here, but at ~3x the file's size: it
+    holds the text.)"""
     peaks = {}
     subprocess.run([sys.executable, "-c", _READ_PEAK, "1000000", str(tmp_path / "big.csv"), "write"], check=True)
     for cap in (0, 100_000):
