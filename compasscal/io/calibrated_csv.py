@@ -108,7 +108,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
             if writer is None:
                 writer = CsvBlockWriter(handle, list(columns))
             writer.write(columns)
-            checked.append(out[::_CHECK_EVERY] if streamed else out)
+            checked.append(out[::_CHECK_EVERY].copy() if streamed else out)  # a copy: a view keeps all of `out`
             rows += len(rec)
             missing += int(np.sum(~np.all(np.isfinite(out), axis=1)))
         if writer is None:

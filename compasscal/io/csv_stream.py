@@ -395,9 +395,11 @@ def _first_block(layout: CsvLayout, block, units, accel_units, gyro_units) -> Re
         idx = layout.selected.get(quantity)
         if idx and np.isnan(np.column_stack([block[c] for c in idx])).all():
             raise NotPlain(f"no {quantity} value in the first block: only the whole file tells whether it has one")
+    # a heading column left unread (reference_heading=False) must not be found by its name either
+    keys = layout.keys if layout.heading_col is not None else ["" if k in _HEADING else k for k in layout.keys]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        rec = _assemble(layout.path, layout.header, layout.selected, layout.keys,
+        rec = _assemble(layout.path, layout.header, layout.selected, keys,
                         lambda idx: np.column_stack([block[c] for c in idx]), units, accel_units, gyro_units)
     if layout.time_col is not None and rec.t_s is None:
         raise NotPlain("a constant time column in the first block")
@@ -464,7 +466,7 @@ class CsvBlockWriter:
         arrays = []
         for name in self._names:
             values = significant(np.asarray(columns[name], dtype=np.float64), self._precision)
-            arrays.append(pa.array(values, mask=np.isnan(values)))
+            arrays.append(pa.array(values, from_pandas=True))  # NaN -> null -> an empty cell
         sink = pa.BufferOutputStream()
         pacsv.write_csv(pa.Table.from_arrays(arrays, names=self._names), sink, self._options)
         self._handle.flush()  # what the text layer holds goes first
@@ -476,15 +478,20 @@ def significant(values: np.ndarray, precision: int) -> np.ndarray:
     ``LARGE_VALUE``), vectorised; 0, NaN, inf and values too small to scale stay as they are."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         size = np.abs(values)
-        digits = np.where(size >= LARGE_VALUE, LARGE_VALUE_DIGITS, precision)
-        decimals = digits - 1 - np.floor(np.log10(size))
-        ok = np.isfinite(decimals) & (np.abs(decimals) <= 300)
-        power = np.power(10.0, np.where(ok, np.abs(decimals), 0.0))
+        decimals = np.where(size >= LARGE_VALUE, LARGE_VALUE_DIGITS - 1, precision - 1) - np.floor(np.log10(size))
+        ok = np.abs(decimals) <= 300  # False for 0 (log10 = -inf) and NaN
+        decimals = np.where(ok, decimals, 0.0).astype(np.int64)
+        power = _POWERS_OF_TEN[np.abs(decimals)]
+        up = decimals >= 0
         # dividing by an exact power of ten (not multiplying by its inexact inverse) gives the double nearest the
         # rounded decimal, which pyarrow then writes in at most `digits` digits
-        up = decimals >= 0
-        rounded = np.where(up, np.rint(values * power) / power, np.rint(values / power) * power)
+        scaled = np.where(up, values * power, values / power)
+        np.rint(scaled, out=scaled)
+        rounded = np.where(up, scaled / power, scaled * power)
     return np.where(ok, rounded, values)
+
+
+_POWERS_OF_TEN = 10.0 ** np.arange(0, 309)
 
 
 __all__ = ["STREAM_MIN_BYTES", "BLOCK_BYTES", "THINNED", "NotPlain", "CsvLayout", "csv_layout", "iter_blocks",

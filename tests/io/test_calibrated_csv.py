@@ -25,6 +25,7 @@ def recording(tmp_path_factory):
     columns = {"timestamp": rec.t_s * 1e6 + 1.7e12, "mx_uT": rec.mag[:, 0], "my_uT": rec.mag[:, 1],
                "mz_uT": rec.mag[:, 2], **{f"a{a}": rec.accel_mps2[:, i] / 9.80665 for i, a in enumerate("xyz")},
                **{f"g{a}": np.degrees(rec.gyro_rad_s[:, i]) for i, a in enumerate("xyz")}}
+    columns["yaw_deg"] = rec.reference_heading_deg  # not written by apply
     columns["my_uT"][10] = np.nan
     write_table(d / "rec.csv", columns, precision=12)
     cal = Calibration(offset=sim.truth.offset, matrix=np.linalg.inv(sim.truth.distortion),
