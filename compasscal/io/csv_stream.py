@@ -456,7 +456,8 @@ class CsvBlockWriter:
         import pyarrow.csv as pacsv
 
         self._handle, self._names, self._precision = handle, list(names), precision
-        self._options = pacsv.WriteOptions(include_header=False)
+        # numbers need no quotes, and without the check for them pyarrow writes a third faster
+        self._options = pacsv.WriteOptions(include_header=False, quoting_style="none")
         handle.write(",".join(self._names) + "\n")
 
     def write(self, columns: dict[str, np.ndarray]) -> None:
