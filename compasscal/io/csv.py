@@ -199,16 +199,11 @@ def _numeric_fast(text: str, path, columns: str | None):
     if end < 0 or _NON_SPACE.search(text, start) is None or '"' in text or text.find("#", start) >= 0 or \
             "#" in line:
         return None
-    try:
-        delimiter = csv.Sniffer().sniff(line, delimiters=",;\t ").delimiter
-    except csv.Error:
-        delimiter = ","
-    if delimiter not in ",;\t":
+    plain = plain_header(line)
+    if plain is None:
         return None
-    header = [h.strip() for h in next(csv.reader([line], delimiter=delimiter, skipinitialspace=True))]
+    delimiter, header = plain
     keys = [column_key(h) for h in header]
-    if all(_is_number(h) for h in header if h):
-        return None
     selected = _select_columns(header, keys, columns, path)
     width = len(header)
     d = delimiter
@@ -277,6 +272,21 @@ def _numeric_fast(text: str, path, columns: str | None):
 
 
 _NON_SPACE = re.compile(r"\S")
+
+
+def plain_header(line: str) -> tuple[str, list[str]] | None:
+    """(delimiter, cells) of a header line the fast readers can take, or None: a delimiter other than ``,``
+    ``;`` or tab, or cells that are all numbers (the careful parser says what is wrong)."""
+    try:
+        delimiter = csv.Sniffer().sniff(line, delimiters=",;\t ").delimiter
+    except csv.Error:
+        delimiter = ","
+    if delimiter not in ",;\t":
+        return None
+    header = [h.strip() for h in next(csv.reader([line], delimiter=delimiter, skipinitialspace=True))]
+    if all(_is_number(h) for h in header if h):
+        return None
+    return delimiter, header
 
 
 def _parse_careful(text: str, path, columns: str | None):

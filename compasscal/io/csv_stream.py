@@ -17,7 +17,6 @@ Two uses:
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import warnings
@@ -30,8 +29,8 @@ from ..errors import InputError
 from ..preprocess import LONGEST_REPEAT, longest_run
 from ..recording import Recording
 from ..units import STANDARD_GRAVITY_MPS2
-from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _is_number,
-                  _select_columns, column_key)
+from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _select_columns,
+                  column_key, plain_header)
 
 #: files at least this large are read block by block (below it the whole-file reader is as fast and as lean)
 STREAM_MIN_BYTES = 32 << 20
@@ -89,16 +88,10 @@ def csv_layout(path: str | os.PathLike, columns: str | None = None) -> CsvLayout
     line = line[:-1] if line.endswith(b"\r") else line
     if not line.isascii() or any(ch in line for ch in b'"#\r\x00\x0b\x0c\x1c\x1d\x1e'):
         return None
-    text = line.decode("ascii")
-    try:
-        delimiter = csv.Sniffer().sniff(text, delimiters=",;\t ").delimiter
-    except csv.Error:
-        delimiter = ","
-    if delimiter not in ",;\t":
+    plain = plain_header(line.decode("ascii"))
+    if plain is None:
         return None
-    header = [h.strip() for h in next(csv.reader([text], delimiter=delimiter, skipinitialspace=True))]
-    if all(_is_number(h) for h in header if h):
-        return None
+    delimiter, header = plain
     keys = [column_key(h) for h in header]
     selected = _select_columns(header, keys, columns, path)
     time_name = next((n for n in _TIME if n in keys), None)
