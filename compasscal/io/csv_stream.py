@@ -121,6 +121,8 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
                                    column_types={names[c]: pa.float64() for c in cols}, null_values=[""],
                                    strings_can_be_null=False, quoted_strings_can_be_null=False)
+    # the C library's allocator, whose freed blocks _give_back_memory returns (pyarrow's default pool keeps them)
+    pool = pa.system_memory_pool()
     with open(layout.path, "rb") as handle:
         handle.seek(layout.body_offset)
         rest = b""
@@ -136,13 +138,13 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
             rest = data[cut:]
             try:  # the piece as a view: no copy of the text
                 table = pacsv.read_csv(pa.py_buffer(memoryview(data)[:cut]), read_options=read,
-                                       parse_options=parse, convert_options=convert)
+                                       parse_options=parse, convert_options=convert, memory_pool=pool)
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
                 raise NotPlain(str(exc)) from None
             del data
             if table.num_rows == 0:
                 continue
-            block = {c: table.column(j).to_numpy() for j, c in enumerate(cols)}
+            block = {c: _float64(table.column(j)) for j, c in enumerate(cols)}
             del table
             empty = np.ones(len(block[cols[0]]), dtype=bool)
             for column in block.values():
@@ -150,6 +152,35 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
             if empty.any():
                 raise NotPlain("a row without any value (dropped by the careful parser, not counted as NaN)")
             yield block
+
+
+def _float64(column) -> np.ndarray:
+    """A float64 pyarrow column as numpy, nulls as NaN, read from its buffers: pyarrow's own to_numpy imports
+    pandas (~50 MiB and ~0.4 s), which nothing here needs."""
+    out = np.empty(len(column))
+    start = 0
+    for chunk in column.chunks:
+        n = len(chunk)
+        validity, data = chunk.buffers()[:2]
+        out[start:start + n] = np.frombuffer(data, dtype=np.float64, count=n, offset=8 * chunk.offset)
+        if chunk.null_count:
+            bits = np.unpackbits(np.frombuffer(validity, dtype=np.uint8), bitorder="little")
+            out[start:start + n][bits[chunk.offset:chunk.offset + n] == 0] = np.nan
+        start += n
+    return out
+
+
+def _arrow_float64(values: np.ndarray):
+    """The reverse: a pyarrow float64 array, NaN as null (pa.array(..., from_pandas=True) would import pandas)."""
+    import pyarrow as pa
+
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    missing = np.isnan(values)
+    if not missing.any():
+        return pa.Array.from_buffers(pa.float64(), values.size, [None, pa.py_buffer(values)])
+    validity = pa.py_buffer(np.packbits(~missing, bitorder="little"))
+    return pa.Array.from_buffers(pa.float64(), values.size, [validity, pa.py_buffer(values)],
+                                 null_count=int(missing.sum()))
 
 
 # ------------------------------------------------------------------------------------------------- thinning
@@ -304,7 +335,20 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
 
     rec = _assemble(path, layout.header, layout.selected, layout.keys, column_block, units, accel_units,
                     gyro_units, time.evidence())
+    del built
+    _give_back_memory()
     return _mark_thinned(rec, rows, runs.longest)
+
+
+def _give_back_memory() -> None:
+    """Return the freed blocks to the system (glibc's malloc_trim; elsewhere nothing): glibc keeps freed heap
+    memory for reuse, ~110 MiB after reading 1e6 rows, on top of which the fit would then run."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 class _TimeSummary:
@@ -460,7 +504,7 @@ class CsvBlockWriter:
         arrays = []
         for name in self._names:
             values = significant(np.asarray(columns[name], dtype=np.float64), self._precision)
-            arrays.append(pa.array(values, from_pandas=True))  # NaN -> null -> an empty cell
+            arrays.append(_arrow_float64(values))  # NaN -> null -> an empty cell
         sink = pa.BufferOutputStream()
         pacsv.write_csv(pa.Table.from_arrays(arrays, names=self._names), sink, self._options)
         self._handle.flush()  # what the text layer holds goes first
