@@ -42,6 +42,9 @@ DISTINCT_IN_TIME = "samples_distinct_in_time"
 #: Recording.metadata "format" of logs whose time stamp is the logging loop's, not the sensor's (ArduPilot writes MAG
 #: at its loop rate with the latest reading): there an unchanged reading at a new time may be a stale one
 LOGGER_TIMED_FORMATS = ("dataflash",)
+#: Recording.metadata key a thinning reader sets: the longest run of readings equal to the one before, among all
+#: rows read (the rows kept may not show it)
+LONGEST_REPEAT = "longest_repeat_run"
 #: quasi-static: |accel| within this share of the recording's median |accel| ...
 STATIC_ACCEL_TOLERANCE = 0.02
 #: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
@@ -91,7 +94,8 @@ def clean(rec: Recording) -> Cleaned:
         with np.errstate(invalid="ignore"):
             new_time[1:] = np.isfinite(rec.t_s[1:]) & np.isfinite(rec.t_s[:-1]) & (rec.t_s[1:] != rec.t_s[:-1])
     repeated = same_as_previous & keep & ~new_time & (not rec.metadata.get(DISTINCT_IN_TIME, False))
-    longest = _longest_run(same_as_previous)
+    # a thinned recording keeps or drops a run of identical readings whole: the reader measured the longest run
+    longest = max(_longest_run(same_as_previous), int(rec.metadata.get(LONGEST_REPEAT, 0)))
     if longest + 1 >= STUCK_RUN:
         notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
     keep &= ~repeated
@@ -206,6 +210,11 @@ def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:
             if counts[end] >= need and counts[end] >= SATURATION_PILEUP * max(typical, 1.0):
                 flags |= mag[:, axis] == values[end]
     return flags
+
+
+def longest_run(flags: np.ndarray) -> int:
+    """The longest run of True in ``flags``."""
+    return _longest_run(flags)
 
 
 def _longest_run(flags: np.ndarray) -> int:

@@ -17,6 +17,7 @@ from ..calibration import Calibration
 from ..checks import check_conventions
 from ..errors import FitRefused, InputError
 from ..estimators.base import FitResult
+from ..io.csv_stream import THINNED
 from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
 from ..limits import EARTH_FIELD_UT
 from ..preprocess import clean, quasi_static_mask, require_samples
@@ -229,9 +230,15 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         _check_field_strength(field_strength, recording.units)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    estimate = _measure_lag(first)
+    thinned = bool(recording.metadata.get(THINNED))
+    # a thinned recording's rows are irregularly spaced in time, and the lag estimate from them is biased (a spurious
+    # 2.5 ms "lag", compensated, moved the matrix 8 sigma from the full-data fit at 1 row in 107 kept)
+    estimate = None if thinned else _measure_lag(first)
     lag_info: dict = {}
     p = first
+    if thinned and first.rec.gyro_rad_s is not None and first.rec.t_s is not None:
+        lag_info = {"unmeasured": "the magnetometer's timing (not measured on a thinned recording, whose rows are "
+                                  "irregularly spaced: calibrate a section of the recording to measure it)"}
     if estimate is not None and math.isfinite(estimate.lag_s):
         dt = float(np.median(np.diff(first.rec.t_s)))
         lag = estimate.lag_s
@@ -315,6 +322,11 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
         # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
         notes.extend(check_conventions(rec))
+    thinned = recording.metadata.get(THINNED)
+    if thinned:
+        notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "
+                     "%, a pseudo-random selection by reading: repeats stay together); the predicted heading error "
+                     "is that of the rows fitted")
     if recording.metadata.get("units_source") == "default":
         physical = [(u, ut) for u, ut in likely_units(q.get("fitted_radius", math.nan), rec.units)
                     if not u.startswith("counts")]
@@ -355,6 +367,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         q["mag_lag_std_s"] = lag_info["std_s"]
     q.update({"n_samples": len(rec), "n_input_samples": len(recording), "n_quasi_static": int(p.static.sum()),
               "dropped": dict(rec.dropped), "model_requested": model})
+    if thinned:
+        q["n_rows_read"] = thinned["rows"]
     if fit.dip_deg is not None:
         q["dip_deg"] = fit.dip_deg
     q["candidates"] = {n: {"bic": v.quality.get("bic"), "refused": v.problems[:1],
