@@ -19,6 +19,7 @@ nav:
       - Large vehicle (the paper's procedure): tutorials/vehicle.md
       - Flight log with motor current: tutorials/flight.md
       - Live: tutorials/live.md
+      - A fleet's logs on Dask: tutorials/fleet.md
   - API reference:
       - compasscal: reference/compasscal.md
       - pipeline: reference/pipeline.md
@@ -29,6 +30,7 @@ nav:
       - export: reference/export.md
       - vehicle: reference/vehicle.md
       - flight: reference/flight.md
+      - fleet: reference/fleet.md
 markdown_extensions:
   - admonition
   - tables

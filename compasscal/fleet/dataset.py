@@ -3,7 +3,7 @@ JSON of every ok row under ``<out>/calibrations/<sha256>-<instance>.json``.
 
 Parts are written to a hidden temporary name and renamed into place, so a reader (or a crashed batch) never sees a
 half-written part: Parquet readers skip names starting with "." or "_". Every part has the same schema
-(``SCHEMA``); a re-run with ``--force`` appends new rows, and ``latest`` keeps the newest row per log, job and
+(``schema()``); a re-run with ``--force`` appends new rows, and ``latest`` keeps the newest row per log, job and
 compass instance.
 """
 
@@ -33,6 +33,7 @@ COLUMNS = _STR[:3] + ("vehicle_source", "instance") + tuple(c for c in _STR[3:] 
 
 
 def schema():
+    """The pyarrow schema of every part: ``COLUMNS`` as strings, float64 and int64."""
     import pyarrow as pa
 
     types = {**{c: pa.string() for c in _STR}, **{c: pa.float64() for c in _FLOAT}, **{c: pa.int64() for c in _INT}}
@@ -40,6 +41,7 @@ def schema():
 
 
 def calibration_path(out: str | os.PathLike, sha256: str, instance: Any) -> Path:
+    """Where an ok row's calibration file is: ``<out>/calibrations/<sha256>-<instance>.json``."""
     return Path(out) / CALIBRATIONS / f"{sha256}-{'x' if instance is None else int(instance)}.json"
 
 

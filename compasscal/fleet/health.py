@@ -33,6 +33,19 @@ from ..units import convert_field
 
 @dataclass(frozen=True)
 class HealthThresholds:
+    """Where a finding starts (severity 1); ``fleet_health(rows, HealthThresholds(...))`` applies others.
+
+    :ivar drift_sigma: offset drift, in units of the fits' sigma
+    :ivar drift_min_ut: offset drift, the smallest change of the offset vector flagged (uT)
+    :ivar interference_ratio: growing interference: the newest term over its history's median
+    :ivar interference_sigma: growing interference: the growth in units of the newest term's sigma
+    :ivar disagreement_deg: two compasses' calibrated fields apart by more than this over the newest flight
+    :ivar field_anomaly_pct: calibrate: field strength this far (%) from the site's median
+    :ivar residual_anomaly_ratio: flight: held-back residual this many times the site's median
+    :ivar site_deg: logs within this of each other in latitude and longitude are one site
+    :ivar min_site_logs: logs a site needs before its anomalies are judged
+    """
+
     drift_sigma: float = 5.0
     #: 0.5 uT moves the heading up to 1.4 deg in a 20 uT horizontal field
     drift_min_ut: float = 0.5
@@ -48,6 +61,17 @@ class HealthThresholds:
 
 @dataclass
 class Finding:
+    """One thing wrong with one vehicle's compass.
+
+    :ivar vehicle: the vehicle (the rows' ``vehicle``)
+    :ivar instance: the compass instance (None for a log that failed as a whole)
+    :ivar kind: "offset drift", "growing interference", "compasses disagree", "field anomaly", "latest log
+        refused" or "latest log error"
+    :ivar severity: the value over its threshold (1 = at the threshold)
+    :ivar message: one line for the operator
+    :ivar source: the log it was found in
+    """
+
     vehicle: str
     instance: int | None
     kind: str
@@ -58,7 +82,20 @@ class Finding:
 
 @dataclass
 class Trend:
-    """One compass's calibrations in log-time order (offsets and interference in mGauss, per A or unit throttle)."""
+    """One compass's calibrations in log-time order (offsets and interference in mGauss, per A or unit throttle).
+
+    :ivar job: "flight" or "calibrate"
+    :ivar instance: the compass instance
+    :ivar log_time: each log's UTC time (ISO 8601; None without GPS time)
+    :ivar source: each log's path or URL
+    :ivar offset_mgauss: (n, 3) hard-iron offsets
+    :ivar offset_std_mgauss: (n, 3) their sigmas, NaN where the fit gave no covariance
+    :ivar interference_mgauss: (n,) the interference term's magnitude, NaN without the term
+    :ivar interference_std_mgauss: (n,) the norm of its per-axis sigmas
+    :ivar interference_signal: "current" (per A) or "throttle" (per unit throttle), per log
+    :ivar residual_mgauss: (n,) held-back (flight) or radial (calibrate) residual
+    :ivar drift_sigma: (n,) each calibration's offsets against the median of those before it, in sigma
+    """
 
     job: str
     instance: int | None
@@ -75,6 +112,16 @@ class Trend:
 
 @dataclass
 class VehicleHealth:
+    """One vehicle's findings (worst first) and its compasses' trends.
+
+    :ivar vehicle: the vehicle
+    :ivar logs: its logs (distinct sha256)
+    :ivar ok_rows: its ok rows (one per log and compass)
+    :ivar failed_rows: its refused and error rows
+    :ivar findings: what needs attention, worst first
+    :ivar trends: one per (job, compass instance)
+    """
+
     vehicle: str
     logs: int
     ok_rows: int
@@ -84,10 +131,12 @@ class VehicleHealth:
 
     @property
     def score(self) -> float:
+        """The worst finding's severity (0 without findings)."""
         return max((f.severity for f in self.findings), default=0.0)
 
     @property
     def needs_attention(self) -> bool:
+        """A finding at or beyond its threshold."""
         return self.score >= 1.0
 
 

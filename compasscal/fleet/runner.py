@@ -32,7 +32,13 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
 
 @dataclass
 class Progress:
-    """Where a batch is: logs done (ok), failed (refused or error), remaining, and the rate so far."""
+    """Where a batch is: logs done (ok), failed (refused or error), remaining, and the rate so far.
+
+    :ivar total: logs the batch runs (those not skipped)
+    :ivar done: logs finished with an ok row (or found in the dataset by their task)
+    :ivar failed: logs refused or failed on every compass
+    :ivar started: ``time.perf_counter()`` at the start
+    """
 
     total: int
     done: int = 0
@@ -41,17 +47,31 @@ class Progress:
 
     @property
     def remaining(self) -> int:
+        """Logs not finished yet."""
         return self.total - self.done - self.failed
 
     @property
     def logs_per_min(self) -> float:
+        """Logs finished (ok or not) per minute since the start."""
         elapsed = time.perf_counter() - self.started
         return 60.0 * (self.done + self.failed) / elapsed if elapsed > 0 else 0.0
 
 
 @dataclass
 class FleetRun:
-    """What a batch did: logs found, skipped (already in the dataset), run; rows written; parts; the dashboard."""
+    """What a batch did: logs found, skipped (already in the dataset), run; rows written; parts; the dashboard.
+
+    :ivar found: logs the inputs name
+    :ivar skipped: logs whose result the dataset already had
+    :ivar run: logs calibrated now (their rows written, ok or not)
+    :ivar rows: rows written
+    :ivar ok: ok rows written
+    :ivar failed_logs: logs refused or failed on every compass
+    :ivar parts: the Parquet parts written
+    :ivar seconds: wall time of the batch
+    :ivar dashboard: the Dask dashboard's address, None without one
+    :ivar duplicates: logs identical (same sha256) to another of the batch, not calibrated twice
+    """
 
     found: int
     skipped: int

@@ -38,7 +38,19 @@ _HASH_CHUNK = 1 << 20
 
 @dataclass(frozen=True)
 class FleetOptions:
-    """The input options of ``calibrate`` / ``flight`` that apply to every log of a batch."""
+    """The input options of ``calibrate`` / ``flight`` that apply to every log of a batch.
+
+    :ivar job: "flight" (``run_flight``, the in-flight fit) or "calibrate" (``run_calibration``)
+    :ivar units: magnetometer unit of CSV logs (None: from the header)
+    :ivar date: a date or decimal year for logs without GPS time
+    :ivar axes: calibrate: magnetometer axes to body FRD (as ``--axes``)
+    :ivar accel_axes: calibrate: the IMU's axes to body FRD
+    :ivar model: calibrate: the model; flight: the structure ("auto" chooses)
+    :ivar max_heading_error_deg: calibrate: refuse a fit whose predicted heading error exceeds this
+    :ivar instance: flight: a compass index or "all"; calibrate: an index (the first when "all")
+    :ivar signal: flight: the interference signal ("auto", "current", "throttle"; None: no interference term)
+    :ivar field_model: flight: the geomagnetic model ("auto", "wmm2025", "wmmhr2025", "igrf14")
+    """
 
     job: str = "flight"
     units: str | None = None
