@@ -17,6 +17,7 @@ PACKAGE = REAL_PACKAGE = Path(__file__).resolve().parents[1] / "compasscal"
 #: the first dotted prefix that matches decides a module's layer
 LAYERS = {
     "compasscal._version": 0, "compasscal.errors": 0, "compasscal.units": 0, "compasscal.atomic": 0, "compasscal.limits": 0,
+    "compasscal.memory": 0,
     "compasscal.geometry": 0,
     "compasscal.recording": 1, "compasscal.calibration": 1, "compasscal.axes": 1, "compasscal.preprocess": 1,
     "compasscal.io": 1, "compasscal.geomag": 1, "compasscal.provenance": 1,

@@ -110,7 +110,7 @@ def _batch(args: argparse.Namespace) -> None:
             client.cluster.close()
     print(f"{result.found} logs found, {result.skipped} already in the dataset (skipped), {result.run} calibrated in "
           f"{result.seconds:.1f} s: {result.ok} ok rows, {result.failed_logs} logs refused or failed -> "
-          f"{args.out}/results ({len(result.parts)} new part(s))")
+          f"{os.path.join(os.path.normpath(args.out), 'results')} ({len(result.parts)} new part(s))")
 
 
 def _report(directory: str) -> None:

@@ -8,14 +8,27 @@ identifying a log costs a small part of reading it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import warnings
 from pathlib import Path
+
+from ..io import quiet_library
 
 #: ArduPilot's boot message with the MCU's unique id, e.g. "CubeOrange 00340032 3436510A 31383838"
 _BOARD_UID = re.compile(r"^(?P<board>\S+)\s+(?P<uid>(?:[0-9A-F]{8}\s*){3})$")
 #: messages read at most while looking for the identity in a DataFlash log (they come first in the log)
 _MAX_HEADER_MESSAGES = 20_000
+
+
+@contextlib.contextmanager
+def _silent():
+    """The parsing library's prints and warnings, dropped: identity is best effort, the fit speaks for the log."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with quiet_library("identity", "pymavlink"):
+            yield
 
 
 def vehicle_of(path: str | os.PathLike, folder: str | None = None) -> tuple[str, str]:
@@ -51,7 +64,12 @@ def _ulog(p: Path) -> tuple[str, str] | None:
 def _dataflash(p: Path, folder: str) -> tuple[str, str] | None:
     from pymavlink import DFReader
 
-    log = DFReader.DFReader_binary(str(p), zero_time_base=False)
+    with _silent():  # pymavlink prints "bad header" per damaged byte; the fit reports the damage once
+        log = DFReader.DFReader_binary(str(p), zero_time_base=False)
+        return _dataflash_identity(log, folder)
+
+
+def _dataflash_identity(log, folder: str) -> tuple[str, str] | None:
     sysid = None
     for _ in range(_MAX_HEADER_MESSAGES):
         msg = log.recv_match(type=["MSG", "PARM"])
@@ -69,7 +87,14 @@ def _dataflash(p: Path, folder: str) -> tuple[str, str] | None:
 def _tlog(p: Path, folder: str) -> tuple[str, str] | None:
     from pymavlink import mavutil
 
-    conn = mavutil.mavlink_connection(str(p), robust_parsing=True)
+    with _silent():
+        conn = mavutil.mavlink_connection(str(p), robust_parsing=True)
+        return _tlog_identity(conn, folder)
+
+
+def _tlog_identity(conn, folder: str) -> tuple[str, str] | None:
+    from pymavlink import mavutil
+
     try:
         for _ in range(_MAX_HEADER_MESSAGES):
             msg = conn.recv_match(type="HEARTBEAT")

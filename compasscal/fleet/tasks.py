@@ -8,10 +8,7 @@ ok row carries its calibration's JSON under ``calibration_json`` for the client 
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import datetime as _dt
-import functools
 import hashlib
 import os
 import time
@@ -25,6 +22,7 @@ from ..calibration import Calibration
 from ..errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
+from ..memory import release_memory
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..units import convert_field
 from .identity import vehicle_of
@@ -246,22 +244,4 @@ def process_log(path: str, sha256: str | None, opts: FleetOptions,
     except (OSError, CompassCalError) as err:
         return None, [failure_row(path, None, opts.job, one_line(err))]
     finally:
-        release_memory()
-
-
-@functools.lru_cache(maxsize=1)
-def _malloc_trim():
-    name = ctypes.util.find_library("c")
-    try:
-        return getattr(ctypes.CDLL(name), "malloc_trim", None) if name else None
-    except OSError:
-        return None
-
-
-def release_memory() -> None:
-    """Give the memory freed by a task back to the system (glibc's malloc_trim; nothing elsewhere): a worker's
-    resident size then stays flat over a batch instead of keeping every task's high-water mark. It costs
-    microseconds, and unlike Dask's MALLOC_TRIM_THRESHOLD_ it leaves glibc's dynamic mmap threshold on."""
-    trim = _malloc_trim()
-    if trim is not None:
-        trim(0)
+        release_memory()  # a worker's resident size stays flat over the batch (compasscal.memory)

@@ -26,6 +26,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import InputError
+from ..memory import release_memory
 from ..preprocess import LONGEST_REPEAT, longest_run
 from ..recording import Recording
 from ..units import STANDARD_GRAVITY_MPS2
@@ -121,7 +122,7 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
                                    column_types={names[c]: pa.float64() for c in cols}, null_values=[""],
                                    strings_can_be_null=False, quoted_strings_can_be_null=False)
-    # the C library's allocator, whose freed blocks _give_back_memory returns (pyarrow's default pool keeps them)
+    # the C library's allocator, whose freed blocks compasscal.memory.release_memory returns (pyarrow's default pool keeps them)
     pool = pa.system_memory_pool()
     with open(layout.path, "rb") as handle:
         handle.seek(layout.body_offset)
@@ -335,20 +336,9 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
 
     rec = _assemble(path, layout.header, layout.selected, layout.keys, column_block, units, accel_units,
                     gyro_units, time.evidence())
-    del built
-    _give_back_memory()
+    built.clear()
+    release_memory()  # ~110 MiB of freed blocks after 1e6 rows, on top of which the fit would run
     return _mark_thinned(rec, rows, runs.longest)
-
-
-def _give_back_memory() -> None:
-    """Return the freed blocks to the system (glibc's malloc_trim; elsewhere nothing): glibc keeps freed heap
-    memory for reuse, ~110 MiB after reading 1e6 rows, on top of which the fit would then run."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
 
 
 class _TimeSummary:
