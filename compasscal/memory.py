@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
+import os
 
 
 @functools.lru_cache(maxsize=1)
@@ -23,11 +24,29 @@ def _malloc_trim():
         return None
 
 
-def release_memory() -> None:
-    """Return the memory this process has freed to the system (glibc ``malloc_trim(0)``; elsewhere nothing)."""
+def resident_mib() -> float | None:
+    """This process's resident size in MiB (Linux ``/proc/self/statm``), None where that cannot be read."""
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def release_memory(above_mib: float | None = None) -> bool:
+    """Return the memory this process has freed to the system (glibc ``malloc_trim(0)``; elsewhere nothing).
+    With ``above_mib``, only when the resident size exceeds it: the pages given back must be faulted in again by
+    the next large allocation (~10 % of a flight fit when done after every one), so a long batch trims only when
+    it has grown. True when it trimmed."""
     trim = _malloc_trim()
-    if trim is not None:
-        trim(0)
+    if trim is None:
+        return False
+    if above_mib is not None:
+        rss = resident_mib()
+        if rss is None or rss <= above_mib:
+            return False
+    trim(0)
+    return True
 
 
-__all__ = ["release_memory"]
+__all__ = ["release_memory", "resident_mib"]

@@ -22,7 +22,7 @@ from ..calibration import Calibration
 from ..errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
-from ..memory import release_memory
+from ..memory import release_memory, resident_mib
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..units import convert_field
 from .identity import vehicle_of
@@ -244,4 +244,20 @@ def process_log(path: str, sha256: str | None, opts: FleetOptions,
     except (OSError, CompassCalError) as err:
         return None, [failure_row(path, None, opts.job, one_line(err))]
     finally:
-        release_memory()  # a worker's resident size stays flat over the batch (compasscal.memory)
+        _keep_memory_flat()
+
+
+#: a worker gives its freed memory back (malloc_trim) once it holds this much more than after its first task:
+#: glibc keeps each task's high-water mark (+50 MiB over 240 flight fits, then level), and trimming after every
+#: task would cost the next one ~10 % in page faults
+MEMORY_SLACK_MIB = 32.0
+_baseline_mib: list[float] = []
+
+
+def _keep_memory_flat() -> None:
+    if not _baseline_mib:
+        rss = resident_mib()
+        if rss is not None:
+            _baseline_mib.append(rss)
+        return
+    release_memory(above_mib=_baseline_mib[0] + MEMORY_SLACK_MIB)
