@@ -96,6 +96,8 @@ class Calibration:
             object.__setattr__(self, "covariance", np.asarray(self.covariance, dtype=np.float64).reshape(12, 12))
         if self.frame not in FRAMES:
             raise CalibrationFileError(f"unknown calibration frame {self.frame!r}; expected one of {FRAMES}")
+        # stamped once: the file and the --json document of one run are the same document, second for second
+        object.__setattr__(self, "_created", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
 
     # ------------------------------------------------------------------ use
     def apply(self, raw: np.ndarray, signal: np.ndarray | None = None) -> np.ndarray:
@@ -159,8 +161,7 @@ class Calibration:
             out["covariance"] = self.covariance.tolist()
         if self.interference is not None:
             out["interference"] = jsonable(self.interference)
-        meta = {"tool": "compasscal", "tool_version": __version__,
-                "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+        meta = {"tool": "compasscal", "tool_version": __version__, "created": self._created}
         meta.update(self.metadata)
         out.update(jsonable(meta))
         return out

@@ -76,3 +76,24 @@ def test_not_json_refused(tmp_path):
         Calibration.load(tmp_path / "missing.json")
     with pytest.raises(CalibrationFileError, match="directory"):
         Calibration.load(tmp_path)
+
+
+def test_created_is_stamped_once_so_the_file_and_stdout_agree(monkeypatch):
+    # the CLI writes the file, then prints --json: two serialisations a second apart must be the same document
+    import datetime as dt
+
+    import compasscal.calibration as calibration
+
+    times = iter([dt.datetime(2026, 5, 1, 12, 0, 0, tzinfo=dt.timezone.utc),
+                  dt.datetime(2026, 5, 1, 12, 0, 1, tzinfo=dt.timezone.utc)])
+
+    class Clock(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return next(times)
+
+    monkeypatch.setattr(calibration._dt, "datetime", Clock)
+    cal = calibration.Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT",
+                                  model="sphere")
+    assert cal.to_json() == cal.to_json()
+    assert cal.to_dict()["created"] == "2026-05-01T12:00:00+00:00"
