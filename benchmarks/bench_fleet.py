@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from compasscal.flight import run_flight  # noqa: E402
 from compasscal.flight.simulation import DATE, write_flight_csv  # noqa: E402
 from compasscal.fleet import FleetOptions, open_client, read_rows, run_fleet  # noqa: E402
-from compasscal.fleet.tasks import calibrate_log  # noqa: E402
+from compasscal.fleet.tasks import process_log  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results_fleet.md"
 TARGETS = {"scaling": 1.8, "overhead_pct": 5.0}
@@ -70,7 +70,8 @@ def direct(paths: list[Path]) -> float:
 
 def wrapper_overhead(paths: list[Path], k: int = 5) -> tuple[float, float]:
     """(fit s, task s) per log in this warm process for ``k`` logs: what the fleet task adds to the fit itself
-    (identity, rows, calibration JSON), without worker start-up, transfers or a different thread count."""
+    (SHA-256, identity, rows, calibration JSON, malloc_trim), without worker start-up, transfers or a different
+    thread count."""
     opts = FleetOptions(job="flight", date=DATE)
     sample = paths[:k]
     fit = task = 0.0
@@ -78,7 +79,7 @@ def wrapper_overhead(paths: list[Path], k: int = 5) -> tuple[float, float]:
         t0 = time.perf_counter()
         run_flight(p, instances="all", date=DATE)
         t1 = time.perf_counter()
-        calibrate_log(str(p), "bench", opts)
+        process_log(str(p), None, opts)
         task += time.perf_counter() - t1
         fit += t1 - t0
     return fit / len(sample), task / len(sample)
@@ -150,13 +151,14 @@ def report(args, fit_s: float, runs: list[dict], dataset: Path, warm: tuple[floa
     lines += ["", f"- scaling 1 -> 2 workers: {scaling:.2f}x (target >= {TARGETS['scaling']}x)",
               f"- overhead per task against the direct fit (1 worker): {overhead_s * 1e3:.0f} ms = "
               f"{overhead_pct:.1f} % of the {1e3 * fit_s / n:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); "
-              "it includes hashing the log, reading its identity, the worker's first imports and the Parquet writes, "
-              "and any change in the machine's load between the two runs",
-              f"- the fleet task itself in a warm process (identity, rows, JSON; same threads): "
+              "it includes hashing the log (each log is read once, by its task), reading its identity, the worker's "
+              "first imports and the Parquet writes, and any change in the machine's load between the two runs",
+              f"- the fleet task itself in a warm process (SHA-256, identity, rows, JSON; same threads): "
               f"{1e3 * (warm[1] - warm[0]):+.0f} ms = {100 * (warm[1] - warm[0]) / warm[0]:+.1f} % of the "
               f"{1e3 * warm[0]:.0f} ms fit (target <= {TARGETS['overhead_pct']:g} %); a task ran "
               f"{1e3 * one['inside_s'] / n:.0f} ms in the worker against {1e3 * warm[1]:.0f} ms here (the workers run "
-              "without Dask's MALLOC_TRIM_THRESHOLD_, which made every fit ~35 % slower: compasscal.fleet.open_client)",
+              "without Dask's MALLOC_TRIM_THRESHOLD_, which made every fit ~35 % slower, and without its profiler: "
+              "compasscal.fleet.open_client)",
               f"- scheduling overhead (1 worker): wall time beyond the time inside the tasks, {sched_s * 1e3:.0f} ms "
               f"per task = {sched_pct:.1f} % of the {1e3 * one['inside_s'] / n:.0f} ms a task ran "
               f"(target <= {TARGETS['overhead_pct']:g} %)",
