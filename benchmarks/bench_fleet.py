@@ -113,12 +113,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=40, help="simulated logs (default 40; the issue's size: 1000)")
     ap.add_argument("--minutes", type=float, default=10.0, help="flight length, min (default 10)")
-    ap.add_argument("--keep", metavar="DIR", help="write the logs and datasets here and keep them")
+    ap.add_argument("--keep", metavar="DIR", help="write the logs and datasets here and keep them (logs already "
+                                                  "there are reused)")
     args = ap.parse_args()
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_fleet_"))
     try:
         t = time.perf_counter()
-        paths = write_logs(root / "logs", args.logs, args.minutes)
+        kept = sorted((root / "logs").rglob("flight-*.csv")) if args.keep else []
+        # --keep DIR with the logs already there (same count) reuses them: writing 1000 takes ~7 min
+        paths = kept if len(kept) == args.logs else write_logs(root / "logs", args.logs, args.minutes)
+        for old in root.glob("fleet-*"):
+            shutil.rmtree(old)  # each batch starts from an empty dataset
         print(f"{args.logs} simulated {args.minutes:g}-min flights written in {time.perf_counter() - t:.0f} s "
               f"({sum(p.stat().st_size for p in paths) / 2 ** 20:.0f} MiB)")
         fit_s = direct(paths)

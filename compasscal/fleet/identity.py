@@ -9,12 +9,14 @@ identifying a log costs a small part of reading it.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import re
 import warnings
 from pathlib import Path
 
 from ..io import quiet_library
+from ..io.ulog import readable_ulog_bytes
 
 #: ArduPilot's boot message with the MCU's unique id, e.g. "CubeOrange 00340032 3436510A 31383838"
 _BOARD_UID = re.compile(r"^(?P<board>\S+)\s+(?P<uid>(?:[0-9A-F]{8}\s*){3})$")
@@ -56,7 +58,10 @@ def vehicle_of(path: str | os.PathLike, folder: str | None = None) -> tuple[str,
 def _ulog(p: Path) -> tuple[str, str] | None:
     from pyulog import ULog
 
-    info = ULog(str(p), message_name_filter_list=[]).msg_info_dict  # header, info and parameters only
+    # a damaged definitions section would hang pyulog: it is refused first
+    readable, _ = readable_ulog_bytes(p.read_bytes(), p.name)
+    with _silent(), contextlib.redirect_stdout(io.StringIO()):  # pyulog prints to stdout
+        info = ULog(io.BytesIO(readable), message_name_filter_list=[]).msg_info_dict  # header, info, parameters
     uuid = info.get("sys_uuid")
     return (f"px4:{uuid}", "sys_uuid") if uuid else None
 

@@ -65,14 +65,15 @@ _ERASED_RUN = re.compile(rb"\x00{16,}|\xff{16,}")
 _REPEAT_JITTER_US = 20
 
 
-def check_definitions(data: bytes, name: str) -> None:
+def check_definitions(data: bytes, name: str, cut: int = 0) -> None:
     """Refuse a definitions section that pyulog would never finish reading, naming the byte.
 
     pyulog's ``_read_file_definitions`` steps over a corrupt header (unknown type, size 0 or > 10000) by reading the
     message and seeking back all but one byte; when such a header's message runs past the end of the file (a log
     ending in erased flash, 0xFF, which is what SD cards and flash chips hold after the last write) the read is
     short and the seek goes backwards: it loops forever. This walks the same steps, without reading, until the data
-    section starts."""
+    section starts. ``cut``: the erased bytes already cut out of ``data`` (the byte named then counts without
+    them)."""
     n = len(data)
     pos = _ULOG_HEADER_LEN
     while pos + 3 <= n:
@@ -85,7 +86,8 @@ def check_definitions(data: bytes, name: str) -> None:
             continue
         if kind == 0 or size == 0 or size > _CORRUPT_SIZE:  # corrupt: pyulog advances by one byte
             if pos + 3 + size > n:
-                raise LogFormatError(f"{name}: corrupt ULog at byte {pos}: the definitions section runs into "
+                where = f" (counted without the {cut} erased or zeroed bytes cut out)" if cut else ""
+                raise LogFormatError(f"{name}: corrupt ULog at byte {pos}{where}: the definitions section runs into "
                                      f"damaged bytes (0x{data[pos]:02X} 0x{data[pos + 1]:02X} 0x{kind:02X}...: "
                                      "erased flash or a cut write) and no data follows; the log holds no "
                                      "readable data")
@@ -159,14 +161,24 @@ def _truncation(data: bytes) -> dict[str, int] | None:
     return None
 
 
+def readable_ulog_bytes(data: bytes, name: str) -> tuple[bytes, int]:
+    """The bytes of a ULog (``data``, the file ``name``) that pyulog can read without hanging, and how many erased
+    or zeroed bytes were cut out; LogFormatError (naming the byte) for a definitions section pyulog would never
+    finish."""
+    check_definitions(data, name)
+    readable, erased = without_erased_runs(data)
+    if erased:  # cutting a run can join a damaged header to a shorter tail: what pyulog reads is checked too
+        check_definitions(readable, name, cut=erased)
+    return readable, erased
+
+
 def read_ulog(path: str | os.PathLike, *, instance: int | None = None) -> Recording:
     """Read a PX4 ULog into a Recording in gauss. ``instance`` selects the ``sensor_mag`` multi_id (default 0)."""
     from pyulog import ULog
 
     name = Path(path).name
     data = Path(path).read_bytes()
-    check_definitions(data, name)
-    readable, erased = without_erased_runs(data)
+    readable, erased = readable_ulog_bytes(data, name)
     said = io.StringIO()
     try:
         # pyulog prints its diagnostics to stdout, which holds our output: they are kept and shown as one warning

@@ -44,6 +44,23 @@ def test_erased_flash_after_the_header_is_refused_at_once(tmp_path, cut, fill):
     assert time.monotonic() - start < 10
 
 
+def test_a_damaged_header_joined_to_the_tail_by_a_cut_zero_run_is_refused_at_once(tmp_path):
+    # found by the long fuzz run: a header (size 102, type 0) inside the definitions, then zeroed bytes, then the
+    # end. The original file reads; with the zero run cut out the header's message runs past the end, where pyulog
+    # seeks backwards forever. What pyulog reads is checked too.
+    data = real_log("px4_sample.ulg").read_bytes()
+    pos = 16  # the seventh definitions message (a 102-byte format): keep its size bytes, zero the rest
+    for _ in range(6):
+        pos += 3 + (data[pos] | data[pos + 1] << 8)
+    assert data[pos + 1] == 0 and data[pos] > 16
+    bad = tmp_path / "cut.ulg"
+    bad.write_bytes(data[:pos + 2] + b"\x00" * 562)
+    start = time.monotonic()
+    with pytest.raises(LogFormatError, match=r"corrupt ULog at byte \d+ \(counted without the \d+ erased"):
+        read_recording(bad)
+    assert time.monotonic() - start < 10
+
+
 def test_definitions_walk_accepts_every_real_ulog():
     for name in ("px4_sample.ulg", "px4_esc_status_log.ulg", "px4_sitl_tagged_params.ulg"):
         check_definitions(real_log(name).read_bytes(), name)
