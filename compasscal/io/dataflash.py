@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -74,13 +76,54 @@ def read_dataflash(path: str | os.PathLike, *, instance: int | None = None) -> R
         return _read_dataflash(path, instance)
 
 
+#: a DataFlash format record (FMT, type 128): head bytes 0xA3 0x95, type 0x80, then Type (B) and Length (B)
+_FMT_RECORD = re.compile(rb"\xa3\x95\x80")
+#: a message is at least its 3-byte header long
+_MIN_MESSAGE_LENGTH = 3
+
+
+def first_bad_format(data: bytes) -> int | None:
+    """Byte offset of the first FMT record that declares a message shorter than its own 3-byte header, or None.
+
+    Damaged flash turns an FMT record into one of length 0 (zeroed bytes after the head); pymavlink's reader then
+    never advances past a message of that type and loops forever. The log before that byte is intact."""
+    for match in _FMT_RECORD.finditer(data):
+        at = match.start()
+        if at + 5 <= len(data) and data[at + 4] < _MIN_MESSAGE_LENGTH:
+            return at
+    return None
+
+
+@contextlib.contextmanager
+def _readable_copy(path: str | os.PathLike):
+    """The path pymavlink may read: the log itself, or a temporary copy cut before a damaged format record."""
+    data = Path(path).read_bytes()
+    bad = first_bad_format(data)
+    if bad is None:
+        yield str(path)
+        return
+    warnings.warn(f"{Path(path).name}: damaged DataFlash format record at byte {bad} (a message type of length "
+                  f"{data[bad + 4]}); only the {bad} bytes before it are read", stacklevel=4)
+    with tempfile.TemporaryDirectory(prefix="compasscal-df-") as folder:
+        cut = os.path.join(folder, Path(path).name)
+        with open(cut, "wb") as f:
+            f.write(data[:bad])
+        yield cut
+
+
 def _read_dataflash(path: str | os.PathLike, instance: int | None) -> Recording:
+    with _readable_copy(path) as readable:
+        return _read_dataflash_file(readable, path, instance)
+
+
+def _read_dataflash_file(readable: str, path: str | os.PathLike, instance: int | None) -> Recording:
+    """The log at ``path``, read by pymavlink from ``readable`` (the log or its cut copy)."""
     from pymavlink import DFReader
 
     name = Path(path).name
     want = 0 if instance is None else int(instance)
     try:
-        log = DFReader.DFReader_binary(str(path), zero_time_base=False)
+        log = DFReader.DFReader_binary(readable, zero_time_base=False)
     except Exception as exc:  # DFReader raises struct.error, IndexError, ValueError... on damaged files
         raise library_error(path, "an ArduPilot DataFlash log", exc) from None
     try:

@@ -137,3 +137,28 @@ def test_megabytes_of_erased_bytes_in_the_data_are_skipped_at_once(tmp_path, fil
                 rec = read_recording(bad)
             assert 2000 < len(rec) < 6759
         assert time.monotonic() - began < 10, label
+
+
+def test_a_zeroed_dataflash_format_record_is_cut_off_instead_of_hanging(tmp_path):
+    # found by the long fuzz run: zeroed flash right after an FMT record's head declares a message type of length
+    # 0, past which pymavlink's reader never advances (it looped forever in init_clock)
+    from compasscal.io.dataflash import first_bad_format
+
+    data = real_log("ardupilot_plane_test.BIN").read_bytes()
+    assert first_bad_format(data) is None  # the intact log: nothing cut
+    fmt = [i for i in range(len(data) - 3) if data[i:i + 3] == b"\xa3\x95\x80"]
+    at = fmt[40]  # the 41st format record; 11,640 zeroed bytes from its Type byte on, then the log goes on
+    bad = tmp_path / "zeroed.BIN"
+    bad.write_bytes(data[:at + 3] + b"\x00" * 11_640 + data[at + 3 + 11_640:])
+    assert first_bad_format(bad.read_bytes()) == at
+    start = time.monotonic()
+    with pytest.raises(LogFormatError):  # what is left before the damage holds no magnetometer samples
+        read_recording(bad)
+    assert time.monotonic() - start < 10
+
+
+def test_no_real_dataflash_log_has_a_damaged_format_record():
+    from compasscal.io.dataflash import first_bad_format
+
+    for name in ("ardupilot_plane_test.BIN", "arduplane_423_center_0003.bin", "dronekit_la_log171.bin"):
+        assert first_bad_format(real_log(name).read_bytes()) is None, name
