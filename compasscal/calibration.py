@@ -357,6 +357,15 @@ def _short(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
+def finite_or_none(value: Any) -> float | None:
+    """A number as a plain float, or None when it is missing, not a number, or not finite (JSON's null)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
 def jsonable(value: Any) -> Any:
     """Numpy scalars/arrays -> plain Python; non-finite floats -> None (JSON has no NaN)."""
     if isinstance(value, dict):

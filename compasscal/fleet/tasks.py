@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..axes import remap
-from ..calibration import Calibration
+from ..calibration import Calibration, finite_or_none
 from ..errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
@@ -123,34 +123,26 @@ def _iso(t: Any) -> str | None:
         return None
 
 
-def _finite(x: Any) -> float | None:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if np.isfinite(v) else None
-
-
 def calibration_columns(cal: Calibration) -> dict[str, Any]:
     """The dataset's columns of one calibration (offsets, matrix, field, their sigmas, interference, quality)."""
     q = cal.quality
-    row: dict[str, Any] = {"model": cal.model, "units": cal.units, "field_strength": _finite(cal.field_strength)}
+    row: dict[str, Any] = {"model": cal.model, "units": cal.units, "field_strength": finite_or_none(cal.field_strength)}
     std = cal.offset_std
     for i, axis in enumerate("xyz"):
-        row[f"offset_{axis}"] = _finite(cal.offset[i])
-        row[f"offset_std_{axis}"] = None if std is None else _finite(std[i])
+        row[f"offset_{axis}"] = finite_or_none(cal.offset[i])
+        row[f"offset_std_{axis}"] = None if std is None else finite_or_none(std[i])
     for i in range(3):
         for j in range(3):
-            row[f"m{i}{j}"] = _finite(cal.matrix[i, j])
+            row[f"m{i}{j}"] = finite_or_none(cal.matrix[i, j])
     inter = cal.interference or {}
     coef = inter.get("coefficients") or [None] * 3
     coef_std = q.get("interference_std") or [None] * 3
     row["interference_signal"] = inter.get("signal")
     for i, axis in enumerate("xyz"):
-        row[f"interference_{axis}"] = _finite(coef[i])
-        row[f"interference_std_{axis}"] = _finite(coef_std[i])
+        row[f"interference_{axis}"] = finite_or_none(coef[i])
+        row[f"interference_std_{axis}"] = finite_or_none(coef_std[i])
     pred = q.get("predicted_heading_error_deg")
-    row["predicted_heading_error_deg"] = _finite(pred.get("level") if isinstance(pred, dict) else pred)
+    row["predicted_heading_error_deg"] = finite_or_none(pred.get("level") if isinstance(pred, dict) else pred)
     held = q.get("heldout_residual_mgauss")
     if held is None and q.get("radial_rms") is not None and cal.units not in ("counts",):
         # calibrate holds nothing back: its radial residual stands in (the column says which)
@@ -158,7 +150,7 @@ def calibration_columns(cal: Calibration) -> dict[str, Any]:
             held = convert_field(float(q["radial_rms"]), cal.units, "mgauss")
         except CompassCalError:
             held = None
-    row["residual_mgauss"] = _finite(held)
+    row["residual_mgauss"] = finite_or_none(held)
     row["residual_kind"] = "held-back" if "heldout_residual_mgauss" in q else "radial (in-sample)"
     return row
 
@@ -171,8 +163,8 @@ def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     t = rec.t_s
     gps = rec.gps
     row = {"instance": int(opts.instance), "status": "ok", "message": "", "log_time": _iso(gps and gps.time),
-           "duration_s": _finite(t[-1] - t[0]) if t is not None and t.size else None,
-           "lat_deg": _finite(gps.lat_deg) if gps else None, "lon_deg": _finite(gps.lon_deg) if gps else None,
+           "duration_s": finite_or_none(t[-1] - t[0]) if t is not None and t.size else None,
+           "lat_deg": finite_or_none(gps.lat_deg) if gps else None, "lon_deg": finite_or_none(gps.lon_deg) if gps else None,
            "compass_disagreement_deg": None, **calibration_columns(run.calibration),
            "calibration_json": run.calibration.to_json()}
     return [row]
@@ -186,7 +178,7 @@ def _flight_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     log_time = _iso(log.utc_at_zero)
     lat = lon = None
     if log.position is not None and log.position.values.size:
-        lat, lon = (_finite(v) for v in np.nanmedian(log.position.values[:, :2], axis=0))
+        lat, lon = (finite_or_none(v) for v in np.nanmedian(log.position.values[:, :2], axis=0))
     # the worst angle between this compass's calibrated field and another's (median over the flight)
     worst: dict[int, float] = {}
     for pair in result.inter_compass:
@@ -195,8 +187,8 @@ def _flight_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     rows = []
     for k, r in sorted(result.compasses.items()):
         rows.append({"instance": k, "status": "ok", "message": "; ".join(r.fit.notes)[:500], "log_time": log_time,
-                     "duration_s": _finite(r.samples.t_s[-1] - r.samples.t_s[0]), "lat_deg": lat, "lon_deg": lon,
-                     "compass_disagreement_deg": _finite(worst.get(k)), **calibration_columns(r.calibration),
+                     "duration_s": finite_or_none(r.samples.t_s[-1] - r.samples.t_s[0]), "lat_deg": lat, "lon_deg": lon,
+                     "compass_disagreement_deg": finite_or_none(worst.get(k)), **calibration_columns(r.calibration),
                      "calibration_json": r.calibration.to_json()})
     for k, why in sorted(result.refused.items()):
         rows.append({"instance": k, "status": "refused", "message": " ".join(why.split()), "log_time": log_time})

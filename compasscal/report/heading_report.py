@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Calibration
+from ..calibration import Calibration, finite_or_none
 from ..heading_table import HeadingTable
 from ..recording import Recording
 from matplotlib.figure import Figure as MplFigure
@@ -33,14 +33,6 @@ TITLE = "compasscal heading report"
 FLAGGED = "#d62728"
 #: true heading: another colour and line style than the magnetic heading (AFTER, solid)
 TRUE_HEADING = "#ff7f0e"
-
-
-def _finite_or_none(value: Any) -> float | None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _nanmedian(a: np.ndarray) -> float | None:
@@ -71,13 +63,13 @@ def heading_report_numbers(table: HeadingTable, recording: Recording | None = No
     out: dict[str, float | None] = {
         "samples": float(n),
         "declination_deg": table.declination_deg,
-        "declination_uncertainty_deg": _finite_or_none(table.declination_uncertainty_deg),
+        "declination_uncertainty_deg": finite_or_none(table.declination_uncertainty_deg),
         "inclination_deg": table.inclination_deg,
         "calibration_heading_error_deg": table.calibration_heading_error_deg,
         "heading_true_uncertainty_deg": table.heading_true_uncertainty_summary_deg,
-        "expected_field": _finite_or_none(table.expected_field),
+        "expected_field": finite_or_none(table.expected_field),
         "median_field_ratio": _nanmedian(table.field_ratio),
-        "reference_dip_deg": _finite_or_none(table.reference_dip_deg),
+        "reference_dip_deg": finite_or_none(table.reference_dip_deg),
         "median_dip_error_deg": _nanmedian(table.dip_error_deg),
         "disturbed_samples": float(np.sum(table.disturbed)),
         "disturbed_pct": 100.0 * table.disturbed_fraction,
