@@ -26,7 +26,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from compasscal import crlb  # noqa: E402
+from compasscal.estimators import crlb  # noqa: E402
 from compasscal.estimators import axis, full, full_accel, sphere  # noqa: E402
 from compasscal.simulation import field_ned, simulate  # noqa: E402
 from compasscal.geometry.rotations import R_body_to_ned_from_euler  # noqa: E402

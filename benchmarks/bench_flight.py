@@ -44,13 +44,13 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE / "real"))
 
-from compasscal.errors import CompassCalError  # noqa: E402
+from compasscal.core.errors import CompassCalError  # noqa: E402
 from compasscal.flight.fit import coverage_weights, fit_flight, huber_rms, prepare_samples, without_disturbed  # noqa
 from compasscal.flight.inputs import read_flight  # noqa: E402
 from compasscal.flight.linear import STRUCTURES  # noqa: E402
 from compasscal.flight import simulated_log  # noqa: E402
 from compasscal.simulation.flight import simulate_flight  # noqa: E402
-from compasscal.units import convert_field  # noqa: E402
+from compasscal.core.units import convert_field  # noqa: E402
 from peers.magfit import magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 

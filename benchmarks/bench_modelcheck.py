@@ -31,11 +31,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from compasscal import estimators, read_recording, run_calibration  # noqa: E402
-from compasscal.axes import remap  # noqa: E402
-from compasscal.errors import CompassCalError, FitRefused  # noqa: E402
+from compasscal.data.axes import remap  # noqa: E402
+from compasscal.core.errors import CompassCalError, FitRefused  # noqa: E402
 from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD  # noqa: E402
 from compasscal.pipeline.judge import MAX_HEADING_ERROR_DEG, judge  # noqa: E402
-from compasscal.preprocess import clean, quasi_static_mask  # noqa: E402
+from compasscal.data.preprocess import clean, quasi_static_mask  # noqa: E402
 
 DATA = (ROOT / ".." / "shared" / "data").resolve()
 

@@ -40,8 +40,8 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
 from compasscal.pipeline import calibrate  # noqa: E402
-from compasscal.errors import CompassCalError  # noqa: E402
-from compasscal.heading import tilt_compensated_heading, wrap180  # noqa: E402
+from compasscal.core.errors import CompassCalError  # noqa: E402
+from compasscal.geometry.heading import tilt_compensated_heading, wrap180  # noqa: E402
 from compasscal.simulation import field_ned, simulate  # noqa: E402
 from compasscal.geometry.rotations import R_body_to_ned_from_euler  # noqa: E402
 from peers import PeerResult, ardupilot, magcal, px4  # noqa: E402

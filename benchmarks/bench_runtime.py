@@ -45,10 +45,10 @@ COMPONENTS = {
 
 
 def host_speed(runner: Runner, n: int) -> list[tuple[str, float, float]]:
-    from compasscal.calibration import Calibration
+    from compasscal.data.calibration import Calibration
     from compasscal.estimators import full
     from compasscal.geomag import field
-    from compasscal.heading import heading_from_accel
+    from compasscal.geometry.heading import heading_from_accel
     from compasscal.simulation import simulate
 
     rows = []
@@ -146,7 +146,7 @@ def arm_stack(work: Path) -> dict[str, int]:
 def fit_accuracy(runner: Runner, seeds: int) -> dict:
     """Hard-iron RMSE over simulated full spheres against the Cramer-Rao bound of the readings the device was
     offered, and ArduPilot's CompassCalibrator (benchmarks/peers/ardupilot.py) on the same streams."""
-    from compasscal import crlb
+    from compasscal.estimators import crlb
     from compasscal.simulation import simulate
     from peers import ardupilot as ap
     err_c, err_ap, bound2, failed_ap = [], [], [], 0
@@ -171,7 +171,7 @@ def real_recordings(runner: Runner) -> list[tuple]:
     """The device fit of each shared real recording against compasscal's full fit of all of it: the worst heading
     difference over attitudes (tests/runtime/test_runtime_real.py) beside the Python fit's stated uncertainty."""
     from compasscal.io import read_recording
-    from compasscal.calibration import Calibration
+    from compasscal.data.calibration import Calibration
     from compasscal.pipeline import run_calibration
     from test_runtime_fit import run_stream
     from test_runtime_real import worst_heading_difference

@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from compasscal.pipeline import run_joint_or_full  # noqa: E402
-from compasscal import gravity
+from compasscal.estimators import gravity
 from compasscal.vehicle import methods, steps, simulate_vehicle, worst_heading_error_deg  # noqa: E402
 from compasscal.simulation.vehicle import SIM_SITE  # noqa: E402
 

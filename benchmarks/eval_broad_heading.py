@@ -9,7 +9,7 @@ Method:
 * Frames are verified from the data, not assumed (section "Conventions found"): the IMU's axes against FRD
   (accelerometer at rest), the quaternion's direction and order (gravity and gyro against the mocap attitude), and
   the mag/accel/mocap misalignments (Kabsch fits against the mocap attitude).
-* The IMU is mapped to body FRD with ``compasscal.axes.remap(rec, "flu")``; the mocap attitude becomes
+* The IMU is mapped to body FRD with ``compasscal.data.axes.remap(rec, "flu")``; the mocap attitude becomes
   ``R_body_to_ned = T_ned_enu @ R_imu_to_enu @ M_flu^T``; reference heading = its ZYX yaw (clockwise from the mocap
   frame's north).
 * Calibrate with the product (``run_calibration``: auto, and model="full" with use_accel=False) on the first 60 %
@@ -34,16 +34,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from compasscal.axes import remap  # noqa: E402
-from compasscal.checks import check_conventions  # noqa: E402
+from compasscal.data.axes import remap  # noqa: E402
+from compasscal.heading.conventions import check_conventions  # noqa: E402
 from compasscal.pipeline import run_calibration  # noqa: E402
-from compasscal.calibration import Calibration  # noqa: E402
-from compasscal.errors import CompassCalError  # noqa: E402
+from compasscal.data.calibration import Calibration  # noqa: E402
+from compasscal.core.errors import CompassCalError  # noqa: E402
 from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
-from compasscal.heading import heading_from_rotation, wrap180  # noqa: E402
-from compasscal.heading_table import compute_heading  # noqa: E402
+from compasscal.geometry.heading import heading_from_rotation, wrap180  # noqa: E402
+from compasscal.heading.table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
-from compasscal.preprocess import quasi_static_mask  # noqa: E402
+from compasscal.data.preprocess import quasi_static_mask  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks" / "real"))
 from realdata import (  # noqa: E402
@@ -387,7 +387,7 @@ def main(argv=None) -> int:
     text = render(a)
     print(text)
     if args.write:
-        from compasscal.atomic import write_text_atomic
+        from compasscal.core.atomic import write_text_atomic
         write_text_atomic(args.write, text)
     return 0
 

@@ -38,13 +38,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from compasscal.checks import check_conventions  # noqa: E402
-from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.heading.conventions import check_conventions  # noqa: E402
+from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
-from compasscal.heading import (  # noqa: E402
+from compasscal.geometry.heading import (  # noqa: E402
     heading_from_rotation, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
 )
-from compasscal.heading_table import compute_heading  # noqa: E402
+from compasscal.heading.table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
 from compasscal.geometry.rotations import euler_from_R  # noqa: E402
 
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
     cals["horizontal ellipse fit (benchmark-local)"] = cal_local
     # the PRODUCT: compasscal vehicle --method turn-only (no bench: paper and tilt-aware need step 1, a bench
     # rotation of the module off the car, which this log does not have). Site ASSUMED as above.
-    from compasscal.errors import CompassCalError
+    from compasscal.core.errors import CompassCalError
     from compasscal.vehicle import run_vehicle
     product_site = dict(lat=SITE["lat_deg"], lon=SITE["lon_deg"], alt_km=SITE["alt_km"], date=SITE["date"],
                         field_model=SITE["model"])
@@ -346,7 +346,7 @@ def main(argv=None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
-        from compasscal.atomic import write_text_atomic
+        from compasscal.core.atomic import write_text_atomic
         write_text_atomic(args.write, text)
     return 0
 

@@ -13,7 +13,7 @@ The API the command line is built on::
     rec = compasscal.read_recording("flight.ulg")     # CSV, PX4 ULog, ArduPilot .bin, ROS 2 bag
     cal = compasscal.calibrate(rec)                    # a Recording works too
 
-    from compasscal.heading_table import compute_heading  # tilt-compensated magnetic / true heading
+    from compasscal.heading.table import compute_heading  # tilt-compensated magnetic / true heading
     from compasscal.geomag import field                # WMM2025, WMMHR2025, IGRF-14
     from compasscal.vehicle import run_vehicle         # vehicles that cannot be tipped over
     from compasscal.export import export_calibration   # ArduPilot, PX4, C header
@@ -24,22 +24,22 @@ from typing import TYPE_CHECKING
 from ._version import __version__  # noqa: E402
 
 if TYPE_CHECKING:  # what a type checker sees; at run time the names load on first use (below)
-    from .calibration import Calibration, CalibrationQuality, Frame, Model, PredictedHeadingError
-    from .errors import CalibrationFileError, CompassCalError, FieldModelError, FitRefused, InputError
-    from .heading import CalibratedHeading
+    from .data.calibration import Calibration, CalibrationQuality, Frame, Model, PredictedHeadingError
+    from .core.errors import CalibrationFileError, CompassCalError, FieldModelError, FitRefused, InputError
+    from .geometry.heading import CalibratedHeading
     from .io import read_recording
     from .pipeline import CalibrationRun, calibrate, run_calibration
-    from .recording import GpsFix, Recording
+    from .data.recording import GpsFix, Recording
     from .simulation import scenario, simulate
 
 # Names are imported on first use (PEP 562), so that ``compasscal`` itself loads instantly: the command line can
 # then catch a Ctrl-C that arrives while numpy and scipy are still loading, and print one line instead of a traceback.
 _EXPORTS = {"CalibrationRun": ".pipeline", "calibrate": ".pipeline", "run_calibration": ".pipeline",
-            "Calibration": ".calibration", "CalibrationQuality": ".calibration", "Frame": ".calibration",
-            "Model": ".calibration", "PredictedHeadingError": ".calibration", "CalibratedHeading": ".heading",
-            "CalibrationFileError": ".errors", "CompassCalError": ".errors",
-            "FieldModelError": ".errors", "FitRefused": ".errors", "InputError": ".errors",
-            "read_recording": ".io", "GpsFix": ".recording", "Recording": ".recording", "scenario": ".simulation",
+            "Calibration": ".data.calibration", "CalibrationQuality": ".data.calibration", "Frame": ".data.calibration",
+            "Model": ".data.calibration", "PredictedHeadingError": ".data.calibration", "CalibratedHeading": ".geometry.heading",
+            "CalibrationFileError": ".core.errors", "CompassCalError": ".core.errors",
+            "FieldModelError": ".core.errors", "FitRefused": ".core.errors", "InputError": ".core.errors",
+            "read_recording": ".io", "GpsFix": ".data.recording", "Recording": ".data.recording", "scenario": ".simulation",
             "simulate": ".simulation"}
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

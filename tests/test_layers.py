@@ -14,19 +14,14 @@ import pytest
 
 PACKAGE = REAL_PACKAGE = Path(__file__).resolve().parents[1] / "compasscal"
 
-#: the first dotted prefix that matches decides a module's layer
+#: one layer per top-level folder: the tree reads as the layers (``test_top_level_is_folders`` keeps it so)
 LAYERS = {
-    "compasscal._version": 0, "compasscal.errors": 0, "compasscal.units": 0, "compasscal.atomic": 0, "compasscal.limits": 0,
-    "compasscal.memory": 0, "compasscal.small_file": 0,
-    "compasscal.geometry": 0,
-    "compasscal.recording": 1, "compasscal.calibration": 1, "compasscal.quality_record": 1, "compasscal.axes": 1,
-    "compasscal.preprocess": 1, "compasscal.calibration_file": 1,
-    "compasscal.io": 1, "compasscal.geomag": 1, "compasscal.provenance": 1,
-    "compasscal.estimators": 2, "compasscal.quality": 2, "compasscal.heading": 1, "compasscal.gravity": 2,
-    "compasscal.crlb": 2, "compasscal.simulation": 2, "compasscal.verdict": 2,
-    "compasscal.pipeline": 3, "compasscal.heading_table": 3, "compasscal.checks": 3, "compasscal.vehicle": 3,
-    "compasscal.flight": 3, "compasscal.live": 3, "compasscal.fleet": 3,
-    "compasscal.summary": 4, "compasscal.export": 4, "compasscal.report": 4, "compasscal.cli": 4,
+    "compasscal._version": 0, "compasscal.core": 0, "compasscal.geometry": 0,
+    "compasscal.data": 1, "compasscal.io": 1, "compasscal.geomag": 1,
+    "compasscal.estimators": 2, "compasscal.quality": 2, "compasscal.simulation": 2,
+    "compasscal.pipeline": 3, "compasscal.heading": 3, "compasscal.vehicle": 3, "compasscal.flight": 3,
+    "compasscal.live": 3, "compasscal.fleet": 3,
+    "compasscal.export": 4, "compasscal.report": 4, "compasscal.cli": 4,
 }
 FACADE = {"compasscal"}
 MAX_MODULE_LINES = 600
@@ -150,3 +145,11 @@ def test_imports_inside_functions_count(tmp_path):
         assert project_imports(pkg / "quality.py") == {"compasscal.pipeline"}
     finally:
         globals()["PACKAGE"] = REAL_PACKAGE
+
+
+def test_top_level_is_folders():
+    """Besides the facade and the version, every module sits in a folder that is one layer (issue 19)."""
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in {"__init__.py", "_version.py"})
+    assert loose == []
+    folders = sorted(p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists())
+    assert sorted(k.split(".")[1] for k in LAYERS if k != "compasscal._version") == folders

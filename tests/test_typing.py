@@ -49,7 +49,7 @@ def test_mypy_passes_on_the_package_and_the_api_is_typed(tmp_path):
     for array in (offset, matrix, heading):
         assert "ndarray" in array and "float64" in array and "Any" not in array.split("dtype[")[-1], array
     assert scatter == level == "float | None"
-    assert calibration == "compasscal.calibration.Calibration"
+    assert calibration == "compasscal.data.calibration.Calibration"
 
 
 def test_mypy_is_pinned_in_the_test_extra_and_locked_at_that_version():

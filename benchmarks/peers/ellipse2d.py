@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from compasscal.calibration import Calibration
-from compasscal.heading import level_from_body_matrix
+from compasscal.data.calibration import Calibration
+from compasscal.geometry.heading import level_from_body_matrix
 
 
 def fit_ellipse_2d(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

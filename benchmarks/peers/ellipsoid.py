@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 
 
 def fit_ellipsoid_algebraic(mag: np.ndarray, units: str) -> Calibration:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 
 from .ellipsoid import quadric_calibration
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from compasscal.flight.fit import coverage_weights
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
-from compasscal.units import convert_field
+from compasscal.core.units import convert_field
 
 OFFSETS_RANGE_MGAUSS = 1500.0
 DIAGONALS_RANGE = (0.8, 1.2)

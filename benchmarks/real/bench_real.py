@@ -53,9 +53,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from compasscal import read_recording  # noqa: E402
-from compasscal.atomic import write_text_atomic  # noqa: E402
-from compasscal.axes import remap  # noqa: E402
-from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.core.atomic import write_text_atomic  # noqa: E402
+from compasscal.data.axes import remap  # noqa: E402
+from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.pipeline.attitudes import YAW_ONLY_TILT_ROTATION_SHARE, horizontal_rotation_share  # noqa: E402
 
 import scoring as S  # noqa: E402

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from compasscal.axes import parse_axes
+from compasscal.data.axes import parse_axes
 from compasscal.geometry.rotations import as_rotation_matrix
-from compasscal.heading import pitch_roll_from_accel, wrap180
+from compasscal.geometry.heading import pitch_roll_from_accel, wrap180
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))

@@ -25,11 +25,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from compasscal import run_calibration  # noqa: E402
-from compasscal.calibration import Calibration  # noqa: E402
-from compasscal.errors import CompassCalError  # noqa: E402
+from compasscal.data.calibration import Calibration  # noqa: E402
+from compasscal.core.errors import CompassCalError  # noqa: E402
 from compasscal.estimators.timing import kinematic_lag_s  # noqa: E402
-from compasscal.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
-from compasscal.preprocess import quasi_static_mask  # noqa: E402
+from compasscal.geometry.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
+from compasscal.data.preprocess import quasi_static_mask  # noqa: E402
 from compasscal.vehicle import run_vehicle  # noqa: E402
 from peers.ellipse2d import horizontal_calibration  # noqa: E402
 from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..calibration import Calibration
+from ..data.calibration import Calibration
 from ..io import recording_signal
 from ..io.calibrated_csv import ApplyOptions, write_calibrated_csv
 from .common import add_input_options, check_outputs, input_path, load_input, warn_if_axes_differ

@@ -7,12 +7,12 @@ import sys
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from ..errors import FitRefused, InputError
+from ..core.errors import FitRefused, InputError
 from ..io.csv_stream import THINNED
-from ..limits import MAX_FIT_SAMPLES
+from ..core.limits import MAX_FIT_SAMPLES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
-from ..provenance import provenance_from_recording
-from ..summary import format_calibration
+from ..data.provenance import provenance_from_recording
+from ..report.summary import format_calibration
 from .common import Progress, add_input_options, check_number, check_outputs, input_axes, load_input
 from .parser import COMMANDS
 

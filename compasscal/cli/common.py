@@ -13,11 +13,11 @@ import warnings
 from dataclasses import replace
 from typing import Callable, Iterator
 
-from ..atomic import check_output, check_output_dir, output_target
-from ..axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
-from ..recording import Recording
-from ..errors import InputError
-from ..units import FIELD_UNITS_UT, normalise_unit
+from ..core.atomic import check_output, check_output_dir, output_target
+from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
+from ..data.recording import Recording
+from ..core.errors import InputError
+from ..core.units import FIELD_UNITS_UT, normalise_unit
 
 
 def _unit(text: str) -> str:

@@ -83,8 +83,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..calibration import Calibration
-    from ..errors import ExportError
+    from ..data.calibration import Calibration
+    from ..core.errors import ExportError
     from ..export import ExportOptions, check_instance, export_calibration, export_calibrations
 
     every = args.instance == "all"
@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _json_document(cals, args, options, notes) -> dict:
     """What --json prints: per calibration the parameters written and the orientation chosen."""
-    from ..calibration import jsonable
+    from ..data.calibration import jsonable
     from ..export import recorded_instance
     from ..export.ardupilot import ardupilot_parameters
     from ..export.px4 import px4_parameters

@@ -49,7 +49,7 @@ def table_columns(rec) -> dict[str, np.ndarray]:
 
 
 def sidecar(rec, args: argparse.Namespace | None = None) -> dict:
-    from ..calibration import jsonable
+    from ..data.calibration import jsonable
 
     gps = None
     if rec.gps is not None:
@@ -64,7 +64,7 @@ def sidecar(rec, args: argparse.Namespace | None = None) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..atomic import write_text_atomic
+    from ..core.atomic import write_text_atomic
     from ..io import write_table
 
     meta_path = None if args.no_meta else f"{args.output}.meta.json"

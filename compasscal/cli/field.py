@@ -6,7 +6,7 @@ import argparse
 import datetime as _dt
 import json
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..geomag import MODELS, decimal_year, field
 from .common import check_location
 from .parser import COMMANDS

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from ..errors import FitRefused, InputError
+from ..core.errors import FitRefused, InputError
 from ..fleet import FleetOptions, fleet_health, latest, open_client, read_rows, run_fleet
 from ..fleet.runner import dashboard_of
 from ..fleet.tasks import JOBS, LOG_SUFFIXES

@@ -8,12 +8,12 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from ..calibration import jsonable
-from ..errors import CompassCalError, InputError
+from ..data.calibration import jsonable
+from ..core.errors import CompassCalError, InputError
 from ..flight import run_flight
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG
-from ..units import convert_field
+from ..core.units import convert_field
 from .common import check_outputs
 from .heading import parse_date
 from .parser import COMMANDS

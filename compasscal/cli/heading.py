@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io import recording_signal
 from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
                      load_input, warn_if_axes_differ)
@@ -65,8 +65,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..calibration import Calibration
-    from ..heading_table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
+    from ..data.calibration import Calibration
+    from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
     from ..io import write_table
 
     if (args.lat is None) != (args.lon is None):
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
 def summary_document(table, output, page) -> dict:
     """What ``heading --json`` prints: the figures of ``HeadingTable.summary_lines`` (NaN -> null)."""
-    from ..calibration import jsonable
+    from ..data.calibration import jsonable
 
     return jsonable({
         "samples": len(table), "model": table.model, "declination_deg": table.declination_deg,

@@ -11,7 +11,7 @@ import threading
 import time
 import webbrowser
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..export import ROTATION_MODES, ExportOptions, export_calibration
 from ..live import LiveOptions, LiveSession, make_source, parse_source
 from ..live.buffer import DEFAULT_CAPACITY, MAX_CAPACITY, MIN_CAPACITY

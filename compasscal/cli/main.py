@@ -2,7 +2,7 @@
 
 API exceptions (``CompassCalError``) become one line and their exit code: 2 for bad input, 3 for a calibration the
 data do not support. Ctrl-C exits 130 and SIGTERM 143 (128 + signal number, as a shell reports them), after the
-temporaries of any file being written are removed (``compasscal.atomic``).
+temporaries of any file being written are removed (``compasscal.core.atomic``).
 
 This module imports only ``os``, ``signal``, ``sys`` and ``threading`` (all already loaded or cheap) at load time, and everything else inside ``main`` once its handlers
 are in place: a Ctrl-C while numpy and scipy are still loading is then one line, not a traceback (or numpy's
@@ -37,7 +37,7 @@ class _Signals:
     Once the outcome is settled (the command returned, or its failure is being reported) a signal changes nothing:
     it is ignored, and as the program's entry point (``entry``) it stays ignored through the interpreter's exit, so
     that a run that has written its output is not reported as killed (exit -15) or interrupted (a traceback from an
-    atexit callback). A signal during a rename into place (``compasscal.atomic.committing``) is deferred until the
+    atexit callback). A signal during a rename into place (``compasscal.core.atomic.committing``) is deferred until the
     rename is recorded, so the message says what was written."""
 
     def __init__(self, entry: bool = False) -> None:
@@ -50,8 +50,8 @@ class _Signals:
         if self.settled:
             return
         self.received = signum
-        # getattr: the signal may land while compasscal.atomic itself is still being imported
-        committing = getattr(sys.modules.get("compasscal.atomic"), "committing", None)
+        # getattr: the signal may land while compasscal.core.atomic itself is still being imported
+        committing = getattr(sys.modules.get("compasscal.core.atomic"), "committing", None)
         if committing is not None and committing():
             threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
             return
@@ -79,8 +79,8 @@ class _Signals:
 
 
 def _stopped(command: str, what: str) -> str:
-    """The line for a run stopped by a signal: what was written completely (``compasscal.atomic``), if anything."""
-    delivered = getattr(sys.modules.get("compasscal.atomic"), "delivered", None)
+    """The line for a run stopped by a signal: what was written completely (``compasscal.core.atomic``), if anything."""
+    delivered = getattr(sys.modules.get("compasscal.core.atomic"), "delivered", None)
     written = delivered() if delivered is not None else ()
     if not written:
         return f"{command}: {what}; no partial output was left"
@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             import os
             import warnings
 
-            from ..atomic import forget_delivered
-            from ..errors import CompassCalError
+            from ..core.atomic import forget_delivered
+            from ..core.errors import CompassCalError
             from .common import Progress, join_signed_axes, refuse_empty_outputs
             from .parser import build_parser, format_warning, named_command
 

@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from ..atomic import write_text_atomic
-from ..errors import InputError
+from ..core.atomic import write_text_atomic
+from ..core.errors import InputError
 from ..io import write_table
 from ..simulation.flight import DATE as FLIGHT_DATE, RATE_HZ as FLIGHT_RATE_HZ, write_flight_csv
 from ..simulation import MOTIONS, SCENARIOS, scenario, simulate

@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..errors import InputError
-from ..recording import Recording
+from ..core.errors import InputError
+from ..data.recording import Recording
 from ..pipeline import MAX_HEADING_ERROR_DEG
-from ..units import normalise_unit
+from ..core.units import normalise_unit
 from ..vehicle.turn_only import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
 from ..vehicle.workflow import DEFAULT_HEADING_STD_DEG
 from .common import add_input_options, check_outputs, load_input

@@ -11,8 +11,8 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from ..calibration import Model
-from ..errors import InputError
+from ..data.calibration import Model
+from ..core.errors import InputError
 
 #: model name -> module name, from the simplest to the richest
 MODULES = {Model.MINMAX: "minmax", Model.SPHERE: "sphere", Model.AXIS: "axis", Model.FULL: "full",

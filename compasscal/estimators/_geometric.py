@@ -15,9 +15,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..geometry import solvers
-from ..limits import MAX_JACOBIAN_CONDITION
+from ..core.limits import MAX_JACOBIAN_CONDITION
 from .base import FitResult, Frame
 
 CHUNK = 65536

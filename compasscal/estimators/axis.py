@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..calibration import Model
+from ..data.calibration import Model
 from . import _geometric as G
 from ._algebraic import algebraic_sphere_from_scatter, als_noise_variance, quadric_to_ellipsoid, scatter
 from .base import FitResult

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Frame
-from ..quality_record import FloatArray
+from ..data.calibration import Frame
+from ..data.quality_record import FloatArray
 
 
 @dataclass

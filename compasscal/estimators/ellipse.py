@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FitRefused
+from ..core.errors import FitRefused
 
 #: half-width of the equatorial band, as a fraction of the z semi-axis (sin 8.6 deg)
 BAND_FRACTION = 0.15

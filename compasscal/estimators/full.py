@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..calibration import Model
+from ..data.calibration import Model
 from . import _geometric as G
 from ._algebraic import (  # noqa: F401
     algebraic_normalised,

@@ -13,7 +13,7 @@ step, and the 13x13 reduced normal equations (Schur complement of the per-sample
 chunk by chunk and drive a Levenberg-Marquardt step of the global parameters. Unlike a two-residual fit
 (``|b| = F`` and ``b.g = F sin d`` with per-sample whitening weights), this has no weight-derivative pitfall and no
 sigma^2 bias along gravity from the normalisation; its Fisher information is exactly the one of
-``compasscal.crlb.fisher_joint``. Rows with NaN accel (not quasi-static) keep only the magnetometer residual
+``compasscal.estimators.crlb.fisher_joint``. Rows with NaN accel (not quasi-static) keep only the magnetometer residual
 (their attitude has one free rotation about b, regularised by a tiny damping).
 
 Start: the ``full`` (or, when that is ill-conditioned, the ``sphere``) magnetometer-only fit, then the rotation
@@ -39,12 +39,12 @@ from typing import Callable
 
 import numpy as np
 
-from ..calibration import Model
-from ..errors import InputError
+from ..data.calibration import Model
+from ..core.errors import InputError
 from ..geometry import solvers
 from ..geometry.attitude import down_from_specific_force, robust_relative_spread
 from ..geometry.rotations import matrix_from_rotation_vector, polar_rotation_deg, rodrigues_coefficients
-from ..limits import MAX_JACOBIAN_CONDITION, MAX_JACOBIAN_CONDITION_JOINT
+from ..core.limits import MAX_JACOBIAN_CONDITION, MAX_JACOBIAN_CONDITION_JOINT
 from . import _geometric as G
 from . import full, sphere
 from .base import FitResult, Frame

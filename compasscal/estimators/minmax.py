@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Model
+from ..data.calibration import Model
 from .base import FitResult
 
 NAME = Model.MINMAX

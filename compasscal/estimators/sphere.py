@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..calibration import Model
+from ..data.calibration import Model
 from . import _geometric as G
 from ._algebraic import algebraic_sphere_from_scatter, scatter
 from .base import FitResult

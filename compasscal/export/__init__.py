@@ -23,7 +23,7 @@ the site it was made at (``provenance.site``, from a log's GPS fix), S is scaled
 geomagnetic model's intensity there (what ArduPilot's ``fix_radius`` does) instead of the fitted radius; the file
 says which.
 
-Provenance (``compasscal.export.provenance``): a calibration fitted to an autopilot log is first re-expressed for
+Provenance (``compasscal.export.firmware_input``): a calibration fitted to an autopilot log is first re-expressed for
 that firmware's raw input (composed with the orientation or board rotation the log's readings already had), a
 residual fitted to onboard-calibrated data is refused (ResidualRefused, exit 3), and the compass it was recorded
 from (``compasscal.export.compass``: firmware, 0-based log instance, device id) is the default ``instance``; PX4
@@ -44,7 +44,7 @@ from .form import (ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotForm, AutopilotLimits,
                    heading_cost)
 from .options import (COUNTS_PER_GAUSS_RANGE, EARTH_FIELD_GAUSS, EXPORT_FORMATS, INSTANCE_NUMBERING, ExportOptions,
                       check_counts_per_gauss, check_instance, fmt_float, unit_factor)
-from .provenance import ResidualRefused
+from .firmware_input import ResidualRefused
 from .rotation import ROTATION_MODES, RotationLossError, polar_decomposition
 from .writer import export_calibration, export_calibrations, export_text
 

@@ -27,9 +27,9 @@ import dataclasses
 import os
 
 from .._version import __version__
-from ..atomic import write_text_atomic
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..core.atomic import write_text_atomic
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
 from .form import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form

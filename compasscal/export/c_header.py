@@ -12,9 +12,9 @@ import os
 import re
 
 from .._version import __version__
-from ..atomic import write_text_atomic
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..core.atomic import write_text_atomic
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from .options import check_counts_per_gauss
 
 

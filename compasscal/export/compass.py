@@ -1,7 +1,7 @@
 """Which compass a calibration belongs to: its firmware, the log's 0-based instance, the sensor's device id, and
 the parameter slot each firmware numbers it by.
 
-The calibration file's ``provenance`` key (``compasscal.provenance``) records ``autopilot``, ``instance`` (0-based,
+The calibration file's ``provenance`` key (``compasscal.data.provenance``) records ``autopilot``, ``instance`` (0-based,
 as the log numbers its compasses), ``device_id`` and, for PX4, ``calibration_slot`` (the CAL_MAGn whose CAL_MAGn_ID
 matched the device). Older flight calibrations carry only ``flight.instance`` and ``flight.format``; those are
 read too. Numbering: ArduPilot's parameter slots are 1-based (log instance 0 = compass 1 = COMPASS_OFS_*, log
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..calibration import Calibration
-from ..errors import ExportError
-from ..provenance import read_provenance
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
+from ..data.provenance import read_provenance
 
 #: the log format a flight fit was made from -> the firmware that wrote it (tlog and csv name no firmware)
 _FLIGHT_FORMATS = {"dataflash": "ardupilot", "bin": "ardupilot", "ulog": "px4", "ulg": "px4"}

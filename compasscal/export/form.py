@@ -11,15 +11,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from ..geomag import field as geomag_field
 from ..geometry.orientations import rotation_heading_cost_deg
-from ..limits import DEFAULT_DIP_DEG
-from ..provenance import read_provenance
-from ..units import normalise_unit, physical_unit_ut, unit_to_ut
+from ..core.limits import DEFAULT_DIP_DEG
+from ..data.provenance import read_provenance
+from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .options import ExportOptions, unit_factor
-from .provenance import firmware_input
+from .firmware_input import firmware_input
 from .rotation import FirmwareRotation, RotationLossError, describe_loss, plan_rotation
 
 #: heuristic (not an autopilot limit) shared by every autopilot format: a scale matrix this far from identity

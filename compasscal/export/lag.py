@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from ..calibration import Calibration
+from ..data.calibration import Calibration
 
 #: EKF2_MAG_DELAY range, ms (its @min / @max)
 PX4_MAG_DELAY_RANGE_MS = (0.0, 300.0)

@@ -10,8 +10,8 @@ An interference term (motor current / throttle) has no place in magcal's form an
 from __future__ import annotations
 
 from .._version import __version__
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 
 
 def _num(value: float) -> str:

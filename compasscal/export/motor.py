@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from .form import AutopilotForm
 
 ARDUPILOT_MOTCT = {"throttle": 1, "current": 2}

@@ -17,10 +17,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..calibration import Calibration, Frame
-from ..errors import ExportError
-from ..provenance import read_provenance
-from ..units import convert_field
+from ..data.calibration import Calibration, Frame
+from ..core.errors import ExportError
+from ..data.provenance import read_provenance
+from ..core.units import convert_field
 
 #: ArduPilot uses COMPASS_SCALEn only inside 0.85..1.4 (Compass::have_scale_factor, COMPASS_MIN/MAX_SCALE_FACTOR)
 _ARDUPILOT_SCALE_RANGE = (0.85, 1.4)

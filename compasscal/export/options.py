@@ -8,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import Calibration
-from ..errors import ExportError
-from ..limits import EARTH_FIELD_UT
-from ..units import normalise_unit, physical_unit_ut, unit_to_ut
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
+from ..core.limits import EARTH_FIELD_UT
+from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .rotation import ROTATION_MODES
 
 EXPORT_FORMATS = ("ardupilot", "px4", "c", "json", "matlab")

@@ -29,9 +29,9 @@ from __future__ import annotations
 import os
 
 from .._version import __version__
-from ..atomic import write_text_atomic
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..core.atomic import write_text_atomic
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_PX4
 from .compass import compass_identity, describe_device_id
 from .form import PX4_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ExportError
+from ..core.errors import ExportError
 from ..geometry.rotations import polar_decomposition as geometry_polar
 from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
                             rotation_heading_cost_deg)

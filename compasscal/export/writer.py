@@ -7,9 +7,9 @@ import sys
 import warnings
 from dataclasses import replace
 
-from ..atomic import write_text_atomic
-from ..calibration import Calibration
-from ..errors import ExportError
+from ..core.atomic import write_text_atomic
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
 from .ardupilot import param_file_text
 from .c_header import header_text
 from .compass import check_distinct_compasses, compass_identity, recorded_instance

@@ -15,8 +15,8 @@ import uuid
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..atomic import write_text_atomic
-from ..errors import InputError
+from ..core.atomic import write_text_atomic
+from ..core.errors import InputError
 
 RESULTS = "results"
 CALIBRATIONS = "calibrations"

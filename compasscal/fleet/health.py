@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CompassCalError
-from ..units import convert_field
-from ..verdict import HEADING_DISAGREEMENT_DEG, consistency_from_angle
+from ..core.errors import CompassCalError
+from ..core.units import convert_field
+from ..quality.verdict import HEADING_DISAGREEMENT_DEG, consistency_from_angle
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class HealthThresholds:
     drift_min_ut: float = 0.5
     interference_ratio: float = 1.5
     interference_sigma: float = 3.0
-    #: the firmware's pre-arm consistency checks allow far more (``compasscal.verdict``: 60 / 90 deg); beyond this
+    #: the firmware's pre-arm consistency checks allow far more (``compasscal.quality.verdict``: 60 / 90 deg); beyond this
     #: the heading of one compass is suspect -- the same threshold ``flight`` and its report state
     disagreement_deg: float = HEADING_DISAGREEMENT_DEG
     field_anomaly_pct: float = 5.0

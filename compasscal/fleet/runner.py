@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .dataset import done_keys, known_hashes, write_part
 from .tasks import FleetOptions, failure_row, list_logs, one_line, process_log
 

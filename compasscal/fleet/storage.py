@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path, PurePosixPath
 from typing import Iterator
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def is_url(spec: str | os.PathLike) -> bool:

@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from ..axes import remap
-from ..calibration import Calibration, finite_or_none
-from ..errors import CompassCalError, FitRefused, InputError
+from ..data.axes import remap
+from ..data.calibration import Calibration, finite_or_none
+from ..core.errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
-from ..memory import release_memory, resident_mib
+from ..core.memory import release_memory, resident_mib
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
-from ..units import convert_field
+from ..core.units import convert_field
 from .identity import vehicle_of
 from .storage import find, folder_of, local_file, stamp
 

@@ -25,8 +25,8 @@ from scipy.ndimage import median_filter
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .. import quality
-from ..errors import FitRefused, InputError
+from ..quality import figures as quality
+from ..core.errors import FitRefused, InputError
 from .lag import LAG_GRID_S, estimate_lag
 from .linear import STRUCTURES, features, least_squares_rms, moments, restriction, solve_moments, theta_matrix, unpack
 from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import FitRefused
+from ..core.errors import FitRefused
 from ..io import read_log, recording_signal, resample
 from ..io.log import Firmware, Log, MagStream, Series, sorted_unique
 
@@ -102,9 +102,9 @@ def _flight_stream(streams: list[MagStream], name: str, notes: list[str]) -> Mag
 
 
 def flight_provenance(log: FlightLog, instance: int) -> dict:
-    """The provenance (``compasscal.provenance``) of a calibration fitted to compass ``instance`` of ``log``: the
+    """The provenance (``compasscal.data.provenance``) of a calibration fitted to compass ``instance`` of ``log``: the
     format, firmware, instance, device id, the stream's axes and onboard calibration, the site."""
-    from ..provenance import provenance_from_metadata
+    from ..data.provenance import provenance_from_metadata
 
     s = log.mags[instance]
     meta = {**log.metadata, "format": log.format, "autopilot": None if log.firmware is None else str(log.firmware),

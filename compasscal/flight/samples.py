@@ -10,12 +10,12 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..geomag import decimal_year
 from ..geomag import field as geomag_field
 from ..geomag.coefficients import load_model
 from ..io import resample
-from ..units import convert_field
+from ..core.units import convert_field
 from .inputs import FlightLog
 
 MAX_GEOMAG_POINTS = 200        # the model field is evaluated at this many points along the track, then interpolated

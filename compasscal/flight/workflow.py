@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Calibration, CalibrationQuality, Frame
-from ..errors import CompassCalError, FitRefused, InputError
+from ..data.calibration import Calibration, CalibrationQuality, Frame
+from ..core.errors import CompassCalError, FitRefused, InputError
 from ..pipeline.judge import MAX_HEADING_ERROR_DEG
 from ..io import resample
-from ..verdict import compass_consistency
-from ..units import convert_field
+from ..quality.verdict import compass_consistency
+from ..core.units import convert_field
 from .fit import FlightFit, FlightSamples, check_options, fit_flight, prepare_samples
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_heading_error_deg
@@ -83,7 +83,7 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     quality = {
         "heldout_residual_mgauss": fit.heldout_rms * to_mg, "heldout_residual_plain_mgauss": fit.heldout_plain * to_mg,
         "residual_mgauss": fit.residual_rms * to_mg,
-        # the form compasscal.heading reads; the flight fit predicts it for level flight only
+        # the form compasscal.geometry.heading reads; the flight fit predicts it for level flight only
         "predicted_heading_error_deg": flight_prediction(fit),
         # the lag as measured (or given), in calibrate's sign (negative: the magnetometer is late, as
         # quality["mag_lag_s"] of a calibrate run); PX4 takes it (EKF2_MAG_DELAY = -1000 mag_lag_s ms); where no

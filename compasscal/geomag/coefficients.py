@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FieldModelError
+from ..core.errors import FieldModelError
 
 MODELS = ("wmm2025", "wmmhr2025", "igrf14")
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def _datetime64_to_decimal_year(values: np.ndarray) -> np.ndarray:

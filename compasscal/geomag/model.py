@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FieldModelError
+from ..core.errors import FieldModelError
 from .coefficients import MODELS, load_model
 from .dates import decimal_year
 from .synthesis import synthesize

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def wrap360(angle_deg: np.ndarray | float) -> np.ndarray:

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import FitRefused
+from ..core.errors import FitRefused
 
 #: damping beyond which Levenberg-Marquardt gives up (the problem is singular where it stands, or no step lowers
 #: the cost any more)

@@ -1,4 +1,4 @@
-"""Readers: every input format becomes a ``compasscal.recording.Recording``.
+"""Readers: every input format becomes a ``compasscal.data.recording.Recording``.
 
 ``read_recording`` picks the reader from the file's content, not only its extension:
 
@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, LogFormatError
-from ..recording import Recording
-from ..units import normalise_unit
+from ..core.errors import InputError, LogFormatError
+from ..data.recording import Recording
+from ..core.units import normalise_unit
 from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording

@@ -2,7 +2,7 @@
 
 Every block is read, mapped to body axes, calibrated and written before the next is read, so a recording of any
 length costs the memory of one block; the output goes to a temporary file that is renamed into place only when the
-last block is written (``compasscal.atomic``). A recording that is not a plain CSV (a log, a CSV the careful parser
+last block is written (``compasscal.core.atomic``). A recording that is not a plain CSV (a log, a CSV the careful parser
 must read) is read whole and written by the same writer: the output is the same text either way.
 """
 
@@ -14,11 +14,11 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ..axes import as_specific_force, remap
-from ..calibration import Calibration
-from ..errors import InputError
-from ..recording import Recording
-from ..units import convert_field
+from ..data.axes import as_specific_force, remap
+from ..data.calibration import Calibration
+from ..core.errors import InputError
+from ..data.recording import Recording
+from ..core.units import convert_field
 from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
 
 #: the magnitude check uses every this-many-th calibrated row of a streamed recording (its median is stable)
@@ -28,7 +28,7 @@ _CHECK_EVERY = 8
 @dataclass(frozen=True)
 class ApplyOptions:
     """How to read the recording (as ``compasscal.io.read_recording``) and map it to body FRD (as
-    ``compasscal.axes.remap`` and ``as_specific_force``)."""
+    ``compasscal.data.axes.remap`` and ``as_specific_force``)."""
 
     columns: str | None = None
     units: str | None = None
@@ -97,7 +97,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
     adopted: str | None = None
     checked: list[np.ndarray] = []
     writer = None
-    from ..atomic import atomic_open  # looked up when writing (tests replace it)
+    from ..core.atomic import atomic_open  # looked up when writing (tests replace it)
 
     with atomic_open(output, "w", encoding="ascii", newline="") as handle:
         for rec in blocks:

@@ -1,7 +1,7 @@
 """CSV recordings: a header row, columns found by name (mx,my,mz / mag_x / magX / Mx ...) or named explicitly.
 
 Non-numeric cells are refused with their row and column; empty cells and NaN/inf become NaN and are dropped and
-counted later by ``compasscal.preprocess``.
+counted later by ``compasscal.data.preprocess``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..recording import Recording
-from ..units import STANDARD_GRAVITY_MPS2, normalise_unit
+from ..core.errors import InputError
+from ..data.recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
 
 #: candidate header names per quantity, matched after lower-casing and removing '_', '-', ' ', '.', '[..]'
 _AXES = "xyz"
@@ -445,7 +445,7 @@ def write_table(path: str | os.PathLike, columns: dict[str, np.ndarray], *, prec
     ``precision`` significant digits, except for columns of large values (e.g. Unix times), which keep
     ``LARGE_VALUE_DIGITS`` so that 1.7e9 s still resolves 10 us.
     """
-    from ..atomic import atomic_open
+    from ..core.atomic import atomic_open
 
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names]) if names else np.empty((0, 0))

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import InputError
-from ..units import normalise_unit
+from ..core.errors import InputError
+from ..core.units import normalise_unit
 from .csv import _TIME, _parse_careful, _read_numeric_fast, _read_text, _time_seconds, unit_from_header
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
 

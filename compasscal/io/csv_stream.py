@@ -25,11 +25,11 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import InputError
-from ..memory import release_memory
-from ..preprocess import LONGEST_REPEAT, longest_run
-from ..recording import Recording
-from ..units import STANDARD_GRAVITY_MPS2
+from ..core.errors import InputError
+from ..core.memory import release_memory
+from ..data.preprocess import LONGEST_REPEAT, longest_run
+from ..data.recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
 from .thinning import _keep, thinning_keys, thinning_level  # noqa: F401 (thinning_keys: public here too)
 from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _select_columns,
                   column_key, plain_header)
@@ -121,7 +121,7 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
                                    column_types={names[c]: pa.float64() for c in cols}, null_values=[""],
                                    strings_can_be_null=False, quoted_strings_can_be_null=False)
-    # the C library's allocator, whose freed blocks compasscal.memory.release_memory returns (pyarrow's default pool keeps them)
+    # the C library's allocator, whose freed blocks compasscal.core.memory.release_memory returns (pyarrow's default pool keeps them)
     pool = pa.system_memory_pool()
     with open(layout.path, "rb") as handle:
         handle.seek(layout.body_offset)

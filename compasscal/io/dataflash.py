@@ -47,10 +47,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, LogFormatError
+from ..core.errors import InputError, LogFormatError
 from scipy.spatial.transform import Rotation
 
-from ..recording import GpsFix, Recording
+from ..data.recording import GpsFix, Recording
 from .log import Attitude, Firmware, Imu, Log, LogFormat, MagStream, Series, series, sorted_unique
 from .support import library_error, quiet_library, resample
 

@@ -9,7 +9,7 @@ import select
 import stat
 from typing import BinaryIO
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 #: how long a FIFO may stay silent before its first bytes (a writer that is about to start has them out by then)
 WRITER_WAIT_S = 5.0

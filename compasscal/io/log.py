@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import LogFormatError
-from ..recording import GpsFix, Recording
+from ..core.errors import LogFormatError
+from ..data.recording import GpsFix, Recording
 
 
 class LogFormat(str, enum.Enum):

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogFormatError
-from ..recording import GpsFix, Recording
+from ..core.errors import LogFormatError
+from ..data.recording import GpsFix, Recording
 from .log import Imu, Log, LogFormat, MagStream, Series
 from .support import library_error, resample
 

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogFormatError
-from ..limits import MAX_RESAMPLE_GAP_S
+from ..core.errors import LogFormatError
+from ..core.limits import MAX_RESAMPLE_GAP_S
 
 def resample(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray, *,
              max_gap_s: float = MAX_RESAMPLE_GAP_S) -> np.ndarray:

@@ -16,7 +16,7 @@ _LEVEL_FACTOR = 2.0 ** -0.25
 def thinning_keys(mag: np.ndarray, first_row: int = 0) -> np.ndarray:
     """A pseudo-random uint64 per row, from the reading's bits: rows with the same magnetometer reading get the
     same key, so a thinned recording keeps repeats, duplicated blocks and stuck runs together (or drops them
-    together) and ``compasscal.preprocess.clean`` still sees them. Rows without a finite reading are keyed by
+    together) and ``compasscal.data.preprocess.clean`` still sees them. Rows without a finite reading are keyed by
     their row number, so that their share survives thinning too."""
     bits = np.ascontiguousarray(np.asarray(mag, dtype=np.float64) + 0.0).view(np.uint64).reshape(-1, 3)  # -0 -> 0
     key = _mix(bits[:, 0] ^ _mix(bits[:, 1] ^ _mix(bits[:, 2])))

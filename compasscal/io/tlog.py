@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import LogFormatError
-from ..recording import GpsFix, Recording
-from ..units import STANDARD_GRAVITY_MPS2
+from ..core.errors import LogFormatError
+from ..data.recording import GpsFix, Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
 from .log import Attitude, Firmware, Imu, Log, LogFormat, MagStream, Series, series, sorted_unique
 
 #: message -> (accelerometer to m/s^2, gyro to rad/s, magnetometer unit, fixed instance or None for its ``id``):

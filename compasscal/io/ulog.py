@@ -39,9 +39,9 @@ import numpy as np
 
 from scipy.spatial.transform import Rotation
 
-from ..errors import LogFormatError
-from ..preprocess import DISTINCT_IN_TIME
-from ..recording import GpsFix, Recording
+from ..core.errors import LogFormatError
+from ..data.preprocess import DISTINCT_IN_TIME
+from ..data.recording import GpsFix, Recording
 from .log import Attitude, Firmware, Imu, Log, LogFormat, MagStream, Series, series, sorted_unique
 from .ulog_framing import _truncation, check_definitions, readable_ulog_bytes, ulog_truncation  # noqa: F401
 from .support import library_error, resample

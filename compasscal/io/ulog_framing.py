@@ -11,7 +11,7 @@ import os
 import re
 from pathlib import Path
 
-from ..errors import LogFormatError
+from ..core.errors import LogFormatError
 
 #: ULog message types (ULog file format spec: definitions and data section); the framing walk stops at others
 _ULOG_TYPES = frozenset(b"BFIMPQARDLCSO")

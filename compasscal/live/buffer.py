@@ -4,7 +4,7 @@ Like ArduPilot's ``CompassCalibrator::accept_sample``, a new sample is kept only
 sample than the spacing of ``capacity`` points spread evenly over a sphere of the current radius (ArduPilot's
 formula for a geodesic of 2N - 4 faces). Unlike ArduPilot, which stops at its buffer size, a full buffer keeps
 taking samples: each one that is accepted replaces the oldest sample of the most crowded of the ~100 coverage
-cells (``compasscal.quality``), so the buffer stays spread out and follows a sensor whose surroundings change.
+cells (``compasscal.quality.figures``), so the buffer stays spread out and follows a sensor whose surroundings change.
 Samples are handed to the fit in arrival order (the residual-correlation check reads them as a time series).
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from .. import quality
+from ..quality import figures as quality
 from .lines import Samples
 
 #: samples kept by default: ~15 per coverage cell; a full fit on them takes tens of milliseconds

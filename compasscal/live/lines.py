@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io.csv import GYRO_UNITS, accel_scale, column_key, find_columns, unit_from_header
-from ..units import STANDARD_GRAVITY_MPS2, normalise_unit
+from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
 
 #: MotionCal's fixed scales of its "Raw:" integers (imuread.h: G_PER_COUNT = 1/8192, DEG_PER_SEC_PER_COUNT = 1/16,
 #: UT_PER_COUNT = 0.1)

@@ -26,8 +26,8 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import parse_qs
 
-from .. import quality
-from ..errors import CompassCalError, InputError
+from ..quality import figures as quality
+from ..core.errors import CompassCalError, InputError
 from .session import LiveSession
 
 #: updates pushed to the page per second (the issue asks for >= 5 Hz)

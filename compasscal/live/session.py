@@ -7,7 +7,7 @@
 States: ``collecting`` (the pipeline refuses, and more orientations can fix it: the verdict names what is missing),
 ``good`` (it accepts: save; the verdict reads "good: save" only when the whole predicted heading error is within
 ``--max-heading-error`` and no orientation is missing, else "accepted: save, or keep turning" naming the limit, the
-part it judged and what is missing, as ``compasscal.verdict`` words it for every page), ``refused`` (it refuses for a reason turning cannot fix -- a field strength impossible
+part it judged and what is missing, as ``compasscal.quality.verdict`` words it for every page), ``refused`` (it refuses for a reason turning cannot fix -- a field strength impossible
 for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline still refusing).
 """
 
@@ -30,17 +30,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import quality
-from ..axes import parse_axes
-from ..calibration import Calibration, CalibrationQuality
-from ..errors import CompassCalError, FitRefused, InputError
+from ..quality import figures as quality
+from ..data.axes import parse_axes
+from ..data.calibration import Calibration, CalibrationQuality
+from ..core.errors import CompassCalError, FitRefused, InputError
 from ..estimators import sphere
-from ..limits import EARTH_FIELD_UT
-from ..verdict import coverage_sentence, heading_verdict
+from ..core.limits import EARTH_FIELD_UT
+from ..quality.verdict import coverage_sentence, heading_verdict
 from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES, CalibrationRun, run_calibration
-from ..preprocess import quasi_static_mask
-from ..recording import Recording
-from ..units import unit_to_ut
+from ..data.preprocess import quasi_static_mask
+from ..data.recording import Recording
+from ..core.units import unit_to_ut
 from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
 from .lines import Samples
 
@@ -412,7 +412,7 @@ class LiveSession:
 
 
 def accepted_verdict(quality_: Any, limit_deg: float, coverage) -> str:
-    """The verdict text of an accepted fit (``compasscal.verdict``, the rule calibrate's report states): "good:
+    """The verdict text of an accepted fit (``compasscal.quality.verdict``, the rule calibrate's report states): "good:
     save" only when the whole predicted heading error is within the limit and no orientation is missing; otherwise
     "accepted: save, or keep turning" with the limit, the judged part and what is missing."""
     hv = heading_verdict(quality_, limit_deg)

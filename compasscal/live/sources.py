@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io import read_recording
 from .lines import LineParser, Samples, empty_samples
 from .mavlink import MAVLINK_MESSAGES, ImuSelector

@@ -7,10 +7,10 @@ from typing import Callable
 import numpy as np
 import numpy.typing as npt
 
-from ..calibration import Calibration, Model
-from ..errors import InputError
-from ..recording import Recording
-from ..units import STANDARD_GRAVITY_MPS2
+from ..data.calibration import Calibration, Model
+from ..core.errors import InputError
+from ..data.recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
 from .judge import MAX_HEADING_ERROR_DEG
 from .run import run_calibration
 
@@ -33,7 +33,7 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
     ``accel``: specific force (N, 3) in ``accel_units`` ("mps2" or "g"; reads about (0, 0, -1 g) when level);
     ``gyro``: angular rate (N, 3) in ``gyro_units`` ("rad/s" or "deg/s"); ``t``: time stamps (N,) in seconds (with
     the gyro, the magnetometer's lag is measured and compensated). ``model``: ``Model.AUTO`` (the richest model
-    the data support) or a model name (see ``compasscal.calibration.Model``). ``max_heading_error_deg``: refuse a
+    the data support) or a model name (see ``compasscal.data.calibration.Model``). ``max_heading_error_deg``: refuse a
     fit whose predicted 1-sigma heading error (level or at 30 deg tilt, worst over yaw) is larger.
     ``field_strength`` (in ``units``) fixes |calibrated field|; ``use_accel=False`` ignores the accelerometer.
     ``compasscal.run_calibration`` returns the whole run (candidates, coverage, notes) instead.

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from .. import quality
+from ..quality import figures as quality
 from ..geometry.attitude import tilt_deg_about
-from ..recording import Recording
+from ..data.recording import Recording
 
 #: with a gyro: a yaw-only turn rotates (almost) only about gravity; the share of the rotation (integrated |omega x
 #: g_hat| over integrated |omega|) about horizontal axes below which it is one. A circling car gives 0.17 (its

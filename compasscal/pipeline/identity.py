@@ -16,8 +16,8 @@ from typing import Callable
 import numpy as np
 
 from ..estimators.base import FitResult
-from ..limits import EARTH_FIELD_UT
-from ..recording import Recording
+from ..core.limits import EARTH_FIELD_UT
+from ..data.recording import Recording
 from .judge import field_ut
 
 #: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import quality
+from ..quality import figures as quality
 from ..estimators.base import FitResult
-from ..recording import Recording
-from ..units import unit_to_ut
+from ..data.recording import Recording
+from ..core.units import unit_to_ut
 from .consistency import check_model, model_problems
 
 #: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, the whole predicted

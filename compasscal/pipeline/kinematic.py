@@ -22,11 +22,11 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..calibration import Frame
+from ..data.calibration import Frame
 from ..estimators.base import FitResult
 from ..estimators.timing import kinematic_cost, kinematic_rotation
 from ..geometry.rotations import skew
-from ..recording import Recording
+from ..data.recording import Recording
 from .identity import held_back_rows
 
 #: the rotation is applied only when its Mahalanobis distance^2 from none exceeds this: the chi2 (3 dof) 90 % point,

@@ -25,9 +25,9 @@ import math
 
 import numpy as np
 
-from .. import quality
+from ..quality import figures as quality
 from ..geometry.rotations import skew
-from ..limits import DEFAULT_DIP_DEG
+from ..core.limits import DEFAULT_DIP_DEG
 
 #: 1-sigma prior per axis (deg) of the magnetometer-to-body rotation a sensor-frame fit cannot see: 1-2 deg of
 #: misalignment are common on real boards (/work/shared/estimation-notes.md; the README's warning); the optical

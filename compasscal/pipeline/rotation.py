@@ -18,7 +18,7 @@ from ..estimators import alignment
 from ..estimators.base import FitResult
 from ..geometry.orientations import classify_matrix
 from ..geometry.rotations import polar_decomposition
-from ..recording import Recording
+from ..data.recording import Recording
 
 #: samples the held-back rotation check uses at most (evenly spaced in time)
 HOLDOUT_MAX_SAMPLES = 200_000

@@ -12,17 +12,18 @@ from typing import Callable
 
 import numpy as np
 
-from .. import estimators, quality
-from ..calibration import Calibration, CalibrationQuality, Frame, Model
-from ..checks import check_conventions
-from ..errors import FitRefused, InputError
+from .. import estimators
+from ..quality import figures as quality
+from ..data.calibration import Calibration, CalibrationQuality, Frame, Model
+from ..heading.conventions import check_conventions
+from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
 from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
-from ..limits import EARTH_FIELD_UT
-from ..preprocess import clean, quasi_static_mask, require_samples
-from ..recording import Recording
-from ..units import likely_units
+from ..core.limits import EARTH_FIELD_UT
+from ..data.preprocess import clean, quasi_static_mask, require_samples
+from ..data.recording import Recording
+from ..core.units import likely_units
 from .attitudes import is_yaw_only
 from .consistency import RESIDUAL_IN_PREDICTION_RATIO, misfit_warning
 from . import kinematic
@@ -42,7 +43,7 @@ MIN_REFERENCE_SAMPLES = 30
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
 #: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
 #: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
-#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/test_pipeline_lag.py) ...
+#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/pipeline/test_pipeline_lag.py) ...
 LAG_MIN_SAMPLES = 0.25
 #: ... and at least this many of its standard errors: the standard error assumes white residuals, and a slow,
 #: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD

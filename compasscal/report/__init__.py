@@ -16,7 +16,7 @@ attributes (e.g. ``<td data-key="offset_x" data-value="18.5">``) so scripts can 
 
 Heading report (``compasscal heading --report DIR``)::
 
-    from compasscal.heading_table import compute_heading
+    from compasscal.heading.table import compute_heading
     from compasscal.report import write_heading_report
     page = write_heading_report(compute_heading(recording, calibration), recording, calibration, "out/")
 

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import quality
-from ..atomic import write_text_atomic
-from ..calibration import jsonable
-from ..summary import format_calibration
+from ..quality import figures as quality
+from ..core.atomic import write_text_atomic
+from ..data.calibration import jsonable
+from .summary import format_calibration
 from . import figures
 from .metrics import compute, format_report_metrics, report_metrics
-from ..verdict import coverage_sentence, heading_verdict
+from ..quality.verdict import coverage_sentence, heading_verdict
 from .verdict_box import export_step as _export_step
 from .page import Figure, Section, esc, fmt, num, table, verdict_html, write_page
 
@@ -229,7 +229,7 @@ def write_calibration_report(run, directory: str | os.PathLike, *, title: str | 
     ``reference_heading_deg`` (one value per sample of ``run.recording``, the cleaned recording) replaces the
     recording's own reference heading column for the heading comparison. ``max_heading_error_deg`` is the limit the
     calibration was accepted under (calibrate's --max-heading-error): the verdict states it and the part it judged
-    (``compasscal.verdict``).
+    (``compasscal.quality.verdict``).
     """
     if reference_heading_deg is not None:
         from dataclasses import replace

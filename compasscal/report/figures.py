@@ -15,7 +15,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 
-from .. import quality
+from ..quality import figures as quality
 from .metrics import ellipse_points, ellipsoid_projection
 
 #: most points drawn per scatter or line

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..units import convert_field
-from ..verdict import heading_verdict, short_reasons
+from ..core.units import convert_field
+from ..quality.verdict import heading_verdict, short_reasons
 from .figures import AFTER, BEFORE, REFERENCE, decimate, new_figure, to_png
 from .page import Figure, Section, esc, table, verdict_html, write_page
 from .verdict_box import export_all_step, export_steps
@@ -44,7 +44,7 @@ def _residual_figure(t, residual_mg, signal, signal_name) -> bytes:
 
 
 def _consistency_html(pair) -> str:
-    """The pre-arm verdict on a pair (``compasscal.verdict``: the same sentence as flight's terminal and fleet)."""
+    """The pre-arm verdict on a pair (``compasscal.quality.verdict``: the same sentence as flight's terminal and fleet)."""
     c = pair["consistency"]
     a, b = pair["compasses"]
     kind = "warning" if c.inconsistent or c.disagree else "note"

@@ -1,7 +1,7 @@
 """The heading report: a self-contained HTML page for ``compasscal heading --report DIR``.
 
 ``write_heading_report(table, recording, calibration, directory)`` takes the ``HeadingTable`` that
-``compasscal.heading.compute_heading`` made of ``recording`` with ``calibration`` and writes ``DIR/index.html``
+``compasscal.geometry.heading.compute_heading`` made of ``recording`` with ``calibration`` and writes ``DIR/index.html``
 with its PNG figures beside it (``compasscal.report.page``): magnetic and true heading against time, pitch and roll,
 the disturbance indicators (field ratio and dip error with their thresholds, flagged samples highlighted), the
 deviation from the recording's reference heading when it has one (mean offset removed), and the summary numbers
@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Calibration, finite_or_none
-from ..heading_table import HeadingTable
-from ..recording import Recording
+from ..data.calibration import Calibration, finite_or_none
+from ..heading.table import HeadingTable
+from ..data.recording import Recording
 from matplotlib.figure import Figure as MplFigure
 
 from .figures import AFTER, BEFORE, MAX_POINTS, break_at_wraps, decimate, new_figure, to_png, x_axis

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..estimators.ellipse import (BAND_FRACTION, MIN_ELLIPSE_OCTANTS, MIN_ELLIPSE_SAMPLES, eccentricity,  # noqa: F401
                                   ellipse_axes, fit_ellipse, flattening, horizontal_samples)
-from ..heading import level_heading, pitch_roll_from_accel, tilt_compensated_heading, wrap180
+from ..geometry.heading import level_heading, pitch_roll_from_accel, tilt_compensated_heading, wrap180
 
 #: a recording is a level turn when its tilt stays below this (accelerometer) ...
 TURN_MAX_TILT_DEG = 20.0
@@ -72,7 +72,7 @@ def ellipsoid_projection(offset: np.ndarray, matrix: np.ndarray, field_strength:
 def headings(field: np.ndarray, accel: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, str]:
     """Heading (deg, [0, 360)), reliable mask and method for field samples (N, 3).
 
-    With an accelerometer: tilt-compensated (corrected eq. 3, ``compasscal.heading``); without: the level heading
+    With an accelerometer: tilt-compensated (corrected eq. 3, ``compasscal.geometry.heading``); without: the level heading
     of eq. (1), ``atan2(-y, x)``, which is only right while the sensor is level."""
     field = np.asarray(field, dtype=np.float64)
     if accel is not None:
@@ -277,7 +277,7 @@ def _f(v, digits: int = 4) -> str:
 
 
 def format_report_metrics(metrics: dict[str, Any]) -> str:
-    """The report metrics as a compact terminal table (complements ``compasscal.summary.format_calibration``)."""
+    """The report metrics as a compact terminal table (complements ``compasscal.report.summary.format_calibration``)."""
     rows: list[tuple[str, str]] = []
     h = metrics["horizontal"]
     s = h["model_section"]

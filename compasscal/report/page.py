@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from .._version import __version__
-from ..atomic import write_bytes_atomic, write_text_atomic
+from ..core.atomic import write_bytes_atomic, write_text_atomic
 
 CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
 

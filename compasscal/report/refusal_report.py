@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import quality
-from ..errors import CompassCalError
-from ..preprocess import clean, quasi_static_mask
-from ..recording import Recording
+from ..quality import figures as quality
+from ..core.errors import CompassCalError
+from ..data.preprocess import clean, quasi_static_mask
+from ..data.recording import Recording
 from . import figures
-from ..verdict import short_reasons
+from ..quality.verdict import short_reasons
 from .page import Figure, Section, esc, num, table, verdict_html, write_page
 
 PAGE_NAME = "index.html"

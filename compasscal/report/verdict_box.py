@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import shlex
 
-from ..errors import ExportError
+from ..core.errors import ExportError
 from ..export import ExportOptions, export_text
 from ..export.compass import compass_identity
 from ..export.rotation import RotationLossError
@@ -78,8 +78,8 @@ def _vector(values) -> str:
 
 def calibration_facts(cal, limit_deg: float | None = None) -> list[str]:
     """The key figures of a calibration for a verdict box (trusted HTML): offsets, interference coefficients and
-    the predicted heading error against the limit (``compasscal.verdict``)."""
-    from ..verdict import heading_verdict
+    the predicted heading error against the limit (``compasscal.quality.verdict``)."""
+    from ..quality.verdict import heading_verdict
 
     coeff = (f"interference coefficients {esc(_vector(cal.interference['coefficients']))} "
              f"{esc(cal.interference.get('units', ''))}" if cal.interference is not None

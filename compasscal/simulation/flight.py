@@ -23,7 +23,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from ..atomic import write_text_atomic
+from ..core.atomic import write_text_atomic
 from ..geomag import decimal_year
 from ..geomag import field as geomag_field
 from ..io import write_table

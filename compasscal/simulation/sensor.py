@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import Calibration, Frame
-from ..errors import InputError
+from ..data.calibration import Calibration, Frame
+from ..core.errors import InputError
 from ..geometry.attitude import wrap360
 from ..geometry.rotations import R_body_to_ned_from_euler, euler_from_R, random_rotation, small_rotation
-from ..recording import Recording
-from ..units import STANDARD_GRAVITY_MPS2
+from ..data.recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
 
 MOTIONS = ("sphere", "tilt", "turn", "random")
 

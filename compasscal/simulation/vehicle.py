@@ -19,14 +19,14 @@ from typing import Any
 import numpy as np
 
 from .. import geomag
-from ..atomic import write_text_atomic
-from ..errors import InputError
+from ..core.atomic import write_text_atomic
+from ..core.errors import InputError
 from ..geometry.attitude import wrap180, wrap360
 from ..geometry.rotations import R_body_to_ned_from_euler
-from ..heading import tilt_compensated_heading
+from ..geometry.heading import tilt_compensated_heading
 from ..io import write_table
-from ..recording import Recording
-from ..units import STANDARD_GRAVITY_MPS2
+from ..data.recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
 from .sensor import PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, attitude_trajectory, body_rate, field_ned
 
 #: the sensor's own bias (counts); with the vehicle's hard iron it adds up to Table 1's total (18.5, 18, -43.5),

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from .. import geomag
-from ..calibration import Calibration, CalibrationQuality, Frame
-from ..errors import FieldModelError, InputError
-from ..limits import DEFAULT_DIP_DEG
+from ..data.calibration import Calibration, CalibrationQuality, Frame
+from ..core.errors import FieldModelError, InputError
+from ..core.limits import DEFAULT_DIP_DEG
 from .steps import Bench, Level
 
 #: WMM2025 error model, global averages (NOAA/BGS technical report): intensity 1-sigma in nT. Local crustal

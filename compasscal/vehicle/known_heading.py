@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..geometry.attitude import pitch_roll_from_accel
 from ..geometry.rotations import R_body_to_ned_from_euler
 from ..geometry.solvers import numeric_jacobian
-from ..gravity import Prepared
-from ..units import unit_to_ut
+from ..estimators.gravity import Prepared
+from ..core.units import unit_to_ut
 from .common import WMM_SIGMA_NT, MethodResult, Site, bench_lines, fmt_vector, level_tilt_text, site_field
 from .steps import Bench, full_covariance, level_step
 

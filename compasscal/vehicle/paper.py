@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..geometry.solvers import circle_fit, numeric_jacobian
-from ..gravity import Prepared
+from ..estimators.gravity import Prepared
 from .common import MethodResult, bench_lines, horizontal_from_dip, level_tilt_text, theta_steps
 from .steps import (LEVEL_WARN_TILT_DEG, STEP_NAMES, Bench, full_covariance, level_step, require_turn, soft_iron_check,
                     turn_coverage)

@@ -13,13 +13,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import FitRefused, InputError
+from ..core.errors import FitRefused, InputError
 from ..geometry.attitude import tilt_deg_about
 from ..geometry.solvers import circle_fit, numeric_jacobian
-from ..gravity import Prepared, level_basis
-from ..gravity import prepare as prepare_recording
+from ..estimators.gravity import Prepared, level_basis
+from ..estimators.gravity import prepare as prepare_recording
 from ..pipeline import CalibrationRun, run_calibration, run_joint_or_full
-from ..recording import Recording
+from ..data.recording import Recording
 
 #: a "level" recording may be tilted at most this much (deg) -- beyond it the user's claim of level is wrong
 LEVEL_MAX_TILT_DEG = 10.0

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import FitRefused, InputError
+from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import gauss_newton, numeric_jacobian
-from ..gravity import Prepared, accel_direction_noise, turn_gravity
+from ..estimators.gravity import Prepared, accel_direction_noise, turn_gravity
 from .common import MethodResult, bench_lines, fmt_vector, horizontal_from_dip, level_tilt_text, theta_steps
 from .steps import Bench, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
 from .whitening import fit_offset_with_gravity, whitened_residual, whitening

@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FitRefused, InputError
+from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
 from ..geometry.attitude import level_frame_from_down, tilt_deg_about
-from ..gravity import Prepared, TurnGravity, turn_gravity
-from ..limits import EARTH_FIELD_UT
-from ..units import unit_to_ut
+from ..estimators.gravity import Prepared, TurnGravity, turn_gravity
+from ..core.limits import EARTH_FIELD_UT
+from ..core.units import unit_to_ut
 from .common import WMM_SIGMA_NT, MethodResult, Site, fmt_vector, site_field
 from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
 from .whitening import whitened_residual, whitening

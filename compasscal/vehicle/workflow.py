@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from .. import quality as _quality
-from ..calibration import Calibration
-from ..errors import CompassCalError, FitRefused, InputError
-from ..small_file import read_small_file
-from ..gravity import Prepared
+from ..quality import figures as _quality
+from ..data.calibration import Calibration
+from ..core.errors import CompassCalError, FitRefused, InputError
+from ..core.small_file import read_small_file
+from ..estimators.gravity import Prepared
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_joint_or_full
-from ..recording import Recording, site_from_gps
+from ..data.recording import Recording, site_from_gps
 from .common import MethodResult, Site, fmt_vector
 from .known_heading import known_heading
 from .methods import METHODS

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 
 S_UT = np.array([[1.05, 0.02, -0.01], [0.02, 0.97, 0.03], [-0.01, 0.03, 1.01]])
 

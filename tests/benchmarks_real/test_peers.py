@@ -20,7 +20,7 @@ from peers.ellipse2d import horizontal_calibration  # noqa: E402
 from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402
 from peers.fang import fit_fang  # noqa: E402
 from peers.magfit import OFFSETS_RANGE_MGAUSS, magfit_fits  # noqa: E402
-from compasscal.recording import Recording  # noqa: E402
+from compasscal.data.recording import Recording  # noqa: E402
 
 SIGMA, N, R = 0.3, 4000, 45.0
 D = np.array([[1.08, 0.04, 0.02], [0.04, 0.95, -0.03], [0.02, -0.03, 1.01]]) * R

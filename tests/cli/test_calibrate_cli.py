@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.io import read_csv
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.simulation import PAPER_OFFSET_COUNTS
 

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.report import metrics
 

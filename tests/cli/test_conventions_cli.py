@@ -8,12 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from compasscal.axes import as_specific_force
-from compasscal.calibration import Calibration
-from compasscal.checks import check_conventions
+from compasscal.data.axes import as_specific_force
+from compasscal.data.calibration import Calibration
+from compasscal.heading.conventions import check_conventions
 from compasscal.cli.common import join_signed_axes
 from compasscal.cli.main import main
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.io import read_csv, write_table
 from compasscal.simulation import simulate
 

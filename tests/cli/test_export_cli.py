@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
-from compasscal.errors import CompassCalError
+from compasscal.data.calibration import Calibration
+from compasscal.core.errors import CompassCalError
 from compasscal.io import read_csv
 from _support.export_helpers import S_UT, make_cal, rotation
 from _support.shared_data import shared_data
@@ -152,7 +152,7 @@ def test_calibrate_json_is_the_calibration_and_records_provenance(tmp_path, caps
 def test_flu_input_is_mapped_to_frd_by_default(monkeypatch, capsys):
     import compasscal.io as io
     from compasscal.cli.common import add_input_options, load_input
-    from compasscal.recording import Recording
+    from compasscal.data.recording import Recording
 
     mag = np.array([[10.0, 20.0, 30.0]] * 3)
     fake = Recording(mag=mag, units="uT", metadata={"format": "rosbag", "axes": "flu"})

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from compasscal.cli import field as field_cli
-from compasscal.errors import FieldModelError, InputError
+from compasscal.core.errors import FieldModelError, InputError
 from compasscal.geomag import FieldModelWarning, field
 
 

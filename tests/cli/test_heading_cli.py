@@ -9,10 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from compasscal.axes import parse_axes
+from compasscal.data.axes import parse_axes
 from compasscal.cli import heading as heading_cli
-from compasscal.errors import CompassCalError, InputError
-from compasscal.heading import wrap180
+from compasscal.core.errors import CompassCalError, InputError
+from compasscal.geometry.heading import wrap180
 from compasscal.io import write_table
 from compasscal.simulation import simulate
 

@@ -4,7 +4,7 @@ import pytest
 
 from compasscal.cli.main import main
 from compasscal.geomag import decimal_year
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 
 
 def run_one_line(capsys, argv):

@@ -108,7 +108,7 @@ def test_extract_sidecar_checked_before_the_table_is_written(files, tmp_path, ca
 
 def test_sigterm_while_writing_removes_the_temporary_and_exits_143(files, tmp_path, capsys, monkeypatch):
     rec, cal = files
-    from compasscal import atomic  # write_table imports atomic_open when it writes
+    from compasscal.core import atomic  # write_table imports atomic_open when it writes
 
     original = atomic.atomic_open
 

@@ -1,6 +1,6 @@
 """A SIGTERM or Ctrl-C that arrives once the output is in place (issue 22): the run is never reported as killed or
 as having left nothing, and never prints a traceback. Real subprocesses; the hook COMPASSCAL_TEST_PAUSE_AFTER_RENAME_S
-(compasscal.atomic) holds the process right after the rename, so the signal lands in that window every time."""
+(compasscal.core.atomic) holds the process right after the rename, so the signal lands in that window every time."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from compasscal.atomic import PAUSE_ENV
+from compasscal.core.atomic import PAUSE_ENV
 from compasscal.cli.main import EXIT_INTERRUPTED, EXIT_TERMINATED
 from _support.pipeline_helpers import simulated_calibration
 from _support.pipeline_helpers import simulated_calibration

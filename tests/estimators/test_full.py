@@ -10,7 +10,7 @@ error under the predicted covariance: its mean over K seeds is chi^2_{dK}/K.
 import numpy as np
 from scipy import stats
 
-from compasscal import crlb
+from compasscal.estimators import crlb
 from compasscal.estimators import full
 from compasscal.estimators._geometric import SYM_INDEX
 from compasscal.simulation import simulate

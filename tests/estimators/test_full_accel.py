@@ -8,7 +8,7 @@ probability 0.999; we allow 10 % inefficiency on top (the issue's target on tilt
 import numpy as np
 from scipy import stats
 
-from compasscal import crlb
+from compasscal.estimators import crlb
 from compasscal.estimators import full_accel
 from compasscal.simulation import simulate
 

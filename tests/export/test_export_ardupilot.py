@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import ExportError
+from compasscal.core.errors import ExportError
 from compasscal.export import ExportOptions, RotationLossError, export_calibration, heading_cost, polar_decomposition
 from compasscal.export.ardupilot import ardupilot_parameters
 from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import ExportError
+from compasscal.core.errors import ExportError
 from compasscal.export import export_calibration
 from _support.export_helpers import S_UT, make_cal
 
@@ -120,8 +120,8 @@ def test_counts_per_gauss_that_implies_an_impossible_field_is_refused():
     import numpy as np
     import pytest
 
-    from compasscal.calibration import Calibration
-    from compasscal.errors import ExportError
+    from compasscal.data.calibration import Calibration
+    from compasscal.core.errors import ExportError
     from compasscal.export import check_counts_per_gauss
 
     # a counts calibration whose sphere has a radius of 500 counts: 1090 LSB/gauss (HMC5883L) -> 0.46 gauss

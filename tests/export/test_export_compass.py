@@ -11,9 +11,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
-from compasscal.errors import ExportError
+from compasscal.core.errors import ExportError
 from compasscal.export import export_calibration, export_calibrations, export_text
 from compasscal.export.compass import describe_device_id
 from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff

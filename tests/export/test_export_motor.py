@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
-from compasscal.errors import ExportError
+from compasscal.data.calibration import Calibration
+from compasscal.core.errors import ExportError
 from compasscal.export import ExportOptions, export_calibration
 from _support.export_helpers import rel_diff, rotation
 from test_export_ardupilot import ardupilot_correct_field, load_param_file

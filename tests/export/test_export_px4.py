@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compasscal.errors import ExportError
+from compasscal.core.errors import ExportError
 from compasscal.export import ExportOptions, export_calibration, polar_decomposition
 from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation
 

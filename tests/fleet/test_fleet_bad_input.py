@@ -12,7 +12,7 @@ import pyarrow.parquet as pq  # noqa: E402
 
 import compasscal.cli.fleet as fleet_cli  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
-from compasscal.errors import InputError  # noqa: E402
+from compasscal.core.errors import InputError  # noqa: E402
 from compasscal.fleet import open_client, read_rows  # noqa: E402
 from compasscal.fleet.dataset import RESULTS, write_part  # noqa: E402
 

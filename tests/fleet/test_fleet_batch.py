@@ -11,7 +11,7 @@ pytest.importorskip("pyarrow")
 
 from _support.shared_data import shared_data  # noqa: E402
 
-from compasscal.calibration import Calibration  # noqa: E402
+from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
 from compasscal.fleet import FleetOptions, discover, latest, open_client, read_rows, run_fleet  # noqa: E402
 from compasscal.fleet.dataset import calibration_path  # noqa: E402
@@ -48,7 +48,7 @@ def test_discover_folder_glob_and_file(tmp_path):
                                                                              "a/x.BIN"]
     assert [p[len(str(tmp_path)) + 1:] for p in discover(f"{tmp_path}/**/*.ulg")] == ["a/b/y.ulg"]
     assert discover(tmp_path / "a" / "w.csv") == [str(tmp_path / "a" / "w.csv")]
-    from compasscal.errors import InputError
+    from compasscal.core.errors import InputError
     with pytest.raises(InputError, match="no such folder, file or glob"):
         discover(tmp_path / "missing")
     with pytest.raises(InputError, match="no logs"):

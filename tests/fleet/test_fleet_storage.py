@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("fsspec")
 
-from compasscal.errors import InputError  # noqa: E402
+from compasscal.core.errors import InputError  # noqa: E402
 from compasscal.fleet import FleetOptions, discover, open_client, read_rows, run_fleet  # noqa: E402
 from compasscal.fleet.dataset import calibration_path  # noqa: E402
 from compasscal.fleet.storage import find, folder_of, local_file, name_of  # noqa: E402

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
-from compasscal.errors import CalibrationFileError, InputError
+from compasscal.data.calibration import Calibration
+from compasscal.core.errors import CalibrationFileError, InputError
 
 
 def _base(**kw) -> Calibration:

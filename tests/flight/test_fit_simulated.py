@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from compasscal.errors import FitRefused
+from compasscal.core.errors import FitRefused
 from compasscal.flight.fit import fit_flight, prepare_samples
 
 from flight_helpers import simulate_flight, simulated_fit

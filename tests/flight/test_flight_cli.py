@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.flight import run_flight
 from compasscal.flight.workflow import FlightRefused

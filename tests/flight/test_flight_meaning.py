@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from compasscal.cli.main import main
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.flight.fit import fit_flight, prepare_samples
 from compasscal.flight.inputs import Series
 from compasscal.flight.lag import lag_heading_error_deg

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import FitRefused
+from compasscal.core.errors import FitRefused
 from compasscal.flight import read_flight, run_flight
 
 from flight_helpers import real_log

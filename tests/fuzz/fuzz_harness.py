@@ -5,7 +5,7 @@ A case is an argv, a folder, the input files it reads and the output paths it ma
 * the exit code is 0, 2 or 3, and no exception escapes ``main``;
 * it ends within the time limit (a SIGALRM timer raises ``CaseTimeout`` where the program is);
 * nothing appears at an output path unless the exit code is 0;
-* no temporary file is left in the folder (``compasscal.atomic``'s named temporaries or any ``*.tmp``);
+* no temporary file is left in the folder (``compasscal.core.atomic``'s named temporaries or any ``*.tmp``);
 * no input file changes;
 * stdout holds only the command's output: nothing on a failure, nothing from libraries, no traceback; a failure
   is one ``error:`` line on stderr.

@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import CompassCalError, FieldModelError, InputError
+from compasscal.core.errors import CompassCalError, FieldModelError, InputError
 from compasscal.geomag import MODELS, FieldModelWarning, GeomagResult, decimal_year, field
 
 ARRAY_FIELDS = [name for name in GeomagResult.__dataclass_fields__ if name != "model"]

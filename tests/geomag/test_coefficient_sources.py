@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from compasscal.cli.main import main
-from compasscal.errors import FieldModelError
+from compasscal.core.errors import FieldModelError
 from compasscal.geomag import coefficients
 from compasscal.geomag.coefficients import COEFFICIENT_SOURCES, coefficient_file, load_model
 

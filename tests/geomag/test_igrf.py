@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import FieldModelError
+from compasscal.core.errors import FieldModelError
 from compasscal.geomag import FieldModelWarning, field
 from compasscal.geomag.coefficients import load_model, parse_cof
 from compasscal.geomag.synthesis import synthesize

@@ -57,7 +57,7 @@ def test_heading_cost():
 
 
 def test_summary_names_the_rotation_and_nearest_orientation():
-    from compasscal.summary import format_calibration
+    from compasscal.report.summary import format_calibration
     from _support.export_helpers import make_cal
 
     flipped = make_cal(matrix=orientation_matrix(181.0, 0, 90) @ S_UT, frame="accelerometer")
@@ -68,7 +68,7 @@ def test_summary_names_the_rotation_and_nearest_orientation():
 
 
 def test_summary_names_an_axis_mapping():
-    from compasscal.summary import format_calibration
+    from compasscal.report.summary import format_calibration
     from _support.export_helpers import make_cal
 
     text = format_calibration(make_cal(metadata={"input_axes": {"mag": "flu", "accel": "flu"}}))

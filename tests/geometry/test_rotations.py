@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.geometry import rotations as R
 
 

@@ -78,7 +78,7 @@ def test_safe_inverse_of_a_singular_matrix_is_a_pseudo_inverse():
 
 def test_points_on_a_line_define_no_circle_or_ellipse():
     # a circle through collinear points has a radius of millions and a residual of rounding error: refused, not fitted
-    from compasscal.errors import FitRefused
+    from compasscal.core.errors import FitRefused
     from compasscal.geometry.solvers import circle_fit, ellipse_fit_2d
 
     t = np.linspace(0.0, 1.0, 100)

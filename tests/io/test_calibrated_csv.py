@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import compasscal.io.calibrated_csv as calibrated_csv
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.io import read_recording, write_table
 from compasscal.io.calibrated_csv import ApplyOptions, write_calibrated_csv
 from compasscal.simulation import simulate
@@ -64,7 +64,7 @@ def test_streamed_numbers_equal_the_old_whole_array_output(recording, tmp_path):
     large time column): the new output holds the same numbers to those digits."""
     d, path, cal = recording
     write_calibrated_csv(cal, path, tmp_path / "new.csv", OPTIONS, block_bytes=TINY_BLOCK)
-    from compasscal.axes import remap
+    from compasscal.data.axes import remap
 
     rec = remap(read_recording(path, gyro_units="deg/s"), mag_axes="x,-y,-z")
     out = cal.apply(rec.mag)

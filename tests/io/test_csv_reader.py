@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.io.csv import read_csv
-from compasscal.units import STANDARD_GRAVITY_MPS2
+from compasscal.core.units import STANDARD_GRAVITY_MPS2
 
 
 def write(tmp_path, text, name="rec.csv"):

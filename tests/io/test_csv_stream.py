@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import compasscal.io as cio
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.io.csv import read_csv, write_table
 from compasscal.io.csv_stream import (THINNED, csv_layout, read_csv_streamed, significant, thin_recording,
                                       thinning_keys)
-from compasscal.preprocess import clean
+from compasscal.data.preprocess import clean
 from compasscal.simulation import simulate
 
 #: a block of a few hundred bytes: every file below is read in many blocks
@@ -198,7 +198,7 @@ def test_reading_a_million_rows_stays_within_a_bounded_memory(tmp_path):
 
 def test_longest_repeat_run_is_counted_across_blocks():
     from compasscal.io.csv_stream import _Repeats
-    from compasscal.preprocess import longest_run
+    from compasscal.data.preprocess import longest_run
 
     rng = np.random.default_rng(0)
     for _ in range(200):

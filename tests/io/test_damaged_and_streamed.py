@@ -11,7 +11,7 @@ import pytest
 
 from _support.shared_data import shared_data
 from compasscal.cli.main import main
-from compasscal.errors import LogFormatError
+from compasscal.core.errors import LogFormatError
 from compasscal.io import read_recording
 from compasscal.io.ulog import _text, check_definitions
 

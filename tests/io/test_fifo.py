@@ -11,7 +11,7 @@ import pytest
 
 import compasscal.io.fifo as fifo
 from compasscal.cli.main import main
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs named pipes")
 

@@ -7,7 +7,7 @@ import warnings
 
 import pytest
 
-from compasscal.errors import InputError, LogFormatError
+from compasscal.core.errors import InputError, LogFormatError
 from compasscal.io import detect_format, read_recording
 from _support.shared_data import shared_data
 

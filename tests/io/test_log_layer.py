@@ -12,7 +12,7 @@ import pytest
 
 from _support.shared_data import shared_data
 
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.io import read_log
 from compasscal.io.dataflash import _suffix
 from compasscal.io.log import Firmware, LogFormat

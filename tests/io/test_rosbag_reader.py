@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.errors import LogFormatError
+from compasscal.core.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
 from _support.log_writers import write_ros2_bag
 

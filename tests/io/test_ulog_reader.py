@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compasscal.errors import LogFormatError
+from compasscal.core.errors import LogFormatError
 from compasscal.io import detect_format, read_recording
 from _support.log_writers import ULogWriter, write_modern_ulog
 from _support.shared_data import shared_data

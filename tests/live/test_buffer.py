@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from compasscal import quality
+from compasscal.quality import figures as quality
 from compasscal.live.buffer import ThinnedBuffer, min_spacing
 from compasscal.live.lines import Samples
 

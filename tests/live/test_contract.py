@@ -11,8 +11,8 @@ import websockets.sync.client as ws_client
 from websockets.exceptions import InvalidStatus
 
 from compasscal.pipeline import run_calibration
-from compasscal.calibration import Calibration
-from compasscal.errors import FitRefused
+from compasscal.data.calibration import Calibration
+from compasscal.core.errors import FitRefused
 from compasscal.export import export_calibration
 from compasscal.live import LineParser, LiveOptions, LiveSession, sources
 from compasscal.live.server import PUSH_HZ

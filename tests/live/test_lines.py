@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compasscal.errors import InputError
+from compasscal.core.errors import InputError
 from compasscal.live.lines import LineParser
-from compasscal.units import STANDARD_GRAVITY_MPS2
+from compasscal.core.units import STANDARD_GRAVITY_MPS2
 
 
 def test_positional_three_six_and_nine_values():

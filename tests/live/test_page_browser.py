@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.export import ExportOptions, export_calibration
 from compasscal.simulation import simulate
 

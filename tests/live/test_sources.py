@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from compasscal.errors import InputError, LogFormatError
+from compasscal.core.errors import InputError, LogFormatError
 from compasscal.live import sources
 from compasscal.live.lines import LineParser
 from compasscal.live.sources import MavlinkSource, SerialSource, StdinSource, UdpSource, parse_source

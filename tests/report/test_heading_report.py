@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from compasscal.cli.main import main
-from compasscal.heading_table import compute_heading
+from compasscal.heading.table import compute_heading
 from compasscal.io import write_table
 from compasscal.report import write_heading_report
 from compasscal.report.heading_report import heading_report_numbers

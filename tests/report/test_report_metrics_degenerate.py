@@ -5,10 +5,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.report import format_report_metrics, report_metrics
 from compasscal.report.metrics import turn_deviation
-from compasscal.recording import Recording
+from compasscal.data.recording import Recording
 
 
 def test_constant_time_axis_gives_no_turn_line(rng):

@@ -188,7 +188,7 @@ def test_cli_report(tmp_path, capsys):
 
 
 def test_fast_cell_counts_match_quality(rng):
-    from compasscal import quality
+    from compasscal.quality import figures as quality
     from compasscal.report.figures import cell_counts
     d = rng.normal(size=(20_000, 3)) * [1, 2, 0.5]
     d[5] = np.nan

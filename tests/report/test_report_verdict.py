@@ -11,9 +11,9 @@ import shlex
 import numpy as np
 import pytest
 
-from compasscal import quality
+from compasscal.quality import figures as quality
 from compasscal.cli.main import main
-from compasscal.heading_table import compute_heading
+from compasscal.heading.table import compute_heading
 from compasscal.io import write_table
 from compasscal.report import write_heading_report, write_refusal_report
 from compasscal.report.figures import break_at_wraps, coverage_title, x_axis

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from cc_harness import U32, floats, fmt, f32
 
 

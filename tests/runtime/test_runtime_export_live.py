@@ -14,7 +14,7 @@ import subprocess
 import numpy as np
 
 from cc_harness import CFLAGS, RUNTIME, U32, f32, floats, fmt
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
 from compasscal.live.lines import LineParser
 

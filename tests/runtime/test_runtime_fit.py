@@ -17,8 +17,9 @@ import pytest
 from scipy import stats
 
 from cc_harness import U32, floats, fmt
-from compasscal import crlb, quality
-from compasscal.errors import FitRefused
+from compasscal.estimators import crlb
+from compasscal.quality import figures as quality
+from compasscal.core.errors import FitRefused
 from compasscal.estimators import _geometric as G
 from compasscal.estimators import full
 from compasscal.pipeline import run_calibration
@@ -84,7 +85,7 @@ def test_same_optimum_as_python_full_fit_on_the_same_buffer(runner):
         pred = quality.predicted_heading_error_deg(py.matrix, py.covariance, 50.0, 60.0)
         assert abs(res["heading_error_deg"] / pred["level"] - 1) <= rel
         assert abs(res["heading_error_tilt30_deg"] / pred["tilt30"] - 1) <= rel
-        # coverage: the same 100 cells as compasscal.quality, on the buffer calibrated with the device's result
+        # coverage: the same 100 cells as compasscal.quality.figures, on the buffer calibrated with the device's result
         calibrated = (res["buffer"] - res["offset"]) @ res["matrix"].T
         assert res["coverage_pct"] == pytest.approx(100 * quality.coverage(calibrated).field_fraction, abs=1.0)
         # every offered reading is in the buffer, as a sample or averaged into one

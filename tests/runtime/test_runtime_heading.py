@@ -1,4 +1,4 @@
-"""cc_heading_from_accel / cc_heading_from_pitch_roll against compasscal.heading, and the true heading with its
+"""cc_heading_from_accel / cc_heading_from_pitch_roll against compasscal.geometry.heading, and the true heading with its
 uncertainty terms.
 
 Tolerance from float32 rounding (u = 2^-24). Pitch and roll come from atan2f/sqrtf of float32 specific force: each
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from cc_harness import U32, floats, fmt, f32
-from compasscal.heading import heading_from_accel, tilt_compensated_heading
+from compasscal.geometry.heading import heading_from_accel, tilt_compensated_heading
 from compasscal.geometry.attitude import tilt_from_pitch_roll_deg
 from compasscal.simulation import simulate
 
@@ -50,7 +50,7 @@ def test_heading_from_accel_matches_python(runner):
     assert np.mean(gimbal == py.gimbal) > 0.999
     assert np.mean((gimbal | weak) == py.unreliable) > 0.999
     # measured dip (the mounting / disturbance indicator) and the heading error term per tilt
-    from compasscal.heading import measured_dip_deg
+    from compasscal.geometry.heading import measured_dip_deg
     assert np.all(np.abs(out[:, 3] - measured_dip_deg(field_body, accel)) <= np.degrees(32 * U32) + 90 * 8 * U32)
     assert np.allclose(out[:, 4], tilt_from_pitch_roll_deg(py.pitch_deg, py.roll_deg), atol=0.01)
 
@@ -72,9 +72,9 @@ def test_heading_from_pitch_roll_and_edge_cases(runner):
 
 def test_true_heading_and_uncertainty_as_heading_table(runner):
     """True heading = magnetic + declination wrapped; uncertainty = hypot(calibration term at the tilt,
-    declination uncertainty) with the calibration term interpolated in tilt as compasscal.heading_table does."""
-    from compasscal.calibration import Calibration
-    from compasscal.heading_table import _predicted_calibration_error
+    declination uncertainty) with the calibration term interpolated in tilt as compasscal.heading.table does."""
+    from compasscal.data.calibration import Calibration
+    from compasscal.heading.table import _predicted_calibration_error
     cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="full",
                       quality={"predicted_heading_error_deg": {"level": 0.4, "tilt30": 0.9}})
     tilts = np.array([0.0, 10.0, 29.0, 45.0])

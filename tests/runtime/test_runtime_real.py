@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from _support.shared_data import shared_data
-from compasscal.calibration import Calibration
-from compasscal.errors import FitRefused
+from compasscal.data.calibration import Calibration
+from compasscal.core.errors import FitRefused
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
-from compasscal.heading import heading_from_accel
+from compasscal.geometry.heading import heading_from_accel
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
 from test_runtime_fit import run_stream

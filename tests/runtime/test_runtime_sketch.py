@@ -12,10 +12,10 @@ import pytest
 
 from cc_harness import CFLAGS, RUNTIME, build_runner
 from _support.shared_data import skip_or_fail
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.export.c_header import header_text
 from compasscal.geomag import field
-from compasscal.heading import heading_from_accel, true_heading
+from compasscal.geometry.heading import heading_from_accel, true_heading
 
 ARDUINO_H = r"""
 #include <cstdio>

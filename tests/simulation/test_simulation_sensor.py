@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from compasscal import quality
-from compasscal.errors import InputError
+from compasscal.quality import figures as quality
+from compasscal.core.errors import InputError
 from compasscal.simulation import PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, body_rate, field_ned, scenario, simulate
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
-from compasscal.units import STANDARD_GRAVITY_MPS2
+from compasscal.core.units import STANDARD_GRAVITY_MPS2
 
 
 def test_noise_free_readings_are_the_error_model_exactly():

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
-from compasscal.calibration import Calibration
+from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
-from compasscal.errors import FitRefused, InputError
+from compasscal.core.errors import FitRefused, InputError
 from compasscal.vehicle import load_plan, run_vehicle, simulate_vehicle, worst_heading_error_deg
-from compasscal import gravity
+from compasscal.estimators import gravity
 from compasscal.vehicle import methods, steps
 from compasscal.simulation.vehicle import SIM_SITE
 from _support.shared_data import shared_data

@@ -1,0 +1,321 @@
+"""Cleaning before a fit: drop unusable samples (and count them), pick the quasi-static ones for gravity.
+
+Thresholds are named so users and tests can see them, as in ArduPilot's CompassCalibrator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import FitRefused
+from .recording import Recording
+from ..core.units import STANDARD_GRAVITY_MPS2
+
+#: a value at an axis' extreme that repeats in at least this share of samples is a clipped (saturated) reading
+SATURATION_PLATEAU_SHARE = 0.01
+#: ... and in at least this many samples
+SATURATION_PLATEAU_MIN = 3
+#: ... and this many times as many samples as each of the nearest values inside the range
+SATURATION_PILEUP = 5.0
+SATURATION_NEIGHBOURS = 5
+#: integer full-scale codes of 16-bit sensors (raw counts), saturated whatever the data look like
+INT16_LIMITS = (-32768.0, 32767.0)
+#: this many identical consecutive readings means the sensor stopped updating
+STUCK_RUN = 10
+#: no magnetometer reading in any unit reaches this (Earth's field is 5e4 nT; 32-bit counts stop at 2e9): a
+#: corrupted cell, dropped before anything is computed from it
+MAX_READING = 1e12
+#: an isolated outlier lies this many typical sizes from the recording's robust centre (the median reading), the
+#: typical size being the larger of the median distance from that centre and the median |reading|: a recording
+#: that mostly rests in one pose has a tiny median distance, but its real readings all lie within twice the field
+#: (plus hard iron, which |reading| includes) of each other
+OUTLIER_RADII = 10.0
+#: ... and only a minority can be outliers: more than this share far out is another population (a disturbance),
+#: which is left for the fit's own checks
+OUTLIER_MAX_SHARE = 0.05
+#: without time stamps, this many consecutive rows that all repeat earlier rows at one lag are a repeated block
+DUPLICATE_BLOCK = 20
+#: Recording.metadata key a reader sets when each row is a distinct sensor sample by the sensor's time stamps
+DISTINCT_IN_TIME = "samples_distinct_in_time"
+#: Recording.metadata "format" of logs whose time stamp is the logging loop's, not the sensor's (ArduPilot writes MAG
+#: at its loop rate with the latest reading): there an unchanged reading at a new time may be a stale one
+LOGGER_TIMED_FORMATS = ("dataflash",)
+#: Recording.metadata key a thinning reader sets: the longest run of readings equal to the one before, among all
+#: rows read (the rows kept may not show it)
+LONGEST_REPEAT = "longest_repeat_run"
+#: quasi-static: |accel| within this share of the recording's median |accel| ...
+STATIC_ACCEL_TOLERANCE = 0.02
+#: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
+#: faster turning adds centripetal and tangential acceleration that the magnitude test does not always see
+STATIC_GYRO_RAD_S = 2.0
+#: without a gyro, samples within this share of standard gravity tell the recording's own g (accelerometer scale
+#: errors stay below it; a vehicle's centripetal accelerations may not)
+ACCEL_SCALE_TOLERANCE = 0.03
+#: body rate (rad/s) below which a sample is taken as still when measuring the recording's own g
+STILL_GYRO_RAD_S = 0.1
+
+
+@dataclass(frozen=True)
+class Cleaned:
+    recording: Recording
+    #: counts of dropped samples by reason
+    dropped: dict[str, int]
+    #: human-readable notes about what was found
+    notes: tuple[str, ...]
+
+
+def clean(rec: Recording) -> Cleaned:
+    """Drop rows with NaN/inf or impossible magnetometer readings, isolated outliers, duplicated samples (a
+    repeated block, or a time stamp and reading seen before), saturated readings and repeated (stuck) readings."""
+    mag = rec.mag
+    n = len(rec)
+    notes: list[str] = []
+    bad_value = ~np.all(np.isfinite(mag), axis=1)
+    with np.errstate(invalid="ignore"):
+        implausible = np.any(np.abs(mag) >= MAX_READING, axis=1) & ~bad_value
+    usable = ~(bad_value | implausible)
+    # clipping first: a plateau far out is a saturated sensor (with its own advice), not a scatter of glitches
+    saturated = _saturated(np.where(usable[:, None], mag, 0.0), rec.units == "counts") & usable
+    usable &= ~saturated
+    outlier = _outliers(mag, usable)
+    duplicate = _duplicates(rec, usable & ~outlier, notes)
+    keep = usable & ~(outlier | duplicate)
+    # a sample identical to the previous one carries no new information (logs often sample faster than the
+    # sensor updates) -- unless the reader has already told samples apart by the sensor's own time stamps, when an
+    # unchanged reading is a real one; long runs of identical readings mean a stuck sensor either way
+    same_as_previous = np.zeros(n, dtype=bool)
+    same_as_previous[1:] = np.all(mag[1:] == mag[:-1], axis=1)
+    # a new time stamp is a new sample even when the reading did not change (a quantised sensor at rest); an exact
+    # repeat of (time, reading) is a duplicate, found above
+    new_time = np.zeros(n, dtype=bool)
+    if rec.t_s is not None and not _time_is_the_loggers(rec):
+        with np.errstate(invalid="ignore"):
+            new_time[1:] = np.isfinite(rec.t_s[1:]) & np.isfinite(rec.t_s[:-1]) & (rec.t_s[1:] != rec.t_s[:-1])
+    repeated = same_as_previous & keep & ~new_time & (not rec.metadata.get(DISTINCT_IN_TIME, False))
+    # a thinned recording keeps or drops a run of identical readings whole: the reader measured the longest run
+    longest = max(_longest_run(same_as_previous), int(rec.metadata.get(LONGEST_REPEAT, 0)))
+    if longest + 1 >= STUCK_RUN:
+        notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
+    keep &= ~repeated
+    dropped = {"nan_or_inf": int(bad_value.sum()), "implausible": int(implausible.sum()),
+               "outlier": int(outlier.sum()), "duplicate": int(duplicate.sum()), "saturated": int(saturated.sum()),
+               "repeated": int(repeated.sum())}
+    dropped = {k: v for k, v in dropped.items() if v}
+    notes += [_DROP_NOTES[reason].format(n=count) for reason, count in dropped.items() if reason in _DROP_NOTES]
+    out = rec.select(keep).with_dropped(**dropped)
+    if out.accel_mps2 is not None:
+        accel_ok = np.all(np.isfinite(out.accel_mps2), axis=1)
+        if not accel_ok.all():
+            notes.append(f"{int((~accel_ok).sum())} samples without a valid accelerometer reading")
+    return Cleaned(recording=out, dropped=dropped, notes=tuple(notes))
+
+
+_DROP_NOTES = {
+    "implausible": f"{{n}} samples with a magnetometer value of {MAX_READING:g} or more dropped (no sensor reads that: "
+                   "corrupted cells)",
+    "outlier": f"{{n}} isolated outlier samples dropped (over {OUTLIER_RADII:g} times the typical field away from the "
+               "median reading: glitches or corrupted cells)",
+    "duplicate": "{n} duplicated samples dropped (repeated blocks of the recording carry no new information)",
+    "saturated": "{n} saturated samples dropped (the field exceeded the sensor's range: reduce the hard iron near the "
+                 "sensor or use a larger range)",
+}
+
+
+def _time_is_the_loggers(rec: Recording) -> bool:
+    """True when the time stamps say when a log wrote the reading rather than when the sensor took it (DataFlash,
+    MAVLink messages), so that a new time stamp does not make an unchanged reading a new sample."""
+    return rec.metadata.get("format") in LOGGER_TIMED_FORMATS or "mavlink_message" in rec.metadata
+
+
+def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Isolated gross outliers: far from the median reading in units of the median distance from it (both robust
+    to the outliers themselves), and few (see OUTLIER_MAX_SHARE)."""
+    flags = np.zeros(mag.shape[0], dtype=bool)
+    if usable.sum() < 10:
+        return flags
+    good = mag[usable]
+    centre = np.median(good, axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        radius = np.linalg.norm(good - centre, axis=1)
+        size = np.linalg.norm(good, axis=1)
+    typical = max(float(np.median(radius)), float(np.median(size)))
+    if not typical > 0:
+        return flags
+    far = ~(radius <= OUTLIER_RADII * typical)
+    if far.sum() > OUTLIER_MAX_SHARE * good.shape[0]:
+        return flags
+    flags[np.flatnonzero(usable)[far]] = True
+    return flags
+
+
+def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndarray:
+    """Samples recorded twice: a block of at least DUPLICATE_BLOCK rows whose readings repeat earlier rows at one
+    lag (a recording pasted in again, with or without new time stamps; single repeated readings happen in quantised
+    data and are not flagged here), and with time stamps also any (time, reading) pair seen before."""
+    n = len(rec)
+    flags = np.zeros(n, dtype=bool)
+    index = np.flatnonzero(usable)
+    if index.size < 2:
+        return flags
+    readings = np.column_stack([rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None])[index]
+    first = first_occurrence(readings)
+    repeat = _repeated_blocks(readings, first)
+    t = rec.t_s
+    if t is not None and np.isfinite(t[index]).all():
+        backwards = int(np.sum(np.diff(t[index]) < 0))
+        # a (time, reading) pair can repeat only among rows whose reading repeats: only those are compared
+        again = np.flatnonzero(first != np.arange(index.size))
+        members = np.union1d(again, first[again])
+        if members.size:
+            pair_first = first_occurrence(np.column_stack([t[index][members], readings[members]]))
+            repeat[members] |= np.arange(members.size) > pair_first
+        if backwards and not repeat.any():
+            notes.append(f"time goes backwards {backwards} time(s) (recordings joined or re-ordered?); samples "
+                         "kept in file order")
+    flags[index[repeat]] = True
+    return flags
+
+
+#: odd 64-bit multiplier of the row hash (2^64 / golden ratio)
+_HASH_MULTIPLIER = np.uint64(0x9E3779B97F4A7C15)
+
+
+def first_occurrence(rows: np.ndarray) -> np.ndarray:
+    """For each row (N, k) the index of the first row equal to it (a row with a NaN equals only itself): what
+    ``np.unique(rows, axis=0, return_index=True, return_inverse=True)`` gives as ``first[inverse]``.
+
+    One sort of a 64-bit hash of each row's bits (with -0.0 taken as 0.0) instead of the lexicographic sort of
+    every column that np.unique does (2.3 s for 1e6 rows of 6 columns, 0.3 s this way). Equal rows have equal
+    hashes and so sit together; only neighbours with equal hashes are compared, and a hash shared by unequal rows
+    is answered by np.unique.
+    """
+    n = rows.shape[0]
+    first = np.arange(n)
+    values = np.asarray(rows, dtype=np.float64) + 0.0              # -0.0 + 0.0 = 0.0: equal values, equal bits
+    nan = np.isnan(values).any(axis=1)
+    finite = np.flatnonzero(~nan) if nan.any() else first
+    if finite.size < 2:
+        return first
+    columns = np.ascontiguousarray(values[finite].T if nan.any() else values.T).view(np.uint64)
+    digest = np.zeros(finite.size, dtype=np.uint64)
+    for column in columns:
+        digest ^= column
+        digest *= _HASH_MULTIPLIER                                # wraps modulo 2^64, as meant
+        digest ^= digest >> np.uint64(29)
+    order = np.argsort(digest)                                     # (not stable: the first is the group's minimum)
+    sorted_digest = digest[order]
+    same = sorted_digest[1:] == sorted_digest[:-1]                 # candidates: equal hashes
+    pairs = np.flatnonzero(same)
+    rows_at = finite[order]
+    equal = np.all(values[rows_at[pairs]] == values[rows_at[pairs + 1]], axis=1)
+    if not equal.all():                                            # two different rows, one hash: exact path
+        _, index, inverse = np.unique(values[finite], axis=0, return_index=True, return_inverse=True)
+        first[finite] = finite[index[inverse.ravel()]]
+        return first
+    start = np.concatenate(([0], np.flatnonzero(~same) + 1))       # first sorted position of each group
+    group = np.cumsum(np.concatenate(([True], ~same))) - 1
+    first[rows_at] = np.minimum.reduceat(rows_at, start)[group]
+    return first
+
+
+def _repeated_blocks(rows: np.ndarray, first: np.ndarray | None = None) -> np.ndarray:
+    """Rows in runs of at least DUPLICATE_BLOCK consecutive rows that each repeat an earlier row at the same lag
+    (``first``: ``first_occurrence(rows)``, when known)."""
+    lag = np.arange(rows.shape[0]) - (first_occurrence(rows) if first is None else first)
+    same = np.concatenate(([False], (lag[1:] == lag[:-1]) & (lag[1:] > 0)))
+    starts = same & ~np.concatenate(([False], same[:-1]))  # second row of each constant-lag run
+    run_id = np.cumsum(starts) * same
+    if not run_id.any():
+        return np.zeros(rows.shape[0], dtype=bool)
+    length = np.bincount(run_id)  # rows in each run after its first
+    long_run = length[run_id] + 1 >= DUPLICATE_BLOCK
+    return (same & long_run) | np.concatenate((long_run[1:] & same[1:] & starts[1:], [False]))
+
+
+def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:
+    """Readings at a clipping limit: 16-bit full-scale codes (raw counts only), or a plateau at an axis' extreme.
+
+    Clipping piles samples up at the limit; a quantised static recording merely touches its extremes a few
+    times, as often as the values next to them. A plateau therefore needs SATURATION_PLATEAU_SHARE of the samples
+    and SATURATION_PILEUP times as many samples as the nearest values inside it.
+    """
+    n = mag.shape[0]
+    flags = np.zeros(n, dtype=bool)
+    if n == 0:
+        return flags
+    if raw_counts:
+        flags |= np.any((mag <= INT16_LIMITS[0]) | (mag >= INT16_LIMITS[1]), axis=1) & np.all(mag == np.round(mag), 1)
+    need = max(SATURATION_PLATEAU_MIN, int(np.ceil(SATURATION_PLATEAU_SHARE * n)))
+    for axis in range(3):  # three columns, not a per-sample loop
+        values, counts = np.unique(mag[:, axis], return_counts=True)
+        for end, inner in ((-1, slice(-1 - SATURATION_NEIGHBOURS, -1)), (0, slice(1, 1 + SATURATION_NEIGHBOURS))):
+            neighbours = counts[inner]
+            typical = neighbours.mean() if neighbours.size else 0.0
+            if counts[end] >= need and counts[end] >= SATURATION_PILEUP * max(typical, 1.0):
+                flags |= mag[:, axis] == values[end]
+    return flags
+
+
+def longest_run(flags: np.ndarray) -> int:
+    """The longest run of True in ``flags``."""
+    return _longest_run(flags)
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    if not flags.any():
+        return 0
+    padded = np.concatenate([[0], flags.astype(np.int8), [0]])
+    edges = np.flatnonzero(np.diff(padded))
+    return int(np.max(edges[1::2] - edges[0::2]))
+
+
+def recording_gravity(rec: Recording) -> float:
+    """The recording's own g in m/s^2 (accelerometer scale errors of a few % are common), NaN without one.
+
+    From still samples when a gyro says which they are (on a vehicle most samples may carry centripetal
+    acceleration), else from the samples near standard gravity, else the median magnitude.
+    """
+    if rec.accel_mps2 is None:
+        return float("nan")
+    norm = np.linalg.norm(rec.accel_mps2, axis=1)
+    finite = np.isfinite(norm)
+    if not finite.any():
+        return float("nan")
+    rate = np.linalg.norm(rec.gyro_rad_s, axis=1) if rec.gyro_rad_s is not None else None
+    with np.errstate(invalid="ignore"):
+        still = finite & (rate < STILL_GYRO_RAD_S) if rate is not None else np.zeros_like(finite)
+        near_standard = finite & (np.abs(norm / STANDARD_GRAVITY_MPS2 - 1.0) <= ACCEL_SCALE_TOLERANCE)
+    if still.sum() >= 20:
+        return float(np.median(norm[still]))
+    if near_standard.sum() >= 20:
+        return float(np.median(norm[near_standard]))
+    return float(np.median(norm[finite]))
+
+
+def quasi_static_mask(rec: Recording) -> np.ndarray:
+    """Samples where the accelerometer measures gravity only: |a| near g and low rotation rate."""
+    if rec.accel_mps2 is None:
+        return np.zeros(len(rec), dtype=bool)
+    norm = np.linalg.norm(rec.accel_mps2, axis=1)
+    finite = np.isfinite(norm)
+    if not finite.any():
+        return finite
+    g = recording_gravity(rec)
+    rate = np.linalg.norm(rec.gyro_rad_s, axis=1) if rec.gyro_rad_s is not None else None
+    with np.errstate(invalid="ignore"):
+        mask = finite & (np.abs(norm - g) <= STATIC_ACCEL_TOLERANCE * g)
+        if rate is not None:
+            mask &= ~(rate > STATIC_GYRO_RAD_S)
+    return mask
+
+
+def require_samples(rec: Recording, minimum: int, model: str) -> None:
+    """FitRefused (exit 3) when fewer than ``minimum`` usable samples are left: the input is readable, the data
+    just cannot support the model -- a refusal, like poor coverage, not an input error."""
+    if len(rec) < minimum:
+        dropped = ", ".join(f"{v} {k}" for k, v in rec.dropped.items())
+        extra = f" after dropping {dropped}" if dropped else ""
+        raise FitRefused(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}: "
+                         "record longer while rotating the sensor through all orientations")

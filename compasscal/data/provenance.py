@@ -1,0 +1,128 @@
+"""Where a calibration's readings came from: the optional ``provenance`` key of the calibration file.
+
+An exporter needs to know what the readings a calibration was fitted to had already been through: an ArduPilot log's
+MAG readings are in body axes after COMPASS_ORIENTn (the DataFlash reader undoes the offsets and matrix but not the
+rotation), PX4's raw ``sensor_mag`` is in the sensor's axes while its ``vehicle_magnetometer`` already carries the
+whole onboard calibration, and ``--axes`` remaps a CSV's axes. Files without the key (older files, other tools) load
+as before; the exporters then take the readings as the firmware's own raw input.
+
+Keys (all optional except ``source_format``)::
+
+    {"source_format": "dataflash" | "ulog" | "rosbag" | "csv" | ..., "autopilot": "ardupilot" | "px4" | null,
+     "instance": 0-based sensor instance of the log, "device_id": int, "axes": {"mag": "frd", "accel": "frd"},
+     "reader_axes": "frd" | "sensor" | "flu", "onboard_calibration_applied": bool,
+     "onboard_parameters": {COMPASS_* or CAL_MAGn_* of that compass}, "calibration_slot": PX4 CAL_MAGn slot,
+     "board_rotation": PX4 SENS_BOARD_ROT, "site": {"lat_deg", "lon_deg", "alt_km", "date"}}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .axes import describe_axes, parse_axes
+from ..core.errors import CalibrationFileError
+from .recording import Recording
+
+KEY = "provenance"
+
+
+def _extracted(rec: Recording) -> tuple[dict[str, Any], dict[str, str | None]] | None:
+    """The metadata and axis remapping of the log a CSV was extracted from (``compasscal extract`` writes them to
+    ``<csv>.meta.json``): an extracted ArduPilot table is still in body axes after COMPASS_ORIENTn."""
+    if (rec.metadata or {}).get("format") or not rec.source:
+        return None
+    side = Path(f"{rec.source}.meta.json")
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("metadata"), dict):
+        return None
+    return data["metadata"], dict(data.get("remapped") or {})
+
+
+def _then(first: str | None, second: str) -> str:
+    """The axis spec of mapping ``first`` followed by ``second``."""
+    return describe_axes(parse_axes(second, allow_left_handed=True) @ parse_axes(first, allow_left_handed=True))
+
+
+def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None) -> dict[str, Any]:
+    """The provenance of a calibration fitted to ``rec`` (as read, before cleaning) with the axis mapping ``axes``;
+    for a CSV that ``compasscal extract`` wrote, that of the log it came from."""
+    meta = rec.metadata or {}
+    extracted = _extracted(rec)
+    if extracted is not None:
+        meta, remapped = extracted
+        mag = _then(remapped.get("axes"), (axes or {}).get("mag", "frd"))
+        accel = _then(remapped.get("accel_axes") or remapped.get("axes"), (axes or {}).get("accel", "frd"))
+        axes = {"mag": mag, "accel": accel}
+    out = provenance_from_metadata(meta, str(rec.source), axes)
+    if extracted is not None:
+        out["extracted_table"] = str(rec.source)
+    if rec.gps is not None and rec.gps.time is not None:
+        out["site"] = {"lat_deg": float(rec.gps.lat_deg), "lon_deg": float(rec.gps.lon_deg),
+                       "alt_km": float(rec.gps.alt_km), "date": str(rec.gps.time.astype("datetime64[D]"))}
+    return out
+
+
+def provenance_from_metadata(meta: dict[str, Any], source: str = "",
+                             axes: dict[str, str] | None = None) -> dict[str, Any]:
+    """The provenance of readings a reader described with ``meta`` (``Recording.metadata``: format, instance,
+    device_id, axes, onboard_calibration, board_rotation), mapped to body axes with ``axes``."""
+    onboard = meta.get("onboard_calibration") or {}
+    out: dict[str, Any] = {
+        "source_format": str(meta.get("format") or ("csv" if source.lower().endswith(".csv") else "other")),
+        "autopilot": onboard.get("autopilot") or meta.get("autopilot"),
+        "instance": meta.get("instance"),
+        "device_id": meta.get("device_id"),
+        "axes": dict(axes or {"mag": "frd", "accel": "frd"}),
+        "reader_axes": meta.get("axes", "frd"),
+        "onboard_calibration_applied": bool(onboard.get("applied", False)),
+    }
+    params = onboard.get("parameters") or {}
+    if out["autopilot"] == "ardupilot" and meta.get("instance") is not None:
+        # the COMPASS_*n parameters of MAG instance I are those of its state slot (ArduPilot 4.1+: by device id)
+        slot = int(onboard.get("parameter_slot", meta["instance"]))
+        sfx = "" if slot == 0 else str(slot + 1)
+        keep = {f"COMPASS_ORIENT{sfx}", f"COMPASS_EXTERN{sfx}", f"COMPASS_DEV_ID{sfx}"}
+        out["onboard_parameters"] = {k: v for k, v in params.items()
+                                     if k in keep or any(k.startswith(f"COMPASS_{s}{sfx}_") for s in
+                                                         ("OFS", "DIA", "ODI"))}
+        if out["device_id"] is None and f"COMPASS_DEV_ID{sfx}" in params:
+            out["device_id"] = int(params[f"COMPASS_DEV_ID{sfx}"])
+    elif onboard.get("autopilot") == "px4":
+        px4_slot = onboard.get("index")
+        out["calibration_slot"] = px4_slot
+        if px4_slot is not None:
+            out["onboard_parameters"] = {k: v for k, v in params.items() if k.startswith(f"CAL_MAG{px4_slot}_")}
+        if meta.get("board_rotation") is not None:
+            out["board_rotation"] = int(meta["board_rotation"])
+    return out
+
+
+def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> dict[str, Any] | None:
+    """The provenance stored in a calibration's metadata, checked; None for a file without one."""
+    prov = (metadata or {}).get(KEY)
+    if prov is None:
+        return None
+    if not isinstance(prov, dict) or not isinstance(prov.get("source_format"), str):
+        raise CalibrationFileError(f"{source}: provenance must be an object with a source_format")
+    axes = prov.get("axes", {"mag": "frd", "accel": "frd"})
+    if not (isinstance(axes, dict) and all(isinstance(axes.get(k, ""), str) for k in ("mag", "accel"))):
+        raise CalibrationFileError(f"{source}: provenance axes must map 'mag' and 'accel' to axis specs")
+    for key in ("instance", "device_id", "calibration_slot", "board_rotation"):
+        value = prov.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+            raise CalibrationFileError(f"{source}: provenance {key} must be an integer, not {value!r}")
+    site = prov.get("site")
+    if site is not None:
+        ok = isinstance(site, dict) and all(isinstance(site.get(k), (int, float)) and math.isfinite(site[k])
+                                            for k in ("lat_deg", "lon_deg")) and isinstance(site.get("date"), str)
+        if not ok:
+            raise CalibrationFileError(f"{source}: provenance site needs lat_deg, lon_deg (numbers) and date")
+    return prov

@@ -1,0 +1,151 @@
+"""The readings a calibration was fitted to, re-expressed as the firmware's own raw input (its provenance).
+
+``firmware_input(cal, autopilot)`` returns the calibration with ``raw`` the reading the firmware's calibration
+parameters act on, so that the exporters' formulas apply unchanged, or refuses (ResidualRefused, exit 3) when that
+cannot be done exactly:
+
+* no provenance (older files, other tools): the readings are taken as the firmware's raw input, as before; except
+  an older flight calibration of a DataFlash or ULog log, whose readings already had an orientation the file does
+  not record: its rotation is not written (its cost is checked like any rotation loss).
+* ArduPilot log: the DataFlash reader undoes the offsets and matrix but not the rotation, so its readings are
+  ``R_cur s`` (body axes after COMPASS_ORIENTn). A calibration without rotation (frame sensor) acts in exactly the
+  axes ArduPilot corrects in: used as it is, orientation kept. One with a rotation, of an external compass, is
+  composed with the current orientation: ``W_s = W R_cur``, ``o_s = R_cur^T o`` (exact); of an internal compass
+  (COMPASS_EXTERNn = 0, rotated by AHRS_ORIENTATION) the rotation cannot go into COMPASS_ORIENTn: its cost is checked
+  like any other rotation loss.
+* PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
+  accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
+  SENS_BOARD_*_OFF acts on both alike and cancels).
+* PX4 data with the onboard calibration already applied (``vehicle_magnetometer``, pre-1.11 ``sensor_mag``): the fit
+  is a residual on top of CAL_MAGn_* in a frame the log does not fully record (board rotation and levelling), so it
+  is refused rather than written as if it were the full calibration.
+* anything else (CSV, ROS bag, simulation): the sensor's own axes are the firmware's input; an ``--axes`` mapping A
+  used when calibrating becomes part of the rotation: ``W_s = W A``, ``o_s = A^T o``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..data.axes import parse_axes
+from ..data.calibration import Calibration
+from ..core.errors import ExportError
+from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
+from ..data.provenance import read_provenance
+
+_BY_VALUE = {o.value: o for o in ORIENTATIONS}
+#: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
+_LOG_FORMATS = ("dataflash", "bin", "ulog", "ulg")
+_BY_VALUE_ARDUPILOT = {**_BY_VALUE, **{o.value: o for o in ARDUPILOT_EXTRA}}
+
+
+class ResidualRefused(ExportError):
+    """The calibration cannot be composed exactly into the firmware's parameters: a refusal (exit 3)."""
+
+    exit_code = 3
+
+
+@dataclass(frozen=True)
+class FirmwareInput:
+    """A calibration of the firmware's raw readings, and whether its rotation goes into the orientation parameter."""
+
+    cal: Calibration
+    rotatable: bool
+    fixed_reason: str = ""                 # why the rotation cannot be written, when it cannot
+    recorded_instance: int | None = None   # in the export's numbering (ArduPilot 1-based, PX4 slot)
+    notes: list[str] = field(default_factory=list)
+
+
+def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
+    try:
+        return table[int(value)].matrix
+    except (KeyError, TypeError, ValueError):
+        raise ResidualRefused(f"the log's {what} is {value!r}, which is not an orientation of the shared enum "
+                              f"(custom rotations {CUSTOM_ARDUPILOT - 1}..{CUSTOM_ARDUPILOT + 1} keep their angles "
+                              "in parameters the log's compass set does not hold); record with a standard "
+                              "orientation or calibrate a CSV of the raw sensor") from None
+
+
+def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -> Calibration:
+    """W' = left W right, o' = right^T o, c' = right^T c (right orthogonal): the same correction of raw
+    s = right^T m, interference coefficients included."""
+    meta = {**cal.metadata, "composed_for_export": what}
+    interference = cal.interference
+    if interference is not None:
+        c = right.T @ np.asarray(interference["coefficients"], dtype=np.float64)
+        interference = {**interference, "coefficients": c.tolist()}
+    return replace(cal, matrix=left @ cal.matrix @ right, offset=right.T @ cal.offset, covariance=None,
+                   metadata=meta, interference=interference)
+
+
+def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
+    """``cal`` for ``autopilot``'s raw input (see the module docstring); ResidualRefused when not exact."""
+    prov = read_provenance(cal.metadata)
+    has_rotation = cal.frame == "accelerometer"
+    flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
+    if prov is None and isinstance(flight, dict) and str(flight.get("format", "")).lower() in _LOG_FORMATS:
+        # an older flight file: a log's readings already carry the orientation (ArduPilot COMPASS_ORIENTn, or
+        # AHRS_ORIENTATION for an internal compass; PX4 SENS_BOARD_ROT) that the file does not record
+        return FirmwareInput(cal, False, "the calibration file does not record the log's orientation parameters "
+                                         "(COMPASS_ORIENTn / COMPASS_EXTERNn, SENS_BOARD_ROT), so the rotation its "
+                                         "readings already had is unknown (an internal ArduPilot compass follows "
+                                         "AHRS_ORIENTATION, not COMPASS_ORIENTn)")
+    if prov is None:
+        return FirmwareInput(cal, has_rotation, "the calibration's frame is 'sensor' (no rotation was determined)")
+    source = prov.get("autopilot")
+    if prov.get("onboard_calibration_applied"):
+        raise ResidualRefused(
+            f"the calibration was fitted to {source or 'autopilot'} readings that already had the onboard "
+            "calibration applied: it is a residual on top of the stored parameters, in a frame the log does not "
+            "fully record (board rotation, levelling), so it cannot be written as the full calibration; record raw "
+            "readings (PX4 1.11+ logs sensor_mag) and calibrate those, or use the residual with --format c/json")
+    mag_axes, accel_axes = (prov.get("axes") or {}).get("mag", "frd"), (prov.get("axes") or {}).get("accel", "frd")
+    a_mag = parse_axes(mag_axes, allow_left_handed=True)
+    if source is None:
+        identity = np.allclose(a_mag, np.eye(3))
+        if identity:
+            return FirmwareInput(cal, has_rotation, "the calibration's frame is 'sensor' (no rotation was determined)")
+        note = (f"the readings were mapped with --axes {mag_axes}: the sensor's own axes are the firmware's input, so "
+                "that mapping is part of the orientation written")
+        return FirmwareInput(_composed(cal, np.eye(3), a_mag, f"axes {mag_axes}"), True, notes=[note])
+    if source != autopilot:
+        raise ResidualRefused(f"the calibration was fitted to a {source} log, whose readings are in {source}'s "
+                              f"frames and units; export it with --format {source}, or recalibrate from a "
+                              f"{autopilot} log")
+    if not (np.allclose(a_mag, np.eye(3)) and np.allclose(parse_axes(accel_axes, allow_left_handed=True), np.eye(3))):
+        raise ResidualRefused(f"the {source} log was read with --axes {mag_axes} / --accel-axes {accel_axes}; the "
+                              "log's axes are the autopilot's own, so its parameters would act in other axes: "
+                              "recalibrate without --axes")
+    onboard = prov.get("onboard_parameters") or {}
+    if autopilot == "ardupilot":
+        inst = prov.get("instance")
+        recorded = None if inst is None else int(inst) + 1
+        if not has_rotation:
+            return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)",
+                                 recorded)
+        sfx = "" if recorded in (None, 1) else str(recorded)
+        extern = onboard.get(f"COMPASS_EXTERN{sfx}")
+        if extern is None or f"COMPASS_ORIENT{sfx}" not in onboard:
+            raise ResidualRefused(f"the log does not record COMPASS_EXTERN{sfx} / COMPASS_ORIENT{sfx}, so the rotation "
+                                  "its readings already have is unknown; calibrate without the accelerometer's "
+                                  "rotation (--no-accel) or from a log that has them")
+        if int(extern) == 0:
+            return FirmwareInput(cal, False, f"an internal compass (COMPASS_EXTERN{sfx} = 0) follows "
+                                             "AHRS_ORIENTATION, not COMPASS_ORIENT", recorded)
+        r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
+        return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {int(onboard[f'COMPASS_ORIENT{sfx}'])}"),
+                             True, recorded_instance=recorded)
+    # px4: raw sensor_mag, paired with raw sensor_accel
+    recorded = prov.get("calibration_slot")
+    if not has_rotation:
+        return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded)
+    board = prov.get("board_rotation")
+    if board is None:
+        raise ResidualRefused("the log does not record SENS_BOARD_ROT, the rotation PX4 applies to the raw "
+                              "accelerometer the rotation was fitted against; calibrate with --no-accel or from a "
+                              "log that has it")
+    r_board = _enum_matrix(board, "SENS_BOARD_ROT")
+    return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {int(board)}"), True,
+                         recorded_instance=recorded)

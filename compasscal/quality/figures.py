@@ -1,0 +1,218 @@
+"""Quality figures: what the data support. Field-strength scatter, sphere coverage with the missing orientations
+named, parameter uncertainty and the heading error it predicts, and the matrix's condition."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.rotations import R_body_to_ned_from_euler, rot_z
+from ..core.limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
+from ..core.units import unit_to_ut, units_hint
+
+#: number of equal-area cells the unit sphere is divided into for coverage
+COVERAGE_CELLS = 100
+#: a cell counts as covered when it holds at least this many samples
+COVERAGE_MIN_SAMPLES = 1
+
+
+def fibonacci_sphere(n: int = COVERAGE_CELLS) -> np.ndarray:
+    """Centres of ``n`` nearly equal-area cells (a Fibonacci lattice); a direction belongs to the nearest centre."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5.0 ** 0.5) * i
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
+
+
+_CELLS = fibonacci_sphere()
+_CHUNK = 65536
+
+
+def cell_index(directions: np.ndarray) -> np.ndarray:
+    """Coverage cell of each direction (N, 3); NaN rows get -1."""
+    directions = np.asarray(directions, dtype=np.float64)
+    norm = np.linalg.norm(directions, axis=1, keepdims=True)
+    ok = np.isfinite(norm[:, 0]) & (norm[:, 0] > 0)
+    out = np.full(directions.shape[0], -1, dtype=np.int64)
+    rows = np.flatnonzero(ok)
+    cells = _CELLS.T.astype(np.float32)
+    for start in range(0, rows.size, _CHUNK):  # chunks: a (N, 100) product for 1e6 samples would be 800 MB
+        idx = rows[start:start + _CHUNK]
+        out[idx] = np.argmax((directions[idx] / norm[idx]).astype(np.float32) @ cells, axis=1)
+    return out
+
+
+def cell_counts(directions: np.ndarray) -> np.ndarray:
+    idx = cell_index(directions)
+    return np.bincount(idx[idx >= 0], minlength=COVERAGE_CELLS)
+
+
+#: attitude names for gravity directions in the body frame (FRD): where "down" points in body axes
+_GRAVITY_NAMES = {
+    (1, 0, 0): "nose down", (-1, 0, 0): "nose up", (0, 1, 0): "right side down", (0, -1, 0): "left side down",
+    (0, 0, 1): "level", (0, 0, -1): "upside down",
+}
+_AXIS_NAMES = {(1, 0, 0): "+x", (-1, 0, 0): "-x", (0, 1, 0): "+y", (0, -1, 0): "-y", (0, 0, 1): "+z",
+               (0, 0, -1): "-z"}
+
+
+def _region_names(missing_cells: np.ndarray, names: dict) -> list[str]:
+    """Name the missing cells by the nearest of the six axis directions, largest gap first."""
+    if missing_cells.size == 0:
+        return []
+    keys = list(names)
+    axes = np.array(keys, dtype=np.float64)
+    nearest = np.argmax(_CELLS[missing_cells] @ axes.T, axis=1)
+    counts = np.bincount(nearest, minlength=len(keys))
+    # a region is reported missing when most of the cells around its axis are empty (~100/6 cells each) and the
+    # cell on the axis itself is (a level turn covers "level" though most of that region's cells stay empty)
+    per_axis = np.bincount(np.argmax(_CELLS @ axes.T, axis=1), minlength=len(keys))
+    centre_empty = np.isin(np.argmax(axes @ _CELLS.T, axis=1), missing_cells)
+    order = np.argsort(-counts / per_axis)
+    return [names[keys[k]] for k in order if counts[k] >= 0.5 * per_axis[k] and centre_empty[k]]
+
+
+@dataclass(frozen=True)
+class Coverage:
+    #: share of the ~100 equal-area cells of the sphere hit by the calibrated field direction (0..1)
+    field_fraction: float
+    field_counts: np.ndarray
+    #: regions of field directions (body axes) never visited, e.g. "+z"
+    missing_field_regions: list[str]
+    #: the same for gravity directions, when an accelerometer is present
+    gravity_fraction: float | None
+    missing_attitudes: list[str]
+    #: tilt range seen by the accelerometer (deg), None without one
+    max_tilt_deg: float | None
+
+    def to_dict(self) -> dict:
+        return {"field_coverage_pct": 100 * self.field_fraction,
+                "missing_field_directions": self.missing_field_regions,
+                "attitude_coverage_pct": None if self.gravity_fraction is None else 100 * self.gravity_fraction,
+                "missing_attitudes": self.missing_attitudes, "max_tilt_deg": self.max_tilt_deg}
+
+
+def coverage(field_body: np.ndarray, accel: np.ndarray | None = None) -> Coverage:
+    """Coverage of field directions (and of gravity directions when ``accel`` is given)."""
+    counts = cell_counts(field_body)
+    missing = np.flatnonzero(counts < COVERAGE_MIN_SAMPLES)
+    g_frac = None
+    attitudes: list[str] = []
+    max_tilt = None
+    if accel is not None and np.isfinite(accel).all(axis=1).any():
+        down = -np.asarray(accel)  # specific force points up; gravity (down) is its negative
+        g_counts = cell_counts(down)
+        g_frac = float(np.mean(g_counts >= COVERAGE_MIN_SAMPLES))
+        attitudes = _region_names(np.flatnonzero(g_counts < COVERAGE_MIN_SAMPLES), _GRAVITY_NAMES)
+        ok = np.isfinite(down).all(axis=1)
+        unit = down[ok] / np.linalg.norm(down[ok], axis=1, keepdims=True)
+        max_tilt = float(np.degrees(np.arccos(np.clip(unit[:, 2].min(), -1, 1))))
+    return Coverage(field_fraction=float(np.mean(counts >= COVERAGE_MIN_SAMPLES)), field_counts=counts,
+                    missing_field_regions=_region_names(missing, _AXIS_NAMES), gravity_fraction=g_frac,
+                    missing_attitudes=attitudes, max_tilt_deg=max_tilt)
+
+
+def field_scatter_pct(radius: np.ndarray, field_strength: float) -> float:
+    """Std of |b| (``radius``, the calibrated field's magnitude per sample) in % of the field strength: how far
+    the calibrated cloud is from a sphere."""
+    return float(100.0 * np.std(radius) / field_strength)
+
+
+def matrix_condition(matrix: np.ndarray) -> dict:
+    sv = np.linalg.svd(matrix, compute_uv=False)
+    det = float(np.linalg.det(matrix))
+    sym = (matrix + matrix.T) / 2
+    return {"condition_number": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+            "determinant": det, "determinant_sign": int(np.sign(det)),
+            "symmetric_part_positive_definite": bool(np.all(np.linalg.eigvalsh(sym) > 0))}
+
+
+def judge_matrix(offset: np.ndarray, matrix: np.ndarray, field_strength: float, units: str, *,
+                 max_condition: float, symmetric: bool = False) -> tuple[list[str], dict]:
+    """The plausibility of a calibration (o, W, F) whatever produced it: finite, det W > 0, condition number of W
+    at most ``max_condition`` (real soft iron stays well below 3:1), (symmetric part) positive definite when
+    ``symmetric``, and -- in physical units -- the field the fit sees, ``F / det(W)^(1/3)``, within Earth's range.
+
+    Returns the problems as phrases (the caller adds what to do) and the figures (``matrix_condition`` and the
+    fitted radius)."""
+    figures: dict = {}
+    W = np.asarray(matrix, dtype=np.float64)
+    if not (np.all(np.isfinite(W)) and np.all(np.isfinite(offset))):
+        return ["the fit did not converge to finite numbers"], figures
+    figures.update(matrix_condition(W))
+    problems: list[str] = []
+    if figures["determinant"] <= 0:
+        problems.append("the fitted matrix has a non-positive determinant (a negated or collapsed solution)")
+    if symmetric and not figures["symmetric_part_positive_definite"]:
+        problems.append("the fitted matrix is not positive definite")
+    if figures["condition_number"] > max_condition:
+        problems.append(f"the fitted matrix is near-singular (condition number {figures['condition_number']:.3g} > "
+                        f"{max_condition:g}; a degenerate fit looks perfect but is wrong)")
+    if figures["determinant"] > 0:
+        radius = field_strength / figures["determinant"] ** (1.0 / 3.0)
+        figures["fitted_radius"] = radius
+        to_ut = unit_to_ut(units)
+        if to_ut is not None:
+            figures["fitted_radius_uT"] = radius * to_ut
+            if not EARTH_FIELD_UT[0] <= radius * to_ut <= EARTH_FIELD_UT[1]:
+                problems.append(f"implausible field strength {radius * to_ut:.1f} uT (Earth's field is "
+                                f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units or magnetic "
+                                "disturbances near the sensor" + units_hint(radius, units))
+    return problems, figures
+
+
+#: tilt used for the "tilted" predicted heading error
+PREDICTION_TILT_DEG = 30.0
+
+
+def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: float, tilt_deg: float,
+                           n_yaw: int = 72, n_tilt_dir: int = 8) -> np.ndarray:
+    """d(heading, rad)/d(offset, W row-major) at attitudes over 360 deg of yaw, shape (n_att, 12).
+
+    The offset itself does not enter: the error is linear in its deviation whatever its value.
+
+    Attitudes: every yaw, and at ``tilt_deg`` every tilt direction. The true field is b = F (cos dip, 0, sin dip)
+    rotated into the body; calibrated b' = W (m - o) with m = W^-1 b + o, so db' = dW W^-1 b - W do.
+    """
+    yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
+    if tilt_deg == 0:
+        pitch = roll = np.zeros(1)
+    else:
+        a = np.arange(n_tilt_dir) * 2 * np.pi / n_tilt_dir
+        pitch, roll = np.radians(tilt_deg) * np.cos(a), np.radians(tilt_deg) * np.sin(a)
+    Y, P = np.meshgrid(yaw, pitch, indexing="ij")
+    _, Rr = np.meshgrid(yaw, roll, indexing="ij")
+    R = R_body_to_ned_from_euler(Y.ravel(), P.ravel(), Rr.ravel())
+    dip = np.radians(dip_deg)
+    b_ned = field_strength * np.array([np.cos(dip), 0.0, np.sin(dip)])
+    b_body = np.einsum("nji,j->ni", R, b_ned)
+    # level frame: remove yaw only, h = Rz(yaw)^T R b = Ry(pitch) Rx(roll) b
+    R_level = np.einsum("nji,njk->nik", rot_z(Y.ravel()), R)
+    h = np.einsum("nij,nj->ni", R_level, b_body)
+    H2 = h[:, 0] ** 2 + h[:, 1] ** 2
+    # psi = atan2(-h_y, h_x): d psi = (h_y dh_x - h_x dh_y) / H^2
+    dpsi_dh = np.stack([h[:, 1], -h[:, 0], np.zeros_like(H2)], 1) / H2[:, None]
+    dpsi_db = np.einsum("ni,nij->nj", dpsi_dh, R_level)
+    raw_centred = np.linalg.solve(matrix, b_body.T).T  # W^-1 b
+    grad_o = -dpsi_db @ matrix
+    grad_W = np.einsum("ni,nj->nij", dpsi_db, raw_centred).reshape(-1, 9)
+    return np.concatenate([grad_o, grad_W], 1)
+
+
+def predicted_heading_error_deg(matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
+                                dip_deg: float | None = None) -> dict:
+    """Worst 1-sigma heading error over 360 deg of yaw that the parameter covariance predicts, level and tilted.
+
+    The offset's value does not enter (the error is linear in its deviation), only its covariance."""
+    if covariance is None:
+        return {"level": None, "tilt30": None, "dip_deg_assumed": dip_deg}
+    dip = DEFAULT_DIP_DEG if dip_deg is None else dip_deg
+    out = {}
+    for key, tilt in (("level", 0.0), ("tilt30", PREDICTION_TILT_DEG)):
+        g = heading_error_gradient(matrix, field_strength, dip, tilt)
+        var = np.einsum("ni,ij,nj->n", g, covariance, g)
+        out[key] = float(np.degrees(np.sqrt(np.max(np.clip(var, 0, None)))))
+    out["dip_deg_assumed"] = float(dip)
+    return out

@@ -1,0 +1,111 @@
+"""The calibration's numbers as a compact terminal table (the report shows the same numbers as a page)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..data.calibration import Calibration, PredictedHeadingError
+from ..geometry.orientations import classify_matrix
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float) and not np.isfinite(value):
+        return "inf"
+    return f"{value:.{digits}g}"
+
+
+def mounting_text(matrix) -> str:
+    """The rotation W holds (magnetometer -> accelerometer/body axes) and the autopilot orientation nearest it."""
+    info = classify_matrix(matrix)
+    if info.reflection:
+        return info.describe()
+    return (f"{info.angle_deg:.2f} deg; nearest autopilot orientation {info.nearest.label} "
+            f"(COMPASS_ORIENT / CAL_MAGn_ROT), {info.residual_deg:.2f} deg from it")
+
+
+def _prediction_parts(pred: PredictedHeadingError) -> str:
+    """The parts of the predicted heading error (tilted, else level), each 1 sigma, for the summary."""
+    key = "tilt30" if pred.get("tilt30_from_parameters") is not None else "level"
+    labels = ((f"{key}_from_parameters", "parameters"),
+              (f"{key}_from_measured_rotation", "gyro-measured mag-to-body rotation"),
+              ("from_model_misfit", "model misfit"), ("from_residual_beyond_noise", "residual beyond the noise"),
+              ("from_input_misfit", "the input's own misfit"), ("from_lag", "uncompensated timing lag"))
+    text = [f"{label} {pred[k]:.2f} deg" for k, label in labels if pred.get(k) is not None]
+    if pred.get("unpredicted"):
+        text.append("not predicted: " + "; ".join(pred["unpredicted"]))
+    return ", ".join(text)
+
+
+def format_calibration(cal: Calibration) -> str:
+    """Offset, matrix (with 1-sigma uncertainties), field strength and every quality figure and warning."""
+    q = cal.quality
+    o_std = cal.offset_std
+    W_std = cal.matrix_std
+    samples = "?" if q.n_samples is None else q.n_samples
+    lines = [f"model {cal.model}  (frame: {cal.frame}, units: {cal.units}, samples: {samples})"]
+    lines.append("offset o (calibrated = W @ (raw - o)):")
+    for i, axis in enumerate("xyz"):
+        pm = f" +- {_fmt(float(o_std[i]), 2)}" if o_std is not None else ""
+        lines.append(f"  {axis}: {cal.offset[i]: .6g}{pm}")
+    lines.append("matrix W:")
+    for i in range(3):
+        row = "  ".join(f"{cal.matrix[i, j]: .6f}" for j in range(3))
+        pm = ("   +- " + " ".join(f"{W_std[i, j]:.1e}" for j in range(3))) if W_std is not None else ""
+        lines.append(f"  [{row}]{pm}")
+    lines.append(f"field strength: {_fmt(cal.field_strength, 6)} {cal.units}")
+    pred = q.prediction
+    rows = [
+        ("field-strength scatter", f"{_fmt(q.field_scatter_pct, 3)} % of F"),
+        ("sphere coverage (field)", f"{_fmt(q.field_coverage_pct, 3)} % of cells"),
+        ("attitude coverage", "n/a" if q.attitude_coverage_pct is None
+         else f"{_fmt(q.attitude_coverage_pct, 3)} % of cells"),
+        ("predicted heading error", f"{_fmt(pred.level, 2)} deg level, {_fmt(pred.tilt30, 2)} deg "
+                                    "at 30 deg tilt (1 sigma, worst over yaw)"),
+        ("matrix condition", f"{_fmt(q.condition_number, 4)}, determinant {_fmt(q.determinant, 4)}"),
+        ("noise (radial residual)", f"{_fmt(q.noise_std, 3)} {cal.units}"),
+    ]
+    parts = _prediction_parts(pred)
+    at = next(i for i, r in enumerate(rows) if r[0] == "predicted heading error") + 1
+    assumed = pred.get("assumed") or {}
+    if assumed.get("level") is not None:  # stated apart: assumed, not predicted, not limited
+        rows.insert(at, ("  assumed, not predicted", f"{assumed['term']}: {assumed['misalignment_prior_deg']:g} deg per "
+                                                     f"axis would add up to {_fmt(assumed['level'], 2)} deg level "
+                                                     f"({_fmt(assumed.get('level_with_assumed'), 2)} deg with it); "
+                                                     f"to measure it: {assumed['how_to_measure']}"))
+    if parts:  # right below the figure it splits
+        rows.insert(at, ("  of which", parts))
+    if q.mag_lag_measured_s is not None:
+        lag = q.mag_lag_measured_s
+        rows.append(("magnetometer timing", f"{'lags' if lag < 0 else 'leads'} the gyro by {1e3 * abs(lag):.1f} ms; "
+                                            + ("compensated (resampled and refitted; quality mag_lag_s)"
+                                               if q.mag_lag_s is not None else "not significant (below a quarter "
+                                               "sample or 3 standard errors): not compensated")))
+    check = q.identity_check
+    if check:
+        rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "
+                                                f"{check['scatter_identity_pct']:.3g} % as logged"
+                                                + (": input returned unchanged" if check["keep_input"] else "")))
+    if q.covariance_inflation is not None and q.covariance_inflation > 1.0:
+        rows.append(("residual correlation", f"lag-1 {q.residual_lag1_autocorrelation or 0.0:.2f}: uncertainties "
+                                             f"widened x{q.covariance_inflation ** 0.5:.2f} (fewer independent "
+                                             "samples than recorded)"))
+    axes = (cal.metadata or {}).get("input_axes") or {}
+    if axes and (axes.get("mag"), axes.get("accel")) != ("frd", "frd"):
+        rows.append(("input axes", f"magnetometer {axes.get('mag')}, accelerometer {axes.get('accel')} "
+                                   "(mapped to body FRD; --axes / --accel-axes)"))
+    if cal.frame == "accelerometer":
+        rows.append(("mounting rotation", mounting_text(cal.matrix)))
+    if q.dip_deg is not None:
+        rows.append(("dip angle", f"{_fmt(q.dip_deg, 4)} deg"))
+    if q.missing_attitudes:
+        rows.append(("missing attitudes", ", ".join(q.missing_attitudes)))
+    elif q.missing_field_directions:
+        rows.append(("missing field directions", ", ".join(q.missing_field_directions)))
+    if q.dropped:
+        rows.append(("dropped samples", ", ".join(f"{v} {k}" for k, v in q.dropped.items())))
+    width = max(len(k) for k, _ in rows)
+    lines += [f"{k:<{width}}  {v}" for k, v in rows]
+    lines += [f"warning: {w}" for w in cal.warnings]
+    return "\n".join(lines)

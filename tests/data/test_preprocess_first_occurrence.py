@@ -1,0 +1,36 @@
+"""preprocess.first_occurrence: exactly what np.unique(axis=0) says, on rows with repeats, -0.0, NaN and a forced
+hash collision."""
+
+import numpy as np
+import pytest
+
+from compasscal.data import preprocess
+from compasscal.data.preprocess import first_occurrence
+
+
+def reference(rows: np.ndarray) -> np.ndarray:
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.ravel()]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_matches_numpy_unique(seed):
+    rng = np.random.default_rng(seed)
+    base = rng.integers(-3, 4, size=(400, 4)).astype(float)      # few distinct values: many repeats
+    rows = base[rng.integers(0, 400, 3000)]
+    rows[rng.random(rows.shape) < 0.05] *= -1.0                   # -0.0 where a zero was flipped
+    got = first_occurrence(rows)
+    assert np.array_equal(got, reference(rows))
+    assert np.all(got <= np.arange(len(rows)))
+
+
+def test_nan_rows_equal_only_themselves():
+    rows = np.array([[1.0, np.nan], [1.0, np.nan], [2.0, 3.0], [2.0, 3.0], [0.0, -0.0], [-0.0, 0.0]])
+    assert first_occurrence(rows).tolist() == [0, 1, 2, 2, 4, 4]
+    assert first_occurrence(rows).tolist() == reference(rows).tolist()
+
+
+def test_hash_collision_takes_the_exact_path(monkeypatch):
+    monkeypatch.setattr(preprocess, "_HASH_MULTIPLIER", np.uint64(0))   # every row hashes alike
+    rows = np.array([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [5.0, 6.0], [3.0, 4.0]])
+    assert first_occurrence(rows).tolist() == [0, 1, 0, 3, 1]

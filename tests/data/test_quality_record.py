@@ -1,0 +1,108 @@
+"""The typed figures of a calibration: the file keeps its keys, old files load, unknown keys survive."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compasscal.data.calibration import Calibration, CalibrationQuality, Frame, Model, PredictedHeadingError
+from compasscal.core.errors import CalibrationFileError
+
+DATA = Path(__file__).resolve().parent / "fixtures"
+#: files written by compasscal before the figures were typed (an auto full-accel fit, a magnetometer-only full fit)
+OLD_FILES = ("compasscal1_auto_v0.json", "compasscal1_full_v0.json")
+
+
+def _without_nulls(value):
+    """The document with null entries taken out (a figure that is None is not written)."""
+    if isinstance(value, dict):
+        return {k: _without_nulls(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_without_nulls(v) for v in value]
+    return value
+
+
+@pytest.mark.parametrize("name", OLD_FILES)
+def test_a_file_of_the_previous_version_loads_and_writes_the_same_figures(name, tmp_path):
+    old = json.loads((DATA / name).read_text())
+    cal = Calibration.load(DATA / name)
+    assert isinstance(cal.quality, CalibrationQuality) and cal.quality.extra == {}  # every key of it is known
+    new = json.loads(cal.to_json())
+    pred = new["quality"]["predicted_heading_error_deg"]
+    assert "level" in pred and "tilt30" in pred
+    assert _without_nulls(new["quality"]) == _without_nulls(old["quality"])
+    for key in ("offset", "matrix", "field_strength", "units", "model", "frame", "covariance", "warnings"):
+        assert new[key] == old[key]
+
+
+def test_attributes_are_typed_values():
+    cal = Calibration.load(DATA / OLD_FILES[0])
+    q = cal.quality
+    assert cal.model == Model.FULL_ACCEL == "full-accel" and cal.frame is Frame.ACCELEROMETER
+    assert isinstance(q.n_samples, int) and isinstance(q.field_scatter_pct, float)
+    assert isinstance(q.missing_field_directions, tuple)
+    assert isinstance(q.predicted_heading_error_deg, PredictedHeadingError)
+    assert q.prediction.level is not None and q.prediction.level <= q.prediction.worst
+    # the file's keys still reach the same values
+    assert q["field_scatter_pct"] == q.field_scatter_pct == q.get("field_scatter_pct")
+    assert q["predicted_heading_error_deg"]["tilt30"] == q.prediction.tilt30
+
+
+def test_unknown_keys_of_other_versions_are_kept(tmp_path):
+    data = json.loads((DATA / OLD_FILES[1]).read_text())
+    data["quality"]["figure_of_a_later_version"] = {"deg": 1.5}
+    data["quality"]["predicted_heading_error_deg"]["from_a_new_part"] = 0.25
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(data))
+    cal = Calibration.load(path)
+    assert cal.quality.extra == {"figure_of_a_later_version": {"deg": 1.5}}
+    assert cal.quality.prediction.extra == {"from_a_new_part": 0.25}
+    assert "figure_of_a_later_version" in cal.quality and cal.quality["figure_of_a_later_version"]["deg"] == 1.5
+    again = json.loads(cal.to_json())["quality"]
+    assert again["figure_of_a_later_version"] == {"deg": 1.5}
+    assert again["predicted_heading_error_deg"]["from_a_new_part"] == 0.25
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("n_samples", "many", "whole number"), ("n_samples", 12.5, "whole number"),
+    ("missing_attitudes", "level", "list"), ("model_requested", 3, "text"),
+    ("symmetric_part_positive_definite", 1, "true or false"), ("field_scatter_pct", True, "number"),
+])
+def test_a_figure_of_the_wrong_kind_is_refused_by_name(tmp_path, key, value, words):
+    data = json.loads((DATA / OLD_FILES[1]).read_text())
+    data["quality"][key] = value
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(CalibrationFileError, match=rf"quality\.{key}.*{words}"):
+        Calibration.load(path)
+
+
+def test_a_dict_built_in_code_becomes_the_record_and_none_is_not_written():
+    q = CalibrationQuality.from_dict({"field_scatter_pct": np.float64(0.5), "n_samples": np.int64(10),
+                                      "offset_std": np.array([0.1, 0.2, 0.3]), "mag_lag_s": None,
+                                      "predicted_heading_error_deg": {"level": None, "tilt30": 1.0}})
+    assert type(q.field_scatter_pct) is float and type(q.n_samples) is int
+    np.testing.assert_array_equal(q.offset_std, [0.1, 0.2, 0.3])
+    out = q.to_dict()
+    assert "mag_lag_s" not in out and out["predicted_heading_error_deg"] == {"level": None, "tilt30": 1.0}
+    assert out["offset_std"] == [0.1, 0.2, 0.3]
+    assert CalibrationQuality.from_dict(out) == q
+    assert q.replace(field_scatter_pct=1.0).field_scatter_pct == 1.0 and q.field_scatter_pct == 0.5
+
+
+def test_non_finite_figures_are_written_as_null():
+    q = CalibrationQuality(noise_std=math.inf, condition_number=float("nan"))
+    assert q.to_dict() == {"noise_std": None, "condition_number": None}
+
+
+def test_frames_and_models_are_their_strings_in_json():
+    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="sphere",
+                      frame="sensor")
+    assert cal.model is Model.SPHERE and cal.frame is Frame.SENSOR and cal.frame == "sensor"
+    doc = json.loads(cal.to_json())
+    assert doc["model"] == "sphere" and doc["frame"] == "sensor"
+    vehicle = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT",
+                          model="vehicle-paper")
+    assert vehicle.model == "vehicle-paper" and not isinstance(vehicle.model, Model)

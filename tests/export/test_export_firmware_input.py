@@ -1,0 +1,179 @@
+"""Provenance: export composes a calibration with what its readings had already been through, or refuses."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compasscal.data.calibration import Calibration
+from compasscal.export import ExportOptions, ResidualRefused, export_calibration
+from compasscal.data.provenance import provenance_from_recording, read_provenance
+from compasscal.data.recording import GpsFix, Recording
+from _support.export_helpers import make_cal, rel_diff
+from _support.shared_data import shared_data
+from test_export_ardupilot import load_param_file
+from test_export_mounting import ARDUPILOT_ROTATE, ardupilot_field, from_euler_f32, mounted, px4_field
+from test_export_px4 import load_qgc_params
+
+CUSTOM = ExportOptions(rotation="custom")
+
+
+def ardupilot_log_cal(cal, orient, extern=1, instance=0):
+    """``cal`` as if fitted to an ArduPilot log whose readings were already rotated by COMPASS_ORIENT ``orient``:
+    readings m = R_cur s, so the calibration of m is W R_cur^T, o -> R_cur o."""
+    r_cur = ARDUPILOT_ROTATE[orient]
+    sfx = "" if instance == 0 else str(instance + 1)
+    prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": instance, "reader_axes": "frd",
+            "axes": {"mag": "frd", "accel": "frd"}, "onboard_calibration_applied": False,
+            "onboard_parameters": {f"COMPASS_ORIENT{sfx}": orient, f"COMPASS_EXTERN{sfx}": extern}}
+    return make_cal(matrix=cal.matrix @ r_cur.T, offset=r_cur @ cal.offset, frame="accelerometer",
+                    quality={"dip_deg": 60.0}, metadata={"provenance": prov}), r_cur
+
+
+def test_ardupilot_log_is_composed_with_its_current_orientation(tmp_path):
+    sim, truth = mounted(181.0, 2.0, 92.0)
+    s_raw = sim.recording.mag                      # what the sensor gives ArduPilot's rotate_field
+    cal, r_cur = ardupilot_log_cal(truth, orient=2)  # logged with COMPASS_ORIENT = YAW_90
+    m = s_raw @ r_cur.T                            # what the DataFlash reader returns
+    export_calibration(cal, "ardupilot", tmp_path / "c.param", options=CUSTOM)
+    p = load_param_file(tmp_path / "c.param")
+    assert rel_diff(ardupilot_field(s_raw * 10, p), cal.apply(m) * 10) <= 2e-6
+    # the enum export names the orientation of the whole mounting, not of the residual on top of YAW_90
+    with pytest.raises(Exception, match="10 ROTATION_ROLL_180_YAW_90 nearest"):
+        export_calibration(cal, "ardupilot", tmp_path / "e.param")
+
+
+def test_ardupilot_log_defaults_to_the_recorded_compass(tmp_path):
+    sim, truth = mounted(0, 0, 90)
+    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1)
+    export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    p = load_param_file(tmp_path / "c.param")
+    assert p["COMPASS_ORIENT2"] == 2 and "COMPASS_OFS2_X" in p and "COMPASS_OFS_X" not in p
+
+
+def test_internal_ardupilot_compass_rotation_is_a_loss(tmp_path):
+    sim, truth = mounted(0, 0, 3.0)
+    cal, _ = ardupilot_log_cal(truth, orient=0, extern=0)
+    with pytest.raises(Exception, match="internal compass .*AHRS_ORIENTATION.*costs up to 3.000 deg"):
+        export_calibration(cal, "ardupilot", tmp_path / "i.param", options=CUSTOM)
+
+
+def test_px4_raw_log_is_composed_with_the_board_rotation(tmp_path):
+    sim, truth = mounted(180.0, 0, 93.0)
+    r_board = from_euler_f32(0, 0, 90)             # SENS_BOARD_ROT 2: raw sensor_accel = R_board^T body
+    prov = {"source_format": "ulog", "autopilot": "px4", "instance": 0, "calibration_slot": 1, "board_rotation": 2,
+            "reader_axes": "sensor", "axes": {"mag": "frd", "accel": "frd"}, "onboard_calibration_applied": False}
+    cal = make_cal(matrix=r_board.T @ truth.matrix, offset=truth.offset, frame="accelerometer",
+                   metadata={"provenance": prov})
+    export_calibration(cal, "px4", tmp_path / "p.params", options=CUSTOM)
+    q = load_qgc_params(tmp_path / "p.params")
+    raw = sim.recording.mag
+    assert q["CAL_MAG1_ROT"] == 100  # the recorded slot is the default
+    assert rel_diff(px4_field(raw * 0.01, q, 1), cal.apply(raw) @ r_board.T * 0.01) <= 2e-6
+
+
+def test_residual_and_cross_autopilot_refused(tmp_path):
+    applied = {"source_format": "ulog", "autopilot": "px4", "onboard_calibration_applied": True}
+    with pytest.raises(ResidualRefused, match="residual on top of the stored parameters") as err:
+        export_calibration(make_cal(metadata={"provenance": applied}), "px4", tmp_path / "r.params")
+    assert err.value.exit_code == 3 and not (tmp_path / "r.params").exists()
+    # the residual stays usable where it is applied to the same calibrated stream
+    export_calibration(make_cal(metadata={"provenance": applied}), "json", tmp_path / "r.json")
+    px4 = {"source_format": "ulog", "autopilot": "px4", "onboard_calibration_applied": False}
+    with pytest.raises(ResidualRefused, match="fitted to a px4 log"):
+        export_calibration(make_cal(metadata={"provenance": px4}), "ardupilot", tmp_path / "x.param")
+
+
+def test_axes_mapping_becomes_the_orientation(tmp_path):
+    # a CSV read with --axes flu (x fwd, y left, z up): the firmware reads the sensor's own axes, so the mapping
+    # is a rotation of 180 deg about x that COMPASS_ORIENT must carry
+    a = np.diag([1.0, -1.0, -1.0])
+    prov = {"source_format": "csv", "autopilot": None, "axes": {"mag": "flu", "accel": "flu"}}
+    cal = make_cal(metadata={"provenance": prov})
+    export_calibration(cal, "ardupilot", tmp_path / "f.param")
+    p = load_param_file(tmp_path / "f.param")
+    assert p["COMPASS_ORIENT"] == 8
+    s_raw = cal.invert(np.random.default_rng(1).normal(size=(200, 3)) * 20) @ a.T  # sensor-axis readings
+    assert rel_diff(ardupilot_field(s_raw * 10, p), cal.apply(s_raw @ a.T) * 10) <= 1e-6
+
+
+def test_provenance_from_a_recording_round_trips(tmp_path):
+    rec = Recording(mag=np.ones((3, 3)), units="mgauss", source="x.bin",
+                    gps=GpsFix(lat_deg=47.4, lon_deg=8.5, alt_km=0.4, time=np.datetime64("2026-03-01T10:00")),
+                    metadata={"format": "dataflash", "instance": 1, "axes": "frd",
+                              "onboard_calibration": {"autopilot": "ardupilot", "applied": False, "parameters": {
+                                  "COMPASS_ORIENT2": 4, "COMPASS_EXTERN2": 1, "COMPASS_OFS2_X": 10.0,
+                                  "COMPASS_OFS_X": 3.0, "COMPASS_DEV_ID2": 97539}}})
+    prov = provenance_from_recording(rec, {"mag": "frd", "accel": "frd"})
+    assert prov["autopilot"] == "ardupilot" and prov["instance"] == 1 and prov["device_id"] == 97539
+    assert prov["onboard_parameters"] == {"COMPASS_ORIENT2": 4, "COMPASS_EXTERN2": 1, "COMPASS_OFS2_X": 10.0,
+                                          "COMPASS_DEV_ID2": 97539}
+    assert prov["site"] == {"lat_deg": 47.4, "lon_deg": 8.5, "alt_km": 0.4, "date": "2026-03-01"}
+    path = tmp_path / "cal.json"
+    make_cal(metadata={"provenance": prov}).save(path)
+    assert read_provenance(Calibration.load(path).metadata) == prov
+    # a file without provenance still loads and exports as before
+    data = json.loads(path.read_text())
+    del data["provenance"]
+    path.write_text(json.dumps(data))
+    assert read_provenance(Calibration.load(path).metadata) is None
+
+
+def test_instance_all_writes_every_compass(tmp_path):
+    from compasscal.export import export_calibrations
+    from compasscal.cli.main import main as cli
+
+    _, truth = mounted(181.0, 2.0, 92.0)
+    first, _ = ardupilot_log_cal(truth, orient=2, instance=0)
+    second, _ = ardupilot_log_cal(truth, orient=10, instance=2)
+    export_calibrations([first, second], "ardupilot", tmp_path / "all.param", options=CUSTOM)
+    p = load_param_file(tmp_path / "all.param")
+    assert p["COMPASS_ORIENT"] == 101 and p["COMPASS_ORIENT3"] == 102   # two custom slots
+    assert {"CUST_ROT1_YAW", "CUST_ROT2_YAW", "COMPASS_OFS_X", "COMPASS_OFS3_X"} <= set(p)
+    with pytest.raises(Exception, match="same compass"):
+        export_calibrations([first, first], "ardupilot", tmp_path / "dup.param")
+    with pytest.raises(Exception, match="does not record which ardupilot compass"):
+        export_calibrations([first, make_cal()], "ardupilot", tmp_path / "none.param")
+    paths = []
+    for k, cal in enumerate((first, second)):
+        paths.append(str(tmp_path / f"c{k}.json"))
+        cal.save(paths[-1])
+    out = tmp_path / "cli.param"
+    assert cli(["export", *paths, "--format", "ardupilot", "--rotation", "custom", "--instance", "all", "-o",
+                str(out)]) == 0
+    assert load_param_file(out) == p
+    assert cli(["export", *paths, "--format", "ardupilot", "-o", str(out)]) == 2  # several files need 'all'
+
+
+def test_a_table_extracted_from_a_log_keeps_the_logs_provenance(tmp_path):
+    from compasscal.cli.main import main as cli
+    from compasscal.io import read_csv
+
+    out = tmp_path / "ap.csv"
+    assert cli(["extract", str(shared_data("logs/ardupilot_plane_test.BIN")), "--instance", "1", "-o", str(out)]) == 0
+    prov = provenance_from_recording(read_csv(out, units="mgauss"), {"mag": "frd", "accel": "frd"})
+    assert prov["source_format"] == "dataflash" and prov["autopilot"] == "ardupilot" and prov["instance"] == 1
+    assert prov["extracted_table"] == str(out) and prov["axes"] == {"mag": "x,y,z", "accel": "x,y,z"}
+    assert "COMPASS_ORIENT2" in prov["onboard_parameters"]
+    Path(f"{out}.meta.json").unlink()  # without the sidecar: a plain CSV
+    assert provenance_from_recording(read_csv(out, units="mgauss"))["source_format"] == "csv"
+
+
+def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
+    # a log whose compass was set to ArduPilot's PITCH_7 (41): composed with Ry(7), exported as the enum entry the
+    # whole mounting is nearest
+    _, truth = mounted(0, 0, 90)
+    r_cur = from_euler_f32(0, 7, 0)
+    prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": 0,
+            "onboard_parameters": {"COMPASS_ORIENT": 41, "COMPASS_EXTERN": 1}}
+    cal = make_cal(matrix=truth.matrix @ r_cur.T, offset=r_cur @ truth.offset, frame="accelerometer",
+                   metadata={"provenance": prov})
+    export_calibration(cal, "ardupilot", tmp_path / "p.param")
+    assert load_param_file(tmp_path / "p.param")["COMPASS_ORIENT"] == 2
+    prov["onboard_parameters"]["COMPASS_ORIENT"] = 38   # not orthonormal in ArduPilot: refused, not guessed
+    with pytest.raises(ResidualRefused, match="COMPASS_ORIENT is 38"):
+        export_calibration(make_cal(frame="accelerometer", metadata={"provenance": prov}), "ardupilot",
+                           tmp_path / "q.param")

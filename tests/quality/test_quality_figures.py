@@ -1,0 +1,81 @@
+import numpy as np
+
+from compasscal.quality import figures as quality
+from compasscal.simulation import field_ned
+from compasscal.geometry.rotations import R_body_to_ned_from_euler, random_rotation, rot_z
+
+
+def test_cells_are_nearly_equal_area(rng):
+    d = rng.normal(size=(400_000, 3))
+    counts = quality.cell_counts(d)
+    share = counts / counts.sum()
+    assert counts.size == quality.COVERAGE_CELLS
+    # Fibonacci cells are within ~10 % of 1/100 of the sphere each (random error here ~1.6 %)
+    assert share.min() > 0.0088 and share.max() < 0.0112
+
+
+def test_full_sphere_covered_and_hemisphere_gap_named(rng):
+    d = rng.normal(size=(20000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    full = quality.coverage(d)
+    assert full.field_fraction == 1.0 and full.missing_field_regions == []
+    upper = d[d[:, 2] < 0.2]  # nothing with the field along +z
+    cov = quality.coverage(upper)
+    assert 0.6 < cov.field_fraction < 0.75  # 60 % of the area, plus the cells the cut passes through
+    assert cov.missing_field_regions[0] == "+z"
+
+
+def test_missing_attitudes_named_from_gravity(rng):
+    R = random_rotation(rng, 5000)
+    accel = np.einsum("nji,j->ni", R, [0.0, 0.0, -9.81])
+    nose_down = -accel[:, 0] / 9.81 > 0.5  # gravity along body +x: nose pointing down
+    cov = quality.coverage(rng.normal(size=(int((~nose_down).sum()), 3)), accel[~nose_down])
+    assert cov.missing_attitudes == ["nose down"]
+
+
+def heading_from(b_cal, R):
+    """Tilt-compensated heading (rad) from calibrated body field and the true attitude."""
+    R_level = np.einsum("nji,njk->nik", rot_z(np.arctan2(R[:, 1, 0], R[:, 0, 0])), R)
+    h = np.einsum("nij,nj->ni", R_level, b_cal)
+    return np.arctan2(-h[:, 1], h[:, 0])
+
+
+def test_heading_gradient_matches_finite_differences(rng):
+    W = np.eye(3) + 0.05 * rng.normal(size=(3, 3))
+    o = rng.normal(size=3) * 20
+    F, dip = 50.0, 60.0
+    grad = quality.heading_error_gradient(W, F, dip, tilt_deg=30.0, n_yaw=12, n_tilt_dir=4)
+    # rebuild the same attitudes
+    yaw = np.radians(np.arange(12) * 30.0)
+    a = np.arange(4) * np.pi / 2
+    Y, P = np.meshgrid(yaw, np.radians(30) * np.cos(a), indexing="ij")
+    _, Rr = np.meshgrid(yaw, np.radians(30) * np.sin(a), indexing="ij")
+    R = R_body_to_ned_from_euler(Y.ravel(), P.ravel(), Rr.ravel())
+    b = np.einsum("nji,j->ni", R, field_ned(F, dip))
+    m = np.linalg.solve(W, b.T).T + o
+    eps = 1e-6
+    for k in range(12):
+        dp = np.zeros(12)
+        dp[k] = eps
+        o2, W2 = o + dp[:3], W + dp[3:].reshape(3, 3)
+        diff = heading_from((m - o2) @ W2.T, R) - heading_from((m - o) @ W.T, R)
+        dpsi = np.angle(np.exp(1j * diff)) / eps  # wrapped: headings near 180 deg jump by 2 pi
+        np.testing.assert_allclose(grad[:, k], dpsi, rtol=1e-4, atol=1e-8)
+
+
+def test_predicted_heading_error_scales_with_covariance():
+    W, o = np.eye(3), np.zeros(3)
+    cov = np.zeros((12, 12))
+    cov[:3, :3] = np.eye(3) * 0.1 ** 2  # 0.1 uT offset std per axis
+    pred = quality.predicted_heading_error_deg(W, cov, 50.0, 60.0)
+    # level: heading error = offset error across the horizontal field / H, H = 25 uT
+    assert abs(pred["level"] - np.degrees(0.1 / 25.0)) < 1e-9
+    pred4 = quality.predicted_heading_error_deg(W, 4 * cov, 50.0, 60.0)
+    assert abs(pred4["tilt30"] - 2 * pred["tilt30"]) < 1e-12
+    assert quality.predicted_heading_error_deg(W, None, 50.0)["level"] is None
+
+
+def test_matrix_condition_flags_negated_and_collapsed():
+    assert quality.matrix_condition(-np.eye(3))["determinant_sign"] == -1
+    c = quality.matrix_condition(np.diag([1.0, 1.0, 1e-9]))
+    assert c["condition_number"] > 1e8
