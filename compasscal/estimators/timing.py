@@ -203,8 +203,10 @@ def _box(t: np.ndarray, v: np.ndarray, window_s: float) -> np.ndarray:
     return out
 
 
-def _slope(t: np.ndarray, v: np.ndarray, at: np.ndarray, step_s: float) -> np.ndarray:
-    f = lambda x: np.column_stack([np.interp(x, t, v[:, j]) for j in range(v.shape[1])])  # noqa: E731
+def _slope(t: np.ndarray, columns: list[np.ndarray], at: np.ndarray, step_s: float) -> np.ndarray:
+    """Central-difference slope at ``at`` of the series whose components are ``columns`` (contiguous: np.interp
+    would copy a strided column on every call, 81 lags x 2 x 3 times per estimate)."""
+    f = lambda x: np.column_stack([np.interp(x, t, c) for c in columns])  # noqa: E731
     return (f(at + step_s) - f(at - step_s)) / (2 * step_s)
 
 
@@ -228,8 +230,9 @@ def derivative_lag(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, r
     if at.size < 10:
         return 0.0, 0.0, np.full(grid_s.size, np.nan)
     at = at[::max(1, math.ceil(at.size / DERIVATIVE_LAG_MAX_POINTS))]
-    d_ref = _slope(tr, ref[ok_r], at, step_s)
-    costs = np.array([float(np.mean(np.sum((_slope(tm, meas[ok_m], at + lag, step_s) - d_ref) ** 2, axis=1)))
+    d_ref = _slope(tr, [np.ascontiguousarray(c) for c in ref[ok_r].T], at, step_s)
+    meas_cols = [np.ascontiguousarray(c) for c in meas[ok_m].T]   # once, not once per lag
+    costs = np.array([float(np.mean(np.sum((_slope(tm, meas_cols, at + lag, step_s) - d_ref) ** 2, axis=1)))
                       for lag in grid_s])
     lag, gain, _ = grid_minimum(grid_s, costs)
     return lag, gain, costs

@@ -60,7 +60,7 @@ def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.n
     if t_att.size < 20:
         return 0.0, 0.0, 0
     f_att = np.column_stack([np.interp(t_att, samples.t_s, samples.field_ned[:, j]) for j in range(3)])
-    lag, gain, costs = derivative_lag(samples.t_s, calibrated, t_att, samples.attitude(t_att).inv().apply(f_att),
+    lag, gain, costs = derivative_lag(samples.t_s, calibrated, t_att, samples.attitude.rotate_to_body(t_att, f_att),
                                       LAG_GRID_S)
     return lag, gain, int(np.nanargmin(costs)) if np.isfinite(costs).any() else 0
 

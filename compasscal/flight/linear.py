@@ -55,20 +55,17 @@ def restriction(structure: str, m: int) -> tuple[np.ndarray, np.ndarray]:
 def moments(phi: np.ndarray, b: np.ndarray, w: np.ndarray, blocks: np.ndarray, n_blocks: int):
     """Per-block (G (K, m, m), H (K, m, 3), bb (K,), wsum (K,))."""
     m = phi.shape[1]
-    G = np.zeros((n_blocks, m, m))
-    H = np.zeros((n_blocks, m, 3))
-    bb = np.zeros(n_blocks)
+    # one product per block gives all three: [phi, b]^T diag(w) [phi, b] = [[G, H], [H^T, B]], bb = trace(B)
+    A = np.hstack([phi, b])
+    M = np.zeros((n_blocks, m + 3, m + 3))
     ws = np.zeros(n_blocks)
     # blocks are contiguous in time: slice rather than mask
     edges = np.searchsorted(blocks, np.arange(n_blocks + 1))
     for k in range(n_blocks):
         sl = slice(edges[k], edges[k + 1])
-        pw = phi[sl] * w[sl, None]
-        G[k] = pw.T @ phi[sl]
-        H[k] = pw.T @ b[sl]
-        bb[k] = float(np.sum(w[sl] * np.einsum("ij,ij->i", b[sl], b[sl])))
+        M[k] = (A[sl] * w[sl, None]).T @ A[sl]
         ws[k] = float(np.sum(w[sl]))
-    return G, H, bb, ws
+    return M[:, :m, :m], M[:, :m, m:], np.trace(M[:, m:, m:], axis1=1, axis2=2), ws
 
 
 def solve_moments(G: np.ndarray, H: np.ndarray, T: np.ndarray, t0: np.ndarray) -> np.ndarray:

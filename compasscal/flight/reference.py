@@ -17,8 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
-from .linear import restriction, theta_matrix
+from .linear import moments, restriction, theta_matrix
 
 YAW_KNOT_S = 10.0
 YAW_PRIOR_DEG = 2.0
@@ -49,33 +50,35 @@ class YawProblem:
         self.blocks, self.K = blocks, n_blocks
         self.y = b - phi @ theta_matrix(np.zeros(self.T.shape[1]), self.T, self.t0, self.m)
         self.uu = np.einsum("ij,ij->i", u, u)
+        self._bins = self._binning()
 
-    def _bin(self, values: np.ndarray, index: np.ndarray) -> np.ndarray:
-        return np.bincount(self.blocks * self.J + index, weights=values, minlength=self.K * self.J).reshape(
-            self.K, self.J)
+    def _binning(self) -> tuple[sparse.csr_array, sparse.csr_array, sparse.csr_array]:
+        """(B0, B1, B0 + B1), (K*J, n): sample i adds to row (block, knot) with weight 1 - a at its knot j0 (B0)
+        and a at j0 + 1 (B1). Every sum the system needs is one product with these, for all columns at once."""
+        n = self.a.size
+        rows0 = self.blocks * self.J + self.j0
+        rows1 = self.blocks * self.J + np.minimum(self.j0 + 1, self.J - 1)
+        cols = np.arange(n)
+        shape = (self.K * self.J, n)
+        B0 = sparse.csr_array((1 - self.a, (rows0, cols)), shape=shape)
+        B1 = sparse.csr_array((self.a, (rows1, cols)), shape=shape)
+        return B0, B1, (B0 + B1).tocsr()
 
     def sums(self, w: np.ndarray) -> _Sums:
         m, K, J = self.m, self.K, self.J
-        G = np.zeros((K, m, m))
-        H = np.zeros((K, m, 3))
-        edges = np.searchsorted(self.blocks, np.arange(K + 1))
-        for k in range(K):
-            sl = slice(edges[k], edges[k + 1])
-            pw = self.phi[sl] * w[sl, None]
-            G[k], H[k] = pw.T @ self.phi[sl], pw.T @ self.y[sl]
+        G, H, _, _ = moments(self.phi, self.y, w, self.blocks, K)
+        B0, B1, both_knots = self._bins
         # vec(phi u^T) in Theta's column-stacked layout: entry i*m + l = phi_l u_i
         X = (w[:, None, None] * self.u[:, :, None] * self.phi[:, None, :]).reshape(-1, 3 * m)
-        S = np.zeros((K, J, 3 * m))
-        for hat, frac in ((self.j0, 1 - self.a), (np.minimum(self.j0 + 1, J - 1), self.a)):
-            for c in range(3 * m):
-                S[:, :, c] += self._bin(frac * X[:, c], hat)
-        dw = w * self.uu
-        j1 = np.minimum(self.j0 + 1, J - 1)
-        d = self._bin(dw * (1 - self.a) ** 2, self.j0) + self._bin(dw * self.a ** 2, j1)
-        off = self._bin(dw * self.a * (1 - self.a), self.j0)
         uy = w * np.einsum("ij,ij->i", self.u, self.y)
-        rb = -(self._bin(uy * (1 - self.a), self.j0) + self._bin(uy * self.a, j1))
-        return _Sums(G, H, S, d, off, rb)
+        dw = w * self.uu
+        # S and rb: both knots of each sample, weighted 1 - a and a; d: the squares of those weights; off: the
+        # product (1 - a) a, booked at the first knot
+        both = both_knots @ np.column_stack([X, uy])
+        first = B0 @ np.column_stack([dw * (1 - self.a), dw * self.a])
+        d = first[:, 0] + B1 @ (dw * self.a)
+        S = both[:, :3 * m].reshape(K, J, 3 * m)
+        return _Sums(G, H, S, d.reshape(K, J), first[:, 1].reshape(K, J), -both[:, 3 * m].reshape(K, J))
 
     def solve(self, sums: _Sums, keep: np.ndarray, sigma2: float) -> tuple[np.ndarray, np.ndarray]:
         """(theta, beta) from the blocks in ``keep`` (bool (K,)); ``sigma2``: residual variance per axis."""

@@ -5,12 +5,14 @@ against the log's GPS time (which wins), a GPS position of 0, 0 (no fix) left ou
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from ..core.errors import InputError
+from ..geometry.slerp import AttitudeSlerp, rotate
 from ..geomag import decimal_year
 from ..geomag import field as geomag_field
 from ..geomag.coefficients import load_model
@@ -34,7 +36,7 @@ class FlightSamples:
     t_s: np.ndarray
     raw: np.ndarray               # (n, 3) in ``units`` (raw, or as logged in residual mode)
     field_ned: np.ndarray         # (n, 3) model field, same units
-    attitude: Slerp               # R_body_to_ned as a function of time
+    attitude: AttitudeSlerp       # R_body_to_ned as a function of time
     signal: np.ndarray | None     # current (A) or throttle (0-1) at t_s
     signal_name: str | None
     units: str
@@ -47,12 +49,26 @@ class FlightSamples:
         return self.to_body(self.field_ned[rows], lag_s, rows)
 
     def to_body(self, ned: np.ndarray, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        return self.ned_to_body(lag_s, rows).apply(ned)
+        """NED vectors (one per selected row) into the body frame at the magnetometer times (minus the lag)."""
+        return rotate(self._quaternions(lag_s, rows), ned, inverse=True)
 
     def ned_to_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> Rotation:
         """R_body_to_ned^T at the magnetometer times (minus the lag): slerp once, apply to several vectors."""
-        t = np.clip(self.t_s[rows] - lag_s, self.attitude.times[0], self.attitude.times[-1])
-        return self.attitude(t).inv()
+        return Rotation.from_quat(self._quaternions(lag_s, rows), scalar_first=True).inv()
+
+    @cached_property
+    def _quaternions_lag0(self) -> np.ndarray:
+        # the fit asks for the attitude at lag 0 several times (checks, orientation, lag search, yaw nuisance); a
+        # new FlightSamples (dataclasses.replace, e.g. without the disturbed rows) starts without this cache
+        return self.attitude.quaternions(self._clipped(0.0, slice(None)))
+
+    def _clipped(self, lag_s: float, rows: np.ndarray | slice) -> np.ndarray:
+        return np.clip(self.t_s[rows] - lag_s, self.attitude.times[0], self.attitude.times[-1])
+
+    def _quaternions(self, lag_s: float, rows: np.ndarray | slice) -> np.ndarray:
+        if lag_s == 0.0:
+            return self._quaternions_lag0[rows]
+        return self.attitude.quaternions(self._clipped(lag_s, rows))
 
 
 def _date_of(log: FlightLog, date: Any, notes: list[str]) -> float:
@@ -140,7 +156,7 @@ def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto
     ned_nt = np.column_stack([res.north_nT, res.east_nT, res.down_nT])
     ned = convert_field(ned_nt, "nT", mag.units)
     field_ned = np.column_stack([np.interp(t, pt, ned[:, j]) for j in range(3)])
-    slerp = Slerp(log.attitude_t_s, log.attitude)
+    slerp = AttitudeSlerp(log.attitude_t_s, log.attitude)
     if mag.residual_mode:
         notes.append(f"compass {instance}: {mag.topic} is calibrated onboard; the fit is a residual correction")
     return FlightSamples(t, raw, field_ned, slerp, s, signal, mag.units, mag.residual_mode,

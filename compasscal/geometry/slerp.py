@@ -1,0 +1,77 @@
+"""Spherical linear interpolation of an attitude track, in plain numpy quaternion algebra.
+
+The same interpolation as ``scipy.spatial.transform.Slerp`` (constant angular rate between successive attitudes,
+the shorter way round) and a drop-in for it (``times``, called with times returns a ``Rotation``), written out
+because scipy 1.17's generic rotation products cost ~0.4 s per 360,000 (a 1-hour log at 100 Hz: building the
+Slerp and three evaluations took half of the in-flight fit, issue 23) where the same algebra on arrays takes
+~20 ms. ``rotate_to_body`` applies R_body_to_ned^T to vectors without building a Rotation at all.
+
+Quaternions are scalar first (w, x, y, z), as in the rest of ``compasscal.geometry``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..core.errors import InputError
+
+
+def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products p q of (..., 4) quaternions (w, x, y, z): the rotation q first, then p."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
+                     pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx,
+                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+
+
+def rotate(q: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """v (n, 3) rotated by the unit quaternions q (n, 4), or by their inverses: v + 2 w (u x v) + 2 u x (u x v)."""
+    w, u = q[:, :1], (-q[:, 1:] if inverse else q[:, 1:])
+    c = 2.0 * np.cross(u, v)
+    return v + w * c + np.cross(u, c)
+
+
+class AttitudeSlerp:
+    """R_body_to_ned(t) interpolated between logged attitudes ``rotations`` at strictly increasing ``times``."""
+
+    def __init__(self, times: np.ndarray, rotations: Rotation) -> None:
+        times = np.asarray(times, dtype=np.float64)
+        if times.ndim != 1 or times.size < 2 or times.size != len(rotations):
+            raise InputError(f"an attitude track needs at least 2 times, one per attitude ({times.size} times, "
+                             f"{len(rotations)} attitudes)")
+        if not np.all(np.diff(times) > 0):
+            raise InputError("the attitude times must be strictly increasing")
+        self.times = times
+        self.quat = rotations.as_quat(scalar_first=True)
+        self.quat /= np.linalg.norm(self.quat, axis=1, keepdims=True)
+        # each step as the half-angle and the unit axis of q_i^-1 q_{i+1}, taken the shorter way (w >= 0)
+        conj = self.quat[:-1] * np.array([1.0, -1.0, -1.0, -1.0])
+        step = quaternion_product(conj, self.quat[1:])
+        step *= np.where(step[:, :1] < 0, -1.0, 1.0)
+        sin_half = np.linalg.norm(step[:, 1:], axis=1)
+        self._half_angle = np.arctan2(sin_half, step[:, 0])
+        self._axis = step[:, 1:] / np.where(sin_half > 0, sin_half, 1.0)[:, None]   # zero step: any axis, angle 0
+
+    def quaternions(self, t: np.ndarray) -> np.ndarray:
+        """Unit quaternions (n, 4) of R_body_to_ned at times ``t`` (within ``times``, both ends included)."""
+        t = np.asarray(t, dtype=np.float64)
+        if t.size and (t.min() < self.times[0] or t.max() > self.times[-1]):
+            raise InputError(f"interpolation times must lie within {self.times[0]} - {self.times[-1]} s")
+        i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 2)
+        frac = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
+        half = frac * self._half_angle[i]
+        part = np.column_stack([np.cos(half), np.sin(half)[:, None] * self._axis[i]])
+        return quaternion_product(self.quat[i], part)
+
+    def __call__(self, t: np.ndarray) -> Rotation:
+        return Rotation.from_quat(self.quaternions(np.atleast_1d(t)), scalar_first=True)
+
+    def rotate_to_body(self, t: np.ndarray, v_ned: np.ndarray) -> np.ndarray:
+        """R_body_to_ned(t)^T v_ned: NED vectors (n, 3) into the body frame at times ``t``."""
+        return rotate(self.quaternions(t), v_ned, inverse=True)
+
+
+__all__ = ["quaternion_product", "rotate", "AttitudeSlerp"]
