@@ -28,7 +28,9 @@ GRID_LAT_DEG = 55.0         # grid variation is defined poleward of +-55 deg (po
 _ERROR_MODELS = {"wmm2025": (0.26, 5417.0, 0.20), "wmmhr2025": (0.25, 5205.0, 0.19), "igrf14": (0.26, 5417.0, 0.20)}
 
 
-_BLOCK = 16384             # points per block of synthesis + derived elements
+#: points per block of the derived elements: their (block,) temporaries stay below glibc's 128 KiB mmap threshold
+#: (a fresh mapping per temporary costs its page faults) and in cache
+_BLOCK = 8192
 
 
 class FieldModelWarning(UserWarning):
@@ -147,23 +149,24 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
     _check_dates(key, date_yr, allow_extrapolation)
     coefficients = load_model(key)
 
-    # Work through the points in blocks so every temporary of the derived elements stays in cache and memory
-    # stays flat; IGRF runs one synthesis per 5-year span present among the dates.
+    # One synthesis per 5-year span present among the dates (IGRF; WMM has one), which works in chunks itself;
+    # the derived elements in blocks, so that every temporary stays in cache.
     lat_flat, lon_flat, alt_flat, date_flat = (a.ravel() for a in (lat, lon, alt, date_yr))
     size = lat_flat.size
     out = {name: np.empty(size, dtype=bool if name in ("blackout", "caution") else float) for name in _ARRAY_FIELDS}
     segments = coefficients.segment_index(date_flat)
     present = np.flatnonzero(np.bincount(segments, minlength=1))
     for segment in present:
-        members = None if present.size == 1 else np.flatnonzero(segments == segment)
-        count = size if members is None else members.size
+        members = slice(None) if present.size == 1 else np.flatnonzero(segments == segment)
+        seg_lat, seg_lon = lat_flat[members], lon_flat[members]
+        vector, rate = synthesize(coefficients, int(segment), np.radians(seg_lat), np.radians(seg_lon),
+                                  alt_flat[members], date_flat[members] - coefficients.epochs_yr[segment])
+        count = seg_lat.size
         for start in range(0, count, _BLOCK):
-            stop = min(start + _BLOCK, count)
-            pick = slice(start, stop) if members is None else members[start:stop]
-            block_lat, block_lon = lat_flat[pick], lon_flat[pick]
-            vector, rate = synthesize(coefficients, int(segment), np.radians(block_lat), np.radians(block_lon),
-                                      alt_flat[pick], date_flat[pick] - coefficients.epochs_yr[segment])
-            for name, values in _elements(key, vector, rate, block_lat, block_lon).items():
+            block = slice(start, min(start + _BLOCK, count))
+            pick = block if present.size == 1 else members[block]
+            for name, values in _elements(key, vector[:, block], rate[:, block], seg_lat[block],
+                                          seg_lon[block]).items():
                 out[name][pick] = values
     return GeomagResult(model=coefficients.name, **{name: out[name].reshape(lat.shape) for name in _ARRAY_FIELDS})
 

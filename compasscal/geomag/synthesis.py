@@ -67,11 +67,13 @@ def _recursion_constants(nmax: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return a, b, sectoral, s
 
 
-def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | None = None) -> np.ndarray:
+def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | None = None,
+                   work: np.ndarray | None = None) -> np.ndarray:
     """``Qh[m, n, :] = (a/r)^(n+2) P_n^m(t) / u^m`` for ``0 <= m <= n <= nmax`` (zero for ``m > n``).
 
     ``t = cos theta``, ``rho = a/r``; both 1-D arrays of the same length. Recursion upward in ``n`` for all
-    orders at once (the standard forward-column recursion, stable to high degree).
+    orders at once (the standard forward-column recursion, stable to high degree). ``out`` and ``work``
+    ((max(nmax-1, 1), P)) are reused when given.
     """
     a, b, sectoral, _ = _recursion_constants(nmax)
     size = t.shape[0]
@@ -81,7 +83,8 @@ def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | 
     rho2 = rho * rho
     rho_power = rho2.copy()                      # (a/r)^(n+2) for the sectoral term of the current n
     out[0, 0] = rho_power
-    work = np.empty((max(nmax - 1, 1), size))
+    if work is None:
+        work = np.empty((max(nmax - 1, 1), size))
     for n in range(1, nmax + 1):
         rho_power *= rho
         current = out[:n, n]                     # orders 0..n-1 of degree n
@@ -96,57 +99,93 @@ def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | 
     return out
 
 
-@functools.lru_cache(maxsize=256)
-def _coefficient_rows(model: SphericalHarmonicModel, segment: int, secular: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Rows that turn the Legendre table of one order into the order's partial sums (see ``_partial_sums``).
-
-    Returns ``rows[m, k, n]`` (shape (nmax+1, 8, nmax+1)) and ``zonal_dtheta[n]`` for the m=0 theta derivative,
-    for the main field (``secular=False``, nmax = model.nmax) or its secular variation (nmax = model.nmax_sv).
-    """
-    nmax = model.nmax_sv if secular else model.nmax
-    g = (model.g_sv if secular else model.g)[segment, : nmax + 1, : nmax + 1].T     # now [m, n]
-    h = (model.h_sv if secular else model.h)[segment, : nmax + 1, : nmax + 1].T
+def _weight_rows(g: np.ndarray, h: np.ndarray, nmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 6 rows of one coefficient set ``g``, ``h`` (indexed ``[m, n]``, zero-padded to ``nmax``), 3 that weight
+    ``u^(m-1) cos(m lon)`` (``g``, ``n g``, ``s_(n+1) g_(n+1)`` at index n) and the same 3 of ``h`` for the sine;
+    and the m=0 theta-derivative row. Weights that are these times a constant of the order ((n+1) g = g + n g,
+    m g, m h) are not rows of their own: ``_partial_sums`` combines the sums."""
     _, _, _, s = _recursion_constants(nmax)
     n = np.arange(nmax + 1)[None, :].astype(float)
-    m = np.arange(nmax + 1)[:, None].astype(float)
     shift = np.zeros_like(g), np.zeros_like(h)               # s_(n+1) c_(n+1) placed at index n
     shift[0][:, :-1] = (s * g)[:, 1:]
     shift[1][:, :-1] = (s * h)[:, 1:]
-    rows = np.stack([
-        (n + 1) * g, n * g, shift[0], -m * h,                 # weights of u^(m-1) cos(m lon)
-        (n + 1) * h, n * h, shift[1], m * g,                  # weights of u^(m-1) sin(m lon)
-    ], axis=1)
-    zonal_dtheta = -np.sqrt(n[0] * (n[0] + 1.0) / 2.0) * g[0]  # dP_n^0/dtheta = -sqrt(n(n+1)/2) P_n^1
+    rows = np.stack([g, n * g, shift[0], h, n * h, shift[1]], axis=1)
+    return rows, -np.sqrt(n[0] * (n[0] + 1.0) / 2.0) * g[0]   # dP_n^0/dtheta = -sqrt(n(n+1)/2) P_n^1
+
+
+@functools.lru_cache(maxsize=256)
+def _coefficient_rows(model: SphericalHarmonicModel, segment: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows that turn the Legendre table of one order into the order's partial sums (see ``_partial_sums``), of
+    the main field and its secular variation together, so that one product per order serves both.
+
+    Returns ``rows[m, j * 6 + k, n]`` (shape (nmax+1, 12, nmax+1): j = 0 the weights of ``u^(m-1) cos(m lon)``,
+    1 of ``sin``; k = 0..2 the main field's, 3..5 the secular variation's, zero above its degree) and
+    ``zonal_dtheta[k, n]`` (main, secular) for the m=0 theta derivative.
+    """
+    nmax = model.nmax
+    sets = []
+    for g, h, degree in ((model.g, model.h, model.nmax), (model.g_sv, model.h_sv, model.nmax_sv)):
+        padded = [np.zeros((nmax + 1, nmax + 1)) for _ in range(2)]
+        padded[0][: degree + 1, : degree + 1] = g[segment, : degree + 1, : degree + 1].T     # now [m, n]
+        padded[1][: degree + 1, : degree + 1] = h[segment, : degree + 1, : degree + 1].T
+        sets.append(_weight_rows(padded[0], padded[1], nmax))
+    (main, main_zonal), (sv, sv_zonal) = sets
+    rows = np.concatenate([main.reshape(nmax + 1, 2, 3, nmax + 1), sv.reshape(nmax + 1, 2, 3, nmax + 1)], axis=2)
+    rows = np.ascontiguousarray(rows.reshape(nmax + 1, 12, nmax + 1))
+    zonal_dtheta = np.stack([main_zonal, sv_zonal])
     rows.flags.writeable = False
     zonal_dtheta.flags.writeable = False
     return rows, zonal_dtheta
 
 
-def _partial_sums(table: np.ndarray, model: SphericalHarmonicModel, segment: int, secular: bool,
-                  order_terms: np.ndarray, t: np.ndarray, u: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """North, east, down components in the geocentric frame (nT), shape (3, P), of the model's main field or
-    (``secular``) its secular variation in ``segment``. ``table`` is ``solid_legendre`` (at least as large as
-    the degree used); ``order_terms[m, j]`` is ``u^(m-1) cos(m lon)`` (j=0), ``u^(m-1) sin(m lon)`` (j=1)."""
-    rows, zonal_dtheta = _coefficient_rows(model, segment, secular)
+class _Workspace:
+    """The per-chunk arrays of ``synthesize``, made once and reused chunk after chunk: a fresh array of this size
+    per chunk is a fresh memory mapping, and its page faults cost as much as the arithmetic (issue 23)."""
+
+    def __init__(self, nmax: int, size: int) -> None:
+        self.table = np.zeros((nmax + 1, nmax + 1, size))      # solid_legendre; m > n stays zero
+        self.work = np.empty((max(nmax - 1, 1), size))
+        self.terms = np.zeros((nmax + 1, 2, size))             # u^(m-1) (cos, sin)(m lon)
+        self.terms_east = np.empty((nmax + 1, 2, size))        # u^(m-1) m (sin, -cos)(m lon)
+        self.sums = np.empty((nmax + 1, 12, size))
+        self.total = np.empty((6, size))
+        self.east = np.empty((2, size))
+        self.zonal = np.empty((2, size))
+        m = np.arange(nmax + 1, dtype=float)
+        self.order_sign = np.column_stack([m, -m])[:, :, None]
+
+
+def _partial_sums(ws: _Workspace, model: SphericalHarmonicModel, segment: int, t: np.ndarray, u: np.ndarray,
+                  rho: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """North, east, down components in the geocentric frame, each (2, P): row 0 the main field (nT), row 1 its
+    secular variation in ``segment`` (nT/yr). ``ws.table`` holds ``solid_legendre``, ``ws.terms[m, j]``
+    ``u^(m-1) cos(m lon)`` (j=0) and ``u^(m-1) sin(m lon)`` (j=1).
+
+    Per order m the sums over n of g Q, n g Q and s g' Q (and of h) give, over the orders, A = sum (g cos + h sin)
+    u^(m-1) P-sums, B the same with n g, C with the shifted rows, E = sum m (g sin - h cos): the radial sum
+    is A + B, the theta derivative t B - rho C (+ the zonal term), the east component E."""
+    rows, zonal_dtheta = _coefficient_rows(model, segment)
     nmax = rows.shape[0] - 1
-    size = table.shape[-1]
-    sums = np.empty((nmax + 1, 8, size))
+    size = ws.table.shape[-1]
     for m in range(nmax + 1):                                 # sums over n >= m, one order at a time
-        np.matmul(rows[m, :, m:], table[m, m: nmax + 1], out=sums[m])
-    sums = sums.reshape(nmax + 1, 2, 4, size)
-    # Sum over orders m >= 1 of weight * u^(m-1) {cos, sin}(m lon) -> (4, P)
-    total = np.einsum("mjkp,mjp->kp", sums[1:], order_terms[1: nmax + 1])
-    radial_zonal = sums[0, 0, 0]                              # m = 0 term of sum (n+1) g P
-    down = -(radial_zonal + u * total[0])
-    north = t * total[1] - rho * total[2] + u * (zonal_dtheta @ table[1, : nmax + 1])
-    east = total[3]
-    return np.stack([north, east, down])
+        np.matmul(rows[m, :, m:], ws.table[m, m: nmax + 1], out=ws.sums[m])
+    sums = ws.sums.reshape(nmax + 1, 2, 6, size)
+    # over the orders m >= 1: (A, B, C) of the main field then of the secular variation, (6, P)
+    total = np.einsum("mjkp,mjp->kp", sums[1:], ws.terms[1: nmax + 1], out=ws.total).reshape(2, 3, size)
+    np.multiply(ws.terms[:, ::-1], ws.order_sign, out=ws.terms_east)
+    east = np.einsum("mjkp,mjp->kp", sums[1:, :, 0::3], ws.terms_east[1: nmax + 1], out=ws.east)
+    np.matmul(zonal_dtheta, ws.table[1, : nmax + 1], out=ws.zonal)
+    radial = total[:, 0] + total[:, 1]
+    down = -(sums[0, 0, 0::3] + sums[0, 0, 1::3] + u * radial)   # with the m = 0 terms of sum (n+1) g P
+    north = t * total[:, 1] - rho * total[:, 2] + u * ws.zonal
+    return north, east, down
 
 
-def _order_terms(u: np.ndarray, cos_lon: np.ndarray, sin_lon: np.ndarray, mmax: int) -> np.ndarray:
+def _order_terms(u: np.ndarray, cos_lon: np.ndarray, sin_lon: np.ndarray, mmax: int,
+                 out: np.ndarray | None = None) -> np.ndarray:
     """``[m, 0] = u^(m-1) cos(m lon)``, ``[m, 1] = u^(m-1) sin(m lon)`` for 1 <= m <= mmax (row 0 unused), by
     complex multiplication with ``u e^(i lon)``: no trigonometric call per order, exact at the poles."""
-    out = np.zeros((mmax + 1, 2, u.shape[0]))
+    out = np.zeros((mmax + 1, 2, u.shape[0])) if out is None else out
     if mmax == 0:
         return out
     out[1, 0], out[1, 1] = cos_lon, sin_lon
@@ -163,33 +202,34 @@ def synthesize(model: SphericalHarmonicModel, segment: int, lat_rad: np.ndarray,
     """Field and its secular variation in the geodetic (north, east, down) frame for 1-D point arrays.
 
     ``alt_km`` is the height above the WGS84 ellipsoid; ``dt_yr`` the time since the segment's epoch.
-    Returns ``(field_nT, rate_nT_yr)``, each of shape (3, P). Points are processed in chunks so memory stays
-    flat for any number of points.
+    Returns ``(field_nT, rate_nT_yr)``, each of shape (3, P). Points are processed in chunks (one workspace,
+    reused) so memory stays flat for any number of points.
     """
     size = lat_rad.shape[0]
     field = np.empty((3, size))
     rate = np.empty((3, size))
     nmax = model.nmax
     chunk = int(max(64, min(_MAX_CHUNK, _TABLE_BYTES // (8 * (nmax + 1) ** 2))))
-    table = np.zeros((nmax + 1, nmax + 1, min(chunk, size)))
+    ws = _Workspace(nmax, min(chunk, size))
     for start in range(0, size, chunk):
         stop = min(start + chunk, size)
         part = slice(start, stop)
-        if stop - start != table.shape[-1]:
-            table = np.zeros((nmax + 1, nmax + 1, stop - start))
+        if stop - start != ws.table.shape[-1]:
+            ws = _Workspace(nmax, stop - start)
         r_km, t, u = geodetic_to_geocentric(lat_rad[part], alt_km[part])
         rho = REFERENCE_RADIUS_KM / r_km
-        solid_legendre(t, rho, nmax, out=table)
-        terms = _order_terms(u, np.cos(lon_rad[part]), np.sin(lon_rad[part]), nmax)
-        main = _partial_sums(table, model, segment, False, terms, t, u, rho)
-        secular = _partial_sums(table, model, segment, True, terms, t, u, rho)
-        main += dt_yr[part] * secular
+        solid_legendre(t, rho, nmax, out=ws.table, work=ws.work)
+        _order_terms(u, np.cos(lon_rad[part]), np.sin(lon_rad[part]), nmax, out=ws.terms)
+        north, east, down = _partial_sums(ws, model, segment, t, u, rho)
         # Rotate from the geocentric to the geodetic frame by psi = geocentric lat - geodetic lat.
         sin_gd, cos_gd = np.sin(lat_rad[part]), np.cos(lat_rad[part])
         sin_psi = t * cos_gd - u * sin_gd
         cos_psi = u * cos_gd + t * sin_gd
-        for out, vec in ((field, main), (rate, secular)):
-            out[0, part] = vec[0] * cos_psi - vec[2] * sin_psi
-            out[1, part] = vec[1]
-            out[2, part] = vec[0] * sin_psi + vec[2] * cos_psi
+        north_gd = north * cos_psi - down * sin_psi
+        down_gd = north * sin_psi + down * cos_psi
+        rate[0, part], rate[1, part], rate[2, part] = north_gd[1], east[1], down_gd[1]
+        dt = dt_yr[part]
+        field[0, part] = north_gd[0] + dt * north_gd[1]
+        field[1, part] = east[0] + dt * east[1]
+        field[2, part] = down_gd[0] + dt * down_gd[1]
     return field, rate
