@@ -78,6 +78,7 @@ class GeomagResult:
 
 
 _ARRAY_FIELDS = tuple(item.name for item in fields(GeomagResult) if item.name != "model")
+_VECTOR_FIELDS = ("north_nT", "east_nT", "down_nT", "north_rate_nT_yr", "east_rate_nT_yr", "down_rate_nT_yr")
 
 
 def _nan_to_none(value: Any) -> Any:
@@ -154,13 +155,19 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
     lat_flat, lon_flat, alt_flat, date_flat = (a.ravel() for a in (lat, lon, alt, date_yr))
     size = lat_flat.size
     out = {name: np.empty(size, dtype=bool if name in ("blackout", "caution") else float) for name in _ARRAY_FIELDS}
+    vectors = np.empty((6, size))               # the components and their rates, filled by the synthesis
+    for i, name in enumerate(_VECTOR_FIELDS):
+        out[name] = vectors[i]
     segments = coefficients.segment_index(date_flat)
     present = np.flatnonzero(np.bincount(segments, minlength=1))
     for segment in present:
         members = slice(None) if present.size == 1 else np.flatnonzero(segments == segment)
         seg_lat, seg_lon = lat_flat[members], lon_flat[members]
         vector, rate = synthesize(coefficients, int(segment), np.radians(seg_lat), np.radians(seg_lon),
-                                  alt_flat[members], date_flat[members] - coefficients.epochs_yr[segment])
+                                  alt_flat[members], date_flat[members] - coefficients.epochs_yr[segment],
+                                  out=(vectors[:3], vectors[3:]) if present.size == 1 else None)
+        if present.size > 1:
+            vectors[:3, members], vectors[3:, members] = vector, rate
         count = seg_lat.size
         for start in range(0, count, _BLOCK):
             block = slice(start, min(start + _BLOCK, count))
@@ -181,8 +188,9 @@ def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarra
     f2 = h2 + z * z
     f = np.sqrt(f2)
     with np.errstate(divide="ignore", invalid="ignore"):   # H = 0 exactly: D and its rate are undefined
-        hdot = (x * xdot + y * ydot) / h
-        fdot = (x * xdot + y * ydot + z * zdot) / f
+        h_hdot = x * xdot + y * ydot
+        hdot = h_hdot / h
+        fdot = (h_hdot + z * zdot) / f
         ddot = np.degrees((x * ydot - y * xdot) / h2)
         idot = np.degrees((h * zdot - z * hdot) / f2)
         d_const, d_coef, i_unc = _ERROR_MODELS[key]
@@ -192,10 +200,10 @@ def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarra
     north, south = lat_deg >= GRID_LAT_DEG, lat_deg <= -GRID_LAT_DEG
     grid[north] = _wrap_deg(declination[north] - lon_deg[north])
     grid[south] = _wrap_deg(declination[south] + lon_deg[south])
-    return dict(
-        north_nT=x, east_nT=y, down_nT=z, horizontal_nT=h, total_nT=f,
+    return dict(     # the components and their rates themselves are in place already (``field``)
+        horizontal_nT=h, total_nT=f,
         declination_deg=declination, inclination_deg=np.degrees(np.arctan2(z, h)), grid_variation_deg=grid,
-        north_rate_nT_yr=xdot, east_rate_nT_yr=ydot, down_rate_nT_yr=zdot, horizontal_rate_nT_yr=hdot,
+        horizontal_rate_nT_yr=hdot,
         total_rate_nT_yr=fdot, declination_rate_deg_yr=ddot, inclination_rate_deg_yr=idot,
         declination_uncertainty_deg=d_unc, inclination_uncertainty_deg=i_unc,
         blackout=h < BLACKOUT_H_NT, caution=h < CAUTION_H_NT)

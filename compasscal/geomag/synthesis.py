@@ -35,10 +35,13 @@ _TABLE_BYTES = 2 ** 25
 _MAX_CHUNK = 4096
 
 
-def geodetic_to_geocentric(lat_rad: np.ndarray, alt_km: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def geodetic_to_geocentric(lat_rad: np.ndarray, alt_km: np.ndarray, sin_lat: np.ndarray | None = None,
+                           cos_lat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Geodetic latitude and height above the WGS84 ellipsoid -> geocentric radius (km) and the cosine and sine
-    of the geocentric colatitude (``t = cos theta = sin(geocentric lat)``, ``u = sin theta``)."""
-    sin_lat, cos_lat = np.sin(lat_rad), np.cos(lat_rad)
+    of the geocentric colatitude (``t = cos theta = sin(geocentric lat)``, ``u = sin theta``). ``sin_lat``,
+    ``cos_lat``: the latitude's sine and cosine when the caller has them."""
+    sin_lat = np.sin(lat_rad) if sin_lat is None else sin_lat
+    cos_lat = np.cos(lat_rad) if cos_lat is None else cos_lat
     prime_vertical_km = WGS84_A_KM / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
     p_km = (prime_vertical_km + alt_km) * cos_lat                    # distance from the rotation axis
     z_km = (prime_vertical_km * (1.0 - WGS84_E2) + alt_km) * sin_lat
@@ -190,24 +193,27 @@ def _order_terms(u: np.ndarray, cos_lon: np.ndarray, sin_lon: np.ndarray, mmax: 
         return out
     out[1, 0], out[1, 1] = cos_lon, sin_lon
     step_cos, step_sin = u * cos_lon, u * sin_lon
+    scratch = np.empty_like(u)
     for m in range(2, mmax + 1):
-        prev_cos, prev_sin = out[m - 1, 0], out[m - 1, 1]
-        out[m, 0] = prev_cos * step_cos - prev_sin * step_sin
-        out[m, 1] = prev_cos * step_sin + prev_sin * step_cos
+        prev_cos, prev_sin, cos_m, sin_m = out[m - 1, 0], out[m - 1, 1], out[m, 0], out[m, 1]
+        np.multiply(prev_cos, step_cos, out=cos_m)
+        cos_m -= np.multiply(prev_sin, step_sin, out=scratch)
+        np.multiply(prev_cos, step_sin, out=sin_m)
+        sin_m += np.multiply(prev_sin, step_cos, out=scratch)
     return out
 
 
 def synthesize(model: SphericalHarmonicModel, segment: int, lat_rad: np.ndarray, lon_rad: np.ndarray,
-               alt_km: np.ndarray, dt_yr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               alt_km: np.ndarray, dt_yr: np.ndarray,
+               out: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Field and its secular variation in the geodetic (north, east, down) frame for 1-D point arrays.
 
     ``alt_km`` is the height above the WGS84 ellipsoid; ``dt_yr`` the time since the segment's epoch.
-    Returns ``(field_nT, rate_nT_yr)``, each of shape (3, P). Points are processed in chunks (one workspace,
-    reused) so memory stays flat for any number of points.
+    Returns ``(field_nT, rate_nT_yr)``, each of shape (3, P), written into ``out`` when given. Points are
+    processed in chunks (one workspace, reused) so memory stays flat for any number of points.
     """
     size = lat_rad.shape[0]
-    field = np.empty((3, size))
-    rate = np.empty((3, size))
+    field, rate = (np.empty((3, size)), np.empty((3, size))) if out is None else out
     nmax = model.nmax
     chunk = int(max(64, min(_MAX_CHUNK, _TABLE_BYTES // (8 * (nmax + 1) ** 2))))
     ws = _Workspace(nmax, min(chunk, size))
@@ -216,13 +222,13 @@ def synthesize(model: SphericalHarmonicModel, segment: int, lat_rad: np.ndarray,
         part = slice(start, stop)
         if stop - start != ws.table.shape[-1]:
             ws = _Workspace(nmax, stop - start)
-        r_km, t, u = geodetic_to_geocentric(lat_rad[part], alt_km[part])
+        sin_gd, cos_gd = np.sin(lat_rad[part]), np.cos(lat_rad[part])
+        r_km, t, u = geodetic_to_geocentric(lat_rad[part], alt_km[part], sin_gd, cos_gd)
         rho = REFERENCE_RADIUS_KM / r_km
         solid_legendre(t, rho, nmax, out=ws.table, work=ws.work)
         _order_terms(u, np.cos(lon_rad[part]), np.sin(lon_rad[part]), nmax, out=ws.terms)
         north, east, down = _partial_sums(ws, model, segment, t, u, rho)
         # Rotate from the geocentric to the geodetic frame by psi = geocentric lat - geodetic lat.
-        sin_gd, cos_gd = np.sin(lat_rad[part]), np.cos(lat_rad[part])
         sin_psi = t * cos_gd - u * sin_gd
         cos_psi = u * cos_gd + t * sin_gd
         north_gd = north * cos_psi - down * sin_psi
