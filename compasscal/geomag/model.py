@@ -178,6 +178,12 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
     return GeomagResult(model=coefficients.name, **{name: out[name].reshape(lat.shape) for name in _ARRAY_FIELDS})
 
 
+def _angle_of(x: np.ndarray, y: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """arctan2(y, x) (rad) given r = hypot(x, y), by the half-angle tangent: numpy's arctan is twice as fast as
+    its arctan2. tan(a/2) = y / (r + x) = (r - x) / y, each used where it does not cancel."""
+    return 2.0 * np.arctan(np.where(x >= 0.0, y / (r + x), (r - x) / y))
+
+
 def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarray,
               lon_deg: np.ndarray) -> dict[str, np.ndarray]:
     """Derived elements (H, F, D, I, GV, their rates, uncertainty, zones) from the NED vector and its rate."""
@@ -195,14 +201,15 @@ def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarra
         idot = np.degrees((h * zdot - z * hdot) / f2)
         d_const, d_coef, i_unc = _ERROR_MODELS[key]
         d_unc = np.sqrt(d_const ** 2 + (d_coef / h) ** 2)
-    declination = np.degrees(np.arctan2(y, x))
+        declination = np.degrees(_angle_of(x, y, h))
+        inclination = np.degrees(np.arctan(z / h))        # h >= 0: no quadrant to resolve
     grid = np.full(h.shape, np.nan)
     north, south = lat_deg >= GRID_LAT_DEG, lat_deg <= -GRID_LAT_DEG
     grid[north] = _wrap_deg(declination[north] - lon_deg[north])
     grid[south] = _wrap_deg(declination[south] + lon_deg[south])
     return dict(     # the components and their rates themselves are in place already (``field``)
         horizontal_nT=h, total_nT=f,
-        declination_deg=declination, inclination_deg=np.degrees(np.arctan2(z, h)), grid_variation_deg=grid,
+        declination_deg=declination, inclination_deg=inclination, grid_variation_deg=grid,
         horizontal_rate_nT_yr=hdot,
         total_rate_nT_yr=fdot, declination_rate_deg_yr=ddot, inclination_rate_deg_yr=idot,
         declination_uncertainty_deg=d_unc, inclination_uncertainty_deg=i_unc,

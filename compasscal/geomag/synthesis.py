@@ -45,7 +45,7 @@ def geodetic_to_geocentric(lat_rad: np.ndarray, alt_km: np.ndarray, sin_lat: np.
     prime_vertical_km = WGS84_A_KM / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
     p_km = (prime_vertical_km + alt_km) * cos_lat                    # distance from the rotation axis
     z_km = (prime_vertical_km * (1.0 - WGS84_E2) + alt_km) * sin_lat
-    r_km = np.hypot(p_km, z_km)
+    r_km = np.sqrt(p_km * p_km + z_km * z_km)        # km-sized: no overflow, and np.hypot is 5x slower
     return r_km, z_km / r_km, p_km / r_km
 
 
@@ -70,15 +70,30 @@ def _recursion_constants(nmax: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return a, b, sectoral, s
 
 
-def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | None = None,
-                   work: np.ndarray | None = None) -> np.ndarray:
-    """``Qh[m, n, :] = (a/r)^(n+2) P_n^m(t) / u^m`` for ``0 <= m <= n <= nmax`` (zero for ``m > n``).
+@functools.lru_cache(maxsize=None)
+def _scaling(nmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(c, beta)`` indexed ``[m, n]`` of the scaled recursion: with ``R = Qh / c`` and ``c_mn = a_mn c_m(n-1)``
+    (``c_mm = 1``; 1 for n < m, where the table is zero) the recursion loses its first constant,
+    ``R_n = t rho R_(n-1) - beta_mn rho^2 R_(n-2)``, ``beta_mn = b_mn / (a_mn a_m(n-1))``: one pass over the
+    table fewer. ``c`` grows like 2^n (~1e40 at degree 133), far inside float64."""
+    a, b, _, _ = _recursion_constants(nmax)
+    c = np.ones((nmax + 1, nmax + 1))
+    for n in range(1, nmax + 1):
+        c[:n, n] = a[:n, n] * c[:n, n - 1]
+    beta = np.zeros((nmax + 1, nmax + 1))
+    for n in range(2, nmax + 1):
+        beta[: n - 1, n] = b[: n - 1, n] / (a[: n - 1, n] * a[: n - 1, n - 1])
+    for array in (c, beta):
+        array.flags.writeable = False
+    return c, beta
 
-    ``t = cos theta``, ``rho = a/r``; both 1-D arrays of the same length. Recursion upward in ``n`` for all
-    orders at once (the standard forward-column recursion, stable to high degree). ``out`` and ``work``
-    ((max(nmax-1, 1), P)) are reused when given.
-    """
-    a, b, sectoral, _ = _recursion_constants(nmax)
+
+def scaled_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | None = None,
+                    work: np.ndarray | None = None) -> np.ndarray:
+    """``solid_legendre`` divided by ``_scaling(nmax)[0]`` (what the synthesis uses: its coefficient rows carry
+    the factor). ``out`` and ``work`` ((max(nmax-1, 1), P)) are reused when given."""
+    _, _, sectoral, _ = _recursion_constants(nmax)
+    _, beta = _scaling(nmax)
     size = t.shape[0]
     if out is None:
         out = np.zeros((nmax + 1, nmax + 1, size))
@@ -92,14 +107,22 @@ def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int, out: np.ndarray | 
         rho_power *= rho
         current = out[:n, n]                     # orders 0..n-1 of degree n
         np.multiply(out[:n, n - 1], rho_t, out=current)
-        current *= a[:n, n, None]
-        if n >= 2:                               # Q_(n-2)^m is zero for m = n-1: only n-1 orders take part
+        if n >= 2:                               # R_(n-2)^m is zero for m = n-1: only n-1 orders take part
             second = work[: n - 1]
             np.multiply(out[: n - 1, n - 2], rho2, out=second)
-            second *= b[: n - 1, n, None]
+            second *= beta[: n - 1, n, None]
             current[: n - 1] -= second
         np.multiply(rho_power, sectoral[n], out=out[n, n])
     return out
+
+
+def solid_legendre(t: np.ndarray, rho: np.ndarray, nmax: int) -> np.ndarray:
+    """``Qh[m, n, :] = (a/r)^(n+2) P_n^m(t) / u^m`` for ``0 <= m <= n <= nmax`` (zero for ``m > n``).
+
+    ``t = cos theta``, ``rho = a/r``; both 1-D arrays of the same length. Recursion upward in ``n`` for all
+    orders at once (the standard forward-column recursion, stable to high degree), scaled (``scaled_legendre``).
+    """
+    return scaled_legendre(t, rho, nmax) * _scaling(nmax)[0][:, :, None]
 
 
 def _weight_rows(g: np.ndarray, h: np.ndarray, nmax: int) -> tuple[np.ndarray, np.ndarray]:
@@ -134,8 +157,9 @@ def _coefficient_rows(model: SphericalHarmonicModel, segment: int) -> tuple[np.n
         sets.append(_weight_rows(padded[0], padded[1], nmax))
     (main, main_zonal), (sv, sv_zonal) = sets
     rows = np.concatenate([main.reshape(nmax + 1, 2, 3, nmax + 1), sv.reshape(nmax + 1, 2, 3, nmax + 1)], axis=2)
-    rows = np.ascontiguousarray(rows.reshape(nmax + 1, 12, nmax + 1))
-    zonal_dtheta = np.stack([main_zonal, sv_zonal])
+    scale = _scaling(nmax)[0]                                 # the table is scaled_legendre: rows carry c
+    rows = np.ascontiguousarray(rows.reshape(nmax + 1, 12, nmax + 1) * scale[:, None, :])
+    zonal_dtheta = np.stack([main_zonal, sv_zonal]) * scale[1]
     rows.flags.writeable = False
     zonal_dtheta.flags.writeable = False
     return rows, zonal_dtheta
@@ -146,7 +170,7 @@ class _Workspace:
     per chunk is a fresh memory mapping, and its page faults cost as much as the arithmetic (issue 23)."""
 
     def __init__(self, nmax: int, size: int) -> None:
-        self.table = np.zeros((nmax + 1, nmax + 1, size))      # solid_legendre; m > n stays zero
+        self.table = np.zeros((nmax + 1, nmax + 1, size))      # scaled_legendre; m > n stays zero
         self.work = np.empty((max(nmax - 1, 1), size))
         self.terms = np.zeros((nmax + 1, 2, size))             # u^(m-1) (cos, sin)(m lon)
         self.terms_east = np.empty((nmax + 1, 2, size))        # u^(m-1) m (sin, -cos)(m lon)
@@ -161,7 +185,7 @@ class _Workspace:
 def _partial_sums(ws: _Workspace, model: SphericalHarmonicModel, segment: int, t: np.ndarray, u: np.ndarray,
                   rho: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """North, east, down components in the geocentric frame, each (2, P): row 0 the main field (nT), row 1 its
-    secular variation in ``segment`` (nT/yr). ``ws.table`` holds ``solid_legendre``, ``ws.terms[m, j]``
+    secular variation in ``segment`` (nT/yr). ``ws.table`` holds ``scaled_legendre``, ``ws.terms[m, j]``
     ``u^(m-1) cos(m lon)`` (j=0) and ``u^(m-1) sin(m lon)`` (j=1).
 
     Per order m the sums over n of g Q, n g Q and s g' Q (and of h) give, over the orders, A = sum (g cos + h sin)
@@ -225,7 +249,7 @@ def synthesize(model: SphericalHarmonicModel, segment: int, lat_rad: np.ndarray,
         sin_gd, cos_gd = np.sin(lat_rad[part]), np.cos(lat_rad[part])
         r_km, t, u = geodetic_to_geocentric(lat_rad[part], alt_km[part], sin_gd, cos_gd)
         rho = REFERENCE_RADIUS_KM / r_km
-        solid_legendre(t, rho, nmax, out=ws.table, work=ws.work)
+        scaled_legendre(t, rho, nmax, out=ws.table, work=ws.work)
         _order_terms(u, np.cos(lon_rad[part]), np.sin(lon_rad[part]), nmax, out=ws.terms)
         north, east, down = _partial_sums(ws, model, segment, t, u, rho)
         # Rotate from the geocentric to the geodetic frame by psi = geocentric lat - geodetic lat.
