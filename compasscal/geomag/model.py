@@ -161,17 +161,18 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
     segments = coefficients.segment_index(date_flat)
     present = np.flatnonzero(np.bincount(segments, minlength=1))
     for segment in present:
-        members = slice(None) if present.size == 1 else np.flatnonzero(segments == segment)
+        index = None if present.size == 1 else np.flatnonzero(segments == segment)
+        members = slice(None) if index is None else index
         seg_lat, seg_lon = lat_flat[members], lon_flat[members]
         vector, rate = synthesize(coefficients, int(segment), np.radians(seg_lat), np.radians(seg_lon),
                                   alt_flat[members], date_flat[members] - coefficients.epochs_yr[segment],
-                                  out=(vectors[:3], vectors[3:]) if present.size == 1 else None)
-        if present.size > 1:
+                                  out=(vectors[:3], vectors[3:]) if index is None else None)
+        if index is not None:
             vectors[:3, members], vectors[3:, members] = vector, rate
         count = seg_lat.size
         for start in range(0, count, _BLOCK):
             block = slice(start, min(start + _BLOCK, count))
-            pick = block if present.size == 1 else members[block]
+            pick = block if index is None else index[block]
             for name, values in _elements(key, vector[:, block], rate[:, block], seg_lat[block],
                                           seg_lon[block]).items():
                 out[name][pick] = values
