@@ -182,7 +182,8 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
 def _angle_of(x: np.ndarray, y: np.ndarray, r: np.ndarray) -> np.ndarray:
     """arctan2(y, x) (rad) given r = hypot(x, y), by the half-angle tangent: numpy's arctan is twice as fast as
     its arctan2. tan(a/2) = y / (r + x) = (r - x) / y, each used where it does not cancel."""
-    return 2.0 * np.arctan(np.where(x >= 0.0, y / (r + x), (r - x) / y))
+    with np.errstate(divide="ignore", invalid="ignore"):   # the branch np.where does not take may divide by 0
+        return 2.0 * np.arctan(np.where(x >= 0.0, y / (r + x), (r - x) / y))
 
 
 def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarray,

@@ -89,3 +89,13 @@ def test_chunking_does_not_change_results():
         one = field(lat[i], lon[i], alt[i], date[i])
         assert float(one.down_nT) == pytest.approx(many.down_nT[i], abs=1e-9)
         assert float(one.declination_rate_deg_yr) == pytest.approx(many.declination_rate_deg_yr[i], abs=1e-12)
+
+
+def test_half_angle_declination_is_arctan2_in_every_quadrant_and_on_the_axes(rng):
+    """The declination's arctan (half-angle form, twice as fast as numpy's arctan2) agrees with arctan2 to a few
+    ulp everywhere, signed zeros and the +-180 deg cut included."""
+    from compasscal.geomag.model import _angle_of
+    x = np.concatenate([rng.normal(size=100_000) * 2e4, [-1.0, -1.0, 1.0, 0.0, 0.0, -3.0, 5.0]])
+    y = np.concatenate([rng.normal(size=100_000) * 2e4, [0.0, -0.0, 0.0, 1.0, -1.0, 1e-12, -1e-12]])
+    np.testing.assert_allclose(_angle_of(x, y, np.hypot(x, y)), np.arctan2(y, x), rtol=0, atol=1e-15)
+    assert np.signbit(_angle_of(np.array([-1.0]), np.array([-0.0]), np.array([1.0])))[0]
