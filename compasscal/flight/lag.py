@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..estimators.timing import derivative_lag, grid_minimum
-from .linear import least_squares_rms, moments, restriction, solve_moments, theta_matrix
+from .linear import least_squares_rms, least_squares_rms_along, moments, restriction, solve_moments, theta_matrix
 from .samples import FlightSamples
 
 LAG_GRID_S = np.arange(-0.20, 0.2001, 0.005)
@@ -44,8 +44,7 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     rows = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
     h = 0.005
     bdot = (samples.expected_body(-h, rows) - samples.expected_body(h, rows)) / (2 * h)
-    phi, b0, w = phi[rows], b0[rows], w[rows]
-    return _refine(np.array([least_squares_rms(phi, b0 - lag * bdot, w, structure) for lag in LAG_GRID_S]))
+    return _refine(least_squares_rms_along(phi[rows], b0[rows], bdot, w[rows], structure, -LAG_GRID_S))
 
 
 def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray,

@@ -55,17 +55,20 @@ def restriction(structure: str, m: int) -> tuple[np.ndarray, np.ndarray]:
 def moments(phi: np.ndarray, b: np.ndarray, w: np.ndarray, blocks: np.ndarray, n_blocks: int):
     """Per-block (G (K, m, m), H (K, m, 3), bb (K,), wsum (K,))."""
     m = phi.shape[1]
-    # one product per block gives all three: [phi, b]^T diag(w) [phi, b] = [[G, H], [H^T, B]], bb = trace(B)
-    A = np.hstack([phi, b])
-    M = np.zeros((n_blocks, m + 3, m + 3))
+    G = np.zeros((n_blocks, m, m))
+    H = np.zeros((n_blocks, m, 3))
+    bb = np.zeros(n_blocks)
     ws = np.zeros(n_blocks)
     # blocks are contiguous in time: slice rather than mask
     edges = np.searchsorted(blocks, np.arange(n_blocks + 1))
     for k in range(n_blocks):
         sl = slice(edges[k], edges[k + 1])
-        M[k] = (A[sl] * w[sl, None]).T @ A[sl]
+        pw = phi[sl] * w[sl, None]
+        G[k] = pw.T @ phi[sl]
+        H[k] = pw.T @ b[sl]
+        bb[k] = float(np.sum(w[sl] * np.einsum("ij,ij->i", b[sl], b[sl])))
         ws[k] = float(np.sum(w[sl]))
-    return M[:, :m, :m], M[:, :m, m:], np.trace(M[:, m:, m:], axis1=1, axis2=2), ws
+    return G, H, bb, ws
 
 
 def solve_moments(G: np.ndarray, H: np.ndarray, T: np.ndarray, t0: np.ndarray) -> np.ndarray:
@@ -126,3 +129,24 @@ def least_squares_rms(phi: np.ndarray, b: np.ndarray, w: np.ndarray, structure: 
     T, t0 = restriction(structure, phi.shape[1])
     theta = solve_moments(G[0], H[0], T, t0)
     return float(np.sqrt(max(sum_squares(theta_matrix(theta, T, t0, phi.shape[1]), G[0], H[0], bb[0]), 0) / ws[0]))
+
+
+def least_squares_rms_along(phi: np.ndarray, b0: np.ndarray, db: np.ndarray, w: np.ndarray, structure: str,
+                            steps: np.ndarray) -> np.ndarray:
+    """``least_squares_rms(phi, b0 + step * db, w, structure)`` for every step, from one pass of moments: G does
+    not depend on the step, H and sum w |b|^2 are linear and quadratic in it (the lag search's 81 grid points
+    cost one pass instead of 81)."""
+    m = phi.shape[1]
+    one = np.zeros(phi.shape[0], dtype=np.int64)
+    G, H0, bb0, ws = moments(phi, b0, w, one, 1)
+    _, Hd, dd, _ = moments(phi, db, w, one, 1)
+    cross = float(np.sum(w * np.einsum("ij,ij->i", b0, db)))
+    T, t0 = restriction(structure, m)
+    out = np.empty(len(steps))
+    for i, step in enumerate(steps):
+        H = H0[0] + step * Hd[0]
+        bb = bb0[0] + 2 * step * cross + step * step * dd[0]
+        theta = solve_moments(G[0], H, T, t0)
+        out[i] = np.sqrt(max(sum_squares(theta_matrix(theta, T, t0, m), G[0], H, bb), 0) / ws[0])
+    return out
+
