@@ -164,6 +164,34 @@ def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
             _stop(proc)
 
 
+def test_ros2_page_maps_the_axes_once_and_says_so_truthfully(tmp_path, monkeypatch, capfd):
+    """issue 21: `heading` on the bag warned that the axes differ from the calibration's and then mapped them; the
+    API snippet's warning told a Python user to pass --axes. Now the command warns of nothing, and the snippet's
+    one warning names the remap it applies, giving the command's heading."""
+    text = (DOCS / "tutorials" / "ros2.md").read_text(encoding="utf-8")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    snippet = None
+    for kind, name, body in _steps(text):
+        if kind == "file":
+            (tmp_path / name).write_text(body, encoding="utf-8")
+        elif kind == "python":
+            snippet = body
+        else:
+            rc, err = _run_command(body, tmp_path, env, monkeypatch, capfd)
+            assert rc == 0, err
+            if body.startswith("compasscal heading"):
+                assert "warning" not in err.lower(), err
+                assert "mapped to FRD (--axes flu)" in err
+    assert snippet is not None
+    res = subprocess.run([sys.executable, "-"], input=snippet, cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    warned = [ln for ln in res.stderr.splitlines() if "Warning" in ln]
+    assert len(warned) == 1 and "remap(recording, mag_axes='flu') (Python)" in warned[0], res.stderr
+    first_row = (tmp_path / "heading.csv").read_text().splitlines()[:2]
+    true_deg = float(first_row[1].split(",")[first_row[0].split(",").index("heading_true_deg")])
+    assert res.stdout.startswith(f"true heading {true_deg:.1f} deg"), (res.stdout, true_deg)
+
+
 # ------------------------------------------------------------------------------------------ reference pages
 def test_cli_reference_is_what_the_parsers_give():
     """docs/reference/cli.md is generated from the parsers: regenerate it with

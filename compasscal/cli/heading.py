@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
     check_number("--dip-tolerance-deg", args.dip_tolerance_deg, 1e-6, 90.0, "deg")
     check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
     calibration = Calibration.load(args.cal)
-    warn_if_axes_differ(calibration, args)
     recording = adopt_calibration_units(load_input(args, args.recording), calibration.units)
+    warn_if_axes_differ(calibration, args)  # after load_input, which maps a bag's FLU axes by default
     signal = recording_signal(args.recording, calibration.interference["signal"], recording) \
         if calibration.interference else None
     table = compute_heading(

@@ -104,8 +104,9 @@ def read_rosbag_log(path: str | os.PathLike) -> Log:
     if len(imu) >= 2:
         a = np.asarray(imu, dtype=np.float64)
         imus["body"] = Imu(Series(a[:, 0], a[:, 1:4], imu_topics[0]), Series(a[:, 0], a[:, 4:7], imu_topics[0]))
+    # the command line maps FLU by default and drops this note; in Python the caller maps them (remap)
     note = (f"{name}: ROS data are in FLU body axes (REP-103); compasscal expects FRD -- pass --axes flu "
-            "to remap (not done automatically)")
+            "(command line) or remap(recording, mag_axes='flu') (Python) to map them")
     return Log(source=str(path), format=LogFormat.ROSBAG, streams=tuple(streams), imu=imus, gps=gps,
                notes=(note,), metadata={"imu_topic": imu_topics[0] if imu_topics else None, "topics": mag_topics})
 
