@@ -13,7 +13,7 @@ The file format ``compasscal/1`` is JSON; other tools read its keys, so they are
 from __future__ import annotations
 
 import datetime as _dt
-import enum
+from ..core.compat import StrEnum
 import json
 import math
 import os
@@ -36,7 +36,7 @@ from ..core.units import normalise_unit, unit_to_ut
 FORMAT = "compasscal/1"
 
 
-class Frame(enum.StrEnum):
+class Frame(StrEnum):
     """The frame W maps into (the file's ``frame``). A StrEnum: it is its string, in JSON and in comparisons."""
 
     #: W maps raw readings to an orthonormal frame aligned with the magnetometer's own axes (a magnetometer-only
@@ -46,7 +46,7 @@ class Frame(enum.StrEnum):
     ACCELEROMETER = "accelerometer"
 
 
-class Model(enum.StrEnum):
+class Model(StrEnum):
     """Error model names (the file's ``model``; ``--model``). ``AUTO`` is a request (the pipeline chooses),
     ``IDENTITY`` a result (the input was already calibrated). Vehicle and flight calibrations are named
     ``vehicle-<method>`` and ``flight-<structure>``, so ``Calibration.model`` is a ``Model`` or that text."""

@@ -9,7 +9,7 @@ ok row carries its calibration's JSON under ``calibration_json`` for the client 
 from __future__ import annotations
 
 import datetime as _dt
-import enum
+from ..core.compat import StrEnum
 import hashlib
 import os
 import time
@@ -30,7 +30,7 @@ from .identity import vehicle_of
 from .storage import find, folder_of, local_file, stamp
 
 
-class TaskStatus(enum.StrEnum):
+class TaskStatus(StrEnum):
     """A row's ``status`` (a StrEnum: it is its text in the dataset and in comparisons)."""
 
     OK = "ok"

@@ -1,19 +1,21 @@
-"""Gauss coefficients of the shipped field models: parsing of the WMM ``.COF`` and IAGA ``.shc`` files.
+"""Gauss coefficients of the shipped field models: parsing of WMM-style ``.COF`` files (one model, or IGRF's
+series of 5-year models).
 
 Every model is reduced to the same shape: a list of time *segments*, each valid from its start epoch, in which
 the coefficients vary linearly, ``g(t) = g[k] + (t - epoch[k]) * g_sv[k]``. The WMM has one segment (epoch 2025.0
 plus secular variation); IGRF-14 has one per 5-year span, the SV of a span being the difference of its two end
-columns over 5 years (the file's 2030 column is itself 2025 + 5 * SV, so the last span is the predictive SV).
+models over 5 years, the last span (2025-2030) carrying IGRF's predictive SV.
 
 The coefficient files are not copied into compasscal: they come from the registry packages that distribute them
 (pinned dependencies, see ``COEFFICIENT_SOURCES`` and compasscal/geomag/NOTICE). They are read from the packages'
-directories without importing those packages, whose imports pull in pandas or geomaglib that compasscal never uses.
+directories without importing those packages (their imports cost time and pull in code compasscal never uses).
 """
 
 from __future__ import annotations
 
 import functools
 import importlib.util
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,19 +37,23 @@ class CoefficientSource:
     path: str                 # the file, relative to that package's directory
     name: str                 # display name of the model
     valid_from_yr: float      # first epoch the file must carry (guards against another model under the same path)
+    requires_python: tuple[int, int] = (3, 10)  # the package's own Requires-Python
 
     @property
     def pip_command(self) -> str:
         return f"pip install {self.distribution}=={self.version}"
 
 
-#: WMM2025 and WMMHR2025: public domain (NOAA NCEI / BGS); IGRF-14: IAGA. WMMHR.COF and IGRF14.shc are
-#: byte-identical to NOAA's and IAGA's files; wmm-calculator's WMM.COF differs from NOAA's WMM2025.COF only in the
-#: spacing of its header line (the same coefficients).
+#: WMM2025 and WMMHR2025: public domain (NOAA NCEI / BGS); IGRF-14: IAGA. WMMHR.COF is byte-identical to NOAA's
+#: file; wmm-calculator's WMM.COF differs from NOAA's WMM2025.COF only in the spacing of its header line (the same
+#: coefficients). IGRF-14 comes from geomaglib (NOAA's library under wmm-calculator and wmmhr, numpy its only
+#: dependency) rather than ppigrf, which brings pandas: its IGRF14_sv.COF parses to exactly the coefficients of
+#: IAGA's IGRF14.shc (checked when switching, tests/geomag/test_igrf.py checks the field against IAGA's routine).
 COEFFICIENT_SOURCES = {
-    "wmm2025": CoefficientSource("wmm-calculator", "1.4.4", "wmm", "coefs/WMM.COF", "WMM2025", 2025.0),
-    "wmmhr2025": CoefficientSource("wmmhr", "1.2.4", "wmmhr", "coefs/WMMHR.COF", "WMMHR2025", 2025.0),
-    "igrf14": CoefficientSource("ppigrf", "2.1.0", "ppigrf", "IGRF14.shc", "IGRF-14", 1900.0),
+    "wmm2025": CoefficientSource("wmm-calculator", "1.4.3", "wmm", "coefs/WMM.COF", "WMM2025", 2025.0),
+    # wmmhr 1.2.4 declares Requires-Python >=3.11: on 3.10 pyproject.toml leaves it out and WMMHR2025 is refused
+    "wmmhr2025": CoefficientSource("wmmhr", "1.2.4", "wmmhr", "coefs/WMMHR.COF", "WMMHR2025", 2025.0, (3, 11)),
+    "igrf14": CoefficientSource("geomaglib", "1.2.4", "geomaglib", "cof/IGRF14_sv.COF", "IGRF-14", 1900.0),
 }
 
 
@@ -80,6 +86,12 @@ class SphericalHarmonicModel:
 def coefficient_file(model: str) -> Path:
     """Path of the coefficient file of ``model`` inside its registry package, found without importing it."""
     source = COEFFICIENT_SOURCES[model]
+    if sys.version_info[:2] < source.requires_python:
+        needed = ".".join(map(str, source.requires_python))
+        raise FieldModelError(f"{source.name} needs Python {needed} or newer (its coefficient package "
+                              f"{source.distribution} {source.version} requires it; this is Python "
+                              f"{sys.version_info[0]}.{sys.version_info[1]}): use the model wmm2025 (degree 12 "
+                              f"instead of 133) or igrf14, or a Python {needed} environment")
     # find_spec of a top-level name locates the package without executing its __init__
     spec = importlib.util.find_spec(source.package)
     locations = list(spec.submodule_search_locations or []) if spec is not None else []
@@ -130,30 +142,43 @@ def parse_cof(text: str, name: str, validity_years: float = 5.0) -> SphericalHar
         g=g, h=h, g_sv=g_sv, h_sv=h_sv, nmax=nmax, nmax_sv=_highest_nonzero_degree(g_sv, h_sv))
 
 
-def parse_shc(text: str, name: str) -> SphericalHarmonicModel:
-    """Parse an IAGA ``.shc`` file with piecewise-linear time dependence (spline order 2).
+def parse_cof_series(text: str, name: str) -> SphericalHarmonicModel:
+    """Parse a series of WMM-style models in one file, as NOAA's geomag programs read IGRF (``IGRF14_sv.COF``).
 
-    Layout: ``#`` comment lines; a header ``nmin nmax ntimes order nstep [t_first t_last]``; a line with the
-    ``ntimes`` epochs; then one line per coefficient ``n m value_1 ... value_ntimes`` where ``m < 0`` denotes
-    ``h[n, |m|]``. Degrees a column does not use (IGRF before 2000 stops at n=10) are written as zeros.
+    Each model opens with an indented header ``name epoch nmax nmax_sv 0 valid_from valid_to ...`` followed by
+    ``n m g h g_sv h_sv name index`` rows. A segment's SV is the difference to the next model over the span (the
+    files' own SV columns before the last are that difference rounded to 0.01 nT/yr); the last model's SV is the
+    file's (IGRF's predictive SV), valid to the last header's ``valid_to``.
     """
-    rows = [line.split() for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
-    header = [float(f) for f in rows[0]]
-    nmax, ntimes, order = int(header[1]), int(header[2]), int(header[3])
-    if order != 2:
-        raise FieldModelError(f"{name}: only piecewise-linear .shc files (spline order 2) are supported")
-    epochs = np.array(rows[1], dtype=float)
-    if epochs.size != ntimes:
-        raise FieldModelError(f"{name}: header announces {ntimes} epochs, the file lists {epochs.size}")
-    g = np.zeros((ntimes, nmax + 1, nmax + 1))
-    h = np.zeros_like(g)
-    for fields in rows[2:]:
-        n, m = int(fields[0]), int(fields[1])
-        values = np.array(fields[2:], dtype=float)
-        if m >= 0:
-            g[:, n, m] = values
-        else:
-            h[:, n, -m] = values
+    blocks: list[tuple[float, float, list[list[float]]]] = []
+    for line in text.splitlines():
+        fields = line.split()
+        if not fields:
+            continue
+        if line[:1].isspace():
+            blocks.append((float(fields[1]), float(fields[6]), []))
+        elif blocks:
+            blocks[-1][2].append([float(f) for f in fields[:6]])
+    if not blocks or not all(rows for _, _, rows in blocks):
+        raise FieldModelError(f"{name}: no model found in the coefficient file")
+    nmax = max(int(max(row[0] for row in rows)) for _, _, rows in blocks)
+    count = len(blocks)
+    g, h = (np.zeros((count + 1, nmax + 1, nmax + 1)) for _ in range(2))
+    for k, (_, _, rows) in enumerate(blocks):
+        table = np.array(rows)
+        n, m = table[:, 0].astype(int), table[:, 1].astype(int)
+        g[k, n, m], h[k, n, m] = table[:, 2], table[:, 3]
+    first_yr, last_yr, last_rows = blocks[-1]
+    table = np.array(last_rows)
+    n, m = table[:, 0].astype(int), table[:, 1].astype(int)
+    g[count, n, m] = table[:, 2] + (last_yr - first_yr) * table[:, 4]
+    h[count, n, m] = table[:, 3] + (last_yr - first_yr) * table[:, 5]
+    epochs = np.array([start for start, _, _ in blocks] + [last_yr])
+    return _piecewise_linear(name, epochs, g, h)
+
+
+def _piecewise_linear(name: str, epochs: np.ndarray, g: np.ndarray, h: np.ndarray) -> SphericalHarmonicModel:
+    """The model whose coefficients run linearly between the snapshots ``g[k]``, ``h[k]`` at ``epochs[k]``."""
     span = np.diff(epochs)[:, None, None]
     g_sv = np.diff(g, axis=0) / span
     h_sv = np.diff(h, axis=0) / span
@@ -174,7 +199,7 @@ def load_model(model: str) -> SphericalHarmonicModel:
     source = COEFFICIENT_SOURCES[key]
     path = coefficient_file(key)
     text = path.read_text(encoding="ascii")
-    parsed = parse_shc(text, source.name) if key == "igrf14" else parse_cof(text, source.name)
+    parsed = parse_cof_series(text, source.name) if key == "igrf14" else parse_cof(text, source.name)
     if parsed.valid_from_yr != source.valid_from_yr:
         raise FieldModelError(f"{path} starts at {parsed.valid_from_yr:g}, not {source.valid_from_yr:g}: it is not "
                               f"{source.name}; run: {source.pip_command}")

@@ -13,7 +13,7 @@ for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline s
 
 from __future__ import annotations
 
-import enum
+from ..core.compat import StrEnum
 import multiprocessing
 import os
 import signal
@@ -73,7 +73,7 @@ class LiveOptions:
     refit_worker: bool = True
 
 
-class LiveState(enum.StrEnum):
+class LiveState(StrEnum):
     """The session's state (``GET /api/state``'s ``state``; a StrEnum: it is its text in JSON and comparisons)."""
 
     COLLECTING = "collecting"

@@ -12,14 +12,20 @@ import pytest
 from compasscal.core.errors import CompassCalError, FieldModelError, InputError
 from compasscal.geomag import MODELS, FieldModelWarning, GeomagResult, decimal_year, field
 
+from _support.pythons import needs_wmmhr
+
 ARRAY_FIELDS = [name for name in GeomagResult.__dataclass_fields__ if name != "model"]
 
 
 def test_models_list():
     assert MODELS == ("wmm2025", "wmmhr2025", "igrf14")
-    assert field(0, 0, 0, 2026.0, model="WMMHR2025").model == "WMMHR2025"
     with pytest.raises(FieldModelError, match="unknown field model"):
         field(0, 0, 0, 2026.0, model="emm2017")
+
+
+@needs_wmmhr
+def test_model_names_are_case_insensitive():
+    assert field(0, 0, 0, 2026.0, model="WMMHR2025").model == "WMMHR2025"
 
 
 def test_scalar_input_gives_0d_arrays():
@@ -136,11 +142,15 @@ def test_uncertainty_models():
     h = result.horizontal_nT
     np.testing.assert_allclose(result.declination_uncertainty_deg, np.sqrt(0.26 ** 2 + (5417 / h) ** 2))
     np.testing.assert_allclose(result.inclination_uncertainty_deg, 0.20)
+    assert result.declination_uncertainty_deg[1] > 1.0   # large near the magnetic pole
+
+
+@needs_wmmhr
+def test_uncertainty_model_of_wmmhr():
     high = field(0.0, 0.0, 0.0, 2026.0, model="wmmhr2025")
     assert float(high.declination_uncertainty_deg) == pytest.approx(
         np.sqrt(0.25 ** 2 + (5205 / float(high.horizontal_nT)) ** 2))
     assert float(high.inclination_uncertainty_deg) == 0.19
-    assert result.declination_uncertainty_deg[1] > 1.0   # large near the magnetic pole
 
 
 def test_grid_variation_definition():

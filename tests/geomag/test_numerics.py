@@ -9,6 +9,8 @@ from scipy import special
 from compasscal.geomag import field
 from compasscal.geomag.synthesis import solid_legendre
 
+from _support.pythons import WMMHR, needs_wmmhr
+
 
 def _schmidt_from_scipy(n: int, m: int, theta: np.ndarray) -> np.ndarray:
     """Schmidt semi-normalised P_n^m(cos theta) from scipy's orthonormal spherical-harmonic Legendre functions
@@ -53,7 +55,7 @@ def test_field_is_curl_free():
     assert dz_dnorth == pytest.approx(dx_ddown - float(up.north_nT.mean()) / r_km, rel=0.01)
 
 
-@pytest.mark.parametrize("model", ["wmm2025", "wmmhr2025", "igrf14"])
+@pytest.mark.parametrize("model", ["wmm2025", WMMHR, "igrf14"])
 @pytest.mark.parametrize("pole", [90.0, -90.0])
 def test_exact_poles_are_finite_and_continuous(model, pole):
     near = np.sign(pole) * (90.0 - 1e-7)
@@ -70,6 +72,7 @@ def test_exact_poles_are_finite_and_continuous(model, pole):
     np.testing.assert_allclose(at.horizontal_nT, at.horizontal_nT[0], rtol=1e-9)
 
 
+@needs_wmmhr
 def test_wmmhr_is_wmm_plus_small_crustal_terms():
     lat, lon = np.meshgrid(np.arange(-85.0, 86.0, 17.0), np.arange(-180.0, 180.0, 40.0))
     low = field(lat, lon, 0.0, 2026.0, model="wmm2025")

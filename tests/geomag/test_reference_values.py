@@ -14,6 +14,8 @@ import pytest
 
 from compasscal.geomag import field
 
+from _support.pythons import needs_wmmhr
+
 EPS = 1e-9  # room for a printed value that sits exactly on a rounding boundary
 
 VALUE_COLUMNS = {"X_nT": "north_nT", "Y_nT": "east_nT", "Z_nT": "down_nT", "H_nT": "horizontal_nT",
@@ -36,7 +38,8 @@ def _check(rows, result, columns, tolerance):
 
 
 @pytest.mark.parametrize("model,filename", [("wmm2025", "WMM2025_test_values.csv"),
-                                            ("wmmhr2025", "WMMHR2025_test_values.csv")])
+                                            pytest.param("wmmhr2025", "WMMHR2025_test_values.csv",
+                                                         marks=needs_wmmhr)])
 def test_official_test_values(table, model, filename):
     rows = table(filename)
     assert rows["lat_deg"].size == 100
@@ -48,7 +51,8 @@ def test_official_test_values(table, model, filename):
 
 
 @pytest.mark.parametrize("model,filename", [("wmm2025", "WMM2025_report_table.csv"),
-                                            ("wmmhr2025", "WMMHR2025_report_table.csv")])
+                                            pytest.param("wmmhr2025", "WMMHR2025_report_table.csv",
+                                                         marks=needs_wmmhr)])
 def test_report_tables_including_grid_variation(table, model, filename):
     rows = table(filename)
     assert rows["lat_deg"].size == 12
