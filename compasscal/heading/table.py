@@ -40,6 +40,13 @@ MEAN_FRAME_MAX_TILT_DEG = 12.0
 
 
 DIP_TOLERANCE_DEG = 5.0
+#: the heading page (``compasscal heading --report``) says "Refused" when at least this share of the samples is
+#: disturbed. A stated rule, not a measured threshold: from half on, at least half the headings the page shows are
+#: ones the field checks say not to trust. No measured value exists to put in its place: on the tuning recordings
+#: (``python benchmarks/heading_disturbed.py``) disturbed samples have 1.1-13x the RMS heading error of the others,
+#: yet the share does not separate good recordings from bad (undisturbed broad_03: 50.6 %, stationary-magnet
+#: broad_31: 26.7 %); the per-sample flags, drawn in red, are what to act on.
+REFUSED_DISTURBED_SHARE = 0.5
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..data.calibration import Calibration, finite_or_none
-from ..heading.table import HeadingTable
+from ..heading.table import REFUSED_DISTURBED_SHARE, HeadingTable
 from ..data.recording import Recording
 from matplotlib.figure import Figure as MplFigure
 
@@ -266,7 +266,10 @@ def _heading_verdict_html(table: HeadingTable, numbers: dict, calibration: Calib
     if disturbed > 0:
         details.append(f"Disturbed samples (|b| or dip beyond the thresholds, drawn in red): {disturbed:.1f} %; their "
                        "heading is not to be trusted.")
-    return verdict_html(disturbed < 50.0, headline, details, export_steps(calibration, calibration_path))
+    limit_pct = 100.0 * REFUSED_DISTURBED_SHARE
+    details.append(f"Judged against the rule: refused when {limit_pct:g} % or more of the samples are disturbed (a "
+                   "stated rule, not a measured threshold: then at least half the headings shown are untrusted).")
+    return verdict_html(disturbed < limit_pct, headline, details, export_steps(calibration, calibration_path))
 
 
 def write_heading_report(table: HeadingTable, recording: Recording, calibration: Calibration,
