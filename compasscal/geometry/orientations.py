@@ -24,9 +24,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .rotations import polar_decomposition, rotation_angle_deg
+from .rotations import R_body_to_ned_from_euler, polar_decomposition, rotation_angle_deg
 
 __all__ = ["Orientation", "ORIENTATIONS", "ARDUPILOT_EXTRA", "CUSTOM_ARDUPILOT", "CUSTOM_PX4", "orientation_matrix",
            "nearest_orientation", "rotation_angle_deg", "rotation_heading_cost_deg", "MatrixRotation",
@@ -59,7 +58,7 @@ CUSTOM_PX4 = 100
 def orientation_matrix(roll_deg: float, pitch_deg: float, yaw_deg: float, dtype=np.float64) -> np.ndarray:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` (both autopilots' ``from_euler``), computed in ``dtype`` (float32 = the
     firmware's own arithmetic on its float parameters)."""
-    m = Rotation.from_euler("ZYX", [yaw_deg, pitch_deg, roll_deg], degrees=True).as_matrix()
+    m = R_body_to_ned_from_euler(*np.radians([yaw_deg, pitch_deg, roll_deg]))
     return m.astype(dtype)
 
 

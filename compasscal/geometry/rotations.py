@@ -114,6 +114,28 @@ def matrix_from_rotation_vector(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
 
 
+def rotation_vector_from_matrix(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (3,) (axis times angle in rad, angle 0..pi) of a rotation matrix (3, 3): the inverse of
+    ``matrix_from_rotation_vector``, as scipy's ``Rotation.as_rotvec`` (numpy only: no scipy.spatial start-up).
+
+    The skew part is 2 sin(th) times the axis and trace - 1 is 2 cos(th), so ``atan2`` gives the angle accurately
+    at every angle; within ~1e-7 rad of pi, where the skew part vanishes, the axis comes from ``(R + I) / 2 = a a^T``
+    instead (its sign then does not matter: a rotation by pi about a and about -a is the same)."""
+    R = np.asarray(R, dtype=np.float64)
+    skew_part = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s2 = float(np.sqrt(skew_part @ skew_part))
+    c2 = float(np.trace(R) - 1.0)
+    theta = float(np.arctan2(s2, c2))
+    if s2 > 1e-7 or c2 > 0:
+        return skew_part * (theta / s2) if s2 > 0 else 0.5 * skew_part
+    aat = (R + R.T) / 4.0 + np.eye(3) / 2.0
+    k = int(np.argmax(np.diag(aat)))
+    axis = aat[:, k] / np.sqrt(aat[k, k])
+    if skew_part @ axis < 0:
+        axis = -axis
+    return theta * axis
+
+
 def small_rotation(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
     """A rotation by ``angle_deg`` about a random axis."""
     axis = rng.normal(size=3)

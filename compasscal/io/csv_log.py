@@ -16,7 +16,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import InputError
 from ..core.units import normalise_unit
@@ -113,6 +112,8 @@ def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> 
         if not flight:
             return None
         raise InputError(f"{name}: fewer than two usable attitude rows ({what} or no time stamp in the others)")
+    from scipy.spatial.transform import Rotation  # here: a CSV without attitude columns never pays its import
+
     if source.startswith("CSV q"):
         if _scalar_last(v_ok):
             notes.append(f"{name}: the qw,qx,qy,qz columns hold the quaternion in x,y,z,w order (as written they "
@@ -125,6 +126,8 @@ def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> 
 
 
 def _median_tilt_deg(q_wxyz: np.ndarray) -> float:
+    from scipy.spatial.transform import Rotation
+
     down = Rotation.from_quat(q_wxyz, scalar_first=True).apply([0.0, 0.0, 1.0])[:, 2]
     return float(np.degrees(np.median(np.arccos(np.clip(down, -1.0, 1.0)))))
 

@@ -16,13 +16,15 @@ from __future__ import annotations
 import enum
 import warnings
 from dataclasses import dataclass, field as _field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import LogFormatError
 from ..data.recording import GpsFix, Recording
+
+if TYPE_CHECKING:  # scipy.spatial costs ~0.5 s of start-up: imported where an attitude is built
+    from scipy.spatial.transform import Rotation
 
 
 class LogFormat(str, enum.Enum):

@@ -24,7 +24,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import LogFormatError
 from ..data.recording import GpsFix, Recording
@@ -257,6 +256,9 @@ def _attitude(rows) -> tuple[Attitude | None, float]:
     att_rows = rows["ATTITUDE_QUATERNION"] or rows["ATTITUDE"]
     if not att_rows:
         return None, float("nan")
+    # imported here: format detection imports this module for every input, a CSV too (scipy.spatial: ~0.5 s)
+    from scipy.spatial.transform import Rotation
+
     a = np.asarray(att_rows, dtype=np.float64)
     wall_minus_boot = float(np.median(a[:, 1] - a[:, 0]))
     if rows["ATTITUDE_QUATERNION"]:

@@ -23,9 +23,9 @@ itself unreliable on recordings of isolated static shots.
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
-from scipy.stats import chi2
 
 #: largest field scatter (relative RMS of |b| - F) and dip-angle scatter (rad) a fit may leave: 0.1, i.e. 10 % of
 #: the field or 5.7 deg. Argument: a magnetometer's white noise is below ~1 % of Earth's field (datasheets: 0.2-0.5
@@ -49,9 +49,69 @@ MIN_DIP_SAMPLES = 100
 _MAD_TO_STD = 1.4826
 
 
+def _log_upper_gamma(a: float, x: float) -> float:
+    """log Q(a, x), the regularised upper incomplete gamma function, in the upper tail (x > a, where its continued
+    fraction converges fast and loses no digits to 1 - P), by the modified Lentz method (Numerical Recipes 6.2)."""
+    tiny = 1e-300
+    b = x + 1.0 - a
+    c, d = 1.0 / tiny, 1.0 / b
+    h = d
+    for i in range(1, 1_000_000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-15:
+            break
+    return a * math.log(x) - x - math.lgamma(a) + math.log(h)
+
+
+def chi2_upper_quantile(alpha: float, dof: float) -> float:
+    """x with P(chi2_dof > x) = alpha (scipy's ``chi2.isf(alpha, dof)`` to ~1e-12 relative), for small alpha.
+
+    Written out so that calibrate does not import scipy.stats (~1 s of start-up, issue 23): Newton's method on
+    log Q(dof / 2, x / 2) = log alpha from the Wilson-Hilferty approximation, which already lies in the upper tail
+    where the continued fraction converges."""
+    k = float(dof)
+    z = NormalDist().inv_cdf(1.0 - alpha)
+    x = k * max(1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k)), 0.5) ** 3
+    a, target = 0.5 * k, math.log(alpha)
+    x = max(x, k + 2.0)  # x / 2 > a: the continued fraction's side; the quantile lies there for alpha < 0.1
+    for _ in range(50):
+        log_q = _log_upper_gamma(a, 0.5 * x)
+        # d log Q / dx = -density / Q, with the chi2 density (x/2)^(a-1) e^(-x/2) / (2 Gamma(a))
+        log_density = (a - 1.0) * math.log(0.5 * x) - 0.5 * x - math.lgamma(a) - math.log(2.0)
+        step = (log_q - target) / math.exp(log_density - log_q)
+        x_new = max(x + step, 0.5 * (x + k))
+        if abs(x_new - x) <= 1e-14 * x:
+            return x_new
+        x = x_new
+    return x
+
+
+def _median_1d(a: np.ndarray) -> float:
+    """np.median of a finite 1-D array, by one in-place partition of a copy: ~5x faster than np.median (which
+    partitions about both middle elements and scans for NaN first); the same value to the bit."""
+    a = np.array(a, dtype=np.float64)
+    h = a.size // 2
+    a.partition(h)
+    return float(a[h]) if a.size % 2 else float((a[:h].max() + a[h]) / 2.0)
+
+
 def robust_std(x: np.ndarray, axis: int = 0) -> np.ndarray:
     """1.4826 x median absolute deviation: a standard deviation that ignores up to half of the samples."""
-    return _MAD_TO_STD * np.median(np.abs(x - np.median(x, axis=axis)), axis=axis)
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0 or x.ndim > 2 or np.isnan(x).any():
+        centre = np.expand_dims(np.median(x, axis=axis), axis)
+        return _MAD_TO_STD * np.median(np.abs(x - centre), axis=axis)
+    rows = np.moveaxis(x, axis, -1).reshape(-1, x.shape[axis])   # one row per figure
+    out = np.array([_median_1d(np.abs(r - _median_1d(r))) for r in rows])
+    return _MAD_TO_STD * (out.reshape(np.moveaxis(x, axis, -1).shape[:-1]) if x.ndim > 1 else out[0])
 
 
 def noise_floor(values: np.ndarray) -> float:
@@ -62,20 +122,27 @@ def noise_floor(values: np.ndarray) -> float:
     sample, which first differences take for noise (a 1000-sample sweep of the sphere: 4x the true noise) and
     second differences cancel; what remains of the motion (its curvature) only adds, so this is still an upper
     bound. Independent samples (isolated static shots) give the spread of the data, not the noise."""
-    x = np.asarray(values, dtype=np.float64)
-    d = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    d = d[np.all(np.isfinite(d), axis=1)]
-    if d.shape[0] < 10:
+    xT = np.asarray(values, dtype=np.float64).T
+    # axis by axis on contiguous rows (3, N): the medians are the cost, and they are ~2x faster on contiguous data
+    d = xT[:, 2:] - 2.0 * xT[:, 1:-1] + xT[:, :-2]
+    finite = np.isfinite(d[0] + d[1] + d[2])
+    if not finite.all():
+        d = d[:, finite]
+    if d.shape[1] < 10:
         return float("nan")
-    return float(np.sqrt(np.mean(robust_std(d) ** 2)) / math.sqrt(6.0))
+    return float(np.sqrt(np.mean(robust_std(d, axis=1) ** 2)) / math.sqrt(6.0))
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", v, v))  # |v| per row, ~3x faster than np.linalg.norm(v, axis=1)
 
 
 def dip_angles_rad(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
     """Angle (rad) between each calibrated field vector and the down vector -accel (NaN where undefined)."""
-    down = -np.asarray(accel, dtype=np.float64)
+    b = np.asarray(field_body, dtype=np.float64)
+    f = np.asarray(accel, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.einsum("ij,ij->i", field_body, down) / (np.linalg.norm(field_body, axis=1) *
-                                                       np.linalg.norm(down, axis=1))
+        s = -np.einsum("ij,ij->i", b, f) / (_norms(b) * _norms(f))
     return np.arcsin(np.clip(s, -1.0, 1.0))
 
 
@@ -98,15 +165,17 @@ def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: fl
         # independent samples, N / inflation
         dof = max(r.size / max(inflation, 1.0), 1.0)
         ratio = (rms / sigma) ** 2
-        limit = float(chi2.ppf(1.0 - RESIDUAL_TEST_ALPHA, dof) / dof)
+        limit = chi2_upper_quantile(RESIDUAL_TEST_ALPHA, dof) / dof
         excess = math.sqrt(max(rms * rms - sigma * sigma, 0.0)) / field_strength
         out.update({"residual_to_noise_variance_ratio": ratio, "residual_to_noise_limit": limit,
                     "residual_beyond_noise": ratio > limit,
                     # the same conversion as a simpler model's misfit (judge.add_model_misfit): sqrt(2) e rad
                     "misfit_heading_deg": math.degrees(math.sqrt(2.0) * excess)})
     if accel_static is not None:
-        ok = np.all(np.isfinite(accel_static), axis=1) & np.all(np.isfinite(field_body), axis=1)
-        if ok.sum() >= MIN_DIP_SAMPLES:
+        # a row holding a NaN or inf has a non-finite sum (readings are far below overflow): one test per row
+        ok = np.isfinite(accel_static[:, 0] + accel_static[:, 1] + accel_static[:, 2] + field_body[:, 0] +
+                         field_body[:, 1] + field_body[:, 2])
+        if np.count_nonzero(ok) >= MIN_DIP_SAMPLES:
             dip = dip_angles_rad(field_body[ok], accel_static[ok])
             dip = dip[np.isfinite(dip)]
             if dip.size >= MIN_DIP_SAMPLES:
@@ -148,5 +217,5 @@ def misfit_warning(check: dict, allowed_deg: float) -> str | None:
             "heading, which the predicted heading error does not include -- check the heading against a reference")
 
 
-__all__ = ["MODEL_MISFIT_LIMIT_RAD", "RESIDUAL_TEST_ALPHA", "RESIDUAL_IN_PREDICTION_RATIO", "MIN_DIP_SAMPLES", "robust_std", "noise_floor",
+__all__ = ["MODEL_MISFIT_LIMIT_RAD", "RESIDUAL_TEST_ALPHA", "RESIDUAL_IN_PREDICTION_RATIO", "MIN_DIP_SAMPLES", "chi2_upper_quantile", "robust_std", "noise_floor",
            "dip_angles_rad", "check_model", "model_problems", "misfit_warning"]

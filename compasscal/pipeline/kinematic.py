@@ -20,12 +20,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..data.calibration import Frame
 from ..estimators.base import FitResult
 from ..estimators.timing import kinematic_cost, kinematic_rotation
-from ..geometry.rotations import skew
+from ..geometry.rotations import matrix_from_rotation_vector, skew
 from ..data.recording import Recording
 from .identity import held_back_rows
 
@@ -96,7 +95,7 @@ def rotation_check(rec: Recording, fit: FitResult) -> dict:
 def rotated_fit(fit: FitResult, theta_rad: np.ndarray, cov_theta: np.ndarray) -> FitResult:
     """The fit with the gyro-measured rotation applied: W' = R^T W (the body field from the magnetometer's), its
     covariance widened by the rotation's own (dW' = -[d theta]x W', independent of the fit's parameters)."""
-    R = Rotation.from_rotvec(theta_rad).as_matrix()
+    R = matrix_from_rotation_vector(theta_rad)
     W = R.T @ fit.matrix
     cov = None
     if fit.covariance is not None:

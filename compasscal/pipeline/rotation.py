@@ -12,12 +12,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..estimators import alignment
 from ..estimators.base import FitResult
 from ..geometry.orientations import classify_matrix
-from ..geometry.rotations import polar_decomposition
+from ..geometry.rotations import polar_decomposition, rotation_vector_from_matrix
 from ..data.recording import Recording
 
 #: samples the held-back rotation check uses at most (evenly spaced in time)
@@ -40,14 +39,14 @@ def rotation_vector_covariance(matrix: np.ndarray, covariance: np.ndarray) -> np
         d = np.zeros(9)
         d[i] = _JACOBIAN_STEP
         R = polar_decomposition(matrix + d.reshape(3, 3))[0]
-        J[:, i] = Rotation.from_matrix(R @ R0.T).as_rotvec() / _JACOBIAN_STEP
+        J[:, i] = rotation_vector_from_matrix(R @ R0.T) / _JACOBIAN_STEP
     return J @ covariance[3:, 3:] @ J.T
 
 
 def stability(train: FitResult, every: FitResult, inflation: float = 1.0) -> dict:
     """Angle (deg) and Mahalanobis^2 between the rotations of two fits; ``inflation`` widens the covariance of
     the training fit as the pipeline widened the full fit's (correlated residuals)."""
-    d = Rotation.from_matrix(polar_decomposition(train.matrix)[0] @ polar_decomposition(every.matrix)[0].T).as_rotvec()
+    d = rotation_vector_from_matrix(polar_decomposition(train.matrix)[0] @ polar_decomposition(every.matrix)[0].T)
     if train.covariance is None or every.covariance is None:
         return {"train_vs_all_deg": float(np.degrees(np.linalg.norm(d))), "mahalanobis2": float("inf")}
     cov = inflation * rotation_vector_covariance(train.matrix, train.covariance) + \

@@ -65,3 +65,16 @@ def test_random_and_small_rotations_are_rotations(rng):
     assert np.allclose(np.linalg.det(Ms), 1.0)
     assert R.rotation_angle_deg(R.small_rotation(rng, 2.5)) == pytest.approx(2.5, rel=1e-9)
     np.testing.assert_allclose(R.skew([1.0, 2.0, 3.0]) @ [4.0, 5.0, 6.0], np.cross([1, 2, 3], [4, 5, 6]))
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.3, 2.0, 3.1, np.pi - 1e-9, np.pi])
+def test_rotation_vector_from_matrix_is_scipys_as_rotvec(rng, angle):
+    for _ in range(50):
+        axis = rng.normal(size=3)
+        v = angle * axis / np.linalg.norm(axis)
+        M = Rotation.from_rotvec(v).as_matrix()
+        got, ref = R.rotation_vector_from_matrix(M), Rotation.from_matrix(M).as_rotvec()
+        if angle > np.pi - 1e-6:  # a rotation by ~pi about a and about -a is the same rotation
+            ref = ref if got @ ref >= 0 else -ref
+        np.testing.assert_allclose(got, ref, atol=1e-13)
+        np.testing.assert_allclose(R.matrix_from_rotation_vector(got), M, atol=1e-13)

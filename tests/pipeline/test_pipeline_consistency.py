@@ -13,7 +13,7 @@ from compasscal.cli.main import main
 from compasscal.core.errors import FitRefused
 from compasscal.io import write_table
 from compasscal.pipeline.consistency import (MODEL_MISFIT_LIMIT_RAD, RESIDUAL_IN_PREDICTION_RATIO, check_model,
-                                             misfit_warning, noise_floor, robust_std)
+                                             chi2_upper_quantile, misfit_warning, noise_floor, robust_std)
 from compasscal.data.recording import Recording
 from compasscal.simulation import scenario
 from tests._support.shared_data import shared_data
@@ -140,3 +140,29 @@ def test_real_full_sphere_recordings_stay_well_inside_the_limits(name, axes, uni
     # measured 1.3-2.8 % and 0.9-1.9 deg (benchmarks/results_modelcheck.md): a third of the limit or less
     assert check["relative_field_scatter"] < MODEL_MISFIT_LIMIT_RAD / 3
     assert check.get("dip_scatter_rad", 0.0) < MODEL_MISFIT_LIMIT_RAD / 3
+
+
+@pytest.mark.parametrize("dof", [1.0, 1.7, 2.0, 5.0, 33.3, 1000.0, 12345.6, 1e5, 1e6, 1e7])
+@pytest.mark.parametrize("alpha", [1e-3, 1e-2, 1e-6])
+def test_chi2_upper_quantile_is_scipys(dof, alpha):
+    from scipy.stats import chi2
+    assert chi2_upper_quantile(alpha, dof) == pytest.approx(chi2.isf(alpha, dof), rel=1e-11)
+
+
+@pytest.mark.parametrize("shape, axis", [((1001,), 0), ((1000,), 0), ((500, 3), 0), ((3, 777), 1), ((2,), 0)])
+def test_robust_std_is_the_mad_of_np_median(rng, shape, axis):
+    x = rng.normal(size=shape)
+    centre = np.expand_dims(np.median(x, axis=axis), axis)
+    assert np.array_equal(robust_std(x, axis), 1.4826 * np.median(np.abs(x - centre), axis=axis))
+    x[(0,) * x.ndim] = np.nan  # NaN propagates into its figure, as np.median's does
+    assert np.isnan(robust_std(x, axis)).any()
+
+
+def test_calibrate_imports_neither_scipy_stats_nor_scipy_spatial():
+    # start-up of a calibrate run (issue 23): numpy only; scipy.stats alone cost ~1 s before a row was read
+    import subprocess
+    import sys
+    code = ("import sys, compasscal.cli.calibrate, compasscal.pipeline.run, compasscal.io; "
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.stats', 'scipy.spatial'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
