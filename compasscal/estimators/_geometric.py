@@ -241,9 +241,34 @@ def finish_fit(data: Conditioned, *, name: str, n_params: int, lm: dict, to_outp
                      warnings=warnings, info=info)
 
 
+#: the all-data pass after a subsample's fit takes its Gauss-Newton step without another pass when the predicted
+#: decrease is within POLISH_BLIND_FACTOR times what the subsample's own scatter explains: a subsample of n of the N
+#: rows lands ~sqrt(N / n) all-data standard deviations from the all-data optimum (decrease ~ P (N / n) sigma^2 for P
+#: parameters), where the problem is quadratic to O(distance / field): from there one step is the all-data optimum
+#: to ~1e-3 of its standard deviation (tests/estimators/test_refine_polish.py), and a second pass (0.4 s per 1e6
+#: rows, issue 23) would move it by no more. A larger decrease (a subsample unlike the whole) runs the full loop.
+POLISH_BLIND_FACTOR = 10.0
+
+
+def polish_step(H: np.ndarray, g: np.ndarray, cost: float, *, dof: int, n: int, n_sub: int,
+                factor: float = POLISH_BLIND_FACTOR) -> tuple[np.ndarray, float] | None:
+    """The Gauss-Newton step from a subsample's optimum and the cost the quadratic model predicts at its end, or
+    None when the predicted decrease exceeds ``factor`` P (n / n_sub) sigma^2 (see POLISH_BLIND_FACTOR)."""
+    try:
+        step = -np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        return None
+    decrease = float(-g @ step)
+    sigma2 = cost / max(dof, 1)
+    if not (np.all(np.isfinite(step)) and 0.0 <= decrease <= factor * g.size * (n / max(n_sub, 1)) * sigma2):
+        return None
+    return step, cost - decrease
+
+
 def refine(resjac, p0, x, sw, n, *, chunk=CHUNK, progress=None, max_iter=60, subsample_above=4 * CHUNK):
-    """LM to convergence; for large N first on an evenly strided subsample, then on all data (the full-data
-    passes then only polish a nearly converged point, so the cost stays ~2-3 passes over the data)."""
+    """LM to convergence; for large N first on an evenly strided subsample, then one pass on all data and its
+    Gauss-Newton step (``polish_step``; the full loop if that step is larger than the subsample explains), so the
+    cost stays ~1 pass over the data."""
     xT = np.ascontiguousarray(x.T)
     if n > subsample_above:
         stride = subsample_stride(n, CHUNK)
@@ -253,6 +278,12 @@ def refine(resjac, p0, x, sw, n, *, chunk=CHUNK, progress=None, max_iter=60, sub
         if progress is not None:
             progress(0.5)
         p0 = sub["p"]
+        H, g, cost = accumulate(resjac, p0, (xT, sw), n, chunk)
+        polish = polish_step(H, g, cost, dof=max(n - p0.size, 1), n=n, n_sub=xs.shape[1]) if sub["converged"] \
+            else None
+        if polish is not None:
+            return {"p": p0 + polish[0], "H": H, "g": np.zeros_like(g), "cost": polish[1],
+                    "iterations": sub["iterations"] + 1, "lambda": 0.0, "converged": True}
         lm = levenberg_marquardt(resjac, p0, (xT, sw), n, chunk=chunk, max_iter=max_iter, ftol=1e-10,
                                    lam0=1e-8)
         lm["iterations"] += sub["iterations"]
