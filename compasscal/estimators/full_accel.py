@@ -82,7 +82,12 @@ REFINE_WARM = 2
 
 
 def _cross(a, b):
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """Row-wise cross product of (3, k) arrays (or 3-tuples of rows), written into one array: no np.stack copy."""
+    out = np.empty((3,) + np.shape(a[0]))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        np.multiply(a[j], b[k], out=out[i])
+        out[i] -= a[k] * b[j]
+    return out
 
 
 def _unit(v):
@@ -159,9 +164,10 @@ class _Problem:
         im = 1.0 / self.sig_m
         rm = (x - D @ b - o[:, None]) * im
         Di = D * im
-        Jm = np.stack([Di[:, 2:3] * b[1] - Di[:, 1:2] * b[2],  # -D (b x e_j) / sig_m
-                       Di[:, 0:1] * b[2] - Di[:, 2:3] * b[0],
-                       Di[:, 1:2] * b[0] - Di[:, 0:1] * b[1]])
+        Jm = np.empty((3, 3, b.shape[1]))  # -D (b x e_j) / sig_m, column j
+        for j, (u, v) in enumerate(((2, 1), (0, 2), (1, 0))):
+            np.multiply(Di[:, u:u + 1], b[v], out=Jm[j])
+            Jm[j] -= Di[:, v:v + 1] * b[u]
         g = dn
         gf2 = gf * gf
 
@@ -176,7 +182,9 @@ class _Problem:
         m12 = dot(Jm[1], Jm[2]) - gf2 * g[1] * g[2]
         # J_phi^T r: magnetometer part + gravity part gf^2 (g x ghat)
         gxh = _cross(g, gh)
-        rphi = np.stack([dot(Jm[0], rm), dot(Jm[1], rm), dot(Jm[2], rm)]) + gf2 * gxh
+        rphi = gf2 * gxh
+        for j in range(3):
+            rphi[j] += dot(Jm[j], rm)
         l00 = np.sqrt(m00)
         l10 = m01 / l00
         l20 = m02 / l00
@@ -202,7 +210,7 @@ class _Problem:
         z2 = y[2] / l22
         z1 = (y[1] - l21 * z2) / l11
         z0 = (y[0] - l10 * z1 - l20 * z2) / l00
-        return np.stack([z0, z1, z2])
+        return z0, z1, z2  # a tuple of rows: every caller indexes it (no np.stack copy)
 
     def evaluate(self, p, state=None, n_refine=None, normal=True):
         """One pass: refine the attitudes, then the reduced J^T J (13x13, None unless ``normal``), the reduced J^T r
@@ -257,7 +265,8 @@ class _Problem:
             C[0:3] = -im * JmT
             C[3:12] = (-im * b[None, :, None, :] * JmT[:, None, :, :]).reshape(9, 3, k)
             C[12] = np.einsum("rk,rjk->jk", JtT[12], JmT)
-            Z = np.stack(self._lsolve(L, C.transpose(1, 0, 2)), 1)  # (13, 3, k) = C L^-T
+            Z = np.empty((13, 3, k))  # C L^-T
+            Z[:, 0], Z[:, 1], Z[:, 2] = self._lsolve(L, C.transpose(1, 0, 2))
             y = np.stack(self._lsolve(L, rphi))
             if w is not None:
                 sw = self.sw[sl]

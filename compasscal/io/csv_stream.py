@@ -106,8 +106,8 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     the careful parser must judge (a cell that is not a number, a ragged row, a row of empty cells).
 
     The file is read ``block_bytes`` at a time, cut after its last line break, and each piece parsed by
-    ``pyarrow.csv.read_csv`` on one thread: pyarrow's own streaming reader reads far ahead of what it returns
-    (RSS ~700 MB on a 1.5 GB file), this holds one piece."""
+    ``pyarrow.csv.read_csv``: pyarrow's own streaming reader reads far ahead of what it returns (RSS ~700 MB on a
+    1.5 GB file), this holds one piece."""
     try:
         import pyarrow as pa
         import pyarrow.csv as pacsv
@@ -115,7 +115,9 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
         raise NotPlain("pyarrow is not installed") from None
     cols = layout.read_cols
     names = [f"c{i}" for i in range(len(layout.header))]
-    read = pacsv.ReadOptions(use_threads=False, block_size=1 << 30, column_names=names)
+    # 1 MiB blocks of each piece, parsed on pyarrow's threads: one 4 MiB block on one thread took ~20 % more CPU
+    # and all the wall time (issue 23)
+    read = pacsv.ReadOptions(use_threads=True, block_size=1 << 20, column_names=names)
     # no quoting: a quoted cell is not a number and goes to the careful parser, like every other oddity
     parse = pacsv.ParseOptions(delimiter=layout.delimiter, quote_char=False, ignore_empty_lines=True)
     convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
