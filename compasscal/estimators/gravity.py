@@ -10,7 +10,7 @@ frame of the samples that stand still instead. Used by the vehicle workflow and 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -213,6 +213,134 @@ def turn_gravity(prep: Prepared, mode: str = "auto") -> TurnGravity:
                        frame_std, reasons, info)
 
 
+def block_se(x: np.ndarray, blocks: int = 20) -> tuple[float, float]:
+    """Standard error of the mean of a correlated series from the spread of ``blocks`` consecutive block means, and
+    the variance inflation over white noise (>= 1): a vehicle's field and motion change slowly, residuals are not
+    white."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    white = float(np.std(x) / math.sqrt(max(n, 1)))
+    if n < 4 * blocks:
+        return white, 1.0
+    means = np.array([b.mean() for b in np.array_split(x, blocks)])
+    se = float(np.std(means, ddof=1) / math.sqrt(blocks))
+    return max(se, white), max((se / white) ** 2 if white > 0 else 1.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------------- rotation axis
+#: a vehicle turning on the ground rotates about the ground's normal: the gyro's rotation axis while turning is the
+#: normal of the plane in which the turn's field readings lie (the frame the horizontal ellipse must be fitted in),
+#: untouched by the centripetal and longitudinal accelerations that tilt the accelerometer's gravity, and it
+#: includes the body's roll in the turn. Taken from the samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S when
+#: there are at least GYRO_FRAME_MIN_SAMPLES of them.
+GYRO_FRAME_MIN_RATE_RAD_S = 0.05
+GYRO_FRAME_MIN_SAMPLES = 50
+#: the gyro axis is not trusted to better than this (scale-factor and axis-alignment errors of a MEMS gyro)
+GYRO_FRAME_MIN_STD_RAD = math.radians(0.2)
+#: a gyro bias b across the axis tilts a plain mean axis by b / rate (0.005 rad/s at a car's 0.3 rad/s: 1 deg,
+#: coherently when every circle turns the same way). It is removed by regressing the gyro on the yaw rate (slope:
+#: the axis, intercept: the bias across it), which needs the rate to vary: samples standing or driving straight, or
+#: circles both ways. With a relative rate spread std/|mean| below this the two are not told apart and the plain
+#: mean is used (said in the result)
+GYRO_BIAS_MIN_RATE_SPREAD = 0.3
+#: the accelerometer's mean gravity over the turning samples may differ from the gyro's rotation axis by this much
+#: before the accelerometer is taken to feel the vehicle's acceleration: a MEMS accelerometer's direction is good to
+#: ~0.3 deg and the gyro axis to GYRO_FRAME_MIN_STD_RAD; a steady 0.25 m/s^2 of centripetal acceleration (a car at
+#: 5 m/s on a 100 m circle) already tilts it by 1.5 deg. Body roll in a turn tilts both alike and does not count.
+GYRO_ACCEL_DISAGREE_DEG = 1.5
+
+
+@dataclass
+class RotationAxis:
+    """The gyro's rotation axis while turning, in body axes, pointing down."""
+
+    down: np.ndarray
+    turning: np.ndarray          # the samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S
+    bias_rad_s: np.ndarray       # gyro bias across the axis that was removed (zeros when not estimable)
+    std_rad: float               # 1-sigma of the axis direction (at least GYRO_FRAME_MIN_STD_RAD)
+    bias_removed: bool
+
+
+def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
+    """The rotation axis of a turn from the gyro, its bias across the axis removed where the yaw rate varies
+    (``GYRO_BIAS_MIN_RATE_SPREAD``); None without a gyro or with fewer than GYRO_FRAME_MIN_SAMPLES turning samples."""
+    w = prep.recording.gyro_rad_s
+    if w is None:
+        return None
+    ok = np.isfinite(w).all(axis=1)
+    hint = np.asarray(down_hint, dtype=float) / np.linalg.norm(down_hint)
+    rate = np.where(ok, np.nan_to_num(w) @ hint, 0.0)
+    turning = ok & (np.abs(rate) > GYRO_FRAME_MIN_RATE_RAD_S)
+    if turning.sum() < GYRO_FRAME_MIN_SAMPLES:
+        return None
+    # plain mean axis of the turning samples (each turned to point down)
+    axis = (w[turning] * np.sign(rate[turning])[:, None]).sum(axis=0)
+    axis /= np.linalg.norm(axis)
+    bias = np.zeros(3)
+    r_ok = rate[ok]
+    spread = float(np.std(r_ok) / max(abs(float(np.mean(r_ok))), 1e-12))
+    removed = spread >= GYRO_BIAS_MIN_RATE_SPREAD
+    if removed:
+        # w = rate * axis + b_perp (rate = w . axis includes the bias along the axis): slope and intercept per axis
+        for _ in range(3):
+            r_ok = w[ok] @ axis
+            X = np.column_stack([r_ok, np.ones_like(r_ok)])
+            coef, *_ = np.linalg.lstsq(X, w[ok], rcond=None)
+            new = coef[0] / np.linalg.norm(coef[0])
+            axis = new if new @ hint >= 0 else -new
+            bias = coef[1] - (coef[1] @ axis) * axis
+        resid = w[ok] - np.outer(w[ok] @ axis, axis) - bias
+        r_ok = w[ok] @ axis
+        n_eff = max(ok.sum() / block_se(np.linalg.norm(resid, axis=1))[1], 1.0)
+        std = float(np.sqrt(np.mean(np.sum(resid ** 2, 1)) / 2) / (np.std(r_ok) * math.sqrt(n_eff)))
+    else:
+        axes = w[turning] * np.sign(rate[turning])[:, None]
+        tilt = np.radians(tilt_deg_about(axes, axis))      # roll/pitch rates (bumps) about the turn axis
+        n_eff = max(turning.sum() / block_se(tilt)[1], 1.0)
+        std = float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(n_eff))
+    return RotationAxis(down=axis, turning=turning, bias_rad_s=bias, std_rad=max(std, GYRO_FRAME_MIN_STD_RAD),
+                        bias_removed=removed)
+
+
+def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
+    """The level frame from the gyro's rotation axis while turning (``rotation_axis``) wherever the turn uses one
+    mean level frame: the turn's field readings lie in the plane normal to that axis, whereas the accelerometer's
+    "quasi-static" samples also hold a car braking or speeding up in a straight line (0.5 m/s^2 changes |f| by
+    0.1 % but tilts it 3 deg) and miss the body's roll in the turn. Per-sample gravity is kept unless the
+    accelerometer's mean gravity over the turning samples disagrees with the axis by more than
+    GYRO_ACCEL_DISAGREE_DEG (a steady centripetal acceleration, which turn_gravity's rate correlation cannot see when
+    the rate hardly varies). Otherwise (no gyro, too little turning) ``grav`` unchanged."""
+    if grav.mode == "assumed level":
+        return grav
+    found = rotation_axis(turn, grav.frame[2])
+    if found is None:
+        return grav
+    down, turning = found.down, found.turning
+    reasons = list(grav.reasons)
+    moved = float(tilt_deg_about(down[None, :], grav.frame[2])[0])
+    if grav.mode == "per-sample":
+        acc = turn.down[turning & np.isfinite(turn.down).all(axis=1)] if turn.down is not None else np.zeros((0, 3))
+        if acc.shape[0] < GYRO_FRAME_MIN_SAMPLES:
+            return grav
+        apart = float(tilt_deg_about(acc.mean(axis=0)[None, :] / np.linalg.norm(acc.mean(axis=0)), down)[0])
+        if apart <= GYRO_ACCEL_DISAGREE_DEG:
+            return grav
+        reasons.append(f"the accelerometer's mean gravity while turning is {apart:.1f} deg from the gyro's rotation "
+                       f"axis (more than {GYRO_ACCEL_DISAGREE_DEG:g} deg: it feels the vehicle's acceleration)")
+    info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
+                accelerometer_frame_offset_deg=moved, gyro_bias_removed_rad_s=found.bias_rad_s.tolist(),
+                gyro_bias_estimated=found.bias_removed)
+    info.pop("level_frame_note", None)
+    sigma = grav.sigma_rad if grav.mode == "mean level frame" else max(grav.sigma_rad, math.radians(0.5))
+    bias_txt = (f", gyro bias {1e3 * np.linalg.norm(found.bias_rad_s):.1f} mrad/s across it removed"
+                if found.bias_removed else ", gyro bias not separable: the yaw rate hardly varies")
+    reasons.append(f"level frame from the gyro's rotation axis over {int(turning.sum())} turning samples "
+                   f"({moved:.1f} deg from the accelerometer's{bias_txt})")
+    return replace(grav, mode="mean level frame", down=np.tile(down, (len(turn.recording), 1)),
+                   frame=level_frame_from_down(down), frame_std_rad=found.std_rad, sigma_rad=sigma,
+                   n_frame=int(turning.sum()), info=info, reasons=reasons)
+
+
 def level_basis(prep: Prepared) -> np.ndarray:
     """Rows: two horizontal axes and the mean down direction, in body axes (body x, y, z without gravity)."""
     if not prep.has_gravity:
@@ -221,4 +349,5 @@ def level_basis(prep: Prepared) -> np.ndarray:
 
 
 __all__ = ["Prepared", "prepare", "accel_direction_noise", "TurnGravity", "turn_gravity", "level_basis",
-           "LEVEL_FRAME_TILT_PERCENTILE"]
+           "LEVEL_FRAME_TILT_PERCENTILE", "RotationAxis", "rotation_axis", "gyro_level_frame", "block_se",
+           "GYRO_ACCEL_DISAGREE_DEG"]

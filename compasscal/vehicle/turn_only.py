@@ -4,15 +4,14 @@ of z-horizontal coupling and its z scale equal to the horizontal one (isotropic)
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
-from ..geometry.attitude import level_frame_from_down, tilt_deg_about
-from ..estimators.gravity import Prepared, TurnGravity, turn_gravity
+from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity, block_se,  # noqa: F401
+                                  gyro_level_frame, turn_gravity)
 from ..core.limits import EARTH_FIELD_UT
 from ..core.units import unit_to_ut
 from .common import WMM_SIGMA_NT, MethodResult, Site, fmt_vector, site_field
@@ -40,19 +39,6 @@ GAIN_MISMATCH_WARN = 0.10
 #: steel-enclosed sensor or a gain error, any of which W silently absorbs by scaling the readings to the model's F
 #: (``compasscal heading`` warns at 5 % for a calibration's field strength against the model)
 FIELD_MISMATCH_WARN = 0.20
-
-
-def _block_se(x: np.ndarray, blocks: int = 20) -> tuple[float, float]:
-    """Standard error of the mean of a correlated series from the spread of ``blocks`` consecutive block means, and
-    the variance inflation over white noise (>= 1): a vehicle's field changes slowly, its residuals are not white."""
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    white = float(np.std(x) / math.sqrt(max(n, 1)))
-    if n < 4 * blocks:
-        return white, 1.0
-    means = np.array([b.mean() for b in np.array_split(x, blocks)])
-    se = float(np.std(means, ddof=1) / math.sqrt(blocks))
-    return max(se, white), max((se / white) ** 2 if white > 0 else 1.0, 1.0)
 
 
 def _rotate_frame(frame: np.ndarray, ax: float, ay: float) -> np.ndarray:
@@ -154,8 +140,8 @@ class _TurnModel:
         u = self.mag @ frame.T
         c_h, A, cov_e, _ = ellipse_fit_2d(u[:, :2])
         resid = np.linalg.norm((u[:, :2] - c_h) @ A, axis=1) - 1.0
-        _, inflate = _block_se(resid)
-        se_z, _ = _block_se(u[:, 2])
+        _, inflate = block_se(resid)
+        se_z, _ = block_se(u[:, 2])
         ci, si = math.cos(math.radians(incl)), math.sin(math.radians(incl))
 
         def from_x(x):
@@ -205,81 +191,6 @@ class _TurnModel:
                 outs.append(output(q, kw["zfac"], kw["f_ut"], kw["frame"]))
             out[name] = (outs[0] - outs[1]) / 2.0
         return out
-
-
-#: a vehicle turning on the ground rotates about the ground's normal: the mean gyro axis of its turning samples is
-#: the level frame's down (on a slope: the mean of the per-sample gravity over full circles), untouched by the
-#: centripetal acceleration that tilts the accelerometer's gravity. Used whenever one constant frame is needed and
-#: the turn has at least GYRO_FRAME_MIN_SAMPLES samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S (a gyro bias of
-#: b rad/s then tilts the axis by at most b / rate: 0.005 / 0.05 = 0.1 rad in the worst case, far less at a car's
-#: 0.3 rad/s)
-GYRO_FRAME_MIN_RATE_RAD_S = 0.05
-GYRO_FRAME_MIN_SAMPLES = 50
-#: the gyro axis is not trusted to better than this (bias, scale-factor and mounting errors of a MEMS gyro)
-GYRO_FRAME_MIN_STD_RAD = math.radians(0.2)
-
-
-#: the accelerometer's mean gravity over the turning samples may differ from the gyro's rotation axis by this much
-#: before the accelerometer is taken to feel the vehicle's acceleration: a MEMS accelerometer's direction is good to
-#: ~0.3 deg and the gyro axis to GYRO_FRAME_MIN_STD_RAD; a steady 0.25 m/s^2 of centripetal acceleration (a car at
-#: 5 m/s on a 100 m circle) already tilts it by 1.5 deg. Body roll in a turn tilts both alike and does not count.
-GYRO_ACCEL_DISAGREE_DEG = 1.5
-
-
-def _gyro_axis(turn: Prepared, down_hint: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The mean rotation axis (pointing down, body axes) of the samples turning faster than
-    GYRO_FRAME_MIN_RATE_RAD_S, and those samples' mask; None without a gyro or enough turning."""
-    w = turn.recording.gyro_rad_s
-    if w is None:
-        return None
-    rate = w @ down_hint
-    turning = np.isfinite(rate) & (np.abs(rate) > GYRO_FRAME_MIN_RATE_RAD_S)
-    if turning.sum() < GYRO_FRAME_MIN_SAMPLES:
-        return None
-    down = (w[turning] * np.sign(rate[turning])[:, None]).sum(axis=0)
-    return down / np.linalg.norm(down), turning
-
-
-def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
-    """The level frame from the gyro's rotation axis while turning (see GYRO_FRAME_MIN_SAMPLES) where the accelerometer
-    cannot give one: when ``turn_gravity`` had to extrapolate its mean level frame to zero yaw rate (too few samples
-    at rest), or when it kept per-sample gravity but the accelerometer's mean gravity over the turning samples
-    disagrees with the rotation axis by more than GYRO_ACCEL_DISAGREE_DEG (a steady centripetal acceleration, which
-    turn_gravity's rate correlation cannot see when the rate hardly varies). A mean level frame measured with the
-    vehicle at rest is kept, as is a per-sample gravity that agrees with the gyro. Otherwise ``grav`` unchanged."""
-    if grav.mode == "assumed level" or (grav.mode == "mean level frame"
-                                        and "level_frame_extrapolation_gap_deg" not in grav.info):
-        return grav     # gravity measured at rest (the vehicle standing) is kept: it is the direct measurement
-    found = _gyro_axis(turn, grav.frame[2])
-    if found is None:
-        return grav
-    down, turning = found
-    reasons = list(grav.reasons)
-    if grav.mode == "per-sample":
-        acc = turn.down[turning & np.isfinite(turn.down).all(axis=1)] if turn.down is not None else np.zeros((0, 3))
-        if acc.shape[0] < GYRO_FRAME_MIN_SAMPLES:
-            return grav
-        apart = float(tilt_deg_about(acc.mean(axis=0)[None, :] / np.linalg.norm(acc.mean(axis=0)), down)[0])
-        if apart <= GYRO_ACCEL_DISAGREE_DEG:
-            return grav
-        reasons.append(f"the accelerometer's mean gravity while turning is {apart:.1f} deg from the gyro's rotation "
-                       f"axis (more than {GYRO_ACCEL_DISAGREE_DEG:g} deg: it feels the vehicle's acceleration)")
-    w = turn.recording.gyro_rad_s
-    assert w is not None  # _gyro_axis found the axis from it
-    axes = w[turning] * np.sign(w[turning] @ down)[:, None]
-    spread = np.radians(tilt_deg_about(axes, down))             # roll/pitch rates (bumps) about the turn axis
-    n_eff = max(turning.sum() / _block_se(spread)[1], 1.0)
-    frame_std = max(float(np.sqrt(np.mean(spread ** 2)) / math.sqrt(n_eff)), GYRO_FRAME_MIN_STD_RAD)
-    moved = float(tilt_deg_about(down[None, :], grav.frame[2])[0])
-    info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
-                accelerometer_frame_offset_deg=moved)
-    info.pop("level_frame_note", None)
-    sigma = grav.sigma_rad if grav.mode == "mean level frame" else max(grav.sigma_rad, math.radians(0.5))
-    reasons.append(f"level frame from the gyro's rotation axis over {int(turning.sum())} turning samples "
-                   f"({moved:.1f} deg from the accelerometer's)")
-    return replace(grav, mode="mean level frame", down=np.tile(down, (len(turn.recording), 1)),
-                   frame=level_frame_from_down(down), frame_std_rad=frame_std, sigma_rad=sigma,
-                   n_frame=int(turning.sum()), info=info, reasons=reasons)
 
 
 def _inputs(turn, site, gain, gravity):

@@ -383,7 +383,8 @@ def test_car_like_turn_uses_mean_level_frame():
     """A car circling with 1 m/s^2 of centripetal acceleration (a = v^2/r toward the centre, body +y): |f| stays
     within 0.5 % of g, so the quasi-static test keeps those samples, but their gravity is tilted ~5.8 deg in roll.
     Per-sample tilt then shifts the offset by ~Z sin(5.8 deg) ~ 40 counts; the mean level frame of the quasi-static
-    samples (the car standing before and after) does not."""
+    samples (the car standing before and after) does not, nor does the gyro's rotation axis, which turn-only then
+    takes: the turn's readings lie in the plane normal to it."""
     s = simulate_vehicle(seed=4, distortion=np.diag([490.0, 490.0, 490.0]), centripetal_mps2=1.0, tilt_deg=1.0)
     turn = steps.prepare("turn", s.recordings["turn"])
     g = gravity.turn_gravity(turn)
@@ -392,8 +393,9 @@ def test_car_like_turn_uses_mean_level_frame():
     r = methods.turn_only(turn, SITE)
     assert r.quality["gravity_mode"] == "mean level frame"
     assert any("mean level frame" in st for st in r.steps)
-    # the car stood long enough: its gravity at rest gives the level frame, the gyro's rotation axis is not needed
-    assert "level_frame_source" not in r.quality["gravity_info"]
+    # the car stood long enough for a level frame at rest; the rotation axis is still preferred (see
+    # tests/vehicle/test_level_frame.py for a car that brakes and speeds up, which fakes tilt at rest)
+    assert r.quality["gravity_info"]["level_frame_source"] == "gyro rotation axis"
     err = r.offset - s.total_offset
     # the vehicle's 0.5 deg bumps leak the vertical field (~420 counts) into the horizontal: ~4 counts, stated
     assert np.all(np.abs(err) < 3 * r.offset_std), (err, r.offset_std)
