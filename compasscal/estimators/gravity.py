@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import FitRefused, InputError
 from ..geometry.attitude import level_frame_from_down, robust_relative_spread, tilt_deg_about
 from ..core.limits import ASSUMED_LEVEL_STD_RAD, DYNAMIC_SHARE
 from ..data.preprocess import clean, quasi_static_mask
@@ -341,6 +341,57 @@ def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                    n_frame=int(turning.sum()), info=info, reasons=reasons)
 
 
+# ---------------------------------------------------------------------------------------------- readings' plane
+#: a level turn's field readings lie in a plane whose normal is W^T n (n: the level frame's down), i.e. n itself when
+#: W has no z-horizontal coupling in the level frame (turn-only's model). A vehicle's soft iron, a sensor's
+#: non-orthogonality and a tilted mount with unequal axis scales tilt it a few degrees (a phone pitched 60 deg with a
+#: 20 % z-scale error: 4 deg); a level frame further than this from the readings' plane is not the frame of these
+#: readings (accelerometer or gyro axes that differ from the magnetometer's, or a sensor that moved). Projected from
+#: within this angle, a circle's ellipse ratio changes by at most 1 / cos(10 deg) = 1.5 %: the scale-ratio refusal
+#: (MAX_SCALE_RATIO, 3x) can then not be faked by a wrong frame
+READINGS_PLANE_AGREE_DEG = 10.0
+#: the readings count as planar (a level turn) when their smallest principal spread is below this share of the middle
+READINGS_PLANAR_MAX = 0.25
+
+
+def readings_plane(mag: np.ndarray, hint: np.ndarray) -> tuple[np.ndarray, float]:
+    """Normal of the plane the readings lie in (smallest principal axis of their scatter, on the side of ``hint``) and
+    their flatness (smallest over middle principal spread)."""
+    c = mag - mag.mean(axis=0)
+    evals, evecs = np.linalg.eigh(c.T @ c / max(len(c), 1))
+    normal = evecs[:, 0] if evecs[:, 0] @ hint >= 0 else -evecs[:, 0]
+    return normal, float(math.sqrt(max(evals[0], 0.0) / max(evals[1], 1e-300)))
+
+
+def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
+    """Check the turn's level frame against the plane of its field readings (READINGS_PLANE_AGREE_DEG): keep it when
+    they agree; when it is the gyro's axis and the accelerometer's mean frame agrees instead, take that one (the
+    gyro's axes differ from the magnetometer's); else refuse, naming both angles and the fix. Readings that are not
+    planar (READINGS_PLANAR_MAX) are not checked."""
+    normal, flat = readings_plane(turn.mag, grav.frame[2])
+    if flat > READINGS_PLANAR_MAX or grav.mode == "assumed level":
+        return grav
+    apart = float(tilt_deg_about(grav.frame[2][None, :], normal)[0])
+    info = dict(grav.info, readings_plane_offset_deg=apart)
+    if apart <= READINGS_PLANE_AGREE_DEG:
+        return replace(grav, info=info)
+    accel = turn_gravity(turn, "mean") if grav.info.get("level_frame_source") == "gyro rotation axis" else None
+    if accel is not None:
+        accel_apart = float(tilt_deg_about(accel.frame[2][None, :], normal)[0])
+        if accel_apart <= READINGS_PLANE_AGREE_DEG:
+            return replace(accel, info=dict(accel.info, readings_plane_offset_deg=accel_apart,
+                                            gyro_axis_readings_offset_deg=apart),
+                           reasons=accel.reasons + [
+                               f"the gyro's rotation axis is {apart:.0f} deg from the plane of the field readings, "
+                               f"the accelerometer's frame {accel_apart:.1f} deg: the gyro's axes are not the "
+                               "magnetometer's (check --gyro-axes), so the accelerometer's frame is used"])
+    src = grav.info.get("level_frame_source", "accelerometer")
+    raise FitRefused(f"method turn-only: the level frame (from the {src}) is {apart:.0f} deg from the plane the "
+                     f"turn's field readings lie in (more than {READINGS_PLANE_AGREE_DEG:g} deg: not soft iron); the "
+                     "accelerometer/gyro axes are not the magnetometer's, or the sensor moved during the turn: check "
+                     "--accel-axes and --gyro-axes, and fix the sensor to the vehicle")
+
+
 def level_basis(prep: Prepared) -> np.ndarray:
     """Rows: two horizontal axes and the mean down direction, in body axes (body x, y, z without gravity)."""
     if not prep.has_gravity:
@@ -350,4 +401,5 @@ def level_basis(prep: Prepared) -> np.ndarray:
 
 __all__ = ["Prepared", "prepare", "accel_direction_noise", "TurnGravity", "turn_gravity", "level_basis",
            "LEVEL_FRAME_TILT_PERCENTILE", "RotationAxis", "rotation_axis", "gyro_level_frame", "block_se",
-           "GYRO_ACCEL_DISAGREE_DEG"]
+           "GYRO_ACCEL_DISAGREE_DEG", "readings_plane", "frame_against_readings",
+           "READINGS_PLANE_AGREE_DEG"]

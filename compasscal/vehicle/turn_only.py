@@ -11,7 +11,7 @@ import numpy as np
 from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
 from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity, block_se,  # noqa: F401
-                                  gyro_level_frame, turn_gravity)
+                                  frame_against_readings, gyro_level_frame, turn_gravity)
 from ..core.limits import EARTH_FIELD_UT
 from ..core.units import unit_to_ut
 from .common import WMM_SIGMA_NT, MethodResult, Site, fmt_vector, site_field
@@ -205,7 +205,7 @@ def _inputs(turn, site, gain, gravity):
         raise InputError(f"--gain must be a positive finite number (raw units per uT), got {gain:g}")
     grav = turn_gravity(turn, gravity)
     if gravity == "auto":   # a forced mode (comparisons) is kept as asked
-        grav = gyro_level_frame(turn, grav)
+        grav = frame_against_readings(turn, gyro_level_frame(turn, grav))
     warnings = list(cov_turn.notes)
     if grav.mode == "assumed level":
         warnings.append("turn-only: no accelerometer in the turn, so it is assumed level; every degree of tilt moves "
