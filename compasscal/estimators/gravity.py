@@ -240,8 +240,9 @@ GYRO_FRAME_MIN_STD_RAD = math.radians(0.2)
 #: a gyro bias b across the axis tilts a plain mean axis by b / rate (0.005 rad/s at a car's 0.3 rad/s: 1 deg,
 #: coherently when every circle turns the same way). It is removed by regressing the gyro on the yaw rate (slope:
 #: the axis, intercept: the bias across it), which needs the rate to vary: samples standing or driving straight, or
-#: circles both ways. With a relative rate spread std/|mean| below this the two are not told apart and the plain
-#: mean is used (said in the result)
+#: circles both ways. Measured directly where the vehicle stands still (GYRO_FRAME_MIN_SAMPLES quasi-static samples
+#: below LEVEL_FRAME_MAX_RATE); else by the regression unless the relative rate spread std/|mean| is below this, where
+#: the two are not told apart and the plain mean is used (said in the result)
 GYRO_BIAS_MIN_RATE_SPREAD = 0.3
 #: the accelerometer's mean gravity over the turning samples may differ from the gyro's rotation axis by this much
 #: before the accelerometer is taken to feel the vehicle's acceleration: a MEMS accelerometer's direction is good to
@@ -259,6 +260,7 @@ class RotationAxis:
     bias_rad_s: np.ndarray       # gyro bias across the axis that was removed (zeros when not estimable)
     std_rad: float               # 1-sigma of the axis direction (at least GYRO_FRAME_MIN_STD_RAD)
     bias_removed: bool
+    bias_source: str             # "at rest", "regression on the yaw rate" or "none"
 
 
 def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
@@ -277,29 +279,35 @@ def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
     axis = (w[turning] * np.sign(rate[turning])[:, None]).sum(axis=0)
     axis /= np.linalg.norm(axis)
     bias = np.zeros(3)
+    rest = ok & prep.static & (np.linalg.norm(np.nan_to_num(w), axis=1) < LEVEL_FRAME_MAX_RATE)
     r_ok = rate[ok]
     spread = float(np.std(r_ok) / max(abs(float(np.mean(r_ok))), 1e-12))
-    removed = spread >= GYRO_BIAS_MIN_RATE_SPREAD
-    if removed:
-        # w = rate * axis + b_perp (rate = w . axis includes the bias along the axis): slope and intercept per axis
+    how = "none"
+    if rest.sum() >= GYRO_FRAME_MIN_SAMPLES:
+        # standing (or driving straight): the gyro reads its bias, measured directly
+        bias, how = w[rest].mean(axis=0), "at rest"
+    elif spread >= GYRO_BIAS_MIN_RATE_SPREAD:
+        # w = rate * axis + b_perp (rate = w . axis includes the bias along the axis): slope and intercept per axis.
+        # Body roll tilts the axis the other way in a left turn than in a right one, which this model does not
+        # have; it is only used without samples at rest
         for _ in range(3):
-            r_ok = w[ok] @ axis
-            X = np.column_stack([r_ok, np.ones_like(r_ok)])
+            X = np.column_stack([w[ok] @ axis, np.ones(int(ok.sum()))])
             coef, *_ = np.linalg.lstsq(X, w[ok], rcond=None)
             new = coef[0] / np.linalg.norm(coef[0])
             axis = new if new @ hint >= 0 else -new
-            bias = coef[1] - (coef[1] @ axis) * axis
-        resid = w[ok] - np.outer(w[ok] @ axis, axis) - bias
-        r_ok = w[ok] @ axis
-        n_eff = max(ok.sum() / block_se(np.linalg.norm(resid, axis=1))[1], 1.0)
-        std = float(np.sqrt(np.mean(np.sum(resid ** 2, 1)) / 2) / (np.std(r_ok) * math.sqrt(n_eff)))
-    else:
-        axes = w[turning] * np.sign(rate[turning])[:, None]
-        tilt = np.radians(tilt_deg_about(axes, axis))      # roll/pitch rates (bumps) about the turn axis
-        n_eff = max(turning.sum() / block_se(tilt)[1], 1.0)
-        std = float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(n_eff))
+            bias = coef[1]
+        how = "regression on the yaw rate"
+    if how != "none":
+        for _ in range(2):
+            bias = bias - (bias @ axis) * axis     # along the axis a bias only changes the rate, not the axis
+            axis = ((w[turning] - bias) * np.sign(rate[turning])[:, None]).sum(axis=0)
+            axis /= np.linalg.norm(axis)
+    axes = (w[turning] - bias) * np.sign(rate[turning])[:, None]
+    tilt = np.radians(tilt_deg_about(axes, axis))          # roll/pitch rates (bumps) about the turn axis
+    n_eff = max(turning.sum() / block_se(tilt)[1], 1.0)
+    std = float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(n_eff))
     return RotationAxis(down=axis, turning=turning, bias_rad_s=bias, std_rad=max(std, GYRO_FRAME_MIN_STD_RAD),
-                        bias_removed=removed)
+                        bias_removed=how != "none", bias_source=how)
 
 
 def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
@@ -329,11 +337,13 @@ def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                        f"axis (more than {GYRO_ACCEL_DISAGREE_DEG:g} deg: it feels the vehicle's acceleration)")
     info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
                 accelerometer_frame_offset_deg=moved, gyro_bias_removed_rad_s=found.bias_rad_s.tolist(),
-                gyro_bias_estimated=found.bias_removed)
+                gyro_bias_estimated=found.bias_removed,
+                level_frame_std_deg=math.degrees(found.std_rad))
     info.pop("level_frame_note", None)
     sigma = grav.sigma_rad if grav.mode == "mean level frame" else max(grav.sigma_rad, math.radians(0.5))
-    bias_txt = (f", gyro bias {1e3 * np.linalg.norm(found.bias_rad_s):.1f} mrad/s across it removed"
-                if found.bias_removed else ", gyro bias not separable: the yaw rate hardly varies")
+    bias_txt = (f", gyro bias {1e3 * np.linalg.norm(found.bias_rad_s):.1f} mrad/s across it removed "
+                f"({found.bias_source})" if found.bias_removed else
+                ", gyro bias not separable: no samples at rest and the yaw rate hardly varies")
     reasons.append(f"level frame from the gyro's rotation axis over {int(turning.sum())} turning samples "
                    f"({moved:.1f} deg from the accelerometer's{bias_txt})")
     return replace(grav, mode="mean level frame", down=np.tile(down, (len(turn.recording), 1)),

@@ -1,0 +1,98 @@
+"""The level frame of a driving car (issue 20): the gyro's rotation axis (bias removed) against the accelerometer's
+"quasi-static" samples, on simulated drives with known truth (compasscal.simulation.driving): a lot sloped 2 deg,
+body roll 0.5 deg and pitch 0.3 deg per m/s^2, a 3 mrad/s gyro bias, the car braking and speeding up in a line."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from compasscal.core.errors import FitRefused
+from compasscal.estimators import gravity
+from compasscal.geometry.attitude import tilt_deg_about
+from compasscal.geometry.rotations import rot_x
+from compasscal.simulation.driving import DRIVE_RATE_HZ, DRIVE_SITE, simulate_drive
+from compasscal.simulation.sensor import body_rate
+from compasscal.vehicle import methods, steps
+
+SITE = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
+
+
+def true_axis(sim) -> np.ndarray:
+    """The noise-free rotation axis of the circles in sensor axes (down), from the true attitude."""
+    rows = sim.parts["circles"]
+    w = body_rate(sim.R_sensor_to_ned, 1.0 / DRIVE_RATE_HZ)[rows]
+    down = sim.R_sensor_to_ned[rows][:, 2, :].mean(axis=0)
+    rate = w @ down
+    turning = np.abs(rate) > gravity.GYRO_FRAME_MIN_RATE_RAD_S
+    a = (w[turning] * np.sign(rate[turning])[:, None]).sum(axis=0)
+    return a / np.linalg.norm(a)
+
+
+def turn_of(sim):
+    return steps.prepare("turn", sim.select("standing", "circles"))
+
+
+@pytest.mark.parametrize("seed, mount", [(0, (0.0, 0.0, 0.0)), (1, (3.0, 60.0, -5.0))])
+def test_turn_only_fits_in_the_rotation_axis_frame(seed, mount):
+    sim = simulate_drive(seed=seed, mount_deg=mount)
+    r = methods.turn_only(turn_of(sim), SITE)
+    info = r.quality["gravity_info"]
+    assert info["level_frame_source"] == "gyro rotation axis" and info["gyro_bias_estimated"]
+    std_deg = info["level_frame_std_deg"]
+    frame_err = float(tilt_deg_about(r.quality["level_frame_down"][None, :], true_axis(sim))[0])
+    # stated frame uncertainty: at least GYRO_FRAME_MIN_STD_RAD (0.2 deg); the error is within 3 sigma of it
+    assert std_deg >= math.degrees(gravity.GYRO_FRAME_MIN_STD_RAD) and frame_err < 3 * std_deg, (frame_err, std_deg)
+    # heading over the town drive, levelled with the true attitude: the noise floor of the true calibration plus
+    # what a 3-sigma frame error leaks of the vertical field (Z / H ~ 2.6 at the site) and the WMM Z offset on a
+    # 2 deg lot (H sin 2 deg along the lot's normal)
+    floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
+    z_over_h = abs(sim.field_ned_uT[2]) / math.hypot(*sim.field_ned_uT[:2])
+    got = sim.heading_rms_deg(r.offset, r.matrix)
+    assert got < floor + z_over_h * 3 * math.degrees(gravity.GYRO_FRAME_MIN_STD_RAD), (got, floor)
+
+
+def test_quasi_static_frame_is_tilted_by_braking_the_axis_is_not():
+    """The car brakes and speeds up in a straight line (gyro still, |f| within 0.2 % of g): those samples pass the
+    quasi-static test, and their mean is tilted; the rotation axis is not."""
+    sim = simulate_drive(seed=0, lot_slope_deg=0.0, roll_deg_per_mps2=0.0, pitch_deg_per_mps2=0.0)
+    turn = turn_of(sim)
+    calm = gravity.turn_gravity(turn, "mean")
+    axis = gravity.rotation_axis(turn, calm.frame[2])
+    assert axis is not None
+    truth = true_axis(sim)
+    calm_err = float(tilt_deg_about(calm.frame[2][None, :], truth)[0])
+    axis_err = float(tilt_deg_about(axis.down[None, :], truth)[0])
+    assert calm_err > 0.5 and axis_err < 3 * math.degrees(axis.std_rad), (calm_err, axis_err, axis.std_rad)
+
+
+@pytest.mark.parametrize("both", [True, False])
+def test_gyro_bias_across_the_axis_is_removed(both):
+    sim = simulate_drive(seed=2, gyro_bias_rad_s=0.01, both_directions=both)
+    turn = turn_of(sim)
+    axis = gravity.rotation_axis(turn, gravity.turn_gravity(turn, "mean").frame[2])
+    assert axis is not None and axis.bias_removed
+    b = np.asarray(sim.info["gyro_bias_rad_s"])
+    b_perp = b - (b @ axis.down) * axis.down
+    # a 10 mrad/s bias at 0.42 rad/s would tilt a plain mean axis by up to 1.4 deg; what is left is the gyro noise
+    # (3 mrad/s per sample) and the roll/pitch rates of the turn's entry and exit, well under a mrad/s
+    assert np.linalg.norm(axis.bias_rad_s - b_perp) < 1e-3, (axis.bias_rad_s, b_perp)
+    assert float(tilt_deg_about(axis.down[None, :], true_axis(sim))[0]) < 3 * math.degrees(axis.std_rad)
+
+
+def test_frame_disagreeing_with_the_readings_plane():
+    """Axes of the accelerometer/gyro that are not the magnetometer's: the readings' plane tells."""
+    sim = simulate_drive(seed=3, mount_deg=(3.0, 60.0, -5.0))
+    rec = sim.select("standing", "circles")
+    R = rot_x(np.array([math.radians(80.0)]))[0]
+    # only the gyro turned: its axis is refused, the accelerometer's frame (which agrees) is used
+    r = methods.turn_only(steps.prepare("turn", dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s @ R.T)), SITE)
+    assert any("gyro's axes are not the magnetometer's" in x for x in r.quality["gravity_reasons"])
+    assert r.quality["gravity_info"]["readings_plane_offset_deg"] < gravity.READINGS_PLANE_AGREE_DEG
+    # both turned: no frame agrees with the readings, a refusal that names the options
+    both = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s @ R.T, accel_mps2=rec.accel_mps2 @ R.T)
+    with pytest.raises(FitRefused, match="--accel-axes and --gyro-axes"):
+        methods.turn_only(steps.prepare("turn", both), SITE)
