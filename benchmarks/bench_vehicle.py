@@ -6,7 +6,9 @@ the full rotation of the mounted compass (the reference a large vehicle cannot d
 tilt-aware, turn-only with WMM2025 (no bench), known heading (one pose, bench W). Figures: offset error against the
 truth and the worst heading error over 360 deg of yaw, level and at 10 deg tilt (noise-free attitudes,
 tilt-compensated with the true pitch and roll). A second vehicle adds 5 % of horizontal soft iron, which only the
-full rotation can see.
+full rotation can see. A simulated car drive (``compasscal.simulation.driving``: standing, circles in a sloped lot, a
+town drive; body roll and pitch, gyro bias, phone mounts) scores turn-only and the 2-D ellipse peer on the town drive
+with the true attitude, as a firmware applies the calibration.
 
     .venv/bin/python benchmarks/bench_vehicle.py [--seeds 10] [--output benchmarks/results_vehicle.md]
 """
@@ -26,6 +28,12 @@ from compasscal.pipeline import run_joint_or_full  # noqa: E402
 from compasscal.estimators import gravity
 from compasscal.vehicle import methods, steps, simulate_vehicle, worst_heading_error_deg  # noqa: E402
 from compasscal.simulation.vehicle import SIM_SITE  # noqa: E402
+from compasscal.simulation.driving import DRIVE_SITE, simulate_drive  # noqa: E402
+from compasscal.core.errors import CompassCalError  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent / "real"))
+from peers.ellipse2d import horizontal_calibration  # noqa: E402
+from realdata import static_level  # noqa: E402
 
 SITE = methods.Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
 ORDER = ("full rotation (reference)", "paper", "tilt-aware", "turn-only (WMM)", "known heading")
@@ -57,6 +65,51 @@ def run_all(seed: int, tilt_deg: float = 3.0, soft_iron: float = 0.0) -> tuple[d
         r["heading_level"] = worst_heading_error_deg(r["offset"], r["matrix"], sim.truth, 0.0)
         r["heading_tilt10"] = worst_heading_error_deg(r["offset"], r["matrix"], sim.truth, 10.0)
     return out, sim.truth
+
+
+#: driving scenarios: (label, simulate_drive keywords)
+DRIVES = (("lot sloped 2 deg, circles both ways, phone level", {}),
+          ("flat lot, no body roll or gyro bias", {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0,
+                                                   "gyro_bias_rad_s": 0.0}),
+          ("circles one way only", {"both_directions": False}),
+          ("no standing before the circles", {"stand_s": 0.05}),
+          ("gyro bias 10 mrad/s, one way", {"gyro_bias_rad_s": 0.01, "both_directions": False}),
+          ("phone pitched 60 deg in a holder", {"mount_deg": (3.0, 60.0, -5.0)}))
+
+
+def drive_rows(seeds: range) -> list[str]:
+    """Heading RMS (deg) over the town drive, true attitude, fitted on standing + circles; mean over ``seeds``."""
+    site = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
+    lines = ["| drive | true calibration (noise floor) | 2-D ellipse, static level frame | turn-only | turn-only "
+             "level frame |", "|---|---|---|---|---|"]
+    for label, kw in DRIVES:
+        got: dict[str, list[float]] = {"truth": [], "2-D ellipse": [], "turn-only": []}
+        source = set()
+        for seed in seeds:
+            sim = simulate_drive(seed=seed, **kw)
+            turn = sim.select("standing", "circles")
+            g = geomag_field(site)
+            pitch, roll, _ = static_level(turn)
+            cal, _ = horizontal_calibration(turn, g[0], g[1], pitch, roll)
+            got["truth"].append(sim.heading_rms_deg(sim.offset_uT, sim.matrix))
+            got["2-D ellipse"].append(sim.heading_rms_deg(cal.offset, cal.matrix))
+            try:
+                r = methods.turn_only(steps.prepare("turn", turn), site)
+                got["turn-only"].append(sim.heading_rms_deg(r.offset, r.matrix))
+                source.add(r.quality["gravity_info"].get("level_frame_source", r.quality["gravity_mode"]))
+            except CompassCalError as exc:
+                got["turn-only"].append(float("nan"))
+                source.add(f"refused: {exc}")
+        lines.append(f"| {label} | {np.mean(got['truth']):.2f} | {np.mean(got['2-D ellipse']):.2f} | "
+                     f"{np.mean(got['turn-only']):.2f} | {', '.join(sorted(source))} |")
+    return lines
+
+
+def geomag_field(site) -> tuple[float, float]:
+    """(H, Z) in uT at the site (WMM2025)."""
+    from compasscal import geomag
+    r = geomag.field(site.lat_deg, site.lon_deg, site.alt_km, site.date)
+    return float(r.horizontal_nT) / 1000.0, float(r.down_nT) / 1000.0
 
 
 def table(out: dict) -> list[str]:
@@ -107,6 +160,13 @@ def main(argv=None) -> int:
             rms = np.sqrt(np.mean(e ** 2, axis=0))
             md.append(f"| {n} | {rms[0]:.2f}, {rms[1]:.2f}, {rms[2]:.2f} | {np.max(np.abs(e)):.2f} |")
         md.append("")
+    md += ["## A simulated car drive (town drive scored with the true attitude; mean of seeds 0-2)", "",
+           "Boston's field (Z / H ~ 2.6: a degree of level-frame error costs ~2.6 deg of heading), 20 Hz, circles of "
+           "12 m radius at 5 m/s (2.1 m/s^2 centripetal), body roll 0.5 deg and pitch 0.3 deg per m/s^2, a 3 mrad/s "
+           "gyro bias unless said; the car brakes and speeds up in straight lines, which the quasi-static test "
+           "cannot tell from standing (|f| changes by 0.1 %, its direction by 3 deg per 0.5 m/s^2). The 2-D ellipse "
+           "takes its level frame from the still samples like `benchmarks/real`'s peer.", ""]
+    md += drive_rows(range(3)) + [""]
     md += ["Reading the tables: the paper's X/Y offsets from the turn are fine, but its Z offset comes from two "
            "\"level\" poses whose 3 deg of tilt leak up to H sin(3 deg) ~ 13 counts of horizontal field into Z each; "
            "the tilt-aware fit uses every sample with its gravity direction and gets each component within a "
