@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import gauss_newton, numeric_jacobian
-from ..estimators.gravity import Prepared, accel_direction_noise, turn_gravity
+from ..estimators.gravity import Prepared, accel_direction_noise, gyro_level_frame, turn_gravity
 from .common import MethodResult, bench_lines, fmt_vector, horizontal_from_dip, level_tilt_text, theta_steps
 from .steps import Bench, full_covariance, level_step, require_turn, soft_iron_check, turn_coverage
 from .whitening import fit_offset_with_gravity, whitened_residual, whitening
@@ -160,8 +160,10 @@ def tilt_aware(bench: Bench, turn: Prepared | None, vehicle_level: Prepared | No
         parts.append(vehicle_level)
     if bench_level is not None:
         levels.append(level_step(bench_level, bench.matrix))
-    # the turn's gravity: per sample when reliable, else the mean level frame of its quasi-static samples
-    grav = turn_gravity(turn)
+    # the turn's gravity: per sample when reliable, else one level frame: the gyro's rotation axis while turning
+    # where there is one (quasi-static samples include a car braking in a straight line), else the mean of the
+    # quasi-static samples
+    grav = gyro_level_frame(turn, turn_gravity(turn))
     mag = np.vstack([p.mag for p in parts])
     down = np.vstack([grav.down] + [p.down if p.down is not None else np.full_like(p.mag, np.nan)
                                     for p in parts[1:]])
