@@ -376,19 +376,23 @@ def readings_plane(mag: np.ndarray, hint: np.ndarray) -> tuple[np.ndarray, float
 def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
     """Check the turn's level frame against the plane of its field readings (READINGS_PLANE_AGREE_DEG): keep it when
     they agree; when it is the gyro's axis and the accelerometer's mean frame agrees instead, take that one (the
-    gyro's axes differ from the magnetometer's); else refuse, naming both angles and the fix. Readings that are not
-    planar (READINGS_PLANAR_MAX) are not checked."""
+    gyro's axes differ from the magnetometer's); else refuse, naming both angles and the fix. The tolerance widens by
+    the readings' own out-of-plane spread (atan of the flatness); readings that are not planar (READINGS_PLANAR_MAX)
+    are not checked."""
     normal, flat = readings_plane(turn.mag, grav.frame[2])
     if flat > READINGS_PLANAR_MAX or grav.mode == "assumed level":
         return grav
     apart = float(tilt_deg_about(grav.frame[2][None, :], normal)[0])
-    info = dict(grav.info, readings_plane_offset_deg=apart)
-    if apart <= READINGS_PLANE_AGREE_DEG:
+    # readings that wobble out of their plane (a field that changes between circles) define its normal only to about
+    # the angle of that wobble: the tolerance widens by it
+    tol = READINGS_PLANE_AGREE_DEG + math.degrees(math.atan(flat))
+    info = dict(grav.info, readings_plane_offset_deg=apart, readings_plane_tolerance_deg=tol)
+    if apart <= tol:
         return replace(grav, info=info)
     accel = turn_gravity(turn, "mean") if grav.info.get("level_frame_source") == "gyro rotation axis" else None
     if accel is not None:
         accel_apart = float(tilt_deg_about(accel.frame[2][None, :], normal)[0])
-        if accel_apart <= READINGS_PLANE_AGREE_DEG:
+        if accel_apart <= tol:
             return replace(accel, info=dict(accel.info, readings_plane_offset_deg=accel_apart,
                                             gyro_axis_readings_offset_deg=apart),
                            reasons=accel.reasons + [
@@ -397,7 +401,7 @@ def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                                "magnetometer's (check --gyro-axes), so the accelerometer's frame is used"])
     src = grav.info.get("level_frame_source", "accelerometer")
     raise FitRefused(f"method turn-only: the level frame (from the {src}) is {apart:.0f} deg from the plane the "
-                     f"turn's field readings lie in (more than {READINGS_PLANE_AGREE_DEG:g} deg: not soft iron); the "
+                     f"turn's field readings lie in (more than {tol:.0f} deg: not soft iron); the "
                      "accelerometer/gyro axes are not the magnetometer's, or the sensor moved during the turn: check "
                      "--accel-axes and --gyro-axes, and fix the sensor to the vehicle")
 
