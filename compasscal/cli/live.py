@@ -16,7 +16,7 @@ from ..export import ROTATION_MODES, ExportOptions, export_calibration
 from ..live import LiveOptions, LiveSession, make_source, parse_source
 from ..live.buffer import DEFAULT_CAPACITY, MAX_CAPACITY, MIN_CAPACITY
 from ..live.server import bind, make_server, new_token
-from ..live.session import stop_worker
+from ..live.refit import stop_worker
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
 from .common import add_input_options, check_outputs
 from .parser import COMMANDS

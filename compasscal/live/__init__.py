@@ -1,8 +1,8 @@
 """``compasscal live``: a calibration that grows while the sensor turns, shown on a local web page.
 
 ``sources`` (serial, UDP, stdin, MAVLink, replay) feed ``session.LiveSession``, which keeps a thinned, bounded
-buffer (``buffer``) and refits it in the background with the same pipeline and thresholds as ``calibrate``;
-``server`` serves the page (``static/``) and the JSON/websocket API.
+buffer (``buffer``) and refits it in the background (``refit``, in a worker process) with the same pipeline and
+thresholds as ``calibrate``; ``server`` serves the page (``static/``) and the JSON/websocket API.
 """
 
 from .buffer import ThinnedBuffer

@@ -1,48 +1,41 @@
 """A live calibration: samples in, a thinned buffer, a background refit with the pipeline ``calibrate`` uses.
 
-"good" means exactly what ``compasscal calibrate`` would accept on the samples kept so far: the refit calls
-``run_calibration`` with the same model, thresholds and ``--max-heading-error``; saving writes that calibration with
-``Calibration.save`` (atomic), and nothing is saved while the state is not good.
+"good" means exactly what ``compasscal calibrate`` would accept on the samples kept so far: the refit (``refit``)
+calls ``run_calibration`` with the same model, thresholds and ``--max-heading-error``; saving writes that calibration
+with ``Calibration.save`` (atomic), and nothing is saved while the state is not good.
 
 States: ``collecting`` (the pipeline refuses, and more orientations can fix it: the verdict names what is missing),
 ``good`` (it accepts: save; the verdict reads "good: save" only when the whole predicted heading error is within
 ``--max-heading-error`` and no orientation is missing, else "accepted: save, or keep turning" naming the limit, the
-part it judged and what is missing, as ``compasscal.quality.verdict`` words it for every page), ``refused`` (it refuses for a reason turning cannot fix -- a field strength impossible
-for Earth, i.e. wrong ``--units`` -- or the source has ended with the pipeline still refusing).
+part it judged and what is missing, as ``compasscal.quality.verdict`` words it for every page), ``refused`` (it
+refuses for a reason turning cannot fix -- a field strength impossible for Earth, i.e. wrong ``--units`` -- or the
+source has ended with the pipeline still refusing).
 """
 
 from __future__ import annotations
 
-import enum
-import multiprocessing
-import os
-import signal
 import threading
 import time
 import warnings
 from collections import deque
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures import TimeoutError as FutureTimeout
-from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
-from ..quality import figures as quality
+from ..core.errors import FitRefused, InputError
+from ..core.limits import EARTH_FIELD_UT
+from ..core.units import unit_to_ut
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration, CalibrationQuality
-from ..core.errors import CompassCalError, FitRefused, InputError
-from ..estimators import sphere
-from ..core.limits import EARTH_FIELD_UT
-from ..quality.verdict import coverage_sentence, heading_verdict
-from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES, CalibrationRun, run_calibration
-from ..data.preprocess import quasi_static_mask
 from ..data.recording import Recording
-from ..core.units import unit_to_ut
+from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES
 from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
 from .lines import Samples
+from .refit import FitView, LiveState, Stopped, accepted_verdict, fit_view, run_in_worker
+
+__all__ = ["EXPORT_SUFFIX", "FitView", "LiveOptions", "LiveSession", "LiveState", "REFIT_INTERVAL_S"]
 
 #: the background refit runs at most this often (and only when the kept samples changed)
 REFIT_INTERVAL_S = 0.3
@@ -71,33 +64,6 @@ class LiveOptions:
     exporter: Callable[[Calibration, str, str], list[str]] | None = None
     #: refit in a worker process (see LiveSession.refit); False: in a thread of this process
     refit_worker: bool = True
-
-
-class LiveState(enum.StrEnum):
-    """The session's state (``GET /api/state``'s ``state``; a StrEnum: it is its text in JSON and comparisons)."""
-
-    COLLECTING = "collecting"
-    GOOD = "good"
-    REFUSED = "refused"
-
-
-@dataclass
-class FitView:
-    """What the page shows of the newest refit."""
-
-    state: LiveState = LiveState.COLLECTING
-    verdict: str = "keep turning: no samples yet"
-    reason: str = ""
-    run: CalibrationRun | None = None
-    preview_offset: np.ndarray | None = None
-    preview_radius: float | None = None
-    coverage: quality.Coverage | None = None
-    n_fitted: int = 0
-    n_static: int = 0
-    seconds: float = 0.0
-    refits: int = 0
-    at: float = 0.0
-    notes: list[str] = field(default_factory=list)
 
 
 class LiveSession:
@@ -193,7 +159,7 @@ class LiveSession:
                                                             and self.view.state == LiveState.COLLECTING):
                 try:
                     self.refit()
-                except _Stopped:
+                except Stopped:
                     return
                 except Exception as err:  # never let a bug in one refit stop the live view
                     self.view.reason = f"internal error in the refit: {err.__class__.__name__}: {err}"
@@ -223,7 +189,7 @@ class LiveSession:
         view = None
         if o.refit_worker:
             try:
-                view = self._in_worker(args)
+                view = run_in_worker(args, self._stop)
             except RuntimeError as err:
                 # e.g. a script without an ``if __name__ == "__main__":`` guard cannot spawn: refit here instead
                 o.refit_worker = False
@@ -237,21 +203,6 @@ class LiveSession:
             if generation == self._generation:  # not from before a reset
                 self.view = view
         return view
-
-    def _in_worker(self, args: tuple) -> FitView:
-        global _POOL
-        future = _worker_pool().submit(fit_view, *args)
-        while True:
-            try:
-                return future.result(timeout=0.1)
-            except FutureTimeout:
-                if self._stop.is_set():  # stopping: do not wait for the fit
-                    future.cancel()
-                    raise _Stopped from None
-            except BrokenProcessPool:  # the worker died (killed, out of memory): start a new one next time
-                with _POOL_LOCK:
-                    _POOL = None
-                raise
 
     def _judge(self, rec: Recording, view: FitView) -> None:
         if view.run is not None:
@@ -409,99 +360,3 @@ class LiveSession:
         if v.coverage is not None:
             out["cells"] = v.coverage.field_counts.tolist()
         return out
-
-
-def accepted_verdict(quality_: Any, limit_deg: float, coverage) -> str:
-    """The verdict text of an accepted fit (``compasscal.quality.verdict``, the rule calibrate's report states): "good:
-    save" only when the whole predicted heading error is within the limit and no orientation is missing; otherwise
-    "accepted: save, or keep turning" with the limit, the judged part and what is missing."""
-    hv = heading_verdict(quality_, limit_deg)
-    missing = list(coverage.missing_attitudes or coverage.missing_field_regions) if coverage is not None else []
-    if hv.within_limit and not missing:
-        return f"good: save ({hv.sentence()})"
-    more = f"; keep turning: {', '.join(missing)} missing" if missing else ""
-    return f"accepted: save, or keep turning to improve it ({hv.sentence()}; {coverage_sentence(quality_)}){more}"
-
-
-# ---------------------------------------------------------------------------------------------------- the refit
-def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel: bool,
-             max_heading_error_deg: float) -> FitView:
-    """The pipeline's verdict on ``rec`` (``run_calibration`` with calibrate's options), a sphere preview for the
-    picture while it refuses (never saved), and the coverage cells. Picklable in and out (runs in a worker)."""
-    view = FitView(n_fitted=len(rec))
-    if len(rec) >= MIN_SAMPLES["minmax"]:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                view.run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
-                                           max_heading_error_deg=max_heading_error_deg)
-        except CompassCalError as err:
-            view.reason = str(err)
-    static = quasi_static_mask(rec) if rec.has_accel and use_accel else np.zeros(len(rec), bool)
-    view.n_static = int(static.sum())
-    if view.run is not None:
-        view.coverage = view.run.coverage
-        return view
-    if len(rec) < 10:
-        return view
-    try:
-        fit = sphere.fit(rec.mag)
-    except Exception:  # a degenerate cloud (all samples alike): nothing to show yet
-        return view
-    if np.all(np.isfinite(fit.offset)) and np.isfinite(fit.field_strength) and fit.field_strength > 0:
-        view.preview_offset, view.preview_radius = fit.offset, float(fit.field_strength)
-        accel = rec.accel_mps2[static] if static.any() and rec.accel_mps2 is not None else None
-        view.coverage = quality.coverage(rec.mag - fit.offset, accel)
-    return view
-
-
-class _Stopped(Exception):
-    """The session stopped while a refit was running."""
-
-
-_POOL: ProcessPoolExecutor | None = None
-_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-_POOL_LOCK = threading.Lock()
-
-
-def _worker_pool() -> ProcessPoolExecutor:
-    """One worker process for every session of this process, started on first use (spawned: this process has
-    threads, which fork does not copy safely)."""
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_ignore_sigint)
-            # a fit of ~1500 samples gains nothing from BLAS threads, and on a small machine their spinning
-            # takes the cores the source and the page need: the worker (started by this first task, and
-            # inheriting the environment then) runs single-threaded BLAS
-            saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
-            os.environ.update({k: "1" for k in _BLAS_THREADS})
-            try:
-                _POOL.submit(int).result()
-            finally:
-                for key, value in saved.items():
-                    if value is None:
-                        os.environ.pop(key, None)
-                    else:
-                        os.environ[key] = value
-        return _POOL
-
-
-def _ignore_sigint() -> None:
-    # Ctrl-C reaches the whole process group: the main process stops the worker, not the signal
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def stop_worker() -> None:
-    """Stop the refit worker without waiting for a fit in progress (at the end of the command)."""
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is not None:
-            # the worker holds no state worth a clean exit, and its interpreter takes ~1 s to tear down
-            # numpy/scipy: terminate it (concurrent.futures has no public call for that)
-            workers = list(getattr(_POOL, "_processes", {}).values())
-            _POOL.shutdown(wait=False, cancel_futures=True)
-            for worker in workers:
-                worker.terminate()
-            _POOL = None

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from compasscal.live.session import accepted_verdict
+from compasscal.live.refit import accepted_verdict
 from compasscal.quality.verdict import heading_verdict, short_reasons
 
 # a fit whose parameters are well determined (0.4 deg) but whose model misfit is not small (1.9 deg); the mounting
