@@ -2,8 +2,10 @@
 
 The file keeps its keys: ``CalibrationQuality.from_dict`` reads the ``quality`` object of a ``compasscal/1`` file
 (every key optional; keys this version does not know are kept in ``extra`` and written back unchanged), and
-``to_dict`` writes it. A figure that is None was not measured and is not written (except the predicted heading
-error's ``level`` and ``tilt30``, which every calibration states, as null when unknown).
+``to_dict`` writes it with the keys it was given: a figure stated as None (null in the file, None in the producer's
+dict, e.g. ``attitude_coverage_pct`` without an accelerometer) is written as null, as ``compasscal/1`` files always
+had it; a figure never stated is left out (except the predicted heading error's ``level`` and ``tilt30``, which every
+calibration states, as null when unknown).
 
 Adding a figure is one line in the class that holds it, with its type, default None and a ``#:`` comment saying
 what it is and its unit, e.g.::
@@ -39,9 +41,11 @@ _R = TypeVar("_R", bound="_Record")
 class _Record:
     """Typed figures read from / written to a JSON object; unknown keys are kept in ``extra``."""
 
-    #: fields written as null when None (every other None field is left out)
+    #: fields written as null when None (every other None field is written only when it was stated as None)
     _ALWAYS: ClassVar[tuple[str, ...]] = ()
     extra: Mapping[str, Any]
+    #: the figures stated as None (null) where the record was read: written back as null, so the file keeps its keys
+    _stated_none: frozenset[str]
 
     @classmethod
     def from_dict(cls: type[_R], data: Mapping[str, Any] | _R | None, source: str = "calibration",
@@ -59,16 +63,17 @@ class _Record:
             if key in kinds and key != "extra":
                 values[key] = _convert(kinds[key], value, f"{source}: {where}.{key}")
         extra = {str(k): v for k, v in data.items() if k not in kinds or k == "extra"}
-        return cls(**values, extra=extra)  # type: ignore[call-arg]
+        stated_none = frozenset(k for k, v in values.items() if v is None)
+        return cls(**values, extra=extra, _stated_none=stated_none)  # type: ignore[call-arg]
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object (plain Python values; non-finite numbers become null)."""
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            if f.name == "extra":
+            if f.name in _NOT_FIGURES:
                 continue
             value = getattr(self, f.name)
-            if value is None and f.name not in self._ALWAYS:
+            if value is None and f.name not in self._ALWAYS and f.name not in self._stated_none:
                 continue
             out[f.name] = jsonable(value)
         out.update(jsonable(dict(self.extra)))
@@ -135,6 +140,7 @@ class PredictedHeadingError(_Record):
     #: what could not be predicted from these data, in words
     unpredicted: tuple[str, ...] | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
+    _stated_none: frozenset[str] = field(default=frozenset(), repr=False)
 
     @property
     def worst(self) -> float | None:
@@ -245,6 +251,7 @@ class CalibrationQuality(_Record):
     #: 1-sigma of the interference coefficients (calibration's units per A or per unit throttle)
     interference_std: FloatArray | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
+    _stated_none: frozenset[str] = field(default=frozenset(), repr=False)
 
     @property
     def prediction(self) -> PredictedHeadingError:
@@ -267,10 +274,16 @@ def _kinds(cls: type) -> dict[str, Any]:
     return _KINDS[cls]
 
 
+#: fields of a record that are not figures of the file
+_NOT_FIGURES = ("extra", "_stated_none")
+
+
 def _resolve_kinds(cls: type) -> dict[str, Any]:
     hints = typing.get_type_hints(cls)
     out = {}
     for f in dataclasses.fields(cls):
+        if f.name == "_stated_none":
+            continue
         kind = hints[f.name]
         if typing.get_origin(kind) in (Union, types.UnionType):
             arms = [a for a in typing.get_args(kind) if a is not type(None)]

@@ -15,13 +15,16 @@ DATA = Path(__file__).resolve().parent / "fixtures"
 OLD_FILES = ("compasscal1_auto_v0.json", "compasscal1_full_v0.json")
 
 
-def _without_nulls(value):
-    """The document with null entries taken out (a figure that is None is not written)."""
+def _key_paths(value, prefix=""):
+    """Every key of a JSON document, nested ones as ``outer.inner`` (list items as ``outer[]``)."""
     if isinstance(value, dict):
-        return {k: _without_nulls(v) for k, v in value.items() if v is not None}
+        out = set()
+        for k, v in value.items():
+            out |= {prefix + k} | _key_paths(v, prefix + k + ".")
+        return out
     if isinstance(value, list):
-        return [_without_nulls(v) for v in value]
-    return value
+        return set().union(*(_key_paths(v, prefix[:-1] + "[].") for v in value)) if value else set()
+    return set()
 
 
 @pytest.mark.parametrize("name", OLD_FILES)
@@ -32,7 +35,13 @@ def test_a_file_of_the_previous_version_loads_and_writes_the_same_figures(name, 
     new = json.loads(cal.to_json())
     pred = new["quality"]["predicted_heading_error_deg"]
     assert "level" in pred and "tilt30" in pred
-    assert _without_nulls(new["quality"]) == _without_nulls(old["quality"])
+    # the same keys, nulls included (e.g. "mag_lag_s": null): the compasscal/1 format is as it was
+    assert _key_paths(new["quality"]) == _key_paths(old["quality"])
+    assert new["quality"] == old["quality"]
+    assert _key_paths(new) == _key_paths(old)
+    again = tmp_path / name
+    cal.save(again)
+    assert json.loads(again.read_text())["quality"] == old["quality"]
     for key in ("offset", "matrix", "field_strength", "units", "model", "frame", "covariance", "warnings"):
         assert new[key] == old[key]
 
@@ -79,14 +88,18 @@ def test_a_figure_of_the_wrong_kind_is_refused_by_name(tmp_path, key, value, wor
         Calibration.load(path)
 
 
-def test_a_dict_built_in_code_becomes_the_record_and_none_is_not_written():
+def test_a_dict_built_in_code_becomes_the_record_and_a_stated_none_is_written_as_null():
     q = CalibrationQuality.from_dict({"field_scatter_pct": np.float64(0.5), "n_samples": np.int64(10),
                                       "offset_std": np.array([0.1, 0.2, 0.3]), "mag_lag_s": None,
                                       "predicted_heading_error_deg": {"level": None, "tilt30": 1.0}})
     assert type(q.field_scatter_pct) is float and type(q.n_samples) is int
     np.testing.assert_array_equal(q.offset_std, [0.1, 0.2, 0.3])
     out = q.to_dict()
-    assert "mag_lag_s" not in out and out["predicted_heading_error_deg"] == {"level": None, "tilt30": 1.0}
+    # the producer stated mag_lag_s (as None): the file says null, as it did before the figures were typed;
+    # a figure nobody stated (e.g. dip_deg) is not written
+    assert "mag_lag_s" in out and out["mag_lag_s"] is None and "dip_deg" not in out
+    assert out["predicted_heading_error_deg"] == {"level": None, "tilt30": 1.0}
+    assert CalibrationQuality().to_dict() == {} and "mag_lag_s" not in q  # `in`: the figure has a value
     assert out["offset_std"] == [0.1, 0.2, 0.3]
     assert CalibrationQuality.from_dict(out) == q
     assert q.replace(field_scatter_pct=1.0).field_scatter_pct == 1.0 and q.field_scatter_pct == 0.5
@@ -106,3 +119,21 @@ def test_frames_and_models_are_their_strings_in_json():
     vehicle = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT",
                           model="vehicle-paper")
     assert vehicle.model == "vehicle-paper" and not isinstance(vehicle.model, Model)
+
+
+@pytest.mark.parametrize("name, seed, model", [("compasscal1_auto_v0.json", 3, "auto"),
+                                               ("compasscal1_full_v0.json", 4, "full")])
+def test_a_calibration_made_now_writes_every_figure_the_previous_version_wrote(name, seed, model):
+    """The fixtures' own inputs (their ``source``) calibrated again: every quality key they have is written now,
+    the ones that are null included. (The prediction's parts are compared by their own tests: the assumed term
+    moved under ``assumed`` when the prediction was split, issue 20.)"""
+    from compasscal.pipeline import run_calibration
+    from compasscal.simulation import simulate
+
+    old = json.loads((DATA / name).read_text())
+    assert old["source"] == f"simulate(motion=sphere, seed={seed})"
+    rec = simulate(n=old["quality"]["n_input_samples"], motion="sphere", seed=seed).recording
+    new = json.loads(run_calibration(rec, model=model).calibration.to_json())
+    assert new["model"] == old["model"]
+    assert set(old["quality"]) - set(new["quality"]) == set()
+    assert set(old) - set(new) == set()
