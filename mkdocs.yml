@@ -22,18 +22,26 @@ nav:
       - Live: tutorials/live.md
       - A fleet's logs on Dask: tutorials/fleet.md
   - Command-line reference: reference/cli.md
+  # one section per layer, as the package's folders are (tests/test_layers.py); each page named by its module
   - API reference:
-      - compasscal: reference/compasscal.md
-      - pipeline: reference/pipeline.md
-      - calibration: reference/calibration.md
-      - quality_record: reference/quality_record.md
-      - heading: reference/heading.md
-      - heading_table: reference/heading_table.md
-      - geomag: reference/geomag.md
-      - export: reference/export.md
-      - vehicle: reference/vehicle.md
-      - flight: reference/flight.md
-      - fleet: reference/fleet.md
+      - compasscal (the package front): reference/compasscal.md
+      - "Layer 0: geometry":
+          - compasscal.geometry.heading: reference/geometry/heading.md
+      - "Layer 1: data, geomag":
+          - compasscal.data.calibration: reference/data/calibration.md
+          - compasscal.data.quality_record: reference/data/quality_record.md
+          - compasscal.geomag: reference/geomag.md
+      - "Layer 2: quality":
+          - compasscal.quality.verdict: reference/quality/verdict.md
+      - "Layer 3: pipeline, heading, vehicle, flight, live, fleet":
+          - compasscal.pipeline: reference/pipeline.md
+          - compasscal.heading.table: reference/heading/table.md
+          - compasscal.vehicle: reference/vehicle.md
+          - compasscal.flight: reference/flight.md
+          - compasscal.live: reference/live.md
+          - compasscal.fleet: reference/fleet.md
+      - "Layer 4: export":
+          - compasscal.export: reference/export.md
 markdown_extensions:
   - admonition
   - tables

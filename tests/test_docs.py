@@ -62,7 +62,7 @@ def test_docs_build_strict(tmp_path):
         assert built.exists(), page
     pipeline = (site / "reference" / "pipeline" / "index.html").read_text(encoding="utf-8")
     assert "run_calibration" in pipeline and "raise FitRefused" in pipeline
-    assert "compute_heading" in (site / "reference" / "heading_table" / "index.html").read_text(encoding="utf-8")
+    assert "compute_heading" in (site / "reference" / "heading" / "table" / "index.html").read_text(encoding="utf-8")
     print(f"mkdocs build --strict: {elapsed:.1f} s")
 
 
@@ -171,6 +171,35 @@ def test_cli_reference_is_what_the_parsers_give():
     from compasscal.cli.reference import cli_reference_markdown
 
     assert (DOCS / "reference" / "cli.md").read_text(encoding="utf-8") == cli_reference_markdown()
+
+
+def test_api_reference_pages_mirror_the_package_layout():
+    """Each API page is named by the module it documents, in the package's folders (reference/data/calibration.md
+    documents compasscal.data.calibration), and every object it names is where it says (the layout of issue 19)."""
+    import importlib
+
+    for page in sorted((DOCS / "reference").rglob("*.md")):
+        name = page.relative_to(DOCS / "reference").with_suffix("").as_posix()
+        if name == "cli":  # generated from the parsers (test_cli_reference_is_what_the_parsers_give)
+            continue
+        module = "compasscal" if name == "compasscal" else "compasscal." + name.replace("/", ".")
+        text = page.read_text(encoding="utf-8")
+        assert text.startswith(f"# {module}\n"), page
+        targets = re.findall(r"^::: (\S+)$", text, re.M)
+        assert targets and targets[0] == module, (page, targets[:1])
+        for target in targets:
+            parts = target.split(".")
+            for cut in range(len(parts), 0, -1):  # the longest importable module, then attributes below it
+                try:
+                    obj = importlib.import_module(".".join(parts[:cut]))
+                except ModuleNotFoundError:
+                    continue
+                for attribute in parts[cut:]:
+                    assert hasattr(obj, attribute), (page, target)
+                    obj = getattr(obj, attribute)
+                break
+            else:
+                raise AssertionError(f"{page}: {target} is no module of the package")
 
 
 def test_api_landing_page_documents_every_top_level_name():
