@@ -16,7 +16,9 @@ what it is and its unit, e.g.::
 The producer (pipeline, vehicle, flight) keeps writing the key into the dict it builds; reading and writing follow
 from the annotation (float, int, bool, str, tuple[str, ...], a 3-vector, a mapping, a list of mappings or a nested
 record). Code reads attributes (``cal.quality.field_scatter_pct``); ``get`` / ``[]`` / ``in`` give the same values
-by the file's key, for code written against the JSON document.
+by the file's key, for users' code written against the JSON document (``in``: the figure has a value). The package
+itself never reads a record by key (the tests fail when it does: ``tests/_support/quality_keys.py``), so that a
+renamed or mistyped figure is an error mypy and the reader see.
 """
 
 from __future__ import annotations

@@ -63,11 +63,14 @@ def heading_cost(w: np.ndarray, s: np.ndarray, dip_deg: float, n_yaw: int = 3600
 
 
 def _dip_of(cal: Calibration) -> float | None:
-    for source in (cal.quality.to_dict(), cal.metadata):
-        for key in ("dip_deg", "inclination_deg", "dip_deg_assumed"):
-            value = source.get(key) if isinstance(source, dict) else None
-            if isinstance(value, (int, float)) and math.isfinite(value):
-                return float(value)
+    q = cal.quality
+    metadata = cal.metadata if isinstance(cal.metadata, dict) else {}
+    # the fitted dip, else what files of other versions named it (kept in the record's extra) or the metadata states
+    stated = (q.dip_deg, q.extra.get("inclination_deg"), q.extra.get("dip_deg_assumed"),
+              *(metadata.get(key) for key in ("dip_deg", "inclination_deg", "dip_deg_assumed")))
+    for value in stated:
+        if isinstance(value, (int, float)) and math.isfinite(value):
+            return float(value)
     return None
 
 

@@ -28,7 +28,7 @@ def _finite(value) -> float | None:
 def measured_lag(cal: Calibration) -> tuple[float | None, float | None]:
     """(mag_lag_s, lag_heading_error_deg) from the calibration's quality, None when not recorded."""
     q = cal.quality
-    return _finite(q.get("mag_lag_s")), _finite(q.get("lag_heading_error_deg"))
+    return _finite(q.mag_lag_s), _finite(q.lag_heading_error_deg)
 
 
 def _cost(cost_deg: float | None) -> str:

@@ -14,6 +14,7 @@ import os
 import signal
 import threading
 import warnings
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
@@ -24,6 +25,7 @@ import numpy as np
 
 from ..core.errors import CompassCalError
 from ..data.preprocess import quasi_static_mask
+from ..data.quality_record import CalibrationQuality
 from ..data.recording import Recording
 from ..estimators import sphere
 from ..pipeline import MIN_SAMPLES, CalibrationRun, run_calibration
@@ -58,7 +60,8 @@ class FitView:
     notes: list[str] = field(default_factory=list)
 
 
-def accepted_verdict(quality_: Any, limit_deg: float, coverage) -> str:
+def accepted_verdict(quality_: CalibrationQuality | Mapping[str, Any], limit_deg: float,
+                     coverage: quality.Coverage | None) -> str:
     """The verdict text of an accepted fit (``compasscal.quality.verdict``, the rule calibrate's report states): "good:
     save" only when the whole predicted heading error is within the limit and no orientation is missing; otherwise
     "accepted: save, or keep turning" with the limit, the judged part and what is missing."""

@@ -11,15 +11,18 @@ remove them, instead of "Accepted ... 2 deg" under a 1 deg limit with the reason
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from ..data.quality_record import CalibrationQuality
 
 
 def _num(value) -> float | None:
     return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
 
 
-#: the parts of a prediction (``predicted_heading_error_deg`` keys) other than the parameters', and their fix
+#: the parts of a prediction (``PredictedHeadingError`` attributes) other than the parameters', and their fix
 _OTHER_PARTS = (
     ("level_from_measured_rotation", "the uncertainty of the gyro-measured magnetometer-to-body rotation",
      "record more rotation about every axis"),
@@ -79,33 +82,35 @@ def _fmt(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2g}"
 
 
-def _figures(value) -> Any:
-    """A quality record (``CalibrationQuality`` / ``PredictedHeadingError``) or a plain dict, read by file key."""
-    return value if hasattr(value, "get") else {}
+def _record(quality: CalibrationQuality | Mapping[str, Any] | None) -> CalibrationQuality:
+    """The typed record (a dict written against the JSON document, e.g. a file's ``quality``, is read as one)."""
+    return CalibrationQuality.from_dict(quality)
 
 
-def heading_verdict(quality: Any, limit_deg: float | None, accepted: bool = True) -> HeadingVerdict:
+def heading_verdict(quality: CalibrationQuality | Mapping[str, Any] | None, limit_deg: float | None,
+                    accepted: bool = True) -> HeadingVerdict:
     """The verdict on a calibration's ``quality`` (its ``predicted_heading_error_deg``) under ``limit_deg``."""
-    pred = _figures(_figures(quality).get("predicted_heading_error_deg"))
-    judged = max((v for v in (_num(pred.get("level")), _num(pred.get("tilt30"))) if v is not None), default=None)
-    assumed_part = _figures(pred.get("assumed"))
+    pred = _record(quality).prediction
+    level, tilt30 = _num(pred.level), _num(pred.tilt30)
+    judged = max((v for v in (level, tilt30) if v is not None), default=None)
+    assumed_part = pred.assumed or {}
     assumed = None
     if _num(assumed_part.get("level")) is not None:
         assumed = (f"{assumed_part.get('term', 'an assumed term')} could add {_fmt(_num(assumed_part.get('level')))} "
                    f"deg level; to measure it: {assumed_part.get('how_to_measure', 'see the report')}")
     beyond = []
     if limit_deg is not None:
-        for key, what, fix in _OTHER_PARTS:
-            value = _num(pred.get(key))
+        for name, what, fix in _OTHER_PARTS:
+            value = _num(getattr(pred, name))
             if value is not None and value > 0.5 * limit_deg:
                 beyond.append(f"{what} ({_fmt(value)} deg): {fix}")
-    return HeadingVerdict(accepted, limit_deg, judged, _num(pred.get("level")), _num(pred.get("tilt30")), beyond,
-                          assumed)
+    return HeadingVerdict(accepted, limit_deg, judged, level, tilt30, beyond, assumed)
 
 
-def coverage_sentence(quality: Any, missing: list[str] | tuple[str, ...] = ()) -> str:
+def coverage_sentence(quality: CalibrationQuality | Mapping[str, Any] | None,
+                      missing: list[str] | tuple[str, ...] = ()) -> str:
     """'sphere coverage 23 % of cells; 5 orientations never seen (...): more turning tightens the fit'."""
-    cov = _num(_figures(quality).get("field_coverage_pct"))
+    cov = _num(_record(quality).field_coverage_pct)
     text = f"sphere coverage {cov:.0f} % of cells" if cov is not None else "sphere coverage unknown"
     if missing:
         shown = ", ".join(list(missing)[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")

@@ -185,7 +185,7 @@ def _accepted_verdict_html(cal, calibration_path: str | None, limit_deg: float |
     q = cal.quality
     hv = heading_verdict(q, limit_deg)
     headline = f"model {cal.model}; {hv.sentence()}"
-    details = [f"Field-strength scatter {esc(fmt(q.get('field_scatter_pct'), 3))} %; "
+    details = [f"Field-strength scatter {esc(fmt(q.field_scatter_pct, 3))} %; "
                f"{esc(coverage_sentence(q, missing))}."]
     details += [f"Offsets {esc(_vector(cal.offset))} {esc(cal.units)}; "
                 + (f"interference coefficients {esc(_vector(cal.interference['coefficients']))} "

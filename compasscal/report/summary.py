@@ -27,14 +27,15 @@ def mounting_text(matrix) -> str:
 
 def _prediction_parts(pred: PredictedHeadingError) -> str:
     """The parts of the predicted heading error (tilted, else level), each 1 sigma, for the summary."""
-    key = "tilt30" if pred.get("tilt30_from_parameters") is not None else "level"
-    labels = ((f"{key}_from_parameters", "parameters"),
-              (f"{key}_from_measured_rotation", "gyro-measured mag-to-body rotation"),
-              ("from_model_misfit", "model misfit"), ("from_residual_beyond_noise", "residual beyond the noise"),
-              ("from_input_misfit", "the input's own misfit"), ("from_lag", "uncompensated timing lag"))
-    text = [f"{label} {pred[k]:.2f} deg" for k, label in labels if pred.get(k) is not None]
-    if pred.get("unpredicted"):
-        text.append("not predicted: " + "; ".join(pred["unpredicted"]))
+    tilted = pred.tilt30_from_parameters is not None
+    parts = ((pred.tilt30_from_parameters if tilted else pred.level_from_parameters, "parameters"),
+             (pred.tilt30_from_measured_rotation if tilted else pred.level_from_measured_rotation,
+              "gyro-measured mag-to-body rotation"),
+             (pred.from_model_misfit, "model misfit"), (pred.from_residual_beyond_noise, "residual beyond the noise"),
+             (pred.from_input_misfit, "the input's own misfit"), (pred.from_lag, "uncompensated timing lag"))
+    text = [f"{label} {value:.2f} deg" for value, label in parts if value is not None]
+    if pred.unpredicted:
+        text.append("not predicted: " + "; ".join(pred.unpredicted))
     return ", ".join(text)
 
 
@@ -68,7 +69,7 @@ def format_calibration(cal: Calibration) -> str:
     ]
     parts = _prediction_parts(pred)
     at = next(i for i, r in enumerate(rows) if r[0] == "predicted heading error") + 1
-    assumed = pred.get("assumed") or {}
+    assumed = pred.assumed or {}
     if assumed.get("level") is not None:  # stated apart: assumed, not predicted, not limited
         rows.insert(at, ("  assumed, not predicted", f"{assumed['term']}: {assumed['misalignment_prior_deg']:g} deg per "
                                                      f"axis would add up to {_fmt(assumed['level'], 2)} deg level "

@@ -137,3 +137,50 @@ def test_a_calibration_made_now_writes_every_figure_the_previous_version_wrote(n
     assert new["model"] == old["model"]
     assert set(old["quality"]) - set(new["quality"]) == set()
     assert set(old) - set(new) == set()
+
+
+def test_the_guard_sees_a_key_read_from_package_code_and_not_one_from_here():
+    from _support.quality_keys import PACKAGE, key_reads_in_package
+
+    q = CalibrationQuality(field_scatter_pct=0.5)
+    in_package = compile("q.get('field_scatter_pct'), q['field_scatter_pct'], 'noise_std' in q",
+                         str(PACKAGE / "report" / "summary.py"), "eval")  # as if a line of the package read it
+    with key_reads_in_package() as found:
+        assert q.get("field_scatter_pct") == q["field_scatter_pct"] == 0.5 and "noise_std" not in q  # a user's
+        assert found == []
+        assert eval(in_package, {"q": q}) == (0.5, 0.5, False)
+    assert found == [f"compasscal/report/summary.py:1 (CalibrationQuality by key {key!r})"
+                     for key in ("field_scatter_pct", "field_scatter_pct", "noise_std")]
+
+
+def test_calibrate_report_export_summary_and_the_pages_read_the_record_by_attribute(tmp_path, capsys):
+    """Every reader of a calibration's figures, on one calibration: none reads it by the file's key (the autouse
+    guard of tests/conftest.py checks every other test the same way)."""
+    from types import SimpleNamespace
+
+    from _support.quality_keys import key_reads_in_package
+    from compasscal.cli.main import main
+    from compasscal.fleet.tasks import calibration_columns
+    from compasscal.live.refit import accepted_verdict
+    from compasscal.quality.verdict import coverage_sentence, heading_verdict
+    from compasscal.report.summary import format_calibration
+
+    out = tmp_path / "cal.json"
+    with key_reads_in_package() as found:
+        assert main(["calibrate", "--example", "-o", str(out), "--report", str(tmp_path / "report")]) == 0
+        cal = Calibration.load(out)
+        for fmt, name in (("ardupilot", "c.param"), ("px4", "c.params"), ("c", "c.h")):  # the example is in counts
+            assert main(["export", str(out), "--format", fmt, "--counts-per-gauss", "1090", "-o",
+                         str(tmp_path / name)]) == 0
+        assert main(["export", str(out), "--format", "matlab", "-o", str(tmp_path / "c.m")]) == 0
+        text = format_calibration(cal)
+        seen = SimpleNamespace(missing_attitudes=[], missing_field_regions=[])
+        verdict = accepted_verdict(cal.quality, 5.0, seen)
+        columns = calibration_columns(cal)
+        sentence = heading_verdict(cal.quality, 5.0).sentence() + coverage_sentence(cal.quality)
+    capsys.readouterr()
+    assert found == []
+    # the readers did read the figures
+    assert f"{cal.quality.field_scatter_pct:.3g} % of F" in text
+    assert verdict.startswith(("good: save", "accepted: save")) and "predicted heading error" in sentence
+    assert columns["predicted_heading_error_deg"] == cal.quality.prediction.level
