@@ -105,6 +105,7 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
     return view
 
 
+# ---------------------------------------------------------------------------------------------------- the worker
 class Stopped(Exception):
     """The session stopped while a refit was running."""
 
