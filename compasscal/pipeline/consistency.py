@@ -23,7 +23,6 @@ itself unreliable on recordings of isolated static shots.
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 
 import numpy as np
 
@@ -49,49 +48,14 @@ MIN_DIP_SAMPLES = 100
 _MAD_TO_STD = 1.4826
 
 
-def _log_upper_gamma(a: float, x: float) -> float:
-    """log Q(a, x), the regularised upper incomplete gamma function, in the upper tail (x > a, where its continued
-    fraction converges fast and loses no digits to 1 - P), by the modified Lentz method (Numerical Recipes 6.2)."""
-    tiny = 1e-300
-    b = x + 1.0 - a
-    c, d = 1.0 / tiny, 1.0 / b
-    h = d
-    for i in range(1, 1_000_000):
-        an = -i * (i - a)
-        b += 2.0
-        d = an * d + b
-        d = tiny if abs(d) < tiny else d
-        c = b + an / c
-        c = tiny if abs(c) < tiny else c
-        d = 1.0 / d
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return a * math.log(x) - x - math.lgamma(a) + math.log(h)
-
-
 def chi2_upper_quantile(alpha: float, dof: float) -> float:
-    """x with P(chi2_dof > x) = alpha (scipy's ``chi2.isf(alpha, dof)`` to ~1e-12 relative), for small alpha.
+    """x with P(chi2_dof > x) = alpha, i.e. scipy's ``chi2.isf(alpha, dof)``.
 
-    Written out so that calibrate does not import scipy.stats (~1 s of start-up, issue 23): Newton's method on
-    log Q(dof / 2, x / 2) = log alpha from the Wilson-Hilferty approximation, which already lies in the upper tail
-    where the continued fraction converges."""
-    k = float(dof)
-    z = NormalDist().inv_cdf(1.0 - alpha)
-    x = k * max(1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k)), 0.5) ** 3
-    a, target = 0.5 * k, math.log(alpha)
-    x = max(x, k + 2.0)  # x / 2 > a: the continued fraction's side; the quantile lies there for alpha < 0.1
-    for _ in range(50):
-        log_q = _log_upper_gamma(a, 0.5 * x)
-        # d log Q / dx = -density / Q, with the chi2 density (x/2)^(a-1) e^(-x/2) / (2 Gamma(a))
-        log_density = (a - 1.0) * math.log(0.5 * x) - 0.5 * x - math.lgamma(a) - math.log(2.0)
-        step = (log_q - target) / math.exp(log_density - log_q)
-        x_new = max(x + step, 0.5 * (x + k))
-        if abs(x_new - x) <= 1e-14 * x:
-            return x_new
-        x = x_new
-    return x
+    Through ``scipy.special.gammainccinv`` (chi2 upper tail = Q(dof / 2, x / 2)) so that calibrate does not import
+    scipy.stats (~1 s of start-up, issue 23); scipy.special costs about a tenth of that."""
+    from scipy.special import gammainccinv
+
+    return float(2.0 * gammainccinv(0.5 * float(dof), float(alpha)))
 
 
 def _median_1d(a: np.ndarray) -> float:
