@@ -439,6 +439,10 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         lag = estimate_lag(samples, phi_full, st.b0, st.w0, "rotation" if st.iron_ok else "offsets")
     else:
         lag = {"lag_s": float(lag_s), "estimated": False, "given": True}
+    if lag.get("at_grid_edge_s"):
+        notes.append("the lag search's minimum lies on its edge (" + ", ".join(
+            f"{k} {v * 1e3:+.0f} ms" for k, v in lag["at_grid_edge_s"].items()) + "): not a resolved lag"
+            + ("" if lag["estimated"] else ", fitted at 0; pass --lag if the magnetometer's lag is known"))
     to_body = samples.ned_to_body(lag["lag_s"]) if lag["lag_s"] else None
     b = to_body.apply(samples.field_ned) if to_body is not None else st.b0
     w_cov, coverage = coverage_weights(b)

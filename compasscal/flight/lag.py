@@ -72,20 +72,27 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     dt = float(np.median(np.diff(samples.t_s)))
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
-    found = {}
+    found, edge = {}, {}
     for name, method in (("residual", residual_lag), ("derivative", matched_lag)):
         lag, gain, i = method(samples, phi, b0, w, structure)
-        if gain >= LAG_MIN_GAIN:
-            found[name] = (lag, gain, i)
+        if gain < LAG_MIN_GAIN:
+            continue
+        # a minimum on the search's edge is no minimum: the cost still falls beyond +-0.2 s, which is not a
+        # magnetometer's lag (px4_esc_status, 5 Hz, one of the benchmark's training folds: the derivative match at
+        # +200 ms, its fit then 3x worse on the held-back block at lag 0 than at 7 ms)
+        if i in (0, LAG_GRID_S.size - 1):
+            edge[name] = lag
+            continue
+        found[name] = (lag, gain, i)
     if not found:
-        return {"lag_s": 0.0, "estimated": False, "gain": 0.0}
+        return {"lag_s": 0.0, "estimated": False, "gain": 0.0, **({"at_grid_edge_s": edge} if edge else {})}
     rows = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
     cost = {name: least_squares_rms(phi[rows], samples.expected_body(v[0], rows), w[rows], structure)
             for name, v in found.items()}
     best = min(cost, key=lambda name: cost[name])
     lag, gain, i = found[best]
     return {"lag_s": lag, "estimated": True, "gain": gain, "method": best,
-            "candidates_s": {k: v[0] for k, v in found.items()}, "at_grid_edge": i in (0, LAG_GRID_S.size - 1)}
+            "candidates_s": {k: v[0] for k, v in found.items()}, **({"at_grid_edge_s": edge} if edge else {})}
 
 
 def lag_heading_error_deg(samples: FlightSamples, lag_s: float) -> float:

@@ -91,3 +91,4 @@ def test_a_lag_out_of_range_is_one_line_exit_2(tmp_path, capsys, lag):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--lag must be a finite number" in err[0]
     assert not (tmp_path / "c.json").exists()
+

@@ -61,3 +61,21 @@ def test_dronekit_all_compasses_compared():
     assert pairs[(0, 1)]["median_deg"] < pairs[(0, 1)]["median_before_deg"]
     assert result.trusted == 0
     assert np.isfinite(result.compasses[0].heading_vs_logged_yaw_deg["median_deg"])
+
+
+def test_a_lag_on_the_search_edge_is_not_used():
+    # px4_esc_status (5 Hz vehicle_magnetometer), the benchmark's fold without block 1: the derivative match's
+    # minimum lay at the +200 ms edge of the search and was used; that fit predicted the held-back block at lag 0
+    # 3x worse than the fits at 6-8 ms on every other fold (the tuning log's regression, 19.9 -> 28.2 mG)
+    from dataclasses import replace
+
+    from compasscal.flight.fit import fit_flight, prepare_samples, without_disturbed
+
+    samples, _, _ = without_disturbed(prepare_samples(_read("px4_esc_status_log.ulg"), 0))
+    n = samples.t_s.size
+    train = np.minimum((np.arange(n) * 5) // n, 4) != 1
+    fold = replace(samples, t_s=samples.t_s[train], raw=samples.raw[train], field_ned=samples.field_ned[train],
+                   signal=samples.signal[train])
+    fit = fit_flight(fold, drop_disturbed=False)
+    assert "derivative" in fit.lag["at_grid_edge_s"]
+    assert abs(fit.lag_s) < 0.19 and any("edge" in note for note in fit.notes)
