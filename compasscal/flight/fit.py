@@ -267,11 +267,18 @@ def _signal_check(samples: FlightSamples, det: dict, with_signal: bool | None, n
 
 def without_disturbed(samples: FlightSamples, b: np.ndarray | None = None
                       ) -> tuple[FlightSamples, str, np.ndarray | None]:
-    """The samples without disturbed segments (see DISTURBED_FACTOR), and a note saying what was left out.
-    ``b``: the expected body field at lag 0 when already computed."""
+    """The samples without disturbed segments (see DISTURBED_FACTOR; the residual of an offsets + scale fit, with
+    the interference term where the signal determines it), and a note saying what was left out. ``b``: the
+    expected body field at lag 0 when already computed."""
     b = samples.expected_body(0.0) if b is None else b
     n = b.shape[0]
-    prob = _Problem(features(samples.raw, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
+    # with the interference term where the signal varies enough to be told from the offsets: without it the
+    # flight's median residual holds the unmodelled current (dronekit compass 2: 68 mGauss, 27 with it), which
+    # raised the threshold above most of a crash (238.9-244 s: the tumble's start and the vehicle lying inverted)
+    s = samples.signal
+    if s is not None and _determinacy(b, s, np.ones(n))["signal_variation"] < MIN_SIGNAL_VARIATION:
+        s = None
+    prob = _Problem(features(samples.raw, s), b, np.ones(n), np.zeros(n, dtype=np.int64))
     _, Theta, _ = robust_fit(prob, "scale")
     r = np.linalg.norm(prob.phi @ Theta - b, axis=1)
     rate = (n - 1) / max(samples.t_s[-1] - samples.t_s[0], 1e-9)
@@ -387,13 +394,18 @@ def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks
 
 
 def _choose(scores: list[ModelScore]) -> ModelScore:
-    """The simplest determined model within SIMPLER_WITHIN of the best held-back residual."""
+    """The simplest determined model within SIMPLER_WITHIN of the best held-back residual, on the plain
+    coverage-weighted RMS (MAGFit's measure, which the benchmark scores every method by). Disturbed segments are
+    left out before (``without_disturbed``); the Huber measure ranked models otherwise where their heavy-weighted
+    samples (rare field directions) decide it: arduplane_sitl_vtol compass 0 (a tuning log), one of the
+    benchmark's folds took scale at a Huber 17.3 vs 17.4 for offsets, plain 19.9 vs 19.2, and predicted its
+    held-back block 3 mGauss worse."""
     usable = [sc for sc in scores if sc.determined]
     if not usable:
         raise FitRefused("no requested model is determined by this flight: " + "; ".join(
             sorted({sc.reason for sc in scores})) + "; fly yaw turns and banked turns, or choose --model offsets")
-    best = min(sc.heldout_rms for sc in usable)
-    return next(sc for sc in usable if sc.heldout_rms <= best * (1 + SIMPLER_WITHIN))
+    best = min(sc.heldout_plain for sc in usable)
+    return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
 
 
 def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob: _Problem, b: np.ndarray,

@@ -92,3 +92,17 @@ def test_disturbed_segment_left_out():
     fit = fit_flight(prepare_samples(log, 0))
     assert any("disturbed" in n for n in fit.notes)
     assert np.linalg.norm(fit.offset - truth.offset_ut) <= 0.6
+
+
+def test_the_choice_is_on_the_plain_held_back_residual():
+    # where the Huber and the plain held-back residual rank two models apart, the plain one (MAGFit's measure,
+    # which the benchmark scores every method by) decides; a richer model must still beat the simpler by 1 %
+    from compasscal.flight.fit import SIMPLER_WITHIN, ModelScore, _choose
+
+    simple = ModelScore("offsets", False, 17.4, 15.0, True, heldout_plain=19.2)
+    rich = ModelScore("scale", False, 17.3, 14.9, True, heldout_plain=19.9)
+    assert _choose([simple, rich]) is simple
+    better = ModelScore("scale", False, 17.5, 14.9, True, heldout_plain=19.2 / (1 + 2 * SIMPLER_WITHIN))
+    assert _choose([simple, better]) is better
+    close = ModelScore("scale", False, 10.0, 9.0, True, heldout_plain=19.2 / (1 + 0.5 * SIMPLER_WITHIN))
+    assert _choose([simple, close]) is simple

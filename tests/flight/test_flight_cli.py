@@ -67,27 +67,37 @@ def test_instance_all_on_dronekit(tmp_path, capsys):
     assert main(["flight", str(log), "--instance", "all", "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "compasses 0 and 1" in text and "trust compass" in text
-    for i in range(2):
+    predicted = {}
+    for i in range(3):
         cal = Calibration.load(out / f"instance{i}.json")
         assert cal.units == "mgauss" and cal.metadata["flight"]["instance"] == i
-        assert cal.quality["predicted_heading_error_deg"]["level"] <= 2.5
-    # compass 2 (offsets only, 135 mGauss held back) predicts 3.5 deg: refused at the default limit, no file
-    assert "compass 2: refused" in text and "predicted heading error" in text
-    assert not (out / "instance2.json").exists()
-    assert main(["flight", str(log), "--instance", "all", "--max-heading-error", "5", "-o", str(out)]) == 0
-    assert Calibration.load(out / "instance2.json").metadata["flight"]["instance"] == 2
+        predicted[i] = cal.quality["predicted_heading_error_deg"]["level"]
+        assert predicted[i] <= 2.5
+    # compass 2 predicted 3.5 deg while the crash's last seconds (the vehicle lying inverted) stayed in its fit;
+    # with them left out it is calibrated at the default limit. A limit between the compasses' predictions refuses
+    # those above it by name and writes no file for them
+    limit = 0.5 * (min(predicted.values()) + max(predicted.values()))
+    above = [i for i in predicted if predicted[i] > limit]
+    again = tmp_path / "again"
+    assert main(["flight", str(log), "--instance", "all", "--max-heading-error", f"{limit:.3f}", "-o", str(again)]) == 0
+    text = capsys.readouterr().out
+    for i in predicted:
+        assert (f"compass {i}: refused" in text) == (i in above)
+        assert (again / f"instance{i}.json").exists() == (i not in above)
 
 
 def test_a_compass_above_the_limit_exits_3_with_the_reason(tmp_path, capsys):
+    # compass 2 predicts 1.7 deg (it predicted 3.5 and was refused at the default 2.5 while the crash's end
+    # stayed in its fit): a limit of 1 deg refuses it
     log = real_log("dronekit_la_log171.bin")
-    assert main(["flight", str(log), "--instance", "2", "-o", str(tmp_path / "c.json")]) == 3
+    assert main(["flight", str(log), "--instance", "2", "--max-heading-error", "1", "-o", str(tmp_path / "c.json")]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "predicted heading error" in err[0] and "--max-heading-error" in err[0]
     assert not (tmp_path / "c.json").exists()
     with pytest.raises(FlightRefused) as exc:
-        run_flight(log, instances=2)
+        run_flight(log, instances=2, max_heading_error_deg=1.0)
     reason = exc.value.reason
-    assert reason["kind"] == "predicted_heading_error" and reason["predicted_deg"] > reason["limit_deg"] == 2.5
+    assert reason["kind"] == "predicted_heading_error" and reason["predicted_deg"] > reason["limit_deg"] == 1.0
 
 
 def test_stationary_log_exit_3(tmp_path, capsys):

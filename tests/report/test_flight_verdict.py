@@ -27,11 +27,19 @@ def test_flight_page_has_the_verdict_box(tmp_path):
     # compass 0's fitted rotation cannot be placed against the log's orientation the file does not record: the
     # box says export refuses it (and offers no one-file command that would fail)
     assert "Compass 0: ArduPilot: export refuses this calibration" in box and "--instance all" not in box
-    # compass 2 is refused above --max-heading-error (issue 20), with the figure and the limit; the two calibrated
-    # compasses are compared against the firmware's pre-arm limits
-    assert "Compass 2: refused" in box and "&gt; 2.5 deg" in box and "raise --max-heading-error" in box
-    assert "compasses consistent (compasses 0 and 1)" in box and "60 deg (horizontal)" in box
+    # the compasses are compared against the firmware's pre-arm limits (compass 2 is calibrated since the crash's
+    # last seconds are left out of its fit: 1.7 deg predicted, it was 3.5 and refused)
+    assert "Compass 2 (log instance, 0-based): accepted" in box
+    assert "compasses consistent (compasses 0 and 2)" in box and "60 deg (horizontal)" in box
     assert re.search(r"GPS course check: logged yaw minus GPS ground course .* median -8\d\.\d deg", box)
+    # a compass above --max-heading-error (issue 20) is refused in the box, with the figure and the limit (compass
+    # 1 predicts 2.2 deg, compass 2 1.7)
+    rep2 = tmp_path / "rep2"
+    assert main(["flight", str(log), "--instance", "all", "-o", str(tmp_path / "cals2"), "--report", str(rep2),
+                 "--max-heading-error", "1.95"]) == 0
+    html = (rep2 / "index.html").read_text()
+    box = _text(html[html.index('data-key="verdict"'):html.index("</div>", html.index('data-key="verdict"'))])
+    assert "Compass 1: refused" in box and "&gt; 1.95 deg" in box and "raise --max-heading-error" in box
 
 
 def test_flight_refusal_writes_a_page(tmp_path):
