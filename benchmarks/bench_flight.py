@@ -193,13 +193,16 @@ def real_logs() -> list[dict]:
                 rows.append(row)
                 continue
             mg = convert_field(1.0, samples.units, "mgauss")
+            # coverage weights of the field each table is scored against: they move with the lag, and one sample
+            # alone in its cell weighs up to n / occupied cells (dronekit compass 2: 70x the mean)
             w, _ = coverage_weights(samples.expected_body(0.0))
+            w_lag, _ = coverage_weights(samples.expected_body(fit.lag_s))
             onboard = log.mags[inst].onboard
             head = heldout(samples, None, onboard)
             lagged = heldout(samples, fit.lag_s, onboard)
             row.update({"n": fit.n_samples, "model": fit.structure + (" + I" if fit.with_signal else ""),
                         "fold_models": head["models"], "headline": measures(head, w, fit.huber_delta, mg),
-                        "lagged": measures(lagged, w, fit.huber_delta, mg), "refused": head["r"].get(
+                        "lagged": measures(lagged, w_lag, fit.huber_delta, mg), "refused": head["r"].get(
                             "compasscal_refused"), "residual_mode": samples.residual_mode, "dropped": dropped,
                         "lag_ms": fit.lag_s * 1e3, "lag_cost_deg": lag_cost_deg(samples, fit.lag_s)})
             rows.append(row)
