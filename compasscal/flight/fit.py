@@ -10,8 +10,9 @@ dominant error -- the logged attitude's error rotating a 50 uT field -- is isotr
 likelihood fit under Gaussian attitude noise. Residuals are correlated in time (the attitude error wanders), so the
 covariance is inflated by the effective-sample-size factor from the residuals' lag-1 autocorrelation.
 
-Model choice: every model, each with and without the interference term, is scored by its residual on held-back
-time blocks (5 contiguous blocks, each left out in turn); the simplest model within 1 % of the best wins. The samples
+Model choice: every model, each with and without the interference term, is scored by its plain coverage-weighted
+residual on held-back time blocks (5 contiguous blocks, each left out in turn; MAGFit's measure); the simplest
+model within 1 % of the best wins. The samples
 are prepared in ``samples``, the uncertainty propagated in ``uncertainty``."""
 
 from __future__ import annotations
