@@ -196,7 +196,8 @@ def test_done_when_flight_then_export_writes_the_second_compass(tmp_path, capsys
     """issue 21: flight dronekit_la_log171.bin --instance 1 -o c.json, then export --format ardupilot --rotation
     custom writes COMPASS_MOTCT 2, COMPASS_OFS2_* and COMPASS_MOT2_* and no first-compass slot, unprompted."""
     log = shared_data("logs/dronekit_la_log171.bin")
-    assert main(["flight", str(log), "--instance", "1", "-o", str(tmp_path / "c.json")]) == 0
+    # --interference yes: the held-back choice for compass 1 is now offsets alone (no motor term to export)
+    assert main(["flight", str(log), "--instance", "1", "--interference", "yes", "-o", str(tmp_path / "c.json")]) == 0
     assert main(["export", str(tmp_path / "c.json"), "--format", "ardupilot", "--rotation", "custom",
                  "-o", str(tmp_path / "c.param")]) == 0
     p = load_param_file(tmp_path / "c.param")
