@@ -10,12 +10,12 @@ frame of the samples that stand still instead. Used by the vehicle workflow and 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import FitRefused, InputError
 from ..geometry.attitude import level_frame_from_down, robust_relative_spread, tilt_deg_about
 from ..core.limits import ASSUMED_LEVEL_STD_RAD, DYNAMIC_SHARE
 from ..data.preprocess import clean, quasi_static_mask
@@ -213,6 +213,199 @@ def turn_gravity(prep: Prepared, mode: str = "auto") -> TurnGravity:
                        frame_std, reasons, info)
 
 
+def block_se(x: np.ndarray, blocks: int = 20) -> tuple[float, float]:
+    """Standard error of the mean of a correlated series from the spread of ``blocks`` consecutive block means, and
+    the variance inflation over white noise (>= 1): a vehicle's field and motion change slowly, residuals are not
+    white."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    white = float(np.std(x) / math.sqrt(max(n, 1)))
+    if n < 4 * blocks:
+        return white, 1.0
+    means = np.array([b.mean() for b in np.array_split(x, blocks)])
+    se = float(np.std(means, ddof=1) / math.sqrt(blocks))
+    return max(se, white), max((se / white) ** 2 if white > 0 else 1.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------------- rotation axis
+#: a vehicle turning on the ground rotates about the ground's normal: the gyro's rotation axis while turning is the
+#: normal of the plane in which the turn's field readings lie (the frame the horizontal ellipse must be fitted in),
+#: untouched by the centripetal and longitudinal accelerations that tilt the accelerometer's gravity, and it
+#: includes the body's roll in the turn. Taken from the samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S when
+#: there are at least GYRO_FRAME_MIN_SAMPLES of them.
+GYRO_FRAME_MIN_RATE_RAD_S = 0.05
+GYRO_FRAME_MIN_SAMPLES = 50
+#: the gyro axis is not trusted to better than this (scale-factor and axis-alignment errors of a MEMS gyro)
+GYRO_FRAME_MIN_STD_RAD = math.radians(0.2)
+#: a gyro bias b across the axis tilts a plain mean axis by b / rate (0.005 rad/s at a car's 0.3 rad/s: 1 deg,
+#: coherently when every circle turns the same way). It is removed by regressing the gyro on the yaw rate (slope:
+#: the axis, intercept: the bias across it), which needs the rate to vary: samples standing or driving straight, or
+#: circles both ways. Measured directly where the vehicle stands still (GYRO_FRAME_MIN_SAMPLES quasi-static samples
+#: below LEVEL_FRAME_MAX_RATE); else by the regression unless the relative rate spread std/|mean| is below this, where
+#: the two are not told apart and the plain mean is used (said in the result)
+GYRO_BIAS_MIN_RATE_SPREAD = 0.3
+#: the accelerometer's mean gravity over the turning samples may differ from the gyro's rotation axis by this much
+#: before the accelerometer is taken to feel the vehicle's acceleration: a MEMS accelerometer's direction is good to
+#: ~0.3 deg and the gyro axis to GYRO_FRAME_MIN_STD_RAD; a steady 0.25 m/s^2 of centripetal acceleration (a car at
+#: 5 m/s on a 100 m circle) already tilts it by 1.5 deg. Body roll in a turn tilts both alike and does not count.
+GYRO_ACCEL_DISAGREE_DEG = 1.5
+
+
+@dataclass
+class RotationAxis:
+    """The gyro's rotation axis while turning, in body axes, pointing down."""
+
+    down: np.ndarray
+    turning: np.ndarray          # the samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S
+    bias_rad_s: np.ndarray       # gyro bias across the axis that was removed (zeros when not estimable)
+    std_rad: float               # 1-sigma of the axis direction (at least GYRO_FRAME_MIN_STD_RAD)
+    bias_removed: bool
+    bias_source: str             # "at rest", "regression on the yaw rate" or "none"
+
+
+def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
+    """The rotation axis of a turn from the gyro, its bias across the axis removed where the yaw rate varies
+    (``GYRO_BIAS_MIN_RATE_SPREAD``); None without a gyro or with fewer than GYRO_FRAME_MIN_SAMPLES turning samples."""
+    w = prep.recording.gyro_rad_s
+    if w is None:
+        return None
+    ok = np.isfinite(w).all(axis=1)
+    hint = np.asarray(down_hint, dtype=float) / np.linalg.norm(down_hint)
+    rate = np.where(ok, np.nan_to_num(w) @ hint, 0.0)
+    turning = ok & (np.abs(rate) > GYRO_FRAME_MIN_RATE_RAD_S)
+    if turning.sum() < GYRO_FRAME_MIN_SAMPLES:
+        return None
+    # plain mean axis of the turning samples (each turned to point down)
+    axis = (w[turning] * np.sign(rate[turning])[:, None]).sum(axis=0)
+    axis /= np.linalg.norm(axis)
+    bias = np.zeros(3)
+    rest = ok & prep.static & (np.linalg.norm(np.nan_to_num(w), axis=1) < LEVEL_FRAME_MAX_RATE)
+    r_ok = rate[ok]
+    spread = float(np.std(r_ok) / max(abs(float(np.mean(r_ok))), 1e-12))
+    how = "none"
+    if rest.sum() >= GYRO_FRAME_MIN_SAMPLES:
+        # standing (or driving straight): the gyro reads its bias, measured directly
+        bias, how = w[rest].mean(axis=0), "at rest"
+    elif spread >= GYRO_BIAS_MIN_RATE_SPREAD:
+        # w = rate * axis + b_perp (rate = w . axis includes the bias along the axis): slope and intercept per axis.
+        # Body roll tilts the axis the other way in a left turn than in a right one, which this model does not
+        # have; it is only used without samples at rest
+        for _ in range(3):
+            X = np.column_stack([w[ok] @ axis, np.ones(int(ok.sum()))])
+            coef, *_ = np.linalg.lstsq(X, w[ok], rcond=None)
+            new = coef[0] / np.linalg.norm(coef[0])
+            axis = new if new @ hint >= 0 else -new
+            bias = coef[1]
+        how = "regression on the yaw rate"
+    if how != "none":
+        for _ in range(2):
+            bias = bias - (bias @ axis) * axis     # along the axis a bias only changes the rate, not the axis
+            axis = ((w[turning] - bias) * np.sign(rate[turning])[:, None]).sum(axis=0)
+            axis /= np.linalg.norm(axis)
+    axes = (w[turning] - bias) * np.sign(rate[turning])[:, None]
+    tilt = np.radians(tilt_deg_about(axes, axis))          # roll/pitch rates (bumps) about the turn axis
+    n_eff = max(turning.sum() / block_se(tilt)[1], 1.0)
+    std = float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(n_eff))
+    return RotationAxis(down=axis, turning=turning, bias_rad_s=bias, std_rad=max(std, GYRO_FRAME_MIN_STD_RAD),
+                        bias_removed=how != "none", bias_source=how)
+
+
+def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
+    """The level frame from the gyro's rotation axis while turning (``rotation_axis``) wherever the turn uses one
+    mean level frame: the turn's field readings lie in the plane normal to that axis, whereas the accelerometer's
+    "quasi-static" samples also hold a car braking or speeding up in a straight line (0.5 m/s^2 changes |f| by
+    0.1 % but tilts it 3 deg) and miss the body's roll in the turn. Per-sample gravity is kept unless the
+    accelerometer's mean gravity over the turning samples disagrees with the axis by more than
+    GYRO_ACCEL_DISAGREE_DEG (a steady centripetal acceleration, which turn_gravity's rate correlation cannot see when
+    the rate hardly varies). Otherwise (no gyro, too little turning) ``grav`` unchanged."""
+    if grav.mode == "assumed level":
+        return grav
+    found = rotation_axis(turn, grav.frame[2])
+    if found is None:
+        return grav
+    down, turning = found.down, found.turning
+    reasons = list(grav.reasons)
+    moved = float(tilt_deg_about(down[None, :], grav.frame[2])[0])
+    if grav.mode == "per-sample":
+        acc = turn.down[turning & np.isfinite(turn.down).all(axis=1)] if turn.down is not None else np.zeros((0, 3))
+        if acc.shape[0] < GYRO_FRAME_MIN_SAMPLES:
+            return grav
+        apart = float(tilt_deg_about(acc.mean(axis=0)[None, :] / np.linalg.norm(acc.mean(axis=0)), down)[0])
+        if apart <= GYRO_ACCEL_DISAGREE_DEG:
+            return grav
+        reasons.append(f"the accelerometer's mean gravity while turning is {apart:.1f} deg from the gyro's rotation "
+                       f"axis (more than {GYRO_ACCEL_DISAGREE_DEG:g} deg: it feels the vehicle's acceleration)")
+    info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
+                accelerometer_frame_offset_deg=moved, gyro_bias_removed_rad_s=found.bias_rad_s.tolist(),
+                gyro_bias_estimated=found.bias_removed,
+                level_frame_std_deg=math.degrees(found.std_rad))
+    info.pop("level_frame_note", None)
+    sigma = grav.sigma_rad if grav.mode == "mean level frame" else max(grav.sigma_rad, math.radians(0.5))
+    bias_txt = (f", gyro bias {1e3 * np.linalg.norm(found.bias_rad_s):.1f} mrad/s across it removed "
+                f"({found.bias_source})" if found.bias_removed else
+                ", gyro bias not separable: no samples at rest and the yaw rate hardly varies")
+    reasons.append(f"level frame from the gyro's rotation axis over {int(turning.sum())} turning samples "
+                   f"({moved:.1f} deg from the accelerometer's{bias_txt})")
+    return replace(grav, mode="mean level frame", down=np.tile(down, (len(turn.recording), 1)),
+                   frame=level_frame_from_down(down), frame_std_rad=found.std_rad, sigma_rad=sigma,
+                   n_frame=int(turning.sum()), info=info, reasons=reasons)
+
+
+# ---------------------------------------------------------------------------------------------- readings' plane
+#: a level turn's field readings lie in a plane whose normal is W^T n (n: the level frame's down), i.e. n itself when
+#: W has no z-horizontal coupling in the level frame (turn-only's model). A vehicle's soft iron, a sensor's
+#: non-orthogonality and a tilted mount with unequal axis scales tilt it a few degrees (a phone pitched 60 deg with a
+#: 20 % z-scale error: 4 deg); a level frame further than this from the readings' plane is not the frame of these
+#: readings (accelerometer or gyro axes that differ from the magnetometer's, or a sensor that moved). Projected from
+#: within this angle, a circle's ellipse ratio changes by at most 1 / cos(10 deg) = 1.5 %: the scale-ratio refusal
+#: (MAX_SCALE_RATIO, 3x) can then not be faked by a wrong frame
+READINGS_PLANE_AGREE_DEG = 10.0
+#: the readings count as planar (a level turn) when their smallest principal spread is below this share of the middle
+READINGS_PLANAR_MAX = 0.25
+
+
+def readings_plane(mag: np.ndarray, hint: np.ndarray) -> tuple[np.ndarray, float]:
+    """Normal of the plane the readings lie in (smallest principal axis of their scatter, on the side of ``hint``) and
+    their flatness (smallest over middle principal spread)."""
+    c = mag - mag.mean(axis=0)
+    evals, evecs = np.linalg.eigh(c.T @ c / max(len(c), 1))
+    normal = evecs[:, 0] if evecs[:, 0] @ hint >= 0 else -evecs[:, 0]
+    return normal, float(math.sqrt(max(evals[0], 0.0) / max(evals[1], 1e-300)))
+
+
+def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
+    """Check the turn's level frame against the plane of its field readings (READINGS_PLANE_AGREE_DEG): keep it when
+    they agree; when it is the gyro's axis and the accelerometer's mean frame agrees instead, take that one (the
+    gyro's axes differ from the magnetometer's); else refuse, naming both angles and the fix. The tolerance widens by
+    the readings' own out-of-plane spread (atan of the flatness); readings that are not planar (READINGS_PLANAR_MAX)
+    are not checked."""
+    normal, flat = readings_plane(turn.mag, grav.frame[2])
+    if flat > READINGS_PLANAR_MAX or grav.mode == "assumed level":
+        return grav
+    apart = float(tilt_deg_about(grav.frame[2][None, :], normal)[0])
+    # readings that wobble out of their plane (a field that changes between circles) define its normal only to about
+    # the angle of that wobble: the tolerance widens by it
+    tol = READINGS_PLANE_AGREE_DEG + math.degrees(math.atan(flat))
+    info = dict(grav.info, readings_plane_offset_deg=apart, readings_plane_tolerance_deg=tol)
+    if apart <= tol:
+        return replace(grav, info=info)
+    accel = turn_gravity(turn, "mean") if grav.info.get("level_frame_source") == "gyro rotation axis" else None
+    if accel is not None:
+        accel_apart = float(tilt_deg_about(accel.frame[2][None, :], normal)[0])
+        if accel_apart <= tol:
+            return replace(accel, info=dict(accel.info, readings_plane_offset_deg=accel_apart,
+                                            gyro_axis_readings_offset_deg=apart),
+                           reasons=accel.reasons + [
+                               f"the gyro's rotation axis is {apart:.0f} deg from the plane of the field readings, "
+                               f"the accelerometer's frame {accel_apart:.1f} deg: the gyro's axes are not the "
+                               "magnetometer's (check --gyro-axes), so the accelerometer's frame is used"])
+    src = grav.info.get("level_frame_source", "accelerometer")
+    raise FitRefused(f"method turn-only: the level frame (from the {src}) is {apart:.0f} deg from the plane the "
+                     f"turn's field readings lie in (more than {tol:.0f} deg: not soft iron); the "
+                     "accelerometer/gyro axes are not the magnetometer's, or the sensor moved during the turn: check "
+                     "--accel-axes and --gyro-axes, and fix the sensor to the vehicle")
+
+
 def level_basis(prep: Prepared) -> np.ndarray:
     """Rows: two horizontal axes and the mean down direction, in body axes (body x, y, z without gravity)."""
     if not prep.has_gravity:
@@ -221,4 +414,6 @@ def level_basis(prep: Prepared) -> np.ndarray:
 
 
 __all__ = ["Prepared", "prepare", "accel_direction_noise", "TurnGravity", "turn_gravity", "level_basis",
-           "LEVEL_FRAME_TILT_PERCENTILE"]
+           "LEVEL_FRAME_TILT_PERCENTILE", "RotationAxis", "rotation_axis", "gyro_level_frame", "block_se",
+           "GYRO_ACCEL_DISAGREE_DEG", "readings_plane", "frame_against_readings",
+           "READINGS_PLANE_AGREE_DEG"]
