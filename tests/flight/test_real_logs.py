@@ -61,3 +61,34 @@ def test_dronekit_all_compasses_compared():
     assert pairs[(0, 1)]["median_deg"] < pairs[(0, 1)]["median_before_deg"]
     assert result.trusted == 0
     assert np.isfinite(result.compasses[0].heading_vs_logged_yaw_deg["median_deg"])
+
+
+def test_a_lag_on_the_search_edge_is_not_used():
+    # px4_esc_status (5 Hz vehicle_magnetometer), the benchmark's fold without block 1: the derivative match's
+    # minimum lay at the +200 ms edge of the search and was used; that fit predicted the held-back block at lag 0
+    # 3x worse than the fits at 6-8 ms on every other fold (the tuning log's regression, 19.9 -> 28.2 mG)
+    from dataclasses import replace
+
+    from compasscal.flight.fit import fit_flight, prepare_samples, without_disturbed
+
+    samples, _, _ = without_disturbed(prepare_samples(_read("px4_esc_status_log.ulg"), 0))
+    n = samples.t_s.size
+    train = np.minimum((np.arange(n) * 5) // n, 4) != 1
+    fold = replace(samples, t_s=samples.t_s[train], raw=samples.raw[train], field_ned=samples.field_ned[train],
+                   signal=samples.signal[train])
+    fit = fit_flight(fold, drop_disturbed=False)
+    assert "derivative" in fit.lag["at_grid_edge_s"]
+    assert abs(fit.lag_s) < 0.19 and any("edge" in note for note in fit.notes)
+
+
+def test_the_crash_is_left_out_with_the_current_term():
+    # dronekit compass 2 tumbles at 238.9 s and lies inverted to the end of the log: without the current term the
+    # flight's median residual (68 mGauss) held the unmodelled current and only 239.6-242.4 s was left out; with it
+    # (27 mGauss) the whole crash is, and the held-back residual of the fit falls from 135 to 48 mGauss
+    from compasscal.flight.fit import prepare_samples, without_disturbed
+
+    samples = prepare_samples(_read("dronekit_la_log171.bin"), 2)
+    kept, note, keep = without_disturbed(samples)
+    crash = samples.t_s >= 239.2
+    assert keep is not None and not keep[crash].any() and keep[samples.t_s < 238.5].all()
+    assert "left out as disturbed" in note
