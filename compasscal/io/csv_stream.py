@@ -447,14 +447,15 @@ class CsvBlockWriter:
         try:  # numbers need no quotes, and without the check for them pyarrow writes a third faster
             import pyarrow.csv as pacsv
             self._options = pacsv.WriteOptions(include_header=False, quoting_style="none")
-        except ImportError:  # the core install has no pyarrow (the 'fast' extra): Python writes the same values
+        except ImportError:  # no pyarrow (the 'fast' extra) in the core install: Python writes the same values
             self._options = None
         handle.write(",".join(self._names) + "\n")
 
     def write(self, columns: dict[str, np.ndarray]) -> None:
         if self._options is None:
-            cells = [[_shortest(v) for v in significant(np.asarray(columns[name], dtype=np.float64),
-                                                        self._precision).tolist()] for name in self._names]
+            # the shortest round-trip text ("1" for 1.0, "" for NaN): pyarrow's values, not always its spelling
+            cells = [["" if v != v else repr(v).removesuffix(".0") for v in
+                      significant(np.asarray(columns[n], np.float64), self._precision).tolist()] for n in self._names]
             self._handle.write("".join(",".join(row) + "\n" for row in zip(*cells)))
             return
         import pyarrow as pa
@@ -468,12 +469,6 @@ class CsvBlockWriter:
         pacsv.write_csv(pa.Table.from_arrays(arrays, names=self._names), sink, self._options)
         self._handle.flush()  # what the text layer holds goes first
         self._handle.buffer.write(sink.getvalue())
-
-
-def _shortest(value: float) -> str:
-    """The shortest round-trip text ("1" for 1.0, "" for NaN): pyarrow's values, not always its spelling."""
-    text = "" if value != value else repr(value)
-    return text[:-2] if text.endswith(".0") else text
 
 
 def significant(values: np.ndarray, precision: int) -> np.ndarray:
