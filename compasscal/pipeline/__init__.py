@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from .api import calibrate, recording_from_arrays
 from .judge import MAX_CONDITION_NUMBER, MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, Verdict
-from .run import LAG_MIN_SAMPLES, MIN_COVERAGE, MIN_SAMPLES, MODELS, CalibrationRun, run_calibration, run_joint_or_full
+from .lag import LAG_MIN_SAMPLES
+from .run import MIN_COVERAGE, MIN_SAMPLES, MODELS, CalibrationRun, run_calibration, run_joint_or_full
 
 __all__ = ["MAX_CONDITION_NUMBER", "MAX_HEADING_ERROR_DEG", "MIN_STATIC_SAMPLES", "MIN_COVERAGE", "MIN_SAMPLES",
            "MODELS", "LAG_MIN_SAMPLES", "Verdict", "CalibrationRun", "calibrate", "recording_from_arrays",

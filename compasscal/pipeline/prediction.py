@@ -4,13 +4,14 @@ can determine from these data.
 On real recordings the parameter covariance alone predicted 2-13x less than the realised error
 (benchmarks/real/DIAGNOSIS.md, item 3). What it misses, largest first:
 
-* the magnetometer's time lag, where it was not compensated: rms(rate) x lag for motion like the recording's;
+* the magnetometer's time lag, which the fit compensates but no ArduPilot parameter carries: what it costs at the
+  recording's rates (``pipeline.lag``), predicted but not judged by the refusal threshold;
 * a simpler model's misfit (added by ``judge.add_model_misfit``); correlated residuals widen the covariance
   already (``judge.judge``);
 * for the input returned as it stands (``identity``): its own held-back misfit.
 
 These are the *predicted* heading error (``level`` / ``tilt30``), all measured on the recording, and the refusal
-threshold (--max-heading-error) applies to the whole of it. What the recording cannot tell is kept apart:
+threshold (--max-heading-error) applies to the whole of it but the lag part (``quality.judged_heading_error_deg``). What the recording cannot tell is kept apart:
 
 * the unknown magnetometer-to-body rotation of a sensor-frame (magnetometer-only) fit: a prior of
   MISALIGNMENT_PRIOR_DEG per axis, propagated per attitude like the parameter covariance (dW = [e_k]x W), is
@@ -90,15 +91,4 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     return out
 
 
-def lag_part_deg(gyro_rad_s: np.ndarray | None, lag_s: float | None) -> float | None:
-    """Heading error (deg, RMS) an uncompensated lag costs for motion like the recording's: rms|omega| x |lag|."""
-    if gyro_rad_s is None or lag_s is None or not math.isfinite(lag_s):
-        return None
-    w = np.asarray(gyro_rad_s, dtype=np.float64)
-    w = w[np.all(np.isfinite(w), axis=1)]
-    if w.shape[0] == 0:
-        return None
-    return float(np.degrees(math.sqrt(float(np.mean(np.sum(w * w, axis=1)))) * abs(lag_s)))
-
-
-__all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "complete_prediction", "lag_part_deg"]
+__all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "complete_prediction"]

@@ -7,7 +7,7 @@ and what to do. Estimators only fit; this package decides whether the fit is goo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -19,7 +19,6 @@ from ..heading.conventions import check_conventions
 from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
-from ..estimators.timing import LagEstimate, kinematic_lag, shift_in_time
 from ..core.limits import EARTH_FIELD_UT
 from ..data.preprocess import clean, quasi_static_mask, require_samples
 from ..data.recording import Recording
@@ -30,7 +29,9 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction, lag_part_deg
+from . import lag
+from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
+from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
 #: usable samples each model needs (NXP AN4246 recommends 40-50 / 100 / 150 for 4 / 7 / 10 parameters)
@@ -41,15 +42,6 @@ MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel
 MIN_REFERENCE_SAMPLES = 30
 #: coverage the magnetometer-only ellipsoid models need (share of the ~100 equal-area cells)
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
-#: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
-#: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
-#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/pipeline/test_pipeline_lag.py) ...
-LAG_MIN_SAMPLES = 0.25
-#: ... and at least this many of its standard errors: the standard error assumes white residuals, and a slow,
-#: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD
-#: trials give 0.6-0.8 +- 0.02-0.09 samples
-LAG_SIGNIFICANCE_SIGMA = 3.0
-
 MODELS = ("auto",) + estimators.MODEL_NAMES
 
 
@@ -243,21 +235,6 @@ def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.C
     return quality.coverage(field_body, rec.accel_mps2[static] if has_gravity else None)
 
 
-def _measure_lag(p: _Pass) -> LagEstimate | None:
-    """The magnetometer's lag behind the gyro from the chosen fit; None without gyro or time stamps."""
-    rec = p.rec
-    if rec.gyro_rad_s is None or rec.t_s is None:
-        return None
-    return kinematic_lag(p.candidates[p.chosen].calibrated(rec.mag), rec.gyro_rad_s, rec.t_s)
-
-
-def _shifted(recording: Recording, lag_s: float) -> Recording:
-    """The recording with its magnetometer resampled onto the other sensors' instants (extrapolated ends dropped)."""
-    assert recording.t_s is not None  # a lag is measured only on a recording with time stamps
-    mag, inside = shift_in_time(recording.mag, recording.t_s, lag_s)
-    return replace(recording, mag=mag).select(inside)
-
-
 def run_calibration(recording: Recording, *, model: str = "auto", field_strength: float | None = None,
                     use_accel: bool = True, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG,
                     progress: Callable[[float], None] | None = None) -> CalibrationRun:
@@ -282,32 +259,14 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     _check_magnitude(recording)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    thinned = bool(recording.metadata.get(THINNED))
-    # a thinned recording's rows are irregularly spaced in time, and the lag estimate from them is biased (a spurious
-    # 2.5 ms "lag", compensated, moved the matrix 8 sigma from the full-data fit at 1 row in 107 kept)
-    estimate = None if thinned else _measure_lag(first)
-    lag_info: dict = {}
+    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))
     p = first
-    if thinned and first.rec.gyro_rad_s is not None and first.rec.t_s is not None:
-        lag_info = {"unmeasured": "the magnetometer's timing (not measured on a thinned recording, whose rows are "
-                                  "irregularly spaced: calibrate a section of the recording to measure it)"}
-    if estimate is not None and math.isfinite(estimate.lag_s):
-        assert first.rec.t_s is not None and recording.t_s is not None  # a lag is measured only with time stamps
-        dt = float(np.median(np.diff(first.rec.t_s)))
-        lag = estimate.lag_s
-        lag_info = {"lag_s": lag, "std_s": estimate.std_s, "sample_interval_s": dt, "compensated": False}
-        if abs(lag) >= max(LAG_MIN_SAMPLES * dt, LAG_SIGNIFICANCE_SIGMA * estimate.std_s) and \
-                np.all(np.diff(recording.t_s) > 0):
-            try:
-                p = _fit_pass(_shifted(recording, lag), *args, None)
-                lag_info["compensated"] = True
-            except FitRefused as exc:
-                first.notes.append(f"the magnetometer {'lags' if lag < 0 else 'leads'} the gyro by "
-                                   f"{1e3 * abs(lag):.1f} ms, but the fit with it compensated is refused ({exc}); "
-                                   "the uncompensated fit is used")
-    elif estimate is not None:
-        lag_info = {"unmeasured": "the magnetometer's timing (too little fast rotation to measure it against the "
-                                  "gyro, or a lag beyond the searched range)"}
+    if compensate is not None:
+        try:
+            p = _fit_pass(lag.shifted(recording, compensate), *args, None)
+            lag_info["compensated"] = True
+        except FitRefused as exc:
+            first.notes.append(lag.refused_note(compensate, exc))
     if progress is not None:
         progress(1.0)
     return _finish(p, recording, model, lag_info, max_heading_error_deg)
@@ -343,28 +302,6 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
     return notes
 
 
-def _lag_notes(lag_info: dict, rec: Recording) -> tuple[list[str], float | None, list[str]]:
-    """(notes, the uncompensated lag's heading part, what could not be predicted)."""
-    if "unmeasured" in lag_info:
-        return [], None, [lag_info["unmeasured"]]
-    if not lag_info:
-        if rec.accel_mps2 is not None and rec.gyro_rad_s is None:
-            return [], None, ["the magnetometer's timing against the accelerometer (no gyro to measure it)"]
-        return [], None, []
-    lag = lag_info["lag_s"]
-    if lag_info["compensated"]:
-        word = "lags" if lag < 0 else "leads"
-        return [f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag):.1f} ms "
-                f"({abs(lag) / lag_info['sample_interval_s']:.2f} samples): it was resampled onto their instants "
-                f"and fitted again; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'}"
-                f" {1e3 * abs(lag):.1f} ms when computing heading (quality mag_lag_s)"], None, []
-    if abs(lag) < LAG_SIGNIFICANCE_SIGMA * lag_info["std_s"]:
-        # within its noise: the recording shows no lag to cost heading (a slow tilted sweep estimated 80 +- 40 ms
-        # where there was none, and stated 1.9 deg for it)
-        return [], 0.0, []
-    return [], lag_part_deg(rec.gyro_rad_s, lag), []
-
-
 def _kinematic_rotation(rec: Recording, fit: FitResult, q: dict, notes: list[str]) -> tuple[FitResult, Frame]:
     """auto's sensor-frame fit with the magnetometer-to-body rotation the gyro measures, where it holds up."""
     check = kinematic.rotation_check(rec, fit)
@@ -390,17 +327,21 @@ def _unseen_by_model(p: _Pass) -> list[str]:
     return []
 
 
-def _check_stated(pred: dict, stated: float, max_heading_error_deg: float, name: str) -> None:
-    """--max-heading-error applies to the whole predicted heading error, not only its parameter part (issue 22)."""
-    if not stated > max_heading_error_deg:
+def _check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
+    """--max-heading-error applies to the whole predicted heading error, not only its parameter part (issue 22),
+    less the part the magnetometer's lag costs (``quality.judged_heading_error_deg``: no calibration removes it)."""
+    stated = quality.judged_heading_error_deg(pred)
+    if stated is None or not stated > max_heading_error_deg:
         return
     parts = ", ".join(f"{label} {pred[k]:.2f}" for k, label in (
         ("level_from_parameters", "parameters"), ("from_input_misfit", "input's own misfit"),
         ("level_from_measured_rotation", "gyro-measured rotation"),
         ("from_residual_beyond_noise", "residual beyond the noise"),
-        ("from_model_misfit", "model misfit"), ("from_lag", "uncompensated lag")) if pred.get(k))
+        ("from_model_misfit", "model misfit")) if pred.get(k))
+    lag = f"; the lag's {pred['from_lag']:.2f} deg comes on top, not judged" if pred.get("from_lag") else ""
     raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
-                     f"deg ({parts} deg) > {max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
+                     f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}; {MORE_DATA}, or raise "
+                     "--max-heading-error")
 
 
 def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
@@ -452,7 +393,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         if name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = _lag_notes(lag_info, rec)
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag),
+                                                 (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
     notes += lag_notes
     unpredicted += _unseen_by_model(p)
     if unpredicted:
@@ -478,14 +420,16 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             rest = sum((pred.get(k) or 0.0) ** 2 for k in (f"{key}_from_parameters", "from_model_misfit", "from_lag",
                                                             "from_residual_beyond_noise"))
             pred[f"{key}_from_measured_rotation"] = math.sqrt(max(pred[key] ** 2 - rest, 0.0))
+    _check_stated(pred, max_heading_error_deg, name)
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
-    _check_stated(pred, stated, max_heading_error_deg, name)
     warning = misfit_warning(q.get("model_check", {}), max(max_heading_error_deg, stated))
     if warning:  # a misfit the prediction does not carry, larger than what it states and than what is allowed
         notes.append(warning)
     q.update(p.coverage.to_dict())
     if p.rotation_check:
         q["rotation_check"] = p.rotation_check
+    if lag_deg is not None:
+        q["lag_heading_error_deg"] = lag_deg   # what the exports state where the firmware takes no lag
     if "lag_s" in lag_info:
         q["mag_lag_s"] = lag_info["lag_s"] if lag_info["compensated"] else None
         q["mag_lag_measured_s"] = lag_info["lag_s"]

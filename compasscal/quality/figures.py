@@ -3,6 +3,7 @@ named, parameter uncertainty and the heading error it predicts, and the matrix's
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,3 +217,20 @@ def predicted_heading_error_deg(matrix: np.ndarray, covariance: np.ndarray | Non
         out[key] = float(np.degrees(np.sqrt(np.max(np.clip(var, 0, None)))))
     out["dip_deg_assumed"] = float(dip)
     return out
+
+
+def judged_heading_error_deg(pred) -> float | None:
+    """The figure --max-heading-error judges: the worst of a prediction's ``level`` / ``tilt30`` (a mapping or a
+    quality record) without its ``from_lag`` part, which they carry in quadrature.
+
+    The lag's cost is predicted (it is measured on the recording) but not judged: no calibration and no more data
+    remove it, it scales with how fast the recording turned, and judging it would refuse the best available
+    calibration on two tuning recordings (benchmarks/real/results.md: broad_31 and broad_35's magnet phase, 3.9 and
+    3.6 deg with it, 1.5 and 2.0 without, where auto beats every peer and the input as logged)."""
+    known = [float(v) for v in (pred.get("level"), pred.get("tilt30"))
+             if isinstance(v, (int, float)) and math.isfinite(v)]
+    if not known:
+        return None
+    lag = pred.get("from_lag")
+    lag = float(lag) if isinstance(lag, (int, float)) and math.isfinite(lag) else 0.0
+    return math.sqrt(max(max(known) ** 2 - lag ** 2, 0.0))

@@ -1,8 +1,9 @@
 """One rule for "good", stated the same way by calibrate's report, live and the flight / vehicle / heading pages.
 
 A calibration is accepted when the pipeline accepts it: its whole predicted heading error (parameter uncertainty,
-a measured rotation's uncertainty, the model misfit, a residual beyond the noise, an uncompensated lag:
-``pipeline.run``) is within ``--max-heading-error``. An assumed term (the magnetometer-to-body rotation a
+a measured rotation's uncertainty, the model misfit, a residual beyond the noise: ``pipeline.run``) is within
+``--max-heading-error``. The part the magnetometer's lag costs where the firmware does not remove it is predicted
+and stated, not judged (``figures.judged_heading_error_deg``). An assumed term (the magnetometer-to-body rotation a
 magnetometer-only fit cannot see) is not predicted from the data: it is stated apart, with its size, and not
 judged. A verdict names the limit, the figure it judged, and the parts that make up most of it with what would
 remove them, instead of "Accepted ... 2 deg" under a 1 deg limit with the reason only in a warning.
@@ -13,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from typing import Any
+
+from .figures import judged_heading_error_deg
 
 
 def _num(value) -> float | None:
@@ -43,6 +46,7 @@ class HeadingVerdict:
     total_tilt30_deg: float | None
     beyond_limit: list[str] = field(default_factory=list)   # parts above half the limit, with their fix
     assumed: str | None = None        # the assumed (not predicted, not judged) term, in words
+    lag_deg: float | None = None      # the lag part: predicted, not judged (figures.judged_heading_error_deg)
 
     @property
     def within_limit(self) -> bool:
@@ -65,7 +69,7 @@ class HeadingVerdict:
         else:
             word = "within" if self.judged_deg <= self.limit_deg else "above"
             judged = (f"judged against --max-heading-error {self.limit_deg:g} deg on the whole predicted figure "
-                      f"{_fmt(self.judged_deg)} deg: {word} it")
+                      f"{'less the lag part ' if self.lag_deg else ''}{_fmt(self.judged_deg)} deg: {word} it")
         out = f"{head}; {judged}"
         if self.beyond_limit:
             out += "; its largest parts: " + "; ".join(self.beyond_limit)
@@ -87,7 +91,7 @@ def _figures(value) -> Any:
 def heading_verdict(quality: Any, limit_deg: float | None, accepted: bool = True) -> HeadingVerdict:
     """The verdict on a calibration's ``quality`` (its ``predicted_heading_error_deg``) under ``limit_deg``."""
     pred = _figures(_figures(quality).get("predicted_heading_error_deg"))
-    judged = max((v for v in (_num(pred.get("level")), _num(pred.get("tilt30"))) if v is not None), default=None)
+    judged = judged_heading_error_deg(pred)   # the whole prediction less the lag part (not judged: see there)
     assumed_part = _figures(pred.get("assumed"))
     assumed = None
     if _num(assumed_part.get("level")) is not None:
@@ -100,7 +104,7 @@ def heading_verdict(quality: Any, limit_deg: float | None, accepted: bool = True
             if value is not None and value > 0.5 * limit_deg:
                 beyond.append(f"{what} ({_fmt(value)} deg): {fix}")
     return HeadingVerdict(accepted, limit_deg, judged, _num(pred.get("level")), _num(pred.get("tilt30")), beyond,
-                          assumed)
+                          assumed, _num(pred.get("from_lag")))
 
 
 def coverage_sentence(quality: Any, missing: list[str] | tuple[str, ...] = ()) -> str:

@@ -10,7 +10,7 @@ import pytest
 
 from compasscal.estimators.timing import kinematic_lag, shift_in_time
 from compasscal.pipeline import run_calibration
-from compasscal.pipeline.run import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
+from compasscal.pipeline.lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from compasscal.simulation import simulate
 from compasscal.report.summary import format_calibration
 

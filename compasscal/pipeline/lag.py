@@ -1,0 +1,178 @@
+"""The magnetometer's lag behind the gyro: measured after a first fit, compensated in the fit when significant, and
+what it costs heading where the firmware does not remove it (a predicted part of the heading error).
+
+The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
+EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
+the lag costs heading all the same. On the BROAD trials (9-12 ms late) it was most of the realised error the
+prediction missed (issue 20: broad_30 realised 4.4 deg, predicted 1.4 without it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+from scipy.spatial.transform import Rotation
+
+from ..core.limits import DEFAULT_DIP_DEG
+from ..data.recording import Recording
+from ..estimators.timing import kinematic_lag, shift_in_time
+from ..io.csv_stream import THINNED
+
+#: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
+#: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
+#: refinement, and on simulated data without lag it stays below a tenth of a sample (tests/pipeline/test_pipeline_lag.py) ...
+LAG_MIN_SAMPLES = 0.25
+#: ... and at least this many of its standard errors: the standard error assumes white residuals, and a slow,
+#: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD
+#: trials give 0.6-0.8 +- 0.02-0.09 samples
+LAG_SIGNIFICANCE_SIGMA = 3.0
+#: the lag part is the heading error averaged over windows this long: a heading filter fuses the magnetometer over
+#: seconds (ArduPilot's and PX4's EKFs), so the to-and-fro of hand-held motion averages out and what persists is the
+#: error of turns that last. It is also the window of the systematic heading error the real-data benchmark scores
+#: (benchmarks/real/scoring.py, SYSTEMATIC_BIN_S); per sample, the BROAD trials' lag part is 2-4x larger
+LAG_AVERAGING_S = 1.0
+#: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame: on
+#: the fast BROAD trials the raw accelerometer's linear acceleration halved the lag part (broad_30: 1.9 deg with
+#: it, 3.4 with the optical attitude's down, 3.5 measured as the difference of the two scorings); the window is
+#: LAG_AVERAGING_S, not tuned
+GRAVITY_WINDOW_S = LAG_AVERAGING_S
+
+UNMEASURED_THINNED = ("the magnetometer's timing (not measured on a thinned recording, whose rows are irregularly "
+                      "spaced: calibrate a section of the recording to measure it)")
+UNMEASURED_SLOW = ("the magnetometer's timing (too little fast rotation to measure it against the gyro, or a lag "
+                   "beyond the searched range)")
+
+
+def measure(recording: Recording, fitted: Recording, field_body: np.ndarray) -> tuple[dict, float | None]:
+    """(lag figures for quality and notes, the lag to compensate or None) from a first fit's calibrated field
+    ``field_body`` on the cleaned recording ``fitted``."""
+    if fitted.gyro_rad_s is None or fitted.t_s is None:
+        return {}, None
+    if recording.metadata.get(THINNED):
+        # a thinned recording's rows are irregularly spaced in time, and the lag estimate from them is biased (a
+        # spurious 2.5 ms "lag", compensated, moved the matrix 8 sigma from the full-data fit at 1 row in 107 kept)
+        return {"unmeasured": UNMEASURED_THINNED}, None
+    estimate = kinematic_lag(field_body, fitted.gyro_rad_s, fitted.t_s)
+    if not math.isfinite(estimate.lag_s):
+        return {"unmeasured": UNMEASURED_SLOW}, None
+    dt = float(np.median(np.diff(fitted.t_s)))
+    lag = estimate.lag_s
+    info = {"lag_s": lag, "std_s": estimate.std_s, "sample_interval_s": dt, "compensated": False}
+    compensate = abs(lag) >= max(LAG_MIN_SAMPLES * dt, LAG_SIGNIFICANCE_SIGMA * estimate.std_s) and \
+        recording.t_s is not None and bool(np.all(np.diff(recording.t_s) > 0))
+    return info, (lag if compensate else None)
+
+
+def shifted(recording: Recording, lag_s: float) -> Recording:
+    """The recording with its magnetometer resampled onto the other sensors' instants (extrapolated ends dropped)."""
+    assert recording.t_s is not None  # a lag is measured only on a recording with time stamps
+    mag, inside = shift_in_time(recording.mag, recording.t_s, lag_s)
+    return replace(recording, mag=mag).select(inside)
+
+
+def refused_note(lag_s: float, exc: Exception) -> str:
+    return (f"the magnetometer {'lags' if lag_s < 0 else 'leads'} the gyro by {1e3 * abs(lag_s):.1f} ms, but the fit "
+            f"with it compensated is refused ({exc}); the uncompensated fit is used")
+
+
+def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
+                   dip_deg: float | None) -> tuple[list[str], float | None, list[str]]:
+    """(notes, the heading part the measured lag costs where the firmware does not remove it, what could not be
+    predicted). The prediction states the cost at this recording's rates (``from_lag``, quality
+    ``lag_heading_error_deg``); the refusal threshold does not judge it (``quality.judged_heading_error_deg``)."""
+    if "unmeasured" in info:
+        return [], None, [info["unmeasured"]]
+    if not info:
+        if rec.accel_mps2 is not None and rec.gyro_rad_s is None:
+            return [], None, ["the magnetometer's timing against the accelerometer (no gyro to measure it)"]
+        return [], None, []
+    lag = info["lag_s"]
+    if abs(lag) < LAG_SIGNIFICANCE_SIGMA * info["std_s"]:
+        # within its noise: the recording shows no lag to cost heading (a slow tilted sweep estimated 80 +- 40 ms
+        # where there was none, and stated 1.9 deg for it)
+        return [], 0.0, []
+    cost = heading_cost_deg(field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, lag, dip_deg)
+    word = "lags" if lag < 0 else "leads"
+    costs = ("" if cost is None else
+             f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, "
+             f"which the PX4 export writes) it costs {cost:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at "
+             "this recording's turn rates: part of the predicted heading error (from_lag), not judged against "
+             "--max-heading-error (slower turns cost less, and no calibration removes it)")
+    if info["compensated"]:
+        return [f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag):.1f} ms "
+                f"({abs(lag) / info['sample_interval_s']:.2f} samples): it was resampled onto their instants "
+                f"and fitted again; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'}"
+                f" {1e3 * abs(lag):.1f} ms when computing heading (quality mag_lag_s){costs}"], cost, []
+    return ([f"the magnetometer {word} the gyro by {1e3 * abs(lag):.1f} ms, under a quarter sample: not "
+             f"compensated{costs}"] if cost else []), cost, []
+
+
+def _scan_rotations(steps: Rotation) -> Rotation:
+    """Inclusive prefix products steps[0] steps[1] ... steps[k] (log2(n) vectorised compositions)."""
+    out = steps
+    s = 1
+    while s < len(out):
+        head, tail = out[:s], out[:-s] * out[s:]
+        out = Rotation.concatenate([head, tail])
+        s *= 2
+    return out
+
+
+def down_in_body(accel_mps2: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
+                 window_s: float = GRAVITY_WINDOW_S) -> np.ndarray:
+    """Unit down vectors (N, 3) in the body: the specific force averaged over ``window_s`` in a frame the gyro
+    carries along (C_k = C_(k-1) exp(omega dt), the attitude update), so linear accelerations average out while the
+    rotation does not smear gravity. Only rotations inside a window matter: gyro bias drift over the recording
+    cancels in C_k^T C_j."""
+    dt = np.diff(t_s, prepend=t_s[0])
+    w = np.nan_to_num(np.asarray(gyro_rad_s, dtype=np.float64))
+    steps = np.vstack([np.zeros((1, 3)), w[:-1] * dt[1:, None]])
+    C = _scan_rotations(Rotation.from_rotvec(steps))
+    a_fixed = C.apply(np.nan_to_num(np.asarray(accel_mps2, dtype=np.float64)))
+    n = max(1, int(round(window_s / max(float(np.median(dt[1:])) if dt.size > 1 else window_s, 1e-12))))
+    mean = uniform_filter1d(a_fixed, size=n, axis=0, mode="nearest")
+    down = -C.inv().apply(mean)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return down / np.linalg.norm(down, axis=1, keepdims=True)
+
+
+def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, accel_mps2: np.ndarray | None,
+                     t_s: np.ndarray | None, lag_s: float | None, dip_deg: float | None = None) -> float | None:
+    """Heading error (deg, RMS over the recording's LAG_AVERAGING_S windows) a magnetometer lag of ``lag_s`` costs
+    where it is not removed, at the recording's own rates.
+
+    A reading ``lag`` late is the field of an attitude turned back by omega x lag: the calibrated field is off by
+    lag (omega x b), and heading moves by that error's east component over the horizontal field,
+    lag ((omega x b) . e) / H, with e = d x b / |d x b| and H = |d x b| (d: down, ``down_in_body``). Turns about the
+    vertical move heading one for one; tilt rates move it through the vertical field, tan(dip) times more. Without
+    an accelerometer, e is taken uniformly around b: |omega x b| / (sqrt(2) |b| cos(dip)) x lag per sample (its
+    sign unknown, its windows' RMS is taken)."""
+    if gyro_rad_s is None or t_s is None or lag_s is None or not math.isfinite(lag_s):
+        return None
+    b = np.asarray(field_body, dtype=np.float64)
+    t = np.asarray(t_s, dtype=np.float64)
+    turn = np.cross(np.asarray(gyro_rad_s, dtype=np.float64), b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if accel_mps2 is not None:
+            e = np.cross(down_in_body(accel_mps2, gyro_rad_s, t), b)   # east, |d x b| = H
+            rate = np.einsum("ij,ij->i", turn, e) / np.einsum("ij,ij->i", e, e)
+        else:
+            cos_dip = math.cos(math.radians(DEFAULT_DIP_DEG if dip_deg is None else dip_deg))
+            rate = np.linalg.norm(turn, axis=1) / (math.sqrt(2.0) * np.linalg.norm(b, axis=1) * cos_dip)
+    ok = np.isfinite(rate) & np.isfinite(t)
+    if not ok.any():
+        return None
+    _, window = np.unique(np.floor((t[ok] - t[ok][0]) / LAG_AVERAGING_S), return_inverse=True)
+    count = np.bincount(window)
+    if accel_mps2 is None:
+        means = np.sqrt(np.bincount(window, weights=rate[ok] ** 2) / count)
+    else:
+        means = np.bincount(window, weights=rate[ok]) / count
+    return float(np.degrees(math.sqrt(float(np.mean(means * means))) * abs(lag_s)))
+
+
+__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "measure", "shifted",
+           "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]
