@@ -75,13 +75,20 @@ def test_conventions_quaternion_is_imu_to_enu_and_imu_is_flu(analysis):
 
 def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
     auto = analysis["cals"]["product auto"]
-    # the maker's calibration is better on held-back samples than any fit: auto hands the input back unchanged,
-    # says so with both figures, and the joint fit's rotation was refused on the way
-    assert auto.model == "identity" and auto.frame == "sensor"
-    check = auto.quality["identity_check"]
-    assert check["keep_input"] and check["scatter_identity_pct"] <= check["scatter_fit_pct"]
-    assert any("already calibrated" in w for w in auto.warnings)
+    # the joint fit's rotation is refused: a sensor-frame result, and the warning says why
+    assert auto.frame == "sensor"
     assert any("rotation is not used" in w for w in auto.warnings)
+    check = auto.quality["identity_check"]
+    if auto.model == "identity":   # the maker's calibration kept: said with both figures
+        assert check["keep_input"] and any("already calibrated" in w for w in auto.warnings)
+    else:
+        # a fit handed out only where a held-back criterion prefers it to the input (issue 20: the model chosen on
+        # the held-back kinematic residual, axis, follows the gyro 7 % better than the maker's calibration while
+        # its field scatter is worse), and then it must not cost heading against the mocap: within the
+        # tolerance of target (b), 0.1 deg
+        assert not check["keep_input"] and check.get("kinematic_gain", 0.0) > 0.0
+        raw = _row(analysis, "raw (maker-calibrated, identity)", MOCAP)["res"]["all"]["rms"]
+        assert _row(analysis, "product auto", MOCAP)["res"]["all"]["rms"] <= raw + 0.1
     c = analysis["conv"]
     # applying the candidate's rotation would put the magnetometer farther from the accelerometer's frame (as the
     # mocap measures it) than leaving it out

@@ -29,7 +29,7 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import lag
+from . import choice, lag
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
@@ -71,6 +71,7 @@ class _Pass:
     coverage: quality.Coverage
     rotation_check: dict
     chosen: str
+    choice: dict = field(default_factory=dict)
 
 
 def _check_field_strength(value: float, units: str) -> None:
@@ -223,8 +224,15 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                          f"not hold up: {why}; --model full would leave it out")
     if not usable:
         raise _refusal(model, order, verdicts, cov_field, recording)
-    chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
-    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen)
+    figures: dict = {}
+    if "full-accel" in usable:
+        chosen = "full-accel"
+    elif model == "auto" and choice.HELD_BACK_CHOICE:
+        chosen, figures = choice.by_heading(rec, usable, {n: verdicts[n].quality["bic"] for n in usable},
+                                            lambda n, rows: _fit(n, rec, static, field_strength, None, rows))
+    else:
+        chosen = min(usable, key=lambda n: verdicts[n].quality["bic"])
+    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen, figures)
 
 
 def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
@@ -279,8 +287,14 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
             continue
         if p.verdicts[n].problems:
             notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
+        elif n != "full-accel" and p.choice.get("criterion") == "held-back kinematic":
+            notes.append(f"auto: {n} model not used: it follows the gyro no better on held-back samples than the "
+                         f"{p.chosen} model (kinematic residual)")
         elif n != "full-accel":
             notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
+    chosen_by_heading = choice.note(p.choice)
+    if chosen_by_heading:
+        notes.append(chosen_by_heading)
     fit = p.candidates[p.chosen]
     if p.chosen in ("sphere", "axis") and ("full" in p.verdicts and not p.verdicts["full"].usable):
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
@@ -428,6 +442,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     q.update(p.coverage.to_dict())
     if p.rotation_check:
         q["rotation_check"] = p.rotation_check
+    if p.choice:
+        q["model_choice"] = p.choice
     if lag_deg is not None:
         q["lag_heading_error_deg"] = lag_deg   # what the exports state where the firmware takes no lag
     if "lag_s" in lag_info:
