@@ -11,6 +11,7 @@ where there is no gyro or the criterion cannot be evaluated. full-accel, where u
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -18,40 +19,67 @@ import numpy as np
 from ..data.recording import Recording
 from ..estimators.base import FitResult
 from . import kinematic
-from .identity import IDENTITY_MAX_SAMPLES, held_back_rows
+from .identity import held_back_rows
 
 #: auto chooses among sphere / axis / full on the held-back criterion (False: BIC, as before issue 20)
 HELD_BACK_CHOICE = True
+#: samples each model is refitted on at most (evenly spaced): on 1e6 rows the identity check's 200,000 made auto
+#: 27-37 % slower (three fits instead of one; measured under load); the kinematic residual itself reads at most
+#: estimators.timing.LAG_MAX_POINTS instants
+CHOICE_MAX_SAMPLES = 50_000
 #: a richer model must lower the held-back kinematic cost by more than this share to be chosen over the simplest
 #: usable one (ties keep fewer parameters, as BIC would)
 CHOICE_MIN_GAIN = 0.0
 
 
+@dataclass
+class Choice:
+    """The model chosen, the figures for quality, and the fits on the training rows (which the identity check,
+    refitting the chosen model on the same rows, reuses rather than fitting again)."""
+
+    chosen: str
+    figures: dict
+    train: np.ndarray | None = None
+    fits: dict[str, FitResult] = field(default_factory=dict)
+
+    def refit(self, name: str, rows: np.ndarray, fit: Callable[[np.ndarray], FitResult]) -> FitResult:
+        """The training fit of ``name`` where ``rows`` are the training rows, else ``fit(rows)``."""
+        if name in self.fits and self.train is not None and np.array_equal(rows, self.train):
+            return self.fits[name]
+        return fit(rows)
+
+
+def training_rows(n: int, max_samples: int = CHOICE_MAX_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """(training rows, held-back rows): evenly spaced, at most ``max_samples``, the held-back blocks of
+    ``identity.held_back_rows`` (the identity check's rows where n <= CHOICE_MAX_SAMPLES, so it reuses the fit)."""
+    used = np.zeros(n, dtype=bool)
+    used[::max(1, math.ceil(n / max_samples))] = True
+    test = held_back_rows(n)
+    return ~test & used, test & used
+
+
 def by_heading(rec: Recording, names: list[str], bic: dict[str, float],
-               refit: Callable[[str, np.ndarray], FitResult]) -> tuple[str, dict]:
-    """(chosen model, figures for quality) among ``names`` (usable, magnetometer-only). ``refit(name, rows)``
-    fits a model on the rows given."""
+               refit: Callable[[str, np.ndarray], FitResult]) -> Choice:
+    """The choice among ``names`` (usable, magnetometer-only). ``refit(name, rows)`` fits a model on the rows
+    given (without a fixed field strength: the criterion sees directions only)."""
     if len(names) == 1:
-        return names[0], {"criterion": "the only model supported", "chosen": names[0]}
+        return Choice(names[0], {"criterion": "the only model supported", "chosen": names[0]})
     by_bic = min(names, key=lambda n: bic[n])
     if not kinematic.usable(rec):
-        return by_bic, {"criterion": "BIC", "chosen": by_bic}
-    n = len(rec)
-    used = np.zeros(n, dtype=bool)
-    used[::max(1, math.ceil(n / IDENTITY_MAX_SAMPLES))] = True   # evenly spaced, as the identity check
-    test = held_back_rows(n)
-    costs = {}
-    for name in names:
-        fit = refit(name, ~test & used)
-        costs[name] = kinematic.held_back_cost(rec, fit.calibrated(rec.mag), test & used)
+        return Choice(by_bic, {"criterion": "BIC", "chosen": by_bic})
+    train, test = training_rows(len(rec))
+    fits = {name: refit(name, train) for name in names}
+    costs = {name: kinematic.held_back_cost(rec, fit.calibrated(rec.mag), test) for name, fit in fits.items()}
     if not all(math.isfinite(c) and c > 0 for c in costs.values()):
-        return by_bic, {"criterion": "BIC", "chosen": by_bic, "kinematic_cost": costs,
-                        "why": "the held-back kinematic cost could not be evaluated for every model"}
+        return Choice(by_bic, {"criterion": "BIC", "chosen": by_bic, "kinematic_cost": costs,
+                               "why": "the held-back kinematic cost could not be evaluated for every model"},
+                      train, fits)
     simplest = min(names, key=lambda n: _PARAMS[n])
     best = min(names, key=lambda n: (costs[n], _PARAMS[n]))
     if not 1.0 - costs[best] / costs[simplest] > CHOICE_MIN_GAIN:
         best = simplest
-    return best, {"criterion": "held-back kinematic", "chosen": best, "by_bic": by_bic, "kinematic_cost": costs}
+    return Choice(best, {"criterion": "held-back kinematic", "chosen": best, "by_bic": by_bic,
+                         "kinematic_cost": costs}, train, fits)
 
 
 #: parameters of each model (the order of simplicity)
@@ -68,4 +96,4 @@ def note(figures: dict) -> str | None:
             "heading where BIC sees only the field strength")
 
 
-__all__ = ["HELD_BACK_CHOICE", "CHOICE_MIN_GAIN", "by_heading", "note"]
+__all__ = ["HELD_BACK_CHOICE", "CHOICE_MAX_SAMPLES", "CHOICE_MIN_GAIN", "Choice", "training_rows", "by_heading", "note"]

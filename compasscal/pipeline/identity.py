@@ -59,7 +59,7 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     used = np.zeros(n, dtype=bool)
     used[::max(1, math.ceil(n / IDENTITY_MAX_SAMPLES))] = True   # evenly spaced, as the rotation check
     test = held_back_rows(n)
-    fit = refit(~test & used)
+    fit = refit(~test & used)   # where these are choice.training_rows, auto's choice hands its fit over
     test &= used
     s_fit, s_id = _scatter(fit.calibrated(rec.mag[test])), _scatter(rec.mag[test])
     gain = 1.0 - s_fit / s_id if s_id > 0 else 0.0

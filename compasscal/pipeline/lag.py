@@ -14,7 +14,6 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
-from scipy.spatial.transform import Rotation
 
 from ..core.limits import DEFAULT_DIP_DEG
 from ..data.recording import Recording
@@ -110,15 +109,35 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
              f"compensated{costs}"] if cost else []), cost, []
 
 
-def _scan_rotations(steps: Rotation) -> Rotation:
-    """Inclusive prefix products steps[0] steps[1] ... steps[k] (log2(n) vectorised compositions)."""
-    out = steps
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternion rows (w, x, y, z)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.column_stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Each row of ``v`` rotated by the unit quaternion row of ``q``: v + 2 w (u x v) + 2 u x (u x v)."""
+    u = q[:, 1:]
+    c = 2.0 * np.cross(u, v)
+    return v + q[:, :1] * c + np.cross(u, c)
+
+
+def _carried(gyro_rad_s: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """Unit quaternions C_k = C_(k-1) exp(omega_(k-1) dt_k / 2) (C_0 = 1): body k to body 0, by inclusive prefix
+    products in log2(n) vectorised steps (a loop over samples costs seconds at 1e6 rows)."""
+    v = np.zeros((gyro_rad_s.shape[0], 3))
+    v[1:] = gyro_rad_s[:-1] * dt_s[1:, None]
+    angle = np.linalg.norm(v, axis=1)
+    half = 0.5 * angle
+    scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    q = np.column_stack([np.cos(half), v * scale[:, None]])
     s = 1
-    while s < len(out):
-        head, tail = out[:s], out[:-s] * out[s:]
-        out = Rotation.concatenate([head, tail])
+    while s < q.shape[0]:
+        q = np.concatenate([q[:s], _qmul(q[:-s], q[s:])])
         s *= 2
-    return out
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def down_in_body(accel_mps2: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray,
@@ -127,16 +146,45 @@ def down_in_body(accel_mps2: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray
     carries along (C_k = C_(k-1) exp(omega dt), the attitude update), so linear accelerations average out while the
     rotation does not smear gravity. Only rotations inside a window matter: gyro bias drift over the recording
     cancels in C_k^T C_j."""
-    dt = np.diff(t_s, prepend=t_s[0])
-    w = np.nan_to_num(np.asarray(gyro_rad_s, dtype=np.float64))
-    steps = np.vstack([np.zeros((1, 3)), w[:-1] * dt[1:, None]])
-    C = _scan_rotations(Rotation.from_rotvec(steps))
-    a_fixed = C.apply(np.nan_to_num(np.asarray(accel_mps2, dtype=np.float64)))
-    n = max(1, int(round(window_s / max(float(np.median(dt[1:])) if dt.size > 1 else window_s, 1e-12))))
+    t = np.asarray(t_s, dtype=np.float64)
+    dt = np.diff(t, prepend=t[0])
+    C = _carried(np.nan_to_num(np.asarray(gyro_rad_s, dtype=np.float64)), dt)
+    a_fixed = _rotate(C, np.nan_to_num(np.asarray(accel_mps2, dtype=np.float64)))
+    step = float(np.median(dt[1:])) if dt.size > 1 else window_s
+    n = max(1, int(round(window_s / max(step, 1e-12))))
     mean = uniform_filter1d(a_fixed, size=n, axis=0, mode="nearest")
-    down = -C.inv().apply(mean)
+    down = -_rotate(C * np.array([1.0, -1.0, -1.0, -1.0]), mean)   # C^T: the conjugate
     with np.errstate(invalid="ignore", divide="ignore"):
         return down / np.linalg.norm(down, axis=1, keepdims=True)
+
+
+#: samples the lag's cost is evaluated on at most: evenly spaced LAG_COST_CHUNK_S stretches beyond (on 1e6 rows
+#: the gravity carried by the gyro took 6.5 s, under load, where calibrate takes ~40)
+LAG_COST_MAX_SAMPLES = 100_000
+LAG_COST_CHUNK_S = 10.0
+
+
+def _chunks(t: np.ndarray) -> list[slice]:
+    """The whole recording, or evenly spaced stretches of LAG_COST_CHUNK_S totalling LAG_COST_MAX_SAMPLES."""
+    n = t.shape[0]
+    if n <= LAG_COST_MAX_SAMPLES:
+        return [slice(0, n)]
+    step = float(np.median(np.diff(t)))
+    size = max(2, int(LAG_COST_CHUNK_S / max(step, 1e-12)))
+    count = max(1, LAG_COST_MAX_SAMPLES // size)
+    return [slice(int(s), int(s) + size) for s in np.linspace(0, n - size, count)]
+
+
+def _heading_rate(field_body, gyro_rad_s, accel_mps2, t_s, dip_deg) -> np.ndarray:
+    """The heading rate (rad/s) a lag turns into heading error, per sample (see ``heading_cost_deg``)."""
+    b = np.asarray(field_body, dtype=np.float64)
+    turn = np.cross(np.asarray(gyro_rad_s, dtype=np.float64), b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if accel_mps2 is not None:
+            e = np.cross(down_in_body(accel_mps2, gyro_rad_s, t_s), b)   # east, |d x b| = H
+            return np.einsum("ij,ij->i", turn, e) / np.einsum("ij,ij->i", e, e)
+        cos_dip = math.cos(math.radians(DEFAULT_DIP_DEG if dip_deg is None else dip_deg))
+        return np.linalg.norm(turn, axis=1) / (math.sqrt(2.0) * np.linalg.norm(b, axis=1) * cos_dip)
 
 
 def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, accel_mps2: np.ndarray | None,
@@ -152,16 +200,11 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
     sign unknown, its windows' RMS is taken)."""
     if gyro_rad_s is None or t_s is None or lag_s is None or not math.isfinite(lag_s):
         return None
-    b = np.asarray(field_body, dtype=np.float64)
     t = np.asarray(t_s, dtype=np.float64)
-    turn = np.cross(np.asarray(gyro_rad_s, dtype=np.float64), b)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if accel_mps2 is not None:
-            e = np.cross(down_in_body(accel_mps2, gyro_rad_s, t), b)   # east, |d x b| = H
-            rate = np.einsum("ij,ij->i", turn, e) / np.einsum("ij,ij->i", e, e)
-        else:
-            cos_dip = math.cos(math.radians(DEFAULT_DIP_DEG if dip_deg is None else dip_deg))
-            rate = np.linalg.norm(turn, axis=1) / (math.sqrt(2.0) * np.linalg.norm(b, axis=1) * cos_dip)
+    parts = [_heading_rate(field_body[s], gyro_rad_s[s], None if accel_mps2 is None else accel_mps2[s], t[s],
+                           dip_deg) for s in _chunks(t)]
+    rate = np.concatenate(parts)
+    t = np.concatenate([t[s] for s in _chunks(t)])
     ok = np.isfinite(rate) & np.isfinite(t)
     if not ok.any():
         return None
@@ -174,5 +217,5 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
     return float(np.degrees(math.sqrt(float(np.mean(means * means))) * abs(lag_s)))
 
 
-__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "measure", "shifted",
+__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES", "measure", "shifted",
            "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]

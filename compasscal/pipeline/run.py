@@ -71,7 +71,7 @@ class _Pass:
     coverage: quality.Coverage
     rotation_check: dict
     chosen: str
-    choice: dict = field(default_factory=dict)
+    choice: choice.Choice
 
 
 def _check_field_strength(value: float, units: str) -> None:
@@ -224,15 +224,14 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                          f"not hold up: {why}; --model full would leave it out")
     if not usable:
         raise _refusal(model, order, verdicts, cov_field, recording)
-    figures: dict = {}
     if "full-accel" in usable:
-        chosen = "full-accel"
+        chosen = choice.Choice("full-accel", {})
     elif model == "auto" and choice.HELD_BACK_CHOICE:
-        chosen, figures = choice.by_heading(rec, usable, {n: verdicts[n].quality["bic"] for n in usable},
-                                            lambda n, rows: _fit(n, rec, static, field_strength, None, rows))
+        chosen = choice.by_heading(rec, usable, {n: verdicts[n].quality["bic"] for n in usable},
+                                   lambda n, rows: _fit(n, rec, static, None, None, rows))
     else:
-        chosen = min(usable, key=lambda n: verdicts[n].quality["bic"])
-    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen, figures)
+        chosen = choice.Choice(min(usable, key=lambda n: verdicts[n].quality["bic"]), {})
+    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen.chosen, chosen)
 
 
 def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
@@ -287,12 +286,12 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
             continue
         if p.verdicts[n].problems:
             notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
-        elif n != "full-accel" and p.choice.get("criterion") == "held-back kinematic":
+        elif n != "full-accel" and p.choice.figures.get("criterion") == "held-back kinematic":
             notes.append(f"auto: {n} model not used: it follows the gyro no better on held-back samples than the "
                          f"{p.chosen} model (kinematic residual)")
         elif n != "full-accel":
             notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
-    chosen_by_heading = choice.note(p.choice)
+    chosen_by_heading = choice.note(p.choice.figures)
     if chosen_by_heading:
         notes.append(chosen_by_heading)
     fit = p.candidates[p.chosen]
@@ -388,7 +387,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
         cost = (lambda b, test: kinematic.held_back_cost(rec, b, test)) if kinematic.usable(rec) else None
-        check = identity_check(rec, lambda rows: _fit(chosen, rec, p.static, None, None, rows), cost)
+        check = identity_check(rec, lambda rows: p.choice.refit(
+            chosen, rows, lambda r: _fit(chosen, rec, p.static, None, None, r)), cost)
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
@@ -442,8 +442,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     q.update(p.coverage.to_dict())
     if p.rotation_check:
         q["rotation_check"] = p.rotation_check
-    if p.choice:
-        q["model_choice"] = p.choice
+    if p.choice.figures:
+        q["model_choice"] = p.choice.figures
     if lag_deg is not None:
         q["lag_heading_error_deg"] = lag_deg   # what the exports state where the firmware takes no lag
     if "lag_s" in lag_info:

@@ -81,3 +81,15 @@ def test_no_lag_costs_nothing():
     sim = simulate(6000, motion="sphere", duration_s=60.0, seed=2)
     pred = run_calibration(sim.recording).calibration.quality["predicted_heading_error_deg"]
     assert pred["from_lag"] == 0.0
+
+
+def test_a_long_recording_is_costed_on_evenly_spaced_stretches(monkeypatch):
+    from compasscal.pipeline import lag
+    sim = simulate(6000, motion="sphere", duration_s=60.0, seed=5)
+    rec = sim.recording
+    whole = heading_cost_deg(sim.field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, -0.02)
+    monkeypatch.setattr(lag, "LAG_COST_MAX_SAMPLES", 3000)    # three 10-s stretches of the 60 s
+    assert len(lag._chunks(rec.t_s)) == 3
+    part = heading_cost_deg(sim.field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, -0.02)
+    # the same motion statistics: 30 one-second windows instead of 60 estimate the same RMS to ~1/sqrt(2*30) = 13 %
+    assert part == pytest.approx(whole, rel=0.3)
