@@ -7,7 +7,7 @@ and what to do. Estimators only fit; this package decides whether the fit is goo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -72,6 +72,7 @@ class _Pass:
     rotation_check: dict
     chosen: str
     choice: choice.Choice
+    usable: list[str]
 
 
 def _check_field_strength(value: float, units: str) -> None:
@@ -224,14 +225,20 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                          f"not hold up: {why}; --model full would leave it out")
     if not usable:
         raise _refusal(model, order, verdicts, cov_field, recording)
-    if "full-accel" in usable:
-        chosen = choice.Choice("full-accel", {})
-    elif model == "auto" and choice.HELD_BACK_CHOICE:
-        chosen = choice.by_heading(rec, usable, {n: verdicts[n].quality["bic"] for n in usable},
-                                   lambda n, rows: _fit(n, rec, static, None, None, rows))
-    else:
-        chosen = choice.Choice(min(usable, key=lambda n: verdicts[n].quality["bic"]), {})
-    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen.chosen, chosen)
+    # BIC first: the first pass's fit serves to measure the lag, and the held-back choice (``_choose``) runs once,
+    # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
+    chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
+    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
+                 choice.Choice(chosen, {}), usable)
+
+
+def _choose(p: _Pass, model: str) -> _Pass:
+    """auto's choice among the usable magnetometer-only models on the held-back criterion (``pipeline.choice``)."""
+    if p.chosen == "full-accel" or model != "auto" or not choice.HELD_BACK_CHOICE:
+        return p
+    made = choice.by_heading(p.rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable},
+                             lambda n, rows: _fit(n, p.rec, p.static, None, None, rows))
+    return replace(p, chosen=made.chosen, choice=made)
 
 
 def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
@@ -274,6 +281,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
             lag_info["compensated"] = True
         except FitRefused as exc:
             first.notes.append(lag.refused_note(compensate, exc))
+    p = _choose(p, model)
     if progress is not None:
         progress(1.0)
     return _finish(p, recording, model, lag_info, max_heading_error_deg)
