@@ -91,8 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
     p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
                    help="refuse a fit whose predicted heading error exceeds this: the whole predicted figure "
-                        "(parameters, model misfit, measured rotation, uncompensated lag; an assumed "
-                        "mag-to-body rotation is stated apart, not limited) (deg, default %(default)s)")
+                        "(parameters, model misfit, measured rotation; what the magnetometer's lag costs and an "
+                        "assumed mag-to-body rotation are stated apart, not limited) (deg, default %(default)s)")
     p.add_argument("--report", metavar="DIR", help="write an HTML report with figures into DIR")
     p.add_argument("--no-report", action="store_true", help="with --example: do not write the report")
     add_input_options(p)

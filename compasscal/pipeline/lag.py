@@ -217,5 +217,5 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
     return float(np.degrees(math.sqrt(float(np.mean(means * means))) * abs(lag_s)))
 
 
-__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES", "measure", "shifted",
-           "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]
+__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
+           "measure", "shifted", "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]

@@ -225,8 +225,8 @@ def judged_heading_error_deg(pred) -> float | None:
 
     The lag's cost is predicted (it is measured on the recording) but not judged: no calibration and no more data
     remove it, it scales with how fast the recording turned, and judging it would refuse the best available
-    calibration on two tuning recordings (benchmarks/real/bench_real.py, BIC choice: broad_31 and broad_35's magnet phase, 3.9 and
-    3.6 deg with it, 1.3 and 2.0 without, where auto beats every peer and the input as logged)."""
+    calibration on two tuning recordings (benchmarks/real/bench_real.py, BIC choice: broad_31 and broad_35's
+    magnet phase, 3.9 and 3.6 deg with it, 1.3 and 2.0 without, where auto beats every peer and the input)."""
     known = [float(v) for v in (pred.get("level"), pred.get("tilt30"))
              if isinstance(v, (int, float)) and math.isfinite(v)]
     if not known:

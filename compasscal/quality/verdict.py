@@ -30,8 +30,8 @@ _OTHER_PARTS = (
      "check for interference or a moving field during the recording"),
     ("from_model_misfit", "the model's misfit (residual structure the model cannot describe)",
      "check for interference or a moving field during the recording"),
-    ("from_lag", "the magnetometer's uncompensated lag behind the gyro",
-     "compensate the lag (PX4: EKF2_MAG_DELAY) or pair readings by time"),
+    ("from_lag", "the magnetometer's lag behind the gyro, which no ArduPilot parameter removes (stated, not judged)",
+     "compensate the lag (PX4: EKF2_MAG_DELAY, which the PX4 export writes) or pair readings by time"),
 )
 
 

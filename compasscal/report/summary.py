@@ -31,7 +31,8 @@ def _prediction_parts(pred: PredictedHeadingError) -> str:
     labels = ((f"{key}_from_parameters", "parameters"),
               (f"{key}_from_measured_rotation", "gyro-measured mag-to-body rotation"),
               ("from_model_misfit", "model misfit"), ("from_residual_beyond_noise", "residual beyond the noise"),
-              ("from_input_misfit", "the input's own misfit"), ("from_lag", "uncompensated timing lag"))
+              ("from_input_misfit", "the input's own misfit"),
+              ("from_lag", "magnetometer lag, not removed by the firmware (not limited)"))
     text = [f"{label} {pred[k]:.2f} deg" for k, label in labels if pred.get(k) is not None]
     if pred.get("unpredicted"):
         text.append("not predicted: " + "; ".join(pred["unpredicted"]))
