@@ -227,10 +227,12 @@ def judged_heading_error_deg(pred) -> float | None:
     remove it, it scales with how fast the recording turned, and judging it would refuse the best available
     calibration on two tuning recordings (benchmarks/real/bench_real.py, BIC choice: broad_31 and broad_35's
     magnet phase, 3.9 and 3.6 deg with it, 1.3 and 2.0 without, where auto beats every peer and the input)."""
-    known = [float(v) for v in (pred.get("level"), pred.get("tilt30"))
-             if isinstance(v, (int, float)) and math.isfinite(v)]
+    def part(name: str):   # a dict by key, a typed record (data.quality_record) by attribute
+        return pred.get(name) if isinstance(pred, dict) else getattr(pred, name, None)
+
+    known = [float(v) for v in (part("level"), part("tilt30")) if isinstance(v, (int, float)) and math.isfinite(v)]
     if not known:
         return None
-    lag = pred.get("from_lag")
+    lag = part("from_lag")
     lag = float(lag) if isinstance(lag, (int, float)) and math.isfinite(lag) else 0.0
     return math.sqrt(max(max(known) ** 2 - lag ** 2, 0.0))
