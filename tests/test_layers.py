@@ -24,7 +24,7 @@ LAYERS = {
     "compasscal.export": 4, "compasscal.report": 4, "compasscal.cli": 4,
 }
 FACADE = {"compasscal"}
-MAX_MODULE_LINES = 600
+MAX_MODULE_LINES = 500
 
 
 def module_name(path: Path) -> str:
