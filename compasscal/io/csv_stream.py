@@ -106,8 +106,8 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     the careful parser must judge (a cell that is not a number, a ragged row, a row of empty cells).
 
     The file is read ``block_bytes`` at a time, cut after its last line break, and each piece parsed by
-    ``pyarrow.csv.read_csv`` on one thread: pyarrow's own streaming reader reads far ahead of what it returns
-    (RSS ~700 MB on a 1.5 GB file), this holds one piece."""
+    ``pyarrow.csv.read_csv``: pyarrow's own streaming reader reads far ahead of what it returns (RSS ~700 MB on a
+    1.5 GB file), this holds one piece."""
     try:
         import pyarrow as pa
         import pyarrow.csv as pacsv
@@ -115,7 +115,9 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
         raise NotPlain("pyarrow is not installed") from None
     cols = layout.read_cols
     names = [f"c{i}" for i in range(len(layout.header))]
-    read = pacsv.ReadOptions(use_threads=False, block_size=1 << 30, column_names=names)
+    # 1 MiB blocks of each piece, parsed on pyarrow's threads: one 4 MiB block on one thread took ~20 % more CPU
+    # and all the wall time (issue 23)
+    read = pacsv.ReadOptions(use_threads=True, block_size=1 << 20, column_names=names)
     # no quoting: a quoted cell is not a number and goes to the careful parser, like every other oddity
     parse = pacsv.ParseOptions(delimiter=layout.delimiter, quote_char=False, ignore_empty_lines=True)
     convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols],
@@ -441,14 +443,21 @@ class CsvBlockWriter:
     """
 
     def __init__(self, handle, names: list[str], *, precision: int = 9) -> None:
-        import pyarrow.csv as pacsv
-
         self._handle, self._names, self._precision = handle, list(names), precision
-        # numbers need no quotes, and without the check for them pyarrow writes a third faster
-        self._options = pacsv.WriteOptions(include_header=False, quoting_style="none")
+        try:  # numbers need no quotes, and without the check for them pyarrow writes a third faster
+            import pyarrow.csv as pacsv
+            self._options = pacsv.WriteOptions(include_header=False, quoting_style="none")
+        except ImportError:  # no pyarrow (the 'fast' extra) in the core install: Python writes the same values
+            self._options = None
         handle.write(",".join(self._names) + "\n")
 
     def write(self, columns: dict[str, np.ndarray]) -> None:
+        if self._options is None:
+            # the shortest round-trip text ("1" for 1.0, "" for NaN): pyarrow's values, not always its spelling
+            cells = [["" if v != v else repr(v).removesuffix(".0") for v in
+                      significant(np.asarray(columns[n], np.float64), self._precision).tolist()] for n in self._names]
+            self._handle.write("".join(",".join(row) + "\n" for row in zip(*cells)))
+            return
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
