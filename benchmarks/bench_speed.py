@@ -14,7 +14,7 @@ the steadier of the two.
 3. The 1-hour 100 Hz flight of bench_flight.py (360,000 samples): ``prepare_samples`` + ``fit_flight`` against
    a plain least-squares fit of ``raw = D b + o + c s`` on the same samples (target: at most 3 s at load < 1).
 4. WMM2025 at 2e5 random points (all field elements and rates) against NOAA's vectorised ``wmm-calculator``
-   1.4.4 (target: at least 7x as fast). Single BLAS thread for both.
+   (the pinned version) (target: at least 7x as fast). Single BLAS thread for both.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # o
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import importlib.metadata  # noqa: E402
 import resource  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -179,7 +180,7 @@ def bench_wmm(points: int, repeats: int) -> dict:
             timings["base"].append(_timed(noaa, 1))
         ours = (min(w for w, _ in timings["ours"]), min(c for _, c in timings["ours"]))
         base = (min(w for w, _ in timings["base"]), min(c for _, c in timings["base"]))
-    return {"name": f"WMM2025, {points:,} points", "ours": ours, "base": base, "baseline": "wmm-calculator 1.4.4",
+    return {"name": f"WMM2025, {points:,} points", "ours": ours, "base": base, "baseline": f"wmm-calculator {importlib.metadata.version('wmm-calculator')}",
             "verdict": base[0] / ours[0] >= TARGETS["wmm_ratio"], "goal": f">= {TARGETS['wmm_ratio']:g}x faster",
             "inverse": True}
 
