@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _support.shared_data import skip_or_fail
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -41,9 +42,7 @@ def _require_mkdocs() -> None:
                or importlib.util.find_spec(m) is None]
     if missing:
         msg = f"{', '.join(missing)} not installed (pip install -e '.[docs]')"
-        if os.environ.get("CI"):
-            pytest.fail(msg + " but CI is set: the docs build is part of CI")
-        pytest.skip(msg + "; this test fails instead when CI is set")
+        skip_or_fail(msg + ": the docs build is part of CI")
 
 
 def test_docs_build_strict(tmp_path):
@@ -126,9 +125,7 @@ def _run_command(cmd: str, cwd: Path, env: dict, monkeypatch, capfd) -> tuple[in
 def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
     text = (DOCS / page).read_text(encoding="utf-8")
     if "../shared/data" in text and not SHARED.is_dir():
-        if os.environ.get("CI"):
-            pytest.fail(f"{SHARED} is missing but CI is set")
-        pytest.skip(f"{page} uses ../shared/data, which is absent; this test fails instead when CI is set")
+        skip_or_fail(f"{page} uses ../shared/data, which is absent ({SHARED})")
     port = _free_port()
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
     env.pop("CI", None)  # the commands run as a user runs them

@@ -4,13 +4,13 @@
 from __future__ import annotations
 
 import importlib.util
-import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from _support.shared_data import skip_or_fail
+
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,9 +32,7 @@ def probe(cal: Calibration, mag: np.ndarray) -> None:
 def test_mypy_passes_on_the_package_and_the_api_is_typed(tmp_path):
     if importlib.util.find_spec("mypy") is None:
         msg = "mypy not installed (pip install -e '.[test]')"
-        if os.environ.get("CI"):
-            pytest.fail(msg + " but CI is set: the type check is part of CI")
-        pytest.skip(msg + "; this test fails instead when CI is set")
+        skip_or_fail(msg + ": the type check is part of CI")
     probe = tmp_path / "probe.py"
     probe.write_text(PROBE)
     res = subprocess.run([sys.executable, "-m", "mypy", "--config-file", str(ROOT / "pyproject.toml"),

@@ -21,6 +21,7 @@ from compasscal.export import ExportOptions, export_calibration
 from compasscal.simulation import simulate
 
 from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
+from _support.shared_data import skip_or_fail
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -29,10 +30,7 @@ CHROMIUM = "/usr/bin/chromium"
 def chromium() -> str:
     exe = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
     if exe is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is not installed but CI is set: run .ci/install-chromium.sh "
-                        "(apt-get install chromium) before the tests")
-        pytest.skip("chromium not installed (apt-get install chromium); this test fails instead when CI is set")
+        skip_or_fail("chromium not installed: run .ci/install-chromium.sh (apt-get install chromium)")
     return exe
 
 

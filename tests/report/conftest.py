@@ -17,7 +17,7 @@ import pytest
 from compasscal.pipeline import CalibrationRun, run_calibration
 from compasscal.io.csv import read_csv
 from compasscal.simulation import scenario, simulate
-from _support.shared_data import shared_data
+from _support.shared_data import shared_data, skip_or_fail
 
 #: the report tests use every 8th sample of the QMC5883L log (2,844 of 22,745): the same coverage, 8x faster
 TOMI_DECIMATION = 8
@@ -200,10 +200,7 @@ class Browser:
 def browser(tmp_path) -> Browser:
     exe = shutil.which("chromium") or (CHROMIUM if os.path.exists(CHROMIUM) else None)
     if exe is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is not installed but CI is set: run .ci/install-chromium.sh "
-                        "(apt-get install chromium) before the tests")
-        pytest.skip("chromium not installed (apt-get install chromium); this test fails instead when CI is set")
+        skip_or_fail("chromium not installed: run .ci/install-chromium.sh (apt-get install chromium)")
     return Browser(exe, tmp_path)
 
 
