@@ -45,6 +45,7 @@ class _Signals:
         self.previous: dict[int, Any] = {}
         self.settled = False
         self.entry = entry
+        self._mask: set[int] | None = None
 
     def _handle(self, signum, frame):
         if self.settled:
@@ -63,6 +64,10 @@ class _Signals:
         raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
     def __enter__(self) -> "_Signals":
+        # held back while the handlers go in and until ``main`` is inside its ``try`` (``release``): a signal in
+        # between would otherwise raise outside every ``except`` and print a traceback
+        if hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread():
+            self._mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous = signal.getsignal(signum)
             if signum == signal.SIGINT and previous is not signal.default_int_handler:
@@ -73,9 +78,16 @@ class _Signals:
                 break
         return self
 
+    def release(self) -> None:
+        """Deliver any signal held back by ``__enter__`` (from here on it lands in ``main``'s ``try``)."""
+        if self._mask is not None:
+            mask, self._mask = self._mask, None
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
     def __exit__(self, *exc) -> None:
         for signum, previous in self.previous.items():
             signal.signal(signum, signal.SIG_IGN if self.entry else previous)
+        self.release()
 
 
 def _stopped(command: str, what: str) -> str:
@@ -93,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         command = "compasscal"
         errors = sys.stderr  # a failure is reported even with --quiet
         try:
+            signals.release()
             import os
             import warnings
 

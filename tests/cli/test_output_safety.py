@@ -150,10 +150,13 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
-        if "init_import_site" in err or "<frozen site>" in err or ("Traceback" in err and ", in main\n" not in err):
-            # Python's own start-up (site, which loads the editable install's finder, named after compasscal) or
-            # the launcher line still importing compasscal.cli.main, before main() and its handlers ran: a fast
-            # start-up makes these moments early
+        frames = [line for line in err.splitlines() if line.startswith("  File ")]
+        before_handlers = "Traceback" in err and (", in main\n" not in err or (
+            frames[-1].endswith(", in main") and "with _Signals(" in err.split(frames[-1])[-1]))
+        if "init_import_site" in err or "<frozen site>" in err or before_handlers:
+            # Python's own start-up (site, which loads the editable install's finder, named after compasscal), the
+            # launcher line still importing compasscal.cli.main, or main()'s first line before its handlers were in
+            # place (Python's default handler raised there): a fast start-up makes these moments early
             continue
         assert "Traceback" not in err, (delay, err)
         if proc.returncode == -signal.SIGINT:  # arrived after main() returned, while Python shut down
@@ -172,3 +175,27 @@ def test_simulate_vehicle_checks_every_output_before_writing_any(tmp_path, capsy
     assert main(["simulate", "--scenario", "vehicle", "-n", "100", "-o", str(tmp_path / "sim.csv")]) == 2
     assert blocked in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == [blocked]  # nothing written
+
+
+def test_a_signal_before_main_is_inside_its_try_is_held_until_it_is():
+    """Between the handlers going in and ``main``'s ``try`` a Ctrl-C is held back, then delivered inside the try.
+
+    Run in a fresh interpreter: a signal mask is per thread, and the test process has other threads (BLAS's) that
+    the kernel may hand the signal to, as the command line's process at that point has not."""
+    if not hasattr(signal, "pthread_sigmask"):
+        pytest.skip("needs POSIX signal masks")
+    script = """if True:
+        import os, signal, time
+        from compasscal.cli.main import _Signals
+        with _Signals() as signals:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            print("held", signals.received)
+            try:
+                signals.release()
+                time.sleep(0.05)
+            except KeyboardInterrupt:
+                print("delivered", signals.received == signal.SIGINT)
+    """
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stdout.split(), done.stderr) == (0, ["held", "None", "delivered", "True"], "")
