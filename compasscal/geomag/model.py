@@ -28,9 +28,12 @@ GRID_LAT_DEG = 55.0         # grid variation is defined poleward of +-55 deg (po
 _ERROR_MODELS = {"wmm2025": (0.26, 5417.0, 0.20), "wmmhr2025": (0.25, 5205.0, 0.19), "igrf14": (0.26, 5417.0, 0.20)}
 
 
-#: points per block of the derived elements: their (block,) temporaries stay below glibc's 128 KiB mmap threshold
-#: (a fresh mapping per temporary costs its page faults) and in cache
-_BLOCK = 8192
+#: points per block of the derived elements, written straight into the result arrays with a few reused (block,)
+#: scratch arrays: fresh temporaries per block cost glibc a heap trim and its page faults each time (at 8192 points,
+#: a dozen live 64 KiB temporaries made the elements cost twice their arithmetic, issue 23)
+_BLOCK = 4096
+_RAD2DEG = 180.0 / math.pi     # the constant np.degrees multiplies by: the same rounding, without its slower loop
+_DEG2RAD = math.pi / 180.0     # and np.radians'
 
 
 class FieldModelWarning(UserWarning):
@@ -79,6 +82,7 @@ class GeomagResult:
 
 _ARRAY_FIELDS = tuple(item.name for item in fields(GeomagResult) if item.name != "model")
 _VECTOR_FIELDS = ("north_nT", "east_nT", "down_nT", "north_rate_nT_yr", "east_rate_nT_yr", "down_rate_nT_yr")
+_FLAGS = ("blackout", "caution")
 
 
 def _nan_to_none(value: Any) -> Any:
@@ -120,11 +124,6 @@ def _check_dates(key: str, date_yr: np.ndarray, allow_extrapolation: bool) -> No
     raise FieldModelError(f"date {bad:.2f} is outside {window}; use --allow-extrapolation to proceed anyway{hint}")
 
 
-def _wrap_deg(angle_deg: np.ndarray) -> np.ndarray:
-    """Wrap to (-180, 180]."""
-    return angle_deg - 360.0 * np.ceil((angle_deg - 180.0) / 360.0)
-
-
 def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2025",
           allow_extrapolation: bool = False) -> GeomagResult:
     """Main geomagnetic field from a spherical harmonic model (WMM2025, WMMHR2025 or IGRF-14).
@@ -154,17 +153,22 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
     # the derived elements in blocks, so that every temporary stays in cache.
     lat_flat, lon_flat, alt_flat, date_flat = (a.ravel() for a in (lat, lon, alt, date_yr))
     size = lat_flat.size
-    out = {name: np.empty(size, dtype=bool if name in ("blackout", "caution") else float) for name in _ARRAY_FIELDS}
-    vectors = np.empty((6, size))               # the components and their rates, filled by the synthesis
-    for i, name in enumerate(_VECTOR_FIELDS):
-        out[name] = vectors[i]
+    # The results are rows of two arrays (float, bool) rather than 20 arrays: numpy backs an allocation of 4 MiB
+    # or more with huge pages, so a large call takes a few page faults instead of one per 4 KiB (issue 23: the
+    # faults cost a sixth of a 2e5-point call). The components and their rates come first: the synthesis's output.
+    floats = _VECTOR_FIELDS + tuple(name for name in _DERIVED if name not in _FLAGS)
+    float_rows, flag_rows = np.empty((len(floats), size)), np.empty((len(_FLAGS), size), dtype=bool)
+    out = {name: float_rows[i] for i, name in enumerate(floats)} | {name: flag_rows[i] for i, name in
+                                                                  enumerate(_FLAGS)}
+    vectors = float_rows[:len(_VECTOR_FIELDS)]     # (6, size): filled by the synthesis
     segments = coefficients.segment_index(date_flat)
     present = np.flatnonzero(np.bincount(segments, minlength=1))
+    scratch = _Scratch(min(_BLOCK, size))
     for segment in present:
         index = None if present.size == 1 else np.flatnonzero(segments == segment)
         members = slice(None) if index is None else index
         seg_lat, seg_lon = lat_flat[members], lon_flat[members]
-        vector, rate = synthesize(coefficients, int(segment), np.radians(seg_lat), np.radians(seg_lon),
+        vector, rate = synthesize(coefficients, int(segment), seg_lat * _DEG2RAD, seg_lon * _DEG2RAD,
                                   alt_flat[members], date_flat[members] - coefficients.epochs_yr[segment],
                                   out=(vectors[:3], vectors[3:]) if index is None else None)
         if index is not None:
@@ -172,47 +176,109 @@ def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2
         count = seg_lat.size
         for start in range(0, count, _BLOCK):
             block = slice(start, min(start + _BLOCK, count))
-            pick = block if index is None else index[block]
-            for name, values in _elements(key, vector[:, block], rate[:, block], seg_lat[block],
-                                          seg_lon[block]).items():
-                out[name][pick] = values
+            if index is None:       # one segment (every WMM date): the block's rows of the results themselves
+                _elements(key, vector[:, block], rate[:, block], seg_lat[block], seg_lon[block],
+                          {name: out[name][block] for name in _DERIVED}, scratch)
+            else:
+                part = {name: np.empty(block.stop - block.start, dtype=out[name].dtype) for name in _DERIVED}
+                _elements(key, vector[:, block], rate[:, block], seg_lat[block], seg_lon[block], part, scratch)
+                for name, values in part.items():
+                    out[name][index[block]] = values
     return GeomagResult(model=coefficients.name, **{name: out[name].reshape(lat.shape) for name in _ARRAY_FIELDS})
 
 
-def _angle_of(x: np.ndarray, y: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _angle_of(x: np.ndarray, y: np.ndarray, r: np.ndarray, out: np.ndarray | None = None,
+              scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """arctan2(y, x) (rad) given r = hypot(x, y), by the half-angle tangent: numpy's arctan is twice as fast as
-    its arctan2. tan(a/2) = y / (r + x) = (r - x) / y, each used where it does not cancel."""
+    its arctan2. tan(a/2) = y / (r + x) = (r - x) / y, each used where it does not cancel. ``out`` and
+    ``scratch`` (two float arrays and a bool array of the same length) are used when given."""
+    out = np.empty_like(x) if out is None else out
+    east, west, right = (np.empty_like(x), np.empty_like(x), np.empty(x.shape, dtype=bool)) if scratch is None \
+        else scratch
     with np.errstate(divide="ignore", invalid="ignore"):   # the branch np.where does not take may divide by 0
-        return 2.0 * np.arctan(np.where(x >= 0.0, y / (r + x), (r - x) / y))
+        np.divide(y, np.add(r, x, out=east), out=east)
+        np.divide(np.subtract(r, x, out=west), y, out=west)
+    np.greater_equal(x, 0.0, out=right)
+    np.copyto(out, west)
+    np.copyto(out, east, where=right)
+    np.arctan(out, out=out)
+    out *= 2.0
+    return out
 
 
-def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarray,
-              lon_deg: np.ndarray) -> dict[str, np.ndarray]:
-    """Derived elements (H, F, D, I, GV, their rates, uncertainty, zones) from the NED vector and its rate."""
+class _Scratch:
+    """Reused (block,) arrays of ``_elements``."""
+
+    def __init__(self, size: int) -> None:
+        self.arrays = [np.empty(size) for _ in range(4)]
+        self.masks = [np.empty(size, dtype=bool) for _ in range(2)]
+
+    def take(self, size: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        return [a[:size] for a in self.arrays], [m[:size] for m in self.masks]
+
+
+#: the elements ``_elements`` computes (the components and their rates are the synthesis's output)
+_DERIVED = tuple(name for name in _ARRAY_FIELDS if name not in _VECTOR_FIELDS)
+
+
+def _elements(key: str, vector: np.ndarray, rate: np.ndarray, lat_deg: np.ndarray, lon_deg: np.ndarray,
+              out: dict[str, np.ndarray], scratch: _Scratch) -> None:
+    """Derived elements (H, F, D, I, GV, their rates, uncertainty, zones) from the NED vector and its rate, written
+    into ``out`` (one (block,) array per name of ``_DERIVED``); the same arithmetic, operation for operation, as
+    the plain expressions in the comments."""
     x, y, z = vector
     xdot, ydot, zdot = rate
-    h2 = x * x + y * y
-    h = np.sqrt(h2)
-    f2 = h2 + z * z
-    f = np.sqrt(f2)
+    (h2, f2, s1, s2), (m1, m2) = scratch.take(x.shape[0])
+    h, f = out["horizontal_nT"], out["total_nT"]
+    hdot, ddot, idot = out["horizontal_rate_nT_yr"], out["declination_rate_deg_yr"], out["inclination_rate_deg_yr"]
+    np.multiply(x, x, out=h2)
+    h2 += np.multiply(y, y, out=s1)                       # h2 = x x + y y
+    np.sqrt(h2, out=h)
+    np.multiply(z, z, out=f2)
+    np.add(h2, f2, out=f2)                                # f2 = h2 + z z
+    np.sqrt(f2, out=f)
     with np.errstate(divide="ignore", invalid="ignore"):   # H = 0 exactly: D and its rate are undefined
-        h_hdot = x * xdot + y * ydot
-        hdot = h_hdot / h
-        fdot = (h_hdot + z * zdot) / f
-        ddot = np.degrees((x * ydot - y * xdot) / h2)
-        idot = np.degrees((h * zdot - z * hdot) / f2)
+        h_hdot = np.multiply(x, xdot, out=s2)
+        h_hdot += np.multiply(y, ydot, out=s1)            # x xdot + y ydot
+        np.divide(h_hdot, h, out=hdot)
+        h_hdot += np.multiply(z, zdot, out=s1)
+        np.divide(h_hdot, f, out=out["total_rate_nT_yr"])   # (h_hdot + z zdot) / f
+        np.multiply(x, ydot, out=s1)
+        s1 -= np.multiply(y, xdot, out=s2)
+        np.divide(s1, h2, out=ddot)
+        ddot *= _RAD2DEG                                  # degrees((x ydot - y xdot) / h2)
+        np.multiply(h, zdot, out=s1)
+        s1 -= np.multiply(z, hdot, out=s2)
+        np.divide(s1, f2, out=idot)
+        idot *= _RAD2DEG                                  # degrees((h zdot - z hdot) / f2)
         d_const, d_coef, i_unc = _ERROR_MODELS[key]
-        d_unc = np.sqrt(d_const ** 2 + (d_coef / h) ** 2)
-        declination = np.degrees(_angle_of(x, y, h))
-        inclination = np.degrees(np.arctan(z / h))        # h >= 0: no quadrant to resolve
-    grid = np.full(h.shape, np.nan)
-    north, south = lat_deg >= GRID_LAT_DEG, lat_deg <= -GRID_LAT_DEG
-    grid[north] = _wrap_deg(declination[north] - lon_deg[north])
-    grid[south] = _wrap_deg(declination[south] + lon_deg[south])
-    return dict(     # the components and their rates themselves are in place already (``field``)
-        horizontal_nT=h, total_nT=f,
-        declination_deg=declination, inclination_deg=inclination, grid_variation_deg=grid,
-        horizontal_rate_nT_yr=hdot,
-        total_rate_nT_yr=fdot, declination_rate_deg_yr=ddot, inclination_rate_deg_yr=idot,
-        declination_uncertainty_deg=d_unc, inclination_uncertainty_deg=i_unc,
-        blackout=h < BLACKOUT_H_NT, caution=h < CAUTION_H_NT)
+        d_unc = np.divide(d_coef, h, out=out["declination_uncertainty_deg"])
+        np.multiply(d_unc, d_unc, out=d_unc)
+        np.add(d_const ** 2, d_unc, out=d_unc)
+        np.sqrt(d_unc, out=d_unc)                         # sqrt(d_const^2 + (d_coef / h)^2)
+        declination = _angle_of(x, y, h, out=out["declination_deg"], scratch=(s1, s2, m1))
+        declination *= _RAD2DEG
+        inclination = np.divide(z, h, out=out["inclination_deg"])
+        np.arctan(inclination, out=inclination)
+        inclination *= _RAD2DEG                           # degrees(arctan(z / h)): h >= 0, no quadrant to resolve
+    out["inclination_uncertainty_deg"][...] = i_unc
+    np.less(h, BLACKOUT_H_NT, out=out["blackout"])
+    np.less(h, CAUTION_H_NT, out=out["caution"])
+    # grid variation poleward of +-55 deg: D - lon in the north, D + lon in the south, NaN between
+    grid = out["grid_variation_deg"]
+    np.sign(lat_deg, out=s1)
+    np.multiply(lon_deg, s1, out=s1)
+    np.subtract(declination, s1, out=grid)                # D - lon (north), D - (-lon) = D + lon (south)
+    _wrap_deg(grid, out=grid, scratch=s2)
+    np.abs(lat_deg, out=s1)
+    np.less(s1, GRID_LAT_DEG, out=m2)
+    grid[m2] = np.nan
+
+
+def _wrap_deg(angle_deg: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """Wrap to (-180, 180]: ``angle - 360 ceil((angle - 180) / 360)``, into ``out`` (``scratch``: the same shape)."""
+    turns = np.subtract(angle_deg, 180.0, out=scratch)
+    turns /= 360.0
+    np.ceil(turns, out=turns)
+    turns *= 360.0
+    return np.subtract(angle_deg, turns, out=out)
