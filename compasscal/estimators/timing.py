@@ -203,11 +203,30 @@ def _box(t: np.ndarray, v: np.ndarray, window_s: float) -> np.ndarray:
     return out
 
 
-def _slope(t: np.ndarray, columns: list[np.ndarray], at: np.ndarray, step_s: float) -> np.ndarray:
-    """Central-difference slope at ``at`` of the series whose components are ``columns`` (contiguous: np.interp
-    would copy a strided column on every call, 81 lags x 2 x 3 times per estimate)."""
-    f = lambda x: np.column_stack([np.interp(x, t, c) for c in columns])  # noqa: E731
-    return (f(at + step_s) - f(at - step_s)) / (2 * step_s)
+class _Interpolant:
+    """``np.interp`` of every column of ``values`` (N, k) against ``t`` at once, to the bit: one search for all
+    columns instead of one per column, and the segment slopes ``np.interp`` would form per call made once (the
+    derivative match evaluates 81 lags x 2 instants x 3 components; issue 23)."""
+
+    def __init__(self, t: np.ndarray, values: np.ndarray) -> None:
+        self.t, self.values = t, np.ascontiguousarray(values)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.slopes = np.diff(self.values, axis=0) / np.diff(t)[:, None]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        j = np.searchsorted(self.t, x, side="right") - 1       # t[j] <= x < t[j + 1], as np.interp finds it
+        inside = (j >= 0) & (j < self.t.size - 1)
+        if not inside.all():                                   # np.interp's ends: the first and the last value
+            k = np.clip(j, 0, self.t.size - 1)
+            out = np.take(self.values, k, axis=0)
+            out[inside] = self(x[inside])
+            return out
+        return np.take(self.slopes, j, axis=0) * (x - np.take(self.t, j))[:, None] + np.take(self.values, j, axis=0)
+
+
+def _slope(series: _Interpolant, at: np.ndarray, step_s: float) -> np.ndarray:
+    """Central-difference slope at ``at`` of the interpolated series."""
+    return (series(at + step_s) - series(at - step_s)) / (2 * step_s)
 
 
 def derivative_lag(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
@@ -230,9 +249,9 @@ def derivative_lag(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, r
     if at.size < 10:
         return 0.0, 0.0, np.full(grid_s.size, np.nan)
     at = at[::max(1, math.ceil(at.size / DERIVATIVE_LAG_MAX_POINTS))]
-    d_ref = _slope(tr, [np.ascontiguousarray(c) for c in ref[ok_r].T], at, step_s)
-    meas_cols = [np.ascontiguousarray(c) for c in meas[ok_m].T]   # once, not once per lag
-    costs = np.array([float(np.mean(np.sum((_slope(tm, meas_cols, at + lag, step_s) - d_ref) ** 2, axis=1)))
+    d_ref = _slope(_Interpolant(tr, ref[ok_r]), at, step_s)
+    measured_series = _Interpolant(tm, meas[ok_m])               # once, not once per lag
+    costs = np.array([float(np.mean(np.sum((_slope(measured_series, at + lag, step_s) - d_ref) ** 2, axis=1)))
                       for lag in grid_s])
     lag, gain, _ = grid_minimum(grid_s, costs)
     return lag, gain, costs

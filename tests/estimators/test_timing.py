@@ -26,3 +26,16 @@ def test_kinematic_lag_recovers_a_known_delay():
     assert abs(lag + tau) < 0.1 * dt
     est = kinematic_lag(mag, gyro, t)
     assert est.lag_s == lag and est.n_fast > 100 and est.std_s < 0.1 * dt
+
+
+def test_interpolant_is_np_interp_of_every_column_to_the_bit():
+    """The derivative match's interpolation (one search for all columns, slopes made once) against np.interp
+    itself, on jittered, partly repeated time stamps and at points before, on, between and after them."""
+    from compasscal.estimators.timing import _Interpolant
+    rng = np.random.default_rng(11)
+    t = np.cumsum(rng.uniform(0.0, 0.02, 5000))
+    t[100:103] = t[100]                                       # a repeated time stamp
+    values = rng.normal(size=(t.size, 3))
+    x = np.concatenate([[t[0] - 1.0, t[0], t[100], t[-1], t[-1] + 1.0], np.sort(rng.uniform(t[0], t[-1], 3000))])
+    expected = np.column_stack([np.interp(x, t, column) for column in values.T])
+    assert np.array_equal(_Interpolant(t, values)(x), expected)
