@@ -155,7 +155,7 @@ def load_cases(quick: bool) -> list[Case]:
         fit_rows, score_rows = split(len(rec), start)
         pitch, roll, _ = static_level(rec)
         cases.append(Case("vn100 car", "car", rec.select(fit_rows), rec.select(score_rows),
-                          {"yaw": ref["yaw_deg"][score_rows], "pitch": pitch, "roll": roll,
+                          {"yaw": ref["yaw_deg"][score_rows], "pitch": pitch, "roll": roll, "whole": rec,
                            "valid": np.ones(int(score_rows.sum()), dtype=bool)},
                           note=f"circling part from t {rec.t_s[start]:.0f} s"))
     for name, units in (("ckexplorer_acc_mag_log", None), ("tomisuarez_qmc5883l_filtered_raw", None),
@@ -181,7 +181,7 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
             res["scores"][name] = S.score(case, cal)
             if np.isfinite(lag):
                 res["scores_lag"][name] = S.score(case, cal, lag)
-    sc, auto = res["scores"], cals["auto"]
+    sc, auto = res["scores"], cals[S.auto_name(case)]
     plain = sc.get("plain ellipsoid", {}).get("rms", np.inf)
     res["a"] = isinstance(auto, Calibration) or not plain < PLAIN_OK_DEG
     base = {m: sc[m]["rms"] for m in S.PEERS if m in sc and np.isfinite(sc[m]["rms"])}
@@ -189,12 +189,14 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
     res["pred"], res["ratio"], res["b"] = np.nan, np.nan, None
     if isinstance(auto, Calibration):
         if base:
-            res["b"] = bool(sc["auto"]["rms"] <= base[res["best_peer"]] + TOLERANCE_DEG)
+            res["b"] = bool(sc[S.auto_name(case)]["rms"] <= base[res["best_peer"]] + TOLERANCE_DEG)
         res["pred"] = predicted_deg(auto)
         if case.kind != "scatter" and res["pred"] > 0:
-            res["ratio"] = sc["auto"]["realised"] / res["pred"]
+            res["ratio"] = sc[S.auto_name(case)]["realised"] / res["pred"]
     # what the unexported lag costs: auto's headline RMS minus its lag-removed RMS (the best peer's where auto refuses)
-    who = "auto" if "auto" in sc else res["best_peer"]
+    if case.kind == "car":
+        res["frame_rows"] = S.car_frame_rows(case, cals)
+    who = S.auto_name(case) if S.auto_name(case) in sc else res["best_peer"]
     if case.kind != "scatter" and who in sc and who in res["scores_lag"]:
         res["lag_cost_measured"] = sc[who]["rms"] - res["scores_lag"][who]["rms"]
         res["lag_cost_of"] = who
@@ -247,9 +249,12 @@ def table(results: list[dict], key: str) -> list[str]:
          "| auto p95 | realised | predicted | ratio | (a) | (b) | (c) |",
          "|---|---|" + "---:|" * len(cols) + "---|---:|---:|---:|---:|---:|---:|---|---|---|"]
     for r in results:
-        c, sc, auto = r["case"], r[key], r["cals"]["auto"]
-        a_desc = auto.model if isinstance(auto, Calibration) else short_reason(auto)
-        s = sc.get("auto", {})
+        c, sc = r["case"], r[key]
+        mine = S.auto_name(c)
+        auto = r["cals"][mine]
+        a_desc = (auto.model if mine == "auto" else f"vehicle {mine}") if isinstance(auto, Calibration) else \
+            short_reason(auto)
+        s = sc.get(mine, {})
         ratio_ok = None if not np.isfinite(r["ratio"]) else r["ratio"] <= RATIO_OK
         cost = (f"{fmt(r.get('lag_cost_measured', np.nan))} ({fmt(r['lag_cost'])})" if c.kind != "scatter"
                 else "-")
@@ -263,7 +268,8 @@ def table(results: list[dict], key: str) -> list[str]:
 def verdict(results: list[dict]) -> str:
     ratios = [r["ratio"] for r in results if np.isfinite(r["ratio"])]
     n_ok = sum(x <= RATIO_OK for x in ratios)
-    misses = [f"{r['case'].name} (auto {r['scores']['auto']['rms']:.2f} vs {r['best_peer']} "
+    misses = [f"{r['case'].name} ({S.auto_name(r['case'])} {r['scores'][S.auto_name(r['case'])]['rms']:.2f} vs "
+              f"{r['best_peer']} "
               f"{r['scores'][r['best_peer']]['rms']:.2f})" for r in results if r["b"] is False]
     refused = [r["case"].name for r in results if not r["a"]]
     return (f"Target (a) met on {sum(bool(r['a']) for r in results)} of {len(results)}"
@@ -322,6 +328,16 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
         if part:
             L += [f"## {which.capitalize()} set, every method with the same measured lag removed\n"]
             L += table(part, "scores_lag") + [""]
+    for r in results:
+        if "frame_rows" in r:
+            L += [f"## {r['case'].name}: the level frame ({r['set']} set, as the firmware applies it)\n",
+                  "compasscal's answer for a ground vehicle is `compasscal vehicle --method turn-only` (calibrate "
+                  "refuses the yaw-only turn and names it); the 2-D ellipse peer is fitted in turn-only's level frame, "
+                  "so the table above compares the two models alone. Below, both fitted in each level frame a user "
+                  "could take, scored the same way; the frame's 1-sigma and what it costs in heading. Turn-only's "
+                  "frame rule (the gyro's rotation axis) is set on simulated drives with a known tilted mount "
+                  "(`tests/vehicle/test_level_frame.py`, `benchmarks/bench_vehicle.py`): there is no tuning car "
+                  "recording, and this one judges.\n"] + r["frame_rows"] + [""]
     L += ["## Refusals and notes\n"] + notes(results)
     return "\n".join(L) + "\n"
 

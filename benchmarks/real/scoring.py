@@ -30,12 +30,17 @@ from compasscal.core.errors import CompassCalError  # noqa: E402
 from compasscal.estimators.timing import kinematic_lag_s  # noqa: E402
 from compasscal.geometry.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
 from compasscal.data.preprocess import quasi_static_mask  # noqa: E402
+from compasscal.geometry.attitude import level_frame_from_down, tilt_deg_about  # noqa: E402
+from compasscal.geometry.heading import level_from_body_matrix, pitch_roll_from_accel  # noqa: E402
+from compasscal.estimators.gravity import prepare  # noqa: E402
 from compasscal.vehicle import run_vehicle  # noqa: E402
+from compasscal.vehicle.methods import Site, turn_only  # noqa: E402
 from peers.ellipse2d import horizontal_calibration  # noqa: E402
 from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402
 from peers.fang import fit_fang  # noqa: E402
 
-from realdata import binned_means, dip_deg, remove_offset, static_level, stats  # noqa: E402
+from realdata import (LEVEL_ACCEL_SHARE, LEVEL_STILL_RAD_S, binned_means, dip_deg, remove_offset,  # noqa: E402
+                      static_level, stats)
 
 MANIFEST = HERE / "manifest.toml"
 SYSTEMATIC_BIN_S = 1.0
@@ -44,10 +49,15 @@ MODELS = ("sphere", "axis", "full", "full-accel")
 #: the peers and the baseline (target (b): auto <= the best of these + TOLERANCE_DEG)
 PEERS = ("as logged", "plain ellipsoid", "Fang 2011", "2-D ellipse")
 METHODS = ("auto",) + MODELS + PEERS + ("turn-only",)
+#: what a user gets from compasscal per kind of recording: ``compasscal calibrate`` (auto), on a ground vehicle
+#: ``compasscal vehicle`` (turn-only: calibrate refuses a yaw-only turn and names it); target (b) judges this one
+AUTO_FOR_KIND = {"car": "turn-only"}
 #: car: VN-100 on a car; site assumed (not in the log, see eval_vn100_heading.py) for the field model
 CAR_SITE = {"lat": 42.339, "lon": -71.089, "date": "2024-03-01", "field_model": "igrf14"}
 #: turn-only refuses the car at the default 1 deg (it predicts several degrees); scored accepted at this threshold
 TURN_ONLY_MAX_ERROR_DEG = 20.0
+#: a level frame from still accelerometer samples is not trusted to better than a MEMS accelerometer's calibration
+ACCEL_FRAME_MIN_STD_DEG = 0.2
 
 
 def load_manifest(path: Path = MANIFEST) -> dict[str, str]:
@@ -95,20 +105,108 @@ def calibrations(case) -> dict[str, Calibration | str]:
     for name, fn in (("plain ellipsoid", fit_ellipsoid_algebraic), ("Fang 2011", fit_fang)):
         out[name] = _try(lambda: fn(case.fit.mag, case.fit.units), ValueError, np.linalg.LinAlgError)
     if case.kind == "car":
-        from compasscal.geomag import field as geo_field
-        s = CAR_SITE
-        g = geo_field(s["lat"], s["lon"], 0.01, s["date"], model=s["field_model"])
-        # its level frame from its own fitting part, as turn-only has to (the scoring's frame uses the whole log)
-        pitch, roll, _ = static_level(case.fit)
-        out["2-D ellipse"] = _try(lambda: horizontal_calibration(
-            case.fit, float(g.horizontal_nT) * 1e-5, float(g.down_nT) * 1e-5, pitch, roll)[0], RuntimeError)
-        out["turn-only"] = _try(lambda: run_vehicle({"turn": case.fit}, method="turn-only",
-                                                    max_heading_error_deg=TURN_ONLY_MAX_ERROR_DEG,
-                                                    **CAR_SITE).calibration, CompassCalError)
+        out.update(car_calibrations(case))
     for k, v in out.items():
         if isinstance(v, str) and not v.startswith(("FitRefused", "InputError")) and "Error" in v.split(":")[0]:
             out[k] = "failed: " + v.split(": ", 1)[-1]
     return out
+
+
+def auto_name(case) -> str:
+    """The column that is compasscal's answer for this recording (``AUTO_FOR_KIND``, else "auto")."""
+    return AUTO_FOR_KIND.get(case.kind, "auto")
+
+
+# ---------------------------------------------------------------------------------------------- the car's level frame
+def car_field_uT(case) -> tuple[float, float]:
+    """(H, Z) of the field model at CAR_SITE, in the car recording's units (gauss)."""
+    from compasscal.geomag import field as geo_field
+    s = CAR_SITE
+    g = geo_field(s["lat"], s["lon"], 0.01, s["date"], model=s["field_model"])
+    return float(g.horizontal_nT) * 1e-5, float(g.down_nT) * 1e-5
+
+
+def pitch_roll_of(down: np.ndarray) -> tuple[float, float]:
+    p, r = pitch_roll_from_accel(-np.asarray(down, dtype=float))
+    return float(p), float(r)
+
+
+def still_frame(rec) -> tuple[np.ndarray, float, int]:
+    """The level frame a user without compasscal takes: the mean gravity of the still samples (``static_level``);
+    its 1-sigma the samples' tilt spread over sqrt(n), at least ACCEL_FRAME_MIN_STD_DEG (rad); and n."""
+    pitch, roll, n = static_level(rec)
+    down = level_from_body_matrix(pitch, roll)[2]
+    f = rec.accel_mps2
+    still = (np.linalg.norm(rec.gyro_rad_s, axis=1) < LEVEL_STILL_RAD_S) & \
+        (np.abs(np.linalg.norm(f, axis=1) / np.median(np.linalg.norm(f, axis=1)) - 1) < LEVEL_ACCEL_SHARE)
+    tilt = np.radians(tilt_deg_about(-f[still] / np.linalg.norm(f[still], axis=1)[:, None], down))
+    std = max(float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(max(n, 1))), math.radians(ACCEL_FRAME_MIN_STD_DEG))
+    return down, std, n
+
+
+def car_calibrations(case) -> dict[str, Calibration | str]:
+    """The car's turn-only (``compasscal vehicle --method turn-only``, as a user runs it) and the 2-D ellipse peer,
+    fitted in the same level frame: the one turn-only takes from the fitting part (the gyro's rotation axis; the rule
+    is set on simulated drives, tests/vehicle/test_level_frame.py), so that the two differ by their model alone.
+    ``car_frame_rows`` shows both in every frame a user could take and what the frame's uncertainty costs."""
+    out: dict[str, Calibration | str] = {}
+    H, Z = car_field_uT(case)
+    try:
+        vr = run_vehicle({"turn": case.fit}, method="turn-only", max_heading_error_deg=TURN_ONLY_MAX_ERROR_DEG,
+                         **CAR_SITE)
+    except CompassCalError as exc:
+        out["turn-only"] = f"{type(exc).__name__}: {exc}"
+        down = still_frame(case.fit)[0]
+    else:
+        out["turn-only"], down = vr.calibration, vr.result.quality["level_frame_down"]
+    out["2-D ellipse"] = _try(lambda: horizontal_calibration(case.fit, H, Z, *pitch_roll_of(down))[0], RuntimeError)
+    return out
+
+
+def _in_frame(case, method: str, down: np.ndarray) -> Calibration:
+    if method == "2-D ellipse":
+        H, Z = car_field_uT(case)
+        return horizontal_calibration(case.fit, H, Z, *pitch_roll_of(down))[0]
+    site = Site(CAR_SITE["lat"], CAR_SITE["lon"], 0.01, CAR_SITE["date"], CAR_SITE["field_model"])
+    return turn_only(prepare("turn", case.fit), site, level_frame=(down, 0.0)).calibration()
+
+
+def car_frames(case, cals: dict) -> dict[str, tuple[np.ndarray, float, str]]:
+    """Level frames of the car: name -> (down in body axes, 1-sigma rad, where it comes from)."""
+    frames = {}
+    turn = cals.get("turn-only")
+    if isinstance(turn, Calibration):
+        info, down = turn.quality.get("method_gravity_info"), turn.quality.get("method_level_frame_down")
+        if down is not None and info is not None:
+            frames["turn-only's (gyro rotation axis, fitting part)"] = (
+                np.asarray(down, dtype=float), math.radians(info.get("level_frame_std_deg", float("nan"))),
+                str(info.get("level_frame_source", "")))
+    d, std, n = still_frame(case.fit)
+    frames["still samples of the fitting part"] = (d, std, f"{n} samples")
+    d, std, n = still_frame(case.truth["whole"])
+    frames["still samples of the whole log (the scoring's)"] = (d, std, f"{n} samples, held-back part included")
+    return frames
+
+
+def car_frame_rows(case, cals: dict) -> list[str]:
+    """Turn-only and the 2-D ellipse fitted in each level frame, scored the same way; the frame's 1-sigma and what
+    it costs in heading: the largest change of either method's held-back RMS with the frame tilted by +-1 sigma
+    about either horizontal axis, and tan(I) x sigma (a frame error leaks the vertical field into the horizontal)."""
+    from compasscal.vehicle.turn_only import _rotate_frame
+    incl = math.degrees(math.atan2(*reversed(car_field_uT(case))))
+    L = ["| level frame | source | 1-sigma (deg) | turn-only | 2-D ellipse | heading cost of +-1 sigma (deg, "
+         "measured) | tan(I) x sigma (deg) |", "|---|---|---:|---:|---:|---:|---:|"]
+    for name, (down, std, src) in car_frames(case, cals).items():
+        got, cost = {}, 0.0
+        for m in ("turn-only", "2-D ellipse"):
+            got[m] = score(case, _in_frame(case, m, down))["rms"]
+            frame = level_frame_from_down(down)
+            for ax, ay in ((std, 0.0), (-std, 0.0), (0.0, std), (0.0, -std)):
+                tilted = _rotate_frame(frame, ax, ay)[2]
+                cost = max(cost, abs(score(case, _in_frame(case, m, tilted))["rms"] - got[m]))
+        L.append(f"| {name} | {src} | {math.degrees(std):.2f} | {got['turn-only']:.2f} | {got['2-D ellipse']:.2f} | "
+                 f"{cost:.2f} | {math.tan(math.radians(incl)) * math.degrees(std):.2f} |")
+    return L
 
 
 def measured_lag_s(case, cals: dict) -> float:

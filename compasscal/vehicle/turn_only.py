@@ -4,6 +4,7 @@ of z-horizontal coupling and its z scale equal to the horizontal one (isotropic)
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -13,6 +14,7 @@ from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
 from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity, block_se,  # noqa: F401
                                   frame_against_readings, gyro_level_frame, turn_gravity)
 from ..core.limits import EARTH_FIELD_UT
+from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
 from .common import WMM_SIGMA_NT, MethodResult, Site, fmt_vector, site_field
 from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
@@ -193,7 +195,16 @@ class _TurnModel:
         return out
 
 
-def _inputs(turn, site, gain, gravity):
+def _given_frame(turn: Prepared, down: np.ndarray, std_rad: float) -> TurnGravity:
+    """One level frame given by the caller (body-axes down, its 1-sigma in rad) for every sample: a comparison that
+    fits every method in the same frame."""
+    grav = turn_gravity(turn, "mean")
+    frame = level_frame_from_down(np.asarray(down, dtype=float))
+    return replace(grav, down=np.tile(frame[2], (len(turn.recording), 1)), frame=frame, frame_std_rad=float(std_rad),
+                   info=dict(grav.info, level_frame_source="given"), reasons=grav.reasons + ["level frame given"])
+
+
+def _inputs(turn, site, gain, gravity, level_frame=None):
     """Step 1: check the inputs, the turn's coverage and the gravity to use; the model field at the site."""
     if turn is None:
         raise InputError("method turn-only: step 3 (--turn) is missing")
@@ -203,8 +214,8 @@ def _inputs(turn, site, gain, gravity):
     require_turn(cov_turn)
     if gain is not None and not (math.isfinite(gain) and gain > 0):
         raise InputError(f"--gain must be a positive finite number (raw units per uT), got {gain:g}")
-    grav = turn_gravity(turn, gravity)
-    if gravity == "auto":   # a forced mode (comparisons) is kept as asked
+    grav = turn_gravity(turn, gravity) if level_frame is None else _given_frame(turn, *level_frame)
+    if gravity == "auto" and level_frame is None:   # a forced mode or frame (comparisons) is kept as asked
         grav = frame_against_readings(turn, gyro_level_frame(turn, grav))
     warnings = list(cov_turn.notes)
     if grav.mode == "assumed level":
@@ -321,7 +332,7 @@ def _report(site, field_, cov_turn, grav, n, hs, ratio, rms, R_raw, to_ut, units
 
 
 def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = None,
-              gravity: str = "auto") -> MethodResult:
+              gravity: str = "auto", level_frame: tuple[np.ndarray, float] | None = None) -> MethodResult:
     """No bench: in the level frame, W = [[a, b, 0], [b, d, 0], [0, 0, w_z]] and the offset from the turn and the WMM.
 
     ``w_z`` (the z scale) cannot be seen in a turn: it is assumed equal to the horizontal scale (``sqrt(ad - b^2)``,
@@ -335,9 +346,10 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     closed form. With reliable per-sample tilt a joint fit over |b| = 1 and b.g = sin(I) then refines all six
     parameters from that start; on a vehicle whose accelerations make per-sample tilt unreliable (centripetal
     acceleration in circles) one level frame is used for every sample instead: the gyro's rotation axis while
-    turning where there is a gyro (``gyro_level_frame``), else the mean of the quasi-static samples.
+    turning where there is a gyro (``gyro_level_frame``), else the mean of the quasi-static samples. ``level_frame``
+    (body-axes down, its 1-sigma in rad) replaces that choice: for comparisons that fit every method in one frame.
     """
-    field_, F_uT, cov_turn, grav, warnings = _inputs(turn, site, gain, gravity)
+    field_, F_uT, cov_turn, grav, warnings = _inputs(turn, site, gain, gravity, level_frame)
     assert turn is not None  # _inputs refuses a missing turn
     units = turn.recording.units
     to_ut = unit_to_ut(units)
