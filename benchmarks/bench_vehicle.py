@@ -30,6 +30,7 @@ from compasscal.vehicle import methods, steps, simulate_vehicle, worst_heading_e
 from compasscal.simulation.vehicle import SIM_SITE  # noqa: E402
 from compasscal.simulation.driving import DRIVE_SITE, simulate_drive  # noqa: E402
 from compasscal.core.errors import CompassCalError  # noqa: E402
+from compasscal.geometry.heading import pitch_roll_from_accel  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / "real"))
 from peers.ellipse2d import horizontal_calibration  # noqa: E402
@@ -80,10 +81,10 @@ DRIVES = (("lot sloped 2 deg, circles both ways, phone level", {}),
 def drive_rows(seeds: range) -> list[str]:
     """Heading RMS (deg) over the town drive, true attitude, fitted on standing + circles; mean over ``seeds``."""
     site = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
-    lines = ["| drive | true calibration (noise floor) | 2-D ellipse, static level frame | turn-only | turn-only "
-             "level frame |", "|---|---|---|---|---|"]
+    lines = ["| drive | true calibration (noise floor) | 2-D ellipse, static level frame | 2-D ellipse, turn-only's "
+             "level frame | turn-only | turn-only level frame |", "|---|---|---|---|---|---|"]
     for label, kw in DRIVES:
-        got: dict[str, list[float]] = {"truth": [], "2-D ellipse": [], "turn-only": []}
+        got: dict[str, list[float]] = {"truth": [], "2-D ellipse": [], "2-D same frame": [], "turn-only": []}
         source = set()
         for seed in seeds:
             sim = simulate_drive(seed=seed, **kw)
@@ -97,11 +98,16 @@ def drive_rows(seeds: range) -> list[str]:
                 r = methods.turn_only(steps.prepare("turn", turn), site)
                 got["turn-only"].append(sim.heading_rms_deg(r.offset, r.matrix))
                 source.add(r.quality["gravity_info"].get("level_frame_source", r.quality["gravity_mode"]))
+                p_, r_ = pitch_roll_from_accel(-r.quality["level_frame_down"])
+                same, _ = horizontal_calibration(turn, g[0], g[1], float(p_), float(r_))
+                got["2-D same frame"].append(sim.heading_rms_deg(same.offset, same.matrix))
             except CompassCalError as exc:
                 got["turn-only"].append(float("nan"))
+                got["2-D same frame"].append(float("nan"))
                 source.add(f"refused: {exc}")
         lines.append(f"| {label} | {np.mean(got['truth']):.2f} | {np.mean(got['2-D ellipse']):.2f} | "
-                     f"{np.mean(got['turn-only']):.2f} | {', '.join(sorted(source))} |")
+                     f"{np.mean(got['2-D same frame']):.2f} | {np.mean(got['turn-only']):.2f} | "
+                     f"{', '.join(sorted(source))} |")
     return lines
 
 
@@ -165,7 +171,9 @@ def main(argv=None) -> int:
            "12 m radius at 5 m/s (2.1 m/s^2 centripetal), body roll 0.5 deg and pitch 0.3 deg per m/s^2, a 3 mrad/s "
            "gyro bias unless said; the car brakes and speeds up in straight lines, which the quasi-static test "
            "cannot tell from standing (|f| changes by 0.1 %, its direction by 3 deg per 0.5 m/s^2). The 2-D ellipse "
-           "takes its level frame from the still samples like `benchmarks/real`'s peer.", ""]
+           "takes its level frame from the still samples, and again turn-only's level frame (the gyro's rotation "
+           "axis), like `benchmarks/real`'s car peer: in the same frame the two models agree, the frame is what "
+           "differs.", ""]
     md += drive_rows(range(3)) + [""]
     md += ["Reading the tables: the paper's X/Y offsets from the turn are fine, but its Z offset comes from two "
            "\"level\" poses whose 3 deg of tilt leak up to H sin(3 deg) ~ 13 counts of horizontal field into Z each; "

@@ -15,7 +15,10 @@ Every method is fitted on the same part and scored on the same samples the same 
 * peers (``benchmarks/peers/``): ``plain ellipsoid`` (10-parameter least-squares quadric), ``Fang 2011`` (Fang et
   al., IEEE TIM 60(6) 2011, constrained least squares, as in the MAGYC package), and on the car the ``2-D ellipse``
   in the level plane and compasscal's ``turn-only`` (``compasscal vehicle --method turn-only``; it refuses the car at
-  the default 1 deg, so it is scored accepted at --max-heading-error 20).
+  the default 1 deg, so it is scored accepted at --max-heading-error 20). On the car, turn-only is compasscal's
+  answer (``calibrate`` refuses a yaw-only turn and names it), so targets (b) and (c) judge it; the 2-D ellipse is
+  fitted in turn-only's level frame (the same frame for both), and a table fits both in every level frame a user
+  could take, with the frame's 1-sigma and what it costs in heading (``scoring.car_frame_rows``).
 
 Headline table: as the firmware applies it -- no lag for any method (no exporter writes one). Second table: every
 method with the same measured magnetometer lag removed (one lag per recording, see ``scoring.py``). *lag cost*: the

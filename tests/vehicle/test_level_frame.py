@@ -96,3 +96,40 @@ def test_frame_disagreeing_with_the_readings_plane():
     both = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s @ R.T, accel_mps2=rec.accel_mps2 @ R.T)
     with pytest.raises(FitRefused, match="--accel-axes and --gyro-axes"):
         methods.turn_only(steps.prepare("turn", both), SITE)
+
+
+@pytest.mark.parametrize("seed, kw", [
+    (4, {"mount_deg": (3.0, 60.0, -5.0)}),                                   # phone pitched 60 deg in a holder
+    (5, {"mount_deg": (-2.0, 8.0, 30.0), "both_directions": False, "stand_s": 0.5}),   # vn100-like: one way, ~no rest
+    (6, {"mount_deg": (4.0, -3.0, 0.0)}),
+])
+def test_level_frame_rule_on_simulated_truth(seed, kw):
+    """Turn-only's level-frame rule (the gyro's rotation axis whenever one constant frame is used) is justified here,
+    on simulated drives with a known tilted mount -- not on a real recording: the only real car (vn100) is a judging
+    recording. The alternative rules are scored the same way by fitting turn-only in their frame (``level_frame``):
+    the accelerometer's mean over the quasi-static, not-turning samples (the frame kept "at rest" before). Braking and
+    speeding up in a line pass the stillness test and tilt that frame; the rotation axis is not tilted by them."""
+    sim = simulate_drive(seed=seed, **kw)
+    prep = turn_of(sim)
+    auto = methods.turn_only(prep, SITE)
+    assert auto.quality["gravity_info"]["level_frame_source"] == "gyro rotation axis"
+    std = math.radians(auto.quality["gravity_info"]["level_frame_std_deg"])
+    z_over_h = abs(sim.field_ned_uT[2]) / math.hypot(*sim.field_ned_uT[:2])
+    truth = true_axis(sim)
+    in_true = methods.turn_only(prep, SITE, level_frame=(truth, 0.0))
+    assert in_true.quality["gravity_info"]["level_frame_source"] == "given"
+    assert np.allclose(in_true.quality["level_frame_down"], truth)
+    got = {"true": sim.heading_rms_deg(in_true.offset, in_true.matrix), "rule": sim.heading_rms_deg(auto.offset,
+                                                                                                    auto.matrix)}
+    accel = gravity.turn_gravity(prep, "mean")
+    r = methods.turn_only(prep, SITE, level_frame=(accel.frame[2], accel.frame_std_rad))
+    got["accelerometer at rest"] = sim.heading_rms_deg(r.offset, r.matrix)
+    floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
+    # fitted in the true frame, turn-only is at the noise floor plus what the WMM Z offset costs on the 2 deg lot
+    assert got["true"] < floor + z_over_h * math.degrees(gravity.GYRO_FRAME_MIN_STD_RAD), (got, floor)
+    # the rule's frame costs at most what 3 sigma of its stated frame uncertainty leaks of the vertical field
+    assert got["rule"] < got["true"] + z_over_h * 3 * math.degrees(std), (got, std)
+    # and the accelerometer's frame, tilted by the braking, costs more than the rule's by more than that same 3 sigma
+    frame_err = float(tilt_deg_about(accel.frame[2][None, :], truth)[0])
+    assert frame_err > 3 * math.degrees(std), (frame_err, std)
+    assert got["accelerometer at rest"] > got["rule"] + z_over_h * math.degrees(std), got

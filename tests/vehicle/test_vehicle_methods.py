@@ -431,7 +431,12 @@ def vn100():
 
 
 def test_vn100_turn_only(vn100):
-    """The real car: per-sample tilt is unreliable (centripetal acceleration), the mean level frame is used.
+    """Regression check on the real car, not the justification of a rule: vn100 is the only ground-vehicle recording
+    and a judging recording (benchmarks/real/manifest.toml), so no threshold or choice may rest on it. Turn-only's
+    level-frame rule is set on simulated drives with known truth (tests/vehicle/test_level_frame.py); this test pins
+    what the product gives here today, so that a change to it shows.
+
+    Per-sample tilt is unreliable (centripetal acceleration), the mean level frame is used.
 
     The data do not support a 1-deg calibration: the car's field changes between circles (the benchmark finds the
     circle centre 10.9 mgauss apart between the calibration window and the later circles, ~11 % of the in-car
