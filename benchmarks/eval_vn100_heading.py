@@ -42,7 +42,7 @@ from compasscal.heading.conventions import check_conventions  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.geometry.rotations import as_rotation_matrix as _as_rotation_matrix  # noqa: E402
 from compasscal.geometry.heading import (  # noqa: E402
-    heading_from_rotation, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
+    heading_from_rotation, level_from_body_matrix, pitch_roll_from_accel, tilt_compensated_heading, wrap180,
 )
 from compasscal.heading.table import compute_heading  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
@@ -178,6 +178,19 @@ def main(argv=None) -> int:
                                   "pred": vr.calibration.quality["predicted_heading_error_deg"],
                                   "frame_n": vr.result.quality["gravity_info"].get("n_level_frame"),
                                   "note": vr.result.quality["gravity_info"].get("level_frame_note")}
+    # the same level frame for both fits (the comparison is of the models, not of the frames): the local ellipse in
+    # the product's frame, the product in the local fit's static frame (turn_only(level_frame=...))
+    window = f"compasscal vehicle turn-only (product), calibration window, --max-heading-error {PRODUCT_MAX_HEADING_ERROR_DEG:g}"
+    if isinstance(cals.get(window), Calibration):
+        from compasscal.vehicle import methods, steps
+        down = np.asarray(cals[window].quality.get("method_level_frame_down"), dtype=float)
+        p_, r_ = pitch_roll_from_accel(-down)
+        cals["horizontal ellipse fit (benchmark-local), in the product's level frame"] = horizontal_calibration(
+            rec_cal, H_g, Z_g, float(p_), float(r_))[0]
+        site_ = methods.Site(SITE["lat_deg"], SITE["lon_deg"], SITE["alt_km"], SITE["date"], SITE["model"])
+        cals["compasscal turn-only (product), calibration window, in the static level frame"] = methods.turn_only(
+            steps.prepare("turn", rec_cal), site_,
+            level_frame=(level_from_body_matrix(level_pitch, level_roll)[2], 0.0)).calibration()
     for name in ("paper", "tilt-aware"):
         cals[f"compasscal vehicle {name}"] = ("not applicable: needs step 1 (--bench), a rotation of the module off "
                                               "the car, which this recording does not have")
@@ -338,6 +351,13 @@ def main(argv=None) -> int:
                  "becomes tens of degrees of heading); `compute_heading` flags those samples as unreliable (|f| off g "
                  "by > 5 %) but only some of them exceed the threshold. A constant level frame from the "
                  "quasi-static samples is as good as the VN-100's gyro-stabilised pitch/roll here.")
+    lines.append("- Level frame, not model: each fit is also run in the other's level frame (rows 'in the product's "
+                 "level frame' / 'in the static level frame'). In one frame the local ellipse and turn-only are a "
+                 "tenth of a degree apart; the frame moves either by about a degree (a frame error leaks the vertical "
+                 "field into the horizontal: tan(I) = 2.3 deg of heading per degree here). This recording cannot say "
+                 "which frame is right: the VN-100's yaw is itself magnetometer-based and the static frame ignores "
+                 "the car's roll in the circles; turn-only's frame rule is set on simulated drives "
+                 "(tests/vehicle/test_level_frame.py), not here.")
     lines.append("- The pipeline (`compasscal.pipeline`, model auto) refuses this yaw-only recording, with its reason; "
                  "that is the correct answer for a 3-D calibration, and the horizontal fit above is the yaw-only "
                  "alternative (the Z offset cannot be determined, see 'compasscal vehicle').\n")

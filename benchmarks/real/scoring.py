@@ -194,9 +194,11 @@ def car_frame_rows(case, cals: dict) -> list[str]:
     about either horizontal axis, and tan(I) x sigma (a frame error leaks the vertical field into the horizontal)."""
     from compasscal.vehicle.turn_only import _rotate_frame
     incl = math.degrees(math.atan2(*reversed(car_field_uT(case))))
-    L = ["| level frame | source | 1-sigma (deg) | turn-only | 2-D ellipse | heading cost of +-1 sigma (deg, "
-         "measured) | tan(I) x sigma (deg) |", "|---|---|---:|---:|---:|---:|---:|"]
+    L = ["| level frame | source | 1-sigma (deg) | from the scoring's frame (deg) | turn-only | 2-D ellipse | heading "
+         "cost of +-1 sigma (deg, measured) | tan(I) x sigma (deg) |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    scoring_down = level_from_body_matrix(case.truth["pitch"], case.truth["roll"])
     for name, (down, std, src) in car_frames(case, cals).items():
+        apart = float(tilt_deg_about(np.asarray(down)[None, :], scoring_down[2])[0])
         got, cost = {}, 0.0
         for m in ("turn-only", "2-D ellipse"):
             got[m] = score(case, _in_frame(case, m, down))["rms"]
@@ -204,7 +206,8 @@ def car_frame_rows(case, cals: dict) -> list[str]:
             for ax, ay in ((std, 0.0), (-std, 0.0), (0.0, std), (0.0, -std)):
                 tilted = _rotate_frame(frame, ax, ay)[2]
                 cost = max(cost, abs(score(case, _in_frame(case, m, tilted))["rms"] - got[m]))
-        L.append(f"| {name} | {src} | {math.degrees(std):.2f} | {got['turn-only']:.2f} | {got['2-D ellipse']:.2f} | "
+        L.append(f"| {name} | {src} | {math.degrees(std):.2f} | {apart:.2f} | {got['turn-only']:.2f} | "
+                 f"{got['2-D ellipse']:.2f} | "
                  f"{cost:.2f} | {math.tan(math.radians(incl)) * math.degrees(std):.2f} |")
     return L
 
