@@ -118,8 +118,8 @@ def auto_name(case) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- the car's level frame
-def car_field_uT(case) -> tuple[float, float]:
-    """(H, Z) of the field model at CAR_SITE, in the car recording's units (gauss)."""
+def car_field_gauss() -> tuple[float, float]:
+    """(H, Z) of the field model at CAR_SITE, in gauss (the car recording's units)."""
     from compasscal.geomag import field as geo_field
     s = CAR_SITE
     g = geo_field(s["lat"], s["lon"], 0.01, s["date"], model=s["field_model"])
@@ -150,7 +150,7 @@ def car_calibrations(case) -> dict[str, Calibration | str]:
     is set on simulated drives, tests/vehicle/test_level_frame.py), so that the two differ by their model alone.
     ``car_frame_rows`` shows both in every frame a user could take and what the frame's uncertainty costs."""
     out: dict[str, Calibration | str] = {}
-    H, Z = car_field_uT(case)
+    H, Z = car_field_gauss()
     try:
         vr = run_vehicle({"turn": case.fit}, method="turn-only", max_heading_error_deg=TURN_ONLY_MAX_ERROR_DEG,
                          **CAR_SITE)
@@ -165,7 +165,7 @@ def car_calibrations(case) -> dict[str, Calibration | str]:
 
 def _in_frame(case, method: str, down: np.ndarray) -> Calibration:
     if method == "2-D ellipse":
-        H, Z = car_field_uT(case)
+        H, Z = car_field_gauss()
         return horizontal_calibration(case.fit, H, Z, *pitch_roll_of(down))[0]
     site = Site(CAR_SITE["lat"], CAR_SITE["lon"], 0.01, CAR_SITE["date"], CAR_SITE["field_model"])
     return turn_only(prepare("turn", case.fit), site, level_frame=(down, 0.0)).calibration()
@@ -193,7 +193,7 @@ def car_frame_rows(case, cals: dict) -> list[str]:
     it costs in heading: the largest change of either method's held-back RMS with the frame tilted by +-1 sigma
     about either horizontal axis, and tan(I) x sigma (a frame error leaks the vertical field into the horizontal)."""
     from compasscal.vehicle.turn_only import _rotate_frame
-    incl = math.degrees(math.atan2(*reversed(car_field_uT(case))))
+    incl = math.degrees(math.atan2(*reversed(car_field_gauss())))
     L = ["| level frame | source | 1-sigma (deg) | from the scoring's frame (deg) | turn-only | 2-D ellipse | heading "
          "cost of +-1 sigma (deg, measured) | tan(I) x sigma (deg) |", "|---|---|---:|---:|---:|---:|---:|---:|"]
     scoring_down = level_from_body_matrix(case.truth["pitch"], case.truth["roll"])

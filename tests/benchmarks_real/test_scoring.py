@@ -74,3 +74,29 @@ def test_same_lag_for_every_method_in_the_second_scoring():
     t = np.arange(0, 1, 0.01)
     mag = np.column_stack([t, 2 * t, -t])
     np.testing.assert_allclose(S.delayed(t, mag, -0.02)[:-2], mag[2:], atol=1e-12)
+
+
+def test_car_peer_is_fitted_in_turn_onlys_level_frame():
+    """Target (b) on a car compares models, not level frames: the 2-D ellipse peer is fitted in the frame turn-only
+    takes from the fitting part. On a simulated drive with known truth (a tilted mount, circles one way, hardly any
+    standing: vn100's pattern), the two then score alike on the town drive, while the peer's former frame (the
+    mean gravity of the samples that look still, tilted by braking in a line) costs degrees."""
+    import dataclasses
+    import scoring as S
+    from compasscal.simulation.driving import simulate_drive
+    # the drive is simulated at the same place (Boston), two years on: both methods use CAR_SITE's field alike
+    sim = simulate_drive(seed=5, mount_deg=(-2.0, 8.0, 30.0), both_directions=False, stand_s=0.5)
+    fit = sim.select("standing", "circles")
+    Case = dataclasses.make_dataclass("Case", ["fit", "kind"])
+    assert S.auto_name(Case(fit, "car")) == "turn-only" and S.auto_name(Case(fit, "optical")) == "auto"
+    H, Z = (100.0 * x for x in S.car_field_gauss())       # gauss -> the simulation's uT
+    # in gauss, as the car recording is; a calibration's scale does not change its heading
+    cals = S.car_calibrations(Case(dataclasses.replace(fit, mag=fit.mag / 100.0, units="gauss"), "car"))
+    turn, peer = cals["turn-only"], cals["2-D ellipse"]
+    got = {m: sim.heading_rms_deg(100.0 * c.offset, c.matrix) for m, c in (("turn-only", turn), ("peer", peer))}
+    still, _, _ = S.still_frame(fit)
+    old = S.horizontal_calibration(fit, H, Z, *S.pitch_roll_of(still))[0]
+    floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
+    # same frame: the models differ by far less than the magnetometer noise's own floor
+    assert abs(got["turn-only"] - got["peer"]) < 0.1 * floor, (got, floor)
+    assert sim.heading_rms_deg(old.offset, old.matrix) > got["peer"] + 1.0, got
