@@ -10,14 +10,17 @@ Protocol, every recording: fit on the first 60 % of the samples (contiguous, in 
 Every method is fitted on the same part and scored on the same samples the same way (``scoring.py``):
 
 * compasscal ``auto`` (``run_calibration(rec)``, what a new user gets) and each model (``model=sphere``, ``axis``,
-  ``full``, ``full-accel``), as exported (the Calibration's offset and matrix);
+  ``full``, ``full-accel``), as exported with ``--rotation custom`` (the Calibration's offset and matrix);
+* ``auto, default export``: auto as the default ``export`` (``--rotation enum``) writes it -- the nearest orientation
+  entry, the rest of the fitted rotation dropped -- or that export's refusal (it refuses when the dropped part costs
+  more than 1 deg of heading); target (b) is also stated for it;
 * ``as logged``: identity (BROAD is calibrated by its maker; the other sets are raw);
 * peers (``benchmarks/peers/``): ``plain ellipsoid`` (10-parameter least-squares quadric), ``Fang 2011`` (Fang et
   al., IEEE TIM 60(6) 2011, constrained least squares, as in the MAGYC package), and on the car the ``2-D ellipse``
   in the level plane and compasscal's ``turn-only`` (``compasscal vehicle --method turn-only``; it refuses the car at
   the default 1 deg, so it is scored accepted at --max-heading-error 20).
 
-Headline table: as the firmware applies it -- no lag for any method (no exporter writes one). Second table: every
+Headline table: as the firmware applies it -- no lag for any method (ArduPilot takes none). Second table: every
 method with the same measured magnetometer lag removed (one lag per recording, see ``scoring.py``). *lag cost*: the
 heading error the unexported lag causes at the recording's own turn rates (RMS of heading rate x lag).
 
@@ -190,6 +193,9 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
     if isinstance(auto, Calibration):
         if base:
             res["b"] = bool(sc["auto"]["rms"] <= base[res["best_peer"]] + TOLERANCE_DEG)
+            # the same target for what the default export writes (a refused export misses it)
+            d = sc.get(S.DEFAULT_EXPORT, {}).get("rms", np.inf)
+            res["b_default"] = bool(d <= base[res["best_peer"]] + TOLERANCE_DEG)
         res["pred"] = predicted_deg(auto)
         if case.kind != "scatter" and res["pred"] > 0:
             res["ratio"] = sc["auto"]["realised"] / res["pred"]
@@ -223,7 +229,7 @@ def short_reason(text: str) -> str:
     for key, label in (("yaw-only", "yaw-only"), ("cannot represent", "misfit"), ("too poorly", "pred. error"),
                        ("near-singular", "near-singular"), ("implausible field", "field strength"),
                        ("usable samples", "too few samples"), ("coverage", "coverage"), ("differ", "scales"),
-                       ("predicted 1-sigma", "pred. error")):
+                       ("predicted 1-sigma", "pred. error"), ("rotation loss", "rotation loss")):
         if key in t:
             return f"refused ({label})"
     return "refused"
@@ -266,10 +272,16 @@ def verdict(results: list[dict]) -> str:
     misses = [f"{r['case'].name} (auto {r['scores']['auto']['rms']:.2f} vs {r['best_peer']} "
               f"{r['scores'][r['best_peer']]['rms']:.2f})" for r in results if r["b"] is False]
     refused = [r["case"].name for r in results if not r["a"]]
+    default = [r for r in results if r.get("b_default") is not None]
+    d_miss = [f"{r['case'].name} (" + (fmt(r['scores'][S.DEFAULT_EXPORT]['rms']) if S.DEFAULT_EXPORT in r["scores"]
+                                      else short_reason(r["cals"].get(S.DEFAULT_EXPORT, ""))) + ")"
+              for r in default if not r["b_default"]]
     return (f"Target (a) met on {sum(bool(r['a']) for r in results)} of {len(results)}"
             + (f" (misses: {', '.join(refused)})" if refused else "")
             + f"; (b) met on {sum(r['b'] is True for r in results)} of {sum(r['b'] is not None for r in results)} "
             "where auto calibrates" + (f" (misses: {'; '.join(misses)})" if misses else "")
+            + f"; (b) for the default export (`--rotation enum`) met on {sum(r['b_default'] for r in default)} of "
+            f"{len(default)}" + (f" (misses: {'; '.join(d_miss)})" if d_miss else "")
             + f"; (c) realised <= {RATIO_OK:g}x predicted on {n_ok} of {len(ratios)} "
             f"({100 * n_ok / max(len(ratios), 1):.0f} %, target >= {100 * RATIO_SHARE:.0f} %), above "
             f"{RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)} (target 0).")

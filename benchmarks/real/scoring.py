@@ -4,9 +4,14 @@ Every method -- compasscal (auto and each model), the recording as logged, the p
 fitted on the same fitting part and scored on the same held-back samples with the same reference and the same
 sample selection. Two treatments of the magnetometer's lag behind the gyro (and the optical attitude):
 
-* headline, "as the firmware applies it": no lag for anyone. No exporter writes a lag (ArduPilot has no parameter
-  for it; PX4's EKF2_MAG_DELAY is a fusion delay, not part of the calibration), so a vehicle never gets one; a lag a
-  calibration measured for itself (``quality["mag_lag_s"]``) is not applied either.
+* headline, "as the firmware applies it": no lag for anyone. ArduPilot has no parameter for a magnetometer lag, so
+  an ArduPilot vehicle never gets one; a lag a calibration measured for itself (``quality["mag_lag_s"]``) is not
+  applied either. (compasscal's PX4 export writes the measured lag as EKF2_MAG_DELAY, with which the EKF fuses each
+  reading against the attitude that much earlier: on PX4 the "lag removed" table below is closer to what it gets.)
+* "auto" is the calibration as ``export --rotation custom`` writes it (the whole fitted rotation, as CUST_ROTn /
+  custom angles); "auto, default export" is what the default ``--rotation enum`` writes: the nearest orientation
+  entry (COMPASS_ORIENT / CAL_MAGn_ROT) with the rest of the rotation dropped, or the export's refusal when dropping
+  it costs more heading than ``ExportOptions().max_heading_error_deg``.
 * lag removed: every method's held-back magnetometer resampled by *one* lag per recording, measured on the fitting
   part (``compasscal.estimators.timing.kinematic_lag_s``) with a method-independent field (the plain ellipsoid's,
   else the 2-D ellipse's, else as logged). The difference is what the unexported lag costs.
@@ -15,6 +20,7 @@ sample selection. Two treatments of the magnetometer's lag behind the gyro (and 
 from __future__ import annotations
 
 import math
+import dataclasses
 import sys
 import tomllib
 from pathlib import Path
@@ -27,6 +33,9 @@ sys.path.insert(0, str(HERE.parent))
 from compasscal import run_calibration  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.core.errors import CompassCalError  # noqa: E402
+from compasscal.core.limits import DEFAULT_DIP_DEG  # noqa: E402
+from compasscal.export.options import ExportOptions  # noqa: E402
+from compasscal.export.rotation import plan_rotation  # noqa: E402
 from compasscal.estimators.timing import kinematic_lag_s  # noqa: E402
 from compasscal.geometry.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
 from compasscal.data.preprocess import quasi_static_mask  # noqa: E402
@@ -41,9 +50,11 @@ MANIFEST = HERE / "manifest.toml"
 SYSTEMATIC_BIN_S = 1.0
 #: compasscal: auto and each model, as a user would ask for them
 MODELS = ("sphere", "axis", "full", "full-accel")
+#: auto as the default export writes it (``--rotation enum``: the nearest orientation entry, the rest dropped)
+DEFAULT_EXPORT = "auto, default export"
 #: the peers and the baseline (target (b): auto <= the best of these + TOLERANCE_DEG)
 PEERS = ("as logged", "plain ellipsoid", "Fang 2011", "2-D ellipse")
-METHODS = ("auto",) + MODELS + PEERS + ("turn-only",)
+METHODS = ("auto", DEFAULT_EXPORT) + MODELS + PEERS + ("turn-only",)
 #: car: VN-100 on a car; site assumed (not in the log, see eval_vn100_heading.py) for the field model
 CAR_SITE = {"lat": 42.339, "lon": -71.089, "date": "2024-03-01", "field_model": "igrf14"}
 #: turn-only refuses the car at the default 1 deg (it predicts several degrees); scored accepted at this threshold
@@ -83,10 +94,26 @@ def _try(fn, *errors):
         return f"{type(exc).__name__}: {exc}"
 
 
+def as_default_export(cal: Calibration) -> Calibration | str:
+    """``cal`` as the firmware applies the default export (``--rotation enum``): W = R S becomes E S with E the
+    nearest orientation entry; the export refuses (``RotationLossError``) where dropping R - E costs more heading than
+    its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
+    options = ExportOptions()
+    dip = cal.quality.dip_deg if cal.quality.dip_deg is not None else DEFAULT_DIP_DEG
+    rot, s = plan_rotation(cal.matrix, True, options.rotation, dip)
+    if rot.heading_cost_deg > options.max_heading_error_deg:
+        return (f"RotationLossError: refused (rotation loss): the nearest orientation leaves {rot.lost_deg:.2f} deg "
+                f"unexpressed, {rot.heading_cost_deg:.2f} deg of heading > {options.max_heading_error_deg:g}; "
+                "only --rotation custom writes it")
+    return dataclasses.replace(cal, matrix=rot.matrix @ s, covariance=None)
+
+
 def calibrations(case) -> dict[str, Calibration | str]:
     """Each method's calibration on the fitting part, or why it has none ("FitRefused: ...", "failed: ...")."""
     out: dict[str, Calibration | str] = {}
     out["auto"] = _try(lambda: run_calibration(case.fit).calibration, CompassCalError)
+    if isinstance(out["auto"], Calibration):
+        out[DEFAULT_EXPORT] = as_default_export(out["auto"])
     for model in MODELS:
         if model == "full-accel" and case.fit.accel_mps2 is None:
             continue
@@ -106,7 +133,8 @@ def calibrations(case) -> dict[str, Calibration | str]:
                                                     max_heading_error_deg=TURN_ONLY_MAX_ERROR_DEG,
                                                     **CAR_SITE).calibration, CompassCalError)
     for k, v in out.items():
-        if isinstance(v, str) and not v.startswith(("FitRefused", "InputError")) and "Error" in v.split(":")[0]:
+        if isinstance(v, str) and not v.startswith(("FitRefused", "InputError", "RotationLossError")) \
+                and "Error" in v.split(":")[0]:
             out[k] = "failed: " + v.split(": ", 1)[-1]
     return out
 

@@ -74,3 +74,24 @@ def test_same_lag_for_every_method_in_the_second_scoring():
     t = np.arange(0, 1, 0.01)
     mag = np.column_stack([t, 2 * t, -t])
     np.testing.assert_allclose(S.delayed(t, mag, -0.02)[:-2], mag[2:], atol=1e-12)
+
+
+def test_default_export_keeps_the_nearest_orientation_and_refuses_a_costly_loss():
+    """W = R S: the default export writes E S (E the nearest orientation entry); a residual rotation that costs more
+    heading than ExportOptions' limit is the export's refusal, as ``compasscal export`` refuses it."""
+    import scoring as S
+    from scipy.spatial.transform import Rotation
+    from compasscal.data.calibration import Calibration
+
+    s = np.diag([1.02, 0.98, 1.0])
+
+    def cal_turned(deg: float) -> Calibration:
+        r = Rotation.from_euler("z", 90.0 + deg, degrees=True).as_matrix()
+        return Calibration(offset=np.zeros(3), matrix=r @ s, field_strength=50.0, units="uT", model="full")
+
+    kept = S.as_default_export(cal_turned(0.3))      # 0.3 deg beyond a 90 deg yaw entry: costs < 1 deg
+    assert not isinstance(kept, str)
+    np.testing.assert_allclose(kept.matrix, Rotation.from_euler("z", 90.0, degrees=True).as_matrix() @ s,
+                               atol=1e-12)
+    refused = S.as_default_export(cal_turned(3.0))   # 3 deg of yaw is 3 deg of heading
+    assert isinstance(refused, str) and "rotation loss" in refused
