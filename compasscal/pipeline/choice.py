@@ -1,11 +1,13 @@
-"""auto's choice among the magnetometer-only models that the data support (sphere / axis / full).
+"""auto's choice among the models the data support (sphere / axis / full / full-accel) and, with the identity check
+(``pipeline.identity``), against the input as logged: one held-back criterion that ranks heading.
 
-Where the gyro makes it observable, on a held-back criterion that ranks heading: each usable model refitted on 7
-of 10 blocks of consecutive samples (the identity check's blocks), scored on the other 3 by the gyro's kinematic
-residual d u/dt + omega x u (``pipeline.kinematic.held_back_cost``: field directions, each with its own
-mounting rotation and gyro bias from the training blocks). The field-strength BIC, which sees |b| only, decides
-where there is no gyro or the criterion cannot be evaluated. full-accel, where usable, is chosen before this
-(its rotation is validated on held-back samples of its own, ``pipeline.rotation``).
+Where the gyro makes it observable: each usable model refitted on 7 of 10 blocks of consecutive samples (the
+identity check's blocks), then on the other 3 the field directions of samples ``kinematic.PAIR_INTERVAL_S`` apart,
+carried into one frame by the gyro, must agree (``kinematic.pair_cost``, degrees). Each candidate is scored as auto
+would hand it out: a sensor-frame fit with the gyro-measured rotation of its training rows where that is
+significant, full-accel with its own magnetometer-to-accelerometer rotation, the input as it stands. Without a gyro
+(or where the criterion cannot be evaluated) the choice is as before issue 20: full-accel where its rotation holds
+up, else the field-strength BIC.
 """
 
 from __future__ import annotations
@@ -21,15 +23,16 @@ from ..estimators.base import FitResult
 from . import kinematic
 from .identity import held_back_rows
 
-#: auto chooses among sphere / axis / full on the held-back criterion (False: BIC, as before issue 20)
+#: auto chooses on the held-back criterion (False: full-accel first, then BIC, as before issue 20)
 HELD_BACK_CHOICE = True
 #: samples each model is refitted on at most (evenly spaced): on 1e6 rows the identity check's 200,000 made auto
-#: 27-37 % slower (three fits instead of one; measured under load); the kinematic residual itself reads at most
-#: estimators.timing.LAG_MAX_POINTS instants
+#: 27-37 % slower (three fits instead of one; measured under load)
 CHOICE_MAX_SAMPLES = 50_000
-#: a richer model must lower the held-back kinematic cost by more than this share to be chosen over the simplest
-#: usable one (ties keep fewer parameters, as BIC would)
-CHOICE_MIN_GAIN = 0.0
+#: a richer model must lower the held-back criterion by more than this share to be chosen over the simplest usable
+#: one. Set on the tuning set (benchmarks/real/manifest.toml): broad_31's axis fit scored 0.4 % below its sphere
+#: while the sphere's heading is 0.1-0.15 deg better; broad_35's magnet phase full 6-7.5 % below sphere and axis
+#: with the better heading (5.93 vs 6.07 deg); broad_03's full 17 % below the sphere
+CHOICE_MIN_GAIN = 0.02
 
 
 @dataclass
@@ -41,6 +44,7 @@ class Choice:
     figures: dict
     train: np.ndarray | None = None
     fits: dict[str, FitResult] = field(default_factory=dict)
+    frame: kinematic.GyroFrame | None = None
 
     def refit(self, name: str, rows: np.ndarray, fit: Callable[[np.ndarray], FitResult]) -> FitResult:
         """The training fit of ``name`` where ``rows`` are the training rows, else ``fit(rows)``."""
@@ -58,28 +62,62 @@ def training_rows(n: int, max_samples: int = CHOICE_MAX_SAMPLES) -> tuple[np.nda
     return ~test & used, test & used
 
 
+def _frame(made: Choice, rec: Recording) -> kinematic.GyroFrame | None:
+    if made.frame is None and kinematic.usable(rec):
+        made.frame = kinematic.gyro_frame(rec, held_back_rows(len(rec)))
+    return made.frame
+
+
+def held_back_cost(made: Choice, rec: Recording, fit: FitResult | None) -> float:
+    """The held-back criterion (deg) of a fit on the training rows (None: the input as logged), as auto would hand
+    it out; NaN where the gyro cannot evaluate it."""
+    frame = _frame(made, rec)
+    if frame is None:
+        return float("nan")
+    if fit is None:
+        return kinematic.pair_cost(frame, rec.mag[frame.rows])
+    b_test = fit.calibrated(rec.mag[frame.rows])
+    if fit.frame == "sensor":
+        train = ~held_back_rows(len(rec)) if made.train is None else made.train
+        R = kinematic.training_rotation(rec, fit.calibrated(rec.mag), train)
+        if R is not None:
+            b_test = b_test @ R   # b_body = R^T b, row-wise (kinematic.rotated_fit)
+    return kinematic.pair_cost(frame, b_test)
+
+
+def heading_cost(made: Choice, rec: Recording) -> Callable[[FitResult | None], float] | None:
+    """The criterion for the identity check, or None where there is no gyro to evaluate it."""
+    if not (HELD_BACK_CHOICE and kinematic.usable(rec)):
+        return None
+    return lambda fit: held_back_cost(made, rec, fit)
+
+
 def by_heading(rec: Recording, names: list[str], bic: dict[str, float],
-               refit: Callable[[str, np.ndarray], FitResult]) -> Choice:
-    """The choice among ``names`` (usable, magnetometer-only). ``refit(name, rows)`` fits a model on the rows
-    given (without a fixed field strength: the criterion sees directions only)."""
+               refit: Callable[[str, np.ndarray], FitResult], default: str) -> Choice:
+    """The choice among ``names`` (usable models); ``default`` where the criterion cannot decide. ``refit(name,
+    rows)`` fits a model on the rows given (without a fixed field strength: the criterion sees directions only)."""
     if len(names) == 1:
         return Choice(names[0], {"criterion": "the only model supported", "chosen": names[0]})
     by_bic = min(names, key=lambda n: bic[n])
     if not kinematic.usable(rec):
-        return Choice(by_bic, {"criterion": "BIC", "chosen": by_bic})
-    train, test = training_rows(len(rec))
-    fits = {name: refit(name, train) for name in names}
-    costs = {name: kinematic.held_back_cost(rec, fit.calibrated(rec.mag), test) for name, fit in fits.items()}
+        return Choice(default, {"criterion": "full-accel first, then BIC", "chosen": default, "by_bic": by_bic})
+    train, _ = training_rows(len(rec))
+    made = Choice(default, {}, train)
+    made.fits = {name: refit(name, train) for name in names}
+    costs = {name: held_back_cost(made, rec, fit) for name, fit in made.fits.items()}
     if not all(math.isfinite(c) and c > 0 for c in costs.values()):
-        return Choice(by_bic, {"criterion": "BIC", "chosen": by_bic, "kinematic_cost": costs,
-                               "why": "the held-back kinematic cost could not be evaluated for every model"},
-                      train, fits)
+        made.figures = {"criterion": "full-accel first, then BIC", "chosen": default, "by_bic": by_bic,
+                        "heading_cost_deg": costs,
+                        "why": "the held-back heading criterion could not be evaluated for every model"}
+        return made
     simplest = min(names, key=lambda n: _PARAMS[n])
     best = min(names, key=lambda n: (costs[n], _PARAMS[n]))
     if not 1.0 - costs[best] / costs[simplest] > CHOICE_MIN_GAIN:
         best = simplest
-    return Choice(best, {"criterion": "held-back kinematic", "chosen": best, "by_bic": by_bic,
-                         "kinematic_cost": costs}, train, fits)
+    made.chosen = best
+    made.figures = {"criterion": "held-back heading", "chosen": best, "by_bic": by_bic, "default": default,
+                    "heading_cost_deg": costs, "pair_interval_s": kinematic.PAIR_INTERVAL_S}
+    return made
 
 
 #: parameters of each model (the order of simplicity)
@@ -87,13 +125,15 @@ _PARAMS = {"minmax": 6, "sphere": 4, "axis": 7, "full": 10, "full-accel": 13}
 
 
 def note(figures: dict) -> str | None:
-    """Why auto chose its model where the held-back criterion overruled BIC."""
-    if figures.get("criterion") != "held-back kinematic" or figures["chosen"] == figures["by_bic"]:
+    """Why auto chose its model where the held-back criterion overruled the choice without it."""
+    if figures.get("criterion") != "held-back heading" or figures["chosen"] == figures["default"]:
         return None
-    costs = ", ".join(f"{n} {c:.3g}" for n, c in figures["kinematic_cost"].items())
-    return (f"auto: the {figures['chosen']} model was chosen over {figures['by_bic']} (lowest BIC) because it "
-            f"follows the gyro better on held-back samples (kinematic residual, (rad/s)^2: {costs}), which ranks "
-            "heading where BIC sees only the field strength")
+    costs = ", ".join(f"{n} {c:.3g}" for n, c in figures["heading_cost_deg"].items())
+    return (f"auto: the {figures['chosen']} model was chosen over {figures['default']} because its field directions "
+            f"agree better with the gyro on held-back samples (RMS angle between readings "
+            f"{figures['pair_interval_s']:g} s apart, deg: {costs}), which ranks heading where BIC sees only the "
+            "field strength")
 
 
-__all__ = ["HELD_BACK_CHOICE", "CHOICE_MAX_SAMPLES", "CHOICE_MIN_GAIN", "Choice", "training_rows", "by_heading", "note"]
+__all__ = ["HELD_BACK_CHOICE", "CHOICE_MAX_SAMPLES", "CHOICE_MIN_GAIN", "Choice", "training_rows", "held_back_cost",
+           "heading_cost", "by_heading", "note"]

@@ -6,6 +6,10 @@ of consecutive samples, with the identity on the other 3 (the blocks of the rota
 ``estimators.alignment``), on the held-back field scatter std|b| / mean|b|: every axis's offset and scale shows in
 it wherever the field points along that axis. Only where the readings are in physical units with a plausible
 |field|: raw counts are never "already calibrated".
+
+With a gyro, the held-back criterion that ranks heading (``pipeline.choice``: field directions 1 s apart carried into
+one frame by the gyro) decides instead, as it decides between the models: the field scatter sees |b| only, and it
+kept a maker-calibrated IMU "as logged" where an ellipsoid lowered the heading error (issue 20).
 """
 
 from __future__ import annotations
@@ -23,6 +27,11 @@ from .judge import field_ut
 #: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a
 #: tie keeps the input (no change is the safer answer: the fit's parameters have to earn their place)
 IDENTITY_MIN_GAIN = 0.0
+#: with the heading criterion, the fit is handed out unless it is worse than the input by more than this share.
+#: Set on the tuning set (benchmarks/real/manifest.toml): the criterion put the maker's calibration 3.6 % below the
+#: sphere fit on broad_31 (fast turns), whose heading is 0.3 deg (lag removed) to 0.9 deg better fitted; where the
+#: input is better it was 34-57 % below the fit (broad_01: 0.2-0.5 deg, broad_16: 0.1 deg better as logged)
+IDENTITY_HEADING_MIN_GAIN = -0.15
 #: samples the check uses at most (evenly spaced in time): the refit is one more fit of the chosen model
 IDENTITY_MAX_SAMPLES = 200_000
 #: blocks and held-back blocks (as the rotation check, so the two checks see the same split)
@@ -44,14 +53,14 @@ def held_back_rows(n: int) -> np.ndarray:
 
 
 def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
-                   heading_cost: Callable[[np.ndarray, np.ndarray], float] | None = None) -> dict | None:
+                   heading_cost: Callable[[FitResult | None], float] | None = None) -> dict | None:
     """Held-back field scatter (%) of the chosen model refitted on the training blocks (``refit(train_mask)``) and
     of the input unchanged, and whether the input is kept; None where the check does not apply (units not physical
     or |field| implausible).
 
-    ``heading_cost(calibrated_all_rows, test_mask)``: a held-back criterion that ranks heading (the gyro's kinematic
-    residual, ``pipeline.kinematic``); where given and finite for both, it decides instead of the field scatter,
-    which sees |b| only (issue 20)."""
+    ``heading_cost(training_fit)`` (None: the input as logged): the held-back criterion that ranks heading
+    (``choice.held_back_cost``, on the same held-back blocks); where given and finite for both, it decides instead of
+    the field scatter, which sees |b| only (issue 20)."""
     f_ut = field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
     if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
         return None
@@ -66,17 +75,13 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     out = {"scatter_fit_pct": 100 * s_fit, "scatter_identity_pct": 100 * s_id, "gain": gain,
            "keep_input": bool(not gain > IDENTITY_MIN_GAIN), "threshold": IDENTITY_MIN_GAIN, "criterion": "field scatter"}
     if heading_cost is not None:
-        c_fit, c_id = heading_cost(fit.calibrated(rec.mag), test), heading_cost(np.asarray(rec.mag, float), test)
+        c_fit, c_id = heading_cost(fit), heading_cost(None)
         if math.isfinite(c_fit) and math.isfinite(c_id) and c_id > 0:
-            k_gain = 1.0 - c_fit / c_id
-            # the fit is handed out when either held-back criterion prefers it: the kinematic residual ranks the
-            # field's directions but is dominated by differentiation noise where the sensor turns fast (broad_35's
-            # magnet phase, tuning set: -7 % for a fit that lowered the field scatter by 75 % and the heading RMS
-            # from 18.9 to 4.0 deg); the field scatter missed broad_01's fit (tuning: +4 % kinematic, -115 % scatter)
-            out.update({"kinematic_fit": c_fit, "kinematic_identity": c_id, "kinematic_gain": k_gain,
-                        "keep_input": bool(out["keep_input"] and not k_gain > IDENTITY_MIN_GAIN),
-                        "criterion": "field scatter and kinematic"})
+            h_gain = 1.0 - c_fit / c_id
+            out.update({"heading_cost_fit_deg": c_fit, "heading_cost_identity_deg": c_id, "heading_gain": h_gain,
+                        "keep_input": bool(not h_gain > IDENTITY_HEADING_MIN_GAIN),
+                        "threshold": IDENTITY_HEADING_MIN_GAIN, "criterion": "held-back heading"})
     return out
 
 
-__all__ = ["IDENTITY_MIN_GAIN", "held_back_rows", "identity_check"]
+__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check"]

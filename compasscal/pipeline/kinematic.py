@@ -17,7 +17,8 @@ broad_01's 0.96 deg (2.1) is not significant.
 
 from __future__ import annotations
 
-from dataclasses import replace
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from ..data.calibration import Frame
 from ..estimators.base import FitResult
 from ..estimators.timing import kinematic_cost, kinematic_rotation
 from ..geometry.rotations import matrix_from_rotation_vector, skew
+from ..geometry.slerp import quaternion_product, rotate
 from ..data.recording import Recording
 from .identity import held_back_rows
 
@@ -34,6 +36,19 @@ from .identity import held_back_rows
 KINEMATIC_ROTATION_CHI2 = 6.25
 #: ... and lowers the held-back kinematic cost by more than this share (0: any gain; ties keep the fit as it is)
 KINEMATIC_HOLDOUT_GAIN = 0.0
+
+
+#: the held-back heading criterion compares field directions this far apart in time, carried into one frame by the
+#: gyro: long enough for a hand-held sensor to turn through tens of degrees, so that a calibration error is no longer
+#: the same in both readings (at 0.1-0.3 s the BROAD tuning trials' magnetometer noise hid it: broad_01, input vs
+#: sphere 1.77 vs 2.06 deg at 0.3 s, 2.35 vs 3.56 at 1 s), short enough that the gyro's own error stays small
+#: (a 0.005 rad/s bias turns 0.3 deg in 1 s, and the same for every calibration compared)
+PAIR_INTERVAL_S = 1.0
+#: held-back pairs evaluated at most (evenly spaced): the standard error of an RMS over 1e5 pairs is ~0.2 %
+PAIR_MAX_POINTS = 100_000
+#: a sample interval this many times the median breaks the gyro integration (a gap, a thinned recording): no pair
+#: spans it
+_GAP_FACTOR = 1.5
 
 
 def usable(rec: Recording) -> bool:
@@ -56,6 +71,87 @@ def held_back_cost(rec: Recording, calibrated_test: np.ndarray, test: np.ndarray
     if k is None:
         return float("nan")
     return kinematic_cost(calibrated_test, gyro, t, test, k.theta_rad, k.gyro_bias_rad_s)
+
+
+@dataclass(frozen=True)
+class GyroFrame:
+    """The held-back samples carried into one frame by the gyro: ``rows`` (indices into the recording), ``q``
+    (unit quaternions, body to the integrated frame, one per row) and the pairs (positions in ``rows``) compared."""
+
+    rows: np.ndarray
+    q: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+
+
+def _cumulative_product(steps: np.ndarray) -> np.ndarray:
+    """q_0 q_1 ... q_i for every i: a prefix product in log2(n) vectorised passes (Hillis-Steele), renormalised."""
+    q = steps.copy()
+    shift = 1
+    while shift < len(q):
+        q[shift:] = quaternion_product(q[:-shift], q[shift:])
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        shift *= 2
+    return q
+
+
+def gyro_frame(rec: Recording, test: np.ndarray, interval_s: float = PAIR_INTERVAL_S) -> GyroFrame | None:
+    """The held-back rows ``test`` integrated by the gyro (midpoint rate between successive samples), and the pairs
+    ``interval_s`` apart that no gap, block edge or missing value separates; None with fewer than 50 pairs."""
+    gyro, t = _gyro_and_time(rec)
+    rows = np.flatnonzero(test)
+    if rows.size < 3:
+        return None
+    dt_all = np.diff(t)
+    dt_med = float(np.median(dt_all))
+    k = max(1, int(round(interval_s / dt_med)))
+    # a step is integrated only between consecutive recording rows that are both held back and close in time
+    step_ok = (np.diff(rows) == 1) & (dt_all[rows[:-1]] <= _GAP_FACTOR * dt_med) & \
+        np.all(np.isfinite(gyro[rows[:-1]]), axis=1) & np.all(np.isfinite(gyro[rows[1:]]), axis=1)
+    rate = 0.5 * (gyro[rows[:-1]] + gyro[rows[1:]])
+    angle = np.where(step_ok[:, None], rate * dt_all[rows[:-1]][:, None], 0.0)
+    half = 0.5 * np.linalg.norm(angle, axis=1)
+    scale = np.where(half > 0, np.sin(half) / np.where(half > 0, 2 * half, 1.0), 0.5)
+    steps = np.column_stack([np.cos(half), angle * scale[:, None]])
+    q = np.vstack([[1.0, 0.0, 0.0, 0.0], _cumulative_product(steps)])
+    breaks = np.concatenate([[0], np.cumsum(~step_ok)])   # pairs must lie within one unbroken run
+    first = np.arange(rows.size - k)
+    first = first[breaks[first] == breaks[first + k]]
+    first = first[::max(1, math.ceil(first.size / PAIR_MAX_POINTS))]
+    if first.size < 50:
+        return None
+    return GyroFrame(rows, q, first, first + k)
+
+
+def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
+    """RMS angle (deg) between the field directions of the held-back pairs in the gyro-integrated frame
+    (``field_body``: the calibrated field of ``frame.rows``). A constant world field keeps one direction there; a
+    calibration whose directions are wrong by an error that changes as the sensor turns does not, so this ranks
+    calibrations by heading, and unlike the differential residual it is not buried in the magnetometer's noise
+    divided by the sample interval (BROAD: 0.7 uT per axis at 70 Hz is ~0.7 rad/s of d u / dt)."""
+    b = np.asarray(field_body, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = rotate(frame.q, b / np.linalg.norm(b, axis=1, keepdims=True))
+    d = u[frame.first] - u[frame.second]
+    d = d[np.all(np.isfinite(d), axis=1)]
+    if d.shape[0] < 50:
+        return float("nan")
+    # chord to angle: |u1 - u2| = 2 sin(angle / 2)
+    return float(np.degrees(np.sqrt(np.mean(4 * np.arcsin(np.clip(0.5 * np.linalg.norm(d, axis=1), 0, 1)) ** 2))))
+
+
+def training_rotation(rec: Recording, field_body: np.ndarray, train: np.ndarray) -> np.ndarray | None:
+    """R (b_body = R^T b) of the gyro-measured rotation on the training rows where it is significant (the test
+    ``rotation_check`` applies, without its held-back confirmation: the held-back rows are what it is judged on)."""
+    gyro, t = _gyro_and_time(rec)
+    k = kinematic_rotation(field_body, gyro, t, train)
+    if k is None:
+        return None
+    try:
+        m2 = float(k.theta_rad @ np.linalg.solve(k.covariance, k.theta_rad))
+    except np.linalg.LinAlgError:
+        return None
+    return matrix_from_rotation_vector(k.theta_rad) if m2 > KINEMATIC_ROTATION_CHI2 else None
 
 
 def rotation_check(rec: Recording, fit: FitResult) -> dict:
@@ -127,6 +223,7 @@ def public(check: dict) -> dict:
             if k not in ("theta_rad", "covariance")}
 
 
-__all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "usable", "held_back_cost", "rotation_check",
-           "rotated_fit", "note", "public"]
+__all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS", "GyroFrame",
+           "usable", "held_back_cost", "gyro_frame", "pair_cost", "training_rotation", "rotation_check", "rotated_fit",
+           "note", "public"]
 

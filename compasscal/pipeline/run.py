@@ -234,10 +234,10 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
 
 def _choose(p: _Pass, model: str) -> _Pass:
     """auto's choice among the usable magnetometer-only models on the held-back criterion (``pipeline.choice``)."""
-    if p.chosen == "full-accel" or model != "auto" or not choice.HELD_BACK_CHOICE:
+    if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
     made = choice.by_heading(p.rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable},
-                             lambda n, rows: _fit(n, p.rec, p.static, None, None, rows))
+                             lambda n, rows: _fit(n, p.rec, p.static, None, None, rows), p.chosen)
     return replace(p, chosen=made.chosen, choice=made)
 
 
@@ -294,9 +294,9 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
             continue
         if p.verdicts[n].problems:
             notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
-        elif n != "full-accel" and p.choice.figures.get("criterion") == "held-back kinematic":
-            notes.append(f"auto: {n} model not used: it follows the gyro no better on held-back samples than the "
-                         f"{p.chosen} model (kinematic residual)")
+        elif p.choice.figures.get("criterion") == "held-back heading":
+            notes.append(f"auto: {n} model not used: its field directions agree no better with the gyro on held-back "
+                         f"samples than the {p.chosen} model's")
         elif n != "full-accel":
             notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
     chosen_by_heading = choice.note(p.choice.figures)
@@ -394,16 +394,16 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                      f"cannot be checked for plausibility; pass --units if they are uT, gauss, ...{guess}")
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
-        cost = (lambda b, test: kinematic.held_back_cost(rec, b, test)) if kinematic.usable(rec) else None
+        cost = choice.heading_cost(p.choice, rec)
         check = identity_check(rec, lambda rows: p.choice.refit(
             chosen, rows, lambda r: _fit(chosen, rec, p.static, None, None, r)), cost)
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
                 how = f"field scatter {check['scatter_fit_pct']:.2f} % fitted vs {check['scatter_identity_pct']:.2f} %"
-                if "kinematic_fit" in check:
-                    how += (f", the gyro's kinematic residual {check['kinematic_fit']:.3g} vs "
-                            f"{check['kinematic_identity']:.3g} (rad/s)^2")
+                if "heading_cost_fit_deg" in check:
+                    how += (f", field directions 1 s apart vs the gyro {check['heading_cost_fit_deg']:.3g} vs "
+                            f"{check['heading_cost_identity_deg']:.3g} deg")
                 how += " as logged"
                 notes.insert(0, f"auto: the input is already calibrated: on held-back samples the {chosen} fit does "
                                 f"not beat it ({how}): it is returned unchanged "
