@@ -26,7 +26,6 @@ from ..data.calibration import Frame
 from ..estimators.base import FitResult
 from ..estimators.timing import kinematic_cost, kinematic_rotation
 from ..geometry.rotations import matrix_from_rotation_vector, skew
-from ..geometry.slerp import quaternion_product, rotate
 from ..data.recording import Recording
 from .identity import held_back_rows
 
@@ -75,24 +74,24 @@ def held_back_cost(rec: Recording, calibrated_test: np.ndarray, test: np.ndarray
 
 @dataclass(frozen=True)
 class GyroFrame:
-    """The held-back samples carried into one frame by the gyro: ``rows`` (indices into the recording), ``q``
-    (unit quaternions, body to the integrated frame, one per row) and the pairs (positions in ``rows``) compared."""
+    """The held-back samples carried into one frame by the gyro: ``rows`` (indices into the recording), ``R``
+    (rotation matrices, body to the integrated frame, one per row) and the pairs (positions in ``rows``) compared."""
 
     rows: np.ndarray
-    q: np.ndarray
+    R: np.ndarray
     first: np.ndarray
     second: np.ndarray
 
 
 def _cumulative_product(steps: np.ndarray) -> np.ndarray:
-    """q_0 q_1 ... q_i for every i: a prefix product in log2(n) vectorised passes (Hillis-Steele), renormalised."""
-    q = steps.copy()
+    """R_0 R_1 ... R_i for every i: a prefix product in log2(n) vectorised passes (Hillis-Steele; matrices, not
+    quaternions: geometry.slerp's products import scipy.spatial, which calibrate's start-up leaves out)."""
+    R = steps.copy()
     shift = 1
-    while shift < len(q):
-        q[shift:] = quaternion_product(q[:-shift], q[shift:])
-        q /= np.linalg.norm(q, axis=1, keepdims=True)
+    while shift < len(R):
+        R[shift:] = R[:-shift] @ R[shift:]
         shift *= 2
-    return q
+    return R
 
 
 def gyro_frame(rec: Recording, test: np.ndarray, interval_s: float = PAIR_INTERVAL_S) -> GyroFrame | None:
@@ -110,17 +109,14 @@ def gyro_frame(rec: Recording, test: np.ndarray, interval_s: float = PAIR_INTERV
         np.all(np.isfinite(gyro[rows[:-1]]), axis=1) & np.all(np.isfinite(gyro[rows[1:]]), axis=1)
     rate = 0.5 * (gyro[rows[:-1]] + gyro[rows[1:]])
     angle = np.where(step_ok[:, None], rate * dt_all[rows[:-1]][:, None], 0.0)
-    half = 0.5 * np.linalg.norm(angle, axis=1)
-    scale = np.where(half > 0, np.sin(half) / np.where(half > 0, 2 * half, 1.0), 0.5)
-    steps = np.column_stack([np.cos(half), angle * scale[:, None]])
-    q = np.vstack([[1.0, 0.0, 0.0, 0.0], _cumulative_product(steps)])
+    R = np.concatenate([np.eye(3)[None], _cumulative_product(matrix_from_rotation_vector(angle))])
     breaks = np.concatenate([[0], np.cumsum(~step_ok)])   # pairs must lie within one unbroken run
     first = np.arange(rows.size - k)
     first = first[breaks[first] == breaks[first + k]]
     first = first[::max(1, math.ceil(first.size / PAIR_MAX_POINTS))]
     if first.size < 50:
         return None
-    return GyroFrame(rows, q, first, first + k)
+    return GyroFrame(rows, R, first, first + k)
 
 
 def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
@@ -131,7 +127,7 @@ def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
     divided by the sample interval (BROAD: 0.7 uT per axis at 70 Hz is ~0.7 rad/s of d u / dt)."""
     b = np.asarray(field_body, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        u = rotate(frame.q, b / np.linalg.norm(b, axis=1, keepdims=True))
+        u = np.einsum("nij,nj->ni", frame.R, b / np.linalg.norm(b, axis=1, keepdims=True))
     d = u[frame.first] - u[frame.second]
     d = d[np.all(np.isfinite(d), axis=1)]
     if d.shape[0] < 50:

@@ -22,7 +22,9 @@ def test_the_offset_is_within_its_stated_uncertainty_and_that_is_honest():
         sim = simulate(1500, motion="sphere", seed=100 + seed)
         r = sim.recording
         cal = compasscal.calibrate(r.mag, r.accel_mps2, r.gyro_rad_s, t=r.t_s, units="uT")
-        assert isinstance(cal, Calibration) and cal.model == Model.FULL_ACCEL
+        # full-accel, or full with the gyro-measured rotation where the held-back heading criterion finds the two
+        # equal (issue 20: ties keep fewer parameters); either states its offset's uncertainty
+        assert isinstance(cal, Calibration) and cal.model in (Model.FULL_ACCEL, Model.FULL)
         assert cal.offset_std is not None
         z.extend((cal.offset - sim.truth.offset) / cal.offset_std)
     z = np.asarray(z)

@@ -17,7 +17,7 @@ from compasscal.io import read_recording
 from compasscal.pipeline import MIN_STATIC_SAMPLES, calibrate, run_calibration
 from compasscal.pipeline.attitudes import (YAW_ONLY_CELL_TILT_DEG, YAW_ONLY_TILT_ROTATION_SHARE,
                                            distinct_gravity_tilt_deg, horizontal_rotation_share, is_yaw_only)
-from compasscal.pipeline.identity import IDENTITY_MIN_GAIN
+from compasscal.pipeline.identity import IDENTITY_HEADING_MIN_GAIN, IDENTITY_MIN_GAIN
 from compasscal.pipeline.judge import Verdict, add_model_misfit
 from compasscal.pipeline.rotation import ROTATION_STABILITY_CHI2, stability
 from compasscal.data.preprocess import quasi_static_mask
@@ -146,7 +146,8 @@ def test_input_already_calibrated_is_returned_unchanged_and_a_distorted_one_is_n
     calibrated = replace(rec, mag=sim.truth.calibration().apply(rec.mag))
     run = run_calibration(calibrated)
     check = run.calibration.quality["identity_check"]
-    assert check["threshold"] == IDENTITY_MIN_GAIN
+    # with a gyro the held-back heading criterion decides (tests/pipeline/test_pipeline_choice.py), else the scatter
+    assert check["threshold"] == (IDENTITY_HEADING_MIN_GAIN if "heading_gain" in check else IDENTITY_MIN_GAIN)
     if check["keep_input"]:
         assert run.calibration.model == "identity" and np.allclose(run.calibration.matrix, np.eye(3))
         assert any("already calibrated" in w for w in run.calibration.warnings)

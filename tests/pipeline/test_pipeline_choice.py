@@ -1,6 +1,7 @@
-"""auto's model choice on the held-back kinematic criterion (issue 20), against simulated truth: the model that
-represents the sensor's soft iron (diagonal: axis; coupled: full) is chosen, the criterion sees it in heading terms;
-without a gyro, BIC decides as before."""
+"""auto's model choice and the identity check on one held-back criterion that ranks heading (issue 20): field
+directions 1 s apart carried into one frame by the gyro (``pipeline.kinematic.pair_cost``), against simulated truth:
+the true calibration scores the magnetometer's noise, a model that leaves soft iron out or a turned mounting scores
+worse, the input as logged is kept where it is the truth, and without a gyro the choice is as before."""
 
 from __future__ import annotations
 
@@ -9,32 +10,77 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compasscal.pipeline import run_calibration
+from compasscal.geometry.rotations import matrix_from_rotation_vector
+from compasscal.pipeline import kinematic, run_calibration
+from compasscal.pipeline.identity import IDENTITY_HEADING_MIN_GAIN, held_back_rows
 from compasscal.simulation import simulate
 
 SCALES = np.diag([1.08, 0.95, 1.02])
-
-
 #: symmetric soft iron coupling the axes: only the full model represents it
 COUPLED = np.array([[1.0, 0.03, 0.0], [0.03, 1.0, 0.02], [0.0, 0.02, 1.0]])
+FIELD_UT, NOISE_UT = 50.0, 0.3
+
+
+def test_the_true_calibration_scores_the_magnetometer_noise():
+    # 333 Hz: the gyro's midpoint integration error (0.5 deg at 67 Hz and 2.5 rad/s) is far below the noise
+    sim = simulate(20_000, motion="sphere", duration_s=60.0, seed=0, noise_std=NOISE_UT, field_strength=FIELD_UT)
+    frame = kinematic.gyro_frame(sim.recording, held_back_rows(20_000))
+    assert frame is not None
+    b = sim.truth.calibration().apply(sim.recording.mag)[frame.rows]
+    # two readings, each with noise sigma / |B| rad in both directions across the field: RMS angle 2 sigma / |B|;
+    # over ~5300 pairs the RMS has a relative standard error of ~1 %: 5 % is 5 of them
+    expected = np.degrees(2 * NOISE_UT / FIELD_UT)
+    assert kinematic.pair_cost(frame, b) == pytest.approx(expected, rel=0.05)
+    # a 3 deg mounting rotation against the gyro is seen (it changes the field's direction as the sensor turns)
+    turned = b @ matrix_from_rotation_vector(np.radians([0.0, 0.0, 3.0])).T
+    assert kinematic.pair_cost(frame, turned) > 3 * expected
+
+
+def test_no_pair_spans_a_gap_in_the_recording():
+    sim = simulate(4000, motion="sphere", duration_s=60.0, seed=3)
+    rec = sim.recording
+    gap = rec.select(np.r_[0:1200, 1400:4000])   # 3 s missing inside a held-back block
+    frame = kinematic.gyro_frame(gap, held_back_rows(len(gap)))
+    assert frame is not None
+    t = gap.t_s[frame.rows]
+    span = t[frame.second] - t[frame.first]
+    assert np.allclose(span, span[0]) and span[0] < 1.1 * kinematic.PAIR_INTERVAL_S
+    b = sim.truth.calibration().apply(gap.mag)[frame.rows]
+    assert kinematic.pair_cost(frame, b) < 1.5   # not the 3 s of rotation a spanning pair would miss
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("distortion, right", [(SCALES, ("axis", "full")), (COUPLED, ("full",))])
 def test_the_model_that_represents_the_soft_iron_is_chosen(seed, distortion, right):
     sim = simulate(4000, motion="sphere", duration_s=60.0, distortion=distortion, seed=seed)
-    rec = replace(sim.recording, accel_mps2=None)   # magnetometer and gyro: full-accel is not a candidate
+    rec = replace(sim.recording, accel_mps2=None)
     cal = run_calibration(rec).calibration
     choice = cal.quality["model_choice"]
-    assert choice["criterion"] == "held-back kinematic" and cal.model in right, choice
-    costs = choice["kinematic_cost"]
-    # the lowest held-back cost of the usable models; a 5-8 % scale or coupling error turns the field's directions
-    # by 1-3 deg, so a sphere (where usable at all) follows the gyro worse
+    assert choice["criterion"] == "held-back heading" and cal.model in right, choice
+    costs = choice["heading_cost_deg"]
+    # the right model scores the noise floor (0.86 deg here: 0.69 of noise, the rest the gyro's integration at
+    # 67 Hz); a 3 % coupling left out turns the field's directions by ~1-2 deg, so a sphere or axis fit is worse
     assert costs[str(cal.model)] == min(costs.values()) and len(costs) >= 2
-    assert "sphere" not in costs or costs[str(cal.model)] < costs["sphere"]
+    assert costs[str(cal.model)] < 1.0
+    for wrong in set(costs) - set(right):
+        assert costs[wrong] > 2 * costs[str(cal.model)]
 
 
-def test_without_a_gyro_bic_decides():
+def test_an_input_already_calibrated_is_kept_on_the_heading_criterion_and_a_raw_one_is_not():
+    sim = simulate(4000, motion="sphere", duration_s=60.0, seed=34)
+    rec = sim.recording
+    calibrated = replace(rec, mag=sim.truth.calibration().apply(rec.mag))
+    check = run_calibration(calibrated).calibration.quality["identity_check"]
+    assert check["criterion"] == "held-back heading" and check["threshold"] == IDENTITY_HEADING_MIN_GAIN
+    # the truth as logged scores the noise floor, and a fit of it cannot do better than the noise lets it
+    assert check["heading_cost_identity_deg"] < 1.0
+    assert abs(check["heading_gain"]) < 0.05
+    raw = run_calibration(rec).calibration
+    assert raw.model != "identity" and raw.quality["identity_check"]["heading_gain"] > 0.9
+
+
+def test_without_a_gyro_the_choice_is_as_before():
     sim = simulate(2000, motion="sphere", distortion=SCALES, seed=2, with_gyro=False)
     cal = run_calibration(replace(sim.recording, accel_mps2=None)).calibration
-    assert cal.quality["model_choice"]["criterion"] == "BIC"
+    assert cal.quality["model_choice"]["criterion"] == "full-accel first, then BIC"
+    assert cal.quality["identity_check"]["criterion"] == "field scatter"
