@@ -79,7 +79,7 @@ def held_back_cost(made: Choice, rec: Recording, fit: FitResult | None) -> float
     b_test = fit.calibrated(rec.mag[frame.rows])
     if fit.frame == "sensor":
         train = ~held_back_rows(len(rec)) if made.train is None else made.train
-        R = kinematic.training_rotation(rec, fit.calibrated(rec.mag), train)
+        R = kinematic.training_rotation(rec, fit.calibrated, train)
         if R is not None:
             b_test = b_test @ R   # b_body = R^T b, row-wise (kinematic.rotated_fit)
     return kinematic.pair_cost(frame, b_test)

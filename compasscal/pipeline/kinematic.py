@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
 from ..data.calibration import Frame
 from ..estimators.base import FitResult
-from ..estimators.timing import kinematic_cost, kinematic_rotation
+from ..estimators.timing import LAG_MAX_POINTS, kinematic_cost, kinematic_rotation
 from ..geometry.rotations import matrix_from_rotation_vector, skew
 from ..data.recording import Recording
 from .identity import held_back_rows
@@ -136,11 +137,20 @@ def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
     return float(np.degrees(np.sqrt(np.mean(4 * np.arcsin(np.clip(0.5 * np.linalg.norm(d, axis=1), 0, 1)) ** 2))))
 
 
-def training_rotation(rec: Recording, field_body: np.ndarray, train: np.ndarray) -> np.ndarray | None:
+def training_rotation(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarray], train: np.ndarray,
+                      max_points: int = LAG_MAX_POINTS) -> np.ndarray | None:
     """R (b_body = R^T b) of the gyro-measured rotation on the training rows where it is significant (the test
-    ``rotation_check`` applies, without its held-back confirmation: the held-back rows are what it is judged on)."""
+    ``rotation_check`` applies, without its held-back confirmation: the held-back rows are what it is judged on).
+    ``calibrate(mag)``: the fit to score. Only the rows evaluated and their neighbours are calibrated (on 3e5 rows,
+    calibrating all of them for each candidate was most of the choice's time)."""
     gyro, t = _gyro_and_time(rec)
-    k = kinematic_rotation(field_body, gyro, t, train)
+    idx = np.flatnonzero(np.asarray(train, dtype=bool)[1:-1]) + 1
+    idx = idx[::max(1, math.ceil(idx.size / max_points))]
+    # each evaluated row with its two neighbours, as triplets: central differences stay inside a triplet
+    rows = (idx[:, None] + np.arange(-1, 2)[None, :]).ravel()
+    middle = np.zeros(rows.size, dtype=bool)
+    middle[1::3] = True
+    k = kinematic_rotation(calibrate(rec.mag[rows]), gyro[rows], t[rows], middle)
     if k is None:
         return None
     try:
