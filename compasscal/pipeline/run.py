@@ -276,6 +276,10 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))
     p = first
     if compensate is not None:
+        # refit (referee F3, tuning set): iron barely moves (model columns within 0.05 deg), the gyro's rotation does:
+        # without the refit the headline summed 1.1 deg better, all broad_31 (6.18 -> 4.93, its rotation moved 1.6 deg
+        # to absorb the lag), and lag-removed (PX4: EKF2_MAG_DELAY) 1.9 deg worse (broad_31 3.02 -> 3.78, broad_35
+        # magnet 3.69 -> 4.43, broad_03 2.43 -> 2.74): the rotation is the mounting only on time-aligned data
         try:
             p = _fit_pass(lag.shifted(recording, compensate), *args, None)
             lag_info["compensated"] = True
