@@ -17,9 +17,10 @@ from ..geometry.attitude import tilt_deg_about
 from ..data.recording import Recording
 
 #: with a gyro: a yaw-only turn rotates (almost) only about gravity; the share of the rotation (integrated |omega x
-#: g_hat| over integrated |omega|) about horizontal axes below which it is one. A circling car gives 0.17 (its
-#: centripetal acceleration tilts the "gravity" it is judged against by ~9 deg, sin 9 deg = 0.16); every hand-held
-#: BROAD trial, even the translation trials, gives >= 0.73 (benchmarks/real/DIAGNOSIS.md, item 1)
+#: g_hat| over integrated |omega|) about horizontal axes below which it is one. Set on the tuning set
+#: (benchmarks/real/manifest.toml): its hand-held BROAD trials give 0.72-0.88 (broad_09, fast with breaks, the
+#: least), a simulated car (simulation.driving: circles both ways and a town drive) 0.25: centripetal acceleration
+#: tilts the "gravity" it is judged against (~9 deg in a tight circle, sin 9 deg = 0.16), grade and roll add a little
 YAW_ONLY_TILT_ROTATION_SHARE = 0.4
 #: without a gyro: tilt (deg) of the distinct gravity directions (coverage cells of the quasi-static samples, each
 #: cell once, so that a long rest counts once) from their mean, 90th percentile; the cells are ~20 deg wide, so a

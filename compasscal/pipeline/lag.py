@@ -3,8 +3,8 @@ what it costs heading where the firmware does not remove it (a predicted part of
 
 The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
 EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
-the lag costs heading all the same. On the BROAD trials (9-12 ms late) it was most of the realised error the
-prediction missed (issue 20: broad_30 realised 4.4 deg, predicted 1.4 without it).
+the lag costs heading all the same. On the BROAD tuning trials (benchmarks/real/manifest.toml; 9-12 ms late) it
+costs 0.4-6 deg of the held-back heading RMS (benchmarks/real/results.md, lag cost; broad_31: 3.2 of its 6.2 deg).
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ LAG_SIGNIFICANCE_SIGMA = 3.0
 #: (benchmarks/real/scoring.py, SYSTEMATIC_BIN_S); per sample, the BROAD trials' lag part is 2-4x larger
 LAG_AVERAGING_S = 1.0
 #: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame: on
-#: the fast BROAD trials the raw accelerometer's linear acceleration halved the lag part (broad_30: 1.9 deg with
-#: it, 3.4 with the optical attitude's down, 3.5 measured as the difference of the two scorings); the window is
-#: LAG_AVERAGING_S, not tuned
+#: the fast BROAD tuning trial broad_31 the raw accelerometer's linear acceleration cut the lag part on its held-back
+#: samples to 2.5 deg, where the window gives 4.3, the optical attitude's down 5.1 (and broad_09: raw 1.4, window
+#: 1.2, optical 2.9); the window is LAG_AVERAGING_S, not tuned
 GRAVITY_WINDOW_S = LAG_AVERAGING_S
 
 UNMEASURED_THINNED = ("the magnetometer's timing (not measured on a thinned recording, whose rows are irregularly "

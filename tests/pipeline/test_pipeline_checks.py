@@ -1,13 +1,20 @@
 """The pipeline's checks of issue 12: yaw-only from what determines the fit, the rotation only when stable and
 validated, the misfit reason only when the misfit dominates, the input kept when no fit beats it, the prediction's
-parts. Simulated with fixed seeds; the BROAD trials and the VN-100 car from ../shared/data where they decide."""
+parts. Simulated with fixed seeds; a rule is pinned on the tuning recordings of benchmarks/real/manifest.toml (the BROAD
+tuning trials from ../shared/data), the judging ones only as regression checks of behaviour."""
 
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+try:
+    import tomllib
+except ModuleNotFoundError:   # Python 3.10: the backport compasscal depends on there
+    import tomli as tomllib
 
 from _support.pipeline_helpers import rotation_fails_held_back_check
 from compasscal.data.axes import remap
@@ -23,6 +30,7 @@ from compasscal.pipeline.rotation import ROTATION_STABILITY_CHI2, stability
 from compasscal.data.preprocess import quasi_static_mask
 from compasscal.data.recording import Recording
 from compasscal.simulation import simulate
+from compasscal.simulation.driving import simulate_drive
 from _support.shared_data import SHARED_DATA, shared_data
 
 
@@ -32,16 +40,39 @@ def _broad_paths():
         p for p in (SHARED_DATA / "real" / "broad").glob("broad_*.csv") if not p.name.endswith(".ref.csv"))
 
 
-# ---------------------------------------------------------------------------------------------------- yaw-only
-def test_every_hand_held_broad_trial_rotates_about_horizontal_axes_and_the_car_does_not():
-    shares = {}
-    for path in _broad_paths():
+def _manifest() -> dict[str, list[str]]:
+    with open(Path(__file__).resolve().parents[2] / "benchmarks" / "real" / "manifest.toml", "rb") as fh:
+        return tomllib.load(fh)["recordings"]
+
+
+def _shares(paths) -> dict[str, float]:
+    out = {}
+    for path in paths:
         rec = remap(read_recording(path, units="uT"), "flu")
-        shares[path.name[:8]] = horizontal_rotation_share(rec.accel_mps2, rec.gyro_rad_s)
+        out[path.name[:8]] = horizontal_rotation_share(rec.accel_mps2, rec.gyro_rad_s)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- yaw-only
+def test_the_yaw_only_share_lies_between_a_simulated_drive_and_every_hand_held_tuning_trial():
+    # the rule, on what it was set on (benchmarks/real/manifest.toml): the tuning set's hand-held BROAD trials, and
+    # a simulated car (circles both ways and a town drive: centripetal acceleration, road grade, body roll)
+    tuning = set(_manifest()["tuning"])
+    shares = _shares(p for p in _broad_paths() if p.name[:8] in tuning)
+    assert len(shares) == sum(name.startswith("broad_") for name in tuning)
+    drive = simulate_drive(seed=0).recording
+    drive_share = horizontal_rotation_share(drive.accel_mps2, drive.gyro_rad_s)
+    assert min(shares.values()) > YAW_ONLY_TILT_ROTATION_SHARE > drive_share, (shares, drive_share)
+
+
+def test_judging_recordings_keep_their_yaw_only_verdicts():
+    # a regression check of behaviour on the judging set (it justifies nothing): every judging BROAD trial is
+    # hand-held, the VN-100 car circles, and calibrate refuses the car as yaw-only
+    judging = set(_manifest()["judging"])
+    shares = _shares(p for p in _broad_paths() if p.name[:8] in judging)
     car = read_recording(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
     car_share = horizontal_rotation_share(car.accel_mps2, car.gyro_rad_s)
-    assert len(shares) == 13
-    # the threshold sits between the car (a real yaw-only turn, ~0.17) and every hand-held trial (>= 0.73)
+    assert len(shares) == sum(name.startswith("broad_") for name in judging)
     assert min(shares.values()) > YAW_ONLY_TILT_ROTATION_SHARE > car_share, (shares, car_share)
     yaw_only, why = is_yaw_only(car, quasi_static_mask(car), MIN_STATIC_SAMPLES)
     assert yaw_only and "horizontal axes" in why
