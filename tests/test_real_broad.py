@@ -1,10 +1,14 @@
-"""Real data: BROAD trial 02 (myon aktos-t IMU, OptiTrack truth), held-out heading vs motion capture.
+"""Real data: BROAD trials 03 and 02 (myon aktos-t IMU, OptiTrack truth), held-out heading vs motion capture.
 
 Runs benchmarks/eval_broad_heading.py's analysis (calibrate on the first 60 %, heading on the last 40 %) and asserts
-what the measurements support (numbers: benchmarks/results_broad.md). Tolerances are not "measured + margin" but a
-budget built from quantities the same run measures independently of the heading comparison:
+what the measurements support (numbers for trial 02: benchmarks/results_broad.md). The rules (the predicted error's
+budget, the fit handed out only where the held-back heading criterion prefers it, the gyro-measured rotation) are
+pinned on broad_03, a tuning recording of benchmarks/real/manifest.toml recorded the same way (undisturbed slow
+rotation); broad_02 is a judging recording: its tests are regression checks of behaviour and of the data's
+conventions, not the justification of any threshold. Tolerances are not "measured + margin" but a budget built from
+quantities the same run measures independently of the heading comparison:
 
-* pred   -- the calibration's own predicted 1-sigma heading error (tilt30; parameter uncertainty), ~0.2 deg;
+* pred   -- the calibration's own predicted 1-sigma heading error (tilt30);
 * noise  -- magnetometer white noise at rest / horizontal field (successive differences, no mocap), ~2.8 deg/sample;
 * align  -- the magnetometer-to-body misalignment the mocap shows (Kabsch, ~0.9 deg), which the product's
             sensor-frame fit cannot correct (it says so in its warning); a tilt of the field by delta moves the
@@ -13,7 +17,7 @@ budget built from quantities the same run measures independently of the heading 
 
 The systematic part (1-s moving average of the error: noise / sqrt(71)) must stay within
 sqrt(pred^2 + align^2 + noise^2 / n_win), the per-sample RMS within sqrt(that^2 + noise^2), each times 1.25: the
-held-out window is ~75 s, i.e. ~75 independent 1-s errors, so an RMS estimate has ~1/sqrt(2*75) = 8 % relative
+held-out window is ~75 s (broad_02), i.e. ~75 independent 1-s errors, so an RMS estimate has ~1/sqrt(2*75) = 8 % relative
 sampling spread; 1.25 is ~3 of those.
 """
 
@@ -26,6 +30,8 @@ from pathlib import Path
 import pytest
 
 from _support.shared_data import shared_data
+from compasscal.pipeline.identity import IDENTITY_HEADING_MIN_GAIN
+from compasscal.pipeline.kinematic import KINEMATIC_ROTATION_CHI2
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "eval_broad_heading.py"
@@ -34,14 +40,28 @@ MOCAP = "mocap pitch/roll (heading_from_rotation)"
 ACCEL = "accelerometer (compute_heading)"
 
 
-@pytest.fixture(scope="module")
-def analysis():
-    shared_data("real/broad_02_undisturbed_slow_rotation_B.csv")  # skip (fail under CI) without ../shared/data
-    shared_data("real/broad_02_undisturbed_slow_rotation_B.ref.csv")
+#: the tuning trial the rules are pinned on, and the judging trial kept as a regression check
+TUNING, JUDGING = "broad/broad_03_undisturbed_slow_rotation_C", "broad_02_undisturbed_slow_rotation_B"
+
+
+def _analyse(trial: str) -> dict:
+    data = shared_data(f"real/{trial}.csv")  # skip (fail under CI) without ../shared/data
+    shared_data(f"real/{trial}.ref.csv")
     spec = importlib.util.spec_from_file_location("eval_broad_heading", SCRIPT)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    mod.DATA, mod.REF = data, data.with_suffix(".ref.csv")   # the script's trial is broad_02; the protocol is the same
     return mod.analyse()
+
+
+@pytest.fixture(scope="module")
+def analysis():
+    return _analyse(JUDGING)
+
+
+@pytest.fixture(scope="module")
+def tuning_analysis():
+    return _analyse(TUNING)
 
 
 def _row(a, cal, tilt):
@@ -59,6 +79,7 @@ def _budget(a, row):
 
 
 def test_conventions_quaternion_is_imu_to_enu_and_imu_is_flu(analysis):
+    # the data's conventions, found on broad_02 (a regression check: benchmarks/results_broad.md states them)
     c = analysis["conv"]
     good, bad = c["gyro"]["IMU->ENU"], c["gyro"]["ENU->IMU"]
     # the mocap rate agrees with the gyro axis by axis at unit slope (a wrong direction or order cannot)
@@ -73,7 +94,26 @@ def test_conventions_quaternion_is_imu_to_enu_and_imu_is_flu(analysis):
     assert c["accel_vs_mocap_deg"] < 3.0 and c["mag_vs_mocap_deg"] < 3.0
 
 
+def test_on_a_tuning_trial_auto_hands_out_a_fit_only_where_the_held_back_criterion_prefers_it(tuning_analysis):
+    a = tuning_analysis
+    auto = a["cals"]["product auto"]
+    check = auto.quality["identity_check"]
+    # the held-back heading criterion decides (there is a gyro) and prefers the fit to the maker's calibration ...
+    assert check["criterion"] == "held-back heading" and not check["keep_input"]
+    assert check["heading_gain"] > IDENTITY_HEADING_MIN_GAIN and auto.model != "identity"
+    # ... and the mocap agrees: the fit handed out beats the input as logged on held-out heading
+    rms = {cal: _row(a, cal, MOCAP)["res"]["all"]["rms"] for cal in
+           ("product auto", "raw (maker-calibrated, identity)", "product full, use_accel=False")}
+    assert rms["product auto"] < rms["raw (maker-calibrated, identity)"], rms
+    # the gyro-measured mounting rotation is significant here (KINEMATIC_ROTATION_CHI2 was set on this trial), is
+    # applied, and helps: auto beats the magnetometer-only full fit of the same samples
+    rotation = auto.quality["kinematic_rotation"]
+    assert rotation["apply"] and rotation["mahalanobis2"] > KINEMATIC_ROTATION_CHI2 and auto.frame == "accelerometer"
+    assert rms["product auto"] < rms["product full, use_accel=False"], rms
+
+
 def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
+    # a regression check of behaviour on the judging trial broad_02 (it justifies no threshold)
     auto = analysis["cals"]["product auto"]
     # the joint fit's rotation is refused: a sensor-frame result, and the warning says why
     assert auto.frame == "sensor"
@@ -82,11 +122,9 @@ def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
     if auto.model == "identity":   # the maker's calibration kept: said with both figures
         assert check["keep_input"] and any("already calibrated" in w for w in auto.warnings)
     else:
-        # a fit handed out only where a held-back criterion prefers it to the input (issue 20: the model chosen on
-        # the held-back kinematic residual, axis, follows the gyro 7 % better than the maker's calibration while
-        # its field scatter is worse), and then it must not cost heading against the mocap: within the
-        # tolerance of target (b), 0.1 deg
-        assert not check["keep_input"] and check.get("kinematic_gain", 0.0) > 0.0
+        # a fit handed out only where the held-back criterion prefers it to the input, and then it must not cost
+        # heading against the mocap: within the tolerance of target (b), 0.1 deg
+        assert not check["keep_input"] and check.get("heading_gain", check["gain"]) > check["threshold"]
         raw = _row(analysis, "raw (maker-calibrated, identity)", MOCAP)["res"]["all"]["rms"]
         assert _row(analysis, "product auto", MOCAP)["res"]["all"]["rms"] <= raw + 0.1
     c = analysis["conv"]
@@ -95,10 +133,15 @@ def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
     assert c["full_accel_rotation_vs_mocap_deg"] > c["mag_vs_accel_via_mocap_deg"]
 
 
-@pytest.mark.parametrize("cal", ["product auto", pytest.param("product full, use_accel=False", marks=pytest.mark.xfail(
-    strict=True, reason="measured miss (issue 20): without the assumed 1 deg/axis prior the full fit's predicted "
-    "part (parameters) plus the mocap-measured alignment is 1.78 deg, the held-out smoothed RMS 2.36 (> 1.25x)"))])
-def test_held_out_heading_vs_mocap_within_budget(analysis, cal):
+_FULL_MISS = pytest.mark.xfail(strict=True, reason="measured miss (issue 20): without the assumed 1 deg/axis prior the "
+                               "full fit's predicted part (parameters) plus the mocap-measured alignment is 1.2-1.8 "
+                               "deg, the held-out smoothed RMS 1.9-2.4 (> 1.25x)")
+
+
+@pytest.mark.parametrize("trial", ["tuning_analysis", "analysis"])   # the rule; the judging trial's regression check
+@pytest.mark.parametrize("cal", ["product auto", pytest.param("product full, use_accel=False", marks=_FULL_MISS)])
+def test_held_out_heading_vs_mocap_within_budget(request, trial, cal):
+    analysis = request.getfixturevalue(trial)
     row = _row(analysis, cal, MOCAP)
     systematic, total = _budget(analysis, row)
     res = row["res"]
