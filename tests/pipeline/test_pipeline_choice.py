@@ -1,7 +1,8 @@
 """auto's model choice and the identity check on one held-back criterion that ranks heading (issue 20): field
 directions 1 s apart carried into one frame by the gyro (``pipeline.kinematic.pair_cost``), against simulated truth:
 the true calibration scores the magnetometer's noise, a model that leaves soft iron out or a turned mounting scores
-worse, the input as logged is kept where it is the truth, and without a gyro the choice is as before."""
+worse, the input as logged is kept where it is the truth, and without a gyro the choice is as before; and the
+identity threshold on the two BROAD tuning trials it was set between, against their optical truth."""
 
 from __future__ import annotations
 
@@ -10,7 +11,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from _support.shared_data import shared_data
+from compasscal.data.axes import remap
 from compasscal.geometry.rotations import matrix_from_rotation_vector
+from compasscal.io import read_recording
 from compasscal.pipeline import kinematic, run_calibration
 from compasscal.pipeline.identity import IDENTITY_HEADING_MIN_GAIN, held_back_rows
 from compasscal.simulation import simulate
@@ -84,3 +88,37 @@ def test_without_a_gyro_the_choice_is_as_before():
     cal = run_calibration(replace(sim.recording, accel_mps2=None)).calibration
     assert cal.quality["model_choice"]["criterion"] == "full-accel first, then BIC"
     assert cal.quality["identity_check"]["criterion"] == "field scatter"
+
+
+# ---------------------------------------------------------------------------------------------------- tuning trials
+def _tuning_case(trial: str):
+    """bench_real's case of a BROAD tuning trial (fit on the first 60 %, scored on the last 40 %) and its scoring."""
+    import sys
+    from pathlib import Path
+    real = Path(__file__).resolve().parents[2] / "benchmarks" / "real"
+    sys.path.insert(0, str(real))
+    import bench_real
+    import scoring
+    path = shared_data(f"real/broad/{trial}.csv")
+    assert scoring.set_of(trial.split("_undisturbed")[0].split("_disturbed")[0], scoring.load_manifest()) == "tuning"
+    rec = remap(read_recording(path, units="uT"), "flu")
+    ref = np.genfromtxt(path.with_suffix(".ref.csv"), delimiter=",", names=True)
+    q = np.column_stack([ref["qw"], ref["qx"], ref["qy"], ref["qz"]])
+    return bench_real.optical_case(trial, rec, q, np.ones(len(rec), dtype=bool)), scoring
+
+
+@pytest.mark.parametrize("trial, keep", [("broad_01_undisturbed_slow_rotation_A", True),
+                                         ("broad_31_disturbed_stationary_magnet_D", False)])
+def test_on_the_tuning_trials_the_identity_threshold_keeps_the_input_where_its_heading_is_better(trial, keep):
+    # IDENTITY_HEADING_MIN_GAIN was set between these two (benchmarks/real/manifest.toml's tuning set): the optical
+    # truth of the held-back 40 % says which of the input and the fit auto weighed has the better heading
+    case, scoring = _tuning_case(trial)
+    cal = run_calibration(case.fit).calibration
+    check = cal.quality["identity_check"]
+    assert check["criterion"] == "held-back heading"
+    assert check["keep_input"] == keep == (cal.model == "identity")
+    assert (check["heading_gain"] > IDENTITY_HEADING_MIN_GAIN) != keep
+    chosen = cal.quality["model_choice"]["chosen"]
+    weighed = cal if not keep else run_calibration(case.fit, model=chosen).calibration
+    fitted, logged = (scoring.score(case, c)["rms"] for c in (weighed, scoring.identity(case.fit)))
+    assert (logged < fitted) == keep, (chosen, fitted, logged)
