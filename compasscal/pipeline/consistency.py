@@ -28,9 +28,9 @@ import numpy as np
 
 #: largest field scatter (relative RMS of |b| - F) and dip-angle scatter (rad) a fit may leave: 0.1, i.e. 10 % of
 #: the field or 5.7 deg. Argument: a magnetometer's white noise is below ~1 % of Earth's field (datasheets: 0.2-0.5
-#: uT against 25-65 uT; 16-bit quantisation far below), and the real recordings in ../shared/data that calibrate
-#: accepts leave at most 2.8 % scatter (QMC5883L stress case) and 1.9 deg robust dip scatter
-#: (benchmarks/results_modelcheck.md): 10 % is 3x the worst of them. Beyond it a single calibrated sample's heading is uncertain by more than 5.7 deg whatever
+#: uT against 25-65 uT; 16-bit quantisation far below), and the tuning recordings (benchmarks/real/manifest.toml)
+#: whose fits auto accepts leave at most 3.2 % scatter (broad_01) and 1.8 deg robust dip scatter (ckexplorer), on
+#: the first 60 % as bench_real fits them: 10 % is 3x the worst. Beyond it a single calibrated sample's heading is uncertain by more than 5.7 deg whatever
 #: the cause, and the linearised covariance behind the predicted error no longer holds (its noise bias sigma^2 / F
 #: reaches 1 % of F): the model does not describe the data.
 MODEL_MISFIT_LIMIT_RAD = 0.1
