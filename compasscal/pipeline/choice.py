@@ -31,7 +31,9 @@ CHOICE_MAX_SAMPLES = 50_000
 #: a richer model must lower the held-back criterion by more than this share to be chosen over the simplest usable
 #: one. Set on the tuning set (benchmarks/real/manifest.toml): broad_31's axis fit scored 0.4 % below its sphere
 #: while the sphere's heading is 0.1-0.15 deg better; broad_35's magnet phase full 6-7.5 % below sphere and axis
-#: with the better heading (5.93 vs 6.07 deg); broad_03's full 17 % below the sphere
+#: with the better heading (5.93 vs 6.07 deg); broad_03's full 17 % below the sphere. broad_09's sphere, 3.8 % below
+#: its full fit, is 0.4 deg better with the lag removed (3.65 vs 4.04) and 0.18 worse as applied without it (10.00
+#: vs 9.82, of which ~6 deg is the unexported 12 ms lag): the criterion sees time-aligned data (``run``: the refit)
 CHOICE_MIN_GAIN = 0.02
 
 
