@@ -95,11 +95,10 @@ def _tuning_case(trial: str):
     """bench_real's case of a BROAD tuning trial (fit on the first 60 %, scored on the last 40 %) and its scoring."""
     import sys
     from pathlib import Path
-    real = Path(__file__).resolve().parents[2] / "benchmarks" / "real"
-    sys.path.insert(0, str(real))
+    path = shared_data(f"real/broad/{trial}.csv")   # skip (fail under CI) without ../shared/data
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "real"))
     import bench_real
     import scoring
-    path = shared_data(f"real/broad/{trial}.csv")
     assert scoring.set_of(trial.split("_undisturbed")[0].split("_disturbed")[0], scoring.load_manifest()) == "tuning"
     rec = remap(read_recording(path, units="uT"), "flu")
     ref = np.genfromtxt(path.with_suffix(".ref.csv"), delimiter=",", names=True)
