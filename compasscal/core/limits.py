@@ -30,12 +30,18 @@ MAX_JACOBIAN_CONDITION_JOINT = 100.0
 #: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
 MAX_RESAMPLE_GAP_S = 0.2
 
+#: residual degrees of freedom a least-squares fit must keep beyond its parameters (n >= n_params + this), so that
+#: the noise it estimates from its own residual cannot make the stated 1-sigma heading error more than 2x optimistic
+#: (target (c)'s band) at 95 % confidence: sqrt(nu / chi2_{nu, 0.05}) / t_{nu}(0.8413) <= 2 first holds at nu = 5
+#: (nu = 4: 2.08, 5: 1.88; tests/pipeline/test_pipeline_samples.py derives it). Replaces AN4246's fixed 50 / 100 / 150
+RESIDUAL_DOF_MIN = 5
+
 #: ``compasscal calibrate`` fits at most this many samples: a longer CSV is thinned while it is read (a
 #: pseudo-random share by reading, compasscal.io.csv_stream.thin_recording). At 1e6 samples the parameters'
 #: part of the predicted heading error is ~0.003 deg, far below what the model's own misfit adds; 10x more data
 #: would cost 10x the time and memory for nothing a user can see (benchmarks/results_scale.md)
 MAX_FIT_SAMPLES = 1_000_000
 
-__all__ = ["MAX_FIT_SAMPLES", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
+__all__ = ["MAX_FIT_SAMPLES", "RESIDUAL_DOF_MIN", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
            "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
            "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]

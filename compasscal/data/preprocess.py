@@ -311,11 +311,13 @@ def quasi_static_mask(rec: Recording) -> np.ndarray:
     return mask
 
 
-def require_samples(rec: Recording, minimum: int, model: str) -> None:
+def require_samples(rec: Recording, minimum: int, model: str, why: str = "") -> None:
     """FitRefused (exit 3) when fewer than ``minimum`` usable samples are left: the input is readable, the data
-    just cannot support the model -- a refusal, like poor coverage, not an input error."""
+    just cannot support the model -- a refusal, like poor coverage, not an input error. ``why``: what the minimum
+    is made of, named in the line."""
     if len(rec) < minimum:
         dropped = ", ".join(f"{v} {k}" for k, v in rec.dropped.items())
         extra = f" after dropping {dropped}" if dropped else ""
-        raise FitRefused(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}: "
+        because = f" ({why})" if why else ""
+        raise FitRefused(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}{because}: "
                          "record longer while rotating the sensor through all orientations")

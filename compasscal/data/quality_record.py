@@ -177,6 +177,10 @@ class CalibrationQuality(_Record):
     #: lag-1 autocorrelation of the radial residual, and the covariance inflation it caused (>= 1)
     residual_lag1_autocorrelation: float | None = None
     covariance_inflation: float | None = None
+    #: residual degrees of freedom the noise is estimated on, and the Student-t widening of the 1-sigma figures
+    #: they cost (pipeline.samples; the covariance carries it squared)
+    residual_dof: int | None = None
+    small_sample_factor: float | None = None
     #: Bayesian information criterion of the radial residual
     bic: float | None = None
     #: condition number and determinant of W

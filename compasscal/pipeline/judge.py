@@ -13,6 +13,7 @@ from ..estimators.base import FitResult
 from ..data.recording import Recording
 from ..core.units import unit_to_ut
 from .consistency import check_model, model_problems
+from . import samples
 
 #: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, the whole predicted
 #: figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
@@ -64,7 +65,9 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
     (a field that is not uniform where the sensor moved, slow drifts) carry less information: with lag-1
     autocorrelation rho the variance of a mean grows by (1 + rho) / (1 - rho), and the covariance is inflated by
-    that factor so that the predicted heading error stays honest.
+    that factor so that the predicted heading error stays honest; and by the Student-t factor of the residual
+    degrees of freedom the noise is estimated on (``samples.confidence_factor``), so that a fit on few samples
+    states the uncertainty of its own noise estimate.
     """
     problems, q = quality.judge_matrix(fit.offset, fit.matrix, fit.field_strength, rec.units,
                                        max_condition=MAX_CONDITION_NUMBER, symmetric=fit.frame == "sensor")
@@ -81,8 +84,13 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["residual_lag1_autocorrelation"] = rho
     inflation = max(1.0, (1.0 + rho) / (1.0 - rho))
     q["covariance_inflation"] = inflation
-    if fit.covariance is not None and inflation > 1.0:
-        fit.covariance = fit.covariance * inflation  # the Calibration hands out this, honest, covariance
+    # the noise the covariance is scaled by is estimated on the residual dof: on few of them the 1-sigma figure
+    # widens by the Student-t factor (pipeline.samples; 1.11 for 14 samples of the full model, ~1 for 1000)
+    dof = samples.residual_dof(fit, residual.size, static)
+    widen = samples.confidence_factor(dof)
+    q["residual_dof"], q["small_sample_factor"] = dof, widen
+    if fit.covariance is not None and inflation * widen ** 2 > 1.0:
+        fit.covariance = fit.covariance * (inflation * widen ** 2)  # the Calibration hands out this honest one
     accel_static = None
     if static is not None and rec.accel_mps2 is not None:
         accel_static = np.where(static[:, None], rec.accel_mps2, np.nan)

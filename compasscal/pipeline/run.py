@@ -29,13 +29,13 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import choice, lag
+from . import choice, lag, samples
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
-#: usable samples each model needs (NXP AN4246 recommends 40-50 / 100 / 150 for 4 / 7 / 10 parameters)
-MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel": 150}
+#: usable samples each model needs: its parameters and enough residual dof to estimate the noise (pipeline.samples)
+MIN_SAMPLES = samples.MIN_SAMPLES
 #: auto, with too few samples to offer the full model, still fits it as a reference for what a simpler model leaves
 #: out (its residual beyond the full fit's is the misfit, ``judge.add_model_misfit``): 3 samples per parameter.
 #: Without it a 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg (issue 22)
@@ -175,7 +175,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         notes.append(f"only {int(static.sum())} quasi-static accelerometer samples (need {MIN_STATIC_SAMPLES}): "
                      "the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
-    require_samples(rec, MIN_SAMPLES[smallest], smallest)
+    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
     yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
@@ -206,9 +206,10 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                                        f"record at least {MIN_SAMPLES['full']} samples for the full model")
                              for p in v.problems]
     cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
     for name in candidates:
-        if cov_field.field_fraction < MIN_COVERAGE[name]:
-            verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below "
+        if covered < MIN_COVERAGE[name]:
+            verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}

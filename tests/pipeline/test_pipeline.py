@@ -53,8 +53,8 @@ def test_paper_scenario_in_counts():
 
 
 def test_too_few_samples_refused():
-    sim = simulate(30, motion="sphere", seed=1)
-    with pytest.raises(FitRefused, match="only 30 usable samples"):
+    sim = simulate(13, motion="sphere", seed=1)   # the full model's 9 parameters need 14 (pipeline.samples)
+    with pytest.raises(FitRefused, match="only 13 usable samples; the full model needs at least 14"):
         calibrate(mag_only(sim), model="full")
 
 
