@@ -148,7 +148,7 @@ def _turn_only_hint(recording: Recording) -> str:
 
 def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: quality.Coverage,
              recording: Recording | None = None) -> FitRefused:
-    missing = cov.missing_attitudes or cov.missing_field_regions
+    missing = samples.named_missing(cov)
     hint = f" (missing: {', '.join(missing)})" if missing else ""
     first = order[0]
     if model != "auto" and first in verdicts:

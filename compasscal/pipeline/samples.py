@@ -82,5 +82,14 @@ def gate_coverage(coverage: quality.Coverage, n_samples: int) -> float:
     return float(np.mean(covered[present]))
 
 
-__all__ = ["ONE_SIGMA_QUANTILE", "MINMAX_MIN_SAMPLES", "MIN_SAMPLES", "why_minimum", "residual_dof",
+def named_missing(coverage: quality.Coverage) -> list[str]:
+    """The attitudes (else field directions) a refusal names as missing: none from fewer samples than coverage
+    cells, where most of every region's fine cells stay empty however well the samples are spread (14 static
+    shots over the whole sphere named all six directions missing)."""
+    if int(np.sum(coverage.field_counts)) < quality.COVERAGE_CELLS:
+        return []
+    return list(coverage.missing_attitudes or coverage.missing_field_regions)
+
+
+__all__ = ["ONE_SIGMA_QUANTILE", "named_missing", "MINMAX_MIN_SAMPLES", "MIN_SAMPLES", "why_minimum", "residual_dof",
            "confidence_factor", "gate_coverage"]

@@ -35,12 +35,13 @@ def stated_deg(cal) -> float:
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_sphere_fit_on_few_samples_states_its_misfit_or_is_refused(seed):
-    # 90 samples, no accelerometer: too few to offer the full model, and a sphere leaves the 8 % scale error in
+    # 90 samples, no accelerometer: a sphere leaves the 8 % scale error in (since pipeline.samples, 90 samples
+    # also offer the full model, which measures that misfit as a candidate rather than as a reference)
     sim = simulate(90, motion="sphere", distortion=SCALES, seed=seed, with_accel=False, with_gyro=False)
     try:
         cal = run_calibration(sim.recording).calibration
     except FitRefused as exc:
-        assert "cannot represent the distortion" in str(exc) and "150 samples" in str(exc)
+        assert "cannot represent the distortion" in str(exc)
         return
     assert stated_deg(cal) >= 0.5 * worst_level_heading_error_deg(cal, SCALES, sim.truth.offset)
 

@@ -152,3 +152,14 @@ def test_coverage_gate_at_the_resolution_of_few_samples():
         for cap in (30.0, 40.0):
             with pytest.raises(FitRefused, match="no model is supported|coverage too poor"):
                 run_calibration(Recording(mag=static_shots(14, seed, cap_deg=cap), units="uT"))
+
+
+def test_a_few_sample_refusal_does_not_name_every_direction_missing():
+    spread = quality.coverage(static_shots(14, 3) - O_TRUE)
+    assert len(spread.missing_field_regions) >= 4          # the fine grid: most regions' cells are empty
+    assert samples.named_missing(spread) == []
+    many = quality.coverage(static_shots(500, 3, cap_deg=60.0) - O_TRUE)
+    assert samples.named_missing(many) == many.missing_field_regions != []
+    with pytest.raises(FitRefused) as exc:   # 14 shots over the sphere, a heading error limit they cannot meet
+        run_calibration(Recording(mag=static_shots(14, 3), units="uT"), model="full", max_heading_error_deg=0.01)
+    assert "too poorly" in str(exc.value) and "missing" not in str(exc.value)
