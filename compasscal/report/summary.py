@@ -93,6 +93,9 @@ def format_calibration(cal: Calibration) -> str:
         rows.append(("residual correlation", f"lag-1 {q.residual_lag1_autocorrelation or 0.0:.2f}: uncertainties "
                                              f"widened x{q.covariance_inflation ** 0.5:.2f} (fewer independent "
                                              "samples than recorded)"))
+    if q.small_sample_factor is not None and q.small_sample_factor >= 1.005:   # shown as x1.01 and more
+        rows.append(("few samples", f"the noise is estimated on {q.residual_dof} residual degrees of freedom: "
+                                    f"uncertainties widened x{q.small_sample_factor:.2f} (Student-t, 1 sigma)"))
     axes = (cal.metadata or {}).get("input_axes") or {}
     if axes and (axes.get("mag"), axes.get("accel")) != ("frd", "frd"):
         rows.append(("input axes", f"magnetometer {axes.get('mag')}, accelerometer {axes.get('accel')} "

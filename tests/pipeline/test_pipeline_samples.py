@@ -163,3 +163,12 @@ def test_a_few_sample_refusal_does_not_name_every_direction_missing():
     with pytest.raises(FitRefused) as exc:   # 14 shots over the sphere, a heading error limit they cannot meet
         run_calibration(Recording(mag=static_shots(14, 3), units="uT"), model="full", max_heading_error_deg=0.01)
     assert "too poorly" in str(exc.value) and "missing" not in str(exc.value)
+
+
+def test_the_report_says_when_few_samples_widened_the_uncertainties():
+    from compasscal.report.summary import format_calibration
+
+    few = run_calibration(Recording(mag=static_shots(14, 1), units="uT"), model="full").calibration
+    assert "few samples" in format_calibration(few) and "5 residual degrees of freedom" in format_calibration(few)
+    many = run_calibration(Recording(mag=static_shots(1000, 1), units="uT"), model="full").calibration
+    assert "few samples" not in format_calibration(many)
