@@ -1,7 +1,9 @@
 """How many samples a model needs, and what a small sample costs its predicted heading error (issue 20, target (a)).
 
-The floors were fixed counts (NXP AN4246: 50 / 100 / 150 for the sphere / axis / full models) and refused the 24
-static shots MATLAB's magcal documents as enough. What the data determine instead:
+The floors were fixed counts (NXP AN4246: 50 / 100 / 150 for the sphere / axis / full models) and refused a
+cave-survey instrument's 24 static shots (circuitpython-mag-cal's test fixtures; tuning: magcal_fixture_ab, 14 in
+the 60 % fitting part), which a plain ellipsoid calibrates to 0.89 deg dip std on the 10 held-back shots. What the
+data determine instead:
 
 * a least-squares model with p parameters needs n >= p + RESIDUAL_DOF_MIN samples: n > p determines it in good
   geometry, the rest are residual degrees of freedom nu = n - p to estimate the noise its covariance is scaled by

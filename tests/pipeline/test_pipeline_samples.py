@@ -11,8 +11,10 @@ from compasscal import estimators
 from compasscal.core.errors import FitRefused
 from compasscal.core.limits import RESIDUAL_DOF_MIN
 from compasscal.data.recording import Recording
+from compasscal.io import read_recording
 from compasscal.pipeline import MIN_COVERAGE, run_calibration, samples
 from compasscal.quality import figures as quality
+from _support.shared_data import shared_data
 
 F_UT, DIP_DEG, NOISE_UT = 50.0, 60.0, 0.3
 #: a symmetric soft iron (a sensor-frame fit can represent it) and a hard iron, as a small board has
@@ -70,7 +72,7 @@ def test_residual_dof_min_is_the_first_that_keeps_the_noise_estimate_inside_twic
 def test_min_samples_are_the_parameters_plus_the_residual_dof():
     for name in ("sphere", "axis", "full", "full-accel"):
         assert samples.MIN_SAMPLES[name] == estimators.get(name).N_PARAMS + RESIDUAL_DOF_MIN
-    assert samples.MIN_SAMPLES["full"] == 14   # the 24 static shots of MATLAB magcal's fixtures, 60 % fitted
+    assert samples.MIN_SAMPLES["full"] == 14   # 60 % of 24 static shots (magcal_fixture_ab)
 
 
 def test_confidence_factor_is_the_student_t_one_sigma_quantile():
@@ -172,3 +174,26 @@ def test_the_report_says_when_few_samples_widened_the_uncertainties():
     assert "few samples" in format_calibration(few) and "5 residual degrees of freedom" in format_calibration(few)
     many = run_calibration(Recording(mag=static_shots(1000, 1), units="uT"), model="full").calibration
     assert "few samples" not in format_calibration(many)
+
+
+def radial_misfit(cal, mag: np.ndarray) -> np.ndarray:
+    """|W (m - o)| - F of each reading: the radial residual the fit minimises and its noise estimate is made of."""
+    return np.linalg.norm((mag - cal.offset) @ cal.matrix.T, axis=1) - cal.field_strength
+
+
+def test_the_tuning_fixture_of_fourteen_static_shots_is_calibrated_and_states_its_held_back_noise():
+    # magcal_fixture_ab (tuning set): 24 static shots of a cave-survey instrument, the first 60 % fitted as
+    # bench_real does. AN4246's 50-sample floor refused it although a plain ellipsoid calibrates it; now auto fits
+    # it on 14 - p residual dof, and the noise it estimates on them is what the 10 held-back shots show, within
+    # target (c)'s 2x (measured 1.0x for the full model)
+    rec = read_recording(shared_data("real/magcal_fixture_ab.csv"))
+    rows = np.arange(len(rec)) < round(0.6 * len(rec))
+    fit, held = rec.select(rows), rec.select(~rows)
+    cal = run_calibration(fit).calibration
+    assert cal.model in ("sphere", "axis", "full")   # full-accel: 8 quasi-static samples, below MIN_STATIC_SAMPLES
+    dof = len(fit) - estimators.get(cal.model).N_PARAMS
+    assert cal.quality["residual_dof"] == dof >= RESIDUAL_DOF_MIN
+    assert cal.quality["small_sample_factor"] == pytest.approx(samples.confidence_factor(dof))
+    sigma_hat = math.sqrt(float(np.sum(radial_misfit(cal, fit.mag) ** 2)) / dof)
+    held_rms = math.sqrt(float(np.mean(radial_misfit(cal, held.mag) ** 2)))
+    assert held_rms <= 2.0 * sigma_hat, (held_rms, sigma_hat)
