@@ -79,7 +79,7 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
     """The pipeline's verdict on ``rec`` (``run_calibration`` with calibrate's options), a sphere preview for the
     picture while it refuses (never saved), and the coverage cells. Picklable in and out (runs in a worker)."""
     view = FitView(n_fitted=len(rec))
-    if len(rec) >= MIN_SAMPLES["minmax"]:
+    if len(rec) >= min(MIN_SAMPLES.values()):   # the fewest any model fits: below it the session says "too few"
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

@@ -197,3 +197,33 @@ def test_the_tuning_fixture_of_fourteen_static_shots_is_calibrated_and_states_it
     sigma_hat = math.sqrt(float(np.sum(radial_misfit(cal, fit.mag) ** 2)) / dof)
     held_rms = math.sqrt(float(np.mean(radial_misfit(cal, held.mag) ** 2)))
     assert held_rms <= 2.0 * sigma_hat, (held_rms, sigma_hat)
+
+
+@pytest.mark.parametrize("n", [10, 16])
+def test_a_finished_live_session_on_fewer_than_twenty_samples_gives_calibrates_verdict(n):
+    # live refits from the fewest samples any model fits (9), as calibrate does; before, between that and the
+    # min/max model's 20 it never ran the pipeline, and a finished source was "refused: None"
+    from compasscal.live import LiveOptions, LiveSession
+    from compasscal.live.lines import Samples
+
+    class Finished:
+        kind, finished, units_source, units = "test", True, "option", "uT"
+
+        def start(self):
+            pass
+
+        def stop(self):
+            pass
+
+    mag = static_shots(n, 7)
+    nan = np.full((n, 3), np.nan)
+    session = LiveSession(lambda sink: Finished(), LiveOptions())
+    session.ingest(Samples(mag, nan, nan.copy(), "uT"))
+    view = session.refit()
+    try:
+        expected = run_calibration(Recording(mag=mag, units="uT")).calibration
+    except FitRefused as exc:
+        assert view.state == "refused" and view.reason == str(exc)
+        return
+    assert view.state == "good", view.verdict
+    assert view.run.calibration.model == expected.model
