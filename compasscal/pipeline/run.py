@@ -36,10 +36,6 @@ from .rotation import mounting, rotation_supported
 
 #: usable samples each model needs: its parameters and enough residual dof to estimate the noise (pipeline.samples)
 MIN_SAMPLES = samples.MIN_SAMPLES
-#: auto, with too few samples to offer the full model, still fits it as a reference for what a simpler model leaves
-#: out (its residual beyond the full fit's is the misfit, ``judge.add_model_misfit``): 3 samples per parameter.
-#: Without it a 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg (issue 22)
-MIN_REFERENCE_SAMPLES = 30
 #: coverage the magnetometer-only ellipsoid models need (share of the ~100 equal-area cells)
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
 MODELS = ("auto",) + estimators.MODEL_NAMES
@@ -194,17 +190,13 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         candidates[name] = _fit(name, rec, static, field_strength, stage(k))
         verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
     references: dict[str, tuple[FitResult, Verdict]] = {}
-    if "full" not in candidates and model in ("auto", "minmax", "sphere", "axis") and \
-            len(rec) >= (MIN_REFERENCE_SAMPLES if model == "auto" else MIN_SAMPLES["full"]):
-        # a simpler model asked for is still measured against the full one: what it leaves out costs heading
+    if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
+        # a simpler model asked for is still measured against the full one: what it leaves out costs heading (a
+        # 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg, issue 22). auto offers the
+        # full model itself from MIN_SAMPLES["full"] on (pipeline.samples), so it needs no reference fit
         ref = _fit("full", rec, static, field_strength, None)
         references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
     add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
-    if model == "auto" and "full" in references:   # the richer model exists, but needs more samples to be offered
-        for v in verdicts.values():
-            v.problems[:] = [p.replace("use a richer --model (if there is one)",
-                                       f"record at least {MIN_SAMPLES['full']} samples for the full model")
-                             for p in v.problems]
     cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
     covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
     for name in candidates:
