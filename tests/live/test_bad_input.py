@@ -13,7 +13,7 @@ from compasscal.cli.main import main
 from compasscal.live.buffer import MAX_CAPACITY, MIN_CAPACITY, ThinnedBuffer
 from compasscal.live.server import allowed_host, host_name
 
-from conftest import TOKEN, serve, sphere_recording  # tests/live/conftest.py
+from _support.live_server import TOKEN, serve, sphere_recording
 
 
 def one_error_line(capsys) -> str:

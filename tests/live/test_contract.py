@@ -18,7 +18,7 @@ from compasscal.live import LineParser, LiveOptions, LiveSession, sources
 from compasscal.live.server import PUSH_HZ
 from compasscal.simulation import simulate
 
-from conftest import TOKEN, free_udp_port, serve  # noqa: E402  (tests/live/conftest.py)
+from _support.live_server import TOKEN, free_udp_port, serve
 
 STATE_FIELDS = {"state", "samples", "coverage_pct", "model", "predicted_heading_error_deg", "missing", "warnings"}
 

@@ -20,7 +20,7 @@ from compasscal.data.calibration import Calibration
 from compasscal.export import ExportOptions, export_calibration
 from compasscal.simulation import simulate
 
-from conftest import TOKEN, serve  # noqa: E402  (tests/live/conftest.py)
+from _support.live_server import TOKEN, serve
 from _support.shared_data import skip_or_fail
 
 CHROMIUM = "/usr/bin/chromium"

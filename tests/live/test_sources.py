@@ -15,7 +15,7 @@ from compasscal.live import sources
 from compasscal.live.lines import LineParser
 from compasscal.live.sources import MavlinkSource, SerialSource, StdinSource, UdpSource, parse_source
 
-from conftest import free_udp_port  # noqa: E402  (tests/live/conftest.py)
+from _support.live_server import free_udp_port
 
 
 class Collector:

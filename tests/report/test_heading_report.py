@@ -18,7 +18,7 @@ from compasscal.report.heading_report import heading_report_numbers
 from compasscal.report.page import fmt
 from compasscal.simulation import simulate
 
-from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest.py)
+from _support.report_pages import parse_page, png_stats
 
 LAT, LON, DATE = 47.4, 8.5, "2026-06-15"
 FIGURES_WITH_REFERENCE = ("heading", "attitude", "disturbance", "reference")

@@ -5,7 +5,7 @@ Needs the Debian package ``chromium`` (.ci/install-chromium.sh). Without it the 
 
 from compasscal.report import Section, write_calibration_report, write_page
 
-from conftest import png_stats  # noqa: E402  (tests/report/conftest.py)
+from _support.report_pages import png_stats
 
 
 def test_report_opens_in_chromium(browser, paper_run, tmp_path):

@@ -13,7 +13,7 @@ from compasscal.report.figures import MAX_POINTS, decimate, new_figure, to_png
 from compasscal.report.page import fmt
 from compasscal.simulation import scenario
 
-from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest.py)
+from _support.report_pages import parse_page, png_stats
 
 FIGURES = ("components", "horizontal", "heading", "clouds", "coverage", "residual")
 

@@ -21,7 +21,7 @@ from compasscal.report.heading_report import attitude_plot, heading_plot
 from compasscal.report.refusal_report import refusal_coverage
 from compasscal.simulation import scenario, simulate
 
-from conftest import parse_page, png_stats  # noqa: E402  (tests/report/conftest.py)
+from _support.report_pages import parse_page, png_stats
 
 
 def _write_csv(path, rec, *, with_time=True, with_accel=True):
