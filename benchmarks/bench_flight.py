@@ -9,15 +9,18 @@
    <= 0.6 uT, <= 5 %, <= 0.35 deg.
 2. The real logs in ../shared/data/logs, every compass, split by ``benchmarks/real/manifest.toml`` (judging logs
    first). One scoring for every method: 5 contiguous time blocks, each predicted by the method fitted on the other
-   four (the same samples, the same disturbed segments left out for all, the same expected field, the same
-   coverage weights and Huber threshold). Methods: compasscal (``fit_flight``, its own model choice, as exported),
-   every MAGFit fit (``benchmarks/peers/magfit.py``, re-implemented from ArduPilot/WebTools MAGFit/magfit.js
-   @04aa88d; the best *valid* fit on the held-back blocks is quoted, which favours MAGFit) and the onboard calibration
-   as logged. Headline: the expected field at lag 0 for every method (what the firmware applies: no parameter
-   carries a lag; compasscal still fits with the lag it estimates, the exported parameters are scored without it).
-   Second table: every method fitted and scored against the field at the one lag compasscal measures on the whole
-   flight. Target (issue 20, headline): compasscal <= MAGFit's best valid fit + 1 mGauss on every compass, or a
-   refusal where MAGFit's best is no better than the onboard calibration.
+   four (the same samples, the same disturbed segments left out for all, the same expected field -- compasscal is
+   given its lag --, the same coverage weights and Huber threshold). Methods: compasscal with the model it chooses
+   on the whole flight (the counterpart of MAGFit's best, whose model is picked by the whole flight's held-back
+   score) and, stricter, choosing again on every training set; every MAGFit fit (``benchmarks/peers/magfit.py``,
+   re-implemented from ArduPilot/WebTools MAGFit/magfit.js @04aa88d; the best *valid* fit on the held-back blocks
+   is quoted, which favours MAGFit) and the onboard calibration as logged. Three tables: the expected field at the
+   magnetometer delay the log's firmware applies (headline: ArduPilot's EKF delays the compass by a fixed 40 ms
+   (EKF1) or 60 ms (EKF2/3), PX4 by EKF2_MAG_DELAY; ``compasscal.flight.lag.firmware_mag_delay_s``), at no lag
+   (issue 20's target) and at the lag compasscal measures on the whole flight. Target (issue 20): compasscal <=
+   MAGFit's best valid fit + 1 mGauss on every compass, or a refusal where MAGFit's best is no better than the
+   onboard calibration. A log without GPS gets the same date and position for every method (``MISSING_INPUTS``,
+   each figure's source named).
 3. Speed: a simulated 1-hour flight at 100 Hz (360,000 samples): preparation and fit, wall time on one core.
 
 Prints the tables and writes benchmarks/results_flight.md.
@@ -45,8 +48,11 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE / "real"))
 
 from compasscal.core.errors import CompassCalError  # noqa: E402
-from compasscal.flight.fit import coverage_weights, fit_flight, huber_rms, prepare_samples, without_disturbed  # noqa
-from compasscal.flight.inputs import read_flight  # noqa: E402
+from compasscal.flight.fit import (coverage_weights, fit_flight, huber_rms, prepare_samples,  # noqa: E402
+                                   without_disturbed, _huber_delta)
+from compasscal.flight.inputs import flight_view  # noqa: E402
+from compasscal.flight.lag import firmware_mag_delay_s  # noqa: E402
+from compasscal.io import read_log  # noqa: E402
 from compasscal.flight.linear import STRUCTURES  # noqa: E402
 from compasscal.flight import simulated_log  # noqa: E402
 from compasscal.simulation.flight import simulate_flight  # noqa: E402
@@ -108,11 +114,14 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
     return ((samples.raw + np.asarray(onboard["offsets"])) * scale) @ M.T
 
 
-def heldout(samples, lag_s: float | None, onboard: dict) -> dict:
-    """Per-sample held-back residual norms of every method (same blocks, same expected field). ``lag_s`` None: the
-    headline (expected field at lag 0; compasscal fits with the lag it estimates itself); else every method is
-    fitted and scored against the field at ``lag_s``."""
-    b = samples.expected_body(lag_s or 0.0)
+def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None) -> dict:
+    """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
+    expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
+    MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
+    every training set ("compasscal, choice per fold", the stricter test), and with the model it chooses on the
+    whole flight (``chosen``: structure, with the interference term), refitted on every training set -- the
+    counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight."""
+    b = samples.expected_body(lag_s)
     n = b.shape[0]
     block = np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
     r: dict = {}
@@ -121,16 +130,20 @@ def heldout(samples, lag_s: float | None, onboard: dict) -> dict:
     for k in range(N_BLOCKS):
         test, train = block == k, block != k
         s_test = None if samples.signal is None else samples.signal[test]
-        for structure in ("auto",) + STRUCTURES:        # compasscal's own choice, then each model as asked for
-            key = "compasscal" if structure == "auto" else f"compasscal {structure}"
+        runs = [("compasscal, choice per fold", "auto", None)] + [(f"compasscal {st}", st, None) for st in STRUCTURES]
+        runs += [("compasscal", chosen[0], chosen[1])] if chosen else []
+        for key, structure, with_signal in runs:
             try:
-                fit = fit_flight(subset(samples, train), structure=structure, drop_disturbed=False, lag_s=lag_s)
+                fit = fit_flight(subset(samples, train), structure=structure, with_signal=with_signal,
+                                 drop_disturbed=False, lag_s=lag_s)
                 r.setdefault(key, np.full(n, np.nan))[test] = np.linalg.norm(
                     fit.apply(samples.raw[test], s_test) - b[test], axis=1)
-                if structure == "auto":
+                if structure == "auto":   # noqa: the per-fold choice's models
                     models.append(fit.structure + (" + I" if fit.with_signal else ""))
             except CompassCalError as err:
                 r.setdefault(key + "_refused", str(err))
+                if key == "compasscal, choice per fold":
+                    r.setdefault("compasscal_refused", str(err))
         for mf in magfit_fits(samples.raw[train], b[train], None if samples.signal is None else samples.signal[train],
                               samples.units):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
@@ -165,6 +178,42 @@ def lag_cost_deg(samples, lag_s: float) -> float:
     return float(np.sqrt(np.mean((rate * lag_s) ** 2)))
 
 
+#: what a log lacks for the field model, passed to every method alike, and where each figure comes from
+MISSING_INPUTS = {
+    "px4_sample.ulg": {
+        # no GPS and no UTC time (time_ref_utc 0, no vehicle_gps_position topic); the position is the log's own
+        # LPE_LAT / LPE_LON, the local position estimator's origin for navigation without GPS, set on this vehicle
+        # (PX4's default is 47.397742, 8.545594); the date is not in the log: ULog (the PX4 logger) dates from
+        # 2016, this one's topics (control_state, LPE) from PX4 of 2016-2017; a year's error turns the model field
+        # by about 0.1 deg, below what a 69-s bench log resolves
+        "date": "2017-01-01", "position_from": ("LPE_LAT", "LPE_LON"),
+        "why": "no GPS: position LPE_LAT/LPE_LON (40.43, -86.93) from the log's parameters; date 2017-01-01 "
+               "assumed (PX4 logger era 2016-2017; not in the log)"},
+}
+
+
+def _read(path: Path):
+    """(FlightLog, parameters) -- the parameters name the firmware's magnetometer delay."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        log = read_log(path, flight=True)
+    return flight_view(log), log.parameters
+
+
+def _prepare(log, params: dict, name: str, inst: int):
+    extra = MISSING_INPUTS.get(name, {})
+    position = None
+    if "position_from" in extra:
+        lat, lon = (float(params[k]) for k in extra["position_from"])
+        position = (lat, lon, 0.0)
+    return prepare_samples(log, inst, date=extra.get("date"), position=position)
+
+
+#: the three scorings: the field at the firmware's own magnetometer delay (headline), at no lag (issue 20's
+#: target), and at the lag compasscal measures on the whole flight
+SCORINGS = ("firmware", "lag0", "measured")
+
+
 def real_logs() -> list[dict]:
     manifest = load_manifest()
     rows = []
@@ -176,35 +225,55 @@ def real_logs() -> list[dict]:
             rows.append(dict(base, note="not found in ../shared/data/logs"))
             continue
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                log = read_flight(path)
+            log, params = _read(path)
         except CompassCalError as err:
             rows.append(dict(base, note=f"not read: {err}"))
             continue
+        fw_lag_s, fw_why = firmware_mag_delay_s(None if log.firmware is None else str(log.firmware), params)
         for inst in sorted(log.mags):
-            row = dict(base, compass=inst)
+            row = dict(base, compass=inst, inputs=MISSING_INPUTS.get(name, {}).get("why"))
             try:
-                samples = prepare_samples(log, inst)
+                samples = _prepare(log, params, name, inst)
                 samples, dropped, _ = without_disturbed(samples)
-                fit = fit_flight(samples, drop_disturbed=False)
             except CompassCalError as err:
-                row["note"] = f"refused: {err}"
+                row["note"] = f"not scored: {err}"
                 rows.append(row)
                 continue
+            try:
+                fit = fit_flight(samples, drop_disturbed=False)
+                lag_s, delta, n_fit, model = fit.lag_s, fit.huber_delta, fit.n_samples, _name(
+                    (fit.structure, fit.with_signal))
+            except CompassCalError as err:
+                # refused on the whole flight: MAGFit and the onboard calibration are still scored (the verdict
+                # asks whether MAGFit's best beats the onboard calibration), with no lag measured
+                row["whole_refused"] = str(err)
+                b0 = samples.expected_body(0.0)
+                mf0 = magfit_fits(samples.raw, b0, samples.signal, samples.units)[0]   # MAGFit's offsets fit
+                lag_s, n_fit, model = 0.0, samples.raw.shape[0], "refused"
+                delta = _huber_delta(np.linalg.norm(mf0.apply(samples.raw, samples.signal) - b0, axis=1))
             mg = convert_field(1.0, samples.units, "mgauss")
-            # coverage weights of the field each table is scored against: they move with the lag, and one sample
-            # alone in its cell weighs up to n / occupied cells (dronekit compass 2: 70x the mean)
-            w, _ = coverage_weights(samples.expected_body(0.0))
-            w_lag, _ = coverage_weights(samples.expected_body(fit.lag_s))
             onboard = log.mags[inst].onboard
-            head = heldout(samples, None, onboard)
-            lagged = heldout(samples, fit.lag_s, onboard)
-            row.update({"n": fit.n_samples, "model": fit.structure + (" + I" if fit.with_signal else ""),
-                        "fold_models": head["models"], "headline": measures(head, w, fit.huber_delta, mg),
-                        "lagged": measures(lagged, w_lag, fit.huber_delta, mg), "refused": head["r"].get(
-                            "compasscal_refused"), "residual_mode": samples.residual_mode, "dropped": dropped,
-                        "lag_ms": fit.lag_s * 1e3, "lag_cost_deg": lag_cost_deg(samples, fit.lag_s)})
+            lags = {"firmware": fw_lag_s, "lag0": 0.0, "measured": lag_s}
+            done: dict[float, dict] = {}
+            for key in SCORINGS:
+                L = lags[key]
+                if L not in done:
+                    try:      # the model compasscal chooses on the whole flight, fitted against this field
+                        whole = fit_flight(samples, drop_disturbed=False, lag_s=L)
+                        chosen = (whole.structure, whole.with_signal)
+                    except CompassCalError:
+                        chosen = None
+                    # coverage weights of the field each table is scored against: they move with the lag, and one
+                    # sample alone in its cell weighs up to n / occupied cells (dronekit compass 2: 70x the mean)
+                    w, _ = coverage_weights(samples.expected_body(L))
+                    res = heldout(samples, L, onboard, chosen)
+                    done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _chosen=chosen,
+                                   _refused=res["r"].get("compasscal_refused"))
+                row[key] = done[L]
+            row.update({"n": n_fit, "model": model,
+                        "refused": row["firmware"]["_refused"], "residual_mode": samples.residual_mode,
+                        "dropped": dropped, "lag_ms": lag_s * 1e3, "fw_lag_ms": fw_lag_s * 1e3, "fw_why": fw_why,
+                        "lag_cost_deg": lag_cost_deg(samples, lag_s - fw_lag_s)})
             rows.append(row)
     return rows
 
@@ -214,7 +283,9 @@ def flight_verdict(m: dict) -> tuple[str, bool | None]:
     MAGFit's best is no better than the onboard calibration; n/a without a valid MAGFit fit."""
     if "compasscal" not in m:
         ob = m.get("as logged", (np.nan,))[0]
-        if m["best"] is not None and m[m["best"]][0] >= ob:
+        if m["best"] is None:
+            return "refused; no valid MAGFit fit", True
+        if m[m["best"]][0] >= ob:
             return "refused; MAGFit no better than onboard", True
         return "refused", False
     if m["best"] is None:
@@ -223,27 +294,48 @@ def flight_verdict(m: dict) -> tuple[str, bool | None]:
     return ("<=" if ok else ">") + " MAGFit + 1 mG", ok
 
 
+def _name(chosen: tuple[str, bool] | None) -> str:
+    return "refused" if chosen is None else chosen[0] + (" + I" if chosen[1] else "")
+
+
 def real_table(rows: list[dict], key: str) -> list[str]:
-    L = ["| set | log | compass | samples | compasscal model (folds) | compasscal plain / Huber | MAGFit best valid "
-         "| MAGFit plain / Huber | as logged plain | compasscal offsets / scale / iron / rotation | lag (ms) "
-         "| lag cost (deg) | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    L = ["| set | log | compass | samples | scored at lag (ms) | compasscal model | compasscal plain / Huber "
+         "| MAGFit best valid | MAGFit plain / Huber | as logged plain | compasscal, choice per fold: plain (folds' "
+         "models) | compasscal offsets / scale / iron / rotation | measured lag (ms) | verdict |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "note" in r:
-            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | {r['note'][:160]} | | | | | | | | |")
+            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | |")
             continue
         m = r[key]
         cc = m.get("compasscal")
+        pf = m.get("compasscal, choice per fold")
         mf = m[m["best"]] if m["best"] else (np.nan, np.nan)
         ob = m.get("as logged", (np.nan, np.nan))[0]
         mode = " (residual mode)" if r["residual_mode"] else ""
-        folds = ", ".join(sorted(set(r["fold_models"])))
-        L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {r['model']} ({folds}) | "
-                 + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused on a fold")
+        folds = ", ".join(sorted(set(m["_models"])))
+        lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
+        L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | {_name(m['_chosen'])} | "
+                 + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused")
                  + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | {ob:.1f} | "
+                 + (f"{pf[0]:.1f} ({folds})" if pf else "refused on a fold") + " | "
                  + " / ".join(f"{m[f'compasscal {st}'][0]:.1f}" if f"compasscal {st}" in m else "refused"
                               for st in STRUCTURES) + " | "
-                 f"{r['lag_ms']:.0f} | {r['lag_cost_deg']:.2f} | {flight_verdict(m)[0]} |")
+                 f"{r['lag_ms']:.0f} | {flight_verdict(m)[0]} |")
     return L
+
+
+def tally(rows: list[dict], key: str) -> list[str]:
+    """The target's count per set (judging first)."""
+    out = []
+    for which in ("judging", "tuning"):
+        got = [flight_verdict(r[key])[1] for r in rows if r["set"] == which and "note" not in r]
+        judged = [g for g in got if g is not None]
+        out += ["", f"**{which.capitalize()} logs**: compasscal <= MAGFit's best valid fit + {MAGFIT_TOLERANCE_MG:g} "
+                f"mG (or a refusal where MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
+                + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
+                   if len(got) > len(judged) else "") + "."]
+    return out
 
 
 def speed() -> dict:
@@ -281,27 +373,32 @@ def main() -> int:
 
     real = real_logs()
     lines += ["## Real logs: held-back residual (mGauss), every method scored the same way", "",
-              "Headline: every method against the expected field at lag 0 (as the firmware applies it). Each time "
-              "block predicted by the method fitted on the other four; plain = coverage-weighted RMS (MAGFit's "
-              "measure), Huber = compasscal's (disturbed samples count linearly), same threshold for all. *as logged*: "
-              "the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and re-applied, the motor term left out; "
-              "residual mode: the logged field). *folds*: compasscal's model in each of the five fits. *lag cost*: "
-              "the heading error the unexported lag causes at the flight's turn rates (RMS of yaw rate x lag; no "
-              "ArduPilot parameter takes a lag).", ""]
-    lines += real_table(real, "headline")
-    for which in ("judging", "tuning"):
-        got = [flight_verdict(r["headline"])[1] for r in real if r["set"] == which and "note" not in r]
-        judged = [g for g in got if g is not None]
-        lines += ["", f"**{which.capitalize()} logs** (headline): compasscal <= MAGFit's best valid fit + "
-                  f"{MAGFIT_TOLERANCE_MG:g} mG on {sum(judged)} of {len(judged)} compasses"
-                  + (f"; {len(got) - len(judged)} without a verdict (refused or no valid MAGFit fit)"
-                     if len(got) > len(judged) else "") + "."]
-    lines += ["", "## Real logs with the same measured lag removed for every method (lag = compasscal's estimate "
-              "on the whole flight)", ""]
-    lines += real_table(real, "lagged")
+              "Every table: each time block predicted by the method fitted on the other four, every method fitted "
+              "and scored against the same expected field (compasscal is given the table's lag); plain = coverage-"
+              "weighted RMS (MAGFit's measure), Huber = compasscal's (disturbed samples count linearly), same "
+              "threshold for all. *as logged*: the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and "
+              "re-applied, the motor term left out; residual mode: the logged field). *folds*: compasscal's model "
+              "in each of the five fits.", "",
+              "### Headline: as the firmware applies it", "",
+              "The expected field at the magnetometer delay the log's firmware applies when it fuses the compass "
+              "(`compasscal.flight.lag.firmware_mag_delay_s`): ArduPilot's EKF compares a reading with its state "
+              "at the reading's time minus a fixed delay, no parameter (EKF1 `msecMagDelay(40)`, EKF2/EKF3 "
+              "`magDelay_ms = 60`); PX4: EKF2_MAG_DELAY as logged. Whatever lag remains beyond that is not "
+              "removed for any method.", ""]
+    lines += real_table(real, "firmware") + tally(real, "firmware")
+    lines += ["", "### No lag for any method (issue 20's target: both scored without lag)", ""]
+    lines += real_table(real, "lag0") + tally(real, "lag0")
+    lines += ["", "### The same measured lag removed for every method (compasscal's estimate on the whole flight)", ""]
+    lines += real_table(real, "measured") + tally(real, "measured")
     notes = [f"- {r['log']} compass {r['compass']}: {r['dropped']}" for r in real if r.get("dropped")]
+    notes += [f"- {r['log']} compass {r['compass']}: compasscal refused the whole flight: {r['whole_refused']}"
+              for r in real if r.get("whole_refused")]
     notes += [f"- {r['log']} compass {r['compass']}: compasscal refused a fold: {r['refused']}" for r in real
-              if r.get("refused")]
+              if r.get("refused") and not r.get("whole_refused")]
+    notes += [f"- {r['log']} compass {r['compass']}: firmware delay {r['fw_lag_ms']:.0f} ms ({r['fw_why']}); the "
+              f"measured lag beyond it costs {r['lag_cost_deg']:.2f} deg of heading at the flight's turn rates"
+              for r in real if "fw_why" in r]
+    notes += sorted({f"- {r['log']}: {r['inputs']}" for r in real if r.get("inputs")})
     if notes:
         lines += ["", "Notes (disturbed segments are left out for every method):"] + notes
     lines.append("")
