@@ -135,5 +135,5 @@ def lag_heading_error_deg(samples: FlightSamples, lag_s: float) -> float:
     return float(np.degrees(np.sqrt(np.mean(rate ** 2)) * abs(lag_s)))
 
 
-__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "firmware_mag_delay_s", "LAG_GRID_S", "LAG_MIN_GAIN", "MAX_SAMPLE_INTERVAL_S", "residual_lag", "matched_lag", "estimate_lag",
-           "lag_heading_error_deg"]
+__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "firmware_mag_delay_s", "LAG_GRID_S", "LAG_MIN_GAIN",
+           "MAX_SAMPLE_INTERVAL_S", "residual_lag", "matched_lag", "estimate_lag", "lag_heading_error_deg"]
