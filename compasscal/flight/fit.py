@@ -29,7 +29,8 @@ from scipy.spatial.transform import Rotation
 from ..quality import figures as quality
 from ..core.errors import FitRefused, InputError
 from .lag import LAG_GRID_S, estimate_lag
-from .linear import STRUCTURES, features, least_squares_rms, moments, restriction, solve_moments, theta_matrix, unpack
+from .orientation import check_orientation
+from .linear import STRUCTURES, features, moments, restriction, solve_moments, theta_matrix, unpack
 from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
@@ -148,32 +149,6 @@ def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt(np.sum(w * np.sum(res ** 2, axis=1)) / np.sum(w)))
 
 
-# ------------------------------------------------------------------------------------------ orientation
-def right_angle_rotations() -> list[np.ndarray]:
-    """The 24 proper rotations whose matrices are signed permutations (every autopilot right-angle mounting)."""
-    out = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1, -1), repeat=3):
-            m = np.zeros((3, 3))
-            m[range(3), perm] = signs
-            if np.linalg.det(m) > 0:
-                out.append(m)
-    return out
-
-
-def check_orientation(raw, b, s, w) -> dict[str, Any]:
-    """MAGFit's test: the right-angle rotation of the raw field whose offsets fit is best, kept only when its
-    cost is under half the identity's (else the mounting is taken as logged)."""
-    costs = [(least_squares_rms(features(raw @ R.T, s), b, w, "offsets"), i, R)
-             for i, R in enumerate(right_angle_rotations())]
-    costs.sort(key=lambda c: c[0])
-    identity = next(c for c in costs if np.allclose(c[2], np.eye(3)))
-    best = costs[0]
-    use = best if best[0] < 0.5 * identity[0] else identity
-    return {"R0": use[2], "changed": use is not identity, "cost_ratio_vs_identity": identity[0] / best[0],
-            "euler_zyx_deg": Rotation.from_matrix(use[2]).as_euler("ZYX", degrees=True).round(6).tolist()}
-
-
 # ------------------------------------------------------------------------------------------ the fit
 @dataclass
 class ModelScore:
@@ -219,6 +194,10 @@ class FlightFit:
     notes: list[str] = field(default_factory=list)
     lag: dict[str, Any] = field(default_factory=dict)
     reference_yaw: dict[str, Any] = field(default_factory=dict)   # the fitted wander of the logged yaw
+
+    @property
+    def fitted_lag_s(self) -> float:   # the lag of the field the parameters were fitted against
+        return float(self.lag.get("fitted_at_s", self.lag_s))
 
     def apply(self, raw: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
         x = raw - self.offset
@@ -431,11 +410,14 @@ def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob
 
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
-               lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True) -> FlightFit:
+               lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True,
+               firmware_lag_s: float | None = None) -> FlightFit:
     """Fit compass samples. ``structure``: one of STRUCTURES or "auto" (held-back choice); ``with_signal``: None
     chooses on held-back blocks, True requires the interference term (refused when the flight does not determine
     it), False leaves it out. ``lag_s``: the magnetometer-to-attitude lag, None estimates it. ``drop_disturbed``:
-    leave out disturbed segments first (``without_disturbed``).
+    leave out disturbed segments first (``without_disturbed``). ``firmware_lag_s``: the firmware's own fixed delay
+    (ArduPilot's EKF, ``lag.firmware_mag_delay_s``): the fit is against the field at it, what the firmware compares
+    the parameters with; the lag is still measured (``lag_s``; ``fitted_lag_s``: the one fitted at).
 
     Steps: check the options and units, leave out disturbed segments, check what the flight determines
     (``_start``); the orientation check; the lag; every model's held-back score (``_score_models``) and the
@@ -456,7 +438,12 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         notes.append("the lag search's minimum lies on its edge (" + ", ".join(
             f"{k} {v * 1e3:+.0f} ms" for k, v in lag["at_grid_edge_s"].items()) + "): not a resolved lag"
             + ("" if lag["estimated"] else ", fitted at 0; pass --lag if the magnetometer's lag is known"))
-    to_body = samples.ned_to_body(lag["lag_s"]) if lag["lag_s"] else None
+    fit_at = lag["lag_s"] if firmware_lag_s is None else float(firmware_lag_s)
+    if firmware_lag_s is not None:
+        lag["fitted_at_s"] = fit_at
+        notes.append(f"fitted against the attitude {fit_at * 1e3:.0f} ms before each reading, the delay the firmware "
+                     f"applies when it fuses the compass (the lag measured: {lag['lag_s'] * 1e3:.0f} ms)")
+    to_body = samples.ned_to_body(fit_at) if fit_at else None
     b = to_body.apply(samples.field_ned) if to_body is not None else st.b0
     w_cov, coverage = coverage_weights(b)
     blocks = _blocks(raw.shape[0])

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from ..core.errors import FitRefused
 from ..io import read_log, recording_signal, resample
 from ..io.log import Firmware, Log, MagStream, Series, sorted_unique
+from .lag_firmware import firmware_mag_delay_s
 
 __all__ = ["FlightLog", "MagStream", "Series", "read_flight", "flight_view", "flight_provenance", "signal_at",
            "recording_signal",
@@ -49,6 +50,9 @@ class FlightLog:
     firmware: Firmware | None = None
     #: the reader's format-specific facts (e.g. PX4's SENS_BOARD_ROT as ``board_rotation``)
     metadata: dict = field(default_factory=dict)
+    #: the magnetometer delay the firmware applies when it fuses the compass (s), and its source
+    #: (``lag.firmware_mag_delay_s`` on the log's parameters)
+    firmware_mag_delay: tuple[float, str] = (0.0, "firmware unknown")
 
     def signal(self, name: str) -> Series | None:
         return {"current": self.current_a, "throttle": self.throttle}[name]
@@ -83,7 +87,8 @@ def flight_view(log: Log) -> FlightLog:
     notes.extend(log.info)
     return FlightLog(log.source, str(log.format), mags, att.t_s, att.R_body_to_ned, att.source, log.position,
                      log.utc_at_zero, log.current_a, log.throttle, log.ground_course, tuple(dict.fromkeys(notes)),
-                     log.firmware, dict(log.metadata))
+                     log.firmware, dict(log.metadata), firmware_mag_delay_s(
+                         None if log.firmware is None else str(log.firmware), log.parameters))
 
 
 def _flight_stream(streams: list[MagStream], name: str, notes: list[str]) -> MagStream | None:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..estimators.timing import derivative_lag, grid_minimum
+from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import least_squares_rms, least_squares_rms_along, moments, restriction, solve_moments, theta_matrix
 from .samples import FlightSamples
 
@@ -92,34 +93,6 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     lag, gain, i = found[best]
     return {"lag_s": lag, "estimated": True, "gain": gain, "method": best,
             "candidates_s": {k: v[0] for k, v in found.items()}, **({"at_grid_edge_s": edge} if edge else {})}
-
-
-#: the magnetometer delay each ArduPilot EKF assumes (ms): the EKF fuses a compass reading against its state at the
-#: reading's time minus this (EKF1 ``AP_NavEKF``: msecMagDelay(40); EKF2 and EKF3: ``magDelay_ms = 60``, a constant,
-#: no parameter; both also subtract half the filter step, 5-10 ms with the loop rate, not modelled here)
-ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
-
-
-def firmware_mag_delay_s(autopilot: str | None, parameters: dict[str, float]) -> tuple[float, str]:
-    """The magnetometer delay the log's firmware applies when it fuses the compass, from the log's parameters, and
-    where that figure comes from. ArduPilot: its EKF's fixed delay (the EKF from AHRS_EKF_TYPE, else EK3_ENABLE /
-    EK2_ENABLE, else EKF1 for logs with EKF_* parameters: ArduCopter 3.3 always runs EKF1); PX4: EKF2_MAG_DELAY
-    when EKF2 runs (SYS_MC_EST_GROUP 2), else 0 (the attitude estimators without a delay). 0 when unknown."""
-    p = parameters
-    if autopilot == "ardupilot":
-        kind = int(p.get("AHRS_EKF_TYPE", -1))
-        if kind not in ARDUPILOT_EKF_MAG_DELAY_MS:
-            # AHRS_EKF_TYPE 10 is SITL's own attitude; the EKF that runs beside it still fuses the compass
-            kind = 3 if p.get("EK3_ENABLE") else 2 if p.get("EK2_ENABLE") else 1 if any(
-                k.startswith("EKF_") for k in p) else -1
-        if kind in ARDUPILOT_EKF_MAG_DELAY_MS:
-            return ARDUPILOT_EKF_MAG_DELAY_MS[kind] * 1e-3, f"ArduPilot EKF{kind}'s fixed magnetometer delay"
-        return 0.0, "no ArduPilot EKF found in the parameters"
-    if autopilot == "px4":
-        if int(p.get("SYS_MC_EST_GROUP", 2)) == 2 and "EKF2_MAG_DELAY" in p:
-            return float(p["EKF2_MAG_DELAY"]) * 1e-3, "PX4 EKF2_MAG_DELAY as logged"
-        return 0.0, "PX4 without EKF2 (no magnetometer delay)"
-    return 0.0, "firmware unknown"
 
 
 def lag_heading_error_deg(samples: FlightSamples, lag_s: float) -> float:

@@ -89,7 +89,9 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
         # quality["mag_lag_s"] of a calibrate run); PX4 takes it (EKF2_MAG_DELAY = -1000 mag_lag_s ms); where no
         # firmware does (ArduPilot), lag_heading_error_deg is what it costs at this flight's turn rates
         "mag_lag_s": -fit.lag_s if fit.lag.get("estimated") or fit.lag.get("given") else None,
-        "lag_heading_error_deg": lag_heading_error_deg(samples, fit.lag_s) if fit.lag_s else 0.0,
+        # beyond the delay the firmware applies itself (ArduPilot's EKF: fitted at it, see fit_flight)
+        "lag_heading_error_deg": lag_heading_error_deg(samples, fit.lag_s - fit.fitted_lag_s)
+        if fit.lag_s != fit.fitted_lag_s else (lag_heading_error_deg(samples, fit.lag_s) if fit.lag_s else 0.0),
         "attitude_coverage": fit.coverage, "direction_spread_deg": fit.direction_spread_deg,
         "lag_s": fit.lag_s, "rotation_deg": fit.rotation_deg, "samples": fit.n_samples,
         "models": [{"model": sc.name, "heldout_residual_mgauss": sc.heldout_rms * to_mg,
@@ -151,7 +153,7 @@ def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, f
     """How far the new calibration's heading is from the logged yaw: the angle about the vertical between the
     calibrated field rotated to NED by the logged attitude and the model field (median, 95th percentile)."""
     cal = fit.apply(samples.raw, samples.signal)
-    t = np.clip(samples.t_s - fit.lag_s, samples.attitude.times[0], samples.attitude.times[-1])
+    t = np.clip(samples.t_s - fit.fitted_lag_s, samples.attitude.times[0], samples.attitude.times[-1])
     ned = samples.attitude(t).apply(cal)
     d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(samples.field_ned[:, 1], samples.field_ned[:, 0]))
     d = (d + 180) % 360 - 180
@@ -223,6 +225,13 @@ def inter_compass(results: dict[int, CompassResult]) -> list[dict[str, Any]]:
     return out
 
 
+def _firmware_lag_s(log: FlightLog) -> float | None:
+    """The delay to fit at: ArduPilot's EKF applies a fixed one (no parameter), so its parameters are fitted at
+    it; PX4 takes the measured lag as EKF2_MAG_DELAY (the export), so its fit uses the measured lag (None)."""
+    delay_s, _ = log.firmware_mag_delay
+    return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
+
+
 def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0, signal: str | None = "auto",
                structure: str = "auto", with_signal: bool | None = None, date: Any = None,
                position: tuple[float, float, float] | None = None, field_model: str = "auto",
@@ -252,7 +261,8 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
         try:
             samples = prepare_samples(log, inst, signal=signal, date=date, position=position, model=field_model)
             samples = _window(samples, start_s, end_s, t0)
-            fit = fit_flight(samples, structure=structure, with_signal=with_signal, lag_s=lag_s)
+            fit = fit_flight(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
+                             firmware_lag_s=_firmware_lag_s(log))
             check_heading_error(fit, inst, max_heading_error_deg)
         except CompassCalError as err:
             if len(wanted) == 1:

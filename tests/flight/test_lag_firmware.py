@@ -1,16 +1,19 @@
-"""The magnetometer delay the firmware applies (``flight.lag.firmware_mag_delay_s``): from the log's parameters, the
-figures of ArduPilot's EKF source (EKF1 msecMagDelay(40), EKF2/EKF3 magDelay_ms = 60) and PX4's EKF2_MAG_DELAY."""
+"""The magnetometer delay the firmware applies (``flight.lag_firmware``): from the log's parameters, the figures of
+ArduPilot's EKF source (EKF1 msecMagDelay(40), EKF2/EKF3 magDelay_ms = 60) and PX4's EKF2_MAG_DELAY; the fit at it."""
 
 from __future__ import annotations
 
 import warnings
 
+import numpy as np
 import pytest
 
-from compasscal.flight.lag import firmware_mag_delay_s
+from compasscal.flight import run_flight
+from compasscal.flight.fit import fit_flight, prepare_samples
+from compasscal.flight.lag import firmware_mag_delay_s, lag_heading_error_deg
 from compasscal.io import read_log
 
-from flight_helpers import real_log
+from flight_helpers import real_log, simulate_flight
 
 
 @pytest.mark.parametrize("params, delay_s", [
@@ -44,3 +47,30 @@ def test_the_shared_logs_firmware_delay(name, delay_s):
         warnings.simplefilter("ignore")
         log = read_log(real_log(name), flight=True)
     assert firmware_mag_delay_s(str(log.firmware), log.parameters)[0] == pytest.approx(delay_s)
+
+
+def test_a_fit_at_the_firmware_delay_is_the_fit_at_that_lag_and_still_measures_the_lag():
+    log, truth = simulate_flight(seed=4)           # true lag 47 ms
+    samples = prepare_samples(log, 0)
+    at_fw = fit_flight(samples, firmware_lag_s=0.060)
+    given = fit_flight(samples, lag_s=0.060)
+    measured = fit_flight(samples)
+    # the parameters are those fitted against the field 60 ms back; the lag reported is the one measured
+    assert at_fw.fitted_lag_s == 0.060 and given.fitted_lag_s == 0.060
+    np.testing.assert_allclose(at_fw.offset, given.offset, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(at_fw.W, given.W, rtol=0, atol=1e-12)
+    assert at_fw.lag_s == measured.lag_s and at_fw.lag["estimated"]
+    assert abs(at_fw.lag_s - truth.lag_s) < 0.010
+    assert any("60 ms before each reading" in n for n in at_fw.notes)
+
+
+def test_run_flight_fits_an_ardupilot_log_at_its_ekf_delay():
+    # ArduCopter 3.3 (EKF1, 40 ms); the lag measured on compass 1 is about 46 ms: only what lies beyond the EKF's
+    # own delay is a heading cost
+    res = run_flight(real_log("dronekit_la_log171.bin"), instances=1)
+    c = res.compasses[1]
+    assert c.fit.fitted_lag_s == pytest.approx(0.040)
+    assert 0.030 < c.fit.lag_s < 0.070
+    q = c.calibration.quality
+    assert q["mag_lag_s"] == pytest.approx(-c.fit.lag_s)
+    assert q["lag_heading_error_deg"] == pytest.approx(lag_heading_error_deg(c.samples, c.fit.lag_s - 0.040))

@@ -1,0 +1,39 @@
+"""MAGFit's right-angle orientation check of the magnetometer axes (moved out of ``fit``, unchanged)."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .linear import features, least_squares_rms
+
+
+def right_angle_rotations() -> list[np.ndarray]:
+    """The 24 proper rotations whose matrices are signed permutations (every autopilot right-angle mounting)."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            m = np.zeros((3, 3))
+            m[range(3), perm] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return out
+
+
+def check_orientation(raw, b, s, w) -> dict[str, Any]:
+    """MAGFit's test: the right-angle rotation of the raw field whose offsets fit is best, kept only when its
+    cost is under half the identity's (else the mounting is taken as logged)."""
+    costs = [(least_squares_rms(features(raw @ R.T, s), b, w, "offsets"), i, R)
+             for i, R in enumerate(right_angle_rotations())]
+    costs.sort(key=lambda c: c[0])
+    identity = next(c for c in costs if np.allclose(c[2], np.eye(3)))
+    best = costs[0]
+    use = best if best[0] < 0.5 * identity[0] else identity
+    return {"R0": use[2], "changed": use is not identity, "cost_ratio_vs_identity": identity[0] / best[0],
+            "euler_zyx_deg": Rotation.from_matrix(use[2]).as_euler("ZYX", degrees=True).round(6).tolist()}
+
+
+__all__ = ["right_angle_rotations", "check_orientation"]
