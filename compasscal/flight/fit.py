@@ -406,6 +406,7 @@ def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob
             "mean_deg": float(np.degrees(np.mean(beta))), "heldout_with": held_y,
             "heldout_without": chosen.heldout_rms}
     plain = float(np.sqrt(np.sum(w_cov * r_held ** 2) / np.sum(w_cov)))
+    info.update(heldout_plain_with=plain, heldout_plain_without=chosen.heldout_plain)
     return th_y, wr_y, res_y, jack_y, held_y, plain, info
 
 
@@ -457,8 +458,10 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         yawed = _with_yaw_nuisance(samples, to_body, chosen, prob, b, w_cov, wr, theta, delta, blocks)
         yaw_info = yawed[-1]
         # kept unless it predicts the held-back blocks (against the reference as logged) worse than the fit without
-        # it by more than SIMPLER_WITHIN: on px4_esc_status and arduplane_423 (tuning / judging logs) it cost 2.9
-        # and 2.5 mGauss of held-back residual, which left compasscal above MAGFit's best fit there
+        # it by more than SIMPLER_WITHIN, the model choice's own rule. Set on the tuning logs: on px4_esc_status
+        # (117 samples) it is 15 % worse (22.5 vs 19.6 mGauss), and always kept it leaves compasscal's benchmark
+        # score (lag 0) at 23.7 mGauss against MAGFit's 19.6 (with the rule 18.6); on arduplane_sitl_vtol it moves
+        # the score by <= 0.1 mGauss at lag 0 and is dropped at the measured lag (5-8 % worse)
         if yawed[5] <= chosen.heldout_plain * (1 + SIMPLER_WITHIN):
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed
         else:
