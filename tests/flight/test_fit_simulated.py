@@ -83,6 +83,21 @@ def test_lag_estimated_on_agile_flight():
     assert abs(fit.lag_s - 0.04) < 0.01
 
 
+@pytest.mark.parametrize("seed", [3, 5, 6, 11])
+def test_lag_on_the_benchmark_flights_against_the_truth(seed):
+    # the benchmark's own scenario (true lag 0-50 ms; issue 20: the estimate was 0 ms on every one): the lag error
+    # costs at most 0.1 deg of heading at the flight's turn rates (under a third of the 0.35 deg heading target;
+    # seeds 0-7 measured 0.007-0.077 deg, seed 6 the worst: 14 ms for 27), and a lag whose heading cost exceeds that
+    # is resolved, not returned as 0
+    from compasscal.flight.lag import lag_heading_error_deg
+
+    log, truth, fit = simulated_fit(seed)
+    samples = prepare_samples(log, 0)
+    assert lag_heading_error_deg(samples, fit.lag_s - truth.lag_s) <= 0.1, (fit.lag_s, truth.lag_s)
+    if lag_heading_error_deg(samples, truth.lag_s) > 0.1:
+        assert fit.lag["estimated"] and fit.lag_s > 0.5 * truth.lag_s
+
+
 def test_disturbed_segment_left_out():
     log, truth = simulate_flight(seed=6, duration_s=300.0)
     mag = log.mags[0]
