@@ -40,13 +40,28 @@ def test_px4_takes_ekf2_mag_delay_in_ms_only_when_ekf2_runs():
     assert firmware_mag_delay_s("px4", {"EKF2_MAG_DELAY": 25.0, "SYS_MC_EST_GROUP": 1})[0] == 0.0
 
 
-@pytest.mark.parametrize("name, delay_s", [("dronekit_la_log171.bin", 0.040), ("arduplane_423_center_0003.bin", 0.060),
-                                           ("px4_esc_status_log.ulg", 0.0)])
-def test_the_shared_logs_firmware_delay(name, delay_s):
+@pytest.mark.parametrize("name, delay_s, source", [
+    ("dronekit_la_log171.bin", 0.040, "EKF1"),                 # ArduCopter 3.3: EKF_* parameters only
+    ("arduplane_423_center_0003.bin", 0.060, "EKF3"),
+    ("arduplane_sitl_vtol.tlog", 0.060, "EKF2"),               # a tlog's PARAM_VALUEs; AHRS_EKF_TYPE 10 (SITL)
+    ("px4_esc_status_log.ulg", 0.0, "EKF2_MAG_DELAY"),         # EKF2 with EKF2_MAG_DELAY 0 as logged
+    ("px4_sitl_tagged_params.ulg", 0.0, "EKF2_MAG_DELAY"),
+    ("px4_sample.ulg", 0.0, "without EKF2"),                   # SYS_MC_EST_GROUP 1: LPE / attitude_estimator_q
+])
+def test_the_shared_logs_firmware_delay(name, delay_s, source):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         log = read_log(real_log(name), flight=True)
-    assert firmware_mag_delay_s(str(log.firmware), log.parameters)[0] == pytest.approx(delay_s)
+    got, why = firmware_mag_delay_s(str(log.firmware), log.parameters)
+    assert got == pytest.approx(delay_s) and source in why
+
+
+def test_an_ardupilot_ekf_type_without_its_table_entry_falls_back_to_the_enabled_ekf():
+    # AHRS_EKF_TYPE 0 (DCM, no EKF as primary) with EKF3 enabled: EKF3 still runs and fuses the compass
+    assert firmware_mag_delay_s("ardupilot", {"AHRS_EKF_TYPE": 0.0, "EK3_ENABLE": 1.0})[0] == pytest.approx(0.060)
+    # nothing enabled and no EKF1 parameters: no delay, and said so
+    got, why = firmware_mag_delay_s("ardupilot", {"AHRS_EKF_TYPE": 0.0, "EK2_ENABLE": 0.0, "EK3_ENABLE": 0.0})
+    assert got == 0.0 and "no ArduPilot EKF" in why
 
 
 def test_a_fit_at_the_firmware_delay_is_the_fit_at_that_lag_and_still_measures_the_lag():
@@ -74,3 +89,11 @@ def test_run_flight_fits_an_ardupilot_log_at_its_ekf_delay():
     q = c.calibration.quality
     assert q["mag_lag_s"] == pytest.approx(-c.fit.lag_s)
     assert q["lag_heading_error_deg"] == pytest.approx(lag_heading_error_deg(c.samples, c.fit.lag_s - 0.040))
+
+
+def test_run_flight_fits_a_px4_log_at_its_measured_lag():
+    # PX4 takes the lag as EKF2_MAG_DELAY (the export): its fit is not moved to the logged EKF2_MAG_DELAY (0 here)
+    res = run_flight(real_log("px4_esc_status_log.ulg"))
+    fit = res.compasses[0].fit
+    assert "fitted_at_s" not in fit.lag and fit.fitted_lag_s == fit.lag_s
+    assert not any("before each reading" in n for n in fit.notes)
