@@ -287,11 +287,12 @@ def flight_verdict(m: dict) -> tuple[str, bool | None]:
             return "refused; no valid MAGFit fit", True
         if m[m["best"]][0] >= ob:
             return "refused; MAGFit no better than onboard", True
-        return "refused", False
+        return f"refused; MAGFit {ob - m[m['best']][0]:.1f} mG better than onboard", False
     if m["best"] is None:
         return "no valid MAGFit fit", None
-    ok = m["compasscal"][0] <= m[m["best"]][0] + MAGFIT_TOLERANCE_MG
-    return ("<=" if ok else ">") + " MAGFit + 1 mG", ok
+    over = m["compasscal"][0] - m[m["best"]][0]
+    ok = over <= MAGFIT_TOLERANCE_MG
+    return ("<=" if ok else ">") + " MAGFit + 1 mG" + ("" if ok else f" ({over:.1f} mG above MAGFit)"), ok
 
 
 def _name(chosen: tuple[str, bool] | None) -> str:
@@ -330,12 +331,23 @@ def tally(rows: list[dict], key: str) -> list[str]:
     out = []
     for which in ("judging", "tuning"):
         got = [flight_verdict(r[key])[1] for r in rows if r["set"] == which and "note" not in r]
+        if not got:
+            continue
         judged = [g for g in got if g is not None]
         out += ["", f"**{which.capitalize()} logs**: compasscal <= MAGFit's best valid fit + {MAGFIT_TOLERANCE_MG:g} "
                 f"mG (or a refusal where MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
                 + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
                    if len(got) > len(judged) else "") + "."]
     return out
+
+
+def by_set(rows: list[dict], key: str) -> list[str]:
+    """One table per set of the manifest's [flight_logs] (judging first), each followed by its target count."""
+    out: list[str] = []
+    for which in ("judging", "tuning"):
+        mine = [r for r in rows if r["set"] == which]
+        out += [f"**{which.capitalize()} logs**", ""] + real_table(mine, key) + tally(mine, key) + [""]
+    return out[:-1]
 
 
 def speed() -> dict:
@@ -385,11 +397,11 @@ def main() -> int:
               "at the reading's time minus a fixed delay, no parameter (EKF1 `msecMagDelay(40)`, EKF2/EKF3 "
               "`magDelay_ms = 60`); PX4: EKF2_MAG_DELAY as logged. Whatever lag remains beyond that is not "
               "removed for any method.", ""]
-    lines += real_table(real, "firmware") + tally(real, "firmware")
+    lines += by_set(real, "firmware")
     lines += ["", "### No lag for any method (issue 20's target: both scored without lag)", ""]
-    lines += real_table(real, "lag0") + tally(real, "lag0")
+    lines += by_set(real, "lag0")
     lines += ["", "### The same measured lag removed for every method (compasscal's estimate on the whole flight)", ""]
-    lines += real_table(real, "measured") + tally(real, "measured")
+    lines += by_set(real, "measured")
     notes = [f"- {r['log']} compass {r['compass']}: {r['dropped']}" for r in real if r.get("dropped")]
     notes += [f"- {r['log']} compass {r['compass']}: compasscal refused the whole flight: {r['whole_refused']}"
               for r in real if r.get("whole_refused")]
