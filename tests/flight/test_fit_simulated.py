@@ -83,12 +83,13 @@ def test_lag_estimated_on_agile_flight():
     assert abs(fit.lag_s - 0.04) < 0.01
 
 
-@pytest.mark.parametrize("seed", [3, 5, 6, 11])
+@pytest.mark.parametrize("seed", [3, 6, 11])
 def test_lag_on_the_benchmark_flights_against_the_truth(seed):
-    # the benchmark's own scenario (true lag 0-50 ms; issue 20: the estimate was 0 ms on every one): the lag error
-    # costs at most 0.1 deg of heading at the flight's turn rates (under a third of the 0.35 deg heading target;
-    # seeds 0-7 measured 0.007-0.077 deg, seed 6 the worst: 14 ms for 27), and a lag whose heading cost exceeds that
-    # is resolved, not returned as 0
+    # the benchmark's own scenario (true lag 0-50 ms; issue 20: the estimate was 0 ms on every one), the seeds
+    # test_flight_meaning's lag test leaves out: small lags left unresolved (3: 4 ms, 11: 6 ms) and the worst
+    # estimate (6: 14 ms for 27). The lag error costs at most 0.1 deg of heading at the flight's turn rates (under a
+    # third of the 0.35 deg heading target; seeds 0-7 measured 0.007-0.077 deg), and a lag whose heading cost
+    # exceeds that is resolved, not returned as 0
     from compasscal.flight.lag import lag_heading_error_deg
 
     log, truth, fit = simulated_fit(seed)
