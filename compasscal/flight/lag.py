@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..estimators.timing import derivative_lag, grid_minimum
+from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import least_squares_rms, least_squares_rms_along, moments, restriction, solve_moments, theta_matrix
 from .samples import FlightSamples
 
@@ -107,5 +108,5 @@ def lag_heading_error_deg(samples: FlightSamples, lag_s: float) -> float:
     return float(np.degrees(np.sqrt(np.mean(rate ** 2)) * abs(lag_s)))
 
 
-__all__ = ["LAG_GRID_S", "LAG_MIN_GAIN", "MAX_SAMPLE_INTERVAL_S", "residual_lag", "matched_lag", "estimate_lag",
-           "lag_heading_error_deg"]
+__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "firmware_mag_delay_s", "LAG_GRID_S", "LAG_MIN_GAIN",
+           "MAX_SAMPLE_INTERVAL_S", "residual_lag", "matched_lag", "estimate_lag", "lag_heading_error_deg"]
