@@ -23,9 +23,11 @@ threshold (--max-heading-error) applies to the whole of it but the lag part (``q
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
+from ..data.recording import Recording
 from ..quality import figures as quality
 from ..geometry.rotations import skew
 from ..core.limits import DEFAULT_DIP_DEG
@@ -46,11 +48,160 @@ def _worst_deg(var: np.ndarray) -> float:
     return float(np.degrees(np.sqrt(np.max(np.clip(var, 0, None)))))
 
 
+# ------------------------------------------------------------------------------------- what the recording measures
+#: the window the residual's structure is measured over: a heading filter fuses the magnetometer over about a
+#: second (as the lag part, ``pipeline.lag.LAG_AVERAGING_S``), so white noise averages out within it and what
+#: persists is the error of attitudes held that long
+STRUCTURE_WINDOW_S = 1.0
+#: windows the structure figure needs at least (fewer: not measured)
+MIN_WINDOWS = 5
+#: rows the misfit reads at most (MISFIT_STRETCHES evenly spaced stretches of consecutive rows beyond)
+MISFIT_MAX_SAMPLES = 200_000
+MISFIT_STRETCHES = 20
+#: rows per chunk of the per-sample score vectors (12 floats each: bounded memory on 1e6 rows)
+_SCORE_CHUNK = 1 << 16
+
+
+def newey_west_block(n: int) -> int:
+    """Samples per block of the correlation estimate: Newey and West's (1994) bandwidth rule 4 (n / 100)^(2/9)
+    (11 samples at 8000, 31 at 1e6), a textbook choice, not set on any recording."""
+    return max(1, int(4.0 * (n / 100.0) ** (2.0 / 9.0)))
+
+
+def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
+               block: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """(sum over blocks of S_k S_k', sum over samples of s_i s_i', blocks): the outer products of the radial
+    residual's score vectors s_i = r_i d r_i / d(o, W row-major), r_i = |W (m_i - o)| - F, summed over ``block``
+    consecutive samples (S_k; default ``newey_west_block``) and per sample, in time order. A covariance that
+    assumes independent residuals grows, in a direction a, by a' M_block a / a' M_sample a when they are
+    correlated: the block (batch-means) sandwich against the white one, with the same bread."""
+    m = np.asarray(mag, dtype=np.float64)
+    W = np.asarray(matrix, dtype=np.float64)
+    n = m.shape[0]
+    block = newey_west_block(n) if block is None else max(1, int(block))
+    chunk = max(block, (_SCORE_CHUNK // block) * block)   # whole blocks per chunk
+    M_block = np.zeros((12, 12))
+    M_one = np.zeros((12, 12))
+    for start in range(0, n, chunk):
+        c = m[start:start + chunk] - offset
+        b = c @ W.T
+        norm = np.linalg.norm(b, axis=1)
+        ok = np.isfinite(norm) & (norm > 0)
+        u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
+        c = np.where(ok[:, None], c, 0.0)
+        s = np.concatenate([-(u @ W), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)], 1)
+        s *= np.where(ok, norm - field_strength, 0.0)[:, None]
+        M_one += s.T @ s
+        sums = np.add.reduceat(s, np.arange(0, s.shape[0], block), axis=0)
+        M_block += sums.T @ sums
+    return M_block, M_one, -(-n // block)
+
+
+def correlation_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray, int] | None) -> np.ndarray:
+    """Per direction (rows of ``a`` = gradient x covariance), how much more variance the correlated residuals
+    carry than independent ones: a' M_block a / a' M_sample a, at least 1 (1 where not measurable)."""
+    if meat is None or meat[2] < MIN_WINDOWS:
+        return np.ones(a.shape[0])
+    M_block, M_one, _ = meat
+    block = np.einsum("ni,ij,nj->n", a, M_block, a)
+    one = np.einsum("ni,ij,nj->n", a, M_one, a)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = block / one
+    return np.where(np.isfinite(ratio) & (one > 0), np.maximum(ratio, 1.0), 1.0)
+
+
+def _windows(t_s: np.ndarray | None, n: int, window_s: float, rows_per_window: int) -> np.ndarray:
+    """Window number of each row: consecutive ``window_s`` stretches of time, or of ``rows_per_window`` rows
+    without time stamps."""
+    if t_s is None:
+        return np.arange(n) // max(rows_per_window, 1)
+    t = np.asarray(t_s, dtype=np.float64)
+    w = np.floor((t - np.nanmin(t)) / window_s)
+    return np.unique(np.nan_to_num(w, nan=-1.0), return_inverse=True)[1]
+
+
+def structure_misfit_deg(field_body: np.ndarray, t_s: np.ndarray | None, field_strength: float, dip_deg: float,
+                         window_s: float = STRUCTURE_WINDOW_S) -> dict | None:
+    """What the calibrated field does that no steady field does, held over STRUCTURE_WINDOW_S windows, as heading
+    error (deg): the radial residual (|b| - F) / F, its window means, less what its white noise leaves in them.
+
+    The radial residual is the component of the field's error the recording shows; the component heading sees --
+    east, over the horizontal field H = F cos(dip) -- is taken as large (an unmodelled distortion has no reason to
+    favour a direction): heading error = e / cos(dip). Window means average the noise down by their sample count;
+    its share (from second differences in time, which cancel slow structure) is subtracted, so that a model that
+    describes the data leaves ~0.
+
+    The radial residual, not the field's angle to gravity: on the tuning recordings (benchmarks/real/manifest.toml)
+    the angle to the accelerometer's down carried the accelerometer's own errors -- with the gyro-carried 1-s
+    average of ``pipeline.lag.down_in_body`` broad_16 gave 7.6 deg for 1.55 realised (raw quasi-static samples:
+    117), broad_09 2.8 for 2.25 -- where the radial figure gave 1.5 and 1.0."""
+    b = np.asarray(field_body, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        r = np.linalg.norm(b, axis=1) / field_strength
+    ok = np.isfinite(r)
+    if ok.sum() < 3 * MIN_WINDOWS:
+        return None
+    r = r[ok] - np.median(r[ok])   # a constant field strength error costs no heading
+    win = _windows(None if t_s is None else np.asarray(t_s)[ok], r.size, window_s, 100)
+    count = np.bincount(win)
+    keep = count > 0
+    means = np.bincount(win, weights=r)[keep] / count[keep]
+    if means.size < MIN_WINDOWS:
+        return None
+    d2 = np.diff(r, 2)
+    noise_var = float((1.4826 * np.median(np.abs(d2 - np.median(d2)))) ** 2 / 6.0) if d2.size >= 10 else 0.0
+    structure = max(float(np.mean(means ** 2 - noise_var / count[keep])), 0.0)
+    cos_dip = max(math.cos(math.radians(dip_deg)), 0.1)
+    return {"misfit_deg": math.degrees(math.sqrt(structure)) / cos_dip, "windows": int(means.size),
+            "noise_pct": 100.0 * math.sqrt(noise_var), "structure_pct": 100.0 * math.sqrt(structure)}
+
+
+def _stretches(n: int) -> list[slice]:
+    """All rows, or MISFIT_STRETCHES evenly spaced stretches of consecutive rows totalling MISFIT_MAX_SAMPLES."""
+    if n <= MISFIT_MAX_SAMPLES:
+        return [slice(0, n)]
+    size = MISFIT_MAX_SAMPLES // MISFIT_STRETCHES
+    return [slice(int(s), int(s) + size) for s in np.linspace(0, n - size, MISFIT_STRETCHES)]
+
+
+def recording_misfit(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarray], field_strength: float,
+                     dip_deg: float | None) -> dict | None:
+    """``structure_misfit_deg`` of the calibration ``calibrate(mag) -> field`` on the recording (at most
+    MISFIT_MAX_SAMPLES rows).
+
+    On all samples, not held-back blocks: refitted on 7 of 10 blocks, the BROAD trials' held-back blocks left
+    2-10x their realised heading error (tuning set: broad_16 14.4 deg for 1.55 realised, broad_31 7.5 for 4.4),
+    since a block of a hand-held recording holds attitudes the other blocks lack and the refit extrapolates to
+    them, which the calibration fitted on every block does not; with 4-13 parameters on thousands of samples what
+    the fit absorbs of a misfit is a few parameters' worth."""
+    parts = _stretches(len(rec))
+    field = np.concatenate([calibrate(np.asarray(rec.mag[r], dtype=np.float64)) for r in parts])
+    t = None if rec.t_s is None else np.concatenate([rec.t_s[r] for r in parts])
+    return structure_misfit_deg(field, t, field_strength, DEFAULT_DIP_DEG if dip_deg is None else dip_deg)
+
+
+def measured_misfit_deg(pred: dict) -> float:
+    """The misfit part a prediction carries: the largest of its measures of what the calibration leaves."""
+    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_direction_misfit"))
+
+
 def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
                         frame: str, lag_part_deg: float | None, unpredicted: list[str],
-                        input_misfit_deg: float | None = None) -> dict:
-    """``pred`` (the parameter and misfit parts) completed with the lag part and the list of what could not be
-    predicted; ``level`` / ``tilt30`` become the predicted figures: what the recording tells, nothing assumed.
+                        input_misfit_deg: float | None = None, *, misfit: dict | None = None,
+                        meat: tuple[np.ndarray, np.ndarray, int] | None = None,
+                        inflation_applied: float = 1.0) -> dict:
+    """``pred`` (the parameter and misfit parts) completed with what the recording measures and the list of what
+    could not be predicted; ``level`` / ``tilt30`` become the predicted figures: what the recording tells, nothing
+    assumed.
+
+    * ``misfit`` (``recording_misfit``): what the calibration leaves in the field's direction, as
+      heading error (``from_direction_misfit``). It, a simpler model's radial misfit (``from_model_misfit``) and
+      the input's own (``input_misfit_deg``) measure the same thing -- what the calibration leaves in the field --
+      each in part, so the largest of them enters, once.
+    * ``meat`` (``score_meat``): the residuals' correlation in time. The covariance (already widened by
+      ``inflation_applied``, the lag-1 figure of ``judge.judge``) is widened per attitude to what the residuals'
+      1-s windows carry (``correlation_factor``); the widening is ``{key}_from_correlation``.
+    * ``lag_part_deg``: what the uncompensated lag costs (``from_lag``, predicted, not judged).
 
     ``input_misfit_deg``: for the input returned as it stands (``identity``, kept because the fit did not beat it
     on held-back samples), what its own held-back residual costs (sqrt(2) x its field scatter, as a simpler model's
@@ -62,21 +213,29 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     ``assumed`` (its prior per axis, what it costs, the total with it, and how to measure it), never into
     ``level`` / ``tilt30``."""
     out = dict(pred)
-    misfit = out.get("from_model_misfit") or 0.0
     lag = lag_part_deg or 0.0
     out["from_lag"] = lag_part_deg
     if input_misfit_deg is not None:
         out["from_input_misfit"] = input_misfit_deg
+    if misfit is not None:
+        out["from_direction_misfit"] = misfit["misfit_deg"]
+        out["direction_misfit"] = {k: misfit[k] for k in ("windows", "noise_pct", "structure_pct")}
     out["unpredicted"] = list(unpredicted)
     if covariance is None:
         return out
     dip = out.get("dip_deg_assumed") or DEFAULT_DIP_DEG
     s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
     assumed: dict = {}
+    extra = measured_misfit_deg(out) ** 2 + lag ** 2
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
         g = quality.heading_error_gradient(matrix, field_strength, dip, tilt)
         var = np.einsum("ni,ij,nj->n", g, covariance, g)
-        extra = misfit ** 2 + lag ** 2 + (input_misfit_deg or 0.0) ** 2
+        if meat is not None:
+            # independent residuals would make the covariance shrink as 1/N; correlated ones carry fewer samples
+            factor = np.maximum(correlation_factor(g @ covariance, meat) / max(inflation_applied, 1.0), 1.0)
+            out[f"{key}_from_correlation"] = _worst_deg((factor - 1.0) * var)
+            out[f"{key}_correlation_inflation"] = float(np.max(factor) * max(inflation_applied, 1.0))
+            var = var * factor
         out[key] = float(math.sqrt(_worst_deg(var) ** 2 + extra))
         if frame == "sensor":
             # each axis k of an unknown small rotation moves W by [e_k]x W; per attitude its variance adds
@@ -91,4 +250,7 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     return out
 
 
-__all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "complete_prediction"]
+__all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
+           "MISFIT_STRETCHES", "newey_west_block", "score_meat", "correlation_factor", "structure_misfit_deg",
+           "recording_misfit",
+           "measured_misfit_deg",            "complete_prediction"]

@@ -31,6 +31,7 @@ from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdic
                     judge, sound)
 from . import choice, lag
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
+from . import prediction
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
@@ -357,8 +358,8 @@ def _check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
     parts = ", ".join(f"{label} {pred[k]:.2f}" for k, label in (
         ("level_from_parameters", "parameters"), ("from_input_misfit", "input's own misfit"),
         ("level_from_measured_rotation", "gyro-measured rotation"),
-        ("from_residual_beyond_noise", "residual beyond the noise"),
-        ("from_model_misfit", "model misfit")) if pred.get(k))
+        ("level_from_correlation", "correlated residuals"), ("from_residual_beyond_noise", "residual beyond the noise"),
+        ("from_model_misfit", "model misfit"), ("from_direction_misfit", "residual structure")) if pred.get(k))
     lag = f"; the lag's {pred['from_lag']:.2f} deg comes on top, not judged" if pred.get("from_lag") else ""
     raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
                      f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}; {MORE_DATA}, or raise "
@@ -425,9 +426,17 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     delta = None
     if name == "identity":
         delta = math.degrees(math.sqrt(2.0) * q["identity_check"]["scatter_identity_pct"] / 100.0)
+    misfit, meat = None, None
+    if fit.covariance is not None:
+        # what the calibration leaves in the field, and how correlated its residuals are in time
+        if name != "identity":   # the input as it stands carries its own held-back misfit (delta)
+            misfit = prediction.recording_misfit(rec, fit.calibrated, fit.field_strength,
+                                                 (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
+        meat = prediction.score_meat(rec.mag, fit.offset, fit.matrix, fit.field_strength)
     q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
                                                            fit.covariance, fit.field_strength, frame, lag_deg,
-                                                           unpredicted, delta)
+                                                           unpredicted, delta, misfit=misfit, meat=meat,
+                                                           inflation_applied=q.get("covariance_inflation", 1.0))
     pred = q["predicted_heading_error_deg"]
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
@@ -439,8 +448,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if q.get("kinematic_rotation", {}).get("apply"):
         # the part of the (rotated fit's) covariance that is the gyro-measured rotation's uncertainty
         for key in ("level", "tilt30"):
-            rest = sum((pred.get(k) or 0.0) ** 2 for k in (f"{key}_from_parameters", "from_model_misfit", "from_lag",
-                                                            "from_residual_beyond_noise"))
+            rest = prediction.measured_misfit_deg(pred) ** 2 + sum((pred.get(k) or 0.0) ** 2 for k in (
+                f"{key}_from_parameters", f"{key}_from_correlation", "from_lag", "from_residual_beyond_noise"))
             pred[f"{key}_from_measured_rotation"] = math.sqrt(max(pred[key] ** 2 - rest, 0.0))
     _check_stated(pred, max_heading_error_deg, name)
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
