@@ -137,6 +137,17 @@ class PredictedHeadingError(_Record):
     from_residual_beyond_noise: float | None = None
     #: an identity calibration's own held-back misfit (the input as it stands)
     from_input_misfit: float | None = None
+    #: the part the residual's structure costs: its 1-s window means beyond the noise, as heading at the site's
+    #: dip (pipeline.prediction); only the largest of it, from_model_misfit and from_input_misfit enters
+    from_residual_structure: float | None = None
+    #: how it was measured: windows, the radial noise and structure (% of the field)
+    residual_structure: Mapping[str, Any] | None = None
+    #: the widening of the parameter part by the residuals' correlation in time (block sandwich), and the
+    #: covariance inflation it amounts to at the worst attitude (the lag-1 figure included)
+    level_from_correlation: float | None = None
+    tilt30_from_correlation: float | None = None
+    level_correlation_inflation: float | None = None
+    tilt30_correlation_inflation: float | None = None
     #: the assumed, not predicted, term (mounting-rotation prior): its size, the total with it, how to measure it
     assumed: Mapping[str, Any] | None = None
     #: what could not be predicted from these data, in words

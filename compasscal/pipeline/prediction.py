@@ -182,7 +182,7 @@ def recording_misfit(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarra
 
 def measured_misfit_deg(pred: dict) -> float:
     """The misfit part a prediction carries: the largest of its measures of what the calibration leaves."""
-    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_direction_misfit"))
+    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure"))
 
 
 def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
@@ -195,7 +195,7 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     assumed.
 
     * ``misfit`` (``recording_misfit``): what the calibration leaves in the field's direction, as
-      heading error (``from_direction_misfit``). It, a simpler model's radial misfit (``from_model_misfit``) and
+      heading error (``from_residual_structure``). It, a simpler model's radial misfit (``from_model_misfit``) and
       the input's own (``input_misfit_deg``) measure the same thing -- what the calibration leaves in the field --
       each in part, so the largest of them enters, once.
     * ``meat`` (``score_meat``): the residuals' correlation in time. The covariance (already widened by
@@ -218,8 +218,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     if input_misfit_deg is not None:
         out["from_input_misfit"] = input_misfit_deg
     if misfit is not None:
-        out["from_direction_misfit"] = misfit["misfit_deg"]
-        out["direction_misfit"] = {k: misfit[k] for k in ("windows", "noise_pct", "structure_pct")}
+        out["from_residual_structure"] = misfit["misfit_deg"]
+        out["residual_structure"] = {k: misfit[k] for k in ("windows", "noise_pct", "structure_pct")}
     out["unpredicted"] = list(unpredicted)
     if covariance is None:
         return out

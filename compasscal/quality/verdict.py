@@ -32,6 +32,10 @@ _OTHER_PARTS = (
      "check for interference or a moving field during the recording"),
     ("from_model_misfit", "the model's misfit (residual structure the model cannot describe)",
      "check for interference or a moving field during the recording"),
+    ("from_residual_structure", "the residual's structure over 1-s windows (what the model leaves in the field)",
+     "check for interference, a moving field or iron that moves with the sensor during the recording"),
+    ("level_from_correlation", "the residuals' correlation in time (fewer independent samples than readings)",
+     "record longer, through more orientations"),
     ("from_lag", "the magnetometer's lag behind the gyro, which no ArduPilot parameter removes (stated, not judged)",
      "compensate the lag (PX4: EKF2_MAG_DELAY, which the PX4 export writes) or pair readings by time"),
 )

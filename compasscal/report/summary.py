@@ -31,7 +31,9 @@ def _prediction_parts(pred: PredictedHeadingError) -> str:
     parts = ((pred.tilt30_from_parameters if tilted else pred.level_from_parameters, "parameters"),
              (pred.tilt30_from_measured_rotation if tilted else pred.level_from_measured_rotation,
               "gyro-measured mag-to-body rotation"),
+             (pred.tilt30_from_correlation if tilted else pred.level_from_correlation, "residuals' correlation in time"),
              (pred.from_model_misfit, "model misfit"), (pred.from_residual_beyond_noise, "residual beyond the noise"),
+             (pred.from_residual_structure, "residual structure"),
              (pred.from_input_misfit, "the input's own misfit"),
              (pred.from_lag, "magnetometer lag, not removed by the firmware (not limited)"))
     text = [f"{label} {value:.2f} deg" for value, label in parts if value is not None]

@@ -6,26 +6,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from _support.pipeline_helpers import worst_level_heading_error_deg
 from compasscal import run_calibration
 from compasscal.cli.main import main
 from compasscal.core.errors import FitRefused, InputError
-from compasscal.geometry.rotations import R_body_to_ned_from_euler, polar_decomposition
+from compasscal.geometry.rotations import polar_decomposition
 from compasscal.geometry.solvers import safe_inverse
-from compasscal.geometry.heading import tilt_compensated_heading
 from compasscal.pipeline.kinematic import KINEMATIC_ROTATION_CHI2
-from compasscal.simulation.sensor import field_ned, scenario, simulate
+from compasscal.simulation.sensor import scenario, simulate
 
 SCALES = np.diag([1.08, 0.95, 1.02])
-
-
-def worst_level_heading_error_deg(cal, distortion, offset, field_strength=50.0, dip_deg=60.0) -> float:
-    """Worst heading error over 360 deg of level yaw of a calibration of a sensor with this (o, D), noise-free."""
-    yaw = np.radians(np.arange(360.0))
-    zero = np.zeros_like(yaw)
-    b = np.einsum("nji,j->ni", R_body_to_ned_from_euler(yaw, zero, zero), field_ned(field_strength, dip_deg))
-    c = cal.apply(b @ np.asarray(distortion).T + offset)
-    err = tilt_compensated_heading(c, zero, zero).heading_deg - tilt_compensated_heading(b, zero, zero).heading_deg
-    return float(np.max(np.abs((err + 180) % 360 - 180)))
 
 
 def stated_deg(cal) -> float:
