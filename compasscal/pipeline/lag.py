@@ -3,8 +3,9 @@ what it costs heading where the firmware does not remove it (a predicted part of
 
 The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
 EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
-the lag costs heading all the same. On the BROAD trials (9-12 ms late) it was most of the realised error the
-prediction missed (issue 20: broad_30 realised 4.4 deg, predicted 1.4 without it).
+the lag costs heading all the same. On the BROAD trials (9-12 ms late) it is most of the realised error a
+prediction without it misses (tuning set, benchmarks/real/manifest.toml: broad_31 realised 4.36 deg, predicted 1.27
+without it, 3.78 with it; broad_35's magnet phase 4.50, 2.44 without, 3.73 with).
 """
 
 from __future__ import annotations
@@ -33,11 +34,17 @@ LAG_SIGNIFICANCE_SIGMA = 3.0
 #: error of turns that last. It is also the window of the systematic heading error the real-data benchmark scores
 #: (benchmarks/real/scoring.py, SYSTEMATIC_BIN_S); per sample, the BROAD trials' lag part is 2-4x larger
 LAG_AVERAGING_S = 1.0
-#: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame: on
-#: the fast BROAD trials the raw accelerometer's linear acceleration halved the lag part (broad_30: 1.9 deg with
-#: it, 3.4 with the optical attitude's down, 3.5 measured as the difference of the two scorings); the window is
-#: LAG_AVERAGING_S, not tuned
-GRAVITY_WINDOW_S = LAG_AVERAGING_S
+#: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame. Set
+#: on the tuning trials (benchmarks/real/manifest.toml: broad_01, 03, 09, 16, 27, 31, 35, whole, as logged) against
+#: their optical attitude. Its angle to the optical down, median (p90) per trial: raw accelerometer 2.1-11.7 deg
+#: (7.3-114), 1 s 0.3-2.3 (1.1-14), 2 s 0.3-1.4 (0.9-5.7). The lag part it gives, against the heading error the
+#: same measured lag causes with the optical attitude (1-s means; mean |log ratio| over the 7): raw 0.21, 1 s 0.25,
+#: 2 s 0.13, flat to 4 s; the raw accelerometer's linear accelerations halve it where turns are fast (broad_31:
+#: 1.84 raw, 3.69 at 1 s, 3.95 at 2 s, 3.88 with the optical attitude), a 1-s window leaves fast translation in
+#: (broad_16: 1.36 at 1 s, 0.56 at 2 s, 0.55 with the optical attitude). 2 s is the shortest window on the plateau
+#: (a gyro bias turns gravity by bias x window). broad_09 misses at every window (1.0 for 1.97, and 2.85 with the
+#: optical down), so not through the gravity estimate; what else (its turns reach 1200 deg/s) is not measured.
+GRAVITY_WINDOW_S = 2.0
 
 UNMEASURED_THINNED = ("the magnetometer's timing (not measured on a thinned recording, whose rows are irregularly "
                       "spaced: calibrate a section of the recording to measure it)")
