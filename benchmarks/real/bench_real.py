@@ -27,15 +27,21 @@ Scores:
   is not magnetic north). Samples without optical attitude or with |pitch| >= 88 deg are not scored.
 * VN-100 car: heading with the constant static level frame against the VN-100's own yaw (its ~180 deg offset
   removed the same way); the 60/40 split is applied to the circling part.
-* heading RMS and p95 per sample; *realised* = RMS of the 1-s bin means (systematic part); *predicted* = max(level,
-  tilt30) of auto's ``quality.predicted_heading_error_deg``; ratio = realised / predicted.
+* heading RMS and p95 per sample; *realised* = RMS of the 1-s bin means of auto's held-back heading error: the
+  calibration's (systematic) error, the per-sample noise apart -- a heading filter fuses the magnetometer over about
+  a second, and the prediction's lag and structure parts are 1-s figures (``pipeline.lag.LAG_AVERAGING_S``,
+  ``pipeline.prediction.STRUCTURE_WINDOW_S``). Per sample the error is larger (auto's RMS over realised is printed
+  with target (c)). *predicted* = max(level, tilt30) of auto's ``quality.predicted_heading_error_deg``, the
+  predicted part only (the assumed mounting-rotation term apart); ratio = realised / predicted.
 * full-sphere sets without heading truth: held-back dip-angle std (deg) / field scatter (%); the targets use the dip
   std where an accelerometer exists, else the field scatter as an angle (100 % = 1 rad).
 * attached-magnet trials (33, 35): the magnet phase is found from the data; the 60/40 protocol is repeated inside it.
 
 Targets (issue 20, per set, headline scoring): (a) auto calibrates wherever the plain ellipsoid's heading RMS < 5 deg;
 (b) auto <= the best peer or baseline + 0.1 deg; (c) realised <= 2x predicted on >= 80 % of the recordings with
-heading truth where auto calibrates, never > 5x.
+heading truth where auto calibrates, never > 5x: a prediction of the calibration error, sample noise apart. The
+other side is printed beside it, not a target: how many over-predict by more than 2x (realised < predicted / 2,
+"pass (over)" in the (c) column), which passes (c) but tells a user less than it could.
 """
 
 from __future__ import annotations
@@ -70,6 +76,8 @@ MAGNET_REST_S = 10.0
 PLAIN_OK_DEG = 5.0
 TOLERANCE_DEG = 0.1
 RATIO_OK, RATIO_SHARE, RATIO_NEVER = 2.0, 0.8, 5.0
+#: the other side, reported, not a target: realised below predicted / RATIO_OK over-predicts
+RATIO_OVER = 1.0 / RATIO_OK
 CAR_TURN_START_DEG = 45.0
 QUICK = ("broad_02", "broad_09", "broad_33 magnet phase", "vn100 car", "ckexplorer")
 
@@ -229,6 +237,13 @@ def short_reason(text: str) -> str:
     return "refused"
 
 
+def ratio_cell(ratio: float) -> str:
+    """Target (c) for one recording, and its other side: "pass (over)" where realised < predicted / 2."""
+    if not np.isfinite(ratio):
+        return "n/a"
+    return flag(ratio <= RATIO_OK) + (" (over)" if ratio < RATIO_OVER else "")
+
+
 def cell(r: dict, m: str, key: str = "scores") -> str:
     c, sc, cals = r["case"], r[key], r["cals"]
     if m not in cals:
@@ -250,13 +265,13 @@ def table(results: list[dict], key: str) -> list[str]:
         c, sc, auto = r["case"], r[key], r["cals"]["auto"]
         a_desc = auto.model if isinstance(auto, Calibration) else short_reason(auto)
         s = sc.get("auto", {})
-        ratio_ok = None if not np.isfinite(r["ratio"]) else r["ratio"] <= RATIO_OK
+        ratio_flag = ratio_cell(r["ratio"])
         cost = (f"{fmt(r.get('lag_cost_measured', np.nan))} ({fmt(r['lag_cost'])})" if c.kind != "scatter"
                 else "-")
         L.append(f"| {c.name} | {a_desc} | " + " | ".join(cell(r, m, key) for m in cols)
                  + f" | {r['best_peer'] or '-'} | {fmt(r['lag_ms'], 1)} | {cost} | {fmt(s.get('p95'))} | "
                  f"{fmt(s.get('realised'))} | {fmt(r['pred'])} | {fmt(r['ratio'], 1)} | {flag(r['a'])} | "
-                 f"{flag(r['b'])} | {flag(ratio_ok)} |")
+                 f"{flag(r['b'])} | {ratio_flag} |")
     return L
 
 
@@ -272,7 +287,22 @@ def verdict(results: list[dict]) -> str:
             "where auto calibrates" + (f" (misses: {'; '.join(misses)})" if misses else "")
             + f"; (c) realised <= {RATIO_OK:g}x predicted on {n_ok} of {len(ratios)} "
             f"({100 * n_ok / max(len(ratios), 1):.0f} %, target >= {100 * RATIO_SHARE:.0f} %), above "
-            f"{RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)} (target 0).")
+            f"{RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)} (target 0)" + ratio_sides(results, ratios) + ".")
+
+
+def ratio_sides(results: list[dict], ratios: list[float]) -> str:
+    """Target (c)'s other side and its definition: over-predictions (realised < predicted / 2), the ratios' range,
+    and how much larger than realised (1-s means) auto's per-sample RMS is."""
+    if not ratios:
+        return ""
+    over = [r["case"].name for r in results if np.isfinite(r["ratio"]) and r["ratio"] < RATIO_OVER]
+    sample = [r["scores"]["auto"]["rms"] / r["scores"]["auto"]["realised"] for r in results
+              if np.isfinite(r["ratio"]) and r["scores"]["auto"]["realised"] > 0]
+    return (f"; realised < predicted / {RATIO_OK:g} (over-predicted) on {len(over)} of {len(ratios)}"
+            + (f" ({', '.join(over)})" if over else "")
+            + f"; ratio {min(ratios):.2f}-{max(ratios):.2f}"
+            + (f"; realised is the RMS of 1-s means (the calibration's error, sample noise apart): auto's per-sample "
+               f"RMS is {min(sample):.1f}-{max(sample):.1f}x it" if sample else ""))
 
 
 def notes(results: list[dict]) -> list[str]:
@@ -304,7 +334,10 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
          f"Generated by `python benchmarks/real/bench_real.py{' --quick' if quick else ''}` in {elapsed:.0f} s "
          "(machine under load); protocol and definitions in the script's docstring. Fit on the first 60 %, scored "
          "on the last 40 %, every method the same way. Heading RMS (deg) per sample, offset to the reference "
-         "removed per method; full-sphere sets: held-back dip-angle std (deg) / field scatter (%). *lag cost*: "
+         "removed per method; full-sphere sets: held-back dip-angle std (deg) / field scatter (%). *realised* (target "
+         "(c)): RMS of auto's 1-s means of that error, the calibration's error with the sample noise apart; "
+         "*predicted*: the prediction of that error (its predicted part, nothing assumed); (c) \"pass (over)\": "
+         "realised < predicted / 2. *lag cost*: "
          "what the unexported lag costs, auto's headline heading RMS minus its lag-removed RMS (the best peer's "
          "where auto refuses); in brackets the heading rate x lag (RMS over the held-back part), which leaves out "
          "what the tilt rates add through the vertical field. The lag-removed scores resample the magnetometer by "

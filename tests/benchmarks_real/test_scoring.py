@@ -74,3 +74,15 @@ def test_same_lag_for_every_method_in_the_second_scoring():
     t = np.arange(0, 1, 0.01)
     mag = np.column_stack([t, 2 * t, -t])
     np.testing.assert_allclose(S.delayed(t, mag, -0.02)[:-2], mag[2:], atol=1e-12)
+
+
+def test_target_c_reports_both_sides_of_the_ratio():
+    """(c) passes at realised <= 2x predicted; below predicted / 2 it passes too but is marked an over-prediction,
+    and the verdict counts those and states what realised is (1-s means against the per-sample RMS)."""
+    import bench_real as B
+    assert [B.ratio_cell(x) for x in (0.4, 1.0, 2.5, float("nan"))] == ["pass (over)", "pass", "**FAIL**", "n/a"]
+    case = B.Case("x", "optical", None, None)
+    results = [{"case": case, "ratio": ratio, "scores": {"auto": {"rms": 2.0 * realised, "realised": realised}}}
+               for ratio, realised in ((0.4, 1.0), (1.0, 1.5), (1.9, 0.5))]
+    text = B.ratio_sides(results, [r["ratio"] for r in results])
+    assert "over-predicted) on 1 of 3 (x)" in text and "ratio 0.40-1.90" in text and "2.0-2.0x" in text
