@@ -185,6 +185,19 @@ def measured_misfit_deg(pred: dict) -> float:
     return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure"))
 
 
+def unsupported_rotation(rotation_check: dict) -> list[str]:
+    """What a full-accel fit asked for by name cannot predict where its rotation is not supported
+    (``rotation.rotation_supported``): its covariance takes the rotation as determined, and on the tuning trials
+    broad_09 and broad_31, where it is not observable, the fit applied 24 and 90 deg and realised 22 and 31 deg of
+    heading error for a predicted 3.0 and 2.1."""
+    if not rotation_check or rotation_check.get("supported", True):
+        return []
+    observable = rotation_check.get("observability", {}).get("rotation_observable", True)
+    why = "not observable from these attitudes" if not observable else "not validated on held-back samples"
+    return [f"the error of the magnetometer-to-accelerometer rotation full-accel applies ({why}; --model full "
+            "leaves it out)"]
+
+
 def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
                         frame: str, lag_part_deg: float | None, unpredicted: list[str],
                         input_misfit_deg: float | None = None, *, misfit: dict | None = None,
@@ -253,4 +266,4 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
            "MISFIT_STRETCHES", "newey_west_block", "score_meat", "correlation_factor", "structure_misfit_deg",
            "recording_misfit",
-           "measured_misfit_deg",            "complete_prediction"]
+           "measured_misfit_deg", "unsupported_rotation", "complete_prediction"]

@@ -346,7 +346,7 @@ def _unseen_by_model(p: _Pass) -> list[str]:
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
         return [f"the {unseen} the {p.chosen} model leaves out (no richer fit is determined by these data to "
                 "measure them)"]
-    return []
+    return prediction.unsupported_rotation(p.rotation_check) if p.chosen == "full-accel" else []
 
 
 def _check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:

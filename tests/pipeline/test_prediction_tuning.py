@@ -1,6 +1,7 @@
-"""The lag part's gravity estimate (pipeline.lag.GRAVITY_WINDOW_S) pinned on two tuning trials
-(benchmarks/real/manifest.toml) against their optical attitude: the heading error a measured magnetometer lag
-causes, as the lag part states it, against the same lag's heading error with the optical attitude."""
+"""Rules of the prediction pinned on tuning trials (benchmarks/real/manifest.toml): the lag part's gravity estimate
+(pipeline.lag.GRAVITY_WINDOW_S) against the optical attitude -- the heading error a measured magnetometer lag causes,
+as the lag part states it, against the same lag's heading error with the optical attitude -- and a full-accel
+rotation the data do not support named as unpredicted."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 from _support.shared_data import shared_data
 
-from compasscal import read_recording
+from compasscal import read_recording, run_calibration
 from compasscal.data.axes import remap
 from compasscal.estimators.timing import kinematic_lag_s
 from compasscal.geometry.heading import heading_from_rotation
@@ -25,9 +26,13 @@ from realdata import body_to_ned  # noqa: E402
 TRIALS = ("broad/broad_16_undisturbed_fast_translation_B.csv", "broad/broad_31_disturbed_stationary_magnet_D.csv")
 
 
+def _read(path: Path):
+    return remap(read_recording(path, units="uT"), "flu")
+
+
 def _figures(relative: str) -> dict:
     path = shared_data(f"real/{relative}")
-    rec = remap(read_recording(path, units="uT"), "flu")
+    rec = _read(path)
     ref = np.genfromtxt(path.with_suffix(".ref.csv"), delimiter=",", names=True)
     R = body_to_ned(np.column_stack([ref["qw"], ref["qx"], ref["qy"], ref["qz"]]))
     t, b = rec.t_s, rec.mag       # as logged: BROAD is calibrated by its maker
@@ -71,3 +76,18 @@ def test_the_gravity_estimate_states_the_lag_part_the_optical_attitude_measures(
     # the alternatives it was chosen over miss by more on one of the two trials each
     assert max(abs(f["raw"] / f["truth"] - 1.0) for f in figures) > tolerance
     assert max(abs(f["1s"] / f["truth"] - 1.0) for f in figures) > tolerance
+
+
+def test_a_full_accel_rotation_the_data_do_not_support_is_named_unpredicted():
+    # broad_31's fitting part (the first 60 %, as the benchmark fits it): its gravity directions span too little
+    # for the rotation, and full-accel asked for by name applies a large one where the optical truth of the BROAD
+    # trials shows 0.8-2.2 deg; its covariance takes the rotation as determined, so the figure cannot cover it
+    rec = _read(shared_data(f"real/{TRIALS[1]}"))
+    rows = np.arange(len(rec)) < round(0.6 * len(rec))
+    cal = run_calibration(rec.select(rows), model="full-accel", max_heading_error_deg=90.0).calibration
+    q = cal.quality
+    assert not q.rotation_check["observability"]["rotation_observable"] and not q.rotation_check["supported"]
+    assert q.rotation_deg > 10.0 > 2.2 and q.prediction.worst < q.rotation_deg
+    named = [u for u in q.prediction.unpredicted if "rotation full-accel applies" in u]
+    assert named and "not observable" in named[0]
+    assert any("leaves out" in w and "rotation full-accel applies" in w for w in cal.warnings)
