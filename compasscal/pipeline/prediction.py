@@ -6,12 +6,15 @@ On real recordings the parameter covariance alone predicted 2-13x less than the 
 
 * the magnetometer's time lag, which the fit compensates but no ArduPilot parameter carries: what it costs at the
   recording's rates (``pipeline.lag``), predicted but not judged by the refusal threshold;
-* a simpler model's misfit (added by ``judge.add_model_misfit``); correlated residuals widen the covariance
-  already (``judge.judge``);
+* what the calibration leaves in the field: the radial residual's 1-s window means beyond its noise
+  (``structure_misfit_deg``), or a simpler model's misfit (``judge.add_model_misfit``), the larger once;
+* the residuals' correlation in time, which leaves fewer independent samples than readings: the covariance widened
+  per attitude by a Newey-West block sandwich (``score_meat``; ``judge.judge``'s lag-1 figure is part of it);
 * for the input returned as it stands (``identity``): its own held-back misfit.
 
 These are the *predicted* heading error (``level`` / ``tilt30``), all measured on the recording, and the refusal
-threshold (--max-heading-error) applies to the whole of it but the lag part (``quality.judged_heading_error_deg``). What the recording cannot tell is kept apart:
+threshold (--max-heading-error) applies to the whole of it but the lag part (``quality.judged_heading_error_deg``).
+What the recording cannot tell is kept apart:
 
 * the unknown magnetometer-to-body rotation of a sensor-frame (magnetometer-only) fit: a prior of
   MISALIGNMENT_PRIOR_DEG per axis, propagated per attitude like the parameter covariance (dW = [e_k]x W), is
