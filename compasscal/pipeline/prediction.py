@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 
 from ..data.recording import Recording
+from ..estimators.base import FitResult
 from ..quality import figures as quality
 from ..geometry.rotations import skew
 from ..core.limits import DEFAULT_DIP_DEG
@@ -183,6 +184,17 @@ def recording_misfit(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarra
     return structure_misfit_deg(field, t, field_strength, DEFAULT_DIP_DEG if dip_deg is None else dip_deg)
 
 
+def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: float | None
+                   ) -> tuple[dict | None, tuple[np.ndarray, np.ndarray, int] | None]:
+    """(``recording_misfit``, ``score_meat``) of a fit with a covariance: what the calibration leaves in the field
+    (not for the input returned as it stands, which carries its own held-back misfit) and how correlated its
+    residuals are in time; (None, None) without a covariance."""
+    if fit.covariance is None:
+        return None, None
+    misfit = None if identity else recording_misfit(rec, fit.calibrated, fit.field_strength, dip_deg)
+    return misfit, score_meat(rec.mag, fit.offset, fit.matrix, fit.field_strength)
+
+
 def measured_misfit_deg(pred: dict) -> float:
     """The misfit part a prediction carries: the largest of its measures of what the calibration leaves."""
     return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure"))
@@ -269,4 +281,4 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
            "MISFIT_STRETCHES", "newey_west_block", "score_meat", "correlation_factor", "structure_misfit_deg",
            "recording_misfit",
-           "measured_misfit_deg", "unsupported_rotation", "complete_prediction"]
+           "measured_parts", "measured_misfit_deg", "unsupported_rotation", "complete_prediction"]

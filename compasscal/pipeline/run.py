@@ -29,9 +29,8 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import choice, lag
+from . import choice, lag, prediction
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
-from . import prediction
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
@@ -430,13 +429,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     delta = None
     if name == "identity":
         delta = math.degrees(math.sqrt(2.0) * q["identity_check"]["scatter_identity_pct"] / 100.0)
-    misfit, meat = None, None
-    if fit.covariance is not None:
-        # what the calibration leaves in the field, and how correlated its residuals are in time
-        if name != "identity":   # the input as it stands carries its own held-back misfit (delta)
-            misfit = prediction.recording_misfit(rec, fit.calibrated, fit.field_strength,
-                                                 (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
-        meat = prediction.score_meat(rec.mag, fit.offset, fit.matrix, fit.field_strength)
+    misfit, meat = prediction.measured_parts(rec, fit, name == "identity",
+                                             (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
     q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
                                                            fit.covariance, fit.field_strength, frame, lag_deg,
                                                            unpredicted, delta, misfit=misfit, meat=meat,
