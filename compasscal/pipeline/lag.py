@@ -5,7 +5,7 @@ The fit is compensated, the vehicle is not: no exported parameter carries a lag 
 EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
 the lag costs heading all the same. On the BROAD trials (9-12 ms late) it is most of the realised error a
 prediction without it misses (tuning set, benchmarks/real/manifest.toml: broad_31 realised 4.36 deg, predicted 1.27
-without it, 3.78 with it; broad_35's magnet phase 4.50, 2.44 without, 3.73 with).
+without it, 3.78 with it; broad_35's magnet phase 4.37, 2.31 without, 3.64 with).
 """
 
 from __future__ import annotations
