@@ -138,8 +138,12 @@ _FULL_MISS = pytest.mark.xfail(strict=True, reason="measured miss (issue 20): wi
                                "deg, the held-out smoothed RMS 1.9-2.4 (> 1.25x)")
 
 
-@pytest.mark.parametrize("trial", ["tuning_analysis", "analysis"])   # the rule; the judging trial's regression check
-@pytest.mark.parametrize("cal", ["product auto", pytest.param("product full, use_accel=False", marks=_FULL_MISS)])
+# the rule on the tuning trial; the judging trial's regression check. The full fit's miss stands on the tuning
+# trial; on the judging one the measured structure and correlation parts (pipeline.prediction) now cover it
+@pytest.mark.parametrize("trial, cal", [("tuning_analysis", "product auto"), ("analysis", "product auto"),
+                                        pytest.param("tuning_analysis", "product full, use_accel=False",
+                                                     marks=_FULL_MISS),
+                                        ("analysis", "product full, use_accel=False")])
 def test_held_out_heading_vs_mocap_within_budget(request, trial, cal):
     analysis = request.getfixturevalue(trial)
     row = _row(analysis, cal, MOCAP)

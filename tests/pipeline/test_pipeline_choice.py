@@ -118,6 +118,8 @@ def test_on_the_tuning_trials_the_identity_threshold_keeps_the_input_where_its_h
     assert check["keep_input"] == keep == (cal.model == "identity")
     assert (check["heading_gain"] > IDENTITY_HEADING_MIN_GAIN) != keep
     chosen = cal.quality["model_choice"]["chosen"]
-    weighed = cal if not keep else run_calibration(case.fit, model=chosen).calibration
+    # the weighed fit's heading, whatever its own prediction (broad_01's sphere fit states 4.9 deg of residual
+    # structure for 2.05 realised, and the default limit refuses it)
+    weighed = cal if not keep else run_calibration(case.fit, model=chosen, max_heading_error_deg=90.0).calibration
     fitted, logged = (scoring.score(case, c)["rms"] for c in (weighed, scoring.identity(case.fit)))
     assert (logged < fitted) == keep, (chosen, fitted, logged)
