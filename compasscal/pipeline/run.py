@@ -29,17 +29,13 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import choice, lag, prediction
+from . import choice, lag, prediction, samples
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
-#: usable samples each model needs (NXP AN4246 recommends 40-50 / 100 / 150 for 4 / 7 / 10 parameters)
-MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel": 150}
-#: auto, with too few samples to offer the full model, still fits it as a reference for what a simpler model leaves
-#: out (its residual beyond the full fit's is the misfit, ``judge.add_model_misfit``): 3 samples per parameter.
-#: Without it a 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg (issue 22)
-MIN_REFERENCE_SAMPLES = 30
+#: usable samples each model needs: its parameters and enough residual dof to estimate the noise (pipeline.samples)
+MIN_SAMPLES = samples.MIN_SAMPLES
 #: coverage the magnetometer-only ellipsoid models need (share of the ~100 equal-area cells)
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
 MODELS = ("auto",) + estimators.MODEL_NAMES
@@ -148,7 +144,7 @@ def _turn_only_hint(recording: Recording) -> str:
 
 def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: quality.Coverage,
              recording: Recording | None = None) -> FitRefused:
-    missing = cov.missing_attitudes or cov.missing_field_regions
+    missing = samples.named_missing(cov)
     hint = f" (missing: {', '.join(missing)})" if missing else ""
     first = order[0]
     if model != "auto" and first in verdicts:
@@ -175,7 +171,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         notes.append(f"only {int(static.sum())} quasi-static accelerometer samples (need {MIN_STATIC_SAMPLES}): "
                      "the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
-    require_samples(rec, MIN_SAMPLES[smallest], smallest)
+    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
     yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
@@ -194,21 +190,18 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         candidates[name] = _fit(name, rec, static, field_strength, stage(k))
         verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
     references: dict[str, tuple[FitResult, Verdict]] = {}
-    if "full" not in candidates and model in ("auto", "minmax", "sphere", "axis") and \
-            len(rec) >= (MIN_REFERENCE_SAMPLES if model == "auto" else MIN_SAMPLES["full"]):
-        # a simpler model asked for is still measured against the full one: what it leaves out costs heading
+    if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
+        # a simpler model asked for is still measured against the full one: what it leaves out costs heading (a
+        # 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg, issue 22). auto offers the
+        # full model itself from MIN_SAMPLES["full"] on (pipeline.samples), so it needs no reference fit
         ref = _fit("full", rec, static, field_strength, None)
         references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
     add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
-    if model == "auto" and "full" in references:   # the richer model exists, but needs more samples to be offered
-        for v in verdicts.values():
-            v.problems[:] = [p.replace("use a richer --model (if there is one)",
-                                       f"record at least {MIN_SAMPLES['full']} samples for the full model")
-                             for p in v.problems]
     cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
     for name in candidates:
-        if cov_field.field_fraction < MIN_COVERAGE[name]:
-            verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below "
+        if covered < MIN_COVERAGE[name]:
+            verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
