@@ -29,7 +29,7 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import choice, lag, samples
+from . import choice, lag, prediction, samples
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
@@ -342,7 +342,7 @@ def _unseen_by_model(p: _Pass) -> list[str]:
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
         return [f"the {unseen} the {p.chosen} model leaves out (no richer fit is determined by these data to "
                 "measure them)"]
-    return []
+    return prediction.unsupported_rotation(p.rotation_check) if p.chosen == "full-accel" else []
 
 
 def _check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
@@ -354,8 +354,8 @@ def _check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
     parts = ", ".join(f"{label} {pred[k]:.2f}" for k, label in (
         ("level_from_parameters", "parameters"), ("from_input_misfit", "input's own misfit"),
         ("level_from_measured_rotation", "gyro-measured rotation"),
-        ("from_residual_beyond_noise", "residual beyond the noise"),
-        ("from_model_misfit", "model misfit")) if pred.get(k))
+        ("level_from_correlation", "correlated residuals"), ("from_residual_beyond_noise", "residual beyond the noise"),
+        ("from_model_misfit", "model misfit"), ("from_residual_structure", "residual structure")) if pred.get(k))
     lag = f"; the lag's {pred['from_lag']:.2f} deg comes on top, not judged" if pred.get("from_lag") else ""
     raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
                      f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}; {MORE_DATA}, or raise "
@@ -422,9 +422,12 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     delta = None
     if name == "identity":
         delta = math.degrees(math.sqrt(2.0) * q["identity_check"]["scatter_identity_pct"] / 100.0)
+    misfit, meat = prediction.measured_parts(rec, fit, name == "identity",
+                                             (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
     q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
                                                            fit.covariance, fit.field_strength, frame, lag_deg,
-                                                           unpredicted, delta)
+                                                           unpredicted, delta, misfit=misfit, meat=meat,
+                                                           inflation_applied=q.get("covariance_inflation", 1.0))
     pred = q["predicted_heading_error_deg"]
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
@@ -436,8 +439,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if q.get("kinematic_rotation", {}).get("apply"):
         # the part of the (rotated fit's) covariance that is the gyro-measured rotation's uncertainty
         for key in ("level", "tilt30"):
-            rest = sum((pred.get(k) or 0.0) ** 2 for k in (f"{key}_from_parameters", "from_model_misfit", "from_lag",
-                                                            "from_residual_beyond_noise"))
+            rest = prediction.measured_misfit_deg(pred) ** 2 + sum((pred.get(k) or 0.0) ** 2 for k in (
+                f"{key}_from_parameters", f"{key}_from_correlation", "from_lag", "from_residual_beyond_noise"))
             pred[f"{key}_from_measured_rotation"] = math.sqrt(max(pred[key] ** 2 - rest, 0.0))
     _check_stated(pred, max_heading_error_deg, name)
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)

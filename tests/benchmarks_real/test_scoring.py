@@ -121,3 +121,15 @@ def test_default_export_keeps_the_nearest_orientation_and_refuses_a_costly_loss(
                                atol=1e-12)
     refused = S.as_default_export(cal_turned(3.0))   # 3 deg of yaw is 3 deg of heading
     assert isinstance(refused, str) and "rotation loss" in refused
+
+
+def test_target_c_reports_both_sides_of_the_ratio():
+    """(c) passes at realised <= 2x predicted; below predicted / 2 it passes too but is marked an over-prediction,
+    and the verdict counts those and states what realised is (1-s means against the per-sample RMS)."""
+    import bench_real as B
+    assert [B.ratio_cell(x) for x in (0.4, 1.0, 2.5, float("nan"))] == ["pass (over)", "pass", "**FAIL**", "n/a"]
+    case = B.Case("x", "optical", None, None)
+    results = [{"case": case, "ratio": ratio, "scores": {"auto": {"rms": 2.0 * realised, "realised": realised}}}
+               for ratio, realised in ((0.4, 1.0), (1.0, 1.5), (1.9, 0.5))]
+    text = B.ratio_sides(results, [r["ratio"] for r in results])
+    assert "over-predicted) on 1 of 3 (x)" in text and "ratio 0.40-1.90" in text and "2.0-2.0x" in text
