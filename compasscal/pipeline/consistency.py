@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from .represent import scaled_dof
+
 #: largest field scatter (relative RMS of |b| - F) and dip-angle scatter (rad) a fit may leave: 0.1, i.e. 10 % of
 #: the field or 5.7 deg. Argument: a magnetometer's white noise is below ~1 % of Earth's field (datasheets: 0.2-0.5
 #: uT against 25-65 uT; 16-bit quantisation far below), and the real recordings in ../shared/data that calibrate
@@ -48,14 +50,67 @@ MIN_DIP_SAMPLES = 100
 _MAD_TO_STD = 1.4826
 
 
+def _upper_gamma_q(a: float, x: float) -> float:
+    """Regularised upper incomplete gamma Q(a, x): the series of P below x = a + 1, Lentz's continued fraction of Q
+    above (Numerical Recipes 6.2), to ~1e-15 relative."""
+    if x <= 0.0:
+        return 1.0
+    log_prefactor = -x + a * math.log(x) - math.lgamma(a)
+    if x < a + 1.0:
+        term = total = 1.0 / a
+        k = a
+        while abs(term) > abs(total) * 1e-16:
+            k += 1.0
+            term *= x / k
+            total += term
+        return 1.0 - total * math.exp(log_prefactor)
+    tiny = 1e-300
+    b = x + 1.0 - a
+    c, d = 1.0 / tiny, 1.0 / b
+    h = d
+    i = 0
+    while True:
+        i += 1
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-16 or i > 100_000:
+            break
+    return math.exp(log_prefactor) * h
+
+
 def chi2_upper_quantile(alpha: float, dof: float) -> float:
-    """x with P(chi2_dof > x) = alpha, i.e. scipy's ``chi2.isf(alpha, dof)``.
+    """x with P(chi2_dof > x) = alpha, i.e. scipy's ``chi2.isf(alpha, dof)`` (to ~1e-12 relative).
 
-    Through ``scipy.special.gammainccinv`` (chi2 upper tail = Q(dof / 2, x / 2)) so that calibrate does not import
-    scipy.stats (~1 s of start-up, issue 23); scipy.special costs about a tenth of that."""
-    from scipy.special import gammainccinv
+    By hand (Newton's method on log Q(dof / 2, x / 2), started from Wilson-Hilferty) so that calibrate imports no
+    scipy at all: scipy.special alone cost 1.2 s of CPU at start-up with scipy 1.17 (issue 23)."""
+    from statistics import NormalDist
 
-    return float(2.0 * gammainccinv(0.5 * float(dof), float(alpha)))
+    a = 0.5 * float(dof)
+    z = NormalDist().inv_cdf(1.0 - float(alpha))
+    h = 2.0 / (9.0 * float(dof))
+    x = max(float(dof) * (1.0 - h + z * math.sqrt(h)) ** 3, 1e-3) / 2.0   # gamma(a) scale: chi2 / 2
+    log_alpha = math.log(alpha)
+    last = math.inf
+    for _ in range(100):
+        q = _upper_gamma_q(a, x)
+        if not q > 0.0:
+            x *= 0.5
+            continue
+        density = math.exp(-x + (a - 1.0) * math.log(x) - math.lgamma(a))
+        step = (math.log(q) - log_alpha) * q / density     # d log Q / dx = -density / Q
+        x_new = x + step
+        x = x_new if x_new > 0 else 0.5 * x
+        if abs(step) <= 1e-14 * x or (abs(step) >= 0.5 * last and abs(step) <= 1e-11 * x):
+            break   # converged, or down to rounding (Q's own ~1e-15 relative error)
+        last = abs(step)
+    return 2.0 * x
 
 
 def _median_1d(a: np.ndarray) -> float:
@@ -111,11 +166,13 @@ def dip_angles_rad(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
 
 
 def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: float, inflation: float,
-                accel_static: np.ndarray | None) -> dict:
+                accel_static: np.ndarray | None, n_total: int | None = None) -> dict:
     """The consistency figures of one fit: field and dip scatter against MODEL_MISFIT_LIMIT_RAD, the residual
     against the noise floor. ``field_body`` = the calibrated samples in time order, ``residual`` = |b| - F,
     ``inflation`` = the variance inflation of correlated residuals ((1 + rho) / (1 - rho)), ``accel_static`` = the
-    accelerometer on the same rows with NaN where a sample is not quasi-static (or None)."""
+    accelerometer on the same rows with NaN where a sample is not quasi-static (or None), ``n_total`` = the samples
+    the rows represent where they are a representative sample of a longer recording (the residual test counts
+    them; ``pipeline.represent``)."""
     out: dict = {"model_misfit_limit_rad": MODEL_MISFIT_LIMIT_RAD}
     r = residual[np.isfinite(residual)]
     if r.size == 0 or not field_strength > 0:
@@ -127,7 +184,7 @@ def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: fl
     if math.isfinite(sigma) and sigma > 0:
         # radial residual of isotropic white noise: variance sigma^2 per sample; correlated residuals carry fewer
         # independent samples, N / inflation
-        dof = max(r.size / max(inflation, 1.0), 1.0)
+        dof = max(scaled_dof(r.size, n_total) / max(inflation, 1.0), 1.0)
         ratio = (rms / sigma) ** 2
         limit = chi2_upper_quantile(RESIDUAL_TEST_ALPHA, dof) / dof
         excess = math.sqrt(max(rms * rms - sigma * sigma, 0.0)) / field_strength

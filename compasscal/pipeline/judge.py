@@ -13,6 +13,7 @@ from ..estimators.base import FitResult
 from ..data.recording import Recording
 from ..core.units import unit_to_ut
 from .consistency import check_model, model_problems
+from .represent import covariance_scale, scaled_dof
 
 #: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, the whole predicted
 #: figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
@@ -58,8 +59,13 @@ def sound(verdict: Verdict) -> bool:
     return q.get("condition_number", np.inf) <= MAX_CONDITION_NUMBER and q.get("determinant", -1) > 0
 
 
-def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: np.ndarray | None = None) -> Verdict:
+def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: np.ndarray | None = None,
+          n_total: int | None = None) -> Verdict:
     """Reasons to refuse this fit (empty when it is usable), and its quality figures.
+
+    ``n_total``: where ``rec`` is a representative sample of a longer recording (``pipeline.represent``), the
+    samples the figures are stated for: a covariance fitted on fewer is scaled to them, BIC and the residual test
+    count them.
 
     The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
     (a field that is not uniform where the sensor moved, slow drifts) carry less information: with lag-1
@@ -81,13 +87,14 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["residual_lag1_autocorrelation"] = rho
     inflation = max(1.0, (1.0 + rho) / (1.0 - rho))
     q["covariance_inflation"] = inflation
-    if fit.covariance is not None and inflation > 1.0:
-        fit.covariance = fit.covariance * inflation  # the Calibration hands out this, honest, covariance
+    scale = covariance_scale(fit.n_samples, n_total)
+    if fit.covariance is not None and inflation * scale != 1.0:
+        fit.covariance = fit.covariance * (inflation * scale)  # the Calibration hands out this, honest, covariance
     accel_static = None
     if static is not None and rec.accel_mps2 is not None:
         accel_static = np.where(static[:, None], rec.accel_mps2, np.nan)
     # whatever the covariance says: a fit whose samples are no steady field is refused (pipeline.consistency)
-    q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static)
+    q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static, n_total)
     problems += model_problems(q["model_check"])
     dip = fit.dip_deg
     if dip is None and static is not None and static.sum() >= MIN_STATIC_SAMPLES and rec.accel_mps2 is not None:
@@ -110,7 +117,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         if worst > max_heading_error_deg:
             problems.append(f"{_IMPRECISE}: predicted heading error {worst:.3g} deg > "
                             f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
-    q["bic"] = bic(residual, fit.n_params)
+    q["bic"] = bic(residual, fit.n_params, n_total)
     return Verdict(problems, q)
 
 
@@ -131,13 +138,15 @@ def lag1_autocorrelation(residual: np.ndarray) -> float:
     return float(min(max(rho, -1.0), MAX_AUTOCORRELATION))
 
 
-def bic(residual: np.ndarray, n_params: int) -> float:
-    """Bayesian information criterion of the radial residual (Gaussian), for choosing among models."""
-    n = residual.size
+def bic(residual: np.ndarray, n_params: int, n_total: int | None = None) -> float:
+    """Bayesian information criterion of the radial residual (Gaussian), for choosing among models; for
+    ``n_total`` samples where ``residual`` is a representative sample of them (its mean square stands for theirs)."""
+    m = residual.size
     rss = float(np.sum(residual * residual))
-    if rss <= 0 or n == 0:
+    if rss <= 0 or m == 0:
         return float("-inf")
-    return n * math.log(rss / n) + n_params * math.log(n)
+    n = scaled_dof(m, n_total)
+    return n * math.log(rss / m) + n_params * math.log(n)
 
 
 def _reference_ok(verdict: Verdict) -> bool:

@@ -13,7 +13,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from ..core.limits import DEFAULT_DIP_DEG
 from ..data.recording import Recording
@@ -152,6 +151,8 @@ def down_in_body(accel_mps2: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray
     a_fixed = _rotate(C, np.nan_to_num(np.asarray(accel_mps2, dtype=np.float64)))
     step = float(np.median(dt[1:])) if dt.size > 1 else window_s
     n = max(1, int(round(window_s / max(step, 1e-12))))
+    from scipy.ndimage import uniform_filter1d   # here: scipy.ndimage is ~0.5 s of every calibrate's start-up
+
     mean = uniform_filter1d(a_fixed, size=n, axis=0, mode="nearest")
     down = -_rotate(C * np.array([1.0, -1.0, -1.0, -1.0]), mean)   # C^T: the conjugate
     with np.errstate(invalid="ignore", divide="ignore"):

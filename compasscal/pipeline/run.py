@@ -27,9 +27,11 @@ from .attitudes import is_yaw_only
 from .consistency import RESIDUAL_IN_PREDICTION_RATIO, misfit_warning
 from . import kinematic
 from .identity import identity_check
+from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
 from . import choice, lag
+from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
@@ -73,38 +75,6 @@ class _Pass:
     chosen: str
     choice: choice.Choice
     usable: list[str]
-
-
-def _check_field_strength(value: float, units: str) -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise InputError(f"--field-strength must be a positive number in the recording's units, not {value}")
-    value_ut = field_ut(value, units)
-    if value_ut is not None and not EARTH_FIELD_UT[0] <= value_ut <= EARTH_FIELD_UT[1]:
-        shown = f"{value:g} {units}" if units == "uT" else f"{value:g} {units} is {value_ut:.4g} uT,"
-        raise InputError(f"--field-strength {shown} outside Earth's "
-                         f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT: check the value and --units")
-
-
-#: magnitudes of readings the fits can handle in any unit: their 4th powers (moments of the algebraic fits) must stay
-#: far inside float64's range (1e-308 .. 1e308); no magnetometer unit in use puts Earth's field outside 1e-30..1e30
-#: (tesla: 5e-5, nT: 5e4, raw counts: 1e2-1e4)
-READING_MAGNITUDE_RANGE = (1e-30, 1e30)
-
-
-def _check_magnitude(recording: Recording) -> None:
-    """A unit problem, not a geometry one: readings whose size no unit explains (1e-300, 1e+200) are refused before
-    the fits underflow or overflow."""
-    # the largest component, not the norm: squaring 1e-300 underflows to 0
-    norm = np.max(np.abs(np.where(np.isfinite(recording.mag), recording.mag, 0.0)), axis=1)
-    norm = norm[norm > 0]
-    if norm.size == 0:
-        return  # all zero or missing: clean() says what is wrong with them
-    size = float(np.median(norm))
-    lo, hi = READING_MAGNITUDE_RANGE
-    if not lo <= size <= hi:
-        raise InputError(f"the magnetometer readings have a median magnitude of {size:.3g} {recording.units}: no "
-                         f"unit puts Earth's field there (outside {lo:g}-{hi:g}); this is a unit or scaling problem in "
-                         "the input: rescale the columns to uT, gauss or raw counts and give --units")
 
 
 def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float | None, progress,
@@ -165,7 +135,7 @@ def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: qu
 
 
 def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
-              max_heading_error_deg: float, progress) -> _Pass:
+              max_heading_error_deg: float, progress, represent: bool = True) -> _Pass:
     cleaned = clean(recording)
     rec = cleaned.recording
     notes = list(cleaned.notes)
@@ -176,14 +146,18 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                      "the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
     require_samples(rec, MIN_SAMPLES[smallest], smallest)
-    yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
+    # a long recording: everything that decides runs on a representative sample (pipeline.represent)
+    rows = represented.representative_rows(len(rec)) if represent else None
+    n_total = None if rows is None else len(rec)
+    judged, judged_static = (rec, static) if rows is None else (rec.select(rows), static[rows])
+    yaw_only, why = is_yaw_only(judged, judged_static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
                          "cannot determine the Z offset or scale; tip the sensor through all orientations, or "
                          + _turn_only_hint(recording))
     candidates: dict[str, FitResult] = {}
     verdicts: dict[str, Verdict] = {}
-    stages = len(order) + 1  # every candidate fit, then the checks
+    stages = len(order) + 1 + (rows is not None)  # every candidate fit, (the chosen one on all samples,) the checks
 
     def stage(k: int):
         return None if progress is None else (lambda f: progress((k + min(max(f, 0.0), 1.0)) / stages))
@@ -191,21 +165,24 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     for k, name in enumerate(order):
         if len(rec) < MIN_SAMPLES[name]:
             continue
-        candidates[name] = _fit(name, rec, static, field_strength, stage(k))
-        verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
+        candidates[name] = _fit(name, judged, judged_static, field_strength, stage(k))
+        verdicts[name] = judge(candidates[name], judged, max_heading_error_deg, judged_static, n_total)
     references: dict[str, tuple[FitResult, Verdict]] = {}
     if "full" not in candidates and model in ("auto", "minmax", "sphere", "axis") and \
             len(rec) >= (MIN_REFERENCE_SAMPLES if model == "auto" else MIN_SAMPLES["full"]):
         # a simpler model asked for is still measured against the full one: what it leaves out costs heading
-        ref = _fit("full", rec, static, field_strength, None)
-        references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
+        ref = _fit("full", judged, judged_static, field_strength, None)
+        references["full"] = (ref, judge(ref, judged, max_heading_error_deg, judged_static, n_total))
     add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
+    # the misfit's references as they were judged (before coverage and rotation add reasons of their own)
+    misfit_refs = {n: (candidates[n], Verdict(list(verdicts[n].problems), verdicts[n].quality)) for n in candidates}
+    misfit_refs.update(references)
     if model == "auto" and "full" in references:   # the richer model exists, but needs more samples to be offered
         for v in verdicts.values():
             v.problems[:] = [p.replace("use a richer --model (if there is one)",
                                        f"record at least {MIN_SAMPLES['full']} samples for the full model")
                              for p in v.problems]
-    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts, rows)
     for name in candidates:
         if cov_field.field_fraction < MIN_COVERAGE[name]:
             verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below "
@@ -214,7 +191,8 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     rotation_check: dict = {}
     if "full-accel" in usable:
         inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
-        supported, why, rotation_check = rotation_supported(rec, static, candidates["full-accel"], inflation)
+        supported, why, rotation_check = rotation_supported(judged, judged_static, candidates["full-accel"],
+                                                            inflation)
         rotation_check["supported"] = supported
         if not supported and len(order) > 1:
             usable.remove("full-accel")   # a refusal reason of its own: it is named if no model is left
@@ -228,8 +206,20 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # BIC first: the first pass's fit serves to measure the lag, and the held-back choice (``_choose``) runs once,
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
-    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-                 choice.Choice(chosen, {}), usable)
+    p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
+              choice.Choice(chosen, {}), usable)
+    if rows is None:
+        return p
+    # the chosen model on all samples, judged on the same sample rows as the others (its figures beside theirs)
+    every = _fit(chosen, rec, static, field_strength, stage(len(order)))
+    verdict = judge(every, judged, max_heading_error_deg, judged_static, n_total)
+    add_model_misfit({chosen: every}, {chosen: verdict}, max_heading_error_deg,
+                     {n: fv for n, fv in misfit_refs.items() if n != chosen})
+    if not verdict.usable:   # the sample misled: decide on all samples (slower, never wrong)
+        return _fit_pass(recording, model, field_strength, use_accel, max_heading_error_deg, None, represent=False)
+    candidates[chosen], verdicts[chosen] = every, verdict
+    notes.append(represented.sample_note(len(judged), len(rec)))
+    return p
 
 
 def _choose(p: _Pass, model: str) -> _Pass:
@@ -241,12 +231,14 @@ def _choose(p: _Pass, model: str) -> _Pass:
     return replace(p, chosen=made.chosen, choice=made)
 
 
-def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
-    """Coverage of the field directions as the first well-conditioned fit calibrates them (full preferred)."""
+def _field_coverage(rec, static, has_gravity, candidates, verdicts, rows=None) -> quality.Coverage:
+    """Coverage of the field directions as the first well-conditioned fit calibrates them (full preferred), of all
+    samples (``rows``: a representative sample, looked at first)."""
     fine = [n for n in candidates if sound(verdicts[n])]
     name = "full" if "full" in fine else (fine[0] if fine else next(iter(candidates), None))
     field_body = candidates[name].calibrated(rec.mag) if name is not None else rec.mag
-    return quality.coverage(field_body, rec.accel_mps2[static] if has_gravity else None)
+    return quality.coverage(field_body, rec.accel_mps2 if has_gravity else None, static if has_gravity else None,
+                            rows)
 
 
 def run_calibration(recording: Recording, *, model: str = "auto", field_strength: float | None = None,
@@ -269,8 +261,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     if not (math.isfinite(max_heading_error_deg) and max_heading_error_deg > 0):
         raise InputError(f"--max-heading-error must be a positive number of degrees, not {max_heading_error_deg}")
     if field_strength is not None:
-        _check_field_strength(field_strength, recording.units)
-    _check_magnitude(recording)
+        check_field_strength(field_strength, recording.units)
+    check_magnitude(recording)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
     lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))

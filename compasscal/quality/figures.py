@@ -45,9 +45,32 @@ def cell_index(directions: np.ndarray) -> np.ndarray:
     return out
 
 
-def cell_counts(directions: np.ndarray) -> np.ndarray:
-    idx = cell_index(directions)
-    return np.bincount(idx[idx >= 0], minlength=COVERAGE_CELLS)
+#: an angle (deg) no direction is farther than from the centre of its cell: the 100-cell lattice's covering radius is
+#: 15.6 deg (2e6 dense directions, tests/quality/test_coverage_sample.py), with a margin for float32 rounding
+_CELL_REACH_DEG = 20.0
+
+
+def cell_counts(directions: np.ndarray, sample: np.ndarray | None = None) -> np.ndarray:
+    """Samples per cell. ``sample`` (row indices): a representative sample looked at first (a long recording,
+    ``pipeline.represent``); whether a cell is covered is then still decided on every row, but only the rows near a
+    cell the sample left empty are assigned (a cell holds the directions within _CELL_REACH_DEG of its centre);
+    the counts of the cells the sample covers are its counts scaled to all rows."""
+    directions = np.asarray(directions, dtype=np.float64)
+    if sample is None or 2 * len(sample) >= directions.shape[0]:
+        idx = cell_index(directions)
+        return np.bincount(idx[idx >= 0], minlength=COVERAGE_CELLS)
+    counts = cell_counts(directions[sample])
+    counts = np.rint(counts * (directions.shape[0] / len(sample))).astype(np.int64)
+    empty = np.flatnonzero(counts == 0)
+    if empty.size:
+        rest = np.ones(directions.shape[0], dtype=bool)
+        rest[sample] = False
+        others = directions[rest]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            near = np.max(others @ _CELLS[empty].T, axis=1) >= \
+                math.cos(math.radians(_CELL_REACH_DEG)) * np.linalg.norm(others, axis=1)
+        counts[empty] = cell_counts(others[near])[empty]
+    return counts
 
 
 #: attitude names for gravity directions in the body frame (FRD): where "down" points in body axes
@@ -95,16 +118,23 @@ class Coverage:
                 "missing_attitudes": self.missing_attitudes, "max_tilt_deg": self.max_tilt_deg}
 
 
-def coverage(field_body: np.ndarray, accel: np.ndarray | None = None) -> Coverage:
-    """Coverage of field directions (and of gravity directions when ``accel`` is given)."""
-    counts = cell_counts(field_body)
+def coverage(field_body: np.ndarray, accel: np.ndarray | None = None, accel_rows: np.ndarray | None = None,
+             sample: np.ndarray | None = None) -> Coverage:
+    """Coverage of field directions (and of gravity directions when ``accel`` is given: of its rows ``accel_rows``,
+    a mask, where given). ``sample``: row indices of a representative sample (``cell_counts``)."""
+    counts = cell_counts(field_body, sample)
+    g_sample = None
+    if accel is not None and accel_rows is not None:
+        if sample is not None:
+            g_sample = (np.cumsum(accel_rows) - 1)[sample[accel_rows[sample]]]   # the sample's rows among them
+        accel = accel[accel_rows]
     missing = np.flatnonzero(counts < COVERAGE_MIN_SAMPLES)
     g_frac = None
     attitudes: list[str] = []
     max_tilt = None
     if accel is not None and np.isfinite(accel).all(axis=1).any():
         down = -np.asarray(accel)  # specific force points up; gravity (down) is its negative
-        g_counts = cell_counts(down)
+        g_counts = cell_counts(down, g_sample)
         g_frac = float(np.mean(g_counts >= COVERAGE_MIN_SAMPLES))
         attitudes = _region_names(np.flatnonzero(g_counts < COVERAGE_MIN_SAMPLES), _GRAVITY_NAMES)
         ok = np.isfinite(down).all(axis=1)
