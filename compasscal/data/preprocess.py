@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.arrays import every_column, row_norms
 from ..core.errors import FitRefused
 from .recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2
@@ -72,9 +73,9 @@ def clean(rec: Recording) -> Cleaned:
     mag = rec.mag
     n = len(rec)
     notes: list[str] = []
-    bad_value = ~np.all(np.isfinite(mag), axis=1)
+    bad_value = ~every_column(np.isfinite(mag))
     with np.errstate(invalid="ignore"):
-        implausible = np.any(np.abs(mag) >= MAX_READING, axis=1) & ~bad_value
+        implausible = ~every_column(~(np.abs(mag) >= MAX_READING)) & ~bad_value
     usable = ~(bad_value | implausible)
     # clipping first: a plateau far out is a saturated sensor (with its own advice), not a scatter of glitches
     saturated = _saturated(np.where(usable[:, None], mag, 0.0), rec.units == "counts") & usable
@@ -86,7 +87,7 @@ def clean(rec: Recording) -> Cleaned:
     # sensor updates) -- unless the reader has already told samples apart by the sensor's own time stamps, when an
     # unchanged reading is a real one; long runs of identical readings mean a stuck sensor either way
     same_as_previous = np.zeros(n, dtype=bool)
-    same_as_previous[1:] = np.all(mag[1:] == mag[:-1], axis=1)
+    same_as_previous[1:] = every_column(mag[1:] == mag[:-1])
     # a new time stamp is a new sample even when the reading did not change (a quantised sensor at rest); an exact
     # repeat of (time, reading) is a duplicate, found above
     new_time = np.zeros(n, dtype=bool)
@@ -106,7 +107,7 @@ def clean(rec: Recording) -> Cleaned:
     notes += [_DROP_NOTES[reason].format(n=count) for reason, count in dropped.items() if reason in _DROP_NOTES]
     out = rec.select(keep).with_dropped(**dropped)
     if out.accel_mps2 is not None:
-        accel_ok = np.all(np.isfinite(out.accel_mps2), axis=1)
+        accel_ok = every_column(np.isfinite(out.accel_mps2))
         if not accel_ok.all():
             notes.append(f"{int((~accel_ok).sum())} samples without a valid accelerometer reading")
     return Cleaned(recording=out, dropped=dropped, notes=tuple(notes))
@@ -138,8 +139,8 @@ def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
     good = mag[usable]
     centre = np.median(good, axis=0)
     with np.errstate(over="ignore", invalid="ignore"):
-        radius = np.linalg.norm(good - centre, axis=1)
-        size = np.linalg.norm(good, axis=1)
+        radius = row_norms(good - centre)
+        size = row_norms(good)
     typical = max(float(np.median(radius)), float(np.median(size)))
     if not typical > 0:
         return flags
@@ -193,25 +194,33 @@ def first_occurrence(rows: np.ndarray) -> np.ndarray:
     """
     n = rows.shape[0]
     first = np.arange(n)
-    values = np.asarray(rows, dtype=np.float64) + 0.0              # -0.0 + 0.0 = 0.0: equal values, equal bits
-    nan = np.isnan(values).any(axis=1)
-    finite = np.flatnonzero(~nan) if nan.any() else first
+    rows = np.asarray(rows, dtype=np.float64)
+    nan = ~every_column(~np.isnan(rows))
+    has_nan = bool(nan.any())
+    finite = np.flatnonzero(~nan) if has_nan else first
     if finite.size < 2:
         return first
-    columns = np.ascontiguousarray(values[finite].T if nan.any() else values.T).view(np.uint64)
     digest = np.zeros(finite.size, dtype=np.uint64)
-    for column in columns:
-        digest ^= column
+    for j in range(rows.shape[1]):   # column by column: no copy of the whole table (issue 23)
+        column = (rows[finite, j] if has_nan else rows[:, j]) + 0.0   # -0.0 + 0.0 = 0.0: equal values, equal bits
+        digest ^= column.view(np.uint64)
         digest *= _HASH_MULTIPLIER                                # wraps modulo 2^64, as meant
         digest ^= digest >> np.uint64(29)
-    order = np.argsort(digest)                                     # (not stable: the first is the group's minimum)
-    sorted_digest = digest[order]
+    # a plain sort finds the hashes seen more than once (~3x faster than the argsort); only their rows go on
+    ordered = np.sort(digest)
+    repeated = ordered[1:][ordered[1:] == ordered[:-1]]
+    if repeated.size == 0:
+        return first
+    members = np.flatnonzero(np.isin(digest, repeated))
+    rows_of = finite[members]
+    order = np.argsort(digest[members])                            # (not stable: the first is the group's minimum)
+    sorted_digest = digest[members][order]
     same = sorted_digest[1:] == sorted_digest[:-1]                 # candidates: equal hashes
     pairs = np.flatnonzero(same)
-    rows_at = finite[order]
-    equal = np.all(values[rows_at[pairs]] == values[rows_at[pairs + 1]], axis=1)
+    rows_at = rows_of[order]
+    equal = np.all(rows[rows_at[pairs]] == rows[rows_at[pairs + 1]], axis=1)
     if not equal.all():                                            # two different rows, one hash: exact path
-        _, index, inverse = np.unique(values[finite], axis=0, return_index=True, return_inverse=True)
+        _, index, inverse = np.unique(rows[finite] + 0.0, axis=0, return_index=True, return_inverse=True)
         first[finite] = finite[index[inverse.ravel()]]
         return first
     start = np.concatenate(([0], np.flatnonzero(~same) + 1))       # first sorted position of each group
@@ -249,7 +258,10 @@ def _saturated(mag: np.ndarray, raw_counts: bool) -> np.ndarray:
         flags |= np.any((mag <= INT16_LIMITS[0]) | (mag >= INT16_LIMITS[1]), axis=1) & np.all(mag == np.round(mag), 1)
     need = max(SATURATION_PLATEAU_MIN, int(np.ceil(SATURATION_PLATEAU_SHARE * n)))
     for axis in range(3):  # three columns, not a per-sample loop
-        values, counts = np.unique(mag[:, axis], return_counts=True)
+        column = mag[:, axis]
+        if max(np.count_nonzero(column == column.max()), np.count_nonzero(column == column.min())) < need:
+            continue   # neither extreme holds a plateau's share: no sort needed (the usual case, issue 23)
+        values, counts = np.unique(column, return_counts=True)
         for end, inner in ((-1, slice(-1 - SATURATION_NEIGHBOURS, -1)), (0, slice(1, 1 + SATURATION_NEIGHBOURS))):
             neighbours = counts[inner]
             typical = neighbours.mean() if neighbours.size else 0.0
@@ -279,11 +291,11 @@ def recording_gravity(rec: Recording) -> float:
     """
     if rec.accel_mps2 is None:
         return float("nan")
-    norm = np.linalg.norm(rec.accel_mps2, axis=1)
+    norm = row_norms(rec.accel_mps2)
     finite = np.isfinite(norm)
     if not finite.any():
         return float("nan")
-    rate = np.linalg.norm(rec.gyro_rad_s, axis=1) if rec.gyro_rad_s is not None else None
+    rate = row_norms(rec.gyro_rad_s) if rec.gyro_rad_s is not None else None
     with np.errstate(invalid="ignore"):
         still = finite & (rate < STILL_GYRO_RAD_S) if rate is not None else np.zeros_like(finite)
         near_standard = finite & (np.abs(norm / STANDARD_GRAVITY_MPS2 - 1.0) <= ACCEL_SCALE_TOLERANCE)
@@ -298,12 +310,12 @@ def quasi_static_mask(rec: Recording) -> np.ndarray:
     """Samples where the accelerometer measures gravity only: |a| near g and low rotation rate."""
     if rec.accel_mps2 is None:
         return np.zeros(len(rec), dtype=bool)
-    norm = np.linalg.norm(rec.accel_mps2, axis=1)
+    norm = row_norms(rec.accel_mps2)
     finite = np.isfinite(norm)
     if not finite.any():
         return finite
     g = recording_gravity(rec)
-    rate = np.linalg.norm(rec.gyro_rad_s, axis=1) if rec.gyro_rad_s is not None else None
+    rate = row_norms(rec.gyro_rad_s) if rec.gyro_rad_s is not None else None
     with np.errstate(invalid="ignore"):
         mask = finite & (np.abs(norm - g) <= STATIC_ACCEL_TOLERANCE * g)
         if rate is not None:

@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.arrays import row_norms
 from ..estimators.base import FitResult
 from ..core.limits import EARTH_FIELD_UT
 from ..data.recording import Recording
@@ -30,7 +31,7 @@ _BLOCKS, _HELD_BACK, _SEED = 10, 3, 0
 
 
 def _scatter(b: np.ndarray) -> float:
-    r = np.linalg.norm(b, axis=1)
+    r = row_norms(b)
     return float(np.std(r) / np.mean(r))
 
 
@@ -52,7 +53,7 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     ``heading_cost(calibrated_all_rows, test_mask)``: a held-back criterion that ranks heading (the gyro's kinematic
     residual, ``pipeline.kinematic``); where given and finite for both, it decides instead of the field scatter,
     which sees |b| only (issue 20)."""
-    f_ut = field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
+    f_ut = field_ut(float(np.median(row_norms(rec.mag))), rec.units)
     if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
         return None
     n = len(rec)

@@ -26,13 +26,17 @@ def check_field_strength(value: float, units: str) -> None:
 #: far inside float64's range (1e-308 .. 1e308); no magnetometer unit in use puts Earth's field outside 1e-30..1e30
 #: (tesla: 5e-5, nT: 5e4, raw counts: 1e2-1e4)
 READING_MAGNITUDE_RANGE = (1e-30, 1e30)
+#: rows the magnitude check reads at most (evenly spaced)
+MAGNITUDE_ROWS = 100_000
 
 
 def check_magnitude(recording: Recording) -> None:
     """A unit problem, not a geometry one: readings whose size no unit explains (1e-300, 1e+200) are refused before
     the fits underflow or overflow."""
-    # the largest component, not the norm: squaring 1e-300 underflows to 0
-    norm = np.max(np.abs(np.where(np.isfinite(recording.mag), recording.mag, 0.0)), axis=1)
+    # the largest component, not the norm: squaring 1e-300 underflows to 0; of evenly spaced rows of a long
+    # recording (an order of magnitude is checked, the median of 100,000 of them is as good)
+    mag = recording.mag[::max(1, math.ceil(len(recording) / MAGNITUDE_ROWS))]
+    norm = np.max(np.abs(np.where(np.isfinite(mag), mag, 0.0)), axis=1)
     norm = norm[norm > 0]
     if norm.size == 0:
         return  # all zero or missing: clean() says what is wrong with them

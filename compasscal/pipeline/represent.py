@@ -33,11 +33,14 @@ REPRESENTATIVE_SAMPLES = 50_000
 REPRESENTATIVE_BLOCK = 500
 
 
-def representative_rows(n: int, samples: int = REPRESENTATIVE_SAMPLES, block: int = REPRESENTATIVE_BLOCK,
-                        above: int = REPRESENTATIVE_ABOVE) -> np.ndarray | None:
+def representative_rows(n: int, samples: int | None = None, block: int | None = None,
+                        above: int | None = None) -> np.ndarray | None:
     """Sorted indices of the representative sample of ``n`` rows (blocks of ``block`` consecutive rows, their
-    starts evenly spaced from the first row to the last block), or None when ``n <= above`` (use every row)."""
-    if n <= above:
+    starts evenly spaced from the first row to the last block), or None when ``n <= above`` (use every row).
+    Defaults: the module's constants, read at each call."""
+    samples = REPRESENTATIVE_SAMPLES if samples is None else samples
+    block = REPRESENTATIVE_BLOCK if block is None else block
+    if n <= (REPRESENTATIVE_ABOVE if above is None else above):
         return None
     blocks = max(1, samples // block)
     starts = np.linspace(0, n - block, blocks).round().astype(np.int64)

@@ -16,6 +16,7 @@ from .. import estimators
 from ..quality import figures as quality
 from ..data.calibration import Calibration, CalibrationQuality, Frame, Model
 from ..heading.conventions import check_conventions
+from ..core.arrays import row_norms
 from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
@@ -75,6 +76,8 @@ class _Pass:
     chosen: str
     choice: choice.Choice
     usable: list[str]
+    #: the representative sample the candidates were judged on (a long recording), else None
+    sample: Recording | None = None
 
 
 def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float | None, progress,
@@ -219,7 +222,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         return _fit_pass(recording, model, field_strength, use_accel, max_heading_error_deg, None, represent=False)
     candidates[chosen], verdicts[chosen] = every, verdict
     notes.append(represented.sample_note(len(judged), len(rec)))
-    return p
+    return replace(p, sample=judged)
 
 
 def _choose(p: _Pass, model: str) -> _Pass:
@@ -371,7 +374,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if rec.has_accel:
         # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
         # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
-        notes.extend(check_conventions(rec))
+        notes.extend(check_conventions(rec if p.sample is None else p.sample))   # shares and a median
     thinned = recording.metadata.get(THINNED)
     if thinned:
         notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "
@@ -403,7 +406,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                                 f"held-back misfit and the {chosen} fit's uncertainty (how finely these data resolve "
                                 "an error of the input)")
                 offset, matrix, name, frame = np.zeros(3), np.eye(3), Model.IDENTITY, Frame.SENSOR
-                field_strength = float(np.median(np.linalg.norm(rec.mag, axis=1)))
+                field_strength = float(np.median(row_norms(rec.mag)))
         if name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.arrays import every_column, row_norms
 from ..geometry.rotations import R_body_to_ned_from_euler, rot_z
 from ..core.limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
 from ..core.units import unit_to_ut, units_hint
@@ -34,7 +35,7 @@ _CHUNK = 65536
 def cell_index(directions: np.ndarray) -> np.ndarray:
     """Coverage cell of each direction (N, 3); NaN rows get -1."""
     directions = np.asarray(directions, dtype=np.float64)
-    norm = np.linalg.norm(directions, axis=1, keepdims=True)
+    norm = row_norms(directions)[:, None]
     ok = np.isfinite(norm[:, 0]) & (norm[:, 0] > 0)
     out = np.full(directions.shape[0], -1, dtype=np.int64)
     rows = np.flatnonzero(ok)
@@ -68,7 +69,7 @@ def cell_counts(directions: np.ndarray, sample: np.ndarray | None = None) -> np.
         others = directions[rest]
         with np.errstate(invalid="ignore", divide="ignore"):
             near = np.max(others @ _CELLS[empty].T, axis=1) >= \
-                math.cos(math.radians(_CELL_REACH_DEG)) * np.linalg.norm(others, axis=1)
+                math.cos(math.radians(_CELL_REACH_DEG)) * row_norms(others)
         counts[empty] = cell_counts(others[near])[empty]
     return counts
 
@@ -132,14 +133,14 @@ def coverage(field_body: np.ndarray, accel: np.ndarray | None = None, accel_rows
     g_frac = None
     attitudes: list[str] = []
     max_tilt = None
-    if accel is not None and np.isfinite(accel).all(axis=1).any():
+    ok = None if accel is None else every_column(np.isfinite(accel))
+    if ok is not None and ok.any():
         down = -np.asarray(accel)  # specific force points up; gravity (down) is its negative
         g_counts = cell_counts(down, g_sample)
         g_frac = float(np.mean(g_counts >= COVERAGE_MIN_SAMPLES))
         attitudes = _region_names(np.flatnonzero(g_counts < COVERAGE_MIN_SAMPLES), _GRAVITY_NAMES)
-        ok = np.isfinite(down).all(axis=1)
-        unit = down[ok] / np.linalg.norm(down[ok], axis=1, keepdims=True)
-        max_tilt = float(np.degrees(np.arccos(np.clip(unit[:, 2].min(), -1, 1))))
+        unit_z = down[ok, 2] / row_norms(down[ok])
+        max_tilt = float(np.degrees(np.arccos(np.clip(unit_z.min(), -1, 1))))
     return Coverage(field_fraction=float(np.mean(counts >= COVERAGE_MIN_SAMPLES)), field_counts=counts,
                     missing_field_regions=_region_names(missing, _AXIS_NAMES), gravity_fraction=g_frac,
                     missing_attitudes=attitudes, max_tilt_deg=max_tilt)
