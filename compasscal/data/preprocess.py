@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.arrays import every_column, row_norms
+from ..core.arrays import column_medians, every_column, median, row_norms
 from ..core.errors import FitRefused
 from .recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2
@@ -137,11 +137,11 @@ def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
     if usable.sum() < 10:
         return flags
     good = mag[usable]
-    centre = np.median(good, axis=0)
+    centre = column_medians(good)
     with np.errstate(over="ignore", invalid="ignore"):
         radius = row_norms(good - centre)
         size = row_norms(good)
-    typical = max(float(np.median(radius)), float(np.median(size)))
+    typical = max(median(radius), median(size))
     if not typical > 0:
         return flags
     far = ~(radius <= OUTLIER_RADII * typical)
@@ -300,10 +300,10 @@ def recording_gravity(rec: Recording) -> float:
         still = finite & (rate < STILL_GYRO_RAD_S) if rate is not None else np.zeros_like(finite)
         near_standard = finite & (np.abs(norm / STANDARD_GRAVITY_MPS2 - 1.0) <= ACCEL_SCALE_TOLERANCE)
     if still.sum() >= 20:
-        return float(np.median(norm[still]))
+        return median(norm[still])
     if near_standard.sum() >= 20:
-        return float(np.median(norm[near_standard]))
-    return float(np.median(norm[finite]))
+        return median(norm[near_standard])
+    return median(norm[finite])
 
 
 def quasi_static_mask(rec: Recording) -> np.ndarray:

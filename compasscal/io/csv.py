@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.arrays import median
 from ..core.errors import InputError
 from ..data.recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
@@ -98,7 +99,7 @@ def time_scale(evidence: TimeEvidence, name: str, path) -> float:
     scale = _time_scale(name)
     steps = evidence.steps
     if scale == 1.0 and not _says_seconds(name) and steps.size >= MIN_STEPS_TO_INFER:
-        spacing = float(np.median(steps))
+        spacing = median(steps)
         for factor, unit in _TIME_UNITS:
             if PLAUSIBLE_RATE_HZ[0] <= 1.0 / (spacing * factor) <= PLAUSIBLE_RATE_HZ[1]:
                 if factor != 1.0:

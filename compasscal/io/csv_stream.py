@@ -253,20 +253,29 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
     level, rows = 0, 0
     time = _TimeSummary()
     runs = _Repeats()
+
+    def mag_of(block: dict[int, np.ndarray]) -> np.ndarray:
+        return np.column_stack([block[c] for c in mag_cols])
+
     try:
         for block in iter_blocks(layout, block_bytes):
             n = block[cols[0]].shape[0]
             if layout.time_col is not None:
                 time.add(block[layout.time_col])
-            if max_samples is None:
-                kept.append(block)
-            else:
-                mag = np.column_stack([block[c] for c in mag_cols])
-                runs.add(mag)
-                keys = thinning_keys(mag, rows)
-                keep = _keep(keys, level)
-                kept.append({c: v[keep] for c, v in block.items()})
-                kept_keys.append(keys[keep])
+            kept.append(block)
+            if max_samples is not None and rows + n > max_samples:
+                # thinning starts: the keys (and repeat runs) of every row so far, as if taken block by block (a
+                # file of at most max_samples rows never needs them: 0.1 s of CPU at 1e6 rows, issue 23)
+                first = len(kept_keys)
+                start = rows - sum(len(b[cols[0]]) for b in kept[first:-1])
+                for b in kept[first:]:
+                    mag = mag_of(b)
+                    runs.add(mag)
+                    keys = thinning_keys(mag, start)
+                    start += mag.shape[0]
+                    keep = _keep(keys, level)
+                    kept[len(kept_keys)] = {c: v[keep] for c, v in b.items()}
+                    kept_keys.append(keys[keep])
                 total = sum(k.size for k in kept_keys)
                 if total > max_samples:  # raise the level: keep the subset the higher level keeps
                     level = max(level, thinning_level(np.concatenate(kept_keys), max_samples))
