@@ -105,7 +105,8 @@ def clean(rec: Recording) -> Cleaned:
                "repeated": int(repeated.sum())}
     dropped = {k: v for k, v in dropped.items() if v}
     notes += [_DROP_NOTES[reason].format(n=count) for reason, count in dropped.items() if reason in _DROP_NOTES]
-    out = rec.select(keep).with_dropped(**dropped)
+    # every row kept (the usual case): the arrays as they are, not a copy of each (0.05 s at 1e6 rows, issue 23)
+    out = (rec if keep.all() else rec.select(keep)).with_dropped(**dropped)
     if out.accel_mps2 is not None:
         accel_ok = every_column(np.isfinite(out.accel_mps2))
         if not accel_ok.all():
@@ -136,7 +137,8 @@ def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
     flags = np.zeros(mag.shape[0], dtype=bool)
     if usable.sum() < 10:
         return flags
-    good = mag[usable]
+    every = bool(usable.all())
+    good = mag if every else mag[usable]
     centre = column_medians(good)
     with np.errstate(over="ignore", invalid="ignore"):
         radius = row_norms(good - centre)
@@ -147,7 +149,7 @@ def _outliers(mag: np.ndarray, usable: np.ndarray) -> np.ndarray:
     far = ~(radius <= OUTLIER_RADII * typical)
     if far.sum() > OUTLIER_MAX_SHARE * good.shape[0]:
         return flags
-    flags[np.flatnonzero(usable)[far]] = True
+    flags[far if every else np.flatnonzero(usable)[far]] = True
     return flags
 
 
@@ -160,22 +162,24 @@ def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndar
     index = np.flatnonzero(usable)
     if index.size < 2:
         return flags
-    readings = np.column_stack([rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None])[index]
+    every = index.size == n   # every row usable (the usual case): no copy of the rows by index
+    readings = np.column_stack([rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None])
+    readings = readings if every else readings[index]
     first = first_occurrence(readings)
     repeat = _repeated_blocks(readings, first)
-    t = rec.t_s
-    if t is not None and np.isfinite(t[index]).all():
-        backwards = int(np.sum(np.diff(t[index]) < 0))
+    t = rec.t_s if rec.t_s is None or every else rec.t_s[index]
+    if t is not None and np.isfinite(t).all():
+        backwards = int(np.sum(np.diff(t) < 0))
         # a (time, reading) pair can repeat only among rows whose reading repeats: only those are compared
         again = np.flatnonzero(first != np.arange(index.size))
         members = np.union1d(again, first[again])
         if members.size:
-            pair_first = first_occurrence(np.column_stack([t[index][members], readings[members]]))
+            pair_first = first_occurrence(np.column_stack([t[members], readings[members]]))
             repeat[members] |= np.arange(members.size) > pair_first
         if backwards and not repeat.any():
             notes.append(f"time goes backwards {backwards} time(s) (recordings joined or re-ordered?); samples "
                          "kept in file order")
-    flags[index[repeat]] = True
+    flags[repeat if every else index[repeat]] = True
     return flags
 
 
