@@ -76,8 +76,9 @@ class _Pass:
     chosen: str
     choice: choice.Choice
     usable: list[str]
-    #: the representative sample the candidates were judged on (a long recording), else None
+    #: the representative sample the candidates were judged on (a long recording), else None; its rows
     sample: Recording | None = None
+    sample_rows: np.ndarray | None = None
 
 
 def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float | None, progress,
@@ -222,7 +223,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         return _fit_pass(recording, model, field_strength, use_accel, max_heading_error_deg, None, represent=False)
     candidates[chosen], verdicts[chosen] = every, verdict
     notes.append(represented.sample_note(len(judged), len(rec)))
-    return replace(p, sample=judged)
+    return replace(p, sample=judged, sample_rows=rows)
 
 
 def _choose(p: _Pass, model: str) -> _Pass:
@@ -389,9 +390,11 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                      f"cannot be checked for plausibility; pass --units if they are uT, gauss, ...{guess}")
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
-        cost = (lambda b, test: kinematic.held_back_cost(rec, b, test)) if kinematic.usable(rec) else None
-        check = identity_check(rec, lambda rows: p.choice.refit(
-            chosen, rows, lambda r: _fit(chosen, rec, p.static, None, None, r)), cost)
+        # a long recording: checked on the representative sample, as everything else that decides (issue 23)
+        seen, seen_static = (rec, p.static) if p.sample_rows is None else (p.sample, p.static[p.sample_rows])
+        cost = (lambda b, test: kinematic.held_back_cost(seen, b, test)) if kinematic.usable(seen) else None
+        check = identity_check(seen, lambda rows: p.choice.refit(
+            chosen, rows, lambda r: _fit(chosen, seen, seen_static, None, None, r)), cost)
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
