@@ -126,9 +126,10 @@ def coverage(field_body: np.ndarray, accel: np.ndarray | None = None, accel_rows
     counts = cell_counts(field_body, sample)
     g_sample = None
     if accel is not None and accel_rows is not None:
+        every = bool(accel_rows.all())   # every row (a recording at rest between moves): no copies by index
         if sample is not None:
-            g_sample = (np.cumsum(accel_rows) - 1)[sample[accel_rows[sample]]]   # the sample's rows among them
-        accel = accel[accel_rows]
+            g_sample = sample if every else (np.cumsum(accel_rows) - 1)[sample[accel_rows[sample]]]  # the sample's rows
+        accel = accel if every else accel[accel_rows]
     missing = np.flatnonzero(counts < COVERAGE_MIN_SAMPLES)
     g_frac = None
     attitudes: list[str] = []
@@ -139,8 +140,9 @@ def coverage(field_body: np.ndarray, accel: np.ndarray | None = None, accel_rows
         g_counts = cell_counts(down, g_sample)
         g_frac = float(np.mean(g_counts >= COVERAGE_MIN_SAMPLES))
         attitudes = _region_names(np.flatnonzero(g_counts < COVERAGE_MIN_SAMPLES), _GRAVITY_NAMES)
-        unit_z = down[ok, 2] / row_norms(down[ok])
-        max_tilt = float(np.degrees(np.arccos(np.clip(unit_z.min(), -1, 1))))
+        with np.errstate(invalid="ignore", divide="ignore"):   # the rows left out (not finite) may divide badly
+            unit_z = down[:, 2] / row_norms(down)
+        max_tilt = float(np.degrees(np.arccos(np.clip(np.min(unit_z, where=ok, initial=np.inf), -1, 1))))
     return Coverage(field_fraction=float(np.mean(counts >= COVERAGE_MIN_SAMPLES)), field_counts=counts,
                     missing_field_regions=_region_names(missing, _AXIS_NAMES), gravity_fraction=g_frac,
                     missing_attitudes=attitudes, max_tilt_deg=max_tilt)
