@@ -163,7 +163,10 @@ def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndar
     if index.size < 2:
         return flags
     every = index.size == n   # every row usable (the usual case): no copy of the rows by index
-    readings = np.column_stack([rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None])
+    parts = [rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None]
+    readings = np.empty((n, 3 * len(parts)), order="F")   # column-major: the row hash reads whole columns, 2x faster
+    for k, part in enumerate(parts):
+        readings[:, 3 * k:3 * k + 3] = part
     readings = readings if every else readings[index]
     first = first_occurrence(readings)
     repeat = _repeated_blocks(readings, first)
