@@ -268,7 +268,10 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     check_magnitude(recording)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))
+    # the calibrated field only where a lag can be measured (gyro and time): 20 ms per 1e6 rows otherwise unused
+    timed = first.rec.gyro_rad_s is not None and first.rec.t_s is not None
+    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag)
+                                       if timed else first.rec.mag)
     p = first
     if compensate is not None:
         # refit (referee F3, tuning set): iron barely moves (model columns within 0.05 deg), the gyro's rotation does:
@@ -414,8 +417,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         if name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag),
-                                                 (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag)
+                                                         if "lag_s" in lag_info else rec.mag,   # read only then
+                                                         (q.get("predicted_heading_error_deg") or {}).get(
+                                                             "dip_deg_assumed"))
     notes += lag_notes
     unpredicted += _unseen_by_model(p)
     if unpredicted:
