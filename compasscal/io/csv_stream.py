@@ -258,15 +258,18 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
             n = block[cols[0]].shape[0]
             if layout.time_col is not None:
                 time.add(block[layout.time_col])
-            if max_samples is None:
-                kept.append(block)
-            else:
-                mag = np.column_stack([block[c] for c in mag_cols])
-                runs.add(mag)
-                keys = thinning_keys(mag, rows)
-                keep = _keep(keys, level)
-                kept.append({c: v[keep] for c, v in block.items()})
-                kept_keys.append(keys[keep])
+            kept.append(block)
+            if max_samples is not None and rows + n > max_samples:
+                # thinning starts: the keys and repeat runs of the rows so far, block by block (a file of at most
+                # max_samples rows never needs them: 0.06 s of CPU at 1e6 rows, issue 23)
+                start = rows - sum(len(b[cols[0]]) for b in kept[len(kept_keys):-1])
+                for b in kept[len(kept_keys):]:
+                    mag = np.column_stack([b[c] for c in mag_cols])
+                    runs.add(mag)
+                    keys, start = thinning_keys(mag, start), start + mag.shape[0]
+                    keep = _keep(keys, level)
+                    kept[len(kept_keys)] = {c: v[keep] for c, v in b.items()}
+                    kept_keys.append(keys[keep])
                 total = sum(k.size for k in kept_keys)
                 if total > max_samples:  # raise the level: keep the subset the higher level keeps
                     level = max(level, thinning_level(np.concatenate(kept_keys), max_samples))

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.arrays import row_norms
 from ..estimators.base import FitResult
 from ..core.limits import EARTH_FIELD_UT
 from ..data.recording import Recording
@@ -39,7 +40,7 @@ _BLOCKS, _HELD_BACK, _SEED = 10, 3, 0
 
 
 def _scatter(b: np.ndarray) -> float:
-    r = np.linalg.norm(b, axis=1)
+    r = row_norms(b)
     return float(np.std(r) / np.mean(r))
 
 
@@ -61,7 +62,7 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     ``heading_cost(training_fit)`` (None: the input as logged): the held-back criterion that ranks heading
     (``choice.held_back_cost``, on the same held-back blocks); where given and finite for both, it decides instead of
     the field scatter, which sees |b| only (issue 20)."""
-    f_ut = field_ut(float(np.median(np.linalg.norm(rec.mag, axis=1))), rec.units)
+    f_ut = field_ut(float(np.median(row_norms(rec.mag))), rec.units)
     if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
         return None
     n = len(rec)

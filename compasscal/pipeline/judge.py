@@ -14,6 +14,7 @@ from ..data.recording import Recording
 from ..core.units import unit_to_ut
 from .consistency import check_model, model_problems
 from . import samples
+from .represent import covariance_scale, scaled_dof
 
 #: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, the whole predicted
 #: figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
@@ -59,8 +60,13 @@ def sound(verdict: Verdict) -> bool:
     return q.get("condition_number", np.inf) <= MAX_CONDITION_NUMBER and q.get("determinant", -1) > 0
 
 
-def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: np.ndarray | None = None) -> Verdict:
+def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: np.ndarray | None = None,
+          n_total: int | None = None) -> Verdict:
     """Reasons to refuse this fit (empty when it is usable), and its quality figures.
+
+    ``n_total``: where ``rec`` is a representative sample of a longer recording (``pipeline.represent``), the
+    samples the figures are stated for: a covariance fitted on fewer is scaled to them, BIC and the residual test
+    count them.
 
     The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
     (a field that is not uniform where the sensor moved, slow drifts) carry less information: with lag-1
@@ -89,13 +95,15 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     dof = samples.residual_dof(fit, residual.size, static)
     widen = samples.confidence_factor(dof)
     q["residual_dof"], q["small_sample_factor"] = dof, widen
-    if fit.covariance is not None and inflation * widen ** 2 > 1.0:
-        fit.covariance = fit.covariance * (inflation * widen ** 2)  # the Calibration hands out this honest one
+    # a representative sample's fit states the information of all n_total samples (pipeline.represent)
+    factor = inflation * widen ** 2 * covariance_scale(fit.n_samples, n_total)
+    if fit.covariance is not None and factor != 1.0:
+        fit.covariance = fit.covariance * factor  # the Calibration hands out this honest one
     accel_static = None
     if static is not None and rec.accel_mps2 is not None:
         accel_static = np.where(static[:, None], rec.accel_mps2, np.nan)
     # whatever the covariance says: a fit whose samples are no steady field is refused (pipeline.consistency)
-    q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static)
+    q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static, n_total)
     problems += model_problems(q["model_check"])
     dip = fit.dip_deg
     if dip is None and static is not None and static.sum() >= MIN_STATIC_SAMPLES and rec.accel_mps2 is not None:
@@ -118,7 +126,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         if worst > max_heading_error_deg:
             problems.append(f"{_IMPRECISE}: predicted heading error {worst:.3g} deg > "
                             f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
-    q["bic"] = bic(residual, fit.n_params)
+    q["bic"] = bic(residual, fit.n_params, n_total)
     return Verdict(problems, q)
 
 
@@ -139,13 +147,15 @@ def lag1_autocorrelation(residual: np.ndarray) -> float:
     return float(min(max(rho, -1.0), MAX_AUTOCORRELATION))
 
 
-def bic(residual: np.ndarray, n_params: int) -> float:
-    """Bayesian information criterion of the radial residual (Gaussian), for choosing among models."""
-    n = residual.size
+def bic(residual: np.ndarray, n_params: int, n_total: int | None = None) -> float:
+    """Bayesian information criterion of the radial residual (Gaussian), for choosing among models; for
+    ``n_total`` samples where ``residual`` is a representative sample of them (its mean square stands for theirs)."""
+    m = residual.size
     rss = float(np.sum(residual * residual))
-    if rss <= 0 or n == 0:
+    if rss <= 0 or m == 0:
         return float("-inf")
-    return n * math.log(rss / n) + n_params * math.log(n)
+    n = scaled_dof(m, n_total)
+    return n * math.log(rss / m) + n_params * math.log(n)
 
 
 def _reference_ok(verdict: Verdict) -> bool:

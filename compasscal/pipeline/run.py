@@ -16,6 +16,7 @@ from .. import estimators
 from ..quality import figures as quality
 from ..data.calibration import Calibration, CalibrationQuality, Frame, Model
 from ..heading.conventions import check_conventions
+from ..core.arrays import row_norms
 from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
@@ -27,9 +28,11 @@ from .attitudes import is_yaw_only
 from .consistency import RESIDUAL_IN_PREDICTION_RATIO, misfit_warning
 from . import kinematic
 from .identity import identity_check
+from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
 from . import choice, lag, prediction, samples
+from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
@@ -69,38 +72,8 @@ class _Pass:
     chosen: str
     choice: choice.Choice
     usable: list[str]
-
-
-def _check_field_strength(value: float, units: str) -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise InputError(f"--field-strength must be a positive number in the recording's units, not {value}")
-    value_ut = field_ut(value, units)
-    if value_ut is not None and not EARTH_FIELD_UT[0] <= value_ut <= EARTH_FIELD_UT[1]:
-        shown = f"{value:g} {units}" if units == "uT" else f"{value:g} {units} is {value_ut:.4g} uT,"
-        raise InputError(f"--field-strength {shown} outside Earth's "
-                         f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT: check the value and --units")
-
-
-#: magnitudes of readings the fits can handle in any unit: their 4th powers (moments of the algebraic fits) must stay
-#: far inside float64's range (1e-308 .. 1e308); no magnetometer unit in use puts Earth's field outside 1e-30..1e30
-#: (tesla: 5e-5, nT: 5e4, raw counts: 1e2-1e4)
-READING_MAGNITUDE_RANGE = (1e-30, 1e30)
-
-
-def _check_magnitude(recording: Recording) -> None:
-    """A unit problem, not a geometry one: readings whose size no unit explains (1e-300, 1e+200) are refused before
-    the fits underflow or overflow."""
-    # the largest component, not the norm: squaring 1e-300 underflows to 0
-    norm = np.max(np.abs(np.where(np.isfinite(recording.mag), recording.mag, 0.0)), axis=1)
-    norm = norm[norm > 0]
-    if norm.size == 0:
-        return  # all zero or missing: clean() says what is wrong with them
-    size = float(np.median(norm))
-    lo, hi = READING_MAGNITUDE_RANGE
-    if not lo <= size <= hi:
-        raise InputError(f"the magnetometer readings have a median magnitude of {size:.3g} {recording.units}: no "
-                         f"unit puts Earth's field there (outside {lo:g}-{hi:g}); this is a unit or scaling problem in "
-                         "the input: rescale the columns to uT, gauss or raw counts and give --units")
+    #: the representative sample the candidates were judged on (a long recording), else None
+    sample: Recording | None = None
 
 
 def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float | None, progress,
@@ -161,7 +134,7 @@ def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: qu
 
 
 def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
-              max_heading_error_deg: float, progress) -> _Pass:
+              max_heading_error_deg: float, progress, represent: bool = True) -> _Pass:
     cleaned = clean(recording)
     rec = cleaned.recording
     notes = list(cleaned.notes)
@@ -172,14 +145,18 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                      "the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
     require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
-    yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
+    # a long recording: everything that decides runs on a representative sample (pipeline.represent)
+    rows = represented.representative_rows(len(rec)) if represent else None
+    n_total = None if rows is None else len(rec)
+    judged, judged_static = (rec, static) if rows is None else (rec.select(rows), static[rows])
+    yaw_only, why = is_yaw_only(judged, judged_static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
                          "cannot determine the Z offset or scale; tip the sensor through all orientations, or "
                          + _turn_only_hint(recording))
     candidates: dict[str, FitResult] = {}
     verdicts: dict[str, Verdict] = {}
-    stages = len(order) + 1  # every candidate fit, then the checks
+    stages = len(order) + 1 + (rows is not None)  # every candidate fit, (the chosen one on all samples,) the checks
 
     def stage(k: int):
         return None if progress is None else (lambda f: progress((k + min(max(f, 0.0), 1.0)) / stages))
@@ -187,17 +164,20 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     for k, name in enumerate(order):
         if len(rec) < MIN_SAMPLES[name]:
             continue
-        candidates[name] = _fit(name, rec, static, field_strength, stage(k))
-        verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
+        candidates[name] = _fit(name, judged, judged_static, field_strength, stage(k))
+        verdicts[name] = judge(candidates[name], judged, max_heading_error_deg, judged_static, n_total)
     references: dict[str, tuple[FitResult, Verdict]] = {}
     if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
         # a simpler model asked for is still measured against the full one: what it leaves out costs heading (a
         # 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg, issue 22). auto offers the
         # full model itself from MIN_SAMPLES["full"] on (pipeline.samples), so it needs no reference fit
-        ref = _fit("full", rec, static, field_strength, None)
-        references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
+        ref = _fit("full", judged, judged_static, field_strength, None)
+        references["full"] = (ref, judge(ref, judged, max_heading_error_deg, judged_static, n_total))
     add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
-    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    # the misfit's references as they were judged (before coverage and rotation add reasons of their own)
+    misfit_refs = {n: (candidates[n], Verdict(list(verdicts[n].problems), verdicts[n].quality)) for n in candidates}
+    misfit_refs.update(references)
+    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts, rows)
     covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
     for name in candidates:
         if covered < MIN_COVERAGE[name]:
@@ -207,7 +187,8 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     rotation_check: dict = {}
     if "full-accel" in usable:
         inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
-        supported, why, rotation_check = rotation_supported(rec, static, candidates["full-accel"], inflation)
+        supported, why, rotation_check = rotation_supported(judged, judged_static, candidates["full-accel"],
+                                                            inflation)
         rotation_check["supported"] = supported
         if not supported and len(order) > 1:
             usable.remove("full-accel")   # a refusal reason of its own: it is named if no model is left
@@ -221,8 +202,20 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # BIC first: the first pass's fit serves to measure the lag, and the held-back choice (``_choose``) runs once,
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
-    return _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-                 choice.Choice(chosen, {}), usable)
+    p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
+              choice.Choice(chosen, {}), usable)
+    if rows is None:
+        return p
+    # the chosen model on all samples, judged on the same sample rows as the others (its figures beside theirs)
+    every = _fit(chosen, rec, static, field_strength, stage(len(order)))
+    verdict = judge(every, judged, max_heading_error_deg, judged_static, n_total)
+    add_model_misfit({chosen: every}, {chosen: verdict}, max_heading_error_deg,
+                     {n: fv for n, fv in misfit_refs.items() if n != chosen})
+    if not verdict.usable:   # the sample misled: decide on all samples (slower, never wrong)
+        return _fit_pass(recording, model, field_strength, use_accel, max_heading_error_deg, None, represent=False)
+    candidates[chosen], verdicts[chosen] = every, verdict
+    notes.append(represented.sample_note(len(judged), len(rec)))
+    return replace(p, sample=judged)
 
 
 def _choose(p: _Pass, model: str) -> _Pass:
@@ -234,12 +227,14 @@ def _choose(p: _Pass, model: str) -> _Pass:
     return replace(p, chosen=made.chosen, choice=made)
 
 
-def _field_coverage(rec, static, has_gravity, candidates, verdicts) -> quality.Coverage:
-    """Coverage of the field directions as the first well-conditioned fit calibrates them (full preferred)."""
+def _field_coverage(rec, static, has_gravity, candidates, verdicts, rows=None) -> quality.Coverage:
+    """Coverage of the field directions as the first well-conditioned fit calibrates them (full preferred), of all
+    samples (``rows``: a representative sample, looked at first)."""
     fine = [n for n in candidates if sound(verdicts[n])]
     name = "full" if "full" in fine else (fine[0] if fine else next(iter(candidates), None))
     field_body = candidates[name].calibrated(rec.mag) if name is not None else rec.mag
-    return quality.coverage(field_body, rec.accel_mps2[static] if has_gravity else None)
+    return quality.coverage(field_body, rec.accel_mps2 if has_gravity else None, static if has_gravity else None,
+                            rows)
 
 
 def run_calibration(recording: Recording, *, model: str = "auto", field_strength: float | None = None,
@@ -262,11 +257,14 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     if not (math.isfinite(max_heading_error_deg) and max_heading_error_deg > 0):
         raise InputError(f"--max-heading-error must be a positive number of degrees, not {max_heading_error_deg}")
     if field_strength is not None:
-        _check_field_strength(field_strength, recording.units)
-    _check_magnitude(recording)
+        check_field_strength(field_strength, recording.units)
+    check_magnitude(recording)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
-    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))
+    # the calibrated field only where a lag can be measured (gyro and time): 20 ms per 1e6 rows otherwise unused
+    timed = first.rec.gyro_rad_s is not None and first.rec.t_s is not None
+    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag)
+                                       if timed else first.rec.mag)
     p = first
     if compensate is not None:
         # refit (referee F3, tuning set): iron barely moves (model columns within 0.05 deg), the gyro's rotation does:
@@ -376,7 +374,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if rec.has_accel:
         # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
         # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
-        notes.extend(check_conventions(rec))
+        notes.extend(check_conventions(rec if p.sample is None else p.sample))   # shares and a median
     thinned = recording.metadata.get(THINNED)
     if thinned:
         notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "
@@ -408,12 +406,14 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                                 f"held-back misfit and the {chosen} fit's uncertainty (how finely these data resolve "
                                 "an error of the input)")
                 offset, matrix, name, frame = np.zeros(3), np.eye(3), Model.IDENTITY, Frame.SENSOR
-                field_strength = float(np.median(np.linalg.norm(rec.mag, axis=1)))
+                field_strength = float(np.median(row_norms(rec.mag)))
         if name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag),
-                                                 (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag)
+                                                         if "lag_s" in lag_info else rec.mag,   # read only then
+                                                         (q.get("predicted_heading_error_deg") or {}).get(
+                                                             "dip_deg_assumed"))
     notes += lag_notes
     unpredicted += _unseen_by_model(p)
     if unpredicted:
