@@ -89,10 +89,12 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         # the COMPASS_*n parameters of MAG instance I are those of its state slot (ArduPilot 4.1+: by device id)
         slot = int(onboard.get("parameter_slot", meta["instance"]))
         sfx = "" if slot == 0 else str(slot + 1)
+        # and every compass's COMPASS_MOT* with the shared COMPASS_MOTCT: the motor compensation the reader undid
+        # with the logged MOfs, which export must account for (and a COMPASS_MOTCT change applies to every compass)
         keep = {f"COMPASS_ORIENT{sfx}", f"COMPASS_EXTERN{sfx}", f"COMPASS_DEV_ID{sfx}"}
         out["onboard_parameters"] = {k: v for k, v in params.items()
-                                     if k in keep or any(k.startswith(f"COMPASS_{s}{sfx}_") for s in
-                                                         ("OFS", "DIA", "ODI"))}
+                                     if k in keep or k.startswith("COMPASS_MOT") or
+                                     any(k.startswith(f"COMPASS_{s}{sfx}_") for s in ("OFS", "DIA", "ODI"))}
         if out["device_id"] is None and f"COMPASS_DEV_ID{sfx}" in params:
             out["device_id"] = int(params[f"COMPASS_DEV_ID{sfx}"])
     elif onboard.get("autopilot") == "px4":

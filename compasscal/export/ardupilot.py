@@ -34,7 +34,7 @@ from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
 from .form import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import lag_comment
-from .motor import ardupilot_motor_params
+from .motor import ardupilot_motor_comment, ardupilot_motor_params
 from .onboard import identity_parameters
 from .options import ExportOptions, check_instance, fmt_float
 
@@ -79,7 +79,7 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
         params["CUST_ROT_ENABLE"] = 1.0
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
             params[f"CUST_ROT{options.custom_slot}_{name}"] = value
-    # motor compensation only when the fit has the term (never reset a vehicle's)
+    # motor compensation: the fit's term, or zeros for a compensation the reader undid (export.motor)
     params.update(ardupilot_motor_params(form, instance=instance))
     return params, form
 
@@ -153,14 +153,9 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
         "#   field += OFS; field *= SCALE;",
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
     ]
-    if f"COMPASS_MOT{sfx}_X" in params:
-        per = "A of battery current" if params["COMPASS_MOTCT"] == 2 else "unit of throttle (0..1)"
-        lines.append(f"#   field += COMPASS_MOT{sfx} * (COMPASS_MOTCT {int(params['COMPASS_MOTCT'])}: mGauss per {per}); "
-                     "set from the fit's interference term. COMPASS_MOTCT is shared by every compass: the other "
-                     "compasses' COMPASS_MOT* must be for the same signal")
-    else:
-        lines.append("# COMPASS_MOTCT and COMPASS_MOT* (motor compensation) are not written: the fit has no "
-                     "interference term, so the vehicle's stay as they are.")
+    motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance)
+    lines += motor_lines
+    notes += motor_notes
     lines += _rotation_comment(form, instance, options.custom_slot)
     lines += lag_comment(cal, "ardupilot")
     if options.offsets_max_mgauss is not None:

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
+from ..data.provenance import read_provenance
 from .form import AutopilotForm
 
 ARDUPILOT_MOTCT = {"throttle": 1, "current": 2}
@@ -56,19 +57,102 @@ def _coefficients(form: AutopilotForm) -> tuple[str | None, np.ndarray]:
     return str(cal.interference["signal"]), c
 
 
+def onboard_motor_compensation(cal: Calibration) -> tuple[int, dict[str, float]] | None:
+    """(COMPASS_MOTCT, every COMPASS_MOT* the log recorded) of the raw ArduPilot log ``cal`` was fitted to (the
+    DataFlash reader undid the logged compensation, MOfs, before the fit); None when ``cal`` is not of such a log or
+    the log does not record COMPASS_MOTCT."""
+    prov = read_provenance(cal.metadata) or {}
+    params = prov.get("onboard_parameters") or {}
+    if prov.get("autopilot") != "ardupilot" or prov.get("onboard_calibration_applied") or "COMPASS_MOTCT" not in params:
+        return None
+    return int(params["COMPASS_MOTCT"]), {k: float(v) for k, v in params.items() if k.startswith("COMPASS_MOT")}
+
+
+def tested_signal(cal: Calibration) -> tuple[str, float, float] | None:
+    """(signal, best held-back residual with the term, best without, mGauss) when a flight fit tested an
+    interference term on held-back blocks and chose none; None otherwise."""
+    signal = (cal.metadata.get("flight") or {}).get("signal")
+    if cal.interference is not None or signal not in ARDUPILOT_MOTCT or not cal.model.startswith("flight-"):
+        return None
+    chosen = cal.model[len("flight-"):]   # the structure chosen, scored with and without the term
+    scores = {m["model"]: float(m["heldout_residual_mgauss"]) for m in cal.quality.models or ()
+              if m.get("determined") and m.get("heldout_residual_mgauss") is not None}
+    with_term, without = scores.get(f"{chosen} + interference"), scores.get(chosen)
+    return None if with_term is None or without is None else (str(signal), with_term, without)
+
+
 def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[str, float]:
     """COMPASS_MOTCT and COMPASS_MOT{,2,3}_X/Y/Z for compass ``instance`` (1-3) of an ArduPilot form (mGauss, body
-    axes); empty without an interference term (a vehicle's own compensation is never reset)."""
+    axes): the fit's interference term; else zeros when the fit saw the field without compensation and the file
+    must say so -- a flight fit that tested a current/throttle term on held-back blocks and chose none (COMPASS_MOTCT
+    for that signal), or a raw ArduPilot log recorded with compensation on, which the reader undid (COMPASS_MOTCT as
+    it was): keeping an onboard COMPASS_MOTn would add a correction the fit did not account for. Otherwise nothing:
+    a vehicle's compensation the calibration knows nothing about is left alone."""
     if instance not in (1, 2, 3):
         raise ExportError(f"ArduPilot has compasses 1-3, not {instance}")
     signal, c = _coefficients(form)
-    if signal is None:
-        return {}
     sfx = "" if instance == 1 else str(instance)
+    if signal is None:
+        tested, onboard = tested_signal(form.source), onboard_motor_compensation(form.source)
+        if tested is not None:
+            motct = ARDUPILOT_MOTCT[tested[0]]
+        elif onboard is not None and onboard[0] in ARDUPILOT_MOTCT.values():
+            motct = onboard[0]
+        else:
+            return {}
+        return {"COMPASS_MOTCT": float(motct), **{f"COMPASS_MOT{sfx}_{axis}": 0.0 for axis in "XYZ"}}
     mot = -(form.matrix @ form.rotation.matrix @ c)     # L = mat E, the firmware's map of the raw reading
     out: dict[str, float] = {"COMPASS_MOTCT": ARDUPILOT_MOTCT[signal]}
     out.update({f"COMPASS_MOT{sfx}_{axis}": float(v) for axis, v in zip("XYZ", mot)})
     return out
+
+
+def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], instance: int) -> tuple[list[str], list[str]]:
+    """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``)."""
+    sfx = "" if instance == 1 else str(instance)
+    onboard = onboard_motor_compensation(form.source)
+    if f"COMPASS_MOT{sfx}_X" not in params:
+        if onboard is not None and onboard[0] == 0:
+            return [f"# COMPASS_MOTCT was 0 in the log (motor compensation off) and the fit tested no interference "
+                    f"term: COMPASS_MOTCT and COMPASS_MOT{sfx}_* are not written (with COMPASS_MOTCT 0 they do "
+                    "nothing)."], []
+        return ["# COMPASS_MOTCT and COMPASS_MOT* (motor compensation) are not written: the fit has no interference "
+                "term and does not record the compensation its readings were taken with, so the vehicle's stay as "
+                "they are."], []
+    motct = int(params["COMPASS_MOTCT"])
+    per = "A of battery current" if motct == 2 else "unit of throttle (0..1)"
+    head = f"#   field += COMPASS_MOT{sfx} * (COMPASS_MOTCT {motct}: mGauss per {per}); "
+    if form.source.interference is not None:
+        why = "set from the fit's interference term."
+    else:
+        tested = tested_signal(form.source)
+        why = f"COMPASS_MOT{sfx} = 0: "
+        if tested is not None:
+            why += (f"the fit tested a {tested[0]} term on held-back blocks ({tested[1]:.1f} mGauss with it, "
+                    f"{tested[2]:.1f} without) and chose none, so no interference is worth compensating")
+        else:
+            why += "the fit has no interference term"
+        if onboard is not None and onboard[0] == 0:
+            why += ("; the log was recorded with motor compensation off (COMPASS_MOTCT 0), so the fit saw the field "
+                    "uncompensated: zero is what it accounts for.")
+        elif onboard is not None:
+            logged = ", ".join(f"{k[-1]} {v:g}" for k, v in sorted(onboard[1].items())
+                               if k.startswith(f"COMPASS_MOT{sfx}_")) or "not recorded"
+            why += (f"; the log was recorded with COMPASS_MOTCT {onboard[0]} and COMPASS_MOT{sfx} {logged}, whose "
+                    "correction (the logged MOfs) the reader undid before the fit, so the offsets are for the field "
+                    "without compensation: the onboard COMPASS_MOT kept would add a correction the fit did not "
+                    "account for.")
+    lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
+             "the same signal"]
+    notes: list[str] = []
+    if onboard is not None and onboard[0] != motct:
+        active = sorted({k[:k.rindex("_")] for k, v in onboard[1].items()
+                         if k != "COMPASS_MOTCT" and v and not k.startswith(f"COMPASS_MOT{sfx}_")})
+        if active:
+            notes.append(f"COMPASS_MOTCT changes from {onboard[0]} (in the log) to {motct}: the log's nonzero "
+                         f"{', '.join(active)} of another compass then apply per {per}; export that compass's "
+                         "calibration with this one (--instance all) or set them to 0")
+    return lines, notes
 
 
 def px4_motor_params(form: AutopilotForm, *, index: int = 0) -> dict[str, float]:

@@ -103,7 +103,8 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     if samples.residual_mode:
         warnings.append("residual calibration: the log's field was already calibrated onboard; apply this on top of "
                         "the stored calibration, do not replace it")
-    meta = {"flight": {"source": log.source, "format": log.format, "instance": instance,
+    # "signal": the interference signal the fit tested (chosen or not), which export's motor compensation states
+    meta = {"flight": {"source": log.source, "format": log.format, "instance": instance, "signal": samples.signal_name,
                        "attitude_source": log.attitude_source, "residual_mode": samples.residual_mode,
                        "orientation_zyx_deg": fit.orientation["euler_zyx_deg"],
                        "orientation_changed": fit.orientation["changed"]},

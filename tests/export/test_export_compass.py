@@ -192,26 +192,6 @@ def test_matlab_gives_magcal_a_b_expmfs(tmp_path):
     assert expmfs.item() == pytest.approx(cal.field_strength)
 
 
-def test_done_when_flight_then_export_writes_the_second_compass(tmp_path, capsys):
-    """issue 21: flight dronekit_la_log171.bin --instance 1 -o c.json, then export --format ardupilot --rotation
-    custom writes COMPASS_MOTCT 2, COMPASS_OFS2_* and COMPASS_MOT2_* and no first-compass slot, unprompted."""
-    log = shared_data("logs/dronekit_la_log171.bin")
-    # --interference yes: the held-back choice for compass 1 is now offsets alone (no motor term to export)
-    assert main(["flight", str(log), "--instance", "1", "--interference", "yes", "-o", str(tmp_path / "c.json")]) == 0
-    assert main(["export", str(tmp_path / "c.json"), "--format", "ardupilot", "--rotation", "custom",
-                 "-o", str(tmp_path / "c.param")]) == 0
-    p = load_param_file(tmp_path / "c.param")
-    assert p["COMPASS_MOTCT"] == 2
-    assert {f"COMPASS_{k}2_{a}" for k in ("OFS", "MOT") for a in "XYZ"} <= set(p)
-    assert [k for k in p if "2" not in k] == ["COMPASS_MOTCT"]      # nothing of the first compass's slot
-    cal = Calibration.load(tmp_path / "c.json")
-    raw = np.array([[100.0, -50.0, 400.0], [-300.0, 120.0, 380.0]])
-    amps = np.array([0.0, 25.0])
-    mot = np.array([p[f"COMPASS_MOT2_{a}"] for a in "XYZ"])
-    firmware = ardupilot_correct_field(raw, p, "2") + amps[:, None] * mot
-    assert rel_diff(firmware, cal.apply(raw, amps)) <= 1e-6
-
-
 def test_px4_instance_all_writes_one_mag_delay(tmp_path):
     a = logged("px4", 0, DEV_A, slot=0, units="gauss", offset=(0.1, 0, 0), strength=0.5,
                quality={"mag_lag_s": -0.01})

@@ -1,0 +1,105 @@
+"""COMPASS_MOTCT / COMPASS_MOTn when the fit has no interference term (issue 21 done-when): the file says what
+becomes of the onboard compensation the log was recorded with, and never leaves a correction the fit did not
+account for. The firmware's own formula (AP_Compass_Backend::correct_field, then ``field += MOTn * current``) is
+applied to what is written."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from compasscal.data.calibration import Calibration, CalibrationQuality
+from compasscal.cli.main import main
+from compasscal.export import export_calibration
+from _support.export_helpers import raw_samples, rel_diff
+from _support.shared_data import shared_data
+from test_export_ardupilot import ardupilot_correct_field, load_param_file
+from test_export_compass import DEV_A, logged
+
+#: a vehicle recorded with current compensation on: compass 2's MOT2 (mGauss per A), compass 1's MOT as well
+ONBOARD_ON = {"COMPASS_MOTCT": 2.0, "COMPASS_MOT2_X": 3.0, "COMPASS_MOT2_Y": -1.5, "COMPASS_MOT2_Z": 6.0,
+              "COMPASS_MOT_X": 0.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0}
+
+
+def firmware_field(p, raw_mgauss, amps, sfx="2"):
+    mot = np.array([p.get(f"COMPASS_MOT{sfx}_{a}", 0.0) for a in "XYZ"])
+    return ardupilot_correct_field(raw_mgauss, p, sfx) + amps[:, None] * mot
+
+
+def flight_cal(onboard, signal="current", with_term=51.0, without=47.6):
+    """A flight fit of log compass 1 that tested a ``signal`` term on held-back blocks and chose none."""
+    cal = logged("ardupilot", 1, DEV_A, onboard=onboard, units="mgauss", offset=(120.0, -40.0, 290.0),
+                 strength=580.0, matrix=np.eye(3))
+    models = [{"model": "offsets", "heldout_residual_mgauss": without, "determined": True},
+              {"model": "offsets + interference", "heldout_residual_mgauss": with_term, "determined": True}]
+    return replace(cal, model="flight-offsets", quality=CalibrationQuality.from_dict({"models": models}),
+                   metadata={**cal.metadata, "flight": {"instance": 1, "signal": signal}})
+
+
+def test_undone_onboard_compensation_is_set_to_zero(tmp_path):
+    cal = logged("ardupilot", 1, DEV_A, onboard=ONBOARD_ON, units="mgauss", strength=580.0,
+                 offset=(120.0, -40.0, 290.0))
+    export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    p = load_param_file(tmp_path / "c.param")
+    assert p["COMPASS_MOTCT"] == 2 and [p[f"COMPASS_MOT2_{a}"] for a in "XYZ"] == [0.0, 0.0, 0.0]
+    raw = raw_samples(cal)
+    amps = np.linspace(0.0, 40.0, raw.shape[0])
+    # what the vehicle applies is the calibration, at every current ...
+    assert rel_diff(firmware_field(p, raw, amps), cal.apply(raw)) <= 1e-6
+    # ... where the onboard MOT2 kept would add up to 40 A x 6.9 mGauss/A the fit never saw
+    kept = {**p, **{k: v for k, v in ONBOARD_ON.items() if k.startswith("COMPASS_MOT2_")}}
+    assert rel_diff(firmware_field(kept, raw, amps), cal.apply(raw)) > 0.3
+    text = (tmp_path / "c.param").read_text()
+    assert "COMPASS_MOT2 = 0" in text and "the reader undid before the fit" in text
+    assert "COMPASS_MOT2 X 3, Y -1.5, Z 6" in text
+
+
+def test_compensation_off_and_no_term_tested_writes_nothing(tmp_path):
+    cal = logged("ardupilot", 1, DEV_A, onboard={"COMPASS_MOTCT": 0.0, "COMPASS_MOT2_X": 0.0}, units="mgauss",
+                 strength=580.0)
+    export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    p = load_param_file(tmp_path / "c.param")
+    assert not [k for k in p if k.startswith("COMPASS_MOT")]
+    assert "COMPASS_MOTCT was 0 in the log" in (tmp_path / "c.param").read_text()
+
+
+@pytest.mark.parametrize("signal,motct", [("current", 2), ("throttle", 1)])
+def test_a_tested_term_that_was_not_chosen_is_written_as_zero(tmp_path, signal, motct):
+    cal = flight_cal({"COMPASS_MOTCT": 0.0}, signal=signal)
+    export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    p = load_param_file(tmp_path / "c.param")
+    assert p["COMPASS_MOTCT"] == motct and [p[f"COMPASS_MOT2_{a}"] for a in "XYZ"] == [0.0, 0.0, 0.0]
+    text = (tmp_path / "c.param").read_text()
+    assert f"the fit tested a {signal} term on held-back blocks (51.0 mGauss with it, 47.6 without)" in text
+    assert "motor compensation off (COMPASS_MOTCT 0)" in text
+
+
+def test_switching_compensation_on_names_another_compass_it_activates(tmp_path):
+    cal = flight_cal({"COMPASS_MOTCT": 0.0, "COMPASS_MOT_X": 4.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0})
+    with pytest.warns(UserWarning, match=r"COMPASS_MOTCT changes from 0 \(in the log\) to 2: .*COMPASS_MOT\b"):
+        export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    assert "# WARNING: COMPASS_MOTCT changes from 0" in (tmp_path / "c.param").read_text()
+
+
+def test_done_when_flight_then_export_writes_the_second_compass(tmp_path):
+    """issue 21: flight dronekit_la_log171.bin --instance 1 -o c.json, then export --format ardupilot --rotation
+    custom writes COMPASS_MOTCT 2, COMPASS_OFS2_* and COMPASS_MOT2_* and no first-compass slot, unprompted. The
+    held-back choice for compass 1 is offsets without the current term (the log was recorded with COMPASS_MOTCT 0),
+    so COMPASS_MOT2 is written as 0, with the reason."""
+    log = shared_data("logs/dronekit_la_log171.bin")
+    assert main(["flight", str(log), "--instance", "1", "-o", str(tmp_path / "c.json"), "-q"]) == 0
+    assert main(["export", str(tmp_path / "c.json"), "--format", "ardupilot", "--rotation", "custom",
+                 "-o", str(tmp_path / "c.param")]) == 0
+    p = load_param_file(tmp_path / "c.param")
+    assert p["COMPASS_MOTCT"] == 2
+    assert {f"COMPASS_{k}2_{a}" for k in ("OFS", "MOT") for a in "XYZ"} <= set(p)
+    assert [k for k in p if "2" not in k] == ["COMPASS_MOTCT"]      # nothing of the first compass's slot
+    cal = Calibration.load(tmp_path / "c.json")
+    assert cal.interference is None and cal.metadata["flight"]["signal"] == "current"
+    text = (tmp_path / "c.param").read_text()
+    assert "the fit tested a current term on held-back blocks" in text and "chose none" in text
+    raw = np.array([[100.0, -50.0, 400.0], [-300.0, 120.0, 380.0]])
+    amps = np.array([0.0, 25.0])
+    assert rel_diff(firmware_field(p, raw, amps), cal.apply(raw)) <= 1e-6
