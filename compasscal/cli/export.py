@@ -7,6 +7,7 @@ import json
 import sys
 
 from ..export import COUNTS_PER_GAUSS_RANGE, EXPORT_FORMATS
+from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..export.rotation import ROTATION_MODES
 from .common import check_outputs
 from .parser import COMMANDS
@@ -62,9 +63,10 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "nearest COMPASS_ORIENTn / CAL_MAGn_ROT entry; custom the exact roll/pitch/yaw "
                              "(ArduPilot 4.2+: COMPASS_ORIENTn=101 with CUST_ROT1_*; PX4 1.15+: CAL_MAGn_ROT=100 "
                              "with CAL_MAGn_ROLL/PITCH/YAW)")
-    parser.add_argument("--max-heading-error", type=float, default=1.0, metavar="DEG",
+    parser.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG, metavar="DEG",
                         help="refuse (exit 3) when the rotation the file cannot carry costs more heading than this "
-                             "(deg at level, default %(default)s)")
+                             "(deg at level, default %(default)s: the one heading limit, the same calibrate and "
+                             "flight refuse a calibration at)")
     parser.add_argument("--allow-rotation-loss", action="store_true",
                         help="write the file even then, stating the cost in it and on stderr")
     parser.add_argument("--offsets-max", type=float, default=None, metavar="MGAUSS",

@@ -36,6 +36,19 @@ MAX_RESAMPLE_GAP_S = 0.2
 #: would cost 10x the time and memory for nothing a user can see (benchmarks/results_scale.md)
 MAX_FIT_SAMPLES = 1_000_000
 
+#: default heading-error limit, the one rule for every refusal on heading: calibrate, flight and vehicle refuse a
+#: calibration whose predicted heading error (worst 1-sigma over yaw, level or at 30 deg tilt) exceeds it, and export
+#: refuses a parameter file whose unexpressed mounting rotation costs more (--max-heading-error in each). The whole
+#: predicted figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
+#: each candidate is first judged on its parameter part). What no fit can determine is assumed and stated apart,
+#: not refused on. Set on the tuning recordings of benchmarks/real/manifest.toml once the prediction came from the
+#: recording (issue 20): their honest predictions are 0.9-2.2 deg (broad_09 0.92, broad_31 1.32, broad_03 1.33,
+#: broad_16 1.86, broad_01 2.23) where the realised systematic error is 1.2-1.8 deg and the calibration beats
+#: every baseline; 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). broad_35, 9.9 deg
+#: predicted and 10.2 realised, stays refused.
+MAX_HEADING_ERROR_DEG = 2.5
+
+
 __all__ = ["MAX_FIT_SAMPLES", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
            "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
-           "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]
+           "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S", "MAX_HEADING_ERROR_DEG"]

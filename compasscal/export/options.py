@@ -10,7 +10,7 @@ import numpy as np
 
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.limits import EARTH_FIELD_UT
+from ..core.limits import EARTH_FIELD_UT, MAX_HEADING_ERROR_DEG
 from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .rotation import ROTATION_MODES
 
@@ -40,7 +40,8 @@ class ExportOptions:
     """How an autopilot export treats what the firmware cannot express (see ``compasscal.export``)."""
 
     rotation: str = "enum"                  # "enum" (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom"
-    max_heading_error_deg: float = 1.0      # refuse when the unexpressed rotation costs more heading than this
+    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the unexpressed rotation costs more (the
+    #                                       one heading limit, as calibrate/flight: core.limits)
     allow_rotation_loss: bool = False       # write it anyway, stating the cost
     offsets_max_mgauss: float | None = None  # ArduPilot COMPASS_OFFS_MAX (500..3000; default 1800)
     sysid: int = 1                          # QGroundControl .params vehicle id (MAV_SYS_ID)

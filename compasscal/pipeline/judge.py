@@ -12,17 +12,9 @@ from ..quality import figures as quality
 from ..estimators.base import FitResult
 from ..data.recording import Recording
 from ..core.units import unit_to_ut
+from ..core.limits import MAX_HEADING_ERROR_DEG  # the default refusal threshold, with its reasons
 from .consistency import check_model, model_problems
 
-#: default refusal threshold: worst 1-sigma heading error over yaw, level or at 30 deg tilt, the whole predicted
-#: figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
-#: each candidate is first judged on its parameter part). What no fit can determine is assumed and stated apart,
-#: not refused on. Set on the tuning recordings of benchmarks/real/manifest.toml once the prediction came from the
-#: recording (issue 20): their honest predictions are 0.9-2.2 deg (broad_09 0.92, broad_31 1.32, broad_03 1.33,
-#: broad_16 1.86, broad_01 2.23) where the realised systematic error is 1.2-1.8 deg and the calibration beats
-#: every baseline; 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). broad_35, 9.9 deg
-#: predicted and 10.2 realised, stays refused.
-MAX_HEADING_ERROR_DEG = 2.5
 #: condition number of W beyond which the fit is degenerate (real soft iron stays well below 3:1)
 MAX_CONDITION_NUMBER = 10.0
 #: minimum quasi-static samples for gravity to enter a fit

@@ -85,7 +85,7 @@ def test_rotation_loss_refused_then_written_with_its_cost(tmp_path):
     cal = make_cal(matrix=r @ S_UT, frame="accelerometer", quality={"dip_deg": 65.0})
     path = tmp_path / "rot.param"
     with pytest.raises(RotationLossError, match=r"ROTATION_NONE nearest .* leaves 4\.000 deg unexpressed.*"
-                                                r"more than --max-heading-error 1 deg.*COMPASS_ORIENT = 101") as err:
+                                                r"more than --max-heading-error 2.5 deg.*COMPASS_ORIENT = 101") as err:
         export_calibration(cal, "ardupilot", path)
     assert err.value.exit_code == 3 and not path.exists()
     with pytest.warns(UserWarning, match="leaves 4.000 deg unexpressed"):
@@ -156,3 +156,22 @@ def test_motor_compensation_is_written_with_the_iron_only_when_the_fit_has_it(tm
     # correct_field: the iron correction, then mag += motor_offset (COMPASS_MOT * current for MOTCT 2)
     firmware = ardupilot_correct_field(raw * 10, written) + current[:, None] * mot
     assert rel_diff(firmware, cal.apply(raw, current) * 10) <= 1e-6
+
+
+def test_one_heading_limit_for_calibrate_flight_and_export(tmp_path):
+    """The rotation an export drops is judged by the limit calibrate and flight refuse a calibration at
+    (core.limits.MAX_HEADING_ERROR_DEG), in the API and in every command's default."""
+    from compasscal.cli.parser import build_parser
+    from compasscal.core.limits import MAX_HEADING_ERROR_DEG
+
+    assert ExportOptions().max_heading_error_deg == MAX_HEADING_ERROR_DEG
+    parser = build_parser(load=["calibrate", "flight", "export"])
+    defaults = {cmd: parser.parse_args(argv).max_heading_error for cmd, argv in (
+        ("calibrate", ["calibrate", "r.csv"]), ("flight", ["flight", "l.bin", "-o", "c.json"]),
+        ("export", ["export", "c.json", "--format", "ardupilot", "-o", "c.param"]))}
+    assert defaults == dict.fromkeys(defaults, MAX_HEADING_ERROR_DEG)
+    # a 1.5 deg rotation about the vertical costs ~1.5 deg of heading: within the limit, written with its cost
+    cal = make_cal(matrix=rotation([0.0, 0.0, 1.0], 1.5) @ S_UT, frame="accelerometer", quality={"dip_deg": 65.0})
+    with pytest.warns(UserWarning, match=r"leaves 1\.500 deg unexpressed, which costs up to 1\.5\d* deg"):
+        export_calibration(cal, "ardupilot", tmp_path / "r.param")
+    assert (tmp_path / "r.param").exists()
