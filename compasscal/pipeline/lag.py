@@ -77,6 +77,27 @@ def refused_note(lag_s: float, exc: Exception) -> str:
             f"with it compensated is refused ({exc}); the uncompensated fit is used")
 
 
+def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg: float | None = None) -> str:
+    """The one statement of the magnetometer's measured timing, as the notes and the summary both give it: compensated,
+    measured but not compensated (under a quarter sample, or its compensated fit refused) with what it costs, or
+    within its noise (no lag shown, no cost)."""
+    word = "lags" if lag_s < 0 else "leads"
+    pm = f" (+- {1e3 * std_s:.1f} ms)" if std_s is not None and math.isfinite(std_s) else ""
+    head = f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag_s):.1f} ms{pm}"
+    if compensated:
+        status = "compensated (resampled onto their instants and fitted again; quality mag_lag_s)"
+    elif std_s is not None and abs(lag_s) < LAG_SIGNIFICANCE_SIGMA * std_s:
+        return f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none costs heading"
+    else:
+        status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
+    cost = "" if not cost_deg else (
+        f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, which the "
+        f"PX4 export writes) it costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this "
+        "recording's turn rates: part of the predicted heading error (from_lag), not judged against "
+        "--max-heading-error (slower turns cost less, and no calibration removes it)")
+    return f"{head}: {status}{cost}"
+
+
 def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
                    dip_deg: float | None) -> tuple[list[str], float | None, list[str]]:
     """(notes, the heading part the measured lag costs where the firmware does not remove it, what could not be
@@ -94,19 +115,11 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
         # where there was none, and stated 1.9 deg for it)
         return [], 0.0, []
     cost = heading_cost_deg(field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, lag, dip_deg)
-    word = "lags" if lag < 0 else "leads"
-    costs = ("" if cost is None else
-             f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, "
-             f"which the PX4 export writes) it costs {cost:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at "
-             "this recording's turn rates: part of the predicted heading error (from_lag), not judged against "
-             "--max-heading-error (slower turns cost less, and no calibration removes it)")
+    text = lag_statement(lag, info["std_s"], info["compensated"], cost)
     if info["compensated"]:
-        return [f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag):.1f} ms "
-                f"({abs(lag) / info['sample_interval_s']:.2f} samples): it was resampled onto their instants "
-                f"and fitted again; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'}"
-                f" {1e3 * abs(lag):.1f} ms when computing heading (quality mag_lag_s){costs}"], cost, []
-    return ([f"the magnetometer {word} the gyro by {1e3 * abs(lag):.1f} ms, under a quarter sample: not "
-             f"compensated{costs}"] if cost else []), cost, []
+        text += (f"; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'} "
+                 f"{1e3 * abs(lag):.1f} ms when computing heading")
+    return ([text] if cost or info["compensated"] else []), cost, []
 
 
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -218,4 +231,4 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
 
 
 __all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
-           "measure", "shifted", "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]
+           "measure", "shifted", "refused_note", "lag_statement", "notes_and_cost", "down_in_body", "heading_cost_deg"]

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..data.calibration import Calibration, PredictedHeadingError
 from ..geometry.orientations import classify_matrix
+from ..pipeline.lag import lag_statement
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -78,12 +79,9 @@ def format_calibration(cal: Calibration) -> str:
                                                      f"to measure it: {assumed['how_to_measure']}"))
     if parts:  # right below the figure it splits
         rows.insert(at, ("  of which", parts))
-    if q.mag_lag_measured_s is not None:
-        lag = q.mag_lag_measured_s
-        rows.append(("magnetometer timing", f"{'lags' if lag < 0 else 'leads'} the gyro by {1e3 * abs(lag):.1f} ms; "
-                                            + ("compensated (resampled and refitted; quality mag_lag_s)"
-                                               if q.mag_lag_s is not None else "not significant (below a quarter "
-                                               "sample or 3 standard errors): not compensated")))
+    if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"
+        rows.append(("magnetometer timing", lag_statement(q.mag_lag_measured_s, q.mag_lag_std_s,
+                                                          q.mag_lag_s is not None)))
     check = q.identity_check
     if check:
         rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "
