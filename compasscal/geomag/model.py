@@ -125,6 +125,22 @@ def _wrap_deg(angle_deg: np.ndarray) -> np.ndarray:
     return angle_deg - 360.0 * np.ceil((angle_deg - 180.0) / 360.0)
 
 
+#: the model ``model="auto"`` means, where a command chooses it: WMM2025 inside its validity window, IGRF-14 (1900-2030)
+#: for a date outside it (an older log); the choice is stated
+AUTO_MODELS = ("wmm2025", "igrf14")
+
+
+def automatic_model(date: Any) -> tuple[str, str | None]:
+    """(model, note) for ``model="auto"``: WMM2025 when ``date`` (a decimal year, date, or ISO string) lies in its
+    window, else IGRF-14 with a note saying why; the one rule ``flight`` and ``heading`` follow."""
+    year = float(np.min(decimal_year(date)))
+    wmm = load_model(AUTO_MODELS[0])
+    if wmm.valid_from_yr <= year <= wmm.valid_to_yr:
+        return AUTO_MODELS[0], None
+    return AUTO_MODELS[1], (f"field model IGRF-14 ({year:.2f} is outside WMM2025's window "
+                            f"{wmm.valid_from_yr:g}-{wmm.valid_to_yr:g}; --model auto)")
+
+
 def field(lat_deg: Any, lon_deg: Any, alt_km: Any, date: Any, model: str = "wmm2025",
           allow_extrapolation: bool = False) -> GeomagResult:
     """Main geomagnetic field from a spherical harmonic model (WMM2025, WMMHR2025 or IGRF-14).

@@ -18,6 +18,7 @@ import numpy as np
 from ..data.calibration import Calibration
 from .conventions import check_conventions
 from ..core.errors import FitRefused, InputError
+from ..geomag import AUTO_MODELS, automatic_model
 from ..geomag import field as geomag_field
 from ..geometry.attitude import pitch_roll_from_accel, tilt_from_pitch_roll_deg, wrap360
 from ..estimators.gravity import LEVEL_FRAME_TILT_PERCENTILE, prepare, turn_gravity
@@ -216,7 +217,8 @@ def _heading_with_tilt(recording: Recording, field_body: np.ndarray, tilt: str, 
 def _field_model_at_site(recording: Recording, lat_deg, lon_deg, alt_km, date, model: str,
                          allow_extrapolation: bool, notes: list[str], warnings_: list[str]):
     """The geomagnetic model where and when the recording was made (arguments first, then the log's GPS fix), or
-    None when the location or date is unknown (said in the notes)."""
+    None when the location or date is unknown (said in the notes); and the model's name (``auto``: WMM2025 in its
+    window, else IGRF-14, as ``flight`` chooses: ``geomag.automatic_model``)."""
     lat_deg, lon_deg, alt_km, date, _ = site_from_gps(lat_deg, lon_deg, alt_km, date, recording.gps)
     if date is None and lat_deg is not None and lon_deg is not None:
         date = _dt.datetime.now(_dt.timezone.utc).date()
@@ -224,12 +226,15 @@ def _field_model_at_site(recording: Recording, lat_deg, lon_deg, alt_km, date, m
                          "give --date for an old recording (declination changes by up to ~0.2 deg a year)")
     geo = None
     if lat_deg is not None and lon_deg is not None and date is not None:
+        if model == "auto":
+            model, why = automatic_model(date)
+            notes += [why] if why else []
         geo = geomag_field(float(lat_deg), float(lon_deg), float(alt_km), date, model=model,
                            allow_extrapolation=allow_extrapolation)
     elif lat_deg is not None or lon_deg is not None or date is not None:
         missing = [name for name, v in (("latitude", lat_deg), ("longitude", lon_deg), ("date", date)) if v is None]
         notes.append(f"no true heading: {', '.join(missing)} unknown")
-    return geo
+    return geo, AUTO_MODELS[0] if model == "auto" else model
 
 
 def _in_calibration_units(recording: Recording, calibration: Calibration, notes: list[str]) -> np.ndarray:
@@ -315,7 +320,7 @@ def _true_heading(res, calibration: Calibration, declination: float | None, dec_
 
 def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: float | None = None,
                     lon_deg: float | None = None, alt_km: float | None = None, date: Any = None,
-                    model: str = "wmm2025", field_tolerance_pct: float = FIELD_TOLERANCE_PCT,
+                    model: str = "auto", field_tolerance_pct: float = FIELD_TOLERANCE_PCT,
                     dip_tolerance_deg: float = DIP_TOLERANCE_DEG, accel_tolerance_pct: float = ACCEL_TOLERANCE_PCT,
                     gimbal_limit_deg: float = GIMBAL_LIMIT_DEG, check: bool = True,
                     allow_extrapolation: bool = False, tilt: str = "accel",
@@ -345,8 +350,8 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                              notes, warnings_)
 
     # ---- where and when: explicit arguments first, then the log's GPS fix
-    geo = _field_model_at_site(recording, lat_deg, lon_deg, alt_km, date, model, allow_extrapolation, notes,
-                               warnings_)
+    geo, model = _field_model_at_site(recording, lat_deg, lon_deg, alt_km, date, model, allow_extrapolation, notes,
+                                      warnings_)
     declination, dec_unc, inclination = _site_angles(geo, warnings_)
 
     # ---- field strength: the model's total field when the calibration is in physical units

@@ -146,11 +146,11 @@ def _on_gps(rows: _Rows, msg) -> None:
     if int(getattr(msg, "I", 0)) != 0 or int(msg.Status) < 3:
         return
     if hasattr(msg, "TimeUS"):   # modern: TimeUS boot time, GWk/GMS GPS time
-        boot, week, ms, modern = msg.TimeUS * 1e-6, getattr(msg, "GWk", 0), getattr(msg, "GMS", 0), 1
+        boot, week, ms = msg.TimeUS * 1e-6, getattr(msg, "GWk", 0), getattr(msg, "GMS", 0)
     else:                        # ArduCopter 3.3: TimeMS is GPS ms of week, T the boot ms
-        boot, week, ms, modern = msg.T * 1e-3, msg.Week, msg.TimeMS, 0
+        boot, week, ms = msg.T * 1e-3, msg.Week, msg.TimeMS
     rows.add("GPS", (boot, msg.Lat, msg.Lng, msg.Alt, week, ms, getattr(msg, "GCrs", np.nan),
-                     getattr(msg, "Spd", np.nan), modern))
+                     getattr(msg, "Spd", np.nan)))
 
 
 def _on_quaternion(rows: _Rows, msg) -> None:
@@ -309,10 +309,10 @@ def _gps(gps_rows: list[tuple], name: str):
     """(first fix, position series, ground course, UTC at boot time 0, info notes) from GPS rows."""
     if not gps_rows:
         return None, None, None, None, []
-    lat, lon, alt, week, ms, modern = (gps_rows[0][i] for i in (1, 2, 3, 4, 5, 8))
-    # the first fix keeps its date only in the modern layout (GWk/GMS)
+    lat, lon, alt, week, ms = (gps_rows[0][i] for i in (1, 2, 3, 4, 5))
+    # GPS week and ms of week: GWk/GMS in the modern layout, Week/TimeMS in the old one (ArduCopter 3.3)
     fix = GpsFix(lat_deg=float(lat), lon_deg=float(lon), alt_km=float(alt) * 1e-3,
-                 time=gps_to_utc(int(week), int(ms)) if week and modern else None)
+                 time=gps_to_utc(int(week), int(ms)) if week else None)
     g = np.asarray(gps_rows, dtype=np.float64)
     position = series(g[:, 0], np.column_stack([g[:, 1], g[:, 2], g[:, 3] * 1e-3]), "GPS")
     ground = series(g[:, 0], g[:, 6:8], "GPS")

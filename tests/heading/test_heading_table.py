@@ -113,8 +113,10 @@ def test_compute_heading_counts_and_unit_conversion():
 def test_compute_heading_date_outside_model_raises_field_model_error():
     from compasscal.core.errors import FieldModelError
     sim, cal = _noise_free(n=50)
-    with pytest.raises(FieldModelError):
-        compute_heading(sim.recording, cal, lat_deg=45.0, lon_deg=10.0, date="2019-01-01")
+    with pytest.raises(FieldModelError):   # a model named for a date outside it; "auto" takes IGRF-14 there
+        compute_heading(sim.recording, cal, lat_deg=45.0, lon_deg=10.0, date="2019-01-01", model="wmm2025")
+    with pytest.raises(FieldModelError):   # before IGRF-14's 1900: no model
+        compute_heading(sim.recording, cal, lat_deg=45.0, lon_deg=10.0, date="1890-01-01")
 
 
 def test_compute_heading_noisy_simulation_is_close():

@@ -189,3 +189,18 @@ def test_old_and_new_message_layouts_are_read(name, layout):
     assert len(rec) > 100, layout
     dt = np.diff(rec.t_s)
     assert np.all(np.isfinite(rec.mag)) and np.all(dt >= 0) and 0.005 < np.median(dt) < 0.5, layout
+
+
+def test_old_layout_gps_fix_keeps_its_date():
+    """ArduCopter 3.3's GPS message (Week, TimeMS: GPS week and ms of week, T: boot ms) dates the first fix as the
+    modern GWk/GMS does: the fix's time is the GPS time of the first 3D fix, consistent with the log's UTC at boot
+    time 0 (the DroneKit log was flown in November 2015, 17 leap seconds)."""
+    from compasscal.io import read_log
+
+    log = read_log(shared_data("logs/dronekit_la_log171.bin"))
+    fix = log.gps
+    assert fix is not None and fix.time is not None
+    first = log.utc_at_zero + np.timedelta64(int(round(float(log.position.t_s[0]) * 1e3)), "ms")
+    assert abs(fix.time - first) <= np.timedelta64(1, "ms")
+    assert str(fix.time.astype("datetime64[M]")) == "2015-11"
+    assert read_recording(shared_data("logs/dronekit_la_log171.bin")).gps.time == fix.time
