@@ -311,11 +311,16 @@ def quasi_static_mask(rec: Recording) -> np.ndarray:
     return mask
 
 
+def too_few_samples(n: int, minimum: int, what: str, fix: str, extra: str = "") -> FitRefused:
+    """The one refusal (exit 3) for too few usable samples, in every command: the input is readable, the data just
+    cannot support ``what`` -- a refusal, like poor coverage, not an input error."""
+    return FitRefused(f"only {n} usable samples{extra}; {what} needs at least {minimum}: {fix}")
+
+
 def require_samples(rec: Recording, minimum: int, model: str) -> None:
-    """FitRefused (exit 3) when fewer than ``minimum`` usable samples are left: the input is readable, the data
-    just cannot support the model -- a refusal, like poor coverage, not an input error."""
+    """``too_few_samples`` when fewer than ``minimum`` usable samples are left for ``model``."""
     if len(rec) < minimum:
         dropped = ", ".join(f"{v} {k}" for k, v in rec.dropped.items())
-        extra = f" after dropping {dropped}" if dropped else ""
-        raise FitRefused(f"only {len(rec)} usable samples{extra}; the {model} model needs at least {minimum}: "
-                         "record longer while rotating the sensor through all orientations")
+        raise too_few_samples(len(rec), minimum, f"the {model} model",
+                              "record longer while rotating the sensor through all orientations",
+                              f" after dropping {dropped}" if dropped else "")

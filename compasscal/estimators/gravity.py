@@ -18,7 +18,7 @@ import numpy as np
 from ..core.errors import FitRefused, InputError
 from ..geometry.attitude import level_frame_from_down, robust_relative_spread, tilt_deg_about
 from ..core.limits import ASSUMED_LEVEL_STD_RAD, DYNAMIC_SHARE
-from ..data.preprocess import clean, quasi_static_mask
+from ..data.preprocess import clean, quasi_static_mask, too_few_samples
 from ..data.recording import Recording
 
 #: percentile of the tilt about the mean frame that describes a recording's spread (a percentile, not the maximum:
@@ -79,8 +79,10 @@ def prepare(name: str, rec: Recording | None, *, label: str | None = None) -> Pr
         raise InputError(f"{label}: expected a Recording, got {type(rec).__name__}")
     cleaned = clean(rec)
     out = cleaned.recording
-    if len(out) == 0:
-        raise InputError(f"{label}: no usable magnetometer samples in {rec.source or name}")
+    if len(out) == 0:   # the one "too few samples" refusal (exit 3), as calibrate's
+        dropped = ", ".join(f"{v} {k}" for k, v in cleaned.dropped.items())
+        raise too_few_samples(0, 1, f"{label} ({rec.source or name})", "record it again",
+                              f" after dropping {dropped}" if dropped else "")
     down = None
     static = np.zeros(len(out), dtype=bool)
     if out.accel_mps2 is not None:

@@ -15,7 +15,8 @@ from ..core.errors import InputError
 from ..geometry.slerp import AttitudeSlerp, rotate
 from ..geomag import decimal_year
 from ..geomag import field as geomag_field
-from ..geomag.coefficients import load_model
+from ..geomag import automatic_model
+from ..data.preprocess import too_few_samples
 from ..io import resample
 from ..core.units import convert_field
 from .inputs import FlightLog
@@ -27,6 +28,8 @@ MAX_GEOMAG_POINTS = 200        # the model field is evaluated at this many point
 MAX_DATE_DISAGREEMENT_YR = 1.0
 #: |lat| and |lon| below this (deg) together are a receiver without a fix reporting 0, 0
 NO_FIX_DEG = 1e-6
+#: magnetometer samples within the logged attitude below which no in-flight fit is tried (a refusal, exit 3)
+MIN_FLIGHT_SAMPLES = 20
 
 
 @dataclass(frozen=True)
@@ -127,9 +130,10 @@ def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto
     notes: list[str] = []
     inside = (mag.t_s >= log.attitude_t_s[0]) & (mag.t_s <= log.attitude_t_s[-1]) & np.all(np.isfinite(mag.field), 1)
     t, raw = mag.t_s[inside], mag.field[inside]
-    if t.size < 20:
-        raise InputError(f"{log.source}: only {t.size} magnetometer samples of instance {instance} lie within the "
-                         "logged attitude; an in-flight fit needs a flight")
+    if t.size < MIN_FLIGHT_SAMPLES:
+        raise too_few_samples(t.size, MIN_FLIGHT_SAMPLES, f"an in-flight fit of compass {instance}",
+                              "log a flight (magnetometer samples within the logged attitude)",
+                              f" in {log.source}")
     if signal == "auto":
         signal = "current" if log.current_a is not None else ("throttle" if log.throttle is not None else None)
     s = None
@@ -148,10 +152,8 @@ def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto
     year = _date_of(log, date, notes)
     pt, pv = _track(log, position, t, notes)
     if model == "auto":   # WMM inside its window, IGRF-14 for older logs (1900-2030)
-        wmm = load_model("wmm2025")
-        model = "wmm2025" if wmm.valid_from_yr <= year <= wmm.valid_to_yr else "igrf14"
-        if model == "igrf14":
-            notes.append(f"field model IGRF-14 (the flight, {year:.2f}, is outside WMM2025's window)")
+        model, why = automatic_model(year)
+        notes += [why] if why else []
     res = geomag_field(pv[:, 0], pv[:, 1], pv[:, 2], year, model=model, allow_extrapolation=allow_extrapolation)
     ned_nt = np.column_stack([res.north_nT, res.east_nT, res.down_nT])
     ned = convert_field(ned_nt, "nT", mag.units)

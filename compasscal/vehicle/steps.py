@@ -19,6 +19,7 @@ from ..geometry.solvers import circle_fit, numeric_jacobian
 from ..estimators.gravity import Prepared, level_basis
 from ..estimators.gravity import prepare as prepare_recording
 from ..pipeline import CalibrationRun, run_calibration, run_joint_or_full
+from ..data.preprocess import too_few_samples
 from ..data.recording import Recording
 
 #: a "level" recording may be tilted at most this much (deg) -- beyond it the user's claim of level is wrong
@@ -152,8 +153,7 @@ def level_step(prep: Prepared, W: np.ndarray | None, *, max_tilt_deg: float = LE
     step = STEP_NAMES[prep.name]
     n = len(prep.recording)
     if n < MIN_LEVEL_SAMPLES:
-        raise InputError(f"{step}: only {n} usable samples; record the level pose for longer "
-                         f"(>= {MIN_LEVEL_SAMPLES} samples)")
+        raise too_few_samples(n, MIN_LEVEL_SAMPLES, f"the {step} step", "record the level pose for longer")
     tilt_mean = tilt_max = None
     if prep.has_gravity:
         d = prep.down_rows[prep.gravity_rows()]
@@ -193,8 +193,8 @@ def turn_coverage(prep: Prepared, W: np.ndarray | None) -> TurnCoverage:
     step = STEP_NAMES[prep.name]
     rec = prep.recording
     if len(rec) < MIN_TURN_SAMPLES:
-        raise InputError(f"{step}: only {len(rec)} usable samples; drive the vehicle through a full turn "
-                         f"(>= {MIN_TURN_SAMPLES} samples)")
+        raise too_few_samples(len(rec), MIN_TURN_SAMPLES, f"the {step} step",
+                              "drive the vehicle through a full turn")
     xy = horizontal_points(prep, W)
     centre, _, _ = circle_fit(xy)
     ang = np.unwrap(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]))
