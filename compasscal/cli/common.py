@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import math
 import os
 import shutil
@@ -11,7 +12,7 @@ import sys
 import tempfile
 import warnings
 from dataclasses import replace
-from typing import Callable, Iterator
+from typing import Callable, Iterator, TextIO
 
 from ..core.atomic import check_output, check_output_dir, output_target
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
@@ -206,6 +207,16 @@ def warn_if_axes_differ(calibration, args: argparse.Namespace) -> None:
         print(f"compasscal: warning: the calibration was fitted to readings mapped with --axes {stored['mag']} "
               f"--accel-axes {stored['accel']}, these are read with --axes {input_axes(args)['mag']} --accel-axes "
               f"{input_axes(args)['accel']}: pass the same mapping", file=sys.stderr)
+
+
+def summary_stream(args: argparse.Namespace, stdout_taken: bool = False, delivered: bool = True) -> TextIO:
+    """Where a command's summary and its "written to" lines go: standard output, standard error when standard
+    output carries a document (``stdout_taken``: --json, -o -), or nowhere (a sink) with -q when the results were
+    delivered as files or a document (``delivered``): -q prints nothing but a failure's error then. A summary that
+    is the only output (no file asked for) is printed even with -q, as calibrate does."""
+    if getattr(args, "quiet", False) and delivered:
+        return io.StringIO()
+    return sys.stderr if stdout_taken else sys.stdout
 
 
 #: options naming a file or folder to write, by their argparse dest

@@ -14,7 +14,7 @@ from ..flight import run_flight
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
-from .common import check_outputs
+from .common import check_outputs, summary_stream
 from .heading import parse_date
 from .parser import COMMANDS
 
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
             from ..report.flight_report import write_flight_refusal
             print(f"report -> {write_flight_refusal(args.log, str(err), args.report)}", file=sys.stderr)
         raise
-    talk = sys.stderr if args.json else sys.stdout
+    talk = summary_stream(args, stdout_taken=args.json)
     _print_result(result, talk)
     out = Path(args.output)
     if instance == "all":

@@ -11,7 +11,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..io import recording_signal
 from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
-                     load_input, warn_if_axes_differ)
+                     load_input, summary_stream, warn_if_axes_differ)
 from .parser import COMMANDS
 
 
@@ -40,9 +40,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--alt-km", type=float, default=None,
                         help="height above the WGS84 ellipsoid, km (default: GPS, else 0)")
     parser.add_argument("--date", default=None, help="YYYY-MM-DD or decimal year (default: the log's GPS time)")
-    parser.add_argument("--model", default="wmm2025", choices=("wmm2025", "wmmhr2025", "igrf14"),
-                        help="geomagnetic model (default: wmm2025, valid 2025-2030; give igrf14 for 1900-2030, "
-                             "e.g. older logs)")
+    parser.add_argument("--model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
+                        help="geomagnetic model (default auto, as flight: WMM2025 in its window 2025-2030, else "
+                             "IGRF-14, 1900-2030, stated in the notes)")
     parser.add_argument("--tilt", default="accel", choices=("accel", "mean", "level"),
                         help="pitch/roll per sample from the accelerometer (default), one mean level frame from its "
                              "quasi-static samples (ground vehicles: accelerations fake tilt), or level")
@@ -94,10 +94,11 @@ def run(args: argparse.Namespace) -> int:
         page = write_heading_report(table, recording, calibration, args.report, calibration_path=args.cal)
     if args.output:
         write_table(args.output, table.columns())
-    out = sys.stderr if args.json else sys.stdout
+    # -q: nothing but errors when a table, report or document was asked for; the summary alone is still printed
+    out = summary_stream(args, stdout_taken=args.json, delivered=bool(args.output or args.report or args.json))
     if not args.json:
         for line in lines:
-            print(line)
+            print(line, file=out)
     if args.output:
         print(f"wrote {args.output}", file=out)
     if page:

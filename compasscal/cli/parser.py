@@ -68,7 +68,8 @@ def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
         talk = command.add_mutually_exclusive_group()
         talk.add_argument("-q", "--quiet", action="store_true",
                           help="nothing on standard error but a failure's one-line error (no warnings, notes or "
-                               "progress)")
+                               "progress), and no summary on standard output when the results go to a file or a "
+                               "document (a summary that is the only output is still printed)")
         talk.add_argument("-v", "--verbose", action="store_true",
                           help="progress on standard error even when it is not a terminal, and every warning, "
                                "repeated ones too")

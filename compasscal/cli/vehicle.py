@@ -15,7 +15,7 @@ from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..core.units import normalise_unit
 from ..vehicle.turn_only import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
 from ..vehicle.workflow import DEFAULT_HEADING_STD_DEG
-from .common import add_input_options, check_outputs, load_input
+from .common import add_input_options, check_outputs, load_input, summary_stream
 from .parser import COMMANDS
 
 DESCRIPTION = """\
@@ -129,10 +129,13 @@ def run(args: argparse.Namespace) -> int:
         if a.report else None  # before the file: see calibrate
     if a.output:
         vr.calibration.save(a.output)
-    print(text)
-    if not args.json:
-        if a.output:
-            print(f"calibration -> {a.output}")
-        if page is not None:
-            print(f"report -> {page}")
+    if args.json:
+        print(text)
+        return 0
+    talk = summary_stream(args, delivered=bool(a.output or page))  # -q: nothing but errors when a file was asked for
+    print(text, file=talk)
+    if a.output:
+        print(f"calibration -> {a.output}", file=talk)
+    if page is not None:
+        print(f"report -> {page}", file=talk)
     return 0

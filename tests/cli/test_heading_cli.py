@@ -129,9 +129,9 @@ def test_cli_heading_bad_options(sim_files, tmp_path):
     with pytest.raises(InputError, match="--date"):
         _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--lat", "10", "--lon", "5",
               "--date", "yesterday"])
-    with pytest.raises(CompassCalError):   # outside the model's validity: FieldModelError
+    with pytest.raises(CompassCalError):   # outside the named model's validity: FieldModelError (auto: IGRF-14)
         _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--lat", "10", "--lon", "5",
-              "--date", "2010-05-01"])
+              "--date", "2010-05-01", "--model", "wmm2025"])
     with pytest.raises(InputError, match="left-handed"):
         _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--axes", "x,y,-z"])
     assert not (tmp_path / "h.csv").exists()
@@ -157,3 +157,28 @@ def test_cli_heading_options_validated(sim_files, tmp_path, option, value):
         (["--lon", "5"] if option == "--lat" else ["--lat", "10"])
     with pytest.raises(InputError, match=option):
         _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", option, value, *extra])
+
+
+def test_cli_heading_older_date_falls_back_to_igrf_as_flight_does(sim_files, tmp_path, capsys):
+    """One rule for the field model (geomag.automatic_model): heading, like flight, takes WMM2025 inside its window
+    and IGRF-14 for an older date, and says so; naming --model wmm2025 for such a date is still refused."""
+    import json
+
+    import compasscal.cli.main as main
+    from compasscal.geomag import automatic_model, field
+
+    sim, _, cal_path, (lat, lon, _) = sim_files
+    rec_path = tmp_path / "rec.csv"
+    _write_recording(rec_path, sim.recording)
+    assert automatic_model("2026-06-15") == ("wmm2025", None)
+    assert automatic_model(2015.5)[0] == "igrf14"
+    capsys.readouterr()
+    base = ["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT", "--lat", str(lat), "--lon", str(lon),
+            "--alt-km", "0.4", "--date", "2015-06-01"]
+    assert main.main(base + ["--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["model"] == "igrf14" and any("IGRF-14 (2015.41 is outside WMM2025's window" in n for n in doc["notes"])
+    expected = field(lat, lon, 0.4, "2015-06-01", model="igrf14")
+    assert doc["declination_deg"] == pytest.approx(float(expected.declination_deg), abs=1e-9)
+    assert main.main(base + ["--model", "wmm2025"]) == 2
+    assert "outside" in capsys.readouterr().err
