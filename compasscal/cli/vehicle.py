@@ -60,7 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--lon", type=float, help="longitude, deg")
     m.add_argument("--alt-km", type=float, help="height above the WGS84 ellipsoid, km (default 0)")
     m.add_argument("--date", help="date YYYY-MM-DD or decimal year (default: the log's GPS time, else today)")
-    m.add_argument("--field-model", default=None, choices=("wmm2025", "wmmhr2025", "igrf14"))
+    m.add_argument("--field-model", default=None, choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
+                   help="geomagnetic model (default auto, as flight and heading: WMM2025 in 2025-2030, else IGRF-14)")
     m.add_argument("--heading", dest="heading_deg", type=float,
                    help="known-heading: true heading of the vehicle-level pose, deg clockwise from true north "
                         "(0..360; -180..0 is wrapped with a note)")
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                          "in a TOML plan); see 'compasscal vehicle --help'")
     vr = run_vehicle(recordings, method=a.method, lat=a.lat, lon=a.lon, alt_km=a.alt_km, date=a.date,
                      heading_deg=a.heading_deg, heading_std_deg=a.heading_std_deg, gain=a.gain,
-                     field_model=a.field_model or "wmm2025", bench_model=a.bench_model or "full",
+                     field_model=a.field_model or "auto", bench_model=a.bench_model or "full",
                      compare=bool(a.compare), max_heading_error_deg=a.max_heading_error)
     if args.json:
         out = vr.calibration.to_dict()

@@ -24,6 +24,7 @@ from ..core.small_file import read_small_file
 from ..estimators.gravity import Prepared
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_joint_or_full
 from ..data.recording import Recording, site_from_gps
+from ..geomag import automatic_model
 from .common import MethodResult, Site, fmt_vector
 from .known_heading import known_heading
 from .methods import METHODS
@@ -141,7 +142,7 @@ def check_location(lat: Any, lon: Any, alt_km: Any) -> None:
 
 
 def resolve_site(lat: float | None, lon: float | None, alt_km: float | None, date: Any, recordings: dict,
-                 model: str = "wmm2025") -> tuple[Site | None, list[str]]:
+                 model: str = "auto") -> tuple[Site | None, list[str]]:
     """The site for the field model: the options first, then the first recording with a GPS fix; no date means
     today (said in a note)."""
     fix = next((rec.gps for rec in recordings.values() if rec is not None and rec.gps is not None), None)
@@ -153,6 +154,9 @@ def resolve_site(lat: float | None, lon: float | None, alt_km: float | None, dat
         notes.append(f"no date given: using today ({date}) for the field model")
     elif isinstance(date, _dt.date):
         date = date.isoformat()
+    if model == "auto":   # the one rule of flight and heading (geomag.automatic_model)
+        model, why = automatic_model(date)
+        notes += [why] if why else []
     return Site(float(lat), float(lon), float(alt_km), date, model), notes
 
 
@@ -298,7 +302,7 @@ def compare_to_reference(result: MethodResult, ref: Calibration) -> dict[str, An
 def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None = None, lat: float | None = None,
                 lon: float | None = None, alt_km: float | None = None, date: Any = None,
                 heading_deg: float | None = None, heading_std_deg: float | None = None, gain: float | None = None,
-                field_model: str = "wmm2025", bench_model: str = "full", compare: bool = False,
+                field_model: str = "auto", bench_model: str = "full", compare: bool = False,
                 max_heading_error_deg: float | None = None) -> VehicleResult:
     """Run the vehicle procedure on recordings keyed bench, bench_level, turn, vehicle_level, reference.
 

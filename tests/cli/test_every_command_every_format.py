@@ -1,9 +1,12 @@
-"""Every command that reads a recording reads every log kind the project knows: ULog, DataFlash (old MAG/MAG2/MAG3
-layout and the modern MAG with instance field), MAVLink .tlog (MAVLink 1 shared, MAVLink 2 written here), ROS 2 bag
-(written here), CSV. The outcome is a result or a clear refusal (exit 3), never "cannot read" (exit 2)."""
+"""Every command that reads a recording reads every log kind the project knows: ULog (ESC-status log and PX4's
+sample log, whose magnetometer is in sensor_combined), DataFlash (old MAG/MAG2/MAG3 layout and the modern MAG with
+instance field), MAVLink .tlog (MAVLink 1 shared, MAVLink 2 written here), ROS 2 bag (written here), CSV. Each
+command's outcome on each kind is stated and checked: a result, or the named refusal (exit 3) or input error (exit 2)
+that kind of data gets. A log that carries its date and position is read without --date/--lat/--lon."""
 
 from __future__ import annotations
 
+import json
 import struct
 
 import numpy as np
@@ -16,9 +19,39 @@ from compasscal.cli.main import main
 from compasscal.io import detect_format, read_log
 from compasscal.simulation import simulate
 
-LOGS = {"ulog": "logs/px4_esc_status_log.ulg", "dataflash_old": "logs/dronekit_la_log171.bin",
-        "dataflash_new": "logs/arduplane_423_center_0003.bin", "tlog_v1": "logs/arduplane_sitl_vtol.tlog"}
+LOGS = {"ulog": "logs/px4_esc_status_log.ulg", "ulog_sample": "logs/px4_sample.ulg",
+        "dataflash_old": "logs/dronekit_la_log171.bin", "dataflash_new": "logs/arduplane_423_center_0003.bin",
+        "tlog_v1": "logs/arduplane_sitl_vtol.tlog"}
 KINDS = list(LOGS) + ["tlog_v2", "rosbag2", "csv"]
+#: the kinds whose log carries a GPS date and position (the others get --lat 47.4 --lon 8.5 --date 2025-06-01)
+DATED = {"ulog", "dataflash_old", "dataflash_new", "tlog_v1", "tlog_v2"}
+SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
+#: a calibration of another (simulated) sensor applied to the kind's readings: these two are not in its units
+NOT_MATCHING = {"dataflash_old", "tlog_v2"}
+#: (exit code, a phrase of the one-line error) per kind; 0 has no error
+CALIBRATE = {"ulog": (3, "no model is supported by the data"), "ulog_sample": (3, "no model is supported by the data"),
+             "dataflash_new": (3, "yaw-only turn")}
+FLIGHT = {"dataflash_new": (3, "determines the calibration too poorly"),
+          "tlog_v2": (3, "determines the calibration too poorly"),
+          "ulog_sample": (3, "the vehicle barely turned"),
+          "rosbag2": (3, "no attitude in the log"), "csv": (2, "no attitude columns")}
+VEHICLE = {"ulog": (3, "the turn covers only"), "dataflash_new": (3, "the turn covers only"),
+           "dataflash_old": (3, "horizontal scales differ"), "ulog_sample": (3, "horizontal scales differ"),
+           "tlog_v1": (3, "the data determine the calibration too poorly"),
+           "tlog_v2": (3, "the data determine the calibration too poorly"),
+           "rosbag2": (3, "the data determine the calibration too poorly")}
+
+
+def site(kind: str) -> list[str]:
+    return [] if kind in DATED else SITE
+
+
+def check(outcome: tuple, rc: int, err: str) -> None:
+    code = outcome[0]
+    assert rc == code, err
+    if code:   # one line names it (warnings may stand before it)
+        errors = [line for line in err.splitlines() if ": error: " in line]
+        assert len(errors) == 1 and outcome[1] in errors[0], err
 
 
 def write_tlog_v2(path, n: int = 400, seed: int = 4):
@@ -67,57 +100,61 @@ def kinds(tmp_path_factory):
 
 
 def test_the_formats_are_recognised_by_content(kinds):
-    expected = {"ulog": "ulog", "dataflash_old": "dataflash", "dataflash_new": "dataflash", "tlog_v1": "tlog",
-                "tlog_v2": "tlog", "rosbag2": "rosbag2", "csv": "csv"}
+    expected = {"ulog": "ulog", "ulog_sample": "ulog", "dataflash_old": "dataflash", "dataflash_new": "dataflash",
+                "tlog_v1": "tlog", "tlog_v2": "tlog", "rosbag2": "rosbag2", "csv": "csv"}
     assert {k: detect_format(kinds[k]) for k in KINDS} == expected
+
+
+def test_the_dated_kinds_carry_their_date_and_position(kinds):
+    for kind in KINDS:
+        log = read_log(kinds[kind])
+        dated = log.utc_at_zero is not None and (log.position is not None or log.gps is not None)
+        assert dated == (kind in DATED), kind
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_calibrate_extract_apply_heading(kind, kinds, tmp_path, capsys):
     src = str(kinds[kind])
     rc = main(["calibrate", src, "-o", str(tmp_path / "c.json"), "-q"])
-    err = capsys.readouterr().err
-    assert rc in (0, 3), err
-    assert "cannot read" not in err and "binary file" not in err
+    check(CALIBRATE.get(kind, (0,)), rc, capsys.readouterr().err)
     assert main(["extract", src, "-o", str(tmp_path / "t.csv")]) == 0
+    capsys.readouterr()
     table = np.genfromtxt(tmp_path / "t.csv", delimiter=",", names=True)
     rec = read_log(src).recording(warn=False)
     assert table.shape[0] == len(rec)
     np.testing.assert_allclose(table["mx"], rec.mag[:, 0], rtol=1e-8)
     # a calibration of another sensor: applied, or refused because the calibrated field is not the expected one
+    mismatch = (2, "do not match") if kind in NOT_MATCHING else (0,)
     rc = main(["apply", str(kinds["cal"]), src, "-o", str(tmp_path / "a.csv")])
-    err = capsys.readouterr().err
-    assert rc == 0 or (rc == 2 and "do not match" in err), err
-    rc = main(["heading", src, "--cal", str(kinds["cal"]), "--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01",
-               "-o", str(tmp_path / "h.csv")])
-    err = capsys.readouterr().err
-    assert rc in (0, 3) or (rc == 2 and "do not match" in err), err
+    check(mismatch, rc, capsys.readouterr().err)
+    capsys.readouterr()
+    rc = main(["heading", src, "--cal", str(kinds["cal"]), *site(kind), "-o", str(tmp_path / "h.csv"), "--json"])
+    out, err = capsys.readouterr()
+    check(mismatch, rc, err)
+    if rc == 0:   # true heading from the log's own date and place, or the options'
+        doc = json.loads(out)
+        year = read_log(src).utc_at_zero.astype("datetime64[Y]").astype(int) + 1970 if kind in DATED else 2025
+        assert doc["model"] == ("wmm2025" if year >= 2025 else "igrf14"), (kind, year, doc["notes"])
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_flight(kind, kinds, tmp_path, capsys):
-    rc = main(["flight", str(kinds[kind]), "-o", str(tmp_path / "f.json"), "--date", "2025-06-01", "--lat", "47.4",
-               "--lon", "8.5"])
-    err = capsys.readouterr().err
-    if kind == "csv":   # a CSV without attitude columns: bad input, named
-        assert rc == 2 and "no attitude columns" in err
-        return
-    assert rc in (0, 3), err
-    if kind == "rosbag2":
-        assert "no attitude in the log" in err
+    argv = ["flight", str(kinds[kind]), "-o", str(tmp_path / "f.json")]
+    if kind == "ulog_sample":   # no GPS time in it: the date is asked for by name
+        assert main(argv) == 2 and "pass --date" in capsys.readouterr().err
+    rc = main(argv + site(kind))
+    check(FLIGHT.get(kind, (0,)), rc, capsys.readouterr().err)
     if rc == 0:
-        import json
-
         prov = json.loads((tmp_path / "f.json").read_text())["provenance"]
         assert prov["instance"] == 0 and prov["source_format"] == detect_format(kinds[kind]).rstrip("2")
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_vehicle_turn_only_reads_it(kind, kinds, tmp_path, capsys):
-    rc = main(["vehicle", "--turn", str(kinds[kind]), "--method", "turn-only", "--lat", "47.4", "--lon", "8.5",
-               "--date", "2025-06-01", "-o", str(tmp_path / "v.json"), "-q"])
-    err = capsys.readouterr().err
-    assert rc in (0, 3), err
+    rc = main(["vehicle", "--turn", str(kinds[kind]), "--method", "turn-only", *site(kind),
+               "-o", str(tmp_path / "v.json"), "-q"])
+    check(VEHICLE.get(kind, (0,)), rc, capsys.readouterr().err)
+    assert (tmp_path / "v.json").exists() == (rc == 0)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -143,16 +180,15 @@ def test_fleet_reads_every_format(kinds, tmp_path):
 
     logs = tmp_path / "logs"
     logs.mkdir()
-    for kind in ("ulog", "dataflash_new", "tlog_v1", "tlog_v2"):
-        target = logs / f"{kind}{kinds[kind].suffix}"
-        target.symlink_to(kinds[kind])
+    chosen = ("ulog", "dataflash_new", "tlog_v1", "tlog_v2")   # each carries its date: no --date
+    for kind in chosen:
+        (logs / f"{kind}{kinds[kind].suffix}").symlink_to(kinds[kind])
     client = open_client(workers=1, processes=False)
     try:
-        run_fleet([str(logs)], str(tmp_path / "out"), FleetOptions(job="flight", date="2025-06-01"), client=client)
+        run_fleet([str(logs)], str(tmp_path / "out"), FleetOptions(job="flight"), client=client)
     finally:
         client.close()
         client.cluster.close()
     rows = read_rows(tmp_path / "out")
-    assert len({r["source"] for r in rows}) == 4
-    for r in rows:
-        assert r["status"] in ("ok", "refused"), r["message"]
+    status = {next(k for k in chosen if f"/{k}." in r["source"]): r["status"] for r in rows}
+    assert status == {k: "refused" if k in FLIGHT else "ok" for k in chosen}, [r["message"] for r in rows]

@@ -501,7 +501,8 @@ def test_turn_only_gain_checked_against_the_turns_horizontal_scale(sim, preps, s
     (["--lat", "nan"], "--lat nan"),
     (["--lon", "500"], "--lon 500 is outside"),
     (["--alt-km", "inf"], "--alt-km"),
-    (["--date", "1800-01-01"], "--field-model igrf14"),
+    (["--date", "1800-01-01"], "outside IGRF-14's validity 1900.0-2030.0"),   # auto: IGRF-14 before 2025
+    (["--date", "2015-06-01", "--field-model", "wmm2025"], "--field-model igrf14"),
 ])
 def test_vehicle_options_validated(sim_files, capsys, extra, message):
     rc = main(_turn_only_args(sim_files) + extra)
