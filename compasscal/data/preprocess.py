@@ -311,16 +311,18 @@ def quasi_static_mask(rec: Recording) -> np.ndarray:
     return mask
 
 
-def too_few_samples(n: int, minimum: int, what: str, fix: str, extra: str = "") -> FitRefused:
+def too_few_samples(n: int, minimum: int, what: str, fix: str, extra: str = "", why: str = "") -> FitRefused:
     """The one refusal (exit 3) for too few usable samples, in every command: the input is readable, the data just
-    cannot support ``what`` -- a refusal, like poor coverage, not an input error."""
-    return FitRefused(f"only {n} usable samples{extra}; {what} needs at least {minimum}: {fix}")
+    cannot support ``what`` -- a refusal, like poor coverage, not an input error. ``why``: what the minimum is made
+    of, named in the line."""
+    because = f" ({why})" if why else ""
+    return FitRefused(f"only {n} usable samples{extra}; {what} needs at least {minimum}{because}: {fix}")
 
 
-def require_samples(rec: Recording, minimum: int, model: str) -> None:
+def require_samples(rec: Recording, minimum: int, model: str, why: str = "") -> None:
     """``too_few_samples`` when fewer than ``minimum`` usable samples are left for ``model``."""
     if len(rec) < minimum:
         dropped = ", ".join(f"{v} {k}" for k, v in rec.dropped.items())
         raise too_few_samples(len(rec), minimum, f"the {model} model",
                               "record longer while rotating the sensor through all orientations",
-                              f" after dropping {dropped}" if dropped else "")
+                              f" after dropping {dropped}" if dropped else "", why)

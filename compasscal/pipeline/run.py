@@ -29,17 +29,13 @@ from . import kinematic
 from .identity import identity_check
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
                     judge, sound)
-from . import choice, lag
+from . import choice, lag, samples
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
 from .rotation import mounting, rotation_supported
 
-#: usable samples each model needs (NXP AN4246 recommends 40-50 / 100 / 150 for 4 / 7 / 10 parameters)
-MIN_SAMPLES = {"minmax": 20, "sphere": 50, "axis": 100, "full": 150, "full-accel": 150}
-#: auto, with too few samples to offer the full model, still fits it as a reference for what a simpler model leaves
-#: out (its residual beyond the full fit's is the misfit, ``judge.add_model_misfit``): 3 samples per parameter.
-#: Without it a 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg (issue 22)
-MIN_REFERENCE_SAMPLES = 30
+#: usable samples each model needs: its parameters and enough residual dof to estimate the noise (pipeline.samples)
+MIN_SAMPLES = samples.MIN_SAMPLES
 #: coverage the magnetometer-only ellipsoid models need (share of the ~100 equal-area cells)
 MIN_COVERAGE = {"minmax": 0.0, "sphere": 0.15, "axis": 0.2, "full": 0.25, "full-accel": 0.0}
 MODELS = ("auto",) + estimators.MODEL_NAMES
@@ -148,7 +144,7 @@ def _turn_only_hint(recording: Recording) -> str:
 
 def _refusal(model: str, order: list[str], verdicts: dict[str, Verdict], cov: quality.Coverage,
              recording: Recording | None = None) -> FitRefused:
-    missing = cov.missing_attitudes or cov.missing_field_regions
+    missing = samples.named_missing(cov)
     hint = f" (missing: {', '.join(missing)})" if missing else ""
     first = order[0]
     if model != "auto" and first in verdicts:
@@ -175,7 +171,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         notes.append(f"only {int(static.sum())} quasi-static accelerometer samples (need {MIN_STATIC_SAMPLES}): "
                      "the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
-    require_samples(rec, MIN_SAMPLES[smallest], smallest)
+    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
     yaw_only, why = is_yaw_only(rec, static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
@@ -194,21 +190,18 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         candidates[name] = _fit(name, rec, static, field_strength, stage(k))
         verdicts[name] = judge(candidates[name], rec, max_heading_error_deg, static)
     references: dict[str, tuple[FitResult, Verdict]] = {}
-    if "full" not in candidates and model in ("auto", "minmax", "sphere", "axis") and \
-            len(rec) >= (MIN_REFERENCE_SAMPLES if model == "auto" else MIN_SAMPLES["full"]):
-        # a simpler model asked for is still measured against the full one: what it leaves out costs heading
+    if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
+        # a simpler model asked for is still measured against the full one: what it leaves out costs heading (a
+        # 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg, issue 22). auto offers the
+        # full model itself from MIN_SAMPLES["full"] on (pipeline.samples), so it needs no reference fit
         ref = _fit("full", rec, static, field_strength, None)
         references["full"] = (ref, judge(ref, rec, max_heading_error_deg, static))
     add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
-    if model == "auto" and "full" in references:   # the richer model exists, but needs more samples to be offered
-        for v in verdicts.values():
-            v.problems[:] = [p.replace("use a richer --model (if there is one)",
-                                       f"record at least {MIN_SAMPLES['full']} samples for the full model")
-                             for p in v.problems]
     cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts)
+    covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
     for name in candidates:
-        if cov_field.field_fraction < MIN_COVERAGE[name]:
-            verdicts[name].problems.append(f"coverage {100 * cov_field.field_fraction:.0f}% of the sphere is below "
+        if covered < MIN_COVERAGE[name]:
+            verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
@@ -234,10 +227,10 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
 
 def _choose(p: _Pass, model: str) -> _Pass:
     """auto's choice among the usable magnetometer-only models on the held-back criterion (``pipeline.choice``)."""
-    if p.chosen == "full-accel" or model != "auto" or not choice.HELD_BACK_CHOICE:
+    if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
     made = choice.by_heading(p.rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable},
-                             lambda n, rows: _fit(n, p.rec, p.static, None, None, rows))
+                             lambda n, rows: _fit(n, p.rec, p.static, None, None, rows), p.chosen)
     return replace(p, chosen=made.chosen, choice=made)
 
 
@@ -276,6 +269,10 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag))
     p = first
     if compensate is not None:
+        # refit (referee F3, tuning set): iron barely moves (model columns within 0.05 deg), the gyro's rotation does:
+        # without the refit the headline summed 1.1 deg better, all broad_31 (6.18 -> 4.93, its rotation moved 1.6 deg
+        # to absorb the lag), and lag-removed (PX4: EKF2_MAG_DELAY) 1.9 deg worse (broad_31 3.02 -> 3.78, broad_35
+        # magnet 3.69 -> 4.43, broad_03 2.43 -> 2.74): the rotation is the mounting only on time-aligned data
         try:
             p = _fit_pass(lag.shifted(recording, compensate), *args, None)
             lag_info["compensated"] = True
@@ -294,9 +291,9 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
             continue
         if p.verdicts[n].problems:
             notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
-        elif n != "full-accel" and p.choice.figures.get("criterion") == "held-back kinematic":
-            notes.append(f"auto: {n} model not used: it follows the gyro no better on held-back samples than the "
-                         f"{p.chosen} model (kinematic residual)")
+        elif p.choice.figures.get("criterion") == "held-back heading":
+            notes.append(f"auto: {n} model not used: its field directions agree no better with the gyro on held-back "
+                         f"samples than the {p.chosen} model's")
         elif n != "full-accel":
             notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
     chosen_by_heading = choice.note(p.choice.figures)
@@ -394,16 +391,16 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                      f"cannot be checked for plausibility; pass --units if they are uT, gauss, ...{guess}")
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
-        cost = (lambda b, test: kinematic.held_back_cost(rec, b, test)) if kinematic.usable(rec) else None
+        cost = choice.heading_cost(p.choice, rec)
         check = identity_check(rec, lambda rows: p.choice.refit(
             chosen, rows, lambda r: _fit(chosen, rec, p.static, None, None, r)), cost)
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
                 how = f"field scatter {check['scatter_fit_pct']:.2f} % fitted vs {check['scatter_identity_pct']:.2f} %"
-                if "kinematic_fit" in check:
-                    how += (f", the gyro's kinematic residual {check['kinematic_fit']:.3g} vs "
-                            f"{check['kinematic_identity']:.3g} (rad/s)^2")
+                if "heading_cost_fit_deg" in check:
+                    how += (f", field directions 1 s apart vs the gyro {check['heading_cost_fit_deg']:.3g} vs "
+                            f"{check['heading_cost_identity_deg']:.3g} deg")
                 how += " as logged"
                 notes.insert(0, f"auto: the input is already calibrated: on held-back samples the {chosen} fit does "
                                 f"not beat it ({how}): it is returned unchanged "
