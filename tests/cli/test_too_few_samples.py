@@ -10,12 +10,12 @@ import pytest
 
 from compasscal.cli.main import main
 
-N = 12
+N = 6
 
 
 @pytest.fixture()
 def short_turn(tmp_path):
-    """12 samples of a level turn with attitude and position: readable by calibrate, vehicle and flight."""
+    """6 samples of a level turn with attitude and position: readable by calibrate, vehicle and flight."""
     rng = np.random.default_rng(3)
     yaw = np.linspace(0.0, 2 * np.pi, N, endpoint=False)
     rows = ["t,mx,my,mz,ax,ay,az,roll,pitch,yaw,lat,lon,alt_m"]
@@ -28,7 +28,7 @@ def short_turn(tmp_path):
 
 
 @pytest.mark.parametrize("argv, minimum", [
-    (["calibrate", "{rec}", "--units", "uT"], 50),
+    (["calibrate", "{rec}", "--units", "uT"], 9),
     (["vehicle", "--turn", "{rec}", "--method", "turn-only", "--units", "uT", "--lat", "47.4", "--lon", "8.5",
       "--date", "2025-06-01"], 50),
     (["flight", "{rec}", "--date", "2025-06-01", "--units", "uT"], 20),
@@ -39,5 +39,5 @@ def test_too_few_samples_is_one_refusal(short_turn, tmp_path, capsys, argv, mini
     code = main([a.format(rec=short_turn) for a in argv] + ["-o", str(out)])
     err = capsys.readouterr().err
     assert code == 3, err
-    assert re.search(rf"only {N} usable samples.*; .* needs at least {minimum}: ", err), err
+    assert re.search(rf"only {N} usable samples.*; .* needs at least {minimum}( \([^)]*\))?: ", err), err
     assert len(err.strip().splitlines()) == 1 and not out.exists()
