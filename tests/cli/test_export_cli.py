@@ -64,16 +64,17 @@ def test_export_errors_are_one_line_and_leave_no_file(tmp_path, capsys):
 
 def test_export_rotation_loss_is_a_refusal(tmp_path, capsys):
     cal_path = tmp_path / "rot.json"
-    make_cal(matrix=rotation([0, 0, 1], 2.0) @ S_UT, frame="accelerometer").save(cal_path)
+    make_cal(matrix=rotation([0, 0, 1], 3.0) @ S_UT, frame="accelerometer").save(cal_path)
     out = tmp_path / "r.params"
+    # 3 deg about the vertical costs 3 deg of heading: over the default 2.5 deg (calibrate's limit)
     assert cli(["export", str(cal_path), "--format", "px4", "-o", str(out)]) == 3
     err = capsys.readouterr().out  # this helper prints errors on stdout; main prints them on stderr
-    assert "costs up to 2.000 deg of heading" in err and "CAL_MAG0_ROT = 100" in err and not out.exists()
-    with pytest.warns(UserWarning, match="2.000 deg unexpressed"):
+    assert "costs up to 3.000 deg of heading" in err and "CAL_MAG0_ROT = 100" in err and not out.exists()
+    with pytest.warns(UserWarning, match="3.000 deg unexpressed"):
         assert cli(["export", str(cal_path), "--format", "px4", "--allow-rotation-loss", "-o", str(out)]) == 0
-    assert cli(["export", str(cal_path), "--format", "px4", "--max-heading-error", "2.5", "-o", str(out)]) == 0
+    assert cli(["export", str(cal_path), "--format", "px4", "--max-heading-error", "3.5", "-o", str(out)]) == 0
     assert cli(["export", str(cal_path), "--format", "px4", "--rotation", "custom", "-o", str(out)]) == 0
-    assert "CAL_MAG0_YAW\t2\t9" in out.read_text()
+    assert "CAL_MAG0_YAW\t3\t9" in out.read_text()
 
 
 def test_extract_ulog(tmp_path):
