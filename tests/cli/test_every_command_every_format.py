@@ -30,7 +30,9 @@ SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
 NOT_MATCHING = {"dataflash_old", "tlog_v2"}
 #: (exit code, a phrase of the one-line error) per kind; 0 has no error
 CALIBRATE = {"ulog": (3, "no model is supported by the data"), "ulog_sample": (3, "no model is supported by the data"),
-             "dataflash_new": (3, "yaw-only turn")}
+             "dataflash_new": (3, "yaw-only turn"),
+             # the sphere fit of compass 0 predicts 2.56 deg against the 2.5 deg limit (main at the sample-minimum merge)
+             "dataflash_old": (3, "determine the sphere calibration too poorly")}
 FLIGHT = {"dataflash_new": (3, "determines the calibration too poorly"),
           "tlog_v2": (3, "determines the calibration too poorly"),
           "ulog_sample": (3, "the vehicle barely turned"),
