@@ -30,12 +30,31 @@ MAX_JACOBIAN_CONDITION_JOINT = 100.0
 #: log readers interpolate accelerometer/gyro onto magnetometer times only across gaps shorter than this (s)
 MAX_RESAMPLE_GAP_S = 0.2
 
+#: residual degrees of freedom a least-squares fit must keep beyond its parameters (n >= n_params + this), so that
+#: the noise it estimates from its own residual cannot make the stated 1-sigma heading error more than 2x optimistic
+#: (target (c)'s band) at 95 % confidence: sqrt(nu / chi2_{nu, 0.05}) / t_{nu}(0.8413) <= 2 first holds at nu = 5
+#: (nu = 4: 2.08, 5: 1.88; tests/pipeline/test_pipeline_samples.py derives it). Replaces AN4246's fixed 50 / 100 / 150
+RESIDUAL_DOF_MIN = 5
+
 #: ``compasscal calibrate`` fits at most this many samples: a longer CSV is thinned while it is read (a
 #: pseudo-random share by reading, compasscal.io.csv_stream.thin_recording). At 1e6 samples the parameters'
 #: part of the predicted heading error is ~0.003 deg, far below what the model's own misfit adds; 10x more data
 #: would cost 10x the time and memory for nothing a user can see (benchmarks/results_scale.md)
 MAX_FIT_SAMPLES = 1_000_000
 
-__all__ = ["MAX_FIT_SAMPLES", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
+#: default heading-error limit, the one rule for every refusal on heading: calibrate, flight and vehicle refuse a
+#: calibration whose predicted heading error (worst 1-sigma over yaw, level or at 30 deg tilt) exceeds it, and export
+#: refuses a parameter file whose unexpressed mounting rotation costs more (--max-heading-error in each). The whole
+#: predicted figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
+#: each candidate is first judged on its parameter part). What no fit can determine is assumed and stated apart,
+#: not refused on. Set on the tuning recordings of benchmarks/real/manifest.toml once the prediction came from the
+#: recording (issue 20): their honest predictions are 0.9-2.2 deg (broad_09 0.92, broad_31 1.32, broad_03 1.33,
+#: broad_16 1.86, broad_01 2.23) where the realised systematic error is 1.2-1.8 deg and the calibration beats
+#: every baseline; 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). broad_35, 9.9 deg
+#: predicted and 10.2 realised, stays refused.
+MAX_HEADING_ERROR_DEG = 2.5
+
+
+__all__ = ["MAX_FIT_SAMPLES", "RESIDUAL_DOF_MIN", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
            "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
-           "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S"]
+           "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S", "MAX_HEADING_ERROR_DEG"]

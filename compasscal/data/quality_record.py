@@ -137,6 +137,17 @@ class PredictedHeadingError(_Record):
     from_residual_beyond_noise: float | None = None
     #: an identity calibration's own held-back misfit (the input as it stands)
     from_input_misfit: float | None = None
+    #: the part the residual's structure costs: its 1-s window means beyond the noise, as heading at the site's
+    #: dip (pipeline.prediction); only the largest of it, from_model_misfit and from_input_misfit enters
+    from_residual_structure: float | None = None
+    #: how it was measured: windows, the radial noise and structure (% of the field)
+    residual_structure: Mapping[str, Any] | None = None
+    #: the widening of the parameter part by the residuals' correlation in time (block sandwich), and the
+    #: covariance inflation it amounts to at the worst attitude (the lag-1 figure included)
+    level_from_correlation: float | None = None
+    tilt30_from_correlation: float | None = None
+    level_correlation_inflation: float | None = None
+    tilt30_correlation_inflation: float | None = None
     #: the assumed, not predicted, term (mounting-rotation prior): its size, the total with it, how to measure it
     assumed: Mapping[str, Any] | None = None
     #: what could not be predicted from these data, in words
@@ -177,6 +188,10 @@ class CalibrationQuality(_Record):
     #: lag-1 autocorrelation of the radial residual, and the covariance inflation it caused (>= 1)
     residual_lag1_autocorrelation: float | None = None
     covariance_inflation: float | None = None
+    #: residual degrees of freedom the noise is estimated on, and the Student-t widening of the 1-sigma figures
+    #: they cost (pipeline.samples; the covariance carries it squared)
+    residual_dof: int | None = None
+    small_sample_factor: float | None = None
     #: Bayesian information criterion of the radial residual
     bic: float | None = None
     #: condition number and determinant of W

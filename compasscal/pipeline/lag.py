@@ -3,8 +3,9 @@ what it costs heading where the firmware does not remove it (a predicted part of
 
 The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
 EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
-the lag costs heading all the same. On the BROAD tuning trials (benchmarks/real/manifest.toml; 9-12 ms late) it
-costs 0.4-6 deg of the held-back heading RMS (benchmarks/real/results.md, lag cost; broad_31: 3.2 of its 6.2 deg).
+the lag costs heading all the same. On the BROAD trials (9-12 ms late) it is most of the realised error a
+prediction without it misses (tuning set, benchmarks/real/manifest.toml: broad_31 realised 4.36 deg, predicted 1.27
+without it, 3.78 with it; broad_35's magnet phase 4.37, 2.31 without, 3.64 with).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from ..core.limits import DEFAULT_DIP_DEG
 from ..data.recording import Recording
@@ -33,11 +33,17 @@ LAG_SIGNIFICANCE_SIGMA = 3.0
 #: error of turns that last. It is also the window of the systematic heading error the real-data benchmark scores
 #: (benchmarks/real/scoring.py, SYSTEMATIC_BIN_S); per sample, the BROAD trials' lag part is 2-4x larger
 LAG_AVERAGING_S = 1.0
-#: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame: on
-#: the fast BROAD tuning trial broad_31 the raw accelerometer's linear acceleration cut the lag part on its held-back
-#: samples to 2.5 deg, where the window gives 4.3, the optical attitude's down 5.1 (and broad_09: raw 1.4, window
-#: 1.2, optical 2.9); the window is LAG_AVERAGING_S, not tuned
-GRAVITY_WINDOW_S = LAG_AVERAGING_S
+#: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame. Set
+#: on the tuning trials (benchmarks/real/manifest.toml: broad_01, 03, 09, 16, 27, 31, 35, whole, as logged) against
+#: their optical attitude. Its angle to the optical down, median (p90) per trial: raw accelerometer 2.1-11.7 deg
+#: (7.3-114), 1 s 0.3-2.3 (1.1-14), 2 s 0.3-1.4 (0.9-5.7). The lag part it gives, against the heading error the
+#: same measured lag causes with the optical attitude (1-s means; mean |log ratio| over the 7): raw 0.21, 1 s 0.25,
+#: 2 s 0.13, flat to 4 s; the raw accelerometer's linear accelerations halve it where turns are fast (broad_31:
+#: 1.84 raw, 3.69 at 1 s, 3.95 at 2 s, 3.88 with the optical attitude), a 1-s window leaves fast translation in
+#: (broad_16: 1.36 at 1 s, 0.56 at 2 s, 0.55 with the optical attitude). 2 s is the shortest window on the plateau
+#: (a gyro bias turns gravity by bias x window). broad_09 misses at every window (1.0 for 1.97, and 2.85 with the
+#: optical down), so not through the gravity estimate; what else (its turns reach 1200 deg/s) is not measured.
+GRAVITY_WINDOW_S = 2.0
 
 UNMEASURED_THINNED = ("the magnetometer's timing (not measured on a thinned recording, whose rows are irregularly "
                       "spaced: calibrate a section of the recording to measure it)")
@@ -77,6 +83,27 @@ def refused_note(lag_s: float, exc: Exception) -> str:
             f"with it compensated is refused ({exc}); the uncompensated fit is used")
 
 
+def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg: float | None = None) -> str:
+    """The one statement of the magnetometer's measured timing, as the notes and the summary both give it: compensated,
+    measured but not compensated (under a quarter sample, or its compensated fit refused) with what it costs, or
+    within its noise (no lag shown, no cost)."""
+    word = "lags" if lag_s < 0 else "leads"
+    pm = f" (+- {1e3 * std_s:.1f} ms)" if std_s is not None and math.isfinite(std_s) else ""
+    head = f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag_s):.1f} ms{pm}"
+    if compensated:
+        status = "compensated (resampled onto their instants and fitted again; quality mag_lag_s)"
+    elif std_s is not None and abs(lag_s) < LAG_SIGNIFICANCE_SIGMA * std_s:
+        return f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none costs heading"
+    else:
+        status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
+    cost = "" if not cost_deg else (
+        f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, which the "
+        f"PX4 export writes) it costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this "
+        "recording's turn rates: part of the predicted heading error (from_lag), not judged against "
+        "--max-heading-error (slower turns cost less, and no calibration removes it)")
+    return f"{head}: {status}{cost}"
+
+
 def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
                    dip_deg: float | None) -> tuple[list[str], float | None, list[str]]:
     """(notes, the heading part the measured lag costs where the firmware does not remove it, what could not be
@@ -94,19 +121,11 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
         # where there was none, and stated 1.9 deg for it)
         return [], 0.0, []
     cost = heading_cost_deg(field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, lag, dip_deg)
-    word = "lags" if lag < 0 else "leads"
-    costs = ("" if cost is None else
-             f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, "
-             f"which the PX4 export writes) it costs {cost:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at "
-             "this recording's turn rates: part of the predicted heading error (from_lag), not judged against "
-             "--max-heading-error (slower turns cost less, and no calibration removes it)")
+    text = lag_statement(lag, info["std_s"], info["compensated"], cost)
     if info["compensated"]:
-        return [f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag):.1f} ms "
-                f"({abs(lag) / info['sample_interval_s']:.2f} samples): it was resampled onto their instants "
-                f"and fitted again; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'}"
-                f" {1e3 * abs(lag):.1f} ms when computing heading (quality mag_lag_s){costs}"], cost, []
-    return ([f"the magnetometer {word} the gyro by {1e3 * abs(lag):.1f} ms, under a quarter sample: not "
-             f"compensated{costs}"] if cost else []), cost, []
+        text += (f"; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'} "
+                 f"{1e3 * abs(lag):.1f} ms when computing heading")
+    return ([text] if cost or info["compensated"] else []), cost, []
 
 
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -152,6 +171,8 @@ def down_in_body(accel_mps2: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarray
     a_fixed = _rotate(C, np.nan_to_num(np.asarray(accel_mps2, dtype=np.float64)))
     step = float(np.median(dt[1:])) if dt.size > 1 else window_s
     n = max(1, int(round(window_s / max(step, 1e-12))))
+    from scipy.ndimage import uniform_filter1d   # here: scipy.ndimage is ~0.5 s of every calibrate's start-up
+
     mean = uniform_filter1d(a_fixed, size=n, axis=0, mode="nearest")
     down = -_rotate(C * np.array([1.0, -1.0, -1.0, -1.0]), mean)   # C^T: the conjugate
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -218,4 +239,4 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
 
 
 __all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
-           "measure", "shifted", "refused_note", "notes_and_cost", "down_in_body", "heading_cost_deg"]
+           "measure", "shifted", "refused_note", "lag_statement", "notes_and_cost", "down_in_body", "heading_cost_deg"]

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..data.calibration import Calibration, PredictedHeadingError
 from ..geometry.orientations import classify_matrix
+from ..pipeline.lag import lag_statement
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -31,7 +32,9 @@ def _prediction_parts(pred: PredictedHeadingError) -> str:
     parts = ((pred.tilt30_from_parameters if tilted else pred.level_from_parameters, "parameters"),
              (pred.tilt30_from_measured_rotation if tilted else pred.level_from_measured_rotation,
               "gyro-measured mag-to-body rotation"),
+             (pred.tilt30_from_correlation if tilted else pred.level_from_correlation, "residuals' correlation in time"),
              (pred.from_model_misfit, "model misfit"), (pred.from_residual_beyond_noise, "residual beyond the noise"),
+             (pred.from_residual_structure, "residual structure"),
              (pred.from_input_misfit, "the input's own misfit"),
              (pred.from_lag, "magnetometer lag, not removed by the firmware (not limited)"))
     text = [f"{label} {value:.2f} deg" for value, label in parts if value is not None]
@@ -78,12 +81,9 @@ def format_calibration(cal: Calibration) -> str:
                                                      f"to measure it: {assumed['how_to_measure']}"))
     if parts:  # right below the figure it splits
         rows.insert(at, ("  of which", parts))
-    if q.mag_lag_measured_s is not None:
-        lag = q.mag_lag_measured_s
-        rows.append(("magnetometer timing", f"{'lags' if lag < 0 else 'leads'} the gyro by {1e3 * abs(lag):.1f} ms; "
-                                            + ("compensated (resampled and refitted; quality mag_lag_s)"
-                                               if q.mag_lag_s is not None else "not significant (below a quarter "
-                                               "sample or 3 standard errors): not compensated")))
+    if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"
+        rows.append(("magnetometer timing", lag_statement(q.mag_lag_measured_s, q.mag_lag_std_s,
+                                                          q.mag_lag_s is not None)))
     check = q.identity_check
     if check:
         rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "
@@ -93,6 +93,9 @@ def format_calibration(cal: Calibration) -> str:
         rows.append(("residual correlation", f"lag-1 {q.residual_lag1_autocorrelation or 0.0:.2f}: uncertainties "
                                              f"widened x{q.covariance_inflation ** 0.5:.2f} (fewer independent "
                                              "samples than recorded)"))
+    if q.small_sample_factor is not None and q.small_sample_factor >= 1.005:   # shown as x1.01 and more
+        rows.append(("few samples", f"the noise is estimated on {q.residual_dof} residual degrees of freedom: "
+                                    f"uncertainties widened x{q.small_sample_factor:.2f} (Student-t, 1 sigma)"))
     axes = (cal.metadata or {}).get("input_axes") or {}
     if axes and (axes.get("mag"), axes.get("accel")) != ("frd", "frd"):
         rows.append(("input axes", f"magnetometer {axes.get('mag')}, accelerometer {axes.get('accel')} "

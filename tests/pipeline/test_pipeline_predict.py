@@ -6,26 +6,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from _support.pipeline_helpers import worst_level_heading_error_deg
 from compasscal import run_calibration
 from compasscal.cli.main import main
 from compasscal.core.errors import FitRefused, InputError
-from compasscal.geometry.rotations import R_body_to_ned_from_euler, polar_decomposition
+from compasscal.geometry.rotations import polar_decomposition
 from compasscal.geometry.solvers import safe_inverse
-from compasscal.geometry.heading import tilt_compensated_heading
 from compasscal.pipeline.kinematic import KINEMATIC_ROTATION_CHI2
-from compasscal.simulation.sensor import field_ned, scenario, simulate
+from compasscal.simulation.sensor import scenario, simulate
 
 SCALES = np.diag([1.08, 0.95, 1.02])
-
-
-def worst_level_heading_error_deg(cal, distortion, offset, field_strength=50.0, dip_deg=60.0) -> float:
-    """Worst heading error over 360 deg of level yaw of a calibration of a sensor with this (o, D), noise-free."""
-    yaw = np.radians(np.arange(360.0))
-    zero = np.zeros_like(yaw)
-    b = np.einsum("nji,j->ni", R_body_to_ned_from_euler(yaw, zero, zero), field_ned(field_strength, dip_deg))
-    c = cal.apply(b @ np.asarray(distortion).T + offset)
-    err = tilt_compensated_heading(c, zero, zero).heading_deg - tilt_compensated_heading(b, zero, zero).heading_deg
-    return float(np.max(np.abs((err + 180) % 360 - 180)))
 
 
 def stated_deg(cal) -> float:
@@ -35,12 +25,13 @@ def stated_deg(cal) -> float:
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_sphere_fit_on_few_samples_states_its_misfit_or_is_refused(seed):
-    # 90 samples, no accelerometer: too few to offer the full model, and a sphere leaves the 8 % scale error in
+    # 90 samples, no accelerometer: a sphere leaves the 8 % scale error in (since pipeline.samples, 90 samples
+    # also offer the full model, which measures that misfit as a candidate rather than as a reference)
     sim = simulate(90, motion="sphere", distortion=SCALES, seed=seed, with_accel=False, with_gyro=False)
     try:
         cal = run_calibration(sim.recording).calibration
     except FitRefused as exc:
-        assert "cannot represent the distortion" in str(exc) and "150 samples" in str(exc)
+        assert "cannot represent the distortion" in str(exc)
         return
     assert stated_deg(cal) >= 0.5 * worst_level_heading_error_deg(cal, SCALES, sim.truth.offset)
 
