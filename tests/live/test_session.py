@@ -46,7 +46,10 @@ def test_bundled_real_recording_thinned_agrees_with_calibrate():
     offset_error = np.abs(live.offset - full.offset)
     assert np.all(offset_error <= 3 * live.offset_std), (offset_error, live.offset_std)
     assert np.all(np.abs(live.matrix - full.matrix) <= 3 * live.matrix_std + 1e-12)
-    # fewer samples: a larger, never a smaller, predicted heading error than calibrate states on all of them
-    pred_live = live.quality["predicted_heading_error_deg"]["tilt30"]
-    pred_full = full.quality["predicted_heading_error_deg"]["tilt30"]
-    assert pred_full <= pred_live <= session.options.max_heading_error_deg
+    # fewer samples: a larger, never a smaller, error from the parameters' uncertainty than calibrate states on all
+    # of them; the residual's structure is the sensor's, measured by both (here over different windows: the live
+    # source sends no time stamps, the file's t column is a sample index), so only the parameter part must grow
+    pred_live = live.quality.predicted_heading_error_deg
+    pred_full = full.quality.predicted_heading_error_deg
+    assert pred_full.tilt30_from_parameters <= pred_live.tilt30_from_parameters
+    assert pred_live.tilt30 <= session.options.max_heading_error_deg
