@@ -193,6 +193,11 @@ def main() -> int:
     ap.add_argument("--skip", default="", help="comma-separated: help,calibrate,flight,wmm")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
+    # byte-compile the package first, as `pip install` does: an editable checkout under PYTHONDONTWRITEBYTECODE
+    # would otherwise compile every module again on each run (0.2 s of CPU no installed user pays)
+    import compileall
+    import compasscal
+    compileall.compile_dir(str(Path(compasscal.__file__).parent), quiet=1)
     start_load = load()
     rows = []
     for name, bench in (("help", lambda: bench_help(args.repeats)),
