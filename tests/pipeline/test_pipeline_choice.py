@@ -96,6 +96,9 @@ def _tuning_case(trial: str):
     import sys
     from pathlib import Path
     path = shared_data(f"real/broad/{trial}.csv")   # skip (fail under CI) without ../shared/data
+    # the benchmark reads its manifest with tomllib (Python 3.11): .ci/run's Python 3.10 phase runs the core tests,
+    # and this one runs in its 3.11 phase with the benchmarks
+    pytest.importorskip("tomllib", reason="the real-data benchmark needs Python 3.11 (tomllib); run under 3.11")
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "real"))
     import bench_real
     import scoring
