@@ -132,9 +132,6 @@ def run(args: argparse.Namespace) -> int:
                             date=parse_date(args.date), position=position, field_model=args.field_model,
                             start_s=args.start, end_s=args.end, lag_s=args.lag, units=args.units,
                             max_heading_error_deg=args.max_heading_error)
-        if not result.compasses:
-            raise InputError("no compass could be calibrated: " + "; ".join(f"{k}: {v}"
-                                                                            for k, v in result.refused.items()))
     except CompassCalError as err:
         if args.report:   # the refusal gets its page, as calibrate's does
             from ..report.flight_report import write_flight_refusal

@@ -244,7 +244,8 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
     "auto" or offsets / scale / iron / rotation. ``start_s``/``end_s``: a window in seconds from the first
     magnetometer sample. ``max_heading_error_deg``: a compass whose predicted heading error exceeds it is refused
     (``FlightRefused``, with the figures in ``reason``). A compass the flight cannot calibrate is in ``refused``
-    with the reason (with one compass requested, the FitRefused is raised instead)."""
+    with the reason (with one compass requested, the FitRefused is raised instead); when no compass can be
+    calibrated, a FitRefused naming each compass's reason (an InputError where one of them is the input's fault)."""
     if not (np.isfinite(max_heading_error_deg) and max_heading_error_deg > 0):
         raise InputError(f"--max-heading-error must be a positive number of degrees, not {max_heading_error_deg}")
     check_options(structure, lag_s)   # before reading: a bad option is named whatever the log holds
@@ -258,6 +259,7 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
     t0 = min(m.t_s[0] for m in log.mags.values())
     results: dict[int, CompassResult] = {}
     refused: dict[int, str] = {}
+    errors: list[CompassCalError] = []
     for inst in wanted:
         try:
             samples = prepare_samples(log, inst, signal=signal, date=date, position=position, model=field_model)
@@ -269,9 +271,14 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             if len(wanted) == 1:
                 raise
             refused[inst] = str(err)
+            errors.append(err)
             continue
         results[inst] = CompassResult(inst, fit, to_calibration(fit, samples, log, inst), samples,
                                       heading_vs_logged_yaw(fit, samples))
+    if not results:
+        # nothing calibrated: a refusal of the data (exit 3) when every compass was refused, else the input error
+        kind = next((type(e) for e in errors if not isinstance(e, FitRefused)), FitRefused)
+        raise kind("no compass could be calibrated: " + "; ".join(f"compass {k}: {v}" for k, v in refused.items()))
     span = (min(r.samples.t_s[0] for r in results.values()), max(r.samples.t_s[-1] for r in results.values())) \
         if results else (t0, t0)
     return FlightResult(log, results, refused, inter_compass(results), yaw_reference_check(log, span),

@@ -122,3 +122,14 @@ def test_report_and_euler_csv(tmp_path, capsys):
     page = (report / "index.html").read_text()
     assert "Compass 0" in page and "held-back" in page
     assert (report / "field_0.png").stat().st_size > 1000 and (report / "residual_0.png").exists()
+
+
+def test_instance_all_with_every_compass_refused_is_a_refusal(tmp_path, capsys):
+    """No compass of a three-compass log within the heading limit asked for: a refusal of the data (exit 3), as with
+    one compass, naming each compass's reason -- not exit 2, which says the user typed something wrong."""
+    out = tmp_path / "cals"
+    assert main(["flight", str(real_log("dronekit_la_log171.bin")), "--instance", "all", "--max-heading-error",
+                 "0.01", "-o", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert "no compass could be calibrated" in err and all(f"compass {i}:" in err for i in range(3))
+    assert not out.exists()
