@@ -33,9 +33,10 @@ sys.path.insert(0, str(HERE.parent))
 from compasscal import run_calibration  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.core.errors import CompassCalError  # noqa: E402
-from compasscal.core.limits import DEFAULT_DIP_DEG  # noqa: E402
+from compasscal.core.units import unit_to_ut  # noqa: E402
 from compasscal.export.options import ExportOptions  # noqa: E402
-from compasscal.export.rotation import plan_rotation  # noqa: E402
+from compasscal.export.form import autopilot_form  # noqa: E402
+from compasscal.export.rotation import RotationLossError  # noqa: E402
 from compasscal.estimators.timing import kinematic_lag_s  # noqa: E402
 from compasscal.geometry.heading import heading_from_rotation, tilt_compensated_heading  # noqa: E402
 from compasscal.data.preprocess import quasi_static_mask  # noqa: E402
@@ -105,17 +106,18 @@ def _try(fn, *errors):
 
 
 def as_default_export(cal: Calibration) -> Calibration | str:
-    """``cal`` as the firmware applies the default export (``--rotation enum``): W = R S becomes E S with E the
-    nearest orientation entry; the export refuses (``RotationLossError``) where dropping R - E costs more heading than
-    its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
-    options = ExportOptions()
-    dip = cal.quality.dip_deg if cal.quality.dip_deg is not None else DEFAULT_DIP_DEG
-    rot, s = plan_rotation(cal.matrix, True, options.rotation, dip)
-    if rot.heading_cost_deg > options.max_heading_error_deg:
-        return (f"RotationLossError: refused (rotation loss): the nearest orientation leaves {rot.lost_deg:.2f} deg "
-                f"unexpressed, {rot.heading_cost_deg:.2f} deg of heading > {options.max_heading_error_deg:g}; "
-                "only --rotation custom writes it")
-    return dataclasses.replace(cal, matrix=rot.matrix @ s, covariance=None)
+    """``cal`` as the firmware applies the default export (``--rotation enum``): the exporter's own form
+    (``export.form.autopilot_form``), W = R S becoming E S with E the nearest orientation entry, in the
+    calibration's frame and scale; or the export's refusal (``RotationLossError``) where dropping R - E costs more
+    heading than its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
+    counts = unit_to_ut(cal.units) is None   # raw counts: any LSB per gauss, the scale is divided out below
+    try:
+        form = autopilot_form(cal, "uT", 1.0 if counts else None, label="ArduPilot", correction_frame="sensor",
+                              options=ExportOptions())
+    except RotationLossError as err:
+        return f"RotationLossError: refused (rotation loss): {err}"
+    return dataclasses.replace(cal, offset=form.offset / form.unit_factor,
+                               matrix=form.rotation.matrix @ form.matrix / form.output_scale, covariance=None)
 
 
 def calibrations(case) -> dict[str, Calibration | str]:

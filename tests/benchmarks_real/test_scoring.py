@@ -107,13 +107,14 @@ def test_default_export_keeps_the_nearest_orientation_and_refuses_a_costly_loss(
     heading than ExportOptions' limit is the export's refusal, as ``compasscal export`` refuses it."""
     import scoring as S
     from scipy.spatial.transform import Rotation
-    from compasscal.data.calibration import Calibration
+    from compasscal.data.calibration import Calibration, Frame
 
     s = np.diag([1.02, 0.98, 1.0])
 
     def cal_turned(deg: float) -> Calibration:
         r = Rotation.from_euler("z", 90.0 + deg, degrees=True).as_matrix()
-        return Calibration(offset=np.zeros(3), matrix=r @ s, field_strength=50.0, units="uT", model="full")
+        return Calibration(offset=np.zeros(3), matrix=r @ s, field_strength=50.0, units="uT", model="full-accel",
+                           frame=Frame.ACCELEROMETER)   # a fitted rotation into the accelerometer's frame
 
     kept = S.as_default_export(cal_turned(0.3))      # 0.3 deg beyond a 90 deg yaw entry: costs < 1 deg
     assert not isinstance(kept, str)
