@@ -240,27 +240,18 @@ def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = F
     return (series(at + step_s, span) - series(at - step_s, span)) / (2 * step_s)
 
 
-def derivative_lag(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
-                   grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
-                   step_s: float = DERIVATIVE_LAG_STEP_S) -> tuple[float, float, np.ndarray]:
-    """Lag (s, > 0: ``measured`` at t shows ``reference`` at t - lag) that best matches the time derivatives of
-    two vector series, smoothed alike: (lag with parabolic refinement, relative gain of the cost over lag 0, the
-    cost per grid point). Derivatives are blind to a constant rotation, offset or slow drift between the two (a
-    mounting rotation, hard iron, a wandering EKF yaw), which a residual-based search confuses with the lag."""
-    found = derivative_squares(t_s, measured, t_ref_s, reference, grid_s, window_s=window_s, step_s=step_s)
-    if found is None:
-        return 0.0, 0.0, np.full(grid_s.size, np.nan)
-    costs = np.array([float(np.mean(per_lag)) for per_lag in found[1]])
-    lag, gain, _ = grid_minimum(grid_s, costs)
-    return lag, gain, costs
-
-
 def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
                        grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
                        step_s: float = DERIVATIVE_LAG_STEP_S) -> tuple[np.ndarray, np.ndarray] | None:
-    """``derivative_lag``'s instants (the reference's) and squared derivative differences per lag and instant
-    (grid, instants), whose mean over the instants is its cost; None where too few instants remain. A subset's
-    cost (a jackknife's) is the mean over its instants."""
+    """The derivative match of two vector series' lag (> 0: ``measured`` at t shows ``reference`` at t - lag): their
+    time derivatives, smoothed alike, compared at the reference's instants with ``measured`` shifted by each lag of
+    ``grid_s``. Derivatives are blind to a constant rotation, offset or slow drift between the two (a mounting
+    rotation, hard iron, a wandering EKF yaw), which a residual-based search confuses with the lag.
+
+    Returns the instants and the squared derivative differences per lag and instant (grid, instants); None where
+    too few instants remain. A lag's cost is their mean over the instants, its minimum over the grid the lag
+    (``grid_minimum``); a subset's cost (a jackknife's) is the mean over its instants (``flight.lag.matched_lag``
+    does both)."""
     meas = _box(t_s, np.asarray(measured, dtype=np.float64), window_s)
     ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
     ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
@@ -354,4 +345,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
 __all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s",
            "KinematicRotation", "kinematic_rotation", "kinematic_cost", "DERIVATIVE_LAG_WINDOW_S", "DERIVATIVE_LAG_STEP_S",
            "DERIVATIVE_LAG_MAX_POINTS",
-           "derivative_lag", "derivative_squares", "shift_in_time"]
+           "derivative_squares", "shift_in_time"]

@@ -6,7 +6,7 @@ Two estimates, each blind where the other sees:
   order, b(t) - lag db/dt. On real logs (smooth EKF attitudes) it found 7-98 ms. With white noise on the logged
   attitude (simulated flights, 0.3 deg) db/dt from the slerped attitude is noise-dominated and the estimate shrinks
   to 0 (it returned 0 ms on every simulated flight, true 4-47 ms, issue 20);
-* the derivative match (``estimators.timing.derivative_lag``): the smoothed time derivatives of the calibrated and
+* the derivative match (``estimators.timing.derivative_squares``): the smoothed time derivatives of the calibrated and
   the expected field, blind to constant errors (mounting rotation, offsets) and the yaw's slow wander; on simulated
   flights 0-48 ms for true 4-47 ms.
 
@@ -91,7 +91,7 @@ def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.n
     if found is None:
         return 0.0, 0.0, 0, none
     at, squares = found
-    costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # derivative_lag's cost, to the bit
+    costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # the derivative match's cost per lag
     lag, gain, i = _refine(costs)
     blocks = _time_blocks(at, (samples.t_s[0], samples.t_s[-1]))
     count = np.bincount(blocks, minlength=JACKKNIFE_BLOCKS).astype(np.float64)

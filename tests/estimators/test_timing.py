@@ -41,7 +41,18 @@ def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     assert np.array_equal(_Interpolant(t, values)(x), expected)
 
 
-def test_derivative_lag_costs_are_the_plain_per_lag_formula_to_the_bit():
+def derivative_match(t, measured, t_ref, reference, grid):
+    """(lag, gain, cost per lag) of the derivative match as the flight lag takes them (``flight.lag.matched_lag``):
+    the mean of ``derivative_squares`` over the instants, its minimum on the grid (``grid_minimum``)."""
+    from compasscal.estimators import timing
+    found = timing.derivative_squares(t, measured, t_ref, reference, grid)
+    assert found is not None
+    costs = np.array([float(np.mean(per_lag)) for per_lag in found[1]])
+    lag, gain, _ = timing.grid_minimum(grid, costs)
+    return lag, gain, costs
+
+
+def test_derivative_match_costs_are_the_plain_per_lag_formula_to_the_bit():
     """The derivative match evaluates every lag of a few instants at a time, searching only the samples near them
     (issue 23): its cost per lag against the plain formula -- np.interp of every column at every lag over all
     instants, the mean of the squared differences -- on jittered series with a gap, a known lag of 30 ms and
@@ -57,7 +68,7 @@ def test_derivative_lag_costs_are_the_plain_per_lag_formula_to_the_bit():
     t_ref = np.arange(t[0], t[-1], 0.02)
     reference = field(t_ref) + rng.normal(0, 1e-3, (t_ref.size, 3))
     grid = np.arange(-0.2, 0.2001, 0.005)
-    lag, gain, costs = timing.derivative_lag(t, signal, t_ref, reference, grid)
+    lag, gain, costs = derivative_match(t, signal, t_ref, reference, grid)
 
     meas, ref = timing._box(t, signal, 1.0), timing._box(t_ref, reference, 1.0)
     ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
@@ -83,12 +94,11 @@ def test_derivative_lag_costs_are_the_plain_per_lag_formula_to_the_bit():
     assert abs(lag - 0.03) < 0.01 and gain > 0
 
 
-def test_derivative_lag_is_not_pulled_to_half_samples_by_the_interpolated_noise():
+def test_derivative_match_is_not_pulled_to_half_samples_by_the_interpolated_noise():
     """White noise on the measured series, linearly interpolated at a fraction f between two samples, loses
     f (1 - f) of its variance's step-to-step part, which pulled the lag to odd multiples of half a sample (50 Hz,
     true 20 / 40 ms: 14.2-25.6 / 34.3-45.8 ms over six noise draws); with it added back the estimates are 19.8-20.1
     / 39.6-40.2 ms. Tolerance 1.5 ms: a quarter of that pull, several times the spread."""
-    from compasscal.estimators import timing
     rng = np.random.default_rng(3)
     t = np.arange(0, 600, 0.02)
 
@@ -98,4 +108,4 @@ def test_derivative_lag_is_not_pulled_to_half_samples_by_the_interpolated_noise(
     for lag in (0.020, 0.040):
         for _ in range(3):
             noisy = field(t - lag) + rng.normal(0, 0.01, (t.size, 3))
-            assert abs(timing.derivative_lag(t, noisy, t, field(t), grid)[0] - lag) < 1.5e-3
+            assert abs(derivative_match(t, noisy, t, field(t), grid)[0] - lag) < 1.5e-3
