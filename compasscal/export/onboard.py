@@ -23,7 +23,7 @@ from ..data.calibration import Calibration, Frame
 from ..core.errors import ExportError
 from ..data.provenance import read_provenance
 from ..core.units import convert_field
-from ..io.dataflash import applied_scale
+from ..io.dataflash import SCALE_RANGE, applied_scale
 
 
 def _symmetric(dia, odi) -> np.ndarray:
@@ -40,10 +40,7 @@ def _onboard_form(params: dict, fmt: str, slot: int) -> tuple[np.ndarray, np.nda
         v = [float(params.get(n, 1.0 if "_DIA" in n else 0.0)) for n in names]
         dia = v[3:6] if any(v[3:6]) else [1.0, 1.0, 1.0]       # correct_field resets all-zero diagonals to 1
         # COMPASS_SCALEn as correct_field applies it: its check reads priority n's compass (``applied_scale``)
-        scale, _ = applied_scale(params, slot - 1)
-        if scale == 0.0:
-            raise ExportError(f"the log's COMPASS_SCALE{sfx} is 0 and ArduPilot applies it; there is no onboard "
-                              "calibration to restate")
+        scale, _ = applied_scale(params, slot - 1, refuse_zero=(ExportError, "the calibration's log"))
         return scale * _symmetric(dia, v[6:9]), -np.array(v[0:3]), "mgauss"
     names = [f"CAL_MAG{slot}_{a}{k}" for k in ("OFF", "SCALE", "ODIAG") for a in "XYZ"]
     if not all(n in params for n in names[:3]):
@@ -91,7 +88,7 @@ def scale_side_effects(cal: Calibration, instance: int, written: tuple[int, ...]
     if prov.get("autopilot") != "ardupilot" or not any(k.startswith("COMPASS_PRIO") for k in params):
         return []
     after = {**params, f"COMPASS_SCALE{'' if instance == 1 else instance}": 1.0}
-    notes = []
+    notes, (low, high) = [], SCALE_RANGE
     for other in (1, 2, 3):
         sfx = "" if other == 1 else str(other)
         if other == instance or other in written or not params.get(f"COMPASS_DEV_ID{sfx}"):
@@ -100,7 +97,7 @@ def scale_side_effects(cal: Calibration, instance: int, written: tuple[int, ...]
         if was != now:
             notes.append(f"writing COMPASS_SCALE{'' if instance == 1 else instance} = 1 changes compass {other}'s "
                          f"correction: ArduPilot applies COMPASS_SCALE{sfx} when the scale of its priority-{other} "
-                         f"compass (COMPASS_PRIO{other}_ID, this one) is in 0.85..1.4, so its field is multiplied "
-                         f"by {now:g}, not {was:g}: set COMPASS_SCALE{sfx} = 1 too or export every compass "
-                         "(--instance all)")
+                         f"compass (COMPASS_PRIO{other}_ID, this one) is in {low:g}..{high:g}, so its field is "
+                         f"multiplied by {now:g}, not {was:g}: set COMPASS_SCALE{sfx} = 1 too or export every "
+                         "compass (--instance all)")
     return notes

@@ -55,7 +55,8 @@ from .dataflash_attitude import time_us as _time_us
 from .log import Firmware, Imu, Log, LogFormat, MagStream, Series, series
 from .support import library_error, quiet_library, resample, truncated_hint
 
-_MIN_SCALE, _MAX_SCALE = 0.85, 1.4  # ArduPilot CompassCalibrator.h COMPASS_MIN/MAX_SCALE_FACTOR
+#: ArduPilot's COMPASS_MIN/MAX_SCALE_FACTOR (CompassCalibrator.h): the range have_scale_factor accepts
+SCALE_RANGE = (0.85, 1.4)
 #: GPS - UTC leap seconds, by the UTC date they took effect (IERS Bulletin C); ArduPilot logs GPS time.
 _LEAP_SECONDS = (("2006-01-01", 14), ("2009-01-01", 15), ("2012-07-01", 16), ("2015-07-01", 17),
                  ("2017-01-01", 18))
@@ -372,9 +373,17 @@ def dataflash_truncation(log) -> dict[str, Any] | None:
     return None
 
 
-def applied_scale(params: dict[str, float], slot: int) -> tuple[float, int | None]:
+def _scale_if_checked(own: float, checked_scale: float) -> float:
+    """have_scale_factor's rule: ``own`` is applied when the scale the check reads is in SCALE_RANGE, else 1."""
+    return own if SCALE_RANGE[0] <= checked_scale <= SCALE_RANGE[1] else 1.0
+
+
+def applied_scale(params: dict[str, float], slot: int,
+                  refuse_zero: tuple[type[Exception], str] | None = None) -> tuple[float, int | None]:
     """(the factor correct_field multiplies state slot ``slot``'s field by, the slot whose COMPASS_SCALEn the check
-    read). ArduPilot 4.1+ indexes the check by *priority* with the state index (AP_Compass_Backend.cpp,
+    read). With ``refuse_zero`` = (error class, what to name), a factor of 0 (a never-set COMPASS_SCALEn applied
+    because another compass's scale passed the check) is raised as that error in one line: the log holds no field.
+    ArduPilot 4.1+ indexes the check by *priority* with the state index (AP_Compass_Backend.cpp,
     AP_Compass.cpp)::
 
         void AP_Compass_Backend::correct_field(Vector3f &mag, uint8_t i)
@@ -396,8 +405,14 @@ def applied_scale(params: dict[str, float], slot: int) -> tuple[float, int | Non
         checked = next((j for j in range(3) if prio and params.get(f"COMPASS_DEV_ID{_suffix(j)}") == prio), None)
     if checked is None:
         return 1.0, None
-    scale = float(params.get(f"COMPASS_SCALE{_suffix(checked)}", 0.0))
-    return (own if _MIN_SCALE <= scale <= _MAX_SCALE else 1.0), checked
+    factor = _scale_if_checked(own, float(params.get(f"COMPASS_SCALE{_suffix(checked)}", 0.0)))
+    if factor == 0.0 and refuse_zero is not None:
+        error, name = refuse_zero
+        sfx = _suffix(slot)
+        raise error(f"{name}: ArduPilot multiplied this compass's field by COMPASS_SCALE{sfx} = 0 (its check reads "
+                    f"priority {slot + 1}'s scale), so the log holds no field to undo or restate; set "
+                    f"COMPASS_SCALE{sfx} (or recalibrate) and log again")
+    return factor, checked
 
 
 def undo_correction(logged: np.ndarray, logged_ofs: np.ndarray, mot: np.ndarray, params: dict[str, float],
@@ -419,15 +434,12 @@ def undo_correction(logged: np.ndarray, logged_ofs: np.ndarray, mot: np.ndarray,
     if np.all(dia == 0):  # correct_field resets all-zero diagonals to 1
         dia = np.ones(3)
     scale = params.get(f"COMPASS_SCALE{sfx}", 0.0)
-    scale_used, checked = applied_scale(params, instance)     # the priority-indexed check (``applied_scale``)
-    if scale_used != (scale if _MIN_SCALE <= scale <= _MAX_SCALE else 1.0):
+    # the priority-indexed check (``applied_scale``), said when it differs from the check of this compass's own
+    scale_used, checked = applied_scale(params, instance, refuse_zero=(InputError, name))
+    if scale_used != _scale_if_checked(scale, scale):
         read = "none" if checked is None else f"COMPASS_SCALE{_suffix(checked)}"
         notes.append(f"{name}: COMPASS_SCALE{sfx} ({scale:g}) undone as {scale_used:g}: ArduPilot's check reads "
                      f"the scale of priority {instance + 1}'s compass ({read}), not this compass's")
-    if scale_used == 0.0:
-        raise InputError(f"{name}: ArduPilot multiplied this compass's field by COMPASS_SCALE{sfx} = 0 (its check "
-                         f"reads priority {instance + 1}'s scale), so the log holds no field to undo; set "
-                         f"COMPASS_SCALE{sfx} (or recalibrate) and log again")
     mat = np.array([[dia[0], odi[0], odi[1]], [odi[0], dia[1], odi[2]], [odi[1], odi[2], dia[2]]])
     if abs(np.linalg.det(mat)) < 1e-9:
         raise InputError(f"{name}: COMPASS_DIA{sfx}/ODI{sfx} form a singular matrix; cannot undo the onboard "

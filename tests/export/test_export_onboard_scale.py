@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.core.errors import CalibrationFileError
+from compasscal.core.errors import CalibrationFileError, ExportError
 from compasscal.data.calibration import Calibration
 from compasscal.data.provenance import read_provenance
 from compasscal.export import export_calibration, export_calibrations
@@ -86,3 +86,17 @@ def test_no_such_warning_when_every_compass_is_written_or_the_scale_stays_on(tmp
         export_calibration(fitted_of({**reordered_vehicle(), "COMPASS_SCALE": 1.1}, 1), "ardupilot",
                            tmp_path / "one.param")
     assert not [w for w in caught if "changes compass" in str(w.message)]
+
+
+def test_identity_of_a_log_whose_applied_scale_is_zero_is_refused_in_one_line(tmp_path):
+    # slot 0's never-set COMPASS_SCALE 0 passes the check of priority 1's (DEV_A's) 1.2: the firmware multiplied
+    # the field by 0, so restating the onboard calibration would write a zero matrix. The rule is the reader's
+    # (``applied_scale``), raised as the export's error here
+    params = {**reordered_vehicle(), "COMPASS_SCALE": 0.0, "COMPASS_SCALE2": 1.2}
+    assert have_scale_factor(params, 0)
+    cal = identity_of(params, 1)
+    assert read_provenance(cal.metadata)["parameter_slot"] == 0
+    with pytest.raises(ExportError, match=r"^the calibration's log: ArduPilot multiplied .* COMPASS_SCALE = 0 "
+                                          r"[^\n]*log again$"):
+        export_calibration(cal, "ardupilot", tmp_path / "z.param")
+    assert not (tmp_path / "z.param").exists()
