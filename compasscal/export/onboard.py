@@ -23,7 +23,7 @@ from ..data.calibration import Calibration, Frame
 from ..core.errors import ExportError
 from ..data.provenance import read_provenance
 from ..core.units import convert_field
-from ..io.dataflash import SCALE_RANGE, applied_scale
+from ..io.dataflash_correction import SCALE_RANGE, applied_scale
 
 
 def _symmetric(dia, odi) -> np.ndarray:
