@@ -17,9 +17,10 @@ import numpy as np
 from ..core.errors import CalibrationFileError
 
 #: every model a compasscal writer puts in a file (tests/data/test_calibration_file.py checks this against the
-#: estimators, the flight structures and the vehicle methods): the estimators of ``calibrate``, ``flight-<structure>``,
-#: ``vehicle-<method>``, and ``truth`` (a simulation's)
-KNOWN_MODELS = ("minmax", "sphere", "axis", "full", "full-accel",
+#: estimators, the flight structures and the vehicle methods): the estimators of ``calibrate``, ``identity`` (what
+#: ``calibrate`` writes when no fit beats the input as it is), ``flight-<structure>``, ``vehicle-<method>``, and
+#: ``truth`` (a simulation's)
+KNOWN_MODELS = ("minmax", "sphere", "axis", "full", "full-accel", "identity",
                 "flight-offsets", "flight-scale", "flight-iron", "flight-rotation",
                 "vehicle-paper", "vehicle-tilt-aware", "vehicle-turn-only", "vehicle-known-heading", "truth")
 #: keys whose values are numbers (nested lists of them): JSON numbers, not strings or booleans

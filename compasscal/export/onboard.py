@@ -26,6 +26,10 @@ from ..core.units import convert_field
 from ..io.dataflash_correction import SCALE_RANGE, applied_scale
 
 
+#: what a calibration file written before the priority-indexed scale check lacks
+_OLD_FILE = "no provenance scale_parameters: COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn"
+
+
 def _symmetric(dia, odi) -> np.ndarray:
     return np.array([[dia[0], odi[0], odi[1]], [odi[0], dia[1], odi[2]], [odi[1], odi[2], dia[2]]], dtype=float)
 
@@ -66,6 +70,13 @@ def identity_parameters(cal: Calibration, fmt: str, slot: int) -> tuple[Calibrat
                           "calibration was undone, but the log's parameters for that compass are not in the file: "
                           "writing zeros would wipe the vehicle's calibration; keep the vehicle's parameters as "
                           "they are")
+    # (a current file of a log without COMPASS_SCALEn is of firmware without the scale: 1, as applied_scale takes it)
+    scale_known = "scale_parameters" in prov or f"COMPASS_SCALE{'' if slot == 1 else slot}" in params
+    if fmt == "ardupilot" and not scale_known:
+        raise ExportError("the calibration is 'identity' (keep the input as it is) of an ArduPilot log, in a file "
+                          f"written before compasscal recorded COMPASS_SCALEn ({_OLD_FILE}), so the scale the vehicle "
+                          "applies cannot be restated: keep the vehicle's parameters as they are, or calibrate the "
+                          "log again with this version")
     w, o, unit = found
     try:
         offset = convert_field(o, unit, cal.units)
@@ -85,6 +96,11 @@ def scale_side_effects(cal: Calibration, instance: int, written: tuple[int, ...]
     compass p's own COMPASS_SCALE on (a never-set 0 then zeroes its field), or the reverse."""
     prov = read_provenance(cal.metadata) or {}
     params = dict(prov.get("scale_parameters") or {})
+    if prov.get("autopilot") == "ardupilot" and "onboard_parameters" in prov and "scale_parameters" not in prov:
+        return [f"the calibration file was written before compasscal recorded COMPASS_SCALEn ({_OLD_FILE}): "
+                f"whether COMPASS_SCALE{'' if instance == 1 else instance} = 1 changes another compass's correction "
+                "(ArduPilot 4.1+ checks the scale of the compass of that priority) is not checked; calibrate the log "
+                "again with this version to have it checked"]
     if prov.get("autopilot") != "ardupilot" or not any(k.startswith("COMPASS_PRIO") for k in params):
         return []
     after = {**params, f"COMPASS_SCALE{'' if instance == 1 else instance}": 1.0}

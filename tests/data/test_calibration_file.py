@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from compasscal.data.calibration import Calibration
+from compasscal.data.calibration import Calibration, Model
 from compasscal.data.calibration_file import KNOWN_MODELS, MAX_SENSOR_ROTATION_DEG, rotation_part_deg
 from compasscal.cli.main import main
 from compasscal.core.errors import CalibrationFileError
@@ -88,7 +88,9 @@ def test_known_models_are_what_the_writers_write():
     from compasscal.flight.linear import STRUCTURES
     from compasscal.vehicle import METHODS
 
-    written = set(MODEL_NAMES) | {f"flight-{s}" for s in STRUCTURES} | {f"vehicle-{m}" for m in METHODS} | {"truth"}
+    # auto's "keep the input as it is" (pipeline.run) is written too: every verb must read the file calibrate wrote
+    written = (set(MODEL_NAMES) | {Model.IDENTITY} | {f"flight-{s}" for s in STRUCTURES}
+               | {f"vehicle-{m}" for m in METHODS} | {"truth"})
     assert set(KNOWN_MODELS) == written
 
 
