@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.errors import InputError
 from ..core.units import normalise_unit
 
 
@@ -52,6 +53,32 @@ def site_from_gps(lat_deg: float | None, lon_deg: float | None, alt_km: float | 
         date = gps.date
         notes.append(f"date from the log's GPS time: {date.isoformat()}")
     return lat_deg, lon_deg, float(alt_km) if alt_km is not None else 0.0, date, notes
+
+
+def require_time_order(t_s: np.ndarray | None, name: str, *, first_row: int = 2,
+                       before: float | None = None) -> float | None:
+    """InputError, in one line naming the first row whose time stamp is below the one before it and the fix, unless
+    the finite stamps of ``t_s`` (s) never decrease (NaN stamps are passed over; equal ones are fine). Returns the
+    last finite stamp, for the next block of a reader that reads block by block (``before``: the last of the blocks
+    read so far; ``first_row``: the file row of ``t_s[0]``, the header being row 1).
+
+    Rows out of time order are refused, not sorted: the gyro is integrated between samples (the kinematic criterion
+    of the model choice, the heading's tilt and lag), so the file's order is the motion's; a reversed file, a
+    logger's late rows and two recordings joined look alike, and sorting the last would interleave two recordings."""
+    if t_s is None:
+        return before
+    t = np.asarray(t_s, dtype=np.float64)
+    finite = np.flatnonzero(np.isfinite(t))
+    if not finite.size:
+        return before
+    stamps = t[finite] if before is None else np.concatenate([[before], t[finite]])
+    back = np.flatnonzero(stamps[1:] < stamps[:-1])
+    if back.size:
+        k = int(back[0])
+        row = first_row + int(finite[k + 1] if before is None else finite[k])   # the row of stamps[k + 1]
+        raise InputError(f"{name}: time goes backwards at row {row} (t {stamps[k]:.9g} s, then {stamps[k + 1]:.9g} "
+                         "s): sort the rows by time, or split recordings joined into one file")
+    return float(stamps[-1])
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError, LogFormatError
-from ..data.recording import Recording
+from ..data.recording import Recording, require_time_order
 from ..core.units import normalise_unit
 from .csv import read_csv, write_table
 from .fifo import open_stream
@@ -132,6 +132,7 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         streamed = read_csv_streamed(path, max_samples=max_samples, **options) \
             if os.path.getsize(path) >= STREAM_MIN_BYTES else None
         rec = read_csv(path, **options) if streamed is None else streamed
+        require_time_order(rec.t_s, str(path))      # every verb alike: rows out of time order are refused
         return rec if max_samples is None else thin_recording(rec, max_samples)
     if instance is not None and instance < 0:
         raise InputError(f"--instance must be >= 0, got {instance}")

@@ -17,7 +17,7 @@ import numpy as np
 from ..data.axes import as_specific_force, remap
 from ..data.calibration import Calibration
 from ..core.errors import InputError
-from ..data.recording import Recording
+from ..data.recording import Recording, require_time_order
 from ..core.units import convert_field
 from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
 
@@ -72,7 +72,8 @@ def write_calibrated_csv(calibration: Calibration, source: str | os.PathLike, ou
                                      reference_heading=False)
     if blocks is not None:
         try:
-            return _write(calibration, (_mapped(b, options) for b in blocks), output, streamed=True)
+            return _write(calibration, (_mapped(b, options) for b in blocks), output, streamed=True,
+                          source=str(source))
         except NotPlain:
             pass  # a block the careful parser must read: start again with the whole file (nothing was written)
     if read_whole is None:
@@ -82,7 +83,7 @@ def write_calibrated_csv(calibration: Calibration, source: str | os.PathLike, ou
             rec = read_recording(source, columns=options.columns, units=options.units,
                                  accel_units=options.accel_units, gyro_units=options.gyro_units)
             return _mapped(rec, options)
-    return _write(calibration, [read_whole()], output, streamed=False, signal_of=signal_of)
+    return _write(calibration, [read_whole()], output, streamed=False, signal_of=signal_of, source=str(source))
 
 
 def _mapped(rec: Recording, options: ApplyOptions) -> Recording:
@@ -92,8 +93,9 @@ def _mapped(rec: Recording, options: ApplyOptions) -> Recording:
 
 
 def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: bool,
-           signal_of: Callable[[Recording], np.ndarray] | None = None) -> ApplySummary:
+           signal_of: Callable[[Recording], np.ndarray] | None = None, source: str = "") -> ApplySummary:
     rows = missing = 0
+    last_t: float | None = None     # the time order is checked across the blocks, as read_recording checks it
     adopted: str | None = None
     checked: list[np.ndarray] = []
     writer = None
@@ -101,6 +103,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
 
     with atomic_open(output, "w", encoding="ascii", newline="") as handle:
         for rec in blocks:
+            last_t = require_time_order(rec.t_s, source, first_row=2 + rows, before=last_t)
             if rec.metadata.get("units_source") == "default" and rec.units != cal.units:
                 adopted = cal.units  # an assumed unit: take the calibration's (as compasscal apply always did)
                 rec = replace(rec, units=cal.units)

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.units import normalise_unit
+from ..data.recording import require_time_order
 from .csv import _TIME, _parse_careful, _read_numeric_fast, _read_text, _time_seconds, unit_from_header
 from .csv_checks import unreadable_magnetometer_axis
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
@@ -58,6 +59,7 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
         if flight:
             _flight_time_usable(column, header[keys.index(time_name)], name)
         t = _time_seconds(column, header[keys.index(time_name)], path)
+        require_time_order(t, name)       # as read_recording: rows out of time order are refused for every verb
     if t is None and flight:
         raise InputError(f"{name}: missing column(s) t (found: {', '.join(header)}); a flight CSV needs a time "
                          "column in seconds")
@@ -90,21 +92,15 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
 
 
 def _flight_time_usable(column: np.ndarray, header: str, name: str) -> None:
-    """InputError unless the time column of a flight CSV can order its rows: at least two distinct numbers, never
-    decreasing (the attitude is interpolated to each magnetometer row by time; rows out of order are two
-    recordings joined, or a file sorted by something else, and would pair readings with the wrong attitude)."""
+    """InputError unless the time column of a flight CSV can order its rows: at least two distinct numbers (the
+    attitude is interpolated to each magnetometer row by time). Rows out of time order are refused for every CSV
+    (``compasscal.data.recording.require_time_order``): they would pair readings with the wrong attitude."""
     finite = np.isfinite(column)
     values = column[finite]
     if values.size < 2 or not np.ptp(values) > 0:
         what = "one row" if column.size < 2 else ("no number" if values.size == 0 else "one value in every row")
         raise InputError(f"{name}: time column {header!r} has {what}: a flight CSV needs a time stamp per row, in "
                          "seconds, increasing")
-    back = np.flatnonzero(np.diff(values) < 0)
-    if back.size:
-        row = int(np.flatnonzero(finite)[back[0] + 1]) + 2   # counted as the reader's messages count: header row 1
-        raise InputError(f"{name}: time goes backwards {back.size} time(s), first at row {row} "
-                         f"({values[back[0]]:g} -> {values[back[0] + 1]:g}): sort the rows by time, or split "
-                         "recordings joined into one file")
 
 
 def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> Attitude | None:

@@ -123,6 +123,12 @@ def damage(kind: str, text: str) -> str | bytes:
         return _table(header, [_set(r, 0, "5.0") for r in rows])
     if kind == "time_decreasing":
         return _table(header, rows[::-1])
+    if kind == "time_two_rows_swapped":   # a logger's late row: data rows 101 and 102 (file rows 102, 103)
+        return _table(header, rows[:100] + [rows[101], rows[100]] + rows[102:])
+    if kind == "time_restarts":   # two recordings joined, the second's clock from its own start
+        half = len(rows) // 2
+        t0 = float(rows[half].split(",")[0]) - float(rows[0].split(",")[0])
+        return _table(header, rows[:half] + [_set(r, 0, repr(float(r.split(",")[0]) - t0)) for r in rows[half:]])
     if kind == "identical_rows":
         return _table(header, [rows[0]] * len(rows))
     if kind == "two_columns":
@@ -143,8 +149,12 @@ EVERY = {"empty": (2, "the file is empty"), "header_only": (2, "header but no da
          "two_columns": (2, "no magnetometer columns found"), "binary": (2, "looks like a binary file"),
          "units_row": (2, "is not a number (a row of units or names under the header? delete it"),
          "decimal_comma": (2, "is not a number (a decimal comma: write the numbers with a '.' decimal point)"),
+         # rows out of time order: refused by every command, at the first row whose time is below the one before
+         # (data/recording.require_time_order: the gyro is integrated between rows, so the order is the motion's)
+         "time_decreasing": (2, "time goes backwards at row 3 "), "time_two_rows_swapped": (2, "at row 103 "),
+         "time_restarts": (2, "time goes backwards at row "),
          "one_row": (0, None), "nan_rows": (0, None), "inf_rows": (0, None), "time_all_equal": (0, None),
-         "time_decreasing": (0, None), "identical_rows": (0, None)}
+         "identical_rows": (0, None)}
 BY_COMMAND = {
     # the readings, fine; the turn's half-circle or a lone row cannot calibrate: exit 3, says what to record
     ("calibrate", "one_row"): (3, "only 1 usable samples"), ("vehicle", "one_row"): (3, "only 1 usable samples"),
@@ -156,7 +166,6 @@ BY_COMMAND = {
     ("flight", "one_row"): (2, "time column 't' has one row"),
     ("flight", "time_all_equal"): (2, "time column 't' has one value in every row"),
     ("flight", "identical_rows"): (2, "time column 't' has one value in every row"),
-    ("flight", "time_decreasing"): (2, "time goes backwards"),
 }
 
 
@@ -170,6 +179,33 @@ def test_damaged_csv(command, kind, base, tmp_path):
     argv = argv_for(command, recording, out, base)
     outcome = run(argv, tmp_path, [recording, base["cal"]], outputs_of(command, out))
     outcome_ok(outcome, argv, *BY_COMMAND.get((command, kind), EVERY[kind]))
+
+
+def test_rows_out_of_time_order_are_named_with_the_fix_in_a_streamed_apply_too(base, tmp_path, monkeypatch):
+    """The first decreasing time stamp is named by its file row and both times, with the fix; where apply streams a
+    CSV block by block the check runs across the blocks."""
+    from compasscal.core.errors import InputError
+    from compasscal.data.calibration import Calibration
+    from compasscal.io.calibrated_csv import write_calibrated_csv
+
+    header, rows = _rows(base["rec"].read_text())
+    recording = tmp_path / "rec.csv"
+    recording.write_text(_table(header, rows[:148] + [rows[149], rows[148]] + rows[150:]))
+    t = [float(r.split(",")[0]) for r in rows[148:150]]
+    expected = (f"{recording}: time goes backwards at row 151 (t {t[1]:.9g} s, then {t[0]:.9g} s): sort the rows by "
+                "time, or split recordings joined into one file")
+    cal = Calibration.load(base["cal"])
+
+    def whole():   # the streamed read must not fall back to reading the file whole
+        raise AssertionError("read whole")
+    # 64-byte blocks after the first 50 rows (the units are decided on those): about a row each, so the swapped
+    # pair lies in two blocks; then the file in one block
+    from compasscal.io import csv_stream
+    monkeypatch.setattr(csv_stream, "FIRST_ROWS", 50)
+    for block_bytes, read_whole in ((64, whole), (None, None)):
+        with pytest.raises(InputError) as err:
+            write_calibrated_csv(cal, recording, tmp_path / "out.csv", block_bytes=block_bytes, read_whole=read_whole)
+        assert str(err.value) == expected and not (tmp_path / "out.csv").exists()
 
 
 def test_rows_with_inf_are_calibrated_as_empty_rows(base, tmp_path):
@@ -392,6 +428,8 @@ LIVE = {"unknown_kind": (lambda t, b: ["--source", "nonsense"], "unknown kind 'n
         "replay_mag_column_all_nan": (lambda t, b: ["--source", f"replay:{_damaged(t, b, 'mag_column_all_nan')}"],
                                       "has no number in any of its"),
         "replay_empty": (lambda t, b: ["--source", f"replay:{_damaged(t, b, 'empty')}"], "the file is empty"),
+        "replay_time_decreasing": (lambda t, b: ["--source", f"replay:{_damaged(t, b, 'time_decreasing')}"],
+                                   "time goes backwards at row 3 "),
         "replay_negative_speed": (lambda t, b: ["--source", f"replay:{b['rec']}", "--speed=-1"],
                                   "--speed must be a positive number"),
         "speed_without_replay": (lambda t, b: ["--source", "stdin", "--speed", "2"],
