@@ -473,7 +473,7 @@ def test_fleet_refuses_before_a_cluster_starts(case, base, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------- standard input
-@pytest.mark.parametrize("kind", ["binary", "header_only", "non_numeric", "mag_column_all_nan"])
+@pytest.mark.parametrize("kind", ["binary", "header_only", "non_numeric", "mag_column_all_nan", "time_decreasing"])
 @pytest.mark.parametrize("command", ("calibrate", "apply", "heading", "extract"))
 def test_standard_input_is_named_as_such(command, kind, base, tmp_path, monkeypatch):
     """'-': the error names standard input, not the private temporary copy the readers were given."""
