@@ -11,7 +11,7 @@ from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from .ardupilot import param_file_text
-from .c_header import header_text
+from .c_header import header_notes, header_text
 from .compass import check_distinct_compasses, compass_identity, recorded_instance
 from .lag import px4_lag_params
 from .matlab import matlab_text
@@ -48,7 +48,7 @@ def export_text(cal: Calibration, fmt: str, *, instance: int | None = None, coun
         return params_file_text(cal, instance=0 if instance is None else instance, counts_per_gauss=counts_per_gauss,
                                 options=options)
     if fmt == "c":
-        return header_text(cal, counts_per_gauss=counts_per_gauss, prefix=prefix), []
+        return header_text(cal, counts_per_gauss=counts_per_gauss, prefix=prefix), header_notes(cal, prefix)
     if fmt == "matlab":
         return matlab_text(cal), []
     return cal.to_json(), []
