@@ -17,6 +17,13 @@ cannot be done exactly:
 * PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
   accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
   SENS_BOARD_*_OFF acts on both alike and cancels).
+  Only for an external magnetometer: PX4 resets an internal one's CAL_MAGn_ROT to -1 and rotates it by
+  SENS_BOARD_ROT (src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate``: "internal mag, CAL_MAGx_ROT
+  -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
+  so an internal magnetometer's fitted rotation is a loss, costed like ArduPilot's internal compass. Internal or
+  external is read from the log (``px4_external``: CAL_MAGn_ROT -1 is PX4's own mark of an internal one; a
+  DroneCAN device id is external); when it is not known the rotation is written and the export warns with what
+  it would cost on an internal one (``compasscal.export.px4``).
 * PX4 data with the onboard calibration already applied (``vehicle_magnetometer``, pre-1.11 ``sensor_mag``): the fit
   is a residual on top of CAL_MAGn_* in a frame the log does not fully record (board rotation and levelling), so it
   is refused rather than written as if it were the full calibration.
@@ -57,6 +64,9 @@ class FirmwareInput:
     fixed_reason: str = ""                 # why the rotation cannot be written, when it cannot
     recorded_instance: int | None = None   # in the export's numbering (ArduPilot 1-based, PX4 slot)
     notes: list[str] = field(default_factory=list)
+    #: PX4: whether the magnetometer is external (True), internal (False) or not known (None), and from what
+    external: bool | None = None
+    external_source: str = ""
 
 
 def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
@@ -69,6 +79,11 @@ def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
                               "orientation or calibrate a CSV of the raw sensor") from None
 
 
+def board_rotation_matrix(value) -> np.ndarray:
+    """The matrix of PX4's SENS_BOARD_ROT ``value`` (ResidualRefused when it is no entry of the enum)."""
+    return _enum_matrix(value, "SENS_BOARD_ROT")
+
+
 def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -> Calibration:
     """W' = left W right, o' = right^T o, c' = right^T c (right orthogonal): the same correction of raw
     s = right^T m, interference coefficients included."""
@@ -79,6 +94,28 @@ def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) 
         interference = {**interference, "coefficients": c.tolist()}
     return replace(cal, matrix=left @ cal.matrix @ right, offset=right.T @ cal.offset, covariance=None,
                    metadata=meta, interference=interference)
+
+
+#: PX4 DeviceStructure bus_type of a DroneCAN/UAVCAN sensor (lib/drivers/device/Device.hpp DeviceBusType_UAVCAN),
+#: which PX4's UAVCAN bridge marks external
+_PX4_BUS_UAVCAN = 3
+
+
+def px4_external(prov: dict | None) -> tuple[bool | None, str]:
+    """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
+    and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
+    ParametersUpdate; an external one's is its rotation, >= 0), else a DroneCAN/UAVCAN device id (external)."""
+    if not prov:
+        return None, "no log provenance"
+    slot = prov.get("calibration_slot")
+    rot = (prov.get("onboard_parameters") or {}).get(f"CAL_MAG{slot}_ROT") if slot is not None else None
+    if rot is not None:
+        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log"
+    dev = prov.get("device_id")
+    if dev is not None and int(dev) & 0x7 == _PX4_BUS_UAVCAN:
+        return True, "a DroneCAN/UAVCAN device id"
+    return None, ("the log records no CAL_MAGn_ROT for it" if prov.get("autopilot") == "px4"
+                  else "not a PX4 log")
 
 
 def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
@@ -142,13 +179,20 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
                              True, recorded_instance=recorded)
     # px4: raw sensor_mag, paired with raw sensor_accel
     recorded = prov.get("calibration_slot")
+    external, why = px4_external(prov)
     if not has_rotation:
-        return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded)
+        return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded,
+                             external=external, external_source=why)
+    if external is False:
+        # the firmware applies R_board S to the raw reading whatever CAL_MAGn_ROT says: W's own rotation is lost
+        return FirmwareInput(cal, False, f"an internal magnetometer ({why}): PX4 resets its CAL_MAGn_ROT to -1 and "
+                                         "rotates it by SENS_BOARD_ROT (sensor_calibration/Magnetometer.cpp)",
+                             recorded, external=False, external_source=why)
     board = prov.get("board_rotation")
     if board is None:
         raise ResidualRefused("the log does not record SENS_BOARD_ROT, the rotation PX4 applies to the raw "
                               "accelerometer the rotation was fitted against; calibrate with --no-accel or from a "
                               "log that has it")
-    r_board = _enum_matrix(board, "SENS_BOARD_ROT")
+    r_board = board_rotation_matrix(board)
     return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {int(board)}"), True,
-                         recorded_instance=recorded)
+                         recorded_instance=recorded, external=external, external_source=why)

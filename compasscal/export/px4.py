@@ -8,7 +8,10 @@ PX4's correction (src/lib/sensor_calibration/Magnetometer.hpp, ``calibration::Ma
 CAL_MAGn_{X,Y,Z}SCALE and off-diagonals CAL_MAGn_{X,Y,Z}ODIAG = (S01, S02, S12) (Magnetometer.cpp
 ``set_scale`` / ``set_offdiagonal``), ``_rotation`` CAL_MAGn_ROT (external; 100 = custom CAL_MAGn_ROLL/PITCH/YAW since
 PX4 1.15) or SENS_BOARD_ROT (internal), written from the calibration's rotation (``compasscal.export.rotation``) when
-it has one (frame accelerometer), and CAL_MAGn_{X,Y,Z}COMP the power compensation (``compasscal.export.motor``).
+it has one (frame accelerometer; for an internal magnetometer PX4 resets CAL_MAGn_ROT to -1 and applies
+SENS_BOARD_ROT, Magnetometer.cpp ``ParametersUpdate``, so its rotation is a loss: ``compasscal.export.firmware_input``;
+where the log does not tell internal from external, the file warns what the rotation costs on an internal one),
+and CAL_MAGn_{X,Y,Z}COMP the power compensation (``compasscal.export.motor``).
 Names are built by src/lib/sensor_calibration/Utilities.cpp ``GetCalibrationParamsVector3f``: ``"CAL_%s%u_%c%s"``
 -> CAL_MAG0_XOFF. ``n`` is PX4's calibration slot 0..3; a sensor uses the slot whose CAL_MAGn_ID is its device id
 (Utilities.cpp ``FindCurrentCalibrationIndex``), so CAL_MAGn_ID is written whenever the calibration records the
@@ -28,12 +31,17 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from .._version import __version__
 from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..geometry.orientations import CUSTOM_PX4
+from ..data.provenance import read_provenance
+from ..geometry.orientations import CUSTOM_PX4, rotation_angle_deg, rotation_heading_cost_deg
 from .compass import compass_identity, describe_device_id
+from .firmware_input import board_rotation_matrix, px4_external
+from .rotation import ROTATION_TOL_DEG
 from .form import PX4_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import px4_lag_params, undetermined_lag_note
 from .motor import px4_motor_comment, px4_motor_params
@@ -96,6 +104,8 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
 
 def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:
     rot = form.rotation
+    if rot.mode == "keep" and rot.heading_cost_deg > 0.0:
+        return [f"# CAL_MAG{instance}_PRIO, _ROT are left as they are: {rot.fixed_reason}."]
     if rot.mode == "keep":
         return [f"# CAL_MAG{instance}_PRIO, _ROT are left as they are: this calibration (frame sensor) determined "
                 "no rotation."]
@@ -108,6 +118,29 @@ def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:
                      f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (needs PX4 1.15 or later)")
     lines.append(f"# CAL_MAG{instance}_ROT acts on an external magnetometer; an internal one follows SENS_BOARD_ROT.")
     return lines
+
+
+def unknown_mounting_note(cal: Calibration, form: AutopilotForm, instance: int) -> list[str]:
+    """The warning for a rotation written as CAL_MAGn_ROT where the log does not tell whether the magnetometer is
+    internal (``firmware_input.px4_external``): on an internal one PX4 applies SENS_BOARD_ROT instead (as logged,
+    else 0, named as assumed), and what that loses costs heading."""
+    rot = form.rotation
+    if rot.mode == "keep":
+        return []
+    prov = read_provenance(cal.metadata)
+    external, why = px4_external(prov)
+    if external is not None:
+        return []
+    board = (prov or {}).get("board_rotation")
+    applied = board_rotation_matrix(board) if board is not None else np.eye(3)
+    error = applied @ rot.fitted.T           # the firmware's body field = error @ compasscal's
+    lost = float(rotation_angle_deg(error))
+    cost = rotation_heading_cost_deg(error, rot.dip_deg) if lost >= ROTATION_TOL_DEG else 0.0
+    board_text = f"SENS_BOARD_ROT {int(board)} as logged" if board is not None else "SENS_BOARD_ROT 0 (assumed)"
+    return [f"CAL_MAG{instance}_ROT is written for an external magnetometer; whether this one is internal is not "
+            f"known ({why}): PX4 resets an internal one's CAL_MAGn_ROT to -1 and rotates it by SENS_BOARD_ROT "
+            f"(sensor_calibration/Magnetometer.cpp), which with {board_text} loses {lost:.2f} deg of the mounting "
+            f"rotation and costs up to {cost:.3f} deg of heading at level (dip {rot.dip_deg:.0f} deg)"]
 
 
 def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[list[str], list[str]]:
@@ -132,7 +165,7 @@ def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[lis
 def params_file_text(cal: Calibration, *, instance: int = 0, counts_per_gauss: float | None = None,
                      options: ExportOptions = ExportOptions()) -> tuple[str, list[str]]:
     params, form = px4_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
-    notes = list(form.notes) + check_autopilot_form(form, PX4_LIMITS)
+    notes = list(form.notes) + check_autopilot_form(form, PX4_LIMITS) + unknown_mounting_note(cal, form, instance)
     who, who_notes = _compass_comment(cal, instance, params)
     notes += who_notes
     lines = [

@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 from compasscal.data.calibration import Calibration
-from compasscal.export import ExportOptions, ResidualRefused, export_calibration
+from compasscal.export import (ExportOptions, ResidualRefused, RotationLossError, export_calibration,
+                               polar_decomposition)
 from compasscal.data.provenance import provenance_from_recording, read_provenance
 from compasscal.data.recording import GpsFix, Recording
 from _support.export_helpers import make_cal, rel_diff
 from _support.shared_data import shared_data
 from test_export_ardupilot import load_param_file
 from test_export_mounting import ARDUPILOT_ROTATE, ardupilot_field, from_euler_f32, mounted, px4_field
-from test_export_px4 import load_qgc_params
+from test_export_px4 import load_qgc_params, px4_correct
 
 CUSTOM = ExportOptions(rotation="custom")
 
@@ -177,3 +178,60 @@ def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
     with pytest.raises(ResidualRefused, match="COMPASS_ORIENT is 38"):
         export_calibration(make_cal(frame="accelerometer", metadata={"provenance": prov}), "ardupilot",
                            tmp_path / "q.param")
+
+
+def px4_log_cal(truth, rot=None, device_id=None, board=0):
+    """``truth`` as if fitted to a PX4 log's raw sensor_mag / sensor_accel (SENS_BOARD_ROT ``board``), the
+    compass in CAL_MAG1 whose logged CAL_MAG1_ROT is ``rot`` (None: not logged)."""
+    r_board = from_euler_f32(0, 0, 90) if board == 2 else np.eye(3)
+    prov = {"source_format": "ulog", "autopilot": "px4", "instance": 0, "calibration_slot": 1,
+            "board_rotation": board, "reader_axes": "sensor", "axes": {"mag": "frd", "accel": "frd"},
+            "onboard_calibration_applied": False, "device_id": device_id,
+            "onboard_parameters": {} if rot is None else {"CAL_MAG1_ROT": rot}}
+    return make_cal(matrix=r_board.T @ truth.matrix, offset=truth.offset, frame="accelerometer",
+                    quality={"dip_deg": 60.0}, metadata={"provenance": prov}), r_board
+
+
+def test_internal_px4_magnetometer_rotation_is_a_loss(tmp_path):
+    """PX4 resets an internal magnetometer's CAL_MAGn_ROT to -1 and uses SENS_BOARD_ROT (Magnetometer.cpp
+    ParametersUpdate): its fitted 3 deg is refused at a 2.5 deg limit even with --rotation custom, as ArduPilot's
+    internal compass is, and written with --allow-rotation-loss as what PX4 applies, R_board S (raw - o)."""
+    sim, truth = mounted(0, 0, 93.0)      # 3 deg beyond the board's yaw 90
+    cal, r_board = px4_log_cal(truth, rot=-1, board=2)
+    with pytest.raises(RotationLossError, match=r"internal magnetometer \(CAL_MAG1_ROT = -1 in the log\).*"
+                                              r"SENS_BOARD_ROT.*costs up to 3\.000 deg") as err:
+        export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM, instance=1)
+    assert err.value.exit_code == 3 and not (tmp_path / "i.params").exists()
+    lossy = ExportOptions(rotation="custom", allow_rotation_loss=True)
+    with pytest.warns(UserWarning, match="internal magnetometer"):
+        export_calibration(cal, "px4", tmp_path / "l.params", options=lossy)
+    q = load_qgc_params(tmp_path / "l.params")
+    assert "CAL_MAG1_ROT" not in q and "CAL_MAG1_ROLL" not in q
+    raw = sim.recording.mag
+    _, s = polar_decomposition(cal.matrix)                               # W = R S: PX4 gets S
+    expected = (raw - truth.offset) @ s.T @ r_board.T * 0.01              # R_board S (raw - o), in gauss
+    assert rel_diff(px4_correct(raw * 0.01, q, 1) @ r_board.T, expected) <= 2e-6
+    assert "left as they are: an internal magnetometer" in (tmp_path / "l.params").read_text()
+
+
+def test_external_px4_magnetometer_writes_its_rotation(tmp_path):
+    """CAL_MAG1_ROT 0 as logged, or a DroneCAN device id: external, the rotation written exactly, no warning."""
+    sim, truth = mounted(180.0, 0, 93.0)
+    for kw in ({"rot": 0}, {"device_id": 0x000D0003 | (1 << 3)}):   # bus type 3: DroneCAN/UAVCAN
+        cal, r_board = px4_log_cal(truth, board=2, **kw)
+        assert export_calibration(cal, "px4", tmp_path / "e.params", options=CUSTOM) == []
+        q = load_qgc_params(tmp_path / "e.params")
+        assert q["CAL_MAG1_ROT"] == 100
+        raw = sim.recording.mag
+        assert rel_diff(px4_field(raw * 0.01, q, 1), cal.apply(raw) @ r_board.T * 0.01) <= 2e-6
+
+
+def test_px4_log_without_the_mark_warns_with_the_cost(tmp_path):
+    """A PX4 log that records neither CAL_MAGn_ROT nor a DroneCAN id: written, one warning with the cost on an
+    internal magnetometer against the logged SENS_BOARD_ROT (the fitted 3 deg on top of it)."""
+    sim, truth = mounted(0, 0, 93.0)
+    cal, _ = px4_log_cal(truth, board=2)
+    with pytest.warns(UserWarning, match="whether this one is internal is not known"):
+        notes = export_calibration(cal, "px4", tmp_path / "u.params", options=CUSTOM)
+    assert len(notes) == 1 and "SENS_BOARD_ROT 2 as logged loses 3.00 deg" in notes[0]
+    assert "costs up to 3.000 deg" in notes[0]

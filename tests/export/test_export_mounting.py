@@ -59,6 +59,16 @@ def px4_field(raw_gauss, p, n=0):
     return px4_correct(raw_gauss, p, n) @ m.T  # px4_correct applies the identity rotation
 
 
+def px4_unknown_mounting(cal, path, **kw):
+    """A PX4 export of a calibration whose log does not tell internal from external (here: no log at all): the
+    rotation is written, with one warning stating what it would cost on an internal magnetometer (where PX4 applies
+    SENS_BOARD_ROT instead, assumed 0). Returns that stated cost (deg)."""
+    with pytest.warns(UserWarning, match="whether this one is internal is not known"):
+        notes = export_calibration(cal, "px4", path, **kw)
+    assert len(notes) == 1 and "SENS_BOARD_ROT 0 (assumed)" in notes[0]
+    return float(notes[0].split("costs up to ")[1].split(" deg")[0])
+
+
 def mounted(roll_deg, pitch_deg, yaw_deg, seed=3):
     """A simulated recording of a compass mounted with this rotation (sensor -> body, Rz Ry Rx), and the exact
     calibration of it: W = (K R^T)^-1 with K the soft iron, so W (m - o) is the body-frame field."""
@@ -76,7 +86,9 @@ def test_grid_mounting_exports_exactly(tmp_path, rpy, value):
     assert rel_diff(cal.apply(raw), sim.field_body) < 0.05  # the calibration is right (up to the noise)
     ap, px = tmp_path / "a.param", tmp_path / "p.params"
     assert export_calibration(cal, "ardupilot", ap) == []
-    assert export_calibration(cal, "px4", px) == []
+    # on an internal magnetometer PX4 would drop the whole mounting rotation: at level a yaw of 90 deg, or a roll
+    # of 180 deg (which mirrors heading: up to 180 deg), is that much heading
+    assert px4_unknown_mounting(cal, px) == pytest.approx(90.0 if rpy == (0, 0, 90) else 180.0, abs=0.05)
     p, q = load_param_file(ap), load_qgc_params(px)
     assert p["COMPASS_ORIENT"] == value and q["CAL_MAG0_ROT"] == value
     assert rel_diff(ardupilot_field(raw * 10, p), cal.apply(raw) * 10) <= 1e-6
@@ -116,7 +128,7 @@ def test_off_grid_mounting_refused_lossy_or_custom(tmp_path):
     # custom: exact, in both firmwares
     custom = ExportOptions(rotation="custom")
     assert export_calibration(cal, "ardupilot", tmp_path / "c.param", options=custom) == []
-    assert export_calibration(cal, "px4", tmp_path / "c.params", options=custom) == []
+    assert px4_unknown_mounting(cal, tmp_path / "c.params", options=custom) > 90.0
     p, q = load_param_file(tmp_path / "c.param"), load_qgc_params(tmp_path / "c.params")
     assert p["COMPASS_ORIENT"] == 101 and q["CAL_MAG0_ROT"] == 100
     assert rel_diff(ardupilot_field(raw * 10, p), cal.apply(raw) * 10) <= 2e-6
