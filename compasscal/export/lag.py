@@ -8,7 +8,12 @@ PX4 compensates it with ``EKF2_MAG_DELAY`` (ekf2 params: ``PARAM_DEFINE_FLOAT(EK
 0..300, "Magnetometer measurement delay relative to IMU measurements", reboot required): the EKF fuses each magnetometer sample at
 its timestamp minus the delay, so a late magnetometer (``mag_lag_s`` < 0) is ``EKF2_MAG_DELAY = -1000 mag_lag_s``.
 A magnetometer ahead of the gyro (``mag_lag_s`` > 0) cannot be expressed (the parameter's minimum is 0).
-ArduPilot has no such parameter: the file states what the lag costs.
+ArduPilot has no such parameter, but its EKF fuses every compass reading at a fixed delay (``core.firmware``: EKF2 and
+EKF3 60 ms, EKF1 40 ms), so what costs heading there is the measured lag minus that delay, and the file states that
+cost. A flight of an ArduPilot log was fitted at its EKF's delay and its ``lag_heading_error_deg`` is already the
+cost of the lag beyond it (``compasscal.flight.lag``); a recording that names no firmware (a CSV) is costed at EKF3's
+60 ms, named as assumed, from the cost of its whole lag (``core.firmware.ardupilot_residual``: the cost is linear in
+the lag).
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from __future__ import annotations
 import math
 
 from ..data.calibration import Calibration
+from ..core.firmware import ardupilot_text
+from .compass import compass_identity
 
 #: EKF2_MAG_DELAY range, ms (its @min / @max)
 PX4_MAG_DELAY_RANGE_MS = (0.0, 300.0)
@@ -81,16 +88,32 @@ def px4_lag_params(cal: Calibration) -> tuple[dict[str, float], list[str]]:
                 f"(quality mag_lag_s){_cost(cost)}; check the sensor's time stamps"]
 
 
+def _ardupilot_flight(cal: Calibration) -> bool:
+    """A flight fit of an ArduPilot log: fitted at its EKF's delay, its lag cost already that of the rest."""
+    flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
+    return isinstance(flight, dict) and compass_identity(cal).autopilot == "ardupilot"
+
+
 def lag_comment(cal: Calibration, fmt: str) -> list[str]:
-    """The comment lines on the measured lag for ``fmt`` ("ardupilot": the cost of leaving it uncompensated)."""
+    """The comment lines on the measured lag for ``fmt`` ("ardupilot": what its EKF's fixed compass delay leaves of
+    it, and what that costs)."""
     if fmt == "px4":
         return px4_lag_params(cal)[1]
-    lag_s, cost = measured_lag(cal)
+    q = cal.quality
+    lag_s = _finite(q.mag_lag_s)
+    lag_s = _finite(q.mag_lag_measured_s) if lag_s is None else lag_s
     if lag_s is None:
         return []
+    cost = _finite(q.lag_heading_error_deg)
     word = "late" if lag_s < 0 else "early"
-    poorly = ", poorly determined," if cal.quality.mag_lag_determined is False else ""
-    return [f"# the magnetometer was measured {1e3 * abs(lag_s):.1f}{_plus_minus(cal)} ms {word}{poorly} against "
-            f"the gyro (quality mag_lag_s); ArduPilot has no parameter for it, so it is not exported"
-            + (f": it costs up to {cost:.2f} deg of heading while turning{_interval_cost(cal)}"
-               if cost is not None else "")]
+    poorly = ", poorly determined," if q.mag_lag_determined is False else ""
+    head = (f"# the magnetometer was measured {1e3 * abs(lag_s):.1f}{_plus_minus(cal)} ms {word}{poorly} against "
+            f"the {'logged attitude' if _ardupilot_flight(cal) else 'gyro'} (quality mag_lag_s); ArduPilot has no "
+            "parameter for it, so it is not exported")
+    if _ardupilot_flight(cal):
+        # fit_flight fitted these parameters at the EKF's own delay; the cost stated is of the lag beyond it
+        return [head + ": its EKF fuses every compass reading at a fixed delay (EKF2/EKF3 60 ms, EKF1 40 ms, "
+                "from the log's parameters; see the calibration's notes), which the flight fitted these parameters "
+                "at" + (f"; the lag beyond it costs up to {cost:.2f} deg of heading at this flight's turn rates"
+                        f"{_interval_cost(cal)}" if cost is not None else "")]
+    return [head + "; " + ardupilot_text(lag_s, cost) + (f" (the lag itself: {cost:.2f} deg)" if cost else "")]

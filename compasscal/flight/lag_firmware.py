@@ -9,10 +9,8 @@ applies that way is compared with the attitude that much earlier, so it is fitte
 
 from __future__ import annotations
 
-#: the magnetometer delay each ArduPilot EKF assumes (ms): the EKF fuses a compass reading against its state at the
-#: reading's time minus this (EKF1 ``AP_NavEKF``: msecMagDelay(40); EKF2 and EKF3: ``magDelay_ms = 60``, a constant,
-#: no parameter; both also subtract half the filter step, 5-10 ms with the loop rate, not modelled here)
-ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
+# ArduPilot's EKF delays (ms, by EKF) live in core.firmware: calibrate's statement and the export state them too
+from ..core.firmware import ARDUPILOT_EKF_MAG_DELAY_MS
 
 
 def firmware_mag_delay_s(autopilot: str | None, parameters: dict[str, float]) -> tuple[float, str]:

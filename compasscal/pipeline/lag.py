@@ -2,8 +2,9 @@
 what it costs heading where the firmware does not remove it (a predicted part of the heading error).
 
 The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
-EKF2_MAG_DELAY, ``export.lag``), so the firmware pairs each reading with the attitude of its own time stamp and
-the lag costs heading all the same. On the BROAD trials (9-12 ms late) it is most of the realised error a
+EKF2_MAG_DELAY, ``export.lag``), so the lag costs heading all the same. ArduPilot's EKF fuses every compass reading
+as if it were a fixed delay late (``core.firmware``: 60 ms in EKF2/EKF3), so there what costs heading is the lag
+minus that delay (``core.firmware.ardupilot_residual``), as ``compasscal flight`` fits and costs an ArduPilot log. On the BROAD trials (9-12 ms late) it is most of the realised error a
 prediction without it misses (tuning set, benchmarks/real/manifest.toml: broad_31 realised 4.36 deg, predicted 1.27
 without it, 3.78 with it; broad_35's magnet phase 4.37, 2.31 without, 3.64 with).
 """
@@ -15,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..core.firmware import ardupilot_text
 from ..core.limits import DEFAULT_DIP_DEG
 from ..data.recording import Recording
 from ..estimators.timing import kinematic_lag, shift_in_time
@@ -93,14 +95,15 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
     if compensated:
         status = "compensated (resampled onto their instants and fitted again; quality mag_lag_s)"
     elif std_s is not None and abs(lag_s) < LAG_SIGNIFICANCE_SIGMA * std_s:
-        return f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none costs heading"
+        return (f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none "
+                f"costs heading where the firmware pairs a reading with its own time; {ardupilot_text(0.0, None)}")
     else:
         status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
     cost = "" if not cost_deg else (
-        f"; where the firmware does not remove it (ArduPilot has no parameter for it; PX4: EKF2_MAG_DELAY, which the "
-        f"PX4 export writes) it costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this "
-        "recording's turn rates: part of the predicted heading error (from_lag), not judged against "
-        "--max-heading-error (slower turns cost less, and no calibration removes it)")
+        f"; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes) it "
+        f"costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this recording's turn rates: part "
+        "of the predicted heading error (from_lag), not judged against --max-heading-error (slower turns cost "
+        f"less, and no calibration removes it); {ardupilot_text(lag_s, cost_deg)}")
     return f"{head}: {status}{cost}"
 
 

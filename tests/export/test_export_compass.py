@@ -164,9 +164,20 @@ def test_px4_writes_the_measured_lag_as_ekf2_mag_delay(tmp_path):
 
 
 def test_ardupilot_states_what_the_unexported_lag_costs(tmp_path):
+    """No parameter takes the lag, and the EKF fuses the compass as 60 ms late (EKF3, assumed for a recording
+    that names no firmware): 12.5 ms late leaves 47.5 ms, whose cost is the lag's 0.80 deg x 47.5 / 12.5."""
     cal = make_cal(quality={"mag_lag_s": -0.0125, "lag_heading_error_deg": 0.8})
     text, _ = export_text(cal, "ardupilot")
-    assert "12.5 ms late" in text and "costs up to 0.80 deg of heading" in text
+    assert "12.5 ms late" in text and "EKF3's fixed magDelay_ms, assumed" in text
+    assert "paired with the attitude 47.5 ms before its own, which costs 3.04 deg" in text
+    assert "(the lag itself: 0.80 deg)" in text
+    # a flight of an ArduPilot log was fitted at its EKF's delay: its cost is already that of the lag beyond it
+    flight = make_cal(quality={"mag_lag_s": -0.0712, "lag_heading_error_deg": 0.4},
+                      metadata={"flight": {"format": "dataflash", "instance": 0},
+                                "provenance": {"source_format": "dataflash", "autopilot": "ardupilot", "instance": 0}})
+    text, _ = export_text(flight, "ardupilot")
+    assert "71.2 ms late against the logged attitude" in text and "the lag beyond it costs up to 0.40 deg" in text
+    assert "assumed" not in text.split("71.2 ms late")[1].split("\n")[0]
 
 
 def test_flight_fit_names_its_field_source(tmp_path):
