@@ -14,7 +14,9 @@
    on the whole flight (the counterpart of MAGFit's best, whose model is picked by the whole flight's held-back
    score) and, stricter, choosing again on every training set; every MAGFit fit (``benchmarks/peers/magfit.py``,
    re-implemented from ArduPilot/WebTools MAGFit/magfit.js @04aa88d; the best *valid* fit on the held-back blocks
-   is quoted, which favours MAGFit) and the onboard calibration as logged. Three tables: the expected field at the
+   is quoted, which favours MAGFit), MAGFit with its fit chosen on every training set by compasscal's inner
+   held-back criterion (``peers.magfit.magfit_choice``: the counterpart of compasscal's per-fold choice, with an
+   additional verdict of the two per-fold columns) and the onboard calibration as logged. Three tables: the expected field at the
    magnetometer delay the log's firmware applies (headline: ArduPilot's EKF delays the compass by a fixed 40 ms
    (EKF1) or 60 ms (EKF2/3), PX4 by EKF2_MAG_DELAY; ``compasscal.flight.lag.firmware_mag_delay_s``), at no lag
    (issue 20's target) and at the lag compasscal measures on the whole flight. Target (issue 20): compasscal <=
@@ -59,14 +61,19 @@ from compasscal.flight.workflow import (  # noqa: E402
 from compasscal.pipeline.judge import MAX_HEADING_ERROR_DEG  # noqa: E402
 from compasscal.io import read_log  # noqa: E402
 from compasscal.flight.linear import STRUCTURES  # noqa: E402
+from compasscal.flight.scoring import N_BLOCKS as SCORING_BLOCKS, time_blocks  # noqa: E402
 from compasscal.flight import simulated_log  # noqa: E402
 from compasscal.simulation.flight import simulate_flight  # noqa: E402
 from compasscal.core.units import convert_field  # noqa: E402
-from peers.magfit import magfit_fits  # noqa: E402
+from peers.magfit import magfit_choice, magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 
 LOGS = HERE.parent / ".." / "shared" / "data" / "logs"
-N_BLOCKS = 5
+#: the same 5 contiguous time blocks as compasscal's inner choice (``flight.scoring.time_blocks``)
+N_BLOCKS = SCORING_BLOCKS
+#: MAGFit with its fit chosen on each fold's training blocks by compasscal's inner held-back criterion
+MAGFIT_PER_FOLD = "MAGFit, choice per fold"
+PER_FOLD = "compasscal, choice per fold"
 TARGETS = {"offset_ut": 0.6, "coef_pct": 5.0, "heading_deg": 0.35, "speed_s": 5.0}
 #: issue 20: compasscal within this of MAGFit's best valid fit (mGauss)
 MAGFIT_TOLERANCE_MG = 1.0
@@ -180,14 +187,15 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
     counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight."""
     b = samples.expected_body(lag_s)
     n = b.shape[0]
-    block = np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
+    block = time_blocks(n)
     r: dict = {}
     valid: dict[str, bool] = {}
     models: list[str] = []
+    mf_models: list[str] = []
     for k in range(N_BLOCKS):
         test, train = block == k, block != k
         s_test = None if samples.signal is None else samples.signal[test]
-        runs = [("compasscal, choice per fold", "auto", None)] + [(f"compasscal {st}", st, None) for st in STRUCTURES]
+        runs = [(PER_FOLD, "auto", None)] + [(f"compasscal {st}", st, None) for st in STRUCTURES]
         runs += [("compasscal", chosen[0], chosen[1])] if chosen else []
         for key, structure, with_signal in runs:
             try:
@@ -200,20 +208,28 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                     models.append(_name((fit.structure, fit.with_signal), isinstance(fit, StillFit)))
             except CompassCalError as err:
                 r.setdefault(key + "_refused", str(err))
-                if key == "compasscal, choice per fold":
+                if key == PER_FOLD:
                     r.setdefault("compasscal_refused", str(err))
-        for mf in magfit_fits(samples.raw[train], b[train], None if samples.signal is None else samples.signal[train],
-                              samples.units):
+        s_train = None if samples.signal is None else samples.signal[train]
+        for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
                                                                              - b[test], axis=1)
             valid[mf.name] = valid.get(mf.name, True) and mf.valid
+        # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice)
+        pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units)
+        if pick is None:
+            r.setdefault(MAGFIT_PER_FOLD + "_refused", "no valid MAGFit fit on a fold's training blocks")
+        else:
+            r.setdefault(MAGFIT_PER_FOLD, np.full(n, np.nan))[test] = np.linalg.norm(
+                pick.apply(samples.raw[test], s_test) - b[test], axis=1)
+            mf_models.append(pick.name)
     full = magfit_fits(samples.raw, b, samples.signal, samples.units)
     for mf in full:
         valid[mf.name] = valid[mf.name] and mf.valid
     ob = onboard_field(samples, onboard)
     if ob is not None:
         r["as logged"] = np.linalg.norm(ob - b, axis=1)
-    return {"r": r, "valid": valid, "models": models}
+    return {"r": r, "valid": valid, "models": models, "mf_models": mf_models}
 
 
 def measures(res: dict, w: np.ndarray, delta: float, mg: float) -> dict:
@@ -333,7 +349,8 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     # sample alone in its cell weighs up to n / occupied cells (dronekit compass 2: 70x the mean)
                     w, _ = coverage_weights(samples.expected_body(L))
                     res = heldout(samples, L, onboard, chosen)
-                    done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _chosen=chosen,
+                    done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
+                                   _chosen=chosen,
                                    _still=still, _refused=res["r"].get("compasscal_refused"))
                 row[key] = done[L]
             # the fit ``run_flight`` makes: at the firmware's own delay for ArduPilot (the fit at that lag: the same
@@ -372,24 +389,33 @@ def product_refusal(fit: FlightFit | None, instance: int) -> str | None:
     return None
 
 
-def flight_verdict(m: dict, product_refused: str | None = None) -> tuple[str, bool | None]:
+def flight_verdict(m: dict, product_refused: str | None = None, ours: str = "compasscal",
+                   theirs: str | None = None) -> tuple[str, bool | None]:
     """compasscal <= MAGFit's best valid + 1 mG (plain measure), or a refusal where MAGFit's best is no better than
     the onboard calibration -- a refusal on any of the five fits, or ``compasscal flight``'s own refusal of the whole
     flight at its default limit (``product_refused``: the tool a user runs gives no calibration, whatever the fold
-    scores say) --; n/a without a valid MAGFit fit."""
-    if "compasscal" not in m or product_refused:
+    scores say) --; n/a without a valid MAGFit fit. ``ours`` / ``theirs``: the two columns compared (default
+    compasscal with its whole-flight model against MAGFit's best valid fit; the per-fold verdict compares
+    ``PER_FOLD`` with ``MAGFIT_PER_FOLD``)."""
+    best = m["best"] if theirs is None else (theirs if theirs in m else None)
+    vs = "MAGFit" if theirs is None else "MAGFit per fold"
+    if ours not in m or product_refused:
         ob = m.get("as logged", (np.nan,))[0]
-        tag = "refused" if "compasscal" not in m else "refused by flight (predicted error)"
-        if m["best"] is None:
+        tag = "refused" if ours not in m else "refused by flight (predicted error)"
+        if best is None:
             return f"{tag}; no valid MAGFit fit", True
-        if m[m["best"]][0] >= ob:
-            return f"{tag}; MAGFit no better than onboard", True
-        return f"{tag}; MAGFit {ob - m[m['best']][0]:.1f} mG better than onboard", False
-    if m["best"] is None:
+        if m[best][0] >= ob:
+            return f"{tag}; {vs} no better than onboard", True
+        return f"{tag}; {vs} {ob - m[best][0]:.1f} mG better than onboard", False
+    if best is None:
         return "no valid MAGFit fit", None
-    over = m["compasscal"][0] - m[m["best"]][0]
+    over = m[ours][0] - m[best][0]
     ok = over <= MAGFIT_TOLERANCE_MG
-    return ("<=" if ok else ">") + " MAGFit + 1 mG" + ("" if ok else f" ({over:.1f} mG above MAGFit)"), ok
+    return ("<=" if ok else ">") + f" {vs} + 1 mG" + ("" if ok else f" ({over:.1f} mG above {vs})"), ok
+
+
+#: the additional verdict: both methods choosing on each fold's training blocks alone
+PER_FOLD_VERDICT = {"ours": PER_FOLD, "theirs": MAGFIT_PER_FOLD}
 
 
 def _name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
@@ -402,45 +428,53 @@ def _name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
 def real_table(rows: list[dict], key: str) -> list[str]:
     L = ["| set | log | compass | samples | scored at lag (ms) | compasscal model | compasscal plain / Huber "
          "| MAGFit best valid | MAGFit plain / Huber | as logged plain | compasscal, choice per fold: plain (folds' "
-         "models) | compasscal offsets / scale / iron / rotation | measured lag (ms) | verdict |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "models) | MAGFit, choice per fold: plain (folds' fits) | compasscal offsets / scale / iron / rotation "
+         "| measured lag (ms) | verdict | verdict, both choosing per fold |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "note" in r:
-            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | |")
+            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | | | |")
             continue
         m = r[key]
         cc = m.get("compasscal")
-        pf = m.get("compasscal, choice per fold")
+        pf = m.get(PER_FOLD)
+        mpf = m.get(MAGFIT_PER_FOLD)
         mf = m[m["best"]] if m["best"] else (np.nan, np.nan)
         ob = m.get("as logged", (np.nan, np.nan))[0]
         mode = " (residual mode)" if r["residual_mode"] else ""
         folds = ", ".join(sorted(set(m["_models"])))
+        mf_folds = ", ".join(sorted(set(m["_mf_models"])))
         lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
         L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
                  f"{_name(m['_chosen'], m['_still'])} | "
                  + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused")
                  + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | {ob:.1f} | "
                  + (f"{pf[0]:.1f} ({folds})" if pf else "refused on a fold") + " | "
+                 + (f"{mpf[0]:.1f} ({mf_folds})" if mpf else "none valid on a fold") + " | "
                  + " / ".join(f"{m[f'compasscal {st}'][0]:.1f}" if f"compasscal {st}" in m else "refused"
                               for st in STRUCTURES) + " | "
                  + ("not resolved (still)" if r.get("still") else f"{r['lag_ms']:.0f}")
-                 + f" | {flight_verdict(m, r.get('product_refused'))[0]} |")
+                 + f" | {flight_verdict(m, r.get('product_refused'))[0]} "
+                 f"| {flight_verdict(m, r.get('product_refused'), **PER_FOLD_VERDICT)[0]} |")
     return L
 
 
 def tally(rows: list[dict], key: str) -> list[str]:
-    """The target's count per set (judging first)."""
+    """The target's count per set (judging first), and the additional per-fold-vs-per-fold count."""
     out = []
     for which in ("judging", "tuning"):
-        got = [flight_verdict(r[key], r.get("product_refused"))[1] for r in rows
-               if r["set"] == which and "note" not in r]
-        if not got:
+        mine = [r for r in rows if r["set"] == which and "note" not in r]
+        if not mine:
             continue
-        judged = [g for g in got if g is not None]
-        out += ["", f"**{which.capitalize()} logs**: compasscal <= MAGFit's best valid fit + {MAGFIT_TOLERANCE_MG:g} "
-                f"mG (or a refusal where MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
-                + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
-                   if len(got) > len(judged) else "") + "."]
+        for label, kw in (("compasscal <= MAGFit's best valid fit", {}),
+                          ("additional, both choosing per fold: compasscal, choice per fold <= MAGFit, choice per "
+                           "fold", PER_FOLD_VERDICT)):
+            got = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in mine]
+            judged = [g for g in got if g is not None]
+            out += ["", f"**{which.capitalize()} logs**: {label} + {MAGFIT_TOLERANCE_MG:g} mG (or a refusal where "
+                    f"MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
+                    + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
+                       if len(got) > len(judged) else "") + "."]
     return out
 
 
@@ -501,7 +535,10 @@ def main() -> int:
               "weighted RMS (MAGFit's measure), Huber = compasscal's (disturbed samples count linearly), same "
               "threshold for all. *as logged*: the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and "
               "re-applied, the motor term left out; residual mode: the logged field). *folds*: compasscal's model "
-              "in each of the five fits.", "",
+              "in each of the five fits. *MAGFit, choice per fold*: in each fold MAGFit's valid fit with the lowest "
+              "held-back residual on that fold's training blocks (5 inner blocks, the criterion compasscal's own "
+              "choice uses), scored on the held-out block; the last column compares the two per-fold columns, an "
+              "additional verdict beside issue 20's (which compares with MAGFit's best valid fit).", "",
               "### Headline: as the firmware applies it", "",
               "The expected field at the magnetometer delay the log's firmware applies when it fuses the compass "
               "(`compasscal.flight.lag.firmware_mag_delay_s`): ArduPilot's EKF compares a reading with its state "

@@ -19,6 +19,13 @@ benchmark gives the same training blocks and the same expected field -- lag 0, o
 method, and scores all of them the same way). Differences on purpose, for a like-for-like comparison: the expected
 field is compasscal's per-sample geomagnetic model (MAGFit: one field at the EKF origin), and the current is
 interpolated to each compass's own times (MAGFit interpolates it to compass 0's times for every compass).
+
+``magfit_choice`` picks one of them by compasscal's own inner criterion (the plain coverage-weighted residual on
+``flight.scoring.time_blocks`` held back in turn, as ``compasscal.flight.fit`` scores its models), so that a
+benchmark fold can choose MAGFit's fit on its training blocks alone, as it chooses compasscal's. MAGFit itself
+leaves the choice to its user (it plots every valid fit and preselects the first valid one without motor term).
+Fit set checked against magfit.js @04aa88d (``load``: "No motor comp" and "Battery 1 current" only, no throttle;
+``fit``: offsets, offsets and scale, offsets and iron for each).
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compasscal.flight.fit import coverage_weights
+from compasscal.flight.scoring import N_BLOCKS, coverage_weights, time_blocks
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
 from compasscal.core.units import convert_field
 
@@ -93,3 +100,25 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
         theta = solve_moments(G[0], H[0], T, t0)
         out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m))
     return out
+
+
+def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str
+                  ) -> tuple[MagfitFit | None, dict[str, float]]:
+    """MAGFit's fit of these samples chosen as compasscal's ``fit_flight`` chooses its model, on these samples
+    alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
+    plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
+    lowest score among those valid (MAGFit's ranges) when fitted on all of them. (chosen fit or None when none is
+    valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the lowest residual."""
+    n = raw.shape[0]
+    block = time_blocks(n)
+    r: dict[str, np.ndarray] = {}
+    for k in range(N_BLOCKS):
+        test, train = block == k, block != k
+        s_test = None if signal is None else signal[test]
+        for mf in magfit_fits(raw[train], expected[train], None if signal is None else signal[train], units):
+            r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(
+                mf.apply(raw[test], s_test) - expected[test], axis=1)
+    w, _ = coverage_weights(expected)
+    scores = {name: float(np.sqrt(np.sum(w * x * x) / np.sum(w))) for name, x in r.items()}
+    valid = [mf for mf in magfit_fits(raw, expected, signal, units) if mf.valid and np.isfinite(scores[mf.name])]
+    return (min(valid, key=lambda mf: scores[mf.name]) if valid else None), scores

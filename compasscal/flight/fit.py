@@ -35,7 +35,7 @@ from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heldout_scores, robust_fit, weighted_rms
+from .scoring import heldout_scores, robust_fit, time_blocks, weighted_rms
 from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
@@ -111,10 +111,6 @@ class FlightFit:
         if s is not None and self.with_signal:
             x = x - s[:, None] * self.coefficients
         return x @ self.W.T
-
-
-def _blocks(n: int) -> np.ndarray:
-    return np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
 
 
 def _signal_variation(s: np.ndarray, w: np.ndarray) -> float:
@@ -391,7 +387,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     to_body = samples.ned_to_body(fit_at) if fit_at else None
     b = to_body.apply(samples.field_ned) if to_body is not None else st.b0
     w_cov, coverage = coverage_weights(b) if to_body is not None else (st.w0, st.coverage)
-    blocks = _blocks(raw.shape[0])
+    blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
     scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     chosen = _choose(scores)

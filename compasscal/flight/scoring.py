@@ -21,6 +21,11 @@ HUBER_K = 2.0                  # Huber threshold in robust standard deviations o
 IRLS_ITERATIONS = 6
 
 
+def time_blocks(n: int) -> np.ndarray:
+    """The held-back block (0 .. N_BLOCKS - 1) of each of n samples in time order: N_BLOCKS contiguous blocks."""
+    return np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
+
+
 # ------------------------------------------------------------------------------------------ coverage weights
 def _cells() -> np.ndarray:
     k = np.arange(N_CELLS) + 0.5
@@ -140,5 +145,5 @@ def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt(np.sum(w * np.sum(res ** 2, axis=1)) / np.sum(w)))
 
 
-__all__ = ["N_CELLS", "N_BLOCKS", "HUBER_K", "IRLS_ITERATIONS", "Problem", "coverage_cells", "coverage_weights",
-           "robust_fit", "huber_rms", "heldout_scores", "weighted_rms"]
+__all__ = ["N_CELLS", "N_BLOCKS", "HUBER_K", "IRLS_ITERATIONS", "Problem", "time_blocks", "coverage_cells",
+           "coverage_weights", "robust_fit", "huber_rms", "heldout_scores", "weighted_rms"]

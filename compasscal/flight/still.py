@@ -35,11 +35,12 @@ from ..core.errors import FitRefused, InputError
 from ..core.units import convert_field
 from ..geomag import automatic_model, decimal_year
 from ..geomag import field as geomag_field
-from .fit import MIN_DIRECTION_SPREAD_DEG, FlightFit, ModelScore, StillFlight, _blocks, _choose, _signal_check, \
+from .fit import MIN_DIRECTION_SPREAD_DEG, FlightFit, ModelScore, StillFlight, _choose, _signal_check, \
     _Start, fit_flight
 from .linear import STRUCTURES, features, unpack
 from .reference import YAW_PRIOR_DEG
 from .samples import FlightSamples
+from .scoring import time_blocks
 from .scoring import Problem, _huber_delta, coverage_weights, heldout_scores, robust_fit, weighted_rms
 from .uncertainty import heading_error_deg, jackknife, parameter_covariance, propagate
 
@@ -194,7 +195,7 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
     raw_strength, field_strength = median(row_norms(samples.raw)), median(row_norms(b))
     _check_strength(raw_strength, field_strength, samples)
     w_cov, coverage = (st.w0, st.coverage) if b is st.b0 else coverage_weights(b)
-    blocks = _blocks(b.shape[0])
+    blocks = time_blocks(b.shape[0])
     s = samples.signal if signal_ok else None
     phi_full = features(samples.raw, s)
     # the robust weights of the richest determined model, shared by both candidates, and one scoring pass for both

@@ -19,7 +19,7 @@ from compasscal.flight.linear import unpack  # noqa: E402
 from peers.ellipse2d import horizontal_calibration  # noqa: E402
 from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402
 from peers.fang import fit_fang  # noqa: E402
-from peers.magfit import OFFSETS_RANGE_MGAUSS, magfit_fits  # noqa: E402
+from peers.magfit import OFFSETS_RANGE_MGAUSS, magfit_choice, magfit_fits  # noqa: E402
 from compasscal.data.recording import Recording  # noqa: E402
 
 SIGMA, N, R = 0.3, 4000, 45.0
@@ -84,3 +84,22 @@ def test_magfit_offsets_fit_recovers_the_truth_and_checks_its_ranges():
     assert np.all(np.abs(o - O) < 1.5 * 6 * SIGMA / np.sqrt(N)) and fits["offsets"].valid
     far = b + np.array([OFFSETS_RANGE_MGAUSS / 10 * 1.4, 0.0, 0.0])   # 2100 mGauss = 210 uT
     assert not {f.name: f for f in magfit_fits(far, b, None, "uT")}["offsets"].valid
+
+
+def test_magfit_choice_ranks_by_the_held_back_residual_among_valid_fits():
+    """raw = b / 1.1 + o + noise: MAGFit's fits chosen by the inner held-back criterion. The scale (or iron) fit
+    explains it, its held-back score is the noise's, 1.1 sqrt(3) sigma (within 10 %: ~4000 samples), and the offsets
+    fit leaves the 10 % scale error (~4 uT) in its score; the chosen fit is the one fitted on all the samples. A
+    scale of 1.3 is outside MAGFit's ranges: only the offsets fit is valid, and it is chosen."""
+    rng = np.random.default_rng(9)
+    u = rng.normal(size=(N, 3))
+    b = R * u / np.linalg.norm(u, axis=1, keepdims=True)
+    raw = b / 1.1 + O + rng.normal(scale=SIGMA, size=(N, 3))
+    pick, scores = magfit_choice(raw, b, None, "uT")
+    noise = 1.1 * np.sqrt(3) * SIGMA
+    assert pick is not None and pick.fit in ("scale", "iron") and abs(scores[pick.name] / noise - 1) < 0.1
+    assert scores["offsets"] > 5 * noise
+    whole = {f.name: f for f in magfit_fits(raw, b, None, "uT")}
+    assert np.array_equal(pick.theta, whole[pick.name].theta)
+    pick13, scores13 = magfit_choice(b / 1.3 + O + rng.normal(scale=SIGMA, size=(N, 3)), b, None, "uT")
+    assert pick13 is not None and pick13.name == "offsets" and min(scores13.values()) < scores13["offsets"]
