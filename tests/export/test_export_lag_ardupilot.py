@@ -51,3 +51,6 @@ def test_ardupilot_cost_is_that_of_the_lag_minus_the_ekf_delay():
     assert stated == pytest.approx(2.0 * q.lag_heading_error_deg, rel=0.15)
     residual, cost, delay = ardupilot_residual(q.mag_lag_measured_s, q.lag_heading_error_deg)
     assert delay == 0.060 and residual == pytest.approx(0.040, abs=0.003) and f"{cost:.2f}" in line
+    # calibrate's own note (the summary's and the report's) states the same figure as the export file
+    note = next(w for w in cal.warnings if "magDelay_ms" in w)
+    assert f"which costs {stated:.2f} deg of heading" in note and "EKF3's fixed magDelay_ms, assumed" in note
