@@ -81,13 +81,14 @@ def test_export_of_an_old_fitted_file_writes_the_same_parameters_and_says_what_i
     _, cals = files
     current, old = cals["full"]
     assert run(["export", current, "--format", "ardupilot", "-o", tmp_path / "new.param"], capsys)[0] == 0
-    rc, err = run(["export", old, "--format", "ardupilot", "-o", tmp_path / "old.param"], capsys)
+    with pytest.warns(UserWarning) as caught:   # the CLI's warnings, as the user sees them on stderr
+        rc, _ = run(["export", old, "--format", "ardupilot", "-o", tmp_path / "old.param"], capsys)
     assert rc == 0
 
     def values(path):
         return [line for line in path.read_text(encoding="utf-8").splitlines() if not line.startswith("#")]
     assert values(tmp_path / "old.param") == values(tmp_path / "new.param")
-    said = [line for line in err.splitlines() if "written before compasscal recorded COMPASS_SCALEn" in line]
+    said = [str(w.message) for w in caught if "written before compasscal recorded COMPASS_SCALEn" in str(w.message)]
     assert len(said) == 1 and "not checked; calibrate the log again with this version" in said[0]
 
 
