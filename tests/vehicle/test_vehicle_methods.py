@@ -66,21 +66,46 @@ def test_bench_step_recovers_scales_offset_and_dip(sim, bench):
 
 
 # ------------------------------------------------------------------------------------------------ methods
-@pytest.mark.parametrize("seed", [3, 11])
-def test_tilt_aware_within_1p5_counts_with_3deg_tilt(seed):
-    s = simulate_vehicle(seed=seed, tilt_deg=3.0)
-    p = prepared(s)
-    b = steps.bench_step(p["bench"])
-    r = methods.tilt_aware(b, p["turn"], p["vehicle_level"], p["bench_level"])
-    err = r.offset - s.total_offset
-    assert np.all(np.abs(err) < 1.5), err
-    # the stated uncertainty is honest (errors within 5 sigma) and of the size the noise predicts
-    assert np.all(np.abs(err) < 5 * r.offset_std + 0.02), (err, r.offset_std)
-    n = len(s.recordings["turn"]) + len(s.recordings["vehicle_level"])
-    predicted = NOISE * math.sqrt(2.0 / n)
-    assert np.all(r.offset_std < 5 * predicted) and np.all(r.offset_std > 0.3 * predicted)
-    assert np.allclose(r.vehicle_hard_iron, s.truth["vehicle_hard_iron"], atol=1.5)
-    assert worst_heading_error_deg(r.offset, r.matrix, s.truth, tilt_deg=10) < 0.2
+def _normal_quantile_bound(count: int, false_alarm: float = 0.01) -> float:
+    """k with P(max of ``count`` |N(0, 1)| > k) <= ``false_alarm`` (Bonferroni): the per-value bound of a
+    many-seed check whose stated sigmas are honest."""
+    from scipy.stats import norm
+    return float(norm.isf(false_alarm / (2 * count)))
+
+
+def _chi2_band(dof: int, false_alarm: float = 0.01) -> tuple[float, float]:
+    """The two-sided (1 - false_alarm) band of a chi-square with ``dof`` degrees of freedom: sum z^2 of honest
+    sigmas lies in it; a sigma stated 1.7x too large or too small (18 values) leaves it."""
+    from scipy.stats import chi2
+    return float(chi2.ppf(false_alarm / 2, dof)), float(chi2.isf(false_alarm / 2, dof))
+
+
+#: the tilt-aware seeds: the two this test always had (3, 11) and four more (0, 1, 2, 4) for the coverage check
+TILT_AWARE_SEEDS = (3, 11, 0, 1, 2, 4)
+
+
+def test_tilt_aware_within_1p5_counts_with_3deg_tilt():
+    z = []
+    for seed in TILT_AWARE_SEEDS:
+        s = simulate_vehicle(seed=seed, tilt_deg=3.0)
+        p = prepared(s)
+        b = steps.bench_step(p["bench"])
+        r = methods.tilt_aware(b, p["turn"], p["vehicle_level"], p["bench_level"])
+        err = r.offset - s.total_offset
+        assert np.all(np.abs(err) < 1.5), err           # the spec's bar
+        # the stated uncertainty cannot beat the circle centre's Cramer-Rao bound, NOISE sqrt(2 / n_turn) per
+        # horizontal axis (the turn alone fixes X/Y); measured 0.085-0.093 against 0.047
+        assert np.all(r.offset_std[:2] >= NOISE * math.sqrt(2.0 / len(s.recordings["turn"]))), r.offset_std
+        z.extend(err / r.offset_std)
+        assert np.allclose(r.vehicle_hard_iron, s.truth["vehicle_hard_iron"], atol=1.5)
+        assert worst_heading_error_deg(r.offset, r.matrix, s.truth, tilt_deg=10) < 0.2
+    # the stated uncertainty is honest: every error within k sigma (k for 18 values at 1 % family-wise: 3.45;
+    # measured max 1.9) and sum z^2 within the chi-square(18) band [6.3, 37.2] (measured 18.7), which a sigma
+    # 1.7x too large or too small leaves
+    z = np.asarray(z)
+    assert np.all(np.abs(z) <= _normal_quantile_bound(z.size)), z
+    lo, hi = _chi2_band(z.size)
+    assert lo <= float(np.sum(z * z)) <= hi, (np.sum(z * z), lo, hi)
 
 
 def test_paper_method_biased_by_tilt_and_says_so(sim, preps, bench):
@@ -118,18 +143,54 @@ def test_paper_sign_erratum_hz2_minus_hz1():
     assert r.offset[2] == pytest.approx(38.5, abs=0.6)
 
 
-def test_turn_only_isotropic_sensor_and_honest_uncertainty(sim, preps):
+def test_turn_only_anisotropic_sensor_honest_uncertainty(sim, preps):
     # the paper's sensor is not isotropic (z scale 504.5 vs horizontal 471.5/504): the stated uncertainty says so
     r = methods.turn_only(preps["turn"], SITE)
     err = r.offset - sim.total_offset
     assert np.all(np.abs(err[:2]) < 0.5)
     assert abs(err[2]) < 3 * r.offset_std[2] and r.offset_std[2] > 5
     assert any("isotropic" in a for a in r.assumptions)
-    # an isotropic sensor: the WMM inclination then gives Z to the noise level
-    s = simulate_vehicle(seed=4, distortion=np.diag([490.0, 490.0, 490.0]))
-    r2 = methods.turn_only(prepared(s)["turn"], SITE)
-    assert np.all(np.abs(r2.offset - s.total_offset) < 1.5), r2.offset - s.total_offset
-    assert r2.units == "counts" and r2.field_strength == pytest.approx(490.0, rel=0.01)
+
+
+def test_turn_only_isotropic_sensor_z_to_the_noise_level_and_the_assumed_terms_by_design():
+    """An isotropic sensor at the model's own site and date: the WMM inclination then gives Z to the noise level.
+
+    The stated Z std (~9.3 counts) is ~100x the error here by design: it is the statistical part plus terms the
+    recording cannot measure, each assumed at its 1-sigma and added (the z scale equal to the horizontal one,
+    +-ISOTROPY_MIN_REL = 2 %; the WMM inclination, +-0.2 deg; the site and date). This simulation has none of them
+    (isotropic, truth from the same model), so the error is judged against the statistical part alone, and each
+    assumed term against its analytic effect: in the isotropic case Z = mean(m_z) - R_h tan(I), R_h the horizontal
+    radius (490 cos I counts), so a z-scale error moves Z by R_h tan(I) * rel and an inclination error by
+    R_h sec^2(I) * dI."""
+    from compasscal.vehicle.turn_only import ISOTROPY_MIN_REL
+
+    seeds = (4, 5, 6)   # 4: the seed this check always had, and the two after it
+    k = _normal_quantile_bound(3 * len(seeds))   # 3.26 for 9 values at 1 % family-wise
+    z = []
+    for seed in seeds:
+        s = simulate_vehicle(seed=seed, distortion=np.diag([490.0, 490.0, 490.0]))
+        r2 = methods.turn_only(prepared(s)["turn"], SITE)
+        assert r2.units == "counts" and r2.field_strength == pytest.approx(490.0, rel=0.01)
+        assumed = sum(np.outer(t["delta"][:3], t["delta"][:3]) for t in r2.terms.values())
+        stat = np.sqrt(np.diag(r2.offset_cov - assumed))
+        err = r2.offset - s.total_offset
+        # statistical Z: mean(m_z) over 2000 samples and R_h tan(I) from the circle, ~0.08 counts (measured
+        # 0.078-0.082); errors measured -0.22..0.08 counts
+        assert np.all(stat < 0.15) and np.all(np.abs(err) <= k * stat), (err, stat)
+        z.extend(err / stat)
+        incl = math.radians(r2.dip_deg)
+        R_h = 490.0 * math.cos(incl)
+        assert r2.quality["isotropy_rel_std"] == ISOTROPY_MIN_REL     # the horizontal scales agree to < 2 %
+        # the re-solves at +-1 sigma are not exactly linear: 1 %; a wrong lever (F for R_h: 2x, sec^2 for tan: 3.4x)
+        # fails it
+        assert abs(r2.terms["z_scale"]["delta"][2]) == pytest.approx(R_h * math.tan(incl) * ISOTROPY_MIN_REL, rel=0.01)
+        d_incl = math.radians(r2.terms["inclination"]["size"])
+        assert abs(r2.terms["inclination"]["delta"][2]) == pytest.approx(R_h / math.cos(incl) ** 2 * d_incl, rel=0.01)
+        # and the stated Z std is those terms and the statistical part in quadrature, nothing else
+        assert r2.offset_std[2] == pytest.approx(math.sqrt(stat[2] ** 2 + assumed[2, 2]), rel=1e-9)
+    z = np.asarray(z)
+    lo, hi = _chi2_band(z.size)
+    assert lo <= float(np.sum(z * z)) <= hi, (np.sum(z * z), lo, hi)   # [2.1, 23.6]; measured 12.2
 
 
 def test_turn_only_with_gain(sim, preps):
