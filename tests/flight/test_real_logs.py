@@ -77,6 +77,14 @@ def test_a_lag_on_the_search_edge_is_not_used():
     train = np.minimum((np.arange(n) * 5) // n, 4) != 1
     fold = replace(samples, t_s=samples.t_s[train], raw=samples.raw[train], field_ned=samples.field_ned[train],
                    signal=samples.signal[train])
+    from compasscal.flight.lag import LAG_GRID_S
+
     fit = fit_flight(fold, drop_disturbed=False)
-    assert "derivative" in fit.lag["at_grid_edge_s"]
-    assert abs(fit.lag_s) < 0.19 and any("edge" in note for note in fit.notes)
+    # the derivative match's minimum is the search's last grid point itself, +200 ms (not one near it) ...
+    assert fit.lag["at_grid_edge_s"]["derivative"] == pytest.approx(LAG_GRID_S[-1], abs=1e-12)
+    # ... and it is not used: with no other resolved estimate the fit is at 0 and says the lag is unresolved (the
+    # search's own rule, estimate_lag: 0 with "estimated" False), and the note names the edge value. The check is
+    # the edge rule, not agreement with an independent lag: this fold resolves none (0 is "unresolved", not a
+    # measurement; the whole log and the other four folds measure 6-8 ms, jackknife SE 2-3 ms)
+    assert fit.lag_s == 0.0 and not fit.lag["estimated"] and "derivative" not in fit.lag.get("candidates_s", {})
+    assert any("edge (derivative +200 ms)" in note and "fitted at 0" in note for note in fit.notes), fit.notes
