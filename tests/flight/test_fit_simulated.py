@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -36,15 +38,42 @@ def test_truth_within_covariance(seed):
     assert rel <= 0.05
 
 
+#: the first eight benchmark-scenario seeds (3, 5 and 6 shared with the tests here, their fits cached)
+PREDICTION_SEEDS = tuple(range(8))
+
+
 def test_heading_error_within_target_and_prediction():
-    log, truth, fit = simulated_fit(5)
+    ratio2 = []
+    for seed in PREDICTION_SEEDS:
+        log, truth, fit = simulated_fit(seed)
+        clean = truth.readings(truth.true_field_body_ut, truth.current_a)
+        err = _level_heading(fit.apply(clean, truth.current_a), truth.true_attitude) \
+            - _level_heading(truth.true_field_body_ut, truth.true_attitude)
+        rms = float(np.sqrt(np.mean(((err + 180) % 360 - 180) ** 2)))
+        assert rms <= 0.35, (seed, rms)          # the issue's heading target, every seed
+        ratio2.append((rms / fit.predicted_heading_error_deg) ** 2)
+    # the prediction is the expected RMS heading error: E[rms^2 / predicted^2] = 1 on an honest one. Per seed the
+    # ratio^2 spreads with sd 0.61 (seeds 0-15 without 10 and 14, measured), so the mean over 8 seeds lies within
+    # 1 +- 3 * 0.61 / sqrt(8) = [0.35, 1.65]; measured 1.10 (per-seed ratios 0.51-1.47). A prediction 2x too large
+    # (mean ratio^2 / 4) or too small (4x) leaves the band, checked on these same seeds
+    lo, hi = 1 - 3 * 0.61 / np.sqrt(len(ratio2)), 1 + 3 * 0.61 / np.sqrt(len(ratio2))
+    mean = float(np.mean(ratio2))
+    assert lo <= mean <= hi, (mean, ratio2)
+    assert mean / 4 < lo and mean * 4 > hi
+
+
+@pytest.mark.xfail(strict=True, reason="flight fit/prediction: of seeds 0-15, seeds 10 and 14 realise 0.70 / 0.71 "
+                   "deg RMS heading (target 0.35) against a predicted 0.34 / 0.33: a mean heading bias of +0.60 / "
+                   "-0.63 deg with the logged yaw's wander unmodelled (the fit's note), which the prediction does not "
+                   "carry; offset std 0.7-0.8 uT there against 0.03-0.05 on seed 5")
+@pytest.mark.parametrize("seed", [10, 14])
+def test_heading_target_on_the_yaw_wander_seeds(seed):
+    log, truth, fit = simulated_fit(seed)
     clean = truth.readings(truth.true_field_body_ut, truth.current_a)
     err = _level_heading(fit.apply(clean, truth.current_a), truth.true_attitude) \
         - _level_heading(truth.true_field_body_ut, truth.true_attitude)
     rms = float(np.sqrt(np.mean(((err + 180) % 360 - 180) ** 2)))
-    assert rms <= 0.35
-    # the predicted heading error is of the size of the actual one (not a tenth, not ten times)
-    assert 0.2 * rms <= fit.predicted_heading_error_deg <= 5 * rms + 0.05
+    assert rms <= 0.35, (seed, rms, fit.predicted_heading_error_deg)
 
 
 def test_models_compared_on_held_back_blocks():
@@ -75,11 +104,30 @@ def test_no_turns_refused():
         fit_flight(prepare_samples(log, 0))
 
 
+@functools.lru_cache(maxsize=None)
+def _agile_fit(seed):
+    log, truth = simulate_flight(seed=seed, duration_s=300.0, lag_s=0.04, agility=6.0)
+    samples = prepare_samples(log, 0)
+    return samples, fit_flight(samples)
+
+
 def test_lag_estimated_on_agile_flight():
-    log, truth = simulate_flight(seed=4, duration_s=300.0, lag_s=0.04, agility=6.0)
-    fit = fit_flight(prepare_samples(log, 0))
-    assert fit.lag["estimated"]
-    assert abs(fit.lag_s - 0.04) < 0.01
+    _, fit = _agile_fit(4)
+    assert fit.lag["estimated"] and fit.lag["determined"]
+
+
+@pytest.mark.xfail(strict=True, reason="flight/lag.py: on agile flights (true lag 40 ms) the lag estimate is biased "
+                   "low: seeds 4, 0, 1, 2 give 35.7, 35.6, 33.6, 32.4 ms with jackknife SE 1.3, 1.1, 1.4, 1.3 ms "
+                   "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates")
+def test_lag_accurate_on_agile_flight():
+    # tolerances from the fit and the flight instead of a fixed 10 ms: the error within 3 of the fit's own jackknife
+    # standard errors, and its heading cost at this flight's turn rates within the 0.1 deg the benchmark flights' lag
+    # test below allows (a third of the 0.35 deg heading target)
+    from compasscal.flight.lag import lag_heading_error_deg
+
+    samples, fit = _agile_fit(4)
+    assert abs(fit.lag_s - 0.04) <= 3 * fit.lag["std_s"], (fit.lag_s, fit.lag["std_s"])
+    assert lag_heading_error_deg(samples, fit.lag_s - 0.04) <= 0.1, fit.lag_s
 
 
 @pytest.mark.parametrize("seed", [3, 6, 11])
