@@ -20,6 +20,14 @@ def _level_heading(field_body, attitude):
     return np.degrees(np.arctan2(-level[:, 1], level[:, 0]))
 
 
+def _heading_rms_deg(truth, fit) -> float:
+    """RMS over the flight of the level heading error of the fit applied to the noise-free readings."""
+    clean = truth.readings(truth.true_field_body_ut, truth.current_a)
+    err = _level_heading(fit.apply(clean, truth.current_a), truth.true_attitude) \
+        - _level_heading(truth.true_field_body_ut, truth.true_attitude)
+    return float(np.sqrt(np.mean(((err + 180) % 360 - 180) ** 2)))
+
+
 @pytest.mark.parametrize("seed", [3, 11])
 def test_truth_within_covariance(seed):
     log, truth, fit = simulated_fit(seed)
@@ -46,10 +54,7 @@ def test_heading_error_within_target_and_prediction():
     ratio2 = []
     for seed in PREDICTION_SEEDS:
         log, truth, fit = simulated_fit(seed)
-        clean = truth.readings(truth.true_field_body_ut, truth.current_a)
-        err = _level_heading(fit.apply(clean, truth.current_a), truth.true_attitude) \
-            - _level_heading(truth.true_field_body_ut, truth.true_attitude)
-        rms = float(np.sqrt(np.mean(((err + 180) % 360 - 180) ** 2)))
+        rms = _heading_rms_deg(truth, fit)
         assert rms <= 0.35, (seed, rms)          # the issue's heading target, every seed
         ratio2.append((rms / fit.predicted_heading_error_deg) ** 2)
     # the prediction is the expected RMS heading error: E[rms^2 / predicted^2] = 1 on an honest one. Per seed the
@@ -62,17 +67,16 @@ def test_heading_error_within_target_and_prediction():
     assert mean / 4 < lo and mean * 4 > hi
 
 
-@pytest.mark.xfail(strict=True, reason="flight fit/prediction: of seeds 0-15, seeds 10 and 14 realise 0.70 / 0.71 "
-                   "deg RMS heading (target 0.35) against a predicted 0.34 / 0.33: a mean heading bias of +0.60 / "
-                   "-0.63 deg with the logged yaw's wander unmodelled (the fit's note), which the prediction does not "
-                   "carry; offset std 0.7-0.8 uT there against 0.03-0.05 on seed 5")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="flight fit/prediction: of seeds 0-15, seeds 10 and 14 realise 0.70 / 0.71 "
+    "deg RMS heading (target 0.35) against a predicted 0.34 / 0.33: a mean heading bias of +0.60 / "
+    "-0.63 deg with the logged yaw's wander unmodelled (the fit's note), which the prediction does not "
+    "carry; offset std 0.7-0.8 uT there against 0.03-0.05 on seed 5")
 @pytest.mark.parametrize("seed", [10, 14])
 def test_heading_target_on_the_yaw_wander_seeds(seed):
     log, truth, fit = simulated_fit(seed)
-    clean = truth.readings(truth.true_field_body_ut, truth.current_a)
-    err = _level_heading(fit.apply(clean, truth.current_a), truth.true_attitude) \
-        - _level_heading(truth.true_field_body_ut, truth.true_attitude)
-    rms = float(np.sqrt(np.mean(((err + 180) % 360 - 180) ** 2)))
+    rms = _heading_rms_deg(truth, fit)
     assert rms <= 0.35, (seed, rms, fit.predicted_heading_error_deg)
 
 
@@ -116,9 +120,11 @@ def test_lag_estimated_on_agile_flight():
     assert fit.lag["estimated"] and fit.lag["determined"]
 
 
-@pytest.mark.xfail(strict=True, reason="flight/lag.py: on agile flights (true lag 40 ms) the lag estimate is biased "
-                   "low: seeds 4, 0, 1, 2 give 35.7, 35.6, 33.6, 32.4 ms with jackknife SE 1.3, 1.1, 1.4, 1.3 ms "
-                   "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="flight/lag.py: on agile flights (true lag 40 ms) the lag estimate is biased "
+    "low: seeds 4, 0, 1, 2 give 35.7, 35.6, 33.6, 32.4 ms with jackknife SE 1.3, 1.1, 1.4, 1.3 ms "
+    "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates")
 def test_lag_accurate_on_agile_flight():
     # tolerances from the fit and the flight instead of a fixed 10 ms: the error within 3 of the fit's own jackknife
     # standard errors, and its heading cost at this flight's turn rates within the 0.1 deg the benchmark flights' lag
