@@ -124,7 +124,9 @@ def test_lag_estimated_on_agile_flight():
     strict=True, raises=AssertionError,
     reason="flight/lag.py: on agile flights (true lag 40 ms) the lag estimate is biased "
     "low: seeds 4, 0, 1, 2 give 35.7, 35.6, 33.6, 32.4 ms with jackknife SE 1.3, 1.1, 1.4, 1.3 ms "
-    "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates")
+    "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates. The same "
+    "derivative match on the truth-calibrated field gives 40.9 ms (seed 4): the bias is matched_lag's lag-free "
+    "calibration, which absorbs part of the lag")
 def test_lag_accurate_on_agile_flight():
     # tolerances from the fit and the flight instead of a fixed 10 ms: the error within 3 of the fit's own jackknife
     # standard errors, and its heading cost at this flight's turn rates within the 0.1 deg the benchmark flights' lag
