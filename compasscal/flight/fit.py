@@ -36,8 +36,7 @@ from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
 from .scoring import heldout_scores, robust_fit, time_blocks, weighted_rms
-from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, heading_shift_deg, jackknife, parameter_covariance
-from .uncertainty import propagate
+from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
@@ -407,12 +406,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed
         else:
             yaw_info["used"] = False
-            shift = heading_shift_deg(b, s, chosen.structure, chosen.with_signal, yawed[0], theta)
-            yaw_info["heading_shift_deg"] = shift
             notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
-                         f"{yawed[5] / chosen.heldout_plain - 1:.1%} larger; the calibration follows the logged "
-                         f"yaw's mean error ({yaw_info['mean_deg']:+.2f} deg as the wander fit estimates it), its "
-                         f"heading {shift:.2f} deg rms from the wander fit's: the predicted heading error is at least that")
+                         f"{yawed[5] / chosen.heldout_plain - 1:.1%} larger")
     res = prob.phi @ Theta - b if res is None else res
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
@@ -420,14 +415,6 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
-    # the wander left out: the held-back blocks, scored against the logged yaw, favour the fit that takes in the
-    # flight's mean yaw error (every block shares it), which the covariance cannot see (an error common to every
-    # block). The heading shift from the wander fit measures it; the prediction is the larger of the two. Simulated
-    # seeds 10 and 14 (true mean yaw error +0.66 / -0.66 deg): realised 0.70 / 0.71 deg, mean heading bias
-    # +0.60 / -0.63, covariance 0.34 / 0.33, shift 0.69 / 0.69. On the tuning logs where the wander is left out
-    # the shift is below the covariance figure (arduplane_sitl_vtol 0.15 / 0.14 vs 0.35 / 0.32 deg,
-    # px4_esc_status 0.30 vs 0.58): the prediction there is unchanged
-    heading = max(heading, yaw_info.get("heading_shift_deg", 0.0))
     U, _, Vt = np.linalg.svd(W)
     rot_deg = float(np.degrees(Rotation.from_matrix(U @ Vt).magnitude()))
     return FlightFit(chosen.structure, chosen.with_signal, samples.signal_name if chosen.with_signal else None,

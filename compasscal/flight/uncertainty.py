@@ -67,21 +67,6 @@ def heading_error_deg(cov_theta, structure, with_signal, b, s, W1, o1, c1) -> fl
     return float(np.degrees(np.sqrt(np.mean(var)) / h))
 
 
-def heading_shift_deg(b, s, structure, with_signal, theta_from, theta_to) -> float:
-    """RMS over 36 level headings of the heading change from the calibration ``theta_from`` to ``theta_to`` (one
-    structure), both applied to the readings ``theta_from`` maps onto the flight's mean level field."""
-    h = float(np.mean(np.hypot(b[:, 0], b[:, 1])))
-    psi = np.radians(np.arange(0, 360, 10))
-    b_body = np.column_stack([h * np.cos(psi), -h * np.sin(psi), np.full(psi.size, float(np.mean(b[:, 2])))])
-    s_mean = float(np.mean(s)) if with_signal and s is not None else 0.0
-    W0, o0, c0 = unpack(theta_from, structure, with_signal)
-    W1, o1, c1 = unpack(theta_to, structure, with_signal)
-    raw = b_body @ np.linalg.inv(W0).T + o0 + s_mean * c0
-    cal = (raw - o1 - s_mean * c1) @ W1.T
-    d = np.arctan2(-cal[:, 1], cal[:, 0]) - np.arctan2(-b_body[:, 1], b_body[:, 0])
-    return float(np.degrees(np.sqrt(np.mean(((d + np.pi) % (2 * np.pi) - np.pi) ** 2))))
-
-
 def parameter_covariance(phi: np.ndarray, b: np.ndarray, theta: np.ndarray, structure: str, w: np.ndarray,
                          res: np.ndarray, jack: np.ndarray) -> np.ndarray:
     """Covariance of theta: sigma^2 (sum w A^T A)^-1 widened for the residuals' correlation in time, plus the
@@ -95,5 +80,4 @@ def parameter_covariance(phi: np.ndarray, b: np.ndarray, theta: np.ndarray, stru
     return sigma2 * np.linalg.pinv(normal_matrix(G[0], T)) * inflation(res) + jack
 
 
-__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "propagate", "heading_error_deg", "heading_shift_deg",
-           "parameter_covariance"]
+__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "propagate", "heading_error_deg", "parameter_covariance"]
