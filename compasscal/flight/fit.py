@@ -401,7 +401,11 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         # it by more than SIMPLER_WITHIN, the model choice's own rule. Set on the tuning logs: on px4_esc_status
         # (117 samples) it is 15 % worse (22.5 vs 19.6 mGauss), and always kept it leaves compasscal's benchmark
         # score (lag 0) at 23.7 mGauss against MAGFit's 19.6 (with the rule 18.6); on arduplane_sitl_vtol it moves
-        # the score by <= 0.1 mGauss at lag 0 and is dropped at the measured lag (5-8 % worse)
+        # the score by <= 0.1 mGauss at lag 0 and is dropped at the measured lag (5-8 % worse). Its held-back blocks
+        # are scored with the mean yaw error its training blocks found (``fit_with_yaw``; simulated seeds 10 and 14
+        # lost 0.70 / 0.71 deg of heading to the fit without it, which takes that mean in as a rotation); with that
+        # the tuning logs still drop it (the fit as flight runs it: px4_esc_status 19.7 vs 17.0 mGauss,
+        # arduplane_sitl_vtol 17.2 vs 16.0 and 17.1 vs 15.5)
         if yawed[5] <= chosen.heldout_plain * (1 + SIMPLER_WITHIN):
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed
         else:

@@ -136,7 +136,8 @@ class YawProblem:
 def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, theta_start: np.ndarray,
                  huber_delta: float, cv_blocks: np.ndarray, n_cv: int):
     """IRLS of the calibration with the yaw nuisance; returns (theta, beta, weights, residual, held-back residual
-    norms per sample (each CV block predicted with the reference as logged by the fit on the others), jackknife
+    norms per sample (each CV block predicted by the fit on the others, with the reference as logged turned by
+    the mean yaw error that fit found), jackknife
     covariance of theta over the problem's blocks). ``cv_blocks`` must be unions of the problem's blocks."""
     w, theta = w_start, theta_start
     every = np.ones(problem.K, dtype=bool)
@@ -152,9 +153,15 @@ def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, th
     r_held = np.empty(problem.phi.shape[0])
     edges = block_edges(cv_blocks, n_cv)          # the CV blocks are contiguous in time
     for k in range(n_cv):
-        th, _ = problem.solve(sums, block_of_cv != k, sigma2)
+        keep = block_of_cv != k
+        th, be = problem.solve(sums, keep, sigma2)
         test = slice(edges[k], edges[k + 1])
-        r_held[test] = row_norms(problem.residual(th, None, test))
+        # the held-back block against the logged yaw turned by the mean yaw error the others found (the knots
+        # their samples touch; the held-back block's own knots are at the prior): the fit without the wander takes
+        # that mean in as a rotation, which every block shares, and was scored with it (issue 20, seeds 10 and 14)
+        known = np.zeros(problem.J, dtype=bool)
+        known[problem.j0[keep[problem.blocks]]] = True
+        r_held[test] = row_norms(problem.residual(th, None, test) - float(np.mean(be[known])) * problem.u[test])
     thetas = np.array([problem.solve(sums, np.arange(problem.K) != k, sigma2)[0] for k in range(problem.K)])
     dev = thetas - thetas.mean(axis=0)
     jack = (problem.K - 1) / problem.K * dev.T @ dev

@@ -67,17 +67,19 @@ def test_heading_error_within_target_and_prediction():
     assert mean / 4 < lo and mean * 4 > hi
 
 
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="flight fit/prediction: of seeds 0-15, seeds 10 and 14 realise 0.70 / 0.71 "
-    "deg RMS heading (target 0.35) against a predicted 0.34 / 0.33: a mean heading bias of +0.60 / "
-    "-0.63 deg with the logged yaw's wander unmodelled (the fit's note), which the prediction does not "
-    "carry; offset std 0.7-0.8 uT there against 0.03-0.05 on seed 5")
 @pytest.mark.parametrize("seed", [10, 14])
 def test_heading_target_on_the_yaw_wander_seeds(seed):
+    # of seeds 0-15 these carry the largest mean error of the logged yaw over the flight (+0.66 / -0.66 deg). The
+    # yaw-wander fit was left out there: its held-back blocks, scored against the logged yaw, lost to the fit without
+    # it, which takes that mean in as a rotation about z that every block shares (0.70 / 0.71 deg RMS heading, mean
+    # bias +0.60 / -0.63, predicted 0.34 / 0.33). Scored with the mean yaw error its training blocks found, the
+    # wander fit is kept (all 16 seeds; worst 0.043 deg) and the prediction holds per seed (within 1 + 3 * 0.61 of
+    # rms^2 / predicted^2, the per-seed sd above)
     log, truth, fit = simulated_fit(seed)
+    assert fit.reference_yaw.get("used", True), fit.notes
     rms = _heading_rms_deg(truth, fit)
     assert rms <= 0.35, (seed, rms, fit.predicted_heading_error_deg)
+    assert (rms / fit.predicted_heading_error_deg) ** 2 <= 1 + 3 * 0.61, (rms, fit.predicted_heading_error_deg)
 
 
 def test_models_compared_on_held_back_blocks():
