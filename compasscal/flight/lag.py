@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..estimators.timing import derivative_squares, grid_minimum
-from ..geometry.slerp import rotate
+from ..geometry.slerp import quaternion_product, rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import (least_squares_rms, least_squares_rms_along, least_squares_rms_along_leaving_out, moments,
                      restriction, solve_moments, theta_matrix)
@@ -204,27 +204,48 @@ def lag_costs_deg(samples: FlightSamples, lag: dict[str, Any], fitted_at_s: floa
     farther from that (None without an interval)."""
     lag_s = float(lag["lag_s"])
     base = fitted_at_s if abs(lag_s - fitted_at_s) > 0 else 0.0
-    at_estimate = lag_heading_error_deg(samples, lag_s - base) if lag_s != base else 0.0
+    rate = yaw_rate_rms(samples)     # once for both: the yaw rate does not depend on the lag
+    at_estimate = _heading_error_deg(rate, lag_s - base) if lag_s != base else 0.0
     interval = lag_interval_s(lag)
     if interval is None:
         return at_estimate, None
-    return at_estimate, lag_heading_error_deg(samples, max(abs(interval[0] - base), abs(interval[1] - base)))
+    return at_estimate, _heading_error_deg(rate, max(abs(interval[0] - base), abs(interval[1] - base)))
+
+
+def yaw_rate_rms(samples: FlightSamples) -> float:
+    """RMS over the flight of the turn rate about the vertical (rad/s) between successive logged attitudes: the
+    down component of the rotation vector of R_{i+1} R_i^-1 (NED frame) over the time step; NaN with fewer than 3
+    attitudes. The quaternion algebra of scipy's ``(R[1:] * R[:-1].inv()).as_rotvec()`` on arrays (1.5 s of
+    scipy's rotation products per 1-hour log at 100 Hz, issue 23, against ~30 ms)."""
+    att = samples.attitude
+    t = att.times
+    if t.size < 3:
+        return float("nan")
+    q = att.quat          # the logged attitudes at their own times (what the slerp returns there, to the bit)
+    step = quaternion_product(q[1:], q[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))
+    step *= np.where(step[:, :1] < 0, -1.0, 1.0)          # the shorter way round, as as_rotvec takes it
+    angle = 2.0 * np.arctan2(np.linalg.norm(step[:, 1:], axis=1), step[:, 0])
+    small = angle <= 1e-3                                 # as_rotvec's series below 1e-3 rad
+    a2 = angle * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
+    rate = scale * step[:, 3] / np.diff(t)
+    return float(np.sqrt(np.mean(rate ** 2)))
+
+
+def _heading_error_deg(yaw_rate_rms_rad_s: float, lag_s: float) -> float:
+    if not np.isfinite(lag_s):
+        return float("nan")
+    return float(np.degrees(yaw_rate_rms_rad_s * abs(lag_s)))
 
 
 def lag_heading_error_deg(samples: FlightSamples, lag_s: float) -> float:
     """Heading error (deg, RMS over the flight) a lag of ``lag_s`` costs where the firmware does not compensate
-    it: the yaw rate about the vertical (from the logged attitude) times the lag."""
-    t = samples.attitude.times
-    if t.size < 3 or not np.isfinite(lag_s):
-        return float("nan")
-    R = samples.attitude(t)
-    # rotation between successive attitudes, in the NED frame: its down component is the turn about the vertical
-    d = (R[1:] * R[:-1].inv()).as_rotvec()
-    rate = d[:, 2] / np.diff(t)
-    return float(np.degrees(np.sqrt(np.mean(rate ** 2)) * abs(lag_s)))
+    it: the yaw rate about the vertical (from the logged attitude, ``yaw_rate_rms``) times the lag."""
+    return _heading_error_deg(yaw_rate_rms(samples), lag_s)
 
 
 __all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "firmware_mag_delay_s", "LAG_GRID_S", "LAG_MIN_GAIN",
            "MAX_SAMPLE_INTERVAL_S", "LAG_INTERVAL_SE", "LAG_MAX_SPAN_S", "residual_lag", "matched_lag",
            "jackknife_std_s", "lag_interval_s", "lag_determined", "estimate_lag", "lag_summary",
-           "undetermined_note", "lag_costs_deg", "lag_heading_error_deg"]
+           "undetermined_note", "lag_costs_deg", "lag_heading_error_deg", "yaw_rate_rms"]
