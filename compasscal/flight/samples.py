@@ -55,6 +55,11 @@ class FlightSamples:
         """NED vectors (one per selected row) into the body frame at the magnetometer times (minus the lag)."""
         return rotate(self._quaternions(lag_s, rows), ned, inverse=True)
 
+    def to_ned(self, body: np.ndarray, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Body vectors (one per selected row) into NED at the magnetometer times (minus the lag): the inverse of
+        ``to_body``."""
+        return rotate(self._quaternions(lag_s, rows), body)
+
     def ned_to_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> Rotation:
         """R_body_to_ned^T at the magnetometer times (minus the lag): slerp once, apply to several vectors."""
         return Rotation.from_quat(self._quaternions(lag_s, rows), scalar_first=True).inv()
@@ -68,10 +73,21 @@ class FlightSamples:
     def _clipped(self, lag_s: float, rows: np.ndarray | slice) -> np.ndarray:
         return np.clip(self.t_s[rows] - lag_s, self.attitude.times[0], self.attitude.times[-1])
 
+    @cached_property
+    def _quaternions_at(self) -> dict[float, np.ndarray]:
+        return {}
+
     def _quaternions(self, lag_s: float, rows: np.ndarray | slice) -> np.ndarray:
         if lag_s == 0.0:
             return self._quaternions_lag0[rows]
-        return self.attitude.quaternions(self._clipped(lag_s, rows))
+        if not (isinstance(rows, slice) and rows == slice(None)):
+            return self.attitude.quaternions(self._clipped(lag_s, rows))
+        # every sample at the fitted lag: the fit and then the heading check ask for it (issue 23); one lag kept
+        cache = self._quaternions_at
+        if float(lag_s) not in cache:
+            cache.clear()
+            cache[float(lag_s)] = self.attitude.quaternions(self._clipped(lag_s, rows))
+        return cache[float(lag_s)]
 
 
 def _date_of(log: FlightLog, date: Any, notes: list[str]) -> float:

@@ -171,8 +171,7 @@ def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, f
     """How far the new calibration's heading is from the logged yaw: the angle about the vertical between the
     calibrated field rotated to NED by the logged attitude and the model field (median, 95th percentile)."""
     cal = fit.apply(samples.raw, samples.signal)
-    t = np.clip(samples.t_s - fit.fitted_lag_s, samples.attitude.times[0], samples.attitude.times[-1])
-    ned = samples.attitude(t).apply(cal)
+    ned = samples.to_ned(cal, fit.fitted_lag_s)
     d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(samples.field_ned[:, 1], samples.field_ned[:, 0]))
     d = (d + 180) % 360 - 180
     return {"median_deg": float(np.median(d)), "p95_abs_deg": float(np.percentile(np.abs(d), 95))}
