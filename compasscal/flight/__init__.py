@@ -9,15 +9,19 @@ CAL_MAGn_*COMP parameters of a fit's interference term are written by ``compassc
 MAGFit, the comparator, is a benchmark baseline: ``benchmarks/peers/magfit.py``.
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..simulation.flight import SimulatedFlight
 from .fit import FlightFit, FlightSamples, fit_flight, prepare_samples
 from .inputs import FlightLog, MagStream, Series, read_flight
 from .workflow import FlightResult, run_flight
 
+if TYPE_CHECKING:   # the simulator imports scipy.ndimage (~1.3 s): `compasscal flight` on a real log never needs it
+    from ..simulation.flight import SimulatedFlight
 
-def simulated_log(flight: SimulatedFlight) -> FlightLog:
+
+def simulated_log(flight: "SimulatedFlight") -> FlightLog:
     """The simulated flight as the log ``run_flight`` reads: one magnetometer (instance 0), the attitude at its
     times, the site as the position, current and throttle."""
     t = flight.t_s
