@@ -227,6 +227,35 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             need.append(keys.index(found))
     need = list(range(width)) if every_column else sorted(set(need))
 
+    def _arrow(data: bytes, offset: int, cols: list[int]) -> np.ndarray | None:
+        """The columns ``cols`` by pyarrow's CSV reader on its threads (compasscal[fast]: 0.1 s of CPU where
+        np.loadtxt takes 0.8 s on a 50 MB flight log, issue 23), or None -- pyarrow absent, or any row it does not
+        take as ``width`` numbers or empty cells (a ragged row, a cell that is not a number) -- and np.loadtxt
+        decides as before. Both read a number to the nearest double: the same arrays."""
+        try:
+            import pyarrow as pa
+            import pyarrow.csv as pacsv
+            from .csv_stream import _float64
+        except ImportError:
+            return None
+        names = [f"c{i}" for i in range(width)]
+        try:
+            table = pacsv.read_csv(
+                pa.py_buffer(memoryview(data)[offset:]),
+                read_options=pacsv.ReadOptions(use_threads=True, column_names=names),
+                parse_options=pacsv.ParseOptions(delimiter=d, quote_char=False, ignore_empty_lines=True),
+                convert_options=pacsv.ConvertOptions(
+                    include_columns=[names[c] for c in cols], column_types={names[c]: pa.float64() for c in cols},
+                    null_values=[""], strings_can_be_null=False, quoted_strings_can_be_null=False))
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            return None
+        if table.num_rows == 0:
+            return None
+        out = np.empty((len(cols), table.num_rows))   # column by column: contiguous writes, returned as (n, k)
+        for j in range(len(cols)):
+            out[j] = _float64(table.column(j))
+        return out.T
+
     def load(data: bytes, offset: int):
         """Every row has exactly `width` cells: each has at least `width` (the last column is read) and the
         delimiters add up to (width - 1) per row; when the last column is not numeric, count them line by line."""
@@ -236,6 +265,9 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             return io.TextIOWrapper(raw, encoding="ascii")
 
         cols = sorted(set(need) | {width - 1})
+        values = _arrow(data, offset, cols)
+        if values is not None:
+            return values, cols, False
         try:
             values = np.loadtxt(source(), delimiter=d, usecols=cols, ndmin=2, comments=None, dtype=np.float64)
             return values, cols, n_delims != values.shape[0] * (width - 1)
