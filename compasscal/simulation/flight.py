@@ -147,11 +147,11 @@ def simulate_flight(*, seed: int = 0, duration_s: float = 600.0, rate_hz: float 
 
 
 def write_flight_csv(path: str | os.PathLike, *, seed: int = 0, duration_s: float = 600.0,
-                     noise_ut: float | None = None) -> tuple[Path, Path]:
+                     noise_ut: float | None = None, rate_hz: float = RATE_HZ) -> tuple[Path, Path]:
     """Write the simulated flight as a flight CSV (t, mx_uT.., qw.., lat, lon, alt_m, current_a, throttle) and its
     truth as <name>.truth.json beside it."""
     noise: dict[str, Any] = {} if noise_ut is None else {"mag_noise_ut": noise_ut}
-    flight, truth = simulate_flight(seed=seed, duration_s=duration_s, **noise)
+    flight, truth = simulate_flight(seed=seed, duration_s=duration_s, rate_hz=rate_hz, **noise)
     q = flight.attitude.as_quat(scalar_first=True)
     n = flight.t_s.size
     cols = {"t": flight.t_s, "mx_uT": flight.mag_ut[:, 0], "my_uT": flight.mag_ut[:, 1], "mz_uT": flight.mag_ut[:, 2],
