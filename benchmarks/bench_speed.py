@@ -11,8 +11,10 @@ the steadier of the two.
 2. ``compasscal calibrate big.csv --units uT --accel-units mps2 -o cal.json -q`` on a CSV of ``--rows`` rows
    (t, mx..az; random attitudes, 64 MB at 1e6 rows) against a ten-line pandas + SVD ellipsoid fit reading the
    same file (target: at most 1.2x). pandas is a benchmark-only dependency (pinned in requirements.lock).
-3. The 1-hour 100 Hz flight of bench_flight.py (360,000 samples): ``prepare_samples`` + ``fit_flight`` against
-   a plain least-squares fit of ``raw = D b + o + c s`` on the same samples (target: at most 3 s at load < 1).
+3. ``compasscal flight flight.csv --date 2026-06-01 -o cal.json -q`` on the 1-hour 100 Hz flight of
+   bench_flight.py (seed 7, 360,000 rows, 51 MB, the CSV ``compasscal simulate --scenario flight`` writes) against a
+   pandas + least-squares fit of ``raw = D b + o + c s`` reading the same file (target: at most 3 s wall, judged
+   only at load < 1).
 4. WMM2025 at 2e5 random points (all field elements and rates) against NOAA's vectorised ``wmm-calculator``
    (the pinned version) (target: at least 7x as fast, wall time). Single BLAS thread for both; ours runs on the
    threads ``field`` takes by itself (2 on a 2-core machine whose other core is free, said in the row, its CPU
@@ -137,25 +139,45 @@ def _timed(fn, repeats: int) -> tuple[float, float]:
     return min(walls), min(cpus)
 
 
+#: the flight baseline: pandas reads the same CSV, the simulation's model field (from its truth file) rotated into
+#: the body by the logged quaternions, one least-squares fit of raw = D b + o + c s
+FLIGHT_BASELINE_SCRIPT = '''
+import json, sys
+import numpy as np
+import pandas as pd
+
+d = pd.read_csv(sys.argv[1], usecols=["mx_uT", "my_uT", "mz_uT", "qw", "qx", "qy", "qz", "current_a"])
+f = np.array(json.load(open(sys.argv[2]))["field_ned_uT"])
+q = d[["qw", "qx", "qy", "qz"]].to_numpy(); w, u = q[:, :1], -q[:, 1:]       # R_body_to_ned^T
+c = 2 * np.cross(u, f); body = f + w * c + np.cross(u, c)                     # the expected body field
+A = np.column_stack([body, np.ones(len(d)), d["current_a"].to_numpy()])
+print(np.linalg.lstsq(A, d[["mx_uT", "my_uT", "mz_uT"]].to_numpy(), rcond=None)[0])
+'''
+
+
 def bench_flight(repeats: int) -> dict:
-    from compasscal.flight.fit import fit_flight, prepare_samples
-    from compasscal.flight import simulated_log
-    from compasscal.simulation.flight import simulate_flight
+    """``compasscal flight`` end to end (a subprocess: start-up, imports, the CSV read, the fit, the file) on the
+    1-hour 100 Hz flight of bench_flight.py (seed 7) written once as the flight CSV ``compasscal simulate
+    --scenario flight`` writes (the headline format; no DataFlash .bin row: the package has no .bin writer), against
+    a pandas + least-squares script on the same file, interleaved, ``repeats`` runs each. Judged only at load < 1
+    (the 1-minute load average before and after the runs): under load the row says "not judged"."""
+    from compasscal.simulation.flight import write_flight_csv
 
-    log = simulated_log(simulate_flight(seed=7, duration_s=3600.0, rate_hz=100.0)[0])
-    samples = prepare_samples(log, 0)
-
-    def plain_least_squares():
-        body = samples.attitude(samples.t_s).inv().apply(samples.field_ned)        # expected body field
-        signal = samples.signal if samples.signal is not None else np.zeros(len(samples.t_s))
-        design = np.column_stack([body, np.ones(len(body)), signal])
-        np.linalg.lstsq(design, samples.raw, rcond=None)
-
-    ours = _timed(lambda: fit_flight(prepare_samples(log, 0)), max(1, repeats - 1))
-    base = _timed(plain_least_squares, repeats)
-    return {"name": f"flight, 1 h at 100 Hz ({len(samples.t_s):,} samples)", "ours": ours, "base": base,
-            "baseline": "plain least squares", "verdict": ours[0] <= TARGETS["flight_s"],
-            "goal": f"<= {TARGETS['flight_s']:g} s at load < 1"}
+    with tempfile.TemporaryDirectory(prefix="compasscal-bench-") as tmp:
+        csv, truth = write_flight_csv(Path(tmp) / "flight.csv", seed=7, duration_s=3600.0, rate_hz=100.0)
+        rows = sum(1 for _ in open(csv)) - 1
+        script = Path(tmp) / "baseline.py"
+        script.write_text(FLIGHT_BASELINE_SCRIPT)
+        before = os.getloadavg()[0]
+        base, ours = _best([[sys.executable, str(script), str(csv), str(truth)],
+                            _compasscal() + ["flight", str(csv), "--date", "2026-06-01", "-o",
+                                             str(Path(tmp) / "cal.json"), "-q"]], repeats, cwd=tmp)
+        size_mb = csv.stat().st_size / 1e6
+    busiest = max(before, os.getloadavg()[0])
+    verdict: bool | str = ours[0] <= TARGETS["flight_s"] if busiest < 1 else f"not judged: load {busiest:.2f}"
+    return {"name": f"flight, 1 h at 100 Hz, {rows:,}-row CSV ({size_mb:.0f} MB), end to end", "ours": ours,
+            "base": base, "baseline": "pandas + least squares", "verdict": verdict,
+            "goal": f"<= {TARGETS['flight_s']:g} s (wall) at load < 1"}
 
 
 def bench_wmm(points: int, repeats: int) -> list[dict]:
@@ -207,6 +229,10 @@ def bench_wmm(points: int, repeats: int) -> list[dict]:
              "goal": "for reference", **common}]
 
 
+def _met(verdict: bool | str | None) -> str:
+    return "-" if verdict is None else verdict if isinstance(verdict, str) else "yes" if verdict else "NO"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1_000_000, help="rows of the calibrate CSV")
@@ -242,7 +268,7 @@ def main() -> int:
         ratio = (f"{bw / ow:.2f}x / {bc / oc:.2f}x faster" if r.get("inverse") else
                  f"{ow / bw:.2f}x / {oc / bc:.2f}x")
         print(f"| {r['name']} | {ow:.2f} / {oc:.2f} | {r['baseline']} | {bw:.2f} / {bc:.2f} | {ratio} | {r['goal']} "
-              f"| {'-' if r['verdict'] is None else 'yes' if r['verdict'] else 'NO'} | {r['load']} |")
+              f"| {_met(r['verdict'])} | {r['load']} |")
     return 0
 
 
