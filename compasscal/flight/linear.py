@@ -123,10 +123,18 @@ def moments(phi: np.ndarray, b: np.ndarray, w: np.ndarray, blocks: np.ndarray, n
 
 def solve_moments(G: np.ndarray, H: np.ndarray, T: np.ndarray, t0: np.ndarray) -> np.ndarray:
     """theta minimising sum w |phi Theta - b|^2 given the summed moments."""
+    return _solve_normal(_normal(G, T, t0), H, T)
+
+
+def _normal(G: np.ndarray, T: np.ndarray, t0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, N_full t0) of ``solve_moments``: what depends on G only (the lag search's 81 steps share them)."""
     N_full = np.kron(np.eye(3), G)
-    rhs_full = H.T.reshape(-1)                      # column i of H (axis i) is block i of vec(Theta)
-    N = T.T @ N_full @ T
-    rhs = T.T @ (rhs_full - N_full @ t0)
+    return T.T @ N_full @ T, N_full @ t0
+
+
+def _solve_normal(normal: tuple[np.ndarray, np.ndarray], H: np.ndarray, T: np.ndarray) -> np.ndarray:
+    N, Nt0 = normal
+    rhs = T.T @ (H.T.reshape(-1) - Nt0)             # column i of H (axis i) is block i of vec(Theta)
     try:
         return np.linalg.solve(N, rhs)
     except np.linalg.LinAlgError:
@@ -218,10 +226,11 @@ def _rms_along(G: np.ndarray, H0: np.ndarray, Hd: np.ndarray, bb0: float, cross:
     m = G.shape[0]
     T, t0 = restriction(structure, m)
     out = np.empty(len(steps))
+    normal = _normal(G, T, t0)                      # the same for every step: made once (issue 23)
     for i, step in enumerate(steps):
         H = H0 + step * Hd
         bb = bb0 + 2 * step * cross + step * step * dd
-        theta = solve_moments(G, H, T, t0)
+        theta = _solve_normal(normal, H, T)
         out[i] = np.sqrt(max(sum_squares(theta_matrix(theta, T, t0, m), G, H, bb), 0) / ws)
     return out
 
