@@ -228,32 +228,29 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
     need = list(range(width)) if every_column else sorted(set(need))
 
     def _arrow(data: bytes, offset: int, cols: list[int]) -> np.ndarray | None:
-        """The columns ``cols`` by pyarrow's CSV reader on its threads (compasscal[fast]: 0.1 s of CPU where
-        np.loadtxt takes 0.8 s on a 50 MB flight log, issue 23), or None -- pyarrow absent, or any row it does not
-        take as ``width`` numbers or empty cells (a ragged row, a cell that is not a number) -- and np.loadtxt
-        decides as before. Both read a number to the nearest double: the same arrays."""
+        """Columns ``cols`` by pyarrow's reader (0.2 s of CPU where np.loadtxt takes 0.8 on a 50 MB flight log,
+        issue 23); None without pyarrow or for a ragged row, an empty or non-number cell: np.loadtxt decides."""
         try:
             import pyarrow as pa
             import pyarrow.csv as pacsv
-            from .csv_stream import _float64
         except ImportError:
             return None
         names = [f"c{i}" for i in range(width)]
+        read = pacsv.ReadOptions(use_threads=True, column_names=names)
+        parse = pacsv.ParseOptions(delimiter=d, quote_char=False, ignore_empty_lines=True)
+        convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols], null_values=[],  # "" is an error
+                                       column_types={names[c]: pa.float64() for c in cols})
         try:
-            table = pacsv.read_csv(
-                pa.py_buffer(memoryview(data)[offset:]),
-                read_options=pacsv.ReadOptions(use_threads=True, column_names=names),
-                parse_options=pacsv.ParseOptions(delimiter=d, quote_char=False, ignore_empty_lines=True),
-                convert_options=pacsv.ConvertOptions(
-                    include_columns=[names[c] for c in cols], column_types={names[c]: pa.float64() for c in cols},
-                    null_values=[""], strings_can_be_null=False, quoted_strings_can_be_null=False))
+            table = pacsv.read_csv(pa.py_buffer(memoryview(data)[offset:]), read_options=read,
+                                   parse_options=parse, convert_options=convert)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             return None
-        if table.num_rows == 0:
+        if not table.num_rows:
             return None
         out = np.empty((len(cols), table.num_rows))   # column by column: contiguous writes, returned as (n, k)
         for j in range(len(cols)):
-            out[j] = _float64(table.column(j))
+            out[j] = np.concatenate([np.frombuffer(chunk.buffers()[1], np.float64, len(chunk), 8 * chunk.offset)
+                                     for chunk in table.column(j).chunks])
         return out.T
 
     def load(data: bytes, offset: int):

@@ -1,6 +1,7 @@
-"""The whole-file CSV reader's fast path: pyarrow's reader where installed (issue 23: a 50 MB flight log in 0.1 s
-of CPU where np.loadtxt took 0.8 s), np.loadtxt without it or for any row pyarrow does not take -- the same arrays
-to the bit either way, and the same None (the careful parser's turn) for what neither takes."""
+"""The whole-file CSV reader's fast path: pyarrow's reader where installed (issue 23: a 50 MB flight log in 0.2 s
+of CPU where np.loadtxt took 0.8 s), np.loadtxt without it or for any row pyarrow does not take (a ragged row, an
+empty cell, a cell that is not a number) -- the same arrays to the bit either way, and the same None (the careful
+parser's turn) for what neither takes."""
 
 import sys
 
@@ -60,5 +61,8 @@ def test_the_plain_numbers_come_from_pyarrow_exactly(monkeypatch):
     cols = _read(PLAIN, True)
     assert cols is not None
     np.testing.assert_array_equal(np.column_stack(cols), np.array(ROWS))
+
+
+def test_empty_cells_are_nan_through_loadtxts_path():
     empty = _read(CASES["empty cells"], False)
     assert np.isnan(empty[1][0, 0]) and np.isnan(empty[3][1, 0]) and empty[1][1, 0] == 4.0
