@@ -84,7 +84,10 @@ def identity_parameters(cal: Calibration, fmt: str, slot: int) -> tuple[Calibrat
         raise ExportError(f"the identity calibration is in {cal.units}, not a field unit the onboard {unit} "
                           "parameters convert to") from None
     note = ("identity: no fit beats the vehicle's own calibration, so the log's onboard parameters of this compass "
-            "are written back unchanged (not zeros)")
+            "are written back (not zeros): the correction the vehicle applies, restated in the exported form"
+            + (" (COMPASS_SCALE folded in)" if fmt == "ardupilot" else "")
+            + " and, where the file names the site, scaled by one factor to its field strength, which leaves every "
+            "heading unchanged")
     return replace(cal, offset=np.asarray(offset, dtype=float), matrix=w, frame=Frame.SENSOR, covariance=None,
                    metadata={**cal.metadata, "identity_as_onboard": True}), [note]
 

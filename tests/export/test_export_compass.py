@@ -124,7 +124,7 @@ def test_identity_of_an_undone_log_keeps_the_onboard_calibration(tmp_path):
     cal = logged("ardupilot", 1, DEV_A, onboard=ONBOARD, units="mgauss", matrix=np.eye(3), offset=(0, 0, 0),
                  strength=500.0)
     cal = replace(cal, model="identity")
-    with pytest.warns(UserWarning, match="onboard parameters of this compass are written back unchanged"):
+    with pytest.warns(UserWarning, match="onboard parameters of this compass are written back"):
         export_calibration(cal, "ardupilot", tmp_path / "i.param")
     p = load_param_file(tmp_path / "i.param")
     for k, v in ONBOARD.items():
@@ -146,7 +146,7 @@ def test_px4_identity_keeps_the_onboard_calibration(tmp_path):
     cal = logged("px4", 0, DEV_B, slot=0, onboard=onboard, units="gauss", matrix=np.eye(3), offset=(0, 0, 0),
                  strength=0.5)
     cal = replace(cal, model="identity")
-    with pytest.warns(UserWarning, match="written back unchanged"):
+    with pytest.warns(UserWarning, match="written back .not zeros.: the correction the vehicle applies"):
         export_calibration(cal, "px4", tmp_path / "i.params")
     p = load_qgc_params(tmp_path / "i.params")
     for k, v in onboard.items():
