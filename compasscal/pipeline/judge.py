@@ -16,6 +16,8 @@ from ..core.limits import MAX_HEADING_ERROR_DEG  # the default refusal threshold
 from .consistency import check_model, model_problems
 from . import samples
 from .represent import covariance_scale, scaled_dof
+from . import prediction
+from ..core.limits import DEFAULT_DIP_DEG
 
 #: condition number of W beyond which the fit is degenerate (real soft iron stays well below 3:1)
 MAX_CONDITION_NUMBER = 10.0
@@ -62,8 +64,9 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
 
     The covariance the estimators give assumes independent residuals. Residuals that are correlated in time
     (a field that is not uniform where the sensor moved, slow drifts) carry less information: with lag-1
-    autocorrelation rho the variance of a mean grows by (1 + rho) / (1 - rho), and the covariance is inflated by
-    that factor so that the predicted heading error stays honest; and by the Student-t factor of the residual
+    autocorrelation rho the covariance is inflated by what the least-squares sandwich under AR(1) residuals makes
+    of the worst heading (``parameter_inflation``; (1 + rho) / (1 - rho) where the samples change slowly), so that
+    the predicted heading error stays honest; and by the Student-t factor of the residual
     degrees of freedom the noise is estimated on (``samples.confidence_factor``), so that a fit on few samples
     states the uncertainty of its own noise estimate.
     """
@@ -80,17 +83,12 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["radial_rms"] = float(np.sqrt(np.mean(residual ** 2))) if residual.size else float("nan")
     rho = lag1_autocorrelation(residual)
     q["residual_lag1_autocorrelation"] = rho
-    inflation = max(1.0, (1.0 + rho) / (1.0 - rho))
-    q["covariance_inflation"] = inflation
+    inflation = max(1.0, (1.0 + rho) / (1.0 - rho))   # of the residuals' own mean: their independent share
     # the noise the covariance is scaled by is estimated on the residual dof: on few of them the 1-sigma figure
     # widens by the Student-t factor (pipeline.samples; 1.11 for 14 samples of the full model, ~1 for 1000)
     dof = samples.residual_dof(fit, residual.size, static)
     widen = samples.confidence_factor(dof)
     q["residual_dof"], q["small_sample_factor"] = dof, widen
-    # a representative sample's fit states the information of all n_total samples (pipeline.represent)
-    factor = inflation * widen ** 2 * covariance_scale(fit.n_samples, n_total)
-    if fit.covariance is not None and factor != 1.0:
-        fit.covariance = fit.covariance * factor  # the Calibration hands out this honest one
     accel_static = None
     if static is not None and rec.accel_mps2 is not None:
         accel_static = np.where(static[:, None], rec.accel_mps2, np.nan)
@@ -107,6 +105,12 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         if np.isfinite(sin_dip).any():
             dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
             q["dip_deg_measured"] = dip
+    # correlated residuals: the covariance widened by what the worst heading needs (``parameter_inflation``)
+    q["covariance_inflation"] = parameter_inflation(fit, rec.mag, rho, dip)
+    # a representative sample's fit states the information of all n_total samples (pipeline.represent)
+    factor = q["covariance_inflation"] * widen ** 2 * covariance_scale(fit.n_samples, n_total)
+    if fit.covariance is not None and factor != 1.0:
+        fit.covariance = fit.covariance * factor  # the Calibration hands out this honest one
     pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
     for key in ("level", "tilt30"):
         pred[f"{key}_from_parameters"] = pred[key]
@@ -120,6 +124,33 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
                             f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
     q["bic"] = bic(residual, fit.n_params, n_total)
     return Verdict(problems, q)
+
+
+def parameter_inflation(fit: FitResult, mag: np.ndarray, rho: float, dip_deg: float | None) -> float:
+    """The covariance inflation of residuals correlated in time with lag-1 ``rho``: the least-squares sandwich
+    under AR(1) residuals (``prediction.ar1_meat``) at the attitude whose heading it makes worst, as one factor on
+    the covariance (the worst level or 30-deg-tilted heading error is then the sandwich's own).
+
+    Not (1 + rho) / (1 - rho) on every parameter, as before: that is the variance factor of a mean, which holds
+    where the regressors change slowly between samples (a hand-held recording at tens of Hz: the sandwich gives it
+    back), not where consecutive samples are unrelated attitudes (a few static shots). There the residuals' lag-1
+    figure on 5 residual dof scatters by 0.24-0.29 about -0.06 to -0.11 under white noise (14 shots of a full
+    ellipsoid, 2000 simulated seeds, at random attitudes and at the tuning fixture magcal_fixture_ab's), the mean's
+    factor reached 1.7x the variance at its 90th percentile, and the prediction covered the worst realised error on
+    38 % of 200 seeds at the fixture's attitudes for a nominal 32 % (the sandwich: 34 %); with a gain drift
+    correlated from shot to shot (tests/pipeline/test_prediction_fewshots.py) 58 % for 45 % (the sandwich: 50 %).
+    magcal_fixture_ab's full fit (lag-1 0.60): 4.0 -> 2.2."""
+    meat = prediction.ar1_meat(mag, fit.offset, fit.matrix, rho)
+    C = fit.covariance
+    if meat is None or C is None:
+        return 1.0
+    dip = DEFAULT_DIP_DEG if dip_deg is None else dip_deg
+    g = np.concatenate([quality.heading_error_gradient(fit.matrix, fit.field_strength, dip, tilt)
+                        for tilt in (0.0, quality.PREDICTION_TILT_DEG)])
+    var = np.einsum("ni,ij,nj->n", g, C, g)
+    if not np.max(var) > 0:
+        return 1.0
+    return float(max(np.max(var * prediction.ar1_factor(g @ C, meat)) / np.max(var), 1.0))
 
 
 def parameter_part(pred: dict) -> float:
@@ -203,4 +234,5 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
 
 
 __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
-           "judge", "add_model_misfit", "field_ut", "sound", "parameter_part", "lag1_autocorrelation", "bic"]
+           "judge", "add_model_misfit", "field_ut", "sound", "parameter_inflation", "parameter_part",
+           "lag1_autocorrelation", "bic"]

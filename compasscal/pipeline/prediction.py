@@ -74,6 +74,52 @@ def newey_west_block(n: int) -> int:
     return max(1, int(4.0 * (n / 100.0) ** (2.0 / 9.0)))
 
 
+def radial_jacobian(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d r_i / d(o, W row-major) per sample (N, 12), |W (m_i - o)|, finite): the regressors of the radial residual
+    r_i = |W (m_i - o)| - F (zero rows where not finite)."""
+    c = np.asarray(mag, dtype=np.float64) - offset
+    W = np.asarray(matrix, dtype=np.float64)
+    b = c @ W.T
+    norm = np.linalg.norm(b, axis=1)
+    ok = np.isfinite(norm) & (norm > 0)
+    u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
+    c = np.where(ok[:, None], c, 0.0)
+    return np.concatenate([-(u @ W), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)], 1), norm, ok
+
+
+def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(J' S J, J' J) for the radial residual's regressors J (``radial_jacobian``, rows in time order) and the
+    AR(1) correlation S_ij = rho^|i - j|: the meat of the least-squares sandwich under residuals correlated as
+    AR(1) with lag-1 ``rho``, and the white one. In a direction a of the parameters (a = covariance x gradient) the
+    variance grows by a' J'SJ a / a' J'J a = 1 + 2 sum_k rho^k c_k(a), c_k the lag-k autocorrelation of the
+    regressor series J a: (1 + rho) / (1 - rho), the variance factor of a mean, where the regressors change
+    slowly between samples (a hand-held recording at tens of Hz), about 1 where they jump between unrelated
+    attitudes (a few static shots, whose order says little about their residuals' information). None for
+    rho <= 0 (no widening) or fewer than 3 samples. The sum over every lag by one FFT convolution (numpy only)."""
+    J = radial_jacobian(mag, offset, matrix)[0]
+    n = J.shape[0]
+    if not rho > 0 or n < 3:
+        return None
+    size = 1 << int(math.ceil(math.log2(3 * n)))
+    k = np.arange(-(n - 1), n)
+    kernel = np.fft.rfft(np.exp(np.abs(k) * math.log(min(rho, 1.0 - 1e-12))), size)
+    Z = np.fft.irfft(np.fft.rfft(J, size, axis=0) * kernel[:, None], size, axis=0)[n - 1:2 * n - 1]
+    M = J.T @ Z
+    return (M + M.T) / 2, J.T @ J
+
+
+def ar1_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Per direction (rows of ``a``), the variance factor of ``ar1_meat``'s AR(1) residuals, at least 1."""
+    if meat is None:
+        return np.ones(a.shape[0])
+    M_rho, M_one = meat
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.einsum("ni,ij,nj->n", a, M_rho, a) / np.einsum("ni,ij,nj->n", a, M_one, a)
+    return np.where(np.isfinite(ratio), np.maximum(ratio, 1.0), 1.0)
+
+
 def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
                block: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """(sum over blocks of S_k S_k', sum over samples of s_i s_i', blocks): the outer products of the radial
@@ -89,13 +135,7 @@ def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_st
     M_block = np.zeros((12, 12))
     M_one = np.zeros((12, 12))
     for start in range(0, n, chunk):
-        c = m[start:start + chunk] - offset
-        b = c @ W.T
-        norm = np.linalg.norm(b, axis=1)
-        ok = np.isfinite(norm) & (norm > 0)
-        u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
-        c = np.where(ok[:, None], c, 0.0)
-        s = np.concatenate([-(u @ W), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)], 1)
+        s, norm, ok = radial_jacobian(m[start:start + chunk], offset, W)
         s *= np.where(ok, norm - field_strength, 0.0)[:, None]
         M_one += s.T @ s
         sums = np.add.reduceat(s, np.arange(0, s.shape[0], block), axis=0)
@@ -328,7 +368,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
 
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
-           "MISFIT_STRETCHES", "newey_west_block", "score_meat", "correlation_factor", "white_noise_var",
+           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "ar1_meat", "ar1_factor",
+           "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",
            "recording_misfit",
            "measured_parts", "measured_misfit_deg", "unsupported_rotation", "complete_prediction"]

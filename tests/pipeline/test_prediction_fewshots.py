@@ -1,0 +1,142 @@
+"""A few static shots (issue 20: magcal_fixture's 14 fitting shots): the predicted heading error of a full ellipsoid
+against simulated truth, with white residuals and with residuals correlated from shot to shot, and the AR(1)
+sandwich (``judge.parameter_inflation``) that widens it for correlation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from compasscal.estimators import full
+from compasscal.estimators.crlb import symmetric_equivalent
+from compasscal.geometry.rotations import R_body_to_ned_from_euler, rot_z
+from compasscal.pipeline import prediction
+from compasscal.pipeline.judge import judge
+from compasscal.quality import figures as quality
+from compasscal.data.recording import Recording
+from compasscal.simulation.sensor import field_ned
+
+F, DIP, SHOTS, SEEDS, NOISE = 50.0, 60.0, 14, 200, 0.005 * 50.0
+#: the gain drift's size, in units of the white noise: large enough that the residuals' lag-1 figure is measured
+#: (on 5 residual dof it scatters by ~0.25)
+GAIN = 3.0
+
+
+def _grid():
+    """The attitudes the prediction's worst is over (``quality.heading_error_gradient``): 72 yaws level and at
+    30 deg tilt in 8 directions."""
+    yaw, rows = np.radians(np.arange(72) * 5.0), []
+    for tilt in (0.0, quality.PREDICTION_TILT_DEG):
+        a = np.arange(8 if tilt else 1) * 2 * np.pi / 8
+        Y, P = np.meshgrid(yaw, np.radians(tilt) * np.cos(a), indexing="ij")
+        _, Rr = np.meshgrid(yaw, np.radians(tilt) * np.sin(a), indexing="ij")
+        rows.append((Y.ravel(), R_body_to_ned_from_euler(Y.ravel(), P.ravel(), Rr.ravel())))
+    return rows
+
+
+GRID = _grid()
+
+
+def _heading(b, yaw, R):
+    h = np.einsum("nij,nj->ni", np.einsum("nji,njk->nik", rot_z(yaw), R), b)
+    return np.arctan2(-h[:, 1], h[:, 0])
+
+
+def realised_deg(fit, D, offset) -> float:
+    """Worst heading error over the prediction's attitudes, noise-free, against the true calibration's symmetric
+    part (the rotation a magnetometer-only fit cannot see is assumed apart, not predicted)."""
+    ref = symmetric_equivalent(np.linalg.inv(D))
+    worst = 0.0
+    for yaw, R in GRID:
+        m = np.einsum("nji,j->ni", R, field_ned(F, DIP)) @ D.T + offset
+        e = np.degrees(_heading(fit.calibrated(m), yaw, R) - _heading((m - offset) @ ref.T, yaw, R))
+        worst = max(worst, float(np.max(np.abs((e + 180.0) % 360.0 - 180.0))))
+    return worst
+
+
+def nominal(fit, q, rng, draws: int = 400) -> float:
+    """The probability that the worst realised error is within the worst predicted 1-sigma figure if the
+    prediction's covariance had the true shape and its scale were estimated on the residual dof (the worst of many
+    attitudes is not a 68 % figure): parameter errors drawn from it, the noise estimate drawn from chi^2_dof, its
+    Student-t widening as ``judge`` applies it."""
+    G = np.concatenate([quality.heading_error_gradient(fit.matrix, F, DIP, t)
+                        for t in (0.0, quality.PREDICTION_TILT_DEG)])
+    C = fit.covariance
+    sigma = np.sqrt(np.clip(np.einsum("ni,ij,nj->n", G, C, G), 0, None)).max()
+    w, V = np.linalg.eigh(C)
+    d = (rng.normal(size=(draws, 12)) * np.sqrt(np.clip(w, 0, None))) @ V.T
+    worst = np.max(np.abs(d @ G.T), axis=1) / sigma
+    dof = q["residual_dof"]
+    scale = np.sqrt(rng.chisquare(dof, draws) / dof) * q["small_sample_factor"]
+    return float(np.mean(worst <= scale))
+
+
+def shots(seed: int, rho: float):
+    """14 static shots at independent random attitudes, symmetric soft iron +-5 %, 50 uT hard iron, 0.5 % white
+    noise per axis; with ``rho``, GAIN times as much of a gain drift from shot to shot (the field's strength times an
+    AR(1) series of lag-1 ``rho``: a sensor's temperature, the Earth's field varying), which the radial residual
+    shows as its lag-1 correlation."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-0.05, 0.05, (3, 3))
+    D = np.eye(3) + (a + a.T) / 2
+    v = rng.normal(size=(SHOTS, 3))
+    b = F * v / np.linalg.norm(v, axis=1, keepdims=True)
+    o = rng.normal(size=3)
+    o *= 50.0 / np.linalg.norm(o)
+    g = rng.normal(size=SHOTS)
+    for i in range(1, SHOTS):
+        g[i] = rho * g[i - 1] + math.sqrt(1.0 - rho ** 2) * g[i]
+    gain = 1.0 + (GAIN * NOISE / F) * g if rho else 1.0
+    mag = (b * np.atleast_1d(gain)[:, None]) @ D.T + o + NOISE * rng.normal(size=(SHOTS, 3))
+    return Recording(mag=mag, units="uT", t_s=np.arange(SHOTS, dtype=float)), D, o, rng
+
+
+def coverage(rho: float) -> tuple[float, float, float]:
+    """(share of seeds whose worst realised error is within the prediction's parameter part, the nominal share,
+    the median covariance inflation) of full fits on ``shots``."""
+    hit, nom, infl = [], [], []
+    for seed in range(SEEDS):
+        rec, D, o, rng = shots(seed, rho)
+        fit = full.fit(rec.mag)
+        q = judge(fit, rec, 1e9).quality
+        pred = q["predicted_heading_error_deg"]
+        stated = max(pred["level_from_parameters"], pred["tilt30_from_parameters"])
+        hit.append(realised_deg(fit, D, o) <= stated)
+        nom.append(nominal(fit, q, rng))
+        infl.append(q["covariance_inflation"])
+    return float(np.mean(hit)), float(np.mean(nom)), float(np.median(infl))
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.9])
+def test_few_random_shots_are_predicted_at_their_nominal_coverage(rho):
+    # shots at unrelated attitudes: the gain drift's correlation from shot to shot carries into the field's
+    # strength, whose regressor persists, not into the heading's, which do not persist from one shot to the next;
+    # the prediction must not grow by the mean's (1 + rho) / (1 - rho) everywhere (it did: coverage 0.58 for a
+    # nominal 0.45, where the AR(1) sandwich's is 0.505; white: 0.47 for 0.46)
+    hit, nom, _ = coverage(rho)
+    # the binomial band over the seeds: 3 sigma of a share of SEEDS Bernoulli trials at the nominal level
+    band = 3.0 * math.sqrt(nom * (1.0 - nom) / SEEDS)
+    assert abs(hit - nom) <= band, (hit, nom, band)
+
+
+def test_the_ar1_sandwich_is_the_variance_factor_of_a_mean_for_constant_regressors():
+    # a constant regressor series: x' S x / x' x = (1 / n) sum_ij rho^|i-j|, in closed form
+    n, rho = 500, 0.7
+    mag = np.tile([[60.0, 0.0, 0.0]], (n, 1))
+    meat = prediction.ar1_meat(mag, np.zeros(3), np.eye(3), rho)
+    a = np.zeros((1, 12))
+    a[0, 0] = 1.0
+    exact = (1 + rho) / (1 - rho) - 2 * rho * (1 - rho ** n) / (n * (1 - rho) ** 2)
+    assert prediction.ar1_factor(a, meat)[0] == pytest.approx(exact, rel=1e-9)
+    assert prediction.ar1_meat(mag, np.zeros(3), np.eye(3), -0.2) is None
+
+
+def test_slowly_turning_samples_keep_the_factor_of_a_mean():
+    # a hand-held recording at tens of Hz: consecutive samples share their regressors, and the sandwich gives the
+    # lag-1 figure (1 + rho) / (1 - rho) back (within what the slow turn decorrelates over the AR(1) memory)
+    t = np.linspace(0.0, 2 * np.pi, 6000)
+    mag = 50.0 * np.stack([np.cos(t) * np.cos(3 * t), np.sin(t) * np.cos(3 * t), np.sin(3 * t)], 1)
+    rho = 0.5
+    meat = prediction.ar1_meat(mag, np.zeros(3), np.eye(3), rho)
+    a = np.random.default_rng(0).normal(size=(20, 12))
+    assert np.allclose(prediction.ar1_factor(a, meat), (1 + rho) / (1 - rho), rtol=1e-2)
