@@ -106,7 +106,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
             dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
             q["dip_deg_measured"] = dip
     # correlated residuals: the covariance widened by what the worst heading needs (``parameter_inflation``)
-    q["covariance_inflation"] = parameter_inflation(fit, rec.mag, rho, dip)
+    q["covariance_inflation"] = parameter_inflation(fit, rec.mag, residual, rho, dip)
     # a representative sample's fit states the information of all n_total samples (pipeline.represent)
     factor = q["covariance_inflation"] * widen ** 2 * covariance_scale(fit.n_samples, n_total)
     if fit.covariance is not None and factor != 1.0:
@@ -126,10 +126,14 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     return Verdict(problems, q)
 
 
-def parameter_inflation(fit: FitResult, mag: np.ndarray, rho: float, dip_deg: float | None) -> float:
+def parameter_inflation(fit: FitResult, mag: np.ndarray, residual: np.ndarray, rho: float,
+                        dip_deg: float | None) -> float:
     """The covariance inflation of residuals correlated in time with lag-1 ``rho``: the least-squares sandwich
     under AR(1) residuals (``prediction.ar1_meat``) at the attitude whose heading it makes worst, as one factor on
-    the covariance (the worst level or 30-deg-tilted heading error is then the sandwich's own).
+    the covariance (the worst level or 30-deg-tilted heading error is then the sandwich's own). Two models of the
+    correlation, the larger: of the radial residual itself (a gain or field strength drifting), and of the
+    magnetometer per axis (an offset drifting, ``prediction.vector_lag1``), which the radial residual shows only
+    along the field's direction: between shots at unrelated attitudes its lag-1 figure is ~0 whatever the drift.
 
     Not (1 + rho) / (1 - rho) on every parameter, as before: that is the variance factor of a mean, which holds
     where the regressors change slowly between samples (a hand-held recording at tens of Hz: the sandwich gives it
@@ -140,9 +144,8 @@ def parameter_inflation(fit: FitResult, mag: np.ndarray, rho: float, dip_deg: fl
     38 % of 200 seeds at the fixture's attitudes for a nominal 32 % (the sandwich: 34 %); with a gain drift
     correlated from shot to shot (tests/pipeline/test_prediction_fewshots.py) 58 % for 45 % (the sandwich: 50 %).
     magcal_fixture_ab's full fit (lag-1 0.60): 4.0 -> 2.2."""
-    meat = prediction.ar1_meat(mag, fit.offset, fit.matrix, rho)
     C = fit.covariance
-    if meat is None or C is None:
+    if C is None:
         return 1.0
     dip = DEFAULT_DIP_DEG if dip_deg is None else dip_deg
     g = np.concatenate([quality.heading_error_gradient(fit.matrix, fit.field_strength, dip, tilt)
@@ -150,7 +153,13 @@ def parameter_inflation(fit: FitResult, mag: np.ndarray, rho: float, dip_deg: fl
     var = np.einsum("ni,ij,nj->n", g, C, g)
     if not np.max(var) > 0:
         return 1.0
-    return float(max(np.max(var * prediction.ar1_factor(g @ C, meat)) / np.max(var), 1.0))
+    rho_v = min(prediction.vector_lag1(residual, prediction.directions(mag, fit.offset, fit.matrix)),
+                MAX_AUTOCORRELATION)
+    worst = 1.0
+    for r, vector in ((rho, False), (rho_v, True)):
+        meat = prediction.ar1_meat(mag, fit.offset, fit.matrix, r, vector)
+        worst = max(worst, float(np.max(var * prediction.ar1_factor(g @ C, meat)) / np.max(var)))
+    return worst
 
 
 def parameter_part(pred: dict) -> float:

@@ -88,7 +88,7 @@ def radial_jacobian(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
     return np.concatenate([-(u @ W), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)], 1), norm, ok
 
 
-def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
+def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False
              ) -> tuple[np.ndarray, np.ndarray] | None:
     """(J' S J, J' J) for the radial residual's regressors J (``radial_jacobian``, rows in time order) and the
     AR(1) correlation S_ij = rho^|i - j|: the meat of the least-squares sandwich under residuals correlated as
@@ -96,18 +96,50 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     variance grows by a' J'SJ a / a' J'J a = 1 + 2 sum_k rho^k c_k(a), c_k the lag-k autocorrelation of the
     regressor series J a: (1 + rho) / (1 - rho), the variance factor of a mean, where the regressors change
     slowly between samples (a hand-held recording at tens of Hz), about 1 where they jump between unrelated
-    attitudes (a few static shots, whose order says little about their residuals' information). None for
-    rho <= 0 (no widening) or fewer than 3 samples. The sum over every lag by one FFT convolution (numpy only)."""
+    attitudes (a few static shots, whose order says little about their residuals' information).
+
+    ``vector``: the correlation is the magnetometer's own, per axis (an offset drifting from sample to sample),
+    which the radial residual sees along each sample's field direction u_i: S_ij = rho^|i - j| u_i . u_j
+    (``vector_lag1``), the same where the directions change slowly. None for rho <= 0 (no widening) or fewer
+    than 3 samples. The sum over every lag by FFT convolution (numpy only)."""
     J = radial_jacobian(mag, offset, matrix)[0]
     n = J.shape[0]
     if not rho > 0 or n < 3:
         return None
+    X = J
+    if vector:
+        u = directions(mag, offset, matrix)
+        X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1)
     size = 1 << int(math.ceil(math.log2(3 * n)))
     k = np.arange(-(n - 1), n)
     kernel = np.fft.rfft(np.exp(np.abs(k) * math.log(min(rho, 1.0 - 1e-12))), size)
-    Z = np.fft.irfft(np.fft.rfft(J, size, axis=0) * kernel[:, None], size, axis=0)[n - 1:2 * n - 1]
-    M = J.T @ Z
+    Z = np.fft.irfft(np.fft.rfft(X, size, axis=0) * kernel[:, None], size, axis=0)[n - 1:2 * n - 1]
+    M = np.zeros((12, 12))
+    for j in range(0, X.shape[1], 12):   # per axis of u (vector): sum_k X_k' S X_k
+        M += X[:, j:j + 12].T @ Z[:, j:j + 12]
     return (M + M.T) / 2, J.T @ J
+
+
+def directions(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Unit calibrated field directions W (m - o) / |W (m - o)| (zero rows where not finite)."""
+    b = (np.asarray(mag, dtype=np.float64) - offset) @ np.asarray(matrix, dtype=np.float64).T
+    norm = np.linalg.norm(b, axis=1)
+    ok = np.isfinite(norm) & (norm > 0)
+    return np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
+
+
+def vector_lag1(residual: np.ndarray, u: np.ndarray) -> float:
+    """The lag-1 correlation of a per-axis AR(1) noise from the radial residual it leaves: E[r_i r_i+1] =
+    rho sigma^2 u_i . u_i+1, so rho = n sum r_i r_i+1 c_i / (sum r_i^2 sum c_i^2), c_i = u_i . u_i+1 (least
+    squares); the residual's lag-1 autocorrelation where the directions change slowly (c = 1). 0 where undefined."""
+    r = np.asarray(residual, dtype=np.float64)
+    ok = np.isfinite(r)
+    if ok.sum() < 3:
+        return 0.0
+    r, u = r[ok] - np.mean(r[ok]), u[ok]
+    c = np.einsum("ij,ij->i", u[:-1], u[1:])
+    den = float(np.dot(r, r) * np.dot(c, c))
+    return float(r.size * np.dot(r[:-1] * r[1:], c) / den) if den > 0 else 0.0
 
 
 def ar1_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
@@ -368,7 +400,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
 
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
-           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "ar1_meat", "ar1_factor",
+           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "ar1_meat", "directions", "vector_lag1",
+           "ar1_factor",
            "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",
            "recording_misfit",
