@@ -142,7 +142,7 @@ def parameter_inflation(fit: FitResult, mag: np.ndarray, residual: np.ndarray, r
     ellipsoid, 2000 simulated seeds, at random attitudes and at the tuning fixture magcal_fixture_ab's), the mean's
     factor reached 1.7x the variance at its 90th percentile, and the prediction covered the worst realised error on
     38 % of 200 seeds at the fixture's attitudes for a nominal 32 % (the sandwich: 34 %); with a gain drift
-    correlated from shot to shot (tests/pipeline/test_prediction_fewshots.py) 58 % for 45 % (the sandwich: 50 %).
+    correlated from shot to shot (tests/pipeline/test_prediction_fewshots.py) 62 % for 45 % (the sandwich: 57 %).
     magcal_fixture_ab's full fit (lag-1 0.60): 4.0 -> 2.2."""
     C = fit.covariance
     if C is None:
