@@ -23,7 +23,11 @@ from ..data.calibration import Calibration, Frame
 from ..core.errors import ExportError
 from ..data.provenance import read_provenance
 from ..core.units import convert_field
-from ..io.dataflash import applied_scale
+from ..io.dataflash_correction import SCALE_RANGE, applied_scale
+
+
+#: what a calibration file written before the priority-indexed scale check lacks
+_OLD_FILE = "no provenance scale_parameters: COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn"
 
 
 def _symmetric(dia, odi) -> np.ndarray:
@@ -40,10 +44,7 @@ def _onboard_form(params: dict, fmt: str, slot: int) -> tuple[np.ndarray, np.nda
         v = [float(params.get(n, 1.0 if "_DIA" in n else 0.0)) for n in names]
         dia = v[3:6] if any(v[3:6]) else [1.0, 1.0, 1.0]       # correct_field resets all-zero diagonals to 1
         # COMPASS_SCALEn as correct_field applies it: its check reads priority n's compass (``applied_scale``)
-        scale, _ = applied_scale(params, slot - 1)
-        if scale == 0.0:
-            raise ExportError(f"the log's COMPASS_SCALE{sfx} is 0 and ArduPilot applies it; there is no onboard "
-                              "calibration to restate")
+        scale, _ = applied_scale(params, slot - 1, refuse_zero=(ExportError, "the calibration's log"))
         return scale * _symmetric(dia, v[6:9]), -np.array(v[0:3]), "mgauss"
     names = [f"CAL_MAG{slot}_{a}{k}" for k in ("OFF", "SCALE", "ODIAG") for a in "XYZ"]
     if not all(n in params for n in names[:3]):
@@ -69,6 +70,13 @@ def identity_parameters(cal: Calibration, fmt: str, slot: int) -> tuple[Calibrat
                           "calibration was undone, but the log's parameters for that compass are not in the file: "
                           "writing zeros would wipe the vehicle's calibration; keep the vehicle's parameters as "
                           "they are")
+    # (a current file of a log without COMPASS_SCALEn is of firmware without the scale: 1, as applied_scale takes it)
+    scale_known = "scale_parameters" in prov or f"COMPASS_SCALE{'' if slot == 1 else slot}" in params
+    if fmt == "ardupilot" and not scale_known:
+        raise ExportError("the calibration is 'identity' (keep the input as it is) of an ArduPilot log, in a file "
+                          f"written before compasscal recorded COMPASS_SCALEn ({_OLD_FILE}), so the scale the vehicle "
+                          "applies cannot be restated: keep the vehicle's parameters as they are, or calibrate the "
+                          "log again with this version")
     w, o, unit = found
     try:
         offset = convert_field(o, unit, cal.units)
@@ -76,7 +84,10 @@ def identity_parameters(cal: Calibration, fmt: str, slot: int) -> tuple[Calibrat
         raise ExportError(f"the identity calibration is in {cal.units}, not a field unit the onboard {unit} "
                           "parameters convert to") from None
     note = ("identity: no fit beats the vehicle's own calibration, so the log's onboard parameters of this compass "
-            "are written back unchanged (not zeros)")
+            "are written back (not zeros): the correction the vehicle applies, restated in the exported form"
+            + (" (COMPASS_SCALE folded in)" if fmt == "ardupilot" else "")
+            + " and, where the file names the site, scaled by one factor to its field strength, which leaves every "
+            "heading unchanged")
     return replace(cal, offset=np.asarray(offset, dtype=float), matrix=w, frame=Frame.SENSOR, covariance=None,
                    metadata={**cal.metadata, "identity_as_onboard": True}), [note]
 
@@ -88,10 +99,15 @@ def scale_side_effects(cal: Calibration, instance: int, written: tuple[int, ...]
     compass p's own COMPASS_SCALE on (a never-set 0 then zeroes its field), or the reverse."""
     prov = read_provenance(cal.metadata) or {}
     params = dict(prov.get("scale_parameters") or {})
+    if prov.get("autopilot") == "ardupilot" and "onboard_parameters" in prov and "scale_parameters" not in prov:
+        return [f"the calibration file was written before compasscal recorded COMPASS_SCALEn ({_OLD_FILE}): "
+                f"whether COMPASS_SCALE{'' if instance == 1 else instance} = 1 changes another compass's correction "
+                "(ArduPilot 4.1+ checks the scale of the compass of that priority) is not checked; calibrate the log "
+                "again with this version to have it checked"]
     if prov.get("autopilot") != "ardupilot" or not any(k.startswith("COMPASS_PRIO") for k in params):
         return []
     after = {**params, f"COMPASS_SCALE{'' if instance == 1 else instance}": 1.0}
-    notes = []
+    notes, (low, high) = [], SCALE_RANGE
     for other in (1, 2, 3):
         sfx = "" if other == 1 else str(other)
         if other == instance or other in written or not params.get(f"COMPASS_DEV_ID{sfx}"):
@@ -100,7 +116,7 @@ def scale_side_effects(cal: Calibration, instance: int, written: tuple[int, ...]
         if was != now:
             notes.append(f"writing COMPASS_SCALE{'' if instance == 1 else instance} = 1 changes compass {other}'s "
                          f"correction: ArduPilot applies COMPASS_SCALE{sfx} when the scale of its priority-{other} "
-                         f"compass (COMPASS_PRIO{other}_ID, this one) is in 0.85..1.4, so its field is multiplied "
-                         f"by {now:g}, not {was:g}: set COMPASS_SCALE{sfx} = 1 too or export every compass "
-                         "(--instance all)")
+                         f"compass (COMPASS_PRIO{other}_ID, this one) is in {low:g}..{high:g}, so its field is "
+                         f"multiplied by {now:g}, not {was:g}: set COMPASS_SCALE{sfx} = 1 too or export every "
+                         "compass (--instance all)")
     return notes
