@@ -227,6 +227,32 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             need.append(keys.index(found))
     need = list(range(width)) if every_column else sorted(set(need))
 
+    def _arrow(data: bytes, offset: int, cols: list[int]) -> np.ndarray | None:
+        """Columns ``cols`` by pyarrow's reader (0.2 s of CPU where np.loadtxt takes 0.8 on a 50 MB flight log,
+        issue 23); None without pyarrow or for a ragged row, an empty or non-number cell: np.loadtxt decides."""
+        try:
+            import pyarrow as pa
+            import pyarrow.csv as pacsv
+        except ImportError:
+            return None
+        names = [f"c{i}" for i in range(width)]
+        read = pacsv.ReadOptions(use_threads=True, column_names=names)
+        parse = pacsv.ParseOptions(delimiter=d, quote_char=False, ignore_empty_lines=True)
+        convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols], null_values=[],  # "" is an error
+                                       column_types={names[c]: pa.float64() for c in cols})
+        try:
+            table = pacsv.read_csv(pa.py_buffer(memoryview(data)[offset:]), read_options=read,
+                                   parse_options=parse, convert_options=convert)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            return None
+        if not table.num_rows:
+            return None
+        out = np.empty((len(cols), table.num_rows))   # column by column: contiguous writes, returned as (n, k)
+        for j in range(len(cols)):
+            out[j] = np.concatenate([np.frombuffer(chunk.buffers()[1], np.float64, len(chunk), 8 * chunk.offset)
+                                     for chunk in table.column(j).chunks])
+        return out.T
+
     def load(data: bytes, offset: int):
         """Every row has exactly `width` cells: each has at least `width` (the last column is read) and the
         delimiters add up to (width - 1) per row; when the last column is not numeric, count them line by line."""
@@ -236,6 +262,9 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             return io.TextIOWrapper(raw, encoding="ascii")
 
         cols = sorted(set(need) | {width - 1})
+        values = _arrow(data, offset, cols)
+        if values is not None:
+            return values, cols, False
         try:
             values = np.loadtxt(source(), delimiter=d, usecols=cols, ndmin=2, comments=None, dtype=np.float64)
             return values, cols, n_delims != values.shape[0] * (width - 1)
