@@ -135,8 +135,9 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
 def flight_prediction(fit: FlightFit) -> dict[str, Any]:
     """The predicted heading error of a flight fit, level flight: from the recording -- the parameter covariance,
     whose jackknife over time blocks carries the logged attitude's wandering error and the residuals' correlation
-    -- and, apart and not counted, the assumed mean error of the logged yaw, which no flight can tell from a
-    mounting rotation about the vertical (the EKF fused the old calibration). A still fit (``still.StillFit``): its
+    -- and, apart and not counted, the assumed mean error of the logged yaw, which level flight cannot tell from a
+    mounting rotation about the vertical (the EKF fused the old calibration; banked flight can, where the yaw-wander
+    fit is kept). A still fit (``still.StillFit``): its
     assumed terms (field model, assumed date, logged tilt and yaw), the offsets' errors at the one attitude flown."""
     if isinstance(fit, StillFit):
         return {"level": fit.predicted_heading_error_deg, "tilt30": None,
