@@ -9,11 +9,10 @@ PX4 compensates it with ``EKF2_MAG_DELAY`` (ekf2 params: ``PARAM_DEFINE_FLOAT(EK
 its timestamp minus the delay, so a late magnetometer (``mag_lag_s`` < 0) is ``EKF2_MAG_DELAY = -1000 mag_lag_s``.
 A magnetometer ahead of the gyro (``mag_lag_s`` > 0) cannot be expressed (the parameter's minimum is 0).
 ArduPilot has no such parameter, but its EKF fuses every compass reading at a fixed delay (``core.firmware``: EKF2 and
-EKF3 60 ms, EKF1 40 ms), so what costs heading there is the measured lag minus that delay, and the file states that
-cost. A flight of an ArduPilot log was fitted at its EKF's delay and its ``lag_heading_error_deg`` is already the
-cost of the lag beyond it (``compasscal.flight.lag``); a recording that names no firmware (a CSV) is costed at EKF3's
-60 ms, named as assumed, from the cost of its whole lag (``core.firmware.ardupilot_residual``: the cost is linear in
-the lag).
+EKF3 60 ms, EKF1 40 ms). A flight of an ArduPilot log was fitted at its EKF's delay and its
+``lag_heading_error_deg`` is the cost of the lag beyond it (``compasscal.flight.lag``); any other recording's lag is
+between its own magnetometer and gyro samples, not the vehicle's compass timing, so the file states the fixed delay
+and no cost of what it leaves (``core.firmware.ardupilot_text``).
 """
 
 from __future__ import annotations
@@ -116,4 +115,5 @@ def lag_comment(cal: Calibration, fmt: str) -> list[str]:
                 "from the log's parameters; see the calibration's notes), which the flight fitted these parameters "
                 "at" + (f"; the lag beyond it costs up to {cost:.2f} deg of heading at this flight's turn rates"
                         f"{_interval_cost(cal)}" if cost is not None else "")]
-    return [head + "; " + ardupilot_text(lag_s, cost) + (f" (the lag itself: {cost:.2f} deg)" if cost else "")]
+    return [head + (f" (at this recording's turn rates it costs {cost:.2f} deg where a firmware pairs a reading with "
+                    "its own time)" if cost else "") + "; " + ardupilot_text()]

@@ -3,8 +3,10 @@ what it costs heading where the firmware does not remove it (a predicted part of
 
 The fit is compensated, the vehicle is not: no exported parameter carries a lag into ArduPilot (PX4 takes it as
 EKF2_MAG_DELAY, ``export.lag``), so the lag costs heading all the same. ArduPilot's EKF fuses every compass reading
-as if it were a fixed delay late (``core.firmware``: 60 ms in EKF2/EKF3), so there what costs heading is the lag
-minus that delay (``core.firmware.ardupilot_residual``), as ``compasscal flight`` fits and costs an ArduPilot log. On the BROAD trials (9-12 ms late) it is most of the realised error a
+as if it were a fixed delay late (``core.firmware``: 60 ms in EKF2/EKF3); what that leaves on a vehicle is not
+measured by a recording other than the vehicle's own log (``compasscal flight`` fits an ArduPilot log at its EKF's
+delay and costs the rest), so calibrate states the delay and no cost for it. On the BROAD trials (9-12 ms late) the
+lag is most of the realised error a
 prediction without it misses (tuning set, benchmarks/real/manifest.toml: broad_31 realised 4.36 deg, predicted 1.27
 without it, 3.78 with it; broad_35's magnet phase 4.37, 2.31 without, 3.64 with).
 """
@@ -96,14 +98,14 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
         status = "compensated (resampled onto their instants and fitted again; quality mag_lag_s)"
     elif std_s is not None and abs(lag_s) < LAG_SIGNIFICANCE_SIGMA * std_s:
         return (f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none "
-                f"costs heading where the firmware pairs a reading with its own time; {ardupilot_text(0.0, None)}")
+                f"costs heading where the firmware pairs a reading with its own time; {ardupilot_text()}")
     else:
         status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
     cost = "" if not cost_deg else (
         f"; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes) it "
         f"costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this recording's turn rates: part "
         "of the predicted heading error (from_lag), not judged against --max-heading-error (slower turns cost "
-        f"less, and no calibration removes it); {ardupilot_text(lag_s, cost_deg)}")
+        f"less, and no calibration removes it); {ardupilot_text()}")
     return f"{head}: {status}{cost}"
 
 

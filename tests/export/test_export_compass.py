@@ -164,13 +164,15 @@ def test_px4_writes_the_measured_lag_as_ekf2_mag_delay(tmp_path):
 
 
 def test_ardupilot_states_what_the_unexported_lag_costs(tmp_path):
-    """No parameter takes the lag, and the EKF fuses the compass as 60 ms late (EKF3, assumed for a recording
-    that names no firmware): 12.5 ms late leaves 47.5 ms, whose cost is the lag's 0.80 deg x 47.5 / 12.5."""
+    """No parameter takes the lag, and the EKF fuses the compass as 60 ms late whatever the sensor's delay: a
+    recording's lag (between its own magnetometer and gyro) does not say what that leaves on the vehicle, so the
+    file states the lag's own cost as measured and the fixed delay, and no cost of the remainder."""
     cal = make_cal(quality={"mag_lag_s": -0.0125, "lag_heading_error_deg": 0.8})
     text, _ = export_text(cal, "ardupilot")
-    assert "12.5 ms late" in text and "EKF3's fixed magDelay_ms, assumed" in text
-    assert "paired with the attitude 47.5 ms before its own, which costs 3.04 deg" in text
-    assert "(the lag itself: 0.80 deg)" in text
+    line = next(x for x in text.splitlines() if "12.5 ms late" in x)
+    assert "it costs 0.80 deg where a firmware pairs a reading with its own time" in line
+    assert "60 ms late (EKF2/EKF3's fixed magDelay_ms; EKF1 40 ms)" in line and "not measured here" in line
+    assert re.findall(r"costs [0-9.]+ deg", line) == ["costs 0.80 deg"]
     # a flight of an ArduPilot log was fitted at its EKF's delay: its cost is already that of the lag beyond it
     flight = make_cal(quality={"mag_lag_s": -0.0712, "lag_heading_error_deg": 0.4},
                       metadata={"flight": {"format": "dataflash", "instance": 0},
