@@ -61,22 +61,26 @@ def condition(mag: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _centred(mag: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """``condition(mag)`` and the conditioned data ``(mag - c) / s``: the centred rows are made once, and the scale
-    summed from them chunk by chunk as ``condition`` sums it (the same figures to the bit, one pass less, issue 23)."""
+    """``condition(mag)`` and the conditioned data ``(mag - c) / s``, made once and stored transposed ((3, N),
+    contiguous rows: what every fit's pass reads; returned as its (N, 3) view, so that ``x.T`` is no copy). Each
+    chunk of centred rows is summed into the scale while in cache and then written transposed: the same figures to
+    the bit as centring, summing and transposing apart, with one pass and one (N, 3) array less (issue 23)."""
     n = mag.shape[0]
     c = np.zeros(3)
     for sl in chunks(n):
         c += mag[sl].sum(axis=0)
     c /= n
-    x = np.subtract(mag, c)
+    xT = np.empty((3, n))
+    d = np.empty((min(n, CHUNK), 3))
     ss = 0.0
     for sl in chunks(n):
-        d = x[sl]
-        ss += float(np.einsum("ij,ij->", d, d))
+        rows = np.subtract(mag[sl], c, out=d[:sl.stop - sl.start])
+        ss += float(np.einsum("ij,ij->", rows, rows))
+        xT[:, sl] = rows.T
     s = float(np.sqrt(ss / n))
     s = s if s > 0 and np.isfinite(s) else 1.0
-    x /= s
-    return c, s, x
+    xT /= s
+    return c, s, xT.T
 
 
 def check_mag(mag, weights=None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -95,7 +99,8 @@ def check_mag(mag, weights=None) -> tuple[np.ndarray, np.ndarray | None]:
 @dataclass(frozen=True)
 class Conditioned:
     """What every magnetometer fit starts from: the checked samples (N, 3) and weights, and the conditioned data
-    ``x = (mag - c) / s`` (centre c, RMS scale s) that the fit runs on, so that it is unit-agnostic."""
+    ``x = (mag - c) / s`` (centre c, RMS scale s) that the fit runs on, so that it is unit-agnostic (``x`` is the
+    (N, 3) view of a (3, N) contiguous array: ``x.T`` is free, ``x[i]`` a strided row)."""
 
     mag: np.ndarray
     weights: np.ndarray | None
