@@ -5,6 +5,7 @@ Thresholds are named so users and tests can see them, as in ArduPilot's CompassC
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,6 +147,8 @@ def _outliers(mag: np.ndarray, usable: np.ndarray, columns: list[np.ndarray] | N
     if usable.sum() < 10:
         return flags
     every = bool(usable.all())
+    if every and columns is not None and _none_far(columns):
+        return flags   # what the medians below would find: no reading far out (proved without them)
     good = mag if every else mag[usable]
     cols = columns if every and columns is not None else [np.ascontiguousarray(good[:, j]) for j in range(3)]
     centre = [median(c) for c in cols]   # the column medians, without an (N, 3) copy
@@ -160,6 +163,37 @@ def _outliers(mag: np.ndarray, usable: np.ndarray, columns: list[np.ndarray] | N
         return flags
     flags[far if every else np.flatnonzero(usable)[far]] = True
     return flags
+
+
+#: rows of the evenly spaced sample whose low quantile bounds the median |reading| from below (``_none_far``)
+_BOUND_SAMPLE = 4096
+#: ... that quantile (well below the median: a miss only costs the medians' time)
+_BOUND_QUANTILE = 0.25
+#: relative margin for rounding in the bound's comparison (the arithmetic's own errors are ~1e-15)
+_BOUND_MARGIN = 1e-9
+
+
+def _none_far(cols: list[np.ndarray]) -> bool:
+    """True only when ``_outliers`` would flag no reading of the finite columns ``cols`` (every row usable), proved
+    without its five medians (0.05 s per 1e6 rows, issue 23): each column's median lies within the column's range,
+    so no reading is farther from the median reading than the diagonal of the readings' bounding box; the typical
+    size is at least median |reading|, which is at least sqrt(t) when at most half the readings have |m|^2 < t (t: a
+    low quantile of an evenly spaced sample, checked by counting every row). Where the diagonal stays under
+    OUTLIER_RADII such lower bounds, nothing is far; else (or if the count fails) the medians decide."""
+    n = cols[0].size
+    diagonal2 = 0.0
+    for c in cols:
+        extent = float(c.max()) - float(c.min())
+        diagonal2 += extent * extent
+    size2 = cols[0] * cols[0]   # |m|^2 as row_norms sums it, without the square root
+    for c in cols[1:]:
+        size2 += c * c
+    sample = np.sort(size2[::max(1, n // _BOUND_SAMPLE)])
+    t = float(sample[int(_BOUND_QUANTILE * (sample.size - 1))])
+    if not (t > 0 and np.count_nonzero(size2 < t) <= (n - 1) // 2):   # then both middle |m| >= sqrt(t)
+        return False
+    low = OUTLIER_RADII * np.sqrt(t)
+    return math.sqrt(diagonal2) * (1 + _BOUND_MARGIN) <= low * (1 - _BOUND_MARGIN)
 
 
 def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndarray:
