@@ -89,13 +89,14 @@ def clean(rec: Recording) -> Cleaned:
     saturated = _saturated(mag, rec.units == "counts", columns) & usable
     usable &= ~saturated
     outlier = _outliers(mag, usable, columns if every else None)
-    duplicate = _duplicates(rec, usable & ~outlier, notes)
-    keep = usable & ~(outlier | duplicate)
     # a sample identical to the previous one carries no new information (logs often sample faster than the
     # sensor updates) -- unless the reader has already told samples apart by the sensor's own time stamps, when an
     # unchanged reading is a real one; long runs of identical readings mean a stuck sensor either way
     same_as_previous = np.zeros(n, dtype=bool)
     same_as_previous[1:] = every_column(mag[1:] == mag[:-1])
+    duplicate = _duplicates(rec, usable & ~outlier, notes,
+                            readings_repeat=bool(same_as_previous.any()) or _coarse(columns[0]))
+    keep = usable & ~(outlier | duplicate)
     # a new time stamp is a new sample even when the reading did not change (a quantised sensor at rest); an exact
     # repeat of (time, reading) is a duplicate, found above
     new_time = np.zeros(n, dtype=bool)
@@ -196,10 +197,22 @@ def _none_far(cols: list[np.ndarray]) -> bool:
     return math.sqrt(diagonal2) * (1 + _BOUND_MARGIN) <= low * (1 - _BOUND_MARGIN)
 
 
-def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndarray:
+#: values of the evenly spaced sample ``_coarse`` looks at, and the share of them that must differ for a fine resolution
+_COARSE_SAMPLE, _COARSE_DISTINCT = 4096, 0.9
+
+
+def _coarse(column: np.ndarray) -> bool:
+    """Whether the readings are so coarsely resolved that some likely repeat (equal values in an evenly spaced sample of
+    a column): then the duplicate check hashes every column at once. Only the way the check runs, never its answer."""
+    sample = column[::max(1, column.size // _COARSE_SAMPLE)]
+    return bool(np.unique(sample).size < _COARSE_DISTINCT * sample.size)
+
+
+def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str], readings_repeat: bool = True) -> np.ndarray:
     """Samples recorded twice: a block of at least DUPLICATE_BLOCK rows whose readings repeat earlier rows at one
     lag (a recording pasted in again, with or without new time stamps; single repeated readings happen in quantised
-    data and are not flagged here), and with time stamps also any (time, reading) pair seen before."""
+    data and are not flagged here), and with time stamps also any (time, reading) pair seen before.
+    ``readings_repeat``: some magnetometer reading is known to repeat (then all columns are hashed at once)."""
     n = len(rec)
     flags = np.zeros(n, dtype=bool)
     index = np.flatnonzero(usable)
@@ -207,12 +220,22 @@ def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndar
         return flags
     every = index.size == n   # every row usable (the usual case): no copy of the rows by index
     parts = [rec.mag] + [a for a in (rec.accel_mps2, rec.gyro_rad_s) if a is not None]
-    digest = None
+    digest, unique = None, False
     if every and not any(np.isnan(a).any() for a in parts[1:]):   # (the usable readings are finite)
         # the row hash first_occurrence makes, from the readings where they lie: where no hash repeats (the usual
         # case) no row repeats, and the table of all readings is never made (0.02 s per 1e6 rows, issue 23)
-        digest = _row_digest([a[:, j] for a in parts for j in range(a.shape[1])], n)
-    repeated = None if digest is None else _repeats(digest)
+        columns = [a[:, j] for a in parts for j in range(a.shape[1])]
+        if len(parts) > 1 and not readings_repeat:
+            # the magnetometer's columns first: a row repeats only where its reading does, and where no reading
+            # repeats (the usual case of a float recording) the other columns are never hashed (0.02 s per 1e6
+            # rows, issue 23); else the hash goes on from there, to the same digest as all columns at once
+            digest = _row_digest(columns[:3], n)
+            unique = not _repeats(digest).size
+            if not unique:
+                digest = _row_digest(columns[3:], n, digest)
+        else:
+            digest = _row_digest(columns, n)
+    repeated = None if digest is None else (np.empty(0, dtype=np.uint64) if unique else _repeats(digest))
     if repeated is not None and not repeated.size:
         first = np.arange(n)
         repeat = np.zeros(n, dtype=bool)
@@ -244,9 +267,10 @@ def _duplicates(rec: Recording, usable: np.ndarray, notes: list[str]) -> np.ndar
 _HASH_MULTIPLIER = np.uint64(0x9E3779B97F4A7C15)
 
 
-def _row_digest(columns: list[np.ndarray], n: int) -> np.ndarray:
-    """first_occurrence's 64-bit hash of the rows whose columns (each n finite values) are ``columns``."""
-    digest = np.zeros(n, dtype=np.uint64)
+def _row_digest(columns: list[np.ndarray], n: int, digest: np.ndarray | None = None) -> np.ndarray:
+    """first_occurrence's 64-bit hash of the rows whose columns (each n finite values) are ``columns``; ``digest``:
+    the hash of the columns before these, which is carried on (in place) to that of all of them."""
+    digest = np.zeros(n, dtype=np.uint64) if digest is None else digest
     column = np.empty(n)
     shifted = np.empty(n, dtype=np.uint64)
     for values in columns:   # column by column: no copy of the whole table (issue 23)

@@ -1,4 +1,5 @@
-"""The outlier check's shortcut (``_none_far``) answers "no reading far out" only where the medians would."""
+"""The cleaning checks' shortcuts (outliers proved absent without medians, the magnetometer hashed first) answer as the
+full checks do."""
 
 import numpy as np
 import pytest
@@ -66,3 +67,38 @@ def test_a_failed_count_falls_back_to_the_medians(monkeypatch):
     mag = _sphere(rng, 10_000)
     mag[:6000] *= 0.5                      # most readings small: the 90 % quantile of a sample is no lower bound
     assert not _none_far(_columns(mag))
+
+
+def test_the_magnetometer_hash_carried_on_is_the_hash_of_all_columns():
+    rng = np.random.default_rng(3)
+    cols = [rng.normal(size=500) for _ in range(6)]
+    start = preprocess._row_digest(cols[:3], 500)
+    assert np.array_equal(preprocess._row_digest(cols[3:], 500, start), preprocess._row_digest(cols, 500))
+
+
+@pytest.mark.parametrize("case", ["unique", "pasted block", "reading repeats, accel differs"])
+def test_duplicates_found_alike_with_the_magnetometer_hashed_first(case):
+    from compasscal.data.recording import Recording
+
+    rng = np.random.default_rng(11)
+    n = 3000
+    mag, accel = _sphere(rng, n), rng.normal(0, 9.8, (n, 3))
+    if case == "pasted block":
+        mag[2000:2040], accel[2000:2040] = mag[500:540], accel[500:540]
+    elif case == "reading repeats, accel differs":
+        mag[2000:2040] = mag[500:540]
+    rec = Recording(mag=mag, units="uT", accel_mps2=accel)
+    usable = np.ones(n, dtype=bool)
+    shortcut = preprocess._duplicates(rec, usable, [], readings_repeat=False)
+    assert np.array_equal(shortcut, preprocess._duplicates(rec, usable, [], readings_repeat=True))
+    assert shortcut.sum() == (40 if case == "pasted block" else 0)
+
+
+def test_coarse_readings_are_hashed_at_once():
+    # only the way the duplicate check runs: a resolution of 0.15 uT (or raw counts) repeats readings in a long
+    # recording, and hashing the magnetometer first would then be a wasted pass; 1e-5 uT does not
+    rng = np.random.default_rng(4)
+    mag = _sphere(rng, 200_000)
+    assert not preprocess._coarse(np.round(mag[:, 0], 5))
+    assert preprocess._coarse(np.round(mag[:, 0] / 0.15) * 0.15)
+    assert preprocess._coarse(np.round(mag[:, 0] * 10.0))
