@@ -15,7 +15,6 @@ import numpy as np
 
 from ..estimators import alignment
 from ..estimators.base import FitResult
-from ..geometry.orientations import classify_matrix
 from ..geometry.rotations import polar_decomposition, rotation_vector_from_matrix
 from ..data.recording import Recording
 
@@ -99,6 +98,9 @@ def mounting(matrix: np.ndarray, dip_deg: float | None) -> tuple[dict, str | Non
     reflection, the one naming the axis mapping; for a rotation away from NONE, the mounting and how a mirrored
     axis would look (a proper rotation of ~180 deg with the dip's sign reversed -- only the site's inclination can
     tell the two apart)."""
+    from ..geometry.orientations import classify_matrix   # here: its table of 85 orientations (~8 ms to import)
+    # is needed only where an accelerometer-frame W is handed out, not by every calibrate (issue 23)
+
     info = classify_matrix(matrix)
     figures = {"rotation_deg": info.angle_deg, "nearest_orientation": info.nearest.value,
                "nearest_orientation_name": info.nearest.name, "from_nearest_deg": info.residual_deg,
