@@ -71,9 +71,10 @@ def _centred(mag: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         c += mag[sl].sum(axis=0)
     c /= n
     xT = np.empty((3, n))
-    d = np.empty((min(n, CHUNK), 3))
+    parts = list(chunks(n))
+    d = np.empty((max((sl.stop - sl.start for sl in parts), default=0), 3))
     ss = 0.0
-    for sl in chunks(n):
+    for sl in parts:
         rows = np.subtract(mag[sl], c, out=d[:sl.stop - sl.start])
         ss += float(np.einsum("ij,ij->", rows, rows))
         xT[:, sl] = rows.T
