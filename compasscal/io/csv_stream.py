@@ -1,8 +1,7 @@
 """Large CSV recordings, read in blocks: memory stays flat however long the file.
 
 A plain numeric CSV (one header row, ``,`` ``;`` or tab between cells, numbers or empty cells) is parsed block by
-block (``BLOCK_BYTES`` of text at a time, each parsed by ``pyarrow.csv.read_csv`` in 1 MiB pieces on pyarrow's
-threads: ``iter_blocks``); only the columns compasscal uses are converted. Anything
+block (``BLOCK_BYTES`` at a time, on pyarrow's threads: ``iter_blocks``); only the columns used are converted. Anything
 else -- quotes, comments after the header, a ragged row, a cell that is not a number, text that is not ASCII --
 makes these functions return None (or raise ``NotPlain``), and the caller reads the file with the whole-file reader
 of ``compasscal.io.csv``, which gives the exact result or the exact error message. None is never a verdict on the
