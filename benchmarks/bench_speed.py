@@ -11,6 +11,9 @@ the steadier of the two.
 2. ``compasscal calibrate big.csv --units uT --accel-units mps2 -o cal.json -q`` on a CSV of ``--rows`` rows
    (t, mx..az; random attitudes, 64 MB at 1e6 rows) against a ten-line pandas + SVD ellipsoid fit reading the
    same file (target: at most 1.2x). pandas is a benchmark-only dependency (pinned in requirements.lock).
+   This headline file has no gyro, so the lag estimate and the gyro's checks are not run; a second row ("with
+   gyro") calibrates a simulated recording with a gyro (t, mx..az, gx..gz: ``write_gyro_csv``) against the same
+   baseline reading the same file (``--skip calibrate-gyro``).
 3. The 1-hour 100 Hz flight of bench_flight.py (360,000 samples): ``prepare_samples`` + ``fit_flight`` against
    a plain least-squares fit of ``raw = D b + o + c s`` on the same samples (target: at most 3 s at load < 1).
 4. WMM2025 at 2e5 random points (all field elements and rates) against NOAA's vectorised ``wmm-calculator``
@@ -112,17 +115,29 @@ def write_big_csv(path: Path, rows: int, seed: int = 3) -> None:
     np.savetxt(path, table, fmt="%.5f", delimiter=",", header="t,mx,my,mz,ax,ay,az", comments="")
 
 
-def bench_calibrate(rows: int, repeats: int) -> dict:
+def write_gyro_csv(path: Path, rows: int, seed: int = 3) -> None:
+    """t, mx..az, gx..gz: the simulator's distorted magnetometer (uT), accelerometer (m/s^2) and gyro (rad/s), turning
+    smoothly through all orientations over its default 120 s (so 8.3 kHz at 1e6 rows: the simulator's motion is set
+    per sample, and at 100 Hz its gyro would not match the turning), so that the lag and the gyro's checks run."""
+    from compasscal.simulation import simulate
+
+    rec = simulate(rows, motion="sphere", noise_std=0.3, seed=seed).recording
+    table = np.column_stack([rec.t_s, rec.mag, rec.accel_mps2, rec.gyro_rad_s])
+    np.savetxt(path, table, fmt="%.6f", delimiter=",", header="t,mx,my,mz,ax,ay,az,gx,gy,gz", comments="")
+
+
+def bench_calibrate(rows: int, repeats: int, gyro: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="compasscal-bench-") as tmp:
         csv = Path(tmp) / "big.csv"
-        write_big_csv(csv, rows)
+        (write_gyro_csv if gyro else write_big_csv)(csv, rows)
         script = Path(tmp) / "baseline.py"
         script.write_text(BASELINE_SCRIPT)
         base, ours = _best([[sys.executable, str(script), str(csv)],
                             _compasscal() + ["calibrate", str(csv), "--units", "uT", "--accel-units", "mps2", "-o",
                                              str(Path(tmp) / "cal.json"), "-q"]], repeats, cwd=tmp)
         size_mb = csv.stat().st_size / 1e6
-    return {"name": f"calibrate {rows:,}-row CSV ({size_mb:.0f} MB)", "ours": ours, "base": base,
+    what = "with gyro, " if gyro else ""
+    return {"name": f"calibrate {rows:,}-row CSV ({what}{size_mb:.0f} MB)", "ours": ours, "base": base,
             "baseline": "pandas + SVD ellipsoid", "verdict": ours[0] / base[0] <= TARGETS["calibrate_ratio"],
             "goal": f"<= {TARGETS['calibrate_ratio']:g}x"}
 
@@ -212,7 +227,7 @@ def main() -> int:
     ap.add_argument("--rows", type=int, default=1_000_000, help="rows of the calibrate CSV")
     ap.add_argument("--points", type=int, default=200_000, help="WMM points")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each command (best is kept)")
-    ap.add_argument("--skip", default="", help="comma-separated: help,calibrate,flight,wmm")
+    ap.add_argument("--skip", default="", help="comma-separated: help,calibrate,calibrate-gyro,flight,wmm")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     # byte-compile the package first, as `pip install` does: an editable checkout under PYTHONDONTWRITEBYTECODE
@@ -224,6 +239,7 @@ def main() -> int:
     rows = []
     for name, bench in (("help", lambda: bench_help(args.repeats)),
                         ("calibrate", lambda: bench_calibrate(args.rows, args.repeats)),
+                        ("calibrate-gyro", lambda: bench_calibrate(args.rows, args.repeats, gyro=True)),
                         ("flight", lambda: bench_flight(args.repeats)),
                         ("wmm", lambda: bench_wmm(args.points, args.repeats))):
         if name not in skip:
