@@ -82,13 +82,21 @@ def sampled_cell_counts(n: int, sample: np.ndarray | None,
     return _sampled_counts(directions_of(sample), count, lambda: directions_of(rest))
 
 
+#: from this many cells the sample leaves empty on, the rows near them are not picked out first: they are most rows,
+#: and picking them costs more than assigning every row (the same counts; 35 of 100 cells empty, 1e6 rows: 0.37-0.69
+#: against 0.22 s CPU; at 10 the two cost about the same, issue 23)
+_PREFILTER_MAX_EMPTY = 12
+
+
 def _sampled_counts(in_sample: np.ndarray, n: int, others_of: Callable[[], np.ndarray]) -> np.ndarray:
     """``cell_counts`` of n directions from the sample's (``in_sample``); ``others_of()``, the other directions, is
     called only where the sample leaves a cell empty."""
     counts = cell_counts(in_sample)
     counts = np.rint(counts * (n / len(in_sample))).astype(np.int64)
     empty = np.flatnonzero(counts == 0)
-    if empty.size:
+    if empty.size >= _PREFILTER_MAX_EMPTY:   # the pre-filter would keep most rows: every other row assigned at once
+        counts[empty] = cell_counts(others_of())[empty]
+    elif empty.size:
         others = others_of()
         with np.errstate(invalid="ignore", divide="ignore"):
             near = np.max(others @ _CELLS[empty].T, axis=1) >= \

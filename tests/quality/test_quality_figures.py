@@ -132,3 +132,22 @@ def test_sampled_cell_counts_makes_the_other_rows_only_where_the_sample_leaves_a
     assert np.array_equal(counts, quality.cell_counts(field, sample)) and asked == [len(sample), n - len(sample)]
     empty = quality.cell_counts(field[sample]) == 0
     assert empty.any() and np.array_equal(counts[empty], quality.cell_counts(field)[empty])
+
+
+def test_sampled_cell_counts_with_many_cells_empty_assign_every_other_row_alike(monkeypatch):
+    # from _PREFILTER_MAX_EMPTY empty cells on the other rows are assigned without picking the near ones first (most
+    # rows are near, issue 23): the same counts as with the pick
+    from compasscal.pipeline.represent import representative_rows
+
+    rng = np.random.default_rng(21)
+    n = 200_000
+    field = rng.normal(size=(n, 3))
+    sample = representative_rows(n, samples=20_000, block=100, above=0)
+    field[sample, 2] = -np.abs(field[sample, 2])          # the sample sees one hemisphere only: ~half the cells empty
+    empty = quality.cell_counts(field[sample]) == 0
+    assert empty.sum() >= quality._PREFILTER_MAX_EMPTY
+    direct = quality.sampled_cell_counts(n, sample, field.__getitem__)
+    monkeypatch.setattr(quality, "_PREFILTER_MAX_EMPTY", quality.COVERAGE_CELLS + 1)
+    picked = quality.sampled_cell_counts(n, sample, field.__getitem__)
+    assert np.array_equal(direct, picked)
+    assert np.array_equal(direct[empty], quality.cell_counts(field)[empty])
