@@ -193,37 +193,40 @@ def _require_curve(xy: np.ndarray) -> None:
                          "or the readings barely change): turn the vehicle through a full circle")
 
 
-def circle_fit(xy: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def circle_fit(xy: np.ndarray, *, radius: float | None = None) -> tuple[np.ndarray, float, np.ndarray]:
     """Least-squares circle: algebraic (Kasa) start, geometric Gauss-Newton refinement.
 
-    Returns centre (2,), radius and the 3x3 covariance of (cx, cy, r) from the geometric residuals. Raises
-    FitRefused for points on a line (``MIN_PLANAR_SPREAD``)."""
+    Returns centre (2,), radius and the 3x3 covariance of (cx, cy, r) from the geometric residuals. ``radius``
+    given: only the centre is refined (an arc of a circle of known radius), and its row and column of the
+    covariance are zero. Raises FitRefused for points on a line (``MIN_PLANAR_SPREAD``)."""
     _require_curve(xy)
     x, y = xy[:, 0], xy[:, 1]
     A = np.stack([2 * x, 2 * y, np.ones_like(x)], 1)
     sol, *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
     c = sol[:2]
-    r = math.sqrt(max(sol[2] + c @ c, 1e-300))
+    r = math.sqrt(max(sol[2] + c @ c, 1e-300)) if radius is None else float(radius)
     p = np.array([c[0], c[1], r])
+    free = 3 if radius is None else 2
     for _ in range(30):
         d = xy - p[:2]
         rho = np.linalg.norm(d, axis=1)
         rho = np.where(rho > 0, rho, 1e-300)
         res = rho - p[2]
-        J = np.column_stack([-d[:, 0] / rho, -d[:, 1] / rho, -np.ones_like(rho)])
+        J = np.column_stack([-d[:, 0] / rho, -d[:, 1] / rho, -np.ones_like(rho)])[:, :free]
         step, *_ = np.linalg.lstsq(J, -res, rcond=None)
-        p = p + step
+        p[:free] += step
         if np.max(np.abs(step)) < 1e-12 * max(p[2], 1.0):
             break
     d = xy - p[:2]
     rho = np.linalg.norm(d, axis=1)
     res = rho - p[2]
-    J = np.column_stack([-d[:, 0] / rho, -d[:, 1] / rho, -np.ones_like(rho)])
-    dof = max(len(res) - 3, 1)
+    J = np.column_stack([-d[:, 0] / rho, -d[:, 1] / rho, -np.ones_like(rho)])[:, :free]
+    dof = max(len(res) - free, 1)
+    cov = np.zeros((3, 3))
     try:
-        cov = np.linalg.inv(J.T @ J) * float(res @ res / dof)
+        cov[:free, :free] = np.linalg.inv(J.T @ J) * float(res @ res / dof)
     except np.linalg.LinAlgError:
-        cov = np.full((3, 3), np.inf)
+        cov[:free, :free] = np.inf
     return p[:2], float(p[2]), cov
 
 

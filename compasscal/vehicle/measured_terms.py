@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..estimators.gravity import GYRO_FRAME_MIN_RATE_RAD_S, Prepared, TurnGravity, block_se
+from ..geometry.solvers import circle_fit
 
 #: fewest quasi-static samples the tilt's standard error is taken from (fewer: the whole spread over sqrt(n))
 MIN_TILT_SAMPLES = 40
@@ -66,43 +67,34 @@ def unaveraged_tilt(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray) -> 
     return sd, info
 
 
-def _circle_centre(xy: np.ndarray) -> tuple[np.ndarray, float]:
-    """Algebraic (Kasa) circle fit: centre, and the variance of each centre coordinate from its residual."""
-    A = np.column_stack([2.0 * xy, np.ones(len(xy))])
-    b = np.sum(xy ** 2, axis=1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:2]
-    radius = math.sqrt(max(sol[2] + c @ c, 1e-300))
-    r = np.linalg.norm(xy - c, axis=1) - radius
-    # a circle's centre from n points spread over its whole turn: each coordinate to sigma_r sqrt(2 / n)
-    return c, float(np.var(r) * 2.0 / len(xy))
-
-
 def _laps(h: np.ndarray, period: float = 2.0 * math.pi) -> np.ndarray:
     """Circle number of each sample: a new circle starts once the heading is 360 deg from where the last one
-    started, either way round (circles to the right, then to the left)."""
-    lap = np.zeros(len(h), dtype=int)
-    start, k = h[0], 0
-    for i, x in enumerate(h):
-        if abs(x - start) >= period:
-            k, start = k + 1, x
-        lap[i] = k
-    return lap
+    started, either way round (circles to the right, then to the left). Each circle's first sample is searched for
+    in windows that double from its start, so the cost stays linear in the samples."""
+    n = len(h)
+    starts: list[int] = []
+    j = 0
+    while j < n:
+        width, nxt = 64, -1
+        while nxt < 0:
+            hit = np.flatnonzero(np.abs(h[j:j + width] - h[j]) >= period)
+            if hit.size:
+                nxt = j + int(hit[0])
+            elif j + width >= n:
+                break
+            width *= 2
+        if nxt < 0:
+            break
+        starts.append(nxt)
+        j = nxt
+    return np.searchsorted(np.asarray(starts, dtype=int), np.arange(n), side="right")
 
 
-def _arc_centre(v: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
-    """Centre of an arc of a circle of known ``radius`` (normalised coordinates): Gauss-Newton on the radial
-    residual; the variance of each centre coordinate from its residual (mean of the two)."""
-    c = np.zeros(2)
-    for _ in range(10):
-        d = v - c
-        n = np.linalg.norm(d, axis=1)
-        J = -d / n[:, None]
-        step, *_ = np.linalg.lstsq(J, -(n - radius), rcond=None)
-        c = c + step
-    r = np.linalg.norm(v - c, axis=1) - radius
-    cov = np.var(r) * np.linalg.inv(J.T @ J)
-    return c, float(np.trace(cov) / 2.0)
+def _centre_and_var(xy: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, float]:
+    """Centre of a circle (``radius`` given: of an arc of that radius) by ``geometry.solvers.circle_fit``, and the
+    variance of each centre coordinate from its residual (mean of the two)."""
+    c, _, cov = circle_fit(xy, radius=radius)
+    return c, float(cov[0, 0] + cov[1, 1]) / 2.0
 
 
 def _turning_tilt(w: np.ndarray | None, frame: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -150,10 +142,10 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
             if sel.sum() < MIN_CIRCLE_SAMPLES or span < period * 0.95:
                 continue
             if period > 4.0:
-                c, var = _circle_centre(u[sel, :2])
+                c, var = _centre_and_var(u[sel, :2])
             else:   # the whole turn's ellipse (shape and radius) for the half's centre
                 vv = (u[sel, :2] - centre_h) @ shape.T
-                d, var_n = _arc_centre(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
+                d, var_n = _centre_and_var(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
                 inv = np.linalg.inv(shape)
                 c, var = centre_h + inv @ d, var_n * float(np.trace(inv @ inv.T)) / 2.0
             centres.append(c - z_raw * tilt[sel].mean(axis=0))

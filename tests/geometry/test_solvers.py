@@ -70,6 +70,25 @@ def test_circle_and_ellipse_fits_exact_on_noise_free_points():
     assert rms < 1e-8
 
 
+def test_circle_fit_of_an_arc_of_known_radius_refines_the_centre_only():
+    # half circles, noise 0.01 of a unit radius: the centre's scatter over 400 draws matches the stated covariance
+    # (the mean of 400 squared normalised errors per axis: chi2(800) / 800 within 0.79-1.23 at 0.1 % each side)
+    rng = np.random.default_rng(7)
+    a = np.linspace(0.2, 0.2 + np.pi, 120)
+    z, var = [], []
+    for _ in range(400):
+        xy = np.column_stack([1.5 + np.cos(a), -0.5 + np.sin(a)]) + rng.normal(scale=0.01, size=(a.size, 2))
+        c, r, cov = solvers.circle_fit(xy, radius=1.0)
+        assert r == 1.0 and np.all(cov[2] == 0) and np.all(cov[:, 2] == 0)
+        z.append(c - [1.5, -0.5])
+        var.append(np.diag(cov)[:2])
+    ratio = float(np.mean(np.square(z) / np.array(var)))
+    assert 0.79 < ratio < 1.23, ratio
+    # free radius: the same points' fit is the plain one (unchanged for its other users)
+    c0, r0, cov0 = solvers.circle_fit(xy)
+    assert cov0[2, 2] > 0 and abs(r0 - 1.0) < 0.01
+
+
 def test_safe_inverse_of_a_singular_matrix_is_a_pseudo_inverse():
     inv, cond = solvers.safe_inverse(np.diag([1.0, 0.0]))
     assert cond == float("inf")

@@ -97,3 +97,24 @@ def test_the_circle_field_change_option_keeps_the_default_drive():
     c = simulate_drive(seed=2, circle_field_change_uT=1.0)
     moved = np.linalg.norm(c.recording.mag - a.recording.mag, axis=1)
     assert (moved[a.parts["town"]] > 0).all() and np.ptp(moved[a.parts["circles"]]) > 0
+
+
+def _laps_reference(h, period):
+    """The definition, sample by sample: a new circle once the heading is ``period`` from the last start."""
+    lap, start, k = np.zeros(len(h), dtype=int), h[0], 0
+    for i, x in enumerate(h):
+        if abs(x - start) >= period:
+            k, start = k + 1, x
+        lap[i] = k
+    return lap
+
+
+def test_laps_follow_the_definition():
+    from compasscal.vehicle.measured_terms import _laps
+    rng = np.random.default_rng(3)
+    # circles right, then left, with a wobbling rate (short and long circles, windows doubling past them)
+    h = np.concatenate([np.cumsum(rng.uniform(-0.01, 0.05, 3000)), 150.0 - np.cumsum(rng.uniform(0.0, 0.3, 700))])
+    for period in (2 * math.pi, math.pi):
+        np.testing.assert_array_equal(_laps(h, period), _laps_reference(h, period))
+    assert _laps(h, 2 * math.pi).max() >= 20
+    np.testing.assert_array_equal(_laps(np.zeros(5)), np.zeros(5, dtype=int))
