@@ -99,7 +99,10 @@ def simulate_vehicle(*, seed: int = 0, noise_std: float | None = None, tilt_deg:
                      bench_level_tilt_deg: float | None = None, vehicle_level_tilt_deg: float | None = None,
                      bench_motion: str = "sphere", centripetal_mps2: float = 0.0) -> VehicleSimulation:
     """The five recordings of a vehicle calibration, in memory. ``tilt_deg``: tilt of each "level" pose (in a
-    random direction) and the largest tilt during the turn (half a ground slope, half bumps).
+    random direction) and the largest tilt during the turn (half a ground slope, half bumps). The slope is a plane
+    rising toward a random azimuth (``truth["turn_uphill_deg"]``): pitch ``+slope cos(yaw - uphill)`` (nose up
+    heading uphill, FRD), roll ``slope sin(yaw - uphill)`` (right side down with the uphill side on the left).
+    There is no body roll in the turn (``simulation.driving`` has it: outward, against the lateral acceleration).
 
     ``centripetal_mps2`` > 0 makes the turn car-like: the vehicle stands still for the first and last 30 % of the
     turn recording and drives a circle in between, where the accelerometer also feels the centripetal acceleration
@@ -135,7 +138,10 @@ def simulate_vehicle(*, seed: int = 0, noise_std: float | None = None, tilt_deg:
     yaw = math.radians(rng.uniform(0, 360)) + math.radians(turn_deg) * prog
     slope, bumps, a_s = tilt_deg / 2, tilt_deg / 2, rng.uniform(0, 2 * np.pi)
     ph = rng.uniform(0, 2 * np.pi, 2)
-    pitch = np.radians(-slope * np.cos(yaw - a_s) + bumps * np.sin(2 * np.pi * 9.1 * u + ph[0]))
+    # a plane rising toward azimuth a_s: heading uphill pitches the nose up, heading a_s + 90 deg (uphill on the
+    # left) rolls the right side down, so the body's down axis stays the plane's normal in NED (it was nose-down
+    # uphill: a tilt turning at twice the heading, no plane)
+    pitch = np.radians(slope * np.cos(yaw - a_s) + bumps * np.sin(2 * np.pi * 9.1 * u + ph[0]))
     roll = np.radians(slope * np.sin(yaw - a_s) + bumps * np.sin(2 * np.pi * 13.7 * u + ph[1]))
     turn_s = max(240.0 * turn_deg / 720.0, 20.0)
     lateral = None
@@ -155,7 +161,8 @@ def simulate_vehicle(*, seed: int = 0, noise_std: float | None = None, tilt_deg:
              "vehicle_soft_iron": S_v.tolist(), "matrix_bench": np.linalg.inv(D).tolist(),
              "matrix_mounted": np.linalg.inv(D_mounted).tolist(), "field_strength": 1.0, "dip_deg": dip,
              "declination_deg": dec, "noise_std": noise, "tilt_deg": tilt_deg, "heading_deg": heading_deg,
-             "units": "counts", "seed": seed, "site": dict(SIM_SITE), "centripetal_mps2": centripetal_mps2}
+             "units": "counts", "seed": seed, "site": dict(SIM_SITE), "centripetal_mps2": centripetal_mps2,
+             "turn_slope_deg": slope, "turn_uphill_deg": float(np.degrees(a_s) % 360.0)}
     plan = {"bench": "bench", "bench_level": "bench_level", "turn": "turn", "vehicle_level": "vehicle_level",
             "reference": "reference", "lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"],
             "date": SIM_SITE["date"], "heading_deg": heading_deg, "units": "counts"}

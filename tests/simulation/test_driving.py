@@ -35,3 +35,20 @@ def test_circles_feel_the_centripetal_acceleration_and_the_truth_calibrates():
     assert np.std(np.linalg.norm(c, axis=1) - np.linalg.norm(sim.field_ned_uT)) < 2 * MAG_NOISE_UT
     h = math.hypot(*sim.field_ned_uT[:2])
     assert sim.heading_rms_deg(sim.offset_uT, sim.matrix) < 3 * math.degrees(MAG_NOISE_UT / h)
+
+
+def test_the_lot_is_a_plane_and_the_body_rolls_outward():
+    # no suspension: on the sloped lot the car's down axis is the lot's normal, fixed in NED, at every heading
+    sim = simulate_drive(seed=2, lot_slope_deg=3.0, roll_deg_per_mps2=0.0, pitch_deg_per_mps2=0.0)
+    down = sim.R_sensor_to_ned[sim.parts["circles"]][:, :, 2]
+    assert np.degrees(np.max(np.linalg.norm(down - down.mean(axis=0), axis=1))) < 0.01
+    assert abs(math.degrees(math.acos(down.mean(axis=0)[2])) - 3.0) < 0.01
+    # with it: a right turn (yaw rate > 0) rolls the car to the left (outward), a left turn to the right
+    flat = dict(lot_slope_deg=0.0, pitch_deg_per_mps2=0.0)
+    sim = simulate_drive(seed=2, roll_deg_per_mps2=1.0, **flat)
+    R, w = sim.R_sensor_to_ned, sim.recording.gyro_rad_s
+    roll = np.degrees(np.arctan2(R[:, 2, 1], R[:, 2, 2]))
+    right = sim.parts["circles"] & (w[:, 2] > 0.3)
+    left = sim.parts["circles"] & (w[:, 2] < -0.3)
+    # steady circling: 2.08 m/s^2 of lateral acceleration, 1 deg per m/s^2
+    assert abs(np.median(roll[right]) + 5.0 ** 2 / 12.0) < 0.1 and abs(np.median(roll[left]) - 5.0 ** 2 / 12.0) < 0.1
