@@ -263,6 +263,9 @@ class RotationAxis:
     std_rad: float               # 1-sigma of the axis direction (at least GYRO_FRAME_MIN_STD_RAD)
     bias_removed: bool
     bias_source: str             # "at rest", "regression on the yaw rate" or "none"
+    #: the part of std_rad measured from the turn (the rest, up to GYRO_FRAME_MIN_STD_RAD, is the gyro's assumed
+    #: axis alignment: the turn cannot measure it)
+    measured_std_rad: float = 0.0
 
 
 def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
@@ -285,9 +288,11 @@ def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
     r_ok = rate[ok]
     spread = float(np.std(r_ok) / max(abs(float(np.mean(r_ok))), 1e-12))
     how = "none"
+    bias_var = 0.0      # the removed bias's variance per axis
     if rest.sum() >= GYRO_FRAME_MIN_SAMPLES:
         # standing (or driving straight): the gyro reads its bias, measured directly
         bias, how = w[rest].mean(axis=0), "at rest"
+        bias_var = float(np.mean(np.var(w[rest], axis=0))) / int(rest.sum())
     elif spread >= GYRO_BIAS_MIN_RATE_SPREAD:
         # w = rate * axis + b_perp (rate = w . axis includes the bias along the axis): slope and intercept per axis.
         # Body roll tilts the axis the other way in a left turn than in a right one, which this model does not
@@ -298,6 +303,8 @@ def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
             new = coef[0] / np.linalg.norm(coef[0])
             axis = new if new @ hint >= 0 else -new
             bias = coef[1]
+        res = w[ok] - X @ coef
+        bias_var = float(np.mean(np.mean(res ** 2, axis=0)) * np.linalg.inv(X.T @ X)[1, 1])
         how = "regression on the yaw rate"
     if how != "none":
         for _ in range(2):
@@ -308,8 +315,29 @@ def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
     tilt = np.radians(tilt_deg_about(axes, axis))          # roll/pitch rates (bumps) about the turn axis
     n_eff = max(turning.sum() / block_se(tilt)[1], 1.0)
     std = float(np.sqrt(np.mean(tilt ** 2)) / math.sqrt(n_eff))
+    if how != "none":
+        std = _axis_std(axes, axis, turning, rate[turning], bias_var)
     return RotationAxis(down=axis, turning=turning, bias_rad_s=bias, std_rad=max(std, GYRO_FRAME_MIN_STD_RAD),
-                        bias_removed=how != "none", bias_source=how)
+                        bias_removed=how != "none", bias_source=how, measured_std_rad=std)
+
+
+def _axis_std(axes: np.ndarray, axis: np.ndarray, turning: np.ndarray, rate: np.ndarray, bias_var: float) -> float:
+    """1-sigma (rad, per horizontal axis) of the rotation axis ``sum(w s) / sum(|rate|)`` (``axes``: the turning
+    samples' bias-free rates w s, s the sign of their ``rate``): the gyro's own noise across the axis, from the differences of
+    consecutive samples (a vehicle's roll and pitch are smooth at the sample rate), n sigma^2 / sum(|rate|)^2, and
+    the removed bias's error ``bias_var``, which moves it by db sum(s) / sum(|rate|). The roll of circles both ways
+    tilts the samples' axes both ways; it moves the fitted centre only as far as the fit weighs the samples unlike
+    the gyro's rate (``vehicle.measured_terms``), not as noise. No bias removed: the samples' spread (the caller)."""
+    across = axes - np.outer(axes @ axis, axis)
+    idx = np.flatnonzero(turning)
+    nxt = np.flatnonzero(np.diff(idx) == 1)
+    rate_sum = float(np.abs(rate).sum())
+    if nxt.size < 2 or rate_sum <= 0:
+        return float("inf")
+    d = across[nxt + 1] - across[nxt]
+    var_sample = float(np.sum(np.mean(d ** 2, axis=0))) / 2.0 / 2.0     # per sample, per horizontal axis
+    signs = float(np.sum(np.sign(rate)))
+    return float(math.sqrt(len(axes) * var_sample + bias_var * signs ** 2) / rate_sum)
 
 
 def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
@@ -340,7 +368,8 @@ def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
     info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
                 accelerometer_frame_offset_deg=moved, gyro_bias_removed_rad_s=found.bias_rad_s.tolist(),
                 gyro_bias_estimated=found.bias_removed,
-                level_frame_std_deg=math.degrees(found.std_rad))
+                level_frame_std_deg=math.degrees(found.std_rad),
+                level_frame_measured_std_deg=math.degrees(found.measured_std_rad))
     info.pop("level_frame_note", None)
     sigma = grav.sigma_rad if grav.mode == "mean level frame" else max(grav.sigma_rad, math.radians(0.5))
     bias_txt = (f", gyro bias {1e3 * np.linalg.norm(found.bias_rad_s):.1f} mrad/s across it removed "

@@ -97,67 +97,129 @@ def _centre_and_var(xy: np.ndarray, radius: float | None = None) -> tuple[np.nda
     return c, float(cov[0, 0] + cov[1, 1]) / 2.0
 
 
-def _turning_tilt(w: np.ndarray | None, frame: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each sample's tilt about the level frame (rad, x and y) from the gyro: the rotation axis w / rate of the
-    samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S (body roll in the turn tilts it as it tilts the field),
-    and which samples those are; no gyro: zeros, every sample."""
-    n = 0 if w is None else len(w)
+def _turning(w: np.ndarray | None, frame: np.ndarray, bias: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The samples turning faster than GYRO_FRAME_MIN_RATE_RAD_S about the level frame's vertical (standing and
+    straight samples pile up at one heading; every sample without a usable gyro), and the bias-free rates in the
+    level frame (None without a gyro)."""
     if w is None or not np.isfinite(w).all():
-        return np.zeros((n, 2)), np.ones(n, dtype=bool)
-    w = w - bias
-    rate = w @ frame[2]
-    turning = np.abs(rate) > GYRO_FRAME_MIN_RATE_RAD_S
-    tilt = (w @ frame[:2].T) / np.where(turning, rate, 1.0)[:, None]
-    return np.where(turning[:, None], tilt, 0.0), turning
+        return np.ones(n, dtype=bool), None
+    wl = (w - bias) @ frame.T
+    return np.abs(wl[:, 2]) > GYRO_FRAME_MIN_RATE_RAD_S, wl
 
 
-def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float,
-                    shape: np.ndarray) -> dict[str, Any] | None:
-    """The spread of the horizontal centre fitted to each full circle of the turn apart (raw units, level frame),
-    each from its turning samples less ``z_raw`` times their mean tilt (``_turning_tilt``: a circle's body roll moves its centre, and circles both
-    ways average it out of the fit), less the noise's share; with fewer than two full circles the same of each half circle, the whole turn's
-    ellipse (``shape``: the level-frame horizontal W block) fixing its shape and radius; None with fewer than two. ``cov``:
-    s^2 (1 + 1/k) (module docstring)."""
+def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, float]:
+    """A piece's mean tilt about the level frame (rad, x and y) from the gyro, weighted as the frame's own axis is
+    (``estimators.gravity.rotation_axis``): the rates across the vertical summed with the turn's sign over the yaw
+    turned, ``sum(w_h s) / sum(|w_z|)``. Roll and pitch rates add only the piece's net change of roll over the
+    angle it turned; the mean of w_h / w_z sample by sample, tried before, divides them by the low yaw rate of the
+    ramp into a circle (0.2-0.3 uT left on those circles of a simulated drive). The readings' own plane, tried
+    too, reads a change of the vertical field over the piece as tilt (the car recording's half circles: 35 % of H).
+    Also its variance per axis from the gyro's noise (consecutive samples' differences: roll and pitch are smooth
+    at the sample rate), n sigma^2 / sum(|w_z|)^2. No gyro: zeros."""
+    if wl is None:
+        return np.zeros(2), 0.0
+    r = wl[sel, 2]
+    total = max(float(np.abs(r).sum()), 1e-300)
+    idx = np.flatnonzero(sel)
+    nxt = idx[:-1][np.diff(idx) == 1]
+    var = float(np.mean((wl[nxt + 1, :2] - wl[nxt, :2]) ** 2)) / 2.0 if nxt.size else 0.0
+    return (wl[sel, :2] * np.sign(r)[:, None]).sum(axis=0) / total, len(r) * var / total ** 2
+
+
+#: the centres' spread counts as the car's field changing only when the noise alone gives a larger one this rarely
+#: (a one-sided chi-square test of the spread against the pieces' own noise): the spread less the noise, clipped at
+#: zero, is otherwise the noise's own upper half (a simulated drive without a change: as large as the fit's own
+#: covariance, counted twice)
+BETWEEN_CIRCLES_LEVEL = 0.05
+
+
+def _chi2_upper(dof: int, z: float = 1.6449) -> float:
+    """The chi-square quantile with ``dof`` degrees of freedom that ``BETWEEN_CIRCLES_LEVEL`` (z: its normal quantile)
+    leaves above it, by Wilson and Hilferty's cube-root approximation (within 1 % from 2 degrees of freedom)."""
+    a = 2.0 / (9.0 * dof)
+    return float(dof * (1.0 - a + z * math.sqrt(a)) ** 3)
+
+
+def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndarray):
+    """The turn's pieces for ``between_circles``: (level-frame readings of the finite rows, those rows, the
+    period, one mask a piece over those readings, each piece's centre move by its tilt over ``z_raw`` (``w_z A^-1``
+    times ``_piece_tilt``) with its variance per axis over ``z_raw^2``). Full circles of turning samples; with fewer than two, half circles; empty lists with
+    fewer than two of those."""
     frame = grav.frame
     u = turn.mag @ frame.T
     ok = np.isfinite(u).all(axis=1)
     u = u[ok]
     gyro = turn.recording.gyro_rad_s
-    w = None if gyro is None else gyro[ok]
     bias = np.asarray(grav.info.get("gyro_bias_removed_rad_s", np.zeros(3)), dtype=np.float64)
-    tilt, turning = _turning_tilt(w, frame, bias)
-    if w is None:
-        tilt, turning = np.zeros((len(u), 2)), np.ones(len(u), dtype=bool)
+    turning, wl = _turning(None if gyro is None else gyro[ok], frame, bias, len(u))
+    to_shift = float(Wn[2, 2]) * np.linalg.inv(Wn[:2, :2])   # times z_raw: the centre's move per rad of tilt
     h = np.unwrap(np.arctan2(u[:, 1] - centre_h[1], u[:, 0] - centre_h[0]))
-    centres: list[np.ndarray] = []
-    noise: list[float] = []
+    masks: list[np.ndarray] = []
     period = 2.0 * math.pi
     for period in (2.0 * math.pi, math.pi):   # full circles; with fewer than two, half circles of known shape
         lap = _laps(h, period)
-        centres.clear()
-        noise.clear()
+        masks = []
         for k in range(int(lap.max()) + 1):
             sel = (lap == k) & turning
-            span = float(np.ptp(h[sel])) if sel.any() else 0.0
-            if sel.sum() < MIN_CIRCLE_SAMPLES or span < period * 0.95:
-                continue
-            if period > 4.0:
-                c, var = _centre_and_var(u[sel, :2])
-            else:   # the whole turn's ellipse (shape and radius) for the half's centre
-                vv = (u[sel, :2] - centre_h) @ shape.T
-                d, var_n = _centre_and_var(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
-                inv = np.linalg.inv(shape)
-                c, var = centre_h + inv @ d, var_n * float(np.trace(inv @ inv.T)) / 2.0
-            centres.append(c - z_raw * tilt[sel].mean(axis=0))
-            noise.append(var)
-        if len(centres) >= 2:
+            if sel.sum() >= MIN_CIRCLE_SAMPLES and float(np.ptp(h[sel])) >= period * 0.95:
+                masks.append(sel)
+        if len(masks) >= 2:
             break
-    if len(centres) < 2:
+    masks = masks if len(masks) >= 2 else []
+    tilts = [_piece_tilt(wl, m) for m in masks]
+    scale = float(np.sum(to_shift ** 2)) / 2.0
+    return u, ok, period, masks, [(to_shift @ t, v * scale) for t, v in tilts]
+
+
+def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float, Wn: np.ndarray) -> np.ndarray:
+    """Each reading's horizontal move (raw units, level frame) by the tilt of the piece of the turn it is in
+    (``between_circles``), zero outside the pieces: circles both ways roll the car both ways, which the fit averages
+    out but a residual-based covariance would count as noise."""
+    u, ok, _, masks, moves = _pieces(turn, grav, centre_h, Wn)
+    moved = np.zeros((len(u), 2))
+    for sel, (m, _) in zip(masks, moves):
+        moved[sel] = z_raw * m
+    out = np.zeros((len(ok), 2))
+    out[ok] = moved
+    return out
+
+
+def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float,
+                    Wn: np.ndarray) -> dict[str, Any] | None:
+    """The spread of the horizontal centre fitted to each full circle of the turn apart (raw units, level frame), less
+    the noise's share; with fewer than two full circles the same of each half circle, the whole turn's ellipse (the
+    horizontal block ``A`` of the level-frame ``Wn``) fixing its shape and radius; None with fewer than two. ``cov``:
+    s^2 (1 + 1/k) (module docstring).
+
+    Each piece's centre is taken less what the piece's own tilt ``phi`` (``_piece_tilt``) moved it by: a circle's
+    body roll, which circles both ways average out of the fit and which is no change of the car's field. The
+    calibrated field of a piece tilted by ``phi`` has its centre at ``sin(I) n``, so the raw centre moves by
+    ``sin(I) A^-1 phi = z_raw w_z A^-1 phi`` (``A``, ``w_z``: the level-frame W's horizontal block and vertical
+    scale, ``z_raw = sin(I) / w_z``)."""
+    u, _, period, masks, moves = _pieces(turn, grav, centre_h, Wn)
+    if not masks:
         return None
-    C = np.cov(np.array(centres).T, ddof=1) - np.eye(2) * float(np.mean(noise))
+    shape = Wn[:2, :2]
+    inv = np.linalg.inv(shape)
+    centres: list[np.ndarray] = []
+    noise: list[float] = []
+    for sel, (move, move_var) in zip(masks, moves):
+        if period > 4.0:
+            c, var = _centre_and_var(u[sel, :2])
+        else:   # the whole turn's ellipse (shape and radius) for the half's centre
+            vv = (u[sel, :2] - centre_h) @ shape.T
+            d, var_n = _centre_and_var(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
+            c, var = centre_h + inv @ d, var_n * float(np.trace(inv @ inv.T)) / 2.0
+        centres.append(c - z_raw * move)
+        noise.append(var + z_raw ** 2 * move_var)
+    k = len(centres)
+    C = np.cov(np.array(centres).T, ddof=1)
+    if float(np.trace(C)) * (k - 1) < _chi2_upper(2 * (k - 1)) * float(np.mean(noise)):
+        C = np.zeros((2, 2))     # no more spread than the noise gives (BETWEEN_CIRCLES_LEVEL): no change seen
+    else:
+        C = C - np.eye(2) * float(np.mean(noise))
     w, V = np.linalg.eigh(C)
     w = np.clip(w, 0.0, None)
-    k = len(centres)
     cov = (V * w) @ V.T * (1.0 + 1.0 / k)
     radius = float(np.median(np.linalg.norm(u[:, :2] - centre_h, axis=1)))
     return {"circles": k, "pieces": "full circles" if period > 4.0 else "half circles (one circle or less)",
@@ -165,4 +227,4 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
             "spread_rel_h": float(math.sqrt(w.sum()) / max(radius, 1e-300))}
 
 
-__all__ = ["MIN_TILT_SAMPLES", "MIN_CIRCLE_SAMPLES", "unaveraged_tilt", "between_circles"]
+__all__ = ["MIN_TILT_SAMPLES", "MIN_CIRCLE_SAMPLES", "unaveraged_tilt", "tilt_shifts", "between_circles"]

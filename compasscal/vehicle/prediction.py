@@ -48,6 +48,8 @@ MEASURE = {
     "gain": "a bench rotation (--bench, tilt-aware) measures the z scale instead of the datasheet's gain",
     "heading": "take the heading from a GNSS dual-antenna receiver or a surveyed line and state its 1-sigma "
                "(--heading-std)",
+    "gyro_axis": "turn the mounted sensor about several axes (a full rotation, --reference): the field's rotation "
+                 "seen by the magnetometer against the gyro's measures their alignment",
     "tilt": "set the vehicle on a surveyed level surface and compare the accelerometer's roll and pitch with 0",
 }
 

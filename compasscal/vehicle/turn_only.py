@@ -18,7 +18,7 @@ from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
 from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
 from .prediction import MEASURE, site_term_text, site_terms, term
-from .measured_terms import between_circles, unaveraged_tilt
+from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
 from .whitening import whitened_residual, whitening
 
@@ -139,11 +139,19 @@ class _TurnModel:
             return p, cov_p, chi2, rms
         return p, None, float("nan"), rms
 
-    def closed_form_covariance(self, p, incl, f_ut, frame, rms) -> tuple[np.ndarray, float]:
-        """Covariance of the closed form: (c_h, A, mean u_z) -> p, inflated for correlated residuals."""
+    def closed_form_covariance(self, p, incl, f_ut, frame, rms, shifts=None) -> tuple[np.ndarray, float]:
+        """Covariance of the closed form: (c_h, A, mean u_z) -> p, inflated for correlated residuals. ``shifts``:
+        each reading's horizontal move by the tilt of its piece of the turn (``measured_terms.tilt_shifts``), taken
+        out of the residuals first: circles both ways roll the car both ways, which moves each circle's centre and
+        leaves a residual the fit averages out (its imbalance is the level frame's term), not noise."""
         u = self.mag @ frame.T
         c_h, A, cov_e, _ = ellipse_fit_2d(u[:, :2])
         resid = np.linalg.norm((u[:, :2] - c_h) @ A, axis=1) - 1.0
+        if shifts is not None:
+            kept = np.linalg.norm((u[:, :2] - shifts - c_h) @ A, axis=1) - 1.0
+            if np.mean(kept ** 2) < np.mean(resid ** 2):    # only where the pieces' tilts explain some residual
+                cov_e = cov_e * float(np.mean(kept ** 2) / max(np.mean(resid ** 2), 1e-300))
+                resid = kept
         _, inflate = block_se(resid)
         se_z, _ = block_se(u[:, 2])
         ci, si = math.cos(math.radians(incl)), math.sin(math.radians(incl))
@@ -230,11 +238,13 @@ def _inputs(turn, site, gain, gravity, level_frame=None):
     return field_, F_uT, cov_turn, grav, warnings
 
 
-def _fit(model: _TurnModel, grav: TurnGravity, incl: float, F_uT: float):
+def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT: float):
     """Step 2: the fit and its covariance from the data alone (joint refinement, or the closed form's)."""
     p, cov_p, chi2, rms = model.solve(incl, 1.0, F_uT, grav.frame)
     if cov_p is None:
-        cov_p, chi2 = model.closed_form_covariance(p, incl, F_uT, grav.frame, rms)
+        Wn = model.build(p, 1.0, F_uT)
+        shifts = tilt_shifts(turn, grav, p[:2], math.sin(math.radians(incl)) / Wn[2, 2], Wn)
+        cov_p, chi2 = model.closed_form_covariance(p, incl, F_uT, grav.frame, rms, shifts)
     output = model.output_function(F_uT, grav.frame)
     Jp = numeric_jacobian(output, p, np.maximum(np.sqrt(np.clip(np.diag(cov_p), 0, None)), 1e-12))
     return p, Jp @ cov_p @ Jp.T, chi2, rms, output(p)
@@ -257,6 +267,12 @@ _TERM_TEXT = {
     "vehicle_tilt_y": "the vehicle's tilt about the level frame (y) that does not average out over the turn: the "
                       "standard error of the quasi-static samples' tilt, its heading-following and yaw-rate parts "
                       "apart ({deg:.2f} deg)",
+    "gyro_axis_x": "the gyro's axes against the magnetometer's about the level frame's x axis (a MEMS gyro's "
+                   "axis alignment and scale factors; the turn measures the axis, not its alignment): assumed "
+                   "{deg:.2f} deg beyond what the turn measured",
+    "gyro_axis_y": "the gyro's axes against the magnetometer's about the level frame's y axis (a MEMS gyro's "
+                   "axis alignment and scale factors; the turn measures the axis, not its alignment): assumed "
+                   "{deg:.2f} deg beyond what the turn measured",
     "between_circles": "the horizontal centre changing from one circle to the next (the vehicle's own field "
                        "changing, over {k} {pieces}: {pct:.1f} % of the horizontal field)",
 }
@@ -274,7 +290,7 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
         name = f"vehicle_tilt_{axis}"
         out[name] = term(z_raw * sd[k] * grav.frame[k], "measured", float(sd[k]), "rad",
                          _TERM_TEXT[name].format(deg=math.degrees(sd[k])))
-    bc = between_circles(turn, grav, p[:2], z_raw, Wn[:2, :2])
+    bc = between_circles(turn, grav, p[:2], z_raw, Wn)
     if bc is not None:
         w, V = np.linalg.eigh(bc["cov"])
         for j in range(2):
@@ -297,8 +313,14 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
     from_user = site_terms(site, incl)
     sys_terms.update(from_user)
     if not per_sample:
-        sys_terms["level_frame_x"] = grav.frame_std_rad
-        sys_terms["level_frame_y"] = grav.frame_std_rad
+        sys_terms["level_frame_x"] = sys_terms["level_frame_y"] = grav.frame_std_rad
+        measured = grav.info.get("level_frame_measured_std_deg")
+        if measured is not None and math.radians(measured) < grav.frame_std_rad:
+            # the gyro's axis: what the turn measures of it is the level frame's term; its floor (a MEMS gyro's
+            # axis alignment, GYRO_FRAME_MIN_STD_RAD) is an input the turn cannot check: assumed, the same total
+            rest = math.sqrt(grav.frame_std_rad ** 2 - math.radians(measured) ** 2)
+            sys_terms["level_frame_x"] = sys_terms["level_frame_y"] = math.radians(measured)
+            sys_terms["gyro_axis_x"] = sys_terms["gyro_axis_y"] = rest
     contributions = model.systematic_contributions(sys_terms, incl, F_uT, grav.frame)
     terms: dict[str, dict[str, Any]] = {}
     for name, d in contributions.items():
@@ -310,7 +332,7 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
         else:
             text = _TERM_TEXT[name].format(model=field_["model"], sd=sd, sd_nt=1000.0 * sd, pct=100.0 * sd,
                                            deg=math.degrees(sd))
-            how = MEASURE.get(name, None)
+            how = MEASURE.get(name.removesuffix("_x").removesuffix("_y"), None)
             unit = {"inclination": "deg", "field_strength": "uT", z_name: "relative"}.get(name, "rad")
         kind = "measured" if name.startswith("level_frame") else "assumed"
         terms[name] = term(d, kind, sd, unit, text, how)
@@ -417,7 +439,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     to_ut = unit_to_ut(units)
     model = _TurnModel(turn.mag, grav, gain, to_ut)
     incl = field_["inclination_deg"]
-    p, cov12, chi2, rms, base = _fit(model, grav, incl, F_uT)
+    p, cov12, chi2, rms, base = _fit(turn, model, grav, incl, F_uT)
     Wn = model.build(p, 1.0, F_uT)
     # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
     hs = np.sort(1.0 / np.linalg.eigvalsh(Wn[:2, :2]))

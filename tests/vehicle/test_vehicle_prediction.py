@@ -74,11 +74,18 @@ def test_turn_only_assumed_terms_are_the_stated_formula(which, request):
     assert r.quality["gravity_mode"] == "mean level frame"
     pred = vehicle_prediction(r)
     kinds = {k: t["kind"] for k, t in r.terms.items()}
-    assert {k for k, v in kinds.items() if v == "assumed"} == {"inclination", "z_scale", "field_strength", "site",
-                                                                "date"}
     # the tilt that does not average out is its own term only with the accelerometer's frame: the gyro's rotation
-    # axis holds it (vehicle.measured_terms); both fixtures turn at least two full circles
+    # axis holds it (vehicle.measured_terms); both fixtures turn at least two full circles. The gyro axis's floor
+    # beyond what the turn measured (a MEMS gyro's axis alignment) is assumed
     gyro = r.quality["gravity_info"].get("level_frame_source") == "gyro rotation axis"
+    assert {k for k, v in kinds.items() if v == "assumed"} == {"inclination", "z_scale", "field_strength", "site",
+                                                                "date"} | ({"gyro_axis_x", "gyro_axis_y"} if gyro
+                                                                           else set())
+    if gyro:
+        info = r.quality["gravity_info"]
+        split = math.hypot(r.terms["gyro_axis_x"]["size"], r.terms["level_frame_x"]["size"])
+        assert split == pytest.approx(math.radians(info["level_frame_std_deg"]), rel=1e-9)
+        assert r.terms["level_frame_x"]["size"] == pytest.approx(math.radians(info["level_frame_measured_std_deg"]))
     assert {k for k, v in kinds.items() if v == "measured"} == (
         {"level_frame_x", "level_frame_y", "between_circles_1", "between_circles_2"}
         | (set() if gyro else {"vehicle_tilt_x", "vehicle_tilt_y"}))
