@@ -151,7 +151,13 @@ def main(argv=None) -> int:
              f"before it (t < {t[i_start]:.1f} s, span {turn(ev_before):.0f} deg) and the circles after it "
              f"(t >= {t[i_split]:.1f} s, span {turn(ev_after):.0f} deg)")
     cals: dict[str, Calibration | str] = {}
-    level_pitch, level_roll, n_static = static_level(rec)
+    # the fits' level frame from the fitting part only (as bench_real's car peer): the whole log's quasi-static
+    # samples are mostly the held-out standing part before the circles. The heading is scored with the whole log's
+    # (as bench_real scores it): a tilt source for the evaluation, not part of any fit
+    level_pitch, level_roll, n_fit_static = static_level(rec_cal)
+    if n_fit_static == 0:
+        raise SystemExit("the calibration window holds no quasi-static sample for a level frame")
+    score_pitch, score_roll, n_static = static_level(rec)
     cal_local, info = horizontal_calibration(rec_cal, H_g, Z_g, level_pitch, level_roll)
     cals["horizontal ellipse fit (benchmark-local)"] = cal_local
     # the PRODUCT: compasscal vehicle --method turn-only (no bench: paper and tilt-aware need step 1, a bench
@@ -207,7 +213,7 @@ def main(argv=None) -> int:
                 cals[f"pipeline {model}"] = f"{type(exc).__name__}: {exc}"
 
     # ---- heading on every sample (per-sample formulas; the calibration window is then excluded), three tilt sources
-    mean_pitch, mean_roll = level_pitch, level_roll
+    mean_pitch, mean_roll = score_pitch, score_roll
     # the gyro reference is integrated over the whole log (it does not depend on the calibration) and cut per segment
     gyro_ref = gyro_heading(rec.gyro_rad_s, euler_vn[:, 1], euler_vn[:, 2], t)
     segments = {"circles": ev_after, "straight": ev_before}
@@ -277,7 +283,8 @@ def main(argv=None) -> int:
                  "magnetometer-aided; the gyro is not.")
     lines.append("- Tilt sources: the accelerometer per sample (what `compasscal heading` does), the mean level frame of "
                  f"the recording (constant pitch/roll from the mean specific force of its {n_static} quasi-static samples: "
-                 "the car on flat ground), the VN-100's own pitch/roll (quaternion).")
+                 "the car on flat ground; a tilt source for scoring, as bench_real's). The fits' own static level frame "
+                 f"is that of the calibration window's {n_fit_static} quasi-static samples (the fitting part only), the VN-100's own pitch/roll (quaternion).")
     lines.append(f"- Local fit: static level frame pitch {info['mean_pitch_deg']:+.2f}, roll {info['mean_roll_deg']:+.2f} deg; "
                  f"horizontal centre ({info['centre_level'][0]:+.4f}, {info['centre_level'][1]:+.4f}) gauss, "
                  f"radii {info['radii'][0]:.4f} / {info['radii'][1]:.4f} gauss (flattening "
