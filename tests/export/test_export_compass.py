@@ -124,7 +124,7 @@ def test_identity_of_an_undone_log_keeps_the_onboard_calibration(tmp_path):
     cal = logged("ardupilot", 1, DEV_A, onboard=ONBOARD, units="mgauss", matrix=np.eye(3), offset=(0, 0, 0),
                  strength=500.0)
     cal = replace(cal, model="identity")
-    with pytest.warns(UserWarning, match="onboard parameters of this compass are written back unchanged"):
+    with pytest.warns(UserWarning, match="onboard parameters of this compass are written back"):
         export_calibration(cal, "ardupilot", tmp_path / "i.param")
     p = load_param_file(tmp_path / "i.param")
     for k, v in ONBOARD.items():
@@ -146,7 +146,7 @@ def test_px4_identity_keeps_the_onboard_calibration(tmp_path):
     cal = logged("px4", 0, DEV_B, slot=0, onboard=onboard, units="gauss", matrix=np.eye(3), offset=(0, 0, 0),
                  strength=0.5)
     cal = replace(cal, model="identity")
-    with pytest.warns(UserWarning, match="written back unchanged"):
+    with pytest.warns(UserWarning, match="written back .not zeros.: the correction the vehicle applies"):
         export_calibration(cal, "px4", tmp_path / "i.params")
     p = load_qgc_params(tmp_path / "i.params")
     for k, v in onboard.items():
@@ -164,9 +164,20 @@ def test_px4_writes_the_measured_lag_as_ekf2_mag_delay(tmp_path):
 
 
 def test_ardupilot_states_what_the_unexported_lag_costs(tmp_path):
+    """No parameter takes the lag, and the EKF fuses the compass as 60 ms late (EKF3, assumed for a recording
+    that names no firmware): 12.5 ms late leaves 47.5 ms, whose cost is the lag's 0.80 deg x 47.5 / 12.5."""
     cal = make_cal(quality={"mag_lag_s": -0.0125, "lag_heading_error_deg": 0.8})
     text, _ = export_text(cal, "ardupilot")
-    assert "12.5 ms late" in text and "costs up to 0.80 deg of heading" in text
+    assert "12.5 ms late" in text and "EKF3's fixed magDelay_ms, assumed" in text
+    assert "paired with the attitude 47.5 ms before its own, which costs 3.04 deg" in text
+    assert "(the lag itself: 0.80 deg)" in text
+    # a flight of an ArduPilot log was fitted at its EKF's delay: its cost is already that of the lag beyond it
+    flight = make_cal(quality={"mag_lag_s": -0.0712, "lag_heading_error_deg": 0.4},
+                      metadata={"flight": {"format": "dataflash", "instance": 0},
+                                "provenance": {"source_format": "dataflash", "autopilot": "ardupilot", "instance": 0}})
+    text, _ = export_text(flight, "ardupilot")
+    assert "71.2 ms late against the logged attitude" in text and "the lag beyond it costs up to 0.40 deg" in text
+    assert "assumed" not in text.split("71.2 ms late")[1].split("\n")[0]
 
 
 def test_flight_fit_names_its_field_source(tmp_path):
