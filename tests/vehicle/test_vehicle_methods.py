@@ -168,7 +168,9 @@ def test_turn_only_isotropic_sensor_z_to_the_noise_level_and_the_assumed_terms_b
     k = _normal_quantile_bound(3 * len(seeds))   # 3.26 for 9 values at 1 % family-wise
     z = []
     for seed in seeds:
-        s = simulate_vehicle(seed=seed, distortion=np.diag([490.0, 490.0, 490.0]))
+        # level turn: on simulate_vehicle's sloped one (a plane since its slope sign was fixed) the joint fit's
+        # inclination lever is 1.4 % off the level closed form's R_h sec^2(I) (seed 4)
+        s = simulate_vehicle(seed=seed, distortion=np.diag([490.0, 490.0, 490.0]), tilt_deg=0.0)
         r2 = methods.turn_only(prepared(s)["turn"], SITE)
         assert r2.units == "counts" and r2.field_strength == pytest.approx(490.0, rel=0.01)
         assumed = sum(np.outer(t["delta"][:3], t["delta"][:3]) for t in r2.terms.values())
