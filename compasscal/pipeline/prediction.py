@@ -110,14 +110,30 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     if vector:
         u = directions(mag, offset, matrix)
         X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1)
-    size = 1 << int(math.ceil(math.log2(3 * n)))
-    k = np.arange(-(n - 1), n)
-    kernel = np.fft.rfft(np.exp(np.abs(k) * math.log(min(rho, 1.0 - 1e-12))), size)
-    Z = np.fft.irfft(np.fft.rfft(X, size, axis=0) * kernel[:, None], size, axis=0)[n - 1:2 * n - 1]
+    r = min(rho, 1.0 - 1e-12)
+    Z = _ar1_causal(X, r) + _ar1_causal(X[::-1], r)[::-1] - X     # S X: both one-sided sums, the diagonal once
     M = np.zeros((12, 12))
     for j in range(0, X.shape[1], 12):   # per axis of u (vector): sum_k X_k' S X_k
         M += X[:, j:j + 12].T @ Z[:, j:j + 12]
     return (M + M.T) / 2, J.T @ J
+
+
+def _ar1_causal(X: np.ndarray, rho: float) -> np.ndarray:
+    """f_i = sum_{j <= i} rho^(i - j) X_j down the rows, exactly, in O(n): per block of B rows the scaled cumulative
+    sum rho^l cumsum(rho^-l X) (B such that rho^-B stays below 1e250), the previous block's last row carried in.
+    (An FFT over every lag cost 2.3 s and 0.4 GB at 1e5 rows; scipy.signal's lfilter costs 1.6 s to import.)"""
+    n = X.shape[0]
+    size = n if rho >= 1.0 else max(1, min(n, int(250.0 / -math.log10(rho))))
+    lags = np.arange(size, dtype=np.float64)
+    up, down = rho ** lags, rho ** -lags
+    out = np.empty_like(X, dtype=np.float64)
+    carry = np.zeros(X.shape[1])
+    for s in range(0, n, size):
+        m = min(size, n - s)
+        f = up[:m, None] * np.cumsum(X[s:s + m] * down[:m, None], axis=0) + (rho * up[:m])[:, None] * carry
+        out[s:s + m] = f
+        carry = f[-1]
+    return out
 
 
 def directions(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
