@@ -93,6 +93,9 @@ def _apply_text(prefix: str, signal: tuple[int, str] | None, coefficients: list[
                    f"#define {prefix.upper()}_INTERFERENCE_SIGNAL {signal[0]}  /* 1 current A, 2 throttle 0-1: "
                    f"{prefix}_apply takes it */\n")
     return f"""{defines}
+#ifdef __FAST_MATH__   /* -ffast-math / -Ofast let the compiler assume every value finite: the rule below goes */
+#warning "compasscal: compile this header without -ffast-math: its not-finite reading rule needs IEEE isfinite"
+#endif
 {head}
 {{
     double d[3], w[3];

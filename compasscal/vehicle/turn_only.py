@@ -367,6 +367,13 @@ def _plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     return ratio, R_raw
 
 
+#: the horizontal ellipse's rms residual, as a fraction of its radius, above which the turn is refused: a level
+#: turn leaves its noise plus the tilt's leak of the vertical field (simulated drives of bench_vehicle: 3.3-3.7 %,
+#: 5-deg lot slope and body roll included); a sensor tumbled through every orientation leaves ~27 % and was accepted
+#: at a predicted 2.5 deg (tests/cli/test_every_command_every_format.py). Set on those, not on the car recording.
+TURN_MAX_RESIDUAL = 0.15
+
+
 def _report(site, field_, cov_turn, grav, n, hs, ratio, rms, R_raw, to_ut, units, gain, iso_rel, incl, Wn, chi2,
             o, std, contributions) -> tuple[list[str], list[str]]:
     """Step 5: the steps and assumptions the user reads."""
@@ -440,6 +447,12 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     model = _TurnModel(turn.mag, grav, gain, to_ut)
     incl = field_["inclination_deg"]
     p, cov12, chi2, rms, base = _fit(turn, model, grav, incl, F_uT)
+    if rms > TURN_MAX_RESIDUAL:
+        raise FitRefused(f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
+                         f"{100 * rms:.1f} % of its radius, above {100 * TURN_MAX_RESIDUAL:.0f} %): not a level turn "
+                         "(the sensor tilted or tumbled, or the field changed during the turn); for a recording turned "
+                         "through many orientations use `compasscal calibrate`, else record the turn again on level "
+                         "ground away from steel")
     Wn = model.build(p, 1.0, F_uT)
     # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
     hs = np.sort(1.0 / np.linalg.eigvalsh(Wn[:2, :2]))
