@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 from ..data.calibration import Calibration
-from ..core.firmware import ardupilot_text
+from ..core.firmware import ARDUPILOT_EKF_MAG_DELAY_MS, ardupilot_text
 from .compass import compass_identity
 
 #: EKF2_MAG_DELAY range, ms (its @min / @max)
@@ -99,11 +99,10 @@ def lag_comment(cal: Calibration, fmt: str) -> list[str]:
     if fmt == "px4":
         return px4_lag_params(cal)[1]
     q = cal.quality
-    lag_s = _finite(q.mag_lag_s)
-    lag_s = _finite(q.mag_lag_measured_s) if lag_s is None else lag_s
+    lag_s, cost = measured_lag(cal)
+    lag_s = _finite(q.mag_lag_measured_s) if lag_s is None else lag_s   # measured, not compensated: said too
     if lag_s is None:
         return []
-    cost = _finite(q.lag_heading_error_deg)
     word = "late" if lag_s < 0 else "early"
     poorly = ", poorly determined," if q.mag_lag_determined is False else ""
     head = (f"# the magnetometer was measured {1e3 * abs(lag_s):.1f}{_plus_minus(cal)} ms {word}{poorly} against "
@@ -111,8 +110,9 @@ def lag_comment(cal: Calibration, fmt: str) -> list[str]:
             "parameter for it, so it is not exported")
     if _ardupilot_flight(cal):
         # fit_flight fitted these parameters at the EKF's own delay; the cost stated is of the lag beyond it
-        return [head + ": its EKF fuses every compass reading at a fixed delay (EKF2/EKF3 60 ms, EKF1 40 ms, "
-                "from the log's parameters; see the calibration's notes), which the flight fitted these parameters "
+        d = ARDUPILOT_EKF_MAG_DELAY_MS
+        return [head + f": its EKF fuses every compass reading at a fixed delay (EKF2/EKF3 {d[3]:g} ms, EKF1 {d[1]:g} "
+                "ms, from the log's parameters; see the calibration's notes), which the flight fitted these parameters "
                 "at" + (f"; the lag beyond it costs up to {cost:.2f} deg of heading at this flight's turn rates"
                         f"{_interval_cost(cal)}" if cost is not None else "")]
     return [head + (f" (at this recording's turn rates it costs {cost:.2f} deg where a firmware pairs a reading with "

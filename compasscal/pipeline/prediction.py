@@ -74,18 +74,28 @@ def newey_west_block(n: int) -> int:
     return max(1, int(4.0 * (n / 100.0) ** (2.0 / 9.0)))
 
 
+def _unit_field(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(m - o with zero rows where not finite, unit W (m - o) (zero rows there), |W (m - o)|, finite)."""
+    c = np.asarray(mag, dtype=np.float64) - offset
+    b = c @ np.asarray(matrix, dtype=np.float64).T
+    norm = np.linalg.norm(b, axis=1)
+    ok = np.isfinite(norm) & (norm > 0)
+    u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
+    return np.where(ok[:, None], c, 0.0), u, norm, ok
+
+
+def _jacobian(c: np.ndarray, u: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    return np.concatenate([-(u @ np.asarray(matrix, dtype=np.float64)), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)],
+                          1)
+
+
 def radial_jacobian(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(d r_i / d(o, W row-major) per sample (N, 12), |W (m_i - o)|, finite): the regressors of the radial residual
     r_i = |W (m_i - o)| - F (zero rows where not finite)."""
-    c = np.asarray(mag, dtype=np.float64) - offset
-    W = np.asarray(matrix, dtype=np.float64)
-    b = c @ W.T
-    norm = np.linalg.norm(b, axis=1)
-    ok = np.isfinite(norm) & (norm > 0)
-    u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
-    c = np.where(ok[:, None], c, 0.0)
-    return np.concatenate([-(u @ W), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)], 1), norm, ok
+    c, u, norm, ok = _unit_field(mag, offset, matrix)
+    return _jacobian(c, u, matrix), norm, ok
 
 
 def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False
@@ -101,15 +111,13 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     ``vector``: the correlation is the magnetometer's own, per axis (an offset drifting from sample to sample),
     which the radial residual sees along each sample's field direction u_i: S_ij = rho^|i - j| u_i . u_j
     (``vector_lag1``), the same where the directions change slowly. None for rho <= 0 (no widening) or fewer
-    than 3 samples. The sum over every lag by FFT convolution (numpy only)."""
-    J = radial_jacobian(mag, offset, matrix)[0]
+    than 3 samples. The sum over every lag exactly, in O(n) (``_ar1_causal``)."""
+    c, u, _, _ = _unit_field(mag, offset, matrix)
+    J = _jacobian(c, u, matrix)
     n = J.shape[0]
     if not rho > 0 or n < 3:
         return None
-    X = J
-    if vector:
-        u = directions(mag, offset, matrix)
-        X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1)
+    X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1) if vector else J
     r = min(rho, 1.0 - 1e-12)
     Z = _ar1_causal(X, r) + _ar1_causal(X[::-1], r)[::-1] - X     # S X: both one-sided sums, the diagonal once
     M = np.zeros((12, 12))
@@ -138,10 +146,7 @@ def _ar1_causal(X: np.ndarray, rho: float) -> np.ndarray:
 
 def directions(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """Unit calibrated field directions W (m - o) / |W (m - o)| (zero rows where not finite)."""
-    b = (np.asarray(mag, dtype=np.float64) - offset) @ np.asarray(matrix, dtype=np.float64).T
-    norm = np.linalg.norm(b, axis=1)
-    ok = np.isfinite(norm) & (norm > 0)
-    return np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
+    return _unit_field(mag, offset, matrix)[1]
 
 
 def vector_lag1(residual: np.ndarray, u: np.ndarray) -> float:
