@@ -22,7 +22,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import median_filter
 from scipy.spatial.transform import Rotation
 
 from ..quality import figures as quality
@@ -35,7 +34,7 @@ from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heldout_scores, robust_fit, time_blocks, weighted_rms
+from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
 from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
@@ -172,8 +171,7 @@ def without_disturbed(samples: FlightSamples, b: np.ndarray | None = None
     _, Theta, _ = robust_fit(prob, "scale")
     r = prob.residual_norms(Theta)
     rate = (n - 1) / max(samples.t_s[-1] - samples.t_s[0], 1e-9)
-    running = median_filter(r, size=max(3, int(rate * DISTURBED_WINDOW_S) | 1), mode="nearest")
-    bad = running > DISTURBED_FACTOR * median(r)
+    bad = running_median_above(r, max(3, int(rate * DISTURBED_WINDOW_S) | 1), DISTURBED_FACTOR * median(r))
     if not np.any(bad) or np.mean(bad) > 0.5:
         return samples, "", None
     keep = ~bad

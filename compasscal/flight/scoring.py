@@ -141,9 +141,26 @@ def heldout_scores(prob: Problem, models: list[tuple[str, int]], w: np.ndarray, 
             for i in range(len(models))]
 
 
+def running_median_above(x: np.ndarray, size: int, threshold: float) -> np.ndarray:
+    """Whether the running median of ``x`` over an odd ``size`` of samples (centred; the ends repeat the first and
+    the last sample, as ``scipy.ndimage.median_filter(x, size, mode="nearest")`` pads them) exceeds ``threshold``:
+    the median of 2h + 1 values is above it exactly when at least h + 1 of them are, so a running count of the
+    samples above it decides, without sorting any window (and without scipy.ndimage, ~0.06 s of every flight's
+    start-up: issue 23)."""
+    if size % 2 != 1 or size < 1:
+        raise ValueError(f"the running median needs an odd window, not {size}")
+    h = size // 2
+    above = np.asarray(x) > threshold
+    if above.size == 0:
+        return above
+    padded = np.concatenate([np.repeat(above[:1], h), above, np.repeat(above[-1:], h)]).astype(np.int64)
+    count = np.concatenate([[0], np.cumsum(padded)])
+    return count[size:] - count[:-size] >= h + 1
+
+
 def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt(np.sum(w * np.sum(res ** 2, axis=1)) / np.sum(w)))
 
 
 __all__ = ["N_CELLS", "N_BLOCKS", "HUBER_K", "IRLS_ITERATIONS", "Problem", "time_blocks", "coverage_cells",
-           "coverage_weights", "robust_fit", "huber_rms", "heldout_scores", "weighted_rms"]
+           "coverage_weights", "robust_fit", "huber_rms", "heldout_scores", "running_median_above", "weighted_rms"]
