@@ -147,9 +147,10 @@ def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> 
 
 
 def _median_tilt_deg(q_wxyz: np.ndarray) -> float:
-    from scipy.spatial.transform import Rotation
-
-    down = Rotation.from_quat(q_wxyz, scalar_first=True).apply([0.0, 0.0, 1.0])[:, 2]
+    """The median angle between the body's z axis and down: R[2, 2] of each (normalised) quaternion, from the
+    quaternion directly (building two scipy Rotations of every row cost 0.08 s on a 1-hour flight, issue 23)."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64).T
+    down = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
     return float(np.degrees(np.median(np.arccos(np.clip(down, -1.0, 1.0)))))
 
 

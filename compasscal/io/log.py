@@ -223,7 +223,11 @@ def _name(source: str) -> str:
 
 
 def sorted_unique(t: np.ndarray, *arrays: np.ndarray):
-    """Rows sorted by time (stable), a repeated time stamp kept once (its first row)."""
+    """Rows sorted by time (stable), a repeated time stamp kept once (its first row). Rows already in strictly
+    increasing time (every log read so far) are returned as given, without the sort's copies (issue 23)."""
+    t = np.asarray(t)
+    if t.size and np.all(t[1:] > t[:-1]):
+        return (t,) + tuple(arrays)
     order = np.argsort(t, kind="stable")
     t = t[order]
     keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, dtype=bool)
