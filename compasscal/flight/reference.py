@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_banded
 
 from ..core.arrays import row_norms
 from .linear import Stacked, block_edges, restriction, theta_matrix
@@ -40,6 +41,11 @@ class _Sums:
 class YawProblem:
     """phi Theta - delta(t) u = b, delta piecewise linear in t, with the blocks' sums."""
 
+    #: samples per pass of ``sums`` at least (whole runs of one (block, knot) row each): the (3 m + 3, chunk)
+    #: products stay in cache between being made and being summed (issue 23: the whole flight's, 50 MB at 1 hour,
+    #: went to memory and back twice per call)
+    CHUNK = 8192
+
     def __init__(self, phi, b, u, t, structure: str, blocks: np.ndarray, n_blocks: int) -> None:
         self.phi, self.b, self.u = phi, b, u
         self.m = phi.shape[1]
@@ -58,8 +64,10 @@ class YawProblem:
         # each sample adds to row (block, knot) with weight 1 - a at its knot j0 and a at j0 + 1
         rows0 = self.blocks * self.J + self.j0
         self._segments = [self._segments_of(rows0), self._segments_of(rows0 + 1)]
+        self._chunks = [self._chunks_of(starts, phi.shape[0]) for _, starts, _ in self._segments]
         self._edges = block_edges(blocks, n_blocks)
-        self._buffer: np.ndarray | None = None
+        widest = max((hi - lo for chunks in self._chunks for lo, hi, _, _ in chunks), default=0)
+        self._buffer = np.empty((3 * self.m + 3, widest))
 
     @staticmethod
     def _segments_of(rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
@@ -70,41 +78,63 @@ class YawProblem:
         starts = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
         return order, starts, r[starts]
 
-    def _binned(self, Y: np.ndarray, knot: int) -> np.ndarray:
-        """The sums of the columns of Y (k, n) per (block, knot) row (k, K*J): at each sample's own knot
-        (``knot`` 0) or the next (1). The samples of one row are contiguous in time, so these are sums of
-        contiguous runs (np.add.reduceat; issue 23: a sparse binning product needed the (n, k) array transposed)."""
+    @classmethod
+    def _chunks_of(cls, starts: np.ndarray, n: int) -> list[tuple[int, int, int, int]]:
+        """(first sample, end, first run, end) of each pass of ``sums``: whole runs of at least CHUNK samples
+        (or what is left), so that each run is summed within one pass, as one ``np.add.reduceat`` of all samples
+        sums it (the same additions in the same order: the same sums to the bit)."""
+        bounds = np.append(starts, n)
+        out, run = [], 0
+        while run < starts.size:
+            end = int(np.searchsorted(bounds, bounds[run] + cls.CHUNK, side="left"))
+            end = min(max(end, run + 1), starts.size)
+            out.append((int(bounds[run]), int(bounds[end]), run, end))
+            run = end
+        return out
+
+    def _binned(self, w: np.ndarray, knot: int) -> np.ndarray:
+        """The sums per (block, knot) row (K*J columns) of the products below at each sample's own knot (``knot``
+        0, weight c = w (1 - a)) or the next (1, c = w a): c vec(phi u^T) in Theta's column-stacked layout (entry
+        i*m + l = c u_i phi_l), c u.y, and the beta block: c (1 - a) |u|^2 at its own knot or c a |u|^2 at the
+        next, and c a |u|^2 booked at the first knot ((1 - a) a, the off-diagonal). The samples of one row are
+        contiguous in time, so these are sums of contiguous runs (np.add.reduceat; issue 23: a sparse binning
+        product needed the (n, k) array transposed), made a few runs at a time (``_chunks_of``)."""
+        m = self.m
         order, starts, rows = self._segments[knot]
-        out = np.zeros((Y.shape[0], self.K * self.J))
-        out[:, rows] = np.add.reduceat(Y if order is None else Y[:, order], starts, axis=1)
+        k = 3 * m + 3 - knot
+        out = np.zeros((k, self.K * self.J))
+        for lo, hi, r0, r1 in self._chunks[knot]:
+            at = slice(lo, hi) if order is None else order[lo:hi]
+            a = self.a[at]
+            c = w[at] * a if knot else w[at] * (1 - a)
+            Y = self._buffer[:k, :hi - lo]
+            cu = c * self._uT[:, at]
+            phiT = self._phiT[:, at]
+            for i in range(3):
+                np.multiply(cu[i], phiT, out=Y[i * m:(i + 1) * m])
+            np.multiply(c, self.uy[at], out=Y[3 * m])
+            cuu = c * self.uu[at]
+            np.multiply(cuu, a if knot else 1 - a, out=Y[3 * m + 1])
+            if not knot:
+                np.multiply(cuu, a, out=Y[3 * m + 2])
+            out[:, rows[r0:r1]] = np.add.reduceat(Y, starts[r0:r1] - lo, axis=1)
         return out
 
     def sums(self, w: np.ndarray) -> _Sums:
         m, K, J = self.m, self.K, self.J
         G, H, _, _ = self._stacked.moments(w, self._edges)
-        # per knot weight c (w (1 - a) at j0, w a at j0 + 1): c vec(phi u^T) in Theta's column-stacked layout
-        # (entry i*m + l = c u_i phi_l), c u.y, and the beta block: c (1 - a) |u|^2 and c a |u|^2
-        binned = []
-        if self._buffer is None:                # reused by every call: a fresh 50 MB (1-hour flight) each time costs
-            self._buffer = np.empty((3 * m + 3, w.size))    # its page faults
-        for knot, c in enumerate((w * (1 - self.a), w * self.a)):
-            Y = self._buffer[:3 * m + 3 - knot]
-            cu = c * self._uT
-            for i in range(3):
-                np.multiply(cu[i], self._phiT, out=Y[i * m:(i + 1) * m])
-            np.multiply(c, self.uy, out=Y[3 * m])
-            cuu = c * self.uu
-            np.multiply(cuu, self.a if knot else 1 - self.a, out=Y[3 * m + 1])
-            if not knot:
-                np.multiply(cuu, self.a, out=Y[3 * m + 2])      # (1 - a) a, booked at the first knot
-            binned.append(self._binned(Y, knot))
+        binned = [self._binned(w, knot) for knot in (0, 1)]
         both = binned[0][:3 * m + 1] + binned[1][:3 * m + 1]
         d = binned[0][3 * m + 1] + binned[1][3 * m + 1]
         S = both[:3 * m].T.reshape(K, J, 3 * m)
         return _Sums(G, H, S, d.reshape(K, J), binned[0][3 * m + 2].reshape(K, J), -both[3 * m].reshape(K, J))
 
     def solve(self, sums: _Sums, keep: np.ndarray, sigma2: float) -> tuple[np.ndarray, np.ndarray]:
-        """(theta, beta) from the blocks in ``keep`` (bool (K,)); ``sigma2``: residual variance per axis."""
+        """(theta, beta) from the blocks in ``keep`` (bool (K,)); ``sigma2``: residual variance per axis. The
+        system [[N_tt, N_tb], [N_tb^T, N_bb]] has a tridiagonal beta block N_bb (each sample touches two
+        neighbouring knots): beta is eliminated by a banded solve and theta solved from the Schur complement,
+        instead of a dense solve of all J + p unknowns (a 1-hour flight: 375 of them, 18 solves a fit, ~0.15 s;
+        issue 23). The same solution to rounding (tests/flight/test_flight_scoring.py)."""
         G, H = sums.G[keep].sum(0), sums.H[keep].sum(0)
         S = sums.S[keep].sum(0)
         N_full = np.kron(np.eye(3), G)
@@ -112,13 +142,13 @@ class YawProblem:
         N_tb = -self.T.T @ S.T
         off = sums.off[keep].sum(0)[:self.J - 1]
         # the prior in the objective's units: sum w |r|^2 + (sigma_axis^2 / sigma_yaw^2) |beta|^2
-        N_bb = np.diag(sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2) + np.diag(off, 1) \
-            + np.diag(off, -1)
-        N = np.block([[N_tt, N_tb], [N_tb.T, N_bb]])
-        rhs = np.concatenate([self.T.T @ H.T.reshape(-1), sums.rb[keep].sum(0)])
-        x = np.linalg.solve(N, rhs)
+        banded = np.zeros((3, self.J))
+        banded[0, 1:], banded[2, :-1] = off, off
+        banded[1] = sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2
         p = self.T.shape[1]
-        return x[:p], x[p:]
+        X = solve_banded((1, 1), banded, np.column_stack([N_tb.T, sums.rb[keep].sum(0)]))  # N_bb^-1 [N_bt | r_b]
+        theta = np.linalg.solve(N_tt - N_tb @ X[:, :p], self.T.T @ H.T.reshape(-1) - N_tb @ X[:, p])
+        return theta, X[:, p] - X[:, :p] @ theta
 
     def residual(self, theta: np.ndarray, beta: np.ndarray | None, rows: slice = slice(None)) -> np.ndarray:
         """The residual of ``rows`` (all by default)."""

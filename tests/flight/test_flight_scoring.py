@@ -130,3 +130,29 @@ def test_the_units_check_on_a_long_flight_uses_a_spread_sample():
     wrong = prepare_samples(replace(log, mags={0: replace(m, field=m.field * 1000.0)}), 0)
     with pytest.raises(InputError, match="implausible field strength.*--units"):
         _check_units(wrong)
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_yaw_solve_by_elimination_is_the_dense_solve(rng, structure):
+    """``YawProblem.solve`` eliminates the tridiagonal beta block (a banded solve and the Schur complement):
+    the dense solve of the whole regularised system it stands for, with every block and with one left out."""
+    from compasscal.flight.reference import YAW_PRIOR_DEG, YawProblem
+    n, K = 4000, 10
+    t = np.sort(rng.uniform(0, 300, n))
+    phi = features(rng.normal(size=(n, 3)) * 30, rng.uniform(0, 40, n))
+    b, u = rng.normal(size=(n, 3)) * 30, rng.normal(size=(n, 3)) * 20
+    blocks = np.minimum((np.arange(n) * K) // n, K - 1)
+    yp = YawProblem(phi, b, u, t, structure, blocks, K)
+    sums = yp.sums(rng.uniform(0.5, 1.5, n))
+    for keep in (np.ones(K, dtype=bool), np.arange(K) != 3):
+        G, H, S = sums.G[keep].sum(0), sums.H[keep].sum(0), sums.S[keep].sum(0)
+        N_tt = yp.T.T @ np.kron(np.eye(3), G) @ yp.T
+        N_tb = -yp.T.T @ S.T
+        off = sums.off[keep].sum(0)[:yp.J - 1]
+        N_bb = np.diag(sums.d[keep].sum(0) + 2.0 / np.radians(YAW_PRIOR_DEG) ** 2) + np.diag(off, 1) + np.diag(off, -1)
+        x = np.linalg.solve(np.block([[N_tt, N_tb], [N_tb.T, N_bb]]),
+                            np.concatenate([yp.T.T @ H.T.reshape(-1), sums.rb[keep].sum(0)]))
+        theta, beta = yp.solve(sums, keep, 2.0)
+        p = yp.T.shape[1]
+        np.testing.assert_allclose(theta, x[:p], rtol=1e-9, atol=1e-12 * np.max(np.abs(x[:p])))
+        np.testing.assert_allclose(beta, x[p:], rtol=1e-9, atol=1e-9 * np.max(np.abs(x[p:])))
