@@ -114,6 +114,23 @@ def test_the_slerp_at_its_own_time_stamps_is_the_logged_attitude(rng):
     assert np.allclose(np.abs(np.sum(q[-1] * att.quat[-1])), 1.0, atol=1e-12)
 
 
+def test_the_slerp_at_knots_only_is_the_product_it_skips(rng):
+    """Every time a knot's own (a CSV logging the magnetometer with the attitude, at lag 0): the slerp returns the
+    stored quaternions without the product, which gives them to the bit at a fraction of 0; one time between two
+    knots takes the product for all."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import AttitudeSlerp, quaternion_product
+    t = np.cumsum(rng.uniform(0.005, 0.03, 2000))
+    att = AttitudeSlerp(t, Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (t.size, 3)), axis=0)))
+    rows = np.sort(rng.choice(t.size, 500, replace=False))
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (rows.size, 1))
+    expected = quaternion_product(att.quat[rows], identity)
+    expected[rows == t.size - 1] = att.quat[-1]
+    assert np.array_equal(att.quaternions(t[rows]), expected)
+    between = np.append(t[rows[:-1]], 0.5 * (t[0] + t[1]))
+    np.testing.assert_allclose(att.quaternions(between)[:-1], att.quat[rows[:-1]], rtol=0, atol=1e-15)
+
+
 def test_the_units_check_on_a_long_flight_uses_a_spread_sample():
     """Above UNITS_MAX_POINTS samples the units check fits an evenly spread sample of them: on a 10-minute flight
     at 100 Hz (60,000 samples) readings in nT labelled uT are still refused and readings in uT pass."""
