@@ -173,3 +173,19 @@ def test_yaw_solve_by_elimination_is_the_dense_solve(rng, structure):
         p = yp.T.shape[1]
         np.testing.assert_allclose(theta, x[:p], rtol=1e-9, atol=1e-12 * np.max(np.abs(x[:p])))
         np.testing.assert_allclose(beta, x[p:], rtol=1e-9, atol=1e-9 * np.max(np.abs(x[p:])))
+
+
+@pytest.mark.parametrize("inverse", [False, True])
+def test_rotate_is_the_cross_product_formula(rng, inverse):
+    """``geometry.slerp.rotate`` with its cross products written per component: the formula with ``np.cross``
+    it replaces, to the bit, and the rotation scipy applies."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import rotate
+    q = rng.normal(size=(5000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    v = rng.normal(size=(5000, 3)) * 50
+    w, u = q[:, :1], (-q[:, 1:] if inverse else q[:, 1:])
+    c = 2.0 * np.cross(u, v)
+    assert np.array_equal(rotate(q, v, inverse), v + w * c + np.cross(u, c))
+    R = Rotation.from_quat(q, scalar_first=True)
+    np.testing.assert_allclose(rotate(q, v, inverse), (R.inv() if inverse else R).apply(v), atol=1e-12)
