@@ -18,9 +18,10 @@ from ..core.errors import InputError
 
 
 def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton products p q of (..., 4) quaternions (w, x, y, z): the rotation q first, then p."""
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    """Hamilton products p q of (..., 4) quaternions (w, x, y, z): the rotation q first, then p. The components
+    are copied out contiguous first (the arithmetic on strided columns took twice as long; issue 23)."""
+    pw, px, py, pz = np.ascontiguousarray(np.moveaxis(p, -1, 0))
+    qw, qx, qy, qz = np.ascontiguousarray(np.moveaxis(q, -1, 0))
     return np.stack([pw * qw - px * qx - py * qy - pz * qz,
                      pw * qx + px * qw + py * qz - pz * qy,
                      pw * qy - px * qz + py * qw + pz * qx,

@@ -189,3 +189,25 @@ def test_rotate_is_the_cross_product_formula(rng, inverse):
     assert np.array_equal(rotate(q, v, inverse), v + w * c + np.cross(u, c))
     R = Rotation.from_quat(q, scalar_first=True)
     np.testing.assert_allclose(rotate(q, v, inverse), (R.inv() if inverse else R).apply(v), atol=1e-12)
+
+
+def test_quaternion_product_is_hamiltons(rng):
+    """``geometry.slerp.quaternion_product`` (components copied out contiguous first): Hamilton's product written
+    out, to the bit, for (n, 4) arrays and one quaternion against many, and scipy's composition."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import quaternion_product
+    p, q = rng.normal(size=(3000, 4)), rng.normal(size=(3000, 4))
+    pw, px, py, pz = p.T
+    qw, qx, qy, qz = q.T
+    expected = np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+    assert np.array_equal(quaternion_product(p, q), expected)
+    assert np.array_equal(quaternion_product(p[0], q), np.stack([
+        p[0, 0] * qw - p[0, 1] * qx - p[0, 2] * qy - p[0, 3] * qz, p[0, 0] * qx + p[0, 1] * qw + p[0, 2] * qz
+        - p[0, 3] * qy, p[0, 0] * qy - p[0, 1] * qz + p[0, 2] * qw + p[0, 3] * qx, p[0, 0] * qz + p[0, 1] * qy
+        - p[0, 2] * qx + p[0, 3] * qw], axis=-1))
+    composed = (Rotation.from_quat(p, scalar_first=True) * Rotation.from_quat(q, scalar_first=True))
+    got = quaternion_product(p, q)
+    got /= np.linalg.norm(got, axis=1, keepdims=True)
+    ref = composed.as_quat(scalar_first=True)
+    np.testing.assert_allclose(np.abs(np.sum(got * ref, axis=1)), 1.0, atol=1e-12)
