@@ -319,7 +319,7 @@ def _choose(scores: list[ModelScore]) -> ModelScore:
     return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
 
 
-def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob: Problem, b: np.ndarray,
+def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore, prob: Problem, b: np.ndarray,
                        w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray):
     """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``): always
     modelled, a prior rather than a calibration term -- with no wander beta stays near 0, and the held-back
@@ -327,7 +327,7 @@ def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob
     residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures)."""
     f = samples.field_ned
     u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
-    u = to_body.apply(u_ned) if to_body is not None else samples.to_body(u_ned)
+    u = samples.to_body(u_ned, fit_at)
     n = prob.phi.shape[0]
     jblocks = np.minimum((np.arange(n) * JACKKNIFE_BLOCKS) // n, JACKKNIFE_BLOCKS - 1)
     yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
@@ -382,9 +382,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         lag["fitted_at_s"] = fit_at
         notes.append(f"fitted against the attitude {fit_at * 1e3:.0f} ms before each reading, the delay the firmware "
                      f"applies when it fuses the compass (the lag measured: {lag_summary(lag)})")
-    to_body = samples.ned_to_body(fit_at) if fit_at else None
-    b = to_body.apply(samples.field_ned) if to_body is not None else st.b0
-    w_cov, coverage = coverage_weights(b) if to_body is not None else (st.w0, st.coverage)
+    # the attitude at fit_at as quaternions (slerped once, kept by the samples), not a scipy Rotation (issue 23)
+    b = samples.expected_body(fit_at) if fit_at else st.b0
+    w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
     scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
@@ -393,7 +393,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     res = None
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
     if yaw_nuisance:
-        yawed = _with_yaw_nuisance(samples, to_body, chosen, prob, b, w_cov, wr, theta, delta, blocks)
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks)
         yaw_info = yawed[-1]
         # kept unless it predicts the held-back blocks (against the reference as logged) worse than the fit without
         # it by more than SIMPLER_WITHIN, the model choice's own rule. Set on the tuning logs: on px4_esc_status
