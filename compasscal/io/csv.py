@@ -217,7 +217,6 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             text.endswith("\n" + only_delims) or text.endswith("\n" + only_delims + "\n") or \
             (len(text) - start == len(only_delims) and text.endswith(only_delims)):
         return None  # a row of empty cells (dropped by the careful parser)
-    n_delims = text.count(d, start)
     need: list[int] = []
     for idx in selected.values():
         need += list(idx or [])
@@ -267,7 +266,8 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
             return values, cols, False
         try:
             values = np.loadtxt(source(), delimiter=d, usecols=cols, ndmin=2, comments=None, dtype=np.float64)
-            return values, cols, n_delims != values.shape[0] * (width - 1)
+            # the delimiters counted here, where np.loadtxt read the rows (pyarrow refuses a ragged row itself)
+            return values, cols, text.count(d, start) != values.shape[0] * (width - 1)
         except ValueError:
             if width - 1 in need:
                 raise
