@@ -121,11 +121,31 @@ def check_flight_outputs(args: argparse.Namespace, instance: str) -> None:
     check_outputs(dirs=[args.output, args.report])
 
 
+#: glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def reuse_freed_memory() -> bool:
+    """Ask glibc's allocator to keep freed memory for reuse within this one command. By default it gives blocks of a
+    few MB back to the system and maps them afresh, so every temporary array of the fit (8.6 MB per 360,000 x 3 on
+    a 1-hour 100 Hz log) pays its page faults again: ~100,000 faults and ~0.5 s of system time per 1-hour flight,
+    ~55,000 and 0.1-0.3 s less CPU with this (issue 23), the peak memory the same. The threshold for mapping is
+    raised first and the one for trimming only where that took (trimming alone would map every block afresh).
+    Returns whether both took; elsewhere (not glibc) nothing changes."""
+    try:
+        import ctypes
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, 1 << 29)) and bool(mallopt(_M_TRIM_THRESHOLD, 1 << 30))
+
+
 def run(args: argparse.Namespace) -> int:
     instance = args.instance.strip().lower()
     if instance != "all" and not instance.isdigit():
         raise InputError(f"--instance must be a number or 'all', not {args.instance!r}")
     check_flight_outputs(args, instance)
+    reuse_freed_memory()
     position = None
     if args.lat is not None or args.lon is not None:
         if args.lat is None or args.lon is None:
