@@ -14,7 +14,7 @@ from ..flight import run_flight
 from ..flight.lag import lag_summary
 from ..flight.linear import STRUCTURES
 from ..flight.still import STILL_VERDICT, StillFit
-from ..pipeline import MAX_HEADING_ERROR_DEG
+from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
 from .common import check_outputs, summary_stream
 from .heading import parse_date

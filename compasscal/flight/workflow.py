@@ -10,7 +10,7 @@ import numpy as np
 
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..pipeline.judge import MAX_HEADING_ERROR_DEG
+from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
