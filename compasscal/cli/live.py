@@ -17,6 +17,7 @@ from ..live import LiveOptions, LiveSession, make_source, parse_source
 from ..live.buffer import DEFAULT_CAPACITY, MAX_CAPACITY, MIN_CAPACITY
 from ..live.server import bind, make_server, new_token
 from ..live.refit import stop_worker
+from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
 from .common import add_input_options, check_outputs
 from .parser import COMMANDS
@@ -28,9 +29,11 @@ STATUS_PERIOD_S = 1.0
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("live", help=COMMANDS["live"],
-                       description="Read samples as they arrive, keep a thinned buffer spread over the sphere, refit "
-                                   "it in the background exactly as 'calibrate' would, and show the points, the "
-                                   "coverage and the verdict on a local page; save when it is good.")
+                       description="Read samples as they arrive, refit them in the background exactly as "
+                                   "'calibrate' would on the same samples (consecutive, with their time stamps; "
+                                   f"the newest {STREAM_KEEP} of a longer stream), and show a thinned set spread "
+                                   "over the sphere, the coverage and the verdict on a local page; save when it is "
+                                   "good.")
     p.add_argument("--source", required=True, metavar="SPEC",
                    help="serial:DEVICE, udp:HOST:PORT, stdin, mavlink:CONNECTION (a pymavlink connection string, "
                         "e.g. udpin:127.0.0.1:14550) or replay:FILE (any recording 'calibrate' reads)")
@@ -58,8 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ArduPilot/PX4 exports: write even when the rotation the firmware cannot express costs more "
                         "than --max-heading-error (the cost is stated)")
     p.add_argument("--buffer", type=int, default=DEFAULT_CAPACITY,
-                   help=f"samples kept for the fit, spread over the sphere ({MIN_CAPACITY}-{MAX_CAPACITY}, default "
-                        "%(default)s)")
+                   help=f"samples kept for the 3-D view, spread over the sphere ({MIN_CAPACITY}-{MAX_CAPACITY}, "
+                        "default %(default)s; the refit calibrates every sample received, as calibrate)")
     add_input_options(p)
     p.set_defaults(func=run)
 
@@ -78,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= args.port < 65536:
         raise InputError(f"--port {args.port}: use 1-65535 (0 picks a free one)")
     if not MIN_CAPACITY <= args.buffer <= MAX_CAPACITY:
-        raise InputError(f"--buffer {args.buffer}: give {MIN_CAPACITY}-{MAX_CAPACITY} samples (a refit reads every "
-                         "kept sample; more only slows the page)")
+        raise InputError(f"--buffer {args.buffer}: give {MIN_CAPACITY}-{MAX_CAPACITY} samples (the page receives "
+                         "every kept sample; more only slows it)")
     check_outputs(files=[args.output])  # a folder that does not exist is said now, not at the first Save
     spec = parse_source(args.source)
     if args.speed is not None and spec.kind != "replay":   # it would be ignored

@@ -1,11 +1,14 @@
-"""A bounded buffer of samples spread over the sphere, so that an hour of streaming costs no more than a minute.
+"""A bounded buffer of samples spread over the sphere: what the live page draws, so that an hour of streaming costs
+the page no more than a minute.
 
 Like ArduPilot's ``CompassCalibrator::accept_sample``, a new sample is kept only if it lies farther from every kept
 sample than the spacing of ``capacity`` points spread evenly over a sphere of the current radius (ArduPilot's
 formula for a geodesic of 2N - 4 faces). Unlike ArduPilot, which stops at its buffer size, a full buffer keeps
 taking samples: each one that is accepted replaces the oldest sample of the most crowded of the ~100 coverage
 cells (``compasscal.quality.figures``), so the buffer stays spread out and follows a sensor whose surroundings change.
-Samples are handed to the fit in arrival order (the residual-correlation check reads them as a time series).
+The refit does not read this buffer: it calibrates the consecutive stream (``stream``), as calibrate reads a
+recording -- thinned samples are not consecutive, and calibrate's residual-structure and correlation terms read
+neighbouring samples.
 """
 
 from __future__ import annotations
@@ -19,13 +22,12 @@ from scipy.spatial.distance import cdist
 from ..quality import figures as quality
 from .lines import Samples
 
-#: samples kept by default: ~15 per coverage cell; a full fit on them takes tens of milliseconds
+#: samples kept by default: ~15 per coverage cell
 DEFAULT_CAPACITY = 1500
 #: the fewest samples a buffer holds: below this a fit has nothing to spare for the coverage cells
 MIN_CAPACITY = 50
-#: the most: every refit reads all kept samples (1,500: ~0.1 s; 20,000: ~1.7 s, measured under load) and the page
-#: receives them all twice a second (20,000 x 6 numbers, ~1 MB of JSON); beyond this the verdict lags by seconds and
-#: the page stalls, and a typo (1e9 rows x 80 bytes = 80 GB) would exhaust the memory before the first sample
+#: the most: the page receives them all twice a second (20,000 x 6 numbers, ~1 MB of JSON); beyond this the page
+#: stalls, and a typo (1e9 rows x 80 bytes = 80 GB) would exhaust the memory before the first sample
 MAX_CAPACITY = 20_000
 #: samples compared with the kept ones at a time
 OFFER_CHUNK = 256

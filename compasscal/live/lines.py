@@ -44,12 +44,13 @@ _KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
 @dataclass
 class Samples:
     """A batch of samples, one row each: ``mag`` in ``units``; accelerometer in m/s^2, gyro in rad/s (NaN rows
-    where a line had none)."""
+    where a line had none); ``t_s`` the recording's time (s) of each row where the source has one (a replay)."""
 
     mag: np.ndarray
     accel_mps2: np.ndarray
     gyro_rad_s: np.ndarray
     units: str
+    t_s: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.mag.shape[0]

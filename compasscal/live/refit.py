@@ -1,4 +1,4 @@
-"""The live refit: one calibration of the kept samples, judged as ``calibrate`` judges it, in a worker process.
+"""The live refit: one calibration of the stream so far, judged as ``calibrate`` judges it, in a worker process.
 
 ``fit_view`` is what a refit computes (``run_calibration`` with calibrate's options, and a sphere preview for the
 picture while the pipeline refuses); ``run_in_worker`` runs it in the one worker process every session of this
@@ -123,8 +123,8 @@ def _worker_pool() -> ProcessPoolExecutor:
         if _POOL is None:
             _POOL = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_ignore_sigint)
-            # a fit of ~1500 samples gains nothing from BLAS threads, and on a small machine their spinning
-            # takes the cores the source and the page need: the worker (started by this first task, and
+            # the refit's small matrix products gain little from BLAS threads, and on a small machine their
+            # spinning takes the cores the source and the page need: the worker (started by this first task, and
             # inheriting the environment then) runs single-threaded BLAS
             saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
             os.environ.update({k: "1" for k in _BLAS_THREADS})

@@ -1,8 +1,11 @@
-"""A live calibration: samples in, a thinned buffer, a background refit with the pipeline ``calibrate`` uses.
+"""A live calibration: samples in, a background refit with the pipeline ``calibrate`` uses, a thinned buffer drawn.
 
-"good" means exactly what ``compasscal calibrate`` would accept on the samples kept so far: the refit (``refit``)
-calls ``run_calibration`` with the same model, thresholds and ``--max-heading-error``; saving writes that calibration
-with ``Calibration.save`` (atomic), and nothing is saved while the state is not good.
+"good" means exactly what ``compasscal calibrate`` would accept on the samples received so far: the refit (``refit``)
+calls ``run_calibration`` on the consecutive stream (``stream``: every sample in arrival order with the source's
+time stamps and, for a replay, its file's metadata; the newest ``stream.STREAM_KEEP`` of a longer stream) with the
+same model, thresholds and ``--max-heading-error``, so that its verdict and stated error are calibrate's on those
+samples; saving writes that calibration with ``Calibration.save`` (atomic), and nothing is saved while the state is
+not good. The thinned buffer (``buffer``) is the picture: samples spread over the sphere for the 3-D view.
 
 States: ``collecting`` (the pipeline refuses, and more orientations can fix it: the verdict names what is missing),
 ``good`` (it accepts: save; the verdict reads "good: save" only when the whole predicted heading error is within
@@ -34,10 +37,12 @@ from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES
 from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
 from .lines import Samples
 from .refit import FitView, LiveState, Stopped, accepted_verdict, fit_view, run_in_worker
+from .stream import Stream
 
 __all__ = ["EXPORT_SUFFIX", "FitView", "LiveOptions", "LiveSession", "LiveState", "REFIT_INTERVAL_S"]
 
-#: the background refit runs at most this often (and only when the kept samples changed)
+#: the background refit runs at most this often (and only when samples arrived), and no sooner after one ends than
+#: that refit took (a refit of a long stream takes seconds: the worker then fits at most half the time)
 REFIT_INTERVAL_S = 0.3
 #: newest raw samples kept for the page (the dot that follows the sensor, the trail behind it)
 RECENT_KEEP = 256
@@ -74,6 +79,7 @@ class LiveSession:
         self._mag_axes = parse_axes(self.options.mag_axes)
         self._accel_axes = parse_axes(self.options.accel_axes if self.options.accel_axes else self.options.mag_axes)
         self.buffer = ThinnedBuffer(self.options.capacity)
+        self.stream = Stream()
         self.source = source_factory(self.ingest)
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -106,6 +112,7 @@ class LiveSession:
         """Forget every sample and fit (the source keeps running)."""
         with self._lock:
             self.buffer.clear()
+            self.stream.clear()
             self.view = FitView()
             self._fit_version = -1
             self._generation += 1
@@ -113,11 +120,13 @@ class LiveSession:
 
     # ------------------------------------------------------------------------------------------------ input
     def ingest(self, batch: Samples) -> None:
-        """Take a batch from the source: map its axes to body FRD, keep it in the thinned buffer."""
+        """Take a batch from the source: map its axes to body FRD, append it to the stream the refit calibrates and
+        offer it to the thinned buffer the page draws."""
         batch = Samples(batch.mag @ self._mag_axes.T, batch.accel_mps2 @ self._accel_axes.T,
-                        batch.gyro_rad_s @ self._accel_axes.T, batch.units)
+                        batch.gyro_rad_s @ self._accel_axes.T, batch.units, batch.t_s)
         now = time.monotonic()
         with self._lock:
+            self.stream.append(batch)
             centre, radius = self._sphere_estimate()
             self.buffer.offer(batch, centre, radius)
             k = len(batch)
@@ -154,8 +163,8 @@ class LiveSession:
 
     # ------------------------------------------------------------------------------------------------ refit
     def _refit_loop(self) -> None:
-        while not self._stop.wait(REFIT_INTERVAL_S):
-            if self.buffer.version != self._fit_version or (self.source.finished
+        while not self._stop.wait(max(REFIT_INTERVAL_S, self.view.seconds)):
+            if self.stream.version != self._fit_version or (self.source.finished
                                                             and self.view.state == LiveState.COLLECTING):
                 try:
                     self.refit()
@@ -165,18 +174,21 @@ class LiveSession:
                     self.view.reason = f"internal error in the refit: {err.__class__.__name__}: {err}"
 
     def recording(self) -> Recording:
-        """The kept samples as a Recording, in arrival order (what the refit calibrates)."""
+        """The stream as a Recording: the samples received (the newest STREAM_KEEP), consecutive, in arrival order,
+        with the source's time stamps and metadata: what calibrate reads from the same samples (what the refit
+        calibrates)."""
         with self._lock:
-            mag, accel, gyro = self.buffer.snapshot()
-            self._fit_version = self.buffer.version
+            mag, accel, gyro, t_s = self.stream.snapshot()
+            self._fit_version = self.stream.version
         has_accel = np.isfinite(accel).all(axis=1).any()
         has_gyro = np.isfinite(gyro).all(axis=1).any()
-        return Recording(mag=mag, units=self.source.units, accel_mps2=accel if has_accel else None,
+        return Recording(mag=mag, units=self.source.units, t_s=t_s, accel_mps2=accel if has_accel else None,
                          gyro_rad_s=gyro if has_gyro else None, source=f"compasscal live ({self.source.kind})",
-                         metadata={"units_source": self.source.units_source})
+                         metadata={**getattr(self.source, "metadata", {}),
+                                   "units_source": self.source.units_source})
 
     def refit(self) -> FitView:
-        """Calibrate the kept samples now, as ``calibrate`` would; update and return the view.
+        """Calibrate the stream now, as ``calibrate`` would; update and return the view.
 
         The numbers are computed in a worker process (``options.refit_worker``): a fit holds the interpreter for
         tens of milliseconds at a time, which would delay the source and the page updates in this one.
@@ -305,6 +317,9 @@ class LiveSession:
         if src.silent:
             warnings_out.append(f"source {src.kind}: no data for {time.monotonic() - src.last_data:.1f} s "
                                 "(disconnected or silent; it is picked up again when data return)")
+        if self.stream.received > self.stream.n:
+            warnings_out.append(f"the refit calibrates the newest {self.stream.n} of the {self.stream.received} "
+                                "samples received (calibrate's verdict on those samples)")
         if src.units_source == "default":
             warnings_out.append("no unit given or found in the header: readings taken as raw counts (pass --units)")
         return {

@@ -112,6 +112,11 @@ class Source:
     def units_source(self) -> str:
         return self.parser.units_source
 
+    @property
+    def metadata(self) -> dict:
+        """Recording metadata for the refit (a replay: its file's)."""
+        return {}
+
     def _guarded(self) -> None:
         try:
             self.run()
@@ -329,6 +334,9 @@ class ReplaySource(Source):
         self.speed = float(speed)
         n = len(recording)
         t = recording.t_s
+        # the time stamps travel with the samples as they are (calibrate's windows and lag read them), while the
+        # pacing needs times that exist and never decrease
+        self._t_s = None if t is None else np.asarray(t, dtype=np.float64)
         if t is None or not np.all(np.isfinite(t)) or n < 2 or np.any(np.diff(t) < 0):
             t = np.arange(n) / REPLAY_DEFAULT_RATE_HZ
         self.t_rel = t - t[0] if n else t
@@ -345,6 +353,11 @@ class ReplaySource(Source):
         return self.recording.metadata.get("units_source", "header")
 
     @property
+    def metadata(self) -> dict:
+        """What the reader found out about the file (its format, time base, repeats): calibrate's cleaning reads it."""
+        return dict(self.recording.metadata)
+
+    @property
     def progress(self) -> float:
         return self.samples / max(len(self.recording), 1)
 
@@ -358,7 +371,7 @@ class ReplaySource(Source):
             if due > done:
                 rows = slice(done, due)
                 self.emit(Samples(self.recording.mag[rows], self._accel[rows], self._gyro[rows],
-                                  self.recording.units))
+                                  self.recording.units, None if self._t_s is None else self._t_s[rows]))
                 done = due
             self.status = f"replay {self.recording.source}: {100 * done / max(n, 1):.0f}% at x{self.speed:g}"
             self._stop.wait(REPLAY_TICK_S)

@@ -28,14 +28,15 @@ def test_state_grows_to_good_and_matches_calibrate(served_replay):
     assert status == 200 and STATE_FIELDS <= set(first)
     assert first["state"] in ("collecting", "good", "refused")
     good = served_replay.wait_for(lambda s: s["state"] == "good" and s["source"]["finished"]
-                                  and s["samples_fitted"] == s["samples_kept"], what="good on every sample")
+                                  and s["samples_fitted"] == s["samples"], what="good on every sample")
     assert good["samples"] == 1500 and good["coverage_pct"] >= 90 and good["missing"] == []
     assert good["model"] == "full-accel" and good["predicted_heading_error_deg"] < 1.0
-    # "good" is what calibrate accepts on the samples kept: the same pipeline on the same samples agrees
-    rec = served_replay.session.recording()
-    run = run_calibration(rec)
-    assert run.calibration.model == good["model"]
-    assert good["samples_kept"] == len(rec) < good["samples"]  # thinned
+    # "good" is what calibrate accepts on the same samples: the replayed recording, consecutive, with its times
+    pred = run_calibration(served_replay.session.source.recording).calibration.quality.prediction
+    assert run_calibration(served_replay.session.recording()).calibration.model == good["model"]
+    # the same arithmetic on the same rows (the worker's single-threaded BLAS may sum in another order: 1e-9)
+    assert good["predicted_heading_error_deg"] == pytest.approx(max(pred.level, pred.tilt30), rel=1e-9)
+    assert good["samples_kept"] < good["samples"]  # the picture is thinned, the fit is not
 
 
 def test_every_request_needs_the_token(served_replay):

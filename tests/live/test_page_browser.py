@@ -67,7 +67,7 @@ def test_page_fills_reaches_good_and_saves(chromium, replay_factory, tmp_path):
                     if value is not None:
                         coverage.append(value)
                     if page.get_attribute("#verdict", "data-state") == "good" and session.source.finished \
-                            and session.view.n_fitted == session.buffer.n:
+                            and session.view.n_fitted == session.stream.n:
                         page.wait_for_timeout(300)  # that refit has reached the page
                         coverage.append(_number(page.text_content("#coverage") or ""))
                         break

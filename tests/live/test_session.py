@@ -1,55 +1,82 @@
-"""The live session on a real recording: the thinned buffer gives the calibration calibrate gives on every sample."""
+"""The live session on real recordings: on a replay of a whole recording its verdict and stated error are
+``calibrate``'s on the same samples (the refit calibrates the consecutive stream, not the thinned picture)."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from compasscal.pipeline import run_calibration
 from _support.shared_data import shared_data
+from compasscal.cli.main import main
+from compasscal.data.calibration import Calibration
 from compasscal.io import read_recording
 from compasscal.live import LiveOptions, LiveSession
 from compasscal.live.lines import Samples
+from compasscal.live.sources import ReplaySource
+from compasscal.live.stream import Stream
+
+#: the refit and calibrate run the same arithmetic on the same rows in this process: equal to rounding (1e-9 covers
+#: a different summation order, e.g. BLAS threads); the stated figures are printed to 2-3 digits and must match
+SAME = 1e-9
 
 
-class Fed:
-    """A source the test feeds by hand."""
-
-    kind = "test"
-    finished = False
-    units_source = "option"
-
-    def __init__(self, units: str):
-        self.units = units
-
-    def start(self):
-        pass
-
-    def stop(self):
-        pass
+def _replayed(path: str, **options) -> LiveSession:
+    """A session that has received the whole recording at ``path`` (replayed at once) and refitted it."""
+    session = LiveSession(lambda sink: ReplaySource(sink, read_recording(path), speed=1e9),
+                          LiveOptions(refit_worker=False, **options))
+    session.source.run()   # in this thread: every row, in the source's batches
+    assert session.source.finished
+    session.refit()
+    return session
 
 
-def test_bundled_real_recording_thinned_agrees_with_calibrate():
-    rec = read_recording(shared_data("real/ckexplorer_acc_mag_log.csv"))  # CK-Explorer: 12,000 real samples
-    session = LiveSession(lambda sink: Fed(rec.units), LiveOptions())
-    n = len(rec)
-    gyro = np.full((n, 3), np.nan)
-    for k in range(0, n, 50):  # as a source delivers it
-        rows = slice(k, k + 50)
-        session.ingest(Samples(rec.mag[rows], rec.accel_mps2[rows], gyro[rows], rec.units))
-    view = session.refit()
-    assert session.buffer.n == session.options.capacity < n  # bounded
-    assert view.state == "good", view.reason
-    live = view.run.calibration
-    full = run_calibration(rec).calibration
-    assert live.model == full.model
-    # the kept eighth of the samples determines the same offset and matrix within the uncertainty it states
-    offset_error = np.abs(live.offset - full.offset)
-    assert np.all(offset_error <= 3 * live.offset_std), (offset_error, live.offset_std)
-    assert np.all(np.abs(live.matrix - full.matrix) <= 3 * live.matrix_std + 1e-12)
-    # fewer samples: a larger, never a smaller, error from the parameters' uncertainty than calibrate states on all
-    # of them; the residual's structure is the sensor's, measured by both (here over different windows: the live
-    # source sends no time stamps, the file's t column is a sample index), so only the parameter part must grow
-    pred_live = live.quality.predicted_heading_error_deg
-    pred_full = full.quality.predicted_heading_error_deg
-    assert pred_full.tilt30_from_parameters <= pred_live.tilt30_from_parameters
-    assert pred_live.tilt30 <= session.options.max_heading_error_deg
+def test_refused_by_calibrate_is_refused_live_with_the_same_figure(capsys):
+    """Tuning recording broad_01 with --axes flu --model full: calibrate refuses it (2.67 deg > 2.5); live on the
+    thinned buffer said "accepted: save" at 0.76 deg (referee)."""
+    path = str(shared_data("real/broad/broad_01_undisturbed_slow_rotation_A.csv"))
+    assert main(["calibrate", path, "--axes", "flu", "--model", "full", "-q"]) == 3
+    refusal = capsys.readouterr().err.strip().splitlines()[-1]
+    session = _replayed(path, model="full", mag_axes="flu")
+    view = session.view
+    assert view.state == "refused" and view.run is None
+    assert view.reason and view.reason in refusal, (view.reason, refusal)   # calibrate's message, word for word
+    assert "predicted heading error 2.67 deg" in view.verdict
+    assert view.n_fitted == len(session.source.recording) > session.buffer.n
+
+
+def test_accepted_by_calibrate_states_calibrates_figures(tmp_path):
+    """Tuning recording CK-Explorer (auto): live's model, parameters and predicted error are calibrate's."""
+    path = str(shared_data("real/ckexplorer_acc_mag_log.csv"))
+    out = tmp_path / "cal.json"
+    assert main(["calibrate", path, "-o", str(out), "-q"]) == 0
+    full = Calibration.load(out)
+    session = _replayed(path)
+    assert session.view.state == "good", session.view.verdict
+    live = session.calibration()
+    assert live.model == full.model and live.quality.n_samples == full.quality.n_samples
+    np.testing.assert_allclose(live.offset, full.offset, rtol=SAME)
+    np.testing.assert_allclose(live.matrix, full.matrix, rtol=SAME, atol=SAME)
+    pred, expected = live.quality.prediction, full.quality.prediction
+    for key in ("level", "tilt30", "level_from_parameters", "from_residual_structure"):
+        assert getattr(pred, key) == pytest.approx(getattr(expected, key), rel=SAME), key
+    assert session.state()["predicted_heading_error_deg"] == pytest.approx(
+        max(expected.level, expected.tilt30), rel=SAME)
+
+
+def test_stream_keeps_the_newest_rows_in_order_with_their_times():
+    rng = np.random.default_rng(3)
+    stream, keep = Stream(keep=1000), 1000
+    rows, sizes = [], []
+    while sum(sizes) < 5000:   # batches of every size, larger than the ring too
+        sizes.append(int(rng.choice([1, 2, 7, 50, 333, 1500])))
+    for k in sizes:
+        table = rng.normal(size=(k, 10))
+        rows.append(table)
+        stream.append(Samples(table[:, 0:3], table[:, 3:6], table[:, 6:9], "uT", table[:, 9]))
+    expected = np.concatenate(rows)[-keep:]
+    mag, accel, gyro, t = stream.snapshot()
+    assert stream.n == keep and stream.received == sum(sizes)
+    np.testing.assert_array_equal(np.hstack([mag, accel, gyro, t[:, None]]), expected)
+    untimed = Stream(keep=10)
+    untimed.append(Samples(np.ones((3, 3)), np.ones((3, 3)), np.ones((3, 3)), "uT"))
+    assert untimed.snapshot()[3] is None and untimed.n == 3
