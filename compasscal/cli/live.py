@@ -94,14 +94,16 @@ def run(args: argparse.Namespace) -> int:
                               _export, counts_per_gauss=args.counts_per_gauss,
                               options=ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
                                                     allow_rotation_loss=args.allow_rotation_loss)))
-    sock = bind(args.host, args.port)  # before anything else: a port in use is a one-line error
+    speed = 1.0 if args.speed is None else args.speed
+    factory = functools.partial(make_source, spec, baud=args.baud, speed=speed, units=args.units,
+                                columns=args.columns, accel_units=args.accel_units, gyro_units=args.gyro_units,
+                                instance=args.instance)
+    # the source before the port: a replay file that is missing or unreadable is named as such, not hidden behind
+    # a port in use (a source only opens its device or socket once started)
+    session = LiveSession(lambda sink: factory(sink), options)
+    sock = bind(args.host, args.port)  # before the server starts: a port in use is a one-line error
     try:
         _check_host(args.host)
-        speed = 1.0 if args.speed is None else args.speed
-        factory = functools.partial(make_source, spec, baud=args.baud, speed=speed, units=args.units,
-                                    columns=args.columns, accel_units=args.accel_units, gyro_units=args.gyro_units,
-                                    instance=args.instance)
-        session = LiveSession(lambda sink: factory(sink), options)
     except BaseException:
         sock.close()
         raise

@@ -79,6 +79,22 @@ def test_port_in_use_is_a_one_line_error(recording_csv):
     assert len(lines) == 1 and f"port {port}" in lines[0] and "in use" in lines[0], err
 
 
+def test_missing_replay_file_is_named_before_the_port(tmp_path):
+    """The source is checked before the port: a missing file is the error, even where the port is taken."""
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    missing = tmp_path / "nonexistent.csv"
+    try:
+        proc = start(["--source", f"replay:{missing}", "--port", str(taken.getsockname()[1]), "--no-browser"])
+        _, err = proc.communicate(timeout=20)
+    finally:
+        taken.close()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, err
+    assert "nonexistent.csv" in lines[0] and "in use" not in lines[0], err
+
+
 def test_bad_source_and_other_host_warning(recording_csv):
     proc = start(["--source", "tcp:1.2.3.4:5", "--no-browser"])
     _, err = proc.communicate(timeout=20)
