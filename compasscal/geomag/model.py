@@ -24,8 +24,8 @@ GRID_LAT_DEG = 55.0         # grid variation is defined poleward of +-55 deg (po
 
 # Error model: (declination constant deg, declination coefficient nT, inclination deg).
 # D uncertainty = sqrt(c^2 + (k / H)^2). WMM2025: WMM2025 technical report. WMMHR2025: 0.25 deg / 5205 nT and
-# I = 0.19 deg as used for the WMMHR2025 error model by pygeomag 1.1.0 (NOAA's own `wmmhr` package lists
-# 5199 nT). IGRF-14 publishes no error model: the WMM2025 one is used as an approximation (IGRF and WMM agree
+# I = 0.19 deg, as NOAA's own `wmmhr` package lists them (1.2.4, uncertainty.py: D_OFFSET 0.25, D_COEF 5205,
+# I 0.19) and pygeomag 1.1.0 uses them for the WMMHR2025 error model. IGRF-14 publishes no error model: the WMM2025 one is used as an approximation (IGRF and WMM agree
 # to ~100 nT around 2025; the uncertainty of IGRF for past epochs is larger and not represented).
 _ERROR_MODELS = {"wmm2025": (0.26, 5417.0, 0.20), "wmmhr2025": (0.25, 5205.0, 0.19), "igrf14": (0.26, 5417.0, 0.20)}
 
@@ -127,14 +127,40 @@ def _check_dates(key: str, date_yr: np.ndarray, allow_extrapolation: bool) -> No
         return
     bad = float(date_yr[outside].flat[0])
     window = f"{model.name}'s validity {model.valid_from_yr:.1f}-{model.valid_to_yr:.1f}"
+    shown = _date_text(bad, model.valid_from_yr, model.valid_to_yr)
     if allow_extrapolation:
         count = int(np.count_nonzero(outside))
-        which = f"date {bad:.2f}" if count == 1 else f"{count} dates (e.g. {bad:.2f})"
+        which = f"date {shown}" if count == 1 else f"{count} dates (e.g. {shown})"
         warnings.warn(f"{which} outside {window}: extrapolating the secular variation linearly; "
                       "accuracy degrades quickly outside the window", FieldModelWarning, stacklevel=3)
         return
     hint = "" if key == "igrf14" else ", or --model igrf14 for dates 1900-2030"
-    raise FieldModelError(f"date {bad:.2f} is outside {window}; use --allow-extrapolation to proceed anyway{hint}")
+    raise FieldModelError(f"date {shown} is outside {window}; use --allow-extrapolation to proceed anyway{hint}")
+
+
+def _decimal_text(year: float, valid_from: float, valid_to: float) -> str:
+    """A decimal year outside the window with 2 digits, or as many more as it takes to read as outside it."""
+    digits = 2
+    while digits < 12 and valid_from <= round(year, digits) <= valid_to:
+        digits += 1
+    return f"{year:.{digits}f}"
+
+
+def _date_text(year: float, valid_from: float, valid_to: float) -> str:
+    """A decimal year outside ``valid_from``-``valid_to`` as its UTC instant (to the second) and as a decimal year
+    with as many digits as it takes to read as outside the window (2024-12-31T23:59 is 2025.00 to 2 digits: a
+    contradiction beside "2025.0-2030.0")."""
+    decimal = _decimal_text(year, valid_from, valid_to)
+    if not 1.0 <= year < 10_000.0:   # a year no calendar date of four digits holds: the decimal alone
+        return decimal
+    try:
+        start = np.datetime64(f"{math.floor(year):04d}-01-01", "us")
+        length = (np.datetime64(f"{math.floor(year) + 1:04d}-01-01", "us") - start).astype(np.int64)
+        # to the millisecond (a decimal year carries ~1e-13 of float rounding), then shown to the second it is in
+        instant = start + np.timedelta64(int(round((year - math.floor(year)) * length / 1000.0)), "ms")
+    except (ValueError, OverflowError):
+        return decimal
+    return f"{np.datetime_as_string(instant, unit='s')} (decimal year {decimal})"
 
 
 #: the model ``model="auto"`` means, where a command chooses it: WMM2025 inside its validity window, IGRF-14 (1900-2030)
@@ -149,7 +175,8 @@ def automatic_model(date: Any) -> tuple[str, str | None]:
     wmm = load_model(AUTO_MODELS[0])
     if wmm.valid_from_yr <= year <= wmm.valid_to_yr:
         return AUTO_MODELS[0], None
-    return AUTO_MODELS[1], (f"field model IGRF-14 ({year:.2f} is outside WMM2025's window "
+    return AUTO_MODELS[1], (f"field model IGRF-14 ({_decimal_text(year, wmm.valid_from_yr, wmm.valid_to_yr)} is "
+                            "outside WMM2025's window "
                             f"{wmm.valid_from_yr:g}-{wmm.valid_to_yr:g}; --field-model auto)")
 
 

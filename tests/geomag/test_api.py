@@ -165,6 +165,29 @@ def test_uncertainty_model_of_wmmhr():
     assert float(high.inclination_uncertainty_deg) == 0.19
 
 
+@needs_wmmhr
+def test_wmmhr_error_model_is_noaas():
+    """The WMMHR2025 error model is the one NOAA's ``wmmhr`` package lists (its uncertainty.py)."""
+    from wmmhr.uncertainty import err_models
+    from compasscal.geomag.model import _ERROR_MODELS
+    assert _ERROR_MODELS["wmmhr2025"] == (err_models["D_OFFSET"], err_models["D_COEF"], err_models["I"])
+
+
+@pytest.mark.parametrize("date, shown", [("2024-12-31T23:59", "2024-12-31T23:59:00"),
+                                         ("2030-01-01T00:00:30", "2030-01-01T00:00:30")])
+def test_a_date_just_outside_the_window_does_not_read_as_inside(date, shown):
+    """The message names the date itself and a decimal year with the digits that place it outside 2025.0-2030.0
+    (to 2 digits, 2024-12-31T23:59 read "2025.00 is outside 2025.0-2030.0")."""
+    with pytest.raises(FieldModelError) as refused:
+        field(0.0, 0.0, 0.0, date)
+    message = str(refused.value)
+    assert shown in message and "validity 2025.0-2030.0" in message
+    decimal = float(message.split("decimal year ")[1].split(")")[0])
+    assert not 2025.0 <= decimal <= 2030.0, message
+    with pytest.warns(FieldModelWarning, match=shown):
+        field(0.0, 0.0, 0.0, date, allow_extrapolation=True)
+
+
 def test_grid_variation_definition():
     lat = np.array([54.9, 55.0, 70.0, -55.0, -70.0, 0.0])
     lon = np.array([10.0, 10.0, -150.0, 120.0, 170.0, 10.0])
