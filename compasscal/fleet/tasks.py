@@ -25,6 +25,7 @@ from ..flight import run_flight
 from ..io import read_recording
 from ..core.memory import release_memory, resident_mib
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..quality.figures import judged_heading_error_deg
 from ..core.units import convert_field
 from .identity import vehicle_of
 from .storage import find, folder_of, local_file, stamp
@@ -153,7 +154,9 @@ def calibration_columns(cal: Calibration) -> dict[str, Any]:
     for i, axis in enumerate("xyz"):
         row[f"interference_{axis}"] = finite_or_none(coef[i])
         row[f"interference_std_{axis}"] = finite_or_none(coef_std[i])
-    row["predicted_heading_error_deg"] = finite_or_none(q.prediction.level)
+    # what --max-heading-error judges (calibrate, flight): the worst of level and 30 deg tilt, less the lag part no
+    # calibration removes (``quality.judged_heading_error_deg``); the level figure alone understated a tilted one
+    row["predicted_heading_error_deg"] = finite_or_none(judged_heading_error_deg(q.prediction))
     held = q.heldout_residual_mgauss
     if held is None and q.radial_rms is not None and cal.units not in ("counts",):
         # calibrate holds nothing back: its radial residual stands in (the column says which)

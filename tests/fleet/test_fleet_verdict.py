@@ -3,13 +3,19 @@ dataset, health and page as any other verdict does."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
+import pytest
 
 from compasscal.data.calibration import Calibration
 from compasscal.fleet import FleetOptions, fleet_health
 from compasscal.fleet.health import VERDICT_KIND
 from compasscal.fleet.tasks import calibrate_log, calibration_columns
 from compasscal.flight.still import STILL_VERDICT
+from compasscal.io import read_recording
+from compasscal.pipeline import run_calibration
 from compasscal.report.fleet_report import write_fleet_report
 from _support.shared_data import shared_data
 
@@ -40,6 +46,19 @@ def test_newest_still_calibration_is_a_finding_an_older_one_is_not(tmp_path):
 def test_columns_carry_the_calibrations_verdict():
     plain = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="sphere")
     assert calibration_columns(plain)["verdict"] is None
+
+
+def test_heading_error_column_is_what_calibrate_judges():
+    """The worst of level and 30 deg tilt, less the lag part (as --max-heading-error judges it), not level alone:
+    on the tuning recording CK-Explorer the 30 deg tilt figure is the larger."""
+    cal = run_calibration(read_recording(shared_data("real/ckexplorer_acc_mag_log.csv"))).calibration
+    pred = cal.quality.prediction
+    assert pred.tilt30 > pred.level and not pred.from_lag   # no gyro: no lag part
+    assert calibration_columns(cal)["predicted_heading_error_deg"] == pred.tilt30
+    # with a lag part: it is taken out in quadrature, as the refusal does
+    lagged = replace(cal, quality=cal.quality.replace(predicted_heading_error_deg=replace(pred, from_lag=0.5)))
+    judged = calibration_columns(lagged)["predicted_heading_error_deg"]
+    assert judged == pytest.approx(math.sqrt(pred.tilt30 ** 2 - 0.25), rel=1e-12) and judged < pred.tilt30
 
 
 def test_still_flight_row_from_a_tuning_log():
