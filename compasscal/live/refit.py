@@ -24,11 +24,13 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import CompassCalError
+from ..core.memory import release_memory
+from ..data.calibration import Calibration
 from ..data.preprocess import quasi_static_mask
 from ..data.quality_record import CalibrationQuality
 from ..data.recording import Recording
 from ..estimators import sphere
-from ..pipeline import MIN_SAMPLES, CalibrationRun, run_calibration
+from ..pipeline import MIN_SAMPLES, run_calibration
 from ..quality import figures as quality
 from ..quality.verdict import coverage_sentence, heading_verdict
 
@@ -42,13 +44,23 @@ class LiveState(StrEnum):
 
 
 @dataclass
+class Accepted:
+    """What a view keeps of a run the pipeline accepted: its calibration and coverage. Not the run's cleaned
+    samples and candidate fits: the worker would pickle them back on every refit (a stream of 200,000 samples is
+    16 MB, and its candidates more) for a page that shows none of them."""
+
+    calibration: Calibration
+    coverage: quality.Coverage | None
+
+
+@dataclass
 class FitView:
     """What the page shows of the newest refit."""
 
     state: LiveState = LiveState.COLLECTING
     verdict: str = "keep turning: no samples yet"
     reason: str = ""
-    run: CalibrationRun | None = None
+    run: Accepted | None = None
     preview_offset: np.ndarray | None = None
     preview_radius: float | None = None
     coverage: quality.Coverage | None = None
@@ -83,8 +95,9 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                view.run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
-                                           max_heading_error_deg=max_heading_error_deg)
+                run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
+                                      max_heading_error_deg=max_heading_error_deg)
+            view.run = Accepted(run.calibration, run.coverage)
         except CompassCalError as err:
             view.reason = str(err)
     static = quasi_static_mask(rec) if rec.has_accel and use_accel else np.zeros(len(rec), bool)
@@ -139,10 +152,19 @@ def _worker_pool() -> ProcessPoolExecutor:
         return _POOL
 
 
+def _fit_view_trimmed(*args) -> FitView:
+    """``fit_view`` in the worker, which then returns the memory the fit freed: a refit of a long stream allocates
+    hundreds of MB, and glibc keeps the high-water mark between refits otherwise."""
+    try:
+        return fit_view(*args)
+    finally:
+        release_memory()
+
+
 def run_in_worker(args: tuple, stop: threading.Event) -> FitView:
     """``fit_view(*args)`` in the worker process; Stopped as soon as ``stop`` is set (the fit is not waited for)."""
     global _POOL
-    future = _worker_pool().submit(fit_view, *args)
+    future = _worker_pool().submit(_fit_view_trimmed, *args)
     while True:
         try:
             return future.result(timeout=0.1)

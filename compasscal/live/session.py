@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.errors import FitRefused, InputError
 from ..core.limits import EARTH_FIELD_UT
+from ..core.memory import release_memory
 from ..core.units import unit_to_ut
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration, CalibrationQuality
@@ -210,6 +211,10 @@ class LiveSession:
             view = fit_view(*args)
         view.refits, view.at = self.view.refits + 1, time.monotonic()
         self._judge(rec, view)
+        # the snapshot of the stream (up to 16 MB) and its pickled copy, given back to the system: glibc otherwise
+        # keeps them from refit to refit
+        del rec, args
+        release_memory()
         view.seconds = time.perf_counter() - t0
         with self._lock:
             if generation == self._generation:  # not from before a reset

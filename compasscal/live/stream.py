@@ -74,10 +74,10 @@ class Stream:
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """(mag, accel, gyro, t_s) of the kept rows in arrival order; t_s None where no row carries a time."""
-        table = self.rows()
-        t = table[:, 9].copy()
-        return (table[:, 0:3].copy(), table[:, 3:6].copy(), table[:, 6:9].copy(),
-                t if np.isfinite(t).any() else None)
+        table = self.rows()   # already a copy: each column block is copied once more, contiguous
+        t = np.ascontiguousarray(table[:, 9])
+        return (np.ascontiguousarray(table[:, 0:3]), np.ascontiguousarray(table[:, 3:6]),
+                np.ascontiguousarray(table[:, 6:9]), t if np.isfinite(t).any() else None)
 
 
 __all__ = ["STREAM_KEEP", "Stream"]
