@@ -24,7 +24,7 @@ from .lines import Samples
 
 #: samples kept by default: ~15 per coverage cell
 DEFAULT_CAPACITY = 1500
-#: the fewest samples a buffer holds: below this a fit has nothing to spare for the coverage cells
+#: the fewest samples a buffer holds: below this the picture has too few points for the ~100 coverage cells
 MIN_CAPACITY = 50
 #: the most: the page receives them all twice a second (20,000 x 6 numbers, ~1 MB of JSON); beyond this the page
 #: stalls, and a typo (1e9 rows x 80 bytes = 80 GB) would exhaust the memory before the first sample

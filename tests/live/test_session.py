@@ -80,3 +80,18 @@ def test_stream_keeps_the_newest_rows_in_order_with_their_times():
     untimed = Stream(keep=10)
     untimed.append(Samples(np.ones((3, 3)), np.ones((3, 3)), np.ones((3, 3)), "uT"))
     assert untimed.snapshot()[3] is None and untimed.n == 3
+
+
+def test_a_stream_longer_than_kept_is_calibrated_on_its_newest_samples_and_says_so():
+    """Beyond what the stream keeps, the refit is calibrate's verdict on the newest samples, and the state says so."""
+    rec = read_recording(str(shared_data("real/ckexplorer_acc_mag_log.csv")))
+    session = LiveSession(lambda sink: ReplaySource(sink, rec, speed=1e9), LiveOptions(refit_worker=False))
+    session.stream = Stream(keep=5000)
+    session.source.run()
+    fitted = session.recording()
+    assert len(fitted) == 5000 and session.stream.received == len(rec)
+    np.testing.assert_array_equal(fitted.mag, rec.mag[-5000:])
+    np.testing.assert_array_equal(fitted.t_s, rec.t_s[-5000:])
+    session.refit()
+    assert session.view.n_fitted == 5000
+    assert any(f"newest 5000 of the {len(rec)} samples" in w for w in session.state()["warnings"])
