@@ -222,6 +222,7 @@ class _Problem:
         if n_refine is None:
             n_refine = REFINE_FRESH if state is None else REFINE_WARM
         H = np.zeros((13, 13)) if normal else None
+        G7 = np.zeros((7, 7))  # Gram of (1, b, D db/dd) (``_add_direct_normal``)
         gvec = np.zeros(13)
         cost = 0.0
         im = 1.0 / self.sig_m
@@ -243,42 +244,48 @@ class _Problem:
             c_ = np.einsum("ij,ij->j", rm, rm) + np.einsum("ij,ij->j", rg, rg)
             cost += float(c_.sum() if w is None else c_ @ w)
             Ddb = D @ (cd * dn - sd * nr)
-            if not normal:
-                # reduced gradient Jt^T (r - J_phi M^-1 J_phi^T r): the attitudes' own Gauss-Newton step eliminated
-                phi = self._ltsolve(L, self._lsolve(L, rphi))
-                v = rm - (Jm[0] * phi[0] + Jm[1] * phi[1] + Jm[2] * phi[2])
-                if w is not None:
-                    v = v * w
-                gvec[:3] -= im * v.sum(axis=1)
-                gvec[3:12] -= im * (v @ b.T).ravel()
-                gvec[12] -= im * float(np.einsum("ij,ij->", Ddb, v))
-                continue
-            k = x.shape[1]
-            JtT = np.zeros((13, 3, k))
-            JtT[0, 0] = JtT[1, 1] = JtT[2, 2] = -im
-            for r_ in range(3):
-                JtT[3 + 3 * r_:6 + 3 * r_, r_] = -im * b
-            JtT[12] = -im * Ddb
-            # C = Jt^T J_phi (13, 3 latent, k)
-            JmT = Jm.transpose(1, 0, 2)  # (3 residual rows, 3 latent, k)
-            C = np.empty((13, 3, k))
-            C[0:3] = -im * JmT
-            C[3:12] = (-im * b[None, :, None, :] * JmT[:, None, :, :]).reshape(9, 3, k)
-            C[12] = np.einsum("rk,rjk->jk", JtT[12], JmT)
-            Z = np.empty((13, 3, k))  # C L^-T
-            Z[:, 0], Z[:, 1], Z[:, 2] = self._lsolve(L, C.transpose(1, 0, 2))
-            y = np.stack(self._lsolve(L, rphi))
+            # reduced gradient Jt^T (r - J_phi M^-1 J_phi^T r): the attitudes' own Gauss-Newton step eliminated
+            phi = self._ltsolve(L, self._lsolve(L, rphi))
+            v = rm - (Jm[0] * phi[0] + Jm[1] * phi[1] + Jm[2] * phi[2])
             if w is not None:
-                sw = self.sw[sl]
-                JtT *= sw
-                Z *= sw
-                rm = rm * sw
-                y *= sw
-            Jf = JtT.reshape(13, 3 * k)
-            Zf = Z.reshape(13, 3 * k)
-            H += Jf @ Jf.T - Zf @ Zf.T
-            gvec += Jf @ rm.reshape(3 * k) - Zf @ y.reshape(3 * k)
+                v = v * w
+            gvec[:3] -= im * v.sum(axis=1)
+            gvec[3:12] -= im * (v @ b.T).ravel()
+            gvec[12] -= im * float(np.einsum("ij,ij->", Ddb, v))
+            if normal:
+                _reduced_normal(H, G7, b, Ddb, Jm, L, None if w is None else self.sw[sl], self._lsolve)
+        if normal:
+            _add_direct_normal(H, G7, im)
         return H, gvec, cost
+
+
+def _reduced_normal(H, G7, b, Ddb, Jm, L, sw, lsolve):
+    """One chunk's part of the reduced J^T J: the Gram of (1, b, D db/dd) into ``G7`` (``_add_direct_normal`` makes
+    Jt^T Jt of it: the global parameters' Jacobian is -e_r, -b, -D db/dd per residual row r, over sig_m), and
+    -Z Z^T into ``H``, Z = Jt^T J_phi L^-T (13, 3 latent, k) built from L^-1 J_phi^T (3 lsolves, not 13)."""
+    k = b.shape[1]
+    M = np.empty((7, k))
+    M[0], M[1:4], M[4:7] = 1.0, b, Ddb
+    Ms = M if sw is None else M * sw
+    G7 += Ms @ Ms.T
+    y = lsolve(L, Jm if sw is None else Jm * sw)   # y[l][r] = (L^-1 J_phi[r, :])_l (3 residual rows, k)
+    Z = np.empty((13, k))                          # row l of Z^T, unscaled (1 / sig_m^2: _add_direct_normal)
+    for y_l in y:
+        Z[0:3] = y_l
+        np.multiply(y_l[:, None, :], b[None, :, :], out=Z[3:12].reshape(3, 3, k))
+        Z[12] = np.einsum("rk,rk->k", Ddb, y_l)
+        H -= Z @ Z.T
+
+
+def _add_direct_normal(H, G7, im):
+    """H <- (H + Jt^T Jt) / sig_m^2 from the Gram ``G7`` of (1, b, D db/dd) over the samples (``_reduced_normal``)."""
+    for r in range(3):
+        idx = [r, 3 + 3 * r, 4 + 3 * r, 5 + 3 * r]
+        H[np.ix_(idx, idx)] += G7[0:4, 0:4]
+        H[idx, 12] += G7[0:4, 4 + r]
+        H[12, idx] += G7[0:4, 4 + r]
+    H[12, 12] += np.trace(G7[4:7, 4:7])
+    H *= im * im
 
 
 def align_rotation(b: np.ndarray, ghat: np.ndarray, iters: int = 8) -> tuple[np.ndarray, float]:

@@ -136,3 +136,43 @@ def test_large_n_is_linear_and_fast():
     e = r.offset - sim.truth.offset
     assert e @ np.linalg.solve(r.covariance[:3, :3], e) < stats.chi2.ppf(0.9999, 3)
     assert dt < 5.0  # ~0.5 s on one core; generous for loaded CI machines
+
+
+def test_reduced_normal_equations_are_the_dense_schur_complement():
+    # the structured per-chunk accumulation against the textbook one: the dense Jacobian of every residual (mag and
+    # gravity, weighted) in the 13 global and 3 N latent parameters by central differences, then
+    # H = Jt^T Jt - Jt^T Jp (Jp^T Jp + eps)^-1 Jp^T Jt, g the same complement of J^T r, at fixed attitudes
+    rng = np.random.default_rng(5)
+    n = 40
+    sim = simulate(n, motion="sphere", noise_std=0.3, misalignment_deg=1.5, seed=6)
+    mag = sim.recording.mag
+    x = (mag - mag.mean(axis=0)) / 40.0
+    ghat, ok = full_accel.gravity_directions(sim.recording.accel_mps2)
+    ok[::4] = False   # some rows without gravity
+    w = rng.uniform(0.5, 2.0, n)
+    p = np.concatenate([rng.normal(0, 0.05, 3), (np.eye(3) + rng.normal(0, 0.05, (3, 3))).ravel(), [1.0]])
+    sig_m, sig_g = 0.02, 0.03
+    prob = full_accel._Problem(x, ghat, ok, sig_m, sig_g, w)
+    state = prob.initial_state(p)
+    H, g, cost = prob.evaluate(p, (state[0].copy(), state[1].copy()), n_refine=0)
+
+    def residual(q):
+        o, D, d = q[:3], q[3:12].reshape(3, 3), q[12]
+        nr, dn = full_accel._rotate(q[13:].reshape(n, 3).T, state[0], state[1])
+        b = np.cos(d) * nr + np.sin(d) * dn
+        rm = (x.T - D @ b - o[:, None]) / sig_m
+        rg = (prob.gT - dn) * prob.okf / sig_g
+        return (np.concatenate([rm, rg]) * np.sqrt(w)).ravel()
+
+    q0 = np.concatenate([p, np.zeros(3 * n)])
+    h = 1e-6
+    J = np.stack([(residual(q0 + h * e) - residual(q0 - h * e)) / (2 * h) for e in np.eye(q0.size)], 1)
+    r = residual(q0)
+    Jt, Jp = J[:, :13], J[:, 13:]
+    eps = full_accel._EPS_LATENT * (np.sum(p[3:12] ** 2) / sig_m ** 2 + 1 / sig_g ** 2)
+    M = Jp.T @ Jp + eps * np.eye(3 * n)
+    H_ref = Jt.T @ Jt - Jt.T @ Jp @ np.linalg.solve(M, Jp.T @ Jt)
+    g_ref = Jt.T @ r - Jt.T @ Jp @ np.linalg.solve(M, Jp.T @ r)
+    assert abs(cost - r @ r) <= 1e-12 * cost
+    np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-6 * np.abs(H_ref).max())
+    np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-6 * np.abs(g_ref).max())
