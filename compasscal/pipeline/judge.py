@@ -153,11 +153,11 @@ def parameter_inflation(fit: FitResult, mag: np.ndarray, residual: np.ndarray, r
     var = np.einsum("ni,ij,nj->n", g, C, g)
     if not np.max(var) > 0:
         return 1.0
-    rho_v = min(prediction.vector_lag1(residual, prediction.directions(mag, fit.offset, fit.matrix)),
-                MAX_AUTOCORRELATION)
+    regressors = prediction.radial_regressors(mag, fit.offset, fit.matrix)   # once for both models
+    rho_v = min(prediction.vector_lag1(residual, regressors[1]), MAX_AUTOCORRELATION)
     worst = 1.0
     for r, vector in ((rho, False), (rho_v, True)):
-        meat = prediction.ar1_meat(mag, fit.offset, fit.matrix, r, vector)
+        meat = prediction.ar1_meat(mag, fit.offset, fit.matrix, r, vector, regressors)
         worst = max(worst, float(np.max(var * prediction.ar1_factor(g @ C, meat)) / np.max(var)))
     return worst
 

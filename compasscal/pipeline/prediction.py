@@ -98,8 +98,14 @@ def radial_jacobian(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
     return _jacobian(c, u, matrix), norm, ok
 
 
-def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False
-             ) -> tuple[np.ndarray, np.ndarray] | None:
+def radial_regressors(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(``radial_jacobian``'s J, the unit field directions ``directions``) from one pass: what ``ar1_meat`` reads."""
+    c, u, _, _ = _unit_field(mag, offset, matrix)
+    return _jacobian(c, u, matrix), u
+
+
+def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False,
+             regressors: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(J' S J, J' J) for the radial residual's regressors J (``radial_jacobian``, rows in time order) and the
     AR(1) correlation S_ij = rho^|i - j|: the meat of the least-squares sandwich under residuals correlated as
     AR(1) with lag-1 ``rho``, and the white one. In a direction a of the parameters (a = covariance x gradient) the
@@ -111,12 +117,11 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     ``vector``: the correlation is the magnetometer's own, per axis (an offset drifting from sample to sample),
     which the radial residual sees along each sample's field direction u_i: S_ij = rho^|i - j| u_i . u_j
     (``vector_lag1``), the same where the directions change slowly. None for rho <= 0 (no widening) or fewer
-    than 3 samples. The sum over every lag exactly, in O(n) (``_ar1_causal``)."""
-    c, u, _, _ = _unit_field(mag, offset, matrix)
-    J = _jacobian(c, u, matrix)
-    n = J.shape[0]
-    if not rho > 0 or n < 3:
+    than 3 samples. The sum over every lag exactly, in O(n) (``_ar1_causal``). ``regressors``: what
+    ``radial_regressors`` returns for these arguments, where already made (they are not made again)."""
+    if not rho > 0 or len(mag) < 3:
         return None
+    J, u = radial_regressors(mag, offset, matrix) if regressors is None else regressors
     X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1) if vector else J
     r = min(rho, 1.0 - 1e-12)
     Z = _ar1_causal(X, r) + _ar1_causal(X[::-1], r)[::-1] - X     # S X: both one-sided sums, the diagonal once
@@ -421,7 +426,7 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
 
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
-           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "ar1_meat", "directions", "vector_lag1",
+           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "radial_regressors", "ar1_meat", "directions", "vector_lag1",
            "ar1_factor",
            "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",
