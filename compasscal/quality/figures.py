@@ -31,7 +31,8 @@ def fibonacci_sphere(n: int = COVERAGE_CELLS) -> np.ndarray:
 
 
 _CELLS = fibonacci_sphere()
-_CHUNK = 65536
+#: rows per chunk of the (rows, 100) float32 products: 3.3 MB, in cache (65536 rows, 26 MB, cost 1.5x the CPU)
+_CHUNK = 8192
 
 
 def cell_index(directions: np.ndarray) -> np.ndarray:
@@ -40,11 +41,16 @@ def cell_index(directions: np.ndarray) -> np.ndarray:
     norm = row_norms(directions)[:, None]
     ok = np.isfinite(norm[:, 0]) & (norm[:, 0] > 0)
     out = np.full(directions.shape[0], -1, dtype=np.int64)
-    rows = np.flatnonzero(ok)
+    every = bool(ok.all())   # then chunks are slices: no gathered copies of the rows and their norms
+    rows = np.arange(ok.size) if every else np.flatnonzero(ok)
     cells = _CELLS.T.astype(np.float32)
+    dots = np.empty((min(_CHUNK, rows.size), cells.shape[1]), dtype=np.float32)
     for start in range(0, rows.size, _CHUNK):  # chunks: a (N, 100) product for 1e6 samples would be 800 MB
-        idx = rows[start:start + _CHUNK]
-        out[idx] = np.argmax((directions[idx] / norm[idx]).astype(np.float32) @ cells, axis=1)
+        stop = min(start + _CHUNK, rows.size)
+        idx = slice(start, stop) if every else rows[start:stop]
+        part = dots[:stop - start]
+        np.matmul((directions[idx] / norm[idx]).astype(np.float32), cells, out=part)
+        out[idx] = np.argmax(part, axis=1)
     return out
 
 

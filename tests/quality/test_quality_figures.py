@@ -151,3 +151,24 @@ def test_sampled_cell_counts_with_many_cells_empty_assign_every_other_row_alike(
     picked = quality.sampled_cell_counts(n, sample, field.__getitem__)
     assert np.array_equal(direct, picked)
     assert np.array_equal(direct[empty], quality.cell_counts(field)[empty])
+
+
+def test_cell_index_is_the_nearest_centre_across_chunks_and_skips_bad_rows(rng):
+    # every direction's nearest cell centre (float64, away from ties at float32 resolution), over several chunks,
+    # with and without rows that have no direction (NaN, zero): those get -1 and shift no other row
+    d = rng.normal(size=(3 * quality._CHUNK + 123, 3)) * [1.0, 2.0, 0.5]
+    dots = (d / np.linalg.norm(d, axis=1)[:, None]) @ quality._CELLS.T
+    best = np.argmax(dots, axis=1)
+    top2 = np.sort(dots, axis=1)[:, -2:]
+    clear = top2[:, 1] - top2[:, 0] > 1e-5
+    assert clear.mean() > 0.99
+    idx = quality.cell_index(d)
+    np.testing.assert_array_equal(idx[clear], best[clear])
+    bad = d.copy()
+    bad[::11] = np.nan
+    bad[7] = 0.0
+    with_bad = quality.cell_index(bad)
+    dropped = np.zeros(len(d), dtype=bool)
+    dropped[::11] = dropped[7] = True
+    assert np.all(with_bad[dropped] == -1)
+    np.testing.assert_array_equal(with_bad[~dropped], idx[~dropped])
