@@ -124,10 +124,14 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     J, u = radial_regressors(mag, offset, matrix) if regressors is None else regressors
     X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1) if vector else J
     r = min(rho, 1.0 - 1e-12)
-    Z = _ar1_causal(X, r) + _ar1_causal(X[::-1], r)[::-1] - X     # S X: both one-sided sums, the diagonal once
+    # S = F + F' - I, F the causal (lower-triangular) part: X' S X = P + P' - X' X with P = X' (F X), one
+    # one-sided sum (the anti-causal one is its transpose: X' F' X = (X' F X)')
+    F = _ar1_causal(X, r)
     M = np.zeros((12, 12))
     for j in range(0, X.shape[1], 12):   # per axis of u (vector): sum_k X_k' S X_k
-        M += X[:, j:j + 12].T @ Z[:, j:j + 12]
+        Xk = X[:, j:j + 12]
+        P = Xk.T @ F[:, j:j + 12]
+        M += P + P.T - Xk.T @ Xk
     return (M + M.T) / 2, J.T @ J
 
 

@@ -167,3 +167,22 @@ def test_the_per_axis_lag1_is_the_residual_lag1_where_directions_persist():
     c = r - r.mean()
     expected = 400 * np.dot(c[:-1], c[1:]) / (np.dot(c, c) * 399)
     assert prediction.vector_lag1(r, u) == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_ar1_meat_is_the_dense_sandwich_meat():
+    # J' S J with S_ij = rho^|i-j| (times u_i . u_j for the per-axis model) written out densely, against the O(n)
+    # sum of one causal pass and its transpose (rho = 0.3 crosses the 478-row blocks of _ar1_causal's rescaling)
+    rng = np.random.default_rng(4)
+    n = 700
+    t = np.linspace(0.0, 6.0, n)
+    mag = 50 * np.stack([np.cos(t) * np.cos(0.4 * t), np.sin(t) * np.cos(0.4 * t), np.sin(0.4 * t)], 1)
+    mag += rng.normal(0.0, 0.3, (n, 3))
+    offset, W = np.array([3.0, 1.0, -2.0]), np.eye(3) + 0.01 * rng.normal(size=(3, 3))
+    J, u = prediction.radial_regressors(mag, offset, W)
+    lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
+    for rho in (0.3, 0.999):
+        for vector in (False, True):
+            S = rho ** lags * (u @ u.T if vector else 1.0)
+            M_rho, M_one = prediction.ar1_meat(mag, offset, W, rho, vector)
+            np.testing.assert_allclose(M_rho, J.T @ S @ J, rtol=0, atol=1e-12 * np.abs(J.T @ S @ J).max())
+            np.testing.assert_allclose(M_one, J.T @ J, rtol=1e-12)
