@@ -113,17 +113,17 @@ def _triad(b, ghat, ok, dip):
     bh = _unit(b)
     east = _cross(ghat, bh)
     ne = np.sqrt(east[0] * east[0] + east[1] * east[1] + east[2] * east[2])
-    bad = ~ok | (ne < 1e-6)
-    if np.any(bad):
-        h = np.where(np.abs(bh[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]), np.array([[0.0], [1.0], [0.0]]))
-        e2 = _unit(_cross(bh, h))
-        east = np.where(bad, e2, east / np.where(ne > 0, ne, 1.0))
+    bad = np.flatnonzero(~ok | (ne < 1e-6))   # their own attitudes, made on their columns only (the same figures)
+    if bad.size:
+        bh_bad = bh[:, bad]
+        h = np.where(np.abs(bh_bad[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]), np.array([[0.0], [1.0], [0.0]]))
+        east = east / np.where(ne > 0, ne, 1.0)
+        east[:, bad] = _unit(_cross(bh_bad, h))
     else:
         east = east / ne
     down = _unit(ghat - (ghat[0] * east[0] + ghat[1] * east[1] + ghat[2] * east[2]) * east)
-    if np.any(bad):
-        down_bad = np.sin(dip) * bh + np.cos(dip) * _cross(bh, east)
-        down = np.where(bad, down_bad, down)
+    if bad.size:
+        down[:, bad] = np.sin(dip) * bh_bad + np.cos(dip) * _cross(bh_bad, east[:, bad])
     return _cross(east, down), down
 
 
