@@ -10,9 +10,6 @@ an empty program with the same start-up code, so each row is what that component
 
 from __future__ import annotations
 
-import json
-import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,21 +24,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from cc_harness import RUNTIME, Runner, build_runner, fmt  # noqa: E402
-
-ARM_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-mcpu=cortex-m4",
-             "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb", "-Os", "-ffunction-sections", "-fdata-sections"]
-COMPONENTS = {
-    "apply": ("static cc_calibration c; float r[3] = {1, 2, 3}, o[3];", "cc_apply(&c, r, 0.0f, o); s = o[0];"),
-    "heading": ("float b[3] = {20, 0, 40}, a[3] = {0, 0, -9.8f}; cc_heading h;",
-                "cc_heading_from_accel(b, a, &h); s = cc_true_heading_deg(h.heading_deg, 3.0f);"),
-    "field (WMM2025 + table)": ("cc_geomag_result g;", "cc_geomag_field(&cc_wmm2025, 47, 8, 0, 2026, 0, &g);"
-                                                       " s = g.declination_deg;"),
-    "calibrator (300 samples)": ("static cc_calibrator cal; cc_cal_config cfg; float m[3] = {1, 2, 3};",
-                                 "cc_cal_default_config(&cfg, 50, 1); cc_cal_init(&cal, &cfg);"
-                                 " cc_cal_add(&cal, m, 0); cc_cal_finish(&cal); s = cal.offset[0];"),
-    "live lines": ("char buf[96]; float lm[3] = {1, 2, 3};", "s = (float)cc_format_sample(buf, 96, lm, lm, 3);"),
-}
+from cc_harness import Runner, build_runner, fmt  # noqa: E402
+from cc_m4 import M4Runner, component_sizes, have_tools, run_qemu, stack_paths  # noqa: E402
 
 
 def host_speed(runner: Runner, n: int) -> list[tuple[str, float, float]]:
@@ -81,66 +65,6 @@ def host_speed(runner: Runner, n: int) -> list[tuple[str, float, float]]:
     full.fit(buf[:, :3], field_strength=50.0, weights=buf[:, 3])
     rows.append(("fit of a full buffer", c_fit_s, time.perf_counter() - t0))
     return rows
-
-
-def _arm(cmd: list[str]) -> None:
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode:
-        raise RuntimeError(res.stderr[-2000:])
-
-
-def _size(elf: Path) -> tuple[int, int]:
-    out = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
-    text, data, bss = (int(v) for v in out.splitlines()[1].split()[:3])
-    return text + data, data + bss
-
-
-def arm_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
-    startup = RUNTIME / "test" / "m4" / "startup.c"
-    link = ["--specs=nano.specs", "--specs=rdimon.specs", "-T", str(RUNTIME / "test" / "m4" / "mps2.ld"),
-            "-Wl,--gc-sections"]
-    sources = [str(p) for p in sorted((RUNTIME / "src").glob("*.c")) if p.name != "cc_coefficients.c"]
-
-    def build(name: str, decl: str, body: str) -> tuple[int, int]:
-        main = work / f"{name}.c"
-        main.write_text('#include "compasscal_rt.h"\nvolatile float s;\nint main(void)\n{\n    ' + decl +
-                        "\n    " + body + "\n    return 0;\n}\n")
-        elf = work / f"{name}.elf"
-        _arm(["arm-none-eabi-gcc", *ARM_FLAGS, f"-I{RUNTIME / 'src'}", str(startup), str(main), *sources,
-              str(table), *link, "-lm", "-o", str(elf)])
-        return _size(elf)
-
-    base = build("empty", "", "s = 0.0f;")
-    rows = []
-    for i, (name, (decl, body)) in enumerate(COMPONENTS.items()):
-        flash, ram = build(f"c{i}", decl, body)
-        rows.append((name, flash - base[0], ram - base[1]))
-    flash, ram = build("all", " ".join(d for d, _ in COMPONENTS.values()), " ".join(b for _, b in COMPONENTS.values()))
-    rows.append(("everything", flash - base[0], ram - base[1]))
-    return rows
-
-
-def arm_stack(work: Path) -> dict[str, int]:
-    """Static stack frames (gcc -fstack-usage) of the deepest call paths: the fit runs inside cc_cal_add, calls
-    cc_cholesky_solve (its largest callee; the others are smaller or inlined); the field model is one frame."""
-    frames: dict[str, int] = {}
-    calib: list[str] = []
-    for src in sorted((RUNTIME / "src").glob("cc_*.c")):
-        if src.name == "cc_coefficients.c":
-            continue
-        obj = work / f"{src.stem}.o"
-        _arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-fstack-usage", f"-I{RUNTIME / 'src'}", "-c", str(src), "-o", str(obj)])
-        for line in obj.with_suffix(".su").read_text().splitlines():
-            where, size = line.split("\t")[:2]
-            name = where.rsplit(":", 1)[-1].split(".")[0]
-            frames[name] = int(size)
-            if src.name == "cc_calib.c":
-                calib.append(name)
-    callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit")]
-    return {"calibrator (cc_cal_add -> cc_fit -> deepest callee)": frames["cc_cal_add"] + frames["cc_fit"]
-            + max(callees), "field (cc_geomag_field)": frames["cc_geomag_field"],
-            "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)":
-                frames["cc_heading_from_accel"] + frames["cc_heading_from_pitch_roll"]}
 
 
 def fit_accuracy(runner: Runner, seeds: int) -> dict:
@@ -220,29 +144,19 @@ M4_BENCH = (("fit", 5), ("apply", 10000), ("heading", 10000), ("field", 1000))
 
 def qemu_vectors(work: Path, table: Path, host: Runner) -> dict:
     lines = vector_script() + [f"bench {what} {n}" for what, n in M4_BENCH]
-    (work / "script.c").write_text("const char *const cc_script[] = {\n" +
-                                   "".join(f"    {json.dumps(line)},\n" for line in lines) + "    0\n};\n")
-    elf = work / "vectors.elf"
-    sources = [str(p) for p in sorted((RUNTIME / "src").glob("*.c")) if p.name != "cc_coefficients.c"]
-    _arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-DCC_EMBEDDED_SCRIPT", "-DCC_RUNNER_IGRF", f"-I{RUNTIME / 'src'}",
-          str(RUNTIME / "test" / "m4" / "startup.c"), *sources, str(table), str(RUNTIME / "test" / "runner.c"),
-          str(work / "script.c"), "--specs=rdimon.specs", "-T", str(RUNTIME / "test" / "m4" / "mps2.ld"),
-          "-Wl,--gc-sections", "-lm", "-o", str(elf)])
+    elf = M4Runner(work, table).build(lines)
     t0 = time.perf_counter()
     # -icount shift=0: virtual time advances 1 ns per executed instruction, so the target's SysTick clock
     # (runtime/test/m4/startup.c) counts instructions; an M4 needs about one cycle per instruction, more for
     # divisions, square roots and loads (an estimate, not a cycle count)
-    res = subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-icount", "shift=0", "-nographic",
-                          "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)],
-                         capture_output=True, text=True, timeout=600)
-    emu = res.stdout.splitlines()
+    emu = run_qemu(elf, icount=True)
     seconds = time.perf_counter() - t0
     instructions = {}
     for line in emu:
         if line.startswith("bench "):
             _, what, n, dt = line.split()[:4]
             instructions[what] = float(dt) * 1e9 / int(n)
-    emu = [line for line in emu if line != "done" and not line.startswith("bench ")]
+    emu = [line for line in emu if not line.startswith("bench ")]
     lines = lines[:-len(M4_BENCH)]
     ref = host.run(lines)
     same = sum(a == b for a, b in zip(emu, ref))
@@ -293,15 +207,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name} | {n:,} | {state} | {seen:,} | {cov:.0f} | {diff[0]:.2f} / {diff[1]:.2f} | "
                   f"{pred['level']:.2f} / {pred['tilt30']:.2f} ({pred['level_from_parameters']:.2f} / "
                   f"{pred['tilt30_from_parameters']:.2f}) | {e0:.2f} / {e30:.2f} |")
-        if not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")):
+        if not have_tools():
             print("\n(arm-none-eabi-gcc / qemu-system-arm not installed: Cortex-M4 part skipped)")
             return 0
         print("\n## Cortex-M4F (-mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os), linked, libm included\n")
         print("| component | flash (bytes) | RAM (bytes) |\n|---|---|---|")
-        for name, flash, ram in arm_sizes(work, table):
+        for name, flash, ram in component_sizes(work, table):
             print(f"| {name} | {flash:,} | {ram:,} |")
         print("\n| stack, worst path | bytes |\n|---|---|")
-        for name, size in arm_stack(work).items():
+        for name, size in stack_paths(work).items():
             print(f"| {name} | {size:,} |")
         q = qemu_vectors(work, table, runner)
         print(f"\n## Test vectors on an emulated Cortex-M4 (qemu-system-arm -M mps2-an386, semihosting)\n\n"

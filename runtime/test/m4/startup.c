@@ -7,9 +7,13 @@ void cc_reset(void);
 static void cc_fault(void) { for (;;) { } }
 static volatile uint32_t cc_wraps;
 static void cc_systick(void) { cc_wraps++; }
-__attribute__((section(".vectors"), used)) static void (*const cc_vectors[16])(void) = {
-    (void (*)(void))&__stack_top, cc_reset, cc_fault, cc_fault, cc_fault, cc_fault, cc_fault, 0, 0, 0, 0,
-    cc_fault, cc_fault, 0, cc_fault, cc_systick};
+/* entry 0 is the initial stack pointer, the others handlers: a union, since ISO C (-pedantic) has no conversion
+ * of an object pointer to a function pointer */
+typedef union { uint32_t *stack; void (*handler)(void); } cc_vector;
+__attribute__((section(".vectors"), used)) static const cc_vector cc_vectors[16] = {
+    {.stack = &__stack_top}, {.handler = cc_reset}, {.handler = cc_fault}, {.handler = cc_fault},
+    {.handler = cc_fault}, {.handler = cc_fault}, {.handler = cc_fault}, {0}, {0}, {0}, {0}, {.handler = cc_fault},
+    {.handler = cc_fault}, {0}, {.handler = cc_fault}, {.handler = cc_systick}};
 
 #define CC_SYST_CSR (*(volatile uint32_t *)0xE000E010u)
 #define CC_SYST_RVR (*(volatile uint32_t *)0xE000E014u)

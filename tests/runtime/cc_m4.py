@@ -1,0 +1,156 @@
+"""The runner on an emulated Cortex-M4F: built with arm-none-eabi-gcc for qemu-system-arm's mps2-an386 board
+(runtime/test/m4: start-up code and linker script; newlib's rdimon: semihosting stdout and exit), the commands
+compiled into the image (``-DCC_EMBEDDED_SCRIPT``), answers read from qemu's stdout.
+
+``M4Runner.run(lines)`` answers exactly as ``cc_harness.Runner.run`` does, so the host tests run unchanged on the
+emulated M4 (tests/runtime/test_runtime_m4.py). The library objects are compiled once; each run compiles the
+script, links and boots the image. Debian packages: gcc-arm-none-eabi, libnewlib-arm-none-eabi, qemu-system-arm
+(.ci/run installs them); missing, a test skips (fails under ``CI``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+from _support.shared_data import skip_or_fail
+from cc_harness import RUNTIME
+
+#: the flags of the host build (-pedantic included) for a Cortex-M4F with its single-precision FPU
+ARM_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion", "-mcpu=cortex-m4",
+             "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb", "-Os", "-ffunction-sections", "-fdata-sections"]
+M4 = RUNTIME / "test" / "m4"
+LINK = ["--specs=rdimon.specs", "-T", str(M4 / "mps2.ld"), "-Wl,--gc-sections"]
+TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
+QEMU = ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native"]
+
+
+def have_tools() -> bool:
+    return all(shutil.which(tool) for tool in TOOLS)
+
+
+def require_tools() -> None:
+    missing = [tool for tool in TOOLS if shutil.which(tool) is None]
+    if missing:
+        skip_or_fail(f"{', '.join(missing)} not installed (Debian: apt-get install gcc-arm-none-eabi "
+                     "libnewlib-arm-none-eabi qemu-system-arm; .ci/run installs them)")
+
+
+def arm(cmd: list[str]) -> None:
+    """Run an arm-none-eabi step; a warning (-Werror) or error fails with the compiler's message."""
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode:
+        raise RuntimeError(f"{cmd[0]} failed:\n{res.stderr[-3000:]}")
+
+
+def library_sources() -> list[str]:
+    return sorted(str(p) for p in (RUNTIME / "src").glob("*.c") if p.name != "cc_coefficients.c")
+
+
+def script_source(lines: list[str]) -> str:
+    """The commands as the C array ``cc_script`` (NULL-terminated) that runner.c reads under CC_EMBEDDED_SCRIPT."""
+    return ("const char *const cc_script[] = {\n" + "".join(f"    {json.dumps(line)},\n" for line in lines)
+            + "    0\n};\n")
+
+
+def run_qemu(elf: Path, icount: bool = False, timeout: float = 600.0) -> list[str]:
+    """Boot the image; its stdout lines up to the runner's final ``done`` (which must be there: the program ran to
+    its end). ``icount``: virtual time advances 1 ns per instruction, so the target's clock counts instructions."""
+    cmd = QEMU[:3] + (["-icount", "shift=0"] if icount else []) + QEMU[3:] + ["-kernel", str(elf)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    out = res.stdout.splitlines()
+    if res.returncode or not out or out[-1] != "done":
+        raise RuntimeError(f"qemu exit {res.returncode}, last lines {out[-3:]}: {res.stderr[-1000:]}")
+    return out[:-1]
+
+
+#: each component's use in a program: declarations, then statements (sizes are the linked image minus an empty one)
+COMPONENTS = {
+    "apply": ("static cc_calibration c; float r[3] = {1, 2, 3}, o[3];", "cc_apply(&c, r, 0.0f, o); s = o[0];"),
+    "heading": ("float b[3] = {20, 0, 40}, a[3] = {0, 0, -9.8f}; cc_heading h;",
+                "cc_heading_from_accel(b, a, &h); s = cc_true_heading_deg(h.heading_deg, 3.0f);"),
+    "field (WMM2025 + table)": ("cc_geomag_result g;", "cc_geomag_field(&cc_wmm2025, 47, 8, 0, 2026, 0, &g);"
+                                                       " s = g.declination_deg;"),
+    "calibrator (300 samples)": ("static cc_calibrator cal; cc_cal_config cfg; float m[3] = {1, 2, 3};",
+                                 "cc_cal_default_config(&cfg, 50, 1); cc_cal_init(&cal, &cfg);"
+                                 " cc_cal_add(&cal, m, 0); cc_cal_finish(&cal); s = cal.offset[0];"),
+    "live lines": ("char buf[96]; float lm[3] = {1, 2, 3};", "s = (float)cc_format_sample(buf, 96, lm, lm, 3);"),
+}
+
+
+def image_size(elf: Path) -> tuple[int, int]:
+    """Flash (text + data) and static RAM (data + bss) of a linked image, bytes."""
+    out = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+    text, data, bss = (int(v) for v in out.splitlines()[1].split()[:3])
+    return text + data, data + bss
+
+
+def component_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
+    """What each component, and all of them together ("everything"), adds to a firmware image: linked with
+    newlib-nano and libm, minus an empty program with the same start-up code."""
+    def build(name: str, decl: str, body: str) -> tuple[int, int]:
+        main = work / f"size_{name}.c"
+        main.write_text('#include "compasscal_rt.h"\nvolatile float s;\nint main(void)\n{\n    ' + decl +
+                        "\n    " + body + "\n    return 0;\n}\n")
+        elf = main.with_suffix(".elf")
+        arm(["arm-none-eabi-gcc", *ARM_FLAGS, f"-I{RUNTIME / 'src'}", str(M4 / "startup.c"), str(main),
+             *library_sources(), str(table), "--specs=nano.specs", *LINK, "-lm", "-o", str(elf)])
+        return image_size(elf)
+
+    base = build("empty", "", "s = 0.0f;")
+    rows = []
+    for i, (name, (decl, body)) in enumerate(COMPONENTS.items()):
+        flash, ram = build(f"c{i}", decl, body)
+        rows.append((name, flash - base[0], ram - base[1]))
+    flash, ram = build("all", " ".join(d for d, _ in COMPONENTS.values()), " ".join(b for _, b in COMPONENTS.values()))
+    rows.append(("everything", flash - base[0], ram - base[1]))
+    return rows
+
+
+def stack_paths(work: Path) -> dict[str, int]:
+    """Static stack frames (gcc -fstack-usage) of the deepest call paths: the fit runs inside cc_cal_add, calls
+    cc_cholesky_solve (its largest callee; the others are smaller or inlined); the field model is one frame."""
+    frames: dict[str, int] = {}
+    calib: list[str] = []
+    for src in sorted((RUNTIME / "src").glob("cc_*.c")):
+        if src.name == "cc_coefficients.c":
+            continue
+        obj = work / f"{src.stem}.o"
+        arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-fstack-usage", f"-I{RUNTIME / 'src'}", "-c", str(src), "-o", str(obj)])
+        for line in obj.with_suffix(".su").read_text().splitlines():
+            where, size = line.split("\t")[:2]
+            name = where.rsplit(":", 1)[-1].split(".")[0]
+            frames[name] = int(size)
+            if src.name == "cc_calib.c":
+                calib.append(name)
+    callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit")]
+    return {"calibrator (cc_cal_add -> cc_fit -> deepest callee)": frames["cc_cal_add"] + frames["cc_fit"]
+            + max(callees), "field (cc_geomag_field)": frames["cc_geomag_field"],
+            "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)":
+                frames["cc_heading_from_accel"] + frames["cc_heading_from_pitch_roll"]}
+
+
+class M4Runner:
+    """The test-vector runner on the emulated Cortex-M4F, with ``Runner``'s interface."""
+
+    def __init__(self, work: Path, table: Path, icount: bool = False):
+        self.work, self.icount, self.runs = work, icount, 0
+        self.objects = []
+        for src in [*library_sources(), str(table), str(M4 / "startup.c"), str(RUNTIME / "test" / "runner.c")]:
+            obj = work / (Path(src).stem + ".m4.o")
+            arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-DCC_EMBEDDED_SCRIPT", "-DCC_RUNNER_IGRF",
+                 f"-I{RUNTIME / 'src'}", "-c", src, "-o", str(obj)])
+            self.objects.append(str(obj))
+
+    def build(self, lines: list[str]) -> Path:
+        self.runs += 1
+        script = self.work / f"script{self.runs}.c"
+        script.write_text(script_source(lines))
+        elf = script.with_suffix(".elf")
+        arm(["arm-none-eabi-gcc", *ARM_FLAGS, str(script), *self.objects, *LINK, "-lm", "-o", str(elf)])
+        return elf
+
+    def run(self, lines: list[str]) -> list[str]:
+        return run_qemu(self.build(lines), icount=self.icount)
