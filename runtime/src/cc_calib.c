@@ -13,6 +13,7 @@
 #include <math.h>
 #include <string.h>
 #include "compasscal_rt.h"
+#include "cc_noise.h"
 
 #define CC_NP 9
 #define CC_MIN_COVERAGE 0.25f
@@ -42,7 +43,7 @@ void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT
     config->field_strength = field_strength;
     config->uT_per_unit = uT_per_unit;
     config->max_residual_pct = 5.0f;
-    config->max_heading_error_deg = 1.0f;  /* compasscal's MAX_HEADING_ERROR_DEG */
+    config->max_heading_error_deg = 2.5f;  /* compasscal.core.limits.MAX_HEADING_ERROR_DEG: the whole prediction */
     config->max_dip_scatter_deg = 5.0f;
     config->dip_deg = 60.0f;               /* compasscal's DEFAULT_DIP_DEG */
     config->fit_after_samples = 3U * (uint32_t)CC_CAL_SAMPLES;
@@ -56,6 +57,10 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->state = CC_CAL_COLLECTING;
     cal->refusal = CC_REFUSE_NONE;
     cal->dip_std_deg = -1.0f;
+    cal->noise_floor = -1.0f;
+    cal->residual_to_noise_ratio = -1.0f;
+    cal->structure_heading_deg = -1.0f;
+    cal->beyond_noise_heading_deg = -1.0f;
     if (!(config->field_strength > 0.0f) || config->field_strength - config->field_strength != 0.0f) {
         cal->state = CC_CAL_REFUSED; /* the sample spacing and the scale of W both need it */
         cal->refusal = CC_REFUSE_BAD_CONFIG;
@@ -92,6 +97,7 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
         return cal->state;
     }
     cal->seen++;
+    cc_noise_add(cal, mag);
     d = cc_min_distance(cal);
     min_d2 = d * d;
     for (i = 0; i < cal->count; ++i) {
@@ -346,21 +352,44 @@ static float cc_sphere(const cc_calibrator *cal, const float c[3], float s, floa
     return r2 > 0.0f ? sqrtf(r2) : 0.0f;
 }
 
-/* share of the 100 Fibonacci cells (compasscal.quality) hit by the directions W (x - p) */
-static float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const float *p)
+/* the coverage cell (of the 100 Fibonacci cells, compasscal.quality) of direction v; -1 when v is zero */
+int cc_cell_of(const float v[3])
 {
-    unsigned char hit[CC_COVERAGE_CELLS];
-    float W[3][3], x[3], y[3], v[3], cr, sr;
     /* azimuth step per cell pi (1 + sqrt 5) = 2 pi + step; the first cell (t = 1/2) sits at pi + step / 2 */
     const float step = CC_PI_F * (2.2360679775f - 1.0f);
     const float cos_step = cosf(step), sin_step = sinf(step);
-    const float cos_first = -cosf(0.5f * step), sin_first = -sinf(0.5f * step);
+    float best = -2.0f, cr = -cosf(0.5f * step), sr = -sinf(0.5f * step);
+    int cell, best_cell = -1;
+    if (!(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0.0f)) {
+        return -1; /* no direction; otherwise the argmax of the dot product needs no normalising */
+    }
+    /* centres of the Fibonacci lattice: z = 1 - 2 t / n, azimuth pi (1 + sqrt 5) t (t = cell + 1/2), the azimuth
+     * advanced by one rotation per cell (no trigonometric call per cell: libm's are costly on a microcontroller,
+     * and 100 rotations keep the centres within ~1e-5 of compasscal's) */
+    for (cell = 0; cell < CC_COVERAGE_CELLS; ++cell) {
+        float z = 1.0f - 2.0f * ((float)cell + 0.5f) / (float)CC_COVERAGE_CELLS;
+        float rr = sqrtf(1.0f - z * z), next;
+        float dot = rr * cr * v[0] + rr * sr * v[1] + z * v[2];
+        if (dot > best) {
+            best = dot;
+            best_cell = cell;
+        }
+        next = cr * cos_step - sr * sin_step;
+        sr = sr * cos_step + cr * sin_step;
+        cr = next;
+    }
+    return best_cell;
+}
+
+/* share of the 100 cells hit by the directions W (x - p) */
+static float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const float *p)
+{
+    unsigned char hit[CC_COVERAGE_CELLS];
+    float W[3][3], x[3], y[3], v[3];
     int i, cell, k, hits = 0;
     memset(hit, 0, sizeof(hit));
     cc_sym_from_vec(p + 3, W);
     for (i = 0; i < cal->count; ++i) {
-        float best = -2.0f, norm;
-        int best_cell = -1;
         cc_x(cal, i, c, s, x);
         for (k = 0; k < 3; ++k) {
             y[k] = x[k] - p[k];
@@ -368,29 +397,9 @@ static float cc_coverage(const cc_calibrator *cal, const float c[3], float s, co
         for (k = 0; k < 3; ++k) {
             v[k] = W[k][0] * y[0] + W[k][1] * y[1] + W[k][2] * y[2];
         }
-        norm = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-        if (!(norm > 0.0f)) {
-            continue; /* no direction; otherwise the argmax of the dot product needs no normalising */
-        }
-        /* centres of the Fibonacci lattice: z = 1 - 2 t / n, azimuth pi (1 + sqrt 5) t (t = cell + 1/2), the
-         * azimuth advanced by one rotation per cell (no trigonometric call per cell: libm's are costly on a
-         * microcontroller, and 100 rotations keep the centres within ~1e-5 of compasscal's) */
-        cr = cos_first;
-        sr = sin_first;
-        for (cell = 0; cell < CC_COVERAGE_CELLS; ++cell) {
-            float z = 1.0f - 2.0f * ((float)cell + 0.5f) / (float)CC_COVERAGE_CELLS;
-            float rr = sqrtf(1.0f - z * z), next;
-            float dot = rr * cr * v[0] + rr * sr * v[1] + z * v[2];
-            if (dot > best) {
-                best = dot;
-                best_cell = cell;
-            }
-            next = cr * cos_step - sr * sin_step;
-            sr = sr * cos_step + cr * sin_step;
-            cr = next;
-        }
-        if (best_cell >= 0 && !hit[best_cell]) {
-            hit[best_cell] = 1;
+        cell = cc_cell_of(v);
+        if (cell >= 0 && !hit[cell]) {
+            hit[cell] = 1;
             hits++;
         }
     }
@@ -513,7 +522,7 @@ static int cc_fit(cc_calibrator *cal)
 {
     float c[3] = {0.0f, 0.0f, 0.0f}, s = 0.0f, p[CC_NP], trial[CC_NP], H[CC_NP][CC_NP], A[CC_NP][CC_NP];
     float g[CC_NP], step[CC_NP], neg[CC_NP], cost, lam = 1e-4f, radius, ev[3], F = cal->config.field_strength;
-    float sigma2, rms = 0.0f, det;
+    float sigma2, rms = 0.0f, det, level, tilt30, extra;
     int i, j, k, it, n = cal->count;
 
     cal->state = CC_CAL_FITTING;
@@ -633,6 +642,18 @@ static int cc_fit(cc_calibrator *cal)
         rms += r * r;
     }
     cal->fitness_rms = sqrtf(rms / (float)n);
+    /* what the fit leaves beyond the noise costs heading, and the prediction says so (compasscal's
+     * complete_prediction and run_calibration) */
+    level = cal->heading_error_from_parameters_deg = cal->heading_error_deg;
+    tilt30 = cal->heading_error_tilt30_from_parameters_deg = cal->heading_error_tilt30_deg;
+    cc_residual_checks(cal);
+    extra = cal->structure_heading_deg > 0.0f ? cal->structure_heading_deg : 0.0f;
+    if (cal->residual_to_noise_ratio > CC_RESIDUAL_IN_PREDICTION_RATIO) {
+        extra = sqrtf(extra * extra + cal->beyond_noise_heading_deg * cal->beyond_noise_heading_deg);
+    }
+    /* in quadrature (degrees: no overflow, so no hypotf, which costs flash) */
+    cal->heading_error_deg = sqrtf(level * level + extra * extra);
+    cal->heading_error_tilt30_deg = sqrtf(tilt30 * tilt30 + extra * extra);
     cal->fitness_pct = 100.0f * cal->fitness_rms / F;
     cal->coverage_pct = 100.0f * cc_coverage(cal, c, s, p);
     cc_dip_check(cal);
@@ -654,9 +675,12 @@ static int cc_fit(cc_calibrator *cal)
     if (!(cal->fitness_pct <= cal->config.max_residual_pct)) {
         return cc_refuse(cal, CC_REFUSE_HIGH_RESIDUAL);
     }
+    if (!(level <= cal->config.max_heading_error_deg) || !(tilt30 <= cal->config.max_heading_error_deg)) {
+        return cc_refuse(cal, CC_REFUSE_HEADING_ERROR);
+    }
     if (!(cal->heading_error_deg <= cal->config.max_heading_error_deg)
         || !(cal->heading_error_tilt30_deg <= cal->config.max_heading_error_deg)) {
-        return cc_refuse(cal, CC_REFUSE_HEADING_ERROR);
+        return cc_refuse(cal, CC_REFUSE_FIELD_NOT_STEADY); /* the parameters alone would have passed */
     }
     if (cal->dip_std_deg > cal->config.max_dip_scatter_deg) {
         return cc_refuse(cal, CC_REFUSE_MOUNTING);
@@ -691,6 +715,6 @@ const char *cc_cal_refusal_name(int refusal)
 {
     static const char *const names[] = {"none", "too_few_samples", "poor_coverage", "not_converged",
                                         "ill_conditioned", "implausible_field", "high_residual", "heading_error",
-                                        "mounting", "bad_config"};
-    return refusal >= 0 && refusal <= 9 ? names[refusal] : "unknown";
+                                        "mounting", "bad_config", "field_not_steady"};
+    return refusal >= 0 && refusal <= 10 ? names[refusal] : "unknown";
 }

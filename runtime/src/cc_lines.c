@@ -150,6 +150,10 @@ int cc_format_status(char *buf, int size, const cc_calibrator *cal)
         cc_put_float(buf, size, &len, cal->coverage_pct, 1);
         cc_put(buf, size, &len, " fitness_pct=");
         cc_put_float(buf, size, &len, cal->fitness_pct, 3);
+        if (cal->residual_to_noise_ratio >= 0.0f) { /* (residual / noise)^2: ~1 in a steady field */
+            cc_put(buf, size, &len, " noise_ratio=");
+            cc_put_float(buf, size, &len, cal->residual_to_noise_ratio, 2);
+        }
         cc_put(buf, size, &len, " heading_error_deg=");
         cc_put_float(buf, size, &len, cal->heading_error_deg, 3);
         for (k = 0; k < 3; ++k) {

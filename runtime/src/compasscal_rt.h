@@ -135,18 +135,32 @@ enum cc_cal_refusal {
     CC_REFUSE_ILL_CONDITIONED,     /* cond(W) > 10 or det <= 0 (Python judge: same) */
     CC_REFUSE_IMPLAUSIBLE_FIELD,   /* fitted field outside Earth's 15..100 uT (units in uT_per_unit) */
     CC_REFUSE_HIGH_RESIDUAL,       /* RMS radial residual above max_residual_pct of F */
-    CC_REFUSE_HEADING_ERROR,       /* predicted heading error (level or 30 deg) above max_heading_error_deg */
+    CC_REFUSE_HEADING_ERROR,       /* predicted heading error from the parameters (level or 30 deg) above
+                                      max_heading_error_deg */
     CC_REFUSE_MOUNTING,            /* accelerometer given: the dip scatters more than max_dip_scatter_deg */
-    CC_REFUSE_BAD_CONFIG           /* field_strength not a positive number: set it before cc_cal_init */
+    CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number: set it before cc_cal_init */
+    CC_REFUSE_FIELD_NOT_STEADY     /* the kept samples disagree with the fit beyond the sensor's noise (a field
+                                      that changed during collection: a magnet, iron or a current nearby) and
+                                      what that costs (structure_heading_deg, beyond_noise_heading_deg), added to
+                                      the parameters' predicted heading error, takes it above
+                                      max_heading_error_deg, which the parameters alone were not */
 };
 #define CC_CAL_MIN_SAMPLES 150     /* readings offered: compasscal's 'full' needs 150 */
 #define CC_CAL_MIN_DISTINCT 50     /* distinct directions kept (the rest is averaged into them) */
+/* compasscal.pipeline.consistency.RESIDUAL_IN_PREDICTION_RATIO: a residual whose variance is this many times the
+ * sensor noise's is a field the model misses (compasscal set it on its tuning recordings, whose accepted fits
+ * leave 2.5-5.5x); its cost beyond_noise_heading_deg then enters the predicted heading error */
+#define CC_RESIDUAL_IN_PREDICTION_RATIO 20.0f
+/* the noise floor: |second difference| of consecutive readings per axis, in bins of 2^(1/4) from F 2^-16 */
+#define CC_NOISE_BINS 64
+#define CC_NOISE_BINS_PER_OCTAVE 4
+#define CC_NOISE_LOWEST_OCTAVE (-16)
 
 typedef struct {
     float field_strength;          /* expected |b| in the stream's units (the model's total field); > 0 */
     float uT_per_unit;             /* unit of the stream in uT (0.1 for mGauss, 100 for gauss); 0: counts */
     float max_residual_pct;        /* refuse above this RMS radial residual (% of F); default 5 */
-    float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 1 */
+    float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 2.5 (compasscal) */
     float max_dip_scatter_deg;     /* refuse a mounting whose dip std exceeds this (accel given); default 5 */
     float dip_deg;                 /* dip for the heading-error prediction (the model's inclination); default 60 */
     uint32_t fit_after_samples;    /* with a full buffer, fit once this many samples were offered; default 3 N */
@@ -168,6 +182,11 @@ typedef struct {
      * instead of 12, the direction is all the mounting check needs */
     int16_t down[CC_CAL_SAMPLES][3];
     uint16_t weight[CC_CAL_SAMPLES]; /* readings averaged into each kept sample (the fit weights by it) */
+    /* noise floor (compasscal.pipeline.consistency.noise_floor): the robust spread of second differences
+     * m[k+1] - 2 m[k] + m[k-1] of the readings in the order offered, from a histogram of their size per axis */
+    float previous[2][3];          /* the two readings before the newest */
+    uint8_t noise_hist[3][CC_NOISE_BINS]; /* counts (all halved when one reaches 255: the median is kept) */
+    uint32_t noise_count;          /* second differences seen */
     /* result */
     float offset[3];
     float matrix[3][3];            /* symmetric W, |W (m - o)| = field_strength */
@@ -175,10 +194,23 @@ typedef struct {
     float fitness_pct;             /* the same in % of F */
     float coverage_pct;            /* calibrated directions: share of the 100 cells hit */
     float offset_std[3];           /* 1-sigma from the fit covariance */
-    float heading_error_deg;       /* predicted 1-sigma heading error, worst over yaw, level (parameter covariance) */
+    float heading_error_deg;       /* predicted 1-sigma heading error, worst over yaw, level (parameter covariance;
+                                      with structure_heading_deg and, beyond CC_RESIDUAL_IN_PREDICTION_RATIO,
+                                      beyond_noise_heading_deg added in quadrature, as compasscal predicts) */
     float heading_error_tilt30_deg; /* the same at 30 deg tilt (compasscal's "level" and "tilt30") */
     float dip_std_deg;             /* accelerometer given: scatter of the measured dip; else -1 */
     float dip_mean_deg;
+    float noise_floor;             /* calibrated sensor noise per axis (stream units) from the second differences,
+                                      as compasscal's; -1 when fewer than 10 were seen */
+    float residual_to_noise_ratio; /* (per-reading RMS radial residual / noise_floor)^2, estimated from the kept
+                                      samples' residuals and weights: ~1 in a steady field (less where motion
+                                      between readings adds to the noise floor); -1 unknown */
+    float beyond_noise_heading_deg; /* its cost, sqrt(2) sqrt(ratio - 1) noise_floor / F rad, in the predicted
+                                      heading error when the ratio exceeds CC_RESIDUAL_IN_PREDICTION_RATIO */
+    float structure_heading_deg;   /* the kept samples' radial residual beyond their noise, RMS over directions, as
+                                      heading error (compasscal's "residual structure"): in the prediction */
+    float heading_error_from_parameters_deg;        /* the predicted heading error's parameter part, level */
+    float heading_error_tilt30_from_parameters_deg; /* and at 30 deg tilt */
     int iterations;
 } cc_calibrator;
 

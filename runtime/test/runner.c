@@ -212,7 +212,10 @@ static void run_line(char *line)
         print_floats(v, 6);
         printf(" ");
         print_floats(g_fit.offset_std, 3);
-        printf(" %.9g\n", (double)g_fit.heading_error_tilt30_deg);
+        printf(" %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", (double)g_fit.heading_error_tilt30_deg,
+               (double)g_fit.residual_to_noise_ratio, (double)g_fit.noise_floor,
+               (double)g_fit.beyond_noise_heading_deg, (double)g_fit.structure_heading_deg,
+               (double)g_fit.heading_error_from_parameters_deg, (double)g_fit.heading_error_tilt30_from_parameters_deg);
     } else if (strcmp(cmd, "buffer") == 0) {
         int i;
         for (i = 0; i < g_fit.count; ++i) {

@@ -110,8 +110,10 @@ def component_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
 
 
 def stack_paths(work: Path) -> dict[str, int]:
-    """Static stack frames (gcc -fstack-usage) of the deepest call paths: the fit runs inside cc_cal_add, calls
-    cc_cholesky_solve (its largest callee; the others are smaller or inlined); the field model is one frame."""
+    """Static stack frames (gcc -fstack-usage) of the deepest call paths, bounded from above: the fit runs inside
+    cc_cal_add and calls the calibrator's functions (cc_calib.c, cc_noise.c: the largest, cc_cholesky_solve or
+    cc_residual_checks), which call at most one small helper each (the largest of those is added); the field
+    model is one frame."""
     frames: dict[str, int] = {}
     calib: list[str] = []
     for src in sorted((RUNTIME / "src").glob("cc_*.c")):
@@ -123,11 +125,13 @@ def stack_paths(work: Path) -> dict[str, int]:
             where, size = line.split("\t")[:2]
             name = where.rsplit(":", 1)[-1].split(".")[0]
             frames[name] = int(size)
-            if src.name == "cc_calib.c":
+            if src.name in ("cc_calib.c", "cc_noise.c"):
                 calib.append(name)
-    callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit")]
-    return {"calibrator (cc_cal_add -> cc_fit -> deepest callee)": frames["cc_cal_add"] + frames["cc_fit"]
-            + max(callees), "field (cc_geomag_field)": frames["cc_geomag_field"],
+    helpers = ("cc_cell_of", "cc_calibrated", "cc_x", "cc_apply", "cc_noise_axes")
+    callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit", "cc_noise_add") + helpers]
+    return {"calibrator (cc_cal_add -> cc_fit -> deepest callee -> helper)": frames["cc_cal_add"] + frames["cc_fit"]
+            + max(callees) + max(frames[k] for k in helpers),
+            "field (cc_geomag_field)": frames["cc_geomag_field"],
             "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)":
                 frames["cc_heading_from_accel"] + frames["cc_heading_from_pitch_roll"]}
 

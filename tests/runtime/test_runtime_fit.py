@@ -44,7 +44,9 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "offset": values[:3], "matrix": values[3:12].reshape(3, 3), "fitness_rms": values[12],
             "fitness_pct": values[13], "coverage_pct": values[14], "heading_error_deg": values[15],
             "dip_std_deg": values[16], "dip_mean_deg": values[17], "offset_std": values[18:21],
-            "heading_error_tilt30_deg": values[21],
+            "heading_error_tilt30_deg": values[21], "residual_to_noise_ratio": values[22],
+            "noise_floor": values[23], "beyond_noise_heading_deg": values[24], "structure_heading_deg": values[25],
+            "heading_error_from_parameters_deg": values[26], "heading_error_tilt30_from_parameters_deg": values[27],
             "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3]}
 
 
@@ -83,8 +85,8 @@ def test_same_optimum_as_python_full_fit_on_the_same_buffer(runner):
         rel = condition_of_normal_matrix(res["buffer"], res["weights"], py) * (300 + 16) * U32 + 1e-5
         assert np.allclose(res["offset_std"], np.sqrt(np.diag(py.covariance)[:3]), rtol=rel)
         pred = quality.predicted_heading_error_deg(py.matrix, py.covariance, 50.0, 60.0)
-        assert abs(res["heading_error_deg"] / pred["level"] - 1) <= rel
-        assert abs(res["heading_error_tilt30_deg"] / pred["tilt30"] - 1) <= rel
+        assert abs(res["heading_error_from_parameters_deg"] / pred["level"] - 1) <= rel
+        assert abs(res["heading_error_tilt30_from_parameters_deg"] / pred["tilt30"] - 1) <= rel
         # coverage: the same 100 cells as compasscal.quality.figures, on the buffer calibrated with the device's result
         calibrated = (res["buffer"] - res["offset"]) @ res["matrix"].T
         assert res["coverage_pct"] == pytest.approx(100 * quality.coverage(calibrated).field_fraction, abs=1.0)

@@ -1,0 +1,16 @@
+/* The calibrator's noise floor and residual checks (cc_noise.c), used by cc_calib.c: not the public API. */
+#ifndef CC_NOISE_H
+#define CC_NOISE_H
+#include "compasscal_rt.h"
+
+/* count the second difference the reading completes (call once per finite reading offered, after seen++) */
+void cc_noise_add(cc_calibrator *cal, const float mag[3]);
+/* noise std per raw axis (stream units) from the histograms; 0 when fewer than 10 second differences */
+int cc_noise_axes(const cc_calibrator *cal, float sigma[3]);
+
+/* the coverage cell (0..99) of direction v, -1 for zero (cc_calib.c) */
+int cc_cell_of(const float v[3]);
+/* after the fit: noise_floor, residual_to_noise_ratio, beyond_noise_heading_deg, structure_heading_deg */
+void cc_residual_checks(cc_calibrator *cal);
+
+#endif
