@@ -1,4 +1,5 @@
-/* Spherical-harmonic main field (WMM2025, IGRF-14) in float32: compasscal.geomag.synthesis, to degree 12.
+/* Spherical-harmonic main field (WMM2025, IGRF-14) in float32: compasscal.geomag.synthesis, each model at its
+ * full degree (WMM2025 12, IGRF-14 13).
  *
  * V = a sum_n (a/r)^(n+1) sum_m (g cos(m lon) + h sin(m lon)) P_n^m(cos theta), Schmidt semi-normalised, B = -grad V.
  * P_n^m = u^m Q_n^m (u = sin theta): Q starts from a constant and never divides by sin(theta), so the poles need
@@ -8,7 +9,7 @@
 #include <math.h>
 #include "compasscal_rt.h"
 
-#define CC_NMAX 12
+#define CC_NMAX 13 /* IGRF-14 from 2000 (WMM2025: 12) */
 #define CC_REFERENCE_RADIUS_KM 6371.2f
 #define CC_WGS84_A_KM 6378.137f
 #define CC_WGS84_E2 0.0066943799901413165f  /* f (2 - f), f = 1 / 298.257223563 */
@@ -24,10 +25,11 @@ static int cc_term(int n, int m)
 float cc_decimal_year(int year, int month, int day)
 {
     static const int before[12] = {0, 31, 59, 90, 120, 151, 181, 212, 243, 273, 304, 334};
+    static const int length[12] = {31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
     int leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
     int doy;
-    if (month < 1 || month > 12) {
-        return NAN;
+    if (month < 1 || month > 12 || day < 1 || day > length[month - 1] + (leap && month == 2 ? 1 : 0)) {
+        return NAN; /* no such date: the field model then refuses it (CC_GEOMAG_BAD_POSITION) */
     }
     doy = before[month - 1] + day + (leap && month > 2 ? 1 : 0);
     return (float)year + (float)(doy - 1) / (leap ? 366.0f : 365.0f);

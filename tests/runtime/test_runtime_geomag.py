@@ -1,4 +1,5 @@
-"""cc_geomag_field (float32, degree 12) against the official WMM2025 test values and compasscal.geomag.
+"""cc_geomag_field (float32, each model at its full degree: WMM2025 12, IGRF-14 13) against the official WMM2025
+test values and compasscal.geomag.
 
 Tolerance from float32 rounding (u = 2^-24). Each term of the sum is (n+1) rho^(n+2) (g + dt g_sv) P_n^m times a
 trigonometric factor; P_n^m comes from a recursion of at most 2 n steps, each step adding <= 3 roundings, and the
@@ -16,8 +17,12 @@ import pytest
 
 from _support.shared_data import shared_data
 from cc_harness import U32
+from compasscal.core.errors import InputError
 from compasscal.geomag import field
-from compasscal.geomag.coefficients import SphericalHarmonicModel, load_model
+from compasscal.geomag.coefficients import load_model
+
+#: the runtime's highest degree (runtime/src/cc_geomag.c CC_NMAX): IGRF-14's 13
+RUNTIME_NMAX = 13
 from compasscal.geomag.synthesis import synthesize
 
 
@@ -30,7 +35,7 @@ def _read(name):
 
 def float32_bound_nT(key: str) -> float:
     model = load_model(key)
-    nmax = min(12, model.nmax)
+    nmax = min(RUNTIME_NMAX, model.nmax)
     n = np.arange(nmax + 1)[:, None]
     total = 0.0
     for seg in range(len(model.epochs_yr)):  # the worst segment
@@ -76,12 +81,8 @@ def test_matches_python_synthesis(runner, key, rng):
     out = _run_field(runner, key, lat, lon, alt, year)
     assert all(row[0] == "0" for row in out)
     res = np.array([[float(x) for x in row[1:10]] for row in out])
-    model = load_model(key)
-    if model.nmax > 12:   # the runtime stops at degree 12: compare with the same truncation
-        model = SphericalHarmonicModel(
-            name=model.name, valid_from_yr=model.valid_from_yr, valid_to_yr=model.valid_to_yr,
-            epochs_yr=model.epochs_yr, g=model.g[:, :13, :13], h=model.h[:, :13, :13], g_sv=model.g_sv[:, :13, :13],
-            h_sv=model.h_sv[:, :13, :13], nmax=12, nmax_sv=min(12, model.nmax_sv))
+    model = load_model(key)   # untruncated: the runtime goes to each model's full degree
+    assert model.nmax <= RUNTIME_NMAX
     seg = model.segment_index(year)
     ref = np.empty((3, n))
     for s in np.unique(seg):
@@ -118,3 +119,10 @@ def test_decimal_year_matches_python(runner):
     out = runner.run([f"year {d.replace('-', ' ')}" for d in dates])
     for line, d in zip(out, dates):
         assert abs(float(line) - decimal_year(d)) <= 2030 * U32
+    # dates that do not exist are NaN (Python refuses them too), which the field model refuses
+    bad = ["2026 2 30", "2026 2 29", "2026 1 0", "2026 4 31", "2026 6 400", "2026 13 1", "2026 0 10"]
+    for line, d in zip(runner.run([f"year {d}" for d in bad]), bad):
+        assert line.lower() == "nan", d
+        with pytest.raises(InputError):
+            decimal_year("%04d-%02d-%02d" % tuple(int(x) for x in d.split()))
+    assert runner.run(["field wmm2025 10 20 0 nan 0"]) == ["-2"]
