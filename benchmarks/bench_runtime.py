@@ -60,7 +60,7 @@ def host_speed(runner: Runner, n: int) -> list[tuple[str, float, float]]:
     out = runner.run(["calinit 50 1"] + [f"s {fmt(m)}" for m in sim.recording.mag.astype(np.float32)]
                      + ["finish", "buffer", "bench fit 200"])
     c_fit_s = float(out[-1].split()[3]) / 200
-    buf = np.array([[float(x) for x in line.split()] for line in out[2:-2]])
+    buf = np.array([[float(x) for x in line.split()] for line in out[3:-2]])
     t0 = time.perf_counter()
     full.fit(buf[:, :3], field_strength=50.0, weights=buf[:, 3])
     rows.append(("fit of a full buffer", c_fit_s, time.perf_counter() - t0))
@@ -73,14 +73,17 @@ def fit_accuracy(runner: Runner, seeds: int) -> dict:
     from compasscal.estimators import crlb
     from compasscal.simulation import simulate
     from peers import ardupilot as ap
-    err_c, err_ap, bound2, failed_ap = [], [], [], 0
+    err_c, err_ap, bound2, failed_ap, err_acc, bound2_acc = [], [], [], 0, [], []
     for seed in range(seeds):
         sim = simulate(2000, motion="sphere", noise_std=0.3, seed=seed)
-        out = runner.run(["calinit 50 1"] + [f"s {fmt(m)}" for m in sim.recording.mag] + ["finish"])
-        seen = int(out[0].split()[4])
-        offset = np.array([float(x) for x in out[1].split()[:3]])
-        err_c.append(np.sum((offset - sim.truth.offset) ** 2))
-        bound2.append(crlb.fisher_mag_only(sim.truth.offset, sim.truth.matrix, sim.field_body[:seen],
+        for with_accel, err, b2 in ((False, err_c, bound2), (True, err_acc, bound2_acc)):
+            samples = [f"s {fmt(m)} {fmt(a)}" if with_accel else f"s {fmt(m)}"
+                       for m, a in zip(sim.recording.mag, sim.recording.accel_mps2)]
+            out = runner.run(["calinit 50 1"] + samples + ["finish"])
+            seen = int(out[0].split()[4])
+            offset = np.array([float(x) for x in out[1].split()[:3]])
+            err.append(np.sum((offset - sim.truth.offset) ** 2))
+            b2.append(crlb.fisher_mag_only(sim.truth.offset, sim.truth.matrix, sim.field_body[:seen],
                                            0.3)["offset_rmse_bound"] ** 2)
         strict, _ = ap.calibrate(sim.recording.mag)
         if strict.offset is None:
@@ -88,7 +91,8 @@ def fit_accuracy(runner: Runner, seeds: int) -> dict:
         else:
             err_ap.append(np.sum((strict.offset - sim.truth.offset) ** 2))
     return {"c": float(np.sqrt(np.mean(err_c))), "ap": float(np.sqrt(np.mean(err_ap))),
-            "bound": float(np.sqrt(np.mean(bound2))), "failed_ap": failed_ap, "seeds": seeds}
+            "bound": float(np.sqrt(np.mean(bound2))), "failed_ap": failed_ap, "seeds": seeds,
+            "c_accel": float(np.sqrt(np.mean(err_acc))), "bound_accel": float(np.sqrt(np.mean(bound2_acc)))}
 
 
 def real_recordings(runner: Runner) -> list[tuple]:
@@ -162,7 +166,7 @@ def qemu_vectors(work: Path, table: Path, host: Runner) -> dict:
     same = sum(a == b for a, b in zip(emu, ref))
     worst = 0.0
     for a, b in zip(emu, ref):
-        if a != b and not a.startswith(("fit", "#")):
+        if a != b and not a.startswith(("fit", "#", "spacing")):
             x, y = np.array(a.split(), dtype=float), np.array(b.split(), dtype=float)
             if x.shape == y.shape:
                 worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
@@ -197,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| Cramer-Rao bound (readings offered to the device) | {acc['bound']:.4f} | 1.00 |")
         print(f"| compasscal runtime (float32, 300-sample averaging buffer) | {acc['c']:.4f} | "
               f"{acc['c'] / acc['bound']:.2f} |")
+        print(f"| compasscal runtime, the same streams with their accelerometer (bound of the readings it was offered: "
+              f"{acc['bound_accel']:.4f}) | {acc['c_accel']:.4f} | {acc['c_accel'] / acc['bound_accel']:.2f} |")
         print(f"| ArduPilot CompassCalibrator re-implementation, same streams ({acc['failed_ap']} failed) | "
               f"{acc['ap']:.4f} | {acc['ap'] / acc['bound']:.2f} |")
         print("\n## Shared real recordings: the device fit against compasscal's full fit of the whole recording\n")

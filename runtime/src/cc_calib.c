@@ -50,6 +50,13 @@ void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT
     config->gravity = 9.80665f;
 }
 
+static float cc_min_distance(const cc_calibrator *cal)
+{
+    float a = 4.0f * CC_PI_F / (3.0f * CC_FACES) + CC_PI_F / 3.0f;
+    float theta = 0.5f * acosf(cosf(a) / (1.0f - cosf(a)));
+    return cal->config.field_strength * 2.0f * sinf(theta * 0.5f);
+}
+
 void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
 {
     memset(cal, 0, sizeof(*cal));
@@ -61,86 +68,141 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->residual_to_noise_ratio = -1.0f;
     cal->structure_heading_deg = -1.0f;
     cal->beyond_noise_heading_deg = -1.0f;
+    cal->spacing2 = cc_min_distance(cal) * cc_min_distance(cal);
     if (!(config->field_strength > 0.0f) || config->field_strength - config->field_strength != 0.0f) {
         cal->state = CC_CAL_REFUSED; /* the sample spacing and the scale of W both need it */
         cal->refusal = CC_REFUSE_BAD_CONFIG;
     }
 }
 
-static float cc_min_distance(const cc_calibrator *cal)
-{
-    float a = 4.0f * CC_PI_F / (3.0f * CC_FACES) + CC_PI_F / 3.0f;
-    float theta = 0.5f * acosf(cosf(a) / (1.0f - cosf(a)));
-    return cal->config.field_strength * 2.0f * sinf(theta * 0.5f);
-}
-
 static int cc_fit(cc_calibrator *cal);
 
-/* Readings with the same field direction can differ by a rotation about it: with gravity known, a reading is
- * averaged into a kept sample only when its gravity direction is within the same angle, so that the averaged
- * field and gravity still belong to one attitude (the mounting check needs both). */
-static int cc_same_attitude(const int16_t kept[3], const float down[3], int has_down)
+/* Readings with the same field direction can differ by a rotation about it: with gravity known, a kept sample's
+ * gravity direction averages only readings whose gravity is within the buffer's spacing angle of it, so that its
+ * field and gravity still belong to one attitude (the mounting check needs both); the field part of every reading
+ * is averaged in all the same (the fit needs only that). */
+static int cc_same_attitude(const cc_calibrator *cal, const int16_t kept[3], const float down[3])
 {
-    float dot;
-    if (!has_down || (kept[0] == 0 && kept[1] == 0 && kept[2] == 0)) {
-        return 1;
+    float dot, F = cal->config.field_strength;
+    if (kept[0] == 0 && kept[1] == 0 && kept[2] == 0) {
+        return 0;
     }
     dot = ((float)kept[0] * down[0] + (float)kept[1] * down[1] + (float)kept[2] * down[2]) / (32767.0f * 32767.0f);
-    return dot >= 0.99396f; /* cos(6.3 deg), the buffer's spacing */
+    return dot >= 1.0f - cal->spacing2 / (2.0f * F * F); /* cos of the spacing's angle: 6.3 deg at first */
+}
+
+/* Average sample (or reading) `m` with gravity direction `down` (0 0 0: none) and weight `wm` into kept sample j:
+ * the running mean of the readings of both, which the fit weights by their count. */
+static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm)
+{
+    float inv = (float)wm / ((float)cal->weight[j] + (float)wm);
+    int16_t *dn = cal->down[j];
+    int k, has_down = down[0] != 0.0f || down[1] != 0.0f || down[2] != 0.0f;
+    for (k = 0; k < 3; ++k) {
+        cal->mag[j][k] += (m[k] - cal->mag[j][k]) * inv;
+    }
+    if (has_down && dn[0] == 0 && dn[1] == 0 && dn[2] == 0) {
+        for (k = 0; k < 3; ++k) {
+            dn[k] = (int16_t)lroundf(down[k]);
+        }
+    } else if (has_down && cc_same_attitude(cal, dn, down)) {
+        for (k = 0; k < 3; ++k) {
+            dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv);
+        }
+    }
+    cal->weight[j] = (uint16_t)(cal->weight[j] + wm);
+}
+
+/* The buffer is full and a reading lies farther than the spacing from every kept sample: widen the spacing by
+ * 1.25 and merge the kept samples that are now closer than it (each into the nearest earlier one), so that no
+ * reading is ever averaged with one farther than the spacing and the new direction gets a place. 0 when no
+ * sample could be merged (weights at their limit). */
+static int cc_coarsen(cc_calibrator *cal)
+{
+    int i, j, kept = 0, k;
+    cal->spacing2 *= 1.5625f;
+    cal->widened++;
+    for (i = 0; i < cal->count; ++i) {
+        float best = cal->spacing2, down[3];
+        int target = -1;
+        for (j = 0; j < kept; ++j) {
+            float dx = cal->mag[j][0] - cal->mag[i][0], dy = cal->mag[j][1] - cal->mag[i][1];
+            float dz = cal->mag[j][2] - cal->mag[i][2], d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 < best && (unsigned)cal->weight[j] + cal->weight[i] <= 65535U) {
+                best = d2;
+                target = j;
+            }
+        }
+        if (target >= 0) {
+            for (k = 0; k < 3; ++k) {
+                down[k] = (float)cal->down[i][k];
+            }
+            cc_merge(cal, target, cal->mag[i], down, cal->weight[i]);
+        } else if (kept != i) {
+            memcpy(cal->mag[kept], cal->mag[i], sizeof(cal->mag[i]));
+            memcpy(cal->down[kept], cal->down[i], sizeof(cal->down[i]));
+            cal->weight[kept++] = cal->weight[i];
+        } else {
+            kept++;
+        }
+    }
+    k = kept < cal->count;
+    cal->count = kept;
+    return k;
 }
 
 int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
 {
-    float min_d2, d, best = -1.0f, down[3] = {0.0f, 0.0f, 0.0f};
-    int i, k, nearest = -1, has_down = 0;
+    float down[3] = {0.0f, 0.0f, 0.0f};
+    int i, k, widen;
     if (cal->state != CC_CAL_COLLECTING || !cc_isfinite3(mag)) {
         return cal->state;
     }
     cal->seen++;
     cc_noise_add(cal, mag);
-    d = cc_min_distance(cal);
-    min_d2 = d * d;
-    for (i = 0; i < cal->count; ++i) {
-        float dx = cal->mag[i][0] - mag[0], dy = cal->mag[i][1] - mag[1], dz = cal->mag[i][2] - mag[2];
-        float d2 = dx * dx + dy * dy + dz * dz;
-        if (nearest < 0 || d2 < best) {
-            best = d2;
-            nearest = i;
-        }
-    }
     if (accel != 0 && cc_isfinite3(accel)) {
         float n = sqrtf(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2]);
         float g = cal->config.gravity;
+        cal->accel_seen++;
         if (n > 0.0f && (!(g > 0.0f) || fabsf(n - g) <= 0.05f * g)) {
             for (k = 0; k < 3; ++k) {
                 down[k] = -accel[k] / n * 32767.0f;
             }
-            has_down = 1;
+            cal->accel_at_gravity++;
         }
     }
-    if (nearest < 0 || (best >= min_d2 && cal->count < CC_CAL_SAMPLES)) {
-        i = cal->count++;
-        for (k = 0; k < 3; ++k) {
-            cal->mag[i][k] = mag[k];
-            cal->down[i][k] = (int16_t)lroundf(down[k]);
-        }
-        cal->weight[i] = 1;
-    } else if (cal->weight[nearest] < 65535U && cc_same_attitude(cal->down[nearest], down, has_down)) {
-        /* running mean: the average of w readings has noise variance sigma^2 / w, the fit weights it by w */
-        float w = (float)cal->weight[nearest], inv = 1.0f / (w + 1.0f);
-        int16_t *dn = cal->down[nearest];
-        for (k = 0; k < 3; ++k) {
-            cal->mag[nearest][k] += (mag[k] - cal->mag[nearest][k]) * inv;
-        }
-        if (has_down && (dn[0] != 0 || dn[1] != 0 || dn[2] != 0)) {
-            for (k = 0; k < 3; ++k) {
-                dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv);
+    for (widen = 0; widen < 16; ++widen) {
+        float best = -1.0f;
+        int nearest = -1;
+        for (i = 0; i < cal->count; ++i) {
+            float dx = cal->mag[i][0] - mag[0], dy = cal->mag[i][1] - mag[1], dz = cal->mag[i][2] - mag[2];
+            float d2 = dx * dx + dy * dy + dz * dz;
+            if (nearest < 0 || d2 < best) {
+                best = d2;
+                nearest = i;
             }
         }
-        cal->weight[nearest]++;
+        if (nearest >= 0 && best < cal->spacing2) {
+            if (cal->weight[nearest] < 65535U) { /* a reading beyond 65535 in one place adds nothing the fit sees */
+                cc_merge(cal, nearest, mag, down, 1U);
+            }
+            break;
+        }
+        if (cal->count < CC_CAL_SAMPLES) {
+            i = cal->count++;
+            for (k = 0; k < 3; ++k) {
+                cal->mag[i][k] = mag[k];
+                cal->down[i][k] = (int16_t)lroundf(down[k]);
+            }
+            cal->weight[i] = 1;
+            break;
+        }
+        if (!cc_coarsen(cal)) {
+            break;
+        }
     }
-    if (cal->count == CC_CAL_SAMPLES && cal->seen >= cal->config.fit_after_samples) {
-        cc_fit(cal);
+    if ((cal->count == CC_CAL_SAMPLES || cal->widened > 0U) && cal->seen >= cal->config.fit_after_samples) {
+        cc_fit(cal); /* the buffer filled (and may have made room since) and enough readings were offered */
     }
     return cal->state;
 }
@@ -529,6 +591,10 @@ static int cc_fit(cc_calibrator *cal)
     if (cal->seen < (uint32_t)CC_CAL_MIN_SAMPLES) {
         return cc_refuse(cal, CC_REFUSE_TOO_FEW_SAMPLES);
     }
+    if (cal->accel_seen > 0U && cal->config.gravity > 0.0f
+        && (float)cal->accel_at_gravity < CC_CAL_MIN_AT_GRAVITY * (float)cal->accel_seen) {
+        return cc_refuse(cal, CC_REFUSE_ACCEL_UNITS); /* an accelerometer in g read as m/s^2, say */
+    }
     if (n < CC_CAL_MIN_DISTINCT) {
         /* many readings but few distinct directions: the sensor was not turned through enough orientations */
         return cc_refuse(cal, CC_REFUSE_POOR_COVERAGE);
@@ -715,6 +781,6 @@ const char *cc_cal_refusal_name(int refusal)
 {
     static const char *const names[] = {"none", "too_few_samples", "poor_coverage", "not_converged",
                                         "ill_conditioned", "implausible_field", "high_residual", "heading_error",
-                                        "mounting", "bad_config", "field_not_steady"};
-    return refusal >= 0 && refusal <= 10 ? names[refusal] : "unknown";
+                                        "mounting", "bad_config", "accel_units", "field_not_steady"};
+    return refusal >= 0 && refusal <= 11 ? names[refusal] : "unknown";
 }

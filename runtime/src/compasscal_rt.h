@@ -106,7 +106,8 @@ typedef struct {
 /* Field at geodetic latitude/longitude (deg, WGS84), height above the ellipsoid (km), decimal year. */
 int cc_geomag_field(const cc_geomag_model *model, float lat_deg, float lon_deg, float alt_km, float year,
                     int allow_extrapolation, cc_geomag_result *out);
-/* decimal year of a calendar date (UTC midnight), as compasscal.geomag.decimal_year */
+/* decimal year of a calendar date (UTC midnight), as compasscal.geomag.decimal_year; NAN for a month or day that
+ * does not exist (Feb 30, day 0), which cc_geomag_field refuses */
 float cc_decimal_year(int year, int month, int day);
 
 /* the generated tables (cc_coefficients.c, tools/gen_coefficients.py); cc_igrf14 exists only when generated
@@ -139,6 +140,9 @@ enum cc_cal_refusal {
                                       max_heading_error_deg */
     CC_REFUSE_MOUNTING,            /* accelerometer given: the dip scatters more than max_dip_scatter_deg */
     CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number: set it before cc_cal_init */
+    CC_REFUSE_ACCEL_UNITS,         /* readings came with an accelerometer, but fewer than CC_CAL_MIN_AT_GRAVITY of
+                                      them had |accel| within 5 % of config.gravity: its units are not gravity's
+                                      (set gravity to 1 for g, 0 for no gate) and the mounting check would not run */
     CC_REFUSE_FIELD_NOT_STEADY     /* the kept samples disagree with the fit beyond the sensor's noise (a field
                                       that changed during collection: a magnet, iron or a current nearby) and
                                       what that costs (structure_heading_deg, beyond_noise_heading_deg), added to
@@ -147,6 +151,7 @@ enum cc_cal_refusal {
 };
 #define CC_CAL_MIN_SAMPLES 150     /* readings offered: compasscal's 'full' needs 150 */
 #define CC_CAL_MIN_DISTINCT 50     /* distinct directions kept (the rest is averaged into them) */
+#define CC_CAL_MIN_AT_GRAVITY 0.1f /* share of the readings with an accelerometer that must be at rest (|a| ~ g) */
 /* compasscal.pipeline.consistency.RESIDUAL_IN_PREDICTION_RATIO: a residual whose variance is this many times the
  * sensor noise's is a field the model misses (compasscal set it on its tuning recordings, whose accepted fits
  * leave 2.5-5.5x); its cost beyond_noise_heading_deg then enters the predicted heading error */
@@ -187,6 +192,11 @@ typedef struct {
     float previous[2][3];          /* the two readings before the newest */
     uint8_t noise_hist[3][CC_NOISE_BINS]; /* counts (all halved when one reaches 255: the median is kept) */
     uint32_t noise_count;          /* second differences seen */
+    float spacing2;                /* squared spacing of kept samples (stream units^2): (2 F sin(theta/2))^2 at
+                                      first, x 1.5625 each time the full buffer makes room for a new direction */
+    uint32_t widened;              /* times the full buffer widened the spacing */
+    uint32_t accel_seen;           /* readings offered with an accelerometer reading */
+    uint32_t accel_at_gravity;     /* ... whose |accel| was within 5 % of config.gravity (used for the mounting) */
     /* result */
     float offset[3];
     float matrix[3][3];            /* symmetric W, |W (m - o)| = field_strength */
@@ -216,11 +226,14 @@ typedef struct {
 
 void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT_per_unit);
 void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config);
-/* Offer one raw reading (accel may be NULL). A new sample when at least 2 F sin(theta/2) from every kept sample
- * (ArduPilot accept_sample, theta = 6.3 deg for 300 samples) and the buffer has room; otherwise averaged into
- * the nearest kept sample (its weight grows), so coverage is kept and no reading is thrown away. Returns the
- * state; once the buffer is full and fit_after_samples were offered the fit runs (FITTING -> GOOD / REFUSED)
- * inside this call. */
+/* Offer one raw reading, mag in the stream's units, accel (may be NULL) in the units of config.gravity (m/s^2 by
+ * default; set gravity to 1 for an accelerometer in g). A reading within the spacing of a kept sample (at first
+ * 2 F sin(theta/2), ArduPilot accept_sample, theta = 6.3 deg for 300 samples) is averaged into the nearest one
+ * (its weight grows; its gravity direction only with readings of the same attitude); a farther one becomes a new
+ * sample, and when the buffer is full the spacing widens by 1.25 and kept samples now closer than it are merged
+ * to make room. So no reading is averaged with one farther than the spacing and none is thrown away (unless one
+ * place already holds 65535). Returns the state; once the buffer has filled and fit_after_samples were offered
+ * the fit runs (FITTING -> GOOD / REFUSED) inside this call. */
 int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3]);
 /* Fit what has been kept now (the user ends collection early). Returns the state. */
 int cc_cal_finish(cc_calibrator *cal);

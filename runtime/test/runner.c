@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <math.h>
 #include "compasscal_rt.h"
 
 #ifdef CC_EMBEDDED_SCRIPT
@@ -216,6 +217,8 @@ static void run_line(char *line)
                (double)g_fit.residual_to_noise_ratio, (double)g_fit.noise_floor,
                (double)g_fit.beyond_noise_heading_deg, (double)g_fit.structure_heading_deg,
                (double)g_fit.heading_error_from_parameters_deg, (double)g_fit.heading_error_tilt30_from_parameters_deg);
+        printf("spacing %.9g accel %lu %lu\n", (double)sqrtf(g_fit.spacing2), (unsigned long)g_fit.accel_seen,
+               (unsigned long)g_fit.accel_at_gravity);
     } else if (strcmp(cmd, "buffer") == 0) {
         int i;
         for (i = 0; i < g_fit.count; ++i) {

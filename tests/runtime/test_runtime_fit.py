@@ -39,6 +39,7 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
     out = runner.run(lines + ["finish", "status", "buffer"])
     head = out[0].split()
     values = np.array([float(x) for x in out[1].split()])
+    spacing = out.pop(2).split()
     bw = floats(out[3:-1]) if len(out) > 4 else np.zeros((0, 4))
     return {"state": head[1], "reason": head[2], "count": int(head[3]), "seen": int(head[4]),
             "offset": values[:3], "matrix": values[3:12].reshape(3, 3), "fitness_rms": values[12],
@@ -47,6 +48,7 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "heading_error_tilt30_deg": values[21], "residual_to_noise_ratio": values[22],
             "noise_floor": values[23], "beyond_noise_heading_deg": values[24], "structure_heading_deg": values[25],
             "heading_error_from_parameters_deg": values[26], "heading_error_tilt30_from_parameters_deg": values[27],
+            "spacing": float(spacing[1]), "accel_seen": int(spacing[3]), "accel_at_gravity": int(spacing[4]),
             "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3]}
 
 
@@ -91,7 +93,9 @@ def test_same_optimum_as_python_full_fit_on_the_same_buffer(runner):
         calibrated = (res["buffer"] - res["offset"]) @ res["matrix"].T
         assert res["coverage_pct"] == pytest.approx(100 * quality.coverage(calibrated).field_fraction, abs=1.0)
         # every offered reading is in the buffer, as a sample or averaged into one
-        assert res["weights"].sum() == res["seen"] and res["count"] == 300
+        assert res["weights"].sum() == res["seen"]
+        # the buffer filled: it holds 300 samples, or made room for new directions by widening its spacing
+        assert res["count"] == 300 or res["spacing"] > 1.2 * 2 * 50.0 * np.sin(np.radians(6.3) / 2)
 
 
 def test_hard_iron_rmse_near_the_cramer_rao_bound_and_better_than_ardupilot(runner):
@@ -141,7 +145,9 @@ def test_full_sphere_with_accelerometer_passes_the_mounting_check(runner):
     sim = simulate(2000, motion="sphere", noise_std=0.3, seed=5, dip_deg=60.0)
     res = run_stream(runner, sim.recording.mag, sim.recording.accel_mps2)
     assert res["state"] == "good", res
-    assert abs(res["dip_mean_deg"] - 60.0) < 1.0 and 0 <= res["dip_std_deg"] < 1.0
+    # well inside the 5-deg limit: a kept sample's field now averages readings of other attitudes too (within the
+    # spacing, 6.3 deg), its gravity direction only those of its own, which scatters the dip by ~1 deg more
+    assert abs(res["dip_mean_deg"] - 60.0) < 1.0 and 0 <= res["dip_std_deg"] < 0.5 * 5.0
     # an accelerometer with a flipped axis: the dip now changes with attitude and the mounting is refused
     accel = sim.recording.accel_mps2 * np.array([1.0, -1.0, 1.0])
     bad = run_stream(runner, sim.recording.mag, accel)

@@ -1,7 +1,8 @@
 """The on-device calibrator on the shared real recordings, judged against compasscal's full fit of the same
-recording: the heading the C calibration gives differs from the Python one by no more than the Python fit's own
-stated uncertainty (its predicted 1-sigma heading error, level and at 30 deg tilt), and a recording that compasscal
-refuses for poor coverage is refused on the device too.
+recording: the heading the C calibration gives differs from the Python one by no more than the two fits' predicted
+1-sigma heading errors together (level and at 30 deg tilt, each from the recording: parameters, residual structure,
+correlation; not the assumed magnetometer-to-body rotation, which both sensor-frame fits share), and a recording
+that compasscal refuses for poor coverage is refused on the device too.
 
 How the heading is compared: attitudes over 360 deg of yaw (every 5 deg; level, and 30 deg of tilt in 8
 directions), the field of the Python fit's strength at the dip it assumed, turned into the raw readings the Python
@@ -56,11 +57,11 @@ def test_device_heading_within_the_python_fits_stated_uncertainty(runner, name, 
     device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                          units=py.units, model="full")
     dip = pred["dip_deg_assumed"]
-    for key, tilt in (("level", 0.0), ("tilt30", 30.0)):
-        # the stated figure with the assumed mag-to-body rotation (since issue 20 stated apart from the predicted
-        # part, which for this sensor-frame fit is its parameters alone)
-        stated = pred.get("assumed", {}).get(f"{key}_with_assumed", pred[key])
-        assert worst_heading_difference(py, device, dip, tilt) <= stated, key
+    for key, tilt, own in (("level", 0.0, res["heading_error_deg"]), ("tilt30", 30.0, res["heading_error_tilt30_deg"])):
+        # each fit's predicted error from the recording (parameters, residual structure, correlation; not the
+        # assumed mag-to-body rotation, which both sensor-frame fits share and so cancels): two fits of one
+        # recording differ by at most the sum of their distances from the truth
+        assert worst_heading_difference(py, device, dip, tilt) <= pred[key] + own, (key, pred[key], own)
 
 
 def test_yaw_only_real_recording_is_refused_on_both_sides(runner):
