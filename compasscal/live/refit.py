@@ -191,7 +191,13 @@ def stop_worker() -> None:
             # the worker holds no state worth a clean exit, and its interpreter takes ~1 s to tear down
             # numpy/scipy: terminate it (concurrent.futures has no public call for that)
             workers = list(getattr(_POOL, "_processes", {}).values())
+            manager = getattr(_POOL, "_executor_manager_thread", None)
             _POOL.shutdown(wait=False, cancel_futures=True)
             for worker in workers:
                 worker.terminate()
+            # the pool's manager thread closes its wake-up pipe when it sees the workers gone; Python 3.11's exit
+            # hook writes to that pipe unlocked, a race that printed an OSError traceback on Ctrl-C during a refit:
+            # wait for the thread here, so that the hook finds the pipe closed
+            if manager is not None:
+                manager.join(timeout=2.0)
             _POOL = None
