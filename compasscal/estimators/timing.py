@@ -299,21 +299,31 @@ def _interpolation_noise(t_s: np.ndarray, measured: np.ndarray, window_s: float,
     two samples, per f (1 - f) (f: the fraction between them), which the derivative match adds back. Linear
     interpolation at f lowers a series' noise variance by f (1 - f) E|d_{k+1} - d_k|^2; the slope of the n-sample
     box over a baseline 2 s changes from sample to sample by four samples' noise, E = 4 sigma^2 / (n 2 s)^2. sigma^2:
-    from each sample's difference from the line through its neighbours (variance sigma^2 (1 + a^2 + b^2), a and b
-    the neighbours' weights; a smooth signal's is negligible), by the median (robust to spikes). Without it the lag
+    ``white_noise_variance``. Without it the lag
     was pulled to odd multiples of half a sample (simulated flights, 50 Hz: 17 of 18 estimates within 4 ms of 10,
     30 or 50 ms)."""
     t = np.asarray(t_s, dtype=np.float64)
     if measured.shape[0] < 10:
         return 0.0
+    sigma2 = white_noise_variance(t, measured)
+    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    return 4 * sigma2 / (n * 2 * step_s) ** 2
+
+
+def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
+    """The white noise variance of a vector series (N, k; summed over the components) from each sample's
+    difference from the line through its neighbours (variance sigma^2 (1 + a^2 + b^2), a and b the neighbours'
+    weights; a smooth signal's is negligible), by the median (robust to spikes); 0 with fewer than 10 samples."""
+    t = np.asarray(t_s, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape[0] < 10:
+        return 0.0
     span = t[2:] - t[:-2]
     ok = span > 0
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
-    e = measured[1:-1] - a[:, None] * measured[:-2] - (1 - a)[:, None] * measured[2:]
+    e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
     scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    sigma2 = float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
-    return 4 * sigma2 / (n * 2 * step_s) ** 2
+    return float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:
@@ -345,4 +355,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
 __all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s",
            "KinematicRotation", "kinematic_rotation", "kinematic_cost", "DERIVATIVE_LAG_WINDOW_S", "DERIVATIVE_LAG_STEP_S",
            "DERIVATIVE_LAG_MAX_POINTS",
-           "derivative_squares", "shift_in_time"]
+           "derivative_squares", "white_noise_variance", "shift_in_time"]

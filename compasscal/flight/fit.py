@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from ..quality import figures as quality
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
-from .lag import LAG_GRID_S, estimate_lag, lag_summary, undetermined_note
+from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
 from .linear import STRUCTURES, features, unpack
 from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
@@ -212,16 +212,11 @@ def check_options(structure: str, lag_s: float | None) -> None:
         raise InputError(f"--lag must be a finite number of seconds within +-{MAX_GIVEN_LAG_S:g}, not {lag_s}")
 
 
-def _spread_rows(n: int, at_most: int) -> np.ndarray:
-    """At most ``at_most`` of n row indices, evenly spread."""
-    return np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
-
-
 def _check_units(samples: FlightSamples) -> None:
     """The field-strength plausibility check ``calibrate`` applies (quality.judge_matrix), on an offsets + scale
     fit of at most UNITS_MAX_POINTS samples: readings in nT labelled uT fit a scale of 0.001 and a field of
     ~50,000 "uT" (issue 22)."""
-    rows = _spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
+    rows = spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
     b = samples.expected_body(0.0, rows)
     prob = Problem(features(samples.raw[rows], None), b, np.ones(b.shape[0]), np.zeros(b.shape[0], dtype=np.int64))
     theta, _, _ = robust_fit(prob, "scale")
@@ -269,7 +264,7 @@ def _start(samples: FlightSamples, with_signal: bool | None, drop_disturbed: boo
 def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
     """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note."""
     b0, w0 = st.b0, st.w0
-    sub = _spread_rows(b0.shape[0], LAG_MAX_POINTS)
+    sub = spread_rows(b0.shape[0], LAG_MAX_POINTS)
     info = check_orientation(st.samples.raw[sub], b0[sub], None if s is None else s[sub], w0[sub])
     if info["changed"]:
         st.notes.append(f"the magnetometer axes fit a right-angle rotation (ZYX {info['euler_zyx_deg']} deg) "

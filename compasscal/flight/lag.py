@@ -8,9 +8,12 @@ Two estimates, each blind where the other sees:
   to 0 (it returned 0 ms on every simulated flight, true 4-47 ms, issue 20);
 * the derivative match (``estimators.timing.derivative_squares``): the smoothed time derivatives of the calibrated and
   the expected field, blind to constant errors (mounting rotation, offsets) and the yaw's slow wander; on simulated
-  flights 0-48 ms for true 4-47 ms.
+  flights 0-48 ms for true 4-47 ms. The calibration is refitted at the lag found and the match repeated until the
+  lag settles (``LAG_REFITS``): a lag-free calibration absorbs part of the lag (agile flights, true 40 ms: 32-36 ms,
+  3-6 standard errors low; refitted, seeds 0-15 within -0.03 +- 0.87 SE of the truth).
 
-The one whose exact expected field (slerped at t - lag) leaves the smaller residual is used.
+The one whose exact expected field (slerped at t - lag) leaves the smaller residual, once the slerp's averaging of
+the logged attitude's white noise is added back (``_least_residual``), is used.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..estimators.timing import derivative_squares, grid_minimum
+from ..estimators.timing import derivative_squares, grid_minimum, white_noise_variance
 from ..geometry.slerp import quaternion_product, rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import (least_squares_rms, least_squares_rms_along, least_squares_rms_along_leaving_out, moments,
@@ -42,6 +45,17 @@ LAG_INTERVAL_SE = 2.0
 #: a lag whose interval includes 0 and spans more than this (s) is not determined: PX4's export keeps the
 #: firmware's EKF2_MAG_DELAY (set on simulated flights and the tuning logs, see tests/flight/test_lag_uncertainty.py)
 LAG_MAX_SPAN_S = 0.05
+#: the derivative match refits the calibration at the lag it found and matches again, at most this many times: a
+#: lag-free calibration absorbs part of the lag (agile simulated flights, true 40 ms: 32-36 ms against it, 40.9 ms
+#: against the truth-calibrated field; issue 20)
+LAG_REFITS = 3
+#: ... until the lag moves by less than this (s)
+LAG_REFIT_TOL_S = 0.0005
+
+
+def spread_rows(n: int, at_most: int) -> np.ndarray:
+    """At most ``at_most`` of n row indices, evenly spread."""
+    return np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
 
 
 def _refine(costs: np.ndarray) -> tuple[float, float, int]:
@@ -59,7 +73,7 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
                  structure: str) -> tuple[float, float, int, np.ndarray]:
     """The residual search (first order in the lag): (lag, gain, grid index, its cost per grid point with each
     jackknife block left out in turn (JACKKNIFE_BLOCKS, grid))."""
-    rows = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
+    rows = spread_rows(b0.shape[0], LAG_MAX_POINTS)
     h = 0.005
     bdot = (samples.expected_body(-h, rows) - samples.expected_body(h, rows)) / (2 * h)
     lag, gain, i = _refine(least_squares_rms_along(phi[rows], b0[rows], bdot, w[rows], structure, -LAG_GRID_S))
@@ -69,36 +83,72 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     return lag, gain, i, left_out[np.bincount(blocks, minlength=JACKKNIFE_BLOCKS) > 0]
 
 
-def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray,
-                structure: str) -> tuple[float, float, int, np.ndarray]:
-    """The derivative match against the field calibrated by a lag-free fit of ``structure``: (lag, gain, index,
-    the cost per grid point with each jackknife block left out in turn)."""
-    one = np.zeros(phi.shape[0], dtype=np.int64)
-    G, H, _, _ = moments(phi, b0, w, one, 1)
-    T, t0 = restriction(structure, phi.shape[1])
-    calibrated = phi @ theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, phi.shape[1])
+def _field_at_knots(samples: FlightSamples) -> tuple[np.ndarray, np.ndarray] | None:
+    """(the logged attitude's times within the flight, the expected body field at them); None below 20 of them.
+    The attitude at its own time stamps is the logged attitude (AttitudeSlerp.quaternions gives the stored
+    quaternions there, to the bit): no slerp of the whole log (issue 23)."""
     att = samples.attitude
     knots = np.flatnonzero((att.times >= samples.t_s[0]) & (att.times <= samples.t_s[-1]))
-    none = np.empty((0, LAG_GRID_S.size))
     if knots.size < 20:
-        return 0.0, 0.0, 0, none
+        return None
     t_att = att.times[knots]
     f_att = np.column_stack([np.interp(t_att, samples.t_s, samples.field_ned[:, j]) for j in range(3)])
-    # the attitude at its own time stamps is the logged attitude (AttitudeSlerp.quaternions gives the stored
-    # quaternions there, to the bit): no slerp of the whole log (issue 23)
-    found = derivative_squares(samples.t_s, calibrated, t_att, rotate(att.quat[knots], f_att, inverse=True),
-                               LAG_GRID_S)
-    if found is None:
+    return t_att, rotate(att.quat[knots], f_att, inverse=True)
+
+
+def _interpolated_share(samples: FlightSamples, lag_s: float, rows: np.ndarray) -> np.ndarray:
+    """2 f (1 - f) for each of ``rows``, f the fraction of t - lag between the two logged attitudes about it: the
+    share of the attitude's white noise variance the slerp between them removes from the expected field."""
+    times = samples.attitude.times
+    q = np.clip(samples.t_s[rows] - lag_s, times[0], times[-1])
+    j = np.clip(np.searchsorted(times, q, side="right") - 1, 0, times.size - 2)
+    f = np.clip((q - times[j]) / (times[j + 1] - times[j]), 0.0, 1.0)
+    return 2.0 * f * (1.0 - f)
+
+
+def _calibrated(phi: np.ndarray, b: np.ndarray, w: np.ndarray, structure: str,
+                rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+    """Every sample calibrated by the least-squares fit of ``structure`` on ``rows`` against ``b`` (the expected
+    field at those rows)."""
+    G, H, _, _ = moments(phi[rows], b, w[rows], np.zeros(b.shape[0], dtype=np.int64), 1)
+    T, t0 = restriction(structure, phi.shape[1])
+    return phi @ theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, phi.shape[1])
+
+
+def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray, structure: str,
+                at_knots: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float, int, np.ndarray]:
+    """The derivative match against the field calibrated by a fit of ``structure`` at the lag found, iterated to
+    its fixed point (``LAG_REFITS``): (lag, gain, index, the cost per grid point with each jackknife block left out
+    in turn, of the last match). The gain is the first match's (against the lag-free fit), which LAG_MIN_GAIN
+    was set on; an unresolved first match is returned as it is. ``at_knots``: ``_field_at_knots`` when already
+    computed."""
+    none = np.empty((0, LAG_GRID_S.size))
+    at_knots = _field_at_knots(samples) if at_knots is None else at_knots
+    if at_knots is None:
         return 0.0, 0.0, 0, none
-    at, squares = found
-    costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # the derivative match's cost per lag
-    lag, gain, i = _refine(costs)
+    t_att, reference = at_knots
+    # the refits on at most LAG_MAX_POINTS samples, evenly spread (a slerp at each new lag; 12 parameters)
+    rows: np.ndarray | slice = slice(None)
+    fitted_at, b, first_gain = 0.0, b0, 0.0
+    for refit in range(1 + LAG_REFITS):
+        found = derivative_squares(samples.t_s, _calibrated(phi, b, w, structure, rows), t_att, reference,
+                                   LAG_GRID_S)
+        if found is None:
+            return 0.0, 0.0, 0, none
+        at, squares = found
+        costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # the derivative match's cost per lag
+        lag, gain, i = _refine(costs)
+        first_gain = gain if refit == 0 else first_gain
+        if first_gain < LAG_MIN_GAIN or i in (0, LAG_GRID_S.size - 1) or abs(lag - fitted_at) <= LAG_REFIT_TOL_S:
+            break
+        rows = spread_rows(b0.shape[0], LAG_MAX_POINTS)
+        fitted_at, b = lag, samples.expected_body(lag, rows)
     blocks = _time_blocks(at, (samples.t_s[0], samples.t_s[-1]))
     count = np.bincount(blocks, minlength=JACKKNIFE_BLOCKS).astype(np.float64)
     per_block = np.stack([np.bincount(blocks, weights=row, minlength=JACKKNIFE_BLOCKS) for row in squares], axis=1)
     used = count > 0
     left_out = (per_block.sum(0) - per_block[used]) / (count.sum() - count[used])[:, None]
-    return lag, gain, i, left_out
+    return lag, first_gain, i, left_out
 
 
 def jackknife_std_s(left_out_costs: np.ndarray) -> tuple[float, list[float]]:
@@ -129,18 +179,35 @@ def lag_determined(lag: dict[str, Any]) -> bool:
     return not (lo <= 0.0 <= hi and hi - lo > LAG_MAX_SPAN_S)
 
 
+def _least_residual(samples: FlightSamples, phi: np.ndarray, w: np.ndarray, structure: str, found: dict[str, Any],
+                    at_knots: tuple[np.ndarray, np.ndarray] | None) -> str:
+    """The candidate (name: (lag, ...)) whose exact expected field (slerped at t - lag) leaves the smaller residual
+    of a fit of ``structure``, with what the slerp between two noisy logged attitudes removes of their white noise
+    added back (``_interpolated_share``): without it a lag halfway between two attitude samples leaves the smaller
+    residual whatever the true lag (agile simulated flights, true 40 ms, attitudes every 20 ms: 0.579 uT at
+    35 ms, 0.611 at 40, 0.573 at 45; the residual search's 28-33 ms was chosen over the derivative match's
+    37-41 ms on 15 of 16 seeds)."""
+    rows = spread_rows(phi.shape[0], LAG_MAX_POINTS)
+    noise = 0.0 if at_knots is None else white_noise_variance(*at_knots)
+    cost = {name: least_squares_rms(phi[rows], samples.expected_body(v[0], rows), w[rows], structure) ** 2
+            + noise * float(np.average(_interpolated_share(samples, v[0], rows), weights=w[rows]))
+            for name, v in found.items()}
+    return min(cost, key=lambda name: cost[name])
+
+
 def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray,
                  structure: str) -> dict[str, Any]:
     """Magnetometer-to-attitude lag (> 0: the magnetometer is late): the resolved estimate of the two whose exact
-    expected field leaves the smaller residual; 0 (``estimated`` False) when neither is resolved. ``std_s``: its
+    expected field leaves the smaller residual (``_least_residual``); 0 (``estimated`` False) when neither is resolved. ``std_s``: its
     delete-one-block jackknife standard error (``jackknife_std_s``: the chosen method's estimate with each tenth
     of the flight left out in turn), ``determined``: ``lag_determined``."""
     dt = float(np.median(np.diff(samples.t_s)))
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
     found, edge = {}, {}
-    for name, method in (("residual", residual_lag), ("derivative", matched_lag)):
-        lag, gain, i, left_out = method(samples, phi, b0, w, structure)
+    at_knots = _field_at_knots(samples)
+    for name, lag, gain, i, left_out in (("residual", *residual_lag(samples, phi, b0, w, structure)),
+                                         ("derivative", *matched_lag(samples, phi, b0, w, structure, at_knots))):
         if gain < LAG_MIN_GAIN:
             continue
         # a minimum on the search's edge is no minimum: the cost still falls beyond +-0.2 s, which is not a
@@ -152,10 +219,7 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
         found[name] = (lag, gain, left_out)
     if not found:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, **({"at_grid_edge_s": edge} if edge else {})}
-    rows = np.unique(np.linspace(0, b0.shape[0] - 1, min(b0.shape[0], LAG_MAX_POINTS)).astype(np.int64))
-    cost = {name: least_squares_rms(phi[rows], samples.expected_body(v[0], rows), w[rows], structure)
-            for name, v in found.items()}
-    best = min(cost, key=lambda name: cost[name])
+    best = next(iter(found)) if len(found) == 1 else _least_residual(samples, phi, w, structure, found, at_knots)
     lag, gain, left_out = found[best]
     std_s, lags_k = jackknife_std_s(left_out)
     out = {"lag_s": lag, "estimated": True, "gain": gain, "method": best, "std_s": std_s,

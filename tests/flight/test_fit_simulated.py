@@ -122,17 +122,13 @@ def test_lag_estimated_on_agile_flight():
     assert fit.lag["estimated"] and fit.lag["determined"]
 
 
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="flight/lag.py: on agile flights (true lag 40 ms) the lag estimate is biased "
-    "low: seeds 4, 0, 1, 2 give 35.7, 35.6, 33.6, 32.4 ms with jackknife SE 1.3, 1.1, 1.4, 1.3 ms "
-    "(3.3-5.8 SE off); seeds 4 and 0 lose 0.23-0.24 deg RMS heading to it at these turn rates. The same "
-    "derivative match on the truth-calibrated field gives 40.9 ms (seed 4): the bias is matched_lag's lag-free "
-    "calibration, which absorbs part of the lag")
 def test_lag_accurate_on_agile_flight():
-    # tolerances from the fit and the flight instead of a fixed 10 ms: the error within 3 of the fit's own jackknife
-    # standard errors, and its heading cost at this flight's turn rates within the 0.1 deg the benchmark flights' lag
-    # test below allows (a third of the 0.35 deg heading target)
+    # issue 20: against a lag-free calibration (which absorbs part of the lag) the derivative match found 35.7 ms
+    # here for a true 40 (seeds 4, 0, 1, 2: 35.7, 35.6, 33.6, 32.4 ms, 3.3-5.8 SE low); refitted at the lag it finds
+    # and the residual chooser's interpolation artefact corrected (flight/lag.py), 40.3 ms (seeds 0-15: mean error
+    # -0.03 SE, rms 0.87 SE). Tolerances from the fit and the flight instead of a fixed 10 ms: the error within 3 of
+    # the fit's own jackknife standard errors, and its heading cost at this flight's turn rates within the 0.1 deg
+    # the benchmark flights' lag test below allows (a third of the 0.35 deg heading target)
     from compasscal.flight.lag import lag_heading_error_deg
 
     samples, fit = _agile_fit(4)
@@ -179,3 +175,31 @@ def test_the_choice_is_on_the_plain_held_back_residual():
     assert _choose([simple, better]) is better
     close = ModelScore("scale", False, 10.0, 9.0, True, heldout_plain=19.2 / (1 + 0.5 * SIMPLER_WITHIN))
     assert _choose([simple, close]) is simple
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lag_within_its_standard_error_on_more_agile_flights(seed):
+    # the other seeds the bias was measured on (35.6, 33.6, 32.4 ms, 4.2-5.8 SE low); now 40.1, 38.0, 36.8 ms with SE
+    # 1.2-1.3 ms: the truth within 3 of the fit's own standard errors (seeds 0-15: 15 of 16 within 2)
+    _, fit = _agile_fit(seed)
+    assert fit.lag["method"] == "derivative"
+    assert abs(fit.lag_s - 0.04) <= 3 * fit.lag["std_s"], (fit.lag_s, fit.lag["std_s"])
+
+
+def test_the_refit_and_the_chooser_remove_the_bias(monkeypatch):
+    # each part is needed: without the refit at the lag found the derivative match keeps the lag-free calibration's
+    # bias (35.7 ms), and without the interpolation noise added back the chooser takes the residual search's
+    # candidate (31.8 ms: lags halfway between two attitude samples leave the smaller residual)
+    from compasscal.flight import lag as flight_lag
+
+    samples, fit = _agile_fit(4)
+    se = fit.lag["std_s"]
+    assert abs(fit.lag["candidates_s"]["derivative"] - 0.04) <= 3 * se
+    assert fit.lag["candidates_s"]["residual"] < 0.04 - 3 * se
+    with monkeypatch.context() as m:
+        m.setattr(flight_lag, "LAG_REFITS", 0)
+        once = fit_flight(samples)
+    assert once.lag["candidates_s"]["derivative"] < 0.04 - 2 * se, once.lag
+    monkeypatch.setattr(flight_lag, "white_noise_variance", lambda t, v: 0.0)
+    uncorrected = fit_flight(samples)
+    assert uncorrected.lag["method"] == "residual" and uncorrected.lag_s < 0.04 - 3 * se, uncorrected.lag
