@@ -51,6 +51,8 @@ LAG_MAX_SPAN_S = 0.05
 LAG_REFITS = 3
 #: ... until the lag moves by less than this (s)
 LAG_REFIT_TOL_S = 0.0005
+#: the refits search this many grid steps either side of the lag found (+-50 ms; the refits moved it by 0.5-8 ms)
+LAG_REFIT_HALF_WIDTH = 10
 
 
 def spread_rows(n: int, at_most: int) -> np.ndarray:
@@ -70,9 +72,9 @@ def _time_blocks(t: np.ndarray, t_range: tuple[float, float]) -> np.ndarray:
 
 
 def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray,
-                 structure: str) -> tuple[float, float, int, np.ndarray]:
+                 structure: str) -> tuple[float, float, int, np.ndarray, np.ndarray]:
     """The residual search (first order in the lag): (lag, gain, grid index, its cost per grid point with each
-    jackknife block left out in turn (JACKKNIFE_BLOCKS, grid))."""
+    jackknife block left out in turn (JACKKNIFE_BLOCKS, grid), the grid)."""
     rows = spread_rows(b0.shape[0], LAG_MAX_POINTS)
     h = 0.005
     bdot = (samples.expected_body(-h, rows) - samples.expected_body(h, rows)) / (2 * h)
@@ -80,7 +82,7 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     blocks = _time_blocks(samples.t_s[rows], (samples.t_s[0], samples.t_s[-1]))
     left_out = least_squares_rms_along_leaving_out(phi[rows], b0[rows], bdot, w[rows], structure, -LAG_GRID_S,
                                                    blocks, JACKKNIFE_BLOCKS)
-    return lag, gain, i, left_out[np.bincount(blocks, minlength=JACKKNIFE_BLOCKS) > 0]
+    return lag, gain, i, left_out[np.bincount(blocks, minlength=JACKKNIFE_BLOCKS) > 0], LAG_GRID_S
 
 
 def _field_at_knots(samples: FlightSamples) -> tuple[np.ndarray, np.ndarray] | None:
@@ -115,46 +117,73 @@ def _calibrated(phi: np.ndarray, b: np.ndarray, w: np.ndarray, structure: str,
     return phi @ theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, phi.shape[1])
 
 
-def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray, structure: str,
-                at_knots: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float, int, np.ndarray]:
-    """The derivative match against the field calibrated by a fit of ``structure`` at the lag found, iterated to
-    its fixed point (``LAG_REFITS``): (lag, gain, index, the cost per grid point with each jackknife block left out
-    in turn, of the last match). The gain is the first match's (against the lag-free fit), which LAG_MIN_GAIN
-    was set on; an unresolved first match is returned as it is. ``at_knots``: ``_field_at_knots`` when already
-    computed."""
-    none = np.empty((0, LAG_GRID_S.size))
-    at_knots = _field_at_knots(samples) if at_knots is None else at_knots
-    if at_knots is None:
-        return 0.0, 0.0, 0, none
-    t_att, reference = at_knots
-    # the refits on at most LAG_MAX_POINTS samples, evenly spread (a slerp at each new lag; 12 parameters)
-    rows: np.ndarray | slice = slice(None)
-    fitted_at, b, first_gain = 0.0, b0, 0.0
-    for refit in range(1 + LAG_REFITS):
-        found = derivative_squares(samples.t_s, _calibrated(phi, b, w, structure, rows), t_att, reference,
-                                   LAG_GRID_S)
-        if found is None:
-            return 0.0, 0.0, 0, none
-        at, squares = found
-        costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # the derivative match's cost per lag
-        lag, gain, i = _refine(costs)
-        first_gain = gain if refit == 0 else first_gain
-        if first_gain < LAG_MIN_GAIN or i in (0, LAG_GRID_S.size - 1) or abs(lag - fitted_at) <= LAG_REFIT_TOL_S:
-            break
-        rows = spread_rows(b0.shape[0], LAG_MAX_POINTS)
-        fitted_at, b = lag, samples.expected_body(lag, rows)
+def _match(samples: FlightSamples, calibrated: np.ndarray, at_knots: tuple[np.ndarray, np.ndarray],
+           grid: np.ndarray) -> tuple[float, float, int, np.ndarray] | None:
+    """One derivative match over ``grid``: (lag, gain, index in ``grid``, the cost per lag with each jackknife
+    block left out in turn); None where too few instants remain."""
+    found = derivative_squares(samples.t_s, calibrated, *at_knots, grid)
+    if found is None:
+        return None
+    at, squares = found
+    costs = np.array([float(np.mean(per_lag)) for per_lag in squares])   # the derivative match's cost per lag
+    lag, gain, i = grid_minimum(grid, costs)
     blocks = _time_blocks(at, (samples.t_s[0], samples.t_s[-1]))
     count = np.bincount(blocks, minlength=JACKKNIFE_BLOCKS).astype(np.float64)
     per_block = np.stack([np.bincount(blocks, weights=row, minlength=JACKKNIFE_BLOCKS) for row in squares], axis=1)
     used = count > 0
     left_out = (per_block.sum(0) - per_block[used]) / (count.sum() - count[used])[:, None]
-    return lag, first_gain, i, left_out
+    return lag, gain, i, left_out
 
 
-def jackknife_std_s(left_out_costs: np.ndarray) -> tuple[float, list[float]]:
-    """The delete-one-block jackknife standard error of the lag (s) from its cost curves with each time block left
-    out (rows): sqrt((K-1)/K sum (lag_k - mean)^2), and the K lags. NaN with fewer than 3 blocks."""
-    lags = [grid_minimum(LAG_GRID_S, row)[0] for row in left_out_costs if np.all(np.isfinite(row))]
+def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray, structure: str,
+                at_knots: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[float, float, int, np.ndarray, np.ndarray]:
+    """The derivative match against the field calibrated by a fit of ``structure`` at the lag found, iterated to
+    its fixed point (``LAG_REFITS``): (lag, gain, index in LAG_GRID_S, the cost per lag with each jackknife block
+    left out in turn, and the lags those costs are at, of the last match). The gain is the first match's (against
+    the lag-free fit, over the whole grid), which LAG_MIN_GAIN was set on; an unresolved first match is returned
+    as it is, and so is one the flight does not determine (``lag_determined``). The refits search LAG_REFIT_HALF_WIDTH grid steps either side of the lag found, the whole grid again
+    where a minimum (the flight's or a left-out block's) falls on that window's edge. ``at_knots``:
+    ``_field_at_knots`` when already computed."""
+    none = (0.0, 0.0, 0, np.empty((0, LAG_GRID_S.size)), LAG_GRID_S)
+    at_knots = _field_at_knots(samples) if at_knots is None else at_knots
+    if at_knots is None:
+        return none
+    # the refits on at most LAG_MAX_POINTS samples, evenly spread (a slerp at each new lag; 12 parameters)
+    rows: np.ndarray | slice = slice(None)
+    fitted_at, b, first_gain, lo, hi = 0.0, b0, 0.0, 0, LAG_GRID_S.size
+    for refit in range(1 + LAG_REFITS):
+        calibrated = _calibrated(phi, b, w, structure, rows)
+        found = _match(samples, calibrated, at_knots, LAG_GRID_S[lo:hi])
+        if found is not None and hi - lo < LAG_GRID_S.size and _on_edge(found, hi - lo):
+            lo, hi = 0, LAG_GRID_S.size
+            found = _match(samples, calibrated, at_knots, LAG_GRID_S)
+        if found is None:
+            return none
+        lag, gain, i, left_out = found
+        i, grid = i + lo, LAG_GRID_S[lo:hi]
+        first_gain = gain if refit == 0 else first_gain
+        if first_gain < LAG_MIN_GAIN or i in (0, LAG_GRID_S.size - 1) or abs(lag - fitted_at) <= LAG_REFIT_TOL_S:
+            break
+        if refit == 0 and not lag_determined({"lag_s": lag, "estimated": True,
+                                              "std_s": jackknife_std_s(left_out, grid)[0]}):
+            break     # a bias of a few ms is lost in its interval (the 1-hour benchmark flight: 385 ms)
+        rows = spread_rows(b0.shape[0], LAG_MAX_POINTS)
+        fitted_at, b = lag, samples.expected_body(lag, rows)
+        lo, hi = max(0, i - LAG_REFIT_HALF_WIDTH), min(LAG_GRID_S.size, i + LAG_REFIT_HALF_WIDTH + 1)
+    return lag, first_gain, i, left_out, grid
+
+
+def _on_edge(found: tuple[float, float, int, np.ndarray], n: int) -> bool:
+    """Whether a match's minimum, or that of one of its left-out curves, lies on the edge of its n lags."""
+    return found[2] in (0, n - 1) or any(int(np.argmin(row)) in (0, n - 1) for row in found[3])
+
+
+def jackknife_std_s(left_out_costs: np.ndarray, grid: np.ndarray = LAG_GRID_S) -> tuple[float, list[float]]:
+    """The delete-one-block jackknife standard error of the lag (s) from its cost curves over ``grid`` with each
+    time block left out (rows): sqrt((K-1)/K sum (lag_k - mean)^2), and the K lags. NaN with fewer than 3
+    blocks."""
+    lags = [grid_minimum(grid, row)[0] for row in left_out_costs if np.all(np.isfinite(row))]
     k = len(lags)
     if k < 3:
         return float("nan"), lags
@@ -206,8 +235,9 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
     found, edge = {}, {}
     at_knots = _field_at_knots(samples)
-    for name, lag, gain, i, left_out in (("residual", *residual_lag(samples, phi, b0, w, structure)),
-                                         ("derivative", *matched_lag(samples, phi, b0, w, structure, at_knots))):
+    for name, lag, gain, i, left_out, grid in (("residual", *residual_lag(samples, phi, b0, w, structure)),
+                                               ("derivative", *matched_lag(samples, phi, b0, w, structure,
+                                                                           at_knots))):
         if gain < LAG_MIN_GAIN:
             continue
         # a minimum on the search's edge is no minimum: the cost still falls beyond +-0.2 s, which is not a
@@ -216,12 +246,12 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
         if i in (0, LAG_GRID_S.size - 1):
             edge[name] = lag
             continue
-        found[name] = (lag, gain, left_out)
+        found[name] = (lag, gain, left_out, grid)
     if not found:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, **({"at_grid_edge_s": edge} if edge else {})}
     best = next(iter(found)) if len(found) == 1 else _least_residual(samples, phi, w, structure, found, at_knots)
-    lag, gain, left_out = found[best]
-    std_s, lags_k = jackknife_std_s(left_out)
+    lag, gain, left_out, grid = found[best]
+    std_s, lags_k = jackknife_std_s(left_out, grid)
     out = {"lag_s": lag, "estimated": True, "gain": gain, "method": best, "std_s": std_s,
            "jackknife_lags_s": lags_k, "candidates_s": {k: v[0] for k, v in found.items()},
            **({"at_grid_edge_s": edge} if edge else {})}
