@@ -142,9 +142,10 @@ def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.n
     its fixed point (``LAG_REFITS``): (lag, gain, index in LAG_GRID_S, the cost per lag with each jackknife block
     left out in turn, and the lags those costs are at, of the last match). The gain is the first match's (against
     the lag-free fit, over the whole grid), which LAG_MIN_GAIN was set on; an unresolved first match is returned
-    as it is, and so is one the flight does not determine (``lag_determined``). The refits search LAG_REFIT_HALF_WIDTH grid steps either side of the lag found, the whole grid again
-    where a minimum (the flight's or a left-out block's) falls on that window's edge. ``at_knots``:
-    ``_field_at_knots`` when already computed."""
+    as it is, and so is one the flight does not determine (``lag_determined``). The refits search
+    LAG_REFIT_HALF_WIDTH grid steps either side of the lag found, the whole grid again where a minimum (the
+    flight's or a left-out block's) falls on that window's edge. ``at_knots``: ``_field_at_knots`` when already
+    computed."""
     none = (0.0, 0.0, 0, np.empty((0, LAG_GRID_S.size)), LAG_GRID_S)
     at_knots = _field_at_knots(samples) if at_knots is None else at_knots
     if at_knots is None:
@@ -227,9 +228,9 @@ def _least_residual(samples: FlightSamples, phi: np.ndarray, w: np.ndarray, stru
 def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.ndarray,
                  structure: str) -> dict[str, Any]:
     """Magnetometer-to-attitude lag (> 0: the magnetometer is late): the resolved estimate of the two whose exact
-    expected field leaves the smaller residual (``_least_residual``); 0 (``estimated`` False) when neither is resolved. ``std_s``: its
-    delete-one-block jackknife standard error (``jackknife_std_s``: the chosen method's estimate with each tenth
-    of the flight left out in turn), ``determined``: ``lag_determined``."""
+    expected field leaves the smaller residual (``_least_residual``); 0 (``estimated`` False) when neither is
+    resolved. ``std_s``: its delete-one-block jackknife standard error (``jackknife_std_s``: the chosen method's
+    estimate with each tenth of the flight left out in turn), ``determined``: ``lag_determined``."""
     dt = float(np.median(np.diff(samples.t_s)))
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
