@@ -27,7 +27,7 @@
    each figure's source named).
 3. Speed: a simulated 1-hour flight at 100 Hz (360,000 samples): preparation and fit, wall time on one core.
 
-Prints the tables and writes benchmarks/results_flight.md.
+Prints the tables (written by ``flight_tables.py`` beside it) and writes benchmarks/results_flight.md.
 """
 
 from __future__ import annotations
@@ -67,16 +67,13 @@ from compasscal.simulation.flight import simulate_flight  # noqa: E402
 from compasscal.core.units import convert_field  # noqa: E402
 from peers.magfit import magfit_choice, magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
+# the tables (flight_verdict and the per-fold names also for tests/benchmarks_real/test_bench_flight_verdicts.py)
+from flight_tables import (MAGFIT_PER_FOLD, PER_FOLD, PER_FOLD_VERDICT, flight_verdict,  # noqa: E402,F401
+                           model_name, real_section, simulated_section, speed_section)
 
 LOGS = HERE.parent / ".." / "shared" / "data" / "logs"
 #: the same 5 contiguous time blocks as compasscal's inner choice (``flight.scoring.time_blocks``)
 N_BLOCKS = SCORING_BLOCKS
-#: MAGFit with its fit chosen on each fold's training blocks by compasscal's inner held-back criterion
-MAGFIT_PER_FOLD = "MAGFit, choice per fold"
-PER_FOLD = "compasscal, choice per fold"
-TARGETS = {"offset_ut": 0.6, "coef_pct": 5.0, "heading_deg": 0.35, "speed_s": 5.0}
-#: issue 20: compasscal within this of MAGFit's best valid fit (mGauss)
-MAGFIT_TOLERANCE_MG = 1.0
 
 
 def level_heading_deg(field_body: np.ndarray, attitude: Rotation) -> np.ndarray:
@@ -145,7 +142,7 @@ def still_sweep(seeds=range(4)) -> list[str]:
                     try:
                         full = fit_flight(samples)
                         rows.append((still.direction_spread_deg, _turning_heading_rms(still, truth),
-                                     _turning_heading_rms(full, truth), _name((full.structure, full.with_signal))))
+                                     _turning_heading_rms(full, truth), model_name((full.structure, full.with_signal))))
                     except CompassCalError:
                         rows.append((still.direction_spread_deg, _turning_heading_rms(still, truth), np.nan,
                                      "refused"))
@@ -205,7 +202,7 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                 r.setdefault(key, np.full(n, np.nan))[test] = np.linalg.norm(
                     fit.apply(samples.raw[test], s_test) - b[test], axis=1)
                 if structure == "auto":   # noqa: the per-fold choice's models
-                    models.append(_name((fit.structure, fit.with_signal), isinstance(fit, StillFit)))
+                    models.append(model_name((fit.structure, fit.with_signal), isinstance(fit, StillFit)))
             except CompassCalError as err:
                 r.setdefault(key + "_refused", str(err))
                 if key == PER_FOLD:
@@ -319,7 +316,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
             whole_fits: dict[float, FlightFit | None] = {}
             try:
                 fit = fit_any(samples, drop_disturbed=False)
-                lag_s, delta, n_fit, model = fit.lag_s, fit.huber_delta, fit.n_samples, _name(
+                lag_s, delta, n_fit, model = fit.lag_s, fit.huber_delta, fit.n_samples, model_name(
                     (fit.structure, fit.with_signal), isinstance(fit, StillFit))
                 whole_fits[lag_s] = fit
             except CompassCalError as err:
@@ -389,104 +386,6 @@ def product_refusal(fit: FlightFit | None, instance: int) -> str | None:
     return None
 
 
-def flight_verdict(m: dict, product_refused: str | None = None, ours: str = "compasscal",
-                   theirs: str | None = None) -> tuple[str, bool | None]:
-    """compasscal <= MAGFit's best valid + 1 mG (plain measure), or a refusal where MAGFit's best is no better than
-    the onboard calibration -- a refusal on any of the five fits, or ``compasscal flight``'s own refusal of the whole
-    flight at its default limit (``product_refused``: the tool a user runs gives no calibration, whatever the fold
-    scores say) --; n/a without a valid MAGFit fit. ``ours`` / ``theirs``: the two columns compared (default
-    compasscal with its whole-flight model against MAGFit's best valid fit; the per-fold verdict compares
-    ``PER_FOLD`` with ``MAGFIT_PER_FOLD``)."""
-    best = m["best"] if theirs is None else (theirs if theirs in m else None)
-    vs = "MAGFit" if theirs is None else "MAGFit per fold"
-    if ours not in m or product_refused:
-        ob = m.get("as logged", (np.nan,))[0]
-        tag = "refused" if ours not in m else "refused by flight (predicted error)"
-        if best is None:
-            return f"{tag}; no valid MAGFit fit", True
-        if m[best][0] >= ob:
-            return f"{tag}; {vs} no better than onboard", True
-        return f"{tag}; {vs} {ob - m[best][0]:.1f} mG better than onboard", False
-    if best is None:
-        return "no valid MAGFit fit", None
-    over = m[ours][0] - m[best][0]
-    ok = over <= MAGFIT_TOLERANCE_MG
-    return ("<=" if ok else ">") + f" {vs} + 1 mG" + ("" if ok else f" ({over:.1f} mG above {vs})"), ok
-
-
-#: the additional verdict: both methods choosing on each fold's training blocks alone
-PER_FOLD_VERDICT = {"ours": PER_FOLD, "theirs": MAGFIT_PER_FOLD}
-
-
-def _name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
-    """A model's name in the tables; "(still)": the still-flight fit (offsets at one attitude, ``flight.still``)."""
-    if chosen is None:
-        return "refused"
-    return chosen[0] + (" + I" if chosen[1] else "") + (" (still)" if still else "")
-
-
-def real_table(rows: list[dict], key: str) -> list[str]:
-    L = ["| set | log | compass | samples | scored at lag (ms) | compasscal model | compasscal plain / Huber "
-         "| MAGFit best valid | MAGFit plain / Huber | as logged plain | compasscal, choice per fold: plain (folds' "
-         "models) | MAGFit, choice per fold: plain (folds' fits) | compasscal offsets / scale / iron / rotation "
-         "| measured lag (ms) | verdict | verdict, both choosing per fold |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        if "note" in r:
-            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | | | |")
-            continue
-        m = r[key]
-        cc = m.get("compasscal")
-        pf = m.get(PER_FOLD)
-        mpf = m.get(MAGFIT_PER_FOLD)
-        mf = m[m["best"]] if m["best"] else (np.nan, np.nan)
-        ob = m.get("as logged", (np.nan, np.nan))[0]
-        mode = " (residual mode)" if r["residual_mode"] else ""
-        folds = ", ".join(sorted(set(m["_models"])))
-        mf_folds = ", ".join(sorted(set(m["_mf_models"])))
-        lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
-        L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
-                 f"{_name(m['_chosen'], m['_still'])} | "
-                 + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused")
-                 + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | {ob:.1f} | "
-                 + (f"{pf[0]:.1f} ({folds})" if pf else "refused on a fold") + " | "
-                 + (f"{mpf[0]:.1f} ({mf_folds})" if mpf else "none valid on a fold") + " | "
-                 + " / ".join(f"{m[f'compasscal {st}'][0]:.1f}" if f"compasscal {st}" in m else "refused"
-                              for st in STRUCTURES) + " | "
-                 + ("not resolved (still)" if r.get("still") else f"{r['lag_ms']:.0f}")
-                 + f" | {flight_verdict(m, r.get('product_refused'))[0]} "
-                 f"| {flight_verdict(m, r.get('product_refused'), **PER_FOLD_VERDICT)[0]} |")
-    return L
-
-
-def tally(rows: list[dict], key: str) -> list[str]:
-    """The target's count per set (judging first), and the additional per-fold-vs-per-fold count."""
-    out = []
-    for which in ("judging", "tuning"):
-        mine = [r for r in rows if r["set"] == which and "note" not in r]
-        if not mine:
-            continue
-        for label, kw in (("compasscal <= MAGFit's best valid fit", {}),
-                          ("additional, both choosing per fold: compasscal, choice per fold <= MAGFit, choice per "
-                           "fold", PER_FOLD_VERDICT)):
-            got = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in mine]
-            judged = [g for g in got if g is not None]
-            out += ["", f"**{which.capitalize()} logs**: {label} + {MAGFIT_TOLERANCE_MG:g} mG (or a refusal where "
-                    f"MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
-                    + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
-                       if len(got) > len(judged) else "") + "."]
-    return out
-
-
-def by_set(rows: list[dict], key: str) -> list[str]:
-    """One table per set of the manifest's [flight_logs] (judging first), each followed by its target count."""
-    out: list[str] = []
-    for which in ("judging", "tuning"):
-        mine = [r for r in rows if r["set"] == which]
-        out += [f"**{which.capitalize()} logs**", ""] + real_table(mine, key) + tally(mine, key) + [""]
-    return out[:-1]
-
-
 def speed() -> dict:
     log = simulated_log(simulate_flight(seed=7, duration_s=3600.0, rate_hz=100.0)[0])
     t0 = time.perf_counter()
@@ -512,67 +411,13 @@ def main() -> int:
         return 0
     args.logs_only = args.logs_only or bool(args.log)
     lines = ["# In-flight calibration benchmark (`benchmarks/bench_flight.py`)", ""]
-
-    sim = [] if args.logs_only else simulated(range(3 if args.quick else 8))
-    lines += [] if args.logs_only else ["## Simulated 10-minute flights (50 Hz, 30,000 samples)", "",
-              "| seed | model | offset error (uT) | current coef. error (%) | heading RMS (deg) | predicted (deg) "
-              "| lag est. / true (ms) | fit time (s) |", "|---|---|---|---|---|---|---|---|"]
-    for r in sim:
-        lines.append(f"| {r['seed']} | {r['model']} | {r['offset_ut']:.3f} | {r['coef_pct']:.2f} | "
-                     f"{r['heading_deg']:.3f} | {r['pred_deg']:.3f} | {r['lag_ms']:.0f} / {r['lag_true_ms']:.0f} | "
-                     f"{r['time_s']:.2f} |")
-    worst = {k: max((r[k] for r in sim), default=np.nan) for k in ("offset_ut", "coef_pct", "heading_deg")}
-    verdict = {k: "PASS" if worst[k] <= TARGETS[k] else "FAIL" for k in worst}
-    lines += [] if args.logs_only else [
-        "", f"Worst: offset {worst['offset_ut']:.3f} uT ({verdict['offset_ut']}, target <= 0.6), current "
-              f"coefficient {worst['coef_pct']:.2f} % ({verdict['coef_pct']}, <= 5), heading "
-              f"{worst['heading_deg']:.3f} deg ({verdict['heading_deg']}, <= 0.35).", ""]
-
-    real = real_logs(args.log)
-    lines += ["## Real logs: held-back residual (mGauss), every method scored the same way", "",
-              "Every table: each time block predicted by the method fitted on the other four, every method fitted "
-              "and scored against the same expected field (compasscal is given the table's lag); plain = coverage-"
-              "weighted RMS (MAGFit's measure), Huber = compasscal's (disturbed samples count linearly), same "
-              "threshold for all. *as logged*: the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and "
-              "re-applied, the motor term left out; residual mode: the logged field). *folds*: compasscal's model "
-              "in each of the five fits. *MAGFit, choice per fold*: in each fold MAGFit's valid fit with the lowest "
-              "held-back residual on that fold's training blocks (5 inner blocks, the criterion compasscal's own "
-              "choice uses), scored on the held-out block; the last column compares the two per-fold columns, an "
-              "additional verdict beside issue 20's (which compares with MAGFit's best valid fit).", "",
-              "### Headline: as the firmware applies it", "",
-              "The expected field at the magnetometer delay the log's firmware applies when it fuses the compass "
-              "(`compasscal.flight.lag.firmware_mag_delay_s`): ArduPilot's EKF compares a reading with its state "
-              "at the reading's time minus a fixed delay, no parameter (EKF1 `msecMagDelay(40)`, EKF2/EKF3 "
-              "`magDelay_ms = 60`); PX4: EKF2_MAG_DELAY as logged. Whatever lag remains beyond that is not "
-              "removed for any method.", ""]
-    lines += by_set(real, "firmware")
-    lines += ["", "### No lag for any method (issue 20's target: both scored without lag)", ""]
-    lines += by_set(real, "lag0")
-    lines += ["", "### The same measured lag removed for every method (compasscal's estimate on the whole flight)", ""]
-    lines += by_set(real, "measured")
-    notes = [f"- {r['log']} compass {r['compass']}: {r['dropped']}" for r in real if r.get("dropped")]
-    notes += [f"- {r['log']} compass {r['compass']}: compasscal refused the whole flight: {r['whole_refused']}"
-              for r in real if r.get("whole_refused")]
-    notes += [f"- {r['log']} compass {r['compass']}: `compasscal flight` refuses it: {r['product_refused']}; its "
-              "verdict is the refusal rule's (its fold scores are shown)" for r in real if r.get("product_refused")]
-    notes += [f"- {r['log']} compass {r['compass']}: compasscal refused a fold: {r['refused']}" for r in real
-              if r.get("refused") and not r.get("whole_refused")]
-    notes += [f"- {r['log']} compass {r['compass']}: firmware delay {r['fw_lag_ms']:.0f} ms ({r['fw_why']}); the "
-              f"measured lag beyond it costs {r['lag_cost_deg']:.2f} deg of heading at the flight's turn rates"
-              for r in real if "fw_why" in r]
-    notes += sorted({f"- {r['log']}: {r['inputs']}" for r in real if r.get("inputs")})
-    if notes:
-        lines += ["", "Notes (disturbed segments are left out for every method):"] + notes
-    lines.append("")
-
+    if not args.logs_only:
+        lines += simulated_section(simulated(range(3 if args.quick else 8)))
+    lines += real_section(real_logs(args.log))
     if args.logs_only:
         print("\n".join(lines))
         return 0
-    sp = speed()
-    lines += ["## Speed: a 1-hour flight at 100 Hz", "",
-              f"{sp['n']} samples: preparation (field model, slerp) {sp['prepare_s']:.2f} s, fit {sp['fit_s']:.2f} s, "
-              f"total {sp['total_s']:.2f} s ({'PASS' if sp['total_s'] <= TARGETS['speed_s'] else 'FAIL'}, target "
-              f"<= 5 s, one thread).", ""]
+    lines += speed_section(speed())
     text = "\n".join(lines)
     print(text)
     (Path(__file__).resolve().parent / "results_flight.md").write_text(text + "\n", encoding="utf-8")
