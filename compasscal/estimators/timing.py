@@ -242,7 +242,8 @@ def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = F
 
 def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
                        grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
-                       step_s: float = DERIVATIVE_LAG_STEP_S) -> tuple[np.ndarray, np.ndarray] | None:
+                       step_s: float = DERIVATIVE_LAG_STEP_S,
+                       span_s: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The derivative match of two vector series' lag (> 0: ``measured`` at t shows ``reference`` at t - lag): their
     time derivatives, smoothed alike, compared at the reference's instants with ``measured`` shifted by each lag of
     ``grid_s``. Derivatives are blind to a constant rotation, offset or slow drift between the two (a mounting
@@ -251,14 +252,15 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     Returns the instants and the squared derivative differences per lag and instant (grid, instants); None where
     too few instants remain. A lag's cost is their mean over the instants, its minimum over the grid the lag
     (``grid_minimum``); a subset's cost (a jackknife's) is the mean over its instants (``flight.lag.matched_lag``
-    does both)."""
+    does both). ``span_s``: the largest lag the instants must leave room for (default the grid's): a search over
+    part of a grid passes the whole grid's, so that it is evaluated at the same instants."""
     meas = _box(t_s, np.asarray(measured, dtype=np.float64), window_s)
     ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
     ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
     if ok_m.sum() < 10 or ok_r.sum() < 10:
         return None
     tm, tr = t_s[ok_m], t_ref_s[ok_r]
-    margin = float(np.max(np.abs(grid_s))) + step_s
+    margin = (float(np.max(np.abs(grid_s))) if span_s is None else span_s) + step_s
     # evaluated at the reference's own instants, the measured series shifted: the reference (an EKF attitude with
     # white noise) is then never interpolated at a lag-dependent point between its samples
     at = tr[(tr - margin >= max(tm[0], tr[0])) & (tr + margin <= min(tm[-1], tr[-1]))]

@@ -121,7 +121,9 @@ def _match(samples: FlightSamples, calibrated: np.ndarray, at_knots: tuple[np.nd
            grid: np.ndarray) -> tuple[float, float, int, np.ndarray] | None:
     """One derivative match over ``grid``: (lag, gain, index in ``grid``, the cost per lag with each jackknife
     block left out in turn); None where too few instants remain."""
-    found = derivative_squares(samples.t_s, calibrated, *at_knots, grid)
+    # at the instants of the whole grid's search whatever part of it is searched (the 20,000 instants of a long
+    # flight are one in several, and which ones depends on the margin the largest lag needs)
+    found = derivative_squares(samples.t_s, calibrated, *at_knots, grid, span_s=float(np.max(np.abs(LAG_GRID_S))))
     if found is None:
         return None
     at, squares = found

@@ -206,12 +206,13 @@ def test_the_refit_and_the_chooser_remove_the_bias(monkeypatch):
 
 
 def test_the_refits_window_finds_what_the_whole_grid_does(monkeypatch):
-    # the refits search +-LAG_REFIT_HALF_WIDTH grid steps about the lag found (a quarter of the cost): the same lag
-    # and standard error as refits over the whole grid, to well within a tenth of that standard error
+    # the refits search +-LAG_REFIT_HALF_WIDTH grid steps about the lag found (a quarter of the cost), at the whole
+    # grid's instants: where no minimum falls on the window's edge, the same lag and standard error as refits over
+    # the whole grid (the same squares at the same lags)
     from compasscal.flight import lag as flight_lag
 
     samples, fit = _agile_fit(4)
     monkeypatch.setattr(flight_lag, "LAG_REFIT_HALF_WIDTH", flight_lag.LAG_GRID_S.size)
     whole = fit_flight(samples)
-    assert abs(whole.lag_s - fit.lag_s) <= 0.1 * fit.lag["std_s"], (whole.lag_s, fit.lag_s)
-    assert whole.lag["std_s"] == pytest.approx(fit.lag["std_s"], rel=0.1)
+    assert whole.lag_s == pytest.approx(fit.lag_s, abs=1e-12)
+    assert whole.lag["std_s"] == pytest.approx(fit.lag["std_s"], abs=1e-12)
