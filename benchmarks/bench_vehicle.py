@@ -172,8 +172,10 @@ def main(argv=None) -> int:
            "gyro bias unless said; the car brakes and speeds up in straight lines, which the quasi-static test "
            "cannot tell from standing (|f| changes by 0.1 %, its direction by 3 deg per 0.5 m/s^2). The 2-D ellipse "
            "takes its level frame from the still samples, and again turn-only's level frame (the gyro's rotation "
-           "axis), like `benchmarks/real`'s car peer: in the same frame the two models agree, the frame is what "
-           "differs.", ""]
+           "axis), like `benchmarks/real`'s car peer. The frame is what separates the peer's own frame from turn-only; "
+           "in the same frame turn-only is ahead where the lot slopes (it takes the field's inclination relative to "
+           "the lot, from the accelerometer's gravity turning with the heading) and where the body rolls one way or "
+           "the car stood at one heading (each heading counted once): `compasscal.vehicle.turn_lot`.", ""]
     md += drive_rows(range(3)) + [""]
     md += ["Reading the tables: the paper's X/Y offsets from the turn are fine, but its Z offset comes from two "
            "\"level\" poses whose 3 deg of tilt leak up to H sin(3 deg) ~ 13 counts of horizontal field into Z each; "

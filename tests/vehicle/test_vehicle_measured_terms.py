@@ -62,12 +62,14 @@ EXACT = {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0, "pitch_deg_per_mps2": 0
 
 @pytest.mark.parametrize("kw", [EXACT, {}, {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0},
                                 {"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}, {"mount_deg": (5.0, 30.0, 10.0)},
-                                {"circles": 1, "both_directions": False}],
-                         ids=["model-exact", "default", "flat-stiff", "slope-roll", "tilted-mount", "one-circle"])
+                                {"circles": 1, "both_directions": False}, {"both_directions": False}],
+                         ids=["model-exact", "default", "flat-stiff", "slope-roll", "tilted-mount", "one-circle",
+                              "one-way"])
 def test_turn_only_level_prediction_is_not_below_the_level_error(kw):
-    # the yaw-RMS level error over the seeds against the predicted part (yaw-mean 1-sigma). Measured over 20 seeds,
-    # realised / predicted: model-exact 0.54, default 0.29, flat-stiff 0.50, slope-roll 0.33, tilted mount 0.28, one
-    # circle 1.00 (before the gyro axis's floor went to the assumed terms, the pieces' tilts came from the gyro
+    # the yaw-RMS level error over the seeds against the predicted part (yaw-mean 1-sigma). Measured over 10 seeds,
+    # realised / predicted: model-exact 0.48, default 0.52, flat-stiff 0.80, slope-roll 0.82, tilted mount 0.46, one
+    # circle 0.49, one way (two circles) 1.19 (before vehicle.turn_lot, the pieces' net roll change, one way per
+    # piece and the ellipse's block sandwich: 0.52, 0.31, 0.54, 0.48, 0.29, 1.04, 1.38; before the gyro axis's floor went to the assumed terms, the pieces' tilts came from the gyro
     # weighted by the yaw turned, the piece tilts left the residuals and a noise-sized spread stopped counting as a
     # field change: 0.05, 0.14, 0.12, 0.21, 0.13, 0.67). The ramps into the circles, the sloped lot and the gyro bias leave structure that the fit averages out
     # but the residuals and the circles' spread still show: over-predicted there, never below the error
