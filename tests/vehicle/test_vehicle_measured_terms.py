@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.quality import figures as quality
 from compasscal.simulation.driving import DRIVE_SITE, simulate_drive
 from compasscal.vehicle import methods, steps
@@ -43,17 +42,10 @@ def _drives(**kw):
         yield d, r
 
 
-def _level_errors(d, r, n_yaw: int = 72) -> np.ndarray:
-    """The calibration's heading error (rad) with the car level at ``n_yaw`` headings, noise-free readings: what the
-    predicted ``level`` figure is the 1-sigma of (the town drive adds the readings' own noise, 0.28 deg here, and
-    its grades times the Z offset, neither of them a level calibration error)."""
-    yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
-    mr, mp, my = np.radians(d.info["mount_deg"])
-    R = R_body_to_ned_from_euler(yaw, 0 * yaw, 0 * yaw) @ R_body_to_ned_from_euler(
-        np.array([my]), np.array([mp]), np.array([mr]))[0]
-    m = np.einsum("nji,j->ni", R, d.field_ned_uT) @ np.linalg.inv(d.matrix).T + d.offset_uT
-    c = np.einsum("nij,nj->ni", R, (m - r.offset) @ r.matrix.T)
-    return np.angle(np.exp(1j * (np.arctan2(c[:, 1], c[:, 0]) - math.atan2(d.field_ned_uT[1], d.field_ned_uT[0]))))
+def _level_errors(d, r) -> np.ndarray:
+    """The calibration's level heading error (rad) at 72 headings, noise-free (``level_heading_errors_rad``): the
+    town drive adds the readings' own noise, 0.28 deg here, and its grades times the Z offset."""
+    return d.level_heading_errors_rad(r.offset, r.matrix)
 
 
 #: the model exact but for the noise: no slope, body roll or pitch, gyro bias
