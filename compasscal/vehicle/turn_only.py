@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import FitRefused, InputError
 from ..geometry.solvers import circle_fit, ellipse_fit_2d, gauss_newton, numeric_jacobian
-from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, GYRO_FRAME_MIN_RATE_RAD_S, Prepared, TurnGravity, block_se,  # noqa: F401
+from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity, block_se,  # noqa: F401
                                   frame_against_readings, gyro_level_frame, turn_gravity)
 from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
@@ -208,20 +208,11 @@ def _inputs(turn, site, gain, gravity, level_frame=None):
 
 
 def _balanced(turn: Prepared, grav: TurnGravity, gain, to_ut, incl: float):
-    """Step 1b: the model on the samples that count each heading about once -- and where the frame is the gyro's
-    rotation axis, only those turning: the body rolls in the circles and the axis with it, so samples standing or
-    braking sit off the circles' plane (circles one way, simulated: horizontal offset error 0.081 -> 0.058 uT rms,
-    realised / predicted level error 1.19 -> 0.99) -- and where the vehicle turned with one mean level frame, the
-    inclination relative to the ground it turned on (``turn_lot``; None: not measurable)."""
+    """Step 1b: the model on the samples that count each heading about once, and where the vehicle turned with one
+    mean level frame, the inclination relative to the ground it turned on (``turn_lot``; None: not measurable)."""
     u = turn.mag @ grav.frame.T
     centre, _, _ = circle_fit(u[:, :2])
     keep = heading_balanced(u[:, :2], centre)
-    gyro = turn.recording.gyro_rad_s
-    if grav.info.get("level_frame_source") == "gyro rotation axis" and gyro is not None:
-        bias = np.asarray(grav.info.get("gyro_bias_removed_rad_s", np.zeros(3)), dtype=np.float64)
-        turning = np.abs(np.nan_to_num((gyro - bias) @ grav.frame[2])) > GYRO_FRAME_MIN_RATE_RAD_S
-        if turning.sum() >= 0.5 * keep.sum():
-            keep &= turning
     model = _TurnModel(turn.mag, grav, gain, to_ut, keep)
     if grav.mode != "mean level frame":
         return model, None

@@ -66,8 +66,7 @@ def test_the_slope_is_measured_from_the_accelerometer():
 def test_one_way_circles_are_not_pulled_by_the_standing_samples():
     # circles one way roll the body outward all the time (the frame, the gyro's axis, rolls with it); the standing
     # samples, 20 s at one heading, sat off that circle by the roll times Z and pulled the centre: 0.26 uT rms of
-    # horizontal offset error over seeds before (0.6 deg of town heading); 0.06 with each heading counted once and,
-    # where the gyro's axis is the frame, only the samples turning fitted; within its stated 1-sigma
+    # horizontal offset error over seeds before (0.6 deg of town heading), 0.08 after, within its stated 1-sigma
     z = []
     for d, r in _fits(both_directions=False):
         frame = np.asarray(r.quality["level_frame_down"])

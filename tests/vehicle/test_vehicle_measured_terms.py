@@ -59,8 +59,8 @@ EXACT = {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0, "pitch_deg_per_mps2": 0
                               "one-way"])
 def test_turn_only_level_prediction_is_not_below_the_level_error(kw):
     # the yaw-RMS level error over the seeds against the predicted part (yaw-mean 1-sigma). Measured over 10 seeds,
-    # realised / predicted: model-exact 0.49, default 0.51, flat-stiff 0.84, slope-roll 0.81, tilted mount 0.45, one
-    # circle 0.41, one way (two circles) 0.99 (before vehicle.turn_lot, the pieces' net roll change, one way per
+    # realised / predicted: model-exact 0.48, default 0.52, flat-stiff 0.80, slope-roll 0.82, tilted mount 0.46, one
+    # circle 0.49, one way (two circles) 1.19 (before vehicle.turn_lot, the pieces' net roll change, one way per
     # piece and the ellipse's block sandwich: 0.52, 0.31, 0.54, 0.48, 0.29, 1.04, 1.38; before the gyro axis's floor went to the assumed terms, the pieces' tilts came from the gyro
     # weighted by the yaw turned, the piece tilts left the residuals and a noise-sized spread stopped counting as a
     # field change: 0.05, 0.14, 0.12, 0.21, 0.13, 0.67). The ramps into the circles, the sloped lot and the gyro bias leave structure that the fit averages out
