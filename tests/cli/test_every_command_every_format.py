@@ -38,11 +38,8 @@ FLIGHT = {"dataflash_new": (3, "determines the calibration too poorly"),
           "tlog_v2": (3, "determines the calibration too poorly"),
           "rosbag2": (3, "no attitude in the log"), "csv": (2, "no attitude columns")}
 VEHICLE = {"ulog": (3, "the turn covers only"), "dataflash_new": (3, "the turn covers only"),
-           "dataflash_old": (3, "horizontal scales differ"),
-           # the simulated logs tumble the sensor through every orientation: not a level turn (TURN_MAX_RESIDUAL); so
-           # does px4_sample.ulg's flight once each heading counts once (vehicle.turn_lot: 29 % residual; it was
-           # refused for its horizontal scales before)
-           "ulog_sample": (3, "do not lie on one horizontal ellipse"),
+           "dataflash_old": (3, "horizontal scales differ"), "ulog_sample": (3, "horizontal scales differ"),
+           # the simulated logs tumble the sensor through every orientation: not a level turn (TURN_MAX_RESIDUAL)
            "tlog_v1": (3, "do not lie on one horizontal ellipse"),
            "tlog_v2": (3, "do not lie on one horizontal ellipse"),
            "rosbag2": (3, "do not lie on one horizontal ellipse"), "csv": (3, "do not lie on one horizontal ellipse")}
