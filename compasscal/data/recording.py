@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -55,12 +55,15 @@ def site_from_gps(lat_deg: float | None, lon_deg: float | None, alt_km: float | 
     return lat_deg, lon_deg, float(alt_km) if alt_km is not None else 0.0, date, notes
 
 
-def require_time_order(t_s: np.ndarray | None, name: str, *, first_row: int = 2,
-                       before: float | None = None) -> float | None:
+def require_time_order(t_s: np.ndarray | None, name: str, *, first_row: int = 2, before: float | None = None,
+                       line_of: Callable[[int], int] | None = None) -> float | None:
     """InputError, in one line naming the first row whose time stamp is below the one before it and the fix, unless
     the finite stamps of ``t_s`` (s) never decrease (NaN stamps are passed over; equal ones are fine). Returns the
     last finite stamp, for the next block of a reader that reads block by block (``before``: the last of the blocks
-    read so far; ``first_row``: the file row of ``t_s[0]``, the header being row 1).
+    read so far; ``first_row``: the file row of ``t_s[0]``, the header being row 1, when no line but the header
+    holds no row). ``line_of``: the file's line of a data row (0-based, ``first_row - 2`` being ``t_s[0]``'s), for a
+    reader that drops comment and blank lines (``compasscal.io.csv_lines.row_lines``); it is called only to word
+    the error.
 
     Rows out of time order are refused, not sorted: the gyro is integrated between samples (the kinematic criterion
     of the model choice, the heading's tilt and lag), so the file's order is the motion's; a reversed file, a
@@ -75,10 +78,17 @@ def require_time_order(t_s: np.ndarray | None, name: str, *, first_row: int = 2,
     back = np.flatnonzero(stamps[1:] < stamps[:-1])
     if back.size:
         k = int(back[0])
-        row = first_row + int(finite[k + 1] if before is None else finite[k])   # the row of stamps[k + 1]
-        raise InputError(f"{name}: time goes backwards at row {row} (t {stamps[k]:.9g} s, then {stamps[k + 1]:.9g} "
-                         "s): sort the rows by time, or split recordings joined into one file")
+        index = int(finite[k + 1] if before is None else finite[k])   # the index in t_s of stamps[k + 1]
+        data_row = first_row - 2 + index
+        raise time_order_error(name, data_row + 2 if line_of is None else line_of(data_row), stamps[k],
+                               stamps[k + 1])
     return float(stamps[-1])
+
+
+def time_order_error(name: str, row: int, earlier_s: float, later_s: float) -> InputError:
+    """The one-line refusal of a time stamp ``later_s`` below the one before it, ``earlier_s`` (file row ``row``)."""
+    return InputError(f"{name}: time goes backwards at row {row} (t {earlier_s:.9g} s, then {later_s:.9g} s): sort "
+                      "the rows by time, or split recordings joined into one file")
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from ..data.recording import Recording, require_time_order
 from ..core.units import normalise_unit
 from .csv import read_csv, write_table
 from .fifo import open_stream
+from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
@@ -131,8 +132,11 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         options: dict[str, Any] = dict(columns=columns, units=units, accel_units=accel_units, gyro_units=gyro_units)
         streamed = read_csv_streamed(path, max_samples=max_samples, **options) \
             if os.path.getsize(path) >= STREAM_MIN_BYTES else None
-        rec = read_csv(path, **options) if streamed is None else streamed
-        require_time_order(rec.t_s, str(path))      # every verb alike: rows out of time order are refused
+        if streamed is not None:   # its time order was checked on every row, thinned or not
+            return streamed
+        rec = read_csv(path, **options)
+        # every verb alike: rows out of time order are refused, named by the file's line
+        require_time_order(rec.t_s, str(path), line_of=row_lines(path))
         return rec if max_samples is None else thin_recording(rec, max_samples)
     if instance is not None and instance < 0:
         raise InputError(f"--instance must be >= 0, got {instance}")

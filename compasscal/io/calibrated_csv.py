@@ -19,6 +19,7 @@ from ..data.calibration import Calibration
 from ..core.errors import InputError
 from ..data.recording import Recording, require_time_order
 from ..core.units import convert_field
+from .csv_lines import row_lines
 from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
 
 #: the magnitude check uses every this-many-th calibrated row of a streamed recording (its median is stable)
@@ -103,7 +104,8 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
 
     with atomic_open(output, "w", encoding="ascii", newline="") as handle:
         for rec in blocks:
-            last_t = require_time_order(rec.t_s, source, first_row=2 + rows, before=last_t)
+            last_t = require_time_order(rec.t_s, source, first_row=2 + rows, before=last_t,
+                                        line_of=row_lines(source) if streamed else None)  # the file's line
             if rec.metadata.get("units_source") == "default" and rec.units != cal.units:
                 adopted = cal.units  # an assumed unit: take the calibration's (as compasscal apply always did)
                 rec = replace(rec, units=cal.units)

@@ -22,6 +22,7 @@ from ..core.units import normalise_unit
 from ..data.recording import require_time_order
 from .csv import _TIME, _parse_careful, _read_numeric_fast, _read_text, _time_seconds, unit_from_header
 from .csv_checks import unreadable_magnetometer_axis
+from .csv_lines import row_lines
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
 
 #: a quaternion whose norm is farther than this from 1 is not an attitude (a NaN, zero or damaged row)
@@ -59,7 +60,7 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
         if flight:
             _flight_time_usable(column, header[keys.index(time_name)], name)
         t = _time_seconds(column, header[keys.index(time_name)], path)
-        require_time_order(t, name)       # as read_recording: rows out of time order are refused for every verb
+        require_time_order(t, name, line_of=row_lines(path))   # as read_recording: refused for every verb
     if t is None and flight:
         raise InputError(f"{name}: missing column(s) t (found: {', '.join(header)}); a flight CSV needs a time "
                          "column in seconds")

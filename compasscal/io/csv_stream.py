@@ -25,14 +25,14 @@ from typing import Iterator
 
 import numpy as np
 
-from ..core.errors import InputError
 from ..core.memory import release_memory
-from ..data.preprocess import LONGEST_REPEAT, longest_run
-from ..data.recording import Recording
+from ..data.recording import Recording, time_order_error
 from ..core.units import STANDARD_GRAVITY_MPS2
-from .thinning import _keep, thinning_keys, thinning_level  # noqa: F401 (thinning_keys: public here too)
+# thin_recording, THINNED, thinning_keys: public here too (the thinned read's rows are thin_recording's)
+from .thinning import THINNED, _keep, _mark_thinned, _Repeats, thin_recording, thinning_keys, thinning_level
 from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _select_columns,
-                  column_key, plain_header, unreadable_magnetometer_axis)
+                  column_key, plain_header, time_scale, unreadable_magnetometer_axis)
+from .csv_lines import data_row_line
 
 #: files at least this large are read block by block (below it the whole-file reader is as fast and as lean)
 STREAM_MIN_BYTES = 32 << 20
@@ -41,8 +41,6 @@ STREAM_MIN_BYTES = 32 << 20
 BLOCK_BYTES = 4 << 20
 #: the header must lie in the file's first this many bytes (comment lines before it included)
 _HEAD_BYTES = 1 << 20
-#: Recording.metadata key of a thinned read: {"rows": rows read, "kept": rows kept, "fraction": kept share}
-THINNED = "thinned"
 
 
 class NotPlain(Exception):
@@ -185,54 +183,6 @@ def _arrow_float64(values: np.ndarray):
                                  null_count=int(missing.sum()))
 
 
-# ------------------------------------------------------------------------------------------------- thinning
-def thin_recording(rec: Recording, max_samples: int) -> Recording:
-    """At most ``max_samples`` rows of ``rec``, chosen by a hash of the magnetometer reading (``thinning_keys``):
-    a pseudo-random share of every part of the recording, attitude and time alike, the rows in file order. The
-    fit on them is the fit of a recording that many times shorter; its predicted error is that of the samples
-    kept (larger, never smaller, than the full recording's). ``metadata["thinned"]`` says how many were kept."""
-    if max_samples < 1:
-        raise InputError(f"max_samples must be at least 1, got {max_samples}")
-    if len(rec) <= max_samples:
-        return rec
-    keys = thinning_keys(rec.mag)
-    keep = _keep(keys, thinning_level(keys, max_samples))
-    runs = _Repeats()
-    runs.add(rec.mag)
-    return _mark_thinned(rec.select(keep), len(rec), runs.longest)
-
-
-def _mark_thinned(rec: Recording, rows: int, longest_repeat: int) -> Recording:
-    if len(rec) == rows:
-        return rec
-    return replace(rec, metadata={**rec.metadata, LONGEST_REPEAT: longest_repeat,
-                                  THINNED: {"rows": rows, "kept": len(rec), "fraction": len(rec) / rows}})
-
-
-class _Repeats:
-    """The longest run of magnetometer readings equal to the one before, over blocks (what clean() calls stuck)."""
-
-    def __init__(self) -> None:
-        self.longest, self._current = 0, 0
-        self._last: np.ndarray | None = None
-
-    def add(self, mag: np.ndarray) -> None:
-        if not mag.shape[0]:
-            return
-        previous = mag[:1] if self._last is None else self._last
-        same = np.all(mag == np.concatenate([previous, mag[:-1]]), axis=1)
-        if self._last is None:
-            same[0] = False
-        breaks = np.flatnonzero(~same)
-        if breaks.size == 0:  # the whole block continues the current run
-            self._current += same.size
-        else:
-            self.longest = max(self.longest, self._current + int(breaks[0]), longest_run(same))
-            self._current = same.size - 1 - int(breaks[-1])
-        self.longest = max(self.longest, self._current)
-        self._last = mag[-1:].copy()
-
-
 # ------------------------------------------------------------------------------------------ whole recordings
 def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
                       accel_units: str = "auto", gyro_units: str = "rad/s", max_samples: int | None = None,
@@ -256,8 +206,8 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
     try:
         for block in iter_blocks(layout, block_bytes):
             n = block[cols[0]].shape[0]
-            if layout.time_col is not None:
-                time.add(block[layout.time_col])
+            if layout.time_col is not None:   # every row, before thinning: the time order too
+                time.add(block[layout.time_col], rows)
             kept.append(block)
             if max_samples is not None and rows + n > max_samples:
                 # thinning starts: the keys and repeat runs of the rows so far, block by block (a file of at most
@@ -281,6 +231,13 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
         return None
     if rows == 0:
         return None  # "a header but no data rows": the careful parser's message
+    if time.backwards is not None:   # read_recording's refusal, of a row thinning may have left out
+        assert layout.time_col is not None  # only a time column goes backwards
+        row, earlier, later = time.backwards
+        with warnings.catch_warnings():  # the unit's warning comes with a recording, not with its refusal
+            warnings.simplefilter("ignore")
+            scale = time_scale(time.evidence(), layout.header[layout.time_col], path)
+        raise time_order_error(str(path), data_row_line(path, row), earlier * scale, later * scale)
     # the recording's arrays, filled block by block, each block freed once copied: peak = recording + one block
     groups = [tuple(idx) for idx in layout.selected.values() if idx]
     groups += [(c,) for c in (layout.time_col, layout.heading_col) if c is not None]
@@ -308,7 +265,8 @@ def read_csv_streamed(path: str | os.PathLike, *, columns: str | None = None, un
 
 
 class _TimeSummary:
-    """A time column's TimeEvidence gathered block by block: its span and (a fair sample of) its spacings."""
+    """A time column's TimeEvidence gathered block by block: its span and (a fair sample of) its spacings; and
+    the first time stamp below the finite one before it (``require_time_order``'s rule, on every row)."""
 
     #: at most this many spacings are kept from each block (their median decides the time unit)
     STEPS_PER_BLOCK = 10_000
@@ -317,14 +275,24 @@ class _TimeSummary:
         self.n_finite, self.low, self.high = 0, math.inf, -math.inf
         self.last: float | None = None
         self.steps: list[np.ndarray] = []
+        #: (data row, 0-based, the stamp before it, its stamp), as written (not yet in seconds); None: in order
+        self.backwards: tuple[int, float, float] | None = None
 
-    def add(self, t: np.ndarray) -> None:
+    def add(self, t: np.ndarray, first_row: int) -> None:
+        """``t``: the block's time cells, its first being data row ``first_row`` (0-based)."""
         finite = t[np.isfinite(t)]
         if not finite.size:
             return
         self.n_finite += finite.size
         self.low, self.high = min(self.low, float(finite.min())), max(self.high, float(finite.max()))
         steps = np.diff(finite if self.last is None else np.concatenate(([self.last], finite)))
+        if self.backwards is None and steps.size and steps.min() < 0:
+            k = int(np.argmax(steps < 0))                 # stamps k, k + 1 of [last, *finite] (or of finite)
+            later = k + (0 if self.last is not None else 1)  # its index in finite
+            earlier = finite[later - 1] if later else self.last
+            assert earlier is not None  # the first finite stamp of the file has none before it
+            self.backwards = (first_row + int(np.flatnonzero(np.isfinite(t))[later]), float(earlier),
+                              float(finite[later]))
         steps = steps[steps > 0]
         self.steps.append(steps[::max(1, steps.size // self.STEPS_PER_BLOCK)])
         self.last = float(finite[-1])

@@ -1,0 +1,48 @@
+"""Where a CSV recording's data row is in its file: the line an editor shows, for the messages that name a row.
+
+The CSV readers drop lines that hold no row before they count rows (comment and blank lines, the lines before the
+header, a line of empty cells), so the k-th row they return is not the file's line k + 2. ``data_row_line`` counts
+the lines again as they do, only when a message needs one (reading the file up to that row).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable
+
+#: characters of a line that holds no cell with content (the careful parser drops such a row, the fast readers
+#: send the file to it): the delimiters it may sniff and white space
+_EMPTY_CELLS = str.maketrans("", "", ",; \t\r\n\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029")
+
+
+def data_row_line(path: str | os.PathLike, row: int) -> int:
+    """The 1-based line of the file (lines end at ``\\n``, ``\\r\\n`` or ``\\r``, as an editor counts them) that
+    holds data row ``row`` (0-based) as the CSV readers count rows: after the header (the first line that is
+    neither blank nor a ``#`` comment), every line but blank ones, comments and lines of empty cells. A line split
+    further by a control character the careful parser splits on (``str.splitlines``) counts each piece. ``row``
+    past the end: the line after the last."""
+    header_seen = False
+    seen = -1
+    line = 0
+    with open(path, encoding="utf-8-sig", errors="replace", newline="") as handle:
+        for line, physical in enumerate(handle, start=1):
+            for piece in physical.splitlines() or [""]:
+                if not piece.strip() or piece.lstrip().startswith("#"):
+                    continue
+                if not header_seen:
+                    header_seen = True
+                    continue
+                if not piece.translate(_EMPTY_CELLS):
+                    continue
+                seen += 1
+                if seen == row:
+                    return line
+    return line + 1
+
+
+def row_lines(path: str | os.PathLike) -> Callable[[int], int]:
+    """``data_row_line`` of ``path``, for ``compasscal.data.recording.require_time_order``'s ``line_of``."""
+    return lambda row: data_row_line(path, row)
+
+
+__all__ = ["data_row_line", "row_lines"]
