@@ -21,9 +21,10 @@ cannot be done exactly:
   SENS_BOARD_ROT (src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate``: "internal mag, CAL_MAGx_ROT
   -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
   so an internal magnetometer's fitted rotation is a loss, costed like ArduPilot's internal compass. Internal or
-  external is read from the log (``px4_external``: CAL_MAGn_ROT -1 is PX4's own mark of an internal one; a
-  DroneCAN device id is external); when it is not known the rotation is written and the export warns with what
-  it would cost on an internal one (``compasscal.export.px4``).
+  external is read from the log (``px4_external``: CAL_MAGn_ROT -1 is PX4's own mark of an internal one; else
+  the device id's bus type as PX4 judges it: DroneCAN, serial, MAVLink, unknown external, simulation internal);
+  when it is not known the rotation is written and the export warns with what it would cost on an internal one
+  (``compasscal.export.px4``).
 * PX4 data with the onboard calibration already applied (``vehicle_magnetometer``, pre-1.11 ``sensor_mag``): the fit
   is a residual on top of CAL_MAGn_* in a frame the log does not fully record (board rotation and levelling), so it
   is refused rather than written as if it were the full calibration.
@@ -96,15 +97,21 @@ def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) 
                    metadata=meta, interference=interference)
 
 
-#: PX4 DeviceStructure bus_type of a DroneCAN/UAVCAN sensor (lib/drivers/device/Device.hpp DeviceBusType_UAVCAN),
-#: which PX4's UAVCAN bridge marks external
-_PX4_BUS_UAVCAN = 3
+#: PX4's verdict on a magnetometer from its device id's bus_type (lib/drivers/device/Device.hpp DeviceBusType:
+#: UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3, SIMULATION 4, SERIAL 5, MAVLINK 6), as src/lib/sensor_calibration/Utilities.cpp
+#: ``DeviceExternal`` gives it (commit 172eda5f; later device::device_is_external, the same cases): ``case
+#: DeviceBusType_UAVCAN / _SERIAL / _MAVLINK / _UNKNOWN: external = true``, ``case DeviceBusType_SIMULATION:
+#: external = false``. I2C and SPI are external or not by the board's bus (px4_i2c_device_external,
+#: px4_spi_bus_external), which a log does not record: not known from the id.
+_PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "DroneCAN/UAVCAN"), 4: (False, "SIMULATION"),
+                     5: (True, "SERIAL"), 6: (True, "MAVLINK")}
 
 
 def px4_external(prov: dict | None) -> tuple[bool | None, str]:
     """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
     and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
-    ParametersUpdate; an external one's is its rotation, >= 0), else a DroneCAN/UAVCAN device id (external)."""
+    ParametersUpdate; an external one's is its rotation, >= 0), else its device id's bus type as PX4 judges it
+    (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
     if not prov:
         return None, "no log provenance"
     slot = prov.get("calibration_slot")
@@ -112,8 +119,10 @@ def px4_external(prov: dict | None) -> tuple[bool | None, str]:
     if rot is not None:
         return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log"
     dev = prov.get("device_id")
-    if dev is not None and int(dev) & 0x7 == _PX4_BUS_UAVCAN:
-        return True, "a DroneCAN/UAVCAN device id"
+    if dev:   # 0 is no device id (PX4 finds no calibration slot for it), not bus type UNKNOWN
+        verdict = _PX4_BUS_EXTERNAL.get(int(dev) & 0x7)
+        if verdict is not None:
+            return verdict[0], f"a {verdict[1]} device id, which PX4 takes as {'ex' if verdict[0] else 'in'}ternal"
     return None, ("the log records no CAL_MAGn_ROT for it" if prov.get("autopilot") == "px4"
                   else "not a PX4 log")
 

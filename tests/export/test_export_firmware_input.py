@@ -22,14 +22,22 @@ from test_export_px4 import load_qgc_params, px4_correct
 CUSTOM = ExportOptions(rotation="custom")
 
 
-def ardupilot_log_cal(cal, orient, extern=1, instance=0):
+def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=False):
     """``cal`` as if fitted to an ArduPilot log whose readings were already rotated by COMPASS_ORIENT ``orient``:
-    readings m = R_cur s, so the calibration of m is W R_cur^T, o -> R_cur o."""
+    readings m = R_cur s, so the calibration of m is W R_cur^T, o -> R_cur o. The provenance is what
+    ``provenance_from_recording`` records of such a log: the MAG ``instance`` and its state slot ``slot`` (default the
+    instance; another where COMPASS_PRIOn_ID reorder the compasses), whose COMPASS_ORIENTn / EXTERNn it keeps.
+    ``old_file``: a file written before the slot was recorded (no parameter_slot: the instance stands for it)."""
     r_cur = ARDUPILOT_ROTATE[orient]
-    sfx = "" if instance == 0 else str(instance + 1)
+    slot = instance if slot is None else slot
+    sfx = "" if slot == 0 else str(slot + 1)
     prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": instance, "reader_axes": "frd",
             "axes": {"mag": "frd", "accel": "frd"}, "onboard_calibration_applied": False,
             "onboard_parameters": {f"COMPASS_ORIENT{sfx}": orient, f"COMPASS_EXTERN{sfx}": extern}}
+    if not old_file:
+        prov["parameter_slot"] = slot
+    else:
+        assert slot == instance, "an old file's parameters are those of the instance's slot"
     return make_cal(matrix=cal.matrix @ r_cur.T, offset=r_cur @ cal.offset, frame="accelerometer",
                     quality={"dip_deg": 60.0}, metadata={"provenance": prov}), r_cur
 
@@ -53,6 +61,24 @@ def test_ardupilot_log_defaults_to_the_recorded_compass(tmp_path):
     export_calibration(cal, "ardupilot", tmp_path / "c.param")
     p = load_param_file(tmp_path / "c.param")
     assert p["COMPASS_ORIENT2"] == 2 and "COMPASS_OFS2_X" in p and "COMPASS_OFS_X" not in p
+
+
+@pytest.mark.parametrize("old_file", [False, True])
+def test_ardupilot_state_slot_not_log_instance_decides_the_compass(tmp_path, old_file):
+    """The fixture's two branches, each asserted: a file that records the state slot (``parameter_slot``, what every
+    log read now gives) is written to that slot's COMPASS_*n, even where it is not the log instance (MAG instance 1
+    in slot 0: COMPASS_PRIO1_ID reordered); an older file without it falls back to the instance."""
+    from compasscal.data.provenance import ardupilot_parameter_slot
+
+    _, truth = mounted(0, 0, 90)
+    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1, slot=1 if old_file else 0, old_file=old_file)
+    prov = read_provenance(cal.metadata)
+    assert ("parameter_slot" in prov) is not old_file and ardupilot_parameter_slot(prov) == (1 if old_file else 0)
+    export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    p = load_param_file(tmp_path / "c.param")
+    sfx = "2" if old_file else ""
+    assert p[f"COMPASS_ORIENT{sfx}"] == 2 and f"COMPASS_OFS{sfx}_X" in p
+    assert f"COMPASS_OFS{'' if old_file else '2'}_X" not in p
 
 
 def test_internal_ardupilot_compass_rotation_is_a_loss(tmp_path):
@@ -214,16 +240,63 @@ def test_internal_px4_magnetometer_rotation_is_a_loss(tmp_path):
     assert "left as they are: an internal magnetometer" in (tmp_path / "l.params").read_text()
 
 
+def _exported_as_external(tmp_path, sim, cal, r_board):
+    """The rotation written exactly (ROTATION_CUSTOM), without a warning."""
+    assert export_calibration(cal, "px4", tmp_path / "e.params", options=CUSTOM) == []
+    q = load_qgc_params(tmp_path / "e.params")
+    assert q["CAL_MAG1_ROT"] == 100
+    raw = sim.recording.mag
+    assert rel_diff(px4_field(raw * 0.01, q, 1), cal.apply(raw) @ r_board.T * 0.01) <= 2e-6
+
+
 def test_external_px4_magnetometer_writes_its_rotation(tmp_path):
-    """CAL_MAG1_ROT 0 as logged, or a DroneCAN device id: external, the rotation written exactly, no warning."""
+    """CAL_MAG1_ROT 0 as logged: external, the rotation written exactly, no warning."""
     sim, truth = mounted(180.0, 0, 93.0)
-    for kw in ({"rot": 0}, {"device_id": 0x000D0003 | (1 << 3)}):   # bus type 3: DroneCAN/UAVCAN
-        cal, r_board = px4_log_cal(truth, board=2, **kw)
-        assert export_calibration(cal, "px4", tmp_path / "e.params", options=CUSTOM) == []
-        q = load_qgc_params(tmp_path / "e.params")
-        assert q["CAL_MAG1_ROT"] == 100
-        raw = sim.recording.mag
-        assert rel_diff(px4_field(raw * 0.01, q, 1), cal.apply(raw) @ r_board.T * 0.01) <= 2e-6
+    _exported_as_external(tmp_path, sim, *px4_log_cal(truth, board=2, rot=0))
+
+
+#: PX4's verdict per device-id bus type (lib/drivers/device/Device.hpp DeviceBusType numbers), each the case of
+#: src/lib/sensor_calibration/Utilities.cpp ``DeviceExternal`` (PX4-Autopilot commit 172eda5f; the later
+#: device::device_is_external has the same cases); None: the board's bus decides, which the log does not say
+PX4_BUS_TYPES = [
+    (0, True),    # case DeviceBusType_UNKNOWN:    external = true;
+    (3, True),    # case DeviceBusType_UAVCAN:     external = true;
+    (5, True),    # case DeviceBusType_SERIAL:     external = true;
+    (6, True),    # case DeviceBusType_MAVLINK:    external = true;
+    (4, False),   # case DeviceBusType_SIMULATION: external = false;
+    (1, None),    # case DeviceBusType_I2C:        external = px4_i2c_device_external(device_id);
+    (2, None),    # case DeviceBusType_SPI:        external = px4_spi_bus_external(id.devid_s.bus);
+]
+
+
+@pytest.mark.parametrize("bus_type, external", PX4_BUS_TYPES)
+def test_px4_device_id_is_internal_or_external_as_px4_takes_it(tmp_path, bus_type, external):
+    """A PX4 log without CAL_MAG1_ROT: the device id's bus type decides as PX4's DeviceExternal does. External:
+    the rotation written exactly; internal (simulation): the fitted 3 deg beyond SENS_BOARD_ROT is a loss, refused;
+    I2C/SPI: written, with the warning of what it costs on an internal one."""
+    from compasscal.export.firmware_input import px4_external
+
+    sim, truth = mounted(0, 0, 93.0)
+    device_id = bus_type | (1 << 3) | (0x0C << 8) | (0x48 << 16)   # bus 1, address 0x0c, a devtype
+    cal, r_board = px4_log_cal(truth, board=2, device_id=device_id)
+    assert px4_external(read_provenance(cal.metadata))[0] is external
+    if external:
+        _exported_as_external(tmp_path, sim, cal, r_board)
+    elif external is False:
+        with pytest.raises(RotationLossError, match=r"internal magnetometer \(a SIMULATION device id, which PX4 "
+                                                  r"takes as internal\).*costs up to 3\.000 deg"):
+            export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM)
+    else:
+        with pytest.warns(UserWarning, match="whether this one is internal is not known"):
+            notes = export_calibration(cal, "px4", tmp_path / "u.params", options=CUSTOM)
+        assert len(notes) == 1 and "costs up to 3.000 deg" in notes[0]
+
+
+def test_px4_device_id_zero_is_no_device_id_not_bus_type_unknown():
+    from compasscal.export.firmware_input import px4_external
+
+    prov = {"source_format": "ulog", "autopilot": "px4", "calibration_slot": 1, "device_id": 0}
+    assert px4_external(prov) == (None, "the log records no CAL_MAGn_ROT for it")
 
 
 def test_px4_log_without_the_mark_warns_with_the_cost(tmp_path):
