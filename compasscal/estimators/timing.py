@@ -242,7 +242,8 @@ def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = F
 
 def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
                        grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
-                       step_s: float = DERIVATIVE_LAG_STEP_S) -> tuple[np.ndarray, np.ndarray] | None:
+                       step_s: float = DERIVATIVE_LAG_STEP_S,
+                       span_s: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The derivative match of two vector series' lag (> 0: ``measured`` at t shows ``reference`` at t - lag): their
     time derivatives, smoothed alike, compared at the reference's instants with ``measured`` shifted by each lag of
     ``grid_s``. Derivatives are blind to a constant rotation, offset or slow drift between the two (a mounting
@@ -251,14 +252,15 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     Returns the instants and the squared derivative differences per lag and instant (grid, instants); None where
     too few instants remain. A lag's cost is their mean over the instants, its minimum over the grid the lag
     (``grid_minimum``); a subset's cost (a jackknife's) is the mean over its instants (``flight.lag.matched_lag``
-    does both)."""
+    does both). ``span_s``: the largest lag the instants must leave room for (default the grid's): a search over
+    part of a grid passes the whole grid's, so that it is evaluated at the same instants."""
     meas = _box(t_s, np.asarray(measured, dtype=np.float64), window_s)
     ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
     ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
     if ok_m.sum() < 10 or ok_r.sum() < 10:
         return None
     tm, tr = t_s[ok_m], t_ref_s[ok_r]
-    margin = float(np.max(np.abs(grid_s))) + step_s
+    margin = (float(np.max(np.abs(grid_s))) if span_s is None else span_s) + step_s
     # evaluated at the reference's own instants, the measured series shifted: the reference (an EKF attitude with
     # white noise) is then never interpolated at a lag-dependent point between its samples
     at = tr[(tr - margin >= max(tm[0], tr[0])) & (tr + margin <= min(tm[-1], tr[-1]))]
@@ -299,21 +301,31 @@ def _interpolation_noise(t_s: np.ndarray, measured: np.ndarray, window_s: float,
     two samples, per f (1 - f) (f: the fraction between them), which the derivative match adds back. Linear
     interpolation at f lowers a series' noise variance by f (1 - f) E|d_{k+1} - d_k|^2; the slope of the n-sample
     box over a baseline 2 s changes from sample to sample by four samples' noise, E = 4 sigma^2 / (n 2 s)^2. sigma^2:
-    from each sample's difference from the line through its neighbours (variance sigma^2 (1 + a^2 + b^2), a and b
-    the neighbours' weights; a smooth signal's is negligible), by the median (robust to spikes). Without it the lag
+    ``white_noise_variance``. Without it the lag
     was pulled to odd multiples of half a sample (simulated flights, 50 Hz: 17 of 18 estimates within 4 ms of 10,
     30 or 50 ms)."""
     t = np.asarray(t_s, dtype=np.float64)
     if measured.shape[0] < 10:
         return 0.0
+    sigma2 = white_noise_variance(t, measured)
+    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    return 4 * sigma2 / (n * 2 * step_s) ** 2
+
+
+def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
+    """The white noise variance of a vector series (N, k; summed over the components) from each sample's
+    difference from the line through its neighbours (variance sigma^2 (1 + a^2 + b^2), a and b the neighbours'
+    weights; a smooth signal's is negligible), by the median (robust to spikes); 0 with fewer than 10 samples."""
+    t = np.asarray(t_s, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape[0] < 10:
+        return 0.0
     span = t[2:] - t[:-2]
     ok = span > 0
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
-    e = measured[1:-1] - a[:, None] * measured[:-2] - (1 - a)[:, None] * measured[2:]
+    e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
     scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    sigma2 = float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
-    return 4 * sigma2 / (n * 2 * step_s) ** 2
+    return float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:
@@ -345,4 +357,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
 __all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s",
            "KinematicRotation", "kinematic_rotation", "kinematic_cost", "DERIVATIVE_LAG_WINDOW_S", "DERIVATIVE_LAG_STEP_S",
            "DERIVATIVE_LAG_MAX_POINTS",
-           "derivative_squares", "shift_in_time"]
+           "derivative_squares", "white_noise_variance", "shift_in_time"]

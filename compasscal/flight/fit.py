@@ -22,20 +22,19 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import median_filter
 from scipy.spatial.transform import Rotation
 
 from ..quality import figures as quality
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
-from .lag import LAG_GRID_S, estimate_lag, lag_summary, undetermined_note
+from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
 from .linear import STRUCTURES, features, unpack
 from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heldout_scores, robust_fit, time_blocks, weighted_rms
+from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
 from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
@@ -172,8 +171,7 @@ def without_disturbed(samples: FlightSamples, b: np.ndarray | None = None
     _, Theta, _ = robust_fit(prob, "scale")
     r = prob.residual_norms(Theta)
     rate = (n - 1) / max(samples.t_s[-1] - samples.t_s[0], 1e-9)
-    running = median_filter(r, size=max(3, int(rate * DISTURBED_WINDOW_S) | 1), mode="nearest")
-    bad = running > DISTURBED_FACTOR * median(r)
+    bad = running_median_above(r, max(3, int(rate * DISTURBED_WINDOW_S) | 1), DISTURBED_FACTOR * median(r))
     if not np.any(bad) or np.mean(bad) > 0.5:
         return samples, "", None
     keep = ~bad
@@ -212,16 +210,11 @@ def check_options(structure: str, lag_s: float | None) -> None:
         raise InputError(f"--lag must be a finite number of seconds within +-{MAX_GIVEN_LAG_S:g}, not {lag_s}")
 
 
-def _spread_rows(n: int, at_most: int) -> np.ndarray:
-    """At most ``at_most`` of n row indices, evenly spread."""
-    return np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
-
-
 def _check_units(samples: FlightSamples) -> None:
     """The field-strength plausibility check ``calibrate`` applies (quality.judge_matrix), on an offsets + scale
     fit of at most UNITS_MAX_POINTS samples: readings in nT labelled uT fit a scale of 0.001 and a field of
     ~50,000 "uT" (issue 22)."""
-    rows = _spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
+    rows = spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
     b = samples.expected_body(0.0, rows)
     prob = Problem(features(samples.raw[rows], None), b, np.ones(b.shape[0]), np.zeros(b.shape[0], dtype=np.int64))
     theta, _, _ = robust_fit(prob, "scale")
@@ -269,7 +262,7 @@ def _start(samples: FlightSamples, with_signal: bool | None, drop_disturbed: boo
 def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
     """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note."""
     b0, w0 = st.b0, st.w0
-    sub = _spread_rows(b0.shape[0], LAG_MAX_POINTS)
+    sub = spread_rows(b0.shape[0], LAG_MAX_POINTS)
     info = check_orientation(st.samples.raw[sub], b0[sub], None if s is None else s[sub], w0[sub])
     if info["changed"]:
         st.notes.append(f"the magnetometer axes fit a right-angle rotation (ZYX {info['euler_zyx_deg']} deg) "
@@ -321,7 +314,7 @@ def _choose(scores: list[ModelScore]) -> ModelScore:
     return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
 
 
-def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob: Problem, b: np.ndarray,
+def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore, prob: Problem, b: np.ndarray,
                        w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray):
     """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``): always
     modelled, a prior rather than a calibration term -- with no wander beta stays near 0, and the held-back
@@ -329,7 +322,7 @@ def _with_yaw_nuisance(samples: FlightSamples, to_body, chosen: ModelScore, prob
     residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures)."""
     f = samples.field_ned
     u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
-    u = to_body.apply(u_ned) if to_body is not None else samples.to_body(u_ned)
+    u = samples.to_body(u_ned, fit_at)
     n = prob.phi.shape[0]
     jblocks = np.minimum((np.arange(n) * JACKKNIFE_BLOCKS) // n, JACKKNIFE_BLOCKS - 1)
     yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
@@ -384,9 +377,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
         lag["fitted_at_s"] = fit_at
         notes.append(f"fitted against the attitude {fit_at * 1e3:.0f} ms before each reading, the delay the firmware "
                      f"applies when it fuses the compass (the lag measured: {lag_summary(lag)})")
-    to_body = samples.ned_to_body(fit_at) if fit_at else None
-    b = to_body.apply(samples.field_ned) if to_body is not None else st.b0
-    w_cov, coverage = coverage_weights(b) if to_body is not None else (st.w0, st.coverage)
+    # the attitude at fit_at as quaternions (slerped once, kept by the samples), not a scipy Rotation (issue 23)
+    b = samples.expected_body(fit_at) if fit_at else st.b0
+    w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
     scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
@@ -395,7 +388,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     res = None
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
     if yaw_nuisance:
-        yawed = _with_yaw_nuisance(samples, to_body, chosen, prob, b, w_cov, wr, theta, delta, blocks)
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks)
         yaw_info = yawed[-1]
         # kept unless it predicts the held-back blocks (against the reference as logged) worse than the fit without
         # it by more than SIMPLER_WITHIN, the model choice's own rule. Set on the tuning logs: on px4_esc_status

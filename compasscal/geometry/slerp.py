@@ -18,9 +18,10 @@ from ..core.errors import InputError
 
 
 def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton products p q of (..., 4) quaternions (w, x, y, z): the rotation q first, then p."""
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    """Hamilton products p q of (..., 4) quaternions (w, x, y, z): the rotation q first, then p. The components
+    are copied out contiguous first (the arithmetic on strided columns took twice as long; issue 23)."""
+    pw, px, py, pz = np.ascontiguousarray(np.moveaxis(p, -1, 0))
+    qw, qx, qy, qz = np.ascontiguousarray(np.moveaxis(q, -1, 0))
     return np.stack([pw * qw - px * qx - py * qy - pz * qz,
                      pw * qx + px * qw + py * qz - pz * qy,
                      pw * qy - px * qz + py * qw + pz * qx,
@@ -28,10 +29,18 @@ def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def rotate(q: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
-    """v (n, 3) rotated by the unit quaternions q (n, 4), or by their inverses: v + 2 w (u x v) + 2 u x (u x v)."""
-    w, u = q[:, :1], (-q[:, 1:] if inverse else q[:, 1:])
-    c = 2.0 * np.cross(u, v)
-    return v + w * c + np.cross(u, c)
+    """v (n, 3) rotated by the unit quaternions q (n, 4), or by their inverses: v + w c + u x c with c = 2 u x v.
+    The cross products written out per component, as ``np.cross`` forms them (the same figures to the bit,
+    without its copies of both operands: 40 % less CPU on a 1-hour flight's 360,000 rows, issue 23)."""
+    qT = np.asarray(q).T
+    w = qT[0]
+    ux, uy, uz = (-qT[1], -qT[2], -qT[3]) if inverse else (qT[1], qT[2], qT[3])
+    vx, vy, vz = np.asarray(v).T
+    cx = 2.0 * (uy * vz - uz * vy)
+    cy = 2.0 * (uz * vx - ux * vz)
+    cz = 2.0 * (ux * vy - uy * vx)
+    return np.column_stack([vx + w * cx + (uy * cz - uz * cy), vy + w * cy + (uz * cx - ux * cz),
+                            vz + w * cz + (ux * cy - uy * cx)])
 
 
 class AttitudeSlerp:
@@ -65,6 +74,13 @@ class AttitudeSlerp:
             raise InputError(f"interpolation times must lie within {self.times[0]} - {self.times[-1]} s")
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 2)
         frac = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
+        if t.size and not np.any(frac):
+            # every time is a knot's own (the magnetometer logged with the attitude, at lag 0): the stored
+            # quaternions, which the product below returns for a fraction of 0 too (q (1, 0, 0, 0) = q), without
+            # it (issue 23)
+            out = self.quat[i]
+            out[t == self.times[-1]] = self.quat[-1]
+            return out
         half = frac * self._half_angle[i]
         part = np.column_stack([np.cos(half), np.sin(half)[:, None] * self._axis[i]])
         out = quaternion_product(self.quat[i], part)

@@ -1,4 +1,4 @@
-"""The live refit: one calibration of the kept samples, judged as ``calibrate`` judges it, in a worker process.
+"""The live refit: one calibration of the stream so far, judged as ``calibrate`` judges it, in a worker process.
 
 ``fit_view`` is what a refit computes (``run_calibration`` with calibrate's options, and a sphere preview for the
 picture while the pipeline refuses); ``run_in_worker`` runs it in the one worker process every session of this
@@ -24,11 +24,13 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import CompassCalError
+from ..core.memory import release_memory
+from ..data.calibration import Calibration
 from ..data.preprocess import quasi_static_mask
 from ..data.quality_record import CalibrationQuality
 from ..data.recording import Recording
 from ..estimators import sphere
-from ..pipeline import MIN_SAMPLES, CalibrationRun, run_calibration
+from ..pipeline import MIN_SAMPLES, run_calibration
 from ..quality import figures as quality
 from ..quality.verdict import coverage_sentence, heading_verdict
 
@@ -42,13 +44,23 @@ class LiveState(StrEnum):
 
 
 @dataclass
+class Accepted:
+    """What a view keeps of a run the pipeline accepted: its calibration and coverage. Not the run's cleaned
+    samples and candidate fits: the worker would pickle them back on every refit (a stream of 200,000 samples is
+    16 MB, and its candidates more) for a page that shows none of them."""
+
+    calibration: Calibration
+    coverage: quality.Coverage | None
+
+
+@dataclass
 class FitView:
     """What the page shows of the newest refit."""
 
     state: LiveState = LiveState.COLLECTING
     verdict: str = "keep turning: no samples yet"
     reason: str = ""
-    run: CalibrationRun | None = None
+    run: Accepted | None = None
     preview_offset: np.ndarray | None = None
     preview_radius: float | None = None
     coverage: quality.Coverage | None = None
@@ -83,8 +95,9 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                view.run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
-                                           max_heading_error_deg=max_heading_error_deg)
+                run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
+                                      max_heading_error_deg=max_heading_error_deg)
+            view.run = Accepted(run.calibration, run.coverage)
         except CompassCalError as err:
             view.reason = str(err)
     static = quasi_static_mask(rec) if rec.has_accel and use_accel else np.zeros(len(rec), bool)
@@ -123,8 +136,8 @@ def _worker_pool() -> ProcessPoolExecutor:
         if _POOL is None:
             _POOL = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_ignore_sigint)
-            # a fit of ~1500 samples gains nothing from BLAS threads, and on a small machine their spinning
-            # takes the cores the source and the page need: the worker (started by this first task, and
+            # the refit's small matrix products gain little from BLAS threads, and on a small machine their
+            # spinning takes the cores the source and the page need: the worker (started by this first task, and
             # inheriting the environment then) runs single-threaded BLAS
             saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
             os.environ.update({k: "1" for k in _BLAS_THREADS})
@@ -139,10 +152,19 @@ def _worker_pool() -> ProcessPoolExecutor:
         return _POOL
 
 
+def _fit_view_trimmed(*args) -> FitView:
+    """``fit_view`` in the worker, which then returns the memory the fit freed: a refit of a long stream allocates
+    hundreds of MB, and glibc keeps the high-water mark between refits otherwise."""
+    try:
+        return fit_view(*args)
+    finally:
+        release_memory()
+
+
 def run_in_worker(args: tuple, stop: threading.Event) -> FitView:
     """``fit_view(*args)`` in the worker process; Stopped as soon as ``stop`` is set (the fit is not waited for)."""
     global _POOL
-    future = _worker_pool().submit(fit_view, *args)
+    future = _worker_pool().submit(_fit_view_trimmed, *args)
     while True:
         try:
             return future.result(timeout=0.1)
@@ -169,7 +191,13 @@ def stop_worker() -> None:
             # the worker holds no state worth a clean exit, and its interpreter takes ~1 s to tear down
             # numpy/scipy: terminate it (concurrent.futures has no public call for that)
             workers = list(getattr(_POOL, "_processes", {}).values())
+            manager = getattr(_POOL, "_executor_manager_thread", None)
             _POOL.shutdown(wait=False, cancel_futures=True)
             for worker in workers:
                 worker.terminate()
+            # the pool's manager thread closes its wake-up pipe when it sees the workers gone; Python 3.11's exit
+            # hook writes to that pipe unlocked, a race that printed an OSError traceback on Ctrl-C during a refit:
+            # wait for the thread here, so that the hook finds the pipe closed
+            if manager is not None:
+                manager.join(timeout=2.0)
             _POOL = None

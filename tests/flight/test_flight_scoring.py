@@ -114,6 +114,23 @@ def test_the_slerp_at_its_own_time_stamps_is_the_logged_attitude(rng):
     assert np.allclose(np.abs(np.sum(q[-1] * att.quat[-1])), 1.0, atol=1e-12)
 
 
+def test_the_slerp_at_knots_only_is_the_product_it_skips(rng):
+    """Every time a knot's own (a CSV logging the magnetometer with the attitude, at lag 0): the slerp returns the
+    stored quaternions without the product, which gives them to the bit at a fraction of 0; one time between two
+    knots takes the product for all."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import AttitudeSlerp, quaternion_product
+    t = np.cumsum(rng.uniform(0.005, 0.03, 2000))
+    att = AttitudeSlerp(t, Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (t.size, 3)), axis=0)))
+    rows = np.sort(rng.choice(t.size, 500, replace=False))
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (rows.size, 1))
+    expected = quaternion_product(att.quat[rows], identity)
+    expected[rows == t.size - 1] = att.quat[-1]
+    assert np.array_equal(att.quaternions(t[rows]), expected)
+    between = np.append(t[rows[:-1]], 0.5 * (t[0] + t[1]))
+    np.testing.assert_allclose(att.quaternions(between)[:-1], att.quat[rows[:-1]], rtol=0, atol=1e-15)
+
+
 def test_the_units_check_on_a_long_flight_uses_a_spread_sample():
     """Above UNITS_MAX_POINTS samples the units check fits an evenly spread sample of them: on a 10-minute flight
     at 100 Hz (60,000 samples) readings in nT labelled uT are still refused and readings in uT pass."""
@@ -130,3 +147,67 @@ def test_the_units_check_on_a_long_flight_uses_a_spread_sample():
     wrong = prepare_samples(replace(log, mags={0: replace(m, field=m.field * 1000.0)}), 0)
     with pytest.raises(InputError, match="implausible field strength.*--units"):
         _check_units(wrong)
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_yaw_solve_by_elimination_is_the_dense_solve(rng, structure):
+    """``YawProblem.solve`` eliminates the tridiagonal beta block (a banded solve and the Schur complement):
+    the dense solve of the whole regularised system it stands for, with every block and with one left out."""
+    from compasscal.flight.reference import YAW_PRIOR_DEG, YawProblem
+    n, K = 4000, 10
+    t = np.sort(rng.uniform(0, 300, n))
+    phi = features(rng.normal(size=(n, 3)) * 30, rng.uniform(0, 40, n))
+    b, u = rng.normal(size=(n, 3)) * 30, rng.normal(size=(n, 3)) * 20
+    blocks = np.minimum((np.arange(n) * K) // n, K - 1)
+    yp = YawProblem(phi, b, u, t, structure, blocks, K)
+    sums = yp.sums(rng.uniform(0.5, 1.5, n))
+    for keep in (np.ones(K, dtype=bool), np.arange(K) != 3):
+        G, H, S = sums.G[keep].sum(0), sums.H[keep].sum(0), sums.S[keep].sum(0)
+        N_tt = yp.T.T @ np.kron(np.eye(3), G) @ yp.T
+        N_tb = -yp.T.T @ S.T
+        off = sums.off[keep].sum(0)[:yp.J - 1]
+        N_bb = np.diag(sums.d[keep].sum(0) + 2.0 / np.radians(YAW_PRIOR_DEG) ** 2) + np.diag(off, 1) + np.diag(off, -1)
+        x = np.linalg.solve(np.block([[N_tt, N_tb], [N_tb.T, N_bb]]),
+                            np.concatenate([yp.T.T @ H.T.reshape(-1), sums.rb[keep].sum(0)]))
+        theta, beta = yp.solve(sums, keep, 2.0)
+        p = yp.T.shape[1]
+        np.testing.assert_allclose(theta, x[:p], rtol=1e-9, atol=1e-12 * np.max(np.abs(x[:p])))
+        np.testing.assert_allclose(beta, x[p:], rtol=1e-9, atol=1e-9 * np.max(np.abs(x[p:])))
+
+
+@pytest.mark.parametrize("inverse", [False, True])
+def test_rotate_is_the_cross_product_formula(rng, inverse):
+    """``geometry.slerp.rotate`` with its cross products written per component: the formula with ``np.cross``
+    it replaces, to the bit, and the rotation scipy applies."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import rotate
+    q = rng.normal(size=(5000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    v = rng.normal(size=(5000, 3)) * 50
+    w, u = q[:, :1], (-q[:, 1:] if inverse else q[:, 1:])
+    c = 2.0 * np.cross(u, v)
+    assert np.array_equal(rotate(q, v, inverse), v + w * c + np.cross(u, c))
+    R = Rotation.from_quat(q, scalar_first=True)
+    np.testing.assert_allclose(rotate(q, v, inverse), (R.inv() if inverse else R).apply(v), atol=1e-12)
+
+
+def test_quaternion_product_is_hamiltons(rng):
+    """``geometry.slerp.quaternion_product`` (components copied out contiguous first): Hamilton's product written
+    out, to the bit, for (n, 4) arrays and one quaternion against many, and scipy's composition."""
+    from scipy.spatial.transform import Rotation
+    from compasscal.geometry.slerp import quaternion_product
+    p, q = rng.normal(size=(3000, 4)), rng.normal(size=(3000, 4))
+    pw, px, py, pz = p.T
+    qw, qx, qy, qz = q.T
+    expected = np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+    assert np.array_equal(quaternion_product(p, q), expected)
+    assert np.array_equal(quaternion_product(p[0], q), np.stack([
+        p[0, 0] * qw - p[0, 1] * qx - p[0, 2] * qy - p[0, 3] * qz, p[0, 0] * qx + p[0, 1] * qw + p[0, 2] * qz
+        - p[0, 3] * qy, p[0, 0] * qy - p[0, 1] * qz + p[0, 2] * qw + p[0, 3] * qx, p[0, 0] * qz + p[0, 1] * qy
+        - p[0, 2] * qx + p[0, 3] * qw], axis=-1))
+    composed = (Rotation.from_quat(p, scalar_first=True) * Rotation.from_quat(q, scalar_first=True))
+    got = quaternion_product(p, q)
+    got /= np.linalg.norm(got, axis=1, keepdims=True)
+    ref = composed.as_quat(scalar_first=True)
+    np.testing.assert_allclose(np.abs(np.sum(got * ref, axis=1)), 1.0, atol=1e-12)
