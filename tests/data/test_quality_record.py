@@ -183,4 +183,5 @@ def test_calibrate_report_export_summary_and_the_pages_read_the_record_by_attrib
     # the readers did read the figures
     assert f"{cal.quality.field_scatter_pct:.3g} % of F" in text
     assert verdict.startswith(("good: save", "accepted: save")) and "predicted heading error" in sentence
-    assert columns["predicted_heading_error_deg"] == cal.quality.prediction.level
+    # the fleet column is what --max-heading-error judges: the worst of level and 30 deg tilt (no lag part here)
+    assert columns["predicted_heading_error_deg"] == max(cal.quality.prediction.level, cal.quality.prediction.tilt30)
