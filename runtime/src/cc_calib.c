@@ -77,22 +77,12 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
 
 static int cc_fit(cc_calibrator *cal);
 
-/* Readings with the same field direction can differ by a rotation about it: with gravity known, a kept sample's
- * gravity direction averages only readings whose gravity is within the buffer's spacing angle of it, so that its
- * field and gravity still belong to one attitude (the mounting check needs both); the field part of every reading
- * is averaged in all the same (the fit needs only that). */
-static int cc_same_attitude(const cc_calibrator *cal, const int16_t kept[3], const float down[3])
-{
-    float dot, F = cal->config.field_strength;
-    if (kept[0] == 0 && kept[1] == 0 && kept[2] == 0) {
-        return 0;
-    }
-    dot = ((float)kept[0] * down[0] + (float)kept[1] * down[1] + (float)kept[2] * down[2]) / (32767.0f * 32767.0f);
-    return dot >= 1.0f - cal->spacing2 / (2.0f * F * F); /* cos of the spacing's angle: 6.3 deg at first */
-}
-
 /* Average sample (or reading) `m` with gravity direction `down` (0 0 0: none) and weight `wm` into kept sample j:
- * the running mean of the readings of both, which the fit weights by their count. */
+ * the running mean of the readings of both, which the fit weights by their count. The gravity direction is
+ * averaged with the same weights as the field, so that the two belong to the same readings: readings rotated about
+ * the field shorten the mean gravity direction but keep its component along the field, which is what the dip
+ * check reads (sin dip = b . down / |b|); averaging gravity over fewer readings than the field scattered the dip of
+ * a correct mounting by about the spacing angle. */
 static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm)
 {
     float inv = (float)wm / ((float)cal->weight[j] + (float)wm);
@@ -105,7 +95,7 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
         for (k = 0; k < 3; ++k) {
             dn[k] = (int16_t)lroundf(down[k]);
         }
-    } else if (has_down && cc_same_attitude(cal, dn, down)) {
+    } else if (has_down) {
         for (k = 0; k < 3; ++k) {
             dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv);
         }
@@ -163,7 +153,9 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
     if (accel != 0 && cc_isfinite3(accel)) {
         float n = sqrtf(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2]);
         float g = cal->config.gravity;
-        cal->accel_seen++;
+        if (n > 0.0f) {
+            cal->accel_seen++; /* a zero vector is "no new accel reading" (a zeroed struct), not a unit */
+        }
         if (n > 0.0f && (!(g > 0.0f) || fabsf(n - g) <= 0.05f * g)) {
             for (k = 0; k < 3; ++k) {
                 down[k] = -accel[k] / n * 32767.0f;
@@ -553,20 +545,25 @@ static int cc_refuse(cc_calibrator *cal, int reason)
     return 0;
 }
 
-/* the dip of every sample with a gravity direction: mean and std (deg) */
+/* the dip of every sample with a gravity direction: mean and std (deg). sin dip = b . down / |b| with down the
+ * mean unit gravity direction (not normalised: its length shrinks when readings rotated about the field are
+ * averaged, its component along the field does not) */
 static void cc_dip_check(cc_calibrator *cal)
 {
-    float sum = 0.0f, sum2 = 0.0f, b[3], up[3], dip;
+    float sum = 0.0f, sum2 = 0.0f, b[3], along, nb, dip;
     int i, k, n = 0;
     for (i = 0; i < cal->count; ++i) {
         if (cal->down[i][0] == 0 && cal->down[i][1] == 0 && cal->down[i][2] == 0) {
             continue;
         }
-        for (k = 0; k < 3; ++k) {
-            up[k] = -(float)cal->down[i][k]; /* the specific force the reading had, up to its length */
-        }
         cc_calibrated(cal, i, b);
-        dip = cc_dip_deg(b, up);
+        nb = sqrtf(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
+        along = 0.0f;
+        for (k = 0; k < 3; ++k) {
+            along += b[k] * (float)cal->down[i][k];
+        }
+        along = nb > 0.0f ? along / (nb * 32767.0f) : 0.0f;
+        dip = asinf(fminf(fmaxf(along, -1.0f), 1.0f)) * (180.0f / CC_PI_F);
         sum += dip;
         sum2 += dip * dip;
         n++;

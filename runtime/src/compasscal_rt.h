@@ -183,8 +183,8 @@ typedef struct {
     int count;                     /* samples kept */
     uint32_t seen;                 /* samples offered */
     float mag[CC_CAL_SAMPLES][3];  /* raw readings kept */
-    /* gravity direction of each kept sample (-accel / |accel|) x 32767; 0 0 0 when none was given: 6 bytes
-     * instead of 12, the direction is all the mounting check needs */
+    /* mean gravity direction of each kept sample's readings (-accel / |accel|) x 32767; 0 0 0 when none was given:
+     * 6 bytes instead of 12, its component along the field is all the mounting check needs */
     int16_t down[CC_CAL_SAMPLES][3];
     uint16_t weight[CC_CAL_SAMPLES]; /* readings averaged into each kept sample (the fit weights by it) */
     /* noise floor (compasscal.pipeline.consistency.noise_floor): the robust spread of second differences
@@ -195,7 +195,7 @@ typedef struct {
     float spacing2;                /* squared spacing of kept samples (stream units^2): (2 F sin(theta/2))^2 at
                                       first, x 1.5625 each time the full buffer makes room for a new direction */
     uint32_t widened;              /* times the full buffer widened the spacing */
-    uint32_t accel_seen;           /* readings offered with an accelerometer reading */
+    uint32_t accel_seen;           /* readings offered with a finite, non-zero accelerometer reading */
     uint32_t accel_at_gravity;     /* ... whose |accel| was within 5 % of config.gravity (used for the mounting) */
     /* result */
     float offset[3];
@@ -229,7 +229,8 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config);
 /* Offer one raw reading, mag in the stream's units, accel (may be NULL) in the units of config.gravity (m/s^2 by
  * default; set gravity to 1 for an accelerometer in g). A reading within the spacing of a kept sample (at first
  * 2 F sin(theta/2), ArduPilot accept_sample, theta = 6.3 deg for 300 samples) is averaged into the nearest one
- * (its weight grows; its gravity direction only with readings of the same attitude); a farther one becomes a new
+ * (its weight grows; its gravity direction is averaged with the same weights, so the dip check reads the field and
+ * gravity of the same readings; an all-zero accel is no accel reading); a farther one becomes a new
  * sample, and when the buffer is full the spacing widens by 1.25 and kept samples now closer than it are merged
  * to make room. So no reading is averaged with one farther than the spacing and none is thrown away (unless one
  * place already holds 65535). Returns the state; once the buffer has filled and fit_after_samples were offered

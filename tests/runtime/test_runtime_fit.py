@@ -141,17 +141,47 @@ def test_accepts_and_refuses_as_python_does(runner, motion, tilt):
         assert "state=refused" in res["status"] and f"reason={res['reason']}" in res["status"]
 
 
-def test_full_sphere_with_accelerometer_passes_the_mounting_check(runner):
-    sim = simulate(2000, motion="sphere", noise_std=0.3, seed=5, dip_deg=60.0)
-    res = run_stream(runner, sim.recording.mag, sim.recording.accel_mps2)
+def _dip_scatter_bound_deg(res, noise_std, accel_noise, F=50.0, g=9.80665):
+    """The dip scatter of a correct mounting: the magnetometer noise (noise / F rad) and the accelerometer noise
+    (accel_noise / g rad) of a one-reading sample, and the averaging within the spacing angle theta: a kept sample of
+    n readings spread over the cap (radius theta, per-axis spread theta / 2) whose gravity directions differ by
+    rotations about the field has a dip error of std theta / 2 * sqrt(n - 1) / n <= theta / 4 (n = 2)."""
+    theta = np.degrees(2 * np.arcsin(res["spacing"] / (2 * F)))
+    return float(np.hypot(np.hypot(np.degrees(noise_std / F), np.degrees(accel_noise / g)), theta / 4))
+
+
+@pytest.mark.parametrize("n,accel_noise,seed,fit_after", [(2000, 0.0, 5, 900), (12000, 0.0, 0, 12000),
+                                                          (6000, 0.5, 0, 6000), (2000, 0.5, 0, 900)])
+def test_full_sphere_with_accelerometer_passes_the_mounting_check(runner, n, accel_noise, seed, fit_after):
+    """A correct mounting passes, also after the spacing widened (12000 readings) and with 0.5 m/s^2 of accel
+    noise (6000 readings: refused `mounting` when a sample's gravity averaged fewer readings than its field); the
+    scatter stays within what the noise and the spacing explain. A flipped accel axis is refused."""
+    sim = simulate(n, motion="sphere", noise_std=0.3, seed=seed, dip_deg=60.0)
+    accel = sim.recording.accel_mps2 + np.random.default_rng(seed).normal(scale=accel_noise, size=(n, 3))
+    extra = f"5 2.5 5 60 {fit_after} 9.80665"
+    res = run_stream(runner, sim.recording.mag, accel, extra=extra)
     assert res["state"] == "good", res
-    # well inside the 5-deg limit: a kept sample's field now averages readings of other attitudes too (within the
-    # spacing, 6.3 deg), its gravity direction only those of its own, which scatters the dip by ~1 deg more
-    assert abs(res["dip_mean_deg"] - 60.0) < 1.0 and 0 <= res["dip_std_deg"] < 0.5 * 5.0
+    bound = _dip_scatter_bound_deg(res, 0.3, accel_noise)
+    assert abs(res["dip_mean_deg"] - 60.0) < 1.0 and 0 <= res["dip_std_deg"] < bound, (res["dip_std_deg"], bound)
     # an accelerometer with a flipped axis: the dip now changes with attitude and the mounting is refused
-    accel = sim.recording.accel_mps2 * np.array([1.0, -1.0, 1.0])
-    bad = run_stream(runner, sim.recording.mag, accel)
+    bad = run_stream(runner, sim.recording.mag, accel * np.array([1.0, -1.0, 1.0]), extra=extra)
     assert bad["state"] == "refused" and bad["reason"] == "mounting"
+
+
+def test_zero_accel_between_slow_accel_readings_is_not_a_unit_error(runner):
+    """Firmware that passes a zeroed accel struct when no new accel sample arrived (accel at 1/20 of the mag rate):
+    the zeros are not readings, so the units check sees only the real ones and the mounting check runs."""
+    sim = simulate(2000, motion="sphere", noise_std=0.3, seed=1, dip_deg=60.0)
+    accel = np.zeros_like(sim.recording.accel_mps2)
+    accel[::20] = sim.recording.accel_mps2[::20]
+    res = run_stream(runner, sim.recording.mag, accel)
+    assert res["state"] == "good", res
+    # every 20th of the readings offered before the fit, and all of them at gravity
+    assert res["accel_seen"] == res["accel_at_gravity"] == -(-res["seen"] // 20) > 0
+    assert abs(res["dip_mean_deg"] - 60.0) < 1.0
+    # a real unit error is still caught: the same stream in g declared as m/s^2
+    wrong = run_stream(runner, sim.recording.mag, accel / 9.80665)
+    assert (wrong["state"], wrong["reason"]) == ("refused", "accel_units")
 
 
 def test_state_machine(runner):
