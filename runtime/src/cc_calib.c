@@ -1,4 +1,5 @@
-/* On-device calibration in fixed memory: sample buffer, sphere start, ellipsoid refinement, judgement.
+/* On-device calibration in fixed memory: sphere start, ellipsoid refinement, judgement (the sample buffer,
+ * cc_cal_add, is cc_buffer.c).
  *
  * Buffer: a reading is kept when it is at least 2 R sin(theta/2) from every kept reading (ArduPilot
  * CompassCalibrator::accept_sample; theta from the 2N-4 faces of a sphere tiled by N points, 6.3 deg for N = 300),
@@ -14,6 +15,7 @@
 #include <string.h>
 #include "compasscal_rt.h"
 #include "cc_noise.h"
+#include "cc_buffer.h"
 
 #define CC_NP 9
 #define CC_MIN_COVERAGE 0.25f
@@ -27,7 +29,7 @@
 
 static const unsigned char cc_sym[6][2] = {{0, 0}, {1, 1}, {2, 2}, {0, 1}, {0, 2}, {1, 2}};
 
-static int cc_isfinite3(const float v[3])
+int cc_isfinite3(const float v[3])
 {
     int i;
     for (i = 0; i < 3; ++i) {
@@ -73,130 +75,6 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
         cal->state = CC_CAL_REFUSED; /* the sample spacing and the scale of W both need it */
         cal->refusal = CC_REFUSE_BAD_CONFIG;
     }
-}
-
-static int cc_fit(cc_calibrator *cal);
-
-/* Average sample (or reading) `m` with gravity direction `down` (0 0 0: none) and weight `wm` into kept sample j:
- * the running mean of the readings of both, which the fit weights by their count. The gravity direction is
- * averaged with the same weights as the field, so that the two belong to the same readings: readings rotated about
- * the field shorten the mean gravity direction but keep its component along the field, which is what the dip
- * check reads (sin dip = b . down / |b|); averaging gravity over fewer readings than the field scattered the dip of
- * a correct mounting by about the spacing angle. */
-static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm)
-{
-    float inv = (float)wm / ((float)cal->weight[j] + (float)wm);
-    int16_t *dn = cal->down[j];
-    int k, has_down = down[0] != 0.0f || down[1] != 0.0f || down[2] != 0.0f;
-    for (k = 0; k < 3; ++k) {
-        cal->mag[j][k] += (m[k] - cal->mag[j][k]) * inv;
-    }
-    if (has_down && dn[0] == 0 && dn[1] == 0 && dn[2] == 0) {
-        for (k = 0; k < 3; ++k) {
-            dn[k] = (int16_t)lroundf(down[k]);
-        }
-    } else if (has_down) {
-        for (k = 0; k < 3; ++k) {
-            dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv);
-        }
-    }
-    cal->weight[j] = (uint16_t)(cal->weight[j] + wm);
-}
-
-/* The buffer is full and a reading lies farther than the spacing from every kept sample: widen the spacing by
- * 1.25 and merge the kept samples that are now closer than it (each into the nearest earlier one), so that no
- * reading is ever averaged with one farther than the spacing and the new direction gets a place. 0 when no
- * sample could be merged (weights at their limit). */
-static int cc_coarsen(cc_calibrator *cal)
-{
-    int i, j, kept = 0, k;
-    cal->spacing2 *= 1.5625f;
-    cal->widened++;
-    for (i = 0; i < cal->count; ++i) {
-        float best = cal->spacing2, down[3];
-        int target = -1;
-        for (j = 0; j < kept; ++j) {
-            float dx = cal->mag[j][0] - cal->mag[i][0], dy = cal->mag[j][1] - cal->mag[i][1];
-            float dz = cal->mag[j][2] - cal->mag[i][2], d2 = dx * dx + dy * dy + dz * dz;
-            if (d2 < best && (unsigned)cal->weight[j] + cal->weight[i] <= 65535U) {
-                best = d2;
-                target = j;
-            }
-        }
-        if (target >= 0) {
-            for (k = 0; k < 3; ++k) {
-                down[k] = (float)cal->down[i][k];
-            }
-            cc_merge(cal, target, cal->mag[i], down, cal->weight[i]);
-        } else if (kept != i) {
-            memcpy(cal->mag[kept], cal->mag[i], sizeof(cal->mag[i]));
-            memcpy(cal->down[kept], cal->down[i], sizeof(cal->down[i]));
-            cal->weight[kept++] = cal->weight[i];
-        } else {
-            kept++;
-        }
-    }
-    k = kept < cal->count;
-    cal->count = kept;
-    return k;
-}
-
-int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
-{
-    float down[3] = {0.0f, 0.0f, 0.0f};
-    int i, k, widen;
-    if (cal->state != CC_CAL_COLLECTING || !cc_isfinite3(mag)) {
-        return cal->state;
-    }
-    cal->seen++;
-    cc_noise_add(cal, mag);
-    if (accel != 0 && cc_isfinite3(accel)) {
-        float n = sqrtf(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2]);
-        float g = cal->config.gravity;
-        if (n > 0.0f) {
-            cal->accel_seen++; /* a zero vector is "no new accel reading" (a zeroed struct), not a unit */
-        }
-        if (n > 0.0f && (!(g > 0.0f) || fabsf(n - g) <= 0.05f * g)) {
-            for (k = 0; k < 3; ++k) {
-                down[k] = -accel[k] / n * 32767.0f;
-            }
-            cal->accel_at_gravity++;
-        }
-    }
-    for (widen = 0; widen < 16; ++widen) {
-        float best = -1.0f;
-        int nearest = -1;
-        for (i = 0; i < cal->count; ++i) {
-            float dx = cal->mag[i][0] - mag[0], dy = cal->mag[i][1] - mag[1], dz = cal->mag[i][2] - mag[2];
-            float d2 = dx * dx + dy * dy + dz * dz;
-            if (nearest < 0 || d2 < best) {
-                best = d2;
-                nearest = i;
-            }
-        }
-        if (nearest >= 0 && best < cal->spacing2) {
-            if (cal->weight[nearest] < 65535U) { /* a reading beyond 65535 in one place adds nothing the fit sees */
-                cc_merge(cal, nearest, mag, down, 1U);
-            }
-            break;
-        }
-        if (cal->count < CC_CAL_SAMPLES) {
-            i = cal->count++;
-            for (k = 0; k < 3; ++k) {
-                cal->mag[i][k] = mag[k];
-                cal->down[i][k] = (int16_t)lroundf(down[k]);
-            }
-            cal->weight[i] = 1;
-            break;
-        }
-        if (!cc_coarsen(cal)) {
-            break;
-        }
-    }
-    if ((cal->count == CC_CAL_SAMPLES || cal->widened > 0U) && cal->seen >= cal->config.fit_after_samples) {
-        cc_fit(cal); /* the buffer filled (and may have made room since) and enough readings were offered */
-    }
-    return cal->state;
 }
 
 int cc_cal_finish(cc_calibrator *cal)
@@ -577,7 +455,7 @@ static void cc_dip_check(cc_calibrator *cal)
 }
 
 /* ------------------------------------------------------------------------------------------- the fit */
-static int cc_fit(cc_calibrator *cal)
+int cc_fit(cc_calibrator *cal)
 {
     float c[3] = {0.0f, 0.0f, 0.0f}, s = 0.0f, p[CC_NP], trial[CC_NP], H[CC_NP][CC_NP], A[CC_NP][CC_NP];
     float g[CC_NP], step[CC_NP], neg[CC_NP], cost, lam = 1e-4f, radius, ev[3], F = cal->config.field_strength;

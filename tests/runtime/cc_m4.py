@@ -111,7 +111,7 @@ def component_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
 
 def stack_paths(work: Path) -> dict[str, int]:
     """Static stack frames (gcc -fstack-usage) of the deepest call paths, bounded from above: the fit runs inside
-    cc_cal_add and calls the calibrator's functions (cc_calib.c, cc_noise.c: the largest, cc_cholesky_solve or
+    cc_cal_add and calls the calibrator's functions (cc_calib.c, cc_buffer.c, cc_noise.c: the largest, cc_cholesky_solve or
     cc_residual_checks), which call at most one small helper each (the largest of those is added); the field
     model is one frame."""
     frames: dict[str, int] = {}
@@ -125,7 +125,7 @@ def stack_paths(work: Path) -> dict[str, int]:
             where, size = line.split("\t")[:2]
             name = where.rsplit(":", 1)[-1].split(".")[0]
             frames[name] = int(size)
-            if src.name in ("cc_calib.c", "cc_noise.c"):
+            if src.name in ("cc_calib.c", "cc_buffer.c", "cc_noise.c"):
                 calib.append(name)
     helpers = ("cc_cell_of", "cc_calibrated", "cc_x", "cc_apply", "cc_noise_axes")
     callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit", "cc_noise_add") + helpers]
