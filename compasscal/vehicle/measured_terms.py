@@ -30,7 +30,6 @@ import numpy as np
 
 from ..estimators.gravity import GYRO_FRAME_MIN_RATE_RAD_S, Prepared, TurnGravity, block_se
 from ..geometry.solvers import circle_fit
-from .turn_lot import heading_balanced
 
 #: fewest quasi-static samples the tilt's standard error is taken from (fewer: the whole spread over sqrt(n))
 MIN_TILT_SAMPLES = 40
@@ -108,28 +107,13 @@ def _turning(w: np.ndarray | None, frame: np.ndarray, bias: np.ndarray, n: int) 
     return np.abs(wl[:, 2]) > GYRO_FRAME_MIN_RATE_RAD_S, wl
 
 
-def _net_tilt_change(wl: np.ndarray, sel: np.ndarray, dt: float) -> np.ndarray:
-    """The change of the piece's tilt from its first sample to its last, over a full circle, from the gyro alone
-    (rad, x and y). The vertical in body axes ``(tau, 1)`` obeys ``d tau/dt = -i w_z tau + i w_h`` (tau and w_h
-    as complex numbers x + iy); from tau = 0 at the start, its value at the end is the change: over a full circle
-    the start's own tilt turns once round and back (``exp(-i 2 pi) = 1``), whatever it was."""
-    idx = np.arange(int(np.flatnonzero(sel)[0]), int(np.flatnonzero(sel)[-1]) + 1)
-    w = wl[idx]
-    phase = np.cumsum(w[:, 2]) * dt
-    tau = np.sum(np.exp(-1j * (phase[-1] - phase)) * 1j * (w[:, 0] + 1j * w[:, 1]) * dt)
-    return np.array([tau.real, tau.imag])
-
-
-def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray, dt: float = 0.0) -> tuple[np.ndarray, float]:
+def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, float]:
     """A piece's mean tilt about the level frame (rad, x and y) from the gyro, weighted as the frame's own axis is
     (``estimators.gravity.rotation_axis``): the rates across the vertical summed with the turn's sign over the yaw
     turned, ``sum(w_h s) / sum(|w_z|)``. Roll and pitch rates add only the piece's net change of roll over the
     angle it turned; the mean of w_h / w_z sample by sample, tried before, divides them by the low yaw rate of the
     ramp into a circle (0.2-0.3 uT left on those circles of a simulated drive). The readings' own plane, tried
     too, reads a change of the vertical field over the piece as tilt (the car recording's half circles: 35 % of H).
-    With ``dt`` (the sample interval, s; full circles only) that net change is taken out: ``sum(|w_z| tau) =
-    s (sum(w_h) + i delta_tau / dt)`` (``_net_tilt_change``): a circle starting in the ramp into it, whose body
-    roll grows from zero, was off by the roll over 2 pi, 0.13-0.18 uT on a simulated drive.
     Also its variance per axis from the gyro's noise (consecutive samples' differences: roll and pitch are smooth
     at the sample rate), n sigma^2 / sum(|w_z|)^2. No gyro: zeros."""
     if wl is None:
@@ -139,13 +123,7 @@ def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray, dt: float = 0.0) -> tupl
     idx = np.flatnonzero(sel)
     nxt = idx[:-1][np.diff(idx) == 1]
     var = float(np.mean((wl[nxt + 1, :2] - wl[nxt, :2]) ** 2)) / 2.0 if nxt.size else 0.0
-    summed = (wl[sel, :2] * np.sign(r)[:, None]).sum(axis=0)
-    n_noise = len(r)
-    if dt > 0:      # the net change integrates the same noise once more, over the piece's whole span
-        d = _net_tilt_change(wl, sel, dt)
-        summed = summed + float(np.sign(r.sum())) * np.array([-d[1], d[0]]) / dt
-        n_noise += int(idx[-1] - idx[0] + 1)
-    return summed / total, n_noise * var / total ** 2
+    return (wl[sel, :2] * np.sign(r)[:, None]).sum(axis=0) / total, len(r) * var / total ** 2
 
 
 #: the centres' spread counts as the car's field changing only when the noise alone gives a larger one this rarely
@@ -165,8 +143,8 @@ def _chi2_upper(dof: int, z: float = 1.6449) -> float:
 def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndarray):
     """The turn's pieces for ``between_circles``: (level-frame readings of the finite rows, those rows, the
     period, one mask a piece over those readings, each piece's centre move by its tilt over ``z_raw`` (``w_z A^-1``
-    times ``_piece_tilt``) with its variance per axis over ``z_raw^2``). Full circles of turning samples, each
-    turning one way; with fewer than two, half circles; empty lists with fewer than two of those."""
+    times ``_piece_tilt``) with its variance per axis over ``z_raw^2``). Full circles of turning samples; with fewer than two, half circles; empty lists with
+    fewer than two of those."""
     frame = grav.frame
     u = turn.mag @ frame.T
     ok = np.isfinite(u).all(axis=1)
@@ -178,26 +156,17 @@ def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndar
     h = np.unwrap(np.arctan2(u[:, 1] - centre_h[1], u[:, 0] - centre_h[0]))
     masks: list[np.ndarray] = []
     period = 2.0 * math.pi
-    # each piece turns one way: a lap across the change from circles to the right to circles to the left holds
-    # both rolls, and its gyro tilt (``_piece_tilt``) is the mean of a tilt it cannot follow
-    ways = [turning] if wl is None else [turning & (wl[:, 2] > 0), turning & (wl[:, 2] < 0)]
     for period in (2.0 * math.pi, math.pi):   # full circles; with fewer than two, half circles of known shape
+        lap = _laps(h, period)
         masks = []
-        for way in ways:
-            if not way.any():
-                continue
-            lap = np.full(len(h), -1)
-            lap[way] = _laps(h[way], period)
-            for k in range(int(lap.max()) + 1):
-                sel = lap == k
-                if sel.sum() >= MIN_CIRCLE_SAMPLES and float(np.ptp(h[sel])) >= period * 0.95:
-                    masks.append(sel)
+        for k in range(int(lap.max()) + 1):
+            sel = (lap == k) & turning
+            if sel.sum() >= MIN_CIRCLE_SAMPLES and float(np.ptp(h[sel])) >= period * 0.95:
+                masks.append(sel)
         if len(masks) >= 2:
             break
     masks = masks if len(masks) >= 2 else []
-    t = turn.recording.t_s
-    dt = float(np.median(np.diff(t[ok]))) if t is not None and ok.sum() > 1 and period > 4.0 else 0.0
-    tilts = [_piece_tilt(wl, m, dt) for m in masks]
+    tilts = [_piece_tilt(wl, m) for m in masks]
     scale = float(np.sum(to_shift ** 2)) / 2.0
     return u, ok, period, masks, [(to_shift @ t, v * scale) for t, v in tilts]
 
@@ -205,16 +174,11 @@ def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndar
 def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float, Wn: np.ndarray) -> np.ndarray:
     """Each reading's horizontal move (raw units, level frame) by the tilt of the piece of the turn it is in
     (``between_circles``), zero outside the pieces: circles both ways roll the car both ways, which the fit averages
-    out but a residual-based covariance would count as noise. Where ``between_circles`` counts the pieces' centres
-    changing (its ``cov`` not zero), each piece moves by its own centre's change as well: the fit's covariance
-    would count that change a second time (its correlated residuals) beside the term."""
+    out but a residual-based covariance would count as noise."""
     u, ok, _, masks, moves = _pieces(turn, grav, centre_h, Wn)
-    bc = between_circles(turn, grav, centre_h, z_raw, Wn)
-    change = (bc["centres"] - bc["centres"].mean(axis=0) if bc is not None and float(np.abs(bc["cov"]).max()) > 0
-              else np.zeros((len(masks), 2)))
     moved = np.zeros((len(u), 2))
-    for k, (sel, (m, _)) in enumerate(zip(masks, moves)):
-        moved[sel] = z_raw * m + change[k]
+    for sel, (m, _) in zip(masks, moves):
+        moved[sel] = z_raw * m
     out = np.zeros((len(ok), 2))
     out[ok] = moved
     return out
@@ -239,16 +203,12 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     inv = np.linalg.inv(shape)
     centres: list[np.ndarray] = []
     noise: list[float] = []
-    # the turn's radius from the pieces' samples only (standing samples sit off a circle the body rolls in)
-    on = np.any(masks, axis=0)
-    radius_w = float(np.median(np.linalg.norm((u[on, :2] - centre_h) @ shape.T, axis=1)))
     for sel, (move, move_var) in zip(masks, moves):
-        if period > 4.0:   # each heading about once, as the gyro's tilt weights it (by the yaw turned)
-            xy = u[sel, :2]
-            c, var = _centre_and_var(xy[heading_balanced(xy, centre_h)])
+        if period > 4.0:
+            c, var = _centre_and_var(u[sel, :2])
         else:   # the whole turn's ellipse (shape and radius) for the half's centre
             vv = (u[sel, :2] - centre_h) @ shape.T
-            d, var_n = _centre_and_var(vv, radius_w)
+            d, var_n = _centre_and_var(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
             c, var = centre_h + inv @ d, var_n * float(np.trace(inv @ inv.T)) / 2.0
         centres.append(c - z_raw * move)
         noise.append(var + z_raw ** 2 * move_var)
