@@ -14,6 +14,10 @@ EARTH_FIELD_UT = (15.0, 100.0)
 #: Earth's main field strength over the surface by the WMM (uT, rounded out): a fitted field is matched against
 #: this range in each candidate unit to name the unit a recording is likely in
 EARTH_FIELD_WMM_UT = (22.0, 67.0)
+#: median size of the magnetometer readings outside which no unit explains them (a unit or scaling problem, refused
+#: before the fits underflow or overflow): their 4th powers (moments of the algebraic fits) must stay far inside
+#: float64's range, and no magnetometer unit in use comes near (tesla: 5e-5, nT: 5e4, raw counts: 1e2-1e4)
+READING_MAGNITUDE_RANGE = (1e-30, 1e30)
 #: dip (inclination) assumed when neither the data nor a location give one (mid-latitudes; the predicted heading
 #: error grows with dip, so 60 deg is a cautious middle)
 DEFAULT_DIP_DEG = 60.0
@@ -55,6 +59,6 @@ MAX_FIT_SAMPLES = 1_000_000
 MAX_HEADING_ERROR_DEG = 2.5
 
 
-__all__ = ["MAX_FIT_SAMPLES", "RESIDUAL_DOF_MIN", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
+__all__ = ["MAX_FIT_SAMPLES", "READING_MAGNITUDE_RANGE", "RESIDUAL_DOF_MIN", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",
            "ASSUMED_LEVEL_STD_RAD", "MAX_JACOBIAN_CONDITION",
            "MAX_JACOBIAN_CONDITION_JOINT", "MAX_RESAMPLE_GAP_S", "MAX_HEADING_ERROR_DEG"]

@@ -6,12 +6,14 @@ read into it directly (``compasscal.io.csv``)."""
 from __future__ import annotations
 
 import datetime as _dt
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.limits import READING_MAGNITUDE_RANGE
 from ..core.units import normalise_unit
 
 
@@ -53,6 +55,29 @@ def site_from_gps(lat_deg: float | None, lon_deg: float | None, alt_km: float | 
         date = gps.date
         notes.append(f"date from the log's GPS time: {date.isoformat()}")
     return lat_deg, lon_deg, float(alt_km) if alt_km is not None else 0.0, date, notes
+
+
+#: rows of a long recording the magnitude check looks at (an order of magnitude is checked: the median of 100,000
+#: evenly spaced rows is as good as all of them)
+MAGNITUDE_ROWS = 100_000
+
+
+def require_plausible_magnitude(mag: np.ndarray, units: str) -> None:
+    """A unit problem, not a geometry one: readings whose median size no unit explains (1e-300, 1e+200;
+    ``core.limits.READING_MAGNITUDE_RANGE``) are refused (InputError) before the fits underflow or overflow. All
+    zero or missing readings pass: the cleaning says what is wrong with them."""
+    # the largest component, not the norm: squaring 1e-300 underflows to 0
+    rows = np.asarray(mag)[::max(1, math.ceil(len(mag) / MAGNITUDE_ROWS))]
+    size_per_row = np.max(np.abs(np.where(np.isfinite(rows), rows, 0.0)), axis=1)
+    size_per_row = size_per_row[size_per_row > 0]
+    if size_per_row.size == 0:
+        return
+    size = float(np.median(size_per_row))
+    lo, hi = READING_MAGNITUDE_RANGE
+    if not lo <= size <= hi:
+        raise InputError(f"the magnetometer readings have a median magnitude of {size:.3g} {units}: no unit puts "
+                         f"Earth's field there (outside {lo:g}-{hi:g}); this is a unit or scaling problem in the "
+                         "input: rescale the columns to uT, gauss or raw counts and give --units")
 
 
 def require_time_order(t_s: np.ndarray | None, name: str, *, first_row: int = 2, before: float | None = None,

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..data.calibration import Calibration, CalibrationQuality, Frame
+from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
 from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
@@ -285,6 +286,8 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
         raise InputError(f"--max-heading-error must be a positive number of degrees, not {max_heading_error_deg}")
     check_options(structure, lag_s)   # before reading: a bad option is named whatever the log holds
     log = read_flight(path, units=units)
+    for stream in log.mags.values():  # a unit or scaling problem is the input's, whichever compass is asked for
+        require_plausible_magnitude(stream.field, stream.units)
     if isinstance(instances, str) and instances == "all":
         wanted = sorted(log.mags)
     elif isinstance(instances, (list, tuple, np.ndarray)):

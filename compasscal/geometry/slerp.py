@@ -79,7 +79,6 @@ class AttitudeSlerp:
             # quaternions, which the product below returns for a fraction of 0 too (q (1, 0, 0, 0) = q), without
             # it (issue 23)
             out = self.quat[i]
-            out[t == self.times[-1]] = self.quat[-1]
             return out
         half = frac * self._half_angle[i]
         part = np.column_stack([np.cos(half), np.sin(half)[:, None] * self._axis[i]])

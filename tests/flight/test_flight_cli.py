@@ -61,6 +61,30 @@ def test_bad_input_exit_codes(tmp_path, capsys):
     assert main(["flight", str(csv), "-o", str(tmp_path / "c.json"), "--instance", "x"]) == 2
 
 
+@pytest.mark.parametrize("scale", [1e300, 1e-300])
+def test_readings_no_unit_explains_are_the_inputs_fault(tmp_path, capsys, scale):
+    # the fuzz benchmark's case: a flight CSV's magnetometer scaled by 1e+-300 ended in a StopIteration or a
+    # LinAlgError traceback (calibrate refused it in one line); now the same one-line refusal, exit 2, no file
+    csv = tmp_path / "f.csv"
+    assert main(["simulate", "--scenario", "flight", "-o", str(csv), "--seed", "2"]) == 0
+    header, *rows = csv.read_text().splitlines()
+    cols = header.split(",")
+    mag = [cols.index(c) for c in ("mx_uT", "my_uT", "mz_uT")]
+    scaled = []
+    for row in rows:
+        cells = row.split(",")
+        for i in mag:
+            cells[i] = repr(float(cells[i]) * scale)
+        scaled.append(",".join(cells))
+    csv.write_text(header + "\n" + "\n".join(scaled) + "\n")
+    capsys.readouterr()
+    out = tmp_path / "c.json"
+    assert main(["flight", str(csv), "-o", str(out), "--date", "2026-06-01", "--model", "rotation"]) == 2
+    err = capsys.readouterr().err
+    assert "median magnitude" in err and "unit or scaling problem" in err and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_instance_all_on_dronekit(tmp_path, capsys):
     log = real_log("dronekit_la_log171.bin")
     out = tmp_path / "cals"
