@@ -53,19 +53,32 @@ def kinematic_lag(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarra
     dt = float(np.median(np.diff(t)))
     # evaluation points: every sample whose neighbours and shifted gyro exist, evenly thinned to at most
     # LAG_MAX_POINTS (each point uses its own neighbours, so thinning loses nothing but count)
-    idx = np.arange(max_lag + 1, b.shape[0] - max_lag - 1)
-    idx = idx[::max(1, math.ceil(idx.size / LAG_MAX_POINTS))]
-    db = (b[idx + 1] - b[idx - 1]) / (t[idx + 1] - t[idx - 1])[:, None]
+    first, stop = max_lag + 1, b.shape[0] - max_lag - 1
+    step = max(1, math.ceil((stop - first) / LAG_MAX_POINTS))
+    idx = slice(first, stop, step)          # the points as a strided view; shifted by k, the gyro's is one too
+    db = (b[first + 1:stop + 1:step] - b[first - 1:stop - 1:step]) / \
+        (t[first + 1:stop + 1:step] - t[first - 1:stop - 1:step])[:, None]
     mid = b[idx]
     finite = np.all(np.isfinite(db), axis=1)
+    # each row's |omega| and finiteness once (np.linalg.norm's figures), the cross product by columns (np.cross's
+    # a1 b2 - a2 b1): every shift's cost as before to the bit, without 17 masked copies of the points
+    wT = np.ascontiguousarray(w_all.T)
+    rate = np.sqrt((wT[0] * wT[0] + wT[1] * wT[1]) + wT[2] * wT[2])   # a row's sum of 3, in numpy's order
+    usable = (rate > min_rate_rad_s) & np.isfinite(wT[0]) & np.isfinite(wT[1]) & np.isfinite(wT[2])
+    m0, m1, m2 = (np.ascontiguousarray(mid[:, j]) for j in range(3))
+    d0, d1, d2 = (np.ascontiguousarray(db[:, j]) for j in range(3))
     cost = np.full(2 * max_lag + 1, np.nan)
     count = np.zeros(2 * max_lag + 1, dtype=int)
     for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the points
-        w = w_all[idx + k]
-        m = finite & (np.linalg.norm(w, axis=1) > min_rate_rad_s) & np.all(np.isfinite(w), axis=1)
+        sk = slice(first + k, stop + k, step)
+        w0, w1, w2 = wT[0, sk], wT[1, sk], wT[2, sk]
+        m = finite & usable[sk]
         count[i] = int(m.sum())
         if count[i] >= 10:
-            cost[i] = float(np.mean(np.sum((db[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
+            e0 = d0 + (w1 * m2 - w2 * m1)
+            e1 = d1 + (w2 * m0 - w0 * m2)
+            e2 = d2 + (w0 * m1 - w1 * m0)
+            cost[i] = float(np.mean(((e0 * e0 + e1 * e1) + e2 * e2)[m]))
     if not np.all(np.isfinite(cost)):
         return none
     i = int(np.argmin(cost))

@@ -28,6 +28,41 @@ def test_kinematic_lag_recovers_a_known_delay():
     assert est.lag_s == lag and est.n_fast > 100 and est.std_s < 0.1 * dt
 
 
+
+def _plain_lag_costs(b, w_all, t, max_lag, min_rate):
+    """The kinematic lag's cost and count per shift as the plain formula: gathered points, np.linalg.norm, np.cross."""
+    idx = np.arange(max_lag + 1, b.shape[0] - max_lag - 1)
+    idx = idx[::max(1, -(-idx.size // 100_000))]
+    db = (b[idx + 1] - b[idx - 1]) / (t[idx + 1] - t[idx - 1])[:, None]
+    finite = np.all(np.isfinite(db), axis=1)
+    cost, count = [], []
+    for k in range(-max_lag, max_lag + 1):
+        w = w_all[idx + k]
+        m = finite & (np.linalg.norm(w, axis=1) > min_rate) & np.all(np.isfinite(w), axis=1)
+        count.append(int(m.sum()))
+        cost.append(float(np.mean(np.sum((db[m] + np.cross(w[m], b[idx][m])) ** 2, axis=1))))
+    return np.array(cost), np.array(count)
+
+
+def test_kinematic_lag_is_the_plain_per_shift_formula_to_the_bit():
+    """The shifts read the gyro as strided views, |omega| once per row and the cross product by columns (issue 23):
+    the lag, its standard error and the count against the plain gathered formula's parabola, to the bit, on a
+    recording thinned to 1e5 points (step 3) with NaN gyro rows and slow stretches."""
+    from compasscal.estimators.timing import LAG_MIN_RATE_RAD_S, MAX_LAG_SAMPLES
+    from compasscal.simulation import simulate
+    rec = simulate(300_001, motion="sphere", noise_std=0.3, seed=4).recording
+    mag, gyro = rec.mag, rec.gyro_rad_s * np.where(np.arange(300_001) % 5000 < 1500, 0.2, 1.0)[:, None]
+    gyro[::97] = np.nan
+    cost, count = _plain_lag_costs(mag, gyro, rec.t_s, MAX_LAG_SAMPLES, LAG_MIN_RATE_RAD_S)
+    i = int(np.argmin(cost))
+    curvature = cost[i - 1] - 2 * cost[i] + cost[i + 1]
+    dt = float(np.median(np.diff(rec.t_s)))
+    lag = (i - MAX_LAG_SAMPLES + 0.5 * (cost[i - 1] - cost[i + 1]) / curvature) * dt
+    std = np.sqrt(cost[i] / (0.5 * curvature * count[i])) * dt
+    est = kinematic_lag(mag, gyro, rec.t_s)
+    assert 0 < i < cost.size - 1 and est.n_fast == count[i] < 100_000
+    assert (est.lag_s, est.std_s) == (float(lag), float(std))
+
 def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     """The derivative match's interpolation (one search for all columns, slopes made once) against np.interp
     itself, on jittered, partly repeated time stamps and at points before, on, between and after them."""
