@@ -29,7 +29,9 @@ Cost: every per-sample quantity is computed on whole chunks of samples (``CHUNK`
 re-evaluated on all rows; then Gauss-Newton polishes on all rows: one pass for the reduced normal equations, then
 gradient-only passes, each computing the attitudes afresh per chunk (closed form + one Gauss-Newton step, never
 stored: memory stays flat), until the remaining step is below 0.1 standard deviation (taken without another pass).
-The result is the all-data optimum to ~1e-3 of its standard deviation (tests/estimators/test_full_accel.py).
+The first of them reads a random sample of chunks where the step it gives is then known to 0.01 standard deviation
+(``_joint_polish``: the bound from the sample's own spread; else more chunks, up to all). The result is the all-data
+optimum to ~1e-2 of its standard deviation (tests/estimators/test_full_accel.py).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from ..geometry.rotations import matrix_from_rotation_vector, polar_rotation_deg
 from ..core.limits import MAX_JACOBIAN_CONDITION, MAX_JACOBIAN_CONDITION_JOINT
 from . import _geometric as G
 from . import full, sphere
+from ._joint_polish import levenberg_marquardt_reduced as _levenberg_marquardt, polish as _polish
 from .base import FitResult, Frame
 
 NAME = Model.FULL_ACCEL
@@ -146,6 +149,10 @@ class _Problem:
         self.sw = None if w is None else np.sqrt(w)
         self.n = self.xT.shape[1]
 
+    def chunk_count(self) -> int:
+        """The chunks a pass reads (``CHUNK`` rows each, the last one shorter)."""
+        return -(-self.n // CHUNK)
+
     @staticmethod
     def unpack(p):
         return p[:3], p[3:12].reshape(3, 3), p[12]
@@ -213,9 +220,10 @@ class _Problem:
         z0 = (y[0] - l10 * z1 - l20 * z2) / l00
         return z0, z1, z2  # a tuple of rows: every caller indexes it (no np.stack copy)
 
-    def evaluate(self, p, state=None, n_refine=None, normal=True):
+    def evaluate(self, p, state=None, n_refine=None, normal=True, parts=None, only=None):
         """One pass: refine the attitudes, then the reduced J^T J (13x13, None unless ``normal``), the reduced J^T r
-        and the cost at them."""
+        and the cost at them. ``parts`` (a dict): each chunk's own (J^T r, J^T J or None, cost) by chunk number, their
+        sums the pass's (J^T J summed per chunk); ``only``: the chunk numbers to pass over (the rest left out)."""
         o, D, d = self.unpack(p)
         cd, sd = float(np.cos(d)), float(np.sin(d))
         W = np.linalg.inv(D) if state is None else None
@@ -227,7 +235,9 @@ class _Problem:
         gvec = np.zeros(13)
         cost = 0.0
         im = 1.0 / self.sig_m
-        for sl in G.chunks(self.n, CHUNK):
+        slices = list(G.chunks(self.n, CHUNK))
+        for j in (range(len(slices)) if only is None else only):
+            sl = slices[j]
             x, gh = self.xT[:, sl], self.gT[:, sl]
             gf = self.okf[sl] / self.sig_g
             if state is None:
@@ -243,19 +253,32 @@ class _Problem:
                 state[0][:, sl], state[1][:, sl] = nr, dn
             w = None if self.w is None else self.w[sl]
             c_ = np.einsum("ij,ij->j", rm, rm) + np.einsum("ij,ij->j", rg, rg)
-            cost += float(c_.sum() if w is None else c_ @ w)
+            cost_c = float(c_.sum() if w is None else c_ @ w)
+            cost += cost_c
             Ddb = D @ (cd * dn - sd * nr)
             # reduced gradient Jt^T (r - J_phi M^-1 J_phi^T r): the attitudes' own Gauss-Newton step eliminated
             phi = self._ltsolve(L, self._lsolve(L, rphi))
             v = rm - (Jm[0] * phi[0] + Jm[1] * phi[1] + Jm[2] * phi[2])
             if w is not None:
                 v = v * w
-            gvec[:3] -= im * v.sum(axis=1)
-            gvec[3:12] -= im * (v @ b.T).ravel()
-            gvec[12] -= im * float(np.einsum("ij,ij->", Ddb, v))
+            g_c = np.zeros(13)      # 0 - a, then added: the pass's sum to the bit as if subtracted in place
+            g_c[:3] -= im * v.sum(axis=1)
+            g_c[3:12] -= im * (v @ b.T).ravel()
+            g_c[12] -= im * float(np.einsum("ij,ij->", Ddb, v))
+            gvec += g_c
+            H_c = None
             if normal:
-                _reduced_normal(H, G7, b, Ddb, Jm, L, None if w is None else self.sw[sl], self._lsolve)
-        if normal:
+                sw = None if w is None else self.sw[sl]
+                if parts is None:
+                    _reduced_normal(H, G7, b, Ddb, Jm, L, sw, self._lsolve)
+                else:
+                    H_c, G7_c = np.zeros((13, 13)), np.zeros((7, 7))
+                    _reduced_normal(H_c, G7_c, b, Ddb, Jm, L, sw, self._lsolve)
+                    _add_direct_normal(H_c, G7_c, im)
+                    H += H_c
+            if parts is not None:
+                parts[j] = (g_c, H_c, cost_c)
+        if normal and parts is None:
             _add_direct_normal(H, G7, im)
         return H, gvec, cost
 
@@ -303,46 +326,6 @@ def align_rotation(b: np.ndarray, ghat: np.ndarray, iters: int = 8) -> tuple[np.
         if np.max(np.abs(sol[:3])) < 1e-12:
             break
     return Q, t
-
-
-def _levenberg_marquardt(evaluate, p, dof, *, max_iter, lam0=1e-4, ftol=1e-11, xtol=1e-11, stat_tol=1e-6,
-                         blind_tol=1e-2, progress=None):
-    """``geometry.solvers.levenberg_marquardt`` on the reduced normal equations, tried blind from the start point
-    (a warm start is often within a tenth of a standard deviation). ``evaluate(p, state) -> (H, g, cost, state)``;
-    ``state`` carries the attitudes of the last accepted point (or None)."""
-    lm = solvers.levenberg_marquardt(evaluate, p, dof=dof, max_iter=max_iter, lam0=lam0, ftol=ftol, xtol=xtol,
-                                     stat_tol=stat_tol, blind_tol=blind_tol, blind_start=True, progress=progress)
-    return lm.p, lm.H, lm.g, lm.cost, lm.iterations, lm.lam, lm.converged
-
-
-def _polish(prob: _Problem, p, dof, *, max_iter, blind_tol=1e-2):
-    """Gauss-Newton on all data from a point within a few standard deviations of the optimum (the subsample's).
-
-    One pass accumulates the reduced normal equations; then gradient-only passes (with that J^T J) until the remaining
-    step is below sqrt(blind_tol) standard deviations, which is then taken without another pass. Falls back to the
-    damped loop if a step does not decrease the cost as predicted. Returns what ``_levenberg_marquardt`` does."""
-    H, g, cost = prob.evaluate(p, None)
-    it = 0
-    for it in range(1, max_iter + 1):
-        try:
-            dp = -np.linalg.solve(H, g)
-        except np.linalg.LinAlgError:
-            break
-        dec = float(-g @ dp)  # predicted cost decrease of the Gauss-Newton step
-        if not np.isfinite(dec):
-            break
-        if dec <= blind_tol * cost / dof:
-            return p + dp, H, g, cost, it, 0.0, True
-        _, g_new, cost_new = prob.evaluate(p + dp, None, normal=False)
-        if not (np.isfinite(cost_new) and cost_new <= cost - 0.25 * dec + 1e-9 * cost):
-            break
-        p, g, cost = p + dp, g_new, cost_new
-
-    def evaluate(p_, st):
-        return (*prob.evaluate(p_, None), None)
-
-    p, H, g, cost, it2, lam, converged = _levenberg_marquardt(evaluate, p, dof, max_iter=max_iter, lam0=1e-6)
-    return p, H, g, cost, it + it2, lam, converged
 
 
 def _start(mag, weights, c, s, ghat, ok):
@@ -448,7 +431,7 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
             progress(0.5)
         prob = _Problem(x, ghat, ok, sig_m, sig_g, weights, xT=xT)
 
-        p, H, gvec, cost, it_p, lam, converged = _polish(prob, p, _dof(weights, ok), max_iter=max_iter)
+        p, H, gvec, cost, it_p, lam, converged, read = _polish(prob, p, _dof(weights, ok), max_iter=max_iter)
         it = it_s + it_p
 
     # --- results in data units
@@ -482,6 +465,8 @@ def fit(mag, *, accel=None, field_strength=None, weights=None, progress: Callabl
                  "accel_direction_noise_rad": sig_g, "n_static": n_static, "start_model": start.model,
                  "rotation_deg": rot_deg, "dip_std_deg": float(np.degrees(np.sqrt(chi2 * Hinv[12, 12]))),
                  "mode": mode, "subsample_stride": stride, "time_s": time.perf_counter() - t0})
+    if mode != "all":
+        info["polish_check"] = read   # the chunks the polish's check pass read (of all) and the error it leaves
     G.diagnose(W, info, warnings, converged=converged, iterations=it, symmetric_expected=False,
                jacobian_limit=MAX_JACOBIAN_CONDITION_JOINT, solver="joint fit")
     if progress is not None:
