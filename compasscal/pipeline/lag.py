@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Callable
 
 import numpy as np
 
@@ -109,11 +110,12 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
     return f"{head}: {status}{cost}"
 
 
-def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
+def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray | Callable[[], np.ndarray],
                    dip_deg: float | None) -> tuple[list[str], float | None, list[str]]:
     """(notes, the heading part the measured lag costs where the firmware does not remove it, what could not be
     predicted). The prediction states the cost at this recording's rates (``from_lag``, quality
-    ``lag_heading_error_deg``); the refusal threshold does not judge it (``quality.judged_heading_error_deg``)."""
+    ``lag_heading_error_deg``); the refusal threshold does not judge it (``quality.judged_heading_error_deg``).
+    ``field_body``: the calibrated field, or the function that makes it (called only for a lag beyond its noise)."""
     if "unmeasured" in info:
         return [], None, [info["unmeasured"]]
     if not info:
@@ -125,7 +127,8 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray,
         # within its noise: the recording shows no lag to cost heading (a slow tilted sweep estimated 80 +- 40 ms
         # where there was none, and stated 1.9 deg for it)
         return [], 0.0, []
-    cost = heading_cost_deg(field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, lag, dip_deg)
+    cost = heading_cost_deg(field_body() if callable(field_body) else field_body, rec.gyro_rad_s, rec.accel_mps2,
+                            rec.t_s, lag, dip_deg)
     text = lag_statement(lag, info["std_s"], info["compensated"], cost)
     if info["compensated"]:
         text += (f"; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'} "

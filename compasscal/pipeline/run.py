@@ -387,10 +387,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         if use_accel and name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag)
-                                                         if "lag_s" in lag_info else rec.mag,   # read only then
-                                                         (q.get("predicted_heading_error_deg") or {}).get(
-                                                             "dip_deg_assumed"))
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, lambda: p.candidates[chosen].calibrated(
+        rec.mag), (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))   # made only where costed
     notes += lag_notes
     unpredicted += _unseen_by_model(p)
     if unpredicted:
