@@ -70,6 +70,8 @@ class Choice:
     train: np.ndarray | None = None
     fits: dict[str, FitResult] = field(default_factory=dict)
     frame: kinematic.GyroFrame | None = None
+    #: whether ``frame`` was made (it is None also where the gyro cannot carry the held-back pairs: made once)
+    frame_made: bool = False
 
     def refit(self, name: str, rows: np.ndarray, fit: Callable[[np.ndarray], FitResult]) -> FitResult:
         """The training fit of ``name`` where ``rows`` are the training rows, else ``fit(rows)``."""
@@ -88,8 +90,8 @@ def training_rows(n: int, max_samples: int = CHOICE_MAX_SAMPLES) -> tuple[np.nda
 
 
 def _frame(made: Choice, rec: Recording) -> kinematic.GyroFrame | None:
-    if made.frame is None and kinematic.usable(rec):
-        made.frame = kinematic.gyro_frame(rec, held_back_rows(len(rec)))
+    if not made.frame_made and kinematic.usable(rec):
+        made.frame, made.frame_made = kinematic.gyro_frame(rec, held_back_rows(len(rec))), True
     return made.frame
 
 

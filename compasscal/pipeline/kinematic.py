@@ -121,13 +121,13 @@ def gyro_frame(rec: Recording, test: np.ndarray, interval_s: float = PAIR_INTERV
         return None
     k = max(1, int(round(interval_s / float(np.median(np.diff(t))))))
     step_ok, angle = _steps(rec, rows)
-    R = np.concatenate([np.eye(3)[None], _cumulative_product(matrix_from_rotation_vector(angle))])
     breaks = np.concatenate([[0], np.cumsum(~step_ok)])   # pairs must lie within one unbroken run
     first = np.arange(rows.size - k)
     first = first[breaks[first] == breaks[first + k]]
     first = first[::max(1, math.ceil(first.size / PAIR_MAX_POINTS))]
-    if first.size < 50:
+    if first.size < 50:   # before the rotations are integrated (held-back blocks shorter than a pair: none)
         return None
+    R = np.concatenate([np.eye(3)[None], _cumulative_product(matrix_from_rotation_vector(angle))])
     return GyroFrame(rows, R, first, first + k)
 
 

@@ -126,3 +126,25 @@ def test_on_the_tuning_trials_the_identity_threshold_keeps_the_input_where_its_h
     weighed = cal if not keep else run_calibration(case.fit, model=chosen, max_heading_error_deg=90.0).calibration
     fitted, logged = (scoring.score(case, c)["rms"] for c in (weighed, scoring.identity(case.fit)))
     assert (logged < fitted) == keep, (chosen, fitted, logged)
+
+
+def test_a_sample_of_blocks_shorter_than_a_pair_is_told_once_and_never_integrated(monkeypatch):
+    # a long fast recording's representative sample (blocks of 250 consecutive samples at 1.7 kHz: 0.15 s, shorter
+    # than a 1 s pair) has no held-back pair: the gyro frame says so before any rotation is integrated, and the
+    # choice asks for it once, not once per model and check (issue 23: 6 integrations of the held-back rows before)
+    from compasscal.pipeline import choice
+    from compasscal.pipeline.represent import representative_rows
+
+    sim = simulate(200_000, motion="sphere", seed=2, noise_std=NOISE_UT, field_strength=FIELD_UT)
+    sample = sim.recording.select(representative_rows(200_000, samples=25_000, block=250, above=0))
+    made, integrated = [], []
+    real_frame, real_product = kinematic.gyro_frame, kinematic._cumulative_product
+    monkeypatch.setattr(kinematic, "gyro_frame", lambda *a, **k: made.append(1) or real_frame(*a, **k))
+    monkeypatch.setattr(kinematic, "_cumulative_product", lambda s: integrated.append(1) or real_product(s))
+    made_choice = choice.Choice("full", {})
+    assert all(np.isnan(choice.held_back_cost(made_choice, sample, None)) for _ in range(3))
+    assert made == [1] and integrated == []
+    # where a pair fits in a block, the frame is made (and integrated) as before
+    made.clear()
+    whole = choice.Choice("full", {})
+    assert np.isfinite(choice.held_back_cost(whole, sim.recording, None)) and made == [1] and integrated
