@@ -138,8 +138,12 @@ def by_heading(rec: Recording, names: list[str], bic: dict[str, float],
         return Choice(default, {"criterion": "full-accel first, then BIC", "chosen": default, "by_bic": by_bic})
     train, _ = training_rows(len(rec))
     made = Choice(default, {}, train)
-    made.fits = {name: refit(name, train) for name in names}
-    costs = {name: held_back_cost(made, rec, fit) for name, fit in made.fits.items()}
+    if _frame(made, rec) is None:   # no held-back pair: no criterion to evaluate, no model fitted for one (the
+        made.fits = {default: refit(default, train)}   # identity check reuses the chosen model's)
+        costs = {name: float("nan") for name in names}
+    else:
+        made.fits = {name: refit(name, train) for name in names}
+        costs = {name: held_back_cost(made, rec, fit) for name, fit in made.fits.items()}
     if not all(math.isfinite(c) and c > 0 for c in costs.values()):
         made.figures = {"criterion": "full-accel first, then BIC", "chosen": default, "by_bic": by_bic,
                         "heading_cost_deg": costs,
