@@ -85,19 +85,23 @@ def _sampled_check(prob, p, dp, H, g, cost, dof, parts, blind_tol):
     K = len(parts)
     order = np.random.default_rng(POLISH_CHECK_SEED).permutation(K)
     new: dict = {}
+    normals: dict = {}   # the sampled chunks' J^T J
     sigma2 = cost / dof
     k = POLISH_CHECK_CHUNKS
     while k < K:
         prob.evaluate(p + dp, None, normal=False, parts=new, only=sorted(int(j) for j in order[len(new):k]))
         sel = order[:k]
-        d = np.array([new[j][0] - parts[j][0] - parts[j][1] @ dp for j in sel])
+        for j in sel:
+            if j not in normals:
+                normals[j] = prob.chunk_normal(parts[j])
+        d = np.array([new[j][0] - parts[j][0] - normals[j] @ dp for j in sel])
         g_hat = g + H @ dp + (K / k) * d.sum(axis=0)
         V = K * K * (1.0 - k / K) * np.cov(d, rowvar=False) / k
         dp2 = -np.linalg.solve(H, g_hat)
         err2 = float(np.trace(np.linalg.solve(H, V))) / sigma2
         if float(-g_hat @ dp2) <= blind_tol * sigma2 and err2 <= POLISH_CHECK_RMS_SD ** 2:
             # the cost where the first step lands: the quadratic model's plus the sampled chunks' departure from it
-            left = sum(new[j][2] - parts[j][2] - 2.0 * parts[j][0] @ dp - dp @ parts[j][1] @ dp for j in sel)
+            left = sum(new[j][2] - parts[j][2] - 2.0 * parts[j][0] @ dp - dp @ normals[j] @ dp for j in sel)
             landed = cost + float(2.0 * g @ dp + dp @ H @ dp) + (K / k) * left
             return (p + dp + dp2, H, g_hat, landed), None, None, k, float(np.sqrt(err2))
         k *= 2

@@ -222,8 +222,9 @@ class _Problem:
 
     def evaluate(self, p, state=None, n_refine=None, normal=True, parts=None, only=None):
         """One pass: refine the attitudes, then the reduced J^T J (13x13, None unless ``normal``), the reduced J^T r
-        and the cost at them. ``parts`` (a dict): each chunk's own (J^T r, J^T J or None, cost) by chunk number, their
-        sums the pass's (J^T J summed per chunk); ``only``: the chunk numbers to pass over (the rest left out)."""
+        and the cost at them. ``parts`` (a dict): each chunk's own (J^T r, the sums of its J^T J or None, cost) by chunk
+        number, their sums the pass's (``chunk_normal`` makes a chunk's J^T J); ``only``: the chunk numbers to pass
+        over (the rest left out)."""
         o, D, d = self.unpack(p)
         cd, sd = float(np.cos(d)), float(np.sin(d))
         W = np.linalg.inv(D) if state is None else None
@@ -271,16 +272,22 @@ class _Problem:
                 sw = None if w is None else self.sw[sl]
                 if parts is None:
                     _reduced_normal(H, G7, b, Ddb, Jm, L, sw, self._lsolve)
-                else:
-                    H_c, G7_c = np.zeros((13, 13)), np.zeros((7, 7))
-                    _reduced_normal(H_c, G7_c, b, Ddb, Jm, L, sw, self._lsolve)
-                    _add_direct_normal(H_c, G7_c, im)
-                    H += H_c
+                else:   # the chunk's own sums, added: finished (``chunk_normal``) only where one is asked for
+                    H_c = (np.zeros((13, 13)), np.zeros((7, 7)))
+                    _reduced_normal(H_c[0], H_c[1], b, Ddb, Jm, L, sw, self._lsolve)
+                    H += H_c[0]
+                    G7 += H_c[1]
             if parts is not None:
                 parts[j] = (g_c, H_c, cost_c)
-        if normal and parts is None:
+        if normal:
             _add_direct_normal(H, G7, im)
         return H, gvec, cost
+
+    def chunk_normal(self, part) -> np.ndarray:
+        """A chunk's own reduced J^T J from the sums ``evaluate`` keeps in ``parts`` (theirs add up to the pass's)."""
+        H_c = part[1][0].copy()
+        _add_direct_normal(H_c, part[1][1], 1.0 / self.sig_m)
+        return H_c
 
 
 def _reduced_normal(H, G7, b, Ddb, Jm, L, sw, lsolve):
