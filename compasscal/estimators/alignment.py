@@ -72,7 +72,8 @@ def holdout_dip_std(mag, accel, fit_with_rotation=None, fit_without_rotation=Non
     the rest: ``fit_with_rotation(mag, accel)`` (default: this module's joint fit) and ``fit_without_rotation(mag,
     accel)`` (default: the symmetric magnetometer-only ``full`` fit, i.e. the rotation-free alignment). On the
     held-back quasi-static samples the std of the dip angle (angle between b = W (m - o) and gravity) is compared:
-    the rotation is worth using only if it is observable and ``improves`` is True.
+    the rotation is worth using only if it is observable and ``improves`` is True. ``train``: the mask of the rows
+    both were fitted on.
     """
     mag = np.asarray(mag, dtype=np.float64)
     accel = np.asarray(accel, dtype=np.float64)
@@ -96,7 +97,7 @@ def holdout_dip_std(mag, accel, fit_with_rotation=None, fit_without_rotation=Non
     return {"dip_std_with_rotation_deg": with_rot, "dip_std_without_rotation_deg": without,
             "improves": bool(with_rot < without), "rotation_deg": polar_rotation_deg(r_rot.matrix),
             "test_blocks": test_blocks.tolist(),
-            "n_train": int(train.sum()), "n_test": int(ok.sum()),
+            "n_train": int(train.sum()), "n_test": int(ok.sum()), "train": train,
             "fit_with_rotation": r_rot, "fit_without_rotation": r_sym}
 
 

@@ -57,11 +57,13 @@ def stability(train: FitResult, every: FitResult, inflation: float = 1.0) -> dic
     return {"train_vs_all_deg": float(np.degrees(np.linalg.norm(d))), "mahalanobis2": m2}
 
 
-def rotation_supported(rec: Recording, static: np.ndarray, joint: FitResult,
-                       inflation: float = 1.0) -> tuple[bool, str, dict]:
+def rotation_supported(rec: Recording, static: np.ndarray, joint: FitResult, inflation: float = 1.0,
+                       train_fits: dict | None = None) -> tuple[bool, str, dict]:
     """Whether the data support the rotation of the joint fit ``joint`` (fitted on all samples): observable,
     validated on held-back samples, stable. Always checked, also when the magnetometer-only fit is refused:
-    an unvalidated rotation is never used."""
+    an unvalidated rotation is never used. ``train_fits`` (a dict) receives the held-back check's fits on the
+    training blocks of ``rec`` itself (``"rows"``: their mask; ``"full-accel"``, ``"full"``: the fits, as the
+    pipeline's own fit of either model on those rows makes them), where it made them on every row."""
     assert rec.accel_mps2 is not None  # a joint fit exists only with an accelerometer
     accel = np.where(static[:, None], rec.accel_mps2, np.nan)
     obs = alignment.observability(rec.accel_mps2[static])
@@ -73,6 +75,9 @@ def rotation_supported(rec: Recording, static: np.ndarray, joint: FitResult,
     # the check compares two fits on held-back blocks; beyond HOLDOUT_MAX_SAMPLES evenly spaced ones decide it as well
     stride = max(1, math.ceil(len(rec) / HOLDOUT_MAX_SAMPLES))
     hold = alignment.holdout_dip_std(rec.mag[::stride], accel[::stride])
+    if train_fits is not None and stride == 1:
+        train_fits.update({"rows": hold["train"], "full-accel": hold["fit_with_rotation"],
+                           "full": hold["fit_without_rotation"]})
     info["holdout"] = {k: hold[k] for k in ("dip_std_with_rotation_deg", "dip_std_without_rotation_deg",
                                              "improves", "rotation_deg", "n_train", "n_test")}
     gain = 1 - hold["dip_std_with_rotation_deg"] / hold["dip_std_without_rotation_deg"]

@@ -80,6 +80,8 @@ class _Pass:
     #: the representative sample the candidates were judged on (a long recording) and its quasi-static mask
     sample: Recording | None = None
     sample_static: np.ndarray | None = None
+    #: fits the rotation check made on its training rows of the judged rows (``rotation_supported``), for reuse
+    train_fits: dict = field(default_factory=dict)
 
     def judged(self) -> tuple[Recording, np.ndarray]:
         """The rows that judge and choose: the representative sample of a long recording, else every row."""
@@ -164,10 +166,11 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
+    train_fits: dict = {}
     if "full-accel" in usable:
         inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
         supported, why, rotation_check = rotation_supported(judged, judged_static, candidates["full-accel"],
-                                                            inflation)
+                                                            inflation, train_fits)
         rotation_check["supported"] = supported
         if not supported and (len(order) > 1 or not rotation_check["observability"]["rotation_observable"]):
             usable.remove("full-accel")   # a refusal reason of its own (asked for by name: unobservable, its error
@@ -184,7 +187,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
     p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-              choice.Choice(chosen, {}), usable, recording, misfit_refs)
+              choice.Choice(chosen, {}), usable, recording, misfit_refs, train_fits=train_fits)
     return p if rows is None else replace(p, sample=judged, sample_static=judged_static)
 
 
@@ -218,8 +221,13 @@ def _choose(p: _Pass, model: str) -> _Pass:
     if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
     rec, static = p.judged()
-    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable},
-                             lambda n, rows: _fit(n, rec, static, None, None, rows), p.chosen)
+
+    def refit(name: str, rows: np.ndarray) -> FitResult:   # the rotation check's fit where it made the same one
+        if name in p.train_fits and np.array_equal(rows, p.train_fits["rows"]):
+            return p.train_fits[name]
+        return _fit(name, rec, static, None, None, rows)
+
+    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable}, refit, p.chosen)
     return replace(p, chosen=made.chosen, choice=made)
 
 
