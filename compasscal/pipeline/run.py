@@ -220,15 +220,21 @@ def _choose(p: _Pass, model: str) -> _Pass:
     on the rows that judge (a long recording's representative sample: its fits are the sample's)."""
     if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
+    rec, _ = p.judged()
+    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable}, _refit(p), p.chosen)
+    return replace(p, chosen=made.chosen, choice=made)
+
+
+def _refit(p: _Pass) -> Callable[[str, np.ndarray], FitResult]:
+    """``refit(model, rows)``: the model fitted on those of the judged rows, as ``_fit`` makes it: the rotation
+    check's fit where it made the same one (``_Pass.train_fits``), else fitted."""
     rec, static = p.judged()
 
-    def refit(name: str, rows: np.ndarray) -> FitResult:   # the rotation check's fit where it made the same one
+    def refit(name: str, rows: np.ndarray) -> FitResult:
         if name in p.train_fits and np.array_equal(rows, p.train_fits["rows"]):
             return p.train_fits[name]
         return _fit(name, rec, static, None, None, rows)
-
-    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable}, refit, p.chosen)
-    return replace(p, chosen=made.chosen, choice=made)
+    return refit
 
 
 def _field_coverage(rec, static, has_gravity, candidates, verdicts, rows=None) -> quality.Coverage:
@@ -354,7 +360,7 @@ def _unseen_by_model(p: _Pass) -> list[str]:
 def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             max_heading_error_deg: float, use_accel: bool = True) -> CalibrationRun:
     rec, chosen = p.rec, p.chosen
-    judged, judged_static = p.judged()   # what decides and what scales: a long recording's sample
+    judged, _ = p.judged()   # what decides and what scales: a long recording's sample
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
     notes = p.notes + _choice_notes(p, model)
@@ -382,9 +388,9 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
         cost = choice.heading_cost(p.choice, judged)   # on the rows the choice was made on, reusing its fits
-        check = identity_check(judged, lambda rows: p.choice.refit(
-            chosen, rows, lambda r: _fit(chosen, judged, judged_static, None, None, r)), cost,
-            choice.identity_gate(p.choice, judged))
+        refit = _refit(p)
+        check = identity_check(judged, lambda rows: p.choice.refit(chosen, rows, lambda r: refit(chosen, r)), cost,
+                               choice.identity_gate(p.choice, judged))
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
