@@ -8,9 +8,7 @@
 #include <math.h>
 #include <string.h>
 #include "cc_noise.h"
-
-#define CC_NP 9
-#define CC_PI_F 3.14159265358979f
+#include "cc_fit.h"
 
 #define CC_MAD_TO_STD 1.4826f
 #define CC_SQRT6 2.44948974f

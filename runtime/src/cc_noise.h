@@ -8,7 +8,7 @@ void cc_noise_add(cc_calibrator *cal, const float mag[3]);
 /* noise std per raw axis (stream units) from the histograms; 0 when fewer than 10 second differences */
 int cc_noise_axes(const cc_calibrator *cal, float sigma[3]);
 
-/* the coverage cell (0..99) of direction v, -1 for zero (cc_calib.c) */
+/* the coverage cell (0..99) of direction v, -1 for zero (cc_judge.c) */
 int cc_cell_of(const float v[3]);
 /* after the fit: noise_floor, residual_to_noise_ratio, beyond_noise_heading_deg, structure_heading_deg */
 void cc_residual_checks(cc_calibrator *cal);

@@ -109,31 +109,47 @@ def component_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
     return rows
 
 
-def stack_paths(work: Path) -> dict[str, int]:
-    """Static stack frames (gcc -fstack-usage) of the deepest call paths, bounded from above: the fit runs inside
-    cc_cal_add and calls the calibrator's functions (cc_calib.c, cc_buffer.c, cc_noise.c: the largest, cc_cholesky_solve or
-    cc_residual_checks), which call at most one small helper each (the largest of those is added); the field
-    model is one frame."""
+def call_graph(work: Path) -> tuple[dict[str, int], dict[str, set[str]]]:
+    """gcc's own call graph of the runtime's sources for the M4 (-fcallgraph-info=su): every function's static stack
+    frame (bytes) and the functions it calls. Static functions are named as extern ones (their names are unique
+    across the sources; checked)."""
     frames: dict[str, int] = {}
-    calib: list[str] = []
+    calls: dict[str, set[str]] = {}
     for src in sorted((RUNTIME / "src").glob("cc_*.c")):
         if src.name == "cc_coefficients.c":
             continue
         obj = work / f"{src.stem}.o"
-        arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-fstack-usage", f"-I{RUNTIME / 'src'}", "-c", str(src), "-o", str(obj)])
-        for line in obj.with_suffix(".su").read_text().splitlines():
-            where, size = line.split("\t")[:2]
-            name = where.rsplit(":", 1)[-1].split(".")[0]
-            frames[name] = int(size)
-            if src.name in ("cc_calib.c", "cc_buffer.c", "cc_noise.c"):
-                calib.append(name)
-    helpers = ("cc_cell_of", "cc_calibrated", "cc_x", "cc_apply", "cc_noise_axes")
-    callees = [frames[k] for k in calib if k not in ("cc_cal_add", "cc_fit", "cc_noise_add") + helpers]
-    return {"calibrator (cc_cal_add -> cc_fit -> deepest callee -> helper)": frames["cc_cal_add"] + frames["cc_fit"]
-            + max(callees) + max(frames[k] for k in helpers),
-            "field (cc_geomag_field)": frames["cc_geomag_field"],
+        arm(["arm-none-eabi-gcc", *ARM_FLAGS, "-fcallgraph-info=su", f"-I{RUNTIME / 'src'}", "-c", str(src),
+             "-o", str(obj)])
+        for line in obj.with_suffix(".ci").read_text().splitlines():
+            if line.startswith("node:") and " bytes (static)" in line:
+                title = line.split('title: "', 1)[1].split('"', 1)[0]
+                name = title.rsplit(":", 1)[-1]
+                assert name not in frames, f"{name} defined twice: the stack bound would merge them"
+                frames[name] = int(line.split(" bytes (static)")[0].rsplit("\\n", 1)[-1])
+            elif line.startswith("edge:"):
+                source = line.split('sourcename: "', 1)[1].split('"', 1)[0].rsplit(":", 1)[-1]
+                target = line.split('targetname: "', 1)[1].split('"', 1)[0].rsplit(":", 1)[-1]
+                calls.setdefault(source, set()).add(target)
+    return frames, calls
+
+
+def deepest(frames: dict[str, int], calls: dict[str, set[str]], root: str, seen: tuple[str, ...] = ()) -> int:
+    """The largest sum of the runtime's frames along any call path from ``root`` (libm's and newlib's frames are
+    not in the graph and not counted); the runtime has no recursion (a cycle fails)."""
+    assert root not in seen, f"recursion through {root}"
+    return frames.get(root, 0) + max((deepest(frames, calls, c, seen + (root,)) for c in calls.get(root, ())
+                                      if c in frames), default=0)
+
+
+def stack_paths(work: Path) -> dict[str, int]:
+    """Static stack of the deepest call paths (gcc's call graph, ``call_graph``): the fit runs inside cc_cal_add,
+    so its path is cc_cal_add's deepest; the field model's and the heading's entry points likewise."""
+    frames, calls = call_graph(work)
+    return {"calibrator (deepest path from cc_cal_add, the fit inside it)": deepest(frames, calls, "cc_cal_add"),
+            "field (cc_geomag_field)": deepest(frames, calls, "cc_geomag_field"),
             "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)":
-                frames["cc_heading_from_accel"] + frames["cc_heading_from_pitch_roll"]}
+                deepest(frames, calls, "cc_heading_from_accel")}
 
 
 class M4Runner:

@@ -1,0 +1,51 @@
+/* Shared by the calibrator's fit (cc_calib.c), its numerics (cc_solve.c), its judgement (cc_judge.c) and its
+ * residual checks (cc_noise.c): not the public API. */
+#ifndef CC_FIT_H
+#define CC_FIT_H
+#include "compasscal_rt.h"
+
+#define CC_NP 9                    /* parameters of the fit: p (3) and the symmetric W (6) */
+#define CC_PI_F 3.14159265358979f
+/* limits, as compasscal's pipeline judges the 'full' model */
+#define CC_MIN_COVERAGE 0.25f      /* share of the 100 coverage cells */
+#define CC_MAX_CONDITION 10.0f     /* cond(W) */
+#define CC_EARTH_MIN_UT 15.0f      /* compasscal.core.limits.EARTH_FIELD_UT */
+#define CC_EARTH_MAX_UT 100.0f
+
+/* the (row, column) of each of W's 6 parameters */
+extern const unsigned char cc_sym[6][2];
+
+/* ---------------------------------------------------------------------------------- cc_solve.c: numerics */
+/* Cholesky factor of symmetric positive definite A (n x n, row stride CC_NP) in place: its lower triangle becomes L
+ * (A = L L^T; the upper triangle is not read); 0 if not positive definite. In place, so that no call on the fit's
+ * path holds a second 9 x 9 matrix on the stack. */
+int cc_cholesky(float A[CC_NP][CC_NP], int n);
+/* x = (L L^T)^-1 b from cc_cholesky's factor */
+void cc_cholesky_substitute(float L[CC_NP][CC_NP], int n, const float *b, float *x);
+/* both: solve A x = b, A overwritten by its factor; 0 if not positive definite */
+int cc_cholesky_solve(float A[CC_NP][CC_NP], int n, const float *b, float *x);
+/* eigenvalues of a symmetric 3x3 (closed form, trigonometric), ascending */
+void cc_sym3_eigenvalues(float W[3][3], float ev[3]);
+void cc_sym_from_vec(const float *w, float W[3][3]);
+/* conditioned sample i: x = (m - c) / s */
+void cc_x(const cc_calibrator *cal, int i, const float c[3], float s, float x[3]);
+/* J^T J, J^T r (both skipped when H is 0) and the cost at p over the buffer */
+float cc_normal(const cc_calibrator *cal, const float c[3], float s, const float *p, float H[CC_NP][CC_NP],
+                float *g);
+/* closed-form sphere start p; returns the radius (0 if singular). A: scratch (the caller's) */
+float cc_sphere(const cc_calibrator *cal, const float c[3], float s, float p[3], float A[CC_NP][CC_NP]);
+
+/* ------------------------------------------------------------------------------- cc_judge.c: judgement */
+/* share of the 100 cells hit by the directions W (x - p) */
+float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const float *p);
+/* worst 1-sigma heading error over yaw (deg) from the parameter covariance C, level or at tilt_deg */
+float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, float tilt_deg);
+/* fitness_rms: the RMS radial residual of the fit's result */
+void cc_fitness(cc_calibrator *cal);
+/* dip_mean_deg, dip_std_deg of the samples with a gravity direction */
+void cc_dip_check(cc_calibrator *cal);
+/* the judgement of the fitted result, in compasscal's order; level and tilt30 are the parameter parts of the
+ * predicted heading error. Returns the refusal (CC_REFUSE_NONE: good). */
+int cc_verdict(cc_calibrator *cal, float level, float tilt30);
+
+#endif
