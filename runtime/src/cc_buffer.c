@@ -7,12 +7,29 @@
 #include "cc_noise.h"
 #include "cc_buffer.h"
 
+/* A number in [0, 1) from a hash of key (Chris Wellons' lowbias32: every output bit depends on every input bit). */
+static float cc_uniform(uint32_t key)
+{
+    key ^= key >> 16;
+    key *= 0x7feb352dU;
+    key ^= key >> 15;
+    key *= 0x846ca68bU;
+    key ^= key >> 16;
+    return (float)(key >> 8) * (1.0f / 16777216.0f);
+}
+
 /* Average sample (or reading) `m` with gravity direction `down` (0 0 0: none) and weight `wm` into kept sample j:
  * the running mean of the readings of both, which the fit weights by their count. The gravity direction is
  * averaged with the same weights as the field, so that the two belong to the same readings: readings rotated about
  * the field shorten the mean gravity direction but keep its component along the field, which is what the dip
  * check reads (sin dip = b . down / |b|); averaging gravity over fewer readings than the field scattered the dip of
- * a correct mounting by about the spacing angle. */
+ * a correct mounting by about the spacing angle.
+ * The gravity mean is int16 (6 bytes a sample; a remainder or a wider sum would take 1,800 bytes more than the
+ * 8 KB budget has): rounded to nearest, an update (x - mean) w / n below half a count is lost, and after a few
+ * thousand readings the mean stopped moving. It is rounded up or down at random instead, up with the probability
+ * of its fraction (floor(mean + update + u), u uniform from a hash of the reading count, the sample and the axis):
+ * exact on average whatever the stream's length, at a random error of at most sqrt(sum_k (k / n)^2 / 4), about
+ * sqrt(n / 12) counts after n readings (65 counts, 0.11 deg, at n = 50,000; tests/runtime/test_runtime_buffer.py). */
 static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm)
 {
     float inv = (float)wm / ((float)cal->weight[j] + (float)wm);
@@ -27,7 +44,9 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
         }
     } else if (has_down) {
         for (k = 0; k < 3; ++k) {
-            dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv);
+            float u = cc_uniform((cal->seen * 3U + (uint32_t)k) ^ ((uint32_t)j << 22));
+            /* floor(x + u), x a convex combination of values within +-32767 and u < 1: within int16 */
+            dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv + (u - 0.5f));
         }
     }
     cal->weight[j] = (uint16_t)(cal->weight[j] + wm);

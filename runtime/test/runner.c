@@ -38,6 +38,28 @@ static void bench_fit(long n)
     printf("bench fit %ld %.6g %s\n", n, dt, cc_cal_state_name(g_copy.state));
 }
 
+/* A long stream generated on the target (the emulated M4 holds no million-line script): K field directions
+ * 360/K deg apart on the horizon, F long, read in turn; each one's gravity direction turns from 0.3 rad to 1.3 rad
+ * off body z over the stream, at azimuth 0.7 k rad: reading i is direction k = i mod K at progress f =
+ * (i / K) / (N / K). Each direction stays one kept sample; "buffer" then prints its gravity mean. */
+static void gravity_stream(long K, long N, float F)
+{
+    long i;
+    for (i = 0; i < N; ++i) {
+        long k = i % K;
+        float f = (float)(i / K) / (float)(N / K), az = 2.0f * 3.14159265f * (float)k / (float)K;
+        float phi = 0.3f + f, psi = 0.7f * (float)k, mag[3], accel[3];
+        mag[0] = F * cosf(az);
+        mag[1] = F * sinf(az);
+        mag[2] = 0.0f;
+        accel[0] = -9.80665f * sinf(phi) * cosf(psi);
+        accel[1] = -9.80665f * sinf(phi) * sinf(psi);
+        accel[2] = -9.80665f * cosf(phi);
+        cc_cal_add(&g_fit, mag, accel);
+    }
+    printf("gravity %ld %ld %lu\n", K, N, (unsigned long)g_fit.seen);
+}
+
 static const cc_geomag_model *model_named(const char *name)
 {
     if (strcmp(name, "wmm2025") == 0) {
@@ -192,6 +214,11 @@ static void run_line(char *line)
         if (n == 3 || n == 6) {
             cc_cal_add(&g_fit, v, n == 6 ? v + 3 : 0);
         }
+    } else if (strcmp(cmd, "gravity") == 0) {
+        long K = 0, N = 0;
+        if (sscanf(line, "gravity %ld %ld %f", &K, &N, &v[0]) == 3 && K > 0 && N >= K) {
+            gravity_stream(K, N, v[0]);
+        }
     } else if (strcmp(cmd, "finish") == 0) {
         double t0 = seconds();
         int i;
@@ -223,7 +250,7 @@ static void run_line(char *line)
         int i;
         for (i = 0; i < g_fit.count; ++i) {
             print_floats(g_fit.mag[i], 3);
-            printf(" %u\n", (unsigned)g_fit.weight[i]);
+            printf(" %u %d %d %d\n", (unsigned)g_fit.weight[i], g_fit.down[i][0], g_fit.down[i][1], g_fit.down[i][2]);
         }
         printf("end\n");
     } else if (strcmp(cmd, "status") == 0) {

@@ -78,3 +78,34 @@ def test_accelerometer_in_g_is_refused_unless_gravity_says_g(runner):
     assert good["state"] == mps2["state"] == "good"
     # the same gravity directions up to float32 rounding of the unit change (a few ulp of a unit vector)
     assert abs(good["dip_std_deg"] - mps2["dip_std_deg"]) < 1e-3 and good["dip_std_deg"] >= 0
+
+
+def test_gravity_mean_of_a_million_readings_is_unbiased(runner):
+    """A sample's int16 gravity mean over 50,000 readings against the float64 mean of the gravity directions it was
+    offered (runner's "gravity K N F": K = 20 directions, each its own sample, N = 1e6 readings, each direction's
+    gravity turning by 1 rad over the stream). Rounded to nearest, the mean stopped moving once an update fell below
+    half a count (here after the first readings: thousands of counts off). Randomised rounding is exact on
+    average; the update at a sample's k-th reading errs by e_k in (-1, 1) counts, zero-mean, variance <= 1/4, and
+    carries into the n-reading mean with weight k / n, so each mean's error has sigma <= sqrt(sum (k/n)^2 / 4)
+    (float32 rounding of the update, <= 3 x 2^-9 counts a step, adds nothing visible); the first reading's
+    rounding adds <= 0.5 / n. Bounds: each of the 60 components within 6 sigma, their mean (independent errors)
+    within 6 sigma / sqrt(60)."""
+    K, N = 20, 1_000_000
+    out = runner.run([f"calinit {F:.9g} 1", f"gravity {K} {N} {F:.9g}", "buffer"])
+    assert out[0] == f"gravity {K} {N} {N}"
+    rows = np.array([[float(x) for x in line.split()] for line in out[1:-1]])
+    assert rows.shape == (K, 7) and np.all(rows[:, 3] == N // K), rows[:, 3]
+    n = N // K
+    f = np.arange(n, dtype=np.float32) / np.float32(n)     # as the runner computes the progress, in float32
+    sigma = math.sqrt(sum((k / n) ** 2 for k in range(2, n + 1)) / 4.0)
+    errors = []
+    for row in rows:
+        az = math.atan2(row[1], row[0])
+        k = int(round(az / (2 * math.pi / K))) % K
+        phi = 0.3 + f.astype(np.float64)
+        psi = 0.7 * k
+        truth = 32767.0 * np.array([np.sin(phi) * np.cos(psi), np.sin(phi) * np.sin(psi), np.cos(phi)]).mean(axis=1)
+        errors.append(row[4:7] - truth)
+    errors = np.array(errors)
+    assert np.all(np.abs(errors) <= 6 * sigma + 0.5 / n), (np.abs(errors).max(), sigma)
+    assert abs(errors.mean()) <= 6 * sigma / math.sqrt(errors.size), (errors.mean(), sigma)

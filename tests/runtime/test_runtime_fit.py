@@ -49,7 +49,8 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "noise_floor": values[23], "beyond_noise_heading_deg": values[24], "structure_heading_deg": values[25],
             "heading_error_from_parameters_deg": values[26], "heading_error_tilt30_from_parameters_deg": values[27],
             "spacing": float(spacing[1]), "accel_seen": int(spacing[3]), "accel_at_gravity": int(spacing[4]),
-            "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3]}
+            "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3],
+            "down": bw[:, 4:7] if bw.shape[1] >= 7 else np.zeros((0, 3))}
 
 
 def float32_offset_bound(buf, w, fit) -> np.ndarray:
