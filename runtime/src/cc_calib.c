@@ -35,9 +35,9 @@ void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT
 {
     config->field_strength = field_strength;
     config->uT_per_unit = uT_per_unit;
-    config->max_residual_pct = 5.0f;
+    config->max_residual_pct = 100.0f * CC_MODEL_MISFIT_LIMIT;
     config->max_heading_error_deg = 2.5f;  /* compasscal.core.limits.MAX_HEADING_ERROR_DEG: the whole prediction */
-    config->max_dip_scatter_deg = 5.0f;
+    config->max_dip_scatter_deg = CC_MODEL_MISFIT_LIMIT * (180.0f / CC_PI_F);
     config->dip_deg = 60.0f;               /* compasscal's DEFAULT_DIP_DEG */
     config->fit_after_samples = 3U * (uint32_t)CC_CAL_SAMPLES;
     config->gravity = 9.80665f;
@@ -206,12 +206,12 @@ int cc_fit(cc_calibrator *cal)
     }
     cal->heading_error_deg = cc_heading_error(p, A, cal->config.dip_deg, 0.0f);
     cal->heading_error_tilt30_deg = cc_heading_error(p, A, cal->config.dip_deg, 30.0f);
-    cc_fitness(cal);
     /* what the fit leaves beyond the noise costs heading, and the prediction says so (compasscal's
      * complete_prediction and run_calibration) */
     level = cal->heading_error_from_parameters_deg = cal->heading_error_deg;
     tilt30 = cal->heading_error_tilt30_from_parameters_deg = cal->heading_error_tilt30_deg;
     cc_residual_checks(cal);
+    cc_fitness(cal);
     extra = cal->structure_heading_deg > 0.0f ? cal->structure_heading_deg : 0.0f;
     if (cal->residual_to_noise_ratio > CC_RESIDUAL_IN_PREDICTION_RATIO) {
         extra = sqrtf(extra * extra + cal->beyond_noise_heading_deg * cal->beyond_noise_heading_deg);

@@ -11,6 +11,8 @@
 #define CC_MAX_CONDITION 10.0f     /* cond(W) */
 #define CC_EARTH_MIN_UT 15.0f      /* compasscal.core.limits.EARTH_FIELD_UT */
 #define CC_EARTH_MAX_UT 100.0f
+#define CC_MIN_DIP_READINGS 100U   /* readings at rest the dip check needs: compasscal's MIN_DIP_SAMPLES */
+#define CC_MAD_TO_STD 1.4826f      /* robust std = 1.4826 x median absolute deviation (Gaussian) */
 
 /* the (row, column) of each of W's 6 parameters */
 extern const unsigned char cc_sym[6][2];
@@ -40,9 +42,10 @@ float cc_sphere(const cc_calibrator *cal, const float c[3], float s, float p[3],
 float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const float *p);
 /* worst 1-sigma heading error over yaw (deg) from the parameter covariance C, level or at tilt_deg */
 float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, float tilt_deg);
-/* fitness_rms: the RMS radial residual of the fit's result */
+/* fitness_rms: the RMS radial residual per reading of the fit's result (after cc_residual_checks: it uses the
+ * noise floor) */
 void cc_fitness(cc_calibrator *cal);
-/* dip_mean_deg, dip_std_deg of the samples with a gravity direction */
+/* dip_mean_deg, dip_std_deg (robust, over the readings) of the samples with a gravity direction */
 void cc_dip_check(cc_calibrator *cal);
 /* the judgement of the fitted result, in compasscal's order; level and tilt30 are the parameter parts of the
  * predicted heading error. Returns the refusal (CC_REFUSE_NONE: good). */

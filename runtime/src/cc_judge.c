@@ -140,49 +140,114 @@ static void cc_calibrated(const cc_calibrator *cal, int i, float b[3])
     cc_apply(&result, cal->mag[i], 0.0f, b);
 }
 
-/* the dip of every sample with a gravity direction: mean and std (deg). sin dip = b . down / |b| with down the
- * mean unit gravity direction (not normalised: its length shrinks when readings rotated about the field are
- * averaged, its component along the field does not) */
-void cc_dip_check(cc_calibrator *cal)
+/* sin of the dip of kept sample i: b . down / |b|, b its calibrated field, down its mean unit gravity direction
+ * (not normalised: its length shrinks when readings rotated about the field are averaged, its component along the
+ * field does not); 2 when the sample has no gravity direction */
+static float cc_sin_dip(const cc_calibrator *cal, int i)
 {
-    float sum = 0.0f, sum2 = 0.0f, b[3], along, nb, dip;
-    int i, k, n = 0;
-    for (i = 0; i < cal->count; ++i) {
-        if (cal->down[i][0] == 0 && cal->down[i][1] == 0 && cal->down[i][2] == 0) {
-            continue;
-        }
-        cc_calibrated(cal, i, b);
-        nb = sqrtf(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
-        along = 0.0f;
-        for (k = 0; k < 3; ++k) {
-            along += b[k] * (float)cal->down[i][k];
-        }
-        along = nb > 0.0f ? along / (nb * 32767.0f) : 0.0f;
-        dip = asinf(fminf(fmaxf(along, -1.0f), 1.0f)) * (180.0f / CC_PI_F);
-        sum += dip;
-        sum2 += dip * dip;
-        n++;
+    float b[3], nb, along = 0.0f;
+    int k;
+    if (cal->down[i][0] == 0 && cal->down[i][1] == 0 && cal->down[i][2] == 0) {
+        return 2.0f;
     }
-    if (n < 10) {
-        cal->dip_std_deg = -1.0f;
-        return;
+    cc_calibrated(cal, i, b);
+    nb = sqrtf(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
+    for (k = 0; k < 3; ++k) {
+        along += b[k] * (float)cal->down[i][k];
     }
-    cal->dip_mean_deg = sum / (float)n;
-    cal->dip_std_deg = sqrtf(fmaxf(sum2 / (float)n - cal->dip_mean_deg * cal->dip_mean_deg, 0.0f));
+    along = nb > 0.0f ? along / (nb * 32767.0f) : 0.0f;
+    return fminf(fmaxf(along, -1.0f), 1.0f);
 }
 
-/* the RMS radial residual of the kept samples calibrated with the fit's result */
+/* readings in the samples whose dip lies in [lo, hi] deg (-90 / 90: open ends) */
+static uint32_t cc_dip_readings(const cc_calibrator *cal, float lo, float hi)
+{
+    float slo = lo <= -90.0f ? -1.0f : sinf(lo * (CC_PI_F / 180.0f));
+    float shi = hi >= 90.0f ? 1.0f : sinf(hi * (CC_PI_F / 180.0f));
+    uint32_t n = 0U;
+    int i;
+    for (i = 0; i < cal->count; ++i) {
+        float sd = cc_sin_dip(cal, i);
+        if (sd <= 1.0f && sd >= slo && sd <= shi) {
+            n += cal->weight[i];
+        }
+    }
+    return n;
+}
+
+/* The dip scatter as compasscal's check_model measures it: the robust std (1.4826 x the median absolute deviation
+ * from the median, compasscal.pipeline.consistency.robust_std) of the dip over the readings at rest, here each
+ * sample's dip counted for each of its readings (weighted medians, by bisection on the counts: no array of dips),
+ * and only from CC_MIN_DIP_READINGS readings at rest (its MIN_DIP_SAMPLES). dip_mean_deg is the weighted mean.
+ * Weighted by readings, as compasscal's, a sample that holds half the readings (a sensor at rest in one attitude
+ * for half the stream) sets the median and a scatter of 0: both then see one attitude. */
+void cc_dip_check(cc_calibrator *cal)
+{
+    float sum = 0.0f, lo, hi, median;
+    uint32_t total = 0U;
+    int i, it;
+    cal->dip_std_deg = -1.0f;
+    for (i = 0; i < cal->count; ++i) {
+        float sd = cc_sin_dip(cal, i);
+        if (sd <= 1.0f) {
+            sum += (float)cal->weight[i] * asinf(sd) * (180.0f / CC_PI_F);
+            total += cal->weight[i];
+        }
+    }
+    if (total == 0U) {
+        return;
+    }
+    cal->dip_mean_deg = sum / (float)total;
+    if (cal->accel_at_gravity < CC_MIN_DIP_READINGS) {
+        return;
+    }
+    /* the smallest dip below which half the readings lie, then the smallest distance from it within which half lie:
+     * 24 halvings of 180 deg, 1e-5 deg */
+    lo = -90.0f;
+    hi = 90.0f;
+    for (it = 0; it < 24; ++it) {
+        float mid = 0.5f * (lo + hi);
+        if (2U * cc_dip_readings(cal, -90.0f, mid) >= total) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    median = hi;
+    lo = 0.0f;
+    hi = 180.0f;
+    for (it = 0; it < 24; ++it) {
+        float mid = 0.5f * (lo + hi);
+        if (2U * cc_dip_readings(cal, median - mid, median + mid) >= total) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    cal->dip_std_deg = CC_MAD_TO_STD * hi;
+}
+
+/* The RMS radial residual per reading, as compasscal's relative_field_scatter (of every reading) measures it:
+ * kept sample i, the mean of w_i readings, leaves residual r_i, and its readings scatter about their mean by the
+ * noise (radial variance noise_floor^2 each, w_i - 1 degrees of freedom), so the readings' sum of squares is
+ * sum w_i r_i^2 + (sum w_i - count) noise_floor^2 (without a noise floor, the first term alone). Unweighted, a lone
+ * spike (one reading, a sample of its own) counted as much as a sample of thousands. */
 void cc_fitness(cc_calibrator *cal)
 {
-    float rms = 0.0f, F = cal->config.field_strength;
-    int i, n = cal->count;
-    for (i = 0; i < n; ++i) {
-        float b[3], r;
+    float wr2 = 0.0f, wsum = 0.0f, F = cal->config.field_strength, ms;
+    int i;
+    for (i = 0; i < cal->count; ++i) {
+        float b[3], r, w = (float)cal->weight[i];
         cc_calibrated(cal, i, b);
         r = sqrtf(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) - F;
-        rms += r * r;
+        wr2 += w * r * r;
+        wsum += w;
     }
-    cal->fitness_rms = sqrtf(rms / (float)n);
+    ms = wr2 / wsum;
+    if (cal->noise_floor > 0.0f) {
+        ms += (wsum - (float)cal->count) / wsum * cal->noise_floor * cal->noise_floor;
+    }
+    cal->fitness_rms = sqrtf(ms);
 }
 
 int cc_verdict(cc_calibrator *cal, float level, float tilt30)

@@ -10,7 +10,6 @@
 #include "cc_noise.h"
 #include "cc_fit.h"
 
-#define CC_MAD_TO_STD 1.4826f
 #define CC_SQRT6 2.44948974f
 
 /* floor(4 log2 x) + 1 - 4 L, clipped to 0..BINS-1 (bin 0: below F 2^L), exactly, from the float's exponent */

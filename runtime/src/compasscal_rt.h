@@ -152,6 +152,11 @@ enum cc_cal_refusal {
 #define CC_CAL_MIN_SAMPLES 150     /* readings offered: compasscal's 'full' needs 150 */
 #define CC_CAL_MIN_DISTINCT 50     /* distinct directions kept (the rest is averaged into them) */
 #define CC_CAL_MIN_AT_GRAVITY 0.1f /* share of the readings with an accelerometer that must be at rest (|a| ~ g) */
+/* compasscal.pipeline.consistency.MODEL_MISFIT_LIMIT_RAD: the largest field scatter (relative RMS of |b| - F) and
+ * dip scatter (rad) a fit may leave, 10 % of F or 5.7 deg (compasscal's argument: a magnetometer's noise is below
+ * ~1 % of Earth's field, its tuning recordings' accepted fits leave at most 3.2 % and 1.8 deg); the defaults of
+ * max_residual_pct and max_dip_scatter_deg */
+#define CC_MODEL_MISFIT_LIMIT 0.1f
 /* compasscal.pipeline.consistency.RESIDUAL_IN_PREDICTION_RATIO: a residual whose variance is this many times the
  * sensor noise's is a field the model misses (compasscal set it on its tuning recordings, whose accepted fits
  * leave 2.5-5.5x); its cost beyond_noise_heading_deg then enters the predicted heading error */
@@ -164,9 +169,11 @@ enum cc_cal_refusal {
 typedef struct {
     float field_strength;          /* expected |b| in the stream's units (the model's total field); > 0 */
     float uT_per_unit;             /* unit of the stream in uT (0.1 for mGauss, 100 for gauss); 0: counts */
-    float max_residual_pct;        /* refuse above this RMS radial residual (% of F); default 5 */
+    float max_residual_pct;        /* refuse above this RMS radial residual per reading (% of F); default 10
+                                      (100 CC_MODEL_MISFIT_LIMIT) */
     float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 2.5 (compasscal) */
-    float max_dip_scatter_deg;     /* refuse a mounting whose dip std exceeds this (accel given); default 5 */
+    float max_dip_scatter_deg;     /* refuse a mounting whose robust dip std exceeds this (accel given); default
+                                      5.73 (CC_MODEL_MISFIT_LIMIT rad) */
     float dip_deg;                 /* dip for the heading-error prediction (the model's inclination); default 60 */
     uint32_t fit_after_samples;    /* with a full buffer, fit once this many samples were offered; default 3 N */
     float gravity;                 /* |accel| at rest in the accelerometer's units (default 9.80665 m/s^2); a
@@ -200,7 +207,8 @@ typedef struct {
     /* result */
     float offset[3];
     float matrix[3][3];            /* symmetric W, |W (m - o)| = field_strength */
-    float fitness_rms;             /* RMS radial residual, stream units */
+    float fitness_rms;             /* RMS radial residual per reading, stream units: the kept samples' residuals
+                                      weighted by their readings, plus the noise about each sample's mean */
     float fitness_pct;             /* the same in % of F */
     float coverage_pct;            /* calibrated directions: share of the 100 cells hit */
     float offset_std[3];           /* 1-sigma from the fit covariance */
@@ -208,8 +216,10 @@ typedef struct {
                                       with structure_heading_deg and, beyond CC_RESIDUAL_IN_PREDICTION_RATIO,
                                       beyond_noise_heading_deg added in quadrature, as compasscal predicts) */
     float heading_error_tilt30_deg; /* the same at 30 deg tilt (compasscal's "level" and "tilt30") */
-    float dip_std_deg;             /* accelerometer given: scatter of the measured dip; else -1 */
-    float dip_mean_deg;
+    float dip_std_deg;             /* accelerometer given (>= 100 readings at rest): robust std of the measured dip
+                                      over the readings (1.4826 x median absolute deviation, each sample's dip
+                                      counted for its readings); else -1 */
+    float dip_mean_deg;            /* their mean (weighted by readings) */
     float noise_floor;             /* calibrated sensor noise per axis (stream units) from the second differences,
                                       as compasscal's; -1 when fewer than 10 were seen */
     float residual_to_noise_ratio; /* (per-reading RMS radial residual / noise_floor)^2, estimated from the kept

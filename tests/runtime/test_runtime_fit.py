@@ -171,17 +171,19 @@ def test_full_sphere_with_accelerometer_passes_the_mounting_check(runner, n, acc
 
 def test_zero_accel_between_slow_accel_readings_is_not_a_unit_error(runner):
     """Firmware that passes a zeroed accel struct when no new accel sample arrived (accel at 1/20 of the mag rate):
-    the zeros are not readings, so the units check sees only the real ones and the mounting check runs."""
+    the zeros are not readings, so the units check sees only the real ones and the mounting check runs (fit after
+    all 2000 readings: the check needs 100 at rest, compasscal's MIN_DIP_SAMPLES)."""
     sim = simulate(2000, motion="sphere", noise_std=0.3, seed=1, dip_deg=60.0)
     accel = np.zeros_like(sim.recording.accel_mps2)
     accel[::20] = sim.recording.accel_mps2[::20]
-    res = run_stream(runner, sim.recording.mag, accel)
+    defaults = f"10 2.5 {np.degrees(0.1):.9g} 60 2000 9.80665"
+    res = run_stream(runner, sim.recording.mag, accel, extra=defaults)
     assert res["state"] == "good", res
     # every 20th of the readings offered before the fit, and all of them at gravity
-    assert res["accel_seen"] == res["accel_at_gravity"] == -(-res["seen"] // 20) > 0
-    assert abs(res["dip_mean_deg"] - 60.0) < 1.0
+    assert res["accel_seen"] == res["accel_at_gravity"] == -(-res["seen"] // 20) == 100
+    assert abs(res["dip_mean_deg"] - 60.0) < 1.0 and res["dip_std_deg"] >= 0.0
     # a real unit error is still caught: the same stream in g declared as m/s^2
-    wrong = run_stream(runner, sim.recording.mag, accel / 9.80665)
+    wrong = run_stream(runner, sim.recording.mag, accel / 9.80665, extra=defaults)
     assert (wrong["state"], wrong["reason"]) == ("refused", "accel_units")
 
 
@@ -200,3 +202,28 @@ def test_state_machine(runner):
     for bad in (0.0, -50.0, float("nan")):
         res = run_stream(runner, sim.recording.mag[:400], field_strength=bad)
         assert (res["state"], res["reason"], res["count"]) == ("refused", "bad_config", 0)
+
+
+def test_residual_figure_is_per_reading_as_compasscal_measures_it(runner):
+    """fitness_pct is compasscal's relative_field_scatter: the RMS radial residual per reading. Three spikes (a
+    reading 50 % off, each a kept sample of one reading) among 3000 readings of 0.3 uT noise: per reading they add
+    3 x 25^2 / 3000 uT^2; counted once per kept sample (the figure before), 3 x 25^2 / 300, 10x that. Truth: the
+    device's own calibration applied to every reading it was offered. Its estimate sum w r^2 + (sum w - count)
+    noise_floor^2 differs from that by the noise floor's histogram bin (<= 1.19^2 - 1 of sigma^2), the chi-square
+    spread of the readings' scatter about their sample means (4 sqrt(2 / (N - count)) sigma^2), and the curvature of
+    a cap of chord radius s (readings spread over it sit up to s^2 / 2F farther out than their mean): mean squares."""
+    sim = simulate(3000, motion="sphere", noise_std=0.3, seed=2)
+    mag, o, F = sim.recording.mag.copy(), sim.truth.offset, sim.truth.field_strength
+    for i in (10, 40, 70):   # early: each becomes a kept sample of its own
+        mag[i] = o + 1.5 * (mag[i] - o)
+    res = run_stream(runner, mag, extra=f"10 2.5 {np.degrees(0.1):.9g} 60 3000 9.80665")
+    assert res["state"] == "good", res
+    b = (mag[:res["seen"]].astype(np.float32).astype(np.float64) - res["offset"]) @ res["matrix"].T
+    per_reading_ms = float(np.mean((np.linalg.norm(b, axis=1) - F) ** 2))
+    sigma2 = res["noise_floor"] ** 2
+    tol = (1.19 ** 2 - 1) * sigma2 + 4 * np.sqrt(2 / (res["seen"] - res["count"])) * sigma2 \
+        + (res["spacing"] ** 2 / (2 * F)) ** 2
+    device_ms = (res["fitness_pct"] / 100 * F) ** 2
+    assert abs(device_ms - per_reading_ms) <= tol, (device_ms, per_reading_ms, tol)
+    # the spikes are in it, once per reading: their share alone, 3 x 25^2 / 3000, is most of it
+    assert per_reading_ms > 3 * (0.5 * F) ** 2 / 3000

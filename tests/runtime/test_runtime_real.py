@@ -19,6 +19,7 @@ import pytest
 from _support.shared_data import shared_data
 from compasscal.data.calibration import Calibration
 from compasscal.core.errors import FitRefused
+from compasscal.core.limits import MAX_HEADING_ERROR_DEG
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.geometry.heading import heading_from_accel
 from compasscal.io import read_recording
@@ -71,3 +72,25 @@ def test_yaw_only_real_recording_is_refused_on_both_sides(runner):
     res = run_stream(runner, rec.mag, rec.accel_mps2, field_strength=float(np.median(np.linalg.norm(rec.mag,
                                                                                                      axis=1))))
     assert (res["state"], res["reason"]) == ("refused", "poor_coverage")
+
+
+@pytest.mark.parametrize("name", ["broad_09_undisturbed_fast_rotation_with_breaks_B.csv",
+                                  "broad_31_disturbed_stationary_magnet_D.csv"])
+def test_residual_and_dip_limits_are_compasscals(runner, name):
+    """Two tuning recordings compasscal calibrates, which the device refused: BROAD 09 for a 5.6 % residual (two
+    spike readings 50 % off, each a kept sample of one reading, counted once per sample against a 5 % limit) and
+    BROAD 31 for a 26 deg dip scatter (a plain std with each kept sample once: the few readings in each attitude
+    away from rest, near the magnet, counted as much as the rest). Now the residual is per reading and the dip
+    scatter a robust std over the readings, as compasscal's check_model, both against its MODEL_MISFIT_LIMIT_RAD
+    (10 %, 5.7 deg): neither refuses, and each figure stays within that limit on both sides. What the device still
+    refuses on is its predicted heading error (the same 2.5-deg limit), which then must exceed it."""
+    rec = read_recording(shared_data(f"real/broad/{name}"), units="uT")
+    py = run_calibration(rec, model="full").calibration
+    check = py.quality.model_check
+    res = run_stream(runner, rec.mag, rec.accel_mps2, field_strength=py.field_strength, uT_per_unit=1.0)
+    limit = check["model_misfit_limit_rad"]
+    assert res["reason"] not in ("high_residual", "mounting"), res["status"]
+    assert res["fitness_pct"] <= 100 * limit and check["relative_field_scatter"] <= limit
+    assert 0.0 <= res["dip_std_deg"] <= np.degrees(limit) and check["dip_scatter_rad"] <= limit
+    if res["state"] != "good":
+        assert res["reason"] in ("heading_error", "field_not_steady") and res["heading_error_deg"] > MAX_HEADING_ERROR_DEG, res
