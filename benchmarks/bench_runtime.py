@@ -146,8 +146,17 @@ def vector_script() -> list[str]:
 M4_BENCH = (("fit", 5), ("apply", 10000), ("heading", 10000), ("field", 1000))
 
 
+def accel_fit_script() -> list[str]:
+    """The vectors' 1500-reading sphere again with its accelerometer: the fit then also runs the dip check."""
+    from compasscal.simulation import simulate
+    sim = simulate(1500, motion="sphere", noise_std=0.3, seed=3)
+    return (["calinit 50 1"] + [f"s {fmt(m)} {fmt(a)}" for m, a in zip(sim.recording.mag, sim.recording.accel_mps2)]
+            + ["finish", "bench fit 5"])
+
+
 def qemu_vectors(work: Path, table: Path, host: Runner) -> dict:
-    lines = vector_script() + [f"bench {what} {n}" for what, n in M4_BENCH]
+    extra = accel_fit_script()
+    lines = vector_script() + [f"bench {what} {n}" for what, n in M4_BENCH] + extra
     elf = M4Runner(work, table).build(lines)
     t0 = time.perf_counter()
     # -icount shift=0: virtual time advances 1 ns per executed instruction, so the target's SysTick clock
@@ -159,9 +168,9 @@ def qemu_vectors(work: Path, table: Path, host: Runner) -> dict:
     for line in emu:
         if line.startswith("bench "):
             _, what, n, dt = line.split()[:4]
-            instructions[what] = float(dt) * 1e9 / int(n)
-    emu = [line for line in emu if not line.startswith("bench ")]
-    lines = lines[:-len(M4_BENCH)]
+            instructions["fit with accelerometer" if what in instructions else what] = float(dt) * 1e9 / int(n)
+    emu = [line for line in emu if not line.startswith("bench ")][:-3]   # less the accel fit's fit, values, spacing
+    lines = lines[:-len(M4_BENCH) - len(extra)]
     ref = host.run(lines)
     same = sum(a == b for a, b in zip(emu, ref))
     worst = 0.0
@@ -232,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         print("\n| operation on the emulated M4 | instructions (qemu -icount) | at 168 MHz, 1 instruction per cycle |"
               "\n|---|---|---|")
         for what, count in q["instructions"].items():
-            label = "fit of a full buffer" if what == "fit" else f"{what}, one sample"
+            label = {"fit": "fit of a full buffer", "fit with accelerometer": "fit of a full buffer with its "
+                     "accelerometer (the dip check)"}.get(what, f"{what}, one sample")
             print(f"| {label} | {count:,.0f} | {count / 168e6 * 1e3:.3g} ms |")
     return 0
 

@@ -20,7 +20,8 @@ add_custom_command(OUTPUT ${CC_TABLE}
   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/gen_coefficients.py
   COMMENT "Generating the WMM2025/IGRF-14 coefficient table from the installed packages")
 
-add_library(compasscal_rt src/cc_apply.c src/cc_heading.c src/cc_geomag.c src/cc_calib.c src/cc_solve.c src/cc_judge.c src/cc_buffer.c src/cc_noise.c src/cc_lines.c ${CC_TABLE})
+add_library(compasscal_rt src/cc_apply.c src/cc_heading.c src/cc_geomag.c src/cc_calib.c src/cc_solve.c src/cc_judge.c
+            src/cc_buffer.c src/cc_noise.c src/cc_lines.c ${CC_TABLE})
 target_include_directories(compasscal_rt PUBLIC src)
 target_compile_options(compasscal_rt PRIVATE -Wall -Wextra -Werror -pedantic -Wdouble-promotion)
 find_library(CC_LIBM m)

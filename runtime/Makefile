@@ -7,7 +7,8 @@ CC ?= gcc
 CFLAGS ?= -O2
 WARN = -std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion
 IGRF_FROM ?= 2015
-SRC = src/cc_apply.c src/cc_heading.c src/cc_geomag.c src/cc_calib.c src/cc_solve.c src/cc_judge.c src/cc_buffer.c src/cc_noise.c src/cc_lines.c
+SRC = src/cc_apply.c src/cc_heading.c src/cc_geomag.c src/cc_calib.c src/cc_solve.c src/cc_judge.c src/cc_buffer.c \
+      src/cc_noise.c src/cc_lines.c
 BUILD = build
 OBJ = $(SRC:src/%.c=$(BUILD)/%.o) $(BUILD)/cc_coefficients.o
 

@@ -125,19 +125,18 @@ float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, flo
     return sqrtf(worst) * (180.0f / CC_PI_F);
 }
 
-/* kept sample i calibrated with the fit's result: W (m_i - o) */
+/* kept sample i calibrated with the fit's result: W (m_i - o), as cc_apply computes it (no interference term), without
+ * copying the result into a cc_calibration: the dip check calls it 33 times a sample */
 static void cc_calibrated(const cc_calibrator *cal, int i, float b[3])
 {
-    cc_calibration result;
-    int j, k;
-    memset(&result, 0, sizeof(result));
-    for (j = 0; j < 3; ++j) {
-        result.offset[j] = cal->offset[j];
-        for (k = 0; k < 3; ++k) {
-            result.matrix[j][k] = cal->matrix[j][k];
-        }
+    float d[3];
+    int k;
+    for (k = 0; k < 3; ++k) {
+        d[k] = cal->mag[i][k] - cal->offset[k];
     }
-    cc_apply(&result, cal->mag[i], 0.0f, b);
+    for (k = 0; k < 3; ++k) {
+        b[k] = cal->matrix[k][0] * d[0] + cal->matrix[k][1] * d[1] + cal->matrix[k][2] * d[2];
+    }
 }
 
 /* sin of the dip of kept sample i: b . down / |b|, b its calibrated field, down its mean unit gravity direction
@@ -202,10 +201,10 @@ void cc_dip_check(cc_calibrator *cal)
         return;
     }
     /* the smallest dip below which half the readings lie, then the smallest distance from it within which half lie:
-     * 24 halvings of 180 deg, 1e-5 deg */
+     * 16 halvings of 180 deg, 0.003 deg */
     lo = -90.0f;
     hi = 90.0f;
-    for (it = 0; it < 24; ++it) {
+    for (it = 0; it < 16; ++it) {
         float mid = 0.5f * (lo + hi);
         if (2U * cc_dip_readings(cal, -90.0f, mid) >= total) {
             hi = mid;
@@ -216,7 +215,7 @@ void cc_dip_check(cc_calibrator *cal)
     median = hi;
     lo = 0.0f;
     hi = 180.0f;
-    for (it = 0; it < 24; ++it) {
+    for (it = 0; it < 16; ++it) {
         float mid = 0.5f * (lo + hi);
         if (2U * cc_dip_readings(cal, median - mid, median + mid) >= total) {
             hi = mid;

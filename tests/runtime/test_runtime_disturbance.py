@@ -4,7 +4,7 @@ sees it as compasscal's pipeline does, by what the fit leaves beyond the sensor'
 
 The rules are compasscal's (``pipeline.prediction.structure_misfit_deg``, ``pipeline.consistency.noise_floor`` and
 ``RESIDUAL_IN_PREDICTION_RATIO``, ``core.limits.MAX_HEADING_ERROR_DEG``), on the device's averaged samples in place
-of compasscal's 1-s windows (runtime/src/cc_calib.c, cc_residual_checks). Tolerances:
+of compasscal's 1-s windows (runtime/src/cc_noise.c, cc_residual_checks). Tolerances:
 
 * noise floor: the median of |second difference| lies in the right histogram bin (exact counts), interpolated
   within it, so it is within one bin's ratio 2^(1/4) (19 %) of the median of the same differences; the same

@@ -93,4 +93,5 @@ def test_residual_and_dip_limits_are_compasscals(runner, name):
     assert res["fitness_pct"] <= 100 * limit and check["relative_field_scatter"] <= limit
     assert 0.0 <= res["dip_std_deg"] <= np.degrees(limit) and check["dip_scatter_rad"] <= limit
     if res["state"] != "good":
-        assert res["reason"] in ("heading_error", "field_not_steady") and res["heading_error_deg"] > MAX_HEADING_ERROR_DEG, res
+        assert res["reason"] in ("heading_error", "field_not_steady"), res
+        assert res["heading_error_deg"] > MAX_HEADING_ERROR_DEG, res
