@@ -38,12 +38,15 @@ Scores:
   is not magnetic north). Samples without optical attitude or with |pitch| >= 88 deg are not scored.
 * VN-100 car: heading with the constant static level frame against the VN-100's own yaw (its ~180 deg offset
   removed the same way); the 60/40 split is applied to the circling part.
-* heading RMS and p95 per sample; *realised* = RMS of the 1-s bin means of compasscal's answer's (auto; on the car
-  turn-only) held-back heading error: the
-  calibration's (systematic) error, the per-sample noise apart -- a heading filter fuses the magnetometer over about
-  a second, and the prediction's lag and structure parts are 1-s figures (``pipeline.lag.LAG_AVERAGING_S``,
-  ``pipeline.prediction.STRUCTURE_WINDOW_S``). Per sample the error is larger (auto's RMS over realised is printed
-  with target (c)). *predicted* = max(level, tilt30) of auto's ``quality.predicted_heading_error_deg``, the
+* heading RMS and p95 per sample; *realised* = compasscal's answer's (auto; on the car turn-only) held-back heading
+  error with only the white sample noise removed: sqrt(rms^2 - floor^2), *floor* the white noise's std measured on
+  that error from successive differences (mean(d^2)/2, ``realdata.white_floor``; tested on simulated white noise
+  plus a known slow error in tests/benchmarks_real/test_scoring.py). Realised contains the calibration's error and
+  whatever else persists from one sample to the next: the unexported lag's back-and-forth (the headline applies no
+  lag; the prediction carries a lag term), attitude-dependent error in fast rotation, the reference's error.
+  *1-s means*: the RMS of the 1-s bin means of the same error (realised's former definition, referee finding on
+  issue 20: it also averages away every error that changes within a second), printed beside it, not judged.
+  *predicted* = max(level, tilt30) of auto's ``quality.predicted_heading_error_deg``, the
   predicted part only (the assumed mounting-rotation term apart); ratio = realised / predicted.
 * full-sphere sets without heading truth: held-back dip-angle std (deg) / field scatter (%); the targets use the dip
   std where an accelerometer exists, else the field scatter as an angle (100 % = 1 rad).
@@ -279,8 +282,8 @@ def cell(r: dict, m: str, key: str = "scores") -> str:
 def table(results: list[dict], key: str) -> list[str]:
     cols = [m for m in S.METHODS if any(m in r["cals"] for r in results)]
     L = ["| recording | auto model | " + " | ".join(cols) + " | best peer | lag (ms) | lag cost (deg) "
-         "| auto p95 | realised | predicted | ratio | (a) | (b) | (c) |",
-         "|---|---|" + "---:|" * len(cols) + "---|---:|---:|---:|---:|---:|---:|---|---|---|"]
+         "| auto p95 | floor | realised | 1-s means | predicted | ratio | (a) | (b) | (c) |",
+         "|---|---|" + "---:|" * len(cols) + "---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
     for r in results:
         c, sc = r["case"], r[key]
         mine = S.auto_name(c)
@@ -293,7 +296,8 @@ def table(results: list[dict], key: str) -> list[str]:
                 else "-")
         L.append(f"| {c.name} | {a_desc} | " + " | ".join(cell(r, m, key) for m in cols)
                  + f" | {r['best_peer'] or '-'} | {fmt(r['lag_ms'], 1)} | {cost} | {fmt(s.get('p95'))} | "
-                 f"{fmt(s.get('realised'))} | {fmt(r['pred'])} | {fmt(r['ratio'], 1)} | {flag(r['a'])} | "
+                 f"{fmt(s.get('floor'))} | {fmt(s.get('realised'))} | {fmt(s.get('realised_1s'))} | "
+                 f"{fmt(r['pred'])} | {fmt(r['ratio'], 1)} | {flag(r['a'])} | "
                  f"{flag(r['b'])} | {ratio_flag} |")
     return L
 
@@ -323,17 +327,22 @@ def verdict(results: list[dict]) -> str:
 
 def ratio_sides(results: list[dict], ratios: list[float]) -> str:
     """Target (c)'s other side and its definition: over-predictions (realised < predicted / 2), the ratios' range,
-    and how much larger than realised (1-s means) compasscal's per-sample RMS is."""
+    how much larger than realised (white floor removed) compasscal's per-sample RMS is, and (c) by 1-s means."""
     if not ratios:
         return ""
     over = [r["case"].name for r in results if np.isfinite(r["ratio"]) and r["ratio"] < RATIO_OVER]
     mine = [r["scores"][S.auto_name(r["case"])] for r in results if np.isfinite(r["ratio"])]
     sample = [m["rms"] / m["realised"] for m in mine if m["realised"] > 0]
+    pred = [r.get("pred", np.nan) for r in results if np.isfinite(r["ratio"])]
+    by_1s = [m.get("realised_1s", np.nan) / p for m, p in zip(mine, pred)]
+    by_1s = [x for x in by_1s if np.isfinite(x)]
     return (f"; realised < predicted / {RATIO_OK:g} (over-predicted) on {len(over)} of {len(ratios)}"
             + (f" ({', '.join(over)})" if over else "")
             + f"; ratio {min(ratios):.2f}-{max(ratios):.2f}"
-            + (f"; realised is the RMS of 1-s means (the calibration's error, sample noise apart): compasscal's "
-               f"per-sample RMS is {min(sample):.1f}-{max(sample):.1f}x it" if sample else ""))
+            + (f"; realised is the per-sample error with the white floor removed: compasscal's per-sample RMS is "
+               f"{min(sample):.1f}-{max(sample):.1f}x it" if sample else "")
+            + (f"; by 1-s means (not judged) within {RATIO_OK:g}x on {sum(x <= RATIO_OK for x in by_1s)} of "
+               f"{len(by_1s)}, ratio {min(by_1s):.2f}-{max(by_1s):.2f}" if by_1s else ""))
 
 
 def notes(results: list[dict]) -> list[str]:
@@ -352,6 +361,15 @@ def notes(results: list[dict]) -> list[str]:
                         if own else "") + (f"; {c.note}" if c.note else ""))
         elif c.note:
             L.append(f"- {c.name}: {c.note}")
+        fj = r["cals"].get(S.FANG_JOINT)
+        if isinstance(fj, Calibration) and "gravity_spread_deg" in (fj.metadata or {}):
+            md = fj.metadata
+            L.append(f"- {c.name}, {S.FANG_JOINT}: rotation {md['alignment_deg']:.1f} deg, dip {md['dip_deg']:.1f} "
+                     f"deg from {md['n_static']} quasi-static samples whose gravity spreads "
+                     f"{md['gravity_spread_deg']:.1f} deg RMS; intersection-angle scatter "
+                     f"{md['angle_rms_at_identity_deg']:.2f} deg at R = I, "
+                     f"{md['angle_rms_deg']:.2f} at the fit (the method's least-squares minimum; it has no "
+                     "observability check, peers/fang_joint.py)")
         fit = c.fit
         if fit.gyro_rad_s is not None and fit.accel_mps2 is not None:
             share = horizontal_rotation_share(fit.accel_mps2, fit.gyro_rad_s)
@@ -366,7 +384,10 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
          "(machine under load); protocol and definitions in the script's docstring. Fit on the first 60 %, scored "
          "on the last 40 %, every method the same way. Heading RMS (deg) per sample, offset to the reference "
          "removed per method; full-sphere sets: held-back dip-angle std (deg) / field scatter (%). *realised* (target "
-         "(c)): RMS of auto's 1-s means of that error, the calibration's error with the sample noise apart; "
+         "(c)): auto's per-sample error with only the white sample noise removed, sqrt(RMS^2 - floor^2), *floor* "
+         "the white noise's std from successive differences of that error; it keeps the unexported lag's error "
+         "(the headline applies no lag) and any error that changes within a second; *1-s means*: the RMS of that "
+         "error's 1-s bin means (the former realised, which averages those away), not judged; "
          "*predicted*: the prediction of that error (its predicted part, nothing assumed); (c) \"pass (over)\": "
          "realised < predicted / 2. *lag cost*: "
          "what the unexported lag costs, auto's headline heading RMS minus its lag-removed RMS (the best peer's "

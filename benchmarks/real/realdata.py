@@ -122,6 +122,30 @@ def binned_means(t_s: np.ndarray, r: np.ndarray, width_s: float = 1.0, min_share
     return total[keep] / count[keep]
 
 
+def white_floor(r: np.ndarray) -> float:
+    """The white (sample-to-sample independent) noise's std in r, from successive differences: for r = s + w, w
+    white with variance sigma^2 and s slow, d_i = r_(i+1) - r_i has E[d^2] = 2 sigma^2 + E[(s_(i+1) - s_i)^2], so
+    sigma^2 = mean(d^2) / 2 up to the slow part's change per sample (for an error of amplitude A varying at f Hz,
+    sampled at fs, a bias of ~(2 pi f A / fs)^2 / 4: negligible while the error changes little from one sample to the
+    next; it makes the floor larger, never smaller). Only pairs of consecutive finite samples count (a gap in the
+    reference breaks a pair, it does not make one)."""
+    r = np.asarray(r, dtype=np.float64)
+    both = np.isfinite(r[1:]) & np.isfinite(r[:-1])
+    if not both.any():
+        return float("nan")
+    d = np.diff(r)[both]
+    return float(np.sqrt(np.mean(d * d) / 2.0))
+
+
+def floor_removed_rms(r: np.ndarray) -> tuple[float, float]:
+    """(sqrt(max(rms(r)^2 - floor^2, 0)), floor): r's RMS with only its white noise (``white_floor``) removed -- the
+    part of the error that persists from one sample to the next, however fast it then changes; unlike a bin mean,
+    which also averages away errors that change within the bin."""
+    floor = white_floor(r)
+    rms = stats(r)["rms"]
+    return float(np.sqrt(max(rms * rms - floor * floor, 0.0))), floor
+
+
 def stats_vs_reference(heading_deg: np.ndarray, ref_deg: np.ndarray) -> dict:
     """Constant offset (circular mean of the difference), then RMS and max |.| of what remains."""
     r, offset = remove_offset(heading_deg - ref_deg)

@@ -51,8 +51,8 @@ from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402
 from peers.fang import fit_fang  # noqa: E402
 from peers.fang_joint import fit_fang_joint  # noqa: E402
 
-from realdata import (LEVEL_ACCEL_SHARE, LEVEL_STILL_RAD_S, binned_means, dip_deg, remove_offset,  # noqa: E402
-                      static_level, stats)
+from realdata import (LEVEL_ACCEL_SHARE, LEVEL_STILL_RAD_S, binned_means, dip_deg, floor_removed_rms,  # noqa: E402
+                      remove_offset, static_level, stats)
 
 MANIFEST = HERE / "manifest.toml"
 SYSTEMATIC_BIN_S = 1.0
@@ -284,7 +284,15 @@ def heading_rate_deg_s(case) -> np.ndarray:
 
 
 def score(case, cal: Calibration, lag_s: float = 0.0) -> dict:
-    """Held-back scores of one calibration; ``lag_s``: the lag removed from the magnetometer (0: as applied)."""
+    """Held-back scores of one calibration; ``lag_s``: the lag removed from the magnetometer (0: as applied).
+
+    Heading sets: ``rms``/``p95`` per sample; ``realised`` (target (c)) the per-sample error with only its white
+    sample noise removed, sqrt(rms^2 - floor^2) with ``floor`` the white noise's std measured on the held-back error
+    itself from successive differences (``realdata.floor_removed_rms``). What realised contains: the calibration's
+    error, and everything else that persists from one sample to the next however fast it changes -- the unexported
+    lag's back-and-forth (the headline applies none; the prediction has a lag term for it), attitude-dependent error
+    during fast rotation, the reference's own error, coloured sensor noise. ``realised_1s``: the RMS of 1-s bin means
+    (the former definition), which also averages away whatever changes within a second."""
     mag = case.score.mag if not lag_s else delayed(case.score.t_s, case.score.mag, lag_s)
     b = cal.apply(mag)
     if case.kind == "scatter":
@@ -304,9 +312,11 @@ def score(case, cal: Calibration, lag_s: float = 0.0) -> dict:
     r = np.full(h.shape, np.nan)
     r[v], offset = remove_offset(h[v] - case.truth["yaw"][v])
     s = stats(r)
+    realised, floor = floor_removed_rms(r)
     systematic = binned_means(case.score.t_s, r, SYSTEMATIC_BIN_S)
     return {"rms": s["rms"], "p95": s["p95"], "offset": offset, "n": s["n"], "residual": r,
-            "realised": float(np.sqrt(np.mean(systematic ** 2))) if systematic.size else float("nan")}
+            "realised": realised, "floor": floor,
+            "realised_1s": float(np.sqrt(np.mean(systematic ** 2))) if systematic.size else float("nan")}
 
 
 def lag_cost(case, lag_s: float) -> float:

@@ -146,7 +146,7 @@ def test_default_export_of_a_normalised_counts_calibration():
 
 def test_target_c_reports_both_sides_of_the_ratio():
     """(c) passes at realised <= 2x predicted; below predicted / 2 it passes too but is marked an over-prediction,
-    and the verdict counts those and states what realised is (1-s means against the per-sample RMS)."""
+    and the verdict counts those and states what realised is (floor removed, against the per-sample RMS)."""
     import bench_real as B
     assert [B.ratio_cell(x) for x in (0.4, 1.0, 2.5, float("nan"))] == ["pass (over)", "pass", "**FAIL**", "n/a"]
     case = B.Case("x", "optical", None, None)
@@ -154,3 +154,32 @@ def test_target_c_reports_both_sides_of_the_ratio():
                for ratio, realised in ((0.4, 1.0), (1.0, 1.5), (1.9, 0.5))]
     text = B.ratio_sides(results, [r["ratio"] for r in results])
     assert "over-predicted) on 1 of 3 (x)" in text and "ratio 0.40-1.90" in text and "2.0-2.0x" in text
+
+
+def test_floor_removed_rms_keeps_a_known_slow_error_and_removes_known_white_noise():
+    """r = slow + white: a 0.3 Hz sinusoid of amplitude A (RMS A/sqrt 2) and white noise sigma, sampled at 100 Hz
+    with gaps. The floor must come out as sigma and realised as A/sqrt 2 within 4 standard errors: var(mean(d^2)/2)
+    ~ 3 sigma^4 / n (d's lag-1 correlation -1/2), var(mean(r^2)) ~ 2 sigma^4 / n + 4 sigma^2 A^2/2 / n; the slow
+    part's bias (2 pi f A / fs)^2 / 4 is below 1e-3 deg^2 here. A 1-s bin mean would also halve a 0.6 s error: the
+    floor-removed RMS must keep it (the referee's point on issue 20)."""
+    rng = np.random.default_rng(20)
+    fs, n, sigma, A = 100.0, 40_000, 2.4, 3.0
+    t = np.arange(n) / fs
+    slow = A * np.sin(2 * np.pi * 0.3 * t)
+    r = slow + rng.normal(0.0, sigma, n)
+    r[5000:5400] = np.nan                       # a reference gap: no pair across it
+    m = int(np.isfinite(r).sum())
+    realised, floor = RD.floor_removed_rms(r)
+    se_floor2 = sigma ** 2 * np.sqrt(3.0 / m)
+    se_real2 = np.sqrt(se_floor2 ** 2 + (2 * sigma ** 4 + 2 * sigma ** 2 * A ** 2) / m)
+    assert abs(floor ** 2 - sigma ** 2) < 4 * se_floor2 + 1e-3, floor
+    assert abs(realised ** 2 - A ** 2 / 2) < 4 * se_real2 + 1e-3, realised
+    # a fast error (1.7 Hz, still 59 samples per period): realised keeps it, 1-s bin means average it away
+    fast = A * np.sin(2 * np.pi * 1.7 * t) + rng.normal(0.0, sigma, n)
+    kept, _ = RD.floor_removed_rms(fast)
+    bins = RD.binned_means(t, fast)
+    assert abs(kept ** 2 - A ** 2 / 2) < 4 * se_real2 + (2 * np.pi * 1.7 * A / fs) ** 2 / 4 + 1e-3, kept
+    assert np.sqrt(np.mean(bins ** 2)) < 0.5 * kept
+    # pure white noise: nothing is left but the estimator's own scatter
+    white, _ = RD.floor_removed_rms(rng.normal(0.0, sigma, n))
+    assert white ** 2 < 4 * sigma ** 2 * np.sqrt(5.0 / n)
