@@ -32,6 +32,17 @@ method (Fang et al. 2011, as in the magyc package)"):
   the samples its dip-angle score reads -- on the fitting part only. No observability check and no held-back test of
   the rotation: the peer does what the method does (on recordings whose attitudes leave the rotation weakly
   determined it overfits, as any unchecked fit of it does).
+* Its 65-90 deg rotations on BROAD trials 30 and 31 (issue 20's referee) are the method's, not this module's: the
+  Gauss-Newton steps lower the intersection angle's scatter at every step and converge (trial 30: 1.67 deg RMS at
+  R = I, 0.98 deg at the 65.2 deg rotation, dip 69.4 -> 20.1 deg; trial 31: 2.32 -> 1.34 deg at 89.7 deg), a true
+  minimum of the objective, not a divergence, a wrong sign (the tests recover a known rotation and the dip's sign
+  in both hemispheres) or a branch. The cause is that the fitting parts' quasi-static samples barely change
+  attitude (their gravity directions spread by 1.2 and 3.7 deg RMS about their mean): the intersection angle
+  then determines hardly more than one combination of the rotation and the dip, and least squares spends the
+  free ones on the samples' residual motion. Liu et al.'s Tikhonov term, which would hold R near I, is not
+  reproduced (its weight is not in the parts read), and no observability check is added: the method has none.
+  ``metadata`` records the spread and both costs for the benchmark's notes (``gravity_spread_deg``,
+  ``angle_rms_deg``, ``angle_rms_at_identity_deg``).
 
 The result is a compasscal ``Calibration`` in the accelerometer (body) frame, ``b = R G (m - o)``, scored by
 ``bench_real`` exactly as it scores compasscal (same split, lag treatment, selection and offset removal).
@@ -91,8 +102,20 @@ def fit_fang_joint(rec) -> Calibration:
         raise ValueError(f"only {n} quasi-static samples; the alignment step needs at least {MIN_STATIC_SAMPLES}")
     h = ell.apply(rec.mag[static])
     f = rec.accel_mps2[static]
-    R, delta = intersection_angle_alignment(-f / row_norms(f)[:, None], h / row_norms(h)[:, None])
+    down, field = -f / row_norms(f)[:, None], h / row_norms(h)[:, None]
+    R, delta = intersection_angle_alignment(down, field)
+    mean_down = down.mean(axis=0) / np.linalg.norm(down.mean(axis=0))
+    spread = np.degrees(np.arccos(np.clip(down @ mean_down, -1.0, 1.0)))
     return Calibration(offset=ell.offset, matrix=R @ ell.matrix, field_strength=ell.field_strength, units=rec.units,
                        model="Fang 2011 + alignment", frame=Frame.ACCELEROMETER,
                        metadata={"alignment_deg": float(rotation_angle_deg(R)),
-                                 "dip_deg": math.degrees(delta), "n_static": n})
+                                 "dip_deg": math.degrees(delta), "n_static": n,
+                                 "gravity_spread_deg": float(np.sqrt(np.mean(spread ** 2))),
+                                 "angle_rms_deg": _angle_rms_deg(down, field @ R.T),
+                                 "angle_rms_at_identity_deg": _angle_rms_deg(down, field)})
+
+
+def _angle_rms_deg(down: np.ndarray, field: np.ndarray) -> float:
+    """RMS scatter (deg) of the intersection angle asin(down . field) about its mean: the alignment's cost."""
+    a = np.arcsin(np.clip(np.einsum("ni,ni->n", down, field), -1.0, 1.0))
+    return float(np.degrees(np.sqrt(np.mean((a - a.mean()) ** 2))))

@@ -55,6 +55,11 @@ def test_recovers_the_magnetometer_to_accelerometer_rotation(dip_deg, misalignme
     assert left < tol < 0.2 * alone, (left, tol, alone)
     assert cal.frame == Frame.ACCELEROMETER
     assert abs(cal.metadata["dip_deg"] - dip_deg) < tol, (cal.metadata["dip_deg"], dip_deg, tol)
+    # the notes' figures: a full sphere spreads gravity widely; the fitted rotation lowers the intersection angle's
+    # scatter well below what the misalignment leaves at R = I
+    md = cal.metadata
+    assert md["gravity_spread_deg"] > 30.0, md
+    assert md["angle_rms_deg"] < 0.5 * md["angle_rms_at_identity_deg"], md
 
 
 def test_refuses_without_an_accelerometer_or_quasi_static_samples():
