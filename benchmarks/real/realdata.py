@@ -122,19 +122,24 @@ def binned_means(t_s: np.ndarray, r: np.ndarray, width_s: float = 1.0, min_share
     return total[keep] / count[keep]
 
 
+#: the median absolute deviation of a normal variable times this is its standard deviation
+MAD_TO_STD = 1.4826
+
+
 def white_floor(r: np.ndarray) -> float:
     """The white (sample-to-sample independent) noise's std in r, from successive differences: for r = s + w, w
-    white with variance sigma^2 and s slow, d_i = r_(i+1) - r_i has E[d^2] = 2 sigma^2 + E[(s_(i+1) - s_i)^2], so
-    sigma^2 = mean(d^2) / 2 up to the slow part's change per sample (for an error of amplitude A varying at f Hz,
-    sampled at fs, a bias of ~(2 pi f A / fs)^2 / 4: negligible while the error changes little from one sample to the
-    next; it makes the floor larger, never smaller). Only pairs of consecutive finite samples count (a gap in the
-    reference breaks a pair, it does not make one)."""
+    white normal with variance sigma^2 and s the rest, d_i = r_(i+1) - r_i is normal with variance 2 sigma^2 where s
+    changes little from one sample to the next (an error of amplitude A at f Hz, sampled at fs, adds ~(2 pi f A /
+    fs)^2 / 2 to it). Where s does change fast (fast rotation, an unexported lag's error at high turn rates) d has
+    heavy tails, so sigma is read robustly: MAD_TO_STD x the median absolute deviation of d, over sqrt 2 (on BROAD
+    trial 09, tuning: 2.41 deg, where sqrt(mean(d^2) / 2) gives 3.18; on the slowly turned trial 02 2.89 and 2.83).
+    Only pairs of consecutive finite samples count (a gap in the reference breaks a pair, it does not make one)."""
     r = np.asarray(r, dtype=np.float64)
     both = np.isfinite(r[1:]) & np.isfinite(r[:-1])
     if not both.any():
         return float("nan")
     d = np.diff(r)[both]
-    return float(np.sqrt(np.mean(d * d) / 2.0))
+    return float(MAD_TO_STD * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
 
 
 def floor_removed_rms(r: np.ndarray) -> tuple[float, float]:

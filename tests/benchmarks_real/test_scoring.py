@@ -158,10 +158,12 @@ def test_target_c_reports_both_sides_of_the_ratio():
 
 def test_floor_removed_rms_keeps_a_known_slow_error_and_removes_known_white_noise():
     """r = slow + white: a 0.3 Hz sinusoid of amplitude A (RMS A/sqrt 2) and white noise sigma, sampled at 100 Hz
-    with gaps. The floor must come out as sigma and realised as A/sqrt 2 within 4 standard errors: var(mean(d^2)/2)
-    ~ 3 sigma^4 / n (d's lag-1 correlation -1/2), var(mean(r^2)) ~ 2 sigma^4 / n + 4 sigma^2 A^2/2 / n; the slow
-    part's bias (2 pi f A / fs)^2 / 4 is below 1e-3 deg^2 here. A 1-s bin mean would also halve a 0.6 s error: the
-    floor-removed RMS must keep it (the referee's point on issue 20)."""
+    with gaps. The floor must come out as sigma and realised as A/sqrt 2 within 4 standard errors: the MAD's
+    variance for a normal sample is 1/0.37 that of the standard deviation's (its efficiency), var(sigma^2 est.) ~
+    4 sigma^2 x 1.35 sigma^2 / n, times ~1.5 for d's lag-1 correlation (-1/2): 8 sigma^4 / n; var(mean(r^2)) ~
+    2 sigma^4 / n + 4 sigma^2 A^2/2 / n; the slow part's bias on sigma^2, (2 pi f A / fs)^2 / 4, is below 1e-3
+    deg^2 here. A 1-s bin mean would also shrink a 0.6 s error: the floor-removed RMS must keep it (the referee's
+    point on issue 20)."""
     rng = np.random.default_rng(20)
     fs, n, sigma, A = 100.0, 40_000, 2.4, 3.0
     t = np.arange(n) / fs
@@ -170,7 +172,7 @@ def test_floor_removed_rms_keeps_a_known_slow_error_and_removes_known_white_nois
     r[5000:5400] = np.nan                       # a reference gap: no pair across it
     m = int(np.isfinite(r).sum())
     realised, floor = RD.floor_removed_rms(r)
-    se_floor2 = sigma ** 2 * np.sqrt(3.0 / m)
+    se_floor2 = sigma ** 2 * np.sqrt(8.0 / m)
     se_real2 = np.sqrt(se_floor2 ** 2 + (2 * sigma ** 4 + 2 * sigma ** 2 * A ** 2) / m)
     assert abs(floor ** 2 - sigma ** 2) < 4 * se_floor2 + 1e-3, floor
     assert abs(realised ** 2 - A ** 2 / 2) < 4 * se_real2 + 1e-3, realised
@@ -182,4 +184,4 @@ def test_floor_removed_rms_keeps_a_known_slow_error_and_removes_known_white_nois
     assert np.sqrt(np.mean(bins ** 2)) < 0.5 * kept
     # pure white noise: nothing is left but the estimator's own scatter
     white, _ = RD.floor_removed_rms(rng.normal(0.0, sigma, n))
-    assert white ** 2 < 4 * sigma ** 2 * np.sqrt(5.0 / n)
+    assert white ** 2 < 4 * sigma ** 2 * np.sqrt(10.0 / n)
