@@ -14,14 +14,20 @@
    on the whole flight (the counterpart of MAGFit's best, whose model is picked by the whole flight's held-back
    score) and, stricter, choosing again on every training set; every MAGFit fit (``benchmarks/peers/magfit.py``,
    re-implemented from ArduPilot/WebTools MAGFit/magfit.js @04aa88d; the best *valid* fit on the held-back blocks
-   is quoted, which favours MAGFit), MAGFit with its fit chosen on every training set by compasscal's inner
+   is quoted, which favours MAGFit; valid by MAGFit's own rule: its ranges on the fit of the whole flight, as
+   magfit.js checks them), MAGFit with its fit chosen on every training set by compasscal's inner
    held-back criterion (``peers.magfit.magfit_choice``: the counterpart of compasscal's per-fold choice, with an
    additional verdict of the two per-fold columns) and the onboard calibration as logged. Three tables: the expected field at the
    magnetometer delay the log's firmware applies (headline: ArduPilot's EKF delays the compass by a fixed 40 ms
    (EKF1) or 60 ms (EKF2/3), PX4 by EKF2_MAG_DELAY; ``compasscal.flight.lag.firmware_mag_delay_s``), at no lag
    (issue 20's target) and at the lag compasscal measures on the whole flight. Target (issue 20): compasscal <=
    MAGFit's best valid fit + 1 mGauss on every compass, or a refusal where MAGFit's best is no better than the
-   onboard calibration. A flight (or a training set) that barely turned gets compasscal's still-flight fit
+   onboard calibration. compasscal is scored as the default export applies it (``compasscal export --format
+   ardupilot``, PX4 logs ``px4``): where that export refuses the whole flight's model (a rotation the vehicle's
+   parameters cannot hold), the best model it writes by compasscal's own choice rule (``exportable_choice``) is
+   scored and judged, the refused one shown beside it (``NOT_EXPORTABLE``); where it refuses every model (a refusal
+   of the log, e.g. residual mode, which no method's parameters escape) all are scored as fitted and the note says
+   so. A flight (or a training set) that barely turned gets compasscal's still-flight fit
    (``compasscal.flight.still``: offsets at one attitude, + the current term where it varies), scored the same way.
    A log without GPS gets the same date and position for every method (``MISSING_INPUTS``,
    each figure's source named).
@@ -52,12 +58,14 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE / "real"))
 
 from compasscal.core.errors import CompassCalError  # noqa: E402
-from compasscal.flight.fit import (FlightFit, coverage_weights, fit_flight, huber_rms,  # noqa: E402
-                                   prepare_samples, without_disturbed, _huber_delta)
+from compasscal.flight.fit import (SIMPLER_WITHIN, FlightFit, coverage_weights, fit_flight,  # noqa: E402
+                                   huber_rms, prepare_samples, without_disturbed, _huber_delta)
 from compasscal.flight.inputs import flight_view  # noqa: E402
 from compasscal.flight.still import StillFit, fit_any  # noqa: E402
 from compasscal.flight.workflow import (  # noqa: E402
-    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error)
+    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error, to_calibration)
+from compasscal.export.writer import export_text  # noqa: E402
+from compasscal.io.dataflash_correction import SCALE_RANGE  # noqa: E402
 from compasscal.pipeline.judge import MAX_HEADING_ERROR_DEG  # noqa: E402
 from compasscal.io import read_log  # noqa: E402
 from compasscal.flight.linear import STRUCTURES  # noqa: E402
@@ -68,8 +76,8 @@ from compasscal.core.units import convert_field  # noqa: E402
 from peers.magfit import magfit_choice, magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 # the tables (flight_verdict and the per-fold names also for tests/benchmarks_real/test_bench_flight_verdicts.py)
-from flight_tables import (MAGFIT_PER_FOLD, PER_FOLD, PER_FOLD_VERDICT, flight_verdict,  # noqa: E402,F401
-                           model_name, real_section, simulated_section, speed_section)
+from flight_tables import (MAGFIT_PER_FOLD, NOT_EXPORTABLE, PER_FOLD, PER_FOLD_VERDICT,  # noqa: E402,F401
+                           flight_verdict, model_name, real_section, simulated_section, speed_section)
 
 LOGS = HERE.parent / ".." / "shared" / "data" / "logs"
 #: the same 5 contiguous time blocks as compasscal's inner choice (``flight.scoring.time_blocks``)
@@ -171,17 +179,25 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
         return None
     d, o = onboard["diagonals"], onboard["offdiagonals"]
     M = np.array([[d[0], o[0], o[1]], [o[0], d[1], o[2]], [o[1], o[2], d[2]]])
-    scale = onboard["scale"] if 0.8 <= onboard["scale"] <= 1.3 else 1.0
+    # the scale the firmware applied, as the DataFlash reader found it (``io.dataflash_correction.applied_scale``:
+    # COMPASS_SCALEn where ArduPilot's have_scale_factor check passes, COMPASS_MIN/MAX_SCALE_FACTOR 0.85-1.4 in
+    # CompassCalibrator.h; newer firmware widens it to 1/1.5-1.5 in AP_Compass_config.h), else its range alone
+    ok = onboard.get("scale_applied", SCALE_RANGE[0] <= onboard["scale"] <= SCALE_RANGE[1])
+    scale = onboard["scale"] if ok else 1.0
     return ((samples.raw + np.asarray(onboard["offsets"])) * scale) @ M.T
 
 
-def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None) -> dict:
+def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None,
+            unexportable: tuple[str, bool] | None = None) -> dict:
     """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
     expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
     MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
     every training set ("compasscal, choice per fold", the stricter test), and with the model it chooses on the
     whole flight (``chosen``: structure, with the interference term), refitted on every training set -- the
-    counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight."""
+    counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight.
+    ``unexportable``: the model chosen on the whole flight where the default export refuses it (``chosen`` is then
+    the best exportable one), scored as ``NOT_EXPORTABLE``. MAGFit's validity is its own rule: the ranges checked
+    on the fit of all the samples it is given (magfit.js checks only the whole-log fit), not on every fold's."""
     b = samples.expected_body(lag_s)
     n = b.shape[0]
     block = time_blocks(n)
@@ -194,6 +210,7 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
         s_test = None if samples.signal is None else samples.signal[test]
         runs = [(PER_FOLD, "auto", None)] + [(f"compasscal {st}", st, None) for st in STRUCTURES]
         runs += [("compasscal", chosen[0], chosen[1])] if chosen else []
+        runs += [(NOT_EXPORTABLE, unexportable[0], unexportable[1])] if unexportable else []
         for key, structure, with_signal in runs:
             try:
                 # fit_any: fit_flight, or the still-flight fit where the flight barely turned (scored the same)
@@ -211,7 +228,6 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
         for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
                                                                              - b[test], axis=1)
-            valid[mf.name] = valid.get(mf.name, True) and mf.valid
         # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice)
         pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units)
         if pick is None:
@@ -222,7 +238,7 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
             mf_models.append(pick.name)
     full = magfit_fits(samples.raw, b, samples.signal, samples.units)
     for mf in full:
-        valid[mf.name] = valid[mf.name] and mf.valid
+        valid[mf.name] = mf.valid
     ob = onboard_field(samples, onboard)
     if ob is not None:
         r["as logged"] = np.linalg.norm(ob - b, axis=1)
@@ -345,10 +361,15 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     # coverage weights of the field each table is scored against: they move with the lag, and one
                     # sample alone in its cell weighs up to n / occupied cells (dronekit compass 2: 70x the mean)
                     w, _ = coverage_weights(samples.expected_body(L))
-                    res = heldout(samples, L, onboard, chosen)
+                    # the headline is what the firmware applies: the model the default export writes; where it
+                    # refuses the chosen one, the best model it writes is scored as compasscal, the other beside it
+                    why = None if whole is None else export_refusal(whole, samples, log, inst)
+                    alt = exportable_choice(samples, L, whole, log, inst) if why else None
+                    unexportable, chosen = (chosen, alt) if alt else (None, chosen)
+                    res = heldout(samples, L, onboard, chosen, unexportable)
                     done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
-                                   _chosen=chosen,
-                                   _still=still, _refused=res["r"].get("compasscal_refused"))
+                                   _chosen=chosen, _unexportable=unexportable, _export_refused=why,
+                                   _still=still and not alt, _refused=res["r"].get("compasscal_refused"))
                 row[key] = done[L]
             # the fit ``run_flight`` makes: at the firmware's own delay for ArduPilot (the fit at that lag: the same
             # field, so the same parameters and prediction), at PX4's logged EKF2_MAG_DELAY where the flight does
@@ -369,6 +390,39 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                         "lag_cost_deg": lag_cost_deg(samples, lag_s - fw_lag_s)})
             rows.append(row)
     return rows
+
+
+def export_refusal(fit, samples, log, instance: int) -> str | None:
+    """Why ``compasscal export --format ardupilot`` (PX4 logs: ``px4``), with its default options, refuses the
+    calibration ``compasscal flight`` writes from ``fit`` (``workflow.to_calibration``), or None: it exports."""
+    cal = to_calibration(fit, samples, log, instance)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            export_text(cal, "px4" if log.format in ("ulog", "ulg") else "ardupilot")
+    except CompassCalError as err:
+        return f"{type(err).__name__}: {err}"
+    return None
+
+
+def exportable_choice(samples, lag_s: float, whole, log, instance: int) -> tuple[str, bool] | None:
+    """compasscal's own choice rule (``fit._choose``: the simplest determined model within SIMPLER_WITHIN of the
+    best held-back plain residual) among the models of the whole flight's fit ``whole`` whose calibration the
+    default export writes; None when it writes none (a refusal of the log, not of a model: e.g. residual mode)."""
+    ok = []
+    for sc in (x for x in getattr(whole, "scores", []) if x.determined):
+        try:
+            fit = fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, drop_disturbed=False,
+                          lag_s=lag_s)
+        except CompassCalError:
+            continue
+        if export_refusal(fit, samples, log, instance) is None:
+            ok.append(sc)
+    if not ok:
+        return None
+    best = min(sc.heldout_plain for sc in ok)
+    pick = next(sc for sc in ok if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
+    return pick.structure, pick.with_signal
 
 
 def product_refusal(fit: FlightFit | None, instance: int) -> str | None:

@@ -10,6 +10,8 @@ from compasscal.flight.linear import STRUCTURES
 #: MAGFit with its fit chosen on each fold's training blocks by compasscal's inner held-back criterion
 MAGFIT_PER_FOLD = "MAGFit, choice per fold"
 PER_FOLD = "compasscal, choice per fold"
+#: the model compasscal chooses on the whole flight where the default export refuses it (scored, not judged)
+NOT_EXPORTABLE = "compasscal, not exportable"
 TARGETS = {"offset_ut": 0.6, "coef_pct": 5.0, "heading_deg": 0.35, "speed_s": 5.0}
 #: issue 20: compasscal within this of MAGFit's best valid fit (mGauss)
 MAGFIT_TOLERANCE_MG = 1.0
@@ -71,9 +73,15 @@ def real_table(rows: list[dict], key: str) -> list[str]:
         folds = ", ".join(sorted(set(m["_models"])))
         mf_folds = ", ".join(sorted(set(m["_mf_models"])))
         lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
+        ne = m.get(NOT_EXPORTABLE)
         L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
-                 f"{model_name(m['_chosen'], m['_still'])} | "
+                 + (f"export refuses {model_name(m['_unexportable'])}; best exportable "
+                    if m.get("_unexportable") else "")
+                 + f"{model_name(m['_chosen'], m['_still'])} | "
                  + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused")
+                 + (f" (not exportable {model_name(m['_unexportable'])}: " + (f"{ne[0]:.1f} / {ne[1]:.1f})" if ne
+                                                                               else "refused on a fold)")
+                    if m.get("_unexportable") else "")
                  + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | {ob:.1f} | "
                  + (f"{pf[0]:.1f} ({folds})" if pf else "refused on a fold") + " | "
                  + (f"{mpf[0]:.1f} ({mf_folds})" if mpf else "none valid on a fold") + " | "
@@ -163,10 +171,26 @@ def real_section(real: list[dict]) -> list[str]:
     notes += [f"- {r['log']} compass {r['compass']}: firmware delay {r['fw_lag_ms']:.0f} ms ({r['fw_why']}); the "
               f"measured lag beyond it costs {r['lag_cost_deg']:.2f} deg of heading at the flight's turn rates"
               for r in real if "fw_why" in r]
+    notes += export_notes(real)
     notes += sorted({f"- {r['log']}: {r['inputs']}" for r in real if r.get("inputs")})
     if notes:
         lines += ["", "Notes (disturbed segments are left out for every method):"] + notes
     return lines + [""]
+
+
+def export_notes(real: list[dict]) -> list[str]:
+    """One note per compass and refusal of ``compasscal export`` (default options), naming the tables it applies to:
+    the chosen model refused (scored beside the best exportable one) or every model (the log's refusal)."""
+    seen: dict[tuple, list[str]] = {}
+    for r in real:
+        for key, label in (("firmware", "headline"), ("lag0", "no lag"), ("measured", "measured lag")):
+            m = r.get(key)
+            if isinstance(m, dict) and m.get("_export_refused"):
+                what = (f"the chosen {model_name(m['_unexportable'])}, scored beside the best exportable model"
+                        if m.get("_unexportable") else "every model (scored as fitted, as MAGFit's fits are)")
+                seen.setdefault((r["log"], r["compass"], what, m["_export_refused"][:240]), []).append(label)
+    return [f"- {log} compass {c}: `compasscal export` refuses {what} ({', '.join(tables)}): {why}"
+            for (log, c, what, why), tables in seen.items()]
 
 
 def speed_section(sp: dict) -> list[str]:

@@ -35,3 +35,58 @@ def test_per_fold_verdict_without_a_column():
     del m[PER_FOLD]                 # compasscal refused a fold: right only if MAGFit's per-fold pick is no better
     assert flight_verdict(m, **PER_FOLD_VERDICT) == ("refused; MAGFit per fold no better than onboard", True)
     assert not flight_verdict(m, "predicted error 11 deg")[1]    # MAGFit's best (50) beats onboard (60)
+
+
+def test_as_logged_applies_the_scale_the_firmware_applies():
+    """ArduPilot multiplies by COMPASS_SCALE only inside COMPASS_MIN/MAX_SCALE_FACTOR (0.85-1.4, the DataFlash
+    reader's SCALE_RANGE): 1.35 is applied, 0.82 is not; where the reader recorded its own finding, that decides."""
+    import numpy as np
+    import bench_flight as BF
+    from types import SimpleNamespace
+    samples = SimpleNamespace(residual_mode=False, raw=np.array([[100.0, -50.0, 200.0]]))
+    base = {"autopilot": "ardupilot", "diagonals": [1.0, 1.0, 1.0], "offdiagonals": [0.0, 0.0, 0.0],
+            "offsets": [10.0, 0.0, -20.0]}
+    shifted = samples.raw + np.array([10.0, 0.0, -20.0])
+    np.testing.assert_allclose(BF.onboard_field(samples, dict(base, scale=1.35)), 1.35 * shifted)
+    np.testing.assert_allclose(BF.onboard_field(samples, dict(base, scale=0.82)), shifted)
+    np.testing.assert_allclose(BF.onboard_field(samples, dict(base, scale=1.1, scale_applied=False)), shifted)
+
+
+def test_exportable_choice_applies_compasscals_rule_to_the_models_the_export_writes(monkeypatch):
+    """Where the default export refuses the chosen model, the headline scores the model compasscal's own rule picks
+    among those it writes: the simplest within SIMPLER_WITHIN of the best exportable held-back residual."""
+    import bench_flight as BF
+    from compasscal.flight.fit import ModelScore
+    sc = [ModelScore("offsets", False, 1, 1, True, heldout_plain=33.0),
+          ModelScore("iron", False, 1, 1, True, heldout_plain=30.1),
+          ModelScore("iron", True, 1, 1, True, heldout_plain=29.9),     # within 1 % of 29.9: iron (simpler) wins
+          ModelScore("rotation", True, 1, 1, True, heldout_plain=20.4),  # the best, but the export refuses it
+          ModelScore("scale", True, 1, 1, False, heldout_plain=10.0)]    # not determined: never a candidate
+    whole = type("W", (), {"scores": sc})()
+    monkeypatch.setattr(BF, "fit_any", lambda samples, structure, with_signal, **kw: (structure, with_signal))
+    monkeypatch.setattr(BF, "export_refusal", lambda fit, *a: "refused" if fit[0] == "rotation" else None)
+    assert BF.exportable_choice(None, 0.0, whole, None, 0) == ("iron", False)
+    monkeypatch.setattr(BF, "export_refusal", lambda fit, *a: "refused")    # the log's refusal: none writes
+    assert BF.exportable_choice(None, 0.0, whole, None, 0) is None
+
+
+def test_magfit_validity_is_its_whole_fit_rule_not_every_folds(monkeypatch):
+    """magfit.js checks the ranges on the fit of the whole log only: a fit invalid on some fold's training blocks
+    but valid on all the samples stays valid (it was marked invalid if any fold was), and one invalid on all of them
+    is invalid whatever its folds say."""
+    import dataclasses
+    import bench_flight as BF
+    from compasscal.flight import simulated_log
+    from compasscal.simulation.flight import simulate_flight
+    samples = BF.prepare_samples(simulated_log(simulate_flight(seed=3, duration_s=120.0)[0]), 0)
+    n = samples.raw.shape[0]
+    real = BF.magfit_fits
+
+    def folds_invalid(raw, *a):          # "offsets": invalid on every fold, valid on the whole; "scale" the reverse
+        whole = raw.shape[0] == n
+        return [dataclasses.replace(mf, valid=(whole if mf.name == "offsets" else
+                                               (not whole if mf.name == "scale" else mf.valid)))
+                for mf in real(raw, *a)]
+    monkeypatch.setattr(BF, "magfit_fits", folds_invalid)
+    res = BF.heldout(samples, 0.0, {}, None)
+    assert res["valid"]["offsets"] is True and res["valid"]["scale"] is False
