@@ -291,13 +291,16 @@ def table(results: list[dict], key: str) -> list[str]:
         a_desc = (auto.model if mine == "auto" else f"vehicle {mine}") if isinstance(auto, Calibration) else \
             short_reason(auto)
         s = sc.get(mine, {})
-        ratio_flag = ratio_cell(r["ratio"])
+        # the ratio of this table's realised (lag removed: the error without the unexported lag's part); (a) and
+        # (b) are the headline's verdicts in both tables
+        ratio = r["ratio"] if key == "scores" or not np.isfinite(r["ratio"]) else s.get("realised", np.nan) / r["pred"]
+        ratio_flag = ratio_cell(ratio)
         cost = (f"{fmt(r.get('lag_cost_measured', np.nan))} ({fmt(r['lag_cost'])})" if c.kind != "scatter"
                 else "-")
         L.append(f"| {c.name} | {a_desc} | " + " | ".join(cell(r, m, key) for m in cols)
                  + f" | {r['best_peer'] or '-'} | {fmt(r['lag_ms'], 1)} | {cost} | {fmt(s.get('p95'))} | "
                  f"{fmt(s.get('floor'))} | {fmt(s.get('realised'))} | {fmt(s.get('realised_1s'))} | "
-                 f"{fmt(r['pred'])} | {fmt(r['ratio'], 1)} | {flag(r['a'])} | "
+                 f"{fmt(r['pred'])} | {fmt(ratio, 1)} | {flag(r['a'])} | "
                  f"{flag(r['b'])} | {ratio_flag} |")
     return L
 
@@ -405,7 +408,9 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
     for which in ("judging", "tuning"):
         part = [r for r in results if r["set"] == which]
         if part:
-            L += [f"## {which.capitalize()} set, every method with the same measured lag removed\n"]
+            L += [f"## {which.capitalize()} set, every method with the same measured lag removed\n",
+                  "realised, ratio and (c): this table's (the error with the lag's part removed, against the same "
+                  "prediction, which carries a lag term: not a target); (a) and (b): the headline's verdicts.\n"]
             L += table(part, "scores_lag") + [""]
     for r in results:
         if "frame_rows" in r:
