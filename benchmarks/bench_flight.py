@@ -181,7 +181,8 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
     M = np.array([[d[0], o[0], o[1]], [o[0], d[1], o[2]], [o[1], o[2], d[2]]])
     # the scale the firmware applied, as the DataFlash reader found it (``io.dataflash_correction.applied_scale``:
     # COMPASS_SCALEn where ArduPilot's have_scale_factor check passes, COMPASS_MIN/MAX_SCALE_FACTOR 0.85-1.4 in
-    # CompassCalibrator.h; newer firmware widens it to 1/1.5-1.5 in AP_Compass_config.h), else its range alone
+    # CompassCalibrator.h; newer firmware has 1/1.5-1.5 in AP_Compass_config.h), else that range alone. The
+    # parameter's documented "@Range: 0 1.3" (AP_Compass.cpp) is a ground-station hint the firmware does not apply
     ok = onboard.get("scale_applied", SCALE_RANGE[0] <= onboard["scale"] <= SCALE_RANGE[1])
     scale = onboard["scale"] if ok else 1.0
     return ((samples.raw + np.asarray(onboard["offsets"])) * scale) @ M.T
