@@ -33,11 +33,6 @@ LAG_MIN_SAMPLES = 0.25
 #: tilt-limited simulation (46 fast samples) gives 0.8 +- 0.35-0.49 samples where there is no lag; the BROAD
 #: trials give 0.6-0.8 +- 0.02-0.09 samples
 LAG_SIGNIFICANCE_SIGMA = 3.0
-#: the lag part is the heading error averaged over windows this long: a heading filter fuses the magnetometer over
-#: seconds (ArduPilot's and PX4's EKFs), so the to-and-fro of hand-held motion averages out and what persists is the
-#: error of turns that last. It is also the window of the systematic heading error the real-data benchmark scores
-#: (benchmarks/real/scoring.py, SYSTEMATIC_BIN_S); per sample, the BROAD trials' lag part is 2-4x larger
-LAG_AVERAGING_S = 1.0
 #: gravity's direction in the body is the accelerometer's averaged over this long in a gyro-integrated frame. Set
 #: on the tuning trials (benchmarks/real/manifest.toml: broad_01, 03, 09, 16, 27, 31, 35, whole, as logged) against
 #: their optical attitude. Its angle to the optical down, median (p90) per trial: raw accelerometer 2.1-11.7 deg
@@ -104,7 +99,7 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
         status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
     cost = "" if not cost_deg else (
         f"; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes) it "
-        f"costs {cost_deg:.2f} deg of heading (RMS over {LAG_AVERAGING_S:g} s) at this recording's turn rates: part "
+        f"costs {cost_deg:.2f} deg of heading (RMS per sample) at this recording's turn rates: part "
         "of the predicted heading error (from_lag), not judged against --max-heading-error (slower turns cost "
         f"less, and no calibration removes it); {ardupilot_text()}")
     return f"{head}: {status}{cost}"
@@ -218,15 +213,17 @@ def _heading_rate(field_body, gyro_rad_s, accel_mps2, t_s, dip_deg) -> np.ndarra
 
 def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, accel_mps2: np.ndarray | None,
                      t_s: np.ndarray | None, lag_s: float | None, dip_deg: float | None = None) -> float | None:
-    """Heading error (deg, RMS over the recording's LAG_AVERAGING_S windows) a magnetometer lag of ``lag_s`` costs
-    where it is not removed, at the recording's own rates.
+    """Heading error (deg, RMS per sample) a magnetometer lag of ``lag_s`` costs where it is not removed, at the
+    recording's own rates. Per sample, not averaged over windows: the heading error a user reads (and the real-data
+    benchmark's realised error, white noise apart) carries the to-and-fro of every turn; a 1-s average left out
+    2-4x of it on the BROAD trials' hand-held motion.
 
     A reading ``lag`` late is the field of an attitude turned back by omega x lag: the calibrated field is off by
     lag (omega x b), and heading moves by that error's east component over the horizontal field,
     lag ((omega x b) . e) / H, with e = d x b / |d x b| and H = |d x b| (d: down, ``down_in_body``). Turns about the
     vertical move heading one for one; tilt rates move it through the vertical field, tan(dip) times more. Without
     an accelerometer, e is taken uniformly around b: |omega x b| / (sqrt(2) |b| cos(dip)) x lag per sample (its
-    sign unknown, its windows' RMS is taken)."""
+    sign unknown, its RMS is taken)."""
     if gyro_rad_s is None or t_s is None or lag_s is None or not math.isfinite(lag_s):
         return None
     t = np.asarray(t_s, dtype=np.float64)
@@ -237,14 +234,8 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
     ok = np.isfinite(rate) & np.isfinite(t)
     if not ok.any():
         return None
-    _, window = np.unique(np.floor((t[ok] - t[ok][0]) / LAG_AVERAGING_S), return_inverse=True)
-    count = np.bincount(window)
-    if accel_mps2 is None:
-        means = np.sqrt(np.bincount(window, weights=rate[ok] ** 2) / count)
-    else:
-        means = np.bincount(window, weights=rate[ok]) / count
-    return float(np.degrees(math.sqrt(float(np.mean(means * means))) * abs(lag_s)))
+    return float(np.degrees(math.sqrt(float(np.mean(rate[ok] ** 2))) * abs(lag_s)))
 
 
-__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "LAG_AVERAGING_S", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
+__all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
            "measure", "shifted", "refused_note", "lag_statement", "notes_and_cost", "down_in_body", "heading_cost_deg"]

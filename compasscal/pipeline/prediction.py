@@ -56,7 +56,7 @@ def _worst_deg(var: np.ndarray) -> float:
 
 # ------------------------------------------------------------------------------------- what the recording measures
 #: the window the residual's structure is measured over: a heading filter fuses the magnetometer over about a
-#: second (as the lag part, ``pipeline.lag.LAG_AVERAGING_S``), so white noise averages out within it and what
+#: second, so white noise averages out within it and what
 #: persists is the error of attitudes held that long
 STRUCTURE_WINDOW_S = 1.0
 #: windows the structure figure needs at least (fewer: not measured)

@@ -11,21 +11,19 @@ import pytest
 
 from compasscal.geometry.heading import heading_from_rotation
 from compasscal.pipeline import run_calibration
-from compasscal.pipeline.lag import LAG_AVERAGING_S, down_in_body, heading_cost_deg
+from compasscal.pipeline.lag import down_in_body, heading_cost_deg
 from compasscal.quality.figures import judged_heading_error_deg
 from compasscal.simulation import simulate
 
 
 def _true_cost_deg(sim, k: int) -> float:
-    """RMS over LAG_AVERAGING_S windows of the heading error a magnetometer k samples late causes, from the true
+    """RMS per sample of the heading error a magnetometer k samples late causes, from the true
     attitude: the reading at t is the field of t - k dt, heading is computed with the attitude at t."""
     b, R, t = sim.field_body, sim.R_body_to_ned, sim.recording.t_s
     now = heading_from_rotation(b[k:], R[k:]).heading_deg
     late = heading_from_rotation(b[:-k], R[k:]).heading_deg
     err = (late - now + 180.0) % 360.0 - 180.0
-    window = np.floor((t[k:] - t[k]) / LAG_AVERAGING_S).astype(int)
-    means = np.bincount(window, weights=err) / np.bincount(window)
-    return float(np.sqrt(np.mean(means ** 2)))
+    return float(np.sqrt(np.mean(err ** 2)))
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -91,5 +89,6 @@ def test_a_long_recording_is_costed_on_evenly_spaced_stretches(monkeypatch):
     monkeypatch.setattr(lag, "LAG_COST_MAX_SAMPLES", 3000)    # three 10-s stretches of the 60 s
     assert len(lag._chunks(rec.t_s)) == 3
     part = heading_cost_deg(sim.field_body, rec.gyro_rad_s, rec.accel_mps2, rec.t_s, -0.02)
-    # the same motion statistics: 30 one-second windows instead of 60 estimate the same RMS to ~1/sqrt(2*30) = 13 %
+    # the same motion statistics: half the samples estimate the same RMS (the rate is correlated over ~1 s: ~30
+    # independent values instead of 60, ~1/sqrt(2*30) = 13 %)
     assert part == pytest.approx(whole, rel=0.3)

@@ -41,8 +41,7 @@ def _figures(relative: str) -> dict:
     on_time = np.column_stack([np.interp(t - late, t, b[:, i]) for i in range(3)])
     err = (heading_from_rotation(b, R).heading_deg - heading_from_rotation(on_time, R).heading_deg + 180) % 360 - 180
     ok = np.isfinite(err)
-    window = np.unique(np.floor((t[ok] - t[ok][0]) / lag.LAG_AVERAGING_S), return_inverse=True)[1]
-    truth = float(np.sqrt(np.mean((np.bincount(window, err[ok]) / np.bincount(window)) ** 2)))
+    truth = float(np.sqrt(np.mean(err[ok] ** 2)))     # per sample, as the lag part states it
 
     def cost(down) -> float:
         original = lag.down_in_body
