@@ -22,11 +22,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..quality import figures as quality
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
+from ..geometry.quaternions import QuaternionRotations
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
 from .linear import STRUCTURES, features, unpack
@@ -413,7 +413,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
     U, _, Vt = np.linalg.svd(W)
-    rot_deg = float(np.degrees(Rotation.from_matrix(U @ Vt).magnitude()))
+    rot_deg = float(np.degrees(QuaternionRotations.from_matrix(U @ Vt).magnitude()))
     return FlightFit(chosen.structure, chosen.with_signal, samples.signal_name if chosen.with_signal else None,
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
                      weighted_rms(res, w_cov), heldout, heading, coverage, st.det["direction_spread_deg"],

@@ -10,14 +10,19 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import FitRefused
 from ..io import read_log, recording_signal, resample
 from ..io.log import Firmware, Log, MagStream, Series, sorted_unique
 from .lag_firmware import firmware_mag_delay_s
+
+if TYPE_CHECKING:  # a CSV's attitude is a geometry.quaternions.QuaternionRotations (scipy's API without scipy)
+    from scipy.spatial.transform import Rotation
+
+    from ..geometry.quaternions import QuaternionRotations
 
 __all__ = ["FlightLog", "MagStream", "Series", "read_flight", "flight_view", "flight_provenance", "signal_at",
            "recording_signal",
@@ -39,7 +44,7 @@ class FlightLog:
     format: str
     mags: dict[int, MagStream]
     attitude_t_s: np.ndarray
-    attitude: Rotation                      # R_body_to_ned at attitude_t_s (body FRD, NED)
+    attitude: Rotation | QuaternionRotations  # R_body_to_ned at attitude_t_s (body FRD, NED)
     attitude_source: str
     position: Series | None = None          # values (n, 3): lat_deg, lon_deg, alt_km (above the ellipsoid)
     utc_at_zero: np.datetime64 | None = None

@@ -6,8 +6,8 @@ import itertools
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from ..geometry.quaternions import QuaternionRotations
 from .linear import features, moments, rms_from_moments
 
 
@@ -40,7 +40,7 @@ def check_orientation(raw, b, s, w) -> dict[str, Any]:
     best = costs[0]
     use = best if best[0] < 0.5 * identity[0] else identity
     return {"R0": use[2], "changed": use is not identity, "cost_ratio_vs_identity": identity[0] / best[0],
-            "euler_zyx_deg": Rotation.from_matrix(use[2]).as_euler("ZYX", degrees=True).round(6).tolist()}
+            "euler_zyx_deg": QuaternionRotations.from_matrix(use[2]).as_euler("ZYX", degrees=True).round(6).tolist()}
 
 
 __all__ = ["right_angle_rotations", "check_orientation"]

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
 
 from ..core.arrays import row_norms
 from .linear import Stacked, block_edges, restriction, theta_matrix
@@ -146,7 +145,7 @@ class YawProblem:
         banded[0, 1:], banded[2, :-1] = off, off
         banded[1] = sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2
         p = self.T.shape[1]
-        X = solve_banded((1, 1), banded, np.column_stack([N_tb.T, sums.rb[keep].sum(0)]))  # N_bb^-1 [N_bt | r_b]
+        X = solve_tridiagonal(banded, np.column_stack([N_tb.T, sums.rb[keep].sum(0)]))  # N_bb^-1 [N_bt | r_b]
         theta = np.linalg.solve(N_tt - N_tb @ X[:, :p], self.T.T @ H.T.reshape(-1) - N_tb @ X[:, p])
         return theta, X[:, p] - X[:, :p] @ theta
 
@@ -162,6 +161,27 @@ class YawProblem:
         j0, a = self.j0[rows], self.a[rows]
         delta = beta[j0] * (1 - a) + beta[np.minimum(j0 + 1, self.J - 1)] * a
         return delta[:, None] * self.u[rows]
+
+
+def solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """X with A X = rhs (J, k), A tridiagonal in ``scipy.linalg.solve_banded``'s (1, 1) layout (rows: the
+    superdiagonal from column 1, the diagonal, the subdiagonal to column J - 2). Elimination without pivoting, as
+    LAPACK's gbsv does when no row swap is needed: the beta block is diagonally dominant (each sample's hat weights
+    a^2 + (1 - a)^2 >= 2 a (1 - a), and the prior on top). Without scipy.linalg (~0.3 s of start-up, issue 23); the
+    same solution to rounding (tests/flight/test_flight_scoring.py)."""
+    upper, diag, lower = banded[0, 1:].tolist(), banded[1].tolist(), banded[2, :-1].tolist()
+    n = len(diag)
+    pivots, factors = [diag[0]] + [0.0] * (n - 1), [0.0] * max(n - 1, 0)
+    for j in range(n - 1):                          # the LU factors: scalars, in plain floats
+        factors[j] = lower[j] / pivots[j]
+        pivots[j + 1] = diag[j + 1] - factors[j] * upper[j]
+    x = np.array(rhs, dtype=np.float64)            # a copy, overwritten by the forward and the back substitution
+    for j in range(n - 1):
+        x[j + 1] -= factors[j] * x[j]
+    x[n - 1] /= pivots[n - 1]
+    for j in range(n - 2, -1, -1):
+        x[j] = (x[j] - upper[j] * x[j + 1]) / pivots[j]
+    return x
 
 
 def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, theta_start: np.ndarray,

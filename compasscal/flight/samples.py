@@ -9,9 +9,9 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import InputError
+from ..geometry.quaternions import QuaternionRotations
 from ..geometry.slerp import AttitudeSlerp, rotate
 from ..geomag import decimal_year
 from ..geomag import field as geomag_field
@@ -60,9 +60,10 @@ class FlightSamples:
         ``to_body``."""
         return rotate(self._quaternions(lag_s, rows), body)
 
-    def ned_to_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> Rotation:
-        """R_body_to_ned^T at the magnetometer times (minus the lag): slerp once, apply to several vectors."""
-        return Rotation.from_quat(self._quaternions(lag_s, rows), scalar_first=True).inv()
+    def ned_to_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> QuaternionRotations:
+        """R_body_to_ned^T at the magnetometer times (minus the lag): slerp once, apply to several vectors (scipy's
+        Rotation API, ``geometry.quaternions``)."""
+        return QuaternionRotations.from_quat(self._quaternions(lag_s, rows), scalar_first=True).inv()
 
     @cached_property
     def _quaternions_lag0(self) -> np.ndarray:

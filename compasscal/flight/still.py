@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
@@ -110,7 +109,7 @@ def attitude_offset_error(b_body: np.ndarray, error_rad: np.ndarray) -> np.ndarr
     return np.cross(np.asarray(error_rad, dtype=np.float64), np.asarray(b_body, dtype=np.float64))
 
 
-def assumed_terms(f_ned: np.ndarray, attitude: Rotation, units: str, *,
+def assumed_terms(f_ned: np.ndarray, attitude, units: str, *,
                   date_rate_ned: np.ndarray | None = None) -> dict[str, Any]:
     """The assumed terms of a still fit at the mean model field ``f_ned`` (samples' units) and the mean logged
     attitude ``attitude`` (body to NED); ``date_rate_ned``: the model field's rate (units per year) where the date

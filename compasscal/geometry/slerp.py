@@ -11,10 +11,14 @@ Quaternions are scalar first (w, x, y, z), as in the rest of ``compasscal.geomet
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import InputError
+
+if TYPE_CHECKING:  # scipy.spatial costs ~0.3 s of start-up: imported only where a Rotation is returned
+    from scipy.spatial.transform import Rotation
 
 
 def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -46,7 +50,7 @@ def rotate(q: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
 class AttitudeSlerp:
     """R_body_to_ned(t) interpolated between logged attitudes ``rotations`` at strictly increasing ``times``."""
 
-    def __init__(self, times: np.ndarray, rotations: Rotation) -> None:
+    def __init__(self, times: np.ndarray, rotations) -> None:
         times = np.asarray(times, dtype=np.float64)
         if times.ndim != 1 or times.size < 2 or times.size != len(rotations):
             raise InputError(f"an attitude track needs at least 2 times, one per attitude ({times.size} times, "
@@ -87,6 +91,8 @@ class AttitudeSlerp:
         return out
 
     def __call__(self, t: np.ndarray) -> Rotation:
+        from scipy.spatial.transform import Rotation
+
         return Rotation.from_quat(self.quaternions(np.atleast_1d(t)), scalar_first=True)
 
     def rotate_to_body(self, t: np.ndarray, v_ned: np.ndarray) -> np.ndarray:

@@ -134,7 +134,7 @@ def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> 
         if not flight:
             return None
         raise InputError(f"{name}: fewer than two usable attitude rows ({what} or no time stamp in the others)")
-    from scipy.spatial.transform import Rotation  # here: a CSV without attitude columns never pays its import
+    from ..geometry.quaternions import QuaternionRotations as Rotation  # scipy's API, without scipy.spatial's start-up
 
     if source.startswith("CSV q"):
         if _scalar_last(v_ok):

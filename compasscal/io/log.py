@@ -26,6 +26,8 @@ from ..data.recording import GpsFix, Recording
 if TYPE_CHECKING:  # scipy.spatial costs ~0.5 s of start-up: imported where an attitude is built
     from scipy.spatial.transform import Rotation
 
+    from ..geometry.quaternions import QuaternionRotations
+
 
 class LogFormat(str, enum.Enum):
     """The formats compasscal reads (the value is what ``metadata["format"]`` and provenance record)."""
@@ -105,7 +107,7 @@ class Attitude:
     """The logged attitude: ``R_body_to_ned`` at ``t_s``, and where it came from (message or topic)."""
 
     t_s: np.ndarray
-    R_body_to_ned: Rotation
+    R_body_to_ned: Rotation | QuaternionRotations    # a CSV's: quaternion arrays (scipy's API, no scipy.spatial)
     source: str
 
 

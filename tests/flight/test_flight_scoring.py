@@ -211,3 +211,19 @@ def test_quaternion_product_is_hamiltons(rng):
     got /= np.linalg.norm(got, axis=1, keepdims=True)
     ref = composed.as_quat(scalar_first=True)
     np.testing.assert_allclose(np.abs(np.sum(got * ref, axis=1)), 1.0, atol=1e-12)
+
+
+def test_tridiagonal_solve_is_scipys_banded_solve(rng):
+    """``reference.solve_tridiagonal`` (no scipy.linalg at start-up, issue 23) on a diagonally dominant system like
+    the yaw knots' (hat-function Gram matrix plus the prior): scipy's banded solve to rounding."""
+    from scipy.linalg import solve_banded
+
+    from compasscal.flight.reference import solve_tridiagonal
+    for J in (2, 3, 362):
+        off = rng.uniform(0.0, 1.0, J - 1)
+        banded = np.zeros((3, J))
+        banded[0, 1:], banded[2, :-1] = off, off
+        banded[1] = np.r_[off, 0.0] + np.r_[0.0, off] + rng.uniform(0.01, 1.0, J)
+        rhs = rng.normal(size=(J, 17))
+        want = solve_banded((1, 1), banded, rhs)
+        np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-13 * np.abs(want).max())
