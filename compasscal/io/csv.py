@@ -20,30 +20,14 @@ from ..core.arrays import median
 from ..core.errors import InputError
 from ..data.recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
-from .csv_checks import (_is_number, not_a_number_hint, refuse_reused_columns, repeated_names,
-                         unreadable_magnetometer_axis)
-
-#: candidate header names per quantity, matched after lower-casing and removing '_', '-', ' ', '.', '[..]'
-_AXES = "xyz"
-_PATTERNS: dict[str, tuple[str, ...]] = {
-    "mag": ("m{a}", "mag{a}", "magnetometer{a}", "magfield{a}", "b{a}", "h{a}", "compass{a}", "field{a}"),
-    "accel": ("a{a}", "acc{a}", "accel{a}", "accelerometer{a}", "acceleration{a}", "f{a}"),
-    "gyro": ("g{a}", "gyr{a}", "gyro{a}", "gyroscope{a}", "w{a}", "omega{a}"),
-}
-_TIME = ("t", "time", "timestamp", "times", "ts", "timeus", "timems", "timens", "timestampus", "timestampns")
-_HEADING = ("yawdeg", "headingdeg", "refheadingdeg", "referenceheadingdeg", "heading", "yaw")
+from .csv_checks import _is_number, not_a_number_hint, unreadable_magnetometer_axis
+from .csv_lines import data_row_line
+# the column naming, public here too (``from compasscal.io.csv import column_key, find_columns, ...``)
+from .csv_columns import (_AXES, _HEADING, _PATTERNS, _TIME, _UNIT_SUFFIX, _say_which, _select_columns,  # noqa: F401
+                          column_key, find_columns, unit_from_header)
 
 ACCEL_UNITS = ("auto", "g", "mps2")
 GYRO_UNITS = ("rad/s", "deg/s")
-
-
-_UNIT_SUFFIX = re.compile(r"[_\s](ut|nt|gauss|mgauss|mg|ga|counts|lsb|g|mps2|ms2|rads|rad/s|dps|degs|deg/s|s|us|ms)$")
-
-
-def column_key(name: str) -> str:
-    name = re.sub(r"\[.*?\]|\(.*?\)", "", name.strip().lower()).strip()
-    name = _UNIT_SUFFIX.sub("", name)
-    return re.sub(r"[\s_\-.]", "", name)
 
 
 def _time_scale(name: str) -> float:
@@ -117,14 +101,6 @@ def time_scale(evidence: TimeEvidence, name: str, path) -> float:
 def _says_seconds(name: str) -> bool:
     """The header names seconds explicitly ("t_s", "time [s]", "time_sec")."""
     return re.search(r"([_\s\-]s|\[s\]|\(s\)|sec|seconds)$", name.strip().lower()) is not None
-
-
-def find_columns(keys: list[str], quantity: str) -> list[int] | None:
-    for pattern in _PATTERNS[quantity]:
-        idx = [keys.index(pattern.format(a=a)) if pattern.format(a=a) in keys else -1 for a in _AXES]
-        if all(i >= 0 for i in idx):
-            return idx
-    return None
 
 
 def _read_text(path: str | os.PathLike) -> str:
@@ -350,10 +326,11 @@ def _parse_careful(text: str, path, columns: str | None):
 
     selected = _select_columns(header, keys, columns, path)
     width = len(header)
-    short = [i + 2 for i, r in enumerate(body) if len(r) != width and any(c.strip() for c in r)]
-    if short:
-        raise InputError(f"{path}: row {short[0]} has a different number of cells than the header ({width})")
-    body = [r for r in body if any(c.strip() for c in r)]
+    body = [r for r in body if any(c.strip() for c in r)]   # a row of empty cells is dropped, never refused
+    short = next((i for i, r in enumerate(body) if len(r) != width), None)
+    if short is not None:   # rows named by the file's line, comment and blank lines counted (csv_lines)
+        raise InputError(f"{path}: row {data_row_line(path, short)} has a different number of cells than the "
+                         f"header ({width})")
 
     def column_block(idx: list[int]) -> np.ndarray:
         out = np.empty((len(body), len(idx)))
@@ -362,8 +339,9 @@ def _parse_careful(text: str, path, columns: str | None):
                 out[:, j] = [float(r[col]) if r[col].strip() else np.nan for r in body]
             except ValueError:
                 bad = next(i for i, r in enumerate(body) if r[col].strip() and not _is_number(r[col]))
-                raise InputError(f"{path}: row {bad + 2}, column {header[col]!r}: {body[bad][col]!r} is not a "
-                                 f"number{not_a_number_hint(body[bad], body[bad][col])}") from None
+                raise InputError(f"{path}: row {data_row_line(path, bad)}, column {header[col]!r}: "
+                                 f"{body[bad][col]!r} is not a number{not_a_number_hint(body[bad], body[bad][col])}"
+                                 ) from None
         return out
 
     return header, selected, keys, column_block
@@ -406,53 +384,6 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
         unit = found or "counts"
     return Recording(mag=mag, units=unit, t_s=t, accel_mps2=accel, gyro_rad_s=gyro,
                      reference_heading_deg=heading, source=str(path), metadata={"units_source": unit_source})
-
-
-def _select_columns(header: list[str], keys: list[str], columns: str | None, path) -> dict[str, list[int] | None]:
-    selected: dict[str, list[int] | None] = {}
-    if columns:
-        names = [c.strip() for c in columns.split(",") if c.strip()]
-        if len(names) not in (3, 6, 9):
-            raise InputError("--columns takes 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro) column names")
-        missing = [n for n in names if n not in header]
-        if missing:
-            raise InputError(f"{path}: column(s) {', '.join(missing)} not in header ({', '.join(header)})")
-        time_name = next((k for k in _TIME if k in keys), None)
-        refuse_reused_columns(names, None if time_name is None else header[keys.index(time_name)])
-        idx = [header.index(n) for n in names]
-        selected = {"mag": idx[0:3], "accel": idx[3:6] or None, "gyro": idx[6:9] or None}
-    else:
-        for quantity in ("mag", "accel", "gyro"):
-            selected[quantity] = find_columns(keys, quantity)
-        _say_which(header, keys, selected, path)
-        repeated = repeated_names(header, keys, selected)
-        if repeated:
-            warnings.warn(f"{Path(path).name}: {repeated}", stacklevel=5)
-        if selected["mag"] is None:
-            raise InputError(f"{path}: no magnetometer columns found in header ({', '.join(header)}); "
-                             "name them mx,my,mz or pass --columns")
-    return selected
-
-
-def _say_which(header: list[str], keys: list[str], selected: dict, path) -> None:
-    """Two sets of magnetometer columns (``mx_counts`` and ``mag_x``): the first naming pattern wins; say so."""
-    if selected.get("mag") is None:
-        return
-    others = []
-    for pattern in _PATTERNS["mag"]:
-        idx = [keys.index(pattern.format(a=a)) if pattern.format(a=a) in keys else -1 for a in _AXES]
-        if all(i >= 0 for i in idx) and idx != selected["mag"]:
-            others.append(",".join(header[i] for i in idx))
-    if others:
-        used = ",".join(header[i] for i in selected["mag"])
-        warnings.warn(f"{Path(path).name}: several magnetometer columns: using {used}, not {'; '.join(others)} "
-                      "(pass --columns to choose)", stacklevel=5)
-
-
-def unit_from_header(name: str) -> str | None:
-    """A unit written into the column name ("mx_uT", "mag_x [gauss]"), else None."""
-    m = re.search(r"(?:[_\s\[(])(ut|nt|gauss|mgauss|mg|ga|counts|lsb)\]?\)?$", name.strip().lower())
-    return normalise_unit(m.group(1)) if m else None
 
 
 def accel_scale(accel: np.ndarray | None, accel_units: str, path) -> float:
