@@ -104,6 +104,12 @@ def _says_seconds(name: str) -> bool:
 
 
 def _read_text(path: str | os.PathLike) -> str:
+    return _decode(_read_bytes(path), path)
+
+
+def _read_bytes(path: str | os.PathLike) -> bytes:
+    """The file's bytes, refused when it is missing, a directory, empty or binary (the fast reader parses these
+    bytes as they are: no decoded copy and no re-encoded one of a 50 MB flight log, issue 23)."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")
@@ -114,6 +120,11 @@ def _read_text(path: str | os.PathLike) -> str:
         raise InputError(f"{path}: the file is empty; record some samples first")
     if b"\x00" in raw[:4096]:
         raise InputError(f"{path}: looks like a binary file, not CSV (if it is a log, check its format)")
+    return raw
+
+
+def _decode(raw: bytes, path) -> str:
+    """The text of ``_read_bytes``, for the careful parser (a byte-order mark dropped)."""
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -129,12 +140,12 @@ def read_csv(path: str | os.PathLike, *, columns: str | None = None, units: str 
     ``units`` hint in the header (e.g. ``mx_uT``) is used, else "counts". ``accel_units``: g, mps2 or auto (from the
     median magnitude). Gyro in rad/s unless ``gyro_units="deg/s"``.
     """
-    text = _read_text(path)
-    fast = _read_numeric_fast(text, path, columns)
+    raw = _read_bytes(path)
+    fast = _read_numeric_fast(raw, path, columns)
     if fast is not None:
         header, selected, keys, column_block = fast
     else:
-        header, selected, keys, column_block = _parse_careful(text, path, columns)
+        header, selected, keys, column_block = _parse_careful(_decode(raw, path), path, columns)
     rec = _assemble(path, header, selected, keys, column_block, units, accel_units, gyro_units)
     unreadable_magnetometer_axis(rec.mag, [header[i] for i in selected["mag"]], path)
     return rec
@@ -143,32 +154,41 @@ def read_csv(path: str | os.PathLike, *, columns: str | None = None, units: str 
 #: characters that send a file to the careful parser: quotes, comment marks, NUL, and the control characters on
 #: which ``str.splitlines`` (used by the careful parser) splits lines
 _SLOW_CHARS = ('"', "#", "\x00", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\r")
+_SLOW_BYTES = tuple(c.encode("ascii") for c in _SLOW_CHARS)
+_BOM = b"\xef\xbb\xbf"
 
 
-def _read_numeric_fast(text: str, path, columns: str | None, *, every_column: bool = False):
+def _read_numeric_fast(text: bytes | str, path, columns: str | None, *, every_column: bool = False):
     """Vectorised parse of a plain numeric CSV (numpy's C reader on the used columns), or None when the file needs
     the careful parser: quotes, comments or control characters, non-ASCII text, a ragged row, blank-only cells, a
     cell numpy does not read exactly as ``float`` would (numpy accepts a subset of what ``float`` does, bit-exactly),
     any error. None is never a verdict on the file: the careful parser then reads it from scratch and produces the
-    exact result or error message. Same arrays either way: empty cells -> NaN."""
+    exact result or error message. Same arrays either way: empty cells -> NaN. ``text``: the file's bytes
+    (``_read_bytes``; a UTF-8 byte-order mark is skipped) or its decoded text."""
     try:
         return _numeric_fast(text, path, columns, every_column)
     except (InputError, ValueError, csv.Error, IndexError, UnicodeError):
         return None
 
 
-def _numeric_fast(text: str, path, columns: str | None, every_column: bool = False):
-    if not text.isascii():
-        return None
-    if "\r" in text:
-        text = text.replace("\r\n", "\n")
-    if any(ch in text for ch in _SLOW_CHARS[2:]):
+def _numeric_fast(text: bytes | str, path, columns: str | None, every_column: bool = False):
+    if isinstance(text, str):
+        if not text.isascii():
+            return None
+        data = text.encode("ascii")
+    else:
+        data = text[len(_BOM):] if text.startswith(_BOM) else text
+        if not data.isascii():
+            return None
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n")
+    if any(ch in data for ch in _SLOW_BYTES[2:]):
         return None
     # header: the first line that is neither blank nor a comment ('#' is allowed only before it)
     pos = 0
     for _ in range(1000):
-        end = text.find("\n", pos)
-        line = text[pos:] if end < 0 else text[pos:end]
+        end = data.find(b"\n", pos)
+        line = (data[pos:] if end < 0 else data[pos:end]).decode("ascii")
         if line.strip() and not line.lstrip().startswith("#"):
             break
         if end < 0:
@@ -177,7 +197,7 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
     else:
         return None
     start = end + 1
-    if end < 0 or _NON_SPACE.search(text, start) is None or '"' in text or text.find("#", start) >= 0 or \
+    if end < 0 or _NON_SPACE.search(data, start) is None or b'"' in data or data.find(b"#", start) >= 0 or \
             "#" in line:
         return None
     plain = plain_header(line)
@@ -187,11 +207,11 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
     keys = [column_key(h) for h in header]
     selected = _select_columns(header, keys, columns, path)
     width = len(header)
-    d = delimiter
-    only_delims = d * (width - 1)
-    if text.startswith(only_delims + "\n", start) or text.find("\n" + only_delims + "\n", start) >= 0 or \
-            text.endswith("\n" + only_delims) or text.endswith("\n" + only_delims + "\n") or \
-            (len(text) - start == len(only_delims) and text.endswith(only_delims)):
+    d, db = delimiter, delimiter.encode("ascii")
+    only_delims = db * (width - 1)
+    if data.startswith(only_delims + b"\n", start) or data.find(b"\n" + only_delims + b"\n", start) >= 0 or \
+            data.endswith(b"\n" + only_delims) or data.endswith(b"\n" + only_delims + b"\n") or \
+            (len(data) - start == len(only_delims) and data.endswith(only_delims)):
         return None  # a row of empty cells (dropped by the careful parser)
     need: list[int] = []
     for idx in selected.values():
@@ -228,27 +248,27 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
                                      for chunk in table.column(j).chunks])
         return out.T
 
-    def load(data: bytes, offset: int):
+    def load(buf: bytes, offset: int):
         """Every row has exactly `width` cells: each has at least `width` (the last column is read) and the
         delimiters add up to (width - 1) per row; when the last column is not numeric, count them line by line."""
         def source():
-            raw = io.BytesIO(data)
+            raw = io.BytesIO(buf)
             raw.seek(offset)
             return io.TextIOWrapper(raw, encoding="ascii")
 
         cols = sorted(set(need) | {width - 1})
-        values = _arrow(data, offset, cols)
+        values = _arrow(buf, offset, cols)
         if values is not None:
             return values, cols, False
         try:
             values = np.loadtxt(source(), delimiter=d, usecols=cols, ndmin=2, comments=None, dtype=np.float64)
             # the delimiters counted here, where np.loadtxt read the rows (pyarrow refuses a ragged row itself)
-            return values, cols, text.count(d, start) != values.shape[0] * (width - 1)
+            return values, cols, data.count(db, start) != values.shape[0] * (width - 1)
         except ValueError:
             if width - 1 in need:
                 raise
         values = np.loadtxt(source(), delimiter=d, usecols=need, ndmin=2, comments=None, dtype=np.float64)
-        arr = np.frombuffer(data, dtype=np.uint8)[offset:]
+        arr = np.frombuffer(buf, dtype=np.uint8)[offset:]
         ends = np.flatnonzero(arr == 10)
         ends = np.append(ends, arr.size) if arr.size and arr[-1] != 10 else ends
         starts = np.concatenate([[0], ends[:-1] + 1])
@@ -258,19 +278,19 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
         return values, need, ragged
 
     try:
-        values, cols, ragged = load(text.encode("ascii"), start)
+        values, cols, ragged = load(data, start)
     except ValueError:
-        if not (text.find(d + d, start) >= 0 or text.find("\n" + d, start) >= 0 or text.find(d + "\n", start) >= 0
-                or text.startswith(d, start) or text.endswith(d)):
+        if not (data.find(db + db, start) >= 0 or data.find(b"\n" + db, start) >= 0 or
+                data.find(db + b"\n", start) >= 0 or data.startswith(db, start) or data.endswith(db)):
             return None  # a cell that is not a number: the careful parser reports it
         # empty cells -> "nan" (two passes cover runs of empty cells); blank-only cells go the careful way
-        body = text[start:].replace(d + d, d + "nan" + d).replace(d + d, d + "nan" + d)
-        body = body.replace("\n" + d, "\nnan" + d).replace(d + "\n", d + "nan\n")
-        if body.startswith(d):
-            body = "nan" + body
-        if body.endswith(d):
-            body = body + "nan"
-        values, cols, ragged = load(body.encode("ascii"), 0)
+        body = data[start:].replace(db + db, db + b"nan" + db).replace(db + db, db + b"nan" + db)
+        body = body.replace(b"\n" + db, b"\nnan" + db).replace(db + b"\n", db + b"nan\n")
+        if body.startswith(db):
+            body = b"nan" + body
+        if body.endswith(db):
+            body = body + b"nan"
+        values, cols, ragged = load(body, 0)
     if ragged:
         return None  # the careful parser reports the row
     where = {col: j for j, col in enumerate(cols)}
@@ -281,7 +301,8 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
     return header, selected, keys, column_block
 
 
-_NON_SPACE = re.compile(r"\S")
+#: a character other than white space (as ``str.isspace`` sees ASCII: \x1c-\x1f are white space to it)
+_NON_SPACE = re.compile(rb"[^ \t\n\r\x0b\x0c\x1c-\x1f]")
 
 
 def plain_header(line: str) -> tuple[str, list[str]] | None:

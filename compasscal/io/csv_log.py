@@ -20,7 +20,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.units import normalise_unit
 from ..data.recording import require_time_order
-from .csv import _TIME, _parse_careful, _read_numeric_fast, _read_text, _time_seconds, unit_from_header
+from .csv import _TIME, _decode, _parse_careful, _read_bytes, _read_numeric_fast, _time_seconds, unit_from_header
 from .csv_checks import unreadable_magnetometer_axis
 from .csv_lines import row_lines
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
@@ -39,8 +39,8 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
     """A CSV recording as a Log. ``flight``: an in-flight calibration reads it (time and attitude columns are then
     required, and the magnetometer unit defaults to uT instead of counts)."""
     name = Path(path).name
-    text = _read_text(path)
-    parsed = _read_numeric_fast(text, path, None, every_column=True) or _parse_careful(text, path, None)
+    raw = _read_bytes(path)
+    parsed = _read_numeric_fast(raw, path, None, every_column=True) or _parse_careful(_decode(raw, path), path, None)
     header, selected, keys, column_block = parsed
 
     def col(*names: str) -> np.ndarray | None:

@@ -66,3 +66,16 @@ def test_the_plain_numbers_come_from_pyarrow_exactly(monkeypatch):
 def test_empty_cells_are_nan_through_loadtxts_path():
     empty = _read(CASES["empty cells"], False)
     assert np.isnan(empty[1][0, 0]) and np.isnan(empty[3][1, 0]) and empty[1][1, 0] == 4.0
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_file_bytes_read_as_the_decoded_text(name):
+    """read_csv and read_csv_log hand the fast reader the file's bytes (no decoded copy of a 50 MB log and no
+    re-encoded one, issue 23): the same arrays and the same None as from the text, a byte-order mark skipped."""
+    text = CASES[name]
+    for every_column in (False, True):
+        want = _read(text, every_column)
+        assert _same(want, _read(text.encode("ascii"), every_column))
+        assert _same(want, _read(b"\xef\xbb\xbf" + text.encode("ascii"), every_column))
+        assert _same(want, _read(text.replace("\n", "\r\n").encode("ascii"), every_column))
+    assert _read("t,mx,my,mz\n0,1,2,3\n".encode("utf-8") + "1,\u00e9,5,6\n".encode("utf-8"), True) is None
