@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.arrays import median
+
 #: the gyro is shifted by up to this many samples either way; a minimum at the edge is not a lag estimate
 MAX_LAG_SAMPLES = 8
 #: only samples turning faster than this (rad/s) carry timing information above the noise of d b / dt
@@ -195,7 +197,7 @@ _DERIVATIVE_LAG_CHUNK = 256
 
 def _box(t: np.ndarray, v: np.ndarray, window_s: float) -> np.ndarray:
     """Centred moving average over about ``window_s`` (NaN where the window does not fit)."""
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    n = max(1, int(round(window_s / median(np.diff(t)))) | 1)
     out = np.full(v.shape, np.nan)
     if v.shape[0] < n:
         return out
@@ -308,7 +310,7 @@ def _interpolation_noise(t_s: np.ndarray, measured: np.ndarray, window_s: float,
     if measured.shape[0] < 10:
         return 0.0
     sigma2 = white_noise_variance(t, measured)
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    n = max(1, int(round(window_s / median(np.diff(t)))) | 1)
     return 4 * sigma2 / (n * 2 * step_s) ** 2
 
 
@@ -325,7 +327,9 @@ def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
     e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
     scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    return float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
+    # each component's median from its own contiguous copy (core.arrays.median: np.median's figure to the bit,
+    # ~3x faster than np.median along axis 0 of the (N, k) array; issue 23), summed in np.sum's order
+    return float(sum(median(column) for column in scaled[ok].T)) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:

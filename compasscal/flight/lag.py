@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.arrays import median
 from ..estimators.timing import derivative_squares, grid_minimum, white_noise_variance
 from ..geometry.slerp import quaternion_product, rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
@@ -85,15 +86,19 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     return lag, gain, i, left_out[np.bincount(blocks, minlength=JACKKNIFE_BLOCKS) > 0], LAG_GRID_S
 
 
-def _field_at_knots(samples: FlightSamples) -> tuple[np.ndarray, np.ndarray] | None:
+def _field_at_knots(samples: FlightSamples, b0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(the logged attitude's times within the flight, the expected body field at them); None below 20 of them.
     The attitude at its own time stamps is the logged attitude (AttitudeSlerp.quaternions gives the stored
-    quaternions there, to the bit): no slerp of the whole log (issue 23)."""
+    quaternions there, to the bit): no slerp of the whole log (issue 23). ``b0``: the expected body field of every
+    sample at lag 0, which this is, to the bit, where the magnetometer is logged with the attitude (a flight CSV:
+    the same time stamps; the model field interpolated at its own times is itself)."""
     att = samples.attitude
     knots = np.flatnonzero((att.times >= samples.t_s[0]) & (att.times <= samples.t_s[-1]))
     if knots.size < 20:
         return None
     t_att = att.times[knots]
+    if b0 is not None and b0.shape[0] == t_att.size and np.array_equal(t_att, samples.t_s):
+        return t_att, b0
     f_att = np.column_stack([np.interp(t_att, samples.t_s, samples.field_ned[:, j]) for j in range(3)])
     return t_att, rotate(att.quat[knots], f_att, inverse=True)
 
@@ -233,11 +238,11 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     expected field leaves the smaller residual (``_least_residual``); 0 (``estimated`` False) when neither is
     resolved. ``std_s``: its delete-one-block jackknife standard error (``jackknife_std_s``: the chosen method's
     estimate with each tenth of the flight left out in turn), ``determined``: ``lag_determined``."""
-    dt = float(np.median(np.diff(samples.t_s)))
+    dt = median(np.diff(samples.t_s))      # core.arrays.median: np.median's figure, faster on 360,000
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
     found, edge = {}, {}
-    at_knots = _field_at_knots(samples)
+    at_knots = _field_at_knots(samples, b0)
     for name, lag, gain, i, left_out, grid in (("residual", *residual_lag(samples, phi, b0, w, structure)),
                                                ("derivative", *matched_lag(samples, phi, b0, w, structure,
                                                                            at_knots))):

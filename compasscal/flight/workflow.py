@@ -11,6 +11,7 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
+from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
@@ -176,7 +177,7 @@ def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, f
     ned = samples.to_ned(cal, fit.fitted_lag_s)
     d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(samples.field_ned[:, 1], samples.field_ned[:, 0]))
     d = (d + 180) % 360 - 180
-    return {"median_deg": float(np.median(d)), "p95_abs_deg": float(np.percentile(np.abs(d), 95))}
+    return {"median_deg": median(d), "p95_abs_deg": float(np.percentile(np.abs(d), 95))}
 
 
 def yaw_reference_check(log: FlightLog, t_range: tuple[float, float]) -> dict[str, Any]:

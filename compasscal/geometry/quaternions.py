@@ -139,6 +139,13 @@ class QuaternionRotations:
         angles = euler_zyx_from_quaternions(self._q)
         return self._out(np.degrees(angles) if degrees else angles)
 
+    def __mul__(self, other: QuaternionRotations) -> QuaternionRotations:
+        """The composition (``other`` first, then this), as scipy's ``p * q``: the quaternion product."""
+        from .slerp import quaternion_product
+
+        q = quaternion_product(self._q, other.as_quat(scalar_first=True).reshape(-1, 4))
+        return QuaternionRotations(q, single=self.single and getattr(other, "single", False))
+
     def inv(self) -> QuaternionRotations:
         return QuaternionRotations(self._q * np.array([1.0, -1.0, -1.0, -1.0]), single=self.single, normalise=False)
 

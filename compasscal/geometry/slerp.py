@@ -78,16 +78,19 @@ class AttitudeSlerp:
             raise InputError(f"interpolation times must lie within {self.times[0]} - {self.times[-1]} s")
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 2)
         frac = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
-        if t.size and not np.any(frac):
-            # every time is a knot's own (the magnetometer logged with the attitude, at lag 0): the stored
+        last = t == self.times[-1]
+        if t.size and np.count_nonzero(frac) == np.count_nonzero(last):
+            # every time is a knot's own (the magnetometer logged with the attitude, at lag 0; the last knot ends the
+            # last step, at a fraction of exactly 1, and is set to its own below either way): the stored
             # quaternions, which the product below returns for a fraction of 0 too (q (1, 0, 0, 0) = q), without
             # it (issue 23)
             out = self.quat[i]
+            out[last] = self.quat[-1]
             return out
         half = frac * self._half_angle[i]
         part = np.column_stack([np.cos(half), np.sin(half)[:, None] * self._axis[i]])
         out = quaternion_product(self.quat[i], part)
-        out[t == self.times[-1]] = self.quat[-1]
+        out[last] = self.quat[-1]
         return out
 
     def __call__(self, t: np.ndarray) -> Rotation:

@@ -151,12 +151,24 @@ def _median_tilt_deg(q_wxyz: np.ndarray) -> float:
     """The median angle between the body's z axis and down: R[2, 2] of each (normalised) quaternion, from the
     quaternion directly (building two scipy Rotations of every row cost 0.08 s on a 1-hour flight, issue 23)."""
     w, x, y, z = np.asarray(q_wxyz, dtype=np.float64).T
-    down = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
-    return float(np.degrees(np.median(np.arccos(np.clip(down, -1.0, 1.0)))))
+    return _median_arccos_deg((w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z))
+
+
+def _median_arccos_deg(down: np.ndarray) -> float:
+    """``np.degrees(np.median(np.arccos(np.clip(down, -1, 1))))``, the arccos taken of the one or two middle values
+    only: it is decreasing, so the middle of the angles is the arccos of the middle of ``down`` (the same figure,
+    the two middle angles averaged in the same order)."""
+    n = down.size
+    middle = np.partition(down, [(n - 1) // 2, n // 2])[[(n - 1) // 2, n // 2]] if n else down
+    angles = np.sort(np.arccos(np.clip(middle[::-1], -1.0, 1.0)))
+    return float(np.degrees(np.median(angles)))
 
 
 def _scalar_last(q: np.ndarray) -> bool:
-    """True when the columns read as x,y,z,w put the vehicle near level and read as written do not."""
-    as_written = _median_tilt_deg(q)
-    swapped = _median_tilt_deg(q[:, [3, 0, 1, 2]])
+    """True when the columns read as x,y,z,w put the vehicle near level and read as written do not (both orders from
+    the same squares, summed in each order's own sequence)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64).T
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    as_written = _median_arccos_deg((ww - xx - yy + zz) / (ww + xx + yy + zz))
+    swapped = _median_arccos_deg((zz - ww - xx + yy) / (zz + ww + xx + yy))   # read as x,y,z,w: w is the last
     return as_written > LEVEL_TILT_DEG and swapped <= LEVEL_TILT_DEG

@@ -129,6 +129,11 @@ def test_the_slerp_at_knots_only_is_the_product_it_skips(rng):
     assert np.array_equal(att.quaternions(t[rows]), expected)
     between = np.append(t[rows[:-1]], 0.5 * (t[0] + t[1]))
     np.testing.assert_allclose(att.quaternions(between)[:-1], att.quat[rows[:-1]], rtol=0, atol=1e-15)
+    # every knot, the last one included (a flight CSV: the magnetometer's rows are the attitude's, the last ending
+    # the last step at a fraction of 1): the stored quaternions, as the product gives them (issue 23)
+    everything = quaternion_product(att.quat, np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1)))
+    everything[-1] = att.quat[-1]
+    assert np.array_equal(att.quaternions(t), everything) and np.array_equal(att.quaternions(t), att.quat)
 
 
 def test_the_units_check_on_a_long_flight_uses_a_spread_sample():

@@ -33,3 +33,36 @@ def test_white_noise_variance_of_a_smooth_signal_with_noise():
     est = white_noise_variance(t, smooth + 0.1 * rng.standard_normal(smooth.shape))
     assert est == pytest.approx(0.03, rel=0.05)
     assert white_noise_variance(t, smooth) < 1e-6
+
+
+def test_the_field_at_the_knots_is_the_expected_field_at_lag_0_where_they_share_time_stamps():
+    """``lag._field_at_knots`` takes the expected field at lag 0 it is given where the magnetometer is logged with
+    the attitude (issue 23: a rotation and three interpolations of a 1-hour log saved): the same arrays to the bit
+    as it makes itself, and it makes them where the time stamps differ."""
+    from compasscal.flight.lag import _field_at_knots
+
+    log, _ = simulate_flight(seed=4, duration_s=60.0)
+    samples = prepare_samples(log, 0)
+    b0 = samples.expected_body(0.0)
+    t_made, made = _field_at_knots(samples)
+    t_given, given = _field_at_knots(samples, b0)
+    assert given is b0 and np.array_equal(t_made, t_given) and made.tobytes() == given.tobytes()
+    fewer = _field_at_knots(samples, b0[1:])          # not the samples' field: made, not taken
+    assert fewer is not None and fewer[1].tobytes() == made.tobytes()
+
+
+def test_white_noise_variance_is_the_median_formula_to_the_bit():
+    """Its medians per contiguous component (core.arrays.median, issue 23) are np.median along axis 0, summed in the
+    same order: the same figure to the bit, on long and short series, one and three components, a repeated time."""
+    rng = np.random.default_rng(3)
+    for n in (12, 1000, 20001, 360000):
+        for k in (1, 3):
+            t = np.cumsum(rng.uniform(0.005, 0.015, n))
+            t[n // 3] = t[n // 3 - 1]
+            v = np.cumsum(rng.normal(size=(n, k)), axis=0) * 0.01 + rng.normal(size=(n, k))
+            span = t[2:] - t[:-2]
+            ok = span > 0
+            a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
+            e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
+            scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
+            assert white_noise_variance(t, v) == float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549

@@ -31,6 +31,10 @@ def test_from_quat_as_quat_as_matrix_inv_magnitude_are_scipys_to_the_bit(quats):
     last = quats[:, [1, 2, 3, 0]]      # scalar last, scipy's default
     assert np.array_equal(QuaternionRotations.from_quat(last).as_matrix(), Rotation.from_quat(last).as_matrix())
     assert len(ours) == len(scipys) and np.array_equal(ours[5:9].as_matrix(), scipys[5:9].as_matrix())
+    other = QuaternionRotations.from_quat(quats[::-1], scalar_first=True)
+    composed = (ours * other).as_matrix()
+    np.testing.assert_allclose(composed, (scipys * Rotation.from_quat(quats[::-1], scalar_first=True)).as_matrix(),
+                               rtol=0, atol=1e-14)
 
 
 def test_euler_zyx_is_scipys_to_the_bit_also_at_the_gimbal_lock(quats):
