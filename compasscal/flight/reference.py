@@ -134,20 +134,31 @@ class YawProblem:
         neighbouring knots): beta is eliminated by a banded solve and theta solved from the Schur complement,
         instead of a dense solve of all J + p unknowns (a 1-hour flight: 375 of them, 18 solves a fit, ~0.15 s;
         issue 23). The same solution to rounding (tests/flight/test_flight_scoring.py)."""
-        G, H = sums.G[keep].sum(0), sums.H[keep].sum(0)
-        S = sums.S[keep].sum(0)
-        N_full = np.kron(np.eye(3), G)
-        N_tt = self.T.T @ N_full @ self.T
-        N_tb = -self.T.T @ S.T
-        off = sums.off[keep].sum(0)[:self.J - 1]
-        # the prior in the objective's units: sum w |r|^2 + (sigma_axis^2 / sigma_yaw^2) |beta|^2
-        banded = np.zeros((3, self.J))
-        banded[0, 1:], banded[2, :-1] = off, off
-        banded[1] = sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2
+        return self.solve_many(sums, [keep], sigma2)[0]
+
+    def solve_many(self, sums: _Sums, keeps: list[np.ndarray], sigma2: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``solve`` of each of ``keeps``, their tridiagonal eliminations done together (``solve_tridiagonals``:
+        the fits leaving a block out, 15 a 1-hour flight, in one pass over the knots; the same figures to the
+        bit as one at a time)."""
+        systems, banded = [], np.zeros((len(keeps), 3, self.J))
+        for k, keep in enumerate(keeps):
+            G, H = sums.G[keep].sum(0), sums.H[keep].sum(0)
+            S = sums.S[keep].sum(0)
+            N_full = np.kron(np.eye(3), G)
+            N_tt = self.T.T @ N_full @ self.T
+            N_tb = -self.T.T @ S.T
+            off = sums.off[keep].sum(0)[:self.J - 1]
+            # the prior in the objective's units: sum w |r|^2 + (sigma_axis^2 / sigma_yaw^2) |beta|^2
+            banded[k, 0, 1:], banded[k, 2, :-1] = off, off
+            banded[k, 1] = sums.d[keep].sum(0) + sigma2 / np.radians(YAW_PRIOR_DEG) ** 2
+            systems.append((N_tt, N_tb, H, np.column_stack([N_tb.T, sums.rb[keep].sum(0)])))
         p = self.T.shape[1]
-        X = solve_tridiagonal(banded, np.column_stack([N_tb.T, sums.rb[keep].sum(0)]))  # N_bb^-1 [N_bt | r_b]
-        theta = np.linalg.solve(N_tt - N_tb @ X[:, :p], self.T.T @ H.T.reshape(-1) - N_tb @ X[:, p])
-        return theta, X[:, p] - X[:, :p] @ theta
+        Xs = solve_tridiagonals(banded, np.stack([rhs for *_, rhs in systems]))   # N_bb^-1 [N_bt | r_b]
+        out = []
+        for (N_tt, N_tb, H, _), X in zip(systems, Xs):
+            theta = np.linalg.solve(N_tt - N_tb @ X[:, :p], self.T.T @ H.T.reshape(-1) - N_tb @ X[:, p])
+            out.append((theta, X[:, p] - X[:, :p] @ theta))
+        return out
 
     def residual(self, theta: np.ndarray, beta: np.ndarray | None, rows: slice = slice(None)) -> np.ndarray:
         """The residual of ``rows`` (all by default)."""
@@ -169,19 +180,33 @@ def solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     LAPACK's gbsv does when no row swap is needed: the beta block is diagonally dominant (each sample's hat weights
     a^2 + (1 - a)^2 >= 2 a (1 - a), and the prior on top). Without scipy.linalg (~0.3 s of start-up, issue 23); the
     same solution to rounding (tests/flight/test_flight_scoring.py)."""
-    upper, diag, lower = banded[0, 1:].tolist(), banded[1].tolist(), banded[2, :-1].tolist()
-    n = len(diag)
-    pivots, factors = [diag[0]] + [0.0] * (n - 1), [0.0] * max(n - 1, 0)
-    for j in range(n - 1):                          # the LU factors: scalars, in plain floats
-        factors[j] = lower[j] / pivots[j]
-        pivots[j + 1] = diag[j + 1] - factors[j] * upper[j]
-    x = np.array(rhs, dtype=np.float64)            # a copy, overwritten by the forward and the back substitution
+    return solve_tridiagonals(banded[None], np.asarray(rhs)[None])[0]
+
+
+def solve_tridiagonals(banded: np.ndarray, rhs: np.ndarray) -> list[np.ndarray]:
+    """``solve_tridiagonal`` of B systems at once: ``banded`` (B, 3, J), ``rhs`` (B, J, k). Each knot's step is one
+    operation on all B systems' rows (the elimination's Python loop runs once, not B times), the same arithmetic
+    on each element as one system alone."""
+    B, _, n = banded.shape
+    pivots, factors = np.empty((n, B)), np.empty((max(n - 1, 0), B))
+    for b in range(B):                              # the LU factors: scalars, in plain floats
+        upper, diag, lower = banded[b, 0, 1:].tolist(), banded[b, 1].tolist(), banded[b, 2, :-1].tolist()
+        piv, fac = [diag[0]] + [0.0] * (n - 1), [0.0] * max(n - 1, 0)
+        for j in range(n - 1):
+            fac[j] = lower[j] / piv[j]
+            piv[j + 1] = diag[j + 1] - fac[j] * upper[j]
+        pivots[:, b], factors[:, b] = piv, fac
+    up = np.ascontiguousarray(banded[:, 0, 1:].T)[:, :, None]       # (J - 1, B, 1)
+    fc, pv = factors[:, :, None], pivots[:, :, None]
+    x = np.ascontiguousarray(np.asarray(rhs, dtype=np.float64).transpose(1, 0, 2))   # (J, B, k), a copy
     for j in range(n - 1):
-        x[j + 1] -= factors[j] * x[j]
-    x[n - 1] /= pivots[n - 1]
+        x[j + 1] -= fc[j] * x[j]
+    x[n - 1] /= pv[n - 1]
     for j in range(n - 2, -1, -1):
-        x[j] = (x[j] - upper[j] * x[j + 1]) / pivots[j]
-    return x
+        x[j] = (x[j] - up[j] * x[j + 1]) / pv[j]
+    # each system's (J, k) in Fortran order, as LAPACK returned it (and one system's solve, from the column-stacked
+    # right-hand side): the products that follow then sum in the same order, to the bit
+    return [np.asfortranarray(x[:, b]) for b in range(B)]
 
 
 def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, theta_start: np.ndarray,
@@ -203,9 +228,12 @@ def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, th
     block_of_cv = np.array([cv_blocks[np.searchsorted(problem.blocks, k)] for k in range(problem.K)])
     r_held = np.empty(problem.phi.shape[0])
     edges = block_edges(cv_blocks, n_cv)          # the CV blocks are contiguous in time
+    # every fit leaving blocks out (the held-back CV blocks, then the jackknife's), solved together
+    left_out = problem.solve_many(sums, [block_of_cv != k for k in range(n_cv)] +
+                                  [np.arange(problem.K) != k for k in range(problem.K)], sigma2)
     for k in range(n_cv):
         keep = block_of_cv != k
-        th, be = problem.solve(sums, keep, sigma2)
+        th, be = left_out[k]
         test = slice(edges[k], edges[k + 1])
         # the held-back block against the logged yaw turned by the mean yaw error the others found (the knots
         # their samples touch; the held-back block's own knots are at the prior): the fit without the wander takes
@@ -213,7 +241,7 @@ def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, th
         known = np.zeros(problem.J, dtype=bool)
         known[problem.j0[keep[problem.blocks]]] = True
         r_held[test] = row_norms(problem.residual(th, None, test) - float(np.mean(be[known])) * problem.u[test])
-    thetas = np.array([problem.solve(sums, np.arange(problem.K) != k, sigma2)[0] for k in range(problem.K)])
+    thetas = np.array([th for th, _ in left_out[n_cv:]])
     dev = thetas - thetas.mean(axis=0)
     jack = (problem.K - 1) / problem.K * dev.T @ dev
     return theta, beta, w, res, r_held, jack

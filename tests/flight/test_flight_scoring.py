@@ -232,3 +232,19 @@ def test_tridiagonal_solve_is_scipys_banded_solve(rng):
         rhs = rng.normal(size=(J, 17))
         want = solve_banded((1, 1), banded, rhs)
         np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
+def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):
+    """``YawProblem.solve_many`` (the CV and jackknife fits' tridiagonal eliminations in one pass, issue 23): each
+    (theta, beta) the same to the bit as ``solve`` of its blocks alone, itself the dense solve to rounding."""
+    from compasscal.flight.reference import YawProblem
+    n, K = 3000, 10
+    t = np.sort(rng.uniform(0, 250, n))
+    phi = features(rng.normal(size=(n, 3)) * 30, rng.uniform(0, 40, n))
+    yp = YawProblem(phi, rng.normal(size=(n, 3)) * 30, rng.normal(size=(n, 3)) * 20, t, "iron",
+                    np.minimum((np.arange(n) * K) // n, K - 1), K)
+    sums = yp.sums(rng.uniform(0.5, 1.5, n))
+    keeps = [np.arange(K) != k for k in range(K)] + [np.arange(K) >= 5]
+    for keep, (theta, beta) in zip(keeps, yp.solve_many(sums, keeps, 1.5)):
+        alone = yp.solve(sums, keep, 1.5)
+        assert theta.tobytes() == alone[0].tobytes() and beta.tobytes() == alone[1].tobytes()
