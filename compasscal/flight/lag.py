@@ -24,7 +24,7 @@ import numpy as np
 
 from ..core.arrays import median
 from ..estimators.timing import derivative_squares, grid_minimum, white_noise_variance
-from ..geometry.slerp import quaternion_product, rotate
+from ..geometry.slerp import rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import (least_squares_rms, least_squares_rms_along, least_squares_rms_along_leaving_out, moments,
                      restriction, solve_moments, theta_matrix)
@@ -323,15 +323,26 @@ def yaw_rate_rms(samples: FlightSamples) -> float:
     t = att.times
     if t.size < 3:
         return float("nan")
-    q = att.quat          # the logged attitudes at their own times (what the slerp returns there, to the bit)
-    step = quaternion_product(q[1:], q[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))
-    step *= np.where(step[:, :1] < 0, -1.0, 1.0)          # the shorter way round, as as_rotvec takes it
-    angle = 2.0 * np.arctan2(np.linalg.norm(step[:, 1:], axis=1), step[:, 0])
+    # the logged attitudes at their own times (what the slerp returns there, to the bit), as contiguous rows; the
+    # step q_{i+1} q_i^-1 written out as ``quaternion_product`` forms it, with only what is used: its w and z turned
+    # the shorter way round (as as_rotvec takes it) and the norm of its vector part, which the turn leaves as it is
+    # (the same figures to the bit as the product, its sign flip and np.linalg.norm; issue 23)
+    qT = np.ascontiguousarray(att.quat.T)
+    pw, px, py, pz = qT[:, 1:]
+    cw, cx, cy, cz = qT[0, :-1], -qT[1, :-1], -qT[2, :-1], -qT[3, :-1]
+    w = pw * cw - px * cx - py * cy - pz * cz
+    x = pw * cx + px * cw + py * cz - pz * cy
+    y = pw * cy - px * cz + py * cw + pz * cx
+    z = pw * cz + px * cy - py * cx + pz * cw
+    turn = np.where(w < 0, -1.0, 1.0)
+    w *= turn
+    z *= turn
+    angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
     small = angle <= 1e-3                                 # as_rotvec's series below 1e-3 rad
     a2 = angle * angle
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
-    rate = scale * step[:, 3] / np.diff(t)
+    rate = scale * z / np.diff(t)
     return float(np.sqrt(np.mean(rate ** 2)))
 
 

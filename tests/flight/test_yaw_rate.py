@@ -47,3 +47,23 @@ def test_too_few_attitudes_or_no_lag_give_nan():
     assert np.isnan(yaw_rate_rms(_samples(t, Rotation.identity(2))))
     t3 = np.array([0.0, 1.0, 2.0])
     assert np.isnan(lag_heading_error_deg(_samples(t3, Rotation.identity(3)), float("nan")))
+
+
+def test_the_step_written_out_is_the_quaternion_product_to_the_bit():
+    """``yaw_rate_rms`` forms only the step's w, z and vector norm (issue 23): the same figure to the bit as the
+    full Hamilton product, its sign flip and np.linalg.norm that it replaces."""
+    from compasscal.geometry.slerp import quaternion_product
+    rng = np.random.default_rng(5)
+    for scale in (1e-4, 0.05, 1.0):
+        t = np.cumsum(rng.uniform(0.005, 0.02, 4000))
+        q = np.cumsum(rng.normal(0.0, scale, (t.size, 4)), axis=0) + [1.0, 0.0, 0.0, 0.0]
+        q[::7] *= -1
+        s = _samples(t, Rotation.from_quat(q, scalar_first=True))
+        p = s.attitude.quat
+        step = quaternion_product(p[1:], p[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))
+        step *= np.where(step[:, :1] < 0, -1.0, 1.0)
+        angle = 2.0 * np.arctan2(np.linalg.norm(step[:, 1:], axis=1), step[:, 0])
+        a2 = angle * angle
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k = np.where(angle <= 1e-3, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
+        assert yaw_rate_rms(s) == float(np.sqrt(np.mean((k * step[:, 3] / np.diff(t)) ** 2)))
