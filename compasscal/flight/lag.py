@@ -57,8 +57,10 @@ LAG_REFIT_HALF_WIDTH = 10
 
 
 def spread_rows(n: int, at_most: int) -> np.ndarray:
-    """At most ``at_most`` of n row indices, evenly spread."""
-    return np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
+    """At most ``at_most`` of n row indices, evenly spread (increasing: the repeats of the rounded spacing dropped,
+    as np.unique drops them, without its sort)."""
+    rows = np.linspace(0, n - 1, min(n, at_most)).astype(np.int64)
+    return rows[np.r_[True, rows[1:] != rows[:-1]]] if rows.size else rows
 
 
 def _refine(costs: np.ndarray) -> tuple[float, float, int]:

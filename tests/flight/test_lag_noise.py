@@ -66,3 +66,12 @@ def test_white_noise_variance_is_the_median_formula_to_the_bit():
             e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
             scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
             assert white_noise_variance(t, v) == float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 19, 20, 21, 49999, 50001, 360000])
+def test_spread_rows_are_np_unique_of_the_rounded_spacing(n):
+    from compasscal.flight.lag import spread_rows
+    for at_most in (1, 3, 20, 50000):
+        want = np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
+        got = spread_rows(n, at_most)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
