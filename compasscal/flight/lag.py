@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from ..core.arrays import median
 from ..estimators.timing import derivative_squares, grid_minimum, white_noise_variance
-from ..geometry.slerp import quaternion_product, rotate
+from ..geometry.slerp import rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import (least_squares_rms, least_squares_rms_along, least_squares_rms_along_leaving_out, moments,
                      restriction, solve_moments, theta_matrix)
@@ -56,8 +57,10 @@ LAG_REFIT_HALF_WIDTH = 10
 
 
 def spread_rows(n: int, at_most: int) -> np.ndarray:
-    """At most ``at_most`` of n row indices, evenly spread."""
-    return np.unique(np.linspace(0, n - 1, min(n, at_most)).astype(np.int64))
+    """At most ``at_most`` of n row indices, evenly spread (increasing: the repeats of the rounded spacing dropped,
+    as np.unique drops them, without its sort)."""
+    rows = np.linspace(0, n - 1, min(n, at_most)).astype(np.int64)
+    return rows[np.r_[True, rows[1:] != rows[:-1]]] if rows.size else rows
 
 
 def _refine(costs: np.ndarray) -> tuple[float, float, int]:
@@ -85,15 +88,19 @@ def residual_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     return lag, gain, i, left_out[np.bincount(blocks, minlength=JACKKNIFE_BLOCKS) > 0], LAG_GRID_S
 
 
-def _field_at_knots(samples: FlightSamples) -> tuple[np.ndarray, np.ndarray] | None:
+def _field_at_knots(samples: FlightSamples, b0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(the logged attitude's times within the flight, the expected body field at them); None below 20 of them.
     The attitude at its own time stamps is the logged attitude (AttitudeSlerp.quaternions gives the stored
-    quaternions there, to the bit): no slerp of the whole log (issue 23)."""
+    quaternions there, to the bit): no slerp of the whole log (issue 23). ``b0``: the expected body field of every
+    sample at lag 0, which this is, to the bit, where the magnetometer is logged with the attitude (a flight CSV:
+    the same time stamps; the model field interpolated at its own times is itself)."""
     att = samples.attitude
     knots = np.flatnonzero((att.times >= samples.t_s[0]) & (att.times <= samples.t_s[-1]))
     if knots.size < 20:
         return None
     t_att = att.times[knots]
+    if b0 is not None and b0.shape[0] == t_att.size and np.array_equal(t_att, samples.t_s):
+        return t_att, b0
     f_att = np.column_stack([np.interp(t_att, samples.t_s, samples.field_ned[:, j]) for j in range(3)])
     return t_att, rotate(att.quat[knots], f_att, inverse=True)
 
@@ -233,11 +240,11 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     expected field leaves the smaller residual (``_least_residual``); 0 (``estimated`` False) when neither is
     resolved. ``std_s``: its delete-one-block jackknife standard error (``jackknife_std_s``: the chosen method's
     estimate with each tenth of the flight left out in turn), ``determined``: ``lag_determined``."""
-    dt = float(np.median(np.diff(samples.t_s)))
+    dt = median(np.diff(samples.t_s))      # core.arrays.median: np.median's figure, faster on 360,000
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
     found, edge = {}, {}
-    at_knots = _field_at_knots(samples)
+    at_knots = _field_at_knots(samples, b0)
     for name, lag, gain, i, left_out, grid in (("residual", *residual_lag(samples, phi, b0, w, structure)),
                                                ("derivative", *matched_lag(samples, phi, b0, w, structure,
                                                                            at_knots))):
@@ -318,15 +325,26 @@ def yaw_rate_rms(samples: FlightSamples) -> float:
     t = att.times
     if t.size < 3:
         return float("nan")
-    q = att.quat          # the logged attitudes at their own times (what the slerp returns there, to the bit)
-    step = quaternion_product(q[1:], q[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))
-    step *= np.where(step[:, :1] < 0, -1.0, 1.0)          # the shorter way round, as as_rotvec takes it
-    angle = 2.0 * np.arctan2(np.linalg.norm(step[:, 1:], axis=1), step[:, 0])
+    # the logged attitudes at their own times (what the slerp returns there, to the bit), as contiguous rows; the
+    # step q_{i+1} q_i^-1 written out as ``quaternion_product`` forms it, with only what is used: its w and z turned
+    # the shorter way round (as as_rotvec takes it) and the norm of its vector part, which the turn leaves as it is
+    # (the same figures to the bit as the product, its sign flip and np.linalg.norm; issue 23)
+    qT = np.ascontiguousarray(att.quat.T)
+    pw, px, py, pz = qT[:, 1:]
+    cw, cx, cy, cz = qT[0, :-1], -qT[1, :-1], -qT[2, :-1], -qT[3, :-1]
+    w = pw * cw - px * cx - py * cy - pz * cz
+    x = pw * cx + px * cw + py * cz - pz * cy
+    y = pw * cy - px * cz + py * cw + pz * cx
+    z = pw * cz + px * cy - py * cx + pz * cw
+    turn = np.where(w < 0, -1.0, 1.0)
+    w *= turn
+    z *= turn
+    angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
     small = angle <= 1e-3                                 # as_rotvec's series below 1e-3 rad
     a2 = angle * angle
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
-    rate = scale * step[:, 3] / np.diff(t)
+    rate = scale * z / np.diff(t)
     return float(np.sqrt(np.mean(rate ** 2)))
 
 

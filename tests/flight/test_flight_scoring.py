@@ -129,6 +129,11 @@ def test_the_slerp_at_knots_only_is_the_product_it_skips(rng):
     assert np.array_equal(att.quaternions(t[rows]), expected)
     between = np.append(t[rows[:-1]], 0.5 * (t[0] + t[1]))
     np.testing.assert_allclose(att.quaternions(between)[:-1], att.quat[rows[:-1]], rtol=0, atol=1e-15)
+    # every knot, the last one included (a flight CSV: the magnetometer's rows are the attitude's, the last ending
+    # the last step at a fraction of 1): the stored quaternions, as the product gives them (issue 23)
+    everything = quaternion_product(att.quat, np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1)))
+    everything[-1] = att.quat[-1]
+    assert np.array_equal(att.quaternions(t), everything) and np.array_equal(att.quaternions(t), att.quat)
 
 
 def test_the_units_check_on_a_long_flight_uses_a_spread_sample():
@@ -211,3 +216,35 @@ def test_quaternion_product_is_hamiltons(rng):
     got /= np.linalg.norm(got, axis=1, keepdims=True)
     ref = composed.as_quat(scalar_first=True)
     np.testing.assert_allclose(np.abs(np.sum(got * ref, axis=1)), 1.0, atol=1e-12)
+
+
+def test_tridiagonal_solve_is_scipys_banded_solve(rng):
+    """``reference.solve_tridiagonal`` (no scipy.linalg at start-up, issue 23) on a diagonally dominant system like
+    the yaw knots' (hat-function Gram matrix plus the prior): scipy's banded solve to rounding."""
+    from scipy.linalg import solve_banded
+
+    from compasscal.flight.reference import solve_tridiagonal
+    for J in (2, 3, 362):
+        off = rng.uniform(0.0, 1.0, J - 1)
+        banded = np.zeros((3, J))
+        banded[0, 1:], banded[2, :-1] = off, off
+        banded[1] = np.r_[off, 0.0] + np.r_[0.0, off] + rng.uniform(0.01, 1.0, J)
+        rhs = rng.normal(size=(J, 17))
+        want = solve_banded((1, 1), banded, rhs)
+        np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
+def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):
+    """``YawProblem.solve_many`` (the CV and jackknife fits' tridiagonal eliminations in one pass, issue 23): each
+    (theta, beta) the same to the bit as ``solve`` of its blocks alone, itself the dense solve to rounding."""
+    from compasscal.flight.reference import YawProblem
+    n, K = 3000, 10
+    t = np.sort(rng.uniform(0, 250, n))
+    phi = features(rng.normal(size=(n, 3)) * 30, rng.uniform(0, 40, n))
+    yp = YawProblem(phi, rng.normal(size=(n, 3)) * 30, rng.normal(size=(n, 3)) * 20, t, "iron",
+                    np.minimum((np.arange(n) * K) // n, K - 1), K)
+    sums = yp.sums(rng.uniform(0.5, 1.5, n))
+    keeps = [np.arange(K) != k for k in range(K)] + [np.arange(K) >= 5]
+    for keep, (theta, beta) in zip(keeps, yp.solve_many(sums, keeps, 1.5)):
+        alone = yp.solve(sums, keep, 1.5)
+        assert theta.tobytes() == alone[0].tobytes() and beta.tobytes() == alone[1].tobytes()
