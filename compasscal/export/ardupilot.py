@@ -123,18 +123,18 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
     who = compass_identity(cal)
     sfx = _suffix(instance)
     lines = [f"# slot: ArduPilot compass {instance} (1-based; parameters COMPASS_OFS{sfx}_*); the calibration is of "
-             f"{who.describe()}"]
+             f"{who.describe('ardupilot')}"]
     notes: list[str] = []
     recorded = who.slot("ardupilot")
     if recorded is not None and recorded != instance:
         notes.append(f"the calibration is of ArduPilot compass {recorded} (COMPASS_OFS{_suffix(recorded)}_*; "
-                     f"{who.describe()}) but is written to compass {instance} (--instance {instance}): check "
-                     f"COMPASS_DEV_ID{sfx} on the vehicle is that sensor")
+                     f"{who.describe('ardupilot')}) but is written to compass {instance} (--instance "
+                     f"{instance}): check COMPASS_DEV_ID{sfx} on the vehicle is that sensor")
     dev = who.device_id
     if dev is not None:
         lines.append(f"# these offsets belong to the device with COMPASS_DEV_ID{sfx} = {dev} "
-                     f"({describe_device_id(dev)}); check it on the vehicle before loading (COMPASS_OFSn... follow "
-                     "COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
+                     f"({describe_device_id(dev, 'ardupilot')}); check it on the vehicle before loading "
+                     "(COMPASS_OFSn... follow COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
         onboard = onboard_device_id(cal, "ardupilot", instance)
         if onboard is not None and onboard != dev:
             raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard}, not the calibrated sensor's {dev}: "

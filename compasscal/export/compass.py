@@ -54,8 +54,16 @@ from ..data.provenance import ardupilot_parameter_slot, read_provenance
 #: the log format a flight fit was made from -> the firmware that wrote it (tlog and csv name no firmware)
 _FLIGHT_FORMATS = {"dataflash": "ardupilot", "bin": "ardupilot", "ulog": "px4", "ulg": "px4"}
 
-#: AP_HAL::Device / PX4 device::Device ``DeviceStructure``: bus_type (3 bits), bus (5), address (8), devtype (8)
-_BUS_TYPES = {1: "I2C", 2: "SPI", 3: "DroneCAN/UAVCAN", 4: "SITL", 5: "MSP/serial", 6: "serial"}
+#: the bus_type field (3 bits) of a device id, by firmware; both pack ``DeviceStructure`` alike: bus_type (3 bits),
+#: bus (5), address (8), devtype (8), but number the bus types their own way past SPI (3):
+#: ArduPilot libraries/AP_HAL/Device.h ``enum BusType``: BUS_TYPE_UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3 (DroneCAN),
+#: SITL 4, MSP 5, SERIAL 6, WSPI 7; PX4 src/lib/drivers/device/Device.hpp ``enum DeviceBusType``:
+#: DeviceBusType_UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3, SIMULATION 4, SERIAL 5, MAVLINK 6 (get_device_bus_string's names)
+BUS_TYPES = {
+    "ardupilot": {0: "UNKNOWN", 1: "I2C", 2: "SPI", 3: "DroneCAN/UAVCAN", 4: "SITL", 5: "MSP", 6: "SERIAL",
+                  7: "WSPI"},
+    "px4": {0: "UNKNOWN", 1: "I2C", 2: "SPI", 3: "UAVCAN", 4: "SIMULATION", 5: "SERIAL", 6: "MAVLINK"},
+}
 
 
 @dataclass(frozen=True)
@@ -78,9 +86,10 @@ class CompassIdentity:
             return None if state is None else state + 1
         return self.px4_slot if self.px4_slot is not None else self.instance
 
-    def describe(self) -> str:
-        """'log instance 1 (0-based), device id 97539 (I2C bus 1, address 0x1e, type 0x01)'; an ArduPilot compass
-        whose state slot is not its log instance says so (reordered COMPASS_PRIOn_ID)."""
+    def describe(self, fmt: str | None = None) -> str:
+        """'log instance 1 (0-based), device id 97539 (I2C bus 1, address 0x1e, type 0x01)', the bus type named as
+        ``fmt`` (the file being written; default the compass's own firmware) names it; an ArduPilot compass whose
+        state slot is not its log instance says so (reordered COMPASS_PRIOn_ID)."""
         parts = []
         if self.instance is not None:
             parts.append(f"log instance {self.instance} (0-based)")
@@ -89,7 +98,7 @@ class CompassIdentity:
                 parts[-1] += (f", priority {self.instance + 1} (COMPASS_PRIO{self.instance + 1}_ID) in state slot "
                               f"{state + 1} (COMPASS_DEV_ID{_sfx(state + 1)})")
         if self.device_id is not None:
-            parts.append(f"device id {self.device_id} ({describe_device_id(self.device_id)})")
+            parts.append(f"device id {self.device_id} ({describe_device_id(self.device_id, fmt or self.autopilot)})")
         return ", ".join(parts) or "compass not recorded"
 
 
@@ -98,11 +107,24 @@ def _sfx(compass: int) -> str:
     return "" if compass == 1 else str(compass)
 
 
-def describe_device_id(device_id: int) -> str:
-    """The bus, address and driver type packed into a device id."""
+def bus_type_name(bus_type: int, autopilot: str | None) -> str:
+    """``autopilot``'s name of bus type ``bus_type`` (``BUS_TYPES``); for a compass of no known firmware the name
+    both give (UNKNOWN, I2C, SPI, DroneCAN/UAVCAN), else both names ("bus type 5 (ArduPilot MSP, PX4 SERIAL)")."""
+    table = BUS_TYPES.get(autopilot or "")
+    if table is not None:
+        return table.get(bus_type, f"bus type {bus_type}")
+    if bus_type <= 3:
+        return BUS_TYPES["ardupilot"][bus_type]
+    known = [f"{'ArduPilot' if fw == 'ardupilot' else 'PX4'} {t[bus_type]}" for fw, t in BUS_TYPES.items()
+             if bus_type in t]
+    return f"bus type {bus_type} ({', '.join(known)})"
+
+
+def describe_device_id(device_id: int, autopilot: str | None = None) -> str:
+    """The bus, address and driver type packed into a device id, the bus type named as ``autopilot`` names it."""
     d = int(device_id) & 0xFFFFFFFF
     bus_type, bus, address, devtype = d & 0x7, (d >> 3) & 0x1F, (d >> 8) & 0xFF, (d >> 16) & 0xFF
-    return f"{_BUS_TYPES.get(bus_type, f'bus type {bus_type}')} bus {bus}, address 0x{address:02x}, type 0x{devtype:02x}"
+    return f"{bus_type_name(bus_type, autopilot)} bus {bus}, address 0x{address:02x}, type 0x{devtype:02x}"
 
 
 def _int_or_none(value) -> int | None:
@@ -154,7 +176,7 @@ def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str
             continue
         if dev in seen:
             raise ExportError(f"calibrations {seen[dev] + 1} and {k + 1} are of the same sensor (device id {dev}, "
-                              f"{describe_device_id(dev)}) but for slots {slots[seen[dev]]} and {slots[k]}: export "
+                              f"{describe_device_id(dev, fmt)}) but for slots {slots[seen[dev]]} and {slots[k]}: export "
                               "one calibration per physical compass")
         seen[dev] = k
     signals = {str(c.interference["signal"]) for c in cals if c.interference is not None}

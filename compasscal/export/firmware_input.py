@@ -43,6 +43,7 @@ from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
 from ..data.provenance import ardupilot_parameter_slot, read_provenance
+from .compass import BUS_TYPES
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
@@ -103,8 +104,8 @@ def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) 
 #: DeviceBusType_UAVCAN / _SERIAL / _MAVLINK / _UNKNOWN: external = true``, ``case DeviceBusType_SIMULATION:
 #: external = false``. I2C and SPI are external or not by the board's bus (px4_i2c_device_external,
 #: px4_spi_bus_external), which a log does not record: not known from the id.
-_PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "DroneCAN/UAVCAN"), 4: (False, "SIMULATION"),
-                     5: (True, "SERIAL"), 6: (True, "MAVLINK")}
+_PX4_BUS_EXTERNAL = {bus: (external, BUS_TYPES["px4"][bus])
+                     for bus, external in {0: True, 3: True, 4: False, 5: True, 6: True}.items()}
 
 
 def px4_external(prov: dict | None) -> tuple[bool | None, str]:

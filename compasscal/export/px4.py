@@ -145,7 +145,7 @@ def unknown_mounting_note(cal: Calibration, form: AutopilotForm, instance: int) 
 
 def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[list[str], list[str]]:
     who = compass_identity(cal)
-    lines = [f"# slot: PX4 CAL_MAG{instance} (0-based); the calibration is of {who.describe()}"]
+    lines = [f"# slot: PX4 CAL_MAG{instance} (0-based); the calibration is of {who.describe('px4')}"]
     notes: list[str] = []
     recorded = who.slot("px4")
     if recorded is not None and recorded != instance:
@@ -153,8 +153,8 @@ def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[lis
                      f"(--instance {instance}): no other CAL_MAGn_ID on the vehicle may hold the same device id")
     if f"CAL_MAG{instance}_ID" in params:
         dev = int(params[f"CAL_MAG{instance}_ID"])
-        lines.append(f"# CAL_MAG{instance}_ID {dev} ({describe_device_id(dev)}): PX4 applies this slot to that sensor "
-                     "only; if another CAL_MAGn_ID holds the same id, clear it")
+        lines.append(f"# CAL_MAG{instance}_ID {dev} ({describe_device_id(dev, 'px4')}): PX4 applies this slot to "
+                     "that sensor only; if another CAL_MAGn_ID holds the same id, clear it")
     else:
         lines.append(f"# CAL_MAG{instance}_ID not written: the calibration does not record the sensor's device id, "
                      f"so PX4 applies CAL_MAG{instance} only if the vehicle's CAL_MAG{instance}_ID already is this "

@@ -115,6 +115,34 @@ def test_device_id_fields():
     assert describe_device_id(DEV_B) == "SPI bus 4, address 0x00, type 0x11"
 
 
+# bus types past SPI as each firmware numbers them (ArduPilot AP_HAL/Device.h BusType; PX4 device/Device.hpp
+# DeviceBusType, get_device_bus_string): the same number is another bus in the other firmware
+ARDUPILOT_BUS = {0: "UNKNOWN", 1: "I2C", 2: "SPI", 3: "DroneCAN/UAVCAN", 4: "SITL", 5: "MSP", 6: "SERIAL", 7: "WSPI"}
+PX4_BUS = {0: "UNKNOWN", 1: "I2C", 2: "SPI", 3: "UAVCAN", 4: "SIMULATION", 5: "SERIAL", 6: "MAVLINK"}
+
+
+@pytest.mark.parametrize("bus_type", range(8))
+def test_bus_type_named_as_each_firmware_names_it(bus_type):
+    dev = bus_type | (2 << 3) | (0x0C << 8) | (0x07 << 16)
+    assert describe_device_id(dev, "ardupilot") == f"{ARDUPILOT_BUS[bus_type]} bus 2, address 0x0c, type 0x07"
+    assert describe_device_id(dev, "px4") == f"{PX4_BUS.get(bus_type, 'bus type 7')} bus 2, address 0x0c, type 0x07"
+    if ARDUPILOT_BUS[bus_type] != PX4_BUS.get(bus_type) and bus_type != 3:   # no firmware known: both names
+        assert describe_device_id(dev).startswith(f"bus type {bus_type} (ArduPilot {ARDUPILOT_BUS[bus_type]}")
+
+
+def test_parameter_files_name_the_bus_in_their_own_firmwares_terms(tmp_path):
+    serial5 = 5 | (1 << 3) | (0x00 << 8) | (0x42 << 16)    # PX4 SERIAL, ArduPilot MSP
+    export_calibration(logged("px4", 0, serial5, slot=0, units="gauss", offset=(0.1, 0, 0), strength=0.5),
+                       "px4", tmp_path / "m.params")
+    px4_text = (tmp_path / "m.params").read_text()
+    assert f"CAL_MAG0_ID {serial5} (SERIAL bus 1, address 0x00, type 0x42)" in px4_text
+    assert f"device id {serial5} (SERIAL bus 1" in px4_text and "MSP" not in px4_text
+    export_calibration(logged("ardupilot", 0, serial5), "ardupilot", tmp_path / "c.param")
+    ap_text = (tmp_path / "c.param").read_text()
+    assert f"COMPASS_DEV_ID = {serial5} (MSP bus 1, address 0x00, type 0x42)" in ap_text
+    assert "SERIAL bus" not in ap_text
+
+
 ONBOARD = {"COMPASS_OFS2_X": 120.5, "COMPASS_OFS2_Y": -40.0, "COMPASS_OFS2_Z": 300.25,
            "COMPASS_DIA2_X": 1.02, "COMPASS_DIA2_Y": 0.99, "COMPASS_DIA2_Z": 1.01,
            "COMPASS_ODI2_X": 0.01, "COMPASS_ODI2_Y": -0.02, "COMPASS_ODI2_Z": 0.005, "COMPASS_SCALE2": 1.0}
