@@ -94,7 +94,7 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         out["parameter_slot"] = slot
         # and every compass's COMPASS_MOT* with the shared COMPASS_MOTCT: the motor compensation the reader undid
         # with the logged MOfs, which export must account for (and a COMPASS_MOTCT change applies to every compass)
-        keep = {f"COMPASS_ORIENT{sfx}", f"COMPASS_EXTERN{sfx}", f"COMPASS_DEV_ID{sfx}"}
+        keep = {f"COMPASS_ORIENT{sfx}", ardupilot_extern_parameter(slot + 1), f"COMPASS_DEV_ID{sfx}"}
         out["onboard_parameters"] = {k: v for k, v in params.items()
                                      if k in keep or k.startswith("COMPASS_MOT") or
                                      any(k.startswith(f"COMPASS_{s}{sfx}_") for s in ("OFS", "DIA", "ODI"))}
@@ -113,6 +113,14 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         if meta.get("board_rotation") is not None:
             out["board_rotation"] = int(meta["board_rotation"])
     return out
+
+
+def ardupilot_extern_parameter(compass: int) -> str:
+    """ArduPilot's internal/external parameter of 1-based compass ``compass``: COMPASS_EXTERNAL for the first,
+    COMPASS_EXTERN2 / COMPASS_EXTERN3 for the others (libraries/AP_Compass/AP_Compass.cpp:
+    ``AP_GROUPINFO("EXTERNAL", 9, Compass, _state._priv_instance[0].external, 0)``, ``AP_GROUPINFO("EXTERN2", 20,
+    ...)``; unlike COMPASS_ORIENT / ORIENT2 and COMPASS_DEV_ID / DEV_ID2, the first has no "COMPASS_EXTERN")."""
+    return "COMPASS_EXTERNAL" if compass == 1 else f"COMPASS_EXTERN{compass}"
 
 
 def ardupilot_parameter_slot(prov: dict[str, Any]) -> int | None:

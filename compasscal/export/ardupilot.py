@@ -36,6 +36,7 @@ import os
 from .._version import __version__
 from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
+from ..data.provenance import ardupilot_extern_parameter
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
@@ -103,8 +104,9 @@ def _rotation_comment(form: AutopilotForm, instance: int, slot: int) -> list[str
         lines.append(f"# written exactly as ROTATION_CUSTOM_{slot}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
                      f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll)); "
                      "needs ArduPilot 4.2 or later and a reboot after CUST_ROT_ENABLE")
-    lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass (COMPASS_EXTERN{sfx} 1 or 2); an internal one "
-                 f"follows AHRS_ORIENTATION instead: set COMPASS_EXTERN{sfx} = 2 to use this orientation.")
+    extern = ardupilot_extern_parameter(instance)
+    lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass ({extern} 1 or 2); an internal one "
+                 f"follows AHRS_ORIENTATION instead: set {extern} = 2 to use this orientation.")
     return lines
 
 

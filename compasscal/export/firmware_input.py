@@ -12,7 +12,7 @@ cannot be done exactly:
   instance + 1 when COMPASS_PRIOn_ID reorder the compasses: ``compasscal.export.compass``). A calibration without rotation (frame sensor) acts in exactly the
   axes ArduPilot corrects in: used as it is, orientation kept. One with a rotation, of an external compass, is
   composed with the current orientation: ``W_s = W R_cur``, ``o_s = R_cur^T o`` (exact); of an internal compass
-  (COMPASS_EXTERNn = 0, rotated by AHRS_ORIENTATION) the rotation cannot go into COMPASS_ORIENTn: its cost is checked
+  (COMPASS_EXTERNAL / EXTERN2 / EXTERN3 = 0, rotated by AHRS_ORIENTATION) the rotation cannot go into COMPASS_ORIENTn: its cost is checked
   like any other rotation loss.
 * PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
   accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
@@ -42,7 +42,7 @@ from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
-from ..data.provenance import ardupilot_parameter_slot, read_provenance
+from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
 from .compass import BUS_TYPES
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
@@ -69,6 +69,11 @@ class FirmwareInput:
     #: PX4: whether the magnetometer is external (True), internal (False) or not known (None), and from what
     external: bool | None = None
     external_source: str = ""
+
+
+#: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
+#: (compasscal.geometry.orientations), so nothing can be composed with it
+_NOT_A_ROTATION = 38
 
 
 def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
@@ -137,7 +142,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         # an older flight file: a log's readings already carry the orientation (ArduPilot COMPASS_ORIENTn, or
         # AHRS_ORIENTATION for an internal compass; PX4 SENS_BOARD_ROT) that the file does not record
         return FirmwareInput(cal, False, "the calibration file does not record the log's orientation parameters "
-                                         "(COMPASS_ORIENTn / COMPASS_EXTERNn, SENS_BOARD_ROT), so the rotation its "
+                                         "(COMPASS_ORIENTn / COMPASS_EXTERNAL, EXTERNn, SENS_BOARD_ROT), so the rotation its "
                                          "readings already had is unknown (an internal ArduPilot compass follows "
                                          "AHRS_ORIENTATION, not COMPASS_ORIENTn)")
     if prov is None:
@@ -176,14 +181,21 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)",
                                  recorded)
         sfx = "" if recorded in (None, 1) else str(recorded)
-        extern = onboard.get(f"COMPASS_EXTERN{sfx}")
+        extern_name = ardupilot_extern_parameter(recorded or 1)
+        extern = onboard.get(extern_name)
+        redo = ("fit it without a rotation ('compasscal flight --model iron')" if isinstance(flight, dict)
+                else "calibrate without the accelerometer's rotation (--no-accel)")
         if extern is None or f"COMPASS_ORIENT{sfx}" not in onboard:
-            raise ResidualRefused(f"the log does not record COMPASS_EXTERN{sfx} / COMPASS_ORIENT{sfx}, so the rotation "
-                                  "its readings already have is unknown; calibrate without the accelerometer's "
-                                  "rotation (--no-accel) or from a log that has them")
+            missing = " / ".join(n for n in (extern_name, f"COMPASS_ORIENT{sfx}") if n not in onboard)
+            raise ResidualRefused(f"the log does not record {missing}, so the rotation its readings already have "
+                                  f"is unknown; {redo}, or use a log that records it")
         if int(extern) == 0:
-            return FirmwareInput(cal, False, f"an internal compass (COMPASS_EXTERN{sfx} = 0) follows "
+            return FirmwareInput(cal, False, f"an internal compass ({extern_name} = 0) follows "
                                              "AHRS_ORIENTATION, not COMPASS_ORIENT", recorded)
+        if onboard[f"COMPASS_ORIENT{sfx}"] == _NOT_A_ROTATION:   # like an internal compass: the rotation stays out
+            return FirmwareInput(cal, False, f"COMPASS_ORIENT{sfx} 38 (ROTATION_ROLL_90_PITCH_68_YAW_293) is applied "
+                                             "by ArduPilot as a hand-written matrix that is not a rotation, so none "
+                                             f"can be composed with it; to lose none, {redo}", recorded)
         r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
         return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {int(onboard[f'COMPASS_ORIENT{sfx}'])}"),
                              True, recorded_instance=recorded)

@@ -33,7 +33,9 @@ def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=Fal
     sfx = "" if slot == 0 else str(slot + 1)
     prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": instance, "reader_axes": "frd",
             "axes": {"mag": "frd", "accel": "frd"}, "onboard_calibration_applied": False,
-            "onboard_parameters": {f"COMPASS_ORIENT{sfx}": orient, f"COMPASS_EXTERN{sfx}": extern}}
+            "onboard_parameters": {f"COMPASS_ORIENT{sfx}": orient,
+                                   # the first compass's is COMPASS_EXTERNAL (AP_Compass.cpp "EXTERNAL"), then EXTERN2
+                                   "COMPASS_EXTERNAL" if slot == 0 else f"COMPASS_EXTERN{sfx}": extern}}
     if not old_file:
         prov["parameter_slot"] = slot
     else:
@@ -195,15 +197,22 @@ def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
     _, truth = mounted(0, 0, 90)
     r_cur = from_euler_f32(0, 7, 0)
     prov = {"source_format": "dataflash", "autopilot": "ardupilot", "instance": 0,
-            "onboard_parameters": {"COMPASS_ORIENT": 41, "COMPASS_EXTERN": 1}}
+            "onboard_parameters": {"COMPASS_ORIENT": 41, "COMPASS_EXTERNAL": 1}}
     cal = make_cal(matrix=truth.matrix @ r_cur.T, offset=r_cur @ truth.offset, frame="accelerometer",
                    metadata={"provenance": prov})
     export_calibration(cal, "ardupilot", tmp_path / "p.param")
     assert load_param_file(tmp_path / "p.param")["COMPASS_ORIENT"] == 2
-    prov["onboard_parameters"]["COMPASS_ORIENT"] = 38   # not orthonormal in ArduPilot: refused, not guessed
-    with pytest.raises(ResidualRefused, match="COMPASS_ORIENT is 38"):
-        export_calibration(make_cal(frame="accelerometer", metadata={"provenance": prov}), "ardupilot",
-                           tmp_path / "q.param")
+    # 38 is not orthonormal in ArduPilot: nothing is composed with it (not guessed); like an internal compass's,
+    # the fitted rotation is a loss, refused unless allowed, and COMPASS_ORIENT 38 is left as it is
+    prov["onboard_parameters"]["COMPASS_ORIENT"] = 38
+    tilted = make_cal(matrix=truth.matrix @ r_cur.T, offset=truth.offset, frame="accelerometer",
+                      metadata={"provenance": prov})
+    with pytest.raises(RotationLossError, match="COMPASS_ORIENT 38 .* not a rotation.*--no-accel.*--allow-rotation-loss"):
+        export_calibration(tilted, "ardupilot", tmp_path / "q.param")
+    assert not (tmp_path / "q.param").exists()
+    with pytest.warns(UserWarning, match="COMPASS_ORIENT 38"):
+        export_calibration(tilted, "ardupilot", tmp_path / "q.param", options=ExportOptions(allow_rotation_loss=True))
+    assert "COMPASS_ORIENT" not in load_param_file(tmp_path / "q.param")
 
 
 def px4_log_cal(truth, rot=None, device_id=None, board=0):
@@ -308,3 +317,26 @@ def test_px4_log_without_the_mark_warns_with_the_cost(tmp_path):
         notes = export_calibration(cal, "px4", tmp_path / "u.params", options=CUSTOM)
     assert len(notes) == 1 and "SENS_BOARD_ROT 2 as logged loses 3.00 deg" in notes[0]
     assert "costs up to 3.000 deg" in notes[0]
+
+
+def test_first_compass_internal_external_is_compass_external_on_a_real_log(tmp_path):
+    # ArduPilot's first compass has COMPASS_EXTERNAL (AP_Compass.cpp AP_GROUPINFO("EXTERNAL", 9, ...)), the others
+    # COMPASS_EXTERN2/3: the provenance kept COMPASS_EXTERN, which no log has, so every rotation of compass 1 was
+    # refused as "the log does not record COMPASS_EXTERN / COMPASS_ORIENT" though dronekit's log records both
+    from compasscal.io import read_recording
+
+    rec = read_recording(str(shared_data("logs/dronekit_la_log171.bin")), instance=0)
+    prov = provenance_from_recording(rec, {"mag": "frd", "accel": "frd"})
+    assert prov["parameter_slot"] == 0
+    assert prov["onboard_parameters"]["COMPASS_EXTERNAL"] == 1 and prov["onboard_parameters"]["COMPASS_ORIENT"] == 38
+    assert "COMPASS_EXTERN" not in prov["onboard_parameters"]
+    # its orientation 38 is no rotation to compose with: the refusal now says that, and what to do instead
+    cal = make_cal(matrix=from_euler_f32(2, -1, 3), frame="accelerometer", metadata={"provenance": prov,
+                                                                                        "flight": {"format": "dataflash"}})
+    with pytest.raises(RotationLossError, match="COMPASS_ORIENT 38 .*flight --model iron"):
+        export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    # compass 1 with a standard orientation is composed with it (the fixture's ORIENT, EXTERNAL of slot 0)
+    prov["onboard_parameters"]["COMPASS_ORIENT"] = 0
+    export_calibration(make_cal(matrix=from_euler_f32(0, 0, 90), frame="accelerometer",
+                                metadata={"provenance": prov}), "ardupilot", tmp_path / "d.param")
+    assert load_param_file(tmp_path / "d.param")["COMPASS_ORIENT"] == 2   # ROTATION_YAW_90

@@ -37,7 +37,7 @@ def reordered(state: int, orient: int = 2) -> dict[str, float]:
     for k, dev in enumerate(devs):
         sfx = SUFFIX[k]
         mine = k == state
-        params.update({f"COMPASS_DEV_ID{sfx}": float(dev), f"COMPASS_EXTERN{sfx}": 1.0,
+        params.update({f"COMPASS_DEV_ID{sfx}": float(dev), ("COMPASS_EXTERNAL" if k == 0 else f"COMPASS_EXTERN{sfx}"): 1.0,
                        f"COMPASS_ORIENT{sfx}": float(orient if mine else 8),
                        **{f"COMPASS_OFS{sfx}_{a}": (5.0 if mine else -70.0) for a in "XYZ"},
                        **{f"COMPASS_MOT{sfx}_{a}": (v if mine else 0.0) for a, v in zip("XYZ", (3.0, -1.5, 6.0))}})
