@@ -232,6 +232,7 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
         try:
             import pyarrow as pa
             import pyarrow.csv as pacsv
+            from .arrow_input import arrow_owned   # pyarrow's memory: no GIL needed to free it (its docstring)
         except ImportError:
             return None
         names = [f"c{i}" for i in range(width)]
@@ -240,7 +241,7 @@ def _numeric_fast(text: str, path, columns: str | None, every_column: bool = Fal
         convert = pacsv.ConvertOptions(include_columns=[names[c] for c in cols], null_values=[],  # "" is an error
                                        column_types={names[c]: pa.float64() for c in cols})
         try:
-            table = pacsv.read_csv(pa.py_buffer(memoryview(data)[offset:]), read_options=read,
+            table = pacsv.read_csv(arrow_owned(memoryview(data)[offset:]), read_options=read,
                                    parse_options=parse, convert_options=convert)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             return None

@@ -109,6 +109,8 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
     try:
         import pyarrow as pa
         import pyarrow.csv as pacsv
+
+        from .arrow_input import arrow_owned   # (arrow_input's docstring)
     except ImportError:  # the whole-file reader does without
         raise NotPlain("pyarrow is not installed") from None
     cols = layout.read_cols
@@ -136,8 +138,8 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
                 rest = data
                 continue
             rest = data[cut:]
-            try:  # the piece as a view: no copy of the text
-                table = pacsv.read_csv(pa.py_buffer(memoryview(data)[:cut]), read_options=read,
+            try:  # the piece in pyarrow's own memory: a Python buffer released on an Arrow thread at exit aborts
+                table = pacsv.read_csv(arrow_owned(memoryview(data)[:cut], pool), read_options=read,
                                        parse_options=parse, convert_options=convert, memory_pool=pool)
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
                 raise NotPlain(str(exc)) from None
