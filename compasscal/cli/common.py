@@ -120,7 +120,11 @@ def load_input(args: argparse.Namespace, path: str, max_samples: int | None = No
 
 def body_input(args: argparse.Namespace, read: Callable[[], Recording]) -> Recording:
     """The recording ``read()`` gives (read with the input options), checked against them and mapped to body FRD
-    as ``load_input`` explains; for a caller that reads the input its own way (``cli.fitted_input``)."""
+    as ``load_input`` explains; for a caller that reads the input its own way (``cli.fitted_input``). A bad
+    --axes / --accel-axes is refused before anything is read (a long recording would be read for nothing)."""
+    for spec in (args.mag_axes, args.accel_axes):
+        if spec:
+            parse_axes(spec)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rec = read()
