@@ -101,7 +101,10 @@ def _flight_stream(streams: list[MagStream], name: str, notes: list[str]) -> Mag
             if i + 1 < len(usable):
                 notes.append(f"{name}: {s.topic} instance {s.instance} is logged at {s.rate_hz:.1f} Hz only; "
                              f"using {usable[i + 1].topic} (calibrated onboard: the fit is a residual correction)")
-            continue
+                continue
+            # nothing else logs this sensor: its sparse samples, said so (not "no instance", which it is not)
+            notes.append(f"{name}: {s.topic} instance {s.instance} is logged at {s.rate_hz:.1f} Hz only "
+                         f"({s.t_s.size} samples) and no calibrated topic logs that sensor: log it faster")
         return s
     return None
 

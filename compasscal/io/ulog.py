@@ -161,11 +161,17 @@ def _mag_streams(topics, params: dict, changed, name: str) -> tuple[MagStream, .
         stream = _stream(inst, _t_us(d), values, "sensor_mag", applied, dev, params, changed, name)
         (calibrated if applied else raw).append(stream)
     vehicle, combined = [], []
+    # one numbering for the tool: sensor_mag's multi_id (the sensors CAL_MAGn calibrate). vehicle_magnetometer's
+    # multi_id is its own (SENS_MAG_MODE 1 publishes only the selected sensor, as instance 0): it is numbered as the
+    # sensor_mag of the same device id where both record one
+    by_device = {int(d["device_id"][0]): inst for inst, d in topics.get("sensor_mag", {}).items()
+                 if "device_id" in d and len(d["device_id"]) and int(d["device_id"][0])}
     for inst, d in sorted(topics.get("vehicle_magnetometer", {}).items()):
         values = _vec(d, _GA)
         if values is not None and values.shape[0]:
             dev = int(d["device_id"][0]) if "device_id" in d else None
-            vehicle.append(_stream(inst, _t_us(d), values, "vehicle_magnetometer", True, dev, params, changed, name))
+            vehicle.append(_stream(by_device.get(dev, inst) if dev else inst, _t_us(d), values,
+                                   "vehicle_magnetometer", True, dev, params, changed, name))
     d = topics.get("sensor_combined", {}).get(0)
     values = None if d is None else _vec(d, _GA)
     if values is not None and values.shape[0]:

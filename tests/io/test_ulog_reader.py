@@ -159,3 +159,33 @@ def test_garbage_after_magic(tmp_path):
     path.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(range(256)) * 20)
     with pytest.raises(LogFormatError, match="junk.ulg"):
         read_quiet(path)
+
+
+def test_vehicle_magnetometer_is_numbered_as_the_sensor_mag_of_its_device(tmp_path):
+    # SENS_MAG_MODE 1 publishes only the selected sensor, as vehicle_magnetometer instance 0: here sensor_mag 1's
+    # device. One numbering for the tool (sensor_mag's, which CAL_MAGn follow): it is instance 1's calibrated stream
+    from _support.log_writers import SENSOR_MAG, ULogWriter
+    from compasscal.io.ulog import read_ulog_log
+
+    w = ULogWriter()
+    w.param("CAL_MAG0_ID", 0x30001)
+    w.param("CAL_MAG1_ID", 0x30002)
+    w.format("sensor_mag", SENSOR_MAG)
+    w.format("vehicle_magnetometer", [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
+                                      ("uint32_t", "device_id"), ("float[3]", "magnetometer_ga")])
+    w.subscribe("sensor_mag", 0)
+    w.subscribe("sensor_mag", 1)
+    w.subscribe("vehicle_magnetometer", 0)
+    for k in range(20):
+        t = 1_000_000 + k * 10_000
+        for inst in (0, 1):
+            w.data("sensor_mag", inst, {"timestamp": t, "timestamp_sample": t, "device_id": 0x30001 + inst,
+                                         "x": 0.1 * (inst + 1), "y": 0.0, "z": 0.4, "temperature": 20.0,
+                                         "error_count": 0, "is_external": False})
+        w.data("vehicle_magnetometer", 0, {"timestamp": t, "timestamp_sample": t, "device_id": 0x30002,
+                                           "magnetometer_ga": [0.2, 0.0, 0.4]})
+    log = read_ulog_log(w.save(tmp_path / "mode1.ulg"))
+    calibrated = [s for s in log.streams if s.topic == "vehicle_magnetometer"]
+    assert [(s.instance, s.device_id) for s in calibrated] == [(1, 0x30002)]
+    assert [s.topic for s in log.streams_of(1)] == ["sensor_mag", "vehicle_magnetometer"]
+    assert [s.topic for s in log.streams_of(0)] == ["sensor_mag"]
