@@ -116,9 +116,26 @@ def check_flight_outputs(args: argparse.Namespace, instance: str) -> None:
         return
     out = Path(args.output)
     if out.suffix.lower() == ".json" or (out.exists() and not out.is_dir()):
-        raise InputError(f"-o {args.output}: --instance all writes one file per compass (compass<N>.json) into a "
+        raise InputError(f"-o {args.output}: --instance all writes one file per compass (instance<N>.json) into a "
                          "folder: give a folder, e.g. -o cals/, or pick one compass with --instance N")
     check_outputs(dirs=[args.output, args.report])
+    others = [p.name for p in _instance_files(out) if _fitted_to(p) != str(Path(args.log).resolve())]
+    if others:   # they would sit beside this log's files looking like its compasses
+        raise InputError(f"-o {args.output}: the folder holds {', '.join(others)} from another log (or not a flight "
+                         "calibration): give an empty or new folder, or remove those files")
+
+
+def _instance_files(folder: Path) -> list[Path]:
+    return sorted(folder.glob("instance*.json")) if folder.is_dir() else []
+
+
+def _fitted_to(path: Path) -> str | None:
+    """The resolved path of the log a flight calibration file was fitted to (None: unreadable or not one)."""
+    try:
+        source = json.loads(path.read_text()).get("flight", {}).get("source")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return str(Path(source).resolve()) if isinstance(source, str) else None
 
 
 #: glibc's mallopt parameters (malloc.h)
@@ -171,8 +188,14 @@ def run(args: argparse.Namespace) -> int:
         paths = {inst: str(out / f"instance{inst}.json") for inst in result.compasses}
         for inst, r in sorted(result.compasses.items()):
             r.calibration.save(paths[inst])
+        # this log's files from an earlier run that this run did not write (a compass refused now): not left
+        # looking current (check_flight_outputs refused the folder if it held another log's)
+        stale = [p for p in _instance_files(out) if str(p) not in paths.values()]
+        for p in stale:
+            p.unlink()
         print(f"calibrations -> {out}/instance<N>.json (N: the log's 0-based compass instance; export finds the "
-              "firmware's own slot from the file)", file=talk)
+              "firmware's own slot from the file)" + (f"; removed {', '.join(p.name for p in stale)} of an earlier "
+                                                      "run of this log" if stale else ""), file=talk)
     else:
         paths = {int(instance): str(out)}
         result.compasses[int(instance)].calibration.save(out)

@@ -165,8 +165,28 @@ def onboard_device_id(cal: Calibration, fmt: str, slot: int) -> int | None:
     return _int_or_none(params.get(name))
 
 
+def recorded_source(cal: Calibration) -> str | None:
+    """The recording a calibration was fitted to, as its file records it (flight: the log; calibrate: the input),
+    normalised; None when not recorded."""
+    import os
+
+    meta = cal.metadata if isinstance(cal.metadata, dict) else {}
+    flight = meta.get("flight")
+    source = flight.get("source") if isinstance(flight, dict) else meta.get("source")
+    return os.path.normpath(source) if isinstance(source, str) and source else None
+
+
 def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str) -> None:
-    """Refuse a multi-compass export whose slots repeat or whose device ids conflict (one sensor in two slots)."""
+    """Refuse a multi-compass export whose slots repeat, whose device ids conflict (one sensor in two slots), or whose
+    calibrations come from different recordings (one parameter file is one vehicle's: two logs may be two vehicles)."""
+    sources = [recorded_source(c) for c in cals]
+    named = [(k, src) for k, src in enumerate(sources) if src is not None]
+    for k, src in named[1:]:
+        if src != named[0][1]:
+            raise ExportError(f"calibrations {named[0][0] + 1} and {k + 1} come from different recordings "
+                              f"({named[0][1]}, {src}): one parameter file is one vehicle's; export each "
+                              "recording's calibrations on their own, or fit every compass from one log "
+                              "(flight --instance all)")
     if len(set(slots)) != len(slots):
         raise ExportError(f"two calibrations are for the same compass ({fmt} slots {slots}); give one per compass")
     seen: dict[int, int] = {}
