@@ -102,6 +102,25 @@ def _stopped(command: str, what: str) -> str:
     return f"{command}: {what} after writing {names} (complete); nothing partial was left"
 
 
+#: errno name -> what to do about an OSError the user's paths met (the message then names the problem and the fix)
+_OS_ERROR_FIXES = {"EPERM": "the system does not allow writing there: give a path in a folder of your own",
+                   "EACCES": "give a path you may read (input) or write (output), or change its permissions",
+                   "EROFS": "the file system is read-only: write the output elsewhere",
+                   "ENOSPC": "the disk is full: free space or write the output elsewhere",
+                   "EDQUOT": "the disk quota is used up: free space or write the output elsewhere",
+                   "ENOENT": "check the path", "ENOTDIR": "a part of the path is a file, not a folder: check it",
+                   "EISDIR": "give a file name, not a folder", "ENAMETOOLONG": "give a shorter name",
+                   "EEXIST": "remove it or give another name"}
+
+
+def _os_error_fix(err: OSError) -> str:
+    """'; <the fix>' for ``err``'s errno (``_OS_ERROR_FIXES``), or '' when there is none to name."""
+    import errno
+
+    fix = _OS_ERROR_FIXES.get(errno.errorcode.get(err.errno or 0, ""))
+    return f"; {fix}" if fix else ""
+
+
 def _one_blas_thread() -> None:
     """One BLAS thread for the command line, unless the user chose a number: its products are tall and narrow
     (N x 3..10), which BLAS threads do not speed up, and on a busy machine their spinning slowed the 1-hour flight
@@ -160,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             if isinstance(err, BrokenPipeError):
                 return 0
             where = f"{err.filename}: " if err.filename else ""
-            print(f"{command}: error: {where}{err.strerror or err}", file=errors)
+            print(f"{command}: error: {where}{err.strerror or err}{_os_error_fix(err)}", file=errors)
             return 2
         except Terminated:
             signals.settled = True

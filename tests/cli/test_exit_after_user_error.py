@@ -88,3 +88,27 @@ def test_a_bad_axis_spec_is_refused_before_the_recording_is_read(tmp_path, monke
         assert main(["calibrate", str(csv), option, "x,y", "-o", str(tmp_path / "c.json")]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "axis spec 'x,y'" in err
+
+
+def test_a_folder_the_system_refuses_names_the_fix(tmp_path, monkeypatch, capsys):
+    # `--report /sys/rep` (root may "write" /sys by its permissions, mkdir there gives EPERM) printed only
+    # "Operation not permitted"
+    import errno
+    import os
+
+    from compasscal.cli.main import main
+
+    csv = tmp_path / "r.csv"
+    assert main(["simulate", "-n", "300", "-o", str(csv), "-q"]) == 0
+    real_mkdir = os.mkdir
+
+    def refusing_mkdir(path, *args, **kwargs):
+        if "rep" in os.fspath(path):
+            raise PermissionError(errno.EPERM, os.strerror(errno.EPERM), os.fspath(path))
+        return real_mkdir(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "mkdir", refusing_mkdir)
+    capsys.readouterr()
+    assert main(["calibrate", str(csv), "-o", str(tmp_path / "c.json"), "--report", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Operation not permitted; " in err and "give a path in a folder of your own" in err
