@@ -112,6 +112,8 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
                                          if k.startswith(f"CAL_MAG{px4_slot}_") or k == "CAL_MAG_COMP_TYP"}
         if meta.get("board_rotation") is not None:
             out["board_rotation"] = int(meta["board_rotation"])
+        if isinstance(onboard.get("is_external"), bool):   # sensor_mag.is_external, where the log has it
+            out["is_external"] = onboard["is_external"]
     return out
 
 
@@ -149,6 +151,8 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
         value = prov.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
             raise CalibrationFileError(f"{source}: provenance {key} must be an integer, not {value!r}")
+    if not isinstance(prov.get("is_external", False), bool):
+        raise CalibrationFileError(f"{source}: provenance is_external must be true or false")
     if not isinstance(prov.get("scale_parameters", {}), dict):
         raise CalibrationFileError(f"{source}: provenance scale_parameters must map parameter names to values")
     site = prov.get("site")

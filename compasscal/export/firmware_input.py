@@ -22,7 +22,8 @@ cannot be done exactly:
   -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
   so an internal magnetometer's fitted rotation is a loss, costed like ArduPilot's internal compass. Internal or
   external is read from the log (``px4_external``: CAL_MAGn_ROT -1 is PX4's own mark of an internal one; else
-  the device id's bus type as PX4 judges it: DroneCAN, serial, MAVLink, unknown external, simulation internal);
+  ``sensor_mag.is_external`` where the log has it, else the device id's bus type as PX4 judges it: DroneCAN,
+  serial, MAVLink, unknown external, simulation internal);
   when it is not known the rotation is written and the export warns with what it would cost on an internal one
   (``compasscal.export.px4``).
 * PX4 data with the onboard calibration already applied (``vehicle_magnetometer``, pre-1.11 ``sensor_mag``): the fit
@@ -116,14 +117,20 @@ _PX4_BUS_EXTERNAL = {bus: (external, BUS_TYPES["px4"][bus])
 def px4_external(prov: dict | None) -> tuple[bool | None, str]:
     """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
     and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
-    ParametersUpdate; an external one's is its rotation, >= 0), else its device id's bus type as PX4 judges it
-    (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
+    ParametersUpdate; an external one's is its rotation, >= 0), else ``sensor_mag.is_external`` where the log has it
+    (VehicleMagnetometer.cpp Run(): ``set_device_id(report.device_id, report.is_external)``), else its device id's
+    bus type as PX4 judges it (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
     if not prov:
         return None, "no log provenance"
     slot = prov.get("calibration_slot")
     rot = (prov.get("onboard_parameters") or {}).get(f"CAL_MAG{slot}_ROT") if slot is not None else None
+    flag = prov.get("is_external")   # sensor_mag.is_external: what PX4 passed to the calibration (ulog._is_external)
     if rot is not None:
-        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log"
+        also = "" if flag is None or flag == (int(rot) != -1) else \
+            f" (sensor_mag.is_external says {'ex' if flag else 'in'}ternal)"
+        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log{also}"
+    if isinstance(flag, bool):
+        return flag, f"sensor_mag.is_external = {str(flag).lower()} in the log"
     dev = prov.get("device_id")
     if dev:   # 0 is no device id (PX4 finds no calibration slot for it), not bus type UNKNOWN
         verdict = _PX4_BUS_EXTERNAL.get(int(dev) & 0x7)

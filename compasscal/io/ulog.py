@@ -158,7 +158,8 @@ def _mag_streams(topics, params: dict, changed, name: str) -> tuple[MagStream, .
             continue
         applied = "x_raw" in d or "timestamp_sample" not in d
         dev = int(d["device_id"][0]) if "device_id" in d else None
-        stream = _stream(inst, _t_us(d), values, "sensor_mag", applied, dev, params, changed, name)
+        stream = _stream(inst, _t_us(d), values, "sensor_mag", applied, dev, params, changed, name,
+                         _is_external(d))
         (calibrated if applied else raw).append(stream)
     vehicle, combined = [], []
     # one numbering for the tool: sensor_mag's multi_id (the sensors CAL_MAGn calibrate). vehicle_magnetometer's
@@ -191,8 +192,19 @@ def _mag_streams(topics, params: dict, changed, name: str) -> tuple[MagStream, .
     return tuple(raw + vehicle + calibrated + combined)
 
 
+def _is_external(d: dict) -> bool | None:
+    """``sensor_mag.is_external`` (PX4 1.11-1.13 drivers set it; VehicleMagnetometer passes it to the calibration,
+    ``_calibration[i].set_device_id(report.device_id, report.is_external)``, which then treats the sensor as external
+    or internal), None when the log has no such field or it changes during the log."""
+    flags = d.get("is_external")
+    if flags is None or not len(flags):
+        return None
+    values = np.unique(np.asarray(flags, dtype=bool))
+    return bool(values[0]) if values.size == 1 else None
+
+
 def _stream(inst: int, t_us: np.ndarray, values: np.ndarray, topic: str, applied: bool, dev: int | None,
-            params: dict, changed, name: str) -> MagStream:
+            params: dict, changed, name: str, is_external: bool | None = None) -> MagStream:
     # sort and drop exact duplicates (sensor_combined repeats the last magnetometer sample at the IMU rate)
     t_us, first = np.unique(t_us, return_index=True)
     notes: tuple[str, ...] = ()
@@ -200,8 +212,10 @@ def _stream(inst: int, t_us: np.ndarray, values: np.ndarray, topic: str, applied
         notes = (f"{name}: {topic} already has PX4's onboard calibration (CAL_MAG offsets/scales) applied; a "
                  "calibration fitted to it is a residual correction on top of the stored one, not a replacement "
                  "for the CAL_MAGn_* parameters",)
-    return MagStream(inst, t_us * 1e-6, values[first], "gauss", applied, topic,
-                     _onboard_calibration(params, dev, applied, changed), device_id=dev,
+    onboard = _onboard_calibration(params, dev, applied, changed)
+    if is_external is not None:
+        onboard["is_external"] = is_external
+    return MagStream(inst, t_us * 1e-6, values[first], "gauss", applied, topic, onboard, device_id=dev,
                      axes="sensor" if topic == "sensor_mag" and not applied else "frd", notes=notes)
 
 

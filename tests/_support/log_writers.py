@@ -81,9 +81,9 @@ SENSOR_GPS_NEW = [("uint64_t", "timestamp"), ("uint64_t", "time_utc_usec"), ("do
 
 
 def write_modern_ulog(path, mag_by_instance: dict[int, np.ndarray], *, mag_dt_us=10_000, accel=True, gps="old",
-                      device_ids=(0x30001, 0x30002), params=None) -> Path:
+                      device_ids=(0x30001, 0x30002), params=None, is_external=False) -> Path:
     """A PX4 v1.11+ style ULog: raw sensor_mag instances, sensor_accel/gyro at 2x rate, a GPS fix, CAL_MAG params
-    (``params``: more parameters, name -> int or float)."""
+    (``params``: more parameters, name -> int or float; ``is_external``: sensor_mag.is_external of every sample)."""
     w = ULogWriter()
     w.info("sys_name", "PX4")
     w.info("ver_sw", "0123456789abcdef")
@@ -128,7 +128,7 @@ def write_modern_ulog(path, mag_by_instance: dict[int, np.ndarray], *, mag_dt_us
                 x, y, z = (float(v) for v in values[k])
                 w.data("sensor_mag", inst, {"timestamp": t + 100, "timestamp_sample": t,
                                              "device_id": int(device_ids[inst]), "x": x, "y": y, "z": z,
-                                             "temperature": 20.0, "error_count": 0, "is_external": False})
+                                             "temperature": 20.0, "error_count": 0, "is_external": is_external})
         if gps and k in (1, 2):
             fix = 0 if k == 1 else 3  # first message without a fix: the reader must skip it
             if gps == "old":

@@ -189,3 +189,36 @@ def test_vehicle_magnetometer_is_numbered_as_the_sensor_mag_of_its_device(tmp_pa
     assert [(s.instance, s.device_id) for s in calibrated] == [(1, 0x30002)]
     assert [s.topic for s in log.streams_of(1)] == ["sensor_mag", "vehicle_magnetometer"]
     assert [s.topic for s in log.streams_of(0)] == ["sensor_mag"]
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_sensor_mag_is_external_decides_internal_or_external(tmp_path, flag):
+    # an I2C magnetometer (bus type 1: the board's bus decides, which the id does not say) and no CAL_MAGn_ROT in
+    # the log: PX4 took internal/external from sensor_mag.is_external (VehicleMagnetometer.cpp Run():
+    # set_device_id(report.device_id, report.is_external)); it was "not known" here
+    from compasscal.data.provenance import provenance_from_recording
+    from compasscal.export.firmware_input import px4_external
+
+    i2c = 1 | (1 << 3) | (0x0E << 8) | (0x06 << 16)
+    path = write_modern_ulog(tmp_path / "e.ulg", {0: np.tile([0.2, 0.0, 0.4], (30, 1))}, device_ids=(i2c, i2c + 8),
+                             is_external=flag)
+    rec = read_quiet(path)
+    assert rec.metadata["onboard_calibration"]["is_external"] is flag
+    prov = provenance_from_recording(rec, {"mag": "frd", "accel": "frd"})
+    assert px4_external(prov) == (flag, f"sensor_mag.is_external = {str(flag).lower()} in the log")
+    # the log's own CAL_MAG0_ROT still comes first (PX4 stores -1 for an internal one), the flag said beside it
+    path = write_modern_ulog(tmp_path / "r.ulg", {0: np.tile([0.2, 0.0, 0.4], (30, 1))}, device_ids=(i2c, i2c + 8),
+                             is_external=flag, params={"CAL_MAG0_ROT": -1})
+    verdict, why = px4_external(provenance_from_recording(read_quiet(path), {"mag": "frd", "accel": "frd"}))
+    assert verdict is False and why.startswith("CAL_MAG0_ROT = -1 in the log")
+    assert ("is_external says external" in why) is flag
+
+
+def test_no_is_external_field_leaves_the_verdict_to_the_rest(tmp_path):
+    from compasscal.data.provenance import provenance_from_recording
+    from compasscal.export.firmware_input import px4_external
+
+    real = read_quiet(shared_data("logs/px4_sitl_tagged_params.ulg"))   # its sensor_mag has no is_external
+    assert "is_external" not in real.metadata["onboard_calibration"]
+    assert "is_external" not in provenance_from_recording(real, {"mag": "frd", "accel": "frd"})
+    assert px4_external(provenance_from_recording(real, {"mag": "frd", "accel": "frd"}))[1].startswith("CAL_MAG0_ROT")
