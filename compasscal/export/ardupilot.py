@@ -36,6 +36,7 @@ import os
 from .._version import __version__
 from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
+from ..data.provenance import ardupilot_extern_parameter
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
@@ -103,8 +104,9 @@ def _rotation_comment(form: AutopilotForm, instance: int, slot: int) -> list[str
         lines.append(f"# written exactly as ROTATION_CUSTOM_{slot}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
                      f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll)); "
                      "needs ArduPilot 4.2 or later and a reboot after CUST_ROT_ENABLE")
-    lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass (COMPASS_EXTERN{sfx} 1 or 2); an internal one "
-                 f"follows AHRS_ORIENTATION instead: set COMPASS_EXTERN{sfx} = 2 to use this orientation.")
+    extern = ardupilot_extern_parameter(instance)
+    lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass ({extern} 1 or 2); an internal one "
+                 f"follows AHRS_ORIENTATION instead: set {extern} = 2 to use this orientation.")
     return lines
 
 
@@ -123,18 +125,18 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
     who = compass_identity(cal)
     sfx = _suffix(instance)
     lines = [f"# slot: ArduPilot compass {instance} (1-based; parameters COMPASS_OFS{sfx}_*); the calibration is of "
-             f"{who.describe()}"]
+             f"{who.describe('ardupilot')}"]
     notes: list[str] = []
     recorded = who.slot("ardupilot")
     if recorded is not None and recorded != instance:
         notes.append(f"the calibration is of ArduPilot compass {recorded} (COMPASS_OFS{_suffix(recorded)}_*; "
-                     f"{who.describe()}) but is written to compass {instance} (--instance {instance}): check "
-                     f"COMPASS_DEV_ID{sfx} on the vehicle is that sensor")
+                     f"{who.describe('ardupilot')}) but is written to compass {instance} (--instance "
+                     f"{instance}): check COMPASS_DEV_ID{sfx} on the vehicle is that sensor")
     dev = who.device_id
     if dev is not None:
         lines.append(f"# these offsets belong to the device with COMPASS_DEV_ID{sfx} = {dev} "
-                     f"({describe_device_id(dev)}); check it on the vehicle before loading (COMPASS_OFSn... follow "
-                     "COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
+                     f"({describe_device_id(dev, 'ardupilot')}); check it on the vehicle before loading "
+                     "(COMPASS_OFSn... follow COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
         onboard = onboard_device_id(cal, "ardupilot", instance)
         if onboard is not None and onboard != dev:
             raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard}, not the calibrated sensor's {dev}: "

@@ -12,7 +12,7 @@ cannot be done exactly:
   instance + 1 when COMPASS_PRIOn_ID reorder the compasses: ``compasscal.export.compass``). A calibration without rotation (frame sensor) acts in exactly the
   axes ArduPilot corrects in: used as it is, orientation kept. One with a rotation, of an external compass, is
   composed with the current orientation: ``W_s = W R_cur``, ``o_s = R_cur^T o`` (exact); of an internal compass
-  (COMPASS_EXTERNn = 0, rotated by AHRS_ORIENTATION) the rotation cannot go into COMPASS_ORIENTn: its cost is checked
+  (COMPASS_EXTERNAL / EXTERN2 / EXTERN3 = 0, rotated by AHRS_ORIENTATION) the rotation cannot go into COMPASS_ORIENTn: its cost is checked
   like any other rotation loss.
 * PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
   accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
@@ -22,7 +22,8 @@ cannot be done exactly:
   -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
   so an internal magnetometer's fitted rotation is a loss, costed like ArduPilot's internal compass. Internal or
   external is read from the log (``px4_external``: CAL_MAGn_ROT -1 is PX4's own mark of an internal one; else
-  the device id's bus type as PX4 judges it: DroneCAN, serial, MAVLink, unknown external, simulation internal);
+  ``sensor_mag.is_external`` where the log has it, else the device id's bus type as PX4 judges it: DroneCAN,
+  serial, MAVLink, unknown external, simulation internal);
   when it is not known the rotation is written and the export warns with what it would cost on an internal one
   (``compasscal.export.px4``).
 * PX4 data with the onboard calibration already applied (``vehicle_magnetometer``, pre-1.11 ``sensor_mag``): the fit
@@ -42,7 +43,8 @@ from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
-from ..data.provenance import ardupilot_parameter_slot, read_provenance
+from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
+from .compass import BUS_TYPES
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
@@ -68,6 +70,11 @@ class FirmwareInput:
     #: PX4: whether the magnetometer is external (True), internal (False) or not known (None), and from what
     external: bool | None = None
     external_source: str = ""
+
+
+#: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
+#: (compasscal.geometry.orientations), so nothing can be composed with it
+_NOT_A_ROTATION = 38
 
 
 def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
@@ -103,21 +110,27 @@ def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) 
 #: DeviceBusType_UAVCAN / _SERIAL / _MAVLINK / _UNKNOWN: external = true``, ``case DeviceBusType_SIMULATION:
 #: external = false``. I2C and SPI are external or not by the board's bus (px4_i2c_device_external,
 #: px4_spi_bus_external), which a log does not record: not known from the id.
-_PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "DroneCAN/UAVCAN"), 4: (False, "SIMULATION"),
-                     5: (True, "SERIAL"), 6: (True, "MAVLINK")}
+_PX4_BUS_EXTERNAL = {bus: (external, BUS_TYPES["px4"][bus])
+                     for bus, external in {0: True, 3: True, 4: False, 5: True, 6: True}.items()}
 
 
 def px4_external(prov: dict | None) -> tuple[bool | None, str]:
     """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
     and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
-    ParametersUpdate; an external one's is its rotation, >= 0), else its device id's bus type as PX4 judges it
-    (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
+    ParametersUpdate; an external one's is its rotation, >= 0), else ``sensor_mag.is_external`` where the log has it
+    (VehicleMagnetometer.cpp Run(): ``set_device_id(report.device_id, report.is_external)``), else its device id's
+    bus type as PX4 judges it (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
     if not prov:
         return None, "no log provenance"
     slot = prov.get("calibration_slot")
     rot = (prov.get("onboard_parameters") or {}).get(f"CAL_MAG{slot}_ROT") if slot is not None else None
+    flag = prov.get("is_external")   # sensor_mag.is_external: what PX4 passed to the calibration (ulog._is_external)
     if rot is not None:
-        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log"
+        also = "" if flag is None or flag == (int(rot) != -1) else \
+            f" (sensor_mag.is_external says {'ex' if flag else 'in'}ternal)"
+        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log{also}"
+    if isinstance(flag, bool):
+        return flag, f"sensor_mag.is_external = {str(flag).lower()} in the log"
     dev = prov.get("device_id")
     if dev:   # 0 is no device id (PX4 finds no calibration slot for it), not bus type UNKNOWN
         verdict = _PX4_BUS_EXTERNAL.get(int(dev) & 0x7)
@@ -136,7 +149,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         # an older flight file: a log's readings already carry the orientation (ArduPilot COMPASS_ORIENTn, or
         # AHRS_ORIENTATION for an internal compass; PX4 SENS_BOARD_ROT) that the file does not record
         return FirmwareInput(cal, False, "the calibration file does not record the log's orientation parameters "
-                                         "(COMPASS_ORIENTn / COMPASS_EXTERNn, SENS_BOARD_ROT), so the rotation its "
+                                         "(COMPASS_ORIENTn / COMPASS_EXTERNAL, EXTERNn, SENS_BOARD_ROT), so the rotation its "
                                          "readings already had is unknown (an internal ArduPilot compass follows "
                                          "AHRS_ORIENTATION, not COMPASS_ORIENTn)")
     if prov is None:
@@ -175,14 +188,21 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)",
                                  recorded)
         sfx = "" if recorded in (None, 1) else str(recorded)
-        extern = onboard.get(f"COMPASS_EXTERN{sfx}")
+        extern_name = ardupilot_extern_parameter(recorded or 1)
+        extern = onboard.get(extern_name)
+        redo = ("fit it without a rotation ('compasscal flight --model iron')" if isinstance(flight, dict)
+                else "calibrate without the accelerometer's rotation (--no-accel)")
         if extern is None or f"COMPASS_ORIENT{sfx}" not in onboard:
-            raise ResidualRefused(f"the log does not record COMPASS_EXTERN{sfx} / COMPASS_ORIENT{sfx}, so the rotation "
-                                  "its readings already have is unknown; calibrate without the accelerometer's "
-                                  "rotation (--no-accel) or from a log that has them")
+            missing = " / ".join(n for n in (extern_name, f"COMPASS_ORIENT{sfx}") if n not in onboard)
+            raise ResidualRefused(f"the log does not record {missing}, so the rotation its readings already have "
+                                  f"is unknown; {redo}, or use a log that records it")
         if int(extern) == 0:
-            return FirmwareInput(cal, False, f"an internal compass (COMPASS_EXTERN{sfx} = 0) follows "
+            return FirmwareInput(cal, False, f"an internal compass ({extern_name} = 0) follows "
                                              "AHRS_ORIENTATION, not COMPASS_ORIENT", recorded)
+        if onboard[f"COMPASS_ORIENT{sfx}"] == _NOT_A_ROTATION:   # like an internal compass: the rotation stays out
+            return FirmwareInput(cal, False, f"COMPASS_ORIENT{sfx} 38 (ROTATION_ROLL_90_PITCH_68_YAW_293) is applied "
+                                             "by ArduPilot as a hand-written matrix that is not a rotation, so none "
+                                             f"can be composed with it; to lose none, {redo}", recorded)
         r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
         return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {int(onboard[f'COMPASS_ORIENT{sfx}'])}"),
                              True, recorded_instance=recorded)

@@ -159,3 +159,66 @@ def test_garbage_after_magic(tmp_path):
     path.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(range(256)) * 20)
     with pytest.raises(LogFormatError, match="junk.ulg"):
         read_quiet(path)
+
+
+def test_vehicle_magnetometer_is_numbered_as_the_sensor_mag_of_its_device(tmp_path):
+    # SENS_MAG_MODE 1 publishes only the selected sensor, as vehicle_magnetometer instance 0: here sensor_mag 1's
+    # device. One numbering for the tool (sensor_mag's, which CAL_MAGn follow): it is instance 1's calibrated stream
+    from _support.log_writers import SENSOR_MAG, ULogWriter
+    from compasscal.io.ulog import read_ulog_log
+
+    w = ULogWriter()
+    w.param("CAL_MAG0_ID", 0x30001)
+    w.param("CAL_MAG1_ID", 0x30002)
+    w.format("sensor_mag", SENSOR_MAG)
+    w.format("vehicle_magnetometer", [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
+                                      ("uint32_t", "device_id"), ("float[3]", "magnetometer_ga")])
+    w.subscribe("sensor_mag", 0)
+    w.subscribe("sensor_mag", 1)
+    w.subscribe("vehicle_magnetometer", 0)
+    for k in range(20):
+        t = 1_000_000 + k * 10_000
+        for inst in (0, 1):
+            w.data("sensor_mag", inst, {"timestamp": t, "timestamp_sample": t, "device_id": 0x30001 + inst,
+                                         "x": 0.1 * (inst + 1), "y": 0.0, "z": 0.4, "temperature": 20.0,
+                                         "error_count": 0, "is_external": False})
+        w.data("vehicle_magnetometer", 0, {"timestamp": t, "timestamp_sample": t, "device_id": 0x30002,
+                                           "magnetometer_ga": [0.2, 0.0, 0.4]})
+    log = read_ulog_log(w.save(tmp_path / "mode1.ulg"))
+    calibrated = [s for s in log.streams if s.topic == "vehicle_magnetometer"]
+    assert [(s.instance, s.device_id) for s in calibrated] == [(1, 0x30002)]
+    assert [s.topic for s in log.streams_of(1)] == ["sensor_mag", "vehicle_magnetometer"]
+    assert [s.topic for s in log.streams_of(0)] == ["sensor_mag"]
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_sensor_mag_is_external_decides_internal_or_external(tmp_path, flag):
+    # an I2C magnetometer (bus type 1: the board's bus decides, which the id does not say) and no CAL_MAGn_ROT in
+    # the log: PX4 took internal/external from sensor_mag.is_external (VehicleMagnetometer.cpp Run():
+    # set_device_id(report.device_id, report.is_external)); it was "not known" here
+    from compasscal.data.provenance import provenance_from_recording
+    from compasscal.export.firmware_input import px4_external
+
+    i2c = 1 | (1 << 3) | (0x0E << 8) | (0x06 << 16)
+    path = write_modern_ulog(tmp_path / "e.ulg", {0: np.tile([0.2, 0.0, 0.4], (30, 1))}, device_ids=(i2c, i2c + 8),
+                             is_external=flag)
+    rec = read_quiet(path)
+    assert rec.metadata["onboard_calibration"]["is_external"] is flag
+    prov = provenance_from_recording(rec, {"mag": "frd", "accel": "frd"})
+    assert px4_external(prov) == (flag, f"sensor_mag.is_external = {str(flag).lower()} in the log")
+    # the log's own CAL_MAG0_ROT still comes first (PX4 stores -1 for an internal one), the flag said beside it
+    path = write_modern_ulog(tmp_path / "r.ulg", {0: np.tile([0.2, 0.0, 0.4], (30, 1))}, device_ids=(i2c, i2c + 8),
+                             is_external=flag, params={"CAL_MAG0_ROT": -1})
+    verdict, why = px4_external(provenance_from_recording(read_quiet(path), {"mag": "frd", "accel": "frd"}))
+    assert verdict is False and why.startswith("CAL_MAG0_ROT = -1 in the log")
+    assert ("is_external says external" in why) is flag
+
+
+def test_no_is_external_field_leaves_the_verdict_to_the_rest(tmp_path):
+    from compasscal.data.provenance import provenance_from_recording
+    from compasscal.export.firmware_input import px4_external
+
+    real = read_quiet(shared_data("logs/px4_sitl_tagged_params.ulg"))   # its sensor_mag has no is_external
+    assert "is_external" not in real.metadata["onboard_calibration"]
+    assert "is_external" not in provenance_from_recording(real, {"mag": "frd", "accel": "frd"})
+    assert px4_external(provenance_from_recording(real, {"mag": "frd", "accel": "frd"}))[1].startswith("CAL_MAG0_ROT")
