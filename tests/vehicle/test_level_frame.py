@@ -94,7 +94,7 @@ def test_frame_disagreeing_with_the_readings_plane():
     assert r.quality["gravity_info"]["readings_plane_offset_deg"] < gravity.READINGS_PLANE_AGREE_DEG
     # both turned: no frame agrees with the readings, a refusal that names the options
     both = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s @ R.T, accel_mps2=rec.accel_mps2 @ R.T)
-    with pytest.raises(FitRefused, match="--accel-axes and --gyro-axes"):
+    with pytest.raises(FitRefused, match="--accel-axes \\(the gyro follows it\\)"):
         methods.turn_only(steps.prepare("turn", both), SITE)
 
 
