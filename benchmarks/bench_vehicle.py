@@ -111,6 +111,64 @@ def drive_rows(seeds: range) -> list[str]:
     return lines
 
 
+#: drives for the prediction's terms against the realised error (car soft iron off: no assumed term is wrong)
+PREDICTION_DRIVES = (("model exact (no slope, roll, pitch, gyro bias)", {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0,
+                                                                        "pitch_deg_per_mps2": 0.0,
+                                                                        "gyro_bias_rad_s": 0.0}),
+                     ("default (2-deg lot, both ways)", {}),
+                     ("flat lot, stiff body", {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0}),
+                     ("5-deg lot, 1 deg/(m/s^2) roll", {"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}),
+                     ("tilted mount (5, 30, 10 deg)", {"mount_deg": (5.0, 30.0, 10.0)}),
+                     ("one way, two circles", {"both_directions": False}),
+                     ("one way, one circle", {"circles": 1, "both_directions": False}))
+
+
+def _level_var(r, cov) -> float:
+    """Mean over yaw of the level heading variance (rad^2) a covariance of (offset, W) gives."""
+    from compasscal.quality import figures
+    g = figures.heading_error_gradient(r.matrix, r.field_strength, r.dip_deg, 0.0)
+    return float(np.mean(np.einsum("ni,ij,nj->n", g, cov, g)))
+
+
+def prediction_rows(seeds: range) -> list[str]:
+    """Turn-only's predicted level error, term by term, against the realised one over ``seeds`` (RMS over seeds of
+    the yaw-mean 1-sigma, deg), and the Z offset's error against the part of its 1-sigma measured from the drive."""
+    site = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
+    lines = ["| drive | realised level (deg) | predicted | realised / predicted | of which: parameters | level frame | "
+             "between circles | lot slope | heading coverage | Z offset error rms (uT) | Z error / measured 1-sigma (rms) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label, kw in PREDICTION_DRIVES:
+        real, pred, parts, ez, zs = [], [], {}, [], []
+        for seed in seeds:
+            d = simulate_drive(seed=seed, car_soft_iron=0.0, **kw)
+            r = methods.turn_only(steps.prepare("turn", d.select("standing", "circles")), site)
+            assumed = sum((np.outer(t["delta"], t["delta"]) for t in r.terms.values() if t["kind"] == "assumed"),
+                          np.zeros((12, 12)))
+            measured = {}
+            for k, t in r.terms.items():
+                if t["kind"] == "measured":
+                    key = k.split("_x")[0].split("_y")[0].rstrip("_12").removesuffix("_")
+                    measured[key] = measured.get(key, 0.0) + _level_var(r, np.outer(t["delta"], t["delta"]))
+            measured["parameters"] = _level_var(r, r.covariance - assumed - sum(
+                (np.outer(t["delta"], t["delta"]) for t in r.terms.values() if t["kind"] == "measured"),
+                np.zeros((12, 12))))
+            for k, v in measured.items():
+                parts.setdefault(k, []).append(v)
+            real.append(float(np.mean(d.level_heading_errors_rad(r.offset, r.matrix) ** 2)))
+            pred.append(_level_var(r, r.covariance - assumed))
+            down = np.asarray(r.quality["level_frame_down"])
+            ez.append(float((r.offset - d.offset_uT) @ down))
+            zs.append(ez[-1] / float(np.sqrt(down @ (r.covariance - assumed)[:3, :3] @ down)))
+
+        def deg(v) -> str:
+            return f"{np.degrees(np.sqrt(np.mean(v))):.3f}"
+        lines.append(f"| {label} | {deg(real)} | {deg(pred)} | {np.sqrt(np.mean(real) / np.mean(pred)):.2f} | "
+                     + " | ".join(deg(parts.get(k, [0.0])) for k in ("parameters", "level_frame", "between_circles",
+                                                                     "lot_slope", "heading_coverage"))
+                     + f" | {np.sqrt(np.mean(np.square(ez))):.2f} | {np.sqrt(np.mean(np.square(zs))):.2f} |")
+    return lines
+
+
 def geomag_field(site) -> tuple[float, float]:
     """(H, Z) in uT at the site (WMM2025)."""
     from compasscal import geomag
@@ -129,10 +187,18 @@ def table(out: dict) -> list[str]:
     return lines
 
 
+def chi2_ppf(dof: int) -> float:
+    """The chi-square 99.9 % quantile over its degrees of freedom (the mean square of ``dof`` normal draws)."""
+    from scipy.stats import chi2
+    return float(chi2.ppf(0.999, dof) / dof)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds", type=int, default=10, help="Monte Carlo vehicles (0: skip)")
+    ap.add_argument("--prediction-seeds", type=int, default=10,
+                    help="simulated drives per row of the prediction-terms table (0: skip)")
     ap.add_argument("--output", default=str(Path(__file__).with_name("results_vehicle.md")))
     args = ap.parse_args(argv)
 
@@ -172,9 +238,23 @@ def main(argv=None) -> int:
            "gyro bias unless said; the car brakes and speeds up in straight lines, which the quasi-static test "
            "cannot tell from standing (|f| changes by 0.1 %, its direction by 3 deg per 0.5 m/s^2). The 2-D ellipse "
            "takes its level frame from the still samples, and again turn-only's level frame (the gyro's rotation "
-           "axis), like `benchmarks/real`'s car peer: in the same frame the two models agree, the frame is what "
-           "differs.", ""]
+           "axis), like `benchmarks/real`'s car peer. The frame is what separates the peer's own frame from turn-only; "
+           "in the same frame turn-only is ahead where the lot slopes (it takes the field's inclination relative to "
+           "the lot, from the accelerometer's gravity turning with the heading: `compasscal.vehicle.turn_lot`). "
+           "Circles one way with the car standing at one heading first still pull both fits' centres (the body rolls "
+           "in the circles, not while standing); turn-only's prediction measures that pull (its heading-coverage "
+           "term), its fit keeps every sample.", ""]
     md += drive_rows(range(3)) + [""]
+    if args.prediction_seeds:
+        md += [f"## Turn-only's predicted level error against the realised one ({args.prediction_seeds} simulated "
+               "drives a row, car soft iron off)", "",
+               "Realised: the calibration's heading error with the car level (true attitude, noise-free readings), "
+               "RMS over 72 headings and the seeds; predicted: the predicted part (the assumed terms apart), "
+               "yaw-mean 1-sigma, RMS over the seeds; the terms the same way. A ratio above 1 is an "
+               "under-prediction (chi-square band at 0.1 %: up to "
+               f"{np.sqrt(chi2_ppf(args.prediction_seeds)):.2f}). Z offset: along the level frame's vertical, against "
+               "the predicted part of its 1-sigma.", ""]
+        md += prediction_rows(range(args.prediction_seeds)) + [""]
     md += ["Reading the tables: the paper's X/Y offsets from the turn are fine, but its Z offset comes from two "
            "\"level\" poses whose 3 deg of tilt leak up to H sin(3 deg) ~ 13 counts of horizontal field into Z each; "
            "the tilt-aware fit uses every sample with its gravity direction and gets each component within a "

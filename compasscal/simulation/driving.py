@@ -67,6 +67,19 @@ class DriveSimulation:
                          - math.atan2(self.field_ned_uT[1], self.field_ned_uT[0]))
         return wrap180(err)
 
+    def level_heading_errors_rad(self, offset: np.ndarray, matrix: np.ndarray, n_yaw: int = 72) -> np.ndarray:
+        """A calibration's heading error (rad) with the car level at ``n_yaw`` headings and noise-free readings: what
+        a predicted ``level`` figure is the 1-sigma of (a drive adds the readings' noise and its grades times the Z
+        offset, neither of them a level calibration error)."""
+        yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
+        mr, mp, my = np.radians(self.info["mount_deg"])
+        R = R_body_to_ned_from_euler(yaw, 0 * yaw, 0 * yaw) @ R_body_to_ned_from_euler(
+            np.array([my]), np.array([mp]), np.array([mr]))[0]
+        m = np.einsum("nji,j->ni", R, self.field_ned_uT) @ np.linalg.inv(self.matrix).T + self.offset_uT
+        c = np.einsum("nij,nj->ni", R, (m - np.asarray(offset)) @ np.asarray(matrix).T)
+        return np.angle(np.exp(1j * (np.arctan2(c[:, 1], c[:, 0])
+                                     - math.atan2(self.field_ned_uT[1], self.field_ned_uT[0]))))
+
     def heading_rms_deg(self, offset, matrix, part: str = "town") -> float:
         e = self.heading_errors_deg(offset, matrix, part)
         return float(np.sqrt(np.mean(e ** 2)))

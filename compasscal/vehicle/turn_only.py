@@ -10,41 +10,27 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import FitRefused, InputError
-from ..geometry.solvers import ellipse_fit_2d, gauss_newton, numeric_jacobian
+from ..geometry.solvers import circle_fit, ellipse_fit_2d, gauss_newton, numeric_jacobian
 from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity, block_se,  # noqa: F401
                                   frame_against_readings, gyro_level_frame, turn_gravity)
-from ..core.limits import EARTH_FIELD_UT
 from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
 from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
 from .prediction import MEASURE, site_term_text, site_terms, term
 from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
-from .steps import MAX_SCALE_RATIO, require_turn, turn_coverage
+from .steps import require_turn, turn_coverage
+from .turn_lot import heading_balanced, lot_inclination
+from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
+                          check_gain as _check_gain, plausibility as _plausibility)
 from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
 ISOTROPY_MIN_REL = 0.02
 #: relative uncertainty of a user-given gain (raw units per uT)
 GAIN_REL_STD = 0.02
-#: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
-#: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
-#: sensitivity tolerance of real magnetometers is typically +-5..10 % of nominal (datasheet "sensitivity
-#: tolerance"; the paper's own Table 1 has z 7 % above x), and a vehicle's soft iron / shielding changes the
-#: horizontal scale the turn sees by a few % more, so up to ~20 % is physics; a wrong gain is a factor: a range
-#: setting (2x, 4x), milligauss or gauss for uT (10x, 100x).
-GAIN_MISMATCH_REFUSE = 0.20
-#: above this (but within the refusal tolerance) the disagreement is reported as a warning with both numbers
-GAIN_MISMATCH_WARN = 0.10
 
 
 # ================================================================================================== turn-only
-#: turn-only warns when the field its fit sees differs from the model's total field by more than this (relative):
-#: more than local anomalies and a vehicle's soft iron usually explain, so most likely a wrong --units, a shielded or
-#: steel-enclosed sensor or a gain error, any of which W silently absorbs by scaling the readings to the model's F
-#: (``compasscal heading`` warns at 5 % for a calibration's field strength against the model)
-FIELD_MISMATCH_WARN = 0.20
-
-
 def _rotate_frame(frame: np.ndarray, ax: float, ay: float) -> np.ndarray:
     """The level frame tilted by small angles ax (about its x axis) and ay (about its y axis), rad."""
     cx, sx, cy, sy = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay)
@@ -53,37 +39,16 @@ def _rotate_frame(frame: np.ndarray, ax: float, ay: float) -> np.ndarray:
     return Rx @ Ry @ frame
 
 
-def _check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: float, units: str) -> dict:
-    """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``hs``: its two
-    principal scales in raw units per |B|); refuse (FitRefused) a disagreement beyond ``GAIN_MISMATCH_REFUSE`` plus
-    the horizontal spread, warn beyond ``GAIN_MISMATCH_WARN``. The Z offset moves by -Z (gain - horizontal gain)."""
-    h_gain = float(math.sqrt(hs[0] * hs[1]) / F_uT)
-    ratio = gain / h_gain
-    mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %
-    tol = GAIN_MISMATCH_REFUSE + spread
-    shift = -Z_uT * (gain - h_gain)   # Z offset = mean(m_z) - Z gain
-    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.2f} {units}/uT (ellipse axes "
-            f"{hs[0] / F_uT:.2f} and {hs[1] / F_uT:.2f}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
-    info: dict[str, Any] = {"gain": float(gain), "horizontal_gain": h_gain, "ratio": float(ratio), "mismatch_rel": mismatch,
-            "tolerance_rel": tol, "z_offset_shift": float(shift), "warning": None}
-    if mismatch > tol:
-        raise FitRefused(f"method turn-only: {both}, beyond the {100 * tol:.0f}% that a real sensor's z-vs-horizontal "
-                         f"gain tolerance and the vehicle's soft iron explain; it would move the Z offset by "
-                         f"{shift:+.0f} {units}. Check the gain's units (per uT, not per gauss or milligauss: 1 G = "
-                         "100 uT, 1 mG = 0.1 uT) and the sensor's range setting; or leave --gain out (z scale = the "
-                         "horizontal one), or add --bench for the z scale (tilt-aware)")
-    if mismatch > GAIN_MISMATCH_WARN:
-        info["warning"] = (f"turn-only: {both}; the Z offset rests on the given gain ({shift:+.0f} {units} against "
-                           "assuming the horizontal scale): check it against the datasheet")
-    return info
-
-
 class _TurnModel:
     """The turn-only model in the level frame: parameters p = (o_level (3), a, b, d), W = [[a, b, 0], [b, d, 0],
-    [0, 0, w_z]] with w_z from the horizontal scale (isotropic, times ``zfac``) or from ``gain``."""
+    [0, 0, w_z]] with w_z from the horizontal scale (isotropic, times ``zfac``) or from ``gain``. ``keep``: the
+    samples the fit uses (``turn_lot.heading_balanced``: each heading about once)."""
 
-    def __init__(self, mag: np.ndarray, grav, gain: float | None, to_ut: float | None):
-        self.mag, self.grav, self.gain, self.to_ut = mag, grav, gain, to_ut
+    def __init__(self, mag: np.ndarray, grav, gain: float | None, to_ut: float | None,
+                 keep: np.ndarray | None = None):
+        self.keep = np.ones(len(mag), dtype=bool) if keep is None else keep
+        self.mag, self.gain, self.to_ut = mag[self.keep], gain, to_ut
+        self.grav = replace(grav, down=grav.down[self.keep])
         self.per_sample = grav.mode == "per-sample"
 
     def build(self, p, zfac, f_ut) -> np.ndarray:
@@ -190,7 +155,7 @@ class _TurnModel:
             outs = []
             for sign in (1.0, -1.0):
                 kw = {"incl_deg": incl, "zfac": 1.0, "f_ut": f_ut, "frame": frame}
-                if name in ("inclination", "site", "date"):   # the last two: the inclination they move
+                if name in ("inclination", "site", "date", "lot_slope"):   # the rest: the inclination they move
                     kw["incl_deg"] = incl + sign * sd
                 elif name in ("z_scale", "gain"):
                     kw["zfac"] = 1.0 + sign * sd
@@ -238,6 +203,39 @@ def _inputs(turn, site, gain, gravity, level_frame=None):
     return field_, F_uT, cov_turn, grav, warnings
 
 
+def _lot(turn: Prepared, grav: TurnGravity, incl: float):
+    """Step 1b: the samples that count each heading about once (``turn_lot.heading_balanced``; the fit keeps every
+    sample, the heading-coverage term compares the two) and, where the vehicle turned with one mean level frame, the
+    inclination relative to the ground it turned on (``turn_lot.lot_inclination``; None: not measurable)."""
+    u = turn.mag @ grav.frame.T
+    centre, _, _ = circle_fit(u[:, :2])
+    keep = heading_balanced(u[:, :2], centre)
+    if grav.mode != "mean level frame":
+        return keep, None
+    c_h, A, _, _ = ellipse_fit_2d(u[keep, :2])
+    return keep, lot_inclination(turn, grav, c_h, A, incl)
+
+
+def _coverage_term(turn: Prepared, model: "_TurnModel", grav: TurnGravity, keep: np.ndarray, p: np.ndarray,
+                   incl: float, F_uT: float) -> dict[str, Any] | None:
+    """What uneven heading coverage costs (a measured term): the fit's (offset, W) minus the same fit on the samples
+    that count each heading about once (``keep``). A least-squares ellipse counts a heading by its samples: where
+    the samples piled at one heading (the vehicle standing, in the pose it stood in) sit off the curve the rest
+    turned on (the body rolled in one-way circles, and the gyro's axis, the frame, with it), they pull the centre
+    towards that heading, by up to twice their share times how far off they sit. The fit's residual covariance
+    sees that pull only as much as the pile's residual is left after the fit moved to it; the difference from a fit
+    that counts each heading once measures it, with the two fits' noise difference (over-predicting by at most that).
+    None where no heading was over-counted."""
+    if np.array_equal(keep, np.isfinite(turn.mag).all(axis=1)) or keep.sum() < 20:
+        return None
+    balanced = _TurnModel(turn.mag, grav, model.gain, model.to_ut, keep)
+    q, *_ = balanced.solve(incl, 1.0, F_uT, grav.frame)
+    output = model.output_function(F_uT, grav.frame)
+    delta = output(p) - output(q)
+    share = 1.0 - float(keep.sum()) / len(keep)
+    return term(delta, "measured", share, "relative", _TERM_TEXT["heading_coverage"].format(pct=100.0 * share))
+
+
 def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT: float):
     """Step 2: the fit and its covariance from the data alone (joint refinement, or the closed form's)."""
     p, cov_p, chi2, rms = model.solve(incl, 1.0, F_uT, grav.frame)
@@ -252,6 +250,9 @@ def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT
 
 #: the words of each systematic term (``MethodResult.terms``): measured from the recording, or assumed
 _TERM_TEXT = {
+    "lot_slope": "the slope of the ground turned on, from the accelerometer's gravity turning with the heading "
+                 "({slope:.1f} deg: the field's inclination relative to it {shift:+.2f} deg from the model's, "
+                 "+-{sd:.2f} deg)",
     "inclination": "the field model's inclination at the site ({model} error model: I +-{sd:.2f} deg 1-sigma, mostly "
                    "the crustal field)",
     "field_strength": "the field model's total intensity (error model: F +-{sd_nt:.0f} nT 1-sigma)",
@@ -273,6 +274,9 @@ _TERM_TEXT = {
     "gyro_axis_y": "the gyro's axes against the magnetometer's about the level frame's y axis (a MEMS gyro's "
                    "axis alignment and scale factors; the turn measures the axis, not its alignment): assumed "
                    "{deg:.2f} deg beyond what the turn measured",
+    "heading_coverage": "headings counted unevenly (samples piled at one heading, the vehicle standing: "
+                        "{pct:.0f} % of the samples beyond about once a heading), the fit's change when each "
+                        "heading counts once",
     "between_circles": "the horizontal centre changing from one circle to the next (the vehicle's own field "
                        "changing, over {k} {pieces}: {pct:.1f} % of the horizontal field)",
 }
@@ -301,7 +305,7 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12
+def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12, lot=None
                  ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
     """Step 3: add what the data cannot tell (inclination, z scale, field strength, a user-given site and date) and
     what the samples measure apart from the fit (the level frame and the vehicle's own tilt) to ``cov12`` in place;
@@ -312,6 +316,8 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
                  "field_strength": FIELD_ERROR_F_NT / 1000.0}
     from_user = site_terms(site, incl)
     sys_terms.update(from_user)
+    if lot is not None:
+        sys_terms["lot_slope"] = lot["std_deg"]
     if not per_sample:
         sys_terms["level_frame_x"] = sys_terms["level_frame_y"] = grav.frame_std_rad
         measured = grav.info.get("level_frame_measured_std_deg")
@@ -329,12 +335,14 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
         how: str | None
         if name in from_user:
             text, how, unit = site_term_text(name, sd), MEASURE[name], "deg of inclination"
+        elif name == "lot_slope":
+            text, how, unit = _TERM_TEXT[name].format(slope=lot["slope_deg"], shift=lot["shift_deg"], sd=sd), None, "deg"
         else:
             text = _TERM_TEXT[name].format(model=field_["model"], sd=sd, sd_nt=1000.0 * sd, pct=100.0 * sd,
                                            deg=math.degrees(sd))
             how = MEASURE.get(name.removesuffix("_x").removesuffix("_y"), None)
             unit = {"inclination": "deg", "field_strength": "uT", z_name: "relative"}.get(name, "rad")
-        kind = "measured" if name.startswith("level_frame") else "assumed"
+        kind = "measured" if name.startswith(("level_frame", "lot_slope")) else "assumed"
         terms[name] = term(d, kind, sd, unit, text, how)
     contributions = {k: d[:3] for k, d in contributions.items()}
     if not per_sample:
@@ -344,27 +352,6 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
             contributions[name] = np.abs(d["delta"][:3])
             terms[name] = d
     return contributions, terms
-
-
-def _plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
-    """Step 4: refuse what is not soft iron or not Earth's field; (scale ratio, field the fit sees in raw units)."""
-    ratio = float(hs[1] / hs[0])
-    if ratio > MAX_SCALE_RATIO:
-        raise FitRefused(f"method turn-only: implausible fit: the horizontal scales differ {ratio:.1f}x "
-                         f"({hs[0]:.3g}, {hs[1]:.3g} {units} per |B|; more than {MAX_SCALE_RATIO:g}x is not "
-                         "soft iron): drive slow, complete circles on level ground, away from steel and traffic")
-    R_raw = float(np.linalg.det(Wn) ** (-1.0 / 3.0))
-    if to_ut is not None and not EARTH_FIELD_UT[0] <= R_raw * to_ut <= EARTH_FIELD_UT[1]:
-        raise FitRefused(f"method turn-only: implausible field strength {R_raw * to_ut:.1f} uT seen by the fit "
-                         f"(Earth's field is {EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units, or move "
-                         "the compass away from the vehicle's steel")
-    if to_ut is not None and abs(R_raw * to_ut / F_uT - 1.0) > FIELD_MISMATCH_WARN:
-        # W scales what the fit sees to the model's F: a large factor is a unit, shielding or gain problem, not a fit
-        warnings.append(f"turn-only: the field the fit sees, {R_raw * to_ut:.1f} uT, differs from the model's total "
-                        f"field F {F_uT:.2f} uT by {100 * (R_raw * to_ut / F_uT - 1.0):+.0f} % (more than "
-                        f"{100 * FIELD_MISMATCH_WARN:.0f} %), so W scales the readings by {F_uT / (R_raw * to_ut):.2f}: "
-                        "check --units, a sensor shielded or surrounded by steel, or a sensor gain error")
-    return ratio, R_raw
 
 
 #: the horizontal ellipse's rms residual, as a fraction of its radius, above which the turn is refused: a level
@@ -394,7 +381,7 @@ def _report(site, field_, cov_turn, grav, n, hs, ratio, rms, R_raw, to_ut, units
     steps = [
         f"field model {field_['model']} at {site.lat_deg:.4f}, {site.lon_deg:.4f}, {site.date}: F "
         f"{field_['total_nT'] / 1000:.2f} uT, H {field_['horizontal_nT'] / 1000:.2f} uT, Z "
-        f"{field_['down_nT'] / 1000:.2f} uT, I {incl:.2f} +- {field_['inclination_std_deg']:.2f} deg",
+        f"{field_['down_nT'] / 1000:.2f} uT, I {field_['inclination_deg']:.2f} +- {field_['inclination_std_deg']:.2f} deg",
         f"step 3 turn: {cov_turn.span_deg:.0f} deg of heading (from the {cov_turn.source}), {n} samples, {tilt_txt}",
         f"turn-only gravity: {grav.describe()}",
         f"turn-only horizontal ellipse (circle, algebraic conic, geometric refinement): scales {hs[0]:.3g}, "
@@ -444,9 +431,11 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     assert turn is not None  # _inputs refuses a missing turn
     units = turn.recording.units
     to_ut = unit_to_ut(units)
-    model = _TurnModel(turn.mag, grav, gain, to_ut)
     incl = field_["inclination_deg"]
-    p, cov12, chi2, rms, base = _fit(turn, model, grav, incl, F_uT)
+    model = _TurnModel(turn.mag, grav, gain, to_ut)
+    keep, lot = _lot(turn, grav, incl)
+    incl_fit = incl if lot is None else lot["incl_deg"]   # the inclination relative to the ground turned on
+    p, cov12, chi2, rms, base = _fit(turn, model, grav, incl_fit, F_uT)
     if rms > TURN_MAX_RESIDUAL:
         raise FitRefused(f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
                          f"{100 * rms:.1f} % of its radius, above {100 * TURN_MAX_RESIDUAL:.0f} %): not a level turn "
@@ -463,14 +452,20 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         gain_check = _check_gain(gain, hs, spread, F_uT, field_["down_nT"] / 1000.0, units)
         if gain_check["warning"]:
             warnings.append(gain_check["warning"])
-    contributions, terms = _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12)
+    contributions, terms = _systematics(turn, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
+                                        cov12, lot)
+    coverage = _coverage_term(turn, model, grav, keep, p, incl_fit, F_uT)
+    if coverage is not None:
+        cov12 += np.outer(coverage["delta"], coverage["delta"])
+        contributions["heading_coverage"] = np.abs(coverage["delta"][:3])
+        terms["heading_coverage"] = coverage
     F_out = model.out_scale(p, 1.0, F_uT)
     W_out, o = base[3:].reshape(3, 3), base[:3]
     cov_o = cov12[:3, :3]
     std = np.sqrt(np.diag(cov_o))
     ratio, R_raw = _plausibility(hs, Wn, to_ut, F_uT, units, warnings)
     steps, assumptions = _report(site, field_, cov_turn, grav, len(turn.mag), hs, ratio, rms, R_raw, to_ut, units,
-                                 gain, iso_rel, incl, Wn, chi2, o, std, contributions)
+                                 gain, iso_rel, incl_fit, Wn, chi2, o, std, contributions)
     warnings.append("turn-only: the Z offset rests on the WMM inclination and the z-scale assumption "
                     f"(+-{std[2]:.2g} {units}); check against a full rotation when one is ever possible")
     q = {"wmm": field_, "turn_span_deg": cov_turn.span_deg, "chi2_per_dof": chi2, "rms_residual_rel": rms,
@@ -479,6 +474,12 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
          "level_frame_down": grav.frame[2], "offset_std_by_source": {k: np.abs(v) for k, v in contributions.items()}}
     if to_ut is not None:
         q["field_seen_uT"] = R_raw * to_ut
+    q["samples_heading_balanced"] = int(keep.sum())
+    if lot is not None:
+        q["lot"] = lot
+        steps.insert(2, f"turn-only ground: {lot['slope_deg']:.1f} deg of slope from the accelerometer's gravity "
+                        f"turning with the heading ({lot['samples']} quasi-static samples): inclination relative to "
+                        f"the ground turned on {lot['incl_deg']:.2f} +- {lot['std_deg']:.2f} deg")
     if gain_check is not None:
         q["gain_check"] = {k: v for k, v in gain_check.items() if k != "warning"}
     return MethodResult(method="turn-only", offset=o, matrix=W_out, field_strength=F_out, units=units,

@@ -97,8 +97,10 @@ def test_car_peer_is_fitted_in_turn_onlys_level_frame():
     still, _, _ = S.still_frame(fit)
     old = S.horizontal_calibration(fit, H, Z, *S.pitch_roll_of(still))[0]
     floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
-    # same frame: the models differ by far less than the magnetometer noise's own floor
-    assert abs(got["turn-only"] - got["peer"]) < 0.1 * floor, (got, floor)
+    # same frame: turn-only no worse than the peer by more than a tenth of the magnetometer noise's own floor (it
+    # is better here, 0.32 vs 0.35 deg against a floor of 0.29: the lot's slope, vehicle.turn_lot, which the
+    # peer's ellipse does not model)
+    assert got["turn-only"] < got["peer"] + 0.1 * floor, (got, floor)
     assert sim.heading_rms_deg(old.offset, old.matrix) > got["peer"] + 1.0, got
 
 

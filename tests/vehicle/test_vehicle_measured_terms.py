@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.quality import figures as quality
 from compasscal.simulation.driving import DRIVE_SITE, simulate_drive
 from compasscal.vehicle import methods, steps
@@ -43,17 +42,10 @@ def _drives(**kw):
         yield d, r
 
 
-def _level_errors(d, r, n_yaw: int = 72) -> np.ndarray:
-    """The calibration's heading error (rad) with the car level at ``n_yaw`` headings, noise-free readings: what the
-    predicted ``level`` figure is the 1-sigma of (the town drive adds the readings' own noise, 0.28 deg here, and
-    its grades times the Z offset, neither of them a level calibration error)."""
-    yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
-    mr, mp, my = np.radians(d.info["mount_deg"])
-    R = R_body_to_ned_from_euler(yaw, 0 * yaw, 0 * yaw) @ R_body_to_ned_from_euler(
-        np.array([my]), np.array([mp]), np.array([mr]))[0]
-    m = np.einsum("nji,j->ni", R, d.field_ned_uT) @ np.linalg.inv(d.matrix).T + d.offset_uT
-    c = np.einsum("nij,nj->ni", R, (m - r.offset) @ r.matrix.T)
-    return np.angle(np.exp(1j * (np.arctan2(c[:, 1], c[:, 0]) - math.atan2(d.field_ned_uT[1], d.field_ned_uT[0]))))
+def _level_errors(d, r) -> np.ndarray:
+    """The calibration's level heading error (rad) at 72 headings, noise-free (``level_heading_errors_rad``): the
+    town drive adds the readings' own noise, 0.28 deg here, and its grades times the Z offset."""
+    return d.level_heading_errors_rad(r.offset, r.matrix)
 
 
 #: the model exact but for the noise: no slope, body roll or pitch, gyro bias
@@ -62,15 +54,19 @@ EXACT = {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0, "pitch_deg_per_mps2": 0
 
 @pytest.mark.parametrize("kw", [EXACT, {}, {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0},
                                 {"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}, {"mount_deg": (5.0, 30.0, 10.0)},
-                                {"circles": 1, "both_directions": False}],
-                         ids=["model-exact", "default", "flat-stiff", "slope-roll", "tilted-mount", "one-circle"])
+                                {"circles": 1, "both_directions": False}, {"both_directions": False}],
+                         ids=["model-exact", "default", "flat-stiff", "slope-roll", "tilted-mount", "one-circle",
+                              "one-way"])
 def test_turn_only_level_prediction_is_not_below_the_level_error(kw):
-    # the yaw-RMS level error over the seeds against the predicted part (yaw-mean 1-sigma). Measured over 20 seeds,
-    # realised / predicted: model-exact 0.54, default 0.29, flat-stiff 0.50, slope-roll 0.33, tilted mount 0.28, one
-    # circle 1.00 (before the gyro axis's floor went to the assumed terms, the pieces' tilts came from the gyro
-    # weighted by the yaw turned, the piece tilts left the residuals and a noise-sized spread stopped counting as a
-    # field change: 0.05, 0.14, 0.12, 0.21, 0.13, 0.67). The ramps into the circles, the sloped lot and the gyro bias leave structure that the fit averages out
-    # but the residuals and the circles' spread still show: over-predicted there, never below the error
+    # the yaw-RMS level error over the seeds against the predicted part (yaw-mean 1-sigma). Measured over 10 seeds
+    # (bench_vehicle's prediction table), realised / predicted: model-exact 0.47, default 0.33, flat-stiff 0.50,
+    # slope-roll 0.48, tilted mount 0.30, one circle 0.86, one way (two circles) 1.00 (before vehicle.turn_lot's
+    # lot slope and heading-coverage term: 0.48, 0.31, 0.54, 0.33, 0.29, 1.04, 1.37; a fit on heading-balanced
+    # samples with the slope but without that term left one way at 2.45; before the gyro axis's floor went to the
+    # assumed terms, the pieces' tilts came from the gyro weighted by the yaw turned, the piece tilts left the
+    # residuals and a noise-sized spread stopped counting as a field change: 0.05, 0.14, 0.12, 0.21, 0.13, 0.67).
+    # The ramps into the circles, the sloped lot and the gyro bias leave structure that the fit averages out but the
+    # residuals and the circles' spread still show: over-predicted there, never below the error
     real, pred = [], []
     for d, r in _drives(**kw):
         assert r.quality["gravity_info"].get("level_frame_source") == "gyro rotation axis"

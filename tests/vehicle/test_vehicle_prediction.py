@@ -86,9 +86,13 @@ def test_turn_only_assumed_terms_are_the_stated_formula(which, request):
         split = math.hypot(r.terms["gyro_axis_x"]["size"], r.terms["level_frame_x"]["size"])
         assert split == pytest.approx(math.radians(info["level_frame_std_deg"]), rel=1e-9)
         assert r.terms["level_frame_x"]["size"] == pytest.approx(math.radians(info["level_frame_measured_std_deg"]))
+    # the ground's slope, from the accelerometer's gravity turning with the heading (vehicle.turn_lot), is measured
+    assert "lot" in r.quality
+    # the standing samples at one heading (the drive stood 20 s before its circles): the heading-coverage term
+    standing = which == "drive_fit"
     assert {k for k, v in kinds.items() if v == "measured"} == (
-        {"level_frame_x", "level_frame_y", "between_circles_1", "between_circles_2"}
-        | (set() if gyro else {"vehicle_tilt_x", "vehicle_tilt_y"}))
+        {"level_frame_x", "level_frame_y", "between_circles_1", "between_circles_2", "lot_slope"}
+        | (set() if gyro else {"vehicle_tilt_x", "vehicle_tilt_y"}) | ({"heading_coverage"} if standing else set()))
     # the inclination's change of the Z offset in closed form: Z offset = mean(m_z) - R_h tan(I) (level frame, R_h
     # the horizontal radius in raw units = cos(I) / w_z), so +-sigma_I moves it by R_h sigma_I / cos(I)^2, along the
     # level frame's vertical (body axes)

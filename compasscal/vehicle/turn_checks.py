@@ -1,0 +1,78 @@
+"""Turn-only's checks of what it fitted: a given z gain against the turn's own horizontal scale, and whether the
+fit is soft iron in Earth's field at all (moved out of ``turn_only``)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..core.errors import FitRefused
+from ..core.limits import EARTH_FIELD_UT
+from .steps import MAX_SCALE_RATIO
+
+#: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
+#: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
+#: sensitivity tolerance of real magnetometers is typically +-5..10 % of nominal (datasheet "sensitivity
+#: tolerance"; the paper's own Table 1 has z 7 % above x), and a vehicle's soft iron / shielding changes the
+#: horizontal scale the turn sees by a few % more, so up to ~20 % is physics; a wrong gain is a factor: a range
+#: setting (2x, 4x), milligauss or gauss for uT (10x, 100x).
+GAIN_MISMATCH_REFUSE = 0.20
+#: above this (but within the refusal tolerance) the disagreement is reported as a warning with both numbers
+GAIN_MISMATCH_WARN = 0.10
+
+#: turn-only warns when the field its fit sees differs from the model's total field by more than this (relative):
+#: more than local anomalies and a vehicle's soft iron usually explain, so most likely a wrong --units, a shielded or
+#: steel-enclosed sensor or a gain error, any of which W silently absorbs by scaling the readings to the model's F
+#: (``compasscal heading`` warns at 5 % for a calibration's field strength against the model)
+FIELD_MISMATCH_WARN = 0.20
+
+
+def check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: float, units: str) -> dict:
+    """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``hs``: its two
+    principal scales in raw units per |B|); refuse (FitRefused) a disagreement beyond ``GAIN_MISMATCH_REFUSE`` plus
+    the horizontal spread, warn beyond ``GAIN_MISMATCH_WARN``. The Z offset moves by -Z (gain - horizontal gain)."""
+    h_gain = float(math.sqrt(hs[0] * hs[1]) / F_uT)
+    ratio = gain / h_gain
+    mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %
+    tol = GAIN_MISMATCH_REFUSE + spread
+    shift = -Z_uT * (gain - h_gain)   # Z offset = mean(m_z) - Z gain
+    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.2f} {units}/uT (ellipse axes "
+            f"{hs[0] / F_uT:.2f} and {hs[1] / F_uT:.2f}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
+    info: dict[str, Any] = {"gain": float(gain), "horizontal_gain": h_gain, "ratio": float(ratio), "mismatch_rel": mismatch,
+            "tolerance_rel": tol, "z_offset_shift": float(shift), "warning": None}
+    if mismatch > tol:
+        raise FitRefused(f"method turn-only: {both}, beyond the {100 * tol:.0f}% that a real sensor's z-vs-horizontal "
+                         f"gain tolerance and the vehicle's soft iron explain; it would move the Z offset by "
+                         f"{shift:+.0f} {units}. Check the gain's units (per uT, not per gauss or milligauss: 1 G = "
+                         "100 uT, 1 mG = 0.1 uT) and the sensor's range setting; or leave --gain out (z scale = the "
+                         "horizontal one), or add --bench for the z scale (tilt-aware)")
+    if mismatch > GAIN_MISMATCH_WARN:
+        info["warning"] = (f"turn-only: {both}; the Z offset rests on the given gain ({shift:+.0f} {units} against "
+                           "assuming the horizontal scale): check it against the datasheet")
+    return info
+
+
+def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
+    """Step 4: refuse what is not soft iron or not Earth's field; (scale ratio, field the fit sees in raw units)."""
+    ratio = float(hs[1] / hs[0])
+    if ratio > MAX_SCALE_RATIO:
+        raise FitRefused(f"method turn-only: implausible fit: the horizontal scales differ {ratio:.1f}x "
+                         f"({hs[0]:.3g}, {hs[1]:.3g} {units} per |B|; more than {MAX_SCALE_RATIO:g}x is not "
+                         "soft iron): drive slow, complete circles on level ground, away from steel and traffic")
+    R_raw = float(np.linalg.det(Wn) ** (-1.0 / 3.0))
+    if to_ut is not None and not EARTH_FIELD_UT[0] <= R_raw * to_ut <= EARTH_FIELD_UT[1]:
+        raise FitRefused(f"method turn-only: implausible field strength {R_raw * to_ut:.1f} uT seen by the fit "
+                         f"(Earth's field is {EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units, or move "
+                         "the compass away from the vehicle's steel")
+    if to_ut is not None and abs(R_raw * to_ut / F_uT - 1.0) > FIELD_MISMATCH_WARN:
+        # W scales what the fit sees to the model's F: a large factor is a unit, shielding or gain problem, not a fit
+        warnings.append(f"turn-only: the field the fit sees, {R_raw * to_ut:.1f} uT, differs from the model's total "
+                        f"field F {F_uT:.2f} uT by {100 * (R_raw * to_ut / F_uT - 1.0):+.0f} % (more than "
+                        f"{100 * FIELD_MISMATCH_WARN:.0f} %), so W scales the readings by {F_uT / (R_raw * to_ut):.2f}: "
+                        "check --units, a sensor shielded or surrounded by steel, or a sensor gain error")
+    return ratio, R_raw
+
+
+__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "plausibility"]

@@ -1,0 +1,160 @@
+"""Turn-only's samples and the lot they were turned on (issue 20): each heading counted once, and the lot's slope.
+
+**Each heading once.** A turn recording starts (and often pauses) with the vehicle standing: hundreds of samples
+at one heading, which a least-squares ellipse counts as hundreds of points of the curve. Where the circles' own
+frame differs from the standing pose's (circles one way only: the body rolls outward all the time, and the gyro's
+rotation axis, the frame, rolls with it) those samples pull the centre by the roll times the vertical field (a
+simulated drive: 0.26 uT rms, 0.6 deg of level heading). ``heading_balanced`` caps the samples per heading bin at
+about the number a bin gets from the circles, spread evenly over time, so that every heading counts about once per
+pass. The fit itself keeps every sample (a fit on the balanced samples, tried, cost the one real car recording
+0.2 deg); the fit's change when each heading counts once is turn-only's measured "heading_coverage" term, so that
+the prediction sees what the pile can cost.
+
+**The lot's slope.** Turning in circles on a lot sloped by ``s`` rotates the car about the lot's normal, not about
+the vertical: the readings lie on a circle in the plane normal to it (the gyro's rotation axis, the level frame),
+but the field's component along that normal is not ``F sin(I)``: it is ``F sin(I')`` with ``I'`` the inclination
+relative to the lot. Taking ``I`` for ``I'`` moves the Z offset by about ``s F^2 / H`` (2 deg in Boston: up to 5 uT).
+The accelerometer tells the slope: relative to the frame, gravity's horizontal direction turns with the heading as
+the car drives round (``tilt = c + a cos h + b sin h`` in the frame's horizontal axes, ``h`` the calibrated field's
+horizontal angle). The calibrated field ``b = (cos I' cos h, cos I' sin h, sin I')`` meets gravity at the
+inclination at every heading, ``b . down = sin(I)``; its mean over a full circle of heading fixes ``I'``
+(``lot_inclination``). The centripetal acceleration and body roll follow the yaw rate and its square, the speeding up
+and slowing down into a circle its change: those columns are fitted with the slope and left out of it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..estimators.gravity import Prepared, TurnGravity, block_se
+
+#: heading bins for ``heading_balanced`` (5 deg: a pass of a circle at 20 Hz and 15 s a lap puts ~4 samples in each)
+HEADING_BINS = 72
+#: a bin keeps up to this many times the median count of the occupied bins (a steady turn's bins differ by a sample
+#: or two: none of them thinned; a vehicle standing still fills one bin with hundreds)
+HEADING_BIN_CAP = 1.5
+#: fewest quasi-static samples for the slope, and how evenly their headings must spread (the length of their mean
+#: unit heading vector at most this: samples all at one heading cannot tell a slope from a constant tilt)
+LOT_MIN_SAMPLES = 40
+LOT_MAX_RESULTANT = 0.7
+#: quasi-static samples whose tilt is this many robust sigmas off the fit are left out of it (a car braking in a line)
+LOT_TRIM = 4.0
+#: a slope that moves the inclination further than this is no lot (the fit is not used)
+LOT_MAX_SHIFT_DEG = 15.0
+#: the heading grid the mean over a full circle of heading is taken on
+_GRID = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
+
+
+def heading_balanced(uh: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Which samples the ellipse fit keeps: every one, except in heading bins (``HEADING_BINS``, angles about
+    ``centre``) holding more than ``HEADING_BIN_CAP`` times the median of the occupied bins, which keep that many,
+    evenly spread over their samples in time."""
+    ang = np.arctan2(uh[:, 1] - centre[1], uh[:, 0] - centre[0])
+    ok = np.isfinite(ang)
+    bins = np.where(ok, np.floor((ang + math.pi) / (2 * math.pi) * HEADING_BINS).astype(int) % HEADING_BINS, -1)
+    counts = np.bincount(bins[ok], minlength=HEADING_BINS)
+    cap = max(int(math.ceil(HEADING_BIN_CAP * np.median(counts[counts > 0]))), 1)
+    keep = ok.copy()
+    for b in np.flatnonzero(counts > cap):
+        idx = np.flatnonzero(bins == b)
+        chosen = idx[np.round(np.linspace(0, idx.size - 1, cap)).astype(int)]
+        keep[idx] = False
+        keep[chosen] = True
+    return keep
+
+
+def _design(turn: Prepared, grav: TurnGravity, rows: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The tilt regression's columns: constant, cos h, sin h; with a gyro the yaw rate, its square with its sign
+    (centripetal acceleration v w = r w |w|) and the change of its size (speeding up into a circle, r d|w|/dt)."""
+    cols = [np.ones(len(h)), np.cos(h), np.sin(h)]
+    rec = turn.recording
+    if rec.gyro_rad_s is not None and np.isfinite(rec.gyro_rad_s).all() and rec.t_s is not None:
+        bias = np.asarray(grav.info.get("gyro_bias_removed_rad_s", np.zeros(3)), dtype=np.float64)
+        w = (rec.gyro_rad_s - bias) @ grav.frame[2]
+        t = np.asarray(rec.t_s, dtype=np.float64)
+        k = max(int(round(1.0 / max(float(np.median(np.diff(t))), 1e-3))), 1) if len(t) > 1 else 1
+        smooth = np.convolve(np.abs(w), np.ones(k) / k, mode="same")      # about 1 s: the gyro's noise out
+        dw = np.gradient(smooth, t) if len(t) > 1 else np.zeros_like(w)
+        cols += [w[rows], (w * np.abs(w))[rows], dw[rows]]
+    return np.column_stack(cols)
+
+
+def _mean_constraint(sin_i_lot: float, tilt: np.ndarray) -> float:
+    """The mean over a full circle of heading of ``b . down`` for the lot inclination ``asin(sin_i_lot)`` and the
+    heading-following tilt ``tilt`` (on ``_GRID``, 2 columns)."""
+    cos_i = math.sqrt(max(1.0 - sin_i_lot ** 2, 0.0))
+    dots = cos_i * (np.cos(_GRID) * tilt[:, 0] + np.sin(_GRID) * tilt[:, 1]) + sin_i_lot
+    return float(np.mean(dots / np.sqrt(1.0 + np.sum(tilt ** 2, axis=1))))
+
+
+def _solve(incl_deg: float, coef: np.ndarray) -> float:
+    """The lot inclination (deg) whose mean constraint equals sin(I), by secant steps from I."""
+    tilt = coef[0] + np.outer(np.cos(_GRID), coef[1]) + np.outer(np.sin(_GRID), coef[2])
+    target = math.sin(math.radians(incl_deg))
+    x0, x1 = target, target + 1e-3
+    f0, f1 = _mean_constraint(x0, tilt) - target, _mean_constraint(x1, tilt) - target
+    for _ in range(20):
+        if f1 == f0:
+            break
+        x0, x1, f0 = x1, float(np.clip(x1 - f1 * (x1 - x0) / (f1 - f0), -1.0, 1.0)), f1
+        f1 = _mean_constraint(x1, tilt) - target
+        if abs(f1) < 1e-12:
+            break
+    return math.degrees(math.asin(x1))
+
+
+def lot_inclination(turn: Prepared, grav: TurnGravity, centre: np.ndarray, A: np.ndarray,
+                    incl_deg: float) -> dict[str, Any] | None:
+    """The field's inclination relative to the plane the vehicle turned in (module docstring), from the
+    quasi-static samples' gravity about the level frame ``grav.frame``; ``centre``, ``A``: the horizontal ellipse
+    (level-frame raw units) that gives each sample's heading. None where the samples cannot tell (too few, or all at
+    a few headings). Returns ``incl_deg`` (the lot's), its 1-sigma ``std_deg`` (the slope coefficients' standard
+    errors, inflated for correlated residuals as ``block_se`` does), the slope (deg) and the samples used."""
+    rows = turn.gravity_rows()
+    if rows.sum() < LOT_MIN_SAMPLES:
+        return None
+    down = turn.down_rows[rows]
+    tilt = np.column_stack([down @ grav.frame[0], down @ grav.frame[1]]) / (down @ grav.frame[2])[:, None]
+    v = (turn.mag[rows] @ grav.frame[:2].T - centre) @ A.T
+    h = np.arctan2(v[:, 1], v[:, 0])
+    # the headings' spread counted once per heading (standing still piles samples at one; all of them are fitted)
+    if abs(np.mean(np.exp(1j * h[heading_balanced(v, np.zeros(2))]))) > LOT_MAX_RESULTANT:
+        return None
+    X = _design(turn, grav, rows, h)
+    use = np.ones(len(h), dtype=bool)
+    for _ in range(4):      # braking or speeding up in a straight line tilts gravity by degrees: trimmed
+        coef, *_ = np.linalg.lstsq(X[use], tilt[use], rcond=None)
+        if not np.all(np.isfinite(coef)):
+            return None
+        dev = np.linalg.norm(tilt - X @ coef, axis=1)
+        use = dev < LOT_TRIM * 1.4826 * float(np.median(dev[use]))
+    X, resid = X[use], (tilt - X @ coef)[use]
+    # the constraint's tilt: its heading-following part only. The rest is mostly acceleration, not tilt (a steady
+    # centripetal 2 m/s^2 fakes 11.5 deg, and the constant and the rate columns are collinear in steady circles);
+    # a true constant tilt about the frame enters the mean constraint only squared (1 deg: 0.015 deg of inclination)
+    coef = coef[:3].copy()
+    coef[0] = 0.0
+    incl_lot = _solve(incl_deg, coef)
+    if not abs(incl_lot - incl_deg) < LOT_MAX_SHIFT_DEG:
+        return None
+    # 1-sigma: the slope's two co-rotating coefficients through the solve (numeric), each axis's residual white
+    # variance times its correlation inflation
+    XtX_inv = np.linalg.pinv(X.T @ X)
+    var = [float(np.mean(resid[:, k] ** 2)) * block_se(resid[:, k])[1] for k in range(2)]
+    d_incl = []
+    for j, k in ((1, 0), (2, 1)):          # the co-rotating pair: cos-coefficient of x, sin-coefficient of y
+        step = coef.copy()
+        sd = math.sqrt(max(XtX_inv[j, j] * var[k], 0.0))
+        step[j, k] += max(sd, 1e-9)
+        d_incl.append((_solve(incl_deg, step) - incl_lot) * sd / max(sd, 1e-9))
+    slope = math.degrees(math.sqrt(float(np.sum(coef[1:3] ** 2)) / 2.0))
+    return {"incl_deg": incl_lot, "std_deg": float(math.hypot(*d_incl)), "slope_deg": slope,
+            "samples": int(use.sum()), "shift_deg": incl_lot - incl_deg}
+
+
+
+__all__ = ["HEADING_BINS", "HEADING_BIN_CAP", "LOT_MIN_SAMPLES", "LOT_MAX_RESULTANT", "heading_balanced",
+           "lot_inclination"]

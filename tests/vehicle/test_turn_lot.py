@@ -1,0 +1,105 @@
+"""Turn-only on the lot it turned on (``vehicle.turn_lot``), on simulated drives with known truth
+(``simulation.driving``): circles on a sloped lot (the Z offset from the inclination relative to the lot, the slope
+from the accelerometer), and circles one way only, whose standing samples' pull the heading-coverage term measures.
+
+The car's soft iron is off, so that the assumed z-scale term is not wrong and the offset error is to be covered by
+the part measured from the recording; tolerances: the error over its stated 1-sigma, chi-square over the seeds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from compasscal.simulation.driving import DRIVE_SITE, simulate_drive
+from compasscal.vehicle import methods, steps
+from compasscal.vehicle.turn_lot import HEADING_BIN_CAP, HEADING_BINS, heading_balanced
+
+SITE = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
+SEEDS = 10
+#: only the slope: no body roll or pitch, no gyro bias
+SLOPE_ONLY = {"roll_deg_per_mps2": 0.0, "pitch_deg_per_mps2": 0.0, "gyro_bias_rad_s": 0.0}
+
+
+def _measured_cov(r: methods.MethodResult) -> np.ndarray:
+    """The offset covariance less the assumed terms: what the recording itself says."""
+    cov = r.covariance - sum(np.outer(t["delta"], t["delta"]) for t in r.terms.values() if t["kind"] == "assumed")
+    return cov[:3, :3]
+
+
+def _fits(**kw):
+    for seed in range(SEEDS):
+        d = simulate_drive(seed=seed, car_soft_iron=0.0, **kw)
+        yield d, methods.turn_only(steps.prepare("turn", d.select("standing", "circles")), SITE)
+
+
+def _band(dof: int) -> float:
+    return math.sqrt(chi2.ppf(0.999, dof) / dof)
+
+
+@pytest.mark.parametrize("kw", [dict(SLOPE_ONLY, lot_slope_deg=2.0), dict(SLOPE_ONLY, lot_slope_deg=5.0), {}],
+                         ids=["slope-2", "slope-5", "default"])
+def test_z_offset_on_a_sloped_lot_is_within_its_measured_uncertainty(kw):
+    # taking the model's inclination for the one relative to the lot moved the Z offset by ~s F^2 / H: on the
+    # 2-deg default drive 3.2 uT rms over seeds (before turn_lot), against a measured 1-sigma of ~0.1 uT
+    z, moved = [], []
+    for d, r in _fits(**kw):
+        down = np.asarray(r.quality["level_frame_down"])
+        sd = math.sqrt(float(down @ _measured_cov(r) @ down))
+        z.append(float((r.offset - d.offset_uT) @ down) / sd)
+        moved.append(abs(r.quality["lot"]["shift_deg"]))
+    assert math.sqrt(np.mean(np.square(z))) < _band(SEEDS), z
+    # the slope is seen: the inclination relative to the lot differs from the model's on a sloped lot
+    assert np.mean(moved) > 0.3 * kw.get("lot_slope_deg", 2.0), moved
+
+
+def test_the_slope_is_measured_from_the_accelerometer():
+    # the heading-following tilt of gravity about the gyro's axis: the lot's slope (1.9-2.1 deg over these seeds);
+    # on a flat lot the slope is the accelerometer's noise (< 0.3 deg)
+    for slope in (2.0, 0.0):
+        got = [r.quality["lot"]["slope_deg"] for _, r in _fits(**dict(SLOPE_ONLY, lot_slope_deg=slope))]
+        assert abs(np.mean(got) - slope) < 0.3, (slope, got)
+
+
+def test_one_way_circles_pull_of_the_standing_samples_is_in_the_prediction():
+    # circles one way roll the body outward all the time (the frame, the gyro's axis, rolls with it); the standing
+    # samples, 20 s at one heading, sit off that circle by the roll times Z and pull the centre: 0.24 uT rms of
+    # horizontal offset error over these seeds. The fit keeps them (a fit on the heading-balanced samples cost the
+    # real car 0.2 deg); the measured "heading_coverage" term (the fit's change when each heading counts once) points
+    # along that error (cosine 0.97-1.00 a seed) at 0.69 of its size, and covers it: the error over its stated
+    # 1-sigma 0.77 rms with the term, 1.33 without (10 seeds, 2 axes each)
+    z, z_without = [], []
+    dot = err2 = term2 = 0.0
+    for d, r in _fits(both_directions=False):
+        frame = np.asarray(r.quality["level_frame_down"])
+        P = np.eye(3) - np.outer(frame, frame)
+        err = P @ (r.offset - d.offset_uT)
+        t = r.terms["heading_coverage"]
+        assert t["kind"] == "measured"
+        assert r.quality["samples_heading_balanced"] < len(d.select("standing", "circles").mag) - 300
+        move = P @ t["delta"][:3]
+        dot, err2, term2 = dot + float(err @ move), err2 + float(err @ err), term2 + float(move @ move)
+        without = _measured_cov(r) - np.outer(t["delta"], t["delta"])[:3, :3]
+        for cov, out in ((_measured_cov(r), z), (without, z_without)):
+            w, V = np.linalg.eigh(P @ cov @ P)
+            keep = w > 1e-12 * w.max()
+            out.extend(((V[:, keep].T @ err) / np.sqrt(w[keep])).tolist())
+    # the term measures the pull: pooled over the seeds it is the error's direction (the noise, 0.03-0.05 uT here,
+    # against a pull of 0.1-0.3 uT, leaves a cosine above 0.9)
+    assert dot / math.sqrt(err2 * term2) > 0.9, (dot, err2, term2)
+    assert math.sqrt(np.mean(np.square(z))) < _band(len(z)), z
+    assert np.mean(np.square(z)) < np.mean(np.square(z_without)), (z, z_without)
+
+
+def test_heading_balanced_caps_a_pile_at_one_heading():
+    rng = np.random.default_rng(0)
+    ang = np.concatenate([np.full(400, 0.3), np.linspace(-math.pi, math.pi, 720, endpoint=False)])
+    xy = np.column_stack([np.cos(ang), np.sin(ang)]) * 20.0 + rng.normal(scale=0.01, size=(ang.size, 2)) + (5.0, -3.0)
+    keep = heading_balanced(xy, np.array([5.0, -3.0]))
+    per_bin = 720 / HEADING_BINS
+    pile_bin = int((0.3 + math.pi) / (2 * math.pi) * HEADING_BINS)
+    in_bin = np.floor((ang + math.pi) / (2 * math.pi) * HEADING_BINS).astype(int) == pile_bin
+    assert keep[~in_bin].all()                                     # a steady circle: nothing thinned
+    assert 1 <= keep[in_bin].sum() <= math.ceil(HEADING_BIN_CAP * per_bin)   # the pile: about one pass of it
