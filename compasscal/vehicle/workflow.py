@@ -44,7 +44,9 @@ DEFAULT_HEADING_STD_DEG = 0.5
 
 # ---------------------------------------------------------------------------------------------------- plan
 def load_plan(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a TOML plan; recording (and output/report) paths are resolved against the plan's folder."""
+    """Read a TOML plan; recording (and output/report) paths are resolved against the plan's folder. An empty path
+    (``report = ""``) is refused: resolved against the folder it would name the folder itself (a report written
+    into it, a folder read as a recording); leave the key out for none."""
     path = Path(path)
     if path.is_file() and path.suffix.lower() in (".csv", ".bin", ".ulg", ".tlog", ".bag", ".db3", ".mcap"):
         raise InputError(f"{path}: a recording, not a TOML plan: give it as --turn {path} (or --bench, "
@@ -74,6 +76,9 @@ def load_plan(path: str | os.PathLike) -> dict[str, Any]:
     folder = path.resolve().parent
     for key in PATH_KEYS:
         if key in data:
+            if not data[key].strip():
+                raise InputError(f"{path}: {key} is an empty path; give a file name ({key} = \"...\") or leave "
+                                 f"the key out" + (" for no report" if key == "report" else ""))
             p = Path(data[key]).expanduser()
             data[key] = str(p if p.is_absolute() else folder / p)
     if isinstance(data.get("date"), _dt.datetime):

@@ -329,6 +329,12 @@ def test_plan_toml_paths_and_errors(tmp_path):
     bad.write_text('bench = "x.csv"\nmethod = "magic"\n')
     with pytest.raises(InputError, match="magic"):
         load_plan(bad)
+    # an empty path would resolve to the plan's folder (the report written into it): refused in one line
+    for key in ("report", "output", "turn"):
+        bad.write_text(f'bench = "x.csv"\n{key} = " "\n')
+        with pytest.raises(InputError, match=f"{key} is an empty path") as exc:
+            load_plan(bad)
+        assert "\n" not in str(exc.value)
 
 
 # ------------------------------------------------------------------------------------------------ CLI
