@@ -100,7 +100,7 @@ def site_term_text(name: str, sd_deg: float) -> str:
 
 #: which part of the predicted figure a measured term is stated in (``{level,tilt30}_from_<part>``); the rest: the
 #: level frame and the vehicle's tilt
-_PART = {"between_circles": "between_circles", "heading": "given_heading"}
+_PART = {"between_circles": "between_circles", "heading": "given_heading", "heading_coverage": "heading_coverage"}
 
 
 def _worst_deg(var: np.ndarray) -> float:
@@ -111,7 +111,8 @@ def vehicle_prediction(result: MethodResult) -> dict[str, Any]:
     """The quality record's ``predicted_heading_error_deg`` of a vehicle method (the fields ``calibrate`` uses where
     the meaning is the same): ``level`` / ``tilt30`` the predicted part (worst 1-sigma over yaw), of which
     ``*_from_parameters`` the fit's covariance alone and ``*_from_level_frame`` the measured frame and tilt terms, ``*_from_between_circles`` the horizontal centre's
-    change from one circle to the next (``measured_terms``);
+    change from one circle to the next (``measured_terms``), ``*_from_heading_coverage`` the pull of samples piled
+    at one heading (``turn_only``);
     ``assumed``: each assumed term's size and heading cost, their total, the total with them, how to measure."""
     dip = DEFAULT_DIP_DEG if result.dip_deg is None else float(result.dip_deg)
     if result.covariance is None:
@@ -173,6 +174,7 @@ def prediction_lines(pred: Any, max_heading_error_deg: float | None = None) -> l
     parts = [(get("level_from_parameters"), "the fit's parameters"),
              (get("level_from_level_frame"), "the level frame and tilt measured from the samples"),
              (get("level_from_between_circles"), "the centre's change between circles"),
+             (get("level_from_heading_coverage"), "headings counted unevenly (the vehicle standing)"),
              (get("level_from_given_heading"), "the given heading (--heading-std)")]
     text = [f"{label} {v:.2g} deg" for v, label in parts if isinstance(v, (int, float))]
     if text:
