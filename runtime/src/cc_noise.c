@@ -8,11 +8,8 @@
 #include <math.h>
 #include <string.h>
 #include "cc_noise.h"
+#include "cc_fit.h"
 
-#define CC_NP 9
-#define CC_PI_F 3.14159265358979f
-
-#define CC_MAD_TO_STD 1.4826f
 #define CC_SQRT6 2.44948974f
 
 /* floor(4 log2 x) + 1 - 4 L, clipped to 0..BINS-1 (bin 0: below F 2^L), exactly, from the float's exponent */
