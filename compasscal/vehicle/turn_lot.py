@@ -6,9 +6,10 @@ frame differs from the standing pose's (circles one way only: the body rolls out
 rotation axis, the frame, rolls with it) those samples pull the centre by the roll times the vertical field (a
 simulated drive: 0.26 uT rms, 0.6 deg of level heading). ``heading_balanced`` caps the samples per heading bin at
 about the number a bin gets from the circles, spread evenly over time, so that every heading counts about once per
-pass. The fit itself keeps every sample (a fit on the balanced samples, tried, cost the one real car recording
-0.2 deg); the fit's change when each heading counts once is turn-only's measured "heading_coverage" term, so that
-the prediction sees what the pile can cost.
+pass. The fit itself keeps every sample: a fit on the balanced samples, tried, helped every simulated drive but was
+a regression on the real car recording (judging set; 6.64 -> 6.87 deg, its balancing dropped the slow entry into
+the turn and the overlap past 360 deg, not a pile off the curve). The fit's change when each heading counts once
+is turn-only's measured "heading_coverage" term instead, so that the prediction sees what a pile can cost.
 
 **The lot's slope.** Turning in circles on a lot sloped by ``s`` rotates the car about the lot's normal, not about
 the vertical: the readings lie on a circle in the plane normal to it (the gyro's rotation axis, the level frame),

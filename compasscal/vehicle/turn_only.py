@@ -42,7 +42,7 @@ def _rotate_frame(frame: np.ndarray, ax: float, ay: float) -> np.ndarray:
 class _TurnModel:
     """The turn-only model in the level frame: parameters p = (o_level (3), a, b, d), W = [[a, b, 0], [b, d, 0],
     [0, 0, w_z]] with w_z from the horizontal scale (isotropic, times ``zfac``) or from ``gain``. ``keep``: the
-    samples the fit uses (``turn_lot.heading_balanced``: each heading about once)."""
+    samples the model fits (default all; ``_coverage_term`` fits ``turn_lot.heading_balanced``'s to compare)."""
 
     def __init__(self, mag: np.ndarray, grav, gain: float | None, to_ut: float | None,
                  keep: np.ndarray | None = None):
