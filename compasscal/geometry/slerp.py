@@ -11,10 +11,14 @@ Quaternions are scalar first (w, x, y, z), as in the rest of ``compasscal.geomet
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import InputError
+
+if TYPE_CHECKING:  # scipy.spatial costs ~0.3 s of start-up: imported only where a Rotation is returned
+    from scipy.spatial.transform import Rotation
 
 
 def quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -46,7 +50,7 @@ def rotate(q: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
 class AttitudeSlerp:
     """R_body_to_ned(t) interpolated between logged attitudes ``rotations`` at strictly increasing ``times``."""
 
-    def __init__(self, times: np.ndarray, rotations: Rotation) -> None:
+    def __init__(self, times: np.ndarray, rotations) -> None:
         times = np.asarray(times, dtype=np.float64)
         if times.ndim != 1 or times.size < 2 or times.size != len(rotations):
             raise InputError(f"an attitude track needs at least 2 times, one per attitude ({times.size} times, "
@@ -74,19 +78,24 @@ class AttitudeSlerp:
             raise InputError(f"interpolation times must lie within {self.times[0]} - {self.times[-1]} s")
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 2)
         frac = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
-        if t.size and not np.any(frac):
-            # every time is a knot's own (the magnetometer logged with the attitude, at lag 0): the stored
+        last = t == self.times[-1]
+        if t.size and np.count_nonzero(frac) == np.count_nonzero(last):
+            # every time is a knot's own (the magnetometer logged with the attitude, at lag 0; the last knot ends the
+            # last step, at a fraction of exactly 1, and is set to its own below either way): the stored
             # quaternions, which the product below returns for a fraction of 0 too (q (1, 0, 0, 0) = q), without
             # it (issue 23)
             out = self.quat[i]
+            out[last] = self.quat[-1]
             return out
         half = frac * self._half_angle[i]
         part = np.column_stack([np.cos(half), np.sin(half)[:, None] * self._axis[i]])
         out = quaternion_product(self.quat[i], part)
-        out[t == self.times[-1]] = self.quat[-1]
+        out[last] = self.quat[-1]
         return out
 
     def __call__(self, t: np.ndarray) -> Rotation:
+        from scipy.spatial.transform import Rotation
+
         return Rotation.from_quat(self.quaternions(np.atleast_1d(t)), scalar_first=True)
 
     def rotate_to_body(self, t: np.ndarray, v_ned: np.ndarray) -> np.ndarray:

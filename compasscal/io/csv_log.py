@@ -20,7 +20,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.units import normalise_unit
 from ..data.recording import require_time_order
-from .csv import _TIME, _parse_careful, _read_numeric_fast, _read_text, _time_seconds, unit_from_header
+from .csv import _TIME, _decode, _parse_careful, _read_bytes, _read_numeric_fast, _time_seconds, unit_from_header
 from .csv_checks import unreadable_magnetometer_axis
 from .csv_lines import row_lines
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
@@ -39,8 +39,8 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
     """A CSV recording as a Log. ``flight``: an in-flight calibration reads it (time and attitude columns are then
     required, and the magnetometer unit defaults to uT instead of counts)."""
     name = Path(path).name
-    text = _read_text(path)
-    parsed = _read_numeric_fast(text, path, None, every_column=True) or _parse_careful(text, path, None)
+    raw = _read_bytes(path)
+    parsed = _read_numeric_fast(raw, path, None, every_column=True) or _parse_careful(_decode(raw, path), path, None)
     header, selected, keys, column_block = parsed
 
     def col(*names: str) -> np.ndarray | None:
@@ -134,7 +134,7 @@ def _attitude(col, t: np.ndarray, name: str, notes: list[str], flight: bool) -> 
         if not flight:
             return None
         raise InputError(f"{name}: fewer than two usable attitude rows ({what} or no time stamp in the others)")
-    from scipy.spatial.transform import Rotation  # here: a CSV without attitude columns never pays its import
+    from ..geometry.quaternions import QuaternionRotations as Rotation  # scipy's API, without scipy.spatial's start-up
 
     if source.startswith("CSV q"):
         if _scalar_last(v_ok):
@@ -151,12 +151,24 @@ def _median_tilt_deg(q_wxyz: np.ndarray) -> float:
     """The median angle between the body's z axis and down: R[2, 2] of each (normalised) quaternion, from the
     quaternion directly (building two scipy Rotations of every row cost 0.08 s on a 1-hour flight, issue 23)."""
     w, x, y, z = np.asarray(q_wxyz, dtype=np.float64).T
-    down = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
-    return float(np.degrees(np.median(np.arccos(np.clip(down, -1.0, 1.0)))))
+    return _median_arccos_deg((w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z))
+
+
+def _median_arccos_deg(down: np.ndarray) -> float:
+    """``np.degrees(np.median(np.arccos(np.clip(down, -1, 1))))``, the arccos taken of the one or two middle values
+    only: it is decreasing, so the middle of the angles is the arccos of the middle of ``down`` (the same figure,
+    the two middle angles averaged in the same order)."""
+    n = down.size
+    middle = np.partition(down, [(n - 1) // 2, n // 2])[[(n - 1) // 2, n // 2]] if n else down
+    angles = np.sort(np.arccos(np.clip(middle[::-1], -1.0, 1.0)))
+    return float(np.degrees(np.median(angles)))
 
 
 def _scalar_last(q: np.ndarray) -> bool:
-    """True when the columns read as x,y,z,w put the vehicle near level and read as written do not."""
-    as_written = _median_tilt_deg(q)
-    swapped = _median_tilt_deg(q[:, [3, 0, 1, 2]])
+    """True when the columns read as x,y,z,w put the vehicle near level and read as written do not (both orders from
+    the same squares, summed in each order's own sequence)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64).T
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    as_written = _median_arccos_deg((ww - xx - yy + zz) / (ww + xx + yy + zz))
+    swapped = _median_arccos_deg((zz - ww - xx + yy) / (zz + ww + xx + yy))   # read as x,y,z,w: w is the last
     return as_written > LEVEL_TILT_DEG and swapped <= LEVEL_TILT_DEG

@@ -80,6 +80,8 @@ class _Pass:
     #: the representative sample the candidates were judged on (a long recording) and its quasi-static mask
     sample: Recording | None = None
     sample_static: np.ndarray | None = None
+    #: fits the rotation check made on its training rows of the judged rows (``rotation_supported``), for reuse
+    train_fits: dict = field(default_factory=dict)
 
     def judged(self) -> tuple[Recording, np.ndarray]:
         """The rows that judge and choose: the representative sample of a long recording, else every row."""
@@ -164,10 +166,11 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
+    train_fits: dict = {}
     if "full-accel" in usable:
         inflation = verdicts["full-accel"].quality.get("covariance_inflation", 1.0)
         supported, why, rotation_check = rotation_supported(judged, judged_static, candidates["full-accel"],
-                                                            inflation)
+                                                            inflation, train_fits)
         rotation_check["supported"] = supported
         if not supported and (len(order) > 1 or not rotation_check["observability"]["rotation_observable"]):
             usable.remove("full-accel")   # a refusal reason of its own (asked for by name: unobservable, its error
@@ -184,7 +187,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
     p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-              choice.Choice(chosen, {}), usable, recording, misfit_refs)
+              choice.Choice(chosen, {}), usable, recording, misfit_refs, train_fits=train_fits)
     return p if rows is None else replace(p, sample=judged, sample_static=judged_static)
 
 
@@ -217,10 +220,21 @@ def _choose(p: _Pass, model: str) -> _Pass:
     on the rows that judge (a long recording's representative sample: its fits are the sample's)."""
     if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
-    rec, static = p.judged()
-    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable},
-                             lambda n, rows: _fit(n, rec, static, None, None, rows), p.chosen)
+    rec, _ = p.judged()
+    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable}, _refit(p), p.chosen)
     return replace(p, chosen=made.chosen, choice=made)
+
+
+def _refit(p: _Pass) -> Callable[[str, np.ndarray], FitResult]:
+    """``refit(model, rows)``: the model fitted on those of the judged rows, as ``_fit`` makes it: the rotation
+    check's fit where it made the same one (``_Pass.train_fits``), else fitted."""
+    rec, static = p.judged()
+
+    def refit(name: str, rows: np.ndarray) -> FitResult:
+        if name in p.train_fits and np.array_equal(rows, p.train_fits["rows"]):
+            return p.train_fits[name]
+        return _fit(name, rec, static, None, None, rows)
+    return refit
 
 
 def _field_coverage(rec, static, has_gravity, candidates, verdicts, rows=None) -> quality.Coverage:
@@ -346,7 +360,7 @@ def _unseen_by_model(p: _Pass) -> list[str]:
 def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             max_heading_error_deg: float, use_accel: bool = True) -> CalibrationRun:
     rec, chosen = p.rec, p.chosen
-    judged, judged_static = p.judged()   # what decides and what scales: a long recording's sample
+    judged, _ = p.judged()   # what decides and what scales: a long recording's sample
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
     notes = p.notes + _choice_notes(p, model)
@@ -374,9 +388,9 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
     if model == "auto":
         cost = choice.heading_cost(p.choice, judged)   # on the rows the choice was made on, reusing its fits
-        check = identity_check(judged, lambda rows: p.choice.refit(
-            chosen, rows, lambda r: _fit(chosen, judged, judged_static, None, None, r)), cost,
-            choice.identity_gate(p.choice, judged))
+        refit = _refit(p)
+        check = identity_check(judged, lambda rows: p.choice.refit(chosen, rows, lambda r: refit(chosen, r)), cost,
+                               choice.identity_gate(p.choice, judged))
         if check is not None:
             q["identity_check"] = check
             if check["keep_input"]:
@@ -387,10 +401,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         if use_accel and name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, p.candidates[chosen].calibrated(rec.mag)
-                                                         if "lag_s" in lag_info else rec.mag,   # read only then
-                                                         (q.get("predicted_heading_error_deg") or {}).get(
-                                                             "dip_deg_assumed"))
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, lambda: p.candidates[chosen].calibrated(
+        rec.mag), (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))   # made only where costed
     notes += lag_notes
     unpredicted += _unseen_by_model(p)
     if unpredicted:
