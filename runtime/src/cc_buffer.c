@@ -27,10 +27,13 @@ static float cc_uniform(uint32_t key)
  * The gravity mean is int16 (6 bytes a sample; a remainder or a wider sum would take 1,800 bytes more than the
  * 8 KB budget has): rounded to nearest, an update (x - mean) w / n below half a count is lost, and after a few
  * thousand readings the mean stopped moving. It is rounded up or down at random instead, up with the probability
- * of its fraction (floor(mean + update + u), u uniform from a hash of the reading count, the sample and the axis):
- * exact on average whatever the stream's length, at a random error of at most sqrt(sum_k (k / n)^2 / 4), about
- * sqrt(n / 12) counts after n readings (65 counts, 0.11 deg, at n = 50,000; tests/runtime/test_runtime_buffer.py). */
-static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm)
+ * of its fraction (mean + floor(update + u), u uniform from a hash of the reading count, the sample, the axis and
+ * `salt`, which tells apart the merges of one coarsening): exact on average whatever the stream's length, at a
+ * random error of at most sqrt(sum_k (k / n)^2 / 4), about sqrt(n / 12) counts after n readings (65 counts,
+ * 0.11 deg, at n = 50,000; tests/runtime/test_runtime_buffer.py). The update is rounded on its own, where float32
+ * resolves u to 2^-24: rounding mean + update + u at |mean| >= 16384 (a step of 2^-9) made ties at k + 0.5 that
+ * lroundf sent away from zero (a bias of about n / 2000 counts) and turned 32767 into 32768, which wrapped. */
+static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float down[3], unsigned wm, uint32_t salt)
 {
     float inv = (float)wm / ((float)cal->weight[j] + (float)wm);
     int16_t *dn = cal->down[j];
@@ -44,9 +47,11 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
         }
     } else if (has_down) {
         for (k = 0; k < 3; ++k) {
-            float u = cc_uniform((cal->seen * 3U + (uint32_t)k) ^ ((uint32_t)j << 22));
-            /* floor(x + u), x a convex combination of values within +-32767 and u < 1: within int16 */
-            dn[k] = (int16_t)lroundf((float)dn[k] + (down[k] - (float)dn[k]) * inv + (u - 0.5f));
+            float u = cc_uniform((cal->seen * 3U + (uint32_t)k) ^ ((uint32_t)j << 22) ^ salt);
+            /* the mean + floor(update + u) lies within a count of a convex combination of values within +-32767;
+             * clamped so that float32 rounding of a large first update cannot leave int16 */
+            long next = (long)dn[k] + (long)floorf((down[k] - (float)dn[k]) * inv + u);
+            dn[k] = (int16_t)(next > 32767L ? 32767L : next < -32767L ? -32767L : next);
         }
     }
     cal->weight[j] = (uint16_t)(cal->weight[j] + wm);
@@ -76,7 +81,8 @@ static int cc_coarsen(cc_calibrator *cal)
             for (k = 0; k < 3; ++k) {
                 down[k] = (float)cal->down[i][k];
             }
-            cc_merge(cal, target, cal->mag[i], down, cal->weight[i]);
+            /* a key of its own for each merged sample (the golden-ratio multiple spreads i over every bit) */
+            cc_merge(cal, target, cal->mag[i], down, cal->weight[i], ((uint32_t)i + 1U) * 0x9e3779b9U);
         } else if (kept != i) {
             memcpy(cal->mag[kept], cal->mag[i], sizeof(cal->mag[i]));
             memcpy(cal->down[kept], cal->down[i], sizeof(cal->down[i]));
@@ -125,7 +131,7 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
         }
         if (nearest >= 0 && best < cal->spacing2) {
             if (cal->weight[nearest] < 65535U) { /* a reading beyond 65535 in one place adds nothing the fit sees */
-                cc_merge(cal, nearest, mag, down, 1U);
+                cc_merge(cal, nearest, mag, down, 1U, 0U);
             }
             break;
         }

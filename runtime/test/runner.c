@@ -60,6 +60,56 @@ static void gravity_stream(long K, long N, float F)
     printf("gravity %ld %ld %lu\n", K, N, (unsigned long)g_fit.seen);
 }
 
+/* A fixed gravity direction for each of K samples (the field directions of gravity_stream), N readings in turn,
+ * each accelerometer axis off by a uniform +-noise (in g, xorshift32): mode 0 a device lying flat (gravity on body
+ * +-z, the int16 mean's edge), mode 1 two axes at +-0.62 and one at +-0.48 (about +-20,300 and +-15,700 counts),
+ * the signs from sample k's bits. Per sample it prints the float64 mean of the gravity directions offered (in
+ * counts, as cc_cal_add scales them), their range, and the range of the int16 mean over the stream. */
+#define GFIX_K 20
+static double g_gsum[GFIX_K][3];
+static float g_glo[GFIX_K][3], g_ghi[GFIX_K][3];
+static int g_dlo[GFIX_K][3], g_dhi[GFIX_K][3];
+static void gravity_fixed(long K, long N, float F, float noise, int mode)
+{
+    unsigned long x = 2463534242UL;
+    long i;
+    int j;
+    for (i = 0; i < N; ++i) {
+        int k = (int)(i % K);
+        float az = 2.0f * 3.14159265f * (float)k / (float)K, mag[3], dir[3], accel[3], n;
+        mag[0] = F * cosf(az);
+        mag[1] = F * sinf(az);
+        mag[2] = 0.0f;
+        for (j = 0; j < 3; ++j) {
+            float s = (k >> j) & 1 ? -1.0f : 1.0f, e;
+            dir[j] = mode == 0 ? (j == 2 ? (k & 1 ? -1.0f : 1.0f) : 0.0f) : s * (j == 2 ? 0.4808f : 0.62f);
+            x ^= (x << 13) & 0xffffffffUL;
+            x ^= x >> 17;
+            x ^= (x << 5) & 0xffffffffUL;
+            e = ((float)(x >> 8) * (1.0f / 8388608.0f) - 1.0f) * noise;
+            accel[j] = -9.80665f * (dir[j] + e);
+        }
+        cc_cal_add(&g_fit, mag, accel);
+        n = sqrtf(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2]);
+        for (j = 0; j < 3; ++j) {
+            float d = -accel[j] / n * 32767.0f;
+            int dn = k < g_fit.count ? g_fit.down[k][j] : 0;
+            g_gsum[k][j] += (double)d;
+            g_glo[k][j] = i < K || d < g_glo[k][j] ? d : g_glo[k][j];
+            g_ghi[k][j] = i < K || d > g_ghi[k][j] ? d : g_ghi[k][j];
+            g_dlo[k][j] = i < K || dn < g_dlo[k][j] ? dn : g_dlo[k][j];
+            g_dhi[k][j] = i < K || dn > g_dhi[k][j] ? dn : g_dhi[k][j];
+        }
+    }
+    for (j = 0; j < K; ++j) {
+        long m = N / K + (j < N % K);
+        printf("gfix %d %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %d %d %d %d %d %d\n", j, g_gsum[j][0] / (double)m,
+               g_gsum[j][1] / (double)m, g_gsum[j][2] / (double)m, (double)g_glo[j][0], (double)g_glo[j][1],
+               (double)g_glo[j][2], (double)g_ghi[j][0], (double)g_ghi[j][1], (double)g_ghi[j][2], g_dlo[j][0],
+               g_dlo[j][1], g_dlo[j][2], g_dhi[j][0], g_dhi[j][1], g_dhi[j][2]);
+    }
+}
+
 static const cc_geomag_model *model_named(const char *name)
 {
     if (strcmp(name, "wmm2025") == 0) {
@@ -218,6 +268,13 @@ static void run_line(char *line)
         long K = 0, N = 0;
         if (sscanf(line, "gravity %ld %ld %f", &K, &N, &v[0]) == 3 && K > 0 && N >= K) {
             gravity_stream(K, N, v[0]);
+        }
+    } else if (strcmp(cmd, "gravityfix") == 0) {
+        long K = 0, N = 0;
+        int mode = 0;
+        if (sscanf(line, "gravityfix %ld %ld %f %f %d", &K, &N, &v[0], &v[1], &mode) == 5 && K > 0 &&
+            K <= GFIX_K && N >= K) {
+            gravity_fixed(K, N, v[0], v[1], mode);
         }
     } else if (strcmp(cmd, "finish") == 0) {
         double t0 = seconds();

@@ -109,3 +109,89 @@ def test_gravity_mean_of_a_million_readings_is_unbiased(runner):
     errors = np.array(errors)
     assert np.all(np.abs(errors) <= 6 * sigma + 0.5 / n), (np.abs(errors).max(), sigma)
     assert abs(errors.mean()) <= 6 * sigma / math.sqrt(errors.size), (errors.mean(), sigma)
+
+
+def _gravity_fixed(runner, K, N, noise, mode):
+    """Runner's "gravityfix": K samples of N / K readings, each with a fixed gravity direction (mode 0 flat on body
+    +-z, mode 1 about +-20,300 counts on x and y); rows of the float64 mean offered, its range, and the range of the
+    int16 mean over the stream (the runner's sample k is buffer sample k: asserted through the count and weights)."""
+    out = runner.run([f"calinit {F:.9g} 1", f"gravityfix {K} {N} {F:.9g} {noise:.9g} {mode}", "buffer"])
+    rows = np.array([[float(x) for x in line.split()[1:]] for line in out[:K]])
+    buf = np.array([[float(x) for x in line.split()] for line in out[K:-1]])
+    assert buf.shape == (K, 7) and np.all(buf[:, 3] == N // K), buf[:, 3]
+    return {"exact": rows[:, 1:4], "lo": rows[:, 4:7], "hi": rows[:, 7:10], "dlo": rows[:, 10:13],
+            "dhi": rows[:, 13:16], "final": buf[:, 4:7]}
+
+
+def _rounding_sigma(n: int, spread: float = math.inf) -> float:
+    """Bound on the sd of an n-reading int16 mean's randomised-rounding error: the update at reading k, delta_k,
+    errs by frac(delta_k) (1 - frac(delta_k)) <= min(1/4, |delta_k|) in variance and carries with weight k / n;
+    |delta_k| <= (spread + |error so far|) / k, the spread of the values offered bounding their distance from the
+    running mean, and the error so far within 6 sqrt(k / 12) (the general bound, spread = inf)."""
+    k = np.arange(2, n + 1, dtype=np.float64)
+    var = np.minimum(0.25, (spread + 6 * np.sqrt(k / 12)) / k)
+    return float(math.sqrt(np.sum((k / n) ** 2 * var)))
+
+
+def test_gravity_mean_of_a_flat_device_keeps_its_sign(runner):
+    """A device lying flat: gravity exactly on body +-z, the int16 mean at +-32767. Rounding mean + update + u in
+    float32 there (a step of 2^-9) gave 32767.5 -> 32768, which wrapped to -32768 about once per 1,000 updates
+    (tests against the build of 2c37e84: every sample flipped). The mean stays on its side and, over the whole
+    stream, within 6 sigma of the values offered; the final mean within 6 sigma + 0.5 / n of the float64 mean."""
+    K, N = 4, 200_000
+    r = _gravity_fixed(runner, K, N, 0.0, 0)
+    sign = np.where(np.arange(K) % 2 == 0, 1.0, -1.0)
+    s = _rounding_sigma(N // K)
+    assert np.all(r["dlo"][:, 2] * sign > 0) and np.all(r["dhi"][:, 2] * sign > 0), (r["dlo"], r["dhi"])
+    assert np.all(r["dlo"][:, 2] >= np.minimum(r["lo"][:, 2] - 6 * s, -32767)), (r["dlo"], r["lo"])
+    assert np.all(r["dhi"][:, 2] <= np.minimum(r["hi"][:, 2] + 6 * s, 32767)), (r["dhi"], r["hi"])
+    assert np.all(np.abs(r["final"] - r["exact"]) <= 6 * s + 0.5 / (N // K)), (r["final"], r["exact"])
+
+
+def test_gravity_mean_is_unbiased_at_20000_counts(runner):
+    """Ties at k + 0.5 of mean + update + u (one float32 step, 2^-9 at |mean| >= 16384, per update) went away from
+    zero, and the running mean carries them with weight k / n: about +-25 counts after 50,000 readings at +-20,000
+    (the build of 2c37e84). K = 20 samples, 20 components at about +20,300 and 20 at -20,300 (accelerometer noise
+    +-0.001 g, a spread of ~70 counts); each sign's mean error is a mean of independent errors (distinct hash keys),
+    within 6 sigma / sqrt(20) of zero, sigma from _rounding_sigma with the measured spread (~14 counts, so ~18
+    counts allowed), where the away-from-zero ties give +-25."""
+    K, N = 20, 1_000_000
+    r = _gravity_fixed(runner, K, N, 0.001, 1)
+    err = (r["final"] - r["exact"])[:, :2].ravel()
+    x = r["exact"][:, :2].ravel()
+    assert np.all(np.abs(x) >= 16384)
+    s = _rounding_sigma(N // K, float(np.max(r["hi"] - r["lo"])))
+    for side in (x > 0, x < 0):
+        assert side.sum() == 20 and abs(err[side].mean()) <= 6 * s / math.sqrt(20), (err[side].mean(), s)
+
+
+def test_flat_rest_then_a_sphere_keeps_the_rest_samples_gravity_and_dip(runner):
+    """The reviewer's scenario: 5,000 readings at rest, lying flat (gravity on body z, accelerometer noise 0.01
+    m/s^2), then a 3,000-reading sphere. The build of 2c37e84 wrapped the rest sample's gravity mean (z 2,530 of
+    32,767, dip_mean 24.6 deg, still "good"). Bounds: the heaviest sample holds w readings, at least 5,000 of them at
+    rest, the others' z >= -32,767, so its z is at least (sum of the rest readings' z - (w - 5,000) 32,767) / w less
+    6 sigma; each reading's true dip is 60 deg and a sample only averages readings whose field lies within the
+    spacing chord s of its own (angle 2 asin(s / 2F)), the fitted field direction errs from the true one by the
+    angle measured here against the simulation's truth, and the int16 mean by 6 sigma / 32,767 rad: the weighted
+    dip mean lies within their sum of 60 deg."""
+    sim = simulate(3000, motion="sphere", noise_std=0.3, seed=1, dip_deg=60.0)
+    mag, acc, Fs = sim.recording.mag, sim.recording.accel_mps2, sim.truth.field_strength
+    i0 = int(np.argmin(np.linalg.norm(acc / np.linalg.norm(acc, axis=1)[:, None] - [0, 0, -1], axis=1)))
+    rng = np.random.default_rng(0)
+    rest_mag = mag[i0] + rng.normal(0, 0.3, (5000, 3))
+    rest_acc = np.array([0.0, 0.0, -9.80665]) + rng.normal(0, 0.01, (5000, 3))
+    res = run_stream(runner, np.r_[rest_mag, mag], np.r_[rest_acc, acc], field_strength=Fs,
+                     extra="10 2.5 5.73 60 8000 9.80665")
+    assert res["state"] == "good", res["reason"]
+    j = int(np.argmax(res["weights"]))
+    w = res["weights"][j]
+    rest_z = -rest_acc[:, 2] / np.linalg.norm(rest_acc, axis=1) * 32767.0
+    s = _rounding_sigma(int(w))
+    assert 5000 <= w and res["down"][j][2] >= (rest_z.sum() - (w - 5000) * 32767.0) / w - 6 * s, (w, res["down"][j])
+    # the fitted field direction against the true one at the rest attitude (the fit's matrix is symmetric: it may
+    # differ from the truth by a rotation, which the dip sees)
+    fitted = res["matrix"] @ (mag[i0] - res["offset"])
+    cos = fitted @ sim.field_body[i0] / (np.linalg.norm(fitted) * np.linalg.norm(sim.field_body[i0]))
+    bound = (2 * math.asin(res["spacing"] / (2 * Fs)) + math.acos(min(1.0, cos)) + 6 * s / 32767.0
+             + 4 * 0.01 / 9.80665)   # the rest readings' accelerometer noise, 4 sigma
+    assert abs(res["dip_mean_deg"] - 60.0) <= math.degrees(bound), (res["dip_mean_deg"], math.degrees(bound))
