@@ -27,6 +27,8 @@ MIN_STATIC_SAMPLES = 100
 MAX_AUTOCORRELATION = 0.95
 
 _IMPRECISE = "the data determine it too poorly"
+#: how a coverage refusal starts (``pipeline.run``)
+COVERAGE = "coverage "
 MORE_DATA = "rotate the sensor through more orientations or use a simpler --model (if there is one)"
 
 
@@ -215,11 +217,9 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
         if fit is not None and verdict is not None and _reference_ok(verdict):
             reference, ref_fit, ref_q = name, fit, verdict.quality
             break
-    if reference is None:
-        return
-    ref_rms = ref_q["radial_rms"]
+    ref_rms = ref_q["radial_rms"] if reference is not None else math.nan
     for name, fit in candidates.items():
-        if fit.n_params >= ref_fit.n_params or "radial_rms" not in verdicts[name].quality:
+        if reference is None or fit.n_params >= ref_fit.n_params or "radial_rms" not in verdicts[name].quality:
             continue
         excess = math.sqrt(max(verdicts[name].quality["radial_rms"] ** 2 - ref_rms ** 2, 0.0))
         misfit_deg = math.degrees(math.sqrt(2.0) * excess / fit.field_strength)
@@ -242,6 +242,87 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
                             f"{MORE_DATA.replace('a simpler', 'a richer')}")
 
 
+#: the richer fits, in order of preference, whose fit on the same samples bounds the iron (scale factors, soft iron)
+#: each simpler model leaves out: the richest sound one. The full fit sees the soft iron the axis fit cannot: on the
+#: milder soft iron of tests/pipeline/test_prediction_sparse.py (8 seeds, first 40-2000 samples) the axis reference
+#: alone left a sphere at 4.7x its prediction, and without a reference for the axis model auto fell back to axis fits
+#: at 5.0x and 6.4x; with both, 0 of 93 accepted fits above 5x, 86 within 2x (paper compass and milder iron)
+IRON_REFERENCES = {"sphere": ("full", "axis"), "axis": ("full",)}
+
+
+def unresolved_iron_deg(fit: FitResult, reference: FitResult, dip_deg: float) -> dict[str, float]:
+    """What the iron ``fit`` leaves out (a sphere's scale factors and soft iron, an axis fit's soft iron) may cost in
+    heading, as far as these samples tell: the richer ``reference`` fit on the same samples estimates it, with its
+    covariance. If the truth is in the reference's family, fit's error = (fit - reference) + (reference - truth) at
+    every attitude: the first is the exact heading difference of the two calibrations
+    (``quality.heading_difference``), the second has the variance g' C g of the reference's (already widened)
+    covariance. The worst over yaw of their root sum of squares, level and tilted (deg).
+
+    The radial misfit (``add_model_misfit``) cannot see it where the samples do not determine the iron: on a 12 %
+    arc of the simulated paper compass (60 samples, scales 0.935 : 1 : 1) the full fit absorbed the ellipse, the
+    misfit stated 0.26 deg and the sphere 0.95 deg in all, for 5.8-6.4 deg realised (issue 20)."""
+    out: dict[str, float] = {}
+    C = reference.covariance
+    if C is None:
+        return out
+    scale = float(np.linalg.det(reference.matrix) / np.linalg.det(fit.matrix)) ** (1.0 / 3.0)  # heading ignores it
+    for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
+        delta = quality.heading_difference((reference.offset, reference.matrix, reference.field_strength),
+                                           (fit.offset, fit.matrix * scale), dip_deg, tilt)
+        g = quality.heading_error_gradient(reference.matrix, reference.field_strength, dip_deg, tilt)
+        var = np.einsum("ni,ij,nj->n", g, C, g)
+        out[key] = float(np.degrees(np.sqrt(np.max(delta ** 2 + np.clip(var, 0, None)))))
+    return out
+
+
+def _iron_reference(name: str, candidates: dict[str, FitResult], verdicts: dict[str, Verdict],
+                    references: dict[str, tuple[FitResult, Verdict]]) -> tuple[str, FitResult] | None:
+    for ref_name in IRON_REFERENCES.get(name, ()):
+        ref, verdict = references[ref_name] if ref_name in references else (candidates.get(ref_name),
+                                                                           verdicts.get(ref_name))
+        if (ref is not None and verdict is not None and getattr(ref, "covariance", None) is not None and sound(verdict)
+                and verdict.problems and all(p.startswith((_IMPRECISE, COVERAGE)) for p in verdict.problems)):
+            return ref_name, ref
+    return None
+
+
+def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], max_heading_error_deg: float,
+                        references: dict[str, tuple[FitResult, Verdict]]) -> None:
+    """Add to a simpler model's predicted heading error what the iron it leaves out may cost
+    (``unresolved_iron_deg``, as ``level_`` / ``tilt30_from_unresolved_iron``) where the samples do not determine it:
+    against the first fit of IRON_REFERENCES on the same samples that is sound (well-conditioned, proper) and refused
+    for its precision or its coverage alone -- it states how little the samples bound the iron. ``verdicts`` and
+    ``references`` as finally judged (coverage included: ``pipeline.run`` calls this after the coverage gate). It enters with the misfit, the larger
+    once (both measure what the model leaves out), and a fit whose prediction then exceeds the threshold is refused.
+
+    Not against a reference the samples determine (usable): there the model choice (held-back criterion, BIC) and
+    the misfit judge the simpler model, and the worst-attitude difference of two fits extrapolates beyond the
+    recording -- on the tuning trials broad_09 and broad_31 the axis fit differed from the usable full fit by up to
+    10.8 deg at some attitude while it scores 0.23-0.27 deg better on held-back samples (benchmarks/real, both
+    tables); applied there, it moved auto to the full fit on both (and refused magcal_fixture_bh's axis fit).
+    Without such a reference (too few samples, degenerate fits) the prediction stays as it was and names the iron
+    as unpredicted (``pipeline.run``)."""
+    for name, fit in candidates.items():
+        found = _iron_reference(name, candidates, verdicts, references)
+        pred = verdicts[name].quality.get("predicted_heading_error_deg") if name in verdicts else None
+        if found is None or not pred or pred.get("level_from_parameters") is None:
+            continue
+        ref_name, ref = found
+        part = unresolved_iron_deg(fit, ref, pred.get("dip_deg_assumed") or DEFAULT_DIP_DEG)
+        misfit = pred.get("from_model_misfit") or 0.0
+        for key in ("level", "tilt30"):
+            pred[f"{key}_from_unresolved_iron"] = part[key]
+            pred[key] = math.hypot(pred[f"{key}_from_parameters"], max(misfit, part[key]))
+        pred["iron_reference_model"] = ref_name
+        worst = max(pred["level"], pred["tilt30"])
+        if worst > max_heading_error_deg:
+            verdicts[name].problems.append(
+                f"these data bound the iron the {name} model leaves out too poorly: predicted heading error "
+                f"{worst:.3g} deg > {max_heading_error_deg:g} deg (the {ref_name} fit on the same samples, with its "
+                "uncertainty, tells how far it may be); rotate the sensor through more orientations")
+
+
 __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
-           "judge", "add_model_misfit", "field_ut", "sound", "parameter_inflation", "parameter_part",
+           "judge", "add_model_misfit", "IRON_REFERENCES", "unresolved_iron_deg",
+           "add_unresolved_iron", "COVERAGE", "field_ut", "sound", "parameter_inflation", "parameter_part",
            "lag1_autocorrelation", "bic"]

@@ -343,9 +343,13 @@ def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: floa
     return misfit, (M_block, M_one, blocks)
 
 
-def measured_misfit_deg(pred: dict) -> float:
-    """The misfit part a prediction carries: the largest of its measures of what the calibration leaves."""
-    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure"))
+def measured_misfit_deg(pred: dict, key: str | None = None) -> float:
+    """The misfit part a prediction carries at ``key`` (level / tilt30; None: the larger): the largest of its
+    measures of what the calibration leaves, the iron a simpler model leaves out (``judge.add_unresolved_iron``)
+    among them."""
+    iron = ("level", "tilt30") if key is None else (key,)
+    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure",
+                                              *(f"{k}_from_unresolved_iron" for k in iron)))
 
 
 def unsupported_rotation(rotation_check: dict) -> list[str]:
@@ -405,8 +409,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     dip = out.get("dip_deg_assumed") or DEFAULT_DIP_DEG
     s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
     assumed: dict = {}
-    extra = measured_misfit_deg(out) ** 2 + lag ** 2
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
+        extra = measured_misfit_deg(out, key) ** 2 + lag ** 2
         g = quality.heading_error_gradient(matrix, field_strength, dip, tilt)
         var = np.einsum("ni,ij,nj->n", g, covariance, g)
         if meat is not None:

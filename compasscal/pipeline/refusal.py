@@ -48,7 +48,8 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
         ("level_from_parameters", "parameters"), ("from_input_misfit", "input's own misfit"),
         ("level_from_measured_rotation", "gyro-measured rotation"),
         ("level_from_correlation", "correlated residuals"), ("from_residual_beyond_noise", "residual beyond the noise"),
-        ("from_model_misfit", "model misfit"), ("from_residual_structure", "residual structure")) if pred.get(k))
+        ("from_model_misfit", "model misfit"), ("tilt30_from_unresolved_iron", "unresolved iron"),
+        ("from_residual_structure", "residual structure")) if pred.get(k))
     lag = f"; the lag's {pred['from_lag']:.2f} deg comes on top, not judged" if pred.get("from_lag") else ""
     raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
                      f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}; {MORE_DATA}, or raise "

@@ -30,7 +30,8 @@ from . import kinematic
 from . import identity
 from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
-from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, field_ut,
+from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, add_unresolved_iron,
+                    field_ut,
                     judge, sound)
 from . import choice, lag, prediction, refusal, samples
 from . import represent as represented
@@ -162,6 +163,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         if covered < MIN_COVERAGE[name]:
             verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
+    add_unresolved_iron(candidates, verdicts, max_heading_error_deg, references)   # after coverage: what is undetermined
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
     if "full-accel" in usable:
@@ -205,6 +207,8 @@ def _on_every_row(p: _Pass, model: str, field_strength: float | None, use_accel:
     verdict = judge(every, sample, max_heading_error_deg, sample_static, len(p.rec))
     add_model_misfit({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
                      {n: fv for n, fv in p.misfit_refs.items() if n != p.chosen})
+    add_unresolved_iron({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
+                        {n: (p.candidates[n], p.verdicts[n]) for n in p.candidates if n != p.chosen})
     if not verdict.usable:
         return _choose(_fit_pass(p.source, model, field_strength, use_accel, max_heading_error_deg, None,
                                  represent=False), model)
@@ -300,9 +304,11 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
     fit = p.candidates[p.chosen]
     if p.chosen in ("sphere", "axis") and ("full" in p.verdicts and not p.verdicts["full"].usable):
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
-        notes.append(f"fell back to the {p.chosen} model: these data do not determine the {unseen}; their effect is "
-                     "not in the predicted heading error (a few % of soft iron costs several degrees) -- check the "
-                     "heading against a known reference or record more orientations")
+        iron = (p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}).get("iron_reference_model")
+        notes.append(f"fell back to the {p.chosen} model: these data do not determine the {unseen}; " + (
+            f"the predicted heading error includes what they may cost as far as the {iron} fit on the same samples "
+            "bounds them" if iron else "their effect is not in the predicted heading error (a few % of soft iron "
+            "costs several degrees)") + " -- check the heading against a known reference or record more orientations")
     if p.chosen == "minmax":
         notes.append("min/max (the paper's eq. 7) has no uncertainty estimate: its extremes are noise peaks and it "
                      "assumes every axis was pointed along the field; the predicted heading error is unknown")
@@ -336,7 +342,7 @@ def _kinematic_rotation(rec: Recording, fit: FitResult, q: dict, notes: list[str
 def _unseen_by_model(p: _Pass) -> list[str]:
     """What a simpler model leaves out where no richer fit measured it (named in the prediction's ``unpredicted``)."""
     pred = p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}
-    if p.chosen in ("sphere", "axis") and pred.get("from_model_misfit") is None:
+    if p.chosen in ("sphere", "axis") and pred.get("from_model_misfit") is None and not pred.get("iron_reference_model"):
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
         return [f"the {unseen} the {p.chosen} model leaves out (no richer fit is determined by these data to "
                 "measure them)"]

@@ -243,15 +243,10 @@ def judge_matrix(offset: np.ndarray, matrix: np.ndarray, field_strength: float, 
 PREDICTION_TILT_DEG = 30.0
 
 
-def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: float, tilt_deg: float,
-                           n_yaw: int = 72, n_tilt_dir: int = 8) -> np.ndarray:
-    """d(heading, rad)/d(offset, W row-major) at attitudes over 360 deg of yaw, shape (n_att, 12).
-
-    The offset itself does not enter: the error is linear in its deviation whatever its value.
-
-    Attitudes: every yaw, and at ``tilt_deg`` every tilt direction. The true field is b = F (cos dip, 0, sin dip)
-    rotated into the body; calibrated b' = W (m - o) with m = W^-1 b + o, so db' = dW W^-1 b - W do.
-    """
+def _prediction_attitudes(field_strength: float, dip_deg: float, tilt_deg: float, n_yaw: int, n_tilt_dir: int
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(body-to-level rotations, true field in the body, true field in the level frame) at the attitudes the
+    prediction is worst over: every yaw, and at ``tilt_deg`` every tilt direction (b = F (cos dip, 0, sin dip))."""
     yaw = np.radians(np.arange(n_yaw) * 360.0 / n_yaw)
     if tilt_deg == 0:
         pitch = roll = np.zeros(1)
@@ -266,7 +261,33 @@ def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: f
     b_body = np.einsum("nji,j->ni", R, b_ned)
     # level frame: remove yaw only, h = Rz(yaw)^T R b = Ry(pitch) Rx(roll) b
     R_level = np.einsum("nji,njk->nik", rot_z(Y.ravel()), R)
-    h = np.einsum("nij,nj->ni", R_level, b_body)
+    return R_level, b_body, np.einsum("nij,nj->ni", R_level, b_body)
+
+
+def heading_difference(reference: tuple[np.ndarray, np.ndarray, float], other: tuple[np.ndarray, np.ndarray],
+                       dip_deg: float, tilt_deg: float, n_yaw: int = 72, n_tilt_dir: int = 8) -> np.ndarray:
+    """Heading (rad) of calibration ``other`` = (offset, W) minus that of ``reference`` = (offset, W, F), per
+    attitude of ``heading_error_gradient``, where the readings are those ``reference`` calibrates to the true field
+    (m = W_ref^-1 b + o_ref): exact, not linearised (a sphere fit on a short arc can be several degrees off)."""
+    o_ref, W_ref, F = reference
+    R_level, b_body, h = _prediction_attitudes(F, dip_deg, tilt_deg, n_yaw, n_tilt_dir)
+    raw = np.linalg.solve(np.asarray(W_ref, dtype=np.float64), b_body.T).T + np.asarray(o_ref, dtype=np.float64)
+    h_other = np.einsum("nij,nj->ni", R_level, (raw - np.asarray(other[0], dtype=np.float64)) @ np.asarray(
+        other[1], dtype=np.float64).T)
+    d = np.arctan2(-h_other[:, 1], h_other[:, 0]) - np.arctan2(-h[:, 1], h[:, 0])
+    return np.angle(np.exp(1j * d))
+
+
+def heading_error_gradient(matrix: np.ndarray, field_strength: float, dip_deg: float, tilt_deg: float,
+                           n_yaw: int = 72, n_tilt_dir: int = 8) -> np.ndarray:
+    """d(heading, rad)/d(offset, W row-major) at attitudes over 360 deg of yaw, shape (n_att, 12).
+
+    The offset itself does not enter: the error is linear in its deviation whatever its value.
+
+    Attitudes: every yaw, and at ``tilt_deg`` every tilt direction. The true field is b = F (cos dip, 0, sin dip)
+    rotated into the body; calibrated b' = W (m - o) with m = W^-1 b + o, so db' = dW W^-1 b - W do.
+    """
+    R_level, b_body, h = _prediction_attitudes(field_strength, dip_deg, tilt_deg, n_yaw, n_tilt_dir)
     H2 = h[:, 0] ** 2 + h[:, 1] ** 2
     # psi = atan2(-h_y, h_x): d psi = (h_y dh_x - h_x dh_y) / H^2
     dpsi_dh = np.stack([h[:, 1], -h[:, 0], np.zeros_like(H2)], 1) / H2[:, None]

@@ -67,11 +67,15 @@ def test_yaw_only_turn_refused_with_vehicle_hint():
 
 
 def test_tilt_limited_without_accel_full_model_refused_and_auto_falls_back():
-    # little soft iron: the offset is what these data determine, and auto says so
+    # little soft iron: the offset is what these data determine; the full fit, refused within 1 deg for its
+    # precision, bounds the iron the sphere leaves out (judge.add_unresolved_iron: 1.9 deg), so within 1 deg
+    # nothing is accepted and the refusal says why; at the default threshold auto accepts a simpler model
     sim = simulate(1000, motion="tilt", max_tilt_deg=20.0, soft_iron=0.005, nonorthogonality_deg=0.2, seed=5)
     with pytest.raises(FitRefused, match="model full"):
         calibrate(mag_only(sim), model="full", field_strength=50.0, max_heading_error_deg=1.0)
-    cal = calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=1.0)  # whatever the data determine
+    with pytest.raises(FitRefused, match="sphere: these data bound the iron the sphere model leaves out too poorly"):
+        calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=1.0)
+    cal = calibrate(mag_only(sim), field_strength=50.0)  # whatever the data determine
     assert cal.model in ("sphere", "axis")
     assert any("auto: full model not used" in w for w in cal.warnings)
 
@@ -174,11 +178,11 @@ def test_simpler_model_pays_for_the_distortion_it_cannot_represent():
 
 
 def test_fallback_says_what_is_not_determined():
+    # +-5 % soft iron on a tilt-limited recording: the sphere fit auto fell back to stated 0.75 deg for 4.3 deg
+    # realised; the full fit (refused for coverage) bounds what it leaves out, and the sphere is refused for it
     sim = simulate(1000, motion="tilt", max_tilt_deg=20.0, misalignment_deg=1.5, seed=1)
-    cal = calibrate(mag_only(sim), field_strength=50.0)
-    assert cal.model == "sphere"
-    assert any("do not determine the soft iron" in w for w in cal.warnings)
-    assert cal.quality["predicted_heading_error_deg"]["from_model_misfit"] > 0
+    with pytest.raises(FitRefused, match="sphere: these data bound the iron the sphere model leaves out too poorly"):
+        calibrate(mag_only(sim), field_strength=50.0)
 
 
 @pytest.mark.parametrize("value, units, message", [
