@@ -94,7 +94,7 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         out["parameter_slot"] = slot
         # and every compass's COMPASS_MOT* with the shared COMPASS_MOTCT: the motor compensation the reader undid
         # with the logged MOfs, which export must account for (and a COMPASS_MOTCT change applies to every compass)
-        keep = {f"COMPASS_ORIENT{sfx}", f"COMPASS_EXTERN{sfx}", f"COMPASS_DEV_ID{sfx}"}
+        keep = {f"COMPASS_ORIENT{sfx}", ardupilot_extern_parameter(slot + 1), f"COMPASS_DEV_ID{sfx}"}
         out["onboard_parameters"] = {k: v for k, v in params.items()
                                      if k in keep or k.startswith("COMPASS_MOT") or
                                      any(k.startswith(f"COMPASS_{s}{sfx}_") for s in ("OFS", "DIA", "ODI"))}
@@ -112,7 +112,17 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
                                          if k.startswith(f"CAL_MAG{px4_slot}_") or k == "CAL_MAG_COMP_TYP"}
         if meta.get("board_rotation") is not None:
             out["board_rotation"] = int(meta["board_rotation"])
+        if isinstance(onboard.get("is_external"), bool):   # sensor_mag.is_external, where the log has it
+            out["is_external"] = onboard["is_external"]
     return out
+
+
+def ardupilot_extern_parameter(compass: int) -> str:
+    """ArduPilot's internal/external parameter of 1-based compass ``compass``: COMPASS_EXTERNAL for the first,
+    COMPASS_EXTERN2 / COMPASS_EXTERN3 for the others (libraries/AP_Compass/AP_Compass.cpp:
+    ``AP_GROUPINFO("EXTERNAL", 9, Compass, _state._priv_instance[0].external, 0)``, ``AP_GROUPINFO("EXTERN2", 20,
+    ...)``; unlike COMPASS_ORIENT / ORIENT2 and COMPASS_DEV_ID / DEV_ID2, the first has no "COMPASS_EXTERN")."""
+    return "COMPASS_EXTERNAL" if compass == 1 else f"COMPASS_EXTERN{compass}"
 
 
 def ardupilot_parameter_slot(prov: dict[str, Any]) -> int | None:
@@ -141,6 +151,8 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
         value = prov.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
             raise CalibrationFileError(f"{source}: provenance {key} must be an integer, not {value!r}")
+    if not isinstance(prov.get("is_external", False), bool):
+        raise CalibrationFileError(f"{source}: provenance is_external must be true or false")
     if not isinstance(prov.get("scale_parameters", {}), dict):
         raise CalibrationFileError(f"{source}: provenance scale_parameters must map parameter names to values")
     site = prov.get("site")

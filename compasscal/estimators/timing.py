@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.arrays import median
+
 #: the gyro is shifted by up to this many samples either way; a minimum at the edge is not a lag estimate
 MAX_LAG_SAMPLES = 8
 #: only samples turning faster than this (rad/s) carry timing information above the noise of d b / dt
@@ -53,19 +55,32 @@ def kinematic_lag(field_body: np.ndarray, gyro_rad_s: np.ndarray, t_s: np.ndarra
     dt = float(np.median(np.diff(t)))
     # evaluation points: every sample whose neighbours and shifted gyro exist, evenly thinned to at most
     # LAG_MAX_POINTS (each point uses its own neighbours, so thinning loses nothing but count)
-    idx = np.arange(max_lag + 1, b.shape[0] - max_lag - 1)
-    idx = idx[::max(1, math.ceil(idx.size / LAG_MAX_POINTS))]
-    db = (b[idx + 1] - b[idx - 1]) / (t[idx + 1] - t[idx - 1])[:, None]
+    first, stop = max_lag + 1, b.shape[0] - max_lag - 1
+    step = max(1, math.ceil((stop - first) / LAG_MAX_POINTS))
+    idx = slice(first, stop, step)          # the points as a strided view; shifted by k, the gyro's is one too
+    db = (b[first + 1:stop + 1:step] - b[first - 1:stop - 1:step]) / \
+        (t[first + 1:stop + 1:step] - t[first - 1:stop - 1:step])[:, None]
     mid = b[idx]
     finite = np.all(np.isfinite(db), axis=1)
+    # each row's |omega| and finiteness once (np.linalg.norm's figures), the cross product by columns (np.cross's
+    # a1 b2 - a2 b1): every shift's cost as before to the bit, without 17 masked copies of the points
+    wT = np.ascontiguousarray(w_all.T)
+    rate = np.sqrt((wT[0] * wT[0] + wT[1] * wT[1]) + wT[2] * wT[2])   # a row's sum of 3, in numpy's order
+    usable = (rate > min_rate_rad_s) & np.isfinite(wT[0]) & np.isfinite(wT[1]) & np.isfinite(wT[2])
+    m0, m1, m2 = (np.ascontiguousarray(mid[:, j]) for j in range(3))
+    d0, d1, d2 = (np.ascontiguousarray(db[:, j]) for j in range(3))
     cost = np.full(2 * max_lag + 1, np.nan)
     count = np.zeros(2 * max_lag + 1, dtype=int)
     for i, k in enumerate(range(-max_lag, max_lag + 1)):   # 17 shifts, each vectorised over the points
-        w = w_all[idx + k]
-        m = finite & (np.linalg.norm(w, axis=1) > min_rate_rad_s) & np.all(np.isfinite(w), axis=1)
+        sk = slice(first + k, stop + k, step)
+        w0, w1, w2 = wT[0, sk], wT[1, sk], wT[2, sk]
+        m = finite & usable[sk]
         count[i] = int(m.sum())
         if count[i] >= 10:
-            cost[i] = float(np.mean(np.sum((db[m] + np.cross(w[m], mid[m])) ** 2, axis=1)))
+            e0 = d0 + (w1 * m2 - w2 * m1)
+            e1 = d1 + (w2 * m0 - w0 * m2)
+            e2 = d2 + (w0 * m1 - w1 * m0)
+            cost[i] = float(np.mean(((e0 * e0 + e1 * e1) + e2 * e2)[m]))
     if not np.all(np.isfinite(cost)):
         return none
     i = int(np.argmin(cost))
@@ -195,7 +210,7 @@ _DERIVATIVE_LAG_CHUNK = 256
 
 def _box(t: np.ndarray, v: np.ndarray, window_s: float) -> np.ndarray:
     """Centred moving average over about ``window_s`` (NaN where the window does not fit)."""
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    n = max(1, int(round(window_s / median(np.diff(t)))) | 1)
     out = np.full(v.shape, np.nan)
     if v.shape[0] < n:
         return out
@@ -308,7 +323,7 @@ def _interpolation_noise(t_s: np.ndarray, measured: np.ndarray, window_s: float,
     if measured.shape[0] < 10:
         return 0.0
     sigma2 = white_noise_variance(t, measured)
-    n = max(1, int(round(window_s / float(np.median(np.diff(t))))) | 1)
+    n = max(1, int(round(window_s / median(np.diff(t)))) | 1)
     return 4 * sigma2 / (n * 2 * step_s) ** 2
 
 
@@ -325,7 +340,9 @@ def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
     e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
     scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    return float(np.sum(np.median(scaled[ok], axis=0))) / 0.4549    # the median of chi2(1) is 0.4549
+    # each component's median from its own contiguous copy (core.arrays.median: np.median's figure to the bit,
+    # ~3x faster than np.median along axis 0 of the (N, k) array; issue 23), summed in np.sum's order
+    return float(sum(median(column) for column in scaled[ok].T)) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:

@@ -10,14 +10,19 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..core.errors import FitRefused
 from ..io import read_log, recording_signal, resample
 from ..io.log import Firmware, Log, MagStream, Series, sorted_unique
 from .lag_firmware import firmware_mag_delay_s
+
+if TYPE_CHECKING:  # a CSV's attitude is a geometry.quaternions.QuaternionRotations (scipy's API without scipy)
+    from scipy.spatial.transform import Rotation
+
+    from ..geometry.quaternions import QuaternionRotations
 
 __all__ = ["FlightLog", "MagStream", "Series", "read_flight", "flight_view", "flight_provenance", "signal_at",
            "recording_signal",
@@ -39,7 +44,7 @@ class FlightLog:
     format: str
     mags: dict[int, MagStream]
     attitude_t_s: np.ndarray
-    attitude: Rotation                      # R_body_to_ned at attitude_t_s (body FRD, NED)
+    attitude: Rotation | QuaternionRotations  # R_body_to_ned at attitude_t_s (body FRD, NED)
     attitude_source: str
     position: Series | None = None          # values (n, 3): lat_deg, lon_deg, alt_km (above the ellipsoid)
     utc_at_zero: np.datetime64 | None = None
@@ -101,7 +106,10 @@ def _flight_stream(streams: list[MagStream], name: str, notes: list[str]) -> Mag
             if i + 1 < len(usable):
                 notes.append(f"{name}: {s.topic} instance {s.instance} is logged at {s.rate_hz:.1f} Hz only; "
                              f"using {usable[i + 1].topic} (calibrated onboard: the fit is a residual correction)")
-            continue
+                continue
+            # nothing else logs this sensor: its sparse samples, said so (not "no instance", which it is not)
+            notes.append(f"{name}: {s.topic} instance {s.instance} is logged at {s.rate_hz:.1f} Hz only "
+                         f"({s.t_s.size} samples) and no calibrated topic logs that sensor: log it faster")
         return s
     return None
 
