@@ -297,9 +297,9 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
 
     Not against a reference the samples determine (usable): there the model choice (held-back criterion, BIC) and
     the misfit judge the simpler model, and the worst-attitude difference of two fits extrapolates beyond the
-    recording -- on the tuning trials broad_09 and broad_31 the axis fit differed from the usable full fit by up to
-    10.8 deg at some attitude while it scores 0.23-0.27 deg better on held-back samples (benchmarks/real, both
-    tables); applied there, it moved auto to the full fit on both (and refused magcal_fixture_bh's axis fit).
+    recording. Applied there too, on the tuning trials broad_09 and broad_31 (full fit usable) it stated 11.1 and
+    10.3 deg for the sphere fits auto hands out and moved auto to the full fit, 0.39 and 0.44 deg worse with the
+    lag removed (benchmarks/real/bench_real.py: 3.65 -> 4.04, 3.02 -> 3.46; broad_31 as applied 6.18 -> 6.55).
     Without such a reference (too few samples, degenerate fits) the prediction stays as it was and names the iron
     as unpredicted (``pipeline.run``)."""
     for name, fit in candidates.items():
