@@ -260,17 +260,27 @@ def unresolved_iron_deg(fit: FitResult, reference: FitResult, dip_deg: float) ->
 
     The radial misfit (``add_model_misfit``) cannot see it where the samples do not determine the iron: on a 12 %
     arc of the simulated paper compass (60 samples, scales 0.935 : 1 : 1) the full fit absorbed the ellipse, the
-    misfit stated 0.26 deg and the sphere 0.95 deg in all, for 5.8-6.4 deg realised (issue 20)."""
+    misfit stated 0.26 deg and the sphere 0.95 deg in all, for 5.8-6.4 deg realised (issue 20).
+
+    The second part's variance is Hausman's: where the simpler model is right both fits are consistent and the
+    simpler one is efficient, so Var(reference - fit) = Var(reference) - Var(fit); the caller adds Var(fit) (the
+    prediction's parameter part) in quadrature, so counting the reference's whole variance here would count the
+    fit's own twice. The difference and that variance are independent estimates of the bias and its noise: they
+    combine in quadrature, per attitude."""
     out: dict[str, float] = {}
     C = reference.covariance
     if C is None:
         return out
+    C_fit = fit.covariance if fit.covariance is not None and np.shape(fit.covariance) == np.shape(C) else None
     scale = float(np.linalg.det(reference.matrix) / np.linalg.det(fit.matrix)) ** (1.0 / 3.0)  # heading ignores it
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
         delta = quality.heading_difference((reference.offset, reference.matrix, reference.field_strength),
                                            (fit.offset, fit.matrix * scale), dip_deg, tilt)
         g = quality.heading_error_gradient(reference.matrix, reference.field_strength, dip_deg, tilt)
         var = np.einsum("ni,ij,nj->n", g, C, g)
+        if C_fit is not None:
+            g_fit = quality.heading_error_gradient(fit.matrix, fit.field_strength, dip_deg, tilt)
+            var = var - np.einsum("ni,ij,nj->n", g_fit, C_fit, g_fit)
         out[key] = float(np.degrees(np.sqrt(np.max(delta ** 2 + np.clip(var, 0, None)))))
     return out
 
@@ -286,8 +296,17 @@ def _iron_reference(name: str, candidates: dict[str, FitResult], verdicts: dict[
     return None
 
 
+#: the richer-fit bound applies only below this gate coverage (``pipeline.samples.gate_coverage``): where the field
+#: directions cover the sphere, the iron a simpler model leaves out makes |b| vary with direction, which the model
+#: misfit (``add_model_misfit``) measures; on a short arc a sphere with a shifted centre fits it and only the richer
+#: fit tells. Set on simulation and the tuning set: in tests/pipeline/test_prediction_sparse.py the bound was needed
+#: at 14-25 % (from 26 % on every richer fit was determined there), broad_16 (tuning) met it at 17 %, ab (tuning) at
+#: 64 % had a determined full fit; twice the full model's minimum (run.MIN_COVERAGE["full"], 25 %)
+IRON_MAX_COVERAGE = 0.5
+
+
 def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], max_heading_error_deg: float,
-                        references: dict[str, tuple[FitResult, Verdict]]) -> None:
+                        references: dict[str, tuple[FitResult, Verdict]], coverage: float) -> None:
     """Add to a simpler model's predicted heading error what the iron it leaves out may cost
     (``unresolved_iron_deg``, as ``level_`` / ``tilt30_from_unresolved_iron``) where the samples do not determine it:
     against the first fit of IRON_REFERENCES on the same samples that is sound (well-conditioned, proper) and refused
@@ -301,7 +320,9 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
     10.3 deg for the sphere fits auto hands out and moved auto to the full fit, 0.39 and 0.44 deg worse with the
     lag removed (benchmarks/real/bench_real.py: 3.65 -> 4.04, 3.02 -> 3.46; broad_31 as applied 6.18 -> 6.55).
     Without such a reference (too few samples, degenerate fits) the prediction stays as it was and names the iron
-    as unpredicted (``pipeline.run``)."""
+    as unpredicted (``pipeline.run``). Nor at ``coverage`` (the gate's) from IRON_MAX_COVERAGE on."""
+    if not coverage < IRON_MAX_COVERAGE:
+        return
     for name, fit in candidates.items():
         found = _iron_reference(name, candidates, verdicts, references)
         pred = verdicts[name].quality.get("predicted_heading_error_deg") if name in verdicts else None
@@ -323,6 +344,6 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
 
 
 __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
-           "judge", "add_model_misfit", "IRON_REFERENCES", "unresolved_iron_deg",
+           "judge", "add_model_misfit", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
            "add_unresolved_iron", "COVERAGE", "field_ut", "sound", "parameter_inflation", "parameter_part",
            "lag1_autocorrelation", "bic"]

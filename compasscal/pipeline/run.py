@@ -165,7 +165,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         if covered < MIN_COVERAGE[name]:
             verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
-    add_unresolved_iron(candidates, verdicts, max_heading_error_deg, references)   # after coverage: what is undetermined
+    add_unresolved_iron(candidates, verdicts, max_heading_error_deg, references, covered)   # after coverage
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
     train_fits: dict = {}
@@ -211,7 +211,8 @@ def _on_every_row(p: _Pass, model: str, field_strength: float | None, use_accel:
     add_model_misfit({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
                      {n: fv for n, fv in p.misfit_refs.items() if n != p.chosen})
     add_unresolved_iron({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
-                        {n: (p.candidates[n], p.verdicts[n]) for n in p.candidates if n != p.chosen})
+                        {n: (p.candidates[n], p.verdicts[n]) for n in p.candidates if n != p.chosen},
+                        samples.gate_coverage(p.coverage, len(p.rec)))
     if not verdict.usable:
         return _choose(_fit_pass(p.source, model, field_strength, use_accel, max_heading_error_deg, None,
                                  represent=False), model)

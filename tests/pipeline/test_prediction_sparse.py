@@ -12,6 +12,7 @@ from compasscal import run_calibration
 from compasscal.geometry.heading import tilt_compensated_heading
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.core.errors import FitRefused
+from compasscal.pipeline import judge
 from compasscal.quality import figures as quality
 from compasscal.simulation.sensor import PAPER_DIP_DEG, field_ned, scenario, simulate
 
@@ -89,3 +90,30 @@ def test_no_refusal_where_the_sphere_is_truly_good(seed):
     auto = run_calibration(sim.recording).calibration
     assert auto.quality.prediction.level < 2.5
 
+
+
+def _sparse_fits(n: int = 60, seed: int = 0):
+    from compasscal.estimators import axis, full
+    rec = scenario("paper", seed=seed).recording.select(slice(0, n))
+    fits = {"axis": axis.fit(rec.mag), "full": full.fit(rec.mag)}
+    return fits, {k: judge.judge(f, rec, 2.5) for k, f in fits.items()}
+
+
+def test_hausman_variance_a_fit_against_itself_has_no_unresolved_iron():
+    # the difference of a fit and itself is exactly zero, with zero variance: Var(ref - fit) = Var(ref) - Var(fit).
+    # Counting the reference's whole variance instead stated its 1-sigma again on top of the parameter part
+    fits, _ = _sparse_fits()
+    part = judge.unresolved_iron_deg(fits["full"], fits["full"], PAPER_DIP_DEG)
+    assert part["level"] < 1e-6 and part["tilt30"] < 1e-6
+
+
+def test_the_iron_bound_applies_below_the_coverage_gate_only():
+    # the 60-sample arc (17 % coverage): the full fit there is sound but refused for its precision; below
+    # IRON_MAX_COVERAGE the axis fit's prediction takes the bound, at it (the model misfit sees the iron) it does not
+    for coverage, applied in ((0.17, True), (judge.IRON_MAX_COVERAGE, False)):
+        fits, verdicts = _sparse_fits()
+        assert judge.sound(verdicts["full"]) and verdicts["full"].problems
+        judge.add_unresolved_iron(fits, verdicts, 2.5, {}, coverage)
+        pred = verdicts["axis"].quality["predicted_heading_error_deg"]
+        assert ("level_from_unresolved_iron" in pred) is applied
+        assert pred["level"] >= pred["level_from_parameters"]
