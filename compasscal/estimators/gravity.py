@@ -429,7 +429,8 @@ def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                            reasons=accel.reasons + [
                                f"the gyro's rotation axis is {apart:.0f} deg from the plane of the field readings, "
                                f"the accelerometer's frame {accel_apart:.1f} deg: the gyro's axes are not the "
-                               "magnetometer's (the gyro follows --accel-axes: check it), so the accelerometer's frame is used"])
+                               "magnetometer's (the gyro follows --accel-axes: check it), so the accelerometer's "
+                               "frame is used"])
     src = grav.info.get("level_frame_source", "accelerometer")
     raise FitRefused(f"method turn-only: the level frame (from the {src}) is {apart:.0f} deg from the plane the "
                      f"turn's field readings lie in (more than {tol:.0f} deg: not soft iron); the "

@@ -45,6 +45,8 @@ compass; another compass whose check reads this one's SCALE can change (``export
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass
 
 from ..data.calibration import Calibration
@@ -167,13 +169,12 @@ def onboard_device_id(cal: Calibration, fmt: str, slot: int) -> int | None:
 
 def recorded_source(cal: Calibration) -> str | None:
     """The recording a calibration was fitted to, as its file records it (flight: the log; calibrate: the input),
-    normalised; None when not recorded."""
-    import os
-
+    resolved (a relative path against the current folder, where export usually runs beside the fit, and links
+    followed: one log named once relatively and once absolutely is one recording); None when not recorded."""
     meta = cal.metadata if isinstance(cal.metadata, dict) else {}
     flight = meta.get("flight")
     source = flight.get("source") if isinstance(flight, dict) else meta.get("source")
-    return os.path.normpath(source) if isinstance(source, str) and source else None
+    return os.path.realpath(source) if isinstance(source, str) and source else None
 
 
 def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str) -> None:
@@ -183,8 +184,9 @@ def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str
     named = [(k, src) for k, src in enumerate(sources) if src is not None]
     for k, src in named[1:]:
         if src != named[0][1]:
+            shown = [os.path.relpath(p) if p.startswith(os.getcwd() + os.sep) else p for p in (named[0][1], src)]
             raise ExportError(f"calibrations {named[0][0] + 1} and {k + 1} come from different recordings "
-                              f"({named[0][1]}, {src}): one parameter file is one vehicle's; export each "
+                              f"({shown[0]}, {shown[1]}): one parameter file is one vehicle's; export each "
                               "recording's calibrations on their own, or fit every compass from one log "
                               "(flight --instance all)")
     if len(set(slots)) != len(slots):

@@ -9,7 +9,9 @@ about the number a bin gets from the circles, spread evenly over time, so that e
 pass. The fit itself keeps every sample: a fit on the balanced samples, tried, helped every simulated drive but was
 a regression on the real car recording (judging set; 6.64 -> 6.87 deg, its balancing dropped the slow entry into
 the turn and the overlap past 360 deg, not a pile off the curve). The fit's change when each heading counts once
-is turn-only's measured "heading_coverage" term instead, so that the prediction sees what a pile can cost.
+is turn-only's measured "heading_coverage" term instead, so that the prediction sees what a pile can cost. That
+choice was made after measuring the car, the only car recording, which judges: its figure is no longer out of sample
+for this choice (the README says so).
 
 **The lot's slope.** Turning in circles on a lot sloped by ``s`` rotates the car about the lot's normal, not about
 the vertical: the readings lie on a circle in the plane normal to it (the gyro's rotation axis, the level frame),

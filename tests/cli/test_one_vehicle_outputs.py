@@ -46,3 +46,16 @@ def test_export_refuses_calibrations_of_two_recordings_in_one_file(tmp_path, cap
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "different recordings (a/instance0_log.bin, b/other_log.bin)" in err
     assert not target.exists()
+
+
+def test_export_takes_one_log_named_relatively_and_absolutely_as_one_recording(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    paths = []
+    for i, source in enumerate(("logs/vehicle.bin", str(tmp_path / "logs" / "vehicle.bin"))):
+        cal = make_cal(offset=(i, 2.0, 3.0), metadata={"flight": {"format": "dataflash", "instance": i,
+                                                                   "source": source}})
+        paths.append(tmp_path / f"c{i}.json")
+        cal.save(paths[-1])
+    target = tmp_path / "one.param"
+    assert main(["export", *map(str, paths), "--format", "ardupilot", "--instance", "all", "-o", str(target)]) == 0
+    assert target.exists()
