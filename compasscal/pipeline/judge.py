@@ -302,6 +302,8 @@ def _iron_reference(name: str, candidates: dict[str, FitResult], verdicts: dict[
 #: fit tells. Set on simulation and the tuning set: in tests/pipeline/test_prediction_sparse.py the bound was needed
 #: at 14-25 % (from 26 % on every richer fit was determined there), broad_16 (tuning) met it at 17 %, ab (tuning) at
 #: 64 % had a determined full fit; twice the full model's minimum (run.MIN_COVERAGE["full"], 25 %)
+#: -- the tuning data pin it only between 25 % and 64 %. magcal_fixture_bh (judging, 57 %) was known to sit above
+#: 0.5 when the value was chosen: that row is not out of sample for this value.
 IRON_MAX_COVERAGE = 0.5
 
 
