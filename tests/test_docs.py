@@ -8,6 +8,13 @@ redirection or ``&`` in a shell):
 background (stopped with Ctrl-C, SIGINT, when the page is done), ```` ```python title="NAME" ```` blocks are written
 to ``NAME`` and untitled ```` ```python ```` blocks are run. ``../shared/data`` is the shared data beside the
 repository; the live page's port is replaced by a free one.
+
+What a command prints is shown in a ```` ```text title="output" ```` block after it: the output of the last command
+(or untitled python block) run before it. Every line of that block must be a line of what it printed (standard
+output and standard error, in any order): the words as written, every number equal to the printed one to the
+precision the page prints it (the page's ``2.5`` holds for a printed ``2.54``, not for ``2.6``; ``5.00`` not for
+``5.02``), and ``...`` standing for text the page leaves out (a time, the rest of a long line). Only deterministic
+commands get an output block: simulated data with their seeds, or a file in ``../shared/data``.
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ SHARED = (ROOT / ".." / "shared" / "data").resolve()
 DOCS_PACKAGES = ("mkdocs", "mkdocstrings", "mkdocstrings_handlers.python", "material")
 BLOCK = re.compile(r"^```(\w+)([^\n]*)\n(.*?)^```", re.M | re.S)
 EXIT = re.compile(r"\s+#\s*exit\s+(\d+)\s*$")
+#: a number as the commands print them, and the page's "..." (text left out)
+NUMBER_OR_GAP = re.compile(r"\.\.\.|[-+]?\d+(?:\.\d+)?")
 PAGES = sorted(p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md"))
 #: the port the live tutorial names
 LIVE_PORT = "8765"
@@ -73,15 +82,52 @@ def _free_port() -> str:
 
 
 def _steps(text: str) -> list[tuple[str, str, str]]:
-    """(kind, name, body) in page order: ("run", "", command line), ("file", name, text), ("python", "", code)."""
+    """(kind, name, body) in page order: ("run", "", command line), ("file", name, text), ("python", "", code),
+    ("output", "", what the step before printed)."""
     steps = []
     for lang, info, body in BLOCK.findall(text):
+        title = re.search(r'title="([^"]+)"', info)
         if lang == "sh":
             steps += [("run", "", ln.strip()) for ln in body.splitlines() if ln.strip()]
         elif lang == "python":
-            title = re.search(r'title="([^"]+)"', info)
             steps.append(("file", title.group(1), body) if title else ("python", "", body))
+        elif lang == "text" and title is not None and title.group(1) == "output":
+            steps.append(("output", "", body))
     return steps
+
+
+def _line_matcher(line: str) -> tuple[re.Pattern, list[tuple[float, float]]]:
+    """A page's output line as a pattern of a printed line (words as written, any run of spaces for a run of spaces,
+    a number for each number, anything for "..."), and each number with half a unit of its last printed digit."""
+    pattern, numbers, at = [], [], 0
+    for token in NUMBER_OR_GAP.finditer(line):
+        pattern.append(re.sub(r"(\\\s)+", r"\\s+", re.escape(line[at:token.start()])))
+        if token.group() == "...":
+            pattern.append(".*?")
+        else:
+            decimals = len(token.group().partition(".")[2])
+            pattern.append(r"([-+]?\d+(?:\.\d+)?)")
+            numbers.append((float(token.group()), 0.5 * 10.0 ** -decimals))
+        at = token.end()
+    pattern.append(re.sub(r"(\\\s)+", r"\\s+", re.escape(line[at:])))
+    return re.compile("".join(pattern)), numbers
+
+
+def _prints_line(line: str, printed: list[str]) -> bool:
+    pattern, numbers = _line_matcher(line)
+    for out in printed:
+        m = pattern.fullmatch(out)
+        if m and all(abs(float(got) - want) <= tol * (1 + 1e-9) for got, (want, tol) in zip(m.groups(), numbers)):
+            return True
+    return False
+
+
+def _check_output(page: str, step: str, shown: str, printed: str) -> None:
+    """Every line the page shows for ``step`` is a line it printed (see the module's docstring)."""
+    lines = [ln.strip() for ln in printed.splitlines()]
+    missing = [ln.strip() for ln in shown.splitlines() if ln.strip() and not _prints_line(ln.strip(), lines)]
+    assert not missing, (f"{page}: `{step}` printed no line like\n  " + "\n  ".join(missing)
+                         + f"\nwhat it printed:\n{printed[-4000:]}")
 
 
 def _output_path(cmd: str) -> str | None:
@@ -103,8 +149,8 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=5)
 
 
-def _run_command(cmd: str, cwd: Path, env: dict, monkeypatch, capfd) -> tuple[int, str]:
-    """Exit code and standard error of one command line. A plain ``compasscal ...`` line runs in this process
+def _run_command(cmd: str, cwd: Path, env: dict, monkeypatch, capfd) -> tuple[int, str, str]:
+    """Exit code, standard output and standard error of one command line. A plain ``compasscal ...`` line runs in this process
     (``main``, as the console script does: the same code without a second of interpreter start-up per command);
     a line with a pipe or redirection runs in a shell."""
     if cmd.startswith("compasscal ") and not re.search(r"[|<>&;$`]", cmd):
@@ -116,9 +162,10 @@ def _run_command(cmd: str, cwd: Path, env: dict, monkeypatch, capfd) -> tuple[in
             rc = main(shlex.split(cmd)[1:])
         except SystemExit as exit_:  # argparse
             rc = exit_.code if isinstance(exit_.code, int) else 2
-        return rc, capfd.readouterr().err
+        captured = capfd.readouterr()
+        return rc, captured.out, captured.err
     res = subprocess.run(cmd, shell=True, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
-    return res.returncode, res.stderr
+    return res.returncode, res.stdout, res.stderr
 
 
 @pytest.mark.parametrize("page", [p for p in PAGES if "```sh" in (DOCS / p).read_text(encoding="utf-8")])
@@ -130,15 +177,22 @@ def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
     env.pop("CI", None)  # the commands run as a user runs them
     background: list[subprocess.Popen] = []
+    last: tuple[str, str] | None = None  # the step before an output block, and what it printed
     try:
         for kind, name, body in _steps(text):
+            if kind == "output":
+                assert last is not None, f"{page}: an output block with no command before it:\n{body}"
+                _check_output(page, last[0], body, last[1])
+                continue
+            last = None
             if kind == "file":
-                (tmp_path / name).write_text(body, encoding="utf-8")
+                (tmp_path / name).write_text(body.replace(LIVE_PORT, port), encoding="utf-8")
                 continue
             if kind == "python":
-                res = subprocess.run([sys.executable, "-"], input=body, cwd=tmp_path, env=env,
-                                     capture_output=True, text=True, timeout=300)
+                res = subprocess.run([sys.executable, "-"], input=body.replace(LIVE_PORT, port), cwd=tmp_path,
+                                     env=env, capture_output=True, text=True, timeout=300)
                 assert res.returncode == 0, f"{page}: python block failed:\n{body}\n{res.stderr[-3000:]}"
+                last = (body.strip().splitlines()[0], res.stdout + res.stderr)
                 continue
             m = EXIT.search(body)
             want = int(m.group(1)) if m else 0
@@ -148,8 +202,9 @@ def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
                                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                                    start_new_session=True))
                 continue
-            rc, err = _run_command(cmd, tmp_path, env, monkeypatch, capfd)
+            rc, out, err = _run_command(cmd, tmp_path, env, monkeypatch, capfd)
             assert rc == want, f"{page}: `{body}` exited {rc}, the page says {want}:\n{err[-3000:]}"
+            last = (body, out + err)
             out = _output_path(body)
             if out is not None and want == 0:  # (simulate --scenario vehicle writes <stem>_bench.csv, ...)
                 written = (tmp_path / out).exists() or any(tmp_path.glob(Path(out).stem + "_*"))
@@ -159,6 +214,23 @@ def test_tutorial_commands_work_as_written(page, tmp_path, monkeypatch, capfd):
     finally:
         for proc in background:
             _stop(proc)
+
+
+def test_output_lines_hold_to_the_precision_the_page_prints():
+    """The output convention (module docstring): a page's line holds for what was printed when its words are the
+    printed ones and each number rounds to the page's; stale figures (the fleet page's 3.00 uT for 30.0 mGauss, 5.02
+    for 5.00, the flight page's 2.6 deg for 2.5) do not."""
+    printed = ["uav-a: compass 0 (flight): interference term 5.00 mGauss per A, 2.0x its earlier median 2.50",
+               "compass 0: model rotation, mounting rotation 2.54 deg", "6 calibrated in 4.27 s: 6 ok rows"]
+    holds = ["uav-a: compass 0 (flight): interference term 5.00 mGauss per A, 2.0x its earlier median 2.50",
+             "uav-a: compass 0 (flight): interference term 5.0 mGauss per A, 2x its earlier median 2.5",
+             "compass 0: model rotation, mounting rotation 2.5 deg", "compass 0:   model rotation, ...",
+             "6 calibrated in ... s: 6 ok rows"]
+    stale = ["uav-a: compass 0 (flight): interference term 5.02 mGauss per A, 2.0x its earlier median 2.52",
+             "compass 0: model rotation, mounting rotation 2.6 deg", "compass 0: model rotation, mounting rotation",
+             "compass 0: model sphere, ...", "6 calibrated in ... s: 7 ok rows", "offsets moved 3.00 uT"]
+    assert all(_prints_line(line, printed) for line in holds)
+    assert not any(_prints_line(line, printed) for line in stale)
 
 
 def test_ros2_page_maps_the_axes_once_and_says_so_truthfully(tmp_path, monkeypatch, capfd):
@@ -174,7 +246,7 @@ def test_ros2_page_maps_the_axes_once_and_says_so_truthfully(tmp_path, monkeypat
         elif kind == "python":
             snippet = body
         else:
-            rc, err = _run_command(body, tmp_path, env, monkeypatch, capfd)
+            rc, _, err = _run_command(body, tmp_path, env, monkeypatch, capfd)
             assert rc == 0, err
             if body.startswith("compasscal heading"):
                 assert "warning" not in err.lower(), err
