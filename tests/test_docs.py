@@ -245,7 +245,7 @@ def test_ros2_page_maps_the_axes_once_and_says_so_truthfully(tmp_path, monkeypat
             (tmp_path / name).write_text(body, encoding="utf-8")
         elif kind == "python":
             snippet = body
-        else:
+        elif kind == "run":
             rc, _, err = _run_command(body, tmp_path, env, monkeypatch, capfd)
             assert rc == 0, err
             if body.startswith("compasscal heading"):
