@@ -255,10 +255,36 @@ def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = F
     return (series(at + step_s, span) - series(at - step_s, span)) / (2 * step_s)
 
 
+class SmoothedReference:
+    """The reference side of the derivative match (its box-smoothed series, and its slope at the last instants
+    asked for), made once for every match against the same reference: the refits at the lag found match a newly
+    calibrated series against the same logged attitude's field (``flight.lag.matched_lag``; issue 23). The same
+    figures to the bit as smoothing it anew: the same arithmetic, done once."""
+
+    def __init__(self, t_ref_s: np.ndarray, reference: np.ndarray, window_s: float = DERIVATIVE_LAG_WINDOW_S) -> None:
+        self.window_s = window_s
+        ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
+        self.ok = np.all(np.isfinite(ref), 1)
+        self.t, self._values = t_ref_s[self.ok], ref[self.ok]
+        self._series: _Interpolant | None = None
+        self._last: tuple[np.ndarray, float, np.ndarray] | None = None
+
+    def slope(self, at: np.ndarray, step_s: float) -> np.ndarray:
+        """The smoothed reference's central-difference slope at ``at`` (the last answer again for the same
+        instants and step)."""
+        if self._last is not None and self._last[1] == step_s and np.array_equal(self._last[0], at):
+            return self._last[2]
+        if self._series is None:
+            self._series = _Interpolant(self.t, self._values)
+        d_ref = _slope(self._series, at, step_s)
+        self._last = (at.copy(), step_s, d_ref)
+        return d_ref
+
+
 def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
                        grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
-                       step_s: float = DERIVATIVE_LAG_STEP_S,
-                       span_s: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+                       step_s: float = DERIVATIVE_LAG_STEP_S, span_s: float | None = None,
+                       smoothed: SmoothedReference | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The derivative match of two vector series' lag (> 0: ``measured`` at t shows ``reference`` at t - lag): their
     time derivatives, smoothed alike, compared at the reference's instants with ``measured`` shifted by each lag of
     ``grid_s``. Derivatives are blind to a constant rotation, offset or slow drift between the two (a mounting
@@ -268,13 +294,15 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     too few instants remain. A lag's cost is their mean over the instants, its minimum over the grid the lag
     (``grid_minimum``); a subset's cost (a jackknife's) is the mean over its instants (``flight.lag.matched_lag``
     does both). ``span_s``: the largest lag the instants must leave room for (default the grid's): a search over
-    part of a grid passes the whole grid's, so that it is evaluated at the same instants."""
+    part of a grid passes the whole grid's, so that it is evaluated at the same instants. ``smoothed``: the
+    reference's ``SmoothedReference`` (of ``t_ref_s`` and ``reference``) where several matches share it."""
     meas = _box(t_s, np.asarray(measured, dtype=np.float64), window_s)
-    ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
-    ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
-    if ok_m.sum() < 10 or ok_r.sum() < 10:
+    if smoothed is None or smoothed.window_s != window_s:
+        smoothed = SmoothedReference(t_ref_s, reference, window_s)
+    ok_m = np.all(np.isfinite(meas), 1)
+    if ok_m.sum() < 10 or smoothed.ok.sum() < 10:
         return None
-    tm, tr = t_s[ok_m], t_ref_s[ok_r]
+    tm, tr = t_s[ok_m], smoothed.t
     margin = (float(np.max(np.abs(grid_s))) if span_s is None else span_s) + step_s
     # evaluated at the reference's own instants, the measured series shifted: the reference (an EKF attitude with
     # white noise) is then never interpolated at a lag-dependent point between its samples
@@ -282,7 +310,7 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     if at.size < 10:
         return None
     at = at[::max(1, math.ceil(at.size / DERIVATIVE_LAG_MAX_POINTS))]
-    d_ref = _slope(_Interpolant(tr, ref[ok_r]), at, step_s)
+    d_ref = smoothed.slope(at, step_s)
     measured_series = _Interpolant(tm, meas[ok_m])               # once, not once per lag
     raise_by = _interpolation_noise(t_s, np.asarray(measured, dtype=np.float64), window_s, step_s)
     k = np.clip(np.searchsorted(tm, at, side="right") - 1, 0, tm.size - 2)
@@ -305,7 +333,10 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
             block += d[:, :, j]
         if raise_by > 0:
             # the fraction between two samples, the sampling taken as even about each instant (its local step)
-            f = (offset[lo:hi][None, :] + grid_s[:, None] / step[lo:hi][None, :]) % 1.0
+            # (x % 1.0 as x - floor(x): both the exact fraction rounded once, the same figure to the bit, and
+            # floor is ~3x cheaper than numpy's float remainder)
+            f = offset[lo:hi][None, :] + grid_s[:, None] / step[lo:hi][None, :]
+            f -= np.floor(f)
             f *= 1.0 - f
             block += raise_by * f
     return at, squares
@@ -374,4 +405,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
 __all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s",
            "KinematicRotation", "kinematic_rotation", "kinematic_cost", "DERIVATIVE_LAG_WINDOW_S", "DERIVATIVE_LAG_STEP_S",
            "DERIVATIVE_LAG_MAX_POINTS",
-           "derivative_squares", "white_noise_variance", "shift_in_time"]
+           "SmoothedReference", "derivative_squares", "white_noise_variance", "shift_in_time"]

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..core.arrays import median
-from ..estimators.timing import derivative_squares, grid_minimum, white_noise_variance
+from ..estimators.timing import SmoothedReference, derivative_squares, grid_minimum, white_noise_variance
 from ..geometry.slerp import rotate
 from .lag_firmware import ARDUPILOT_EKF_MAG_DELAY_MS, firmware_mag_delay_s
 from .linear import (least_squares_rms, least_squares_rms_along, least_squares_rms_along_leaving_out, moments,
@@ -125,12 +125,14 @@ def _calibrated(phi: np.ndarray, b: np.ndarray, w: np.ndarray, structure: str,
 
 
 def _match(samples: FlightSamples, calibrated: np.ndarray, at_knots: tuple[np.ndarray, np.ndarray],
-           grid: np.ndarray) -> tuple[float, float, int, np.ndarray] | None:
+           grid: np.ndarray, smoothed: SmoothedReference | None = None) -> tuple[float, float, int, np.ndarray] | None:
     """One derivative match over ``grid``: (lag, gain, index in ``grid``, the cost per lag with each jackknife
-    block left out in turn); None where too few instants remain."""
+    block left out in turn); None where too few instants remain. ``smoothed``: ``at_knots``' smoothed field, shared
+    by the refits' matches."""
     # at the instants of the whole grid's search whatever part of it is searched (the 20,000 instants of a long
     # flight are one in several, and which ones depends on the margin the largest lag needs)
-    found = derivative_squares(samples.t_s, calibrated, *at_knots, grid, span_s=float(np.max(np.abs(LAG_GRID_S))))
+    found = derivative_squares(samples.t_s, calibrated, *at_knots, grid, span_s=float(np.max(np.abs(LAG_GRID_S))),
+                               smoothed=smoothed)
     if found is None:
         return None
     at, squares = found
@@ -162,12 +164,13 @@ def matched_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.n
     # the refits on at most LAG_MAX_POINTS samples, evenly spread (a slerp at each new lag; 12 parameters)
     rows: np.ndarray | slice = slice(None)
     fitted_at, b, first_gain, lo, hi = 0.0, b0, 0.0, 0, LAG_GRID_S.size
+    smoothed = SmoothedReference(*at_knots)      # the reference's smoothing and slope once for every match
     for refit in range(1 + LAG_REFITS):
         calibrated = _calibrated(phi, b, w, structure, rows)
-        found = _match(samples, calibrated, at_knots, LAG_GRID_S[lo:hi])
+        found = _match(samples, calibrated, at_knots, LAG_GRID_S[lo:hi], smoothed)
         if found is not None and hi - lo < LAG_GRID_S.size and _on_edge(found, hi - lo):
             lo, hi = 0, LAG_GRID_S.size
-            found = _match(samples, calibrated, at_knots, LAG_GRID_S)
+            found = _match(samples, calibrated, at_knots, LAG_GRID_S, smoothed)
         if found is None:
             return none
         lag, gain, i, left_out = found

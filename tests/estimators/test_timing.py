@@ -129,6 +129,40 @@ def test_derivative_match_costs_are_the_plain_per_lag_formula_to_the_bit():
     assert abs(lag - 0.03) < 0.01 and gain > 0
 
 
+def test_a_shared_smoothed_reference_gives_the_same_squares_to_the_bit():
+    """The refits match newly calibrated series against one reference, smoothed once (``SmoothedReference``, issue
+    23): against a fresh smoothing per match, for two measured series (the second starting later, which moves the instants),
+    over the whole grid and over part of it with the whole grid's span, to the bit."""
+    from compasscal.estimators import timing
+    rng = np.random.default_rng(8)
+    t = np.cumsum(rng.uniform(0.008, 0.012, 5000))
+
+    def field(tt):
+        return np.column_stack([np.sin(0.9 * tt), np.cos(0.4 * tt + 1), np.sin(0.25 * tt) * np.cos(0.7 * tt)])
+    t_ref = np.arange(t[0], t[-1], 0.02)
+    reference = field(t_ref) + rng.normal(0, 1e-3, (t_ref.size, 3))
+    first = field(t - 0.03) + rng.normal(0, 1e-3, (t.size, 3))
+    late = t[60:]                                                    # a later start moves the instants
+    second = 1.01 * field(late - 0.035)
+    grid = np.arange(-0.2, 0.2001, 0.005)
+    shared = timing.SmoothedReference(t_ref, reference)
+    for tm, measured, part in ((t, first, grid), (t, first, grid[30:51]), (late, second, grid),
+                               (late, second, grid[25:46]), (t, first, grid)):
+        fresh = timing.derivative_squares(tm, measured, t_ref, reference, part, span_s=0.2)
+        again = timing.derivative_squares(tm, measured, t_ref, reference, part, span_s=0.2, smoothed=shared)
+        assert fresh is not None and again is not None
+        assert np.array_equal(fresh[0], again[0]) and np.array_equal(fresh[1], again[1])
+
+
+def test_the_fraction_between_samples_is_numpys_remainder_to_the_bit():
+    """``derivative_squares`` takes the fraction x % 1.0 as x - floor(x) (issue 23: ~5x cheaper): both are the
+    exact fraction rounded once; checked on both signs, tiny values, near-integers, signed zeros and large x."""
+    rng = np.random.default_rng(2)
+    x = np.concatenate([rng.normal(0, 3, 100_000), rng.normal(0, 1e-18, 1000), np.arange(-50, 50, 0.25),
+                        [-0.0, 0.0, -1e-300, 1 - 2 ** -53, -(1 - 2 ** -53), 2 ** 52 + 0.5, -2 ** 52 - 1, 1e15 + 0.3]])
+    assert np.array_equal((x % 1.0).view(np.int64), (x - np.floor(x)).view(np.int64))
+
+
 def test_derivative_match_is_not_pulled_to_half_samples_by_the_interpolated_noise():
     """White noise on the measured series, linearly interpolated at a fraction f between two samples, loses
     f (1 - f) of its variance's step-to-step part, which pulled the lag to odd multiples of half a sample (50 Hz,
