@@ -369,11 +369,20 @@ def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
     span = t[2:] - t[:-2]
     ok = span > 0
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
-    e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
-    scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    # each component's median from its own contiguous copy (core.arrays.median: np.median's figure to the bit,
-    # ~3x faster than np.median along axis 0 of the (N, k) array; issue 23), summed in np.sum's order
-    return float(sum(median(column) for column in scaled[ok].T)) / 0.4549    # the median of chi2(1) is 0.4549
+    b = 1 - a
+    scale = 1 + a * a + b ** 2
+    every = bool(ok.all())
+    # each component from its own contiguous column, the same operations element by element as on the (N, k)
+    # array (the same figures; ~2x faster, issue 23), and its median by core.arrays.median (np.median's figure to
+    # the bit, ~3x faster than np.median along axis 0), summed in np.sum's order
+    total = 0.0
+    for column in np.ascontiguousarray(v.T):
+        e = column[1:-1] - a * column[:-2]
+        e -= b * column[2:]
+        e *= e
+        e /= scale
+        total += median(e if every else e[ok])
+    return float(total) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:

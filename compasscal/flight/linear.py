@@ -59,12 +59,17 @@ class Stacked:
     (issue 23: moments, residual norms and np.linalg.norm were a third of a 1-hour flight's fit)."""
 
     CHUNK = 16384                 # samples per product in ``residual_norms`` (the (3 k, chunk) block stays in cache)
+    #: samples per piece of the transposed copy: the pieces stay in cache (1-hour flight, 15 x 360,000: 27 -> 12 ms
+    #: CPU a copy, the same values; issue 23)
+    COPY_CHUNK = 4096
 
     def __init__(self, phi: np.ndarray, b: np.ndarray) -> None:
         self.m = phi.shape[1]
         self.rows = np.empty((self.m + 3, phi.shape[0]))
-        self.rows[:self.m] = phi.T
-        self.rows[self.m:] = b.T
+        for lo in range(0, phi.shape[0], self.COPY_CHUNK):   # the transposes a few thousand rows at a time
+            hi = lo + self.COPY_CHUNK
+            self.rows[:self.m, lo:hi] = phi[lo:hi].T
+            self.rows[self.m:, lo:hi] = b[lo:hi].T
 
     def moments(self, w: np.ndarray, edges: np.ndarray):
         """Per-block (G (K, m, m), H (K, m, 3), bb (K,), wsum (K,)) of the blocks ``edges[k]:edges[k + 1]``. The
