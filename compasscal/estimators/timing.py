@@ -229,6 +229,9 @@ class _Interpolant:
         self.t, self.values = t, np.ascontiguousarray(values)
         with np.errstate(divide="ignore", invalid="ignore"):
             self.slopes = np.diff(self.values, axis=0) / np.diff(t)[:, None]
+        # the same by component, each contiguous (``columns``): gathers from 1-D arrays are ~2x faster than rows'
+        self._slopes_by_column = np.ascontiguousarray(self.slopes.T)
+        self._values_by_column = np.ascontiguousarray(self.values.T)
 
     def window(self, x_min: float, x_max: float) -> tuple[int, int]:
         """Sample indices a, b such that every x in [x_min, x_max] is found among t[a:b] (``__call__``)."""
@@ -247,12 +250,29 @@ class _Interpolant:
             return out
         return np.take(self.slopes, j, axis=0) * (x - np.take(self.t, j))[:, None] + np.take(self.values, j, axis=0)
 
+    def columns(self, x: np.ndarray, window: tuple[int, int] | None = None) -> np.ndarray:
+        """``self(x, window).T`` (k, len(x)), contiguous: each component gathered from its own column and
+        interpolated alone, with the same operations element by element (the same figures; issue 23)."""
+        a, b = (0, self.t.size) if window is None else window
+        j = np.searchsorted(self.t[a:b], x, side="right") - 1 + a
+        if not ((j >= 0) & (j < self.t.size - 1)).all():         # np.interp's ends: as ``__call__`` takes them
+            return np.ascontiguousarray(self(x, window).T)
+        dx = x - np.take(self.t, j)
+        out = np.empty((self.values.shape[1], x.size))
+        for c, row in enumerate(out):
+            np.multiply(np.take(self._slopes_by_column[c], j), dx, out=row)
+            row += np.take(self._values_by_column[c], j)
+        return out
+
 
 def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = False) -> np.ndarray:
-    """Central-difference slope at ``at`` of the interpolated series (``window``: search only the samples between
-    the smallest and the largest of ``at``, give or take the step)."""
+    """Central-difference slope at ``at`` of the interpolated series, by component (k, len(at)) (``window``: search
+    only the samples between the smallest and the largest of ``at``, give or take the step)."""
     span = series.window(float(np.min(at)) - step_s, float(np.max(at)) + step_s) if window else None
-    return (series(at + step_s, span) - series(at - step_s, span)) / (2 * step_s)
+    d = series.columns(at + step_s, span)
+    d -= series.columns(at - step_s, span)
+    d /= 2 * step_s
+    return d
 
 
 class SmoothedReference:
@@ -270,8 +290,8 @@ class SmoothedReference:
         self._last: tuple[np.ndarray, float, np.ndarray] | None = None
 
     def slope(self, at: np.ndarray, step_s: float) -> np.ndarray:
-        """The smoothed reference's central-difference slope at ``at`` (the last answer again for the same
-        instants and step)."""
+        """The smoothed reference's central-difference slope at ``at``, by component (k, len(at)) (the last answer
+        again for the same instants and step)."""
         if self._last is not None and self._last[1] == step_s and np.array_equal(self._last[0], at):
             return self._last[2]
         if self._series is None:
@@ -325,12 +345,13 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     for lo in range(0, at.size, _DERIVATIVE_LAG_CHUNK):
         hi = min(lo + _DERIVATIVE_LAG_CHUNK, at.size)
         shifted = (at[lo:hi][None, :] + grid_s[:, None]).ravel()
-        d = _slope(measured_series, shifted, step_s, window=True).reshape(grid_s.size, hi - lo, -1) - d_ref[lo:hi]
+        d = _slope(measured_series, shifted, step_s, window=True).reshape(-1, grid_s.size, hi - lo)
+        d -= d_ref[:, None, lo:hi]
         d *= d
         block = squares[:, lo:hi]
-        block[...] = d[:, :, 0]                              # the sum over the components, in np.sum's order
-        for j in range(1, d.shape[2]):
-            block += d[:, :, j]
+        block[...] = d[0]                                    # the sum over the components, in np.sum's order
+        for j in range(1, d.shape[0]):
+            block += d[j]
         if raise_by > 0:
             # the fraction between two samples, the sampling taken as even about each instant (its local step)
             # (x % 1.0 as x - floor(x): both the exact fraction rounded once, the same figure to the bit, and

@@ -65,7 +65,8 @@ def test_kinematic_lag_is_the_plain_per_shift_formula_to_the_bit():
 
 def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     """The derivative match's interpolation (one search for all columns, slopes made once) against np.interp
-    itself, on jittered, partly repeated time stamps and at points before, on, between and after them."""
+    itself, on jittered, partly repeated time stamps and at points before, on, between and after them; and its
+    components' rows (``columns``) the same to the bit."""
     from compasscal.estimators.timing import _Interpolant
     rng = np.random.default_rng(11)
     t = np.cumsum(rng.uniform(0.0, 0.02, 5000))
@@ -73,7 +74,13 @@ def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     values = rng.normal(size=(t.size, 3))
     x = np.concatenate([[t[0] - 1.0, t[0], t[100], t[-1], t[-1] + 1.0], np.sort(rng.uniform(t[0], t[-1], 3000))])
     expected = np.column_stack([np.interp(x, t, column) for column in values.T])
-    assert np.array_equal(_Interpolant(t, values)(x), expected)
+    series = _Interpolant(t, values)
+    assert np.array_equal(series(x), expected)
+    # by component (the derivative match's form), with the ends and without (its own gathers), in a window
+    assert np.array_equal(series.columns(x), expected.T)
+    inside = x[5:]
+    assert np.array_equal(series.columns(inside), expected[5:].T)
+    assert np.array_equal(series.columns(inside, series.window(inside.min(), inside.max())), expected[5:].T)
 
 
 def derivative_match(t, measured, t_ref, reference, grid):
