@@ -314,11 +314,27 @@ def _choose(scores: list[ModelScore]) -> ModelScore:
     return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
 
 
+def wander_kept(with_wander: float, without: float) -> bool:
+    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model (``_choose``),
+    its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
+
+    Set on the tuning logs (benchmarks/bench_flight.py, all three scorings): the rule it replaces kept the wander
+    unless it was more than SIMPLER_WITHIN worse, so gains within the noise kept it. On arduplane_sitl_vtol
+    compass 0 at the firmware's 60 ms the benchmark's held-back residual goes 17.9 -> 17.0 mGauss (choice per fold
+    19.7 -> 18.9), px4_esc_status 18.6 -> 18.4 (60 ms and no lag), no tuning compass worse in any table. On the
+    simulated flights, whose logged yaw wanders by ~1 deg, the wander lowers the held-back residual by 1.1-11.7 %
+    (seeds 0-15): it is kept on every one (tests/flight/test_fit_simulated.py). Its held-back blocks are scored
+    with the mean yaw error its training blocks found (``fit_with_yaw``: seeds 10 and 14 lost 0.70 / 0.71 deg of
+    heading to the fit without it, which takes that mean in as a rotation). The rule before that, always kept,
+    left px4_esc_status (a tuning log, lag 0) at 23.7 mGauss against MAGFit's 19.6."""
+    return with_wander * (1 + SIMPLER_WITHIN) < without
+
+
 def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore, prob: Problem, b: np.ndarray,
                        w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray):
-    """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``): always
-    modelled, a prior rather than a calibration term -- with no wander beta stays near 0, and the held-back
-    residual cannot judge it (each held-back block carries its own wander either way). Returns (theta, weights,
+    """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``), its
+    held-back blocks scored against the reference as logged turned by the mean yaw error the other blocks found
+    (``fit_flight`` keeps it only where that beats the fit without it, ``wander_kept``). Returns (theta, weights,
     residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures)."""
     f = samples.field_ned
     u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
@@ -390,21 +406,12 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     if yaw_nuisance:
         yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks)
         yaw_info = yawed[-1]
-        # kept unless it predicts the held-back blocks (against the reference as logged) worse than the fit without
-        # it by more than SIMPLER_WITHIN, the model choice's own rule. Set on the tuning logs: on px4_esc_status
-        # (117 samples) it is 15 % worse (22.5 vs 19.6 mGauss), and always kept it leaves compasscal's benchmark
-        # score (lag 0) at 23.7 mGauss against MAGFit's 19.6 (with the rule 18.6); on arduplane_sitl_vtol it moves
-        # the score by <= 0.1 mGauss at lag 0 and is dropped at the measured lag (5-8 % worse). Its held-back blocks
-        # are scored with the mean yaw error its training blocks found (``fit_with_yaw``; simulated seeds 10 and 14
-        # lost 0.70 / 0.71 deg of heading to the fit without it, which takes that mean in as a rotation); with that
-        # the tuning logs still drop it (the fit as flight runs it: px4_esc_status 19.7 vs 17.0 mGauss,
-        # arduplane_sitl_vtol 17.2 vs 16.0 and 17.1 vs 15.5)
-        if yawed[5] <= chosen.heldout_plain * (1 + SIMPLER_WITHIN):
+        if wander_kept(yawed[5], chosen.heldout_plain):
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed
         else:
             yaw_info["used"] = False
             notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
-                         f"{yawed[5] / chosen.heldout_plain - 1:.1%} larger")
+                         f"{yawed[5] / chosen.heldout_plain - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
     res = prob.phi @ Theta - b if res is None else res
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1

@@ -146,7 +146,7 @@ def _wander_text(reference_yaw: dict) -> str:
         return ""
     if reference_yaw.get("used", True):
         return f"{rms:.2f} deg rms"
-    return f"{rms:.2f} deg rms, not kept: it predicted the held-back blocks worse (see the note below)"
+    return f"{rms:.2f} deg rms, not kept: it did not predict the held-back blocks better (see the note below)"
 
 
 def write_flight_refusal(source: str, reason: str, directory: str | os.PathLike) -> Path:

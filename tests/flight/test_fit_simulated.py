@@ -82,6 +82,30 @@ def test_heading_target_on_the_yaw_wander_seeds(seed):
     assert (rms / fit.predicted_heading_error_deg) ** 2 <= 1 + 3 * 0.61, (rms, fit.predicted_heading_error_deg)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_wander_left_out_where_the_logged_yaw_does_not_wander(seed):
+    # without a wander in the logged yaw the nuisance lowers the held-back residual by nothing (with / without
+    # 0.9999-1.0009 on seeds 0-7): it is not kept (``wander_kept``), and the note says why
+    log, truth, fit = simulated_fit(seed, yaw_wander_deg=0.0)
+    assert fit.reference_yaw["used"] is False
+    assert any("wander is not modelled" in n for n in fit.notes), fit.notes
+    assert _heading_rms_deg(truth, fit) <= 0.35
+
+
+def test_leaving_the_wander_out_lowers_the_heading_error_without_wander(monkeypatch):
+    # the truth: with no wander in the logged yaw, the nuisance only adds variance (its knots take up what turns
+    # within a knot interval would tell the calibration). Kept regardless (the rule before ``wander_kept``: unless
+    # more than 1 % worse) the heading RMS on seeds 0-3 was 0.027 / 0.015 / 0.049 / 0.032 deg, left out 0.013 /
+    # 0.008 / 0.013 / 0.024 (measured); per seed the spread is about the predicted ~0.01 deg, so the means over
+    # four seeds (0.031 vs 0.015) differ by several times their standard error
+    import compasscal.flight.fit as flight_fit
+    flights = [simulate_flight(seed=s, yaw_wander_deg=0.0) for s in range(4)]
+    left_out = [_heading_rms_deg(truth, fit_flight(prepare_samples(log, 0))) for log, truth in flights]
+    monkeypatch.setattr(flight_fit, "wander_kept", lambda with_wander, without: True)
+    kept = [_heading_rms_deg(truth, fit_flight(prepare_samples(log, 0))) for log, truth in flights]
+    assert np.mean(left_out) < 0.75 * np.mean(kept), (left_out, kept)
+
+
 def test_models_compared_on_held_back_blocks():
     _, _, fit = simulated_fit(3)
     names = {(sc.structure, sc.with_signal) for sc in fit.scores}
