@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.arrays import row_norms
+from ..core.errors import FitRefused
 from .linear import Stacked, block_edges, restriction, theta_matrix
 
 YAW_KNOT_S = 10.0
@@ -177,10 +178,20 @@ class YawProblem:
 def solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """X with A X = rhs (J, k), A tridiagonal in ``scipy.linalg.solve_banded``'s (1, 1) layout (rows: the
     superdiagonal from column 1, the diagonal, the subdiagonal to column J - 2). Elimination without pivoting, as
-    LAPACK's gbsv does when no row swap is needed: the beta block is diagonally dominant (each sample's hat weights
-    a^2 + (1 - a)^2 >= 2 a (1 - a), and the prior on top). Without scipy.linalg (~0.3 s of start-up, issue 23); the
-    same solution to rounding (tests/flight/test_flight_scoring.py)."""
+    LAPACK's gbsv does when no row swap is needed. That is stable because the beta block is symmetric positive
+    definite (a Gram matrix of the hat functions, sum w h h^T, plus a positive prior on the diagonal): every pivot
+    is positive and no element grows. It is not diagonally dominant in general (a knot whose samples sit far from
+    it, a near 1 before it and near 0 after, has a small diagonal against its neighbours' couplings). A pivot that is
+    not positive (a knot without samples and a zero residual, so no prior either) is refused (``FitRefused``), not
+    turned into inf / NaN. Without scipy.linalg (~0.3 s of start-up, issue 23); the same solution to rounding, on
+    dominant and non-dominant systems (tests/flight/test_flight_scoring.py)."""
     return solve_tridiagonals(banded[None], np.asarray(rhs)[None])[0]
+
+
+def _singular(knot: int) -> FitRefused:
+    return FitRefused(f"the logged yaw's wander is not determined at its knot {knot} ({knot * YAW_KNOT_S:.0f} s "
+                      "into the flight): no samples there and a zero residual (noise-free readings?), so the wander's "
+                      "prior is zero too; fit without the wander (fit_flight(..., yaw_nuisance=False))")
 
 
 def solve_tridiagonals(banded: np.ndarray, rhs: np.ndarray) -> list[np.ndarray]:
@@ -193,8 +204,12 @@ def solve_tridiagonals(banded: np.ndarray, rhs: np.ndarray) -> list[np.ndarray]:
         upper, diag, lower = banded[b, 0, 1:].tolist(), banded[b, 1].tolist(), banded[b, 2, :-1].tolist()
         piv, fac = [diag[0]] + [0.0] * (n - 1), [0.0] * max(n - 1, 0)
         for j in range(n - 1):
+            if not piv[j] > 0:
+                raise _singular(j)
             fac[j] = lower[j] / piv[j]
             piv[j + 1] = diag[j + 1] - fac[j] * upper[j]
+        if not piv[n - 1] > 0:
+            raise _singular(n - 1)
         pivots[:, b], factors[:, b] = piv, fac
     up = np.ascontiguousarray(banded[:, 0, 1:].T)[:, :, None]       # (J - 1, B, 1)
     fc, pv = factors[:, :, None], pivots[:, :, None]

@@ -234,6 +234,30 @@ def test_tridiagonal_solve_is_scipys_banded_solve(rng):
         np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-13 * np.abs(want).max())
 
 
+def test_tridiagonal_solve_on_a_positive_definite_system_that_is_not_dominant(rng):
+    """The yaw knots' system is symmetric positive definite, not diagonally dominant in general: A = L L^T + p I
+    (a Gram matrix plus the prior) with L lower bidiagonal, its subdiagonal larger than its diagonal (row 0:
+    diagonal l0^2 + p < coupling l0 m0), against scipy's banded solve; and a zero pivot (a knot without samples,
+    no prior) refused in one line."""
+    from scipy.linalg import solve_banded
+
+    from compasscal.core.errors import FitRefused
+    from compasscal.flight.reference import solve_tridiagonal
+    for J in (2, 3, 362):
+        diag_l, sub_l = rng.uniform(0.5, 1.0, J), rng.uniform(1.0, 2.0, J - 1)
+        banded = np.zeros((3, J))
+        banded[1] = diag_l ** 2 + np.r_[0.0, sub_l ** 2] + 0.05
+        banded[0, 1:] = banded[2, :-1] = sub_l * diag_l[:-1]
+        coupling = np.r_[banded[0, 1:], 0.0] + np.r_[0.0, banded[2, :-1]]
+        assert np.any(banded[1] < coupling)                       # not diagonally dominant
+        rhs = rng.normal(size=(J, 5))
+        want = solve_banded((1, 1), banded, rhs)
+        np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-10 * np.abs(want).max())
+    banded = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])      # knot 1: nothing
+    with pytest.raises(FitRefused, match="knot 1 .*yaw_nuisance=False"):
+        solve_tridiagonal(banded, np.ones((3, 1)))
+
+
 def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):
     """``YawProblem.solve_many`` (the CV and jackknife fits' tridiagonal eliminations in one pass, issue 23): each
     (theta, beta) the same to the bit as ``solve`` of its blocks alone, itself the dense solve to rounding."""
