@@ -40,7 +40,7 @@ Scores:
   removed the same way); the 60/40 split is applied to the circling part.
 * heading RMS and p95 per sample; *realised* = compasscal's answer's (auto; on the car turn-only) held-back heading
   error with only the white sample noise removed: sqrt(rms^2 - floor^2), *floor* the white noise's std measured on
-  that error from successive differences (mean(d^2)/2, ``realdata.white_floor``; tested on simulated white noise
+  that error from successive differences (1.4826 MAD(d) / sqrt(2), robust to fast rotation, ``realdata.white_floor``; tested on simulated white noise
   plus a known slow error in tests/benchmarks_real/test_scoring.py). Realised contains the calibration's error and
   whatever else persists from one sample to the next: the unexported lag's back-and-forth (the headline applies no
   lag; the prediction carries a lag term), attitude-dependent error in fast rotation, the reference's error.

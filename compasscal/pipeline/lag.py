@@ -43,6 +43,8 @@ LAG_SIGNIFICANCE_SIGMA = 3.0
 #: (broad_16: 1.36 at 1 s, 0.56 at 2 s, 0.55 with the optical attitude). 2 s is the shortest window on the plateau
 #: (a gyro bias turns gravity by bias x window). broad_09 misses at every window (1.0 for 1.97, and 2.85 with the
 #: optical down), so not through the gravity estimate; what else (its turns reach 1200 deg/s) is not measured.
+#: (These figures are 1-s means, the lag part's old definition; per sample, as it is now, 2 s still states the
+#: truth within the tolerance its alternatives miss: tests/pipeline/test_prediction_tuning.py.)
 GRAVITY_WINDOW_S = 2.0
 
 UNMEASURED_THINNED = ("the magnetometer's timing (not measured on a thinned recording, whose rows are irregularly "

@@ -55,9 +55,9 @@ def _worst_deg(var: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------------- what the recording measures
-#: the window the residual's structure is measured over: a heading filter fuses the magnetometer over about a
-#: second, so white noise averages out within it and what
-#: persists is the error of attitudes held that long
+#: the window the residual's structure is measured over: white noise averages out within it, and what persists is
+#: the error of attitudes held that long (what changes faster is not in this term; the lag part, per sample, and the
+#: misfit carry what the recording measures of it)
 STRUCTURE_WINDOW_S = 1.0
 #: windows the structure figure needs at least (fewer: not measured)
 MIN_WINDOWS = 5
