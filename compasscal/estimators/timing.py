@@ -229,6 +229,9 @@ class _Interpolant:
         self.t, self.values = t, np.ascontiguousarray(values)
         with np.errstate(divide="ignore", invalid="ignore"):
             self.slopes = np.diff(self.values, axis=0) / np.diff(t)[:, None]
+        # the same by component, each contiguous (``columns``): gathers from 1-D arrays are ~2x faster than rows'
+        self._slopes_by_column = np.ascontiguousarray(self.slopes.T)
+        self._values_by_column = np.ascontiguousarray(self.values.T)
 
     def window(self, x_min: float, x_max: float) -> tuple[int, int]:
         """Sample indices a, b such that every x in [x_min, x_max] is found among t[a:b] (``__call__``)."""
@@ -247,18 +250,61 @@ class _Interpolant:
             return out
         return np.take(self.slopes, j, axis=0) * (x - np.take(self.t, j))[:, None] + np.take(self.values, j, axis=0)
 
+    def columns(self, x: np.ndarray, window: tuple[int, int] | None = None) -> np.ndarray:
+        """``self(x, window).T`` (k, len(x)), contiguous: each component gathered from its own column and
+        interpolated alone, with the same operations element by element (the same figures; issue 23)."""
+        a, b = (0, self.t.size) if window is None else window
+        j = np.searchsorted(self.t[a:b], x, side="right") - 1 + a
+        if not ((j >= 0) & (j < self.t.size - 1)).all():         # np.interp's ends: as ``__call__`` takes them
+            return np.ascontiguousarray(self(x, window).T)
+        dx = x - np.take(self.t, j)
+        out = np.empty((self.values.shape[1], x.size))
+        for c, row in enumerate(out):
+            np.multiply(np.take(self._slopes_by_column[c], j), dx, out=row)
+            row += np.take(self._values_by_column[c], j)
+        return out
+
 
 def _slope(series: _Interpolant, at: np.ndarray, step_s: float, window: bool = False) -> np.ndarray:
-    """Central-difference slope at ``at`` of the interpolated series (``window``: search only the samples between
-    the smallest and the largest of ``at``, give or take the step)."""
+    """Central-difference slope at ``at`` of the interpolated series, by component (k, len(at)) (``window``: search
+    only the samples between the smallest and the largest of ``at``, give or take the step)."""
     span = series.window(float(np.min(at)) - step_s, float(np.max(at)) + step_s) if window else None
-    return (series(at + step_s, span) - series(at - step_s, span)) / (2 * step_s)
+    d = series.columns(at + step_s, span)
+    d -= series.columns(at - step_s, span)
+    d /= 2 * step_s
+    return d
+
+
+class SmoothedReference:
+    """The reference side of the derivative match (its box-smoothed series, and its slope at the last instants
+    asked for), made once for every match against the same reference: the refits at the lag found match a newly
+    calibrated series against the same logged attitude's field (``flight.lag.matched_lag``; issue 23). The same
+    figures to the bit as smoothing it anew: the same arithmetic, done once."""
+
+    def __init__(self, t_ref_s: np.ndarray, reference: np.ndarray, window_s: float = DERIVATIVE_LAG_WINDOW_S) -> None:
+        self.window_s = window_s
+        ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
+        self.ok = np.all(np.isfinite(ref), 1)
+        self.t, self._values = t_ref_s[self.ok], ref[self.ok]
+        self._series: _Interpolant | None = None
+        self._last: tuple[np.ndarray, float, np.ndarray] | None = None
+
+    def slope(self, at: np.ndarray, step_s: float) -> np.ndarray:
+        """The smoothed reference's central-difference slope at ``at``, by component (k, len(at)) (the last answer
+        again for the same instants and step)."""
+        if self._last is not None and self._last[1] == step_s and np.array_equal(self._last[0], at):
+            return self._last[2]
+        if self._series is None:
+            self._series = _Interpolant(self.t, self._values)
+        d_ref = _slope(self._series, at, step_s)
+        self._last = (at.copy(), step_s, d_ref)
+        return d_ref
 
 
 def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarray, reference: np.ndarray,
                        grid_s: np.ndarray, *, window_s: float = DERIVATIVE_LAG_WINDOW_S,
-                       step_s: float = DERIVATIVE_LAG_STEP_S,
-                       span_s: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+                       step_s: float = DERIVATIVE_LAG_STEP_S, span_s: float | None = None,
+                       smoothed: SmoothedReference | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The derivative match of two vector series' lag (> 0: ``measured`` at t shows ``reference`` at t - lag): their
     time derivatives, smoothed alike, compared at the reference's instants with ``measured`` shifted by each lag of
     ``grid_s``. Derivatives are blind to a constant rotation, offset or slow drift between the two (a mounting
@@ -268,13 +314,15 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     too few instants remain. A lag's cost is their mean over the instants, its minimum over the grid the lag
     (``grid_minimum``); a subset's cost (a jackknife's) is the mean over its instants (``flight.lag.matched_lag``
     does both). ``span_s``: the largest lag the instants must leave room for (default the grid's): a search over
-    part of a grid passes the whole grid's, so that it is evaluated at the same instants."""
+    part of a grid passes the whole grid's, so that it is evaluated at the same instants. ``smoothed``: the
+    reference's ``SmoothedReference`` (of ``t_ref_s`` and ``reference``) where several matches share it."""
     meas = _box(t_s, np.asarray(measured, dtype=np.float64), window_s)
-    ref = _box(t_ref_s, np.asarray(reference, dtype=np.float64), window_s)
-    ok_m, ok_r = np.all(np.isfinite(meas), 1), np.all(np.isfinite(ref), 1)
-    if ok_m.sum() < 10 or ok_r.sum() < 10:
+    if smoothed is None or smoothed.window_s != window_s:
+        smoothed = SmoothedReference(t_ref_s, reference, window_s)
+    ok_m = np.all(np.isfinite(meas), 1)
+    if ok_m.sum() < 10 or smoothed.ok.sum() < 10:
         return None
-    tm, tr = t_s[ok_m], t_ref_s[ok_r]
+    tm, tr = t_s[ok_m], smoothed.t
     margin = (float(np.max(np.abs(grid_s))) if span_s is None else span_s) + step_s
     # evaluated at the reference's own instants, the measured series shifted: the reference (an EKF attitude with
     # white noise) is then never interpolated at a lag-dependent point between its samples
@@ -282,7 +330,7 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     if at.size < 10:
         return None
     at = at[::max(1, math.ceil(at.size / DERIVATIVE_LAG_MAX_POINTS))]
-    d_ref = _slope(_Interpolant(tr, ref[ok_r]), at, step_s)
+    d_ref = smoothed.slope(at, step_s)
     measured_series = _Interpolant(tm, meas[ok_m])               # once, not once per lag
     raise_by = _interpolation_noise(t_s, np.asarray(measured, dtype=np.float64), window_s, step_s)
     k = np.clip(np.searchsorted(tm, at, side="right") - 1, 0, tm.size - 2)
@@ -297,15 +345,19 @@ def derivative_squares(t_s: np.ndarray, measured: np.ndarray, t_ref_s: np.ndarra
     for lo in range(0, at.size, _DERIVATIVE_LAG_CHUNK):
         hi = min(lo + _DERIVATIVE_LAG_CHUNK, at.size)
         shifted = (at[lo:hi][None, :] + grid_s[:, None]).ravel()
-        d = _slope(measured_series, shifted, step_s, window=True).reshape(grid_s.size, hi - lo, -1) - d_ref[lo:hi]
+        d = _slope(measured_series, shifted, step_s, window=True).reshape(-1, grid_s.size, hi - lo)
+        d -= d_ref[:, None, lo:hi]
         d *= d
         block = squares[:, lo:hi]
-        block[...] = d[:, :, 0]                              # the sum over the components, in np.sum's order
-        for j in range(1, d.shape[2]):
-            block += d[:, :, j]
+        block[...] = d[0]                                    # the sum over the components, in np.sum's order
+        for j in range(1, d.shape[0]):
+            block += d[j]
         if raise_by > 0:
             # the fraction between two samples, the sampling taken as even about each instant (its local step)
-            f = (offset[lo:hi][None, :] + grid_s[:, None] / step[lo:hi][None, :]) % 1.0
+            # (x % 1.0 as x - floor(x): both the exact fraction rounded once, the same figure to the bit, and
+            # floor is ~3x cheaper than numpy's float remainder)
+            f = offset[lo:hi][None, :] + grid_s[:, None] / step[lo:hi][None, :]
+            f -= np.floor(f)
             f *= 1.0 - f
             block += raise_by * f
     return at, squares
@@ -338,11 +390,20 @@ def white_noise_variance(t_s: np.ndarray, values: np.ndarray) -> float:
     span = t[2:] - t[:-2]
     ok = span > 0
     a = np.where(ok, (t[2:] - t[1:-1]) / np.where(ok, span, 1.0), 0.5)
-    e = v[1:-1] - a[:, None] * v[:-2] - (1 - a)[:, None] * v[2:]
-    scaled = e * e / (1 + a * a + (1 - a) ** 2)[:, None]
-    # each component's median from its own contiguous copy (core.arrays.median: np.median's figure to the bit,
-    # ~3x faster than np.median along axis 0 of the (N, k) array; issue 23), summed in np.sum's order
-    return float(sum(median(column) for column in scaled[ok].T)) / 0.4549    # the median of chi2(1) is 0.4549
+    b = 1 - a
+    scale = 1 + a * a + b ** 2
+    every = bool(ok.all())
+    # each component from its own contiguous column, the same operations element by element as on the (N, k)
+    # array (the same figures; ~2x faster, issue 23), and its median by core.arrays.median (np.median's figure to
+    # the bit, ~3x faster than np.median along axis 0), summed in np.sum's order
+    total = 0.0
+    for column in np.ascontiguousarray(v.T):
+        e = column[1:-1] - a * column[:-2]
+        e -= b * column[2:]
+        e *= e
+        e /= scale
+        total += median(e if every else e[ok])
+    return float(total) / 0.4549    # the median of chi2(1) is 0.4549
 
 
 def grid_minimum(grid_s: np.ndarray, costs: np.ndarray) -> tuple[float, float, int]:
@@ -374,4 +435,4 @@ def shift_in_time(values: np.ndarray, t_s: np.ndarray, lag_s: float) -> tuple[np
 __all__ = ["MAX_LAG_SAMPLES", "LAG_MIN_RATE_RAD_S", "LAG_MAX_POINTS", "LagEstimate", "kinematic_lag", "kinematic_lag_s",
            "KinematicRotation", "kinematic_rotation", "kinematic_cost", "DERIVATIVE_LAG_WINDOW_S", "DERIVATIVE_LAG_STEP_S",
            "DERIVATIVE_LAG_MAX_POINTS",
-           "derivative_squares", "white_noise_variance", "shift_in_time"]
+           "SmoothedReference", "derivative_squares", "white_noise_variance", "shift_in_time"]
