@@ -13,7 +13,8 @@ issue 36389 names the same cause). It happened in about 1 run in 5 under CPU loa
 between finishing the table and dropping the reader.
 
 A buffer pyarrow allocated needs no GIL to be freed, whichever thread frees it and whenever: the text is copied
-into one (a memcpy, ~1 ms per 10 MB, against ~40 ms of parsing per 10 MB).
+into one (a memcpy, ~1 ms per 10 MB, against ~40 ms of parsing per 10 MB), or read from the file straight into one
+(``read_owned``: no copy at all).
 """
 
 from __future__ import annotations
@@ -27,3 +28,23 @@ def arrow_owned(view: memoryview | bytes, memory_pool=None):
     buf = pa.allocate_buffer(src.nbytes, memory_pool=memory_pool)
     memoryview(buf).cast("B")[:] = src
     return buf
+
+
+def read_owned(handle, carry: bytes, size: int, memory_pool=None):
+    """A pyarrow buffer holding ``carry`` and then up to ``size`` bytes read from ``handle`` (binary, unbuffered or
+    not) straight into it, and the count of bytes it holds (fewer than ``len(carry) + size`` only at the file's end):
+    the file's text is never a Python bytes object nor copied (``arrow_owned`` of ``handle.read``'s bytes copies
+    them twice: the read's bytes, then into pyarrow's memory)."""
+    import pyarrow as pa
+
+    buf = pa.allocate_buffer(len(carry) + size, memory_pool=memory_pool)
+    view = memoryview(buf).cast("B")
+    view[:len(carry)] = carry
+    filled = len(carry)
+    while filled < view.nbytes:
+        got = handle.readinto(view[filled:])
+        if not got:
+            break
+        filled += got
+    view.release()
+    return buf, filled

@@ -110,7 +110,7 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        from .arrow_input import arrow_owned   # (arrow_input's docstring)
+        from .arrow_input import read_owned   # (arrow_input's docstring)
     except ImportError:  # the whole-file reader does without
         raise NotPlain("pyarrow is not installed") from None
     cols = layout.read_cols
@@ -125,21 +125,23 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
                                    strings_can_be_null=False, quoted_strings_can_be_null=False)
     # the C library's allocator, whose freed blocks compasscal.core.memory.release_memory returns (pyarrow's default pool keeps them)
     pool = pa.system_memory_pool()
-    with open(layout.path, "rb") as handle:
+    # unbuffered: each piece is read from the file straight into pyarrow's memory (read_owned), no copy
+    with open(layout.path, "rb", buffering=0) as handle:
         handle.seek(layout.body_offset)
         rest = b""
         while True:
-            chunk = handle.read(block_bytes)
-            data = rest + chunk if rest else chunk
-            cut = data.rfind(b"\n") + 1 if chunk else len(data)
-            if not data:
+            # the piece: the last one's unfinished line, then block_bytes more of the file (or what is left)
+            data, size = read_owned(handle, rest, block_bytes, pool)
+            if size == 0:
                 return
+            at_end = size == len(rest)   # nothing more in the file: the last line needs no line break
+            cut = size if at_end else _after_last_newline(data, size)
             if cut == 0:  # no line break yet: read on
-                rest = data
+                rest = data.slice(0, size).to_pybytes()
                 continue
-            rest = data[cut:]
+            rest = data.slice(cut, size - cut).to_pybytes()
             try:  # the piece in pyarrow's own memory: a Python buffer released on an Arrow thread at exit aborts
-                table = pacsv.read_csv(arrow_owned(memoryview(data)[:cut], pool), read_options=read,
+                table = pacsv.read_csv(data.slice(0, cut), read_options=read,
                                        parse_options=parse, convert_options=convert, memory_pool=pool)
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
                 raise NotPlain(str(exc)) from None
@@ -152,6 +154,19 @@ def iter_blocks(layout: CsvLayout, block_bytes: int = BLOCK_BYTES) -> Iterator[d
                 raise NotPlain("a row without any value (dropped by the careful parser, not counted as NaN)")
             del table
             yield block
+
+
+def _after_last_newline(data, size: int) -> int:
+    """The offset just after the last line break among the first ``size`` bytes of pyarrow buffer ``data`` (0: none),
+    looked for from the end, 64 KiB at a time (a row is far shorter)."""
+    end = size
+    while end > 0:
+        start = max(0, end - (1 << 16))
+        found = data.slice(start, end - start).to_pybytes().rfind(b"\n")
+        if found >= 0:
+            return start + found + 1
+        end = start
+    return 0
 
 
 def _float64(column) -> np.ndarray:

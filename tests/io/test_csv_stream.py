@@ -70,6 +70,19 @@ def test_block_reading_equals_whole_file_reading(tmp_path, variant):
         assert np.isnan(streamed.mag[4, 0]) and np.isnan(streamed.accel_mps2[4, 1])
 
 
+@pytest.mark.parametrize("block", [50, 4096])   # a block shorter than a row (read on to its line break); longer
+def test_pieces_read_into_pyarrow_memory_are_the_whole_file_readers_with_or_without_a_last_line_break(tmp_path,
+                                                                                                      block):
+    path = _simulated_csv(tmp_path / "rec.csv")
+    text = path.read_bytes()
+    assert len(text.splitlines()[1]) > 50
+    for body in (text, text.rstrip(b"\n")):   # the file's last row with and without its line break
+        path.write_bytes(body)
+        streamed = read_csv_streamed(path, block_bytes=block)
+        assert streamed is not None
+        _assert_same(streamed, read_csv(path))
+
+
 class _no_warning:
     def __enter__(self):
         import warnings
