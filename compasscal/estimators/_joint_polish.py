@@ -1,6 +1,7 @@
 """The large-N end of the joint fit (``full_accel``): Levenberg-Marquardt on its reduced normal equations, and the
 Gauss-Newton polish on all rows from the subsample's optimum, whose check pass may read a random sample of chunks
-(``_sampled_check``: the step it takes is bounded by the sample's own spread)."""
+(``_sampled_check``: the error the sample leaves in the step it takes is estimated from the sampled chunks' own
+spread, and the step must pass the same cost test as a full pass's)."""
 
 from __future__ import annotations
 
@@ -23,9 +24,10 @@ def levenberg_marquardt_reduced(evaluate, p, dof, *, max_iter, lam0=1e-4, ftol=1
 #: POLISH_CHECK_CHUNKS of them, doubled until the step it gives is known to POLISH_CHECK_RMS_SD; recordings of fewer
 #: than 2 POLISH_CHECK_CHUNKS chunks read every chunk (the sample would save too little)
 POLISH_CHECK_CHUNKS = 16
-#: the sampled check's bound: the expected squared error of the step it takes (Mahalanobis, in standard deviations
-#: of the all-row fit) estimated from the sampled chunks' spread, at most this squared (0.01 sd: 1e-4 of the fit's
-#: variance; the check pass's own step is ~0.005 sd on the 1e6-row gyro benchmark, 28 sd from the subsample's fit)
+#: the sampled check's limit: the expected squared error of the step it takes (Mahalanobis, in standard deviations
+#: of the all-row fit) estimated from the sampled chunks' spread (an estimate, not a bound: a heavy chunk the sample
+#: misses is missed by it too), at most this squared (0.01 sd: 1e-4 of the fit's variance; the check pass's own step
+#: is ~0.005 sd on the 1e6-row gyro benchmark, 28 sd from the subsample's fit)
 POLISH_CHECK_RMS_SD = 0.01
 #: the seed of the chunks' sample (fixed: a recording calibrates the same every run)
 POLISH_CHECK_SEED = 0
@@ -36,9 +38,11 @@ def polish(prob, p, dof, *, max_iter, blind_tol=1e-2):
 
     One pass accumulates the reduced normal equations; then gradient-only passes (with that J^T J) until the remaining
     step is below sqrt(blind_tol) standard deviations, which is then taken without another pass (the first of them on
-    sampled chunks where that bounds the step well enough: ``_sampled_check``). Falls back to the damped loop if a step
-    does not decrease the cost as predicted. Returns what ``levenberg_marquardt_reduced`` does and what the check read:
-    its chunks (of all) and the rms error its sample leaves in the step (0 where it read every chunk)."""
+    sampled chunks where the error the sample is estimated to leave in the step is small enough and its estimate of
+    the cost where the step lands passes the full pass's decrease test; else on every chunk: ``_sampled_check``).
+    Falls back to the damped loop if a step does not decrease the cost as predicted. Returns what
+    ``levenberg_marquardt_reduced`` does and what the check read: its chunks (of all) and the rms error its sample is
+    estimated to leave in the step (0 where it read every chunk)."""
     n_chunks = prob.chunk_count()
     parts: dict | None = {} if n_chunks >= 2 * POLISH_CHECK_CHUNKS else None
     H, g, cost = prob.evaluate(p, None, parts=parts)
@@ -56,11 +60,14 @@ def polish(prob, p, dof, *, max_iter, blind_tol=1e-2):
         if it == 1 and parts is not None:
             checked, g_new, cost_new, k, rms = _sampled_check(prob, p, dp, H, g, cost, dof, parts, blind_tol)
             read = {"chunks_read": k, "chunks": n_chunks, "rms_error_sd": rms}
-            if checked is not None:
+            if checked is not None and _decreased(checked[3], cost, dec):
                 return (*checked, it + 1, 0.0, True, read)
+            if checked is not None:   # the sample's cost where the step lands fails the test: every chunk decides
+                _, g_new, cost_new = prob.evaluate(p + dp, None, normal=False)
+                read = {"chunks_read": n_chunks, "chunks": n_chunks, "rms_error_sd": 0.0}
         else:
             _, g_new, cost_new = prob.evaluate(p + dp, None, normal=False)
-        if not (np.isfinite(cost_new) and cost_new <= cost - 0.25 * dec + 1e-9 * cost):
+        if not _decreased(cost_new, cost, dec):
             break
         p, g, cost = p + dp, g_new, cost_new
 
@@ -69,6 +76,12 @@ def polish(prob, p, dof, *, max_iter, blind_tol=1e-2):
 
     p, H, g, cost, it2, lam, converged = levenberg_marquardt_reduced(evaluate, p, dof, max_iter=max_iter, lam0=1e-6)
     return p, H, g, cost, it + it2, lam, converged, read
+
+
+def _decreased(cost_new, cost, dec) -> bool:
+    """The Gauss-Newton step's acceptance test: the cost where it lands fell by at least a quarter of the decrease
+    predicted (``dec``), allowing for rounding; a sampled pass's estimate of that cost meets the same test."""
+    return bool(np.isfinite(cost_new) and cost_new <= cost - 0.25 * dec + 1e-9 * cost)
 
 
 def _sampled_check(prob, p, dp, H, g, cost, dof, parts, blind_tol):

@@ -85,3 +85,53 @@ def test_where_the_sample_cannot_bound_the_step_every_chunk_is_read(monkeypatch)
     sd = np.sqrt(np.diag(ref.covariance))
     # the same check pass, its J^T J summed chunk by chunk (rounding apart)
     assert np.max(np.abs(_params(fast) - _params(ref)) / sd) < 1e-9
+
+
+class _JumpProblem:
+    """A least-squares problem of 13 parameters in K chunks, quadratic except that every chunk's cost rises by
+    ``jump`` anywhere but at the start point: the gradient (and so the sampled check's step and its error estimate)
+    sees nothing, only the cost where the step lands does."""
+
+    def __init__(self, K=40, rows=30, jump=1000.0, seed=1):
+        rng = np.random.default_rng(seed)
+        self.A = rng.normal(size=(K, rows, 13))
+        self.y = self.A @ rng.normal(size=13) + 1e-3 * rng.normal(size=(K, rows))
+        self.p0 = np.zeros(13)
+        self.jump = jump
+
+    def chunk_count(self):
+        return len(self.A)
+
+    def chunk_normal(self, part):
+        return part[1]
+
+    def evaluate(self, p, state=None, normal=True, parts=None, only=None):
+        H, g, cost = (np.zeros((13, 13)) if normal else None), np.zeros(13), 0.0
+        moved = not np.array_equal(p, self.p0)
+        for j in (range(len(self.A)) if only is None else only):
+            r = self.A[j] @ p - self.y[j]
+            g_j, H_j, c_j = self.A[j].T @ r, self.A[j].T @ self.A[j], float(r @ r) + self.jump * moved
+            g += g_j
+            cost += c_j
+            if normal:
+                H += H_j
+            if parts is not None:
+                parts[j] = (g_j, H_j, c_j)
+        return H, g, cost
+
+
+def test_a_sampled_check_whose_landing_cost_fails_the_decrease_test_is_not_taken():
+    prob = _JumpProblem()
+    dof = 40 * 30 - 13
+    start_cost = prob.evaluate(prob.p0)[2]
+    # the jump alone (40 x 1000) exceeds three quarters of the step's predicted decrease (~|y|^2)
+    assert 40 * prob.jump > 0.75 * start_cost
+    p, H, g, cost, it, lam, converged, read = jp.polish(prob, prob.p0.copy(), dof, max_iter=5)
+    assert read["chunks_read"] == read["chunks"] == 40   # the full pass judged the step, not the 16-chunk sample
+    assert cost <= start_cost                             # never a cost above the start handed out as the optimum
+    # without the jump the sample's check is taken as before (16 chunks), at the least-squares optimum
+    quad = _JumpProblem(jump=0.0)
+    p, H, g, cost, it, lam, converged, read = jp.polish(quad, quad.p0.copy(), dof, max_iter=5)
+    assert read["chunks_read"] == jp.POLISH_CHECK_CHUNKS and converged
+    A, y = quad.A.reshape(-1, 13), quad.y.ravel()
+    np.testing.assert_allclose(p, np.linalg.lstsq(A, y, rcond=None)[0], rtol=0, atol=1e-9)
