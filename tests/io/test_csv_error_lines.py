@@ -36,3 +36,16 @@ def test_without_comment_or_blank_lines_the_line_is_the_row_as_before(tmp_path):
     path.write_text("mx,my,mz\n1,2,3\n1,2\n")
     with pytest.raises(InputError, match="row 3 has a different number of cells"):
         read_csv(path)
+
+
+@pytest.mark.parametrize("dropped, line", [
+    ('"","",""', 3),      # quoted empty cells: dropped by the careful parser like ',,', so not counted
+    ('" ", "",""', 3),     # white space inside and between the quotes: empty cells too
+    ('""""', 2),          # one cell holding a quote: a row (of one cell), the short one
+])
+def test_a_row_of_quoted_empty_cells_is_not_counted_as_a_line(tmp_path, dropped, line):
+    path = tmp_path / "quoted.csv"
+    path.write_text(f"mx,my,mz\n{dropped}\n1,2\n")
+    with pytest.raises(InputError) as err:
+        read_csv(path)
+    assert str(err.value) == f"{path}: row {line} has a different number of cells than the header (3)"
