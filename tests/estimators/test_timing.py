@@ -65,7 +65,8 @@ def test_kinematic_lag_is_the_plain_per_shift_formula_to_the_bit():
 
 def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     """The derivative match's interpolation (one search for all columns, slopes made once) against np.interp
-    itself, on jittered, partly repeated time stamps and at points before, on, between and after them."""
+    itself, on jittered, partly repeated time stamps and at points before, on, between and after them; and its
+    components' rows (``columns``) the same to the bit."""
     from compasscal.estimators.timing import _Interpolant
     rng = np.random.default_rng(11)
     t = np.cumsum(rng.uniform(0.0, 0.02, 5000))
@@ -73,7 +74,13 @@ def test_interpolant_is_np_interp_of_every_column_to_the_bit():
     values = rng.normal(size=(t.size, 3))
     x = np.concatenate([[t[0] - 1.0, t[0], t[100], t[-1], t[-1] + 1.0], np.sort(rng.uniform(t[0], t[-1], 3000))])
     expected = np.column_stack([np.interp(x, t, column) for column in values.T])
-    assert np.array_equal(_Interpolant(t, values)(x), expected)
+    series = _Interpolant(t, values)
+    assert np.array_equal(series(x), expected)
+    # by component (the derivative match's form), with the ends and without (its own gathers), in a window
+    assert np.array_equal(series.columns(x), expected.T)
+    inside = x[5:]
+    assert np.array_equal(series.columns(inside), expected[5:].T)
+    assert np.array_equal(series.columns(inside, series.window(inside.min(), inside.max())), expected[5:].T)
 
 
 def derivative_match(t, measured, t_ref, reference, grid):
@@ -127,6 +134,40 @@ def test_derivative_match_costs_are_the_plain_per_lag_formula_to_the_bit():
     assert raise_by > 0
     np.testing.assert_allclose(costs, plain, rtol=1e-12)
     assert abs(lag - 0.03) < 0.01 and gain > 0
+
+
+def test_a_shared_smoothed_reference_gives_the_same_squares_to_the_bit():
+    """The refits match newly calibrated series against one reference, smoothed once (``SmoothedReference``, issue
+    23): against a fresh smoothing per match, for two measured series (the second starting later, which moves the instants),
+    over the whole grid and over part of it with the whole grid's span, to the bit."""
+    from compasscal.estimators import timing
+    rng = np.random.default_rng(8)
+    t = np.cumsum(rng.uniform(0.008, 0.012, 5000))
+
+    def field(tt):
+        return np.column_stack([np.sin(0.9 * tt), np.cos(0.4 * tt + 1), np.sin(0.25 * tt) * np.cos(0.7 * tt)])
+    t_ref = np.arange(t[0], t[-1], 0.02)
+    reference = field(t_ref) + rng.normal(0, 1e-3, (t_ref.size, 3))
+    first = field(t - 0.03) + rng.normal(0, 1e-3, (t.size, 3))
+    late = t[60:]                                                    # a later start moves the instants
+    second = 1.01 * field(late - 0.035)
+    grid = np.arange(-0.2, 0.2001, 0.005)
+    shared = timing.SmoothedReference(t_ref, reference)
+    for tm, measured, part in ((t, first, grid), (t, first, grid[30:51]), (late, second, grid),
+                               (late, second, grid[25:46]), (t, first, grid)):
+        fresh = timing.derivative_squares(tm, measured, t_ref, reference, part, span_s=0.2)
+        again = timing.derivative_squares(tm, measured, t_ref, reference, part, span_s=0.2, smoothed=shared)
+        assert fresh is not None and again is not None
+        assert np.array_equal(fresh[0], again[0]) and np.array_equal(fresh[1], again[1])
+
+
+def test_the_fraction_between_samples_is_numpys_remainder_to_the_bit():
+    """``derivative_squares`` takes the fraction x % 1.0 as x - floor(x) (issue 23: ~5x cheaper): both are the
+    exact fraction rounded once; checked on both signs, tiny values, near-integers, signed zeros and large x."""
+    rng = np.random.default_rng(2)
+    x = np.concatenate([rng.normal(0, 3, 100_000), rng.normal(0, 1e-18, 1000), np.arange(-50, 50, 0.25),
+                        [-0.0, 0.0, -1e-300, 1 - 2 ** -53, -(1 - 2 ** -53), 2 ** 52 + 0.5, -2 ** 52 - 1, 1e15 + 0.3]])
+    assert np.array_equal((x % 1.0).view(np.int64), (x - np.floor(x)).view(np.int64))
 
 
 def test_derivative_match_is_not_pulled_to_half_samples_by_the_interpolated_noise():
