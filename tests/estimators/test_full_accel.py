@@ -6,6 +6,7 @@ probability 0.999; we allow 10 % inefficiency on top (the issue's target on tilt
 """
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from compasscal.estimators import crlb
@@ -176,3 +177,19 @@ def test_reduced_normal_equations_are_the_dense_schur_complement():
     assert abs(cost - r @ r) <= 1e-12 * cost
     np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-6 * np.abs(H_ref).max())
     np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-6 * np.abs(g_ref).max())
+
+
+@pytest.mark.parametrize("n", [500, 100_000])   # below and above core.arrays.median's direct size
+def test_accel_direction_noise_is_the_robust_spread_of_the_rows_it_picks_to_the_bit(n):
+    from compasscal.core.arrays import row_norms
+    from compasscal.geometry.attitude import robust_relative_spread
+
+    rng = np.random.default_rng(n)
+    accel = np.array([0.0, 0.0, -9.80665]) + rng.normal(0, 0.05, (n, 3))
+    accel[::9] = np.nan                  # rows without gravity
+    accel[5::11] *= 3.0                  # rows left out by the mask (moving): not counted
+    ok = np.isfinite(accel[:, 0])
+    ok[5::11] = False
+    spread = robust_relative_spread(row_norms(accel[ok]))
+    assert full_accel.accel_direction_noise(accel, ok) == float(np.clip(spread, 1e-5, 0.2))
+    assert 0.003 < spread < 0.007        # the 0.05 m/s^2 per axis noise, relative to g: 0.0051
