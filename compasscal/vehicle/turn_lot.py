@@ -47,6 +47,8 @@ LOT_MAX_RESULTANT = 0.7
 LOT_TRIM = 4.0
 #: a slope that moves the inclination further than this is no lot (the fit is not used)
 LOT_MAX_SHIFT_DEG = 15.0
+#: the fitted slope is used only where its inclination shift is more than this many of its own 1-sigma (``lot_gate``)
+LOT_GATE_SIGMA = 2.0
 #: the heading grid the mean over a full circle of heading is taken on
 _GRID = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
 
@@ -157,7 +159,21 @@ def lot_inclination(turn: Prepared, grav: TurnGravity, centre: np.ndarray, A: np
     return {"incl_deg": incl_lot, "std_deg": float(math.hypot(*d_incl)), "slope_deg": slope,
             "samples": int(use.sum()), "shift_deg": incl_lot - incl_deg}
 
+def lot_gate(lot: dict[str, Any] | None, incl_deg: float) -> tuple[float, float | None]:
+    """The inclination the fit uses and the 1-sigma (deg) of the measured "lot_slope" term (None: no term).
+
+    The fitted shift ``d`` (1-sigma ``s``) is applied only where ``|d| > LOT_GATE_SIGMA s``. Applied, the term is its
+    error, ``s``. Not applied (a flat lot: applying the noise costs ``s`` where ignoring the shift costs what the true
+    shift is), the model's inclination is used and the term is what the ignored shift can be, ``hypot(d, s)``: the
+    shift seen plus its uncertainty, measured, not dropped. Sets ``lot["applied"]``."""
+    if lot is None:
+        return incl_deg, None
+    applied = abs(lot["shift_deg"]) > LOT_GATE_SIGMA * lot["std_deg"]
+    lot["applied"] = bool(applied)
+    if applied:
+        return lot["incl_deg"], lot["std_deg"]
+    return incl_deg, math.hypot(lot["shift_deg"], lot["std_deg"])
 
 
-__all__ = ["HEADING_BINS", "HEADING_BIN_CAP", "LOT_MIN_SAMPLES", "LOT_MAX_RESULTANT", "heading_balanced",
-           "lot_inclination"]
+__all__ = ["HEADING_BINS", "HEADING_BIN_CAP", "LOT_GATE_SIGMA", "LOT_MIN_SAMPLES", "LOT_MAX_RESULTANT",
+           "heading_balanced", "lot_gate", "lot_inclination"]

@@ -19,7 +19,7 @@ from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
 from .prediction import MEASURE, site_term_text, site_terms, term
 from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import require_turn, turn_coverage
-from .turn_lot import heading_balanced, lot_inclination
+from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
                           check_gain as _check_gain, plausibility as _plausibility)
 from .whitening import whitened_residual, whitening
@@ -252,7 +252,7 @@ def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT
 _TERM_TEXT = {
     "lot_slope": "the slope of the ground turned on, from the accelerometer's gravity turning with the heading "
                  "({slope:.1f} deg: the field's inclination relative to it {shift:+.2f} deg from the model's, "
-                 "+-{sd:.2f} deg)",
+                 "+-{sd:.2f} deg{used})",
     "inclination": "the field model's inclination at the site ({model} error model: I +-{sd:.2f} deg 1-sigma, mostly "
                    "the crustal field)",
     "field_strength": "the field model's total intensity (error model: F +-{sd_nt:.0f} nT 1-sigma)",
@@ -305,7 +305,7 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12, lot=None
+def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12, lot=None, lot_sd=None
                  ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
     """Step 3: add what the data cannot tell (inclination, z scale, field strength, a user-given site and date) and
     what the samples measure apart from the fit (the level frame and the vehicle's own tilt) to ``cov12`` in place;
@@ -316,8 +316,8 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
                  "field_strength": FIELD_ERROR_F_NT / 1000.0}
     from_user = site_terms(site, incl)
     sys_terms.update(from_user)
-    if lot is not None:
-        sys_terms["lot_slope"] = lot["std_deg"]
+    if lot is not None and lot_sd is not None:
+        sys_terms["lot_slope"] = lot_sd
     if not per_sample:
         sys_terms["level_frame_x"] = sys_terms["level_frame_y"] = grav.frame_std_rad
         measured = grav.info.get("level_frame_measured_std_deg")
@@ -336,7 +336,8 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
         if name in from_user:
             text, how, unit = site_term_text(name, sd), MEASURE[name], "deg of inclination"
         elif name == "lot_slope":
-            text, how, unit = _TERM_TEXT[name].format(slope=lot["slope_deg"], shift=lot["shift_deg"], sd=sd), None, "deg"
+            text, how, unit = _TERM_TEXT[name].format(slope=lot["slope_deg"], shift=lot["shift_deg"], sd=sd,
+                                                  used="" if lot["applied"] else ": not significant, not applied"), None, "deg"
         else:
             text = _TERM_TEXT[name].format(model=field_["model"], sd=sd, sd_nt=1000.0 * sd, pct=100.0 * sd,
                                            deg=math.degrees(sd))
@@ -434,7 +435,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     incl = field_["inclination_deg"]
     model = _TurnModel(turn.mag, grav, gain, to_ut)
     keep, lot = _lot(turn, grav, incl)
-    incl_fit = incl if lot is None else lot["incl_deg"]   # the inclination relative to the ground turned on
+    incl_fit, lot_sd = lot_gate(lot, incl)   # relative to the ground turned on, where its slope is significant
     p, cov12, chi2, rms, base = _fit(turn, model, grav, incl_fit, F_uT)
     if rms > TURN_MAX_RESIDUAL:
         raise FitRefused(f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
@@ -453,7 +454,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         if gain_check["warning"]:
             warnings.append(gain_check["warning"])
     contributions, terms = _systematics(turn, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
-                                        cov12, lot)
+                                        cov12, lot, lot_sd)
     coverage = _coverage_term(turn, model, grav, keep, p, incl_fit, F_uT)
     if coverage is not None:
         cov12 += np.outer(coverage["delta"], coverage["delta"])
@@ -479,7 +480,8 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         q["lot"] = lot
         steps.insert(2, f"turn-only ground: {lot['slope_deg']:.1f} deg of slope from the accelerometer's gravity "
                         f"turning with the heading ({lot['samples']} quasi-static samples): inclination relative to "
-                        f"the ground turned on {lot['incl_deg']:.2f} +- {lot['std_deg']:.2f} deg")
+                        f"the ground turned on {lot['incl_deg']:.2f} +- {lot['std_deg']:.2f} deg"
+                        + ("" if lot["applied"] else f", within {LOT_GATE_SIGMA:g} sigma of the model's: not applied"))
     if gain_check is not None:
         q["gain_check"] = {k: v for k, v in gain_check.items() if k != "warning"}
     return MethodResult(method="turn-only", offset=o, matrix=W_out, field_strength=F_out, units=units,

@@ -103,3 +103,31 @@ def test_heading_balanced_caps_a_pile_at_one_heading():
     in_bin = np.floor((ang + math.pi) / (2 * math.pi) * HEADING_BINS).astype(int) == pile_bin
     assert keep[~in_bin].all()                                     # a steady circle: nothing thinned
     assert 1 <= keep[in_bin].sum() <= math.ceil(HEADING_BIN_CAP * per_bin)   # the pile: about one pass of it
+
+
+@pytest.mark.parametrize("slope", [0.0, 1.0], ids=["flat", "slope-1"])
+def test_the_slope_is_applied_only_where_significant(slope, monkeypatch):
+    # the gate (turn_lot.lot_gate, LOT_GATE_SIGMA = 2): a flat lot's fitted shift is its noise (|shift| / 1-sigma
+    # 0.1-1.0 over seeds 0-7), a 1-deg lot's is 3.3-37 sigma. Under the null 5 % of seeds pass a 2-sigma gate: at most
+    # 2 of 10 (binomial tail 1.2 %). Where the slope is not applied, the ignored shift is the measured "lot_slope"
+    # term, so the Z error stays within the measured 1-sigma in both branches
+    kw = dict(SLOPE_ONLY, lot_slope_deg=slope)
+    applied, z, err = [], [], []
+    for d, r in _fits(**kw):
+        lot = r.quality["lot"]
+        applied.append(lot["applied"])
+        assert r.terms["lot_slope"]["kind"] == "measured"
+        assert r.terms["lot_slope"]["size"] >= lot["std_deg"]
+        down = np.asarray(r.quality["level_frame_down"])
+        e = float((r.offset - d.offset_uT) @ down)
+        err.append(e)
+        z.append(e / math.sqrt(float(down @ _measured_cov(r) @ down)))
+    assert math.sqrt(np.mean(np.square(z))) < _band(SEEDS), z
+    if slope == 0.0:
+        assert sum(applied) <= 2, applied
+        # applying the noise always (no gate) moves the flat lot's Z offset more: 0.033 vs 0.006 uT rms, seeds 0-7
+        monkeypatch.setattr("compasscal.vehicle.turn_lot.LOT_GATE_SIGMA", 0.0)
+        always = [float((r.offset - d.offset_uT) @ np.asarray(r.quality["level_frame_down"])) for d, r in _fits(**kw)]
+        assert np.mean(np.square(err)) < np.mean(np.square(always)), (err, always)
+    else:
+        assert all(applied), applied
