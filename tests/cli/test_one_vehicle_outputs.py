@@ -34,28 +34,27 @@ def test_flight_all_removes_its_own_files_that_this_run_did_not_write(tmp_path, 
     assert json.loads((out / "instance0.json").read_text())["flight"]["source"] == str(log)
 
 
-def test_export_refuses_calibrations_of_two_recordings_in_one_file(tmp_path, capsys):
+def _export_two(tmp_path, sources, name: str) -> tuple[int, object]:
+    """Export two compasses' calibrations whose files record ``sources`` as their logs into one ArduPilot file."""
     paths = []
-    for i, source in enumerate(("a/instance0_log.bin", "b/other_log.bin")):
+    for i, source in enumerate(sources):
         cal = make_cal(offset=(i, 2.0, 3.0), metadata={"flight": {"format": "dataflash", "instance": i,
                                                                    "source": source}})
         paths.append(tmp_path / f"c{i}.json")
         cal.save(paths[-1])
-    target = tmp_path / "mix.param"
-    assert main(["export", *map(str, paths), "--format", "ardupilot", "--instance", "all", "-o", str(target)]) == 2
+    target = tmp_path / name
+    return main(["export", *map(str, paths), "--format", "ardupilot", "--instance", "all", "-o", str(target)]), target
+
+
+def test_export_refuses_calibrations_of_two_recordings_in_one_file(tmp_path, capsys):
+    rc, target = _export_two(tmp_path, ("a/instance0_log.bin", "b/other_log.bin"), "mix.param")
+    assert rc == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "different recordings (a/instance0_log.bin, b/other_log.bin)" in err
     assert not target.exists()
 
 
-def test_export_takes_one_log_named_relatively_and_absolutely_as_one_recording(tmp_path, capsys, monkeypatch):
+def test_export_takes_one_log_named_relatively_and_absolutely_as_one_recording(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    paths = []
-    for i, source in enumerate(("logs/vehicle.bin", str(tmp_path / "logs" / "vehicle.bin"))):
-        cal = make_cal(offset=(i, 2.0, 3.0), metadata={"flight": {"format": "dataflash", "instance": i,
-                                                                   "source": source}})
-        paths.append(tmp_path / f"c{i}.json")
-        cal.save(paths[-1])
-    target = tmp_path / "one.param"
-    assert main(["export", *map(str, paths), "--format", "ardupilot", "--instance", "all", "-o", str(target)]) == 0
-    assert target.exists()
+    rc, target = _export_two(tmp_path, ("logs/vehicle.bin", str(tmp_path / "logs" / "vehicle.bin")), "one.param")
+    assert rc == 0 and target.exists()
