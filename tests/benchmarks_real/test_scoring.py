@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from _support.shared_data import shared_data
 
 HERE = Path(__file__).resolve().parents[2] / "benchmarks" / "real"
@@ -76,7 +77,8 @@ def test_same_lag_for_every_method_in_the_second_scoring():
     np.testing.assert_allclose(S.delayed(t, mag, -0.02)[:-2], mag[2:], atol=1e-12)
 
 
-def test_car_peer_is_fitted_in_turn_onlys_level_frame():
+@pytest.mark.parametrize("lot_slope_deg", [0.0, 2.0])
+def test_car_peer_is_fitted_in_turn_onlys_level_frame(lot_slope_deg):
     """Target (b) on a car compares models, not level frames: the 2-D ellipse peer is fitted in the frame turn-only
     takes from the fitting part. On a simulated drive with known truth (a tilted mount, circles one way, hardly any
     standing: vn100's pattern), the two then score alike on the town drive, while the peer's former frame (the
@@ -85,7 +87,8 @@ def test_car_peer_is_fitted_in_turn_onlys_level_frame():
     import scoring as S
     from compasscal.simulation.driving import simulate_drive
     # the drive is simulated at the same place (Boston), two years on: both methods use CAR_SITE's field alike
-    sim = simulate_drive(seed=5, mount_deg=(-2.0, 8.0, 30.0), both_directions=False, stand_s=0.5)
+    sim = simulate_drive(seed=5, mount_deg=(-2.0, 8.0, 30.0), both_directions=False, stand_s=0.5,
+                         lot_slope_deg=lot_slope_deg)
     fit = sim.select("standing", "circles")
     Case = dataclasses.make_dataclass("Case", ["fit", "kind"])
     assert S.auto_name(Case(fit, "car")) == "turn-only" and S.auto_name(Case(fit, "optical")) == "auto"
@@ -97,10 +100,13 @@ def test_car_peer_is_fitted_in_turn_onlys_level_frame():
     still, _, _ = S.still_frame(fit)
     old = S.horizontal_calibration(fit, H, Z, *S.pitch_roll_of(still))[0]
     floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
-    # same frame: turn-only no worse than the peer by more than a tenth of the magnetometer noise's own floor (it
-    # is better here, 0.32 vs 0.35 deg against a floor of 0.29: the lot's slope, vehicle.turn_lot, which the
-    # peer's ellipse does not model)
+    # same frame: turn-only no worse than the peer by more than a tenth of the magnetometer noise's own floor; on a
+    # flat lot the two models are the same (the slope is not applied, vehicle.turn_lot.lot_gate), so they also
+    # score alike, both ways; on a sloped lot turn-only may be better (0.32 vs 0.35 deg against a floor of 0.29:
+    # the lot's slope, which the peer's ellipse does not model)
     assert got["turn-only"] < got["peer"] + 0.1 * floor, (got, floor)
+    if lot_slope_deg == 0.0:
+        assert abs(got["turn-only"] - got["peer"]) < 0.1 * floor, (got, floor)
     assert sim.heading_rms_deg(old.offset, old.matrix) > got["peer"] + 1.0, got
 
 
