@@ -262,26 +262,22 @@ def unresolved_iron_deg(fit: FitResult, reference: FitResult, dip_deg: float) ->
     arc of the simulated paper compass (60 samples, scales 0.935 : 1 : 1) the full fit absorbed the ellipse, the
     misfit stated 0.26 deg and the sphere 0.95 deg in all, for 5.8-6.4 deg realised (issue 20).
 
-    The second part's variance is Hausman's: where the simpler model is right both fits are consistent and the
-    simpler one is efficient, so Var(reference - fit) = Var(reference) - Var(fit); the caller adds Var(fit) (the
-    prediction's parameter part) in quadrature, so counting the reference's whole variance here would count the
-    fit's own twice. The difference and that variance are independent estimates of the bias and its noise: they
-    combine in quadrature, per attitude."""
+    The part stated is the difference itself, |delta| per attitude, worst over yaw: with b the heading bias of what
+    the fit leaves out, E[delta^2] = b^2 + Var(reference - fit), and where the simpler model is right both fits are
+    consistent and the simpler one efficient, so Var(reference - fit) = Var(reference) - Var(fit) (Hausman). delta^2
+    is then b^2 plus one such variance: conservative by exactly that, and the caller adds Var(fit) (the parameter
+    part) in quadrature. Adding the variance again (as first written) counted it twice: a reviewer's no-iron short
+    arcs (seeds 0-3, 50-130 rows) were refused on 16 of 24, now 12; the unbiased b^2 = delta^2 - that variance
+    (clipped at 0) left 78 % of the simulated sparse fits within 2x of their realised error, below the 80 % target
+    (tests/pipeline/test_prediction_sparse.py)."""
     out: dict[str, float] = {}
-    C = reference.covariance
-    if C is None:
+    if reference.covariance is None:     # a reference without an uncertainty says nothing of Var(reference - fit)
         return out
-    C_fit = fit.covariance if fit.covariance is not None and np.shape(fit.covariance) == np.shape(C) else None
     scale = float(np.linalg.det(reference.matrix) / np.linalg.det(fit.matrix)) ** (1.0 / 3.0)  # heading ignores it
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
         delta = quality.heading_difference((reference.offset, reference.matrix, reference.field_strength),
                                            (fit.offset, fit.matrix * scale), dip_deg, tilt)
-        g = quality.heading_error_gradient(reference.matrix, reference.field_strength, dip_deg, tilt)
-        var = np.einsum("ni,ij,nj->n", g, C, g)
-        if C_fit is not None:
-            g_fit = quality.heading_error_gradient(fit.matrix, fit.field_strength, dip_deg, tilt)
-            var = var - np.einsum("ni,ij,nj->n", g_fit, C_fit, g_fit)
-        out[key] = float(np.degrees(np.sqrt(np.max(delta ** 2 + np.clip(var, 0, None)))))
+        out[key] = float(np.degrees(np.max(np.abs(delta))))
     return out
 
 
