@@ -35,7 +35,7 @@ from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
 from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
-from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, parameter_covariance, propagate
+from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, lag_covariance, parameter_covariance, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
@@ -352,6 +352,26 @@ def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore
     return th_y, wr_y, res_y, jack_y, held_y, plain, info
 
 
+#: the lag step (s) of the fitted parameters' derivative by the lag (``uncertainty.lag_covariance``)
+LAG_STEP_S = 0.005
+
+
+def _lag_term(samples: FlightSamples, phi: np.ndarray, fit_at: float, structure: str, w: np.ndarray,
+              lag: dict[str, Any]) -> np.ndarray | float:
+    """The measured lag's error in theta's covariance (``uncertainty.lag_covariance``): its jackknife variance
+    where it is resolved; where it is not (fitted at 0), the mean square error of 0 as the lag by the unresolved
+    candidates (estimate^2 + variance, the larger of the two: the residual search shrinks to 0 under white attitude
+    noise, ``lag``). Simulated wander-free seed 3 (true lag 4.3 ms, unresolved): derivative match 2.8 +- 1.0 ms.
+    0 without either."""
+    var = float(lag.get("std_s", np.nan)) ** 2 if lag.get("estimated") else max(
+        (float(v) ** 2 + float(sd) ** 2 for v, sd in lag.get("unresolved_s", {}).values() if np.isfinite(sd)),
+        default=np.nan)
+    if not np.isfinite(var):
+        return 0.0
+    return lag_covariance(phi, samples.expected_body(fit_at - LAG_STEP_S), samples.expected_body(fit_at + LAG_STEP_S),
+                          LAG_STEP_S, structure, w, np.sqrt(var))
+
+
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
                lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True,
                firmware_lag_s: float | None = None, undetermined_lag_s: float | None = None) -> FlightFit:
@@ -417,6 +437,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
     jack = jackknife(prob, chosen.structure, wr) if jack is None else jack
     cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
+    # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
+    if not yaw_info.get("used", True) and not lag.get("given") and fit_at == lag["lag_s"]:
+        cov_theta = cov_theta + _lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
     U, _, Vt = np.linalg.svd(W)

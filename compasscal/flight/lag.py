@@ -246,12 +246,14 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
     dt = median(np.diff(samples.t_s))      # core.arrays.median: np.median's figure, faster on 360,000
     if not dt <= MAX_SAMPLE_INTERVAL_S:
         return {"lag_s": 0.0, "estimated": False, "gain": 0.0, "why": f"magnetometer sampled every {dt:.2g} s"}
-    found, edge = {}, {}
+    found, edge, unresolved = {}, {}, {}
     at_knots = _field_at_knots(samples, b0)
     for name, lag, gain, i, left_out, grid in (("residual", *residual_lag(samples, phi, b0, w, structure)),
                                                ("derivative", *matched_lag(samples, phi, b0, w, structure,
                                                                            at_knots))):
         if gain < LAG_MIN_GAIN:
+            if len(left_out):     # what an unresolved lag may be (fit.py: the prediction's lag term at 0)
+                unresolved[name] = (lag, jackknife_std_s(left_out, grid)[0])
             continue
         # a minimum on the search's edge is no minimum: the cost still falls beyond +-0.2 s, which is not a
         # magnetometer's lag (px4_esc_status, 5 Hz, one of the benchmark's training folds: the derivative match at
@@ -261,7 +263,8 @@ def estimate_lag(samples: FlightSamples, phi: np.ndarray, b0: np.ndarray, w: np.
             continue
         found[name] = (lag, gain, left_out, grid)
     if not found:
-        return {"lag_s": 0.0, "estimated": False, "gain": 0.0, **({"at_grid_edge_s": edge} if edge else {})}
+        return {"lag_s": 0.0, "estimated": False, "gain": 0.0, **({"at_grid_edge_s": edge} if edge else {}),
+                **({"unresolved_s": unresolved} if unresolved else {})}
     best = next(iter(found)) if len(found) == 1 else _least_residual(samples, phi, w, structure, found, at_knots)
     lag, gain, left_out, grid = found[best]
     std_s, lags_k = jackknife_std_s(left_out, grid)

@@ -80,4 +80,25 @@ def parameter_covariance(phi: np.ndarray, b: np.ndarray, theta: np.ndarray, stru
     return sigma2 * np.linalg.pinv(normal_matrix(G[0], T)) * inflation(res) + jack
 
 
-__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "propagate", "heading_error_deg", "parameter_covariance"]
+def lag_covariance(phi: np.ndarray, b_before: np.ndarray, b_after: np.ndarray, step_s: float, structure: str,
+                   w: np.ndarray, lag_std_s: float) -> np.ndarray:
+    """What the measured lag's error adds to theta's covariance: g g^T lag_std_s^2, g = d theta / d lag, the fit
+    (weights ``w``) against the expected field ``b_before`` / ``b_after`` at the lag -+ ``step_s``, differenced.
+
+    The fit's residual and its jackknife do not see it: the parameters are fitted at the lag found, and the lag's
+    error turns the expected field by lag error x yaw rate, a yaw error with the flight's mean turn rate in it,
+    which the mounting rotation about z takes in. With the logged yaw's wander modelled its knots took it up; left
+    out (``fit.wander_kept``), simulated wander-free flights (seeds 0-7) realised 1.94x the predicted heading
+    variance, 1.15x when fitted at their true lag."""
+    T, t0 = restriction(structure, phi.shape[1])
+    one = np.zeros(phi.shape[0], dtype=np.int64)
+    thetas = []
+    for b in (b_before, b_after):
+        G, H, _, _ = moments(phi, b, w, one, 1)
+        thetas.append(solve_moments(G[0], H[0], T, t0))
+    g = (thetas[1] - thetas[0]) / (2 * step_s)
+    return np.outer(g, g) * lag_std_s ** 2
+
+
+__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "propagate", "heading_error_deg", "parameter_covariance",
+           "lag_covariance"]

@@ -67,6 +67,22 @@ def test_heading_error_within_target_and_prediction():
     assert mean / 4 < lo and mean * 4 > hi
 
 
+def test_prediction_holds_where_the_wander_is_left_out():
+    # without a wander in the logged yaw the nuisance is left out (``wander_kept``), and with it the knots that took
+    # up the lag's error: an error of the lag found turns the expected field by lag error x yaw rate, whose mean
+    # (the flight turns one way, ~3.6 deg/s) the mounting rotation about z takes in. Left out of the prediction
+    # (the lag's jackknife error, or where the lag is unresolved the derivative match's estimate and error) the
+    # mean ratio^2 on seeds 0-7 was 1.94 (seed 3, true lag 4.3 ms unresolved and fitted at 0: 5.2), and 1.15 with
+    # each seed fitted at its true lag (measured); with it 1.30 (per seed 0.48-2.92, sd 0.73). The band as above
+    ratio2 = []
+    for seed in PREDICTION_SEEDS:
+        log, truth, fit = simulated_fit(seed, yaw_wander_deg=0.0)
+        assert fit.reference_yaw["used"] is False
+        ratio2.append((_heading_rms_deg(truth, fit) / fit.predicted_heading_error_deg) ** 2)
+    half = 3 * 0.61 / np.sqrt(len(ratio2))
+    assert 1 - half <= float(np.mean(ratio2)) <= 1 + half, ratio2
+
+
 @pytest.mark.parametrize("seed", [10, 14])
 def test_heading_target_on_the_yaw_wander_seeds(seed):
     # of seeds 0-15 these carry the largest mean error of the logged yaw over the flight (+0.66 / -0.66 deg). The
