@@ -35,7 +35,8 @@ from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
 from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
-from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, lag_covariance, parameter_covariance, propagate
+from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, lag_covariance, parameter_covariance
+from .uncertainty import propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
@@ -438,7 +439,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     jack = jackknife(prob, chosen.structure, wr) if jack is None else jack
     cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
     # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
-    if not yaw_info.get("used", True) and not lag.get("given") and fit_at == lag["lag_s"]:
+    wander = yaw_nuisance and yaw_info.get("used", True)
+    if not wander and not lag.get("given") and fit_at == lag["lag_s"]:
         cov_theta = cov_theta + _lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
