@@ -436,7 +436,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if q.get("kinematic_rotation", {}).get("apply"):
         # the part of the (rotated fit's) covariance that is the gyro-measured rotation's uncertainty
         for key in ("level", "tilt30"):
-            rest = prediction.measured_misfit_deg(pred) ** 2 + sum((pred.get(k) or 0.0) ** 2 for k in (
+            rest = prediction.measured_misfit_deg(pred, key) ** 2 + sum((pred.get(k) or 0.0) ** 2 for k in (
                 f"{key}_from_parameters", f"{key}_from_correlation", "from_lag", "from_residual_beyond_noise"))
             pred[f"{key}_from_measured_rotation"] = math.sqrt(max(pred[key] ** 2 - rest, 0.0))
     refusal.check_stated(pred, max_heading_error_deg, name)
