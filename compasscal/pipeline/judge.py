@@ -252,11 +252,10 @@ IRON_REFERENCES = {"sphere": ("full", "axis"), "axis": ("full",)}
 
 def unresolved_iron_deg(fit: FitResult, reference: FitResult, dip_deg: float) -> dict[str, float]:
     """What the iron ``fit`` leaves out (a sphere's scale factors and soft iron, an axis fit's soft iron) may cost in
-    heading, as far as these samples tell: the richer ``reference`` fit on the same samples estimates it, with its
-    covariance. If the truth is in the reference's family, fit's error = (fit - reference) + (reference - truth) at
-    every attitude: the first is the exact heading difference of the two calibrations
-    (``quality.heading_difference``), the second has the variance g' C g of the reference's (already widened)
-    covariance. The worst over yaw of their root sum of squares, level and tilted (deg).
+    heading, as far as these samples tell: the richer ``reference`` fit on the same samples estimates it. If the
+    truth is in the reference's family, fit's error = (fit - reference) + (reference - truth) at every attitude; the
+    first is the exact heading difference of the two calibrations (``quality.heading_difference``), stated as the
+    worst over yaw of its magnitude, level and tilted (deg); what the second adds is below.
 
     The radial misfit (``add_model_misfit``) cannot see it where the samples do not determine the iron: on a 12 %
     arc of the simulated paper compass (60 samples, scales 0.935 : 1 : 1) the full fit absorbed the ellipse, the
