@@ -229,9 +229,11 @@ def main(argv: list[str] | None = None) -> int:
         print("| component | flash (bytes) | RAM (bytes) |\n|---|---|---|")
         for name, flash, ram in component_sizes(work, table):
             print(f"| {name} | {flash:,} | {ram:,} |")
-        print("\n| stack, worst path | bytes |\n|---|---|")
-        for name, size in stack_paths(work).items():
-            print(f"| {name} | {size:,} |")
+        print("\n| stack, worst path | runtime's frames (gcc -fcallgraph-info) | with libm's and libgcc's (linked "
+              "image's code) | libm on the deepest path (bytes) |\n|---|---|---|---|")
+        for name, path in stack_paths(work, table).items():
+            libm = ", ".join(f"{f} {size}" for f, size in path["libm"]) or "-"
+            print(f"| {name} | {path['runtime']:,} | {path['with_libm']:,} | {libm} |")
         q = qemu_vectors(work, table, runner)
         print(f"\n## Test vectors on an emulated Cortex-M4 (qemu-system-arm -M mps2-an386, semihosting)\n\n"
               f"{q['emulated_lines']} answers for {q['lines']} vector lines in {q['seconds']:.1f} s; "

@@ -57,6 +57,7 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->state = CC_CAL_COLLECTING;
     cal->refusal = CC_REFUSE_NONE;
     cal->dip_std_deg = -1.0f;
+    cal->prediction_dip_deg = config->dip_deg;
     cal->noise_floor = -1.0f;
     cal->residual_to_noise_ratio = -1.0f;
     cal->structure_heading_deg = -1.0f;
@@ -86,9 +87,11 @@ static int cc_refuse(cc_calibrator *cal, int reason)
 /* ------------------------------------------------------------------------------------------- the fit */
 int cc_fit(cc_calibrator *cal)
 {
-    float c[3] = {0.0f, 0.0f, 0.0f}, s = 0.0f, p[CC_NP], trial[CC_NP], H[CC_NP][CC_NP], A[CC_NP][CC_NP];
-    float g[CC_NP], step[CC_NP], neg[CC_NP], cost, lam = 1e-4f, radius, F = cal->config.field_strength;
-    float sigma2, level, tilt30, extra;
+    /* trial is A's last row: A, the damped normal matrix, is rebuilt each iteration and not read after its solve
+     * (36 bytes of the fit's frame, which is most of the deepest stack path) */
+    float c[3] = {0.0f, 0.0f, 0.0f}, s = 0.0f, p[CC_NP], H[CC_NP][CC_NP], A[CC_NP][CC_NP], *trial = A[CC_NP - 1];
+    float g[CC_NP], step[CC_NP], cost, lam = 1e-4f, radius, F = cal->config.field_strength;
+    float sigma2, level, tilt30, extra, scale;
     int i, j, k, it, n = cal->count;
 
     cal->state = CC_CAL_FITTING;
@@ -139,9 +142,8 @@ int cc_fit(cc_calibrator *cal)
             for (k = 0; k < CC_NP; ++k) {
                 A[j][k] = H[j][k] + (j == k ? lam * H[j][j] : 0.0f);
             }
-            neg[j] = -g[j];
         }
-        if (!cc_cholesky_solve(A, CC_NP, neg, step)) {
+        if (!cc_cholesky_solve(A, CC_NP, g, step)) {
             lam *= 10.0f;
             if (lam > 1e6f) {
                 break;
@@ -149,13 +151,13 @@ int cc_fit(cc_calibrator *cal)
             continue;
         }
         for (j = 0; j < CC_NP; ++j) {
-            trial[j] = p[j] + step[j];
+            trial[j] = p[j] - step[j]; /* the step solves A step = g: the Gauss-Newton step is -step */
             step2 += step[j] * step[j];
             p2 += p[j] * p[j];
         }
         new_cost = cc_normal(cal, c, s, trial, 0, 0);
         if (new_cost <= cost) {
-            memcpy(p, trial, sizeof(p));
+            memcpy(p, trial, sizeof(p));   /* (sizeof(p): trial is a pointer) */
             cost = cc_normal(cal, c, s, p, H, g);
             lam = fmaxf(lam * 0.1f, 1e-7f);
             if (step2 <= 1e-12f * p2) { /* below float32 resolution of the parameters */
@@ -185,18 +187,22 @@ int cc_fit(cc_calibrator *cal)
             return cc_refuse(cal, CC_REFUSE_NOT_CONVERGED);
         }
     }
-    /* covariance sigma^2 (J^T J)^-1 at the solution, column by column */
-    sigma2 = cost / (float)(n - CC_NP);
-    /* H is J^T W J at p (recomputed with every accepted step), factored in place (not needed after); the covariance
-     * goes into A, column by column */
+    /* the dip the prediction uses (measured, with an accelerometer) and the residual against the noise floor */
+    cc_dip_check(cal);
+    scale = cc_residual_checks(cal);
+    cc_fitness(cal);
+    /* covariance sigma^2 (J^T W J)^-1 at the solution, sigma^2 the per-reading residual variance widened for the
+     * residuals' correlation, as compasscal's (cc_residual_checks' scale; without a noise floor the kept samples'
+     * sum w r^2 / (n - 9)). H is J^T W J at p (recomputed with every accepted step), factored in place (not needed
+     * after); the covariance goes into A, column by column */
+    sigma2 = cost / (float)(n - CC_NP) * scale;
     if (!cc_cholesky(H, CC_NP)) {
         return cc_refuse(cal, CC_REFUSE_ILL_CONDITIONED);
     }
-    for (j = 0; j < CC_NP; ++j) {
-        float e[CC_NP];
-        memset(e, 0, sizeof(e));
-        e[j] = 1.0f;
-        cc_cholesky_substitute(H, CC_NP, e, step);
+    for (j = 0; j < CC_NP; ++j) { /* column j of H^-1 from the unit vector e_j, in g (not read after the fit) */
+        memset(g, 0, sizeof(g));
+        g[j] = 1.0f;
+        cc_cholesky_substitute(H, CC_NP, g, step);
         for (k = 0; k < CC_NP; ++k) {
             A[k][j] = step[k] * sigma2;
         }
@@ -204,14 +210,10 @@ int cc_fit(cc_calibrator *cal)
     for (k = 0; k < 3; ++k) {
         cal->offset_std[k] = s * sqrtf(fmaxf(A[k][k], 0.0f));
     }
-    cal->heading_error_deg = cc_heading_error(p, A, cal->config.dip_deg, 0.0f);
-    cal->heading_error_tilt30_deg = cc_heading_error(p, A, cal->config.dip_deg, 30.0f);
     /* what the fit leaves beyond the noise costs heading, and the prediction says so (compasscal's
      * complete_prediction and run_calibration) */
-    level = cal->heading_error_from_parameters_deg = cal->heading_error_deg;
-    tilt30 = cal->heading_error_tilt30_from_parameters_deg = cal->heading_error_tilt30_deg;
-    cc_residual_checks(cal);
-    cc_fitness(cal);
+    level = cal->heading_error_from_parameters_deg = cc_heading_error(p, A, cal->prediction_dip_deg, 0.0f);
+    tilt30 = cal->heading_error_tilt30_from_parameters_deg = cc_heading_error(p, A, cal->prediction_dip_deg, 30.0f);
     extra = cal->structure_heading_deg > 0.0f ? cal->structure_heading_deg : 0.0f;
     if (cal->residual_to_noise_ratio > CC_RESIDUAL_IN_PREDICTION_RATIO) {
         extra = sqrtf(extra * extra + cal->beyond_noise_heading_deg * cal->beyond_noise_heading_deg);
@@ -221,7 +223,6 @@ int cc_fit(cc_calibrator *cal)
     cal->heading_error_tilt30_deg = sqrtf(tilt30 * tilt30 + extra * extra);
     cal->fitness_pct = 100.0f * cal->fitness_rms / F;
     cal->coverage_pct = 100.0f * cc_coverage(cal, c, s, p);
-    cc_dip_check(cal);
     /* judgement, in compasscal's order: conditioning, coverage, field, residual, heading error, mounting */
     k = cc_verdict(cal, level, tilt30);
     if (k != CC_REFUSE_NONE) {

@@ -68,10 +68,11 @@ float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const flo
  * d psi / d b = (h_y, -h_x, 0) M / H^2; the calibrated field moves by dW W^-1 b - W dp. */
 float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, float tilt_deg)
 {
-    float W[3][3], Winv[3][3], det, worst = 0.0f, dip = dip_deg * (CC_PI_F / 180.0f);
+    float W[3][3], Winv[3][3], det, worst = 0.0f, cd, sd;
     float tilt = tilt_deg * (CC_PI_F / 180.0f);
     int yaw, dir, i, j, k, ndir = tilt_deg > 0.0f ? 8 : 1;
     cc_sym_from_vec(p + 3, W);
+    cc_sincos(dip_deg * (CC_PI_F / 180.0f), &sd, &cd);
     det = W[0][0] * (W[1][1] * W[2][2] - W[1][2] * W[2][1]) - W[0][1] * (W[1][0] * W[2][2] - W[1][2] * W[2][0])
           + W[0][2] * (W[1][0] * W[2][1] - W[1][1] * W[2][0]);
     for (i = 0; i < 3; ++i) {
@@ -81,19 +82,20 @@ float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, flo
         }
     }
     for (dir = 0; dir < ndir; ++dir) {
-        float a = (float)dir * (2.0f * CC_PI_F / 8.0f);
-        float th = tilt * cosf(a), ph = tilt * sinf(a);
-        float ct = cosf(th), st = sinf(th), cp = cosf(ph), sp = sinf(ph);
-        float M[3][3];
+        float ca, sa, ct, st, cp, sp, M[3][3];
+        cc_sincos((float)dir * (2.0f * CC_PI_F / 8.0f), &sa, &ca);
+        cc_sincos(tilt * ca, &st, &ct);
+        cc_sincos(tilt * sa, &sp, &cp);
         M[0][0] = ct; M[0][1] = st * sp; M[0][2] = st * cp;
         M[1][0] = 0.0f; M[1][1] = cp; M[1][2] = -sp;
         M[2][0] = -st; M[2][1] = ct * sp; M[2][2] = ct * cp;
         for (yaw = 0; yaw < 72; ++yaw) {
             float psi = (float)yaw * (2.0f * CC_PI_F / 72.0f), h[3], b[3], y[3], dh[3], dpsi[3], grad[CC_NP];
-            float var = 0.0f, h2;
-            h[0] = cosf(dip) * cosf(psi);
-            h[1] = -cosf(dip) * sinf(psi);
-            h[2] = sinf(dip);
+            float var = 0.0f, h2, spsi, cpsi;
+            cc_sincos(psi, &spsi, &cpsi);
+            h[0] = cd * cpsi;
+            h[1] = -cd * spsi;
+            h[2] = sd;
             h2 = h[0] * h[0] + h[1] * h[1];
             dh[0] = h[1] / h2;
             dh[1] = -h[0] / h2;
@@ -158,72 +160,111 @@ static float cc_sin_dip(const cc_calibrator *cal, int i)
     return fminf(fmaxf(along, -1.0f), 1.0f);
 }
 
-/* readings in the samples whose dip lies in [lo, hi] deg (-90 / 90: open ends) */
-static uint32_t cc_dip_readings(const cc_calibrator *cal, float lo, float hi)
+/* What the samples whose dip lies in [lo, hi] deg (-90 / 90: open ends) hold: their readings (cell 0), or their
+ * shares of the attitudes (cell: each sample's coverage cell, CC_NO_CELL without a gravity direction; in_cell: the
+ * readings per cell in units of 2^shift), each cell one, shared by its samples as their readings */
+#define CC_NO_CELL 255U
+static float cc_dip_mass(const cc_calibrator *cal, float lo, float hi, const uint8_t *cell, const uint16_t *in_cell,
+                         unsigned shift)
 {
-    float slo = lo <= -90.0f ? -1.0f : sinf(lo * (CC_PI_F / 180.0f));
-    float shi = hi >= 90.0f ? 1.0f : sinf(hi * (CC_PI_F / 180.0f));
-    uint32_t n = 0U;
+    float slo = -1.0f, shi = 1.0f, c, n = 0.0f;
     int i;
+    if (lo > -90.0f) {
+        cc_sincos(lo * (CC_PI_F / 180.0f), &slo, &c);
+    }
+    if (hi < 90.0f) {
+        cc_sincos(hi * (CC_PI_F / 180.0f), &shi, &c);
+    }
     for (i = 0; i < cal->count; ++i) {
         float sd = cc_sin_dip(cal, i);
         if (sd <= 1.0f && sd >= slo && sd <= shi) {
-            n += cal->weight[i];
+            if (cell == 0) {
+                n += (float)cal->weight[i];
+            } else if (cell[i] != CC_NO_CELL) {
+                n += (float)cal->weight[i] / ldexpf((float)in_cell[cell[i]], (int)shift);
+            }
         }
     }
     return n;
 }
 
-/* The dip scatter as compasscal's check_model measures it: the robust std (1.4826 x the median absolute deviation
- * from the median, compasscal.pipeline.consistency.robust_std) of the dip over the readings at rest, here each
- * sample's dip counted for each of its readings (weighted medians, by bisection on the counts: no array of dips),
- * and only from CC_MIN_DIP_READINGS readings at rest (its MIN_DIP_SAMPLES). dip_mean_deg is the weighted mean.
- * Weighted by readings, as compasscal's, a sample that holds half the readings (a sensor at rest in one attitude
- * for half the stream) sets the median and a scatter of 0: both then see one attitude. */
+/* the smallest dip (deg) below which half of `total` lies (cc_dip_mass), 16 halvings of 180 deg (0.003 deg); with
+ * `around` (not NaN), the smallest distance from it within which half lies */
+static float cc_dip_half(const cc_calibrator *cal, float total, float around, const uint8_t *cell,
+                         const uint16_t *in_cell, unsigned shift)
+{
+    float lo = 0.0f, hi = 180.0f;
+    int it;
+    if (around != around) {
+        lo = -90.0f;
+        hi = 90.0f;
+    }
+    for (it = 0; it < 16; ++it) {
+        float mid = 0.5f * (lo + hi), mass;
+        mass = around != around ? cc_dip_mass(cal, -90.0f, mid, cell, in_cell, shift)
+                                : cc_dip_mass(cal, around - mid, around + mid, cell, in_cell, shift);
+        if (2.0f * mass >= total) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    return hi;
+}
+
+/* The dip and its scatter, by weighted medians (bisection on the counts: no array of dips), from CC_MIN_DIP_READINGS
+ * readings at rest on (compasscal's MIN_DIP_SAMPLES); dip_mean_deg, the readings' mean, always.
+ * - prediction_dip_deg: the readings' median dip, as compasscal measures the dip its prediction uses (the median
+ *   over the readings at rest); config.dip_deg without an accelerometer.
+ * - dip_std_deg: the robust std (1.4826 x the median absolute deviation from the median, as
+ *   compasscal.pipeline.consistency.robust_std) over the attitudes: each coverage cell of the calibrated field one
+ *   weight, shared by its samples as their readings (as the structure figure weighs them, cc_residual_checks).
+ *   Counted per reading, a sample holding half the readings (a rest in one attitude, BROAD 09's breaks) set both
+ *   medians and a scatter of 0 whatever the other attitudes' dips: a wandering dip was not seen. Per cell, a rest
+ *   counts as one attitude, and the few readings of an attitude passed through in motion share their cell. */
 void cc_dip_check(cc_calibrator *cal)
 {
-    float sum = 0.0f, lo, hi, median;
-    uint32_t total = 0U;
-    int i, it;
+    uint8_t cell[CC_CAL_SAMPLES];
+    uint16_t in_cell[CC_COVERAGE_CELLS];
+    float sum = 0.0f, total = 0.0f, median, b[3];
+    unsigned shift = 0U;
+    int i;
     cal->dip_std_deg = -1.0f;
+    cal->prediction_dip_deg = cal->config.dip_deg;
     for (i = 0; i < cal->count; ++i) {
         float sd = cc_sin_dip(cal, i);
         if (sd <= 1.0f) {
             sum += (float)cal->weight[i] * asinf(sd) * (180.0f / CC_PI_F);
-            total += cal->weight[i];
+            total += (float)cal->weight[i];
         }
     }
-    if (total == 0U) {
+    if (!(total > 0.0f)) {
         return;
     }
-    cal->dip_mean_deg = sum / (float)total;
+    cal->dip_mean_deg = sum / total;
     if (cal->accel_at_gravity < CC_MIN_DIP_READINGS) {
         return;
     }
-    /* the smallest dip below which half the readings lie, then the smallest distance from it within which half lie:
-     * 16 halvings of 180 deg, 0.003 deg */
-    lo = -90.0f;
-    hi = 90.0f;
-    for (it = 0; it < 16; ++it) {
-        float mid = 0.5f * (lo + hi);
-        if (2U * cc_dip_readings(cal, -90.0f, mid) >= total) {
-            hi = mid;
-        } else {
-            lo = mid;
+    cal->prediction_dip_deg = cc_dip_half(cal, total, NAN, 0, 0, 0U);
+    while ((cal->seen >> shift) > 60000U) {
+        shift++;
+    }
+    memset(in_cell, 0, sizeof(in_cell));
+    for (i = 0; i < cal->count; ++i) {
+        cell[i] = (uint8_t)CC_NO_CELL;
+        if (cc_sin_dip(cal, i) <= 1.0f) {
+            int c;
+            cc_calibrated(cal, i, b);
+            c = cc_cell_of(b);
+            if (c >= 0) {
+                cell[i] = (uint8_t)c;
+                in_cell[c] = (uint16_t)(in_cell[c] + ((cal->weight[i] + (1U << shift) - 1U) >> shift));
+            }
         }
     }
-    median = hi;
-    lo = 0.0f;
-    hi = 180.0f;
-    for (it = 0; it < 16; ++it) {
-        float mid = 0.5f * (lo + hi);
-        if (2U * cc_dip_readings(cal, median - mid, median + mid) >= total) {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    cal->dip_std_deg = CC_MAD_TO_STD * hi;
+    total = cc_dip_mass(cal, -90.0f, 90.0f, cell, in_cell, shift);
+    median = cc_dip_half(cal, total, NAN, cell, in_cell, shift);
+    cal->dip_std_deg = CC_MAD_TO_STD * cc_dip_half(cal, total, median, cell, in_cell, shift);
 }
 
 /* The RMS radial residual per reading, as compasscal's relative_field_scatter (of every reading) measures it:

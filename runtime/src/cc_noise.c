@@ -98,18 +98,25 @@ int cc_noise_axes(const cc_calibrator *cal, float sigma[3])
  *   optimum and the excess is the misfit of w_i readings each: the ratio is 1 + (sum w r^2 / noise^2 - (n - 9)) /
  *   sum w. Its cost sqrt(2) sqrt(ratio - 1) noise / F rad enters above CC_RESIDUAL_IN_PREDICTION_RATIO.
  * Readings of one kept sample from before and after a change of the field average out: the device sees less of
- * such a change than a fit of every reading in time order. */
-void cc_residual_checks(cc_calibrator *cal)
+ * such a change than a fit of every reading in time order.
+ * Returns what the fit's sigma^2 = sum w r^2 / (n - 9) is to be multiplied by to become compasscal's: the variance
+ * of one reading's residual, sum over readings r^2 / (readings - 9), here noise^2 x ratio, widened by the
+ * residuals' correlation in time (cc_fit). sum w r^2 / (n - 9) is that variance only where a sample's residual is
+ * the mean of independent noise; a misfit shared by a sample's readings does not average out, so it counted once
+ * per reading (BROAD 09, tuning: a sample of 6,649 readings, half the stream, at rest: 46x the noise variance).
+ * 1 (the fit's own figure) without a noise floor. */
+float cc_residual_checks(cc_calibrator *cal)
 {
     /* readings per coverage cell, in units of 2^shift readings (uint16: 200 bytes of stack, not 400) */
     uint16_t in_cell[CC_COVERAGE_CELLS];
     cc_calibration result;
     unsigned shift = 0U;
     float sigma[3], noise2 = 0.0f, F = cal->config.field_strength, b[3], rho, omega, nu;
-    float wr2 = 0.0f, wsum = 0.0f, cells = 0.0f, m1 = 0.0f, m2 = 0.0f, mn = 0.0f, structure, cos_dip;
+    float wr2 = 0.0f, wsum = 0.0f, cells = 0.0f, m1 = 0.0f, m2 = 0.0f, mn = 0.0f, structure, cos_dip, sin_dip;
+    float white, excess, lag1;
     int i, j, cell;
     if (!cc_noise_axes(cal, sigma)) {
-        return;
+        return 1.0f;
     }
     while ((cal->seen >> shift) > 60000U) {
         shift++;
@@ -124,7 +131,7 @@ void cc_residual_checks(cc_calibrator *cal)
     }
     noise2 /= 3.0f;
     if (!(noise2 > 0.0f)) {
-        return;
+        return 1.0f;
     }
     cal->noise_floor = sqrtf(noise2);
     nu = noise2 / (F * F);
@@ -157,6 +164,22 @@ void cc_residual_checks(cc_calibrator *cal)
     cal->beyond_noise_heading_deg = 1.41421356f * sqrtf(fmaxf(cal->residual_to_noise_ratio - 1.0f, 0.0f) * nu)
                                     * (180.0f / CC_PI_F);
     structure = fmaxf(m2 - m1 * m1 - mn, 0.0f);
-    cos_dip = fmaxf(cosf(cal->config.dip_deg * (CC_PI_F / 180.0f)), 0.1f);
-    cal->structure_heading_deg = sqrtf(structure) * (180.0f / CC_PI_F) / cos_dip;
+    cc_sincos(cal->prediction_dip_deg * (CC_PI_F / 180.0f), &sin_dip, &cos_dip);
+    cal->structure_heading_deg = sqrtf(structure) * (180.0f / CC_PI_F) / fmaxf(cos_dip, 0.1f);
+    /* The per-reading residual variance, split into white noise v (what changes from one reading to the next) and
+     * structure e (what a sample's readings share): v is the noise floor, or the kept samples' own estimate
+     * wr2 / (n - 9) where that is lower (motion between readings adds to the floor's second differences, and in a
+     * steady field wr2 / (n - 9) is the noise variance itself); e = (wr2 - (n - 9) v) / readings, >= 0.
+     * compasscal widens its covariance for the residuals' correlation in time by (1 + rho) / (1 - rho), the
+     * variance factor of a mean of AR(1) residuals with lag-1 rho (its sandwich where attitudes change slowly
+     * between readings; rho at most 0.95, MAX_AUTOCORRELATION). The device keeps no residuals in time order, but
+     * the split tells rho: structure persists between neighbouring readings, noise does not, so rho = e / (v + e).
+     * sigma^2 = (v + e) (1 + rho) / (1 - rho): in a steady field (e = 0) the fit's own wr2 / (n - 9). */
+    if (!(wr2 > 0.0f)) {
+        return 1.0f;
+    }
+    white = fminf(nu, wr2 / (float)(cal->count - CC_NP));
+    excess = fmaxf(wr2 - (float)(cal->count - CC_NP) * white, 0.0f) / wsum;
+    lag1 = fminf(excess / (white + excess), 0.95f);
+    return (white + excess) * (1.0f + lag1) / (1.0f - lag1) * (float)(cal->count - CC_NP) / wr2;
 }

@@ -59,13 +59,28 @@ int cc_cholesky_solve(float A[CC_NP][CC_NP], int n, const float *b, float *x)
     return 1;
 }
 
+void cc_sincos(float x, float *s, float *c)
+{
+    /* pi / 2 in three parts of 11 significant bits (the last rounded): k x part is exact for |k| < 2^13 */
+    const float p1 = 1.5703125f, p2 = 4.83751297e-4f, p3 = 7.54979013e-8f;
+    float k = floorf(x * 0.636619772f + 0.5f), r, r2, sr, cr;
+    int q = (int)k & 3;
+    r = ((x - k * p1) - k * p2) - k * p3;
+    r2 = r * r;
+    sr = r + r * r2 * (-1.0f / 6.0f + r2 * (1.0f / 120.0f + r2 * (-1.0f / 5040.0f + r2 * (1.0f / 362880.0f))));
+    cr = 1.0f + r2 * (-0.5f + r2 * (1.0f / 24.0f + r2 * (-1.0f / 720.0f + r2 * (1.0f / 40320.0f
+                                                                                + r2 * (-1.0f / 3628800.0f)))));
+    *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
+    *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+}
+
 void cc_sym3_eigenvalues(float W[3][3], float ev[3])
 {
     float p1 = W[0][1] * W[0][1] + W[0][2] * W[0][2] + W[1][2] * W[1][2];
     float q = (W[0][0] + W[1][1] + W[2][2]) / 3.0f;
     float p2 = (W[0][0] - q) * (W[0][0] - q) + (W[1][1] - q) * (W[1][1] - q) + (W[2][2] - q) * (W[2][2] - q)
                + 2.0f * p1;
-    float p = sqrtf(p2 / 6.0f), B[3][3], r, phi, detB;
+    float p = sqrtf(p2 / 6.0f), B[3][3], r, phi, detB, s0, c0, s2, c2;
     int i, j;
     if (!(p > 0.0f)) {
         ev[0] = ev[1] = ev[2] = q;
@@ -80,8 +95,10 @@ void cc_sym3_eigenvalues(float W[3][3], float ev[3])
            + B[0][2] * (B[1][0] * B[2][1] - B[1][1] * B[2][0]);
     r = detB * 0.5f;
     phi = r <= -1.0f ? CC_PI_F / 3.0f : (r >= 1.0f ? 0.0f : acosf(r) / 3.0f);
-    ev[2] = q + 2.0f * p * cosf(phi);
-    ev[0] = q + 2.0f * p * cosf(phi + 2.0f * CC_PI_F / 3.0f);
+    cc_sincos(phi, &s0, &c0);
+    cc_sincos(phi + 2.0f * CC_PI_F / 3.0f, &s2, &c2);
+    ev[2] = q + 2.0f * p * c0;
+    ev[0] = q + 2.0f * p * c2;
     ev[1] = 3.0f * q - ev[0] - ev[2];
 }
 

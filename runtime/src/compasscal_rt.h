@@ -174,7 +174,9 @@ typedef struct {
     float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 2.5 (compasscal) */
     float max_dip_scatter_deg;     /* refuse a mounting whose robust dip std exceeds this (accel given); default
                                       5.73 (CC_MODEL_MISFIT_LIMIT rad) */
-    float dip_deg;                 /* dip for the heading-error prediction (the model's inclination); default 60 */
+    float dip_deg;                 /* dip for the heading-error prediction without an accelerometer (the model's
+                                      inclination); default 60. With one (>= 100 readings at rest) the prediction
+                                      uses the measured dip, as compasscal does (prediction_dip_deg) */
     uint32_t fit_after_samples;    /* with a full buffer, fit once this many samples were offered; default 3 N */
     float gravity;                 /* |accel| at rest in the accelerometer's units (default 9.80665 m/s^2); a
                                       reading more than 5 % off accelerates and is not used for the mounting
@@ -217,9 +219,12 @@ typedef struct {
                                       beyond_noise_heading_deg added in quadrature, as compasscal predicts) */
     float heading_error_tilt30_deg; /* the same at 30 deg tilt (compasscal's "level" and "tilt30") */
     float dip_std_deg;             /* accelerometer given (>= 100 readings at rest): robust std of the measured dip
-                                      over the readings (1.4826 x median absolute deviation, each sample's dip
-                                      counted for its readings); else -1 */
-    float dip_mean_deg;            /* their mean (weighted by readings) */
+                                      over the attitudes (1.4826 x median absolute deviation, each coverage cell of
+                                      the field one weight, shared by its samples as their readings: a rest in one
+                                      attitude counts once, whatever its readings); else -1 */
+    float dip_mean_deg;            /* the measured dip's mean over the readings */
+    float prediction_dip_deg;      /* the dip the predicted heading error assumed: the readings' median measured dip
+                                      (accelerometer, >= 100 readings at rest), else config.dip_deg */
     float noise_floor;             /* calibrated sensor noise per axis (stream units) from the second differences,
                                       as compasscal's; -1 when fewer than 10 were seen */
     float residual_to_noise_ratio; /* (per-reading RMS radial residual / noise_floor)^2, estimated from the kept

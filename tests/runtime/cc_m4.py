@@ -11,6 +11,7 @@ script, links and boots the image. Debian packages: gcc-arm-none-eabi, libnewlib
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -87,17 +88,22 @@ def image_size(elf: Path) -> tuple[int, int]:
     return text + data, data + bss
 
 
+def build_image(work: Path, table: Path, name: str, decl: str, body: str) -> Path:
+    """A firmware image (newlib-nano, libm) whose main declares ``decl`` and runs ``body``."""
+    main = work / f"size_{name}.c"
+    main.write_text('#include "compasscal_rt.h"\nvolatile float s;\nint main(void)\n{\n    ' + decl +
+                    "\n    " + body + "\n    return 0;\n}\n")
+    elf = main.with_suffix(".elf")
+    arm(["arm-none-eabi-gcc", *ARM_FLAGS, f"-I{RUNTIME / 'src'}", str(M4 / "startup.c"), str(main),
+         *library_sources(), str(table), "--specs=nano.specs", *LINK, "-lm", "-o", str(elf)])
+    return elf
+
+
 def component_sizes(work: Path, table: Path) -> list[tuple[str, int, int]]:
     """What each component, and all of them together ("everything"), adds to a firmware image: linked with
     newlib-nano and libm, minus an empty program with the same start-up code."""
     def build(name: str, decl: str, body: str) -> tuple[int, int]:
-        main = work / f"size_{name}.c"
-        main.write_text('#include "compasscal_rt.h"\nvolatile float s;\nint main(void)\n{\n    ' + decl +
-                        "\n    " + body + "\n    return 0;\n}\n")
-        elf = main.with_suffix(".elf")
-        arm(["arm-none-eabi-gcc", *ARM_FLAGS, f"-I{RUNTIME / 'src'}", str(M4 / "startup.c"), str(main),
-             *library_sources(), str(table), "--specs=nano.specs", *LINK, "-lm", "-o", str(elf)])
-        return image_size(elf)
+        return image_size(build_image(work, table, name, decl, body))
 
     base = build("empty", "", "s = 0.0f;")
     rows = []
@@ -136,20 +142,137 @@ def call_graph(work: Path) -> tuple[dict[str, int], dict[str, set[str]]]:
 
 def deepest(frames: dict[str, int], calls: dict[str, set[str]], root: str, seen: tuple[str, ...] = ()) -> int:
     """The largest sum of the runtime's frames along any call path from ``root`` (libm's and newlib's frames are
-    not in the graph and not counted); the runtime has no recursion (a cycle fails)."""
+    not in gcc's graph: ``stack_paths`` adds them from the linked image); the runtime has no recursion (a cycle
+    fails)."""
     assert root not in seen, f"recursion through {root}"
     return frames.get(root, 0) + max((deepest(frames, calls, c, seen + (root,)) for c in calls.get(root, ())
                                       if c in frames), default=0)
 
 
-def stack_paths(work: Path) -> dict[str, int]:
-    """Static stack of the deepest call paths (gcc's call graph, ``call_graph``): the fit runs inside cc_cal_add,
-    so its path is cc_cal_add's deepest; the field model's and the heading's entry points likewise."""
+#: a Thumb-2 prologue's stack: ``push``/``stmdb sp!`` (4 bytes a core register), ``vpush`` (8 a d register, 4 an s
+#: register), ``sub sp`` by an immediate; a call is ``bl``, or ``b``/``b.w`` to the start of another function (a tail
+#: call, counted as a call on top of the caller's frame: an upper bound, as the caller may have popped its own)
+_INSN = re.compile(r"^\s*[0-9a-f]+:\s+(\S+)\s*(.*)$")
+_FUNC = re.compile(r"^([0-9a-f]+) <([^>]+)>:$")
+_TARGET = re.compile(r"^([0-9a-f]+) <([^>+]+)>")
+
+
+def _register_bytes(operands: str) -> int:
+    """Bytes a push / vpush register list takes: {r4, r5, lr} 12, {d8-d9} 16, {s16-s17} 8."""
+    total = 0
+    for item in operands.strip("{} ").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        first, _, last = item.partition("-")
+        size = 8 if first.startswith("d") else 4
+        if last:
+            total += size * (int(last.lstrip("dsr")) - int(first.lstrip("dsr")) + 1)
+        else:
+            total += size
+    return total
+
+
+def binary_frames(elf: Path) -> tuple[dict[str, int], dict[str, set[str]], set[str]]:
+    """Every function's stack frame (bytes) and callees in a linked image, read from its machine code
+    (arm-none-eabi-objdump): the runtime's functions and what the image links from newlib's libm and libgcc, whose
+    objects come without gcc's stack figures. Also the functions whose stack cannot be bounded from the code
+    (an indirect call ``blx rN``, or sp moved by a register)."""
+    text = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], capture_output=True,
+                          text=True, check=True).stdout
+    starts: dict[str, str] = {}
+    body: dict[str, list[tuple[str, str]]] = {}
+    name = None
+    for line in text.splitlines():
+        head = _FUNC.match(line)
+        if head:
+            name = head.group(2)
+            starts[head.group(1).lstrip("0") or "0"] = name
+            body[name] = []
+            continue
+        insn = _INSN.match(line)
+        if insn and name is not None:
+            body[name].append((insn.group(1), insn.group(2)))
+    frames: dict[str, int] = {}
+    calls: dict[str, set[str]] = {}
+    unbounded: set[str] = set()
+    for name, insns in body.items():
+        size = 0
+        for op, args in insns:
+            args = args.split("@")[0].strip()
+            if op in ("push", "push.w", "vpush", "vpush.w"):
+                size += _register_bytes(args)
+            elif op in ("stmdb", "stmdb.w") and args.startswith("sp!"):
+                size += _register_bytes(args.split(",", 1)[1])
+            elif op in ("sub", "sub.w", "subw") and args.startswith("sp,"):
+                imm = args.rsplit("#", 1)
+                if len(imm) == 2:
+                    size += int(imm[1], 0)
+                else:
+                    unbounded.add(name)
+            elif op in ("blx",) and not _TARGET.match(args):
+                unbounded.add(name)
+            elif op in ("bl", "blx", "b", "b.w", "b.n"):
+                target = _TARGET.match(args)
+                if target is None:
+                    continue
+                callee = starts.get(target.group(1).lstrip("0") or "0")
+                if callee is not None and callee != name:
+                    calls.setdefault(name, set()).add(callee)
+        frames[name] = size
+    return frames, calls, unbounded
+
+
+def reachable(calls: dict[str, set[str]], root: str) -> set[str]:
+    seen, todo = set(), [root]
+    while todo:
+        f = todo.pop()
+        if f not in seen:
+            seen.add(f)
+            todo.extend(calls.get(f, ()))
+    return seen
+
+
+#: the entry points whose deepest call path the stack bound is (the fit runs inside cc_cal_add)
+STACK_ROOTS = {"calibrator (deepest path from cc_cal_add, the fit inside it)": "cc_cal_add",
+               "field (cc_geomag_field)": "cc_geomag_field",
+               "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)": "cc_heading_from_accel"}
+
+
+def _deepest_path(frames: dict[str, int], calls: dict[str, set[str]], root: str, seen: tuple[str, ...] = ()
+                  ) -> tuple[int, list[str]]:
+    assert root not in seen, f"recursion through {root}"
+    best, path = 0, []
+    for callee in calls.get(root, ()):
+        if callee in frames:
+            size, below = _deepest_path(frames, calls, callee, seen + (root,))
+            if size > best:
+                best, path = size, below
+    return frames.get(root, 0) + best, [root, *path]
+
+
+def stack_paths(work: Path, table: Path) -> dict[str, dict]:
+    """The stack of each entry point's deepest call path, two ways: gcc's call graph of the runtime's sources
+    (``call_graph``: the runtime's frames only, libm's not in it) and the machine code of the linked image
+    (``binary_frames``: newlib's libm and libgcc too, whose objects carry no stack figures). Per entry point:
+    ``runtime`` (bytes, gcc), ``with_libm`` (bytes, the image), ``path`` (the deepest path in the image) and
+    ``libm`` (the library functions on it with their frames). The runtime's own frames read from the image are
+    checked against gcc's (a parser that misread a prologue fails here, not silently)."""
     frames, calls = call_graph(work)
-    return {"calibrator (deepest path from cc_cal_add, the fit inside it)": deepest(frames, calls, "cc_cal_add"),
-            "field (cc_geomag_field)": deepest(frames, calls, "cc_geomag_field"),
-            "heading (cc_heading_from_accel -> cc_heading_from_pitch_roll)":
-                deepest(frames, calls, "cc_heading_from_accel")}
+    elf = build_image(work, table, "stack", " ".join(d for d, _ in COMPONENTS.values()),
+                      " ".join(b for _, b in COMPONENTS.values()))
+    image_frames, image_calls, unbounded = binary_frames(elf)
+    out = {}
+    for label, root in STACK_ROOTS.items():
+        on_path = reachable(image_calls, root)
+        assert not on_path & unbounded, f"stack not bounded in {sorted(on_path & unbounded)}"
+        for name in on_path:
+            own = frames.get(name, frames.get(name.split(".")[0]))
+            assert own is None or own == image_frames[name], (name, own, image_frames[name])
+        size, path = _deepest_path(image_frames, image_calls, root)
+        out[label] = {"runtime": deepest(frames, calls, root), "with_libm": size, "path": path,
+                      "libm": [(f, image_frames[f]) for f in path if not f.startswith("cc_")]}
+    return out
 
 
 class M4Runner:

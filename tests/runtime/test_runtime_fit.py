@@ -48,9 +48,27 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "heading_error_tilt30_deg": values[21], "residual_to_noise_ratio": values[22],
             "noise_floor": values[23], "beyond_noise_heading_deg": values[24], "structure_heading_deg": values[25],
             "heading_error_from_parameters_deg": values[26], "heading_error_tilt30_from_parameters_deg": values[27],
+            "prediction_dip_deg": values[28],
             "spacing": float(spacing[1]), "accel_seen": int(spacing[3]), "accel_at_gravity": int(spacing[4]),
             "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3],
             "down": bw[:, 4:7] if bw.shape[1] >= 7 else np.zeros((0, 3))}
+
+
+def variance_scale(res: dict, F: float) -> float:
+    """What the device multiplies its fit's sigma^2 = sum w r^2 / (n - 9) by (cc_residual_checks), from what it
+    printed: white noise v = min(noise floor^2, sum w rho^2 / (n - 9)) (rho = |b| / F - 1 of the kept samples),
+    structure e = (sum w rho^2 - (n - 9) v) / readings, lag-1 rho = e / (v + e) (at most 0.95) and the scale
+    (v + e) (1 + rho) / (1 - rho) (n - 9) / sum w rho^2; 1 without a noise floor."""
+    if not res["noise_floor"] > 0:
+        return 1.0
+    b = (res["buffer"] - res["offset"]) @ res["matrix"].T
+    w = res["weights"]
+    wr2 = float(w @ (np.linalg.norm(b, axis=1) / F - 1.0) ** 2)
+    dof = len(w) - 9
+    white = min((res["noise_floor"] / F) ** 2, wr2 / dof)
+    excess = max(wr2 - dof * white, 0.0) / w.sum()
+    lag1 = min(excess / (white + excess), 0.95)
+    return (white + excess) * (1 + lag1) / (1 - lag1) * dof / wr2
 
 
 def float32_offset_bound(buf, w, fit) -> np.ndarray:
@@ -83,11 +101,14 @@ def test_same_optimum_as_python_full_fit_on_the_same_buffer(runner):
         assert np.max(np.abs(res["matrix"] - py.matrix)) <= 1e-4 * np.max(np.abs(py.matrix))
         assert bound.max() < 0.05 * res["offset_std"].min()   # float32 costs < 5 % of the statistical error
         # the uncertainty figures compasscal reports: offset std and predicted heading error (level, 30 deg tilt)
-        # from sigma^2 (J^T W J)^-1. Float32: J^T W J sums N terms (relative error <= (N + 16) u), its inverse
-        # multiplies that by cond(H); the heading error is the square root of a quadratic form in it
+        # from sigma^2 (J^T W J)^-1, sigma^2 the per-reading variance widened for correlation (``variance_scale``
+        # times the buffer fit's per-sample one). Float32: J^T W J sums N terms (relative error <= (N + 16) u), its
+        # inverse multiplies that by cond(H); the heading error is the square root of a quadratic form in it; the
+        # scale's sums add N u each (as the gradient's)
         rel = condition_of_normal_matrix(res["buffer"], res["weights"], py) * (300 + 16) * U32 + 1e-5
-        assert np.allclose(res["offset_std"], np.sqrt(np.diag(py.covariance)[:3]), rtol=rel)
-        pred = quality.predicted_heading_error_deg(py.matrix, py.covariance, 50.0, 60.0)
+        cov = py.covariance * variance_scale(res, 50.0)
+        assert np.allclose(res["offset_std"], np.sqrt(np.diag(cov)[:3]), rtol=rel)
+        pred = quality.predicted_heading_error_deg(py.matrix, cov, 50.0, 60.0)
         assert abs(res["heading_error_from_parameters_deg"] / pred["level"] - 1) <= rel
         assert abs(res["heading_error_tilt30_from_parameters_deg"] / pred["tilt30"] - 1) <= rel
         # coverage: the same 100 cells as compasscal.quality.figures, on the buffer calibrated with the device's result

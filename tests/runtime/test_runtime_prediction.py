@@ -1,0 +1,128 @@
+"""The device's predicted heading error, part by part, against compasscal's on the same readings, and the dip
+scatter over attitudes.
+
+The parameter part is sigma^2 (J^T W J)^-1 carried to heading, as compasscal's: sigma^2 the variance of one
+reading's residual, widened for the residuals' correlation in time by (1 + rho) / (1 - rho) (``judge`` /
+``parameter_inflation``). The device used the kept samples' sum w r^2 / (n - 9), the variance of one reading only
+where a sample's residual is the mean of its readings' independent noise: a misfit its readings share does not
+average out, so it counted once per reading. On BROAD 09 (tuning), whose rest holds 6,649 of 13,428 readings in one
+sample, that was 46x the noise variance: 1.95 deg (at the default 60-deg dip) where compasscal states 0.78 on the
+same readings. Now the device splits the per-reading variance into white noise (the noise floor, or the samples'
+own estimate where lower) and structure, and takes rho from the split (cc_residual_checks); the dip is the
+measured one where an accelerometer gives it, as compasscal's.
+
+"The same readings": compasscal sees what the device sees, the raw readings in time order. A gyro makes compasscal
+compensate the magnetometer's lag by resampling, which the device cannot; the comparison drops the gyro so that
+both fit the readings as recorded."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from _support.shared_data import shared_data
+from compasscal.io import read_recording
+from compasscal.pipeline import run_calibration
+from compasscal.simulation import simulate
+from test_runtime_fit import _dip_scatter_bound_deg, run_stream
+
+#: the histogram noise floor is within one bin, 2^(1/4), of compasscal's (test_runtime_disturbance.py)
+BIN_RATIO = 2.0 ** 0.25
+
+
+def _python_parts(rec, **kwargs):
+    """(compasscal's predicted heading error, its quality figures, its field strength) for the full model"""
+    cal = run_calibration(rec, model="full", **kwargs).calibration
+    return cal.quality["predicted_heading_error_deg"], cal.quality, cal.field_strength
+
+
+def test_parameter_part_as_compasscals_in_a_steady_field(runner):
+    """Simulated full spheres, white noise: both figures estimate the same noise variance, the device's from its 300
+    kept samples' means (sum w r^2 / (n - 9): relative std of sigma 1 / sqrt(2 (n - 9))), compasscal's from the
+    readings (1 / sqrt(2 (N - 9))) and widened by its sampled lag-1 autocorrelation (std 1 / sqrt(N), which
+    sqrt((1 + rho) / (1 - rho)) turns into as much of the figure). Each seed within 4 of those standard deviations
+    together; the mean over seeds within 4 of theirs / sqrt(seeds)."""
+    ratios, tol = [], 0.0
+    for seed in range(5):
+        sim = simulate(2000, motion="sphere", noise_std=0.3, seed=seed)
+        res = run_stream(runner, sim.recording.mag)
+        assert res["state"] == "good", res["status"]
+        n, seen = res["count"], res["seen"]
+        rec = dataclasses.replace(sim.recording, mag=sim.recording.mag[:seen], accel_mps2=None, gyro_rad_s=None,
+                                  reference_heading_deg=None,
+                                  t_s=None if sim.recording.t_s is None else sim.recording.t_s[:seen])
+        pred, _, _ = _python_parts(rec, field_strength=50.0)
+        std = 1 / math.sqrt(2 * (n - 9)) + 1 / math.sqrt(2 * (seen - 9)) + 1 / math.sqrt(seen)
+        tol = 4 * std
+        for key, own in (("level", "heading_error_from_parameters_deg"),
+                         ("tilt30", "heading_error_tilt30_from_parameters_deg")):
+            ratio = res[own] / pred[f"{key}_from_parameters"]
+            assert abs(ratio - 1) <= tol, (seed, key, ratio, tol)
+            ratios.append(ratio)
+        # no accelerometer: both assume the default dip
+        assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg_assumed"]) == 60.0
+    assert abs(np.mean(ratios) - 1) <= tol / math.sqrt(5), (ratios, tol)
+
+
+@pytest.mark.parametrize("short", ["broad_03_undisturbed_slow_rotation_C",
+                                   "broad_09_undisturbed_fast_rotation_with_breaks_B",
+                                   "broad_31_disturbed_stationary_magnet_D"])
+def test_parameter_part_as_compasscals_on_tuning_recordings(runner, short):
+    """The tuning BROAD trials compasscal's full fit accepts (benchmarks/real/manifest.toml), every reading offered
+    before the fit. The device's per-reading variance lies between the white noise it shares with compasscal's and
+    compasscal's whole per-reading variance (its kept samples average away the structure that varies among a
+    sample's readings, never add to it), and its rho lies below compasscal's where the structure persists from one
+    reading to the next: its figure is at most compasscal's and at least compasscal's / sqrt(ratio x inflation)
+    (ratio: compasscal's residual-to-noise variance ratio, inflation its correlation widening), each side widened
+    by the noise floor's histogram bin (BIN_RATIO). Measured: 0.92-0.97 of compasscal's (1.95 / 0.78 = 2.5 before,
+    at the default dip; 2.8 at the measured one)."""
+    rec = read_recording(shared_data(f"real/broad/{short}.csv"), units="uT")
+    rec = dataclasses.replace(rec, gyro_rad_s=None)
+    pred, q, F = _python_parts(rec)
+    check = q.model_check
+    res = run_stream(runner, rec.mag, rec.accel_mps2, field_strength=F, uT_per_unit=1.0,
+                     extra=f"10 2.5 {np.degrees(0.1):.9g} 60 {len(rec)} 9.80665")
+    assert res["seen"] == len(rec)
+    low = 1.0 / (BIN_RATIO * math.sqrt(max(check["residual_to_noise_variance_ratio"], 1.0)
+                                       * q["covariance_inflation"]))
+    for key, own in (("level", "heading_error_from_parameters_deg"),
+                     ("tilt30", "heading_error_tilt30_from_parameters_deg")):
+        ratio = res[own] / pred[f"{key}_from_parameters"]
+        assert low <= ratio <= BIN_RATIO, (key, ratio, low)
+    # the dip both predictions use: the median of the readings at rest (the device's gate |a| within 5 % of g,
+    # compasscal's 2 % of the recording's g): within 1 deg (measured: 0.0-0.1)
+    assert abs(res["prediction_dip_deg"] - pred["dip_deg_assumed"]) <= 1.0, (res["prediction_dip_deg"], pred)
+
+
+def _rest_then_sphere(seed: int, accel_sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """2000 readings at rest in one attitude (the sphere's first, with its noise), then the 2000-reading sphere."""
+    sim = simulate(2000, motion="sphere", noise_std=0.3, seed=seed, dip_deg=60.0)
+    rng = np.random.default_rng(seed + 100)
+    rest_mag = sim.recording.mag[0] + rng.normal(scale=0.3, size=(2000, 3))
+    rest_accel = np.tile(sim.recording.accel_mps2[0], (2000, 1))
+    mag = np.concatenate([rest_mag, sim.recording.mag])
+    accel = np.concatenate([rest_accel, sim.recording.accel_mps2]) * accel_sign
+    return mag, accel
+
+
+def test_dip_scatter_sees_a_wandering_dip_whatever_the_attitudes_weights(runner):
+    """An accelerometer with a flipped y axis makes the dip change with attitude (refused `mounting` on a sphere,
+    test_runtime_fit.py). Rested first for half the stream in one attitude, it was accepted: the robust std over
+    the readings took the rest's sample, half of them, for the median and its own dip's distance from it, 0, for
+    the median absolute deviation. Over attitudes (each coverage cell one weight) the rest counts once and the
+    mounting is refused; a correct mounting with the same rest passes within what the noise and the spacing
+    explain."""
+    extra = "10 2.5 5 60 4000 9.80665"
+    for seed in (0, 1):
+        mag, accel = _rest_then_sphere(seed, np.array([1.0, -1.0, 1.0]))
+        bad = run_stream(runner, mag, accel, extra=extra)
+        assert bad["weights"].max() >= 0.5 * bad["seen"], bad["weights"].max()   # the rest: half the readings
+        assert (bad["state"], bad["reason"]) == ("refused", "mounting"), bad["status"]
+        assert bad["dip_std_deg"] > 5.0
+        mag, accel = _rest_then_sphere(seed, np.ones(3))
+        good = run_stream(runner, mag, accel, extra=extra)
+        assert good["state"] == "good", good["status"]
+        assert 0 <= good["dip_std_deg"] < _dip_scatter_bound_deg(good, 0.3, 0.0), good["dip_std_deg"]
