@@ -30,7 +30,8 @@ int cc_cholesky_solve(float A[CC_NP][CC_NP], int n, const float *b, float *x);
  * check, the eigenvalues' angle) all lie within a few turns, and libm's sinf / cosf reach newlib's large-argument
  * reduction (__kernel_rem_pio2f, 416 bytes of stack) on the fit's deepest path, more than the 8 KB budget leaves.
  * Reduced to [-pi/4, pi/4] by the nearest multiple of pi/2 (Cody-Waite, pi/2 in three parts), then Taylor series
- * to x^9 / x^10 (truncation below 2e-9 there): within a few float32 roundings of the exact value */
+ * to x^9 / x^10 (truncation below 2e-9 there): within 8.3e-8 (1.4 x 2^-24) of sin / cos over |x| <= 20 (the
+ * algorithm in float32 against float64, 400,001 points) */
 void cc_sincos(float x, float *s, float *c);
 /* eigenvalues of a symmetric 3x3 (closed form, trigonometric), ascending */
 void cc_sym3_eigenvalues(float W[3][3], float ev[3]);
