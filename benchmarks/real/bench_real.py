@@ -20,7 +20,7 @@ Every method is fitted on the same part and scored on the same samples the same 
   there is an accelerometer: that ellipsoid, then the rotation into the accelerometer's axes from the dot-product
   invariance on the fitting part's quasi-static samples, ``peers/fang_joint.py``), and on the car the ``2-D ellipse``
   in the level plane and compasscal's ``turn-only`` (``compasscal vehicle --method turn-only``; it refuses the car at
-  the default --max-heading-error (it predicts 7.6 deg), so it is scored accepted at --max-heading-error 20). On the car, turn-only is compasscal's
+  the default --max-heading-error (its prediction is above 2.5 deg), so it is scored accepted at --max-heading-error 20). On the car, turn-only is compasscal's
   answer (``calibrate`` refuses a yaw-only turn and names it), so targets (b) and (c) judge it; the 2-D ellipse is
   fitted in turn-only's level frame (the same frame for both) and, as ``2-D ellipse (own frame)``, in the frame a user
   without compasscal takes (the fitting part's still samples); (b) is judged against the better of the two. A table
