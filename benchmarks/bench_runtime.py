@@ -25,7 +25,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from cc_harness import Runner, build_runner, fmt  # noqa: E402
-from cc_m4 import M4Runner, component_sizes, have_tools, run_qemu, stack_paths  # noqa: E402
+from cc_m4 import M4Runner, component_sizes, have_tools, painted_stack, run_qemu, stack_paths  # noqa: E402
 
 
 def host_speed(runner: Runner, n: int) -> list[tuple[str, float, float]]:
@@ -154,6 +154,16 @@ def accel_fit_script() -> list[str]:
             + ["finish", "bench fit 5"])
 
 
+def painted_fit_stack(work: Path, table: Path) -> int:
+    """The stack the fit used on the emulated M4, painted (cc_m4.painted_stack), on the accelerometer sphere."""
+    from compasscal.simulation import simulate
+    sim = simulate(1500, motion="sphere", noise_std=0.3, seed=3)
+    lines = ["calinit 50 1"] + [f"s {fmt(m)} {fmt(a)}" for m, a in zip(sim.recording.mag, sim.recording.accel_mps2)]
+    paint = work / "paint"
+    paint.mkdir(exist_ok=True)
+    return painted_stack(M4Runner(paint, table), lines)
+
+
 def qemu_vectors(work: Path, table: Path, host: Runner) -> dict:
     extra = accel_fit_script()
     lines = vector_script() + [f"bench {what} {n}" for what, n in M4_BENCH] + extra
@@ -234,6 +244,10 @@ def main(argv: list[str] | None = None) -> int:
         for name, path in stack_paths(work, table).items():
             libm = ", ".join(f"{f} {size}" for f, size in path["libm"]) or "-"
             print(f"| {name} | {path['runtime']:,} | {path['with_libm']:,} | {libm} |")
+        painted = painted_fit_stack(work, table)
+        print(f"\nPainted on the emulated M4 (runner.c paint / stackused): the fit inside cc_cal_add on the "
+              f"1500-reading sphere with its accelerometer used {painted:,} bytes below the caller "
+              f"(the runner's own sscanf / printf: about 900-1,100)")
         q = qemu_vectors(work, table, runner)
         print(f"\n## Test vectors on an emulated Cortex-M4 (qemu-system-arm -M mps2-an386, semihosting)\n\n"
               f"{q['emulated_lines']} answers for {q['lines']} vector lines in {q['seconds']:.1f} s; "

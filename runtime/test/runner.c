@@ -20,6 +20,47 @@ static double seconds(void)
 }
 #endif
 
+#ifdef CC_EMBEDDED_SCRIPT
+/* A painted stack, on the target only: "paint" fills CC_PAINT_WORDS words from CC_PAINT_GAP bytes below run_line's
+ * stack pointer down with a pattern (below the painting function's own frame), "stackused" prints how far below
+ * that stack pointer the deepest word no longer holding it lies: the stack the commands between used (SysTick's
+ * exception frames included), measured, against the static bound of the call graph. */
+#include <stdint.h>
+#define CC_PAINT_WORDS 4096L
+#define CC_PAINT_GAP 128U
+#define CC_PAINT_WORD 0xA5C3E10FUL
+static uintptr_t g_paint_sp;
+static uintptr_t stack_pointer(void)
+{
+    uintptr_t sp;
+    __asm volatile("mov %0, sp" : "=r"(sp));
+    return sp;
+}
+static volatile uint32_t *paint_region(void)
+{
+    return (volatile uint32_t *)((g_paint_sp - CC_PAINT_GAP) & ~(uintptr_t)3U) - CC_PAINT_WORDS;
+}
+static void __attribute__((noinline)) paint_stack(uintptr_t sp)
+{
+    volatile uint32_t *low;
+    long i;
+    g_paint_sp = sp;
+    low = paint_region();
+    for (i = 0; i < CC_PAINT_WORDS; ++i) {
+        low[i] = (uint32_t)CC_PAINT_WORD;
+    }
+}
+static unsigned long stack_used(void)
+{
+    volatile uint32_t *low = paint_region();
+    long i = 0;
+    while (i < CC_PAINT_WORDS && low[i] == (uint32_t)CC_PAINT_WORD) {
+        i++;
+    }
+    return (unsigned long)(g_paint_sp - (uintptr_t)(low + i));
+}
+#endif
+
 static cc_calibration g_cal;
 static cc_calibrator g_fit;
 static cc_calibrator g_copy;
@@ -331,6 +372,12 @@ static void run_line(char *line)
                 bench(name, n);
             }
         }
+#ifdef CC_EMBEDDED_SCRIPT
+    } else if (strcmp(cmd, "paint") == 0) {
+        paint_stack(stack_pointer());
+    } else if (strcmp(cmd, "stackused") == 0) {
+        printf("stackused %lu\n", stack_used());
+#endif
     } else if (strcmp(cmd, "echo") == 0) {
         printf("%s", line + 5);
     }

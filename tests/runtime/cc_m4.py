@@ -275,6 +275,19 @@ def stack_paths(work: Path, table: Path) -> dict[str, dict]:
     return out
 
 
+#: what a SysTick interrupt may add to a measured stack: the exception frame with the FPU's state (26 words) and
+#: the handler's own frame (cc_systick, a leaf: 0-8 bytes)
+EXCEPTION_FRAME = 26 * 4 + 8
+
+
+def painted_stack(runner: "M4Runner", lines: list[str]) -> int:
+    """The stack the emulated M4 used (bytes below run_line's stack pointer) while running ``lines``: painted before
+    them, read after (runner.c "paint" / "stackused"). The runner's own sscanf / printf between the commands count
+    too (about 900-1,100 bytes), so the figure measures the runtime where it is above that."""
+    out = runner.run(["paint", *lines, "stackused"])
+    return int(out[-1].split()[1])
+
+
 class M4Runner:
     """The test-vector runner on the emulated Cortex-M4F, with ``Runner``'s interface."""
 

@@ -1,11 +1,13 @@
 """The runtime as firmware for a Cortex-M4F (arm-none-eabi-gcc, the host's strict flags, -Os, newlib-nano and libm
 linked): what it adds to an image stays within README's budget of 32 KB flash and 8 KB RAM with the 300-sample
-buffer (static RAM plus the stack of the deepest path, the fit inside cc_cal_add, libm's frames on it included). The emulated M4 also runs every
-test that takes ``runner`` (conftest.py)."""
+buffer (static RAM plus the stack of the deepest path, the fit inside cc_cal_add, libm's frames on it included).
+The emulated M4 also runs every test that takes ``runner`` (conftest.py)."""
 
 from __future__ import annotations
 
-from cc_m4 import component_sizes, require_tools, stack_paths
+from cc_harness import fmt
+from cc_m4 import EXCEPTION_FRAME, component_sizes, painted_stack, require_tools, stack_paths
+from compasscal.simulation import simulate
 
 FLASH_BUDGET = 32 * 1024
 RAM_BUDGET = 8 * 1024
@@ -26,3 +28,14 @@ def test_image_within_the_flash_and_ram_budget(tmp_path, host_runner):
     assert "__kernel_rem_pio2f" not in paths[next(iter(paths))]["path"], paths
     # the measured image holds the real buffer: 300 kept readings of 3 float32 and a uint16 weight each
     assert sizes["calibrator (300 samples)"][1] >= 300 * 14
+
+
+def test_painted_stack_of_the_fit_within_the_static_bound(tmp_path, host_runner, m4_runner):
+    """The fit run inside cc_cal_add on an accelerometer stream (the dip check's path is the deepest), measured by
+    painting the emulated M4's stack: at most the static bound with libm, plus one SysTick exception frame."""
+    table = host_runner.exe.parent / "cc_coefficients.c"
+    bound = stack_paths(tmp_path, table)["calibrator (deepest path from cc_cal_add, the fit inside it)"]["with_libm"]
+    sim = simulate(1500, motion="sphere", noise_std=0.3, seed=3)
+    lines = ["calinit 50 1"] + [f"s {fmt(m)} {fmt(a)}" for m, a in zip(sim.recording.mag, sim.recording.accel_mps2)]
+    used = painted_stack(m4_runner, lines)
+    assert used <= bound + EXCEPTION_FRAME, (used, bound)
