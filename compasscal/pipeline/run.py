@@ -78,6 +78,8 @@ class _Pass:
     source: Recording | None = None
     #: the fits and verdicts the model misfit measures each candidate against (``judge.add_model_misfit``)
     misfit_refs: dict[str, tuple[FitResult, Verdict]] = field(default_factory=dict)
+    #: the richer fits a model asked for by name is judged beside (``_reference_models``), as finally judged
+    references: dict[str, tuple[FitResult, Verdict]] = field(default_factory=dict)
     #: the representative sample the candidates were judged on (a long recording) and its quasi-static mask
     sample: Recording | None = None
     sample_static: np.ndarray | None = None
@@ -119,6 +121,15 @@ def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool
     return [model], has_gravity
 
 
+def _reference_models(model: str, has_gravity: bool) -> list[str]:
+    """The richer models auto would fit beside a simpler one asked for by name, richest first (minmax, outside
+    auto: the full model, what it leaves out is measured against)."""
+    if model == "minmax":
+        return ["full"]
+    auto = (["full-accel"] if has_gravity else []) + ["full", "axis", "sphere"]
+    return auto[:auto.index(model)] if model in ("sphere", "axis") else []
+
+
 def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
               max_heading_error_deg: float, progress, represent: bool = True) -> _Pass:
     cleaned = clean(recording)
@@ -140,32 +151,31 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
                          "cannot determine the Z offset or scale; tip the sensor through all orientations, or "
                          + refusal.turn_only_hint(recording))
-    candidates: dict[str, FitResult] = {}
+    # a simpler model asked for by name is judged as auto judges it: beside the richer fits auto would make on the
+    # same samples (never handed out), with the same misfit, coverage gate and iron bound (issue 20: a by-name sphere
+    # whose full fit was refused for coverage in auto stated 0.43 deg for 1.77 realised; issue 22: 2.2 for 7)
+    shadow = _reference_models(model, has_gravity)
+    fits: dict[str, FitResult] = {}
     verdicts: dict[str, Verdict] = {}
     stages = len(order) + 1 + (rows is not None)  # every candidate fit, (the chosen one on all samples,) the checks
-    for k, name in enumerate(order):
+    for name in shadow + order:
         if len(rec) < MIN_SAMPLES[name]:
             continue
-        candidates[name] = _fit(name, judged, judged_static, field_strength, _stage(progress, k, stages))
-        verdicts[name] = judge(candidates[name], judged, max_heading_error_deg, judged_static, n_total)
-    references: dict[str, tuple[FitResult, Verdict]] = {}
-    if "full" not in candidates and model in ("minmax", "sphere", "axis") and len(rec) >= MIN_SAMPLES["full"]:
-        # a simpler model asked for is still measured against the full one: what it leaves out costs heading (a
-        # 90-sample sphere fit stated 2.2 deg where the soft iron it left in cost 7 deg, issue 22). auto offers the
-        # full model itself from MIN_SAMPLES["full"] on (pipeline.samples), so it needs no reference fit
-        ref = _fit("full", judged, judged_static, field_strength, None)
-        references["full"] = (ref, judge(ref, judged, max_heading_error_deg, judged_static, n_total))
-    add_model_misfit(candidates, verdicts, max_heading_error_deg, references)
+        stage = _stage(progress, order.index(name), stages) if name in order else None
+        fits[name] = _fit(name, judged, judged_static, field_strength, stage)
+        verdicts[name] = judge(fits[name], judged, max_heading_error_deg, judged_static, n_total)
+    add_model_misfit(fits, verdicts, max_heading_error_deg, {})
     # the misfit's references as they were judged (before coverage and rotation add reasons of their own)
-    misfit_refs = {n: (candidates[n], Verdict(list(verdicts[n].problems), verdicts[n].quality)) for n in candidates}
-    misfit_refs.update(references)
-    cov_field = _field_coverage(rec, static, has_gravity, candidates, verdicts, rows)
+    misfit_refs = {n: (fits[n], Verdict(list(verdicts[n].problems), verdicts[n].quality)) for n in fits}
+    cov_field = _field_coverage(rec, static, has_gravity, fits, verdicts, rows)
     covered = samples.gate_coverage(cov_field, len(rec))   # at the resolution len(rec) samples resolve
-    for name in candidates:
+    for name in fits:
         if covered < MIN_COVERAGE[name]:
             verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
-    add_unresolved_iron(candidates, verdicts, max_heading_error_deg, references, covered)   # after coverage
+    add_unresolved_iron(fits, verdicts, max_heading_error_deg, {}, covered)   # after coverage
+    references = {n: (fits[n], verdicts.pop(n)) for n in shadow if n in fits}   # as finally judged
+    candidates = {n: fits[n] for n in order if n in fits}
     usable = [n for n in candidates if verdicts[n].usable]
     rotation_check: dict = {}
     train_fits: dict = {}
@@ -189,7 +199,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
     p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-              choice.Choice(chosen, {}), usable, recording, misfit_refs, train_fits=train_fits)
+              choice.Choice(chosen, {}), usable, recording, misfit_refs, references, train_fits=train_fits)
     return p if rows is None else replace(p, sample=judged, sample_static=judged_static)
 
 
@@ -210,8 +220,9 @@ def _on_every_row(p: _Pass, model: str, field_strength: float | None, use_accel:
     verdict = judge(every, sample, max_heading_error_deg, sample_static, len(p.rec))
     add_model_misfit({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
                      {n: fv for n, fv in p.misfit_refs.items() if n != p.chosen})
+    iron_refs = {**p.references, **{n: (p.candidates[n], p.verdicts[n]) for n in p.candidates}}
     add_unresolved_iron({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
-                        {n: (p.candidates[n], p.verdicts[n]) for n in p.candidates if n != p.chosen},
+                        {n: fv for n, fv in iron_refs.items() if n != p.chosen},   # as the sample judged them
                         samples.gate_coverage(p.coverage, len(p.rec)))
     if not verdict.usable:
         return _choose(_fit_pass(p.source, model, field_strength, use_accel, max_heading_error_deg, None,
