@@ -340,7 +340,26 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
                 "uncertainty, tells how far it may be); rotate the sensor through more orientations")
 
 
+def fallback_note(name: str, pred: dict) -> str:
+    """What auto says where it fell back to the sphere or axis model (``name``) because the full fit was refused:
+    what the data do not determine, and how much of it the predicted heading error ``pred`` carries -- the bound of
+    the richer fit (``add_unresolved_iron``), else the model misfit (``add_model_misfit``: a lower bound, what the
+    residual beyond the richer fit's shows), else nothing."""
+    unseen = "soft iron and scale factors" if name == "sphere" else "soft iron (axis coupling)"
+    if pred.get("iron_reference_model"):
+        carried = ("the predicted heading error includes what they may cost as far as the "
+                   f"{pred['iron_reference_model']} fit on the same samples bounds them")
+    elif pred.get("from_model_misfit") is not None:
+        carried = (f"the predicted heading error includes only what its residual beyond the "
+                   f"{pred.get('misfit_reference_model')} fit's shows of them ({pred['from_model_misfit']:.2g} deg, a "
+                   "lower bound)")
+    else:
+        carried = "their effect is not in the predicted heading error (a few % of soft iron costs several degrees)"
+    return (f"fell back to the {name} model: these data do not determine the {unseen}; {carried} -- check the heading "
+            "against a known reference or record more orientations")
+
+
 __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
            "judge", "add_model_misfit", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
-           "add_unresolved_iron", "COVERAGE", "field_ut", "sound", "parameter_inflation", "parameter_part",
-           "lag1_autocorrelation", "bic"]
+           "add_unresolved_iron", "fallback_note", "COVERAGE", "field_ut", "sound", "parameter_inflation",
+           "parameter_part", "lag1_autocorrelation", "bic"]

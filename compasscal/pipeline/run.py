@@ -30,9 +30,8 @@ from . import kinematic
 from . import identity
 from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
-from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, add_unresolved_iron,
-                    field_ut,
-                    judge, sound)
+from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit,
+                    add_unresolved_iron, fallback_note, field_ut, judge, sound)
 from . import choice, lag, prediction, refusal, samples
 from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
@@ -329,12 +328,7 @@ def _choice_notes(p: _Pass, model: str) -> list[str]:
         notes.append(chosen_by_heading)
     fit = p.candidates[p.chosen]
     if p.chosen in ("sphere", "axis") and ("full" in p.verdicts and not p.verdicts["full"].usable):
-        unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
-        iron = (p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}).get("iron_reference_model")
-        notes.append(f"fell back to the {p.chosen} model: these data do not determine the {unseen}; " + (
-            f"the predicted heading error includes what they may cost as far as the {iron} fit on the same samples "
-            "bounds them" if iron else "their effect is not in the predicted heading error (a few % of soft iron "
-            "costs several degrees)") + " -- check the heading against a known reference or record more orientations")
+        notes.append(fallback_note(p.chosen, p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}))
     if p.chosen == "minmax":
         notes.append("min/max (the paper's eq. 7) has no uncertainty estimate: its extremes are noise peaks and it "
                      "assumes every axis was pointed along the field; the predicted heading error is unknown")

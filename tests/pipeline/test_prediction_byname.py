@@ -80,7 +80,7 @@ def test_by_name_fits_on_tilt_limited_recordings_state_what_they_realise():
 
 
 def _long_arc(kind: str, seed: int, n_arc: int, rows: int = 20_000):
-    """The first ``n_arc`` samples of a full rotation, linearly interpolated to ``rows`` (a slow, densely logged arc)."""
+    """The first ``n_arc`` samples of a full rotation, linearly interpolated to ``rows`` (a slow, dense log)."""
     sim, F, dip = _simulation(kind, seed)
     at = np.linspace(0.0, n_arc - 1.0, rows)
     mag = np.column_stack([np.interp(at, np.arange(n_arc), sim.recording.mag[:n_arc, k]) for k in range(3)])

@@ -1,0 +1,63 @@
+"""The note auto writes where it falls back to the sphere or axis model because the full fit was refused
+(``judge.fallback_note``): what the data do not determine and how much of it the prediction carries, each branch
+against simulated truth (mag-only recordings with symmetric soft iron, no non-orthogonality: the rotation a
+magnetometer-only fit cannot see is the assumed term, stated apart)."""
+
+import math
+
+import pytest
+
+from compasscal import run_calibration
+from compasscal.data.recording import Recording
+from compasscal.simulation.sensor import simulate
+
+from test_prediction_sparse import worst_level_error_deg
+
+
+def _auto(n: int, seed: int, soft_iron: float, **motion):
+    sim = simulate(n, soft_iron=soft_iron, nonorthogonality_deg=0.0, seed=seed, **motion)
+    r = sim.recording
+    cal = run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source)).calibration
+    notes = [w for w in cal.warnings if w.startswith("fell back")]
+    assert len(notes) == 1, cal.warnings
+    return cal, notes[0], worst_level_error_deg(cal, sim, 50.0, 60.0)
+
+
+@pytest.mark.parametrize("model, seed, soft_iron, unseen", [("sphere", 2, 0.02, "soft iron and scale factors"),
+                                                            ("axis", 1, 0.01, "soft iron (axis coupling)")])
+def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
+    # a 20-deg tilt (coverage 23-24 %, the full fit refused for it): the full fit bounds what the fallback leaves
+    # out, and the bound is what makes the prediction cover the realised error (parameters and misfit alone: >2x)
+    cal, note, realised = _auto(600, seed, soft_iron, motion="tilt", max_tilt_deg=20.0)
+    pred = cal.quality.prediction
+    assert cal.model == model
+    assert f"do not determine the {unseen}; the predicted heading error includes what they may cost as far as the " \
+           "full fit on the same samples bounds them" in note
+    assert realised <= 2.0 * pred.level
+    without = math.hypot(pred.level_from_parameters, pred.from_model_misfit or 0.0)
+    assert realised > 2.0 * without
+
+
+def test_only_the_misfit_where_the_bound_does_not_apply():
+    # 30 samples over the whole sphere: the full fit refused for its precision, the gate coverage (at the resolution
+    # of 30 samples) above judge.IRON_MAX_COVERAGE: the misfit against it is what the prediction carries, a lower
+    # bound of what the sphere leaves out; the note says so, with its size
+    cal, note, realised = _auto(30, 2, 0.02, motion="sphere", noise_std=1.5)
+    pred = cal.quality.prediction
+    assert cal.model == "sphere" and pred.extra.get("iron_reference_model") is None
+    assert f"includes only what its residual beyond the full fit's shows of them ({pred.from_model_misfit:.2g} deg, " \
+           "a lower bound)" in note
+    assert pred.from_model_misfit <= realised <= 2.0 * pred.level
+
+
+def test_nothing_carried_where_no_richer_fit_measures_it():
+    # a 6-deg tilt with 2 uT noise: the full fit is near-singular (not sound: neither a misfit reference nor an iron
+    # bound), so the prediction carries nothing of the iron; the note and the prediction's "leaves out" say so, and
+    # the truth shows why: the sphere realises more than it states
+    cal, note, realised = _auto(1000, 3, 0.02, motion="tilt", max_tilt_deg=6.0, noise_std=2.0)
+    pred = cal.quality.prediction
+    assert cal.model == "sphere" and pred.from_model_misfit is None
+    assert "near-singular" in cal.quality["candidates"]["full"]["refused"][0]
+    assert "their effect is not in the predicted heading error" in note
+    assert any("soft iron and scale factors the sphere model leaves out" in u for u in pred.unpredicted)
+    assert realised > pred.level
