@@ -1,4 +1,6 @@
-"""Fixed facts of the autopilot firmwares that several layers state: the compass delay ArduPilot's EKFs assume.
+"""Fixed facts of the autopilot firmwares that several layers state: the compass delay ArduPilot's EKFs assume, and
+whether a compass's orientation parameter can carry a fitted rotation (``rotation_fate``: the rule ``export`` applies
+when it writes a calibration and ``flight`` when it chooses a model, so that it chooses only what export writes).
 
 ArduPilot's EKFs fuse a compass reading against their state at the reading's time minus a fixed delay that no
 parameter sets: EKF1 (``AP_NavEKF``) ``msecMagDelay(40)``; EKF2 (AP_NavEKF2.h ``const uint8_t magDelay_ms = 60``)
@@ -9,6 +11,12 @@ the difference, not of the lag.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
 
 #: the magnetometer delay each ArduPilot EKF assumes (ms), by EKF (AHRS_EKF_TYPE)
 ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
@@ -27,4 +35,119 @@ def ardupilot_text() -> str:
             "measured here (`compasscal flight` on the vehicle's log fits at its EKF's delay and costs the rest)")
 
 
-__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "ardupilot_text"]
+#: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
+#: (compasscal.geometry.orientations), so nothing can be composed with it
+NOT_A_ROTATION = 38
+_ARDUPILOT_VALUES = frozenset(o.value for o in (*ORIENTATIONS, *ARDUPILOT_EXTRA))
+_PX4_VALUES = frozenset(o.value for o in ORIENTATIONS)
+
+#: PX4's verdict on a magnetometer from its device id's bus_type (lib/drivers/device/Device.hpp DeviceBusType:
+#: UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3, SIMULATION 4, SERIAL 5, MAVLINK 6), as src/lib/sensor_calibration/Utilities.cpp
+#: ``DeviceExternal`` gives it (commit 172eda5f; later device::device_is_external, the same cases): ``case
+#: DeviceBusType_UAVCAN / _SERIAL / _MAVLINK / _UNKNOWN: external = true``, ``case DeviceBusType_SIMULATION:
+#: external = false``. I2C and SPI are external or not by the board's bus (px4_i2c_device_external,
+#: px4_spi_bus_external), which a log does not record: not known from the id.
+PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "UAVCAN"), 4: (False, "SIMULATION"), 5: (True, "SERIAL"),
+                    6: (True, "MAVLINK")}
+
+
+@dataclass(frozen=True)
+class RotationFate:
+    """What a compass's firmware does with a fitted rotation (a calibration in frame "accelerometer"):
+    ``carried`` (its orientation parameter holds it; ``orient``: the value ArduPilot's readings were rotated by,
+    PX4's SENS_BOARD_ROT), ``dropped`` (the parameter cannot carry it: export writes the symmetric part and costs
+    the rest, ``reason`` says why) or ``refused`` (export refuses the calibration outright, ``reason``)."""
+
+    fate: str
+    reason: str = ""
+    orient: int | None = None
+
+
+def not_an_orientation(value: Any, what: str) -> str:
+    """The refusal of an orientation parameter that is no entry of the shared enum."""
+    return (f"the log's {what} is {value!r}, which is not an orientation of the shared enum (custom rotations "
+            f"{CUSTOM_ARDUPILOT - 1}..{CUSTOM_ARDUPILOT + 1} keep their angles in parameters the log's compass set "
+            "does not hold); record with a standard orientation or calibrate a CSV of the raw sensor")
+
+
+def _enum_value(value: Any, table: frozenset[int]) -> int | None:
+    try:
+        v = int(value)
+        return v if v in table else None
+    except (TypeError, ValueError):
+        return None
+
+
+def ardupilot_rotation_fate(onboard: Mapping[str, Any], orient_name: str, extern_name: str,
+                            redo: str) -> RotationFate:
+    """ArduPilot (the compass's own ``orient_name`` COMPASS_ORIENTn and ``extern_name`` COMPASS_EXTERNAL/EXTERNn, as
+    the log recorded them in ``onboard``; ``redo``: how to fit without a rotation): the DataFlash reader undoes
+    the offsets and matrix but not the rotation, so a fitted rotation is composed with the current orientation --
+    refused where the log does not record it or it is no enum entry; dropped for an internal compass (EXTERN 0,
+    rotated by AHRS_ORIENTATION) and for orientation 38 (not a rotation)."""
+    extern = onboard.get(extern_name)
+    if extern is None or orient_name not in onboard:
+        missing = " / ".join(n for n in (extern_name, orient_name) if n not in onboard)
+        return RotationFate("refused", f"the log does not record {missing}, so the rotation its readings already "
+                                       f"have is unknown; {redo}, or use a log that records it")
+    if int(extern) == 0:
+        return RotationFate("dropped", f"an internal compass ({extern_name} = 0) follows AHRS_ORIENTATION, not "
+                                       "COMPASS_ORIENT")
+    if onboard[orient_name] == NOT_A_ROTATION:   # like an internal compass: the rotation stays out
+        return RotationFate("dropped", f"{orient_name} 38 (ROTATION_ROLL_90_PITCH_68_YAW_293) is applied by "
+                                       "ArduPilot as a hand-written matrix that is not a rotation, so none can be "
+                                       f"composed with it; to lose none, {redo}")
+    value = _enum_value(onboard[orient_name], _ARDUPILOT_VALUES)
+    if value is None:
+        return RotationFate("refused", not_an_orientation(onboard[orient_name], orient_name))
+    return RotationFate("carried", orient=value)
+
+
+def px4_external(prov: Mapping[str, Any] | None) -> tuple[bool | None, str]:
+    """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
+    and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
+    ParametersUpdate; an external one's is its rotation, >= 0), else ``sensor_mag.is_external`` where the log has it
+    (VehicleMagnetometer.cpp Run(): ``set_device_id(report.device_id, report.is_external)``), else its device id's
+    bus type as PX4 judges it (``PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
+    if not prov:
+        return None, "no log provenance"
+    slot = prov.get("calibration_slot")
+    rot = (prov.get("onboard_parameters") or {}).get(f"CAL_MAG{slot}_ROT") if slot is not None else None
+    flag = prov.get("is_external")   # sensor_mag.is_external: what PX4 passed to the calibration (ulog._is_external)
+    if rot is not None:
+        also = "" if flag is None or flag == (int(rot) != -1) else \
+            f" (sensor_mag.is_external says {'ex' if flag else 'in'}ternal)"
+        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log{also}"
+    if isinstance(flag, bool):
+        return flag, f"sensor_mag.is_external = {str(flag).lower()} in the log"
+    dev = prov.get("device_id")
+    if dev:   # 0 is no device id (PX4 finds no calibration slot for it), not bus type UNKNOWN
+        verdict = PX4_BUS_EXTERNAL.get(int(dev) & 0x7)
+        if verdict is not None:
+            return verdict[0], f"a {verdict[1]} device id, which PX4 takes as {'ex' if verdict[0] else 'in'}ternal"
+    return None, ("the log records no CAL_MAGn_ROT for it" if prov.get("autopilot") == "px4"
+                  else "not a PX4 log")
+
+
+def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
+    """PX4 (raw ``sensor_mag`` paired with raw ``sensor_accel``): a fitted rotation maps into the accelerometer's
+    axes, which PX4 rotates by SENS_BOARD_ROT -- refused where the log does not record it or it is no enum entry;
+    dropped for an internal magnetometer (PX4 resets its CAL_MAGn_ROT to -1 and applies SENS_BOARD_ROT,
+    sensor_calibration/Magnetometer.cpp)."""
+    external, why = px4_external(prov)
+    if external is False:
+        return RotationFate("dropped", f"an internal magnetometer ({why}): PX4 resets its CAL_MAGn_ROT to -1 and "
+                                       "rotates it by SENS_BOARD_ROT (sensor_calibration/Magnetometer.cpp)")
+    board = prov.get("board_rotation")
+    if board is None:
+        return RotationFate("refused", "the log does not record SENS_BOARD_ROT, the rotation PX4 applies to the raw "
+                                       "accelerometer the rotation was fitted against; calibrate with --no-accel or "
+                                       "from a log that has it")
+    value = _enum_value(board, _PX4_VALUES)
+    if value is None:
+        return RotationFate("refused", not_an_orientation(board, "SENS_BOARD_ROT"))
+    return RotationFate("carried", orient=value)
+
+
+__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
+           "ardupilot_rotation_fate", "not_an_orientation", "px4_external", "px4_rotation_fate"]

@@ -42,9 +42,10 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
+from ..core.firmware import (ardupilot_rotation_fate, not_an_orientation, px4_external,  # noqa: F401
+                             px4_rotation_fate)
+from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
-from .compass import BUS_TYPES
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
@@ -72,19 +73,11 @@ class FirmwareInput:
     external_source: str = ""
 
 
-#: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
-#: (compasscal.geometry.orientations), so nothing can be composed with it
-_NOT_A_ROTATION = 38
-
-
 def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
     try:
         return table[int(value)].matrix
     except (KeyError, TypeError, ValueError):
-        raise ResidualRefused(f"the log's {what} is {value!r}, which is not an orientation of the shared enum "
-                              f"(custom rotations {CUSTOM_ARDUPILOT - 1}..{CUSTOM_ARDUPILOT + 1} keep their angles "
-                              "in parameters the log's compass set does not hold); record with a standard "
-                              "orientation or calibrate a CSV of the raw sensor") from None
+        raise ResidualRefused(not_an_orientation(value, what)) from None
 
 
 def board_rotation_matrix(value) -> np.ndarray:
@@ -102,42 +95,6 @@ def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) 
         interference = {**interference, "coefficients": c.tolist()}
     return replace(cal, matrix=left @ cal.matrix @ right, offset=right.T @ cal.offset, covariance=None,
                    metadata=meta, interference=interference)
-
-
-#: PX4's verdict on a magnetometer from its device id's bus_type (lib/drivers/device/Device.hpp DeviceBusType:
-#: UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3, SIMULATION 4, SERIAL 5, MAVLINK 6), as src/lib/sensor_calibration/Utilities.cpp
-#: ``DeviceExternal`` gives it (commit 172eda5f; later device::device_is_external, the same cases): ``case
-#: DeviceBusType_UAVCAN / _SERIAL / _MAVLINK / _UNKNOWN: external = true``, ``case DeviceBusType_SIMULATION:
-#: external = false``. I2C and SPI are external or not by the board's bus (px4_i2c_device_external,
-#: px4_spi_bus_external), which a log does not record: not known from the id.
-_PX4_BUS_EXTERNAL = {bus: (external, BUS_TYPES["px4"][bus])
-                     for bus, external in {0: True, 3: True, 4: False, 5: True, 6: True}.items()}
-
-
-def px4_external(prov: dict | None) -> tuple[bool | None, str]:
-    """Whether a PX4 log's magnetometer is external (True) or internal (False), None when the log does not tell,
-    and what says so: its slot's CAL_MAGn_ROT as logged (PX4 keeps an internal one's at -1, Magnetometer.cpp
-    ParametersUpdate; an external one's is its rotation, >= 0), else ``sensor_mag.is_external`` where the log has it
-    (VehicleMagnetometer.cpp Run(): ``set_device_id(report.device_id, report.is_external)``), else its device id's
-    bus type as PX4 judges it (``_PX4_BUS_EXTERNAL``; an I2C or SPI id does not tell)."""
-    if not prov:
-        return None, "no log provenance"
-    slot = prov.get("calibration_slot")
-    rot = (prov.get("onboard_parameters") or {}).get(f"CAL_MAG{slot}_ROT") if slot is not None else None
-    flag = prov.get("is_external")   # sensor_mag.is_external: what PX4 passed to the calibration (ulog._is_external)
-    if rot is not None:
-        also = "" if flag is None or flag == (int(rot) != -1) else \
-            f" (sensor_mag.is_external says {'ex' if flag else 'in'}ternal)"
-        return int(rot) != -1, f"CAL_MAG{slot}_ROT = {int(rot)} in the log{also}"
-    if isinstance(flag, bool):
-        return flag, f"sensor_mag.is_external = {str(flag).lower()} in the log"
-    dev = prov.get("device_id")
-    if dev:   # 0 is no device id (PX4 finds no calibration slot for it), not bus type UNKNOWN
-        verdict = _PX4_BUS_EXTERNAL.get(int(dev) & 0x7)
-        if verdict is not None:
-            return verdict[0], f"a {verdict[1]} device id, which PX4 takes as {'ex' if verdict[0] else 'in'}ternal"
-    return None, ("the log records no CAL_MAGn_ROT for it" if prov.get("autopilot") == "px4"
-                  else "not a PX4 log")
 
 
 def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
@@ -188,23 +145,15 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)",
                                  recorded)
         sfx = "" if recorded in (None, 1) else str(recorded)
-        extern_name = ardupilot_extern_parameter(recorded or 1)
-        extern = onboard.get(extern_name)
         redo = ("fit it without a rotation ('compasscal flight --model iron')" if isinstance(flight, dict)
                 else "calibrate without the accelerometer's rotation (--no-accel)")
-        if extern is None or f"COMPASS_ORIENT{sfx}" not in onboard:
-            missing = " / ".join(n for n in (extern_name, f"COMPASS_ORIENT{sfx}") if n not in onboard)
-            raise ResidualRefused(f"the log does not record {missing}, so the rotation its readings already have "
-                                  f"is unknown; {redo}, or use a log that records it")
-        if int(extern) == 0:
-            return FirmwareInput(cal, False, f"an internal compass ({extern_name} = 0) follows "
-                                             "AHRS_ORIENTATION, not COMPASS_ORIENT", recorded)
-        if onboard[f"COMPASS_ORIENT{sfx}"] == _NOT_A_ROTATION:   # like an internal compass: the rotation stays out
-            return FirmwareInput(cal, False, f"COMPASS_ORIENT{sfx} 38 (ROTATION_ROLL_90_PITCH_68_YAW_293) is applied "
-                                             "by ArduPilot as a hand-written matrix that is not a rotation, so none "
-                                             f"can be composed with it; to lose none, {redo}", recorded)
-        r_cur = _enum_matrix(onboard[f"COMPASS_ORIENT{sfx}"], f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
-        return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {int(onboard[f'COMPASS_ORIENT{sfx}'])}"),
+        fate = ardupilot_rotation_fate(onboard, f"COMPASS_ORIENT{sfx}", ardupilot_extern_parameter(recorded or 1), redo)
+        if fate.fate == "refused":
+            raise ResidualRefused(fate.reason)
+        if fate.fate == "dropped":
+            return FirmwareInput(cal, False, fate.reason, recorded)
+        r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
+        return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
                              True, recorded_instance=recorded)
     # px4: raw sensor_mag, paired with raw sensor_accel
     recorded = prov.get("calibration_slot")
@@ -212,16 +161,12 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
     if not has_rotation:
         return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded,
                              external=external, external_source=why)
-    if external is False:
+    fate = px4_rotation_fate(prov)
+    if fate.fate == "refused":
+        raise ResidualRefused(fate.reason)
+    if fate.fate == "dropped":
         # the firmware applies R_board S to the raw reading whatever CAL_MAGn_ROT says: W's own rotation is lost
-        return FirmwareInput(cal, False, f"an internal magnetometer ({why}): PX4 resets its CAL_MAGn_ROT to -1 and "
-                                         "rotates it by SENS_BOARD_ROT (sensor_calibration/Magnetometer.cpp)",
-                             recorded, external=False, external_source=why)
-    board = prov.get("board_rotation")
-    if board is None:
-        raise ResidualRefused("the log does not record SENS_BOARD_ROT, the rotation PX4 applies to the raw "
-                              "accelerometer the rotation was fitted against; calibrate with --no-accel or from a "
-                              "log that has it")
-    r_board = board_rotation_matrix(board)
-    return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {int(board)}"), True,
+        return FirmwareInput(cal, False, fate.reason, recorded, external=external, external_source=why)
+    r_board = board_rotation_matrix(fate.orient)
+    return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {fate.orient}"), True,
                          recorded_instance=recorded, external=external, external_source=why)
