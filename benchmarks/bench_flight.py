@@ -63,7 +63,7 @@ from compasscal.flight.fit import (SIMPLER_WITHIN, FlightFit, coverage_weights, 
 from compasscal.flight.inputs import flight_view  # noqa: E402
 from compasscal.flight.still import StillFit, fit_any  # noqa: E402
 from compasscal.flight.workflow import (  # noqa: E402
-    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error, to_calibration)
+    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error, not_expressible, to_calibration)
 from compasscal.export.writer import export_text  # noqa: E402
 from compasscal.io.dataflash_correction import SCALE_RANGE  # noqa: E402
 from compasscal.pipeline.judge import MAX_HEADING_ERROR_DEG  # noqa: E402
@@ -189,7 +189,7 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
 
 
 def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None,
-            unexportable: tuple[str, bool] | None = None) -> dict:
+            unexportable: tuple[str, bool] | None = None, barred: dict[str, str] | None = None) -> dict:
     """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
     expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
     MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
@@ -198,7 +198,9 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
     counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight.
     ``unexportable``: the model chosen on the whole flight where the default export refuses it (``chosen`` is then
     the best exportable one), scored as ``NOT_EXPORTABLE``. MAGFit's validity is its own rule: the ranges checked
-    on the fit of all the samples it is given (magfit.js checks only the whole-log fit), not on every fold's."""
+    on the fit of all the samples it is given (magfit.js checks only the whole-log fit), not on every fold's.
+    ``barred``: the models the log's firmware cannot take (``workflow.not_expressible``), not candidates of the
+    per-fold choice, as of ``compasscal flight``'s (the same treatment as the headline)."""
     b = samples.expected_body(lag_s)
     n = b.shape[0]
     block = time_blocks(n)
@@ -216,7 +218,7 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
             try:
                 # fit_any: fit_flight, or the still-flight fit where the flight barely turned (scored the same)
                 fit = fit_any(subset(samples, train), structure=structure, with_signal=with_signal,
-                              drop_disturbed=False, lag_s=lag_s)
+                              drop_disturbed=False, lag_s=lag_s, not_expressible=barred)
                 r.setdefault(key, np.full(n, np.nan))[test] = np.linalg.norm(
                     fit.apply(samples.raw[test], s_test) - b[test], axis=1)
                 if structure == "auto":   # noqa: the per-fold choice's models
@@ -320,6 +322,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
             continue
         fw_lag_s, fw_why = log.firmware_mag_delay     # ``lag.firmware_mag_delay_s`` of the log's parameters
         for inst in sorted(log.mags):
+            barred = not_expressible(log, inst)   # what the firmware cannot take: not a candidate, as in flight
             row = dict(base, compass=inst, inputs=MISSING_INPUTS.get(name, {}).get("why"))
             try:
                 samples = _prepare(log, params, name, inst)
@@ -332,7 +335,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
             # fitted at it
             whole_fits: dict[float, FlightFit | None] = {}
             try:
-                fit = fit_any(samples, drop_disturbed=False)
+                fit = fit_any(samples, drop_disturbed=False, not_expressible=barred)
                 lag_s, delta, n_fit, model = fit.lag_s, fit.huber_delta, fit.n_samples, model_name(
                     (fit.structure, fit.with_signal), isinstance(fit, StillFit))
                 whole_fits[lag_s] = fit
@@ -353,7 +356,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                 if L not in done:
                     if L not in whole_fits:   # the model compasscal chooses on the whole flight, fitted at this lag
                         try:
-                            whole_fits[L] = fit_any(samples, drop_disturbed=False, lag_s=L)
+                            whole_fits[L] = fit_any(samples, drop_disturbed=False, lag_s=L, not_expressible=barred)
                         except CompassCalError:
                             whole_fits[L] = None
                     whole = whole_fits[L]
@@ -367,7 +370,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     why = None if whole is None else export_refusal(whole, samples, log, inst)
                     alt = exportable_choice(samples, L, whole, log, inst) if why else None
                     unexportable, chosen = (chosen, alt) if alt else (None, chosen)
-                    res = heldout(samples, L, onboard, chosen, unexportable)
+                    res = heldout(samples, L, onboard, chosen, unexportable, barred)
                     done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
                                    _chosen=chosen, _unexportable=unexportable, _export_refused=why,
                                    _still=still and not alt, _refused=res["r"].get("compasscal_refused"))
@@ -381,11 +384,11 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
             at = lag_s if fw_fit is None else fw_fit
             if "whole_refused" not in row and at not in whole_fits:
                 try:
-                    whole_fits[at] = fit_any(samples, drop_disturbed=False, lag_s=at)
+                    whole_fits[at] = fit_any(samples, drop_disturbed=False, lag_s=at, not_expressible=barred)
                 except CompassCalError:
                     whole_fits[at] = None
             row["product_refused"] = None if "whole_refused" in row else product_refusal(whole_fits[at], inst)
-            row.update({"n": n_fit, "model": model, "still": model.endswith("(still)"),
+            row.update({"n": n_fit, "model": model, "barred": barred, "still": model.endswith("(still)"),
                         "refused": row["firmware"]["_refused"], "residual_mode": samples.residual_mode,
                         "dropped": dropped, "lag_ms": lag_s * 1e3, "fw_lag_ms": fw_lag_s * 1e3, "fw_why": fw_why,
                         "lag_cost_deg": lag_cost_deg(samples, lag_s - fw_lag_s)})

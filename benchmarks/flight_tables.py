@@ -77,7 +77,9 @@ def real_table(rows: list[dict], key: str) -> list[str]:
         L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
                  + (f"export refuses {model_name(m['_unexportable'])}; best exportable "
                     if m.get("_unexportable") else "")
-                 + f"{model_name(m['_chosen'], m['_still'])} | "
+                 + f"{model_name(m['_chosen'], m['_still'])}"
+                 + (f" ({', '.join(r['barred'])} not a candidate: the firmware cannot take it)" if r.get("barred")
+                    else "") + " | "
                  + (f"{cc[0]:.1f} / {cc[1]:.1f}" if cc else "refused")
                  + (f" (not exportable {model_name(m['_unexportable'])}: " + (f"{ne[0]:.1f} / {ne[1]:.1f})" if ne
                                                                                else "refused on a fold)")
@@ -171,6 +173,9 @@ def real_section(real: list[dict]) -> list[str]:
     notes += [f"- {r['log']} compass {r['compass']}: firmware delay {r['fw_lag_ms']:.0f} ms ({r['fw_why']}); the "
               f"measured lag beyond it costs {r['lag_cost_deg']:.2f} deg of heading at the flight's turn rates"
               for r in real if "fw_why" in r]
+    notes += [f"- {r['log']} compass {r['compass']}: not candidates of compasscal's choice (whole flight and per "
+              f"fold, as in `compasscal flight`): {st}, which the firmware cannot take: {why}"
+              for r in real for st, why in (r.get("barred") or {}).items()]
     notes += export_notes(real)
     notes += sorted({f"- {r['log']}: {r['inputs']}" for r in real if r.get("inputs")})
     if notes:

@@ -76,8 +76,8 @@ def _print_result(result, out: TextIO) -> None:
               + ("not checked (the vehicle did not turn)" if isinstance(f, StillFit) else f"{f.rotation_deg:.1f} deg"),
               file=out)
         print("  models (held-back residual before modelling the logged yaw's wander, mGauss): " + ", ".join(
-            f"{sc.name} {sc.heldout_rms * mg:.1f}" if sc.determined else f"{sc.name} undetermined"
-            for sc in f.scores), file=out)
+            (f"{sc.name} {sc.heldout_rms * mg:.1f}" + (" (the firmware cannot take it)" if sc.firmware else ""))
+            if sc.determined else f"{sc.name} undetermined" for sc in f.scores), file=out)
         if isinstance(f, StillFit):
             print(f"  {STILL_VERDICT}; assumed, not predicted (what each moves the offsets by; the largest heading "
                   "error it costs once the vehicle turns): " + "; ".join(

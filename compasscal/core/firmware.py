@@ -149,5 +149,19 @@ def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
     return RotationFate("carried", orient=value)
 
 
+def rotation_fate(prov: Mapping[str, Any], compass: int | None, extern_name: str, redo: str) -> RotationFate:
+    """What the firmware of the log of provenance ``prov`` does with a fitted rotation of its compass (``compass``:
+    ArduPilot's 1-based state slot, None when not recorded; ``extern_name``: its COMPASS_EXTERNAL/EXTERNn; ``redo``:
+    how to fit without a rotation): ``ardupilot_rotation_fate`` / ``px4_rotation_fate``; "carried" for a log of no
+    autopilot (the sensor's own axes are the firmware's input)."""
+    autopilot = prov.get("autopilot")
+    if autopilot == "ardupilot":
+        sfx = "" if compass in (None, 1) else str(compass)
+        return ardupilot_rotation_fate(prov.get("onboard_parameters") or {}, f"COMPASS_ORIENT{sfx}", extern_name, redo)
+    if autopilot == "px4":
+        return px4_rotation_fate(prov)
+    return RotationFate("carried")
+
+
 __all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
-           "ardupilot_rotation_fate", "not_an_orientation", "px4_external", "px4_rotation_fate"]
+           "ardupilot_rotation_fate", "not_an_orientation", "px4_external", "px4_rotation_fate", "rotation_fate"]

@@ -42,8 +42,7 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.firmware import (ardupilot_rotation_fate, not_an_orientation, px4_external,  # noqa: F401
-                             px4_rotation_fate)
+from ..core.firmware import not_an_orientation, px4_external, rotation_fate  # noqa: F401 (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
 
@@ -135,7 +134,6 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         raise ResidualRefused(f"the {source} log was read with --axes {mag_axes} / --accel-axes {accel_axes}; the "
                               "log's axes are the autopilot's own, so its parameters would act in other axes: "
                               "recalibrate without --axes")
-    onboard = prov.get("onboard_parameters") or {}
     if autopilot == "ardupilot":
         # the compass's own state slot (COMPASS_ORIENTn / EXTERNn of the slot whose COMPASS_DEV_IDn is the MAG
         # instance's COMPASS_PRIOn_ID: compasscal.export.compass), else the log instance for older files
@@ -144,14 +142,14 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         if not has_rotation:
             return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)",
                                  recorded)
-        sfx = "" if recorded in (None, 1) else str(recorded)
         redo = ("fit it without a rotation ('compasscal flight --model iron')" if isinstance(flight, dict)
                 else "calibrate without the accelerometer's rotation (--no-accel)")
-        fate = ardupilot_rotation_fate(onboard, f"COMPASS_ORIENT{sfx}", ardupilot_extern_parameter(recorded or 1), redo)
+        fate = rotation_fate(prov, recorded, ardupilot_extern_parameter(recorded or 1), redo)
         if fate.fate == "refused":
             raise ResidualRefused(fate.reason)
         if fate.fate == "dropped":
             return FirmwareInput(cal, False, fate.reason, recorded)
+        sfx = "" if recorded in (None, 1) else str(recorded)
         r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
         return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
                              True, recorded_instance=recorded)
@@ -161,7 +159,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
     if not has_rotation:
         return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded,
                              external=external, external_source=why)
-    fate = px4_rotation_fate(prov)
+    fate = rotation_fate(prov, None, "", "")
     if fate.fate == "refused":
         raise ResidualRefused(fate.reason)
     if fate.fate == "dropped":

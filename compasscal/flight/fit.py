@@ -18,6 +18,7 @@ and the held-back scores are in ``scoring``, the uncertainty propagated in ``unc
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -25,12 +26,13 @@ import numpy as np
 
 from ..quality import figures as quality
 from ..core.arrays import median, row_norms
+from ..core.units import convert_field
 from ..core.errors import FitRefused, InputError
 from ..geometry.quaternions import QuaternionRotations
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
 from .linear import STRUCTURES, features, unpack
-from .reference import YAW_KNOT_S, YawProblem, fit_with_yaw
+from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
@@ -66,6 +68,7 @@ class ModelScore:
     determined: bool
     reason: str = ""
     heldout_plain: float = np.nan   # plain (non-robust) coverage-weighted RMS, MAGFit's measure
+    firmware: str = ""              # why the log's firmware cannot take this model (not a candidate), or ""
 
     @property
     def name(self) -> str:
@@ -307,12 +310,31 @@ def _choose(scores: list[ModelScore]) -> ModelScore:
     samples (rare field directions) decide it: arduplane_sitl_vtol compass 0 (a tuning log), one of the
     benchmark's folds took scale at a Huber 17.3 vs 17.4 for offsets, plain 19.9 vs 19.2, and predicted its
     held-back block 3 mGauss worse."""
-    usable = [sc for sc in scores if sc.determined]
+    usable = [sc for sc in scores if sc.determined and not sc.firmware]
     if not usable:
         raise FitRefused("no requested model is determined by this flight: " + "; ".join(
             sorted({sc.reason for sc in scores})) + "; fly yaw turns and banked turns, or choose --model offsets")
     best = min(sc.heldout_plain for sc in usable)
     return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
+
+
+def _firmware_choice(scores: list[ModelScore], not_expressible: Mapping[str, str] | None, units: str,
+                     notes: list[str]) -> ModelScore:
+    """``_choose`` among the models the log's firmware can take: a structure in ``not_expressible`` (structure ->
+    why its parameters cannot be written, ``core.firmware.rotation_fate``) is scored but not a candidate, and a note
+    names it where it would have been chosen."""
+    barred = dict(not_expressible or {})
+    for sc in scores:
+        sc.firmware = barred.get(sc.structure, "")
+    chosen = _choose(scores)
+    if any(sc.firmware for sc in scores):
+        best = _choose([replace(sc, firmware="") for sc in scores])
+        if barred.get(best.structure):
+            mg = convert_field(1.0, units, "mgauss")
+            notes.append(f"{best.name} (held-back residual {best.heldout_plain * mg:.1f} mGauss, against "
+                         f"{chosen.heldout_plain * mg:.1f} for {chosen.name}, chosen) is not a candidate: the "
+                         f"firmware cannot take its parameters: {barred[best.structure]}")
+    return chosen
 
 
 def wander_kept(with_wander: float, without: float) -> bool:
@@ -375,7 +397,8 @@ def _lag_term(samples: FlightSamples, phi: np.ndarray, fit_at: float, structure:
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
                lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True,
-               firmware_lag_s: float | None = None, undetermined_lag_s: float | None = None) -> FlightFit:
+               firmware_lag_s: float | None = None, undetermined_lag_s: float | None = None,
+               not_expressible: Mapping[str, str] | None = None) -> FlightFit:
     """Fit compass samples. ``structure``: one of STRUCTURES or "auto" (held-back choice); ``with_signal``: None
     chooses on held-back blocks, True requires the interference term (refused when the flight does not determine
     it), False leaves it out. ``lag_s``: the magnetometer-to-attitude lag, None estimates it. ``drop_disturbed``:
@@ -383,7 +406,9 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     (ArduPilot's EKF, ``lag.firmware_mag_delay_s``): the fit is against the field at it, what the firmware compares
     the parameters with; the lag is still measured (``lag_s``; ``fitted_lag_s``: the one fitted at).
     ``undetermined_lag_s``: the delay to fit at instead of the measured lag where the flight does not determine it
-    (``lag.lag_determined``; PX4: the logged EKF2_MAG_DELAY, which its export then keeps).
+    (``lag.lag_determined``; PX4: the logged EKF2_MAG_DELAY, which its export then keeps). ``not_expressible``:
+    structure -> why the log's firmware cannot take its parameters (``core.firmware.rotation_fate``, which export
+    applies): with ``structure`` "auto" such a model is scored but not chosen (``_firmware_choice``).
 
     Steps: check the options and units, leave out disturbed segments, check what the flight determines
     (``_start``); the orientation check; the lag; every model's held-back score (``_score_models``) and the
@@ -420,12 +445,21 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
     scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
-    chosen = _choose(scores)
+    if structure != "auto" and not_expressible and structure in not_expressible:
+        notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
+                     "export will refuse it or drop that part")
+    chosen = _firmware_choice(scores, not_expressible if structure == "auto" else None,
+                              samples.units, notes)
     prob, theta, Theta, wr = fits[(chosen.structure, chosen.with_signal)]
     res = None
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
-    if yaw_nuisance:
-        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks)
+    try:
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks) \
+            if yaw_nuisance else None
+    except WanderUndetermined as err:   # a nuisance it cannot determine is not modelled: the fit without it
+        yawed, yaw_info = None, {"used": False}
+        notes.append(f"the logged yaw's wander is not modelled: {str(err).split('; leave the gap')[0]}")
+    if yawed is not None:
         yaw_info = yawed[-1]
         if wander_kept(yawed[5], chosen.heldout_plain):
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed

@@ -182,16 +182,23 @@ def solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     definite (a Gram matrix of the hat functions, sum w h h^T, plus a positive prior on the diagonal): every pivot
     is positive and no element grows. It is not diagonally dominant in general (a knot whose samples sit far from
     it, a near 1 before it and near 0 after, has a small diagonal against its neighbours' couplings). A pivot that is
-    not positive (a knot without samples and a zero residual, so no prior either) is refused (``FitRefused``), not
+    not positive (a knot without samples and a zero residual, so no prior either) is refused (``WanderUndetermined``), not
     turned into inf / NaN. Without scipy.linalg (~0.3 s of start-up, issue 23); the same solution to rounding, on
     dominant and non-dominant systems (tests/flight/test_flight_scoring.py)."""
     return solve_tridiagonals(banded[None], np.asarray(rhs)[None])[0]
 
 
-def _singular(knot: int) -> FitRefused:
-    return FitRefused(f"the logged yaw's wander is not determined at its knot {knot} ({knot * YAW_KNOT_S:.0f} s "
-                      "into the flight): no samples there and a zero residual (noise-free readings?), so the wander's "
-                      "prior is zero too; fit without the wander (fit_flight(..., yaw_nuisance=False))")
+class WanderUndetermined(FitRefused):
+    """The yaw wander's system has a zero pivot: ``fit.fit_flight`` then fits without the wander (a nuisance kept
+    only where it lowers the held-back residual, which an undetermined one cannot); the message is one line naming
+    the cause and, for a caller that does not catch it, the command-line fix."""
+
+
+def _singular(knot: int) -> WanderUndetermined:
+    return WanderUndetermined(f"the logged yaw's wander is not determined at its knot {knot} "
+                              f"({knot * YAW_KNOT_S:.0f} s into the flight): no samples there and a zero residual "
+                              "(noise-free readings?), so its prior is zero too; leave the gap out with "
+                              "--start/--end")
 
 
 def solve_tridiagonals(banded: np.ndarray, rhs: np.ndarray) -> list[np.ndarray]:

@@ -11,6 +11,8 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
+from ..core.firmware import rotation_fate
+from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
@@ -102,7 +104,8 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
         "models": [{"model": sc.name, "heldout_residual_mgauss": sc.heldout_rms * to_mg,
                     "heldout_residual_plain_mgauss": sc.heldout_plain * to_mg,
                     "insample_residual_mgauss": sc.insample_rms * to_mg, "determined": sc.determined,
-                    "reason": sc.reason} for sc in fit.scores],
+                    "reason": sc.reason, **({"firmware_cannot_take": sc.firmware} if sc.firmware else {})}
+                   for sc in fit.scores],
     }
     if fit.with_signal:
         quality["interference_std"] = fit.coefficient_std.tolist()
@@ -164,6 +167,12 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
               "attitude_coverage": fit.coverage, "direction_spread_deg": fit.direction_spread_deg,
               "heldout_residual": fit.heldout_rms, "units": fit.units, "samples": fit.n_samples}
     still = f"; a flight that barely turned: {STILL_VERDICT}" if isinstance(fit, StillFit) else ""
+    # the models the firmware cannot take, scored but not candidates (fit._firmware_choice): named, with why
+    barred = {sc.firmware: [x.name for x in fit.scores if x.firmware == sc.firmware and x.determined]
+              for sc in fit.scores if sc.firmware and sc.determined}
+    reason["not_candidates"] = {", ".join(names): why for why, names in barred.items()}
+    still += "".join(f"; not candidates: {', '.join(names)}, which the firmware cannot take ({why})"
+                     for why, names in barred.items())
     raise FlightRefused(f"compass {instance}: the flight determines the calibration too poorly: predicted heading "
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
@@ -252,6 +261,23 @@ def _firmware_lag_s(log: FlightLog) -> float | None:
     return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
 
 
+def not_expressible(log: FlightLog, instance: int) -> dict[str, str]:
+    """Structure -> why the log's firmware cannot take its parameters, for compass ``instance``: "rotation" where
+    the compass's orientation parameter cannot carry a fitted rotation (``core.firmware.rotation_fate``, the rule
+    export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
+    parameters the log does not record). Nothing for readings with the onboard calibration applied (export refuses
+    every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
+    into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
+    COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
+    prov = flight_provenance(log, instance)
+    if prov.get("onboard_calibration_applied"):
+        return {}
+    slot = ardupilot_parameter_slot(prov)
+    compass = None if slot is None else slot + 1
+    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), "fit without a rotation")
+    return {} if fate.fate == "carried" else {"rotation": fate.reason}
+
+
 def _undetermined_lag_s(log: FlightLog) -> float | None:
     """The delay to fit at where the flight does not determine the lag: PX4's EKF2_MAG_DELAY as logged (0 without
     EKF2), which its export then keeps; None elsewhere (ArduPilot is fitted at its EKF's delay anyway)."""
@@ -305,7 +331,8 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             samples = _window(samples, start_s, end_s, t0)
             fit = fit_any(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
                           firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
-                          date_rate=_assumed_date_rate(log, date, position, field_model, samples.units))
+                          date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
+                          not_expressible=not_expressible(log, inst))
             check_heading_error(fit, inst, max_heading_error_deg)
         except CompassCalError as err:
             if len(wanted) == 1:

@@ -90,9 +90,15 @@ def test_instance_all_on_dronekit(tmp_path, capsys):
     out = tmp_path / "cals"
     assert main(["flight", str(log), "--instance", "all", "-o", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "compasses 0 and 1" in text and "trust compass" in text
+    assert "compasses 1 and 2" in text and "trust compass" in text
+    # compass 0 (ArduCopter 3.3, COMPASS_ORIENT 38: no rotation can be composed with it) chose rotation +
+    # interference, which export then refused; the rotation is no candidate now, and the best model the firmware takes
+    # (iron) predicts more than the default limit: refused by name, with what was not a candidate and why
+    assert "compass 0: refused" in text and "predicted heading error" in text
+    assert "not candidates: rotation, rotation + interference, which the firmware cannot take (COMPASS_ORIENT 38" in text
+    assert not (out / "instance0.json").exists()
     predicted = {}
-    for i in range(3):
+    for i in (1, 2):
         cal = Calibration.load(out / f"instance{i}.json")
         assert cal.units == "mgauss" and cal.metadata["flight"]["instance"] == i
         predicted[i] = cal.quality["predicted_heading_error_deg"]["level"]

@@ -254,8 +254,9 @@ def test_tridiagonal_solve_on_a_positive_definite_system_that_is_not_dominant(rn
         want = solve_banded((1, 1), banded, rhs)
         np.testing.assert_allclose(solve_tridiagonal(banded, rhs), want, rtol=0, atol=1e-10 * np.abs(want).max())
     banded = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])      # knot 1: nothing
-    with pytest.raises(FitRefused, match="knot 1 .*yaw_nuisance=False"):
+    with pytest.raises(FitRefused, match="knot 1 .*zero residual.*--start/--end$") as err:
         solve_tridiagonal(banded, np.ones((3, 1)))
+    assert "\n" not in str(err.value) and "yaw_nuisance" not in str(err.value)
 
 
 def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):

@@ -24,15 +24,16 @@ def test_flight_page_has_the_verdict_box(tmp_path):
     # the export commands name the files written and the firmware's 1-based slot
     assert f"compasscal export {out}/instance1.json --format ardupilot -o compass2.param" in box
     assert "--format px4" not in box                                       # a DataFlash log: ArduPilot only
-    # compass 0's fitted rotation cannot be placed against the log's orientation the file does not record: the
-    # box says export refuses it (and offers no one-file command that would fail)
-    assert "Compass 0: ArduPilot: export refuses this calibration" in box and "--instance all" not in box
-    # the compass the headline says to trust is that one: the headline says its export is refused
-    assert "trust compass 0 (lowest held-back residual; export refuses its calibration" in box
+    # compass 0 (COMPASS_ORIENT 38: no rotation can be composed with it) chose a rotation the export then refused;
+    # the rotation is no candidate now and the best model the firmware takes predicts more than the default limit:
+    # refused, naming what was left out and why. Every calibration written exports: the one-file command is offered
+    assert "Compass 0: refused" in box and "not candidates: rotation, rotation + interference" in box
+    assert "export refuses" not in box and "--instance all -o compasses.param" in box
+    assert "trust compass 1 (lowest held-back residual)" in box
     # the compasses are compared against the firmware's pre-arm limits (compass 2 is calibrated since the crash's
     # last seconds are left out of its fit: 1.7 deg predicted, it was 3.5 and refused)
     assert "Compass 2 (log instance, 0-based): accepted" in box
-    assert "compasses consistent (compasses 0 and 2)" in box and "60 deg (horizontal)" in box
+    assert "compasses consistent (compasses 1 and 2)" in box and "60 deg (horizontal)" in box
     assert re.search(r"GPS course check: logged yaw minus GPS ground course .* median -8\d\.\d deg", box)
     # a compass above --max-heading-error (issue 20) is refused in the box, with the figure and the limit (compass
     # 1 predicts 2.2 deg, compass 2 1.7)
