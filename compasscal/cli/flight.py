@@ -11,6 +11,7 @@ from typing import TextIO
 from ..data.calibration import jsonable
 from ..core.errors import CompassCalError, InputError
 from ..flight import run_flight
+from ..flight.workflow import flight_prediction
 from ..flight.lag import lag_summary
 from ..flight.linear import STRUCTURES
 from ..flight.still import STILL_VERDICT, StillFit
@@ -83,6 +84,11 @@ def _print_result(result, out: TextIO) -> None:
                   "error it costs once the vehicle turns): " + "; ".join(
                       f"{t['term']}: {t['offset_error_mgauss']:.1f} mGauss, {t['heading_deg']:.2f} deg"
                       for t in f.assumed["terms"]), file=out)
+        else:   # the assumed term of a full fit, printed apart: not counted in the predicted figure
+            assumed = flight_prediction(f)["assumed"]
+            print(f"  assumed, not predicted: {assumed['term']}: a prior of {assumed['reference_yaw_prior_deg']:g} deg "
+                  f"(1 sigma), not counted in the predicted {f.predicted_heading_error_deg:.2f} deg; to measure it: "
+                  f"{assumed['how_to_measure']}", file=out)
         print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg", file=out)
         for note in f.notes:
             print(f"  note: {note}", file=out)
