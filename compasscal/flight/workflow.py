@@ -115,6 +115,11 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     if isinstance(fit, StillFit):   # a flight that barely turned: say what the offsets are, in the file too
         quality.update(verdict=STILL_VERDICT, still_flight=True)
     warnings = list(fit.notes)
+    if fit.structure == "rotation" and log.firmware is not None:   # carried (else not chosen): but how
+        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only by `compasscal export "
+                        "--rotation custom` (ArduPilot 4.2+ CUST_ROT, PX4 1.15+ CAL_MAGn_ROLL/PITCH/YAW); the default "
+                        "writes the nearest orientation and refuses when what it drops costs more than "
+                        "--max-heading-error")
     if samples.residual_mode:
         warnings.append("residual calibration: the log's field was already calibrated onboard; apply this on top of "
                         "the stored calibration, do not replace it")

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from compasscal.core.firmware import rotation_fate
+from compasscal.export.options import ExportOptions
 from compasscal.export.rotation import RotationLossError
 from compasscal.export.writer import export_text
 from compasscal.flight.fit import fit_flight, prepare_samples
@@ -34,7 +35,14 @@ def test_flight_and_export_read_the_same_rule(orient, extern, fate):
     ap = ardupilot_view(log, orient, extern)
     barred = not_expressible(ap, 0)
     assert ("rotation" in barred) == (fate != "carried")
-    if fate == "carried":
+    if fate == "carried":   # a rotation fit of it is exported exactly with --rotation custom, and says so
+        fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=barred)
+        cal = to_calibration(fit, prepare_samples(ap, 0), ap, 0)
+        assert any("--rotation custom" in w for w in cal.warnings)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            text, _ = export_text(cal, "ardupilot", options=ExportOptions(rotation="custom"))
+        assert "CUST_ROT1_ROLL" in text
         return
     # the reason flight names is export's: a rotation fit of this log is refused by the default export for it
     fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=barred)
