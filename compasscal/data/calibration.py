@@ -65,6 +65,10 @@ FRAMES = tuple(f.value for f in Frame)
 
 #: a typical |calibrated| / field strength outside this range is a unit or sensor mismatch, not a disturbance
 MAGNITUDE_RATIO_RANGE = (0.5, 2.0)
+#: raw readings whose typical magnitude is below this share of the field (in the raw units) are "all near zero": a
+#: sensor turned through its orientations cannot read that, so the readings are in a unit far larger than assumed
+#: (nT read as uT, ...) and calibrate to the hard iron alone, whose size may be the field's by chance
+RAW_NEAR_ZERO_SHARE = 0.05
 #: a stored matrix this ill-conditioned is a collapsed fit, whatever wrote it
 MAX_FILE_CONDITION = 1e3
 
@@ -203,6 +207,13 @@ class Calibration:
         if not MAGNITUDE_RATIO_RANGE[0] <= ratio <= MAGNITUDE_RATIO_RANGE[1]:
             raise InputError(f"the calibrated field is {ratio:.3g} times the expected {expected:.4g} {self.units}"
                              f"{what}: the recording's units or the calibration do not match; check --units "
+                             f"(the calibration is in {self.units})")
+        raw = np.linalg.norm(self.invert(calibrated[np.all(np.isfinite(calibrated), axis=-1)]), axis=-1)
+        radius = self.field_strength / abs(float(np.linalg.det(self.matrix))) ** (1.0 / 3.0)
+        if raw.size and float(np.median(raw)) < RAW_NEAR_ZERO_SHARE * radius:
+            raise InputError(f"the readings are all near zero in {self.units} (median |reading| "
+                             f"{float(np.median(raw)):.3g} against a field of {radius:.4g}): they calibrate to the "
+                             f"hard iron alone; the recording's units or the calibration do not match; check --units "
                              f"(the calibration is in {self.units})")
         return ratio
 

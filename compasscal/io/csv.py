@@ -408,21 +408,55 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
                      reference_heading_deg=heading, source=str(path), metadata={"units_source": unit_source})
 
 
+#: median |accel| a recording can have in g and in m/s^2 (gravity, give or take a vehicle's accelerations): what
+#: --accel-units auto tells the units by, and what a stated unit must agree with
+ACCEL_NORM_G = (0.5, 2.0)
+ACCEL_NORM_MPS2 = (5.0, 20.0)
+
+
+def _fitting_unit(norm: float) -> str | None:
+    """The accelerometer unit in which a median magnitude ``norm`` is gravity's, None when neither is."""
+    if ACCEL_NORM_G[0] < norm < ACCEL_NORM_G[1]:
+        return "g"
+    if ACCEL_NORM_MPS2[0] < norm < ACCEL_NORM_MPS2[1]:
+        return "mps2"
+    return None
+
+
 def accel_scale(accel: np.ndarray | None, accel_units: str, path) -> float:
+    """m/s^2 per unit of the accelerometer columns ``accel``: from ``accel_units`` (g, mps2) or, with "auto", from
+    their median magnitude. A stated unit is checked against that magnitude when ``accel`` is given: one in which
+    gravity is not ~9.8 m/s^2 (m/s^2 data read as g, or the reverse) is refused, naming the unit that fits -- the
+    fit itself uses the directions only, but the written tables (apply, extract) would carry a wrong number."""
     if accel_units not in ACCEL_UNITS:
         raise InputError(f"unknown accelerometer unit {accel_units!r}; use g, mps2 or auto")
-    if accel_units == "g":
-        return STANDARD_GRAVITY_MPS2
-    if accel_units == "mps2":
-        return 1.0
-    assert accel is not None  # "auto" is judged on the samples
-    norm = np.nanmedian(np.linalg.norm(accel, axis=1))
-    if 0.5 < norm < 2.0:
-        return STANDARD_GRAVITY_MPS2
-    if 5.0 < norm < 20.0:
-        return 1.0
-    raise InputError(f"{path}: accelerometer magnitude {norm:.3g} is neither ~1 g nor ~9.8 m/s^2; "
-                     "pass --accel-units g|mps2")
+    scale = {"g": STANDARD_GRAVITY_MPS2, "mps2": 1.0}.get(accel_units)
+    if accel is None:
+        if scale is None:
+            raise InputError("--accel-units auto needs the accelerometer's samples to tell the unit")
+        return scale
+    with np.errstate(invalid="ignore"):
+        norms = np.linalg.norm(accel, axis=1)
+    norms = norms[np.isfinite(norms)]
+    if norms.size == 0:
+        if scale is None:
+            raise InputError(f"{path}: no row has all three accelerometer values, so their unit cannot be told; "
+                             "pass --accel-units g|mps2")
+        return scale
+    norm = float(np.median(norms))
+    fits = _fitting_unit(norm)
+    if scale is None:
+        if fits is None:
+            raise InputError(f"{path}: accelerometer magnitude {norm:.3g} is neither ~1 g nor ~9.8 m/s^2; "
+                             "pass --accel-units g|mps2")
+        return STANDARD_GRAVITY_MPS2 if fits == "g" else 1.0
+    if fits == accel_units:
+        return scale
+    shown = "1 g" if accel_units == "g" else "9.8 m/s^2"
+    fix = (f"its readings are in {'g' if fits == 'g' else 'm/s^2'}: pass --accel-units {fits} (or auto)"
+           if fits else "neither g nor m/s^2 fits (milli-g or raw counts?): convert it to g or m/s^2")
+    raise InputError(f"{path}: --accel-units {accel_units}, but the accelerometer's median magnitude is {norm:.3g} "
+                     f"(gravity at rest is {shown}); {fix}")
 
 
 def write_table(path: str | os.PathLike, columns: dict[str, np.ndarray], *, precision: int = 9) -> None:
