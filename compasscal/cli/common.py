@@ -100,7 +100,11 @@ def _read_stdin(read: Callable[[str], Recording]) -> Recording:
 def from_stdin(rec: Recording) -> Recording:
     """A recording read from a copy of standard input, named so."""
     # a CSV read from a file is known as one by its name; this one has none
-    return replace(rec, source=STDIN_SOURCE, metadata={"format": "csv", **(rec.metadata or {})})
+    from ..data.provenance import FINGERPRINT, recording_fingerprint
+
+    # the copy is still there: its fingerprint identifies the recording once the copy is gone
+    return replace(rec, source=STDIN_SOURCE, metadata={"format": "csv", FINGERPRINT: recording_fingerprint(rec.source),
+                                                       **(rec.metadata or {})})
 
 
 def load_input(args: argparse.Namespace, path: str, max_samples: int | None = None) -> Recording:

@@ -50,6 +50,7 @@ def table_columns(rec) -> dict[str, np.ndarray]:
 
 def sidecar(rec, args: argparse.Namespace | None = None) -> dict:
     from ..data.calibration import jsonable
+    from ..data.provenance import FINGERPRINT, recording_fingerprint
 
     gps = None
     if rec.gps is not None:
@@ -60,7 +61,9 @@ def sidecar(rec, args: argparse.Namespace | None = None) -> dict:
                       # the log's own axes are in metadata["axes"]; the table holds them after this remapping
                       "remapped": {"axes": getattr(args, "mag_axes", None),
                                    "accel_axes": getattr(args, "accel_axes", None)},
-                      "metadata": rec.metadata})
+                      # with the log's fingerprint: a calibration of the table is one of that log (export tells)
+                      "metadata": {**rec.metadata, FINGERPRINT: (rec.metadata or {}).get(FINGERPRINT)
+                                   or recording_fingerprint(rec.source)}})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,13 +14,20 @@ Keys (all optional except ``source_format``)::
      "onboard_parameters": {COMPASS_* or CAL_MAGn_* of that compass}, "calibration_slot": PX4 CAL_MAGn slot,
      "parameter_slot": ArduPilot's 0-based COMPASS_*n state slot of that compass (its log instance before 4.1),
      "scale_parameters": ArduPilot's COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn of every compass,
-     "board_rotation": PX4 SENS_BOARD_ROT, "site": {"lat_deg", "lon_deg", "alt_km", "date"}}
+     "board_rotation": PX4 SENS_BOARD_ROT, "site": {"lat_deg", "lon_deg", "alt_km", "date"},
+     "fingerprint": {"size_bytes": int, "sha256": hex digest of the recording's bytes}}
+
+``fingerprint`` is what tells one recording from another wherever it lies: the same log copied to two paths has one,
+two vehicles' logs written one after the other to one path have two (the path cannot tell either). A ROS 2 bag folder
+is hashed over its files by name; standard input and pipes by the copy that was read.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +38,53 @@ from ..core.errors import CalibrationFileError
 from .recording import Recording
 
 KEY = "provenance"
+#: the provenance key, and the ``Recording.metadata`` key of a recording whose file is gone by the time provenance is
+#: made (standard input, a pipe: fingerprinted by the copy that was read)
+FINGERPRINT = "fingerprint"
+_BLOCK = 1 << 20
+#: a file up to this many blocks is hashed whole; a larger one by this many blocks spread evenly from its first to
+#: its last (two recordings of one size to the byte that agree there do not occur; a 100 MB whole cost 0.1 s CPU)
+SAMPLED_BLOCKS = 16
+
+
+def _hash_file(path: Path, digest) -> int:
+    """Feed ``path``'s bytes (whole, or SAMPLED_BLOCKS blocks of a large file) to ``digest``; its size."""
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        if size <= SAMPLED_BLOCKS * _BLOCK:
+            while block := handle.read(_BLOCK):
+                digest.update(block)
+            return size
+        for k in range(SAMPLED_BLOCKS):
+            handle.seek(k * (size - _BLOCK) // (SAMPLED_BLOCKS - 1))
+            digest.update(handle.read(_BLOCK))
+    return size
+
+
+def recording_fingerprint(path: str | os.PathLike | None) -> dict[str, Any] | None:
+    """``{"size_bytes", "sha256"}`` of the regular file (or ROS 2 bag folder: its files in name order, each name
+    hashed with its bytes; a file over SAMPLED_BLOCKS MiB by that many blocks) at ``path``; None for anything else
+    (a pipe, a device, a missing path), which is never opened. Not remembered: a file rewritten in place within one
+    second may keep its size and mtime, and a fingerprint costs at most SAMPLED_BLOCKS MiB of reading."""
+    if not path:
+        return None
+    root = Path(os.path.realpath(os.fspath(path)))
+    try:
+        if root.is_file():
+            files = [(root, "")]
+        elif root.is_dir():
+            files = sorted(((f, f.relative_to(root).as_posix()) for f in root.rglob("*") if f.is_file()),
+                           key=lambda item: item[1])
+        else:
+            return None
+        digest, size = hashlib.sha256(), 0
+        for f, name in files:
+            if name:
+                digest.update(name.encode("utf-8") + b"\0")
+            size += _hash_file(f, digest)
+    except OSError:
+        return None
+    return {"size_bytes": size, "sha256": digest.hexdigest()}
 
 
 def _extracted(rec: Recording) -> tuple[dict[str, Any], dict[str, str | None]] | None:
@@ -86,6 +140,9 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         "reader_axes": meta.get("axes", "frd"),
         "onboard_calibration_applied": bool(onboard.get("applied", False)),
     }
+    fingerprint = meta.get(FINGERPRINT) or recording_fingerprint(source)
+    if fingerprint:
+        out[FINGERPRINT] = dict(fingerprint)
     params = onboard.get("parameters") or {}
     if out["autopilot"] == "ardupilot" and meta.get("instance") is not None:
         # the COMPASS_*n parameters of MAG instance I are those of its state slot (ArduPilot 4.1+: by device id)
@@ -155,6 +212,11 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
         raise CalibrationFileError(f"{source}: provenance is_external must be true or false")
     if not isinstance(prov.get("scale_parameters", {}), dict):
         raise CalibrationFileError(f"{source}: provenance scale_parameters must map parameter names to values")
+    fingerprint = prov.get(FINGERPRINT)
+    if fingerprint is not None and not (
+            isinstance(fingerprint, dict) and isinstance(fingerprint.get("sha256"), str)
+            and isinstance(fingerprint.get("size_bytes"), int) and not isinstance(fingerprint["size_bytes"], bool)):
+        raise CalibrationFileError(f"{source}: provenance fingerprint must hold size_bytes (an integer) and sha256")
     site = prov.get("site")
     if site is not None:
         ok = isinstance(site, dict) and all(isinstance(site.get(k), (int, float)) and math.isfinite(site[k])

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..data.provenance import ardupilot_parameter_slot, read_provenance
+from ..data.provenance import FINGERPRINT, ardupilot_parameter_slot, read_provenance
 
 #: the log format a flight fit was made from -> the firmware that wrote it (tlog and csv name no firmware)
 _FLIGHT_FORMATS = {"dataflash": "ardupilot", "bin": "ardupilot", "ulog": "px4", "ulg": "px4"}
@@ -177,18 +177,41 @@ def recorded_source(cal: Calibration) -> str | None:
     return os.path.realpath(source) if isinstance(source, str) and source else None
 
 
+def recorded_fingerprint(cal: Calibration) -> tuple[int, str] | None:
+    """(size, SHA-256) of the recording's bytes as the calibration file records them
+    (``compasscal.data.provenance.recording_fingerprint``); None in files written before it was recorded."""
+    fp = (read_provenance(cal.metadata) or {}).get(FINGERPRINT)
+    return None if not isinstance(fp, dict) else (int(fp["size_bytes"]), str(fp["sha256"]))
+
+
+def _different_recordings(a: Calibration, b: Calibration) -> str | None:
+    """Why ``a`` and ``b`` were fitted to different recordings (the paths, shown), None when they may be one: by the
+    recordings' fingerprints where both files hold one (a log copied to two paths is one recording, two logs written
+    to one path are two), else by the resolved paths."""
+    fa, fb = recorded_fingerprint(a), recorded_fingerprint(b)
+    sa, sb = recorded_source(a), recorded_source(b)
+    shown = [os.path.relpath(p) if p and p.startswith(os.getcwd() + os.sep) else p for p in (sa, sb)]
+    if fa is not None and fb is not None:
+        if fa == fb:
+            return None
+        if sa == sb:
+            return f"both {shown[0]}, but its contents differ between the two fits: two recordings at one path"
+        return f"{shown[0]}, {shown[1]}: their contents differ"
+    if sa is None or sb is None or sa == sb:
+        return None
+    return f"{shown[0]}, {shown[1]}"
+
+
 def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str) -> None:
     """Refuse a multi-compass export whose slots repeat, whose device ids conflict (one sensor in two slots), or whose
-    calibrations come from different recordings (one parameter file is one vehicle's: two logs may be two vehicles)."""
-    sources = [recorded_source(c) for c in cals]
-    named = [(k, src) for k, src in enumerate(sources) if src is not None]
-    for k, src in named[1:]:
-        if src != named[0][1]:
-            shown = [os.path.relpath(p) if p.startswith(os.getcwd() + os.sep) else p for p in (named[0][1], src)]
-            raise ExportError(f"calibrations {named[0][0] + 1} and {k + 1} come from different recordings "
-                              f"({shown[0]}, {shown[1]}): one parameter file is one vehicle's; export each "
-                              "recording's calibrations on their own, or fit every compass from one log "
-                              "(flight --instance all)")
+    calibrations come from different recordings (one parameter file is one vehicle's: two logs may be two vehicles),
+    told by the recordings' fingerprints (``_different_recordings``)."""
+    for j, k in ((j, k) for k in range(len(cals)) for j in range(k)):
+        why = _different_recordings(cals[j], cals[k])
+        if why is not None:
+            raise ExportError(f"calibrations {j + 1} and {k + 1} come from different recordings ({why}): one parameter "
+                              "file is one vehicle's; export each recording's calibrations on their own, or fit "
+                              "every compass from one log (flight --instance all)")
     if len(set(slots)) != len(slots):
         raise ExportError(f"two calibrations are for the same compass ({fmt} slots {slots}); give one per compass")
     seen: dict[int, int] = {}

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError, LogFormatError
+from ..data.provenance import FINGERPRINT, recording_fingerprint
 from ..data.recording import Recording, require_time_order
 from ..core.units import normalise_unit
 from .csv import read_csv, write_table
@@ -126,6 +127,8 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         with _spooled(path) as copy:
             rec = read_recording(copy, columns=columns, units=units, accel_units=accel_units,
                                  gyro_units=gyro_units, instance=instance, max_samples=max_samples)
+            # the stream's bytes are gone after this: the copy's fingerprint identifies the recording
+            rec = replace(rec, metadata={FINGERPRINT: recording_fingerprint(copy), **(rec.metadata or {})})
         return replace(rec, source=str(path))
     fmt = detect_format(path)
     if fmt == "csv":
