@@ -79,7 +79,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                         help="px4: QGroundControl vehicle id (MAV_SYS_ID; QGC rejects a file for another, default 1)")
     parser.add_argument("--compid", type=int, default=1, metavar="N", help="px4: component id (default 1)")
     parser.add_argument("-o", "--output", required=True, metavar="FILE",
-                        help="file to write (atomically); '-' writes it to standard output")
+                        help="file to write; '-' writes it to standard output")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON document on standard output: the parameters written (ardupilot, px4), "
                              "the orientation chosen and the warnings (needs -o FILE, not -o -)")

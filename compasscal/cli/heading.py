@@ -57,7 +57,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "as flight reads it; for a recording without that signal, apply the term at zero "
                              "(the heading then keeps that interference: said in the output)")
     parser.add_argument("-o", "--output", default=None, metavar="HEADING.csv",
-                        help="per-sample table to write (written atomically); without it only the summary is printed")
+                        help="per-sample table to write; without it only the summary is printed")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON document on standard output (messages go to standard "
                              "error)")

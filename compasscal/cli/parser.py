@@ -32,6 +32,12 @@ COMMANDS = {
 }
 SUBCOMMANDS = tuple(COMMANDS)
 
+#: what every command does with an output that exists (``compasscal.core.atomic``), said in every -o / --report help
+REPLACES = "an existing file is replaced without asking, atomically (never half-written; a failure leaves it as it was)"
+REPORT_REPLACES = "the report's files that exist are replaced, atomically; other files in DIR are left alone"
+OUTPUTS = ("Outputs (-o, --report, exports): " + REPLACES + ". A symlink is written through to its target; a "
+           "directory, device, FIFO or read-only file is refused, and so is an output that is also an input.")
+
 
 class OneLineParser(argparse.ArgumentParser):
     """A usage error is one line naming the problem and where the options are explained, not the usage block
@@ -56,7 +62,8 @@ def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
     wanted = SUBCOMMANDS if load is None else tuple(load)
     parser = OneLineParser(
         prog="compasscal",
-        description="Calibrate a three-axis magnetometer, compute tilt-compensated true heading, export to autopilots.")
+        description="Calibrate a three-axis magnetometer, compute tilt-compensated true heading, export to autopilots.",
+        epilog=OUTPUTS)
     parser.add_argument("--version", action="version", version=f"compasscal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
@@ -65,6 +72,7 @@ def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
         else:
             sub.add_parser(name, help=COMMANDS[name])
     for command in sub.choices.values():
+        _say_outputs_are_replaced(command)
         talk = command.add_mutually_exclusive_group()
         talk.add_argument("-q", "--quiet", action="store_true",
                           help="nothing on standard error but a failure's one-line error (no warnings, notes or "
@@ -74,6 +82,15 @@ def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
                           help="progress on standard error even when it is not a terminal, and every warning, "
                                "repeated ones too")
     return parser
+
+
+def _say_outputs_are_replaced(command: argparse.ArgumentParser) -> None:
+    """Every command's -o and --report help ends with what happens to an existing output: one wording for all."""
+    for action in command._actions:
+        if action.help and "-o" in action.option_strings:
+            action.help = f"{action.help.rstrip('. ')}; {REPLACES}"
+        elif action.help and "--report" in action.option_strings and action.metavar == "DIR":
+            action.help = f"{action.help.rstrip('. ')}; {REPORT_REPLACES}"
 
 
 def format_warning(message, category, filename, lineno, line=None):  # one line, no source excerpt
