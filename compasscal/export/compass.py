@@ -221,8 +221,8 @@ def check_distinct_compasses(cals: list[Calibration], slots: list[int], fmt: str
             continue
         if dev in seen:
             raise ExportError(f"calibrations {seen[dev] + 1} and {k + 1} are of the same sensor (device id {dev}, "
-                              f"{describe_device_id(dev, fmt)}) but for slots {slots[seen[dev]]} and {slots[k]}: export "
-                              "one calibration per physical compass")
+                              f"{describe_device_id(dev, fmt)}) but for slots {slots[seen[dev]]} and {slots[k]}: "
+                              "export one calibration per physical compass")
         seen[dev] = k
     signals = {str(c.interference["signal"]) for c in cals if c.interference is not None}
     if len(signals) > 1:

@@ -5,8 +5,9 @@ when the magnetometer is late (``compasscal.estimators.timing``: a reading at t 
 t + |lag|); ``lag_heading_error_deg`` the heading error that lag costs when it is not compensated.
 
 PX4 compensates it with ``EKF2_MAG_DELAY`` (ekf2 params: ``PARAM_DEFINE_FLOAT(EKF2_MAG_DELAY, 0)``, unit ms,
-0..300, "Magnetometer measurement delay relative to IMU measurements", reboot required): the EKF fuses each magnetometer sample at
-its timestamp minus the delay, so a late magnetometer (``mag_lag_s`` < 0) is ``EKF2_MAG_DELAY = -1000 mag_lag_s``.
+0..300, "Magnetometer measurement delay relative to IMU measurements", reboot required): the EKF fuses each
+magnetometer sample at its timestamp minus the delay, so a late magnetometer (``mag_lag_s`` < 0) is
+``EKF2_MAG_DELAY = -1000 mag_lag_s``.
 A magnetometer ahead of the gyro (``mag_lag_s`` > 0) cannot be expressed (the parameter's minimum is 0).
 ArduPilot has no such parameter, but its EKF fuses every compass reading at a fixed delay (``core.firmware``: EKF2 and
 EKF3 60 ms, EKF1 40 ms). A flight of an ArduPilot log was fitted at its EKF's delay and its
@@ -81,7 +82,8 @@ def px4_lag_params(cal: Calibration) -> tuple[dict[str, float], list[str]]:
     if lo <= delay_ms <= hi:
         return {"EKF2_MAG_DELAY": round(delay_ms, 1)}, [
             f"# EKF2_MAG_DELAY {delay_ms:.1f} ms: the magnetometer was measured {delay_ms:.1f} ms late against the "
-            f"gyro (quality mag_lag_s){_cost(cost)}; it is a vehicle-wide EKF2 setting, not per compass (reboot after setting it)"]
+            f"gyro (quality mag_lag_s){_cost(cost)}; it is a vehicle-wide EKF2 setting, not per compass (reboot "
+            "after setting it)"]
     why = "ahead of" if delay_ms < lo else "later than EKF2_MAG_DELAY's 300 ms maximum behind"
     return {}, [f"# EKF2_MAG_DELAY not written: the magnetometer was measured {abs(delay_ms):.1f} ms {why} the gyro "
                 f"(quality mag_lag_s){_cost(cost)}; check the sensor's time stamps"]

@@ -264,7 +264,8 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[st
     return out
 
 
-def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], instance: int) -> tuple[list[str], list[str]]:
+def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float],
+                            instance: int) -> tuple[list[str], list[str]]:
     """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``)."""
     sfx = "" if instance == 1 else str(instance)
     onboard = onboard_motor_compensation(form.source)
