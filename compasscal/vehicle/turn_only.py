@@ -19,6 +19,7 @@ from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
 from .prediction import MEASURE, site_term_text, site_terms, term
 from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import require_turn, turn_coverage
+from .turn_roll import describe as describe_steady, fitted_turn, into_common_frame, steady_turn
 from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
                           check_gain as _check_gain, plausibility as _plausibility)
@@ -47,7 +48,7 @@ class _TurnModel:
     def __init__(self, mag: np.ndarray, grav, gain: float | None, to_ut: float | None,
                  keep: np.ndarray | None = None):
         self.keep = np.ones(len(mag), dtype=bool) if keep is None else keep
-        self.mag, self.gain, self.to_ut = mag[self.keep], gain, to_ut
+        self.all_mag, self.mag, self.gain, self.to_ut = mag, mag[self.keep], gain, to_ut
         self.grav = replace(grav, down=grav.down[self.keep])
         self.per_sample = grav.mode == "per-sample"
 
@@ -226,13 +227,14 @@ def _coverage_term(turn: Prepared, model: "_TurnModel", grav: TurnGravity, keep:
     sees that pull only as much as the pile's residual is left after the fit moved to it; the difference from a fit
     that counts each heading once measures it, with the two fits' noise difference (over-predicting by at most that).
     None where no heading was over-counted."""
-    if np.array_equal(keep, np.isfinite(turn.mag).all(axis=1)) or keep.sum() < 20:
+    keep = keep & model.keep      # of the samples the model fits (``turn_roll.steady_turn``)
+    if np.array_equal(keep, model.keep & np.isfinite(turn.mag).all(axis=1)) or keep.sum() < 20:
         return None
-    balanced = _TurnModel(turn.mag, grav, model.gain, model.to_ut, keep)
+    balanced = _TurnModel(model.all_mag, grav, model.gain, model.to_ut, keep)
     q, *_ = balanced.solve(incl, 1.0, F_uT, grav.frame)
     output = model.output_function(F_uT, grav.frame)
     delta = output(p) - output(q)
-    share = 1.0 - float(keep.sum()) / len(keep)
+    share = 1.0 - float(keep.sum()) / int(model.keep.sum())
     return term(delta, "measured", share, "relative", _TERM_TEXT["heading_coverage"].format(pct=100.0 * share))
 
 
@@ -433,10 +435,16 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     units = turn.recording.units
     to_ut = unit_to_ut(units)
     incl = field_["inclination_deg"]
-    model = _TurnModel(turn.mag, grav, gain, to_ut)
     keep, lot = _lot(turn, grav, incl)
     incl_fit, lot_sd = lot_gate(lot, incl)   # relative to the ground turned on, where its slope is significant
-    p, cov12, chi2, rms, base = _fit(turn, model, grav, incl_fit, F_uT)
+    steady = steady_turn(turn, grav)         # the samples the gyro's axis is the frame of (the body's roll)
+    model = _TurnModel(turn.mag, grav, gain, to_ut, None if steady is None else steady["keep"])
+    fitted = turn
+    if steady is not None:   # each direction's readings lie about its own axis: moved into the common frame
+        W0 = model.build(model.solve(incl_fit, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
+        model = _TurnModel(into_common_frame(turn.mag, steady, grav.frame, W0, incl_fit), grav, gain, to_ut, model.keep)
+        fitted = fitted_turn(turn, steady, grav.frame, model.mag, np.asarray(grav.info["gyro_bias_removed_rad_s"]))
+    p, cov12, chi2, rms, base = _fit(fitted, model, grav, incl_fit, F_uT)
     if rms > TURN_MAX_RESIDUAL:
         raise FitRefused(f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
                          f"{100 * rms:.1f} % of its radius, above {100 * TURN_MAX_RESIDUAL:.0f} %): not a level turn "
@@ -453,7 +461,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         gain_check = _check_gain(gain, hs, spread, F_uT, field_["down_nT"] / 1000.0, units)
         if gain_check["warning"]:
             warnings.append(gain_check["warning"])
-    contributions, terms = _systematics(turn, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
+    contributions, terms = _systematics(fitted, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
                                         cov12, lot, lot_sd)
     coverage = _coverage_term(turn, model, grav, keep, p, incl_fit, F_uT)
     if coverage is not None:
@@ -475,7 +483,9 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
          "level_frame_down": grav.frame[2], "offset_std_by_source": {k: np.abs(v) for k, v in contributions.items()}}
     if to_ut is not None:
         q["field_seen_uT"] = R_raw * to_ut
-    q["samples_heading_balanced"] = int(keep.sum())
+    q["samples_heading_balanced"], q["samples_fitted"] = int(keep.sum()), int(model.keep.sum())
+    if steady is not None:
+        steps.insert(3, "turn-only body roll: " + describe_steady(steady))
     if lot is not None:
         q["lot"] = lot
         steps.insert(2, f"turn-only ground: {lot['slope_deg']:.1f} deg of slope from the accelerometer's gravity "

@@ -133,3 +133,39 @@ def test_level_frame_rule_on_simulated_truth(seed, kw):
     frame_err = float(tilt_deg_about(accel.frame[2][None, :], truth)[0])
     assert frame_err > 3 * math.degrees(std), (frame_err, std)
     assert got["accelerometer at rest"] > got["rule"] + z_over_h * math.degrees(std), got
+
+
+@pytest.mark.parametrize("both", [False, True], ids=["one-way", "both-ways"])
+def test_body_roll_the_frame_of_the_steady_circling(both, monkeypatch):
+    """A car rolling outward in its circles (1.5 deg per m/s^2, 2.1 m/s^2: a steady roll of 3 deg one way) on a
+    flat lot. The readings of the steady circling lie about the gyro's rotation axis, so fitted there turn-only has the
+    car's calibration, right for the straight town drive too (scored with the true attitude); the frame of the car at
+    rest leaks Z x the roll (``benchmarks/bench_vehicle.py --only-roll``: 4.1 deg at 3 deg of roll against 0.28). What
+    the axis is not the frame of are the samples at another roll (standing, the ramps into and out of the circles):
+    fitted with every sample, one way 1.3 deg, both ways 0.6; the rule fits the steady-turning samples, each direction
+    moved from its own axis into the common frame (``vehicle.turn_roll``)."""
+    sim = simulate_drive(seed=7, lot_slope_deg=0.0, roll_deg_per_mps2=1.5, both_directions=both)
+    prep = turn_of(sim)
+    z_over_h = abs(sim.field_ned_uT[2]) / math.hypot(*sim.field_ned_uT[:2])
+    floor = sim.heading_rms_deg(sim.offset_uT, sim.matrix)
+    rule = methods.turn_only(prep, SITE)
+    std = rule.quality["gravity_info"]["level_frame_std_deg"]
+    assert rule.quality["samples_fitted"] < len(prep.recording) - 300
+    assert any(s.startswith("turn-only body roll") for s in rule.steps)
+    got = sim.heading_rms_deg(rule.offset, rule.matrix)
+    # the rule: the noise floor plus at most what its stated frame 1-sigma leaks of the vertical field
+    assert got < floor + z_over_h * std, (got, floor, std)
+    rest = sim.R_sensor_to_ned[sim.parts["town"]][:, 2, :].mean(axis=0)
+    rest /= np.linalg.norm(rest)
+    roll = float(tilt_deg_about(rest[None, :], true_axis(sim))[0])
+    at_rest = methods.turn_only(prep, SITE, level_frame=(rest, 0.0))
+    monkeypatch.setattr("compasscal.vehicle.turn_only.steady_turn", lambda *a: None)
+    every = methods.turn_only(prep, SITE)
+    if not both:
+        # one way: the steady roll is the frame at rest's error, and it leaks (a third of Z/H x roll at the least)
+        assert roll > 2.5
+        assert sim.heading_rms_deg(at_rest.offset, at_rest.matrix) > got + z_over_h * roll / 3.0, roll
+    # every sample fitted: the off-circle samples' pull; one way beyond the frame's own 1-sigma leak (1.3 against
+    # 0.28 + 0.45), both ways (0.61 against 0.28) beyond ten times the seed-to-seed spread of the noise floor (0.01)
+    margin = z_over_h * std if not both else 0.1
+    assert sim.heading_rms_deg(every.offset, every.matrix) > got + margin

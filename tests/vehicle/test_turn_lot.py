@@ -1,6 +1,7 @@
 """Turn-only on the lot it turned on (``vehicle.turn_lot``), on simulated drives with known truth
 (``simulation.driving``): circles on a sloped lot (the Z offset from the inclination relative to the lot, the slope
-from the accelerometer), and circles one way only, whose standing samples' pull the heading-coverage term measures.
+from the accelerometer), and circles one way only, whose standing samples sit at another body roll than the steady
+circles (``vehicle.turn_roll``).
 
 The car's soft iron is off, so that the assumed z-scale term is not wrong and the offset error is to be covered by
 the part measured from the recording; tolerances: the error over its stated 1-sigma, chi-square over the seeds."""
@@ -63,34 +64,35 @@ def test_the_slope_is_measured_from_the_accelerometer():
         assert abs(np.mean(got) - slope) < 0.3, (slope, got)
 
 
-def test_one_way_circles_pull_of_the_standing_samples_is_in_the_prediction():
-    # circles one way roll the body outward all the time (the frame, the gyro's axis, rolls with it); the standing
-    # samples, 20 s at one heading, sit off that circle by the roll times Z and pull the centre: 0.24 uT rms of
-    # horizontal offset error over these seeds. The fit keeps them (a fit on the heading-balanced samples cost the
-    # real car 0.2 deg); the measured "heading_coverage" term (the fit's change when each heading counts once) points
-    # along that error (cosine 0.97-1.00 a seed) at 0.69 of its size, and covers it: the error over its stated
-    # 1-sigma 0.77 rms with the term, 1.33 without (10 seeds, 2 axes each)
-    z, z_without = [], []
-    dot = err2 = term2 = 0.0
-    for d, r in _fits(both_directions=False):
-        frame = np.asarray(r.quality["level_frame_down"])
-        P = np.eye(3) - np.outer(frame, frame)
-        err = P @ (r.offset - d.offset_uT)
-        t = r.terms["heading_coverage"]
-        assert t["kind"] == "measured"
-        assert r.quality["samples_heading_balanced"] < len(d.select("standing", "circles").mag) - 300
-        move = P @ t["delta"][:3]
-        dot, err2, term2 = dot + float(err @ move), err2 + float(err @ err), term2 + float(move @ move)
-        without = _measured_cov(r) - np.outer(t["delta"], t["delta"])[:3, :3]
-        for cov, out in ((_measured_cov(r), z), (without, z_without)):
-            w, V = np.linalg.eigh(P @ cov @ P)
+def test_one_way_circles_fit_the_steady_turn_not_the_standing_pile(monkeypatch):
+    # circles one way roll the body outward all the time; the frame, the gyro's axis, is the world's vertical of the
+    # steady circling. The standing samples (20 s at one heading) and the ramps into and out of the circle sit at
+    # another roll, their readings Z times the roll difference off that circle: fitted with every sample they pulled
+    # the centre, 0.24 uT rms of horizontal offset error over these seeds (the heading-coverage term measured 0.69 of
+    # it). Fitted on the samples turning at a steady rate (``turn_roll``): 0.043 uT, and within its measured 1-sigma
+    def horizontal(every: bool):
+        if every:
+            monkeypatch.setattr("compasscal.vehicle.turn_only.steady_turn", lambda *a: None)
+        else:
+            monkeypatch.undo()
+        e2, z = [], []
+        for d, r in _fits(both_directions=False):
+            frame = np.asarray(r.quality["level_frame_down"])
+            P = np.eye(3) - np.outer(frame, frame)
+            err = P @ (r.offset - d.offset_uT)
+            e2.append(float(err @ err))
+            w, V = np.linalg.eigh(P @ _measured_cov(r) @ P)
             keep = w > 1e-12 * w.max()
-            out.extend(((V[:, keep].T @ err) / np.sqrt(w[keep])).tolist())
-    # the term measures the pull: pooled over the seeds it is the error's direction (the noise, 0.03-0.05 uT here,
-    # against a pull of 0.1-0.3 uT, leaves a cosine above 0.9)
-    assert dot / math.sqrt(err2 * term2) > 0.9, (dot, err2, term2)
+            z.extend(((V[:, keep].T @ err) / np.sqrt(w[keep])).tolist())
+            if not every:   # the pile and the ramps are left out of the fit
+                assert r.quality["samples_fitted"] < len(d.select("standing", "circles").mag) - 300
+        return math.sqrt(np.mean(e2)), z
+
+    pulled, _ = horizontal(every=True)
+    steady, z = horizontal(every=False)
     assert math.sqrt(np.mean(np.square(z))) < _band(len(z)), z
-    assert np.mean(np.square(z)) < np.mean(np.square(z_without)), (z, z_without)
+    # the pull (0.1-0.3 uT a seed) against the noise's 0.03-0.05 uT: at least three times smaller
+    assert steady < pulled / 3.0, (steady, pulled)
 
 
 def test_heading_balanced_caps_a_pile_at_one_heading():
