@@ -11,6 +11,7 @@ town drive; body roll and pitch, gyro bias, phone mounts) scores turn-only and t
 with the true attitude, as a firmware applies the calibration.
 
     .venv/bin/python benchmarks/bench_vehicle.py [--seeds 10] [--output benchmarks/results_vehicle.md]
+    .venv/bin/python benchmarks/bench_vehicle.py --only-roll [--roll-seeds 3]   # the body-roll table alone
 """
 
 from __future__ import annotations
@@ -111,6 +112,72 @@ def drive_rows(seeds: range) -> list[str]:
     return lines
 
 
+#: body roll against the level frame: (label, simulate_drive keywords); a flat lot, so that the steady roll is the
+#: only difference between the car at rest and the gyro's rotation axis while circling
+ROLL_DRIVES = tuple((f"{'one way' if not both else 'both ways'}, {k:g} deg/(m/s^2)",
+                     {"lot_slope_deg": 0.0, "roll_deg_per_mps2": k, "both_directions": both})
+                    for both in (False, True) for k in (0.5, 1.0, 1.5))
+
+
+def roll_frame_rows(seeds: range) -> list[str]:
+    """Turn-only's level frame under body roll (issue 20): each frame's error against the true rotation axis of the
+    steady circling and against the car at rest, and the town drive's heading RMS (true attitude) fitted in it; mean
+    over ``seeds`` (deg). Frames: the rule (the gyro's axis, fitted on the steady-turning samples, ``vehicle.turn_roll``),
+    the gyro's axis with every sample fitted (before), the still samples' (the 2-D ellipse peer's), the true one at
+    rest, the true circling axis."""
+    from unittest import mock
+    from compasscal.geometry.attitude import tilt_deg_about
+    from compasscal.geometry.heading import level_from_body_matrix
+    from compasscal.simulation.sensor import body_rate
+    site = methods.Site(DRIVE_SITE["lat"], DRIVE_SITE["lon"], DRIVE_SITE["alt_km"], DRIVE_SITE["date"])
+    names = ("rule: gyro axis, steady samples", "gyro axis, every sample", "still samples", "true at rest",
+             "true circling axis")
+    lines = ["| drive | steady roll (deg) | true calibration | " + " | ".join(names) + " | rule's frame 1-sigma | "
+             "rule's predicted level / realised level |", "|---|---:|---:|" + "---|" * len(names) + "---:|---|"]
+    for label, kw in ROLL_DRIVES:
+        got: dict[str, list[tuple[float, float, float]]] = {n: [] for n in names}
+        roll, floor, sd, pred, real = [], [], [], [], []
+        for seed in seeds:
+            d = simulate_drive(seed=seed, **kw)
+            rows = d.parts["circles"]
+            w = body_rate(d.R_sensor_to_ned, 0.05)[rows]
+            v = d.R_sensor_to_ned[rows][:, 2, :]
+            rate = np.einsum("ni,ni->n", w, v)
+            steady = np.abs(rate) > 0.9 * np.abs(rate).max()
+            axis = (w[steady] * np.sign(rate[steady])[:, None]).sum(axis=0)
+            axis /= np.linalg.norm(axis)
+            rest = d.R_sensor_to_ned[d.parts["town"]][:, 2, :].mean(axis=0)
+            rest /= np.linalg.norm(rest)
+            roll.append(float(tilt_deg_about(axis[None], rest)[0]))
+            floor.append(d.heading_rms_deg(d.offset_uT, d.matrix))
+            turn = d.select("standing", "circles")
+            prep = steps.prepare("turn", turn)
+            still = level_from_body_matrix(*static_level(turn)[:2])[2]
+            for n in names:
+                if n.startswith("rule"):
+                    r = methods.turn_only(prep, site)
+                    sd.append(r.quality["gravity_info"]["level_frame_std_deg"])
+                    assumed = sum((np.outer(t["delta"], t["delta"]) for t in r.terms.values()
+                                   if t["kind"] == "assumed"), np.zeros((12, 12)))
+                    pred.append(float(np.degrees(np.sqrt(_level_var(r, r.covariance - assumed)))))
+                    real.append(float(np.degrees(np.sqrt(np.mean(d.level_heading_errors_rad(r.offset, r.matrix) ** 2)))))
+                elif n.startswith("gyro"):
+                    with mock.patch("compasscal.vehicle.turn_only.steady_turn", lambda *a: None):
+                        r = methods.turn_only(prep, site)
+                else:
+                    down = {"still samples": still, "true at rest": rest, "true circling axis": axis}[n]
+                    r = methods.turn_only(prep, site, level_frame=(down, 0.0))
+                fd = np.asarray(r.quality["level_frame_down"])[None]
+                got[n].append((float(tilt_deg_about(fd, axis)[0]), float(tilt_deg_about(fd, rest)[0]),
+                               d.heading_rms_deg(r.offset, r.matrix)))
+        cells = [f"{np.mean([g[2] for g in got[n]]):.2f} (frame {np.mean([g[0] for g in got[n]]):.2f} / "
+                 f"{np.mean([g[1] for g in got[n]]):.2f})" for n in names]
+        lines.append(f"| {label} | {np.mean(roll):.2f} | {np.mean(floor):.2f} | " + " | ".join(cells)
+                     + f" | {np.mean(sd):.2f} | {np.sqrt(np.mean(np.square(pred))):.2f} / "
+                       f"{np.sqrt(np.mean(np.square(real))):.2f} |")
+    return lines
+
+
 #: drives for the prediction's terms against the realised error (car soft iron off: no assumed term is wrong)
 PREDICTION_DRIVES = (("model exact (no slope, roll, pitch, gyro bias)", {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0,
                                                                         "pitch_deg_per_mps2": 0.0,
@@ -199,8 +266,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=10, help="Monte Carlo vehicles (0: skip)")
     ap.add_argument("--prediction-seeds", type=int, default=10,
                     help="simulated drives per row of the prediction-terms table (0: skip)")
+    ap.add_argument("--roll-seeds", type=int, default=3, help="simulated drives a row of the body-roll table (0: skip)")
+    ap.add_argument("--only-roll", action="store_true", help="print only the body-roll level-frame table (no file)")
     ap.add_argument("--output", default=str(Path(__file__).with_name("results_vehicle.md")))
     args = ap.parse_args(argv)
+    if args.only_roll:
+        print("\n".join(roll_frame_rows(range(args.roll_seeds))))
+        return 0
 
     md = ["# Vehicle calibration: the paper's procedure and better", "",
           "Generated by `benchmarks/bench_vehicle.py` (`compasscal.vehicle`). One simulated vehicle (seed "
@@ -245,6 +317,19 @@ def main(argv=None) -> int:
            "in the circles, not while standing); turn-only's prediction measures that pull (its heading-coverage "
            "term), its fit keeps every sample.", ""]
     md += drive_rows(range(3)) + [""]
+    if args.roll_seeds:
+        md += [f"## Body roll and the level frame (town drive scored with the true attitude; mean of {args.roll_seeds} "
+               "drives a row)", "",
+               "A car rolls outward in a steady turn (roll gradient k per m/s^2 of lateral acceleration; 2.1 m/s^2 "
+               "here) on a flat lot. Each cell: the town drive's heading RMS (deg) of turn-only fitted in that level "
+               "frame, and (frame) its angle to the true rotation axis of the steady circling / to the car at rest. "
+               "While circling the readings lie about the rotation axis, so that frame gives the car's calibration, "
+               "right for the straight driving after it too; the frame at rest leaks tan(I) x the roll. The samples "
+               "at another roll (standing, the ramps into and out of the circles) are what pulled the fit: the rule "
+               "fits the steady-turning samples, each direction moved from its own axis into the common frame "
+               "(`compasscal.vehicle.turn_roll`). Predicted: turn-only's predicted level 1-sigma (RMS over the "
+               "drives; the assumed terms apart), realised: its level heading error (noise-free, 72 headings).", ""]
+        md += roll_frame_rows(range(args.roll_seeds)) + [""]
     if args.prediction_seeds:
         md += [f"## Turn-only's predicted level error against the realised one ({args.prediction_seeds} simulated "
                "drives a row, car soft iron off)", "",
