@@ -313,9 +313,10 @@ def main(argv=None) -> int:
            "axis), like `benchmarks/real`'s car peer. The frame is what separates the peer's own frame from turn-only; "
            "in the same frame turn-only is ahead where the lot slopes (it takes the field's inclination relative to "
            "the lot, from the accelerometer's gravity turning with the heading: `compasscal.vehicle.turn_lot`). "
-           "Circles one way with the car standing at one heading first still pull both fits' centres (the body rolls "
-           "in the circles, not while standing); turn-only's prediction measures that pull (its heading-coverage "
-           "term), its fit keeps every sample.", ""]
+           "Circles one way with the car standing at one heading first still pull the 2-D ellipse's centre (the body "
+           "rolls in the circles, not while standing); turn-only fits the steady-turning samples only, each "
+           "direction moved from its own rotation axis into the common frame (`compasscal.vehicle.turn_roll`; the "
+           "body-roll table below).", ""]
     md += drive_rows(range(3)) + [""]
     if args.roll_seeds:
         md += [f"## Body roll and the level frame (town drive scored with the true attitude; mean of {args.roll_seeds} "
