@@ -160,12 +160,8 @@ static float cc_sin_dip(const cc_calibrator *cal, int i)
     return fminf(fmaxf(along, -1.0f), 1.0f);
 }
 
-/* What the samples whose dip lies in [lo, hi] deg (-90 / 90: open ends) hold: their readings (cell 0), or their
- * shares of the attitudes (cell: each sample's coverage cell, CC_NO_CELL without a gravity direction; in_cell: the
- * readings per cell in units of 2^shift), each cell one, shared by its samples as their readings */
-#define CC_NO_CELL 255U
-static float cc_dip_mass(const cc_calibrator *cal, float lo, float hi, const uint8_t *cell, const uint16_t *in_cell,
-                         unsigned shift)
+/* the readings in the samples whose dip lies in [lo, hi] deg (-90 / 90: open ends) */
+static float cc_dip_mass(const cc_calibrator *cal, float lo, float hi)
 {
     float slo = -1.0f, shi = 1.0f, c, n = 0.0f;
     int i;
@@ -178,11 +174,7 @@ static float cc_dip_mass(const cc_calibrator *cal, float lo, float hi, const uin
     for (i = 0; i < cal->count; ++i) {
         float sd = cc_sin_dip(cal, i);
         if (sd <= 1.0f && sd >= slo && sd <= shi) {
-            if (cell == 0) {
-                n += (float)cal->weight[i];
-            } else if (cell[i] != CC_NO_CELL) {
-                n += (float)cal->weight[i] / ldexpf((float)in_cell[cell[i]], (int)shift);
-            }
+            n += (float)cal->weight[i];
         }
     }
     return n;
@@ -190,8 +182,7 @@ static float cc_dip_mass(const cc_calibrator *cal, float lo, float hi, const uin
 
 /* the smallest dip (deg) below which half of `total` lies (cc_dip_mass), 16 halvings of 180 deg (0.003 deg); with
  * `around` (not NaN), the smallest distance from it within which half lies */
-static float cc_dip_half(const cc_calibrator *cal, float total, float around, const uint8_t *cell,
-                         const uint16_t *in_cell, unsigned shift)
+static float cc_dip_half(const cc_calibrator *cal, float total, float around)
 {
     float lo = 0.0f, hi = 180.0f;
     int it;
@@ -201,8 +192,7 @@ static float cc_dip_half(const cc_calibrator *cal, float total, float around, co
     }
     for (it = 0; it < 16; ++it) {
         float mid = 0.5f * (lo + hi), mass;
-        mass = around != around ? cc_dip_mass(cal, -90.0f, mid, cell, in_cell, shift)
-                                : cc_dip_mass(cal, around - mid, around + mid, cell, in_cell, shift);
+        mass = around != around ? cc_dip_mass(cal, -90.0f, mid) : cc_dip_mass(cal, around - mid, around + mid);
         if (2.0f * mass >= total) {
             hi = mid;
         } else {
@@ -212,22 +202,22 @@ static float cc_dip_half(const cc_calibrator *cal, float total, float around, co
     return hi;
 }
 
-/* The dip and its scatter, by weighted medians (bisection on the counts: no array of dips), from CC_MIN_DIP_READINGS
+/* The dip and its scatter over the readings at rest (|a| within 5 % of g), each kept sample's dip counted for each
+ * of its readings, by weighted medians (bisection on the counts: no array of dips), from CC_MIN_DIP_READINGS
  * readings at rest on (compasscal's MIN_DIP_SAMPLES); dip_mean_deg, the readings' mean, always.
- * - prediction_dip_deg: the readings' median dip, as compasscal measures the dip its prediction uses (the median
- *   over the readings at rest); config.dip_deg without an accelerometer.
- * - dip_std_deg: the robust std (1.4826 x the median absolute deviation from the median, as
- *   compasscal.pipeline.consistency.robust_std) over the attitudes: each coverage cell of the calibrated field one
- *   weight, shared by its samples as their readings (as the structure figure weighs them, cc_residual_checks).
- *   Counted per reading, a sample holding half the readings (a rest in one attitude, BROAD 09's breaks) set both
- *   medians and a scatter of 0 whatever the other attitudes' dips: a wandering dip was not seen. Per cell, a rest
- *   counts as one attitude, and the few readings of an attitude passed through in motion share their cell. */
+ * - prediction_dip_deg: the readings' median dip, as compasscal measures the dip its prediction uses;
+ *   config.dip_deg without an accelerometer.
+ * - dip_std_deg: the robust std (1.4826 x the median absolute deviation from the median) over the readings, as
+ *   compasscal.pipeline.consistency.check_model over its quasi-static samples: the device decides as compasscal.
+ * Stated limitation (shared with compasscal): a robust std tolerates up to half of the readings disturbed, so a
+ * rest in one attitude that holds half the readings sets both medians and a scatter near 0 whatever the other
+ * attitudes' dips, and a wrong mounting is then not seen (tests/runtime/test_runtime_prediction.py pins it).
+ * Counting attitudes instead (one weight per coverage cell) was tried and refused correct mountings on real
+ * recordings (BROAD 30 / 31, a magnet at rest; 09, fast rotation): attitudes passed through in motion, gated only
+ * on |a| with no gyro here, counted as much as a long rest. */
 void cc_dip_check(cc_calibrator *cal)
 {
-    uint8_t cell[CC_CAL_SAMPLES];
-    uint16_t in_cell[CC_COVERAGE_CELLS];
-    float sum = 0.0f, total = 0.0f, median, b[3];
-    unsigned shift = 0U;
+    float sum = 0.0f, total = 0.0f, median;
     int i;
     cal->dip_std_deg = -1.0f;
     cal->prediction_dip_deg = cal->config.dip_deg;
@@ -245,26 +235,9 @@ void cc_dip_check(cc_calibrator *cal)
     if (cal->accel_at_gravity < CC_MIN_DIP_READINGS) {
         return;
     }
-    cal->prediction_dip_deg = cc_dip_half(cal, total, NAN, 0, 0, 0U);
-    while ((cal->seen >> shift) > 60000U) {
-        shift++;
-    }
-    memset(in_cell, 0, sizeof(in_cell));
-    for (i = 0; i < cal->count; ++i) {
-        cell[i] = (uint8_t)CC_NO_CELL;
-        if (cc_sin_dip(cal, i) <= 1.0f) {
-            int c;
-            cc_calibrated(cal, i, b);
-            c = cc_cell_of(b);
-            if (c >= 0) {
-                cell[i] = (uint8_t)c;
-                in_cell[c] = (uint16_t)(in_cell[c] + ((cal->weight[i] + (1U << shift) - 1U) >> shift));
-            }
-        }
-    }
-    total = cc_dip_mass(cal, -90.0f, 90.0f, cell, in_cell, shift);
-    median = cc_dip_half(cal, total, NAN, cell, in_cell, shift);
-    cal->dip_std_deg = CC_MAD_TO_STD * cc_dip_half(cal, total, median, cell, in_cell, shift);
+    median = cc_dip_half(cal, total, NAN);
+    cal->prediction_dip_deg = median;
+    cal->dip_std_deg = CC_MAD_TO_STD * cc_dip_half(cal, total, median);
 }
 
 /* The RMS radial residual per reading, as compasscal's relative_field_scatter (of every reading) measures it:

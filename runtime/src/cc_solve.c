@@ -63,8 +63,14 @@ void cc_sincos(float x, float *s, float *c)
 {
     /* pi / 2 in three parts of 11 significant bits (the last rounded): k x part is exact for |k| < 2^13 */
     const float p1 = 1.5703125f, p2 = 4.83751297e-4f, p3 = 7.54979013e-8f;
-    float k = floorf(x * 0.636619772f + 0.5f), r, r2, sr, cr;
-    int q = (int)(k - 4.0f * floorf(0.25f * k)); /* the quadrant, 0..3, for negative k too */
+    float k, r, r2, sr, cr;
+    int q;
+    if (x - x != 0.0f) { /* NaN or +-inf: NaN out (the quadrant's int conversion of a NaN is undefined) */
+        *s = *c = x - x;
+        return;
+    }
+    k = floorf(x * 0.636619772f + 0.5f);
+    q = (int)(k - 4.0f * floorf(0.25f * k)); /* the quadrant, 0..3, for negative k too (0 when k is huge) */
     r = ((x - k * p1) - k * p2) - k * p3;
     r2 = r * r;
     sr = r + r * r2 * (-1.0f / 6.0f + r2 * (1.0f / 120.0f + r2 * (-1.0f / 5040.0f + r2 * (1.0f / 362880.0f))));

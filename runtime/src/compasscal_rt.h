@@ -138,7 +138,12 @@ enum cc_cal_refusal {
     CC_REFUSE_HIGH_RESIDUAL,       /* RMS radial residual above max_residual_pct of F */
     CC_REFUSE_HEADING_ERROR,       /* predicted heading error from the parameters (level or 30 deg) above
                                       max_heading_error_deg */
-    CC_REFUSE_MOUNTING,            /* accelerometer given: the dip scatters more than max_dip_scatter_deg */
+    CC_REFUSE_MOUNTING,            /* accelerometer given: the dip (angle between the calibrated field and gravity)
+                                      scatters more than max_dip_scatter_deg over the readings at rest, where it is
+                                      the site's dip in every attitude: the accelerometer's axes are not the
+                                      magnetometer's (mounting, axis order/sign), OR the field changed with attitude
+                                      or time (a magnet, iron or current nearby); check both, as compasscal's
+                                      message says */
     CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number: set it before cc_cal_init */
     CC_REFUSE_ACCEL_UNITS,         /* readings came with an accelerometer, but fewer than CC_CAL_MIN_AT_GRAVITY of
                                       them had |accel| within 5 % of config.gravity: its units are not gravity's

@@ -6,6 +6,7 @@
 #include <time.h>
 #include <math.h>
 #include "compasscal_rt.h"
+#include "cc_fit.h"
 
 #ifdef CC_EMBEDDED_SCRIPT
 double cc_target_seconds(void); /* the target's own clock (runtime/test/m4/startup.c) */
@@ -279,6 +280,12 @@ static void run_line(char *line)
         int y, m, d;
         if (sscanf(line, "year %d %d %d", &y, &m, &d) == 3) {
             printf("%.9g\n", (double)cc_decimal_year(y, m, d));
+        }
+    } else if (strcmp(cmd, "sincos") == 0) { /* cc_sincos of one float: sin cos */
+        float sv, cv;
+        if (sscanf(line, "sincos %f", &v[0]) == 1) {
+            cc_sincos(v[0], &sv, &cv);
+            printf("%.9g %.9g\n", (double)sv, (double)cv);
         }
     } else if (strcmp(cmd, "calinit") == 0) {
         cc_cal_config config;

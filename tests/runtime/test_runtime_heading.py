@@ -89,3 +89,17 @@ def test_true_heading_and_uncertainty_as_heading_table(runner):
     true2, unc2 = map(float, out[5].split())
     assert abs(true1 - 5.5) < 1e-4 and abs(unc1 - 0.5) < 1e-6
     assert abs(true2 - 350.0) < 1e-4 and abs(unc2 - 0.5) < 1e-6   # a missing calibration term counts as 0
+
+
+def test_sincos_matches_numpy_and_gives_nan_for_nan_and_inf(runner, rng):
+    """cc_sincos (the calibrator's angles, no libm): for |x| < 2^13 pi/2 the three-part reduction is exact and the
+    Taylor remainders are below 2e-9 on |r| <= pi/4, so the error is float32 rounding over about eight operations:
+    8 x 2^-23 of values within 1. NaN and +-inf give NaN (the quadrant's int conversion of a NaN was undefined)."""
+    x = np.concatenate([rng.uniform(-1e4, 1e4, 500), rng.uniform(-7.0, 7.0, 500), [0.0, -0.0, np.pi / 4]])
+    x = x.astype(np.float32)
+    out = np.array([[float(v) for v in line.split()] for line in runner.run([f"sincos {v:.9g}" for v in x])])
+    xd = x.astype(float)
+    tol = 8 * 2.0 ** -23
+    assert np.max(np.abs(out[:, 0] - np.sin(xd))) < tol and np.max(np.abs(out[:, 1] - np.cos(xd))) < tol
+    for bad in runner.run(["sincos nan", "sincos inf", "sincos -inf"]):
+        assert all(np.isnan(float(v)) for v in bad.split()), bad

@@ -1,5 +1,5 @@
 """The device's predicted heading error, part by part, against compasscal's on the same readings, and the dip
-scatter over attitudes.
+scatter's stated limitation (per reading, as compasscal's).
 
 The parameter part is sigma^2 (J^T W J)^-1 carried to heading, as compasscal's: sigma^2 the variance of one
 reading's residual, widened for the residuals' correlation in time by (1 + rho) / (1 - rho) (``judge`` /
@@ -26,6 +26,7 @@ import pytest
 from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
+from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD
 from compasscal.simulation import simulate
 from test_runtime_fit import _dip_scatter_bound_deg, run_stream
 
@@ -108,20 +109,39 @@ def _rest_then_sphere(seed: int, accel_sign: np.ndarray) -> tuple[np.ndarray, np
     return mag, accel
 
 
-def test_dip_scatter_sees_a_wandering_dip_whatever_the_attitudes_weights(runner):
-    """An accelerometer with a flipped y axis makes the dip change with attitude (refused `mounting` on a sphere,
-    test_runtime_fit.py). Rested first for half the stream in one attitude, it was accepted: the robust std over
-    the readings took the rest's sample, half of them, for the median and its own dip's distance from it, 0, for
-    the median absolute deviation. Over attitudes (each coverage cell one weight) the rest counts once and the
-    mounting is refused; a correct mounting with the same rest passes within what the noise and the spacing
-    explain."""
+def _robust_std_deg(x: np.ndarray) -> float:
+    """1.4826 x the median absolute deviation from the median (compasscal.pipeline.consistency.robust_std)"""
+    return 1.4826 * float(np.median(np.abs(x - np.median(x))))
+
+
+def test_dip_scatter_per_reading_misses_a_wrong_mounting_behind_a_long_rest(runner):
+    """STATED LIMITATION (shared with compasscal): the dip scatter is a robust std over the readings at rest, as
+    compasscal's check_model over its quasi-static samples, so it tolerates up to half of them being anything. An
+    accelerometer with a flipped y axis makes the dip change with attitude and is refused `mounting` on a sphere
+    (test_runtime_fit.py); rested first for half the stream in one attitude it is ACCEPTED: the rest's sample, half
+    the readings, sets the median and its own dip's distance from it, ~0, the median absolute deviation. This test
+    pins that behaviour so that a change of it is seen. Counting attitudes instead (one weight per coverage cell)
+    caught this case but refused correct mountings on real recordings (BROAD 30 and 31, a magnet at rest; 09,
+    fast rotation), where attitudes passed through in motion counted as much as a long rest.
+    The figure is compasscal's: the same robust std computed here per reading from the true field and the flipped
+    gravity, the rest's readings gated as the device's (|a| within 5 % of g: all are here), agrees within what the
+    spacing explains; a correct mounting with the same rest passes within what the noise and the spacing explain."""
     extra = "10 2.5 5 60 4000 9.80665"
+    flip = np.array([1.0, -1.0, 1.0])
     for seed in (0, 1):
-        mag, accel = _rest_then_sphere(seed, np.array([1.0, -1.0, 1.0]))
+        mag, accel = _rest_then_sphere(seed, flip)
         bad = run_stream(runner, mag, accel, extra=extra)
         assert bad["weights"].max() >= 0.5 * bad["seen"], bad["weights"].max()   # the rest: half the readings
-        assert (bad["state"], bad["reason"]) == ("refused", "mounting"), bad["status"]
-        assert bad["dip_std_deg"] > 5.0
+        assert bad["state"] == "good", bad["status"]                              # the limitation
+        sim = simulate(2000, motion="sphere", noise_std=0.3, seed=seed, dip_deg=60.0)   # _rest_then_sphere's
+        field = np.concatenate([np.tile(sim.field_body[0], (2000, 1)), sim.field_body])
+        grav = np.concatenate([np.tile(sim.recording.accel_mps2[0], (2000, 1)), sim.recording.accel_mps2]) * flip
+        seen = bad["seen"]
+        sin_dip = -np.einsum("ij,ij->i", field, grav) / (np.linalg.norm(field, axis=1) * np.linalg.norm(grav, axis=1))
+        per_reading = _robust_std_deg(np.degrees(np.arcsin(np.clip(sin_dip[:seen], -1, 1))))
+        bound = _dip_scatter_bound_deg(bad, 0.3, 0.0)
+        assert per_reading < np.degrees(MODEL_MISFIT_LIMIT_RAD), per_reading
+        assert abs(bad["dip_std_deg"] - per_reading) < bound, (bad["dip_std_deg"], per_reading, bound)
         mag, accel = _rest_then_sphere(seed, np.ones(3))
         good = run_stream(runner, mag, accel, extra=extra)
         assert good["state"] == "good", good["status"]

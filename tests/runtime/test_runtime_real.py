@@ -19,12 +19,10 @@ import pytest
 from _support.shared_data import shared_data
 from compasscal.data.calibration import Calibration
 from compasscal.core.errors import FitRefused
-from compasscal.core.limits import MAX_HEADING_ERROR_DEG
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.geometry.heading import heading_from_accel
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
-from compasscal.quality import figures as quality
 from test_runtime_fit import run_stream
 
 
@@ -75,51 +73,21 @@ def test_yaw_only_real_recording_is_refused_on_both_sides(runner):
     assert (res["state"], res["reason"]) == ("refused", "poor_coverage")
 
 
-def attitude_dip_scatter_deg(cal: Calibration, mag: np.ndarray, accel: np.ndarray, g: float = 9.80665) -> float:
-    """The robust std (1.4826 MAD) of the measured dip of the readings at rest (|a| within 5 % of g, the device's
-    gate) calibrated with ``cal``, each coverage cell of the calibrated field one weight shared by its readings:
-    the dip scatter over attitudes that the device measures, here per reading."""
-    b = cal.apply(mag)
-    na = np.linalg.norm(accel, axis=1)
-    rest = np.abs(na / g - 1.0) <= 0.05
-    sin_dip = -np.einsum("ij,ij->i", b, accel) / (np.linalg.norm(b, axis=1) * na)
-    dip = np.degrees(np.arcsin(np.clip(sin_dip[rest], -1.0, 1.0)))
-    cell = quality.cell_index(b[rest])
-    w = 1.0 / np.bincount(cell)[cell]
-
-    def median(x, weights):
-        order = np.argsort(x)
-        c = np.cumsum(weights[order])
-        return x[order][np.searchsorted(c, 0.5 * c[-1])]
-    centre = median(dip, w)
-    return 1.4826 * float(median(np.abs(dip - centre), w))
-
-
 @pytest.mark.parametrize("name", ["broad_09_undisturbed_fast_rotation_with_breaks_B.csv",
                                   "broad_31_disturbed_stationary_magnet_D.csv"])
-def test_residual_limit_is_compasscals_and_the_dip_scatter_sees_every_attitude(runner, name):
+def test_residual_and_dip_limits_are_compasscals_per_reading(runner, name):
     """Two tuning recordings compasscal calibrates. The residual: BROAD 09 was refused for a 5.6 % residual (two
     spike readings 50 % off, each a kept sample of one reading, counted once per sample against a 5 % limit); now
     per reading, as compasscal's check_model, within its MODEL_MISFIT_LIMIT_RAD (10 %) on both sides.
-    The dip: half of each recording's readings are a rest in one attitude (one kept sample holds 6,650 readings).
-    A robust std over the readings (compasscal's check_model, and the device's before) is then the rest's own
-    scatter, whatever the dip does at every other attitude: within the 5.7-deg limit on both. Over attitudes (each
-    coverage cell one weight, cc_dip_check) the device sees what the rest hid: measured in fast rotation (09,
-    turns up to 1200 deg/s: linear acceleration and the magnetometer's 12-ms lag move the field against gravity)
-    or near the magnet (31), the dip wanders beyond the limit, as the same figure computed here from compasscal's
-    calibration of the readings says. Both are refused (31 for the dip, `mounting`, which the device accepted
-    before; 09 already for its predicted heading error)."""
+    The dip: per reading at rest, as compasscal's, within the 5.7-deg limit on both sides; the mounting is not
+    refused. (Over attitudes, one weight per coverage cell, the device read 9.9 / 34 deg here and refused BROAD 31
+    `mounting` for a magnet: attitudes passed through in fast rotation or near the magnet counted as much as the
+    rest. Per reading a long rest can hide a wrong mounting: the stated limitation, test_runtime_prediction.py.)"""
     rec = read_recording(shared_data(f"real/broad/{name}"), units="uT")
     py = run_calibration(rec, model="full").calibration
     check = py.quality.model_check
     res = run_stream(runner, rec.mag, rec.accel_mps2, field_strength=py.field_strength, uT_per_unit=1.0)
     limit = check["model_misfit_limit_rad"]
-    assert res["reason"] != "high_residual", res["status"]
+    assert res["reason"] not in ("high_residual", "mounting"), res["status"]
     assert res["fitness_pct"] <= 100 * limit and check["relative_field_scatter"] <= limit
-    assert check["dip_scatter_rad"] <= limit   # per reading: the rest's own scatter
-    seen = res["seen"]
-    over_attitudes = attitude_dip_scatter_deg(py, rec.mag[:seen], rec.accel_mps2[:seen])
-    assert over_attitudes > np.degrees(limit) and res["dip_std_deg"] > np.degrees(limit), (over_attitudes, res)
-    assert res["state"] == "refused" and res["reason"] in ("mounting", "field_not_steady"), res["status"]
-    if res["reason"] != "mounting":   # refused before the mounting is judged: its prediction alone exceeds
-        assert res["heading_error_deg"] > MAX_HEADING_ERROR_DEG, res
+    assert check["dip_scatter_rad"] <= limit and 0 <= res["dip_std_deg"] <= np.degrees(limit), (check, res)
