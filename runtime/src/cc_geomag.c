@@ -8,6 +8,7 @@
  * The geocentric (north, east, down) vector is rotated to the geodetic frame at the end. */
 #include <math.h>
 #include "compasscal_rt.h"
+#include "cc_fit.h" /* cc_sincos: no libm range reduction (its 416-byte frame) on the field's stack path */
 
 #define CC_NMAX 13 /* IGRF-14 from 2000 (WMM2025: 12) */
 #define CC_REFERENCE_RADIUS_KM 6371.2f
@@ -75,8 +76,7 @@ int cc_geomag_field(const cc_geomag_model *model, float lat_deg, float lon_deg, 
 
     /* geodetic -> geocentric radius and colatitude (t = cos theta, u = sin theta) */
     lat = lat_deg * (CC_PI / 180.0f);
-    sin_lat = sinf(lat);
-    cos_lat = cosf(lat);
+    cc_sincos(lat, &sin_lat, &cos_lat);
     nu = CC_WGS84_A_KM / sqrtf(1.0f - CC_WGS84_E2 * sin_lat * sin_lat);
     p_km = (nu + alt_km) * cos_lat;
     z_km = (nu * (1.0f - CC_WGS84_E2) + alt_km) * sin_lat;
@@ -84,8 +84,7 @@ int cc_geomag_field(const cc_geomag_model *model, float lat_deg, float lon_deg, 
     t = z_km / r_km;
     u = p_km / r_km;
     rho = CC_REFERENCE_RADIUS_KM / r_km;
-    cl = cosf(lon_deg * (CC_PI / 180.0f));
-    sl = sinf(lon_deg * (CC_PI / 180.0f));
+    cc_sincos(lon_deg * (CC_PI / 180.0f), &sl, &cl);
 
     /* Q by the forward-column recursion, all orders */
     for (m = 0; m <= nmax; ++m) {

@@ -23,7 +23,8 @@ def test_image_within_the_flash_and_ram_budget(tmp_path, host_runner):
     stack = max(p["with_libm"] for p in paths.values())
     assert all(p["with_libm"] >= p["runtime"] for p in paths.values()), paths
     assert flash <= FLASH_BUDGET, sizes
-    assert ram + stack <= RAM_BUDGET, (sizes, paths)
+    # a SysTick (or any) interrupt taken on the deepest path stacks its exception frame there too: counted
+    assert ram + stack + EXCEPTION_FRAME <= RAM_BUDGET, (sizes, paths)
     # the calibrator's angles never reach libm's large-argument reduction (cc_sincos): 416 bytes it cannot hold
     assert "__kernel_rem_pio2f" not in paths[next(iter(paths))]["path"], paths
     # the measured image holds the real buffer: 300 kept readings of 3 float32 and a uint16 weight each
@@ -32,10 +33,13 @@ def test_image_within_the_flash_and_ram_budget(tmp_path, host_runner):
 
 def test_painted_stack_of_the_fit_within_the_static_bound(tmp_path, host_runner, m4_runner):
     """The fit run inside cc_cal_add on an accelerometer stream (the dip check's path is the deepest), measured by
-    painting the emulated M4's stack: at most the static bound with libm, plus one SysTick exception frame."""
+    painting the emulated M4's stack: at most the static bound with libm, plus one SysTick exception frame (which
+    the budget counts, test above), and at least gcc's bound of the runtime's own frames on that path (the stream
+    reaches the deepest path: a painter that measured nothing, or a shallower path, fails)."""
     table = host_runner.exe.parent / "cc_coefficients.c"
-    bound = stack_paths(tmp_path, table)["calibrator (deepest path from cc_cal_add, the fit inside it)"]["with_libm"]
+    path = stack_paths(tmp_path, table)["calibrator (deepest path from cc_cal_add, the fit inside it)"]
+    bound = path["with_libm"]
     sim = simulate(1500, motion="sphere", noise_std=0.3, seed=3)
     lines = ["calinit 50 1"] + [f"s {fmt(m)} {fmt(a)}" for m, a in zip(sim.recording.mag, sim.recording.accel_mps2)]
     used = painted_stack(m4_runner, lines)
-    assert used <= bound + EXCEPTION_FRAME, (used, bound)
+    assert path["runtime"] <= used <= bound + EXCEPTION_FRAME, (used, path)
