@@ -119,7 +119,10 @@ def test_step_in_the_field_is_seen_and_refused_as_compasscal_refuses_it(runner):
             assert res["heading_error_from_parameters_deg"] <= MAX_HEADING_ERROR_DEG
         if step == 8.0:
             assert py_refused
-            assert res["state"] == "refused" and res["reason"] in ("field_not_steady", "heading_error"), res
+            # the judgement's order (cc_calib.c: heading error before field_not_steady) and a parameter part over
+            # the limit on its own give this one reason, deterministically for this seed
+            assert res["heading_error_from_parameters_deg"] > MAX_HEADING_ERROR_DEG, res
+            assert (res["state"], res["reason"]) == ("refused", "heading_error"), res
             assert f"reason={res['reason']}" in res["status"] and "noise_ratio=" in res["status"]
         if step == 0.0:
             assert res["state"] == "good" and not py_refused
