@@ -28,7 +28,8 @@ from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
 from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD
 from compasscal.simulation import simulate
-from test_runtime_fit import _dip_scatter_bound_deg, run_stream
+from test_runtime_disturbance import _python_on, _stepped
+from test_runtime_fit import _dip_scatter_bound_deg, run_stream, variance_scale
 
 #: the histogram noise floor is within one bin, 2^(1/4), of compasscal's (test_runtime_disturbance.py)
 BIN_RATIO = 2.0 ** 0.25
@@ -66,6 +67,30 @@ def test_parameter_part_as_compasscals_in_a_steady_field(runner):
         # no accelerometer: both assume the default dip
         assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg_assumed"]) == 60.0
     assert abs(np.mean(ratios) - 1) <= tol / math.sqrt(5), (ratios, tol)
+
+
+def test_parameter_part_split_into_noise_and_structure_as_compasscals(runner):
+    """The steady-field test above never reaches the split (white noise only: the floor over-estimates on a moving
+    sphere, so white = the kept samples' own estimate and the scale is 1). A 4-uT step of the field half way through
+    collection (test_runtime_disturbance.py) gives the readings a shared misfit: the device's scale
+    (variance_scale: white noise v, structure e, lag-1 rho = e / (v + e)) then exceeds BIN_RATIO^2, more than the
+    noise floor's own error (one histogram bin on sigma) could give a steady field, and its parameter part lies in
+    the bounds of the tuning recordings' test below: at most compasscal's and at least compasscal's / sqrt(ratio x
+    inflation), each side widened by the floor's bin. Measured, seeds 0-2: scale 2.06-2.40, 0.63-0.71 of
+    compasscal's (whose correlation widening, 8.4-9.6, comes from the residuals' order in time)."""
+    for seed in range(3):
+        mag, recording = _stepped(seed, 4.0)
+        res = run_stream(runner, mag)
+        assert res["state"] == "good", res["status"]
+        assert variance_scale(res, 50.0) > BIN_RATIO ** 2, variance_scale(res, 50.0)
+        q = _python_on(recording, mag, res["seen"]).calibration.quality
+        pred = q["predicted_heading_error_deg"]
+        low = 1.0 / (BIN_RATIO * math.sqrt(max(q.model_check["residual_to_noise_variance_ratio"], 1.0)
+                                           * q["covariance_inflation"]))
+        for key, own in (("level", "heading_error_from_parameters_deg"),
+                         ("tilt30", "heading_error_tilt30_from_parameters_deg")):
+            ratio = res[own] / pred[f"{key}_from_parameters"]
+            assert low <= ratio <= BIN_RATIO, (seed, key, ratio, low)
 
 
 @pytest.mark.parametrize("short", ["broad_03_undisturbed_slow_rotation_C",
