@@ -224,9 +224,9 @@ typedef struct {
                                       beyond_noise_heading_deg added in quadrature, as compasscal predicts) */
     float heading_error_tilt30_deg; /* the same at 30 deg tilt (compasscal's "level" and "tilt30") */
     float dip_std_deg;             /* accelerometer given (>= 100 readings at rest): robust std of the measured dip
-                                      over the attitudes (1.4826 x median absolute deviation, each coverage cell of
-                                      the field one weight, shared by its samples as their readings: a rest in one
-                                      attitude counts once, whatever its readings); else -1 */
+                                      over the readings at rest (1.4826 x median absolute deviation, as compasscal's
+                                      check_model; a rest holding half the readings sets it near 0, see
+                                      cc_dip_check); else -1 */
     float dip_mean_deg;            /* the measured dip's mean over the readings */
     float prediction_dip_deg;      /* the dip the predicted heading error assumed: the readings' median measured dip
                                       (accelerometer, >= 100 readings at rest), else config.dip_deg */
