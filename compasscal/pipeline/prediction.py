@@ -9,7 +9,8 @@ On real recordings the parameter covariance alone predicted 2-13x less than the 
 * what the calibration leaves in the field: the radial residual's 1-s window means beyond its noise
   (``structure_misfit_deg``), or a simpler model's misfit (``judge.add_model_misfit``), the larger once;
 * the residuals' correlation in time, which leaves fewer independent samples than readings: the covariance widened
-  per attitude by a Newey-West block sandwich (``score_meat``; ``judge.judge``'s lag-1 figure is part of it);
+  per attitude by a Newey-West block sandwich (``score_meat``; ``judge.judge``'s lag-1 figure is part of it), of
+  what the fitted field strength does not absorb (``strength_free``);
 * for the input returned as it stands (``identity``): its own held-back misfit.
 
 These are the *predicted* heading error (``level`` / ``tilt30``), all measured on the recording, and the refusal
@@ -104,8 +105,39 @@ def radial_regressors(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -
     return _jacobian(c, u, matrix), u
 
 
+def strength_free(M_one: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """P (12 x 12) taking a parameter direction a to P a, whose regressors J P a are orthogonal to the field
+    strength's, J k = |W (m - o)| (k = (0, W row-major): the scale of W); ``M_one`` = J' J.
+
+    The covariance a fit hands out fixes the scale (det W = 1 with the strength fitted, ``full``): C = T C_free T',
+    T = I - k n', so a = C g = C_free g - c k, and J a carries c |b|, a near-constant series, beside the influence
+    vector h = J C_free g of the heading's error on the residuals. h is orthogonal to J k (k' J'J C_free g = g' k
+    = 0: heading does not see the scale), so P a = C_free g exactly: P = I - k (J'J k)' / (k' J'J k). A sandwich
+    meat on a instead counts the fitted strength's own variance (what a drifting gain or field strength leaves,
+    the most correlated series there is) as the heading's: on magcal_fixture_ab's 14 shots (tuning) it made the
+    AR(1) factor 2.2 where P a gives 1.0; on simulated magcal-style shots with a gain drift it over-predicted where
+    the lag-1 read high (tests/pipeline/test_prediction_fewshots.py). Where the covariance is C_free's already (a
+    given strength) P a = a, up to the difference of the radial and the fit's normalised residual."""
+    k = np.concatenate([np.zeros(3), np.asarray(matrix, dtype=np.float64).ravel()])
+    Mk = M_one @ k
+    d = float(k @ Mk)
+    return np.eye(12) - np.outer(k, Mk) / d if d > 0 else np.eye(12)
+
+
+def _project(P: np.ndarray, *meats: np.ndarray) -> list[np.ndarray]:
+    """P' M P of each, entries at rounding of M's own zeroed (a series the strength absorbs whole then has no
+    factor of its own: 1)."""
+    out = []
+    for M in meats:
+        R = P.T @ M @ P
+        R[np.abs(R) < 1e-12 * float(np.abs(M).max(initial=0.0))] = 0.0
+        out.append(R)
+    return out
+
+
 def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False,
-             regressors: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+             regressors: tuple[np.ndarray, np.ndarray] | None = None, free_strength: bool = True
+             ) -> tuple[np.ndarray, np.ndarray] | None:
     """(J' S J, J' J) for the radial residual's regressors J (``radial_jacobian``, rows in time order) and the
     AR(1) correlation S_ij = rho^|i - j|: the meat of the least-squares sandwich under residuals correlated as
     AR(1) with lag-1 ``rho``, and the white one. In a direction a of the parameters (a = covariance x gradient) the
@@ -118,7 +150,11 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
     which the radial residual sees along each sample's field direction u_i: S_ij = rho^|i - j| u_i . u_j
     (``vector_lag1``), the same where the directions change slowly. None for rho <= 0 (no widening) or fewer
     than 3 samples. The sum over every lag exactly, in O(n) (``_ar1_causal``). ``regressors``: what
-    ``radial_regressors`` returns for these arguments, where already made (they are not made again)."""
+    ``radial_regressors`` returns for these arguments, where already made (they are not made again).
+
+    ``free_strength`` (default): both restricted to what the fitted field strength does not absorb
+    (``strength_free``: P' (J' S J) P, P' (J' J) P), since the directions ``ar1_factor`` is given are a fit's
+    covariance times heading gradients, with the scale of W fixed."""
     if not rho > 0 or len(mag) < 3:
         return None
     J, u = radial_regressors(mag, offset, matrix) if regressors is None else regressors
@@ -132,7 +168,10 @@ def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float
         Xk = X[:, j:j + 12]
         P = Xk.T @ F[:, j:j + 12]
         M += P + P.T - Xk.T @ Xk
-    return (M + M.T) / 2, J.T @ J
+    M, M_one = (M + M.T) / 2, J.T @ J
+    if free_strength:
+        M, M_one = _project(strength_free(M_one, matrix), M, M_one)
+    return M, M_one
 
 
 def _ar1_causal(X: np.ndarray, rho: float) -> np.ndarray:
@@ -177,9 +216,10 @@ def ar1_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray] | None) -> np.
     if meat is None:
         return np.ones(a.shape[0])
     M_rho, M_one = meat
+    one = np.einsum("ni,ij,nj->n", a, M_one, a)
     with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.einsum("ni,ij,nj->n", a, M_rho, a) / np.einsum("ni,ij,nj->n", a, M_one, a)
-    return np.where(np.isfinite(ratio), np.maximum(ratio, 1.0), 1.0)
+        ratio = np.einsum("ni,ij,nj->n", a, M_rho, a) / one
+    return np.where(np.isfinite(ratio) & (one > 0), np.maximum(ratio, 1.0), 1.0)
 
 
 def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
@@ -188,21 +228,30 @@ def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_st
     residual's score vectors s_i = r_i d r_i / d(o, W row-major), r_i = |W (m_i - o)| - F, summed over ``block``
     consecutive samples (S_k; default ``newey_west_block``) and per sample, in time order. A covariance that
     assumes independent residuals grows, in a direction a, by a' M_block a / a' M_sample a when they are
-    correlated: the block (batch-means) sandwich against the white one, with the same bread."""
+    correlated: the block (batch-means) sandwich against the white one, with the same bread. Both restricted to
+    what the fitted field strength does not absorb (``strength_free``, as ``ar1_meat``)."""
+    M_block, M_one, blocks, M_j = _score_sums(mag, offset, matrix, field_strength, block)
+    M_block, M_one = _project(strength_free(M_j, matrix), M_block, M_one)
+    return M_block, M_one, blocks
+
+
+def _score_sums(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
+                block: int | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """``score_meat``'s sums before the restriction, and J' J."""
     m = np.asarray(mag, dtype=np.float64)
     W = np.asarray(matrix, dtype=np.float64)
     n = m.shape[0]
     block = newey_west_block(n) if block is None else max(1, int(block))
     chunk = max(block, (_SCORE_CHUNK // block) * block)   # whole blocks per chunk
-    M_block = np.zeros((12, 12))
-    M_one = np.zeros((12, 12))
+    M_block, M_one, M_j = np.zeros((12, 12)), np.zeros((12, 12)), np.zeros((12, 12))
     for start in range(0, n, chunk):
         s, norm, ok = radial_jacobian(m[start:start + chunk], offset, W)
+        M_j += s.T @ s
         s *= np.where(ok, norm - field_strength, 0.0)[:, None]
         M_one += s.T @ s
         sums = np.add.reduceat(s, np.arange(0, s.shape[0], block), axis=0)
         M_block += sums.T @ sums
-    return M_block, M_one, -(-n // block)
+    return M_block, M_one, -(-n // block), M_j
 
 
 def correlation_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray, int] | None) -> np.ndarray:
@@ -336,10 +385,11 @@ def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: floa
     if sample is None:
         return misfit, score_meat(rec.mag, fit.offset, fit.matrix, fit.field_strength)
     block = newey_west_block(len(rec))
-    M_block, M_one, blocks = np.zeros((12, 12)), np.zeros((12, 12)), 0
+    M_block, M_one, blocks, M_j = np.zeros((12, 12)), np.zeros((12, 12)), 0, np.zeros((12, 12))
     for run in represent.runs(len(sample)):
-        part = score_meat(sample.mag[run], fit.offset, fit.matrix, fit.field_strength, block)
-        M_block, M_one, blocks = M_block + part[0], M_one + part[1], blocks + part[2]
+        part = _score_sums(sample.mag[run], fit.offset, fit.matrix, fit.field_strength, block)
+        M_block, M_one, blocks, M_j = M_block + part[0], M_one + part[1], blocks + part[2], M_j + part[3]
+    M_block, M_one = _project(strength_free(M_j, fit.matrix), M_block, M_one)   # once, over every run
     return misfit, (M_block, M_one, blocks)
 
 
@@ -434,7 +484,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
 
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
-           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "radial_regressors", "ar1_meat", "directions", "vector_lag1",
+           "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "strength_free", "radial_regressors", "ar1_meat",
+           "directions", "vector_lag1",
            "ar1_factor",
            "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",

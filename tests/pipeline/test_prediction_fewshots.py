@@ -12,6 +12,7 @@ from compasscal.estimators.crlb import symmetric_equivalent
 from compasscal.geometry.rotations import R_body_to_ned_from_euler, rot_z
 from compasscal.pipeline import prediction
 from compasscal.pipeline.judge import judge
+from compasscal.pipeline.samples import ONE_SIGMA_QUANTILE
 from compasscal.quality import figures as quality
 from compasscal.data.recording import Recording
 from compasscal.simulation.sensor import field_ned
@@ -136,15 +137,18 @@ def test_a_gain_drift_over_few_shots_is_not_predicted_optimistically():
 
 
 def test_the_ar1_sandwich_is_the_variance_factor_of_a_mean_for_constant_regressors():
-    # a constant regressor series: x' S x / x' x = (1 / n) sum_ij rho^|i-j|, in closed form
+    # a constant regressor series: x' S x / x' x = (1 / n) sum_ij rho^|i-j|, in closed form (the sandwich itself:
+    # every constant regressor is the field strength's, which the restriction to what it does not absorb removes)
     n, rho = 500, 0.7
     mag = np.tile([[60.0, 0.0, 0.0]], (n, 1))
-    meat = prediction.ar1_meat(mag, np.zeros(3), np.eye(3), rho)
+    meat = prediction.ar1_meat(mag, np.zeros(3), np.eye(3), rho, free_strength=False)
     a = np.zeros((1, 12))
     a[0, 0] = 1.0
     exact = (1 + rho) / (1 - rho) - 2 * rho * (1 - rho ** n) / (n * (1 - rho) ** 2)
     assert prediction.ar1_factor(a, meat)[0] == pytest.approx(exact, rel=1e-9)
     assert prediction.ar1_meat(mag, np.zeros(3), np.eye(3), -0.2) is None
+    # restricted (the default), the strength absorbs the whole series: no factor of its own
+    assert prediction.ar1_factor(a, prediction.ar1_meat(mag, np.zeros(3), np.eye(3), rho))[0] == 1.0
 
 
 def test_slowly_turning_samples_keep_the_factor_of_a_mean():
@@ -183,6 +187,98 @@ def test_the_ar1_meat_is_the_dense_sandwich_meat():
     for rho in (0.3, 0.999):
         for vector in (False, True):
             S = rho ** lags * (u @ u.T if vector else 1.0)
-            M_rho, M_one = prediction.ar1_meat(mag, offset, W, rho, vector)
+            M_rho, M_one = prediction.ar1_meat(mag, offset, W, rho, vector, free_strength=False)
             np.testing.assert_allclose(M_rho, J.T @ S @ J, rtol=0, atol=1e-12 * np.abs(J.T @ S @ J).max())
             np.testing.assert_allclose(M_one, J.T @ J, rtol=1e-12)
+
+
+# ------------------------------------------------------------------------ magcal-style shots (issue 20: ab and bh)
+#: the fixtures' groups of shots: a rotation axis of the sensor, the shots about it, the cosine of the field's angle
+#: to it (magcal_fixture_ab's 24: 4 and 4 rolls about two axes, two rings of 8 about a third)
+MAGCAL_GROUPS = (((0.0, 0.0, 1.0), 4, -0.70), ((1.0, 0.0, 0.0), 4, 0.22), ((0.0, 1.0, 0.0), 8, -0.14),
+                 ((0.0, 1.0, 0.0), 8, -0.46))
+
+
+def magcal_directions(n: int, rng) -> np.ndarray:
+    """``n`` field directions in the sensor, in the order a magcal-style session takes them: rolls or rings of
+    shots about MAGCAL_GROUPS' axes (then rings of 8 about random axes), a few degrees of jitter each."""
+    out, k = [], 0
+    while sum(len(d) for d in out) < n:
+        axis, m, c = MAGCAL_GROUPS[k] if k < len(MAGCAL_GROUPS) else (rng.normal(size=3), 8, rng.uniform(-.6, .6))
+        axis = np.asarray(axis) / np.linalg.norm(axis)
+        p = np.cross(axis, [0.3, 0.5, 0.8])
+        p /= np.linalg.norm(p)
+        c = float(np.clip(c + rng.normal(0.0, 0.05), -0.95, 0.95))
+        phase = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(m) / m + np.radians(3.0) * rng.normal(size=m)
+        ring = np.cos(phase)[:, None] * p + np.sin(phase)[:, None] * np.cross(axis, p)
+        out.append(c * axis + math.sqrt(1.0 - c * c) * ring)
+        k += 1
+    return np.concatenate(out)[:n]
+
+
+def magcal_shots(seed: int, n: int = SHOTS, rho: float = 0.9, gain: float = GAIN):
+    """``shots`` at magcal-style attitudes: 0.7 % white noise and a gain drift from shot to shot (AR(1), lag-1
+    ``rho``, ``gain`` times the noise), symmetric soft iron +-5 %, 75 uT hard iron (the fixtures' 1.5 x F)."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-0.05, 0.05, (3, 3))
+    D = np.eye(3) + (a + a.T) / 2
+    o = rng.normal(size=3)
+    o *= 75.0 / np.linalg.norm(o)
+    sigma = 0.007 * F
+    drift = rng.normal(size=n)
+    for i in range(1, n):
+        drift[i] = rho * drift[i - 1] + math.sqrt(1.0 - rho ** 2) * drift[i]
+    b = F * magcal_directions(n, rng) * (1.0 + gain * sigma / F * drift[:, None])
+    mag = b @ D.T + o + sigma * rng.normal(size=(n, 3))
+    return Recording(mag=mag, units="uT", t_s=np.arange(n, dtype=float)), D, o
+
+
+def test_the_strength_free_direction_is_the_influence_of_the_heading_error():
+    # a fit's covariance with the scale of W fixed (det W = 1, the strength fitted): C = T C_free T'; restricted to
+    # what the strength does not absorb, C g is C_free g exactly, C_free = (J'J)^-1 on the radial regressors
+    rng = np.random.default_rng(3)
+    mag = 50.0 * magcal_directions(14, rng) @ np.diag([1.02, 0.97, 1.0]) + [30.0, -40.0, 55.0]
+    fit = full.fit(mag)
+    J, _ = prediction.radial_regressors(mag, fit.offset, fit.matrix)
+    # the 9 free parameters (offset, symmetric W) and the map to (offset, W row-major)
+    E = np.zeros((12, 9))
+    E[:3, :3] = np.eye(3)
+    for col, (i, j) in enumerate([(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]):
+        E[3 + 3 * i + j, 3 + col] = E[3 + 3 * j + i, 3 + col] = 1.0
+    C_free = E @ np.linalg.inv(E.T @ J.T @ J @ E) @ E.T
+    k = np.concatenate([np.zeros(3), fit.matrix.ravel()])
+    n = np.concatenate([np.zeros(3), np.linalg.inv(fit.matrix).T.ravel()]) / 3.0   # d log cbrt(det W)
+    T = np.eye(12) - np.outer(k, n)
+    g = quality.heading_error_gradient(fit.matrix, fit.field_strength, DIP, quality.PREDICTION_TILT_DEG)
+    a = g @ (T @ C_free @ T.T)
+    assert np.abs(a - g @ C_free).max() > 1e-3 * np.abs(g @ C_free).max()   # the fixed scale moves it
+    P = prediction.strength_free(J.T @ J, fit.matrix)
+    np.testing.assert_allclose(a @ P.T, g @ C_free, atol=1e-9 * np.abs(g @ C_free).max())
+
+
+def test_a_gain_drift_over_magcal_shots_is_predicted_at_the_nominal_level():
+    # 14 shots taken as magcal's fixtures take them, a gain drift from shot to shot: where the residuals' lag-1
+    # reads as high as the fixtures' (ab 0.60, bh 0.56; here > 0.4: 106 of the 600 seeds), the AR(1) sandwich on
+    # the fit's covariance counted the fitted strength's own correlation as the heading's (median widening 1.23,
+    # up to 2x): the worst predicted attitude held its realised error within 1 sigma on 0.84 of those seeds, above
+    # the binomial band of the nominal 0.683 (+-0.14). Restricted to what the strength does not absorb (no
+    # widening left on these 14 shots): 0.79, within it (all 600 seeds: 0.73 -> 0.72)
+    hits, seeds = [], 0
+    for seed in range(600):
+        rec, D, o = magcal_shots(seed)
+        fit = full.fit(rec.mag)
+        q = judge(fit, rec, 1e9).quality
+        if q["residual_lag1_autocorrelation"] <= 0.4:
+            continue
+        seeds += 1
+        G = np.concatenate([quality.heading_error_gradient(fit.matrix, F, DIP, t)
+                            for t in (0.0, quality.PREDICTION_TILT_DEG)])
+        sd = np.sqrt(np.einsum("ni,ij,nj->n", G, fit.covariance, G))
+        W = np.linalg.inv(D)
+        d = np.concatenate([fit.offset - o, (fit.matrix * np.cbrt(np.linalg.det(W) / np.linalg.det(fit.matrix))
+                                             - W).ravel()])
+        worst = int(np.argmax(sd))
+        hits.append(abs(G[worst] @ d) <= sd[worst])
+    nominal = 2 * ONE_SIGMA_QUANTILE - 1
+    assert seeds >= 40
+    assert abs(np.mean(hits) - nominal) <= 3.0 * math.sqrt(nominal * (1 - nominal) / seeds), (np.mean(hits), seeds)
