@@ -37,7 +37,7 @@ from ..quality import figures as quality
 from ..geometry.rotations import skew
 from ..core.arrays import row_norms
 from ..core.limits import DEFAULT_DIP_DEG
-from . import represent
+from . import assumed_dip, represent
 
 #: 1-sigma prior per axis (deg) of the magnetometer-to-body rotation a sensor-frame fit cannot see: 1-2 deg of
 #: misalignment are common on real boards (/work/shared/estimation-notes.md; the README's warning); the optical
@@ -422,7 +422,7 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
                         frame: str, lag_part_deg: float | None, unpredicted: list[str],
                         input_misfit_deg: float | None = None, *, misfit: dict | None = None,
                         meat: tuple[np.ndarray, np.ndarray, int] | None = None,
-                        inflation_applied: float = 1.0) -> dict:
+                        inflation_applied: float = 1.0, dip_measured: bool | None = None) -> dict:
     """``pred`` (the parameter and misfit parts) completed with what the recording measures and the list of what
     could not be predicted; ``level`` / ``tilt30`` become the predicted figures: what the recording tells, nothing
     assumed.
@@ -475,6 +475,10 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
             rot_var = sum((g[:, 3:] @ (skew(np.eye(3)[k]) @ matrix).ravel()) ** 2 for k in range(3)) * s2
             assumed[key] = _worst_deg(rot_var)
             assumed[f"{key}_with_assumed"] = float(math.sqrt(_worst_deg(var + rot_var) ** 2 + extra))
+    if assumed_dip.assumed(out, dip_measured):   # the dip the recording does not measure: stated apart
+        widen = None if meat is None else (lambda g: np.maximum(correlation_factor(
+            g @ covariance, meat) / max(inflation_applied, 1.0), 1.0))
+        out["assumed_dip"] = assumed_dip.dip_span(matrix, covariance, field_strength, dip, widen)
     if assumed:
         assumed.update({"misalignment_prior_deg": MISALIGNMENT_PRIOR_DEG, "term": "the rotation between the "
                         "magnetometer's and the body's (accelerometer's) axes, unknown to a magnetometer-only fit",
