@@ -23,6 +23,10 @@ from ..core.limits import DEFAULT_DIP_DEG
 MAX_CONDITION_NUMBER = 10.0
 #: minimum quasi-static samples for gravity to enter a fit
 MIN_STATIC_SAMPLES = 100
+#: fewest quasi-static samples the dip is measured from (their median: one outlier cannot move it). Gravity needs
+#: MIN_STATIC_SAMPLES to enter a fit, the dip only a direction: measured from a few still shots it is off by a
+#: fraction of a degree, assumed (``assumed_dip``) by up to tens
+MIN_DIP_STATIC_SAMPLES = 3
 #: autocorrelation is clipped here: beyond it the residual is a drift, and the inflation would be meaningless
 MAX_AUTOCORRELATION = 0.95
 
@@ -98,7 +102,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["model_check"] = check_model(field_body, residual, fit.field_strength, inflation, accel_static, n_total)
     problems += model_problems(q["model_check"])
     dip = fit.dip_deg
-    if dip is None and static is not None and static.sum() >= MIN_STATIC_SAMPLES and rec.accel_mps2 is not None:
+    if dip is None and static is not None and static.sum() >= MIN_DIP_STATIC_SAMPLES and rec.accel_mps2 is not None:
         # the heading error depends on the horizontal field: measure the dip rather than assume one
         b = field_body[static]
         down = -rec.accel_mps2[static]
