@@ -150,6 +150,9 @@ class PredictedHeadingError(_Record):
     tilt30_correlation_inflation: float | None = None
     #: the assumed, not predicted, term (mounting-rotation prior): its size, the total with it, how to measure it
     assumed: Mapping[str, Any] | None = None
+    #: where the dip was assumed, not measured: the parameter part over a span of dips, how to measure it
+    #: (pipeline.assumed_dip; stated apart, never counted)
+    assumed_dip: Mapping[str, Any] | None = None
     #: what could not be predicted from these data, in words
     unpredicted: tuple[str, ...] | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)

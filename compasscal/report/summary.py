@@ -86,6 +86,12 @@ def format_calibration(cal: Calibration) -> str:
                                                      f"axis would add up to {_fmt(assumed['level'], 2)} deg level "
                                                      f"({_fmt(assumed.get('level_with_assumed'), 2)} deg with it); "
                                                      f"to measure it: {assumed['how_to_measure']}"))
+    dip = pred.assumed_dip
+    if dip:  # the dip the recording does not measure: what the parameter part would be over its span, apart
+        (lo, hi), (a, b) = dip["span_deg"], dip["level_from_parameters"]
+        rows.insert(at, ("  assumed dip", f"{dip['dip_deg']:g} deg, not measured ({dip['term']}): at {lo:g}-{hi:g} "
+                                          f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level; to "
+                                          f"measure it: {dip['how_to_measure']}"))
     if parts:  # right below the figure it splits
         rows.insert(at, ("  of which", parts))
     if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"
