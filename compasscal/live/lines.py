@@ -13,7 +13,11 @@ shown, never fatal):
 
 Units: the magnetometer unit is ``--units`` (else the header's, else raw counts); MotionCal lines are in uT
 whatever the option says. The accelerometer unit is ``--accel-units`` or, with ``auto``, detected from the median
-magnitude of the first samples (as the CSV reader does); the gyro is in ``--gyro-units``.
+magnitude of the first samples (as the CSV reader does); a stated unit is checked on those same samples by the
+CSV reader's check (``io.csv.accel_scale``): one in which gravity is not ~9.8 m/s^2 (``--accel-units g`` on m/s^2
+data, or the reverse) is refused in its one line naming the unit that fits, shown as a note, and the accelerometer is
+ignored (the magnetometer-only fit still runs), as with an undetectable unit. Until the unit is told or checked the
+accelerometer values are held back (magnetometer only). The gyro is in ``--gyro-units``.
 """
 
 from __future__ import annotations
@@ -76,7 +80,8 @@ class LineParser:
             raise InputError(f"unknown gyro unit {gyro_units!r}; use rad/s or deg/s")
         self.accel_units = accel_units
         self.gyro_scale = np.pi / 180.0 if gyro_units == "deg/s" else 1.0
-        self.accel_scale: float | None = None if accel_units == "auto" else accel_scale(None, accel_units, "")
+        accel_scale(None, accel_units, "") if accel_units != "auto" else None  # an unknown unit: refused now
+        self.accel_scale: float | None = None  # set once the first samples have told (auto) or checked the unit
         self._accel_pending: list[np.ndarray] = []
         self.header: list[int] | None = None  # column indices: 3, 6 or 9 of them
         self.lines = 0
@@ -197,7 +202,8 @@ class LineParser:
         return Samples(table[:, 0:3], table[:, 3:6], table[:, 6:9], self.units)
 
     def _accel_mps2(self, accel: np.ndarray) -> np.ndarray:
-        """Scale to m/s^2; with --accel-units auto hold the first samples until their magnitude tells the unit."""
+        """Scale to m/s^2; hold the first samples until their magnitude tells the unit (auto) or agrees with the
+        stated one."""
         if self.accel_scale is not None:
             return accel * self.accel_scale
         have = np.isfinite(accel).all(axis=1)
@@ -206,7 +212,7 @@ class LineParser:
             seen = np.vstack(self._accel_pending)
             if seen.shape[0] >= ACCEL_DETECT_SAMPLES:
                 try:
-                    self.accel_scale = accel_scale(seen, "auto", "stream")
+                    self.accel_scale = accel_scale(seen, self.accel_units, "stream")
                 except InputError as err:  # not fatal live: the magnetometer-only fit still works
                     self.accel_scale = float("nan")
                     self.notes.append(f"{err} (accelerometer ignored)")

@@ -11,6 +11,7 @@ from ..data.calibration import Calibration, Model
 from ..core.errors import InputError
 from ..data.recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2
+from ..io.csv import accel_scale
 from .judge import MAX_HEADING_ERROR_DEG
 from .run import run_calibration
 
@@ -30,7 +31,9 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
 
     ``mag``: raw readings (N, 3) in ``units`` (default uT; "gauss", "mgauss", "nT", "counts", ...), body FRD axes,
     or a ``Recording`` (which carries its own units and sensors: then pass none of accel, gyro, t, units).
-    ``accel``: specific force (N, 3) in ``accel_units`` ("mps2" or "g"; reads about (0, 0, -1 g) when level);
+    ``accel``: specific force (N, 3) in ``accel_units`` ("mps2", "g", or "auto": told from its magnitude; reads
+    about (0, 0, -1 g) when level; a stated unit in which gravity is not ~9.8 m/s^2 is refused, naming the one that
+    fits, as the CLI's --accel-units is);
     ``gyro``: angular rate (N, 3) in ``gyro_units`` ("rad/s" or "deg/s"); ``t``: time stamps (N,) in seconds (with
     the gyro, the magnetometer's lag is measured and compensated). ``model``: ``Model.AUTO`` (the richest model
     the data support) or a model name (see ``compasscal.data.calibration.Model``). ``max_heading_error_deg``: refuse a
@@ -54,13 +57,16 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
 def recording_from_arrays(mag: npt.ArrayLike, accel: npt.ArrayLike | None = None,
                           gyro: npt.ArrayLike | None = None, *, units: str = "uT", t: npt.ArrayLike | None = None,
                           accel_units: str = "mps2", gyro_units: str = "rad/s", source: str = "arrays") -> Recording:
-    """A Recording from arrays, every shape checked with a message that names the array."""
-    if accel_units not in ACCEL_UNITS:
-        raise InputError(f"unknown accel_units {accel_units!r}; use one of {', '.join(ACCEL_UNITS)}")
+    """A Recording from arrays, every shape checked with a message that names the array; the accelerometer's unit
+    is checked against its median magnitude by the CSV reader's check (``io.csv.accel_scale``, the same text)."""
+    if accel_units not in (*ACCEL_UNITS, "auto"):
+        raise InputError(f"unknown accel_units {accel_units!r}; use one of {', '.join(ACCEL_UNITS)} or auto")
     if gyro_units not in GYRO_UNITS:
         raise InputError(f"unknown gyro_units {gyro_units!r}; use one of {', '.join(GYRO_UNITS)}")
     m = _rows("mag", mag, None)
-    a = None if accel is None else _rows("accel", accel, m.shape[0]) * ACCEL_UNITS[accel_units]
+    a = None if accel is None else _rows("accel", accel, m.shape[0])
+    if a is not None:
+        a = a * accel_scale(a, accel_units, source)
     g = None if gyro is None else _rows("gyro", gyro, m.shape[0]) * GYRO_UNITS[gyro_units]
     t_s = None
     if t is not None:
