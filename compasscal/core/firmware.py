@@ -22,17 +22,22 @@ from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATI
 ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
 
 
-def ardupilot_text() -> str:
+def ardupilot_text(vehicle_log: bool = False) -> str:
     """What ArduPilot's fixed compass delay means for a lag measured in a recording that is not a flight fit of the
-    vehicle's own log (``compasscal flight`` fits and costs that at the log's EKF delay). The recording's lag is
-    between its own magnetometer and gyro samples, not the vehicle's compass driver timing, so what the fixed delay
-    leaves on a vehicle is not measured by it: no cost is stated for it (an outside review found 3-15 deg stated
-    from hand-held recordings' 9-12 ms lags, a figure the recording cannot support)."""
+    vehicle's own log (``compasscal flight`` fits and costs that at the log's EKF delay). A recording that is no
+    vehicle log measures its own magnetometer and gyro samples' timing, not the vehicle's compass driver timing; a
+    vehicle log given to calibrate (``vehicle_log``) measures the vehicle's, but was not fitted at the EKF's delay.
+    Either way what the fixed delay leaves on the vehicle is not measured: no cost is stated for it (an outside
+    review found 3-15 deg stated from hand-held recordings' 9-12 ms lags, a figure the recording cannot support).
+    The same rule decides PX4's EKF2_MAG_DELAY (``export.lag.px4_lag_params``): written from vehicle logs only."""
     d = ARDUPILOT_EKF_MAG_DELAY_MS
+    why = ("this log's lag is the vehicle's magnetometer against its gyro, but calibrate did not fit at that delay"
+           if vehicle_log else "this recording's lag is between its own magnetometer and gyro samples, not the "
+           "vehicle's compass timing")
     return (f"ArduPilot's EKF fuses every compass reading as {d[3]:g} ms late (EKF2/EKF3's fixed magDelay_ms; EKF1 "
-            f"{d[1]:g} ms), whatever the sensor's own delay: this recording's lag is between its own magnetometer and "
-            "gyro samples, not the vehicle's compass timing, so what that delay leaves on an ArduPilot vehicle is not "
-            "measured here (`compasscal flight` on the vehicle's log fits at its EKF's delay and costs the rest)")
+            f"{d[1]:g} ms), whatever the sensor's own delay: {why}, so what that delay leaves on an ArduPilot "
+            "vehicle is not measured here (`compasscal flight` on the vehicle's log fits at its EKF's delay and costs "
+            "the rest)")
 
 
 #: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation

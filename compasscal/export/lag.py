@@ -9,11 +9,17 @@ PX4 compensates it with ``EKF2_MAG_DELAY`` (ekf2 params: ``PARAM_DEFINE_FLOAT(EK
 magnetometer sample at its timestamp minus the delay, so a late magnetometer (``mag_lag_s`` < 0) is
 ``EKF2_MAG_DELAY = -1000 mag_lag_s``.
 A magnetometer ahead of the gyro (``mag_lag_s`` > 0) cannot be expressed (the parameter's minimum is 0).
+The parameter is the *vehicle's* delay, and only a vehicle log measures that (``vehicle_log``): a flight fit, or a
+recording whose provenance names the autopilot that logged it (a ``.ulg`` / ``.bin`` / tlog given to calibrate),
+where magnetometer and gyro came through the vehicle's own drivers and time stamps. Any other recording's lag (a CSV,
+a bag, a stream) is between its own magnetometer and gyro samples -- a bench logger's or a phone's timing, not the
+vehicle's -- and a CSV carries no provenance of where it came from (a PX4 log exported to CSV is known to its user
+only): the value is written as a commented suggestion with that reason, never as a parameter.
 ArduPilot has no such parameter, but its EKF fuses every compass reading at a fixed delay (``core.firmware``: EKF2 and
 EKF3 60 ms, EKF1 40 ms). A flight of an ArduPilot log was fitted at its EKF's delay and its
-``lag_heading_error_deg`` is the cost of the lag beyond it (``compasscal.flight.lag``); any other recording's lag is
-between its own magnetometer and gyro samples, not the vehicle's compass timing, so the file states the fixed delay
-and no cost of what it leaves (``core.firmware.ardupilot_text``).
+``lag_heading_error_deg`` is the cost of the lag beyond it (``compasscal.flight.lag``); a recording that is not a
+vehicle log measures no vehicle's compass timing, and a vehicle log given to calibrate was not fitted at the EKF's
+delay, so either file states the fixed delay and no cost of what it leaves (``core.firmware.ardupilot_text``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from __future__ import annotations
 import math
 
 from ..data.calibration import Calibration
+from ..data.provenance import read_provenance
 from ..core.firmware import ARDUPILOT_EKF_MAG_DELAY_MS, ardupilot_text
 from .compass import compass_identity
 
@@ -68,9 +75,19 @@ def undetermined_lag_note(cal: Calibration) -> str | None:
             f"{_cost(_finite(q.lag_heading_error_deg))}{_interval_cost(cal)}")
 
 
+def vehicle_log(cal: Calibration) -> bool:
+    """Whether the calibration's lag is the vehicle's: a flight fit, or readings whose provenance names the autopilot
+    that logged them (not a CSV, whose provenance never does: where it came from is not recorded)."""
+    if isinstance(cal.metadata, dict) and isinstance(cal.metadata.get("flight"), dict):
+        return True
+    prov = read_provenance(cal.metadata) or {}
+    return prov.get("autopilot") in ("px4", "ardupilot") and prov.get("source_format") != "csv"
+
+
 def px4_lag_params(cal: Calibration) -> tuple[dict[str, float], list[str]]:
-    """{"EKF2_MAG_DELAY": ms} when the calibration measured a late magnetometer within the parameter's range (and,
-    from a flight, determined it), and the file's comment lines."""
+    """{"EKF2_MAG_DELAY": ms} when a vehicle log (``vehicle_log``) measured a late magnetometer within the
+    parameter's range (and, from a flight, determined it), and the file's comment lines; from any other recording
+    the value is only suggested in a comment, with the reason."""
     undetermined = undetermined_lag_note(cal)
     if undetermined is not None:
         return {}, ["# " + undetermined]
@@ -79,10 +96,15 @@ def px4_lag_params(cal: Calibration) -> tuple[dict[str, float], list[str]]:
         return {}, []
     delay_ms = -1000.0 * lag_s
     lo, hi = PX4_MAG_DELAY_RANGE_MS
+    if lo <= delay_ms <= hi and not vehicle_log(cal):
+        return {}, [f"# EKF2_MAG_DELAY not written (suggested {delay_ms:.1f} ms): this recording's magnetometer was "
+                    f"measured {delay_ms:.1f} ms late against its gyro (quality mag_lag_s){_cost(cost)}, but it is no "
+                    "vehicle log, so that is its own sensors' timing, not the vehicle's; set it by hand only if these "
+                    "samples came through the vehicle's drivers (e.g. a PX4 log exported to CSV; reboot after)"]
     if lo <= delay_ms <= hi:
         return {"EKF2_MAG_DELAY": round(delay_ms, 1)}, [
-            f"# EKF2_MAG_DELAY {delay_ms:.1f} ms: the magnetometer was measured {delay_ms:.1f} ms late against the "
-            f"gyro (quality mag_lag_s){_cost(cost)}; it is a vehicle-wide EKF2 setting, not per compass (reboot "
+            f"# EKF2_MAG_DELAY {delay_ms:.1f} ms: the vehicle's log measured its magnetometer {delay_ms:.1f} ms late "
+            f"against the gyro (quality mag_lag_s){_cost(cost)}; it is a vehicle-wide EKF2 setting, not per compass (reboot "
             "after setting it)"]
     why = "ahead of" if delay_ms < lo else "later than EKF2_MAG_DELAY's 300 ms maximum behind"
     return {}, [f"# EKF2_MAG_DELAY not written: the magnetometer was measured {abs(delay_ms):.1f} ms {why} the gyro "
@@ -118,4 +140,4 @@ def lag_comment(cal: Calibration, fmt: str) -> list[str]:
                 "at" + (f"; the lag beyond it costs up to {cost:.2f} deg of heading at this flight's turn rates"
                         f"{_interval_cost(cal)}" if cost is not None else "")]
     return [head + (f" (at this recording's turn rates it costs {cost:.2f} deg where a firmware pairs a reading with "
-                    "its own time)" if cost else "") + "; " + ardupilot_text()]
+                    "its own time)" if cost else "") + "; " + ardupilot_text(vehicle_log(cal))]

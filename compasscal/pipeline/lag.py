@@ -100,10 +100,10 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
     else:
         status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
     cost = "" if not cost_deg else (
-        f"; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes) it "
-        f"costs {cost_deg:.2f} deg of heading (RMS per sample) at this recording's turn rates: part "
-        "of the predicted heading error (from_lag), not judged against --max-heading-error (slower turns cost "
-        f"less, and no calibration removes it); {ardupilot_text()}")
+        "; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes from a "
+        f"vehicle log and only suggests from any other recording) it costs {cost_deg:.2f} deg of heading (RMS per "
+        "sample) at this recording's turn rates: part of the predicted heading error (from_lag), not judged against "
+        f"--max-heading-error (slower turns cost less, and no calibration removes it); {ardupilot_text()}")
     return f"{head}: {status}{cost}"
 
 

@@ -37,7 +37,8 @@ _OTHER_PARTS = (
     ("level_from_correlation", "the residuals' correlation in time (fewer independent samples than readings)",
      "record longer, through more orientations"),
     ("from_lag", "the magnetometer's lag behind the gyro, which no ArduPilot parameter removes (stated, not judged)",
-     "compensate the lag (PX4: EKF2_MAG_DELAY, which the PX4 export writes) or pair readings by time"),
+     "compensate the lag (PX4: EKF2_MAG_DELAY, which the PX4 export writes from a vehicle log) or pair readings "
+     "by time"),
 )
 
 

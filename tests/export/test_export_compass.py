@@ -182,7 +182,10 @@ def test_px4_identity_keeps_the_onboard_calibration(tmp_path):
 
 
 def test_px4_writes_the_measured_lag_as_ekf2_mag_delay(tmp_path):
-    cal = make_cal(quality={"mag_lag_s": -0.0125, "lag_heading_error_deg": 0.8})
+    # from a vehicle's own log (provenance names its autopilot): other recordings' lags are only suggested
+    # (tests/export/test_export_lag_px4.py)
+    cal = make_cal(quality={"mag_lag_s": -0.0125, "lag_heading_error_deg": 0.8},
+                   metadata={"provenance": {"source_format": "ulog", "autopilot": "px4", "instance": 0}})
     export_calibration(cal, "px4", tmp_path / "l.params")
     p = load_qgc_params(tmp_path / "l.params")        # EKF2_MAG_DELAY: float, ms
     assert p["EKF2_MAG_DELAY"] == pytest.approx(12.5)
