@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
     except CompassCalError as err:
         if args.report:   # the refusal gets its page, as calibrate's does
             from ..report.flight_report import write_flight_refusal
-            print(f"report -> {write_flight_refusal(args.log, str(err), args.report)}", file=sys.stderr)
+            print(f"report -> {write_flight_refusal(args.log, str(err), args.report, refusal=err)}", file=sys.stderr)
         raise
     talk = summary_stream(args, stdout_taken=args.json)
     _print_result(result, talk)

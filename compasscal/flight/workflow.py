@@ -31,11 +31,12 @@ COURSE_MAX_TURN_DEG_S = 3.0
 
 
 class FlightRefused(FitRefused):
-    """A flight fit refused on its predicted heading error; ``reason`` holds the figures (for a refusal page)."""
+    """A flight fit refused on its predicted heading error; ``reason`` holds the figures, ``fit`` and ``samples``
+    the refused fit and its samples (for a refusal page's figures), where given."""
 
-    def __init__(self, message: str, reason: dict[str, Any]) -> None:
+    def __init__(self, message: str, reason: dict[str, Any], fit: Any = None, samples: Any = None) -> None:
         super().__init__(message)
-        self.reason = reason
+        self.reason, self.fit, self.samples = reason, fit, samples
 
 
 @dataclass
@@ -162,7 +163,7 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
                                           "the ground"}}
 
 
-def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float) -> None:
+def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float, samples: Any = None) -> None:
     """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason."""
     pred = fit.predicted_heading_error_deg
     if np.isfinite(pred) and pred <= max_heading_error_deg:
@@ -181,7 +182,7 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
     raise FlightRefused(f"compass {instance}: the flight determines the calibration too poorly: predicted heading "
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
-                        "several directions, or raise --max-heading-error", reason)
+                        "several directions, or raise --max-heading-error", reason, fit, samples)
 
 
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
@@ -338,7 +339,7 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
                           firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
                           date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
                           not_expressible=not_expressible(log, inst))
-            check_heading_error(fit, inst, max_heading_error_deg)
+            check_heading_error(fit, inst, max_heading_error_deg, samples)
         except CompassCalError as err:
             if len(wanted) == 1:
                 raise

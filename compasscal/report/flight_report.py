@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from ..flight.lag import lag_summary
 from ..flight.still import STILL_VERDICT, StillFit
 from ..quality.verdict import heading_verdict, short_reasons
 from .figures import AFTER, BEFORE, REFERENCE, decimate, new_figure, to_png
+from .flight_refusal import refusal_figures
 from .page import Figure, Section, esc, field_text, table, verdict_html, write_page
 from .verdict_box import export_all_step, export_steps, offsets_and_interference
 
@@ -149,9 +151,10 @@ def _wander_text(reference_yaw: dict) -> str:
     return f"{rms:.2f} deg rms, not kept: it did not predict the held-back blocks better (see the note below)"
 
 
-def write_flight_refusal(source: str, reason: str, directory: str | os.PathLike) -> Path:
+def write_flight_refusal(source: str, reason: str, directory: str | os.PathLike, *, refusal: Any = None) -> Path:
     """The page ``flight --report`` writes when the log yields no calibration: the refusal and its reasons as a
-    short list, and what to try."""
+    short list, and what to try; where the ``refusal`` (the exception) carries the refused fit, the figures that
+    explain it (``report.flight_refusal``: attitude coverage, the scored models and the prediction)."""
     steps = ["Fly (or replay) a log with turns through every heading and some climbs and descents; check that it "
              "records the magnetometer raw (ArduPilot MAG, PX4 sensor_mag) with attitude and position.",
              "If the refusal is the predicted heading error: a longer flight with more varied attitudes, or raise "
@@ -160,7 +163,10 @@ def write_flight_refusal(source: str, reason: str, directory: str | os.PathLike)
         steps.insert(0, f"A log that barely turned gives at most {STILL_VERDICT}. For a full calibration fly slow "
                         "360 deg yaw turns and banked turns.")
     box = verdict_html(False, "no calibration from this log", [esc(x) for x in short_reasons(reason, 6)], steps)
-    return write_page(directory, f"compasscal flight: {Path(source).name}", [], intro_html=box)
+    figs = refusal_figures(refusal)
+    sections = [Section("Why: the refused fit", '<p class="note">The fit the flight refused, as scored: what it '
+                        "saw of the attitudes and what each model left held back.</p>", figs)] if figs else []
+    return write_page(directory, f"compasscal flight: {Path(source).name}", sections, intro_html=box)
 
 
 def write_flight_report(result, directory: str | os.PathLike, *, calibration_paths: dict[int, str] | None = None,
