@@ -439,8 +439,9 @@ def product_refusal(fit: FlightFit | None, instance: int) -> str | None:
     try:
         check_heading_error(fit, instance, MAX_HEADING_ERROR_DEG)
     except FlightRefused as err:
+        parts = " + ".join(f"{k} {v:.2f}" for k, v in err.reason.get("prediction_parts_deg", {}).items())
         return (f"predicted heading error {err.reason['predicted_deg']:.3g} deg > {err.reason['limit_deg']:g} deg "
-                "(the default --max-heading-error)")
+                "(the default --max-heading-error)" + (f"; its parts in quadrature (deg): {parts}" if parts else ""))
     return None
 
 

@@ -104,6 +104,9 @@ class FlightFit:
     notes: list[str] = field(default_factory=list)
     lag: dict[str, Any] = field(default_factory=dict)
     reference_yaw: dict[str, Any] = field(default_factory=dict)   # the fitted wander of the logged yaw
+    #: the predicted heading error's parts (deg; their squares add to its square): "formula" (the white-noise
+    #: covariance widened for the residuals' correlation), "jackknife" (over time blocks), "lag" where counted
+    prediction_parts: dict[str, float] = field(default_factory=dict)
 
     @property
     def fitted_lag_s(self) -> float:   # the lag of the field the parameters were fitted against
@@ -472,16 +475,20 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
     jack = jackknife(prob, chosen.structure, wr) if jack is None else jack
     cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
+    parts = {"formula": cov_theta - jack, "jackknife": jack}
     # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
     wander = yaw_nuisance and yaw_info.get("used", True)
     if not wander and not lag.get("given") and fit_at == lag["lag_s"]:
-        cov_theta = cov_theta + _lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
+        parts["lag"] = _lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
+        cov_theta = cov_theta + parts["lag"]
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
+    split = {k: heading_error_deg(np.broadcast_to(v, cov_theta.shape), chosen.structure, chosen.with_signal, b, s,
+                                  W1, o1, c1) for k, v in parts.items()}
     U, _, Vt = np.linalg.svd(W)
     rot_deg = float(np.degrees(QuaternionRotations.from_matrix(U @ Vt).magnitude()))
     return FlightFit(chosen.structure, chosen.with_signal, samples.signal_name if chosen.with_signal else None,
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
                      weighted_rms(res, w_cov), heldout, heading, coverage, st.det["direction_spread_deg"],
                      median(row_norms(b)), rot_deg, int(raw.shape[0]), float(delta),
-                     heldout_plain, notes, lag, yaw_info)
+                     heldout_plain, notes, lag, yaw_info, split)

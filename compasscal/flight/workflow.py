@@ -170,7 +170,8 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
     reason = {"kind": "predicted_heading_error", "instance": instance, "predicted_deg": float(pred),
               "limit_deg": float(max_heading_error_deg), "model": fit.structure, "with_signal": fit.with_signal,
               "attitude_coverage": fit.coverage, "direction_spread_deg": fit.direction_spread_deg,
-              "heldout_residual": fit.heldout_rms, "units": fit.units, "samples": fit.n_samples}
+              "heldout_residual": fit.heldout_rms, "units": fit.units, "samples": fit.n_samples,
+              "prediction_parts_deg": dict(getattr(fit, "prediction_parts", {}))}   # FlightFit.prediction_parts
     still = f"; a flight that barely turned: {STILL_VERDICT}" if isinstance(fit, StillFit) else ""
     # the models the firmware cannot take, scored but not candidates (fit._firmware_choice): named, with why
     barred = {sc.firmware: [x.name for x in fit.scores if x.firmware == sc.firmware and x.determined]
