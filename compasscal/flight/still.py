@@ -242,7 +242,7 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
                     o, c, samples.units, lag["lag_s"], orientation, scores, cov12, c_std, weighted_rms(res, w_cov),
                     chosen.heldout_rms, heading, coverage, st.det["direction_spread_deg"],
                     field_strength, 0.0, int(b.shape[0]), float(delta),
-                    chosen.heldout_plain, notes, lag, {}, assumed)
+                    chosen.heldout_plain, notes, lag, {}, assumed=assumed)
 
 
 def fit_any(samples: FlightSamples, *, date_rate: np.ndarray | None = None, **options: Any) -> FlightFit:
