@@ -308,13 +308,15 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     p = _on_every_row(_choose(p, model), *args, progress if p is first else None)
     if progress is not None:
         progress(1.0)
-    while True:   # auto: a model its completed prediction (the parts _finish measures) refuses gives way to the
-        try:      # next, judged as by name (14 magcal shots: full refused at 2.62 deg, where --model sphere held)
+    first_refusal = None   # auto: a model its completed prediction (the parts _finish measures) refuses gives
+    while True:            # way to the next, judged as by name (14 magcal shots: full refused at 2.62, sphere held)
+        try:
             return _finish(p, recording, model, lag_info, max_heading_error_deg, use_accel)
         except FitRefused as exc:
+            first_refusal = first_refusal or exc   # none left: the richest model's reason, as before
             rest = [n for n in p.usable if n != p.chosen]
             if model != "auto" or not rest:
-                raise
+                raise first_refusal from None
             p.verdicts[p.chosen].problems.append(str(exc))   # the choice's notes name why it was not used
             chosen = "full-accel" if "full-accel" in rest else min(rest, key=lambda n: p.verdicts[n].quality["bic"])
             p = _on_every_row(_choose(replace(p, usable=rest, chosen=chosen, choice=choice.Choice(chosen, {})),

@@ -34,12 +34,12 @@ def test_a_model_refused_when_finished_gives_way_to_the_next(monkeypatch, seed):
     assert any("full model not used" in w and "(test)" in w for w in got.warnings)
 
 
-def test_nothing_left_refuses_with_the_last_reason(monkeypatch):
+def test_nothing_left_refuses_with_the_first_reason(monkeypatch):
     rec, _, _ = magcal_shots(0, n=40, gain=0.0)
     def refuse_all(pred, limit, model):
         raise FitRefused(f"{model} refused (test)")
     monkeypatch.setattr(refusal, "check_stated", refuse_all)
-    with pytest.raises(FitRefused, match=r"refused \(test\)"):
+    with pytest.raises(FitRefused, match=r"^full refused \(test\)"):
         run.run_calibration(rec)
     with pytest.raises(FitRefused, match=r"full refused \(test\)"):
         run.run_calibration(rec, model="full")
