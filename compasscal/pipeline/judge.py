@@ -83,6 +83,8 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     q["field_scatter_pct"] = quality.field_scatter_pct(residual + fit.field_strength, fit.field_strength)
     q["noise_std"] = fit.noise_std(residual=residual)
     q["radial_rms"] = float(np.sqrt(np.mean(residual ** 2))) if residual.size else float("nan")
+    q["n_residuals"] = int(residual.size)
+    q["horizontal_share_sq_rms"] = horizontal_share_sq_rms(field_body)
     rho = lag1_autocorrelation(residual)
     q["residual_lag1_autocorrelation"] = rho
     inflation = max(1.0, (1.0 + rho) / (1.0 - rho))   # of the residuals' own mean: their independent share
@@ -164,6 +166,43 @@ def parameter_inflation(fit: FitResult, mag: np.ndarray, residual: np.ndarray, r
     return worst
 
 
+def horizontal_share_sq_rms(field_body: np.ndarray) -> float:
+    """RMS over the samples of h^2, the squared horizontal share of the field at level (1 - (b_z / |b|)^2 in the
+    body frame): how much of a horizontal ellipticity the radial residual sees (``add_model_misfit``); NaN without
+    finite samples."""
+    norm2 = np.einsum("ij,ij->i", field_body, field_body)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h2 = 1.0 - field_body[:, 2] ** 2 / norm2
+    h2 = h2[np.isfinite(h2)]
+    return float(np.sqrt(np.mean(h2 ** 2))) if h2.size else float("nan")
+
+
+def misfit_heading_deg(q: dict, ref_q: dict, n_params: int, ref_n_params: int, field_strength: float) -> float:
+    """The heading cost (deg, worst over level yaw) of the radial residual a simpler model's verdict ``q`` leaves
+    beyond its richer reference's ``ref_q`` (``add_model_misfit``).
+
+    The excess mean square is unbiased for the noise: each fit's residual mean square is sigma^2 (1 - p / n) +
+    its misfit^2, so the reference's is scaled by (n - p) / (n - p_ref) before it is subtracted.
+
+    A horizontal ellipticity +-e (the soft iron and scale factor a sphere or axis fit leaves out that heading sees
+    at level) turns the heading by up to e rad at any attitude, but reaches the field's magnitude only through its
+    horizontal part: the radial residual is F e h^2 cos(2 theta), h the field's horizontal share (cos of its
+    elevation in the body frame), RMS F e rms(h^2) / sqrt(2). Hence e = sqrt(2) excess / (F rms(h^2))
+    (``horizontal_share_sq_rms``). Without the 1 / rms(h^2) (as first written: the 2-D ellipse's sqrt(2) excess / F)
+    the term was 1/cos^2(dip) too small wherever the attitudes stay near level -- 4x at 60 deg dip: at 20-30 deg
+    tilts (600 samples, +-0.5-2 % soft iron, 6 seeds) the sphere and axis fits realised a median 4.5x the misfit
+    term and were within 2x of their predictions on 41 % / 35 % (issue 20). On a full sphere rms(h^2) =
+    sqrt(8/15) (1.37x the old term)."""
+    n = q.get("n_residuals") or 0
+    ref_rms2 = ref_q["radial_rms"] ** 2
+    if n > ref_n_params:
+        ref_rms2 *= (n - n_params) / (n - ref_n_params)
+    excess = math.sqrt(max(q["radial_rms"] ** 2 - ref_rms2, 0.0))
+    share = q.get("horizontal_share_sq_rms")
+    share = share if share is not None and math.isfinite(share) and share > 0 else 1.0
+    return math.degrees(math.sqrt(2.0) * excess / (field_strength * share))
+
+
 def parameter_part(pred: dict) -> float:
     """Worst of the level and tilted heading error from parameter uncertainty alone (inf when not finite)."""
     both = np.array([pred.get("level_from_parameters"), pred.get("tilt30_from_parameters")], dtype=np.float64)
@@ -201,9 +240,9 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
     """Add to a simpler model's predicted heading error what its misfit costs.
 
     Parameter uncertainty says nothing about distortion a model cannot represent (soft iron left in by a sphere
-    fit). The residual it leaves beyond the richest usable fit's is that distortion: an ellipse with relative
-    semi-axis deviations +-e leaves a radial RMS of e/sqrt(2) and a heading error of up to e rad, so the misfit
-    costs about sqrt(2) * excess_rms / F. It is a lower bound (it cannot see a rotation).
+    fit). The residual it leaves beyond the richest usable fit's is that distortion, as heading
+    (``misfit_heading_deg``: the horizontal ellipticity that leaves that residual at these attitudes). It is a lower
+    bound (it cannot see a rotation).
 
     The reference must be sound and refused for nothing but its precision: a fit refused as implausible (field
     strength, say) can leave a larger residual than the simpler model it would judge, while an imprecise one still
@@ -217,12 +256,11 @@ def add_model_misfit(candidates: dict[str, FitResult], verdicts: dict[str, Verdi
         if fit is not None and verdict is not None and _reference_ok(verdict):
             reference, ref_fit, ref_q = name, fit, verdict.quality
             break
-    ref_rms = ref_q["radial_rms"] if reference is not None else math.nan
     for name, fit in candidates.items():
         if reference is None or fit.n_params >= ref_fit.n_params or "radial_rms" not in verdicts[name].quality:
             continue
-        excess = math.sqrt(max(verdicts[name].quality["radial_rms"] ** 2 - ref_rms ** 2, 0.0))
-        misfit_deg = math.degrees(math.sqrt(2.0) * excess / fit.field_strength)
+        misfit_deg = misfit_heading_deg(verdicts[name].quality, ref_q, fit.n_params, ref_fit.n_params,
+                                        fit.field_strength)
         problems, q = verdicts[name].problems, verdicts[name].quality
         pred = q.setdefault("predicted_heading_error_deg", {})
         pred["from_model_misfit"] = misfit_deg
@@ -360,6 +398,6 @@ def fallback_note(name: str, pred: dict) -> str:
 
 
 __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
-           "judge", "add_model_misfit", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
+           "judge", "add_model_misfit", "misfit_heading_deg", "horizontal_share_sq_rms", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
            "add_unresolved_iron", "fallback_note", "COVERAGE", "field_ut", "sound", "parameter_inflation",
            "parameter_part", "lag1_autocorrelation", "bic"]

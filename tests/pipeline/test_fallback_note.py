@@ -27,7 +27,8 @@ def _auto(n: int, seed: int, soft_iron: float, **motion):
                                                             ("axis", 1, 0.01, "soft iron (axis coupling)")])
 def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
     # a 20-deg tilt (coverage 23-24 %, the full fit refused for it): the full fit bounds what the fallback leaves
-    # out, and the bound is what makes the prediction cover the realised error (parameters and misfit alone: >2x)
+    # out, and the bound is what the prediction carries: larger than the misfit, and what the misfit alone misses
+    # (since judge.misfit_heading_deg divides by rms(h^2) the misfit alone under-states 1.6x / 1.8x, 4.5x / 4.8x before)
     cal, note, realised = _auto(600, seed, soft_iron, motion="tilt", max_tilt_deg=20.0)
     pred = cal.quality.prediction
     assert cal.model == model
@@ -35,7 +36,8 @@ def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
            "full fit on the same samples bounds them" in note
     assert realised <= 2.0 * pred.level
     without = math.hypot(pred.level_from_parameters, pred.from_model_misfit or 0.0)
-    assert realised > 2.0 * without
+    assert pred.extra["level_from_unresolved_iron"] > pred.from_model_misfit
+    assert realised > without
 
 
 def test_only_the_misfit_where_the_bound_does_not_apply():

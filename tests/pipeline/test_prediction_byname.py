@@ -69,7 +69,7 @@ def test_by_name_fits_on_tilt_limited_recordings_state_what_they_realise():
                 try:
                     cal = run_calibration(rec, model=model).calibration
                 except FitRefused as exc:
-                    assert "coverage" in str(exc) or "too poorly" in str(exc), str(exc)
+                    assert any(w in str(exc) for w in ("coverage", "too poorly", "cannot represent")), str(exc)
                     continue
                 assert cal.quality.prediction.extra.get("iron_reference_model") == "full"
                 ratios.append(worst_level_error_deg(cal, sim, 50.0, 60.0) / cal.quality.prediction.level)
