@@ -104,8 +104,10 @@ def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float |
     return module.fit(mag, accel=accel, field_strength=field_strength, progress=progress)
 
 
-def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool) -> tuple[list[str], bool]:
-    """The models to try, richest first, and whether gravity enters (FitRefused when a named model cannot run)."""
+def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool,
+                 where: str = "the recording") -> tuple[list[str], bool]:
+    """The models to try, richest first, and whether gravity enters (FitRefused when a named model cannot run):
+    ``static`` the quasi-static rows of the rows the fits use, ``where`` those rows in words."""
     has_gravity = use_accel and rec.has_accel and int(static.sum()) >= MIN_STATIC_SAMPLES
     if model == "full-accel" and not has_gravity:
         if not rec.has_accel:
@@ -113,7 +115,7 @@ def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool
         if not use_accel:
             raise FitRefused("model full-accel needs the accelerometer, which --no-accel switched off")
         raise FitRefused(f"model full-accel needs at least {MIN_STATIC_SAMPLES} quasi-static accelerometer samples, "
-                         f"the recording has {int(static.sum())}: hold the sensor still in each orientation for a "
+                         f"{where} has {int(static.sum())}: hold the sensor still in each orientation for a "
                          "moment, or use a magnetometer-only --model")
     if model == "auto":
         return (["full-accel"] if has_gravity else []) + ["full", "axis", "sphere"], has_gravity
@@ -135,16 +137,19 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     rec = cleaned.recording
     notes = list(cleaned.notes)
     static = quasi_static_mask(rec) if use_accel else np.zeros(len(rec), dtype=bool)
-    order, has_gravity = _model_order(model, rec, static, use_accel)
-    if use_accel and rec.has_accel and not has_gravity:
-        notes.append(f"only {int(static.sum())} quasi-static accelerometer samples (need {MIN_STATIC_SAMPLES}): "
-                     "the magnetometer-to-accelerometer rotation cannot be estimated")
-    smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
-    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
     # a long recording: everything that decides runs on a representative sample (pipeline.represent)
     rows = represented.representative_rows(len(rec)) if represent else None
     n_total = None if rows is None else len(rec)
     judged, judged_static = (rec, static) if rows is None else (rec.select(rows), static[rows])
+    # gravity enters where the rows the fits use have it (a long recording's quasi-static rows may all lie outside
+    # its sample: decided on all rows, full-accel was fitted on none and raised an InputError, issue 20's review)
+    where = "the recording" if rows is None else f"the representative sample of {len(judged)} rows the fits use"
+    order, has_gravity = _model_order(model, rec, judged_static, use_accel, where)
+    if use_accel and rec.has_accel and not has_gravity:
+        notes.append(f"only {int(judged_static.sum())} quasi-static accelerometer samples in {where} (need "
+                     f"{MIN_STATIC_SAMPLES}): the magnetometer-to-accelerometer rotation cannot be estimated")
+    smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
+    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
     yaw_only, why = is_yaw_only(judged, judged_static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
