@@ -104,10 +104,8 @@ def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float |
     return module.fit(mag, accel=accel, field_strength=field_strength, progress=progress)
 
 
-def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool,
-                 where: str = "the recording") -> tuple[list[str], bool]:
-    """The models to try, richest first, and whether gravity enters (FitRefused when a named model cannot run):
-    ``static`` the quasi-static rows of the rows the fits use, ``where`` those rows in words."""
+def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool, where: str) -> tuple[list[str], bool]:
+    """Models to try, richest first, and whether gravity enters on ``static`` (the rows the fits use); or FitRefused."""
     has_gravity = use_accel and rec.has_accel and int(static.sum()) >= MIN_STATIC_SAMPLES
     if model == "full-accel" and not has_gravity:
         if not rec.has_accel:
@@ -137,12 +135,9 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     rec = cleaned.recording
     notes = list(cleaned.notes)
     static = quasi_static_mask(rec) if use_accel else np.zeros(len(rec), dtype=bool)
-    # a long recording: everything that decides runs on a representative sample (pipeline.represent)
-    rows = represented.representative_rows(len(rec)) if represent else None
+    rows = represented.representative_rows(len(rec)) if represent else None   # a long recording's (represent)
     n_total = None if rows is None else len(rec)
     judged, judged_static = (rec, static) if rows is None else (rec.select(rows), static[rows])
-    # gravity enters where the rows the fits use have it (a long recording's quasi-static rows may all lie outside
-    # its sample: decided on all rows, full-accel was fitted on none and raised an InputError, issue 20's review)
     where = "the recording" if rows is None else f"the representative sample of {len(judged)} rows the fits use"
     order, has_gravity = _model_order(model, rec, judged_static, use_accel, where)
     if use_accel and rec.has_accel and not has_gravity:

@@ -20,13 +20,16 @@ def _refusing(name: str, real):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_model_refused_when_finished_gives_way_to_the_next(monkeypatch, seed):
+    # at a 4-deg limit: the sphere and axis fits leave out +-5 % soft iron, and at the default 2.5 deg their model
+    # misfit (judge.misfit_heading_deg: 2.5-2.8 deg stated, 4.4-6.3 realised) refuses them, so nothing would be left
     rec, _, _ = magcal_shots(seed, n=40, gain=0.0)
-    first = run.run_calibration(rec).calibration
+    limit = {"max_heading_error_deg": 4.0}
+    first = run.run_calibration(rec, **limit).calibration
     assert first.model == "full"
     monkeypatch.setattr(refusal, "check_stated", _refusing("full", refusal.check_stated))
-    got = run.run_calibration(rec).calibration
+    got = run.run_calibration(rec, **limit).calibration
     assert got.model != "full"
-    by_name = run.run_calibration(rec, model=str(got.model)).calibration
+    by_name = run.run_calibration(rec, model=str(got.model), **limit).calibration
     np.testing.assert_allclose(got.offset, by_name.offset, rtol=1e-12)
     np.testing.assert_allclose(got.matrix, by_name.matrix, rtol=1e-12)
     assert got.quality.predicted_heading_error_deg["level"] == pytest.approx(
