@@ -306,21 +306,19 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         except FitRefused as exc:
             first.notes.append(lag.refused_note(compensate, exc))
     p = _on_every_row(_choose(p, model), *args, progress if p is first else None)
-    if progress is not None:
-        progress(1.0)
-    first_refusal = None   # auto: a model its completed prediction (the parts _finish measures) refuses gives
-    while True:            # way to the next, judged as by name (14 magcal shots: full refused at 2.62, sphere held)
+    progress is not None and progress(1.0)
+    refused = None   # auto: a model its completed prediction (the parts _finish measures) refuses gives way to
+    while True:      # the next, judged as by name (14 magcal shots: full refused, sphere held); none left: the first
         try:
             return _finish(p, recording, model, lag_info, max_heading_error_deg, use_accel)
         except FitRefused as exc:
-            first_refusal = first_refusal or exc   # none left: the richest model's reason, as before
-            rest = [n for n in p.usable if n != p.chosen]
+            refused, rest = refused or exc, [n for n in p.usable if n != p.chosen]
             if model != "auto" or not rest:
-                raise first_refusal from None
+                raise refused from None
             p.verdicts[p.chosen].problems.append(str(exc))   # the choice's notes name why it was not used
-            chosen = "full-accel" if "full-accel" in rest else min(rest, key=lambda n: p.verdicts[n].quality["bic"])
-            p = _on_every_row(_choose(replace(p, usable=rest, chosen=chosen, choice=choice.Choice(chosen, {})),
-                                      model), *args, None)
+            c = "full-accel" if "full-accel" in rest else min(rest, key=lambda n: p.verdicts[n].quality["bic"])
+            p = _on_every_row(_choose(replace(p, usable=rest, chosen=c, choice=choice.Choice(c, {})), model),
+                              *args, None)
 
 
 def _choice_notes(p: _Pass, model: str) -> list[str]:

@@ -14,21 +14,24 @@ from compasscal.simulation.sensor import simulate
 from test_prediction_sparse import worst_level_error_deg
 
 
-def _auto(n: int, seed: int, soft_iron: float, **motion):
+def _auto(n: int, seed: int, soft_iron: float, limit_deg: float = 2.5, **motion):
     sim = simulate(n, soft_iron=soft_iron, nonorthogonality_deg=0.0, seed=seed, **motion)
     r = sim.recording
-    cal = run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source)).calibration
+    cal = run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source),
+                          max_heading_error_deg=limit_deg).calibration
     notes = [w for w in cal.warnings if w.startswith("fell back")]
     assert len(notes) == 1, cal.warnings
     return cal, notes[0], worst_level_error_deg(cal, sim, 50.0, 60.0)
 
 
 @pytest.mark.parametrize("model, seed, soft_iron, unseen", [("sphere", 2, 0.02, "soft iron and scale factors"),
-                                                            ("axis", 1, 0.01, "soft iron (axis coupling)")])
+                                                            ("axis", 4, 0.01, "soft iron (axis coupling)")])
 def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
     # a 20-deg tilt (coverage 23-24 %, the full fit refused for it): the full fit bounds what the fallback leaves
     # out, and the bound is what the prediction carries: larger than the misfit, and what the misfit alone misses
     # (since judge.misfit_heading_deg divides by rms(h^2) the misfit alone under-states 1.6x / 1.8x, 4.5x / 4.8x before)
+    # (the axis case's seed is one where auto falls back to axis: seed 1 did until the fit's strength-free widening
+    # and the misfit's rms(h^2), since when its axis states 2.67 deg and is refused)
     cal, note, realised = _auto(600, seed, soft_iron, motion="tilt", max_tilt_deg=20.0)
     pred = cal.quality.prediction
     assert cal.model == model
@@ -56,7 +59,7 @@ def test_nothing_carried_where_no_richer_fit_measures_it():
     # a 6-deg tilt with 2 uT noise: the full fit is near-singular (not sound: neither a misfit reference nor an iron
     # bound), so the prediction carries nothing of the iron; the note and the prediction's "leaves out" say so, and
     # the truth shows why: the sphere realises more than it states
-    cal, note, realised = _auto(1000, 3, 0.02, motion="tilt", max_tilt_deg=6.0, noise_std=2.0)
+    cal, note, realised = _auto(1000, 3, 0.02, 4.0, motion="tilt", max_tilt_deg=6.0, noise_std=2.0)  # states 3.44
     pred = cal.quality.prediction
     assert cal.model == "sphere" and pred.from_model_misfit is None
     assert "near-singular" in cal.quality["candidates"]["full"]["refused"][0]
