@@ -382,6 +382,19 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
                 "uncertainty, tells how far it may be); rotate the sensor through more orientations")
 
 
+def late_refusal(name: str, reason: str, candidates: dict[str, FitResult], verdicts: dict[str, Verdict],
+                 rest: list[str], max_heading_error_deg: float, coverage: float) -> list[str]:
+    """The models of ``rest`` still usable once ``name``, auto's choice, was refused by its completed prediction
+    (``reason``, pipeline.run): a precision refusal made that late bounds the iron the simpler ones leave out as
+    one made when it was judged would (``add_unresolved_iron``, at the gate's ``coverage``; without it a sphere
+    stated 0.67 deg for 1.57 realised where the full fit was refused at 0.98, reviewer)."""
+    verdicts[name].problems.append(reason.replace(f"the data determine the {name} calibration too poorly",
+                                                  _IMPRECISE, 1))
+    add_unresolved_iron({n: candidates[n] for n in rest}, verdicts, max_heading_error_deg,
+                        {n: (candidates[n], verdicts[n]) for n in candidates if n not in rest}, coverage)
+    return [n for n in rest if verdicts[n].usable]
+
+
 def fallback_note(name: str, pred: dict) -> str:
     """What auto says where it fell back to the sphere or axis model (``name``) because the full fit was refused:
     what the data do not determine, and how much of it the predicted heading error ``pred`` carries -- the bound of
@@ -401,7 +414,7 @@ def fallback_note(name: str, pred: dict) -> str:
             "against a known reference or record more orientations")
 
 
-__all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
+__all__ = ["late_refusal", "MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
            "judge", "add_model_misfit", "misfit_heading_deg", "horizontal_share_sq_rms", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
            "add_unresolved_iron", "fallback_note", "COVERAGE", "field_ut", "sound", "parameter_inflation",
            "parameter_part", "lag1_autocorrelation", "bic"]

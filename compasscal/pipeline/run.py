@@ -30,7 +30,7 @@ from . import kinematic
 from . import identity
 from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
-from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit,
+from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, late_refusal,
                     add_unresolved_iron, fallback_note, field_ut, judge, sound)
 from . import choice, lag, prediction, refusal, samples
 from . import represent as represented
@@ -278,8 +278,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
 
     With a gyro and time stamps, the magnetometer's lag behind the gyro is measured after a first fit; when it
     is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer
-    is resampled onto the gyro's instants and fitted again, and the lag is stored in ``quality["mag_lag_s"]``
-    (heading must pair the readings the same way).
+    is resampled onto the gyro's instants and refitted; the lag is in ``quality["mag_lag_s"]`` (heading pairs so).
     """
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}; use one of: {', '.join(MODELS)}")
@@ -307,15 +306,16 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
             first.notes.append(lag.refused_note(compensate, exc))
     p = _on_every_row(_choose(p, model), *args, progress if p is first else None)
     progress is not None and progress(1.0)
-    refused = None   # auto: a model its completed prediction (the parts _finish measures) refuses gives way to
-    while True:      # the next, judged as by name (14 magcal shots: full refused, sphere held); none left: the first
+    refused = None
+    while True:   # auto: a model refused by its completed prediction gives way to the next (judge.late_refusal)
         try:
             return _finish(p, recording, model, lag_info, max_heading_error_deg, use_accel)
         except FitRefused as exc:
-            refused, rest = refused or exc, [n for n in p.usable if n != p.chosen]
-            if model != "auto" or not rest:
+            refused, rest = refused or exc, [n for n in p.usable if n != p.chosen] if model == "auto" else []
+            cov = samples.gate_coverage(p.coverage, len(p.rec))
+            rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg, cov)
+            if not rest:
                 raise refused from None
-            p.verdicts[p.chosen].problems.append(str(exc))   # the choice's notes name why it was not used
             c = "full-accel" if "full-accel" in rest else min(rest, key=lambda n: p.verdicts[n].quality["bic"])
             p = _on_every_row(_choose(replace(p, usable=rest, chosen=c, choice=choice.Choice(c, {})), model),
                               *args, None)

@@ -46,3 +46,29 @@ def test_nothing_left_refuses_with_the_first_reason(monkeypatch):
         run.run_calibration(rec)
     with pytest.raises(FitRefused, match=r"full refused \(test\)"):
         run.run_calibration(rec, model="full")
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_late_refused_full_fit_bounds_the_fallback(seed):
+    # a 25-deg tilt (field coverage 25-29 %, below judge.IRON_MAX_COVERAGE), +-2 % soft iron, the limit just under
+    # what the full fit states: full is refused by its completed prediction; the sphere or axis it falls back to
+    # must carry the iron the full fit says they leave out (judge.late_refusal), or be refused too. Without it a
+    # sphere stated 0.67 deg for 1.57 realised (2.3x; reviewer). Realised: the worst level error against truth.
+    from compasscal.data.recording import Recording
+    from compasscal.quality.figures import judged_heading_error_deg
+    from compasscal.simulation.sensor import simulate
+    from test_prediction_sparse import worst_level_error_deg
+    sim = simulate(600, soft_iron=0.02, nonorthogonality_deg=0.0, seed=seed, motion="tilt", max_tilt_deg=25.0)
+    r = sim.recording
+    rec = Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source)
+    full = run.run_calibration(rec, max_heading_error_deg=10.0).calibration
+    assert full.model == "full"
+    p = full.quality.prediction
+    limit = 0.97 * judged_heading_error_deg({"level": p.level, "tilt30": p.tilt30})
+    try:
+        got = run.run_calibration(rec, max_heading_error_deg=limit).calibration
+    except FitRefused as exc:   # nothing left: the full fit's own reason (measured: both seeds, once bounded)
+        assert str(exc).startswith("the data determine the full calibration too poorly")
+        return
+    stated = got.quality.prediction
+    assert worst_level_error_deg(got, sim, 50.0, 60.0) <= 2.0 * stated.level
