@@ -411,8 +411,10 @@ def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
     the readings' own out-of-plane spread (atan of the flatness); readings that are not planar (READINGS_PLANAR_MAX)
     are not checked."""
     normal, flat = readings_plane(turn.mag, grav.frame[2])
-    if flat > READINGS_PLANAR_MAX or grav.mode == "assumed level":
+    if flat > READINGS_PLANAR_MAX:
         return grav
+    if grav.mode == "assumed level":
+        return _assumed_level_against_readings(grav, normal, flat)
     apart = float(tilt_deg_about(grav.frame[2][None, :], normal)[0])
     # readings that wobble out of their plane (a field that changes between circles) define its normal only to about
     # the angle of that wobble: the tolerance widens by it
@@ -436,6 +438,27 @@ def frame_against_readings(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                      f"turn's field readings lie in (more than {tol:.0f} deg: not soft iron); the "
                      "accelerometer/gyro axes are not the magnetometer's, or the sensor moved during the turn: check "
                      "--accel-axes (the gyro follows it), and fix the sensor to the vehicle")
+
+
+def _assumed_level_against_readings(grav: TurnGravity, normal: np.ndarray, flat: float) -> TurnGravity:
+    """No accelerometer: the sensor's z axis is taken as the vertical. A level turn's readings lie in a plane whose
+    normal is that axis up to W's z-horizontal coupling (READINGS_PLANE_AGREE_DEG, widened by the readings'
+    out-of-plane spread); a plane further off is a banked turn (an aircraft circling at a steady bank) or a sensor
+    mounted tilted, which the magnetometer alone cannot take out: refused, naming what measures it. Within it, the
+    assumed frame's 1-sigma is at least that angle (coupling and tilt are not told apart without an accelerometer)."""
+    apart = float(tilt_deg_about(grav.frame[2][None, :], normal)[0])
+    tol = READINGS_PLANE_AGREE_DEG + math.degrees(math.atan(flat))
+    if apart > tol:
+        raise FitRefused(f"method turn-only: no accelerometer, so the sensor's z axis is taken as the vertical, but the "
+                         f"turn's field readings lie in a plane {apart:.0f} deg from the sensor's x-y plane (more than "
+                         f"{tol:.0f} deg: not soft iron): the turn was banked, or the sensor is mounted tilted. What "
+                         "works: log the vehicle's attitude (roll, pitch, yaw from its INS/AHRS) with the magnetometer "
+                         "and run `compasscal flight LOG.csv --lat DEG --lon DEG --date YYYY-MM-DD -o cal.json` (CSV "
+                         "columns t, mx, my, mz, roll, pitch, yaw in deg); or log the accelerometer with a level turn "
+                         "(a circle on level ground) for turn-only")
+    info = dict(grav.info, readings_plane_offset_deg=apart, readings_plane_tolerance_deg=tol)
+    return replace(grav, info=info, frame_std_rad=max(grav.frame_std_rad, math.radians(apart)),
+                   sigma_rad=max(grav.sigma_rad, math.radians(apart)))
 
 
 def level_basis(prep: Prepared) -> np.ndarray:

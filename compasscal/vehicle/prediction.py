@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import FieldModelError
-from ..core.limits import DEFAULT_DIP_DEG
+from ..core.limits import ASSUMED_LEVEL_STD_RAD, DEFAULT_DIP_DEG
 from ..flight.still import DATE_ERROR_YR
 from ..geomag import decimal_year
 from ..quality import figures as quality
@@ -51,6 +51,9 @@ MEASURE = {
     "gyro_axis": "turn the mounted sensor about several axes (a full rotation, --reference): the field's rotation "
                  "seen by the magnetometer against the gyro's measures their alignment",
     "tilt": "set the vehicle on a surveyed level surface and compare the accelerometer's roll and pitch with 0",
+    "level_frame": "log the accelerometer with the turn (accel_x, accel_y, accel_z columns): turn-only then measures "
+                   "the level frame from its still samples (and a gyro's rotation axis); or log the vehicle's "
+                   "attitude (roll, pitch, yaw from its INS/AHRS) and run `compasscal flight` on it",
 }
 
 
@@ -89,6 +92,16 @@ def site_terms(site: Site, inclination_deg: float) -> dict[str, float]:
         if later is not None:
             out["date"] = abs(later - inclination_deg)
     return out
+
+
+def assumed_level_text(axis: str, sd_rad: float, info: dict[str, Any]) -> str:
+    """The words of turn-only's level-frame term about ``axis`` without an accelerometer: an input, not a measurement
+    (``estimators.gravity``: at least ``ASSUMED_LEVEL_STD_RAD``, widened to the readings' plane's tilt)."""
+    plane = info.get("readings_plane_offset_deg")
+    return (f"the level frame about its {axis} axis: no accelerometer, so the sensor's z axis is taken as the vertical, "
+            f"+-{math.degrees(sd_rad):.2f} deg (at least {math.degrees(ASSUMED_LEVEL_STD_RAD):g} deg"
+            + ("" if plane is None else f", or the tilt of the readings' plane from the sensor's x-y plane, "
+               f"{plane:.2f} deg: soft iron or a tilted mount, which the magnetometer alone cannot tell apart") + ")")
 
 
 def site_term_text(name: str, sd_deg: float) -> str:
@@ -191,5 +204,5 @@ def prediction_lines(pred: Any, max_heading_error_deg: float | None = None) -> l
     return lines
 
 
-__all__ = ["SITE_ERROR_KM", "MEASURE", "term", "site_terms", "site_term_text", "vehicle_prediction",
-           "prediction_lines"]
+__all__ = ["SITE_ERROR_KM", "MEASURE", "term", "site_terms", "site_term_text", "assumed_level_text",
+           "vehicle_prediction", "prediction_lines"]

@@ -54,6 +54,25 @@ def check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: fl
     return info
 
 
+def not_level_turn(rms: float, limit: float, has_accelerometer: bool) -> str:
+    """The refusal of a turn whose readings do not lie on one horizontal ellipse (rms residual ``rms`` of its radius,
+    above ``limit``), naming what works: with an accelerometer, a sensor tumbled through many orientations is
+    ``calibrate``'s; without one, a vehicle that banks or pitches (a survey aircraft's fluxgate: ``calibrate``
+    refuses its yaw-dominated coverage) needs its attitude logged, which ``flight`` fits against the field model."""
+    head = (f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
+            f"{100 * rms:.1f} % of its radius, above {100 * limit:.0f} %): not a level turn")
+    if has_accelerometer:
+        return (head + " (the sensor tilted or tumbled, or the field changed during the turn); for a recording "
+                "turned through many orientations use `compasscal calibrate`, else record the turn again on level "
+                "ground away from steel")
+    return (head + " (the vehicle rolled or pitched during the turn, as an aircraft banks, or the field changed), "
+            "and without an accelerometer turn-only cannot take the tilt out. What works: log the vehicle's attitude "
+            "(roll, pitch, yaw from its INS/AHRS) with the magnetometer and run `compasscal flight LOG.csv --lat DEG "
+            "--lon DEG --date YYYY-MM-DD -o cal.json` (CSV columns t, mx, my, mz, roll, pitch, yaw in deg); or "
+            "record a level turn for turn-only (a circle on level ground, or only the wings-level parts of the "
+            "recording if they cover every heading)")
+
+
 def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     """Step 4: refuse what is not soft iron or not Earth's field; (scale ratio, field the fit sees in raw units)."""
     ratio = float(hs[1] / hs[0])
@@ -75,4 +94,5 @@ def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     return ratio, R_raw
 
 
-__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "plausibility"]
+__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "not_level_turn",
+           "plausibility"]

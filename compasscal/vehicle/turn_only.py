@@ -16,12 +16,12 @@ from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity
 from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
 from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
-from .prediction import MEASURE, site_term_text, site_terms, term
+from .prediction import MEASURE, assumed_level_text, site_term_text, site_terms, term
 from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import require_turn, turn_coverage
 from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
-                          check_gain as _check_gain, plausibility as _plausibility)
+                          check_gain as _check_gain, not_level_turn, plausibility as _plausibility)
 from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
@@ -290,7 +290,8 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
     # level-frame term): the tilt is in it; the accelerometer's frame is from the calm samples only
     gyro_frame = grav.info.get("level_frame_source") == "gyro rotation axis"
     sd, _ = unaveraged_tilt(turn, grav, p[:2])
-    for k, axis in enumerate("" if gyro_frame else "xy"):
+    # no accelerometer: no sample measures a tilt; the assumed level frame's term stands for it
+    for k, axis in enumerate("" if gyro_frame or grav.mode == "assumed level" else "xy"):
         name = f"vehicle_tilt_{axis}"
         out[name] = term(z_raw * sd[k] * grav.frame[k], "measured", float(sd[k]), "rad",
                          _TERM_TEXT[name].format(deg=math.degrees(sd[k])))
@@ -311,6 +312,7 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
     what the samples measure apart from the fit (the level frame and the vehicle's own tilt) to ``cov12`` in place;
     (each term's offset contribution, each term for ``MethodResult.terms``: measured or assumed)."""
     per_sample = grav.mode == "per-sample"
+    assumed_level = grav.mode == "assumed level"
     z_name = "z_scale" if gain is None else "gain"
     sys_terms = {"inclination": field_["inclination_std_deg"], z_name: iso_rel,
                  "field_strength": FIELD_ERROR_F_NT / 1000.0}
@@ -338,12 +340,16 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
         elif name == "lot_slope":
             text, how, unit = _TERM_TEXT[name].format(slope=lot["slope_deg"], shift=lot["shift_deg"], sd=sd,
                                                   used="" if lot["applied"] else ": not significant, not applied"), None, "deg"
+        elif assumed_level and name.startswith("level_frame"):
+            text, how, unit = assumed_level_text(name[-1], sd, grav.info), MEASURE["level_frame"], "rad"
         else:
             text = _TERM_TEXT[name].format(model=field_["model"], sd=sd, sd_nt=1000.0 * sd, pct=100.0 * sd,
                                            deg=math.degrees(sd))
             how = MEASURE.get(name.removesuffix("_x").removesuffix("_y"), None)
             unit = {"inclination": "deg", "field_strength": "uT", z_name: "relative"}.get(name, "rad")
-        kind = "measured" if name.startswith(("level_frame", "lot_slope")) else "assumed"
+        # the frame a gyro or an accelerometer measured is measured; with neither it is an input (issue 20)
+        measured = name.startswith("lot_slope") or (name.startswith("level_frame") and not assumed_level)
+        kind = "measured" if measured else "assumed"
         terms[name] = term(d, kind, sd, unit, text, how)
     contributions = {k: d[:3] for k, d in contributions.items()}
     if not per_sample:
@@ -438,11 +444,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     incl_fit, lot_sd = lot_gate(lot, incl)   # relative to the ground turned on, where its slope is significant
     p, cov12, chi2, rms, base = _fit(turn, model, grav, incl_fit, F_uT)
     if rms > TURN_MAX_RESIDUAL:
-        raise FitRefused(f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
-                         f"{100 * rms:.1f} % of its radius, above {100 * TURN_MAX_RESIDUAL:.0f} %): not a level turn "
-                         "(the sensor tilted or tumbled, or the field changed during the turn); for a recording turned "
-                         "through many orientations use `compasscal calibrate`, else record the turn again on level "
-                         "ground away from steel")
+        raise FitRefused(not_level_turn(rms, TURN_MAX_RESIDUAL, turn.has_gravity))
     Wn = model.build(p, 1.0, F_uT)
     # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
     hs = np.sort(1.0 / np.linalg.eigvalsh(Wn[:2, :2]))
