@@ -184,6 +184,19 @@ def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: 
     return out
 
 
+#: a full circle whose headings leave a gap wider than this (rad) takes its centre from the whole turn's ellipse, as
+#: a half circle does: a circle fitted to an elliptical arc with a gap (samples left out where a vehicle without
+#: accelerometer banked, ``turn_checks.level_part``) moves its centre by the soft iron, not by a change of the field
+#: (simulated brief banks: 0.3-0.5 uT of 23, a 0.6-deg term against 0.01 deg realised)
+PIECE_MAX_GAP_RAD = math.radians(20.0)
+
+
+def _largest_gap(xy: np.ndarray, centre: np.ndarray) -> float:
+    """The widest gap (rad) between the headings of ``xy`` about ``centre``, the wrap included."""
+    a = np.sort(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]))
+    return float(np.max(np.diff(np.concatenate([a, a[:1] + 2.0 * math.pi])))) if a.size else 2.0 * math.pi
+
+
 def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float,
                     Wn: np.ndarray) -> dict[str, Any] | None:
     """The spread of the horizontal centre fitted to each full circle of the turn apart (raw units, level frame), less
@@ -204,9 +217,9 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     centres: list[np.ndarray] = []
     noise: list[float] = []
     for sel, (move, move_var) in zip(masks, moves):
-        if period > 4.0:
+        if period > 4.0 and _largest_gap(u[sel, :2], centre_h) <= PIECE_MAX_GAP_RAD:
             c, var = _centre_and_var(u[sel, :2])
-        else:   # the whole turn's ellipse (shape and radius) for the half's centre
+        else:   # the whole turn's ellipse (shape and radius) for a half circle's centre, or a gapped circle's
             vv = (u[sel, :2] - centre_h) @ shape.T
             d, var_n = _centre_and_var(vv, float(np.median(np.linalg.norm((u[:, :2] - centre_h) @ shape.T, axis=1))))
             c, var = centre_h + inv @ d, var_n * float(np.trace(inv @ inv.T)) / 2.0
@@ -227,4 +240,4 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
             "spread_rel_h": float(math.sqrt(w.sum()) / max(radius, 1e-300))}
 
 
-__all__ = ["MIN_TILT_SAMPLES", "MIN_CIRCLE_SAMPLES", "unaveraged_tilt", "tilt_shifts", "between_circles"]
+__all__ = ["MIN_TILT_SAMPLES", "MIN_CIRCLE_SAMPLES", "PIECE_MAX_GAP_RAD", "unaveraged_tilt", "tilt_shifts", "between_circles"]

@@ -4,12 +4,15 @@ fit is soft iron in Earth's field at all (moved out of ``turn_only``)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..core.errors import FitRefused
 from ..core.limits import EARTH_FIELD_UT
+from ..estimators.gravity import Prepared, TurnGravity
+from ..geometry.solvers import ellipse_fit_2d
 from .steps import MAX_SCALE_RATIO
 
 #: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
@@ -73,6 +76,47 @@ def not_level_turn(rms: float, limit: float, has_accelerometer: bool) -> str:
             "recording if they cover every heading)")
 
 
+#: without an accelerometer a turn's samples that roll or pitch (an aircraft banking for a moment) leave the level
+#: turn's ellipse by about Z sin(roll): they are left out when the residual has heavy tails -- its rms more than
+#: LEVEL_PART_TAILS times its robust spread (1.4826 MAD; a Gaussian's ratio is 1) -- beyond LEVEL_PART_SIGMA robust
+#: sigmas (a Gaussian's share beyond it: 6e-5), keeping at least LEVEL_PART_MIN_SHARE of the samples. Set on
+#: simulated turns (tests/vehicle/test_turn_only_no_accelerometer.py): no recording without accelerometer is in the
+#: tuning set
+LEVEL_PART_TAILS = 2.0
+LEVEL_PART_SIGMA = 4.0
+LEVEL_PART_MIN_SHARE = 0.5
+
+
+def level_part(turn: Prepared, grav: TurnGravity, warnings: list[str]) -> tuple[Prepared, TurnGravity]:
+    """Without an accelerometer, the samples of the turn that lie on one level ellipse (the rest rolled or pitched,
+    constants above), the fit's ellipse refitted on them until the set holds; unchanged when the residual has no
+    heavy tails or too few samples would stay. The count left out goes into ``grav.info`` and ``warnings``."""
+    u = turn.mag @ grav.frame.T
+    finite = np.isfinite(u).all(axis=1)
+    keep = finite.copy()
+    for _ in range(10):
+        c, A, _, _ = ellipse_fit_2d(u[keep, :2])
+        r = np.linalg.norm((u[:, :2] - c) @ A, axis=1) - 1.0
+        med = float(np.median(r[keep]))
+        spread = 1.4826 * float(np.median(np.abs(r[keep] - med)))
+        if keep.all() and not math.sqrt(float(np.mean((r[keep] - med) ** 2))) > LEVEL_PART_TAILS * spread:
+            return turn, grav
+        new = finite & (np.abs(r - med) <= LEVEL_PART_SIGMA * spread)
+        if new.sum() < LEVEL_PART_MIN_SHARE * finite.sum():
+            return turn, grav
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    dropped = int(finite.sum() - keep.sum())
+    warnings.append(f"turn-only: no accelerometer: {dropped} of {int(finite.sum())} samples "
+                    f"({100.0 * dropped / finite.sum():.1f} %) lie off the level turn's ellipse (beyond "
+                    f"{LEVEL_PART_SIGMA:g} robust sigma: the vehicle rolled or pitched) and are left out of the fit")
+    rows = np.flatnonzero(keep)
+    part = replace(turn, recording=turn.recording.select(rows), static=turn.static[rows],
+                   down=None if turn.down is None else turn.down[rows])
+    return part, replace(grav, down=grav.down[rows], info=dict(grav.info, level_part_samples_left_out=dropped))
+
+
 def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     """Step 4: refuse what is not soft iron or not Earth's field; (scale ratio, field the fit sees in raw units)."""
     ratio = float(hs[1] / hs[0])
@@ -95,4 +139,4 @@ def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
 
 
 __all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "not_level_turn",
-           "plausibility"]
+           "level_part", "LEVEL_PART_SIGMA", "plausibility"]

@@ -21,7 +21,8 @@ from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import require_turn, turn_coverage
 from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
-                          check_gain as _check_gain, not_level_turn, plausibility as _plausibility)
+                          check_gain as _check_gain, level_part, not_level_turn,
+                          plausibility as _plausibility)
 from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
@@ -436,6 +437,8 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     """
     field_, F_uT, cov_turn, grav, warnings = _inputs(turn, site, gain, gravity, level_frame)
     assert turn is not None  # _inputs refuses a missing turn
+    if grav.mode == "assumed level":     # no accelerometer: the samples that rolled or pitched are left out
+        turn, grav = level_part(turn, grav, warnings)
     units = turn.recording.units
     to_ut = unit_to_ut(units)
     incl = field_["inclination_deg"]

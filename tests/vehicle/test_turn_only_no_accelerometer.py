@@ -126,3 +126,33 @@ def test_a_banked_or_rolling_turn_names_what_works(roll):
     assert "compasscal calibrate" not in msg
     if roll == "banked":
         assert "25 deg from the sensor's x-y plane" in msg
+
+
+def _sparse_roll(t: np.ndarray) -> np.ndarray:
+    """Brief banks of up to 25 deg, one in every 200 s (about a tenth of the samples), level in between."""
+    return 25.0 * np.sin(2 * math.pi * t / 20.0) * (np.sin(2 * math.pi * t / 200.0) > 0.95)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_brief_banks_are_left_out_and_the_level_parts_fitted(seed):
+    t = np.arange(0.0, 600.0, 0.1)
+    roll = _sparse_roll(t)
+    rec, yaw, roll, pitch, clean = _turn(seed=seed, roll_deg=roll)
+    r = _fit(rec)
+    out = r.quality["gravity_info"]["level_part_samples_left_out"]
+    banked = int(np.sum(np.abs(roll) > 1.0))
+    # the banks leave the ellipse and are left out; a sample of the bank's first or last degree stays on it
+    assert 0.8 * banked <= out <= np.sum(roll != 0.0), (out, banked)
+    assert any("left out of the fit" in w for w in r.warnings)
+    pred = vehicle_prediction(r)
+    assert pred["level"] < 2.5                                   # accepted at the default limit
+    level = np.abs(roll) < 1e-9
+    e = _heading_error_deg(r, clean[level], yaw[level], roll[level], pitch[level])
+    assert math.sqrt(np.mean(e ** 2)) <= 2.0 * pred["level"], (math.sqrt(np.mean(e ** 2)), pred["level"])
+
+
+def test_a_level_turn_keeps_every_sample(flat):
+    r, *_ = flat
+    # Gaussian noise alone has no heavy tails: nothing is left out
+    assert "level_part_samples_left_out" not in r.quality["gravity_info"]
+    assert not any("left out of the fit" in w for w in r.warnings)
