@@ -22,8 +22,7 @@ from .steps import require_turn, turn_coverage
 from .turn_roll import describe as describe_steady, fitted_turn, into_common_frame, steady_turn
 from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
-                          check_gain as _check_gain, level_part, not_level_turn,
-                          plausibility as _plausibility)
+                          check_gain as _check_gain, level_part, not_level_turn, plausibility as _plausibility)
 from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
@@ -293,8 +292,7 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
     # level-frame term): the tilt is in it; the accelerometer's frame is from the calm samples only
     gyro_frame = grav.info.get("level_frame_source") == "gyro rotation axis"
     sd, _ = unaveraged_tilt(turn, grav, p[:2])
-    # no accelerometer: no sample measures a tilt; the assumed level frame's term stands for it
-    for k, axis in enumerate("" if gyro_frame or grav.mode == "assumed level" else "xy"):
+    for k, axis in enumerate("" if gyro_frame or grav.mode == "assumed level" else "xy"):   # no accelerometer: none
         name = f"vehicle_tilt_{axis}"
         out[name] = term(z_raw * sd[k] * grav.frame[k], "measured", float(sd[k]), "rad",
                          _TERM_TEXT[name].format(deg=math.degrees(sd[k])))
@@ -343,16 +341,14 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
         elif name == "lot_slope":
             text, how, unit = _TERM_TEXT[name].format(slope=lot["slope_deg"], shift=lot["shift_deg"], sd=sd,
                                                   used="" if lot["applied"] else ": not significant, not applied"), None, "deg"
-        elif assumed_level and name.startswith("level_frame"):
-            text, how, unit = assumed_level_text(name[-1], sd, grav.info), MEASURE["level_frame"], "rad"
         else:
             text = _TERM_TEXT[name].format(model=field_["model"], sd=sd, sd_nt=1000.0 * sd, pct=100.0 * sd,
                                            deg=math.degrees(sd))
             how = MEASURE.get(name.removesuffix("_x").removesuffix("_y"), None)
             unit = {"inclination": "deg", "field_strength": "uT", z_name: "relative"}.get(name, "rad")
-        # the frame a gyro or an accelerometer measured is measured; with neither it is an input (issue 20)
-        measured = name.startswith("lot_slope") or (name.startswith("level_frame") and not assumed_level)
-        kind = "measured" if measured else "assumed"
+        kind = "measured" if name.startswith(("level_frame", "lot_slope")) else "assumed"
+        if assumed_level and name.startswith("level_frame"):   # no accelerometer: an input, not measured (issue 20)
+            text, how, unit, kind = assumed_level_text(name[-1], sd, grav.info), MEASURE["level_frame"], "rad", "assumed"
         terms[name] = term(d, kind, sd, unit, text, how)
     contributions = {k: d[:3] for k, d in contributions.items()}
     if not per_sample:
@@ -439,8 +435,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     """
     field_, F_uT, cov_turn, grav, warnings = _inputs(turn, site, gain, gravity, level_frame)
     assert turn is not None  # _inputs refuses a missing turn
-    if grav.mode == "assumed level":     # no accelerometer: the samples that rolled or pitched are left out
-        turn, grav = level_part(turn, grav, warnings)
+    turn, grav = level_part(turn, grav, warnings) if grav.mode == "assumed level" else (turn, grav)  # rolled: out
     units = turn.recording.units
     to_ut = unit_to_ut(units)
     incl = field_["inclination_deg"]
