@@ -184,8 +184,8 @@ def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: 
     return out
 
 
-#: a full circle whose headings leave a gap wider than this (rad) takes its centre from the whole turn's ellipse, as
-#: a half circle does: a circle fitted to an elliptical arc with a gap (samples left out where a vehicle without
+#: without an accelerometer, a full circle whose headings leave a gap wider than this (rad) takes its centre from the
+#: whole turn's ellipse, as a half circle does (with one, unchanged: bench_vehicle's drives move by 0.001-0.06 deg): a circle fitted to an elliptical arc with a gap (samples left out where a vehicle without
 #: accelerometer banked, ``turn_checks.level_part``) moves its centre by the soft iron, not by a change of the field
 #: (simulated brief banks: 0.3-0.5 uT of 23, a 0.6-deg term against 0.01 deg realised)
 PIECE_MAX_GAP_RAD = math.radians(20.0)
@@ -217,7 +217,7 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     centres: list[np.ndarray] = []
     noise: list[float] = []
     for sel, (move, move_var) in zip(masks, moves):
-        if period > 4.0 and _largest_gap(u[sel, :2], centre_h) <= PIECE_MAX_GAP_RAD:
+        if period > 4.0 and (turn.has_gravity or _largest_gap(u[sel, :2], centre_h) <= PIECE_MAX_GAP_RAD):
             c, var = _centre_and_var(u[sel, :2])
         else:   # the whole turn's ellipse (shape and radius) for a half circle's centre, or a gapped circle's
             vv = (u[sel, :2] - centre_h) @ shape.T
