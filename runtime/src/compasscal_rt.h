@@ -138,7 +138,12 @@ enum cc_cal_refusal {
     CC_REFUSE_HIGH_RESIDUAL,       /* RMS radial residual above max_residual_pct of F */
     CC_REFUSE_HEADING_ERROR,       /* predicted heading error from the parameters (level or 30 deg) above
                                       max_heading_error_deg */
-    CC_REFUSE_MOUNTING,            /* accelerometer given: the dip scatters more than max_dip_scatter_deg */
+    CC_REFUSE_MOUNTING,            /* accelerometer given: the dip (angle between the calibrated field and gravity)
+                                      scatters more than max_dip_scatter_deg over the readings at rest, where it is
+                                      the site's dip in every attitude: the accelerometer's axes are not the
+                                      magnetometer's (mounting, axis order/sign), OR the field changed with attitude
+                                      or time (a magnet, iron or current nearby); check both, as compasscal's
+                                      message says */
     CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number: set it before cc_cal_init */
     CC_REFUSE_ACCEL_UNITS,         /* readings came with an accelerometer, but fewer than CC_CAL_MIN_AT_GRAVITY of
                                       them had |accel| within 5 % of config.gravity: its units are not gravity's
@@ -219,9 +224,9 @@ typedef struct {
                                       beyond_noise_heading_deg added in quadrature, as compasscal predicts) */
     float heading_error_tilt30_deg; /* the same at 30 deg tilt (compasscal's "level" and "tilt30") */
     float dip_std_deg;             /* accelerometer given (>= 100 readings at rest): robust std of the measured dip
-                                      over the attitudes (1.4826 x median absolute deviation, each coverage cell of
-                                      the field one weight, shared by its samples as their readings: a rest in one
-                                      attitude counts once, whatever its readings); else -1 */
+                                      over the readings at rest (1.4826 x median absolute deviation, as compasscal's
+                                      check_model; a rest holding half the readings sets it near 0, see
+                                      cc_dip_check); else -1 */
     float dip_mean_deg;            /* the measured dip's mean over the readings */
     float prediction_dip_deg;      /* the dip the predicted heading error assumed: the readings' median measured dip
                                       (accelerometer, >= 100 readings at rest), else config.dip_deg */
