@@ -4,12 +4,15 @@ fit is soft iron in Earth's field at all (moved out of ``turn_only``)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..core.errors import FitRefused
 from ..core.limits import EARTH_FIELD_UT
+from ..estimators.gravity import Prepared, TurnGravity
+from ..geometry.solvers import ellipse_fit_2d
 from .steps import MAX_SCALE_RATIO
 
 #: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
@@ -54,6 +57,66 @@ def check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: fl
     return info
 
 
+def not_level_turn(rms: float, limit: float, has_accelerometer: bool) -> str:
+    """The refusal of a turn whose readings do not lie on one horizontal ellipse (rms residual ``rms`` of its radius,
+    above ``limit``), naming what works: with an accelerometer, a sensor tumbled through many orientations is
+    ``calibrate``'s; without one, a vehicle that banks or pitches (a survey aircraft's fluxgate: ``calibrate``
+    refuses its yaw-dominated coverage) needs its attitude logged, which ``flight`` fits against the field model."""
+    head = (f"method turn-only: the turn's readings do not lie on one horizontal ellipse (rms residual "
+            f"{100 * rms:.1f} % of its radius, above {100 * limit:.0f} %): not a level turn")
+    if has_accelerometer:
+        return (head + " (the sensor tilted or tumbled, or the field changed during the turn); for a recording "
+                "turned through many orientations use `compasscal calibrate`, else record the turn again on level "
+                "ground away from steel")
+    return (head + " (the vehicle rolled or pitched during the turn, as an aircraft banks, or the field changed), "
+            "and without an accelerometer turn-only cannot take the tilt out. What works: log the vehicle's attitude "
+            "(roll, pitch, yaw from its INS/AHRS) with the magnetometer and run `compasscal flight LOG.csv --lat DEG "
+            "--lon DEG --date YYYY-MM-DD -o cal.json` (CSV columns t, mx, my, mz, roll, pitch, yaw in deg); or "
+            "record a level turn for turn-only (a circle on level ground, or only the wings-level parts of the "
+            "recording if they cover every heading)")
+
+
+#: without an accelerometer a turn's samples that roll or pitch (an aircraft banking for a moment) leave the level
+#: turn's ellipse by about Z sin(roll): they are left out when the residual has heavy tails -- its rms more than
+#: LEVEL_PART_TAILS times its robust spread (1.4826 MAD; a Gaussian's ratio is 1) -- beyond LEVEL_PART_SIGMA robust
+#: sigmas (a Gaussian's share beyond it: 6e-5), keeping at least LEVEL_PART_MIN_SHARE of the samples. Set on
+#: simulated turns (tests/vehicle/test_turn_only_no_accelerometer.py): no recording without accelerometer is in the
+#: tuning set
+LEVEL_PART_TAILS = 2.0
+LEVEL_PART_SIGMA = 4.0
+LEVEL_PART_MIN_SHARE = 0.5
+
+
+def level_part(turn: Prepared, grav: TurnGravity, warnings: list[str]) -> tuple[Prepared, TurnGravity]:
+    """Without an accelerometer, the samples of the turn that lie on one level ellipse (the rest rolled or pitched,
+    constants above), the fit's ellipse refitted on them until the set holds; unchanged when the residual has no
+    heavy tails or too few samples would stay. The count left out goes into ``grav.info`` and ``warnings``."""
+    u = turn.mag @ grav.frame.T
+    finite = np.isfinite(u).all(axis=1)
+    keep = finite.copy()
+    for _ in range(10):
+        c, A, _, _ = ellipse_fit_2d(u[keep, :2])
+        r = np.linalg.norm((u[:, :2] - c) @ A, axis=1) - 1.0
+        med = float(np.median(r[keep]))
+        spread = 1.4826 * float(np.median(np.abs(r[keep] - med)))
+        if keep.all() and not math.sqrt(float(np.mean((r[keep] - med) ** 2))) > LEVEL_PART_TAILS * spread:
+            return turn, grav
+        new = finite & (np.abs(r - med) <= LEVEL_PART_SIGMA * spread)
+        if new.sum() < LEVEL_PART_MIN_SHARE * finite.sum():
+            return turn, grav
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    dropped = int(finite.sum() - keep.sum())
+    warnings.append(f"turn-only: no accelerometer: {dropped} of {int(finite.sum())} samples "
+                    f"({100.0 * dropped / finite.sum():.1f} %) lie off the level turn's ellipse (beyond "
+                    f"{LEVEL_PART_SIGMA:g} robust sigma: the vehicle rolled or pitched) and are left out of the fit")
+    rows = np.flatnonzero(keep)
+    part = replace(turn, recording=turn.recording.select(rows), static=turn.static[rows],
+                   down=None if turn.down is None else turn.down[rows])
+    return part, replace(grav, down=grav.down[rows], info=dict(grav.info, level_part_samples_left_out=dropped))
+
+
 def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     """Step 4: refuse what is not soft iron or not Earth's field; (scale ratio, field the fit sees in raw units)."""
     ratio = float(hs[1] / hs[0])
@@ -75,4 +138,5 @@ def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     return ratio, R_raw
 
 
-__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "plausibility"]
+__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "not_level_turn",
+           "level_part", "LEVEL_PART_SIGMA", "plausibility"]
