@@ -31,13 +31,13 @@ from ..core.errors import FitRefused, InputError
 from ..geometry.quaternions import QuaternionRotations
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
-from .linear import STRUCTURES, features, unpack
+from .linear import STRUCTURES, features, moments, unpack
 from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
 from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
-from .uncertainty import JACKKNIFE_BLOCKS, heading_error_deg, jackknife, lag_covariance, parameter_covariance
+from .uncertainty import JACKKNIFE_BLOCKS, block_jackknife, heading_error_deg, jackknife, lag_covariance, parameter_covariance
 from .uncertainty import propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
@@ -368,7 +368,10 @@ def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore
     n = prob.phi.shape[0]
     jblocks = np.minimum((np.arange(n) * JACKKNIFE_BLOCKS) // n, JACKKNIFE_BLOCKS - 1)
     yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
-    th_y, beta, wr_y, res_y, r_held, jack_y = fit_with_yaw(yp, w_cov, wr, theta, delta, blocks, N_BLOCKS)
+    th_y, beta, wr_y, res_y, r_held, left_out = fit_with_yaw(yp, w_cov, wr, theta, delta, blocks, N_BLOCKS)
+    # leverage-corrected like the fit without the wander's (the blocks' moments at the final weights)
+    G, _, _, _ = moments(prob.phi, b, wr_y, jblocks, JACKKNIFE_BLOCKS)
+    jack_y = block_jackknife(left_out, th_y, G, yp.T)
     held_y = huber_rms(r_held, w_cov, delta)
     info = {"knot_s": YAW_KNOT_S, "rms_deg": float(np.degrees(np.sqrt(np.mean(beta ** 2)))),
             "mean_deg": float(np.degrees(np.mean(beta))), "heldout_with": held_y,

@@ -235,8 +235,8 @@ def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, th
                  huber_delta: float, cv_blocks: np.ndarray, n_cv: int):
     """IRLS of the calibration with the yaw nuisance; returns (theta, beta, weights, residual, held-back residual
     norms per sample (each CV block predicted by the fit on the others, with the reference as logged turned by
-    the mean yaw error that fit found), jackknife
-    covariance of theta over the problem's blocks). ``cv_blocks`` must be unions of the problem's blocks."""
+    the mean yaw error that fit found), the fits of theta leaving each of the problem's blocks out (K, p), for
+    ``uncertainty.block_jackknife``). ``cv_blocks`` must be unions of the problem's blocks."""
     w, theta = w_start, theta_start
     every = np.ones(problem.K, dtype=bool)
     res0 = problem.residual(theta, None)
@@ -263,7 +263,4 @@ def fit_with_yaw(problem: YawProblem, w_cov: np.ndarray, w_start: np.ndarray, th
         known = np.zeros(problem.J, dtype=bool)
         known[problem.j0[keep[problem.blocks]]] = True
         r_held[test] = row_norms(problem.residual(th, None, test) - float(np.mean(be[known])) * problem.u[test])
-    thetas = np.array([th for th, _ in left_out[n_cv:]])
-    dev = thetas - thetas.mean(axis=0)
-    jack = (problem.K - 1) / problem.K * dev.T @ dev
-    return theta, beta, w, res, r_held, jack
+    return theta, beta, w, res, r_held, np.array([th for th, _ in left_out[n_cv:]])

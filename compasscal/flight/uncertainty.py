@@ -19,15 +19,47 @@ def inflation(res: np.ndarray) -> float:
 
 
 def jackknife(prob, structure: str, w: np.ndarray) -> np.ndarray:
-    """Delete-one-block jackknife covariance of theta over JACKKNIFE_BLOCKS time blocks: it sees errors that are
-    correlated in time (the logged yaw wanders over tens of seconds), which the white-noise formula does not."""
+    """Delete-one-block jackknife covariance of theta over JACKKNIFE_BLOCKS time blocks (``block_jackknife``): it
+    sees errors that are correlated in time (the logged yaw wanders over tens of seconds), which the white-noise
+    formula does not."""
     T, t0 = restriction(structure, prob.m)
     blocks = np.minimum((np.arange(prob.phi.shape[0]) * JACKKNIFE_BLOCKS) // prob.phi.shape[0],
                         JACKKNIFE_BLOCKS - 1)
     G, H, _, _ = moments(prob.phi, prob.b, w, blocks, JACKKNIFE_BLOCKS)
+    theta = solve_moments(G.sum(0), H.sum(0), T, t0)
     thetas = np.array([solve_moments(G.sum(0) - G[k], H.sum(0) - H[k], T, t0) for k in range(JACKKNIFE_BLOCKS)])
-    d = thetas - thetas.mean(axis=0)
-    return (JACKKNIFE_BLOCKS - 1) / JACKKNIFE_BLOCKS * d.T @ d
+    return block_jackknife(thetas, theta, G, T)
+
+
+def block_jackknife(thetas: np.ndarray, theta: np.ndarray, G: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Leverage-corrected delete-one-block jackknife covariance of theta from the fits ``thetas`` (K, p) leaving
+    each block out, the full fit ``theta`` and the blocks' moments ``G`` (K, m, m).
+
+    With N = sum_k N_k (N_k the block's normal matrix) and e_k its weighted residual, deleting block k moves the
+    least-squares fit by d_k = theta_(-k) - theta = -(N - N_k)^-1 X_k^T e_k. The plain jackknife,
+    (K-1)/K sum (d_k - mean)(d_k - mean)^T, is the cluster-robust sandwich with each block's residual scaled by
+    (I - H_kk)^-1 (CR3, the block analogue of HC3): it over-states the variance where a block has high leverage
+    (H_kk = X_k N^-1 X_k^T; at low attitude coverage the few tilted blocks determine the soft iron). The
+    leverage-corrected form scales the residual by (I - H_kk)^-1/2 instead (CR2, Bell & McCaffrey 2002, the block
+    analogue of MacKinnon & White's 1985 HC2, unbiased under independent blocks of white errors). In parameter
+    space, with B_k = N^-1/2 N_k N^-1/2 (the block's leverage A_k, whose non-zero eigenvalues are those of
+    H_kk): N^1/2 d_k = -(I - B_k)^-1 N^-1/2 X_k^T e_k, so e_k' = N^-1/2 (I - B_k)^1/2 N^1/2 d_k =
+    -N^-1/2 (I - B_k)^-1/2 N^-1/2 X_k^T e_k (push-through: Z^T f(Z Z^T) = f(Z^T Z) Z^T, Z = X_k N^-1/2) is
+    N^-1 X_k^T (I - H_kk)^-1/2 e_k, each block's CR2 influence, and the covariance is sum e_k' e_k'^T (CR2
+    itself: not centred, no (K-1)/K, which would bias it low). Where every B_k is small the two agree; tests:
+    ``test_block_jackknife``."""
+    N = normal_matrix(G.sum(0), T)
+    ev, V = np.linalg.eigh((N + N.T) / 2)
+    ev = np.clip(ev, ev.max() * 1e-15, None)
+    half, minus_half = V @ np.diag(np.sqrt(ev)) @ V.T, V @ np.diag(1 / np.sqrt(ev)) @ V.T
+    e = []
+    for k in range(thetas.shape[0]):
+        B = minus_half @ normal_matrix(G[k], T) @ minus_half
+        lb, Vb = np.linalg.eigh((B + B.T) / 2)
+        S = Vb @ np.diag(np.sqrt(np.clip(1 - lb, 0, 1))) @ Vb.T
+        e.append(minus_half @ S @ half @ (thetas[k] - theta))
+    d = np.array(e)
+    return d.T @ d
 
 
 def _flat(theta, structure, with_signal, R0) -> np.ndarray:
@@ -100,5 +132,5 @@ def lag_covariance(phi: np.ndarray, b_before: np.ndarray, b_after: np.ndarray, s
     return np.outer(g, g) * lag_std_s ** 2
 
 
-__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "propagate", "heading_error_deg", "parameter_covariance",
+__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "block_jackknife", "propagate", "heading_error_deg", "parameter_covariance",
            "lag_covariance"]

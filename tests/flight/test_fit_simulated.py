@@ -59,7 +59,8 @@ def test_heading_error_within_target_and_prediction():
         ratio2.append((rms / fit.predicted_heading_error_deg) ** 2)
     # the prediction is the expected RMS heading error: E[rms^2 / predicted^2] = 1 on an honest one. Per seed the
     # ratio^2 spreads with sd 0.61 (seeds 0-15 without 10 and 14, measured), so the mean over 8 seeds lies within
-    # 1 +- 3 * 0.61 / sqrt(8) = [0.35, 1.65]; measured 1.10 (per-seed ratios 0.51-1.47). A prediction 2x too large
+    # 1 +- 3 * 0.61 / sqrt(8) = [0.35, 1.65]; measured 1.14 (per-seed ratios 0.50-1.44) with the leverage-corrected
+    # jackknife (``uncertainty.block_jackknife``), 1.06 (0.48-1.42) with the plain one. A prediction 2x too large
     # (mean ratio^2 / 4) or too small (4x) leaves the band, checked on these same seeds
     lo, hi = 1 - 3 * 0.61 / np.sqrt(len(ratio2)), 1 + 3 * 0.61 / np.sqrt(len(ratio2))
     mean = float(np.mean(ratio2))
@@ -73,7 +74,8 @@ def test_prediction_holds_where_the_wander_is_left_out():
     # (the flight turns one way, ~3.6 deg/s) the mounting rotation about z takes in. Left out of the prediction
     # (the lag's jackknife error, or where the lag is unresolved the derivative match's estimate and error) the
     # mean ratio^2 on seeds 0-7 was 1.94 (seed 3, true lag 4.3 ms unresolved and fitted at 0: 5.2), and 1.15 with
-    # each seed fitted at its true lag (measured); with it 1.30 (per seed 0.48-2.92, sd 0.73). The band as above
+    # each seed fitted at its true lag (measured); with it 1.44 (per seed 0.57-3.16) with the leverage-corrected
+    # jackknife, 1.30 with the plain one (per seed 0.48-2.92, sd 0.73). The band as above
     ratio2 = []
     for seed in PREDICTION_SEEDS:
         log, truth, fit = simulated_fit(seed, yaw_wander_deg=0.0)
