@@ -18,7 +18,7 @@ from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import FlightFit, FlightSamples, check_options, prepare_samples
+from .fit import FlightFit, FlightSamples, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .reference import YAW_PRIOR_DEG
@@ -163,8 +163,18 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
                                           "the ground"}}
 
 
+def fitted_samples(fit: FlightFit, samples: Any) -> Any:
+    """The samples ``fit`` used: ``samples`` without the disturbed segments the fit left out (``without_disturbed``,
+    the same deterministic rule on the same samples; a fit that left none out used them all)."""
+    if samples is None or fit.n_samples == samples.t_s.size:
+        return samples
+    kept, _, _ = without_disturbed(samples)
+    return kept
+
+
 def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float, samples: Any = None) -> None:
-    """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason."""
+    """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason, which
+    carries the samples the fit used (``fitted_samples``)."""
     pred = fit.predicted_heading_error_deg
     if np.isfinite(pred) and pred <= max_heading_error_deg:
         return
@@ -183,7 +193,7 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
     raise FlightRefused(f"compass {instance}: the flight determines the calibration too poorly: predicted heading "
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
-                        "several directions, or raise --max-heading-error", reason, fit, samples)
+                        "several directions, or raise --max-heading-error", reason, fit, fitted_samples(fit, samples))
 
 
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:

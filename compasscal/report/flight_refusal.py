@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..core.units import convert_field
+from ..flight.scoring import N_CELLS
 from ..quality import figures as quality
 from . import figures
 from .figures import AFTER, BEFORE, new_figure, to_png
@@ -26,9 +27,13 @@ def _coverage(fit, samples) -> Figure:
     cov = quality.coverage(b, -down)        # coverage takes the accelerometer's sense: -gravity
     png = figures.coverage_figure(cov.field_counts, list(cov.missing_field_regions), figures.cell_counts(down),
                                   list(cov.missing_attitudes), field_label=FIELD_LABEL)
-    caption = (f"Attitude coverage of the refused fit ({fit.n_samples} samples): samples per equal-area cell of the "
-               "expected field direction (top) and of gravity (bottom) in body axes, from the logged attitude; empty "
-               f"cells marked. The fit's own measure: {fit.coverage:.0%} of its 80 field-direction cells")
+    n = b.shape[0]
+    drawn = (f"{n} samples, those the fit used" if n == fit.n_samples
+             else f"{n} samples drawn; the fit used {fit.n_samples}")
+    caption = (f"Attitude coverage of the refused fit ({drawn}): samples per cell of {quality.COVERAGE_CELLS} "
+               "equal-area cells of the expected field direction (top) and of gravity (bottom) in body axes, from the "
+               f"logged attitude; empty cells marked ({cov.field_fraction:.0%} of the map's field-direction cells "
+               f"occupied). The fit's own measure: {fit.coverage:.0%} of its {N_CELLS} field-direction cells")
     return Figure("coverage", png, caption, "attitude coverage map")
 
 
