@@ -423,17 +423,20 @@ def _fitting_unit(norm: float) -> str | None:
     return None
 
 
-def accel_scale(accel: np.ndarray | None, accel_units: str, path) -> float:
+def accel_scale(accel: np.ndarray | None, accel_units: str, path, option: str = "--accel-units {}") -> float:
     """m/s^2 per unit of the accelerometer columns ``accel``: from ``accel_units`` (g, mps2) or, with "auto", from
     their median magnitude. A stated unit is checked against that magnitude when ``accel`` is given: one in which
     gravity is not ~9.8 m/s^2 (m/s^2 data read as g, or the reverse) is refused, naming the unit that fits -- the
-    fit itself uses the directions only, but the written tables (apply, extract) would carry a wrong number."""
+    fit itself uses the directions only, but the written tables (apply, extract) would carry a wrong number.
+    ``option``: how the refusals spell the option with a unit in ``{}`` (the CLI's flag; the Python API's keyword,
+    ``'accel_units="{}"'``)."""
+    either = f"{option.format('g')} or {option.format('mps2')}"
     if accel_units not in ACCEL_UNITS:
         raise InputError(f"unknown accelerometer unit {accel_units!r}; use g, mps2 or auto")
     scale = {"g": STANDARD_GRAVITY_MPS2, "mps2": 1.0}.get(accel_units)
     if accel is None:
         if scale is None:
-            raise InputError("--accel-units auto needs the accelerometer's samples to tell the unit")
+            raise InputError(f"{option.format('auto')} needs the accelerometer's samples to tell the unit")
         return scale
     with np.errstate(invalid="ignore"):
         norms = np.linalg.norm(accel, axis=1)
@@ -441,21 +444,21 @@ def accel_scale(accel: np.ndarray | None, accel_units: str, path) -> float:
     if norms.size == 0:
         if scale is None:
             raise InputError(f"{path}: no row has all three accelerometer values, so their unit cannot be told; "
-                             "pass --accel-units g|mps2")
+                             f"pass {either}")
         return scale
     norm = float(np.median(norms))
     fits = _fitting_unit(norm)
     if scale is None:
         if fits is None:
             raise InputError(f"{path}: accelerometer magnitude {norm:.3g} is neither ~1 g nor ~9.8 m/s^2; "
-                             "pass --accel-units g|mps2")
+                             f"pass {either}")
         return STANDARD_GRAVITY_MPS2 if fits == "g" else 1.0
     if fits == accel_units:
         return scale
     shown = "1 g" if accel_units == "g" else "9.8 m/s^2"
-    fix = (f"its readings are in {'g' if fits == 'g' else 'm/s^2'}: pass --accel-units {fits} (or auto)"
+    fix = (f"its readings are in {'g' if fits == 'g' else 'm/s^2'}: pass {option.format(fits)} (or auto)"
            if fits else "neither g nor m/s^2 fits (milli-g or raw counts?): convert it to g or m/s^2")
-    raise InputError(f"{path}: --accel-units {accel_units}, but the accelerometer's median magnitude is {norm:.3g} "
+    raise InputError(f"{path}: {option.format(accel_units)}, but the accelerometer's median magnitude is {norm:.3g} "
                      f"(gravity at rest is {shown}); {fix}")
 
 

@@ -17,6 +17,8 @@ from .run import run_calibration
 
 #: accelerometer units ``calibrate`` takes: specific force in m/s^2 or in g
 ACCEL_UNITS = {"mps2": 1.0, "g": STANDARD_GRAVITY_MPS2}
+#: how ``accel_scale``'s refusals spell the option here: the keyword, not the CLI's --accel-units
+API_ACCEL_OPTION = 'accel_units="{}"'
 #: gyro units: rad/s or deg/s
 GYRO_UNITS = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
 
@@ -58,7 +60,8 @@ def recording_from_arrays(mag: npt.ArrayLike, accel: npt.ArrayLike | None = None
                           gyro: npt.ArrayLike | None = None, *, units: str = "uT", t: npt.ArrayLike | None = None,
                           accel_units: str = "mps2", gyro_units: str = "rad/s", source: str = "arrays") -> Recording:
     """A Recording from arrays, every shape checked with a message that names the array; the accelerometer's unit
-    is checked against its median magnitude by the CSV reader's check (``io.csv.accel_scale``, the same text)."""
+    is checked against its median magnitude by the CSV reader's check (``io.csv.accel_scale``, its refusal naming
+    this keyword, not the CLI's flag)."""
     if accel_units not in (*ACCEL_UNITS, "auto"):
         raise InputError(f"unknown accel_units {accel_units!r}; use one of {', '.join(ACCEL_UNITS)} or auto")
     if gyro_units not in GYRO_UNITS:
@@ -66,7 +69,7 @@ def recording_from_arrays(mag: npt.ArrayLike, accel: npt.ArrayLike | None = None
     m = _rows("mag", mag, None)
     a = None if accel is None else _rows("accel", accel, m.shape[0])
     if a is not None:
-        a = a * accel_scale(a, accel_units, source)
+        a = a * accel_scale(a, accel_units, source, option=API_ACCEL_OPTION)
     g = None if gyro is None else _rows("gyro", gyro, m.shape[0]) * GYRO_UNITS[gyro_units]
     t_s = None
     if t is not None:

@@ -95,16 +95,21 @@ def test_a_recording_with_arrays_beside_it_is_refused():
 @pytest.mark.parametrize("stated, scale, fits", [("g", 1.0, "mps2"), ("mps2", 1 / 9.80665, "g")])
 def test_a_stated_accel_unit_the_readings_contradict_is_refused_as_the_cli_does(stated, scale, fits):
     """accel_units="g" on m/s^2 arrays (and the reverse) raises InputError with the CSV reader's one line naming the
-    unit that fits (the old API scaled by the stated unit: a recording 9.8x off); "auto" tells it."""
+    unit that fits (the old API scaled by the stated unit: a recording 9.8x off); "auto" tells it. The API's line
+    names its keyword (accel_units="mps2"), the CLI's its flag: the same text otherwise."""
     from compasscal.io.csv import accel_scale
     r = simulate(300, motion="sphere", seed=4).recording
     accel = r.accel_mps2 * scale
     with pytest.raises(InputError) as err:
         recording_from_arrays(r.mag, accel, accel_units=stated)
     text = str(err.value)
-    assert "\n" not in text and f"--accel-units {stated}, but" in text and f"pass --accel-units {fits}" in text
+    assert "\n" not in text and f'accel_units="{stated}", but' in text and f'pass accel_units="{fits}"' in text
+    assert "--accel-units" not in text
     with pytest.raises(InputError) as cli_err:
         accel_scale(accel, stated, "arrays")
-    assert str(cli_err.value) == text
+    cli = str(cli_err.value)
+    assert f"pass --accel-units {fits}" in cli
+    assert cli.replace(f"--accel-units {stated}", f'accel_units="{stated}"').replace(
+        f"--accel-units {fits}", f'accel_units="{fits}"') == text
     auto = recording_from_arrays(r.mag, accel, accel_units="auto")
     np.testing.assert_allclose(auto.accel_mps2, r.accel_mps2, rtol=1e-12)
