@@ -278,8 +278,10 @@ def _firmware_lag_s(log: FlightLog) -> float | None:
     return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
 
 
-def not_expressible(log: FlightLog, instance: int) -> dict[str, str]:
-    """Structure -> why the log's firmware cannot take its parameters, for compass ``instance``: "rotation" where
+def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> dict[str, str]:
+    """Structure -> why the log's firmware cannot take its parameters, for compass ``instance`` and the model asked
+    (``structure``: the remedy named is "fit without a rotation" only where one was asked; with "auto" the models
+    with a rotation are no candidates, so the fit already is without one): "rotation" where
     the compass's orientation parameter cannot carry a fitted rotation (``core.firmware.rotation_fate``, the rule
     export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
     parameters the log does not record). Nothing for readings with the onboard calibration applied (export refuses
@@ -291,7 +293,9 @@ def not_expressible(log: FlightLog, instance: int) -> dict[str, str]:
         return {}
     slot = ardupilot_parameter_slot(prov)
     compass = None if slot is None else slot + 1
-    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), "fit without a rotation")
+    redo = ("fit without a rotation (--model iron)" if structure == "rotation"
+            else "the flight fits only the models without a rotation")
+    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), redo)
     return {} if fate.fate == "carried" else {"rotation": fate.reason}
 
 
@@ -349,7 +353,7 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             fit = fit_any(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
                           firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
                           date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
-                          not_expressible=not_expressible(log, inst))
+                          not_expressible=not_expressible(log, inst, structure))
             check_heading_error(fit, inst, max_heading_error_deg, samples)
         except CompassCalError as err:
             if len(wanted) == 1:

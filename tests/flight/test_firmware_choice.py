@@ -45,12 +45,24 @@ def test_flight_and_export_read_the_same_rule(orient, extern, fate):
         assert "CUST_ROT1_ROLL" in text
         return
     # the reason flight names is export's: a rotation fit of this log is refused by the default export for it
-    fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=barred)
+    fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=not_expressible(ap, 0, "rotation"))
     with pytest.raises(RotationLossError) as err, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         export_text(to_calibration(fit, prepare_samples(ap, 0), ap, 0), "ardupilot")
     assert barred["rotation"].split("; to lose none")[0] in str(err.value)
     assert "--model rotation: the firmware cannot take its parameters" in " ".join(fit.notes)
+
+
+@pytest.mark.parametrize("parameters", [{"COMPASS_ORIENT": 38, "COMPASS_EXTERNAL": 1}, {"COMPASS_EXTERNAL": 1}])
+def test_the_remedy_named_fits_the_model_asked(parameters):
+    # with auto the rotation models are no candidates, so the fit is already without a rotation: the reason says
+    # so instead of advising it; with --model rotation it names the model to fit instead
+    log, _ = simulate_flight(seed=1, duration_s=120.0)
+    ap = ardupilot_view(log, 38)
+    ap = replace(ap, mags={0: replace(ap.mags[0], onboard={**ap.mags[0].onboard, "parameters": parameters})})
+    auto = not_expressible(ap, 0)["rotation"]
+    assert "fit without a rotation" not in auto and "the flight fits only the models without a rotation" in auto
+    assert "fit without a rotation (--model iron)" in not_expressible(ap, 0, "rotation")["rotation"]
 
 
 def test_a_log_of_no_autopilot_or_a_residual_bars_nothing():
