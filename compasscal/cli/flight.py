@@ -86,9 +86,12 @@ def _print_result(result, out: TextIO) -> None:
                       for t in f.assumed["terms"]), file=out)
         else:   # the assumed term of a full fit, printed apart: not counted in the predicted figure
             assumed = flight_prediction(f)["assumed"]
-            print(f"  assumed, not predicted: {assumed['term']}: a prior of {assumed['reference_yaw_prior_deg']:g} deg "
-                  f"(1 sigma), not counted in the predicted {f.predicted_heading_error_deg:.2f} deg; to measure it: "
-                  f"{assumed['how_to_measure']}", file=out)
+            if assumed["into_heading"]:
+                print(f"  assumed, not predicted: {assumed['term']}: a prior of {assumed['reference_yaw_prior_deg']:g} "
+                      f"deg (1 sigma), not counted in the predicted {f.predicted_heading_error_deg:.2f} deg; to measure "
+                      f"it: {assumed['how_to_measure']}", file=out)
+            else:   # a model without a rotation: the logged yaw's mean error is no term of its heading
+                print(f"  not assumed: {assumed['term']}", file=out)
         print(f"  new heading - logged yaw: median {r.heading_vs_logged_yaw_deg['median_deg']:.1f} deg", file=out)
         for note in f.notes:
             print(f"  note: {note}", file=out)

@@ -153,11 +153,16 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
     if isinstance(fit, StillFit):
         return {"level": fit.predicted_heading_error_deg, "tilt30": None,
                 "level_from_parameters": fit.predicted_heading_error_deg, "assumed": fit.assumed}
+    rotated = fit.structure == "rotation"
+    term = ("the mean error of the logged yaw (the attitude reference), which maps into the fitted rotation about the "
+            "vertical" if rotated else
+            f"the mean error of the logged yaw (the attitude reference) would map into a rotation about the vertical, "
+            f"which the {fit.structure} model does not fit: it leaves the heading unmoved to first order (the "
+            "symmetric part it fits takes none of a small rotation; the rest stays in the residual)")
     return {"level": fit.predicted_heading_error_deg, "tilt30": None,
             "level_from_parameters": fit.predicted_heading_error_deg,
             "reference_yaw_wander_rms_deg": fit.reference_yaw.get("rms_deg"),
-            "assumed": {"term": "the mean error of the logged yaw (the attitude reference), which maps into the "
-                                "fitted rotation about the vertical", "reference_yaw_prior_deg": YAW_PRIOR_DEG,
+            "assumed": {"term": term, "reference_yaw_prior_deg": YAW_PRIOR_DEG, "into_heading": rotated,
                         "how_to_measure": "compare the logged yaw with the GPS ground course on a windless, straight, "
                                           "fast forward leg (the report's course check), or with a known heading on "
                                           "the ground"}}

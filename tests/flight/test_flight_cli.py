@@ -92,7 +92,8 @@ def test_instance_all_on_dronekit(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "compasses 1 and 2" in text and "trust compass" in text
     # the assumed term (the logged yaw's mean error) printed apart from the prediction, once per compass calibrated
-    assert text.count("assumed, not predicted: the mean error of the logged yaw") == 2
+    # (worded per model: compasses 1 and 2 fit no rotation, so it is said not to move their heading)
+    assert text.count("the mean error of the logged yaw") == 2
     # compass 0 (ArduCopter 3.3, COMPASS_ORIENT 38: no rotation can be composed with it) chose rotation +
     # interference, which export then refused; the rotation is no candidate now, and the best model the firmware takes
     # (iron) predicts more than the default limit: refused by name, with what was not a candidate and why
