@@ -126,6 +126,23 @@ def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None
     return out
 
 
+def is_vehicle_provenance(prov: dict[str, Any] | None) -> bool:
+    """Whether readings of provenance ``prov`` came through a vehicle's own drivers and time stamps: their
+    provenance names the autopilot that logged them (a ``.ulg`` / ``.bin`` / tlog, or a CSV ``compasscal extract``
+    wrote from one), not a plain CSV, whose provenance never does. Their measured lag is then the vehicle's."""
+    prov = prov or {}
+    return prov.get("autopilot") in ("px4", "ardupilot") and prov.get("source_format") != "csv"
+
+
+def vehicle_log(metadata: dict[str, Any]) -> bool:
+    """Whether a calibration's lag (``metadata``: its metadata) is the vehicle's: a flight fit, or readings of a
+    vehicle's provenance (``is_vehicle_provenance``). Export (EKF2_MAG_DELAY, ArduPilot's delay text) and calibrate's
+    notes and summary (``pipeline.lag``) decide by it alike."""
+    if isinstance(metadata, dict) and isinstance(metadata.get("flight"), dict):
+        return True
+    return is_vehicle_provenance(read_provenance(metadata))
+
+
 def provenance_from_metadata(meta: dict[str, Any], source: str = "",
                              axes: dict[str, str] | None = None) -> dict[str, Any]:
     """The provenance of readings a reader described with ``meta`` (``Recording.metadata``: format, instance,

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 
 from ..data.calibration import Calibration
-from ..data.provenance import read_provenance
+from ..data.provenance import vehicle_log as metadata_vehicle_log
 from ..core.firmware import ARDUPILOT_EKF_MAG_DELAY_MS, ardupilot_text
 from .compass import compass_identity
 
@@ -77,11 +77,9 @@ def undetermined_lag_note(cal: Calibration) -> str | None:
 
 def vehicle_log(cal: Calibration) -> bool:
     """Whether the calibration's lag is the vehicle's: a flight fit, or readings whose provenance names the autopilot
-    that logged them (not a CSV, whose provenance never does: where it came from is not recorded)."""
-    if isinstance(cal.metadata, dict) and isinstance(cal.metadata.get("flight"), dict):
-        return True
-    prov = read_provenance(cal.metadata) or {}
-    return prov.get("autopilot") in ("px4", "ardupilot") and prov.get("source_format") != "csv"
+    that logged them (not a CSV, whose provenance never does: where it came from is not recorded). The rule is
+    ``data.provenance.vehicle_log``, which calibrate's notes and summary apply too."""
+    return metadata_vehicle_log(cal.metadata)
 
 
 def px4_lag_params(cal: Calibration) -> tuple[dict[str, float], list[str]]:

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core.firmware import ardupilot_text
 from ..core.limits import DEFAULT_DIP_DEG
+from ..data.provenance import is_vehicle_provenance, provenance_from_recording
 from ..data.recording import Recording
 from ..estimators.timing import kinematic_lag, shift_in_time
 from ..io.csv_stream import THINNED
@@ -85,10 +86,12 @@ def refused_note(lag_s: float, exc: Exception) -> str:
             f"with it compensated is refused ({exc}); the uncompensated fit is used")
 
 
-def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg: float | None = None) -> str:
+def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg: float | None = None,
+                  vehicle_log: bool = False) -> str:
     """The one statement of the magnetometer's measured timing, as the notes and the summary both give it: compensated,
     measured but not compensated (under a quarter sample, or its compensated fit refused) with what it costs, or
-    within its noise (no lag shown, no cost)."""
+    within its noise (no lag shown, no cost). ``vehicle_log``: the recording is the vehicle's own log
+    (``data.provenance.vehicle_log``, export's rule), whose lag is the vehicle's."""
     word = "lags" if lag_s < 0 else "leads"
     pm = f" (+- {1e3 * std_s:.1f} ms)" if std_s is not None and math.isfinite(std_s) else ""
     head = f"the magnetometer {word} the gyro/accelerometer by {1e3 * abs(lag_s):.1f} ms{pm}"
@@ -96,14 +99,14 @@ def lag_statement(lag_s: float, std_s: float | None, compensated: bool, cost_deg
         status = "compensated (resampled onto their instants and fitted again; quality mag_lag_s)"
     elif std_s is not None and abs(lag_s) < LAG_SIGNIFICANCE_SIGMA * std_s:
         return (f"{head}: within {LAG_SIGNIFICANCE_SIGMA:g} standard errors of zero, so no lag is shown and none "
-                f"costs heading where the firmware pairs a reading with its own time; {ardupilot_text()}")
+                f"costs heading where the firmware pairs a reading with its own time; {ardupilot_text(vehicle_log)}")
     else:
         status = "measured but not compensated (under a quarter sample, or its compensated fit was refused)"
     cost = "" if not cost_deg else (
         "; where the firmware does not remove it (PX4 does with EKF2_MAG_DELAY, which the PX4 export writes from a "
         f"vehicle log and only suggests from any other recording) it costs {cost_deg:.2f} deg of heading (RMS per "
         "sample) at this recording's turn rates: part of the predicted heading error (from_lag), not judged against "
-        f"--max-heading-error (slower turns cost less, and no calibration removes it); {ardupilot_text()}")
+        f"--max-heading-error (slower turns cost less, and no calibration removes it); {ardupilot_text(vehicle_log)}")
     return f"{head}: {status}{cost}"
 
 
@@ -126,7 +129,8 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray | Callable
         return [], 0.0, []
     cost = heading_cost_deg(field_body() if callable(field_body) else field_body, rec.gyro_rad_s, rec.accel_mps2,
                             rec.t_s, lag, dip_deg)
-    text = lag_statement(lag, info["std_s"], info["compensated"], cost)
+    text = lag_statement(lag, info["std_s"], info["compensated"], cost,
+                         is_vehicle_provenance(provenance_from_recording(rec)))
     if info["compensated"]:
         text += (f"; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'} "
                  f"{1e3 * abs(lag):.1f} ms when computing heading")

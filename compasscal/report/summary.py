@@ -6,6 +6,7 @@ import numpy as np
 
 from ..data.calibration import Calibration, PredictedHeadingError
 from ..geometry.orientations import classify_matrix
+from ..data.provenance import vehicle_log
 from ..pipeline.lag import lag_statement
 
 
@@ -96,7 +97,8 @@ def format_calibration(cal: Calibration) -> str:
         rows.insert(at, ("  of which", parts))
     if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"
         rows.append(("magnetometer timing", lag_statement(q.mag_lag_measured_s, q.mag_lag_std_s,
-                                                          q.mag_lag_s is not None)))
+                                                          q.mag_lag_s is not None,
+                                                          vehicle_log=vehicle_log(cal.metadata))))
     check = q.identity_check
     if check:
         rows.append(("held-back field scatter", f"{check['scatter_fit_pct']:.3g} % fitted vs "

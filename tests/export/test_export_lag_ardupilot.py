@@ -38,3 +38,31 @@ def test_ardupilot_lag_statement_names_the_fixed_delay_and_states_no_cost_a_reco
     # PX4 takes the lag as EKF2_MAG_DELAY instead: no ArduPilot statement in its file
     px4, _ = export_text(cal, "px4")
     assert "magDelay_ms" not in px4
+
+
+@pytest.mark.parametrize("vehicle", [False, True])
+def test_calibrate_and_export_say_the_same_of_whose_lag_it_is(vehicle):
+    # a vehicle log given to calibrate (its provenance names the autopilot: data.provenance.vehicle_log) measures
+    # the vehicle's lag; calibrate's note, its summary and the export say so alike (calibrate said "not the
+    # vehicle's" for a .bin while its export said the vehicle-log version)
+    from compasscal.data.provenance import provenance_from_recording
+    from compasscal.export.lag import lag_comment
+    from compasscal.report.summary import format_calibration
+
+    rec = simulate(6000, motion="sphere", duration_s=60.0, seed=4).recording
+    k = 2
+    late = replace(rec, mag=rec.mag[:-k], t_s=rec.t_s[k:], accel_mps2=rec.accel_mps2[k:],
+                   gyro_rad_s=rec.gyro_rad_s[k:], reference_heading_deg=None)
+    if vehicle:
+        late = replace(late, source="flight.bin", metadata={"format": "dataflash", "autopilot": "ardupilot"})
+    cal = run_calibration(late).calibration
+    cal = replace(cal, metadata={**cal.metadata, "provenance": provenance_from_recording(late)})
+    theirs = "this log's lag is the vehicle's magnetometer against its gyro"
+    ours = "this recording's lag is between its own magnetometer and gyro samples"
+    # the summary states ArduPilot's delay for a lag within its noise: the same lag as one of 1 +- 10 ms
+    noisy = replace(cal, quality=replace(cal.quality, mag_lag_measured_s=-0.001, mag_lag_std_s=0.01, mag_lag_s=None))
+    said = {"note": next(w for w in cal.warnings if "magDelay_ms" in w),
+            "summary": next(x for x in format_calibration(noisy).splitlines() if "magnetometer timing" in x),
+            "export": next(x for x in lag_comment(cal, "ardupilot") if "magDelay_ms" in x)}
+    for where, text in said.items():
+        assert (theirs in text, ours in text) == (vehicle, not vehicle), where
