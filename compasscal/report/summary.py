@@ -90,9 +90,11 @@ def format_calibration(cal: Calibration) -> str:
     dip = pred.assumed_dip
     if dip:  # the dip the recording does not measure: what the parameter part would be over its span, apart
         (lo, hi), (a, b) = dip["span_deg"], dip["level_from_parameters"]
+        a30, b30 = dip.get("tilt30_from_parameters") or (None, None)
+        tilt = "" if a30 is None else f", {_fmt(a30, 2)}-{_fmt(b30, 2)} deg at 30 deg tilt"
         rows.insert(at, ("  assumed dip", f"{dip['dip_deg']:g} deg, not measured ({dip['term']}): at {lo:g}-{hi:g} "
-                                          f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level; to "
-                                          f"measure it: {dip['how_to_measure']}"))
+                                          f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level{tilt}; "
+                                          f"to measure it: {dip['how_to_measure']}"))
     if parts:  # right below the figure it splits
         rows.insert(at, ("  of which", parts))
     if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"

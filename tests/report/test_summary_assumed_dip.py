@@ -24,6 +24,9 @@ def test_an_assumed_dip_is_printed_apart_with_its_span():
     dip = pred.assumed_dip
     lo, hi = dip["level_from_parameters"]
     assert f"{dip['dip_deg']:g} deg, not measured" in row and "to measure it" in row
+    # both spans the JSON carries, as the summary rounds them: level and at 30 deg tilt
+    a30, b30 = dip["tilt30_from_parameters"]
+    assert f"{lo:.2g}-{hi:.2g} deg level, {a30:.2g}-{b30:.2g} deg at 30 deg tilt; to measure it" in row, row
     assert lo < pred.level_from_parameters < hi   # the stated figure lies inside the span it is shown with
 
 
