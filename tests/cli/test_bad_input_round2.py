@@ -9,15 +9,8 @@ import pytest
 
 from compasscal.cli.main import main
 from compasscal.simulation.flight import write_flight_csv
+from _support.cli_errors import one_line
 from _support.pipeline_helpers import simulated_calibration
-
-
-def one_line(capsys, *words) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Traceback" not in err[0], err
-    for word in words:
-        assert word in err[0], err
-    return err[0]
 
 
 @pytest.fixture(scope="module")

@@ -9,17 +9,10 @@ import pytest
 
 from compasscal.cli.main import main
 from compasscal.core.units import STANDARD_GRAVITY_MPS2
+from _support.cli_errors import one_line
 from _support.pipeline_helpers import simulated_calibration
 
 HEADER = "t,mx_uT,my_uT,mz_uT,ax,ay,az,gx,gy,gz,yaw_deg"
-
-
-def one_line(capsys, *words) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Traceback" not in err[0], err
-    for word in words:
-        assert word in err[0], err
-    return err[0]
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,9 @@
 """`flight` chooses only what the vehicle's firmware takes: a model whose parameters the log's firmware cannot express
 (a rotation its orientation parameter cannot carry: ``core.firmware.rotation_fate``, the rule export applies) is
-scored but not a candidate, so that `flight` then `export` works with the defaults."""
+scored but not a candidate, so that `flight` then `export` with the defaults never meets a model the firmware cannot
+take. A rotation the firmware does carry stays a candidate, and it is written exactly only by `export --rotation
+custom` (the flight's note says so): the default export writes the nearest orientation and refuses when what that
+drops costs more than --max-heading-error."""
 
 from __future__ import annotations
 
