@@ -27,6 +27,9 @@ def test_a_refused_compass_page_has_the_coverage_and_the_scored_models(tmp_path)
     assert set(caps) == {"coverage", "models"}
     assert "Attitude coverage of the refused fit" in caps["coverage"]
     assert "expected field direction (top) and of gravity (bottom) in body axes" in caps["coverage"]
+    # the samples drawn are those the fit used (it left a disturbed segment out), and both cell counts are named
+    assert re.search(r"\(\d+ samples, those the fit used\)", caps["coverage"]) and "of 100 equal-area cells" in \
+        caps["coverage"]
     own = re.search(r"The fit's own measure: (\d+)% of its 80 field-direction cells", caps["coverage"])
     assert own is not None and f"attitude coverage {own.group(1)}%" in html      # the refusal's own figure
     pred = re.search(r"predicted heading error ([0-9.]+) deg > ([0-9.]+) deg", htmllib.unescape(html))   # the verdict box's figure
