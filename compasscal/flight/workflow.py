@@ -18,7 +18,7 @@ from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import FlightFit, FlightSamples, check_options, prepare_samples
+from .fit import FlightFit, FlightSamples, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .reference import YAW_PRIOR_DEG
@@ -153,18 +153,33 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
     if isinstance(fit, StillFit):
         return {"level": fit.predicted_heading_error_deg, "tilt30": None,
                 "level_from_parameters": fit.predicted_heading_error_deg, "assumed": fit.assumed}
+    rotated = fit.structure == "rotation"
+    term = ("the mean error of the logged yaw (the attitude reference), which maps into the fitted rotation about the "
+            "vertical" if rotated else
+            f"the mean error of the logged yaw (the attitude reference) would map into a rotation about the vertical, "
+            f"which the {fit.structure} model does not fit: it leaves the heading unmoved to first order (the "
+            "symmetric part it fits takes none of a small rotation; the rest stays in the residual)")
     return {"level": fit.predicted_heading_error_deg, "tilt30": None,
             "level_from_parameters": fit.predicted_heading_error_deg,
             "reference_yaw_wander_rms_deg": fit.reference_yaw.get("rms_deg"),
-            "assumed": {"term": "the mean error of the logged yaw (the attitude reference), which maps into the "
-                                "fitted rotation about the vertical", "reference_yaw_prior_deg": YAW_PRIOR_DEG,
+            "assumed": {"term": term, "reference_yaw_prior_deg": YAW_PRIOR_DEG, "into_heading": rotated,
                         "how_to_measure": "compare the logged yaw with the GPS ground course on a windless, straight, "
                                           "fast forward leg (the report's course check), or with a known heading on "
                                           "the ground"}}
 
 
+def fitted_samples(fit: FlightFit, samples: Any) -> Any:
+    """The samples ``fit`` used: ``samples`` without the disturbed segments the fit left out (``without_disturbed``,
+    the same deterministic rule on the same samples; a fit that left none out used them all)."""
+    if samples is None or fit.n_samples == samples.t_s.size:
+        return samples
+    kept, _, _ = without_disturbed(samples)
+    return kept
+
+
 def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float, samples: Any = None) -> None:
-    """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason."""
+    """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason, which
+    carries the samples the fit used (``fitted_samples``)."""
     pred = fit.predicted_heading_error_deg
     if np.isfinite(pred) and pred <= max_heading_error_deg:
         return
@@ -183,7 +198,7 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
     raise FlightRefused(f"compass {instance}: the flight determines the calibration too poorly: predicted heading "
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
-                        "several directions, or raise --max-heading-error", reason, fit, samples)
+                        "several directions, or raise --max-heading-error", reason, fit, fitted_samples(fit, samples))
 
 
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
@@ -268,8 +283,10 @@ def _firmware_lag_s(log: FlightLog) -> float | None:
     return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
 
 
-def not_expressible(log: FlightLog, instance: int) -> dict[str, str]:
-    """Structure -> why the log's firmware cannot take its parameters, for compass ``instance``: "rotation" where
+def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> dict[str, str]:
+    """Structure -> why the log's firmware cannot take its parameters, for compass ``instance`` and the model asked
+    (``structure``: the remedy named is "fit without a rotation" only where one was asked; with "auto" the models
+    with a rotation are no candidates, so the fit already is without one): "rotation" where
     the compass's orientation parameter cannot carry a fitted rotation (``core.firmware.rotation_fate``, the rule
     export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
     parameters the log does not record). Nothing for readings with the onboard calibration applied (export refuses
@@ -281,7 +298,9 @@ def not_expressible(log: FlightLog, instance: int) -> dict[str, str]:
         return {}
     slot = ardupilot_parameter_slot(prov)
     compass = None if slot is None else slot + 1
-    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), "fit without a rotation")
+    redo = ("fit without a rotation (--model iron)" if structure == "rotation"
+            else "the flight fits only the models without a rotation")
+    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), redo)
     return {} if fate.fate == "carried" else {"rotation": fate.reason}
 
 
@@ -339,7 +358,7 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             fit = fit_any(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
                           firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
                           date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
-                          not_expressible=not_expressible(log, inst))
+                          not_expressible=not_expressible(log, inst, structure))
             check_heading_error(fit, inst, max_heading_error_deg, samples)
         except CompassCalError as err:
             if len(wanted) == 1:
