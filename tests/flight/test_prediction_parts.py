@@ -62,7 +62,8 @@ def test_the_iron_prediction_at_a_fifth_of_the_attitudes_holds():
     # mean (realised / predicted)^2 0.85, per-seed sd 0.68, every seed within 2x (largest ratio 1.62); with 3 deg
     # of wander 0.86 (1.0 deg roll/pitch noise: 1.01), with the wander nuisance switched off (residual correlation
     # n/n_eff 82-132, dronekit compass 0: 175) 0.58: conservative, not low. The mean over 8 seeds within
-    # 1 +- 3 * 0.68 / sqrt(8); a prediction 2x too small (mean ratio^2 x 4) leaves the band
+    # 1 +- 3 * 0.68 / sqrt(8); a prediction 2x too small (mean ratio^2 x 4) leaves the band. Seeds 0-7 here: 0.72
+    # with the plain block jackknife, 0.79 (ratios 0.45-1.60) leverage-corrected (``uncertainty.block_jackknife``)
     ratio2 = []
     for seed in range(8):
         samples, truth, fit = _iron_fit(seed)
