@@ -17,10 +17,10 @@ def _captions(html: str) -> dict[str, str]:
 
 
 def test_a_refused_compass_page_has_the_coverage_and_the_scored_models(tmp_path):
-    # compass 0 of this log is refused on its predicted heading error (tests/report/test_flight_verdict.py)
+    # compass 0 of this log is refused on its predicted heading error (2.06 deg) at a 1 deg limit
     rep = tmp_path / "rep"
     assert main(["flight", str(shared_data("logs/dronekit_la_log171.bin")), "--instance", "0",
-                 "-o", str(tmp_path / "c.json"), "--report", str(rep)]) == 3
+                 "-o", str(tmp_path / "c.json"), "--report", str(rep), "--max-heading-error", "1.0"]) == 3
     html = (rep / "index.html").read_text()
     assert 'data-value="refused"' in html and html.count("<img ") == 2
     caps = _captions(html)

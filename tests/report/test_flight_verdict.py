@@ -25,24 +25,25 @@ def test_flight_page_has_the_verdict_box(tmp_path):
     assert f"compasscal export {out}/instance1.json --format ardupilot -o compass2.param" in box
     assert "--format px4" not in box                                       # a DataFlash log: ArduPilot only
     # compass 0 (COMPASS_ORIENT 38: no rotation can be composed with it) chose a rotation the export then refused;
-    # the rotation is no candidate now and the best model the firmware takes predicts more than the default limit:
-    # refused, naming what was left out and why. Every calibration written exports: the one-file command is offered
-    assert "Compass 0: refused" in box and "not candidates: rotation, rotation + interference" in box
+    # the rotation is no candidate now and the best model the firmware takes (iron) predicts 2.06 deg, within the
+    # default limit (2.81 and refused before the leverage-corrected jackknife). Every calibration written exports
+    assert "Compass 0 (log instance, 0-based): accepted" in box
     assert "export refuses" not in box and "--instance all -o compasses.param" in box
-    assert "trust compass 1 (lowest held-back residual)" in box
+    assert "trust compass 0 (lowest held-back residual)" in box
     # the compasses are compared against the firmware's pre-arm limits (compass 2 is calibrated since the crash's
     # last seconds are left out of its fit: 1.7 deg predicted, it was 3.5 and refused)
     assert "Compass 2 (log instance, 0-based): accepted" in box
     assert "compasses consistent (compasses 1 and 2)" in box and "60 deg (horizontal)" in box
     assert re.search(r"GPS course check: logged yaw minus GPS ground course .* median -8\d\.\d deg", box)
     # a compass above --max-heading-error (issue 20) is refused in the box, with the figure and the limit (compass
-    # 1 predicts 2.2 deg, compass 2 1.7)
+    # 0 predicts 2.06 deg, compass 1 1.95, compass 2 1.20)
     rep2 = tmp_path / "rep2"
     assert main(["flight", str(log), "--instance", "all", "-o", str(tmp_path / "cals2"), "--report", str(rep2),
-                 "--max-heading-error", "1.95"]) == 0
+                 "--max-heading-error", "1.5"]) == 0
     html = (rep2 / "index.html").read_text()
     box = _text(html[html.index('data-key="verdict"'):html.index("</div>", html.index('data-key="verdict"'))])
-    assert "Compass 1: refused" in box and "&gt; 1.95 deg" in box and "raise --max-heading-error" in box
+    assert "Compass 1: refused" in box and "&gt; 1.5 deg" in box and "raise --max-heading-error" in box
+    assert "not candidates: rotation, rotation + interference" in box          # compass 0's refusal names them
 
 
 def test_flight_refusal_writes_a_page(tmp_path):
