@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -40,7 +42,8 @@ def test_refused_by_calibrate_is_refused_live_with_the_same_figure(capsys):
     view = session.view
     assert view.state == "refused" and view.run is None
     assert view.reason and view.reason in refusal, (view.reason, refusal)   # calibrate's message, word for word
-    assert "predicted heading error 2.67 deg" in view.verdict
+    figure = re.search(r"predicted heading error [0-9.]+ deg", refusal).group(0)   # 2.68 deg (2.67 before stop 33)
+    assert figure in view.verdict and float(figure.split()[3]) > 2.5
     assert view.n_fitted == len(session.source.recording) > session.buffer.n
 
 
