@@ -116,7 +116,7 @@ def real_recordings(runner: Runner) -> list[tuple]:
                          field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0)
         device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                              units=py.units, model="full")
-        diff = [worst_heading_difference(py, device, pred["dip_deg_assumed"], t) for t in (0.0, 30.0)]
+        diff = [worst_heading_difference(py, device, pred["dip_deg"], t) for t in (0.0, 30.0)]
         rows.append((name, len(rec), res["state"], res["seen"], res["coverage_pct"], diff, pred,
                      res["heading_error_deg"], res["heading_error_tilt30_deg"]))
     return rows

@@ -81,6 +81,7 @@ _FIGURE_RANGES = {
     "quality.predicted_heading_error_deg.level": (0.0, 180.0),
     "quality.predicted_heading_error_deg.tilt30": (0.0, 180.0),
     "quality.predicted_heading_error_deg.dip_deg_assumed": (-90.0, 90.0),
+    "quality.predicted_heading_error_deg.dip_deg": (-90.0, 90.0),
     "quality.dip_deg": (-90.0, 90.0), "quality.inclination_deg": (-90.0, 90.0),
     "quality.dip_deg_assumed": (-90.0, 90.0), "dip_deg": (-90.0, 90.0), "inclination_deg": (-90.0, 90.0),
     "dip_deg_assumed": (-90.0, 90.0), "n_samples": (0.0, math.inf), "quality.n_samples": (0.0, math.inf),

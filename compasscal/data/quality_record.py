@@ -115,7 +115,13 @@ class PredictedHeadingError(_Record):
     level: float | None = None
     #: at 30 deg tilt, all parts combined
     tilt30: float | None = None
-    #: the dip the prediction assumed (deg, positive down), measured where it could be
+    #: the dip the figures are stated at (deg, positive down): the measured one, else the assumed span's upper end
+    #: (pipeline.assumed_dip.stated_dip)
+    dip_deg: float | None = None
+    #: whether the recording measured that dip (False: assumed; the figures over the span are in ``assumed_dip``)
+    dip_measured: bool | None = None
+    #: (files before the split into dip_deg / dip_measured, and the vehicle and flight workflows' predictions) the
+    #: dip the prediction was stated at, measured where it could be despite the name
     dip_deg_assumed: float | None = None
     #: the part from the parameter covariance alone (what the refusal threshold judges)
     level_from_parameters: float | None = None

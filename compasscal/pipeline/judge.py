@@ -16,7 +16,7 @@ from ..core.limits import MAX_HEADING_ERROR_DEG  # the default refusal threshold
 from .consistency import check_model, model_problems
 from . import samples
 from .represent import covariance_scale, scaled_dof
-from . import prediction
+from . import assumed_dip, prediction
 from ..core.limits import DEFAULT_DIP_DEG
 
 #: condition number of W beyond which the fit is degenerate (real soft iron stays well below 3:1)
@@ -113,6 +113,9 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         if np.isfinite(sin_dip).any():
             dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
             q["dip_deg_measured"] = dip
+    # not measured: every dip-dependent figure at the assumed span's upper end (``assumed_dip.stated_dip``), the choice
+    # and the refusal too, so that none rests on a chosen dip inside the span (referee M1)
+    measured, dip = dip is not None, assumed_dip.stated_dip(dip, dip is not None)
     # correlated residuals: the covariance widened by what the worst heading needs (``parameter_inflation``)
     q["covariance_inflation"] = parameter_inflation(fit, rec.mag, residual, rho, dip)
     # a representative sample's fit states the information of all n_total samples (pipeline.represent)
@@ -120,6 +123,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     if fit.covariance is not None and factor != 1.0:
         fit.covariance = fit.covariance * factor  # the Calibration hands out this honest one
     pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
+    pred["dip_measured"] = measured
     for key in ("level", "tilt30"):
         pred[f"{key}_from_parameters"] = pred[key]
     q["predicted_heading_error_deg"] = pred

@@ -20,11 +20,11 @@ from typing import Callable
 import numpy as np
 
 from ..core.firmware import ardupilot_text
-from ..core.limits import DEFAULT_DIP_DEG
 from ..data.provenance import is_vehicle_provenance, provenance_from_recording
 from ..data.recording import Recording
 from ..estimators.timing import kinematic_lag, shift_in_time
 from ..io.csv_stream import THINNED
+from . import assumed_dip
 
 #: the magnetometer's lag behind the gyro is compensated (resample, refit) when it is at least this share of the
 #: sample interval: the kinematic estimate (estimators.timing) resolves a fraction of a sample by its parabolic
@@ -213,7 +213,8 @@ def _heading_rate(field_body, gyro_rad_s, accel_mps2, t_s, dip_deg) -> np.ndarra
         if accel_mps2 is not None:
             e = np.cross(down_in_body(accel_mps2, gyro_rad_s, t_s), b)   # east, |d x b| = H
             return np.einsum("ij,ij->i", turn, e) / np.einsum("ij,ij->i", e, e)
-        cos_dip = math.cos(math.radians(DEFAULT_DIP_DEG if dip_deg is None else dip_deg))
+        # the dip the prediction is stated at: where it is not measured, the assumed span's upper end
+        cos_dip = math.cos(math.radians(assumed_dip.stated_dip(dip_deg)))
         return np.linalg.norm(turn, axis=1) / (math.sqrt(2.0) * np.linalg.norm(b, axis=1) * cos_dip)
 
 
@@ -229,7 +230,8 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
     lag ((omega x b) . e) / H, with e = d x b / |d x b| and H = |d x b| (d: down, ``down_in_body``). Turns about the
     vertical move heading one for one; tilt rates move it through the vertical field, tan(dip) times more. Without
     an accelerometer, e is taken uniformly around b: |omega x b| / (sqrt(2) |b| cos(dip)) x lag per sample (its
-    sign unknown, its RMS is taken)."""
+    sign unknown, its RMS is taken), at ``dip_deg`` where measured, else (None, or the default a prediction states
+    where none was) at ``assumed_dip.stated_dip``, the assumed span's upper end, as the prediction's other parts."""
     if gyro_rad_s is None or t_s is None or lag_s is None or not math.isfinite(lag_s):
         return None
     t = np.asarray(t_s, dtype=np.float64)

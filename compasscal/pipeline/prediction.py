@@ -38,6 +38,10 @@ from ..geometry.rotations import skew
 from ..core.arrays import row_norms
 from ..core.limits import DEFAULT_DIP_DEG
 from . import assumed_dip, represent
+# the residuals' correlation (moved there for size; re-exported: ``prediction.ar1_meat`` etc. as before)
+from .residual_correlation import (MIN_WINDOWS, _project, _score_sums, ar1_factor, ar1_meat, correlation_factor,
+                                   directions, newey_west_block, radial_jacobian, radial_regressors, score_meat,
+                                   strength_free, vector_lag1)
 
 #: 1-sigma prior per axis (deg) of the magnetometer-to-body rotation a sensor-frame fit cannot see: 1-2 deg of
 #: misalignment are common on real boards (/work/shared/estimation-notes.md; the README's warning); the optical
@@ -60,211 +64,9 @@ def _worst_deg(var: np.ndarray) -> float:
 #: the error of attitudes held that long (what changes faster is not in this term; the lag part, per sample, and the
 #: misfit carry what the recording measures of it)
 STRUCTURE_WINDOW_S = 1.0
-#: windows the structure figure needs at least (fewer: not measured)
-MIN_WINDOWS = 5
 #: rows the misfit reads at most (MISFIT_STRETCHES evenly spaced stretches of consecutive rows beyond)
 MISFIT_MAX_SAMPLES = 200_000
 MISFIT_STRETCHES = 20
-#: rows per chunk of the per-sample score vectors (12 floats each: bounded memory on 1e6 rows)
-_SCORE_CHUNK = 1 << 16
-
-
-def newey_west_block(n: int) -> int:
-    """Samples per block of the correlation estimate: Newey and West's (1994) bandwidth rule 4 (n / 100)^(2/9)
-    (11 samples at 8000, 31 at 1e6), a textbook choice, not set on any recording."""
-    return max(1, int(4.0 * (n / 100.0) ** (2.0 / 9.0)))
-
-
-def _unit_field(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(m - o with zero rows where not finite, unit W (m - o) (zero rows there), |W (m - o)|, finite)."""
-    c = np.asarray(mag, dtype=np.float64) - offset
-    b = c @ np.asarray(matrix, dtype=np.float64).T
-    norm = np.linalg.norm(b, axis=1)
-    ok = np.isfinite(norm) & (norm > 0)
-    u = np.where(ok[:, None], b / np.where(ok, norm, 1.0)[:, None], 0.0)
-    return np.where(ok[:, None], c, 0.0), u, norm, ok
-
-
-def _jacobian(c: np.ndarray, u: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    return np.concatenate([-(u @ np.asarray(matrix, dtype=np.float64)), np.einsum("ni,nj->nij", u, c).reshape(-1, 9)],
-                          1)
-
-
-def radial_jacobian(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(d r_i / d(o, W row-major) per sample (N, 12), |W (m_i - o)|, finite): the regressors of the radial residual
-    r_i = |W (m_i - o)| - F (zero rows where not finite)."""
-    c, u, norm, ok = _unit_field(mag, offset, matrix)
-    return _jacobian(c, u, matrix), norm, ok
-
-
-def radial_regressors(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(``radial_jacobian``'s J, the unit field directions ``directions``) from one pass: what ``ar1_meat`` reads."""
-    c, u, _, _ = _unit_field(mag, offset, matrix)
-    return _jacobian(c, u, matrix), u
-
-
-def strength_free(M_one: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """P (12 x 12) taking a parameter direction a to P a, whose regressors J P a are orthogonal to the field
-    strength's, J k = |W (m - o)| (k = (0, W row-major): the scale of W); ``M_one`` = J' J.
-
-    The covariance a fit hands out fixes the scale (det W = 1 with the strength fitted, ``full``): C = T C_free T',
-    T = I - k n', so a = C g = C_free g - c k, and J a carries c |b|, a near-constant series, beside the influence
-    vector h = J C_free g of the heading's error on the residuals. h is orthogonal to J k (k' J'J C_free g = g' k
-    = 0: heading does not see the scale), so P a = C_free g exactly: P = I - k (J'J k)' / (k' J'J k). A sandwich
-    meat on a instead counts the fitted strength's own variance (what a drifting gain or field strength leaves,
-    the most correlated series there is) as the heading's: on magcal_fixture_ab's 14 shots (tuning) it made the
-    AR(1) factor 2.2 where P a gives 1.0; on simulated magcal-style shots with a gain drift it over-predicted where
-    the lag-1 read high (tests/pipeline/test_prediction_fewshots.py). Where the covariance is C_free's already (a
-    given strength) P a = a, up to the difference of the radial and the fit's normalised residual."""
-    k = np.concatenate([np.zeros(3), np.asarray(matrix, dtype=np.float64).ravel()])
-    Mk = M_one @ k
-    d = float(k @ Mk)
-    return np.eye(12) - np.outer(k, Mk) / d if d > 0 else np.eye(12)
-
-
-def _project(P: np.ndarray, *meats: np.ndarray) -> list[np.ndarray]:
-    """P' M P of each, entries at rounding of M's own zeroed (a series the strength absorbs whole then has no
-    factor of its own: 1)."""
-    out = []
-    for M in meats:
-        R = P.T @ M @ P
-        R[np.abs(R) < 1e-12 * float(np.abs(M).max(initial=0.0))] = 0.0
-        out.append(R)
-    return out
-
-
-def ar1_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, rho: float, vector: bool = False,
-             regressors: tuple[np.ndarray, np.ndarray] | None = None, free_strength: bool = True
-             ) -> tuple[np.ndarray, np.ndarray] | None:
-    """(J' S J, J' J) for the radial residual's regressors J (``radial_jacobian``, rows in time order) and the
-    AR(1) correlation S_ij = rho^|i - j|: the meat of the least-squares sandwich under residuals correlated as
-    AR(1) with lag-1 ``rho``, and the white one. In a direction a of the parameters (a = covariance x gradient) the
-    variance grows by a' J'SJ a / a' J'J a = 1 + 2 sum_k rho^k c_k(a), c_k the lag-k autocorrelation of the
-    regressor series J a: (1 + rho) / (1 - rho), the variance factor of a mean, where the regressors change
-    slowly between samples (a hand-held recording at tens of Hz), about 1 where they jump between unrelated
-    attitudes (a few static shots, whose order says little about their residuals' information).
-
-    ``vector``: the correlation is the magnetometer's own, per axis (an offset drifting from sample to sample),
-    which the radial residual sees along each sample's field direction u_i: S_ij = rho^|i - j| u_i . u_j
-    (``vector_lag1``), the same where the directions change slowly. None for rho <= 0 (no widening) or fewer
-    than 3 samples. The sum over every lag exactly, in O(n) (``_ar1_causal``). ``regressors``: what
-    ``radial_regressors`` returns for these arguments, where already made (they are not made again).
-
-    ``free_strength`` (default): both restricted to what the fitted field strength does not absorb
-    (``strength_free``: P' (J' S J) P, P' (J' J) P), since the directions ``ar1_factor`` is given are a fit's
-    covariance times heading gradients, with the scale of W fixed."""
-    if not rho > 0 or len(mag) < 3:
-        return None
-    J, u = radial_regressors(mag, offset, matrix) if regressors is None else regressors
-    X = np.concatenate([J * u[:, k:k + 1] for k in range(3)], 1) if vector else J
-    r = min(rho, 1.0 - 1e-12)
-    # S = F + F' - I, F the causal (lower-triangular) part: X' S X = P + P' - X' X with P = X' (F X), one
-    # one-sided sum (the anti-causal one is its transpose: X' F' X = (X' F X)')
-    F = _ar1_causal(X, r)
-    M = np.zeros((12, 12))
-    for j in range(0, X.shape[1], 12):   # per axis of u (vector): sum_k X_k' S X_k
-        Xk = X[:, j:j + 12]
-        P = Xk.T @ F[:, j:j + 12]
-        M += P + P.T - Xk.T @ Xk
-    M, M_one = (M + M.T) / 2, J.T @ J
-    if free_strength:
-        M, M_one = _project(strength_free(M_one, matrix), M, M_one)
-    return M, M_one
-
-
-def _ar1_causal(X: np.ndarray, rho: float) -> np.ndarray:
-    """f_i = sum_{j <= i} rho^(i - j) X_j down the rows, exactly, in O(n): per block of B rows the scaled cumulative
-    sum rho^l cumsum(rho^-l X) (B such that rho^-B stays below 1e250), the previous block's last row carried in.
-    (An FFT over every lag cost 2.3 s and 0.4 GB at 1e5 rows; scipy.signal's lfilter costs 1.6 s to import.)"""
-    n = X.shape[0]
-    size = n if rho >= 1.0 else max(1, min(n, int(250.0 / -math.log10(rho))))
-    lags = np.arange(size, dtype=np.float64)
-    up, down = rho ** lags, rho ** -lags
-    out = np.empty_like(X, dtype=np.float64)
-    carry = np.zeros(X.shape[1])
-    for s in range(0, n, size):
-        m = min(size, n - s)
-        f = up[:m, None] * np.cumsum(X[s:s + m] * down[:m, None], axis=0) + (rho * up[:m])[:, None] * carry
-        out[s:s + m] = f
-        carry = f[-1]
-    return out
-
-
-def directions(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """Unit calibrated field directions W (m - o) / |W (m - o)| (zero rows where not finite)."""
-    return _unit_field(mag, offset, matrix)[1]
-
-
-def vector_lag1(residual: np.ndarray, u: np.ndarray) -> float:
-    """The lag-1 correlation of a per-axis AR(1) noise from the radial residual it leaves: E[r_i r_i+1] =
-    rho sigma^2 u_i . u_i+1, so rho = n sum r_i r_i+1 c_i / (sum r_i^2 sum c_i^2), c_i = u_i . u_i+1 (least
-    squares); the residual's lag-1 autocorrelation where the directions change slowly (c = 1). 0 where undefined."""
-    r = np.asarray(residual, dtype=np.float64)
-    ok = np.isfinite(r)
-    if ok.sum() < 3:
-        return 0.0
-    r, u = r[ok] - np.mean(r[ok]), u[ok]
-    c = np.einsum("ij,ij->i", u[:-1], u[1:])
-    den = float(np.dot(r, r) * np.dot(c, c))
-    return float(r.size * np.dot(r[:-1] * r[1:], c) / den) if den > 0 else 0.0
-
-
-def ar1_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    """Per direction (rows of ``a``), the variance factor of ``ar1_meat``'s AR(1) residuals, at least 1."""
-    if meat is None:
-        return np.ones(a.shape[0])
-    M_rho, M_one = meat
-    one = np.einsum("ni,ij,nj->n", a, M_one, a)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.einsum("ni,ij,nj->n", a, M_rho, a) / one
-    return np.where(np.isfinite(ratio) & (one > 0), np.maximum(ratio, 1.0), 1.0)
-
-
-def score_meat(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
-               block: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """(sum over blocks of S_k S_k', sum over samples of s_i s_i', blocks): the outer products of the radial
-    residual's score vectors s_i = r_i d r_i / d(o, W row-major), r_i = |W (m_i - o)| - F, summed over ``block``
-    consecutive samples (S_k; default ``newey_west_block``) and per sample, in time order. A covariance that
-    assumes independent residuals grows, in a direction a, by a' M_block a / a' M_sample a when they are
-    correlated: the block (batch-means) sandwich against the white one, with the same bread. Both restricted to
-    what the fitted field strength does not absorb (``strength_free``, as ``ar1_meat``)."""
-    M_block, M_one, blocks, M_j = _score_sums(mag, offset, matrix, field_strength, block)
-    M_block, M_one = _project(strength_free(M_j, matrix), M_block, M_one)
-    return M_block, M_one, blocks
-
-
-def _score_sums(mag: np.ndarray, offset: np.ndarray, matrix: np.ndarray, field_strength: float,
-                block: int | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
-    """``score_meat``'s sums before the restriction, and J' J."""
-    m = np.asarray(mag, dtype=np.float64)
-    W = np.asarray(matrix, dtype=np.float64)
-    n = m.shape[0]
-    block = newey_west_block(n) if block is None else max(1, int(block))
-    chunk = max(block, (_SCORE_CHUNK // block) * block)   # whole blocks per chunk
-    M_block, M_one, M_j = np.zeros((12, 12)), np.zeros((12, 12)), np.zeros((12, 12))
-    for start in range(0, n, chunk):
-        s, norm, ok = radial_jacobian(m[start:start + chunk], offset, W)
-        M_j += s.T @ s
-        s *= np.where(ok, norm - field_strength, 0.0)[:, None]
-        M_one += s.T @ s
-        sums = np.add.reduceat(s, np.arange(0, s.shape[0], block), axis=0)
-        M_block += sums.T @ sums
-    return M_block, M_one, -(-n // block), M_j
-
-
-def correlation_factor(a: np.ndarray, meat: tuple[np.ndarray, np.ndarray, int] | None) -> np.ndarray:
-    """Per direction (rows of ``a`` = gradient x covariance), how much more variance the correlated residuals
-    carry than independent ones: a' M_block a / a' M_sample a, at least 1 (1 where not measurable)."""
-    if meat is None or meat[2] < MIN_WINDOWS:
-        return np.ones(a.shape[0])
-    M_block, M_one, _ = meat
-    block = np.einsum("ni,ij,nj->n", a, M_block, a)
-    one = np.einsum("ni,ij,nj->n", a, M_one, a)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = block / one
-    return np.where(np.isfinite(ratio) & (one > 0), np.maximum(ratio, 1.0), 1.0)
 
 
 def _windows(t_s: np.ndarray | None, n: int, window_s: float, rows_per_window: int) -> np.ndarray:
@@ -340,8 +142,7 @@ def structure_misfit_deg(field_body: np.ndarray, t_s: np.ndarray | None, field_s
     weight /= weight.sum()
     centre = float(weight @ means)   # a constant field strength error costs no heading
     structure = max(float(weight @ ((means - centre) ** 2 - noise_var / count[keep])), 0.0)
-    cos_dip = max(math.cos(math.radians(dip_deg)), 0.1)
-    return {"misfit_deg": math.degrees(math.sqrt(structure)) / cos_dip, "windows": int(means.size),
+    return {"misfit_deg": structure_heading_deg(100.0 * math.sqrt(structure), dip_deg), "windows": int(means.size),
             "directions": int(cell.max() + 1), "noise_pct": 100.0 * math.sqrt(noise_var),
             "structure_pct": 100.0 * math.sqrt(structure)}
 
@@ -367,7 +168,7 @@ def recording_misfit(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarra
     parts = _stretches(len(rec))
     field = np.concatenate([calibrate(np.asarray(rec.mag[r], dtype=np.float64)) for r in parts])
     t = None if rec.t_s is None else np.concatenate([rec.t_s[r] for r in parts])
-    return structure_misfit_deg(field, t, field_strength, DEFAULT_DIP_DEG if dip_deg is None else dip_deg)
+    return structure_misfit_deg(field, t, field_strength, assumed_dip.stated_dip(dip_deg))
 
 
 def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: float | None,
@@ -418,11 +219,74 @@ def unsupported_rotation(rotation_check: dict) -> list[str]:
             "leaves it out)"]
 
 
+def _cos_dip(dip_deg: float) -> float:
+    """cos(dip), floored at 0.1 (a horizontal field under a tenth of F: the heading's 1 / cos(dip) capped at 10)."""
+    return max(math.cos(math.radians(dip_deg)), 0.1)
+
+
+def structure_heading_deg(structure_pct: float, dip_deg: float) -> float:
+    """A radial structure (% of F) as heading error at ``dip_deg`` (``structure_misfit_deg``: east component as
+    large, over the horizontal field)."""
+    return math.degrees(structure_pct / 100.0) / _cos_dip(dip_deg)
+
+
+def rotation_covariance(rotated: FitResult, unrotated: FitResult) -> np.ndarray | None:
+    """The part of a rotated fit's covariance that is its applied rotation's own (``kinematic.rotated_fit``:
+    C' = T C T' + rot, T = I (offset) and R^T kron I (W), R^T = W' W^-1); None where it is the same fit."""
+    if rotated is unrotated or rotated.covariance is None or unrotated.covariance is None:
+        return None
+    T = np.eye(12)
+    T[3:, 3:] = np.kron(rotated.matrix @ np.linalg.inv(unrotated.matrix), np.eye(3))
+    return rotated.covariance - T @ unrotated.covariance @ T.T
+
+
+def _at_dip(out: dict, dip: float, base_dip: float, matrix: np.ndarray, covariance: np.ndarray,
+            field_strength: float, frame: str, lag: float, meat, inflation_applied: float,
+            rotation_cov: np.ndarray | None) -> dict:
+    """Every dip-dependent part of the prediction at ``dip``: the parameter part, the rotation's and the correlation's
+    at the attitude (of 360 deg of yaw, level / tilted) where their sum is worst, so that they add in quadrature to it
+    (referee L4: worst-over-yaw values at different attitudes summed to 1.10 for a total of 0.99 on
+    magcal_fixture_bh); the residual structure from its radial figure; the unresolved iron (``judge``'s, at
+    ``base_dip``) as a horizontal error, 1 / cos(dip). The assumed rotation prior is at ``dip`` too."""
+    res: dict = {}
+    if out.get("residual_structure") is not None:
+        res["from_residual_structure"] = structure_heading_deg(out["residual_structure"]["structure_pct"], dip)
+    for key in ("level", "tilt30"):
+        if out.get(f"{key}_from_unresolved_iron") is not None:
+            res[f"{key}_from_unresolved_iron"] = out[f"{key}_from_unresolved_iron"] * _cos_dip(base_dip) / _cos_dip(dip)
+    s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
+    for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
+        extra = measured_misfit_deg({**out, **res}, key) ** 2 + lag ** 2
+        g = quality.heading_error_gradient(matrix, field_strength, dip, tilt)
+        var = np.einsum("ni,ij,nj->n", g, covariance, g)
+        rot = np.zeros_like(var) if rotation_cov is None else np.einsum("ni,ij,nj->n", g, rotation_cov, g)
+        factor = np.ones_like(var)
+        if meat is not None:
+            # independent residuals would make the covariance shrink as 1/N; correlated ones carry fewer samples
+            factor = np.maximum(correlation_factor(g @ covariance, meat) / max(inflation_applied, 1.0), 1.0)
+            res[f"{key}_correlation_inflation"] = float(np.max(factor) * max(inflation_applied, 1.0))
+        total = np.clip(var, 0, None) * factor
+        worst = int(np.argmax(total))
+        res[key] = float(math.sqrt(_worst_deg(total) ** 2 + extra))
+        res[f"{key}_from_parameters"] = _worst_deg(np.array([var[worst] - rot[worst]]))
+        if rotation_cov is not None:
+            res[f"{key}_from_measured_rotation"] = _worst_deg(rot[worst:worst + 1])
+        if meat is not None:
+            res[f"{key}_from_correlation"] = _worst_deg((factor[worst:worst + 1] - 1.0) * var[worst])
+        if frame == "sensor":
+            # each axis k of an unknown small rotation moves W by [e_k]x W; per attitude its variance adds
+            rot_var = sum((g[:, 3:] @ (skew(np.eye(3)[k]) @ matrix).ravel()) ** 2 for k in range(3)) * s2
+            res.setdefault("assumed", {})[key] = _worst_deg(rot_var)
+            res["assumed"][f"{key}_with_assumed"] = float(math.sqrt(_worst_deg(total + rot_var) ** 2 + extra))
+    return res
+
+
 def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
                         frame: str, lag_part_deg: float | None, unpredicted: list[str],
                         input_misfit_deg: float | None = None, *, misfit: dict | None = None,
                         meat: tuple[np.ndarray, np.ndarray, int] | None = None,
-                        inflation_applied: float = 1.0, dip_measured: bool | None = None) -> dict:
+                        inflation_applied: float = 1.0, dip_measured: bool | None = None,
+                        rotation_covariance: np.ndarray | None = None) -> dict:
     """``pred`` (the parameter and misfit parts) completed with what the recording measures and the list of what
     could not be predicted; ``level`` / ``tilt30`` become the predicted figures: what the recording tells, nothing
     assumed.
@@ -434,7 +298,16 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     * ``meat`` (``score_meat``): the residuals' correlation in time. The covariance (already widened by
       ``inflation_applied``, the lag-1 figure of ``judge.judge``) is widened per attitude to what the residuals'
       1-s windows carry (``correlation_factor``); the widening is ``{key}_from_correlation``.
+    * ``rotation_covariance`` (``rotation_covariance``): the part of ``covariance`` that is a gyro-measured
+      rotation's own (``{key}_from_measured_rotation``, computed, not the remainder of a subtraction).
     * ``lag_part_deg``: what the uncompensated lag costs (``from_lag``, predicted, not judged).
+
+    The parts are those at the attitude where the total is worst, so that they add (in quadrature) to it.
+
+    The dip: ``dip_deg`` is the one the figures are stated at, ``dip_measured`` whether the recording measured it
+    (``pred``'s ``dip_deg_assumed``, which held a measured dip as often as an assumed one, is replaced; files with it
+    still load). Where it is not measured every dip-dependent part is stated at ``assumed_dip.stated_dip``, the
+    upper end of the span, and the whole prediction over the span goes into ``assumed_dip``, apart.
 
     ``input_misfit_deg``: for the input returned as it stands (``identity``, kept because the fit did not beat it
     on held-back samples), what its own held-back residual costs (sqrt(2) x its field scatter, as a simpler model's
@@ -454,36 +327,28 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
         out["from_residual_structure"] = misfit["misfit_deg"]
         out["residual_structure"] = {k: misfit[k] for k in ("windows", "directions", "noise_pct", "structure_pct")}
     out["unpredicted"] = list(unpredicted)
+    measured = not assumed_dip.assumed(out, dip_measured)
+    base = out.pop("dip_deg_assumed", None) or DEFAULT_DIP_DEG   # the dip judge's parts were stated at
+    dip = assumed_dip.stated_dip(base, measured)
+    out.update(dip_deg=dip, dip_measured=measured)
     if covariance is None:
         return out
-    dip = out.get("dip_deg_assumed") or DEFAULT_DIP_DEG
-    s2 = math.radians(MISALIGNMENT_PRIOR_DEG) ** 2
-    assumed: dict = {}
-    for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
-        extra = measured_misfit_deg(out, key) ** 2 + lag ** 2
-        g = quality.heading_error_gradient(matrix, field_strength, dip, tilt)
-        var = np.einsum("ni,ij,nj->n", g, covariance, g)
-        if meat is not None:
-            # independent residuals would make the covariance shrink as 1/N; correlated ones carry fewer samples
-            factor = np.maximum(correlation_factor(g @ covariance, meat) / max(inflation_applied, 1.0), 1.0)
-            out[f"{key}_from_correlation"] = _worst_deg((factor - 1.0) * var)
-            out[f"{key}_correlation_inflation"] = float(np.max(factor) * max(inflation_applied, 1.0))
-            var = var * factor
-        out[key] = float(math.sqrt(_worst_deg(var) ** 2 + extra))
-        if frame == "sensor":
-            # each axis k of an unknown small rotation moves W by [e_k]x W; per attitude its variance adds
-            rot_var = sum((g[:, 3:] @ (skew(np.eye(3)[k]) @ matrix).ravel()) ** 2 for k in range(3)) * s2
-            assumed[key] = _worst_deg(rot_var)
-            assumed[f"{key}_with_assumed"] = float(math.sqrt(_worst_deg(var + rot_var) ** 2 + extra))
-    if assumed_dip.assumed(out, dip_measured):   # the dip the recording does not measure: stated apart
+    parts = dict(out)   # judge's parts, at ``base``
+    args = (base, matrix, covariance, field_strength, frame, lag, meat, inflation_applied, rotation_covariance)
+    out.update(_at_dip(parts, dip, *args))
+    if not measured:   # the dip the recording does not measure: the whole prediction over its span, apart
         widen = None if meat is None else (lambda g: np.maximum(correlation_factor(
             g @ covariance, meat) / max(inflation_applied, 1.0), 1.0))
-        out["assumed_dip"] = assumed_dip.dip_span(matrix, covariance, field_strength, dip, widen)
-    if assumed:
-        assumed.update({"misalignment_prior_deg": MISALIGNMENT_PRIOR_DEG, "term": "the rotation between the "
-                        "magnetometer's and the body's (accelerometer's) axes, unknown to a magnetometer-only fit",
-                        "how_to_measure": MEASURE_MISALIGNMENT})
-        out["assumed"] = assumed
+        span = assumed_dip.dip_span(matrix, covariance, field_strength, dip, widen)
+        dips = (assumed_dip.DIP_SPAN_DEG[0], DEFAULT_DIP_DEG, assumed_dip.DIP_SPAN_DEG[1])
+        at = [_at_dip(parts, d, *args) for d in dips]
+        span.update(dips_deg=list(dips), level=[a["level"] for a in at], tilt30=[a["tilt30"] for a in at],
+                    from_residual_structure=[a.get("from_residual_structure") for a in at], stated_at="upper end")
+        out["assumed_dip"] = span
+    if "assumed" in out:
+        out["assumed"].update({"misalignment_prior_deg": MISALIGNMENT_PRIOR_DEG, "term": "the rotation between the "
+                               "magnetometer's and the body's (accelerometer's) axes, unknown to a magnetometer-only "
+                               "fit", "how_to_measure": MEASURE_MISALIGNMENT})
     return out
 
 
@@ -494,4 +359,5 @@ __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S
            "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",
            "recording_misfit",
-           "measured_parts", "measured_misfit_deg", "unsupported_rotation", "complete_prediction"]
+           "measured_parts", "measured_misfit_deg", "unsupported_rotation", "structure_heading_deg", "rotation_covariance",
+           "complete_prediction"]

@@ -51,8 +51,13 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
         ("from_model_misfit", "model misfit"), ("tilt30_from_unresolved_iron", "unresolved iron"),
         ("from_residual_structure", "residual structure")) if pred.get(k))
     lag = f"; the lag's {pred['from_lag']:.2f} deg comes on top, not judged" if pred.get("from_lag") else ""
+    span = pred.get("assumed_dip") or {}
+    dip = "" if "level" not in span else (
+        f"; the dip is not measured, so it is judged at {span['dips_deg'][-1]:g} deg, the upper end of the "
+        f"{span['dips_deg'][0]:g}-{span['dips_deg'][-1]:g} deg assumed (at {span['dips_deg'][0]:g} deg: "
+        f"{max(span['level'][0], span['tilt30'][0]):.3g} deg); {span['how_to_measure']}")
     raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
-                     f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}; {MORE_DATA}, or raise "
+                     f"deg ({parts} deg) > {max_heading_error_deg:g} deg{lag}{dip}; {MORE_DATA}, or raise "
                      "--max-heading-error")
 
 

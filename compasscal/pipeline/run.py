@@ -439,7 +439,9 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
                                                            fit.covariance, fit.field_strength, frame, lag_deg,
                                                            unpredicted, delta, misfit=misfit, meat=meat,
-                                                           inflation_applied=q.get("covariance_inflation", 1.0))
+                                                           inflation_applied=q.get("covariance_inflation", 1.0),
+                                                           rotation_covariance=prediction.rotation_covariance(
+                                                               fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
@@ -448,12 +450,9 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         for key in ("level", "tilt30"):
             if pred.get(key) is not None:
                 pred[key] = math.hypot(pred[key], check["misfit_heading_deg"])
-    if q.get("kinematic_rotation", {}).get("apply"):
-        # the part of the (rotated fit's) covariance that is the gyro-measured rotation's uncertainty
-        for key in ("level", "tilt30"):
-            rest = prediction.measured_misfit_deg(pred, key) ** 2 + sum((pred.get(k) or 0.0) ** 2 for k in (
-                f"{key}_from_parameters", f"{key}_from_correlation", "from_lag", "from_residual_beyond_noise"))
-            pred[f"{key}_from_measured_rotation"] = math.sqrt(max(pred[key] ** 2 - rest, 0.0))
+            if pred.get("assumed_dip"):   # dip-free: at every dip of the span alike
+                span = pred["assumed_dip"]
+                span[key] = [math.hypot(v, check["misfit_heading_deg"]) for v in span[key]]
     refusal.check_stated(pred, max_heading_error_deg, name)
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
     warning = misfit_warning(q.get("model_check", {}), max(max_heading_error_deg, stated))

@@ -44,6 +44,16 @@ def _prediction_parts(pred: PredictedHeadingError) -> str:
     return ", ".join(text)
 
 
+def assumed_dip_text(dip) -> str:
+    """The dip not measured: the predicted figure stated at the span's upper end, and what it would be across it."""
+    (lo, mid, hi), level, tilt = dip["dips_deg"], dip["level"], dip["tilt30"]
+    return (f"not measured ({dip['term']}): the predicted figure is stated and judged at {hi:g} deg, the upper end of "
+            f"the {lo:g}-{hi:g} deg assumed here (the dip that makes it worst); at {lo:g} / {mid:g} / {hi:g} deg it "
+            f"would be {_fmt(level[0], 2)} / {_fmt(level[1], 2)} / {_fmt(level[2], 2)} deg level, {_fmt(tilt[0], 2)} / "
+            f"{_fmt(tilt[1], 2)} / {_fmt(tilt[2], 2)} deg at 30 deg tilt (a site beyond the span costs more); to "
+            f"measure it: {dip['how_to_measure']}")
+
+
 def format_calibration(cal: Calibration) -> str:
     """Offset, matrix (with 1-sigma uncertainties), field strength and every quality figure and warning."""
     q = cal.quality
@@ -88,12 +98,12 @@ def format_calibration(cal: Calibration) -> str:
                                                      f"({_fmt(assumed.get('level_with_assumed'), 2)} deg with it); "
                                                      f"to measure it: {assumed['how_to_measure']}"))
     dip = pred.assumed_dip
-    if dip:  # the dip the recording does not measure: what the parameter part would be over its span, apart
+    if dip and "level" in dip:  # the dip the recording does not measure: the figures over its span, apart
+        rows.insert(at, ("  assumed dip", assumed_dip_text(dip)))
+    elif dip:  # files before the whole prediction was stated over the span: its parameter part
         (lo, hi), (a, b) = dip["span_deg"], dip["level_from_parameters"]
-        a30, b30 = dip.get("tilt30_from_parameters") or (None, None)
-        tilt = "" if a30 is None else f", {_fmt(a30, 2)}-{_fmt(b30, 2)} deg at 30 deg tilt"
         rows.insert(at, ("  assumed dip", f"{dip['dip_deg']:g} deg, not measured ({dip['term']}): at {lo:g}-{hi:g} "
-                                          f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level{tilt}; "
+                                          f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level; "
                                           f"to measure it: {dip['how_to_measure']}"))
     if parts:  # right below the figure it splits
         rows.insert(at, ("  of which", parts))

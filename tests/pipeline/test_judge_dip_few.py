@@ -5,6 +5,7 @@ accelerometer."""
 import numpy as np
 
 from compasscal.core.limits import DEFAULT_DIP_DEG
+from compasscal.pipeline import assumed_dip
 from compasscal.data.recording import Recording
 from compasscal.estimators import full
 from compasscal.pipeline.judge import MIN_DIP_STATIC_SAMPLES, MIN_STATIC_SAMPLES, judge
@@ -37,6 +38,7 @@ def test_a_few_still_shots_measure_the_dip():
         q = judge(full.fit(rec.mag), rec, 1e9, static).quality
         assert abs(q["dip_deg_measured"] - DIP) < tol, (seed, q["dip_deg_measured"])
         assert q["predicted_heading_error_deg"]["dip_deg_assumed"] == q["dip_deg_measured"] != DEFAULT_DIP_DEG
+        assert q["predicted_heading_error_deg"]["dip_measured"] is True
 
 
 def test_too_few_still_shots_leave_the_dip_assumed():
@@ -45,4 +47,6 @@ def test_too_few_still_shots_leave_the_dip_assumed():
     static[:MIN_DIP_STATIC_SAMPLES - 1] = True
     q = judge(full.fit(rec.mag), rec, 1e9, static).quality
     assert "dip_deg_measured" not in q
-    assert q["predicted_heading_error_deg"]["dip_deg_assumed"] == DEFAULT_DIP_DEG
+    # not measured: stated at the assumed span's upper end (pipeline.assumed_dip), and said to be so
+    pred = q["predicted_heading_error_deg"]
+    assert pred["dip_deg_assumed"] == assumed_dip.DIP_SPAN_DEG[1] > DEFAULT_DIP_DEG and pred["dip_measured"] is False

@@ -30,7 +30,7 @@ def test_full_sphere_auto_recovers_truth_within_its_own_uncertainty():
     assert pred["level_from_parameters"] < 0.2
     # the mag-to-body rotation a sensor-frame fit cannot see is stated apart, as assumed: a small rotation e moves
     # the heading by e_down + tan(dip) e_north, so per axis prior the worst is between prior and prior (1 + tan dip)
-    prior, tan_dip = MISALIGNMENT_PRIOR_DEG, np.tan(np.radians(pred["dip_deg_assumed"]))
+    prior, tan_dip = MISALIGNMENT_PRIOR_DEG, np.tan(np.radians(pred["dip_deg"]))
     assumed = pred["assumed"]
     assert prior <= assumed["level"] <= prior * (1 + tan_dip)
     assert assumed["level_with_assumed"] >= assumed["level"] > pred["level"] >= pred["level_from_parameters"]
@@ -75,7 +75,12 @@ def test_tilt_limited_without_accel_full_model_refused_and_auto_falls_back():
         calibrate(mag_only(sim), model="full", field_strength=50.0, max_heading_error_deg=1.0)
     with pytest.raises(FitRefused, match="sphere: these data bound the iron the sphere model leaves out too poorly"):
         calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=1.0)
-    cal = calibrate(mag_only(sim), field_strength=50.0)  # whatever the data determine
+    # at the default threshold the axis model auto chooses is refused: the dip is not measured (no accelerometer),
+    # so its tilted figure is judged at the assumed span's upper end, 75 deg (2.72 deg; 1.59 at 60), and the refusal
+    # says so (pipeline.assumed_dip); allowing that, auto accepts a simpler model
+    with pytest.raises(FitRefused, match="the dip is not measured, so it is judged at 75 deg"):
+        calibrate(mag_only(sim), field_strength=50.0)
+    cal = calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=3.0)  # whatever the data determine
     assert cal.model in ("sphere", "axis")
     assert any("auto: full model not used" in w for w in cal.warnings)
 

@@ -53,7 +53,9 @@ def test_a_model_asked_for_by_name_gets_the_verdict_auto_gives_it(monkeypatch, w
         pred = by_name.quality["predicted_heading_error_deg"]
         assert pred == pytest.approx(auto[name].quality["predicted_heading_error_deg"])
         assert pred["iron_reference_model"] == "full"
-    assert not auto["sphere"].usable and auto["axis"].usable
+    # without an accelerometer the dip is not measured and the iron bound is judged at the assumed span's upper end
+    # (75 deg: the axis fit 3.66 deg), where with it the axis fit is accepted (0.84 deg at the measured dip)
+    assert not auto["sphere"].usable and (auto["axis"].usable if with_accel else "iron" in auto["axis"].problems[0])
 
 
 def test_by_name_fits_on_tilt_limited_recordings_state_what_they_realise():
@@ -67,7 +69,9 @@ def test_by_name_fits_on_tilt_limited_recordings_state_what_they_realise():
             sim, rec = _tilted(seed, soft_iron)
             for model in ("sphere", "axis"):
                 try:
-                    cal = run_calibration(rec, model=model).calibration
+                    # no accelerometer: figures at the assumed dip span's upper end (75 deg, where the site's is
+                    # 60), which refuses most at 2.5 deg; at 5 enough are accepted to judge what they state
+                    cal = run_calibration(rec, model=model, max_heading_error_deg=5.0).calibration
                 except FitRefused as exc:
                     assert any(w in str(exc) for w in ("coverage", "too poorly", "cannot represent")), str(exc)
                     continue
@@ -99,7 +103,7 @@ def test_a_long_recording_by_name_is_bounded_on_its_sample_and_on_every_row(monk
     accepted = 0
     for model in ("sphere", "axis"):
         try:
-            run_ = run_calibration(rec, model=model)
+            run_ = run_calibration(rec, model=model, max_heading_error_deg=5.0)   # no accelerometer: at 75 deg dip
         except FitRefused as exc:
             assert "iron" in str(exc) or "coverage" in str(exc) or "too poorly" in str(exc), str(exc)
             continue

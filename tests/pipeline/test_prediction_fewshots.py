@@ -104,8 +104,10 @@ def coverage(rho: float, drift: str = "gain", n: int = SHOTS) -> tuple[float, fl
         rec, D, o, rng = shots(seed, rho, drift, n)
         fit = full.fit(rec.mag)
         q = judge(fit, rec, 1e9).quality
-        pred = q["predicted_heading_error_deg"]
-        stated = max(pred["level_from_parameters"], pred["tilt30_from_parameters"])
+        # at the true dip, as for a recording that measures it (without an accelerometer judge states the span's
+        # upper end, which covers more: test_prediction_dip.py); judge widened fit.covariance in place
+        pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, DIP)
+        stated = max(pred["level"], pred["tilt30"])
         hit.append(realised_deg(fit, D, o) <= stated)
         nom.append(nominal(fit, q, rng))
         infl.append(q["covariance_inflation"])

@@ -22,7 +22,7 @@ def structure_tolerance_deg(pred, field_strength: float = 50.0) -> float:
     c = N / DURATION_S
     windows = pred.residual_structure["windows"]
     var = (NOISE / field_strength) ** 2 / c * math.sqrt(2.0 / windows)
-    return math.degrees(math.sqrt(3.0 * var)) / math.cos(math.radians(pred.dip_deg_assumed))
+    return math.degrees(math.sqrt(3.0 * var)) / math.cos(math.radians(pred.dip_deg))
 
 
 def realised_deg(sim, cal, mag) -> float:

@@ -22,15 +22,19 @@ def test_an_assumed_dip_is_printed_apart_with_its_span():
     text, pred = _summary(with_accel=False)
     row = next(line for line in text.splitlines() if line.strip().startswith("assumed dip"))
     dip = pred.assumed_dip
-    lo, hi = dip["level_from_parameters"]
-    assert f"{dip['dip_deg']:g} deg, not measured" in row and "to measure it" in row
-    # both spans the JSON carries, as the summary rounds them: level and at 30 deg tilt
-    a30, b30 = dip["tilt30_from_parameters"]
-    assert f"{lo:.2g}-{hi:.2g} deg level, {a30:.2g}-{b30:.2g} deg at 30 deg tilt; to measure it" in row, row
-    assert lo < pred.level_from_parameters < hi   # the stated figure lies inside the span it is shown with
+    lo, mid, hi = dip["dips_deg"]
+    assert f"stated and judged at {hi:g} deg, the upper end of the {lo:g}-{hi:g} deg" in row and "to measure it" in row
+    # the whole prediction at each dip of the span, as the summary rounds it: level and at 30 deg tilt
+    level, tilt = dip["level"], dip["tilt30"]
+    assert (f"{level[0]:.2g} / {level[1]:.2g} / {level[2]:.2g} deg level, {tilt[0]:.2g} / {tilt[1]:.2g} / "
+            f"{tilt[2]:.2g} deg at 30 deg tilt") in row, row
+    # the stated figure is the span's upper end, the one the refusal threshold judges
+    assert (pred.level, pred.tilt30) == (level[2], tilt[2]) and pred.dip_deg == hi and pred.dip_measured is False
+    assert f"{pred.level:.2g} deg level" in text
 
 
 def test_a_measured_dip_is_not_printed_as_assumed():
     text, pred = _summary(with_accel=True)
-    assert pred.assumed_dip is None and abs(pred.dip_deg_assumed - 67.0) < 2.0
+    assert pred.assumed_dip is None and abs(pred.dip_deg - 67.0) < 2.0 and pred.dip_measured is True
+    assert pred.dip_deg_assumed is None   # the old key, which held a measured dip, is no longer written
     assert "assumed dip" not in text

@@ -68,11 +68,11 @@ def _stepped(seed: int, step_uT: float) -> tuple[np.ndarray, object]:
     return mag, sim.recording
 
 
-def _python_on(recording, mag: np.ndarray, seen: int):
+def _python_on(recording, mag: np.ndarray, seen: int, **options):
     """compasscal's full fit of exactly the readings the device was offered before its fit."""
     rec = dataclasses.replace(recording, mag=mag[:seen], accel_mps2=None, gyro_rad_s=None, reference_heading_deg=None,
                               t_s=None if recording.t_s is None else recording.t_s[:seen])
-    return run_calibration(rec, model="full", field_strength=50.0)
+    return run_calibration(rec, model="full", field_strength=50.0, **options)
 
 
 def test_steady_field_noise_floor_structure_and_ratio(runner):
@@ -113,7 +113,9 @@ def test_step_in_the_field_is_seen_and_refused_as_compasscal_refuses_it(runner):
             py_structure, py_refused = py_pred["from_residual_structure"], False
         except FitRefused as refusal:
             py_structure, py_refused = math.inf, True
-            assert "residual structure" in str(refusal)
+            # no accelerometer: compasscal judges at the assumed dip span's upper end (75 deg), the device at its
+            # configured 60, so compasscal may refuse for its parameter part there before its structure
+            assert "residual structure" in str(refusal) or "the data determine it too poorly" in str(refusal)
         assert res["structure_heading_deg"] <= py_structure, step
         if step < 8.0:
             assert res["heading_error_from_parameters_deg"] <= MAX_HEADING_ERROR_DEG

@@ -27,18 +27,28 @@ from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
 from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD
+from compasscal.quality.figures import predicted_heading_error_deg
 from compasscal.simulation import simulate
 from test_runtime_disturbance import _python_on, _stepped
 from test_runtime_fit import _dip_scatter_bound_deg, run_stream, variance_scale
+
+#: the runtime's default dip without an accelerometer (runtime/src/cc_calib.c)
+DEVICE_DIP_DEG = 60.0
 
 #: the histogram noise floor is within one bin, 2^(1/4), of compasscal's (test_runtime_disturbance.py)
 BIN_RATIO = 2.0 ** 0.25
 
 
 def _python_parts(rec, **kwargs):
-    """(compasscal's predicted heading error, its quality figures, its field strength) for the full model"""
+    """(compasscal's predicted heading error, its quality figures, its field strength) for the full model; where the
+    dip is not measured compasscal states its figures at the assumed span's upper end (75 deg), the device at its
+    configured 60: the parameter parts are then compasscal's at the device's dip, worst over yaw, as the device's"""
     cal = run_calibration(rec, model="full", **kwargs).calibration
-    return cal.quality["predicted_heading_error_deg"], cal.quality, cal.field_strength
+    pred = cal.quality["predicted_heading_error_deg"].to_dict()
+    if not pred["dip_measured"]:
+        at = predicted_heading_error_deg(cal.matrix, cal.covariance, cal.field_strength, DEVICE_DIP_DEG)
+        pred.update({f"{k}_from_parameters": at[k] for k in ("level", "tilt30")}, dip_deg=DEVICE_DIP_DEG)
+    return pred, cal.quality, cal.field_strength
 
 
 def test_parameter_part_as_compasscals_in_a_steady_field(runner):
@@ -64,8 +74,8 @@ def test_parameter_part_as_compasscals_in_a_steady_field(runner):
             ratio = res[own] / pred[f"{key}_from_parameters"]
             assert abs(ratio - 1) <= tol, (seed, key, ratio, tol)
             ratios.append(ratio)
-        # no accelerometer: both assume the default dip
-        assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg_assumed"]) == 60.0
+        # no accelerometer: the device at its configured dip (compasscal's parts recomputed there)
+        assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg"]) == DEVICE_DIP_DEG
     assert abs(np.mean(ratios) - 1) <= tol / math.sqrt(5), (ratios, tol)
 
 
@@ -83,8 +93,12 @@ def test_parameter_part_split_into_noise_and_structure_as_compasscals(runner):
         res = run_stream(runner, mag)
         assert res["state"] == "good", res["status"]
         assert variance_scale(res, 50.0) > BIN_RATIO ** 2, variance_scale(res, 50.0)
-        q = _python_on(recording, mag, res["seen"]).calibration.quality
-        pred = q["predicted_heading_error_deg"]
+        # compasscal's figures at the device's dip (no accelerometer: compasscal states the assumed span's upper end,
+        # 75 deg, the device its configured 60), its acceptance aside
+        cal = _python_on(recording, mag, res["seen"], max_heading_error_deg=1e3).calibration
+        q = cal.quality
+        pred = predicted_heading_error_deg(cal.matrix, cal.covariance, cal.field_strength, res["prediction_dip_deg"])
+        pred = {f"{k}_from_parameters": pred[k] for k in ("level", "tilt30")}
         low = 1.0 / (BIN_RATIO * math.sqrt(max(q.model_check["residual_to_noise_variance_ratio"], 1.0)
                                            * q["covariance_inflation"]))
         for key, own in (("level", "heading_error_from_parameters_deg"),
@@ -120,7 +134,7 @@ def test_parameter_part_as_compasscals_on_tuning_recordings(runner, short):
         assert low <= ratio <= BIN_RATIO, (key, ratio, low)
     # the dip both predictions use: the median of the readings at rest (the device's gate |a| within 5 % of g,
     # compasscal's 2 % of the recording's g): within 1 deg (measured: 0.0-0.1)
-    assert abs(res["prediction_dip_deg"] - pred["dip_deg_assumed"]) <= 1.0, (res["prediction_dip_deg"], pred)
+    assert abs(res["prediction_dip_deg"] - pred["dip_deg"]) <= 1.0, (res["prediction_dip_deg"], pred)
 
 
 def _rest_then_sphere(seed: int, accel_sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -49,14 +49,16 @@ def worst_heading_difference(reference: Calibration, other: Calibration, dip_deg
                                         ("broad_02_undisturbed_slow_rotation_B.csv", "uT")])
 def test_device_heading_within_the_python_fits_stated_uncertainty(runner, name, units):
     rec = read_recording(shared_data(f"real/{name}"), units=units)
-    py = run_calibration(rec, model="full").calibration
+    # tomisuarez has no accelerometer: compasscal judges it at the assumed dip span's upper end (75 deg: 3.53 deg,
+    # refused at 2.5), the device at its configured 60; the comparison is of the fits, at compasscal's stated dip
+    py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
     pred = py.quality["predicted_heading_error_deg"]
     res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
                      field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0)
     assert res["state"] == "good", (res["reason"], res["status"])
     device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                          units=py.units, model="full")
-    dip = pred["dip_deg_assumed"]
+    dip = pred["dip_deg"]
     for key, tilt, own in (("level", 0.0, res["heading_error_deg"]), ("tilt30", 30.0, res["heading_error_tilt30_deg"])):
         # each fit's predicted error from the recording (parameters, residual structure, correlation; not the
         # assumed mag-to-body rotation, which both sensor-frame fits share and so cancels): two fits of one
