@@ -266,6 +266,9 @@ class RotationAxis:
     #: the part of std_rad measured from the turn (the rest, up to GYRO_FRAME_MIN_STD_RAD, is the gyro's assumed
     #: axis alignment: the turn cannot measure it)
     measured_std_rad: float = 0.0
+    #: the removed bias's variance per axis ((rad/s)^2; 0 where none was removed): it tilts the axis of each
+    #: direction of turning by db / rate, opposite ways for the two directions
+    bias_var: float = 0.0
 
 
 def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
@@ -318,7 +321,7 @@ def rotation_axis(prep: Prepared, down_hint: np.ndarray) -> RotationAxis | None:
     if how != "none":
         std = _axis_std(axes, axis, turning, rate[turning], bias_var)
     return RotationAxis(down=axis, turning=turning, bias_rad_s=bias, std_rad=max(std, GYRO_FRAME_MIN_STD_RAD),
-                        bias_removed=how != "none", bias_source=how, measured_std_rad=std)
+                        bias_removed=how != "none", bias_source=how, measured_std_rad=std, bias_var=bias_var)
 
 
 def _axis_std(axes: np.ndarray, axis: np.ndarray, turning: np.ndarray, rate: np.ndarray, bias_var: float) -> float:
@@ -367,7 +370,7 @@ def gyro_level_frame(turn: Prepared, grav: TurnGravity) -> TurnGravity:
                        f"axis (more than {GYRO_ACCEL_DISAGREE_DEG:g} deg: it feels the vehicle's acceleration)")
     info = dict(grav.info, level_frame_source="gyro rotation axis", gyro_turning_samples=int(turning.sum()),
                 accelerometer_frame_offset_deg=moved, gyro_bias_removed_rad_s=found.bias_rad_s.tolist(),
-                gyro_bias_estimated=found.bias_removed,
+                gyro_bias_estimated=found.bias_removed, gyro_bias_var_rad2_s2=found.bias_var,
                 level_frame_std_deg=math.degrees(found.std_rad),
                 level_frame_measured_std_deg=math.degrees(found.measured_std_rad))
     info.pop("level_frame_note", None)

@@ -19,7 +19,9 @@ frame) removed. Counting the whole spread as a fixed shift (Z sigma) over-predic
 The car's own field changing between circles (a door, a fan, the engine's current) is what the recording shows and
 the model cannot fit: the centre fitted to each full circle apart, their spread ``s`` (less what the noise gives a
 single circle's centre) is the change a later drive sees against the mean the fit took: variance ``s^2 (1 + 1/k)``
-over ``k`` circles, heading error ~ s / H."""
+over ``k`` circles, heading error ~ s / H. The noise's share counts what several circles share (the removed gyro
+bias's error; with the steady-rate fit, each direction's own rotation axis), and with circles both ways fitted on
+their steady-rate samples the spread is taken between the circles turned the same way (``between_circles``)."""
 
 from __future__ import annotations
 
@@ -107,7 +109,7 @@ def _turning(w: np.ndarray | None, frame: np.ndarray, bias: np.ndarray, n: int) 
     return np.abs(wl[:, 2]) > GYRO_FRAME_MIN_RATE_RAD_S, wl
 
 
-def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, float]:
+def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, float, float]:
     """A piece's mean tilt about the level frame (rad, x and y) from the gyro, weighted as the frame's own axis is
     (``estimators.gravity.rotation_axis``): the rates across the vertical summed with the turn's sign over the yaw
     turned, ``sum(w_h s) / sum(|w_z|)``. Roll and pitch rates add only the piece's net change of roll over the
@@ -115,15 +117,18 @@ def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, flo
     ramp into a circle (0.2-0.3 uT left on those circles of a simulated drive). The readings' own plane, tried
     too, reads a change of the vertical field over the piece as tilt (the car recording's half circles: 35 % of H).
     Also its variance per axis from the gyro's noise (consecutive samples' differences: roll and pitch are smooth
-    at the sample rate), n sigma^2 / sum(|w_z|)^2. No gyro: zeros."""
+    at the sample rate), n sigma^2 / sum(|w_z|)^2; and ``sum(s) / sum(|w_z|)``, what an error db of the removed gyro
+    bias moves it by per rad/s (``-db sum(s) / sum(|w_z|)``: the same for every piece turned the same way at the
+    same rate, the other way for the other direction). No gyro: zeros."""
     if wl is None:
-        return np.zeros(2), 0.0
+        return np.zeros(2), 0.0, 0.0
     r = wl[sel, 2]
     total = max(float(np.abs(r).sum()), 1e-300)
     idx = np.flatnonzero(sel)
     nxt = idx[:-1][np.diff(idx) == 1]
     var = float(np.mean((wl[nxt + 1, :2] - wl[nxt, :2]) ** 2)) / 2.0 if nxt.size else 0.0
-    return (wl[sel, :2] * np.sign(r)[:, None]).sum(axis=0) / total, len(r) * var / total ** 2
+    return ((wl[sel, :2] * np.sign(r)[:, None]).sum(axis=0) / total, len(r) * var / total ** 2,
+            float(np.sign(r).sum()) / total)
 
 
 #: the centres' spread counts as the car's field changing only when the noise alone gives a larger one this rarely
@@ -133,18 +138,43 @@ def _piece_tilt(wl: np.ndarray | None, sel: np.ndarray) -> tuple[np.ndarray, flo
 BETWEEN_CIRCLES_LEVEL = 0.05
 
 
-def _chi2_upper(dof: int, z: float = 1.6449) -> float:
+def _chi2_upper(dof: float, z: float = 1.6449) -> float:
     """The chi-square quantile with ``dof`` degrees of freedom that ``BETWEEN_CIRCLES_LEVEL`` (z: its normal quantile)
     leaves above it, by Wilson and Hilferty's cube-root approximation (within 1 % from 2 degrees of freedom)."""
     a = 2.0 / (9.0 * dof)
     return float(dof * (1.0 - a + z * math.sqrt(a)) ** 3)
 
 
-def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndarray):
+def _noise_spread(noise: np.ndarray, shared: np.ndarray, groups: np.ndarray) -> tuple[float, float]:
+    """What the noise alone gives the centres' covariance about their groups' means (``between_circles``): (its
+    expected value on the diagonal, per coordinate, and the degrees of freedom of the scaled chi-square, both
+    coordinates, its sum of squares follows: Satterthwaite's match of the first two moments). The pieces' own noise
+    ``noise`` (variance per coordinate) and ``shared`` (k x k, per coordinate: errors common to several pieces,
+    ``_pieces``). One group, equal noise, nothing shared: ``mean(noise)`` and ``2 (k - 1)``, the plain test."""
+    k = len(noise)
+    P = np.eye(k)
+    for g in np.unique(groups):
+        m_g = (groups == g).astype(float)
+        P -= np.outer(m_g, m_g) / m_g.sum()
+    PS = P @ (np.diag(noise) + shared)
+    m = float(np.trace(PS))
+    return m / (k - np.unique(groups).size), 2.0 * m * m / max(float(np.sum(PS * PS.T)), 1e-300)
+
+
+def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndarray, steady: bool = False):
     """The turn's pieces for ``between_circles``: (level-frame readings of the finite rows, those rows, the
     period, one mask a piece over those readings, each piece's centre move by its tilt over ``z_raw`` (``w_z A^-1``
-    times ``_piece_tilt``) with its variance per axis over ``z_raw^2``). Full circles of turning samples; with fewer than two, half circles; empty lists with
-    fewer than two of those."""
+    times ``_piece_tilt``) with its variance per axis over ``z_raw^2``, each piece's direction of turning (+-1, 0
+    without a gyro), and the pieces' shared errors over ``z_raw^2`` (k x k, per coordinate)). Full circles of
+    turning samples; with fewer than two, half circles; empty lists with fewer than two of those.
+
+    Shared: the removed gyro bias's error db moves each piece's tilt by ``-db sum(s) / sum(|w_z|)``, alike for the
+    pieces turned one way and the other way for the other direction. ``steady`` (a turn fitted on its steady-rate
+    samples, each direction's readings moved by its own rotation axis, ``turn_roll``): no piece tilt (the pieces'
+    tilts beyond their direction's axis are what the roll rate on the ramp into a circle and the gyro's noise give,
+    ``sum(w_h s) / sum(|w_z|)`` being the net change of roll over the angle turned, not the attitude: 0.02-0.09 uT
+    a piece on simulated drives, 2-5x a circle's own noise), and the error of each direction's own axis, the gyro's
+    noise over its samples, shared by its pieces; the bias's error is then in that axis."""
     frame = grav.frame
     u = turn.mag @ frame.T
     ok = np.isfinite(u).all(axis=1)
@@ -168,14 +198,23 @@ def _pieces(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, Wn: np.ndar
     masks = masks if len(masks) >= 2 else []
     tilts = [_piece_tilt(wl, m) for m in masks]
     scale = float(np.sum(to_shift ** 2)) / 2.0
-    return u, ok, period, masks, [(to_shift @ t, v * scale) for t, v in tilts]
+    kappa = np.array([t[2] for t in tilts])
+    dirs = np.sign(kappa).astype(int)
+    shared = float(grav.info.get("gyro_bias_var_rad2_s2", 0.0)) * scale * np.outer(kappa, kappa)
+    if steady and wl is not None:
+        for d in set(dirs.tolist()) - {0}:
+            var_d = _piece_tilt(wl, turning & (np.sign(wl[:, 2]) == d))[1]
+            shared = shared + var_d * scale * np.outer(dirs == d, dirs == d)
+        tilts = [(np.zeros(2), 0.0, 0.0) for _ in tilts]
+    return u, ok, period, masks, [(to_shift @ t, v * scale) for t, v, _ in tilts], dirs, shared
 
 
-def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float, Wn: np.ndarray) -> np.ndarray:
+def tilt_shifts(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float, Wn: np.ndarray,
+                steady: bool = False) -> np.ndarray:
     """Each reading's horizontal move (raw units, level frame) by the tilt of the piece of the turn it is in
     (``between_circles``), zero outside the pieces: circles both ways roll the car both ways, which the fit averages
-    out but a residual-based covariance would count as noise."""
-    u, ok, _, masks, moves = _pieces(turn, grav, centre_h, Wn)
+    out but a residual-based covariance would count as noise. ``steady``: zero (``_pieces``)."""
+    u, ok, _, masks, moves, _, _ = _pieces(turn, grav, centre_h, Wn, steady)
     moved = np.zeros((len(u), 2))
     for sel, (m, _) in zip(masks, moves):
         moved[sel] = z_raw * m
@@ -198,7 +237,7 @@ def _largest_gap(xy: np.ndarray, centre: np.ndarray) -> float:
 
 
 def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_raw: float,
-                    Wn: np.ndarray) -> dict[str, Any] | None:
+                    Wn: np.ndarray, steady: bool = False) -> dict[str, Any] | None:
     """The spread of the horizontal centre fitted to each full circle of the turn apart (raw units, level frame), less
     the noise's share; with fewer than two full circles the same of each half circle, the whole turn's ellipse (the
     horizontal block ``A`` of the level-frame ``Wn``) fixing its shape and radius; None with fewer than two. ``cov``:
@@ -208,8 +247,16 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     body roll, which circles both ways average out of the fit and which is no change of the car's field. The
     calibrated field of a piece tilted by ``phi`` has its centre at ``sin(I) n``, so the raw centre moves by
     ``sin(I) A^-1 phi = z_raw w_z A^-1 phi`` (``A``, ``w_z``: the level-frame W's horizontal block and vertical
-    scale, ``z_raw = sin(I) / w_z``)."""
-    u, _, period, masks, moves = _pieces(turn, grav, centre_h, Wn)
+    scale, ``z_raw = sin(I) / w_z``).
+
+    ``steady`` (``turn_roll``: each direction's readings moved into the common frame by its own measured rotation
+    axis) with at least two pieces each way: the spread is taken between the circles turned the same way, each less
+    its direction's mean. The move of a direction is Z times its axis's error (the gyro's noise, the removed bias's
+    error: opposite ways for the two directions, the body roll's second-order terms), the same for all its circles,
+    and the fit weighs both directions alike; taken across the directions as the car's field changing, it was 0.1-0.25
+    deg of a level error of 0.02-0.07 on simulated drives (2-4x over-predicted, ``benchmarks/bench_vehicle.py``).
+    A change of the car's field from one circle to the next still shows within a direction."""
+    u, _, period, masks, moves, dirs, shared = _pieces(turn, grav, centre_h, Wn, steady)
     if not masks:
         return None
     shape = Wn[:2, :2]
@@ -226,11 +273,19 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
         centres.append(c - z_raw * move)
         noise.append(var + z_raw ** 2 * move_var)
     k = len(centres)
-    C = np.cov(np.array(centres).T, ddof=1)
-    if float(np.trace(C)) * (k - 1) < _chi2_upper(2 * (k - 1)) * float(np.mean(noise)):
+    ways = np.unique(dirs[dirs != 0])
+    by_way = steady and ways.size >= 2 and all(int(np.sum(dirs == d)) >= 2 for d in ways)
+    groups = dirs if by_way else np.zeros(k, dtype=int)
+    X = np.array(centres)
+    for g in np.unique(groups):
+        X[groups == g] -= X[groups == g].mean(axis=0)
+    dof_c = k - np.unique(groups).size
+    C = X.T @ X / dof_c
+    floor, dof = _noise_spread(np.array(noise), z_raw ** 2 * shared, groups)
+    if float(np.trace(C)) * dof_c < _chi2_upper(dof) * floor * dof_c * 2.0 / dof:
         C = np.zeros((2, 2))     # no more spread than the noise gives (BETWEEN_CIRCLES_LEVEL): no change seen
     else:
-        C = C - np.eye(2) * float(np.mean(noise))
+        C = C - np.eye(2) * floor
     w, V = np.linalg.eigh(C)
     w = np.clip(w, 0.0, None)
     cov = (V * w) @ V.T * (1.0 + 1.0 / k)

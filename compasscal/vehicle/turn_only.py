@@ -238,12 +238,12 @@ def _coverage_term(turn: Prepared, model: "_TurnModel", grav: TurnGravity, keep:
     return term(delta, "measured", share, "relative", _TERM_TEXT["heading_coverage"].format(pct=100.0 * share))
 
 
-def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT: float):
+def _fit(turn: Prepared, model: _TurnModel, grav: TurnGravity, incl: float, F_uT: float, steady: bool = False):
     """Step 2: the fit and its covariance from the data alone (joint refinement, or the closed form's)."""
     p, cov_p, chi2, rms = model.solve(incl, 1.0, F_uT, grav.frame)
     if cov_p is None:
         Wn = model.build(p, 1.0, F_uT)
-        shifts = tilt_shifts(turn, grav, p[:2], math.sin(math.radians(incl)) / Wn[2, 2], Wn)
+        shifts = tilt_shifts(turn, grav, p[:2], math.sin(math.radians(incl)) / Wn[2, 2], Wn, steady)
         cov_p, chi2 = model.closed_form_covariance(p, incl, F_uT, grav.frame, rms, shifts)
     output = model.output_function(F_uT, grav.frame)
     Jp = numeric_jacobian(output, p, np.maximum(np.sqrt(np.clip(np.diag(cov_p), 0, None)), 1e-12))
@@ -284,7 +284,7 @@ _TERM_TEXT = {
 }
 
 
-def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
+def _measured(turn, grav, p, z_raw, Wn, steady=False) -> dict[str, dict[str, Any]]:
     """The mean-frame fit's terms measured from the turn beyond the covariance (``measured_terms``): the tilt that
     does not average out (Z times its standard error) and the centre's change between circles."""
     out: dict[str, dict[str, Any]] = {}
@@ -296,7 +296,7 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
         name = f"vehicle_tilt_{axis}"
         out[name] = term(z_raw * sd[k] * grav.frame[k], "measured", float(sd[k]), "rad",
                          _TERM_TEXT[name].format(deg=math.degrees(sd[k])))
-    bc = between_circles(turn, grav, p[:2], z_raw, Wn)
+    bc = between_circles(turn, grav, p[:2], z_raw, Wn, steady)
     if bc is not None:
         w, V = np.linalg.eigh(bc["cov"])
         for j in range(2):
@@ -307,8 +307,8 @@ def _measured(turn, grav, p, z_raw, Wn) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12, lot=None, lot_sd=None
-                 ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, gain, cov12, lot=None, lot_sd=None,
+                 steady=False) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
     """Step 3: add what the data cannot tell (inclination, z scale, field strength, a user-given site and date) and
     what the samples measure apart from the fit (the level frame and the vehicle's own tilt) to ``cov12`` in place;
     (each term's offset contribution, each term for ``MethodResult.terms``: measured or assumed)."""
@@ -353,7 +353,7 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
     contributions = {k: d[:3] for k, d in contributions.items()}
     if not per_sample:
         z_raw = math.sin(math.radians(incl)) / Wn[2, 2]
-        for name, d in _measured(turn, grav, p, z_raw, Wn).items():
+        for name, d in _measured(turn, grav, p, z_raw, Wn, steady).items():
             cov12 += np.outer(d["delta"], d["delta"])
             contributions[name] = np.abs(d["delta"][:3])
             terms[name] = d
@@ -448,7 +448,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         W0 = model.build(model.solve(incl_fit, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
         model = _TurnModel(into_common_frame(turn.mag, steady, grav.frame, W0, incl_fit), grav, gain, to_ut, model.keep)
         fitted = fitted_turn(turn, steady, grav.frame, model.mag, np.asarray(grav.info["gyro_bias_removed_rad_s"]))
-    p, cov12, chi2, rms, base = _fit(fitted, model, grav, incl_fit, F_uT)
+    p, cov12, chi2, rms, base = _fit(fitted, model, grav, incl_fit, F_uT, steady is not None)
     if rms > TURN_MAX_RESIDUAL:
         raise FitRefused(not_level_turn(rms, TURN_MAX_RESIDUAL, turn.has_gravity))
     Wn = model.build(p, 1.0, F_uT)
@@ -462,7 +462,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
         if gain_check["warning"]:
             warnings.append(gain_check["warning"])
     contributions, terms = _systematics(fitted, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
-                                        cov12, lot, lot_sd)
+                                        cov12, lot, lot_sd, steady is not None)
     coverage = _coverage_term(turn, model, grav, keep, p, incl_fit, F_uT)
     if coverage is not None:
         cov12 += np.outer(coverage["delta"], coverage["delta"])

@@ -65,6 +65,9 @@ def test_turn_only_level_prediction_is_not_below_the_level_error(kw):
     # samples with the slope but without that term left one way at 2.45; before the gyro axis's floor went to the
     # assumed terms, the pieces' tilts came from the gyro weighted by the yaw turned, the piece tilts left the
     # residuals and a noise-sized spread stopped counting as a field change: 0.05, 0.14, 0.12, 0.21, 0.13, 0.67).
+    # Since the steady-rate rule (turn_roll) and before the circles' spread was taken within a direction with the
+    # pieces' shared errors in its noise: 0.54, 0.39, 0.37, 0.26, 0.25, 0.49, 0.54; after: 0.81, 0.61, 0.59, 0.49,
+    # 0.31, 1.02, 0.79 (the tilted mount's is its parameters and lot-slope terms, not between circles).
     # The ramps into the circles, the sloped lot and the gyro bias leave structure that the fit averages out but the
     # residuals and the circles' spread still show: over-predicted there, never below the error
     real, pred = [], []
@@ -161,3 +164,50 @@ def test_laps_follow_the_definition():
         np.testing.assert_array_equal(_laps(h, period), _laps_reference(h, period))
     assert _laps(h, 2 * math.pi).max() >= 20
     np.testing.assert_array_equal(_laps(np.zeros(5)), np.zeros(5, dtype=int))
+
+
+def test_the_noise_floor_counts_what_the_pieces_share():
+    # known truth for the between-circles test: 4 circles, 2 each way, no change of the field; each circle's own
+    # noise, a gyro-bias error moving the two directions opposite ways and each direction's own axis error, as
+    # ``_pieces`` states them. The spread within a direction flags a change at BETWEEN_CIRCLES_LEVEL; the plain test
+    # (own noise only, across the directions) flags it in most drives, as on the simulated drives before
+    from scipy.stats import binom
+
+    from compasscal.vehicle.measured_terms import BETWEEN_CIRCLES_LEVEL, _chi2_upper, _noise_spread
+    rng = np.random.default_rng(11)
+    n_draws, own, bias, axis = 4000, 0.008 ** 2, 0.03 ** 2, 0.015 ** 2
+    dirs = np.array([1, 1, -1, -1])
+    shared = bias * np.outer(dirs, dirs) + axis * (np.outer(dirs == 1, dirs == 1) + np.outer(dirs == -1, dirs == -1))
+    L = np.linalg.cholesky(np.diag(np.full(4, own)) + shared)
+    flagged = {"within": 0, "across": 0, "plain": 0}
+    for _ in range(n_draws):
+        c = L @ rng.normal(size=(4, 2))
+        for name, groups in (("within", dirs), ("across", np.zeros(4, dtype=int))):
+            X = c.copy()
+            for g in np.unique(groups):
+                X[groups == g] -= X[groups == g].mean(axis=0)
+            floor, dof = _noise_spread(np.full(4, own), shared, groups)
+            dof_c = 4 - np.unique(groups).size
+            flagged[name] += float(np.sum(X ** 2)) > _chi2_upper(dof) * floor * dof_c * 2.0 / dof
+        flagged["plain"] += float(np.sum((c - c.mean(axis=0)) ** 2)) > _chi2_upper(6) * own
+    lo, hi = binom.ppf([0.001, 0.999], n_draws, BETWEEN_CIRCLES_LEVEL)
+    assert lo <= flagged["within"] <= hi, flagged
+    # across the directions the Satterthwaite match is approximate (a dominant shared error: few effective degrees
+    # of freedom): within a factor 1.5 of the level
+    assert BETWEEN_CIRCLES_LEVEL / 1.5 * n_draws < flagged["across"] < 1.5 * BETWEEN_CIRCLES_LEVEL * n_draws, flagged
+    assert flagged["plain"] > 0.5 * n_draws, flagged
+
+
+@pytest.mark.parametrize("kw", [{}, {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0},
+                                {"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}],
+                         ids=["default", "flat-stiff", "slope-roll"])
+def test_circles_both_ways_without_a_field_change_count_no_change_of_the_size_of_the_error(kw):
+    # circles both ways, each direction's readings moved by its own measured axis (turn_roll): the difference between
+    # the directions is that axis's error, not the car's field. The term's RMS against the realised level error over
+    # these 12 seeds: default 1.00, flat-stiff 1.09, slope-roll 1.00 (taken across the directions, with the pieces'
+    # gyro tilts and their own noise only, before: 2.21, 2.31, 3.45); the limit between the two
+    bc, real = [], []
+    for d, r in _drives(**kw):
+        bc.append(_level_var(r, "between"))
+        real.append(np.mean(_level_errors(d, r) ** 2))
+    assert math.sqrt(np.mean(bc) / np.mean(real)) < 1.5, (math.sqrt(np.mean(bc)), math.sqrt(np.mean(real)))
