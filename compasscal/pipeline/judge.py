@@ -350,8 +350,9 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
     (``unresolved_iron_deg``, as ``level_`` / ``tilt30_from_unresolved_iron``) where the samples do not determine it:
     against the first fit of IRON_REFERENCES on the same samples that is sound (well-conditioned, proper) and refused
     for its precision or its coverage alone -- it states how little the samples bound the iron. ``verdicts`` and
-    ``references`` as finally judged (coverage included: ``pipeline.run`` calls this after the coverage gate). It enters with the misfit, the larger
-    once (both measure what the model leaves out), and a fit whose prediction then exceeds the threshold is refused.
+    ``references`` as finally judged (coverage included: ``pipeline.run`` calls this after the coverage gate). It
+    enters with the misfit, the larger once (both measure what the model leaves out), and a fit whose prediction
+    then exceeds the threshold is refused.
 
     Not against a reference the samples determine (usable): there the model choice (held-back criterion, BIC) and
     the misfit judge the simpler model, and the worst-attitude difference of two fits extrapolates beyond the
@@ -414,7 +415,9 @@ def fallback_note(name: str, pred: dict) -> str:
             "against a known reference or record more orientations")
 
 
-__all__ = ["late_refusal", "MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MAX_AUTOCORRELATION", "Verdict",
-           "judge", "add_model_misfit", "misfit_heading_deg", "horizontal_share_sq_rms", "IRON_REFERENCES", "IRON_MAX_COVERAGE", "unresolved_iron_deg",
-           "add_unresolved_iron", "fallback_note", "COVERAGE", "field_ut", "sound", "parameter_inflation",
-           "parameter_part", "lag1_autocorrelation", "bic"]
+#: in the order of definition (MAX_HEADING_ERROR_DEG from core.limits, the default refusal threshold, first)
+__all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES", "MIN_DIP_STATIC_SAMPLES",
+           "MAX_AUTOCORRELATION", "COVERAGE", "MORE_DATA", "Verdict", "field_ut", "sound", "judge",
+           "parameter_inflation", "horizontal_share_sq_rms", "misfit_heading_deg", "parameter_part",
+           "lag1_autocorrelation", "bic", "add_model_misfit", "IRON_REFERENCES", "unresolved_iron_deg",
+           "IRON_MAX_COVERAGE", "add_unresolved_iron", "late_refusal", "fallback_note"]

@@ -32,7 +32,7 @@ from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, late_refusal,
                     add_unresolved_iron, fallback_note, field_ut, judge, sound)
-from . import choice, lag, prediction, refusal, samples
+from . import choice, lag, model_order, prediction, refusal, samples
 from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
@@ -77,7 +77,7 @@ class _Pass:
     source: Recording | None = None
     #: the fits and verdicts the model misfit measures each candidate against (``judge.add_model_misfit``)
     misfit_refs: dict[str, tuple[FitResult, Verdict]] = field(default_factory=dict)
-    #: the richer fits a model asked for by name is judged beside (``_reference_models``), as finally judged
+    #: the richer fits a model asked for by name is judged beside (``model_order.reference_models``), as finally judged
     references: dict[str, tuple[FitResult, Verdict]] = field(default_factory=dict)
     #: the representative sample the candidates were judged on (a long recording) and its quasi-static mask
     sample: Recording | None = None
@@ -104,31 +104,6 @@ def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float |
     return module.fit(mag, accel=accel, field_strength=field_strength, progress=progress)
 
 
-def _model_order(model: str, rec: Recording, static: np.ndarray, use_accel: bool, where: str) -> tuple[list[str], bool]:
-    """Models to try, richest first, and whether gravity enters on ``static`` (the rows the fits use); or FitRefused."""
-    has_gravity = use_accel and rec.has_accel and int(static.sum()) >= MIN_STATIC_SAMPLES
-    if model == "full-accel" and not has_gravity:
-        if not rec.has_accel:
-            raise FitRefused("model full-accel needs an accelerometer; the recording has none: use --model full")
-        if not use_accel:
-            raise FitRefused("model full-accel needs the accelerometer, which --no-accel switched off")
-        raise FitRefused(f"model full-accel needs at least {MIN_STATIC_SAMPLES} quasi-static accelerometer samples, "
-                         f"{where} has {int(static.sum())}: hold the sensor still in each orientation for a "
-                         "moment, or use a magnetometer-only --model")
-    if model == "auto":
-        return (["full-accel"] if has_gravity else []) + ["full", "axis", "sphere"], has_gravity
-    return [model], has_gravity
-
-
-def _reference_models(model: str, has_gravity: bool) -> list[str]:
-    """The richer models auto would fit beside a simpler one asked for by name, richest first (minmax, outside
-    auto: the full model, what it leaves out is measured against)."""
-    if model == "minmax":
-        return ["full"]
-    auto = (["full-accel"] if has_gravity else []) + ["full", "axis", "sphere"]
-    return auto[:auto.index(model)] if model in ("sphere", "axis") else []
-
-
 def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
               max_heading_error_deg: float, progress, represent: bool = True) -> _Pass:
     cleaned = clean(recording)
@@ -139,7 +114,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     n_total = None if rows is None else len(rec)
     judged, judged_static = (rec, static) if rows is None else (rec.select(rows), static[rows])
     where = "the recording" if rows is None else f"the representative sample of {len(judged)} rows the fits use"
-    order, has_gravity = _model_order(model, rec, judged_static, use_accel, where)
+    order, has_gravity = model_order.model_order(model, rec, judged_static, use_accel, where)
     if use_accel and rec.has_accel and not has_gravity:
         notes.append(f"only {int(judged_static.sum())} quasi-static accelerometer samples in {where} (need "
                      f"{MIN_STATIC_SAMPLES}): the magnetometer-to-accelerometer rotation cannot be estimated")
@@ -153,7 +128,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # a simpler model asked for by name is judged as auto judges it: beside the richer fits auto would make on the
     # same samples (never handed out), with the same misfit, coverage gate and iron bound (issue 20: a by-name sphere
     # whose full fit was refused for coverage in auto stated 0.43 deg for 1.77 realised; issue 22: 2.2 for 7)
-    shadow = _reference_models(model, has_gravity)
+    shadow = model_order.reference_models(model, has_gravity)
     fits: dict[str, FitResult] = {}
     verdicts: dict[str, Verdict] = {}
     stages = len(order) + 1 + (rows is not None)  # every candidate fit, (the chosen one on all samples,) the checks
@@ -196,7 +171,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         raise refusal.no_model(model, order, verdicts, cov_field, recording)
     # BIC first: the first pass's fit serves to measure the lag, and the held-back choice (``_choose``) runs once,
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
-    chosen = "full-accel" if "full-accel" in usable else min(usable, key=lambda n: verdicts[n].quality["bic"])
+    chosen = model_order.by_bic(usable, verdicts)
     p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
               choice.Choice(chosen, {}), usable, recording, misfit_refs, references, train_fits=train_fits)
     return p if rows is None else replace(p, sample=judged, sample_static=judged_static)
@@ -236,7 +211,7 @@ def _choose(p: _Pass, model: str) -> _Pass:
     if model != "auto" or not choice.HELD_BACK_CHOICE:
         return p
     rec, _ = p.judged()
-    made = choice.by_heading(rec, p.usable, {n: p.verdicts[n].quality["bic"] for n in p.usable}, _refit(p), p.chosen)
+    made = choice.by_heading(rec, p.usable, model_order.bics(p.usable, p.verdicts), _refit(p), p.chosen)
     return replace(p, chosen=made.chosen, choice=made)
 
 
@@ -305,7 +280,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         except FitRefused as exc:
             first.notes.append(lag.refused_note(compensate, exc))
     p = _on_every_row(_choose(p, model), *args, progress if p is first else None)
-    progress is not None and progress(1.0)
+    if progress is not None:
+        progress(1.0)
     refused = None
     while True:   # auto: a model refused by its completed prediction gives way to the next (judge.late_refusal)
         try:
@@ -316,7 +292,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
             rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg, cov)
             if not rest:
                 raise refused from None
-            c = "full-accel" if "full-accel" in rest else min(rest, key=lambda n: p.verdicts[n].quality["bic"])
+            c = model_order.by_bic(rest, p.verdicts)
             p = _on_every_row(_choose(replace(p, usable=rest, chosen=c, choice=choice.Choice(c, {})), model),
                               *args, None)
 
@@ -372,7 +348,8 @@ def _kinematic_rotation(rec: Recording, fit: FitResult, q: dict, notes: list[str
 def _unseen_by_model(p: _Pass) -> list[str]:
     """What a simpler model leaves out where no richer fit measured it (named in the prediction's ``unpredicted``)."""
     pred = p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}
-    if p.chosen in ("sphere", "axis") and pred.get("from_model_misfit") is None and not pred.get("iron_reference_model"):
+    if (p.chosen in ("sphere", "axis") and pred.get("from_model_misfit") is None
+            and not pred.get("iron_reference_model")):
         unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
         return [f"the {unseen} the {p.chosen} model leaves out (no richer fit is determined by these data to "
                 "measure them)"]
@@ -479,7 +456,8 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     q["candidates"] = {n: {"bic": v.quality.get("bic"), "refused": v.problems[:1],
                            "field_scatter_pct": v.quality.get("field_scatter_pct")} for n, v in p.verdicts.items()}
     cal = Calibration(offset=offset, matrix=matrix, field_strength=field_strength, units=rec.units, model=name,
-                      quality=CalibrationQuality.from_dict(q), frame=frame, covariance=fit.covariance, warnings=tuple(notes + list(fit.warnings)),
+                      quality=CalibrationQuality.from_dict(q), frame=frame, covariance=fit.covariance,
+                      warnings=tuple(notes + list(fit.warnings)),
                       metadata={"source": recording.source, "n_samples": len(rec)})
     return CalibrationRun(calibration=cal, recording=rec, fit=fit, candidates=p.candidates, static_mask=p.static,
                           coverage=p.coverage, notes=notes)
