@@ -13,7 +13,7 @@ the difference, not of the lag.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
@@ -61,11 +61,14 @@ class RotationFate:
     """What a compass's firmware does with a fitted rotation (a calibration in frame "accelerometer"):
     ``carried`` (its orientation parameter holds it; ``orient``: the value ArduPilot's readings were rotated by,
     PX4's SENS_BOARD_ROT), ``dropped`` (the parameter cannot carry it: export writes the symmetric part and costs
-    the rest, ``reason`` says why) or ``refused`` (export refuses the calibration outright, ``reason``)."""
+    the rest, ``reason`` says why) or ``refused`` (export refuses the calibration outright, ``reason``). A carried
+    rotation is carried exactly only by custom angles: ``custom`` names the parameters the log shows its firmware
+    has (``custom_rotation``), "" where it shows none (``reason`` then says so: only the nearest enum entry)."""
 
     fate: str
     reason: str = ""
     orient: int | None = None
+    custom: str = ""
 
 
 def not_an_orientation(value: Any, what: str) -> str:
@@ -154,19 +157,57 @@ def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
     return RotationFate("carried", orient=value)
 
 
+#: the custom-angle parameters a firmware may have, as the log's parameter list shows them (a firmware without them
+#: logs none of their names): ArduPilot's AP_CustomRotations (CUST_ROT_ENABLE, CUST_ROTn_ROLL/PITCH/YAW, orientation
+#: 100 + n; not in ArduPlane 4.2.3, whose log has the older form), ArduPilot's older one custom compass rotation
+#: shared by every compass (COMPASS_CUS_ROLL/PIT/YAW with COMPASS_ORIENTn = 100 ROTATION_CUSTOM, external compasses
+#: only: AP_Compass_Backend::rotate_field ``_custom_external_rotation``), PX4's CAL_MAGn_ROLL/PITCH/YAW with
+#: CAL_MAGn_ROT = 100 (sensor_calibration/Magnetometer.cpp ParametersUpdate, external magnetometers only)
+CUSTOM_KINDS = {"cust_rot": "CUST_ROT_ENABLE", "compass_cus": "COMPASS_CUS_ROLL", "px4": "CAL_MAG{slot}_ROLL"}
+
+
+def custom_rotation(prov: Mapping[str, Any]) -> tuple[str, str]:
+    """Which custom-angle rotation parameters the firmware of the log of provenance ``prov`` has (a key of
+    CUSTOM_KINDS), from the parameters the log records; "" and why where it shows none (a log of no autopilot, or
+    one whose parameter list lacks them: an older firmware, or a calibration file written before they were kept)."""
+    autopilot = prov.get("autopilot")
+    params = prov.get("onboard_parameters") or {}
+    if autopilot == "ardupilot":
+        for kind in ("cust_rot", "compass_cus"):
+            if CUSTOM_KINDS[kind] in params:
+                return kind, ""
+        return "", ("the log's parameters hold neither CUST_ROT_ENABLE (ArduPilot's custom rotations) nor "
+                    "COMPASS_CUS_ROLL (its older COMPASS_ORIENTn = 100), so its firmware takes no custom compass "
+                    "rotation")
+    if autopilot == "px4":
+        slot = prov.get("calibration_slot")
+        name = CUSTOM_KINDS["px4"].format(slot=slot if slot is not None else "n")
+        if slot is not None and name in params:
+            return "px4", ""
+        return "", (f"the log's parameters hold no {name} (PX4's custom magnetometer rotation, CAL_MAGn_ROT = 100), "
+                    "so its firmware takes no custom rotation")
+    return "", "not a log of an autopilot"
+
+
 def rotation_fate(prov: Mapping[str, Any], compass: int | None, extern_name: str, redo: str) -> RotationFate:
     """What the firmware of the log of provenance ``prov`` does with a fitted rotation of its compass (``compass``:
     ArduPilot's 1-based state slot, None when not recorded; ``extern_name``: its COMPASS_EXTERNAL/EXTERNn; ``redo``:
-    how to fit without a rotation): ``ardupilot_rotation_fate`` / ``px4_rotation_fate``; "carried" for a log of no
-    autopilot (the sensor's own axes are the firmware's input)."""
+    how to fit without a rotation): ``ardupilot_rotation_fate`` / ``px4_rotation_fate``, a carried one with the custom
+    rotation parameters the log shows (``custom_rotation``); "carried" for a log of no autopilot (the sensor's own
+    axes are the firmware's input: every model goes into the c/json export)."""
     autopilot = prov.get("autopilot")
     if autopilot == "ardupilot":
         sfx = "" if compass in (None, 1) else str(compass)
-        return ardupilot_rotation_fate(prov.get("onboard_parameters") or {}, f"COMPASS_ORIENT{sfx}", extern_name, redo)
-    if autopilot == "px4":
-        return px4_rotation_fate(prov)
-    return RotationFate("carried")
+        fate = ardupilot_rotation_fate(prov.get("onboard_parameters") or {}, f"COMPASS_ORIENT{sfx}", extern_name, redo)
+    elif autopilot == "px4":
+        fate = px4_rotation_fate(prov)
+    else:
+        return RotationFate("carried")
+    if fate.fate != "carried":
+        return fate
+    kind, why = custom_rotation(prov)
+    return replace(fate, custom=kind, reason=why)
 
 
-__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
-           "ardupilot_rotation_fate", "not_an_orientation", "px4_external", "px4_rotation_fate", "rotation_fate"]
+__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
+           "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "px4_external", "px4_rotation_fate", "rotation_fate"]

@@ -169,8 +169,9 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         # and every compass's COMPASS_MOT* with the shared COMPASS_MOTCT: the motor compensation the reader undid
         # with the logged MOfs, which export must account for (and a COMPASS_MOTCT change applies to every compass)
         keep = {f"COMPASS_ORIENT{sfx}", ardupilot_extern_parameter(slot + 1), f"COMPASS_DEV_ID{sfx}"}
+        # and the custom rotation parameters, whose presence tells which the firmware has (core.firmware)
         out["onboard_parameters"] = {k: v for k, v in params.items()
-                                     if k in keep or k.startswith("COMPASS_MOT") or
+                                     if k in keep or k.startswith(("COMPASS_MOT", "CUST_ROT", "COMPASS_CUS_")) or
                                      any(k.startswith(f"COMPASS_{s}{sfx}_") for s in ("OFS", "DIA", "ODI"))}
         # what the priority-indexed COMPASS_SCALEn check reads (``compasscal.io.dataflash.applied_scale``)
         out["scale_parameters"] = {k: v for k, v in params.items() if k.startswith(("COMPASS_SCALE", "COMPASS_PRIO"))

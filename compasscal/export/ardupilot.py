@@ -40,14 +40,20 @@ from ..data.provenance import ardupilot_extern_parameter
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
+from .firmware_input import resolve_rotation
 from .form import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import lag_comment
 from .motor import ardupilot_motor_comment, ardupilot_motor_params
 from .onboard import identity_parameters, scale_side_effects
 from .options import ExportOptions, check_instance, fmt_float
 
-#: ArduPilot 4.2 and later (AP_CustomRotations): CUST_ROT_ENABLE and CUST_ROTn_ROLL/PITCH/YAW define
-#: ROTATION_CUSTOM_n = 100 + n, n = 1 or 2 (ExportOptions.custom_slot)
+#: ArduPilot's custom compass rotations, in the form the log shows its firmware has (``core.firmware.CUSTOM_KINDS``,
+#: ``ExportOptions.custom_kind``): AP_CustomRotations, CUST_ROT_ENABLE and CUST_ROTn_ROLL/PITCH/YAW define
+#: ROTATION_CUSTOM_n = 100 + n, n = 1 or 2 (``ExportOptions.custom_slot``; not in ArduPlane 4.2.3); before it one
+#: custom rotation shared by every external compass: COMPASS_ORIENTn = 100 (ROTATION_CUSTOM) with COMPASS_CUS_ROLL /
+#: PIT / YAW (AP_Compass_Backend::rotate_field, ``_custom_external_rotation``, built once: reboot after setting)
+ROTATION_CUSTOM_OLD = 100
+COMPASS_CUS = ("COMPASS_CUS_ROLL", "COMPASS_CUS_PIT", "COMPASS_CUS_YAW")
 
 
 def _suffix(instance: int) -> str:
@@ -55,19 +61,25 @@ def _suffix(instance: int) -> str:
     return "" if instance == 1 else str(instance)
 
 
-def custom_param_text(instance: int, slot: int = 1) -> str:
+def custom_param_text(instance: int, slot: int = 1, kind: str = "cust_rot") -> str:
+    if kind == "compass_cus":
+        return (f"COMPASS_ORIENT{_suffix(instance)} = {ROTATION_CUSTOM_OLD} with COMPASS_CUS_ROLL/PIT/YAW (the "
+                "firmware's one custom compass rotation, shared by every compass set to 100; reboot after setting)")
     return (f"COMPASS_ORIENT{_suffix(instance)} = {CUSTOM_ARDUPILOT - 1 + slot} with CUST_ROT_ENABLE = 1 and "
-            f"CUST_ROT{slot}_ROLL/PITCH/YAW (ArduPilot 4.2 or later; reboot after setting CUST_ROT_ENABLE)")
+            f"CUST_ROT{slot}_ROLL/PITCH/YAW (ArduPilot with custom rotations, whose parameters hold CUST_ROT_ENABLE; "
+            "reboot after setting CUST_ROT_ENABLE)")
 
 
 def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
                          options: ExportOptions = ExportOptions()) -> tuple[dict[str, float], AutopilotForm]:
     """Parameter name -> value for compass ``instance`` (1..3), and the form they express."""
     sfx = _suffix(instance)
+    options, rotation_notes = resolve_rotation(cal, "ardupilot", options)
     cal, identity_notes = identity_parameters(cal, "ardupilot", instance)
     form = autopilot_form(cal, "mgauss", counts_per_gauss, label="ArduPilot", correction_frame="body",
-                          options=options, custom_param=custom_param_text(instance, options.custom_slot))
-    form.notes[:0] = identity_notes
+                          options=options, custom_param=custom_param_text(instance, options.custom_slot,
+                                                                          options.custom_kind))
+    form.notes[:0] = identity_notes + rotation_notes
     s, o = form.matrix, form.offset
     params: dict[str, float] = {}
     for i, axis in enumerate("XYZ"):
@@ -81,6 +93,10 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
     if rot.mode == "enum":
         assert rot.nearest is not None  # an enum rotation has its entry
         params[f"COMPASS_ORIENT{sfx}"] = float(rot.nearest.value)
+    elif rot.mode == "custom" and options.custom_kind == "compass_cus":
+        assert rot.custom_rpy_deg is not None  # a custom rotation has its angles
+        params[f"COMPASS_ORIENT{sfx}"] = float(ROTATION_CUSTOM_OLD)
+        params.update(zip(COMPASS_CUS, rot.custom_rpy_deg))
     elif rot.mode == "custom":
         assert rot.custom_rpy_deg is not None  # a custom rotation has its angles
         params[f"COMPASS_ORIENT{sfx}"] = float(CUSTOM_ARDUPILOT - 1 + options.custom_slot)
@@ -92,7 +108,7 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
     return params, form
 
 
-def _rotation_comment(form: AutopilotForm, instance: int, slot: int) -> list[str]:
+def _rotation_comment(form: AutopilotForm, instance: int, slot: int, kind: str) -> list[str]:
     rot, sfx = form.rotation, _suffix(instance)
     if rot.mode == "keep":
         return [f"# COMPASS_ORIENT{sfx} is left as it is: this calibration (frame sensor) determined no rotation, so "
@@ -101,9 +117,11 @@ def _rotation_comment(form: AutopilotForm, instance: int, slot: int) -> list[str
     lines = [f"# mounting rotation {rot.fitted_deg:.2f} deg; nearest orientation {rot.nearest.label}"]
     if rot.mode == "custom":
         assert rot.custom_rpy_deg is not None
-        lines.append(f"# written exactly as ROTATION_CUSTOM_{slot}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
-                     f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll)); "
-                     "needs ArduPilot 4.2 or later and a reboot after CUST_ROT_ENABLE")
+        how = ("ROTATION_CUSTOM (COMPASS_CUS_*, one rotation shared by every compass set to 100; reboot after "
+               "setting)" if kind == "compass_cus" else
+               f"ROTATION_CUSTOM_{slot} (needs a firmware with CUST_ROT_ENABLE and a reboot after setting it)")
+        lines.append(f"# written exactly as {how}: roll {rot.custom_rpy_deg[0]:.4f}, pitch "
+                     f"{rot.custom_rpy_deg[1]:.4f}, yaw {rot.custom_rpy_deg[2]:.4f} deg (Rz(yaw) Ry(pitch) Rx(roll))")
     extern = ardupilot_extern_parameter(instance)
     lines.append(f"# COMPASS_ORIENT{sfx} acts on an external compass ({extern} 1 or 2); an internal one "
                  f"follows AHRS_ORIENTATION instead: set {extern} = 2 to use this orientation.")
@@ -150,7 +168,9 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
 def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
                     options: ExportOptions = ExportOptions(), written: tuple[int, ...] = ()) -> tuple[str, list[str]]:
     """The .param text of compass ``instance`` and its warnings (``written``: the other compasses in the file)."""
+    options, rotation_notes = resolve_rotation(cal, "ardupilot", options)
     params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
+    form.notes[:0] = rotation_notes
     notes = list(form.notes) + check_autopilot_form(form, _limits(options)) + scale_side_effects(cal, instance, written)
     sfx = _suffix(instance)
     who, who_notes = _compass_comment(cal, instance)
@@ -166,7 +186,7 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
     motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance)
     lines += motor_lines
     notes += motor_notes
-    lines += _rotation_comment(form, instance, options.custom_slot)
+    lines += _rotation_comment(form, instance, options.custom_slot, options.custom_kind)
     lines += lag_comment(cal, "ardupilot")
     if options.offsets_max_mgauss is not None:
         lines.append(f"# offsets checked against COMPASS_OFFS_MAX {options.offsets_max_mgauss:g} (set it on the vehicle)")

@@ -42,9 +42,10 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.firmware import not_an_orientation, px4_external, rotation_fate  # noqa: F401 (px4_external: px4.py)
+from ..core.firmware import CUSTOM_KINDS, not_an_orientation, px4_external, rotation_fate  # noqa: F401 (px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
+from .options import ExportOptions
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
@@ -70,6 +71,12 @@ class FirmwareInput:
     #: PX4: whether the magnetometer is external (True), internal (False) or not known (None), and from what
     external: bool | None = None
     external_source: str = ""
+    #: the custom-angle rotation parameters the log shows its firmware has (core.firmware.CUSTOM_KINDS), "" where
+    #: it shows none (``custom_reason``: why), for a rotation that goes into the orientation parameter
+    custom: str = ""
+    custom_reason: str = ""
+    #: whether the calibration is of a log of that autopilot (then its parameters tell which custom form it takes)
+    from_log: bool = False
 
 
 def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
@@ -152,7 +159,8 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         sfx = "" if recorded in (None, 1) else str(recorded)
         r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
         return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
-                             True, recorded_instance=recorded)
+                             True, recorded_instance=recorded, custom=fate.custom, custom_reason=fate.reason,
+                             from_log=True)
     # px4: raw sensor_mag, paired with raw sensor_accel
     recorded = prov.get("calibration_slot")
     external, why = px4_external(prov)
@@ -167,4 +175,35 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         return FirmwareInput(cal, False, fate.reason, recorded, external=external, external_source=why)
     r_board = board_rotation_matrix(fate.orient)
     return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {fate.orient}"), True,
-                         recorded_instance=recorded, external=external, external_source=why)
+                         recorded_instance=recorded, external=external, external_source=why, custom=fate.custom,
+                         custom_reason=fate.reason, from_log=True)
+
+
+def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions) -> tuple[ExportOptions, list[str]]:
+    """``options`` with ``rotation`` "enum" or "custom" and ``custom_kind`` set for ``cal``, and what to say of it.
+    "auto" (the default) writes a rotation the orientation parameter carries exactly, as custom angles, where the
+    calibration's log shows its firmware has them (``FirmwareInput.custom``: what ``compasscal flight`` chooses a
+    rotation model by, core.firmware.rotation_fate), else the nearest enum entry (costed, refused above the limit);
+    "custom" writes them in the form the log shows (ArduPilot's CUST_ROT or its older COMPASS_CUS), warning where
+    the log shows none. Resolved options come back unchanged; so does a calibration export refuses anyway."""
+    if options.rotation == "enum" or (options.rotation == "custom" and options.custom_kind):
+        return options, []
+    try:
+        source = firmware_input(cal, autopilot)
+    except ResidualRefused:   # refused by the export itself (autopilot_form), with its reason
+        return replace(options, rotation="enum" if options.rotation == "auto" else "custom",
+                       custom_kind=options.custom_kind or "cust_rot"), []
+    takes = source.rotatable and bool(source.custom) and cal.frame == "accelerometer"
+    kind = source.custom if source.custom in CUSTOM_KINDS else "cust_rot"
+    if options.rotation == "auto":
+        if not takes:
+            return replace(options, rotation="enum", custom_kind=kind), []
+        param = CUSTOM_KINDS[source.custom].format(slot=source.recorded_instance)
+        return replace(options, rotation="custom", custom_kind=kind), [
+            f"the mounting rotation is written exactly as custom angles (--rotation auto: the log's parameters hold "
+            f"{param}, so its firmware takes them); --rotation enum writes the nearest orientation instead"]
+    notes = []
+    if source.from_log and source.rotatable and not source.custom and cal.frame == "accelerometer":
+        notes.append(f"--rotation custom: {source.custom_reason}; the custom angles written need a firmware that has "
+                     "them (--rotation auto writes what the log's firmware takes)")
+    return replace(options, custom_kind=kind), notes

@@ -39,7 +39,8 @@ EARTH_FIELD_GAUSS = (EARTH_FIELD_UT[0] / 100.0, EARTH_FIELD_UT[1] / 100.0)
 class ExportOptions:
     """How an autopilot export treats what the firmware cannot express (see ``compasscal.export``)."""
 
-    rotation: str = "enum"                  # "enum" (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom"
+    rotation: str = "auto"                  # "auto" (custom where the log's firmware takes it, else enum), "enum"
+    #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the unexpressed rotation costs more (the
     #                                       one heading limit, as calibrate/flight: core.limits)
     allow_rotation_loss: bool = False       # write it anyway, stating the cost
@@ -48,6 +49,9 @@ class ExportOptions:
     compid: int = 1                         # ... and component id
     custom_slot: int = 1                    # ArduPilot CUST_ROTn slot for --rotation custom (1 or 2)
     mag_delay: bool = True                  # PX4: write the measured lag as EKF2_MAG_DELAY (one per vehicle)
+    #: ArduPilot's custom form, set by ``firmware_input.resolve_rotation`` from the log ("" before): "cust_rot"
+    #: (CUST_ROTn_*, COMPASS_ORIENTn = 100 + n) or "compass_cus" (the older COMPASS_CUS_*, COMPASS_ORIENTn = 100)
+    custom_kind: str = ""
 
     def __post_init__(self) -> None:
         if self.rotation not in ROTATION_MODES:
@@ -58,6 +62,8 @@ class ExportOptions:
         if self.offsets_max_mgauss is not None and not 500 <= self.offsets_max_mgauss <= 3000:
             raise ExportError(f"--offsets-max {self.offsets_max_mgauss:g} is outside ArduPilot's COMPASS_OFFS_MAX "
                               "range 500..3000 mGauss; give the value set on the vehicle")
+        if self.custom_kind not in ("", "cust_rot", "compass_cus", "px4"):
+            raise ExportError(f"unknown custom rotation form {self.custom_kind!r}")
         if self.custom_slot not in (1, 2):
             raise ExportError(f"ArduPilot has custom rotation slots 1 and 2 (CUST_ROT1_*, CUST_ROT2_*), not "
                               f"{self.custom_slot}")

@@ -40,7 +40,7 @@ from ..core.errors import ExportError
 from ..data.provenance import read_provenance
 from ..geometry.orientations import CUSTOM_PX4, rotation_angle_deg, rotation_heading_cost_deg
 from .compass import compass_identity, describe_device_id
-from .firmware_input import board_rotation_matrix, px4_external
+from .firmware_input import board_rotation_matrix, px4_external, resolve_rotation
 from .rotation import ROTATION_TOL_DEG
 from .form import PX4_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import px4_lag_params, undetermined_lag_note
@@ -71,10 +71,11 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
                    options: ExportOptions = ExportOptions()) -> tuple[dict[str, float], AutopilotForm]:
     """Parameter name -> value for calibration slot ``instance`` (0..3), and the form they express."""
     check_instance("px4", instance)
+    options, rotation_notes = resolve_rotation(cal, "px4", options)
     cal, identity_notes = identity_parameters(cal, "px4", instance)
     form = autopilot_form(cal, "gauss", counts_per_gauss, label="PX4", correction_frame="sensor", options=options,
                           custom_param=custom_param_text(instance))
-    form.notes[:0] = identity_notes
+    form.notes[:0] = identity_notes + rotation_notes
     s, o = form.matrix, form.offset
     params: dict[str, float] = {}
     device_id = compass_identity(cal).device_id

@@ -4,11 +4,14 @@ compasscal's ``W = R S`` (polar decomposition) holds the rotation R from the mag
 accelerometer's, which compasscal takes as the vehicle's body axes (FRD). The autopilots rotate a compass with an
 entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in newer firmware, with custom Euler angles:
 
-* ``enum`` (default): the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
+* ``auto`` (default): ``custom`` where the calibration's log shows its firmware has custom angles, else ``enum``
+  (``compasscal.export.firmware_input.resolve_rotation``; ``compasscal flight`` chooses a rotation model only there).
+* ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
   worst heading error at level is computed, and the export is refused above ``max_heading_error_deg`` unless
   ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning).
-* ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot 4.2+: COMPASS_ORIENTn = 101 and CUST_ROT1_*;
-  PX4 1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.
+* ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot with AP_CustomRotations: COMPASS_ORIENTn = 101 and
+  CUST_ROT1_*; older ArduPilot, ArduPlane 4.2.3 among them: COMPASS_ORIENTn = 100 and COMPASS_CUS_ROLL/PIT/YAW; PX4
+  1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.
 * a calibration in the ``sensor`` frame (magnetometer only) determines no rotation: the orientation parameter is
   left as it is (``keep``).
 """
@@ -25,7 +28,7 @@ from ..geometry.rotations import polar_decomposition as geometry_polar
 from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
                             rotation_heading_cost_deg)
 
-ROTATION_MODES = ("enum", "custom")
+ROTATION_MODES = ("auto", "enum", "custom")
 
 #: a rotation smaller than this (deg) is rounding (float32 parameters: ~1e-5 deg), not a rotation the file cannot
 #: express; a thousandth of a degree changes no heading
@@ -88,7 +91,7 @@ def plan_rotation(w: np.ndarray, rotatable: bool, mode: str, dip_deg: float,
         return FirmwareRotation("keep", r, np.eye(3), None, None, angle if cost else 0.0, cost, dip_deg,
                                 fixed_reason), s
     nearest, _ = nearest_orientation(r)
-    if mode == "custom":
+    if mode == "custom":   # else the nearest entry ("auto" unresolved, with no log to tell, as "enum")
         rpy = custom_angles_deg(r)
         applied = orientation_matrix(*rpy)
     else:

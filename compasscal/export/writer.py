@@ -13,6 +13,7 @@ from ..core.errors import ExportError
 from .ardupilot import param_file_text
 from .c_header import header_notes, header_text
 from .compass import check_distinct_compasses, compass_identity, recorded_instance
+from .firmware_input import resolve_rotation
 from .lag import px4_lag_params
 from .matlab import matlab_text
 from .options import EXPORT_FORMATS, ExportOptions, check_counts_per_gauss, check_instance
@@ -80,7 +81,7 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     """Several compasses into one parameter file (``--instance all``), each at the slot it was recorded from.
 
     Refused (ExportError) when a calibration does not record its compass, two record the same slot or the same
-    sensor (device id), or (ArduPilot) their motor compensation uses different signals. With ``rotation="custom"``
+    sensor (device id), or (ArduPilot) their motor compensation uses different signals. With a custom rotation
     ArduPilot's two custom rotation slots are given out in order (a third is refused).
     """
     options = ExportOptions() if options is None else options
@@ -102,12 +103,16 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     for cal, inst in zip(cals, known):
         opts = options
         if fmt == "ardupilot":
-            if options.rotation == "custom" and cal.frame == "accelerometer":
+            opts, _ = resolve_rotation(cal, fmt, options)   # "auto": custom where the log's firmware takes it
+            if opts.rotation == "custom" and cal.frame == "accelerometer":
                 slot += 1
-                if slot > 2:
-                    raise ExportError("ArduPilot has two custom rotation slots (CUST_ROT1, CUST_ROT2); a third "
-                                      "compass with --rotation custom cannot be written: use --rotation enum for it")
-                opts = replace(options, custom_slot=slot)
+                shared = opts.custom_kind == "compass_cus"   # COMPASS_CUS_*: one rotation for every compass
+                if slot > (1 if shared else 2):
+                    raise ExportError("ArduPilot has " + ("one custom compass rotation (COMPASS_CUS_*) in this "
+                                      "firmware" if shared else "two custom rotation slots (CUST_ROT1, CUST_ROT2)")
+                                      + "; another compass with a custom rotation cannot be written: use "
+                                      "--rotation enum for the calibrations (or export them one at a time)")
+                opts = replace(opts, custom_slot=slot)
             text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts,
                                           written=tuple(known))
         else:

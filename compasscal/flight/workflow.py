@@ -11,7 +11,7 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import rotation_fate
+from ..core.firmware import custom_rotation, rotation_fate
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
@@ -116,11 +116,15 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     if isinstance(fit, StillFit):   # a flight that barely turned: say what the offsets are, in the file too
         quality.update(verdict=STILL_VERDICT, still_flight=True)
     warnings = list(fit.notes)
-    if fit.structure == "rotation" and log.firmware is not None:   # carried (else not chosen): but how
-        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only by `compasscal export "
-                        "--rotation custom` (ArduPilot 4.2+ CUST_ROT, PX4 1.15+ CAL_MAGn_ROLL/PITCH/YAW); the default "
-                        "writes the nearest orientation and refuses when what it drops costs more than "
-                        "--max-heading-error")
+    if fit.structure == "rotation" and log.firmware is not None:   # carried exactly (else not chosen): say how
+        kind, _ = custom_rotation(flight_provenance(log, instance))
+        how = {"cust_rot": "CUST_ROT_ENABLE: COMPASS_ORIENTn 101 with CUST_ROT1_*",
+               "compass_cus": "COMPASS_CUS_ROLL: COMPASS_ORIENTn 100 with COMPASS_CUS_ROLL/PIT/YAW",
+               "px4": "CAL_MAGn_ROLL: CAL_MAGn_ROT 100 with CAL_MAGn_ROLL/PITCH/YAW"}.get(kind)
+        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export` "
+                        f"with its default --rotation auto, as custom angles (the log's parameters hold {how})"
+                        if how else f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only as "
+                        "custom angles (`compasscal export --rotation custom`)")
     if samples.residual_mode:
         warnings.append("residual calibration: the log's field was already calibrated onboard; apply this on top of "
                         "the stored calibration, do not replace it")
@@ -289,7 +293,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     with a rotation are no candidates, so the fit already is without one): "rotation" where
     the compass's orientation parameter cannot carry a fitted rotation (``core.firmware.rotation_fate``, the rule
     export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
-    parameters the log does not record). Nothing for readings with the onboard calibration applied (export refuses
+    parameters the log does not record), and where it carries one only as the nearest enum entry: the log's firmware
+    shows no custom-angle parameters, so export's default (--rotation auto: custom where the log's firmware has
+    them, else the nearest entry) would not write what the flight scored. Nothing for readings with the onboard calibration applied (export refuses
     every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
     into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
     COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
@@ -301,7 +307,12 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     redo = ("fit without a rotation (--model iron)" if structure == "rotation"
             else "the flight fits only the models without a rotation")
     fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), redo)
-    return {} if fate.fate == "carried" else {"rotation": fate.reason}
+    if fate.fate == "carried" and (fate.custom or not prov.get("autopilot")):
+        return {}
+    if fate.fate == "carried":   # only the nearest enum entry: the default export would drop the fitted part
+        return {"rotation": f"{fate.reason}: the default export would write the nearest orientation and drop the "
+                            f"fitted rotation; {redo}"}
+    return {"rotation": fate.reason}
 
 
 def _undetermined_lag_s(log: FlightLog) -> float | None:

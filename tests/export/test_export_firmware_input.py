@@ -22,12 +22,13 @@ from test_export_px4 import load_qgc_params, px4_correct
 CUSTOM = ExportOptions(rotation="custom")
 
 
-def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=False):
+def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=False, custom="CUST_ROT_ENABLE"):
     """``cal`` as if fitted to an ArduPilot log whose readings were already rotated by COMPASS_ORIENT ``orient``:
     readings m = R_cur s, so the calibration of m is W R_cur^T, o -> R_cur o. The provenance is what
     ``provenance_from_recording`` records of such a log: the MAG ``instance`` and its state slot ``slot`` (default the
     instance; another where COMPASS_PRIOn_ID reorder the compasses), whose COMPASS_ORIENTn / EXTERNn it keeps.
-    ``old_file``: a file written before the slot was recorded (no parameter_slot: the instance stands for it)."""
+    ``old_file``: a file written before the slot was recorded (no parameter_slot: the instance stands for it).
+    ``custom``: the custom rotation parameter the log's firmware has (core.firmware.CUSTOM_KINDS; None: none)."""
     r_cur = ARDUPILOT_ROTATE[orient]
     slot = instance if slot is None else slot
     sfx = "" if slot == 0 else str(slot + 1)
@@ -36,6 +37,8 @@ def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=Fal
             "onboard_parameters": {f"COMPASS_ORIENT{sfx}": orient,
                                    # the first compass's is COMPASS_EXTERNAL (AP_Compass.cpp "EXTERNAL"), then EXTERN2
                                    "COMPASS_EXTERNAL" if slot == 0 else f"COMPASS_EXTERN{sfx}": extern}}
+    if custom:
+        prov["onboard_parameters"][custom] = 0.0
     if not old_file:
         prov["parameter_slot"] = slot
     else:
@@ -54,12 +57,15 @@ def test_ardupilot_log_is_composed_with_its_current_orientation(tmp_path):
     assert rel_diff(ardupilot_field(s_raw * 10, p), cal.apply(m) * 10) <= 2e-6
     # the enum export names the orientation of the whole mounting, not of the residual on top of YAW_90
     with pytest.raises(Exception, match="10 ROTATION_ROLL_180_YAW_90 nearest"):
-        export_calibration(cal, "ardupilot", tmp_path / "e.param")
+        export_calibration(cal, "ardupilot", tmp_path / "e.param", options=ExportOptions(rotation="enum"))
+    # the default (--rotation auto) writes it exactly: the log's parameters hold CUST_ROT_ENABLE
+    export_calibration(cal, "ardupilot", tmp_path / "a.param")
+    assert load_param_file(tmp_path / "a.param") == p
 
 
 def test_ardupilot_log_defaults_to_the_recorded_compass(tmp_path):
     sim, truth = mounted(0, 0, 90)
-    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1)
+    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1, custom=None)   # the default writes the nearest entry
     export_calibration(cal, "ardupilot", tmp_path / "c.param")
     p = load_param_file(tmp_path / "c.param")
     assert p["COMPASS_ORIENT2"] == 2 and "COMPASS_OFS2_X" in p and "COMPASS_OFS_X" not in p
@@ -73,7 +79,8 @@ def test_ardupilot_state_slot_not_log_instance_decides_the_compass(tmp_path, old
     from compasscal.data.provenance import ardupilot_parameter_slot
 
     _, truth = mounted(0, 0, 90)
-    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1, slot=1 if old_file else 0, old_file=old_file)
+    cal, _ = ardupilot_log_cal(truth, orient=2, instance=1, slot=1 if old_file else 0, old_file=old_file,
+                               custom=None)
     prov = read_provenance(cal.metadata)
     assert ("parameter_slot" in prov) is not old_file and ardupilot_parameter_slot(prov) == (1 if old_file else 0)
     export_calibration(cal, "ardupilot", tmp_path / "c.param")
@@ -215,14 +222,16 @@ def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
     assert "COMPASS_ORIENT" not in load_param_file(tmp_path / "q.param")
 
 
-def px4_log_cal(truth, rot=None, device_id=None, board=0):
+def px4_log_cal(truth, rot=None, device_id=None, board=0, custom=True):
     """``truth`` as if fitted to a PX4 log's raw sensor_mag / sensor_accel (SENS_BOARD_ROT ``board``), the
-    compass in CAL_MAG1 whose logged CAL_MAG1_ROT is ``rot`` (None: not logged)."""
+    compass in CAL_MAG1 whose logged CAL_MAG1_ROT is ``rot`` (None: not logged); ``custom``: the log's firmware has
+    CAL_MAG1_ROLL (PX4's custom rotation)."""
     r_board = from_euler_f32(0, 0, 90) if board == 2 else np.eye(3)
     prov = {"source_format": "ulog", "autopilot": "px4", "instance": 0, "calibration_slot": 1,
             "board_rotation": board, "reader_axes": "sensor", "axes": {"mag": "frd", "accel": "frd"},
             "onboard_calibration_applied": False, "device_id": device_id,
-            "onboard_parameters": {} if rot is None else {"CAL_MAG1_ROT": rot}}
+            "onboard_parameters": ({} if rot is None else {"CAL_MAG1_ROT": rot}) |
+            ({"CAL_MAG1_ROLL": 0.0} if custom else {})}
     return make_cal(matrix=r_board.T @ truth.matrix, offset=truth.offset, frame="accelerometer",
                     quality={"dip_deg": 60.0}, metadata={"provenance": prov}), r_board
 

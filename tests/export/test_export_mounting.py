@@ -42,9 +42,12 @@ def from_euler_f32(roll_deg, pitch_deg, yaw_deg):
 
 def ardupilot_field(raw_mgauss, p, sfx=""):
     orient = int(p.get(f"COMPASS_ORIENT{sfx}", 0))
-    if orient == 101:
-        m = from_euler_f32(p["CUST_ROT1_ROLL"], p["CUST_ROT1_PITCH"], p["CUST_ROT1_YAW"])
+    if orient in (101, 102):
+        n = orient - 100
+        m = from_euler_f32(p[f"CUST_ROT{n}_ROLL"], p[f"CUST_ROT{n}_PITCH"], p[f"CUST_ROT{n}_YAW"])
         assert p["CUST_ROT_ENABLE"] == 1
+    elif orient == 100:   # the older ROTATION_CUSTOM: COMPASS_CUS_* (AP_Compass_Backend _custom_external_rotation)
+        m = from_euler_f32(p["COMPASS_CUS_ROLL"], p["COMPASS_CUS_PIT"], p["COMPASS_CUS_YAW"])
     else:
         m = ARDUPILOT_ROTATE[orient]
     return ardupilot_correct_field(raw_mgauss @ m.T, p, sfx)

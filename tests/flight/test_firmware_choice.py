@@ -1,9 +1,9 @@
 """`flight` chooses only what the vehicle's firmware takes: a model whose parameters the log's firmware cannot express
 (a rotation its orientation parameter cannot carry: ``core.firmware.rotation_fate``, the rule export applies) is
 scored but not a candidate, so that `flight` then `export` with the defaults never meets a model the firmware cannot
-take. A rotation the firmware does carry stays a candidate, and it is written exactly only by `export --rotation
-custom` (the flight's note says so): the default export writes the nearest orientation and refuses when what that
-drops costs more than --max-heading-error."""
+take. A rotation the firmware carries exactly (custom angles, which the log's parameters show it has) stays a
+candidate, and the default export (--rotation auto) writes it so (the flight's note says so); one it carries only
+as the nearest enum entry is no candidate (tests/export/test_export_flight_rotation.py)."""
 
 from __future__ import annotations
 
@@ -23,10 +23,12 @@ from compasscal.io.log import Firmware
 from flight_helpers import simulate_flight
 
 
-def ardupilot_view(log, orient: int, extern: int = 1):
-    """The simulated log as an ArduPilot DataFlash log of compass 0 with COMPASS_ORIENT ``orient``."""
+def ardupilot_view(log, orient: int, extern: int = 1, custom: str | None = None):
+    """The simulated log as an ArduPilot DataFlash log of compass 0 with COMPASS_ORIENT ``orient`` (``custom``: the
+    custom rotation parameter its firmware has, e.g. CUST_ROT_ENABLE; None: none)."""
     onboard = {"autopilot": "ardupilot", "applied": False, "undone": True, "parameter_slot": 0,
-               "parameters": {"COMPASS_ORIENT": orient, "COMPASS_EXTERNAL": extern}}
+               "parameters": {"COMPASS_ORIENT": orient, "COMPASS_EXTERNAL": extern,
+                              **({custom: 0.0} if custom else {})}}
     mags = {0: replace(log.mags[0], onboard=onboard)}
     return replace(log, format="dataflash", mags=mags, firmware=Firmware("ardupilot"))
 
@@ -35,17 +37,19 @@ def ardupilot_view(log, orient: int, extern: int = 1):
                                                   (2, 1, "carried")])
 def test_flight_and_export_read_the_same_rule(orient, extern, fate):
     log, _ = simulate_flight(seed=1, duration_s=120.0)
-    ap = ardupilot_view(log, orient, extern)
+    ap = ardupilot_view(log, orient, extern, custom="CUST_ROT_ENABLE")   # a firmware with custom rotations
     barred = not_expressible(ap, 0)
     assert ("rotation" in barred) == (fate != "carried")
-    if fate == "carried":   # a rotation fit of it is exported exactly with --rotation custom, and says so
+    if fate == "carried":   # a rotation fit of it is exported exactly by the default export, and says so
         fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=barred)
         cal = to_calibration(fit, prepare_samples(ap, 0), ap, 0)
-        assert any("--rotation custom" in w for w in cal.warnings)
+        assert any("default --rotation auto" in w for w in cal.warnings)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            text, _ = export_text(cal, "ardupilot", options=ExportOptions(rotation="custom"))
+            text, _ = export_text(cal, "ardupilot")
         assert "CUST_ROT1_ROLL" in text
+        # without custom rotation parameters in the log the firmware carries only the nearest entry: not a candidate
+        assert "CUST_ROT_ENABLE" in not_expressible(ardupilot_view(log, orient, extern), 0)["rotation"]
         return
     # the reason flight names is export's: a rotation fit of this log is refused by the default export for it
     fit = fit_flight(prepare_samples(ap, 0), structure="rotation", not_expressible=not_expressible(ap, 0, "rotation"))
