@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -18,7 +19,7 @@ from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import FlightFit, FlightSamples, check_options, prepare_samples, without_disturbed
+from .fit import SIMPLER_WITHIN, FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .reference import YAW_PRIOR_DEG
@@ -205,6 +206,33 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
                         "several directions, or raise --max-heading-error", reason, fit, fitted_samples(fit, samples))
 
 
+def _heading_deg(ned: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
+
+
+def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> str:
+    """Where a rotation model the log's firmware cannot take (scored, no candidate: ``not_expressible``) fits the
+    flight better than the model chosen, by more than the choice's own margin (``fit.SIMPLER_WITHIN``), what the
+    calibration written leaves: that model refitted (``refit``) and how far its heading is from the written one's
+    over the flight (95th percentile), which the predicted error does not count; "" elsewhere."""
+    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
+    chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal) == (fit.structure, fit.with_signal)]
+    if not barred or not chosen:
+        return ""
+    best = min(barred, key=lambda sc: sc.heldout_plain)
+    if not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
+        return ""
+    rot = refit(best)
+    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
+         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    mg = convert_field(1.0, fit.units, "mgauss")
+    return (f"{best.name} fits this flight better (held-back {best.heldout_plain * mg:.1f} against "
+            f"{chosen[0] * mg:.1f} mGauss) with a {rot.rotation_deg:.1f} deg mounting rotation the firmware cannot "
+            f"carry ({best.firmware.split(': the default export')[0].split('; ')[0]}): the calibration written "
+            f"turns the heading by up to {np.percentile(np.abs(d), 95):.1f} deg (95th percentile over the flight) "
+            "from that model's, which its predicted error does not count")
+
+
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
     """How far the new calibration's heading is from the logged yaw: the angle about the vertical between the
     calibrated field rotated to NED by the logged attitude and the model field (median, 95th percentile)."""
@@ -366,11 +394,14 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
         try:
             samples = prepare_samples(log, inst, signal=signal, date=date, position=position, model=field_model)
             samples = _window(samples, start_s, end_s, t0)
-            fit = fit_any(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
-                          firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
-                          date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
-                          not_expressible=not_expressible(log, inst, structure))
+            options = dict(lag_s=lag_s, firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
+                           date_rate=_assumed_date_rate(log, date, position, field_model, samples.units))
+            fit = fit_any(samples, structure=structure, with_signal=with_signal,
+                          not_expressible=not_expressible(log, inst, structure), **options)
             check_heading_error(fit, inst, max_heading_error_deg, samples)
+            left = "" if structure != "auto" or isinstance(fit, StillFit) else rotation_left(
+                fit, samples, lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
+            fit.notes.extend([left] if left else [])
         except CompassCalError as err:
             if len(wanted) == 1:
                 raise

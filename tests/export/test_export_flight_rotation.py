@@ -94,6 +94,30 @@ def test_a_firmware_without_custom_angles_is_not_given_a_rotation(tmp_path):
     assert "COMPASS_ORIENT" not in load_param_file(tmp_path / "c.param")   # kept as it is
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_rotation_a_firmware_cannot_take_is_stated_with_what_it_costs(seed):
+    """The chosen model (iron) leaves the 6 deg mounting rotation: its predicted error (0.4-0.5 deg) does not see it,
+    so the flight states what the better-fitting rotation model turns the heading by, against the truth: the written
+    calibration's heading error over the flight's true attitudes (95th percentile), within the rounding to 0.1 deg
+    plus the rotation model's own error (seeds 0-2: 4.2 / 8.3 / 10.5 stated, 4.16 / 8.25 / 10.57 true)."""
+    import re
+
+    from compasscal.flight.workflow import rotation_left
+
+    fit, _, samples, truth = _flight(seed, None)
+    note = rotation_left(fit, samples, lambda sc: fit_flight(samples, structure=sc.structure,
+                                                             with_signal=sc.with_signal))
+    assert "firmware cannot carry (the log's parameters hold neither CUST_ROT_ENABLE" in note
+    stated = float(re.search(r"turns the heading by up to ([0-9.]+) deg", note).group(1))
+    ned = truth.true_attitude.apply(fit.apply(samples.raw, samples.signal))
+    d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(truth.field_ned_ut[1], truth.field_ned_ut[0]))
+    true = float(np.percentile(np.abs((d + 180) % 360 - 180), 95))
+    assert true > 2.0 and abs(stated - true) <= 0.05 + 0.2   # rounding + 4x the rotation model's 0.02-0.05 deg
+    # a firmware with custom angles takes the rotation model: nothing is left to state
+    fit_c, _, samples_c, _ = _flight(seed, "CUST_ROT_ENABLE")
+    assert rotation_left(fit_c, samples_c, lambda sc: pytest.fail("no refit")) == ""
+
+
 def test_explicit_custom_on_a_firmware_without_it_warns(tmp_path):
     fit, cal, samples, _ = _flight(0, "CUST_ROT_ENABLE")
     prov = cal.metadata["provenance"]
