@@ -6,7 +6,8 @@ accept less:
 * ArduPilot (``COMPASS_OFS*/DIA*/ODI*/SCALE*``) and PX4 (``CAL_MAGn_*OFF/*SCALE/*ODIAG``) take a **symmetric**
   matrix and a separate rotation (COMPASS_ORIENTn / CAL_MAGn_ROT). W is split by its polar decomposition
   ``W = R S``: S goes into the matrix, R into the orientation parameter as the firmware can express it
-  (``compasscal.export.rotation``: the nearest enum entry, or with ``rotation="custom"`` the exact Euler angles).
+  (``compasscal.export.rotation``: by default, ``rotation="auto"``, the exact Euler angles where the calibration's
+  log shows its firmware has custom angles, else the nearest enum entry; ``"enum"`` / ``"custom"`` force either).
   What the file cannot carry is measured as heading error; above ``max_heading_error_deg`` the export is refused
   (RotationLossError, exit 3) unless ``allow_rotation_loss``. Each firmware applies the parameters in its own
   frame: PX4 ``R (S (raw - off))`` in the sensor's axes, ArduPilot ``M (R raw + OFS)`` in the body's, so ArduPilot
