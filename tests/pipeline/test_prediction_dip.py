@@ -2,6 +2,7 @@
 stated apart, never counted as predicted; referee M1): the figures stated at ``assumed_dip.DIP_SPAN_DEG``'s upper
 end, the whole prediction over the span apart, against simulated truth at a dip other than the one assumed."""
 
+import json
 import math
 
 import numpy as np
@@ -100,3 +101,27 @@ def test_the_stated_figure_holds_at_every_dip_of_the_span():
     for d in dips:
         assert np.mean(over[d]) <= p60 + band, (d, np.mean(over[d]), p60)
     assert np.mean(over_at60_true75) > p60 + band, (np.mean(over_at60_true75), p60)
+
+
+def test_the_calibration_file_says_which_dip_and_whether_measured_and_old_files_still_load():
+    # referee L6: the old key held a measured dip as often as an assumed one (magcal_fixture_bh: -66.06)
+    from pathlib import Path
+
+    from compasscal.data.calibration import Calibration
+    from compasscal.pipeline.run import run_calibration
+    from compasscal.simulation import simulate
+
+    rec = simulate(600, motion="sphere", seed=3, dip_deg=67.0).recording
+    for with_accel in (True, False):
+        r = rec if with_accel else type(rec)(mag=rec.mag, units=rec.units, t_s=rec.t_s)
+        cal = run_calibration(r, model="full").calibration
+        again = Calibration.from_dict(json.loads(json.dumps(cal.to_dict())))
+        pred = again.quality.prediction
+        assert pred.dip_measured is with_accel and pred.dip_deg_assumed is None
+        if with_accel:
+            assert abs(pred.dip_deg - 67.0) < 2.0
+        else:
+            assert pred.dip_deg == assumed_dip.DIP_SPAN_DEG[1]
+    old = json.loads((Path(__file__).parents[1] / "data" / "fixtures" / "compasscal1_full_v0.json").read_text())
+    pred = Calibration.from_dict(old).quality.prediction
+    assert pred.dip_deg_assumed == DEFAULT_DIP_DEG and pred.dip_measured is None and pred.dip_deg is None
