@@ -32,7 +32,9 @@ def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
     # (since judge.misfit_heading_deg divides by rms(h^2) the misfit alone under-states 1.6x / 1.8x, 4.5x / 4.8x before)
     # (the axis case's seed is one where auto falls back to axis: seed 1 did until the fit's strength-free widening
     # and the misfit's rms(h^2), since when its axis states 2.67 deg and is refused)
-    cal, note, realised = _auto(600, seed, soft_iron, motion="tilt", max_tilt_deg=20.0)
+    # (no accelerometer: the dip is judged at the assumed span's upper end, 75 deg, where the bound refuses every model
+    # at 2.5 deg: sphere 3.71; the limit raised to see the bound the site's 60 deg realises)
+    cal, note, realised = _auto(600, seed, soft_iron, limit_deg=4.0, motion="tilt", max_tilt_deg=20.0)
     pred = cal.quality.prediction
     assert cal.model == model
     assert f"do not determine the {unseen}; the predicted heading error includes what they may cost as far as the " \
@@ -59,7 +61,8 @@ def test_nothing_carried_where_no_richer_fit_measures_it():
     # a 6-deg tilt with 2 uT noise: the full fit is near-singular (not sound: neither a misfit reference nor an iron
     # bound), so the prediction carries nothing of the iron; the note and the prediction's "leaves out" say so, and
     # the truth shows why: the sphere realises more than it states
-    cal, note, realised = _auto(1000, 3, 0.02, 4.0, motion="tilt", max_tilt_deg=6.0, noise_std=2.0)  # states 3.44
+    # (no accelerometer: the dip is judged at the assumed span's upper end, 75 deg: the limit that 4.0 was at 60, x cos 60 / cos 75)
+    cal, note, realised = _auto(1000, 3, 0.02, 7.7, motion="tilt", max_tilt_deg=6.0, noise_std=2.0)  # 3.44 at 60
     pred = cal.quality.prediction
     assert cal.model == "sphere" and pred.from_model_misfit is None
     assert "near-singular" in cal.quality["candidates"]["full"]["refused"][0]

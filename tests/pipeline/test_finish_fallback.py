@@ -23,7 +23,8 @@ def test_a_model_refused_when_finished_gives_way_to_the_next(monkeypatch, seed):
     # at a 4-deg limit: the sphere and axis fits leave out +-5 % soft iron, and at the default 2.5 deg their model
     # misfit (judge.misfit_heading_deg: 2.5-2.8 deg stated, 4.4-6.3 realised) refuses them, so nothing would be left
     rec, _, _ = magcal_shots(seed, n=40, gain=0.0)
-    limit = {"max_heading_error_deg": 4.0}
+    # (no accelerometer: the dip is judged at the assumed span's upper end, 75 deg: the 4 deg limit at 60, x cos 60 / cos 75)
+    limit = {"max_heading_error_deg": 7.7}
     first = run.run_calibration(rec, **limit).calibration
     assert first.model == "full"
     monkeypatch.setattr(refusal, "check_stated", _refusing("full", refusal.check_stated))

@@ -40,7 +40,9 @@ def test_a_sphere_fit_states_the_horizontal_ellipticity_it_leaves_out(tilt, seed
     sim = simulate(N, motion="tilt", max_tilt_deg=tilt, distortion=np.diag([1 + e, 1 - e, 1.0]), noise_std=NOISE,
                    seed=seed)
     r = sim.recording
-    cal = run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source), model="sphere").calibration
+    # (the term, not the limit: no accelerometer: the dip is judged at the assumed span's upper end, 75 deg, where seed 1's iron bound refuses it at 2.5)
+    cal = run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source), model="sphere",
+                          max_heading_error_deg=5.0).calibration
     pred = cal.quality.prediction
     share = judge.horizontal_share_sq_rms(cal.apply(r.mag))
     assert share < 0.5   # the old term was less than half of this one

@@ -236,7 +236,9 @@ def test_a_finished_live_session_on_fewer_than_twenty_samples_gives_calibrates_v
     try:
         expected = run_calibration(Recording(mag=mag, units="uT")).calibration
     except FitRefused as exc:
-        assert view.state == "refused" and view.reason == str(exc)
+        # the same refusal (its turn-only hint names the source: the live session's, the recording's)
+        hint = "; for a vehicle that cannot be tipped over"
+        assert view.state == "refused" and view.reason.split(hint)[0] == str(exc).split(hint)[0]
         return
     assert view.state == "good", view.verdict
     assert view.run.calibration.model == expected.model
