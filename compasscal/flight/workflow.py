@@ -153,7 +153,8 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
     whose jackknife over time blocks carries the logged attitude's wandering error and the residuals' correlation
     -- and, apart and not counted, the assumed mean error of the logged yaw, which level flight cannot tell from a
     mounting rotation about the vertical (the EKF fused the old calibration; banked flight can, where the yaw-wander
-    fit is kept). A still fit (``still.StillFit``): its
+    fit is kept); where the flight shows a mounting rotation the firmware cannot carry, its part (``ROTATION_PART``,
+    ``with_rotation_left``) is in ``level`` and not in ``level_from_parameters``. A still fit (``still.StillFit``): its
     assumed terms (field model, assumed date, logged tilt and yaw), the offsets' errors at the one attitude flown."""
     if isinstance(fit, StillFit):
         return {"level": fit.predicted_heading_error_deg, "tilt30": None,
@@ -164,8 +165,10 @@ def flight_prediction(fit: FlightFit) -> dict[str, Any]:
             f"the mean error of the logged yaw (the attitude reference) would map into a rotation about the vertical, "
             f"which the {fit.structure} model does not fit: it leaves the heading unmoved to first order (the "
             "symmetric part it fits takes none of a small rotation; the rest stays in the residual)")
+    # the parameters' part: the whole figure but the mounting rotation the firmware cannot carry (with_rotation_left)
+    left = fit.prediction_parts.get(ROTATION_PART, 0.0)
     return {"level": fit.predicted_heading_error_deg, "tilt30": None,
-            "level_from_parameters": fit.predicted_heading_error_deg,
+            "level_from_parameters": float(np.sqrt(max(fit.predicted_heading_error_deg ** 2 - left ** 2, 0.0))),
             "reference_yaw_wander_rms_deg": fit.reference_yaw.get("rms_deg"),
             "assumed": {"term": term, "reference_yaw_prior_deg": YAW_PRIOR_DEG, "into_heading": rotated,
                         "how_to_measure": "compare the logged yaw with the GPS ground course on a windless, straight, "
@@ -182,9 +185,12 @@ def fitted_samples(fit: FlightFit, samples: Any) -> Any:
     return kept
 
 
-def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float, samples: Any = None) -> None:
+def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: float, samples: Any = None,
+                        left: dict[str, Any] | None = None) -> None:
     """--max-heading-error on the whole predicted figure: FlightRefused (exit 3) with its structured reason, which
-    carries the samples the fit used (``fitted_samples``)."""
+    carries the samples the fit used (``fitted_samples``). ``left``: the mounting rotation the firmware cannot carry
+    (``rotation_left``, with its ``fixes``), whose part the figure counts (``with_rotation_left``): where the figure
+    is over the limit only with it, the refusal names it as the cause, with its fixes."""
     pred = fit.predicted_heading_error_deg
     if np.isfinite(pred) and pred <= max_heading_error_deg:
         return
@@ -198,8 +204,21 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
     barred = {sc.firmware: [x.name for x in fit.scores if x.firmware == sc.firmware and x.determined]
               for sc in fit.scores if sc.firmware and sc.determined}
     reason["not_candidates"] = {", ".join(names): why for why, names in barred.items()}
+    part = float(getattr(fit, "prediction_parts", {}).get(ROTATION_PART, 0.0))
+    without = float(np.sqrt(max(pred ** 2 - part ** 2, 0.0)))
+    if left and part and np.isfinite(without) and without <= max_heading_error_deg:
+        reason.update(kind="rotation_firmware_cannot_carry", rotation_left=dict(left))
+        raise FlightRefused(
+            f"compass {instance}: the flight shows a {left['rotation_deg']:.1f} deg {ROTATION_PART} ({left['why']}): "
+            f"the calibration written ({fit.structure}) turns the heading from the better-fitting {left['model']}'s "
+            f"by {part:.2f} deg RMS over the flight, which makes its predicted heading error {pred:.3g} deg > "
+            f"{max_heading_error_deg:g} deg ({without:.2f} deg without it); {left['fixes']}",
+            reason, fit, fitted_samples(fit, samples))
     still += "".join(f"; not candidates: {', '.join(names)}, which the firmware cannot take ({why})"
                      for why, names in barred.items())
+    if left and part:
+        still += f"; of the figure, {part:.2f} deg is the {ROTATION_PART} ({left['fixes']})"
+        reason["rotation_left"] = dict(left)
     raise FlightRefused(f"compass {instance}: the flight determines the calibration too poorly: predicted heading "
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
@@ -210,27 +229,79 @@ def _heading_deg(ned: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
 
 
-def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> str:
+#: the part of flight's predicted heading error (``FlightFit.prediction_parts``) that a mounting rotation the
+#: firmware cannot carry costs (``rotation_left``)
+ROTATION_PART = "mounting rotation the firmware cannot carry"
+
+
+#: the custom compass rotation parameters of each firmware (``core.firmware.CUSTOM_KINDS``; external compasses only)
+CUSTOM_ROTATION_PARAMETERS = {
+    "ardupilot": "ArduPilot CUST_ROT_ENABLE = 1 with COMPASS_ORIENTn = 101 and CUST_ROT1_ROLL/PITCH/YAW, or the older "
+                 "COMPASS_ORIENTn = 100 with COMPASS_CUS_ROLL/PIT/YAW",
+    "px4": "PX4 CAL_MAGn_ROT = 100 with CAL_MAGn_ROLL/PITCH/YAW"}
+
+
+def rotation_fixes(autopilot: Any = None) -> str:
+    """The fixes of a mounting rotation the firmware cannot carry, with the custom rotation parameters of
+    ``autopilot`` ("ardupilot", "px4"; None: of both) named (``CUSTOM_ROTATION_PARAMETERS``)."""
+    custom = CUSTOM_ROTATION_PARAMETERS.get(str(autopilot)) or "; ".join(CUSTOM_ROTATION_PARAMETERS.values())
+    return (f"re-mount the compass square to the orientation its parameter gives, or fly a firmware with custom "
+            f"compass rotation ({custom}; external compasses) and fly again, or raise --max-heading-error to accept "
+            "the calibration with the rotation left in")
+
+
+def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> dict[str, Any]:
     """Where a rotation model the log's firmware cannot take (scored, no candidate: ``not_expressible``) fits the
     flight better than the model chosen, by more than the choice's own margin (``fit.SIMPLER_WITHIN``), what the
-    calibration written leaves: that model refitted (``refit``) and how far its heading is from the written one's
-    over the flight (95th percentile), which the predicted error does not count; "" elsewhere."""
+    calibration written leaves: that model refitted (``refit``) and the heading difference between it and the
+    written calibration over the samples ``samples`` (the fit's, ``fitted_samples``), through the logged attitude:
+    its RMS (``rms_deg``, the part ``ROTATION_PART`` of the predicted error, ``with_rotation_left``) and 95th
+    percentile; {} elsewhere."""
     barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
     chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal) == (fit.structure, fit.with_signal)]
     if not barred or not chosen:
-        return ""
+        return {}
     best = min(barred, key=lambda sc: sc.heldout_plain)
     if not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
-        return ""
+        return {}
     rot = refit(best)
     d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
          - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
     mg = convert_field(1.0, fit.units, "mgauss")
-    return (f"{best.name} fits this flight better (held-back {best.heldout_plain * mg:.1f} against "
-            f"{chosen[0] * mg:.1f} mGauss) with a {rot.rotation_deg:.1f} deg mounting rotation the firmware cannot "
-            f"carry ({best.firmware.split(': the default export')[0].split('; ')[0]}): the calibration written "
-            f"turns the heading by up to {np.percentile(np.abs(d), 95):.1f} deg (95th percentile over the flight) "
-            "from that model's, which its predicted error does not count")
+    return {"model": best.name, "heldout_mgauss": best.heldout_plain * mg, "chosen_heldout_mgauss": chosen[0] * mg,
+            "rotation_deg": rot.rotation_deg, "why": best.firmware.split(": the default export")[0].split("; ")[0],
+            "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95))}
+
+
+def with_rotation_left(fit: FlightFit, left: dict[str, Any]) -> FlightFit:
+    """``fit`` with the mounting rotation it leaves (``rotation_left``) counted: its RMS heading difference the part
+    ``ROTATION_PART`` of the predicted error, combined with the others as they are (their squares add), and stated
+    in a note; ``fit`` itself where nothing is left."""
+    if not left:
+        return fit
+    pred = float(np.hypot(fit.predicted_heading_error_deg, left["rms_deg"]))
+    note = (f"{left['model']} fits this flight better (held-back {left['heldout_mgauss']:.1f} against "
+            f"{left['chosen_heldout_mgauss']:.1f} mGauss) with a {left['rotation_deg']:.1f} deg {ROTATION_PART} "
+            f"({left['why']}): the calibration written turns the heading from that model's by {left['rms_deg']:.2f} "
+            f"deg RMS over the flight (up to {left['p95_deg']:.1f} deg, 95th percentile), counted in the predicted "
+            f"heading error as its part \"{ROTATION_PART}\" ({fit.predicted_heading_error_deg:.2f} deg without it, "
+            f"{pred:.2f} deg with it)")
+    return replace(fit, predicted_heading_error_deg=pred, notes=[*fit.notes, note],
+                   prediction_parts={**fit.prediction_parts, ROTATION_PART: float(left["rms_deg"])})
+
+
+def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int,
+                        refit: Callable[[ModelScore], FlightFit]) -> tuple[FlightFit, dict[str, Any]]:
+    """``fit`` (chosen by "auto") with the mounting rotation the log's firmware cannot carry counted in its
+    predicted error (``rotation_left`` over the samples the fit used, ``with_rotation_left``), and what is left
+    (with its ``fixes`` for the log's firmware, for ``check_heading_error``; {} where nothing is): what
+    ``run_flight`` judges. A still fit checks no rotation: itself."""
+    if isinstance(fit, StillFit):
+        return fit, {}
+    left = rotation_left(fit, fitted_samples(fit, samples), refit)
+    if left:
+        left["fixes"] = rotation_fixes(flight_provenance(log, instance).get("autopilot"))
+    return with_rotation_left(fit, left), left
 
 
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
@@ -398,10 +469,11 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
                            date_rate=_assumed_date_rate(log, date, position, field_model, samples.units))
             fit = fit_any(samples, structure=structure, with_signal=with_signal,
                           not_expressible=not_expressible(log, inst, structure), **options)
-            check_heading_error(fit, inst, max_heading_error_deg, samples)
-            left = "" if structure != "auto" or isinstance(fit, StillFit) else rotation_left(
-                fit, samples, lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
-            fit.notes.extend([left] if left else [])
+            # the mounting rotation the firmware cannot carry, counted in the predicted error before it is judged
+            fit, left = (fit, {}) if structure != "auto" else count_rotation_left(
+                fit, samples, log, inst,
+                lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
+            check_heading_error(fit, inst, max_heading_error_deg, samples, left)
         except CompassCalError as err:
             if len(wanted) == 1:
                 raise

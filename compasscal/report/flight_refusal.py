@@ -11,6 +11,7 @@ import numpy as np
 
 from ..core.units import convert_field
 from ..flight.scoring import N_CELLS
+from ..flight.workflow import ROTATION_PART
 from ..quality import figures as quality
 from . import figures
 from .figures import AFTER, BEFORE, new_figure, to_png
@@ -57,11 +58,17 @@ def _models(fit, limit_deg: float | None) -> Figure:
     limit = "" if limit_deg is None else f" > the {limit_deg:g} deg limit"
     ax.set_title(f"chosen {fit.structure}{' + interference' if fit.with_signal else ''}: predicted heading error "
                  f"{fit.predicted_heading_error_deg:.2f} deg{limit}", fontsize=10)
+    left = fit.prediction_parts.get(ROTATION_PART)
     caption = (f"The models the flight scored: held-back residual of each (Huber RMS, mGauss; undetermined ones "
                f"named, not drawn; hatched: not a candidate, the firmware cannot take it). The chosen model "
                f"({fit.structure}) predicts {fit.predicted_heading_error_deg:.2f} deg of heading error{limit}: "
                "the whole of flight's prediction, its parameters' uncertainty from this flight (residual noise "
-               "widened for correlation, a block jackknife and, where measured, the lag's error)")
+               "widened for correlation, a block jackknife and, where measured, the lag's error)"
+               + ("" if left is None else
+                  f" and, its own part, {left:.2f} deg: the {ROTATION_PART} (the RMS over the flight of the heading "
+                  "difference between the chosen model and the better-fitting rotation model the firmware cannot "
+                  "take): re-mount the compass, fly a firmware with custom compass rotation, or raise "
+                  "--max-heading-error to accept it"))
     return Figure("models", to_png(fig), caption, "held-back residual per scored model")
 
 

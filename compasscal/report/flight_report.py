@@ -13,6 +13,7 @@ import numpy as np
 from ..core.units import convert_field
 from ..flight.lag import lag_summary
 from ..flight.still import STILL_VERDICT, StillFit
+from ..flight.workflow import ROTATION_PART, rotation_fixes
 from ..quality.verdict import heading_verdict, short_reasons
 from .figures import AFTER, BEFORE, REFERENCE, decimate, new_figure, to_png
 from .flight_refusal import refusal_figures
@@ -128,6 +129,13 @@ def _assumed_html(fit) -> str:
                            "how to measure it"], cells_are_html=True))
 
 
+def _predicted_text(fit) -> str:
+    """The predicted heading error, with the part of a mounting rotation the firmware cannot carry where counted."""
+    left = fit.prediction_parts.get(ROTATION_PART) if hasattr(fit, "prediction_parts") else None
+    return f"{fit.predicted_heading_error_deg:.2f} deg" + (
+        "" if left is None else f", of which {left:.2f} deg the {ROTATION_PART} (its own part, RMS over the flight)")
+
+
 def _lag_text(fit, cost_deg: float | None, cost_end_deg: float | None = None) -> str:
     """The lag as measured (with its standard error, ``flight.lag.lag_summary``), the one the parameters were fitted
     at when that differs (the firmware's own delay), and the heading error of the part no firmware removes (the
@@ -162,6 +170,8 @@ def write_flight_refusal(source: str, reason: str, directory: str | os.PathLike,
     if "barely turned" in reason:   # the still-flight path (flight/still.py) was tried and refused too
         steps.insert(0, f"A log that barely turned gives at most {STILL_VERDICT}. For a full calibration fly slow "
                         "360 deg yaw turns and banked turns.")
+    if ROTATION_PART in reason:   # refused (or counted) on the rotation the firmware cannot carry: more flying won't do
+        steps.insert(0, f"A {ROTATION_PART}: {rotation_fixes()}.")
     box = verdict_html(False, "no calibration from this log", [esc(x) for x in short_reasons(reason, 6)], steps)
     figs = refusal_figures(refusal)
     sections = [Section("Why: the refused fit", '<p class="note">The fit the flight refused, as scored: what it '
@@ -191,7 +201,7 @@ def write_flight_report(result, directory: str | os.PathLike, *, calibration_pat
                   ["held-back residual (Huber / plain)",
                    f"{field_text(f.heldout_rms * mg, 'mgauss')} / {field_text(f.heldout_plain * mg, 'mgauss')} "
                    "mGauss"],
-                  ["predicted heading error (level)", f"{f.predicted_heading_error_deg:.2f} deg"],
+                  ["predicted heading error (level)", _predicted_text(f)],
                   ["lag (magnetometer after attitude)", _lag_text(f, cal_q.lag_heading_error_deg,
                                                                   cal_q.lag_heading_error_interval_deg)],
                   # no orientation check and no yaw wander model without turns

@@ -36,7 +36,8 @@ CALIBRATE = {"ulog": (3, "no model is supported by the data"), "ulog_sample": (3
              "dataflash_old": (3, "determine the identity calibration too poorly")}
 FLIGHT = {"dataflash_new": (3, "determines the calibration too poorly"),
           # dronekit compass 0 (dataflash_old): COMPASS_ORIENT 38 takes no fitted rotation; iron predicts 2.06 deg
-          # (leverage-corrected jackknife; 2.81 > 2.5 and refused before): calibrated
+          # from its parameters, 4.5 with the 5.1 deg mounting rotation it leaves counted: refused by that cause
+          "dataflash_old": (3, "mounting rotation the firmware cannot carry"),
           "tlog_v2": (3, "determines the calibration too poorly"),
           "rosbag2": (3, "no attitude in the log"), "csv": (2, "no attitude columns")}
 VEHICLE = {"ulog": (3, "the turn covers only"), "dataflash_new": (3, "the turn covers only"),

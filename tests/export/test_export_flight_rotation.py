@@ -96,26 +96,29 @@ def test_a_firmware_without_custom_angles_is_not_given_a_rotation(tmp_path):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_rotation_a_firmware_cannot_take_is_stated_with_what_it_costs(seed):
-    """The chosen model (iron) leaves the 6 deg mounting rotation: its predicted error (0.4-0.5 deg) does not see it,
-    so the flight states what the better-fitting rotation model turns the heading by, against the truth: the written
+    """The chosen model (iron) leaves the 6 deg mounting rotation: its parameters' predicted error (0.4-0.5 deg) does
+    not see it, so the flight measures what the better-fitting rotation model turns the heading by (counted in the
+    predicted error: tests/flight/test_workflow_rotation_left.py) and states it, against the truth: the written
     calibration's heading error over the flight's true attitudes (95th percentile), within the rounding to 0.1 deg
     plus the rotation model's own error (seeds 0-2: 4.2 / 8.3 / 10.5 stated, 4.16 / 8.25 / 10.57 true)."""
     import re
 
-    from compasscal.flight.workflow import rotation_left
+    from compasscal.flight.workflow import rotation_left, with_rotation_left
 
     fit, _, samples, truth = _flight(seed, None)
-    note = rotation_left(fit, samples, lambda sc: fit_flight(samples, structure=sc.structure,
+    left = rotation_left(fit, samples, lambda sc: fit_flight(samples, structure=sc.structure,
                                                              with_signal=sc.with_signal))
-    assert "firmware cannot carry (the log's parameters hold neither CUST_ROT_ENABLE" in note
-    stated = float(re.search(r"turns the heading by up to ([0-9.]+) deg", note).group(1))
+    assert left["why"].startswith("the log's parameters hold neither CUST_ROT_ENABLE")
+    note = with_rotation_left(fit, left).notes[-1]
+    assert "mounting rotation the firmware cannot carry (the log's parameters hold neither CUST_ROT_ENABLE" in note
+    stated = float(re.search(r"up to ([0-9.]+) deg, 95th percentile", note).group(1))
     ned = truth.true_attitude.apply(fit.apply(samples.raw, samples.signal))
     d = np.degrees(np.arctan2(ned[:, 1], ned[:, 0]) - np.arctan2(truth.field_ned_ut[1], truth.field_ned_ut[0]))
     true = float(np.percentile(np.abs((d + 180) % 360 - 180), 95))
     assert true > 2.0 and abs(stated - true) <= 0.05 + 0.2   # rounding + 4x the rotation model's 0.02-0.05 deg
     # a firmware with custom angles takes the rotation model: nothing is left to state
     fit_c, _, samples_c, _ = _flight(seed, "CUST_ROT_ENABLE")
-    assert rotation_left(fit_c, samples_c, lambda sc: pytest.fail("no refit")) == ""
+    assert rotation_left(fit_c, samples_c, lambda sc: pytest.fail("no refit")) == {}
 
 
 def test_explicit_custom_on_a_firmware_without_it_warns(tmp_path):
@@ -139,7 +142,8 @@ LOGS = ["ardupilot_plane_test.BIN", "arduplane_sitl_vtol.tlog", "px4_esc_status_
 def test_flight_then_the_default_export_never_refuses_a_rotation(tmp_path, name):
     """Every shared log (tuning and judging), every compass flight calibrates: the default export writes it without
     refusing or dropping a rotation, so the file carries the model flight scored. The limit is raised so that the
-    compasses flight refuses on their predicted error are exported too: it decides acceptance, not the model."""
+    compasses flight refuses on their predicted error are exported too (dronekit_la_log171.bin compass 0: its 5.1 deg
+    mounting rotation the firmware cannot carry): it decides acceptance, not the model."""
     path = shared_data(f"logs/{name}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -92,16 +92,18 @@ def test_instance_all_on_dronekit(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "compasses 1 and 2" in text and "trust compass" in text
     # the assumed term (the logged yaw's mean error) printed apart from the prediction, once per compass calibrated
-    # (worded per model: compasses 0, 1 and 2 fit no rotation, so it is said not to move their heading)
-    assert text.count("the mean error of the logged yaw") == 3
-    # compass 0 (ArduCopter 3.3, COMPASS_ORIENT 38: no rotation can be composed with it) chose rotation +
-    # interference, which export then refused; the rotation is no candidate now, named with why, and the best model
-    # the firmware takes (iron) is calibrated: predicted 2.06 deg with the leverage-corrected jackknife (2.81 with the
-    # plain one, refused at the default 2.5; a judging log: measured, not tuned on)
-    assert "compass 0: model iron" in text and "compass 0: refused" not in text
-    assert "is not a candidate: the firmware cannot take its parameters: COMPASS_ORIENT 38" in text
+    # (worded per model: compasses 1 and 2 fit no rotation, so it is said not to move their heading)
+    assert text.count("the mean error of the logged yaw") == 2
+    # compass 0 (ArduCopter 3.3, COMPASS_ORIENT 38: no rotation can be composed with it): the rotation model is no
+    # candidate and the best model the firmware takes (iron) predicts 2.06 deg from its parameters; the 5.1 deg
+    # mounting rotation it leaves (rotation + interference fits 20.8 against 30.5 mGauss held back) is counted in
+    # its prediction, 4.00 deg RMS over the flight: 4.5 deg, refused at the default 2.5 by that cause, with its fixes
+    # (a judging log: measured, not tuned on)
+    assert "compass 0: refused: compass 0: the flight shows a 5.1 deg mounting rotation the firmware cannot " \
+           "carry (COMPASS_ORIENT 38" in text and "re-mount the compass" in text
+    assert not (out / "instance0.json").exists()
     predicted = {}
-    for i in (0, 1, 2):
+    for i in (1, 2):
         cal = Calibration.load(out / f"instance{i}.json")
         assert cal.units == "mgauss" and cal.metadata["flight"]["instance"] == i
         predicted[i] = cal.quality["predicted_heading_error_deg"]["level"]

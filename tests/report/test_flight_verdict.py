@@ -24,12 +24,13 @@ def test_flight_page_has_the_verdict_box(tmp_path):
     # the export commands name the files written and the firmware's 1-based slot
     assert f"compasscal export {out}/instance1.json --format ardupilot -o compass2.param" in box
     assert "--format px4" not in box                                       # a DataFlash log: ArduPilot only
-    # compass 0 (COMPASS_ORIENT 38: no rotation can be composed with it) chose a rotation the export then refused;
-    # the rotation is no candidate now and the best model the firmware takes (iron) predicts 2.06 deg, within the
-    # default limit (2.81 and refused before the leverage-corrected jackknife). Every calibration written exports
-    assert "Compass 0 (log instance, 0-based): accepted" in box
+    # compass 0 (COMPASS_ORIENT 38: no rotation can be composed with it): the rotation is no candidate and the best
+    # model the firmware takes (iron) predicts 2.06 deg from its parameters; with the 5.1 deg mounting rotation it
+    # leaves counted (4.00 deg RMS over the flight) 4.5 deg: refused by that cause (a judging log: measured, not tuned
+    # on). Every calibration written exports
+    assert "Compass 0: refused" in box and "mounting rotation the firmware cannot carry" in box
     assert "export refuses" not in box and "--instance all -o compasses.param" in box
-    assert "trust compass 0 (lowest held-back residual)" in box
+    assert "trust compass 1 (lowest held-back residual)" in box
     # the compasses are compared against the firmware's pre-arm limits (compass 2 is calibrated since the crash's
     # last seconds are left out of its fit: 1.7 deg predicted, it was 3.5 and refused)
     assert "Compass 2 (log instance, 0-based): accepted" in box
