@@ -18,6 +18,7 @@ from ..data.axes import as_specific_force, remap
 from ..data.calibration import Calibration
 from ..core.errors import InputError
 from ..data.recording import Recording, require_time_order
+from ..data.unit_factor import require_readings_unit
 from ..core.units import convert_field
 from .csv_lines import row_lines
 from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
@@ -98,6 +99,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
     rows = missing = 0
     last_t: float | None = None     # the time order is checked across the blocks, as read_recording checks it
     adopted: str | None = None
+    stated: str | None = None   # the unit the readings were read in (the first block's: every block's is the same)
     checked: list[np.ndarray] = []
     writer = None
     from ..core.atomic import atomic_open  # looked up when writing (tests replace it)
@@ -109,6 +111,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
             if rec.metadata.get("units_source") == "default" and rec.units != cal.units:
                 adopted = cal.units  # an assumed unit: take the calibration's (as compasscal apply always did)
                 rec = replace(rec, units=cal.units)
+            stated = rec.units if stated is None else stated
             out = cal.apply(_in_calibration_units(rec, cal), None if signal_of is None else signal_of(rec))
             columns = _columns(rec, out)
             if writer is None:
@@ -119,7 +122,9 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
             missing += int(np.sum(~np.all(np.isfinite(out), axis=1)))
         if writer is None:
             raise InputError(f"{output}: nothing to write: the recording has no rows")
-        cal.check_magnitude(np.concatenate(checked))  # before the output is put in place
+        calibrated = np.concatenate(checked)
+        cal.check_magnitude(calibrated)  # before the output is put in place
+        require_readings_unit(cal, calibrated, stated or cal.units)
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
 
 
