@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING
 from ..core.errors import FitRefused, InputError
 from ..io.csv_stream import THINNED
 from ..core.limits import MAX_FIT_SAMPLES
-from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS, run_calibration
+from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..data.provenance import provenance_from_recording
-from .common import Progress, add_input_options, check_number, check_outputs, input_axes, load_input
+from .common import (Progress, add_input_options, check_number, check_outputs, input_axes, load_input,
+                     model_choices)
 from .parser import COMMANDS
 
 if TYPE_CHECKING:  # the simulator is imported for --example only
@@ -80,7 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="print the calibration (compasscal/1 JSON) as the only thing on standard output; the "
                         "summary and messages go to standard error")
-    p.add_argument("--model", default="auto", choices=MODELS,
+    p.add_argument("--model", default="auto", choices=model_choices(),
                    help="error model (default: auto). auto: the richest model the data support (the joint fit with "
                         "the accelerometer only where its rotation is validated; the input unchanged when no fit "
                         "beats it on held-back samples); full: always the magnetometer-only symmetric fit (no "

@@ -107,6 +107,14 @@ def from_stdin(rec: Recording) -> Recording:
                                                        **(rec.metadata or {})})
 
 
+def model_choices() -> tuple[str, ...]:
+    """``--model`` choices as plain text: argparse words an invalid choice with each choice's repr, which for the
+    ``Model`` enum is ``<Model.MINMAX: 'minmax'>``."""
+    from ..pipeline import MODELS
+
+    return tuple(str(getattr(m, "value", m)) for m in MODELS)
+
+
 def load_input(args: argparse.Namespace, path: str, max_samples: int | None = None) -> Recording:
     """Read ``path`` with the input options and map its axes to body FRD (``max_samples``: see read_recording).
 

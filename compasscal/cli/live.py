@@ -18,8 +18,8 @@ from ..live.buffer import DEFAULT_CAPACITY, MAX_CAPACITY, MIN_CAPACITY
 from ..live.server import bind, make_server, new_token
 from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
-from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
-from .common import add_input_options, check_outputs
+from ..pipeline import MAX_HEADING_ERROR_DEG
+from .common import add_input_options, check_outputs, model_choices
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -47,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--token", help="token every request must carry as ?token= (default: random, printed)")
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser; print a status line instead (the page is still served)")
-    p.add_argument("--model", default="auto", choices=MODELS, help="error model (default: auto)")
+    p.add_argument("--model", default="auto", choices=model_choices(), help="error model (default: auto)")
     p.add_argument("--no-accel", action="store_true", help="ignore the accelerometer (magnetometer-only fit)")
     p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
     p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,

@@ -28,6 +28,11 @@ NUMERIC_KEYS = ("offset", "matrix", "field_strength", "covariance")
 #: a calibration in the sensor frame determines no rotation: its W is symmetric. A W whose rotation part (polar
 #: decomposition) turns by more than this is one fitted with a rotation, or edited: its frame is wrong
 MAX_SENSOR_ROTATION_DEG = 0.1
+#: a hard-iron offset larger than this many times the field (the sphere's radius in raw units, field_strength /
+#: det(W)^(1/3)) is no magnetometer's: the widest ranges (+-16 gauss, 1600 uT) hold about 30 fields, and a sensor
+#: whose offset saturates it cannot be calibrated; such a number is a damaged or hand-edited file (an offset of 1e300
+#: overflows every calibrated reading to inf, which apply then blamed on the recording)
+MAX_OFFSET_FIELDS = 1000.0
 #: a covariance may be asymmetric, or have negative eigenvalues, only by rounding (relative to its largest entry;
 #: the files hold 17 significant digits, so this is generous)
 COVARIANCE_TOLERANCE = 1e-6
@@ -63,6 +68,8 @@ def check_values(data: dict[str, Any], source: str) -> None:
         return  # ragged: named by Calibration.from_dict
     with np.errstate(all="ignore"):  # a determinant that overflows or is <= 0 is named by from_dict
         proper = matrix.shape == (3, 3) and np.all(np.isfinite(matrix)) and np.linalg.det(matrix) > 0
+    if proper:
+        _check_offset_size(data, matrix, source)
     if str(data.get("frame", "sensor")) == "sensor" and proper:
         turn = rotation_part_deg(matrix)
         if turn > MAX_SENSOR_ROTATION_DEG:
@@ -76,6 +83,24 @@ def check_values(data: dict[str, Any], source: str) -> None:
         cov = None  # ragged: named by Calibration.from_dict
     if cov is not None:
         check_covariance(cov, source)
+
+
+def _check_offset_size(data: dict[str, Any], matrix: np.ndarray, source: str) -> None:
+    try:
+        offset = np.asarray(data.get("offset"), dtype=np.float64).reshape(3)
+        strength = float(data["field_strength"])
+    except (KeyError, TypeError, ValueError):
+        return   # named by Calibration.from_dict
+    if not (np.all(np.isfinite(offset)) and math.isfinite(strength) and strength > 0):
+        return
+    radius = strength / float(np.linalg.det(matrix)) ** (1.0 / 3.0)
+    size = float(np.max(np.abs(offset)))   # not the norm: squaring 1e300 overflows
+    if size > MAX_OFFSET_FIELDS * radius:
+        units = data.get("units", "")
+        raise CalibrationFileError(f"{source}: offset {size:.3g} {units} is {size / radius:.3g} times the field "
+                                   f"({radius:.4g} {units}): no magnetometer reads a hard iron that large (the widest "
+                                   f"ranges hold ~30 fields; the limit is {MAX_OFFSET_FIELDS:g}); the file is damaged "
+                                   "or hand-edited: recalibrate")
 
 
 def rotation_part_deg(matrix: np.ndarray) -> float:

@@ -25,6 +25,27 @@ def refuse_reused_columns(names: list[str], time_header: str | None) -> None:
                          "magnetometer's (and accelerometer's, gyro's) columns")
 
 
+def refuse_other_quantity(header: list[str], groups: dict[str, list[int] | None],
+                          found: dict[str, list[int] | None]) -> None:
+    """--columns whose magnetometer (accelerometer, gyro) names are the columns the header names another quantity's
+    (``--columns ax,ay,az`` in a file with mx,my,mz): the accelerometer would be calibrated as a magnetometer, in raw
+    counts without a complaint. Refused only where the header also names that group's own columns (a file whose
+    magnetometer columns are misnamed is what --columns is for)."""
+    words = {"mag": "magnetometer", "accel": "accelerometer", "gyro": "gyro"}
+    for group, idx in groups.items():
+        own = found.get(group)
+        if idx is None or own is None or set(idx) == set(own):
+            continue
+        other = next((q for q, cols in found.items() if q != group and cols is not None and set(cols) == set(idx)),
+                     None)
+        if other is not None:
+            given, right = ",".join(header[i] for i in idx), ",".join(header[i] for i in own)
+            fix = ",".join(header[i] for g, cols in groups.items() if cols is not None for i in (found[g] or cols))
+            raise InputError(f"--columns gives the {words[other]}'s columns ({given}) as the {words[group]}'s, whose "
+                             f"columns the header names {right}: list them magnetometer, accelerometer, gyro "
+                             f"(mx,my,mz[,ax,ay,az[,gx,gy,gz]]): --columns {fix}")
+
+
 def unreadable_magnetometer_axis(mag: np.ndarray, names: list[str], path) -> None:
     """InputError naming a magnetometer column with no number in any row: it cannot be the magnetometer's (an empty
     column, or --columns naming the wrong one); without this every row is dropped later and the command refuses for

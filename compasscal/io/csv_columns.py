@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..core.errors import InputError
 from ..core.units import normalise_unit
-from .csv_checks import refuse_reused_columns, repeated_names
+from .csv_checks import refuse_other_quantity, refuse_reused_columns, repeated_names
 
 #: candidate header names per quantity, matched after lower-casing and removing '_', '-', ' ', '.', '[..]'
 _AXES = "xyz"
@@ -55,6 +55,7 @@ def _select_columns(header: list[str], keys: list[str], columns: str | None, pat
         refuse_reused_columns(names, None if time_name is None else header[keys.index(time_name)])
         idx = [header.index(n) for n in names]
         selected = {"mag": idx[0:3], "accel": idx[3:6] or None, "gyro": idx[6:9] or None}
+        refuse_other_quantity(header, selected, {q: find_columns(keys, q) for q in _PATTERNS})
     else:
         for quantity in ("mag", "accel", "gyro"):
             selected[quantity] = find_columns(keys, quantity)

@@ -1,0 +1,121 @@
+"""A careless user's mistakes on real files that passed silently or with an unreadable message (badinput, round of
+2026-12-24): --columns naming the accelerometer (gyro) as the magnetometer (accelerometer), a calibration whose
+offset no magnetometer can read, and an unknown --model worded with the enum's repr. One line, exit 2, nothing
+written; the legitimate neighbours still work."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from compasscal.cli.main import main
+from compasscal.core.errors import CalibrationFileError
+from compasscal.data.calibration import Calibration
+from _support.cli_errors import one_line
+from _support.pipeline_helpers import simulated_calibration
+from _support.shared_data import shared_data
+
+
+#: the simulated recording's magnetometer columns (its header: t,mx_uT,my_uT,mz_uT,ax,ay,az,gx,gy,gz,yaw_deg)
+MAG = "mx_uT,my_uT,mz_uT"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    return simulated_calibration(tmp_path_factory.mktemp("careless"), seed=5)
+
+
+def _argv(command, rec, cal, out, columns):
+    return {"calibrate": ["calibrate", str(rec)], "apply": ["apply", str(cal), str(rec)],
+            "heading": ["heading", str(rec), "--cal", str(cal)], "extract": ["extract", str(rec)]}[command] + \
+        ["--columns", columns, "-o", str(out)]
+
+
+@pytest.mark.parametrize("columns,words", [
+    ("ax,ay,az", ["accelerometer's columns (ax,ay,az) as the magnetometer's", f"--columns {MAG}"]),
+    (f"ax,ay,az,{MAG}", ["accelerometer's columns (ax,ay,az) as the magnetometer's", f"--columns {MAG},ax,ay,az"]),
+    ("gx,gy,gz", ["gyro's columns (gx,gy,gz) as the magnetometer's", f"--columns {MAG}"]),
+    (f"{MAG},gx,gy,gz", ["gyro's columns (gx,gy,gz) as the accelerometer's", f"--columns {MAG},ax,ay,az"]),
+])
+@pytest.mark.parametrize("command", ["calibrate", "apply", "heading", "extract"])
+def test_columns_of_another_sensor_are_refused(files, command, columns, words, capsys, tmp_path):
+    """magcal_fixture_ab's accelerometer (tuning set; in g, ~1) named as the magnetometer calibrated in raw counts to
+    a sphere of radius 1, exit 0."""
+    rec, cal = files
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert main(_argv(command, rec, cal, out, columns)) == 2
+    one_line(capsys, *words)
+    assert not out.exists()
+
+
+def test_the_real_case_accelerometer_as_magnetometer(capsys, tmp_path):
+    rec = shared_data("real/magcal_fixture_ab.csv")
+    out = tmp_path / "cal.json"
+    capsys.readouterr()
+    assert main(["calibrate", str(rec), "--columns", "ax,ay,az", "-o", str(out)]) == 2
+    one_line(capsys, "accelerometer's columns", "--columns mx,my,mz")
+    assert not out.exists()
+    assert main(["calibrate", str(rec), "--columns", "mx,my,mz,ax,ay,az", "--units", "uT", "-o", str(out), "-q"]) == 0
+
+
+def test_misnamed_magnetometer_columns_may_still_be_named(files, tmp_path):
+    """A header whose only triple is named like an accelerometer's: --columns is how its magnetometer is read."""
+    rec, cal = files
+    data = np.genfromtxt(rec, delimiter=",", names=True)
+    misnamed = tmp_path / "misnamed.csv"
+    np.savetxt(misnamed, np.column_stack([data["t"], data["mx_uT"], data["my_uT"], data["mz_uT"]]),
+               delimiter=",", header="t,ax,ay,az", comments="", fmt="%.10g")
+    out = tmp_path / "applied.csv"
+    assert main(["apply", str(cal), str(misnamed), "--columns", "ax,ay,az", "--units", "uT", "-o", str(out)]) == 0
+    assert out.exists()
+
+
+def _edited(cal_path, tmp_path, **changes):
+    doc = json.loads(cal_path.read_text())
+    doc.update(changes)
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    return path, doc
+
+
+@pytest.mark.parametrize("command", ["apply", "heading", "export"])
+def test_an_offset_no_magnetometer_can_read_is_refused_at_load(files, command, capsys, tmp_path):
+    """An offset of 1e300: apply blamed the recording ("no row has a magnetometer reading that is a number") and
+    export wrote it to PX4 with a warning, exit 0."""
+    rec, cal = files
+    edited, doc = _edited(cal, tmp_path, offset=[1e300, 0.0, 0.0])
+    out = tmp_path / "out"
+    argv = {"apply": ["apply", str(edited), str(rec)], "heading": ["heading", str(rec), "--cal", str(edited)],
+            "export": ["export", str(edited), "--format", "px4"]}[command]
+    capsys.readouterr()
+    assert main(argv + ["-o", str(out)]) == 2
+    one_line(capsys, "offset 1e+300", "times the field", "recalibrate")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("fields", [3.6, 30.0, 999.0])
+def test_large_real_offsets_still_load(files, fields, tmp_path):
+    """vn100_car (judging) has a hard iron 3.6x the field; a saturating sensor ~30x: under the limit they load."""
+    _, cal = files
+    loaded = Calibration.load(cal)
+    radius = loaded.field_strength / np.linalg.det(loaded.matrix) ** (1 / 3)
+    edited, _ = _edited(cal, tmp_path, offset=[fields * radius, 0.0, 0.0])
+    assert Calibration.load(edited).offset[0] == pytest.approx(fields * radius)
+    edited, _ = _edited(cal, tmp_path, offset=[1001.0 * radius, 0.0, 0.0])
+    with pytest.raises(CalibrationFileError, match="times the field"):
+        Calibration.load(edited)
+
+
+@pytest.mark.parametrize("command", ["calibrate", "live"])
+def test_an_unknown_model_is_named_in_plain_words(files, command, capsys):
+    rec, _ = files
+    argv = ["calibrate", str(rec)] if command == "calibrate" else ["live", "--source", "stdin", "--no-browser"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stop:
+        main(argv + ["--model", "magic"])
+    assert stop.value.code == 2
+    line = one_line(capsys, "invalid choice: 'magic'", "'full-accel'")
+    assert "<Model" not in line
