@@ -13,6 +13,7 @@ import numpy as np
 from ..core.arrays import every_column, median, row_norms
 from ..core.errors import FitRefused
 from .recording import Recording
+from .shots import shot_mask
 from ..core.units import STANDARD_GRAVITY_MPS2
 
 #: a value at an axis' extreme that repeats in at least this share of samples is a clipped (saturated) reading
@@ -410,13 +411,17 @@ def recording_gravity(rec: Recording, norm: np.ndarray | None = None) -> float:
 
 
 def quasi_static_mask(rec: Recording) -> np.ndarray:
-    """Samples where the accelerometer measures gravity only: |a| near g and low rotation rate."""
+    """Samples where the accelerometer measures gravity only: |a| near g and low rotation rate; isolated shots
+    without a gyro: |a| near the accelerometer's own sphere fitted to them (``shots.shot_mask``)."""
     if rec.accel_mps2 is None:
         return np.zeros(len(rec), dtype=bool)
     norm = row_norms(rec.accel_mps2)
     finite = np.isfinite(norm)
     if not finite.any():
         return finite
+    shots = shot_mask(rec, finite, STATIC_ACCEL_TOLERANCE, ACCEL_SCALE_TOLERANCE)
+    if shots is not None:
+        return shots
     g = recording_gravity(rec, norm)
     rate = row_norms(rec.gyro_rad_s) if rec.gyro_rad_s is not None else None
     with np.errstate(invalid="ignore"):

@@ -203,7 +203,7 @@ def test_the_tuning_fixture_of_fourteen_static_shots_is_calibrated_and_states_it
     rows = np.arange(len(rec)) < round(0.6 * len(rec))
     fit, held = rec.select(rows), rec.select(~rows)
     cal = run_calibration(fit).calibration
-    assert cal.model in ("sphere", "axis", "full")   # full-accel: 8 quasi-static samples, below MIN_STATIC_SAMPLES
+    assert cal.model in ("sphere", "axis", "full")   # full-accel: 14 quasi-static shots, below MIN_STATIC_SAMPLES
     dof = len(fit) - estimators.get(cal.model).N_PARAMS
     assert cal.quality["residual_dof"] == dof >= RESIDUAL_DOF_MIN
     assert cal.quality["small_sample_factor"] == pytest.approx(samples.confidence_factor(dof))
