@@ -10,37 +10,82 @@ from __future__ import annotations
 import numpy as np
 
 from ..data.calibration import Calibration
+from ..core.errors import InputError
 from ..geometry.heading import heading_from_accel, measured_dip_deg
 from ..data.recording import Recording
 
 #: a sample counts as "level" when gravity is within this angle of the body z axis
 _LEVEL_DEG = 45.0
+#: the gyro explains how the calibrated field turns in the body (``kinematic.gyro_agreement``) when what it leaves,
+#: over pairs ``kinematic.PAIR_INTERVAL_S`` apart, is at most this share of how far the field turns in the body.
+#: Set on the tuning recordings (benchmarks/real/manifest.toml) with auto's fit, and on simulation with the true
+#: calibration: correct data 0.025-0.124 (broad_03 0.025, broad_01 0.047, broad_09 0.059, broad_31 0.064, broad_35
+#: 0.124, the attached magnet; broad_16 and broad_27 are refused before), simulated sphere and +-20 deg tilt at 8-67
+#: Hz 0.013-0.067 with 0.01 rad/s of gyro noise and bias; wrong input 0.91-2.1 (mx, my swapped: broad_03 0.91,
+#: broad_01 1.43, broad_09 1.13, broad_31 1.25; rad/s read as deg/s 0.98-1.0; deg/s read as rad/s 1.1-2.1;
+#: simulation: a swapped or negated axis 1.36-1.92, the units 0.98-6.4)
+GYRO_SHARE_MAX = 0.5
+#: ... judged only where the field turns in the body by at least this (RMS deg over the pairs): where it hardly
+#: turns, the magnetometer's noise (2 sigma / |B| rad per pair, ~0.7 deg at 0.3 uT in 50 uT) and the calibration's
+#: error are most of what the gyro leaves even on correct data (simulate's slow level turn: 3.5 deg turned, share
+#: 0.19-0.27). The hand-held tuning recordings turn 32-70 deg, simulate's +-20 deg tilt 14
+GYRO_TURNED_MIN_DEG = 10.0
+#: a convention is named as the cause where correcting it (the gyro rescaled by 57.3, or the field read with the
+#: signed permutation of its axes that fits best) leaves at most this share of the residual. Tuning recordings:
+#: the wrong units with auto's fit 0.035-0.14 (broad_09's 0.14); mx, my swapped or mz negated, with a sphere fit,
+#: 0.034-0.133 for the right permutation, 0.55-1.14 for rescaling; no convention mends broad_27 (a phone vibrating
+#: beside the sensor: 0.85-1.0 with a sphere fit, which calibrate refuses); simulation 0.007-0.058 (sphere, tilt)
+GYRO_UNITS_GAIN = 0.3
 
 
 def check_conventions(recording: Recording, calibration: Calibration | None = None,
                       expected_inclination_deg: float | None = None,
-                      field_body: np.ndarray | None = None) -> list[str]:
+                      field_body: np.ndarray | None = None, refuse_gyro: bool = False) -> list[str]:
     """Warnings (with a suggested fix) for axis or sign conventions that contradict the data.
 
     * gravity "up": in a mostly level recording FRD specific force reads z ~ -g; z ~ +g means the accelerometer
       logs the gravity direction instead of specific force, or its z axis points up;
-    * dip sign: with a calibration and the model inclination, a measured dip of the opposite sign means the
-      magnetometer's z axis is inverted against the accelerometer's;
-    * gyro against magnetometer: while turning, the gyro's yaw rate and the magnetometer's heading change must
-      agree in sign (a mirrored axis) and size (deg/s read as rad/s).
+    * dip sign: with the model inclination, a measured dip of the opposite sign means the magnetometer's z axis is
+      inverted against the accelerometer's;
+    * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
+      says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
+      raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
+      and give a wrong heading).
 
-    ``field_body``: the recording's readings as ``calibration`` calibrates them (``compute_heading`` passes its own,
-    with the interference term applied at the log's current or throttle); without it the readings are calibrated
-    here, which a calibration with an interference term cannot do (InputError: it needs the signal).
+    ``field_body``: the recording's readings as calibrated (``compute_heading`` passes its own, with the
+    interference term applied at the log's current or throttle; ``calibrate`` its fit's, without a Calibration);
+    without it the readings are calibrated here by ``calibration``, which a calibration with an interference term
+    cannot do (InputError: it needs the signal). Without either, only the gravity check runs.
     """
-    out: list[str] = []
+    out = _gravity_up(recording)
+    if field_body is None:
+        if calibration is None or recording.units != calibration.units:
+            return out  # compute_heading reports the unit mismatch
+        field_body = calibration.apply(recording.mag)
+    if recording.accel_mps2 is not None and expected_inclination_deg is not None:
+        out.extend(_dip_sign(field_body, recording.accel_mps2, expected_inclination_deg))
+    figures = _agreement(recording, field_body)
+    found = gyro_disagreement(recording, field_body, figures)
+    if found is None:
+        if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
+            out.extend(_heading_rate(recording, field_body, recording.accel_mps2))
+        unexplained = unexplained_gyro(figures)
+        if unexplained:
+            out.append(unexplained)
+    elif refuse_gyro:
+        raise InputError(found)
+    else:
+        out.append(found)
+    return out
+
+
+def _gravity_up(recording: Recording) -> list[str]:
     f = recording.accel_mps2
     if f is None:
-        return out
-    finite = np.all(np.isfinite(f), axis=1)
-    if not np.any(finite):
-        return out
-    f = f[finite]
+        return []
+    f = f[np.all(np.isfinite(f), axis=1)]
+    if not f.size:
+        return []
     norm = np.linalg.norm(f, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         z_share = np.abs(f[:, 2]) / norm
@@ -48,43 +93,44 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     if np.mean(level) > 0.5:
         fz = float(np.median(f[level, 2]))
         if fz > 0:
-            out.append(
+            return [
                 f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
                 "about -9.8 at rest. Either its z axis points up (FLU/ENU sensor: pass --accel-axes flu or enu), or "
                 "it logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates the "
-                "accelerometer only, the gyro is not affected)")
+                "accelerometer only, the gyro is not affected)"]
+    return []
 
-    if calibration is None:
-        return out
-    if field_body is None:
-        if recording.units != calibration.units:
-            return out  # compute_heading reports the unit mismatch
-        field_body = calibration.apply(recording.mag)
-    accel = recording.accel_mps2
-    assert accel is not None  # checked by the caller's early return
+
+def _dip_sign(field_body: np.ndarray, accel: np.ndarray, expected_inclination_deg: float) -> list[str]:
     dip = measured_dip_deg(field_body, accel)
     median_dip = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
-    if expected_inclination_deg is not None and np.isfinite(median_dip) and abs(expected_inclination_deg) > 10.0:
-        if np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0:
-            out.append(
-                f"the measured dip {median_dip:+.1f} deg has the opposite sign of the model inclination "
-                f"{expected_inclination_deg:+.1f} deg: the magnetometer's z axis is probably inverted against the "
-                "accelerometer's, or the accelerometer logs the gravity direction instead of specific force; "
-                "check --axes (e.g. a z-up magnetometer needs --axes flu or enu while the accelerometer keeps "
-                "--accel-axes frd) and --accel-sign (gravity negates the accelerometer only)")
-        elif abs(median_dip - expected_inclination_deg) > 15.0:
-            out.append(
-                f"the measured dip {median_dip:+.1f} deg differs from the model inclination "
-                f"{expected_inclination_deg:+.1f} deg by more than 15 deg: a disturbed field, a tilted/misaligned "
-                "magnetometer, or a wrong --axes/--accel-axes")
+    if not (np.isfinite(median_dip) and abs(expected_inclination_deg) > 10.0):
+        return []
+    if np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0:
+        return [
+            f"the measured dip {median_dip:+.1f} deg has the opposite sign of the model inclination "
+            f"{expected_inclination_deg:+.1f} deg: the magnetometer's z axis is probably inverted against the "
+            "accelerometer's, or the accelerometer logs the gravity direction instead of specific force; "
+            "check --axes (e.g. a z-up magnetometer needs --axes flu or enu while the accelerometer keeps "
+            "--accel-axes frd) and --accel-sign (gravity negates the accelerometer only)"]
+    if abs(median_dip - expected_inclination_deg) > 15.0:
+        return [
+            f"the measured dip {median_dip:+.1f} deg differs from the model inclination "
+            f"{expected_inclination_deg:+.1f} deg by more than 15 deg: a disturbed field, a tilted/misaligned "
+            "magnetometer, or a wrong --axes/--accel-axes"]
+    return []
 
+
+def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> list[str]:
+    """Where ``gyro_disagreement`` cannot judge (a slow level turn: a car), the older check on the heading alone:
+    while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size."""
     gyro, t = recording.gyro_rad_s, recording.t_s
     if gyro is None or t is None or len(recording) < 20:
-        return out
+        return []
     res = heading_from_accel(field_body, accel)
     ok = ~res.unreliable & np.all(np.isfinite(gyro), axis=1) & np.isfinite(t)
     if np.count_nonzero(ok) < 20:
-        return out
+        return []
     th, ph = np.radians(res.pitch_deg[ok]), np.radians(res.roll_deg[ok])
     g = gyro[ok]
     # Euler heading rate from the body rate (ZYX): psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)
@@ -94,26 +140,78 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     mag_heading = np.degrees(np.unwrap(np.radians(res.heading_deg[ok])))
     dt = float(np.median(np.diff(tt))) if tt.size > 1 else 0.0
     if not dt > 0:
-        return out
+        return []
     # compare increments over ~1 s so that magnetometer noise does not decide the sign
     k = int(max(1, min(round(1.0 / dt), tt.size // 4)))
     d_gyro = gyro_heading[k:] - gyro_heading[:-k]
     d_mag = mag_heading[k:] - mag_heading[:-k]
     turning = np.abs(d_gyro) > 2.0
     if np.count_nonzero(turning) < 10 or abs(gyro_heading[-1] - gyro_heading[0]) + np.ptp(gyro_heading) < 90.0:
-        return out
+        return []
     agree = float(np.mean(np.sign(d_gyro[turning]) == np.sign(d_mag[turning])))
     ratio = float(np.median(np.abs(d_mag[turning]) / np.abs(d_gyro[turning])))
     if agree < 0.25:
-        out.append(
+        return [
             f"the magnetometer heading turns against the gyro's yaw rate ({100 * agree:.0f} % of turning samples "
             "agree in sign): one sensor's axes are mirrored or rotated 180 deg against the other's; check --axes "
-            "and --accel-axes (the gyro follows --accel-axes)")
-    elif ratio > 20.0 or ratio < 0.05:
-        out.append(
+            "and --accel-axes (the gyro follows --accel-axes)"]
+    if ratio > 20.0 or ratio < 0.05:
+        return [
             f"the magnetometer heading changes {ratio:.3g} times as fast as the gyro says: gyro units wrong? "
-            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)")
-    return out
+            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)"]
+    return []
 
 
-__all__ = ["check_conventions"]
+def _agreement(recording: Recording, field_body: np.ndarray) -> dict | None:
+    from ..pipeline import kinematic   # here: the pipeline imports this module (its package would be half-made)
+    return kinematic.gyro_agreement(recording, field_body)
+
+
+def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dict | None = None) -> str | None:
+    """The one-line problem and fix where the gyro does not explain how the calibrated field (``field_body``)
+    turns in the body (``kinematic.gyro_agreement``: share above GYRO_SHARE_MAX where the field turns at least
+    GYRO_TURNED_MIN_DEG) and a convention mends it (what is left falls to GYRO_UNITS_GAIN of it or less): the
+    gyro rescaled by 57.3 (--gyro-units), or the field read with two axes swapped or one negated (mirrored), or
+    its negation (turned by a signed permutation: to the gyro the same): --columns, --axes. None where they agree, the
+    recording cannot tell, or no convention mends it (``unexplained_gyro``). ``figures``: ``gyro_agreement``'s,
+    where the caller has them."""
+    if figures is None:
+        figures = _agreement(recording, field_body)
+    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
+            not figures["share"] > GYRO_SHARE_MAX:
+        return None
+    best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
+    if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
+        return None
+    said = _said(figures)
+    if figures["residual_units_deg"] <= figures["residual_mapped_deg"]:
+        slow = figures["units_factor"] > 1   # the gyro read too small: its data are rad/s, read as deg/s
+        return (f"{said}; with the gyro {'57.3 times larger' if slow else '57.3 times smaller'} it leaves "
+                f"{figures['residual_units_deg']:.3g} deg: its units are wrong, pass --gyro-units "
+                f"{'rad/s' if slow else 'deg/s'}")
+    return (f"{said}; read as ({figures['mapped_axes']}) of its present axes, or the same negated "
+            f"({figures['mapped_axes_turned']}: to the gyro alike), the field leaves "
+            f"{figures['residual_mapped_deg']:.3g} deg: the magnetometer's axes are mirrored (two magnetometer "
+            "columns swapped or one axis of the wrong sign) or turned against the gyro's; check --columns (mx,my,mz "
+            "order), --axes and --accel-axes (the gyro follows --accel-axes)")
+
+
+def unexplained_gyro(figures: dict | None) -> str | None:
+    """A warning where the gyro does not explain how the calibrated field turns and no convention mends it
+    (``gyro_disagreement`` names those): a disturbed field or a calibration that does not hold, not an option."""
+    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
+            not figures["share"] > GYRO_SHARE_MAX:
+        return None
+    return (f"{_said(figures)}, and neither other gyro units nor swapped or negated magnetometer axes mend it: a "
+            "disturbed field or a calibration that does not hold for these data")
+
+
+def _said(figures: dict) -> str:
+    return (f"the gyro does not explain how the magnetometer's field turns: over pairs of readings "
+            f"{figures['pair_interval_s']:g} s apart the field turns {figures['turned_deg']:.3g} deg (RMS) in the "
+            f"body and, carried by the gyro, still {figures['residual_deg']:.3g} deg ({figures['share']:.0%}; "
+            f"agreeing sensors leave at most {GYRO_SHARE_MAX:.0%})")
+
+
+__all__ = ["GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions", "gyro_disagreement",
+           "unexplained_gyro"]

@@ -18,6 +18,7 @@ broad_01's 0.96 deg (2.1) is not significant.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -189,6 +190,60 @@ def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
     return _rms_angle_deg(u[frame.first] - u[frame.second])
 
 
+def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
+    """How well the gyro explains how the calibrated field (``field_body``, every row of ``rec``) turns in the body:
+    on pairs ``PAIR_INTERVAL_S`` apart over the whole recording, ``residual_deg`` (``pair_cost``: the field
+    directions carried into one frame by the gyro) against ``turned_deg`` (the same pairs without the gyro: how far
+    the field turns in the body). ``share`` = residual / turned is about 0 where the gyro and the magnetometer agree,
+    about 1 where the gyro says the body did not turn (a rad/s gyro read as deg/s), above 1 where it turns the other
+    way (a mirrored axis). ``residual_units_deg``: the residual with the gyro rescaled by the deg/s <-> rad/s factor
+    that lowers it. None without a usable gyro or 50 pairs."""
+    if not usable(rec):
+        return None
+    every = np.ones(len(rec), dtype=bool)
+    frame = gyro_frame(rec, every)
+    if frame is None:
+        return None
+    b = np.asarray(field_body, dtype=np.float64)[frame.rows]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = b / np.linalg.norm(b, axis=1, keepdims=True)
+    residual, turned = pair_cost(frame, b), _rms_angle_deg(u[frame.first] - u[frame.second])
+    gyro, _ = _gyro_and_time(rec)
+    rescaled = {}
+    for factor in (math.degrees(1.0), math.radians(1.0)):
+        other = gyro_frame(replace(rec, gyro_rad_s=gyro * factor), every)
+        rescaled[factor] = pair_cost(other, b) if other is not None else float("nan")
+    factor = min(rescaled, key=lambda f: rescaled[f] if math.isfinite(rescaled[f]) else math.inf)
+    mapped = {axes: pair_cost(frame, b @ Q) for axes, Q in _MIRRORS.items()}
+    axes = min(mapped, key=lambda a: mapped[a] if math.isfinite(mapped[a]) else math.inf)
+    return {"residual_deg": residual, "turned_deg": turned,
+            "share": residual / turned if turned > 0 else float("nan"),
+            "residual_units_deg": rescaled[factor], "units_factor": factor,
+            "residual_mapped_deg": mapped[axes], "mapped_axes": axes, "mapped_axes_turned": _name(-_MIRRORS[axes]),
+            "pair_interval_s": PAIR_INTERVAL_S}
+
+
+def _name(Q: np.ndarray) -> str:
+    """A signed permutation by the axes it reads the field as: "y,x,z" is u = (b_y, b_x, b_z) (row-wise b @ Q)."""
+    return ",".join(("" if Q[j, i] > 0 else "-") + "xyz"[j] for i in range(3) for j in range(3) if Q[j, i] != 0)
+
+
+def _mirrors() -> dict[str, np.ndarray]:
+    """The 24 signed permutations Q with det -1 (two axes swapped, an axis negated: mirrored), by ``_name``. To the
+    gyro each is the same as -Q, a rotation (det +1): a field and its negation turn alike."""
+    out = {}
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            Q = np.zeros((3, 3))
+            Q[list(perm), range(3)] = signs
+            if np.linalg.det(Q) < 0:
+                out[_name(Q)] = Q
+    return out
+
+
+_MIRRORS = _mirrors()
+
+
 def training_rotation(rec: Recording, calibrate: Callable[[np.ndarray], np.ndarray], train: np.ndarray,
                       max_points: int = LAG_MAX_POINTS) -> np.ndarray | None:
     """R (b_body = R^T b) of the gyro-measured rotation on the training rows where it is significant (the test
@@ -282,6 +337,6 @@ def public(check: dict) -> dict:
 
 
 __all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS", "GyroFrame",
-           "usable", "held_back_cost", "gyro_frame", "pair_steps", "integration_change", "pair_cost",
+           "usable", "held_back_cost", "gyro_frame", "gyro_agreement", "pair_steps", "integration_change", "pair_cost",
            "training_rotation", "rotation_check", "rotated_fit", "note", "public"]
 

@@ -391,10 +391,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         q["rotation_deg"] = q["mounting"]["rotation_deg"]
         if note:
             notes.append(note)
-    if rec.has_accel:
-        # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
-        # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign)
-        notes.extend(check_conventions(judged))   # shares and a median
+    # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
+    # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign); a gyro
+    # that does not turn with the fitted field (mirrored axes, wrong gyro units) refuses the input
+    notes.extend(check_conventions(judged, field_body=fit.calibrated(judged.mag), refuse_gyro=True))
     thinned = recording.metadata.get(THINNED)
     if thinned:
         notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "

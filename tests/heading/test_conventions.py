@@ -5,7 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 from _support.shared_data import shared_data
-from compasscal.heading.conventions import check_conventions
+from compasscal.core.errors import InputError
+from compasscal.heading.conventions import (GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, check_conventions,
+                                            gyro_disagreement)
+from compasscal.pipeline import kinematic
 from compasscal.data.calibration import Calibration
 from compasscal.simulation import simulate
 
@@ -45,17 +48,75 @@ def test_check_conventions_dip_of_wrong_sign():
     assert not any("opposite sign" in w for w in check_conventions(rec, cal))
 
 
-def test_check_conventions_gyro_against_magnetometer():
+def _hand_held(n=3000, seed=0, **kw):
+    """A full-sphere hand-held recording with noise, and its field as the true calibration gives it."""
+    sim = simulate(n, motion="sphere", seed=seed, **kw)
+    rec, truth = sim.recording, sim.truth
+    return sim, rec, (rec.mag - truth.offset) @ np.linalg.inv(truth.distortion).T
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_gyro_agreement_leaves_the_magnetometer_noise(seed):
+    """Correct data: what the gyro leaves is the noise-free field's integration floor and, independent of it, the
+    angle between two noisy directions (2 sigma / |B| rad RMS: sigma per axis, two axes across each direction, two
+    readings); ~3000 pairs: a relative standard error of ~2 %, 5 % is within 3 of them."""
+    sim, rec, b = _hand_held(seed=seed, gyro_noise_rad_s=0.0, noise_std=0.3)
+    floor = kinematic.gyro_agreement(rec, sim.field_body)["residual_deg"]
+    figures = kinematic.gyro_agreement(rec, b)
+    assert figures["residual_deg"] == pytest.approx(np.hypot(floor, np.degrees(2 * 0.3 / 50.0)), rel=0.05)
+    assert figures["share"] < 0.1 * GYRO_SHARE_MAX and figures["turned_deg"] > 5 * GYRO_TURNED_MIN_DEG
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gyro_check_no_false_alarm_with_gyro_noise_and_bias(seed):
+    # 0.01 rad/s of gyro noise and a 0.01 rad/s bias (an uncompensated MEMS gyro's worst): 0.6 deg per 1 s pair
+    _, rec, b = _hand_held(seed=seed, gyro_noise_rad_s=0.01)
+    bias = np.random.default_rng(seed).normal(size=3)
+    biased = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s + 0.01 * bias / np.linalg.norm(bias))
+    assert gyro_disagreement(biased, b) is None
+    assert kinematic.gyro_agreement(biased, b)["share"] < 0.2 * GYRO_SHARE_MAX
+
+
+SWAP_XY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize("mirror", [SWAP_XY, np.diag([1.0, 1.0, -1.0]), np.diag([-1.0, 1.0, 1.0])])
+def test_gyro_check_names_the_columns_for_a_mirrored_magnetometer(mirror):
+    """mx, my swapped or one axis negated: a reflection, which no rotation (no calibration) undoes; the gyro turns
+    the field the other way about the mirrored axes, leaving more than it explains."""
+    _, rec, b = _hand_held()
+    found = gyro_disagreement(rec, b @ mirror.T)
+    assert found is not None and "--columns" in found and "mirrored" in found and "--gyro-units" not in found
+    assert kinematic.gyro_agreement(rec, b @ mirror.T)["share"] > 2 * GYRO_SHARE_MAX
+    rec2, cal = _clean(motion="sphere", n=3000)
+    warnings_ = check_conventions(dataclasses.replace(rec2, mag=rec2.mag @ mirror.T), cal)
+    assert len(warnings_) == 1 and "mirrored" in warnings_[0]
+    with pytest.raises(InputError, match="--columns"):
+        check_conventions(dataclasses.replace(rec2, mag=rec2.mag @ mirror.T), cal, refuse_gyro=True)
+
+
+@pytest.mark.parametrize("factor, fix", [(1 / np.degrees(1.0), "--gyro-units rad/s"),
+                                         (np.degrees(1.0), "--gyro-units deg/s")])
+def test_gyro_check_names_the_gyro_units(factor, fix):
+    """rad/s data read as deg/s (57.3 x too small: the gyro says the body hardly turns) and the reverse."""
+    _, rec, b = _hand_held()
+    wrong = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s * factor)
+    found = gyro_disagreement(wrong, b)
+    assert found is not None and fix in found and "--columns" not in found
+    figures = kinematic.gyro_agreement(wrong, b)
+    assert figures["residual_units_deg"] == pytest.approx(kinematic.gyro_agreement(rec, b)["residual_deg"], rel=0.01)
+
+
+def test_gyro_check_cannot_judge_a_recording_that_hardly_turns():
+    """A slow level turn (720 deg in 120 s: ~3 deg of field direction per 1 s pair) is not judged by the share:
+    against the magnetometer's noise it would not tell a mirrored axis from a correct one safely."""
     rec, cal = _clean(motion="turn", n=2000, turn_deg=720.0, wobble_deg=2.0)
-    assert check_conventions(rec, cal, expected_inclination_deg=65.0) == []
-    # a mirrored magnetometer (y negated): heading turns the other way, dip unchanged
     mirrored = dataclasses.replace(rec, mag=rec.mag * np.array([1.0, -1.0, 1.0]))
-    warnings_ = check_conventions(mirrored, cal, expected_inclination_deg=65.0)
-    assert len(warnings_) == 1 and "against the gyro" in warnings_[0]
-    # gyro in deg/s read as rad/s
-    fast = dataclasses.replace(rec, gyro_rad_s=np.degrees(rec.gyro_rad_s))
-    warnings_ = check_conventions(fast, cal)
-    assert len(warnings_) == 1 and "57.3" in warnings_[0]
+    assert kinematic.gyro_agreement(mirrored, mirrored.mag)["turned_deg"] < GYRO_TURNED_MIN_DEG
+    assert gyro_disagreement(mirrored, mirrored.mag) is None
+    # there the heading-rate check (the heading turns against the gyro's yaw rate) warns instead
+    warnings_ = check_conventions(mirrored, cal)
+    assert len(warnings_) == 1 and "against the gyro's yaw rate" in warnings_[0]
 
 
 def test_vn100_real_log_follows_frd_conventions():
@@ -70,7 +131,8 @@ def test_vn100_real_log_follows_frd_conventions():
     cx, cy, _ = np.linalg.lstsq(A, x * x + y * y, rcond=None)[0] / np.array([2.0, 2.0, 1.0])
     cal = Calibration(offset=[cx, cy, 0.0], matrix=np.eye(3), field_strength=0.3, units="gauss", model="test")
     assert check_conventions(rec, cal, expected_inclination_deg=66.4) == []
-    # mirrored magnetometer: caught by the gyro check
+    # mirrored magnetometer: a car turns too slowly for gyro_disagreement (5.4 deg per 1 s pair): the heading-rate
+    # check, its fallback, catches it
     mirrored = dataclasses.replace(rec, mag=rec.mag * np.array([1.0, -1.0, 1.0]))
     cal_m = dataclasses.replace(cal, offset=[cx, -cy, 0.0])
     assert any("against the gyro" in w for w in check_conventions(mirrored, cal_m, expected_inclination_deg=66.4))
