@@ -15,6 +15,10 @@ TURN_ONLY_HINT_COVERAGE = 0.3
 
 def turn_only_hint(recording: Recording) -> str:
     source = recording.source or "RECORDING.csv"
+    if recording.metadata.get("autopilot"):   # a flight log (ArduPilot, PX4): its attitude and GPS calibrate in flight
+        return (f"for a flight log, calibrate in flight: 'compasscal flight {source} -o cal.json' (the logged "
+                "attitude and the field model at the logged position stand in for the orientations a hand-held "
+                "recording turns through)")
     return (f"for a vehicle that cannot be tipped over, calibrate the level turn with 'compasscal vehicle --method "
             f"turn-only --turn {source} --lat DEG --lon DEG --date YYYY-MM-DD -o cal.json' (the vertical field "
             "from the field model; or --gain COUNTS_PER_UT instead of the site)")
