@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -11,14 +12,14 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import rotation_fate
+from ..core.firmware import custom_rotation, rotation_fate
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import FlightFit, FlightSamples, check_options, prepare_samples, without_disturbed
+from .fit import SIMPLER_WITHIN, FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .reference import YAW_PRIOR_DEG
@@ -116,11 +117,15 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     if isinstance(fit, StillFit):   # a flight that barely turned: say what the offsets are, in the file too
         quality.update(verdict=STILL_VERDICT, still_flight=True)
     warnings = list(fit.notes)
-    if fit.structure == "rotation" and log.firmware is not None:   # carried (else not chosen): but how
-        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only by `compasscal export "
-                        "--rotation custom` (ArduPilot 4.2+ CUST_ROT, PX4 1.15+ CAL_MAGn_ROLL/PITCH/YAW); the default "
-                        "writes the nearest orientation and refuses when what it drops costs more than "
-                        "--max-heading-error")
+    if fit.structure == "rotation" and log.firmware is not None:   # carried exactly (else not chosen): say how
+        kind, _ = custom_rotation(flight_provenance(log, instance))
+        how = {"cust_rot": "CUST_ROT_ENABLE: COMPASS_ORIENTn 101 with CUST_ROT1_*",
+               "compass_cus": "COMPASS_CUS_ROLL: COMPASS_ORIENTn 100 with COMPASS_CUS_ROLL/PIT/YAW",
+               "px4": "CAL_MAGn_ROLL: CAL_MAGn_ROT 100 with CAL_MAGn_ROLL/PITCH/YAW"}.get(kind)
+        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export` "
+                        f"with its default --rotation auto, as custom angles (the log's parameters hold {how})"
+                        if how else f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only as "
+                        "custom angles (`compasscal export --rotation custom`)")
     if samples.residual_mode:
         warnings.append("residual calibration: the log's field was already calibrated onboard; apply this on top of "
                         "the stored calibration, do not replace it")
@@ -199,6 +204,33 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
                         f"error {pred:.3g} deg > {max_heading_error_deg:g} deg (model {fit.structure}, attitude "
                         f"coverage {fit.coverage:.0%}){still}; fly slow 360 deg yaw turns and banked turns in "
                         "several directions, or raise --max-heading-error", reason, fit, fitted_samples(fit, samples))
+
+
+def _heading_deg(ned: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
+
+
+def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> str:
+    """Where a rotation model the log's firmware cannot take (scored, no candidate: ``not_expressible``) fits the
+    flight better than the model chosen, by more than the choice's own margin (``fit.SIMPLER_WITHIN``), what the
+    calibration written leaves: that model refitted (``refit``) and how far its heading is from the written one's
+    over the flight (95th percentile), which the predicted error does not count; "" elsewhere."""
+    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
+    chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal) == (fit.structure, fit.with_signal)]
+    if not barred or not chosen:
+        return ""
+    best = min(barred, key=lambda sc: sc.heldout_plain)
+    if not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
+        return ""
+    rot = refit(best)
+    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
+         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    mg = convert_field(1.0, fit.units, "mgauss")
+    return (f"{best.name} fits this flight better (held-back {best.heldout_plain * mg:.1f} against "
+            f"{chosen[0] * mg:.1f} mGauss) with a {rot.rotation_deg:.1f} deg mounting rotation the firmware cannot "
+            f"carry ({best.firmware.split(': the default export')[0].split('; ')[0]}): the calibration written "
+            f"turns the heading by up to {np.percentile(np.abs(d), 95):.1f} deg (95th percentile over the flight) "
+            "from that model's, which its predicted error does not count")
 
 
 def heading_vs_logged_yaw(fit: FlightFit, samples: FlightSamples) -> dict[str, float]:
@@ -289,7 +321,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     with a rotation are no candidates, so the fit already is without one): "rotation" where
     the compass's orientation parameter cannot carry a fitted rotation (``core.firmware.rotation_fate``, the rule
     export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
-    parameters the log does not record). Nothing for readings with the onboard calibration applied (export refuses
+    parameters the log does not record), and where it carries one only as the nearest enum entry: the log's firmware
+    shows no custom-angle parameters, so export's default (--rotation auto: custom where the log's firmware has
+    them, else the nearest entry) would not write what the flight scored. Nothing for readings with the onboard calibration applied (export refuses
     every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
     into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
     COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
@@ -301,7 +335,12 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     redo = ("fit without a rotation (--model iron)" if structure == "rotation"
             else "the flight fits only the models without a rotation")
     fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), redo)
-    return {} if fate.fate == "carried" else {"rotation": fate.reason}
+    if fate.fate == "carried" and (fate.custom or not prov.get("autopilot")):
+        return {}
+    if fate.fate == "carried":   # only the nearest enum entry: the default export would drop the fitted part
+        return {"rotation": f"{fate.reason}: the default export would write the nearest orientation and drop the "
+                            f"fitted rotation; {redo}"}
+    return {"rotation": fate.reason}
 
 
 def _undetermined_lag_s(log: FlightLog) -> float | None:
@@ -355,11 +394,14 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
         try:
             samples = prepare_samples(log, inst, signal=signal, date=date, position=position, model=field_model)
             samples = _window(samples, start_s, end_s, t0)
-            fit = fit_any(samples, structure=structure, with_signal=with_signal, lag_s=lag_s,
-                          firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
-                          date_rate=_assumed_date_rate(log, date, position, field_model, samples.units),
-                          not_expressible=not_expressible(log, inst, structure))
+            options = dict(lag_s=lag_s, firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
+                           date_rate=_assumed_date_rate(log, date, position, field_model, samples.units))
+            fit = fit_any(samples, structure=structure, with_signal=with_signal,
+                          not_expressible=not_expressible(log, inst, structure), **options)
             check_heading_error(fit, inst, max_heading_error_deg, samples)
+            left = "" if structure != "auto" or isinstance(fit, StillFit) else rotation_left(
+                fit, samples, lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
+            fit.notes.extend([left] if left else [])
         except CompassCalError as err:
             if len(wanted) == 1:
                 raise
