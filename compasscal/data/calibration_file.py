@@ -93,7 +93,11 @@ def _check_offset_size(data: dict[str, Any], matrix: np.ndarray, source: str) ->
         return   # named by Calibration.from_dict
     if not (np.all(np.isfinite(offset)) and math.isfinite(strength) and strength > 0):
         return
-    radius = strength / float(np.linalg.det(matrix)) ** (1.0 / 3.0)
+    with np.errstate(all="ignore"):   # a determinant that overflows is named by from_dict
+        det = float(np.linalg.det(matrix))
+    if not (math.isfinite(det) and det > 0):
+        return
+    radius = strength / det ** (1.0 / 3.0)
     size = float(np.max(np.abs(offset)))   # not the norm: squaring 1e300 overflows
     if size > MAX_OFFSET_FIELDS * radius:
         units = data.get("units", "")

@@ -119,3 +119,13 @@ def test_an_unknown_model_is_named_in_plain_words(files, command, capsys):
     assert stop.value.code == 2
     line = one_line(capsys, "invalid choice: 'magic'", "'full-accel'")
     assert "<Model" not in line
+
+
+def test_a_matrix_whose_determinant_overflows_is_named_not_a_traceback(files, capsys, tmp_path):
+    """The offset check computes the sphere's radius from det(W): an overflowing det (1e308 entries) is left to the
+    determinant's own message, no warning, no ZeroDivisionError."""
+    rec, cal = files
+    edited, _ = _edited(cal, tmp_path, matrix=[[1e308, 0, 0], [0, 1e308, 0], [0, 0, 1e308]])
+    capsys.readouterr()
+    assert main(["apply", str(edited), str(rec), "-o", str(tmp_path / "out.csv")]) == 2
+    one_line(capsys, "determinant overflows")
