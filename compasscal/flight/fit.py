@@ -3,15 +3,17 @@
 Parametrisation. With W = D^-1, the calibrated field ``W (raw - o - c s)`` must equal the expected body field
 ``b = R_body_to_ned^T f_ned``. Written as ``W raw - k - q s = b`` (k = W o, q = W c) the model is *linear* in
 (W, k, q), for every structure of W: identity (offsets), a I (scale), symmetric (iron, ArduPilot's DIA/ODI form) and
-general (iron + rotation). The fit is iteratively reweighted least squares with a Huber weight on each sample's
-3-D residual (robust to disturbed segments) times a weight that equalises attitude coverage (80 cells of the
-expected-field direction on the sphere, each cell weighing the same). The residual lives in field space, where the
+general (iron + rotation). The fit is weighted least squares with a weight that equalises attitude coverage (80
+cells of the expected-field direction on the sphere, each cell weighing the same), times a Huber weight on each
+sample's 3-D residual where that residual is heavy-tailed (``scoring.heavy_tailed``; disturbed segments are left
+out before, ``without_disturbed``), iteratively reweighted. The residual lives in field space, where the
 dominant error -- the logged attitude's error rotating a 50 uT field -- is isotropic, so this is the maximum-
 likelihood fit under Gaussian attitude noise. Residuals are correlated in time (the attitude error wanders), so the
 covariance is inflated by the effective-sample-size factor from the residuals' lag-1 autocorrelation.
 
 Model choice: every model, each with and without the interference term, is scored by its plain coverage-weighted
-residual on held-back time blocks (5 contiguous blocks, each left out in turn; MAGFit's measure); the simplest
+residual on held-back time blocks (5 contiguous blocks, each left out in turn, each fold weighted by the coverage
+of its training blocks alone; MAGFit's measure); the simplest
 model within 1 % of the best wins. The samples are prepared in ``samples``, the coverage weights, the robust fit
 and the held-back scores are in ``scoring``, the uncertainty propagated in ``uncertainty``."""
 
@@ -36,9 +38,9 @@ from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
-from .uncertainty import JACKKNIFE_BLOCKS, block_jackknife, heading_error_deg, jackknife, lag_covariance, parameter_covariance
-from .uncertainty import propagate
+from .scoring import heavy_tailed, heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
+from .uncertainty import JACKKNIFE_BLOCKS, block_jackknife, heading_error_deg, jackknife, parameter_covariance
+from .uncertainty import lag_term, propagate
 
 SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
@@ -69,6 +71,7 @@ class ModelScore:
     reason: str = ""
     heldout_plain: float = np.nan   # plain (non-robust) coverage-weighted RMS, MAGFit's measure
     firmware: str = ""              # why the log's firmware cannot take this model (not a candidate), or ""
+    heldout_pooled: float = np.nan  # plain held-back RMS, trained with the whole flight's coverage weights
 
     @property
     def name(self) -> str:
@@ -107,6 +110,7 @@ class FlightFit:
     #: the predicted heading error's parts (deg; their squares add to its square): "formula" (the white-noise
     #: covariance widened for the residuals' correlation), "jackknife" (over time blocks), "lag" where counted
     prediction_parts: dict[str, float] = field(default_factory=dict)
+    huber_weights: bool = True    # Huber weights (a heavy-tailed residual, ``scoring.heavy_tailed``), else plain
 
     @property
     def fitted_lag_s(self) -> float:   # the lag of the field the parameters were fitted against
@@ -280,18 +284,21 @@ def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
 
 def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks: np.ndarray, structure: str,
                   sig_options: list[bool], iron_ok: bool):
-    """Every candidate model's held-back residual, with the robust weights of the richest determined model shared
-    by all (a simpler model would otherwise flag its own misfit as outliers; one set of weights also lets one pass
-    of moments serve every model). Returns (scores, fits, weights, Huber delta)."""
+    """Every candidate model's held-back residual, with the weights of the richest determined model shared by all:
+    its Huber weights where its residual is heavy-tailed (``scoring.heavy_tailed``), else the coverage weights
+    alone (a simpler model would otherwise flag its own misfit as outliers; one set of weights also lets one pass
+    of moments serve every model). Returns (scores, fits, weights, Huber delta of the measure, Huber used)."""
     richest = "rotation" if iron_ok else "scale"
     full = Problem(phi_full, b, w_cov, blocks)
     _, Theta_r, wr_all = robust_fit(full, richest)
     delta = _huber_delta(full.residual_norms(Theta_r))
+    huber = heavy_tailed(full, richest)
+    w = wr_all if huber else w_cov
     candidates = list(itertools.product([m for m in STRUCTURES if structure in ("auto", m)], sig_options))
     determined = [(st, ws) for st, ws in candidates if iron_ok or st not in ("iron", "rotation")]
     # the features without the signal are the leading four: one scoring of the full problem serves both
     held = dict(zip(determined, heldout_scores(full, [(st, phi_full.shape[1] if ws else 4) for st, ws in determined],
-                                               wr_all, delta) if determined else []))
+                                               w, delta) if determined else []))
     sub = full if phi_full.shape[1] == 4 else Problem(phi_full[:, :4], b, w_cov, blocks)
     scores: list[ModelScore] = []
     fits: dict[tuple[str, bool], tuple] = {}
@@ -301,9 +308,10 @@ def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks
                                      "field directions for the iron terms"))
             continue
         sc = held[(st, ws)]
-        scores.append(ModelScore(st, ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"]))
-        fits[(st, ws)] = (full if ws else sub, sc["theta"], sc["Theta"], wr_all)
-    return scores, fits, wr_all, delta
+        scores.append(ModelScore(st, ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"],
+                                 heldout_pooled=sc["heldout_pooled"]))
+        fits[(st, ws)] = (full if ws else sub, sc["theta"], sc["Theta"], w)
+    return scores, fits, w, delta, huber
 
 
 def _choose(scores: list[ModelScore]) -> ModelScore:
@@ -357,18 +365,20 @@ def wander_kept(with_wander: float, without: float) -> bool:
 
 
 def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore, prob: Problem, b: np.ndarray,
-                       w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray):
+                       w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray,
+                       weight_delta: float):
     """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``), its
     held-back blocks scored against the reference as logged turned by the mean yaw error the other blocks found
     (``fit_flight`` keeps it only where that beats the fit without it, ``wander_kept``). Returns (theta, weights,
-    residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures)."""
+    residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures). ``weight_delta``: the Huber
+    threshold of its weights (inf: plain least squares, ``scoring.heavy_tailed``); ``delta``: the measure's."""
     f = samples.field_ned
     u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
     u = samples.to_body(u_ned, fit_at)
     n = prob.phi.shape[0]
     jblocks = np.minimum((np.arange(n) * JACKKNIFE_BLOCKS) // n, JACKKNIFE_BLOCKS - 1)
     yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
-    th_y, beta, wr_y, res_y, r_held, left_out = fit_with_yaw(yp, w_cov, wr, theta, delta, blocks, N_BLOCKS)
+    th_y, beta, wr_y, res_y, r_held, left_out = fit_with_yaw(yp, w_cov, wr, theta, weight_delta, blocks, N_BLOCKS)
     # leverage-corrected like the fit without the wander's (the blocks' moments at the final weights)
     G, _, _, _ = moments(prob.phi, b, wr_y, jblocks, JACKKNIFE_BLOCKS)
     jack_y = block_jackknife(left_out, th_y, G, yp.T)
@@ -377,28 +387,8 @@ def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore
             "mean_deg": float(np.degrees(np.mean(beta))), "heldout_with": held_y,
             "heldout_without": chosen.heldout_rms}
     plain = float(np.sqrt(np.sum(w_cov * r_held ** 2) / np.sum(w_cov)))
-    info.update(heldout_plain_with=plain, heldout_plain_without=chosen.heldout_plain)
+    info.update(heldout_plain_with=plain, heldout_plain_without=chosen.heldout_pooled)
     return th_y, wr_y, res_y, jack_y, held_y, plain, info
-
-
-#: the lag step (s) of the fitted parameters' derivative by the lag (``uncertainty.lag_covariance``)
-LAG_STEP_S = 0.005
-
-
-def _lag_term(samples: FlightSamples, phi: np.ndarray, fit_at: float, structure: str, w: np.ndarray,
-              lag: dict[str, Any]) -> np.ndarray | float:
-    """The measured lag's error in theta's covariance (``uncertainty.lag_covariance``): its jackknife variance
-    where it is resolved; where it is not (fitted at 0), the mean square error of 0 as the lag by the unresolved
-    candidates (estimate^2 + variance, the larger of the two: the residual search shrinks to 0 under white attitude
-    noise, ``lag``). Simulated wander-free seed 3 (true lag 4.3 ms, unresolved): derivative match 2.8 +- 1.0 ms.
-    0 without either."""
-    var = float(lag.get("std_s", np.nan)) ** 2 if lag.get("estimated") else max(
-        (float(v) ** 2 + float(sd) ** 2 for v, sd in lag.get("unresolved_s", {}).values() if np.isfinite(sd)),
-        default=np.nan)
-    if not np.isfinite(var):
-        return 0.0
-    return lag_covariance(phi, samples.expected_body(fit_at - LAG_STEP_S), samples.expected_body(fit_at + LAG_STEP_S),
-                          LAG_STEP_S, structure, w, np.sqrt(var))
 
 
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
@@ -450,7 +440,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
-    scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
+    scores, fits, _, delta, huber = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     if structure != "auto" and not_expressible and structure in not_expressible:
         notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
                      "export will refuse it or drop that part")
@@ -460,19 +450,19 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     res = None
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
     try:
-        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks) \
-            if yaw_nuisance else None
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks,
+                                   delta if huber else np.inf) if yaw_nuisance else None
     except WanderUndetermined as err:   # a nuisance it cannot determine is not modelled: the fit without it
         yawed, yaw_info = None, {"used": False}
         notes.append(f"the logged yaw's wander is not modelled: {str(err).split('; leave the gap')[0]}")
     if yawed is not None:
         yaw_info = yawed[-1]
-        if wander_kept(yawed[5], chosen.heldout_plain):
+        if wander_kept(yawed[5], chosen.heldout_pooled):   # both trained with the whole flight's weights
             theta, wr, res, jack, heldout, heldout_plain, _ = yawed
         else:
             yaw_info["used"] = False
             notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
-                         f"{yawed[5] / chosen.heldout_plain - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
+                         f"{yawed[5] / chosen.heldout_pooled - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
     res = prob.phi @ Theta - b if res is None else res
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
@@ -482,7 +472,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
     wander = yaw_nuisance and yaw_info.get("used", True)
     if not wander and not lag.get("given") and fit_at == lag["lag_s"]:
-        parts["lag"] = _lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
+        parts["lag"] = lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
         cov_theta = cov_theta + parts["lag"]
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
@@ -494,4 +484,4 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
                      weighted_rms(res, w_cov), heldout, heading, coverage, st.det["direction_spread_deg"],
                      median(row_norms(b)), rot_deg, int(raw.shape[0]), float(delta),
-                     heldout_plain, notes, lag, yaw_info, split)
+                     heldout_plain, notes, lag, yaw_info, split, huber)

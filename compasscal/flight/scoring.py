@@ -69,6 +69,9 @@ class Problem:
     w_cov: np.ndarray             # coverage weights, mean 1
     blocks: np.ndarray
     _stacked: Stacked | None = field(default=None, repr=False)
+    _fold_order: np.ndarray | None = field(default=None, repr=False)
+    _fold_edges: np.ndarray | None = field(default=None, repr=False)
+    _fold_stacked: Stacked | None = field(default=None, repr=False)
 
     @property
     def m(self) -> int:
@@ -83,6 +86,30 @@ class Problem:
 
     def residual_norms(self, Theta: np.ndarray) -> np.ndarray:
         return self.stacked.residual_norms([Theta])[0]
+
+    def fold_moments(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each held-back fold's training moments (G (N_BLOCKS, m, m), H (N_BLOCKS, m, 3)) with per-sample
+        factors ``h`` (the robust weights over the coverage weights) times the coverage weights of that fold's
+        training blocks alone (``coverage_weights`` of the samples it is fitted on, as a fit of those samples
+        would weigh them), not of the whole flight: a cell's weight must not depend on the held-back block's
+        samples. One product per (block, cell) run of the samples sorted by both; a fold's moments are the
+        sums of its blocks' runs, each scaled by 1 / (its cell's count in the fold's training blocks) (the
+        common factor of coverage_weights does not move a fit)."""
+        if self._fold_order is None:
+            cell = coverage_cells(self.b)
+            group = self.blocks * N_CELLS + cell
+            self._fold_order = np.argsort(group, kind="stable")
+            self._fold_edges = np.searchsorted(group[self._fold_order], np.arange(N_BLOCKS * N_CELLS + 1))
+            self._fold_stacked = Stacked(self.phi[self._fold_order], self.b[self._fold_order])
+        assert self._fold_stacked is not None and self._fold_edges is not None
+        G, H, _, _ = self._fold_stacked.moments(h[self._fold_order], self._fold_edges)
+        m = self.m
+        G, H = G.reshape(N_BLOCKS, N_CELLS, m, m), H.reshape(N_BLOCKS, N_CELLS, m, 3)
+        counts = np.diff(self._fold_edges).reshape(N_BLOCKS, N_CELLS)
+        train = counts.sum(0)[None, :] - counts                      # (fold, cell) samples in its training blocks
+        scale = np.where(train > 0, 1.0 / np.maximum(train, 1), 0.0)[:, None, :] * (
+            1.0 - np.eye(N_BLOCKS))[:, :, None]                      # (fold, block, cell)
+        return np.einsum("kbc,bcij->kij", scale, G), np.einsum("kbc,bcij->kij", scale, H)
 
 
 def _huber_delta(r: np.ndarray) -> float:
@@ -110,6 +137,43 @@ def robust_fit(prob: Problem, structure: str) -> tuple[np.ndarray, np.ndarray, n
     return theta, theta_matrix(theta, T, t0, prob.m), w
 
 
+#: E|r|^4 / (E|r|^2)^2 of a Gaussian residual is 1 + 2 sum(l^2) / (sum l)^2 over its covariance's eigenvalues l:
+#: 5/3 isotropic in 3-D, 2 in a plane (an attitude error, perpendicular to the field), 3 along one axis, never more
+GAUSSIAN_KURTOSIS_MAX = 3.0
+HEAVY_TAIL_Z = 2.0             # standard errors (block jackknife) by which it must exceed that
+KURTOSIS_BLOCKS = 10           # time blocks of that jackknife (as ``uncertainty.JACKKNIFE_BLOCKS``)
+
+
+def residual_kurtosis(prob: Problem, structure: str) -> tuple[float, float]:
+    """E|r|^4 / (E|r|^2)^2 (coverage-weighted) of the plain least-squares residual of ``structure``, and its
+    standard error by a delete-one-block jackknife over KURTOSIS_BLOCKS time blocks (the residual is correlated
+    in time: the blocks keep that)."""
+    T, t0 = restriction(structure, prob.m)
+    G, H, _, _ = prob.stacked.moments(prob.w_cov, np.array([0, prob.phi.shape[0]]))
+    r2 = prob.residual_norms(theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, prob.m)) ** 2
+    n, w = r2.size, prob.w_cov
+    edges = np.searchsorted(np.minimum(np.arange(n) * KURTOSIS_BLOCKS // n, KURTOSIS_BLOCKS - 1),
+                            np.arange(KURTOSIS_BLOCKS + 1))
+    sums = np.array([[np.sum(w[a:z]), np.sum(w[a:z] * r2[a:z]), np.sum(w[a:z] * r2[a:z] ** 2)]
+                     for a, z in zip(edges[:-1], edges[1:])])
+    every = np.vstack([sums.sum(0), sums.sum(0) - sums])     # all blocks, then each left out
+    k = every[:, 2] * every[:, 0] / np.maximum(every[:, 1] ** 2, 1e-300)
+    jack = k[1:]
+    return float(k[0]), float(np.sqrt((KURTOSIS_BLOCKS - 1) / KURTOSIS_BLOCKS * np.sum((jack - jack.mean()) ** 2)))
+
+
+def heavy_tailed(prob: Problem, structure: str) -> bool:
+    """Whether the fit needs Huber weights: its residual's kurtosis (``residual_kurtosis``) exceeds the largest a
+    Gaussian residual of any covariance has by more than HEAVY_TAIL_Z standard errors. Where it does not, the
+    Huber weights buy nothing (at HUBER_K they are 99.7 % efficient for a Gaussian residual in a plane) and what
+    they down-weight is a regime of the flight the model needs, not outliers (the disturbed segments are left out
+    before, ``fit.without_disturbed``). Simulated flights (seeds 0-7): 1.88-2.04 (+- 0.04-0.15), plain, the
+    same parameters as with Huber weights to 1e-3 uT; seed 3 with 5 % of its readings off by 15 uT rms: 26.7 +-
+    1.0, Huber. Tuning logs: arduplane_sitl_vtol 14.8-16.3 (+- 1.1-3.1), Huber; px4_esc_status 3.4 +- 1.1, plain."""
+    kurtosis, se = residual_kurtosis(prob, structure)
+    return kurtosis - HEAVY_TAIL_Z * se > GAUSSIAN_KURTOSIS_MAX
+
+
 def huber_rms(r: np.ndarray, w: np.ndarray, delta: float) -> float:
     """sqrt(sum w rho(r) / sum w) with Huber's rho: r^2 below delta, 2 delta r - delta^2 above -- the RMS of a
     residual whose disturbed samples count linearly, not quadratically."""
@@ -120,23 +184,31 @@ def huber_rms(r: np.ndarray, w: np.ndarray, delta: float) -> float:
 def heldout_scores(prob: Problem, models: list[tuple[str, int]], w: np.ndarray, delta: float) -> list[dict[str, Any]]:
     """Held-back and in-sample residuals (coverage-weighted; Huber ``delta`` and plain RMS) of each model
     (structure, number of leading features of ``prob.phi`` it uses). Each time block is predicted by the fit on
-    the others, with the robust weights ``w`` of the full fit. One pass of moments serves every model (a model of
-    fewer features uses the leading blocks of G and H) and one product per chunk their residuals."""
+    the others, weighted as a fit of those others alone would weigh them: the robust factors of the full fit
+    (``w`` / ``prob.w_cov``) times the training blocks' own coverage weights (``Problem.fold_moments``).
+    "heldout_pooled": the plain held-back RMS of fits weighted by ``w`` itself (the whole flight's coverage
+    weights), as the yaw nuisance's held-back fits are (``reference.fit_with_yaw``), for comparing with those.
+    One pass of moments serves every model (a model of fewer features uses the leading blocks of G and H) and
+    one product per chunk their residuals."""
     edges = block_edges(prob.blocks, N_BLOCKS)
     G, H, _, _ = prob.stacked.moments(w, edges)
     Gs, Hs = G.sum(0), H.sum(0)
+    Gf, Hf = prob.fold_moments(w / prob.w_cov)
     restrictions = [restriction(structure, m) for structure, m in models]
-    r = np.empty((len(models), prob.phi.shape[0]))
+    r = np.empty((2, len(models), prob.phi.shape[0]))
     for k in range(N_BLOCKS):
-        Thetas = [theta_matrix(solve_moments((Gs - G[k])[:m, :m], (Hs - H[k])[:m], T, t0), T, t0, m)
-                  for (_, m), (T, t0) in zip(models, restrictions)]
-        r[:, edges[k]:edges[k + 1]] = prob.stacked.residual_norms(Thetas, int(edges[k]), int(edges[k + 1]))
+        for i, (Gt, Ht) in enumerate([(Gf[k], Hf[k]), (Gs - G[k], Hs - H[k])]):
+            Thetas = [theta_matrix(solve_moments(Gt[:m, :m], Ht[:m], T, t0), T, t0, m)
+                      for (_, m), (T, t0) in zip(models, restrictions)]
+            r[i, :, edges[k]:edges[k + 1]] = prob.stacked.residual_norms(Thetas, int(edges[k]), int(edges[k + 1]))
+    r, r_pooled = r
     thetas = [solve_moments(Gs[:m, :m], Hs[:m], T, t0) for (_, m), (T, t0) in zip(models, restrictions)]
     Thetas = [theta_matrix(th, T, t0, m) for th, (_, m), (T, t0) in zip(thetas, models, restrictions)]
     r_in = prob.stacked.residual_norms(Thetas)
     wc = prob.w_cov
     return [{"heldout": huber_rms(r[i], wc, delta),
              "heldout_plain": float(np.sqrt(np.sum(wc * r[i] * r[i]) / wc.sum())),
+             "heldout_pooled": float(np.sqrt(np.sum(wc * r_pooled[i] ** 2) / wc.sum())),
              "insample": huber_rms(r_in[i], wc, delta), "theta": thetas[i], "Theta": Thetas[i]}
             for i in range(len(models))]
 
@@ -163,4 +235,5 @@ def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
 
 
 __all__ = ["N_CELLS", "N_BLOCKS", "HUBER_K", "IRLS_ITERATIONS", "Problem", "time_blocks", "coverage_cells",
-           "coverage_weights", "robust_fit", "huber_rms", "heldout_scores", "running_median_above", "weighted_rms"]
+           "coverage_weights", "robust_fit", "residual_kurtosis", "heavy_tailed", "huber_rms", "heldout_scores",
+           "running_median_above", "weighted_rms"]

@@ -3,6 +3,8 @@ residuals, plus a block jackknife that sees the logged yaw's wander), propagated
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .linear import features, moments, normal_matrix, restriction, rows_jacobian, solve_moments, unpack
@@ -132,5 +134,25 @@ def lag_covariance(phi: np.ndarray, b_before: np.ndarray, b_after: np.ndarray, s
     return np.outer(g, g) * lag_std_s ** 2
 
 
-__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "block_jackknife", "propagate", "heading_error_deg", "parameter_covariance",
-           "lag_covariance"]
+#: the lag step (s) of the fitted parameters' derivative by the lag (``lag_covariance``)
+LAG_STEP_S = 0.005
+
+
+def lag_term(samples, phi: np.ndarray, fit_at: float, structure: str, w: np.ndarray,
+             lag: dict[str, Any]) -> np.ndarray | float:
+    """The measured lag's error in theta's covariance (``lag_covariance``; ``samples``: the fit's
+    ``samples.FlightSamples``): its jackknife variance where it is resolved; where it is not (fitted at 0), the
+    mean square error of 0 as the lag by the unresolved candidates (estimate^2 + variance, the larger of the two:
+    the residual search shrinks to 0 under white attitude noise, ``lag``). Simulated wander-free seed 3 (true lag
+    4.3 ms, unresolved): derivative match 2.8 +- 1.0 ms. 0 without either."""
+    var = float(lag.get("std_s", np.nan)) ** 2 if lag.get("estimated") else max(
+        (float(v) ** 2 + float(sd) ** 2 for v, sd in lag.get("unresolved_s", {}).values() if np.isfinite(sd)),
+        default=np.nan)
+    if not np.isfinite(var):
+        return 0.0
+    return lag_covariance(phi, samples.expected_body(fit_at - LAG_STEP_S), samples.expected_body(fit_at + LAG_STEP_S),
+                          LAG_STEP_S, structure, w, np.sqrt(var))
+
+
+__all__ = ["JACKKNIFE_BLOCKS", "inflation", "jackknife", "block_jackknife", "propagate", "heading_error_deg",
+           "parameter_covariance", "lag_covariance", "LAG_STEP_S", "lag_term"]

@@ -205,6 +205,31 @@ def test_disturbed_segment_left_out():
     assert np.linalg.norm(fit.offset - truth.offset_ut) <= 0.6
 
 
+def test_huber_weights_only_where_the_residual_is_heavy_tailed(monkeypatch):
+    """A clean simulated flight's residual is Gaussian: plain least squares (the Huber weights would change its
+    offsets by < 1e-3 uT, seeds 0-7). The same flight with 5 % of its readings off by 15 uT rms, single samples
+    the disturbed-segment filter's 2-s median leaves in: heavy-tailed, the Huber weights are kept, and they are
+    what keeps the offsets near the truth."""
+    import compasscal.flight.fit as flight_fit
+
+    _, truth, clean = simulated_fit(3)
+    assert not clean.huber_weights
+    log, truth = simulate_flight(seed=6, duration_s=300.0)
+    mag = log.mags[0]
+    rng = np.random.default_rng(6)
+    hit = rng.choice(mag.t_s.size, mag.t_s.size // 20, replace=False)
+    mag.field[hit] += rng.normal(0.0, 15.0 / np.sqrt(3), (hit.size, 3))
+    spiky = fit_flight(prepare_samples(log, 0))
+    assert spiky.huber_weights
+    monkeypatch.setattr(flight_fit, "heavy_tailed", lambda prob, structure: False)
+    plain = fit_flight(prepare_samples(log, 0))
+    assert not plain.huber_weights
+    std = np.sqrt(np.diag(spiky.covariance)[:3])
+    assert np.all(np.abs(spiky.offset - truth.offset_ut) <= 4 * std), (spiky.offset - truth.offset_ut, std)
+    # with them 0.41 uT off, within the issue's 0.6; without them 7.2 (measured on this seed)
+    assert np.linalg.norm(spiky.offset - truth.offset_ut) <= 0.6 < np.linalg.norm(plain.offset - truth.offset_ut)
+
+
 def test_the_choice_is_on_the_plain_held_back_residual():
     # where the Huber and the plain held-back residual rank two models apart, the plain one (MAGFit's measure,
     # which the benchmark scores every method by) decides; a richer model must still beat the simpler by 1 %

@@ -9,7 +9,8 @@ from scipy.spatial import cKDTree
 from compasscal.flight.linear import STRUCTURES, Stacked, features, least_squares_rms, moments, restriction, \
     solve_moments, theta_matrix
 from compasscal.flight.orientation import check_orientation, right_angle_rotations
-from compasscal.flight.scoring import N_BLOCKS, Problem, _cells, coverage_cells, heldout_scores, huber_rms
+from compasscal.flight.scoring import (N_BLOCKS, Problem, _cells, coverage_cells, coverage_weights, heavy_tailed,
+                                       heldout_scores, huber_rms, residual_kurtosis)
 
 
 def test_coverage_cells_are_the_nearest_cells(rng):
@@ -42,7 +43,9 @@ def test_orientation_from_one_pass_of_moments(rng):
 def test_heldout_scores_of_all_models_at_once_are_one_fit_per_model(rng, with_signal):
     """One pass of moments and one product per chunk for every model and block: the held-back and in-sample
     residuals of each model as a fit of its own features on the other blocks (the moments and the plain
-    residual), to rounding."""
+    residual), to rounding. Held back: each fold trained with the robust factors w / w_cov times the coverage
+    weights of its training blocks alone (``coverage_weights`` of those samples); "heldout_pooled": trained
+    with ``w`` as given."""
     n = 6000
     raw = rng.normal(size=(n, 3)) * 30 + np.array([5.0, -3.0, 12.0])
     s = rng.uniform(0, 40, n)
@@ -55,13 +58,19 @@ def test_heldout_scores_of_all_models_at_once_are_one_fit_per_model(rng, with_si
     scores = heldout_scores(prob, models, w, 1.5)
     for (st, m), sc in zip(models, scores):
         T, t0 = restriction(st, m)
-        r = np.empty(n)
+        r, r_pooled = np.empty(n), np.empty(n)
         for k in range(N_BLOCKS):
-            G, H, _, _ = moments(phi[blocks != k, :m], b[blocks != k], w[blocks != k], np.zeros(n, int), 1)
-            Theta = theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, m)
-            r[blocks == k] = np.linalg.norm(phi[blocks == k, :m] @ Theta - b[blocks == k], axis=1)
+            train, test = blocks != k, blocks == k
+            fold_w = (w / w_cov)[train] * coverage_weights(b[train])[0]
+            for out, wk in ((r, fold_w), (r_pooled, w[train])):
+                G, H, _, _ = moments(phi[train, :m], b[train], wk, np.zeros(n, int), 1)
+                Theta = theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, m)
+                out[test] = np.linalg.norm(phi[test, :m] @ Theta - b[test], axis=1)
         assert sc["heldout"] == pytest.approx(huber_rms(r, w_cov, 1.5), rel=1e-10)
         assert sc["heldout_plain"] == pytest.approx(np.sqrt(np.sum(w_cov * r * r) / w_cov.sum()), rel=1e-10)
+        assert sc["heldout_pooled"] == pytest.approx(np.sqrt(np.sum(w_cov * r_pooled ** 2) / w_cov.sum()),
+                                                     rel=1e-10)
+        assert sc["heldout_pooled"] != pytest.approx(sc["heldout_plain"], rel=1e-6)   # the two weightings differ
         G, H, _, _ = moments(phi[:, :m], b, w, np.zeros(n, int), 1)
         Theta = theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, m)
         np.testing.assert_allclose(sc["Theta"], Theta, rtol=1e-10, atol=1e-12)
@@ -273,3 +282,25 @@ def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):
     for keep, (theta, beta) in zip(keeps, yp.solve_many(sums, keeps, 1.5)):
         alone = yp.solve(sums, keep, 1.5)
         assert theta.tobytes() == alone[0].tobytes() and beta.tobytes() == alone[1].tobytes()
+
+
+@pytest.mark.parametrize("sd", [(1.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0)])
+def test_residual_kurtosis_of_a_gaussian_residual_is_its_theory_and_not_heavy(rng, sd):
+    """A Gaussian residual of any covariance (isotropic, in a plane, along one axis) has E|r|^4 / (E|r|^2)^2 =
+    1 + 2 sum(l^2) / (sum l)^2 (5/3, 2, 3), within a few jackknife standard errors, and is not heavy-tailed; the
+    same with 5 % of its samples off by 10 sigma is (``scoring.heavy_tailed``: Huber weights there only)."""
+    n = 20_000
+    raw = rng.normal(size=(n, 3)) * 30 + np.array([5.0, -3.0, 12.0])
+    noise = rng.normal(size=(n, 3)) * np.array(sd)
+    lam = np.array(sd) ** 2
+    theory = 1 + 2 * np.sum(lam ** 2) / np.sum(lam) ** 2
+    blocks = np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
+    w_cov = coverage_weights(raw)[0]
+    prob = Problem(features(raw, None), raw - np.array([5.0, -3.0, 12.0]) + noise, w_cov, blocks)
+    k, se = residual_kurtosis(prob, "scale")
+    assert abs(k - theory) <= 4 * se and se < 0.2, (k, se, theory)
+    assert not heavy_tailed(prob, "scale")
+    bad = rng.choice(n, n // 20, replace=False)
+    noise[bad] += rng.normal(size=(bad.size, 3)) * 10
+    spiky = Problem(prob.phi, raw - np.array([5.0, -3.0, 12.0]) + noise, w_cov, blocks)
+    assert heavy_tailed(spiky, "scale")
