@@ -96,8 +96,9 @@ def test_instance_all_on_dronekit(tmp_path, capsys):
     assert text.count("the mean error of the logged yaw") == 3
     # compass 0 (ArduCopter 3.3, COMPASS_ORIENT 38: no rotation can be composed with it) chose rotation +
     # interference, which export then refused; the rotation is no candidate now, named with why, and the best model
-    # the firmware takes (iron) is calibrated: predicted 2.06 deg with the leverage-corrected jackknife (2.81 with the
-    # plain one, refused at the default 2.5; a judging log: measured, not tuned on)
+    # the firmware takes (iron; iron + interference since the model choice weighs each held-back fold by its own
+    # training coverage and Huber weights are left to heavy-tailed residuals) is calibrated: predicted 1.84 deg
+    # (2.06 for iron, 2.81 with the plain jackknife, refused at the default 2.5; a judging log: measured, not tuned)
     assert "compass 0: model iron" in text and "compass 0: refused" not in text
     assert "is not a candidate: the firmware cannot take its parameters: COMPASS_ORIENT 38" in text
     predicted = {}
