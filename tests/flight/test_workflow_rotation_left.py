@@ -66,7 +66,7 @@ def _parameters_part(fit) -> float:
 def _check_against_truth(fit, truth) -> None:
     """The whole prediction against the truth: within twice its parameters' part (that part is the 1-sigma of the
     written calibration's own error, which the rotation part does not hold); and the rotation part is most of it
-    (seeds 0-2: 2.27 / 5.21 / 6.42 deg counted, true 2.12 / 5.26 / 6.31 deg; the parameters' part 0.4-0.5 deg)."""
+    (seeds 0-2: 2.25 / 5.19 / 6.27 deg counted, true 2.08 / 5.25 / 6.11 deg; the parameters' part 0.4-0.6 deg)."""
     true = _level_rms_deg(fit, truth)
     params = _parameters_part(fit)
     assert true > 3 * params   # beyond 3 sigma of what the prediction used to be: it did not see the error
@@ -88,7 +88,7 @@ def test_a_6_deg_mount_on_enum_only_firmware_is_refused(flight_of, seed):
 
 
 def test_a_6_deg_mount_within_the_limit_is_accepted_with_the_part_counted(flight_of):
-    """Seed 0 leaves the least (2.1 deg RMS true, 4.0 deg at worst): under the default 2.5 deg limit, accepted, the
+    """Seed 0 leaves the least (2.08 deg RMS true, 4.0 deg at worst): under the default 2.5 deg limit, accepted, the
     calibration file's predicted error the whole figure, its parameters' part apart, and the note saying so."""
     result, truth = flight_of(0, 6.0)
     r = result.compasses[0]
