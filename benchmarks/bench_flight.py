@@ -63,7 +63,8 @@ from compasscal.flight.fit import (SIMPLER_WITHIN, FlightFit, coverage_weights, 
 from compasscal.flight.inputs import flight_view  # noqa: E402
 from compasscal.flight.still import StillFit, fit_any  # noqa: E402
 from compasscal.flight.workflow import (  # noqa: E402
-    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error, not_expressible, to_calibration)
+    FlightRefused, _firmware_lag_s, _undetermined_lag_s, check_heading_error, count_rotation_left, not_expressible,
+    to_calibration)
 from compasscal.export.writer import export_text  # noqa: E402
 from compasscal.io.dataflash_correction import SCALE_RANGE  # noqa: E402
 from compasscal.pipeline.judge import MAX_HEADING_ERROR_DEG  # noqa: E402
@@ -387,7 +388,8 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     whole_fits[at] = fit_any(samples, drop_disturbed=False, lag_s=at, not_expressible=barred)
                 except CompassCalError:
                     whole_fits[at] = None
-            row["product_refused"] = None if "whole_refused" in row else product_refusal(whole_fits[at], inst)
+            row["product_refused"] = (None if "whole_refused" in row
+                                      else product_refusal(whole_fits[at], inst, samples, log, at))
             row.update({"n": n_fit, "model": model, "barred": barred, "still": model.endswith("(still)"),
                         "refused": row["firmware"]["_refused"], "residual_mode": samples.residual_mode,
                         "dropped": dropped, "lag_ms": lag_s * 1e3, "fw_lag_ms": fw_lag_s * 1e3, "fw_why": fw_why,
@@ -429,15 +431,18 @@ def exportable_choice(samples, lag_s: float, whole, log, instance: int) -> tuple
     return pick.structure, pick.with_signal
 
 
-def product_refusal(fit: FlightFit | None, instance: int) -> str | None:
+def product_refusal(fit: FlightFit | None, instance: int, samples, log, lag_s: float) -> str | None:
     """Why ``compasscal flight`` with its defaults refuses this compass after fitting it (``fit``, as ``run_flight``
-    fits it; None: refused at that lag), or None: the package's own rule (``workflow.check_heading_error`` at the
+    fits it at ``lag_s``; None: refused at that lag), or None: the package's own rule (the mounting rotation the
+    firmware cannot carry counted, ``workflow.count_rotation_left``, then ``workflow.check_heading_error`` at the
     default --max-heading-error), a refusal the verdict counts as one whatever the fold scores (a fit refused
     outright is ``whole_refused``)."""
     if fit is None:
         return None
     try:
-        check_heading_error(fit, instance, MAX_HEADING_ERROR_DEG)
+        fit, left = count_rotation_left(fit, samples, log, instance, lambda sc: fit_any(
+            samples, drop_disturbed=False, lag_s=lag_s, structure=sc.structure, with_signal=sc.with_signal))
+        check_heading_error(fit, instance, MAX_HEADING_ERROR_DEG, left=left)
     except FlightRefused as err:
         parts = " + ".join(f"{k} {v:.2f}" for k, v in err.reason.get("prediction_parts_deg", {}).items())
         return (f"predicted heading error {err.reason['predicted_deg']:.3g} deg > {err.reason['limit_deg']:g} deg "
