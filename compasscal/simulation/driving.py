@@ -107,7 +107,7 @@ def simulate_drive(*, seed: int = 0, mount_deg: tuple[float, float, float] = (0.
                    hard_iron_uT: tuple[float, float, float] = (14.0, -9.0, -22.0), circle_radius_m: float = 12.0,
                    circle_speed_mps: float = 5.0, circles: int = 2, both_directions: bool = True,
                    stand_s: float = 20.0, site: dict | None = None,
-                   circle_field_change_uT: float = 0.0) -> DriveSimulation:
+                   circle_field_change_uT: float = 0.0, switch_field_step_uT: float = 0.0) -> DriveSimulation:
     """Stand ``stand_s`` s, drive ``circles`` circles to the right in a lot sloped ``lot_slope_deg`` (and as many to
     the left when ``both_directions``), stand 5 s, then a town drive: straights up to 12 m/s with 90 deg corners, on
     a road whose grade changes smoothly up to ``town_grade_deg``.
@@ -118,7 +118,10 @@ def simulate_drive(*, seed: int = 0, mount_deg: tuple[float, float, float] = (0.
     size of a constant gyro bias in a random direction (uncompensated MEMS: 0.001-0.01 rad/s);
     ``circle_field_change_uT``: the car's own field changing between circles (a fan, a door, the engine's current):
     a horizontal hard-iron change in car axes, this 1-sigma per axis, drawn afresh for every full circle and for the
-    town drive (the standing samples share the first circle's); ``offset_uT`` stays the mean, zero-change one."""
+    town drive (the standing samples share the first circle's); ``offset_uT`` stays the mean, zero-change one.
+    ``switch_field_step_uT``: a horizontal hard-iron step of this size (car axes, a direction of its own generator, so
+    the drive is otherwise the same) from the stop between the right-hand and the left-hand circles to the end of the
+    lot (a door or a fan at that stop); the standing samples, the right-hand circles and the town keep ``offset_uT``."""
     rng = np.random.default_rng(seed)
     dt = 1.0 / DRIVE_RATE_HZ
     lap_s = 2 * math.pi * circle_radius_m / circle_speed_mps
@@ -176,6 +179,10 @@ def simulate_drive(*, seed: int = 0, mount_deg: tuple[float, float, float] = (0.
         change = np.zeros((int(ep.max()) + 1, 3))
         change[:, :2] = rng.normal(scale=circle_field_change_uT, size=(int(ep.max()) + 1, 2))
         mag = mag + (change @ R_mount)[ep]        # car axes -> sensor axes: R_mount^T v, row-wise v R_mount
+    if switch_field_step_uT > 0 and both_directions:
+        ang = np.random.default_rng([seed, 1]).uniform(0, 2 * math.pi)
+        step = switch_field_step_uT * np.array([math.cos(ang), math.sin(ang), 0.0])
+        mag = mag + np.where((cal & (seg >= 3))[:, None], step @ R_mount, 0.0)
     accel = np.einsum("nji,nj->ni", R, a_ned - np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2]))
     vib = rng.normal(scale=ACCEL_NOISE_MPS2, size=(n, 3)) * np.where(v > 0.1, 3.0, 1.0)[:, None]   # engine, road
     bias_dir = rng.normal(size=3)
@@ -186,7 +193,8 @@ def simulate_drive(*, seed: int = 0, mount_deg: tuple[float, float, float] = (0.
     standing = seg == 0
     parts = {"standing": standing, "circles": cal & ~standing, "town": ~cal}
     info = {"seed": seed, "site": dict(s), "mount_deg": tuple(mount_deg), "lot_slope_deg": lot_slope_deg,
-            "roll_deg_per_mps2": roll_deg_per_mps2, "circle_field_change_uT": circle_field_change_uT, "gyro_bias_rad_s": bias.tolist(),
+            "roll_deg_per_mps2": roll_deg_per_mps2, "circle_field_change_uT": circle_field_change_uT,
+            "switch_field_step_uT": switch_field_step_uT, "gyro_bias_rad_s": bias.tolist(),
             "max_lateral_mps2": float(np.max(np.abs(a_h[:, 1]))), "true_down_sensor_standing":
             R[standing][:, 2, :].mean(axis=0).tolist() if standing.any() else None}
     return DriveSimulation(recording=rec, parts=parts, R_sensor_to_ned=R, offset_uT=o, matrix=np.linalg.inv(D),

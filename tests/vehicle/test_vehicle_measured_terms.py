@@ -211,3 +211,10 @@ def test_circles_both_ways_without_a_field_change_count_no_change_of_the_size_of
         bc.append(_level_var(r, "between"))
         real.append(np.mean(_level_errors(d, r) ** 2))
     assert math.sqrt(np.mean(bc) / np.mean(real)) < 1.5, (math.sqrt(np.mean(bc)), math.sqrt(np.mean(real)))
+
+
+def test_the_switch_step_option_keeps_the_default_drive():
+    a, b = simulate_drive(seed=2), simulate_drive(seed=2, switch_field_step_uT=1.0)
+    moved = np.linalg.norm(b.recording.mag - a.recording.mag, axis=1)
+    np.testing.assert_allclose(moved[a.parts["town"] | a.parts["standing"]], 0.0)
+    assert np.isclose(moved.max(), 1.0) and 0 < (moved > 0).mean() < 1
