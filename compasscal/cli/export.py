@@ -29,9 +29,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "px4 (QGC .params, CAL_MAGn_*OFF/*SCALE/*ODIAG in gauss), c (C99 header with "
                     "<prefix>_apply()), json (compasscal/1), matlab (a .m script with A, b, expmfs as MATLAB's magcal "
                     "returns them: C = (D - b) * A on row vectors). Autopilots take a symmetric matrix and an orientation: "
-                    "the rotation a calibration holds (frame accelerometer) is written exactly as custom angles "
-                    "where its log shows the firmware has them, else as the nearest COMPASS_ORIENTn / CAL_MAGn_ROT "
-                    "entry (--rotation); if what the file "
+                    "the rotation a calibration holds (frame accelerometer) is written as the nearest "
+                    "COMPASS_ORIENTn / CAL_MAGn_ROT entry where that drops no more than --max-heading-error, else "
+                    "exactly as custom angles where its log shows the firmware has them (--rotation); if what the file "
                     "cannot carry costs more than --max-heading-error of heading, the export is refused (exit 3). "
                     "Parameters the autopilot itself would reject (ArduPilot: "
                     "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max) are "
@@ -63,11 +63,13 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "NAME_matrix, NAME_apply) and of its include guard NAME_CALIBRATION_H; give each "
                              "compass its own to include several headers in one file (default compasscal)")
     parser.add_argument("--rotation", choices=ROTATION_MODES, default="auto",
-                        help="how ardupilot/px4 carry the calibration's mounting rotation: auto (default) custom "
-                             "where the calibration's log shows its firmware has custom angles, else enum (what "
-                             "`compasscal flight` chooses a rotation model by); enum the nearest COMPASS_ORIENTn / "
-                             "CAL_MAGn_ROT entry; custom the exact roll/pitch/yaw in the form the log shows "
-                             "(ArduPilot with CUST_ROT_ENABLE: COMPASS_ORIENTn=101 with CUST_ROT1_*; older ArduPilot "
+                        help="how ardupilot/px4 carry the calibration's mounting rotation: auto (default) the "
+                             "nearest COMPASS_ORIENTn / CAL_MAGn_ROT entry where what it drops costs no more than "
+                             "--max-heading-error, else custom angles where the calibration's log shows its firmware "
+                             "has them and a custom slot is free (not used by AHRS_ORIENTATION or another compass); "
+                             "enum the nearest entry; custom the exact roll/pitch/yaw in the form the log shows "
+                             "(ArduPilot with CUST_ROT_ENABLE: COMPASS_ORIENTn=101/102 with CUST_ROT1/2_*, which "
+                             "need CUST_ROT_ENABLE=1 and a reboot before they load; older ArduPilot "
                              "with COMPASS_CUS_ROLL, e.g. ArduPlane 4.2.3: COMPASS_ORIENTn=100 with "
                              "COMPASS_CUS_ROLL/PIT/YAW; PX4 1.15+: CAL_MAGn_ROT=100 with CAL_MAGn_ROLL/PITCH/YAW)")
     parser.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG, metavar="DEG",

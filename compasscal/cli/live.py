@@ -54,9 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="'good' needs a predicted heading error below this (deg, default %(default)s), as calibrate")
     p.add_argument("--counts-per-gauss", type=float, default=None, metavar="X",
                    help="sensor scale for the ArduPilot/PX4/C exports of a calibration in raw counts")
-    p.add_argument("--rotation", choices=ROTATION_MODES, default="enum",
-                   help="ArduPilot/PX4 exports: the rotation as the nearest orientation entry (enum, default) or as "
-                        "custom angles (custom), as 'compasscal export --rotation'")
+    p.add_argument("--rotation", choices=ROTATION_MODES, default="auto",
+                   help="ArduPilot/PX4 exports, as 'compasscal export --rotation': auto (default) the nearest "
+                        "orientation entry where what it drops is within --max-heading-error, else custom angles "
+                        "where the firmware has them; enum the nearest entry; custom the exact angles")
     p.add_argument("--allow-rotation-loss", action="store_true",
                    help="ArduPilot/PX4 exports: write even when the rotation the firmware cannot express costs more "
                         "than --max-heading-error (the cost is stated)")

@@ -176,6 +176,10 @@ def custom_rotation(prov: Mapping[str, Any]) -> tuple[str, str]:
         for kind in ("cust_rot", "compass_cus"):
             if CUSTOM_KINDS[kind] in params:
                 return kind, ""
+        if "rotation_parameters" not in prov:   # a file written before compasscal kept every orientation parameter
+            return "", ("the calibration file records neither CUST_ROT_ENABLE (ArduPilot's custom rotations) nor "
+                        "COMPASS_CUS_ROLL (its older COMPASS_ORIENTn = 100): its firmware has neither, or the file "
+                        "predates compasscal recording them (calibrate the log again with this version to know)")
         return "", ("the log's parameters hold neither CUST_ROT_ENABLE (ArduPilot's custom rotations) nor "
                     "COMPASS_CUS_ROLL (its older COMPASS_ORIENTn = 100), so its firmware takes no custom compass "
                     "rotation")

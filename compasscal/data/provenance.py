@@ -14,6 +14,7 @@ Keys (all optional except ``source_format``)::
      "onboard_parameters": {COMPASS_* or CAL_MAGn_* of that compass}, "calibration_slot": PX4 CAL_MAGn slot,
      "parameter_slot": ArduPilot's 0-based COMPASS_*n state slot of that compass (its log instance before 4.1),
      "scale_parameters": ArduPilot's COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn of every compass,
+     "rotation_parameters": ArduPilot's AHRS_ORIENTATION and every COMPASS_ORIENTn (which use a custom slot),
      "board_rotation": PX4 SENS_BOARD_ROT, "site": {"lat_deg", "lon_deg", "alt_km", "date"},
      "fingerprint": {"size_bytes": int, "sha256": hex digest of the recording's bytes}}
 
@@ -176,6 +177,9 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         # what the priority-indexed COMPASS_SCALEn check reads (``compasscal.io.dataflash.applied_scale``)
         out["scale_parameters"] = {k: v for k, v in params.items() if k.startswith(("COMPASS_SCALE", "COMPASS_PRIO"))
                                    or k in ("COMPASS_DEV_ID", "COMPASS_DEV_ID2", "COMPASS_DEV_ID3")}
+        # which orientation parameters use a custom rotation slot (export.firmware_input.custom_slots_in_use)
+        out["rotation_parameters"] = {k: v for k, v in params.items()
+                                      if k in ("AHRS_ORIENTATION", "COMPASS_ORIENT", "COMPASS_ORIENT2", "COMPASS_ORIENT3")}
         if out["device_id"] is None and f"COMPASS_DEV_ID{sfx}" in params:
             out["device_id"] = int(params[f"COMPASS_DEV_ID{sfx}"])
     elif onboard.get("autopilot") == "px4":
@@ -228,8 +232,9 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
             raise CalibrationFileError(f"{source}: provenance {key} must be an integer, not {value!r}")
     if not isinstance(prov.get("is_external", False), bool):
         raise CalibrationFileError(f"{source}: provenance is_external must be true or false")
-    if not isinstance(prov.get("scale_parameters", {}), dict):
-        raise CalibrationFileError(f"{source}: provenance scale_parameters must map parameter names to values")
+    for key in ("scale_parameters", "rotation_parameters"):
+        if not isinstance(prov.get(key, {}), dict):
+            raise CalibrationFileError(f"{source}: provenance {key} must map parameter names to values")
     fingerprint = prov.get(FINGERPRINT)
     if fingerprint is not None and not (
             isinstance(fingerprint, dict) and isinstance(fingerprint.get("sha256"), str)

@@ -36,7 +36,7 @@ import os
 from .._version import __version__
 from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
-from ..data.provenance import ardupilot_extern_parameter
+from ..data.provenance import ardupilot_extern_parameter, read_provenance
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id
@@ -108,6 +108,19 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
     return params, form
 
 
+def _enable_comment(cal: Calibration, slot: int) -> str:
+    """How to load CUST_ROTn_*: ArduPilot creates them only once CUST_ROT_ENABLE = 1 and the board rebooted
+    (AP_CustomRotations var_info, AP_PARAM_FLAG_ENABLE), so a first load sets CUST_ROT_ENABLE and skips them."""
+    enabled = ((read_provenance(cal.metadata) or {}).get("onboard_parameters") or {}).get("CUST_ROT_ENABLE")
+    if enabled is not None and float(enabled) == 1.0:
+        return (f"# the log has CUST_ROT_ENABLE = 1, so CUST_ROT{slot}_* load with this file; reboot after loading "
+                "(the custom rotation is built at boot)")
+    state = "0 in the log" if enabled is not None else "not recorded"
+    return (f"# LOAD TWICE: CUST_ROT_ENABLE is {state}, and ArduPilot shows CUST_ROT{slot}_ROLL/PITCH/YAW only once "
+            "CUST_ROT_ENABLE = 1 and the board rebooted: load this file, reboot, load it again, reboot (one load "
+            "sets the orientation without its angles)")
+
+
 def _rotation_comment(form: AutopilotForm, instance: int, slot: int, kind: str) -> list[str]:
     rot, sfx = form.rotation, _suffix(instance)
     if rot.mode == "keep":
@@ -166,9 +179,12 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
 
 
 def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: float | None = None,
-                    options: ExportOptions = ExportOptions(), written: tuple[int, ...] = ()) -> tuple[str, list[str]]:
-    """The .param text of compass ``instance`` and its warnings (``written``: the other compasses in the file)."""
-    options, rotation_notes = resolve_rotation(cal, "ardupilot", options)
+                    options: ExportOptions = ExportOptions(), written: tuple[int, ...] = (),
+                    rotation_notes: list[str] | None = None) -> tuple[str, list[str]]:
+    """The .param text of compass ``instance`` and its warnings (``written``: the other compasses in the file;
+    ``rotation_notes``: what resolving ``options`` said, where the caller resolved them)."""
+    options, resolved_notes = resolve_rotation(cal, "ardupilot", options)
+    rotation_notes = list(rotation_notes or []) + resolved_notes
     params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
     form.notes[:0] = rotation_notes
     notes = list(form.notes) + check_autopilot_form(form, _limits(options)) + scale_side_effects(cal, instance, written)
@@ -187,6 +203,8 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
     lines += motor_lines
     notes += motor_notes
     lines += _rotation_comment(form, instance, options.custom_slot, options.custom_kind)
+    if form.rotation.mode == "custom" and options.custom_kind == "cust_rot":
+        lines.append(_enable_comment(cal, options.custom_slot))
     lines += lag_comment(cal, "ardupilot")
     if options.offsets_max_mgauss is not None:
         lines.append(f"# offsets checked against COMPASS_OFFS_MAX {options.offsets_max_mgauss:g} (set it on the vehicle)")

@@ -179,13 +179,74 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
                          custom_reason=fate.reason, from_log=True)
 
 
-def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions) -> tuple[ExportOptions, list[str]]:
-    """``options`` with ``rotation`` "enum" or "custom" and ``custom_kind`` set for ``cal``, and what to say of it.
-    "auto" (the default) writes a rotation the orientation parameter carries exactly, as custom angles, where the
-    calibration's log shows its firmware has them (``FirmwareInput.custom``: what ``compasscal flight`` chooses a
-    rotation model by, core.firmware.rotation_fate), else the nearest enum entry (costed, refused above the limit);
-    "custom" writes them in the form the log shows (ArduPilot's CUST_ROT or its older COMPASS_CUS), warning where
-    the log shows none. Resolved options come back unchanged; so does a calibration export refuses anyway."""
+#: ArduPilot's orientation value of each custom form's slot (ROTATION_CUSTOM_OLD 100, ROTATION_CUSTOM_1/2 101/102)
+_CUSTOM_VALUE = {"compass_cus": {1: 100}, "cust_rot": {1: 101, 2: 102}}
+
+
+def custom_slots_in_use(cal: Calibration, kind: str) -> dict[int, str]:
+    """ArduPilot custom rotation slot (1, 2; COMPASS_CUS: 1) -> what uses it on the vehicle, per the log's
+    parameters: AHRS_ORIENTATION or another compass's COMPASS_ORIENTn set to its value (100 + n; COMPASS_CUS: 100,
+    shared by every external compass). A file that does not record those (``rotation_parameters``, older files)
+    counts a slot whose logged CUST_ROTn_* / COMPASS_CUS_* angles are not all zero as in use (the default is 0)."""
+    prov = read_provenance(cal.metadata) or {}
+    values = _CUSTOM_VALUE.get(kind, {})
+    own = f"COMPASS_ORIENT{'' if prov.get('parameter_slot') in (None, 0) else prov['parameter_slot'] + 1}"
+    orients = prov.get("rotation_parameters")
+    used: dict[int, str] = {}
+    if orients is not None:
+        for name, value in orients.items():
+            for slot, v in values.items():
+                if name != own and value == v and (name.startswith("COMPASS") or kind == "cust_rot"):
+                    used.setdefault(slot, f"{name} = {v}")
+        return used
+    params = prov.get("onboard_parameters") or {}
+    for slot in values:
+        names = (COMPASS_CUS_NAMES if kind == "compass_cus" else
+                 tuple(f"CUST_ROT{slot}_{a}" for a in ("ROLL", "PITCH", "YAW")))
+        angles = [params.get(n) for n in names]
+        if any(a not in (None, 0, 0.0) for a in angles):
+            used[slot] = f"the log's {names[0][:-5]}_* hold {', '.join(f'{a:g}' for a in angles if a is not None)} deg"
+    return used
+
+
+COMPASS_CUS_NAMES = ("COMPASS_CUS_ROLL", "COMPASS_CUS_PIT", "COMPASS_CUS_YAW")
+
+
+def _free_slot(cal: Calibration, kind: str, preferred: int, taken: dict[int, str]) -> tuple[int | None, str]:
+    """The custom slot to write (``preferred`` first), or None and what holds every one (the vehicle's
+    parameters, or ``taken``: another compass of the same file)."""
+    if kind == "px4":   # PX4's CAL_MAGn_ROLL/PITCH/YAW are each magnetometer's own
+        return preferred, ""
+    used = {**custom_slots_in_use(cal, kind), **taken}
+    slots = sorted(_CUSTOM_VALUE[kind], key=lambda n: n != preferred)
+    free = [n for n in slots if n not in used]
+    if free:
+        return free[0], ""
+    form = ("COMPASS_CUS_* (this firmware's one custom compass rotation, shared by every compass set to 100)"
+            if kind == "compass_cus" else "CUST_ROT1 and CUST_ROT2 (ArduPilot's two custom rotation slots)")
+    return None, f"{form} in use: " + "; ".join(f"slot {n}: {what}" for n, what in sorted(used.items()))
+
+
+def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str]:
+    """The heading the nearest enum entry would drop from ``source``'s rotation (deg), and the sentence saying so."""
+    from .form import DEFAULT_DIP_DEG, _dip_of     # form imports this module
+    from .rotation import describe_loss, plan_rotation
+    dip = _dip_of(source.cal)
+    rot, _ = plan_rotation(source.cal.matrix, True, "enum", DEFAULT_DIP_DEG if dip is None else dip)
+    return rot.heading_cost_deg, describe_loss(rot, "the nearest orientation")
+
+
+def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
+                     taken: dict[int, str] | None = None) -> tuple[ExportOptions, list[str]]:
+    """``options`` with ``rotation`` "enum" or "custom", ``custom_kind`` and ``custom_slot`` set for ``cal``, and
+    what to say of it. "auto" (the default) writes the nearest enum entry where what it drops costs no more than
+    ``max_heading_error_deg`` (as "enum"), else custom angles where the calibration's log shows its firmware has them
+    (``FirmwareInput.custom``, core.firmware.rotation_fate) in a custom slot nothing else uses (``custom_slots_in_use``
+    and ``taken``: slots given to other compasses of the same file), else the nearest entry (costed, refused above
+    the limit). ArduPilot hides CUST_ROTn_* until CUST_ROT_ENABLE = 1 and a reboot, so an enum entry that carries
+    the rotation is the one that works on one load. "custom" writes the angles in the form the log shows (ArduPilot's
+    CUST_ROT or its older COMPASS_CUS), in a free slot, noting where the log shows none. Resolved options come back
+    unchanged; so does a calibration export refuses anyway."""
     if options.rotation == "enum" or (options.rotation == "custom" and options.custom_kind):
         return options, []
     try:
@@ -193,17 +254,34 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions) -
     except ResidualRefused:   # refused by the export itself (autopilot_form), with its reason
         return replace(options, rotation="enum" if options.rotation == "auto" else "custom",
                        custom_kind=options.custom_kind or "cust_rot"), []
-    takes = source.rotatable and bool(source.custom) and cal.frame == "accelerometer"
+    rotation = source.rotatable and cal.frame == "accelerometer"
     kind = source.custom if source.custom in CUSTOM_KINDS else "cust_rot"
+    notes: list[str] = []
     if options.rotation == "auto":
-        if not takes:
+        if not (rotation and source.custom):
             return replace(options, rotation="enum", custom_kind=kind), []
+        cost, loss = _enum_cost(source, options)
+        if cost <= options.max_heading_error_deg:
+            return replace(options, rotation="enum", custom_kind=kind), []
+        slot, held = _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
+        if slot is None:
+            if options.allow_rotation_loss:
+                return replace(options, rotation="enum", custom_kind=kind), [f"no custom rotation is free ({held})"]
+            from .rotation import RotationLossError
+            raise RotationLossError(f"{loss}, more than --max-heading-error {options.max_heading_error_deg:g} deg, "
+                                    f"and no custom rotation is free to carry it ({held}); nothing written: free "
+                                    "one on the vehicle, or pass --allow-rotation-loss to write the nearest anyway")
         param = CUSTOM_KINDS[source.custom].format(slot=source.recorded_instance)
-        return replace(options, rotation="custom", custom_kind=kind), [
-            f"the mounting rotation is written exactly as custom angles (--rotation auto: the log's parameters hold "
-            f"{param}, so its firmware takes them); --rotation enum writes the nearest orientation instead"]
-    notes = []
-    if source.from_log and source.rotatable and not source.custom and cal.frame == "accelerometer":
+        notes.append(f"{loss} (more than --max-heading-error {options.max_heading_error_deg:g} deg), so it is written "
+                     f"exactly as custom angles (--rotation auto: the log's parameters hold {param}, so its firmware "
+                     "takes them); --rotation enum --allow-rotation-loss writes the nearest instead")
+        return replace(options, rotation="custom", custom_kind=kind, custom_slot=slot), notes
+    slot, held = (options.custom_slot, "") if not rotation else \
+        _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
+    if slot is None:
+        raise ExportError(f"--rotation custom: {held}; nothing written: free one on the vehicle, or use --rotation "
+                          "enum (the nearest orientation, its cost checked against --max-heading-error)")
+    if source.from_log and rotation and not source.custom:
         notes.append(f"--rotation custom: {source.custom_reason}; the custom angles written need a firmware that has "
                      "them (--rotation auto writes what the log's firmware takes)")
-    return replace(options, custom_kind=kind), notes
+    return replace(options, custom_kind=kind, custom_slot=slot), notes

@@ -39,7 +39,8 @@ EARTH_FIELD_GAUSS = (EARTH_FIELD_UT[0] / 100.0, EARTH_FIELD_UT[1] / 100.0)
 class ExportOptions:
     """How an autopilot export treats what the firmware cannot express (see ``compasscal.export``)."""
 
-    rotation: str = "auto"                  # "auto" (custom where the log's firmware takes it, else enum), "enum"
+    rotation: str = "auto"                  # "auto" (enum where it drops no more than the limit, else custom where
+    #                                       the log's firmware takes it and a slot is free), "enum"
     #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the unexpressed rotation costs more (the
     #                                       one heading limit, as calibrate/flight: core.limits)
@@ -63,7 +64,8 @@ class ExportOptions:
             raise ExportError(f"--offsets-max {self.offsets_max_mgauss:g} is outside ArduPilot's COMPASS_OFFS_MAX "
                               "range 500..3000 mGauss; give the value set on the vehicle")
         if self.custom_kind not in ("", "cust_rot", "compass_cus", "px4"):
-            raise ExportError(f"unknown custom rotation form {self.custom_kind!r}")
+            raise ExportError(f"unknown custom rotation form {self.custom_kind!r}; use cust_rot, compass_cus or px4, "
+                              "or leave it unset (export sets it from the log's parameters)")
         if self.custom_slot not in (1, 2):
             raise ExportError(f"ArduPilot has custom rotation slots 1 and 2 (CUST_ROT1_*, CUST_ROT2_*), not "
                               f"{self.custom_slot}")

@@ -4,8 +4,10 @@ compasscal's ``W = R S`` (polar decomposition) holds the rotation R from the mag
 accelerometer's, which compasscal takes as the vehicle's body axes (FRD). The autopilots rotate a compass with an
 entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in newer firmware, with custom Euler angles:
 
-* ``auto`` (default): ``custom`` where the calibration's log shows its firmware has custom angles, else ``enum``
-  (``compasscal.export.firmware_input.resolve_rotation``; ``compasscal flight`` chooses a rotation model only there).
+* ``auto`` (default): ``enum`` where the nearest entry drops no more than ``max_heading_error_deg``, else
+  ``custom`` where the calibration's log shows its firmware has custom angles and a custom slot is free
+  (``compasscal.export.firmware_input.resolve_rotation``): an enum entry loads at once, ArduPilot's CUST_ROTn_* only
+  after CUST_ROT_ENABLE = 1 and a reboot.
 * ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
   worst heading error at level is computed, and the export is refused above ``max_heading_error_deg`` unless
   ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning).

@@ -81,8 +81,9 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     """Several compasses into one parameter file (``--instance all``), each at the slot it was recorded from.
 
     Refused (ExportError) when a calibration does not record its compass, two record the same slot or the same
-    sensor (device id), or (ArduPilot) their motor compensation uses different signals. With a custom rotation
-    ArduPilot's two custom rotation slots are given out in order (a third is refused).
+    sensor (device id), or (ArduPilot) their motor compensation uses different signals. A compass whose rotation
+    needs custom angles (``resolve_rotation``) gets a custom slot nothing else uses: ArduPilot's CUST_ROT1 / CUST_ROT2
+    in turn, or the older firmware's one shared COMPASS_CUS_* (a second compass needing it is refused).
     """
     options = ExportOptions() if options is None else options
     if fmt not in ("ardupilot", "px4"):
@@ -98,23 +99,19 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     check_distinct_compasses(cals, known, fmt)
     texts: list[str] = []
     notes: list[str] = []
-    slot = 0
+    taken: dict[int, str] = {}   # ArduPilot custom rotation slot -> the compass of this file given it
     delay_written: float | None = None
     for cal, inst in zip(cals, known):
         opts = options
+        rotation_notes: list[str] = []
         if fmt == "ardupilot":
-            opts, _ = resolve_rotation(cal, fmt, options)   # "auto": custom where the log's firmware takes it
+            # "auto": the nearest entry where it carries the rotation within the limit, else custom angles in a
+            # slot neither the vehicle (AHRS_ORIENTATION, other compasses) nor an earlier compass here uses
+            opts, rotation_notes = resolve_rotation(cal, fmt, options, taken)
             if opts.rotation == "custom" and cal.frame == "accelerometer":
-                slot += 1
-                shared = opts.custom_kind == "compass_cus"   # COMPASS_CUS_*: one rotation for every compass
-                if slot > (1 if shared else 2):
-                    raise ExportError("ArduPilot has " + ("one custom compass rotation (COMPASS_CUS_*) in this "
-                                      "firmware" if shared else "two custom rotation slots (CUST_ROT1, CUST_ROT2)")
-                                      + "; another compass with a custom rotation cannot be written: use "
-                                      "--rotation enum for the calibrations (or export them one at a time)")
-                opts = replace(opts, custom_slot=slot)
+                taken[opts.custom_slot] = f"compass {inst} of this file"
             text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts,
-                                          written=tuple(known))
+                                          written=tuple(known), rotation_notes=rotation_notes)
         else:
             # EKF2_MAG_DELAY is one per vehicle: the first compass with a measured lag sets it
             has_lag = bool(px4_lag_params(cal)[0])

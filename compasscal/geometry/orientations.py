@@ -6,8 +6,9 @@ The autopilots share one enum of sensor rotations, MAVLink's ``MAV_SENSOR_ORIENT
 
 * ArduPilot ``libraries/AP_Math/rotations.h`` ``enum Rotation`` (COMPASS_ORIENTn, AHRS_ORIENTATION): 0..40 as MAVLink,
   41 PITCH_7, 42 ROLL_45, 43 ROLL_315 (newer firmware only), 100 the old custom rotation (converted on boot), 101/102
-  ROTATION_CUSTOM_1/2 (ArduPilot 4.2 and later: ``AP_CustomRotations``, parameters CUST_ROT_ENABLE and
-  CUST_ROTn_ROLL/PITCH/YAW, ``m.from_euler(roll, pitch, yaw)``).
+  ROTATION_CUSTOM_1/2 (firmware with ``AP_CustomRotations``, whose parameters hold CUST_ROT_ENABLE and
+  CUST_ROTn_ROLL/PITCH/YAW, ``m.from_euler(roll, pitch, yaw)``; not ArduPlane 4.2.3, whose log has the older
+  COMPASS_CUS_ROLL/PIT/YAW and no CUST_ROT_ENABLE).
 * PX4 ``src/lib/conversion/rotation.h`` ``enum Rotation`` (CAL_MAGn_ROT, SENS_BOARD_ROT): 0..40 as MAVLink since
   PX4 1.12 (PR #15784 synced it and dropped PX4's own 41..47), 100 ROTATION_CUSTOM with CAL_MAGn_ROLL/PITCH/YAW in
   degrees since PX4 1.15 (PR #22000, ``Dcmf(Eulerf(roll, pitch, yaw))``).
