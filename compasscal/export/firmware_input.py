@@ -45,7 +45,9 @@ from ..core.errors import ExportError
 from ..core.firmware import CUSTOM_KINDS, not_an_orientation, px4_external, rotation_fate  # noqa: F401 (px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
+from ..core.limits import DEFAULT_DIP_DEG
 from .options import ExportOptions
+from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation
 
 _BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
@@ -229,9 +231,7 @@ def _free_slot(cal: Calibration, kind: str, preferred: int, taken: dict[int, str
 
 def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str]:
     """The heading the nearest enum entry would drop from ``source``'s rotation (deg), and the sentence saying so."""
-    from .form import DEFAULT_DIP_DEG, _dip_of     # form imports this module
-    from .rotation import describe_loss, plan_rotation
-    dip = _dip_of(source.cal)
+    dip = calibration_dip_deg(source.cal)
     rot, _ = plan_rotation(source.cal.matrix, True, "enum", DEFAULT_DIP_DEG if dip is None else dip)
     return rot.heading_cost_deg, describe_loss(rot, "the nearest orientation")
 
@@ -267,7 +267,6 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
         if slot is None:
             if options.allow_rotation_loss:
                 return replace(options, rotation="enum", custom_kind=kind), [f"no custom rotation is free ({held})"]
-            from .rotation import RotationLossError
             raise RotationLossError(f"{loss}, more than --max-heading-error {options.max_heading_error_deg:g} deg, "
                                     f"and no custom rotation is free to carry it ({held}); nothing written: free "
                                     "one on the vehicle, or pass --allow-rotation-loss to write the nearest anyway")

@@ -21,7 +21,7 @@ from ..data.provenance import read_provenance
 from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .options import ExportOptions, unit_factor
 from .firmware_input import firmware_input
-from .rotation import FirmwareRotation, RotationLossError, describe_loss, plan_rotation
+from .rotation import FirmwareRotation, RotationLossError, calibration_dip_deg as _dip_of, describe_loss, plan_rotation
 
 #: heuristic (not an autopilot limit) shared by every autopilot format: a scale matrix this far from identity
 #: usually means the raw unit or the field strength the fit was scaled to is wrong
@@ -61,22 +61,6 @@ def heading_cost(w: np.ndarray, s: np.ndarray, dip_deg: float, n_yaw: int = 3600
     """
     r_t = np.linalg.solve(s.T, w.T)  # (W S^-1)^T = R^T, exact also when S is nearly singular in one axis
     return rotation_heading_cost_deg(r_t, dip_deg, n_yaw)
-
-
-def _dip_of(cal: Calibration) -> float | None:
-    q = cal.quality
-    metadata = cal.metadata if isinstance(cal.metadata, dict) else {}
-    # the fitted dip, else the one the prediction measured (a sensor-frame fit has no fitted dip, but its prediction
-    # measured the recording's: BROAD ~69 deg, where DEFAULT_DIP_DEG's 60 understated a rotation loss 1.5x), else
-    # what files of other versions named it (kept in the record's extra) or the metadata states
-    predicted = q.predicted_heading_error_deg
-    stated = (q.dip_deg, None if predicted is None else predicted.dip_deg_assumed,
-              q.extra.get("inclination_deg"), q.extra.get("dip_deg_assumed"),
-              *(metadata.get(key) for key in ("dip_deg", "inclination_deg", "dip_deg_assumed")))
-    for value in stated:
-        if isinstance(value, (int, float)) and math.isfinite(value):
-            return float(value)
-    return None
 
 
 def _site_field(cal: Calibration, target_unit: str) -> tuple[float | None, str]:

@@ -20,12 +20,14 @@ entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core.errors import ExportError
+from ..data.calibration import Calibration
 from ..geometry.rotations import polar_decomposition as geometry_polar
 from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
                             rotation_heading_cost_deg)
@@ -102,6 +104,23 @@ def plan_rotation(w: np.ndarray, rotatable: bool, mode: str, dip_deg: float,
     lost = float(rotation_angle_deg(error))
     cost = 0.0 if lost < ROTATION_TOL_DEG else rotation_heading_cost_deg(error, dip_deg)
     return FirmwareRotation(mode, r, applied, nearest, rpy, lost, cost, dip_deg), s
+
+
+def calibration_dip_deg(cal: Calibration) -> float | None:
+    """The dip a rotation loss is costed at: the calibration's own, where it states one (None where not)."""
+    q = cal.quality
+    metadata = cal.metadata if isinstance(cal.metadata, dict) else {}
+    # the fitted dip, else the one the prediction measured (a sensor-frame fit has no fitted dip, but its prediction
+    # measured the recording's: BROAD ~69 deg, where DEFAULT_DIP_DEG's 60 understated a rotation loss 1.5x), else
+    # what files of other versions named it (kept in the record's extra) or the metadata states
+    predicted = q.predicted_heading_error_deg
+    stated = (q.dip_deg, None if predicted is None else predicted.dip_deg_assumed,
+              q.extra.get("inclination_deg"), q.extra.get("dip_deg_assumed"),
+              *(metadata.get(key) for key in ("dip_deg", "inclination_deg", "dip_deg_assumed")))
+    for value in stated:
+        if isinstance(value, (int, float)) and math.isfinite(value):
+            return float(value)
+    return None
 
 
 def describe_loss(rot: FirmwareRotation, label: str) -> str:
