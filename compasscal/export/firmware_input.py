@@ -267,9 +267,12 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
         if slot is None:
             if options.allow_rotation_loss:
                 return replace(options, rotation="enum", custom_kind=kind), [f"no custom rotation is free ({held})"]
+            newer = ", update to a firmware with CUST_ROT_ENABLE (two slots)" if kind == "compass_cus" else ""
             raise RotationLossError(f"{loss}, more than --max-heading-error {options.max_heading_error_deg:g} deg, "
-                                    f"and no custom rotation is free to carry it ({held}); nothing written: free "
-                                    "one on the vehicle, or pass --allow-rotation-loss to write the nearest anyway")
+                                    f"and no custom rotation is free to carry it ({held}); nothing written: set "
+                                    f"what holds a slot to a standard orientation{newer}, mount the compass so an "
+                                    "orientation entry carries its rotation, or pass --allow-rotation-loss to write "
+                                    "the nearest entry anyway (its cost stated)")
         param = CUSTOM_KINDS[source.custom].format(slot=source.recorded_instance)
         notes.append(f"{loss} (more than --max-heading-error {options.max_heading_error_deg:g} deg), so it is written "
                      f"exactly as custom angles (--rotation auto: the log's parameters hold {param}, so its firmware "

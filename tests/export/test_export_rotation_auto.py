@@ -103,6 +103,7 @@ def test_several_compasses_get_their_own_custom_slots(tmp_path):
     with pytest.raises(RotationLossError, match="COMPASS_CUS_.*shared.*compass 1 of this file") as err:
         export_calibrations(old, "ardupilot", tmp_path / "o.param")
     assert "one at a time" not in str(err.value) and "--allow-rotation-loss" in str(err.value)
+    assert "firmware with CUST_ROT_ENABLE (two slots)" in str(err.value)
     # compasses an entry carries: every one written, as the enum export does
     _, grid = mounted(0, 0, 90)
     three = [ardupilot_log_cal(grid, orient=0, instance=i)[0] for i in range(3)]
