@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     # everything that can fail comes before the calibration file, which is written last: a file delivered is
     # never followed by a failure (and a closed pipe on stdout must not cost the user the calibration)
     text = _summary(args, rec, sim, cal, result) if summary else None
-    document = cal.to_json() if to_stdout else None
+    document = cal.to_json()   # before the report: refuses an offset no apply reads (calibration_file.offset_problem)
     page = None
     if report_dir:
         from ..report import write_calibration_report
@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"calibration written to {file_out}", file=out)
     if page:
         print(f"report written to {page}", file=out)
-    if document is not None:
+    if to_stdout:
         sys.stdout.write(document)
         sys.stdout.flush()
     return 0

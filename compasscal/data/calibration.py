@@ -25,8 +25,8 @@ import numpy.typing as npt
 
 from .._version import __version__
 from ..core.atomic import write_text_atomic
-from .calibration_file import check_values, unique_keys
-from ..core.errors import CalibrationFileError, InputError
+from .calibration_file import check_values, offset_problem, unique_keys
+from ..core.errors import CalibrationFileError, FitRefused, InputError
 from ..geometry.heading import GIMBAL_LIMIT_DEG, CalibratedHeading, calibrated_heading
 from ..core.limits import EARTH_FIELD_UT
 from .quality_record import CalibrationQuality, FloatArray, PredictedHeadingError, jsonable
@@ -257,7 +257,14 @@ class Calibration:
         return out
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+        """The file's text; FitRefused for an offset no sensor reads, which ``load`` would refuse (a file
+        compasscal writes is always one apply reads: ``calibration_file.offset_problem``)."""
+        out = self.to_dict()
+        problem = offset_problem(out, self.matrix)
+        if problem:
+            raise FitRefused(f"the fitted {problem}: the recording is not one magnetometer's readings in "
+                             f"{self.units} (check the columns and --units); no calibration written")
+        return json.dumps(out, indent=2, allow_nan=False) + "\n"
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the calibration file atomically."""

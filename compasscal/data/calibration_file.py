@@ -14,7 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..core.errors import CalibrationFileError
+from ..core.errors import CalibrationFileError, InputError
+from ..core.units import normalise_unit
 
 #: every model a compasscal writer puts in a file (tests/data/test_calibration_file.py checks this against the
 #: estimators, the flight structures and the vehicle methods): the estimators of ``calibrate``, ``identity`` (what
@@ -28,11 +29,16 @@ NUMERIC_KEYS = ("offset", "matrix", "field_strength", "covariance")
 #: a calibration in the sensor frame determines no rotation: its W is symmetric. A W whose rotation part (polar
 #: decomposition) turns by more than this is one fitted with a rotation, or edited: its frame is wrong
 MAX_SENSOR_ROTATION_DEG = 0.1
-#: a hard-iron offset larger than this many times the field (the sphere's radius in raw units, field_strength /
-#: det(W)^(1/3)) is no magnetometer's: the widest ranges (+-16 gauss, 1600 uT) hold about 30 fields, and a sensor
-#: whose offset saturates it cannot be calibrated; such a number is a damaged or hand-edited file (an offset of 1e300
-#: overflows every calibrated reading to inf, which apply then blamed on the recording)
+#: in physical units, a hard-iron offset larger than this many times the field (the sphere's radius in raw units,
+#: field_strength / det(W)^(1/3)) is no magnetometer's: the widest ranges (+-16 gauss, 1600 uT) hold about 30
+#: fields, and a sensor whose offset saturates it cannot be calibrated; such a number is a damaged or hand-edited
+#: file (an offset of 1e300 overflows every calibrated reading to inf, which apply then blamed on the recording).
+#: Not applied to raw counts: an offset-binary ADC reads zero field at mid-scale (2^15 of a 16-bit code, 2^23 of a
+#: 24-bit one), thousands of times a small field's radius in counts, and calibrate fits and writes that offset
 MAX_OFFSET_FIELDS = 1000.0
+#: in raw counts, the bound is the code itself: no ADC of up to 32 bits reads a code beyond 2^32 (signed or offset
+#: binary), so an offset beyond it is no sensor's
+MAX_OFFSET_COUNTS = 2.0 ** 32
 #: a covariance may be asymmetric, or have negative eigenvalues, only by rounding (relative to its largest entry;
 #: the files hold 17 significant digits, so this is generous)
 COVARIANCE_TOLERANCE = 1e-6
@@ -86,25 +92,49 @@ def check_values(data: dict[str, Any], source: str) -> None:
 
 
 def _check_offset_size(data: dict[str, Any], matrix: np.ndarray, source: str) -> None:
+    problem = offset_problem(data, matrix)
+    if problem:
+        raise CalibrationFileError(f"{source}: {problem}; the file is damaged or hand-edited: recalibrate")
+
+
+def offset_problem(data: dict[str, Any], matrix: np.ndarray | None = None) -> str | None:
+    """What is wrong with a calibration's hard-iron offset as a sensor's (None when nothing, or when the values are
+    malformed, which ``Calibration.from_dict`` names): in raw counts, beyond any 32-bit ADC code
+    (``MAX_OFFSET_COUNTS``); in physical units, more than ``MAX_OFFSET_FIELDS`` fields. ``check_values`` refuses
+    such a file, and a writer runs the same test before writing (``Calibration.to_json``): no file compasscal
+    writes is one apply refuses."""
     try:
         offset = np.asarray(data.get("offset"), dtype=np.float64).reshape(3)
         strength = float(data["field_strength"])
+        matrix = np.asarray(data["matrix"] if matrix is None else matrix, dtype=np.float64).reshape(3, 3)
     except (KeyError, TypeError, ValueError):
-        return   # named by Calibration.from_dict
+        return None   # named by Calibration.from_dict
     if not (np.all(np.isfinite(offset)) and math.isfinite(strength) and strength > 0):
-        return
-    with np.errstate(all="ignore"):   # a determinant that overflows is named by from_dict
-        det = float(np.linalg.det(matrix))
-    if not (math.isfinite(det) and det > 0):
-        return
-    radius = strength / det ** (1.0 / 3.0)
+        return None
+    units = str(data.get("units", ""))
     size = float(np.max(np.abs(offset)))   # not the norm: squaring 1e300 overflows
+    if _is_counts(units):
+        if size > MAX_OFFSET_COUNTS:
+            return (f"offset {size:.3g} counts is beyond any ADC code of up to 32 bits (2^32 = "
+                    f"{MAX_OFFSET_COUNTS:.4g}): no sensor reads it")
+        return None
+    with np.errstate(all="ignore"):   # a determinant that overflows is named by from_dict
+        det = float(np.linalg.det(matrix)) if np.all(np.isfinite(matrix)) else math.nan
+    if not (math.isfinite(det) and det > 0):
+        return None
+    radius = strength / det ** (1.0 / 3.0)
     if size > MAX_OFFSET_FIELDS * radius:
-        units = data.get("units", "")
-        raise CalibrationFileError(f"{source}: offset {size:.3g} {units} is {size / radius:.3g} times the field "
-                                   f"({radius:.4g} {units}): no magnetometer reads a hard iron that large (the widest "
-                                   f"ranges hold ~30 fields; the limit is {MAX_OFFSET_FIELDS:g}); the file is damaged "
-                                   "or hand-edited: recalibrate")
+        return (f"offset {size:.3g} {units} is {size / radius:.3g} times the field ({radius:.4g} {units}): no "
+                f"magnetometer reads a hard iron that large (the widest ranges hold ~30 fields; the limit is "
+                f"{MAX_OFFSET_FIELDS:g})")
+    return None
+
+
+def _is_counts(units: str) -> bool:
+    try:
+        return normalise_unit(units) == "counts"
+    except InputError:
+        return False   # unknown units: named by Calibration.from_dict
 
 
 def rotation_part_deg(matrix: np.ndarray) -> float:

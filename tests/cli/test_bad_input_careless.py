@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from compasscal.cli.main import main
 from compasscal.core.errors import CalibrationFileError
@@ -41,8 +42,8 @@ def _argv(command, rec, cal, out, columns):
 ])
 @pytest.mark.parametrize("command", ["calibrate", "apply", "heading", "extract"])
 def test_columns_of_another_sensor_are_refused(files, command, columns, words, capsys, tmp_path):
-    """magcal_fixture_ab's accelerometer (tuning set; in g, ~1) named as the magnetometer calibrated in raw counts to
-    a sphere of radius 1, exit 0."""
+    """The simulated recording's accelerometer (gyro) named as the magnetometer (accelerometer) was read as that
+    sensor, exit 0 (the real case, magcal_fixture_ab of the tuning set, is the next test)."""
     rec, cal = files
     out = tmp_path / "out"
     capsys.readouterr()
@@ -96,9 +97,10 @@ def test_an_offset_no_magnetometer_can_read_is_refused_at_load(files, command, c
     assert not out.exists()
 
 
-@pytest.mark.parametrize("fields", [3.6, 30.0, 999.0])
+@pytest.mark.parametrize("fields", [2.0, 30.0, 999.0])
 def test_large_real_offsets_still_load(files, fields, tmp_path):
-    """vn100_car (judging) has a hard iron 3.6x the field; a saturating sensor ~30x: under the limit they load."""
+    """In physical units: the BROAD tuning trials' hard iron is 1-2 fields, and a sensor near saturation of the
+    widest range (+-16 gauss, datasheets) ~30: under the limit (1000 fields) they load; beyond it, refused."""
     _, cal = files
     loaded = Calibration.load(cal)
     radius = loaded.field_strength / np.linalg.det(loaded.matrix) ** (1 / 3)
@@ -107,6 +109,43 @@ def test_large_real_offsets_still_load(files, fields, tmp_path):
     edited, _ = _edited(cal, tmp_path, offset=[1001.0 * radius, 0.0, 0.0])
     with pytest.raises(CalibrationFileError, match="times the field"):
         Calibration.load(edited)
+
+
+def _offset_binary_adc(path, mid_scale, radius):
+    """An offset-binary ADC's raw counts (zero field at mid-scale) with a small field: a random sphere, 3 % scale
+    error, 0.3 % noise, and an accelerometer (reviewer3's gen.py)."""
+    rng = np.random.default_rng(1)
+    n = 2000
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    rot = Rotation.from_quat(q)
+    north = np.array([np.cos(np.radians(60)), 0.0, np.sin(np.radians(60))])
+    mag = mid_scale + radius * rot.inv().apply(north) * [1.0, 1.05, 0.97] + rng.normal(0, radius * 0.003, (n, 3))
+    acc = rot.inv().apply([0.0, 0.0, -9.81]) + rng.normal(0, 0.02, (n, 3))
+    np.savetxt(path, np.column_stack([np.arange(n) * 0.02, mag, acc]), delimiter=",", header="t,mx,my,mz,ax,ay,az",
+               comments="", fmt="%.6f")
+
+
+@pytest.mark.parametrize("mid_scale,radius", [(2.0 ** 23, 3000.0), (2.0 ** 15, 25.0)])
+def test_a_calibration_of_offset_binary_counts_is_applied(mid_scale, radius, capsys, tmp_path):
+    """24- and 16-bit offset-binary ADCs: calibrate wrote an offset of 2800 (1300) fields, exit 0, which apply then
+    refused as "damaged or hand-edited: recalibrate", a loop. In counts the bound is the 32-bit code, not fields:
+    apply reads the file calibrate wrote, and the offset found is the mid-scale (within 1 % of the radius)."""
+    rec, cal, out = tmp_path / "adc.csv", tmp_path / "cal.json", tmp_path / "applied.csv"
+    _offset_binary_adc(rec, mid_scale, radius)
+    assert main(["calibrate", str(rec), "--units", "counts", "-o", str(cal), "-q"]) == 0
+    assert np.allclose(Calibration.load(cal).offset, mid_scale, atol=0.01 * radius)
+    assert main(["apply", str(cal), str(rec), "-o", str(out)]) == 0
+    assert out.exists()
+
+
+def test_a_counts_offset_beyond_any_adc_code_is_refused(files, tmp_path):
+    _, cal = files
+    edited, _ = _edited(cal, tmp_path, units="counts", offset=[2.0 ** 32 * 1.01, 0.0, 0.0])
+    with pytest.raises(CalibrationFileError, match="beyond any ADC code of up to 32 bits"):
+        Calibration.load(edited)
+    edited, _ = _edited(cal, tmp_path, units="counts", offset=[2.0 ** 31, 0.0, 0.0])
+    assert Calibration.load(edited).offset[0] == 2.0 ** 31
 
 
 @pytest.mark.parametrize("command", ["calibrate", "live"])

@@ -7,7 +7,7 @@ import pytest
 
 from compasscal.data.calibration import Calibration
 from compasscal.cli.main import main
-from compasscal.core.errors import CalibrationFileError
+from compasscal.core.errors import CalibrationFileError, FitRefused
 from _support.pipeline_helpers import simulated_calibration
 
 
@@ -90,3 +90,18 @@ def test_commands_refuse_in_one_line(good, tmp_path, capsys, argv, key, value):
     assert main([a.format(**fill) for a in argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0] and not out.exists()
+
+
+@pytest.mark.parametrize("units,offset", [("counts", 1.01 * 2.0 ** 32), ("uT", 1001.0 * 50.0)])
+def test_a_writer_refuses_the_offset_load_refuses(tmp_path, units, offset):
+    """calibrate (flight, vehicle, live) write through to_json, which runs load's offset rule first: a fit whose
+    offset is beyond any 32-bit ADC code (counts) or 1000 fields (physical units) is refused, not written as a file
+    apply would call damaged; just inside the bound the file is written and loads again."""
+    def cal(size):
+        return Calibration(offset=[size, 0.0, 0.0], matrix=np.eye(3), field_strength=50.0, units=units,
+                           model="full", quality={})
+    with pytest.raises(FitRefused, match="no calibration written"):
+        cal(offset).to_json()
+    inside = tmp_path / "inside.json"
+    inside.write_text(cal(offset / 1.02).to_json(), encoding="utf-8")
+    assert Calibration.load(inside).offset[0] == pytest.approx(offset / 1.02)
