@@ -30,7 +30,9 @@ def refuse_other_quantity(header: list[str], groups: dict[str, list[int] | None]
     """--columns whose magnetometer (accelerometer, gyro) names are the columns the header names another quantity's
     (``--columns ax,ay,az`` in a file with mx,my,mz): the accelerometer would be calibrated as a magnetometer, in raw
     counts without a complaint. Refused only where the header also names that group's own columns (a file whose
-    magnetometer columns are misnamed is what --columns is for)."""
+    magnetometer columns are misnamed is what --columns is for), and only by names that are no other quantity's
+    (``found`` comes from ``find_columns(strict=True)``): ``--columns fx,fy,fz`` in a file t,mx,my,mz,fx,fy,fz is a
+    second magnetometer, not the accelerometer some loggers call fx,fy,fz."""
     words = {"mag": "magnetometer", "accel": "accelerometer", "gyro": "gyro"}
     for group, idx in groups.items():
         own = found.get(group)

@@ -21,6 +21,10 @@ _PATTERNS: dict[str, tuple[str, ...]] = {
     "accel": ("a{a}", "acc{a}", "accel{a}", "accelerometer{a}", "acceleration{a}", "f{a}"),
     "gyro": ("g{a}", "gyr{a}", "gyro{a}", "gyroscope{a}", "w{a}", "omega{a}"),
 }
+#: names that are a quantity's only by convention of some loggers: "fx,fy,fz" is the specific force (an
+#: accelerometer) in some, a filtered or second field in others; the reader takes such columns as that quantity when
+#: nothing else is named, but --columns naming them as another quantity is the user's word, not a mistake
+_WEAK_PATTERNS = frozenset({"f{a}"})
 _TIME = ("t", "time", "timestamp", "times", "ts", "timeus", "timems", "timens", "timestampus", "timestampns")
 _HEADING = ("yawdeg", "headingdeg", "refheadingdeg", "referenceheadingdeg", "heading", "yaw")
 
@@ -34,8 +38,12 @@ def column_key(name: str) -> str:
     return re.sub(r"[\s_\-.]", "", name)
 
 
-def find_columns(keys: list[str], quantity: str) -> list[int] | None:
+def find_columns(keys: list[str], quantity: str, strict: bool = False) -> list[int] | None:
+    """The columns the header names ``quantity``'s (first naming pattern that matches), None when none; ``strict``:
+    only by names no logger uses for another quantity (not ``_WEAK_PATTERNS``)."""
     for pattern in _PATTERNS[quantity]:
+        if strict and pattern in _WEAK_PATTERNS:
+            continue
         idx = [keys.index(pattern.format(a=a)) if pattern.format(a=a) in keys else -1 for a in _AXES]
         if all(i >= 0 for i in idx):
             return idx
@@ -55,7 +63,7 @@ def _select_columns(header: list[str], keys: list[str], columns: str | None, pat
         refuse_reused_columns(names, None if time_name is None else header[keys.index(time_name)])
         idx = [header.index(n) for n in names]
         selected = {"mag": idx[0:3], "accel": idx[3:6] or None, "gyro": idx[6:9] or None}
-        refuse_other_quantity(header, selected, {q: find_columns(keys, q) for q in _PATTERNS})
+        refuse_other_quantity(header, selected, {q: find_columns(keys, q, strict=True) for q in _PATTERNS})
     else:
         for quantity in ("mag", "accel", "gyro"):
             selected[quantity] = find_columns(keys, quantity)

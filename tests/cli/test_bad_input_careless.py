@@ -74,6 +74,24 @@ def test_misnamed_magnetometer_columns_may_still_be_named(files, tmp_path):
     assert out.exists()
 
 
+def test_a_second_magnetometer_named_fx_fy_fz_may_be_chosen(files, capsys, tmp_path):
+    """A header t,mx,my,mz,fx,fy,fz with no accelerometer (fx,fy,fz a second, filtered magnetometer): --columns
+    fx,fy,fz exited 2 "the accelerometer's columns", since some loggers call the specific force fx,fy,fz. That name
+    is no evidence against the user's word; fx,fy,fz are read, and their calibration is the recording's own (its
+    offset within 1 % of the field of the one fitted on mx,my,mz, which hold the same readings)."""
+    rec, _ = files
+    data = np.genfromtxt(rec, delimiter=",", names=True)
+    mag = np.column_stack([data["mx_uT"], data["my_uT"], data["mz_uT"]])
+    two = tmp_path / "twomag.csv"
+    np.savetxt(two, np.column_stack([data["t"], mag, mag]), delimiter=",", header="t,mx,my,mz,fx,fy,fz",
+               comments="", fmt="%.10g")
+    cals = [tmp_path / "f.json", tmp_path / "m.json"]
+    for columns, cal in zip(("fx,fy,fz", "mx,my,mz"), cals):
+        assert main(["calibrate", str(two), "--columns", columns, "--units", "uT", "-o", str(cal), "-q"]) == 0
+    f_cal, m_cal = (Calibration.load(c) for c in cals)
+    assert np.allclose(f_cal.offset, m_cal.offset, atol=0.01 * m_cal.field_strength)
+
+
 def _edited(cal_path, tmp_path, **changes):
     doc = json.loads(cal_path.read_text())
     doc.update(changes)
