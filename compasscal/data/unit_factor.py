@@ -7,10 +7,22 @@ that check passes and a heading of the hard iron is written. What tells the unit
 readings turn on, as ``calibrate`` tells it from the fitted radius: read in the right unit they lie on a sphere of
 the site's field (Earth's 15-100 uT, whatever the disturbance) around the origin; read 10x too small, on a sphere a
 tenth of that around ``-0.9 W o``. A sphere (free centre and radius) is fitted to the calibrated readings, and the
-readings are refused only when its radius is determined (3 standard errors) to lie far outside any field on Earth
-(below half its lowest, above twice its highest): no disturbance brings a turning sensor there, and a recording that
-does not turn enough to determine a sphere (a level turn: a circle; a sensor at rest) is never refused (the mistake
-goes unseen there, as the magnitude check is all it gets).
+readings are refused only when the points are a thin shell seen over a wide cap (``_shell_seen_over_an_arc``) and
+its radius lies far outside any field on Earth (below half its lowest, above twice its highest): no disturbance brings
+a turning sensor there.
+
+What decides is the shell test, not the radius's standard error: that error (``fitted_sphere``, "3 standard
+errors") assumes independent readings, while a recording's successive readings are serially correlated, and the
+algebraic fit is biased on a partial arc (reviewer3: broad_27 under broad_03's calibration, read in mgauss, fits
+r = 5.50 +- 0.079 uT for a true 44 uT sphere). It is a guard against an undetermined fit (inf for a circle or a
+point), not a valid significance test; the radius limits are a factor 2 outside Earth's range for that reason.
+
+What it catches: readings whose directions fill a wide cap evenly, a half-angle of about 49 deg or more
+(``MIN_DIRECTION_SPREAD``), as sets of static shots over many attitudes do (magcal_fixture_ab, tuning set). What it
+does not: real hand-held recordings (reviewer3: the BROAD trials, uT read as mgauss with a hard iron 1-2 fields,
+0 of 15 refused), whose directions fill a narrower or uneven cap; a level turn (a circle) or a sensor at rest is
+never refused either. There the mistake goes unseen, as the magnitude check is all it gets. A spread of 0.04 would
+catch those 15 but refused 1 of 900 simulated sensors at rest (reviewer3), so the limit is kept.
 """
 
 from __future__ import annotations
@@ -26,11 +38,14 @@ from .calibration import Calibration
 
 #: a fitted radius beyond these (uT) is no field on Earth: half the lowest, twice the highest of EARTH_FIELD_UT
 FAR_OUTSIDE_EARTH_UT = (EARTH_FIELD_UT[0] / 2.0, EARTH_FIELD_UT[1] * 2.0)
-#: standard errors the radius must be beyond the limit by
+#: standard errors the radius must be beyond the limit by: a guard against an undetermined fit, not a significance
+#: test (serially correlated readings, a biased fit on partial arcs: module docstring)
 RADIUS_SIGMAS = 3.0
 #: the sphere must be a thin shell seen over a cap, not a ring: the robust std of the radial residual at most this
 #: share of the radius; the directions from its centre with a mean at most this long and a spread (smallest
-#: eigenvalue of their mean outer product) at least this in every direction (a cap of about 20 deg or more). A cloud
+#: eigenvalue of their mean outer product) at least this in every direction: an evenly filled cap of half-angle 49
+#: deg or more ((2 - c - c^2) / 6 >= 0.15, c = cos(half-angle) <= 0.66), which static-shot sets reach and real
+#: hand-held recordings mostly do not (module docstring). A cloud
 #: of noise (a sensor at rest) fits a small sphere well determined, but as a ball, not a shell; a level turn at high
 #: dip is a small ring of noise, whose points fit a sphere of the ring's radius through its centre, but as a ring:
 #: noise sigma / ring radius above 0.17 fails the spread, below 0.1 passes it only as a thin ring, which fails it too
@@ -71,8 +86,8 @@ def fitted_sphere(points: np.ndarray) -> tuple[float, float, np.ndarray]:
 def misread_unit(calibration: Calibration, calibrated: np.ndarray, units: str) -> str | None:
     """A one-line reason (naming the fix) when the calibrated readings ``calibrated`` (N, 3; read in ``units``,
     converted into the calibration's and calibrated) turn on a sphere far outside any field on Earth (module
-    docstring); None when they do not, when they do not determine a sphere, or when the calibration is in raw
-    counts (no size in uT)."""
+    docstring); None when they do not, when they are not a thin shell over a wide cap (most hand-held recordings:
+    the mistake is then not seen), or when the calibration is in raw counts (no size in uT)."""
     to_ut = FIELD_UNITS_UT[calibration.units]
     stated = normalise_unit(units)
     size = FIELD_UNITS_UT[stated]

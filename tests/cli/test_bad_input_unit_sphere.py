@@ -2,7 +2,13 @@
 iron about the size of the field, uT read as mgauss calibrate to about -W o, within the ratio check's 0.5-2 F.
 They turn on a sphere a tenth of the field's: refused by apply and heading (exit 2, one line naming the unit that
 fits, nothing written); the right unit still writes. Legitimate recordings (another site's field, disturbed, a
-level turn at high dip, a sensor at rest) are never refused."""
+level turn at high dip, a sensor at rest) are never refused.
+
+The scope, stated: it catches well-spread spheres (directions over an evenly filled cap of ~49 deg half-angle or
+more: static-shot sets such as magcal_fixture_ab of the tuning set), not real hand-held recordings (reviewer3: the
+BROAD trials read in mgauss, 0 of 15 refused); those pass with the magnitude check alone, and no test here claims
+otherwise. The radius's "3 standard errors" is not a valid test on serially correlated readings; the shell tests
+decide (module docstring of ``data.unit_factor``)."""
 
 from __future__ import annotations
 
@@ -112,3 +118,23 @@ def test_real_tuning_recordings_in_their_unit_are_not_refused(name, units, tmp_p
     cal, out = tmp_path / "cal.json", tmp_path / "applied.csv"
     assert main(["calibrate", str(rec), "--units", units, "-o", str(cal), "-q"]) == 0
     assert main(["apply", str(cal), str(rec), "--units", units, "-o", str(out)]) == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("half_angle_deg,refused", [(40.0, False), (60.0, True)])
+def test_the_check_sees_only_a_wide_cap(seed, half_angle_deg, refused):
+    """The scope the docstring states: readings on a sphere a tenth of the field's (5 uT; read 10x too small) are
+    named only when their directions fill an evenly filled cap of ~49 deg half-angle or more (a spread
+    (2 - c - c^2) / 6 >= 0.15: 0.11 at 40 deg, 0.21 at 60 deg); a narrower cap, as most hand-held recordings
+    fill, passes unseen. Noise 0.5 % of the radius, 3000 readings."""
+    rng = np.random.default_rng(seed)
+    n, radius = 3000, 0.1 * FIELD_UT
+    cos_polar = rng.uniform(np.cos(np.radians(half_angle_deg)), 1.0, n)
+    azimuth = rng.uniform(0.0, 2.0 * np.pi, n)
+    sin_polar = np.sqrt(1.0 - cos_polar ** 2)
+    directions = np.column_stack([sin_polar * np.cos(azimuth), sin_polar * np.sin(azimuth), cos_polar])
+    centre = np.array([-30.0, 20.0, -25.0])
+    points = centre + radius * directions + rng.normal(0.0, 0.005 * radius, (n, 3))
+    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=FIELD_UT, units="uT", model="full",
+                      quality={})
+    assert (misread_unit(cal, points, "uT") is not None) == refused
