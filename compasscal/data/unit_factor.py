@@ -15,7 +15,7 @@ What decides is the shell test, not the radius's standard error: that error (``f
 errors") assumes independent readings, while a recording's successive readings are serially correlated, and the
 algebraic fit is biased on a partial arc (reviewer3: broad_27 under broad_03's calibration, read in mgauss, fits
 r = 5.50 +- 0.079 uT for a true 44 uT sphere). It is a guard against an undetermined fit (inf for a circle or a
-point), not a valid significance test; the radius limits are a factor 2 outside Earth's range for that reason.
+point), not a valid significance test.
 
 What it catches: readings whose directions fill a wide cap evenly, a half-angle of about 49 deg or more
 (``MIN_DIRECTION_SPREAD``), as sets of static shots over many attitudes do (magcal_fixture_ab, tuning set). What it
