@@ -40,7 +40,8 @@ GYRO_UNITS_GAIN = 0.3
 
 def check_conventions(recording: Recording, calibration: Calibration | None = None,
                       expected_inclination_deg: float | None = None,
-                      field_body: np.ndarray | None = None, refuse_gyro: bool = False) -> list[str]:
+                      field_body: np.ndarray | None = None, refuse_gyro: bool = False,
+                      sensor_frame: bool = False) -> list[str]:
     """Warnings (with a suggested fix) for axis or sign conventions that contradict the data.
 
     * gravity "up": in a mostly level recording FRD specific force reads z ~ -g; z ~ +g means the accelerometer
@@ -50,7 +51,10 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
-      and give a wrong heading).
+      and give a wrong heading). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
+      accelerometer used: none recorded, or --no-accel), where a rotation between magnetometer and gyro is
+      legitimate and, to the gyro, a mirror Q looks like the rotation -Q: an axes disagreement there is only a
+      warning naming --axes, even with ``refuse_gyro`` (wrong gyro units are refused in any frame).
 
     ``field_body``: the recording's readings as calibrated (``compute_heading`` passes its own, with the
     interference term applied at the log's current or throttle; ``calibrate`` its fit's, without a Calibration);
@@ -65,14 +69,14 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     if recording.accel_mps2 is not None and expected_inclination_deg is not None:
         out.extend(_dip_sign(field_body, recording.accel_mps2, expected_inclination_deg))
     figures = _agreement(recording, field_body)
-    found = gyro_disagreement(recording, field_body, figures)
+    found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
             out.extend(_heading_rate(recording, field_body, recording.accel_mps2))
         unexplained = unexplained_gyro(figures)
         if unexplained:
             out.append(unexplained)
-    elif refuse_gyro:
+    elif refuse_gyro and not (sensor_frame and figures is not None and _axes_named(figures)):
         raise InputError(found)
     else:
         out.append(found)
@@ -167,14 +171,19 @@ def _agreement(recording: Recording, field_body: np.ndarray) -> dict | None:
     return kinematic.gyro_agreement(recording, field_body)
 
 
-def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dict | None = None) -> str | None:
+def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dict | None = None,
+                      sensor_frame: bool = False) -> str | None:
     """The one-line problem and fix where the gyro does not explain how the calibrated field (``field_body``)
     turns in the body (``kinematic.gyro_agreement``: share above GYRO_SHARE_MAX where the field turns at least
     GYRO_TURNED_MIN_DEG) and a convention mends it (what is left falls to GYRO_UNITS_GAIN of it or less): the
-    gyro rescaled by 57.3 (--gyro-units), or the field read with two axes swapped or one negated (mirrored), or
-    its negation (turned by a signed permutation: to the gyro the same): --columns, --axes. None where they agree, the
-    recording cannot tell, or no convention mends it (``unexplained_gyro``). ``figures``: ``gyro_agreement``'s,
-    where the caller has them."""
+    gyro rescaled by 57.3 (--gyro-units), or the field read with two axes swapped or one negated (mirrored):
+    --columns, --axes. Only the mirror is offered: to the gyro its negation (a rotation) turns alike, but read so
+    the field's sign is reversed, and the heading with it (reviewer2: swap.csv read negated: full-accel, 0.08 deg
+    predicted, 180 deg wrong). ``sensor_frame`` (no accelerometer used: the field in the magnetometer's own axes):
+    the magnetometer may as well be mounted turned against the gyro, legitimate there; the message names both
+    readings for --axes and says which way each goes. None where they agree, the recording cannot tell, or no
+    convention mends it (``unexplained_gyro``).
+    ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
     if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
@@ -189,11 +198,26 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
         return (f"{said}; with the gyro {'57.3 times larger' if slow else '57.3 times smaller'} it leaves "
                 f"{figures['residual_units_deg']:.3g} deg: its units are wrong, pass --gyro-units "
                 f"{'rad/s' if slow else 'deg/s'}")
-    return (f"{said}; read as ({figures['mapped_axes']}) of its present axes, or the same negated "
-            f"({figures['mapped_axes_turned']}: to the gyro alike), the field leaves "
-            f"{figures['residual_mapped_deg']:.3g} deg: the magnetometer's axes are mirrored (two magnetometer "
-            "columns swapped or one axis of the wrong sign) or turned against the gyro's; check --columns (mx,my,mz "
-            "order), --axes and --accel-axes (the gyro follows --accel-axes)")
+    read = (f"{said}; read as ({figures['mapped_axes']}) of its present axes, the field leaves "
+            f"{figures['residual_mapped_deg']:.3g} deg")
+    if sensor_frame:
+        return (f"{read}: the magnetometer's axes are turned or mirrored against the gyro's, which the gyro cannot "
+                "tell apart. This fit is in the magnetometer's own axes, where a magnetometer mounted turned against "
+                "the IMU is legitimate, but its heading is then in those axes: if it is mounted turned, pass --axes "
+                f"{figures['mapped_axes_turned']} (its axes in the IMU's); if instead two columns are swapped or one "
+                f"axis has the wrong sign, read it as ({figures['mapped_axes']}) (--columns, or --axes "
+                f"{figures['mapped_axes']}!: the '!' accepts a mirror). The two "
+                "readings differ by the field's sign: the wrong one reverses the heading (180 deg)")
+    return (f"{read}: the magnetometer's axes are mirrored against the gyro's (two magnetometer columns swapped or "
+            "one axis of the wrong sign; the heading takes the field in the IMU's axes, which the gyro shares); "
+            "check --columns "
+            f"(mx,my,mz order), --axes (e.g. --axes {figures['mapped_axes']}!: the '!' accepts a mirror) and "
+            "--accel-axes (the gyro follows --accel-axes)")
+
+
+def _axes_named(figures: dict) -> bool:
+    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units) as the cause."""
+    return not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
 
 
 def unexplained_gyro(figures: dict | None) -> str | None:

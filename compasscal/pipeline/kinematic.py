@@ -51,6 +51,12 @@ PAIR_MAX_POINTS = 100_000
 #: a sample interval this many times the median breaks the gyro integration (a gap, a thinned recording): no pair
 #: spans it
 _GAP_FACTOR = 1.5
+#: ``gyro_agreement`` judges at most this many rows: a longer recording in contiguous blocks of
+#: ``AGREEMENT_BLOCK_S`` spread evenly over it (a representative sample's 250-row blocks are shorter than a pair at
+#: 250 Hz and above: no pair, no check; reviewer2's 500 Hz mirrored recording was accepted so)
+AGREEMENT_MAX_ROWS = 100_000
+#: ... each block this long (s): many pairs ``PAIR_INTERVAL_S`` apart inside it
+AGREEMENT_BLOCK_S = 20.0
 
 
 def usable(rec: Recording) -> bool:
@@ -197,10 +203,11 @@ def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
     the field turns in the body). ``share`` = residual / turned is about 0 where the gyro and the magnetometer agree,
     about 1 where the gyro says the body did not turn (a rad/s gyro read as deg/s), above 1 where it turns the other
     way (a mirrored axis). ``residual_units_deg``: the residual with the gyro rescaled by the deg/s <-> rad/s factor
-    that lowers it. None without a usable gyro or 50 pairs."""
+    that lowers it. None without a usable gyro or 50 pairs. A recording over ``AGREEMENT_MAX_ROWS`` rows is judged
+    on contiguous blocks of ``AGREEMENT_BLOCK_S`` spread over it (``agreement_rows``)."""
     if not usable(rec):
         return None
-    every = np.ones(len(rec), dtype=bool)
+    every = agreement_rows(rec)
     frame = gyro_frame(rec, every)
     if frame is None:
         return None
@@ -223,6 +230,24 @@ def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
             "pair_interval_s": PAIR_INTERVAL_S}
 
 
+def agreement_rows(rec: Recording) -> np.ndarray:
+    """The rows ``gyro_agreement`` judges (a mask): every row up to ``AGREEMENT_MAX_ROWS``, else contiguous blocks
+    of ``AGREEMENT_BLOCK_S`` (at least 2 pairs long) spread evenly over the recording, ``AGREEMENT_MAX_ROWS`` in
+    all."""
+    n = len(rec)
+    rows = np.zeros(n, dtype=bool)
+    if n <= AGREEMENT_MAX_ROWS:
+        rows[:] = True
+        return rows
+    _, t = _gyro_and_time(rec)
+    dt = float(np.median(np.diff(t)))
+    block = int(min(AGREEMENT_MAX_ROWS, math.ceil(max(AGREEMENT_BLOCK_S, 2 * PAIR_INTERVAL_S) / dt) if dt > 0 else n))
+    count = max(1, AGREEMENT_MAX_ROWS // max(block, 1))
+    for start in np.linspace(0, n - block, count).astype(int):
+        rows[start:start + block] = True
+    return rows
+
+
 def _name(Q: np.ndarray) -> str:
     """A signed permutation by the axes it reads the field as: "y,x,z" is u = (b_y, b_x, b_z) (row-wise b @ Q)."""
     return ",".join(("" if Q[j, i] > 0 else "-") + "xyz"[j] for i in range(3) for j in range(3) if Q[j, i] != 0)
@@ -230,7 +255,8 @@ def _name(Q: np.ndarray) -> str:
 
 def _mirrors() -> dict[str, np.ndarray]:
     """The 24 signed permutations Q with det -1 (two axes swapped, an axis negated: mirrored), by ``_name``. To the
-    gyro each is the same as -Q, a rotation (det +1): a field and its negation turn alike."""
+    gyro each is the same as -Q, a rotation (det +1): a field and its negation turn alike (``gyro_disagreement``
+    offers the mirror only)."""
     out = {}
     for perm in itertools.permutations(range(3)):
         for signs in itertools.product((1.0, -1.0), repeat=3):
@@ -336,7 +362,8 @@ def public(check: dict) -> dict:
             if k not in ("theta_rad", "covariance")}
 
 
-__all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS", "GyroFrame",
-           "usable", "held_back_cost", "gyro_frame", "gyro_agreement", "pair_steps", "integration_change", "pair_cost",
+__all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS",
+           "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
+           "gyro_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
            "training_rotation", "rotation_check", "rotated_fit", "note", "public"]
 

@@ -370,8 +370,12 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             notes.append(note)
     # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
     # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign); a gyro
-    # that does not turn with the fitted field (mirrored axes, wrong gyro units) refuses the input
-    notes.extend(check_conventions(judged, field_body=fit.calibrated(judged.mag), refuse_gyro=True))
+    # that does not turn with the fitted field (mirrored axes, wrong gyro units) refuses the input where the heading
+    # takes the field in the accelerometer's (the IMU's) axes; without an accelerometer (none, --no-accel) a rotation
+    # to the gyro is legitimate: a warning. On every row (contiguous: a long recording's sample blocks are too short
+    # for the gyro's pairs at high rates)
+    notes.extend(check_conventions(rec, field_body=fit.calibrated(rec.mag), refuse_gyro=True,
+                                   sensor_frame=not use_accel or rec.accel_mps2 is None))
     thinned = recording.metadata.get(THINNED)
     if thinned:
         notes.append(f"fitted on {thinned['kept']} of the {thinned['rows']} rows read ({100 * thinned['fraction']:.3g} "
