@@ -6,7 +6,11 @@ magcal_fixture_ab: 0.96-1.05 g over 24 still shots, 0.27 % about its own sphere)
 tolerance around the recording's g (``preprocess.STATIC_ACCEL_TOLERANCE``): 8 of its 24 shots passed it. For shots
 the test compares |a - c| with r instead, the sphere (centre c, radius r) fitted to the shots' own accelerometer,
 as circuitpython-mag-cal fits the accelerometer before the magnetometer; the tolerance then measures what it is
-meant to, acceleration other than gravity. Recordings with a gyro, or logged continuously, are never treated so.
+meant to, acceleration other than gravity. Recordings with a gyro are never treated so. A log without a gyro is
+told from shots by its rows only (``is_shots``: at least SHOT_PERIOD_S apart where time-stamped, gravity moving
+SHOT_STEP_DEG or more from row to row), so a sparse continuous log passes for shots: a 1 Hz hand-held sphere
+without a gyro does (reviewer2: its mask then follows the accelerometer's own sphere, no harm measured there); a
+log at 10 Hz or more does not.
 """
 
 from __future__ import annotations
