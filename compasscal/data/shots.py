@@ -10,7 +10,7 @@ meant to, acceleration other than gravity. Recordings with a gyro are never trea
 told from shots by its rows only (``is_shots``: at least SHOT_PERIOD_S apart where time-stamped, gravity moving
 SHOT_STEP_DEG or more from row to row), so a sparse continuous log passes for shots: a 1 Hz hand-held sphere
 without a gyro does (reviewer2: its mask then follows the accelerometer's own sphere, no harm measured there); a
-log at 10 Hz or more does not.
+time-stamped log faster than one row per SHOT_PERIOD_S does not.
 """
 
 from __future__ import annotations
