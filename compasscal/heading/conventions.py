@@ -186,8 +186,7 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
     ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
-    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
-            not figures["share"] > GYRO_SHARE_MAX:
+    if not _judged(figures):
         return None
     best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
     if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
@@ -223,11 +222,20 @@ def _axes_named(figures: dict) -> bool:
 def unexplained_gyro(figures: dict | None) -> str | None:
     """A warning where the gyro does not explain how the calibrated field turns and no convention mends it
     (``gyro_disagreement`` names those): a disturbed field or a calibration that does not hold, not an option."""
-    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
-            not figures["share"] > GYRO_SHARE_MAX:
+    if not _judged(figures):
         return None
     return (f"{_said(figures)}, and neither other gyro units nor swapped or negated magnetometer axes mend it: a "
             "disturbed field or a calibration that does not hold for these data")
+
+
+def _judged(figures: dict | None) -> bool:
+    """Whether the figures judge the sensors as disagreeing: the share above GYRO_SHARE_MAX where the field turns
+    at least GYRO_TURNED_MIN_DEG, and each pair integrates at least ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples
+    (the model choice's own guard: at 1 Hz correct simulated data leave 0.60-0.65, at 2.5 Hz 0.30-0.36, reviewer2;
+    the integration error, not the sensors, is what the gyro leaves there)."""
+    from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
+    return figures is not None and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG and \
+        figures["share"] > GYRO_SHARE_MAX and figures.get("pair_steps", CHOICE_MIN_PAIR_STEPS) >= CHOICE_MIN_PAIR_STEPS
 
 
 def _said(figures: dict) -> str:

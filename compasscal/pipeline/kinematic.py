@@ -227,7 +227,7 @@ def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
             "share": residual / turned if turned > 0 else float("nan"),
             "residual_units_deg": rescaled[factor], "units_factor": factor,
             "residual_mapped_deg": mapped[axes], "mapped_axes": axes, "mapped_axes_turned": _name(-_MIRRORS[axes]),
-            "pair_interval_s": PAIR_INTERVAL_S}
+            "pair_interval_s": PAIR_INTERVAL_S, "pair_steps": pair_steps(frame)}
 
 
 def agreement_rows(rec: Recording) -> np.ndarray:

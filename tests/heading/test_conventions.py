@@ -136,3 +136,16 @@ def test_vn100_real_log_follows_frd_conventions():
     mirrored = dataclasses.replace(rec, mag=rec.mag * np.array([1.0, -1.0, 1.0]))
     cal_m = dataclasses.replace(cal, offset=[cx, -cy, 0.0])
     assert any("against the gyro" in w for w in check_conventions(mirrored, cal_m, expected_inclination_deg=66.4))
+
+
+def test_gyro_check_does_not_judge_pairs_of_too_few_gyro_steps():
+    """A 1 Hz log (3000 rows at 25 Hz, every 25th kept): one gyro step per 1-s pair, whose midpoint-rate integration
+    leaves more than GYRO_SHARE_MAX of the turn on correct data; below choice.CHOICE_MIN_PAIR_STEPS the check does
+    not judge (it warned "a disturbed field" on such data)."""
+    from compasscal.pipeline.choice import CHOICE_MIN_PAIR_STEPS
+    _, rec, b = _hand_held(duration_s=120.0)
+    rows = np.arange(0, len(rec), 25)
+    sparse = rec.select(rows)
+    figures = kinematic.gyro_agreement(sparse, b[rows])
+    assert figures["pair_steps"] < CHOICE_MIN_PAIR_STEPS and figures["share"] > GYRO_SHARE_MAX
+    assert not [w for w in check_conventions(sparse, field_body=b[rows]) if "the gyro" in w]
