@@ -186,7 +186,7 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
     ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
-    if not _judged(figures):
+    if figures is None or not _judged(figures):
         return None
     best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
     if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
@@ -222,7 +222,7 @@ def _axes_named(figures: dict) -> bool:
 def unexplained_gyro(figures: dict | None) -> str | None:
     """A warning where the gyro does not explain how the calibrated field turns and no convention mends it
     (``gyro_disagreement`` names those): a disturbed field or a calibration that does not hold, not an option."""
-    if not _judged(figures):
+    if figures is None or not _judged(figures):
         return None
     return (f"{_said(figures)}, and neither other gyro units nor swapped or negated magnetometer axes mend it: a "
             "disturbed field or a calibration that does not hold for these data")
