@@ -205,13 +205,18 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
                 "the IMU is legitimate, but its heading is then in those axes: if it is mounted turned, pass --axes "
                 f"{figures['mapped_axes_turned']} (its axes in the IMU's); if instead two columns are swapped or one "
                 f"axis has the wrong sign, read it as ({figures['mapped_axes']}) (--columns, or --axes "
-                f"{figures['mapped_axes']}!: the '!' accepts a mirror). The two "
-                "readings differ by the field's sign: the wrong one reverses the heading (180 deg)")
+                f"{figures['mapped_axes']}!: the '!' accepts a mirror). {_ACCEL_KEPT} The two readings differ by the "
+                "field's sign: the wrong one reverses the heading (180 deg)")
     return (f"{read}: the magnetometer's axes are mirrored against the gyro's (two magnetometer columns swapped or "
             "one axis of the wrong sign; the heading takes the field in the IMU's axes, which the gyro shares); "
             "check --columns "
             f"(mx,my,mz order), --axes (e.g. --axes {figures['mapped_axes']}!: the '!' accepts a mirror) and "
-            "--accel-axes (the gyro follows --accel-axes)")
+            f"--accel-axes (the gyro follows --accel-axes). {_ACCEL_KEPT}")
+
+
+#: --axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer
+_ACCEL_KEPT = ("Give --accel-axes as well (frd if the IMU's axes are FRD as read): without it --axes turns the "
+               "accelerometer and gyro too.")
 
 
 def _axes_named(figures: dict) -> bool:

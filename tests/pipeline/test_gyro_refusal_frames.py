@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from compasscal.core.errors import InputError
-from compasscal.data.axes import parse_axes
+from compasscal.data.axes import parse_axes, remap
 from compasscal.heading.conventions import check_conventions
 from compasscal.pipeline import kinematic, run_calibration
 from compasscal.simulation import simulate
@@ -59,6 +59,10 @@ def test_right_angle_mount_with_no_accel_calibrates_with_the_warning(name):
     run = run_calibration(rec, use_accel=False)
     found = [n for n in run.notes if n.startswith("the gyro does not explain")]
     assert len(found) == 1 and np.allclose(_turned(found[0]) @ Q, np.eye(3))
+    # followed as the warning says (--axes with --accel-axes frd: --axes alone would turn the gyro too), it is gone
+    spec = re.search(r"pass --axes (\S+) ", found[0]).group(1)
+    again = run_calibration(remap(rec, mag_axes=spec, accel_axes="frd"), use_accel=False)
+    assert "--accel-axes" in found[0] and not [n for n in again.notes if n.startswith("the gyro does not explain")]
 
 
 def test_mirror_refusal_offers_the_mirror_reading_only():
