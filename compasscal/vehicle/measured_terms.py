@@ -250,12 +250,14 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     scale, ``z_raw = sin(I) / w_z``).
 
     ``steady`` (``turn_roll``: each direction's readings moved into the common frame by its own measured rotation
-    axis) with at least two pieces each way: the spread is taken between the circles turned the same way, each less
-    its direction's mean. The move of a direction is Z times its axis's error (the gyro's noise, the removed bias's
-    error: opposite ways for the two directions, the body roll's second-order terms), the same for all its circles,
-    and the fit weighs both directions alike; taken across the directions as the car's field changing, it was 0.1-0.25
-    deg of a level error of 0.02-0.07 on simulated drives (2-4x over-predicted, ``benchmarks/bench_vehicle.py``).
-    A change of the car's field from one circle to the next still shows within a direction."""
+    axis): the move of a direction is Z times its axis's error (the gyro's noise, the removed bias's error: opposite
+    ways for the two directions), the same for all its circles; the noise floor counts it (``_noise_spread``). The
+    spread is taken across every circle, both directions together: taken within a direction (each less its
+    direction's mean) it was blind to a change of the car's field at the switch of direction (a door or fan at the
+    stop between the right and the left circles: 1.5 uT, realised 1.44-1.53 deg for a predicted 0.63-0.70). Across
+    the directions the axes' errors, larger than their stated noise on simulated drives, still over-state the term
+    on drives without a change (1.65-3.0x the realised level error, tests/vehicle/test_vehicle_measured_terms.py):
+    the safe side, stated."""
     u, _, period, masks, moves, dirs, shared = _pieces(turn, grav, centre_h, Wn, steady)
     if not masks:
         return None
@@ -273,9 +275,7 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
         centres.append(c - z_raw * move)
         noise.append(var + z_raw ** 2 * move_var)
     k = len(centres)
-    ways = np.unique(dirs[dirs != 0])
-    by_way = steady and ways.size >= 2 and all(int(np.sum(dirs == d)) >= 2 for d in ways)
-    groups = dirs if by_way else np.zeros(k, dtype=int)
+    groups = np.zeros(k, dtype=int)   # one group: a change at the switch of direction shows (docstring)
     X = np.array(centres)
     for g in np.unique(groups):
         X[groups == g] -= X[groups == g].mean(axis=0)
