@@ -3,10 +3,10 @@
 Parametrisation. With W = D^-1, the calibrated field ``W (raw - o - c s)`` must equal the expected body field
 ``b = R_body_to_ned^T f_ned``. Written as ``W raw - k - q s = b`` (k = W o, q = W c) the model is *linear* in
 (W, k, q), for every structure of W: identity (offsets), a I (scale), symmetric (iron, ArduPilot's DIA/ODI form) and
-general (iron + rotation). The fit is weighted least squares with a weight that equalises attitude coverage (80
-cells of the expected-field direction on the sphere, each cell weighing the same), times a Huber weight on each
-sample's 3-D residual where that residual is heavy-tailed (``scoring.heavy_tailed``; disturbed segments are left
-out before, ``without_disturbed``), iteratively reweighted. The residual lives in field space, where the
+general (iron + rotation). The fit is iteratively reweighted least squares with a Huber weight on each sample's
+3-D residual (robust to disturbed samples the segment filter, ``without_disturbed``, leaves in) times a weight
+that equalises attitude coverage (80 cells of the expected-field direction on the sphere, each cell weighing the
+same). The residual lives in field space, where the
 dominant error -- the logged attitude's error rotating a 50 uT field -- is isotropic, so this is the maximum-
 likelihood fit under Gaussian attitude noise. Residuals are correlated in time (the attitude error wanders), so the
 covariance is inflated by the effective-sample-size factor from the residuals' lag-1 autocorrelation.
@@ -38,7 +38,7 @@ from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heavy_tailed, heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
+from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
 from .uncertainty import JACKKNIFE_BLOCKS, block_jackknife, heading_error_deg, jackknife, parameter_covariance
 from .uncertainty import lag_term, propagate
 
@@ -110,7 +110,6 @@ class FlightFit:
     #: the predicted heading error's parts (deg; their squares add to its square): "formula" (the white-noise
     #: covariance widened for the residuals' correlation), "jackknife" (over time blocks), "lag" where counted
     prediction_parts: dict[str, float] = field(default_factory=dict)
-    huber_weights: bool = True    # Huber weights (a heavy-tailed residual, ``scoring.heavy_tailed``), else plain
 
     @property
     def fitted_lag_s(self) -> float:   # the lag of the field the parameters were fitted against
@@ -284,21 +283,18 @@ def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
 
 def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks: np.ndarray, structure: str,
                   sig_options: list[bool], iron_ok: bool):
-    """Every candidate model's held-back residual, with the weights of the richest determined model shared by all:
-    its Huber weights where its residual is heavy-tailed (``scoring.heavy_tailed``), else the coverage weights
-    alone (a simpler model would otherwise flag its own misfit as outliers; one set of weights also lets one pass
-    of moments serve every model). Returns (scores, fits, weights, Huber delta of the measure, Huber used)."""
+    """Every candidate model's held-back residual, with the robust weights of the richest determined model shared
+    by all (a simpler model would otherwise flag its own misfit as outliers; one set of weights also lets one pass
+    of moments serve every model). Returns (scores, fits, weights, Huber delta)."""
     richest = "rotation" if iron_ok else "scale"
     full = Problem(phi_full, b, w_cov, blocks)
     _, Theta_r, wr_all = robust_fit(full, richest)
     delta = _huber_delta(full.residual_norms(Theta_r))
-    huber = heavy_tailed(full, richest)
-    w = wr_all if huber else w_cov
     candidates = list(itertools.product([m for m in STRUCTURES if structure in ("auto", m)], sig_options))
     determined = [(st, ws) for st, ws in candidates if iron_ok or st not in ("iron", "rotation")]
     # the features without the signal are the leading four: one scoring of the full problem serves both
     held = dict(zip(determined, heldout_scores(full, [(st, phi_full.shape[1] if ws else 4) for st, ws in determined],
-                                               w, delta) if determined else []))
+                                               wr_all, delta) if determined else []))
     sub = full if phi_full.shape[1] == 4 else Problem(phi_full[:, :4], b, w_cov, blocks)
     scores: list[ModelScore] = []
     fits: dict[tuple[str, bool], tuple] = {}
@@ -310,8 +306,8 @@ def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks
         sc = held[(st, ws)]
         scores.append(ModelScore(st, ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"],
                                  heldout_pooled=sc["heldout_pooled"]))
-        fits[(st, ws)] = (full if ws else sub, sc["theta"], sc["Theta"], w)
-    return scores, fits, w, delta, huber
+        fits[(st, ws)] = (full if ws else sub, sc["theta"], sc["Theta"], wr_all)
+    return scores, fits, wr_all, delta
 
 
 def _choose(scores: list[ModelScore]) -> ModelScore:
@@ -365,20 +361,18 @@ def wander_kept(with_wander: float, without: float) -> bool:
 
 
 def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore, prob: Problem, b: np.ndarray,
-                       w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray,
-                       weight_delta: float):
+                       w_cov: np.ndarray, wr: np.ndarray, theta: np.ndarray, delta: float, blocks: np.ndarray):
     """The chosen model refitted with the logged yaw's wander as a nuisance (``reference.fit_with_yaw``), its
     held-back blocks scored against the reference as logged turned by the mean yaw error the other blocks found
     (``fit_flight`` keeps it only where that beats the fit without it, ``wander_kept``). Returns (theta, weights,
-    residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures). ``weight_delta``: the Huber
-    threshold of its weights (inf: plain least squares, ``scoring.heavy_tailed``); ``delta``: the measure's."""
+    residual, jackknife, held-back Huber RMS, held-back plain RMS, yaw figures)."""
     f = samples.field_ned
     u_ned = np.column_stack([-f[:, 1], f[:, 0], np.zeros(f.shape[0])])
     u = samples.to_body(u_ned, fit_at)
     n = prob.phi.shape[0]
     jblocks = np.minimum((np.arange(n) * JACKKNIFE_BLOCKS) // n, JACKKNIFE_BLOCKS - 1)
     yp = YawProblem(prob.phi, b, u, samples.t_s, chosen.structure, jblocks, JACKKNIFE_BLOCKS)
-    th_y, beta, wr_y, res_y, r_held, left_out = fit_with_yaw(yp, w_cov, wr, theta, weight_delta, blocks, N_BLOCKS)
+    th_y, beta, wr_y, res_y, r_held, left_out = fit_with_yaw(yp, w_cov, wr, theta, delta, blocks, N_BLOCKS)
     # leverage-corrected like the fit without the wander's (the blocks' moments at the final weights)
     G, _, _, _ = moments(prob.phi, b, wr_y, jblocks, JACKKNIFE_BLOCKS)
     jack_y = block_jackknife(left_out, th_y, G, yp.T)
@@ -440,7 +434,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
-    scores, fits, _, delta, huber = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
+    scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     if structure != "auto" and not_expressible and structure in not_expressible:
         notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
                      "export will refuse it or drop that part")
@@ -450,8 +444,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     res = None
     heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
     try:
-        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks,
-                                   delta if huber else np.inf) if yaw_nuisance else None
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks) \
+            if yaw_nuisance else None
     except WanderUndetermined as err:   # a nuisance it cannot determine is not modelled: the fit without it
         yawed, yaw_info = None, {"used": False}
         notes.append(f"the logged yaw's wander is not modelled: {str(err).split('; leave the gap')[0]}")
@@ -484,4 +478,4 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
                      W, o, c, samples.units, float(lag["lag_s"]), R0_info, scores, cov12, c_std,
                      weighted_rms(res, w_cov), heldout, heading, coverage, st.det["direction_spread_deg"],
                      median(row_norms(b)), rot_deg, int(raw.shape[0]), float(delta),
-                     heldout_plain, notes, lag, yaw_info, split, huber)
+                     heldout_plain, notes, lag, yaw_info, split)

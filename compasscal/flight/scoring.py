@@ -137,43 +137,6 @@ def robust_fit(prob: Problem, structure: str) -> tuple[np.ndarray, np.ndarray, n
     return theta, theta_matrix(theta, T, t0, prob.m), w
 
 
-#: E|r|^4 / (E|r|^2)^2 of a Gaussian residual is 1 + 2 sum(l^2) / (sum l)^2 over its covariance's eigenvalues l:
-#: 5/3 isotropic in 3-D, 2 in a plane (an attitude error, perpendicular to the field), 3 along one axis, never more
-GAUSSIAN_KURTOSIS_MAX = 3.0
-HEAVY_TAIL_Z = 2.0             # standard errors (block jackknife) by which it must exceed that
-KURTOSIS_BLOCKS = 10           # time blocks of that jackknife (as ``uncertainty.JACKKNIFE_BLOCKS``)
-
-
-def residual_kurtosis(prob: Problem, structure: str) -> tuple[float, float]:
-    """E|r|^4 / (E|r|^2)^2 (coverage-weighted) of the plain least-squares residual of ``structure``, and its
-    standard error by a delete-one-block jackknife over KURTOSIS_BLOCKS time blocks (the residual is correlated
-    in time: the blocks keep that)."""
-    T, t0 = restriction(structure, prob.m)
-    G, H, _, _ = prob.stacked.moments(prob.w_cov, np.array([0, prob.phi.shape[0]]))
-    r2 = prob.residual_norms(theta_matrix(solve_moments(G[0], H[0], T, t0), T, t0, prob.m)) ** 2
-    n, w = r2.size, prob.w_cov
-    edges = np.searchsorted(np.minimum(np.arange(n) * KURTOSIS_BLOCKS // n, KURTOSIS_BLOCKS - 1),
-                            np.arange(KURTOSIS_BLOCKS + 1))
-    sums = np.array([[np.sum(w[a:z]), np.sum(w[a:z] * r2[a:z]), np.sum(w[a:z] * r2[a:z] ** 2)]
-                     for a, z in zip(edges[:-1], edges[1:])])
-    every = np.vstack([sums.sum(0), sums.sum(0) - sums])     # all blocks, then each left out
-    k = every[:, 2] * every[:, 0] / np.maximum(every[:, 1] ** 2, 1e-300)
-    jack = k[1:]
-    return float(k[0]), float(np.sqrt((KURTOSIS_BLOCKS - 1) / KURTOSIS_BLOCKS * np.sum((jack - jack.mean()) ** 2)))
-
-
-def heavy_tailed(prob: Problem, structure: str) -> bool:
-    """Whether the fit needs Huber weights: its residual's kurtosis (``residual_kurtosis``) exceeds the largest a
-    Gaussian residual of any covariance has by more than HEAVY_TAIL_Z standard errors. Where it does not, the
-    Huber weights buy nothing (at HUBER_K they are 99.7 % efficient for a Gaussian residual in a plane) and what
-    they down-weight is a regime of the flight the model needs, not outliers (the disturbed segments are left out
-    before, ``fit.without_disturbed``). Simulated flights (seeds 0-7): 1.88-2.04 (+- 0.04-0.15), plain, the
-    same parameters as with Huber weights to 1e-3 uT; seed 3 with 5 % of its readings off by 15 uT rms: 26.7 +-
-    1.0, Huber. Tuning logs: arduplane_sitl_vtol 14.8-16.3 (+- 1.1-3.1), Huber; px4_esc_status 3.4 +- 1.1, plain."""
-    kurtosis, se = residual_kurtosis(prob, structure)
-    return kurtosis - HEAVY_TAIL_Z * se > GAUSSIAN_KURTOSIS_MAX
-
-
 def huber_rms(r: np.ndarray, w: np.ndarray, delta: float) -> float:
     """sqrt(sum w rho(r) / sum w) with Huber's rho: r^2 below delta, 2 delta r - delta^2 above -- the RMS of a
     residual whose disturbed samples count linearly, not quadratically."""
@@ -235,5 +198,5 @@ def weighted_rms(res: np.ndarray, w: np.ndarray) -> float:
 
 
 __all__ = ["N_CELLS", "N_BLOCKS", "HUBER_K", "IRLS_ITERATIONS", "Problem", "time_blocks", "coverage_cells",
-           "coverage_weights", "robust_fit", "residual_kurtosis", "heavy_tailed", "huber_rms", "heldout_scores",
-           "running_median_above", "weighted_rms"]
+           "coverage_weights", "robust_fit", "huber_rms", "heldout_scores", "running_median_above",
+           "weighted_rms"]

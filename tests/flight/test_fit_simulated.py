@@ -205,29 +205,32 @@ def test_disturbed_segment_left_out():
     assert np.linalg.norm(fit.offset - truth.offset_ut) <= 0.6
 
 
-def test_huber_weights_only_where_the_residual_is_heavy_tailed(monkeypatch):
-    """A clean simulated flight's residual is Gaussian: plain least squares (the Huber weights would change its
-    offsets by < 1e-3 uT, seeds 0-7). The same flight with 5 % of its readings off by 15 uT rms, single samples
-    the disturbed-segment filter's 2-s median leaves in: heavy-tailed, the Huber weights are kept, and they are
-    what keeps the offsets near the truth."""
-    import compasscal.flight.fit as flight_fit
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_huber_weights_protect_against_clustered_bursts(seed, monkeypatch):
+    """1 % of a 300-s flight's readings hit in 0.4-s bursts of 15 uT rms, all inside one 20-s stretch (each burst
+    shorter than the disturbed-segment filter's 2-s median, so it stays in): the Huber weights, on whatever the
+    residual's kurtosis (a rule switching them off there, reverted, missed exactly this case: the jackknife
+    error of the kurtosis grows with a tail clustered in time), keep the offsets within 4 of the fit's own
+    standard deviations per axis, and their error under half that of the same fit with plain least squares
+    (HUBER_K beyond every residual). Measured: Huber 0.45 / 0.64 / 0.02 uT, plain 1.15 / 1.99 / 0.78."""
+    from compasscal.flight import scoring
 
-    _, truth, clean = simulated_fit(3)
-    assert not clean.huber_weights
-    log, truth = simulate_flight(seed=6, duration_s=300.0)
+    log, truth = simulate_flight(seed=seed, duration_s=300.0)
     mag = log.mags[0]
-    rng = np.random.default_rng(6)
-    hit = rng.choice(mag.t_s.size, mag.t_s.size // 20, replace=False)
-    mag.field[hit] += rng.normal(0.0, 15.0 / np.sqrt(3), (hit.size, 3))
-    spiky = fit_flight(prepare_samples(log, 0))
-    assert spiky.huber_weights
-    monkeypatch.setattr(flight_fit, "heavy_tailed", lambda prob, structure: False)
+    n = mag.t_s.size
+    rng = np.random.default_rng(100 + seed)
+    rate = (n - 1) / (mag.t_s[-1] - mag.t_s[0])
+    width = max(1, int(0.4 * rate))
+    start = rng.integers(0, n - int(20 * rate))
+    for a in start + rng.choice(int(20 * rate) - width, max(1, (n // 100) // width), replace=False):
+        mag.field[a:a + width] += rng.normal(0.0, 15.0 / np.sqrt(3), (width, 3))
+    huber = fit_flight(prepare_samples(log, 0))
+    monkeypatch.setattr(scoring, "HUBER_K", 1e9)   # a threshold no residual reaches: every weight 1
     plain = fit_flight(prepare_samples(log, 0))
-    assert not plain.huber_weights
-    std = np.sqrt(np.diag(spiky.covariance)[:3])
-    assert np.all(np.abs(spiky.offset - truth.offset_ut) <= 4 * std), (spiky.offset - truth.offset_ut, std)
-    # with them 0.41 uT off, within the issue's 0.6; without them 7.2 (measured on this seed)
-    assert np.linalg.norm(spiky.offset - truth.offset_ut) <= 0.6 < np.linalg.norm(plain.offset - truth.offset_ut)
+    err = huber.offset - truth.offset_ut
+    std = np.sqrt(np.diag(huber.covariance)[:3])
+    assert np.all(np.abs(err) <= 4 * std), (err, std)
+    assert np.linalg.norm(err) < 0.5 * np.linalg.norm(plain.offset - truth.offset_ut)
 
 
 def test_the_choice_is_on_the_plain_held_back_residual():

@@ -9,8 +9,8 @@ from scipy.spatial import cKDTree
 from compasscal.flight.linear import STRUCTURES, Stacked, features, least_squares_rms, moments, restriction, \
     solve_moments, theta_matrix
 from compasscal.flight.orientation import check_orientation, right_angle_rotations
-from compasscal.flight.scoring import (N_BLOCKS, Problem, _cells, coverage_cells, coverage_weights, heavy_tailed,
-                                       heldout_scores, huber_rms, residual_kurtosis)
+from compasscal.flight.scoring import (N_BLOCKS, Problem, _cells, coverage_cells, coverage_weights, heldout_scores,
+                                       huber_rms)
 
 
 def test_coverage_cells_are_the_nearest_cells(rng):
@@ -282,25 +282,3 @@ def test_the_left_out_fits_solved_together_are_each_solved_alone(rng):
     for keep, (theta, beta) in zip(keeps, yp.solve_many(sums, keeps, 1.5)):
         alone = yp.solve(sums, keep, 1.5)
         assert theta.tobytes() == alone[0].tobytes() and beta.tobytes() == alone[1].tobytes()
-
-
-@pytest.mark.parametrize("sd", [(1.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0)])
-def test_residual_kurtosis_of_a_gaussian_residual_is_its_theory_and_not_heavy(rng, sd):
-    """A Gaussian residual of any covariance (isotropic, in a plane, along one axis) has E|r|^4 / (E|r|^2)^2 =
-    1 + 2 sum(l^2) / (sum l)^2 (5/3, 2, 3), within a few jackknife standard errors, and is not heavy-tailed; the
-    same with 5 % of its samples off by 10 sigma is (``scoring.heavy_tailed``: Huber weights there only)."""
-    n = 20_000
-    raw = rng.normal(size=(n, 3)) * 30 + np.array([5.0, -3.0, 12.0])
-    noise = rng.normal(size=(n, 3)) * np.array(sd)
-    lam = np.array(sd) ** 2
-    theory = 1 + 2 * np.sum(lam ** 2) / np.sum(lam) ** 2
-    blocks = np.minimum((np.arange(n) * N_BLOCKS) // n, N_BLOCKS - 1)
-    w_cov = coverage_weights(raw)[0]
-    prob = Problem(features(raw, None), raw - np.array([5.0, -3.0, 12.0]) + noise, w_cov, blocks)
-    k, se = residual_kurtosis(prob, "scale")
-    assert abs(k - theory) <= 4 * se and se < 0.2, (k, se, theory)
-    assert not heavy_tailed(prob, "scale")
-    bad = rng.choice(n, n // 20, replace=False)
-    noise[bad] += rng.normal(size=(bad.size, 3)) * 10
-    spiky = Problem(prob.phi, raw - np.array([5.0, -3.0, 12.0]) + noise, w_cov, blocks)
-    assert heavy_tailed(spiky, "scale")
