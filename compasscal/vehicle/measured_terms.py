@@ -20,8 +20,8 @@ The car's own field changing between circles (a door, a fan, the engine's curren
 the model cannot fit: the centre fitted to each full circle apart, their spread ``s`` (less what the noise gives a
 single circle's centre) is the change a later drive sees against the mean the fit took: variance ``s^2 (1 + 1/k)``
 over ``k`` circles, heading error ~ s / H. The noise's share counts what several circles share (the removed gyro
-bias's error; with the steady-rate fit, each direction's own rotation axis), and with circles both ways fitted on
-their steady-rate samples the spread is taken between the circles turned the same way (``between_circles``)."""
+bias's error; with the steady-rate fit, each direction's own rotation axis); the spread is taken across every
+circle, both directions together, so that a change at the switch of direction shows (``between_circles``)."""
 
 from __future__ import annotations
 

@@ -198,19 +198,35 @@ def test_the_noise_floor_counts_what_the_pieces_share():
     assert flagged["plain"] > 0.5 * n_draws, flagged
 
 
-@pytest.mark.parametrize("kw", [{}, {"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0},
-                                {"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}],
+@pytest.mark.parametrize("kw,before", [({}, 2.21), ({"lot_slope_deg": 0.0, "roll_deg_per_mps2": 0.0}, 2.31),
+                                       ({"lot_slope_deg": 5.0, "roll_deg_per_mps2": 1.0}, 3.45)],
                          ids=["default", "flat-stiff", "slope-roll"])
-def test_circles_both_ways_without_a_field_change_count_no_change_of_the_size_of_the_error(kw):
+def test_circles_both_ways_without_a_field_change_count_less_than_before_the_shared_floor(kw, before):
     # circles both ways, each direction's readings moved by its own measured axis (turn_roll): the difference between
-    # the directions is that axis's error, not the car's field. The term's RMS against the realised level error over
-    # these 12 seeds: default 1.00, flat-stiff 1.09, slope-roll 1.00 (taken across the directions, with the pieces'
-    # gyro tilts and their own noise only, before: 2.21, 2.31, 3.45); the limit between the two
+    # the directions is mostly that axis's error, not the car's field. The term's RMS against the realised level
+    # error over these 12 seeds, with the noise floor counting what the pieces share: 1.65 / 1.75 / 3.0 (default,
+    # flat-stiff, slope-roll); with their own noise only (before): 2.21 / 2.31 / 3.45. Still over-stated (the safe
+    # side, stated in ``between_circles``): taken within a direction it was 1.0-1.1 but blind to a change at the
+    # switch of direction (the next test). The bound: the figures before the floor
     bc, real = [], []
     for d, r in _drives(**kw):
         bc.append(_level_var(r, "between"))
         real.append(np.mean(_level_errors(d, r) ** 2))
-    assert math.sqrt(np.mean(bc) / np.mean(real)) < 1.5, (math.sqrt(np.mean(bc)), math.sqrt(np.mean(real)))
+    assert math.sqrt(np.mean(bc) / np.mean(real)) < before, (math.sqrt(np.mean(bc)), math.sqrt(np.mean(real)))
+
+
+def test_a_field_step_at_the_switch_of_direction_is_predicted():
+    # the car's field steps by 1.5 uT at the stop between the right and the left circles (a door, a fan): realised
+    # 1.44-1.53 deg on seeds 0-5; taken within a direction the term had predicted 0.63-0.70 (realised 2.2-2.4x it).
+    # The predicted level error must not be under the realised by more than the band of 6 seeds (chi2, 0.1 %)
+    lo = math.sqrt(chi2.ppf(0.001, 6) / 6)
+    pred, real = [], []
+    for seed in range(6):
+        d = simulate_drive(seed=seed, car_soft_iron=0.0, switch_field_step_uT=1.5)
+        r = methods.turn_only(steps.prepare("turn", d.select("standing", "circles")), SITE)
+        pred.append(vehicle_prediction(r)["level"] ** 2)
+        real.append(np.mean(np.degrees(_level_errors(d, r)) ** 2))
+    assert math.sqrt(np.mean(real) / np.mean(pred)) < 1.0 / lo, (np.sqrt(pred), np.sqrt(real))
 
 
 def test_the_switch_step_option_keeps_the_default_drive():
