@@ -95,6 +95,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="refuse a fit whose predicted heading error exceeds this: the whole predicted figure "
                         "(parameters, model misfit, measured rotation; what the magnetometer's lag costs and an "
                         "assumed mag-to-body rotation are stated apart, not limited) (deg, default %(default)s)")
+    p.add_argument("--dip-deg", type=float, metavar="D",
+                   help="the site's magnetic inclination (deg, e.g. from compasscal field --lat --lon --date), used "
+                        "where the recording does not measure the dip (no accelerometer, or too few samples at "
+                        "rest): the predicted heading error is stated and judged at |D| instead of the upper end of "
+                        "the assumed span; where the recording measures the dip, the measured one is used")
     p.add_argument("--report", metavar="DIR", help="write an HTML report with figures into DIR")
     p.add_argument("--no-report", action="store_true", help="with --example: do not write the report")
     add_input_options(p)
@@ -107,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
     check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")
     check_number("--max-heading-error", args.max_heading_error, 1e-6, 180.0, "deg")
+    check_number("--dip-deg", args.dip_deg, -90.0, 90.0, "deg (the site's inclination: compasscal field prints it)")
     to_stdout = args.json or args.output == "-"
     file_out = args.output if args.output and args.output != "-" else None
     check_outputs(files=[file_out], dirs=[report_dir], inputs=[args.input])
@@ -127,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_calibration(rec, model=args.model, field_strength=args.field_strength,
                                  use_accel=not args.no_accel, max_heading_error_deg=args.max_heading_error,
-                                 progress=Progress("fitting"))
+                                 progress=Progress("fitting"), dip_deg=args.dip_deg)
     except FitRefused as why:
         if not report_dir:
             raise

@@ -120,6 +120,8 @@ class PredictedHeadingError(_Record):
     dip_deg: float | None = None
     #: whether the recording measured that dip (False: assumed; the figures over the span are in ``assumed_dip``)
     dip_measured: bool | None = None
+    #: where that dip comes from: "measured" (the recording), "given" (the user's --dip-deg) or "assumed"
+    dip_source: str | None = None
     #: (files before the split into dip_deg / dip_measured, and the vehicle and flight workflows' predictions) the
     #: dip the prediction was stated at, measured where it could be despite the name
     dip_deg_assumed: float | None = None
@@ -218,6 +220,8 @@ class CalibrationQuality(_Record):
     #: fitted dip (deg, positive down); the dip measured from gravity where no model fitted one
     dip_deg: float | None = None
     dip_deg_measured: float | None = None
+    #: the site's dip the user gave (|--dip-deg|, deg): stated at where the recording measures none
+    dip_given_deg: float | None = None
     predicted_heading_error_deg: PredictedHeadingError | None = None
     # -------------------------------------------------------------- coverage
     #: share of the sphere's cells the calibrated field / gravity visited (%)

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.errors import InputError
 from ..core.limits import DEFAULT_DIP_DEG
 from ..quality import figures as quality
 
@@ -27,8 +28,14 @@ from ..quality import figures as quality
 DIP_SPAN_DEG = (DEFAULT_DIP_DEG - 15.0, DEFAULT_DIP_DEG + 15.0)
 #: how the dip is measured instead of assumed
 MEASURE_DIP = ("record with an accelerometer and hold the sensor still for a moment in each attitude (the dip is "
-               "then measured); the site's dip from a field model (compasscal field) tells which figure of the span "
-               "applies")
+               "then measured); or give the site's dip with --dip-deg (its inclination from a field model: "
+               "compasscal field --lat --lon --date), and the prediction is stated at it")
+#: Recording.metadata key run_calibration sets to |--dip-deg|: the site's dip the user gave (deg)
+GIVEN_DIP = "given_dip_deg"
+#: a given dip this far from the one the recording measures is warned about (deg): a field model's inclination is
+#: good to a fraction of a degree, a measured dip to about a degree (the accelerometer-to-magnetometer alignment), so
+#: a difference of several degrees is a wrong site or a place whose field is disturbed
+GIVEN_DIP_TOLERANCE_DEG = 5.0
 
 
 def dip_span(matrix: np.ndarray, covariance: np.ndarray, field_strength: float, dip_deg: float,
@@ -51,10 +58,46 @@ def dip_span(matrix: np.ndarray, covariance: np.ndarray, field_strength: float, 
 
 
 def stated_dip(dip_deg: float | None, measured: bool | None = None) -> float:
-    """The dip a prediction is stated at: ``dip_deg`` where measured (``measured``, or where None: a dip other than
-    DEFAULT_DIP_DEG, as ``assumed``), else DIP_SPAN_DEG's upper end."""
-    known = (dip_deg is not None and dip_deg != DEFAULT_DIP_DEG) if measured is None else measured
+    """The dip a prediction is stated at: ``dip_deg`` where known (``measured``, or where None: any ``dip_deg``
+    given, which is then the dip ``judge.judge`` stated the prediction at: measured, given or already the upper end),
+    else DIP_SPAN_DEG's upper end."""
+    known = dip_deg is not None if measured is None else measured
     return float(dip_deg) if known and dip_deg is not None else DIP_SPAN_DEG[1]
+
+
+def check_given_dip(dip_deg: float | None) -> float | None:
+    """|``dip_deg``| (the site's inclination, given by the user), None where not given; InputError unless finite and
+    within +-90 deg."""
+    if dip_deg is None:
+        return None
+    if not (isinstance(dip_deg, (int, float)) and math.isfinite(dip_deg) and abs(dip_deg) <= 90.0):
+        raise InputError(f"--dip-deg {dip_deg}: expected the site's magnetic inclination, a finite number in "
+                         "[-90, 90] deg (compasscal field --lat --lon --date prints it)")
+    return abs(float(dip_deg))
+
+
+def source_and_dip(measured_deg: float | None, given_deg: float | None) -> tuple[str, float]:
+    """Where the dip a prediction is stated at comes from ("measured", "given" or "assumed") and that dip: the
+    recording's where it measures one, else the user's (``given_deg``, --dip-deg), else ``stated_dip``'s upper end."""
+    if measured_deg is not None:
+        return "measured", float(measured_deg)
+    if given_deg is not None:
+        return "given", float(given_deg)
+    return "assumed", stated_dip(None, False)
+
+
+def given_dip_notes(quality_figures: dict) -> list[str]:
+    """The one-line warning where the dip given (--dip-deg, ``quality_figures["dip_given_deg"]``) differs by more than
+    GIVEN_DIP_TOLERANCE_DEG from the one the recording measured and the prediction is stated at (its completed
+    ``predicted_heading_error_deg``); none otherwise."""
+    given = quality_figures.get("dip_given_deg")
+    pred = quality_figures.get("predicted_heading_error_deg") or {}
+    measured = pred.get("dip_deg") if pred.get("dip_source") == "measured" else None
+    if given is None or measured is None or abs(abs(measured) - given) <= GIVEN_DIP_TOLERANCE_DEG:
+        return []
+    return [f"the dip given (--dip-deg {given:g}) differs from the {abs(measured):.1f} deg the recording measures by "
+            f"more than {GIVEN_DIP_TOLERANCE_DEG:g} deg: the measured one is used; check the site (compasscal field "
+            "--lat --lon --date) or whether the field where you recorded is disturbed (steel, vehicles, cables)"]
 
 
 def assumed(pred: dict, dip_measured: bool | None) -> bool:
@@ -67,4 +110,5 @@ def assumed(pred: dict, dip_measured: bool | None) -> bool:
     return pred.get("dip_deg_assumed") in (None, DEFAULT_DIP_DEG)
 
 
-__all__ = ["DIP_SPAN_DEG", "MEASURE_DIP", "dip_span", "stated_dip", "assumed"]
+__all__ = ["DIP_SPAN_DEG", "MEASURE_DIP", "GIVEN_DIP", "GIVEN_DIP_TOLERANCE_DEG", "dip_span", "stated_dip",
+           "check_given_dip", "source_and_dip", "given_dip_notes", "assumed"]

@@ -113,9 +113,14 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         if np.isfinite(sin_dip).any():
             dip = float(np.degrees(np.arcsin(np.clip(np.nanmedian(sin_dip), -1, 1))))
             q["dip_deg_measured"] = dip
-    # not measured: every dip-dependent figure at the assumed span's upper end (``assumed_dip.stated_dip``), the choice
-    # and the refusal too, so that none rests on a chosen dip inside the span (referee M1)
-    measured, dip = dip is not None, assumed_dip.stated_dip(dip, dip is not None)
+    # not measured: every dip-dependent figure at the site's dip the user gave (--dip-deg), else at the assumed span's
+    # upper end (``assumed_dip.stated_dip``), the choice and the refusal too, so that none rests on a chosen dip
+    # inside the span (referee M1)
+    given = rec.metadata.get(assumed_dip.GIVEN_DIP)
+    if given is not None:
+        q["dip_given_deg"] = given
+    source, dip = assumed_dip.source_and_dip(dip, given)
+    measured = source == "measured"
     # correlated residuals: the covariance widened by what the worst heading needs (``parameter_inflation``)
     q["covariance_inflation"] = parameter_inflation(fit, rec.mag, residual, rho, dip)
     # a representative sample's fit states the information of all n_total samples (pipeline.represent)
@@ -123,7 +128,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     if fit.covariance is not None and factor != 1.0:
         fit.covariance = fit.covariance * factor  # the Calibration hands out this honest one
     pred = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
-    pred["dip_measured"] = measured
+    pred["dip_measured"], pred["dip_source"] = measured, source
     for key in ("level", "tilt30"):
         pred[f"{key}_from_parameters"] = pred[key]
     q["predicted_heading_error_deg"] = pred
@@ -132,8 +137,10 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
         q["parameter_std"] = {"offset": std[:3], "matrix": std[3:].reshape(3, 3)}
         worst = parameter_part(pred)
         if worst > max_heading_error_deg:
+            unknown = "" if source != "assumed" else (f" (the dip not measured: judged at {dip:g} deg; give the "
+                                                      "site's with --dip-deg, or record with an accelerometer)")
             problems.append(f"{_IMPRECISE}: predicted heading error {worst:.3g} deg > "
-                            f"{max_heading_error_deg:g} deg; {MORE_DATA}, or raise --max-heading-error")
+                            f"{max_heading_error_deg:g} deg{unknown}; {MORE_DATA}, or raise --max-heading-error")
     q["bic"] = bic(residual, fit.n_params, n_total)
     return Verdict(problems, q)
 

@@ -329,14 +329,16 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     out["unpredicted"] = list(unpredicted)
     measured = not assumed_dip.assumed(out, dip_measured)
     base = out.pop("dip_deg_assumed", None) or DEFAULT_DIP_DEG   # the dip judge's parts were stated at
-    dip = assumed_dip.stated_dip(base, measured)
+    # the site's dip the user gave (--dip-deg, ``judge.judge``'s "given"): stated at it, as at a measured one
+    known = measured or out.get("dip_source") == "given"
+    dip = assumed_dip.stated_dip(base, known)
     out.update(dip_deg=dip, dip_measured=measured)
     if covariance is None:
         return out
     parts = dict(out)   # judge's parts, at ``base``
     args = (base, matrix, covariance, field_strength, frame, lag, meat, inflation_applied, rotation_covariance)
     out.update(_at_dip(parts, dip, *args))
-    if not measured:   # the dip the recording does not measure: the whole prediction over its span, apart
+    if not known:   # the dip nobody measured or gave: the whole prediction over its span, apart
         widen = None if meat is None else (lambda g: np.maximum(correlation_factor(
             g @ covariance, meat) / max(inflation_applied, 1.0), 1.0))
         span = assumed_dip.dip_span(matrix, covariance, field_strength, dip, widen)

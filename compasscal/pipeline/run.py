@@ -32,7 +32,7 @@ from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, late_refusal,
                     add_unresolved_iron, fallback_note, field_ut, judge, sound)
-from . import choice, lag, model_order, prediction, refusal, samples
+from . import assumed_dip, choice, lag, model_order, prediction, refusal, samples
 from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
@@ -243,7 +243,7 @@ def _field_coverage(rec, static, has_gravity, candidates, verdicts, rows=None) -
 
 def run_calibration(recording: Recording, *, model: str = "auto", field_strength: float | None = None,
                     use_accel: bool = True, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG,
-                    progress: Callable[[float], None] | None = None) -> CalibrationRun:
+                    progress: Callable[[float], None] | None = None, dip_deg: float | None = None) -> CalibrationRun:
     """Calibrate a recording; raise FitRefused (with the reason and what to do) when the data cannot support it.
 
     ``model``: auto (the richest model the data support, and the input unchanged when no fit beats it on held-back
@@ -254,6 +254,10 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     With a gyro and time stamps, the magnetometer's lag behind the gyro is measured after a first fit; when it
     is at least LAG_MIN_SAMPLES of a sample and LAG_SIGNIFICANCE_SIGMA of its standard errors, the magnetometer
     is resampled onto the gyro's instants and refitted; the lag is in ``quality["mag_lag_s"]`` (heading pairs so).
+
+    ``dip_deg``: the site's magnetic inclination the user knows (--dip-deg): where the recording does not measure the
+    dip, the prediction is stated and judged at |dip_deg| (``assumed_dip.source_and_dip``), else the measured one is
+    used and a given one far from it is warned about.
     """
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}; use one of: {', '.join(MODELS)}")
@@ -262,6 +266,9 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     if field_strength is not None:
         check_field_strength(field_strength, recording.units)
     check_magnitude(recording)
+    given = assumed_dip.check_given_dip(dip_deg)
+    if given is not None:   # read where the dip is chosen (judge.judge), on every sample the pass selects
+        recording = replace(recording, metadata={**recording.metadata, assumed_dip.GIVEN_DIP: given})
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
     # the calibrated field only where a lag can be measured (gyro and time): 20 ms per 1e6 rows otherwise unused
@@ -420,6 +427,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                                                            rotation_covariance=prediction.rotation_covariance(
                                                                fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
+    notes += assumed_dip.given_dip_notes(q)
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so

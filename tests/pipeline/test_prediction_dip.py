@@ -29,6 +29,17 @@ def _complete(fit, pred, dip_measured=None):
                                dip_measured=dip_measured)
 
 
+def realised_deg(fit, D, o, dip):
+    """The worst heading error (deg, level and at 30 deg tilt) at ``dip`` of ``fit``'s parameter error against the
+    simulated truth (distortion ``D``, offset ``o``; W compared at the fit's scale)."""
+    W = np.linalg.inv(D)
+    d_par = np.concatenate([fit.offset - o, (fit.matrix * np.cbrt(np.linalg.det(W) / np.linalg.det(fit.matrix))
+                                             - W).ravel()])
+    G = np.concatenate([quality.heading_error_gradient(fit.matrix, F, dip, t)
+                        for t in (0.0, quality.PREDICTION_TILT_DEG)])
+    return math.degrees(float(np.max(np.abs(G @ d_par))))
+
+
 def test_an_assumed_dip_is_stated_apart_over_its_span():
     fit, pred, _, _ = _fit(0)
     hi_dip = assumed_dip.DIP_SPAN_DEG[1]
@@ -79,14 +90,9 @@ def test_the_stated_figure_holds_at_every_dip_of_the_span():
     over_measured60, over_at60_true75 = [], []
     for seed in range(150):
         fit, pred, D, o = _fit(seed)
-        W = np.linalg.inv(D)
-        d_par = np.concatenate([fit.offset - o, (fit.matrix * np.cbrt(np.linalg.det(W) / np.linalg.det(fit.matrix))
-                                                 - W).ravel()])
 
         def realised(dip):
-            G = np.concatenate([quality.heading_error_gradient(fit.matrix, F, dip, t)
-                                for t in (0.0, quality.PREDICTION_TILT_DEG)])
-            return math.degrees(float(np.max(np.abs(G @ d_par))))
+            return realised_deg(fit, D, o, dip)
 
         out = _complete(fit, pred)
         stated = max(out["level"], out["tilt30"])
