@@ -24,6 +24,9 @@ _LEVEL_DEG = 45.0
 #: Hz 0.013-0.067 with 0.01 rad/s of gyro noise and bias; wrong input 0.91-2.1 (mx, my swapped: broad_03 0.91,
 #: broad_01 1.43, broad_09 1.13, broad_31 1.25; rad/s read as deg/s 0.98-1.0; deg/s read as rad/s 1.1-2.1;
 #: simulation: a swapped or negated axis 1.36-1.92, the units 0.98-6.4)
+#: A constant gyro bias is not removed: reviewer2 measured 0.33-0.76 on gentle tilts with 0.1-0.2 rad/s of it (a
+#: warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
+#: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65)
 GYRO_SHARE_MAX = 0.5
 #: ... judged only where the field turns in the body by at least this (RMS deg over the pairs): where it hardly
 #: turns, the magnetometer's noise (2 sigma / |B| rad per pair, ~0.7 deg at 0.3 uT in 50 uT) and the calibration's
@@ -40,7 +43,8 @@ GYRO_UNITS_GAIN = 0.3
 
 def check_conventions(recording: Recording, calibration: Calibration | None = None,
                       expected_inclination_deg: float | None = None,
-                      field_body: np.ndarray | None = None, refuse_gyro: bool = False) -> list[str]:
+                      field_body: np.ndarray | None = None, refuse_gyro: bool = False,
+                      sensor_frame: bool = False) -> list[str]:
     """Warnings (with a suggested fix) for axis or sign conventions that contradict the data.
 
     * gravity "up": in a mostly level recording FRD specific force reads z ~ -g; z ~ +g means the accelerometer
@@ -50,7 +54,10 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
-      and give a wrong heading).
+      and give a wrong heading). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
+      accelerometer used: none recorded, or --no-accel), where a rotation between magnetometer and gyro is
+      legitimate and, to the gyro, a mirror Q looks like the rotation -Q: an axes disagreement there is only a
+      warning naming --axes, even with ``refuse_gyro`` (wrong gyro units are refused in any frame).
 
     ``field_body``: the recording's readings as calibrated (``compute_heading`` passes its own, with the
     interference term applied at the log's current or throttle; ``calibrate`` its fit's, without a Calibration);
@@ -65,14 +72,14 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     if recording.accel_mps2 is not None and expected_inclination_deg is not None:
         out.extend(_dip_sign(field_body, recording.accel_mps2, expected_inclination_deg))
     figures = _agreement(recording, field_body)
-    found = gyro_disagreement(recording, field_body, figures)
+    found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
             out.extend(_heading_rate(recording, field_body, recording.accel_mps2))
         unexplained = unexplained_gyro(figures)
         if unexplained:
             out.append(unexplained)
-    elif refuse_gyro:
+    elif refuse_gyro and not (sensor_frame and figures is not None and _axes_named(figures)):
         raise InputError(found)
     else:
         out.append(found)
@@ -167,18 +174,22 @@ def _agreement(recording: Recording, field_body: np.ndarray) -> dict | None:
     return kinematic.gyro_agreement(recording, field_body)
 
 
-def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dict | None = None) -> str | None:
+def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dict | None = None,
+                      sensor_frame: bool = False) -> str | None:
     """The one-line problem and fix where the gyro does not explain how the calibrated field (``field_body``)
     turns in the body (``kinematic.gyro_agreement``: share above GYRO_SHARE_MAX where the field turns at least
     GYRO_TURNED_MIN_DEG) and a convention mends it (what is left falls to GYRO_UNITS_GAIN of it or less): the
-    gyro rescaled by 57.3 (--gyro-units), or the field read with two axes swapped or one negated (mirrored), or
-    its negation (turned by a signed permutation: to the gyro the same): --columns, --axes. None where they agree, the
-    recording cannot tell, or no convention mends it (``unexplained_gyro``). ``figures``: ``gyro_agreement``'s,
-    where the caller has them."""
+    gyro rescaled by 57.3 (--gyro-units), or the field read with two axes swapped or one negated (mirrored):
+    --columns, --axes. Only the mirror is offered: to the gyro its negation (a rotation) turns alike, but read so
+    the field's sign is reversed, and the heading with it (reviewer2: swap.csv read negated: full-accel, 0.08 deg
+    predicted, 180 deg wrong). ``sensor_frame`` (no accelerometer used: the field in the magnetometer's own axes):
+    the magnetometer may as well be mounted turned against the gyro, legitimate there; the message names both
+    readings for --axes and says which way each goes. None where they agree, the recording cannot tell, or no
+    convention mends it (``unexplained_gyro``).
+    ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
-    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
-            not figures["share"] > GYRO_SHARE_MAX:
+    if figures is None or not _judged(figures):
         return None
     best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
     if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
@@ -189,21 +200,50 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
         return (f"{said}; with the gyro {'57.3 times larger' if slow else '57.3 times smaller'} it leaves "
                 f"{figures['residual_units_deg']:.3g} deg: its units are wrong, pass --gyro-units "
                 f"{'rad/s' if slow else 'deg/s'}")
-    return (f"{said}; read as ({figures['mapped_axes']}) of its present axes, or the same negated "
-            f"({figures['mapped_axes_turned']}: to the gyro alike), the field leaves "
-            f"{figures['residual_mapped_deg']:.3g} deg: the magnetometer's axes are mirrored (two magnetometer "
-            "columns swapped or one axis of the wrong sign) or turned against the gyro's; check --columns (mx,my,mz "
-            "order), --axes and --accel-axes (the gyro follows --accel-axes)")
+    read = (f"{said}; read as ({figures['mapped_axes']}) of its present axes, the field leaves "
+            f"{figures['residual_mapped_deg']:.3g} deg")
+    if sensor_frame:
+        return (f"{read}: the magnetometer's axes are turned or mirrored against the gyro's, which the gyro cannot "
+                "tell apart. This fit is in the magnetometer's own axes, where a magnetometer mounted turned against "
+                "the IMU is legitimate, but its heading is then in those axes: if it is mounted turned, pass --axes "
+                f"{figures['mapped_axes_turned']} (its axes in the IMU's); if instead two columns are swapped or one "
+                f"axis has the wrong sign, read it as ({figures['mapped_axes']}) (--columns, or --axes "
+                f"{figures['mapped_axes']}!: the '!' accepts a mirror). {_ACCEL_KEPT} The two readings differ by the "
+                "field's sign: the wrong one reverses the heading (180 deg)")
+    return (f"{read}: the magnetometer's axes are mirrored against the gyro's (two magnetometer columns swapped or "
+            "one axis of the wrong sign; the heading takes the field in the IMU's axes, which the gyro shares); "
+            "check --columns "
+            f"(mx,my,mz order), --axes (e.g. --axes {figures['mapped_axes']}!: the '!' accepts a mirror) and "
+            f"--accel-axes (the gyro follows --accel-axes). {_ACCEL_KEPT}")
+
+
+#: --axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer
+_ACCEL_KEPT = ("Give --accel-axes as well (frd if the IMU's axes are FRD as read): without it --axes turns the "
+               "accelerometer and gyro too.")
+
+
+def _axes_named(figures: dict) -> bool:
+    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units) as the cause."""
+    return not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
 
 
 def unexplained_gyro(figures: dict | None) -> str | None:
     """A warning where the gyro does not explain how the calibrated field turns and no convention mends it
     (``gyro_disagreement`` names those): a disturbed field or a calibration that does not hold, not an option."""
-    if figures is None or not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG or \
-            not figures["share"] > GYRO_SHARE_MAX:
+    if figures is None or not _judged(figures):
         return None
     return (f"{_said(figures)}, and neither other gyro units nor swapped or negated magnetometer axes mend it: a "
             "disturbed field or a calibration that does not hold for these data")
+
+
+def _judged(figures: dict | None) -> bool:
+    """Whether the figures judge the sensors as disagreeing: the share above GYRO_SHARE_MAX where the field turns
+    at least GYRO_TURNED_MIN_DEG, and each pair integrates at least ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples
+    (the model choice's own guard: at 1 Hz correct simulated data leave 0.60-0.65, at 2.5 Hz 0.30-0.36, reviewer2;
+    the integration error, not the sensors, is what the gyro leaves there)."""
+    from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
+    return figures is not None and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG and \
+        figures["share"] > GYRO_SHARE_MAX and figures.get("pair_steps", CHOICE_MIN_PAIR_STEPS) >= CHOICE_MIN_PAIR_STEPS
 
 
 def _said(figures: dict) -> str:
