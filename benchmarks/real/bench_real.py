@@ -11,7 +11,7 @@ Every method is fitted on the same part and scored on the same samples the same 
 
 * compasscal ``auto`` (``run_calibration(rec)``, what a new user gets) and each model (``model=sphere``, ``axis``,
   ``full``, ``full-accel``), as exported with ``--rotation custom`` (the Calibration's offset and matrix);
-* ``auto, default export``: auto as the default ``export`` (``--rotation enum``) writes it -- the nearest orientation
+* ``auto, default export``: auto as the default ``export`` (``--rotation auto``, ``enum`` here) writes it -- the nearest orientation
   entry, the rest of the fitted rotation dropped -- or that export's refusal (it refuses when the dropped part's worst
   heading error at level exceeds ``ExportOptions.max_heading_error_deg``, 2.5 deg); target (b) is also stated for it;
 * ``as logged``: identity (BROAD is calibrated by its maker; the other sets are raw);
@@ -320,7 +320,7 @@ def verdict(results: list[dict]) -> str:
             + (f" (misses: {', '.join(refused)})" if refused else "")
             + f"; (b) met on {sum(r['b'] is True for r in results)} of {sum(r['b'] is not None for r in results)} "
             "where auto calibrates" + (f" (misses: {'; '.join(misses)})" if misses else "")
-            + f"; (b) for the default export (`--rotation enum`) met on {sum(r['b_default'] for r in default)} of "
+            + f"; (b) for the default export (`--rotation auto`: the nearest orientation entry for a recording that is no autopilot log) met on {sum(r['b_default'] for r in default)} of "
             f"{len(default)}" + (f" (misses: {'; '.join(d_miss)})" if d_miss else "")
             + f"; (c) realised <= {RATIO_OK:g}x predicted on {n_ok} of {len(ratios)} "
             f"({100 * n_ok / max(len(ratios), 1):.0f} %, target >= {100 * RATIO_SHARE:.0f} %), above "

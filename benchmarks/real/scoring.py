@@ -9,7 +9,7 @@ sample selection. Two treatments of the magnetometer's lag behind the gyro (and 
   applied either. (compasscal's PX4 export writes the measured lag as EKF2_MAG_DELAY, with which the EKF fuses each
   reading against the attitude that much earlier: on PX4 the "lag removed" table below is closer to what it gets.)
 * "auto" is the calibration as ``export --rotation custom`` writes it (the whole fitted rotation, as CUST_ROTn /
-  custom angles); "auto, default export" is what the default ``--rotation enum`` writes: the nearest orientation
+  custom angles); "auto, default export" is what the default ``--rotation auto`` (``enum`` here) writes: the nearest orientation
   entry (COMPASS_ORIENT / CAL_MAGn_ROT) with the rest of the rotation dropped, or the export's refusal when dropping
   it costs more heading than ``ExportOptions().max_heading_error_deg``.
 * lag removed: every method's held-back magnetometer resampled by *one* lag per recording, measured on the fitting
@@ -58,7 +58,7 @@ MANIFEST = HERE / "manifest.toml"
 SYSTEMATIC_BIN_S = 1.0
 #: compasscal: auto and each model, as a user would ask for them
 MODELS = ("sphere", "axis", "full", "full-accel")
-#: auto as the default export writes it (``--rotation enum``: the nearest orientation entry, the rest dropped)
+#: auto as the default export writes it (``--rotation auto``, ``enum`` here: the nearest orientation entry, the rest dropped)
 DEFAULT_EXPORT = "auto, default export"
 #: the peers and the baseline (target (b): auto <= the best of these + TOLERANCE_DEG)
 FANG_JOINT = "Fang 2011 + alignment"
@@ -117,7 +117,7 @@ def _try(fn, *errors):
 
 
 def as_default_export(cal: Calibration) -> Calibration | str:
-    """``cal`` as the firmware applies the default export (``--rotation enum``): the exporter's own form
+    """``cal`` as the firmware applies the default export (``--rotation auto``, ``enum`` here): the exporter's own form
     (``export.form.autopilot_form``), W = R S becoming E S with E the nearest orientation entry, in the
     calibration's frame and scale; or the export's refusal (``RotationLossError``) where dropping R - E costs more
     heading than its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
