@@ -114,7 +114,8 @@ def calibration_dip_deg(cal: Calibration) -> float | None:
     # measured the recording's: BROAD ~69 deg, where DEFAULT_DIP_DEG's 60 understated a rotation loss 1.5x), else
     # what files of other versions named it (kept in the record's extra) or the metadata states
     predicted = q.predicted_heading_error_deg
-    stated = (q.dip_deg, None if predicted is None or not predicted.dip_measured else predicted.dip_deg,
+    # the prediction's dip is the one it is stated at: measured, given (--dip-deg) or the assumed span's upper end
+    stated = (q.dip_deg, None if predicted is None else predicted.dip_deg,
               None if predicted is None else predicted.dip_deg_assumed,
               q.extra.get("inclination_deg"), q.extra.get("dip_deg_assumed"),
               *(metadata.get(key) for key in ("dip_deg", "inclination_deg", "dip_deg_assumed")))

@@ -116,7 +116,7 @@ def judge(fit: FitResult, rec: Recording, max_heading_error_deg: float, static: 
     # not measured: every dip-dependent figure at the site's dip the user gave (--dip-deg), else at the assumed span's
     # upper end (``assumed_dip.stated_dip``), the choice and the refusal too, so that none rests on a chosen dip
     # inside the span (referee M1)
-    given = rec.metadata.get(assumed_dip.GIVEN_DIP)
+    given = assumed_dip.check_given_dip(rec.metadata.get(assumed_dip.GIVEN_DIP))
     if given is not None:
         q["dip_given_deg"] = given
     source, dip = assumed_dip.source_and_dip(dip, given)
@@ -380,7 +380,8 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
         if found is None or not pred or pred.get("level_from_parameters") is None:
             continue
         ref_name, ref = found
-        part = unresolved_iron_deg(fit, ref, pred.get("dip_deg_assumed") or DEFAULT_DIP_DEG)
+        stated = pred.get("dip_deg_assumed")   # 0 is a dip (a given --dip-deg 0): not `or`
+        part = unresolved_iron_deg(fit, ref, DEFAULT_DIP_DEG if stated is None else stated)
         misfit = pred.get("from_model_misfit") or 0.0
         for key in ("level", "tilt30"):
             pred[f"{key}_from_unresolved_iron"] = part[key]

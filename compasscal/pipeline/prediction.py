@@ -328,7 +328,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
         out["residual_structure"] = {k: misfit[k] for k in ("windows", "directions", "noise_pct", "structure_pct")}
     out["unpredicted"] = list(unpredicted)
     measured = not assumed_dip.assumed(out, dip_measured)
-    base = out.pop("dip_deg_assumed", None) or DEFAULT_DIP_DEG   # the dip judge's parts were stated at
+    base = out.pop("dip_deg_assumed", None)   # the dip judge's parts were stated at (0 is a dip: not `or`)
+    base = DEFAULT_DIP_DEG if base is None else base
     # the site's dip the user gave (--dip-deg, ``judge.judge``'s "given"): stated at it, as at a measured one
     known = measured or out.get("dip_source") == "given"
     dip = assumed_dip.stated_dip(base, known)

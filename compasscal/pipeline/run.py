@@ -267,8 +267,12 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         check_field_strength(field_strength, recording.units)
     check_magnitude(recording)
     given = assumed_dip.check_given_dip(dip_deg)
-    if given is not None:   # read where the dip is chosen (judge.judge), on every sample the pass selects
-        recording = replace(recording, metadata={**recording.metadata, assumed_dip.GIVEN_DIP: given})
+    # read where the dip is chosen (judge.judge), on every sample the pass selects; set from this call's dip_deg
+    # alone, so that a recording handed back by an earlier run (CalibrationRun.recording) carries no given dip
+    metadata = {k: v for k, v in recording.metadata.items() if k != assumed_dip.GIVEN_DIP}
+    if given is not None:
+        metadata[assumed_dip.GIVEN_DIP] = given
+    recording = replace(recording, metadata=metadata)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
     # the calibrated field only where a lag can be measured (gyro and time): 20 ms per 1e6 rows otherwise unused

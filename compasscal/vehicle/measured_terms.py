@@ -258,7 +258,7 @@ def between_circles(turn: Prepared, grav: TurnGravity, centre_h: np.ndarray, z_r
     the directions the axes' errors, larger than their stated noise on simulated drives, still over-state the term
     on drives without a change (1.65-3.0x the realised level error, tests/vehicle/test_vehicle_measured_terms.py):
     the safe side, stated."""
-    u, _, period, masks, moves, dirs, shared = _pieces(turn, grav, centre_h, Wn, steady)
+    u, _, period, masks, moves, _, shared = _pieces(turn, grav, centre_h, Wn, steady)
     if not masks:
         return None
     shape = Wn[:2, :2]

@@ -114,3 +114,28 @@ def test_a_refusal_on_an_unmeasured_dip_names_the_option(site45):
     with pytest.raises(FitRefused) as given:
         run_calibration(mag_only, model="full", max_heading_error_deg=0.01, dip_deg=TRUE_DIP)
     assert "not measured" not in str(given.value)
+
+
+def test_a_given_dip_of_zero_is_stated_at_zero_not_at_the_default(site45):
+    # reviewer5: `dip or DEFAULT_DIP_DEG` took a given 0 deg (the magnetic equator) for "none" and stated it at 60
+    mag_only = type(site45)(mag=site45.mag, units=site45.units, t_s=site45.t_s)
+    pred = run_calibration(mag_only, model="full", dip_deg=0.0).calibration.quality.prediction
+    assert (pred.dip_source, pred.dip_deg) == ("given", 0.0)
+
+
+def test_a_recording_handed_back_by_a_run_carries_no_given_dip_into_the_next(site45):
+    # reviewer5: the given dip rode in the returned recording's metadata into a later run without --dip-deg
+    mag_only = type(site45)(mag=site45.mag, units=site45.units, t_s=site45.t_s)
+    first = run_calibration(mag_only, model="full", dip_deg=TRUE_DIP)
+    again = run_calibration(first.recording, model="full").calibration.quality.prediction
+    assert (again.dip_source, again.dip_deg) == ("assumed", assumed_dip.DIP_SPAN_DEG[1])
+
+
+def test_export_costs_a_rotation_at_the_dip_the_prediction_is_stated_at(site45):
+    # reviewer5: export read the prediction's dip only where measured, so an assumed or given one fell back to 60
+    from compasscal.export.rotation import calibration_dip_deg
+    mag_only = type(site45)(mag=site45.mag, units=site45.units, t_s=site45.t_s)
+    for d, expected in ((None, assumed_dip.DIP_SPAN_DEG[1]), (TRUE_DIP, TRUE_DIP)):
+        cal = run_calibration(mag_only, model="full", dip_deg=d).calibration
+        loaded = Calibration.from_dict(json.loads(json.dumps(cal.to_dict())))
+        assert calibration_dip_deg(loaded) == expected
