@@ -104,7 +104,7 @@ def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path, monkeypatch):
 
 def test_calibrate_job_on_a_real_recording_and_a_flight_csv(client, fleet_logs, tmp_path):
     logs, _ = fleet_logs
-    real = shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv")
+    real = shared_data("real/ckexplorer_acc_mag_log.csv")
     run = run_fleet([str(logs / "uav-a"), str(real)], str(tmp_path / "out"), FleetOptions(job="calibrate"),
                     client=client)
     rows = {r["source"].rsplit("/", 1)[1]: r for r in read_rows(tmp_path / "out")}
