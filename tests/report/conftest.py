@@ -37,9 +37,11 @@ def ck_run() -> CalibrationRun:
 
 @pytest.fixture(scope="session")
 def tomi_run() -> CalibrationRun:
-    """Real QMC5883L recording (strongly distorted, mag only, 50 Hz), decimated here at test time."""
+    """Real QMC5883L recording (strongly distorted, mag only, 50 Hz), decimated here at test time. Its dip is not
+    measured (no accelerometer), so its prediction is judged at the assumed span's 75 deg, above the default limit
+    (3.6 deg): the report of its fit is what these tests read, at a raised --max-heading-error."""
     rec = read_csv(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
-    return run_calibration(rec.select(slice(None, None, TOMI_DECIMATION)))
+    return run_calibration(rec.select(slice(None, None, TOMI_DECIMATION)), max_heading_error_deg=5.0)
 
 
 def truth_run(sim) -> CalibrationRun:
