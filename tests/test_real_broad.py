@@ -133,16 +133,13 @@ def test_product_refuses_the_rotation_and_the_mocap_agrees(analysis):
     assert c["full_accel_rotation_vs_mocap_deg"] > c["mag_vs_accel_via_mocap_deg"]
 
 
-_FULL_MISS = pytest.mark.xfail(strict=True, reason="measured miss (issue 20): without the assumed 1 deg/axis prior the "
-                               "full fit's predicted part (parameters) plus the mocap-measured alignment is 1.2-1.8 "
-                               "deg, the held-out smoothed RMS 1.9-2.4 (> 1.25x)")
-
-
-# the rule on the tuning trial; the judging trial's regression check. The full fit's miss stands on the tuning
-# trial; on the judging one the measured structure and correlation parts (pipeline.prediction) now cover it
+# the rule on the tuning trial; the judging trial's regression check. The full fit without the accelerometer was a
+# measured miss on the tuning trial (predicted part plus the mocap-measured alignment 1.2-1.8 deg, held-out smoothed
+# RMS 1.9-2.4, > 1.25x). With use_accel=False the dip is not measured, and since stop 34 every dip-dependent part is
+# stated at the assumed span's upper end, 75 deg (this trial's dip is ~69 deg: ~1.4x the figure at it), which covers
+# it: a conservative statement, not a better estimate of that miss
 @pytest.mark.parametrize("trial, cal", [("tuning_analysis", "product auto"), ("analysis", "product auto"),
-                                        pytest.param("tuning_analysis", "product full, use_accel=False",
-                                                     marks=_FULL_MISS),
+                                        ("tuning_analysis", "product full, use_accel=False"),
                                         ("analysis", "product full, use_accel=False")])
 def test_held_out_heading_vs_mocap_within_budget(request, trial, cal):
     analysis = request.getfixturevalue(trial)
