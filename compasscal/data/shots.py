@@ -21,6 +21,7 @@ from ..core.arrays import median, row_norms
 from ..core.limits import RESIDUAL_DOF_MIN
 from ..core.units import STANDARD_GRAVITY_MPS2
 from .recording import Recording
+from .unit_factor import fitted_sphere
 
 #: rows whose gravity direction moves by at least this (deg, median over consecutive rows) are separate attitudes,
 #: not a continuous log: a log at >= 10 Hz turned at 2 rad/s (``preprocess.STATIC_GYRO_RAD_S``) moves <= 11.5 deg a
@@ -57,11 +58,9 @@ def is_shots(rec: Recording, finite: np.ndarray) -> bool:
 
 def accel_sphere(accel: np.ndarray) -> tuple[np.ndarray, float]:
     """Centre and radius of the sphere |a - c| = r least-squares fitted to accelerometer readings (N, 3), by its
-    linear form 2 a.c + (r^2 - |c|^2) = |a|^2."""
-    design = np.column_stack([2.0 * accel, np.ones(accel.shape[0])])
-    p = np.linalg.lstsq(design, np.sum(accel * accel, axis=1), rcond=None)[0]
-    centre = p[:3]
-    return centre, float(np.sqrt(max(float(p[3] + centre @ centre), 0.0)))
+    linear form 2 a.c + (r^2 - |c|^2) = |a|^2 (``unit_factor.fitted_sphere``, the one linear sphere fit)."""
+    radius, _, centre = fitted_sphere(accel)
+    return centre, radius
 
 
 def shot_mask(rec: Recording, finite: np.ndarray, tolerance: float, scale_tolerance: float) -> np.ndarray | None:
