@@ -118,7 +118,7 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
 
 
 
-__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "as_specific_force"]
+__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "as_specific_force"]
 
 
 #: what an accelerometer logs: specific force (reads about -g along body down at rest, the FRD convention every
@@ -133,5 +133,11 @@ def as_specific_force(recording: Recording, accel_sign: str = "specific-force") 
         raise InputError(f"accelerometer sign {accel_sign!r}: use one of {', '.join(ACCEL_SIGNS)}")
     if accel_sign == "specific-force" or recording.accel_mps2 is None:
         return recording
-    return dataclasses.replace(recording, accel_mps2=-recording.accel_mps2)
+    # recorded: a convention check that finds the sign wrong must advise undoing this, not doing it
+    return dataclasses.replace(recording, accel_mps2=-recording.accel_mps2,
+                               metadata={**recording.metadata, ACCEL_SIGN_KEY: accel_sign})
+
+
+#: the ``Recording.metadata`` key of an accelerometer negated on reading (``as_specific_force``)
+ACCEL_SIGN_KEY = "accel_sign"
 

@@ -2,13 +2,16 @@
 
 Sensors disagree on axis and sign conventions (one logs the gravity direction instead of specific force, one has
 its magnetometer z axis inverted, gyros labelled deg/s are rad/s). These checks turn such a mistake into a warning
-that names the option to fix it (``--axes``, ``--accel-axes``, ``--gyro-units``), instead of a wrong heading.
+that names the option to fix it (``--axes``, ``--accel-axes``, ``--gyro-units``), instead of a wrong heading; a dip
+of the wrong sign where the site's inclination is known is refused (every heading is wrong then). The advice names
+the flip of what the recording was read with (``--accel-sign``, ``--accel-axes``), never the option already given.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..data.axes import ACCEL_SIGN_KEY, parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import InputError
 from ..geometry.heading import heading_from_accel, measured_dip_deg
@@ -49,8 +52,11 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
 
     * gravity "up": in a mostly level recording FRD specific force reads z ~ -g; z ~ +g means the accelerometer
       logs the gravity direction instead of specific force, or its z axis points up;
-    * dip sign: with the model inclination, a measured dip of the opposite sign means the magnetometer's z axis is
-      inverted against the accelerometer's;
+    * dip sign: with the model inclination (the site is known), a measured dip of the opposite sign means the
+      magnetometer's z axis is inverted against the accelerometer's, or the accelerometer's sign is wrong: refused
+      (InputError naming --accel-sign and --axes), every heading would be wrong. Without a site it is not judged:
+      the sign of the dip is then the magnetic hemisphere's (positive north of the dip equator, negative south), and
+      nothing here assumes one (heading takes the recording's own median dip as the reference then);
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
@@ -70,7 +76,7 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
             return out  # compute_heading reports the unit mismatch
         field_body = calibration.apply(recording.mag)
     if recording.accel_mps2 is not None and expected_inclination_deg is not None:
-        out.extend(_dip_sign(field_body, recording.accel_mps2, expected_inclination_deg))
+        out.extend(_dip_sign(recording, field_body, expected_inclination_deg))
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
@@ -102,24 +108,68 @@ def _gravity_up(recording: Recording) -> list[str]:
         if fz > 0:
             return [
                 f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
-                "about -9.8 at rest. Either its z axis points up (FLU/ENU sensor: pass --accel-axes flu or enu), or "
-                "it logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates the "
-                "accelerometer only, the gyro is not affected)"]
+                f"about -9.8 at rest. Either {_axes_fix(recording)}, or {_sign_fix(recording)}"]
     return []
 
 
-def _dip_sign(field_body: np.ndarray, accel: np.ndarray, expected_inclination_deg: float) -> list[str]:
+def _accel_read_as(recording: Recording) -> tuple[bool, np.ndarray]:
+    """Whether the accelerometer was negated on reading (--accel-sign gravity, ``data.axes.as_specific_force``) and
+    the mapping its axes were read with (--accel-axes, which follows --axes; ``data.axes.remap``)."""
+    negated = recording.metadata.get(ACCEL_SIGN_KEY) == "gravity"
+    axes = recording.metadata.get("axes")
+    try:
+        mapping = parse_axes(axes.get("accel") if isinstance(axes, dict) else None, allow_left_handed=True)
+    except InputError:
+        mapping = np.eye(3)
+    return negated, mapping
+
+
+def _sign_fix(recording: Recording, subject: str = "it") -> str:
+    """The accelerometer-sign cause and its fix: the flip of the --accel-sign the recording was read with."""
+    if _accel_read_as(recording)[0]:
+        return (f"{subject} logs specific force after all, which --accel-sign gravity negated (drop --accel-sign "
+                "gravity: the default reads it as logged)")
+    return (f"{subject} logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates "
+            "the accelerometer only, the gyro is not affected)")
+
+
+#: where a sensor axis points in body FRD -> its letter in an axis spec (``data.axes.parse_axes``)
+_LETTERS: dict[tuple[int, ...], str] = {(1, 0, 0): "f", (-1, 0, 0): "b", (0, 1, 0): "r", (0, -1, 0): "l",
+                                        (0, 0, 1): "d", (0, 0, -1): "u"}
+
+
+def _frame_name(mapping: np.ndarray) -> str:
+    """An axis mapping's frame name (``flu``): where each sensor axis points, column by column."""
+    name = "".join(_LETTERS[tuple(int(round(v)) for v in mapping[:, j])] for j in range(3))
+    return name + ("!" if np.linalg.det(mapping) < 0 else "")   # a mirror is accepted only so (parse_axes)
+
+
+def _axes_fix(recording: Recording) -> str:
+    """The accelerometer-axes cause and its fix: its z axis the other way from the mapping it was read with, i.e.
+    that mapping turned 180 deg about x (frd <-> flu)."""
+    mapping = _accel_read_as(recording)[1]
+    if np.allclose(mapping, np.eye(3)):
+        return "its z axis points up (FLU/ENU sensor: pass --accel-axes flu or enu)"
+    given, turned = _frame_name(mapping), _frame_name(np.diag([1.0, -1.0, -1.0]) @ mapping)
+    return (f"its z axis points the other way from the mapping it was read with, {given} (--accel-axes, which "
+            f"follows --axes when not given): pass --accel-axes {turned}")
+
+
+def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float) -> list[str]:
+    accel = recording.accel_mps2
+    assert accel is not None  # check_conventions calls it only with an accelerometer
     dip = measured_dip_deg(field_body, accel)
     median_dip = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
     if not (np.isfinite(median_dip) and abs(expected_inclination_deg) > 10.0):
         return []
     if np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0:
-        return [
-            f"the measured dip {median_dip:+.1f} deg has the opposite sign of the model inclination "
-            f"{expected_inclination_deg:+.1f} deg: the magnetometer's z axis is probably inverted against the "
-            "accelerometer's, or the accelerometer logs the gravity direction instead of specific force; "
-            "check --axes (e.g. a z-up magnetometer needs --axes flu or enu while the accelerometer keeps "
-            "--accel-axes frd) and --accel-sign (gravity negates the accelerometer only)"]
+        # the site is known, so the sign is too: every heading is wrong (a mirrored tilt compensation), not a warning
+        raise InputError(
+            f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
+            f"{expected_inclination_deg:+.1f} deg, so every heading would be wrong: either "
+            f"{_sign_fix(recording, 'the accelerometer')}, or the magnetometer's z axis is inverted against the "
+            "accelerometer's (a z-up magnetometer needs --axes flu or enu with --accel-axes for the "
+            "accelerometer), or the site is wrong (--lat is north positive)")
     if abs(median_dip - expected_inclination_deg) > 15.0:
         return [
             f"the measured dip {median_dip:+.1f} deg differs from the model inclination "

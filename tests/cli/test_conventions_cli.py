@@ -82,6 +82,6 @@ def test_dip_sign_mismatch_names_accel_sign():
     cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="truth",
                       frame="accelerometer")
     gravity = dataclasses.replace(sim.recording, accel_mps2=-sim.recording.accel_mps2)
-    warnings_ = check_conventions(gravity, cal, expected_inclination_deg=65.0)
-    assert any("opposite sign" in w and "--accel-sign" in w for w in warnings_)
+    with pytest.raises(InputError, match="opposite sign.*--accel-sign"):   # the site known: refused (H1)
+        check_conventions(gravity, cal, expected_inclination_deg=65.0)
     assert any("--accel-sign gravity" in w for w in check_conventions(gravity))

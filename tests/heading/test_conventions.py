@@ -42,8 +42,10 @@ def test_check_conventions_dip_of_wrong_sign():
     rec, cal = _clean()
     # magnetometer z up while the accelerometer is FRD (a z-up magnetometer, e.g. mapped x,-y,-z)
     rec = dataclasses.replace(rec, mag=rec.mag * np.array([1.0, -1.0, -1.0]))
-    warnings_ = check_conventions(rec, cal, expected_inclination_deg=65.0)
-    assert any("opposite sign" in w and "--axes" in w for w in warnings_)
+    # the site's inclination known: every heading would be wrong, refused (referee H1), naming the options
+    with pytest.raises(InputError, match="opposite sign") as err:
+        check_conventions(rec, cal, expected_inclination_deg=65.0)
+    assert "--axes" in str(err.value) and "--accel-sign" in str(err.value)
     # without the model's inclination the sign cannot be judged
     assert not any("opposite sign" in w for w in check_conventions(rec, cal))
 
