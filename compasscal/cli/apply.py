@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..core.errors import CompassCalError
 from ..data.calibration import Calibration
 from ..data.recording import Recording
-from ..io import recording_signal
+from ..io import detect_format, recording_signal
 from ..io.calibrated_csv import ApplyOptions, write_calibrated_csv
-from .common import add_input_options, check_outputs, input_path, warn_if_axes_differ
+from .common import add_input_options, check_outputs, input_path, require_same_axes
 from .fitted_input import FittedInput, load_fitted_input
 from .parser import COMMANDS
 
@@ -27,7 +28,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     check_outputs(files=[args.output], inputs=[args.calibration, args.input])
     cal = Calibration.load(args.calibration)
-    warn_if_axes_differ(cal, args)
     options = ApplyOptions(columns=args.columns, units=args.units, accel_units=args.accel_units,
                            gyro_units=args.gyro_units, mag_axes=args.mag_axes, accel_axes=args.accel_axes,
                            accel_sign=args.accel_sign)
@@ -36,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
     def read_whole() -> Recording:
         # the stream the calibration was fitted to (raw or onboard-calibrated), as heading reads it
         read.append(load_fitted_input(args, path, cal))
+        # after the read, which maps a bag's FLU axes by default
+        require_same_axes(cal, args, read[-1].recording.metadata.get("format") or "csv")
         return read[-1].recording
 
     signal_of = None
@@ -43,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         def signal_of(rec):   # from the log read_whole parsed (a CSV: its columns), as heading does
             return recording_signal(read[-1].signal_source if read else path, cal.interference["signal"], rec)
     with input_path(args.input) as path:
+        if _is_csv(path):   # a CSV streams, never read by read_whole: its mapping is the options'
+            require_same_axes(cal, args)
         summary = write_calibrated_csv(cal, path, args.output, options, read_whole=read_whole, signal_of=signal_of)
     if summary.adopted_units:
         print(f"note: no unit given or in the header: readings taken in the calibration's unit "
@@ -50,3 +54,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"{summary.rows} samples calibrated ({cal.units}, accel in m/s^2) -> {args.output}"
           + (f"; {summary.rows_missing} rows with missing readings kept as empty" if summary.rows_missing else ""))
     return 0
+
+
+def _is_csv(path: str) -> bool:
+    try:
+        return detect_format(path) == "csv"
+    except CompassCalError:   # the writer reports an unreadable input its own way
+        return False

@@ -14,6 +14,8 @@ import warnings
 from dataclasses import replace
 from typing import Callable, Iterator, TextIO
 
+import numpy as np
+
 from ..core.atomic import check_output, check_output_dir, output_target
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.recording import Recording
@@ -234,13 +236,37 @@ def input_axes(args: argparse.Namespace) -> dict[str, str]:
     return {"mag": mag, "accel": args.accel_axes or mag}
 
 
-def warn_if_axes_differ(calibration, args: argparse.Namespace) -> None:
-    """A calibration applied to readings mapped differently from those it was fitted to is wrong in every sample."""
-    stored = (calibration.metadata or {}).get("input_axes")
-    if stored and stored != input_axes(args):
-        print(f"compasscal: warning: the calibration was fitted to readings mapped with --axes {stored['mag']} "
-              f"--accel-axes {stored['accel']}, these are read with --axes {input_axes(args)['mag']} --accel-axes "
-              f"{input_axes(args)['accel']}: pass the same mapping", file=sys.stderr)
+def require_same_axes(calibration, args: argparse.Namespace, input_format: str = "csv") -> None:
+    """InputError (one line, naming the mapping the calibration was fitted with) where the readings are mapped
+    differently from those it was fitted to: it is then wrong in every sample, as a unit mismatch is. Mappings are
+    compared as the rotations they are (``flu`` = ``x,-y,-z`` = ``nwu``), and only between readings of one kind
+    (``input_format``, the recording's ``metadata["format"]``, against the calibration's provenance
+    ``source_format``): a mapping applies to what its reader gives, and readers differ (a ROS bag is FLU and mapped
+    by default, a CSV is taken as it is, ``compasscal extract`` writes a table already mapped), so a calibration of a
+    CSV applied to a bag is not judged by its options. The provenance's mapping is the one relative to the log a
+    table was extracted from; a file without ``input_axes`` (older, or of another tool) is not checked."""
+    meta = calibration.metadata or {}
+    found = meta.get("provenance")
+    prov: dict = found if isinstance(found, dict) else {}
+    stored = prov.get("axes") or meta.get("input_axes")
+    given = input_axes(args)
+    fitted_format = prov.get("source_format")
+    if fitted_format and str(fitted_format).rstrip("2") != str(input_format).rstrip("2"):
+        return
+    if not stored or all(_same_mapping(stored.get(k), given[k]) for k in ("mag", "accel")):
+        return
+    raise InputError(f"the calibration was fitted to readings mapped with --axes {stored['mag']} --accel-axes "
+                     f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}, "
+                     f"which makes every calibrated sample wrong: pass --axes {stored['mag']} --accel-axes "
+                     f"{stored['accel']} (or recalibrate with the mapping you mean)")
+
+
+def _same_mapping(stored: str | None, given: str) -> bool:
+    try:
+        return bool(np.array_equal(parse_axes(stored or "frd", allow_left_handed=True),
+                                   parse_axes(given, allow_left_handed=True)))
+    except InputError:   # a spec the file holds that no longer parses: compared as written
+        return stored == given
 
 
 def summary_stream(args: argparse.Namespace, stdout_taken: bool = False, delivered: bool = True) -> TextIO:

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
-                     summary_stream, warn_if_axes_differ)
+                     require_same_axes, summary_stream)
 from .fitted_input import load_fitted_input
 from .parser import COMMANDS
 
@@ -71,7 +71,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from ..data.calibration import Calibration
     from ..heading.signal import heading_signal
-    from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
+    from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading, refuse_disturbed
     from ..io import write_table
 
     if (args.lat is None) != (args.lon is None):
@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     calibration = Calibration.load(args.cal)
     fitted = load_fitted_input(args, args.recording, calibration)
     recording = adopt_calibration_units(fitted.recording, calibration.units)
-    warn_if_axes_differ(calibration, args)  # after load_input, which maps a bag's FLU axes by default
+    # after load_input, which maps a bag's FLU axes by default
+    require_same_axes(calibration, args, recording.metadata.get("format") or "csv")
     signal = heading_signal(fitted.signal_source, recording, calibration, as_zero=args.signal_as_zero)
     table = compute_heading(
         recording, calibration, lat_deg=args.lat, lon_deg=args.lon, alt_km=args.alt_km, date=parse_date(args.date),
@@ -92,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
         signal=signal)
     _check_readings_unit(recording, calibration, signal)
+    # what the page would call "Refused" is not handed out either
+    refuse_disturbed(table, warn=lambda w: print(f"compasscal: warning: {w}", file=sys.stderr))
     # the report (which can still fail) before the table, the table last: no failure after a file is delivered
     lines = table.summary_lines()
     page = None

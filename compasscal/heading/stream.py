@@ -18,6 +18,8 @@ from ..data.provenance import read_provenance
 from ..io.log import Log, LogFormat, MagStream
 
 _KIND = {True: "onboard-calibrated", False: "raw"}
+#: an older flight file's log format -> its firmware (``compasscal.export.compass`` reads them alike)
+_FLIGHT_FORMATS = {"dataflash": "ardupilot", "bin": "ardupilot", "ulog": "px4", "ulg": "px4"}
 
 
 def fitted_stream(log: Log, calibration: Calibration, instance: int | None = None) -> tuple[MagStream, str | None]:
@@ -28,6 +30,7 @@ def fitted_stream(log: Log, calibration: Calibration, instance: int | None = Non
     preferred = log.stream(instance)
     prov = read_provenance(calibration.metadata) or {}
     firmware = None if log.firmware is None else str(log.firmware)
+    _require_same_compass(log, preferred, calibration, prov, firmware)
     # only a calibration of a log of the same firmware records which kind of stream it was fitted to
     if "onboard_calibration_applied" not in prov or log.format == LogFormat.CSV \
             or prov.get("autopilot") is None or prov.get("autopilot") != firmware:
@@ -44,6 +47,35 @@ def fitted_stream(log: Log, calibration: Calibration, instance: int | None = Non
     chosen = match[0]
     return chosen, (f"the calibration was fitted to {_KIND[want]} readings: it is applied to the log's "
                     f"{chosen.topic} ({chosen.t_s.size} samples), not {preferred.topic}")
+
+
+def _device_id(value) -> int | None:
+    """A recorded device id, None where it is missing or 0 (ArduPilot's and PX4's "no sensor in this slot")."""
+    return value if isinstance(value, int) and not isinstance(value, bool) and value != 0 else None
+
+
+def _require_same_compass(log: Log, stream: MagStream, calibration: Calibration, prov: dict,
+                          firmware: str | None) -> None:
+    """InputError (one line) where the calibration records the compass it was fitted to by its device id
+    (ArduPilot COMPASS_DEV_ID / PRIO, PX4 ``sensor_mag.device_id``; provenance, else an older flight file's
+    metadata) and the log's compass, of the same firmware, has another: a calibration holds only for its sensor
+    (its offsets are that sensor's iron and bias). Across firmwares the ids are not compared: ArduPilot and PX4 number
+    bus and driver types differently, so one chip has two ids."""
+    flight = (calibration.metadata or {}).get("flight")
+    fitted = _device_id(prov.get("device_id"))
+    if fitted is None and isinstance(flight, dict):
+        fitted = _device_id(flight.get("device_id"))
+    here = _device_id(stream.device_id)
+    autopilot = prov.get("autopilot") or (_FLIGHT_FORMATS.get(str(flight.get("format")).lower())
+                                          if isinstance(flight, dict) else None)
+    if fitted is None or here is None or fitted == here or firmware is None or autopilot != firmware:
+        return
+    other = [s.instance for s in log.streams if _device_id(s.device_id) == fitted]
+    fix = (f"pass --instance {other[0]} (that compass's readings in this log)" if other else
+           "calibrate this log's compass (compasscal flight or calibrate on a log of it)")
+    raise InputError(f"{Path(log.source).name}: the calibration was fitted to the compass with device id {fitted} "
+                     f"(0x{fitted:06x}) but this log's compass {stream.instance} has device id {here} "
+                     f"(0x{here:06x}): a calibration holds only for the sensor it was fitted to; {fix}")
 
 
 __all__ = ["fitted_stream"]

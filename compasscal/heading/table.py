@@ -11,11 +11,13 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
 from ..data.calibration import Calibration
+from ..data.provenance import FINGERPRINT, read_provenance, recording_fingerprint
 from .conventions import check_conventions
 from .signal import apply_signal
 from ..core.errors import FitRefused, InputError
@@ -150,6 +152,59 @@ class HeadingTable:
         lines.extend(f"note: {n}" for n in self.notes)
         lines.extend(f"warning: {w}" for w in self.warnings)
         return lines
+
+
+def refuse_disturbed(table: HeadingTable, warn: Callable[[str], None] | None = None) -> None:
+    """FitRefused (one line) where REFUSED_DISTURBED_SHARE or more of the samples are disturbed, the rule the heading
+    page states ("Refused"): the command does not hand out what its page refuses. The reason names the check that
+    flags them (field strength, dip), with the figure and the option that sets its tolerance; ``warn`` is given the
+    table's warnings first, which may name the cause (a convention check's option)."""
+    share = table.disturbed_fraction
+    if not len(table) or share < REFUSED_DISTURBED_SHARE:
+        return
+    if warn is not None:
+        for w in table.warnings:
+            warn(w)
+    tol = table.thresholds
+    with np.errstate(invalid="ignore"):
+        by_field = ~(np.abs(table.field_ratio - 1.0) <= tol["field_tolerance_pct"] / 100.0)
+        by_dip = np.abs(table.dip_error_deg) > tol["dip_tolerance_deg"]
+    causes = []
+    if by_field.any():
+        causes.append((float(np.mean(by_field)),
+                       f"|field| is {np.nanmedian(table.field_ratio):.3f} (median) of the expected "
+                       f"{table.expected_field:.4g} {table.field_units} ({table.expected_field_source}) in "
+                       f"{100 * np.mean(by_field):.0f} % of the samples (--field-tolerance-pct "
+                       f"{tol['field_tolerance_pct']:g})"))
+    if by_dip.any():
+        causes.append((float(np.mean(by_dip)),
+                       f"the dip is {np.nanmedian(table.dip_error_deg):+.1f} deg (median) from the reference "
+                       f"{table.reference_dip_deg:+.1f} deg ({table.reference_dip_source}) in "
+                       f"{100 * np.mean(by_dip):.0f} % (--dip-tolerance-deg {tol['dip_tolerance_deg']:g})"))
+    said = "; ".join(text for _, text in sorted(causes, key=lambda c: -c[0]))
+    raise FitRefused(f"{100 * share:.1f} % of the samples are disturbed (the heading is refused from "
+                     f"{100 * REFUSED_DISTURBED_SHARE:g} % on): {said}; record where the field is undisturbed, or, "
+                     "where the field there is known to differ so (a local anomaly, a site or scale error), widen "
+                     "the tolerance named" + (" (the warnings above may name the cause)" if warn and table.warnings else ""))
+
+
+def calibration_warnings(calibration: Calibration, recording: Recording) -> list[str]:
+    """The calibration file's warnings, labelled as its fit's: they describe the recording it was fitted to (named,
+    and said to be another one, where the fingerprints tell), not this run."""
+    if not calibration.warnings:
+        return []
+    meta = calibration.metadata or {}
+    flight = meta.get("flight")
+    fitted = meta.get("source") or (flight.get("source") if isinstance(flight, dict) else None)
+    name = f" of {Path(str(fitted)).name}" if fitted else ""
+    theirs = (read_provenance(meta) or {}).get(FINGERPRINT)
+    # hashed only where there is one to compare with
+    ours = ((recording.metadata or {}).get(FINGERPRINT) or recording_fingerprint(recording.source)) if theirs else None
+    same = bool(theirs and ours and theirs.get("sha256") == ours.get("sha256"))
+    label = ("the calibration's fit (of this recording)" if same else
+             f"the calibration's fit{name} (another recording: about that one)" if theirs and ours else
+             f"the calibration's fit{name}")
+    return [f"{label}: {w}" for w in calibration.warnings]
 
 
 def _scalar(value: Any) -> float:
@@ -342,7 +397,7 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     if tilt not in TILT_SOURCES:
         raise InputError(f"unknown tilt source {tilt!r}; use one of {', '.join(TILT_SOURCES)}")
     notes: list[str] = []
-    warnings_: list[str] = list(calibration.warnings)
+    warnings_: list[str] = calibration_warnings(calibration, recording)
     field_body = apply_signal(calibration, _in_calibration_units(recording, calibration, notes), signal, notes,
                               warnings_)
     if calibration.frame == "sensor" and recording.has_accel:
@@ -394,4 +449,4 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                     "accel_tolerance_pct": accel_tolerance_pct, "gimbal_limit_deg": gimbal_limit_deg})
 
 
-__all__ = ["HeadingTable", "compute_heading", "TILT_SOURCES"]
+__all__ = ["HeadingTable", "compute_heading", "refuse_disturbed", "calibration_warnings", "TILT_SOURCES"]

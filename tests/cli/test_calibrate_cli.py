@@ -114,13 +114,15 @@ def test_apply_converts_a_recording_whose_unit_is_known(tmp_path):
     assert (tmp_path / "o.csv").read_text().splitlines()[1] == "0.5,0,0"
 
 
-def test_apply_warns_when_the_axis_mapping_differs_from_the_calibrations(sim_csv, tmp_path, capsys):
+def test_apply_refuses_an_axis_mapping_other_than_the_calibrations(sim_csv, tmp_path, capsys):
     cal_path = tmp_path / "cal.json"
     assert main(["calibrate", str(sim_csv), "--axes", "flu", "-o", str(cal_path)]) == 0
     assert Calibration.load(cal_path).metadata["input_axes"] == {"mag": "flu", "accel": "flu"}
     capsys.readouterr()
-    # read without the mapping, the offset lands on the wrong axes: warned about, and here also refused by size
-    main(["apply", str(cal_path), str(sim_csv), "-o", str(tmp_path / "o.csv")])
-    assert "pass the same mapping" in capsys.readouterr().err
+    # read without the mapping, the offset lands on the wrong axes in every sample: refused in one line (M1)
+    assert main(["apply", str(cal_path), str(sim_csv), "-o", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "pass --axes flu --accel-axes flu" in err and "\n" not in err
+    assert not (tmp_path / "o.csv").exists()
     assert main(["apply", str(cal_path), str(sim_csv), "--axes", "flu", "-o", str(tmp_path / "o.csv")]) == 0
-    assert "pass the same mapping" not in capsys.readouterr().err
+    assert "--axes" not in capsys.readouterr().err

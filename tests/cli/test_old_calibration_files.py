@@ -27,7 +27,8 @@ PARAMS = {**{f"COMPASS_OFS_{a}": v for a, v in zip("XYZ", OFS)},
           **{f"COMPASS_ODI_{a}": v for a, v in zip("XYZ", (0.01, -0.02, 0.015))},
           "COMPASS_SCALE": 1.1, "COMPASS_DEV_ID": 97539.0}
 FIELD = 500.0            # mGauss, |raw - hard iron| of the readings
-SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
+#: heading's field checks at their widest: no sample of these synthetic readings is disturbed
+OPEN_CHECKS = ["--field-tolerance-pct", "1000", "--dip-tolerance-deg", "90"]
 
 
 def raw_readings(n: int = 600, seed: int = 5) -> np.ndarray:
@@ -71,7 +72,9 @@ def test_apply_and_heading_read_an_old_file_as_the_current_one(files, tmp_path, 
     for cal in cals[model]:
         applied, heading = tmp_path / f"{cal.stem}.csv", tmp_path / f"{cal.stem}_heading.csv"
         assert run(["apply", cal, log, "-o", applied], capsys)[0] == 0
-        assert run(["heading", "--cal", cal, log, "-o", heading, *SITE], capsys)[0] == 0
+        # random field directions under a level accelerometer, not a recording: without the site (whose dip they do
+        # not have) and with the field checks opened, heading refuses nothing; the two files' outputs are compared
+        assert run(["heading", "--cal", cal, log, "-o", heading, *OPEN_CHECKS], capsys)[0] == 0
         outputs.append((rows(applied), rows(heading)))
     assert outputs[0] == outputs[1] and len(outputs[0][0]) > 500
 

@@ -15,7 +15,10 @@ from compasscal.cli.main import main
 def files(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("quiet")
     assert main(["simulate", "--scenario", "flight", "-n", "6000", "--seed", "3", "-o", str(tmp / "fl.csv"), "-q"]) == 0
-    assert main(["simulate", "--motion", "sphere", "-n", "1500", "--seed", "4", "-o", str(tmp / "rec.csv"), "-q"]) == 0
+    # the field of test_heading_quiet's site (compasscal field --lat 47.4 --lon 8.5 --date 2026-06-01: 48.4 uT, dip
+    # 63.5 deg), which heading checks every sample against (refused from half of them disturbed on)
+    assert main(["simulate", "--motion", "sphere", "-n", "1500", "--seed", "4", "--field-strength", "48.4", "--dip",
+                 "63.5", "-o", str(tmp / "rec.csv"), "-q"]) == 0
     assert main(["calibrate", str(tmp / "rec.csv"), "-o", str(tmp / "cal.json"), "-q"]) == 0
     assert main(["simulate", "--scenario", "vehicle", "--seed", "5", "-o", str(tmp / "veh"), "-q"]) == 0
     return tmp

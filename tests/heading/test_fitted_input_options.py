@@ -85,11 +85,13 @@ def _log(tmp_path):
     return w.save(tmp_path / "two_compasses.ulg")
 
 
-def _calibration(tmp_path, residual: bool, flip=np.ones(3)):
+def _calibration(tmp_path, residual: bool, flip=np.ones(3), instance: int = 0):
     """Fitted to the onboard-calibrated stream (``residual``: the current term only) or to the raw one (the hard
-    iron too), as flight records it in the provenance; ``flip``: of readings read with axes that flip these signs."""
-    prov = {"source_format": "ulog", "autopilot": "px4", "instance": 0, "device_id": DEVICE[0],
-            "axes": {"mag": "frd", "accel": "frd"}, "reader_axes": "frd", "onboard_calibration_applied": residual}
+    iron too) of compass ``instance`` (its device id: heading refuses another compass's), as flight records it in
+    the provenance; ``flip``: of readings read with axes that flip these signs (x,-y,-z, recorded so)."""
+    axes = "frd" if np.all(flip == 1) else ",".join(("-" if f < 0 else "") + a for f, a in zip(flip, "xyz"))
+    prov = {"source_format": "ulog", "autopilot": "px4", "instance": instance, "device_id": DEVICE[instance],
+            "axes": {"mag": axes, "accel": axes}, "reader_axes": "frd", "onboard_calibration_applied": residual}
     cal = Calibration(offset=np.zeros(3) if residual else flip * IRON, matrix=np.eye(3),
                       field_strength=float(np.hypot(H, Z)), units="mgauss", model="flight-offsets",
                       interference={"signal": "current", "coefficients": (flip * COEF).tolist(),
@@ -138,8 +140,8 @@ def test_instance_picks_the_compass_of_either_stream(tmp_path, log, residual, in
     # the raw stream: the heading is the compass's own, compass 1's YAW1_DEG ahead
     _, psi_deg, _ = _truth()
     out = tmp_path / "h.csv"
-    argv = [str(log), "--cal", str(_calibration(tmp_path, residual)), "--units", "mgauss", "--instance",
-            str(instance), "-o", str(out)]
+    argv = [str(log), "--cal", str(_calibration(tmp_path, residual, instance=instance)), "--units", "mgauss",
+            "--instance", str(instance), "-o", str(out)]
     assert heading_cli.run(_args(argv)) == 0
     with open(out, newline="") as handle:
         heading = np.array([float(r["heading_mag_deg"]) for r in csv.DictReader(handle)])
@@ -192,8 +194,8 @@ def test_apply_reads_the_log_once_with_the_options(tmp_path, log, monkeypatch, r
     flip = np.array([1.0, -1.0, -1.0])
     calls = _count_reads(monkeypatch)
     out = tmp_path / "applied.csv"
-    argv = ["apply", str(_calibration(tmp_path, residual, flip)), str(log), "-o", str(out), "--units", "mgauss",
-            "--instance", "1", "--axes=x,-y,-z"]
+    argv = ["apply", str(_calibration(tmp_path, residual, flip, instance=1)), str(log), "-o", str(out), "--units",
+            "mgauss", "--instance", "1", "--axes=x,-y,-z"]
     assert main(argv) == 0
     assert len(calls) == 1
     rec = read_csv(out, units="mgauss")
