@@ -262,9 +262,9 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
 
 
 def _same_mapping(stored: str | None, given: str) -> bool:
+    mapping = parse_axes(given)   # a bad --axes is refused with its own message (parse_axes')
     try:
-        return bool(np.array_equal(parse_axes(stored or "frd", allow_left_handed=True),
-                                   parse_axes(given, allow_left_handed=True)))
+        return bool(np.array_equal(parse_axes(stored or "frd", allow_left_handed=True), mapping))
     except InputError:   # a spec the file holds that no longer parses: compared as written
         return stored == given
 
