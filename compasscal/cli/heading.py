@@ -91,7 +91,6 @@ def run(args: argparse.Namespace) -> int:
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
         signal=signal)
-    _check_readings_unit(recording, calibration, signal)
     # the report (which can still fail) before the table, the table last: no failure after a file is delivered
     lines = table.summary_lines()
     page = None
@@ -112,18 +111,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary_document(table, args.output, page), indent=2, allow_nan=False))
     return 0
-
-
-def _check_readings_unit(recording, calibration, signal) -> None:
-    """The calibrated readings' sphere against the unit they were read in (``data.unit_factor``), after
-    compute_heading's own checks (which name a unit it cannot convert, or a magnitude off the field's)."""
-    from ..core.units import convert_field
-    from ..data.unit_factor import require_readings_unit
-    from ..heading.signal import apply_signal
-
-    mag = recording.mag if recording.units == calibration.units else \
-        convert_field(recording.mag, recording.units, calibration.units)
-    require_readings_unit(calibration, apply_signal(calibration, mag, signal, [], []), recording.units)
 
 
 def summary_document(table, output, page) -> dict:

@@ -27,6 +27,7 @@ from ..geometry.heading import GIMBAL_LIMIT_DEG, heading_from_accel, measured_di
 from ..core.limits import DYNAMIC_SHARE
 from ..data.preprocess import STATIC_ACCEL_TOLERANCE, STATIC_GYRO_RAD_S, quasi_static_mask, recording_gravity
 from ..data.recording import Recording, site_from_gps
+from ..data.unit_factor import require_readings_unit
 from ..core.units import STANDARD_GRAVITY_MPS2, convert_field, unit_to_ut
 
 #: a specific force further than this from g is not a tilt measurement (acceleration, free fall, bad scale).
@@ -363,7 +364,8 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     expected, expected_source = _expected_field(calibration, geo, model, field_tolerance_pct, warnings_)
     magnitude = np.linalg.norm(field_body, axis=1)
     field_ratio = magnitude / expected if expected > 0 else np.full(n, np.nan)
-    if n:
+    if n:   # the unit check first: it names the unit that fits (the one apply makes)
+        require_readings_unit(calibration, field_body, recording.units)
         calibration.check_magnitude(field_body, expected, f" ({expected_source})")
 
     # ---- dip

@@ -123,8 +123,9 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
         if writer is None:
             raise InputError(f"{output}: nothing to write: the recording has no rows")
         calibrated = np.concatenate(checked)
-        cal.check_magnitude(calibrated)  # before the output is put in place
+        # before the output is put in place; the unit check first: it names the unit that fits
         require_readings_unit(cal, calibrated, stated or cal.units)
+        cal.check_magnitude(calibrated)
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
 
 
