@@ -62,13 +62,14 @@ def test_the_right_accel_unit_writes_m_per_s2(files, which, stated, tmp_path, ca
 @pytest.mark.parametrize("command", ["apply", "heading"])
 def test_a_field_unit_that_makes_every_reading_near_zero_is_refused(files, command, capsys, tmp_path):
     """uT readings stated as nT are 1000x smaller: they calibrate to -W o, and a simulated hard iron is as large as
-    the field, so the magnitude check alone passed them (exit 0, a constant heading written)."""
+    the field, so the magnitude check alone passed them (exit 0, a constant heading written). Refused naming the
+    unit they are in (data.unit_factor: a sphere 1000x too small), before the near-zero check, which names none."""
     rec, cal, _, _ = files
     out = tmp_path / "out.csv"
     argv = {"apply": ["apply", str(cal), str(rec)], "heading": ["heading", str(rec), "--cal", str(cal)]}[command]
     capsys.readouterr()
     assert main(argv + ["--units", "nT", "-o", str(out)]) == 2
-    one_line(capsys, "near zero", "--units", "the calibration is in uT")
+    one_line(capsys, "not in nT", "pass --units uT")
     assert not out.exists()
     assert main(argv + ["--units", "uT", "-o", str(out)]) == 0
     assert out.exists()
