@@ -11,8 +11,9 @@ from ..core.errors import FitRefused, InputError
 from ..io.csv_stream import THINNED
 from ..core.limits import MAX_FIT_SAMPLES
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..pipeline.assumed_dip import check_given_dip
 from ..data.provenance import provenance_from_recording
-from .common import (Progress, add_input_options, check_number, check_outputs, input_axes, load_input,
+from .common import (Progress, add_dip_option, add_input_options, check_number, check_outputs, input_axes, load_input,
                      model_choices)
 from .parser import COMMANDS
 
@@ -95,11 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="refuse a fit whose predicted heading error exceeds this: the whole predicted figure "
                         "(parameters, model misfit, measured rotation; what the magnetometer's lag costs and an "
                         "assumed mag-to-body rotation are stated apart, not limited) (deg, default %(default)s)")
-    p.add_argument("--dip-deg", type=float, metavar="D",
-                   help="the site's magnetic inclination (deg, e.g. from compasscal field --lat --lon --date), used "
-                        "where the recording does not measure the dip (no accelerometer, or too few samples at "
-                        "rest): the predicted heading error is stated and judged at |D| instead of the upper end of "
-                        "the assumed span; where the recording measures the dip, the measured one is used")
+    add_dip_option(p)
     p.add_argument("--report", metavar="DIR", help="write an HTML report with figures into DIR")
     p.add_argument("--no-report", action="store_true", help="with --example: do not write the report")
     add_input_options(p)
@@ -112,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     report_dir = args.report or ("compasscal-report" if args.example and not args.no_report else None)
     check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")
     check_number("--max-heading-error", args.max_heading_error, 1e-6, 180.0, "deg")
-    check_number("--dip-deg", args.dip_deg, -90.0, 90.0, "deg (the site's inclination: compasscal field prints it)")
+    check_given_dip(args.dip_deg)   # run_calibration's own check and message, before the input is read
     to_stdout = args.json or args.output == "-"
     file_out = args.output if args.output and args.output != "-" else None
     check_outputs(files=[file_out], dirs=[report_dir], inputs=[args.input])

@@ -287,6 +287,18 @@ def check_outputs(files=(), dirs=(), inputs=()) -> None:
                              "its own folder")
 
 
+#: --dip-deg's help, as calibrate, live and fleet take it (each adds where it applies)
+DIP_HELP = ("the site's magnetic inclination (deg, e.g. from compasscal field --lat --lon --date), used where the "
+            "recording does not measure the dip (no accelerometer, or too few samples at rest): the predicted "
+            "heading error is stated and judged at |D| instead of the upper end of the assumed span; where the "
+            "recording measures the dip, the measured one is used")
+
+
+def add_dip_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup, scope: str = "") -> None:
+    """--dip-deg D (``pipeline.assumed_dip.check_given_dip`` checks it, in each command's run)."""
+    parser.add_argument("--dip-deg", type=float, metavar="D", help=scope + DIP_HELP)
+
+
 def check_number(option: str, value: float | None, low: float = -math.inf, high: float = math.inf,
                  unit: str = "") -> None:
     """InputError unless ``value`` (None: option not given) is a finite number in [low, high]."""

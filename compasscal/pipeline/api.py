@@ -12,6 +12,7 @@ from ..core.errors import InputError
 from ..data.recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2
 from ..io.csv import accel_scale
+from .assumed_dip import check_given_dip
 from .judge import MAX_HEADING_ERROR_DEG
 from .run import run_calibration
 
@@ -19,6 +20,8 @@ from .run import run_calibration
 ACCEL_UNITS = {"mps2": 1.0, "g": STANDARD_GRAVITY_MPS2}
 #: how ``accel_scale``'s refusals spell the option here: the keyword, not the CLI's --accel-units
 API_ACCEL_OPTION = 'accel_units="{}"'
+#: how ``check_given_dip``'s refusal spells the option here: the keyword, not the CLI's --dip-deg
+API_DIP_OPTION = "dip_deg={}"
 #: gyro units: rad/s or deg/s
 GYRO_UNITS = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
 
@@ -27,7 +30,7 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
               *, units: str | None = None, t: npt.ArrayLike | None = None, model: Model | str = Model.AUTO,
               max_heading_error_deg: float = MAX_HEADING_ERROR_DEG, field_strength: float | None = None,
               use_accel: bool = True, accel_units: str = "mps2", gyro_units: str = "rad/s",
-              progress: Callable[[float], None] | None = None) -> Calibration:
+              progress: Callable[[float], None] | None = None, dip_deg: float | None = None) -> Calibration:
     """Calibrate magnetometer readings and return the Calibration; raise ``FitRefused`` (with the reason and what
     to do) when the data do not support it, ``InputError`` for input it cannot use.
 
@@ -42,8 +45,16 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
     fit whose predicted 1-sigma heading error (level or at 30 deg tilt, worst over yaw) is larger.
     ``field_strength`` (in ``units``) fixes |calibrated field|; ``use_accel=False`` ignores the accelerometer and
     fits no rotation to the body (frame sensor), the gyro's measure of it included.
+    ``dip_deg``: the site's magnetic inclination (deg, in [-90, 90]; e.g. ``compasscal.geomag.field``'s, or
+    ``compasscal field --lat --lon --date``), as the CLI's ``--dip-deg``: where the readings do not measure the dip
+    (no accelerometer, or too few samples at rest) the predicted heading error is stated and judged at |dip_deg|
+    instead of the upper end of the assumed span (``pipeline.assumed_dip``; ``cal.quality.prediction.dip_source``
+    is then "given"); where they measure it, the measured one is used ("measured") and a given one more than
+    ``assumed_dip.GIVEN_DIP_TOLERANCE_DEG`` from it is a line in ``cal.warnings``. None (default): not given.
     ``compasscal.run_calibration`` returns the whole run (candidates, coverage, notes) instead.
     """
+    # before the arrays are read: the same check and message as --dip-deg, naming this keyword
+    check_given_dip(dip_deg, API_DIP_OPTION)
     if isinstance(mag, Recording):
         extra = [name for name, v in (("accel", accel), ("gyro", gyro), ("t", t), ("units", units)) if v is not None]
         if extra:
@@ -53,7 +64,8 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
         recording = recording_from_arrays(mag, accel, gyro, units="uT" if units is None else units, t=t,
                                           accel_units=accel_units, gyro_units=gyro_units)
     return run_calibration(recording, model=str(model), field_strength=field_strength, use_accel=use_accel,
-                           max_heading_error_deg=max_heading_error_deg, progress=progress).calibration
+                           max_heading_error_deg=max_heading_error_deg, progress=progress,
+                           dip_deg=dip_deg).calibration
 
 
 def recording_from_arrays(mag: npt.ArrayLike, accel: npt.ArrayLike | None = None,

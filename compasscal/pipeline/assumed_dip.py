@@ -15,6 +15,7 @@ The span itself is an assumption (a site beyond it, near a magnetic pole, costs 
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Callable
 
 import numpy as np
@@ -65,13 +66,16 @@ def stated_dip(dip_deg: float | None, measured: bool | None = None) -> float:
     return float(dip_deg) if known and dip_deg is not None else DIP_SPAN_DEG[1]
 
 
-def check_given_dip(dip_deg: float | None) -> float | None:
+def check_given_dip(dip_deg: float | None, option: str = "--dip-deg") -> float | None:
     """|``dip_deg``| (the site's inclination, given by the user), None where not given; InputError unless finite and
-    within +-90 deg."""
+    within +-90 deg, naming ``option`` as the caller spells it (the CLI's --dip-deg, the API's ``dip_deg={}``, the
+    value in place of {}): one check and one message for calibrate, live, fleet and ``compasscal.calibrate``."""
     if dip_deg is None:
         return None
-    if not (isinstance(dip_deg, (int, float)) and math.isfinite(dip_deg) and abs(dip_deg) <= 90.0):
-        raise InputError(f"--dip-deg {dip_deg}: expected the site's magnetic inclination, a finite number in "
+    if not (isinstance(dip_deg, numbers.Real) and not isinstance(dip_deg, bool) and math.isfinite(dip_deg)
+            and abs(dip_deg) <= 90.0):
+        named = option.format(dip_deg) if "{}" in option else f"{option} {dip_deg}"
+        raise InputError(f"{named}: expected the site's magnetic inclination, a finite number in "
                          "[-90, 90] deg (compasscal field --lat --lon --date prints it)")
     return abs(float(dip_deg))
 
