@@ -13,7 +13,7 @@ from ..fleet.runner import dashboard_of
 from ..fleet.tasks import JOBS, LOG_SUFFIXES, list_logs
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
-from .common import Progress, _unit, check_number
+from .common import Progress, _unit, add_dip_option, check_number
 from .heading import parse_date
 from .parser import COMMANDS
 
@@ -60,6 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     inputs.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
                         help="calibrate: refuse a fit whose predicted heading error exceeds this (deg, default "
                              "%(default)s)")
+    add_dip_option(inputs, "calibrate: ")
     inputs.add_argument("--signal", default="auto", choices=("auto", "current", "throttle", "none"),
                         help="flight: interference signal (default: current if logged, else throttle)")
     inputs.add_argument("--field-model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
@@ -77,6 +78,7 @@ def _options(args: argparse.Namespace) -> FleetOptions:
         _check_model_date(args.date, date, args.field_model)
     return FleetOptions(job=args.job, units=args.units, date=date, axes=args.axes,
                         accel_axes=args.accel_axes, model=args.model, max_heading_error_deg=args.max_heading_error,
+                        dip_deg=args.dip_deg,
                         instance=args.instance or ("all" if args.job == "flight" else "0"),
                         signal=None if args.signal == "none" else args.signal, field_model=args.field_model)
 

@@ -19,7 +19,8 @@ from ..live.server import bind, make_server, new_token
 from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG
-from .common import add_input_options, check_outputs, model_choices
+from ..pipeline.assumed_dip import check_given_dip
+from .common import add_dip_option, add_input_options, check_outputs, model_choices
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -52,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
     p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
                    help="'good' needs a predicted heading error below this (deg, default %(default)s), as calibrate")
+    add_dip_option(p, "as calibrate: ")
     p.add_argument("--counts-per-gauss", type=float, default=None, metavar="X",
                    help="sensor scale for the ArduPilot/PX4/C exports of a calibration in raw counts")
     p.add_argument("--rotation", choices=ROTATION_MODES, default="auto",
@@ -84,13 +86,14 @@ def run(args: argparse.Namespace) -> int:
     if not MIN_CAPACITY <= args.buffer <= MAX_CAPACITY:
         raise InputError(f"--buffer {args.buffer}: give {MIN_CAPACITY}-{MAX_CAPACITY} samples (the page receives "
                          "every kept sample; more only slows it)")
+    check_given_dip(args.dip_deg)   # now, not as the first refit's reason on the page
     check_outputs(files=[args.output])  # a folder that does not exist is said now, not at the first Save
     spec = parse_source(args.source)
     if args.speed is not None and spec.kind != "replay":   # it would be ignored
         raise InputError(f"--speed applies only to --source replay:FILE, not to {spec.kind}: drop it")
     options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,
-                          max_heading_error_deg=args.max_heading_error, mag_axes=args.mag_axes,
-                          accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
+                          max_heading_error_deg=args.max_heading_error, dip_deg=args.dip_deg,
+                          mag_axes=args.mag_axes, accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
                           exporter=functools.partial(
                               _export, counts_per_gauss=args.counts_per_gauss,
                               options=ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,

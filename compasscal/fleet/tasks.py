@@ -25,6 +25,7 @@ from ..flight import run_flight
 from ..io import read_recording
 from ..core.memory import release_memory, resident_mib
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
+from ..pipeline.assumed_dip import check_given_dip
 from ..quality.figures import judged_heading_error_deg
 from ..core.units import convert_field
 from .identity import vehicle_of
@@ -57,6 +58,8 @@ class FleetOptions:
     :ivar accel_axes: calibrate: the IMU's axes to body FRD
     :ivar model: calibrate: the model; flight: the structure ("auto" chooses)
     :ivar max_heading_error_deg: calibrate and flight: refuse a fit whose predicted heading error exceeds this
+    :ivar dip_deg: calibrate: the site's dip (deg) where a log does not measure one (calibrate's --dip-deg), the
+        same for every log of the batch; None: not given
     :ivar instance: flight: a compass index or "all"; calibrate: an index (the first when "all")
     :ivar signal: flight: the interference signal ("auto", "current", "throttle"; None: no interference term)
     :ivar field_model: flight: the geomagnetic model ("auto", "wmm2025", "wmmhr2025", "igrf14")
@@ -69,6 +72,7 @@ class FleetOptions:
     accel_axes: str | None = None
     model: str = "auto"                     # calibrate: the model; flight: the structure
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # calibrate: refuse a fit predicted worse than this
+    dip_deg: float | None = None            # calibrate: the site's dip where a log does not measure it
     instance: str = "all"                   # flight: an index or "all"; calibrate: an index (default the first)
     signal: str | None = "auto"             # flight: interference signal
     field_model: str = "auto"
@@ -79,6 +83,10 @@ class FleetOptions:
         inst = str(self.instance).strip().lower()
         if inst != "all" and not inst.isdigit():
             raise InputError(f"--instance must be a number or 'all', not {self.instance!r}")
+        check_given_dip(self.dip_deg)   # once for the batch, not once per log
+        if self.dip_deg is not None and self.job != "calibrate":   # it would be ignored on every log
+            raise InputError("--dip-deg applies to --job calibrate; the flight job takes the field's direction from "
+                             "the field model at each log's position: drop it")
         if self.job == "calibrate" and inst == "all":
             object.__setattr__(self, "instance", "0")  # calibrate fits one magnetometer per run: the first
 
@@ -177,7 +185,8 @@ def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     rec = read_recording(path, units=opts.units, instance=int(opts.instance))
     if opts.axes or opts.accel_axes:
         rec = remap(rec, mag_axes=opts.axes, accel_axes=opts.accel_axes)
-    run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg)
+    run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg,
+                          dip_deg=opts.dip_deg)
     t = rec.t_s
     gps = rec.gps
     row = {"instance": int(opts.instance), "status": TaskStatus.OK, "message": "", "log_time": _iso(gps and gps.time),

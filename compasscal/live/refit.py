@@ -87,7 +87,7 @@ def accepted_verdict(quality_: CalibrationQuality | Mapping[str, Any], limit_deg
 
 # ---------------------------------------------------------------------------------------------------- the refit
 def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel: bool,
-             max_heading_error_deg: float) -> FitView:
+             max_heading_error_deg: float, dip_deg: float | None = None) -> FitView:
     """The pipeline's verdict on ``rec`` (``run_calibration`` with calibrate's options), a sphere preview for the
     picture while it refuses (never saved), and the coverage cells. Picklable in and out (runs in a worker)."""
     view = FitView(n_fitted=len(rec))
@@ -96,7 +96,7 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 run = run_calibration(rec, model=model, field_strength=field_strength, use_accel=use_accel,
-                                      max_heading_error_deg=max_heading_error_deg)
+                                      max_heading_error_deg=max_heading_error_deg, dip_deg=dip_deg)
             view.run = Accepted(run.calibration, run.coverage)
         except CompassCalError as err:
             view.reason = str(err)

@@ -61,6 +61,8 @@ class LiveOptions:
     field_strength: float | None = None
     use_accel: bool = True
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG
+    #: the site's dip (deg) where the stream does not measure one (calibrate's --dip-deg); None: not given
+    dip_deg: float | None = None
     mag_axes: str | None = None
     accel_axes: str | None = None
     output: str | None = None
@@ -197,7 +199,7 @@ class LiveSession:
         t0 = time.perf_counter()
         rec = self.recording()
         o = self.options
-        args = (rec, o.model, o.field_strength, o.use_accel, o.max_heading_error_deg)
+        args = (rec, o.model, o.field_strength, o.use_accel, o.max_heading_error_deg, o.dip_deg)
         generation = self._generation
         view = None
         if o.refit_worker:
