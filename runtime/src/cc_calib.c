@@ -38,9 +38,17 @@ void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT
     config->max_residual_pct = 100.0f * CC_MODEL_MISFIT_LIMIT;
     config->max_heading_error_deg = 2.5f;  /* compasscal.core.limits.MAX_HEADING_ERROR_DEG: the whole prediction */
     config->max_dip_scatter_deg = CC_MODEL_MISFIT_LIMIT * (180.0f / CC_PI_F);
-    config->dip_deg = 60.0f;               /* compasscal's DEFAULT_DIP_DEG */
+    config->dip_deg = NAN;                 /* not given: stated at CC_ASSUMED_DIP_DEG, as compasscal */
     config->fit_after_samples = 3U * (uint32_t)CC_CAL_SAMPLES;
     config->gravity = 9.80665f;
+}
+
+void cc_unmeasured_dip(cc_calibrator *cal)
+{
+    float given = cal->config.dip_deg;
+    /* NAN compares false: not given (the sign, the hemisphere, does not change what heading sees) */
+    cal->prediction_dip_source = fabsf(given) <= 90.0f ? CC_DIP_GIVEN : CC_DIP_ASSUMED;
+    cal->prediction_dip_deg = fabsf(given) <= 90.0f ? fabsf(given) : CC_ASSUMED_DIP_DEG;
 }
 
 static float cc_min_distance(const cc_calibrator *cal)
@@ -57,14 +65,17 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->state = CC_CAL_COLLECTING;
     cal->refusal = CC_REFUSE_NONE;
     cal->dip_std_deg = -1.0f;
-    cal->prediction_dip_deg = config->dip_deg;
+    cc_unmeasured_dip(cal);
     cal->noise_floor = -1.0f;
     cal->residual_to_noise_ratio = -1.0f;
     cal->structure_heading_deg = -1.0f;
     cal->beyond_noise_heading_deg = -1.0f;
     cal->spacing2 = cc_min_distance(cal) * cc_min_distance(cal);
-    if (!(config->field_strength > 0.0f) || config->field_strength - config->field_strength != 0.0f) {
-        cal->state = CC_CAL_REFUSED; /* the sample spacing and the scale of W both need it */
+    /* the sample spacing and the scale of W both need the field strength; a given dip is the site's inclination
+     * (NAN: not given; compasscal refuses --dip-deg outside [-90, 90] alike) */
+    if (!(config->field_strength > 0.0f) || config->field_strength - config->field_strength != 0.0f
+        || fabsf(config->dip_deg) > 90.0f) {
+        cal->state = CC_CAL_REFUSED;
         cal->refusal = CC_REFUSE_BAD_CONFIG;
     }
 }

@@ -52,6 +52,9 @@ float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, flo
 /* fitness_rms: the RMS radial residual per reading of the fit's result (after cc_residual_checks: it uses the
  * noise floor) */
 void cc_fitness(cc_calibrator *cal);
+/* prediction_dip_deg / _source where no accelerometer measures the dip: |config.dip_deg| where given, else
+ * CC_ASSUMED_DIP_DEG (compasscal's assumed_dip.source_and_dip) */
+void cc_unmeasured_dip(cc_calibrator *cal);
 /* dip_mean_deg, dip_std_deg (robust, over the readings) of the samples with a gravity direction */
 void cc_dip_check(cc_calibrator *cal);
 /* the judgement of the fitted result, in compasscal's order; level and tilt30 are the parameter parts of the

@@ -205,8 +205,9 @@ static float cc_dip_half(const cc_calibrator *cal, float total, float around)
 /* The dip and its scatter over the readings at rest (|a| within 5 % of g), each kept sample's dip counted for each
  * of its readings, by weighted medians (bisection on the counts: no array of dips), from CC_MIN_DIP_READINGS
  * readings at rest on (compasscal's MIN_DIP_SAMPLES); dip_mean_deg, the readings' mean, always.
- * - prediction_dip_deg: the readings' median dip, as compasscal measures the dip its prediction uses;
- *   config.dip_deg without an accelerometer.
+ * - prediction_dip_deg: the readings' median dip, as compasscal measures the dip its prediction uses; without
+ *   (accelerometer, or enough readings at rest) the given |config.dip_deg|, else CC_ASSUMED_DIP_DEG
+ *   (cc_unmeasured_dip), as compasscal's.
  * - dip_std_deg: the robust std (1.4826 x the median absolute deviation from the median) over the readings, as
  *   compasscal.pipeline.consistency.check_model over its quasi-static samples: the device decides as compasscal.
  * Stated limitation (shared with compasscal): a robust std tolerates up to half of the readings disturbed, so a
@@ -220,7 +221,7 @@ void cc_dip_check(cc_calibrator *cal)
     float sum = 0.0f, total = 0.0f, median;
     int i;
     cal->dip_std_deg = -1.0f;
-    cal->prediction_dip_deg = cal->config.dip_deg;
+    cc_unmeasured_dip(cal);
     for (i = 0; i < cal->count; ++i) {
         float sd = cc_sin_dip(cal, i);
         if (sd <= 1.0f) {
@@ -237,6 +238,7 @@ void cc_dip_check(cc_calibrator *cal)
     }
     median = cc_dip_half(cal, total, NAN);
     cal->prediction_dip_deg = median;
+    cal->prediction_dip_source = CC_DIP_MEASURED;
     cal->dip_std_deg = CC_MAD_TO_STD * cc_dip_half(cal, total, median);
 }
 

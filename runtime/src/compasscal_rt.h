@@ -144,7 +144,8 @@ enum cc_cal_refusal {
                                       magnetometer's (mounting, axis order/sign), OR the field changed with attitude
                                       or time (a magnet, iron or current nearby); check both, as compasscal's
                                       message says */
-    CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number: set it before cc_cal_init */
+    CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number, or dip_deg a number outside
+                                      [-90, 90]: set them before cc_cal_init */
     CC_REFUSE_ACCEL_UNITS,         /* readings came with an accelerometer, but fewer than CC_CAL_MIN_AT_GRAVITY of
                                       them had |accel| within 5 % of config.gravity: its units are not gravity's
                                       (set gravity to 1 for g, 0 for no gate) and the mounting check would not run */
@@ -154,6 +155,13 @@ enum cc_cal_refusal {
                                       the parameters' predicted heading error, takes it above
                                       max_heading_error_deg, which the parameters alone were not */
 };
+/* compasscal.pipeline.assumed_dip.DIP_SPAN_DEG's upper end (DEFAULT_DIP_DEG 60 + 15): where the dip is neither
+ * measured (accelerometer) nor given (config.dip_deg), the prediction is stated and judged at the dip that makes it
+ * worst over the 45-75 deg compasscal assumes (heading sees the horizontal field F cos(dip); at 60 it predicted 1.84x
+ * too little for a site at 75), so the refusal rests on no chosen dip inside the span */
+#define CC_ASSUMED_DIP_DEG 75.0f
+/* where prediction_dip_deg comes from, as compasscal's dip_source */
+enum cc_dip_source { CC_DIP_ASSUMED = 0, CC_DIP_GIVEN = 1, CC_DIP_MEASURED = 2 };
 #define CC_CAL_MIN_SAMPLES 150     /* readings offered: compasscal's 'full' needs 150 */
 #define CC_CAL_MIN_DISTINCT 50     /* distinct directions kept (the rest is averaged into them) */
 #define CC_CAL_MIN_AT_GRAVITY 0.1f /* share of the readings with an accelerometer that must be at rest (|a| ~ g) */
@@ -179,9 +187,13 @@ typedef struct {
     float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 2.5 (compasscal) */
     float max_dip_scatter_deg;     /* refuse a mounting whose robust dip std exceeds this (accel given); default
                                       5.73 (CC_MODEL_MISFIT_LIMIT rad) */
-    float dip_deg;                 /* dip for the heading-error prediction without an accelerometer (the model's
-                                      inclination); default 60. With one (>= 100 readings at rest) the prediction
-                                      uses the measured dip, as compasscal does (prediction_dip_deg) */
+    float dip_deg;                 /* the site's dip, given (deg: the field model's inclination, cc_geomag_result's
+                                      inclination_deg), as compasscal's --dip-deg: where no accelerometer measures
+                                      the dip the prediction is stated and judged at |dip_deg|. Default NAN, not
+                                      given: stated and judged at CC_ASSUMED_DIP_DEG, as compasscal's. With an
+                                      accelerometer (>= 100 readings at rest) the measured dip is used, as
+                                      compasscal's (prediction_dip_deg, prediction_dip_source). A finite value
+                                      beyond +-90 (or an infinite one) is refused, CC_REFUSE_BAD_CONFIG */
     uint32_t fit_after_samples;    /* with a full buffer, fit once this many samples were offered; default 3 N */
     float gravity;                 /* |accel| at rest in the accelerometer's units (default 9.80665 m/s^2); a
                                       reading more than 5 % off accelerates and is not used for the mounting
@@ -228,8 +240,10 @@ typedef struct {
                                       check_model; a rest holding half the readings sets it near 0, see
                                       cc_dip_check); else -1 */
     float dip_mean_deg;            /* the measured dip's mean over the readings */
-    float prediction_dip_deg;      /* the dip the predicted heading error assumed: the readings' median measured dip
-                                      (accelerometer, >= 100 readings at rest), else config.dip_deg */
+    float prediction_dip_deg;      /* the dip the predicted heading error is stated and judged at: the readings'
+                                      median measured dip (accelerometer, >= 100 readings at rest), else
+                                      |config.dip_deg| where given, else CC_ASSUMED_DIP_DEG */
+    int prediction_dip_source;     /* where it comes from: enum cc_dip_source (compasscal's dip_source) */
     float noise_floor;             /* calibrated sensor noise per axis (stream units) from the second differences,
                                       as compasscal's; -1 when fewer than 10 were seen */
     float residual_to_noise_ratio; /* (per-reading RMS radial residual / noise_floor)^2, estimated from the kept

@@ -345,11 +345,11 @@ static void run_line(char *line)
         print_floats(v, 6);
         printf(" ");
         print_floats(g_fit.offset_std, 3);
-        printf(" %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", (double)g_fit.heading_error_tilt30_deg,
+        printf(" %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %d\n", (double)g_fit.heading_error_tilt30_deg,
                (double)g_fit.residual_to_noise_ratio, (double)g_fit.noise_floor,
                (double)g_fit.beyond_noise_heading_deg, (double)g_fit.structure_heading_deg,
                (double)g_fit.heading_error_from_parameters_deg, (double)g_fit.heading_error_tilt30_from_parameters_deg,
-               (double)g_fit.prediction_dip_deg);
+               (double)g_fit.prediction_dip_deg, g_fit.prediction_dip_source);
         printf("spacing %.9g accel %lu %lu\n", (double)sqrtf(g_fit.spacing2), (unsigned long)g_fit.accel_seen,
                (unsigned long)g_fit.accel_at_gravity);
     } else if (strcmp(cmd, "buffer") == 0) {

@@ -113,8 +113,8 @@ def test_step_in_the_field_is_seen_and_refused_as_compasscal_refuses_it(runner):
             py_structure, py_refused = py_pred["from_residual_structure"], False
         except FitRefused as refusal:
             py_structure, py_refused = math.inf, True
-            # no accelerometer: compasscal judges at the assumed dip span's upper end (75 deg), the device at its
-            # configured 60, so compasscal may refuse for its parameter part there before its structure
+            # no accelerometer: both judge at the assumed dip span's upper end (75 deg), where compasscal may
+            # refuse for its parameter part before its structure
             assert "residual structure" in str(refusal) or "the data determine it too poorly" in str(refusal)
         assert res["structure_heading_deg"] <= py_structure, step
         if step < 8.0:

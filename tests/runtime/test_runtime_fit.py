@@ -23,6 +23,7 @@ from compasscal.core.errors import FitRefused
 from compasscal.estimators import _geometric as G
 from compasscal.estimators import full
 from compasscal.pipeline import run_calibration
+from compasscal.pipeline.assumed_dip import DIP_SPAN_DEG
 from compasscal.simulation import simulate
 from benchmarks.peers import ardupilot as ap
 
@@ -49,6 +50,7 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "noise_floor": values[23], "beyond_noise_heading_deg": values[24], "structure_heading_deg": values[25],
             "heading_error_from_parameters_deg": values[26], "heading_error_tilt30_from_parameters_deg": values[27],
             "prediction_dip_deg": values[28],
+            "prediction_dip_source": ("assumed", "given", "measured")[int(values[29])],
             "spacing": float(spacing[1]), "accel_seen": int(spacing[3]), "accel_at_gravity": int(spacing[4]),
             "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3],
             "down": bw[:, 4:7] if bw.shape[1] >= 7 else np.zeros((0, 3))}
@@ -108,7 +110,9 @@ def test_same_optimum_as_python_full_fit_on_the_same_buffer(runner):
         rel = condition_of_normal_matrix(res["buffer"], res["weights"], py) * (300 + 16) * U32 + 1e-5
         cov = py.covariance * variance_scale(res, 50.0)
         assert np.allclose(res["offset_std"], np.sqrt(np.diag(cov)[:3]), rtol=rel)
-        pred = quality.predicted_heading_error_deg(py.matrix, cov, 50.0, 60.0)
+        # no accelerometer, no dip given: stated at compasscal's assumed span's upper end, as compasscal states it
+        assert (res["prediction_dip_source"], res["prediction_dip_deg"]) == ("assumed", DIP_SPAN_DEG[1])
+        pred = quality.predicted_heading_error_deg(py.matrix, cov, 50.0, DIP_SPAN_DEG[1])
         assert abs(res["heading_error_from_parameters_deg"] / pred["level"] - 1) <= rel
         assert abs(res["heading_error_tilt30_from_parameters_deg"] / pred["tilt30"] - 1) <= rel
         # coverage: the same 100 cells as compasscal.quality.figures, on the buffer calibrated with the device's result

@@ -26,14 +26,18 @@ import pytest
 from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
+from compasscal.pipeline.assumed_dip import DIP_SPAN_DEG
 from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD
 from compasscal.quality.figures import predicted_heading_error_deg
 from compasscal.simulation import simulate
 from test_runtime_disturbance import _python_on, _stepped
 from test_runtime_fit import _dip_scatter_bound_deg, run_stream, variance_scale
 
-#: the runtime's default dip without an accelerometer (runtime/src/cc_calib.c)
-DEVICE_DIP_DEG = 60.0
+#: the dip both state an unmeasured, ungiven dip at (runtime: CC_ASSUMED_DIP_DEG, compasscal_rt.h)
+ASSUMED_DIP_DEG = DIP_SPAN_DEG[1]
+#: calinit's options after F and uT_per_unit, the defaults but for the refusal threshold (a comparison of figures
+#: the fit's acceptance aside, as compasscal's with max_heading_error_deg=1e3) and the dip (NAN: not given)
+UNJUDGED = f"10 1e3 {np.degrees(0.1):.9g} nan 900 9.80665"
 
 #: the histogram noise floor is within one bin, 2^(1/4), of compasscal's (test_runtime_disturbance.py)
 BIN_RATIO = 2.0 ** 0.25
@@ -41,13 +45,9 @@ BIN_RATIO = 2.0 ** 0.25
 
 def _python_parts(rec, **kwargs):
     """(compasscal's predicted heading error, its quality figures, its field strength) for the full model; where the
-    dip is not measured compasscal states its figures at the assumed span's upper end (75 deg), the device at its
-    configured 60: the parameter parts are then compasscal's at the device's dip, worst over yaw, as the device's"""
+    dip is not measured both state their figures at the dip given, else at the assumed span's upper end (75 deg)"""
     cal = run_calibration(rec, model="full", **kwargs).calibration
     pred = cal.quality["predicted_heading_error_deg"].to_dict()
-    if not pred["dip_measured"]:
-        at = predicted_heading_error_deg(cal.matrix, cal.covariance, cal.field_strength, DEVICE_DIP_DEG)
-        pred.update({f"{k}_from_parameters": at[k] for k in ("level", "tilt30")}, dip_deg=DEVICE_DIP_DEG)
     return pred, cal.quality, cal.field_strength
 
 
@@ -74,8 +74,9 @@ def test_parameter_part_as_compasscals_in_a_steady_field(runner):
             ratio = res[own] / pred[f"{key}_from_parameters"]
             assert abs(ratio - 1) <= tol, (seed, key, ratio, tol)
             ratios.append(ratio)
-        # no accelerometer: the device at its configured dip (compasscal's parts recomputed there)
-        assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg"]) == DEVICE_DIP_DEG
+        # no accelerometer, no dip given: both at the assumed span's upper end
+        assert res["prediction_dip_deg"] == pytest.approx(pred["dip_deg"]) == ASSUMED_DIP_DEG
+        assert res["prediction_dip_source"] == pred["dip_source"] == "assumed"
     assert abs(np.mean(ratios) - 1) <= tol / math.sqrt(5), (ratios, tol)
 
 
@@ -90,11 +91,11 @@ def test_parameter_part_split_into_noise_and_structure_as_compasscals(runner):
     compasscal's (whose correlation widening, 8.4-9.6, comes from the residuals' order in time)."""
     for seed in range(3):
         mag, recording = _stepped(seed, 4.0)
-        res = run_stream(runner, mag)
+        res = run_stream(runner, mag, extra=UNJUDGED)   # at 75 deg the 4-uT step is refused (3.5 deg): not here
         assert res["state"] == "good", res["status"]
         assert variance_scale(res, 50.0) > BIN_RATIO ** 2, variance_scale(res, 50.0)
-        # compasscal's figures at the device's dip (no accelerometer: compasscal states the assumed span's upper end,
-        # 75 deg, the device its configured 60), its acceptance aside
+        # compasscal's figures at the device's dip (no accelerometer, no dip given: both at the assumed span's upper
+        # end, 75 deg), its acceptance aside
         cal = _python_on(recording, mag, res["seen"], max_heading_error_deg=1e3).calibration
         q = cal.quality
         pred = predicted_heading_error_deg(cal.matrix, cal.covariance, cal.field_strength, res["prediction_dip_deg"])
@@ -185,3 +186,38 @@ def test_dip_scatter_per_reading_misses_a_wrong_mounting_behind_a_long_rest(runn
         good = run_stream(runner, mag, accel, extra=extra)
         assert good["state"] == "good", good["status"]
         assert 0 <= good["dip_std_deg"] < _dip_scatter_bound_deg(good, 0.3, 0.0), good["dip_std_deg"]
+
+
+def test_the_site_dip_given_is_what_both_state_an_unmeasured_dip_at(runner):
+    """config.dip_deg is compasscal's --dip-deg: a magnetometer-only sphere (simulated at a dip of 45 deg) given
+    -45 deg is stated and judged at 45 by both (the sign, the hemisphere, aside), the parameter part as compasscal's
+    within the tolerance of the steady-field test; not given (NAN), at the span's upper end; an accelerometer's
+    measured dip wins over a given one. A dip outside [-90, 90] is a bad configuration, as compasscal refuses it."""
+    sim = simulate(2000, motion="sphere", noise_std=0.3, seed=0, dip_deg=45.0)
+    given = f"10 2.5 {np.degrees(0.1):.9g} -45 900 9.80665"
+    res = run_stream(runner, sim.recording.mag, extra=given)
+    assert res["state"] == "good", res["status"]
+    assert (res["prediction_dip_source"], res["prediction_dip_deg"]) == ("given", 45.0)
+    assert " dip_deg=45.0 dip=given " in res["status"]
+    seen = res["seen"]
+    rec = dataclasses.replace(sim.recording, mag=sim.recording.mag[:seen], accel_mps2=None, gyro_rad_s=None,
+                              reference_heading_deg=None, t_s=sim.recording.t_s[:seen])
+    pred, _, _ = _python_parts(rec, field_strength=50.0, dip_deg=-45.0)
+    assert (pred["dip_source"], pred["dip_deg"]) == ("given", 45.0)
+    n = res["count"]
+    tol = 4 * (1 / math.sqrt(2 * (n - 9)) + 1 / math.sqrt(2 * (seen - 9)) + 1 / math.sqrt(seen))
+    for key, own in (("level", "heading_error_from_parameters_deg"),
+                     ("tilt30", "heading_error_tilt30_from_parameters_deg")):
+        assert abs(res[own] / pred[f"{key}_from_parameters"] - 1) <= tol, (key, res[own], pred)
+    assumed = run_stream(runner, sim.recording.mag)
+    assert (assumed["prediction_dip_source"], assumed["prediction_dip_deg"]) == ("assumed", ASSUMED_DIP_DEG)
+    assert " dip=assumed " in assumed["status"]
+    # heading sees F cos(dip): the parameter part at 75 against 45, the same fit
+    ratio = assumed["heading_error_from_parameters_deg"] / res["heading_error_from_parameters_deg"]
+    cos_ratio = math.cos(math.radians(45.0)) / math.cos(math.radians(ASSUMED_DIP_DEG))
+    assert 0.8 * cos_ratio < ratio < 1.2 * cos_ratio, (ratio, cos_ratio)
+    measured = run_stream(runner, sim.recording.mag, sim.recording.accel_mps2, extra=given.replace("-45", "10"))
+    assert measured["prediction_dip_source"] == "measured" and abs(measured["prediction_dip_deg"] - 45.0) < 1.0
+    for bad in ("91", "-90.5", "inf"):
+        refused = run_stream(runner, sim.recording.mag[:200], extra=given.replace("-45", bad))
+        assert (refused["state"], refused["reason"]) == ("refused", "bad_config"), (bad, refused["status"])

@@ -49,8 +49,9 @@ def worst_heading_difference(reference: Calibration, other: Calibration, dip_deg
                                         ("broad_02_undisturbed_slow_rotation_B.csv", "uT")])
 def test_device_heading_within_the_python_fits_stated_uncertainty(runner, name, units):
     rec = read_recording(shared_data(f"real/{name}"), units=units)
-    # tomisuarez has no accelerometer: compasscal judges it at the assumed dip span's upper end (75 deg: 3.53 deg,
-    # refused at 2.5), the device at its configured 60; the comparison is of the fits, at compasscal's stated dip
+    # tomisuarez has no accelerometer: both judge it at the assumed dip span's upper end (75 deg): compasscal 3.52
+    # deg (refused at 2.5), the device 2.31 (accepted: its residual structure 2.30 against compasscal's 3.51, its
+    # kept samples averaging part of it away); the comparison is of the fits, at compasscal's stated dip
     py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
     pred = py.quality["predicted_heading_error_deg"]
     res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
