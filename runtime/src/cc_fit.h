@@ -11,7 +11,15 @@
 #define CC_MAX_CONDITION 10.0f     /* cond(W) */
 #define CC_EARTH_MIN_UT 15.0f      /* compasscal.core.limits.EARTH_FIELD_UT */
 #define CC_EARTH_MAX_UT 100.0f
-#define CC_MIN_DIP_READINGS 100U   /* readings at rest the dip check needs: compasscal's MIN_DIP_SAMPLES */
+/* Readings at rest the dip check needs, for the mounting check and for the dip the prediction is stated at:
+ * compasscal's MIN_DIP_SAMPLES. compasscal measures the prediction's dip from 3 quasi-static samples
+ * (judge.MIN_DIP_STATIC_SAMPLES), still by its accelerometer-and-gyro test; the device's only test is |a| within 5 %
+ * of g, which a reading accelerating sideways at up to 0.3 g passes with its gravity direction (and so its dip) up
+ * to 17 deg off, so a median of a few would be; 100 keep the median on the readings truly at rest. Below it the
+ * device states the dip given, else CC_ASSUMED_DIP_DEG, where compasscal may measure one: the larger figure for any
+ * site dip up to 75 deg (the side of stating too much), and rarely (the accelerometer's units check already needs
+ * 10 % of the readings at rest: 90 of the 900 offered by default) */
+#define CC_MIN_DIP_READINGS 100U
 #define CC_MAD_TO_STD 1.4826f      /* robust std = 1.4826 x median absolute deviation (Gaussian) */
 
 /* the (row, column) of each of W's 6 parameters */

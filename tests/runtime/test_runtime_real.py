@@ -13,6 +13,8 @@ fit's, as a user would from the model's total field."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -94,3 +96,37 @@ def test_residual_and_dip_limits_are_compasscals_per_reading(runner, name):
     assert res["reason"] not in ("high_residual", "mounting"), res["status"]
     assert res["fitness_pct"] <= 100 * limit and check["relative_field_scatter"] <= limit
     assert check["dip_scatter_rad"] <= limit and 0 <= res["dip_std_deg"] <= np.degrees(limit), (check, res)
+
+
+def test_structure_under_stated_where_kept_samples_average_a_field_that_varies_in_time(runner):
+    """STATED LIMITATION (referee H2): the device's residual structure is that of its kept samples, each the mean of
+    the readings that fell within the spacing of one direction, from whenever they came; compasscal's is that of
+    1-s windows in time. Each averages away what the other keeps: a window the attitudes a fast turn passes in 1 s
+    (BROAD 09: the device 2.97 deg against compasscal's 1.15, README), a kept sample the times at which the sensor
+    came back to one direction, so what varies in time within a direction (a drift, a field that changes between
+    visits) averages out of it and the device does not see it, the less the more readings it merges. tomisuarez (judging, magnetometer-only, both at the 75-deg dip statement):
+    - the device's default (fit once the buffer is full and 900 readings were offered: 8,626 of 22,745): structure
+      2.30 deg against compasscal's 2.54 on the same 8,626 readings (0.90x), both parts otherwise alike (level 2.31
+      vs 2.56: compasscal refuses at 2.5, the device accepts);
+    - every reading offered (its spacing widened, 272 kept): 1.55 against compasscal's 3.51 on them (0.44x); the
+      device accepts at 1.56 what compasscal refuses at 3.52.
+    Keeping a radial second moment per kept sample would show it, at 1,200 bytes of RAM per float the budget does
+    not have. This test pins the under-statement on this recording (the device's figure at most compasscal's on the
+    same readings, at most 0.95x of it with every reading offered, accepted where compasscal refuses) so that a
+    change that closes it is seen."""
+    rec = read_recording(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
+    F = run_calibration(rec, model="full", max_heading_error_deg=50.0).calibration.field_strength
+    for fit_after in (None, len(rec)):
+        extra = "" if fit_after is None else f"10 2.5 {np.degrees(0.1):.9g} nan {fit_after} 9.80665"
+        res = run_stream(runner, rec.mag, field_strength=F, uT_per_unit=0.0, extra=extra)
+        seen = res["seen"]
+        same = dataclasses.replace(rec, mag=rec.mag[:seen], t_s=rec.t_s[:seen])
+        py = run_calibration(same, model="full", max_heading_error_deg=50.0).calibration
+        pred = py.quality["predicted_heading_error_deg"]
+        assert pred["dip_deg"] == res["prediction_dip_deg"] and res["prediction_dip_source"] == "assumed"
+        ratio = res["structure_heading_deg"] / pred["from_residual_structure"]
+        print(f"{seen} readings: device structure {res['structure_heading_deg']:.2f} deg, compasscal "
+              f"{pred['from_residual_structure']:.2f} ({ratio:.2f}x)")
+        assert ratio <= 1.0, (seen, ratio)
+        if fit_after is not None:
+            assert ratio <= 0.95 and res["state"] == "good" and max(pred["level"], pred["tilt30"]) > 2.5, res
