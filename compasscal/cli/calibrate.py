@@ -13,8 +13,8 @@ from ..core.limits import MAX_FIT_SAMPLES
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..pipeline.assumed_dip import check_given_dip
 from ..data.provenance import provenance_from_recording
-from .common import (Progress, add_dip_option, add_input_options, check_number, check_outputs, input_axes, load_input,
-                     model_choices)
+from .common import (Progress, add_dip_option, add_fit_options, add_input_options, check_number, check_outputs,
+                     input_axes, load_input, model_choices)
 from .parser import COMMANDS
 
 if TYPE_CHECKING:  # the simulator is imported for --example only
@@ -88,10 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "beats it on held-back samples); full: always the magnetometer-only symmetric fit (no "
                         "rotation to the body); full-accel: the joint fit, including the magnetometer-to-"
                         "accelerometer rotation; axis, sphere, minmax: simpler models")
-    p.add_argument("--no-accel", action="store_true",
-                   help="ignore the accelerometer (magnetometer-only fit, frame sensor: no rotation to the body is "
-                        "fitted, the gyro's measure of it included)")
-    p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
+    add_fit_options(p)
     p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
                    help="refuse a fit whose predicted heading error exceeds this: the whole predicted figure "
                         "(parameters, model misfit, measured rotation; what the magnetometer's lag costs and an "

@@ -36,10 +36,7 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--units", type=_unit, metavar="|".join(sorted(FIELD_UNITS_UT, key=str.lower)),
                        help="magnetometer unit of the input (default: from the log, or a unit in the CSV header, "
                             "else raw counts)")
-    group.add_argument("--columns", help="CSV column names to use: mx,my,mz[,ax,ay,az[,gx,gy,gz]]")
-    group.add_argument("--accel-units", default="auto", choices=("auto", "g", "mps2"),
-                       help="accelerometer unit in a CSV (default: detected from its magnitude)")
-    group.add_argument("--gyro-units", default="rad/s", choices=("rad/s", "deg/s"), help="gyro unit in a CSV")
+    add_reading_options(group)
     group.add_argument("--instance", type=int, default=None,
                        help="sensor instance in a log with several magnetometers (default: the first)")
     group.add_argument("--axes", dest="mag_axes", default=None, metavar="SPEC",
@@ -47,9 +44,32 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
                             "or x,-y,-z")
     group.add_argument("--accel-axes", default=None, metavar="SPEC",
                        help="the same for the accelerometer and gyro (default: same as --axes)")
+    add_accel_sign_option(group)
+
+
+def add_reading_options(group: argparse._ActionsContainer, scope: str = "") -> None:
+    """--columns, --accel-units, --gyro-units: how a CSV's columns are read (``add_input_options``; fleet's batch)."""
+    group.add_argument("--columns", help=scope + "CSV column names to use: mx,my,mz[,ax,ay,az[,gx,gy,gz]]")
+    group.add_argument("--accel-units", default="auto", choices=("auto", "g", "mps2"),
+                       help=scope + "accelerometer unit in a CSV (default: detected from its magnitude)")
+    group.add_argument("--gyro-units", default="rad/s", choices=("rad/s", "deg/s"),
+                       help=scope + "gyro unit in a CSV")
+
+
+def add_accel_sign_option(group: argparse._ActionsContainer, scope: str = "") -> None:
     group.add_argument("--accel-sign", default="specific-force", choices=ACCEL_SIGNS,
-                       help="what the accelerometer logs: specific force (reads -g along down at rest; default) or "
-                            "the gravity direction (negated on reading; the gyro is not affected)")
+                       help=scope + "what the accelerometer logs: specific force (reads -g along down at rest; "
+                                    "default) or the gravity direction (negated on reading; the gyro is not affected)")
+
+
+def add_fit_options(parser: argparse._ActionsContainer, scope: str = "") -> None:
+    """--no-accel and --field-strength, as calibrate, live and fleet take them (``run_calibration``'s use_accel and
+    field_strength)."""
+    parser.add_argument("--no-accel", action="store_true",
+                        help=scope + "ignore the accelerometer (magnetometer-only fit, frame sensor: no rotation to "
+                                     "the body is fitted, the gyro's measure of it included)")
+    parser.add_argument("--field-strength", type=float,
+                        help=scope + "expected |field| in the input's units (default: fitted)")
 
 
 #: the recording's source when it came from standard input ("-")
@@ -294,7 +314,7 @@ DIP_HELP = ("the site's magnetic inclination (deg, e.g. from compasscal field --
             "recording measures the dip, the measured one is used")
 
 
-def add_dip_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup, scope: str = "") -> None:
+def add_dip_option(parser: argparse._ActionsContainer, scope: str = "") -> None:
     """--dip-deg D (``pipeline.assumed_dip.check_given_dip`` checks it, in each command's run)."""
     parser.add_argument("--dip-deg", type=float, metavar="D", help=scope + DIP_HELP)
 

@@ -13,7 +13,8 @@ from ..fleet.runner import dashboard_of
 from ..fleet.tasks import JOBS, LOG_SUFFIXES, list_logs
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
-from .common import Progress, _unit, add_dip_option, check_number
+from .common import (Progress, _unit, add_accel_sign_option, add_dip_option, add_fit_options, add_reading_options,
+                     check_number)
 from .heading import parse_date
 from .parser import COMMANDS
 
@@ -61,6 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="calibrate: refuse a fit whose predicted heading error exceeds this (deg, default "
                              "%(default)s)")
     add_dip_option(inputs, "calibrate: ")
+    add_fit_options(inputs, "calibrate: ")
+    add_reading_options(inputs, "calibrate: ")
+    add_accel_sign_option(inputs, "calibrate: ")
     inputs.add_argument("--signal", default="auto", choices=("auto", "current", "throttle", "none"),
                         help="flight: interference signal (default: current if logged, else throttle)")
     inputs.add_argument("--field-model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
@@ -73,12 +77,15 @@ def _options(args: argparse.Namespace) -> FleetOptions:
     if args.model not in allowed:
         raise InputError(f"--model {args.model!r} is not a {args.job} model; use one of: {', '.join(allowed)}")
     check_number("--max-heading-error", args.max_heading_error, 1e-6, 180.0, "deg")
+    check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")
     date = parse_date(args.date)
     if date is not None and args.job == "flight":
         _check_model_date(args.date, date, args.field_model)
     return FleetOptions(job=args.job, units=args.units, date=date, axes=args.axes,
                         accel_axes=args.accel_axes, model=args.model, max_heading_error_deg=args.max_heading_error,
-                        dip_deg=args.dip_deg,
+                        dip_deg=args.dip_deg, use_accel=not args.no_accel, field_strength=args.field_strength,
+                        columns=args.columns, accel_units=args.accel_units, gyro_units=args.gyro_units,
+                        accel_sign=args.accel_sign,
                         instance=args.instance or ("all" if args.job == "flight" else "0"),
                         signal=None if args.signal == "none" else args.signal, field_model=args.field_model)
 

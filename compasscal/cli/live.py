@@ -20,7 +20,7 @@ from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..pipeline.assumed_dip import check_given_dip
-from .common import add_dip_option, add_input_options, check_outputs, model_choices
+from .common import add_dip_option, add_fit_options, add_input_options, check_outputs, model_choices
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -49,8 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser; print a status line instead (the page is still served)")
     p.add_argument("--model", default="auto", choices=model_choices(), help="error model (default: auto)")
-    p.add_argument("--no-accel", action="store_true", help="ignore the accelerometer (magnetometer-only fit)")
-    p.add_argument("--field-strength", type=float, help="expected |field| in the input's units (default: fitted)")
+    add_fit_options(p)
     p.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG,
                    help="'good' needs a predicted heading error below this (deg, default %(default)s), as calibrate")
     add_dip_option(p, "as calibrate: ")

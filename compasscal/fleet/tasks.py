@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..data.axes import remap
+from ..data.axes import as_specific_force, remap
 from ..data.calibration import Calibration, finite_or_none
 from ..core.errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
@@ -47,6 +47,13 @@ JOBS = ("calibrate", "flight")
 _HASH_CHUNK = 1 << 20
 
 
+#: FleetOptions' calibrate-only fields and their defaults (refused with the flight job, which would ignore them)
+_CALIBRATE_ONLY = {"dip_deg": None, "use_accel": True, "field_strength": None, "columns": None, "accel_units": "auto",
+                   "gyro_units": "rad/s", "accel_sign": "specific-force"}
+#: how the CLI spells a field whose option is not its name
+_OPTION = {"use_accel": "--no-accel"}
+
+
 @dataclass(frozen=True)
 class FleetOptions:
     """The input options of ``calibrate`` / ``flight`` that apply to every log of a batch.
@@ -60,6 +67,12 @@ class FleetOptions:
     :ivar max_heading_error_deg: calibrate and flight: refuse a fit whose predicted heading error exceeds this
     :ivar dip_deg: calibrate: the site's dip (deg) where a log does not measure one (calibrate's --dip-deg), the
         same for every log of the batch; None: not given
+    :ivar use_accel: calibrate: False ignores the accelerometer (calibrate's --no-accel)
+    :ivar field_strength: calibrate: |calibrated field| in the log's units (--field-strength); None: fitted
+    :ivar columns: calibrate: a CSV's column names (--columns)
+    :ivar accel_units: calibrate: a CSV's accelerometer unit (--accel-units)
+    :ivar gyro_units: calibrate: a CSV's gyro unit (--gyro-units)
+    :ivar accel_sign: calibrate: what the accelerometer logs (--accel-sign)
     :ivar instance: flight: a compass index or "all"; calibrate: an index (the first when "all")
     :ivar signal: flight: the interference signal ("auto", "current", "throttle"; None: no interference term)
     :ivar field_model: flight: the geomagnetic model ("auto", "wmm2025", "wmmhr2025", "igrf14")
@@ -73,6 +86,12 @@ class FleetOptions:
     model: str = "auto"                     # calibrate: the model; flight: the structure
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # calibrate: refuse a fit predicted worse than this
     dip_deg: float | None = None            # calibrate: the site's dip where a log does not measure it
+    use_accel: bool = True                  # calibrate: as calibrate's --no-accel (negated), and the rest alike
+    field_strength: float | None = None
+    columns: str | None = None
+    accel_units: str = "auto"
+    gyro_units: str = "rad/s"
+    accel_sign: str = "specific-force"
     instance: str = "all"                   # flight: an index or "all"; calibrate: an index (default the first)
     signal: str | None = "auto"             # flight: interference signal
     field_model: str = "auto"
@@ -84,9 +103,12 @@ class FleetOptions:
         if inst != "all" and not inst.isdigit():
             raise InputError(f"--instance must be a number or 'all', not {self.instance!r}")
         check_given_dip(self.dip_deg)   # once for the batch, not once per log
-        if self.dip_deg is not None and self.job != "calibrate":   # it would be ignored on every log
-            raise InputError("--dip-deg applies to --job calibrate; the flight job takes the field's direction from "
-                             "the field model at each log's position: drop it")
+        given = [_OPTION.get(name, f"--{name.replace('_', '-')}") for name, default in _CALIBRATE_ONLY.items()
+                 if getattr(self, name) != default]
+        if given and self.job != "calibrate":   # they would be ignored on every log
+            raise InputError(f"{', '.join(given)}: calibrate options (--job calibrate); the flight job reads each "
+                             "log's sensors as logged and takes the field from the field model at its position: "
+                             "drop them, or give --job calibrate")
         if self.job == "calibrate" and inst == "all":
             object.__setattr__(self, "instance", "0")  # calibrate fits one magnetometer per run: the first
 
@@ -182,11 +204,14 @@ def calibration_columns(cal: Calibration) -> dict[str, Any]:
 
 
 def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
-    rec = read_recording(path, units=opts.units, instance=int(opts.instance))
+    # read and mapped as calibrate reads them (cli.common.load_input / to_body_axes)
+    rec = read_recording(path, units=opts.units, instance=int(opts.instance), columns=opts.columns,
+                         accel_units=opts.accel_units, gyro_units=opts.gyro_units)
     if opts.axes or opts.accel_axes:
         rec = remap(rec, mag_axes=opts.axes, accel_axes=opts.accel_axes)
+    rec = as_specific_force(rec, opts.accel_sign)
     run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg,
-                          dip_deg=opts.dip_deg)
+                          dip_deg=opts.dip_deg, use_accel=opts.use_accel, field_strength=opts.field_strength)
     t = rec.t_s
     gps = rec.gps
     row = {"instance": int(opts.instance), "status": TaskStatus.OK, "message": "", "log_time": _iso(gps and gps.time),

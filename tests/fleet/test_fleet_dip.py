@@ -60,3 +60,52 @@ def test_a_dip_that_would_fail_or_be_ignored_on_every_log_is_refused_first(extra
     assert main(["fleet", str(mag_csv), "--out", str(tmp_path / "out")] + extra) == 2
     err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith(("fleet", "dash"))]
     assert len(err) == 1 and named in err[0] and "Traceback" not in err[0], err
+
+
+@pytest.fixture(scope="module")
+def imu_csv(tmp_path_factory):
+    """A simulated recording with an accelerometer, written the way calibrate's input options exist for: columns
+    no reader guesses, the accelerometer in g and logging the gravity direction (the negated specific force)."""
+    rec = simulate(600, motion="sphere", seed=3, dip_deg=TRUE_DIP).recording
+    path = tmp_path_factory.mktemp("imu") / "imu.csv"
+    rows = np.column_stack([rec.t_s, rec.mag, -rec.accel_mps2 / 9.80665])
+    np.savetxt(path, rows, delimiter=",", header="t,p,q,r,u,v,w", comments="", fmt="%.9g")
+    return path
+
+
+@pytest.mark.parametrize("fit", [["--model", "auto"], ["--model", "full", "--no-accel", "--field-strength", "50"]])
+def test_the_calibrate_jobs_input_options_are_calibrates(imu_csv, tmp_path, monkeypatch, fit):
+    """The same command-line options to fleet --job calibrate and to calibrate give the same calibration (to
+    rounding: the same reading and the same run_calibration call)."""
+    options = ["--units", "uT", "--columns", "p,q,r,u,v,w", "--accel-units", "g", "--accel-sign", "gravity", *fit]
+    alone = tmp_path / "cal.json"
+    assert main(["calibrate", str(imu_csv), "-o", str(alone), "-q", *options]) == 0
+    client = open_client(workers=1, processes=False)
+    monkeypatch.setattr(fleet_cli, "open_client", lambda **kw: client)
+    try:
+        out = tmp_path / "out"
+        assert main(["fleet", str(imu_csv), "--out", str(out), "--job", "calibrate", *options]) == 0
+    finally:
+        client.close()
+        client.cluster.close()
+    row, = read_rows(out)
+    batch, single = Calibration.load(calibration_path(out, row["sha256"], 0)), Calibration.load(alone)
+    assert (batch.model, batch.frame) == (single.model, single.frame)
+    assert single.frame == ("sensor" if "--no-accel" in fit else single.frame)
+    np.testing.assert_allclose(batch.offset, single.offset, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(batch.matrix, single.matrix, rtol=1e-9, atol=1e-12)
+    assert batch.field_strength == pytest.approx(single.field_strength, rel=1e-12)
+    if "--field-strength" in fit:
+        assert batch.field_strength == 50.0
+    else:   # the accelerometer read (in g, gravity's sign) measures the dip
+        assert batch.quality.prediction.dip_source == "measured"
+        assert abs(batch.quality.prediction.dip_deg - TRUE_DIP) < 2.0
+
+
+@pytest.mark.parametrize("extra", [["--no-accel"], ["--field-strength", "50"], ["--columns", "p,q,r"],
+                                   ["--accel-units", "g"], ["--accel-sign", "gravity"], ["--gyro-units", "deg/s"]])
+def test_calibrate_options_with_the_flight_job_are_refused(extra, mag_csv, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(fleet_cli, "open_client", lambda **kw: pytest.fail("a cluster was started"))
+    assert main(["fleet", str(mag_csv), "--out", str(tmp_path / "out")] + extra) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith(("fleet", "dash"))]
+    assert len(err) == 1 and extra[0] in err[0] and "--job calibrate" in err[0], err
