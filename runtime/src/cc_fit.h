@@ -11,7 +11,15 @@
 #define CC_MAX_CONDITION 10.0f     /* cond(W) */
 #define CC_EARTH_MIN_UT 15.0f      /* compasscal.core.limits.EARTH_FIELD_UT */
 #define CC_EARTH_MAX_UT 100.0f
-#define CC_MIN_DIP_READINGS 100U   /* readings at rest the dip check needs: compasscal's MIN_DIP_SAMPLES */
+/* Readings at rest the dip check needs, for the mounting check and for the dip the prediction is stated at:
+ * compasscal's MIN_DIP_SAMPLES. compasscal measures the prediction's dip from 3 quasi-static samples
+ * (judge.MIN_DIP_STATIC_SAMPLES), still by its accelerometer-and-gyro test; the device's only test is |a| within 5 %
+ * of g, which a reading accelerating sideways at up to 0.3 g passes with its gravity direction (and so its dip) up
+ * to 17 deg off, so a median of a few would be; 100 keep the median on the readings truly at rest. Below it the
+ * device states the dip given, else CC_ASSUMED_DIP_DEG, where compasscal may measure one: the larger figure for any
+ * site dip up to 75 deg (the side of stating too much), and rarely (the accelerometer's units check already needs
+ * 10 % of the readings at rest: 90 of the 900 offered by default) */
+#define CC_MIN_DIP_READINGS 100U
 #define CC_MAD_TO_STD 1.4826f      /* robust std = 1.4826 x median absolute deviation (Gaussian) */
 
 /* the (row, column) of each of W's 6 parameters */
@@ -52,6 +60,9 @@ float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, flo
 /* fitness_rms: the RMS radial residual per reading of the fit's result (after cc_residual_checks: it uses the
  * noise floor) */
 void cc_fitness(cc_calibrator *cal);
+/* prediction_dip_deg / _source where no accelerometer measures the dip: |config.dip_deg| where given, else
+ * CC_ASSUMED_DIP_DEG (compasscal's assumed_dip.source_and_dip) */
+void cc_unmeasured_dip(cc_calibrator *cal);
 /* dip_mean_deg, dip_std_deg (robust, over the readings) of the samples with a gravity direction */
 void cc_dip_check(cc_calibrator *cal);
 /* the judgement of the fitted result, in compasscal's order; level and tilt30 are the parameter parts of the
