@@ -59,6 +59,14 @@ def _worst_deg(var: np.ndarray) -> float:
     return float(np.degrees(np.sqrt(np.max(np.clip(var, 0, None)))))
 
 
+def at_worst_yaw(total_var: np.ndarray, parts_var: dict[str, np.ndarray]) -> tuple[float, dict[str, float]]:
+    """The worst 1-sigma heading error (deg) of per-attitude variances ``total_var`` (rad^2, over yaw) and each part
+    of it at that attitude, so that the parts add in quadrature to it (referee L4: each part's own worst over yaw,
+    at different attitudes, summed to more than the total)."""
+    worst = int(np.argmax(np.clip(total_var, 0, None)))
+    return _worst_deg(total_var[worst:worst + 1]), {k: _worst_deg(v[worst:worst + 1]) for k, v in parts_var.items()}
+
+
 # ------------------------------------------------------------------------------------- what the recording measures
 #: the window the residual's structure is measured over: white noise averages out within it, and what persists is
 #: the error of attitudes held that long (what changes faster is not in this term; the lag part, per sample, and the
@@ -194,13 +202,24 @@ def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: floa
     return misfit, (M_block, M_one, blocks)
 
 
+#: the measures of what the calibration leaves in the field, of which only the largest enters the prediction, once
+#: (``measured_misfit_deg``); per attitude also ``{key}_from_unresolved_iron``
+MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
+
+
+def misfit_measures(pred: dict, key: str | None = None) -> dict[str, float]:
+    """The misfit measures a prediction carries at ``key`` (level / tilt30; None: both), by name: the largest of them
+    is the one that enters (``prediction_parts`` prints it apart from the others)."""
+    iron = ("level", "tilt30") if key is None else (key,)
+    names = (*MISFIT_MEASURES, *(f"{k}_from_unresolved_iron" for k in iron))
+    return {k: float(pred[k]) for k in names if pred.get(k) is not None}
+
+
 def measured_misfit_deg(pred: dict, key: str | None = None) -> float:
     """The misfit part a prediction carries at ``key`` (level / tilt30; None: the larger): the largest of its
     measures of what the calibration leaves, the iron a simpler model leaves out (``judge.add_unresolved_iron``)
     among them."""
-    iron = ("level", "tilt30") if key is None else (key,)
-    return max((pred.get(k) or 0.0) for k in ("from_model_misfit", "from_input_misfit", "from_residual_structure",
-                                              *(f"{k}_from_unresolved_iron" for k in iron)))
+    return max(misfit_measures(pred, key).values(), default=0.0)
 
 
 def unsupported_rotation(rotation_check: dict) -> list[str]:
@@ -266,13 +285,14 @@ def _at_dip(out: dict, dip: float, base_dip: float, matrix: np.ndarray, covarian
             factor = np.maximum(correlation_factor(g @ covariance, meat) / max(inflation_applied, 1.0), 1.0)
             res[f"{key}_correlation_inflation"] = float(np.max(factor) * max(inflation_applied, 1.0))
         total = np.clip(var, 0, None) * factor
-        worst = int(np.argmax(total))
-        res[key] = float(math.sqrt(_worst_deg(total) ** 2 + extra))
-        res[f"{key}_from_parameters"] = _worst_deg(np.array([var[worst] - rot[worst]]))
+        worst, at = at_worst_yaw(total, {"parameters": var - rot, "measured_rotation": rot,
+                                         "correlation": (factor - 1.0) * var})
+        res[key] = float(math.sqrt(worst ** 2 + extra))
+        res[f"{key}_from_parameters"] = at["parameters"]
         if rotation_cov is not None:
-            res[f"{key}_from_measured_rotation"] = _worst_deg(rot[worst:worst + 1])
+            res[f"{key}_from_measured_rotation"] = at["measured_rotation"]
         if meat is not None:
-            res[f"{key}_from_correlation"] = _worst_deg((factor[worst:worst + 1] - 1.0) * var[worst])
+            res[f"{key}_from_correlation"] = at["correlation"]
         if frame == "sensor":
             # each axis k of an unknown small rotation moves W by [e_k]x W; per attitude its variance adds
             rot_var = sum((g[:, 3:] @ (skew(np.eye(3)[k]) @ matrix).ravel()) ** 2 for k in range(3)) * s2
@@ -362,5 +382,6 @@ __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S
            "score_meat", "correlation_factor", "white_noise_var",
            "input_misfit_deg", "structure_misfit_deg",
            "recording_misfit",
-           "measured_parts", "measured_misfit_deg", "unsupported_rotation", "structure_heading_deg", "rotation_covariance",
+           "measured_parts", "MISFIT_MEASURES", "misfit_measures", "measured_misfit_deg", "at_worst_yaw",
+           "unsupported_rotation", "structure_heading_deg", "rotation_covariance",
            "complete_prediction"]

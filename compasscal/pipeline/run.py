@@ -302,7 +302,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
             cov = samples.gate_coverage(p.coverage, len(p.rec))
             rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg, cov)
             if not rest:
-                raise refused from None
+                raise refusal.for_input(refused, recording) from None
             c = model_order.by_bic(rest, p.verdicts)
             p = _on_every_row(_choose(replace(p, usable=rest, chosen=c, choice=choice.Choice(c, {})), model),
                               *args, None)

@@ -12,7 +12,7 @@ import numpy as np
 from ..quality import figures as quality
 from ..core.atomic import write_text_atomic
 from ..data.calibration import jsonable
-from .summary import format_calibration
+from .summary import format_calibration, prediction_part_rows
 from . import figures
 from .metrics import compute, format_report_metrics, report_metrics
 from ..quality.verdict import coverage_sentence, heading_verdict
@@ -67,6 +67,8 @@ def _quality_html(cal) -> str:
         ["predicted heading error, level (1 sigma, worst over yaw)",
          num(pred.level, "predicted_heading_error_level", 3, "deg")],
         ["predicted heading error, 30 deg tilt", num(pred.tilt30, "predicted_heading_error_tilt30", 3, "deg")],
+        # the parts that add to them and, apart, the misfit measures that do not (as the terminal summary)
+        *([f"predicted heading error, {label.strip()}", esc(text)] for label, text in prediction_part_rows(pred)),
         ["matrix condition number", num(q.condition_number, "condition_number", 4)],
         ["matrix determinant", num(q.determinant, "determinant", 4)],
         ["sphere coverage (field directions)", num(q.field_coverage_pct, "field_coverage_pct", 3, "% of cells")],

@@ -8,6 +8,7 @@ from ..data.calibration import Calibration, PredictedHeadingError
 from ..geometry.orientations import classify_matrix
 from ..data.provenance import vehicle_log
 from ..pipeline.lag import lag_statement
+from ..pipeline.prediction_parts import ALTERNATIVES, parts_text
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -27,21 +28,20 @@ def mounting_text(matrix) -> str:
             f"(COMPASS_ORIENT / CAL_MAGn_ROT), {info.residual_deg:.2f} deg from it")
 
 
-def _prediction_parts(pred: PredictedHeadingError) -> str:
-    """The parts of the predicted heading error (tilted, else level), each 1 sigma, for the summary."""
-    tilted = pred.tilt30_from_parameters is not None
-    parts = ((pred.tilt30_from_parameters if tilted else pred.level_from_parameters, "parameters"),
-             (pred.tilt30_from_measured_rotation if tilted else pred.level_from_measured_rotation,
-              "gyro-measured mag-to-body rotation"),
-             (pred.tilt30_from_correlation if tilted else pred.level_from_correlation, "residuals' correlation in time"),
-             (pred.from_model_misfit, "model misfit"), (pred.from_residual_beyond_noise, "residual beyond the noise"),
-             (pred.from_residual_structure, "residual structure"),
-             (pred.from_input_misfit, "the input's own misfit"),
-             (pred.from_lag, "magnetometer lag, not removed by the firmware (not limited)"))
-    text = [f"{label} {value:.2f} deg" for value, label in parts if value is not None]
-    if pred.unpredicted:
-        text.append("not predicted: " + "; ".join(pred.unpredicted))
-    return ", ".join(text)
+def prediction_part_rows(pred: PredictedHeadingError) -> list[tuple[str, str]]:
+    """The summary's rows under the predicted heading error: the parts that add (in quadrature) to it at each
+    attitude it is stated at, and apart the misfit measures that do not (``pipeline.prediction_parts``), each 1
+    sigma; what is not predicted."""
+    at, counted, others = parts_text(pred)
+    rows = []
+    if counted or pred.unpredicted:
+        text = [f"at {at}, adding in quadrature: {counted}"] if counted else []
+        if pred.unpredicted:
+            text.append("not predicted: " + "; ".join(pred.unpredicted))
+        rows.append(("  of which", "; ".join(text)))
+    if others:
+        rows.append(("  alternatives", f"{others}, not added ({ALTERNATIVES})"))
+    return rows
 
 
 def assumed_dip_text(dip) -> str:
@@ -85,7 +85,7 @@ def format_calibration(cal: Calibration) -> str:
         ("matrix condition", f"{_fmt(q.condition_number, 4)}, determinant {_fmt(q.determinant, 4)}"),
         ("noise (radial residual)", f"{_fmt(q.noise_std, 3)} {cal.units}"),
     ]
-    parts = _prediction_parts(pred)
+    parts = prediction_part_rows(pred)
     at = next(i for i, r in enumerate(rows) if r[0] == "predicted heading error") + 1
     assumed = pred.assumed or {}
     if assumed.get("level") is not None and "terms" in assumed:  # a vehicle method's assumed terms, one by one
@@ -108,8 +108,7 @@ def format_calibration(cal: Calibration) -> str:
         rows.insert(at, ("  assumed dip", f"{dip['dip_deg']:g} deg, not measured ({dip['term']}): at {lo:g}-{hi:g} "
                                           f"deg the parameter part would be {_fmt(a, 2)}-{_fmt(b, 2)} deg level; "
                                           f"to measure it: {dip['how_to_measure']}"))
-    if parts:  # right below the figure it splits
-        rows.insert(at, ("  of which", parts))
+    rows[at:at] = parts   # right below the figure it splits
     if q.mag_lag_measured_s is not None:  # the statement the notes make (pipeline.lag), its cost in "of which"
         rows.append(("magnetometer timing", lag_statement(q.mag_lag_measured_s, q.mag_lag_std_s,
                                                           q.mag_lag_s is not None,
