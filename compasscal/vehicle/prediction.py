@@ -26,6 +26,8 @@ from ..core.errors import FieldModelError
 from ..core.limits import ASSUMED_LEVEL_STD_RAD, DEFAULT_DIP_DEG
 from ..flight.still import DATE_ERROR_YR
 from ..geomag import decimal_year
+from ..pipeline.prediction import at_worst_yaw
+from ..pipeline.prediction_parts import parts_text
 from ..quality import figures as quality
 from .common import MethodResult, Site, wmm
 
@@ -146,10 +148,11 @@ def vehicle_prediction(result: MethodResult) -> dict[str, Any]:
     for key, tilt in (("level", 0.0), ("tilt30", quality.PREDICTION_TILT_DEG)):
         g = quality.heading_error_gradient(result.matrix, result.field_strength, dip, tilt)
         var = np.einsum("ni,ij,nj->n", g, predicted, g)
-        out[key] = _worst_deg(var)
-        out[f"{key}_from_parameters"] = _worst_deg(np.einsum("ni,ij,nj->n", g, parameters, g))
-        for part, deltas in groups.items():
-            out[f"{key}_from_{part}"] = _worst_deg(sum(((g @ d) ** 2 for d in deltas), np.zeros(len(g))))
+        # each part at the yaw the total is worst at, so that they add to it (referee L2: each its own worst over yaw
+        # summed to 10.02 deg for 9.78 on vn100 level, 13.09 for 12.15 at 30 deg tilt)
+        parts = {part: sum(((g @ d) ** 2 for d in deltas), np.zeros(len(g))) for part, deltas in groups.items()}
+        out[key], at = at_worst_yaw(var, {"parameters": np.einsum("ni,ij,nj->n", g, parameters, g), **parts})
+        out.update({f"{key}_from_{part}": value for part, value in at.items()})
         if assumed:
             each = {k: (g @ t["delta"]) ** 2 for k, t in assumed.items()}
             a_var = sum(each.values(), np.zeros(len(g)))
@@ -184,14 +187,10 @@ def prediction_lines(pred: Any, max_heading_error_deg: float | None = None) -> l
                     "assumed terms below)")
     lines = [f"predicted 1-sigma heading error (from the recordings): level {level:.3g} deg, at 30 deg tilt "
              f"{tilt30:.3g} deg" + with_assumed]
-    parts = [(get("level_from_parameters"), "the fit's parameters"),
-             (get("level_from_level_frame"), "the level frame and tilt measured from the samples"),
-             (get("level_from_between_circles"), "the centre's change between circles"),
-             (get("level_from_heading_coverage"), "headings counted unevenly (the vehicle standing)"),
-             (get("level_from_given_heading"), "the given heading (--heading-std)")]
-    text = [f"{label} {v:.2g} deg" for v, label in parts if isinstance(v, (int, float))]
-    if text:
-        lines.append("  of which (level): " + ", ".join(text)
+    # the parts at the yaw each figure is worst at (``vehicle_prediction``): they add to it in quadrature
+    at, parts, _ = parts_text(record)
+    if parts:
+        lines.append(f"  of which, at {at}, adding in quadrature: {parts}"
                      + ("" if max_heading_error_deg is None else
                         f"; judged against --max-heading-error {max_heading_error_deg:g} deg"))
     if assumed.get("level") is not None:
