@@ -10,6 +10,7 @@ vehicle lines all print through here.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -75,15 +76,23 @@ def _joined(per_key: list[list[tuple[str, float]]], digits: int) -> str:
     return ", ".join(out)
 
 
-def parts_text(pred: Mapping[str, Any] | Any, keys: tuple[str, ...] = ("level", "tilt30"), digits: int = 2,
+def _decimals(figures: list[float | None]) -> int:
+    """2 decimals, more for a figure under 0.1 deg (0.028 deg: 3), so that its parts show what they add."""
+    largest = max((f for f in figures if f is not None and f > 0), default=1.0)
+    return max(2, 1 - math.floor(math.log10(largest)))
+
+
+def parts_text(pred: Mapping[str, Any] | Any, keys: tuple[str, ...] = ("level", "tilt30"), digits: int | None = None,
                lag: bool = True) -> tuple[str, str, str]:
     """(attitudes, parts, alternatives) of a prediction (a mapping or the quality record) at the attitudes ``keys``
     whose figure is stated: ('level / 30 deg tilt', 'parameters 0.41 / 0.54 deg, ...', 'model misfit 0.87 deg'),
     the parts those that add in quadrature to the figure at each attitude (``parts_at``), the alternatives the
-    misfit measures that do not; '' where there is none."""
+    misfit measures that do not; '' where there is none. ``digits``: decimals (None: 2, more for a figure under
+    0.1 deg)."""
     record = pred if isinstance(pred, Mapping) else pred.to_dict()
     keys = tuple(k for k in keys if _number(record.get(k)) is not None) or keys[:1]
     found = [parts_at(record, k, lag) for k in keys]
+    digits = _decimals([_number(record.get(k)) for k in keys]) if digits is None else digits
     return (" / ".join(ATTITUDES[k] for k in keys), _joined([c for c, _ in found], digits),
             _joined([o for _, o in found], digits))
 
