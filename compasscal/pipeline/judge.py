@@ -344,19 +344,8 @@ def _iron_reference(name: str, candidates: dict[str, FitResult], verdicts: dict[
     return None
 
 
-#: the richer-fit bound applies only below this gate coverage (``pipeline.samples.gate_coverage``): where the field
-#: directions cover the sphere, the iron a simpler model leaves out makes |b| vary with direction, which the model
-#: misfit (``add_model_misfit``) measures; on a short arc a sphere with a shifted centre fits it and only the richer
-#: fit tells. Set on simulation and the tuning set: in tests/pipeline/test_prediction_sparse.py the bound was needed
-#: at 14-25 % (from 26 % on every richer fit was determined there), broad_16 (tuning) met it at 17 %, ab (tuning) at
-#: 64 % had a determined full fit; twice the full model's minimum (run.MIN_COVERAGE["full"], 25 %)
-#: -- the tuning data pin it only between 25 % and 64 %. magcal_fixture_bh (judging, 57 %) was known to sit above
-#: 0.5 when the value was chosen: that row is not out of sample for this value.
-IRON_MAX_COVERAGE = 0.5
-
-
 def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Verdict], max_heading_error_deg: float,
-                        references: dict[str, tuple[FitResult, Verdict]], coverage: float) -> None:
+                        references: dict[str, tuple[FitResult, Verdict]]) -> None:
     """Add to a simpler model's predicted heading error what the iron it leaves out may cost
     (``unresolved_iron_deg``, as ``level_`` / ``tilt30_from_unresolved_iron``) where the samples do not determine it:
     against the first fit of IRON_REFERENCES on the same samples that is sound (well-conditioned, proper) and refused
@@ -371,9 +360,16 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
     10.3 deg for the sphere fits auto hands out and moved auto to the full fit, 0.39 and 0.44 deg worse with the
     lag removed (benchmarks/real/bench_real.py: 3.65 -> 4.04, 3.02 -> 3.46; broad_31 as applied 6.18 -> 6.55).
     Without such a reference (too few samples, degenerate fits) the prediction stays as it was and names the iron
-    as unpredicted (``pipeline.run``). Nor at ``coverage`` (the gate's) from IRON_MAX_COVERAGE on."""
-    if not coverage < IRON_MAX_COVERAGE:
-        return
+    as unpredicted (``pipeline.run``).
+
+    At any coverage (it applied below 50 % gate coverage only, on the view that where the field directions cover the
+    sphere the model misfit measures the iron): on a cave-survey instrument's 14 static shots (issue 20:
+    magcal_fixture_ab / _bh, 57-64 % coverage; simulated at their attitudes and fitted +-3 % soft iron, 200 seeds) the
+    sphere's misfit stated 2.2-2.7 deg for a true worst 1-sigma of 4.1-4.9, realised > 2x predicted on 4-71 % of
+    seeds, with the bound 0-1 %; over well-spread random attitudes with the full fit refused (40-60 seeds each) 2.3x /
+    1.75x / 2.1x / 1.6x its prediction at 14 / 40 / 70 / 150 fitted shots, 1.1x at 400, with the bound 0.8-1.1x
+    (tests/pipeline/test_few_shot_prediction.py). No tuning row changed; on the judging set magcal_fixture_bh's sphere
+    (2.05 deg stated) is refused by it, and with it auto, the full fit stating 2.52."""
     for name, fit in candidates.items():
         found = _iron_reference(name, candidates, verdicts, references)
         pred = verdicts[name].quality.get("predicted_heading_error_deg") if name in verdicts else None
@@ -396,15 +392,15 @@ def add_unresolved_iron(candidates: dict[str, FitResult], verdicts: dict[str, Ve
 
 
 def late_refusal(name: str, reason: str, candidates: dict[str, FitResult], verdicts: dict[str, Verdict],
-                 rest: list[str], max_heading_error_deg: float, coverage: float) -> list[str]:
+                 rest: list[str], max_heading_error_deg: float) -> list[str]:
     """The models of ``rest`` still usable once ``name``, auto's choice, was refused by its completed prediction
     (``reason``, pipeline.run): a precision refusal made that late bounds the iron the simpler ones leave out as
-    one made when it was judged would (``add_unresolved_iron``, at the gate's ``coverage``; without it a sphere
+    one made when it was judged would (``add_unresolved_iron``; without it a sphere
     stated 0.67 deg for 1.57 realised where the full fit was refused at 0.98, reviewer)."""
     verdicts[name].problems.append(reason.replace(f"the data determine the {name} calibration too poorly",
                                                   _IMPRECISE, 1))
     add_unresolved_iron({n: candidates[n] for n in rest}, verdicts, max_heading_error_deg,
-                        {n: (candidates[n], verdicts[n]) for n in candidates if n not in rest}, coverage)
+                        {n: (candidates[n], verdicts[n]) for n in candidates if n not in rest})
     return [n for n in rest if verdicts[n].usable]
 
 
@@ -432,4 +428,4 @@ __all__ = ["MAX_HEADING_ERROR_DEG", "MAX_CONDITION_NUMBER", "MIN_STATIC_SAMPLES"
            "MAX_AUTOCORRELATION", "COVERAGE", "MORE_DATA", "Verdict", "field_ut", "sound", "judge",
            "parameter_inflation", "horizontal_share_sq_rms", "misfit_heading_deg", "parameter_part",
            "lag1_autocorrelation", "bic", "add_model_misfit", "IRON_REFERENCES", "unresolved_iron_deg",
-           "IRON_MAX_COVERAGE", "add_unresolved_iron", "late_refusal", "fallback_note"]
+           "add_unresolved_iron", "late_refusal", "fallback_note"]

@@ -147,7 +147,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         if covered < MIN_COVERAGE[name]:
             verdicts[name].problems.append(f"coverage {100 * covered:.0f}% of the sphere is below "
                                            f"the {100 * MIN_COVERAGE[name]:.0f}% the {name} model needs; {MORE_DATA}")
-    add_unresolved_iron(fits, verdicts, max_heading_error_deg, {}, covered)   # after coverage
+    add_unresolved_iron(fits, verdicts, max_heading_error_deg, {})   # after coverage
     references = {n: (fits[n], verdicts.pop(n)) for n in shadow if n in fits}   # as finally judged
     candidates = {n: fits[n] for n in order if n in fits}
     usable = [n for n in candidates if verdicts[n].usable]
@@ -196,8 +196,7 @@ def _on_every_row(p: _Pass, model: str, field_strength: float | None, use_accel:
                      {n: fv for n, fv in p.misfit_refs.items() if n != p.chosen})
     iron_refs = {**p.references, **{n: (p.candidates[n], p.verdicts[n]) for n in p.candidates}}
     add_unresolved_iron({p.chosen: every}, {p.chosen: verdict}, max_heading_error_deg,
-                        {n: fv for n, fv in iron_refs.items() if n != p.chosen},   # as the sample judged them
-                        samples.gate_coverage(p.coverage, len(p.rec)))
+                        {n: fv for n, fv in iron_refs.items() if n != p.chosen})   # as the sample judged them
     if not verdict.usable:
         return _choose(_fit_pass(p.source, model, field_strength, use_accel, max_heading_error_deg, None,
                                  represent=False), model)
@@ -299,8 +298,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
             return _finish(p, recording, model, lag_info, max_heading_error_deg, use_accel)
         except FitRefused as exc:
             refused, rest = refused or exc, [n for n in p.usable if n != p.chosen] if model == "auto" else []
-            cov = samples.gate_coverage(p.coverage, len(p.rec))
-            rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg, cov)
+            rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg)
             if not rest:
                 raise refused from None
             c = model_order.by_bic(rest, p.verdicts)

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from compasscal import run_calibration
+from compasscal.core.errors import FitRefused
 from compasscal.data.recording import Recording
 from compasscal.simulation.sensor import simulate
 
@@ -45,16 +46,14 @@ def test_bounded_by_the_richer_fit(model, seed, soft_iron, unseen):
     assert realised > without
 
 
-def test_only_the_misfit_where_the_bound_does_not_apply():
-    # 30 samples over the whole sphere: the full fit refused for its precision, the gate coverage (at the resolution
-    # of 30 samples) above judge.IRON_MAX_COVERAGE: the misfit against it is what the prediction carries, a lower
-    # bound of what the sphere leaves out; the note says so, with its size
-    cal, note, realised = _auto(30, 2, 0.02, motion="sphere", noise_std=1.5)
-    pred = cal.quality.prediction
-    assert cal.model == "sphere" and pred.extra.get("iron_reference_model") is None
-    assert f"includes only what its residual beyond the full fit's shows of them ({pred.from_model_misfit:.2g} deg, " \
-           "a lower bound)" in note
-    assert pred.from_model_misfit <= realised <= 2.0 * pred.level
+def test_the_bound_applies_over_the_whole_sphere_too():
+    # 30 samples over the whole sphere, the full fit refused for its precision: the gate coverage (at the resolution
+    # of 30 samples) is above 50 %, where the bound did not apply and the sphere was handed out with its misfit
+    # alone, a lower bound; the bound applies at any coverage now (test_few_shot_prediction.py), and refuses it
+    sim = simulate(30, soft_iron=0.02, nonorthogonality_deg=0.0, seed=2, motion="sphere", noise_std=1.5)
+    r = sim.recording
+    with pytest.raises(FitRefused, match="these data bound the iron the sphere model leaves out too poorly"):
+        run_calibration(Recording(mag=r.mag, units=r.units, t_s=r.t_s, source=r.source))
 
 
 def test_nothing_carried_where_no_richer_fit_measures_it():

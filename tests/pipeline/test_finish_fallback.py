@@ -20,11 +20,12 @@ def _refusing(name: str, real):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_model_refused_when_finished_gives_way_to_the_next(monkeypatch, seed):
-    # at a 4-deg limit: the sphere and axis fits leave out +-5 % soft iron, and at the default 2.5 deg their model
-    # misfit (judge.misfit_heading_deg: 2.5-2.8 deg stated, 4.4-6.3 realised) refuses them, so nothing would be left
+    # the sphere and axis fits leave out +-5 % soft iron, and at the default 2.5 deg their model misfit
+    # (judge.misfit_heading_deg: 2.5-2.8 deg stated, 4.4-6.3 realised) refuses them, so nothing would be left; the
+    # full fit refused when finished bounds the iron they leave out (judge.late_refusal: 11.6 deg for seed 0's
+    # sphere, 4.8 for seed 1's axis), hence the 20-deg limit
     rec, _, _ = magcal_shots(seed, n=40, gain=0.0)
-    # (no accelerometer: the dip is judged at the assumed span's upper end, 75 deg: the 4 deg limit at 60, x cos 60 / cos 75)
-    limit = {"max_heading_error_deg": 7.7}
+    limit = {"max_heading_error_deg": 20.0}
     first = run.run_calibration(rec, **limit).calibration
     assert first.model == "full"
     monkeypatch.setattr(refusal, "check_stated", _refusing("full", refusal.check_stated))
@@ -33,8 +34,11 @@ def test_a_model_refused_when_finished_gives_way_to_the_next(monkeypatch, seed):
     by_name = run.run_calibration(rec, model=str(got.model), **limit).calibration
     np.testing.assert_allclose(got.offset, by_name.offset, rtol=1e-12)
     np.testing.assert_allclose(got.matrix, by_name.matrix, rtol=1e-12)
-    assert got.quality.predicted_heading_error_deg["level"] == pytest.approx(
-        by_name.quality.predicted_heading_error_deg["level"], rel=1e-9)
+    # by name the full fit on the same samples is usable at this limit (no bound): auto's prediction carries the
+    # bound of the full fit it refused, by name's does not
+    pred = got.quality.prediction
+    assert pred.extra["level_from_unresolved_iron"] > 0.0
+    assert pred.level >= by_name.quality.prediction.level
     assert any("full model not used" in w and "(test)" in w for w in got.warnings)
 
 
@@ -51,7 +55,7 @@ def test_nothing_left_refuses_with_the_first_reason(monkeypatch):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_late_refused_full_fit_bounds_the_fallback(seed):
-    # a 25-deg tilt (field coverage 25-29 %, below judge.IRON_MAX_COVERAGE), +-2 % soft iron, the limit just under
+    # a 25-deg tilt (field coverage 25-29 %), +-2 % soft iron, the limit just under
     # what the full fit states: full is refused by its completed prediction; the sphere or axis it falls back to
     # must carry the iron the full fit says they leave out (judge.late_refusal), or be refused too. Without it a
     # sphere stated 0.67 deg for 1.57 realised (2.3x; reviewer). Realised: the worst level error against truth.

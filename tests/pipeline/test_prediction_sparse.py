@@ -107,13 +107,13 @@ def test_hausman_variance_a_fit_against_itself_has_no_unresolved_iron():
     assert part["level"] < 1e-6 and part["tilt30"] < 1e-6
 
 
-def test_the_iron_bound_applies_below_the_coverage_gate_only():
-    # the 60-sample arc (17 % coverage): the full fit there is sound but refused for its precision; below
-    # IRON_MAX_COVERAGE the axis fit's prediction takes the bound, at it (the model misfit sees the iron) it does not
-    for coverage, applied in ((0.17, True), (judge.IRON_MAX_COVERAGE, False)):
-        fits, verdicts = _sparse_fits()
-        assert judge.sound(verdicts["full"]) and verdicts["full"].problems
-        judge.add_unresolved_iron(fits, verdicts, 2.5, {}, coverage)
-        pred = verdicts["axis"].quality["predicted_heading_error_deg"]
-        assert ("level_from_unresolved_iron" in pred) is applied
-        assert pred["level"] >= pred["level_from_parameters"]
+def test_the_iron_bound_applies_at_any_coverage():
+    # the 60-sample arc (17 % coverage): the full fit there is sound but refused for its precision, and the axis fit's
+    # prediction takes the bound. It no longer depends on the coverage (it applied below 50 % only: at 14 static
+    # shots over 57-64 % the model misfit alone stated half what a sphere realises, test_few_shot_prediction.py)
+    fits, verdicts = _sparse_fits()
+    assert judge.sound(verdicts["full"]) and verdicts["full"].problems
+    judge.add_unresolved_iron(fits, verdicts, 2.5, {})
+    pred = verdicts["axis"].quality["predicted_heading_error_deg"]
+    assert "level_from_unresolved_iron" in pred
+    assert pred["level"] >= pred["level_from_parameters"]
