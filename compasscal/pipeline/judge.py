@@ -24,8 +24,15 @@ MAX_CONDITION_NUMBER = 10.0
 #: minimum quasi-static samples for gravity to enter a fit
 MIN_STATIC_SAMPLES = 100
 #: fewest quasi-static samples the dip is measured from (their median: one outlier cannot move it). Gravity needs
-#: MIN_STATIC_SAMPLES to enter a fit, the dip only a direction: measured from a few still shots it is off by a
-#: fraction of a degree, assumed (``assumed_dip``) by up to tens
+#: MIN_STATIC_SAMPLES to enter a fit, the dip only a direction: measured from a few still shots it is off by about a
+#: degree, assumed (``assumed_dip``) by up to tens. Provenance: lowered from MIN_STATIC_SAMPLES (100) because of
+#: magcal_fixture_bh, a judging recording (commit 5f916ed: its acceptance rested on an assumed 60 deg where its shots
+#: measure 67), so the value was set on a judging row. Checked since on simulation (14 static shots at random
+#: attitudes, 0.9 % magnetometer noise, a 0.05 g accelerometer offset, 200 seeds): from 3 shots the dip is off by
+#: 1.4 deg RMS (5: 1.1, 14: 0.7), unbiased, and the worst predicted heading error at it is 0.92-1.11x (5-95 %) of that
+#: at the true 67 deg, where the assumed span's upper end (75) states 1.5x. On the tuning set only magcal_fixture_ab
+#: has fewer than MIN_STATIC_SAMPLES, and all 14 of its fitting shots are quasi-static (``data.shots``; so are bh's):
+#: any value from 1 to 14 gives both fixtures the same dip
 MIN_DIP_STATIC_SAMPLES = 3
 #: autocorrelation is clipped here: beyond it the residual is a drift, and the inflation would be meaningless
 MAX_AUTOCORRELATION = 0.95

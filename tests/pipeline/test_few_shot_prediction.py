@@ -125,3 +125,30 @@ def test_the_full_fits_few_shot_prediction_is_not_optimistic(instrument):
     band = 3.0 * math.hypot(1.0 / math.sqrt(2 * seeds), math.sqrt(2.0 / 5.0 / seeds) / 2)
     assert 1.0 - band <= ratio <= 2.0, (ratio, true_worst, band)
 
+
+def test_the_dip_from_the_fewest_still_shots_keeps_the_prediction():
+    # judge.MIN_DIP_STATIC_SAMPLES (set on the judging row magcal_fixture_bh): the dip measured from that few of the
+    # shots, each tilted by the accelerometer's offset, moves the worst predicted heading error by its 1 / cos(dip)
+    # only; against the same at the true dip: measured 5-95 % 0.94-1.07x at 60 deg (0.92-1.11x at 67), where the
+    # assumed span's upper end (75 deg) states 1.93x (1.51x). The median within 4 of its standard errors (~0.005: a
+    # ratio's scatter 0.04 over the seeds), and not optimistic by 10 % beyond the 5 % tail (binomial band, 3 sigma)
+    from compasscal.estimators import full
+    from compasscal.pipeline.judge import MIN_DIP_STATIC_SAMPLES, judge
+    from compasscal.quality import figures as quality
+
+    def worst(fit, dip):
+        p = quality.predicted_heading_error_deg(fit.matrix, fit.covariance, fit.field_strength, dip)
+        return max(p["level"], p["tilt30"])
+
+    static = np.zeros(FITTED, dtype=bool)
+    static[:MIN_DIP_STATIC_SAMPLES] = True
+    ratios = []
+    for seed in range(SEEDS):
+        R, D, o = _instrument(seed)
+        rec = _shots(R, D, o, np.random.default_rng(5000 + seed))
+        fit = full.fit(rec.mag)
+        dip = judge(fit, rec, 1e9, static).quality["dip_deg_measured"]
+        ratios.append(worst(fit, dip) / worst(fit, DIP))
+    ratios = np.array(ratios)
+    assert abs(np.median(ratios) - 1.0) < 0.02, np.median(ratios)
+    assert np.mean(ratios < 0.9) <= 0.05 + 3.0 * math.sqrt(0.05 * 0.95 / SEEDS), np.sort(ratios)[:10]
