@@ -105,6 +105,11 @@ class _Record:
     __hash__ = None  # type: ignore[assignment]
 
 
+#: the measures of what a calibration leaves in the field, of which only the largest enters the prediction, once
+#: (``pipeline.prediction.measured_misfit_deg``); per attitude also ``{key}_from_unresolved_iron``
+MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
+
+
 @dataclass(frozen=True, eq=False)
 class PredictedHeadingError(_Record):
     """The worst 1-sigma heading error over 360 deg of yaw that the calibration predicts (deg), and its parts."""
@@ -387,4 +392,4 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "jsonable"]
+__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "MISFIT_MEASURES", "jsonable"]

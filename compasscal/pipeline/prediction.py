@@ -31,6 +31,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..data.quality_record import MISFIT_MEASURES
 from ..data.recording import Recording
 from ..estimators.base import FitResult
 from ..quality import figures as quality
@@ -202,9 +203,6 @@ def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: floa
     return misfit, (M_block, M_one, blocks)
 
 
-#: the measures of what the calibration leaves in the field, of which only the largest enters the prediction, once
-#: (``measured_misfit_deg``); per attitude also ``{key}_from_unresolved_iron``
-MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
 
 
 def misfit_measures(pred: dict, key: str | None = None) -> dict[str, float]:

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..data.quality_record import CalibrationQuality
+from ..data.quality_record import MISFIT_MEASURES, CalibrationQuality
 from .figures import judged_heading_error_deg
 
 
@@ -108,9 +108,15 @@ def heading_verdict(quality: CalibrationQuality | Mapping[str, Any] | None, limi
         assumed = (f"{assumed_part.get('term', 'an assumed term')} could add {_fmt(_num(assumed_part.get('level')))} "
                    f"deg level; to measure it: {assumed_part.get('how_to_measure', 'see the report')}")
     beyond = []
+    # only the largest misfit measure enters the figure (the page's "alternatives" row lists the others, not added)
+    measures = {name: _num(getattr(pred, name, None))
+                for name in (*MISFIT_MEASURES, "level_from_unresolved_iron", "tilt30_from_unresolved_iron")}
+    counted = max((n for n, v in measures.items() if v is not None), key=lambda n: measures[n] or 0.0, default=None)
     if limit_deg is not None:
         for name, what, fix in _OTHER_PARTS:
             value = _num(getattr(pred, name))
+            if name in measures and name != counted:
+                continue
             if value is not None and value > 0.5 * limit_deg:
                 beyond.append(f"{what} ({_fmt(value)} deg): {fix}")
     return HeadingVerdict(accepted, limit_deg, judged, level, tilt30, beyond, assumed, _num(pred.from_lag))

@@ -89,3 +89,14 @@ def test_refusal_page_headline_is_short(tmp_path):
     headline = re.search(r'data-key="verdict_headline">([^<]*)<', html).group(1)
     assert headline.startswith("coverage too poor") and len(headline) <= 200
     assert html.count("model 1: undetermined") == 1
+
+
+@pytest.mark.parametrize("model_misfit, structure", [(1.8, 1.3), (1.2, 1.4)])
+def test_verdict_names_only_the_misfit_measure_that_enters(model_misfit, structure):
+    """Only the largest misfit measure enters the figure (prediction.measured_misfit_deg); the verdict's "largest
+    parts" must not name the other as a part (the page lists it under alternatives, not added: review of partsadd)."""
+    pred = {"level": 1.9, "tilt30": 2.0, "from_model_misfit": model_misfit, "from_residual_structure": structure}
+    text = heading_verdict({"predicted_heading_error_deg": pred}, 2.5).sentence()
+    counted, other = (("model's misfit", "residual's structure") if model_misfit > structure
+                      else ("residual's structure", "model's misfit"))
+    assert counted in text and other not in text
