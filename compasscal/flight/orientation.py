@@ -2,25 +2,18 @@
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
 
 from ..geometry.quaternions import QuaternionRotations
+from ..geometry.rotations import signed_permutations
 from .linear import features, moments, rms_from_moments
 
 
 def right_angle_rotations() -> list[np.ndarray]:
     """The 24 proper rotations whose matrices are signed permutations (every autopilot right-angle mounting)."""
-    out = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1, -1), repeat=3):
-            m = np.zeros((3, 3))
-            m[range(3), perm] = signs
-            if np.linalg.det(m) > 0:
-                out.append(m)
-    return out
+    return signed_permutations(1)
 
 
 def check_orientation(raw, b, s, w) -> dict[str, Any]:

@@ -5,6 +5,8 @@ Everything is vectorised over leading axes. Angles in radians unless the name sa
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from ..core.errors import InputError
@@ -163,6 +165,23 @@ def polar_rotation_deg(w: np.ndarray) -> float:
     return float(rotation_angle_deg(polar_decomposition(w)[0]))
 
 
+def signed_permutations(det: int) -> list[np.ndarray]:
+    """The 24 signed permutation matrices of determinant ``det`` (+1: the right-angle rotations, every autopilot
+    right-angle mounting; -1: the mirrors, two axes swapped or one negated), ``m[i, perm[i]] = signs[i]``, in the
+    order of ``itertools.permutations`` then ``itertools.product((1, -1))`` (callers break ties by it)."""
+    if det not in (1, -1):
+        raise ValueError(f"det must be 1 or -1, not {det!r}")
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[range(3), perm] = signs
+            if round(np.linalg.det(m)) == det:
+                out.append(m)
+    return out
+
+
 __all__ = ["rot_x", "rot_y", "rot_z", "R_body_to_ned_from_euler", "euler_from_R", "matrix_from_quaternion_wxyz",
            "as_rotation_matrix", "random_rotation", "skew", "rodrigues_coefficients", "matrix_from_rotation_vector",
-           "small_rotation", "polar_decomposition", "rotation_angle_deg", "polar_rotation_deg"]
+           "small_rotation", "polar_decomposition", "rotation_angle_deg", "polar_rotation_deg",
+           "signed_permutations"]

@@ -18,17 +18,17 @@ broad_01's 0.96 deg (2.1) is not significant.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
+from ..data.axes import describe_axes
 from ..data.calibration import Frame
 from ..estimators.base import FitResult
 from ..estimators.timing import LAG_MAX_POINTS, kinematic_cost, kinematic_rotation
-from ..geometry.rotations import matrix_from_rotation_vector, skew
+from ..geometry.rotations import matrix_from_rotation_vector, signed_permutations, skew
 from ..data.recording import Recording
 from .identity import held_back_rows
 
@@ -250,21 +250,14 @@ def agreement_rows(rec: Recording) -> np.ndarray:
 
 def _name(Q: np.ndarray) -> str:
     """A signed permutation by the axes it reads the field as: "y,x,z" is u = (b_y, b_x, b_z) (row-wise b @ Q)."""
-    return ",".join(("" if Q[j, i] > 0 else "-") + "xyz"[j] for i in range(3) for j in range(3) if Q[j, i] != 0)
+    return describe_axes(Q.T)
 
 
 def _mirrors() -> dict[str, np.ndarray]:
     """The 24 signed permutations Q with det -1 (two axes swapped, an axis negated: mirrored), by ``_name``. To the
     gyro each is the same as -Q, a rotation (det +1): a field and its negation turn alike (``gyro_disagreement``
     offers the mirror only)."""
-    out = {}
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            Q = np.zeros((3, 3))
-            Q[list(perm), range(3)] = signs
-            if np.linalg.det(Q) < 0:
-                out[_name(Q)] = Q
-    return out
+    return {_name(m.T): m.T for m in signed_permutations(-1)}
 
 
 _MIRRORS = _mirrors()
