@@ -16,6 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
 
 #: the magnetometer delay each ArduPilot EKF assumes (ms), by EKF (AHRS_EKF_TYPE)
@@ -213,5 +215,18 @@ def rotation_fate(prov: Mapping[str, Any], compass: int | None, extern_name: str
     return replace(fate, custom=kind, reason=why)
 
 
+def orientation_frames(autopilot: Any, orient: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(left, right): the orientation entry a firmware's parameter takes for a calibration W of its log's readings
+    (a carried ``RotationFate`` of value ``orient``) is the one nearest the rotation of ``left W right``, the
+    composition ``export.firmware_input`` makes: ArduPilot's readings are already rotated by COMPASS_ORIENTn
+    (``W R_cur``), PX4's raw sensor_mag is in the sensor's axes and its accelerometer rotated by SENS_BOARD_ROT
+    (``R_board W``)."""
+    if orient is None:
+        raise ValueError("only a carried rotation fate has an orientation to compose with")
+    m = {o.value: o for o in (*ORIENTATIONS, *ARDUPILOT_EXTRA)}[int(orient)].matrix
+    return (m, np.eye(3)) if str(autopilot) == "px4" else (np.eye(3), m)
+
+
 __all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
-           "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "px4_external", "px4_rotation_fate", "rotation_fate"]
+           "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
+           "rotation_fate"]

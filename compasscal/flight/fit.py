@@ -14,12 +14,13 @@ covariance is inflated by the effective-sample-size factor from the residuals' l
 Model choice: every model, each with and without the interference term, is scored by its plain coverage-weighted
 residual on held-back time blocks (5 contiguous blocks, each left out in turn, each fold weighted by the coverage
 of its training blocks alone; MAGFit's measure); the simplest
-model within 1 % of the best wins. The samples are prepared in ``samples``, the coverage weights, the robust fit
-and the held-back scores are in ``scoring``, the uncertainty propagated in ``uncertainty``."""
+model within 1 % of the best wins (``choice``; on a firmware that takes a rotation only as an orientation entry, the
+rotation snapped to its nearest entry is a candidate of its own). The samples are prepared in ``samples``, the
+coverage weights, the robust fit and the held-back scores are in ``scoring``, the uncertainty propagated in
+``uncertainty``."""
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -28,9 +29,11 @@ import numpy as np
 
 from ..quality import figures as quality
 from ..core.arrays import median, row_norms
-from ..core.units import convert_field
 from ..core.errors import FitRefused, InputError
 from ..geometry.quaternions import QuaternionRotations
+# the model choice (moved to ``choice``; its names kept here, where the package and the benchmarks import them)
+from .choice import SIMPLER_WITHIN, ModelScore, calibrated, snapped_candidates, snapped_note, with_snapped
+from .choice import choose as _choose, firmware_choice as _firmware_choice, score_models as _score_models
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import check_orientation
 from .linear import STRUCTURES, features, moments, unpack
@@ -38,11 +41,10 @@ from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
 # coverage_weights, huber_rms and _huber_delta are imported from here (the benchmarks)
 from .scoring import N_BLOCKS, Problem, _huber_delta, coverage_weights, huber_rms  # noqa: F401
-from .scoring import heldout_scores, robust_fit, running_median_above, time_blocks, weighted_rms
+from .scoring import robust_fit, running_median_above, time_blocks, weighted_rms
 from .uncertainty import JACKKNIFE_BLOCKS, block_jackknife, heading_error_deg, jackknife, parameter_covariance
 from .uncertainty import lag_term, propagate
 
-SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
 #: the offsets and the interference term are collinear when the signal barely varies about its mean: then
 #: 1 - mean(s)^2 / mean(s^2) (the share of the signal's power that is variation) is below this
 MIN_SIGNAL_VARIATION = 0.002
@@ -61,23 +63,6 @@ UNITS_MAX_POINTS = 50000
 
 
 # ------------------------------------------------------------------------------------------ the fit
-@dataclass
-class ModelScore:
-    structure: str
-    with_signal: bool
-    heldout_rms: float            # Huber RMS on held-back blocks, in the samples' units
-    insample_rms: float
-    determined: bool
-    reason: str = ""
-    heldout_plain: float = np.nan   # plain (non-robust) coverage-weighted RMS, MAGFit's measure
-    firmware: str = ""              # why the log's firmware cannot take this model (not a candidate), or ""
-    heldout_pooled: float = np.nan  # plain held-back RMS, trained with the whole flight's coverage weights
-
-    @property
-    def name(self) -> str:
-        return self.structure + (" + interference" if self.with_signal else "")
-
-
 @dataclass
 class FlightFit:
     """The chosen calibration W (raw - o - c s) and the evidence."""
@@ -281,69 +266,6 @@ def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
     return info
 
 
-def _score_models(phi_full: np.ndarray, b: np.ndarray, w_cov: np.ndarray, blocks: np.ndarray, structure: str,
-                  sig_options: list[bool], iron_ok: bool):
-    """Every candidate model's held-back residual, with the robust weights of the richest determined model shared
-    by all (a simpler model would otherwise flag its own misfit as outliers; one set of weights also lets one pass
-    of moments serve every model). Returns (scores, fits, weights, Huber delta)."""
-    richest = "rotation" if iron_ok else "scale"
-    full = Problem(phi_full, b, w_cov, blocks)
-    _, Theta_r, wr_all = robust_fit(full, richest)
-    delta = _huber_delta(full.residual_norms(Theta_r))
-    candidates = list(itertools.product([m for m in STRUCTURES if structure in ("auto", m)], sig_options))
-    determined = [(st, ws) for st, ws in candidates if iron_ok or st not in ("iron", "rotation")]
-    # the features without the signal are the leading four: one scoring of the full problem serves both
-    held = dict(zip(determined, heldout_scores(full, [(st, phi_full.shape[1] if ws else 4) for st, ws in determined],
-                                               wr_all, delta) if determined else []))
-    sub = full if phi_full.shape[1] == 4 else Problem(phi_full[:, :4], b, w_cov, blocks)
-    scores: list[ModelScore] = []
-    fits: dict[tuple[str, bool], tuple] = {}
-    for st, ws in candidates:
-        if (st, ws) not in held:
-            scores.append(ModelScore(st, ws, np.nan, np.nan, False, "the flight's attitudes do not span enough "
-                                     "field directions for the iron terms"))
-            continue
-        sc = held[(st, ws)]
-        scores.append(ModelScore(st, ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"],
-                                 heldout_pooled=sc["heldout_pooled"]))
-        fits[(st, ws)] = (full if ws else sub, sc["theta"], sc["Theta"], wr_all)
-    return scores, fits, wr_all, delta
-
-
-def _choose(scores: list[ModelScore]) -> ModelScore:
-    """The simplest determined model within SIMPLER_WITHIN of the best held-back residual, on the plain
-    coverage-weighted RMS (MAGFit's measure, which the benchmark scores every method by). Disturbed segments are
-    left out before (``without_disturbed``); the Huber measure ranked models otherwise where their heavy-weighted
-    samples (rare field directions) decide it: arduplane_sitl_vtol compass 0 (a tuning log), one of the
-    benchmark's folds took scale at a Huber 17.3 vs 17.4 for offsets, plain 19.9 vs 19.2, and predicted its
-    held-back block 3 mGauss worse."""
-    usable = [sc for sc in scores if sc.determined and not sc.firmware]
-    if not usable:
-        raise FitRefused("no requested model is determined by this flight: " + "; ".join(
-            sorted({sc.reason for sc in scores})) + "; fly yaw turns and banked turns, or choose --model offsets")
-    best = min(sc.heldout_plain for sc in usable)
-    return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
-
-
-def _firmware_choice(scores: list[ModelScore], not_expressible: Mapping[str, str] | None, units: str,
-                     notes: list[str]) -> ModelScore:
-    """``_choose`` among the models the log's firmware can take: a structure in ``not_expressible`` (structure ->
-    why its parameters cannot be written, ``core.firmware.rotation_fate``) is scored but not a candidate, and a note
-    names it where it would have been chosen."""
-    barred = dict(not_expressible or {})
-    for sc in scores:
-        sc.firmware = barred.get(sc.structure, "")
-    chosen = _choose(scores)
-    if any(sc.firmware for sc in scores):
-        best = _choose([replace(sc, firmware="") for sc in scores])
-        if barred.get(best.structure):
-            mg = convert_field(1.0, units, "mgauss")
-            notes.append(f"{best.name} (held-back residual {best.heldout_plain * mg:.1f} mGauss, against "
-                         f"{chosen.heldout_plain * mg:.1f} for {chosen.name}, chosen) is not a candidate: the "
-                         f"firmware cannot take its parameters: {barred[best.structure]}")
-    return chosen
-
-
 def wander_kept(with_wander: float, without: float) -> bool:
     """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model (``_choose``),
     its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
@@ -385,6 +307,48 @@ def _with_yaw_nuisance(samples: FlightSamples, fit_at: float, chosen: ModelScore
     return th_y, wr_y, res_y, jack_y, held_y, plain, info
 
 
+def _final(samples: FlightSamples, fit_at: float, chosen: ModelScore, fitted: tuple, b: np.ndarray,
+           w_cov: np.ndarray, delta: float, blocks: np.ndarray, yaw_nuisance: bool) -> tuple:
+    """The model ``chosen`` (``fitted``: its problem, theta, Theta, robust weights) with the yaw wander where it is
+    kept (``_with_yaw_nuisance``, ``wander_kept``): (theta, weights, residual or None, jackknife or None, held-back
+    Huber RMS, held-back plain RMS, yaw figures, notes)."""
+    prob, theta, _, wr = fitted
+    notes: list[str] = []
+    try:
+        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks) \
+            if yaw_nuisance else None
+    except WanderUndetermined as err:   # a nuisance it cannot determine is not modelled: the fit without it
+        notes.append(f"the logged yaw's wander is not modelled: {str(err).split('; leave the gap')[0]}")
+        return theta, wr, None, None, chosen.heldout_rms, chosen.heldout_plain, {"used": False}, notes
+    if yawed is None:
+        return theta, wr, None, None, chosen.heldout_rms, chosen.heldout_plain, {}, notes
+    if wander_kept(yawed[5], chosen.heldout_pooled):   # both trained with the whole flight's weights
+        return (*yawed, notes)
+    yawed[-1]["used"] = False
+    notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
+                 f"{yawed[5] / chosen.heldout_pooled - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
+    return theta, wr, None, None, chosen.heldout_rms, chosen.heldout_plain, yawed[-1], notes
+
+
+def _snap_drop_deg(samples: FlightSamples, fit_at: float, chosen: ModelScore, final: tuple,
+                   frames: tuple[np.ndarray, np.ndarray], scores: list[ModelScore], fits: dict, *args: Any) -> float:
+    """What the snapped rotation ``chosen`` (``final``, fitted in the entry's axes ``frames[0]``) drops (its
+    ``snap_drop_deg``, set): the RMS over the flight of the heading difference, through the logged attitude at
+    ``fit_at``, from the free rotation model (fitted in the axes ``frames[1]``, finished as ``_final`` finishes
+    the chosen one: ``args``), the measure ``workflow.rotation_left`` counts of the rotation a written calibration
+    leaves."""
+    free = next(sc for sc in sorted(scores, key=lambda sc: sc.with_signal != chosen.with_signal)
+                if sc.structure == "rotation" and sc.determined)
+    free_final = _final(samples, fit_at, free, fits[(free.structure, free.with_signal)], *args)
+    heading = [np.degrees(np.arctan2(*samples.to_ned(calibrated(samples, frame, f[0], sc.structure, sig), fit_at)
+                                     [:, 1::-1].T))
+               for frame, f, sc, sig in ((frames[0], final, chosen, samples.signal if chosen.with_signal else None),
+                                         (frames[1], free_final, free, samples.signal if free.with_signal else None))]
+    d = (heading[0] - heading[1] + 180) % 360 - 180
+    chosen.snap_drop_deg = float(np.sqrt(np.mean(d ** 2)))
+    return chosen.snap_drop_deg
+
+
 def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: bool | None = None,
                lag_s: float | None = None, drop_disturbed: bool = True, yaw_nuisance: bool = True,
                firmware_lag_s: float | None = None, undetermined_lag_s: float | None = None,
@@ -398,7 +362,11 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     ``undetermined_lag_s``: the delay to fit at instead of the measured lag where the flight does not determine it
     (``lag.lag_determined``; PX4: the logged EKF2_MAG_DELAY, which its export then keeps). ``not_expressible``:
     structure -> why the log's firmware cannot take its parameters (``core.firmware.rotation_fate``, which export
-    applies): with ``structure`` "auto" such a model is scored but not chosen (``_firmware_choice``).
+    applies): with ``structure`` "auto" such a model is scored but not chosen (``_firmware_choice``); where the
+    firmware takes a rotation only as its nearest orientation entry (an ``orientation.EnumOnly`` reason), the
+    rotation snapped to that entry is scored as written (its symmetric part fitted in the entry's axes,
+    ``choice.snapped_candidates``) and is a candidate where the snap drops no more than the reason's limit
+    (``_snap_drop_deg``, after the fit: else chosen again without it).
 
     Steps: check the options and units, leave out disturbed segments, check what the flight determines
     (``_start``); the orientation check; the lag; every model's held-back score (``_score_models``) and the
@@ -434,29 +402,34 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
-    scores, fits, _, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
+    scores, fits, wr_all, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     if structure != "auto" and not_expressible and structure in not_expressible:
         notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
                      "export will refuse it or drop that part")
-    chosen = _firmware_choice(scores, not_expressible if structure == "auto" else None,
-                              samples.units, notes)
-    prob, theta, Theta, wr = fits[(chosen.structure, chosen.with_signal)]
-    res = None
-    heldout, heldout_plain, yaw_info, jack = chosen.heldout_rms, chosen.heldout_plain, {}, None
-    try:
-        yawed = _with_yaw_nuisance(samples, fit_at, chosen, prob, b, w_cov, wr, theta, delta, blocks) \
-            if yaw_nuisance else None
-    except WanderUndetermined as err:   # a nuisance it cannot determine is not modelled: the fit without it
-        yawed, yaw_info = None, {"used": False}
-        notes.append(f"the logged yaw's wander is not modelled: {str(err).split('; leave the gap')[0]}")
-    if yawed is not None:
-        yaw_info = yawed[-1]
-        if wander_kept(yawed[5], chosen.heldout_pooled):   # both trained with the whole flight's weights
-            theta, wr, res, jack, heldout, heldout_plain, _ = yawed
-        else:
-            yaw_info["used"] = False
-            notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
-                         f"{yawed[5] / chosen.heldout_pooled - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
+    # a rotation the firmware takes only as its nearest orientation entry: a candidate as that entry (``choice``)
+    snap = getattr((not_expressible or {}).get("rotation"), "snap", None) if structure == "auto" else None
+    extra, snap_fits, E, E_info = (snapped_candidates(snap, samples, s, R0, (scores, fits), (wr_all, delta),
+                                                      (b, w_cov, blocks, sig_options)) if snap else ([], {}, R0, {}))
+    scores, limit = with_snapped(scores, extra), np.inf if snap is None else snap.limit_deg
+    for _ in range(2):   # a snapped rotation that drops more than the limit (``_snap_drop_deg``) is chosen again
+        choice_notes: list[str] = []
+        chosen = _firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
+                                  choice_notes)
+        final = _final(samples, fit_at, chosen, (snap_fits if chosen.enum else fits)[(chosen.structure,
+                       chosen.with_signal)], b, w_cov, delta, blocks, yaw_nuisance)
+        if not chosen.enum or _snap_drop_deg(samples, fit_at, chosen, final, (E, R0), scores, fits, b, w_cov, delta,
+                                             blocks, yaw_nuisance) <= limit:
+            break
+        for sc in extra:
+            sc.firmware = (f"snapped to the nearest orientation {sc.enum}, the fitted rotation drops "
+                           f"{chosen.snap_drop_deg:.2f} deg RMS of heading over the flight, more than the "
+                           f"{limit:g} deg limit")
+    notes += choice_notes + final[-1]
+    if chosen.enum:   # fitted in the entry's axes, which replace the orientation check's
+        fits, R0, R0_info = snap_fits, E, E_info
+        notes.append(snapped_note(chosen, samples.units))
+    prob, _, Theta, _ = fits[(chosen.structure, chosen.with_signal)]
+    theta, wr, res, jack, heldout, heldout_plain, yaw_info, _ = final
     res = prob.phi @ Theta - b if res is None else res
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1

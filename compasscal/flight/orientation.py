@@ -1,11 +1,14 @@
-"""MAGFit's right-angle orientation check of the magnetometer axes (moved out of ``fit``, unchanged)."""
+"""MAGFit's right-angle orientation check of the magnetometer axes (moved out of ``fit``, unchanged), and the
+orientation entry a firmware without custom angles takes for a fitted rotation (``EnumSnap``)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..geometry.orientations import Orientation, nearest_orientation
 from ..geometry.quaternions import QuaternionRotations
 from ..geometry.rotations import signed_permutations
 from .linear import features, moments, rms_from_moments
@@ -36,4 +39,34 @@ def check_orientation(raw, b, s, w) -> dict[str, Any]:
             "euler_zyx_deg": QuaternionRotations.from_matrix(use[2]).as_euler("ZYX", degrees=True).round(6).tolist()}
 
 
-__all__ = ["right_angle_rotations", "check_orientation"]
+@dataclass(frozen=True)
+class EnumSnap:
+    """How a firmware that takes only the shared orientation enum writes a fitted rotation: the entry nearest the
+    rotation of ``left W right`` (``core.firmware.orientation_frames``; export --rotation auto/enum), the rest
+    dropped. ``limit_deg``: the most heading (RMS over the flight) the snap may drop for the snapped model to stay
+    a candidate (flight's --max-heading-error)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    limit_deg: float
+
+    def snap(self, rotation: np.ndarray) -> tuple[Orientation, np.ndarray]:
+        """The entry for ``rotation`` (of W, in the log's axes) and that entry as a rotation in the log's axes."""
+        entry, _ = nearest_orientation(self.left @ rotation @ self.right)
+        return entry, self.left.T @ entry.matrix @ self.right.T
+
+
+class EnumOnly(str):
+    """Why a rotation model is no candidate (a value of ``workflow.not_expressible``) where the firmware carries a
+    rotation only as the nearest enum entry, with that rule (``snap``): ``fit_flight`` then scores the rotation
+    snapped to the entry as a candidate of its own (``choice.snapped_candidates``)."""
+
+    snap: EnumSnap
+
+    def __new__(cls, reason: str, snap: EnumSnap) -> "EnumOnly":
+        out = super().__new__(cls, reason)
+        out.snap = snap
+        return out
+
+
+__all__ = ["right_angle_rotations", "check_orientation", "EnumSnap", "EnumOnly"]

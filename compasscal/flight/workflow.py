@@ -12,7 +12,7 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import custom_rotation, rotation_fate
+from ..core.firmware import custom_rotation, orientation_frames, rotation_fate
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
@@ -22,6 +22,7 @@ from ..core.units import convert_field
 from .fit import SIMPLER_WITHIN, FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
+from .orientation import EnumOnly, EnumSnap
 from .reference import YAW_PRIOR_DEG
 from .samples import with_fix
 from .still import STILL_VERDICT, StillFit, date_rate_ned, fit_any
@@ -258,7 +259,8 @@ def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[Model
     its RMS (``rms_deg``, the part ``ROTATION_PART`` of the predicted error, ``with_rotation_left``) and 95th
     percentile; {} elsewhere."""
     barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
-    chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal) == (fit.structure, fit.with_signal)]
+    chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal, sc.enum)
+              == (fit.structure, fit.with_signal, fit.orientation.get("enum", ""))]
     if not barred or not chosen:
         return {}
     best = min(barred, key=lambda sc: sc.heldout_plain)
@@ -386,7 +388,8 @@ def _firmware_lag_s(log: FlightLog) -> float | None:
     return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
 
 
-def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> dict[str, str]:
+def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
+                    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> dict[str, str]:
     """Structure -> why the log's firmware cannot take its parameters, for compass ``instance`` and the model asked
     (``structure``: the remedy named is "fit without a rotation" only where one was asked; with "auto" the models
     with a rotation are no candidates, so the fit already is without one): "rotation" where
@@ -394,7 +397,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     export applies: ArduPilot's internal compass or COMPASS_ORIENTn 38, PX4's internal magnetometer, orientation
     parameters the log does not record), and where it carries one only as the nearest enum entry: the log's firmware
     shows no custom-angle parameters, so export's default (--rotation auto: custom where the log's firmware has
-    them, else the nearest entry) would not write what the flight scored. Nothing for readings with the onboard calibration applied (export refuses
+    them, else the nearest entry) would not write what the flight scored (an ``EnumOnly`` reason: the rotation
+    snapped to that entry is then a candidate of its own where the snap drops no more than
+    ``max_heading_error_deg``, ``choice.snapped_candidates``). Nothing for readings with the onboard calibration applied (export refuses
     every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
     into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
     COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
@@ -409,8 +414,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto") -> d
     if fate.fate == "carried" and (fate.custom or not prov.get("autopilot")):
         return {}
     if fate.fate == "carried":   # only the nearest enum entry: the default export would drop the fitted part
-        return {"rotation": f"{fate.reason}: the default export would write the nearest orientation and drop the "
-                            f"fitted rotation; {redo}"}
+        return {"rotation": EnumOnly(f"{fate.reason}: the default export would write the nearest orientation and "
+                                     f"drop the fitted rotation; {redo}", EnumSnap(*orientation_frames(
+                                         prov.get("autopilot"), fate.orient), max_heading_error_deg))}
     return {"rotation": fate.reason}
 
 
@@ -468,7 +474,7 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             options = dict(lag_s=lag_s, firmware_lag_s=_firmware_lag_s(log), undetermined_lag_s=_undetermined_lag_s(log),
                            date_rate=_assumed_date_rate(log, date, position, field_model, samples.units))
             fit = fit_any(samples, structure=structure, with_signal=with_signal,
-                          not_expressible=not_expressible(log, inst, structure), **options)
+                          not_expressible=not_expressible(log, inst, structure, max_heading_error_deg), **options)
             # the mounting rotation the firmware cannot carry, counted in the predicted error before it is judged
             fit, left = (fit, {}) if structure != "auto" else count_rotation_left(
                 fit, samples, log, inst,

@@ -206,7 +206,9 @@ def write_flight_report(result, directory: str | os.PathLike, *, calibration_pat
                                                                   cal_q.lag_heading_error_interval_deg)],
                   # no orientation check and no yaw wander model without turns
                   ["orientation", "as logged (not checked: the vehicle did not turn)" if still else
-                   esc(f"right-angle rotation ZYX {f.orientation['euler_zyx_deg']} deg "
+                   esc(f"the fitted rotation as the firmware's nearest orientation entry {f.orientation['enum']} "
+                       f"(W's rotation: {f.rotation_deg:.2f} deg)" if f.orientation.get("enum") else
+                       f"right-angle rotation ZYX {f.orientation['euler_zyx_deg']} deg "
                        f"({'changed' if f.orientation['changed'] else 'as logged'}), plus "
                        f"{f.rotation_deg:.2f} deg in W")],
                   ["attitude coverage", f"{f.coverage:.0%} of 80 cells"]]
