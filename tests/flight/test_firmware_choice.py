@@ -3,7 +3,8 @@
 scored but not a candidate, so that `flight` then `export` with the defaults never meets a model the firmware cannot
 take. A rotation the firmware carries exactly (custom angles, which the log's parameters show it has) stays a
 candidate, and the default export (--rotation auto) writes it so (the flight's note says so); one it carries only
-as the nearest enum entry is no candidate (tests/export/test_export_flight_rotation.py)."""
+as the nearest enum entry is no candidate as fitted (tests/export/test_export_flight_rotation.py), only snapped to
+that entry (tests/flight/test_enum_snap.py)."""
 
 from __future__ import annotations
 
