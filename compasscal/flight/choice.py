@@ -21,7 +21,13 @@ from .orientation import EnumSnap
 from .samples import FlightSamples
 from .scoring import Problem, _huber_delta, heldout_scores, robust_fit
 
-SIMPLER_WITHIN = 0.01          # a more complex model must lower the held-back residual by more than 1 %
+#: a more complex model must lower the held-back residual by more than this share (1 %). Checked on the tuning logs
+#: (2026-12-24, benchmarks/bench_flight.py's scoring, 0 / 0.5 / 1 / 2 / 3 / 5 %): the headline held-back sum over the
+#: four tuning compasses 55.65 / 55.38 / 55.38 / 55.38 / 55.76 / 56.47 mGauss (0 %: px4_esc_status 18.64 against
+#: 18.37; 3 %: arduplane_sitl_vtol compass 1 17.77 against 17.39; 5 %: its compass 0 17.76 against 17.05): 0.5-2 %
+#: flat, 1 % within it; the choice per fold sums 58.17 / 59.56 / 59.56 / 59.19 / 58.02 / 58.11 (noisier). Swept
+#: with the uses of the same share: the yaw wander's (``fit.wander_kept``) and ``workflow.rotation_left``'s margin
+SIMPLER_WITHIN = 0.01
 
 
 @dataclass

@@ -50,10 +50,19 @@ from .uncertainty import lag_term, propagate
 MIN_SIGNAL_VARIATION = 0.002
 #: iron / rotation need the expected-field direction to span the sphere: smallest eigenvalue of its scatter
 MIN_DIRECTION_EIGENVALUE = 1e-3
-#: below this rms angle of the expected-field direction about its mean, the flight did not turn
+#: below this rms angle of the expected-field direction about its mean, the flight did not turn. Checked on the
+#: tuning logs (2026-12-24, benchmarks/bench_flight.py's scoring, 5 / 7.5 / 10 / 15 / 20 deg): every table
+#: identical, since their spreads are 37.1 (arduplane_sitl_vtol, both compasses), 32.8 (px4_esc_status) and 0.1
+#: deg (px4_sitl_tagged_params, a still log): the tuning logs leave 0.1-32.8 deg open; 10 is not tuned by them
 MIN_DIRECTION_SPREAD_DEG = 10.0
 #: a segment whose 2-s running median residual (offsets + scale fit) exceeds this many times the flight's median
-#: is disturbed (a crash, a magnet, an EKF reset) and left out of the fit and of the held-back score
+#: is disturbed (a crash, a magnet, an EKF reset) and left out of the fit and of the held-back score. Checked on
+#: the tuning logs (2026-12-24, bench_flight's scoring, 3 / 4 / 5 / 6 / 8 / 10; only arduplane_sitl_vtol has
+#: segments to leave out, from 8 up none): every value meets the benchmark's verdict on every tuning compass;
+#: headline compasscal minus MAGFit (mGauss, compass 0 / 1) +0.06/+0.06, +0.01/0.00, -0.05/+0.12, +0.07/+0.07,
+#: 0.00/-0.01, 0.00/-0.01, choice per fold +2.2/+2.8, +2.7/+2.7, +1.8/+0.5, +1.0/+1.0, 0.0/0.0, 0.0/0.0: flat
+#: within 0.2 mGauss on the headline (the residuals themselves are of other samples at each value), the per-fold
+#: choice closer to MAGFit from 6 up
 DISTURBED_FACTOR = 5.0
 DISTURBED_WINDOW_S = 2.0
 LAG_MAX_POINTS = 50000         # the orientation check uses at most this many samples, evenly spread
