@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import numpy as np
 import pytest
+from _support.gyro_sim import SWAP_XY, hand_held
 from _support.shared_data import shared_data
 from compasscal.core.errors import InputError
 from compasscal.heading.conventions import (GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, check_conventions,
@@ -48,19 +49,12 @@ def test_check_conventions_dip_of_wrong_sign():
     assert not any("opposite sign" in w for w in check_conventions(rec, cal))
 
 
-def _hand_held(n=3000, seed=0, **kw):
-    """A full-sphere hand-held recording with noise, and its field as the true calibration gives it."""
-    sim = simulate(n, motion="sphere", seed=seed, **kw)
-    rec, truth = sim.recording, sim.truth
-    return sim, rec, (rec.mag - truth.offset) @ np.linalg.inv(truth.distortion).T
-
-
 @pytest.mark.parametrize("seed", [0, 1])
 def test_gyro_agreement_leaves_the_magnetometer_noise(seed):
     """Correct data: what the gyro leaves is the noise-free field's integration floor and, independent of it, the
     angle between two noisy directions (2 sigma / |B| rad RMS: sigma per axis, two axes across each direction, two
     readings); ~3000 pairs: a relative standard error of ~2 %, 5 % is within 3 of them."""
-    sim, rec, b = _hand_held(seed=seed, gyro_noise_rad_s=0.0, noise_std=0.3)
+    sim, rec, b = hand_held(seed=seed, gyro_noise_rad_s=0.0, noise_std=0.3)
     floor = kinematic.gyro_agreement(rec, sim.field_body)["residual_deg"]
     figures = kinematic.gyro_agreement(rec, b)
     assert figures["residual_deg"] == pytest.approx(np.hypot(floor, np.degrees(2 * 0.3 / 50.0)), rel=0.05)
@@ -70,21 +64,18 @@ def test_gyro_agreement_leaves_the_magnetometer_noise(seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_gyro_check_no_false_alarm_with_gyro_noise_and_bias(seed):
     # 0.01 rad/s of gyro noise and a 0.01 rad/s bias (an uncompensated MEMS gyro's worst): 0.6 deg per 1 s pair
-    _, rec, b = _hand_held(seed=seed, gyro_noise_rad_s=0.01)
+    _, rec, b = hand_held(seed=seed, gyro_noise_rad_s=0.01)
     bias = np.random.default_rng(seed).normal(size=3)
     biased = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s + 0.01 * bias / np.linalg.norm(bias))
     assert gyro_disagreement(biased, b) is None
     assert kinematic.gyro_agreement(biased, b)["share"] < 0.2 * GYRO_SHARE_MAX
 
 
-SWAP_XY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-
-
 @pytest.mark.parametrize("mirror", [SWAP_XY, np.diag([1.0, 1.0, -1.0]), np.diag([-1.0, 1.0, 1.0])])
 def test_gyro_check_names_the_columns_for_a_mirrored_magnetometer(mirror):
     """mx, my swapped or one axis negated: a reflection, which no rotation (no calibration) undoes; the gyro turns
     the field the other way about the mirrored axes, leaving more than it explains."""
-    _, rec, b = _hand_held()
+    _, rec, b = hand_held()
     found = gyro_disagreement(rec, b @ mirror.T)
     assert found is not None and "--columns" in found and "mirrored" in found and "--gyro-units" not in found
     assert kinematic.gyro_agreement(rec, b @ mirror.T)["share"] > 2 * GYRO_SHARE_MAX
@@ -99,7 +90,7 @@ def test_gyro_check_names_the_columns_for_a_mirrored_magnetometer(mirror):
                                          (np.degrees(1.0), "--gyro-units deg/s")])
 def test_gyro_check_names_the_gyro_units(factor, fix):
     """rad/s data read as deg/s (57.3 x too small: the gyro says the body hardly turns) and the reverse."""
-    _, rec, b = _hand_held()
+    _, rec, b = hand_held()
     wrong = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s * factor)
     found = gyro_disagreement(wrong, b)
     assert found is not None and fix in found and "--columns" not in found
@@ -143,7 +134,7 @@ def test_gyro_check_does_not_judge_pairs_of_too_few_gyro_steps():
     leaves more than GYRO_SHARE_MAX of the turn on correct data; below choice.CHOICE_MIN_PAIR_STEPS the check does
     not judge (it warned "a disturbed field" on such data)."""
     from compasscal.pipeline.choice import CHOICE_MIN_PAIR_STEPS
-    _, rec, b = _hand_held(duration_s=120.0)
+    _, rec, b = hand_held(duration_s=120.0)
     rows = np.arange(0, len(rec), 25)
     sparse = rec.select(rows)
     figures = kinematic.gyro_agreement(sparse, b[rows])

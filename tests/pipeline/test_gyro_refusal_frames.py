@@ -11,11 +11,11 @@ import re
 import numpy as np
 import pytest
 
+from _support.gyro_sim import SWAP_XY, hand_held
 from compasscal.core.errors import InputError
 from compasscal.data.axes import parse_axes, remap
 from compasscal.heading.conventions import check_conventions
 from compasscal.pipeline import kinematic, run_calibration
-from compasscal.simulation import simulate
 
 #: right-angle mounts (rotations, det +1) as b_mag = Q b_imu: yaw 180, yaw 90, roll 180, AK8963 in an MPU-9250
 #: (its x, y, z are the IMU's y, x, -z)
@@ -23,14 +23,12 @@ MOUNTS = {"yaw180": np.diag([-1.0, -1.0, 1.0]),
           "yaw90": np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
           "roll180": np.diag([1.0, -1.0, -1.0]),
           "ak8963": np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])}
-SWAP_XY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _mounted(Q: np.ndarray, n: int = 3000, **kw):
     """A simulated hand-held sphere whose magnetometer reads the true field b as Q b (before its distortion)."""
-    sim = simulate(n, motion="sphere", seed=0, **kw)
-    rec, tr = sim.recording, sim.truth
-    b = (rec.mag - tr.offset) @ np.linalg.inv(tr.distortion).T
+    sim, rec, b = hand_held(n, **kw)
+    tr = sim.truth
     return sim, dataclasses.replace(rec, mag=(b @ Q.T) @ tr.distortion.T + tr.offset), b
 
 
