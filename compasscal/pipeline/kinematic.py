@@ -92,15 +92,35 @@ class GyroFrame:
     second: np.ndarray
 
 
-def _cumulative_product(steps: np.ndarray) -> np.ndarray:
-    """R_0 R_1 ... R_i for every i: a prefix product in log2(n) vectorised passes (Hillis-Steele; matrices, not
-    quaternions: geometry.slerp's products import scipy.spatial, which calibrate's start-up leaves out)."""
-    R = steps.copy()
+#: ``_cumulative_product``'s block: products inside blocks one position at a time across all blocks, then the
+#: blocks' own prefix: about 2 matrix products a row instead of log2(n) (17 at 1e5 rows)
+_SCAN_BLOCK = 32
+
+
+def _prefix_scan(R: np.ndarray) -> np.ndarray:
+    """R_0 R_1 ... R_i for every i, in place: log2(n) vectorised passes (Hillis-Steele)."""
     shift = 1
     while shift < len(R):
         R[shift:] = R[:-shift] @ R[shift:]
         shift *= 2
     return R
+
+
+def _cumulative_product(steps: np.ndarray) -> np.ndarray:
+    """R_0 R_1 ... R_i for every i (matrices, not quaternions: geometry.slerp's products import scipy.spatial,
+    which calibrate's start-up leaves out): within blocks of ``_SCAN_BLOCK``, then each block carried by the product
+    of the blocks before it."""
+    n = len(steps)
+    if n <= 2 * _SCAN_BLOCK:
+        return _prefix_scan(steps.copy())
+    m = -(-n // _SCAN_BLOCK)
+    pad = np.broadcast_to(np.eye(3), (m * _SCAN_BLOCK - n, 3, 3))
+    S = np.concatenate([steps, pad]).reshape(m, _SCAN_BLOCK, 3, 3)
+    for j in range(1, _SCAN_BLOCK):
+        S[:, j] = S[:, j - 1] @ S[:, j]
+    before = _prefix_scan(S[:, -1].copy())
+    S[1:] = before[:-1, None] @ S[1:]
+    return S.reshape(-1, 3, 3)[:n]
 
 
 def _steps(rec: Recording, rows: np.ndarray, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
