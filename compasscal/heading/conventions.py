@@ -24,8 +24,11 @@ _LEVEL_DEG = 45.0
 #: Hz 0.013-0.067 with 0.01 rad/s of gyro noise and bias; wrong input 0.91-2.1 (mx, my swapped: broad_03 0.91,
 #: broad_01 1.43, broad_09 1.13, broad_31 1.25; rad/s read as deg/s 0.98-1.0; deg/s read as rad/s 1.1-2.1;
 #: simulation: a swapped or negated axis 1.36-1.92, the units 0.98-6.4)
-#: A constant gyro bias is not removed: reviewer2 measured 0.33-0.76 on gentle tilts with 0.1-0.2 rad/s of it (a
-#: warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
+#: A constant gyro bias is fitted over the pairs and removed up to kinematic.GYRO_BIAS_MAX_RAD_S (0.05 rad/s): the
+#: tuning shares above are the same with it to 0.001 (their fitted biases 0.03-0.22 deg/s), the wrong inputs' too
+#: (auto's field with mx, my swapped 0.87-1.24, the units 0.98-2.1); 1 deg/s on simulate's tilt adds 37-61 % to the
+#: share as read, 0-9 % once removed. A bias over the cap keeps the rest (reviewer2: 0.33-0.76 on gentle tilts with 0.1-0.2
+#: rad/s as read; a warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
 #: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65)
 GYRO_SHARE_MAX = 0.5
 #: ... judged only where the field turns in the body by at least this (RMS deg over the pairs): where it hardly

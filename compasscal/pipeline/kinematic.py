@@ -57,6 +57,15 @@ _GAP_FACTOR = 1.5
 AGREEMENT_MAX_ROWS = 100_000
 #: ... each block this long (s): many pairs ``PAIR_INTERVAL_S`` apart inside it
 AGREEMENT_BLOCK_S = 20.0
+#: ``gyro_agreement`` removes the gyro's constant bias, fitted jointly over its pairs, up to this size (rad/s, 2.9
+#: deg/s: a MEMS gyro's is 0.5-2 deg/s). Capped so that no bias passes for a wrong input: under a steady turn at
+#: omega a gyro read 57 times too small looks like a bias of -omega, a mirrored axis like one of 2 omega, and a judged
+#: recording's field turns at least conventions.GYRO_TURNED_MIN_DEG (10 deg) per 1-s pair, so omega >= 10 deg/s: the
+#: cap leaves them shares of at least 1 - 2.9 / 10 = 0.71 and 2 - 0.29 = 1.7, above GYRO_SHARE_MAX (0.5)
+GYRO_BIAS_MAX_RAD_S = 0.05
+#: Gauss-Newton steps of the bias fit (each re-integrates the gyro): the pair residual is linear in the bias to
+#: first order in bias x interval (0.1 rad), so the second step leaves a change well under the noise
+_BIAS_STEPS = 2
 
 
 def usable(rec: Recording) -> bool:
@@ -219,35 +228,84 @@ def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
 def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
     """How well the gyro explains how the calibrated field (``field_body``, every row of ``rec``) turns in the body:
     on pairs ``PAIR_INTERVAL_S`` apart over the whole recording, ``residual_deg`` (``pair_cost``: the field
-    directions carried into one frame by the gyro) against ``turned_deg`` (the same pairs without the gyro: how far
-    the field turns in the body). ``share`` = residual / turned is about 0 where the gyro and the magnetometer agree,
-    about 1 where the gyro says the body did not turn (a rad/s gyro read as deg/s), above 1 where it turns the other
-    way (a mirrored axis). ``residual_units_deg``: the residual with the gyro rescaled by the deg/s <-> rad/s factor
-    that lowers it. None without a usable gyro or 50 pairs. A recording over ``AGREEMENT_MAX_ROWS`` rows is judged
-    on contiguous blocks of ``AGREEMENT_BLOCK_S`` spread over it (``agreement_rows``)."""
+    directions carried into one frame by the gyro, its constant bias removed: ``gyro_bias_rad_s``) against
+    ``turned_deg`` (the same pairs without the gyro: how far the field turns in the body). ``share`` = residual /
+    turned is about 0 where the gyro and the magnetometer agree, about 1 where the gyro says the body did not turn (a
+    rad/s gyro read as deg/s), above 1 where it turns the other way (a mirrored axis). ``residual_units_deg``: the
+    residual with the gyro rescaled by the deg/s <-> rad/s factor that lowers it; ``residual_mapped_deg``: with the
+    field read by the mirror that lowers it; each alternative with its own bias fitted (the same treatment). None
+    without a usable gyro or 50 pairs. A recording over ``AGREEMENT_MAX_ROWS`` rows is judged on contiguous blocks of
+    ``AGREEMENT_BLOCK_S`` spread over it (``agreement_rows``)."""
     if not usable(rec):
         return None
     every = agreement_rows(rec)
-    frame = gyro_frame(rec, every)
-    if frame is None:
+    raw = gyro_frame(rec, every)
+    if raw is None:
         return None
-    b = np.asarray(field_body, dtype=np.float64)[frame.rows]
+    b = np.asarray(field_body, dtype=np.float64)[raw.rows]
     with np.errstate(invalid="ignore", divide="ignore"):
         u = b / np.linalg.norm(b, axis=1, keepdims=True)
-    residual, turned = pair_cost(frame, b), _rms_angle_deg(u[frame.first] - u[frame.second])
+    turned = _rms_angle_deg(u[raw.first] - u[raw.second])
+    bias, residual = _without_bias(rec, every, raw, b)
     gyro, _ = _gyro_and_time(rec)
     rescaled = {}
     for factor in (math.degrees(1.0), math.radians(1.0)):
-        other = gyro_frame(replace(rec, gyro_rad_s=gyro * factor), every)
-        rescaled[factor] = pair_cost(other, b) if other is not None else float("nan")
+        scaled = replace(rec, gyro_rad_s=gyro * factor)
+        other = gyro_frame(scaled, every)
+        rescaled[factor] = _without_bias(scaled, every, other, b)[1] if other is not None else float("nan")
     factor = min(rescaled, key=lambda f: rescaled[f] if math.isfinite(rescaled[f]) else math.inf)
-    mapped = {axes: pair_cost(frame, b @ Q) for axes, Q in _MIRRORS.items()}
+    # the mirror is chosen on the gyro as read (one integration for all 24), then given its own bias
+    mapped = {axes: pair_cost(raw, b @ Q) for axes, Q in _MIRRORS.items()}
     axes = min(mapped, key=lambda a: mapped[a] if math.isfinite(mapped[a]) else math.inf)
     return {"residual_deg": residual, "turned_deg": turned,
             "share": residual / turned if turned > 0 else float("nan"),
             "residual_units_deg": rescaled[factor], "units_factor": factor,
-            "residual_mapped_deg": mapped[axes], "mapped_axes": axes, "mapped_axes_turned": _name(-_MIRRORS[axes]),
-            "pair_interval_s": PAIR_INTERVAL_S, "pair_steps": pair_steps(frame)}
+            "residual_mapped_deg": _without_bias(rec, every, raw, b @ _MIRRORS[axes])[1], "mapped_axes": axes,
+            "mapped_axes_turned": _name(-_MIRRORS[axes]), "gyro_bias_rad_s": bias.tolist(),
+            "residual_as_read_deg": pair_cost(raw, b), "pair_interval_s": PAIR_INTERVAL_S,
+            "pair_steps": pair_steps(raw)}
+
+
+def _without_bias(rec: Recording, every: np.ndarray, frame: GyroFrame, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """(bias, ``pair_cost``) with the gyro's constant bias fitted on the pairs of ``frame`` (``every``'s, the gyro
+    as read) and removed: Gauss-Newton on the pair chords, its size capped at ``GYRO_BIAS_MAX_RAD_S``. To first
+    order a bias beta turns the integrated direction v_i = R_i u_i by v_i x (A_i beta), A_i = sum over the steps k
+    before i of dt_k R_(k+1) (a rotation of step k's angle, carried into the integrated frame)."""
+    gyro, _ = _gyro_and_time(rec)
+    bias = np.zeros(3)
+    current = frame
+    for _ in range(_BIAS_STEPS):
+        step = _bias_step(rec, current, b)
+        if step is None:
+            break
+        bias = bias + step
+        size = float(np.linalg.norm(bias))
+        if size > GYRO_BIAS_MAX_RAD_S:
+            bias *= GYRO_BIAS_MAX_RAD_S / size
+        again = gyro_frame(replace(rec, gyro_rad_s=gyro - bias), every)
+        if again is None:
+            break
+        current = again
+    return bias, pair_cost(current, b)
+
+
+def _bias_step(rec: Recording, frame: GyroFrame, b: np.ndarray) -> np.ndarray | None:
+    """The Gauss-Newton step of the bias (``_without_bias``) from the gyro as ``rec`` holds it; None where the
+    pairs cannot fix it (too few finite ones, or a rank-deficient system: all turns about one axis)."""
+    _, t = _gyro_and_time(rec)
+    ok, _ = _steps(rec, frame.rows)
+    dt = np.where(ok, np.diff(t[frame.rows]), 0.0)
+    A = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(dt[:, None, None] * frame.R[1:], axis=0)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.einsum("nij,nj->ni", frame.R, b / np.linalg.norm(b, axis=1, keepdims=True))
+    a, c = frame.first, frame.second
+    J = np.einsum("nij,njk->nik", skew(v[a]), A[a]) - np.einsum("nij,njk->nik", skew(v[c]), A[c])
+    d = v[a] - v[c]
+    good = np.all(np.isfinite(d), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
+    if np.count_nonzero(good) < 50:
+        return None
+    step, _, rank, _ = np.linalg.lstsq(J[good].reshape(-1, 3), -d[good].reshape(-1), rcond=None)
+    return step if rank == 3 else None
 
 
 def agreement_rows(rec: Recording) -> np.ndarray:
@@ -383,7 +441,7 @@ def public(check: dict) -> dict:
 
 
 __all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS",
-           "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
+           "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GYRO_BIAS_MAX_RAD_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
            "gyro_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
            "training_rotation", "rotation_check", "rotated_fit", "note", "public"]
 

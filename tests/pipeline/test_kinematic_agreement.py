@@ -1,0 +1,72 @@
+"""``kinematic.gyro_agreement``'s blind spots, on simulation with known truth: a constant gyro bias (fitted over the
+pairs and removed, up to ``GYRO_BIAS_MAX_RAD_S``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from _support.gyro_sim import SWAP_XY, hand_held
+from compasscal.heading.conventions import GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, gyro_disagreement, unexplained_gyro
+from compasscal.pipeline import kinematic
+
+#: the +-20 deg tilt over 120 s: its field turns ~14 deg per 1-s pair, just above GYRO_TURNED_MIN_DEG (slow motion,
+#: where a bias weighs most)
+DURATION_S = 120.0
+#: an RMS over the pairs of 120 s holds ~120 independent 1-s pairs (overlapping pairs share their noise): its
+#: relative standard error is 1 / sqrt(2 * 120) = 0.065; three of them bound a share that is the same as without
+#: the bias
+SHARE_SAME = 1 + 3 / math.sqrt(2 * DURATION_S / kinematic.PAIR_INTERVAL_S)
+
+
+def _biased(rec, bias_rad_s: float, seed: int):
+    direction = np.random.default_rng(seed).normal(size=3)
+    bias = bias_rad_s * direction / np.linalg.norm(direction)
+    return dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s + bias), bias
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_1_deg_s_gyro_bias_is_removed_and_a_mirror_still_caught(seed):
+    """1 deg/s (a MEMS gyro's typical bias) on a slow tilt: as read it adds 37-61 % to the share (0.046-0.049 ->
+    0.063-0.079); removed, the share is the unbiased one within its standard error, and no warning."""
+    _, rec, b = hand_held(seed=seed, motion="tilt", duration_s=DURATION_S)
+    clean = kinematic.gyro_agreement(rec, b)
+    biased, bias = _biased(rec, math.radians(1.0), seed)
+    figures = kinematic.gyro_agreement(biased, b)
+    assert figures["turned_deg"] > GYRO_TURNED_MIN_DEG
+    # the test can tell: as read (no removal) the share is beyond the bound
+    assert figures["residual_as_read_deg"] / figures["turned_deg"] > SHARE_SAME * clean["share"]
+    assert figures["share"] <= SHARE_SAME * clean["share"]
+    # the fitted bias points the true way (its part about the vertical is the least observable on a tilt)
+    fitted = np.asarray(figures["gyro_bias_rad_s"])
+    assert fitted @ bias > 0.5 * bias @ bias
+    assert gyro_disagreement(biased, b, figures) is None and unexplained_gyro(figures) is None
+    # mx, my swapped with the same bias: still refused, naming the columns
+    mirrored = kinematic.gyro_agreement(biased, b @ SWAP_XY.T)
+    assert mirrored["share"] > 2 * GYRO_SHARE_MAX
+    assert "--columns" in gyro_disagreement(biased, b @ SWAP_XY.T, mirrored)
+
+
+def test_the_bias_removed_is_capped():
+    """0.2 rad/s (reviewer2's worst) is removed only up to GYRO_BIAS_MAX_RAD_S, so that no bias passes for a wrong
+    input (see the constant)."""
+    _, rec, b = hand_held(motion="tilt", duration_s=DURATION_S)
+    biased, _ = _biased(rec, 0.2, 0)
+    figures = kinematic.gyro_agreement(biased, b)
+    assert np.linalg.norm(figures["gyro_bias_rad_s"]) == pytest.approx(kinematic.GYRO_BIAS_MAX_RAD_S, rel=1e-9)
+
+
+def test_a_steady_turn_with_the_wrong_gyro_units_is_still_refused():
+    """The case a bias could most nearly imitate: a steady turn at omega (25 deg/s, 3000 deg in 120 s), the gyro
+    read 57 times too small, whose rotation is about a constant -omega; the cap leaves a share of at least
+    1 - cap / omega."""
+    omega_rad_s = math.radians(3000.0 / DURATION_S)
+    _, rec, b = hand_held(motion="turn", turn_deg=3000.0, wobble_deg=2.0, duration_s=DURATION_S)
+    wrong = dataclasses.replace(rec, gyro_rad_s=np.radians(rec.gyro_rad_s))
+    figures = kinematic.gyro_agreement(wrong, b)
+    assert figures["turned_deg"] > GYRO_TURNED_MIN_DEG
+    assert figures["share"] >= 1 - kinematic.GYRO_BIAS_MAX_RAD_S / omega_rad_s
+    assert "--gyro-units rad/s" in gyro_disagreement(wrong, b, figures)
