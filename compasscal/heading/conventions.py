@@ -29,7 +29,8 @@ _LEVEL_DEG = 45.0
 #: (auto's field with mx, my swapped 0.87-1.24, the units 0.98-2.1); 1 deg/s on simulate's tilt adds 37-61 % to the
 #: share as read, 0-9 % once removed. A bias over the cap keeps the rest (reviewer2: 0.33-0.76 on gentle tilts with 0.1-0.2
 #: rad/s as read; a warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
-#: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65)
+#: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65), and calibrate says so
+#: (``not_checked``)
 GYRO_SHARE_MAX = 0.5
 #: ... judged only where the field turns in the body by at least this (RMS deg over the pairs): where it hardly
 #: turns, the magnetometer's noise (2 sigma / |B| rad per pair, ~0.7 deg at 0.3 uT in 50 uT) and the calibration's
@@ -57,7 +58,8 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
-      and give a wrong heading). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
+      and give a wrong heading); the caller relies on the check, so where it cannot judge that is said too
+      (``not_checked``: too little rotation, too few gyro samples per pair). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
       accelerometer used: none recorded, or --no-accel), where a rotation between magnetometer and gyro is
       legitimate and, to the gyro, a mirror Q looks like the rotation -Q: an axes disagreement there is only a
       warning naming --axes, even with ``refuse_gyro`` (wrong gyro units are refused in any frame).
@@ -77,11 +79,16 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
+        rate_judged = False
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
-            out.extend(_heading_rate(recording, field_body, recording.accel_mps2))
+            rate, rate_judged = _heading_rate(recording, field_body, recording.accel_mps2)
+            out.extend(rate)
         unexplained = unexplained_gyro(figures)
         if unexplained:
             out.append(unexplained)
+        unchecked = not_checked(figures, rate_judged) if refuse_gyro else None
+        if unchecked:
+            out.append(unchecked)
     elif refuse_gyro and not (sensor_frame and figures is not None and _axes_named(figures)):
         raise InputError(found)
     else:
@@ -131,16 +138,17 @@ def _dip_sign(field_body: np.ndarray, accel: np.ndarray, expected_inclination_de
     return []
 
 
-def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> list[str]:
+def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> tuple[list[str], bool]:
     """Where ``gyro_disagreement`` cannot judge (a slow level turn: a car), the older check on the heading alone:
-    while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size."""
+    while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size. Returns
+    the warnings and whether it judged (the recording turned enough for it)."""
     gyro, t = recording.gyro_rad_s, recording.t_s
     if gyro is None or t is None or len(recording) < 20:
-        return []
+        return [], False
     res = heading_from_accel(field_body, accel)
     ok = ~res.unreliable & np.all(np.isfinite(gyro), axis=1) & np.isfinite(t)
     if np.count_nonzero(ok) < 20:
-        return []
+        return [], False
     th, ph = np.radians(res.pitch_deg[ok]), np.radians(res.roll_deg[ok])
     g = gyro[ok]
     # Euler heading rate from the body rate (ZYX): psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)
@@ -150,26 +158,26 @@ def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarra
     mag_heading = np.degrees(np.unwrap(np.radians(res.heading_deg[ok])))
     dt = float(np.median(np.diff(tt))) if tt.size > 1 else 0.0
     if not dt > 0:
-        return []
+        return [], False
     # compare increments over ~1 s so that magnetometer noise does not decide the sign
     k = int(max(1, min(round(1.0 / dt), tt.size // 4)))
     d_gyro = gyro_heading[k:] - gyro_heading[:-k]
     d_mag = mag_heading[k:] - mag_heading[:-k]
     turning = np.abs(d_gyro) > 2.0
     if np.count_nonzero(turning) < 10 or abs(gyro_heading[-1] - gyro_heading[0]) + np.ptp(gyro_heading) < 90.0:
-        return []
+        return [], False
     agree = float(np.mean(np.sign(d_gyro[turning]) == np.sign(d_mag[turning])))
     ratio = float(np.median(np.abs(d_mag[turning]) / np.abs(d_gyro[turning])))
     if agree < 0.25:
         return [
             f"the magnetometer heading turns against the gyro's yaw rate ({100 * agree:.0f} % of turning samples "
             "agree in sign): one sensor's axes are mirrored or rotated 180 deg against the other's; check --axes "
-            "and --accel-axes (the gyro follows --accel-axes)"]
+            "and --accel-axes (the gyro follows --accel-axes)"], True
     if ratio > 20.0 or ratio < 0.05:
         return [
             f"the magnetometer heading changes {ratio:.3g} times as fast as the gyro says: gyro units wrong? "
-            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)"]
-    return []
+            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)"], True
+    return [], True
 
 
 def _agreement(recording: Recording, field_body: np.ndarray) -> dict | None:
@@ -239,6 +247,29 @@ def unexplained_gyro(figures: dict | None) -> str | None:
             "disturbed field or a calibration that does not hold for these data")
 
 
+def not_checked(figures: dict | None, rate_judged: bool = False) -> str | None:
+    """The one line saying the gyro-against-magnetometer check could not judge (``_judged``'s guards) and why:
+    pairs of fewer than ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples, or a field turning less than
+    GYRO_TURNED_MIN_DEG in the body. None where it judged, or where there is no usable gyro (``figures`` None).
+    ``rate_judged``: the heading-rate check (``_heading_rate``) ran instead, which the line then says."""
+    from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
+    if figures is None:
+        return None
+    pair = f"{figures['pair_interval_s']:g}-s pairs"
+    if figures.get("pair_steps", CHOICE_MIN_PAIR_STEPS) < CHOICE_MIN_PAIR_STEPS:
+        why = (f"too few gyro samples per pair (each of the {pair} spans {figures['pair_steps']} gyro step(s), at "
+               f"least {CHOICE_MIN_PAIR_STEPS} needed: below that the integration's error, not the sensors, decides; "
+               "log the gyro faster)")
+    elif not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG:
+        why = (f"too little rotation (the field turns {figures['turned_deg']:.3g} deg RMS in the body over {pair}, at "
+               f"least {GYRO_TURNED_MIN_DEG:g} needed: the magnetometer's noise would decide; turn the sensor faster)")
+    else:
+        return None
+    rate = ("; only the coarser heading-rate check (yaw rate against the heading's change) ran, and agreed"
+            if rate_judged else "")
+    return f"gyro against magnetometer (mirrored or swapped axes, wrong gyro units) not checked: {why}{rate}"
+
+
 def _judged(figures: dict | None) -> bool:
     """Whether the figures judge the sensors as disagreeing: the share above GYRO_SHARE_MAX where the field turns
     at least GYRO_TURNED_MIN_DEG, and each pair integrates at least ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples
@@ -257,4 +288,4 @@ def _said(figures: dict) -> str:
 
 
 __all__ = ["GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions", "gyro_disagreement",
-           "unexplained_gyro"]
+           "not_checked", "unexplained_gyro"]

@@ -1,5 +1,6 @@
 """``kinematic.gyro_agreement``'s blind spots, on simulation with known truth: a constant gyro bias (fitted over the
-pairs and removed, up to ``GYRO_BIAS_MAX_RAD_S``)."""
+pairs and removed, up to ``GYRO_BIAS_MAX_RAD_S``), and the recordings it cannot judge (too little rotation, too few
+gyro samples per pair), which calibrate now states instead of passing silently."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ import numpy as np
 import pytest
 
 from _support.gyro_sim import SWAP_XY, hand_held
-from compasscal.heading.conventions import GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, gyro_disagreement, unexplained_gyro
-from compasscal.pipeline import kinematic
+from compasscal.heading.conventions import (GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, check_conventions,
+                                            gyro_disagreement, unexplained_gyro)
+from compasscal.pipeline import kinematic, run_calibration
+from compasscal.pipeline.choice import CHOICE_MIN_PAIR_STEPS
 
 #: the +-20 deg tilt over 120 s: its field turns ~14 deg per 1-s pair, just above GYRO_TURNED_MIN_DEG (slow motion,
 #: where a bias weighs most)
@@ -70,3 +73,34 @@ def test_a_steady_turn_with_the_wrong_gyro_units_is_still_refused():
     assert figures["turned_deg"] > GYRO_TURNED_MIN_DEG
     assert figures["share"] >= 1 - kinematic.GYRO_BIAS_MAX_RAD_S / omega_rad_s
     assert "--gyro-units rad/s" in gyro_disagreement(wrong, b, figures)
+
+
+def _stated(notes) -> list[str]:
+    return [n for n in notes if n.startswith("gyro against magnetometer") and "not checked" in n]
+
+
+def test_too_little_rotation_is_stated_not_passed():
+    """A full sphere turned slowly (1200 s: ~7 deg of field per 1-s pair) calibrates, and its warnings (the file's
+    and the summary's) say the gyro check did not judge and why; the heading-rate check it falls back on ran."""
+    from compasscal.report.summary import format_calibration
+    _, rec, b = hand_held(n=6000, duration_s=1200.0)
+    figures = kinematic.gyro_agreement(rec, b)
+    assert figures["turned_deg"] < GYRO_TURNED_MIN_DEG and figures["pair_steps"] >= CHOICE_MIN_PAIR_STEPS
+    cal = run_calibration(rec).calibration
+    stated = _stated(cal.warnings)
+    assert len(stated) == 1 and "not checked: too little rotation" in stated[0] and "heading-rate" in stated[0]
+    assert stated[0] in cal.to_dict()["warnings"] and stated[0] in format_calibration(cal)
+    # a recording that turns enough says nothing of the kind
+    _, fast, b_fast = hand_held()
+    assert not _stated(check_conventions(fast, field_body=b_fast, refuse_gyro=True))
+
+
+def test_too_few_gyro_samples_per_pair_are_stated_not_passed():
+    """A 1 Hz log (every 25th row of 25 Hz): one gyro step per 1-s pair."""
+    _, rec, b = hand_held(duration_s=DURATION_S)
+    rows = np.arange(0, len(rec), 25)
+    sparse = rec.select(rows)
+    stated = _stated(check_conventions(sparse, field_body=b[rows], refuse_gyro=True))
+    assert len(stated) == 1 and "not checked: too few gyro samples per pair" in stated[0]
+    # said only where the caller relies on it to refuse (calibrate); heading's advisory checks stay as they were
+    assert not _stated(check_conventions(sparse, field_body=b[rows]))
