@@ -79,14 +79,38 @@ def test_turn_only_level_prediction_is_not_below_the_level_error(kw):
     assert ratio < HI, (ratio, HI)
 
 
-def test_a_drive_without_a_field_change_mostly_shows_none_between_circles():
+def test_a_drive_without_a_field_change_mostly_shows_none_between_circles(monkeypatch):
     # the centres' spread is the noise's (the model exact): at BETWEEN_CIRCLES_LEVEL a term in that share of the
-    # drives, binomial over the seeds (0.1 % above); before, the spread less the noise clipped at zero counted in all
+    # drives, binomial over the seeds (0.1 % above); before, the spread less the noise clipped at zero counted in all.
+    # And not less than the noise's: the test statistic (the centres' sum of squares about their mean over what the
+    # noise gives it, scaled to its Satterthwaite chi-square) summed over the seeds is chi-square with the summed
+    # degrees of freedom, bounded below at 0.1 % (measured 28.6 on 30.4 degrees of freedom); with 12 seeds a flag
+    # count has no lower bound (P(none) = 0.95^12 = 0.54), a spread too small (centres pulled together, a noise
+    # floor stated too large) would pass the count alone
     from scipy.stats import binom
 
+    from compasscal.vehicle import measured_terms, turn_only
     from compasscal.vehicle.measured_terms import BETWEEN_CIRCLES_LEVEL
+    noise_spread, between = measured_terms._noise_spread, turn_only.between_circles
+    statistic, dof, last = [], [], []
+
+    def spread_and_noise(*args, **kw):
+        out = between(*args, **kw)
+        floor, d = last[-1]   # this drive's, from the call above
+        X = out["centres"] - out["centres"].mean(axis=0)
+        statistic.append(float(np.sum(X ** 2)) * d / (2.0 * floor * (len(X) - 1)))
+        dof.append(d)
+        return out
+
+    def keep(*args):
+        last.append(noise_spread(*args))
+        return last[-1]
+
+    monkeypatch.setattr(measured_terms, "_noise_spread", keep)
+    monkeypatch.setattr(turn_only, "between_circles", spread_and_noise)
     seen = sum(float(np.abs(r.terms["between_circles_1"]["delta"]).max()) > 0 for _, r in _drives(**EXACT))
     assert seen <= binom.ppf(0.999, SEEDS, BETWEEN_CIRCLES_LEVEL), seen
+    assert len(statistic) == SEEDS and sum(statistic) >= chi2.ppf(0.001, sum(dof)), (sum(statistic), sum(dof))
 
 
 @pytest.mark.parametrize("kw", [{"circle_field_change_uT": 1.0}, {"circle_field_change_uT": 2.0, "circles": 3}],
