@@ -7,6 +7,8 @@ that names the option to fix it (``--axes``, ``--accel-axes``, ``--gyro-units``)
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..data.calibration import Calibration
@@ -195,8 +197,9 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
     the field's sign is reversed, and the heading with it (reviewer2: swap.csv read negated: full-accel, 0.08 deg
     predicted, 180 deg wrong). ``sensor_frame`` (no accelerometer used: the field in the magnetometer's own axes):
     the magnetometer may as well be mounted turned against the gyro, legitimate there; the message names both
-    readings for --axes and says which way each goes. None where they agree, the recording cannot tell, or no
-    convention mends it (``unexplained_gyro``).
+    readings for --axes and says which way each goes. Where neither mends it, the gyro read with two axes swapped or
+    one negated (``_gyro_axes``: --columns). None where they agree, the recording cannot tell, or no convention
+    mends it (``unexplained_gyro``).
     ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
@@ -204,7 +207,7 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
         return None
     best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
     if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
-        return None
+        return _gyro_axes(recording, field_body, figures)
     said = _said(figures)
     if figures["residual_units_deg"] <= figures["residual_mapped_deg"]:
         slow = figures["units_factor"] > 1   # the gyro read too small: its data are rad/s, read as deg/s
@@ -228,14 +231,31 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
             f"--accel-axes (the gyro follows --accel-axes). {_ACCEL_KEPT}")
 
 
+def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> str | None:
+    """The problem and fix where the gyro read by a mirror (``kinematic.gyro_axes_agreement``) leaves at most
+    GYRO_UNITS_GAIN of the residual: its columns swapped or an axis negated against the accelerometer's, with which
+    it shares the chip (referee L7: broad_03 with gx, gy swapped left 60 deg of 70 turned, read back 2.5). A mirror,
+    so no mounting of the magnetometer explains it, in any frame: the caller refuses it (``figures`` marks it)."""
+    from ..pipeline import kinematic   # here: see _agreement
+    found = kinematic.gyro_axes_agreement(recording, field_body)
+    if found is None or not found["residual_gyro_mapped_deg"] <= GYRO_UNITS_GAIN * figures["residual_deg"]:
+        return None
+    figures.update(found)
+    columns = re.sub(r"([xyz])", r"g\1", found["gyro_mapped_axes"])   # "y,x,z" -> "gy,gx,gz"
+    return (f"{_said(figures)}; with the gyro read as ({columns}) of its axes as read (after --accel-axes) it leaves "
+            f"{found['residual_gyro_mapped_deg']:.3g} deg: the gyro's axes are mirrored against the magnetometer's "
+            "and the accelerometer's (two gyro columns swapped or one of the wrong sign); check --columns (the "
+            "gx,gy,gz order) or the logger's gyro axes")
+
+
 #: --axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer
 _ACCEL_KEPT = ("Give --accel-axes as well (frd if the IMU's axes are FRD as read): without it --axes turns the "
                "accelerometer and gyro too.")
 
 
 def _axes_named(figures: dict) -> bool:
-    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units) as the cause."""
-    return not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
+    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units or axes) as the cause."""
+    return "gyro_mapped_axes" not in figures and not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
 
 
 def unexplained_gyro(figures: dict | None) -> str | None:

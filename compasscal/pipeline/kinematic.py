@@ -308,6 +308,33 @@ def _bias_step(rec: Recording, frame: GyroFrame, b: np.ndarray) -> np.ndarray | 
     return step if rank == 3 else None
 
 
+def gyro_axes_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
+    """The gyro read by the mirror (``_MIRRORS``: two axes swapped or one negated) that best explains how the
+    calibrated field turns: ``residual_gyro_mapped_deg`` (its own bias removed) and ``gyro_mapped_axes`` ("y,x,z":
+    the gyro read as (g_y, g_x, g_z)). No magnetometer reading stands in for it: a mirrored gyro turns the body the
+    other way, a mirror of the field only about other axes. Integrates the gyro once per mirror (24), so only where
+    the gyro as read fails (``conventions.gyro_disagreement``). None without a usable gyro or 50 pairs."""
+    if not usable(rec):
+        return None
+    every = agreement_rows(rec)
+    gyro, _ = _gyro_and_time(rec)
+    b = np.asarray(field_body, dtype=np.float64)
+    best: tuple[float, str, Recording, GyroFrame] | None = None
+    for axes, Q in _MIRRORS.items():
+        mapped = replace(rec, gyro_rad_s=gyro @ Q)
+        frame = gyro_frame(mapped, every)
+        if frame is None:
+            return None
+        cost = pair_cost(frame, b[frame.rows])
+        if math.isfinite(cost) and (best is None or cost < best[0]):
+            best = (cost, axes, mapped, frame)   # only the best kept: each frame is n rotation matrices
+    if best is None:
+        return None
+    _, axes, mapped, frame = best
+    return {"residual_gyro_mapped_deg": _without_bias(mapped, every, frame, b[frame.rows])[1],
+            "gyro_mapped_axes": axes}
+
+
 def agreement_rows(rec: Recording) -> np.ndarray:
     """The rows ``gyro_agreement`` judges (a mask): every row up to ``AGREEMENT_MAX_ROWS``, else contiguous blocks
     of ``AGREEMENT_BLOCK_S`` (at least 2 pairs long) spread evenly over the recording, ``AGREEMENT_MAX_ROWS`` in
@@ -442,6 +469,6 @@ def public(check: dict) -> dict:
 
 __all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS",
            "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GYRO_BIAS_MAX_RAD_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
-           "gyro_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
+           "gyro_agreement", "gyro_axes_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
            "training_rotation", "rotation_check", "rotated_fit", "note", "public"]
 

@@ -1,6 +1,7 @@
 """``kinematic.gyro_agreement``'s blind spots, on simulation with known truth: a constant gyro bias (fitted over the
 pairs and removed, up to ``GYRO_BIAS_MAX_RAD_S``), and the recordings it cannot judge (too little rotation, too few
-gyro samples per pair), which calibrate now states instead of passing silently."""
+gyro samples per pair), which calibrate now states instead of passing silently; and a gyro mirrored against the
+magnetometer (referee L7), refused naming its columns."""
 
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ import numpy as np
 import pytest
 
 from _support.gyro_sim import SWAP_XY, hand_held
+from _support.shared_data import shared_data
+from compasscal.cli.main import main
+from compasscal.core.errors import InputError
 from compasscal.heading.conventions import (GYRO_SHARE_MAX, GYRO_TURNED_MIN_DEG, check_conventions,
                                             gyro_disagreement, unexplained_gyro)
 from compasscal.pipeline import kinematic, run_calibration
@@ -23,6 +27,8 @@ DURATION_S = 120.0
 #: relative standard error is 1 / sqrt(2 * 120) = 0.065; three of them bound a share that is the same as without
 #: the bias
 SHARE_SAME = 1 + 3 / math.sqrt(2 * DURATION_S / kinematic.PAIR_INTERVAL_S)
+#: a TUNING recording (benchmarks/real/manifest.toml)
+BROAD_03 = "real/broad/broad_03_undisturbed_slow_rotation_C.csv"
 
 
 def _biased(rec, bias_rad_s: float, seed: int):
@@ -104,3 +110,31 @@ def test_too_few_gyro_samples_per_pair_are_stated_not_passed():
     assert len(stated) == 1 and "not checked: too few gyro samples per pair" in stated[0]
     # said only where the caller relies on it to refuse (calibrate); heading's advisory checks stay as they were
     assert not _stated(check_conventions(sparse, field_body=b[rows]))
+
+
+@pytest.mark.parametrize("mirror, reading", [(SWAP_XY, "gy,gx,gz"), (np.diag([1.0, -1.0, 1.0]), "gx,-gy,gz")])
+def test_a_mirrored_gyro_is_refused_naming_its_columns(mirror, reading):
+    """Referee L7: gyro columns swapped were refused for the wrong reason (too little rotation). Read back by the
+    mirror, the gyro explains the turning; no mounting of the magnetometer does, so in the sensor frame too."""
+    _, rec, b = hand_held()
+    bad = dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s @ mirror.T)
+    found = gyro_disagreement(bad, b)
+    assert found is not None and f"gyro read as ({reading})" in found and "--columns" in found
+    for sensor_frame in (False, True):
+        with pytest.raises(InputError, match="the gyro's axes are mirrored"):
+            check_conventions(bad, field_body=b, refuse_gyro=True, sensor_frame=sensor_frame)
+    # the gyro as it should be read is not searched: nothing to mend
+    assert gyro_disagreement(rec, b) is None
+
+
+def test_broad_03_with_its_gyro_columns_swapped_is_refused_naming_them(tmp_path, capsys):
+    """The TUNING recording broad_03 with gx, gy swapped: 60 deg of the 70 the field turns left, 2.7 deg read back.
+    Named in the axes as read: --axes flu makes the swapped (gy, gx, gz) FRD's (gy, -gx, -gz), which the true FRD
+    (gx, -gy, -gz) reads as (-gy, -gx, gz)."""
+    out = tmp_path / "g.json"
+    capsys.readouterr()
+    rc = main(["calibrate", str(shared_data(BROAD_03)), "--units", "uT", "--axes", "flu", "--columns",
+               "mx,my,mz,ax,ay,az,gy,gx,gz", "-o", str(out), "-q"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and not out.exists()
+    assert len(err.splitlines()) == 1 and "(-gy,-gx,gz)" in err and "the gyro's axes are mirrored" in err
