@@ -57,6 +57,15 @@ _GAP_FACTOR = 1.5
 AGREEMENT_MAX_ROWS = 100_000
 #: ... each block this long (s): many pairs ``PAIR_INTERVAL_S`` apart inside it
 AGREEMENT_BLOCK_S = 20.0
+#: ``gyro_agreement`` removes the gyro's constant bias, fitted jointly over its pairs, up to this size (rad/s, 2.9
+#: deg/s: a MEMS gyro's is 0.5-2 deg/s). Capped so that no bias passes for a wrong input: under a steady turn at
+#: omega a gyro read 57 times too small looks like a bias of -omega, a mirrored axis like one of 2 omega, and a judged
+#: recording's field turns at least conventions.GYRO_TURNED_MIN_DEG (10 deg) per 1-s pair, so omega >= 10 deg/s: the
+#: cap leaves them shares of at least 1 - 2.9 / 10 = 0.71 and 2 - 0.29 = 1.7, above GYRO_SHARE_MAX (0.5)
+GYRO_BIAS_MAX_RAD_S = 0.05
+#: Gauss-Newton steps of the bias fit (each re-integrates the gyro): the pair residual is linear in the bias to
+#: first order in bias x interval (0.1 rad), so the second step leaves a change well under the noise
+_BIAS_STEPS = 2
 
 
 def usable(rec: Recording) -> bool:
@@ -92,15 +101,35 @@ class GyroFrame:
     second: np.ndarray
 
 
-def _cumulative_product(steps: np.ndarray) -> np.ndarray:
-    """R_0 R_1 ... R_i for every i: a prefix product in log2(n) vectorised passes (Hillis-Steele; matrices, not
-    quaternions: geometry.slerp's products import scipy.spatial, which calibrate's start-up leaves out)."""
-    R = steps.copy()
+#: ``_cumulative_product``'s block: products inside blocks one position at a time across all blocks, then the
+#: blocks' own prefix: about 2 matrix products a row instead of log2(n) (17 at 1e5 rows)
+_SCAN_BLOCK = 32
+
+
+def _prefix_scan(R: np.ndarray) -> np.ndarray:
+    """R_0 R_1 ... R_i for every i, in place: log2(n) vectorised passes (Hillis-Steele)."""
     shift = 1
     while shift < len(R):
         R[shift:] = R[:-shift] @ R[shift:]
         shift *= 2
     return R
+
+
+def _cumulative_product(steps: np.ndarray) -> np.ndarray:
+    """R_0 R_1 ... R_i for every i (matrices, not quaternions: geometry.slerp's products import scipy.spatial,
+    which calibrate's start-up leaves out): within blocks of ``_SCAN_BLOCK``, then each block carried by the product
+    of the blocks before it."""
+    n = len(steps)
+    if n <= 2 * _SCAN_BLOCK:
+        return _prefix_scan(steps.copy())
+    m = -(-n // _SCAN_BLOCK)
+    pad = np.broadcast_to(np.eye(3), (m * _SCAN_BLOCK - n, 3, 3))
+    S = np.concatenate([steps, pad]).reshape(m, _SCAN_BLOCK, 3, 3)
+    for j in range(1, _SCAN_BLOCK):
+        S[:, j] = S[:, j - 1] @ S[:, j]
+    before = _prefix_scan(S[:, -1].copy())
+    S[1:] = before[:-1, None] @ S[1:]
+    return S.reshape(-1, 3, 3)[:n]
 
 
 def _steps(rec: Recording, rows: np.ndarray, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -199,35 +228,111 @@ def pair_cost(frame: GyroFrame, field_body: np.ndarray) -> float:
 def gyro_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
     """How well the gyro explains how the calibrated field (``field_body``, every row of ``rec``) turns in the body:
     on pairs ``PAIR_INTERVAL_S`` apart over the whole recording, ``residual_deg`` (``pair_cost``: the field
-    directions carried into one frame by the gyro) against ``turned_deg`` (the same pairs without the gyro: how far
-    the field turns in the body). ``share`` = residual / turned is about 0 where the gyro and the magnetometer agree,
-    about 1 where the gyro says the body did not turn (a rad/s gyro read as deg/s), above 1 where it turns the other
-    way (a mirrored axis). ``residual_units_deg``: the residual with the gyro rescaled by the deg/s <-> rad/s factor
-    that lowers it. None without a usable gyro or 50 pairs. A recording over ``AGREEMENT_MAX_ROWS`` rows is judged
-    on contiguous blocks of ``AGREEMENT_BLOCK_S`` spread over it (``agreement_rows``)."""
+    directions carried into one frame by the gyro, its constant bias removed: ``gyro_bias_rad_s``) against
+    ``turned_deg`` (the same pairs without the gyro: how far the field turns in the body). ``share`` = residual /
+    turned is about 0 where the gyro and the magnetometer agree, about 1 where the gyro says the body did not turn (a
+    rad/s gyro read as deg/s), above 1 where it turns the other way (a mirrored axis). ``residual_units_deg``: the
+    residual with the gyro rescaled by the deg/s <-> rad/s factor that lowers it; ``residual_mapped_deg``: with the
+    field read by the mirror that lowers it; each alternative with its own bias fitted (the same treatment). None
+    without a usable gyro or 50 pairs. A recording over ``AGREEMENT_MAX_ROWS`` rows is judged on contiguous blocks of
+    ``AGREEMENT_BLOCK_S`` spread over it (``agreement_rows``)."""
     if not usable(rec):
         return None
     every = agreement_rows(rec)
-    frame = gyro_frame(rec, every)
-    if frame is None:
+    raw = gyro_frame(rec, every)
+    if raw is None:
         return None
-    b = np.asarray(field_body, dtype=np.float64)[frame.rows]
+    b = np.asarray(field_body, dtype=np.float64)[raw.rows]
     with np.errstate(invalid="ignore", divide="ignore"):
         u = b / np.linalg.norm(b, axis=1, keepdims=True)
-    residual, turned = pair_cost(frame, b), _rms_angle_deg(u[frame.first] - u[frame.second])
+    turned = _rms_angle_deg(u[raw.first] - u[raw.second])
+    bias, residual = _without_bias(rec, every, raw, b)
     gyro, _ = _gyro_and_time(rec)
     rescaled = {}
     for factor in (math.degrees(1.0), math.radians(1.0)):
-        other = gyro_frame(replace(rec, gyro_rad_s=gyro * factor), every)
-        rescaled[factor] = pair_cost(other, b) if other is not None else float("nan")
+        scaled = replace(rec, gyro_rad_s=gyro * factor)
+        other = gyro_frame(scaled, every)
+        rescaled[factor] = _without_bias(scaled, every, other, b)[1] if other is not None else float("nan")
     factor = min(rescaled, key=lambda f: rescaled[f] if math.isfinite(rescaled[f]) else math.inf)
-    mapped = {axes: pair_cost(frame, b @ Q) for axes, Q in _MIRRORS.items()}
+    # the mirror is chosen on the gyro as read (one integration for all 24), then given its own bias
+    mapped = {axes: pair_cost(raw, b @ Q) for axes, Q in _MIRRORS.items()}
     axes = min(mapped, key=lambda a: mapped[a] if math.isfinite(mapped[a]) else math.inf)
     return {"residual_deg": residual, "turned_deg": turned,
             "share": residual / turned if turned > 0 else float("nan"),
             "residual_units_deg": rescaled[factor], "units_factor": factor,
-            "residual_mapped_deg": mapped[axes], "mapped_axes": axes, "mapped_axes_turned": _name(-_MIRRORS[axes]),
-            "pair_interval_s": PAIR_INTERVAL_S, "pair_steps": pair_steps(frame)}
+            "residual_mapped_deg": _without_bias(rec, every, raw, b @ _MIRRORS[axes])[1], "mapped_axes": axes,
+            "mapped_axes_turned": _name(-_MIRRORS[axes]), "gyro_bias_rad_s": bias.tolist(),
+            "residual_as_read_deg": pair_cost(raw, b), "pair_interval_s": PAIR_INTERVAL_S,
+            "pair_steps": pair_steps(raw)}
+
+
+def _without_bias(rec: Recording, every: np.ndarray, frame: GyroFrame, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """(bias, ``pair_cost``) with the gyro's constant bias fitted on the pairs of ``frame`` (``every``'s, the gyro
+    as read) and removed: Gauss-Newton on the pair chords, its size capped at ``GYRO_BIAS_MAX_RAD_S``. To first
+    order a bias beta turns the integrated direction v_i = R_i u_i by v_i x (A_i beta), A_i = sum over the steps k
+    before i of dt_k R_(k+1) (a rotation of step k's angle, carried into the integrated frame)."""
+    gyro, _ = _gyro_and_time(rec)
+    bias = np.zeros(3)
+    current = frame
+    for _ in range(_BIAS_STEPS):
+        step = _bias_step(rec, current, b)
+        if step is None:
+            break
+        bias = bias + step
+        size = float(np.linalg.norm(bias))
+        if size > GYRO_BIAS_MAX_RAD_S:
+            bias *= GYRO_BIAS_MAX_RAD_S / size
+        again = gyro_frame(replace(rec, gyro_rad_s=gyro - bias), every)
+        if again is None:
+            break
+        current = again
+    return bias, pair_cost(current, b)
+
+
+def _bias_step(rec: Recording, frame: GyroFrame, b: np.ndarray) -> np.ndarray | None:
+    """The Gauss-Newton step of the bias (``_without_bias``) from the gyro as ``rec`` holds it; None where the
+    pairs cannot fix it (too few finite ones, or a rank-deficient system: all turns about one axis)."""
+    _, t = _gyro_and_time(rec)
+    ok, _ = _steps(rec, frame.rows)
+    dt = np.where(ok, np.diff(t[frame.rows]), 0.0)
+    A = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(dt[:, None, None] * frame.R[1:], axis=0)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.einsum("nij,nj->ni", frame.R, b / np.linalg.norm(b, axis=1, keepdims=True))
+    a, c = frame.first, frame.second
+    J = np.einsum("nij,njk->nik", skew(v[a]), A[a]) - np.einsum("nij,njk->nik", skew(v[c]), A[c])
+    d = v[a] - v[c]
+    good = np.all(np.isfinite(d), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
+    if np.count_nonzero(good) < 50:
+        return None
+    step, _, rank, _ = np.linalg.lstsq(J[good].reshape(-1, 3), -d[good].reshape(-1), rcond=None)
+    return step if rank == 3 else None
+
+
+def gyro_axes_agreement(rec: Recording, field_body: np.ndarray) -> dict | None:
+    """The gyro read by the mirror (``_MIRRORS``: two axes swapped or one negated) that best explains how the
+    calibrated field turns: ``residual_gyro_mapped_deg`` (its own bias removed) and ``gyro_mapped_axes`` ("y,x,z":
+    the gyro read as (g_y, g_x, g_z)). No magnetometer reading stands in for it: a mirrored gyro turns the body the
+    other way, a mirror of the field only about other axes. Integrates the gyro once per mirror (24), so only where
+    the gyro as read fails (``conventions.gyro_disagreement``). None without a usable gyro or 50 pairs."""
+    if not usable(rec):
+        return None
+    every = agreement_rows(rec)
+    gyro, _ = _gyro_and_time(rec)
+    b = np.asarray(field_body, dtype=np.float64)
+    best: tuple[float, str, Recording, GyroFrame] | None = None
+    for axes, Q in _MIRRORS.items():
+        mapped = replace(rec, gyro_rad_s=gyro @ Q)
+        frame = gyro_frame(mapped, every)
+        if frame is None:
+            return None
+        cost = pair_cost(frame, b[frame.rows])
+        if math.isfinite(cost) and (best is None or cost < best[0]):
+            best = (cost, axes, mapped, frame)   # only the best kept: each frame is n rotation matrices
+    if best is None:
+        return None
+    _, axes, mapped, frame = best
+    return {"residual_gyro_mapped_deg": _without_bias(mapped, every, frame, b[frame.rows])[1],
+            "gyro_mapped_axes": axes}
 
 
 def agreement_rows(rec: Recording) -> np.ndarray:
@@ -356,7 +461,7 @@ def public(check: dict) -> dict:
 
 
 __all__ = ["KINEMATIC_ROTATION_CHI2", "KINEMATIC_HOLDOUT_GAIN", "PAIR_INTERVAL_S", "PAIR_MAX_POINTS",
-           "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
-           "gyro_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
+           "AGREEMENT_MAX_ROWS", "AGREEMENT_BLOCK_S", "GYRO_BIAS_MAX_RAD_S", "GyroFrame", "usable", "held_back_cost", "gyro_frame",
+           "gyro_agreement", "gyro_axes_agreement", "agreement_rows", "pair_steps", "integration_change", "pair_cost",
            "training_rotation", "rotation_check", "rotated_fit", "note", "public"]
 
