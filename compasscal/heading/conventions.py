@@ -9,6 +9,8 @@ the flip of what the recording was read with (``--accel-sign``, ``--accel-axes``
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..data.axes import ACCEL_SIGN_KEY, parse_axes
@@ -27,9 +29,13 @@ _LEVEL_DEG = 45.0
 #: Hz 0.013-0.067 with 0.01 rad/s of gyro noise and bias; wrong input 0.91-2.1 (mx, my swapped: broad_03 0.91,
 #: broad_01 1.43, broad_09 1.13, broad_31 1.25; rad/s read as deg/s 0.98-1.0; deg/s read as rad/s 1.1-2.1;
 #: simulation: a swapped or negated axis 1.36-1.92, the units 0.98-6.4)
-#: A constant gyro bias is not removed: reviewer2 measured 0.33-0.76 on gentle tilts with 0.1-0.2 rad/s of it (a
-#: warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
-#: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65)
+#: A constant gyro bias is fitted over the pairs and removed up to kinematic.GYRO_BIAS_MAX_RAD_S (0.05 rad/s): the
+#: tuning shares above are the same with it to 0.001 (their fitted biases 0.03-0.22 deg/s), the wrong inputs' too
+#: (auto's field with mx, my swapped 0.87-1.24, the units 0.98-2.1); 1 deg/s on simulate's tilt adds 37-61 % to the
+#: share as read, 0-9 % once removed. A bias over the cap keeps the rest (reviewer2: 0.33-0.76 on gentle tilts with 0.1-0.2
+#: rad/s as read; a warning above 0.5, never a refusal without a convention that mends it); pairs of fewer than
+#: choice.CHOICE_MIN_PAIR_STEPS gyro samples are not judged (1 Hz correct data 0.60-0.65), and calibrate says so
+#: (``not_checked``)
 GYRO_SHARE_MAX = 0.5
 #: ... judged only where the field turns in the body by at least this (RMS deg over the pairs): where it hardly
 #: turns, the magnetometer's noise (2 sigma / |B| rad per pair, ~0.7 deg at 0.3 uT in 50 uT) and the calibration's
@@ -60,7 +66,8 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
-      and give a wrong heading). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
+      and give a wrong heading); the caller relies on the check, so where it cannot judge that is said too
+      (``not_checked``: too little rotation, too few gyro samples per pair). ``sensor_frame``: the calibrated field is in the magnetometer's own axes (no
       accelerometer used: none recorded, or --no-accel), where a rotation between magnetometer and gyro is
       legitimate and, to the gyro, a mirror Q looks like the rotation -Q: an axes disagreement there is only a
       warning naming --axes, even with ``refuse_gyro`` (wrong gyro units are refused in any frame).
@@ -80,11 +87,16 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
+        rate_judged = False
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
-            out.extend(_heading_rate(recording, field_body, recording.accel_mps2))
+            rate, rate_judged = _heading_rate(recording, field_body, recording.accel_mps2)
+            out.extend(rate)
         unexplained = unexplained_gyro(figures)
         if unexplained:
             out.append(unexplained)
+        unchecked = not_checked(figures, rate_judged) if refuse_gyro else None
+        if unchecked:
+            out.append(unchecked)
     elif refuse_gyro and not (sensor_frame and figures is not None and _axes_named(figures)):
         raise InputError(found)
     else:
@@ -178,16 +190,17 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     return []
 
 
-def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> list[str]:
+def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> tuple[list[str], bool]:
     """Where ``gyro_disagreement`` cannot judge (a slow level turn: a car), the older check on the heading alone:
-    while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size."""
+    while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size. Returns
+    the warnings and whether it judged (the recording turned enough for it)."""
     gyro, t = recording.gyro_rad_s, recording.t_s
     if gyro is None or t is None or len(recording) < 20:
-        return []
+        return [], False
     res = heading_from_accel(field_body, accel)
     ok = ~res.unreliable & np.all(np.isfinite(gyro), axis=1) & np.isfinite(t)
     if np.count_nonzero(ok) < 20:
-        return []
+        return [], False
     th, ph = np.radians(res.pitch_deg[ok]), np.radians(res.roll_deg[ok])
     g = gyro[ok]
     # Euler heading rate from the body rate (ZYX): psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)
@@ -197,26 +210,26 @@ def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarra
     mag_heading = np.degrees(np.unwrap(np.radians(res.heading_deg[ok])))
     dt = float(np.median(np.diff(tt))) if tt.size > 1 else 0.0
     if not dt > 0:
-        return []
+        return [], False
     # compare increments over ~1 s so that magnetometer noise does not decide the sign
     k = int(max(1, min(round(1.0 / dt), tt.size // 4)))
     d_gyro = gyro_heading[k:] - gyro_heading[:-k]
     d_mag = mag_heading[k:] - mag_heading[:-k]
     turning = np.abs(d_gyro) > 2.0
     if np.count_nonzero(turning) < 10 or abs(gyro_heading[-1] - gyro_heading[0]) + np.ptp(gyro_heading) < 90.0:
-        return []
+        return [], False
     agree = float(np.mean(np.sign(d_gyro[turning]) == np.sign(d_mag[turning])))
     ratio = float(np.median(np.abs(d_mag[turning]) / np.abs(d_gyro[turning])))
     if agree < 0.25:
         return [
             f"the magnetometer heading turns against the gyro's yaw rate ({100 * agree:.0f} % of turning samples "
             "agree in sign): one sensor's axes are mirrored or rotated 180 deg against the other's; check --axes "
-            "and --accel-axes (the gyro follows --accel-axes)"]
+            "and --accel-axes (the gyro follows --accel-axes)"], True
     if ratio > 20.0 or ratio < 0.05:
         return [
             f"the magnetometer heading changes {ratio:.3g} times as fast as the gyro says: gyro units wrong? "
-            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)"]
-    return []
+            "(deg/s read as rad/s is a factor 57.3; pass --gyro-units)"], True
+    return [], True
 
 
 def _agreement(recording: Recording, field_body: np.ndarray) -> dict | None:
@@ -234,8 +247,9 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
     the field's sign is reversed, and the heading with it (reviewer2: swap.csv read negated: full-accel, 0.08 deg
     predicted, 180 deg wrong). ``sensor_frame`` (no accelerometer used: the field in the magnetometer's own axes):
     the magnetometer may as well be mounted turned against the gyro, legitimate there; the message names both
-    readings for --axes and says which way each goes. None where they agree, the recording cannot tell, or no
-    convention mends it (``unexplained_gyro``).
+    readings for --axes and says which way each goes. Where neither mends it, the gyro read with two axes swapped or
+    one negated (``_gyro_axes``: --columns). None where they agree, the recording cannot tell, or no convention
+    mends it (``unexplained_gyro``).
     ``figures``: ``gyro_agreement``'s, where the caller has them."""
     if figures is None:
         figures = _agreement(recording, field_body)
@@ -243,7 +257,7 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
         return None
     best = min(figures["residual_units_deg"], figures["residual_mapped_deg"])
     if not best <= GYRO_UNITS_GAIN * figures["residual_deg"]:
-        return None
+        return _gyro_axes(recording, field_body, figures)
     said = _said(figures)
     if figures["residual_units_deg"] <= figures["residual_mapped_deg"]:
         slow = figures["units_factor"] > 1   # the gyro read too small: its data are rad/s, read as deg/s
@@ -267,14 +281,31 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
             f"--accel-axes (the gyro follows --accel-axes). {_ACCEL_KEPT}")
 
 
+def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> str | None:
+    """The problem and fix where the gyro read by a mirror (``kinematic.gyro_axes_agreement``) leaves at most
+    GYRO_UNITS_GAIN of the residual: its columns swapped or an axis negated against the accelerometer's, with which
+    it shares the chip (referee L7: broad_03 with gx, gy swapped left 60 deg of 70 turned, read back 2.5). A mirror,
+    so no mounting of the magnetometer explains it, in any frame: the caller refuses it (``figures`` marks it)."""
+    from ..pipeline import kinematic   # here: see _agreement
+    found = kinematic.gyro_axes_agreement(recording, field_body)
+    if found is None or not found["residual_gyro_mapped_deg"] <= GYRO_UNITS_GAIN * figures["residual_deg"]:
+        return None
+    figures.update(found)
+    columns = re.sub(r"([xyz])", r"g\1", found["gyro_mapped_axes"])   # "y,x,z" -> "gy,gx,gz"
+    return (f"{_said(figures)}; with the gyro read as ({columns}) of its axes as read (after --accel-axes) it leaves "
+            f"{found['residual_gyro_mapped_deg']:.3g} deg: the gyro's axes are mirrored against the magnetometer's "
+            "and the accelerometer's (two gyro columns swapped or one of the wrong sign); check --columns (the "
+            "gx,gy,gz order) or the logger's gyro axes")
+
+
 #: --axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer
 _ACCEL_KEPT = ("Give --accel-axes as well (frd if the IMU's axes are FRD as read): without it --axes turns the "
                "accelerometer and gyro too.")
 
 
 def _axes_named(figures: dict) -> bool:
-    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units) as the cause."""
-    return not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
+    """Whether ``gyro_disagreement`` named the magnetometer's axes (not the gyro's units or axes) as the cause."""
+    return "gyro_mapped_axes" not in figures and not figures["residual_units_deg"] <= figures["residual_mapped_deg"]
 
 
 def unexplained_gyro(figures: dict | None) -> str | None:
@@ -284,6 +315,29 @@ def unexplained_gyro(figures: dict | None) -> str | None:
         return None
     return (f"{_said(figures)}, and neither other gyro units nor swapped or negated magnetometer axes mend it: a "
             "disturbed field or a calibration that does not hold for these data")
+
+
+def not_checked(figures: dict | None, rate_judged: bool = False) -> str | None:
+    """The one line saying the gyro-against-magnetometer check could not judge (``_judged``'s guards) and why:
+    pairs of fewer than ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples, or a field turning less than
+    GYRO_TURNED_MIN_DEG in the body. None where it judged, or where there is no usable gyro (``figures`` None).
+    ``rate_judged``: the heading-rate check (``_heading_rate``) ran instead, which the line then says."""
+    from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
+    if figures is None:
+        return None
+    pair = f"{figures['pair_interval_s']:g}-s pairs"
+    if figures.get("pair_steps", CHOICE_MIN_PAIR_STEPS) < CHOICE_MIN_PAIR_STEPS:
+        why = (f"too few gyro samples per pair (each of the {pair} spans {figures['pair_steps']} gyro step(s), at "
+               f"least {CHOICE_MIN_PAIR_STEPS} needed: below that the integration's error, not the sensors, decides; "
+               "log the gyro faster)")
+    elif not figures["turned_deg"] >= GYRO_TURNED_MIN_DEG:
+        why = (f"too little rotation (the field turns {figures['turned_deg']:.3g} deg RMS in the body over {pair}, at "
+               f"least {GYRO_TURNED_MIN_DEG:g} needed: the magnetometer's noise would decide; turn the sensor faster)")
+    else:
+        return None
+    rate = ("; only the coarser heading-rate check (yaw rate against the heading's change) ran, and agreed"
+            if rate_judged else "")
+    return f"gyro against magnetometer (mirrored or swapped axes, wrong gyro units) not checked: {why}{rate}"
 
 
 def _judged(figures: dict | None) -> bool:
@@ -304,4 +358,4 @@ def _said(figures: dict) -> str:
 
 
 __all__ = ["GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions", "gyro_disagreement",
-           "unexplained_gyro"]
+           "not_checked", "unexplained_gyro"]
