@@ -71,7 +71,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from ..data.calibration import Calibration
     from ..heading.signal import heading_signal
-    from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading, refuse_disturbed
+    from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
     from ..io import write_table
 
     if (args.lat is None) != (args.lon is None):
@@ -92,8 +92,6 @@ def run(args: argparse.Namespace) -> int:
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
         signal=signal)
-    # what the page would call "Refused" is not handed out either
-    refuse_disturbed(table, warn=lambda w: print(f"compasscal: warning: {w}", file=sys.stderr))
     # the report (which can still fail) before the table, the table last: no failure after a file is delivered
     lines = table.summary_lines()
     page = None

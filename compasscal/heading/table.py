@@ -155,40 +155,6 @@ class HeadingTable:
         return lines
 
 
-def refuse_disturbed(table: HeadingTable, warn: Callable[[str], None] | None = None) -> None:
-    """FitRefused (one line) where REFUSED_DISTURBED_SHARE or more of the samples are disturbed, the rule the heading
-    page states ("Refused"): the command does not hand out what its page refuses. The reason names the check that
-    flags them (field strength, dip), with the figure and the option that sets its tolerance; ``warn`` is given the
-    table's warnings first, which may name the cause (a convention check's option)."""
-    share = table.disturbed_fraction
-    if not len(table) or share < REFUSED_DISTURBED_SHARE:
-        return
-    if warn is not None:
-        for w in table.warnings:
-            warn(w)
-    tol = table.thresholds
-    with np.errstate(invalid="ignore"):
-        by_field = ~(np.abs(table.field_ratio - 1.0) <= tol["field_tolerance_pct"] / 100.0)
-        by_dip = np.abs(table.dip_error_deg) > tol["dip_tolerance_deg"]
-    causes = []
-    if by_field.any():
-        causes.append((float(np.mean(by_field)),
-                       f"|field| is {np.nanmedian(table.field_ratio):.3f} (median) of the expected "
-                       f"{table.expected_field:.4g} {table.field_units} ({table.expected_field_source}) in "
-                       f"{100 * np.mean(by_field):.0f} % of the samples (--field-tolerance-pct "
-                       f"{tol['field_tolerance_pct']:g})"))
-    if by_dip.any():
-        causes.append((float(np.mean(by_dip)),
-                       f"the dip is {np.nanmedian(table.dip_error_deg):+.1f} deg (median) from the reference "
-                       f"{table.reference_dip_deg:+.1f} deg ({table.reference_dip_source}) in "
-                       f"{100 * np.mean(by_dip):.0f} % (--dip-tolerance-deg {tol['dip_tolerance_deg']:g})"))
-    said = "; ".join(text for _, text in sorted(causes, key=lambda c: -c[0]))
-    raise FitRefused(f"{100 * share:.1f} % of the samples are disturbed (the heading is refused from "
-                     f"{100 * REFUSED_DISTURBED_SHARE:g} % on): {said}; record where the field is undisturbed, or, "
-                     "where the field there is known to differ so (a local anomaly, a site or scale error), widen "
-                     "the tolerance named" + (" (the warnings above may name the cause)" if warn and table.warnings else ""))
-
-
 def calibration_warnings(calibration: Calibration, recording: Recording) -> list[str]:
     """The calibration file's warnings, labelled as its fit's: they describe the recording it was fitted to (named,
     and said to be another one, where the fingerprints tell), not this run."""
@@ -451,4 +417,4 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                     "accel_tolerance_pct": accel_tolerance_pct, "gimbal_limit_deg": gimbal_limit_deg})
 
 
-__all__ = ["HeadingTable", "compute_heading", "refuse_disturbed", "calibration_warnings", "TILT_SOURCES"]
+__all__ = ["HeadingTable", "compute_heading", "calibration_warnings", "TILT_SOURCES"]

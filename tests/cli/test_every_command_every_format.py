@@ -28,9 +28,7 @@ DATED = {"ulog", "dataflash_old", "dataflash_new", "tlog_v1", "tlog_v2"}
 SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
 #: a calibration of another (simulated) sensor applied to the kind's readings: these two are not in its units
 NOT_MATCHING = {"dataflash_old", "tlog_v2"}
-#: heading with that calibration of another sensor, in the units of these logs: their field and dip are not the
-#: simulated sensor's calibrated ones at the log's site, so (nearly) every sample is disturbed, refused (exit 3)
-HEADING = {k: (3, "of the samples are disturbed") for k in ("ulog", "ulog_sample", "dataflash_new", "tlog_v1")}
+HEADING: dict[str, tuple[int, str]] = {}
 #: the bag holds the simulated FRD readings as a REP-103 (FLU) bag: read FLU -> FRD, their z axis is turned over and
 #: the dip has the sign opposite to the site's (exit 2)
 HEADING["rosbag2"] = (2, "opposite sign of the site's model inclination")

@@ -72,15 +72,16 @@ def test_heading_refuses_a_dip_of_the_wrong_sign_at_the_site(b24, b24_cals, tmp_
     assert not out.exists()
 
 
-def test_heading_refuses_half_the_samples_disturbed(b24, b24_cals, tmp_path, capsys):
-    # the right input at the site: the field there reads 0.89 of IGRF's in every sample (the lab's), the dip right
+def test_heading_does_not_refuse_the_right_input_whose_field_reads_low_at_the_site(b24, b24_cals, tmp_path, capsys):
+    # the right input at the site: the field there reads 0.89 of IGRF's in every sample (the lab's building), the dip
+    # right, so every sample is flagged disturbed by the 5 % field check; a refusal from half of them disturbed on
+    # refused every BROAD trial with a site (tuning and judging alike), so the share is stated, not refused
     out = tmp_path / "h.csv"
     capsys.readouterr()
     assert main(["heading", "--cal", str(b24_cals[0]), str(b24), "--axes", "flu", "--units", "uT", *SITE,
-                 "-o", str(out)]) == 3
-    err = _one_line_error(capsys)
-    assert "100.0 % of the samples are disturbed" in err and "--field-tolerance-pct 5" in err
-    assert not out.exists()
+                 "-o", str(out)]) == 0
+    assert "disturbed samples" in capsys.readouterr().out
+    assert out.exists()
 
 
 def test_the_right_input_still_exits_0_with_the_apis_numbers(b24, b24_cals, tmp_path, capsys):

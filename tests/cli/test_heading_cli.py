@@ -101,12 +101,10 @@ def test_cli_heading_magnetic_only_and_axes(sim_files, tmp_path, capsys):
     assert np.sqrt(np.mean(err ** 2)) < 0.3
     printed = capsys.readouterr().out
     assert "magnetic heading only" in printed
-    # the same file without --axes: every sample disturbed, refused (exit 3), and the convention check's warning
-    # before the error says what is wrong
-    with pytest.raises(CompassCalError, match="of the samples are disturbed") as err:
-        _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT"])
-    assert err.value.exit_code == 3
-    printed = capsys.readouterr().err
+    # the same file without --axes: the convention check says what is wrong (the share of disturbed samples is
+    # stated, not refused: a refusal on it refused correct indoor recordings, whose field reads low at the site)
+    assert _run(["heading", str(rec_path), "--cal", str(cal_path), "--units", "uT"]) == 0
+    printed = capsys.readouterr().out
     assert "warning:" in printed and "--accel-axes" in printed
 
 

@@ -17,7 +17,7 @@ from compasscal.core.errors import FitRefused, InputError
 from compasscal.data.axes import as_specific_force, remap
 from compasscal.data.calibration import Calibration
 from compasscal.heading.conventions import check_conventions
-from compasscal.heading.table import REFUSED_DISTURBED_SHARE, calibration_warnings, compute_heading, refuse_disturbed
+from compasscal.heading.table import calibration_warnings, compute_heading
 from compasscal.simulation import simulate
 
 DIP_DEG = 65.0
@@ -78,42 +78,6 @@ def test_compute_heading_refuses_the_wrong_sign_where_the_site_is_known(clean):
     # without a site the reference dip is the recording's own: nothing can tell the sign, the heading is given
     table = compute_heading(_negated(rec), cal)
     assert table.reference_dip_source == "median measured dip (no model)"
-
-
-def test_disturbed_share_refused_from_the_pages_rule_on(clean):
-    rec, cal = clean
-    table = compute_heading(rec, cal)
-    refuse_disturbed(table)   # the true calibration: nothing disturbed
-    assert REFUSED_DISTURBED_SHARE == 0.5
-    n = len(table)
-    half = int(np.ceil(REFUSED_DISTURBED_SHARE * n))
-    for count, refused in ((half - 1, False), (half, True)):
-        mask = np.zeros(n, dtype=bool)
-        mask[:count] = True
-        marked = dataclasses.replace(table, disturbed=mask)
-        if refused:
-            with pytest.raises(FitRefused, match="refused from 50 % on"):
-                refuse_disturbed(marked)
-        else:
-            refuse_disturbed(marked)
-
-
-def test_disturbed_refusal_names_the_check_and_its_tolerance(clean):
-    rec, cal = clean
-    # a calibration whose field strength is 10 % off the data's: every sample's |b| is 0.909 of the expected
-    scaled = dataclasses.replace(cal, field_strength=55.0)
-    table = compute_heading(rec, scaled)
-    assert table.disturbed_fraction == 1.0
-    with pytest.raises(FitRefused) as err:
-        refuse_disturbed(table)
-    message = str(err.value)
-    assert "\n" not in message and "100.0 % of the samples are disturbed" in message
-    assert "|field| is 0.909 (median)" in message and "--field-tolerance-pct 5" in message
-    assert "--dip-tolerance-deg" not in message   # the dip is the right one
-    # the tolerance widened knowingly past the 9.1 %: accepted, the same headings
-    wide = compute_heading(rec, scaled, field_tolerance_pct=10.0)
-    refuse_disturbed(wide)
-    np.testing.assert_array_equal(wide.heading_mag_deg, table.heading_mag_deg)
 
 
 def test_calibration_warnings_are_labelled_as_the_fits(clean, tmp_path):
