@@ -190,11 +190,17 @@ def _magnitude_off(calibration: Calibration, points: np.ndarray, stated: str,
 
 def _centre_off(calibration: Calibration, points: np.ndarray, stated: str,
                 others: list[tuple[str, float]]) -> str | None:
-    """A magnitude within the range, but the readings turn about another unit's centre (module docstring)."""
+    """A magnitude within the range, but the readings turn about another unit's centre (module docstring). Only
+    units the readings would be too small in (factor > 1: a hard iron ~ the field hides them) are candidates: with the
+    magnitude within range, readings truly in a smaller unit would need |W (x - o)| ~ F / factor, which no turning
+    sensor gives, and their centre, ~(1 / factor) |W o| away, makes the "sphere" a plane across W o whose misfit is
+    small wherever the readings turn mostly about that direction (a review refused correct uT input of a raw sensor's
+    60 s, a hard iron of ~1 field, as "pass --units nT", then nT as "near zero")."""
     misfit = _radial_misfit(np.linalg.norm(points, axis=1))[1]
     thickness = _thickness(points)
+    larger = [(name, factor) for name, factor in others if factor > 1.0]
     fits = sorted((u.misfit, u.name, u.offset, u.field_ratio(calibration))
-                  for u in _other_units(calibration, points, others)
+                  for u in _other_units(calibration, points, larger)
                   if thickness >= MIN_THICKNESS_OVER_MISFIT * u.misfit and misfit > UNIT_MISFIT_RATIO * u.misfit)
     if not fits:
         return None

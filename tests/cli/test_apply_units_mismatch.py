@@ -12,6 +12,7 @@ raises the same error."""
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ import pytest
 from compasscal.cli.main import main
 from compasscal.core.errors import InputError
 from compasscal.core.units import FIELD_UNITS_UT
-from compasscal.data.axes import remap
+from compasscal.data.axes import parse_axes, remap
 from compasscal.data.calibration import Calibration
 from compasscal.heading.table import compute_heading
 from compasscal.io import read_recording
@@ -156,3 +157,30 @@ def test_the_python_api_raises_the_same_error(fixture, request, tmp_path, capsys
         compute_heading(remap(read_recording(files["uT"], units="mgauss"), mag_axes="flu", accel_axes="flu"),
                         calibration)
     assert "not in mgauss" in str(heading.value) and "pass --units uT" in str(heading.value)
+
+
+
+def test_a_cross_calibration_in_the_right_unit_is_not_refused(tmp_path, capsys):
+    """Review of the centre check: broad_01's first 60 s plus a hard iron of ~1 field (a raw sensor), applied in its
+    right unit (uT) with broad_31's full calibration moved by the same hard iron (the same sensor type, another
+    recording), was refused as "pass --units nT" (and nT then as near zero): a smaller unit's centre, ~1000 fields
+    away, made its "sphere" a plane across W o. Only units the readings would be too small in are candidates now."""
+    cal_path = tmp_path / "b31.json"
+    source = str(shared_data("real/broad/broad_31_disturbed_stationary_magnet_D.csv"))
+    assert main(["calibrate", source, "--axes", "flu", "--units", "uT", "--model", "full", "--max-heading-error", "30", "--no-report", "-q",
+                 "-o", str(cal_path)]) == 0
+    cal = Calibration.load(cal_path)
+    direction = np.array([0.14, -0.73, -0.67]) / np.linalg.norm([0.14, -0.73, -0.67])
+    offset = np.linalg.solve(cal.matrix, direction * cal.field_strength)   # a hard iron of 1 field, body axes
+    doc = json.loads(cal_path.read_text())
+    doc["offset"] = offset.tolist()
+    moved = tmp_path / "b31_hi.json"
+    moved.write_text(json.dumps(doc))
+    table = np.genfromtxt(shared_data("real/broad/broad_01_undisturbed_slow_rotation_A.csv"), delimiter=",",
+                          skip_header=1)
+    window = table[: int(60 * len(table) / (table[-1, 0] - table[0, 0]))].copy()
+    window[:, 1:4] += parse_axes("flu").T @ (offset - cal.offset)   # the same hard iron in the sensor's axes
+    rec = tmp_path / "b01_60s_hi.csv"
+    np.savetxt(rec, window, delimiter=",", header="t,mx,my,mz,ax,ay,az,gx,gy,gz", comments="", fmt="%.10g")
+    capsys.readouterr()
+    assert main(["apply", str(moved), str(rec), "--units", "uT", "--axes", "flu", "-o", str(tmp_path / "o.csv")]) == 0
