@@ -61,8 +61,9 @@ PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "UAVCAN"), 4: (False, "SIMUL
 @dataclass(frozen=True)
 class RotationFate:
     """What a compass's firmware does with a fitted rotation (a calibration in frame "accelerometer"):
-    ``carried`` (its orientation parameter holds it; ``orient``: the value ArduPilot's readings were rotated by,
-    PX4's SENS_BOARD_ROT), ``dropped`` (the parameter cannot carry it: export writes the symmetric part and costs
+    ``carried`` (its orientation parameter holds it; ``orient``: the entry the fitted rotation is composed with,
+    ``orientation_frames``: the value ArduPilot's readings were rotated by; PX4's SENS_BOARD_ROT for a rotation into
+    the raw accelerometer's axes, 0 for one into the logged attitude's body axes, ``PX4_ATTITUDE_FRAME``), ``dropped`` (the parameter cannot carry it: export writes the symmetric part and costs
     the rest, ``reason`` says why) or ``refused`` (export refuses the calibration outright, ``reason``). A carried
     rotation is carried exactly only by custom angles: ``custom`` names the parameters the log shows its firmware
     has (``custom_rotation``), "" where it shows none (``reason`` then says so: only the nearest enum entry)."""
@@ -139,15 +140,29 @@ def px4_external(prov: Mapping[str, Any] | None) -> tuple[bool | None, str]:
                   else "not a PX4 log")
 
 
+#: provenance key ``rotation_frame``: what a fitted rotation maps the raw sensor_mag into. "attitude" for a flight
+#: fit (the body axes of the logged vehicle_attitude, which PX4 estimates from the board-rotated IMU); absent for a
+#: fit against raw sensor_accel (its own axes, before SENS_BOARD_ROT)
+PX4_ATTITUDE_FRAME = "attitude"
+
+
 def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
-    """PX4 (raw ``sensor_mag`` paired with raw ``sensor_accel``): a fitted rotation maps into the accelerometer's
-    axes, which PX4 rotates by SENS_BOARD_ROT -- refused where the log does not record it or it is no enum entry;
-    dropped for an internal magnetometer (PX4 resets its CAL_MAGn_ROT to -1 and applies SENS_BOARD_ROT,
-    sensor_calibration/Magnetometer.cpp)."""
+    """PX4 (raw ``sensor_mag``), as src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate`` and
+    ``set_rotation`` apply it: an external magnetometer's body field is ``R_level R(CAL_MAGn_ROT) S (m - o)``, an
+    internal one's ``R_level R(SENS_BOARD_ROT) S (m - o)`` whatever CAL_MAGn_ROT says ("internal sensors follow
+    board rotation"; it is reset to -1), and the accelerometer's ``R_level R(SENS_BOARD_ROT) a`` (Accelerometer.cpp,
+    the same rule), R_level from SENS_BOARD_X/Y/Z_OFF (Utilities.cpp ``GetSensorLevelAdjustment``). So a rotation
+    fitted against raw sensor_accel is carried as ``R_board W`` (``orient`` SENS_BOARD_ROT: refused where the log does
+    not record it or it is no enum entry), one fitted against the logged attitude (a flight fit, ``rotation_frame``
+    "attitude") as ``W`` itself (``orient`` 0: SENS_BOARD_ROT does not act on an external magnetometer); dropped for
+    an internal magnetometer (its cost: ``export.firmware_input``). The levelling R_level is not recorded: taken as
+    the identity for a flight fit (the attitude includes it), cancelling for a fit against sensor_accel."""
     external, why = px4_external(prov)
     if external is False:
         return RotationFate("dropped", f"an internal magnetometer ({why}): PX4 resets its CAL_MAGn_ROT to -1 and "
                                        "rotates it by SENS_BOARD_ROT (sensor_calibration/Magnetometer.cpp)")
+    if prov.get("rotation_frame") == PX4_ATTITUDE_FRAME:
+        return RotationFate("carried", orient=0)
     board = prov.get("board_rotation")
     if board is None:
         return RotationFate("refused", "the log does not record SENS_BOARD_ROT, the rotation PX4 applies to the raw "
@@ -220,13 +235,14 @@ def orientation_frames(autopilot: Any, orient: int | None) -> tuple[np.ndarray, 
     (a carried ``RotationFate`` of value ``orient``) is the one nearest the rotation of ``left W right``, the
     composition ``export.firmware_input`` makes: ArduPilot's readings are already rotated by COMPASS_ORIENTn
     (``W R_cur``), PX4's raw sensor_mag is in the sensor's axes and its accelerometer rotated by SENS_BOARD_ROT
-    (``R_board W``)."""
+    (``R_board W``; a flight fit's ``orient`` is 0: its W already maps into the attitude's body axes,
+    ``px4_rotation_fate``)."""
     if orient is None:
         raise ValueError("only a carried rotation fate has an orientation to compose with")
     m = {o.value: o for o in (*ORIENTATIONS, *ARDUPILOT_EXTRA)}[int(orient)].matrix
     return (m, np.eye(3)) if str(autopilot) == "px4" else (np.eye(3), m)
 
 
-__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
+__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
            "rotation_fate"]

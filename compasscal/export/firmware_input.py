@@ -16,7 +16,10 @@ cannot be done exactly:
   like any other rotation loss.
 * PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
   accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
-  SENS_BOARD_*_OFF acts on both alike and cancels).
+  SENS_BOARD_*_OFF acts on both alike and cancels). A flight fit's W maps into the body axes of the logged
+  attitude, which SENS_BOARD_ROT does not act on for an external magnetometer (CAL_MAGn_ROT alone,
+  ``core.firmware.px4_rotation_fate``): ``W_s = W``; for an internal one PX4 applies R_board, so what is lost is
+  ``R_board^T W``'s rotation.
   Only for an external magnetometer: PX4 resets an internal one's CAL_MAGn_ROT to -1 and rotates it by
   SENS_BOARD_ROT (src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate``: "internal mag, CAL_MAGx_ROT
   -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
@@ -42,7 +45,8 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.firmware import CUSTOM_KINDS, not_an_orientation, px4_external, rotation_fate  # noqa: F401 (px4.py)
+from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, not_an_orientation, orientation_frames,  # noqa: F401
+                             px4_external, rotation_fate)   # (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
 from ..core.limits import DEFAULT_DIP_DEG
@@ -169,14 +173,28 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
     if not has_rotation:
         return FirmwareInput(cal, False, "the calibration's frame is 'sensor' (no rotation was determined)", recorded,
                              external=external, external_source=why)
+    if isinstance(flight, dict):   # a flight fit's W maps into the logged attitude's body axes (core.firmware)
+        prov = {**prov, "rotation_frame": PX4_ATTITUDE_FRAME}
     fate = rotation_fate(prov, None, "", "")
     if fate.fate == "refused":
         raise ResidualRefused(fate.reason)
     if fate.fate == "dropped":
-        # the firmware applies R_board S to the raw reading whatever CAL_MAGn_ROT says: W's own rotation is lost
-        return FirmwareInput(cal, False, fate.reason, recorded, external=external, external_source=why)
-    r_board = board_rotation_matrix(fate.orient)
-    return FirmwareInput(_composed(cal, r_board, np.eye(3), f"SENS_BOARD_ROT {fate.orient}"), True,
+        # the firmware applies R_board S to the raw reading whatever CAL_MAGn_ROT says: what is lost is W's rotation
+        # beyond the one PX4 applies, in the frame W maps into (the attitude's body axes: R_board^T W; the raw
+        # accelerometer's, which PX4 rotates by R_board too: W itself)
+        if not isinstance(flight, dict):
+            return FirmwareInput(cal, False, fate.reason, recorded, external=external, external_source=why)
+        board = prov.get("board_rotation")
+        if board is None:
+            raise ResidualRefused(f"{fate.reason}, and the log does not record SENS_BOARD_ROT, so what the fitted "
+                                  "rotation loses is unknown; fit without a rotation ('compasscal flight --model "
+                                  "iron') or use a log that records it")
+        r_board = board_rotation_matrix(board)
+        return FirmwareInput(_composed(cal, r_board.T, np.eye(3), f"SENS_BOARD_ROT {board} (internal)"), False,
+                             fate.reason, recorded, external=external, external_source=why)
+    left, _ = orientation_frames("px4", fate.orient)
+    what = f"SENS_BOARD_ROT {fate.orient}" if fate.orient else "the logged attitude's body axes"
+    return FirmwareInput(_composed(cal, left, np.eye(3), what), True,
                          recorded_instance=recorded, external=external, external_source=why, custom=fate.custom,
                          custom_reason=fate.reason, from_log=True)
 

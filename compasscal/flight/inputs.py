@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.errors import FitRefused
+from ..core.firmware import PX4_ATTITUDE_FRAME
 from ..io import read_log, recording_signal, resample
 from ..io.log import Firmware, Log, MagStream, Series, sorted_unique
 from .lag_firmware import firmware_mag_delay_s
@@ -124,6 +125,8 @@ def flight_provenance(log: FlightLog, instance: int) -> dict:
             "instance": instance, "device_id": s.device_id, "axes": s.axes, "onboard_calibration": s.onboard}
     out = provenance_from_metadata(meta, log.source, {"mag": "frd", "accel": "frd"})
     out["onboard_calibration_applied"] = bool(s.residual_mode)
+    if out.get("autopilot") == "px4":   # a fitted rotation maps into the attitude's body axes (core.firmware)
+        out["rotation_frame"] = PX4_ATTITUDE_FRAME
     if log.position is not None and log.utc_at_zero is not None:
         lat, lon, alt_km = (float(v) for v in log.position.values[0])
         when = log.utc_at_zero + np.timedelta64(int(round(float(log.position.t_s[0]) * 1e3)), "ms")
