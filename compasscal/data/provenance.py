@@ -15,7 +15,9 @@ Keys (all optional except ``source_format``)::
      "parameter_slot": ArduPilot's 0-based COMPASS_*n state slot of that compass (its log instance before 4.1),
      "scale_parameters": ArduPilot's COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn of every compass,
      "rotation_parameters": ArduPilot's AHRS_ORIENTATION and every COMPASS_ORIENTn (which use a custom slot),
-     "board_rotation": PX4 SENS_BOARD_ROT, "site": {"lat_deg", "lon_deg", "alt_km", "date"},
+     "board_rotation": PX4 SENS_BOARD_ROT, "rotation_frame": "attitude" for a PX4 flight fit (its rotation maps into
+     the logged attitude's body axes, not the raw accelerometer's: core.firmware.px4_rotation_fate),
+     "site": {"lat_deg", "lon_deg", "alt_km", "date"},
      "fingerprint": {"size_bytes": int, "sha256": hex digest of the recording's bytes}}
 
 ``fingerprint`` is what tells one recording from another wherever it lies: the same log copied to two paths has one,
