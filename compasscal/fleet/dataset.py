@@ -21,7 +21,7 @@ from ..core.errors import InputError
 RESULTS = "results"
 CALIBRATIONS = "calibrations"
 
-_STR = ("source", "sha256", "vehicle", "vehicle_source", "log_time", "run_at", "job", "status", "message", "model",
+_STR = ("source", "sha256", "vehicle", "vehicle_source", "log_time", "run_at", "job", "options", "status", "message", "model",
         "units", "interference_signal", "residual_kind", "verdict")
 _FLOAT = ("duration_s", "task_s", "lat_deg", "lon_deg", "field_strength",
           *(f"offset_{a}" for a in "xyz"), *(f"offset_std_{a}" for a in "xyz"),
@@ -126,9 +126,12 @@ def part_rows(parts: Iterable[str | os.PathLike], columns: Iterable[str] | None 
     return pq.read_table(parts, columns=list(columns) if columns else None, schema=schema()).to_pylist()
 
 
-def done_keys(out: str | os.PathLike) -> set[tuple[str, str]]:
-    """(sha256, job) of every log the dataset already has a row for (what a resumed batch skips)."""
-    return {(r["sha256"], r["job"]) for r in read_rows(out, ("sha256", "job"))}
+def done_keys(out: str | os.PathLike) -> set[tuple[str, str, str]]:
+    """(sha256, job, options fingerprint) of every log the dataset has a result for (what a resumed batch skips):
+    a row made with other options is no result of these (``FleetOptions.fingerprint``), and neither is a row
+    without a fingerprint (a task that never finished: its worker died; or a part written before the column)."""
+    return {(r["sha256"], r["job"], r["options"]) for r in read_rows(out, ("sha256", "job", "options"))
+            if r["sha256"] and r["options"]}
 
 
 def known_hashes(out: str | os.PathLike) -> dict[tuple[str, int | None, int | None], str]:

@@ -122,7 +122,8 @@ def open_client(*, scheduler: str | None = None, workers: int = 2, processes: bo
 def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, force: bool = False,
               part_rows: int = PART_ROWS, progress: Callable[[Progress], None] | None = None) -> FleetRun:
     """Calibrate every log ``inputs`` name (folders, globs, files) on ``client``'s cluster and append the rows to
-    the dataset under ``out``. Logs whose (sha256, job) the dataset has are skipped unless ``force``."""
+    the dataset under ``out``. Logs whose (sha256, job, options fingerprint) the dataset has are skipped unless
+    ``force``: a re-run with other options calibrates again."""
     from distributed import as_completed
 
     start = time.perf_counter()
@@ -134,7 +135,7 @@ def run_fleet(inputs: list[str], out: str, options: FleetOptions, *, client, for
     # a file unchanged since the dataset read it keeps its sha256; if the dataset has its result, no task at all
     known = known_hashes(out)
     sha_of = {p: known.get((p, *listed[p])) for p in paths}
-    skipped = {p for p in paths if sha_of[p] and (sha_of[p], options.job) in have}
+    skipped = {p for p in paths if sha_of[p] and (sha_of[p], options.job, options.fingerprint) in have}
     todo, queued = [], set()
     for p in (p for p in paths if p not in skipped):
         if sha_of[p] in queued:

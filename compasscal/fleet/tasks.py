@@ -11,18 +11,20 @@ from __future__ import annotations
 import datetime as _dt
 from ..core.compat import StrEnum
 import hashlib
+import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-from ..data.axes import as_specific_force, remap
+from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.calibration import Calibration, finite_or_none
 from ..core.errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
+from ..io.csv_columns import column_names
 from ..core.memory import release_memory, resident_mib
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..pipeline.assumed_dip import check_given_dip
@@ -109,8 +111,35 @@ class FleetOptions:
             raise InputError(f"{', '.join(given)}: calibrate options (--job calibrate); the flight job reads each "
                              "log's sensors as logged and takes the field from the field model at its position: "
                              "drop them, or give --job calibrate")
+        if self.job == "calibrate":
+            self._check_calibrate()
         if self.job == "calibrate" and inst == "all":
             object.__setattr__(self, "instance", "0")  # calibrate fits one magnetometer per run: the first
+
+    def _check_calibrate(self) -> None:
+        """The calibrate options that would fail on every log, said once before the cluster starts (the checks
+        calibrate makes on its one file): otherwise each log is an error row of the same reason."""
+        for option, spec in (("--axes", self.axes), ("--accel-axes", self.accel_axes)):
+            if spec is not None:
+                try:
+                    parse_axes(spec)
+                except InputError as err:
+                    raise InputError(f"{option}: {err}") from None
+        if self.columns is not None:
+            column_names(self.columns)
+        if self.accel_sign not in ACCEL_SIGNS:
+            raise InputError(f"--accel-sign {self.accel_sign!r}: use one of {', '.join(ACCEL_SIGNS)}")
+        if self.model == "full-accel" and not self.use_accel:
+            raise InputError("--model full-accel needs the accelerometer, which --no-accel switches off: drop one")
+
+    @property
+    def fingerprint(self) -> str:
+        """A short digest of every option that shapes a log's result (all fields but ``job``, a key of its own):
+        the dataset's ``options`` column, so a re-run with other options (--dip-deg, --no-accel, ...) calibrates
+        again instead of keeping the old result as done."""
+        fields = {k: (v if v is None or isinstance(v, (bool, int, float, str)) else str(v))
+                  for k, v in sorted(asdict(self).items()) if k != "job"}
+        return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:12]
 
 
 
@@ -144,8 +173,10 @@ def file_stamp(path: str) -> tuple[int | None, int | None]:
 
 
 def failure_row(path: str, sha256: str | None, job: str, message: str) -> dict[str, Any]:
-    """The row of a log that never reached its task's own error handling (unreadable, or its worker died)."""
-    return {"source": str(path), "sha256": sha256, "job": job, "status": TaskStatus.ERROR, "message": message,
+    """The row of a log that never reached its task's own error handling (unreadable, or its worker died). It has
+    no ``options`` fingerprint: no result was made with them, so the next run retries the log (``done_keys``)."""
+    return {"source": str(path), "sha256": sha256, "job": job, "options": None, "status": TaskStatus.ERROR,
+            "message": message,
             "vehicle": folder_of(str(path)), "vehicle_source": "folder",
             "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
 
@@ -255,7 +286,7 @@ def calibrate_log(path: str, sha256: str, opts: FleetOptions, *, source: str | N
     ``source`` is what the rows name (a URL) when ``path`` is its local copy."""
     start = time.perf_counter()
     source = source or str(path)
-    base: dict[str, Any] = {"source": source, "sha256": sha256, "job": opts.job,
+    base: dict[str, Any] = {"source": source, "sha256": sha256, "job": opts.job, "options": opts.fingerprint,
             "run_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")}
     vehicle, vehicle_source = vehicle_of(path, folder=folder_of(source))
     size, mtime = stamp(source)
@@ -278,14 +309,14 @@ def calibrate_log(path: str, sha256: str, opts: FleetOptions, *, source: str | N
 
 
 def process_log(path: str, sha256: str | None, opts: FleetOptions,
-                done: frozenset[tuple[str, str]] = frozenset()) -> tuple[str | None, list[dict[str, Any]]]:
+                done: frozenset[tuple[str, str, str]] = frozenset()) -> tuple[str | None, list[dict[str, Any]]]:
     """One log on a worker, reading it once: copy a URL's log here, hash it (unless ``sha256`` is known from the
-    dataset), and calibrate it unless (sha256, job) is in ``done``. (sha256, rows); rows are [] for a log already
+    dataset), and calibrate it unless (sha256, job, options fingerprint) is in ``done``. (sha256, rows); rows are [] for a log already
     in the dataset, one error row (sha256 None, so the next run retries it) for a log that cannot be read."""
     try:
         with local_file(path) as local:
             sha256 = sha256 or sha256_file(local)
-            if (sha256, opts.job) in done:
+            if (sha256, opts.job, opts.fingerprint) in done:
                 return sha256, []
             return sha256, calibrate_log(local, sha256, opts, source=path)
     except (OSError, CompassCalError) as err:

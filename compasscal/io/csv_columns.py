@@ -50,12 +50,20 @@ def find_columns(keys: list[str], quantity: str, strict: bool = False) -> list[i
     return None
 
 
+def column_names(columns: str) -> list[str]:
+    """--columns' names, InputError unless 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro): checked per file by the
+    reader and once per batch by fleet."""
+    names = [c.strip() for c in columns.split(",") if c.strip()]
+    if len(names) not in (3, 6, 9):
+        raise InputError("--columns takes 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro) column names, "
+                         f"not {len(names)} ({columns})")
+    return names
+
+
 def _select_columns(header: list[str], keys: list[str], columns: str | None, path) -> dict[str, list[int] | None]:
     selected: dict[str, list[int] | None] = {}
     if columns:
-        names = [c.strip() for c in columns.split(",") if c.strip()]
-        if len(names) not in (3, 6, 9):
-            raise InputError("--columns takes 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro) column names")
+        names = column_names(columns)
         missing = [n for n in names if n not in header]
         if missing:
             raise InputError(f"{path}: column(s) {', '.join(missing)} not in header ({', '.join(header)})")
