@@ -20,7 +20,7 @@ from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..pipeline.assumed_dip import check_given_dip
-from .common import add_dip_option, add_fit_options, add_input_options, check_outputs, model_choices
+from .common import add_dip_option, add_fit_options, add_input_options, check_number, check_outputs, model_choices
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--buffer {args.buffer}: give {MIN_CAPACITY}-{MAX_CAPACITY} samples (the page receives "
                          "every kept sample; more only slows it)")
     check_given_dip(args.dip_deg)   # now, not as the first refit's reason on the page
+    check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")  # as calibrate and fleet
     check_outputs(files=[args.output])  # a folder that does not exist is said now, not at the first Save
     spec = parse_source(args.source)
     if args.speed is not None and spec.kind != "replay":   # it would be ignored

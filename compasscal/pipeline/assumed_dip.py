@@ -37,6 +37,11 @@ GIVEN_DIP = "given_dip_deg"
 #: good to a fraction of a degree, a measured dip to about a degree (the accelerometer-to-magnetometer alignment), so
 #: a difference of several degrees is a wrong site or a place whose field is disturbed
 GIVEN_DIP_TOLERANCE_DEG = 5.0
+#: the largest |dip| a user may give (deg): heading is undefined at a magnetic pole, and the World Magnetic Model's
+#: report marks the compass unreliable ("caution zone") where the horizontal field is below 6000 nT; at the polar
+#: field strength, about 60000 nT, that is cos(dip) = 0.1, dip = 84.3 deg (and the heading error there is 1/cos(dip)
+#: = 10x the level-field one: a prediction stated at it is no figure to calibrate by)
+MAX_GIVEN_DIP_DEG = math.degrees(math.acos(6000.0 / 60000.0))
 
 
 def dip_span(matrix: np.ndarray, covariance: np.ndarray, field_strength: float, dip_deg: float,
@@ -68,15 +73,19 @@ def stated_dip(dip_deg: float | None, measured: bool | None = None) -> float:
 
 def check_given_dip(dip_deg: float | None, option: str = "--dip-deg") -> float | None:
     """|``dip_deg``| (the site's inclination, given by the user), None where not given; InputError unless finite and
-    within +-90 deg, naming ``option`` as the caller spells it (the CLI's --dip-deg, the API's ``dip_deg={}``, the
+    within +-MAX_GIVEN_DIP_DEG (+-90 deg is no site of a compass heading), naming ``option`` as the caller spells it (the CLI's --dip-deg, the API's ``dip_deg={}``, the
     value in place of {}): one check and one message for calibrate, live, fleet and ``compasscal.calibrate``."""
     if dip_deg is None:
         return None
+    named = option.format(dip_deg) if "{}" in option else f"{option} {dip_deg}"
     if not (isinstance(dip_deg, numbers.Real) and not isinstance(dip_deg, bool) and math.isfinite(dip_deg)
             and abs(dip_deg) <= 90.0):
-        named = option.format(dip_deg) if "{}" in option else f"{option} {dip_deg}"
         raise InputError(f"{named}: expected the site's magnetic inclination, a finite number in "
                          "[-90, 90] deg (compasscal field --lat --lon --date prints it)")
+    if abs(dip_deg) > MAX_GIVEN_DIP_DEG:
+        raise InputError(f"{named}: a site this near a magnetic pole has too little horizontal field for a compass "
+                         f"heading (below 6000 nT where |dip| > {MAX_GIVEN_DIP_DEG:.1f} deg, the World Magnetic "
+                         "Model's caution zone); calibrate where heading is defined, or use another heading source")
     return abs(float(dip_deg))
 
 
@@ -99,7 +108,8 @@ def given_dip_notes(quality_figures: dict) -> list[str]:
     measured = pred.get("dip_deg") if pred.get("dip_source") == "measured" else None
     if given is None or measured is None or abs(abs(measured) - given) <= GIVEN_DIP_TOLERANCE_DEG:
         return []
-    return [f"the dip given (--dip-deg {given:g}) differs from the {abs(measured):.1f} deg the recording measures by "
+    # the dip in degrees, not the option: an API caller gave dip_deg=, not --dip-deg (review L5)
+    return [f"the dip given ({given:g} deg) differs from the {abs(measured):.1f} deg the recording measures by "
             f"more than {GIVEN_DIP_TOLERANCE_DEG:g} deg: the measured one is used; check the site (compasscal field "
             "--lat --lon --date) or whether the field where you recorded is disturbed (steel, vehicles, cables)"]
 
@@ -115,4 +125,4 @@ def assumed(pred: dict, dip_measured: bool | None) -> bool:
 
 
 __all__ = ["DIP_SPAN_DEG", "MEASURE_DIP", "GIVEN_DIP", "GIVEN_DIP_TOLERANCE_DEG", "dip_span", "stated_dip",
-           "check_given_dip", "source_and_dip", "given_dip_notes", "assumed"]
+           "MAX_GIVEN_DIP_DEG", "check_given_dip", "source_and_dip", "given_dip_notes", "assumed"]

@@ -56,3 +56,17 @@ def test_an_impossible_dip_is_one_line_at_start(tmp_path, capsys, bad):
     assert main(["live", "--source", f"replay:{path}", "--no-browser", f"--dip-deg={bad}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--dip-deg" in err[0] and "[-90, 90]" in err[0], err
+
+
+@pytest.mark.parametrize("option,bad,said", [("--dip-deg", "90", "magnetic pole"), ("--dip-deg", "-85", "magnetic pole"),
+                                             ("--field-strength", "-5", "finite number >= 1e-12"),
+                                             ("--field-strength", "nan", "finite number"),
+                                             ("--field-strength", "-inf", "finite number")])
+def test_a_pole_dip_or_a_bad_field_strength_is_one_line_at_start(tmp_path, capsys, option, bad, said):
+    """|dip| above MAX_GIVEN_DIP_DEG (84.3: horizontal field below 6000 nT at 60000 nT) has no heading (review L3);
+    --field-strength is checked as calibrate and fleet check it (L4)."""
+    path = tmp_path / "mag.csv"
+    np.savetxt(path, np.random.default_rng(0).normal(size=(10, 3)), delimiter=",", header="mx,my,mz", comments="")
+    assert main(["live", "--source", f"replay:{path}", "--no-browser", f"{option}={bad}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and option in err[0] and said in err[0] and "Traceback" not in err[0], err

@@ -92,9 +92,10 @@ def test_a_measured_dip_wins_and_a_far_given_one_is_warned_about(site45):
     for run in (near, far):
         pred = run.calibration.quality.prediction
         assert pred.dip_source == "measured" and abs(pred.dip_deg - TRUE_DIP) < 2.0
-    warned = [n for n in far.notes if "--dip-deg" in n]
-    assert len(warned) == 1 and "(--dip-deg 60) differs from the 4" in warned[0] and "measured one is used" in warned[0]
-    assert not [n for n in near.notes if "--dip-deg" in n]
+    warned = [n for n in far.notes if "dip given" in n]
+    assert len(warned) == 1 and "(60 deg) differs from the 4" in warned[0] and "measured one is used" in warned[0]
+    assert "--dip-deg" not in warned[0]   # an API caller gave dip_deg=: the warning names no CLI option
+    assert not [n for n in near.notes if "dip given" in n]
 
 
 @pytest.mark.parametrize("bad", [91.0, -90.5, math.nan, math.inf])
