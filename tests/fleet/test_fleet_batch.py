@@ -13,20 +13,13 @@ from _support.shared_data import shared_data  # noqa: E402
 
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
-from compasscal.fleet import FleetOptions, discover, latest, open_client, read_rows, run_fleet  # noqa: E402
+from compasscal.fleet import FleetOptions, discover, latest, read_rows, run_fleet  # noqa: E402
 from compasscal.fleet.dataset import calibration_path  # noqa: E402
 from compasscal.simulation.flight import write_flight_csv  # noqa: E402
 
 #: 2-minute simulated flights: long enough for the flight fit, short enough for a quick test
 SIM_S = 120.0
 
-
-@pytest.fixture(scope="module")
-def client():
-    c = open_client(workers=2, processes=False)
-    yield c
-    c.close()
-    c.cluster.close()
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ pytest.importorskip("pyarrow")
 import compasscal.cli.fleet as fleet_cli  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
-from compasscal.fleet import FleetOptions, latest, open_client, read_rows, run_fleet  # noqa: E402
+from compasscal.fleet import FleetOptions, latest, read_rows, run_fleet  # noqa: E402
 from compasscal.fleet.dataset import calibration_path  # noqa: E402
 from compasscal.pipeline import assumed_dip  # noqa: E402
 from compasscal.simulation import simulate  # noqa: E402
@@ -27,13 +27,6 @@ def mag_csv(tmp_path_factory):
                fmt="%.9g")
     return path
 
-
-@pytest.fixture(scope="module")
-def client():
-    c = open_client(workers=1, processes=False)
-    yield c
-    c.close()
-    c.cluster.close()
 
 
 def test_other_options_calibrate_again_and_the_same_skip(mag_csv, tmp_path, client):
