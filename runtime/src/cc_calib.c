@@ -47,8 +47,8 @@ void cc_unmeasured_dip(cc_calibrator *cal)
 {
     float given = cal->config.dip_deg;
     /* NAN compares false: not given (the sign, the hemisphere, does not change what heading sees) */
-    cal->prediction_dip_source = fabsf(given) <= 90.0f ? CC_DIP_GIVEN : CC_DIP_ASSUMED;
-    cal->prediction_dip_deg = fabsf(given) <= 90.0f ? fabsf(given) : CC_ASSUMED_DIP_DEG;
+    cal->prediction_dip_source = fabsf(given) <= CC_MAX_GIVEN_DIP_DEG ? CC_DIP_GIVEN : CC_DIP_ASSUMED;
+    cal->prediction_dip_deg = fabsf(given) <= CC_MAX_GIVEN_DIP_DEG ? fabsf(given) : CC_ASSUMED_DIP_DEG;
 }
 
 static float cc_min_distance(const cc_calibrator *cal)
@@ -72,9 +72,9 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->beyond_noise_heading_deg = -1.0f;
     cal->spacing2 = cc_min_distance(cal) * cc_min_distance(cal);
     /* the sample spacing and the scale of W both need the field strength; a given dip is the site's inclination
-     * (NAN: not given; compasscal refuses --dip-deg outside [-90, 90] alike) */
+     * (NAN: not given; compasscal refuses --dip-deg beyond its MAX_GIVEN_DIP_DEG alike) */
     if (!(config->field_strength > 0.0f) || config->field_strength - config->field_strength != 0.0f
-        || fabsf(config->dip_deg) > 90.0f) {
+        || fabsf(config->dip_deg) > CC_MAX_GIVEN_DIP_DEG) {
         cal->state = CC_CAL_REFUSED;
         cal->refusal = CC_REFUSE_BAD_CONFIG;
     }

@@ -4,6 +4,13 @@
 #define CC_FIT_H
 #include "compasscal_rt.h"
 
+/* IEEE-754 is required (compasscal_rt.h): a dip not given, a missing reading, is NAN, told by comparisons (a NaN
+ * compares false, x - x is not 0 for NaN and +-inf). -ffast-math / -ffinite-math-only let the compiler fold those
+ * tests away (an unmeasured dip was then stated "given"): refused at build time, not left to a wrong status. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "compasscal runtime: build its sources without -ffast-math / -ffinite-math-only (NaN marks missing values)"
+#endif
+
 #define CC_NP 9                    /* parameters of the fit: p (3) and the symmetric W (6) */
 #define CC_PI_F 3.14159265358979f
 /* limits, as compasscal's pipeline judges the 'full' model */

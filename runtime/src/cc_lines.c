@@ -158,9 +158,11 @@ int cc_format_status(char *buf, int size, const cc_calibrator *cal)
         cc_put_float(buf, size, &len, cal->heading_error_deg, 3);
         { /* the dip it is stated at, and whence (compasscal's dip_source): assumed is the span's upper end */
             static const char *const sources[3] = {" dip=assumed", " dip=given", " dip=measured"};
+            /* a given dip refused (bad_config): the value given, not the assumed one nothing was stated at */
+            int bad = fabsf(cal->config.dip_deg) > CC_MAX_GIVEN_DIP_DEG;
             cc_put(buf, size, &len, " dip_deg=");
-            cc_put_float(buf, size, &len, cal->prediction_dip_deg, 1);
-            cc_put(buf, size, &len, sources[cal->prediction_dip_source]);
+            cc_put_float(buf, size, &len, bad ? cal->config.dip_deg : cal->prediction_dip_deg, 1);
+            cc_put(buf, size, &len, bad ? " dip=bad" : sources[cal->prediction_dip_source]);
         }
         for (k = 0; k < 3; ++k) {
             static const char *const keys[3] = {" ox=", " oy=", " oz="};

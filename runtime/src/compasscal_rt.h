@@ -5,6 +5,10 @@
  * frame NED, heading clockwise from north in degrees [0, 360), pitch nose up, roll right wing down, the
  * accelerometer reads specific force (at rest f = R^T (0, 0, -g): a level board reads az = -g). Map a sensor's
  * own axes to FRD before calling (compasscal's --axes option names the mapping).
+ *
+ * Build the library's sources with IEEE-754 float semantics: NAN marks a missing value (a dip not given, a reading
+ * not there) and is told by comparisons, which -ffast-math / -ffinite-math-only remove; the sources refuse to
+ * compile under them (#error). Your own files may use them.
  */
 #ifndef CC_RUNTIME_H
 #define CC_RUNTIME_H
@@ -145,7 +149,7 @@ enum cc_cal_refusal {
                                       or time (a magnet, iron or current nearby); check both, as compasscal's
                                       message says */
     CC_REFUSE_BAD_CONFIG,          /* field_strength not a positive number, or dip_deg a number outside
-                                      [-90, 90]: set them before cc_cal_init */
+                                      +-CC_MAX_GIVEN_DIP_DEG: set them before cc_cal_init */
     CC_REFUSE_ACCEL_UNITS,         /* readings came with an accelerometer, but fewer than CC_CAL_MIN_AT_GRAVITY of
                                       them had |accel| within 5 % of config.gravity: its units are not gravity's
                                       (set gravity to 1 for g, 0 for no gate) and the mounting check would not run */
@@ -160,6 +164,10 @@ enum cc_cal_refusal {
  * worst over the 45-75 deg compasscal assumes (heading sees the horizontal field F cos(dip); at 60 it predicted 1.84x
  * too little for a site at 75), so the refusal rests on no chosen dip inside the span */
 #define CC_ASSUMED_DIP_DEG 75.0f
+/* compasscal.pipeline.assumed_dip.MAX_GIVEN_DIP_DEG: the largest |config.dip_deg| (deg); nearer a magnetic pole the
+ * horizontal field is below the World Magnetic Model's compass caution limit, 6000 nT of a ~60000 nT polar field
+ * (cos dip = 0.1), and heading is undefined at the pole itself: refused, CC_REFUSE_BAD_CONFIG */
+#define CC_MAX_GIVEN_DIP_DEG 84.2608295f
 /* where prediction_dip_deg comes from, as compasscal's dip_source */
 enum cc_dip_source { CC_DIP_ASSUMED = 0, CC_DIP_GIVEN = 1, CC_DIP_MEASURED = 2 };
 #define CC_CAL_MIN_SAMPLES 150     /* readings offered: compasscal's 'full' needs 150 */
@@ -193,7 +201,8 @@ typedef struct {
                                       given: stated and judged at CC_ASSUMED_DIP_DEG, as compasscal's. With an
                                       accelerometer (>= 100 readings at rest) the measured dip is used, as
                                       compasscal's (prediction_dip_deg, prediction_dip_source). A finite value
-                                      beyond +-90 (or an infinite one) is refused, CC_REFUSE_BAD_CONFIG */
+                                      beyond +-CC_MAX_GIVEN_DIP_DEG (84.3: near a magnetic pole heading is
+                                      undefined) or an infinite one is refused, CC_REFUSE_BAD_CONFIG */
     uint32_t fit_after_samples;    /* with a full buffer, fit once this many samples were offered; default 3 N */
     float gravity;                 /* |accel| at rest in the accelerometer's units (default 9.80665 m/s^2); a
                                       reading more than 5 % off accelerates and is not used for the mounting

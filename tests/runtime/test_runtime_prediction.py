@@ -192,7 +192,7 @@ def test_the_site_dip_given_is_what_both_state_an_unmeasured_dip_at(runner):
     """config.dip_deg is compasscal's --dip-deg: a magnetometer-only sphere (simulated at a dip of 45 deg) given
     -45 deg is stated and judged at 45 by both (the sign, the hemisphere, aside), the parameter part as compasscal's
     within the tolerance of the steady-field test; not given (NAN), at the span's upper end; an accelerometer's
-    measured dip wins over a given one. A dip outside [-90, 90] is a bad configuration, as compasscal refuses it."""
+    measured dip wins over a given one. A dip beyond +-84.3 deg is a bad configuration, as compasscal refuses it."""
     sim = simulate(2000, motion="sphere", noise_std=0.3, seed=0, dip_deg=45.0)
     given = f"10 2.5 {np.degrees(0.1):.9g} -45 900 9.80665"
     res = run_stream(runner, sim.recording.mag, extra=given)
@@ -218,6 +218,37 @@ def test_the_site_dip_given_is_what_both_state_an_unmeasured_dip_at(runner):
     assert 0.8 * cos_ratio < ratio < 1.2 * cos_ratio, (ratio, cos_ratio)
     measured = run_stream(runner, sim.recording.mag, sim.recording.accel_mps2, extra=given.replace("-45", "10"))
     assert measured["prediction_dip_source"] == "measured" and abs(measured["prediction_dip_deg"] - 45.0) < 1.0
-    for bad in ("91", "-90.5", "inf"):
+    # beyond MAX_GIVEN_DIP_DEG (84.3: heading undefined near a magnetic pole) as compasscal refuses it; the status
+    # line states the value given and dip=bad, not the assumed 75 nothing was stated at
+    for bad, said in (("91", "91.0"), ("-90.5", "-90.5"), ("inf", "inf"), ("90", "90.0"), ("-85", "-85.0")):
         refused = run_stream(runner, sim.recording.mag[:200], extra=given.replace("-45", bad))
         assert (refused["state"], refused["reason"]) == ("refused", "bad_config"), (bad, refused["status"])
+        assert f" dip_deg={said} dip=bad " in refused["status"], refused["status"]
+    inside = run_stream(runner, sim.recording.mag[:200], extra=given.replace("-45", "84"))
+    assert inside["reason"] != "bad_config" and " dip_deg=84.0 dip=given " in inside["status"], inside["status"]
+
+
+def test_the_runtime_refuses_the_dip_compasscal_refuses():
+    """CC_MAX_GIVEN_DIP_DEG (compasscal_rt.h) is compasscal's MAX_GIVEN_DIP_DEG, to float32."""
+    from compasscal.pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
+    from cc_harness import RUNTIME
+
+    header = (RUNTIME / "src" / "compasscal_rt.h").read_text()
+    value = float(header.split("#define CC_MAX_GIVEN_DIP_DEG", 1)[1].split()[0].rstrip("f"))
+    assert np.float32(value) == np.float32(MAX_GIVEN_DIP_DEG)
+
+
+def test_a_fast_math_build_is_refused_by_the_compiler(tmp_path):
+    """Under -ffast-math an unmeasured dip (NAN) was stated "given": the sources refuse to build there instead."""
+    import shutil
+    import subprocess
+
+    from cc_harness import CFLAGS, RUNTIME
+
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("gcc not installed")
+    for flag in ("-ffast-math", "-ffinite-math-only"):
+        res = subprocess.run([gcc, *CFLAGS, flag, f"-I{RUNTIME / 'src'}", "-c", str(RUNTIME / "src" / "cc_calib.c"),
+                              "-o", str(tmp_path / "cc_calib.o")], capture_output=True, text=True)
+        assert res.returncode != 0 and "without -ffast-math" in res.stderr, (flag, res.stderr)
