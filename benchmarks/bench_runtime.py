@@ -110,7 +110,10 @@ def real_recordings(runner: Runner) -> list[tuple]:
         if not path.is_file():
             continue
         rec = read_recording(path, units=units)
-        py = run_calibration(rec, model="full").calibration
+        # tomisuarez (no accelerometer) is judged at the assumed span's upper end, 75 deg: compasscal states 3.5 deg
+        # and refuses it at 2.5; the comparison is of the fits, so its refusal is raised out of the way (as in
+        # tests/runtime/test_runtime_real.py)
+        py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
         pred = py.quality["predicted_heading_error_deg"]
         res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
                          field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0)

@@ -45,8 +45,9 @@ def calibrate(mag: npt.ArrayLike | Recording, accel: npt.ArrayLike | None = None
     fit whose predicted 1-sigma heading error (level or at 30 deg tilt, worst over yaw) is larger.
     ``field_strength`` (in ``units``) fixes |calibrated field|; ``use_accel=False`` ignores the accelerometer and
     fits no rotation to the body (frame sensor), the gyro's measure of it included.
-    ``dip_deg``: the site's magnetic inclination (deg, in [-90, 90]; e.g. ``compasscal.geomag.field``'s, or
-    ``compasscal field --lat --lon --date``), as the CLI's ``--dip-deg``: where the readings do not measure the dip
+    ``dip_deg``: the site's magnetic inclination (deg, within +-84.3, ``assumed_dip.MAX_GIVEN_DIP_DEG``: nearer a
+    pole heading is undefined; e.g. ``compasscal.geomag.field``'s, or ``compasscal field --lat --lon --date``), as
+    the CLI's ``--dip-deg``: where the readings do not measure the dip
     (no accelerometer, or too few samples at rest) the predicted heading error is stated and judged at |dip_deg|
     instead of the upper end of the assumed span (``pipeline.assumed_dip``; ``cal.quality.prediction.dip_source``
     is then "given"); where they measure it, the measured one is used ("measured") and a given one more than
