@@ -65,8 +65,10 @@ def test_fleet_on_a_running_cluster(tmp_path, capsys):
         rows = read_rows(out)
         assert sorted(r["source"].rsplit("/", 1)[1] for r in rows) == ["f1.csv", "f2.csv"]
         assert all(r["status"] == "ok" and r["vehicle"] == "uav" for r in rows)
-        # the cluster outlives the batch: a second run on it resumes (nothing to do)
-        assert main(["fleet", str(tmp_path / "logs"), "--out", str(out), "--scheduler", address]) == 0
+        # the cluster outlives the batch: a second run on it with the same options resumes (nothing to do; other
+        # options, --date left out, would calibrate again: FleetOptions.fingerprint)
+        assert main(["fleet", str(tmp_path / "logs"), "--out", str(out), "--scheduler", address,
+                     "--date", "2025.5"]) == 0
         assert "2 already in the dataset (skipped), 0 calibrated" in capsys.readouterr().out
     finally:
         for p in reversed(procs):
