@@ -87,14 +87,15 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
-        rate_judged = False
+        rate_judged, rate = False, []
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
             rate, rate_judged = _heading_rate(recording, field_body, recording.accel_mps2)
             out.extend(rate)
         unexplained = unexplained_gyro(figures)
         if unexplained:
             out.append(unexplained)
-        unchecked = not_checked(figures, rate_judged) if refuse_gyro else None
+        # "agreed" only where the heading-rate check ran and warned of nothing (review of gyrofix)
+        unchecked = not_checked(figures, rate_judged and not rate) if refuse_gyro else None
         if unchecked:
             out.append(unchecked)
     elif refuse_gyro and not (sensor_frame and figures is not None and _axes_named(figures)):
@@ -321,7 +322,7 @@ def not_checked(figures: dict | None, rate_judged: bool = False) -> str | None:
     """The one line saying the gyro-against-magnetometer check could not judge (``_judged``'s guards) and why:
     pairs of fewer than ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples, or a field turning less than
     GYRO_TURNED_MIN_DEG in the body. None where it judged, or where there is no usable gyro (``figures`` None).
-    ``rate_judged``: the heading-rate check (``_heading_rate``) ran instead, which the line then says."""
+    ``rate_judged``: the heading-rate check (``_heading_rate``) ran instead and agreed, which the line then says."""
     from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
     if figures is None:
         return None

@@ -49,3 +49,25 @@ def test_broad_03_as_it_should_be_read_passes():
     assert not any("the gyro does not explain" in n for n in run.notes)
     figures = kinematic.gyro_agreement(rec, run.calibration.apply(rec.mag))
     assert figures is not None and figures["share"] < 0.2 * GYRO_SHARE_MAX   # 0.025 measured
+
+
+def test_the_not_checked_line_says_agreed_only_where_the_heading_rate_check_agreed():
+    """vn100 (a car: the field turns ~5 deg per 1-s pair, too little for the gyro check) with my negated: the
+    heading-rate check warns that the heading turns against the gyro, so the "not checked" line must not add that it
+    agreed (review of gyrofix); read as recorded, it agrees and says so."""
+    from compasscal.data.calibration import Calibration
+    from compasscal.heading.conventions import check_conventions
+    rec = read_recording(shared_data("real/vn100_car_circles_aryaman.csv"), units="gauss")
+    turning = rec.t_s > 66.0
+    x, y = rec.mag[turning, 0], rec.mag[turning, 1]
+    design = np.column_stack([x, y, np.ones_like(x)])
+    cx, cy, _ = np.linalg.lstsq(design, x * x + y * y, rcond=None)[0] / np.array([2.0, 2.0, 1.0])
+    for sign, against in ((-1.0, True), (1.0, False)):
+        read = dataclasses.replace(rec, mag=rec.mag * np.array([1.0, sign, 1.0]))
+        cal = Calibration(offset=[cx, sign * cy, 0.0], matrix=np.eye(3), field_strength=0.3, units="gauss",
+                          model="test")
+        said = check_conventions(read, cal, expected_inclination_deg=66.4, refuse_gyro=True)
+        unchecked = [w for w in said if "not checked" in w]
+        assert len(unchecked) == 1
+        assert any("turns against the gyro" in w for w in said) == against
+        assert ("and agreed" in unchecked[0]) == (not against)
