@@ -23,6 +23,7 @@ from .fit import SIMPLER_WITHIN, FlightFit, FlightSamples, ModelScore, check_opt
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .orientation import EnumOnly, EnumSnap
+from .rotation_left import ROTATION_PART, export_left, rotation_fixes, rotation_left, with_rotation_left
 from .reference import YAW_PRIOR_DEG
 from .samples import with_fix
 from .still import STILL_VERDICT, StillFit, date_rate_ned, fit_any
@@ -123,8 +124,13 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
         how = {"cust_rot": "CUST_ROT_ENABLE: COMPASS_ORIENTn 101 with CUST_ROT1_*",
                "compass_cus": "COMPASS_CUS_ROLL: COMPASS_ORIENTn 100 with COMPASS_CUS_ROLL/PIT/YAW",
                "px4": "CAL_MAGn_ROLL: CAL_MAGn_ROT 100 with CAL_MAGn_ROLL/PITCH/YAW"}.get(kind)
-        warnings.append(f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export` "
-                        f"with its default --rotation auto, as custom angles (the log's parameters hold {how})"
+        counted = fit.prediction_parts.get(ROTATION_PART)
+        warnings.append((f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export "
+                         f"--rotation custom`, as custom angles (the log's parameters hold {how}); the default "
+                         f"--rotation auto writes the nearest orientation, whose {counted:.2f} deg of heading the "
+                         "prediction counts" if counted else
+                         f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export` "
+                         f"with its default --rotation auto, as custom angles (the log's parameters hold {how})")
                         if how else f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only as "
                         "custom angles (`compasscal export --rotation custom`)")
     if samples.residual_mode:
@@ -226,83 +232,23 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
                         "several directions, or raise --max-heading-error", reason, fit, fitted_samples(fit, samples))
 
 
-def _heading_deg(ned: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
-
-
-#: the part of flight's predicted heading error (``FlightFit.prediction_parts``) that a mounting rotation the
-#: firmware cannot carry costs (``rotation_left``)
-ROTATION_PART = "mounting rotation the firmware cannot carry"
-
-
-#: the custom compass rotation parameters of each firmware (``core.firmware.CUSTOM_KINDS``; external compasses only)
-CUSTOM_ROTATION_PARAMETERS = {
-    "ardupilot": "ArduPilot CUST_ROT_ENABLE = 1 with COMPASS_ORIENTn = 101 and CUST_ROT1_ROLL/PITCH/YAW, or the older "
-                 "COMPASS_ORIENTn = 100 with COMPASS_CUS_ROLL/PIT/YAW",
-    "px4": "PX4 CAL_MAGn_ROT = 100 with CAL_MAGn_ROLL/PITCH/YAW"}
-
-
-def rotation_fixes(autopilot: Any = None) -> str:
-    """The fixes of a mounting rotation the firmware cannot carry, with the custom rotation parameters of
-    ``autopilot`` ("ardupilot", "px4"; None: of both) named (``CUSTOM_ROTATION_PARAMETERS``)."""
-    custom = CUSTOM_ROTATION_PARAMETERS.get(str(autopilot)) or "; ".join(CUSTOM_ROTATION_PARAMETERS.values())
-    return (f"re-mount the compass square to the orientation its parameter gives, or fly a firmware with custom "
-            f"compass rotation ({custom}; external compasses) and fly again, or raise --max-heading-error to accept "
-            "the calibration with the rotation left in")
-
-
-def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> dict[str, Any]:
-    """Where a rotation model the log's firmware cannot take (scored, no candidate: ``not_expressible``) fits the
-    flight better than the model chosen, by more than the choice's own margin (``fit.SIMPLER_WITHIN``), what the
-    calibration written leaves: that model refitted (``refit``) and the heading difference between it and the
-    written calibration over the samples ``samples`` (the fit's, ``fitted_samples``), through the logged attitude:
-    its RMS (``rms_deg``, the part ``ROTATION_PART`` of the predicted error, ``with_rotation_left``) and 95th
-    percentile; {} elsewhere."""
-    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
-    chosen = [sc.heldout_plain for sc in fit.scores if (sc.structure, sc.with_signal, sc.enum)
-              == (fit.structure, fit.with_signal, fit.orientation.get("enum", ""))]
-    if not barred or not chosen:
-        return {}
-    best = min(barred, key=lambda sc: sc.heldout_plain)
-    if not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
-        return {}
-    rot = refit(best)
-    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
-         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
-    mg = convert_field(1.0, fit.units, "mgauss")
-    return {"model": best.name, "heldout_mgauss": best.heldout_plain * mg, "chosen_heldout_mgauss": chosen[0] * mg,
-            "rotation_deg": rot.rotation_deg, "why": best.firmware.split(": the default export")[0].split("; ")[0],
-            "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95))}
-
-
-def with_rotation_left(fit: FlightFit, left: dict[str, Any]) -> FlightFit:
-    """``fit`` with the mounting rotation it leaves (``rotation_left``) counted: its RMS heading difference the part
-    ``ROTATION_PART`` of the predicted error, combined with the others as they are (their squares add), and stated
-    in a note; ``fit`` itself where nothing is left."""
-    if not left:
-        return fit
-    pred = float(np.hypot(fit.predicted_heading_error_deg, left["rms_deg"]))
-    note = (f"{left['model']} fits this flight better (held-back {left['heldout_mgauss']:.1f} against "
-            f"{left['chosen_heldout_mgauss']:.1f} mGauss) with a {left['rotation_deg']:.1f} deg {ROTATION_PART} "
-            f"({left['why']}): the calibration written turns the heading from that model's by {left['rms_deg']:.2f} "
-            f"deg RMS over the flight (up to {left['p95_deg']:.1f} deg, 95th percentile), counted in the predicted "
-            f"heading error as its part \"{ROTATION_PART}\" ({fit.predicted_heading_error_deg:.2f} deg without it, "
-            f"{pred:.2f} deg with it)")
-    return replace(fit, predicted_heading_error_deg=pred, notes=[*fit.notes, note],
-                   prediction_parts={**fit.prediction_parts, ROTATION_PART: float(left["rms_deg"])})
-
-
 def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int,
                         refit: Callable[[ModelScore], FlightFit]) -> tuple[FlightFit, dict[str, Any]]:
     """``fit`` (chosen by "auto") with the mounting rotation the log's firmware cannot carry counted in its
     predicted error (``rotation_left`` over the samples the fit used, ``with_rotation_left``), and what is left
-    (with its ``fixes`` for the log's firmware, for ``check_heading_error``; {} where nothing is): what
+    (with its ``fixes`` for the log's firmware, for ``check_heading_error``; {} where nothing is), or, where the
+    firmware takes the rotation chosen as custom angles, what the default export drops of it (``export_left``): what
     ``run_flight`` judges. A still fit checks no rotation: itself."""
     if isinstance(fit, StillFit):
         return fit, {}
-    left = rotation_left(fit, fitted_samples(fit, samples), refit)
+    used = fitted_samples(fit, samples)
+    left = rotation_left(fit, used, refit)
+    prov = flight_provenance(log, instance)
     if left:
-        left["fixes"] = rotation_fixes(flight_provenance(log, instance).get("autopilot"))
+        left["fixes"] = rotation_fixes(prov.get("autopilot"))
+    elif fit.structure == "rotation" and prov.get("autopilot") and not prov.get("onboard_calibration_applied"):
+        fate = _fate(prov, "auto")   # a rotation chosen: the firmware takes it; what the default export drops
+        left = export_left(fit, used, prov.get("autopilot"), fate.orient) if fate.custom else {}
     return with_rotation_left(fit, left), left
 
 
@@ -388,6 +334,19 @@ def _firmware_lag_s(log: FlightLog) -> float | None:
     return delay_s if log.firmware is not None and str(log.firmware) == "ardupilot" and delay_s > 0 else None
 
 
+def _fate(prov: dict[str, Any], structure: str) -> Any:
+    """``core.firmware.rotation_fate`` of the compass ``prov`` describes (the rule export applies), its remedy the
+    one for ``structure`` (``not_expressible``)."""
+    slot = ardupilot_parameter_slot(prov)
+    compass = None if slot is None else slot + 1
+    return rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), _redo(structure))
+
+
+def _redo(structure: str) -> str:
+    return ("fit without a rotation (--model iron)" if structure == "rotation"
+            else "the flight fits only the models without a rotation")
+
+
 def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
                     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> dict[str, str]:
     """Structure -> why the log's firmware cannot take its parameters, for compass ``instance`` and the model asked
@@ -406,16 +365,12 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
     prov = flight_provenance(log, instance)
     if prov.get("onboard_calibration_applied"):
         return {}
-    slot = ardupilot_parameter_slot(prov)
-    compass = None if slot is None else slot + 1
-    redo = ("fit without a rotation (--model iron)" if structure == "rotation"
-            else "the flight fits only the models without a rotation")
-    fate = rotation_fate(prov, compass, ardupilot_extern_parameter(compass or 1), redo)
+    fate = _fate(prov, structure)
     if fate.fate == "carried" and (fate.custom or not prov.get("autopilot")):
         return {}
     if fate.fate == "carried":   # only the nearest enum entry: the default export would drop the fitted part
         return {"rotation": EnumOnly(f"{fate.reason}: the default export would write the nearest orientation and "
-                                     f"drop the fitted rotation; {redo}", EnumSnap(*orientation_frames(
+                                     f"drop the fitted rotation; {_redo(structure)}", EnumSnap(*orientation_frames(
                                          prov.get("autopilot"), fate.orient), max_heading_error_deg))}
     return {"rotation": fate.reason}
 
@@ -476,10 +431,14 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             fit = fit_any(samples, structure=structure, with_signal=with_signal,
                           not_expressible=not_expressible(log, inst, structure, max_heading_error_deg), **options)
             # the mounting rotation the firmware cannot carry, counted in the predicted error before it is judged
-            fit, left = (fit, {}) if structure != "auto" else count_rotation_left(
+            counted, left = (fit, {}) if structure != "auto" else count_rotation_left(
                 fit, samples, log, inst,
                 lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
-            check_heading_error(fit, inst, max_heading_error_deg, samples, left)
+            # what only the default export drops (``export_left``: --rotation custom writes it) is stated, not
+            # judged: a refusal would leave nothing to export with --rotation custom
+            check_heading_error(fit if "entry" in left else counted, inst, max_heading_error_deg, samples,
+                                {} if "entry" in left else left)
+            fit = counted
         except CompassCalError as err:
             if len(wanted) == 1:
                 raise

@@ -2,9 +2,9 @@
 the rotation model snapped to its nearest entry is a candidate of its own, scored as the firmware applies it (its
 symmetric part fitted in the entry's axes, the entry exact), where the snap drops no more than --max-heading-error
 of heading (the RMS over the flight of the heading difference from the free rotation fit, the measure
-``workflow.rotation_left`` counts). A simulated flight seen as an ArduPilot log of external compass 0 with
-COMPASS_ORIENT 0 and only the enum: the compass mounted at ROTATION_YAW_45 plus a small residual is chosen as that
-entry and exported with COMPASS_ORIENT 1; off the entry by 6 deg, the snap drops more than the limit and the flight
+``workflow.rotation_left`` counts, in the prediction as its part ROTATION_PART). A simulated flight seen as an
+ArduPilot log of external compass 0 with COMPASS_ORIENT 0 and only the enum: the compass mounted at ROTATION_YAW_45
+plus a small residual is chosen as that entry and exported with COMPASS_ORIENT 1; off the entry by 6 deg, the snap drops more than the limit and the flight
 is refused as before; a mount near no entry but NONE changes nothing (tests/flight/test_workflow_rotation_left.py)."""
 
 from __future__ import annotations
@@ -59,13 +59,15 @@ def _level_rms_deg(fit, truth, M) -> float:
     return float(np.sqrt(np.mean(d ** 2)))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", range(8))
 def test_an_enum_mount_with_a_small_residual_is_chosen_as_the_entry_and_exported(monkeypatch, tmp_path, seed):
     """YAW_45 + 0.5 deg: main refused this (the rotation no candidate, the iron model 45 deg off); now the snapped
     rotation is chosen, its file holds the entry exactly and the default export writes COMPASS_ORIENT 1. The
     prediction against the truth, within twice its parameters' part as for a rotation left in
-    (test_workflow_rotation_left; seeds 0-2: predicted 0.057 / 0.42 / 0.48 deg, true 0.16 / 0.44 / 0.51: seed 0's
-    free rotation is within the choice's margin, so its 0.20 deg drop is not counted)."""
+    (test_workflow_rotation_left). What the snap drops is counted whether or not the free rotation beats the snapped
+    model by the choice's margin (seeds 0-7, predicted / true deg: 0.21/0.16 0.42/0.44 0.48/0.51 0.31/0.34
+    0.27/0.48 0.28/0.21 0.30/0.15 0.52/0.55; before, 6 of the 8 drops went uncounted, seed 4 0.107 / 0.481, and
+    seeds 3-7 failed this; at 1.0 deg off the entry, seeds 0-9 are within the band too)."""
     log, truth, M = _enum_only_log(seed, 0.5)
     result = _run(monkeypatch, log)
     assert not isinstance(result, FlightRefused), str(result)
@@ -74,6 +76,7 @@ def test_an_enum_mount_with_a_small_residual_is_chosen_as_the_entry_and_exported
     assert fit.orientation["enum"] == YAW_45.label and fit.structure == "iron"
     chosen = next(sc for sc in fit.scores if sc.enum and (sc.structure, sc.with_signal) == ("iron", fit.with_signal))
     assert 0 < chosen.snap_drop_deg <= MAX_HEADING_ERROR_DEG
+    assert fit.prediction_parts[ROTATION_PART] == pytest.approx(chosen.snap_drop_deg)   # counted, always
     iron = next(sc for sc in fit.scores if (sc.structure, sc.with_signal, sc.enum) == ("iron", fit.with_signal, ""))
     assert chosen.heldout_plain < 0.2 * iron.heldout_plain   # the iron model as logged is 45 deg off
     U, _, Vt = np.linalg.svd(fit.W)

@@ -1,0 +1,137 @@
+"""What a written flight calibration leaves of the mounting rotation the flight shows, counted in its predicted
+heading error (the part ``ROTATION_PART``): a rotation model the log's firmware cannot take that fits better
+(``rotation_left``), what a rotation snapped to the nearest orientation entry drops (``snap_left``), and what the
+default export (--rotation auto) drops where it writes the nearest entry of a rotation the firmware could take as
+custom angles (``export_left``). Moved out of ``workflow`` (unchanged but for the last two)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..core.firmware import orientation_frames
+from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
+from ..core.units import convert_field
+from ..geometry.orientations import rotation_heading_cost_deg
+from ..geometry.rotations import polar_decomposition
+from .choice import SIMPLER_WITHIN, ModelScore
+from .fit import FlightFit, FlightSamples
+from .orientation import EnumSnap
+
+
+def _heading_deg(ned: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
+
+
+#: the part of flight's predicted heading error (``FlightFit.prediction_parts``) that a mounting rotation the
+#: firmware cannot carry costs (``rotation_left``)
+ROTATION_PART = "mounting rotation the firmware cannot carry"
+
+
+#: the custom compass rotation parameters of each firmware (``core.firmware.CUSTOM_KINDS``; external compasses only)
+CUSTOM_ROTATION_PARAMETERS = {
+    "ardupilot": "ArduPilot CUST_ROT_ENABLE = 1 with COMPASS_ORIENTn = 101 and CUST_ROT1_ROLL/PITCH/YAW, or the older "
+                 "COMPASS_ORIENTn = 100 with COMPASS_CUS_ROLL/PIT/YAW",
+    "px4": "PX4 CAL_MAGn_ROT = 100 with CAL_MAGn_ROLL/PITCH/YAW"}
+
+
+def rotation_fixes(autopilot: Any = None) -> str:
+    """The fixes of a mounting rotation the firmware cannot carry, with the custom rotation parameters of
+    ``autopilot`` ("ardupilot", "px4"; None: of both) named (``CUSTOM_ROTATION_PARAMETERS``)."""
+    custom = CUSTOM_ROTATION_PARAMETERS.get(str(autopilot)) or "; ".join(CUSTOM_ROTATION_PARAMETERS.values())
+    return (f"re-mount the compass square to the orientation its parameter gives, or fly a firmware with custom "
+            f"compass rotation ({custom}; external compasses) and fly again, or raise --max-heading-error to accept "
+            "the calibration with the rotation left in")
+
+
+def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[ModelScore], FlightFit]) -> dict[str, Any]:
+    """Where a rotation model the log's firmware cannot take (scored, no candidate: ``not_expressible``) fits the
+    flight better than the model chosen, by more than the choice's own margin (``fit.SIMPLER_WITHIN``), what the
+    calibration written leaves: that model refitted (``refit``) and the heading difference between it and the
+    written calibration over the samples ``samples`` (the fit's, ``fitted_samples``), through the logged attitude:
+    its RMS (``rms_deg``, the part ``ROTATION_PART`` of the predicted error, ``with_rotation_left``) and 95th
+    percentile; {} elsewhere."""
+    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
+    scored = [sc for sc in fit.scores if (sc.structure, sc.with_signal, sc.enum)
+              == (fit.structure, fit.with_signal, fit.orientation.get("enum", ""))]
+    chosen = [sc.heldout_plain for sc in scored]
+    if not barred or not chosen:
+        return {}
+    best = min(barred, key=lambda sc: sc.heldout_plain)
+    # a rotation snapped to its entry drops its snap_drop_deg whether or not the free rotation beats it by the
+    # margin (within it, 6 of 8 simulated seeds went uncounted, true / predicted 1.1-5.1x): always counted
+    snapped = scored[0].enum and np.isfinite(scored[0].snap_drop_deg)
+    if not snapped and not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
+        return {}
+    rot = refit(best)
+    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
+         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    mg = convert_field(1.0, fit.units, "mgauss")
+    out = {"model": best.name, "heldout_mgauss": best.heldout_plain * mg, "chosen_heldout_mgauss": chosen[0] * mg,
+           "rotation_deg": rot.rotation_deg, "why": best.firmware.split(": the default export")[0].split("; ")[0],
+           "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95))}
+    if snapped:   # the drop that made it a candidate (fit._snap_drop_deg, the same measure, at the fit's own finish)
+        out.update(rms_deg=float(scored[0].snap_drop_deg), note=(
+            f"the rotation written as the nearest orientation {scored[0].enum} drops {scored[0].snap_drop_deg:.2f} "
+            f"deg RMS of heading over the flight (up to {out['p95_deg']:.1f} deg, 95th percentile) against "
+            f"{best.name} (held-back {out['heldout_mgauss']:.1f} against {out['chosen_heldout_mgauss']:.1f} mGauss, "
+            f"a {rot.rotation_deg:.1f} deg {ROTATION_PART}: {out['why']})"))
+    return out
+
+
+def export_left(fit: FlightFit, samples: FlightSamples, autopilot: Any, orient: int | None) -> dict[str, Any]:
+    """Where the log's firmware takes the fitted rotation as custom angles (``fit.structure`` "rotation"), what the
+    default export (--rotation auto, ``export.firmware_input.resolve_rotation``) leaves: it writes the nearest
+    orientation entry (the composition ``EnumSnap``, ``core.firmware.orientation_frames`` of the logged ``orient``)
+    where that entry's worst level heading cost (``rotation_heading_cost_deg`` at the dip export costs a flight
+    file at, DEFAULT_DIP_DEG: a flight file states none) is within export's default --max-heading-error; then the
+    written W' = E S turns the heading by E R^T, whose RMS over ``samples`` through the logged attitude is counted
+    as ``rms_deg`` (``with_rotation_left``), with --rotation custom as the fix. {} where export writes the angles.
+    Flight sits below export (the layers), so the rule's pieces are called here, not ``plan_rotation``."""
+    if fit.structure != "rotation" or orient is None:
+        return {}
+    frames = EnumSnap(*orientation_frames(autopilot, orient), MAX_HEADING_ERROR_DEG)
+    R, _ = polar_decomposition(fit.W)
+    entry, E = frames.snap(R)
+    error = E @ R.T     # the exported calibrated field = error @ the fit's (W' = E S = E R^T W)
+    cost = rotation_heading_cost_deg(frames.left @ error @ frames.left.T, DEFAULT_DIP_DEG)   # in export's axes
+    if cost > frames.limit_deg or cost < 1e-9:
+        return {}
+    cal = fit.apply(samples.raw, samples.signal)
+    d = (_heading_deg(samples.to_ned(cal @ error.T, fit.fitted_lag_s))
+         - _heading_deg(samples.to_ned(cal, fit.fitted_lag_s)) + 180) % 360 - 180
+    rms = float(np.sqrt(np.mean(d ** 2)))
+    return {"model": fit.structure, "rotation_deg": fit.rotation_deg, "rms_deg": rms,
+            "p95_deg": float(np.percentile(np.abs(d), 95)), "cost_deg": cost, "entry": entry.label,
+            "why": f"the default export writes the nearest orientation {entry.label}",
+            "fixes": "export with --rotation custom, which writes the rotation exactly as custom angles and removes "
+                     "this part",
+            "note": (f"`compasscal export` with its default --rotation auto writes the nearest orientation "
+                     f"{entry.label} (its worst level heading cost {cost:.2f} deg is within the default "
+                     f"--max-heading-error {MAX_HEADING_ERROR_DEG:g} deg), which turns the heading from the fitted "
+                     f"{fit.rotation_deg:.1f} deg rotation by {rms:.2f} deg RMS over the flight (up to "
+                     f"{np.percentile(np.abs(d), 95):.1f} deg, 95th percentile): counted as \"{ROTATION_PART}\"; "
+                     "`compasscal export --rotation custom` writes it exactly as custom angles and removes that "
+                     "part")}
+
+
+def with_rotation_left(fit: FlightFit, left: dict[str, Any]) -> FlightFit:
+    """``fit`` with the mounting rotation it leaves (``rotation_left``) counted: its RMS heading difference the part
+    ``ROTATION_PART`` of the predicted error, combined with the others as they are (their squares add), and stated
+    in a note; ``fit`` itself where nothing is left."""
+    if not left:
+        return fit
+    pred = float(np.hypot(fit.predicted_heading_error_deg, left["rms_deg"]))
+    counted = f"({fit.predicted_heading_error_deg:.2f} deg without it, {pred:.2f} deg with it)"
+    note = f"{left['note']} {counted}" if "note" in left else (
+        f"{left['model']} fits this flight better (held-back {left['heldout_mgauss']:.1f} against "
+        f"{left['chosen_heldout_mgauss']:.1f} mGauss) with a {left['rotation_deg']:.1f} deg {ROTATION_PART} "
+        f"({left['why']}): the calibration written turns the heading from that model's by {left['rms_deg']:.2f} "
+        f"deg RMS over the flight (up to {left['p95_deg']:.1f} deg, 95th percentile), counted in the predicted "
+        f"heading error as its part \"{ROTATION_PART}\" {counted}")
+    return replace(fit, predicted_heading_error_deg=pred, notes=[*fit.notes, note],
+                   prediction_parts={**fit.prediction_parts, ROTATION_PART: float(left["rms_deg"])})
+
