@@ -269,11 +269,15 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
     found = meta.get("provenance")
     prov: dict = found if isinstance(found, dict) else {}
     stored = prov.get("axes") or meta.get("input_axes")
+    if not isinstance(stored, dict):   # absent, or not what compasscal writes: not checked (as an older file)
+        return
+    # an accelerometer mapping not stored follows the magnetometer's, as --accel-axes follows --axes
+    stored = {"mag": stored.get("mag") or "frd", "accel": stored.get("accel") or stored.get("mag") or "frd"}
     given = input_axes(args)
     fitted_format = prov.get("source_format")
     if fitted_format and str(fitted_format).rstrip("2") != str(input_format).rstrip("2"):
         return
-    if not stored or all(_same_mapping(stored.get(k), given[k]) for k in ("mag", "accel")):
+    if all(_same_mapping(stored[k], given[k]) for k in ("mag", "accel")):
         return
     raise InputError(f"the calibration was fitted to readings mapped with --axes {stored['mag']} --accel-axes "
                      f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}, "

@@ -87,7 +87,7 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
-        rate_judged, rate = False, []
+        rate_judged, rate = False, list[str]()
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
             rate, rate_judged = _heading_rate(recording, field_body, recording.accel_mps2)
             out.extend(rate)
@@ -168,6 +168,11 @@ def _axes_fix(recording: Recording) -> str:
             f"follows --axes when not given): pass --accel-axes {turned}")
 
 
+#: how many times closer to the mirror of the site's inclination than to it a measured dip of the opposite sign must
+#: be to be refused as a sign error (Berlin with the accelerometer negated: 0.3 against 136 deg)
+MIRROR_MARGIN = 3.0
+
+
 def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float) -> list[str]:
     accel = recording.accel_mps2
     assert accel is not None  # check_conventions calls it only with an accelerometer
@@ -175,7 +180,17 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     median_dip = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
     if not (np.isfinite(median_dip) and abs(expected_inclination_deg) > 10.0):
         return []
-    if np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0:
+    opposite = np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0
+    # a sign error mirrors the dip (-I, give or take a disturbance); a disturbance near the magnetic equator moves it
+    # across zero without mirroring it (review: a simulated dip +6 deg at Singapore's -12.9 was refused, with
+    # advice that would make every heading wrong): refused only where the mirror explains the dip MIRROR_MARGIN
+    # times better than the model does, else warned
+    mirrored = abs(median_dip + expected_inclination_deg) * MIRROR_MARGIN < abs(median_dip - expected_inclination_deg)
+    if opposite and not mirrored:
+        return [f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
+                f"{expected_inclination_deg:+.1f} deg but is not its mirror: a disturbed field near the magnetic "
+                "equator, or a sign error (--accel-sign, the magnetometer's z axis) in a disturbed field"]
+    if opposite:
         # the site is known, so the sign is too: every heading is wrong (a mirrored tilt compensation), not a warning
         raise InputError(
             f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "

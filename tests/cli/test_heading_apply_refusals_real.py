@@ -162,3 +162,17 @@ def test_heading_on_the_fitted_log_labels_the_fits_warnings(dronekit_cal, tmp_pa
     printed = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("warning: ")]
     assert fitted and all(f"warning: the calibration's fit (of this recording): {w}" in printed for w in fitted)
     assert not any(ln == f"warning: {w}" for w in fitted for ln in printed)
+
+
+def test_a_stored_mapping_without_its_accelerometer_entry_follows_the_magnetometer():
+    """Review of headsafe: a provenance ``axes`` holding only ``mag`` raised KeyError (a traceback); the accelerometer
+    mapping follows the magnetometer's, as --accel-axes follows --axes, and a non-dict value is not checked."""
+    import argparse
+    from types import SimpleNamespace
+    from compasscal.cli.common import require_same_axes
+    from compasscal.core.errors import InputError
+    args = argparse.Namespace(mag_axes="flu", accel_axes=None)
+    require_same_axes(SimpleNamespace(metadata={"provenance": {"axes": {"mag": "flu"}}}), args)
+    require_same_axes(SimpleNamespace(metadata={"provenance": {"axes": "flu"}}), args)
+    with pytest.raises(InputError, match="pass --axes frd --accel-axes frd"):
+        require_same_axes(SimpleNamespace(metadata={"provenance": {"axes": {"mag": "frd"}}}), args)

@@ -99,3 +99,24 @@ def test_calibration_warnings_are_labelled_as_the_fits(clean, tmp_path):
     assert calibration_warnings(unknown, rec) == ["the calibration's fit of fitted.csv: the fit left 3 samples out"]
     table = compute_heading(dataclasses.replace(rec, source=str(other)), said)
     assert not any(w == "the fit left 3 samples out" for w in table.warnings)
+
+
+def _level_truth(dip_deg: float):
+    sim = simulate(1500, motion="tilt", noise_std=0.0, accel_noise_mps2=0.0, gyro_noise_rad_s=0.0,
+                   offset=np.zeros(3), distortion=np.eye(3), dip_deg=dip_deg, seed=8)
+    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="truth",
+                      frame="accelerometer")
+    return sim.recording, cal.apply(sim.recording.mag)
+
+
+def test_a_dip_across_zero_near_the_magnetic_equator_is_warned_not_refused():
+    """Review of headsafe: a disturbance near the magnetic equator moves the dip across zero without mirroring it
+    (simulated +6 deg against Singapore's model -12.9 deg was refused, advising a flag that would make every heading
+    wrong); only a dip near the mirror of the site's inclination is refused."""
+    from compasscal.heading.conventions import _dip_sign
+    rec, field = _level_truth(6.0)
+    warned = _dip_sign(rec, field, -12.9)   # +6 is 6.9 deg from the mirror, 18.9 from the model: not its mirror
+    assert len(warned) == 1 and "not its mirror" in warned[0]
+    rec, field = _level_truth(12.0)
+    with pytest.raises(InputError, match="opposite sign"):
+        _dip_sign(rec, field, -12.9)        # +12 is the mirror's, 0.9 deg off
