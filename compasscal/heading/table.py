@@ -164,10 +164,14 @@ def calibration_warnings(calibration: Calibration, recording: Recording) -> list
     flight = meta.get("flight")
     fitted = meta.get("source") or (flight.get("source") if isinstance(flight, dict) else None)
     name = f" of {Path(str(fitted)).name}" if fitted else ""
-    theirs = (read_provenance(meta) or {}).get(FINGERPRINT)
+    prov = read_provenance(meta) or {}
+    theirs = prov.get(FINGERPRINT)
     # hashed only where there is one to compare with
     ours = ((recording.metadata or {}).get(FINGERPRINT) or recording_fingerprint(recording.source)) if theirs else None
-    same = bool(theirs and ours and theirs.get("sha256") == ours.get("sha256"))
+    # a fit of a table `extract` wrote carries its source log's fingerprint and the table's path (review of headsafe)
+    table = prov.get("extracted_table")
+    same = bool(theirs and ours and theirs.get("sha256") == ours.get("sha256")) or bool(
+        table and recording.source and Path(str(table)).resolve() == Path(str(recording.source)).resolve())
     label = ("the calibration's fit (of this recording)" if same else
              f"the calibration's fit{name} (another recording: about that one)" if theirs and ours else
              f"the calibration's fit{name}")

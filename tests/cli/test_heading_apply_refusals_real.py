@@ -176,3 +176,17 @@ def test_a_stored_mapping_without_its_accelerometer_entry_follows_the_magnetomet
     require_same_axes(SimpleNamespace(metadata={"provenance": {"axes": "flu"}}), args)
     with pytest.raises(InputError, match="pass --axes frd --accel-axes frd"):
         require_same_axes(SimpleNamespace(metadata={"provenance": {"axes": {"mag": "frd"}}}), args)
+
+
+def test_a_fit_of_an_extracted_table_labels_its_warnings_as_this_recordings(tmp_path, capsys):
+    """Review of headsafe: the calibration of a table `extract` wrote carries its source log's fingerprint, so heading
+    on that same table said "(another recording: about that one)"; the provenance's extracted_table path tells."""
+    table, cal, out = tmp_path / "tflu.csv", tmp_path / "tflu.json", tmp_path / "h.csv"
+    assert main(["extract", str(shared_data("logs/arduplane_sitl_vtol.tlog")), "--axes", "flu", "-o", str(table),
+                 "-q"]) == 0
+    assert main(["calibrate", str(table), "--units", "mgauss", "-o", str(cal), "--no-report", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["heading", str(table), "--cal", str(cal), "-o", str(out)]) == 0
+    printed = capsys.readouterr()
+    labelled = [line for line in (printed.out + printed.err).splitlines() if "the calibration's fit" in line]
+    assert labelled and all("(of this recording)" in line for line in labelled)
