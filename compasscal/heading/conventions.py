@@ -188,8 +188,9 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     mirrored = abs(median_dip + expected_inclination_deg) * MIRROR_MARGIN < abs(median_dip - expected_inclination_deg)
     if opposite and not mirrored:
         return [f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
-                f"{expected_inclination_deg:+.1f} deg but is not its mirror: a disturbed field near the magnetic "
-                "equator, or a sign error (--accel-sign, the magnetometer's z axis) in a disturbed field"]
+                f"{expected_inclination_deg:+.1f} deg but is not its mirror (a sign error mirrors it): a disturbed "
+                "field (near the magnetic equator a small one), a calibration of another sensor, or a sign error "
+                "(--accel-sign, the magnetometer's z axis) in a disturbed field"]
     if opposite:
         # the site is known, so the sign is too: every heading is wrong (a mirrored tilt compensation), not a warning
         raise InputError(

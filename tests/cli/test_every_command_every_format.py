@@ -29,9 +29,9 @@ SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
 #: a calibration of another (simulated) sensor applied to the kind's readings: these two are not in its units
 NOT_MATCHING = {"dataflash_old", "tlog_v2"}
 HEADING: dict[str, tuple[int, str]] = {}
-#: the bag holds the simulated FRD readings as a REP-103 (FLU) bag: read FLU -> FRD, their z axis is turned over and
-#: the dip has the sign opposite to the site's (exit 2)
-HEADING["rosbag2"] = (2, "opposite sign of the site's model inclination")
+#: the bag (simulated FRD readings as a REP-103 FLU bag, read FLU -> FRD) with that calibration of another sensor
+#: measures a dip of -12.5 deg at the site's +63.5: of the opposite sign but not its mirror, so warned (a sign error
+#: mirrors the dip), not refused, as the other kinds: exit 0 with every sample disturbed
 #: (exit code, a phrase of the one-line error) per kind; 0 has no error
 CALIBRATE = {"ulog": (3, "no model is supported by the data"), "ulog_sample": (3, "no model is supported by the data"),
              "dataflash_new": (3, "yaw-only turn"),
@@ -139,7 +139,7 @@ def test_calibrate_extract_apply_heading(kind, kinds, tmp_path, capsys):
     capsys.readouterr()
     rc = main(["heading", src, "--cal", str(kinds["cal"]), *site(kind), "-o", str(tmp_path / "h.csv"), "--json"])
     out, err = capsys.readouterr()
-    check(HEADING.get(kind, mismatch), rc, err)
+    check(mismatch, rc, err)
     if rc == 0:   # true heading from the log's own date and place, or the options'
         doc = json.loads(out)
         year = read_log(src).utc_at_zero.astype("datetime64[Y]").astype(int) + 1970 if kind in DATED else 2025
