@@ -28,7 +28,6 @@ DATED = {"ulog", "dataflash_old", "dataflash_new", "tlog_v1", "tlog_v2"}
 SITE = ["--lat", "47.4", "--lon", "8.5", "--date", "2025-06-01"]
 #: a calibration of another (simulated) sensor applied to the kind's readings: these two are not in its units
 NOT_MATCHING = {"dataflash_old", "tlog_v2"}
-HEADING: dict[str, tuple[int, str]] = {}
 #: the bag (simulated FRD readings as a REP-103 FLU bag, read FLU -> FRD) with that calibration of another sensor
 #: measures a dip of -12.5 deg at the site's +63.5: of the opposite sign but not its mirror, so warned (a sign error
 #: mirrors the dip), not refused, as the other kinds: exit 0 with every sample disturbed
