@@ -130,8 +130,9 @@ def test_udp_malformed_lines_and_silence_are_shown_and_recovered(monkeypatch):
             assert any("2 malformed line(s)" in w for w in state["warnings"])
             assert any("no data for" in w for w in state["warnings"])
             out.sendto("\n".join(lines[:5]).encode(), ("127.0.0.1", port))  # data return
-            # the source reports data before the parser has counted them: wait for both
-            state = served.wait_for(lambda s: not s["source"]["silent"] and s["samples"] == 203, what="recovery")
-            assert "streaming" in state["source"]["status"]
+            # the source reports data before the parser has counted them, and its status line follows after the
+            # read (Source._alive, after emit): wait for all three (a loaded CI machine saw the status a read behind)
+            state = served.wait_for(lambda s: not s["source"]["silent"] and s["samples"] == 203
+                                    and "streaming" in s["source"]["status"], what="recovery")
     finally:
         out.close()
