@@ -19,7 +19,7 @@ from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import SIMPLER_WITHIN, FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
+from .fit import FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .orientation import EnumOnly, EnumSnap

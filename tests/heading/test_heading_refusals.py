@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from compasscal.core.errors import FitRefused, InputError
+from compasscal.core.errors import InputError
 from compasscal.data.axes import as_specific_force, remap
 from compasscal.data.calibration import Calibration
 from compasscal.heading.conventions import check_conventions

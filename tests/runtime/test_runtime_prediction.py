@@ -23,7 +23,7 @@ import math
 import numpy as np
 import pytest
 
-from _support.shared_data import shared_data
+from _support.shared_data import shared_data, skip_or_fail
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
 from compasscal.pipeline.assumed_dip import DIP_SPAN_DEG
@@ -247,7 +247,7 @@ def test_a_fast_math_build_is_refused_by_the_compiler(tmp_path):
 
     gcc = shutil.which("gcc")
     if gcc is None:
-        pytest.skip("gcc not installed")
+        skip_or_fail("gcc not installed (.ci/run installs it)")
     for flag in ("-ffast-math", "-ffinite-math-only"):
         res = subprocess.run([gcc, *CFLAGS, flag, f"-I{RUNTIME / 'src'}", "-c", str(RUNTIME / "src" / "cc_calib.c"),
                               "-o", str(tmp_path / "cc_calib.o")], capture_output=True, text=True)
