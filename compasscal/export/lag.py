@@ -2,7 +2,7 @@
 
 Calibration quality ``mag_lag_s`` is the measured lag of the magnetometer behind the gyro/accelerometer, negative
 when the magnetometer is late (``compasscal.estimators.timing``: a reading at t belongs to the attitude at
-t + |lag|); ``lag_heading_error_deg`` the heading error that lag costs when it is not compensated.
+t - |lag|); ``lag_heading_error_deg`` the heading error that lag costs when it is not compensated.
 
 PX4 compensates it with ``EKF2_MAG_DELAY`` (ekf2 params: ``PARAM_DEFINE_FLOAT(EKF2_MAG_DELAY, 0)``, unit ms,
 0..300, "Magnetometer measurement delay relative to IMU measurements", reboot required): the EKF fuses each

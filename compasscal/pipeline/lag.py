@@ -132,7 +132,8 @@ def notes_and_cost(info: dict, rec: Recording, field_body: np.ndarray | Callable
     text = lag_statement(lag, info["std_s"], info["compensated"], cost,
                          is_vehicle_provenance(provenance_from_recording(rec)))
     if info["compensated"]:
-        text += (f"; pair each magnetometer reading at t with the attitude at t {'+' if lag < 0 else '-'} "
+        # a late magnetometer (lag < 0) shows at t the attitude of t - |lag| (estimators.timing's convention)
+        text += (f"; pair each magnetometer reading at t with the attitude at t {'-' if lag < 0 else '+'} "
                  f"{1e3 * abs(lag):.1f} ms when computing heading")
     return ([text] if cost or info["compensated"] else []), cost, []
 

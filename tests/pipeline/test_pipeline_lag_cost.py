@@ -71,6 +71,9 @@ def test_a_compensated_lag_still_costs_heading_in_the_prediction_but_is_not_judg
     judged = judged_heading_error_deg(pred)
     assert judged < whole and whole == pytest.approx(np.hypot(judged, pred["from_lag"]))
     assert any("costs" in w and "from_lag" in w for w in run.calibration.warnings)
+    # the reading at t is the field of t - 3 dt (``_late``): the advice pairs it with the attitude before t
+    advice = [w for w in run.calibration.warnings if "pair each magnetometer reading" in w]
+    assert advice and all("attitude at t - " in w for w in advice), advice
     # a limit between the judged figure and the whole one accepts: the lag is stated, not judged
     run_calibration(_late(sim.recording, 3), max_heading_error_deg=0.5 * (judged + whole))
 
