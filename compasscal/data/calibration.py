@@ -29,7 +29,7 @@ from .calibration_file import check_values, offset_problem, unique_keys
 from ..core.errors import CalibrationFileError, FitRefused, InputError
 from ..geometry.heading import GIMBAL_LIMIT_DEG, CalibratedHeading, calibrated_heading
 from ..core.limits import EARTH_FIELD_UT
-from .quality_record import CalibrationQuality, FloatArray, PredictedHeadingError, jsonable
+from .quality_record import CalibrationQuality, FloatArray, PredictedHeadingError, finite_or_none, jsonable
 from ..core.small_file import read_small_file
 from ..core.units import normalise_unit, unit_to_ut
 
@@ -448,15 +448,6 @@ def _lookup(data: dict, dotted: str) -> Any:
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
-
-
-def finite_or_none(value: Any) -> float | None:
-    """A number as a plain float, or None when it is missing, not a number, or not finite (JSON's null)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 __all__ = ["FORMAT", "Frame", "Model", "FRAMES", "Calibration", "CalibrationQuality",

@@ -110,6 +110,34 @@ class _Record:
 MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
 
 
+def finite_or_none(value: Any) -> float | None:
+    """A number as a plain float, or None when it is missing, not a number, or not finite (JSON's null)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def misfit_measures(pred: Mapping[str, Any] | _Record, key: str | None = None) -> dict[str, float]:
+    """The misfit measures a prediction (its dict or ``PredictedHeadingError``) carries at ``key`` (level / tilt30;
+    None: both), by name: the largest of them is the one that enters (``largest_misfit_measure``); the pages print
+    the others apart, as alternatives. One rule for the pipeline's figure and the verdict's sentence."""
+    iron = ("level", "tilt30") if key is None else (key,)
+    names = (*MISFIT_MEASURES, *(f"{k}_from_unresolved_iron" for k in iron))
+    # a record's fields by attribute, the per-attitude iron (no field: kept in ``extra``) from extra
+    values = {name: finite_or_none(pred.get(name) if not isinstance(pred, _Record) else
+                                   getattr(pred, name) if name in _kinds(type(pred)) else pred.extra.get(name))
+              for name in names}
+    return {name: value for name, value in values.items() if value is not None}
+
+
+def largest_misfit_measure(pred: Mapping[str, Any] | _Record, key: str | None = None) -> str | None:
+    """The name of the misfit measure that enters the prediction at ``key`` (None where it carries none)."""
+    measures = misfit_measures(pred, key)
+    return max(measures, key=measures.__getitem__, default=None)
+
+
 @dataclass(frozen=True, eq=False)
 class PredictedHeadingError(_Record):
     """The worst 1-sigma heading error over 360 deg of yaw that the calibration predicts (deg), and its parts."""
@@ -392,4 +420,5 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "MISFIT_MEASURES", "jsonable"]
+__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "MISFIT_MEASURES", "misfit_measures",
+           "largest_misfit_measure", "finite_or_none", "jsonable"]

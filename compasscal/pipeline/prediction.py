@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..data.quality_record import MISFIT_MEASURES
+from ..data.quality_record import MISFIT_MEASURES, misfit_measures
 from ..data.recording import Recording
 from ..estimators.base import FitResult
 from ..quality import figures as quality
@@ -201,16 +201,6 @@ def measured_parts(rec: Recording, fit: FitResult, identity: bool, dip_deg: floa
         M_block, M_one, blocks, M_j = M_block + part[0], M_one + part[1], blocks + part[2], M_j + part[3]
     M_block, M_one = _project(strength_free(M_j, fit.matrix), M_block, M_one)   # once, over every run
     return misfit, (M_block, M_one, blocks)
-
-
-
-
-def misfit_measures(pred: dict, key: str | None = None) -> dict[str, float]:
-    """The misfit measures a prediction carries at ``key`` (level / tilt30; None: both), by name: the largest of them
-    is the one that enters (``prediction_parts`` prints it apart from the others)."""
-    iron = ("level", "tilt30") if key is None else (key,)
-    names = (*MISFIT_MEASURES, *(f"{k}_from_unresolved_iron" for k in iron))
-    return {k: float(pred[k]) for k in names if pred.get(k) is not None}
 
 
 def measured_misfit_deg(pred: dict, key: str | None = None) -> float:

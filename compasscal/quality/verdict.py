@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..data.quality_record import MISFIT_MEASURES, CalibrationQuality
+from ..data.quality_record import CalibrationQuality, largest_misfit_measure, misfit_measures
 from .figures import judged_heading_error_deg
 
 
@@ -109,9 +109,8 @@ def heading_verdict(quality: CalibrationQuality | Mapping[str, Any] | None, limi
                    f"deg level; to measure it: {assumed_part.get('how_to_measure', 'see the report')}")
     beyond = []
     # only the largest misfit measure enters the figure (the page's "alternatives" row lists the others, not added)
-    measures = {name: _num(getattr(pred, name, None))
-                for name in (*MISFIT_MEASURES, "level_from_unresolved_iron", "tilt30_from_unresolved_iron")}
-    counted = max((n for n, v in measures.items() if v is not None), key=lambda n: measures[n] or 0.0, default=None)
+    measures = misfit_measures(pred)
+    counted = largest_misfit_measure(pred)
     if limit_deg is not None:
         for name, what, fix in _OTHER_PARTS:
             value = _num(getattr(pred, name))

@@ -100,3 +100,19 @@ def test_verdict_names_only_the_misfit_measure_that_enters(model_misfit, structu
     counted, other = (("model's misfit", "residual's structure") if model_misfit > structure
                       else ("residual's structure", "model's misfit"))
     assert counted in text and other not in text
+
+
+def test_verdict_counts_the_iron_a_simpler_model_leaves_out_as_the_pipeline_does():
+    """The iron a simpler model leaves out (``{key}_from_unresolved_iron``, a file key outside the record's fields)
+    is a misfit measure like the others: where it is the largest, it is the one that enters, so the verdict must
+    not name the smaller model misfit as a part. The verdict and the pipeline take it by one rule
+    (``quality_record.largest_misfit_measure``); before, the verdict read the record's attributes, missed the iron
+    and named the model misfit (1.4 deg, above half the 2.5 deg limit) as a part of the figure."""
+    from compasscal.data.quality_record import largest_misfit_measure
+    from compasscal.pipeline.prediction import measured_misfit_deg
+
+    pred = {"level": 1.9, "tilt30": 2.0, "from_model_misfit": 1.4, "level_from_unresolved_iron": 1.6}
+    assert largest_misfit_measure(pred) == "level_from_unresolved_iron"
+    assert measured_misfit_deg(pred, "level") == 1.6
+    text = heading_verdict({"predicted_heading_error_deg": pred}, 2.5).sentence()
+    assert "model's misfit" not in text
