@@ -21,6 +21,7 @@ from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.recording import Recording
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
+from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
 
 
 def _unit(text: str) -> str:
@@ -338,7 +339,8 @@ def check_outputs(files=(), dirs=(), inputs=()) -> None:
 
 
 #: --dip-deg's help, as calibrate, live and fleet take it (each adds where it applies)
-DIP_HELP = ("the site's magnetic inclination (deg, e.g. from compasscal field --lat --lon --date), used where the "
+DIP_HELP = (f"the site's magnetic inclination (deg, |D| <= {MAX_GIVEN_DIP_DEG:.2f}: nearer a magnetic pole the "
+            "horizontal field is too weak for a compass; e.g. from compasscal field --lat --lon --date), used where the "
             "recording does not measure the dip (no accelerometer, or too few samples at rest): the predicted "
             "heading error is stated and judged at |D| instead of the upper end of the assumed span; where the "
             "recording measures the dip, the measured one is used")

@@ -73,19 +73,21 @@ def stated_dip(dip_deg: float | None, measured: bool | None = None) -> float:
 
 def check_given_dip(dip_deg: float | None, option: str = "--dip-deg") -> float | None:
     """|``dip_deg``| (the site's inclination, given by the user), None where not given; InputError unless finite and
-    within +-MAX_GIVEN_DIP_DEG (+-90 deg is no site of a compass heading), naming ``option`` as the caller spells it (the CLI's --dip-deg, the API's ``dip_deg={}``, the
-    value in place of {}): one check and one message for calibrate, live, fleet and ``compasscal.calibrate``."""
+    within +-MAX_GIVEN_DIP_DEG (+-90 deg is no site of a compass heading), naming ``option`` as the caller spells it
+    (the CLI's --dip-deg, the API's ``dip_deg={}``, the value in place of {}) and the range it accepts: one check and
+    one message for calibrate, live, fleet and ``compasscal.calibrate``."""
     if dip_deg is None:
         return None
     named = option.format(dip_deg) if "{}" in option else f"{option} {dip_deg}"
+    accepted = f"accepted: |dip| <= {MAX_GIVEN_DIP_DEG:.2f} deg"
     if not (isinstance(dip_deg, numbers.Real) and not isinstance(dip_deg, bool) and math.isfinite(dip_deg)
             and abs(dip_deg) <= 90.0):
-        raise InputError(f"{named}: expected the site's magnetic inclination, a finite number in "
-                         "[-90, 90] deg (compasscal field --lat --lon --date prints it)")
+        raise InputError(f"{named}: expected the site's magnetic inclination, a finite number of deg ({accepted}; "
+                         "compasscal field --lat --lon --date prints it)")
     if abs(dip_deg) > MAX_GIVEN_DIP_DEG:
         raise InputError(f"{named}: a site this near a magnetic pole has too little horizontal field for a compass "
-                         f"heading (below 6000 nT where |dip| > {MAX_GIVEN_DIP_DEG:.1f} deg, the World Magnetic "
-                         "Model's caution zone); calibrate where heading is defined, or use another heading source")
+                         f"heading ({accepted}: below 6000 nT beyond it, the World Magnetic Model's caution zone); "
+                         "calibrate where heading is defined, or use another heading source")
     return abs(float(dip_deg))
 
 

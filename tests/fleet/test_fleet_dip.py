@@ -53,6 +53,7 @@ def test_each_log_is_stated_at_the_given_dip(mag_csv, tmp_path):
 
 @pytest.mark.parametrize("extra,named", [(["--job", "calibrate", "--dip-deg", "91"], "--dip-deg 91"),
                                          (["--job", "calibrate", "--dip-deg", "nan"], "--dip-deg nan"),
+                                         (["--job", "calibrate", "--dip-deg", "88"], "|dip| <= 84.26 deg"),
                                          (["--dip-deg", "45"], "--job calibrate")])
 def test_a_dip_that_would_fail_or_be_ignored_on_every_log_is_refused_first(extra, named, mag_csv, tmp_path,
                                                                            capsys, monkeypatch):

@@ -55,10 +55,10 @@ def test_an_impossible_dip_is_one_line_at_start(tmp_path, capsys, bad):
     np.savetxt(path, np.random.default_rng(0).normal(size=(10, 3)), delimiter=",", header="mx,my,mz", comments="")
     assert main(["live", "--source", f"replay:{path}", "--no-browser", f"--dip-deg={bad}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--dip-deg" in err[0] and "[-90, 90]" in err[0], err
+    assert len(err) == 1 and "--dip-deg" in err[0] and "accepted: |dip| <= 84.26 deg" in err[0], err
 
 
-@pytest.mark.parametrize("option,bad,said", [("--dip-deg", "90", "magnetic pole"), ("--dip-deg", "-85", "magnetic pole"),
+@pytest.mark.parametrize("option,bad,said", [("--dip-deg", "90", "|dip| <= 84.26 deg"), ("--dip-deg", "-85", "magnetic pole"),
                                              ("--field-strength", "-5", "finite number >= 1e-12"),
                                              ("--field-strength", "nan", "finite number"),
                                              ("--field-strength", "-inf", "finite number")])

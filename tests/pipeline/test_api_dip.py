@@ -47,7 +47,7 @@ def test_an_impossible_dip_is_refused_in_the_clis_words_naming_the_keyword(site4
     with pytest.raises(InputError) as why:
         compasscal.calibrate(site45.mag, dip_deg=bad)
     text = str(why.value)
-    assert text.startswith(f"dip_deg={bad}: ") and "\n" not in text and "[-90, 90]" in text
+    assert text.startswith(f"dip_deg={bad}: ") and "\n" not in text and "accepted: |dip| <= 84.26 deg" in text and "[-90, 90]" not in text
     if isinstance(bad, float):   # the CLI's line, but for how the option is spelled
         path = tmp_path / "mag.csv"
         np.savetxt(path, site45.mag, delimiter=",", header="mx,my,mz", comments="")

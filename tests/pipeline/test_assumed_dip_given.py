@@ -102,7 +102,7 @@ def test_a_measured_dip_wins_and_a_far_given_one_is_warned_about(site45):
 def test_an_impossible_dip_is_refused_in_one_line(site45, bad):
     with pytest.raises(InputError, match="--dip-deg") as why:
         run_calibration(site45, model="full", dip_deg=bad)
-    assert "\n" not in str(why.value) and "[-90, 90]" in str(why.value)
+    assert "\n" not in str(why.value) and "accepted: |dip| <= 84.26 deg" in str(why.value)
 
 
 def test_a_refusal_on_an_unmeasured_dip_names_the_option(site45):
