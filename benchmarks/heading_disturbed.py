@@ -6,6 +6,11 @@ magnetic heading is compared with the optical reference (one constant offset rem
 the samples the reference covers and the tilt is trusted. Prints, per trial: the disturbed share, and the RMS
 heading error of all, undisturbed and disturbed samples.
 
+The calibration is bench_real's for broad_01: compasscal's default (auto) on the trial's fitting part
+(``bench_real.split``, its first FIT_FRACTION), the one bench_real scores. On the whole trial auto refuses
+(residual structure: predicted above --max-heading-error), and a refused calibration is none to judge headings by;
+broad_01's own row is scored on its held-back part only, so the fit's own samples do not flatter it.
+
     python benchmarks/heading_disturbed.py
 """
 
@@ -19,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "real"))
 
+from bench_real import FIT_FRACTION, split  # noqa: E402
 from realdata import REAL, body_to_ned, remove_offset, yaw_pitch_tilt  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 
@@ -43,13 +49,16 @@ def main() -> int:
     manifest = load_manifest()
     tuning = sorted(name for name, which in manifest.items() if which == "tuning" and name.startswith("broad_"))
     base, _ = _read(_trial("broad_01"))
-    cal = calibrate(base)
-    print(f"calibration: broad_01, model {cal.model}")
+    fit_rows, held_back = split(len(base))
+    cal = calibrate(base.select(fit_rows))
+    print(f"calibration: broad_01's first {FIT_FRACTION:.0%} (bench_real's fitting part), model {cal.model}")
     print("| trial | disturbed % | RMS all (deg) | RMS undisturbed (deg) | RMS disturbed (deg) |")
     print("|---|---|---|---|---|")
     for short in tuning:
         path = _trial(short)
         rec, q = _read(path)
+        if short == "broad_01":
+            rec, q = rec.select(held_back), q[held_back]
         table = compute_heading(rec, cal)
         ok = np.all(np.isfinite(q), axis=1) & ~table.unreliable
         yaw, _, _ = yaw_pitch_tilt(body_to_ned(q[ok]))
@@ -58,7 +67,8 @@ def main() -> int:
 
         def rms(x):
             return f"{np.sqrt(np.mean(x ** 2)):.2f}" if x.size else "-"
-        print(f"| {path.stem} | {100 * dist.mean():.1f} | {rms(err)} | {rms(err[~dist])} | {rms(err[dist])} |")
+        name = f"{path.stem} (held back)" if short == "broad_01" else path.stem
+        print(f"| {name} | {100 * dist.mean():.1f} | {rms(err)} | {rms(err[~dist])} | {rms(err[dist])} |")
     return 0
 
 
