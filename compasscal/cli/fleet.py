@@ -47,7 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     cluster.add_argument("--scheduler", metavar="ADDRESS",
                          help="use a running Dask cluster (e.g. tcp://10.0.0.5:8786) instead of a local one; its "
                               "workers need compasscal installed and the logs at the same paths")
-    cluster.add_argument("--force", action="store_true", help="calibrate again logs already in the dataset")
+    cluster.add_argument("--force", action="store_true",
+                         help="calibrate again logs already in the dataset (with the same options the new row "
+                              "supersedes the old one and replaces its calibration file; other options write a "
+                              "file of their own)")
     inputs = p.add_argument_group("input options (applied to every log)")
     inputs.add_argument("--units", type=_unit, default=None,
                         help="magnetometer unit of CSV logs (default: from the header)")

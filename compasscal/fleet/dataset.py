@@ -1,5 +1,5 @@
 """The fleet's results: a Parquet dataset under ``<out>/results/`` (one file per batch part) and the calibration
-JSON of every ok row under ``<out>/calibrations/<sha256>-<instance>.json``.
+JSON of every ok row under ``<out>/calibrations/<sha256>-<instance>-<job>-<options>.json`` (``calibration_path``).
 
 Parts are written to a hidden temporary name and renamed into place, so a reader (or a crashed batch) never sees a
 half-written part: Parquet readers skip names starting with "." or "_". Every part has the same schema
@@ -44,9 +44,27 @@ def schema():
     return pa.schema([(c, types[c]) for c in COLUMNS])
 
 
-def calibration_path(out: str | os.PathLike, sha256: str, instance: Any) -> Path:
-    """Where an ok row's calibration file is: ``<out>/calibrations/<sha256>-<instance>.json``."""
-    return Path(out) / CALIBRATIONS / f"{sha256}-{'x' if instance is None else int(instance)}.json"
+def calibration_path(out: str | os.PathLike, sha256: str, instance: Any, job: str | None = None,
+                     options: str | None = None) -> Path:
+    """Where an ok row's calibration file is: ``<out>/calibrations/<sha256>-<instance>-<job>-<options>.json``, one
+    per log, compass, job and options fingerprint, so a re-run with other options (or the other job) writes a file
+    of its own and the earlier row's stays as it was. Without ``job`` and ``options`` (rows of datasets written
+    before they were part of the name): ``<sha256>-<instance>.json``. A ``--force`` re-run with the same options
+    replaces its file: the new row supersedes the older one (``latest``), and the older row names the new file."""
+    stem = f"{sha256}-{'x' if instance is None else int(instance)}"
+    if job is not None and options is not None:
+        stem += f"-{_safe(job)}-{_safe(options)}"
+    return Path(out) / CALIBRATIONS / f"{stem}.json"
+
+
+def row_calibration_path(out: str | os.PathLike, row: dict[str, Any]) -> Path:
+    """``calibration_path`` of a dataset row (its sha256, instance, job and options fingerprint)."""
+    return calibration_path(out, row["sha256"], row.get("instance"), row.get("job"), row.get("options"))
+
+
+def _safe(part: str) -> str:
+    """A job name or fingerprint as a file-name part (they are [a-z0-9-]; anything else would be a new folder)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", str(part))
 
 
 def write_part(out: str | os.PathLike, rows: list[dict[str, Any]]) -> Path | None:
@@ -61,7 +79,7 @@ def write_part(out: str | os.PathLike, rows: list[dict[str, Any]]) -> Path | Non
     for row in rows:
         text = row.get("calibration_json")
         if text:
-            path = calibration_path(out, row["sha256"], row.get("instance"))
+            path = row_calibration_path(out, row)
             path.parent.mkdir(parents=True, exist_ok=True)
             write_text_atomic(path, text)
     table = pa.Table.from_pylist([{c: r.get(c) for c in COLUMNS} for r in rows], schema=schema())

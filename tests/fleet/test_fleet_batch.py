@@ -14,7 +14,7 @@ from _support.shared_data import shared_data  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
 from compasscal.fleet import FleetOptions, discover, latest, read_rows, run_fleet  # noqa: E402
-from compasscal.fleet.dataset import calibration_path  # noqa: E402
+from compasscal.fleet.dataset import row_calibration_path  # noqa: E402
 from compasscal.simulation.flight import write_flight_csv  # noqa: E402
 
 #: 2-minute simulated flights: long enough for the flight fit, short enough for a quick test
@@ -68,7 +68,7 @@ def test_batch_rows_resume_and_force(client, fleet_logs, tmp_path, monkeypatch):
     assert sim["status"] == "ok" and sim["vehicle"] == "uav-a" and sim["model"].startswith("flight-")
     assert 0.99 * SIM_S < sim["duration_s"] <= SIM_S
     # the row is the calibration file beside it, and the file is a loadable compasscal calibration
-    cal = Calibration.load(calibration_path(out, sim["sha256"], 0))
+    cal = Calibration.load(row_calibration_path(out, sim))
     assert cal.offset[0] == pytest.approx(sim["offset_x"]) and cal.matrix[2, 1] == pytest.approx(sim["m21"])
     assert sim["interference_x"] == pytest.approx(cal.interference["coefficients"][0])
     # the tlog has two compasses: a row each, their disagreement, the vehicle from its MAVLink system id
@@ -105,7 +105,7 @@ def test_calibrate_job_on_a_real_recording_and_a_flight_csv(client, fleet_logs, 
     ok = rows[real.name]
     assert ok["status"] == "ok" and ok["job"] == "calibrate" and ok["instance"] == 0 and ok["units"] == "counts"
     assert ok["residual_kind"] == "radial (in-sample)" and ok["residual_mgauss"] is None  # counts: no mGauss
-    cal = Calibration.load(calibration_path(tmp_path / "out", ok["sha256"], 0))
+    cal = Calibration.load(row_calibration_path(tmp_path / "out", ok))
     assert cal.model == ok["model"] and cal.field_strength == pytest.approx(ok["field_strength"])
     bad = rows["flight.csv"]
     assert bad["status"] in ("refused", "error") and bad["message"] and "\n" not in bad["message"]
@@ -129,7 +129,7 @@ def test_cli_batch_and_report(fleet_logs, tmp_path, capsys):
     # uav-a (first: the drift is the worse finding) has two calibrations; uav-b one, no trend to draw
     assert (out / "report" / "vehicle-0000.png").stat().st_size > 1000
     assert not (out / "report" / "vehicle-0001.png").exists()
-    json.loads(next((out / "calibrations").glob("*-0.json")).read_text())
+    json.loads(next((out / "calibrations").glob("*-0-flight-*.json")).read_text())
     assert main(["fleet", "--report", str(tmp_path / "empty")]) == 2
     assert "no fleet results" in capsys.readouterr().err
     assert main(["fleet", str(logs), "--out", str(out), "--job", "calibrate", "--model", "orientation"]) == 2

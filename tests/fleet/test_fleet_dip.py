@@ -15,7 +15,7 @@ import compasscal.cli.fleet as fleet_cli  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.fleet import FleetOptions, open_client, read_rows, run_fleet  # noqa: E402
-from compasscal.fleet.dataset import calibration_path  # noqa: E402
+from compasscal.fleet.dataset import row_calibration_path  # noqa: E402
 from compasscal.pipeline import assumed_dip, run_calibration  # noqa: E402
 from compasscal.io import read_recording  # noqa: E402
 from compasscal.simulation import simulate  # noqa: E402
@@ -41,7 +41,7 @@ def test_each_log_is_stated_at_the_given_dip(mag_csv, tmp_path):
             run_fleet([str(mag_csv)], str(out), opts, client=client)
             row, = read_rows(out)
             assert row["status"] == "ok", row["message"]
-            pred = Calibration.load(calibration_path(out, row["sha256"], 0)).quality.prediction
+            pred = Calibration.load(row_calibration_path(out, row)).quality.prediction
             assert (pred.dip_source, pred.dip_deg) == expected
             # calibrate's figure on the same log
             same = run_calibration(read_recording(str(mag_csv), units="uT"), model="full", dip_deg=dip)
@@ -90,7 +90,7 @@ def test_the_calibrate_jobs_input_options_are_calibrates(imu_csv, tmp_path, monk
         client.close()
         client.cluster.close()
     row, = read_rows(out)
-    batch, single = Calibration.load(calibration_path(out, row["sha256"], 0)), Calibration.load(alone)
+    batch, single = Calibration.load(row_calibration_path(out, row)), Calibration.load(alone)
     assert (batch.model, batch.frame) == (single.model, single.frame)
     assert single.frame == ("sensor" if "--no-accel" in fit else single.frame)
     np.testing.assert_allclose(batch.offset, single.offset, rtol=1e-9, atol=1e-9)

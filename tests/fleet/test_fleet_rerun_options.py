@@ -14,7 +14,7 @@ import compasscal.cli.fleet as fleet_cli  # noqa: E402
 from compasscal.cli.main import main  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.fleet import FleetOptions, latest, read_rows, run_fleet  # noqa: E402
-from compasscal.fleet.dataset import calibration_path  # noqa: E402
+from compasscal.fleet.dataset import calibration_path, row_calibration_path  # noqa: E402
 from compasscal.pipeline import assumed_dip  # noqa: E402
 from compasscal.simulation import simulate  # noqa: E402
 
@@ -45,9 +45,16 @@ def test_other_options_calibrate_again_and_the_same_skip(mag_csv, tmp_path, clie
     assert sorted(r["options"] for r in rows) == sorted([first.fingerprint, given.fingerprint])
     row, = latest(rows)
     assert row["options"] == given.fingerprint
-    pred = Calibration.load(calibration_path(out, row["sha256"], 0)).quality.prediction
+    pred = Calibration.load(row_calibration_path(out, row)).quality.prediction
     assert (pred.dip_source, pred.dip_deg) == ("given", 45.0)
     assert assumed_dip.DIP_SPAN_DEG[1] != 45.0
+    # the earlier row's calibration is its own file, not overwritten by the re-run's (was one <sha256>-0.json):
+    # still the assumed dip it was stated at
+    older, = (r for r in rows if r["options"] == first.fingerprint)
+    assert row_calibration_path(out, older) != row_calibration_path(out, row)
+    pred_older = Calibration.load(row_calibration_path(out, older)).quality.prediction
+    assert (pred_older.dip_source, pred_older.dip_deg) == ("assumed", assumed_dip.DIP_SPAN_DEG[1])
+    assert not calibration_path(out, row["sha256"], 0).exists()   # the old name is no longer written
 
 
 def test_error_rows_of_other_options_do_not_block_the_corrected_run(mag_csv, tmp_path, client):

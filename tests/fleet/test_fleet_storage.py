@@ -11,7 +11,7 @@ pytest.importorskip("fsspec")
 
 from compasscal.core.errors import InputError  # noqa: E402
 from compasscal.fleet import FleetOptions, discover, open_client, read_rows, run_fleet  # noqa: E402
-from compasscal.fleet.dataset import calibration_path  # noqa: E402
+from compasscal.fleet.dataset import row_calibration_path  # noqa: E402
 from compasscal.fleet.storage import find, folder_of, local_file, name_of  # noqa: E402
 from compasscal.simulation.flight import write_flight_csv  # noqa: E402
 
@@ -74,7 +74,7 @@ def test_batch_from_urls_and_resume(client, bucket, tmp_path):
     bad = rows[f"{bucket}/uav-b/corrupt.bin"]
     # the message names the URL, never the worker's temporary copy
     assert bad["status"] == "error" and "compasscal-fleet-" not in bad["message"] and bad["vehicle"] == "uav-b"
-    text = calibration_path(out, ok["sha256"], 0).read_text()
+    text = row_calibration_path(out, ok).read_text()
     assert "compasscal-fleet-" not in text
     again = run_fleet([bucket], str(out), opts, client=client)
     assert (again.skipped, again.run, again.rows) == (3, 0, 0)
