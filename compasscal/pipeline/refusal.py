@@ -4,6 +4,7 @@ and a predicted heading error beyond --max-heading-error."""
 from __future__ import annotations
 
 from ..core.errors import FitRefused
+from ..data import preprocess
 from ..data.recording import Recording
 from ..quality import figures as quality
 from . import samples
@@ -76,6 +77,15 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
                      f"{MORE_DATA}, or raise --max-heading-error")
 
 
+def require_samples(rec: Recording, model: str, recording: Recording) -> None:
+    """``preprocess.require_samples`` for ``model`` on the cleaned ``rec``, its refusal as the input's kind needs it
+    (``for_input``: a flight log too short for a hand-held fit names ``compasscal flight``)."""
+    try:
+        preprocess.require_samples(rec, samples.MIN_SAMPLES[model], model, samples.why_minimum(model))
+    except FitRefused as refused:
+        raise for_input(refused, recording) from None
+
+
 def for_input(refused: FitRefused, recording: Recording) -> FitRefused:
     """A refusal of the finished calibration (``check_stated``'s, the last fall-back's) as the input's kind needs it:
     a flight log's names ``compasscal flight``."""
@@ -83,4 +93,4 @@ def for_input(refused: FitRefused, recording: Recording) -> FitRefused:
     return FitRefused(f"{refused}{hint}") if hint else refused
 
 
-__all__ = ["TURN_ONLY_HINT_COVERAGE", "turn_only_hint", "no_model", "check_stated", "for_input"]
+__all__ = ["TURN_ONLY_HINT_COVERAGE", "turn_only_hint", "no_model", "check_stated", "require_samples", "for_input"]

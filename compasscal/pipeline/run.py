@@ -21,7 +21,7 @@ from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
 from ..core.limits import EARTH_FIELD_UT
-from ..data.preprocess import clean, quasi_static_mask, require_samples
+from ..data.preprocess import clean, quasi_static_mask
 from ..data.recording import Recording
 from ..core.units import likely_units
 from .attitudes import is_yaw_only
@@ -31,11 +31,11 @@ from . import identity
 from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, late_refusal,
-                    add_unresolved_iron, fallback_note, field_ut, judge, sound)
-from . import assumed_dip, choice, lag, model_order, prediction, refusal, samples
+                    add_unresolved_iron, field_ut, judge, sound)
+from . import assumed_dip, choice, choice_notes, lag, model_order, prediction, refusal, samples
 from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
-from .prediction import MISALIGNMENT_PRIOR_DEG, complete_prediction
+from .prediction import complete_prediction
 from .rotation import mounting, rotation_supported
 
 #: usable samples each model needs: its parameters and enough residual dof to estimate the noise (pipeline.samples)
@@ -119,7 +119,7 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
         notes.append(f"only {int(judged_static.sum())} quasi-static accelerometer samples in {where} (need "
                      f"{MIN_STATIC_SAMPLES}): the magnetometer-to-accelerometer rotation cannot be estimated")
     smallest = "sphere" if model == "auto" else model  # auto can fall back as far as the sphere
-    require_samples(rec, MIN_SAMPLES[smallest], smallest, samples.why_minimum(smallest))
+    refusal.require_samples(rec, smallest, recording)
     yaw_only, why = is_yaw_only(judged, judged_static, MIN_STATIC_SAMPLES)
     if yaw_only and model != "minmax":
         raise FitRefused(f"coverage too poor: the recording is a yaw-only turn or hardly moves ({why}), which "
@@ -306,39 +306,6 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
                               *args, None)
 
 
-def _choice_notes(p: _Pass, model: str) -> list[str]:
-    notes = []
-    for n in p.order[:p.order.index(p.chosen)]:
-        if n not in p.verdicts:
-            continue
-        if p.verdicts[n].problems:
-            notes.append(f"{model}: {n} model not used: {p.verdicts[n].problems[0]}")
-        elif p.choice.figures.get("criterion") == "held-back heading":
-            notes.append(f"auto: {n} model not used: its field directions agree no better with the gyro on held-back "
-                         f"samples than the {p.chosen} model's")
-        elif n != "full-accel":
-            notes.append(f"auto: {n} model not used: its extra parameters do not improve the fit enough (BIC)")
-    chosen_by_heading = choice.note(p.choice.figures)
-    if chosen_by_heading:
-        notes.append(chosen_by_heading)
-    fit = p.candidates[p.chosen]
-    if p.chosen in ("sphere", "axis") and ("full" in p.verdicts and not p.verdicts["full"].usable):
-        notes.append(fallback_note(p.chosen, p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}))
-    if p.chosen == "minmax":
-        notes.append("min/max (the paper's eq. 7) has no uncertainty estimate: its extremes are noise peaks and it "
-                     "assumes every axis was pointed along the field; the predicted heading error is unknown")
-    if fit.frame == "sensor":
-        check = p.rotation_check
-        advice = ("these data did not validate it (see the note above)" if check.get("holdout") or
-                  (check and not check.get("observability", {}).get("rotation_observable", True))
-                  else "fit it with an accelerometer (--model auto or full-accel with ax, ay, az) to estimate it")
-        notes.append("magnetometer-only fit: the rotation between magnetometer and body (accelerometer) axes is "
-                     f"unknown; 1-2 deg of misalignment, common on real boards, costs up to ~3 deg of heading "
-                     f"(assumed, not predicted: {MISALIGNMENT_PRIOR_DEG:g} deg per axis is stated apart under "
-                     "'assumed'); " + advice)
-    return notes
-
-
 def _kinematic_rotation(rec: Recording, fit: FitResult, q: dict, notes: list[str]) -> tuple[FitResult, Frame]:
     """auto's sensor-frame fit with the magnetometer-to-body rotation the gyro measures, where it holds up."""
     check = kinematic.rotation_check(rec, fit)
@@ -354,24 +321,13 @@ def _kinematic_rotation(rec: Recording, fit: FitResult, q: dict, notes: list[str
     return rotated, rotated.frame
 
 
-def _unseen_by_model(p: _Pass) -> list[str]:
-    """What a simpler model leaves out where no richer fit measured it (named in the prediction's ``unpredicted``)."""
-    pred = p.verdicts[p.chosen].quality.get("predicted_heading_error_deg") or {}
-    if (p.chosen in ("sphere", "axis") and pred.get("from_model_misfit") is None
-            and not pred.get("iron_reference_model")):
-        unseen = "soft iron and scale factors" if p.chosen == "sphere" else "soft iron (axis coupling)"
-        return [f"the {unseen} the {p.chosen} model leaves out (no richer fit is determined by these data to "
-                "measure them)"]
-    return prediction.unsupported_rotation(p.rotation_check) if p.chosen == "full-accel" else []
-
-
 def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             max_heading_error_deg: float, use_accel: bool = True) -> CalibrationRun:
     rec, chosen = p.rec, p.chosen
     judged, _ = p.judged()   # what decides and what scales: a long recording's sample
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
-    notes = p.notes + _choice_notes(p, model)
+    notes = p.notes + choice_notes.choice_notes(p, model)
     if fit.frame == "accelerometer":
         q["mounting"], note = mounting(fit.matrix, fit.dip_deg)
         q["rotation_deg"] = q["mounting"]["rotation_deg"]
@@ -416,7 +372,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, lambda: p.candidates[chosen].calibrated(
         rec.mag), (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))   # made only where costed
     notes += lag_notes
-    unpredicted += _unseen_by_model(p)
+    unpredicted += choice_notes.unseen_by_model(p)
     if unpredicted:
         notes.append("the predicted heading error leaves out " + "; ".join(unpredicted))
     # the input returned as it stands: its own held-back misfit, at the resolution of the fit it was tested with

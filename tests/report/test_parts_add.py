@@ -127,3 +127,14 @@ def test_the_flight_hint_goes_by_the_inputs_kind_not_its_coverage(autopilot):
     for model, verdicts in (("auto", {}), ("full", {"full": Verdict(["too few samples (test)"], {})})):
         message = str(refusal.no_model(model, ["full"], verdicts, cov, _recording(autopilot)))
         assert ("compasscal flight" in message) == bool(autopilot) and "turn-only" not in message, message
+
+
+@pytest.mark.parametrize("autopilot", [None, "px4"])
+def test_a_flight_log_too_short_for_a_hand_held_fit_names_compasscal_flight(autopilot):
+    """The too-few-samples refusal goes by the input's kind too (refusal.require_samples): a flight log's names
+    ``compasscal flight`` (the closing note's leftover: every other refusal of one did), a CSV's does not."""
+    rec = Recording(mag=np.random.default_rng(0).normal(size=(6, 3)) * 20 + [0, 0, 40], units="uT",
+                    metadata={"autopilot": autopilot} if autopilot else {}, source="log.ulg")
+    with pytest.raises(FitRefused, match="only 6 usable samples") as why:
+        run_calibration(rec)
+    assert ("compasscal flight log.ulg -o cal.json" in str(why.value)) == bool(autopilot), str(why.value)
