@@ -101,8 +101,12 @@ def test_the_full_fits_few_shot_prediction_is_not_optimistic(instrument):
     # seeds of the realised error per attitude, worst over attitudes (uncertain by 1 / sqrt(2 seeds): 7 %); the
     # prediction's RMS over seeds is that times the Student-t widening on 5 residual dof (samples.confidence_factor,
     # 1.11), its own noise ~3 % (its noise estimate on 5 dof: relative variance 2 / 5 per seed). Measured: 1.00,
-    # 1.24, 1.05 of it (the full fit's 2.52 deg on magcal_fixture_bh is no over-statement to correct); not
-    # optimistic beyond the band, and not over-predicting by 2x (issue 20's other side)
+    # 1.24, 1.05 of it (the full fit's 2.52 deg on magcal_fixture_bh is no over-statement to correct).
+    # The tolerance on both sides is the Monte-Carlo noise of these seeds, not issue 20's 2x: 3 standard deviations
+    # of the ratio over a bootstrap of the seeds (both RMSs recomputed per resample). Measured sd 0.073, 0.097, 0.083
+    # (the analytic 0.077 above misses the prediction's spread beyond its noise estimate: 0.32-0.37 of its mean per
+    # seed for the 0.32 of 5 dof, and the worst attitude's), a band of 0.22-0.29: instrument 8 over-predicts by 2.4
+    # of its sd, within it; a prediction 1.3x too large on all three would fail
     from compasscal.pipeline.samples import confidence_factor
     from test_prediction_fewshots import GRID, _heading
 
@@ -120,10 +124,17 @@ def test_the_full_fits_few_shot_prediction_is_not_optimistic(instrument):
             e = np.degrees(_heading(cal.apply(m), yaw, Rg) - _heading((m - o) @ W_true.T, yaw, Rg))
             per_attitude.append((e + 180.0) % 360.0 - 180.0)
         errors.append(np.concatenate(per_attitude))
-    true_worst = float(np.sqrt(np.mean(np.square(errors), axis=0)).max())
-    ratio = float(np.sqrt(np.mean(np.square(predicted)))) / (confidence_factor(FITTED - 9) * true_worst)
-    band = 3.0 * math.hypot(1.0 / math.sqrt(2 * seeds), math.sqrt(2.0 / 5.0 / seeds) / 2)
-    assert 1.0 - band <= ratio <= 2.0, (ratio, true_worst, band)
+    sq_errors, sq_predicted = np.square(errors), np.square(predicted)
+
+    def ratio_of(idx: np.ndarray) -> float:
+        true_worst = float(np.sqrt(np.mean(sq_errors[idx], axis=0)).max())
+        return float(np.sqrt(np.mean(sq_predicted[idx]))) / (confidence_factor(FITTED - 9) * true_worst)
+
+    ratio = ratio_of(np.arange(seeds))
+    resample = np.random.default_rng(0)
+    boot = np.array([ratio_of(resample.integers(0, seeds, seeds)) for _ in range(1000)])
+    band = 3.0 * float(np.std(boot))
+    assert abs(ratio - 1.0) <= band, (ratio, band)
 
 
 def test_the_dip_from_the_fewest_still_shots_keeps_the_prediction():
