@@ -86,8 +86,8 @@ def check_given_dip(dip_deg: float | None, option: str = "--dip-deg") -> float |
                          "compasscal field --lat --lon --date prints it)")
     if abs(dip_deg) > MAX_GIVEN_DIP_DEG:
         raise InputError(f"{named}: a site this near a magnetic pole has too little horizontal field for a compass "
-                         f"heading ({accepted}: below 6000 nT beyond it, the World Magnetic Model's caution zone); "
-                         "calibrate where heading is defined, or use another heading source")
+                         f"heading ({accepted}; beyond it the horizontal field is below 6000 nT, the World Magnetic "
+                         "Model's caution zone); calibrate where heading is defined, or use another heading source")
     return abs(float(dip_deg))
 
 
