@@ -106,7 +106,8 @@ class _Record:
 
 
 #: the measures of what a calibration leaves in the field, of which only the largest enters the prediction, once
-#: (``pipeline.prediction.measured_misfit_deg``); per attitude also ``{key}_from_unresolved_iron``
+#: (``pipeline.prediction.measured_misfit_deg``, ``largest_misfit_measure``); per attitude also
+#: ``{key}_from_unresolved_iron``
 MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
 
 
