@@ -111,17 +111,22 @@ def real_recordings(runner: Runner) -> list[tuple]:
             continue
         rec = read_recording(path, units=units)
         # tomisuarez (no accelerometer) is judged at the assumed span's upper end, 75 deg: compasscal states 3.5 deg
-        # and refuses it at 2.5; the comparison is of the fits, so its refusal is raised out of the way (as in
-        # tests/runtime/test_runtime_real.py)
+        # and refuses it at 2.5, the device too (2.6 deg on the readings it was offered); the comparison is of the
+        # fits, so both refusals are raised out of the way, both limits at 5 deg (as in
+        # tests/runtime/test_runtime_real.py); the verdicts at 2.5 are from the predicted figures
         py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
         pred = py.quality["predicted_heading_error_deg"]
         res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
-                         field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0)
+                         field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0,
+                         extra=f"10 5 {np.degrees(0.1):.9g} nan 900 9.80665")
         device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                              units=py.units, model="full")
         diff = [worst_heading_difference(py, device, pred["dip_deg"], t) for t in (0.0, 30.0)]
+        verdict = ["refused" if max(p) > 2.5 or not ok else "good" for p, ok in
+                   (((pred["level"], pred["tilt30"]), True),
+                    ((res["heading_error_deg"], res["heading_error_tilt30_deg"]), res["state"] == "good"))]
         rows.append((name, len(rec), res["state"], res["seen"], res["coverage_pct"], diff, pred,
-                     res["heading_error_deg"], res["heading_error_tilt30_deg"]))
+                     res["heading_error_deg"], res["heading_error_tilt30_deg"], verdict))
     return rows
 
 
@@ -228,13 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| ArduPilot CompassCalibrator re-implementation, same streams ({acc['failed_ap']} failed) | "
               f"{acc['ap']:.4f} | {acc['ap'] / acc['bound']:.2f} |")
         print("\n## Shared real recordings: the device fit against compasscal's full fit of the whole recording\n")
-        print("| recording | readings | device | offered before the fit | coverage % | worst heading difference "
-              "level / 30 deg (deg) | Python's stated uncertainty level / 30 deg (deg; from its parameters alone) "
-              "| device's own predicted error level / 30 deg (deg) |\n|---|---|---|---|---|---|---|---|")
-        for name, n, state, seen, cov, diff, pred, e0, e30 in real_recordings(runner):
+        print("| recording | readings | device (limit 5 deg) | offered before the fit | coverage % | worst heading "
+              "difference level / 30 deg (deg) | Python's stated uncertainty level / 30 deg (deg; from its parameters "
+              "alone) | device's own predicted error level / 30 deg (deg) | at compasscal's 2.5 deg: Python / device "
+              "|\n|---|---|---|---|---|---|---|---|---|")
+        for name, n, state, seen, cov, diff, pred, e0, e30, verdict in real_recordings(runner):
             print(f"| {name} | {n:,} | {state} | {seen:,} | {cov:.0f} | {diff[0]:.2f} / {diff[1]:.2f} | "
                   f"{pred['level']:.2f} / {pred['tilt30']:.2f} ({pred['level_from_parameters']:.2f} / "
-                  f"{pred['tilt30_from_parameters']:.2f}) | {e0:.2f} / {e30:.2f} |")
+                  f"{pred['tilt30_from_parameters']:.2f}) | {e0:.2f} / {e30:.2f} | {verdict[0]} / {verdict[1]} |")
         if not have_tools():
             print("\n(arm-none-eabi-gcc / qemu-system-arm not installed: Cortex-M4 part skipped)")
             return 0

@@ -6,6 +6,7 @@
 #include "compasscal_rt.h"
 #include "cc_noise.h"
 #include "cc_buffer.h"
+#include "cc_fit.h"
 
 /* A number in [0, 1) from a hash of key (Chris Wellons' lowbias32: every output bit depends on every input bit). */
 static float cc_uniform(uint32_t key)
@@ -57,6 +58,63 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
     cal->weight[j] = (uint16_t)(cal->weight[j] + wm);
 }
 
+/* Merge a group of readings with difference d from kept sample j's mean (its mean already updated) and weight
+ * a = n k / (n + k) into the within-sample sums (compasscal_rt.h): s = sym(z d^T), z = mean - within_ref. */
+static void cc_within_add(cc_calibrator *cal, int j, const float d[3], float a)
+{
+    float z[3], s[6];
+    int k, i, m, at = 0;
+    for (k = 0; k < 3; ++k) {
+        z[k] = cal->mag[j][k] - cal->within_ref[k];
+    }
+    for (k = 0; k < 6; ++k) {
+        int r = cc_sym[k][0], l = cc_sym[k][1];
+        s[k] = z[r] * d[l] + (r != l ? z[l] * d[r] : 0.0f);
+        cal->within_dd[k] += a * d[r] * d[l];
+    }
+    for (i = 0; i < 6; ++i) {
+        for (m = i; m < 6; ++m) {
+            cal->within_ss[at++] += a * s[i] * s[m];
+        }
+        for (m = 0; m < 3; ++m) {
+            cal->within_sd[i][m] += a * s[i] * d[m];
+        }
+    }
+    cal->within_merges++;
+}
+
+void cc_visit_close(cc_calibrator *cal)
+{
+    int j = cal->visit_sample, k;
+    /* the first visit of a sample (it held none of its readings before) has nothing to differ from */
+    if (j >= 0 && cal->weight[j] > cal->visit_count) {
+        float n = (float)(cal->weight[j] - cal->visit_count), c = (float)cal->visit_count, d[3];
+        for (k = 0; k < 3; ++k) {
+            d[k] = cal->visit_sum[k] / c;
+        }
+        cc_within_add(cal, j, d, n * c / (n + c));
+    }
+    cal->visit_sample = -1;
+    cal->visit_count = 0;
+    memset(cal->visit_sum, 0, sizeof(cal->visit_sum));
+}
+
+/* reading m joins kept sample j (before cc_merge moves its mean): the visit continues or a new one opens. The sum is
+ * of m - mean before the visit, = (m - mean now) + visit_sum / weight now (the mean moved by that much), so the
+ * visit's mean difference is exact without keeping the old mean, whose float32 update loses the small steps */
+static void cc_visit_add(cc_calibrator *cal, int j, const float m[3])
+{
+    int k;
+    if (j != cal->visit_sample) {
+        cc_visit_close(cal);
+        cal->visit_sample = (int16_t)j;
+    }
+    for (k = 0; k < 3; ++k) {
+        cal->visit_sum[k] += (m[k] - cal->mag[j][k]) + cal->visit_sum[k] / (float)cal->weight[j];
+    }
+    cal->visit_count++;
+}
+
 /* The buffer is full and a reading lies farther than the spacing from every kept sample: widen the spacing by
  * 1.25 and merge the kept samples that are now closer than it (each into the nearest earlier one), so that no
  * reading is ever averaged with one farther than the spacing and the new direction gets a place. 0 when no
@@ -64,6 +122,7 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
 static int cc_coarsen(cc_calibrator *cal)
 {
     int i, j, kept = 0, k;
+    cc_visit_close(cal); /* the samples move */
     cal->spacing2 *= 1.5625f;
     cal->widened++;
     for (i = 0; i < cal->count; ++i) {
@@ -78,11 +137,15 @@ static int cc_coarsen(cc_calibrator *cal)
             }
         }
         if (target >= 0) {
+            float d[3], n = (float)cal->weight[target], c = (float)cal->weight[i];
             for (k = 0; k < 3; ++k) {
                 down[k] = (float)cal->down[i][k];
+                d[k] = cal->mag[i][k] - cal->mag[target][k];
             }
             /* a key of its own for each merged sample (the golden-ratio multiple spreads i over every bit) */
             cc_merge(cal, target, cal->mag[i], down, cal->weight[i], ((uint32_t)i + 1U) * 0x9e3779b9U);
+            /* their radial difference was between samples, now it is within one */
+            cc_within_add(cal, target, d, n * c / (n + c));
         } else if (kept != i) {
             memcpy(cal->mag[kept], cal->mag[i], sizeof(cal->mag[i]));
             memcpy(cal->down[kept], cal->down[i], sizeof(cal->down[i]));
@@ -103,7 +166,9 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
     if (cal->state != CC_CAL_COLLECTING || !cc_isfinite3(mag)) {
         return cal->state;
     }
-    cal->seen++;
+    if (cal->seen++ == 0U) {
+        memcpy(cal->within_ref, mag, sizeof(cal->within_ref));
+    }
     cc_noise_add(cal, mag);
     if (accel != 0 && cc_isfinite3(accel)) {
         float n = sqrtf(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2]);
@@ -131,6 +196,7 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
         }
         if (nearest >= 0 && best < cal->spacing2) {
             if (cal->weight[nearest] < 65535U) { /* a reading beyond 65535 in one place adds nothing the fit sees */
+                cc_visit_add(cal, nearest, mag);
                 cc_merge(cal, nearest, mag, down, 1U, 0U);
             }
             break;
@@ -142,6 +208,9 @@ int cc_cal_add(cc_calibrator *cal, const float mag[3], const float accel[3])
                 cal->down[i][k] = (int16_t)lroundf(down[k]);
             }
             cal->weight[i] = 1;
+            cc_visit_close(cal);
+            cal->visit_sample = (int16_t)i; /* its first visit */
+            cal->visit_count = 1;
             break;
         }
         if (!cc_coarsen(cal)) {

@@ -70,6 +70,7 @@ void cc_cal_init(cc_calibrator *cal, const cc_cal_config *config)
     cal->residual_to_noise_ratio = -1.0f;
     cal->structure_heading_deg = -1.0f;
     cal->beyond_noise_heading_deg = -1.0f;
+    cal->visit_sample = -1;
     cal->spacing2 = cc_min_distance(cal) * cc_min_distance(cal);
     /* the sample spacing and the scale of W both need the field strength; a given dip is the site's inclination
      * (NAN: not given; compasscal refuses --dip-deg beyond its MAX_GIVEN_DIP_DEG alike) */
@@ -106,6 +107,7 @@ int cc_fit(cc_calibrator *cal)
     int i, j, k, it, n = cal->count;
 
     cal->state = CC_CAL_FITTING;
+    cc_visit_close(cal);
     if (cal->seen < (uint32_t)CC_CAL_MIN_SAMPLES) {
         return cc_refuse(cal, CC_REFUSE_TOO_FEW_SAMPLES);
     }
@@ -200,7 +202,7 @@ int cc_fit(cc_calibrator *cal)
     }
     /* the dip the prediction uses (measured, with an accelerometer) and the residual against the noise floor */
     cc_dip_check(cal);
-    scale = cc_residual_checks(cal);
+    scale = cc_residual_checks(cal, cc_within_sum(cal));
     cc_fitness(cal);
     /* covariance sigma^2 (J^T W J)^-1 at the solution, sigma^2 the per-reading residual variance widened for the
      * residuals' correlation, as compasscal's (cc_residual_checks' scale; without a noise floor the kept samples'

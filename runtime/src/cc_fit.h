@@ -60,6 +60,8 @@ float cc_normal(const cc_calibrator *cal, const float c[3], float s, const float
 float cc_sphere(const cc_calibrator *cal, const float c[3], float s, float p[3], float A[CC_NP][CC_NP]);
 
 /* ------------------------------------------------------------------------------- cc_judge.c: judgement */
+/* kept sample i calibrated with the fit's result, W (m_i - o) (no cc_calibration copy on the stack) */
+void cc_calibrated(const cc_calibrator *cal, int i, float b[3]);
 /* share of the 100 cells hit by the directions W (x - p) */
 float cc_coverage(const cc_calibrator *cal, const float c[3], float s, const float *p);
 /* worst 1-sigma heading error over yaw (deg) from the parameter covariance C, level or at tilt_deg */

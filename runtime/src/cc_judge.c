@@ -129,7 +129,7 @@ float cc_heading_error(const float *p, float C[CC_NP][CC_NP], float dip_deg, flo
 
 /* kept sample i calibrated with the fit's result: W (m_i - o), as cc_apply computes it (no interference term), without
  * copying the result into a cc_calibration: the dip check calls it 33 times a sample */
-static void cc_calibrated(const cc_calibrator *cal, int i, float b[3])
+void cc_calibrated(const cc_calibrator *cal, int i, float b[3])
 {
     float d[3];
     int k;

@@ -85,31 +85,68 @@ int cc_noise_axes(const cc_calibrator *cal, float sigma[3])
     return 1;
 }
 
+/* sum a (y^T M d)^2 / F^4 over the within-sample merges (compasscal_rt.h): the radial residual each merge hid, to
+ * first order in d (|W y| taken as F: the residuals are a few % of it), at the fit's o and symmetric W (M = W W).
+ * With c = M / F^2 in cc_sym's order (c . s = z^T M d / F^2) and g = M q / F^2, q = o - within_ref
+ * (q^T M d / F^2 = g . d): sum a (c . s - g . d)^2 = c^T SS c - 2 c^T SD g + g^T DD g. */
+float cc_within_sum(const cc_calibrator *cal)
+{
+    float M[3][3], c[6], g[3], F2 = cal->config.field_strength * cal->config.field_strength, total = 0.0f;
+    int i, m, at = 0;
+    for (i = 0; i < 3; ++i) {
+        for (m = 0; m < 3; ++m) {
+            M[i][m] = (cal->matrix[i][0] * cal->matrix[0][m] + cal->matrix[i][1] * cal->matrix[1][m]
+                       + cal->matrix[i][2] * cal->matrix[2][m]) / F2;
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        g[i] = 0.0f;
+        for (m = 0; m < 3; ++m) {
+            g[i] += M[i][m] * (cal->offset[m] - cal->within_ref[m]);
+        }
+    }
+    for (i = 0; i < 6; ++i) {
+        c[i] = M[cc_sym[i][0]][cc_sym[i][1]];
+    }
+    for (i = 0; i < 6; ++i) {
+        int r = cc_sym[i][0], l = cc_sym[i][1];
+        for (m = i; m < 6; ++m) {
+            total += (m == i ? 1.0f : 2.0f) * c[i] * c[m] * cal->within_ss[at++];
+        }
+        for (m = 0; m < 3; ++m) {
+            total -= 2.0f * c[i] * cal->within_sd[i][m] * g[m];
+        }
+        total += (r != l ? 2.0f : 1.0f) * g[r] * g[l] * cal->within_dd[i];
+    }
+    return total;
+}
+
 /* What the kept samples do that no steady field does, against the sensor's noise, as compasscal's pipeline judges
  * it (the noise floor per calibrated axis from the raw one: sum_j W_ij^2 sigma_j^2, RMS over the axes):
  * - structure (compasscal.pipeline.prediction.structure_misfit_deg): the radial residual rho = |b| / F - 1 of the
  *   kept samples, each the mean of w readings as compasscal's 1-s windows are means, less the noise that mean
  *   keeps (noise^2 / (w F^2)); RMS about its centre over field directions, each of the 100 coverage cells one
  *   weight, shared by its samples as their readings (so that a lone spike, a sample of one reading, weighs as
- *   one reading does in a window); as heading error sqrt(structure) / cos(dip). In the prediction, in
- *   quadrature.
+ *   one reading does in a window); plus the scatter the averaging hid, between the visits merged into one kept
+ *   sample (within_structure, from the within-sample sums of compasscal_rt.h, per reading, less one reading's
+ *   noise variance per merge), which compasscal's windows keep and a sample's mean does not; as heading error
+ *   sqrt(structure) / cos(dip). In the prediction, in quadrature.
  * - beyond the noise (compasscal.pipeline.consistency.check_model): (per-reading RMS residual / noise)^2. A kept
  *   sample's residual has variance noise^2 / w in a steady field, so sum_i w_i r_i^2 ~ (n - 9) noise^2 at the
  *   optimum and the excess is the misfit of w_i readings each: the ratio is 1 + (sum w r^2 / noise^2 - (n - 9)) /
  *   sum w. Its cost sqrt(2) sqrt(ratio - 1) noise / F rad enters above CC_RESIDUAL_IN_PREDICTION_RATIO.
- * Readings of one kept sample from before and after a change of the field average out: the device sees less of
- * such a change than a fit of every reading in time order.
+ * Readings of one kept sample from before and after a change of the field average out of its mean, but not out of
+ * the within-sample sums: the structure sees the change (tomisuarez, tests/runtime/test_runtime_real.py).
  * Returns what the fit's sigma^2 = sum w r^2 / (n - 9) is to be multiplied by to become compasscal's: the variance
  * of one reading's residual, sum over readings r^2 / (readings - 9), here noise^2 x ratio, widened by the
  * residuals' correlation in time (cc_fit). sum w r^2 / (n - 9) is that variance only where a sample's residual is
  * the mean of independent noise; a misfit shared by a sample's readings does not average out, so it counted once
  * per reading (BROAD 09, tuning: a sample of 6,649 readings, half the stream, at rest: 46x the noise variance).
  * 1 (the fit's own figure) without a noise floor. */
-float cc_residual_checks(cc_calibrator *cal)
+float cc_residual_checks(cc_calibrator *cal, float within_sum)
 {
     /* readings per coverage cell, in units of 2^shift readings (uint16: 200 bytes of stack, not 400) */
     uint16_t in_cell[CC_COVERAGE_CELLS];
-    cc_calibration result;
     unsigned shift = 0U;
     float sigma[3], noise2 = 0.0f, F = cal->config.field_strength, b[3], rho, omega, nu;
     float wr2 = 0.0f, wsum = 0.0f, cells = 0.0f, m1 = 0.0f, m2 = 0.0f, mn = 0.0f, structure, cos_dip, sin_dip;
@@ -121,9 +158,6 @@ float cc_residual_checks(cc_calibrator *cal)
     while ((cal->seen >> shift) > 60000U) {
         shift++;
     }
-    memset(&result, 0, sizeof(result));
-    memcpy(result.offset, cal->offset, sizeof(result.offset));
-    memcpy(result.matrix, cal->matrix, sizeof(result.matrix));
     for (i = 0; i < 3; ++i) {
         for (j = 0; j < 3; ++j) {
             noise2 += cal->matrix[i][j] * cal->matrix[i][j] * sigma[j] * sigma[j];
@@ -137,7 +171,7 @@ float cc_residual_checks(cc_calibrator *cal)
     nu = noise2 / (F * F);
     memset(in_cell, 0, sizeof(in_cell));
     for (i = 0; i < cal->count; ++i) {
-        cc_apply(&result, cal->mag[i], 0.0f, b);
+        cc_calibrated(cal, i, b);
         cell = cc_cell_of(b);
         if (cell >= 0) {
             cells += in_cell[cell] == 0U ? 1.0f : 0.0f;
@@ -146,7 +180,7 @@ float cc_residual_checks(cc_calibrator *cal)
     }
     for (i = 0; i < cal->count; ++i) {
         float w = (float)cal->weight[i];
-        cc_apply(&result, cal->mag[i], 0.0f, b);
+        cc_calibrated(cal, i, b);
         rho = sqrtf(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) / F - 1.0f;
         wr2 += w * rho * rho;
         wsum += w;
@@ -163,7 +197,10 @@ float cc_residual_checks(cc_calibrator *cal)
     cal->residual_to_noise_ratio = 1.0f + (wr2 / nu - (float)(cal->count - CC_NP)) / wsum;
     cal->beyond_noise_heading_deg = 1.41421356f * sqrtf(fmaxf(cal->residual_to_noise_ratio - 1.0f, 0.0f) * nu)
                                     * (180.0f / CC_PI_F);
-    structure = fmaxf(m2 - m1 * m1 - mn, 0.0f);
+    /* and what the merges hid, the scatter between visits of one direction (a field that changed between them), less
+     * the one reading's noise variance each merge adds in expectation; weighted by readings (no per-sample sums) */
+    cal->within_structure = (within_sum - nu * (float)cal->within_merges) / wsum;
+    structure = fmaxf(m2 - m1 * m1 - mn + cal->within_structure, 0.0f);
     cc_sincos(cal->prediction_dip_deg * (CC_PI_F / 180.0f), &sin_dip, &cos_dip);
     cal->structure_heading_deg = sqrtf(structure) * (180.0f / CC_PI_F) / fmaxf(cos_dip, 0.1f);
     /* The per-reading residual variance, split into white noise v (what changes from one reading to the next) and

@@ -232,6 +232,22 @@ typedef struct {
     uint32_t widened;              /* times the full buffer widened the spacing */
     uint32_t accel_seen;           /* readings offered with a finite, non-zero accelerometer reading */
     uint32_t accel_at_gravity;     /* ... whose |accel| was within 5 % of config.gravity (used for the mounting) */
+    /* What averaging into a kept sample hides (a field that changed between the visits of one direction): each
+     * merge of a group of readings (a visit: consecutive readings into one sample; or a sample merged into another
+     * when the spacing widens) into a sample of n readings adds the group's difference d from the sample's mean
+     * with weight a = n k / (n + k) (Chan's pooled second moment). The fit's radial residual changes by
+     * y^T M d / F^2 (M = W^T W, y = mean - o), known only after the fit, so the sums are kept in a form that it
+     * evaluates exactly whatever o and W: with z = mean - within_ref and s = sym(z d^T) (6: the order of cc_sym),
+     * (y^T M d)^2 needs sum a s s^T, sum a s d^T and sum a d d^T. 49 floats (196 bytes) in all, not one per kept
+     * sample (1,200 bytes, beyond the 8 KB budget): so the scatter is weighted by readings, not by coverage cell */
+    float within_ref[3];           /* the first reading offered: |z| <= the sphere's diameter whatever the offset */
+    float within_ss[21];           /* sum a s s^T, upper triangle row by row */
+    float within_sd[6][3];         /* sum a s d^T */
+    float within_dd[6];            /* sum a d d^T, in cc_sym's order */
+    uint32_t within_merges;        /* merges counted: each adds one reading's noise variance in expectation */
+    float visit_sum[3];            /* the open visit: sum of (reading - its sample's mean before the visit) */
+    int16_t visit_sample;          /* the sample it merges into (-1: none) */
+    uint16_t visit_count;          /* its readings */
     /* result */
     float offset[3];
     float matrix[3][3];            /* symmetric W, |W (m - o)| = field_strength */
@@ -260,8 +276,12 @@ typedef struct {
                                       between readings adds to the noise floor); -1 unknown */
     float beyond_noise_heading_deg; /* its cost, sqrt(2) sqrt(ratio - 1) noise_floor / F rad, in the predicted
                                       heading error when the ratio exceeds CC_RESIDUAL_IN_PREDICTION_RATIO */
-    float structure_heading_deg;   /* the kept samples' radial residual beyond their noise, RMS over directions, as
-                                      heading error (compasscal's "residual structure"): in the prediction */
+    float structure_heading_deg;   /* the kept samples' radial residual beyond their noise, RMS over directions,
+                                      plus the scatter of the visits merged into them, as heading error
+                                      (compasscal's "residual structure"): in the prediction */
+    float within_structure;        /* that scatter: the radial residual's variance per reading (rho = |b| / F - 1)
+                                      between visits of one kept sample, less its noise (so it may be below 0 by
+                                      the noise's own scatter); in structure_heading_deg; 0 without a noise floor */
     float heading_error_from_parameters_deg;        /* the predicted heading error's parameter part, level */
     float heading_error_tilt30_from_parameters_deg; /* and at 30 deg tilt */
     int iterations;

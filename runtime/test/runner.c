@@ -359,6 +359,18 @@ static void run_line(char *line)
             printf(" %u %d %d %d\n", (unsigned)g_fit.weight[i], g_fit.down[i][0], g_fit.down[i][1], g_fit.down[i][2]);
         }
         printf("end\n");
+    } else if (strcmp(cmd, "within") == 0) { /* the within-sample sums: ref ss sd dd merges within_structure */
+        int i;
+        print_floats(g_fit.within_ref, 3);
+        printf(" ");
+        print_floats(g_fit.within_ss, 21);
+        printf(" ");
+        for (i = 0; i < 6; ++i) {
+            print_floats(g_fit.within_sd[i], 3);
+            printf(" ");
+        }
+        print_floats(g_fit.within_dd, 6);
+        printf(" %lu %.9g\n", (unsigned long)g_fit.within_merges, (double)g_fit.within_structure);
     } else if (strcmp(cmd, "status") == 0) {
         char buf[256];
         cc_format_status(buf, (int)sizeof(buf), &g_fit);

@@ -45,8 +45,28 @@ def _device_cal(res: dict, F: float, units: str = "uT") -> Calibration:
     return Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=F, units=units, model="full")
 
 
+SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))   # cc_sym: the order of s = sym(z d^T) and of sum a d d^T
+
+
+def within_sum(res: dict, F: float) -> float:
+    """sum a (y^T M d)^2 / F^4 from the device's printed sums (cc_noise.c, cc_within_sum), in float64: M = W^T W,
+    y = z - q, q = o - within_ref, expanded over sum a s s^T, sum a s d^T, sum a d d^T."""
+    M = res["matrix"].T @ res["matrix"] / F ** 2
+    c = np.array([M[r, l] for r, l in SYM])
+    g = M @ (res["offset"] - res["within_ref"])
+    ss = np.zeros((6, 6))
+    ss[np.triu_indices(6)] = res["within_ss"]
+    ss = ss + np.triu(ss, 1).T
+    dd = np.zeros((3, 3))
+    for k, (r, l) in enumerate(SYM):
+        dd[r, l] = dd[l, r] = res["within_dd"][k]
+    return float(c @ ss @ c - 2.0 * c @ res["within_sd"] @ g + g @ dd @ g)
+
+
 def _figures_from_buffer(res: dict, F: float, dip_deg: float = 60.0) -> tuple[float, float, float]:
-    """(structure as heading deg, its noise-only standard deviation as structure, ratio) from the printed buffer."""
+    """(structure as heading deg, its noise-only standard deviation as structure, ratio) from the printed buffer and
+    within-sample sums. The spread: the kept samples' terms (rho_i - c)^2 have mean nu / w_i and variance
+    2 (nu / w_i)^2; each merge's a (y^T M d)^2 / F^4 mean nu and variance 2 nu^2, over the readings."""
     b = (res["buffer"] - res["offset"]) @ res["matrix"].T
     w = res["weights"]
     rho = np.linalg.norm(b, axis=1) / F - 1.0
@@ -54,8 +74,10 @@ def _figures_from_buffer(res: dict, F: float, dip_deg: float = 60.0) -> tuple[fl
     cell = quality.cell_index(b)
     per_cell = np.bincount(cell, weights=w)
     omega = w / (per_cell[cell] * np.count_nonzero(per_cell))
-    structure = max(omega @ rho ** 2 - (omega @ rho) ** 2 - omega @ (nu / w), 0.0)
-    spread = math.sqrt(2.0 * np.sum((omega * nu / w) ** 2))
+    within = (within_sum(res, F) - nu * res["within_merges"]) / w.sum()
+    assert res["within_structure"] == pytest.approx(within, rel=1e-3, abs=1e-3 * nu)
+    structure = max(omega @ rho ** 2 - (omega @ rho) ** 2 - omega @ (nu / w) + within, 0.0)
+    spread = math.sqrt(2.0 * np.sum((omega * nu / w) ** 2) + 2.0 * res["within_merges"] * (nu / w.sum()) ** 2)
     ratio = 1.0 + (w @ rho ** 2 / nu - (len(w) - 9)) / w.sum()
     cos_dip = max(math.cos(math.radians(dip_deg)), 0.1)
     return math.degrees(math.sqrt(structure)) / cos_dip, spread, ratio

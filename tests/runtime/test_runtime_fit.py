@@ -37,10 +37,11 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
         lines += [f"s {fmt(m)} {fmt(a)}" for m, a in zip(mag, np.asarray(accel, dtype=np.float32))]
     if not finish:
         return {"status": runner.run(lines + ["status"])[-1]}
-    out = runner.run(lines + ["finish", "status", "buffer"])
+    out = runner.run(lines + ["finish", "status", "within", "buffer"])
     head = out[0].split()
     values = np.array([float(x) for x in out[1].split()])
     spacing = out.pop(2).split()
+    within = [float(x) for x in out.pop(3).split()]
     bw = floats(out[3:-1]) if len(out) > 4 else np.zeros((0, 4))
     return {"state": head[1], "reason": head[2], "count": int(head[3]), "seen": int(head[4]),
             "offset": values[:3], "matrix": values[3:12].reshape(3, 3), "fitness_rms": values[12],
@@ -53,7 +54,12 @@ def run_stream(runner, mag, accel=None, field_strength=50.0, uT_per_unit=1.0, ex
             "prediction_dip_source": ("assumed", "given", "measured")[int(values[29])],
             "spacing": float(spacing[1]), "accel_seen": int(spacing[3]), "accel_at_gravity": int(spacing[4]),
             "status": out[2], "buffer": bw[:, :3].astype(np.float32).astype(np.float64), "weights": bw[:, 3],
-            "down": bw[:, 4:7] if bw.shape[1] >= 7 else np.zeros((0, 3))}
+            "down": bw[:, 4:7] if bw.shape[1] >= 7 else np.zeros((0, 3)),
+            # the within-sample sums (compasscal_rt.h): reference, sum a s s^T (upper triangle), sum a s d^T,
+            # sum a d d^T, merges, and the scatter they give (per reading, less the noise)
+            "within_ref": np.float32(within[:3]).astype(np.float64), "within_ss": np.array(within[3:24]),
+            "within_sd": np.array(within[24:42]).reshape(6, 3), "within_dd": np.array(within[42:48]),
+            "within_merges": int(within[48]), "within_structure": within[49]}
 
 
 def variance_scale(res: dict, F: float) -> float:

@@ -14,6 +14,7 @@ fit's, as a user would from the model's total field."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.geometry.heading import heading_from_accel
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
+from test_runtime_disturbance import BIN_RATIO
 from test_runtime_fit import run_stream
 
 
@@ -51,13 +53,15 @@ def worst_heading_difference(reference: Calibration, other: Calibration, dip_deg
                                         ("broad_02_undisturbed_slow_rotation_B.csv", "uT")])
 def test_device_heading_within_the_python_fits_stated_uncertainty(runner, name, units):
     rec = read_recording(shared_data(f"real/{name}"), units=units)
-    # tomisuarez has no accelerometer: both judge it at the assumed dip span's upper end (75 deg): compasscal 3.52
-    # deg (refused at 2.5), the device 2.31 (accepted: its residual structure 2.30 against compasscal's 3.51, its
-    # kept samples averaging part of it away); the comparison is of the fits, at compasscal's stated dip
+    # tomisuarez has no accelerometer: both judge it at the assumed dip span's upper end (75 deg) and both refuse it
+    # at 2.5 for its residual structure (compasscal 3.52 deg, the device 2.59 on the readings it was offered:
+    # test_structure_includes_what_averaging_a_direction_hides); the comparison is of the fits, both judged at
+    # 5 deg (the same treatment), at compasscal's stated dip
     py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
     pred = py.quality["predicted_heading_error_deg"]
     res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
-                     field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0)
+                     field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0,
+                     extra=f"10 5 {np.degrees(0.1):.9g} nan 900 9.80665")
     assert res["state"] == "good", (res["reason"], res["status"])
     device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                          units=py.units, model="full")
@@ -98,22 +102,26 @@ def test_residual_and_dip_limits_are_compasscals_per_reading(runner, name):
     assert check["dip_scatter_rad"] <= limit and 0 <= res["dip_std_deg"] <= np.degrees(limit), (check, res)
 
 
-def test_structure_under_stated_where_kept_samples_average_a_field_that_varies_in_time(runner):
-    """STATED LIMITATION (referee H2): the device's residual structure is that of its kept samples, each the mean of
-    the readings that fell within the spacing of one direction, from whenever they came; compasscal's is that of
-    1-s windows in time. Each averages away what the other keeps: a window the attitudes a fast turn passes in 1 s
-    (BROAD 09: the device 2.97 deg against compasscal's 1.15, README), a kept sample the times at which the sensor
-    came back to one direction, so what varies in time within a direction (a drift, a field that changes between
-    visits) averages out of it and the device does not see it, the less the more readings it merges. tomisuarez (judging, magnetometer-only, both at the 75-deg dip statement):
-    - the device's default (fit once the buffer is full and 900 readings were offered: 8,626 of 22,745): structure
-      2.30 deg against compasscal's 2.54 on the same 8,626 readings (0.90x), both parts otherwise alike (level 2.31
-      vs 2.56: compasscal refuses at 2.5, the device accepts);
-    - every reading offered (its spacing widened, 272 kept): 1.55 against compasscal's 3.51 on them (0.44x); the
-      device accepts at 1.56 what compasscal refuses at 3.52.
-    Keeping a radial second moment per kept sample would show it, at 1,200 bytes of RAM per float the budget does
-    not have. This test pins the under-statement on this recording (the device's figure at most compasscal's on the
-    same readings, at most 0.95x of it with every reading offered, accepted where compasscal refuses) so that a
-    change that closes it is seen."""
+def test_structure_includes_what_averaging_a_direction_hides(runner):
+    """The device's residual structure counts what its kept samples average away, as compasscal's 1-s windows keep
+    it. A kept sample is the mean of the readings that fell within the spacing of one direction, from whenever they
+    came, so a field that changed between visits of a direction (a drift, iron moved) averaged out of it: on
+    tomisuarez (judging, magnetometer-only, both at the 75-deg dip statement) the device's structure was 2.30 deg
+    against compasscal's 2.54 on the same 8,626 readings (0.90x; accepted at 2.31 where compasscal refuses at 2.56),
+    and offered all 22,745 readings 1.55 against 3.51 (0.44x). Now each merge (a visit, or two samples merged when
+    the spacing widens) adds its radial difference from the sample's mean to pooled sums (cc_buffer.c,
+    cc_within_add) and the structure includes that scatter less its noise (cc_noise.c).
+
+    Asserted: both refuse at compasscal's limit (2.5 deg), for the residual structure, with the device's default
+    collection (fit once the buffer is full and 900 readings were offered) and offered every reading; and the two
+    structure figures, as variances (rad^2, times cos^2 of the dip), differ by no more than what the device's noise
+    subtraction can be off by: one reading's noise variance nu per merge, nu from the noise floor's histogram
+    within one bin of compasscal's (BIN_RATIO 2^(1/4) in sigma, so 2^(1/2) - 1 = 41 % in variance), i.e.
+    0.41 nu merges / readings, plus two standard deviations of that subtraction's chi-square (sqrt(2 merges) nu /
+    readings). What else differs is not bounded by this and is measured inside it: the device weights the scatter
+    within samples by readings (pooled sums: 196 bytes, not one float per sample, 1,200, beyond the 8 KB budget),
+    compasscal its windows by coverage cell; its visits last ~0.1 s, compasscal's windows 1 s (measured: 2.58 vs
+    2.54 deg, a variance difference of 0.10 of the bound; every reading 3.87 vs 3.51, 0.70 of it)."""
     rec = read_recording(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
     F = run_calibration(rec, model="full", max_heading_error_deg=50.0).calibration.field_strength
     for fit_after in (None, len(rec)):
@@ -121,12 +129,20 @@ def test_structure_under_stated_where_kept_samples_average_a_field_that_varies_i
         res = run_stream(runner, rec.mag, field_strength=F, uT_per_unit=0.0, extra=extra)
         seen = res["seen"]
         same = dataclasses.replace(rec, mag=rec.mag[:seen], t_s=rec.t_s[:seen])
+        with pytest.raises(FitRefused, match="residual structure"):
+            run_calibration(same, model="full")
+        assert (res["state"], res["reason"]) == ("refused", "field_not_steady"), res["status"]
+        assert res["heading_error_from_parameters_deg"] <= 2.5 < res["heading_error_deg"], res
         py = run_calibration(same, model="full", max_heading_error_deg=50.0).calibration
         pred = py.quality["predicted_heading_error_deg"]
-        assert pred["dip_deg"] == res["prediction_dip_deg"] and res["prediction_dip_source"] == "assumed"
-        ratio = res["structure_heading_deg"] / pred["from_residual_structure"]
+        assert pred["dip_deg"] == res["prediction_dip_deg"] == 75.0 and res["prediction_dip_source"] == "assumed"
+        cos_dip = math.cos(math.radians(75.0))
+        device_var = (math.radians(res["structure_heading_deg"]) * cos_dip) ** 2
+        python_var = (math.radians(pred["from_residual_structure"]) * cos_dip) ** 2
+        nu = (res["noise_floor"] / F) ** 2
+        merges, readings = res["within_merges"], float(np.sum(res["weights"]))
+        bound = (BIN_RATIO ** 2 - 1.0) * nu * merges / readings + 2.0 * math.sqrt(2.0 * merges) * nu / readings
         print(f"{seen} readings: device structure {res['structure_heading_deg']:.2f} deg, compasscal "
-              f"{pred['from_residual_structure']:.2f} ({ratio:.2f}x)")
-        assert ratio <= 1.0, (seen, ratio)
-        if fit_after is not None:
-            assert ratio <= 0.95 and res["state"] == "good" and max(pred["level"], pred["tilt30"]) > 2.5, res
+              f"{pred['from_residual_structure']:.2f}; variance difference {abs(device_var - python_var):.3g} of "
+              f"bound {bound:.3g}")
+        assert abs(device_var - python_var) <= bound, (seen, device_var, python_var, bound)
