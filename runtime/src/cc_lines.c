@@ -163,6 +163,10 @@ int cc_format_status(char *buf, int size, const cc_calibrator *cal)
             cc_put(buf, size, &len, " dip_deg=");
             cc_put_float(buf, size, &len, bad ? cal->config.dip_deg : cal->prediction_dip_deg, 1);
             cc_put(buf, size, &len, bad ? " dip=bad" : sources[cal->prediction_dip_source]);
+            if (bad) { /* what is accepted: |dip_deg| up to CC_MAX_GIVEN_DIP_DEG, not the +-90 of a dip */
+                cc_put(buf, size, &len, " max_abs_dip_deg=");
+                cc_put_float(buf, size, &len, CC_MAX_GIVEN_DIP_DEG, 2);
+            }
         }
         for (k = 0; k < 3; ++k) {
             static const char *const keys[3] = {" ox=", " oy=", " oz="};

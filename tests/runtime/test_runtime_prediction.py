@@ -26,7 +26,7 @@ import pytest
 from _support.shared_data import shared_data, skip_or_fail
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
-from compasscal.pipeline.assumed_dip import DIP_SPAN_DEG
+from compasscal.pipeline.assumed_dip import DIP_SPAN_DEG, MAX_GIVEN_DIP_DEG
 from compasscal.pipeline.consistency import MODEL_MISFIT_LIMIT_RAD
 from compasscal.quality.figures import predicted_heading_error_deg
 from compasscal.simulation import simulate
@@ -219,18 +219,19 @@ def test_the_site_dip_given_is_what_both_state_an_unmeasured_dip_at(runner):
     measured = run_stream(runner, sim.recording.mag, sim.recording.accel_mps2, extra=given.replace("-45", "10"))
     assert measured["prediction_dip_source"] == "measured" and abs(measured["prediction_dip_deg"] - 45.0) < 1.0
     # beyond MAX_GIVEN_DIP_DEG (84.3: heading undefined near a magnetic pole) as compasscal refuses it; the status
-    # line states the value given and dip=bad, not the assumed 75 nothing was stated at
+    # line states the value given and dip=bad, not the assumed 75 nothing was stated at, and the range accepted
+    # (|dip| <= 84.26, not a dip's +-90)
     for bad, said in (("91", "91.0"), ("-90.5", "-90.5"), ("inf", "inf"), ("90", "90.0"), ("-85", "-85.0")):
         refused = run_stream(runner, sim.recording.mag[:200], extra=given.replace("-45", bad))
         assert (refused["state"], refused["reason"]) == ("refused", "bad_config"), (bad, refused["status"])
-        assert f" dip_deg={said} dip=bad " in refused["status"], refused["status"]
+        stated = f" dip_deg={said} dip=bad max_abs_dip_deg={MAX_GIVEN_DIP_DEG:.2f} "
+        assert stated in refused["status"], refused["status"]
     inside = run_stream(runner, sim.recording.mag[:200], extra=given.replace("-45", "84"))
     assert inside["reason"] != "bad_config" and " dip_deg=84.0 dip=given " in inside["status"], inside["status"]
 
 
 def test_the_runtime_refuses_the_dip_compasscal_refuses():
     """CC_MAX_GIVEN_DIP_DEG (compasscal_rt.h) is compasscal's MAX_GIVEN_DIP_DEG, to float32."""
-    from compasscal.pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
     from cc_harness import RUNTIME
 
     header = (RUNTIME / "src" / "compasscal_rt.h").read_text()
