@@ -121,7 +121,7 @@ def test_structure_includes_what_averaging_a_direction_hides(runner):
     readings). What else differs is not bounded by this and is measured inside it: the device weights the scatter
     within samples by readings (pooled sums: 196 bytes, not one float per sample, 1,200, beyond the 8 KB budget),
     compasscal its windows by coverage cell; its visits last ~0.1 s, compasscal's windows 1 s (measured: 2.58 vs
-    2.54 deg, a variance difference of 0.10 of the bound; every reading 3.87 vs 3.51, 0.70 of it)."""
+    2.54 deg, a variance difference of 0.09 of the bound; every reading 3.87 vs 3.51, 0.65 of it)."""
     rec = read_recording(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
     F = run_calibration(rec, model="full", max_heading_error_deg=50.0).calibration.field_strength
     for fit_after in (None, len(rec)):
