@@ -236,10 +236,11 @@ typedef struct {
      * merge of a group of readings (a visit: consecutive readings into one sample; or a sample merged into another
      * when the spacing widens) into a sample of n readings adds the group's difference d from the sample's mean
      * with weight a = n k / (n + k) (Chan's pooled second moment). The fit's radial residual changes by
-     * y^T M d / F^2 (M = W^T W, y = mean - o), known only after the fit, so the sums are kept in a form that it
-     * evaluates exactly whatever o and W: with z = mean - within_ref and s = sym(z d^T) (6: the order of cc_sym),
-     * (y^T M d)^2 needs sum a s s^T, sum a s d^T and sum a d d^T. 49 floats (196 bytes) in all, not one per kept
-     * sample (1,200 bytes, beyond the 8 KB budget): so the scatter is weighted by readings, not by coverage cell */
+     * y^T M d / F^2 (M = W^T W, y = mean - o; first order in d, |W y| taken as F), known only after the fit, so
+     * the sums are kept in a form it evaluates for any o and W: with z = mean - within_ref and s = sym(z d^T) (6:
+     * the order of cc_sym), (y^T M d)^2 needs sum a s s^T, sum a s d^T and sum a d d^T. 212 bytes with the open
+     * visit, not a float per kept sample (1,200 bytes, beyond the 8 KB budget): so the scatter is weighted by
+     * readings, not by coverage cell as compasscal's windows are */
     float within_ref[3];           /* the first reading offered: |z| <= the sphere's diameter whatever the offset */
     float within_ss[21];           /* sum a s s^T, upper triangle row by row */
     float within_sd[6][3];         /* sum a s d^T */
