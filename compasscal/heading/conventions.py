@@ -4,7 +4,8 @@ Sensors disagree on axis and sign conventions (one logs the gravity direction in
 its magnetometer z axis inverted, gyros labelled deg/s are rad/s). These checks turn such a mistake into a warning
 that names the option to fix it (``--axes``, ``--accel-axes``, ``--gyro-units``), instead of a wrong heading; a dip
 of the wrong sign where the site's inclination is known is refused (every heading is wrong then). The advice names
-the flip of what the recording was read with (``--accel-sign``, ``--accel-axes``), never the option already given.
+the flip of what the recording was read with (``--accel-sign``, ``--accel-axes``, ``--axes``), never the option
+already given.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import re
 
 import numpy as np
 
-from ..data.axes import ACCEL_SIGN_KEY, parse_axes
+from ..data.axes import ACCEL_SIGN_KEY, describe_axes, parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import InputError
 from ..geometry.heading import heading_from_accel, measured_dip_deg
@@ -53,7 +54,7 @@ GYRO_UNITS_GAIN = 0.3
 def check_conventions(recording: Recording, calibration: Calibration | None = None,
                       expected_inclination_deg: float | None = None,
                       field_body: np.ndarray | None = None, refuse_gyro: bool = False,
-                      sensor_frame: bool = False) -> list[str]:
+                      sensor_frame: bool = False, accel_tilts: bool = True) -> list[str]:
     """Warnings (with a suggested fix) for axis or sign conventions that contradict the data.
 
     * gravity "up": in a mostly level recording FRD specific force reads z ~ -g; z ~ +g means the accelerometer
@@ -62,7 +63,9 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
       magnetometer's z axis is inverted against the accelerometer's, or the accelerometer's sign is wrong: refused
       (InputError naming --accel-sign and --axes), every heading would be wrong. Without a site it is not judged:
       the sign of the dip is then the magnetic hemisphere's (positive north of the dip equator, negative south), and
-      nothing here assumes one (heading takes the recording's own median dip as the reference then);
+      nothing here assumes one (heading takes the recording's own median dip as the reference then).
+      ``accel_tilts`` False (``heading --tilt level``: the headings do not use the accelerometer): a mirrored dip is
+      warned, not refused, since an accelerometer's sign, its likeliest cause, then changes no heading;
     * gyro against magnetometer (``gyro_disagreement``): the calibrated field must turn in the body as the gyro
       says, which a mirrored or swapped axis, or deg/s read as rad/s or the reverse, does not. ``refuse_gyro``:
       raise it as an InputError instead of a warning (``calibrate``: a calibration of such input would be accepted
@@ -83,7 +86,7 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
             return out  # compute_heading reports the unit mismatch
         field_body = calibration.apply(recording.mag)
     if recording.accel_mps2 is not None and expected_inclination_deg is not None:
-        out.extend(_dip_sign(recording, field_body, expected_inclination_deg))
+        out.extend(_dip_sign(recording, field_body, expected_inclination_deg, refuse=accel_tilts))
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
@@ -125,16 +128,20 @@ def _gravity_up(recording: Recording) -> list[str]:
     return []
 
 
+def _read_with(recording: Recording, sensor: str) -> np.ndarray:
+    """The mapping the ``sensor``'s ("mag", "accel") axes were read with (--axes, --accel-axes, which follows
+    --axes; ``data.axes.remap`` records them); identity where none was."""
+    axes = recording.metadata.get("axes")
+    try:
+        return parse_axes(axes.get(sensor) if isinstance(axes, dict) else None, allow_left_handed=True)
+    except InputError:
+        return np.eye(3)
+
+
 def _accel_read_as(recording: Recording) -> tuple[bool, np.ndarray]:
     """Whether the accelerometer was negated on reading (--accel-sign gravity, ``data.axes.as_specific_force``) and
     the mapping its axes were read with (--accel-axes, which follows --axes; ``data.axes.remap``)."""
-    negated = recording.metadata.get(ACCEL_SIGN_KEY) == "gravity"
-    axes = recording.metadata.get("axes")
-    try:
-        mapping = parse_axes(axes.get("accel") if isinstance(axes, dict) else None, allow_left_handed=True)
-    except InputError:
-        mapping = np.eye(3)
-    return negated, mapping
+    return recording.metadata.get(ACCEL_SIGN_KEY) == "gravity", _read_with(recording, "accel")
 
 
 def _sign_fix(recording: Recording, subject: str = "it") -> str:
@@ -168,12 +175,36 @@ def _axes_fix(recording: Recording) -> str:
             f"follows --axes when not given): pass --accel-axes {turned}")
 
 
+def _mag_axes_fix(recording: Recording) -> str:
+    """The magnetometer-axes cause of a mirrored dip and its fix, in terms of the mapping it was read with (--axes):
+    its z axis the other way, i.e. that mapping turned 180 deg about x (frd <-> flu), the accelerometer kept as read
+    (--axes alone would turn it too)."""
+    mag, accel = _read_with(recording, "mag"), _frame_name(_read_with(recording, "accel"))
+    if np.allclose(mag, np.eye(3)):
+        return (f"the magnetometer's z axis is inverted against the accelerometer's (a z-up magnetometer needs --axes "
+                f"flu or enu, with --accel-axes {accel} to keep the accelerometer as read)")
+    return (f"the magnetometer's z axis points the other way from the mapping it was read with, --axes "
+            f"{_frame_name(mag)} (pass --axes {_frame_name(np.diag([1.0, -1.0, -1.0]) @ mag)} --accel-axes {accel}: "
+            "--axes alone turns the accelerometer too)")
+
+
+def _as_given(recording: Recording, reading: str) -> str:
+    """The --axes spec of the magnetometer read as ``reading`` ("y,x,z": a signed permutation of its axes as read,
+    ``kinematic``'s names) on top of the mapping it was read with: what --axes, which maps the raw columns, must
+    say (the bare ``reading`` where none was given); '!' marks a mirror, as parse_axes wants it."""
+    mapping = parse_axes(reading, allow_left_handed=True) @ _read_with(recording, "mag")
+    return describe_axes(mapping) + ("!" if np.linalg.det(mapping) < 0 else "")
+
+
 #: how many times closer to the mirror of the site's inclination than to it a measured dip of the opposite sign must
 #: be to be refused as a sign error (Berlin with the accelerometer negated: 0.3 against 136 deg)
 MIRROR_MARGIN = 3.0
 
 
-def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float) -> list[str]:
+def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float,
+              refuse: bool = True) -> list[str]:
+    """Warnings on the dip's sign against the site's model inclination; InputError for a mirrored one where
+    ``refuse`` (the accelerometer tilts the headings: ``check_conventions``' ``accel_tilts``)."""
     accel = recording.accel_mps2
     assert accel is not None  # check_conventions calls it only with an accelerometer
     dip = measured_dip_deg(field_body, accel)
@@ -191,14 +222,19 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
                 f"{expected_inclination_deg:+.1f} deg but is not its mirror (a sign error mirrors it): a disturbed "
                 "field (near the magnetic equator a small one), a calibration of another sensor, or a sign error "
                 "(--accel-sign, the magnetometer's z axis) in a disturbed field"]
+    said = (f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
+            f"{expected_inclination_deg:+.1f} deg")
+    causes = (f"{_sign_fix(recording, 'the accelerometer')}, or {_mag_axes_fix(recording)}, or the site is wrong "
+              "(--lat is north positive)")
+    if opposite and not refuse:
+        # level headings take the horizontal field only: the accelerometer's sign changes none of them (review of
+        # headsafe: the refusal fired with --tilt level), a magnetometer turned 180 deg about x mirrors them all
+        return [f"{said}: the headings (--tilt level) do not use the accelerometer, so its sign does not change them, "
+                f"but the dip check flags every sample as disturbed; either {causes}. If it is the magnetometer's, "
+                "its y axis is inverted too and every heading is mirrored"]
     if opposite:
         # the site is known, so the sign is too: every heading is wrong (a mirrored tilt compensation), not a warning
-        raise InputError(
-            f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
-            f"{expected_inclination_deg:+.1f} deg, so every heading would be wrong: either "
-            f"{_sign_fix(recording, 'the accelerometer')}, or the magnetometer's z axis is inverted against the "
-            "accelerometer's (a z-up magnetometer needs --axes flu or enu with --accel-axes for the "
-            "accelerometer), or the site is wrong (--lat is north positive)")
+        raise InputError(f"{said}, so every heading would be wrong: either {causes}")
     if abs(median_dip - expected_inclination_deg) > 15.0:
         return [
             f"the measured dip {median_dip:+.1f} deg differs from the model inclination "
@@ -287,15 +323,16 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
         return (f"{read}: the magnetometer's axes are turned or mirrored against the gyro's, which the gyro cannot "
                 "tell apart. This fit is in the magnetometer's own axes, where a magnetometer mounted turned against "
                 "the IMU is legitimate, but its heading is then in those axes: if it is mounted turned, pass --axes "
-                f"{figures['mapped_axes_turned']} (its axes in the IMU's); if instead two columns are swapped or one "
-                f"axis has the wrong sign, read it as ({figures['mapped_axes']}) (--columns, or --axes "
-                f"{figures['mapped_axes']}!: the '!' accepts a mirror). {_ACCEL_KEPT} The two readings differ by the "
-                "field's sign: the wrong one reverses the heading (180 deg)")
+                f"{_as_given(recording, figures['mapped_axes_turned'])} (its axes in the IMU's); if instead two "
+                f"columns are swapped or one axis has the wrong sign, read it as ({figures['mapped_axes']}) "
+                f"(--columns, or --axes {_as_given(recording, figures['mapped_axes'])}: the '!' accepts a mirror). "
+                f"{_accel_kept(recording)} The two readings differ by the field's sign: the wrong one reverses the "
+                "heading (180 deg)")
     return (f"{read}: the magnetometer's axes are mirrored against the gyro's (two magnetometer columns swapped or "
             "one axis of the wrong sign; the heading takes the field in the IMU's axes, which the gyro shares); "
             "check --columns "
-            f"(mx,my,mz order), --axes (e.g. --axes {figures['mapped_axes']}!: the '!' accepts a mirror) and "
-            f"--accel-axes (the gyro follows --accel-axes). {_ACCEL_KEPT}")
+            f"(mx,my,mz order), --axes (e.g. --axes {_as_given(recording, figures['mapped_axes'])}: the '!' accepts "
+            f"a mirror) and --accel-axes (the gyro follows --accel-axes). {_accel_kept(recording)}")
 
 
 def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> str | None:
@@ -315,9 +352,11 @@ def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> s
             "gx,gy,gz order) or the logger's gyro axes")
 
 
-#: --axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer
-_ACCEL_KEPT = ("Give --accel-axes as well (frd if the IMU's axes are FRD as read): without it --axes turns the "
-               "accelerometer and gyro too.")
+def _accel_kept(recording: Recording) -> str:
+    """--axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer:
+    the --accel-axes that keeps the IMU's axes as they were read."""
+    return (f"Give --accel-axes as well ({_frame_name(_read_with(recording, 'accel'))} if the IMU's axes are right as "
+            "read): without it --axes turns the accelerometer and gyro too.")
 
 
 def _axes_named(figures: dict) -> bool:

@@ -405,8 +405,9 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                                                                          notes)
 
     if check:
+        # --tilt level: the accelerometer tilts no heading, so its sign is warned about, not refused
         warnings_.extend(check_conventions(recording, calibration, expected_inclination_deg=inclination,
-                                            field_body=field_body))
+                                            field_body=field_body, accel_tilts=tilt != "level"))
 
     return HeadingTable(
         heading_mag_deg=res.heading_deg, pitch_deg=res.pitch_deg, roll_deg=res.roll_deg, field_ratio=field_ratio,

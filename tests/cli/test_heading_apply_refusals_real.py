@@ -70,6 +70,12 @@ def test_heading_refuses_a_dip_of_the_wrong_sign_at_the_site(b24, b24_cals, tmp_
     err = _one_line_error(capsys)
     assert "opposite sign of the site's model inclination +68.0 deg" in err and "drop --accel-sign gravity" in err
     assert not out.exists()
+    # with --tilt level the headings do not use the accelerometer: its sign is warned about, not refused
+    assert main(argv + ["--tilt", "level"]) == 0
+    printed = capsys.readouterr().out
+    warned = [line for line in printed.splitlines() if "opposite sign" in line]
+    assert len(warned) == 1 and "(--tilt level) do not use the accelerometer" in warned[0]
+    assert "drop --accel-sign gravity" in warned[0] and out.exists()
 
 
 def test_heading_does_not_refuse_the_right_input_whose_field_reads_low_at_the_site(b24, b24_cals, tmp_path, capsys):
