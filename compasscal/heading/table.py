@@ -45,13 +45,14 @@ MEAN_FRAME_MAX_TILT_DEG = 12.0
 
 
 DIP_TOLERANCE_DEG = 5.0
-#: the heading page (``compasscal heading --report``) says "Refused" when at least this share of the samples is
-#: disturbed. A stated rule, not a measured threshold: from half on, at least half the headings the page shows are
-#: ones the field checks say not to trust. No measured value exists to put in its place: on the tuning recordings
-#: (``python benchmarks/heading_disturbed.py``) disturbed samples have 1.1-13x the RMS heading error of the others,
-#: yet the share does not separate good recordings from bad (undisturbed broad_03: 50.6 %, stationary-magnet
-#: broad_31: 26.7 %); the per-sample flags, drawn in red, are what to act on.
-REFUSED_DISTURBED_SHARE = 0.5
+#: what the share of disturbed samples is, in the summary and on the heading page: stated, not judged. Neither
+#: ``heading`` nor its page refuses on it: a refusal from half on refused every BROAD trial with its site given,
+#: correct input included (indoors in Berlin they read 0.87-0.91 of IGRF's field, the dip within 3 deg), and on the
+#: tuning recordings (``python benchmarks/heading_disturbed.py``) the share does not separate good recordings from
+#: bad (undisturbed broad_03: 50.6 %, stationary-magnet broad_31: 26.7 %), while the disturbed samples have 1.1-13x
+#: the RMS heading error of the others: the per-sample flags are what to act on
+DISTURBED_MEANING = ("the share is stated, not judged: the flagged samples' headings are the ones not to trust, "
+                     "whatever their share")
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,34 @@ class HeadingTable:
             out["heading_true_uncertainty_deg"] = self.heading_true_uncertainty_deg
         return out
 
+    def disturbed_meaning(self) -> str | None:
+        """What the disturbed samples mean (the summary's "disturbed share" line, the heading page's verdict box):
+        which check flags them and, where the field check flags most of them while the dip agrees with the site's
+        model, that the field there differs from the model's. None with no sample disturbed."""
+        n = len(self)
+        if not n or not self.disturbed.any():
+            return None
+        field_tol = self.thresholds.get("field_tolerance_pct", FIELD_TOLERANCE_PCT)
+        dip_tol = self.thresholds.get("dip_tolerance_deg", DIP_TOLERANCE_DEG)
+        with np.errstate(invalid="ignore"):
+            by_field = (np.abs(self.field_ratio - 1.0) > field_tol / 100.0) | ~np.isfinite(self.field_ratio)
+            by_dip = np.abs(self.dip_error_deg) > dip_tol
+        ratio = float(np.nanmedian(self.field_ratio)) if np.any(np.isfinite(self.field_ratio)) else float("nan")
+        has_dip = bool(np.any(np.isfinite(self.dip_error_deg)))
+        dip_error = float(np.nanmedian(self.dip_error_deg)) if has_dip else float("nan")
+        parts = [f"by the field check in {100 * float(np.mean(by_field)):.1f} % (median ratio {ratio:.3f})"]
+        if has_dip:
+            parts.append(f"by the dip check in {100 * float(np.mean(by_dip)):.1f} % (median error {dip_error:+.2f} deg)")
+        text = f"{100 * self.disturbed_fraction:.1f} % of the samples, flagged {' and '.join(parts)}; {DISTURBED_MEANING}"
+        modelled = self.expected_field_source.endswith("total field")
+        if modelled and np.mean(by_field) >= 0.5 and has_dip and abs(dip_error) <= dip_tol:
+            text += (f". The field reads {ratio:.3f} of the model's in most samples while the median dip agrees with "
+                     "the model's within the tolerance: the field "
+                     "where the recording was made (indoors, a building's steel: correct BROAD recordings read "
+                     "0.87-0.91 of IGRF's) or the calibration's scale, not a disturbance that moves; where the site's "
+                     "field is known to differ, a wider --field-tolerance-pct un-flags them knowingly")
+        return text
+
     def summary_lines(self) -> list[str]:
         """Human-readable summary (what the CLI prints)."""
         lines = [f"samples: {len(self)}"]
@@ -148,6 +177,9 @@ class HeadingTable:
         lines.append(f"disturbed samples (|field ratio - 1| > {tol.get('field_tolerance_pct', float('nan')):g} % or "
                      f"|dip error| > {tol.get('dip_tolerance_deg', float('nan')):g} deg): "
                      f"{int(np.sum(self.disturbed))} ({100 * self.disturbed_fraction:.1f} %)")
+        meaning = self.disturbed_meaning()
+        if meaning:
+            lines.append(f"disturbed share: {meaning}")
         lines.append(f"unreliable samples (pitch near +-90 deg, weak horizontal field, accelerating): "
                      f"{int(np.sum(self.unreliable))} ({100 * self.unreliable_fraction:.1f} %)")
         lines.extend(f"note: {n}" for n in self.notes)

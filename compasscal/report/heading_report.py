@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..data.calibration import Calibration, finite_or_none
-from ..heading.table import REFUSED_DISTURBED_SHARE, HeadingTable
+from ..heading.table import HeadingTable
 from ..data.recording import Recording
 from matplotlib.figure import Figure as MplFigure
 
@@ -256,20 +256,19 @@ def _summary_html(table: HeadingTable, numbers: dict[str, Any], calibration: Cal
 
 def _heading_verdict_html(table: HeadingTable, numbers: dict, calibration: Calibration,
                           calibration_path: str | None) -> str:
-    """The verdict box: the heading's own figures, the calibration's key figures and its export commands."""
+    """The verdict box: the heading's own figures, the calibration's key figures and its export commands. Accepted,
+    as ``compasscal heading`` accepted the run that wrote the page (what it refuses writes no page); the share of
+    disturbed samples is stated with what it means (``HeadingTable.disturbed_meaning``), as the summary states it."""
     disturbed = numbers.get("disturbed_pct") or 0.0
     dec = table.declination_deg
     headline = (f"heading of {len(table)} samples, {disturbed:.1f} % disturbed"
                 + (f"; true = magnetic + declination {dec:.2f} deg" if dec is not None else
                    "; magnetic only (give --lat, --lon and --date for true heading)"))
     details = calibration_facts(calibration)
-    if disturbed > 0:
-        details.append(f"Disturbed samples (|b| or dip beyond the thresholds, drawn in red): {disturbed:.1f} %; their "
-                       "heading is not to be trusted.")
-    limit_pct = 100.0 * REFUSED_DISTURBED_SHARE
-    details.append(f"Judged against the rule: refused when {limit_pct:g} % or more of the samples are disturbed (a "
-                   "stated rule, not a measured threshold: then at least half the headings shown are untrusted).")
-    return verdict_html(disturbed < limit_pct, headline, details, export_steps(calibration, calibration_path))
+    meaning = table.disturbed_meaning()
+    if meaning:
+        details.append(f"Disturbed samples (|b| or dip beyond the thresholds, drawn in red): {esc(meaning)}.")
+    return verdict_html(True, headline, details, export_steps(calibration, calibration_path))
 
 
 def write_heading_report(table: HeadingTable, recording: Recording, calibration: Calibration,

@@ -1,5 +1,5 @@
 """What ``heading`` already detects, it refuses (referee H1, M2): a dip of the wrong sign where the site is known,
-a share of disturbed samples the heading page calls "Refused", a log of another compass; the advice names the flip
+a log of another compass; the advice names the flip
 of what was given, and the calibration's own warnings are labelled as its fit's.
 
 Simulated, noise-free and undistorted (an identity calibration), so each case differs from the right one by one
