@@ -170,11 +170,26 @@ def body_input(args: argparse.Namespace, read: Callable[[], Recording]) -> Recor
         # the reader's advice to pass --axes is moot once the user has, or once it is applied here
         if not ((args.mag_axes or args.accel_axes or auto) and "pass --axes" in str(w.message)):
             warnings.warn(w.message, w.category, stacklevel=2)
+    _say_sidecar(rec)
     if auto:
         args.mag_axes = "flu"
         print(f"note: {rec.metadata.get('format', 'the input')} data are in FLU body axes (REP-103): mapped to FRD "
               "(--axes flu); pass --axes to override", file=sys.stderr)
     return to_body_axes(rec, args)
+
+
+def _say_sidecar(rec: Recording) -> None:
+    """A note on standard error of what a table `compasscal extract` wrote took from its sidecar (``io.sidecar``)."""
+    from ..io.sidecar import UNITS_FROM_SIDECAR
+
+    side = rec.metadata.get("sidecar")
+    if not side:
+        return
+    used = ([f"unit {rec.units}"] if rec.metadata.get("units_source") == UNITS_FROM_SIDECAR else []) + (
+        [f"GPS fix {rec.gps.lat_deg:.5f}, {rec.gps.lon_deg:.5f}"] if rec.gps is not None else [])
+    if used:
+        print(f"note: the log's {' and '.join(used)} from {os.path.basename(side)} (the sidecar compasscal extract "
+              "wrote)", file=sys.stderr)
 
 
 def to_body_axes(rec: Recording, args: argparse.Namespace) -> Recording:

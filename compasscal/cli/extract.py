@@ -4,7 +4,8 @@ The table has the header ``t,mx,my,mz,ax,ay,az,gx,gy,gz`` (empty cell = not reco
 unit, accelerometer in m/s^2, gyro in rad/s, time in seconds from the first magnetometer sample. Everything that is
 not per-sample -- the magnetometer unit, the GPS fix, the autopilot's stored calibration, the log's axes, notes --
 goes into a JSON sidecar ``<output>.meta.json`` beside it (both written atomically), so the CSV stays the plain
-10-column table every command reads; pass ``--units`` (printed on stderr) when reading the table back.
+10-column table every command reads; reading the table back, every command takes the unit and the GPS fix from the
+sidecar (``compasscal.io.sidecar``), where --units or the header and the table's own columns do not say.
 """
 
 from __future__ import annotations
@@ -15,10 +16,9 @@ import sys
 
 import numpy as np
 
+from ..io.sidecar import EXTRACT_COLUMNS as COLUMNS, sidecar_path
 from .common import add_input_options, check_outputs, load_input
 from .parser import COMMANDS
-
-COLUMNS = ("t", "mx", "my", "mz", "ax", "ay", "az", "gx", "gy", "gz")
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ..core.atomic import write_text_atomic
     from ..io import write_table
 
-    meta_path = None if args.no_meta else f"{args.output}.meta.json"
+    meta_path = None if args.no_meta else str(sidecar_path(args.output))
     check_outputs(files=[args.output, meta_path], inputs=[args.log])
     rec = load_input(args, args.log)
     # the sidecar's text is made before anything is written: a value JSON cannot hold fails before any file
@@ -87,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if rec.gps is not None:
         extra.append(f"GPS {rec.gps.lat_deg:.5f},{rec.gps.lon_deg:.5f}")
     print(f"compasscal extract: {len(rec)} samples (mag in {rec.units}{', ' + ', '.join(extra) if extra else ''}) "
-          f"-> {args.output}{' + ' + meta_path if meta_path else ''}; read it back with --units {rec.units}",
+          f"-> {args.output}{' + ' + meta_path if meta_path else ''}"
+          + ("" if meta_path else f"; read it back with --units {rec.units}"),
           file=sys.stderr)
     return 0

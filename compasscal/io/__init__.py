@@ -42,6 +42,7 @@ from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
+from .sidecar import with_sidecar
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
 
@@ -136,8 +137,9 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         streamed = read_csv_streamed(path, max_samples=max_samples, **options) \
             if os.path.getsize(path) >= STREAM_MIN_BYTES else None
         if streamed is not None:   # its time order was checked on every row, thinned or not
-            return streamed
-        rec = read_csv(path, **options)
+            return with_sidecar(streamed, path)
+        # a table `compasscal extract` wrote: its log's unit and GPS fix from the sidecar beside it
+        rec = with_sidecar(read_csv(path, **options), path)
         # every verb alike: rows out of time order are refused, named by the file's line
         require_time_order(rec.t_s, str(path), line_of=row_lines(path))
         return rec if max_samples is None else thin_recording(rec, max_samples)
