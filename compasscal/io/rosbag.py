@@ -35,6 +35,38 @@ def _bag_path(path: Path) -> Path:
     return path
 
 
+def _bag_kinds() -> tuple[tuple[bytes, str, str], ...]:
+    """(first bytes, the suffix the bag library opens that kind of file by, its name): rosbags' AnyReader takes a
+    ``.bag`` as ROS 1 and any other name as ROS 2, whose storage it picks by ``.db3`` / ``.mcap``."""
+    from . import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # here: the package imports this module lazily
+    return ((ROSBAG1_MAGIC, ".bag", "a ROS 1 bag"), (SQLITE_MAGIC, ".db3", "a ROS 2 bag's SQLite storage"),
+            (MCAP_MAGIC, ".mcap", "a ROS 2 bag's MCAP storage"))
+
+
+def _require_kind_named(path: Path) -> None:
+    """LogFormatError (one line, naming the format and the fix) for a bag file whose content is of one kind and
+    whose name the library opens as another (a ROS 2 .db3 named .bag was a UnicodeDecodeError, a ROS 1 bag named
+    .db3 'file is not a database'). A bag folder (``_bag_path``) is opened by its metadata.yaml, not judged here."""
+    if not path.is_file() or _bag_path(path) != path:
+        return
+    with open(path, "rb") as handle:
+        head = handle.read(16)
+    for magic, suffix, kind in _bag_kinds():
+        # the library compares suffixes as written: X.BAG is not a .bag to it
+        if head.startswith(magic) and path.suffix != suffix:
+            named = f"named {path.suffix}" if path.suffix else "named without an extension"
+            raise LogFormatError(f"{path.name}: {kind} by its content (it starts with {magic!r}), but {named}, "
+                                 f"{_opened_as(path.suffix)}: rename it {path.stem}{suffix}")
+
+
+def _opened_as(suffix: str) -> str:
+    """What the bag library makes of a file named ``suffix`` (``_bag_kinds``)."""
+    opened = {".bag": "a ROS 1 bag", ".db3": "a ROS 2 bag's SQLite storage", ".mcap": "a ROS 2 bag's MCAP storage"}
+    if suffix in opened:
+        return f"which the bag reader opens as {opened[suffix]}"
+    return "which the bag reader opens as none (it knows a bag file by .bag, .db3 or .mcap only)"
+
+
 def _stamp_s(msg, bag_ns: int) -> float:
     stamp = getattr(getattr(msg, "header", None), "stamp", None)
     if stamp is not None:
@@ -69,6 +101,7 @@ def read_rosbag_log(path: str | os.PathLike) -> Log:
 
     path = Path(path)
     name = path.name
+    _require_kind_named(path)
     try:
         reader = AnyReader([_bag_path(path)], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
