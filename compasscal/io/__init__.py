@@ -43,6 +43,7 @@ from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
 from .sidecar import with_sidecar
+from .rosbag import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # the reader checks a bag's name by them
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
 
@@ -50,9 +51,6 @@ __all__ = ["read_recording", "read_log", "recording_signal", "read_csv", "write_
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
-ROSBAG1_MAGIC = b"#ROSBAG V2.0"
-SQLITE_MAGIC = b"SQLite format 3\x00"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 FORMATS = ("ulog", "dataflash", "rosbag2", "rosbag1", "tlog", "csv")
 

@@ -23,6 +23,10 @@ from ..data.recording import GpsFix, Recording
 from .log import Imu, Log, LogFormat, MagStream, Series
 from .support import library_error, resample
 
+#: a bag file's first bytes (format detection, ``compasscal.io.detect_format``, and ``_require_kind_named``)
+ROSBAG1_MAGIC = b"#ROSBAG V2.0"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 FIX_TYPE = "sensor_msgs/msg/NavSatFix"
@@ -38,7 +42,6 @@ def _bag_path(path: Path) -> Path:
 def _bag_kinds() -> tuple[tuple[bytes, str, str], ...]:
     """(first bytes, the suffix the bag library opens that kind of file by, its name): rosbags' AnyReader takes a
     ``.bag`` as ROS 1 and any other name as ROS 2, whose storage it picks by ``.db3`` / ``.mcap``."""
-    from . import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # here: the package imports this module lazily
     return ((ROSBAG1_MAGIC, ".bag", "a ROS 1 bag"), (SQLITE_MAGIC, ".db3", "a ROS 2 bag's SQLite storage"),
             (MCAP_MAGIC, ".mcap", "a ROS 2 bag's MCAP storage"))
 

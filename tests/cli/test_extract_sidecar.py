@@ -25,9 +25,11 @@ LOOSE = ["--max-heading-error", "30", "--no-report"]
 
 @pytest.fixture(scope="module")
 def extracted(tmp_path_factory):
+    """The log and its table, extracted with the sidecar beside it."""
     log = shared_data("logs/dronekit_la_log171.bin")
     table = tmp_path_factory.mktemp("extract") / "dk.csv"
     assert main(["extract", str(log), "-o", str(table)]) == 0
+    assert (table.parent / "dk.csv.meta.json").is_file()
     return log, table
 
 

@@ -13,23 +13,18 @@ import dataclasses
 import numpy as np
 import pytest
 
+from _support.heading_sim import IDENTITY_CAL, clean_tilt
 from compasscal.core.errors import InputError
 from compasscal.data.axes import as_specific_force, remap
-from compasscal.data.calibration import Calibration
 from compasscal.heading.conventions import check_conventions
 from compasscal.heading.table import calibration_warnings, compute_heading
-from compasscal.simulation import simulate
 
 DIP_DEG = 65.0
 
 
 @pytest.fixture(scope="module")
 def clean():
-    sim = simulate(1500, motion="tilt", noise_std=0.0, accel_noise_mps2=0.0, gyro_noise_rad_s=0.0,
-                   offset=np.zeros(3), distortion=np.eye(3), dip_deg=DIP_DEG, seed=8)
-    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="truth",
-                      frame="accelerometer")
-    return sim.recording, cal
+    return clean_tilt(DIP_DEG), IDENTITY_CAL
 
 
 def _negated(rec):
@@ -102,11 +97,8 @@ def test_calibration_warnings_are_labelled_as_the_fits(clean, tmp_path):
 
 
 def _level_truth(dip_deg: float):
-    sim = simulate(1500, motion="tilt", noise_std=0.0, accel_noise_mps2=0.0, gyro_noise_rad_s=0.0,
-                   offset=np.zeros(3), distortion=np.eye(3), dip_deg=dip_deg, seed=8)
-    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="truth",
-                      frame="accelerometer")
-    return sim.recording, cal.apply(sim.recording.mag)
+    rec = clean_tilt(dip_deg)
+    return rec, IDENTITY_CAL.apply(rec.mag)
 
 
 def test_a_dip_across_zero_near_the_magnetic_equator_is_warned_not_refused():

@@ -16,12 +16,11 @@ import numpy as np
 import pytest
 
 from _support.gyro_sim import SWAP_XY, hand_held
+from _support.heading_sim import IDENTITY_CAL, clean_tilt
 from compasscal.core.errors import InputError
 from compasscal.data.axes import parse_axes, remap
-from compasscal.data.calibration import Calibration
 from compasscal.heading.conventions import check_conventions
 from compasscal.heading.table import compute_heading
-from compasscal.simulation import simulate
 
 DIP_DEG = 65.0
 #: Berlin, IGRF inclination +68 deg (BROAD's site)
@@ -32,11 +31,7 @@ TURN_X = np.diag([1.0, -1.0, -1.0])
 
 @pytest.fixture(scope="module")
 def clean():
-    sim = simulate(1500, motion="tilt", noise_std=0.0, accel_noise_mps2=0.0, gyro_noise_rad_s=0.0,
-                   offset=np.zeros(3), distortion=np.eye(3), dip_deg=DIP_DEG, seed=8)
-    cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="truth",
-                      frame="accelerometer")
-    return sim.recording, cal
+    return clean_tilt(DIP_DEG), IDENTITY_CAL
 
 
 def test_tilt_level_warns_of_the_accel_sign_instead_of_refusing(clean):
