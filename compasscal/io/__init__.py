@@ -42,6 +42,8 @@ from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
+from .sidecar import with_sidecar
+from .rosbag import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # the reader checks a bag's name by them
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
 
@@ -49,9 +51,6 @@ __all__ = ["read_recording", "read_log", "recording_signal", "read_csv", "write_
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
-ROSBAG1_MAGIC = b"#ROSBAG V2.0"
-SQLITE_MAGIC = b"SQLite format 3\x00"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 FORMATS = ("ulog", "dataflash", "rosbag2", "rosbag1", "tlog", "csv")
 
@@ -136,8 +135,9 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         streamed = read_csv_streamed(path, max_samples=max_samples, **options) \
             if os.path.getsize(path) >= STREAM_MIN_BYTES else None
         if streamed is not None:   # its time order was checked on every row, thinned or not
-            return streamed
-        rec = read_csv(path, **options)
+            return with_sidecar(streamed, path)
+        # a table `compasscal extract` wrote: its log's unit and GPS fix from the sidecar beside it
+        rec = with_sidecar(read_csv(path, **options), path)
         # every verb alike: rows out of time order are refused, named by the file's line
         require_time_order(rec.t_s, str(path), line_of=row_lines(path))
         return rec if max_samples is None else thin_recording(rec, max_samples)

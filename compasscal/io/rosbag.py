@@ -23,6 +23,10 @@ from ..data.recording import GpsFix, Recording
 from .log import Imu, Log, LogFormat, MagStream, Series
 from .support import library_error, resample
 
+#: a bag file's first bytes (format detection, ``compasscal.io.detect_format``, and ``_require_kind_named``)
+ROSBAG1_MAGIC = b"#ROSBAG V2.0"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 FIX_TYPE = "sensor_msgs/msg/NavSatFix"
@@ -33,6 +37,37 @@ def _bag_path(path: Path) -> Path:
     if path.is_file() and path.suffix.lower() in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
         return path.parent
     return path
+
+
+def _bag_kinds() -> tuple[tuple[bytes, str, str], ...]:
+    """(first bytes, the suffix the bag library opens that kind of file by, its name): rosbags' AnyReader takes a
+    ``.bag`` as ROS 1 and any other name as ROS 2, whose storage it picks by ``.db3`` / ``.mcap``."""
+    return ((ROSBAG1_MAGIC, ".bag", "a ROS 1 bag"), (SQLITE_MAGIC, ".db3", "a ROS 2 bag's SQLite storage"),
+            (MCAP_MAGIC, ".mcap", "a ROS 2 bag's MCAP storage"))
+
+
+def _require_kind_named(path: Path) -> None:
+    """LogFormatError (one line, naming the format and the fix) for a bag file whose content is of one kind and
+    whose name the library opens as another (a ROS 2 .db3 named .bag was a UnicodeDecodeError, a ROS 1 bag named
+    .db3 'file is not a database'). A bag folder (``_bag_path``) is opened by its metadata.yaml, not judged here."""
+    if not path.is_file() or _bag_path(path) != path:
+        return
+    with open(path, "rb") as handle:
+        head = handle.read(16)
+    for magic, suffix, kind in _bag_kinds():
+        # the library compares suffixes as written: X.BAG is not a .bag to it
+        if head.startswith(magic) and path.suffix != suffix:
+            named = f"named {path.suffix}" if path.suffix else "named without an extension"
+            raise LogFormatError(f"{path.name}: {kind} by its content (it starts with {magic!r}), but {named}, "
+                                 f"{_opened_as(path.suffix)}: rename it {path.stem}{suffix}")
+
+
+def _opened_as(suffix: str) -> str:
+    """What the bag library makes of a file named ``suffix`` (``_bag_kinds``)."""
+    opened = {".bag": "a ROS 1 bag", ".db3": "a ROS 2 bag's SQLite storage", ".mcap": "a ROS 2 bag's MCAP storage"}
+    if suffix in opened:
+        return f"which the bag reader opens as {opened[suffix]}"
+    return "which the bag reader opens as none (it knows a bag file by .bag, .db3 or .mcap only)"
 
 
 def _stamp_s(msg, bag_ns: int) -> float:
@@ -69,6 +104,7 @@ def read_rosbag_log(path: str | os.PathLike) -> Log:
 
     path = Path(path)
     name = path.name
+    _require_kind_named(path)
     try:
         reader = AnyReader([_bag_path(path)], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
