@@ -49,7 +49,7 @@ DIP_TOLERANCE_DEG = 5.0
 #: ``heading`` nor its page refuses on it: a refusal from half on refused every BROAD trial with its site given,
 #: correct input included (indoors in Berlin they read 0.87-0.91 of IGRF's field, the dip within 3 deg), and on the
 #: tuning recordings (``python benchmarks/heading_disturbed.py``) the share does not separate good recordings from
-#: bad (undisturbed broad_03: 50.6 %, stationary-magnet broad_31: 26.7 %), while the disturbed samples have 1.1-13x
+#: bad (undisturbed broad_01: 43.4 %, stationary-magnet broad_31: 5.1 %), while the disturbed samples have 0.87-17x
 #: the RMS heading error of the others: the per-sample flags are what to act on
 DISTURBED_MEANING = ("the share is stated, not judged: the flagged samples' headings are the ones not to trust, "
                      "whatever their share")
