@@ -39,7 +39,7 @@ from ..data.calibration import Calibration
 from ..data.provenance import ardupilot_extern_parameter, read_provenance
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
-from .compass import compass_identity, describe_device_id, onboard_device_id
+from .compass import compass_identity, describe_device_id, onboard_device_id, slot_of_device
 from .firmware_input import resolve_rotation
 from .form import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import lag_comment
@@ -170,8 +170,13 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
                      "(COMPASS_OFSn... follow COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
         onboard = onboard_device_id(cal, "ardupilot", instance)
         if onboard is not None and onboard != dev:
-            raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard}, not the calibrated sensor's {dev}: "
-                              f"compass {instance} is another device; export with the --instance of that sensor")
+            right = slot_of_device(cal, "ardupilot", dev) or recorded
+            fix = (f"export with --instance {right} (COMPASS_DEV_ID{_suffix(right)} is {dev}), or without "
+                   "--instance (the file records the slot)" if right is not None else
+                   "export with the --instance whose COMPASS_DEV_IDn is that sensor")
+            raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard} (0x{onboard:06x}), not the calibrated "
+                              f"sensor's {dev} (0x{dev:06x}): compass {instance}'s parameters would correct another "
+                              f"sensor with this one's calibration; {fix}")
     else:
         lines.append(f"# the calibration does not record the sensor's device id: check COMPASS_DEV_ID{sfx} on the "
                      "vehicle is the compass these readings came from")

@@ -160,11 +160,27 @@ def recorded_instance(cal: Calibration, fmt: str) -> int | None:
     return compass_identity(cal).slot(fmt)
 
 
+def _slot_id_name(fmt: str, slot: int) -> str:
+    return f"COMPASS_DEV_ID{_sfx(slot)}" if fmt == "ardupilot" else f"CAL_MAG{slot}_ID"
+
+
+def _logged_slot_ids(cal: Calibration) -> dict:
+    """The log's slot device ids as the file records them: ``onboard_parameters`` (this compass's) and, for
+    ArduPilot, ``scale_parameters`` (every compass's COMPASS_DEV_IDn)."""
+    prov = read_provenance(cal.metadata) or {}
+    return {**(prov.get("scale_parameters") or {}), **(prov.get("onboard_parameters") or {})}
+
+
 def onboard_device_id(cal: Calibration, fmt: str, slot: int) -> int | None:
-    """The device id the logged vehicle had in parameter slot ``slot`` (COMPASS_DEV_IDn / CAL_MAGn_ID)."""
-    params = (read_provenance(cal.metadata) or {}).get("onboard_parameters") or {}
-    name = f"COMPASS_DEV_ID{_sfx(slot)}" if fmt == "ardupilot" else f"CAL_MAG{slot}_ID"
-    return _int_or_none(params.get(name))
+    """The device id the logged vehicle had in parameter slot ``slot`` (COMPASS_DEV_IDn / CAL_MAGn_ID); None where
+    the file does not record it or it is 0 (no sensor in that slot)."""
+    return _int_or_none(_logged_slot_ids(cal).get(_slot_id_name(fmt, slot))) or None
+
+
+def slot_of_device(cal: Calibration, fmt: str, device_id: int) -> int | None:
+    """The parameter slot (``fmt``'s numbering) whose logged device id is ``device_id``; None when none is recorded."""
+    slots = (1, 2, 3) if fmt == "ardupilot" else (0, 1, 2, 3)
+    return next((k for k in slots if onboard_device_id(cal, fmt, k) == device_id), None)
 
 
 def recorded_source(cal: Calibration) -> str | None:

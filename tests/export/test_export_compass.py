@@ -69,6 +69,29 @@ def test_onboard_device_id_of_another_sensor_is_refused(tmp_path):
     assert not (tmp_path / "c.param").exists()
 
 
+def test_instance_of_another_logged_sensor_is_refused_naming_both_and_the_right_slot(tmp_path):
+    """The referee's case (dronekit_la_log171, flight --instance all): the file records every compass's
+    COMPASS_DEV_IDn (``scale_parameters``), so writing compass 2's calibration into slot 1, the device DEV_B, is
+    refused (exit 2) naming both ids and the --instance that is its own; nothing is written."""
+    cal = logged("ardupilot", 1, DEV_A, onboard={"COMPASS_DEV_ID2": DEV_A})
+    prov = {**cal.metadata["provenance"], "parameter_slot": 1,
+            "scale_parameters": {"COMPASS_DEV_ID": DEV_B, "COMPASS_DEV_ID2": DEV_A, "COMPASS_DEV_ID3": 0}}
+    cal = replace(cal, metadata={"provenance": prov})
+    with pytest.raises(ExportError, match=rf"COMPASS_DEV_ID is {DEV_B} .*not the calibrated sensor's {DEV_A} "
+                                          r".*export with --instance 2 \(COMPASS_DEV_ID2 is"):
+        export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=1)
+    assert not (tmp_path / "c.param").exists()
+    cal.save(tmp_path / "cal.json")
+    assert main(["export", str(tmp_path / "cal.json"), "--format", "ardupilot", "--instance", "1",
+                 "-o", str(tmp_path / "c.param")]) == 2
+    assert not (tmp_path / "c.param").exists()
+    export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=2)   # its own slot: written, no warning
+    assert load_param_file(tmp_path / "c.param")["COMPASS_OFS2_X"] == -cal.offset[0] * 10
+    # slot 3 is empty on the logged vehicle (device id 0): not another sensor's, so only the warning
+    with pytest.warns(UserWarning, match="is of ArduPilot compass 2 .* written to compass 3"):
+        export_calibration(cal, "ardupilot", tmp_path / "c3.param", instance=3)
+
+
 def test_px4_slot_and_device_id(tmp_path):
     cal = logged("px4", 1, DEV_B, slot=1, units="gauss", offset=(0.12, -0.3, 0.05), strength=0.5,
                  interference={"signal": "current", "coefficients": [0.002, -0.001, 0.0005], "units": "gauss per A"})

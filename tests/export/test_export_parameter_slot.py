@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from compasscal.core.errors import CalibrationFileError
+from compasscal.core.errors import CalibrationFileError, ExportError
 from compasscal.data.calibration import Calibration
 from compasscal.data.provenance import provenance_from_metadata, read_provenance
 from compasscal.export import export_calibration, export_calibrations, recorded_instance
@@ -97,8 +97,19 @@ def test_priority_1_in_another_state_slot_is_written_to_that_slot(tmp_path, stat
 
 
 def test_instance_names_the_state_slot_and_warns_with_both_numberings(tmp_path):
-    # --instance 1 writes state slot 0 (COMPASS_OFS_*), composed with the log compass's own orientation
-    cal, s_raw, r_cur = rotated_cal(reader_provenance(reordered(1)))
+    # --instance 1 is state slot 0 (COMPASS_OFS_*), whose COMPASS_DEV_ID the log records as DEV_B, another sensor:
+    # refused, naming both ids and the slot that is this compass's
+    prov = reader_provenance(reordered(1))
+    cal, s_raw, r_cur = rotated_cal(prov)
+    with pytest.raises(ExportError, match=rf"COMPASS_DEV_ID is {DEV_B} .*not the calibrated sensor's {DEV_A} .*"
+                                          r"--instance 2 \(COMPASS_DEV_ID2 is"):
+        export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=1)
+    assert not (tmp_path / "c.param").exists()
+    # where slot 0's device id is not recorded, it writes there, composed with the log compass's own orientation,
+    # and warns with both numberings
+    unknown = {k: {n: v for n, v in prov[k].items() if n != "COMPASS_DEV_ID"}
+               for k in ("scale_parameters", "onboard_parameters") if k in prov}
+    cal, s_raw, r_cur = rotated_cal({**prov, **unknown})
     with pytest.warns(UserWarning, match=r"is of ArduPilot compass 2 \(COMPASS_OFS2_\*; log instance 0 \(0-based\), "
                                          r"priority 1 .* written to compass 1"):
         export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=1)
