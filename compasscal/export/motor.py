@@ -264,9 +264,11 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[st
     return out
 
 
-def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float],
-                            instance: int) -> tuple[list[str], list[str]]:
-    """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``)."""
+def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], instance: int,
+                            written: tuple[int, ...] = ()) -> tuple[list[str], list[str]]:
+    """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``); ExportError
+    where the COMPASS_MOTCT written differs from the log's while another compass not in the file (``written``: the
+    compasses the same file writes) has a nonzero COMPASS_MOTn: that term would then apply per the other signal."""
     sfx = "" if instance == 1 else str(instance)
     onboard = onboard_motor_compensation(form.source)
     fate, fate_why = onboard_fate(form)
@@ -304,15 +306,36 @@ def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float],
                     "without compensation" + (f"; {fate_why}." if fate == "zero" else "."))
     lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
              "the same signal"]
-    notes: list[str] = []
     if onboard is not None and onboard[0] != motct:
-        active = sorted({k[:k.rindex("_")] for k, v in onboard[1].items()
-                         if k != "COMPASS_MOTCT" and v and not k.startswith(f"COMPASS_MOT{sfx}_")})
-        if active:
-            notes.append(f"COMPASS_MOTCT changes from {onboard[0]} (in the log) to {motct}: the log's nonzero "
-                         f"{', '.join(active)} of another compass then apply per {per}; export that compass's "
-                         "calibration with this one (--instance all) or set them to 0")
-    return lines, notes
+        _refuse_motct_change(onboard, motct, instance, written)
+    return lines, []
+
+
+def _refuse_motct_change(onboard: tuple[int, dict[str, float]], motct: int, instance: int,
+                         written: tuple[int, ...]) -> None:
+    """ExportError naming the other compasses' nonzero COMPASS_MOTn that a COMPASS_MOTCT change would make act per
+    the new signal (a term in mGauss per unit throttle applied per ampere, tens of amps), unless
+    they are zero or the file writes those compasses too."""
+    terms: dict[str, list[float]] = {}
+    for name, value in sorted(onboard[1].items()):
+        if name == "COMPASS_MOTCT" or "_" not in name[len("COMPASS_MOT"):]:
+            continue
+        prefix = name[:name.rindex("_")]
+        compass = int(prefix[len("COMPASS_MOT"):] or 1)
+        if compass != instance and compass not in written:
+            terms.setdefault(prefix, []).append(value)
+    active = {prefix: values for prefix, values in terms.items() if any(values)}
+    if not active:
+        return
+    names = {0: "off", 1: "throttle", 2: "current"}
+    shown = "; ".join(f"{prefix} ({', '.join(f'{v:g}' for v in values)})" for prefix, values in active.items())
+    refit = (f"refit this compass with --signal {names[onboard[0]]} (the log's COMPASS_MOTCT {onboard[0]})"
+             if onboard[0] in (1, 2) else "refit this compass without the term (--signal none)")
+    raise ExportError(f"COMPASS_MOTCT would change from {onboard[0]} ({names.get(onboard[0], '?')}, in the log) to "
+                      f"{motct} ({names.get(motct, '?')}), one for every compass, and the log's nonzero {shown} of "
+                      f"another compass would then act per {'A' if motct == 2 else 'unit throttle'}; nothing "
+                      "written: export every compass's calibration together (flight --instance all, then export "
+                      f"--instance all), or {refit}")
 
 
 def onboard_power_compensation(cal: Calibration) -> tuple[int | None, dict[str, float]] | None:

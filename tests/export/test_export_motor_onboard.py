@@ -12,7 +12,9 @@ import pytest
 
 from compasscal.data.calibration import Calibration, CalibrationQuality
 from compasscal.cli.main import main
+from compasscal.core.errors import ExportError
 from compasscal.export import export_calibration
+from compasscal.export.ardupilot import param_file_text
 from _support.export_helpers import rel_diff
 from _support.shared_data import shared_data
 from test_export_ardupilot import ardupilot_correct_field, load_param_file
@@ -58,11 +60,39 @@ def test_a_tested_term_that_was_not_chosen_is_written_as_zero(tmp_path, signal, 
     assert "motor compensation off (COMPASS_MOTCT 0)" in text
 
 
-def test_switching_compensation_on_names_another_compass_it_activates(tmp_path):
+def test_switching_compensation_on_is_refused_naming_another_compass_it_activates(tmp_path):
     cal = flight_cal({"COMPASS_MOTCT": 0.0, "COMPASS_MOT_X": 4.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0})
-    with pytest.warns(UserWarning, match=r"COMPASS_MOTCT changes from 0 \(in the log\) to 2: .*COMPASS_MOT\b"):
+    with pytest.raises(ExportError, match=r"COMPASS_MOTCT would change from 0 \(off, in the log\) to 2 "
+                                          r"\(current\).*nonzero COMPASS_MOT \(4, 0, 0\).*--instance all"):
         export_calibration(cal, "ardupilot", tmp_path / "c.param")
-    assert "# WARNING: COMPASS_MOTCT changes from 0" in (tmp_path / "c.param").read_text()
+    assert not (tmp_path / "c.param").exists()
+
+
+#: the referee's case: recorded with throttle compensation (COMPASS_MOTCT 1), compass 1 (the other one) with a
+#: per-throttle MOT of ~50 mGauss: ~1370 mGauss at 27 A if a current fit of compass 2 switched MOTCT to 2
+THROTTLE_ON = {"COMPASS_MOTCT": 1.0, "COMPASS_MOT_X": 50.7, "COMPASS_MOT_Y": -3.0, "COMPASS_MOT_Z": 2.0,
+               "COMPASS_MOT2_X": 0.0, "COMPASS_MOT2_Y": 0.0, "COMPASS_MOT2_Z": 0.0}
+CURRENT_TERM = {"signal": "current", "coefficients": [0.5, -0.2, 0.1], "units": "mgauss per A"}
+
+
+def test_a_current_fit_over_throttle_compensation_of_another_compass_is_refused(tmp_path):
+    cal = logged("ardupilot", 1, DEV_A, onboard=THROTTLE_ON, units="mgauss", offset=(120.0, -40.0, 290.0),
+                 strength=580.0, matrix=np.eye(3), interference=CURRENT_TERM)
+    cal.save(tmp_path / "cal.json")
+    args = ["export", str(tmp_path / "cal.json"), "--format", "ardupilot", "-o", str(tmp_path / "c.param")]
+    assert main(args) == 2 and not (tmp_path / "c.param").exists()
+    with pytest.raises(ExportError, match=r"from 1 \(throttle.* to 2 \(current\).*COMPASS_MOT \(50.7, -3, 2\) "
+                                          r".*per A.*--signal throttle"):
+        export_calibration(cal, "ardupilot", tmp_path / "c.param")
+    # the other compass written by the same file (--instance all): its own calibration sets its COMPASS_MOT
+    text, _ = param_file_text(cal, instance=2, written=(1, 2))
+    assert "COMPASS_MOTCT,2" in text
+    # the other compass's term zero: nothing it changes, written
+    quiet = {**THROTTLE_ON, "COMPASS_MOT_X": 0.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0}
+    cal0 = logged("ardupilot", 1, DEV_A, onboard=quiet, units="mgauss", offset=(120.0, -40.0, 290.0),
+                  strength=580.0, matrix=np.eye(3), interference=CURRENT_TERM)
+    export_calibration(cal0, "ardupilot", tmp_path / "c.param")
+    assert load_param_file(tmp_path / "c.param")["COMPASS_MOTCT"] == 2
 
 
 def test_done_when_flight_then_export_writes_the_second_compass(tmp_path):
