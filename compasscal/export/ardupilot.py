@@ -104,7 +104,7 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
             params[f"CUST_ROT{options.custom_slot}_{name}"] = value
     # motor compensation: the fit's term, or zeros for a compensation the reader undid (export.motor)
-    params.update(ardupilot_motor_params(form, instance=instance))
+    params.update(ardupilot_motor_params(form, instance=instance, shared_motct=options.shared_motct))
     return params, form
 
 

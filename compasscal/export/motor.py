@@ -236,14 +236,16 @@ def _why_no_term(cal: Calibration, chosen_none: str = "") -> str:
             f"without) and chose none{chosen_none}")
 
 
-def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[str, float]:
+def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1,
+                           shared_motct: int | None = None) -> dict[str, float]:
     """COMPASS_MOTCT and COMPASS_MOT{,2,3}_X/Y/Z for compass ``instance`` (1-3) of an ArduPilot form (mGauss, body
     axes): the fit's interference term; else zeros when the fit saw the field without compensation and the file
     must say so -- a flight fit that tested a current/throttle term on held-back blocks and chose none (COMPASS_MOTCT
     for that signal), or ``onboard_fate`` "zero" for the compensation the reader undid (readings with substantial
     current/throttle; COMPASS_MOTCT as it was): keeping the onboard COMPASS_MOTn would add a correction the fit did
     not account for. Otherwise nothing: a compensation valid at the readings' ~zero signal, or one the calibration
-    knows nothing about, is left alone."""
+    knows nothing about, is left alone. ``shared_motct``: the COMPASS_MOTCT the file's other compasses write
+    (``ExportOptions.shared_motct``), taken where this one writes zeros (which act alike per either signal)."""
     if instance not in (1, 2, 3):
         raise ExportError(f"ArduPilot has compasses 1-3, not {instance}")
     signal, c = _coefficients(form)
@@ -257,6 +259,7 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[st
         else:
             moved = moved_onboard_term(form, [f"COMPASS_MOT{sfx}_{axis}" for axis in "XYZ"])
             return {"COMPASS_MOTCT": float(onboard[0]), **moved} if moved and onboard is not None else {}
+        motct = motct if shared_motct is None else shared_motct
         return {"COMPASS_MOTCT": float(motct), **{f"COMPASS_MOT{sfx}_{axis}": 0.0 for axis in "XYZ"}}
     mot = -(form.matrix @ form.rotation.matrix @ c)     # L = mat E, the firmware's map of the raw reading
     out: dict[str, float] = {"COMPASS_MOTCT": ARDUPILOT_MOTCT[signal]}

@@ -53,6 +53,9 @@ class ExportOptions:
     #: ArduPilot's custom form, set by ``firmware_input.resolve_rotation`` from the log ("" before): "cust_rot"
     #: (CUST_ROTn_*, COMPASS_ORIENTn = 100 + n) or "compass_cus" (the older COMPASS_CUS_*, COMPASS_ORIENTn = 100)
     custom_kind: str = ""
+    #: ArduPilot, several compasses in one file: the one COMPASS_MOTCT a compass writing zero COMPASS_MOTn takes (the
+    #: signal of another compass's term; ``writer.export_calibrations``), None: its own
+    shared_motct: int | None = None
 
     def __post_init__(self) -> None:
         if self.rotation not in ROTATION_MODES:

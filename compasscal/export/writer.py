@@ -10,7 +10,7 @@ from dataclasses import replace
 from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from .ardupilot import param_file_text
+from .ardupilot import ardupilot_parameters, param_file_text
 from .c_header import header_notes, header_text
 from .compass import check_distinct_compasses, compass_identity, recorded_instance
 from .firmware_input import resolve_rotation
@@ -101,17 +101,21 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     notes: list[str] = []
     taken: dict[int, str] = {}   # ArduPilot custom rotation slot -> the compass of this file given it
     delay_written: float | None = None
-    for cal, inst in zip(cals, known):
+    resolved: list[tuple[ExportOptions, list[str]]] = []
+    for cal, inst in zip(cals, known) if fmt == "ardupilot" else ():
+        # "auto": the nearest entry where it carries the rotation within the limit, else custom angles in a
+        # slot neither the vehicle (AHRS_ORIENTATION, other compasses) nor an earlier compass here uses
+        resolved.append(resolve_rotation(cal, fmt, options, taken))
+        if resolved[-1][0].rotation == "custom" and cal.frame == "accelerometer":
+            taken[resolved[-1][0].custom_slot] = f"compass {inst} of this file"
+    shared = _shared_motct(cals, known, [o for o, _ in resolved], counts_per_gauss) if resolved else None
+    for k, (cal, inst) in enumerate(zip(cals, known)):
         opts = options
-        rotation_notes: list[str] = []
         if fmt == "ardupilot":
-            # "auto": the nearest entry where it carries the rotation within the limit, else custom angles in a
-            # slot neither the vehicle (AHRS_ORIENTATION, other compasses) nor an earlier compass here uses
-            opts, rotation_notes = resolve_rotation(cal, fmt, options, taken)
-            if opts.rotation == "custom" and cal.frame == "accelerometer":
-                taken[opts.custom_slot] = f"compass {inst} of this file"
-            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts,
-                                          written=tuple(known), rotation_notes=rotation_notes)
+            opts, rotation_notes = resolved[k]
+            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss,
+                                          options=replace(opts, shared_motct=shared), written=tuple(known),
+                                          rotation_notes=rotation_notes)
         else:
             # EKF2_MAG_DELAY is one per vehicle: the first compass with a measured lag sets it
             has_lag = bool(px4_lag_params(cal)[0])
@@ -129,3 +133,17 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes
+
+
+def _shared_motct(cals: list[Calibration], instances: list[int], options: list[ExportOptions],
+                  counts_per_gauss: float | None) -> int | None:
+    """The one COMPASS_MOTCT of an ArduPilot file of several compasses: that of the compasses writing a nonzero
+    COMPASS_MOTn, which those writing zeros take (a zero term acts alike per either signal; written with its own,
+    the value loaded last would hold for every compass); None when no compass writes a term. Nonzero terms are the
+    fits' interference terms, of one signal (``check_distinct_compasses``): each compass is written at its own slot,
+    so no onboard term moves (``motor.moved_onboard_term``)."""
+    for cal, inst, opts in zip(cals, instances, options):
+        params = ardupilot_parameters(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)[0]
+        if any(v for k, v in params.items() if k.startswith("COMPASS_MOT") and k != "COMPASS_MOTCT"):
+            return int(params["COMPASS_MOTCT"])
+    return None

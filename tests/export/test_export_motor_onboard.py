@@ -5,6 +5,7 @@ applied to what is written."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -13,12 +14,12 @@ import pytest
 from compasscal.data.calibration import Calibration, CalibrationQuality
 from compasscal.cli.main import main
 from compasscal.core.errors import ExportError
-from compasscal.export import export_calibration
+from compasscal.export import export_calibration, export_calibrations
 from compasscal.export.ardupilot import param_file_text
 from _support.export_helpers import rel_diff
 from _support.shared_data import shared_data
 from test_export_ardupilot import ardupilot_correct_field, load_param_file
-from test_export_compass import DEV_A, logged
+from test_export_compass import DEV_A, DEV_B, logged
 
 #: a vehicle recorded with current compensation on: compass 2's MOT2 (mGauss per A), compass 1's MOT as well
 ONBOARD_ON = {"COMPASS_MOTCT": 2.0, "COMPASS_MOT2_X": 3.0, "COMPASS_MOT2_Y": -1.5, "COMPASS_MOT2_Z": 6.0,
@@ -117,3 +118,23 @@ def test_done_when_flight_then_export_writes_the_second_compass(tmp_path):
     raw = np.array([[100.0, -50.0, 400.0], [-300.0, 120.0, 380.0]])
     amps = np.array([0.0, 25.0])
     assert rel_diff(firmware_field(p, raw, amps), cal.apply(raw)) <= 1e-6
+
+
+def test_instance_all_writes_one_compass_motct(tmp_path):
+    """COMPASS_MOTCT is one for every compass: compass 2 zeroing its compensation (a ground fit at substantial
+    throttle, the log's MOTCT 1) takes compass 1's current signal rather than writing its own 1 after compass 1's 2
+    (loaded last, it would make compass 1's per-A term act per unit throttle); terms of two signals are refused."""
+    onboard = {**THROTTLE_ON, "COMPASS_MOT_X": 0.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0, "COMPASS_MOT2_X": 40.0}
+    kw = dict(onboard=onboard, units="mgauss", strength=580.0, matrix=np.eye(3))
+    first = logged("ardupilot", 0, DEV_A, offset=(120.0, -40.0, 290.0), interference=CURRENT_TERM, **kw)
+    second = logged("ardupilot", 1, DEV_B, offset=(20.0, -40.0, 90.0), **kw)
+    prov = {**second.metadata["provenance"], "signal_range": {"signal": "throttle", "min": 0.1, "max": 0.9}}
+    second = replace(second, metadata={"provenance": prov})
+    export_calibrations([first, second], "ardupilot", tmp_path / "all.param")
+    text = (tmp_path / "all.param").read_text()
+    assert re.findall(r"^COMPASS_MOTCT,(.*)$", text, re.M) == ["2", "2"]
+    p = load_param_file(tmp_path / "all.param")
+    assert [p[f"COMPASS_MOT2_{a}"] for a in "XYZ"] == [0.0, 0.0, 0.0] and p["COMPASS_MOT_X"] != 0.0
+    throttle = {"signal": "throttle", "coefficients": [30.0, 0.0, 0.0], "units": "mgauss per throttle"}
+    with pytest.raises(ExportError, match=r"different signals \(current, throttle\) but ardupilot has one"):
+        export_calibrations([first, replace(second, interference=throttle)], "ardupilot", tmp_path / "x.param")
