@@ -133,16 +133,26 @@ def _json_document(cals, args, options, notes) -> dict:
     from ..export import recorded_instance
     from ..export.ardupilot import ardupilot_parameters
     from ..export.px4 import px4_parameters
+    from ..export.options import ExportOptions
+    from ..export.writer import file_options
 
+    fmt = args.export_format
+    planned: list[tuple[int, ExportOptions]]
+    if fmt not in ("ardupilot", "px4"):
+        planned = []
+    elif args.instance == "all":   # as the file was written: the custom slots, COMPASS_MOTCT, EKF2_MAG_DELAY shared
+        planned = [(inst, opts) for inst, opts, _ in file_options(cals, fmt, options, args.counts_per_gauss)]
+    else:
+        instance = args.instance if isinstance(args.instance, int) else recorded_instance(cals[0], fmt)
+        planned = [((1 if fmt == "ardupilot" else 0) if instance is None else instance, options)]
     compasses = []
-    for cal in cals if args.export_format in ("ardupilot", "px4") else []:
-        instance = args.instance if isinstance(args.instance, int) else recorded_instance(cal, args.export_format)
-        if args.export_format == "ardupilot":
-            params, form = ardupilot_parameters(cal, instance=1 if instance is None else instance,
-                                                counts_per_gauss=args.counts_per_gauss, options=options)
+    for cal, (instance, opts) in zip(cals, planned):
+        if fmt == "ardupilot":
+            params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=args.counts_per_gauss,
+                                                options=opts)
         else:
-            params, form = px4_parameters(cal, instance=0 if instance is None else instance,
-                                          counts_per_gauss=args.counts_per_gauss, options=options)
+            params, form = px4_parameters(cal, instance=instance, counts_per_gauss=args.counts_per_gauss,
+                                          options=opts)
         rot = form.rotation
         compasses.append({"parameters": params, "field_strength": form.field_strength, "unit": form.unit,
                           "orientation": {"mode": rot.mode, "value": None if rot.nearest is None else

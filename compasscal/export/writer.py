@@ -78,12 +78,38 @@ def _write(path: str | os.PathLike, text: str) -> None:
 
 def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLike, *,
                         counts_per_gauss: float | None = None, options: ExportOptions | None = None) -> list[str]:
-    """Several compasses into one parameter file (``--instance all``), each at the slot it was recorded from.
+    """Several compasses into one parameter file (``--instance all``), each at the slot it was recorded from, with
+    the options ``file_options`` gives each (what refuses, and what is shared by the compasses of one file)."""
+    texts: list[str] = []
+    notes: list[str] = []
+    planned = file_options(cals, fmt, options, counts_per_gauss)
+    written = tuple(inst for inst, _, _ in planned)
+    for cal, (inst, opts, said) in zip(cals, planned):
+        if fmt == "ardupilot":
+            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts,
+                                          written=written, rotation_notes=said)
+        else:
+            notes += said
+            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+        texts.append(text)
+        notes += found
+    _write(path, "".join(texts))
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    return notes
+
+
+def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | None = None,
+                 counts_per_gauss: float | None = None) -> list[tuple[int, ExportOptions, list[str]]]:
+    """(slot, options, what to say) of each compass of one parameter file (``--instance all``).
 
     Refused (ExportError) when a calibration does not record its compass, two record the same slot or the same
-    sensor (device id), or (ArduPilot) their motor compensation uses different signals. A compass whose rotation
-    needs custom angles (``resolve_rotation``) gets a custom slot nothing else uses: ArduPilot's CUST_ROT1 / CUST_ROT2
-    in turn, or the older firmware's one shared COMPASS_CUS_* (a second compass needing it is refused).
+    sensor (device id), or (ArduPilot) their motor compensation uses different signals. What one file shares:
+    ArduPilot's custom rotation slots, each compass needing custom angles (``resolve_rotation``) getting one nothing
+    else uses (CUST_ROT1 / CUST_ROT2 in turn, or the older firmware's one COMPASS_CUS_*: a second compass needing it is
+    refused); ArduPilot's one COMPASS_MOTCT (``_shared_motct``); PX4's one EKF2_MAG_DELAY, set by the first compass
+    with a measured lag. ArduPilot's "what to say" is the rotation's notes (``param_file_text`` writes them), PX4's
+    the lag not written.
     """
     options = ExportOptions() if options is None else options
     if fmt not in ("ardupilot", "px4"):
@@ -97,43 +123,30 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
                               "it alone with --instance N")
     known = [int(i) for i in instances if i is not None]   # every one (checked above)
     check_distinct_compasses(cals, known, fmt)
-    texts: list[str] = []
-    notes: list[str] = []
-    taken: dict[int, str] = {}   # ArduPilot custom rotation slot -> the compass of this file given it
+    planned: list[tuple[int, ExportOptions, list[str]]] = []
+    if fmt == "ardupilot":
+        taken: dict[int, str] = {}   # custom rotation slot -> the compass of this file given it
+        for cal, inst in zip(cals, known):
+            # "auto": the nearest entry where it carries the rotation within the limit, else custom angles in a
+            # slot neither the vehicle (AHRS_ORIENTATION, other compasses) nor an earlier compass here uses
+            opts, said = resolve_rotation(cal, fmt, options, taken)
+            if opts.rotation == "custom" and cal.frame == "accelerometer":
+                taken[opts.custom_slot] = f"compass {inst} of this file"
+            planned.append((inst, opts, said))
+        shared = _shared_motct(cals, known, [opts for _, opts, _ in planned], counts_per_gauss)
+        return [(inst, replace(opts, shared_motct=shared), said) for inst, opts, said in planned]
     delay_written: float | None = None
-    resolved: list[tuple[ExportOptions, list[str]]] = []
-    for cal, inst in zip(cals, known) if fmt == "ardupilot" else ():
-        # "auto": the nearest entry where it carries the rotation within the limit, else custom angles in a
-        # slot neither the vehicle (AHRS_ORIENTATION, other compasses) nor an earlier compass here uses
-        resolved.append(resolve_rotation(cal, fmt, options, taken))
-        if resolved[-1][0].rotation == "custom" and cal.frame == "accelerometer":
-            taken[resolved[-1][0].custom_slot] = f"compass {inst} of this file"
-    shared = _shared_motct(cals, known, [o for o, _ in resolved], counts_per_gauss) if resolved else None
-    for k, (cal, inst) in enumerate(zip(cals, known)):
-        opts = options
-        if fmt == "ardupilot":
-            opts, rotation_notes = resolved[k]
-            text, found = param_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss,
-                                          options=replace(opts, shared_motct=shared), written=tuple(known),
-                                          rotation_notes=rotation_notes)
-        else:
-            # EKF2_MAG_DELAY is one per vehicle: the first compass with a measured lag sets it
-            has_lag = bool(px4_lag_params(cal)[0])
-            opts = replace(options, mag_delay=options.mag_delay and has_lag and not delay_written)
-            if has_lag and delay_written:
-                found_lag = px4_lag_params(cal)[0]["EKF2_MAG_DELAY"]
-                notes.append(f"CAL_MAG{inst}: its measured lag ({found_lag:g} ms) is not written: EKF2_MAG_DELAY is "
-                             f"one per vehicle and is set from an earlier compass ({delay_written:g} ms)")
-            if opts.mag_delay:
-                delay_written = px4_lag_params(cal)[0]["EKF2_MAG_DELAY"]
-            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
-        texts.append(text)
-        notes += found
-    _write(path, "".join(texts))
-    for note in notes:
-        warnings.warn(note, stacklevel=2)
-    return notes
-
+    for cal, inst in zip(cals, known):
+        lag = px4_lag_params(cal)[0]
+        opts = replace(options, mag_delay=options.mag_delay and bool(lag) and delay_written is None)
+        said = []
+        if lag and delay_written is not None:
+            said.append(f"CAL_MAG{inst}: its measured lag ({lag['EKF2_MAG_DELAY']:g} ms) is not written: "
+                        f"EKF2_MAG_DELAY is one per vehicle and is set from an earlier compass ({delay_written:g} ms)")
+        if opts.mag_delay:
+            delay_written = lag["EKF2_MAG_DELAY"]
+        planned.append((inst, opts, said))
+    return planned
 
 def _shared_motct(cals: list[Calibration], instances: list[int], options: list[ExportOptions],
                   counts_per_gauss: float | None) -> int | None:

@@ -5,6 +5,7 @@ applied to what is written."""
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import replace
 
@@ -120,7 +121,7 @@ def test_done_when_flight_then_export_writes_the_second_compass(tmp_path):
     assert rel_diff(firmware_field(p, raw, amps), cal.apply(raw)) <= 1e-6
 
 
-def test_instance_all_writes_one_compass_motct(tmp_path):
+def test_instance_all_writes_one_compass_motct(tmp_path, capsys):
     """COMPASS_MOTCT is one for every compass: compass 2 zeroing its compensation (a ground fit at substantial
     throttle, the log's MOTCT 1) takes compass 1's current signal rather than writing its own 1 after compass 1's 2
     (loaded last, it would make compass 1's per-A term act per unit throttle); terms of two signals are refused."""
@@ -135,6 +136,15 @@ def test_instance_all_writes_one_compass_motct(tmp_path):
     assert re.findall(r"^COMPASS_MOTCT,(.*)$", text, re.M) == ["2", "2"]
     p = load_param_file(tmp_path / "all.param")
     assert [p[f"COMPASS_MOT2_{a}"] for a in "XYZ"] == [0.0, 0.0, 0.0] and p["COMPASS_MOT_X"] != 0.0
+    # --json says what the file holds
+    first.save(tmp_path / "first.json")
+    second.save(tmp_path / "second.json")
+    capsys.readouterr()
+    assert main(["export", str(tmp_path / "first.json"), str(tmp_path / "second.json"), "--instance", "all",
+                 "--format", "ardupilot", "--json", "-o", str(tmp_path / "cli.param")]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert [c["parameters"]["COMPASS_MOTCT"] for c in document["compasses"]] == [2.0, 2.0]
+    assert load_param_file(tmp_path / "cli.param") == p
     throttle = {"signal": "throttle", "coefficients": [30.0, 0.0, 0.0], "units": "mgauss per throttle"}
     with pytest.raises(ExportError, match=r"different signals \(current, throttle\) but ardupilot has one"):
         export_calibrations([first, replace(second, interference=throttle)], "ardupilot", tmp_path / "x.param")
