@@ -39,7 +39,7 @@ from ..data.calibration import Calibration
 from ..data.provenance import ardupilot_extern_parameter, read_provenance
 from ..core.errors import ExportError
 from ..geometry.orientations import CUSTOM_ARDUPILOT
-from .compass import compass_identity, describe_device_id, onboard_device_id
+from .compass import compass_identity, describe_device_id, onboard_device_id, slot_of_device
 from .firmware_input import resolve_rotation
 from .form import ARDUPILOT_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import lag_comment
@@ -104,7 +104,7 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
         for name, value in zip(("ROLL", "PITCH", "YAW"), rot.custom_rpy_deg):
             params[f"CUST_ROT{options.custom_slot}_{name}"] = value
     # motor compensation: the fit's term, or zeros for a compensation the reader undid (export.motor)
-    params.update(ardupilot_motor_params(form, instance=instance))
+    params.update(ardupilot_motor_params(form, instance=instance, shared_motct=options.shared_motct))
     return params, form
 
 
@@ -170,8 +170,13 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
                      "(COMPASS_OFSn... follow COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
         onboard = onboard_device_id(cal, "ardupilot", instance)
         if onboard is not None and onboard != dev:
-            raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard}, not the calibrated sensor's {dev}: "
-                              f"compass {instance} is another device; export with the --instance of that sensor")
+            right = slot_of_device(cal, "ardupilot", dev) or recorded
+            fix = (f"export with --instance {right} (COMPASS_DEV_ID{_suffix(right)} is {dev}), or without "
+                   "--instance (the file records the slot)" if right is not None else
+                   "export with the --instance whose COMPASS_DEV_IDn is that sensor")
+            raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard} (0x{onboard:06x}), not the calibrated "
+                              f"sensor's {dev} (0x{dev:06x}): compass {instance}'s parameters would correct another "
+                              f"sensor with this one's calibration; {fix}")
     else:
         lines.append(f"# the calibration does not record the sensor's device id: check COMPASS_DEV_ID{sfx} on the "
                      "vehicle is the compass these readings came from")
@@ -199,7 +204,7 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
         "#   field += OFS; field *= SCALE;",
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
     ]
-    motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance)
+    motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance, written)
     lines += motor_lines
     notes += motor_notes
     lines += _rotation_comment(form, instance, options.custom_slot, options.custom_kind)

@@ -236,14 +236,16 @@ def _why_no_term(cal: Calibration, chosen_none: str = "") -> str:
             f"without) and chose none{chosen_none}")
 
 
-def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[str, float]:
+def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1,
+                           shared_motct: int | None = None) -> dict[str, float]:
     """COMPASS_MOTCT and COMPASS_MOT{,2,3}_X/Y/Z for compass ``instance`` (1-3) of an ArduPilot form (mGauss, body
     axes): the fit's interference term; else zeros when the fit saw the field without compensation and the file
     must say so -- a flight fit that tested a current/throttle term on held-back blocks and chose none (COMPASS_MOTCT
     for that signal), or ``onboard_fate`` "zero" for the compensation the reader undid (readings with substantial
     current/throttle; COMPASS_MOTCT as it was): keeping the onboard COMPASS_MOTn would add a correction the fit did
     not account for. Otherwise nothing: a compensation valid at the readings' ~zero signal, or one the calibration
-    knows nothing about, is left alone."""
+    knows nothing about, is left alone. ``shared_motct``: the COMPASS_MOTCT the file's other compasses write
+    (``ExportOptions.shared_motct``), taken where this one writes zeros (which act alike per either signal)."""
     if instance not in (1, 2, 3):
         raise ExportError(f"ArduPilot has compasses 1-3, not {instance}")
     signal, c = _coefficients(form)
@@ -257,6 +259,7 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[st
         else:
             moved = moved_onboard_term(form, [f"COMPASS_MOT{sfx}_{axis}" for axis in "XYZ"])
             return {"COMPASS_MOTCT": float(onboard[0]), **moved} if moved and onboard is not None else {}
+        motct = motct if shared_motct is None else shared_motct
         return {"COMPASS_MOTCT": float(motct), **{f"COMPASS_MOT{sfx}_{axis}": 0.0 for axis in "XYZ"}}
     mot = -(form.matrix @ form.rotation.matrix @ c)     # L = mat E, the firmware's map of the raw reading
     out: dict[str, float] = {"COMPASS_MOTCT": ARDUPILOT_MOTCT[signal]}
@@ -264,9 +267,11 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1) -> dict[st
     return out
 
 
-def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float],
-                            instance: int) -> tuple[list[str], list[str]]:
-    """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``)."""
+def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], instance: int,
+                            written: tuple[int, ...] = ()) -> tuple[list[str], list[str]]:
+    """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``); ExportError
+    where the COMPASS_MOTCT written differs from the log's while another compass not in the file (``written``: the
+    compasses the same file writes) has a nonzero COMPASS_MOTn: that term would then apply per the other signal."""
     sfx = "" if instance == 1 else str(instance)
     onboard = onboard_motor_compensation(form.source)
     fate, fate_why = onboard_fate(form)
@@ -304,15 +309,36 @@ def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float],
                     "without compensation" + (f"; {fate_why}." if fate == "zero" else "."))
     lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
              "the same signal"]
-    notes: list[str] = []
     if onboard is not None and onboard[0] != motct:
-        active = sorted({k[:k.rindex("_")] for k, v in onboard[1].items()
-                         if k != "COMPASS_MOTCT" and v and not k.startswith(f"COMPASS_MOT{sfx}_")})
-        if active:
-            notes.append(f"COMPASS_MOTCT changes from {onboard[0]} (in the log) to {motct}: the log's nonzero "
-                         f"{', '.join(active)} of another compass then apply per {per}; export that compass's "
-                         "calibration with this one (--instance all) or set them to 0")
-    return lines, notes
+        _refuse_motct_change(onboard, motct, instance, written)
+    return lines, []
+
+
+def _refuse_motct_change(onboard: tuple[int, dict[str, float]], motct: int, instance: int,
+                         written: tuple[int, ...]) -> None:
+    """ExportError naming the other compasses' nonzero COMPASS_MOTn that a COMPASS_MOTCT change would make act per
+    the new signal (a term in mGauss per unit throttle applied per ampere, tens of amps), unless
+    they are zero or the file writes those compasses too."""
+    terms: dict[str, list[float]] = {}
+    for name, value in sorted(onboard[1].items()):
+        if name == "COMPASS_MOTCT" or "_" not in name[len("COMPASS_MOT"):]:
+            continue
+        prefix = name[:name.rindex("_")]
+        compass = int(prefix[len("COMPASS_MOT"):] or 1)
+        if compass != instance and compass not in written:
+            terms.setdefault(prefix, []).append(value)
+    active = {prefix: values for prefix, values in terms.items() if any(values)}
+    if not active:
+        return
+    names = {0: "off", 1: "throttle", 2: "current"}
+    shown = "; ".join(f"{prefix} ({', '.join(f'{v:g}' for v in values)})" for prefix, values in active.items())
+    refit = (f"refit this compass with --signal {names[onboard[0]]} (the log's COMPASS_MOTCT {onboard[0]})"
+             if onboard[0] in (1, 2) else "refit this compass without the term (--signal none)")
+    raise ExportError(f"COMPASS_MOTCT would change from {onboard[0]} ({names.get(onboard[0], '?')}, in the log) to "
+                      f"{motct} ({names.get(motct, '?')}), one for every compass, and the log's nonzero {shown} of "
+                      f"another compass would then act per {'A' if motct == 2 else 'unit throttle'}; nothing "
+                      "written: export every compass's calibration together (flight --instance all, then export "
+                      f"--instance all), or {refit}")
 
 
 def onboard_power_compensation(cal: Calibration) -> tuple[int | None, dict[str, float]] | None:
