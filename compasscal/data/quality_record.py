@@ -109,6 +109,11 @@ class _Record:
 #: (``pipeline.prediction.measured_misfit_deg``, ``largest_misfit_measure``); per attitude also
 #: ``{key}_from_unresolved_iron``
 MISFIT_MEASURES = ("from_model_misfit", "from_input_misfit", "from_residual_structure")
+#: the misfit measures in words, as every page, the refusal and the verdict name them (``pipeline.prediction_parts``,
+#: ``quality.verdict``): here, below both, so that they say it the same way
+MISFIT_LABELS = {"from_model_misfit": "model misfit", "from_input_misfit": "the input's own misfit",
+                 "from_residual_structure": "residual structure", "level_from_unresolved_iron": "unresolved iron",
+                 "tilt30_from_unresolved_iron": "unresolved iron"}
 
 
 def finite_or_none(value: Any) -> float | None:
@@ -421,5 +426,5 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "MISFIT_MEASURES", "misfit_measures",
-           "largest_misfit_measure", "finite_or_none", "jsonable"]
+__all__ = ["CalibrationQuality", "PredictedHeadingError", "FloatArray", "MISFIT_MEASURES", "MISFIT_LABELS",
+           "misfit_measures", "largest_misfit_measure", "finite_or_none", "jsonable"]

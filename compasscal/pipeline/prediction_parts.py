@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from ..data.quality_record import misfit_measures
+from ..data.quality_record import MISFIT_LABELS, misfit_measures
 
 #: the parts stated per attitude (``{key}_from_<part>``) that enter the figure, in the order they are printed:
 #: calibrate's (``prediction._at_dip``) and the vehicle methods' (``vehicle.prediction``)
@@ -27,10 +27,6 @@ KEYED_PARTS = (
     ("heading_coverage", "headings counted unevenly (the vehicle standing)"),
     ("given_heading", "the given heading (--heading-std)"),
 )
-#: the misfit measures (``quality_record.misfit_measures``), the largest of which enters
-MISFIT_LABELS = {"from_model_misfit": "model misfit", "from_input_misfit": "the input's own misfit",
-                 "from_residual_structure": "residual structure", "level_from_unresolved_iron": "unresolved iron",
-                 "tilt30_from_unresolved_iron": "unresolved iron"}
 #: the parts the same at every attitude that enter the figure in quadrature (``pipeline.run``, ``complete_prediction``)
 SHARED_PARTS = (("from_residual_beyond_noise", "residual beyond the noise"),
                 ("from_lag", "magnetometer lag, not removed by the firmware (not limited)"))

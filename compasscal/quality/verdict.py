@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..data.quality_record import CalibrationQuality, largest_misfit_measure, misfit_measures
+from ..data.quality_record import MISFIT_LABELS, CalibrationQuality, largest_misfit_measure, misfit_measures
 from .figures import judged_heading_error_deg
 
 
@@ -24,7 +24,8 @@ def _num(value) -> float | None:
     return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
 
 
-#: the parts of a prediction (``PredictedHeadingError`` attributes) other than the parameters', and their fix
+#: the parts of a prediction (``PredictedHeadingError`` attributes, and the per-attitude iron) other than the
+#: parameters', and their fix; of the misfit measures only the one that enters is named
 _OTHER_PARTS = (
     ("level_from_measured_rotation", "the uncertainty of the gyro-measured magnetometer-to-body rotation",
      "record more rotation about every axis"),
@@ -32,6 +33,8 @@ _OTHER_PARTS = (
      "check for interference or a moving field during the recording"),
     ("from_model_misfit", "the model's misfit (residual structure the model cannot describe)",
      "check for interference or a moving field during the recording"),
+    ("from_input_misfit", f"{MISFIT_LABELS['from_input_misfit']} (the input kept as it stands: no fit beat it on "
+     "held-back samples)", "check for interference or a moving field, and record through more orientations"),
     ("from_residual_structure", "the residual's structure over 1-s windows (what the model leaves in the field)",
      "check for interference, a moving field or iron that moves with the sensor during the recording"),
     ("level_from_correlation", "the residuals' correlation in time (fewer independent samples than readings)",
@@ -39,7 +42,16 @@ _OTHER_PARTS = (
     ("from_lag", "the magnetometer's lag behind the gyro, which no ArduPilot parameter removes (stated, not judged)",
      "compensate the lag (PX4: EKF2_MAG_DELAY, which the PX4 export writes from a vehicle log) or pair readings "
      "by time"),
+    # the iron a simpler model leaves out, per attitude: a file key (the record's ``extra``), no attribute; named as
+    # the pages and the refusal name it (``MISFIT_LABELS``)
+    *((f"{key}_from_unresolved_iron",
+       f"the {MISFIT_LABELS[f'{key}_from_unresolved_iron']} (what the iron the simpler model leaves out may cost: "
+       "these samples do not determine the full model)",
+       "turn the sensor through more orientations so that the full model is determined")
+      for key in ("level", "tilt30")),
 )
+#: the misfit measures among the parts (``quality_record.misfit_measures``): only the counted one is named
+_MEASURES = frozenset(MISFIT_LABELS)
 
 
 @dataclass(frozen=True)
@@ -113,9 +125,9 @@ def heading_verdict(quality: CalibrationQuality | Mapping[str, Any] | None, limi
     counted = largest_misfit_measure(pred)
     if limit_deg is not None:
         for name, what, fix in _OTHER_PARTS:
-            value = _num(getattr(pred, name))
-            if name in measures and name != counted:
+            if name in _MEASURES and name != counted:
                 continue
+            value = measures[name] if name == counted else _num(getattr(pred, name))
             if value is not None and value > 0.5 * limit_deg:
                 beyond.append(f"{what} ({_fmt(value)} deg): {fix}")
     return HeadingVerdict(accepted, limit_deg, judged, level, tilt30, beyond, assumed, _num(pred.from_lag))

@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from compasscal.data.quality_record import MISFIT_LABELS
 from compasscal.live.refit import accepted_verdict
 from compasscal.quality.verdict import heading_verdict, short_reasons
 
@@ -107,12 +108,38 @@ def test_verdict_counts_the_iron_a_simpler_model_leaves_out_as_the_pipeline_does
     is a misfit measure like the others: where it is the largest, it is the one that enters, so the verdict must
     not name the smaller model misfit as a part. The verdict and the pipeline take it by one rule
     (``quality_record.largest_misfit_measure``); before, the verdict read the record's attributes, missed the iron
-    and named the model misfit (1.4 deg, above half the 2.5 deg limit) as a part of the figure."""
+    and named the model misfit (1.4 deg, above half the 2.5 deg limit) as a part of the figure; then it named no
+    part in the iron's place, while the refusal and the pages name "unresolved iron" (review of misc)."""
     from compasscal.data.quality_record import largest_misfit_measure
     from compasscal.pipeline.prediction import measured_misfit_deg
 
     pred = {"level": 1.9, "tilt30": 2.0, "from_model_misfit": 1.4, "level_from_unresolved_iron": 1.6}
     assert largest_misfit_measure(pred) == "level_from_unresolved_iron"
     assert measured_misfit_deg(pred, "level") == 1.6
-    text = heading_verdict({"predicted_heading_error_deg": pred}, 2.5).sentence()
+    verdict = heading_verdict({"predicted_heading_error_deg": pred}, 2.5)
+    text = verdict.sentence()
     assert "model's misfit" not in text
+    # the iron is named in its place, with its value and its fix, in the words the pages and the refusal use
+    assert len(verdict.beyond_limit) == 1
+    assert verdict.beyond_limit[0].startswith(f"the {MISFIT_LABELS['level_from_unresolved_iron']} (")
+    assert "(1.6 deg)" in verdict.beyond_limit[0] and "more orientations" in verdict.beyond_limit[0]
+    assert "its largest parts: the unresolved iron" in text
+
+
+def test_verdict_names_the_iron_at_30_deg_tilt_from_a_read_file():
+    """The iron as a file gives it (a calibration's ``quality`` dict read into the record: the per-attitude iron in
+    ``extra``, no attribute), the larger at 30 deg tilt: named with that value, not read as an attribute."""
+    from compasscal.data.quality_record import CalibrationQuality
+
+    pred = {"level": 1.9, "tilt30": 2.4, "from_model_misfit": 0.5, "level_from_unresolved_iron": 1.2,
+            "tilt30_from_unresolved_iron": 1.7}
+    record = CalibrationQuality.from_dict({"predicted_heading_error_deg": pred})
+    beyond = heading_verdict(record, 2.5).beyond_limit
+    assert len(beyond) == 1 and beyond[0].startswith("the unresolved iron (") and "(1.7 deg)" in beyond[0]
+
+
+def test_verdict_names_the_inputs_own_misfit_where_it_enters():
+    """An identity calibration's own misfit (``from_input_misfit``), the largest measure, is the one named."""
+    pred = {"level": 1.9, "tilt30": 2.0, "from_input_misfit": 1.8, "from_residual_structure": 0.4}
+    beyond = heading_verdict({"predicted_heading_error_deg": pred}, 2.5).beyond_limit
+    assert len(beyond) == 1 and beyond[0].startswith(MISFIT_LABELS["from_input_misfit"]) and "(1.8 deg)" in beyond[0]
