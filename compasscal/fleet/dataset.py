@@ -46,20 +46,63 @@ def schema():
 
 def calibration_path(out: str | os.PathLike, sha256: str, instance: Any, job: str | None = None,
                      options: str | None = None) -> Path:
-    """Where an ok row's calibration file is: ``<out>/calibrations/<sha256>-<instance>-<job>-<options>.json``, one
-    per log, compass, job and options fingerprint, so a re-run with other options (or the other job) writes a file
-    of its own and the earlier row's stays as it was. Without ``job`` and ``options`` (rows of datasets written
-    before they were part of the name): ``<sha256>-<instance>.json``. A ``--force`` re-run with the same options
-    replaces its file: the new row supersedes the older one (``latest``), and the older row names the new file."""
+    """Where an ok row's calibration file is written: ``<out>/calibrations/<sha256>-<instance>-<job>-<options>.json``,
+    one per log, compass, job and options fingerprint, so a re-run with other options (or the other job) writes a
+    file of its own and the earlier row's stays as it was. A ``--force`` re-run with the same options replaces its
+    file: the new row supersedes the older one (``latest``), and the older row names the new file. Without ``job``
+    and ``options``: the name datasets written before they were part of it used, ``<sha256>-<instance>.json``
+    (``row_calibration_path`` reads those)."""
     stem = f"{sha256}-{'x' if instance is None else int(instance)}"
     if job is not None and options is not None:
         stem += f"-{_safe(job)}-{_safe(options)}"
     return Path(out) / CALIBRATIONS / f"{stem}.json"
 
 
-def row_calibration_path(out: str | os.PathLike, row: dict[str, Any]) -> Path:
-    """``calibration_path`` of a dataset row (its sha256, instance, job and options fingerprint)."""
+def _own_path(out: str | os.PathLike, row: dict[str, Any]) -> Path:
+    """The file a row is written to (``calibration_path`` of its sha256, instance, job and options)."""
     return calibration_path(out, row["sha256"], row.get("instance"), row.get("job"), row.get("options"))
+
+
+#: what tells two rows of one log and compass apart (``run_at`` is per task, to the microsecond)
+_ROW_ID = ("run_at", "job", "options", "status")
+#: the columns ``row_calibration_path`` reads to find which row a legacy file belongs to
+_LEGACY_COLUMNS = ("sha256", "instance", *_ROW_ID)
+
+
+def row_calibration_path(out: str | os.PathLike, row: dict[str, Any],
+                         rows: list[dict[str, Any]] | None = None) -> Path:
+    """The calibration file of a dataset row: ``calibration_path`` of its sha256, instance, job and options.
+
+    A dataset written before job and options were part of the name has one ``<sha256>-<instance>.json`` per log and
+    compass, overwritten by every later ok row of it: where a row's file under the new name is missing, that file
+    is the row's only if it is the newest (``run_at``) ok row of its log and compass without one (``rows``: the
+    dataset's every row, ``read_rows``, not ``latest``'s; read from ``out`` when not given). An older row's calibration is gone: InputError naming the row
+    and ``--force`` to recompute it, rather than the newer row's file. A row with no file under either name gets
+    the new name (a row that is not ok has none)."""
+    own = _own_path(out, row)
+    if row.get("job") is not None and row.get("options") is not None and own.exists():
+        return own
+    legacy = calibration_path(out, row["sha256"], row.get("instance"))
+    if not legacy.exists():
+        return own
+    rows = read_rows(out, _LEGACY_COLUMNS) if rows is None else rows
+    # the rows that wrote the legacy file, each overwriting the one before: ok, of this log and compass, and with
+    # no file under the new name (written before it)
+    writers = [r for r in rows if r["sha256"] == row["sha256"] and r.get("instance") == row.get("instance")
+               and r.get("status") == "ok" and (r.get("job") is None or r.get("options") is None
+                                                or not _own_path(out, r).exists())]
+    newest = max(writers, key=lambda r: r.get("run_at") or "", default=None)
+    if newest is not None and all(newest.get(k) == row.get(k) for k in _ROW_ID):
+        return legacy
+    what = (f"the {row.get('job') or 'fleet'} row of log {row['sha256'][:12]}... compass "
+            f"{'x' if row.get('instance') is None else row.get('instance')} run at {row.get('run_at') or '?'}")
+    if row.get("status") != "ok":
+        raise InputError(f"{what} has no calibration (status {row.get('status')}: only ok rows have one)")
+    later = f" by the row run at {newest.get('run_at')}" if newest is not None else ""
+    raise InputError(f"{what}: its calibration file {legacy.name} was overwritten{later} (datasets written before "
+                     "files were named by job and options kept one per log and compass); recompute it: "
+                     "`compasscal fleet <the log> --out <this dataset> --force` calibrates it again as a new row "
+                     "with a file of its own")
 
 
 def _safe(part: str) -> str:
@@ -79,7 +122,7 @@ def write_part(out: str | os.PathLike, rows: list[dict[str, Any]]) -> Path | Non
     for row in rows:
         text = row.get("calibration_json")
         if text:
-            path = row_calibration_path(out, row)
+            path = _own_path(out, row)
             path.parent.mkdir(parents=True, exist_ok=True)
             write_text_atomic(path, text)
     table = pa.Table.from_pylist([{c: r.get(c) for c in COLUMNS} for r in rows], schema=schema())
