@@ -102,11 +102,14 @@ def test_the_full_fits_few_shot_prediction_is_not_optimistic(instrument):
     # prediction's RMS over seeds is that times the Student-t widening on 5 residual dof (samples.confidence_factor,
     # 1.11), its own noise ~3 % (its noise estimate on 5 dof: relative variance 2 / 5 per seed). Measured: 1.00,
     # 1.24, 1.05 of it (the full fit's 2.52 deg on magcal_fixture_bh is no over-statement to correct).
-    # The tolerance on both sides is the Monte-Carlo noise of these seeds, not issue 20's 2x: 3 standard deviations
-    # of the ratio over a bootstrap of the seeds (both RMSs recomputed per resample). Measured sd 0.073, 0.097, 0.083
-    # (the analytic 0.077 above misses the prediction's spread beyond its noise estimate: 0.32-0.37 of its mean per
-    # seed for the 0.32 of 5 dof, and the worst attitude's), a band of 0.22-0.29: instrument 8 over-predicts by 2.4
-    # of its sd, within it; a prediction 1.3x too large on all three would fail
+    # Optimism (the side a user pays for: a heading trusted beyond what it is) is held to the Monte-Carlo noise of
+    # these seeds, one-sided, 3 standard deviations of the ratio by the stricter of two estimates: the analytic one
+    # above (0.077) and a bootstrap of the seeds (both RMSs recomputed per resample; measured 0.073, 0.097, 0.083:
+    # it also sees the prediction's spread beyond its noise estimate, 0.32-0.37 of its mean per seed for the 0.32 of
+    # 5 dof, and the worst attitude's). The smaller of the two sets the floor, so neither estimate's width can excuse
+    # an optimism the other would catch: floors 0.78 / 0.77 / 0.77, a prediction 25 % short fails. Over-prediction costs refusals, not trust: it is held apart to issue 20's factor of 2 (measured
+    # ratios 1.00, 1.24, 1.05: instrument 8 over-predicts by 2.4 bootstrap sd, well inside it; a two-sided noise
+    # band held that harmless over-statement within 0.05 of failing)
     from compasscal.pipeline.samples import confidence_factor
     from test_prediction_fewshots import GRID, _heading
 
@@ -133,8 +136,10 @@ def test_the_full_fits_few_shot_prediction_is_not_optimistic(instrument):
     ratio = ratio_of(np.arange(seeds))
     resample = np.random.default_rng(0)
     boot = np.array([ratio_of(resample.integers(0, seeds, seeds)) for _ in range(1000)])
-    band = 3.0 * float(np.std(boot))
-    assert abs(ratio - 1.0) <= band, (ratio, band)
+    analytic_sd = math.hypot(1.0 / math.sqrt(2.0 * seeds), math.sqrt(2.0 / 5.0 / seeds) / 2.0)
+    floor = 1.0 - 3.0 * min(analytic_sd, float(np.std(boot)))
+    assert ratio >= floor, ("optimistic", ratio, floor)
+    assert ratio <= 2.0, ("over-predicts beyond issue 20's 2x", ratio)
 
 
 def test_the_dip_from_the_fewest_still_shots_keeps_the_prediction():
