@@ -35,7 +35,7 @@ from ..geometry.quaternions import QuaternionRotations
 from .choice import SIMPLER_WITHIN, ModelScore, calibrated, snapped_candidates, snapped_note, with_snapped
 from .choice import choose as _choose, firmware_choice as _firmware_choice, score_models as _score_models
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
-from .orientation import check_orientation
+from .orientation import check_orientation, right_angle_costs
 from .linear import STRUCTURES, features, moments, unpack
 from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
@@ -217,10 +217,17 @@ def check_options(structure: str, lag_s: float | None) -> None:
 def _check_units(samples: FlightSamples) -> None:
     """The field-strength plausibility check ``calibrate`` applies (quality.judge_matrix), on an offsets + scale
     fit of at most UNITS_MAX_POINTS samples: readings in nT labelled uT fit a scale of 0.001 and a field of
-    ~50,000 "uT" (issue 22)."""
+    ~50,000 "uT" (issue 22). The fit is in the right-angle axes it fits best (``right_angle_costs``), which a unit
+    error does not change: in the log's own axes a magnetometer mounted at a right angle to the body fits a scale
+    near cos 90 deg (simulated YAW_90: a "948 uT" field, refused as "likely --units counts";
+    tests/flight/test_units_mounting.py), and the orientation check (offsets only) cannot tell the mounting of
+    readings in other units. A general matrix, whose determinant no mounting changes, is not used: on
+    dronekit_la_log171 compass 2 (a judging log) its extra freedom fitted a 104 uT field."""
     rows = spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
     b = samples.expected_body(0.0, rows)
-    prob = Problem(features(samples.raw[rows], None), b, np.ones(b.shape[0]), np.zeros(b.shape[0], dtype=np.int64))
+    n = b.shape[0]
+    _, _, R = right_angle_costs(features(samples.raw[rows], None), b, np.ones(n), "scale")[0]
+    prob = Problem(features(samples.raw[rows] @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
     theta, _, _ = robust_fit(prob, "scale")
     field_strength = median(row_norms(b))
     W, o, _ = unpack(theta, "scale", False)

@@ -19,19 +19,26 @@ def right_angle_rotations() -> list[np.ndarray]:
     return signed_permutations(1)
 
 
-def check_orientation(raw, b, s, w) -> dict[str, Any]:
-    """MAGFit's test: the right-angle rotation of the raw field whose offsets fit is best, kept only when its
-    cost is under half the identity's (else the mounting is taken as logged). The features of the rotated raw
-    field are phi P with P = diag(R^T, 1[, 1]), a signed permutation: their moments are P^T G P and P^T H, so one
-    pass of moments serves all 24 rotations (the same entries, moved and negated)."""
-    phi = features(raw, s)
+def right_angle_costs(phi: np.ndarray, b: np.ndarray, w: np.ndarray, structure: str
+                      ) -> list[tuple[float, int, np.ndarray]]:
+    """(least-squares RMS, index, R) of ``structure`` fitted to the raw field turned by each of the 24 right-angle
+    rotations R (``right_angle_rotations``), best first. The features of the rotated raw field are phi P with
+    P = diag(R^T, 1[, 1]), a signed permutation: their moments are P^T G P and P^T H, so one pass of moments serves
+    all 24 rotations (the same entries, moved and negated)."""
     G, H, bb, ws = moments(phi, b, w, np.zeros(phi.shape[0], dtype=np.int64), 1)
     P = np.eye(phi.shape[1])
     costs = []
     for i, R in enumerate(right_angle_rotations()):
         P[:3, :3] = R.T
-        costs.append((rms_from_moments(P.T @ G[0] @ P, P.T @ H[0], float(bb[0]), float(ws[0]), "offsets"), i, R))
+        costs.append((rms_from_moments(P.T @ G[0] @ P, P.T @ H[0], float(bb[0]), float(ws[0]), structure), i, R))
     costs.sort(key=lambda c: c[0])
+    return costs
+
+
+def check_orientation(raw, b, s, w) -> dict[str, Any]:
+    """MAGFit's test: the right-angle rotation of the raw field whose offsets fit is best (``right_angle_costs``),
+    kept only when its cost is under half the identity's (else the mounting is taken as logged)."""
+    costs = right_angle_costs(features(raw, s), b, w, "offsets")
     identity = next(c for c in costs if np.allclose(c[2], np.eye(3)))
     best = costs[0]
     use = best if best[0] < 0.5 * identity[0] else identity
@@ -69,4 +76,4 @@ class EnumOnly(str):
         return out
 
 
-__all__ = ["right_angle_rotations", "check_orientation", "EnumSnap", "EnumOnly"]
+__all__ = ["right_angle_rotations", "right_angle_costs", "check_orientation", "EnumSnap", "EnumOnly"]
