@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry.orientations import ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS
+from ..geometry.orientations import (ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS, Orientation, nearest_orientation,
+                                     rotation_angle_deg, rotation_heading_cost_deg)
 
 #: the magnetometer delay each ArduPilot EKF assumes (ms), by EKF (AHRS_EKF_TYPE)
 ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
@@ -243,6 +244,49 @@ def orientation_frames(autopilot: Any, orient: int | None) -> tuple[np.ndarray, 
     return (m, np.eye(3)) if str(autopilot) == "px4" else (np.eye(3), m)
 
 
+#: a rotation smaller than this (deg) is rounding (float32 parameters: ~1e-5 deg), not a rotation the file cannot
+#: express; a thousandth of a degree changes no heading
+ROTATION_TOL_DEG = 1e-3
+
+
+def rotation_loss(applied: np.ndarray, r: np.ndarray, dip_deg: float) -> tuple[np.ndarray, float, float]:
+    """What a firmware that applies the rotation ``applied`` where a calibration holds ``r`` (both in the frame its
+    orientation parameter acts in) drops: the error ``applied r^T`` (the firmware's body field = error @ the
+    calibration's), its angle (deg) and its worst heading error at level at ``dip_deg`` (0 below
+    ROTATION_TOL_DEG: rounding). What export states (``export.rotation.plan_rotation``) and flight counts."""
+    error = applied @ r.T
+    lost = float(rotation_angle_deg(error))
+    return error, lost, 0.0 if lost < ROTATION_TOL_DEG else rotation_heading_cost_deg(error, dip_deg)
+
+
+def nearest_entry(r: np.ndarray, dip_deg: float) -> tuple[Orientation, np.ndarray, float, float]:
+    """The orientation entry nearest the rotation ``r`` (in the frame the parameter acts in) and what writing it
+    drops (``rotation_loss``: error, angle, level heading cost at ``dip_deg``)."""
+    entry, _ = nearest_orientation(r)
+    return (entry, *rotation_loss(entry.matrix, r, dip_deg))
+
+
+def auto_writes_entry(custom: bool, entry_cost_deg: float, max_heading_error_deg: float) -> bool:
+    """``--rotation auto``, the default export, for a rotation the firmware carries: the nearest orientation entry
+    where the firmware takes no custom angles (``custom`` false: the log's parameters show none,
+    ``custom_rotation``) or where that entry's level heading cost (``nearest_entry``) is within
+    ``max_heading_error_deg`` (an entry loads at once; ArduPilot's CUST_ROTn_* only after CUST_ROT_ENABLE = 1 and a
+    reboot); else the exact custom angles. The one rule ``export.firmware_input.resolve_rotation`` applies and
+    ``flight.rotation_left.export_left`` counts the drop of."""
+    return not custom or entry_cost_deg <= max_heading_error_deg
+
+
+def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
+    """Where the firmware drops a fitted rotation (a ``dropped`` RotationFate), the rotation it applies instead to
+    the symmetric part export writes, in the axes of the log's readings: none for ArduPilot (its readings already
+    carry COMPASS_ORIENTn or AHRS_ORIENTATION), R(SENS_BOARD_ROT) for a PX4 internal magnetometer (None where the
+    log does not record it or it is no entry: export then refuses the rotation; ``px4_rotation_fate``)."""
+    if prov.get("autopilot") != "px4":
+        return np.eye(3)
+    value = _enum_value(prov.get("board_rotation"), _PX4_VALUES)
+    return None if value is None else orientation_frames("px4", value)[0]
+
+
 __all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
-           "rotation_fate"]
+           "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame"]

@@ -35,7 +35,7 @@ from ..geometry.quaternions import QuaternionRotations
 from .choice import SIMPLER_WITHIN, ModelScore, calibrated, snapped_candidates, snapped_note, with_snapped
 from .choice import choose as _choose, firmware_choice as _firmware_choice, score_models as _score_models
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
-from .orientation import check_orientation, right_angle_costs
+from .orientation import FirmwareFrame, check_orientation, right_angle_costs
 from .linear import STRUCTURES, features, moments, unpack
 from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
@@ -270,15 +270,23 @@ def _start(samples: FlightSamples, with_signal: bool | None, drop_disturbed: boo
     return _Start(samples, notes, b0, w0, det, signal_ok, iron_ok, coverage0)
 
 
-def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
-    """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note."""
+def _orientation(st: _Start, s: np.ndarray | None, base: FirmwareFrame | None = None) -> dict[str, Any]:
+    """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note; from the axes of
+    ``base`` (the rotation the firmware applies itself, ``FirmwareFrame``) where given: R0 = R base."""
     b0, w0 = st.b0, st.w0
     sub = spread_rows(b0.shape[0], LAG_MAX_POINTS)
-    info = check_orientation(st.samples.raw[sub], b0[sub], None if s is None else s[sub], w0[sub])
+    raw = st.samples.raw[sub] if base is None else st.samples.raw[sub] @ base.frame.T
+    info = check_orientation(raw, b0[sub], None if s is None else s[sub], w0[sub])
     if info["changed"]:
         st.notes.append(f"the magnetometer axes fit a right-angle rotation (ZYX {info['euler_zyx_deg']} deg) "
-                        f"{info['cost_ratio_vs_identity']:.1f} times better than as logged: check COMPASS_ORIENT / "
-                        "CAL_MAGn_ROT")
+                        f"{info['cost_ratio_vs_identity']:.1f} times better than as logged"
+                        + (f" in the axes of {base.label}" if base is not None else "")
+                        + ": check COMPASS_ORIENT / CAL_MAGn_ROT")
+    if base is not None:
+        R0 = info["R0"] @ base.frame
+        st.notes.append(f"fitted in the axes of {base.label}, which the firmware applies itself ({base})")
+        info = {**info, "R0": R0, "changed": not np.allclose(R0, np.eye(3)), "frame": base.label,
+                "euler_zyx_deg": QuaternionRotations.from_matrix(R0).as_euler("ZYX", degrees=True).round(6).tolist()}
     return info
 
 
@@ -391,7 +399,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     st = _start(samples, with_signal, drop_disturbed)
     samples, notes = st.samples, st.notes
     s = samples.signal if st.signal_ok else None
-    R0_info = _orientation(st, s)
+    base = (not_expressible or {}).get("rotation")
+    R0_info = _orientation(st, s, base if isinstance(base, FirmwareFrame) else None)
     R0 = R0_info["R0"]
     raw = samples.raw @ R0.T
     phi_full = features(raw, s)

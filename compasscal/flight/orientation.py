@@ -76,4 +76,20 @@ class EnumOnly(str):
         return out
 
 
-__all__ = ["right_angle_rotations", "right_angle_costs", "check_orientation", "EnumSnap", "EnumOnly"]
+class FirmwareFrame(str):
+    """Why a rotation model is no candidate (a value of ``workflow.not_expressible``) where the firmware drops a
+    fitted rotation and applies a fixed one of its own, ``frame`` (in the log's axes; a PX4 internal magnetometer:
+    SENS_BOARD_ROT, ``core.firmware.dropped_frame``), to the symmetric part export writes: ``fit_flight`` fits the
+    models in its axes (the orientation check starts from it), so the iron model is what the firmware applies."""
+
+    frame: np.ndarray
+    label: str
+
+    def __new__(cls, reason: str, frame: np.ndarray, label: str) -> "FirmwareFrame":
+        out = super().__new__(cls, reason)
+        out.frame, out.label = frame, label
+        return out
+
+
+__all__ = ["right_angle_rotations", "right_angle_costs", "check_orientation", "EnumSnap", "EnumOnly",
+           "FirmwareFrame"]

@@ -12,7 +12,7 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import custom_rotation, orientation_frames, rotation_fate
+from ..core.firmware import custom_rotation, dropped_frame, orientation_frames, rotation_fate
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
@@ -22,7 +22,7 @@ from ..core.units import convert_field
 from .fit import FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
-from .orientation import EnumOnly, EnumSnap
+from .orientation import EnumOnly, EnumSnap, FirmwareFrame
 from .rotation_left import ROTATION_PART, export_left, rotation_fixes, rotation_left, with_rotation_left
 from .reference import YAW_PRIOR_DEG
 from .samples import with_fix
@@ -358,7 +358,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
     shows no custom-angle parameters, so export's default (--rotation auto: custom where the log's firmware has
     them, else the nearest entry) would not write what the flight scored (an ``EnumOnly`` reason: the rotation
     snapped to that entry is then a candidate of its own where the snap drops no more than
-    ``max_heading_error_deg``, ``choice.snapped_candidates``). Nothing for readings with the onboard calibration applied (export refuses
+    ``max_heading_error_deg``, ``choice.snapped_candidates``); where the firmware applies a fixed rotation of its
+    own instead (a PX4 internal magnetometer: SENS_BOARD_ROT, ``core.firmware.dropped_frame``), a ``FirmwareFrame``
+    reason, in whose axes the models are fitted. Nothing for readings with the onboard calibration applied (export refuses
     every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
     into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
     COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
@@ -372,6 +374,9 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
         return {"rotation": EnumOnly(f"{fate.reason}: the default export would write the nearest orientation and "
                                      f"drop the fitted rotation; {_redo(structure)}", EnumSnap(*orientation_frames(
                                          prov.get("autopilot"), fate.orient), max_heading_error_deg))}
+    frame = dropped_frame(prov) if fate.fate == "dropped" else None
+    if frame is not None and not np.allclose(frame, np.eye(3)):   # the models are fitted in its axes (fit_flight)
+        return {"rotation": FirmwareFrame(fate.reason, frame, f"SENS_BOARD_ROT {prov.get('board_rotation')}")}
     return {"rotation": fate.reason}
 
 
