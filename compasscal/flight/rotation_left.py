@@ -1,25 +1,25 @@
 """What a written flight calibration leaves of the mounting rotation the flight shows, counted in its predicted
 heading error (the part ``ROTATION_PART``): a rotation model the log's firmware cannot take that fits better
 (``rotation_left``), what a rotation snapped to the nearest orientation entry drops (``snap_left``), and what the
-default export (--rotation auto) drops where it writes the nearest entry of a rotation the firmware could take as
-custom angles (``export_left``). Moved out of ``workflow`` (unchanged but for the last two)."""
+default export (--rotation auto) drops of the rotation the calibration holds (``export_left``: the nearest entry,
+or on a firmware that drops the rotation its own fixed one), whatever the model. Moved out of ``workflow``
+(unchanged but for the last two)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from ..core.firmware import orientation_frames
+from ..core.firmware import (RotationFate, auto_writes_entry, dropped_frame, nearest_entry, orientation_frames,
+                             rotation_loss)
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
-from ..geometry.orientations import rotation_heading_cost_deg
 from ..geometry.rotations import polar_decomposition
 from .choice import SIMPLER_WITHIN, ModelScore
 from .fit import FlightFit, FlightSamples
-from .orientation import EnumSnap
 
 
 def _heading_deg(ned: np.ndarray) -> np.ndarray:
@@ -82,40 +82,50 @@ def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[Model
     return out
 
 
-def export_left(fit: FlightFit, samples: FlightSamples, autopilot: Any, orient: int | None) -> dict[str, Any]:
-    """Where the log's firmware takes the fitted rotation as custom angles (``fit.structure`` "rotation"), what the
-    default export (--rotation auto, ``export.firmware_input.resolve_rotation``) leaves: it writes the nearest
-    orientation entry (the composition ``EnumSnap``, ``core.firmware.orientation_frames`` of the logged ``orient``)
-    where that entry's worst level heading cost (``rotation_heading_cost_deg`` at the dip export costs a flight
-    file at, DEFAULT_DIP_DEG: a flight file states none) is within export's default --max-heading-error; then the
-    written W' = E S turns the heading by E R^T, whose RMS over ``samples`` through the logged attitude is counted
-    as ``rms_deg`` (``with_rotation_left``), with --rotation custom as the fix. {} where export writes the angles.
-    Flight sits below export (the layers), so the rule's pieces are called here, not ``plan_rotation``."""
-    if fit.structure != "rotation" or orient is None:
-        return {}
-    frames = EnumSnap(*orientation_frames(autopilot, orient), MAX_HEADING_ERROR_DEG)
+def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any], fate: RotationFate) -> dict[str, Any]:
+    """What the default export (--rotation auto) drops of the calibration's mounting rotation R (of W = R S: the
+    rotation model's, or the axes the orientation check or a firmware frame gave the other models) on the log's
+    firmware (``fate``, ``core.firmware.rotation_fate`` of the compass of provenance ``prov``): the firmware applies
+    E in its place and the heading turns by E R^T, whose RMS over ``samples`` through the logged attitude is
+    counted as ``rms_deg`` (``with_rotation_left``). E is the nearest orientation entry (``core.firmware
+    .nearest_entry`` of the composition ``core.firmware.orientation_frames`` of the logged ``orient``) where
+    ``core.firmware.auto_writes_entry`` (export's own rule, at the dip export costs a flight file at,
+    DEFAULT_DIP_DEG: a flight file states none; ``stated_only`` where --rotation custom writes the angles exactly,
+    the fix then), or the rotation the firmware applies itself where it drops the fitted one
+    (``core.firmware.dropped_frame``). {} where export writes it exactly or refuses it."""
+    if fit.structure != "rotation" and not fit.orientation.get("changed"):
+        return {}   # the calibration's frame is "sensor": export writes W as it is
     R, _ = polar_decomposition(fit.W)
-    entry, E = frames.snap(R)
+    custom = bool(fate.custom)
+    if fate.fate == "carried" and fate.orient is not None:
+        left, right = orientation_frames(prov.get("autopilot"), fate.orient)
+        entry, _, _, cost = nearest_entry(left @ R @ right, DEFAULT_DIP_DEG)
+        if not auto_writes_entry(custom, cost, MAX_HEADING_ERROR_DEG) or cost < 1e-9:
+            return {}
+        E, written = left.T @ entry.matrix @ right.T, f"the nearest orientation {entry.label}"
+        why = (f"{written} (its worst level heading cost {cost:.2f} deg is within the default --max-heading-error "
+               f"{MAX_HEADING_ERROR_DEG:g} deg)" if custom else f"{written} (the firmware takes no custom angles)")
+    elif fate.fate == "dropped" and dropped_frame(prov) is not None:
+        E, written, custom = dropped_frame(prov), "only the symmetric part", False
+        why = f"{written} ({fate.reason})"
+    else:
+        return {}
     error = E @ R.T     # the exported calibrated field = error @ the fit's (W' = E S = E R^T W)
-    cost = rotation_heading_cost_deg(frames.left @ error @ frames.left.T, DEFAULT_DIP_DEG)   # in export's axes
-    if cost > frames.limit_deg or cost < 1e-9:
+    _, lost, cost = rotation_loss(E, R, DEFAULT_DIP_DEG)
+    if cost == 0.0:
         return {}
     cal = fit.apply(samples.raw, samples.signal)
     d = (_heading_deg(samples.to_ned(cal @ error.T, fit.fitted_lag_s))
          - _heading_deg(samples.to_ned(cal, fit.fitted_lag_s)) + 180) % 360 - 180
-    rms = float(np.sqrt(np.mean(d ** 2)))
-    return {"model": fit.structure, "rotation_deg": fit.rotation_deg, "rms_deg": rms,
-            "p95_deg": float(np.percentile(np.abs(d), 95)), "cost_deg": cost, "entry": entry.label,
-            "why": f"the default export writes the nearest orientation {entry.label}",
-            "fixes": "export with --rotation custom, which writes the rotation exactly as custom angles and removes "
-                     "this part",
-            "note": (f"`compasscal export` with its default --rotation auto writes the nearest orientation "
-                     f"{entry.label} (its worst level heading cost {cost:.2f} deg is within the default "
-                     f"--max-heading-error {MAX_HEADING_ERROR_DEG:g} deg), which turns the heading from the fitted "
-                     f"{fit.rotation_deg:.1f} deg rotation by {rms:.2f} deg RMS over the flight (up to "
-                     f"{np.percentile(np.abs(d), 95):.1f} deg, 95th percentile): counted as \"{ROTATION_PART}\"; "
-                     "`compasscal export --rotation custom` writes it exactly as custom angles and removes that "
-                     "part")}
+    rms, p95 = float(np.sqrt(np.mean(d ** 2))), float(np.percentile(np.abs(d), 95))
+    fix = ("`compasscal export --rotation custom` writes it exactly as custom angles and removes that part"
+           if custom else rotation_fixes(prov.get("autopilot")))
+    return {"model": fit.structure, "rotation_deg": lost, "rms_deg": rms, "p95_deg": p95,
+            "why": f"the default export writes {why}", "stated_only": custom, "fixes": fix,
+            "turns": f"the calibration exported turns the heading from the fitted {fit.structure}'s",
+            "note": (f"`compasscal export` with its default --rotation auto writes {why}, which turns the heading "
+                     f"from the fitted {fit.rotation_deg:.1f} deg rotation by {rms:.2f} deg RMS over the flight (up "
+                     f"to {p95:.1f} deg, 95th percentile): counted as \"{ROTATION_PART}\"; {fix}")}
 
 
 def with_rotation_left(fit: FlightFit, left: dict[str, Any]) -> FlightFit:

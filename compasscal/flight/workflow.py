@@ -217,8 +217,9 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
         reason.update(kind="rotation_firmware_cannot_carry", rotation_left=dict(left))
         raise FlightRefused(
             f"compass {instance}: the flight shows a {left['rotation_deg']:.1f} deg {ROTATION_PART} ({left['why']}): "
-            f"the calibration written ({fit.structure}) turns the heading from the better-fitting {left['model']}'s "
-            f"by {part:.2f} deg RMS over the flight, which makes its predicted heading error {pred:.3g} deg > "
+            + left.get("turns", f"the calibration written ({fit.structure}) turns the heading from the better-fitting "
+                                f"{left['model']}'s")
+            + f" by {part:.2f} deg RMS over the flight, which makes its predicted heading error {pred:.3g} deg > "
             f"{max_heading_error_deg:g} deg ({without:.2f} deg without it); {left['fixes']}",
             reason, fit, fitted_samples(fit, samples))
     still += "".join(f"; not candidates: {', '.join(names)}, which the firmware cannot take ({why})"
@@ -234,11 +235,12 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
 
 def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int,
                         refit: Callable[[ModelScore], FlightFit]) -> tuple[FlightFit, dict[str, Any]]:
-    """``fit`` (chosen by "auto") with the mounting rotation the log's firmware cannot carry counted in its
-    predicted error (``rotation_left`` over the samples the fit used, ``with_rotation_left``), and what is left
-    (with its ``fixes`` for the log's firmware, for ``check_heading_error``; {} where nothing is), or, where the
-    firmware takes the rotation chosen as custom angles, what the default export drops of it (``export_left``): what
-    ``run_flight`` judges. A still fit checks no rotation: itself."""
+    """``fit`` with the mounting rotation the log's firmware cannot carry counted in its predicted error
+    (``rotation_left`` over the samples the fit used, ``with_rotation_left``), and what is left (with its ``fixes``
+    for the log's firmware, for ``check_heading_error``; {} where nothing is), or else what the default export
+    drops of the rotation the calibration holds (``export_left``, whatever the model, chosen or given by --model:
+    the nearest entry, or the firmware's own rotation where it drops the fitted one; ``stated_only`` where
+    --rotation custom writes it exactly): what ``run_flight`` judges. A still fit checks no rotation: itself."""
     if isinstance(fit, StillFit):
         return fit, {}
     used = fitted_samples(fit, samples)
@@ -246,9 +248,8 @@ def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, 
     prov = flight_provenance(log, instance)
     if left:
         left["fixes"] = rotation_fixes(prov.get("autopilot"))
-    elif fit.structure == "rotation" and prov.get("autopilot") and not prov.get("onboard_calibration_applied"):
-        fate = _fate(prov, "auto")   # a rotation chosen: the firmware takes it; what the default export drops
-        left = export_left(fit, used, prov.get("autopilot"), fate.orient) if fate.custom else {}
+    elif prov.get("autopilot") and not prov.get("onboard_calibration_applied"):
+        left = export_left(fit, used, prov, _fate(prov, fit.structure))
     return with_rotation_left(fit, left), left
 
 
@@ -360,8 +361,8 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
     snapped to that entry is then a candidate of its own where the snap drops no more than
     ``max_heading_error_deg``, ``choice.snapped_candidates``); where the firmware applies a fixed rotation of its
     own instead (a PX4 internal magnetometer: SENS_BOARD_ROT, ``core.firmware.dropped_frame``), a ``FirmwareFrame``
-    reason, in whose axes the models are fitted. Nothing for readings with the onboard calibration applied (export refuses
-    every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
+    reason, in whose axes the models are fitted. Nothing for readings with the onboard calibration applied (export
+    refuses every model of those: a refusal of the log, not of a model) or a log of no autopilot (a CSV: every model goes
     into the c/json export). The interference term has no such limit: every ArduPilot log the readers take has
     COMPASS_MOTCT and every PX4 raw sensor_mag log CAL_MAG_COMP_TYP (export.motor)."""
     prov = flight_provenance(log, instance)
@@ -436,13 +437,15 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             fit = fit_any(samples, structure=structure, with_signal=with_signal,
                           not_expressible=not_expressible(log, inst, structure, max_heading_error_deg), **options)
             # the mounting rotation the firmware cannot carry, counted in the predicted error before it is judged
-            counted, left = (fit, {}) if structure != "auto" else count_rotation_left(
+            # (whatever the model: an explicit --model rotation's export drops it as auto's would)
+            counted, left = count_rotation_left(
                 fit, samples, log, inst,
                 lambda sc: fit_any(samples, structure=sc.structure, with_signal=sc.with_signal, **options))
             # what only the default export drops (``export_left``: --rotation custom writes it) is stated, not
             # judged: a refusal would leave nothing to export with --rotation custom
-            check_heading_error(fit if "entry" in left else counted, inst, max_heading_error_deg, samples,
-                                {} if "entry" in left else left)
+            stated = bool(left.get("stated_only"))
+            check_heading_error(fit if stated else counted, inst, max_heading_error_deg, samples,
+                                {} if stated else left)
             fit = counted
         except CompassCalError as err:
             if len(wanted) == 1:

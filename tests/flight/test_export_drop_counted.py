@@ -38,6 +38,23 @@ def _export(cal, **options):
     return text.splitlines()
 
 
+def default_export_band(fit, truth, M, E):
+    """(the true level heading error of the calibration the default export writes, W' = E S with E the rotation the
+    firmware applies in the log's axes; the band the prediction must be within of it). The band: twice the
+    parameters' part, plus how far the same fitted drop differs between the flight's attitudes (banked too, the
+    measure rotation_left and the snap use: the part) and the level headings the truth is over."""
+    U, s, Vt = np.linalg.svd(fit.W)
+    exported = replace(fit, W=E @ (Vt.T * s) @ Vt)
+    yaw = np.radians(np.arange(0.0, 360.0, 10.0))
+    b = Rotation.from_euler("Z", yaw[:, None]).inv().apply(truth.field_ned_ut)
+    raw = truth.readings(b, np.zeros(yaw.size)) @ M
+    h = [np.degrees(np.arctan2(c[:, 1], c[:, 0])) for c in (exported.apply(raw), fit.apply(raw))]
+    drop_level = float(np.sqrt(np.mean(((h[0] - h[1] + 180) % 360 - 180) ** 2)))
+    band = 2 * flight_prediction(fit)["level_from_parameters"] + abs(fit.prediction_parts.get(ROTATION_PART, 0.0)
+                                                                      - drop_level)
+    return _level_rms_deg(exported, truth, M), band
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_default_exports_drop_is_counted_and_custom_removes_it(monkeypatch, seed):
     log, truth, M = _custom_log(seed)
@@ -51,17 +68,8 @@ def test_the_default_exports_drop_is_counted_and_custom_removes_it(monkeypatch, 
     # what the default export writes: the nearest entry, with the fit's symmetric part (W' = E S)
     lines = _export(r.calibration)
     assert "COMPASS_ORIENT,1" in lines
-    U, s, Vt = np.linalg.svd(fit.W)
-    exported = replace(fit, W=M @ (Vt.T * s) @ Vt)
-    true_default = _level_rms_deg(exported, truth, M)
-    # the part is the drop's RMS over the flight's attitudes (banked too, the measure rotation_left and the snap
-    # use); the truth is over level headings: the band adds how far the same fitted drop differs between the two
-    yaw = np.radians(np.arange(0.0, 360.0, 10.0))
-    b = Rotation.from_euler("Z", yaw[:, None]).inv().apply(truth.field_ned_ut)
-    raw = truth.readings(b, np.zeros(yaw.size)) @ M
-    h = [np.degrees(np.arctan2(c[:, 1], c[:, 0])) for c in (exported.apply(raw), fit.apply(raw))]
-    drop_level = float(np.sqrt(np.mean(((h[0] - h[1] + 180) % 360 - 180) ** 2)))
-    assert abs(fit.predicted_heading_error_deg - true_default) <= 2 * params + abs(part - drop_level)
+    true_default, band = default_export_band(fit, truth, M, M)
+    assert abs(fit.predicted_heading_error_deg - true_default) <= band
     # --rotation custom writes it exactly: its true error is the parameters' part alone
     assert "COMPASS_ORIENT,101" in _export(r.calibration, rotation="custom")
     true_custom = _level_rms_deg(fit, truth, M)
