@@ -45,8 +45,8 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, not_an_orientation, orientation_frames,  # noqa: F401
-                             px4_external, rotation_fate)   # (px4_external: px4.py)
+from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, auto_writes_entry, not_an_orientation,  # noqa: F401
+                             orientation_frames, px4_external, rotation_fate)   # (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
 from ..core.limits import DEFAULT_DIP_DEG
@@ -275,11 +275,11 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
     rotation = source.rotatable and cal.frame == "accelerometer"
     kind = source.custom if source.custom in CUSTOM_KINDS else "cust_rot"
     notes: list[str] = []
-    if options.rotation == "auto":
+    if options.rotation == "auto":   # the rule: core.firmware.auto_writes_entry (flight counts what it drops)
         if not (rotation and source.custom):
             return replace(options, rotation="enum", custom_kind=kind), []
         cost, loss = _enum_cost(source, options)
-        if cost <= options.max_heading_error_deg:
+        if auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
             return replace(options, rotation="enum", custom_kind=kind), []
         slot, held = _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
         if slot is None:

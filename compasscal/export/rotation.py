@@ -27,16 +27,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core.errors import ExportError
+# ROTATION_TOL_DEG: export.px4 imports it from here
+from ..core.firmware import ROTATION_TOL_DEG, nearest_entry, rotation_loss  # noqa: F401
 from ..data.calibration import Calibration
 from ..geometry.rotations import polar_decomposition as geometry_polar
-from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
-                            rotation_heading_cost_deg)
+from ..geometry.orientations import Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg
 
 ROTATION_MODES = ("auto", "enum", "custom")
-
-#: a rotation smaller than this (deg) is rounding (float32 parameters: ~1e-5 deg), not a rotation the file cannot
-#: express; a thousandth of a degree changes no heading
-ROTATION_TOL_DEG = 1e-3
 
 
 class RotationLossError(ExportError):
@@ -89,20 +86,19 @@ def plan_rotation(w: np.ndarray, rotatable: bool, mode: str, dip_deg: float,
         r, s = np.eye(3), 0.5 * (w + w.T)
     else:
         r, s = polar_decomposition(w)
-    if not rotatable:
-        angle = float(rotation_angle_deg(r))
-        cost = 0.0 if angle < ROTATION_TOL_DEG else rotation_heading_cost_deg(r.T, dip_deg)
+    if not rotatable:   # the firmware applies none in its place: what is lost is r itself
+        _, angle, cost = rotation_loss(np.eye(3), r, dip_deg)
         return FirmwareRotation("keep", r, np.eye(3), None, None, angle if cost else 0.0, cost, dip_deg,
                                 fixed_reason), s
-    nearest, _ = nearest_orientation(r)
     if mode == "custom":   # else the nearest entry ("auto" unresolved, with no log to tell, as "enum")
         rpy = custom_angles_deg(r)
         applied = orientation_matrix(*rpy)
-    else:
-        rpy, applied = None, nearest.matrix
-    error = applied @ r.T  # the firmware's body field = error @ compasscal's
-    lost = float(rotation_angle_deg(error))
-    cost = 0.0 if lost < ROTATION_TOL_DEG else rotation_heading_cost_deg(error, dip_deg)
+        nearest, _ = nearest_orientation(r)
+        _, lost, cost = rotation_loss(applied, r, dip_deg)
+    else:   # the firmware's body field = (E r^T) @ compasscal's (core.firmware.nearest_entry, which flight counts)
+        rpy = None
+        nearest, _, lost, cost = nearest_entry(r, dip_deg)
+        applied = nearest.matrix
     return FirmwareRotation(mode, r, applied, nearest, rpy, lost, cost, dip_deg), s
 
 
