@@ -1,7 +1,7 @@
 """The flight fit's model choice: every candidate model's held-back score (``score_models``), the simplest within
 SIMPLER_WITHIN of the best (``choose``), among the models the log's firmware takes (``firmware_choice``), with a
 rotation the firmware takes only as its nearest orientation entry scored as that entry (``snapped_candidates``).
-Moved out of ``fit`` (which re-exports them) unchanged but for the snapped rotation."""
+Moved out of ``fit`` unchanged but for the snapped rotation."""
 
 from __future__ import annotations
 

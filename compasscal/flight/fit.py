@@ -31,9 +31,9 @@ from ..quality import figures as quality
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
 from ..geometry.quaternions import QuaternionRotations
-# the model choice (moved to ``choice``; its names kept here, where the package and the benchmarks import them)
-from .choice import SIMPLER_WITHIN, ModelScore, calibrated, snapped_candidates, snapped_note, with_snapped
-from .choice import choose as _choose, firmware_choice as _firmware_choice, score_models as _score_models
+# the model choice (``choice``; SIMPLER_WITHIN and ModelScore are also imported from here by the benchmarks)
+from .choice import SIMPLER_WITHIN, ModelScore, calibrated, firmware_choice, score_models, snapped_candidates
+from .choice import snapped_note, with_snapped
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import FirmwareFrame, check_orientation, right_angle_costs
 from .linear import STRUCTURES, features, moments, unpack
@@ -291,8 +291,8 @@ def _orientation(st: _Start, s: np.ndarray | None, base: FirmwareFrame | None = 
 
 
 def wander_kept(with_wander: float, without: float) -> bool:
-    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model (``_choose``),
-    its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
+    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model
+    (``choice.choose``), its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
 
     Set on the tuning logs (benchmarks/bench_flight.py, all three scorings): the rule it replaces kept the wander
     unless it was more than SIMPLER_WITHIN worse, so gains within the noise kept it. On arduplane_sitl_vtol
@@ -386,15 +386,16 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     ``undetermined_lag_s``: the delay to fit at instead of the measured lag where the flight does not determine it
     (``lag.lag_determined``; PX4: the logged EKF2_MAG_DELAY, which its export then keeps). ``not_expressible``:
     structure -> why the log's firmware cannot take its parameters (``core.firmware.rotation_fate``, which export
-    applies): with ``structure`` "auto" such a model is scored but not chosen (``_firmware_choice``); where the
+    applies): with ``structure`` "auto" such a model is scored but not chosen (``choice.firmware_choice``); where the
     firmware takes a rotation only as its nearest orientation entry (an ``orientation.EnumOnly`` reason), the
     rotation snapped to that entry is scored as written (its symmetric part fitted in the entry's axes,
     ``choice.snapped_candidates``) and is a candidate where the snap drops no more than the reason's limit
     (``_snap_drop_deg``, after the fit: else chosen again without it).
 
     Steps: check the options and units, leave out disturbed segments, check what the flight determines
-    (``_start``); the orientation check; the lag; every model's held-back score (``_score_models``) and the
-    choice (``_choose``); the chosen model with the yaw wander (``_with_yaw_nuisance``); its covariance."""
+    (``_start``); the orientation check; the lag; every model's held-back score (``choice.score_models``) and the
+    choice (``choice.firmware_choice``); the chosen model with the yaw wander (``_with_yaw_nuisance``); its
+    covariance."""
     check_options(structure, lag_s)
     st = _start(samples, with_signal, drop_disturbed)
     samples, notes = st.samples, st.notes
@@ -427,7 +428,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
-    scores, fits, wr_all, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
+    scores, fits, wr_all, delta = score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     if structure != "auto" and not_expressible and structure in not_expressible:
         notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
                      "export will refuse it or drop that part")
@@ -438,7 +439,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     scores, limit = with_snapped(scores, extra), np.inf if snap is None else snap.limit_deg
     for _ in range(2):   # a snapped rotation that drops more than the limit (``_snap_drop_deg``) is chosen again
         choice_notes: list[str] = []
-        chosen = _firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
+        chosen = firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
                                   choice_notes)
         final = _final(samples, fit_at, chosen, (snap_fits if chosen.enum else fits)[(chosen.structure,
                        chosen.with_signal)], b, w_cov, delta, blocks, yaw_nuisance)

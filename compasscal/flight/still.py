@@ -34,8 +34,8 @@ from ..core.errors import FitRefused, InputError
 from ..core.units import convert_field
 from ..geomag import automatic_model, decimal_year
 from ..geomag import field as geomag_field
-from .fit import MIN_DIRECTION_SPREAD_DEG, FlightFit, ModelScore, StillFlight, _choose, _signal_check, \
-    _Start, fit_flight
+from .choice import ModelScore, choose
+from .fit import MIN_DIRECTION_SPREAD_DEG, FlightFit, StillFlight, _signal_check, _Start, fit_flight
 from .linear import STRUCTURES, features, unpack
 from .reference import YAW_PRIOR_DEG
 from .samples import FlightSamples
@@ -198,7 +198,7 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
     s = samples.signal if signal_ok else None
     phi_full = features(samples.raw, s)
     # the robust weights of the richest determined model, shared by both candidates, and one scoring pass for both
-    # (the features without the signal are the leading four), as ``fit._score_models``
+    # (the features without the signal are the leading four), as ``choice.score_models``
     full = Problem(phi_full, b, w_cov, blocks)
     _, Theta_r, wr = robust_fit(full, "offsets")
     delta = _huber_delta(full.residual_norms(Theta_r))
@@ -206,7 +206,7 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
     held = heldout_scores(full, [("offsets", phi_full.shape[1] if ws else 4) for ws in options], wr, delta)
     scores = [ModelScore("offsets", ws, sc["heldout"], sc["insample"], True, heldout_plain=sc["heldout_plain"])
               for ws, sc in zip(options, held)]
-    chosen = _choose(scores)
+    chosen = choose(scores)
     sc = held[options.index(chosen.with_signal)]
     theta, Theta = sc["theta"], sc["Theta"]
     prob = full if chosen.with_signal or phi_full.shape[1] == 4 else Problem(phi_full[:, :4], b, w_cov, blocks)

@@ -19,7 +19,8 @@ from ..core.limits import MAX_HEADING_ERROR_DEG
 from ..io import resample
 from ..quality.verdict import compass_consistency
 from ..core.units import convert_field
-from .fit import FlightFit, FlightSamples, ModelScore, check_options, prepare_samples, without_disturbed
+from .choice import ModelScore
+from .fit import FlightFit, FlightSamples, check_options, prepare_samples, without_disturbed
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .orientation import EnumOnly, EnumSnap, FirmwareFrame
@@ -207,7 +208,7 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
               "heldout_residual": fit.heldout_rms, "units": fit.units, "samples": fit.n_samples,
               "prediction_parts_deg": dict(getattr(fit, "prediction_parts", {}))}   # FlightFit.prediction_parts
     still = f"; a flight that barely turned: {STILL_VERDICT}" if isinstance(fit, StillFit) else ""
-    # the models the firmware cannot take, scored but not candidates (fit._firmware_choice): named, with why
+    # the models the firmware cannot take, scored but not candidates (choice.firmware_choice): named, with why
     barred = {sc.firmware: [x.name for x in fit.scores if x.firmware == sc.firmware and x.determined]
               for sc in fit.scores if sc.firmware and sc.determined}
     reason["not_candidates"] = {", ".join(names): why for why, names in barred.items()}

@@ -236,15 +236,15 @@ def test_huber_weights_protect_against_clustered_bursts(seed, monkeypatch):
 def test_the_choice_is_on_the_plain_held_back_residual():
     # where the Huber and the plain held-back residual rank two models apart, the plain one (MAGFit's measure,
     # which the benchmark scores every method by) decides; a richer model must still beat the simpler by 1 %
-    from compasscal.flight.fit import SIMPLER_WITHIN, ModelScore, _choose
+    from compasscal.flight.choice import SIMPLER_WITHIN, ModelScore, choose
 
     simple = ModelScore("offsets", False, 17.4, 15.0, True, heldout_plain=19.2)
     rich = ModelScore("scale", False, 17.3, 14.9, True, heldout_plain=19.9)
-    assert _choose([simple, rich]) is simple
+    assert choose([simple, rich]) is simple
     better = ModelScore("scale", False, 17.5, 14.9, True, heldout_plain=19.2 / (1 + 2 * SIMPLER_WITHIN))
-    assert _choose([simple, better]) is better
+    assert choose([simple, better]) is better
     close = ModelScore("scale", False, 10.0, 9.0, True, heldout_plain=19.2 / (1 + 0.5 * SIMPLER_WITHIN))
-    assert _choose([simple, close]) is simple
+    assert choose([simple, close]) is simple
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
