@@ -292,7 +292,8 @@ def _orientation(st: _Start, s: np.ndarray | None, base: FirmwareFrame | None = 
 
 def wander_kept(with_wander: float, without: float) -> bool:
     """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model
-    (``choice.choose``), its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
+    (``choice.choose``), its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than
+    SIMPLER_WITHIN.
 
     Set on the tuning logs (benchmarks/bench_flight.py, all three scorings): the rule it replaces kept the wander
     unless it was more than SIMPLER_WITHIN worse, so gains within the noise kept it. On arduplane_sitl_vtol
@@ -440,7 +441,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     for _ in range(2):   # a snapped rotation that drops more than the limit (``_snap_drop_deg``) is chosen again
         choice_notes: list[str] = []
         chosen = firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
-                                  choice_notes)
+                                 choice_notes)
         final = _final(samples, fit_at, chosen, (snap_fits if chosen.enum else fits)[(chosen.structure,
                        chosen.with_signal)], b, w_cov, delta, blocks, yaw_nuisance)
         if not chosen.enum or _snap_drop_deg(samples, fit_at, chosen, final, (E, R0), scores, fits, b, w_cov, delta,

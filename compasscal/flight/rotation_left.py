@@ -100,7 +100,7 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     if fate.fate == "carried" and fate.orient is not None:
         left, right = orientation_frames(prov.get("autopilot"), fate.orient)
         entry, _, _, cost = nearest_entry(left @ R @ right, DEFAULT_DIP_DEG)
-        if not auto_writes_entry(custom, cost, MAX_HEADING_ERROR_DEG) or cost < 1e-9:
+        if not auto_writes_entry(custom, cost, MAX_HEADING_ERROR_DEG):
             return {}
         E, written = left.T @ entry.matrix @ right.T, f"the nearest orientation {entry.label}"
         why = (f"{written} (its worst level heading cost {cost:.2f} deg is within the default --max-heading-error "
@@ -112,7 +112,7 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
         return {}
     error = E @ R.T     # the exported calibrated field = error @ the fit's (W' = E S = E R^T W)
     _, lost, cost = rotation_loss(E, R, DEFAULT_DIP_DEG)
-    if cost == 0.0:
+    if cost == 0.0:   # below ROTATION_TOL_DEG: written exactly (an entry that is the rotation)
         return {}
     cal = fit.apply(samples.raw, samples.signal)
     d = (_heading_deg(samples.to_ned(cal @ error.T, fit.fitted_lag_s))
