@@ -31,11 +31,11 @@ from ..quality import figures as quality
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
 from ..geometry.quaternions import QuaternionRotations
-# the model choice (moved to ``choice``; its names kept here, where the package and the benchmarks import them)
-from .choice import SIMPLER_WITHIN, ModelScore, calibrated, snapped_candidates, snapped_note, with_snapped
-from .choice import choose as _choose, firmware_choice as _firmware_choice, score_models as _score_models
+# the model choice (``choice``; SIMPLER_WITHIN and ModelScore are also imported from here by the benchmarks)
+from .choice import SIMPLER_WITHIN, ModelScore, calibrated, firmware_choice, score_models, snapped_candidates
+from .choice import snapped_note, with_snapped
 from .lag import LAG_GRID_S, estimate_lag, lag_summary, spread_rows, undetermined_note
-from .orientation import check_orientation
+from .orientation import FirmwareFrame, check_orientation, right_angle_costs
 from .linear import STRUCTURES, features, moments, unpack
 from .reference import YAW_KNOT_S, WanderUndetermined, YawProblem, fit_with_yaw
 from .samples import FlightSamples, prepare_samples
@@ -217,10 +217,17 @@ def check_options(structure: str, lag_s: float | None) -> None:
 def _check_units(samples: FlightSamples) -> None:
     """The field-strength plausibility check ``calibrate`` applies (quality.judge_matrix), on an offsets + scale
     fit of at most UNITS_MAX_POINTS samples: readings in nT labelled uT fit a scale of 0.001 and a field of
-    ~50,000 "uT" (issue 22)."""
+    ~50,000 "uT" (issue 22). The fit is in the right-angle axes it fits best (``right_angle_costs``), which a unit
+    error does not change: in the log's own axes a magnetometer mounted at a right angle to the body fits a scale
+    near cos 90 deg (simulated YAW_90: a "948 uT" field, refused as "likely --units counts";
+    tests/flight/test_units_mounting.py), and the orientation check (offsets only) cannot tell the mounting of
+    readings in other units. A general matrix, whose determinant no mounting changes, is not used: on
+    dronekit_la_log171 compass 2 (a judging log) its extra freedom fitted a 104 uT field."""
     rows = spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
     b = samples.expected_body(0.0, rows)
-    prob = Problem(features(samples.raw[rows], None), b, np.ones(b.shape[0]), np.zeros(b.shape[0], dtype=np.int64))
+    n = b.shape[0]
+    _, _, R = right_angle_costs(features(samples.raw[rows], None), b, np.ones(n), "scale")[0]
+    prob = Problem(features(samples.raw[rows] @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
     theta, _, _ = robust_fit(prob, "scale")
     field_strength = median(row_norms(b))
     W, o, _ = unpack(theta, "scale", False)
@@ -263,21 +270,30 @@ def _start(samples: FlightSamples, with_signal: bool | None, drop_disturbed: boo
     return _Start(samples, notes, b0, w0, det, signal_ok, iron_ok, coverage0)
 
 
-def _orientation(st: _Start, s: np.ndarray | None) -> dict[str, Any]:
-    """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note."""
+def _orientation(st: _Start, s: np.ndarray | None, base: FirmwareFrame | None = None) -> dict[str, Any]:
+    """MAGFit's right-angle orientation check on at most LAG_MAX_POINTS samples, with its note; from the axes of
+    ``base`` (the rotation the firmware applies itself, ``FirmwareFrame``) where given: R0 = R base."""
     b0, w0 = st.b0, st.w0
     sub = spread_rows(b0.shape[0], LAG_MAX_POINTS)
-    info = check_orientation(st.samples.raw[sub], b0[sub], None if s is None else s[sub], w0[sub])
+    raw = st.samples.raw[sub] if base is None else st.samples.raw[sub] @ base.frame.T
+    info = check_orientation(raw, b0[sub], None if s is None else s[sub], w0[sub])
     if info["changed"]:
         st.notes.append(f"the magnetometer axes fit a right-angle rotation (ZYX {info['euler_zyx_deg']} deg) "
-                        f"{info['cost_ratio_vs_identity']:.1f} times better than as logged: check COMPASS_ORIENT / "
-                        "CAL_MAGn_ROT")
+                        f"{info['cost_ratio_vs_identity']:.1f} times better than as logged"
+                        + (f" in the axes of {base.label}" if base is not None else "")
+                        + ": check COMPASS_ORIENT / CAL_MAGn_ROT")
+    if base is not None:
+        R0 = info["R0"] @ base.frame
+        st.notes.append(f"fitted in the axes of {base.label}, which the firmware applies itself ({base})")
+        info = {**info, "R0": R0, "changed": not np.allclose(R0, np.eye(3)), "frame": base.label,
+                "euler_zyx_deg": QuaternionRotations.from_matrix(R0).as_euler("ZYX", degrees=True).round(6).tolist()}
     return info
 
 
 def wander_kept(with_wander: float, without: float) -> bool:
-    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model (``_choose``),
-    its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN.
+    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model
+    (``choice.choose``), its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than
+    SIMPLER_WITHIN.
 
     Set on the tuning logs (benchmarks/bench_flight.py, all three scorings): the rule it replaces kept the wander
     unless it was more than SIMPLER_WITHIN worse, so gains within the noise kept it. On arduplane_sitl_vtol
@@ -371,20 +387,22 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     ``undetermined_lag_s``: the delay to fit at instead of the measured lag where the flight does not determine it
     (``lag.lag_determined``; PX4: the logged EKF2_MAG_DELAY, which its export then keeps). ``not_expressible``:
     structure -> why the log's firmware cannot take its parameters (``core.firmware.rotation_fate``, which export
-    applies): with ``structure`` "auto" such a model is scored but not chosen (``_firmware_choice``); where the
+    applies): with ``structure`` "auto" such a model is scored but not chosen (``choice.firmware_choice``); where the
     firmware takes a rotation only as its nearest orientation entry (an ``orientation.EnumOnly`` reason), the
     rotation snapped to that entry is scored as written (its symmetric part fitted in the entry's axes,
     ``choice.snapped_candidates``) and is a candidate where the snap drops no more than the reason's limit
     (``_snap_drop_deg``, after the fit: else chosen again without it).
 
     Steps: check the options and units, leave out disturbed segments, check what the flight determines
-    (``_start``); the orientation check; the lag; every model's held-back score (``_score_models``) and the
-    choice (``_choose``); the chosen model with the yaw wander (``_with_yaw_nuisance``); its covariance."""
+    (``_start``); the orientation check; the lag; every model's held-back score (``choice.score_models``) and the
+    choice (``choice.firmware_choice``); the chosen model with the yaw wander (``_with_yaw_nuisance``); its
+    covariance."""
     check_options(structure, lag_s)
     st = _start(samples, with_signal, drop_disturbed)
     samples, notes = st.samples, st.notes
     s = samples.signal if st.signal_ok else None
-    R0_info = _orientation(st, s)
+    base = (not_expressible or {}).get("rotation")
+    R0_info = _orientation(st, s, base if isinstance(base, FirmwareFrame) else None)
     R0 = R0_info["R0"]
     raw = samples.raw @ R0.T
     phi_full = features(raw, s)
@@ -411,7 +429,7 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     w_cov, coverage = coverage_weights(b) if fit_at else (st.w0, st.coverage)
     blocks = time_blocks(raw.shape[0])
     sig_options = ([False, True] if st.signal_ok else [False]) if with_signal is None else [bool(with_signal)]
-    scores, fits, wr_all, delta = _score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
+    scores, fits, wr_all, delta = score_models(phi_full, b, w_cov, blocks, structure, sig_options, st.iron_ok)
     if structure != "auto" and not_expressible and structure in not_expressible:
         notes.append(f"--model {structure}: the firmware cannot take its parameters ({not_expressible[structure]}): "
                      "export will refuse it or drop that part")
@@ -422,8 +440,8 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
     scores, limit = with_snapped(scores, extra), np.inf if snap is None else snap.limit_deg
     for _ in range(2):   # a snapped rotation that drops more than the limit (``_snap_drop_deg``) is chosen again
         choice_notes: list[str] = []
-        chosen = _firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
-                                  choice_notes)
+        chosen = firmware_choice(scores, not_expressible if structure == "auto" else None, samples.units,
+                                 choice_notes)
         final = _final(samples, fit_at, chosen, (snap_fits if chosen.enum else fits)[(chosen.structure,
                        chosen.with_signal)], b, w_cov, delta, blocks, yaw_nuisance)
         if not chosen.enum or _snap_drop_deg(samples, fit_at, chosen, final, (E, R0), scores, fits, b, w_cov, delta,
