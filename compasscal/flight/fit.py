@@ -231,6 +231,10 @@ def _check_units(samples: FlightSamples) -> None:
     theta, _, _ = robust_fit(prob, "scale")
     field_strength = median(row_norms(b))
     W, o, _ = unpack(theta, "scale", False)
+    # the scale's size is what units decide, its sign the mounting's: a magnetometer between right angles (45 deg)
+    # fits its best right angle with a negative scale (a mirror), which judge_matrix would call "non-positive
+    # determinant" and the unit check would miss (review: YAW_45 readings x1000 on arduplane_423 passed)
+    W = np.abs(W)
     problems, _ = quality.judge_matrix(o, W, field_strength, samples.units, max_condition=np.inf)
     bad = [p for p in problems if p.startswith("implausible field")]
     if bad:

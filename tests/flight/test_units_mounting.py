@@ -54,8 +54,23 @@ def test_a_right_angle_mounting_in_the_right_units_is_fitted_and_its_orientation
     assert true <= max(2 * fit.predicted_heading_error_deg, 0.35)
 
 
-@pytest.mark.parametrize("entry", [0, 2, 16])
+@pytest.mark.parametrize("entry", [0, 1, 2, 16, 17])   # identity, YAW_45, YAW_90, ROLL_90, ROLL_90_YAW_45
 def test_readings_in_counts_are_still_refused_with_the_units_hint(entry):
     log, _, _ = _log(1, entry, QMC5883L_COUNTS_PER_UT)
     with pytest.raises(InputError, match=r"implausible field strength .*likely --units counts"):
+        fit_flight(prepare_samples(log, 0))
+
+
+
+@pytest.mark.parametrize("scale", [1000.0, 0.01])   # the log's mGauss read 1000x / 0.01x too large
+def test_a_unit_error_between_right_angles_is_refused_as_units(scale):
+    """A real log's magnetometer turned 45 deg (YAW_45): its best right angle fits a negative scale (a mirror),
+    whose size still names the units (before: judged "non-positive determinant", so the unit check passed and the
+    fit went on to export a scale of 0.00076)."""
+    from compasscal.flight.inputs import read_flight
+    from flight_helpers import real_log
+    log = read_flight(str(real_log("arduplane_423_center_0003.bin")))
+    mag = log.mags[0]
+    log = replace(log, mags={**log.mags, 0: replace(mag, field=mag.field @ BY_VALUE[1].matrix * scale)})
+    with pytest.raises(InputError, match=r"implausible field strength"):
         fit_flight(prepare_samples(log, 0))
