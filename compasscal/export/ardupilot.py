@@ -204,7 +204,7 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
         "#   field += OFS; field *= SCALE;",
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
     ]
-    motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance, written)
+    motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance, written, options.motor_written)
     lines += motor_lines
     notes += motor_notes
     lines += _rotation_comment(form, instance, options.custom_slot, options.custom_kind)

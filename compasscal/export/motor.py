@@ -268,10 +268,12 @@ def ardupilot_motor_params(form: AutopilotForm, *, instance: int = 1,
 
 
 def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], instance: int,
-                            written: tuple[int, ...] = ()) -> tuple[list[str], list[str]]:
+                            written: tuple[int, ...] = (), motor_written: tuple[int, ...] | None = None
+                            ) -> tuple[list[str], list[str]]:
     """(comment lines, warnings) about COMPASS_MOTCT / COMPASS_MOTn (see ``ardupilot_motor_params``); ExportError
-    where the COMPASS_MOTCT written differs from the log's while another compass not in the file (``written``: the
-    compasses the same file writes) has a nonzero COMPASS_MOTn: that term would then apply per the other signal."""
+    where the COMPASS_MOTCT written differs from the log's while another compass has a nonzero COMPASS_MOTn the
+    file does not write (``written``: the compasses the same file writes; ``motor_written``: those of them writing
+    their COMPASS_MOTn, default all): that term would stay on the vehicle and apply per the other signal."""
     sfx = "" if instance == 1 else str(instance)
     onboard = onboard_motor_compensation(form.source)
     fate, fate_why = onboard_fate(form)
@@ -310,22 +312,23 @@ def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], insta
     lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
              "the same signal"]
     if onboard is not None and onboard[0] != motct:
-        _refuse_motct_change(onboard, motct, instance, written)
+        _refuse_motct_change(onboard, motct, instance, written, written if motor_written is None else motor_written)
     return lines, []
 
 
 def _refuse_motct_change(onboard: tuple[int, dict[str, float]], motct: int, instance: int,
-                         written: tuple[int, ...]) -> None:
+                         written: tuple[int, ...], motor_written: tuple[int, ...]) -> None:
     """ExportError naming the other compasses' nonzero COMPASS_MOTn that a COMPASS_MOTCT change would make act per
-    the new signal (a term in mGauss per unit throttle applied per ampere, tens of amps), unless
-    they are zero or the file writes those compasses too."""
+    the new signal (a term in mGauss per unit throttle applied per ampere, tens of amps), unless they are zero or
+    the file writes those COMPASS_MOTn too (``motor_written``). A compass of the file (``written``) whose fit keeps
+    its onboard term writes none, so its term counts as the vehicle's."""
     terms: dict[str, list[float]] = {}
     for name, value in sorted(onboard[1].items()):
         if name == "COMPASS_MOTCT" or "_" not in name[len("COMPASS_MOT"):]:
             continue
         prefix = name[:name.rindex("_")]
         compass = int(prefix[len("COMPASS_MOT"):] or 1)
-        if compass != instance and compass not in written:
+        if compass != instance and compass not in motor_written:
             terms.setdefault(prefix, []).append(value)
     active = {prefix: values for prefix, values in terms.items() if any(values)}
     if not active:
@@ -334,11 +337,16 @@ def _refuse_motct_change(onboard: tuple[int, dict[str, float]], motct: int, inst
     shown = "; ".join(f"{prefix} ({', '.join(f'{v:g}' for v in values)})" for prefix, values in active.items())
     refit = (f"refit this compass with --signal {names[onboard[0]]} (the log's COMPASS_MOTCT {onboard[0]})"
              if onboard[0] in (1, 2) else "refit this compass without the term (--signal none)")
+    # compasses of the file writing no COMPASS_MOTn: their fits kept the onboard term
+    kept = [k for k in (int(p[len("COMPASS_MOT"):] or 1) for p in active) if k in written]
+    together = (f"compass {', '.join(map(str, kept))} of this file writes no COMPASS_MOTn (its fit has no "
+                "interference term and keeps the onboard one, which stays on the vehicle): fit it with compasscal "
+                "flight, which tests the term" if kept else
+                "export every compass's calibration together (flight --instance all, then export --instance all)")
     raise ExportError(f"COMPASS_MOTCT would change from {onboard[0]} ({names.get(onboard[0], '?')}, in the log) to "
                       f"{motct} ({names.get(motct, '?')}), one for every compass, and the log's nonzero {shown} of "
                       f"another compass would then act per {'A' if motct == 2 else 'unit throttle'}; nothing "
-                      "written: export every compass's calibration together (flight --instance all, then export "
-                      f"--instance all), or {refit}")
+                      f"written: {together}, or {refit}")
 
 
 def onboard_power_compensation(cal: Calibration) -> tuple[int | None, dict[str, float]] | None:

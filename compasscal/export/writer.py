@@ -133,8 +133,9 @@ def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | Non
             if opts.rotation == "custom" and cal.frame == "accelerometer":
                 taken[opts.custom_slot] = f"compass {inst} of this file"
             planned.append((inst, opts, said))
-        shared = _shared_motct(cals, known, [opts for _, opts, _ in planned], counts_per_gauss)
-        return [(inst, replace(opts, shared_motct=shared), said) for inst, opts, said in planned]
+        shared, motor_written = _shared_motct(cals, known, [opts for _, opts, _ in planned], counts_per_gauss)
+        return [(inst, replace(opts, shared_motct=shared, motor_written=motor_written), said)
+                for inst, opts, said in planned]
     delay_written: float | None = None
     for cal, inst in zip(cals, known):
         lag = px4_lag_params(cal)[0]
@@ -149,14 +150,20 @@ def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | Non
     return planned
 
 def _shared_motct(cals: list[Calibration], instances: list[int], options: list[ExportOptions],
-                  counts_per_gauss: float | None) -> int | None:
-    """The one COMPASS_MOTCT of an ArduPilot file of several compasses: that of the compasses writing a nonzero
-    COMPASS_MOTn, which those writing zeros take (a zero term acts alike per either signal; written with its own,
-    the value loaded last would hold for every compass); None when no compass writes a term. Nonzero terms are the
-    fits' interference terms, of one signal (``check_distinct_compasses``): each compass is written at its own slot,
-    so no onboard term moves (``motor.moved_onboard_term``)."""
+                  counts_per_gauss: float | None) -> tuple[int | None, tuple[int, ...]]:
+    """The one COMPASS_MOTCT of an ArduPilot file of several compasses, and the compasses writing their COMPASS_MOTn
+    (not one whose fit keeps the onboard term: that stays on the vehicle, per whatever COMPASS_MOTCT the file sets).
+    The COMPASS_MOTCT is that of the compasses writing a nonzero COMPASS_MOTn, which those writing zeros take (a zero
+    term acts alike per either signal; written with its own, the value loaded last would hold for every compass);
+    None when no compass writes a term. Nonzero terms are the fits' interference terms, of one signal
+    (``check_distinct_compasses``): each compass is written at its own slot, so no onboard term moves
+    (``motor.moved_onboard_term``)."""
+    shared: int | None = None
+    motor_written: list[int] = []
     for cal, inst, opts in zip(cals, instances, options):
         params = ardupilot_parameters(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)[0]
-        if any(v for k, v in params.items() if k.startswith("COMPASS_MOT") and k != "COMPASS_MOTCT"):
-            return int(params["COMPASS_MOTCT"])
-    return None
+        if f"COMPASS_MOT{'' if inst == 1 else inst}_X" in params:
+            motor_written.append(inst)
+        if shared is None and any(v for k, v in params.items() if k.startswith("COMPASS_MOT") and k != "COMPASS_MOTCT"):
+            shared = int(params["COMPASS_MOTCT"])
+    return shared, tuple(motor_written)

@@ -148,3 +148,22 @@ def test_instance_all_writes_one_compass_motct(tmp_path, capsys):
     throttle = {"signal": "throttle", "coefficients": [30.0, 0.0, 0.0], "units": "mgauss per throttle"}
     with pytest.raises(ExportError, match=r"different signals \(current, throttle\) but ardupilot has one"):
         export_calibrations([first, replace(second, interference=throttle)], "ardupilot", tmp_path / "x.param")
+
+
+def test_instance_all_refuses_a_motct_change_under_a_compass_of_the_file_that_keeps_its_term(tmp_path):
+    """A compass of the file whose fit keeps its onboard term (a ground calibration, its throttle not recorded)
+    writes no COMPASS_MOT2: the vehicle's MOT2 (40 mGauss per unit throttle) stays, and compass 1's current term
+    switching COMPASS_MOTCT 1 -> 2 would make it act per A (40 mGauss per A, ~1000 mGauss at 25 A). Refused,
+    naming that compass, nothing written (test_instance_all_writes_one_compass_motct: with its throttle range recorded
+    large, MOT2 written as 0, the same file is written)."""
+    onboard = {**THROTTLE_ON, "COMPASS_MOT_X": 0.0, "COMPASS_MOT_Y": 0.0, "COMPASS_MOT_Z": 0.0, "COMPASS_MOT2_X": 40.0}
+    kw = dict(onboard=onboard, units="mgauss", strength=580.0, matrix=np.eye(3))
+    first = logged("ardupilot", 0, DEV_A, offset=(120.0, -40.0, 290.0), interference=CURRENT_TERM, **kw)
+    second = logged("ardupilot", 1, DEV_B, offset=(20.0, -40.0, 90.0), **kw)   # no signal range: "keep"
+    with pytest.raises(ExportError, match=r"from 1 \(throttle.* to 2 \(current\).*COMPASS_MOT2 \(40, 0, 0\).*per A"
+                                          r".*compass 2 of this file writes no COMPASS_MOTn.*compasscal flight"):
+        export_calibrations([first, second], "ardupilot", tmp_path / "all.param")
+    assert not (tmp_path / "all.param").exists()
+    # the kept compass alone with the log's COMPASS_MOTCT: nothing to refuse, its MOT2 left as it is
+    text, _ = param_file_text(second, instance=2)
+    assert "COMPASS_MOT2_* are left as they are" in text and "COMPASS_MOTCT," not in text
