@@ -170,10 +170,17 @@ def _compass_comment(cal: Calibration, instance: int) -> tuple[list[str], list[s
                      "(COMPASS_OFSn... follow COMPASS_DEV_IDn, not the priority order COMPASS_PRIOn_ID the log's MAG instances follow)")
         onboard = onboard_device_id(cal, "ardupilot", instance)
         if onboard is not None and onboard != dev:
-            right = slot_of_device(cal, "ardupilot", dev) or recorded
+            right = slot_of_device(cal, "ardupilot", dev)
+            # no logged slot held the sensor (the log's priority names a device none of its DEV_IDn is): the slot
+            # recorded is this one, so "without --instance" would only repeat this refusal
+            free = [str(k) for k in (1, 2, 3) if onboard_device_id(cal, "ardupilot", k) is None]
             fix = (f"export with --instance {right} (COMPASS_DEV_ID{_suffix(right)} is {dev}), or without "
                    "--instance (the file records the slot)" if right is not None else
-                   "export with the --instance whose COMPASS_DEV_IDn is that sensor")
+                   f"no COMPASS_DEV_IDn in the log is {dev}, so the log does not say which slot holds it: find it "
+                   "among COMPASS_DEV_ID, COMPASS_DEV_ID2, COMPASS_DEV_ID3 on the vehicle and export with that "
+                   f"--instance ({' or '.join(free)}: no other sensor's in the log)" if free else
+                   f"no COMPASS_DEV_IDn in the log is {dev} and every slot holds another sensor, so the log has no "
+                   "slot for it: calibrate from a log recorded with the sensor in a compass slot")
             raise ExportError(f"the log's COMPASS_DEV_ID{sfx} is {onboard} (0x{onboard:06x}), not the calibrated "
                               f"sensor's {dev} (0x{dev:06x}): compass {instance}'s parameters would correct another "
                               f"sensor with this one's calibration; {fix}")

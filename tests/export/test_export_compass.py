@@ -324,3 +324,24 @@ def test_site_rescaling_also_scales_the_motor_offsets(tmp_path):
     scale = np.median(np.linalg.norm(ardupilot_correct_field(raw * 10, p), axis=1)) / (cal.field_strength * 10)
     assert abs(scale - 1.0) > 0.05                       # the site's intensity is not the fitted 40 uT
     assert rel_diff(firmware, cal.apply(raw, amps) * 10 * scale) <= 1e-6
+
+
+def test_a_sensor_no_logged_slot_holds_is_refused_without_pointing_back_at_the_same_slot(tmp_path):
+    """The log's priority names DEV_A but no COMPASS_DEV_IDn is DEV_A (the reader fell back to slot 0, DEV_B's):
+    the refusal must not suggest the slot it refused, nor "without --instance" (that slot again); it names the
+    slots no other sensor held, and one of those is written."""
+    cal = logged("ardupilot", 0, DEV_A, onboard={"COMPASS_DEV_ID": DEV_B})
+    prov = {**cal.metadata["provenance"], "parameter_slot": 0,
+            "scale_parameters": {"COMPASS_PRIO1_ID": DEV_A, "COMPASS_DEV_ID": DEV_B, "COMPASS_DEV_ID2": 0,
+                                 "COMPASS_DEV_ID3": 0}}
+    cal = replace(cal, metadata={"provenance": prov})
+    for instance in (None, 1):
+        with pytest.raises(ExportError, match=rf"no COMPASS_DEV_IDn in the log is {DEV_A}.*--instance \(2 or 3") as e:
+            export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=instance)
+        assert "--instance 1" not in str(e.value) and "without --instance" not in str(e.value)
+    assert not (tmp_path / "c.param").exists()
+    export_calibration(cal, "ardupilot", tmp_path / "c.param", instance=2)
+    assert load_param_file(tmp_path / "c.param")["COMPASS_OFS2_X"] == -cal.offset[0] * 10
+    full = {**prov, "scale_parameters": {**prov["scale_parameters"], "COMPASS_DEV_ID2": 1, "COMPASS_DEV_ID3": 2}}
+    with pytest.raises(ExportError, match="every slot holds another sensor"):
+        export_calibration(replace(cal, metadata={"provenance": full}), "ardupilot", tmp_path / "c.param")
