@@ -19,6 +19,7 @@ import numpy as np
 from ..core.atomic import check_output, check_output_dir, output_target
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.recording import Recording
+from ..export.firmware_input import recorded_axes
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
@@ -281,14 +282,11 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
     by default, a CSV is taken as it is, ``compasscal extract`` writes a table already mapped), so a calibration of a
     CSV applied to a bag is not judged by its options. The provenance's mapping is the one relative to the log a
     table was extracted from; a file without ``input_axes`` (older, or of another tool) is not checked."""
-    meta = calibration.metadata or {}
-    found = meta.get("provenance")
+    found = (calibration.metadata or {}).get("provenance")
     prov: dict = found if isinstance(found, dict) else {}
-    stored = prov.get("axes") or meta.get("input_axes")
-    if not isinstance(stored, dict):   # absent, or not what compasscal writes: not checked (as an older file)
+    stored = recorded_axes(calibration.metadata)
+    if stored is None:   # absent, or not what compasscal writes: not checked (as an older file)
         return
-    # an accelerometer mapping not stored follows the magnetometer's, as --accel-axes follows --axes
-    stored = {"mag": stored.get("mag") or "frd", "accel": stored.get("accel") or stored.get("mag") or "frd"}
     given = input_axes(args)
     fitted_format = prov.get("source_format")
     if fitted_format and str(fitted_format).rstrip("2") != str(input_format).rstrip("2"):

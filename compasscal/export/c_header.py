@@ -80,7 +80,7 @@ static const double {prefix}_matrix[3][3] = {{
 def _frames_comment(cal: Calibration, axes: SensorAxes) -> str:
     """The header's lines saying which axes raw, out (and the runtime's accelerometer) are in."""
     if axes.mag_identity:
-        lines = [" * raw: the readings in the axes they were calibrated in (no --axes mapping: the sensor's own)."]
+        lines = [f" * raw: the readings in the axes they were calibrated in ({axes.identity_text()})."]
     else:
         lines = [f" * raw: the readings in the sensor's own axes, as the chip gives them: the calibration's --axes "
                  f"{axes.mag_spec}",

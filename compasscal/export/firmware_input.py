@@ -97,7 +97,22 @@ def board_rotation_matrix(value) -> np.ndarray:
     return _enum_matrix(value, "SENS_BOARD_ROT")
 
 
-def _composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -> Calibration:
+def recorded_axes(metadata: object) -> dict[str, str] | None:
+    """The axis mappings {"mag", "accel"} (body FRD = M reading) a calibration's readings were fitted with, relative
+    to the recording's reader: the provenance's (for a table ``compasscal extract`` wrote, composed with the mapping
+    it was extracted with: relative to the log), else the file's ``input_axes`` (relative to the table fitted); an
+    accelerometer mapping not stored follows the magnetometer's, as --accel-axes follows --axes. None when neither is
+    recorded (an older file, or ``compasscal vehicle``, which stores none), or not what compasscal writes."""
+    meta = metadata if isinstance(metadata, dict) else {}
+    prov = meta.get("provenance")
+    stored = (prov.get("axes") if isinstance(prov, dict) else None) or meta.get("input_axes")
+    if not isinstance(stored, dict):
+        return None
+    mag = str(stored.get("mag") or "frd")
+    return {"mag": mag, "accel": str(stored.get("accel") or mag)}
+
+
+def composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -> Calibration:
     """W' = left W right, o' = right^T o, c' = right^T c (right orthogonal): the same correction of raw
     s = right^T m, interference coefficients included."""
     meta = {**cal.metadata, "composed_for_export": what}
@@ -130,7 +145,8 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             "calibration applied: it is a residual on top of the stored parameters, in a frame the log does not "
             "fully record (board rotation, levelling), so it cannot be written as the full calibration; record raw "
             "readings (PX4 1.11+ logs sensor_mag) and calibrate those, or use the residual with --format c/json")
-    mag_axes, accel_axes = (prov.get("axes") or {}).get("mag", "frd"), (prov.get("axes") or {}).get("accel", "frd")
+    axes = recorded_axes(cal.metadata) or {"mag": "frd", "accel": "frd"}
+    mag_axes, accel_axes = axes["mag"], axes["accel"]
     a_mag = parse_axes(mag_axes, allow_left_handed=True)
     if source is None:
         identity = np.allclose(a_mag, np.eye(3))
@@ -138,7 +154,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             return FirmwareInput(cal, has_rotation, "the calibration's frame is 'sensor' (no rotation was determined)")
         note = (f"the readings were mapped with --axes {mag_axes}: the sensor's own axes are the firmware's input, so "
                 "that mapping is part of the orientation written")
-        return FirmwareInput(_composed(cal, np.eye(3), a_mag, f"axes {mag_axes}"), True, notes=[note])
+        return FirmwareInput(composed(cal, np.eye(3), a_mag, f"axes {mag_axes}"), True, notes=[note])
     if source != autopilot:
         raise ResidualRefused(f"the calibration was fitted to a {source} log, whose readings are in {source}'s "
                               f"frames and units; export it with --format {source}, or recalibrate from a "
@@ -164,7 +180,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             return FirmwareInput(cal, False, fate.reason, recorded)
         sfx = "" if recorded in (None, 1) else str(recorded)
         r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
-        return FirmwareInput(_composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
+        return FirmwareInput(composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
                              True, recorded_instance=recorded, custom=fate.custom, custom_reason=fate.reason,
                              from_log=True)
     # px4: raw sensor_mag, paired with raw sensor_accel
@@ -190,11 +206,11 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
                                   "rotation loses is unknown; fit without a rotation ('compasscal flight --model "
                                   "iron') or use a log that records it")
         r_board = board_rotation_matrix(board)
-        return FirmwareInput(_composed(cal, r_board.T, np.eye(3), f"SENS_BOARD_ROT {board} (internal)"), False,
+        return FirmwareInput(composed(cal, r_board.T, np.eye(3), f"SENS_BOARD_ROT {board} (internal)"), False,
                              fate.reason, recorded, external=external, external_source=why)
     left, _ = orientation_frames("px4", fate.orient)
     what = f"SENS_BOARD_ROT {fate.orient}" if fate.orient else "the logged attitude's body axes"
-    return FirmwareInput(_composed(cal, left, np.eye(3), what), True,
+    return FirmwareInput(composed(cal, left, np.eye(3), what), True,
                          recorded_instance=recorded, external=external, external_source=why, custom=fate.custom,
                          custom_reason=fate.reason, from_log=True)
 

@@ -29,7 +29,7 @@ def matlab_text(cal: Calibration) -> str:
     cal, axes = sensor_axes_calibration(cal)   # D is the chip's readings, not the --axes-mapped ones
     a = cal.matrix.T
     rows = ";\n     ".join(" ".join(_num(v) for v in row) for row in a)
-    raw = ("in the axes they were calibrated in (no --axes mapping: the sensor's own)" if axes.mag_identity else
+    raw = (f"in the axes they were calibrated in ({axes.identity_text()})" if axes.mag_identity else
            f"in the sensor's own axes: the calibration's --axes {axes.mag_spec} (body = {axes.explicit('mag')} of the "
            "sensor) is folded in, do not map them first")
     out = ("body FRD (x forward, y right, z down)" if cal.frame == "accelerometer" else

@@ -15,17 +15,18 @@ import numpy as np
 
 from ..data.axes import describe_axes, parse_axes
 from ..data.calibration import Calibration
-from ..data.provenance import read_provenance
-from .firmware_input import _composed
+from .firmware_input import composed, recorded_axes
 
 
 @dataclass(frozen=True)
 class SensorAxes:
     """The magnetometer and accelerometer mappings (body FRD = M sensor) the calibration's readings were fitted
-    with, as given (``spec``) and in explicit form (``explicit``: ``x,-y,-z``)."""
+    with, as given (``spec``) and in explicit form (``explicit``: ``x,-y,-z``); ``recorded`` False where the file
+    records none (taken as the identity, and said so)."""
 
     mag_spec: str
     accel_spec: str
+    recorded: bool = True
 
     @property
     def mag(self) -> np.ndarray:
@@ -43,20 +44,25 @@ class SensorAxes:
     def accel_identity(self) -> bool:
         return bool(np.array_equal(self.accel, np.eye(3)))
 
+    def identity_text(self) -> str:
+        """What an identity magnetometer mapping means for the raw readings: none given, or none recorded."""
+        if not self.recorded:
+            return ("the calibration records no --axes mapping: if its readings were mapped, map the sensor's the "
+                    "same way first")
+        return "no --axes mapping: the sensor's own"
+
     def explicit(self, which: str) -> str:
         return describe_axes(self.mag if which == "mag" else self.accel)
 
 
 def fitted_axes(cal: Calibration) -> SensorAxes:
-    """The ``--axes`` / ``--accel-axes`` ``cal`` was fitted with (the file's ``input_axes``, else its provenance's
-    for files without it; FRD, the identity, when neither records one)."""
-    meta = cal.metadata if isinstance(cal.metadata, dict) else {}
-    stored = meta.get("input_axes")
-    if not isinstance(stored, dict):
-        stored = (read_provenance(meta) or {}).get("axes")
-    stored = stored if isinstance(stored, dict) else {}
-    mag = str(stored.get("mag") or "frd")
-    return SensorAxes(mag, str(stored.get("accel") or mag))
+    """The ``--axes`` / ``--accel-axes`` ``cal`` was fitted with, relative to the recording's reader
+    (``firmware_input.recorded_axes``, the order ``apply`` checks them in); FRD, the identity, not recorded, when the
+    file records none."""
+    stored = recorded_axes(cal.metadata)
+    if stored is None:
+        return SensorAxes("frd", "frd", recorded=False)
+    return SensorAxes(stored["mag"], stored["accel"])
 
 
 def sensor_axes_calibration(cal: Calibration) -> tuple[Calibration, SensorAxes]:
@@ -65,4 +71,4 @@ def sensor_axes_calibration(cal: Calibration) -> tuple[Calibration, SensorAxes]:
     axes = fitted_axes(cal)
     if axes.mag_identity:
         return cal, axes
-    return _composed(cal, np.eye(3), axes.mag, f"axes {axes.mag_spec}"), axes
+    return composed(cal, np.eye(3), axes.mag, f"axes {axes.mag_spec}"), axes

@@ -23,6 +23,7 @@ from compasscal.data.axes import parse_axes
 from compasscal.data.calibration import Calibration
 from compasscal.export import export_calibration
 from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation
+from _support.shared_data import shared_data
 
 GCC = shutil.which("gcc")
 FLU = parse_axes("flu")   # body = FLU sensor: y and z negated
@@ -34,26 +35,36 @@ def _columns(path, names) -> np.ndarray:
         return np.array([[float(row[n]) for n in names] for row in csv.DictReader(f)])
 
 
-@pytest.fixture(scope="module")
-def flu_recording(tmp_path_factory):
-    """A simulated FRD recording rewritten as an FLU sensor gives it (y, z of mag, accel and gyro negated),
-    calibrated with --axes flu, and compasscal apply's output on it."""
-    tmp = tmp_path_factory.mktemp("flu")
+#: FLU is its own transpose (a bug writing W A^T for W A, or A o for A^T o, passes it); y,z,x (body x = sensor y,
+#: a cyclic permutation) is not
+MAPPINGS = ("flu", "y,z,x")
+
+
+@pytest.fixture(scope="module", params=MAPPINGS)
+def flu_recording(request, tmp_path_factory):
+    """A simulated FRD recording rewritten as a sensor mounted per ``--axes`` gives it (each of mag, accel and gyro
+    s = A^T m: body = A sensor), calibrated with that --axes, and compasscal apply's output on it."""
+    spec = request.param
+    a = parse_axes(spec)
+    tmp = tmp_path_factory.mktemp("axes")
     assert main(["simulate", "--scenario", "paper", "-o", str(tmp / "sim.csv"), "-q"]) == 0
     with open(tmp / "sim.csv", newline="") as f:
         rows = list(csv.reader(f))
     header = rows[0]
-    flip = {header.index(n) for n in ("my_counts", "mz_counts", "ay", "az", "gy", "gz")}
+    groups = [[header.index(n) for n in g] for g in (MAG, ("ax", "ay", "az"), ("gx", "gy", "gz"))]
+    for row in rows[1:]:
+        for idx in groups:
+            sensor = a.T @ np.array([float(row[i]) for i in idx])
+            for i, v in zip(idx, sensor):
+                row[i] = repr(float(v))
     with open(tmp / "flu.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        w.writerows([repr(-float(v)) if i in flip else v for i, v in enumerate(row)] for row in rows[1:])
+        csv.writer(f).writerows(rows)
     cal_path = tmp / "flu.json"
-    assert main(["calibrate", str(tmp / "flu.csv"), "--axes", "flu", "-o", str(cal_path), "--no-report", "-q"]) == 0
-    assert main(["apply", str(cal_path), str(tmp / "flu.csv"), "--axes", "flu", "-o", str(tmp / "applied.csv"),
+    assert main(["calibrate", str(tmp / "flu.csv"), "--axes", spec, "-o", str(cal_path), "--no-report", "-q"]) == 0
+    assert main(["apply", str(cal_path), str(tmp / "flu.csv"), "--axes", spec, "-o", str(tmp / "applied.csv"),
                  "-q"]) == 0
     cal = Calibration.load(cal_path)
-    return tmp, cal, _columns(tmp / "flu.csv", MAG), _columns(tmp / "applied.csv", ("mx", "my", "mz"))
+    return tmp, cal, _columns(tmp / "flu.csv", MAG), _columns(tmp / "applied.csv", ("mx", "my", "mz")), spec
 
 
 def _c_vector(text: str) -> np.ndarray:
@@ -61,21 +72,21 @@ def _c_vector(text: str) -> np.ndarray:
 
 
 def test_matlab_parameters_act_on_the_raw_readings(flu_recording):
-    tmp, cal, raw, applied = flu_recording
+    tmp, cal, raw, applied, spec = flu_recording
     export_calibration(cal, "matlab", tmp / "cal.m")
     text = (tmp / "cal.m").read_text()
     a = np.array([[float(v) for v in row.split()] for row in re.search(r"A = \[(.*?)\];", text, re.S)[1].split(";")])
     b = np.array([float(v) for v in re.search(r"b = \[(.*?)\];", text)[1].split()])
     assert rel_diff((raw - b) @ a, applied) <= 1e-8       # magcal's C = (D - b) * A on the chip's readings
     assert rel_diff((raw - cal.offset) @ cal.matrix.T, applied) > 0.05   # what was written before: far off
-    assert "--axes flu" in text and "do not map them first" in text
+    assert f"--axes {spec}" in text and "do not map them first" in text
 
 
 def test_header_and_runtime_initialiser_act_on_the_raw_readings(flu_recording):
-    tmp, cal, raw, applied = flu_recording
+    tmp, cal, raw, applied, spec = flu_recording
     export_calibration(cal, "c", tmp / "calibration.h")
     text = (tmp / "calibration.h").read_text()
-    assert "--axes flu" in text and "out: body FRD" in text
+    assert f"--axes {spec}" in text and "out: body FRD" in text
     init = re.search(r"CALIBRATION_INIT \{\{(.*?)\}, \{\{(.*?)\}, \{(.*?)\}, \{(.*?)\}\}", text)
     offset, rows = _c_vector(init[1]), np.array([_c_vector(init[k]) for k in (2, 3, 4)])
     assert rel_diff((raw - offset) @ rows.T, applied) <= 1e-6
@@ -85,19 +96,73 @@ def test_header_and_runtime_initialiser_act_on_the_raw_readings(flu_recording):
     assert rel_diff(out, applied) <= 1e-6
 
 
-def test_interference_term_is_mapped_too(tmp_path):
+@pytest.mark.parametrize("spec", ["enu", "rbd"])   # ENU is its own transpose, RBD (x = -y, y = x) is not
+def test_interference_term_is_mapped_too(tmp_path, spec):
     """c is in the mapped axes as o is: W (A m - o - c s) = W A (m - A^T o - A^T c s)."""
-    axes = parse_axes("enu")
+    axes = parse_axes(spec)
     cal = make_cal(matrix=rotation([0.3, 1, 0.2], 7.0) @ S_UT, frame="accelerometer",
                    interference={"signal": "current", "coefficients": [0.4, -0.2, 0.1], "units": "uT per A"},
-                   metadata={"input_axes": {"mag": "enu", "accel": "enu"}})
+                   metadata={"input_axes": {"mag": spec, "accel": spec}})
     mapped = raw_samples(cal, n=200)
     raw = mapped @ axes        # the sensor's readings: body = A sensor
     amps = np.linspace(0.0, 30.0, raw.shape[0])
+    export_calibration(cal, "c", tmp_path / "calibration.h")
+    text = (tmp_path / "calibration.h").read_text()
+    w, o = _header_parameters(tmp_path / "calibration.h")
+    c = _c_vector(re.search(r"_interference\[3\] = \{(.*?)\}", text)[1])
+    # the header's doubles (17 digits): exact to rounding
+    assert rel_diff((raw - o - amps[:, None] * c) @ w.T, cal.apply(mapped, amps)) <= 1e-12
     if GCC is None:
         pytest.skip("gcc not installed (.ci/run installs it)")
     out = _compiled(tmp_path, "calibration.h", raw, cal=cal, signal=amps)
     assert rel_diff(out, cal.apply(mapped, amps)) <= 1e-6
+
+
+def _header_lines(path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if line.startswith((" * raw", " * (body", " * out:"))]
+
+
+def _header_parameters(path) -> tuple[np.ndarray, np.ndarray]:
+    text = path.read_text()
+    w = np.array([_c_vector(r) for r in re.findall(r"\{([^{}]*)\}", re.search(r"_matrix\[3\]\[3\] = \{(.*?)\n\};",
+                                                                             text, re.S)[1])])
+    return w, _c_vector(re.search(r"_offset\[3\] = \{(.*?)\}", text)[1])
+
+
+def test_a_table_extracted_with_axes_is_folded_as_the_log_with_axes(tmp_path):
+    """extract --axes y,z,x writes a table already mapped; calibrate of it records input_axes frd (the table's) and
+    the provenance's y,z,x (the log's). The header acts on the log's readings (extract without --axes) as the
+    calibration on the mapped table, and says so as the header of calibrate log --axes y,z,x does. Tolerance: both
+    tables hold 9 significant digits (5e-9 of a component each), W is a rotation-sized matrix: 1e-8 of |F|."""
+    log = shared_data("logs/dronekit_la_log171.bin")
+    fit = ["--no-report", "-q", "--max-heading-error", "30", "--model", "sphere"]   # a poor log: a loose limit
+    assert main(["extract", str(log), "--axes", "y,z,x", "-o", str(tmp_path / "ext.csv"), "-q"]) == 0
+    assert main(["extract", str(log), "-o", str(tmp_path / "raw.csv"), "-q"]) == 0
+    assert main(["calibrate", str(tmp_path / "ext.csv"), "-o", str(tmp_path / "ext.json"), *fit]) == 0
+    assert main(["calibrate", str(log), "--axes", "y,z,x", "-o", str(tmp_path / "log.json"), *fit]) == 0
+    cal = Calibration.load(tmp_path / "ext.json")
+    for name in ("ext", "log"):
+        export_calibration(Calibration.load(tmp_path / f"{name}.json"), "c", tmp_path / f"{name}.h")
+    assert _header_lines(tmp_path / "ext.h") == _header_lines(tmp_path / "log.h")
+    assert "--axes y,z,x" in _header_lines(tmp_path / "ext.h")[0]
+    w, o = _header_parameters(tmp_path / "ext.h")
+    mag = ("mx", "my", "mz")
+    raw, mapped = _columns(tmp_path / "raw.csv", mag), _columns(tmp_path / "ext.csv", mag)
+    assert rel_diff((raw - o) @ w.T, cal.apply(mapped)) <= 1e-8
+    assert rel_diff((raw - cal.offset) @ cal.matrix.T, cal.apply(mapped)) > 0.05   # not folded: far off
+
+
+def test_a_mapping_not_recorded_is_said_so(tmp_path):
+    """compasscal vehicle stores no --axes mapping: the header and the .m take the readings as they are and say the
+    mapping is not recorded, not that it is the sensor's own."""
+    cal = make_cal(matrix=S_UT, frame="accelerometer")
+    assert "input_axes" not in cal.metadata and "provenance" not in cal.metadata
+    export_calibration(cal, "c", tmp_path / "c.h")
+    export_calibration(cal, "matlab", tmp_path / "c.m")
+    for text in ((tmp_path / "c.h").read_text(), (tmp_path / "c.m").read_text()):
+        assert "records no --axes mapping" in text and "the sensor's own" not in text
+    w, o = _header_parameters(tmp_path / "c.h")
+    assert np.array_equal(w, cal.matrix) and np.array_equal(o, cal.offset)
 
 
 MAIN = r"""
