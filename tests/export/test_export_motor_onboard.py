@@ -164,6 +164,11 @@ def test_instance_all_refuses_a_motct_change_under_a_compass_of_the_file_that_ke
                                           r".*compass 2 of this file writes no COMPASS_MOTn.*compasscal flight"):
         export_calibrations([first, second], "ardupilot", tmp_path / "all.param")
     assert not (tmp_path / "all.param").exists()
+    first.save(tmp_path / "first.json")
+    second.save(tmp_path / "second.json")
+    assert main(["export", str(tmp_path / "first.json"), str(tmp_path / "second.json"), "--instance", "all",
+                 "--format", "ardupilot", "-o", str(tmp_path / "all.param")]) == 2
+    assert not (tmp_path / "all.param").exists()
     # the kept compass alone with the log's COMPASS_MOTCT: nothing to refuse, its MOT2 left as it is
     text, _ = param_file_text(second, instance=2)
     assert "COMPASS_MOT2_* are left as they are" in text and "COMPASS_MOTCT," not in text
