@@ -136,8 +136,8 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
                                          "(COMPASS_ORIENTn / COMPASS_EXTERNAL, EXTERNn, SENS_BOARD_ROT), so the rotation its "
                                          "readings already had is unknown (an internal ArduPilot compass follows "
                                          "AHRS_ORIENTATION, not COMPASS_ORIENTn)")
-    if prov is None:
-        return FirmwareInput(cal, has_rotation, "the calibration's frame is 'sensor' (no rotation was determined)")
+    # no provenance (a live or older calibration): a plain table's, whose --axes mapping (input_axes) still counts
+    prov = prov or {}
     source = prov.get("autopilot")
     if prov.get("onboard_calibration_applied"):
         raise ResidualRefused(

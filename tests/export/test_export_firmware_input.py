@@ -123,17 +123,26 @@ def test_residual_and_cross_autopilot_refused(tmp_path):
         export_calibration(make_cal(metadata={"provenance": px4}), "ardupilot", tmp_path / "x.param")
 
 
-def test_axes_mapping_becomes_the_orientation(tmp_path):
+#: calibrate --axes flu of a CSV records the mapping in its provenance; a live calibration (no provenance) only as
+#: input_axes: either is the mapping the firmware's orientation must carry
+FLU_RECORDED = {"provenance": {"metadata": {"provenance": {"source_format": "csv", "autopilot": None,
+                                                           "axes": {"mag": "flu", "accel": "flu"}}}},
+                "input_axes only": {"metadata": {"input_axes": {"mag": "flu", "accel": "flu"}}}}
+
+
+@pytest.mark.parametrize("recorded", FLU_RECORDED)
+def test_axes_mapping_becomes_the_orientation(tmp_path, recorded):
     # a CSV read with --axes flu (x fwd, y left, z up): the firmware reads the sensor's own axes, so the mapping
-    # is a rotation of 180 deg about x that COMPASS_ORIENT must carry
+    # is a rotation of 180 deg about x that COMPASS_ORIENT / CAL_MAG0_ROT (8, ROTATION_ROLL_180) must carry
     a = np.diag([1.0, -1.0, -1.0])
-    prov = {"source_format": "csv", "autopilot": None, "axes": {"mag": "flu", "accel": "flu"}}
-    cal = make_cal(metadata={"provenance": prov})
+    cal = make_cal(**FLU_RECORDED[recorded])
     export_calibration(cal, "ardupilot", tmp_path / "f.param")
     p = load_param_file(tmp_path / "f.param")
     assert p["COMPASS_ORIENT"] == 8
     s_raw = cal.invert(np.random.default_rng(1).normal(size=(200, 3)) * 20) @ a.T  # sensor-axis readings
     assert rel_diff(ardupilot_field(s_raw * 10, p), cal.apply(s_raw @ a.T) * 10) <= 1e-6
+    export_calibration(cal, "px4", tmp_path / "f.params")
+    assert load_qgc_params(tmp_path / "f.params")["CAL_MAG0_ROT"] == 8
 
 
 def test_provenance_from_a_recording_round_trips(tmp_path):
