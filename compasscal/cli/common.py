@@ -124,7 +124,9 @@ def from_stdin(rec: Recording) -> Recording:
     """A recording read from a copy of standard input, named so."""
     # a CSV read from a file is known as one by its name; this one has none
     from ..data.provenance import FINGERPRINT, recording_fingerprint
+    from ..io.sidecar import warn_stream_table
 
+    warn_stream_table(rec, rec.source, "'-' (standard input)")   # standard input has no sidecar beside it
     # the copy is still there: its fingerprint identifies the recording once the copy is gone
     return replace(rec, source=STDIN_SOURCE, metadata={"format": "csv", FINGERPRINT: recording_fingerprint(rec.source),
                                                        **(rec.metadata or {})})

@@ -3,9 +3,10 @@
 The table has the header ``t,mx,my,mz,ax,ay,az,gx,gy,gz`` (empty cell = not recorded), magnetometer in the log's
 unit, accelerometer in m/s^2, gyro in rad/s, time in seconds from the first magnetometer sample. Everything that is
 not per-sample -- the magnetometer unit, the GPS fix, the autopilot's stored calibration, the log's axes, notes --
-goes into a JSON sidecar ``<output>.meta.json`` beside it (both written atomically), so the CSV stays the plain
-10-column table every command reads; reading the table back, every command takes the unit and the GPS fix from the
-sidecar (``compasscal.io.sidecar``), where --units or the header and the table's own columns do not say.
+goes into a JSON sidecar ``<output>.meta.json`` beside it (both written atomically, the table first; the sidecar
+records the size and SHA-256 of the table's bytes), so the CSV stays the plain 10-column table every command reads;
+reading the table back, every command takes the unit and the GPS fix from the sidecar (``compasscal.io.sidecar``),
+where --units or the header and the table's own columns do not say, as long as the table is the one written.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 
 import numpy as np
 
-from ..io.sidecar import EXTRACT_COLUMNS as COLUMNS, sidecar_path
+from ..io.sidecar import EXTRACT_COLUMNS as COLUMNS, TABLE, sidecar_path
 from .common import add_input_options, check_outputs, load_input
 from .parser import COMMANDS
 
@@ -66,6 +67,10 @@ def sidecar(rec, args: argparse.Namespace | None = None) -> dict:
                                    or recording_fingerprint(rec.source)}})
 
 
+def _sidecar_text(meta: dict) -> str:
+    return json.dumps(meta, indent=2, allow_nan=False, default=repr) + "\n"
+
+
 def run(args: argparse.Namespace) -> int:
     from ..core.atomic import write_text_atomic
     from ..io import write_table
@@ -73,12 +78,15 @@ def run(args: argparse.Namespace) -> int:
     meta_path = None if args.no_meta else str(sidecar_path(args.output))
     check_outputs(files=[args.output, meta_path], inputs=[args.log])
     rec = load_input(args, args.log)
-    # the sidecar's text is made before anything is written: a value JSON cannot hold fails before any file
-    meta_text = None if meta_path is None else json.dumps(sidecar(rec, args), indent=2, allow_nan=False,
-                                                     default=repr) + "\n"
-    write_table(args.output, table_columns(rec))
-    if meta_path is not None and meta_text is not None:
-        write_text_atomic(meta_path, meta_text)
+    meta = None if meta_path is None else sidecar(rec, args)
+    # the sidecar's text is tried before anything is written: a value JSON cannot hold fails before any file
+    if meta is not None:
+        _sidecar_text(meta)
+    # an old sidecar at the path goes once the table is replaced (with --no-meta too: it is not this table's)
+    written = write_table(args.output, table_columns(rec), sidecar_follows=meta is not None)
+    if meta_path is not None and meta is not None:
+        # the bytes written: reading the table back, a sidecar whose table was cut, edited or written over is not used
+        write_text_atomic(meta_path, _sidecar_text({**meta, TABLE: written}))
     extra = []
     if rec.has_accel:
         extra.append("accel")

@@ -28,7 +28,6 @@ is hashed over its files by name; standard input and pipes by the copy that was 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 from pathlib import Path
@@ -48,6 +47,9 @@ _BLOCK = 1 << 20
 #: a file up to this many blocks is hashed whole; a larger one by this many blocks spread evenly from its first to
 #: its last (two recordings of one size to the byte that agree there do not occur; a 100 MB whole cost 0.1 s CPU)
 SAMPLED_BLOCKS = 16
+#: ``Recording.metadata`` key of a table ``compasscal extract`` wrote: ``{"metadata", "remapped"}`` of the log it
+#: came from, as its accepted sidecar gives them (set by ``io.sidecar.with_sidecar`` only)
+EXTRACTED_LOG = "extracted_log"
 
 
 def _hash_file(path: Path, digest) -> int:
@@ -91,18 +93,14 @@ def recording_fingerprint(path: str | os.PathLike | None) -> dict[str, Any] | No
 
 
 def _extracted(rec: Recording) -> tuple[dict[str, Any], dict[str, str | None]] | None:
-    """The metadata and axis remapping of the log a CSV was extracted from (``compasscal extract`` writes them to
-    ``<csv>.meta.json``): an extracted ArduPilot table is still in body axes after COMPASS_ORIENTn."""
-    if (rec.metadata or {}).get("format") or not rec.source:
+    """The metadata and axis remapping of the log a CSV was extracted from: those of the sidecar
+    (``<csv>.meta.json``) that reading the table accepted as that table's (``io.sidecar.accepted_sidecar``), never
+    of a file read again here. An extracted ArduPilot table is still in body axes after COMPASS_ORIENTn."""
+    meta = rec.metadata or {}
+    log = meta.get(EXTRACTED_LOG)
+    if meta.get("format") or not isinstance(log, dict) or not isinstance(log.get("metadata"), dict):
         return None
-    side = Path(f"{rec.source}.meta.json")
-    try:
-        data = json.loads(side.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(data, dict) or not isinstance(data.get("metadata"), dict):
-        return None
-    return data["metadata"], dict(data.get("remapped") or {})
+    return log["metadata"], dict(log.get("remapped") or {})
 
 
 def _then(first: str | None, second: str) -> str:

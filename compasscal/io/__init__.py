@@ -42,7 +42,7 @@ from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
-from .sidecar import with_sidecar
+from .sidecar import warn_stream_table, with_sidecar
 from .rosbag import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # the reader checks a bag's name by them
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
@@ -126,6 +126,7 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         with _spooled(path) as copy:
             rec = read_recording(copy, columns=columns, units=units, accel_units=accel_units,
                                  gyro_units=gyro_units, instance=instance, max_samples=max_samples)
+            warn_stream_table(rec, copy, str(path))   # a stream has no sidecar beside it
             # the stream's bytes are gone after this: the copy's fingerprint identifies the recording
             rec = replace(rec, metadata={FINGERPRINT: recording_fingerprint(copy), **(rec.metadata or {})})
         return replace(rec, source=str(path))

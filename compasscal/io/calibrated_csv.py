@@ -21,6 +21,7 @@ from ..data.recording import Recording, require_time_order
 from ..data.unit_factor import require_readings_unit
 from ..core.units import convert_field
 from .csv_lines import row_lines
+from .sidecar import warn_dropped_sidecar
 from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordings
 
 #: the magnitude check uses every this-many-th calibrated row of a streamed recording (its median is stable)
@@ -126,6 +127,7 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
         # before the output is put in place; the unit check first: it names the unit that fits
         require_readings_unit(cal, calibrated, stated or cal.units)
         cal.check_magnitude(calibrated)
+    warn_dropped_sidecar(output)   # an extracted table's sidecar at the path describes the table replaced
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
 
 

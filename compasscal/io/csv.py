@@ -22,6 +22,7 @@ from ..data.recording import Recording
 from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
 from .csv_checks import _is_number, not_a_number_hint, unreadable_magnetometer_axis
 from .csv_lines import data_row_line
+from .table_write import LARGE_VALUE, LARGE_VALUE_DIGITS, write_table  # noqa: F401  (public here too)
 # the column naming, public here too (``from compasscal.io.csv import column_key, find_columns, ...``)
 from .csv_columns import (_AXES, _HEADING, _PATTERNS, _TIME, _UNIT_SUFFIX, _say_which, _select_columns,  # noqa: F401
                           column_key, find_columns, unit_from_header)
@@ -460,30 +461,3 @@ def accel_scale(accel: np.ndarray | None, accel_units: str, path, option: str = 
            if fits else "neither g nor m/s^2 fits (milli-g or raw counts?): convert it to g or m/s^2")
     raise InputError(f"{path}: {option.format(accel_units)}, but the accelerometer's median magnitude is {norm:.3g} "
                      f"(gravity at rest is {shown}); {fix}")
-
-
-def write_table(path: str | os.PathLike, columns: dict[str, np.ndarray], *, precision: int = 9) -> None:
-    """Write named 1-D columns as CSV atomically; NaN is written as an empty cell.
-
-    ``precision`` significant digits, except for columns of large values (e.g. Unix times), which keep
-    ``LARGE_VALUE_DIGITS`` so that 1.7e9 s still resolves 10 us.
-    """
-    from ..core.atomic import atomic_open
-
-    names = list(columns)
-    data = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names]) if names else np.empty((0, 0))
-    with np.errstate(invalid="ignore"):
-        peak = np.nanmax(np.abs(data), axis=0, initial=0.0) if data.size else np.zeros(len(names))
-    fmt = [f"%.{LARGE_VALUE_DIGITS if p >= LARGE_VALUE else precision}g" for p in peak]
-    with atomic_open(path, "w", encoding="utf-8", newline="") as handle:
-        handle.write(",".join(names) + "\n")
-        for block in range(0, data.shape[0], 65536):
-            buffer = io.StringIO()
-            np.savetxt(buffer, data[block:block + 65536], fmt=fmt, delimiter=",")
-            handle.write(_NAN_CELL.sub("", buffer.getvalue()))
-
-
-#: columns whose values reach this are written with LARGE_VALUE_DIGITS significant digits
-LARGE_VALUE = 1e5
-LARGE_VALUE_DIGITS = 15
-_NAN_CELL = re.compile(r"(?<![\w.])-?nan(?![\w])")

@@ -1,16 +1,23 @@
 """The sidecar ``compasscal extract`` writes beside its table, read back with the table.
 
 ``extract`` writes a log as the plain 10-column table ``EXTRACT_COLUMNS`` and what is not per-sample -- the
-magnetometer unit, the GPS fix, the log's metadata -- to ``<table>.meta.json`` (``cli.extract.sidecar``). A table
-read without it would be raw counts with no site: ``calibrate`` fitted it in counts, ``heading`` gave magnetic
-heading only. ``with_sidecar`` gives the table the log's unit (where neither --units nor the header names one) and
-its GPS fix (where the table has none), and records the sidecar in ``metadata["sidecar"]``. A sidecar that
-describes another number of rows than the table holds is not the table's: warned about and not used.
-(``data.provenance`` reads the same file for the log's metadata and axis mapping.)
+magnetometer unit, the GPS fix, the log's metadata -- to ``<table>.meta.json`` (``cli.extract.sidecar``), with the
+size and SHA-256 of the table's bytes as written (``TABLE``). A table read without it would be raw counts with no
+site: ``calibrate`` fitted it in counts, ``heading`` gave magnetic heading only. ``with_sidecar`` gives the table the
+log's unit (where neither --units nor the header names one) and its GPS fix (where the table has none), and records
+the accepted sidecar in ``metadata["sidecar"]`` and its log part in ``metadata[EXTRACTED_LOG]``, which is where
+``data.provenance`` takes the log's provenance from (never from the file itself).
+
+``accepted_sidecar`` is the one judge of whether a sidecar is the table's: the table's bytes must be those extract
+wrote (a table cut, edited or written over by another command is not), or, for a sidecar of an older extract that
+recorded no fingerprint, the header must be exactly extract's and the row count the sidecar's (said so: that is a
+weaker match). A header naming a unit other than the sidecar's is another table's. A sidecar that fails is warned
+about and not used at all. A table on standard input has no sidecar (``warn_stream_table``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -23,6 +30,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.units import normalise_unit, unit_to_ut
+from ..data.provenance import EXTRACTED_LOG
 from ..data.recording import GpsFix, Recording
 from .thinning import THINNED
 
@@ -31,6 +39,10 @@ EXTRACT_COLUMNS = ("t", "mx", "my", "mz", "ax", "ay", "az", "gx", "gy", "gz")
 SIDECAR_SUFFIX = ".meta.json"
 #: ``Recording.metadata["units_source"]`` of a unit taken from the sidecar
 UNITS_FROM_SIDECAR = "sidecar"
+#: the sidecar's key for ``{"size_bytes", "sha256"}`` of the table's bytes as extract wrote them
+TABLE = "table"
+_HEADER = ",".join(EXTRACT_COLUMNS)
+_BLOCK = 1 << 20
 
 
 def sidecar_path(table: str | os.PathLike) -> Path:
@@ -48,13 +60,43 @@ def read_sidecar(table: str | os.PathLike) -> dict[str, Any] | None:
     return data
 
 
-def _unit(data: dict[str, Any]) -> str | None:
-    """The sidecar's physical magnetometer unit; None for counts or anything unreadable (no unit to give)."""
+def table_fingerprint(path: str | os.PathLike, size_bytes: int | None = None) -> dict[str, Any] | None:
+    """``{"size_bytes", "sha256"}`` of the whole file at ``path`` (None when unreadable). Given the size the sidecar
+    expects, a file of another size is answered without reading it."""
     try:
-        unit = normalise_unit(str(data.get("units")))
-        return unit if unit_to_ut(unit) is not None else None
+        size = os.path.getsize(path)
+        if size_bytes is not None and size != size_bytes:
+            return {"size_bytes": size, "sha256": None}
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
+            while block := handle.read(_BLOCK):
+                digest.update(block)
+    except OSError:
+        return None
+    return {"size_bytes": size, "sha256": digest.hexdigest()}
+
+
+def _header_line(path: str | os.PathLike) -> str | None:
+    """The table's first line (where extract writes its header), without its line end."""
+    try:
+        with open(path, "rb") as handle:
+            return handle.readline(4096).decode("utf-8", "replace").rstrip("\r\n")
+    except OSError:
+        return None
+
+
+def _named_unit(data: dict[str, Any]) -> str | None:
+    """The sidecar's magnetometer unit as normalised (counts included), None when it names none readable."""
+    try:
+        return normalise_unit(str(data.get("units")))
     except InputError:
         return None
+
+
+def _unit(data: dict[str, Any]) -> str | None:
+    """The sidecar's physical magnetometer unit; None for counts or anything unreadable (no unit to give)."""
+    unit = _named_unit(data)
+    return unit if unit is not None and unit_to_ut(unit) is not None else None
 
 
 def _gps(data: dict[str, Any]) -> GpsFix | None:
@@ -72,29 +114,98 @@ def _gps(data: dict[str, Any]) -> GpsFix | None:
     return GpsFix(lat_deg=lat, lon_deg=lon, alt_km=alt, time=time)
 
 
-def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
-    """``rec`` (the CSV ``table`` as read) with its sidecar's unit and GPS fix, as the module explains."""
-    data = read_sidecar(table)
-    if data is None:
-        return rec
-    side = sidecar_path(table)
+def _mismatch(data: dict[str, Any], rec: Recording, table: str | os.PathLike) -> str | None:
+    """Why the sidecar ``data`` is not the sidecar of ``table`` (read as ``rec``), None when it is."""
     thinned = rec.metadata.get(THINNED)
     rows = int(thinned["rows"]) if isinstance(thinned, dict) else len(rec)
     if data.get("samples") != rows:
-        warnings.warn(f"{Path(table).name}: its sidecar {side.name} describes {data.get('samples')} samples, the table "
-                      f"holds {rows}: not this table's, so its unit and GPS fix are not used", stacklevel=3)
+        return f"describes {data.get('samples')} samples, the table holds {rows}"
+    named = _named_unit(data)
+    if rec.metadata.get("units_source") == "header" and named is not None and named != rec.units:
+        return f"says the magnetometer unit is {named}, the table's header says {rec.units}"
+    wrote = data.get(TABLE)
+    if isinstance(wrote, dict):
+        expected = wrote.get("size_bytes")
+        found = table_fingerprint(table, expected if isinstance(expected, int) else None)
+        if found is None or found["size_bytes"] != expected:
+            return f"describes a table of {expected} bytes, this one has {found and found['size_bytes']}"
+        if found["sha256"] != wrote.get("sha256"):
+            return "describes a table of other content (the table was changed or written over since extract)"
+        return None
+    if _header_line(table) != _HEADER:
+        return f"was written by an older extract, and the table's header is not exactly {_HEADER}"
+    warnings.warn(f"{Path(table).name}: its sidecar {sidecar_path(table).name} (from an older extract) records no "
+                  "fingerprint of its table: matched by the header and row count only; extract the log again to pin "
+                  "it", stacklevel=4)
+    return None
+
+
+def accepted_sidecar(rec: Recording, table: str | os.PathLike) -> dict[str, Any] | None:
+    """The sidecar of ``table`` (read as ``rec``) when it is that table's, as the module explains; None when there
+    is none, or (warned) when it describes another table."""
+    data = read_sidecar(table)
+    if data is None:
+        return None
+    why = _mismatch(data, rec, table)
+    if why is not None:
+        warnings.warn(f"{Path(table).name}: its sidecar {sidecar_path(table).name} {why}: not this table's, so its "
+                      "unit, GPS fix and log provenance are not used", stacklevel=3)
+        return None
+    return data
+
+
+def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
+    """``rec`` (the CSV ``table`` as read) with its sidecar's unit and GPS fix, as the module explains."""
+    data = accepted_sidecar(rec, table)
+    if data is None:
         return rec
+    side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
+    if isinstance(data.get("metadata"), dict):
+        metadata[EXTRACTED_LOG] = {"metadata": data["metadata"],
+                                   "remapped": dict(data.get("remapped") or {})}
     unit, source = rec.units, rec.metadata.get("units_source")
     found = _unit(data)
     if found is not None and source == "default":
         unit, metadata["units_source"] = found, UNITS_FROM_SIDECAR
     elif found is not None and found != rec.units:
-        warnings.warn(f"{Path(table).name}: read in {rec.units} ({'--units' if source == 'option' else 'its header'}); "
-                      f"its sidecar {side.name} says the log's magnetometer unit is {found}", stacklevel=3)
+        warnings.warn(f"{Path(table).name}: read in {rec.units} (--units); its sidecar {side.name} says the log's "
+                      f"magnetometer unit is {found}", stacklevel=3)
     gps = rec.gps if rec.gps is not None else _gps(data)
     return replace(rec, units=unit, gps=gps, metadata=metadata)
 
 
-__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "UNITS_FROM_SIDECAR", "read_sidecar", "sidecar_path",
+def drop_stale_sidecar(table: str | os.PathLike) -> Path | None:
+    """Remove the sidecar extract wrote beside ``table`` (a table just written over: it describes the one that is
+    gone); the path removed, else None. Any other file of that name is left alone."""
+    if read_sidecar(table) is None:
+        return None
+    side = sidecar_path(table)
+    try:
+        side.unlink()
+    except OSError:
+        return None   # left in place, it no longer matches the table's fingerprint and is not used
+    return side
+
+
+def warn_dropped_sidecar(table: str | os.PathLike) -> None:
+    """``drop_stale_sidecar`` for a writer that has just replaced ``table``, said so when there was one."""
+    dropped = drop_stale_sidecar(table)
+    if dropped is not None:
+        warnings.warn(f"{Path(table).name}: removed {dropped.name}, the sidecar compasscal extract wrote for the "
+                      "table this one replaces (it describes that table, not this)", stacklevel=3)
+
+
+def warn_stream_table(rec: Recording, copy: str | os.PathLike, shown: str) -> None:
+    """Warn when a table read from a stream (``copy``: what it gave; ``shown``: how the stream is named) is one
+    extract wrote and was read in counts: a stream has no sidecar beside it to give the unit and GPS fix."""
+    if rec.metadata.get("units_source") == "default" and _header_line(copy) == _HEADER:
+        warnings.warn(f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has none): the "
+                      "magnetometer is read as counts, with no GPS fix; give the table's file name (its .meta.json "
+                      "is read beside it), or pass --units (the log's unit) and, for heading, --lat/--lon/--date",
+                      stacklevel=3)
+
+
+__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "accepted_sidecar",
+           "drop_stale_sidecar", "read_sidecar", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
            "with_sidecar"]

@@ -7,6 +7,7 @@ Known values from the source log, dronekit's ArduCopter log 171: MAG in mGauss, 
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -16,7 +17,8 @@ from _support.shared_data import shared_data
 from compasscal.cli.main import main
 from compasscal.data.calibration import Calibration
 from compasscal.io import read_recording, write_table
-from compasscal.io.sidecar import EXTRACT_COLUMNS, UNITS_FROM_SIDECAR
+from compasscal.data.provenance import EXTRACTED_LOG, provenance_from_recording
+from compasscal.io.sidecar import EXTRACT_COLUMNS, TABLE, UNITS_FROM_SIDECAR
 
 #: the log is calibrated by its own autopilot and barely turned on the bench: its fit is judged loosely here (the
 #: test is of what is carried through, not of the fit)
@@ -103,3 +105,147 @@ def test_an_option_or_a_stale_sidecar_wins_over_it(tmp_path):
     _sidecar(table, units="counts")
     rec = read_recording(table)
     assert rec.metadata["units_source"] == "default" and rec.gps.lat_deg == 47.4
+
+
+# ------------------------------------------------------------------- a sidecar is used only for its own table
+def _copy(extracted, tmp_path, name: str = "x.csv"):
+    """A copy of the extracted table with its sidecar (the module's fixture is shared: never changed in place)."""
+    _, table = extracted
+    out = tmp_path / name
+    out.write_bytes(table.read_bytes())
+    (tmp_path / f"{name}.meta.json").write_bytes((table.parent / "dk.csv.meta.json").read_bytes())
+    return out
+
+
+def test_the_sidecar_records_the_bytes_of_the_table_extract_wrote(extracted):
+    _, table = extracted
+    data = json.loads((table.parent / "dk.csv.meta.json").read_text())
+    raw = table.read_bytes()
+    assert data[TABLE] == {"size_bytes": len(raw), "sha256": hashlib.sha256(raw).hexdigest()}
+
+
+def test_a_cut_table_keeps_neither_the_unit_nor_the_logs_provenance(extracted, tmp_path):
+    """The review's case: `head -1501` of the 2384-row table. Its calibration must not claim the log's compass
+    (autopilot, instance, device_id, onboard parameters, the log's fingerprint): export would treat it as that one."""
+    table = _copy(extracted, tmp_path)
+    lines = table.read_bytes().splitlines(keepends=True)
+    table.write_bytes(b"".join(lines[:1501]))
+    with pytest.warns(UserWarning, match="describes 2384 samples, the table holds 1500: not this table's, so its "
+                                         "unit, GPS fix and log provenance are not used"):
+        rec = read_recording(table)
+    prov = provenance_from_recording(rec)
+    assert (rec.units, rec.gps, EXTRACTED_LOG in rec.metadata) == ("counts", None, False)
+    assert prov["source_format"] == "csv" and prov["autopilot"] is None and prov["device_id"] is None
+    assert "onboard_parameters" not in prov and "extracted_table" not in prov
+    # the uncut copy is the log's: the same call gives the log's compass (the check above is not vacuous)
+    whole = provenance_from_recording(read_recording(extracted[1]))
+    assert (whole["source_format"], whole["autopilot"], whole["instance"], whole["device_id"]) == (
+        "dataflash", "ardupilot", 0, 73225)
+
+
+def test_a_table_edited_in_place_with_its_row_count_is_not_the_sidecars(extracted, tmp_path):
+    table = _copy(extracted, tmp_path)
+    lines = table.read_bytes().splitlines(keepends=True)
+    row = lines[1]
+    lines[1] = row.replace(b",", b",1", 1)   # one value changed: same rows, same header, one byte more
+    table.write_bytes(b"".join(lines))
+    with pytest.warns(UserWarning, match="describes a table of 287518 bytes, this one has 287519"):
+        rec = read_recording(table)
+    assert rec.units == "counts" and rec.gps is None
+    at = row.index(b",") + 1   # the first magnetometer value's first character: a digit or '-'
+    lines[1] = row[:at] + (b"+" if row[at:at + 1] == b"-" else b"9" if row[at:at + 1] != b"9" else b"8") + row[at + 1:]
+    table.write_bytes(b"".join(lines))   # the same size to the byte, other content
+    assert table.stat().st_size == 287518
+    with pytest.warns(UserWarning, match="describes a table of other content"):
+        assert read_recording(table).gps is None
+
+
+def test_simulate_over_an_extracted_table_removes_its_sidecar(extracted, tmp_path):
+    """The review's case: `simulate -n 2384 -o X.csv` over an extracted X.csv (same row count). The old sidecar goes
+    (said so); one put back is refused: the simulated table's header names uT, the sidecar mgauss."""
+    table = _copy(extracted, tmp_path)
+    stale = table.parent / "x.csv.meta.json"
+    kept = stale.read_bytes()
+    with pytest.warns(UserWarning, match="removed x.csv.meta.json, the sidecar compasscal extract wrote"):
+        assert main(["simulate", "-n", "2384", "-o", str(table)]) == 0
+    assert not stale.exists()
+    stale.write_bytes(kept)
+    with pytest.warns(UserWarning, match="says the magnetometer unit is mgauss, the table's header says uT: not "
+                                         "this table's"):
+        rec = read_recording(table)
+    assert rec.gps is None and provenance_from_recording(rec)["autopilot"] is None
+
+
+def test_extract_without_meta_over_a_table_removes_the_old_sidecar(extracted, tmp_path):
+    log, _ = extracted
+    table = _copy(extracted, tmp_path)
+    with pytest.warns(UserWarning, match="removed x.csv.meta.json"):
+        assert main(["extract", str(log), "-o", str(table), "--no-meta"]) == 0
+    assert not (table.parent / "x.csv.meta.json").exists()
+
+
+def test_an_older_sidecar_without_a_fingerprint_needs_the_exact_header_and_rows(extracted, tmp_path):
+    table = _copy(extracted, tmp_path)
+    side = table.parent / "x.csv.meta.json"
+    data = json.loads(side.read_text())
+    del data[TABLE]
+    side.write_text(json.dumps(data))
+    with pytest.warns(UserWarning, match="from an older extract\\) records no fingerprint of its table: matched by "
+                                         "the header and row count only"):
+        rec = read_recording(table)
+    assert rec.units == "mgauss" and provenance_from_recording(rec)["device_id"] == 73225
+    # the same rows under another header (a column renamed) is not extract's table
+    text = table.read_text().replace("t,mx,my,mz", "time,mx,my,mz", 1)
+    table.write_text(text)
+    with pytest.warns(UserWarning, match="older extract, and the table's header is not exactly t,mx,my,mz,"):
+        rec = read_recording(table)
+    assert rec.units == "counts" and provenance_from_recording(rec)["autopilot"] is None
+
+
+def test_a_table_on_standard_input_says_its_sidecar_is_not_read(extracted, monkeypatch, tmp_path):
+    import io
+    import sys
+    import warnings
+
+    _, table = extracted
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(table.read_bytes())))
+    with pytest.warns(UserWarning, match="'-' \\(standard input\\): a table compasscal extract wrote, read without "
+                                         "its sidecar .* pass --units \\(the log's unit\\) and, for heading, "
+                                         "--lat/--lon/--date"):
+        assert main(["calibrate", "-", "-o", str(tmp_path / "cal.json"), *LOOSE]) == 0
+    # with --units the user has said the unit: no hint
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(table.read_bytes())))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["calibrate", "-", "--units", "mgauss", "-o", str(tmp_path / "cal2.json"), *LOOSE]) == 0
+    assert not [w for w in caught if "without its sidecar" in str(w.message)]
+    assert Calibration.load(tmp_path / "cal2.json").units == "mgauss"
+
+
+def test_apply_over_an_extracted_table_removes_its_sidecar(extracted, tmp_path):
+    """`apply` writes extract's very header and row count: an old sidecar (no fingerprint) left beside its output
+    would give calibrated uT readings the log's mgauss."""
+    log, table = extracted
+    cal, out = tmp_path / "cal.json", _copy(extracted, tmp_path)
+    assert main(["calibrate", str(log), "-o", str(cal), *LOOSE]) == 0
+    with pytest.warns(UserWarning, match="removed x.csv.meta.json, the sidecar compasscal extract wrote"):
+        assert main(["apply", str(cal), str(table), "-o", str(out)]) == 0
+    assert not (tmp_path / "x.csv.meta.json").exists()
+    assert read_recording(out).metadata.get("sidecar") is None
+
+
+def test_a_table_read_from_a_pipe_says_its_sidecar_is_not_read(tmp_path):
+    import os
+
+    table = _table(tmp_path / "t.csv")
+    _sidecar(table)   # beside the file, but the pipe has none
+    read_end, write_end = os.pipe()
+    os.write(write_end, table.read_bytes())   # 5 rows: well inside a pipe's buffer
+    os.close(write_end)
+    try:
+        with pytest.warns(UserWarning, match=f"/dev/fd/{read_end}: a table compasscal extract wrote, read without "
+                                             "its sidecar"):
+            rec = read_recording(f"/dev/fd/{read_end}")
+    finally:
+        os.close(read_end)
+    assert rec.units == "counts" and rec.gps is None

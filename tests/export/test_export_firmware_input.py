@@ -186,16 +186,16 @@ def test_instance_all_writes_every_compass(tmp_path):
 
 def test_a_table_extracted_from_a_log_keeps_the_logs_provenance(tmp_path):
     from compasscal.cli.main import main as cli
-    from compasscal.io import read_csv
+    from compasscal.io import read_recording   # the reader that takes the sidecar (read_csv reads the table only)
 
     out = tmp_path / "ap.csv"
     assert cli(["extract", str(shared_data("logs/ardupilot_plane_test.BIN")), "--instance", "1", "-o", str(out)]) == 0
-    prov = provenance_from_recording(read_csv(out, units="mgauss"), {"mag": "frd", "accel": "frd"})
+    prov = provenance_from_recording(read_recording(out, units="mgauss"), {"mag": "frd", "accel": "frd"})
     assert prov["source_format"] == "dataflash" and prov["autopilot"] == "ardupilot" and prov["instance"] == 1
     assert prov["extracted_table"] == str(out) and prov["axes"] == {"mag": "x,y,z", "accel": "x,y,z"}
     assert "COMPASS_ORIENT2" in prov["onboard_parameters"]
     Path(f"{out}.meta.json").unlink()  # without the sidecar: a plain CSV
-    assert provenance_from_recording(read_csv(out, units="mgauss"))["source_format"] == "csv"
+    assert provenance_from_recording(read_recording(out, units="mgauss"))["source_format"] == "csv"
 
 
 def test_ardupilot_only_orientations_are_read_from_a_log(tmp_path):
