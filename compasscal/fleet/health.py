@@ -18,6 +18,11 @@ Findings:
   offsets from the model field at one attitude, not checked by rotation), which the operator acts on as on a
   refusal: fly turns to verify.
 
+Calibrations in raw counts (no counts-per-unit scale) are judged against the same compass's earlier calibrations in
+counts only, in sigma, with the drift floor taken as the same share of the compass's own fitted field strength as
+``drift_min_ut`` is of a mid-range Earth field; they are never compared with calibrations in physical units, nor
+with other vehicles at a site (``Trend.units`` says which; the page states it).
+
 Each finding's ``severity`` is its value over its threshold (1 = at the threshold); a vehicle's score is its worst
 severity, and ``fleet_health`` lists the vehicles with findings first, worst first.
 """
@@ -31,9 +36,15 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import CompassCalError
-from ..core.units import convert_field
+from ..core.limits import EARTH_FIELD_WMM_UT
+from ..core.units import normalise_unit, unit_to_ut
 from ..quality.verdict import HEADING_DISAGREEMENT_DEG, consistency_from_angle
 
+
+#: the trends' unit when the calibrations are in a physical unit (each converted); raw counts stay "counts"
+PHYSICAL_UNITS = "mGauss"
+#: a mid-range Earth field (the geometric middle of the WMM range): scales the drift floor into raw counts
+_MID_FIELD_UT = float(np.sqrt(EARTH_FIELD_WMM_UT[0] * EARTH_FIELD_WMM_UT[1]))
 
 #: the finding of a calibration whose own verdict is short of a full calibration (``flight.still.STILL_VERDICT``)
 VERDICT_KIND = "offsets not checked by rotation"
@@ -91,34 +102,49 @@ class Finding:
 
 @dataclass
 class Trend:
-    """One compass's calibrations in log-time order (offsets and interference in mGauss, per A or unit throttle).
+    """One compass's calibrations in one unit, in log-time order (offsets and interference in ``units``: mGauss, or
+    raw counts for calibrations without a counts-per-unit scale; interference per A or unit throttle).
 
     :ivar job: "flight" or "calibrate"
     :ivar instance: the compass instance
     :ivar log_time: each log's UTC time (ISO 8601; None without GPS time)
     :ivar source: each log's path or URL
-    :ivar offset_mgauss: (n, 3) hard-iron offsets
-    :ivar offset_std_mgauss: (n, 3) their sigmas, NaN where the fit gave no covariance
-    :ivar interference_mgauss: (n,) the interference term's magnitude, NaN without the term
-    :ivar interference_std_mgauss: (n,) the norm of its per-axis sigmas
+    :ivar offset: (n, 3) hard-iron offsets, in ``units``
+    :ivar offset_std: (n, 3) their sigmas, NaN where the fit gave no covariance
+    :ivar interference: (n,) the interference term's magnitude, NaN without the term
+    :ivar interference_std: (n,) the norm of its per-axis sigmas
     :ivar interference_signal: "current" (per A) or "throttle" (per unit throttle), per log
     :ivar residual_mgauss: (n,) held-back (flight) or radial (calibrate) residual
     :ivar drift_sigma: (n,) each calibration's offsets against the median of those before it, in sigma
     :ivar verdict: each calibration's own verdict beyond accepted (the dataset's ``verdict``), None for a full one
+    :ivar units: "mGauss" (``PHYSICAL_UNITS``: every calibration converted) or "counts" (raw counts as logged)
+    :ivar field_strength: (n,) each calibration's fitted field strength in ``units``, NaN where unknown
     """
 
     job: str
     instance: int | None
     log_time: list[str | None]
     source: list[str]
-    offset_mgauss: np.ndarray            # (n, 3)
-    offset_std_mgauss: np.ndarray        # (n, 3), NaN where the fit gave no covariance
-    interference_mgauss: np.ndarray      # (n,) magnitude, NaN without the term
-    interference_std_mgauss: np.ndarray  # (n,) norm of the per-axis sigmas: bounds the magnitude's sigma
+    offset: np.ndarray                   # (n, 3)
+    offset_std: np.ndarray               # (n, 3), NaN where the fit gave no covariance
+    interference: np.ndarray             # (n,) magnitude, NaN without the term
+    interference_std: np.ndarray         # (n,) norm of the per-axis sigmas: bounds the magnitude's sigma
     interference_signal: list[str | None]  # "current" (per A) or "throttle" (per unit throttle)
     residual_mgauss: np.ndarray          # (n,)
     drift_sigma: np.ndarray              # (n,) each calibration against the median of those before it
     verdict: list[str | None] = field(default_factory=list)
+    units: str = PHYSICAL_UNITS
+    field_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def drift_floor(self) -> float:
+        """The smallest offset change flagged, in ``units`` per ``HealthThresholds.drift_min_ut`` of 1 uT (times it):
+        10 mGauss, or in counts the same share of the compass's median fitted field as 1 uT is of a mid-range
+        Earth field (NaN without a field strength: then sigma alone judges)."""
+        if self.units == PHYSICAL_UNITS:
+            return 10.0
+        fitted = self.field_strength[np.isfinite(self.field_strength)]
+        return float(np.median(fitted)) / _MID_FIELD_UT if fitted.size else float("nan")
 
 
 @dataclass
@@ -151,13 +177,29 @@ class VehicleHealth:
         return self.score >= 1.0
 
 
-def _mg(value: Any, units: str | None) -> float:
-    if value is None or units is None:
+def unit_class(units: str | None) -> str:
+    """The unit a row's numbers are compared in: "mGauss" for every physical unit (converted), else the raw unit
+    ("counts"): counts compare only with counts of the same compass, having no scale to anything else."""
+    try:
+        return PHYSICAL_UNITS if unit_to_ut(str(units)) is not None else normalise_unit(str(units))
+    except CompassCalError:   # no unit recorded (or one this version does not know): compares with its like only
+        return f"{units} (unknown unit)"
+
+
+def _value(value: Any, units: str | None) -> float:
+    """A row's number in its ``unit_class``: physical units converted to mGauss, raw counts as they are."""
+    if value is None:
         return float("nan")
     try:
-        return float(convert_field(float(value), units, "mgauss"))
-    except CompassCalError:  # raw counts: not comparable with anything
-        return float("nan")
+        size_ut = unit_to_ut(str(units))
+    except CompassCalError:
+        size_ut = None
+    return float(value) * (10.0 * size_ut if size_ut is not None else 1.0)
+
+
+def _median(values: np.ndarray) -> np.ndarray:
+    """Per column, the median of the finite entries (NaN for a column without one, and no All-NaN warning)."""
+    return np.array([np.median(col[np.isfinite(col)]) if np.isfinite(col).any() else np.nan for col in values.T])
 
 
 def _order(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -169,61 +211,69 @@ def trend(rows: list[dict[str, Any]]) -> Trend:
     of those before it (NaN for the first and where the sigmas are unknown)."""
     rows = _order(rows)
     n = len(rows)
-    off = np.array([[_mg(r.get(f"offset_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
-    std = np.array([[_mg(r.get(f"offset_std_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
-    inter, inter_std = (np.array([np.linalg.norm([_mg(r.get(f"{name}_{a}"), r.get("units")) for a in "xyz"])
+    classes = {unit_class(r.get("units")) for r in rows}
+    if len(classes) != 1:
+        raise ValueError(f"one trend needs rows in one unit, got {sorted(classes)}")
+    off = np.array([[_value(r.get(f"offset_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
+    std = np.array([[_value(r.get(f"offset_std_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
+    inter, inter_std = (np.array([np.linalg.norm([_value(r.get(f"{name}_{a}"), r.get("units")) for a in "xyz"])
                                   for r in rows]) for name in ("interference", "interference_std"))
     drift = np.full(n, np.nan)
     for i in range(1, n):
-        sigma = np.hypot(std[i], np.nanmedian(std[:i], axis=0)) if np.isfinite(std[:i]).any() else std[i]
+        sigma = np.hypot(std[i], _median(std[:i])) if np.isfinite(std[:i]).any() else std[i]
         with np.errstate(invalid="ignore", divide="ignore"):
-            drift[i] = np.nanmax(np.abs(off[i] - np.nanmedian(off[:i], axis=0)) / sigma) \
-                if np.isfinite(sigma).all() else np.nan
+            z = np.abs(off[i] - _median(off[:i])) / sigma
+            drift[i] = np.max(z[np.isfinite(z)]) if np.isfinite(sigma).all() and np.isfinite(z).any() else np.nan
     return Trend(rows[0]["job"], rows[0].get("instance"), [r.get("log_time") for r in rows],
                  [r.get("source") or "" for r in rows], off, std, inter, inter_std,
                  [r.get("interference_signal") for r in rows],
                  np.array([r.get("residual_mgauss") if r.get("residual_mgauss") is not None else np.nan
-                           for r in rows], dtype=float), drift, [r.get("verdict") or None for r in rows])
+                           for r in rows], dtype=float), drift, [r.get("verdict") or None for r in rows],
+                 classes.pop(), np.array([_value(r.get("field_strength"), r.get("units")) for r in rows]))
 
 
 def _compass_findings(vehicle: str, tr: Trend, th: HealthThresholds) -> list[Finding]:
     out: list[Finding] = []
     last = len(tr.source) - 1
-    where = f"compass {tr.instance} ({tr.job})"
+    where = f"compass {tr.instance} ({tr.job}" + ("" if tr.units == PHYSICAL_UNITS else f", in {tr.units}") + ")"
     if tr.verdict and tr.verdict[last]:   # at the threshold, as a refusal: the operator has something to do
         out.append(Finding(vehicle, tr.instance, VERDICT_KIND, 1.0, f"{where}: {tr.verdict[last]}", tr.source[last]))
     if last >= 1:
-        change_mg = float(np.linalg.norm(tr.offset_mgauss[last] - np.nanmedian(tr.offset_mgauss[:last], axis=0)))
         z = tr.drift_sigma[last]
-        # the page and its plots speak mGauss throughout (the threshold is set in uT: 1 uT = 10 mGauss)
-        if np.isfinite(z) and z >= th.drift_sigma and change_mg >= 10.0 * th.drift_min_ut:
-            out.append(Finding(vehicle, tr.instance, "offset drift", float(z / th.drift_sigma),
-                               f"{where}: offsets moved {change_mg:.1f} mGauss ({z:.1f} sigma) from the median of "
-                               f"{last} earlier calibration(s)", tr.source[last]))
+        # the page and its plots speak mGauss (the threshold is set in uT: 1 uT = 10 mGauss) or the logs' raw counts
+        floor = tr.drift_floor * th.drift_min_ut
+        if np.isfinite(z) and z >= th.drift_sigma:   # a finite z: every offset and sigma is known
+            change = float(np.linalg.norm(np.nan_to_num(tr.offset[last] - _median(tr.offset[:last]))))
+            if change >= floor or not np.isfinite(floor):   # NaN (counts without a field): sigma alone judges
+                out.append(Finding(vehicle, tr.instance, "offset drift", float(z / th.drift_sigma),
+                                   f"{where}: offsets moved {change:.1f} {tr.units} ({z:.1f} sigma) from the median "
+                                   f"of {last} earlier calibration(s)", tr.source[last]))
         # only terms of the same signal compare: mGauss per A and per unit throttle are different quantities
         signal = tr.interference_signal[last]
-        c = tr.interference_mgauss
+        c = tr.interference
         same = np.array([s == signal for s in tr.interference_signal[:last]], dtype=bool)
         prev = np.nanmedian(c[:last][same]) if np.isfinite(c[:last][same]).any() else np.nan
         if np.isfinite(c[last]) and np.isfinite(prev) and prev > 0:
             ratio = c[last] / prev
-            sigma = tr.interference_std_mgauss[last]
+            sigma = tr.interference_std[last]
             z_c = (c[last] - prev) / sigma if np.isfinite(sigma) and sigma > 0 else np.inf
             if ratio >= th.interference_ratio and z_c >= th.interference_sigma:
                 out.append(Finding(vehicle, tr.instance, "growing interference",
                                    float(min(ratio / th.interference_ratio, z_c / th.interference_sigma)),
-                                   f"{where}: interference term {c[last]:.2f} mGauss per "
+                                   f"{where}: interference term {c[last]:.2f} {tr.units} per "
                                    f"{'A' if signal == 'current' else 'unit throttle'}, {ratio:.1f}x its earlier "
                                    f"median {prev:.2f}", tr.source[last]))
     return out
 
 
 def _trends(rows: list[dict[str, Any]]) -> list[Trend]:
+    # one trend per unit too: a compass logged in counts and (after a scale was set) in uT is two histories
     groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if r.get("status") == "ok":
-            groups[(r["job"], r.get("instance"))].append(r)
-    return [trend(groups[k]) for k in sorted(groups, key=lambda k: (k[0], -1 if k[1] is None else k[1]))]
+            groups[(r["job"], r.get("instance"), unit_class(r.get("units")))].append(r)
+    return [trend(groups[k]) for k in sorted(groups, key=lambda k: (k[0], -1 if k[1] is None else k[1],
+                                                                   k[2] != PHYSICAL_UNITS, k[2]))]
 
 
 def _compass_name(row: dict[str, Any]) -> str:
@@ -262,7 +312,9 @@ def site_anomalies(rows: list[dict[str, Any]], th: HealthThresholds = HealthThre
     at the same site, over the whole fleet (a site needs ``min_site_logs`` logs)."""
     sites: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
-        if r.get("status") == "ok" and r.get("lat_deg") is not None and r.get("lon_deg") is not None:
+        # raw counts have no scale to the site's other compasses: left out (the page says so)
+        if r.get("status") == "ok" and r.get("lat_deg") is not None and r.get("lon_deg") is not None \
+                and unit_class(r.get("units")) == PHYSICAL_UNITS:
             sites[(round(r["lat_deg"] / th.site_deg), round(r["lon_deg"] / th.site_deg), r["job"])].append(r)
     out = []
     for (lat_i, lon_i, job), group in sites.items():
@@ -270,7 +322,7 @@ def site_anomalies(rows: list[dict[str, Any]], th: HealthThresholds = HealthThre
             continue
         where = f"site {lat_i * th.site_deg:.2f}, {lon_i * th.site_deg:.2f}"
         if job == "calibrate":
-            f = np.array([_mg(r.get("field_strength"), r.get("units")) for r in group])
+            f = np.array([_value(r.get("field_strength"), r.get("units")) for r in group])
             median = np.nanmedian(f) if np.isfinite(f).any() else np.nan
             for r, v in zip(group, f):
                 pct = 100 * abs(v - median) / median if np.isfinite(v) and median > 0 else 0.0

@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib import dates as mdates
 from matplotlib.ticker import MaxNLocator
 
-from ..fleet.health import VehicleHealth
+from ..fleet.health import PHYSICAL_UNITS, VehicleHealth
 from .figures import AFTER, BEFORE, REFERENCE, new_figure, to_png
 from .page import Figure, Section, esc, num, table, write_page
 
@@ -29,13 +29,20 @@ def _times(tr) -> np.ndarray | None:
         return None
 
 
+def _field_unit(health: VehicleHealth) -> str:
+    """The vehicle's trends' unit: mGauss, raw counts, or both (each compass's legend entry says which)."""
+    units = sorted({tr.units for tr in health.trends}, key=lambda u: u != PHYSICAL_UNITS)
+    return " or ".join(units) or PHYSICAL_UNITS
+
+
 def _interference_unit(health: VehicleHealth) -> str:
     signals = {s for tr in health.trends for s in tr.interference_signal if s}
+    unit = _field_unit(health)
     if signals == {"current"}:
-        return "mGauss per A"
+        return f"{unit} per A"
     if signals == {"throttle"}:
-        return "mGauss per\nunit throttle"
-    return "mGauss per A or\nper unit throttle"
+        return f"{unit} per\nunit throttle"
+    return f"{unit} per A or\nper unit throttle"
 
 
 def trends_figure(health: VehicleHealth) -> bytes:
@@ -47,13 +54,13 @@ def trends_figure(health: VehicleHealth) -> bytes:
     dated = all(_times(tr) is not None for tr in health.trends)
     for n, tr in enumerate(health.trends):
         x = _times(tr) if dated else np.arange(len(tr.source))
-        tag = f"compass {tr.instance} ({tr.job})"
+        tag = f"compass {tr.instance} ({tr.job}" + ("" if tr.units == PHYSICAL_UNITS else f", {tr.units}") + ")"
         marker = COMPASS_MARKERS[n % len(COMPASS_MARKERS)]
         for k, axis in enumerate("xyz"):
-            ax_off.errorbar(x, tr.offset_mgauss[:, k], yerr=np.nan_to_num(tr.offset_std_mgauss[:, k]), marker=marker,
+            ax_off.errorbar(x, tr.offset[:, k], yerr=np.nan_to_num(tr.offset_std[:, k]), marker=marker,
                             ms=4, color=AXIS_COLOURS[k], label=f"{tag} {axis}")
         ax_drift.plot(x, tr.drift_sigma, marker=marker, ms=4, label=tag)
-        ax_int.plot(x, tr.interference_mgauss, marker=marker, ms=4, label=tag)
+        ax_int.plot(x, tr.interference, marker=marker, ms=4, label=tag)
         ax_res.plot(x, tr.residual_mgauss, marker=marker, ms=4, label=tag)
     if dated:
         ax_res.set_xlabel("log date (UTC)")
@@ -63,7 +70,7 @@ def trends_figure(health: VehicleHealth) -> bytes:
     else:
         ax_res.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_res.set_xlabel("calibration (log-time order; the logs have no GPS time)")
-    ax_off.set_ylabel("offset, mGauss")
+    ax_off.set_ylabel(f"offset, {_field_unit(health)}")
     ax_drift.set_ylabel("drift, sigma")
     ax_int.set_ylabel(f"|interference|,\n{_interference_unit(health)}")
     ax_res.set_ylabel("residual, mGauss")
@@ -96,6 +103,17 @@ def _overview(vehicles: list[VehicleHealth]) -> str:
     return table(rows, ["vehicle", "logs", "ok rows", "failed rows", "score", "findings"], cells_are_html=True)
 
 
+def _counts_note(vehicles: list[VehicleHealth]) -> str:
+    """What the page does with calibrations in raw counts (none: nothing to say)."""
+    raw = sorted({tr.units for v in vehicles for tr in v.trends} - {PHYSICAL_UNITS})
+    if not raw:
+        return ""
+    return (f", except calibrations in {' and '.join(raw)} (no scale to a physical unit): those are judged only "
+            "against the same compass's earlier calibrations in the same unit (drift in sigma, the drift floor "
+            "the same share of the compass's fitted field as in uT), and never compared with calibrations in "
+            "another unit or with other vehicles at a site")
+
+
 def write_fleet_report(vehicles: list[VehicleHealth], directory: str | os.PathLike, *, rows: int,
                        thresholds_html: str = "") -> Path:
     """Write the fleet page (``index.html`` and its PNGs) into ``directory``; ``vehicles`` ranked as
@@ -107,13 +125,13 @@ def write_fleet_report(vehicles: list[VehicleHealth], directory: str | os.PathLi
         # a trend needs two calibrations of one compass at least
         if any(len(tr.source) > 1 for tr in v.trends) and i < MAX_VEHICLE_FIGURES:
             figures.append(Figure(f"vehicle-{i:04d}", trends_figure(v), f"{v.vehicle}: calibrations in log-time order"))
-        detail = table([[esc(tr.job), num(tr.instance), num(len(tr.source)), esc(tr.log_time[0] or "-"),
+        detail = table([[esc(tr.job), num(tr.instance), esc(tr.units), num(len(tr.source)), esc(tr.log_time[0] or "-"),
                          esc(tr.log_time[-1] or "-"), esc(_newest_verdict(tr))] for tr in v.trends],
-                       ["job", "compass", "calibrations", "first log", "newest log", "newest calibration"],
+                       ["job", "compass", "units", "calibrations", "first log", "newest log", "newest calibration"],
                        cells_are_html=True) \
             if v.trends else "<p>No successful calibration.</p>"
         sections.append(Section(f"Vehicle {v.vehicle}", detail, figures, anchor=f"vehicle-{i}"))
     intro = (f'<p class="note">{rows} result rows, {len(vehicles)} vehicles; each compass is compared with its own '
              "history (the newest calibration against the median of the earlier ones). Fields, offsets and "
-             "residuals are in mGauss throughout (1 uT = 10 mGauss).</p>")
+             "residuals are in mGauss throughout (1 uT = 10 mGauss)" + _counts_note(vehicles) + ".</p>")
     return write_page(directory, "compasscal fleet", sections, intro_html=intro)
