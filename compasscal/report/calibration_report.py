@@ -95,18 +95,73 @@ def _warnings_html(cal) -> str:
     return f'<p data-key="warnings_count" data-value="{len(cal.warnings)}">{len(cal.warnings)} warning(s):</p>\n{items}'
 
 
+#: the rule ``pipeline.choice`` records (``quality.model_choice["criterion"]``) where auto ranked by heading
+HELD_BACK = "held-back heading"
+
+
+def _choice_reason(name: str, chosen: str, choice: dict, requested: str | None) -> str:
+    """Why ``name`` was (or was not) chosen, by the rule the calibration records it applied (``model_choice``)."""
+    criterion = choice.get("criterion")
+    if criterion == HELD_BACK:
+        return "agrees best with the gyro on held-back samples" if name == chosen else "held-back heading criterion"
+    if criterion == "the only model supported":
+        return "the only model not refused"
+    if criterion:   # "full-accel first, then BIC"
+        if chosen == "full-accel":
+            return "full-accel, its rotation held up" if name == chosen else "full-accel comes first where it holds up"
+        return "lowest BIC" if name == chosen else "BIC"
+    if requested and requested != "auto":
+        return f"asked for: --model {requested}" if name == chosen else "not asked for"
+    return "" if name == chosen else "BIC"   # a calibration file without a recorded choice
+
+
+def _choice_note(chosen: str, choice: dict, requested: str | None) -> str:
+    """The rule the calibration records auto applied, in one sentence."""
+    criterion = choice.get("criterion")
+    if criterion == HELD_BACK:
+        default = choice.get("default")
+        return ("auto chose by the held-back heading criterion: each model refitted on 7 of 10 blocks of samples, "
+                "its field directions on the other 3 compared with the gyro's rotation (RMS angle, lower is better; a "
+                "richer model must beat the simplest by a clear margin)"
+                + (f"; without it, {default} (full-accel where its rotation holds up, else BIC)"
+                   if default and default != chosen else "") + ".")
+    if criterion == "the only model supported":
+        return f"auto had one model left: the others were refused, so {chosen} was used."
+    if criterion:
+        why = choice.get("why")
+        return ("auto's rule here: full-accel wherever it is not refused (its magnetometer-to-accelerometer rotation "
+                "holds up), else the lowest BIC among those not refused"
+                + (f" (the held-back heading criterion was not used: {why.removeprefix('the held-back heading criterion ')})"
+                   if why else "") + ".")
+    if requested and requested != "auto":
+        return f"--model {requested}: fitted as asked, no choice made."
+    return "This calibration records no rule for its choice of model."
+
+
 def _candidates_html(cal) -> str:
     cands = cal.quality.candidates or {}
     if not cands:
         return '<p class="note">No candidate list (a single model was fitted).</p>'
+    choice = dict(cal.quality.extra.get("model_choice") or {})
+    if choice.get("chosen") not in (None, cal.model):   # a record of another choice says nothing of this one
+        choice = {}
+    requested = cal.quality.model_requested
+    costs = choice.get("heading_cost_deg") if choice.get("criterion") == HELD_BACK else None
     rows = []
     for name, c in cands.items():
         refused = c.get("refused") or []
-        status = "chosen" if name == cal.model else ("refused: " + refused[0] if refused else "not chosen (BIC)")
-        rows.append([esc(name), num(c.get("bic"), f"candidate_{name}_bic", 7),
-                     num(c.get("field_scatter_pct"), f"candidate_{name}_field_scatter_pct", 4, "%"), esc(status)])
-    return (table(rows, ["model", "BIC (lower is better)", "field-strength scatter", "verdict"], cells_are_html=True)
-            + '<p class="note">auto chooses the model with the lowest BIC among those not refused.</p>')
+        reason = _choice_reason(name, cal.model, choice, requested)
+        status = ("chosen" + (f" ({reason})" if reason else "") if name == cal.model
+                  else "refused: " + refused[0] if refused else f"not chosen ({reason})")
+        row = [esc(name), num(c.get("bic"), f"candidate_{name}_bic", 7),
+               num(c.get("field_scatter_pct"), f"candidate_{name}_field_scatter_pct", 4, "%")]
+        if costs is not None:
+            row.append(num(costs.get(name), f"candidate_{name}_heading_cost_deg", 4, "deg"))
+        rows.append(row + [esc(status)])
+    head = ["model", "BIC (lower is better)", "field-strength scatter"] + (
+        ["held-back heading (lower is better)"] if costs is not None else []) + ["verdict"]
+    return (table(rows, head, cells_are_html=True)
+            + f'<p class="note" data-key="model_choice_rule">{esc(_choice_note(cal.model, choice, requested))}</p>')
 
 
 def _ellipse_rows(label: str, key: str, e: dict | None, units: str) -> list:
