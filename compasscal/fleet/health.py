@@ -44,7 +44,7 @@ from ..quality.verdict import HEADING_DISAGREEMENT_DEG, consistency_from_angle
 #: the trends' unit when the calibrations are in a physical unit (each converted); raw counts stay "counts"
 PHYSICAL_UNITS = "mGauss"
 #: a mid-range Earth field (the geometric middle of the WMM range): scales the drift floor into raw counts
-_MID_FIELD_UT = float(np.sqrt(EARTH_FIELD_WMM_UT[0] * EARTH_FIELD_WMM_UT[1]))
+MID_FIELD_UT = float(np.sqrt(EARTH_FIELD_WMM_UT[0] * EARTH_FIELD_WMM_UT[1]))
 
 #: the finding of a calibration whose own verdict is short of a full calibration (``flight.still.STILL_VERDICT``)
 VERDICT_KIND = "offsets not checked by rotation"
@@ -138,13 +138,13 @@ class Trend:
 
     @property
     def drift_floor(self) -> float:
-        """The smallest offset change flagged, in ``units`` per ``HealthThresholds.drift_min_ut`` of 1 uT (times it):
-        10 mGauss, or in counts the same share of the compass's median fitted field as 1 uT is of a mid-range
-        Earth field (NaN without a field strength: then sigma alone judges)."""
+        """What 1 uT of ``HealthThresholds.drift_min_ut`` is in ``units``: 10 mGauss, or in raw counts the same
+        share of the compass's median fitted field as 1 uT is of a mid-range Earth field (NaN without a fitted
+        field: then sigma alone judges)."""
         if self.units == PHYSICAL_UNITS:
             return 10.0
         fitted = self.field_strength[np.isfinite(self.field_strength)]
-        return float(np.median(fitted)) / _MID_FIELD_UT if fitted.size else float("nan")
+        return float(np.median(fitted)) / MID_FIELD_UT if fitted.size else float("nan")
 
 
 @dataclass

@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib import dates as mdates
 from matplotlib.ticker import MaxNLocator
 
-from ..fleet.health import PHYSICAL_UNITS, VehicleHealth
+from ..fleet.health import MID_FIELD_UT, PHYSICAL_UNITS, VehicleHealth
 from .figures import AFTER, BEFORE, REFERENCE, new_figure, to_png
 from .page import Figure, Section, esc, num, table, write_page
 
@@ -109,9 +109,9 @@ def _counts_note(vehicles: list[VehicleHealth]) -> str:
     if not raw:
         return ""
     return (f", except calibrations in {' and '.join(raw)} (no scale to a physical unit): those are judged only "
-            "against the same compass's earlier calibrations in the same unit (drift in sigma, the drift floor "
-            "the same share of the compass's fitted field as in uT), and never compared with calibrations in "
-            "another unit or with other vehicles at a site")
+            "against the same compass's earlier calibrations in the same unit (drift in sigma; the drift floor, set "
+            f"in uT, scaled by the compass's fitted field over a mid-range {MID_FIELD_UT:.0f} uT Earth field), and "
+            "never compared with calibrations in another unit or with other vehicles at a site")
 
 
 def write_fleet_report(vehicles: list[VehicleHealth], directory: str | os.PathLike, *, rows: int,
