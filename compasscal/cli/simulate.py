@@ -10,7 +10,7 @@ from ..core.atomic import write_text_atomic
 from ..core.errors import InputError
 from ..io import write_table
 from ..simulation.flight import DATE as FLIGHT_DATE, RATE_HZ as FLIGHT_RATE_HZ, write_flight_csv
-from ..simulation import MOTIONS, SCENARIOS, scenario, simulate
+from ..simulation import MOTIONS, SCENARIOS, scenario, simulate, tilt_per_axis_deg
 from ..simulation.vehicle import vehicle_simulation_paths
 from .common import check_number, check_outputs
 from .parser import COMMANDS
@@ -63,7 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=None, help="magnetometer noise std (data units)")
     p.add_argument("--field-strength", type=float, help="uT (default 50)")
     p.add_argument("--dip", type=float, help="dip angle, deg (default 60)")
-    p.add_argument("--max-tilt", type=float, help="tilt limit of motion 'tilt', deg (default 20)")
+    p.add_argument("--max-tilt", type=float,
+                   help="motion 'tilt': the largest tilt from level, deg (default 20)")
     p.add_argument("--misalignment", type=float, help="mag-to-body rotation, deg (default 0)")
     p.add_argument("--vehicle-tilt", type=float,
                    help="scenario vehicle: how far from level the vehicle stands and wobbles, deg (default 3)")
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError(f"--seed {args.seed}: give a non-negative integer")
     check_number("--noise", args.noise, 0.0, unit="(data units)")
+    check_number("--max-tilt", args.max_tilt, 0.0, 90.0, "deg")
     apply_shape_defaults(args)
     if args.scenario == "vehicle":
         check_number("--vehicle-tilt", args.vehicle_tilt, 0.0, MAX_VEHICLE_TILT_DEG, "deg")
@@ -110,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         sim = simulate(args.samples or 1000, motion=args.motion, field_strength=args.field_strength,
                        dip_deg=args.dip, noise_std=0.3 if args.noise is None else args.noise,
-                       max_tilt_deg=args.max_tilt, misalignment_deg=args.misalignment, seed=args.seed)
+                       # --max-tilt is the tilt from level; the simulator limits pitch and roll each
+                       max_tilt_deg=tilt_per_axis_deg(args.max_tilt), misalignment_deg=args.misalignment,
+                       seed=args.seed)
     rec = sim.recording
     assert rec.t_s is not None and rec.reference_heading_deg is not None  # the simulator writes both
     columns = {"t": rec.t_s, "mx": rec.mag[:, 0], "my": rec.mag[:, 1], "mz": rec.mag[:, 2]}

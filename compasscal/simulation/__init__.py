@@ -10,12 +10,12 @@ one trajectory: centripetal and longitudinal acceleration, road grade, body roll
 
 from .sensor import (MOTIONS, PAPER_DECLINATION_DEG, PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, SCENARIOS,
                      Simulation, SimulationTruth, attitude_trajectory, body_rate, field_ned, random_distortion,
-                     scenario, simulate)
+                     scenario, simulate, tilt_per_axis_deg)
 from .driving import DriveSimulation, simulate_drive
 from .vehicle import (VehicleSimulation, heading_errors_deg, simulate_vehicle, worst_heading_error_deg,
                       write_vehicle_simulation)
 
 __all__ = ["MOTIONS", "PAPER_DECLINATION_DEG", "PAPER_DIP_DEG", "PAPER_OFFSET_COUNTS", "PAPER_SCALE_COUNTS",
            "SCENARIOS", "Simulation", "SimulationTruth", "attitude_trajectory", "body_rate", "field_ned",
-           "random_distortion", "scenario", "simulate", "VehicleSimulation", "heading_errors_deg", "simulate_vehicle",
-           "worst_heading_error_deg", "write_vehicle_simulation", "DriveSimulation", "simulate_drive"]
+           "random_distortion", "scenario", "simulate", "tilt_per_axis_deg", "VehicleSimulation", "heading_errors_deg",
+           "simulate_vehicle", "worst_heading_error_deg", "write_vehicle_simulation", "DriveSimulation", "simulate_drive"]

@@ -43,11 +43,19 @@ def random_distortion(rng: np.random.Generator, soft_iron: float = 0.05, nonorth
     return S @ N @ R
 
 
+def tilt_per_axis_deg(tilt_from_level_deg: float) -> float:
+    """The per-axis limit of motion ``tilt`` (pitch and roll each within it) whose tilt from level peaks at
+    ``tilt_from_level_deg`` (0-90): cos(tilt) = cos(pitch) cos(roll), largest where both peak (14.3 deg for 20)."""
+    return float(np.degrees(np.arccos(np.sqrt(np.cos(np.radians(tilt_from_level_deg))))))
+
+
 def attitude_trajectory(motion: str, n: int, rng: np.random.Generator, *, max_tilt_deg: float = 20.0, turn_deg: float = 720.0, wobble_deg: float = 3.0) -> np.ndarray:
     """Euler angles (n, 3) = (yaw, pitch, roll) in rad along a smooth trajectory.
 
     ``sphere``: three incommensurate rotations that visit every orientation; ``tilt``: yaw sweeps while pitch and
-    roll stay within +-max_tilt_deg (a vehicle that is not tipped over); ``turn``: a constant-rate turn of
+    roll each stay within +-max_tilt_deg (a vehicle that is not tipped over): a per-axis limit, the tilt from level
+    reaching arccos(cos^2 max_tilt_deg) where both peak (28 deg for 20; ``tilt_per_axis_deg`` gives the per-axis limit
+    of a tilt from level); ``turn``: a constant-rate turn of
     ``turn_deg`` with +-wobble_deg of pitch and roll; ``random``: independent uniform orientations (not smooth).
     """
     if motion not in MOTIONS:
@@ -197,7 +205,7 @@ SCENARIOS = ("paper", "sphere", "tilt", "turn")
 
 def scenario(name: str, *, n: int | None = None, seed: int = 0, noise_std: float | None = None) -> Simulation:
     """Named simulations: ``paper`` (the paper's compass in raw counts, full rotation), ``sphere``, ``tilt``
-    (tilt <= 20 deg), ``turn`` (constant-rate turn with wobble), in a 50 uT field with 0.3 uT noise."""
+    (pitch and roll each within +-20 deg: up to 28 deg from level), ``turn`` (constant-rate turn with wobble), in a 50 uT field with 0.3 uT noise."""
     if name == "paper":
         # field strength 1 in "scale units": D = diag(scales) maps the unit field to counts
         return simulate(n or 2000, motion="sphere", field_strength=1.0, dip_deg=PAPER_DIP_DEG,

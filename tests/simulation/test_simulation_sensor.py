@@ -7,7 +7,10 @@ import pytest
 
 from compasscal.quality import figures as quality
 from compasscal.core.errors import InputError
-from compasscal.simulation import PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, body_rate, field_ned, scenario, simulate
+from compasscal.simulation import (PAPER_DIP_DEG, PAPER_OFFSET_COUNTS, PAPER_SCALE_COUNTS, body_rate, field_ned, scenario,
+                                   simulate, tilt_per_axis_deg)
+from compasscal.cli.main import main
+from compasscal.io.csv import read_csv
 from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.core.units import STANDARD_GRAVITY_MPS2
 
@@ -67,6 +70,33 @@ def test_motions_cover_what_they_claim(motion, min_field_coverage, max_tilt):
     cov = quality.coverage(sim.field_body, sim.recording.accel_mps2)
     assert cov.field_fraction >= min_field_coverage
     assert cov.max_tilt_deg <= max_tilt
+
+
+def _tilt_from_level_deg(sim) -> np.ndarray:
+    """The angle between the body z axis and down (cos = cos pitch cos roll)."""
+    return np.degrees(np.arccos(np.clip(sim.R_body_to_ned[:, 2, 2], -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("tilt_deg", [6.0, 20.0, 70.0])
+def test_per_axis_limit_of_a_tilt_from_level(tilt_deg):
+    """motion tilt limits pitch and roll each (its max_tilt_deg: 20 peaks 28 deg from level); tilt_per_axis_deg
+    gives the per-axis limit whose tilt from level peaks exactly at the tilt asked for."""
+    assert _tilt_from_level_deg(simulate(4000, motion="tilt", max_tilt_deg=20.0, seed=2)).max() > 27.5
+    reached = _tilt_from_level_deg(simulate(4000, motion="tilt", max_tilt_deg=tilt_per_axis_deg(tilt_deg), seed=2))
+    # the Lissajous path comes within 0.1 deg of its corners in 4000 samples
+    assert tilt_deg - 0.1 < reached.max() <= tilt_deg + 1e-9
+    assert np.cos(np.radians(tilt_deg)) == pytest.approx(np.cos(np.radians(tilt_per_axis_deg(tilt_deg))) ** 2)
+
+
+def test_cli_max_tilt_is_the_tilt_from_level(tmp_path):
+    """simulate --motion tilt --max-tilt 20: the accelerometer's tilt from level peaks at 20 deg (its 0.02 m/s^2
+    noise in 9.81 is 0.12 deg), not the 28 deg of pitch and roll each within 20."""
+    out = tmp_path / "tilt.csv"
+    assert main(["simulate", "--motion", "tilt", "--max-tilt", "20", "-n", "4000", "-o", str(out)]) == 0
+    a = read_csv(out).accel_mps2
+    seen_deg = np.degrees(np.arccos(np.clip(-a[:, 2] / np.linalg.norm(a, axis=1), -1.0, 1.0)))
+    assert seen_deg.max() == pytest.approx(20.0, abs=0.5)
+    assert main(["simulate", "--motion", "tilt", "--max-tilt", "95", "-o", str(out)]) == 2   # beyond level+90
 
 
 def test_field_direction_follows_dip_and_declination():
