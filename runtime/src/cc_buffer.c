@@ -58,14 +58,16 @@ static void cc_merge(cc_calibrator *cal, int j, const float m[3], const float do
     cal->weight[j] = (uint16_t)(cal->weight[j] + wm);
 }
 
-/* Merge a group of readings with difference d from kept sample j's mean (its mean already updated) and weight
- * a = n k / (n + k) into the within-sample sums (compasscal_rt.h): s = sym(z d^T), z = mean - within_ref. */
-static void cc_within_add(cc_calibrator *cal, int j, const float d[3], float a)
+/* Merge a group of c readings with difference d from the n of kept sample j's mean (its mean already updated, by
+ * t d, t = c / (n + c)) into the within-sample sums with weight a = n c / (n + c) (compasscal_rt.h):
+ * s = sym(z d^T), z = the midpoint of the two means - within_ref = mean now + (1/2 - t) d - within_ref, where the
+ * difference of the squared radii is linear in d. */
+static void cc_within_add(cc_calibrator *cal, int j, const float d[3], float n, float c)
 {
-    float z[3], s[6];
+    float z[3], s[6], a = n * c / (n + c), t = c / (n + c);
     int k, i, m, at = 0;
     for (k = 0; k < 3; ++k) {
-        z[k] = cal->mag[j][k] - cal->within_ref[k];
+        z[k] = cal->mag[j][k] - cal->within_ref[k] + (0.5f - t) * d[k];
     }
     for (k = 0; k < 6; ++k) {
         int r = cc_sym[k][0], l = cc_sym[k][1];
@@ -92,7 +94,7 @@ void cc_visit_close(cc_calibrator *cal)
         for (k = 0; k < 3; ++k) {
             d[k] = cal->visit_sum[k] / c;
         }
-        cc_within_add(cal, j, d, n * c / (n + c));
+        cc_within_add(cal, j, d, n, c);
     }
     cal->visit_sample = -1;
     cal->visit_count = 0;
@@ -145,7 +147,7 @@ static int cc_coarsen(cc_calibrator *cal)
             /* a key of its own for each merged sample (the golden-ratio multiple spreads i over every bit) */
             cc_merge(cal, target, cal->mag[i], down, cal->weight[i], ((uint32_t)i + 1U) * 0x9e3779b9U);
             /* their radial difference was between samples, now it is within one */
-            cc_within_add(cal, target, d, n * c / (n + c));
+            cc_within_add(cal, target, d, n, c);
         } else if (kept != i) {
             memcpy(cal->mag[kept], cal->mag[i], sizeof(cal->mag[i]));
             memcpy(cal->down[kept], cal->down[i], sizeof(cal->down[i]));

@@ -85,8 +85,9 @@ int cc_noise_axes(const cc_calibrator *cal, float sigma[3])
     return 1;
 }
 
-/* sum a (y^T M d)^2 / F^4 over the within-sample merges (compasscal_rt.h): the radial residual each merge hid, to
- * first order in d (|W y| taken as F: the residuals are a few % of it), at the fit's o and symmetric W (M = W W).
+/* sum a (y^T M d)^2 / F^4 over the within-sample merges (compasscal_rt.h): the radial residual each merge hid, y at
+ * the midpoint of the two means, where the difference of the squared radii is exactly 2 y^T M d (only |W y| taken
+ * as F: the residuals are a few % of it), at the fit's o and symmetric W (M = W W).
  * With c = M / F^2 in cc_sym's order (c . s = z^T M d / F^2) and g = M q / F^2, q = o - within_ref
  * (q^T M d / F^2 = g . d): sum a (c . s - g . d)^2 = c^T SS c - 2 c^T SD g + g^T DD g. */
 float cc_within_sum(const cc_calibrator *cal)
@@ -129,7 +130,8 @@ float cc_within_sum(const cc_calibrator *cal)
  *   weight, shared by its samples as their readings (so that a lone spike, a sample of one reading, weighs as
  *   one reading does in a window); plus the scatter the averaging hid, between the visits merged into one kept
  *   sample (within_structure, from the within-sample sums of compasscal_rt.h, per reading, less one reading's
- *   noise variance per merge), which compasscal's windows keep and a sample's mean does not; as heading error
+ *   white-noise variance per merge, the floor or wr2 / (n - 9) where lower; added where positive), which
+ *   compasscal's windows keep and a sample's mean does not; as heading error
  *   sqrt(structure) / cos(dip). In the prediction, in quadrature.
  * - beyond the noise (compasscal.pipeline.consistency.check_model): (per-reading RMS residual / noise)^2. A kept
  *   sample's residual has variance noise^2 / w in a steady field, so sum_i w_i r_i^2 ~ (n - 9) noise^2 at the
@@ -197,10 +199,15 @@ float cc_residual_checks(cc_calibrator *cal, float within_sum)
     cal->residual_to_noise_ratio = 1.0f + (wr2 / nu - (float)(cal->count - CC_NP)) / wsum;
     cal->beyond_noise_heading_deg = 1.41421356f * sqrtf(fmaxf(cal->residual_to_noise_ratio - 1.0f, 0.0f) * nu)
                                     * (180.0f / CC_PI_F);
+    /* the per-reading white noise (see below): the noise floor, or the kept samples' own wr2 / (n - 9) where lower */
+    white = fminf(nu, wr2 / (float)(cal->count - CC_NP));
     /* and what the merges hid, the scatter between visits of one direction (a field that changed between them), less
-     * the one reading's noise variance each merge adds in expectation; weighted by readings (no per-sample sums) */
-    cal->within_structure = (within_sum - nu * (float)cal->within_merges) / wsum;
-    structure = fmaxf(m2 - m1 * m1 - mn + cal->within_structure, 0.0f);
+     * the one reading's noise variance each merge adds in expectation; weighted by readings (no per-sample sums).
+     * That variance is the white noise, not the floor: motion between readings adds to the second differences (a
+     * steady sphere at 0.3 uT: floor 0.44 uT), and nu per merge took more than the noise, -7 to -13 sigma, out of the
+     * between-sample structure. Added only where positive: its noise's scatter cannot cancel what lies between. */
+    cal->within_structure = (within_sum - white * (float)cal->within_merges) / wsum;
+    structure = fmaxf(m2 - m1 * m1 - mn + fmaxf(cal->within_structure, 0.0f), 0.0f);
     cc_sincos(cal->prediction_dip_deg * (CC_PI_F / 180.0f), &sin_dip, &cos_dip);
     cal->structure_heading_deg = sqrtf(structure) * (180.0f / CC_PI_F) / fmaxf(cos_dip, 0.1f);
     /* The per-reading residual variance, split into white noise v (what changes from one reading to the next) and
@@ -215,7 +222,6 @@ float cc_residual_checks(cc_calibrator *cal, float within_sum)
     if (!(wr2 > 0.0f)) {
         return 1.0f;
     }
-    white = fminf(nu, wr2 / (float)(cal->count - CC_NP));
     excess = fmaxf(wr2 - (float)(cal->count - CC_NP) * white, 0.0f) / wsum;
     lag1 = fminf(excess / (white + excess), 0.95f);
     return (white + excess) * (1.0f + lag1) / (1.0f - lag1) * (float)(cal->count - CC_NP) / wr2;

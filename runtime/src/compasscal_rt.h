@@ -236,8 +236,10 @@ typedef struct {
      * merge of a group of readings (a visit: consecutive readings into one sample; or a sample merged into another
      * when the spacing widens) into a sample of n readings adds the group's difference d from the sample's mean
      * with weight a = n k / (n + k) (Chan's pooled second moment). The fit's radial residual changes by
-     * y^T M d / F^2 (M = W^T W, y = mean - o; first order in d, |W y| taken as F), known only after the fit, so
-     * the sums are kept in a form it evaluates for any o and W: with z = mean - within_ref and s = sym(z d^T) (6:
+     * y^T M d / F^2 (M = W^T W, y = the midpoint of the two means - o: |W (x + d - o)|^2 - |W (x - o)|^2 is
+     * exactly 2 y^T M d, only |W y| is taken as F; at the merged mean instead the error grew with d^2 and, where
+     * long recordings widen the spacing, overstated a steady field's scatter 18x), known only after the fit, so
+     * the sums are kept in a form it evaluates for any o and W: with z = midpoint - within_ref and s = sym(z d^T) (6:
      * the order of cc_sym), (y^T M d)^2 needs sum a s s^T, sum a s d^T and sum a d d^T. 212 bytes with the open
      * visit, not a float per kept sample (1,200 bytes, beyond the 8 KB budget): so the scatter is weighted by
      * readings, not by coverage cell as compasscal's windows are */
@@ -281,8 +283,10 @@ typedef struct {
                                       plus the scatter of the visits merged into them, as heading error
                                       (compasscal's "residual structure"): in the prediction */
     float within_structure;        /* that scatter: the radial residual's variance per reading (rho = |b| / F - 1)
-                                      between visits of one kept sample, less its noise (so it may be below 0 by
-                                      the noise's own scatter); in structure_heading_deg; 0 without a noise floor */
+                                      between visits of one kept sample, less one reading's white noise per merge
+                                      (the noise floor, or wr2 / (n - 9) where lower: motion inflates the floor);
+                                      may be below 0 by the noise's own scatter, and enters structure_heading_deg
+                                      only where positive; 0 without a noise floor */
     float heading_error_from_parameters_deg;        /* the predicted heading error's parameter part, level */
     float heading_error_tilt30_from_parameters_deg; /* and at 30 deg tilt */
     int iterations;

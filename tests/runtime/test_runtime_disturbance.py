@@ -48,18 +48,24 @@ def _device_cal(res: dict, F: float, units: str = "uT") -> Calibration:
 SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))   # cc_sym: the order of s = sym(z d^T) and of sum a d d^T
 
 
+def sums_as_matrices(ss_upper: np.ndarray, dd_sym: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sum a s s^T from its upper triangle (row by row) and sum a d d^T from cc_sym's order, as full matrices."""
+    ss = np.zeros((6, 6))
+    ss[np.triu_indices(6)] = ss_upper
+    ss = ss + np.triu(ss, 1).T
+    dd = np.zeros((3, 3))
+    for k, (r, l) in enumerate(SYM):
+        dd[r, l] = dd[l, r] = dd_sym[k]
+    return ss, dd
+
+
 def within_sum(res: dict, F: float) -> float:
     """sum a (y^T M d)^2 / F^4 from the device's printed sums (cc_noise.c, cc_within_sum), in float64: M = W^T W,
     y = z - q, q = o - within_ref, expanded over sum a s s^T, sum a s d^T, sum a d d^T."""
     M = res["matrix"].T @ res["matrix"] / F ** 2
     c = np.array([M[r, l] for r, l in SYM])
     g = M @ (res["offset"] - res["within_ref"])
-    ss = np.zeros((6, 6))
-    ss[np.triu_indices(6)] = res["within_ss"]
-    ss = ss + np.triu(ss, 1).T
-    dd = np.zeros((3, 3))
-    for k, (r, l) in enumerate(SYM):
-        dd[r, l] = dd[l, r] = res["within_dd"][k]
+    ss, dd = sums_as_matrices(res["within_ss"], res["within_dd"])
     return float(c @ ss @ c - 2.0 * c @ res["within_sd"] @ g + g @ dd @ g)
 
 
@@ -74,10 +80,12 @@ def _figures_from_buffer(res: dict, F: float, dip_deg: float = 60.0) -> tuple[fl
     cell = quality.cell_index(b)
     per_cell = np.bincount(cell, weights=w)
     omega = w / (per_cell[cell] * np.count_nonzero(per_cell))
-    within = (within_sum(res, F) - nu * res["within_merges"]) / w.sum()
+    # each merge adds one reading's white noise: the floor, or the samples' own w rho^2 / (n - 9) where lower
+    white = min(nu, float(w @ rho ** 2) / (len(w) - 9))
+    within = (within_sum(res, F) - white * res["within_merges"]) / w.sum()
     assert res["within_structure"] == pytest.approx(within, rel=1e-3, abs=1e-3 * nu)
-    structure = max(omega @ rho ** 2 - (omega @ rho) ** 2 - omega @ (nu / w) + within, 0.0)
-    spread = math.sqrt(2.0 * np.sum((omega * nu / w) ** 2) + 2.0 * res["within_merges"] * (nu / w.sum()) ** 2)
+    structure = max(omega @ rho ** 2 - (omega @ rho) ** 2 - omega @ (nu / w) + max(within, 0.0), 0.0)
+    spread = math.sqrt(2.0 * np.sum((omega * nu / w) ** 2) + 2.0 * res["within_merges"] * (white / w.sum()) ** 2)
     ratio = 1.0 + (w @ rho ** 2 / nu - (len(w) - 9)) / w.sum()
     cos_dip = max(math.cos(math.radians(dip_deg)), 0.1)
     return math.degrees(math.sqrt(structure)) / cos_dip, spread, ratio
@@ -112,6 +120,18 @@ def test_steady_field_noise_floor_structure_and_ratio(runner):
         # noise only: the structure estimate within 4 of its standard deviations of 0
         assert math.radians(res["structure_heading_deg"] * 0.5) ** 2 <= 4 * spread + 10 * U32
         assert res["residual_to_noise_ratio"] < 20.0   # compasscal's RESIDUAL_IN_PREDICTION_RATIO
+        # the merges' scatter, less one reading's white noise each, within 4 standard deviations of 0: the merges'
+        # chi-square (sqrt(2 m) white / n) and the white estimate's own error times m / n (the samples'
+        # sum w rho^2 / (n - 9): relative sd sqrt(2 / (n - 9)); the floor, where lower: its bin, 2^(1/2) - 1 in
+        # variance). With the floor subtracted (0.44 uT where the noise is 0.3: motion adds to second differences)
+        # it came out 7-13 sd below 0 and cut the between-sample structure.
+        b = (res["buffer"] - res["offset"]) @ res["matrix"].T
+        wr2 = float(res["weights"] @ (np.linalg.norm(b, axis=1) / 50.0 - 1.0) ** 2)
+        nu, dof = (res["noise_floor"] / 50.0) ** 2, res["count"] - 9
+        white, rel = (wr2 / dof, math.sqrt(2.0 / dof)) if wr2 / dof < nu else (nu, BIN_RATIO ** 2 - 1.0)
+        m, n = res["within_merges"], float(np.sum(res["weights"]))
+        sd = math.sqrt(2.0 * m + (rel * m) ** 2) * white / n
+        assert abs(res["within_structure"]) <= 4.0 * sd, (res["within_structure"], sd, white, nu)
         # the prediction carries it in quadrature with the parameters' part
         assert res["heading_error_deg"] == pytest.approx(math.hypot(res["heading_error_from_parameters_deg"],
                                                                     res["structure_heading_deg"]), rel=1e-5)
