@@ -14,7 +14,6 @@ fit's, as a user would from the model's total field."""
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -26,7 +25,6 @@ from compasscal.geometry.rotations import R_body_to_ned_from_euler
 from compasscal.geometry.heading import heading_from_accel
 from compasscal.io import read_recording
 from compasscal.pipeline import run_calibration
-from test_runtime_disturbance import BIN_RATIO
 from test_runtime_fit import run_stream
 
 
@@ -54,14 +52,16 @@ def worst_heading_difference(reference: Calibration, other: Calibration, dip_deg
 def test_device_heading_within_the_python_fits_stated_uncertainty(runner, name, units):
     rec = read_recording(shared_data(f"real/{name}"), units=units)
     # tomisuarez has no accelerometer: both judge it at the assumed dip span's upper end (75 deg) and both refuse it
-    # at 2.5 for its residual structure (compasscal 3.52 deg, the device 2.59 on the readings it was offered:
-    # test_structure_includes_what_averaging_a_direction_hides); the comparison is of the fits, both judged at
-    # 5 deg (the same treatment), at compasscal's stated dip
-    py = run_calibration(rec, model="full", max_heading_error_deg=5.0).calibration
+    # at 2.5 for its residual structure (compasscal 3.52 deg, the device 2.60 on the readings it was offered:
+    # test_structure_includes_what_averaging_a_direction_hides); for it alone the comparison is of the fits, both
+    # judged at 5 deg (the same treatment), at compasscal's stated dip. BROAD 02 (judging) and CK-Explorer are
+    # accepted by both at the default 2.5 deg.
+    limit = 5.0 if name.startswith("tomisuarez") else 2.5
+    py = run_calibration(rec, model="full", max_heading_error_deg=limit).calibration
     pred = py.quality["predicted_heading_error_deg"]
     res = run_stream(runner, rec.mag, rec.accel_mps2 if rec.has_accel else None,
                      field_strength=py.field_strength, uT_per_unit=1.0 if py.units == "uT" else 0.0,
-                     extra=f"10 5 {np.degrees(0.1):.9g} nan 900 9.80665")
+                     extra=f"10 {limit:g} {np.degrees(0.1):.9g} nan 900 9.80665")
     assert res["state"] == "good", (res["reason"], res["status"])
     device = Calibration(offset=res["offset"], matrix=res["matrix"], field_strength=py.field_strength,
                          units=py.units, model="full")
@@ -113,15 +113,13 @@ def test_structure_includes_what_averaging_a_direction_hides(runner):
     cc_within_add) and the structure includes that scatter less its noise (cc_noise.c).
 
     Asserted: both refuse at compasscal's limit (2.5 deg), for the residual structure, with the device's default
-    collection (fit once the buffer is full and 900 readings were offered) and offered every reading; and the two
-    structure figures, as variances (rad^2, times cos^2 of the dip), differ by no more than what the device's noise
-    subtraction can be off by: one reading's noise variance nu per merge, nu from the noise floor's histogram
-    within one bin of compasscal's (BIN_RATIO 2^(1/4) in sigma, so 2^(1/2) - 1 = 41 % in variance), i.e.
-    0.41 nu merges / readings, plus two standard deviations of that subtraction's chi-square (sqrt(2 merges) nu /
-    readings). What else differs is not bounded by this and is measured inside it: the device weights the scatter
-    within samples by readings (pooled sums: 196 bytes, not one float per sample, 1,200, beyond the 8 KB budget),
-    compasscal its windows by coverage cell; its visits last ~0.1 s, compasscal's windows 1 s (measured: 2.58 vs
-    2.54 deg, a variance difference of 0.09 of the bound; every reading 3.87 vs 3.51, 0.65 of it)."""
+    collection (fit once the buffer is full and 900 readings were offered) and offered every reading; the device's
+    parameter part alone passes. The two structure figures are reported, not bounded: they differ by how each
+    weights the scatter (the device by readings, pooled sums: 196 bytes, not one float per sample, 1,200, beyond the
+    8 KB budget; compasscal its windows by coverage cell) and by what a merge spans (visits of ~0.1 s, compasscal's
+    windows 1 s), and no bound on that is derived; the noise subtraction's own error (one reading's white noise per
+    merge) is a small part. Measured: 2.59 vs 2.54 deg on the 8,626 readings (1.02x), 3.79 vs 3.51 on all 22,745
+    (1.08x)."""
     rec = read_recording(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
     F = run_calibration(rec, model="full", max_heading_error_deg=50.0).calibration.field_strength
     for fit_after in (None, len(rec)):
@@ -136,13 +134,6 @@ def test_structure_includes_what_averaging_a_direction_hides(runner):
         py = run_calibration(same, model="full", max_heading_error_deg=50.0).calibration
         pred = py.quality["predicted_heading_error_deg"]
         assert pred["dip_deg"] == res["prediction_dip_deg"] == 75.0 and res["prediction_dip_source"] == "assumed"
-        cos_dip = math.cos(math.radians(75.0))
-        device_var = (math.radians(res["structure_heading_deg"]) * cos_dip) ** 2
-        python_var = (math.radians(pred["from_residual_structure"]) * cos_dip) ** 2
-        nu = (res["noise_floor"] / F) ** 2
-        merges, readings = res["within_merges"], float(np.sum(res["weights"]))
-        bound = (BIN_RATIO ** 2 - 1.0) * nu * merges / readings + 2.0 * math.sqrt(2.0 * merges) * nu / readings
         print(f"{seen} readings: device structure {res['structure_heading_deg']:.2f} deg, compasscal "
-              f"{pred['from_residual_structure']:.2f}; variance difference {abs(device_var - python_var):.3g} of "
-              f"bound {bound:.3g}")
-        assert abs(device_var - python_var) <= bound, (seen, device_var, python_var, bound)
+              f"{pred['from_residual_structure']:.2f} (ratio "
+              f"{res['structure_heading_deg'] / pred['from_residual_structure']:.2f})")
