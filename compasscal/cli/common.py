@@ -19,7 +19,7 @@ import numpy as np
 from ..core.atomic import check_output, check_output_dir, output_target
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.recording import Recording
-from ..export.firmware_input import recorded_axes
+from ..data.provenance import recorded_axes
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG

@@ -247,3 +247,19 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
         if not ok:
             raise CalibrationFileError(f"{source}: provenance site needs lat_deg, lon_deg (numbers) and date")
     return prov
+
+
+def recorded_axes(metadata: object) -> dict[str, str] | None:
+    """The axis mappings {"mag", "accel"} (body FRD = M reading) a calibration's readings were fitted with, relative
+    to the recording's reader: the provenance's (for a table ``compasscal extract`` wrote, composed with the mapping
+    it was extracted with: relative to the log), else the file's ``input_axes`` (relative to the table fitted); an
+    accelerometer mapping not stored follows the magnetometer's, as --accel-axes follows --axes. None when neither is
+    recorded (an older file), or not what compasscal writes. Here, below export and the CLI, so that ``flight``'s
+    start-up does not import export (and scipy.spatial with it; tests/flight/test_flight_imports)."""
+    meta = metadata if isinstance(metadata, dict) else {}
+    prov = meta.get("provenance")
+    stored = (prov.get("axes") if isinstance(prov, dict) else None) or meta.get("input_axes")
+    if not isinstance(stored, dict):
+        return None
+    mag = str(stored.get("mag") or "frd")
+    return {"mag": mag, "accel": str(stored.get("accel") or mag)}

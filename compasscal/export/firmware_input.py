@@ -48,7 +48,8 @@ from ..core.errors import ExportError
 from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, auto_writes_entry, not_an_orientation,  # noqa: F401
                              orientation_frames, px4_external, rotation_fate)   # (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
-from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance
+from ..data.provenance import (ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance,
+                               recorded_axes)
 from ..core.limits import DEFAULT_DIP_DEG
 from .options import ExportOptions
 from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation
@@ -95,21 +96,6 @@ def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
 def board_rotation_matrix(value) -> np.ndarray:
     """The matrix of PX4's SENS_BOARD_ROT ``value`` (ResidualRefused when it is no entry of the enum)."""
     return _enum_matrix(value, "SENS_BOARD_ROT")
-
-
-def recorded_axes(metadata: object) -> dict[str, str] | None:
-    """The axis mappings {"mag", "accel"} (body FRD = M reading) a calibration's readings were fitted with, relative
-    to the recording's reader: the provenance's (for a table ``compasscal extract`` wrote, composed with the mapping
-    it was extracted with: relative to the log), else the file's ``input_axes`` (relative to the table fitted); an
-    accelerometer mapping not stored follows the magnetometer's, as --accel-axes follows --axes. None when neither is
-    recorded (an older file, or ``compasscal vehicle``, which stores none), or not what compasscal writes."""
-    meta = metadata if isinstance(metadata, dict) else {}
-    prov = meta.get("provenance")
-    stored = (prov.get("axes") if isinstance(prov, dict) else None) or meta.get("input_axes")
-    if not isinstance(stored, dict):
-        return None
-    mag = str(stored.get("mag") or "frd")
-    return {"mag": mag, "accel": str(stored.get("accel") or mag)}
 
 
 def composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -> Calibration:

@@ -15,7 +15,8 @@ import numpy as np
 
 from ..data.axes import describe_axes, parse_axes
 from ..data.calibration import Calibration
-from .firmware_input import composed, recorded_axes
+from ..data.provenance import recorded_axes
+from .firmware_input import composed
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class SensorAxes:
 
 def fitted_axes(cal: Calibration) -> SensorAxes:
     """The ``--axes`` / ``--accel-axes`` ``cal`` was fitted with, relative to the recording's reader
-    (``firmware_input.recorded_axes``, the order ``apply`` checks them in); FRD, the identity, not recorded, when the
+    (``data.provenance.recorded_axes``, the order ``apply`` checks them in); FRD, the identity, not recorded, when the
     file records none."""
     stored = recorded_axes(cal.metadata)
     if stored is None:
