@@ -12,9 +12,8 @@ from ..io.csv_stream import THINNED
 from ..core.limits import MAX_FIT_SAMPLES
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_calibration
 from ..pipeline.assumed_dip import check_given_dip
-from ..data.provenance import provenance_from_recording
 from .common import (Progress, add_dip_option, add_fit_options, add_input_options, check_number, check_outputs,
-                     input_axes, load_input, model_choices)
+                     load_input, model_choices, record_input)
 from .parser import COMMANDS
 
 if TYPE_CHECKING:  # the simulator is imported for --example only
@@ -135,16 +134,9 @@ def run(args: argparse.Namespace) -> int:
         from ..report import write_refusal_report
         page = write_refusal_report(rec, str(why), report_dir, use_accel=not args.no_accel, title=title)
         raise FitRefused(f"{why} (refusal report: {page})") from None
-    axes = input_axes(args)
-    # with the signal range of a log whose onboard motor compensation acts (export.motor.onboard_fate needs it):
-    # only an ArduPilot or PX4 log has one, and only then is the export package (and scipy.spatial) imported (on a
-    # 1e6-row CSV it was ~0.15 s of a 1.5 s calibrate, issue 23)
-    prov = provenance_from_recording(rec, axes)
-    if prov.get("autopilot") in ("ardupilot", "px4"):
-        from ..export.motor import with_signal_range
-        prov = with_signal_range(prov, args.input, rec)
-    cal = replace(result.calibration, metadata={**result.calibration.metadata, "input_axes": axes,
-                                                "provenance": prov})
+    # the mapping and provenance, with the signal range of a log whose onboard motor compensation acts
+    # (export.motor.onboard_fate needs it)
+    cal = record_input(result.calibration, rec, args, args.input)
     # -q with the calibration going to a file or standard output: that output is all, and no summary is computed
     summary = not (args.quiet and (file_out or to_stdout))
     # everything that can fail comes before the calibration file, which is written last: a file delivered is

@@ -18,6 +18,8 @@ import numpy as np
 
 from ..core.atomic import check_output, check_output_dir, output_target
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
+from ..data.calibration import Calibration
+from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
@@ -268,8 +270,21 @@ def adopt_calibration_units(rec: Recording, units: str) -> Recording:
 
 def input_axes(args: argparse.Namespace) -> dict[str, str]:
     """The axis mappings the input was read with (stored in the calibration file, checked when it is applied)."""
-    mag = args.mag_axes or "frd"
-    return {"mag": mag, "accel": args.accel_axes or mag}
+    return axes_used(args.mag_axes, args.accel_axes)
+
+
+def add_signal_range(prov: dict, path: str, rec: Recording) -> dict:
+    """``export.motor.with_signal_range`` (``data.input_record.SignalRange``), imported only when an autopilot log
+    asks for it: the export package is a layer above live and fleet, which are handed this function."""
+    from ..export.motor import with_signal_range
+
+    return with_signal_range(prov, path, rec)
+
+
+def record_input(cal: Calibration, rec: Recording, args: argparse.Namespace, path: str) -> Calibration:
+    """``cal`` recording the axis mappings (``input_axes``) and the provenance of ``rec``, read from ``path`` with
+    the input options ``args`` (``data.input_record.with_input_record``, as every command that calibrates does)."""
+    return with_input_record(cal, rec, input_axes(args), path, add_signal_range)
 
 
 def require_same_axes(calibration, args: argparse.Namespace, input_format: str = "csv") -> None:

@@ -20,7 +20,8 @@ from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..pipeline.assumed_dip import check_given_dip
-from .common import add_dip_option, add_fit_options, add_input_options, check_number, check_outputs, model_choices
+from .common import (add_dip_option, add_fit_options, add_input_options, add_signal_range, check_number,
+                     check_outputs, model_choices)
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -94,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,
                           max_heading_error_deg=args.max_heading_error, dip_deg=args.dip_deg,
                           mag_axes=args.mag_axes, accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
+                          signal_range=add_signal_range,
                           exporter=functools.partial(
                               _export, counts_per_gauss=args.counts_per_gauss,
                               options=ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 
 from ..core.errors import InputError
 from ..data.recording import Recording
@@ -15,7 +16,7 @@ from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..core.units import normalise_unit
 from ..vehicle.turn_only import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
 from ..vehicle.workflow import DEFAULT_HEADING_STD_DEG
-from .common import add_input_options, check_outputs, load_input, summary_stream
+from .common import add_input_options, check_outputs, load_input, record_input, summary_stream
 from .parser import COMMANDS
 
 DESCRIPTION = """\
@@ -83,6 +84,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: the recording whose provenance the calibration records: the first given, mounted ones first
+_PROVENANCE_ORDER = ("turn", "vehicle_level", "reference", "bench", "bench_level")
+
 _DEFAULTS = {"accel_units": "auto", "gyro_units": "rad/s"}
 
 
@@ -120,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
                      heading_deg=a.heading_deg, heading_std_deg=a.heading_std_deg, gain=a.gain,
                      field_model=a.field_model or "auto", bench_model=a.bench_model or "full",
                      compare=bool(a.compare), max_heading_error_deg=a.max_heading_error)
+    # the mapping and provenance as calibrate records them, of the mounted compass's readings: the firmware that
+    # applies the calibration (its onboard parameters, the instance export writes) is the vehicle's
+    read = {k: r for k, r in recordings.items() if r is not None}
+    key = next((k for k in _PROVENANCE_ORDER if k in read), next(iter(read)))
+    vr = replace(vr, calibration=record_input(vr.calibration, read[key], a, str(getattr(a, key))))
     if args.json:
         out = vr.calibration.to_dict()
         out.pop("covariance", None)

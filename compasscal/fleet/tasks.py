@@ -21,6 +21,7 @@ import numpy as np
 
 from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.calibration import Calibration, finite_or_none
+from ..data.input_record import axes_used, with_input_record
 from ..core.errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
@@ -243,13 +244,15 @@ def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     rec = as_specific_force(rec, opts.accel_sign)
     run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg,
                           dip_deg=opts.dip_deg, use_accel=opts.use_accel, field_strength=opts.field_strength)
+    # the mapping and provenance as calibrate records them (without the range of the signal an onboard motor
+    # compensation acts on: export, which measures it, is a layer above; export then says the fate it assumes)
+    cal = with_input_record(run.calibration, rec, axes_used(opts.axes, opts.accel_axes), path)
     t = rec.t_s
     gps = rec.gps
     row = {"instance": int(opts.instance), "status": TaskStatus.OK, "message": "", "log_time": _iso(gps and gps.time),
            "duration_s": finite_or_none(t[-1] - t[0]) if t is not None and t.size else None,
            "lat_deg": finite_or_none(gps.lat_deg) if gps else None, "lon_deg": finite_or_none(gps.lon_deg) if gps else None,
-           "compass_disagreement_deg": None, **calibration_columns(run.calibration),
-           "calibration_json": run.calibration.to_json()}
+           "compass_disagreement_deg": None, **calibration_columns(cal), "calibration_json": cal.to_json()}
     return [row]
 
 

@@ -21,7 +21,7 @@ import threading
 import time
 import warnings
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -31,8 +31,9 @@ from ..core.errors import FitRefused, InputError
 from ..core.limits import EARTH_FIELD_UT
 from ..core.memory import release_memory
 from ..core.units import unit_to_ut
-from ..data.axes import parse_axes
+from ..data.axes import parse_axes, remap
 from ..data.calibration import Calibration, CalibrationQuality
+from ..data.input_record import SignalRange, axes_used, with_input_record
 from ..data.recording import Recording
 from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES
 from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
@@ -70,6 +71,9 @@ class LiveOptions:
     #: writes a calibration as ardupilot / px4 / c to a path and returns its warnings (the CLI passes
     #: ``compasscal.export.export_calibration``: exporters sit in a layer above this one)
     exporter: Callable[[Calibration, str, str], list[str]] | None = None
+    #: adds the range of the signal a replayed autopilot log's onboard motor compensation acts on to the saved
+    #: provenance, as calibrate does (the CLI passes ``cli.common.add_signal_range``, a layer above; None: left out)
+    signal_range: SignalRange | None = None
     #: refit in a worker process (see LiveSession.refit); False: in a thread of this process
     refit_worker: bool = True
 
@@ -176,13 +180,14 @@ class LiveSession:
                 except Exception as err:  # never let a bug in one refit stop the live view
                     self.view.reason = f"internal error in the refit: {err.__class__.__name__}: {err}"
 
-    def recording(self) -> Recording:
+    def recording(self, fitted: bool = True) -> Recording:
         """The stream as a Recording: the samples received (the newest STREAM_KEEP), consecutive, in arrival order,
         with the source's time stamps and metadata: what calibrate reads from the same samples (what the refit
-        calibrates)."""
+        calibrates; ``fitted``: marked as the samples the refit is fitting)."""
         with self._lock:
             mag, accel, gyro, t_s = self.stream.snapshot()
-            self._fit_version = self.stream.version
+            if fitted:
+                self._fit_version = self.stream.version
         has_accel = np.isfinite(accel).all(axis=1).any()
         has_gyro = np.isfinite(gyro).all(axis=1).any()
         return Recording(mag=mag, units=self.source.units, t_s=t_s, accel_mps2=accel if has_accel else None,
@@ -264,10 +269,16 @@ class LiveSession:
         if v.state != LiveState.GOOD or v.run is None:
             raise FitRefused(f"not saved: the calibration is not good yet ({v.verdict}"
                              + (f"; {v.reason}" if v.reason and v.reason not in v.verdict else "") + ")")
-        cal = v.run.calibration
-        axes = {"mag": self.options.mag_axes or "frd",
-                "accel": self.options.accel_axes or self.options.mag_axes or "frd"}
-        return replace(cal, metadata={**cal.metadata, "input_axes": axes})
+        # the mapping and provenance as calibrate records them: of the replayed file read as calibrate reads it
+        # (its path names the log, its fingerprint and sidecar; mapped, as ingest maps each batch), else of the
+        # stream the refit calibrated
+        mag_axes, accel_axes = self.options.mag_axes, self.options.accel_axes
+        replayed = getattr(self.source, "recording", None)
+        if not isinstance(replayed, Recording):
+            return with_input_record(v.run.calibration, self.recording(fitted=False), axes_used(mag_axes, accel_axes))
+        rec = remap(replayed, mag_axes, accel_axes) if mag_axes or accel_axes else replayed
+        return with_input_record(v.run.calibration, rec, axes_used(mag_axes, accel_axes), str(replayed.source),
+                                 self.options.signal_range)
 
     def save(self, path: str | None = None) -> str:
         """Write the calibration (compasscal/1) atomically to ``path`` (default: the -o path)."""
