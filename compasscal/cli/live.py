@@ -88,8 +88,9 @@ def run(args: argparse.Namespace) -> int:
                          "every kept sample; more only slows it)")
     check_given_dip(args.dip_deg)   # now, not as the first refit's reason on the page
     check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")  # as calibrate and fleet
-    check_outputs(files=[args.output])  # a folder that does not exist is said now, not at the first Save
     spec = parse_source(args.source)
+    # a folder that does not exist is said now, not at the first Save; and Save must not overwrite the replayed file
+    check_outputs(files=[args.output], inputs=[spec.target if spec.kind == "replay" else None])
     if args.speed is not None and spec.kind != "replay":   # it would be ignored
         raise InputError(f"--speed applies only to --source replay:FILE, not to {spec.kind}: drop it")
     options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,

@@ -1,6 +1,7 @@
 """Every command that calibrates readings mapped with --axes records the mapping as calibrate does: ``input_axes``
 and the provenance (``data.input_record``), so that heading / apply refuse the readings read without it and export
-knows the mounting (a referee's vehicle, live and fleet files with --axes flu recorded neither, or input_axes only)."""
+knows the mounting (a referee's vehicle, live and fleet files with --axes flu recorded neither, or input_axes only).
+And live's Save never overwrites the recording it replays."""
 
 from __future__ import annotations
 
@@ -127,3 +128,12 @@ def test_vehicle_records_the_mapping_of_the_mounted_compass(tmp_path, capsys):
         recording_fingerprint(parts["bench"])
     _refused_without_axes(str(out), parts["turn"], tmp_path, capsys)
 
+
+def test_live_refuses_to_save_over_the_replayed_recording(flu_sphere, tmp_path, capsys):
+    csv, _ = flu_sphere
+    before = open(csv, "rb").read()
+    capsys.readouterr()
+    assert main(["live", "--source", f"replay:{csv}", "-o", csv, "--no-browser", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "would destroy the input" in err
+    assert open(csv, "rb").read() == before
