@@ -20,7 +20,8 @@ from ..live.refit import stop_worker
 from ..live.stream import STREAM_KEEP
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..pipeline.assumed_dip import check_given_dip
-from .common import add_dip_option, add_fit_options, add_input_options, check_number, check_outputs, model_choices
+from .common import (add_dip_option, add_fit_options, add_input_options, add_signal_range, check_number,
+                     check_outputs, model_choices)
 from .parser import COMMANDS
 
 DEFAULT_PORT = 8765
@@ -87,13 +88,15 @@ def run(args: argparse.Namespace) -> int:
                          "every kept sample; more only slows it)")
     check_given_dip(args.dip_deg)   # now, not as the first refit's reason on the page
     check_number("--field-strength", args.field_strength, 1e-12, unit="(input units)")  # as calibrate and fleet
-    check_outputs(files=[args.output])  # a folder that does not exist is said now, not at the first Save
     spec = parse_source(args.source)
+    # a folder that does not exist is said now, not at the first Save; and Save must not overwrite the replayed file
+    check_outputs(files=[args.output], inputs=[spec.target if spec.kind == "replay" else None])
     if args.speed is not None and spec.kind != "replay":   # it would be ignored
         raise InputError(f"--speed applies only to --source replay:FILE, not to {spec.kind}: drop it")
     options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,
                           max_heading_error_deg=args.max_heading_error, dip_deg=args.dip_deg,
                           mag_axes=args.mag_axes, accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
+                          signal_range=add_signal_range,
                           exporter=functools.partial(
                               _export, counts_per_gauss=args.counts_per_gauss,
                               options=ExportOptions(rotation=args.rotation, max_heading_error_deg=args.max_heading_error,
