@@ -11,6 +11,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..geometry.solvers import circle_fit, numeric_jacobian
 from ..estimators.gravity import Prepared
+from .turn_checks import check_turn_scale
 from .common import MethodResult, bench_lines, horizontal_from_dip, level_tilt_text, theta_steps
 from .steps import (LEVEL_WARN_TILT_DEG, STEP_NAMES, Bench, full_covariance, level_step, require_turn, soft_iron_check,
                     turn_coverage)
@@ -18,8 +19,10 @@ from .steps import (LEVEL_WARN_TILT_DEG, STEP_NAMES, Bench, full_covariance, lev
 
 # ================================================================================================== paper
 def paper(bench: Bench, bench_level: Prepared | None, turn: Prepared | None,
-          vehicle_level: Prepared | None) -> MethodResult:
-    """The paper's four steps with the full bench model; Hz read as ``(W m)_z`` (heading-independent)."""
+          vehicle_level: Prepared | None, site_inclination_deg: float | None = None) -> MethodResult:
+    """The paper's four steps with the full bench model; Hz read as ``(W m)_z`` (heading-independent).
+    ``site_inclination_deg``: the field model's at the site, for the turn's scale check where the bench measured
+    no dip (``turn_checks.check_turn_scale``)."""
     for name, prep in (("bench_level", bench_level), ("turn", turn), ("vehicle_level", vehicle_level)):
         if prep is None:
             raise InputError(f"method paper: {STEP_NAMES[name]} is missing; the paper's procedure needs all "
@@ -59,6 +62,10 @@ def paper(bench: Bench, bench_level: Prepared | None, turn: Prepared | None,
     cov12 = full_covariance(cov_o, J, bench)
 
     warnings: list[str] = []
+    dip, dip_source = ((bench.dip_deg, "the bench's accelerometer") if bench.dip_deg is not None
+                       else (site_inclination_deg, "the field model at the site"))
+    scale, scale_note = check_turn_scale("paper", radius, bench, dip, dip_source, cov_turn.tilt_max_deg)
+    warnings += [scale_note] if scale_note else []
     for lv in (l1, l2):
         if lv.tilt_mean_deg is not None and lv.tilt_mean_deg > LEVEL_WARN_TILT_DEG:
             warnings.append(f"{STEP_NAMES[lv.name]}: tilted {lv.tilt_mean_deg:.1f} deg; the paper's method "
@@ -90,7 +97,7 @@ def paper(bench: Bench, bench_level: Prepared | None, turn: Prepared | None,
     q = {"hz1": hz1_raw, "hz2": hz2_raw, "hz1_raw_mean": l1.z_raw, "hz2_raw_mean": l2.z_raw,
          "turn_span_deg": cov_turn.span_deg, "turn_span_source": cov_turn.source, "circle_radius": radius,
          "bench_level_tilt_deg": l1.tilt_mean_deg, "vehicle_level_tilt_deg": l2.tilt_mean_deg,
-         "level_tilt_systematic": math.sqrt(sys_z)}
+         "level_tilt_systematic": math.sqrt(sys_z), "turn_scale": scale}
     q.update(si)
     return MethodResult(method="paper", offset=o_total, matrix=W.copy(), field_strength=bench.field_strength,
                         units=bench.units, frame=bench.frame, offset_cov=cov_o, covariance=cov12,

@@ -13,7 +13,7 @@ from ..core.errors import FitRefused
 from ..core.limits import EARTH_FIELD_UT
 from ..estimators.gravity import Prepared, TurnGravity
 from ..geometry.solvers import ellipse_fit_2d
-from .steps import MAX_SCALE_RATIO
+from .steps import MAX_SCALE_RATIO, Bench
 
 #: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
 #: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
@@ -138,5 +138,45 @@ def plausibility(hs, Wn, to_ut, F_uT, units, warnings) -> tuple[float, float]:
     return ratio, R_raw
 
 
-__all__ = ["GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain", "not_level_turn",
-           "level_part", "LEVEL_PART_SIGMA", "plausibility"]
+def check_turn_scale(method: str, radius: float, bench: Bench, inclination_deg: float | None,
+                     inclination_source: str, tilt_deg: float | None) -> tuple[dict[str, Any], str | None]:
+    """The turn's horizontal circle (``radius``, in the bench's calibrated units) against the horizontal field the
+    bench implies, F cos(dip): the same sensor, so they differ only by the vehicle's soft iron and the ground's
+    slope; a gain, range or unit change between the recordings scales the circle, which the paper's fit takes as
+    it comes (referee 2: a turn read x0.5 was accepted at 0.03 deg predicted, 14 deg wrong). The tolerance is
+    ``check_gain``'s (``GAIN_MISMATCH_*``: the sensor's axis tolerance does not enter here, so it is generous) plus
+    what the turn's tilt moves the circle by: a slope t tips the sensor's plane, which sees the vertical field's
+    share, up to tan(dip) sin(t) of the radius (``tilt_deg``: the turn's largest; None without an accelerometer).
+    Without a dip (``inclination_deg`` None) only the total field bounds the circle. FitRefused beyond the
+    refusal tolerance; (figures, a warning or None) below it."""
+    F, u = bench.field_strength, bench.units
+    if inclination_deg is None:
+        info: dict[str, Any] = {"radius_over_field": radius / F}
+        if radius <= F * (1.0 + GAIN_MISMATCH_REFUSE):
+            return info, None
+        raise FitRefused(f"method {method}: the turn's circle radius {radius:.1f} {u} is {radius / F:.2f}x the "
+                         f"bench's total field {F:.1f} {u}, and the horizontal field cannot exceed it: the turn was "
+                         "recorded with another gain, range setting or unit than the bench; record both with the same "
+                         "sensor settings (or give the bench's accelerometer for the dip check)")
+    H = F * math.cos(math.radians(inclination_deg))
+    ratio = radius / H
+    mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: x2 and x0.5 both 100 %
+    slope = 0.0 if tilt_deg is None else abs(math.tan(math.radians(inclination_deg))) * math.sin(
+        math.radians(tilt_deg))
+    info = {"ratio": ratio, "mismatch_rel": mismatch, "warn_rel": GAIN_MISMATCH_WARN + slope,
+            "tolerance_rel": GAIN_MISMATCH_REFUSE + slope, "horizontal_field": H}
+    both = (f"the turn's circle radius {radius:.1f} {u} against the horizontal field the bench implies, F cos(dip) = "
+            f"{H:.1f} {u} (dip {inclination_deg:.1f} deg from {inclination_source}): {ratio:.2f}x, "
+            f"{100 * mismatch:.0f}% apart")
+    if mismatch > info["tolerance_rel"]:
+        raise FitRefused(f"method {method}: {both}, beyond the {100 * info['tolerance_rel']:.0f}% the vehicle's soft "
+                         "iron and the turn's tilt explain: the turn was recorded with another gain, range setting or "
+                         "unit than the bench (record both with the same sensor settings), or the compass sits among "
+                         "steel")
+    if mismatch > info["warn_rel"]:
+        return info, f"method {method}: {both}: the vehicle's soft iron or a changed sensor gain, which it ignores"
+    return info, None
+
+
+__all__ = ["check_turn_scale", "GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain",
+           "not_level_turn", "level_part", "LEVEL_PART_SIGMA", "plausibility"]

@@ -25,7 +25,7 @@ from ..estimators.gravity import Prepared
 from ..pipeline import MAX_HEADING_ERROR_DEG, run_joint_or_full
 from ..data.recording import Recording, site_from_gps
 from ..geomag import automatic_model
-from .common import MethodResult, Site, fmt_vector
+from .common import MethodResult, Site, fmt_vector, wmm
 from .handedness import check_turn_handedness
 from .known_heading import known_heading
 from .methods import METHODS
@@ -242,7 +242,8 @@ def run_method(name: str, preps: dict, bench: Bench | None, site: Site | None, *
                          "(use --method turn-only or known-heading without it)")
     if name == "paper":
         assert bench is not None
-        return paper(bench, preps.get("bench_level"), preps.get("turn"), preps.get("vehicle_level"))
+        return paper(bench, preps.get("bench_level"), preps.get("turn"), preps.get("vehicle_level"),
+                     None if site is None else wmm(site)["inclination_deg"])
     if name == "tilt-aware":
         assert bench is not None
         return tilt_aware(bench, preps.get("turn"), preps.get("vehicle_level"), preps.get("bench_level"))

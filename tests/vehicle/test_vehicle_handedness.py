@@ -1,16 +1,22 @@
 """Referee 2's vehicle findings against simulated truth: a mirrored magnetometer in the turn (refused where the turn
-has a gyro, said unchecked where not).
-"""
+has a gyro, said unchecked where not), the paper's turn at another gain than the bench (its circle against the
+bench's horizontal field).
+
+The simulated vehicle (``simulate_vehicle``, seed 3) has no vehicle soft iron, 3 deg of tilt and 1.5 counts of
+noise: its turn's circle differs from F cos(dip) by the ground's slope alone, which tips the sensor's plane by up to
+tan(dip) sin(tilt) (3.5 % here); the scales below are set relative to what the right turn shows."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
-from compasscal.core.errors import InputError
-from compasscal.simulation.vehicle import SIM_SITE
+from compasscal.core.errors import FitRefused, InputError
+from compasscal.simulation.vehicle import SIM_SITE, site_field
 from compasscal.vehicle import run_vehicle, simulate_vehicle
 from compasscal.vehicle.handedness import NO_GYRO_NOTE
+from compasscal.vehicle.turn_checks import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
 
 SITE = {"lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"], "date": SIM_SITE["date"]}
 
@@ -23,6 +29,11 @@ def sim():
 def mirrored(rec):
     """mx and my swapped, as --columns my,mx,mz reads a correctly logged sensor."""
     return dataclasses.replace(rec, mag=rec.mag[:, [1, 0, 2]].copy())
+
+
+def scaled(rec, factor):
+    """Every reading times ``factor``: a gain or range change between recordings."""
+    return dataclasses.replace(rec, mag=rec.mag * factor)
 
 
 # ------------------------------------------------------------------------------------------------ handedness
@@ -54,3 +65,41 @@ def test_without_a_gyro_handedness_is_said_unchecked(sim):
     turn = dataclasses.replace(sim.recordings["turn"], gyro_rad_s=None)
     result = run_vehicle({"turn": mirrored(turn)}, method="turn-only", **SITE)
     assert NO_GYRO_NOTE in result.notes
+
+
+# ------------------------------------------------------------------------------------------------ paper scale
+def paper_recordings(sim, factor, bench_accel=True):
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    for k in ("turn", "vehicle_level"):
+        recs[k] = scaled(recs[k], factor)
+    if not bench_accel:
+        recs = {k: dataclasses.replace(v, accel_mps2=None, gyro_rad_s=None) for k, v in recs.items()}
+    return recs
+
+
+@pytest.mark.parametrize("bench_accel", [True, False])
+def test_paper_refuses_a_turn_at_half_the_bench_gain(sim, bench_accel):
+    with pytest.raises(FitRefused, match=r"circle radius .* 0\.\d\dx, .* another gain, range setting or unit"):
+        run_vehicle(paper_recordings(sim, 0.5, bench_accel), method="paper", **SITE)
+
+
+def test_paper_warns_between_the_lines_and_keeps_the_right_turn_quiet(sim):
+    right = run_vehicle(paper_recordings(sim, 1.0), method="paper", **SITE)
+    assert not any("circle radius" in w for w in right.result.warnings)
+    scale = right.result.quality["turn_scale"]
+    # the right turn: its circle is F cos(dip) but for the ground's slope, within the slope's own allowance
+    dip = site_field()[0]
+    assert scale["horizontal_field"] == pytest.approx(right.result.field_strength * math.cos(math.radians(dip)),
+                                                      rel=0.01)
+    assert scale["mismatch_rel"] <= scale["warn_rel"] - GAIN_MISMATCH_WARN
+    factor = (1.0 + (scale["warn_rel"] + scale["tolerance_rel"]) / 2) / scale["ratio"]   # mid-way between the lines
+    warned = run_vehicle(paper_recordings(sim, factor), method="paper", **SITE)
+    assert any("circle radius" in w for w in warned.result.warnings)
+    assert warned.result.quality["turn_scale"]["tolerance_rel"] - GAIN_MISMATCH_REFUSE == pytest.approx(
+        scale["tolerance_rel"] - GAIN_MISMATCH_REFUSE, abs=1e-9)
+
+
+def test_paper_without_any_dip_bounds_the_circle_by_the_total_field(sim):
+    recs = paper_recordings(sim, 3.0, bench_accel=False)    # circle 3 cos(59.5 deg) = 1.52 F
+    with pytest.raises(FitRefused, match="horizontal field cannot exceed it"):
+        run_vehicle(recs, method="paper")
