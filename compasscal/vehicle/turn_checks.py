@@ -32,10 +32,14 @@ GAIN_MISMATCH_WARN = 0.10
 FIELD_MISMATCH_WARN = 0.20
 
 
-def check_gain(gain: float, hs: np.ndarray, spread: float, F_uT: float, Z_uT: float, units: str) -> dict:
-    """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``hs``: its two
-    principal scales in raw units per |B|); refuse (FitRefused) a disagreement beyond ``GAIN_MISMATCH_REFUSE`` plus
-    the horizontal spread, warn beyond ``GAIN_MISMATCH_WARN``. The Z offset moves by -Z (gain - horizontal gain)."""
+def check_gain(gain: float, W_h: np.ndarray, F_uT: float, Z_uT: float, units: str) -> dict:
+    """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``W_h``: the 2x2
+    horizontal block of its W, per |B|, fitted isotropic, without the gain: a fit with a wrong gain bends it towards
+    the gain, referee 2: 1.25 quoted for a true 9.0); refuse (FitRefused) a disagreement beyond
+    ``GAIN_MISMATCH_REFUSE`` plus the horizontal spread, warn beyond ``GAIN_MISMATCH_WARN``. The Z offset moves by
+    -Z (gain - horizontal gain)."""
+    hs = np.sort(1.0 / np.linalg.eigvalsh(W_h))   # the principal scales, raw units per |B|
+    spread = float(abs(hs[1] - hs[0]) / (hs[1] + hs[0]))
     h_gain = float(math.sqrt(hs[0] * hs[1]) / F_uT)
     ratio = gain / h_gain
     mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %

@@ -454,13 +454,13 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     Wn = model.build(p, 1.0, F_uT)
     # the horizontal principal scales (raw units per |B|): their spread sizes the isotropy assumption
     hs = np.sort(1.0 / np.linalg.eigvalsh(Wn[:2, :2]))
-    spread = float(abs(hs[1] - hs[0]) / (hs[1] + hs[0]))
-    iso_rel = max(ISOTROPY_MIN_REL, spread) if gain is None else GAIN_REL_STD
+    iso_rel = max(ISOTROPY_MIN_REL, float(abs(hs[1] - hs[0]) / (hs[1] + hs[0]))) if gain is None else GAIN_REL_STD
     gain_check = None
-    if gain is not None:
-        gain_check = _check_gain(gain, hs, spread, F_uT, field_["down_nT"] / 1000.0, units)
-        if gain_check["warning"]:
-            warnings.append(gain_check["warning"])
+    if gain is not None:   # against the isotropic fit's horizontal ellipse: a fit with a wrong gain bends it
+        iso = _TurnModel(model.mag, grav, None, to_ut, model.keep)
+        W_free = iso.build(iso.solve(incl_fit, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
+        gain_check = _check_gain(gain, W_free[:2, :2], F_uT, field_["down_nT"] / 1000.0, units)
+        warnings += [gain_check["warning"]] if gain_check["warning"] else []
     contributions, terms = _systematics(fitted, model, grav, field_, site, incl_fit, F_uT, Wn, p, iso_rel, gain,
                                         cov12, lot, lot_sd, steady is not None)
     coverage = _coverage_term(turn, model, grav, keep, p, incl_fit, F_uT)

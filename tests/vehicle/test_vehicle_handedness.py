@@ -1,6 +1,6 @@
 """Referee 2's vehicle findings against simulated truth: a mirrored magnetometer in the turn (refused where the turn
 has a gyro, said unchecked where not), the paper's turn at another gain than the bench (its circle against the
-bench's horizontal field).
+bench's horizontal field), and turn-only's --gain refusal quoting the turn's own horizontal scale.
 
 The simulated vehicle (``simulate_vehicle``, seed 3) has no vehicle soft iron, 3 deg of tilt and 1.5 counts of
 noise: its turn's circle differs from F cos(dip) by the ground's slope alone, which tips the sensor's plane by up to
@@ -8,6 +8,7 @@ tan(dip) sin(tilt) (3.5 % here); the scales below are set relative to what the r
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -103,3 +104,22 @@ def test_paper_without_any_dip_bounds_the_circle_by_the_total_field(sim):
     recs = paper_recordings(sim, 3.0, bench_accel=False)    # circle 3 cos(59.5 deg) = 1.52 F
     with pytest.raises(FitRefused, match="horizontal field cannot exceed it"):
         run_vehicle(recs, method="paper")
+
+
+# ------------------------------------------------------------------------------------------------ --gain
+def test_turn_only_gain_refusal_quotes_the_gain_free_horizontal_scale(sim):
+    free = run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", **SITE).result.quality
+    F_uT = free["wmm"]["total_nT"] / 1000.0
+    hs = free["horizontal_scales"]
+    free_gain = math.sqrt(hs[0] * hs[1]) / F_uT           # the isotropic fit's, which no gain enters
+    D = np.asarray(sim.truth["distortion"])
+    true_gain = math.sqrt(D[0, 0] * D[1, 1]) / F_uT       # counts per uT of the horizontal axes
+    with pytest.raises(FitRefused) as err:
+        run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", gain=1.0, **SITE)
+    quoted = float(re.search(r"horizontal scale ([0-9.]+)", str(err.value)).group(1))
+    # the isotropic fit's, to the message's two decimals
+    assert quoted == pytest.approx(free_gain, abs=0.006)
+    # against the truth: the turn's slope tips the ellipse's plane by up to tan(dip) sin(tilt) (3 deg simulated),
+    # where the fit with the wrong gain quoted 1.25 for 9.0
+    dip = site_field()[0]
+    assert quoted == pytest.approx(true_gain, rel=math.tan(math.radians(dip)) * math.sin(math.radians(3.0)) + 0.01)
