@@ -1,0 +1,125 @@
+"""Referee 2's vehicle findings against simulated truth: a mirrored magnetometer in the turn (refused where the turn
+has a gyro, said unchecked where not), the paper's turn at another gain than the bench (its circle against the
+bench's horizontal field), and turn-only's --gain refusal quoting the turn's own horizontal scale.
+
+The simulated vehicle (``simulate_vehicle``, seed 3) has no vehicle soft iron, 3 deg of tilt and 1.5 counts of
+noise: its turn's circle differs from F cos(dip) by the ground's slope alone, which tips the sensor's plane by up to
+tan(dip) sin(tilt) (3.5 % here); the scales below are set relative to what the right turn shows."""
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+import pytest
+
+from compasscal.core.errors import FitRefused, InputError
+from compasscal.simulation.vehicle import SIM_SITE, site_field
+from compasscal.vehicle import run_vehicle, simulate_vehicle
+from compasscal.vehicle.handedness import NO_GYRO_NOTE
+from compasscal.vehicle.turn_checks import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
+
+SITE = {"lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"], "date": SIM_SITE["date"]}
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate_vehicle(seed=3)
+
+
+def mirrored(rec):
+    """mx and my swapped, as --columns my,mx,mz reads a correctly logged sensor."""
+    return dataclasses.replace(rec, mag=rec.mag[:, [1, 0, 2]].copy())
+
+
+def scaled(rec, factor):
+    """Every reading times ``factor``: a gain or range change between recordings."""
+    return dataclasses.replace(rec, mag=rec.mag * factor)
+
+
+# ------------------------------------------------------------------------------------------------ handedness
+def test_turn_only_refuses_a_mirrored_turn_with_a_gyro(sim):
+    recs = {"turn": mirrored(sim.recordings["turn"])}
+    with pytest.raises(InputError, match="heading turns against the gyro's yaw rate") as err:
+        run_vehicle(recs, method="turn-only", **SITE)
+    message = str(err.value)
+    assert "\n" not in message and "--columns" in message and "--axes" in message
+
+
+def test_turn_only_accepts_the_right_turn_unchanged(sim):
+    right = run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", **SITE)
+    assert not any("handedness" in n or "gyro" in n for n in right.notes), right.notes
+    # the check adds no change to the fit: the offset is within its stated 3 sigma of the truth
+    err = np.abs(right.result.offset - np.asarray(sim.truth["total_offset"]))
+    assert np.all(err <= 3 * right.result.offset_std + 1e-9), (err, right.result.offset_std)
+
+
+def test_tilt_aware_and_paper_refuse_a_turn_mirrored_against_the_bench(sim):
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    recs["turn"] = mirrored(recs["turn"])
+    for method in ("tilt-aware", "paper"):
+        with pytest.raises(InputError, match=f"method {method}: step 3 \\(--turn\\): the magnetometer heading turns"):
+            run_vehicle(recs, method=method, **SITE)
+
+
+def test_without_a_gyro_handedness_is_said_unchecked(sim):
+    turn = dataclasses.replace(sim.recordings["turn"], gyro_rad_s=None)
+    result = run_vehicle({"turn": mirrored(turn)}, method="turn-only", **SITE)
+    assert NO_GYRO_NOTE in result.notes
+
+
+# ------------------------------------------------------------------------------------------------ paper scale
+def paper_recordings(sim, factor, bench_accel=True):
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    for k in ("turn", "vehicle_level"):
+        recs[k] = scaled(recs[k], factor)
+    if not bench_accel:
+        recs = {k: dataclasses.replace(v, accel_mps2=None, gyro_rad_s=None) for k, v in recs.items()}
+    return recs
+
+
+@pytest.mark.parametrize("bench_accel", [True, False])
+def test_paper_refuses_a_turn_at_half_the_bench_gain(sim, bench_accel):
+    with pytest.raises(FitRefused, match=r"circle radius .* 0\.\d\dx, .* another gain, range setting or unit"):
+        run_vehicle(paper_recordings(sim, 0.5, bench_accel), method="paper", **SITE)
+
+
+def test_paper_warns_between_the_lines_and_keeps_the_right_turn_quiet(sim):
+    right = run_vehicle(paper_recordings(sim, 1.0), method="paper", **SITE)
+    assert not any("circle radius" in w for w in right.result.warnings)
+    scale = right.result.quality["turn_scale"]
+    # the right turn: its circle is F cos(dip) but for the ground's slope, within the slope's own allowance
+    dip = site_field()[0]
+    assert scale["horizontal_field"] == pytest.approx(right.result.field_strength * math.cos(math.radians(dip)),
+                                                      rel=0.01)
+    assert scale["mismatch_rel"] <= scale["warn_rel"] - GAIN_MISMATCH_WARN
+    factor = (1.0 + (scale["warn_rel"] + scale["tolerance_rel"]) / 2) / scale["ratio"]   # mid-way between the lines
+    warned = run_vehicle(paper_recordings(sim, factor), method="paper", **SITE)
+    assert any("circle radius" in w for w in warned.result.warnings)
+    assert warned.result.quality["turn_scale"]["tolerance_rel"] - GAIN_MISMATCH_REFUSE == pytest.approx(
+        scale["tolerance_rel"] - GAIN_MISMATCH_REFUSE, abs=1e-9)
+
+
+def test_paper_without_any_dip_bounds_the_circle_by_the_total_field(sim):
+    recs = paper_recordings(sim, 3.0, bench_accel=False)    # circle 3 cos(59.5 deg) = 1.52 F
+    with pytest.raises(FitRefused, match="horizontal field cannot exceed it"):
+        run_vehicle(recs, method="paper")
+
+
+# ------------------------------------------------------------------------------------------------ --gain
+def test_turn_only_gain_refusal_quotes_the_gain_free_horizontal_scale(sim):
+    free = run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", **SITE).result.quality
+    F_uT = free["wmm"]["total_nT"] / 1000.0
+    hs = free["horizontal_scales"]
+    free_gain = math.sqrt(hs[0] * hs[1]) / F_uT           # the isotropic fit's, which no gain enters
+    D = np.asarray(sim.truth["distortion"])
+    true_gain = math.sqrt(D[0, 0] * D[1, 1]) / F_uT       # counts per uT of the horizontal axes
+    with pytest.raises(FitRefused) as err:
+        run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", gain=1.0, **SITE)
+    quoted = float(re.search(r"horizontal scale ([0-9.]+)", str(err.value)).group(1))
+    # the isotropic fit's, to the message's two decimals
+    assert quoted == pytest.approx(free_gain, abs=0.006)
+    # against the truth: the turn's slope tips the ellipse's plane by up to tan(dip) sin(tilt) (3 deg simulated),
+    # where the fit with the wrong gain quoted 1.25 for 9.0
+    dip = site_field()[0]
+    assert quoted == pytest.approx(true_gain, rel=math.tan(math.radians(dip)) * math.sin(math.radians(3.0)) + 0.01)
