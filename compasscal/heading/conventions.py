@@ -243,6 +243,10 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     return []
 
 
+#: how ``_heading_rate``'s mirror finding starts (``vehicle.handedness`` refuses on it)
+HEADING_AGAINST_GYRO = "the magnetometer heading turns against the gyro's yaw rate"
+
+
 def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> tuple[list[str], bool]:
     """Where ``gyro_disagreement`` cannot judge (a slow level turn: a car), the older check on the heading alone:
     while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size. Returns
@@ -275,7 +279,7 @@ def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarra
     ratio = float(np.median(np.abs(d_mag[turning]) / np.abs(d_gyro[turning])))
     if agree < 0.25:
         return [
-            f"the magnetometer heading turns against the gyro's yaw rate ({100 * agree:.0f} % of turning samples "
+            f"{HEADING_AGAINST_GYRO} ({100 * agree:.0f} % of turning samples "
             "agree in sign): one sensor's axes are mirrored or rotated 180 deg against the other's; check --axes "
             "and --accel-axes (the gyro follows --accel-axes)"], True
     if ratio > 20.0 or ratio < 0.05:
@@ -413,5 +417,5 @@ def _said(figures: dict) -> str:
             f"agreeing sensors leave at most {GYRO_SHARE_MAX:.0%})")
 
 
-__all__ = ["GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions", "gyro_disagreement",
-           "not_checked", "unexplained_gyro"]
+__all__ = ["HEADING_AGAINST_GYRO", "GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions",
+           "gyro_disagreement", "not_checked", "unexplained_gyro"]

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..estimators.gravity import Prepared
-from ..heading.conventions import gyro_disagreement, not_checked, unexplained_gyro
+from ..heading.conventions import HEADING_AGAINST_GYRO, gyro_disagreement, not_checked, unexplained_gyro
 # the heading-rate check is the module's own helper, reused as it stands rather than copied here
 from ..heading.conventions import _heading_rate as heading_rate
 from ..pipeline.kinematic import gyro_agreement
@@ -47,7 +47,7 @@ def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[s
         return [f"{STEP_NAMES['turn']}: {line}" for line in (unexplained_gyro(figures),) if line]
     problems, judged = heading_rate(rec, field_body, _specific_force(turn, result))
     # its first warning is the sign's (the mirror), else the rate's size (gyro units: a note, the heading is right)
-    if problems and problems[0].startswith("the magnetometer heading turns against"):
+    if problems and problems[0].startswith(HEADING_AGAINST_GYRO):
         raise InputError(f"method {result.method}: {STEP_NAMES['turn']}: {problems[0]}. Read mirrored, every heading "
                          "turns the wrong way round: if two magnetometer columns are swapped give them in order "
                          "(--columns mx,my,mz,...), if one axis has the wrong sign negate it (--axes, the '!' accepts "
