@@ -97,9 +97,9 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     return out
 
 
-def note(check: dict, chosen: str) -> str:
-    """The note where the input is kept: on which figures, and, where the gate closed the heading criterion, why the
-    field scatter decided."""
+def figures(check: dict) -> str:
+    """The held-back figures the check decided on (fit vs as logged), and, where the gate closed the heading
+    criterion, why the field scatter decided: as the note and the calibrate page quote them."""
     how = f"field scatter {check['scatter_fit_pct']:.2f} % fitted vs {check['scatter_identity_pct']:.2f} %"
     if "heading_cost_fit_deg" in check:
         how += (f", field directions 1 s apart vs the gyro {check['heading_cost_fit_deg']:.3g} vs "
@@ -108,10 +108,16 @@ def note(check: dict, chosen: str) -> str:
     gate = check.get("heading_gate") or {}
     if gate and not gate["open"]:
         how += f"; {gate['why']}, so the field scatter decides"
-    return (f"auto: the input is already calibrated: on held-back samples the {chosen} fit does not beat it ({how}): "
+    return how
+
+
+def note(check: dict, chosen: str) -> str:
+    """The note where the input is kept: on which figures (``figures``)."""
+    return (f"auto: the input is already calibrated: on held-back samples the {chosen} fit does not beat it "
+            f"({figures(check)}): "
             "it is returned unchanged (identity); the predicted heading error is that of the input as it stands: its "
             f"own held-back misfit and the {chosen} fit's uncertainty (how finely these data resolve an error of the "
             "input)")
 
 
-__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check", "note"]
+__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check", "figures", "note"]

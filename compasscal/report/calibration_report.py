@@ -12,6 +12,7 @@ import numpy as np
 from ..quality import figures as quality
 from ..core.atomic import write_text_atomic
 from ..data.calibration import jsonable
+from ..pipeline import identity
 from .summary import format_calibration, prediction_part_rows
 from . import figures
 from .metrics import compute, format_report_metrics, report_metrics
@@ -138,20 +139,39 @@ def _choice_note(chosen: str, choice: dict, requested: str | None) -> str:
     return "This calibration records no rule for its choice of model."
 
 
+def _kept_input(cal, choice: dict, cands: dict) -> dict | None:
+    """The identity check's record where it kept the input as logged over the model auto chose (the calibration is
+    then the identity, its choice record naming the fit the check turned down); else None."""
+    check = cal.quality.identity_check
+    if cal.model == "identity" and check and check.get("keep_input") and choice.get("chosen") in cands:
+        return dict(check)
+    return None
+
+
+def _kept_note(fit: str, check: dict) -> str:
+    """The identity check's step after auto's choice, with the held-back figures it recorded."""
+    return (f" So auto chose {fit}; then the identity check kept the input as logged: on held-back samples the {fit} "
+            f"fit does not beat it by the {check.get('criterion', 'field scatter')} criterion "
+            f"({identity.figures(check)}).")
+
+
 def _candidates_html(cal) -> str:
     cands = cal.quality.candidates or {}
     if not cands:
         return '<p class="note">No candidate list (a single model was fitted).</p>'
     choice = dict(cal.quality.extra.get("model_choice") or {})
-    if choice.get("chosen") not in (None, cal.model):   # a record of another choice says nothing of this one
+    kept = _kept_input(cal, choice, cands)
+    fit = choice["chosen"] if kept else cal.model   # the model auto's rule chose, handed out or not
+    if choice.get("chosen") not in (None, fit):   # a record of another choice says nothing of this one
         choice = {}
     requested = cal.quality.model_requested
     costs = choice.get("heading_cost_deg") if choice.get("criterion") == HELD_BACK else None
     rows = []
     for name, c in cands.items():
         refused = c.get("refused") or []
-        reason = _choice_reason(name, cal.model, choice, requested)
-        status = ("chosen" + (f" ({reason})" if reason else "") if name == cal.model
+        reason = _choice_reason(name, fit, choice, requested)
+        status = ("best fit" + (f" ({reason})" if reason else "") + "; input kept" if kept and name == fit
+                  else "chosen" + (f" ({reason})" if reason else "") if name == fit
                   else "refused: " + refused[0] if refused else f"not chosen ({reason})")
         row = [esc(name), num(c.get("bic"), f"candidate_{name}_bic", 7),
                num(c.get("field_scatter_pct"), f"candidate_{name}_field_scatter_pct", 4, "%")]
@@ -161,7 +181,8 @@ def _candidates_html(cal) -> str:
     head = ["model", "BIC (lower is better)", "field-strength scatter"] + (
         ["held-back heading (lower is better)"] if costs is not None else []) + ["verdict"]
     return (table(rows, head, cells_are_html=True)
-            + f'<p class="note" data-key="model_choice_rule">{esc(_choice_note(cal.model, choice, requested))}</p>')
+            + f'<p class="note" data-key="model_choice_rule">{esc(_choice_note(fit, choice, requested))}'
+            + (esc(_kept_note(fit, kept)) if kept else "") + '</p>')
 
 
 def _ellipse_rows(label: str, key: str, e: dict | None, units: str) -> list:

@@ -73,3 +73,26 @@ def test_held_back_criterion_and_its_figures(paper_run):
     # a record naming another model than the one handed out says nothing of it
     stale = _with_choice(cal, "full", {"criterion": "full-accel first, then BIC", "chosen": "full-accel"})
     assert "no rule" in _note(_candidates_html(stale))
+
+
+def test_identity_check_keeping_the_input_is_stated_after_the_choice(paper_run):
+    """auto chose full by its rule, then the identity check kept the input as logged: the page says both, with the
+    figures the check recorded, and marks full as the best fit, not as beaten on BIC (the dronekit extract's case)."""
+    cal = paper_run.calibration
+    check = {"scatter_fit_pct": 31.47, "scatter_identity_pct": 23.04, "gain": 1 - 31.47 / 23.04, "keep_input": True,
+             "threshold": 0.0, "criterion": "field scatter"}
+    kept = _with_choice(cal, "identity", {"criterion": "full-accel first, then BIC", "chosen": "full"})
+    kept = replace(kept, quality=type(kept.quality).from_dict({**kept.quality.to_dict(), "identity_check": check}))
+    html = _candidates_html(kept)
+    verdicts = _verdicts(html)
+    assert verdicts["full"] == "best fit (lowest BIC); input kept"
+    assert verdicts["sphere"] == "not chosen (BIC)" and verdicts["axis"] == "not chosen (BIC)"
+    note = _note(html)
+    assert "no rule" not in note and "lowest BIC among those not refused" in note
+    assert ("So auto chose full; then the identity check kept the input as logged: on held-back samples the full fit "
+            "does not beat it by the field scatter criterion (field scatter 31.47 % fitted vs 23.04 % as logged)"
+            in note)
+    # the check did not keep the input: a record naming full says nothing of an identity handed out otherwise
+    fitted = replace(kept, quality=type(kept.quality).from_dict({**kept.quality.to_dict(),
+                                                                 "identity_check": {**check, "keep_input": False}}))
+    assert "no rule" in _note(_candidates_html(fitted)) and "input kept" not in _candidates_html(fitted)
