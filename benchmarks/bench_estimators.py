@@ -3,13 +3,13 @@
     .venv/bin/python benchmarks/bench_estimators.py [--quick]
 
 50 uT field, dip 60 deg, noise 0.3 uT, simulator defaults (|hard iron| 50 uT, +-5 % soft iron, 2 deg
-non-orthogonality); scenarios: full sphere, full sphere with 1.5 deg mag-accel misalignment, tilt-limited (20 deg)
-with 1.5 deg misalignment. Bounds: the magnetometer-only (full ellipsoid, F fixed) bound beside the mag-only fits, the
-joint (with accelerometer) bound beside full-accel. Heading: worst error over 360 deg of yaw (1 deg steps) at 0 deg tilt
-and at 30 deg tilt (8 tilt directions), tilt-compensated with the known pitch/roll, noise-free readings through the
-fitted calibration, averaged over seeds; for mag-only fits both raw (W used as if in the accelerometer frame) and after
-the best rotation (Procrustes against the truth). Prints a table with PASS/FAIL against the issue's targets and writes
-benchmarks/results_estimators.md.
+non-orthogonality); scenarios: full sphere, full sphere with 1.5 deg mag-accel misalignment, tilt-limited (pitch and
+roll each <= 20 deg, <= 28 from level) with 1.5 deg misalignment. Bounds: the magnetometer-only (full ellipsoid, F
+fixed) bound beside the mag-only fits, the joint (with accelerometer) bound beside full-accel. Heading: worst error
+over 360 deg of yaw (1 deg steps) at 0 deg tilt and at 30 deg tilt (8 tilt directions), tilt-compensated with the
+known pitch/roll, noise-free readings through the fitted calibration, averaged over seeds; for mag-only fits both raw
+(W used as if in the accelerometer frame) and after the best rotation (Procrustes against the truth). Prints a table
+with PASS/FAIL against the issue's targets and writes benchmarks/results_estimators.md.
 """
 
 from __future__ import annotations

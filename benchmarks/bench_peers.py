@@ -12,7 +12,8 @@ Peers (``benchmarks/peers/``, each a re-implementation that cites the source it 
 * MATLAB ``magcal`` 'auto', re-implemented from MathWorks' documentation (not MATLAB itself);
 * compasscal ``calibrate(recording, field_strength=50.0)`` (auto, with the accelerometer) and ``use_accel=False``.
 
-Data: ``compasscal.simulation.simulate`` with motion "sphere" and "tilt" (max_tilt_deg 20), N = 300 and 1000,
+Data: ``compasscal.simulation.simulate`` with motion "sphere" and "tilt" (max_tilt_deg 20: pitch and roll each
+<= 20 deg, <= 28 from level), N = 300 and 1000,
 noise 0.3 uT, 50 uT field (dip 60 deg), misalignment_deg 1.5 (magnetometer vs accelerometer/body), simulator
 defaults otherwise (|hard iron| 50 uT, +-5 % soft iron, 2 deg non-orthogonality), seeds 0..19.
 

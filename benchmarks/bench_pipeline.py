@@ -3,11 +3,12 @@
     .venv/bin/python benchmarks/bench_pipeline.py [--quick] [--reps R]
 
 Scenarios (50 uT field, dip 60 deg, noise 0.3 uT, simulator defaults, 1.5 deg mag-accel misalignment): full sphere and
-tilt-limited (20 deg). For N = 1e3, 1e4, 1e5, 1e6: median wall time of ``run_calibration`` (which fits full-accel, full,
-axis, sphere and, when full-accel and full are both usable, refits both on 70 % of the data for the held-back rotation
-check) with the per-model fit times taken from the fits' own ``info["time_s"]``. Also: ``read_csv`` of a 1e6-row x 10
-column CSV (written by ``compasscal.io.csv.write_table``) and ``write_calibration_report`` for the 1e6 sphere run.
-Prints a table and writes benchmarks/results_pipeline.md. ``--quick``: one repetition, 1e6 sphere only.
+tilt-limited (pitch and roll each <= 20 deg, <= 28 from level). For N = 1e3, 1e4, 1e5, 1e6: median wall time of
+``run_calibration`` (which fits full-accel, full, axis, sphere and, when full-accel and full are both usable, refits
+both on 70 % of the data for the held-back rotation check) with the per-model fit times taken from the fits' own
+``info["time_s"]``. Also: ``read_csv`` of a 1e6-row x 10 column CSV (written by ``compasscal.io.csv.write_table``) and
+``write_calibration_report`` for the 1e6 sphere run. Prints a table and writes benchmarks/results_pipeline.md.
+``--quick``: one repetition, 1e6 sphere only.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from compasscal.io.csv import read_csv, write_table  # noqa: E402
 from compasscal.simulation import simulate  # noqa: E402
 
 NS = (1000, 10000, 100000, 1000000)
-SCENARIOS = (("sphere", "full sphere"), ("tilt", "tilt-limited 20 deg"))
+SCENARIOS = (("sphere", "full sphere"), ("tilt", "pitch and roll each <= 20 deg (<= 28 from level)"))
 
 
 def _sim(motion: str, n: int, seed: int = 0):

@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Simulate a distorted magnetometer with accelerometer and gyro; the truth is "
                                    "written beside the CSV as <name>.truth.json.")
     p.add_argument("--scenario", choices=SCENARIOS + ("vehicle", "flight"), help="a named simulation (paper: the paper's "
-                   "compass in raw counts)")
+                   "compass in raw counts; tilt: pitch and roll each within +-20 deg, up to 28 deg from level)")
     p.add_argument("--motion", choices=MOTIONS, help="motion of a plain simulation (default sphere)")
     p.add_argument("-n", "--samples", type=int, default=None, help="number of samples")
     p.add_argument("--noise", type=float, default=None, help="magnetometer noise std (data units)")

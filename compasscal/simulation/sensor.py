@@ -45,7 +45,7 @@ def random_distortion(rng: np.random.Generator, soft_iron: float = 0.05, nonorth
 
 def tilt_per_axis_deg(tilt_from_level_deg: float) -> float:
     """The per-axis limit of motion ``tilt`` (pitch and roll each within it) whose tilt from level peaks at
-    ``tilt_from_level_deg`` (0-90): cos(tilt) = cos(pitch) cos(roll), largest where both peak (14.3 deg for 20)."""
+    ``tilt_from_level_deg`` (0-90): cos(tilt) = cos(pitch) cos(roll), largest where both peak (14.2 deg for 20)."""
     return float(np.degrees(np.arccos(np.sqrt(np.cos(np.radians(tilt_from_level_deg))))))
 
 
