@@ -20,7 +20,8 @@ Findings:
 
 Calibrations in raw counts (no counts-per-unit scale) are judged against the same compass's earlier calibrations in
 counts only, in sigma, with the drift floor taken as the same share of the compass's own fitted field strength as
-``drift_min_ut`` is of a mid-range Earth field; they are never compared with calibrations in physical units, nor
+``drift_min_ut`` is of the Earth's field there: the model's intensity at the logs' sites (lat/lon and log date), or,
+where the rows give no site, a mid-range Earth field (``Trend.reference_field``; the page states which); they are never compared with calibrations in physical units, nor
 with other vehicles at a site (``Trend.units`` says which; the page states it).
 
 Each finding's ``severity`` is its value over its threshold (1 = at the threshold); a vehicle's score is its worst
@@ -119,6 +120,8 @@ class Trend:
     :ivar verdict: each calibration's own verdict beyond accepted (the dataset's ``verdict``), None for a full one
     :ivar units: "mGauss" (``PHYSICAL_UNITS``: every calibration converted) or "counts" (raw counts as logged)
     :ivar field_strength: (n,) each calibration's fitted field strength in ``units``, NaN where unknown
+    :ivar site_field_ut: (n,) the model's field intensity at each log's site and date (uT; NaN where the row gives
+        none, and for trends in a physical unit, which need none)
     """
 
     job: str
@@ -135,16 +138,24 @@ class Trend:
     verdict: list[str | None] = field(default_factory=list)
     units: str = PHYSICAL_UNITS
     field_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    site_field_ut: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def reference_field(self) -> tuple[float, bool]:
+        """(uT, from the model): the Earth field a raw-counts drift floor is scaled by: the median of the model's
+        intensities at the logs' sites where any is known, else ``MID_FIELD_UT`` (False)."""
+        known = self.site_field_ut[np.isfinite(self.site_field_ut)]
+        return (float(np.median(known)), True) if known.size else (MID_FIELD_UT, False)
 
     @property
     def drift_floor(self) -> float:
         """What 1 uT of ``HealthThresholds.drift_min_ut`` is in ``units``: 10 mGauss, or in raw counts the same
-        share of the compass's median fitted field as 1 uT is of a mid-range Earth field (NaN without a fitted
-        field: then sigma alone judges)."""
+        share of the compass's median fitted field as 1 uT is of the Earth's field there (``reference_field``; NaN
+        without a fitted field: then sigma alone judges)."""
         if self.units == PHYSICAL_UNITS:
             return 10.0
         fitted = self.field_strength[np.isfinite(self.field_strength)]
-        return float(np.median(fitted)) / MID_FIELD_UT if fitted.size else float("nan")
+        return float(np.median(fitted)) / self.reference_field[0] if fitted.size else float("nan")
 
 
 @dataclass
@@ -202,6 +213,21 @@ def _median(values: np.ndarray) -> np.ndarray:
     return np.array([np.median(col[np.isfinite(col)]) if np.isfinite(col).any() else np.nan for col in values.T])
 
 
+def site_field_ut(row: dict[str, Any]) -> float:
+    """The model's field intensity (uT) at a row's site (lat/lon, at the ellipsoid: the rows carry no altitude, and
+    1 km moves it ~0.05 %) on its log's date (auto: WMM2025, IGRF-14 outside its window); NaN where the row has no
+    site or GPS time, or the models do not cover it."""
+    lat, lon, when = row.get("lat_deg"), row.get("lon_deg"), row.get("log_time")
+    if lat is None or lon is None or not when:
+        return float("nan")
+    from ..geomag import automatic_model, field as model_field   # only for trends in counts: no load otherwise
+    date = str(when)[:10]   # the day: the field moves ~0.1 % a year
+    try:
+        return float(model_field(lat, lon, 0.0, date, model=automatic_model(date)[0]).total_nT) / 1000.0
+    except CompassCalError:   # a date or site outside every model
+        return float("nan")
+
+
 def _order(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: (r.get("log_time") or "", r.get("source") or ""))
 
@@ -214,6 +240,7 @@ def trend(rows: list[dict[str, Any]]) -> Trend:
     classes = {unit_class(r.get("units")) for r in rows}
     if len(classes) != 1:
         raise ValueError(f"one trend needs rows in one unit, got {sorted(classes)}")
+    units = classes.pop()
     off = np.array([[_value(r.get(f"offset_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
     std = np.array([[_value(r.get(f"offset_std_{a}"), r.get("units")) for a in "xyz"] for r in rows]).reshape(n, 3)
     inter, inter_std = (np.array([np.linalg.norm([_value(r.get(f"{name}_{a}"), r.get("units")) for a in "xyz"])
@@ -229,7 +256,8 @@ def trend(rows: list[dict[str, Any]]) -> Trend:
                  [r.get("interference_signal") for r in rows],
                  np.array([r.get("residual_mgauss") if r.get("residual_mgauss") is not None else np.nan
                            for r in rows], dtype=float), drift, [r.get("verdict") or None for r in rows],
-                 classes.pop(), np.array([_value(r.get("field_strength"), r.get("units")) for r in rows]))
+                 units, np.array([_value(r.get("field_strength"), r.get("units")) for r in rows]),
+                 np.array([site_field_ut(r) if units != PHYSICAL_UNITS else np.nan for r in rows], dtype=float))
 
 
 def _compass_findings(vehicle: str, tr: Trend, th: HealthThresholds) -> list[Finding]:

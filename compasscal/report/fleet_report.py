@@ -105,12 +105,20 @@ def _overview(vehicles: list[VehicleHealth]) -> str:
 
 def _counts_note(vehicles: list[VehicleHealth]) -> str:
     """What the page does with calibrations in raw counts (none: nothing to say)."""
-    raw = sorted({tr.units for v in vehicles for tr in v.trends} - {PHYSICAL_UNITS})
-    if not raw:
+    trends = [tr for v in vehicles for tr in v.trends if tr.units != PHYSICAL_UNITS]
+    if not trends:
         return ""
+    raw = sorted({tr.units for tr in trends})
+    modelled = sum(tr.reference_field[1] for tr in trends)
+    # which Earth field each compass's floor was scaled by: the model's at its sites, or the fixed mid-range one
+    over = " or ".join(([f"the model's field intensity at its logs' sites (WMM2025 or IGRF-14, from their lat/lon "
+                         f"and date: {modelled} of {len(trends)} compass(es))"] if modelled else [])
+                       + ([f"a mid-range {MID_FIELD_UT:.1f} uT Earth field (no site in the rows: "
+                           f"{len(trends) - modelled} of {len(trends)} compass(es))"] if modelled < len(trends)
+                          else []))
     return (f", except calibrations in {' and '.join(raw)} (no scale to a physical unit): those are judged only "
             "against the same compass's earlier calibrations in the same unit (drift in sigma; the drift floor, set "
-            f"in uT, scaled by the compass's fitted field over a mid-range {MID_FIELD_UT:.0f} uT Earth field), and "
+            f"in uT, scaled by the compass's fitted field over {over}), and "
             "never compared with calibrations in another unit or with other vehicles at a site")
 
 

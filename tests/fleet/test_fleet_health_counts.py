@@ -3,6 +3,7 @@ counts (in sigma), and only comparisons across units (or with other vehicles at 
 
 from __future__ import annotations
 
+import csv
 import re
 import warnings
 from dataclasses import replace
@@ -16,6 +17,8 @@ from compasscal.fleet.tasks import calibration_columns
 from compasscal.pipeline import run_calibration
 from compasscal.report.fleet_report import write_fleet_report
 from compasscal.simulation import scenario
+
+from _support.shared_data import shared_data
 
 
 def _counts_rows(vehicle: str, shifts_counts: list[float]) -> list[dict]:
@@ -58,11 +61,44 @@ def test_offset_jump_in_counts_is_flagged_in_sigma_without_warnings(rows):
     assert health["steady"].findings == [] and np.nanmax(health["steady"].trends[0].drift_sigma) < 5
 
 
-def test_counts_floor_scales_with_the_compass_field(rows):
-    """0.5 uT of a mid-range (38 uT) Earth field is 1.3 %: of the paper compass's ~493-count field, 6.4 counts;
-    a 3-count change (60 sigma) is below it, as 0.5 uT floors a sigma-significant change in uT."""
-    tr = fleet_health(rows)[-1].trends[0]
-    assert tr.drift_floor * 0.5 == pytest.approx(0.5 * 493.1 / np.sqrt(22.0 * 67.0), rel=0.01)
+def _wmm_point(height_km: float = 0.0) -> dict[str, float]:
+    """The first official WMM2025 test point at ``height_km`` (the fleet rows carry no altitude)."""
+    with open(shared_data("wmm/WMM2025_test_values.csv"), newline="") as handle:
+        points = [{k: float(v) for k, v in row.items()}
+                  for row in csv.DictReader(line for line in handle if not line.startswith("#"))]
+    return next(p for p in points if p["height_km"] == height_km)
+
+
+def test_counts_floor_scales_with_the_model_field_at_the_site(rows, tmp_path):
+    """The floor is the same share of the compass's fitted field (the paper compass: ~493 counts) as 0.5 uT is of
+    the Earth's field where it flew: NOAA's F at a WMM2025 test point (23.2 uT in the South Atlantic anomaly, 2027.5),
+    not the fixed mid-range 38 uT, which is used only where the rows give no site."""
+    point = _wmm_point()
+    assert point["date_decyear"] == 2027.5 and point["F_nT"] == pytest.approx(23220.4, abs=0.1)
+    # 2027.5 is 2 July 12:00 (365-day year); the rows' date is the day: 0.5 day of -29 nT/yr is 0.04 nT
+    there = [{**r, "lat_deg": point["lat_deg"], "lon_deg": point["lon_deg"], "log_time": "2027-07-02T12:00:00Z"}
+             for r in rows]
+    tr = fleet_health(there)[-1].trends[0]
+    f_ut, modelled = tr.reference_field
+    assert modelled and f_ut == pytest.approx(point["F_nT"] / 1000.0, rel=1e-4)
+    assert np.median(tr.field_strength) == pytest.approx(493.1, rel=0.01)
+    assert tr.drift_floor * 0.5 == pytest.approx(0.5 * 493.1 / 23.2204, rel=0.01)   # 10.6 counts
+    page = write_fleet_report(fleet_health(there), tmp_path / "site", rows=len(there)).read_text()
+    assert "the model's field intensity at its logs' sites" in page and "2 of 2 compass(es)" in page
+    assert "mid-range" not in page
+    # no site in the rows: the mid-range field, 38.4 uT (the geometric middle of WMM's 22-67 uT), and the page says so
+    nowhere = [{**r, "lat_deg": None, "lon_deg": None} for r in rows]
+    tr = fleet_health(nowhere)[-1].trends[0]
+    assert tr.reference_field == (pytest.approx(38.39, abs=0.01), False)
+    assert tr.drift_floor * 0.5 == pytest.approx(0.5 * 493.1 / 38.39, rel=0.01)   # 6.4 counts
+    page = write_fleet_report(fleet_health(nowhere), tmp_path / "none", rows=len(nowhere)).read_text()
+    assert "a mid-range 38.4 uT Earth field (no site in the rows: 2 of 2 compass(es))" in page
+
+
+def test_counts_floor_keeps_a_small_change_below_it(rows):
+    """At the rows' site (47.4 N, 8.5 E: ~48 uT) the floor for 0.5 uT is ~5 counts: a 3-count change (60 sigma) is
+    below it, as 0.5 uT floors a sigma-significant change in uT."""
+    assert fleet_health(rows)[-1].trends[0].drift_floor * 0.5 > 3.0
     small = _counts_rows("small", [0.0, 0.0, 0.0, 3.0])
     (health,) = fleet_health(small)
     assert health.trends[0].drift_sigma[3] > 40 and health.findings == []
