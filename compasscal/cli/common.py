@@ -21,7 +21,7 @@ from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.calibration import Calibration
 from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
-from ..data.provenance import recorded_axes
+from ..data.provenance import TEXT_STREAM_FORMAT, recorded_axes
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
@@ -306,7 +306,7 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
         return
     given = input_axes(args)
     fitted_format = prov.get("source_format")
-    if fitted_format and str(fitted_format).rstrip("2") != str(input_format).rstrip("2"):
+    if fitted_format and _reading_kind(fitted_format) != _reading_kind(input_format):
         return
     if all(_same_mapping(stored[k], given[k]) for k in ("mag", "accel")):
         return
@@ -314,6 +314,12 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
                      f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}, "
                      f"which makes every calibrated sample wrong: pass --axes {stored['mag']} --accel-axes "
                      f"{stored['accel']} (or recalibrate with the mapping you mean)")
+
+
+def _reading_kind(source_format: object) -> str:
+    """Formats whose readers give the same axes: a live text stream's lines are a CSV's columns."""
+    kind = str(source_format).rstrip("2")
+    return "csv" if kind == TEXT_STREAM_FORMAT else kind
 
 
 def _same_mapping(stored: str | None, given: str) -> bool:

@@ -50,6 +50,9 @@ SAMPLED_BLOCKS = 16
 #: ``Recording.metadata`` key of a table ``compasscal extract`` wrote: ``{"metadata", "remapped"}`` of the log it
 #: came from, as its accepted sidecar gives them (set by ``io.sidecar.with_sidecar`` only)
 EXTRACTED_LOG = "extracted_log"
+#: ``source_format`` of readings ``compasscal live`` took from a text stream (serial, UDP, stdin): its lines are
+#: columns taken as they are, as a CSV's, so a mapping recorded for one is judged against a CSV's
+TEXT_STREAM_FORMAT = "stream"
 
 
 def _hash_file(path: Path, digest) -> int:

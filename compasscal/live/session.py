@@ -34,6 +34,7 @@ from ..core.units import unit_to_ut
 from ..data.axes import parse_axes, remap
 from ..data.calibration import Calibration, CalibrationQuality
 from ..data.input_record import SignalRange, axes_used, with_input_record
+from ..data.provenance import TEXT_STREAM_FORMAT
 from ..data.recording import Recording
 from ..pipeline import MAX_HEADING_ERROR_DEG, MIN_SAMPLES, MIN_STATIC_SAMPLES
 from .buffer import DEFAULT_CAPACITY, ThinnedBuffer
@@ -52,6 +53,8 @@ RECENT_KEEP = 256
 RATE_WINDOW_S = 2.0
 #: export file name beside the -o path, per format
 EXPORT_SUFFIX = {"ardupilot": ".param", "px4": ".params", "c": ".h"}
+#: sources whose readings are text lines (``data.provenance.TEXT_STREAM_FORMAT``); MAVLink's are the autopilot's
+TEXT_KINDS = ("serial", "udp", "stdin")
 
 
 @dataclass
@@ -275,7 +278,11 @@ class LiveSession:
         mag_axes, accel_axes = self.options.mag_axes, self.options.accel_axes
         replayed = getattr(self.source, "recording", None)
         if not isinstance(replayed, Recording):
-            return with_input_record(v.run.calibration, self.recording(fitted=False), axes_used(mag_axes, accel_axes))
+            stream = self.recording(fitted=False)
+            # its format named, not "other" (which no reader gives): a text stream's lines are taken as a CSV's
+            # columns are, so apply/heading still check a CSV of that sensor against the --axes recorded
+            stream.metadata.setdefault("format", TEXT_STREAM_FORMAT if self.source.kind in TEXT_KINDS else self.source.kind)
+            return with_input_record(v.run.calibration, stream, axes_used(mag_axes, accel_axes))
         rec = remap(replayed, mag_axes, accel_axes) if mag_axes or accel_axes else replayed
         return with_input_record(v.run.calibration, rec, axes_used(mag_axes, accel_axes), str(replayed.source),
                                  self.options.signal_range)

@@ -82,8 +82,10 @@ def test_live_replay_save_records_the_mapping_as_calibrate(flu_sphere, tmp_path,
     _refused_without_axes(str(out), csv, tmp_path, capsys, ("--units", "uT"))
 
 
-def test_live_stream_save_records_the_mapping(tmp_path):
-    """A source with no file (udp here, its socket never opened): the stream's provenance, with the mapping."""
+def test_live_stream_save_records_the_mapping(flu_sphere, tmp_path, capsys):
+    """A source with no file (udp here, its socket never opened): the stream's provenance, with the mapping, of
+    format "stream", which apply and heading judge as a CSV's: the same sensor's CSV read without --axes flu is
+    refused (source_format "other" let it through, a review found)."""
     rec = simulate(1500, motion="sphere", noise_std=0.3, seed=7).recording
     m = parse_axes("flu")
     session = LiveSession(lambda sink: sources.UdpSource(sink, "127.0.0.1:9", LineParser(units="uT")),
@@ -93,7 +95,8 @@ def test_live_stream_save_records_the_mapping(tmp_path):
     assert session.view.state == LiveState.GOOD, session.view.verdict
     saved = json.loads(open(session.save()).read())
     assert saved["input_axes"] == FLU and saved["provenance"]["axes"] == FLU
-    assert saved["provenance"]["source_format"] == "other" and "fingerprint" not in saved["provenance"]
+    assert saved["provenance"]["source_format"] == "stream" and "fingerprint" not in saved["provenance"]
+    _refused_without_axes(session.save(), flu_sphere[0], tmp_path, capsys, ("--units", "uT"))
 
 
 def test_fleet_calibrate_records_the_mapping_as_calibrate(flu_sphere, tmp_path, capsys):
