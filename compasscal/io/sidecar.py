@@ -60,20 +60,44 @@ def read_sidecar(table: str | os.PathLike) -> dict[str, Any] | None:
     return data
 
 
+class LineEndDigest:
+    """SHA-256 and size of a text's bytes with each ``\\r\\n`` read as ``\\n``, fed in blocks: a table whose line
+    ends a copy converted (unix2dos, git autocrlf, a Windows copy) is still the one extract wrote. A ``\\r`` ending
+    a block waits for the next one's first byte."""
+
+    def __init__(self) -> None:
+        self._digest, self.size_bytes, self._held = hashlib.sha256(), 0, b""
+
+    def update(self, block: bytes) -> None:
+        block = self._held + block
+        self._held = b"\r" if block.endswith(b"\r") else b""
+        text = (block[:-1] if self._held else block).replace(b"\r\n", b"\n")
+        self._digest.update(text)
+        self.size_bytes += len(text)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """``{"size_bytes", "sha256"}`` of what was fed (a last lone ``\\r`` counted as it is)."""
+        held, self._held = self._held, b""
+        self._digest.update(held)
+        self.size_bytes += len(held)
+        return {"size_bytes": self.size_bytes, "sha256": self._digest.hexdigest()}
+
+
 def table_fingerprint(path: str | os.PathLike, size_bytes: int | None = None) -> dict[str, Any] | None:
-    """``{"size_bytes", "sha256"}`` of the whole file at ``path`` (None when unreadable). Given the size the sidecar
-    expects, a file of another size is answered without reading it."""
+    """``{"size_bytes", "sha256"}`` of the whole file at ``path`` with its line ends as ``\\n``
+    (``LineEndDigest``; None when unreadable). Given the size the sidecar expects, a file that cannot be of it
+    (smaller, or more than twice it: each ``\\n`` gains one ``\\r`` at most) is answered without reading it."""
     try:
         size = os.path.getsize(path)
-        if size_bytes is not None and size != size_bytes:
+        if size_bytes is not None and not size_bytes <= size <= 2 * size_bytes:
             return {"size_bytes": size, "sha256": None}
-        digest = hashlib.sha256()
+        digest = LineEndDigest()
         with open(path, "rb") as handle:
             while block := handle.read(_BLOCK):
                 digest.update(block)
     except OSError:
         return None
-    return {"size_bytes": size, "sha256": digest.hexdigest()}
+    return digest.fingerprint()
 
 
 def _header_line(path: str | os.PathLike) -> str | None:
@@ -128,7 +152,8 @@ def _mismatch(data: dict[str, Any], rec: Recording, table: str | os.PathLike) ->
         expected = wrote.get("size_bytes")
         found = table_fingerprint(table, expected if isinstance(expected, int) else None)
         if found is None or found["size_bytes"] != expected:
-            return f"describes a table of {expected} bytes, this one has {found and found['size_bytes']}"
+            return (f"describes a table of {expected} bytes, this one has {found and found['size_bytes']}"
+                    " (line ends counted as \\n)")
         if found["sha256"] != wrote.get("sha256"):
             return "describes a table of other content (the table was changed or written over since extract)"
         return None
@@ -206,6 +231,6 @@ def warn_stream_table(rec: Recording, copy: str | os.PathLike, shown: str) -> No
                       stacklevel=3)
 
 
-__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "accepted_sidecar",
+__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "LineEndDigest", "accepted_sidecar",
            "drop_stale_sidecar", "read_sidecar", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
            "with_sidecar"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import io
 import os
 import re
@@ -23,14 +22,14 @@ def write_table(path: str | os.PathLike, columns: dict[str, np.ndarray], *, prec
     removed once this one is in place, and said so unless ``sidecar_follows`` (extract, writing the new one next).
     """
     from ..core.atomic import atomic_open
-    from .sidecar import drop_stale_sidecar, warn_dropped_sidecar
+    from .sidecar import LineEndDigest, drop_stale_sidecar, warn_dropped_sidecar
 
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names]) if names else np.empty((0, 0))
     with np.errstate(invalid="ignore"):
         peak = np.nanmax(np.abs(data), axis=0, initial=0.0) if data.size else np.zeros(len(names))
     fmt = [f"%.{LARGE_VALUE_DIGITS if p >= LARGE_VALUE else precision}g" for p in peak]
-    digest, size = hashlib.sha256(), 0
+    digest = LineEndDigest()   # as the sidecar's reader counts the table (table_fingerprint)
     with atomic_open(path, "w", encoding="utf-8", newline="") as handle:
         for block in [None, *range(0, data.shape[0], 65536)]:
             if block is None:
@@ -39,15 +38,13 @@ def write_table(path: str | os.PathLike, columns: dict[str, np.ndarray], *, prec
                 buffer = io.StringIO()
                 np.savetxt(buffer, data[block:block + 65536], fmt=fmt, delimiter=",")
                 text = _NAN_CELL.sub("", buffer.getvalue())
-            raw = text.encode("utf-8")
-            digest.update(raw)
-            size += len(raw)
+            digest.update(text.encode("utf-8"))
             handle.write(text)
     if sidecar_follows:
         drop_stale_sidecar(path)
     else:
         warn_dropped_sidecar(path)
-    return {"size_bytes": size, "sha256": digest.hexdigest()}
+    return digest.fingerprint()
 
 
 #: columns whose values reach this are written with LARGE_VALUE_DIGITS significant digits

@@ -18,7 +18,7 @@ from compasscal.cli.main import main
 from compasscal.data.calibration import Calibration
 from compasscal.io import read_recording, write_table
 from compasscal.data.provenance import EXTRACTED_LOG, provenance_from_recording
-from compasscal.io.sidecar import EXTRACT_COLUMNS, TABLE, UNITS_FROM_SIDECAR
+from compasscal.io.sidecar import EXTRACT_COLUMNS, TABLE, UNITS_FROM_SIDECAR, LineEndDigest
 
 #: the log is calibrated by its own autopilot and barely turned on the bench: its fit is judged loosely here (the
 #: test is of what is carried through, not of the fit)
@@ -141,6 +141,34 @@ def test_a_cut_table_keeps_neither_the_unit_nor_the_logs_provenance(extracted, t
     whole = provenance_from_recording(read_recording(extracted[1]))
     assert (whole["source_format"], whole["autopilot"], whole["instance"], whole["device_id"]) == (
         "dataflash", "ardupilot", 0, 73225)
+
+
+def test_a_copy_with_crlf_line_ends_is_still_the_sidecars_table(extracted, tmp_path):
+    """unix2dos, git autocrlf or a Windows copy turn each \\n into \\r\\n: the table is the one extract wrote
+    (was refused for its size and read as counts); a CRLF copy with a value changed is still not."""
+    table = _copy(extracted, tmp_path)
+    raw = table.read_bytes()
+    assert b"\r" not in raw
+    table.write_bytes(raw.replace(b"\n", b"\r\n"))
+    rec = read_recording(table)
+    assert rec.units == "mgauss" and rec.metadata["units_source"] == UNITS_FROM_SIDECAR
+    assert rec.gps is not None and provenance_from_recording(rec)["autopilot"] == "ardupilot"
+    lines = raw.splitlines(keepends=True)
+    lines[1] = lines[1].replace(b",", b",1", 1)   # one value changed, as in the test below
+    table.write_bytes(b"".join(lines).replace(b"\n", b"\r\n"))
+    with pytest.warns(UserWarning, match="describes a table of 287518 bytes, this one has 287519"):
+        assert read_recording(table).units == "counts"
+
+
+def test_the_line_end_digest_does_not_depend_on_where_blocks_end():
+    """A \\r\\n split between two blocks counts as one \\n, a lone \\r (also the last byte) as itself."""
+    text = b"t,mx\r\n1,2\r\n\r3,4\r\r\n5\r"
+    whole = hashlib.sha256(text.replace(b"\r\n", b"\n")).hexdigest()
+    for cut in range(len(text) + 1):
+        digest = LineEndDigest()
+        digest.update(text[:cut])
+        digest.update(text[cut:])
+        assert digest.fingerprint() == {"size_bytes": len(text.replace(b"\r\n", b"\n")), "sha256": whole}, cut
 
 
 def test_a_table_edited_in_place_with_its_row_count_is_not_the_sidecars(extracted, tmp_path):
