@@ -22,6 +22,7 @@ from ..data.calibration import Calibration
 from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
 from ..data.provenance import TEXT_STREAM_FORMAT, recorded_axes
+from ..io.sidecar import reading_stream_copy, sidecar_path
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
@@ -97,7 +98,8 @@ def stdin_copy() -> Iterator[str]:
             raise InputError("'-': standard input is empty: pipe a CSV recording in, "
                              "e.g. 'compasscal calibrate - < rec.csv'")
         try:
-            yield path
+            with reading_stream_copy():   # no sidecar beside the copy: from_stdin's warning names standard input
+                yield path
         except CompassCalError as err:   # the readers name the file they read: this one is not the user's
             if err.args and isinstance(err.args[0], str) and path in err.args[0]:
                 err.args = (err.args[0].replace(path, "'-' (standard input)"), *err.args[1:])
@@ -355,10 +357,12 @@ def refuse_empty_outputs(args: argparse.Namespace) -> None:
 
 
 def check_outputs(files=(), dirs=(), inputs=()) -> None:
-    """Check every output before the first is written: each file writable atomically and none of them an input
-    (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    """Check every output before the first is written: each file writable atomically and none of them an input or
+    an input's sidecar (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
     files = [f for f in files if f]
     inputs = [i for i in inputs if i]
+    # an input table's sidecar (extract's .meta.json beside it) is read with it: writing over it loses its unit
+    inputs += [side for side in map(sidecar_path, inputs) if side.exists()]
     for path in files:
         check_output(path, inputs)
     for directory in dirs:

@@ -42,7 +42,7 @@ from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
-from .sidecar import warn_stream_table, with_sidecar
+from .sidecar import reading_stream_copy, warn_stream_table, with_sidecar
 from .rosbag import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # the reader checks a bag's name by them
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
@@ -271,4 +271,5 @@ def _spooled(path: str | os.PathLike):
                     raise InputError(f"{shown}: the stream gives more than {MAX_STREAM_BYTES >> 30} GiB; save the "
                                      "recording to a file and read that")
                 sink.write(chunk)
-        yield copy
+        with reading_stream_copy():   # a copy has no sidecar beside it: warn_stream_table speaks for the stream
+            yield copy

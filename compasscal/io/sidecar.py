@@ -17,6 +17,8 @@ about and not used at all. A table on standard input has no sidecar (``warn_stre
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import json
 import math
@@ -24,7 +26,7 @@ import os
 import warnings
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -183,6 +185,10 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
     """``rec`` (the CSV ``table`` as read) with its sidecar's unit and GPS fix, as the module explains."""
     data = accepted_sidecar(rec, table)
     if data is None:
+        if not _STREAM_COPY.get() and read_sidecar(table) is None:   # a rejected one was warned about above
+            _warn_counts(rec, table, f"{Path(table).name}: the header compasscal extract writes, and no sidecar "
+                         f"{sidecar_path(table).name} beside it", "keep an extracted table's .meta.json beside it "
+                         "(a table compasscal apply wrote is in uT)")
         return rec
     side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
@@ -224,13 +230,32 @@ def warn_dropped_sidecar(table: str | os.PathLike) -> None:
 def warn_stream_table(rec: Recording, copy: str | os.PathLike, shown: str) -> None:
     """Warn when a table read from a stream (``copy``: what it gave; ``shown``: how the stream is named) is one
     extract wrote and was read in counts: a stream has no sidecar beside it to give the unit and GPS fix."""
-    if rec.metadata.get("units_source") == "default" and _header_line(copy) == _HEADER:
-        warnings.warn(f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has none): the "
-                      "magnetometer is read as counts, with no GPS fix; give the table's file name (its .meta.json "
-                      "is read beside it), or pass --units (the log's unit) and, for heading, --lat/--lon/--date",
-                      stacklevel=3)
+    _warn_counts(rec, copy, f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has "
+                 "none)", "give the table's file name (its .meta.json is read beside it)")
+
+
+def _warn_counts(rec: Recording, table: str | os.PathLike, what: str, fix: str) -> None:
+    """Warn (``what``, then the fixes) when ``rec``, read from ``table`` with the unit defaulted, has exactly
+    extract's header: its magnetometer is then the log's raw counts to every command, with no GPS fix."""
+    if rec.metadata.get("units_source") == "default" and _header_line(table) == _HEADER:
+        warnings.warn(f"{what}: the magnetometer is read as counts, with no GPS fix; {fix}, or pass --units (the "
+                      "log's unit) and, for heading, --lat/--lon/--date", stacklevel=4)
+
+
+#: set while a stream's spooled copy is read: ``warn_stream_table`` names the stream, not the copy
+_STREAM_COPY: contextvars.ContextVar[bool] = contextvars.ContextVar("stream_copy", default=False)
+
+
+@contextlib.contextmanager
+def reading_stream_copy() -> Iterator[None]:
+    """Within it, a table read has no sidecar to look for (the copy of a stream): ``with_sidecar`` does not warn."""
+    token = _STREAM_COPY.set(True)
+    try:
+        yield
+    finally:
+        _STREAM_COPY.reset(token)
 
 
 __all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "LineEndDigest", "accepted_sidecar",
-           "drop_stale_sidecar", "read_sidecar", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
+           "drop_stale_sidecar", "read_sidecar", "reading_stream_copy", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
            "with_sidecar"]

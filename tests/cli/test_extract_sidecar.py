@@ -277,3 +277,57 @@ def test_a_table_read_from_a_pipe_says_its_sidecar_is_not_read(tmp_path):
     finally:
         os.close(read_end)
     assert rec.units == "counts" and rec.gps is None
+
+
+def test_an_output_over_an_inputs_sidecar_is_refused(extracted, tmp_path, capsys):
+    """`calibrate t.csv -o t.csv.meta.json` wrote the calibration over the sidecar it had just read the unit from."""
+    table = _copy(extracted, tmp_path)
+    side = tmp_path / "x.csv.meta.json"
+    before = side.read_bytes()
+    capsys.readouterr()
+    assert main(["calibrate", str(table), "-o", str(side), *LOOSE]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is also an input" in err and "would destroy the input" in err
+    assert side.read_bytes() == before
+
+
+def test_an_extracted_table_moved_without_its_sidecar_says_it_is_read_as_counts(extracted, tmp_path):
+    import warnings
+
+    _, table = extracted
+    alone = tmp_path / "alone.csv"
+    alone.write_bytes(table.read_bytes())   # no alone.csv.meta.json beside it
+    with pytest.warns(UserWarning, match=r"alone.csv: the header compasscal extract writes, and no sidecar "
+                                         r"alone.csv.meta.json beside it: the magnetometer is read as counts, with no "
+                                         r"GPS fix; keep an extracted table's .meta.json beside it \(a table "
+                                         r"compasscal apply wrote is in uT\), or pass --units"):
+        assert read_recording(alone).units == "counts"
+    with warnings.catch_warnings(record=True) as caught:   # the unit given, or its sidecar beside it: no hint
+        warnings.simplefilter("always")
+        assert read_recording(alone, units="mgauss").units == "mgauss"
+        assert read_recording(table).units == "mgauss"
+    assert not [w for w in caught if "without its sidecar" in str(w.message)]
+
+
+def test_a_stream_of_an_extracted_table_is_warned_about_once(extracted, tmp_path):
+    """A pipe's spooled copy has no sidecar either: only the stream's own warning, naming the stream."""
+    import os
+    import warnings
+
+    _, table = extracted
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:   # the writer: the table is larger than a pipe's buffer
+        os.close(read_end)
+        os.write(write_end, table.read_bytes())
+        os._exit(0)
+    os.close(write_end)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            read_recording(f"/dev/fd/{read_end}")
+    finally:
+        os.close(read_end)
+        os.waitpid(pid, 0)
+    said = [str(w.message) for w in caught if "without its sidecar" in str(w.message)]
+    assert len(said) == 1 and said[0].startswith(f"/dev/fd/{read_end}: "), said
