@@ -21,7 +21,8 @@ from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
 from ..data.calibration import Calibration
 from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
-from ..data.provenance import recorded_axes
+from ..data.provenance import TEXT_STREAM_FORMAT, recorded_axes
+from ..io.sidecar import reading_stream_copy, sidecar_path
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
@@ -97,7 +98,8 @@ def stdin_copy() -> Iterator[str]:
             raise InputError("'-': standard input is empty: pipe a CSV recording in, "
                              "e.g. 'compasscal calibrate - < rec.csv'")
         try:
-            yield path
+            with reading_stream_copy():   # no sidecar beside the copy: from_stdin's warning names standard input
+                yield path
         except CompassCalError as err:   # the readers name the file they read: this one is not the user's
             if err.args and isinstance(err.args[0], str) and path in err.args[0]:
                 err.args = (err.args[0].replace(path, "'-' (standard input)"), *err.args[1:])
@@ -306,7 +308,7 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
         return
     given = input_axes(args)
     fitted_format = prov.get("source_format")
-    if fitted_format and str(fitted_format).rstrip("2") != str(input_format).rstrip("2"):
+    if fitted_format and _reading_kind(fitted_format) != _reading_kind(input_format):
         return
     if all(_same_mapping(stored[k], given[k]) for k in ("mag", "accel")):
         return
@@ -314,6 +316,12 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
                      f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}, "
                      f"which makes every calibrated sample wrong: pass --axes {stored['mag']} --accel-axes "
                      f"{stored['accel']} (or recalibrate with the mapping you mean)")
+
+
+def _reading_kind(source_format: object) -> str:
+    """Formats whose readers give the same axes: a live text stream's lines are a CSV's columns."""
+    kind = str(source_format).rstrip("2")
+    return "csv" if kind == TEXT_STREAM_FORMAT else kind
 
 
 def _same_mapping(stored: str | None, given: str) -> bool:
@@ -349,10 +357,12 @@ def refuse_empty_outputs(args: argparse.Namespace) -> None:
 
 
 def check_outputs(files=(), dirs=(), inputs=()) -> None:
-    """Check every output before the first is written: each file writable atomically and none of them an input
-    (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    """Check every output before the first is written: each file writable atomically and none of them an input or
+    an input's sidecar (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
     files = [f for f in files if f]
     inputs = [i for i in inputs if i]
+    # an input table's sidecar (extract's .meta.json beside it) is read with it: writing over it loses its unit
+    inputs += [side for side in map(sidecar_path, inputs) if side.exists()]
     for path in files:
         check_output(path, inputs)
     for directory in dirs:

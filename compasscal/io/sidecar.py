@@ -17,6 +17,8 @@ about and not used at all. A table on standard input has no sidecar (``warn_stre
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import json
 import math
@@ -24,7 +26,7 @@ import os
 import warnings
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -60,20 +62,44 @@ def read_sidecar(table: str | os.PathLike) -> dict[str, Any] | None:
     return data
 
 
+class LineEndDigest:
+    """SHA-256 and size of a text's bytes with each ``\\r\\n`` read as ``\\n``, fed in blocks: a table whose line
+    ends a copy converted (unix2dos, git autocrlf, a Windows copy) is still the one extract wrote. A ``\\r`` ending
+    a block waits for the next one's first byte."""
+
+    def __init__(self) -> None:
+        self._digest, self.size_bytes, self._held = hashlib.sha256(), 0, b""
+
+    def update(self, block: bytes) -> None:
+        block = self._held + block
+        self._held = b"\r" if block.endswith(b"\r") else b""
+        text = (block[:-1] if self._held else block).replace(b"\r\n", b"\n")
+        self._digest.update(text)
+        self.size_bytes += len(text)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """``{"size_bytes", "sha256"}`` of what was fed (a last lone ``\\r`` counted as it is)."""
+        held, self._held = self._held, b""
+        self._digest.update(held)
+        self.size_bytes += len(held)
+        return {"size_bytes": self.size_bytes, "sha256": self._digest.hexdigest()}
+
+
 def table_fingerprint(path: str | os.PathLike, size_bytes: int | None = None) -> dict[str, Any] | None:
-    """``{"size_bytes", "sha256"}`` of the whole file at ``path`` (None when unreadable). Given the size the sidecar
-    expects, a file of another size is answered without reading it."""
+    """``{"size_bytes", "sha256"}`` of the whole file at ``path`` with its line ends as ``\\n``
+    (``LineEndDigest``; None when unreadable). Given the size the sidecar expects, a file that cannot be of it
+    (smaller, or more than twice it: each ``\\n`` gains one ``\\r`` at most) is answered without reading it."""
     try:
         size = os.path.getsize(path)
-        if size_bytes is not None and size != size_bytes:
+        if size_bytes is not None and not size_bytes <= size <= 2 * size_bytes:
             return {"size_bytes": size, "sha256": None}
-        digest = hashlib.sha256()
+        digest = LineEndDigest()
         with open(path, "rb") as handle:
             while block := handle.read(_BLOCK):
                 digest.update(block)
     except OSError:
         return None
-    return {"size_bytes": size, "sha256": digest.hexdigest()}
+    return digest.fingerprint()
 
 
 def _header_line(path: str | os.PathLike) -> str | None:
@@ -128,7 +154,8 @@ def _mismatch(data: dict[str, Any], rec: Recording, table: str | os.PathLike) ->
         expected = wrote.get("size_bytes")
         found = table_fingerprint(table, expected if isinstance(expected, int) else None)
         if found is None or found["size_bytes"] != expected:
-            return f"describes a table of {expected} bytes, this one has {found and found['size_bytes']}"
+            return (f"describes a table of {expected} bytes, this one has {found and found['size_bytes']}"
+                    " (line ends counted as \\n)")
         if found["sha256"] != wrote.get("sha256"):
             return "describes a table of other content (the table was changed or written over since extract)"
         return None
@@ -158,6 +185,10 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
     """``rec`` (the CSV ``table`` as read) with its sidecar's unit and GPS fix, as the module explains."""
     data = accepted_sidecar(rec, table)
     if data is None:
+        if not _STREAM_COPY.get() and read_sidecar(table) is None:   # a rejected one was warned about above
+            _warn_counts(rec, table, f"{Path(table).name}: the header compasscal extract writes, and no sidecar "
+                         f"{sidecar_path(table).name} beside it", "keep an extracted table's .meta.json beside it "
+                         "(a table compasscal apply wrote is in uT)")
         return rec
     side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
@@ -199,13 +230,32 @@ def warn_dropped_sidecar(table: str | os.PathLike) -> None:
 def warn_stream_table(rec: Recording, copy: str | os.PathLike, shown: str) -> None:
     """Warn when a table read from a stream (``copy``: what it gave; ``shown``: how the stream is named) is one
     extract wrote and was read in counts: a stream has no sidecar beside it to give the unit and GPS fix."""
-    if rec.metadata.get("units_source") == "default" and _header_line(copy) == _HEADER:
-        warnings.warn(f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has none): the "
-                      "magnetometer is read as counts, with no GPS fix; give the table's file name (its .meta.json "
-                      "is read beside it), or pass --units (the log's unit) and, for heading, --lat/--lon/--date",
-                      stacklevel=3)
+    _warn_counts(rec, copy, f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has "
+                 "none)", "give the table's file name (its .meta.json is read beside it)")
 
 
-__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "accepted_sidecar",
-           "drop_stale_sidecar", "read_sidecar", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
+def _warn_counts(rec: Recording, table: str | os.PathLike, what: str, fix: str) -> None:
+    """Warn (``what``, then the fixes) when ``rec``, read from ``table`` with the unit defaulted, has exactly
+    extract's header: its magnetometer is then the log's raw counts to every command, with no GPS fix."""
+    if rec.metadata.get("units_source") == "default" and _header_line(table) == _HEADER:
+        warnings.warn(f"{what}: the magnetometer is read as counts, with no GPS fix; {fix}, or pass --units (the "
+                      "log's unit) and, for heading, --lat/--lon/--date", stacklevel=4)
+
+
+#: set while a stream's spooled copy is read: ``warn_stream_table`` names the stream, not the copy
+_STREAM_COPY: contextvars.ContextVar[bool] = contextvars.ContextVar("stream_copy", default=False)
+
+
+@contextlib.contextmanager
+def reading_stream_copy() -> Iterator[None]:
+    """Within it, a table read has no sidecar to look for (the copy of a stream): ``with_sidecar`` does not warn."""
+    token = _STREAM_COPY.set(True)
+    try:
+        yield
+    finally:
+        _STREAM_COPY.reset(token)
+
+
+__all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "LineEndDigest", "accepted_sidecar",
+           "drop_stale_sidecar", "read_sidecar", "reading_stream_copy", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
            "with_sidecar"]

@@ -18,7 +18,7 @@ from compasscal.cli.main import main
 from compasscal.data.calibration import Calibration
 from compasscal.io import read_recording, write_table
 from compasscal.data.provenance import EXTRACTED_LOG, provenance_from_recording
-from compasscal.io.sidecar import EXTRACT_COLUMNS, TABLE, UNITS_FROM_SIDECAR
+from compasscal.io.sidecar import EXTRACT_COLUMNS, TABLE, UNITS_FROM_SIDECAR, LineEndDigest
 
 #: the log is calibrated by its own autopilot and barely turned on the bench: its fit is judged loosely here (the
 #: test is of what is carried through, not of the fit)
@@ -143,6 +143,34 @@ def test_a_cut_table_keeps_neither_the_unit_nor_the_logs_provenance(extracted, t
         "dataflash", "ardupilot", 0, 73225)
 
 
+def test_a_copy_with_crlf_line_ends_is_still_the_sidecars_table(extracted, tmp_path):
+    """unix2dos, git autocrlf or a Windows copy turn each \\n into \\r\\n: the table is the one extract wrote
+    (was refused for its size and read as counts); a CRLF copy with a value changed is still not."""
+    table = _copy(extracted, tmp_path)
+    raw = table.read_bytes()
+    assert b"\r" not in raw
+    table.write_bytes(raw.replace(b"\n", b"\r\n"))
+    rec = read_recording(table)
+    assert rec.units == "mgauss" and rec.metadata["units_source"] == UNITS_FROM_SIDECAR
+    assert rec.gps is not None and provenance_from_recording(rec)["autopilot"] == "ardupilot"
+    lines = raw.splitlines(keepends=True)
+    lines[1] = lines[1].replace(b",", b",1", 1)   # one value changed, as in the test below
+    table.write_bytes(b"".join(lines).replace(b"\n", b"\r\n"))
+    with pytest.warns(UserWarning, match="describes a table of 287518 bytes, this one has 287519"):
+        assert read_recording(table).units == "counts"
+
+
+def test_the_line_end_digest_does_not_depend_on_where_blocks_end():
+    """A \\r\\n split between two blocks counts as one \\n, a lone \\r (also the last byte) as itself."""
+    text = b"t,mx\r\n1,2\r\n\r3,4\r\r\n5\r"
+    whole = hashlib.sha256(text.replace(b"\r\n", b"\n")).hexdigest()
+    for cut in range(len(text) + 1):
+        digest = LineEndDigest()
+        digest.update(text[:cut])
+        digest.update(text[cut:])
+        assert digest.fingerprint() == {"size_bytes": len(text.replace(b"\r\n", b"\n")), "sha256": whole}, cut
+
+
 def test_a_table_edited_in_place_with_its_row_count_is_not_the_sidecars(extracted, tmp_path):
     table = _copy(extracted, tmp_path)
     lines = table.read_bytes().splitlines(keepends=True)
@@ -249,3 +277,57 @@ def test_a_table_read_from_a_pipe_says_its_sidecar_is_not_read(tmp_path):
     finally:
         os.close(read_end)
     assert rec.units == "counts" and rec.gps is None
+
+
+def test_an_output_over_an_inputs_sidecar_is_refused(extracted, tmp_path, capsys):
+    """`calibrate t.csv -o t.csv.meta.json` wrote the calibration over the sidecar it had just read the unit from."""
+    table = _copy(extracted, tmp_path)
+    side = tmp_path / "x.csv.meta.json"
+    before = side.read_bytes()
+    capsys.readouterr()
+    assert main(["calibrate", str(table), "-o", str(side), *LOOSE]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is also an input" in err and "would destroy the input" in err
+    assert side.read_bytes() == before
+
+
+def test_an_extracted_table_moved_without_its_sidecar_says_it_is_read_as_counts(extracted, tmp_path):
+    import warnings
+
+    _, table = extracted
+    alone = tmp_path / "alone.csv"
+    alone.write_bytes(table.read_bytes())   # no alone.csv.meta.json beside it
+    with pytest.warns(UserWarning, match=r"alone.csv: the header compasscal extract writes, and no sidecar "
+                                         r"alone.csv.meta.json beside it: the magnetometer is read as counts, with no "
+                                         r"GPS fix; keep an extracted table's .meta.json beside it \(a table "
+                                         r"compasscal apply wrote is in uT\), or pass --units"):
+        assert read_recording(alone).units == "counts"
+    with warnings.catch_warnings(record=True) as caught:   # the unit given, or its sidecar beside it: no hint
+        warnings.simplefilter("always")
+        assert read_recording(alone, units="mgauss").units == "mgauss"
+        assert read_recording(table).units == "mgauss"
+    assert not [w for w in caught if "without its sidecar" in str(w.message)]
+
+
+def test_a_stream_of_an_extracted_table_is_warned_about_once(extracted, tmp_path):
+    """A pipe's spooled copy has no sidecar either: only the stream's own warning, naming the stream."""
+    import os
+    import warnings
+
+    _, table = extracted
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:   # the writer: the table is larger than a pipe's buffer
+        os.close(read_end)
+        os.write(write_end, table.read_bytes())
+        os._exit(0)
+    os.close(write_end)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            read_recording(f"/dev/fd/{read_end}")
+    finally:
+        os.close(read_end)
+        os.waitpid(pid, 0)
+    said = [str(w.message) for w in caught if "without its sidecar" in str(w.message)]
+    assert len(said) == 1 and said[0].startswith(f"/dev/fd/{read_end}: "), said
