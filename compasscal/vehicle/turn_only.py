@@ -15,7 +15,7 @@ from ..estimators.gravity import (GYRO_ACCEL_DISAGREE_DEG, Prepared, TurnGravity
                                   frame_against_readings, gyro_level_frame, turn_gravity)
 from ..geometry.attitude import level_frame_from_down
 from ..core.units import unit_to_ut
-from .common import FIELD_ERROR_F_NT, MethodResult, Site, fmt_vector, site_field
+from .common import FIELD_ERROR_F_NT, MethodResult, Site, site_field
 from .prediction import MEASURE, assumed_level_text, site_term_text, site_terms, term
 from .measured_terms import between_circles, tilt_shifts, unaveraged_tilt
 from .steps import require_turn, turn_coverage
@@ -23,6 +23,7 @@ from .turn_roll import describe as describe_steady, fitted_turn, into_common_fra
 from .turn_lot import LOT_GATE_SIGMA, heading_balanced, lot_gate, lot_inclination
 from .turn_checks import (FIELD_MISMATCH_WARN, GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN,  # noqa: F401
                           check_gain as _check_gain, level_part, not_level_turn, plausibility as _plausibility)
+from .turn_report import report as turn_report
 from .whitening import whitened_residual, whitening
 
 #: smallest relative uncertainty assumed for "the z scale equals the horizontal scale"
@@ -367,52 +368,14 @@ def _systematics(turn, model, grav, field_, site, incl, F_uT, Wn, p, iso_rel, ga
 TURN_MAX_RESIDUAL = 0.15
 
 
-def _report(site, field_, cov_turn, grav, n, hs, ratio, rms, R_raw, to_ut, units, gain, iso_rel, incl, Wn, chi2,
-            o, std, contributions) -> tuple[list[str], list[str]]:
-    """Step 5: the steps and assumptions the user reads."""
-    R_h = math.cos(math.radians(incl)) / math.sqrt(max(Wn[0, 0] * Wn[1, 1] - Wn[0, 1] ** 2, 1e-300))
-    if gain is None:
-        z_how = (f"z scale assumed equal to the horizontal mean scale (isotropic, +-{100 * iso_rel:.1f}%): "
-                 f"Z offset = mean(mz) - R_h tan(I) with R_h = {R_h:.3g} {units}, I = {incl:.2f} deg")
-    else:
-        z_how = f"z scale from --gain {gain:g} {units}/uT (+-{100 * GAIN_REL_STD:.0f}%)"
-    if grav.mode == "per-sample":
-        tilt_txt = (f"tilt up to {cov_turn.tilt_max_deg:.1f} deg" if cov_turn.tilt_max_deg is not None else "")
-    elif grav.mode == "mean level frame":
-        tilt_txt = (f"apparent tilt of the quasi-static samples up to {cov_turn.tilt_max_deg:.1f} deg "
-                    "(accelerations, not attitude)")
-    else:
-        tilt_txt = "no accelerometer"
-    per_sample = grav.mode == "per-sample"
-    steps = [
-        f"field model {field_['model']} at {site.lat_deg:.4f}, {site.lon_deg:.4f}, {site.date}: F "
-        f"{field_['total_nT'] / 1000:.2f} uT, H {field_['horizontal_nT'] / 1000:.2f} uT, Z "
-        f"{field_['down_nT'] / 1000:.2f} uT, I {field_['inclination_deg']:.2f} +- {field_['inclination_std_deg']:.2f} deg",
-        f"step 3 turn: {cov_turn.span_deg:.0f} deg of heading (from the {cov_turn.source}), {n} samples, {tilt_txt}",
-        f"turn-only gravity: {grav.describe()}",
-        f"turn-only horizontal ellipse (circle, algebraic conic, geometric refinement): scales {hs[0]:.3g}, "
-        f"{hs[1]:.3g} {units} per |B| (ratio {ratio:.2f}), rms residual {100 * rms:.2f}% of the radius"
-        + ("" if to_ut is None else f", field seen {R_raw * to_ut:.1f} uT (isotropic)"),
-        f"turn-only: {z_how}",
-        f"turn-only fit: {'joint |b| and b.g refinement, chi2/dof %.2f' % chi2 if per_sample else 'closed form'}, "
-        f"offset {fmt_vector(o, std, 3)}; Z offset uncertainty from the WMM inclination "
-        f"{abs(contributions['inclination'][2]):.3g}, from the z-scale assumption {abs(contributions['z_scale' if gain is None else 'gain'][2]):.3g}"
-        f" {units}",
-    ]
-    assumptions = [
-        "W has no coupling between z and the horizontal axes (in the level frame) and no magnetometer-to-"
-        "accelerometer rotation",
-        ("the z-axis scale equals the horizontal mean scale (isotropic); its uncertainty is taken as the "
-         f"horizontal scale spread, {100 * iso_rel:.1f}%") if gain is None else
-        f"the z-axis gain is the given {gain:g} {units} per uT",
-        "the local field equals the WMM (its stated uncertainty is included; local anomalies near steel or ore bodies "
-        "are not)",
-    ]
-    if grav.mode == "mean level frame":
-        assumptions.append("the vehicle turned on level ground: its real tilt during the turn is that of the mean "
-                           "level frame" + (" (the gyro's rotation axis)" if "level_frame_source" in grav.info
-                                            else ""))
-    return steps, assumptions
+def _steady_model(turn, grav, gain, to_ut, steady, incl, F_uT) -> _TurnModel:
+    """The model of the turn's samples, with a body roll (``steady``) its readings moved into the common frame by a
+    W0 fitted with the same ``gain``: each direction's readings lie about its own axis."""
+    model = _TurnModel(turn.mag, grav, gain, to_ut, None if steady is None else steady["keep"])
+    if steady is None:
+        return model
+    W0 = model.build(model.solve(incl, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
+    return _TurnModel(into_common_frame(turn.mag, steady, grav.frame, W0, incl), grav, gain, to_ut, model.keep)
 
 
 def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = None,
@@ -442,12 +405,9 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     keep, lot = _lot(turn, grav, incl)
     incl_fit, lot_sd = lot_gate(lot, incl)   # relative to the ground turned on, where its slope is significant
     steady = steady_turn(turn, grav)         # the samples the gyro's axis is the frame of (the body's roll)
-    model = _TurnModel(turn.mag, grav, gain, to_ut, None if steady is None else steady["keep"])
-    fitted = turn
-    if steady is not None:   # each direction's readings lie about its own axis: moved into the common frame
-        W0 = model.build(model.solve(incl_fit, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
-        model = _TurnModel(into_common_frame(turn.mag, steady, grav.frame, W0, incl_fit), grav, gain, to_ut, model.keep)
-        fitted = fitted_turn(turn, steady, grav.frame, model.mag, np.asarray(grav.info["gyro_bias_removed_rad_s"]))
+    model = _steady_model(turn, grav, gain, to_ut, steady, incl_fit, F_uT)
+    fitted = turn if steady is None else fitted_turn(turn, steady, grav.frame, model.mag,
+                                                     np.asarray(grav.info["gyro_bias_removed_rad_s"]))
     p, cov12, chi2, rms, base = _fit(fitted, model, grav, incl_fit, F_uT, steady is not None)
     if rms > TURN_MAX_RESIDUAL:
         raise FitRefused(not_level_turn(rms, TURN_MAX_RESIDUAL, turn.has_gravity))
@@ -457,7 +417,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     iso_rel = max(ISOTROPY_MIN_REL, float(abs(hs[1] - hs[0]) / (hs[1] + hs[0]))) if gain is None else GAIN_REL_STD
     gain_check = None
     if gain is not None:   # against the isotropic fit's horizontal ellipse: a fit with a wrong gain bends it
-        iso = _TurnModel(model.mag, grav, None, to_ut, model.keep)
+        iso = _steady_model(turn, grav, None, to_ut, steady, incl_fit, F_uT)   # gain-free throughout, W0 too
         W_free = iso.build(iso.solve(incl_fit, 1.0, F_uT, grav.frame)[0], 1.0, F_uT)
         gain_check = _check_gain(gain, W_free[:2, :2], F_uT, field_["down_nT"] / 1000.0, units)
         warnings += [gain_check["warning"]] if gain_check["warning"] else []
@@ -473,7 +433,7 @@ def turn_only(turn: Prepared | None, site: Site | None, *, gain: float | None = 
     cov_o = cov12[:3, :3]
     std = np.sqrt(np.diag(cov_o))
     ratio, R_raw = _plausibility(hs, Wn, to_ut, F_uT, units, warnings)
-    steps, assumptions = _report(site, field_, cov_turn, grav, len(turn.mag), hs, ratio, rms, R_raw, to_ut, units,
+    steps, assumptions = turn_report(site, field_, cov_turn, grav, len(turn.mag), hs, ratio, rms, R_raw, to_ut, units,
                                  gain, iso_rel, incl_fit, Wn, chi2, o, std, contributions)
     warnings.append("turn-only: the Z offset rests on the WMM inclination and the z-scale assumption "
                     f"(+-{std[2]:.2g} {units}); check against a full rotation when one is ever possible")

@@ -9,7 +9,7 @@ import pytest
 
 from compasscal.simulation.vehicle import SIM_SITE
 from compasscal.vehicle import methods, simulate_vehicle, steps, worst_heading_error_deg
-from compasscal.vehicle.turn_only import GYRO_ACCEL_DISAGREE_DEG
+from compasscal.vehicle.turn_only import GAIN_MISMATCH_WARN, GYRO_ACCEL_DISAGREE_DEG
 
 SITE = methods.Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
 CENTRIPETAL = 2.0     # m/s^2: atan(2 / 9.81) = 11.5 deg of apparent roll
@@ -40,3 +40,24 @@ def test_steady_circles_take_the_level_frame_from_the_gyro(seed):
     forced = methods.turn_only(turn, SITE, gravity="per-sample")
     worst, worst_forced = (worst_heading_error_deg(x.offset, x.matrix, s.truth) for x in (r, forced))
     assert worst < 3 * 1.7 * 1.5 and worst_forced > 3 * worst, (worst, worst_forced)
+
+
+def test_gain_on_a_rolling_car_is_checked_against_the_gain_free_fit():
+    """A car's steady turn (the body's roll found, ``steady_turn``) with --gain: the gain check's gain-free quote is
+    the isotropic fit's own horizontal scale (its common frame built without the gain), not an IndexError."""
+    import math
+
+    from compasscal.core.errors import FitRefused
+    turn = steps.prepare("turn", simulate_vehicle(seed=3, centripetal_mps2=CENTRIPETAL).recordings["turn"])
+    F_uT = methods.wmm(SITE)["total_nT"] / 1000
+    free = methods.turn_only(turn, SITE)
+    assert any("body roll" in x for x in free.steps)
+    hs = free.quality["horizontal_scales"]
+    r = methods.turn_only(turn, SITE, gain=504.5 / F_uT)   # the simulated z gain
+    check = r.quality["gain_check"]
+    assert check["horizontal_gain"] == pytest.approx(math.sqrt(hs[0] * hs[1]) / F_uT, rel=1e-9)
+    # the simulated z gain is 3.5 % above the horizontal mean and the rolled fit sees the horizontal scales ~3 % low
+    # (449 and 492 against 471.5 and 504 counts per |B|): within the warning's tolerance, accepted without one
+    assert check["mismatch_rel"] < GAIN_MISMATCH_WARN and not [x for x in r.warnings if "horizontal scale" in x]
+    with pytest.raises(FitRefused, match=r"--gain 20 counts/uT"):
+        methods.turn_only(turn, SITE, gain=20.0)
