@@ -45,8 +45,8 @@ def check_gain(gain: float, W_h: np.ndarray, F_uT: float, Z_uT: float, units: st
     mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %
     tol = GAIN_MISMATCH_REFUSE + spread
     shift = -Z_uT * (gain - h_gain)   # Z offset = mean(m_z) - Z gain
-    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.2f} {units}/uT (ellipse axes "
-            f"{hs[0] / F_uT:.2f} and {hs[1] / F_uT:.2f}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
+    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.3g} {units}/uT (ellipse axes "
+            f"{hs[0] / F_uT:.3g} and {hs[1] / F_uT:.3g}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
     info: dict[str, Any] = {"gain": float(gain), "horizontal_gain": h_gain, "ratio": float(ratio), "mismatch_rel": mismatch,
             "tolerance_rel": tol, "z_offset_shift": float(shift), "warning": None}
     if mismatch > tol:
