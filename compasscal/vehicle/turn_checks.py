@@ -13,7 +13,7 @@ from ..core.errors import FitRefused
 from ..core.limits import EARTH_FIELD_UT
 from ..estimators.gravity import Prepared, TurnGravity
 from ..geometry.solvers import ellipse_fit_2d
-from .steps import MAX_SCALE_RATIO, Bench
+from .steps import LEVEL_MAX_TILT_DEG, MAX_SCALE_RATIO, Bench
 
 #: how far a given z gain (--gain) may differ from the gain the turn's own horizontal ellipse shows before
 #: turn-only refuses it (relative, on top of the turn's horizontal scale spread). Derivation: the per-axis
@@ -148,9 +148,10 @@ def check_turn_scale(method: str, radius: float, bench: Bench, inclination_deg: 
     bench implies, F cos(dip): the same sensor, so they differ only by the vehicle's soft iron and the ground's
     slope; a gain, range or unit change between the recordings scales the circle, which the paper's fit takes as
     it comes (referee 2: a turn read x0.5 was accepted at 0.03 deg predicted, 14 deg wrong). The tolerance is
-    ``check_gain``'s (``GAIN_MISMATCH_*``: the sensor's axis tolerance does not enter here, so it is generous) plus
-    what the turn's tilt moves the circle by: a slope t tips the sensor's plane, which sees the vertical field's
-    share, up to tan(dip) sin(t) of the radius (``tilt_deg``: the turn's largest; None without an accelerometer).
+    ``check_gain``'s (``GAIN_MISMATCH_*``: the sensor's axis tolerance does not enter here, so it is generous)
+    beyond the band the turn's tilt moves the circle in: a slope t tips the sensor's plane, which sees the vertical
+    field's share, radius F cos(dip +- t) (``_slope_band``; ``tilt_deg``: the turn's largest; None without an
+    accelerometer: the slope the methods assume at most).
     Without a dip (``inclination_deg`` None) only the total field bounds the circle. FitRefused beyond the
     refusal tolerance; (figures, a warning or None) below it."""
     F, u = bench.field_strength, bench.units
@@ -164,22 +165,36 @@ def check_turn_scale(method: str, radius: float, bench: Bench, inclination_deg: 
                          "sensor settings (or give the bench's accelerometer for the dip check)")
     H = F * math.cos(math.radians(inclination_deg))
     ratio = radius / H
-    mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: x2 and x0.5 both 100 %
-    slope = 0.0 if tilt_deg is None else abs(math.tan(math.radians(inclination_deg))) * math.sin(
-        math.radians(tilt_deg))
-    info = {"ratio": ratio, "mismatch_rel": mismatch, "warn_rel": GAIN_MISMATCH_WARN + slope,
-            "tolerance_rel": GAIN_MISMATCH_REFUSE + slope, "horizontal_field": H}
+    lo, hi, t = _slope_band(inclination_deg, tilt_deg)
+    # how far outside the band the slope allows (0 inside it), symmetric: x2 and x0.5 beyond it alike
+    mismatch = lo / ratio - 1.0 if ratio < lo else (ratio / hi - 1.0 if ratio > hi else 0.0)
+    info = {"ratio": ratio, "band": (lo, hi), "slope_deg": t, "slope_assumed": tilt_deg is None,
+            "mismatch_rel": mismatch, "warn_rel": GAIN_MISMATCH_WARN, "tolerance_rel": GAIN_MISMATCH_REFUSE,
+            "horizontal_field": H}
+    slope = (f"the {t:.1f} deg the methods assume at most without an accelerometer" if tilt_deg is None else
+             f"the turn's {t:.1f} deg")
     both = (f"the turn's circle radius {radius:.1f} {u} against the horizontal field the bench implies, F cos(dip) = "
-            f"{H:.1f} {u} (dip {inclination_deg:.1f} deg from {inclination_source}): {ratio:.2f}x, "
-            f"{100 * mismatch:.0f}% apart")
-    if mismatch > info["tolerance_rel"]:
-        raise FitRefused(f"method {method}: {both}, beyond the {100 * info['tolerance_rel']:.0f}% the vehicle's soft "
-                         "iron and the turn's tilt explain: the turn was recorded with another gain, range setting or "
-                         "unit than the bench (record both with the same sensor settings), or the compass sits among "
-                         "steel")
-    if mismatch > info["warn_rel"]:
+            f"{H:.1f} {u} (dip {inclination_deg:.1f} deg from {inclination_source}): {ratio:.2f}x, outside the "
+            f"{lo:.2f}..{hi:.2f}x a ground slope up to {slope} allows by {100 * mismatch:.0f}%")
+    if mismatch > GAIN_MISMATCH_REFUSE:
+        raise FitRefused(f"method {method}: {both}, beyond the {100 * GAIN_MISMATCH_REFUSE:.0f}% the vehicle's soft "
+                         "iron explains: the turn was recorded with another gain, range setting or unit than the bench "
+                         "(record both with the same sensor settings), or the compass sits among steel")
+    if mismatch > GAIN_MISMATCH_WARN:
         return info, f"method {method}: {both}: the vehicle's soft iron or a changed sensor gain, which it ignores"
     return info, None
+
+
+def _slope_band(inclination_deg: float, tilt_deg: float | None) -> tuple[float, float, float]:
+    """The circle radius over F cos(dip) a level-mounted sensor sees on ground sloping up to t (exact, not first
+    order: the sensor's plane then makes I - t .. I + t with the field, radius F cos of that, capped at F and 0),
+    t the turn's largest tilt, or without an accelerometer the slope the methods assume at most
+    (``LEVEL_MAX_TILT_DEG``)."""
+    t = LEVEL_MAX_TILT_DEG if tilt_deg is None else abs(tilt_deg)
+    I = abs(inclination_deg)
+    c = math.cos(math.radians(I))
+    return (max(math.cos(math.radians(min(I + t, 90.0))), 0.0) / c,
+            math.cos(math.radians(max(I - t, 0.0))) / c, t)
 
 
 __all__ = ["check_turn_scale", "GAIN_MISMATCH_REFUSE", "GAIN_MISMATCH_WARN", "FIELD_MISMATCH_WARN", "check_gain",

@@ -9,6 +9,7 @@ tan(dip) sin(tilt) (3.5 % here); the scales below are set relative to what the r
 import dataclasses
 import math
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from compasscal.core.errors import FitRefused, InputError
 from compasscal.simulation.vehicle import SIM_SITE, site_field
 from compasscal.vehicle import run_vehicle, simulate_vehicle
 from compasscal.vehicle.handedness import NO_GYRO_NOTE
-from compasscal.vehicle.turn_checks import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN
+from compasscal.vehicle.turn_checks import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN, check_turn_scale
 
 SITE = {"lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"], "date": SIM_SITE["date"]}
 
@@ -92,12 +93,35 @@ def test_paper_warns_between_the_lines_and_keeps_the_right_turn_quiet(sim):
     dip = site_field()[0]
     assert scale["horizontal_field"] == pytest.approx(right.result.field_strength * math.cos(math.radians(dip)),
                                                       rel=0.01)
-    assert scale["mismatch_rel"] <= scale["warn_rel"] - GAIN_MISMATCH_WARN
-    factor = (1.0 + (scale["warn_rel"] + scale["tolerance_rel"]) / 2) / scale["ratio"]   # mid-way between the lines
+    lo, hi = scale["band"]
+    assert lo <= scale["ratio"] <= hi and scale["mismatch_rel"] == 0.0
+    # the band is the slope's exact one: F cos(dip +- t) over F cos(dip) (the bench's measured dip, within ~0.01 deg
+    # of the simulated one: 1e-3 relative)
+    t = math.radians(scale["slope_deg"])
+    assert (lo, hi) == pytest.approx((math.cos(math.radians(dip) + t) / math.cos(math.radians(dip)),
+                                      math.cos(math.radians(dip) - t) / math.cos(math.radians(dip))), rel=1e-3)
+    # mid-way between the warning and the refusal beyond the band's top
+    factor = hi * (1.0 + (GAIN_MISMATCH_WARN + GAIN_MISMATCH_REFUSE) / 2) / scale["ratio"]
     warned = run_vehicle(paper_recordings(sim, factor), method="paper", **SITE)
     assert any("circle radius" in w for w in warned.result.warnings)
-    assert warned.result.quality["turn_scale"]["tolerance_rel"] - GAIN_MISMATCH_REFUSE == pytest.approx(
-        scale["tolerance_rel"] - GAIN_MISMATCH_REFUSE, abs=1e-9)
+    assert warned.result.quality["turn_scale"]["band"] == pytest.approx(scale["band"], abs=1e-9)
+
+
+@pytest.mark.parametrize("dip, slope", [(70.0, 7.0), (70.0, 8.0), (70.0, 10.0), (75.0, 6.0), (66.4, 9.0)])
+@pytest.mark.parametrize("sign", [1, -1])
+def test_paper_accepts_a_correct_turn_on_sloping_ground_at_high_dip(dip, slope, sign):
+    """A level-mounted sensor on ground sloping t towards or away from the field sees a circle F cos(dip +- t):
+    tan(dip) sin(t), first order, refused the small-circle side at dip 70 and 8 deg (review of vehhand)."""
+    bench = SimpleNamespace(field_strength=50.0, units="uT")
+    radius = 50.0 * math.cos(math.radians(dip + sign * slope))
+    info, warning = check_turn_scale("paper", radius, bench, dip, "bench", slope)
+    assert warning is None and info["mismatch_rel"] == pytest.approx(0.0, abs=1e-12)
+    # no accelerometer in the turn: the methods' level limit stands in for the slope (3 deg at dip 74.5 was refused)
+    radius = 50.0 * math.cos(math.radians(74.5 + sign * 3.0))
+    assert check_turn_scale("paper", radius, bench, 74.5, "bench", None)[1] is None
+    # a turn at half the gain on that slope is still refused
+    with pytest.raises(FitRefused, match="another gain"):
+        check_turn_scale("paper", 0.5 * 50.0 * math.cos(math.radians(dip + slope)), bench, dip, "bench", slope)
 
 
 def test_paper_without_any_dip_bounds_the_circle_by_the_total_field(sim):
