@@ -147,3 +147,40 @@ def test_turn_only_gain_refusal_quotes_the_gain_free_horizontal_scale(sim):
     # where the fit with the wrong gain quoted 1.25 for 9.0
     dip = site_field()[0]
     assert quoted == pytest.approx(true_gain, rel=math.tan(math.radians(dip)) * math.sin(math.radians(3.0)) + 0.01)
+
+
+def varying_rate(rec):
+    """The same turn driven at a rate varying 0.5..1.5x (time warped: t' with dt'/dt = 1 / (1 + 0.5 sin), the gyro
+    scaled alike), so that a gyro bias shows as the intercept of the gyro's rate against the field's."""
+    t = rec.t_s - rec.t_s[0]
+    speed = 1.0 + 0.5 * np.sin(2 * np.pi * t / 40.0)
+    t_new = np.concatenate([[0.0], np.cumsum(np.diff(t) / (0.5 * (speed[1:] + speed[:-1])))])
+    return dataclasses.replace(rec, t_s=rec.t_s[0] + t_new, gyro_rad_s=rec.gyro_rad_s * speed[:, None])
+
+
+def biased(rec, bias_z_rad_s):
+    return dataclasses.replace(rec, gyro_rad_s=rec.gyro_rad_s + [0.0, 0.0, bias_z_rad_s])
+
+
+def test_a_gyro_bias_above_the_turn_rate_is_not_taken_for_a_mirror(sim):
+    turn = sim.recordings["turn"]
+    # the rate varies: the bias is the intercept (-0.15 rad/s, above the fastest 0.08 rad/s), removed and said
+    r = run_vehicle({"turn": biased(varying_rate(turn), -0.15)}, method="turn-only", **SITE)
+    said = [n for n in r.notes if "once its bias" in n]
+    assert len(said) == 1 and re.search(r"bias of -8\.[5-9]\d deg/s", said[0]), r.notes
+    # one rate (3 deg/s) and a 5.2 deg/s bias (an uncalibrated MEMS gyro): the gyro reads 0.71x the field's rate,
+    # not a mirror's 1x: a note, not a refusal (review of vehhand, probe7)
+    r = run_vehicle({"turn": biased(turn, -0.09)}, method="turn-only", **SITE)
+    assert any("gyro bias above the turn rate" in n for n in r.notes), r.notes
+    # mirrors are still refused, at one rate or varying
+    for rec in (turn, varying_rate(turn)):
+        with pytest.raises(InputError, match="heading turns against the gyro's yaw rate"):
+            run_vehicle({"turn": mirrored(rec)}, method="turn-only", **SITE)
+
+
+def test_the_mirror_refusal_names_the_imu_mapping_too(sim):
+    with pytest.raises(InputError) as err:
+        run_vehicle({"turn": mirrored(sim.recordings["turn"])}, method="turn-only", **SITE)
+    message = str(err.value)
+    assert "\n" not in message and "fix --accel-axes, not the magnetometer" in message
+    assert "Give --accel-axes as well (" in message
