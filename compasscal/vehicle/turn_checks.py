@@ -32,6 +32,11 @@ GAIN_MISMATCH_WARN = 0.10
 FIELD_MISMATCH_WARN = 0.20
 
 
+def _sig3(x: float) -> str:
+    """Three significant figures, trailing zeros kept (9.00, 0.00420: a gauss sensor's gain is not 0.00)."""
+    return f"{x:.3g}" if abs(x) >= 100 else f"{x:#.3g}"
+
+
 def check_gain(gain: float, W_h: np.ndarray, F_uT: float, Z_uT: float, units: str) -> dict:
     """Compare a given z gain (raw units per uT) with the gain of the turn's horizontal ellipse (``W_h``: the 2x2
     horizontal block of its W, per |B|, fitted isotropic, without the gain: a fit with a wrong gain bends it towards
@@ -45,8 +50,8 @@ def check_gain(gain: float, W_h: np.ndarray, F_uT: float, Z_uT: float, units: st
     mismatch = math.exp(abs(math.log(ratio))) - 1.0   # symmetric: 2x too large and 2x too small both give 100 %
     tol = GAIN_MISMATCH_REFUSE + spread
     shift = -Z_uT * (gain - h_gain)   # Z offset = mean(m_z) - Z gain
-    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {h_gain:.3g} {units}/uT (ellipse axes "
-            f"{hs[0] / F_uT:.3g} and {hs[1] / F_uT:.3g}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
+    both = (f"--gain {gain:g} {units}/uT against the turn's horizontal scale {_sig3(h_gain)} {units}/uT (ellipse axes "
+            f"{_sig3(hs[0] / F_uT)} and {_sig3(hs[1] / F_uT)}): {ratio:.2f}x, {100 * mismatch:.0f}% apart")
     info: dict[str, Any] = {"gain": float(gain), "horizontal_gain": h_gain, "ratio": float(ratio), "mismatch_rel": mismatch,
             "tolerance_rel": tol, "z_offset_shift": float(shift), "warning": None}
     if mismatch > tol:

@@ -61,3 +61,11 @@ def test_gain_on_a_rolling_car_is_checked_against_the_gain_free_fit():
     assert check["mismatch_rel"] < GAIN_MISMATCH_WARN and not [x for x in r.warnings if "horizontal scale" in x]
     with pytest.raises(FitRefused, match=r"--gain 20 counts/uT"):
         methods.turn_only(turn, SITE, gain=20.0)
+
+
+def test_gain_check_prints_a_gauss_sensors_gain_in_significant_figures():
+    from compasscal.vehicle.turn_checks import check_gain
+    # a gauss sensor in a 50 uT field: 0.5 G per |B| on both axes, 0.0100 G per uT; 0.0112 is 12 % off: warned
+    info = check_gain(0.0112, np.diag([2.0, 2.0]), 50.0, 40.0, "G")
+    assert info["horizontal_gain"] == pytest.approx(0.01)
+    assert "horizontal scale 0.0100 G/uT (ellipse axes 0.0100 and 0.0100)" in info["warning"]
