@@ -68,6 +68,9 @@ DISTURBED_WINDOW_S = 2.0
 LAG_MAX_POINTS = 50000         # the orientation check uses at most this many samples, evenly spread
 #: the units check's fit uses at most this many samples, evenly spread: it tells readings in nT from readings in
 #: uT (a factor of 1000) by a fitted field strength that 50,000 samples give to ~1e-4
+#: the readings' median size over the expected field beyond which a unit error found at another right angle is
+#: corroborated: a hard iron of 2 F makes |raw| up to 3 F; the unit errors named are 10x (counts) to 1000x (nT)
+UNITS_RAW_FACTOR = 5.0
 UNITS_MAX_POINTS = 50000
 
 
@@ -226,15 +229,27 @@ def _check_units(samples: FlightSamples) -> None:
     rows = spread_rows(samples.t_s.size, UNITS_MAX_POINTS)
     b = samples.expected_body(0.0, rows)
     n = b.shape[0]
-    _, _, R = right_angle_costs(features(samples.raw[rows], None), b, np.ones(n), "scale")[0]
-    prob = Problem(features(samples.raw[rows] @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
-    theta, _, _ = robust_fit(prob, "scale")
+    # the best right angle whose scale is positive: a magnetometer between right angles (45 deg) can fit its best
+    # right angle with a negative scale (a mirror), which judge_matrix calls "non-positive determinant" and the unit
+    # check would miss (review: YAW_45 readings x1000 on arduplane_423 passed); where none is positive the readings
+    # do not follow the attitude at all and the fit's own checks refuse them
+    W = o = None
     field_strength = median(row_norms(b))
-    W, o, _ = unpack(theta, "scale", False)
-    # the scale's size is what units decide, its sign the mounting's: a magnetometer between right angles (45 deg)
-    # fits its best right angle with a negative scale (a mirror), which judge_matrix would call "non-positive
-    # determinant" and the unit check would miss (review: YAW_45 readings x1000 on arduplane_423 passed)
-    W = np.abs(W)
+    for _, _, R in right_angle_costs(features(samples.raw[rows], None), b, np.ones(n), "scale"):
+        prob = Problem(features(samples.raw[rows] @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
+        theta, _, _ = robust_fit(prob, "scale")
+        if theta[0] > 0:
+            W, o, _ = unpack(theta, "scale", False)
+            break
+    if W is None or o is None:
+        return
+    if not np.allclose(R, np.eye(3)):
+        # a right angle other than the logged axes is the mounting's business: a unit error also shows in the
+        # readings' own size, whatever the attitude (readings that do not follow the attitude at all fit any
+        # rotation with a meaningless scale: a simulated log tumbling under a yaw-only ATTITUDE was hinted nT)
+        size = median(row_norms(samples.raw[rows])) / field_strength
+        if 1.0 / UNITS_RAW_FACTOR < size < UNITS_RAW_FACTOR:
+            return
     problems, _ = quality.judge_matrix(o, W, field_strength, samples.units, max_condition=np.inf)
     bad = [p for p in problems if p.startswith("implausible field")]
     if bad:
