@@ -23,7 +23,7 @@ from compasscal.data.axes import parse_axes
 from compasscal.data.calibration import Calibration
 from compasscal.export import export_calibration
 from _support.export_helpers import S_UT, make_cal, raw_samples, rel_diff, rotation
-from _support.shared_data import shared_data
+from _support.shared_data import shared_data, skip_or_fail
 
 GCC = shutil.which("gcc")
 FLU = parse_axes("flu")   # body = FLU sensor: y and z negated
@@ -91,7 +91,7 @@ def test_header_and_runtime_initialiser_act_on_the_raw_readings(flu_recording):
     offset, rows = _c_vector(init[1]), np.array([_c_vector(init[k]) for k in (2, 3, 4)])
     assert rel_diff((raw - offset) @ rows.T, applied) <= 1e-6
     if GCC is None:
-        pytest.skip("gcc not installed: the compiled half did not run (.ci/run installs it)")
+        skip_or_fail("gcc not installed: the compiled half did not run (.ci/run installs it)")
     out = _compiled(tmp, "calibration.h", raw)
     assert rel_diff(out, applied) <= 1e-6
 
@@ -113,7 +113,7 @@ def test_interference_term_is_mapped_too(tmp_path, spec):
     # the header's doubles (17 digits): exact to rounding
     assert rel_diff((raw - o - amps[:, None] * c) @ w.T, cal.apply(mapped, amps)) <= 1e-12
     if GCC is None:
-        pytest.skip("gcc not installed (.ci/run installs it)")
+        skip_or_fail("gcc not installed (.ci/run installs it)")
     out = _compiled(tmp_path, "calibration.h", raw, cal=cal, signal=amps)
     assert rel_diff(out, cal.apply(mapped, amps)) <= 1e-6
 
