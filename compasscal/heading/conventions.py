@@ -92,7 +92,7 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     if found is None:
         rate_judged, rate = False, list[str]()
         if recording.accel_mps2 is not None and not (figures and figures["turned_deg"] >= GYRO_TURNED_MIN_DEG):
-            rate, rate_judged = _heading_rate(recording, field_body, recording.accel_mps2)
+            rate, rate_judged = heading_rate(recording, field_body, recording.accel_mps2)
             out.extend(rate)
         unexplained = unexplained_gyro(figures)
         if unexplained:
@@ -243,11 +243,11 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     return []
 
 
-#: how ``_heading_rate``'s mirror finding starts (``vehicle.handedness`` refuses on it)
+#: how ``heading_rate``'s mirror finding starts (``vehicle.handedness`` refuses on it)
 HEADING_AGAINST_GYRO = "the magnetometer heading turns against the gyro's yaw rate"
 
 
-def _heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> tuple[list[str], bool]:
+def heading_rate(recording: Recording, field_body: np.ndarray, accel: np.ndarray) -> tuple[list[str], bool]:
     """Where ``gyro_disagreement`` cannot judge (a slow level turn: a car), the older check on the heading alone:
     while turning, the gyro's yaw rate and the magnetometer's heading change must agree in sign and size. Returns
     the warnings and whether it judged (the recording turned enough for it)."""
@@ -330,13 +330,13 @@ def gyro_disagreement(recording: Recording, field_body: np.ndarray, figures: dic
                 f"{_as_given(recording, figures['mapped_axes_turned'])} (its axes in the IMU's); if instead two "
                 f"columns are swapped or one axis has the wrong sign, read it as ({figures['mapped_axes']}) "
                 f"(--columns, or --axes {_as_given(recording, figures['mapped_axes'])}: the '!' accepts a mirror). "
-                f"{_accel_kept(recording)} The two readings differ by the field's sign: the wrong one reverses the "
+                f"{accel_kept(recording)} The two readings differ by the field's sign: the wrong one reverses the "
                 "heading (180 deg)")
     return (f"{read}: the magnetometer's axes are mirrored against the gyro's (two magnetometer columns swapped or "
             "one axis of the wrong sign; the heading takes the field in the IMU's axes, which the gyro shares); "
             "check --columns "
             f"(mx,my,mz order), --axes (e.g. --axes {_as_given(recording, figures['mapped_axes'])}: the '!' accepts "
-            f"a mirror) and --accel-axes (the gyro follows --accel-axes). {_accel_kept(recording)}")
+            f"a mirror) and --accel-axes (the gyro follows --accel-axes). {accel_kept(recording)}")
 
 
 def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> str | None:
@@ -356,7 +356,7 @@ def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> s
             "gx,gy,gz order) or the logger's gyro axes")
 
 
-def _accel_kept(recording: Recording) -> str:
+def accel_kept(recording: Recording) -> str:
     """--axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer:
     the --accel-axes that keeps the IMU's axes as they were read."""
     return (f"Give --accel-axes as well ({_frame_name(_read_with(recording, 'accel'))} if the IMU's axes are right as "
@@ -381,7 +381,7 @@ def not_checked(figures: dict | None, rate_judged: bool = False) -> str | None:
     """The one line saying the gyro-against-magnetometer check could not judge (``_judged``'s guards) and why:
     pairs of fewer than ``choice.CHOICE_MIN_PAIR_STEPS`` gyro samples, or a field turning less than
     GYRO_TURNED_MIN_DEG in the body. None where it judged, or where there is no usable gyro (``figures`` None).
-    ``rate_judged``: the heading-rate check (``_heading_rate``) ran instead and agreed, which the line then says."""
+    ``rate_judged``: the heading-rate check (``heading_rate``) ran instead and agreed, which the line then says."""
     from ..pipeline.choice import CHOICE_MIN_PAIR_STEPS   # here: see _agreement
     if figures is None:
         return None
@@ -418,4 +418,4 @@ def _said(figures: dict) -> str:
 
 
 __all__ = ["HEADING_AGAINST_GYRO", "GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions",
-           "gyro_disagreement", "not_checked", "unexplained_gyro"]
+           "gyro_disagreement", "heading_rate", "accel_kept", "not_checked", "unexplained_gyro"]

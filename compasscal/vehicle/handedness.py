@@ -7,7 +7,7 @@ The check is calibrate's (``heading.conventions.gyro_disagreement`` on ``pipelin
 either frame: a vehicle method's heading takes the field in the axes it was fitted in, so a magnetometer mounted
 turned against the IMU (which the gyro cannot tell from a mirror) needs --axes as much as a mirror does. A vehicle
 turns too slowly for it (about 1.5 deg of field direction per second against the 10 it needs), so where it cannot
-judge, the older check on the heading alone decides (``conventions._heading_rate``: the gyro's yaw rate and the
+judge, the older check on the heading alone decides (``conventions.heading_rate``: the gyro's yaw rate and the
 magnetometer's heading must turn the same way), with the turn's level frame standing in for an accelerometer that
 is not there."""
 
@@ -20,9 +20,8 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..estimators.gravity import Prepared
-from ..heading.conventions import HEADING_AGAINST_GYRO, gyro_disagreement, not_checked, unexplained_gyro
-# the heading-rate check and the --accel-axes advice are the module's own helpers, reused rather than copied here
-from ..heading.conventions import _accel_kept as accel_kept, _heading_rate as heading_rate
+from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, gyro_disagreement, heading_rate, not_checked,
+                                   unexplained_gyro)
 from ..pipeline.kinematic import gyro_agreement
 from .common import MethodResult
 from .steps import STEP_NAMES
