@@ -47,7 +47,8 @@ Scores:
   *1-s means*: the RMS of the 1-s bin means of the same error (realised's former definition, referee finding on
   issue 20: it also averages away every error that changes within a second), printed beside it, not judged.
   *predicted* = max(level, tilt30) of auto's ``quality.predicted_heading_error_deg``, the
-  predicted part only (the assumed mounting-rotation term apart); ratio = realised / predicted.
+  predicted part only (the assumed mounting-rotation term apart); ratio = realised / predicted. In the lag-removed
+  table realised has the lag removed and predicted is that figure less its lag part, sqrt(pred^2 - from_lag^2).
 * full-sphere sets without heading truth: held-back dip-angle std (deg) / field scatter (%); the targets use the dip
   std where an accelerometer exists, else the field scatter as an angle (100 % = 1 rad).
 * attached-magnet trials (33, 35): the magnet phase is found from the data; the 60/40 protocol is repeated inside it.
@@ -80,7 +81,7 @@ from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.pipeline.attitudes import YAW_ONLY_TILT_ROTATION_SHARE, horizontal_rotation_share  # noqa: E402
 
 import scoring as S  # noqa: E402
-from realdata import REAL, body_to_ned, static_level, yaw_pitch_tilt  # noqa: E402
+from realdata import REAL, body_to_ned, data_relative, static_level, yaw_pitch_tilt  # noqa: E402
 
 FIT_FRACTION = 0.6
 GIMBAL_EXCLUDE_DEG = 88.0
@@ -210,6 +211,7 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
     base = {m: sc[m]["rms"] for m in S.PEERS if m in sc and np.isfinite(sc[m]["rms"])}
     res["best_peer"] = min(base, key=base.get) if base else None
     res["pred"], res["ratio"], res["b"] = np.nan, np.nan, None
+    res["pred_no_lag"], res["ratio_lag"] = np.nan, np.nan
     if isinstance(auto, Calibration):
         if base:
             res["b"] = bool(sc[S.auto_name(case)]["rms"] <= base[res["best_peer"]] + TOLERANCE_DEG)
@@ -218,8 +220,13 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
                 d = sc.get(S.DEFAULT_EXPORT, {}).get("rms", np.inf)
                 res["b_default"] = bool(d <= base[res["best_peer"]] + TOLERANCE_DEG)
         res["pred"] = predicted_deg(auto, level_only=case.kind == "car")
+        res["pred_no_lag"] = predicted_deg(auto, level_only=case.kind == "car", without_lag=True)
         if case.kind != "scatter" and res["pred"] > 0:
             res["ratio"] = sc[S.auto_name(case)]["realised"] / res["pred"]
+        mine_lag = res["scores_lag"].get(S.auto_name(case))
+        if case.kind != "scatter" and mine_lag and res["pred_no_lag"] > 0:
+            # the lag-removed table: its realised (the lag's part removed) against the prediction less its lag part
+            res["ratio_lag"] = mine_lag["realised"] / res["pred_no_lag"]
     # what the unexported lag costs: auto's headline RMS minus its lag-removed RMS (the best peer's where auto refuses)
     if case.kind == "car":
         res["frame_rows"] = S.car_frame_rows(case, cals)
@@ -230,13 +237,19 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
     return res
 
 
-def predicted_deg(cal: Calibration, level_only: bool = False) -> float:
+def predicted_deg(cal: Calibration, level_only: bool = False, without_lag: bool = False) -> float:
     """The predicted part (deg) target (c) compares: the worse of level and 30 deg tilt, or the level figure alone
-    for a car, which is scored on level driving (its tilt30 figure costs a tilt it never has)."""
+    for a car, which is scored on level driving (its tilt30 figure costs a tilt it never has). ``without_lag``: that
+    figure less the prediction's own lag part (``from_lag``; the parts add in quadrature, pipeline/prediction.py
+    ``_at_dip``), sqrt(pred^2 - from_lag^2): what the lag-removed table's realised is compared with."""
     pred = (cal.quality or {}).get("predicted_heading_error_deg") or {}
     values = [pred.get(k) for k in (("level",) if level_only else ("level", "tilt30"))]
     values = [v for v in values if v is not None and np.isfinite(v)]
-    return max(values) if values else float("nan")
+    if not values:
+        return float("nan")
+    lag = pred.get("from_lag") if without_lag else None
+    lag = float(lag) if lag is not None and np.isfinite(lag) else 0.0
+    return float(np.sqrt(max(max(values) ** 2 - lag ** 2, 0.0)))
 
 
 def fmt(x, p: int = 2) -> str:
@@ -291,16 +304,17 @@ def table(results: list[dict], key: str) -> list[str]:
         a_desc = (auto.model if mine == "auto" else f"vehicle {mine}") if isinstance(auto, Calibration) else \
             short_reason(auto)
         s = sc.get(mine, {})
-        # the ratio of this table's realised (lag removed: the error without the unexported lag's part); (a) and
-        # (b) are the headline's verdicts in both tables
-        ratio = r["ratio"] if key == "scores" or not np.isfinite(r["ratio"]) else s.get("realised", np.nan) / r["pred"]
+        # the lag-removed table: its realised (the error without the unexported lag's part) against the prediction
+        # without its lag part; (a) and (b) are the headline's verdicts in both tables
+        ratio = r["ratio"] if key == "scores" else r["ratio_lag"]
+        pred = r["pred"] if key == "scores" else r["pred_no_lag"]
         ratio_flag = ratio_cell(ratio)
         cost = (f"{fmt(r.get('lag_cost_measured', np.nan))} ({fmt(r['lag_cost'])})" if c.kind != "scatter"
                 else "-")
         L.append(f"| {c.name} | {a_desc} | " + " | ".join(cell(r, m, key) for m in cols)
                  + f" | {r['best_peer'] or '-'} | {fmt(r['lag_ms'], 1)} | {cost} | {fmt(s.get('p95'))} | "
                  f"{fmt(s.get('floor'))} | {fmt(s.get('realised'))} | {fmt(s.get('realised_1s'))} | "
-                 f"{fmt(r['pred'])} | {fmt(ratio, 1)} | {flag(r['a'])} | "
+                 f"{fmt(pred)} | {fmt(ratio, 1)} | {flag(r['a'])} | "
                  f"{flag(r['b'])} | {ratio_flag} |")
     return L
 
@@ -326,6 +340,23 @@ def verdict(results: list[dict]) -> str:
             f"({100 * n_ok / max(len(ratios), 1):.0f} %, target >= {100 * RATIO_SHARE:.0f} %), above "
             f"{RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)} (target 0)"
             + ratio_sides(results, ratios) + ".")
+
+
+def lag_verdict(results: list[dict]) -> str:
+    """(c)'s count in the lag-removed table: realised with the lag removed against the prediction less its lag part
+    (not a target: the headline's (c) is)."""
+    rows = [r for r in results if np.isfinite(r.get("ratio_lag", np.nan))]
+    if not rows:
+        return "no recording with heading truth where auto calibrates."
+    ratios = [r["ratio_lag"] for r in rows]
+    n_ok = sum(x <= RATIO_OK for x in ratios)
+    miss = [f"{r['case'].name} {r['ratio_lag']:.1f}x" for r in rows if r["ratio_lag"] > RATIO_OK]
+    over = [r["case"].name for r in rows if r["ratio_lag"] < RATIO_OVER]
+    return (f"(c) realised (lag removed) <= {RATIO_OK:g}x the prediction less its lag part on {n_ok} of {len(ratios)} "
+            f"({100 * n_ok / len(ratios):.0f} %)" + (f" (misses: {', '.join(miss)})" if miss else "")
+            + f", above {RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)}; realised < predicted / "
+            f"{RATIO_OK:g} on {len(over)}" + (f" ({', '.join(over)})" if over else "")
+            + f"; ratio {min(ratios):.2f}-{max(ratios):.2f}; not a target.")
 
 
 def ratio_sides(results: list[dict], ratios: list[float]) -> str:
@@ -354,7 +385,7 @@ def notes(results: list[dict]) -> list[str]:
         c = r["case"]
         for m, cal in r["cals"].items():
             if isinstance(cal, str):
-                L.append(f"- {c.name}, {m}: {cal}")
+                L.append(f"- {c.name}, {m}: {data_relative(cal)}")
         auto = r["cals"]["auto"]
         if isinstance(auto, Calibration):
             rot = (auto.quality or {}).get("rotation_deg")
@@ -409,9 +440,14 @@ def render(results: list[dict], elapsed: float, quick: bool) -> str:
         part = [r for r in results if r["set"] == which]
         if part:
             L += [f"## {which.capitalize()} set, every method with the same measured lag removed\n",
-                  "realised, ratio and (c): this table's (the error with the lag's part removed, against the same "
-                  "prediction, which carries a lag term: not a target); (a) and (b): the headline's verdicts.\n"]
-            L += table(part, "scores_lag") + [""]
+                  "realised, predicted, ratio and (c) compare like with like in each table. Here: realised with the "
+                  "measured lag removed from the magnetometer, against the prediction less its own lag part, "
+                  "sqrt(predicted^2 - from_lag^2) with from_lag the part the recorded prediction carries (its parts "
+                  "add in quadrature); not a target. The headline table: realised as the firmware applies it (the "
+                  "lag left in) against the whole prediction, lag part included. (a) and (b) in this table are the "
+                  "headline's verdicts.\n"]
+            L += table(part, "scores_lag") + ["", f"**{which.capitalize()} set, lag removed:** " + lag_verdict(part),
+                                              ""]
     for r in results:
         if "frame_rows" in r:
             L += [f"## {r['case'].name}: the level frame ({r['set']} set, as the firmware applies it)\n",

@@ -33,6 +33,14 @@ from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402,F401  (re-expo
 #: the shared data directory (never copied into the repository)
 DATA = ROOT / ".." / "shared" / "data"
 REAL = DATA / "real"
+
+
+def data_relative(text: str) -> str:
+    """``text`` (a refusal message) with the shared data directory's absolute path written as ../shared/data, its
+    place relative to the repository, so that results files do not change with the checkout they were made in."""
+    for form in {str(DATA), str(DATA.resolve())}:
+        text = text.replace(form, "../shared/data")
+    return text
 #: ENU -> NED (swap x/y, negate z)
 T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
