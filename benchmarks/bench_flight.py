@@ -14,8 +14,10 @@
    on the whole flight (the counterpart of MAGFit's best, whose model is picked by the whole flight's held-back
    score) and, stricter, choosing again on every training set; every MAGFit fit (``benchmarks/peers/magfit.py``,
    re-implemented from ArduPilot/WebTools MAGFit/magfit.js @04aa88d; the best *valid* fit on the held-back blocks
-   is quoted, which favours MAGFit; valid by MAGFit's own rule: its ranges on the fit of the whole flight, as
-   magfit.js checks them), MAGFit with its fit chosen on every training set by compasscal's inner
+   is quoted, which favours MAGFit; valid by the one rule compasscal's fits get too: the firmware's limits, what the
+   vehicle accepts (``compasscal.export.form`` ARDUPILOT_LIMITS / PX4_LIMITS, ``peers.magfit.firmware_valid``), on the
+   fit of the whole flight, as magfit.js checks its own ranges; the best by MAGFit's own, narrower ranges is shown
+   beside it), MAGFit with its fit chosen on every training set by compasscal's inner
    held-back criterion (``peers.magfit.magfit_choice``: the counterpart of compasscal's per-fold choice, with an
    additional verdict of the two per-fold columns) and the onboard calibration as logged. Three tables: the expected field at the
    magnetometer delay the log's firmware applies (headline: ArduPilot's EKF delays the compass by a fixed 40 ms
@@ -26,8 +28,8 @@
    ardupilot``, PX4 logs ``px4``): where that export refuses the whole flight's model (a rotation the vehicle's
    parameters cannot hold), the best model it writes by compasscal's own choice rule (``exportable_choice``) is
    scored and judged, the refused one shown beside it (``NOT_EXPORTABLE``); where it refuses every model (a refusal
-   of the log, e.g. residual mode, which no method's parameters escape) all are scored as fitted and the note says
-   so. A flight (or a training set) that barely turned gets compasscal's still-flight fit
+   of the log, e.g. residual mode, which no method's parameters escape) all are scored as fitted, the verdict is
+   marked "fit only" and tallied apart, as a comparison of fits, not of what a firmware applies. A flight (or a training set) that barely turned gets compasscal's still-flight fit
    (``compasscal.flight.still``: offsets at one attitude, + the current term where it varies), scored the same way.
    A log without GPS gets the same date and position for every method (``MISSING_INPUTS``,
    each figure's source named).
@@ -76,7 +78,10 @@ from compasscal.simulation.flight import simulate_flight  # noqa: E402
 from compasscal.core.units import convert_field  # noqa: E402
 from peers.magfit import magfit_choice, magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
+from realdata import data_relative  # noqa: E402
+from compasscal.export.form import ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotLimits  # noqa: E402
 # the tables (flight_verdict and the per-fold names also for tests/benchmarks_real/test_bench_flight_verdicts.py)
+from flight_still_sweep import still_sweep  # noqa: E402
 from flight_tables import (MAGFIT_PER_FOLD, NOT_EXPORTABLE, PER_FOLD, PER_FOLD_VERDICT,  # noqa: E402,F401
                            flight_verdict, model_name, real_section, simulated_section, speed_section)
 
@@ -113,59 +118,6 @@ def simulated(seeds) -> list[dict]:
     return rows
 
 
-def _wobbling_hover(seed: int, amplitude_deg: float, distorted: bool):
-    """A 3-min hover whose roll, pitch and yaw wobble by ``amplitude_deg`` (``simulate_flight(wobble_deg=...)``:
-    the flight simulation's attitude errors, 40 uT hard iron, a current term, no lag) and, when ``distorted``, 6 %
-    soft iron and a 3 deg mount; (samples, truth)."""
-    flight, truth = simulate_flight(seed=seed, duration_s=180.0, wobble_deg=amplitude_deg, lag_s=0.0,
-                                    soft_iron=0.06 if distorted else 0.0, mount_deg=3.0 if distorted else 0.0)
-    return prepare_samples(simulated_log(flight), 0, signal="current"), truth
-
-
-def _turning_heading_rms(fit, truth) -> float:
-    """Heading RMS (deg) of ``fit`` in level flight at 180 headings, 30 A, its mean (a mount about z) removed."""
-    psi = np.radians(np.arange(0, 360, 2.0))
-    b = Rotation.from_rotvec(np.outer(psi, [0, 0, 1])).inv().apply(np.tile(truth.field_ned_ut, (psi.size, 1)))
-    s = np.full(psi.size, 30.0)
-    cal = fit.apply(truth.readings(b, s), s)
-    d = (np.degrees(np.arctan2(cal[:, 1], cal[:, 0]) - np.arctan2(b[:, 1], b[:, 0])) + 180) % 360 - 180
-    return float(np.sqrt(np.mean((d - d.mean()) ** 2)))
-
-
-def still_sweep(seeds=range(4)) -> list[str]:
-    """Where the still-flight fit (``compasscal.flight.still``) should take over from the full fit: hovers of
-    growing attitude wobble, both fits' heading RMS once turning (the full fit with the turn check disabled)."""
-    import compasscal.flight.fit as fit_module
-    keep = fit_module.MIN_DIRECTION_SPREAD_DEG
-    lines = ["| distortions | wobble (deg) | direction spread (deg rms) | still fit heading RMS (deg) | full fit "
-             "heading RMS (deg) | full fit's models |", "|---|---|---|---|---|---|"]
-    try:
-        for distorted in (False, True):
-            for amp in (1, 4, 6, 8, 10, 12, 15, 20, 30):
-                rows = []
-                for seed in seeds:
-                    samples, truth = _wobbling_hover(seed, amp, distorted)
-                    fit_module.MIN_DIRECTION_SPREAD_DEG = np.inf
-                    still = fit_any(samples)
-                    fit_module.MIN_DIRECTION_SPREAD_DEG = 0.0
-                    try:
-                        full = fit_flight(samples)
-                        rows.append((still.direction_spread_deg, _turning_heading_rms(still, truth),
-                                     _turning_heading_rms(full, truth), model_name((full.structure, full.with_signal))))
-                    except CompassCalError:
-                        rows.append((still.direction_spread_deg, _turning_heading_rms(still, truth), np.nan,
-                                     "refused"))
-                r = np.array([x[:3] for x in rows], dtype=float)
-                full_rms = np.sqrt(np.mean(r[:, 2] ** 2)) if np.isfinite(r[:, 2]).all() else np.nan
-                lines.append(f"| {'6 % soft iron, 3 deg mount' if distorted else 'none'} | {amp} | "
-                             f"{r[:, 0].mean():.1f} | {np.sqrt(np.mean(r[:, 1] ** 2)):.2f} | "
-                             + ("refused" if np.isnan(full_rms) else f"{full_rms:.2f}")
-                             + f" | {', '.join(sorted({x[3] for x in rows}))} |")
-    finally:
-        fit_module.MIN_DIRECTION_SPREAD_DEG = keep
-    return lines
-
-
 def subset(samples, rows: np.ndarray):
     return replace(samples, t_s=samples.t_s[rows], raw=samples.raw[rows], field_ned=samples.field_ned[rows],
                    signal=None if samples.signal is None else samples.signal[rows])
@@ -190,7 +142,8 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
 
 
 def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None,
-            unexportable: tuple[str, bool] | None = None, barred: dict[str, str] | None = None) -> dict:
+            unexportable: tuple[str, bool] | None = None, barred: dict[str, str] | None = None,
+            limits: AutopilotLimits = ARDUPILOT_LIMITS) -> dict:
     """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
     expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
     MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
@@ -198,8 +151,10 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
     whole flight (``chosen``: structure, with the interference term), refitted on every training set -- the
     counterpart of MAGFit's best valid fit, whose model is picked by the held-back score of the whole flight.
     ``unexportable``: the model chosen on the whole flight where the default export refuses it (``chosen`` is then
-    the best exportable one), scored as ``NOT_EXPORTABLE``. MAGFit's validity is its own rule: the ranges checked
-    on the fit of all the samples it is given (magfit.js checks only the whole-log fit), not on every fold's.
+    the best exportable one), scored as ``NOT_EXPORTABLE``. MAGFit's validity is the rule compasscal's fits get: the
+    firmware's ``limits`` (what the vehicle accepts, ``peers.magfit.firmware_valid``), checked on the fit of all the
+    samples it is given (as magfit.js checks only the whole-log fit), not on every fold's; MAGFit's own ranges are
+    kept beside it (``own_valid``).
     ``barred``: the models the log's firmware cannot take (``workflow.not_expressible``), not candidates of the
     per-fold choice, as of ``compasscal flight``'s (the same treatment as the headline)."""
     b = samples.expected_body(lag_s)
@@ -229,35 +184,37 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                 if key == PER_FOLD:
                     r.setdefault("compasscal_refused", str(err))
         s_train = None if samples.signal is None else samples.signal[train]
-        for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units):
+        for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units, limits):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
                                                                              - b[test], axis=1)
         # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice)
-        pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units)
+        pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units, limits)
         if pick is None:
             r.setdefault(MAGFIT_PER_FOLD + "_refused", "no valid MAGFit fit on a fold's training blocks")
         else:
             r.setdefault(MAGFIT_PER_FOLD, np.full(n, np.nan))[test] = np.linalg.norm(
                 pick.apply(samples.raw[test], s_test) - b[test], axis=1)
             mf_models.append(pick.name)
-    full = magfit_fits(samples.raw, b, samples.signal, samples.units)
-    for mf in full:
-        valid[mf.name] = mf.valid
+    own_valid: dict[str, bool] = {}
+    for mf in magfit_fits(samples.raw, b, samples.signal, samples.units, limits):
+        valid[mf.name], own_valid[mf.name] = bool(mf.fw_valid), mf.valid
     ob = onboard_field(samples, onboard)
     if ob is not None:
         r["as logged"] = np.linalg.norm(ob - b, axis=1)
-    return {"r": r, "valid": valid, "models": models, "mf_models": mf_models}
+    return {"r": r, "valid": valid, "own_valid": own_valid, "models": models, "mf_models": mf_models}
 
 
 def measures(res: dict, w: np.ndarray, delta: float, mg: float) -> dict:
-    """Coverage-weighted plain RMS (MAGFit's measure) and Huber RMS of each method's held-back residual (mGauss)."""
+    """Coverage-weighted plain RMS (MAGFit's measure) and Huber RMS of each method's held-back residual (mGauss);
+    ``best``: MAGFit's lowest fit the firmware takes, ``best_own``: its lowest valid by MAGFit's own ranges."""
     out = {}
     for name, r in res["r"].items():
         if isinstance(r, str) or np.isnan(r).any():
             continue
         out[name] = (float(np.sqrt(np.sum(w * r * r) / np.sum(w))) * mg, huber_rms(r, w, delta) * mg)
-    mf = {k: v for k, v in out.items() if res["valid"].get(k)}
-    out["best"] = min(mf, key=lambda k: mf[k][0]) if mf else None
+    for key, rule in (("best", "valid"), ("best_own", "own_valid")):
+        mf = {k: v for k, v in out.items() if res.get(rule, {}).get(k)}
+        out[key] = min(mf, key=lambda k: mf[k][0]) if mf else None
     return out
 
 
@@ -319,17 +276,18 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
         try:
             log, params = _read(path)
         except CompassCalError as err:
-            rows.append(dict(base, note=f"not read: {err}"))
+            rows.append(dict(base, note=f"not read: {data_relative(str(err))}"))
             continue
         fw_lag_s, fw_why = log.firmware_mag_delay     # ``lag.firmware_mag_delay_s`` of the log's parameters
         for inst in sorted(log.mags):
             barred = not_expressible(log, inst)   # what the firmware cannot take: not a candidate, as in flight
+            limits = PX4_LIMITS if log.format in ("ulog", "ulg") else ARDUPILOT_LIMITS   # export_refusal's format
             row = dict(base, compass=inst, inputs=MISSING_INPUTS.get(name, {}).get("why"))
             try:
                 samples = _prepare(log, params, name, inst)
                 samples, dropped, _ = without_disturbed(samples)
             except CompassCalError as err:
-                row["note"] = f"not scored: {err}"
+                row["note"] = f"not scored: {data_relative(str(err))}"
                 rows.append(row)
                 continue
             # the whole flight's fits by the lag they are fitted at (None: refused); the one that measures the lag is
@@ -343,7 +301,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
             except CompassCalError as err:
                 # refused on the whole flight: MAGFit and the onboard calibration are still scored (the verdict
                 # asks whether MAGFit's best beats the onboard calibration), with no lag measured
-                row["whole_refused"] = str(err)
+                row["whole_refused"] = data_relative(str(err))
                 b0 = samples.expected_body(0.0)
                 mf0 = magfit_fits(samples.raw, b0, samples.signal, samples.units)[0]   # MAGFit's offsets fit
                 lag_s, n_fit, model = 0.0, samples.raw.shape[0], "refused"
@@ -371,7 +329,7 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     why = None if whole is None else export_refusal(whole, samples, log, inst)
                     alt = exportable_choice(samples, L, whole, log, inst) if why else None
                     unexportable, chosen = (chosen, alt) if alt else (None, chosen)
-                    res = heldout(samples, L, onboard, chosen, unexportable, barred)
+                    res = heldout(samples, L, onboard, chosen, unexportable, barred, limits)
                     done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
                                    _chosen=chosen, _unexportable=unexportable, _export_refused=why,
                                    _still=still and not alt, _refused=res["r"].get("compasscal_refused"))

@@ -46,6 +46,12 @@ def flight_verdict(m: dict, product_refused: str | None = None, ours: str = "com
 PER_FOLD_VERDICT = {"ours": PER_FOLD, "theirs": MAGFIT_PER_FOLD}
 
 
+def fit_only(m: dict) -> bool:
+    """True where ``compasscal export`` refuses every model of this compass (a refusal of the log, e.g. PX4 residual
+    mode): its fits are scored as fitted, so the row compares fits, not what a firmware applies."""
+    return bool(m.get("_export_refused")) and not m.get("_unexportable")
+
+
 def model_name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
     """A model's name in the tables; "(still)": the still-flight fit (offsets at one attitude, ``flight.still``)."""
     if chosen is None:
@@ -55,13 +61,14 @@ def model_name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
 
 def real_table(rows: list[dict], key: str) -> list[str]:
     L = ["| set | log | compass | samples | scored at lag (ms) | compasscal model | compasscal plain / Huber "
-         "| MAGFit best valid | MAGFit plain / Huber | as logged plain | compasscal, choice per fold: plain (folds' "
+         "| MAGFit best valid (firmware's limits) | MAGFit plain / Huber | MAGFit best by its own ranges: plain "
+         "| as logged plain | compasscal, choice per fold: plain (folds' "
          "models) | MAGFit, choice per fold: plain (folds' fits) | compasscal offsets / scale / iron / rotation "
          "| measured lag (ms) | verdict | verdict, both choosing per fold |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "note" in r:
-            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | | | |")
+            L.append(f"| {r['set']} | {r['log']} | {r['compass']} | | | {r['note'][:160]} | | | | | | | | | | | |")
             continue
         m = r[key]
         cc = m.get("compasscal")
@@ -74,6 +81,8 @@ def real_table(rows: list[dict], key: str) -> list[str]:
         mf_folds = ", ".join(sorted(set(m["_mf_models"])))
         lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
         ne = m.get(NOT_EXPORTABLE)
+        own = m.get("best_own")
+        only = "fit only: " if fit_only(m) else ""
         L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
                  + (f"export refuses {model_name(m['_unexportable'])}; best exportable "
                     if m.get("_unexportable") else "")
@@ -84,33 +93,44 @@ def real_table(rows: list[dict], key: str) -> list[str]:
                  + (f" (not exportable {model_name(m['_unexportable'])}: " + (f"{ne[0]:.1f} / {ne[1]:.1f})" if ne
                                                                                else "refused on a fold)")
                     if m.get("_unexportable") else "")
-                 + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | {ob:.1f} | "
+                 + f" | {m['best'] or 'none valid'} | {mf[0]:.1f} / {mf[1]:.1f} | "
+                 + (f"{own} {m[own][0]:.1f}" if own else "none valid") + f" | {ob:.1f} | "
                  + (f"{pf[0]:.1f} ({folds})" if pf else "refused on a fold") + " | "
                  + (f"{mpf[0]:.1f} ({mf_folds})" if mpf else "none valid on a fold") + " | "
                  + " / ".join(f"{m[f'compasscal {st}'][0]:.1f}" if f"compasscal {st}" in m else "refused"
                               for st in STRUCTURES) + " | "
                  + ("not resolved (still)" if r.get("still") else f"{r['lag_ms']:.0f}")
-                 + f" | {flight_verdict(m, r.get('product_refused'))[0]} "
-                 f"| {flight_verdict(m, r.get('product_refused'), **PER_FOLD_VERDICT)[0]} |")
+                 + f" | {only}{flight_verdict(m, r.get('product_refused'))[0]} "
+                 f"| {only}{flight_verdict(m, r.get('product_refused'), **PER_FOLD_VERDICT)[0]} |")
     return L
 
 
 def tally(rows: list[dict], key: str) -> list[str]:
-    """The target's count per set (judging first), and the additional per-fold-vs-per-fold count."""
+    """The target's count per set (judging first), and the additional per-fold-vs-per-fold count; compasses whose
+    every model the export refuses (``fit_only``) are counted apart, as a comparison of fits."""
     out = []
     for which in ("judging", "tuning"):
         mine = [r for r in rows if r["set"] == which and "note" not in r]
         if not mine:
             continue
+        applied = [r for r in mine if not fit_only(r[key])]
+        only = [r for r in mine if fit_only(r[key])]
         for label, kw in (("compasscal <= MAGFit's best valid fit", {}),
                           ("additional, both choosing per fold: compasscal, choice per fold <= MAGFit, choice per "
                            "fold", PER_FOLD_VERDICT)):
-            got = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in mine]
+            got = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in applied]
             judged = [g for g in got if g is not None]
-            out += ["", f"**{which.capitalize()} logs**: {label} + {MAGFIT_TOLERANCE_MG:g} mG (or a refusal where "
-                    f"MAGFit is no better than onboard) on {sum(judged)} of {len(judged)} compasses"
-                    + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
-                       if len(got) > len(judged) else "") + "."]
+            text = (f"**{which.capitalize()} logs**: {label} + {MAGFIT_TOLERANCE_MG:g} mG (or a refusal where "
+                    f"MAGFit is no better than onboard), as the firmware applies it, on {sum(judged)} of {len(judged)} "
+                    "compasses" + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
+                                   if len(got) > len(judged) else ""))
+            if only:
+                o = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in only]
+                names = ", ".join(f"{r['log']} compass {r['compass']}" for r in only)
+                text += (f"; fit-only comparison (`compasscal export` refuses every model: {names}; scored as fitted, "
+                         f"not what a firmware applies) on {sum(g is True for g in o)} of "
+                         f"{sum(g is not None for g in o)}")
+            out += ["", text + "."]
     return out
 
 
@@ -147,7 +167,14 @@ def real_section(real: list[dict]) -> list[str]:
              "and scored against the same expected field (compasscal is given the table's lag); plain = coverage-"
              "weighted RMS (MAGFit's measure), Huber = compasscal's (disturbed samples count linearly), same "
              "threshold for all. *as logged*: the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and "
-             "re-applied, the motor term left out; residual mode: the logged field). *folds*: compasscal's model "
+             "re-applied, the motor term left out; residual mode: the logged field). *MAGFit best valid*: MAGFit's "
+             "lowest fit among those the firmware takes, by the limits compasscal's own export is held to (ArduPilot "
+             "fit_acceptable's diagonal 0.2-5 and |off-diagonal| < 1, COMPASS_OFFS_MAX 1800 mG, COMPASS_SCALE "
+             "applied only inside 0.85-1.4; PX4: a positive scale), the one rule for both methods; *MAGFit best by "
+             "its own ranges*: MAGFit's narrower validity (diagonal 0.8-1.2, |off-diagonal| < 0.2, offsets 1500 mG), "
+             "shown, not judged. *fit only*: `compasscal export` refuses every model of that compass (PX4 residual "
+             "mode: the readings already carry the onboard calibration), so its fits are scored as fitted and "
+             "tallied apart. *folds*: compasscal's model "
              "in each of the five fits. *MAGFit, choice per fold*: in each fold MAGFit's valid fit with the lowest "
              "held-back residual on that fold's training blocks (5 inner blocks, the criterion compasscal's own "
              "choice uses), scored on the held-out block; the last column compares the two per-fold columns, an "
@@ -192,7 +219,8 @@ def export_notes(real: list[dict]) -> list[str]:
             m = r.get(key)
             if isinstance(m, dict) and m.get("_export_refused"):
                 what = (f"the chosen {model_name(m['_unexportable'])}, scored beside the best exportable model"
-                        if m.get("_unexportable") else "every model (scored as fitted, as MAGFit's fits are)")
+                        if m.get("_unexportable") else "every model (scored as fitted, as MAGFit's fits are: a fit-only "
+                        "comparison, tallied apart)")
                 seen.setdefault((r["log"], r["compass"], what, m["_export_refused"][:240]), []).append(label)
     return [f"- {log} compass {c}: `compasscal export` refuses {what} ({', '.join(tables)}): {why}"
             for (log, c, what, why), tables in seen.items()]

@@ -14,6 +14,11 @@ Source: github ArduPilot/WebTools ``MAGFit/magfit.js`` at commit 04aa88d3941e309
   off-diagonal outside +-0.2 (``offsets_range``, ``diagonals_range``, ``off_diagonals_range``, ``scale_range``);
 * its error measure: sqrt(sum w |corrected - expected|^2 / n).
 
+MAGFit's own ranges are narrower than what a vehicle accepts. The benchmark judges every method by one rule, the
+firmware's (``firmware_valid``: the limits compasscal's own export checks, ``compasscal.export.form``
+ARDUPILOT_LIMITS / PX4_LIMITS, on the parameters as MAGFit writes them); MAGFit's own verdict (``valid``) is kept
+beside it.
+
 ``magfit_fits`` fits every one of them on the samples it is given against the expected field it is given (the
 benchmark gives the same training blocks and the same expected field -- lag 0, or the one measured lag -- to every
 method, and scores all of them the same way). Differences on purpose, for a like-for-like comparison: the expected
@@ -37,6 +42,8 @@ import numpy as np
 from compasscal.flight.scoring import N_BLOCKS, coverage_weights, time_blocks
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
 from compasscal.core.units import convert_field
+from compasscal.export.form import AutopilotLimits
+from compasscal.io.dataflash_correction import SCALE_RANGE as FIRMWARE_SCALE_RANGE
 
 OFFSETS_RANGE_MGAUSS = 1500.0
 DIAGONALS_RANGE = (0.8, 1.2)
@@ -47,7 +54,8 @@ FITS = (("offsets", False), ("offsets", True), ("scale", False), ("scale", True)
 
 @dataclass(frozen=True)
 class MagfitFit:
-    """One MAGFit fit: ``corrected = phi(raw, s) Theta``; ``valid`` by MAGFit's parameter ranges."""
+    """One MAGFit fit: ``corrected = phi(raw, s) Theta``; ``valid`` by MAGFit's parameter ranges, ``fw_valid`` by the
+    firmware's limits (``firmware_valid``; None when no limits were given)."""
 
     fit: str
     with_motor: bool
@@ -56,6 +64,7 @@ class MagfitFit:
     T: np.ndarray
     t0: np.ndarray
     m: int
+    fw_valid: bool | None = None
 
     @property
     def name(self) -> str:
@@ -84,9 +93,35 @@ def is_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str) ->
     return True
 
 
-def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str) -> list[MagfitFit]:
+def firmware_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str, limits: AutopilotLimits) -> bool:
+    """Whether the vehicle takes this fit as MAGFit writes it, by the limits compasscal's export checks on its own
+    calibrations (``export.form.check_autopilot_form``: diagonal, off-diagonal, an offset the autopilot refuses).
+    ArduPilot: MAGFit writes COMPASS_SCALE = the mean diagonal (scale and iron fits) and DIA / ODI = W / SCALE; the
+    firmware applies COMPASS_SCALE only inside 0.85-1.4 (``io.dataflash_correction.SCALE_RANGE``,
+    have_scale_factor), so outside it the vehicle applies another calibration: not valid. PX4 takes W itself."""
+    W, o, _ = unpack(theta, structure, with_motor)
+    M = W
+    if limits.label == "ArduPilot" and structure != "offsets":
+        scale = float(np.mean(np.diag(W)))
+        if not FIRMWARE_SCALE_RANGE[0] <= scale <= FIRMWARE_SCALE_RANGE[1]:
+            return False
+        M = W / scale
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(o))):
+        return False
+    diag, off = np.diag(M), M[np.triu_indices(3, 1)]
+    if limits.diag_range is not None and np.any((diag <= limits.diag_range[0]) | (diag >= limits.diag_range[1])):
+        return False
+    if limits.offdiag_max is not None and np.any(np.abs(off) >= limits.offdiag_max):
+        return False
+    ofs = convert_field(-o, units, limits.unit)
+    size = float(np.linalg.norm(ofs)) if limits.offset_norm else float(np.max(np.abs(ofs)))
+    return not (limits.offset_refused and size > limits.offset_max)
+
+
+def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
+                limits: AutopilotLimits | None = None) -> list[MagfitFit]:
     """Every MAGFit fit of ``expected`` (n, 3) from ``raw`` (n, 3) (and the motor signal, when given), with
-    MAGFit's coverage weights of these samples."""
+    MAGFit's coverage weights of these samples; ``limits``: also judged by the firmware's (``fw_valid``)."""
     w, _ = coverage_weights(expected)
     one = np.zeros(raw.shape[0], dtype=np.int64)
     out = []
@@ -98,17 +133,19 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
         T, t0 = restriction(structure, m)
         G, H, _, _ = moments(phi, expected, w, one, 1)
         theta = solve_moments(G[0], H[0], T, t0)
-        out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m))
+        fw = None if limits is None else firmware_valid(theta, structure, motor, units, limits)
+        out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m, fw))
     return out
 
 
-def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str
-                  ) -> tuple[MagfitFit | None, dict[str, float]]:
+def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
+                  limits: AutopilotLimits | None = None) -> tuple[MagfitFit | None, dict[str, float]]:
     """MAGFit's fit of these samples chosen as compasscal's ``fit_flight`` chooses its model, on these samples
     alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
     plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
-    lowest score among those valid (MAGFit's ranges) when fitted on all of them. (chosen fit or None when none is
-    valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the lowest residual."""
+    lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's) when fitted on all of them.
+    (chosen fit or None when none is valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the
+    lowest residual."""
     n = raw.shape[0]
     block = time_blocks(n)
     r: dict[str, np.ndarray] = {}
@@ -120,5 +157,6 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
                 mf.apply(raw[test], s_test) - expected[test], axis=1)
     w, _ = coverage_weights(expected)
     scores = {name: float(np.sqrt(np.sum(w * x * x) / np.sum(w))) for name, x in r.items()}
-    valid = [mf for mf in magfit_fits(raw, expected, signal, units) if mf.valid and np.isfinite(scores[mf.name])]
+    valid = [mf for mf in magfit_fits(raw, expected, signal, units, limits)
+             if (mf.valid if limits is None else mf.fw_valid) and np.isfinite(scores[mf.name])]
     return (min(valid, key=lambda mf: scores[mf.name]) if valid else None), scores

@@ -73,7 +73,8 @@ def test_exportable_choice_applies_compasscals_rule_to_the_models_the_export_wri
 def test_magfit_validity_is_its_whole_fit_rule_not_every_folds(monkeypatch):
     """magfit.js checks the ranges on the fit of the whole log only: a fit invalid on some fold's training blocks
     but valid on all the samples stays valid (it was marked invalid if any fold was), and one invalid on all of them
-    is invalid whatever its folds say."""
+    is invalid whatever its folds say -- by the firmware's limits (``valid``, the benchmark's rule) and by MAGFit's
+    own ranges (``own_valid``, shown beside it) alike."""
     import dataclasses
     import bench_flight as BF
     from compasscal.flight import simulated_log
@@ -84,9 +85,12 @@ def test_magfit_validity_is_its_whole_fit_rule_not_every_folds(monkeypatch):
 
     def folds_invalid(raw, *a):          # "offsets": invalid on every fold, valid on the whole; "scale" the reverse
         whole = raw.shape[0] == n
-        return [dataclasses.replace(mf, valid=(whole if mf.name == "offsets" else
-                                               (not whole if mf.name == "scale" else mf.valid)))
-                for mf in real(raw, *a)]
+        out = []
+        for mf in real(raw, *a):
+            v = whole if mf.name == "offsets" else (not whole if mf.name == "scale" else mf.valid)
+            out.append(dataclasses.replace(mf, valid=v, fw_valid=v))
+        return out
     monkeypatch.setattr(BF, "magfit_fits", folds_invalid)
     res = BF.heldout(samples, 0.0, {}, None)
-    assert res["valid"]["offsets"] is True and res["valid"]["scale"] is False
+    for rule in ("valid", "own_valid"):
+        assert res[rule]["offsets"] is True and res[rule]["scale"] is False

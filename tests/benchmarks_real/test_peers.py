@@ -19,6 +19,7 @@ from compasscal.flight.linear import unpack  # noqa: E402
 from peers.ellipse2d import horizontal_calibration  # noqa: E402
 from peers.ellipsoid import fit_ellipsoid_algebraic  # noqa: E402
 from peers.fang import fit_fang  # noqa: E402
+from compasscal.export.form import ARDUPILOT_LIMITS, PX4_LIMITS  # noqa: E402
 from peers.magfit import OFFSETS_RANGE_MGAUSS, magfit_choice, magfit_fits  # noqa: E402
 from compasscal.data.recording import Recording  # noqa: E402
 
@@ -103,3 +104,27 @@ def test_magfit_choice_ranks_by_the_held_back_residual_among_valid_fits():
     assert np.array_equal(pick.theta, whole[pick.name].theta)
     pick13, scores13 = magfit_choice(b / 1.3 + O + rng.normal(scale=SIGMA, size=(N, 3)), b, None, "uT")
     assert pick13 is not None and pick13.name == "offsets" and min(scores13.values()) < scores13["offsets"]
+
+
+def test_magfit_fits_judged_by_the_firmwares_limits_beside_its_own_ranges():
+    """The benchmark's one rule is the firmware's (what compasscal's export is held to): a scale of 1.3 is outside
+    MAGFit's 0.8-1.2 but inside the 0.85-1.4 ArduPilot applies COMPASS_SCALE in, so it is valid by the firmware and
+    chosen over the offsets fit; at 1.5 ArduPilot would not apply it (invalid), PX4 takes it. A 1600 mGauss offset is
+    outside MAGFit's 1500 and inside COMPASS_OFFS_MAX 1800; 2100 is outside both (PX4 only warns)."""
+    rng = np.random.default_rng(10)
+    u = rng.normal(size=(N, 3))
+    b = R * u / np.linalg.norm(u, axis=1, keepdims=True)
+    noise = rng.normal(scale=SIGMA, size=(N, 3))
+
+    def fits(raw, limits):
+        return {f.name: f for f in magfit_fits(raw, b, None, "uT", limits)}
+    at13 = fits(b / 1.3 + O + noise, ARDUPILOT_LIMITS)["scale"]
+    assert not at13.valid and at13.fw_valid
+    pick, _ = magfit_choice(b / 1.3 + O + noise, b, None, "uT", ARDUPILOT_LIMITS)
+    assert pick is not None and pick.fit in ("scale", "iron")
+    assert not fits(b / 1.5 + O + noise, ARDUPILOT_LIMITS)["scale"].fw_valid
+    assert fits(b / 1.5 + O + noise, PX4_LIMITS)["scale"].fw_valid
+    for mgauss, ardupilot in ((1600.0, True), (2100.0, False)):
+        off = fits(b + np.array([mgauss / 10, 0.0, 0.0]) + noise, ARDUPILOT_LIMITS)["offsets"]
+        assert not off.valid and off.fw_valid is ardupilot
+        assert fits(b + np.array([mgauss / 10, 0.0, 0.0]) + noise, PX4_LIMITS)["offsets"].fw_valid
