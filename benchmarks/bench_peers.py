@@ -62,10 +62,12 @@ NOTES = """
   fit can observe (a symmetric W cannot represent it); at dip 60 deg it costs about 3.5-5.5 deg of worst heading at
   30 deg tilt. The last column removes that rotation: on full-sphere data ArduPilot's and PX4's fits are then as
   good as compasscal's magnetometer-only fit (~0.2 deg) -- the LM sphere-then-ellipsoid fits are sound.
-* **compasscal use_accel=False is no better than the peers here**, and on tilt-limited data it is worse than PX4 in
-  heading (median 6.3 vs 5.4 deg at N=300, 5.2 vs 5.6 at N=1000) and similar in hard iron: it refuses 3 of 20
-  tilt-limited runs at N=1000 and returns the rest with warnings that the soft iron and the mag-to-body rotation are
-  not determined -- but those returned runs still exceed 2 deg. That is a finding against us, not for us.
+* **compasscal use_accel=False is no better than the peers here.** On full-sphere data it matches them. On
+  tilt-limited data it refuses most runs (18 of 20 at N=300, 11 of 20 at N=1000: the field covers 22-24 % of the
+  sphere, below what the full model needs, or the data determine it too poorly, and no smaller model passes), a
+  refusal no peer gives; but the runs it returns (2 and 9) all exceed 2 deg (median 3.9 / 3.5 deg, on other seeds
+  than PX4's 5.4 / 5.6, so not like for like), with hard iron similar to PX4's. Returning those at all is a finding
+  against us, not for us.
 * **auto's held-back model choice is gated** (``compasscal.pipeline.choice.decidable``, issue 20). simulate(N,
   duration_s=120) samples at N / 120 Hz: at N=300 (2.5 Hz) a 1 s pair of the criterion spans 3 gyro samples, each
   the central difference of the sampled attitude, 25 deg apart on the sphere, and the criterion's floor (the
@@ -78,15 +80,15 @@ NOTES = """
   (70 Hz: 71 samples per pair, floor 6-27 % of the criterion) keep their choices, as does every recording of
   ``benchmarks/real/bench_real.py``.
 * **PX4** never refused and never produced NaN; on tilt-limited data it has the smallest heading error of the
-  magnetometer-only methods (its 240-sample thinning spreads the few distinct directions evenly). It reports
-  success on (almost) every run, including the 18-20 tilt-limited runs whose worst heading is 5-9 deg: its only
-  acceptance tests are finiteness, 0.2 <= radius < 0.7 Gauss and positive diagonal.
+  magnetometer-only methods that return every run (its 240-sample thinning spreads the few distinct directions
+  evenly). It reports success on (almost) every run, including the 18-20 tilt-limited runs whose worst heading is 5-9
+  deg: its only acceptance tests are finiteness, 0.2 <= radius < 0.7 Gauss and positive diagonal.
 * **ArduPilot (strict)** completes only when the stream gives it 300 well-separated samples twice (before and after
-  thinning): never with N=300, and never on +-20 deg tilt data (the buffer stalls at ~150-200 samples), so it
-  reports no calibration rather than a bad one -- arguably the right answer for tilt-limited data. With N=1000
-  full-sphere data it succeeds 20/20 with a hard-iron RMSE (0.048 uT) between compasscal's two modes. Its fit on a
-  partial tilt-limited buffer is poor (hard iron ~17-22 uT) yet passes ``fit_acceptable`` (fitness <= 16 mGauss):
-  the fitness only measures the radius residual on the samples it has.
+  thinning): never with N=300, and never on +-20 deg tilt data (the buffer stalls at ~150-200 samples), so it reports
+  no calibration rather than a bad one -- arguably the right answer for tilt-limited data. With N=1000 full-sphere
+  data it succeeds 20/20 with a hard-iron RMSE (0.048 uT) twice compasscal's (0.021 with the accelerometer, 0.025
+  without). Its fit on a partial tilt-limited buffer is poor (hard iron ~17-22 uT) yet passes ``fit_acceptable``
+  (fitness <= 16 mGauss): the fitness only measures the radius residual on the samples it has.
 * **magcal 'auto'** (our re-implementation from the documentation: algebraic least-squares ellipsoid, 'auto' by the
   AN4246 fit error) is ~4x worse in hard iron than the LM fits on full-sphere data (algebraic fits are biased by
   noise) and on tilt-limited data once picked a degenerate ellipsoid (worst heading 179 deg) without any failure
