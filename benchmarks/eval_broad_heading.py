@@ -350,15 +350,16 @@ def render(a: dict) -> str:
     L.append("")
     L.append("## What it means\n")
     L.append("- The calibration's effect (tilt from the mocap): auto hands the maker-calibrated readings back unchanged "
-             "(model identity: on held-back samples its full fit does not beat them, field scatter 4.9 % fitted vs "
+             "(model identity: on held-back samples its sphere fit does not beat them, field scatter 2.2 % fitted vs "
              "1.6 % as logged), so it scores the maker's 3.5 deg RMS on the held-out samples (1.7 deg systematic, "
              "1-s average), next to 3.5 / 1.6 deg for a fit against the truth itself. Most of it is magnetometer "
-             "white noise (2.8 deg per sample at rest). The magnetometer-only full fit (scored here as logged, "
+             "white noise (2.9 deg per sample at rest). The magnetometer-only full fit (scored here as logged, "
              "without the 11 ms lag its calibration compensates) gives 3.9 / 2.4 deg: ~1.6 deg of systematic error "
              "(RSS difference) from the fit itself (its offset of -0.46 uT in z and ~1.5 % axis scales against the "
-             "maker's), the reason auto keeps the input. Its predicted heading error (~2 deg) now includes the ~1 deg "
-             "magnetometer-to-body misalignment a sensor-frame fit cannot see (up to ~2.5 deg of heading at this dip); "
-             "the parameter part alone is 0.3-0.4 deg. benchmarks/real/ measures the same on every recording.")
+             "maker's), the reason auto keeps the input. Its predicted heading error (1.0 deg, level and at 30 deg) is "
+             "the part the recording measures; the ~1 deg magnetometer-to-body misalignment a sensor-frame fit cannot "
+             "see (up to ~3 deg of heading) is stated apart as assumed, not predicted, and the predicted part does not "
+             "cover the 1.6 deg. benchmarks/real/ measures the same on every recording.")
     L.append("- The rotation check's refusal of the full-accel rotation is right here: the candidate's rotation "
              "is farther from the mocap's magnetometer-vs-accelerometer rotation than no rotation, and with mocap "
              "tilt it is worse at 30-90 deg of tilt.")
