@@ -356,10 +356,11 @@ def render(a: dict) -> str:
              "white noise (2.9 deg per sample at rest). The magnetometer-only full fit (scored here as logged, "
              "without the 11 ms lag its calibration compensates) gives 3.9 / 2.4 deg: ~1.6 deg of systematic error "
              "(RSS difference) from the fit itself (its offset of -0.46 uT in z and ~1.5 % axis scales against the "
-             "maker's), the reason auto keeps the input. Its predicted heading error (1.0 deg, level and at 30 deg) is "
-             "the part the recording measures; the ~1 deg magnetometer-to-body misalignment a sensor-frame fit cannot "
-             "see (up to ~3 deg of heading) is stated apart as assumed, not predicted, and the predicted part does not "
-             "cover the 1.6 deg. benchmarks/real/ measures the same on every recording.")
+             "maker's), the reason auto keeps the input. Its predicted heading error (1.9 deg level and at 30 deg, "
+             "at an assumed 75-deg dip: the residual's structure 1.8, the uncompensated lag 0.5, the parameters "
+             "0.4) covers the 1.6 deg; the ~1 deg magnetometer-to-body misalignment a sensor-frame fit cannot see "
+             "(up to ~3 deg of heading) is stated apart as assumed, not predicted. benchmarks/real/ measures the "
+             "same on every recording.")
     L.append("- The rotation check's refusal of the full-accel rotation is right here: the candidate's rotation "
              "is farther from the mocap's magnetometer-vs-accelerometer rotation than no rotation, and with mocap "
              "tilt it is worse at 30-90 deg of tilt.")
