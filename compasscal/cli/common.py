@@ -17,7 +17,7 @@ from typing import Callable, Iterator, TextIO
 import numpy as np
 
 from ..core.atomic import check_output, check_output_dir, output_target
-from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
+from ..data.axes import ACCEL_SIGNS, parse_axes, to_body
 from ..data.calibration import Calibration
 from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
@@ -202,9 +202,7 @@ def _say_sidecar(rec: Recording) -> None:
 
 def to_body_axes(rec: Recording, args: argparse.Namespace) -> Recording:
     """``rec`` with the axis options (--axes, --accel-axes, --accel-sign) applied, as ``load_input`` applies them."""
-    if args.mag_axes or args.accel_axes:
-        rec = remap(rec, mag_axes=args.mag_axes, accel_axes=args.accel_axes)
-    return as_specific_force(rec, getattr(args, "accel_sign", "specific-force"))
+    return to_body(rec, args.mag_axes, args.accel_axes, getattr(args, "accel_sign", "specific-force"))
 
 
 #: options whose value is an axis spec, which may start with a minus sign

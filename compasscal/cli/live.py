@@ -95,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--speed applies only to --source replay:FILE, not to {spec.kind}: drop it")
     options = LiveOptions(model=args.model, field_strength=args.field_strength, use_accel=not args.no_accel,
                           max_heading_error_deg=args.max_heading_error, dip_deg=args.dip_deg,
-                          mag_axes=args.mag_axes, accel_axes=args.accel_axes, output=args.output, capacity=args.buffer,
+                          mag_axes=args.mag_axes, accel_axes=args.accel_axes, accel_sign=args.accel_sign,
+                          output=args.output, capacity=args.buffer,
                           signal_range=add_signal_range,
                           exporter=functools.partial(
                               _export, counts_per_gauss=args.counts_per_gauss,

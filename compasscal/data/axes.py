@@ -118,7 +118,8 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
 
 
 
-__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "as_specific_force"]
+__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "accel_sign_factor",
+           "as_specific_force", "to_body"]
 
 
 #: what an accelerometer logs: specific force (reads about -g along body down at rest, the FRD convention every
@@ -126,12 +127,18 @@ __all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "ACCEL_SIGN_KE
 ACCEL_SIGNS = ("specific-force", "gravity")
 
 
+def accel_sign_factor(accel_sign: str = "specific-force") -> float:
+    """What an accelerometer that logs ``accel_sign`` is multiplied by to read specific force: -1 for the gravity
+    direction, +1 for specific force (``as_specific_force``; ``compasscal live`` applies it to each batch)."""
+    if accel_sign not in ACCEL_SIGNS:
+        raise InputError(f"accelerometer sign {accel_sign!r}: use one of {', '.join(ACCEL_SIGNS)}")
+    return -1.0 if accel_sign == "gravity" else 1.0
+
+
 def as_specific_force(recording: Recording, accel_sign: str = "specific-force") -> Recording:
     """The recording with its accelerometer as specific force: ``accel_sign="gravity"`` negates the accelerometer
     only (the gyro measures rotation, which does not change sign with the accelerometer's convention)."""
-    if accel_sign not in ACCEL_SIGNS:
-        raise InputError(f"accelerometer sign {accel_sign!r}: use one of {', '.join(ACCEL_SIGNS)}")
-    if accel_sign == "specific-force" or recording.accel_mps2 is None:
+    if accel_sign_factor(accel_sign) > 0 or recording.accel_mps2 is None:
         return recording
     # recorded: a convention check that finds the sign wrong must advise undoing this, not doing it
     return dataclasses.replace(recording, accel_mps2=-recording.accel_mps2,
@@ -140,4 +147,13 @@ def as_specific_force(recording: Recording, accel_sign: str = "specific-force") 
 
 #: the ``Recording.metadata`` key of an accelerometer negated on reading (``as_specific_force``)
 ACCEL_SIGN_KEY = "accel_sign"
+
+
+def to_body(recording: Recording, mag_axes: str | None = None, accel_axes: str | None = None,
+            accel_sign: str = "specific-force") -> Recording:
+    """The recording as every command reads one (--axes, --accel-axes, --accel-sign): its axes mapped to body FRD
+    (``remap``, where a mapping is given) and its accelerometer as specific force (``as_specific_force``)."""
+    if mag_axes or accel_axes:
+        recording = remap(recording, mag_axes=mag_axes, accel_axes=accel_axes)
+    return as_specific_force(recording, accel_sign)
 

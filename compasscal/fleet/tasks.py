@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..data.axes import ACCEL_SIGNS, as_specific_force, parse_axes, remap
+from ..data.axes import ACCEL_SIGNS, parse_axes, to_body
 from ..data.calibration import Calibration, finite_or_none
 from ..data.input_record import axes_used, with_input_record
 from ..core.errors import CompassCalError, FitRefused, InputError
@@ -239,9 +239,7 @@ def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     # read and mapped as calibrate reads them (cli.common.load_input / to_body_axes)
     rec = read_recording(path, units=opts.units, instance=int(opts.instance), columns=opts.columns,
                          accel_units=opts.accel_units, gyro_units=opts.gyro_units)
-    if opts.axes or opts.accel_axes:
-        rec = remap(rec, mag_axes=opts.axes, accel_axes=opts.accel_axes)
-    rec = as_specific_force(rec, opts.accel_sign)
+    rec = to_body(rec, opts.axes, opts.accel_axes, opts.accel_sign)
     run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg,
                           dip_deg=opts.dip_deg, use_accel=opts.use_accel, field_strength=opts.field_strength)
     # the mapping and provenance as calibrate records them (without the range of the signal an onboard motor

@@ -31,7 +31,7 @@ from ..core.errors import FitRefused, InputError
 from ..core.limits import EARTH_FIELD_UT
 from ..core.memory import release_memory
 from ..core.units import unit_to_ut
-from ..data.axes import parse_axes, remap
+from ..data.axes import ACCEL_SIGN_KEY, accel_sign_factor, parse_axes, to_body
 from ..data.calibration import Calibration, CalibrationQuality
 from ..data.input_record import SignalRange, axes_used, with_input_record
 from ..data.provenance import TEXT_STREAM_FORMAT
@@ -69,6 +69,8 @@ class LiveOptions:
     dip_deg: float | None = None
     mag_axes: str | None = None
     accel_axes: str | None = None
+    #: what the accelerometer logs (calibrate's --accel-sign): "gravity" negates it on arrival, as calibrate on reading
+    accel_sign: str = "specific-force"
     output: str | None = None
     capacity: int = DEFAULT_CAPACITY
     #: writes a calibration as ardupilot / px4 / c to a path and returns its warnings (the CLI passes
@@ -88,6 +90,8 @@ class LiveSession:
         self.options = options or LiveOptions()
         self._mag_axes = parse_axes(self.options.mag_axes)
         self._accel_axes = parse_axes(self.options.accel_axes if self.options.accel_axes else self.options.mag_axes)
+        # the gyro follows the accelerometer's axes, not its sign (``data.axes.as_specific_force``)
+        self._accel_sign = accel_sign_factor(self.options.accel_sign)
         self.buffer = ThinnedBuffer(self.options.capacity)
         self.stream = Stream()
         self.source = source_factory(self.ingest)
@@ -131,8 +135,8 @@ class LiveSession:
     # ------------------------------------------------------------------------------------------------ input
     def ingest(self, batch: Samples) -> None:
         """Take a batch from the source: map its axes to body FRD, append it to the stream the refit calibrates and
-        offer it to the thinned buffer the page draws."""
-        batch = Samples(batch.mag @ self._mag_axes.T, batch.accel_mps2 @ self._accel_axes.T,
+        offer it to the thinned buffer the page draws; the accelerometer as specific force (--accel-sign)."""
+        batch = Samples(batch.mag @ self._mag_axes.T, self._accel_sign * (batch.accel_mps2 @ self._accel_axes.T),
                         batch.gyro_rad_s @ self._accel_axes.T, batch.units, batch.t_s)
         now = time.monotonic()
         with self._lock:
@@ -193,10 +197,12 @@ class LiveSession:
                 self._fit_version = self.stream.version
         has_accel = np.isfinite(accel).all(axis=1).any()
         has_gyro = np.isfinite(gyro).all(axis=1).any()
+        # negated on arrival, recorded as calibrate's reading records it: the convention check then advises undoing it
+        signed = {ACCEL_SIGN_KEY: self.options.accel_sign} if self._accel_sign < 0 and has_accel else {}
         return Recording(mag=mag, units=self.source.units, t_s=t_s, accel_mps2=accel if has_accel else None,
                          gyro_rad_s=gyro if has_gyro else None, source=f"compasscal live ({self.source.kind})",
                          metadata={**getattr(self.source, "metadata", {}),
-                                   "units_source": self.source.units_source})
+                                   "units_source": self.source.units_source, **signed})
 
     def refit(self) -> FitView:
         """Calibrate the stream now, as ``calibrate`` would; update and return the view.
@@ -273,8 +279,8 @@ class LiveSession:
             raise FitRefused(f"not saved: the calibration is not good yet ({v.verdict}"
                              + (f"; {v.reason}" if v.reason and v.reason not in v.verdict else "") + ")")
         # the mapping and provenance as calibrate records them: of the replayed file read as calibrate reads it
-        # (its path names the log, its fingerprint and sidecar; mapped, as ingest maps each batch), else of the
-        # stream the refit calibrated
+        # (its path names the log, its fingerprint and sidecar; mapped and signed, as ingest takes each batch), else
+        # of the stream the refit calibrated
         mag_axes, accel_axes = self.options.mag_axes, self.options.accel_axes
         replayed = getattr(self.source, "recording", None)
         if not isinstance(replayed, Recording):
@@ -283,7 +289,7 @@ class LiveSession:
             # columns are, so apply/heading still check a CSV of that sensor against the --axes recorded
             stream.metadata.setdefault("format", TEXT_STREAM_FORMAT if self.source.kind in TEXT_KINDS else self.source.kind)
             return with_input_record(v.run.calibration, stream, axes_used(mag_axes, accel_axes))
-        rec = remap(replayed, mag_axes, accel_axes) if mag_axes or accel_axes else replayed
+        rec = to_body(replayed, mag_axes, accel_axes, self.options.accel_sign)
         return with_input_record(v.run.calibration, rec, axes_used(mag_axes, accel_axes), str(replayed.source),
                                  self.options.signal_range)
 
