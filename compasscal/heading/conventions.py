@@ -199,6 +199,30 @@ def _as_given(recording: Recording, reading: str) -> str:
 #: how many times closer to the mirror of the site's inclination than to it a measured dip of the opposite sign must
 #: be to be refused as a sign error (Berlin with the accelerometer negated: 0.3 against 136 deg)
 MIRROR_MARGIN = 3.0
+#: ``dip_sign_against``'s findings: the measured dip is the mirror of the expected one (a sign error), or only of the
+#: opposite sign (a disturbance near the magnetic equator moves it across zero without mirroring it)
+DIP_MIRRORED, DIP_OPPOSITE = "mirrored", "opposite"
+
+
+def dip_sign_against(measured_dip_deg: float, expected_dip_deg: float) -> str | None:
+    """DIP_MIRRORED, DIP_OPPOSITE or None (the sign agrees, or cannot be judged: within 10 deg of the magnetic
+    equator the site's sign, within 5 deg the measured one) for a measured dip against the site's (heading's model
+    inclination, calibrate's --dip-deg)."""
+    if abs(expected_dip_deg) <= 10.0 or abs(measured_dip_deg) <= 5.0 or \
+            np.sign(measured_dip_deg) == np.sign(expected_dip_deg):
+        return None
+    # a sign error mirrors the dip (-I, give or take a disturbance); a disturbance near the magnetic equator moves it
+    # across zero without mirroring it (review: a simulated dip +6 deg at Singapore's -12.9 was refused, with
+    # advice that would make every heading wrong): refused only where the mirror explains the dip MIRROR_MARGIN
+    # times better than the model does, else warned
+    mirrored = abs(measured_dip_deg + expected_dip_deg) * MIRROR_MARGIN < abs(measured_dip_deg - expected_dip_deg)
+    return DIP_MIRRORED if mirrored else DIP_OPPOSITE
+
+
+def mirrored_dip_causes(recording: Recording) -> str:
+    """The reading causes of a mirrored dip and their fixes (the accelerometer's sign, the magnetometer's z axis), in
+    terms of what ``recording`` was read with."""
+    return f"{_sign_fix(recording, 'the accelerometer')}, or {_mag_axes_fix(recording)}"
 
 
 def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float,
@@ -211,21 +235,16 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     median_dip = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
     if not (np.isfinite(median_dip) and abs(expected_inclination_deg) > 10.0):
         return []
-    opposite = np.sign(median_dip) != np.sign(expected_inclination_deg) and abs(median_dip) > 5.0
-    # a sign error mirrors the dip (-I, give or take a disturbance); a disturbance near the magnetic equator moves it
-    # across zero without mirroring it (review: a simulated dip +6 deg at Singapore's -12.9 was refused, with
-    # advice that would make every heading wrong): refused only where the mirror explains the dip MIRROR_MARGIN
-    # times better than the model does, else warned
-    mirrored = abs(median_dip + expected_inclination_deg) * MIRROR_MARGIN < abs(median_dip - expected_inclination_deg)
-    if opposite and not mirrored:
+    found = dip_sign_against(median_dip, expected_inclination_deg)
+    opposite = found is not None
+    if found == DIP_OPPOSITE:
         return [f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
                 f"{expected_inclination_deg:+.1f} deg but is not its mirror (a sign error mirrors it): a disturbed "
                 "field (near the magnetic equator a small one), a calibration of another sensor, or a sign error "
                 "(--accel-sign, the magnetometer's z axis) in a disturbed field"]
     said = (f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
             f"{expected_inclination_deg:+.1f} deg")
-    causes = (f"{_sign_fix(recording, 'the accelerometer')}, or {_mag_axes_fix(recording)}, or the site is wrong "
-              "(--lat is north positive)")
+    causes = f"{mirrored_dip_causes(recording)}, or the site is wrong (--lat is north positive)"
     if opposite and not refuse:
         # level headings take the horizontal field only: the accelerometer's sign changes none of them (review of
         # headsafe: the refusal fired with --tilt level), a magnetometer turned 180 deg about x mirrors them all
@@ -418,4 +437,5 @@ def _said(figures: dict) -> str:
 
 
 __all__ = ["HEADING_AGAINST_GYRO", "GYRO_SHARE_MAX", "GYRO_TURNED_MIN_DEG", "GYRO_UNITS_GAIN", "check_conventions",
-           "gyro_disagreement", "heading_rate", "accel_kept", "not_checked", "unexplained_gyro"]
+           "gyro_disagreement", "heading_rate", "accel_kept", "not_checked", "unexplained_gyro", "DIP_MIRRORED",
+           "DIP_OPPOSITE", "dip_sign_against", "mirrored_dip_causes"]

@@ -269,8 +269,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     # read where the dip is chosen (judge.judge), on every sample the pass selects; set from this call's dip_deg
     # alone, so that a recording handed back by an earlier run (CalibrationRun.recording) carries no given dip
     metadata = {k: v for k, v in recording.metadata.items() if k != assumed_dip.GIVEN_DIP}
-    if given is not None:
-        metadata[assumed_dip.GIVEN_DIP] = given
+    if given is not None and dip_deg is not None:   # signed: judge takes |dip|, _finish judges its sign
+        metadata[assumed_dip.GIVEN_DIP] = float(dip_deg)
     recording = replace(recording, metadata=metadata)
     args = (model, field_strength, use_accel, max_heading_error_deg)
     first = _fit_pass(recording, *args, progress)
@@ -390,6 +390,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                                                                fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
     notes += assumed_dip.given_dip_notes(q)
+    notes += assumed_dip.given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording)
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
