@@ -14,7 +14,7 @@ from ..fleet.tasks import JOBS, LOG_SUFFIXES, list_logs
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
 from .common import (Progress, _unit, add_accel_sign_option, add_dip_option, add_fit_options, add_reading_options,
-                     check_number)
+                     add_signal_range, check_number)
 from .heading import parse_date
 from .parser import COMMANDS
 
@@ -90,7 +90,8 @@ def _options(args: argparse.Namespace) -> FleetOptions:
                         columns=args.columns, accel_units=args.accel_units, gyro_units=args.gyro_units,
                         accel_sign=args.accel_sign,
                         instance=args.instance or ("all" if args.job == "flight" else "0"),
-                        signal=None if args.signal == "none" else args.signal, field_model=args.field_model)
+                        signal=None if args.signal == "none" else args.signal, field_model=args.field_model,
+                        signal_range=add_signal_range if args.job == "calibrate" else None)
 
 
 def _check_model_date(text: str, year: float, field_model: str) -> None:

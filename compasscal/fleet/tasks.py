@@ -14,14 +14,14 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..data.axes import ACCEL_SIGNS, parse_axes, to_body
 from ..data.calibration import Calibration, finite_or_none
-from ..data.input_record import axes_used, with_input_record
+from ..data.input_record import SignalRange, axes_used, with_input_record
 from ..core.errors import CompassCalError, FitRefused, InputError
 from ..flight import run_flight
 from ..io import read_recording
@@ -79,6 +79,10 @@ class FleetOptions:
     :ivar instance: flight: a compass index or "all"; calibrate: an index (the first when "all")
     :ivar signal: flight: the interference signal ("auto", "current", "throttle"; None: no interference term)
     :ivar field_model: flight: the geomagnetic model ("auto", "wmm2025", "wmmhr2025", "igrf14")
+    :ivar signal_range: calibrate: adds the range of the signal an autopilot log's onboard motor compensation acts
+        on to each calibration's provenance, as calibrate does (the CLI passes ``cli.common.add_signal_range``:
+        export, which measures it, is a layer above; None: left out, and export then says the fate it assumes).
+        How a result is recorded, not an option of the fit: not in ``fingerprint``
     """
 
     job: str = "flight"
@@ -98,6 +102,7 @@ class FleetOptions:
     instance: str = "all"                   # flight: an index or "all"; calibrate: an index (default the first)
     signal: str | None = "auto"             # flight: interference signal
     field_model: str = "auto"
+    signal_range: SignalRange | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.job not in JOBS:
@@ -139,7 +144,7 @@ class FleetOptions:
         the dataset's ``options`` column, so a re-run with other options (--dip-deg, --no-accel, ...) calibrates
         again instead of keeping the old result as done."""
         fields = {k: (v if v is None or isinstance(v, (bool, int, float, str)) else str(v))
-                  for k, v in sorted(asdict(self).items()) if k != "job"}
+                  for k, v in sorted(asdict(self).items()) if k not in ("job", "signal_range")}
         return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -242,9 +247,9 @@ def _calibrate_rows(path: str, opts: FleetOptions) -> list[dict[str, Any]]:
     rec = to_body(rec, opts.axes, opts.accel_axes, opts.accel_sign)
     run = run_calibration(rec, model=opts.model, max_heading_error_deg=opts.max_heading_error_deg,
                           dip_deg=opts.dip_deg, use_accel=opts.use_accel, field_strength=opts.field_strength)
-    # the mapping and provenance as calibrate records them (without the range of the signal an onboard motor
-    # compensation acts on: export, which measures it, is a layer above; export then says the fate it assumes)
-    cal = with_input_record(run.calibration, rec, axes_used(opts.axes, opts.accel_axes), path)
+    # the mapping and provenance as calibrate records them, with the range of the signal an onboard motor
+    # compensation acts on where the CLI handed the function that measures it (``FleetOptions.signal_range``)
+    cal = with_input_record(run.calibration, rec, axes_used(opts.axes, opts.accel_axes), path, opts.signal_range)
     t = rec.t_s
     gps = rec.gps
     row = {"instance": int(opts.instance), "status": TaskStatus.OK, "message": "", "log_time": _iso(gps and gps.time),
