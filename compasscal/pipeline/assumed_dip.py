@@ -22,7 +22,6 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.limits import DEFAULT_DIP_DEG
-from ..data.recording import Recording
 from ..quality import figures as quality
 
 #: the dips an assumed-dip prediction is also stated at: DEFAULT_DIP_DEG +- 15 deg, a dipole field's dip at
@@ -117,32 +116,6 @@ def given_dip_notes(quality_figures: dict) -> list[str]:
             "--lat --lon --date) or whether the field where you recorded is disturbed (steel, vehicles, cables)"]
 
 
-def given_dip_sign(quality_figures: dict, given_deg: float | None, recording: Recording) -> list[str]:
-    """The dip given (--dip-deg, signed: ``given_deg``) against the sign of the one the recording measured
-    (``quality_figures``' completed prediction; ``heading.conventions.dip_sign_against``). Its mirror is refused
-    (InputError): either the readings are mirrored (the accelerometer's sign, the magnetometer's z axis), which makes
-    every tilt-compensated heading wrong and fits the mounting rotation turned ~180 deg, or the site's sign is wrong,
-    and nothing here tells the two apart. Of the opposite sign but no mirror (a disturbed field near the magnetic
-    equator): a warning, the measured dip being what is used. None where no dip is measured or given."""
-    from ..heading.conventions import DIP_MIRRORED, DIP_OPPOSITE, dip_sign_against, mirrored_dip_causes
-
-    pred = quality_figures.get("predicted_heading_error_deg") or {}
-    measured = pred.get("dip_deg") if pred.get("dip_source") == "measured" else None
-    if given_deg is None or measured is None:
-        return []
-    found = dip_sign_against(float(measured), float(given_deg))
-    said = f"the dip given ({given_deg:+g} deg) has the opposite sign of the {measured:+.1f} deg the recording measures"
-    if found == DIP_OPPOSITE:
-        return [f"{said}, though not its mirror (a sign error mirrors it): a disturbed field (near the magnetic "
-                "equator a small one) or a wrong site; the measured dip is used"]
-    if found != DIP_MIRRORED:
-        return []
-    raise InputError(f"{said} (its mirror): either {mirrored_dip_causes(recording)} -- every tilt-compensated "
-                     "heading would be wrong --, or the site's inclination has the other sign (negative in the "
-                     "southern magnetic hemisphere; compasscal field --lat --lon --date prints it): give --dip-deg "
-                     f"{-given_deg:+g} if that is the site's, else fix the reading")
-
-
 def assumed(pred: dict, dip_measured: bool | None) -> bool:
     """Whether ``pred``'s dip is the assumed default: ``dip_measured`` where the caller knows, else the dip it was
     stated at being DEFAULT_DIP_DEG (``judge.judge`` states a measured dip in its place)."""
@@ -154,4 +127,4 @@ def assumed(pred: dict, dip_measured: bool | None) -> bool:
 
 
 __all__ = ["DIP_SPAN_DEG", "MEASURE_DIP", "GIVEN_DIP", "GIVEN_DIP_TOLERANCE_DEG", "dip_span", "stated_dip",
-           "MAX_GIVEN_DIP_DEG", "check_given_dip", "source_and_dip", "given_dip_notes", "given_dip_sign", "assumed"]
+           "MAX_GIVEN_DIP_DEG", "check_given_dip", "source_and_dip", "given_dip_notes", "assumed"]

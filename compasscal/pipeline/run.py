@@ -26,6 +26,7 @@ from ..data.recording import Recording
 from ..core.units import likely_units
 from .attitudes import is_yaw_only
 from .consistency import RESIDUAL_IN_PREDICTION_RATIO, misfit_warning
+from .dip_sign import given_dip_sign
 from . import kinematic
 from . import identity
 from .identity import identity_check
@@ -390,7 +391,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                                                                fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
     notes += assumed_dip.given_dip_notes(q)
-    notes += assumed_dip.given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording)
+    notes += given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording)
     check = q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
