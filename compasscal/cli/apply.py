@@ -7,10 +7,12 @@ import sys
 
 from ..core.errors import CompassCalError
 from ..data.calibration import Calibration
+from ..data.provenance import EXTRACTED_LOG
 from ..data.recording import Recording
 from ..io import detect_format, recording_signal
 from ..io.calibrated_csv import ApplyOptions, write_calibrated_csv
-from .common import add_input_options, check_outputs, input_path, require_same_axes
+from ..io.sidecar import extracted_log
+from .common import add_input_options, check_outputs, input_path, is_copied, require_same_axes
 from .fitted_input import FittedInput, load_fitted_input
 from .parser import COMMANDS
 
@@ -35,18 +37,20 @@ def run(args: argparse.Namespace) -> int:
 
     def read_whole() -> Recording:
         # the stream the calibration was fitted to (raw or onboard-calibrated), as heading reads it
-        read.append(load_fitted_input(args, path, cal))
+        read.append(load_fitted_input(args, path, cal, sidecar=not copied))
         # after the read, which maps a bag's FLU axes by default
-        require_same_axes(cal, args, read[-1].recording.metadata.get("format") or "csv")
+        meta = read[-1].recording.metadata
+        require_same_axes(cal, args, meta.get("format") or "csv", meta.get(EXTRACTED_LOG))
         return read[-1].recording
 
     signal_of = None
     if cal.interference:
         def signal_of(rec):   # from the log read_whole parsed (a CSV: its columns), as heading does
             return recording_signal(read[-1].signal_source if read else path, cal.interference["signal"], rec)
+    copied = is_copied(args.input)   # standard input or a pipe: its copy has no sidecar beside it
     with input_path(args.input) as path:
         if _is_csv(path):   # a CSV streams, never read by read_whole: its mapping is the options'
-            require_same_axes(cal, args)
+            require_same_axes(cal, args, extracted=extracted_log(path))
         summary = write_calibrated_csv(cal, path, args.output, options, read_whole=read_whole, signal_of=signal_of)
     if summary.adopted_units:
         print(f"note: no unit given or in the header: readings taken in the calibration's unit "

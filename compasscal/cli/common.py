@@ -17,12 +17,12 @@ from typing import Callable, Iterator, TextIO
 import numpy as np
 
 from ..core.atomic import check_output, check_output_dir, output_target
-from ..data.axes import ACCEL_SIGNS, parse_axes, to_body
+from ..data.axes import ACCEL_SIGNS, describe_axes, parse_axes, to_body
 from ..data.calibration import Calibration
 from ..data.input_record import axes_used, with_input_record
 from ..data.recording import Recording
-from ..data.provenance import TEXT_STREAM_FORMAT, recorded_axes
-from ..io.sidecar import reading_stream_copy, sidecar_path
+from ..data.provenance import TEXT_STREAM_FORMAT, log_relative_axes, recorded_axes
+from ..io.sidecar import sidecar_path
 from ..core.errors import CompassCalError, InputError
 from ..core.units import FIELD_UNITS_UT, normalise_unit
 from ..pipeline.assumed_dip import MAX_GIVEN_DIP_DEG
@@ -97,9 +97,8 @@ def stdin_copy() -> Iterator[str]:
         if not os.path.getsize(path):
             raise InputError("'-': standard input is empty: pipe a CSV recording in, "
                              "e.g. 'compasscal calibrate - < rec.csv'")
-        try:
-            with reading_stream_copy():   # no sidecar beside the copy: from_stdin's warning names standard input
-                yield path
+        try:   # read with sidecar=False (none beside the copy): from_stdin's warning names standard input
+            yield path
         except CompassCalError as err:   # the readers name the file they read: this one is not the user's
             if err.args and isinstance(err.args[0], str) and path in err.args[0]:
                 err.args = (err.args[0].replace(path, "'-' (standard input)"), *err.args[1:])
@@ -109,7 +108,7 @@ def stdin_copy() -> Iterator[str]:
 @contextlib.contextmanager
 def input_path(path: str) -> Iterator[str]:
     """A path the readers can open more than once: ``path`` itself, or a temporary copy of standard input
-    (``-``) or of a pipe or device."""
+    (``-``) or of a pipe or device (``is_copied``: read it with ``sidecar=False``)."""
     from ..io import regular_file
 
     if path == "-":
@@ -120,9 +119,17 @@ def input_path(path: str) -> Iterator[str]:
             yield str(copy)
 
 
-def _read_stdin(read: Callable[[str], Recording]) -> Recording:
+def is_copied(path: str) -> bool:
+    """Whether ``input_path(path)`` gives a temporary copy (standard input, a pipe, a device), beside which there is
+    no sidecar to read."""
+    from ..io import is_stream
+
+    return path == "-" or is_stream(path)
+
+
+def _read_stdin(read: Callable[[str, bool], Recording]) -> Recording:
     with stdin_copy() as path:
-        return from_stdin(read(path))
+        return from_stdin(read(path, False))
 
 
 def from_stdin(rec: Recording) -> Recording:
@@ -145,17 +152,20 @@ def model_choices() -> tuple[str, ...]:
     return tuple(str(getattr(m, "value", m)) for m in MODELS)
 
 
-def load_input(args: argparse.Namespace, path: str, max_samples: int | None = None) -> Recording:
-    """Read ``path`` with the input options and map its axes to body FRD (``max_samples``: see read_recording).
+def load_input(args: argparse.Namespace, path: str, max_samples: int | None = None,
+               sidecar: bool = True) -> Recording:
+    """Read ``path`` with the input options and map its axes to body FRD (``max_samples``, ``sidecar``: see
+    read_recording; standard input, ``-``, is read without a sidecar, ``from_stdin`` warning for it).
 
     A reader that knows its axes are FLU (ROS sensor_msgs, REP-103) gets them mapped to FRD by default; --axes
     overrides. The mapping used is left in ``args.mag_axes`` so that it is recorded with the calibration.
     """
     from ..io import read_recording
 
-    def read(p: str) -> Recording:
+    def read(p: str, beside: bool = sidecar) -> Recording:
         return read_recording(p, columns=args.columns, units=args.units, accel_units=args.accel_units,
-                              gyro_units=args.gyro_units, instance=args.instance, max_samples=max_samples)
+                              gyro_units=args.gyro_units, instance=args.instance, max_samples=max_samples,
+                              sidecar=beside)
 
     return body_input(args, lambda: _read_stdin(read) if path == "-" else read(path))
 
@@ -290,36 +300,72 @@ def record_input(cal: Calibration, rec: Recording, args: argparse.Namespace, pat
     return with_input_record(cal, rec, input_axes(args), path, add_signal_range)
 
 
-def require_same_axes(calibration, args: argparse.Namespace, input_format: str = "csv") -> None:
+def require_same_axes(calibration, args: argparse.Namespace, input_format: str = "csv",
+                      extracted: dict | None = None) -> None:
     """InputError (one line, naming the mapping the calibration was fitted with) where the readings are mapped
     differently from those it was fitted to: it is then wrong in every sample, as a unit mismatch is. Mappings are
-    compared as the rotations they are (``flu`` = ``x,-y,-z`` = ``nwu``), and only between readings of one kind
-    (``input_format``, the recording's ``metadata["format"]``, against the calibration's provenance
-    ``source_format``): a mapping applies to what its reader gives, and readers differ (a ROS bag is FLU and mapped
-    by default, a CSV is taken as it is, ``compasscal extract`` writes a table already mapped), so a calibration of a
-    CSV applied to a bag is not judged by its options. The provenance's mapping is the one relative to the log a
-    table was extracted from; a file without ``input_axes`` (older, or of another tool) is not checked."""
+    compared as the rotations they are (``flu`` = ``x,-y,-z`` = ``nwu``), relative to what a reader gives
+    (``input_format``: the recording's ``metadata["format"]``, against the calibration's provenance
+    ``source_format``). Readings of one kind are the same sensor's axes to the mapping: refused. A CSV (or a live
+    text stream) and a log are not of one kind (a log's reader gives the autopilot's axes, a CSV its writer's, which
+    are the log's only when the table was exported from it): a mapping that differs across them is warned about
+    (one line, the same mappings named), never silently passed. A table ``compasscal extract`` wrote is the log's
+    readings mapped with the sidecar's ``remapped`` (``extracted``: its ``EXTRACTED_LOG`` record), so it is judged as
+    that log read with that mapping followed by the options'; the provenance's mapping of one is the one relative to
+    the log. A file without ``input_axes`` (older, or of another tool) is not checked."""
     found = (calibration.metadata or {}).get("provenance")
     prov: dict = found if isinstance(found, dict) else {}
     stored = recorded_axes(calibration.metadata)
     if stored is None:   # absent, or not what compasscal writes: not checked (as an older file)
         return
     given = input_axes(args)
-    fitted_format = prov.get("source_format")
-    if fitted_format and _reading_kind(fitted_format) != _reading_kind(input_format):
-        return
+    for spec in given.values():
+        parse_axes(spec)   # a bad --axes is refused with its own message (parse_axes')
+    fitted_kind = _reading_kind(prov.get("source_format") or "csv")
+    extract = extracted if isinstance(extracted, dict) else {}
+    log, remapped = extract.get("metadata"), dict(extract.get("remapped") or {})
+    relative = ""
+    if isinstance(log, dict):
+        # the source's readings (a log's or a CSV's) mapped: relative to the source, as the provenance of the source
+        # (or of its table) records them
+        given, input_format = log_relative_axes(remapped, given), str(log.get("format") or "csv")
+        relative = (f" (relative to the recording the table was extracted from, with --axes "
+                    f"{remapped.get('axes') or 'frd'} --accel-axes {remapped.get('accel_axes') or remapped.get('axes') or 'frd'})")
     if all(_same_mapping(stored[k], given[k]) for k in ("mag", "accel")):
         return
-    raise InputError(f"the calibration was fitted to readings mapped with --axes {stored['mag']} --accel-axes "
-                     f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}, "
-                     f"which makes every calibrated sample wrong: pass --axes {stored['mag']} --accel-axes "
-                     f"{stored['accel']} (or recalibrate with the mapping you mean)")
+    said = (f"the calibration was fitted to readings mapped with --axes {stored['mag']} --accel-axes "
+            f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}{relative}")
+    fix = f"pass --axes {stored['mag']} --accel-axes {stored['accel']}"
+    if relative:   # the options map the table, which is its source mapped already: the fix undoes that first
+        undo = (_undo(stored["mag"], remapped.get("axes")),
+                _undo(stored["accel"], remapped.get("accel_axes") or remapped.get("axes")))
+        fix = ("drop --axes and --accel-axes (the table is mapped already)" if undo == ("x,y,z", "x,y,z")
+               else f"pass --axes {undo[0]} --accel-axes {undo[1]}")
+    if fitted_kind == _reading_kind(input_format):
+        raise InputError(f"{said}, which makes every calibrated sample wrong: {fix} (or recalibrate with the mapping "
+                         "you mean)")
+    fitted_as = str(prov.get("source_format") or "csv")
+    warnings.warn(f"{said} ({fitted_as} readings then {input_format}): if these hold the same readings as those "
+                  f"(a table exported from the log, or the log of the table), every calibrated sample is wrong: "
+                  f"{fix}; if their axes differ from those, map them so that the readings given are the fitted "
+                  "ones'", stacklevel=2)
+
+
+def _undo(stored: str, extracted_with: str | None) -> str:
+    """The mapping of a table ``compasscal extract`` mapped with ``extracted_with`` that makes it the log mapped with
+    ``stored``: ``stored`` after the inverse of ``extracted_with`` (an orthogonal matrix: its transpose)."""
+    try:
+        return describe_axes(parse_axes(stored, allow_left_handed=True)
+                             @ parse_axes(extracted_with, allow_left_handed=True).T)
+    except InputError:   # a spec the file holds that no longer parses: the stored one, as written
+        return stored
 
 
 def _reading_kind(source_format: object) -> str:
-    """Formats whose readers give the same axes: a live text stream's lines are a CSV's columns."""
+    """Formats whose readers give the same axes: a live text stream's lines are a CSV's columns, a live MAVLink
+    stream's messages a tlog's (``io.tlog``, the one MAVLink reader)."""
     kind = str(source_format).rstrip("2")
-    return "csv" if kind == TEXT_STREAM_FORMAT else kind
+    return {TEXT_STREAM_FORMAT: "csv", "mavlink": "tlog"}.get(kind, kind)
 
 
 def _same_mapping(stored: str | None, given: str) -> bool:

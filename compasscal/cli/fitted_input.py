@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 from ..data.calibration import Calibration
 from ..data.recording import Recording
 from ..io.log import Log
-from .common import STDIN_SOURCE, body_input, from_stdin, input_path, load_input
+from .common import STDIN_SOURCE, body_input, from_stdin, input_path, is_copied, load_input
 
 
 @dataclass(frozen=True)
@@ -36,16 +36,18 @@ class FittedInput:
         return self.path if self.log is None else self.log
 
 
-def load_fitted_input(args: argparse.Namespace, path: str, calibration: Calibration) -> FittedInput:
+def load_fitted_input(args: argparse.Namespace, path: str, calibration: Calibration,
+                      sidecar: bool = True) -> FittedInput:
     """``load_input(args, path)`` for a CSV; for a log, its stream of the kind ``calibration`` was fitted to (raw or
     onboard-calibrated) of compass --instance, with the input options; InputError (one line) when the log has no
-    such stream."""
+    such stream. ``sidecar`` False: ``path`` is already a copy of a stream (``cli.common.is_copied``)."""
     from ..heading.stream import fitted_stream
     from ..io import detect_format, read_log
 
+    sidecar = sidecar and not is_copied(path)
     with input_path(path) as readable:   # standard input ("-"), a pipe or a device: copied once, read once
         if detect_format(readable) == "csv":
-            rec = load_input(args, readable)
+            rec = load_input(args, readable, sidecar=sidecar)
             return FittedInput(from_stdin(rec) if path == "-" else replace(rec, source=path), None, path)
         log = replace(read_log(readable, units=args.units), source=STDIN_SOURCE if path == "-" else path)
     stream, note = fitted_stream(log, calibration, args.instance)

@@ -69,6 +69,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from ..data.calibration import Calibration
+    from ..data.provenance import EXTRACTED_LOG
     from ..heading.signal import heading_signal
     from ..heading.table import DIP_TOLERANCE_DEG, FIELD_TOLERANCE_PCT, compute_heading
     from ..io import write_table
@@ -83,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
     fitted = load_fitted_input(args, args.recording, calibration)
     recording = adopt_calibration_units(fitted.recording, calibration.units)
     # after load_input, which maps a bag's FLU axes by default
-    require_same_axes(calibration, args, recording.metadata.get("format") or "csv")
+    require_same_axes(calibration, args, recording.metadata.get("format") or "csv",
+                      recording.metadata.get(EXTRACTED_LOG))
     signal = heading_signal(fitted.signal_source, recording, calibration, as_zero=args.signal_as_zero)
     table = compute_heading(
         recording, calibration, lat_deg=args.lat, lon_deg=args.lon, alt_km=args.alt_km, date=parse_date(args.date),

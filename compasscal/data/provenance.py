@@ -111,6 +111,13 @@ def _then(first: str | None, second: str) -> str:
     return describe_axes(parse_axes(second, allow_left_handed=True) @ parse_axes(first, allow_left_handed=True))
 
 
+def log_relative_axes(remapped: dict[str, Any], axes: dict[str, str] | None) -> dict[str, str]:
+    """The mappings {"mag", "accel"} of a table ``compasscal extract`` wrote with ``remapped`` (its sidecar's
+    ``remapped``: the --axes / --accel-axes it was extracted with), read with ``axes``, relative to the log."""
+    return {"mag": _then(remapped.get("axes"), (axes or {}).get("mag", "frd")),
+            "accel": _then(remapped.get("accel_axes") or remapped.get("axes"), (axes or {}).get("accel", "frd"))}
+
+
 def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None) -> dict[str, Any]:
     """The provenance of a calibration fitted to ``rec`` (as read, before cleaning) with the axis mapping ``axes``;
     for a CSV that ``compasscal extract`` wrote, that of the log it came from."""
@@ -118,9 +125,7 @@ def provenance_from_recording(rec: Recording, axes: dict[str, str] | None = None
     extracted = _extracted(rec)
     if extracted is not None:
         meta, remapped = extracted
-        mag = _then(remapped.get("axes"), (axes or {}).get("mag", "frd"))
-        accel = _then(remapped.get("accel_axes") or remapped.get("axes"), (axes or {}).get("accel", "frd"))
-        axes = {"mag": mag, "accel": accel}
+        axes = log_relative_axes(remapped, axes)
     out = provenance_from_metadata(meta, str(rec.source), axes)
     if extracted is not None:
         out["extracted_table"] = str(rec.source)

@@ -42,12 +42,13 @@ from .csv import read_csv, write_table
 from .fifo import open_stream
 from .csv_lines import row_lines
 from .csv_stream import STREAM_MIN_BYTES, read_csv_streamed, thin_recording
-from .sidecar import reading_stream_copy, warn_stream_table, with_sidecar
+from .sidecar import warn_stream_table, with_sidecar
 from .rosbag import MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC   # the reader checks a bag's name by them
 from .log import Log
 from .support import library_error, quiet_library, resample  # re-exported: the readers' shared helpers
 
-__all__ = ["read_recording", "read_log", "recording_signal", "read_csv", "write_table", "detect_format", "regular_file", "FORMATS"]
+__all__ = ["read_recording", "read_log", "recording_signal", "read_csv", "write_table", "detect_format", "regular_file", "is_stream",
+           "FORMATS"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
@@ -112,7 +113,7 @@ def _describe_magic(fmt: str) -> str:
 
 def read_recording(path: str | os.PathLike, *, columns: str | None = None, units: str | None = None,
                    accel_units: str = "auto", gyro_units: str = "rad/s", instance: int | None = None,
-                   max_samples: int | None = None) -> Recording:
+                   max_samples: int | None = None, sidecar: bool = True) -> Recording:
     """Read a recording of any supported format (CSV, PX4 ULog, ArduPilot DataFlash, ROS 1/2 bag).
 
     ``columns``, ``accel_units`` and ``gyro_units`` apply to CSV only (logs name their fields and units).
@@ -121,11 +122,14 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
     n-th MagneticField topic of a bag by name); default the first.
     ``max_samples``: at most this many rows, thinned as ``thin_recording`` explains (``metadata["thinned"]`` says
     so); a large CSV is thinned while it is read, block by block, so that memory stays flat.
+    ``sidecar``: a CSV takes its unit and GPS fix from the sidecar ``compasscal extract`` wrote beside it
+    (``io.sidecar.with_sidecar``); False for a temporary copy of a stream, which has none beside it (the caller warns
+    for the stream, naming it: ``warn_stream_table``).
     """
-    if _is_stream(path):
+    if is_stream(path):
         with _spooled(path) as copy:
             rec = read_recording(copy, columns=columns, units=units, accel_units=accel_units,
-                                 gyro_units=gyro_units, instance=instance, max_samples=max_samples)
+                                 gyro_units=gyro_units, instance=instance, max_samples=max_samples, sidecar=False)
             warn_stream_table(rec, copy, str(path))   # a stream has no sidecar beside it
             # the stream's bytes are gone after this: the copy's fingerprint identifies the recording
             rec = replace(rec, metadata={FINGERPRINT: recording_fingerprint(copy), **(rec.metadata or {})})
@@ -136,9 +140,10 @@ def read_recording(path: str | os.PathLike, *, columns: str | None = None, units
         streamed = read_csv_streamed(path, max_samples=max_samples, **options) \
             if os.path.getsize(path) >= STREAM_MIN_BYTES else None
         if streamed is not None:   # its time order was checked on every row, thinned or not
-            return with_sidecar(streamed, path)
+            return with_sidecar(streamed, path) if sidecar else streamed
         # a table `compasscal extract` wrote: its log's unit and GPS fix from the sidecar beside it
-        rec = with_sidecar(read_csv(path, **options), path)
+        rec = read_csv(path, **options)
+        rec = with_sidecar(rec, path) if sidecar else rec
         # every verb alike: rows out of time order are refused, named by the file's line
         require_time_order(rec.t_s, str(path), line_of=row_lines(path))
         return rec if max_samples is None else thin_recording(rec, max_samples)
@@ -227,7 +232,7 @@ def _tlog_head(head: bytes) -> bool:
     return looks_like_tlog(head)
 
 
-def _is_stream(path: str | os.PathLike) -> bool:
+def is_stream(path: str | os.PathLike) -> bool:
     """A pipe, FIFO, socket or device: readable once, so format detection must not consume what the reader needs."""
     try:
         mode = os.stat(path).st_mode
@@ -240,7 +245,7 @@ def _is_stream(path: str | os.PathLike) -> bool:
 def regular_file(path: str | os.PathLike):
     """``path`` itself, or for a pipe or device a temporary copy of what it gives (see ``_spooled``): a path that
     can be opened more than once (format detection, then the reader)."""
-    if _is_stream(path):
+    if is_stream(path):
         with _spooled(path) as copy:
             yield copy
     else:
@@ -271,5 +276,4 @@ def _spooled(path: str | os.PathLike):
                     raise InputError(f"{shown}: the stream gives more than {MAX_STREAM_BYTES >> 30} GiB; save the "
                                      "recording to a file and read that")
                 sink.write(chunk)
-        with reading_stream_copy():   # a copy has no sidecar beside it: warn_stream_table speaks for the stream
-            yield copy
+        yield copy   # read with sidecar=False: a copy has none beside it, warn_stream_table speaks for the stream

@@ -12,13 +12,12 @@ the accepted sidecar in ``metadata["sidecar"]`` and its log part in ``metadata[E
 wrote (a table cut, edited or written over by another command is not), or, for a sidecar of an older extract that
 recorded no fingerprint, the header must be exactly extract's and the row count the sidecar's (said so: that is a
 weaker match). A header naming a unit other than the sidecar's is another table's. A sidecar that fails is warned
-about and not used at all. A table on standard input has no sidecar (``warn_stream_table``).
+about and not used at all. A table on standard input or a pipe has no sidecar (``warn_stream_table``): its copy is
+read with ``read_recording(..., sidecar=False)``, which does not look for one beside the copy.
 """
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import hashlib
 import json
 import math
@@ -26,7 +25,7 @@ import os
 import warnings
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -185,16 +184,16 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
     """``rec`` (the CSV ``table`` as read) with its sidecar's unit and GPS fix, as the module explains."""
     data = accepted_sidecar(rec, table)
     if data is None:
-        if not _STREAM_COPY.get() and read_sidecar(table) is None:   # a rejected one was warned about above
+        if read_sidecar(table) is None:   # a rejected one was warned about above
             _warn_counts(rec, table, f"{Path(table).name}: the header compasscal extract writes, and no sidecar "
                          f"{sidecar_path(table).name} beside it", "keep an extracted table's .meta.json beside it "
                          "(a table compasscal apply wrote is in uT)")
         return rec
     side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
-    if isinstance(data.get("metadata"), dict):
-        metadata[EXTRACTED_LOG] = {"metadata": data["metadata"],
-                                   "remapped": dict(data.get("remapped") or {})}
+    log = _log_record(data)
+    if log is not None:
+        metadata[EXTRACTED_LOG] = log
     unit, source = rec.units, rec.metadata.get("units_source")
     found = _unit(data)
     if found is not None and source == "default":
@@ -204,6 +203,28 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
                       f"magnetometer unit is {found}", stacklevel=3)
     gps = rec.gps if rec.gps is not None else _gps(data)
     return replace(rec, units=unit, gps=gps, metadata=metadata)
+
+
+def _log_record(data: dict[str, Any]) -> dict[str, Any] | None:
+    """A sidecar's ``EXTRACTED_LOG`` record: the log's metadata and the mapping it was extracted with."""
+    if not isinstance(data.get("metadata"), dict):
+        return None
+    return {"metadata": data["metadata"], "remapped": dict(data.get("remapped") or {})}
+
+
+def extracted_log(table: str | os.PathLike) -> dict[str, Any] | None:
+    """The ``EXTRACTED_LOG`` record of the sidecar beside ``table`` where it pins this table (its fingerprint is the
+    table's bytes), for a caller that does not read the table as a recording (``apply`` streams a CSV); None
+    otherwise: no sidecar, an older one without a fingerprint, or another table's. Nothing is warned."""
+    data = read_sidecar(table)
+    wrote = data.get(TABLE) if data is not None else None
+    if data is None or not isinstance(wrote, dict):
+        return None
+    size = wrote.get("size_bytes")
+    found = table_fingerprint(table, size if isinstance(size, int) else None)
+    if found is None or (found["size_bytes"], found["sha256"]) != (size, wrote.get("sha256")):
+        return None
+    return _log_record(data)
 
 
 def drop_stale_sidecar(table: str | os.PathLike) -> Path | None:
@@ -242,20 +263,6 @@ def _warn_counts(rec: Recording, table: str | os.PathLike, what: str, fix: str) 
                       "log's unit) and, for heading, --lat/--lon/--date", stacklevel=4)
 
 
-#: set while a stream's spooled copy is read: ``warn_stream_table`` names the stream, not the copy
-_STREAM_COPY: contextvars.ContextVar[bool] = contextvars.ContextVar("stream_copy", default=False)
-
-
-@contextlib.contextmanager
-def reading_stream_copy() -> Iterator[None]:
-    """Within it, a table read has no sidecar to look for (the copy of a stream): ``with_sidecar`` does not warn."""
-    token = _STREAM_COPY.set(True)
-    try:
-        yield
-    finally:
-        _STREAM_COPY.reset(token)
-
-
 __all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "LineEndDigest", "accepted_sidecar",
-           "drop_stale_sidecar", "read_sidecar", "reading_stream_copy", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
+           "drop_stale_sidecar", "extracted_log", "read_sidecar", "warn_dropped_sidecar", "sidecar_path", "table_fingerprint", "warn_stream_table",
            "with_sidecar"]
