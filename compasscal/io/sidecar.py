@@ -185,9 +185,8 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
     data = accepted_sidecar(rec, table)
     if data is None:
         if read_sidecar(table) is None:   # a rejected one was warned about above
-            _warn_counts(rec, table, f"{Path(table).name}: the header compasscal extract writes, and no sidecar "
-                         f"{sidecar_path(table).name} beside it", "keep an extracted table's .meta.json beside it "
-                         "(a table compasscal apply wrote is in uT)")
+            _warn_counts(rec, table, f"{Path(table).name}: {_NO_UNIT}, and no sidecar {sidecar_path(table).name} "
+                         "beside it", "if compasscal extract wrote it, keep its .meta.json beside it")
         return rec
     side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
@@ -251,16 +250,22 @@ def warn_dropped_sidecar(table: str | os.PathLike) -> None:
 def warn_stream_table(rec: Recording, copy: str | os.PathLike, shown: str) -> None:
     """Warn when a table read from a stream (``copy``: what it gave; ``shown``: how the stream is named) is one
     extract wrote and was read in counts: a stream has no sidecar beside it to give the unit and GPS fix."""
-    _warn_counts(rec, copy, f"{shown}: a table compasscal extract wrote, read without its sidecar (a stream has "
-                 "none)", "give the table's file name (its .meta.json is read beside it)")
+    _warn_counts(rec, copy, f"{shown}: {_NO_UNIT}, read without its sidecar (a stream has none)",
+                 "if compasscal extract wrote it, give the table's file name (its .meta.json is read beside it)")
+
+
+#: what the hint says of a table with extract's header (which apply writes too, and other tools may): not that it
+#: was extracted, which its header alone cannot tell
+_NO_UNIT = f"no unit in its header ({_HEADER}: the columns compasscal extract and apply write)"
 
 
 def _warn_counts(rec: Recording, table: str | os.PathLike, what: str, fix: str) -> None:
     """Warn (``what``, then the fixes) when ``rec``, read from ``table`` with the unit defaulted, has exactly
     extract's header: its magnetometer is then the log's raw counts to every command, with no GPS fix."""
     if rec.metadata.get("units_source") == "default" and _header_line(table) == _HEADER:
-        warnings.warn(f"{what}: the magnetometer is read as counts, with no GPS fix; {fix}, or pass --units (the "
-                      "log's unit) and, for heading, --lat/--lon/--date", stacklevel=4)
+        warnings.warn(f"{what}: the magnetometer is read as counts, with no GPS fix; {fix}; if compasscal apply "
+                      "wrote it, it is in its calibration's unit (apply's summary line names it, no sidecar says it); "
+                      "else pass --units (the readings' unit) and, for heading, --lat/--lon/--date", stacklevel=4)
 
 
 __all__ = ["EXTRACT_COLUMNS", "SIDECAR_SUFFIX", "TABLE", "UNITS_FROM_SIDECAR", "LineEndDigest", "accepted_sidecar",

@@ -237,8 +237,8 @@ def test_a_table_on_standard_input_says_its_sidecar_is_not_read(extracted, monke
 
     _, table = extracted
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(table.read_bytes())))
-    with pytest.warns(UserWarning, match="'-' \\(standard input\\): a table compasscal extract wrote, read without "
-                                         "its sidecar .* pass --units \\(the log's unit\\) and, for heading, "
+    with pytest.warns(UserWarning, match="'-' \\(standard input\\): no unit in its header .*, read without "
+                                         "its sidecar .* pass --units \\(the readings' unit\\) and, for heading, "
                                          "--lat/--lon/--date"):
         assert main(["calibrate", "-", "-o", str(tmp_path / "cal.json"), *LOOSE]) == 0
     # with --units the user has said the unit: no hint
@@ -271,7 +271,7 @@ def test_a_table_read_from_a_pipe_says_its_sidecar_is_not_read(tmp_path):
     os.write(write_end, table.read_bytes())   # 5 rows: well inside a pipe's buffer
     os.close(write_end)
     try:
-        with pytest.warns(UserWarning, match=f"/dev/fd/{read_end}: a table compasscal extract wrote, read without "
+        with pytest.warns(UserWarning, match=f"/dev/fd/{read_end}: no unit in its header .*, read without "
                                              "its sidecar"):
             rec = read_recording(f"/dev/fd/{read_end}")
     finally:
@@ -297,10 +297,12 @@ def test_an_extracted_table_moved_without_its_sidecar_says_it_is_read_as_counts(
     _, table = extracted
     alone = tmp_path / "alone.csv"
     alone.write_bytes(table.read_bytes())   # no alone.csv.meta.json beside it
-    with pytest.warns(UserWarning, match=r"alone.csv: the header compasscal extract writes, and no sidecar "
+    with pytest.warns(UserWarning, match=r"alone.csv: no unit in its header \(t,mx,my,mz,ax,ay,az,gx,gy,gz: the "
+                                         r"columns compasscal extract and apply write\), and no sidecar "
                                          r"alone.csv.meta.json beside it: the magnetometer is read as counts, with no "
-                                         r"GPS fix; keep an extracted table's .meta.json beside it \(a table "
-                                         r"compasscal apply wrote is in uT\), or pass --units"):
+                                         r"GPS fix; if compasscal extract wrote it, keep its .meta.json beside it; if "
+                                         r"compasscal apply wrote it, it is in its calibration's unit \(apply's "
+                                         r"summary line names it, no sidecar says it\); else pass --units"):
         assert read_recording(alone).units == "counts"
     with warnings.catch_warnings(record=True) as caught:   # the unit given, or its sidecar beside it: no hint
         warnings.simplefilter("always")

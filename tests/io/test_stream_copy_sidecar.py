@@ -61,7 +61,7 @@ def test_standard_input_is_warned_about_once_by_its_name(table_alone, monkeypatc
     argv = {"calibrate": ["calibrate", "-", "--no-accel", "--model", "full", "--max-heading-error", "90"],
             "heading": ["heading", "--cal", str(cal), "-"]}[verb]
     said = _said(argv, table, monkeypatch, tmp_path)
-    assert len(said) == 1 and said[0].startswith("'-' (standard input): a table compasscal extract wrote"), said
+    assert len(said) == 1 and said[0].startswith("'-' (standard input): no unit in its header"), said
 
 
 def test_apply_streams_standard_input_in_the_calibrations_unit_unwarned(table_alone, monkeypatch, tmp_path):
