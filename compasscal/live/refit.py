@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import CompassCalError
+from ..core.errors import CompassCalError, InputError
 from ..core.memory import release_memory
 from ..data.calibration import Calibration
 from ..data.preprocess import quasi_static_mask
@@ -70,6 +70,9 @@ class FitView:
     refits: int = 0
     at: float = 0.0
     notes: list[str] = field(default_factory=list)
+    #: the refusal is of the input as read (an InputError: a mirrored dip against --dip-deg, a gyro against the
+    #: field, --axes / --accel-sign), which no further turning mends
+    input_refused: bool = False
 
 
 def accepted_verdict(quality_: CalibrationQuality | Mapping[str, Any], limit_deg: float,
@@ -99,7 +102,7 @@ def fit_view(rec: Recording, model: str, field_strength: float | None, use_accel
                                       max_heading_error_deg=max_heading_error_deg, dip_deg=dip_deg)
             view.run = Accepted(run.calibration, run.coverage)
         except CompassCalError as err:
-            view.reason = str(err)
+            view.reason, view.input_refused = str(err), isinstance(err, InputError)
     static = quasi_static_mask(rec) if rec.has_accel and use_accel else np.zeros(len(rec), bool)
     view.n_static = int(static.sum())
     if view.run is not None:

@@ -242,6 +242,9 @@ class LiveSession:
             view.state, view.verdict = LiveState.GOOD, accepted_verdict(view.run.calibration.quality,
                                                                 self.options.max_heading_error_deg, view.coverage)
             return
+        if view.input_refused:   # calibrate's one-line refusal of the input as read: turning cannot mend it
+            view.state, view.verdict = LiveState.REFUSED, f"refused: {view.reason}"
+            return
         n = len(rec)
         smallest = MIN_SAMPLES["sphere"] if self.options.model == "auto" else MIN_SAMPLES.get(self.options.model, 0)
         if n < smallest:

@@ -13,6 +13,7 @@ from compasscal.cli.main import main
 from compasscal.core.errors import InputError
 from compasscal.data.axes import ACCEL_SIGN_KEY
 from compasscal.live import LiveOptions, LiveSession
+from compasscal.live.lines import Samples
 from compasscal.live.sources import ReplaySource
 from compasscal.pipeline import run_calibration
 from compasscal.simulation import simulate
@@ -76,3 +77,25 @@ def test_the_cli_hands_accel_sign_to_the_session(tmp_path, monkeypatch, capsys):
 def test_a_bad_accel_sign_is_refused_by_the_session():
     with pytest.raises(InputError, match="accelerometer sign 'down'"):
         LiveSession(lambda sink: ReplaySource(sink, simulate(10, seed=1).recording), LiveOptions(accel_sign="down"))
+
+
+def test_a_mirrored_dip_against_dip_deg_is_refused_while_streaming(gravity_logged):
+    """calibrate's refusal of the input as read (here the gravity-logging accelerometer read as specific force
+    against --dip-deg 60) is "refused" at once, not "keep turning": no orientation mends it."""
+    _, logged = gravity_logged
+    session = LiveSession(lambda sink: ReplaySource(sink, logged, speed=1e9),
+                          LiveOptions(refit_worker=False, dip_deg=TRUE_DIP))
+    half = len(logged) // 2
+    session.ingest(Samples(logged.mag[:half], logged.accel_mps2[:half], logged.gyro_rad_s[:half], logged.units,
+                           logged.t_s[:half]))
+    assert not session.source.finished
+    view = session.refit()
+    assert view.state == "refused" and view.run is None, view.verdict
+    assert view.verdict.startswith("refused: the dip given (+60 deg) has the opposite sign"), view.verdict
+    assert "--accel-sign gravity" in view.verdict
+    # read as logged, the same samples are calibrated
+    session = LiveSession(lambda sink: ReplaySource(sink, logged, speed=1e9),
+                          LiveOptions(refit_worker=False, dip_deg=TRUE_DIP, accel_sign="gravity"))
+    session.ingest(Samples(logged.mag[:half], logged.accel_mps2[:half], logged.gyro_rad_s[:half], logged.units,
+                           logged.t_s[:half]))
+    assert session.refit().state != "refused"
