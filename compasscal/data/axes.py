@@ -97,6 +97,11 @@ def describe_axes(M: np.ndarray) -> str:
     return ",".join(parts)
 
 
+#: the ``Recording.metadata`` key of the axes a reader gave (its ``metadata["axes"]``, which ``remap`` replaces with
+#: the mapping applied)
+READER_AXES_KEY = "reader_axes"
+
+
 def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
           accel_axes: str | np.ndarray | None = None) -> Recording:
     """A recording with its magnetometer, accelerometer and gyro in body FRD.
@@ -111,6 +116,8 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
     accel = None if recording.accel_mps2 is None else recording.accel_mps2 @ M_acc.T
     gyro = None if recording.gyro_rad_s is None else recording.gyro_rad_s @ M_acc.T
     metadata = dict(recording.metadata)
+    if isinstance(metadata.get("axes"), str):   # the reader's own axes ("frd", "sensor", "flu"), kept for provenance
+        metadata.setdefault(READER_AXES_KEY, metadata["axes"])
     metadata["axes"] = {"mag": describe_axes(M_mag), "accel": describe_axes(M_acc)}
     return dataclasses.replace(recording, mag=recording.mag @ M_mag.T, accel_mps2=accel, gyro_rad_s=gyro,
                                metadata=metadata)
@@ -118,7 +125,7 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
 
 
 
-__all__ = ["parse_axes", "describe_axes", "remap", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "accel_sign_factor",
+__all__ = ["parse_axes", "describe_axes", "remap", "READER_AXES_KEY", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "accel_sign_factor",
            "as_specific_force", "to_body"]
 
 

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from .axes import describe_axes, parse_axes
+from .axes import READER_AXES_KEY, describe_axes, parse_axes
 from ..core.errors import CalibrationFileError
 from .recording import Recording
 
@@ -163,7 +163,8 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
         "instance": meta.get("instance"),
         "device_id": meta.get("device_id"),
         "axes": dict(axes or {"mag": "frd", "accel": "frd"}),
-        "reader_axes": meta.get("axes", "frd"),
+        # the reader's axes, not the mapping --axes applied after it (``data.axes.remap`` keeps them apart)
+        "reader_axes": meta.get(READER_AXES_KEY) or (meta["axes"] if isinstance(meta.get("axes"), str) else "frd"),
         "onboard_calibration_applied": bool(onboard.get("applied", False)),
     }
     fingerprint = meta.get(FINGERPRINT) or recording_fingerprint(source)

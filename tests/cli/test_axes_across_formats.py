@@ -131,3 +131,13 @@ def test_a_live_mavlink_calibration_is_judged_as_a_tlog():
     require_same_axes(cal, _args("flu"), "tlog")
     with pytest.warns(UserWarning, match="mavlink readings then csv"):
         require_same_axes(cal, _args(), "csv")
+
+
+def test_the_provenance_records_the_readers_axes_apart_from_the_mapping(log_and_csv):
+    """reader_axes is what the DataFlash reader gives (body FRD after COMPASS_ORIENT), the mapping --axes flu
+    applied after it is ``axes``: the file recorded the mapping as the reader's (``{"mag": "x,-y,-z", ...}``)."""
+    import json
+
+    prov = json.loads(log_and_csv[2].read_text())["provenance"]
+    assert (prov["source_format"], prov["reader_axes"]) == ("dataflash", "frd")
+    assert prov["axes"] == {"mag": "flu", "accel": "flu"}
