@@ -52,10 +52,14 @@ MAX_FIT_SAMPLES = 1_000_000
 #: predicted figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
 #: each candidate is first judged on its parameter part). What no fit can determine is assumed and stated apart,
 #: not refused on. Set on the tuning recordings of benchmarks/real/manifest.toml once the prediction came from the
-#: recording (issue 20): their honest predictions are 0.9-2.2 deg (broad_09 0.92, broad_31 1.32, broad_03 1.33,
-#: broad_16 1.86, broad_01 2.23) where the realised systematic error is 1.2-1.8 deg and the calibration beats
-#: every baseline; 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). broad_35, 9.9 deg
-#: predicted and 10.2 realised, stays refused.
+#: recording (issue 20); 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). Today's tuning
+#: figures (the judged part, lag apart; benchmarks/real/bench_real.py, 2026-12-25): accepted ckexplorer 0.70,
+#: magcal_fixture_ab 1.42, broad_31 1.47, broad_03 1.72, broad_09 1.98, broad_35's magnet phase 2.25, each
+#: realised within 2x and beating or tying every baseline; refused broad_16 (full-accel 2.85), broad_35 (12.9),
+#: broad_27 (implausible field strength) and broad_01, whose input kept as it stands states 2.83 from its own misfit
+#: (pipeline.prediction.identity_prediction; 1.74 realised, the input tying the best peer) where it stated 2.48
+#: with the turned-down fit's parts. The value is unchanged: accepting broad_01 would take >= 2.83, a hair from
+#: broad_16's 2.85, which no tuning figure of broad_16 shows would beat its input (4.39 deg as logged).
 MAX_HEADING_ERROR_DEG = 2.5
 
 

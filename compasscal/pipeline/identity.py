@@ -26,8 +26,9 @@ import numpy as np
 from ..core.arrays import row_norms
 from ..estimators.base import FitResult
 from ..core.limits import EARTH_FIELD_UT
+from ..data.calibration import Frame
 from ..data.recording import Recording
-from .judge import field_ut
+from .judge import Verdict, add_model_misfit, field_ut, judge
 
 #: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a
 #: tie keeps the input (no change is the safer answer: the fit's parameters have to earn their place)
@@ -97,6 +98,30 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     return out
 
 
+def as_fit(rec: Recording, n_samples: int) -> FitResult:
+    """The input as it stands as a candidate fit: offset 0, W = I, |B| the median reading (the field strength the
+    identity calibration exports), one parameter (that strength, taken from the data); no covariance: its
+    parameters are the input's (its maker's calibration), not estimated from this recording."""
+    return FitResult(model="identity", offset=np.zeros(3), matrix=np.eye(3),
+                     field_strength=float(np.median(row_norms(rec.mag))), n_params=1, n_samples=n_samples,
+                     frame=Frame.SENSOR)
+
+
+def judged_as_candidate(rec: Recording, judged: Recording, static: np.ndarray, n_total: int | None,
+                        misfit_refs: dict[str, tuple[FitResult, Verdict]],
+                        max_heading_error_deg: float) -> tuple[FitResult, Verdict]:
+    """The input kept as it stands (``as_fit`` of every row ``rec``), judged on the rows that judged the candidates
+    (``judged``, its quasi-static mask ``static``) as each of them was (``judge.judge``: its residual figures, the
+    consistency check, the dip its own field measures against gravity), and its radial misfit beyond the fits the
+    candidates' misfit is measured against (``misfit_refs``, ``judge.add_model_misfit``): the parts its own
+    prediction is made of (``prediction.identity_prediction``), none of the fit the check turned down. Its refusal
+    reasons are not used: what decides it is its prediction against --max-heading-error (``refusal.check_stated``)."""
+    fit = as_fit(rec, len(judged))
+    verdicts = {"identity": judge(fit, judged, max_heading_error_deg, static, n_total)}
+    add_model_misfit({"identity": fit}, verdicts, max_heading_error_deg, misfit_refs)
+    return fit, verdicts["identity"]
+
+
 def figures(check: dict) -> str:
     """The held-back figures the check decided on (fit vs as logged), and, where the gate closed the heading
     criterion, why the field scatter decided: as the note and the calibrate page quote them."""
@@ -115,9 +140,9 @@ def note(check: dict, chosen: str) -> str:
     """The note where the input is kept: on which figures (``figures``)."""
     return (f"auto: the input is already calibrated: on held-back samples the {chosen} fit does not beat it "
             f"({figures(check)}): "
-            "it is returned unchanged (identity); the predicted heading error is that of the input as it stands: its "
-            f"own held-back misfit and the {chosen} fit's uncertainty (how finely these data resolve an error of the "
-            "input)")
+            "it is returned unchanged (identity); the predicted heading error is that of the input as it stands: what "
+            f"it leaves in the field (none of the {chosen} fit's figures; its parameters' own uncertainty is unknown)")
 
 
-__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check", "figures", "note"]
+__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check", "as_fit",
+           "judged_as_candidate", "figures", "note"]

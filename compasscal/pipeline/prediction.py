@@ -11,7 +11,8 @@ On real recordings the parameter covariance alone predicted 2-13x less than the 
 * the residuals' correlation in time, which leaves fewer independent samples than readings: the covariance widened
   per attitude by a Newey-West block sandwich (``score_meat``; ``judge.judge``'s lag-1 figure is part of it), of
   what the fitted field strength does not absorb (``strength_free``);
-* for the input returned as it stands (``identity``): its own held-back misfit.
+* for the input returned as it stands (``identity``): its own parts only (``identity_prediction``), none of the fit
+  the identity check turned down.
 
 These are the *predicted* heading error (``level`` / ``tilt30``), all measured on the recording, and the refusal
 threshold (--max-heading-error) applies to the whole of it but the lag part (``quality.judged_heading_error_deg``).
@@ -317,11 +318,8 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     still load). Where it is not measured every dip-dependent part is stated at ``assumed_dip.stated_dip``, the
     upper end of the span, and the whole prediction over the span goes into ``assumed_dip``, apart.
 
-    ``input_misfit_deg``: for the input returned as it stands (``identity``, kept because the fit did not beat it
-    on held-back samples), what its own held-back residual costs (sqrt(2) x its field scatter, as a simpler model's
-    misfit); with the fit's parameter uncertainty -- how finely this recording resolves an error of the input -- it
-    is the prediction. (The fit's difference from the input as a bias over-predicted 5x on the tuning set's
-    broad_01: 8.5 deg stated, 1.6 realised, since the fit is no better than the input there.)
+    ``input_misfit_deg``: for the input returned as it stands (``identity``, ``identity_prediction``), what its own
+    held-back residual costs (sqrt(2) x its field scatter beyond the white noise, as a simpler model's misfit).
 
     The unknown magnetometer-to-body rotation of a sensor-frame fit is assumed, not measured: it goes into
     ``assumed`` (its prior per axis, what it costs, the total with it, and how to measure it), never into
@@ -363,6 +361,42 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     return out
 
 
+def identity_prediction(pred: dict, field_strength: float, lag_part_deg: float | None, unpredicted: list[str],
+                        input_misfit_deg: float, misfit: dict | None) -> dict:
+    """The predicted heading error of the input returned as it stands (``identity``), from its own parts only:
+    ``pred`` is the identity judged as a candidate (``identity.judged_as_candidate``), ``misfit`` its
+    ``recording_misfit`` as logged, ``input_misfit_deg`` its held-back misfit (``input_misfit_deg``).
+
+    Which parts, and why:
+
+    * no parameter part (nor its widening by the residuals' correlation): the parameters are the input's (its
+      maker's calibration), not estimated here, and their uncertainty is not known. The fit the identity check
+      turned down is not handed out, so its covariance is no one's uncertainty: it was (issue 20, an outside
+      referee) with that fit's model misfit, 1.19 of the 1.31 deg stated on broad_02 (judging) and 2.35 of 2.65 on
+      broad_01 (tuning). An error of the input's parameters shows in what it leaves in the field, which the next
+      part carries;
+    * its misfit, by the rule every candidate's is stated by: the largest, once, of the measures of what it leaves
+      in the field -- its held-back field scatter beyond the white noise (``from_input_misfit``, the measure the
+      identity check decides on where no gyro does), its radial residual beyond the richest usable fit's
+      (``from_model_misfit``: the same reference and conversion as every simpler candidate, ``judge.
+      add_model_misfit``; that fit is the misfit's noise floor, none of its parameters enter) and its residual's
+      1-s structure as logged (``from_residual_structure``, ``recording_misfit``);
+    * the lag's part (``lag_part_deg``, on the input's own field) and, in ``pipeline.run``, the residual beyond the
+      noise of its own consistency check, as for every candidate;
+    * the unknown magnetometer-to-body rotation apart (``assumed``, at W = I), never counted.
+
+    Not the held-back heading criterion the identity check may decide on (``heading_cost_identity_deg``): an angle
+    between field directions 1 s apart carried by the gyro, its white noise and the gyro's integration in it, which
+    ranks the candidates and is no heading error."""
+    out = complete_prediction(pred, np.eye(3), np.zeros((12, 12)), field_strength, "sensor", lag_part_deg,
+                              unpredicted, input_misfit_deg, misfit=misfit)
+    for key in ("level", "tilt30"):   # no parameter part: stated as none, not as a parameter part of 0
+        out.pop(f"{key}_from_parameters", None)
+    (out.get("assumed_dip") or {}).pop("level_from_parameters", None)
+    (out.get("assumed_dip") or {}).pop("tilt30_from_parameters", None)
+    return out
+
+
 __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S", "MIN_WINDOWS", "MISFIT_MAX_SAMPLES",
            "MISFIT_STRETCHES", "newey_west_block", "radial_jacobian", "strength_free", "radial_regressors", "ar1_meat",
            "directions", "vector_lag1",
@@ -372,4 +406,4 @@ __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S
            "recording_misfit",
            "measured_parts", "MISFIT_MEASURES", "misfit_measures", "measured_misfit_deg", "at_worst_yaw",
            "unsupported_rotation", "structure_heading_deg", "rotation_covariance",
-           "complete_prediction"]
+           "complete_prediction", "identity_prediction"]

@@ -72,9 +72,14 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
         f"; the dip is not measured, so it is judged at {span['dips_deg'][-1]:g} deg, the upper end of the "
         f"{span['dips_deg'][0]:g}-{span['dips_deg'][-1]:g} deg assumed (at {span['dips_deg'][0]:g} deg: "
         f"{max(span['level'][0], span['tilt30'][0]):.3g} deg); {span['how_to_measure']}")
-    raise FitRefused(f"the data determine the {name} calibration too poorly: predicted heading error {stated:.3g} "
-                     f"deg (at {at}, adding in quadrature: {parts}{others}) > {max_heading_error_deg:g} deg{lag}{dip}; "
-                     f"{MORE_DATA}, or raise --max-heading-error")
+    figure = (f"predicted heading error {stated:.3g} deg (at {at}, adding in quadrature: {parts}{others}) > "
+              f"{max_heading_error_deg:g} deg{lag}{dip}")
+    if name == "identity":   # the input kept as it stands, refused on its own prediction (pipeline.identity)
+        raise FitRefused(f"the input as it stands (no fit beat it on held-back samples) leaves too much in the field: "
+                         f"{figure}; record again away from steel and cables, fit a model by name (--model full, "
+                         "sphere, ...: no identity check), or raise --max-heading-error")
+    raise FitRefused(f"the data determine the {name} calibration too poorly: {figure}; {MORE_DATA}, or raise "
+                     "--max-heading-error")
 
 
 def require_samples(rec: Recording, model: str, recording: Recording) -> None:

@@ -16,7 +16,6 @@ from .. import estimators
 from ..quality import figures as quality
 from ..data.calibration import Calibration, CalibrationQuality, Frame, Model
 from ..heading.conventions import check_conventions
-from ..core.arrays import row_norms
 from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
@@ -328,11 +327,12 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     fit = p.candidates[chosen]
     q = p.verdicts[chosen].quality
     notes = p.notes + choice_notes.choice_notes(p, model)
+    mount_note = None
     if fit.frame == "accelerometer":
-        q["mounting"], note = mounting(fit.matrix, fit.dip_deg)
+        q["mounting"], mount_note = mounting(fit.matrix, fit.dip_deg)
         q["rotation_deg"] = q["mounting"]["rotation_deg"]
-        if note:
-            notes.append(note)
+        if mount_note:
+            notes.append(mount_note)
     # an accelerometer that rests mostly "upside down" logs the gravity direction, not specific force: without a
     # location the fitted dip cannot prove it, so the data's own sign is the warning (it names --accel-sign); a gyro
     # that does not turn with the fitted field (mirrored axes, wrong gyro units) refuses the input where the heading
@@ -354,6 +354,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         notes.append("no unit given or found in the header: readings taken as raw counts, so the field strength "
                      f"cannot be checked for plausibility; pass --units if they are uT, gauss, ...{guess}")
     offset, matrix, field_strength, name, frame = fit.offset, fit.matrix, fit.field_strength, chosen, fit.frame
+    own: tuple[FitResult, Verdict] | None = None   # the input kept as it stands, judged as a candidate
     if model == "auto":
         cost = choice.heading_cost(p.choice, judged)   # on the rows the choice was made on, reusing its fits
         refit = _refit(p)
@@ -363,34 +364,43 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             q["identity_check"] = check
             if check["keep_input"]:
                 notes.insert(0, identity.note(check, chosen))
-                offset, matrix, name, frame = np.zeros(3), np.eye(3), Model.IDENTITY, Frame.SENSOR
-                field_strength = float(np.median(row_norms(rec.mag)))
+                own = identity.judged_as_candidate(rec, judged, p.judged()[1], None if p.sample is None else len(rec),
+                                                   p.misfit_refs, max_heading_error_deg)
+                offset, matrix, name, frame = own[0].offset, own[0].matrix, Model.IDENTITY, Frame.SENSOR
+                field_strength = own[0].field_strength
+                # the record states the input's own figures (a copy: the turned-down fit's verdict keeps its own)
+                q = {k: v for k, v in q.items() if k not in ("parameter_std", "mounting", "rotation_deg")}
+                q.update(own[1].quality)
+                notes = [n for n in notes if n != mount_note]   # the turned-down fit's mounting, not the input's
         # --no-accel: no rotation into the IMU (gyro = accelerometer) frame, the gyro's measure of it included
         if use_accel and name != "identity" and fit.frame == "sensor" and kinematic.usable(rec):
             fit, frame = _kinematic_rotation(rec, fit, q, notes)
             matrix = fit.matrix
-    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, lambda: p.candidates[chosen].calibrated(
-        rec.mag), (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"))   # made only where costed
+    # the prediction's parts are those of what is handed out: for the input kept as it stands its own, none of the
+    # fit the identity check turned down (``prediction.identity_prediction``)
+    stated_fit, stated_q = (own[0], own[1].quality) if own is not None else (p.candidates[chosen], q)
+    base = stated_q.get("predicted_heading_error_deg") or {}
+    lag_notes, lag_deg, unpredicted = lag.notes_and_cost(lag_info, rec, lambda: stated_fit.calibrated(rec.mag),
+                                                         base.get("dip_deg_assumed"))   # made only where costed
     notes += lag_notes
-    unpredicted += choice_notes.unseen_by_model(p)
+    unpredicted += [] if own is not None else choice_notes.unseen_by_model(p)
     if unpredicted:
         notes.append("the predicted heading error leaves out " + "; ".join(unpredicted))
-    # the input returned as it stands: its own held-back misfit, at the resolution of the fit it was tested with
-    delta = None
-    if name == "identity":
-        delta = prediction.input_misfit_deg(rec, q["identity_check"]["scatter_identity_pct"])
-    misfit, meat = prediction.measured_parts(p.rec, fit, name == "identity",
-                                             (q.get("predicted_heading_error_deg") or {}).get("dip_deg_assumed"),
-                                             p.sample)
-    q["predicted_heading_error_deg"] = complete_prediction(q.get("predicted_heading_error_deg") or {}, fit.matrix,
-                                                           fit.covariance, fit.field_strength, frame, lag_deg,
-                                                           unpredicted, delta, misfit=misfit, meat=meat,
-                                                           inflation_applied=q.get("covariance_inflation", 1.0),
-                                                           rotation_covariance=prediction.rotation_covariance(
-                                                               fit, p.candidates[chosen]))
+    if own is not None:
+        q["predicted_heading_error_deg"] = prediction.identity_prediction(
+            base, stated_fit.field_strength, lag_deg, unpredicted,
+            prediction.input_misfit_deg(rec, q["identity_check"]["scatter_identity_pct"]),
+            prediction.recording_misfit(rec, stated_fit.calibrated, stated_fit.field_strength,
+                                        base.get("dip_deg_assumed")))
+    else:
+        misfit, meat = prediction.measured_parts(p.rec, fit, False, base.get("dip_deg_assumed"), p.sample)
+        q["predicted_heading_error_deg"] = complete_prediction(
+            base, fit.matrix, fit.covariance, fit.field_strength, frame, lag_deg, unpredicted, misfit=misfit,
+            meat=meat, inflation_applied=q.get("covariance_inflation", 1.0),
+            rotation_covariance=prediction.rotation_covariance(fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
     notes += assumed_dip.given_dip_notes(q)
-    check = q.get("model_check", {})
+    check = stated_q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
         pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]
@@ -402,7 +412,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                 span[key] = [math.hypot(v, check["misfit_heading_deg"]) for v in span[key]]
     refusal.check_stated(pred, max_heading_error_deg, name)
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
-    warning = misfit_warning(q.get("model_check", {}), max(max_heading_error_deg, stated))
+    warning = misfit_warning(check, max(max_heading_error_deg, stated))
     if warning:  # a misfit the prediction does not carry, larger than what it states and than what is allowed
         notes.append(warning)
     q.update(p.coverage.to_dict())
@@ -420,13 +430,14 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
               "dropped": dict(rec.dropped), "model_requested": model})
     if thinned:
         q["n_rows_read"] = thinned["rows"]
-    if fit.dip_deg is not None:
+    if fit.dip_deg is not None and own is None:   # the input's dip is its own judge's (dip_deg_measured)
         q["dip_deg"] = fit.dip_deg
     q["candidates"] = {n: {"bic": v.quality.get("bic"), "refused": v.problems[:1],
                            "field_scatter_pct": v.quality.get("field_scatter_pct")} for n, v in p.verdicts.items()}
     cal = Calibration(offset=offset, matrix=matrix, field_strength=field_strength, units=rec.units, model=name,
-                      quality=CalibrationQuality.from_dict(q), frame=frame, covariance=fit.covariance,
-                      warnings=tuple(notes + list(fit.warnings)),
+                      quality=CalibrationQuality.from_dict(q), frame=frame,
+                      covariance=None if own is not None else fit.covariance,   # the input's: not known
+                      warnings=tuple(notes + list(stated_fit.warnings if own is not None else fit.warnings)),
                       metadata={"source": recording.source, "n_samples": len(rec)})
     return CalibrationRun(calibration=cal, recording=rec, fit=fit, candidates=p.candidates, static_mask=p.static,
                           coverage=p.coverage, notes=notes)

@@ -82,9 +82,13 @@ def test_at_2_5_hz_the_gate_closes_and_an_input_that_is_the_truth_is_kept_on_the
     assert any(changed), "no seed where the closed gate kept an input the ungated criterion would have replaced"
 
 
-def test_the_gate_stays_open_on_the_tuning_trial_the_heading_threshold_was_set_on():
+def test_the_gate_stays_open_on_the_tuning_trial_the_heading_threshold_was_set_on(monkeypatch):
     # broad_01 (tuning set, 70 Hz): the maker's calibration kept on the heading criterion (IDENTITY_HEADING_MIN_GAIN
-    # was set between it and broad_31); the identity check's gate is open there with the choice's
+    # was set between it and broad_31); the identity check's gate is open there with the choice's. The check apart
+    # from the acceptance: the input kept states 2.83 deg from its own misfit, above the default --max-heading-error
+    # (core.limits), and is refused on it
+    from compasscal.pipeline import refusal
+    monkeypatch.setattr(refusal, "check_stated", lambda *args: None)
     case, _ = _tuning_case("broad_01_undisturbed_slow_rotation_A")
     check = run_calibration(case.fit).calibration.quality["identity_check"]
     gate = check["heading_gate"]

@@ -111,9 +111,14 @@ def _tuning_case(trial: str):
 
 @pytest.mark.parametrize("trial, keep", [("broad_01_undisturbed_slow_rotation_A", True),
                                          ("broad_31_disturbed_stationary_magnet_D", False)])
-def test_on_the_tuning_trials_the_identity_threshold_keeps_the_input_where_its_heading_is_better(trial, keep):
+def test_on_the_tuning_trials_the_identity_threshold_keeps_the_input_where_its_heading_is_better(trial, keep,
+                                                                                                  monkeypatch):
     # IDENTITY_HEADING_MIN_GAIN was set between these two (benchmarks/real/manifest.toml's tuning set): the optical
-    # truth of the held-back 40 % says which of the input and the fit auto weighed has the better heading
+    # truth of the held-back 40 % says which of the input and the fit auto weighed has the better heading. The check
+    # apart from the acceptance: broad_01's input kept as it stands states 2.83 deg from its own misfit, above the
+    # default --max-heading-error (core.limits), and is refused on it
+    from compasscal.pipeline import refusal
+    monkeypatch.setattr(refusal, "check_stated", lambda *args: None)
     case, scoring = _tuning_case(trial)
     cal = run_calibration(case.fit).calibration
     check = cal.quality["identity_check"]

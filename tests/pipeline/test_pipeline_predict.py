@@ -132,8 +132,8 @@ def test_a_yaw_only_refusal_names_the_turn_only_procedure_with_its_options():
 
 def test_the_input_returned_as_it_stands_gets_its_own_prediction():
     # the truth applied, no gyro (the kinematic vote cannot overrule a tie): what is left is white noise; when auto
-    # keeps the input, the prediction is the input's -- its own held-back misfit at the fit's resolution -- and it
-    # covers the input's true error (zero here, so any non-negative figure does) without the fit's parameters alone
+    # keeps the input, the prediction is the input's -- its own misfit, no parameter part of the fit it turned down
+    # (tests/pipeline/test_identity_prediction.py) -- and it covers the input's true error (zero here)
     for seed in (34, 35, 36):
         sim = simulate(3000, motion="sphere", noise_std=0.3, seed=seed)
         calibrated = replace(sim.recording, mag=sim.truth.calibration().apply(sim.recording.mag), gyro_rad_s=None)
@@ -148,6 +148,6 @@ def test_the_input_returned_as_it_stands_gets_its_own_prediction():
         noise = 0.3 / cal.field_strength
         tol_var = 4.0 * noise ** 2 * (np.sqrt(2 / 900) + np.sqrt(2 / (0.37 * 3000)))
         assert np.radians(pred["from_input_misfit"]) ** 2 / 2 <= tol_var < (scatter / 100) ** 2
-        assert pred["level"] >= max(pred["from_input_misfit"], pred["level_from_parameters"])
+        assert pred["level"] >= pred["from_input_misfit"] and pred.get("level_from_parameters") is None
         return
     pytest.fail("auto kept the input on none of three calibrated recordings")

@@ -1,0 +1,128 @@
+"""The input returned as it stands (``identity``) is predicted from its own parts, none of the fit auto turned down
+(issue 20 item 3; ``prediction.identity_prediction``)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from compasscal import estimators, run_calibration
+from compasscal.data.preprocess import quasi_static_mask
+from compasscal.pipeline import identity, prediction
+from compasscal.pipeline import run as run_module
+from compasscal.pipeline.judge import horizontal_share_sq_rms, judge
+from compasscal.quality import figures as quality
+from compasscal.simulation.sensor import simulate
+
+NOISE_UT = 0.3
+N = 3000
+
+
+def _calibrated(seed: int, accel: bool = True):
+    """A simulated recording with its true calibration applied (the input's true heading error is 0), no gyro (the
+    field scatter decides the identity check: the kinematic vote cannot overrule a tie)."""
+    sim = simulate(N, motion="sphere", noise_std=NOISE_UT, seed=seed)
+    rec = replace(sim.recording, mag=sim.truth.calibration().apply(sim.recording.mag), gyro_rad_s=None)
+    return rec if accel else replace(rec, accel_mps2=None)
+
+
+def _kept(seeds, accel: bool = True):
+    """auto's run on the first of ``seeds`` whose calibrated recording it keeps as it stands, and that recording."""
+    for seed in seeds:
+        rec = _calibrated(seed, accel)
+        run = run_calibration(rec)
+        if run.calibration.model == "identity":
+            return run, rec
+    pytest.fail("auto kept the input on none of the calibrated recordings")
+
+
+def test_an_input_that_is_the_truth_is_predicted_at_its_noise_and_nothing_of_the_fit():
+    run, _ = _kept((34, 36, 38))
+    cal = run.calibration
+    pred = cal.quality["predicted_heading_error_deg"]
+    pred = pred if isinstance(pred, dict) else pred.to_dict()
+    # no parameter part: the input's parameters were not estimated here; none of the turned-down fit's covariance
+    assert pred.get("level_from_parameters") is None and pred.get("level_from_correlation") is None
+    assert cal.covariance is None
+    F = cal.field_strength
+    sigma = NOISE_UT / F           # the radial noise, relative
+    n = len(run.recording)
+    # each misfit measure is noise-subtracted, so with the truth as input it scatters about 0 by what its noise
+    # estimate leaves; 4 sigma of each:
+    # * held-back scatter (~0.3 n samples) and the white noise from second differences (sqrt(2 / (0.37 n)))
+    tol_input = 4.0 * sigma ** 2 * (np.sqrt(2 / (0.3 * n)) + np.sqrt(2 / (0.37 * n)))
+    assert np.radians(pred["from_input_misfit"]) ** 2 / 2 <= tol_input
+    # * the radial residual beyond the reference's (nested models: sigma^2 chi2_{p-1} / n, its std sqrt(2 (p - 1)))
+    p_ref = 12
+    share = horizontal_share_sq_rms(run.recording.mag)
+    tol_model = 4.0 * sigma ** 2 * np.sqrt(2 * (p_ref - 1)) / n + sigma ** 2 * 0.6 / n   # + median vs mean
+    assert (np.radians(pred["from_model_misfit"]) * share) ** 2 / 2 <= tol_model
+    # * the 1-s window means beyond their noise: per window sigma^2 / count, its mean-square estimate's std
+    #   sqrt(2) of it over sqrt(directions) independent cells
+    s = pred["residual_structure"]
+    count = n / s["windows"]
+    tol_structure = 4.0 * np.sqrt(2.0 / s["directions"]) * (s["noise_pct"] / 100) ** 2 / count
+    assert (s["structure_pct"] / 100) ** 2 <= tol_structure
+    # the prediction is the largest measure, once (no lag without a gyro, no residual beyond the noise)
+    measures = [pred["from_input_misfit"], pred["from_model_misfit"], pred["from_residual_structure"]]
+    assert pred["level"] == pytest.approx(max(measures)) and pred["tilt30"] == pytest.approx(max(measures))
+    # the realised error is 0: the prediction states no more than the noise lets the measures scatter
+    bound = np.degrees(np.sqrt(2 * tol_input + 2 * tol_model / share ** 2))
+    assert pred["level"] <= max(bound, structure_bound(tol_structure, pred["dip_deg"]))
+
+
+def structure_bound(tol_var: float, dip_deg: float) -> float:
+    return prediction.structure_heading_deg(100 * np.sqrt(tol_var), dip_deg)
+
+
+def test_the_turned_down_fit_does_not_enter_the_identity_prediction(monkeypatch):
+    # the same recording twice, the second time with every candidate fit's misfit and covariance made huge after it
+    # was judged (what the identity's prediction used to take over): the identity's prediction does not move
+    first, rec = _kept((34, 36, 38), accel=False)
+    original = run_module.add_model_misfit
+    touched: list[str] = []
+
+    def inflated(candidates, verdicts, max_deg, references):
+        original(candidates, verdicts, max_deg, references)
+        for name, fit in candidates.items():
+            pred = verdicts[name].quality.setdefault("predicted_heading_error_deg", {})
+            pred["from_model_misfit"] = 40.0
+            if fit.covariance is not None:
+                fit.covariance = fit.covariance * 1e4
+            touched.append(name)
+    monkeypatch.setattr(run_module, "add_model_misfit", inflated)
+    second = run_calibration(rec)
+    assert touched and second.calibration.model == "identity"
+    a = first.calibration.quality["predicted_heading_error_deg"]
+    b = second.calibration.quality["predicted_heading_error_deg"]
+    a, b = (x if isinstance(x, dict) else x.to_dict() for x in (a, b))
+    for key in ("level", "tilt30", "from_model_misfit", "from_input_misfit", "from_residual_structure"):
+        assert b[key] == pytest.approx(a[key], abs=1e-12), key
+    assert b["level"] < 1.0   # not the 40 deg put into the turned-down fits
+
+
+@pytest.mark.parametrize("scale_error", [0.01, 0.02, 0.04])
+def test_the_identity_prediction_measures_a_known_error_of_the_input(scale_error):
+    # an input whose calibration left a known x-scale error: its own parts (judged as a candidate against the full
+    # fit, as every simpler model is) predict its true worst heading error within target (c)'s band (realised <= 2x
+    # predicted) -- where its held-back field scatter alone (the former input misfit) states 2.4-2.8x too little
+    for seed in (1, 2):
+        sim = simulate(N, motion="sphere", noise_std=NOISE_UT, seed=seed)
+        S = np.diag([1.0 + scale_error, 1.0, 1.0])
+        rec = replace(sim.recording, mag=sim.truth.calibration().apply(sim.recording.mag) @ S.T, gyro_rad_s=None)
+        static = quasi_static_mask(rec)
+        full = estimators.get("full").fit(rec.mag)
+        fit, verdict = identity.judged_as_candidate(rec, rec, static, None, {"full": (full, judge(full, rec, 2.5,
+                                                                                                   static))}, 2.5)
+        base = verdict.quality["predicted_heading_error_deg"]
+        test = identity.held_back_rows(len(rec))
+        norm = np.linalg.norm(rec.mag[test], axis=1)
+        pred = prediction.identity_prediction(
+            base, fit.field_strength, None, [], prediction.input_misfit_deg(rec, 100 * norm.std() / norm.mean()),
+            prediction.recording_misfit(rec, fit.calibrated, fit.field_strength, base.get("dip_deg_assumed")))
+        realised = max(np.degrees(np.max(np.abs(quality.heading_difference(
+            (np.zeros(3), np.linalg.inv(S), fit.field_strength), (np.zeros(3), np.eye(3)), pred["dip_deg"], tilt))))
+            for tilt in (0.0, quality.PREDICTION_TILT_DEG))
+        stated = max(pred["level"], pred["tilt30"])
+        assert pred["dip_measured"] and realised <= 2.0 * stated and stated <= 2.0 * realised, (seed, stated, realised)
+        assert realised > 2.0 * pred["from_input_misfit"]
