@@ -75,8 +75,8 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
     figure = (f"predicted heading error {stated:.3g} deg (at {at}, adding in quadrature: {parts}{others}) > "
               f"{max_heading_error_deg:g} deg{lag}{dip}")
     if name == "identity":   # the input kept as it stands, refused on its own prediction (pipeline.identity)
-        raise FitRefused(f"the input as it stands (no fit beat it on held-back samples) leaves too much in the field: "
-                         f"{figure}; record again away from steel and cables, fit a model by name (--model full, "
+        raise FitRefused("the input as it stands (no fit beat it on held-back samples) describes the field too "
+                         f"poorly: {figure}; record again away from steel and cables, fit a model by name (--model full, "
                          "sphere, ...: no identity check), or raise --max-heading-error")
     raise FitRefused(f"the data determine the {name} calibration too poorly: {figure}; {MORE_DATA}, or raise "
                      "--max-heading-error")

@@ -36,7 +36,8 @@ CALIBRATE = {"ulog": (3, "no model is supported by the data"), "ulog_sample": (3
              "dataflash_new": (3, "yaw-only turn"),
              # the gyro's own integration error is most of the held-back heading criterion here (identitygate: 85 %
              # of it), so the field scatter keeps the input, which its own prediction (its misfit) refuses
-             "dataflash_old": (3, "the input as it stands (no fit beat it on held-back samples) leaves too much")}
+             "dataflash_old": (3, "the input as it stands (no fit beat it on held-back samples) describes the field "
+                                  "too poorly")}
 FLIGHT = {"dataflash_new": (3, "determines the calibration too poorly"),
           # dronekit compass 0 (dataflash_old): COMPASS_ORIENT 38 takes no fitted rotation; iron predicts 2.06 deg
           # (leverage-corrected jackknife; 2.81 > 2.5 and refused before): calibrated
