@@ -58,8 +58,10 @@ MAX_FIT_SAMPLES = 1_000_000
 #: realised within 2x and beating or tying every baseline; refused broad_16 (full-accel 2.85), broad_35 (12.9),
 #: broad_27 (implausible field strength) and broad_01, whose input kept as it stands states 2.83 from its own misfit
 #: (pipeline.prediction.identity_prediction; 1.74 realised, the input tying the best peer) where it stated 2.48
-#: with the turned-down fit's parts. The value is unchanged: accepting broad_01 would take >= 2.83, a hair from
-#: broad_16's 2.85, which no tuning figure of broad_16 shows would beat its input (4.39 deg as logged).
+#: with the turned-down fit's parts. By the rule the value was set by, the tuning set now asks for >= 2.83: at 3.0
+#: bench_real's tuning table meets (a) on 10 of 10 and (b) on 7 of 7 (broad_01 the input, 2.98 predicted with its
+#: lag for 1.74 realised; broad_16 still refused). Not yet changed: it is the one default of calibrate, flight,
+#: vehicle and export, whose checks were not re-run at another value (left to the lead, issue 20).
 MAX_HEADING_ERROR_DEG = 2.5
 
 
