@@ -14,8 +14,6 @@ is not there."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
-
 import numpy as np
 
 from ..core.errors import InputError
@@ -25,27 +23,35 @@ from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, gyro_disagr
 from ..pipeline.kinematic import gyro_agreement
 from .common import MethodResult
 from .steps import STEP_NAMES
-from .turn_checks import GAIN_MISMATCH_REFUSE
 
 #: why the handedness goes unchecked without a usable gyro: nothing else in the recordings can tell a mirror
 _UNCHECKED = ("so the magnetometer's handedness is not checked: a magnetometer read mirrored (two columns swapped or "
               "one axis of the wrong sign) fits as well and turns every heading the wrong way round; check --columns / "
               "--axes against the sensor's datasheet, or log the gyro with the turn")
 NO_GYRO_NOTE = f"{STEP_NAMES['turn']} has no gyro, {_UNCHECKED}"
-#: how sure the slope of the gyro's yaw rate against the field's turn rate must be positive (standard errors) before
-#: its intercept is taken as the gyro's bias
+#: how sure (standard errors) the slope of the gyro's yaw rate against the field's turn rate must be of its sign to
+#: decide the turn's sense whatever the gyro's bias: a right turn has slope +1, a mirror -1 (the field turns the other
+#: way round), and a bias shifts the intercept only. Simulated (tests/vehicle/test_vehicle_handedness.py, seeds 0-5):
+#: at one rate the slope is noise, |z| <= 1.9 in 12 turns (right and mirrored); at a rate varying 0.5-1.5x, |z| 17-26;
+#: a car's standing-and-circling turn (simulation.driving), |z| 28-250. 5 keeps a one-rate turn undecided (a 5-sigma
+#: slope by chance: 6e-7).
 BIAS_SLOPE_SIGMA = 5.0
-#: a turn at one rate: the gyro's rate over the field's a mirror leaves (1, but for the gyro's scale error and the
-#: vehicle's soft iron bending the field's rate, ``turn_checks.GAIN_MISMATCH_REFUSE``)
-MIRROR_RATE_TOL = 1.0 + GAIN_MISMATCH_REFUSE
+#: a turn at one rate cannot tell a mirror from a gyro bias: the gyro reads w + b against the field's -w (mirror) or
+#: +w (right turn), so a right turn with bias b is a mirror's with bias b + 2w. Refused there only where the mirror
+#: needs no bias at all: the gyro's mean rate is the field's within this share, the gyro's scale-factor tolerance
+#: (MEMS datasheets, e.g. MPU-6050: +-3 %) and 3 standard deviations of the ratio's noise on simulation (0.4 %, seeds 0-5: the
+#: field's rate telescopes over a turn, so its mean is as good as the turn's end points). A right turn is then refused
+#: only with a bias within 4 % of the turn rate of -2 turn rates (-0.1 rad/s at 3 deg/s is 8 % off: a note).
+MIRROR_RATE_TOL = 0.03 + 3 * 0.004
 
 
 def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[str]:
     """Refuse (InputError, one line naming the mirror and the fix) a turn whose gyro turns against the field
     ``result`` calibrates; else the notes: no gyro (not checked), or the check could not judge. A turn about the
     vertical cannot check the z axis's sign: negating z leaves the horizontal field turning the same way.
-    Where the raw gyro's heading turns the other way, its bias about the vertical (``_yaw_bias``) is removed and
-    the check run again; at one turn rate, where that cannot be fitted, a rate unlike a mirror's is a note."""
+    Where the turn rate varies, the sign of the slope of the gyro's yaw rate against the field's decides whatever the
+    gyro's bias (``_turn_sense``); at one rate, a heading turning against the gyro is refused only where the gyro's
+    rate is the field's (a mirror with an unbiased gyro), else said unchecked."""
     if turn is None:
         return []
     rec = turn.recording
@@ -61,33 +67,42 @@ def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[s
     force = _specific_force(turn, result)
     problems, judged = heading_rate(rec, field_body, force)
     # its first warning is the sign's (the mirror), else the rate's size (gyro units: a note, the heading is right)
-    if problems and problems[0].startswith(HEADING_AGAINST_GYRO):
-        rates = _yaw_rates(rec, field_body, force)   # the raw gyro integrated: a bias above the turn rate flips it
-        bias = None if rates is None else _yaw_bias(*rates)
-        if rates is not None and bias is None:
-            # one turn rate: a mirror turns the field as fast as the gyro, a bias b leaves |b| - rate: refused
-            # only where the sizes agree as a mirror's would (within MIRROR_RATE_TOL)
+    against = bool(problems) and problems[0].startswith(HEADING_AGAINST_GYRO)
+    rates = _yaw_rates(rec, field_body, force)
+    sense = None if rates is None else _turn_sense(*rates)
+    if sense is not None and sense[0] < 0:
+        _refuse_mirror(result, rec, f"{HEADING_AGAINST_GYRO}: the faster the gyro turns, the slower the field "
+                                    f"does (slope {sense[0]:+.2f} +- {sense[1]:.2f}, a mirror's is -1 whatever the "
+                                    "gyro's bias, a right turn's +1)")
+    if sense is not None and against:
+        assert rates is not None
+        bias = float(np.mean(rates[1] - rates[0]))
+        return [f"{STEP_NAMES['turn']}: the gyro's yaw rate agrees with the magnetometer's heading once its bias of "
+                f"{np.degrees(bias):+.2f} deg/s about the vertical (the mean difference of the two rates, the slope "
+                f"of one against the other {sense[0]:+.2f} +- {sense[1]:.2f}) is removed: calibrate the gyro's bias"]
+    if against:
+        if rates is not None:
+            # one turn rate: a mirror with an unbiased gyro turns as fast as the field, a bias b leaves |b| - rate
             size = float(np.mean(np.abs(rates[1])) / max(float(np.mean(np.abs(rates[0]))), 1e-12))
-            if not 1.0 / MIRROR_RATE_TOL <= size <= MIRROR_RATE_TOL:
+            if abs(size - 1.0) > MIRROR_RATE_TOL:
                 return [f"{STEP_NAMES['turn']}: {problems[0]}, but at {size:.2f} times the field's rate, not as fast "
-                        "as a mirror would: most likely a gyro bias above the turn rate, which a turn at one rate "
-                        f"cannot tell from a mirror; calibrate the gyro's bias, {_UNCHECKED}"]
-        if bias is not None:
-            down = -force.mean(axis=0) / np.linalg.norm(force.mean(axis=0))
-            unbiased = replace(rec, gyro_rad_s=np.asarray(rec.gyro_rad_s, dtype=float) - bias * down)
-            again, _ = heading_rate(unbiased, field_body, force)
-            if not (again and again[0].startswith(HEADING_AGAINST_GYRO)):
-                return [f"{STEP_NAMES['turn']}: the gyro's yaw rate agrees with the magnetometer's heading once its "
-                        f"bias of {np.degrees(bias):+.2f} deg/s about the vertical (the mean difference of the two rates) is "
-                        "removed: calibrate the gyro's bias"]
-        raise InputError(f"method {result.method}: {STEP_NAMES['turn']}: {problems[0]}. Read mirrored, every heading "
-                         "turns the wrong way round: if two magnetometer columns are swapped give them in order "
-                         "(--columns mx,my,mz,...), if one axis has the wrong sign negate it (--axes, the '!' accepts "
-                         "a mirror); if instead the gyro's (the IMU's) axes were mapped wrongly, fix --accel-axes, "
-                         f"not the magnetometer. {accel_kept(rec)}")
-    if not judged:
+                        f"as a mirror would (1 within {MIRROR_RATE_TOL:.0%}): a gyro bias above the turn rate or a "
+                        f"mirror with a biased gyro, which a turn at one rate cannot tell apart; calibrate the gyro's "
+                        f"bias or vary the turn rate (stand still a while), {_UNCHECKED}"]
+            problems[0] += (f", as fast as the field turns ({size:.2f} times): a mirror, unless the gyro's bias is "
+                            "twice the turn rate against it (calibrate the gyro's bias)")
+        _refuse_mirror(result, rec, problems[0])
+    if not judged and sense is None:
         return [f"{STEP_NAMES['turn']}: the gyro turned too little or too few samples are usable, {_UNCHECKED}"]
     return [f"{STEP_NAMES['turn']}: {line}" for line in problems]
+
+
+def _refuse_mirror(result: MethodResult, rec, finding: str) -> None:
+    raise InputError(f"method {result.method}: {STEP_NAMES['turn']}: {finding}. Read mirrored, every heading "
+                     "turns the wrong way round: if two magnetometer columns are swapped give them in order "
+                     "(--columns mx,my,mz,...), if one axis has the wrong sign negate it (--axes, the '!' accepts "
+                     "a mirror); if instead the gyro's (the IMU's) axes were mapped wrongly, fix --accel-axes, "
+                     f"not the magnetometer. {accel_kept(rec)}")
 
 
 def _yaw_rates(rec, field_body: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -113,21 +128,16 @@ def _yaw_rates(rec, field_body: np.ndarray, force: np.ndarray) -> tuple[np.ndarr
     return field_rate[::k], gyro_rate[::k]
 
 
-def _yaw_bias(field_rate: np.ndarray, gyro_rate: np.ndarray) -> float | None:
-    """The gyro's bias about the vertical (rad/s): its yaw rate's mean excess over the field's (``_yaw_rates``) once
-    the slope of one against the other is surely positive; None where the turn rate varies too little to tell a bias
-    from a slope (the slope not
-    ``BIAS_SLOPE_SIGMA`` standard errors above zero): a mirror turns the field the wrong way (slope -1), which no
-    bias explains."""
+def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray) -> tuple[float, float] | None:
+    """The slope of the gyro's yaw rate against the field's turn rate (``_yaw_rates``) and its standard error, where
+    its sign is sure (``BIAS_SLOPE_SIGMA``); None where the turn rate varies too little to tell a bias from a slope.
+    A bias moves the intercept only; a mirror turns the field the wrong way (slope -1), which no bias explains.
+    (Noise in the field's rate attenuates the slope, 0.6-0.7 for 1 in the test's warped turn: its sign is kept.)"""
     if not np.std(field_rate) > 0:
         return None
     coef, cov = np.polyfit(field_rate, gyro_rate, 1, cov=True)
-    slope = float(coef[0])
-    if not slope > BIAS_SLOPE_SIGMA * math.sqrt(max(cov[0, 0], 0.0)):
-        return None
-    # the sign settled, the bias is the mean difference (the fitted intercept is biased by the slope, which the
-    # field rate's noise and soft iron attenuate: 0.58 for 1 in the test's warped turn)
-    return float(np.mean(gyro_rate - field_rate))
+    slope, std = float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))
+    return (slope, std) if abs(slope) > BIAS_SLOPE_SIGMA * std else None
 
 
 def _specific_force(turn: Prepared, result: MethodResult) -> np.ndarray:

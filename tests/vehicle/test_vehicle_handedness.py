@@ -17,10 +17,13 @@ import pytest
 from compasscal.core.errors import FitRefused, InputError
 from compasscal.simulation.vehicle import SIM_SITE, site_field
 from compasscal.vehicle import run_vehicle, simulate_vehicle
-from compasscal.vehicle.handedness import NO_GYRO_NOTE
+from compasscal.vehicle.handedness import NO_GYRO_NOTE, check_turn_handedness
+from compasscal.vehicle.methods import Site, turn_only
+from compasscal.vehicle.steps import prepare
 from compasscal.vehicle.turn_checks import GAIN_MISMATCH_REFUSE, GAIN_MISMATCH_WARN, check_turn_scale
 
 SITE = {"lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"], "date": SIM_SITE["date"]}
+SITE_OBJ = Site(SIM_SITE["lat"], SIM_SITE["lon"], SIM_SITE["alt_km"], SIM_SITE["date"])
 
 
 @pytest.fixture(scope="module")
@@ -164,18 +167,59 @@ def biased(rec, bias_z_rad_s):
 
 def test_a_gyro_bias_above_the_turn_rate_is_not_taken_for_a_mirror(sim):
     turn = sim.recordings["turn"]
-    # the rate varies: the bias is the intercept (-0.15 rad/s, above the fastest 0.08 rad/s), removed and said
+    # the rate varies: the slope is surely positive, the bias (-0.15 rad/s, above the fastest 0.08 rad/s) the mean
+    # difference, removed and said
     r = run_vehicle({"turn": biased(varying_rate(turn), -0.15)}, method="turn-only", **SITE)
     said = [n for n in r.notes if "once its bias" in n]
     assert len(said) == 1 and re.search(r"bias of -8\.[5-9]\d deg/s", said[0]), r.notes
-    # one rate (3 deg/s) and a 5.2 deg/s bias (an uncalibrated MEMS gyro): the gyro reads 0.71x the field's rate,
-    # not a mirror's 1x: a note, not a refusal (review of vehhand, probe7)
-    r = run_vehicle({"turn": biased(turn, -0.09)}, method="turn-only", **SITE)
-    assert any("gyro bias above the turn rate" in n for n in r.notes), r.notes
+    # one rate (3 deg/s) and a 5.7 deg/s bias (an uncalibrated MEMS gyro): the gyro reads 0.92x the field's rate,
+    # not a mirror's 1x within MIRROR_RATE_TOL: a note, not a refusal (it was refused within the old 20 %)
+    r = run_vehicle({"turn": biased(turn, -0.1)}, method="turn-only", **SITE)
+    assert any("a turn at one rate cannot tell apart" in n for n in r.notes), r.notes
     # mirrors are still refused, at one rate or varying
     for rec in (turn, varying_rate(turn)):
         with pytest.raises(InputError, match="heading turns against the gyro's yaw rate"):
             run_vehicle({"turn": mirrored(rec)}, method="turn-only", **SITE)
+
+
+@pytest.fixture(scope="module")
+def fitted(sim):
+    """The turn-only fit of the right and the mirrored turn (unbiased gyro), which the check judges: the gyro's bias
+    about the vertical moves neither the fit's offset nor its matrix, so the check is run on the biased turns with
+    them (one fit, not 28)."""
+    turn = sim.recordings["turn"]
+    return {sense: turn_only(prepare("turn", rec), SITE_OBJ) for sense, rec in (("right", turn), ("mirror", mirrored(turn)))}
+
+
+#: the check's answer on a turn with the gyro biased about the vertical (rad/s; the turn is 0.052 rad/s): R refused as
+#: a mirror, N a note that it could not tell, A accepted without one. The gyro can tell a mirror whatever its bias where
+#: the rate varies (the slope's sign); at one rate a right turn with bias b reads as a mirror with bias b + 2 rates, so
+#: a mirror is refused where its gyro is unbiased (0) and said unchecked where the gyro's rate is not the field's
+#: (+0.05..+0.2); a mirror whose bias (-0.1, -0.2) reverses the gyro reads as a right turn the other way round with an
+#: unbiased gyro (A). A right turn is never refused; -0.05 all but stops the gyro's heading (N: turned too little).
+CONFUSION = {
+    ("one", "right"): "A A N A N A N",
+    ("one", "mirror"): "R N N N A N A",
+    ("varying", "right"): "A A N A N A N",
+    ("varying", "mirror"): "R R R R R R R",
+}
+BIASES = (0.0, 0.05, -0.05, 0.1, -0.1, 0.2, -0.2)
+
+
+@pytest.mark.parametrize("rate, sense", sorted(CONFUSION))
+def test_the_handedness_confusion_table(sim, fitted, rate, sense):
+    turn = sim.recordings["turn"]
+    turn = varying_rate(turn) if rate == "varying" else turn
+    turn = mirrored(turn) if sense == "mirror" else turn
+    got = []
+    for bias in BIASES:
+        try:
+            notes = check_turn_handedness(prepare("turn", biased(turn, bias)), fitted[sense])
+            got.append("N" if notes else "A")
+        except InputError as err:
+            assert "heading turns against the gyro's yaw rate" in str(err)
+            got.append("R")
+    assert " ".join(got) == CONFUSION[(rate, sense)], dict(zip(BIASES, got))
 
 
 def test_the_mirror_refusal_names_the_imu_mapping_too(sim):
