@@ -14,15 +14,17 @@ is not there."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+
 import numpy as np
 
 from ..core.errors import InputError
 from ..estimators.gravity import Prepared
-from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, gyro_disagreement, heading_rate, not_checked,
-                                   unexplained_gyro)
+from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, check_conventions, gyro_disagreement,
+                                   heading_rate, not_checked, unexplained_gyro)
 from ..pipeline.kinematic import gyro_agreement
 from .common import MethodResult
-from .steps import STEP_NAMES
+from .steps import STEP_NAMES, Bench
 
 #: why the handedness goes unchecked without a usable gyro: nothing else in the recordings can tell a mirror
 _UNCHECKED = ("so the magnetometer's handedness is not checked: a magnetometer read mirrored (two columns swapped or "
@@ -140,6 +142,32 @@ def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray) -> tuple[float, f
     return (slope, std) if abs(slope) > BIAS_SLOPE_SIGMA * std else None
 
 
+def check_dip_sign(preps: dict[str, Prepared | None], result: MethodResult, inclination_deg: float | None,
+                   bench: Bench | None = None) -> None:
+    """Refuse (InputError, calibrate's dip-sign check) a calibration in the accelerometer's frame whose field dips
+    against the site's model inclination on a mounted recording (the turn, the vehicle-level pose). Every recording
+    read mirrored alike (the bench too) is fitted by the bench as the rotation nearest the mirror, 180 deg, with the
+    dip reversed: the field comes out negated, which turns with the gyro as the true field does (no turn sees it)
+    and puts every heading 180 deg off (paper, tilt-aware, known-heading accepted it so); known-heading's offset
+    then makes its one pose dip right, so the bench's own fit (``bench``, in its frame) is checked first."""
+    if inclination_deg is None:
+        return
+    fits = [] if bench is None or bench.frame != "accelerometer" else [("bench", bench.offset, bench.matrix)]
+    if result.frame == "accelerometer":
+        fits += [(key, result.offset, result.matrix) for key in ("turn", "vehicle_level")]
+    for key, offset, matrix in fits:
+        prep = preps.get(key)
+        if prep is None or prep.recording.accel_mps2 is None:
+            continue
+        rec = replace(prep.recording, gyro_rad_s=None)   # the gyro is the turn check's: the dip's sign alone here
+        field_body = (np.asarray(rec.mag, dtype=float) - offset) @ matrix.T
+        try:
+            check_conventions(rec, field_body=field_body, expected_inclination_deg=inclination_deg)
+        except InputError as err:
+            raise InputError(f"method {result.method}: {STEP_NAMES[key]}: {err}; or every recording was read "
+                             "mirrored (two magnetometer columns swapped: --columns; one axis negated: --axes)") from None
+
+
 def _specific_force(turn: Prepared, result: MethodResult) -> np.ndarray:
     """The turn's accelerometer, or where it has none the specific force of a vehicle standing in the fit's level
     frame (turn-only's; else the sensor's z axis down, as the methods assume without an accelerometer)."""
@@ -150,4 +178,4 @@ def _specific_force(turn: Prepared, result: MethodResult) -> np.ndarray:
     return np.tile(-9.80665 * down / np.linalg.norm(down), (len(rec), 1))
 
 
-__all__ = ["NO_GYRO_NOTE", "check_turn_handedness"]
+__all__ = ["NO_GYRO_NOTE", "check_dip_sign", "check_turn_handedness"]

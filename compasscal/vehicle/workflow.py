@@ -26,7 +26,7 @@ from ..pipeline import MAX_HEADING_ERROR_DEG, run_joint_or_full
 from ..data.recording import Recording, site_from_gps
 from ..geomag import automatic_model
 from .common import MethodResult, Site, fmt_vector, wmm
-from .handedness import check_turn_handedness
+from .handedness import check_dip_sign, check_turn_handedness
 from .known_heading import known_heading
 from .methods import METHODS
 from .paper import paper
@@ -354,8 +354,10 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     kw: dict[str, Any] = dict(heading_deg=heading_deg, heading_std_deg=heading_std_deg, gain=gain)
     result = run_method(chosen, preps, bench, site, **kw)
     judge(result, max_heading_error_deg)
-    if chosen != "known-heading":   # the methods that fit the turn: a mirrored magnetometer fits it as well
-        notes += check_turn_handedness(preps["turn"], result)
+    # every method, known-heading too: a turn given with it is the mounted compass's as well, and a mirror turns it
+    # the wrong way round whichever step the calibration came from
+    notes += check_turn_handedness(preps["turn"], result)
+    check_dip_sign(preps, result, None if site is None else wmm(site)["inclination_deg"], bench)
     alternatives: dict[str, MethodResult | str] = {chosen: result}
     if compare:
         for name in METHODS:

@@ -228,3 +228,29 @@ def test_the_mirror_refusal_names_the_imu_mapping_too(sim):
     message = str(err.value)
     assert "\n" not in message and "fix --accel-axes, not the magnetometer" in message
     assert "Give --accel-axes as well (" in message
+
+
+# ------------------------------------------------------------------------------------------------ every method
+def test_every_method_refuses_every_recording_read_mirrored(sim):
+    """Every recording read with mx, my swapped (--columns wrong for all): the bench fits the rotation nearest the
+    mirror (180 deg, the dip reversed), so the field comes out negated, which turns with the gyro as the true field
+    does; paper, tilt-aware and known-heading handed out a calibration 180 deg off. The bench's dip against the
+    site's model inclination (+59.5 deg) refuses it, for every method that writes a calibration."""
+    recs = {k: mirrored(v) for k, v in sim.recordings.items() if k != "reference"}
+    for method in ("paper", "tilt-aware", "known-heading"):
+        with pytest.raises(InputError, match=rf"method {method}: step 1 \(--bench\): the measured dip -59\.\d deg has "
+                                             r"the opposite sign .* columns swapped: --columns"):
+            run_vehicle(recs, method=method, heading_deg=sim.truth["heading_deg"], **SITE)
+    with pytest.raises(InputError, match="heading turns against the gyro's yaw rate"):
+        run_vehicle(recs, method="turn-only", **SITE)
+
+
+def test_known_heading_checks_a_turn_given_with_it(sim):
+    """known-heading takes its offset from one pose, which a mirror does not change; a turn given with it is the
+    mounted compass's too, so its gyro checks the handedness as for the methods that fit it."""
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    kw = dict(method="known-heading", heading_deg=sim.truth["heading_deg"], **SITE)
+    right = run_vehicle(recs, **kw)
+    assert not any("handedness" in n or "gyro" in n for n in right.notes), right.notes
+    with pytest.raises(InputError, match="method known-heading: step 3 \\(--turn\\): the magnetometer heading turns"):
+        run_vehicle({**recs, "turn": mirrored(recs["turn"])}, **kw)
