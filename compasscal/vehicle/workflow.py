@@ -351,6 +351,8 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     if method is None:
         notes.append(f"method {chosen} chosen ({'accelerometer data present' if chosen == 'tilt-aware' else 'default for the recordings given'})")
     bench = bench_step(preps["bench"], model=bench_model) if preps["bench"] is not None else None
+    if bench is not None:   # calibrate's warnings on it: a mirror fitted as a 180-deg mount, where no site refuses it
+        notes += [f"{STEP_NAMES['bench']}: {w}" for w in bench.run.calibration.warnings]
     kw: dict[str, Any] = dict(heading_deg=heading_deg, heading_std_deg=heading_std_deg, gain=gain)
     result = run_method(chosen, preps, bench, site, **kw)
     judge(result, max_heading_error_deg)

@@ -254,3 +254,15 @@ def test_known_heading_checks_a_turn_given_with_it(sim):
     assert not any("handedness" in n or "gyro" in n for n in right.notes), right.notes
     with pytest.raises(InputError, match="method known-heading: step 3 \\(--turn\\): the magnetometer heading turns"):
         run_vehicle({**recs, "turn": mirrored(recs["turn"])}, **kw)
+
+
+def test_without_a_site_the_bench_says_its_mirror(sim):
+    """No site: the dip's sign is the magnetic hemisphere's, so a bench read mirrored cannot be refused; calibrate's
+    warning on the bench (a 180-deg mount with the dip reversed, or a mirror) is passed on, not dropped."""
+    recs = {k: mirrored(v) for k, v in sim.recordings.items() if k not in ("reference", "bench_level")}
+    r = run_vehicle(recs, method="tilt-aware")
+    said = [n for n in r.notes if n.startswith("step 1 (--bench): mounting rotation 180")]
+    assert len(said) == 1 and "an axis is mirrored" in said[0] and "dip's sign reversed" in said[0], r.notes
+    right = run_vehicle({k: v for k, v in sim.recordings.items() if k not in ("reference", "bench_level")},
+                        method="tilt-aware")
+    assert not [n for n in right.notes if n.startswith("step 1 (--bench)")], right.notes
