@@ -69,6 +69,18 @@ MAGNITUDE_RATIO_RANGE = (0.5, 2.0)
 #: sensor turned through its orientations cannot read that, so the readings are in a unit far larger than assumed
 #: (nT read as uT, ...) and calibrate to the hard iron alone, whose size may be the field's by chance
 RAW_NEAR_ZERO_SHARE = 0.05
+#: the field scatter (std |b| / F) of readings a calibration is applied to, over the scatter its own fit recorded,
+#: beyond which the readings are likely another sensor's (or heavily disturbed). Set on the tuning recordings
+#: (benchmarks/real/manifest.toml; fitted on 60 %, applied to the rest and to the other tuning recordings): one
+#: sensor's held-back rows reach 1.26x, other BROAD trials of that sensor type 3.0x (4.6x with a magnet attached),
+#: magcal_fixture_ab's calibration on other sensors' recordings 10.6x-123x
+SCATTER_RATIO_LIMIT = 5.0
+#: ... times the recorded scatter's own sampling spread: a std from ``dof`` residuals has a relative spread of about
+#: 1/sqrt(2 dof); the recorded figure is taken this many of those spreads high (24 shots: x1.55, 8000: x1.03)
+SCATTER_SAMPLING_SIGMAS = 3.0
+#: and never below this scatter (% of F): the tuning recordings' held-back rows scatter 0.26-3.5 %, so a scatter
+#: under 1 % is no sign of another sensor however clean (simulated: 0.01 %) the fit was
+SCATTER_FLOOR_PCT = 1.0
 #: a stored matrix this ill-conditioned is a collapsed fit, whatever wrote it
 MAX_FILE_CONDITION = 1e3
 
@@ -217,6 +229,29 @@ class Calibration:
                              f"hard iron alone; the recording's units or the calibration do not match; check --units "
                              f"(the calibration is in {self.units})")
         return ratio
+
+    def scatter_warning(self, calibrated: np.ndarray) -> str | None:
+        """A warning when the calibrated field's magnitude scatters far more than in the calibration's own fit
+        (SCATTER_RATIO_LIMIT): the readings are likely another sensor's, which ``check_magnitude`` cannot see when
+        the magnitudes are alike on the median; None when it does not, or when the file records no scatter."""
+        recorded = self.quality.field_scatter_pct
+        if recorded is None or not math.isfinite(recorded):
+            return None
+        with np.errstate(invalid="ignore"):
+            norms = np.linalg.norm(calibrated, axis=-1)
+        norms = norms[np.isfinite(norms)]
+        if norms.size < 2:
+            return None
+        applied = 100.0 * float(np.std(norms)) / self.field_strength
+        dof = self.quality.residual_dof or self.quality.n_samples or 0
+        spread = 1.0 + (SCATTER_SAMPLING_SIGMAS / math.sqrt(2.0 * dof) if dof > 0 else 1.0)
+        limit = max(SCATTER_RATIO_LIMIT * recorded * spread, SCATTER_FLOOR_PCT)
+        if applied <= limit:
+            return None
+        return (f"the calibrated field's magnitude scatters {applied:.3g} % of the field strength here, "
+                f"{applied / max(recorded, 1e-12):.3g} times the {recorded:.3g} % of the calibration's own fit "
+                f"(more than {limit:.3g} %): the calibration is likely another sensor's, or this recording is "
+                "strongly disturbed; check that the calibration file belongs to this sensor")
 
     def invert(self, calibrated: np.ndarray) -> np.ndarray:
         """Raw readings that would calibrate to ``calibrated`` (used by simulators and exporters' checks)."""

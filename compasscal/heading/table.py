@@ -424,6 +424,9 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     if n:   # the unit check first: it names the unit that fits (the one apply makes)
         require_readings_unit(calibration, field_body, recording.units)
         calibration.check_magnitude(field_body, expected, f" ({expected_source})")
+        scatter = calibration.scatter_warning(field_body)   # the check apply makes too
+        if scatter:
+            warnings_.append(scatter)
 
     # ---- dip
     dip_error, reference_dip, reference_dip_source = _dip_error(recording, field_body, inclination, model, notes)

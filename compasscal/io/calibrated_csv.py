@@ -9,6 +9,7 @@ must read) is read whole and written by the same writer: the output is the same 
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, replace
 from typing import Callable, Iterable
 
@@ -127,6 +128,9 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
         # before the output is put in place; the unit check first: it names the unit that fits
         require_readings_unit(cal, calibrated, stated or cal.units)
         cal.check_magnitude(calibrated)
+    scatter = cal.scatter_warning(calibrated)   # the magnitude alike on the median, the spread another sensor's
+    if scatter:
+        warnings.warn(scatter, stacklevel=3)
     warn_dropped_sidecar(output)   # an extracted table's sidecar at the path describes the table replaced
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
 
