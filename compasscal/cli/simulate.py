@@ -29,6 +29,43 @@ def truth_path(output: str) -> Path:
     return p.with_name(p.stem + ".truth.json")
 
 
+#: what simulate writes: a CSV, under this extension only (a .ulg or .bin name would hold CSV text that no log
+#: reader reads, and <stem>.truth.json then maps back to one output only)
+OUTPUT_SUFFIX = ".csv"
+
+
+def check_output_suffix(output: str) -> None:
+    """InputError for an output simulate cannot write under its name (it writes CSV text only)."""
+    suffix = Path(output).suffix
+    if suffix.lower() != OUTPUT_SUFFIX:
+        given = f"extension {suffix!r}" if suffix else "no extension"
+        raise InputError(f"-o {output}: simulate writes CSV only ({given}); give a name ending in {OUTPUT_SUFFIX}, "
+                         f"e.g. -o {Path(output).stem or 'sim'}{OUTPUT_SUFFIX}")
+
+
+def _truth_owner(truth: dict) -> str | None:
+    """Whose truth a truth file is: the recording of a plain or flight simulation, the files of a vehicle one;
+    None for a file that does not say (written before it did)."""
+    if isinstance(truth.get("recording"), str):
+        return truth["recording"]
+    if isinstance(truth.get("files"), dict):
+        return ", ".join(sorted(map(str, truth["files"].values())))
+    return None
+
+
+def refuse_foreign_truth(truth_file: Path, owner: str) -> None:
+    """InputError when ``truth_file`` exists and is another output's truth (the same stem: sim.csv's and a vehicle
+    simulation -o sim's share sim.truth.json): replacing it would leave that output without its truth."""
+    try:
+        existing = json.loads(truth_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return   # no truth there (or none compasscal wrote): nothing of another output's to lose
+    other = _truth_owner(existing) if isinstance(existing, dict) else None
+    if other is not None and other != owner:
+        raise InputError(f"{truth_file} is the truth of {other}, another simulation's output: writing this one "
+                         f"would replace it; choose another -o name (or remove {truth_file.name})")
+
+
 #: options that shape one kind of simulation, with their defaults; given to another kind they would be ignored
 SHAPE_DEFAULTS = {"motion": "sphere", "field_strength": 50.0, "dip": 60.0, "max_tilt": 20.0, "misalignment": 0.0,
                   "vehicle_tilt": 3.0, "vehicle_soft_iron": 0.0}
@@ -71,7 +108,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle-soft-iron", type=float,
                    help="scenario vehicle: relative size of the vehicle's soft iron (e.g. 0.05; default 0)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", required=True, help="CSV to write")
+    p.add_argument("-o", "--output", required=True,
+                   help="CSV to write (a name ending in .csv; --scenario vehicle: the stem of its files)")
     p.set_defaults(func=run)
 
 
@@ -92,8 +130,11 @@ def run(args: argparse.Namespace) -> int:
         csv_paths, truth_file, plan_file = vehicle_simulation_paths(args.output)
         # every file it will write, checked before the first is written (as for the other scenarios)
         check_outputs(files=[*map(str, csv_paths.values()), str(truth_file), str(plan_file)])
+        refuse_foreign_truth(truth_file, ", ".join(sorted(p.name for p in csv_paths.values())))
     else:
+        check_output_suffix(args.output)
         check_outputs(files=[args.output, truth_path(args.output)])
+        refuse_foreign_truth(truth_path(args.output), Path(args.output).name)
     if args.scenario == "flight":
         duration = 600.0 if args.samples is None else args.samples / FLIGHT_RATE_HZ
         csv_path, tpath = write_flight_csv(args.output, seed=args.seed, noise_ut=args.noise, duration_s=duration)
@@ -127,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
     columns = {(f"{k}_{unit_tag}" if k in ("mx", "my", "mz") else k): v for k, v in columns.items()}
     write_table(args.output, columns, precision=12)
     tpath = truth_path(args.output)
-    write_text_atomic(tpath, json.dumps(sim.truth.to_dict(), indent=2) + "\n")
+    write_text_atomic(tpath, json.dumps({**sim.truth.to_dict(), "recording": Path(args.output).name}, indent=2)
+                      + "\n")
     print(f"{len(rec)} samples ({sim.truth.motion}, {rec.units}) -> {args.output}; truth -> {tpath}")
     return 0

@@ -161,5 +161,6 @@ def write_flight_csv(path: str | os.PathLike, *, seed: int = 0, duration_s: floa
     out = Path(path)
     write_table(out, cols, precision=10)
     tpath = out.with_name(out.stem + ".truth.json")
-    write_text_atomic(tpath, json.dumps(truth.to_dict(), indent=2) + "\n")
+    # "recording": whose truth it is (compasscal simulate refuses to replace another output's)
+    write_text_atomic(tpath, json.dumps({**truth.to_dict(), "recording": out.name}, indent=2) + "\n")
     return out, tpath

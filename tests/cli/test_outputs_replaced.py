@@ -37,7 +37,7 @@ def _argv(command: str, rec, cal, out) -> list[str]:
                                      "export c", "export matlab", "export ardupilot", "flight"])
 def test_an_existing_output_is_replaced_whole_and_keeps_its_mode(command, files, tmp_path, capsys):
     rec, cal = files
-    out = tmp_path / "out.txt"
+    out = tmp_path / ("out.csv" if command == "simulate" else "out.txt")   # simulate writes .csv names only
     out.write_text(OLD)
     out.chmod(0o640)
     assert main(_argv(command, rec, cal, out) + ["-q"]) == 0, capsys.readouterr().err
