@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..core.atomic import STDOUT_SHOWN, is_stdout
 from ..core.errors import CompassCalError
 from ..data.calibration import Calibration
 from ..data.recording import Recording
@@ -20,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Write calibrated readings W @ (raw - o); rows with NaN stay NaN.")
     p.add_argument("calibration", help="calibration file (compasscal/1 JSON)")
     p.add_argument("input", help="recording to calibrate; '-' reads a CSV from standard input")
-    p.add_argument("-o", "--output", required=True, help="CSV to write (t, mx, my, mz, [ax, ay, az, gx, gy, gz])")
+    p.add_argument("-o", "--output", required=True, help="CSV to write (t, mx, my, mz, [ax, ay, az, gx, gy, gz]); '-' writes it to standard "
+                   "output (the summary then goes to standard error)")
     add_input_options(p)
     p.set_defaults(func=run)
 
@@ -51,8 +53,11 @@ def run(args: argparse.Namespace) -> int:
     if summary.adopted_units:
         print(f"note: no unit given or in the header: readings taken in the calibration's unit "
               f"({summary.adopted_units})", file=sys.stderr)
-    print(f"{summary.rows} samples calibrated ({cal.units}, accel in m/s^2) -> {args.output}"
-          + (f"; {summary.rows_missing} rows with missing readings kept as empty" if summary.rows_missing else ""))
+    # -o -: the table is standard output, the summary goes to standard error
+    print(f"{summary.rows} samples calibrated ({cal.units}, accel in m/s^2) -> "
+          f"{STDOUT_SHOWN if is_stdout(args.output) else args.output}"
+          + (f"; {summary.rows_missing} rows with missing readings kept as empty" if summary.rows_missing else ""),
+          file=sys.stderr if is_stdout(args.output) else sys.stdout)
     return 0
 
 

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 
+from ..core.atomic import STDOUT_SHOWN, is_stdout
 from ..core.errors import InputError
 from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
                      require_same_axes, summary_stream)
@@ -56,7 +57,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "as flight reads it; for a recording without that signal, apply the term at zero "
                              "(the heading then keeps that interference: said in the output)")
     parser.add_argument("-o", "--output", default=None, metavar="HEADING.csv",
-                        help="per-sample table to write; without it only the summary is printed")
+                        help="per-sample table to write ('-': standard output, the summary then on standard "
+                             "error); without it only the summary is printed")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON document on standard output (messages go to standard "
                              "error)")
@@ -78,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     check_location(args.lat, args.lon, args.alt_km)
     check_number("--field-tolerance-pct", args.field_tolerance_pct, 1e-6, 1e3, "%")
     check_number("--dip-tolerance-deg", args.dip_tolerance_deg, 1e-6, 90.0, "deg")
+    to_stdout = is_stdout(args.output)
+    if to_stdout and args.json:
+        raise InputError("-o - and --json both write standard output: give the table a file name, or drop one")
     check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
     calibration = Calibration.load(args.cal)
     fitted = load_fitted_input(args, args.recording, calibration)
@@ -100,12 +105,13 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         write_table(args.output, table.columns())
     # -q: nothing but errors when a table, report or document was asked for; the summary alone is still printed
-    out = summary_stream(args, stdout_taken=args.json, delivered=bool(args.output or args.report or args.json))
+    out = summary_stream(args, stdout_taken=args.json or to_stdout,
+                         delivered=bool(args.output or args.report or args.json))
     if not args.json:
         for line in lines:
             print(line, file=out)
     if args.output:
-        print(f"wrote {args.output}", file=out)
+        print(f"wrote {STDOUT_SHOWN if to_stdout else args.output}", file=out)
     if page:
         print(f"report written to {page}", file=out)
     if args.json:

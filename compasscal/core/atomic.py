@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import os
 import re
 import secrets
@@ -53,12 +54,26 @@ def output_target(path: str | os.PathLike) -> Path:
     return Path(os.path.realpath(os.fspath(path)))
 
 
+#: the output name that means standard output (as calibrate -o - always had it)
+STDOUT = "-"
+#: how ``delivered`` names standard output
+STDOUT_SHOWN = "standard output"
+
+
+def is_stdout(path: str | os.PathLike | None) -> bool:
+    """``-``: standard output, not a file named "-" (write ./- for that)."""
+    return path is not None and os.fspath(path) == STDOUT
+
+
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = ()) -> Path:
     """Refuse (InputError, one line naming the fix) an output path that cannot be written atomically, or that is
-    one of ``inputs`` (by resolved path or inode: writing it would destroy the input). Returns the target."""
+    one of ``inputs`` (by resolved path or inode: writing it would destroy the input). Returns the target.
+    ``-`` is standard output: always writable, never an input (a ``-`` input is standard input)."""
     shown = os.fspath(path)
     if not shown:
         raise InputError("the output file name is empty")
+    if is_stdout(shown):
+        return Path(STDOUT)
     target = output_target(path)
     try:  # the path itself, followed: /dev/stdout resolves to "pipe:[N]", which has no name to stat
         st = os.stat(path)
@@ -114,7 +129,12 @@ def _same_file(target: Path, source: str | os.PathLike) -> bool:
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
-    """Open a temporary file beside ``path``'s target; put it in place only if the block finishes without error."""
+    """Open a temporary file beside ``path``'s target; put it in place only if the block finishes without error.
+    ``-``: standard output, which receives the text only once the block has finished (a failure writes nothing)."""
+    if is_stdout(path):
+        with _stdout_when_done(mode, **kwargs) as handle:
+            yield handle
+        return
     target = check_output(path)
     try:
         mode_bits = stat.S_IMODE(os.stat(target).st_mode)  # keep the permissions of the file we replace
@@ -140,6 +160,34 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[
         if tmp_name is not None:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp_name)
+
+
+@contextlib.contextmanager
+def _stdout_when_done(mode: str, **kwargs) -> Iterator[IO]:
+    """A private temporary file, copied to standard output when the block finishes without error (a refusal
+    found after the last row, as apply's magnitude check, then leaves standard output empty, as a file's rename
+    leaves no file)."""
+    import shutil
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryFile("w+b") as raw:
+        text = "b" not in mode
+        handle: IO = io.TextIOWrapper(raw, **kwargs) if text else raw
+        yield handle
+        handle.flush()
+        raw.seek(0)
+        sys.stdout.flush()   # what the command printed before comes first
+        out = getattr(sys.stdout, "buffer", None)
+        if out is not None:
+            shutil.copyfileobj(raw, out)
+            out.flush()
+        else:   # a text-only stream (a test's capture): decoded as written
+            sys.stdout.write(raw.read().decode(kwargs.get("encoding") or "utf-8"))
+            sys.stdout.flush()
+        if text:
+            handle.detach()   # the temporary is closed by its own block
+        _delivered.append(STDOUT_SHOWN)
 
 
 def _commit(tmp_name: str, target: Path, shown: str) -> None:
