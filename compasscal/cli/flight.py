@@ -16,7 +16,7 @@ from ..flight.lag import lag_summary
 from ..flight.linear import STRUCTURES
 from ..flight.still import STILL_VERDICT, StillFit
 from ..core.limits import MAX_HEADING_ERROR_DEG
-from ..core.units import convert_field
+from ..core.units import FIELD_UNITS_UT, convert_field, unit_to_ut
 from .common import check_outputs, summary_stream
 from .heading import parse_date
 from .parser import COMMANDS
@@ -54,7 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="refuse a compass whose predicted heading error exceeds this (deg, default %(default)s, as "
                         "calibrate): exit 3")
     p.add_argument("--report", default=None, metavar="DIR", help="write an HTML report with figures into DIR")
-    p.add_argument("--units", default=None, help="magnetometer unit of a CSV (default: from its header, else uT)")
+    p.add_argument("--units", default=None,
+                   help="magnetometer unit, replacing the one the log records (default: a log's own; a CSV's from "
+                        "its header, else uT); a physical unit (uT, nT, T, gauss, mgauss): the fit compares the "
+                        "readings with the field model's, which raw counts have no size to compare with")
     p.add_argument("--json", action="store_true",
                    help="print one JSON document on standard output: the calibration (compasscal/1), or with "
                         "--instance all {compasses: {N: calibration}, refused: {N: reason}, trusted: N}; the "
@@ -170,6 +173,10 @@ def run(args: argparse.Namespace) -> int:
     instance = args.instance.strip().lower()
     if instance != "all" and not instance.isdigit():
         raise InputError(f"--instance must be a number or 'all', not {args.instance!r}")
+    if args.units is not None and unit_to_ut(args.units) is None:   # an unknown unit is refused by its name here
+        raise InputError(f"--units {args.units}: flight fits the readings to the geomagnetic model's field, in a "
+                         "physical unit; raw counts have no size in uT: give the unit the log's magnetometer is in "
+                         f"({', '.join(u for u, size in FIELD_UNITS_UT.items() if size is not None)})")
     check_flight_outputs(args, instance)
     reuse_freed_memory()
     position = None

@@ -51,13 +51,23 @@ def physical_unit_ut(unit: str) -> float:
     return size
 
 
+def format_field_ut(value_ut: float) -> str:
+    """A field size for a message: ``52.3 uT``; under 0.1 uT in nT (0.00048 uT is ``0.48 nT``, not ``0.0 uT``)."""
+    if abs(value_ut) >= 0.1 or value_ut == 0 or not math.isfinite(value_ut):
+        return f"{value_ut:.1f} uT"
+    return f"{value_ut * 1e3:.3g} nT"
+
+
 def convert_field(values, from_unit: str, to_unit: str):
     """Convert field values between physical units; raw counts cannot be converted without a scale."""
     a, b = unit_to_ut(from_unit), unit_to_ut(to_unit)
     if a is None or b is None:
         if normalise_unit(from_unit) == normalise_unit(to_unit):
             return values
-        raise InputError(f"cannot convert raw counts to {to_unit} without a counts-per-unit scale")
+        counts, other = (from_unit, to_unit) if a is None else (to_unit, from_unit)
+        raise InputError(f"cannot convert {from_unit} to {to_unit}: {counts} (raw counts) have no size in uT "
+                         f"without a counts-per-unit scale; give the readings' own unit (--units {other} if "
+                         f"they are in {other})")
     return values * (a / b)
 
 

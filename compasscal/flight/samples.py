@@ -136,7 +136,7 @@ def _track(log: FlightLog, position: tuple[float, float, float] | None, t: np.nd
                              "--alt-km) of the flight for the field model")
     if position is not None:
         return np.array([t[0], t[-1]]), np.array([position, position], dtype=np.float64)
-    raise InputError(f"{log.source}: the log has no position: pass --lat, --lon (and --alt) for the field model")
+    raise InputError(f"{log.source}: the log has no position: pass --lat, --lon (and --alt-km) for the field model")
 
 
 def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto", date: Any = None,

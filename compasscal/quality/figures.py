@@ -13,7 +13,7 @@ import numpy as np
 from ..core.arrays import every_column, row_norms
 from ..geometry.rotations import R_body_to_ned_from_euler, rot_z
 from ..core.limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
-from ..core.units import unit_to_ut, units_hint
+from ..core.units import format_field_ut, unit_to_ut, units_hint
 
 #: number of equal-area cells the unit sphere is divided into for coverage
 COVERAGE_CELLS = 100
@@ -233,7 +233,7 @@ def judge_matrix(offset: np.ndarray, matrix: np.ndarray, field_strength: float, 
         if to_ut is not None:
             figures["fitted_radius_uT"] = radius * to_ut
             if not EARTH_FIELD_UT[0] <= radius * to_ut <= EARTH_FIELD_UT[1]:
-                problems.append(f"implausible field strength {radius * to_ut:.1f} uT (Earth's field is "
+                problems.append(f"implausible field strength {format_field_ut(radius * to_ut)} (Earth's field is "
                                 f"{EARTH_FIELD_UT[0]:g}-{EARTH_FIELD_UT[1]:g} uT): check --units or magnetic "
                                 "disturbances near the sensor" + units_hint(radius, units))
     return problems, figures
