@@ -23,7 +23,8 @@ LAYERS = {
     "compasscal.live": 3, "compasscal.fleet": 3,
     "compasscal.export": 4, "compasscal.report": 4, "compasscal.cli": 4,
 }
-FACADE = {"compasscal"}
+#: the public facade, and ``python -m compasscal``'s entry point (it runs the command line, nothing imports it)
+FACADE = {"compasscal", "compasscal.__main__"}
 MAX_MODULE_LINES = 500
 
 
@@ -149,7 +150,7 @@ def test_imports_inside_functions_count(tmp_path):
 
 def test_top_level_is_folders():
     """Besides the facade and the version, every module sits in a folder that is one layer (issue 19)."""
-    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in {"__init__.py", "_version.py"})
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in {"__init__.py", "_version.py", "__main__.py"})
     assert loose == []
     folders = sorted(p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists())
     assert sorted(k.split(".")[1] for k in LAYERS if k != "compasscal._version") == folders

@@ -388,6 +388,10 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
             raise InputError(f"unknown gyro unit {gyro_units!r}; use rad/s or deg/s")
         if gyro_units == "deg/s":
             gyro = np.radians(gyro)
+    elif gyro_units != "rad/s":   # the default; another unit was asked for a gyro that is not there
+        warnings.warn(f"{Path(path).name}: --gyro-units {gyro_units} given, but the recording has no gyro readings "
+                      "(no gx, gy, gz values): the option changes nothing; drop it, or name the gyro columns with "
+                      "--columns", stacklevel=3)
     t = None
     for name in _TIME:
         if name in keys:

@@ -58,7 +58,7 @@ class FitView:
     """What the page shows of the newest refit."""
 
     state: LiveState = LiveState.COLLECTING
-    verdict: str = "keep turning: no samples yet"
+    verdict: str = "keep turning: not fitted yet"   # until the first refit, samples or not
     reason: str = ""
     run: Accepted | None = None
     preview_offset: np.ndarray | None = None
