@@ -172,8 +172,8 @@ def _stdout_when_done(mode: str, **kwargs) -> Iterator[IO]:
     import tempfile
 
     with tempfile.TemporaryFile("w+b") as raw:
-        text = "b" not in mode
-        handle: IO = io.TextIOWrapper(raw, **kwargs) if text else raw
+        wrapper = io.TextIOWrapper(raw, **kwargs) if "b" not in mode else None
+        handle: IO = raw if wrapper is None else wrapper
         yield handle
         handle.flush()
         raw.seek(0)
@@ -185,8 +185,8 @@ def _stdout_when_done(mode: str, **kwargs) -> Iterator[IO]:
         else:   # a text-only stream (a test's capture): decoded as written
             sys.stdout.write(raw.read().decode(kwargs.get("encoding") or "utf-8"))
             sys.stdout.flush()
-        if text:
-            handle.detach()   # the temporary is closed by its own block
+        if wrapper is not None:
+            wrapper.detach()   # the temporary is closed by its own block
         _delivered.append(STDOUT_SHOWN)
 
 

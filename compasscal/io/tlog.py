@@ -138,7 +138,45 @@ def read_tlog_log(path: str | os.PathLike) -> Log:
     finally:
         with contextlib.suppress(Exception):
             conn.close()
-    return _assemble(path, *found)
+    imu, rows, params, firmware = found
+    return _assemble(path, imu, rows, params, firmware, cut=tlog_truncation(path))
+
+
+#: MAVLink packet framing: bytes before the payload and after it (CRC), MAVLink 2's signature when flagged
+_FRAMING = {0xFE: (6, 2), 0xFD: (10, 2)}
+_SIGNED_FLAG, _SIGNATURE_LEN = 0x01, 13
+
+
+def tlog_truncation(path: str | os.PathLike) -> dict[str, int] | None:
+    """Where a .tlog ends mid-record ({"offset", "size", "missing"} as the ULog reader says it), from the record
+    framing (8-byte time, then a packet whose length its header gives); None for a whole log, or one whose
+    framing is lost before its end (damage, which pymavlink's read reports)."""
+    import mmap
+
+    with open(path, "rb") as handle:   # mapped, not read: a telemetry log may be hundreds of MB
+        if os.fstat(handle.fileno()).st_size == 0:
+            return None
+        with mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            return _cut_in(data)
+
+
+def _cut_in(data) -> dict[str, int] | None:
+    n, pos = len(data), 0
+    while pos < n:
+        head = pos + 8
+        if head + 2 > n:   # the time or the packet's first bytes: its length is unknown
+            return {"offset": pos, "size": n, "missing": max(head + 2 - n, 1)}
+        framing = _FRAMING.get(data[head])
+        if framing is None:
+            return None
+        length = framing[0] + data[head + 1] + framing[1]
+        if data[head] == 0xFD and head + 3 <= n and data[head + 2] & _SIGNED_FLAG:
+            length += _SIGNATURE_LEN
+        end = head + length
+        if end > n:
+            return {"offset": pos, "size": n, "missing": end - n}
+        pos = end
+    return None
 
 
 def _read_messages(conn, name: str):
@@ -184,11 +222,13 @@ def _row(kind: str, msg, wall: float) -> tuple:
     return (wall, msg.throttle * 0.01)   # VFR_HUD
 
 
-def _assemble(path, imu, rows, params, firmware) -> Log:
+def _assemble(path, imu, rows, params, firmware, cut: dict[str, int] | None = None) -> Log:
+    from .support import truncated_hint
+
     name = Path(path).name
     if not imu:
         raise LogFormatError(f"{name}: no {'/'.join(MAVLINK_MESSAGES)} message with a magnetometer in this .tlog: "
-                             "is it a telemetry log of an IMU stream?")
+                             "is it a telemetry log of an IMU stream?" + truncated_hint(cut))
     streams, imus = [], {}
     for (kind, inst), messages in sorted(imu.items(), key=lambda kv: (kv[0][1], list(MAVLINK_MESSAGES)
                                                                        .index(kv[0][0]))):
@@ -222,9 +262,16 @@ def _assemble(path, imu, rows, params, firmware) -> Log:
         v = np.asarray(rows["VFR_HUD"], dtype=np.float64)
         throttle = series(v[:, 0] - wall_minus_boot, v[:, 1], "VFR_HUD.throttle")
     info.append(f"{name}: UTC date from the ground station's receive time stamps")
+    notes = []
+    if cut is not None:   # as the ULog and DataFlash readers say it
+        s = streams[0]
+        notes.append(f"{name}: the telemetry log is truncated: it ends mid-record at byte {cut['offset']} of "
+                     f"{cut['size']} ({cut['missing']} bytes missing), after {s.t_s[-1] - s.t_s[0]:.2f} s of "
+                     f"{s.topic} data; using the messages before the cut")
     return Log(source=str(path), format=LogFormat.TLOG, streams=tuple(streams), firmware=firmware,
                attitude=attitude, imu=imus, gps=gps, position=position, utc_at_zero=utc0, current_a=current,
-               throttle=throttle, ground_course=ground, parameters=params, info=tuple(info), metadata={"mavlink_message": streams[0].topic})
+               throttle=throttle, ground_course=ground, parameters=params, truncation=cut, notes=tuple(notes),
+               info=tuple(info), metadata={"mavlink_message": streams[0].topic})
 
 
 def _mag_stream(kind: str, inst: int, t: np.ndarray, logged: np.ndarray, params: dict, name: str,
@@ -289,4 +336,4 @@ def tlog_identity(path: str | os.PathLike, max_messages: int) -> int | None:
 
 
 __all__ = ["MAVLINK_MESSAGES", "HIGHRES_MAG_BITS", "ImuSelector", "imu_rows", "instance_of", "has_new_mag",
-           "looks_like_tlog", "read_tlog", "read_tlog_log", "tlog_identity"]
+           "looks_like_tlog", "read_tlog", "read_tlog_log", "tlog_identity", "tlog_truncation"]
