@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..geometry.orientations import (ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS, Orientation, nearest_orientation,
-                                     rotation_angle_deg, rotation_heading_cost_deg)
+                                     orientation_matrix, rotation_angle_deg, rotation_heading_cost_deg)
 
 #: the magnetometer delay each ArduPilot EKF assumes (ms), by EKF (AHRS_EKF_TYPE)
 ARDUPILOT_EKF_MAG_DELAY_MS = {1: 40.0, 2: 60.0, 3: 60.0}
@@ -146,6 +146,32 @@ def px4_external(prov: Mapping[str, Any] | None) -> tuple[bool | None, str]:
 #: fit against raw sensor_accel (its own axes, before SENS_BOARD_ROT)
 PX4_ATTITUDE_FRAME = "attitude"
 
+#: provenance key ``board_level_deg``: PX4's SENS_BOARD_X_OFF, _Y_OFF, _Z_OFF as logged (deg)
+PX4_LEVEL_NAMES = ("SENS_BOARD_X_OFF", "SENS_BOARD_Y_OFF", "SENS_BOARD_Z_OFF")
+
+
+def px4_level_matrix(prov: Mapping[str, Any]) -> np.ndarray:
+    """PX4's board levelling R_level from SENS_BOARD_X/Y/Z_OFF (provenance ``board_level_deg``; the identity, PX4's
+    default 0, where not recorded). PX4-Autopilot src/lib/sensor_calibration/Utilities.cpp
+    ``GetSensorLevelAdjustment`` (commit 172eda5f, lines ~207-216): ``return Eulerf{radians(x_offset),
+    radians(y_offset), radians(z_offset)}``, i.e. roll X_OFF, pitch Y_OFF, yaw Z_OFF, as ``Dcmf`` = Rz Ry Rx; and
+    Magnetometer.cpp ``set_rotation`` (commit 3e1c9d75, line ~149): ``_rotation = Dcmf(GetSensorLevelAdjustment())
+    * get_rot_matrix(rotation)``, "always apply board level adjustments": on the LEFT, for every magnetometer,
+    internal (rotation = SENS_BOARD_ROT) and external (CAL_MAGn_ROT; custom angles likewise, set_custom_rotation);
+    Accelerometer.cpp / Gyroscope.cpp ``set_rotation`` the same, so the logged attitude includes it."""
+    level = prov.get("board_level_deg")
+    return np.eye(3) if not level else orientation_matrix(*(float(v) for v in level))
+
+
+def px4_board_label(prov: Mapping[str, Any]) -> str:
+    """"SENS_BOARD_ROT b", with the levelling offsets where any is one (over ROTATION_TOL_DEG: a SITL log's 1e-6
+    deg is float rounding) (what ``dropped_frame`` applies)."""
+    level = prov.get("board_level_deg") or ()
+    label = f"SENS_BOARD_ROT {prov.get('board_rotation')}"
+    if any(abs(float(v)) >= ROTATION_TOL_DEG for v in level):
+        label += f" with SENS_BOARD_X/Y/Z_OFF {'/'.join(f'{float(v):g}' for v in level)} deg"
+    return label
+
 
 def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
     """PX4 (raw ``sensor_mag``), as src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate`` and
@@ -155,9 +181,10 @@ def px4_rotation_fate(prov: Mapping[str, Any]) -> RotationFate:
     the same rule), R_level from SENS_BOARD_X/Y/Z_OFF (Utilities.cpp ``GetSensorLevelAdjustment``). So a rotation
     fitted against raw sensor_accel is carried as ``R_board W`` (``orient`` SENS_BOARD_ROT: refused where the log does
     not record it or it is no enum entry), one fitted against the logged attitude (a flight fit, ``rotation_frame``
-    "attitude") as ``W`` itself (``orient`` 0: SENS_BOARD_ROT does not act on an external magnetometer); dropped for
-    an internal magnetometer (its cost: ``export.firmware_input``). The levelling R_level is not recorded: taken as
-    the identity for a flight fit (the attitude includes it), cancelling for a fit against sensor_accel."""
+    "attitude") as ``R_level^T W`` (``orient`` 0: SENS_BOARD_ROT does not act on an external magnetometer); dropped for
+    an internal magnetometer (its cost: ``export.firmware_input``). The levelling R_level (``px4_level_matrix``)
+    cancels for a fit against sensor_accel; a flight fit's W maps into the attitude's axes, which include it, so
+    what CAL_MAGn_ROT must carry is ``R_level^T W`` (``carried_frames``)."""
     external, why = px4_external(prov)
     if external is False:
         return RotationFate("dropped", f"an internal magnetometer ({why}): PX4 resets its CAL_MAGn_ROT to -1 and "
@@ -244,6 +271,17 @@ def orientation_frames(autopilot: Any, orient: int | None) -> tuple[np.ndarray, 
     return (m, np.eye(3)) if str(autopilot) == "px4" else (np.eye(3), m)
 
 
+def carried_frames(prov: Mapping[str, Any], orient: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """``orientation_frames`` of the compass of provenance ``prov``, with PX4's levelling for a rotation into the
+    logged attitude's axes (``rotation_frame`` "attitude"): PX4 applies ``R_level R(CAL_MAGn_ROT)``
+    (``px4_level_matrix``), so the entry is the one nearest ``R_level^T W``. (A fit against raw sensor_accel maps
+    into axes PX4 levels alike: it cancels.)"""
+    left, right = orientation_frames(prov.get("autopilot"), orient)
+    if prov.get("autopilot") == "px4" and prov.get("rotation_frame") == PX4_ATTITUDE_FRAME:
+        left = px4_level_matrix(prov).T @ left
+    return left, right
+
+
 #: a rotation smaller than this (deg) is rounding (float32 parameters: ~1e-5 deg), not a rotation the file cannot
 #: express; a thousandth of a degree changes no heading
 ROTATION_TOL_DEG = 1e-3
@@ -280,13 +318,18 @@ def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
     """Where the firmware drops a fitted rotation (a ``dropped`` RotationFate), the rotation it applies instead to
     the symmetric part export writes, in the axes of the log's readings: none for ArduPilot (its readings already
     carry COMPASS_ORIENTn or AHRS_ORIENTATION), R(SENS_BOARD_ROT) for a PX4 internal magnetometer (None where the
-    log does not record it or it is no entry: export then refuses the rotation; ``px4_rotation_fate``)."""
+    log does not record it or it is no entry: export then refuses the rotation; ``px4_rotation_fate``), levelled
+    (``R_level R_board``, ``px4_level_matrix``) for a rotation into the logged attitude's axes (a flight fit)."""
     if prov.get("autopilot") != "px4":
         return np.eye(3)
     value = _enum_value(prov.get("board_rotation"), _PX4_VALUES)
-    return None if value is None else orientation_frames("px4", value)[0]
+    if value is None:
+        return None
+    r_board = orientation_frames("px4", value)[0]
+    return px4_level_matrix(prov) @ r_board if prov.get("rotation_frame") == PX4_ATTITUDE_FRAME else r_board
 
 
 __all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
-           "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame"]
+           "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame",
+           "PX4_LEVEL_NAMES", "px4_level_matrix", "px4_board_label", "carried_frames"]

@@ -15,8 +15,9 @@ Keys (all optional except ``source_format``)::
      "parameter_slot": ArduPilot's 0-based COMPASS_*n state slot of that compass (its log instance before 4.1),
      "scale_parameters": ArduPilot's COMPASS_SCALEn, COMPASS_PRIOn_ID, COMPASS_DEV_IDn of every compass,
      "rotation_parameters": ArduPilot's AHRS_ORIENTATION and every COMPASS_ORIENTn (which use a custom slot),
-     "board_rotation": PX4 SENS_BOARD_ROT, "rotation_frame": "attitude" for a PX4 flight fit (its rotation maps into
-     the logged attitude's body axes, not the raw accelerometer's: core.firmware.px4_rotation_fate),
+     "board_rotation": PX4 SENS_BOARD_ROT, "board_level_deg": its SENS_BOARD_X/Y/Z_OFF (core.firmware
+     .px4_level_matrix), "rotation_frame": "attitude" for a PX4 flight fit (its rotation maps into the logged
+     attitude's body axes, not the raw accelerometer's: core.firmware.px4_rotation_fate),
      "site": {"lat_deg", "lon_deg", "alt_km", "date"},
      "fingerprint": {"size_bytes": int, "sha256": hex digest of the recording's bytes}}
 
@@ -194,6 +195,8 @@ def provenance_from_metadata(meta: dict[str, Any], source: str = "",
                                          if k.startswith(f"CAL_MAG{px4_slot}_") or k == "CAL_MAG_COMP_TYP"}
         if meta.get("board_rotation") is not None:
             out["board_rotation"] = int(meta["board_rotation"])
+        if meta.get("board_level_deg") is not None:   # SENS_BOARD_X/Y/Z_OFF (core.firmware.px4_level_matrix)
+            out["board_level_deg"] = [float(v) for v in meta["board_level_deg"]]
         if isinstance(onboard.get("is_external"), bool):   # sensor_mag.is_external, where the log has it
             out["is_external"] = onboard["is_external"]
     return out
@@ -233,6 +236,11 @@ def read_provenance(metadata: dict[str, Any], source: str = "calibration") -> di
         value = prov.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
             raise CalibrationFileError(f"{source}: provenance {key} must be an integer, not {value!r}")
+    level = prov.get("board_level_deg")
+    if level is not None and not (isinstance(level, list) and len(level) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in level)):
+        raise CalibrationFileError(f"{source}: provenance board_level_deg must be the three numbers SENS_BOARD_X/Y/"
+                                   f"Z_OFF (deg), not {level!r}")
     if not isinstance(prov.get("is_external", False), bool):
         raise CalibrationFileError(f"{source}: provenance is_external must be true or false")
     for key in ("scale_parameters", "rotation_parameters"):

@@ -17,9 +17,10 @@ cannot be done exactly:
 * PX4 log, raw ``sensor_mag`` (sensor axes) paired with raw ``sensor_accel``: the fitted rotation maps into the
   accelerometer's own axes, which PX4 rotates by SENS_BOARD_ROT: ``W_s = R_board W`` (the levelling
   SENS_BOARD_*_OFF acts on both alike and cancels). A flight fit's W maps into the body axes of the logged
-  attitude, which SENS_BOARD_ROT does not act on for an external magnetometer (CAL_MAGn_ROT alone,
-  ``core.firmware.px4_rotation_fate``): ``W_s = W``; for an internal one PX4 applies R_board, so what is lost is
-  ``R_board^T W``'s rotation.
+  attitude, which include the levelling R_level PX4 applies to every magnetometer on the left of its rotation
+  (``core.firmware.px4_level_matrix``) but not SENS_BOARD_ROT for an external one (CAL_MAGn_ROT,
+  ``core.firmware.px4_rotation_fate``): ``W_s = R_level^T W``; for an internal one PX4 applies R_level R_board,
+  so what is lost is ``(R_level R_board)^T W``'s rotation.
   Only for an external magnetometer: PX4 resets an internal one's CAL_MAGn_ROT to -1 and rotates it by
   SENS_BOARD_ROT (src/lib/sensor_calibration/Magnetometer.cpp ``ParametersUpdate``: "internal mag, CAL_MAGx_ROT
   -1 ... internal sensors follow board rotation"; custom CAL_MAGn_ROLL/PITCH/YAW likewise only for external ones),
@@ -46,7 +47,8 @@ from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, auto_writes_entry, not_an_orientation,  # noqa: F401
-                             orientation_frames, px4_external, rotation_fate)   # (px4_external: px4.py)
+                             carried_frames, px4_board_label, px4_external, px4_level_matrix,
+                             rotation_fate)   # (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
 from ..data.provenance import (ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance,
                                recorded_axes)
@@ -191,11 +193,13 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
             raise ResidualRefused(f"{fate.reason}, and the log does not record SENS_BOARD_ROT, so what the fitted "
                                   "rotation loses is unknown; fit without a rotation ('compasscal flight --model "
                                   "iron') or use a log that records it")
-        r_board = board_rotation_matrix(board)
-        return FirmwareInput(composed(cal, r_board.T, np.eye(3), f"SENS_BOARD_ROT {board} (internal)"), False,
+        applied = px4_level_matrix(prov) @ board_rotation_matrix(board)   # core.firmware.dropped_frame
+        return FirmwareInput(composed(cal, applied.T, np.eye(3), f"{px4_board_label(prov)} (internal)"), False,
                              fate.reason, recorded, external=external, external_source=why)
-    left, _ = orientation_frames("px4", fate.orient)
+    left, _ = carried_frames(prov, fate.orient)
     what = f"SENS_BOARD_ROT {fate.orient}" if fate.orient else "the logged attitude's body axes"
+    if prov.get("rotation_frame") == PX4_ATTITUDE_FRAME and not np.allclose(left, np.eye(3)):
+        what += " less the board levelling SENS_BOARD_X/Y/Z_OFF"
     return FirmwareInput(composed(cal, left, np.eye(3), what), True,
                          recorded_instance=recorded, external=external, external_source=why, custom=fate.custom,
                          custom_reason=fate.reason, from_log=True)

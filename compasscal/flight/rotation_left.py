@@ -13,8 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.firmware import (RotationFate, auto_writes_entry, dropped_frame, nearest_entry, orientation_frames,
-                             rotation_loss)
+from ..core.firmware import RotationFate, auto_writes_entry, carried_frames, dropped_frame, nearest_entry, rotation_loss
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
 from ..geometry.rotations import polar_decomposition
@@ -88,7 +87,7 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     firmware (``fate``, ``core.firmware.rotation_fate`` of the compass of provenance ``prov``): the firmware applies
     E in its place and the heading turns by E R^T, whose RMS over ``samples`` through the logged attitude is
     counted as ``rms_deg`` (``with_rotation_left``). E is the nearest orientation entry (``core.firmware
-    .nearest_entry`` of the composition ``core.firmware.orientation_frames`` of the logged ``orient``) where
+    .nearest_entry`` of the composition ``core.firmware.carried_frames`` of the logged ``orient``) where
     ``core.firmware.auto_writes_entry`` (export's own rule, at the dip export costs a flight file at,
     DEFAULT_DIP_DEG: a flight file states none; ``stated_only`` where --rotation custom writes the angles exactly,
     the fix then), or the rotation the firmware applies itself where it drops the fitted one
@@ -98,7 +97,7 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     R, _ = polar_decomposition(fit.W)
     custom = bool(fate.custom)
     if fate.fate == "carried" and fate.orient is not None:
-        left, right = orientation_frames(prov.get("autopilot"), fate.orient)
+        left, right = carried_frames(prov, fate.orient)
         entry, _, _, cost = nearest_entry(left @ R @ right, DEFAULT_DIP_DEG)
         if not auto_writes_entry(custom, cost, MAX_HEADING_ERROR_DEG):
             return {}

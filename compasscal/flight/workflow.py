@@ -12,7 +12,7 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import custom_rotation, dropped_frame, orientation_frames, rotation_fate
+from ..core.firmware import carried_frames, custom_rotation, dropped_frame, px4_board_label, rotation_fate
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
@@ -374,11 +374,11 @@ def not_expressible(log: FlightLog, instance: int, structure: str = "auto",
         return {}
     if fate.fate == "carried":   # only the nearest enum entry: the default export would drop the fitted part
         return {"rotation": EnumOnly(f"{fate.reason}: the default export would write the nearest orientation and "
-                                     f"drop the fitted rotation; {_redo(structure)}", EnumSnap(*orientation_frames(
-                                         prov.get("autopilot"), fate.orient), max_heading_error_deg))}
+                                     f"drop the fitted rotation; {_redo(structure)}", EnumSnap(*carried_frames(
+                                         prov, fate.orient), max_heading_error_deg))}
     frame = dropped_frame(prov) if fate.fate == "dropped" else None
     if frame is not None and not np.allclose(frame, np.eye(3)):   # the models are fitted in its axes (fit_flight)
-        return {"rotation": FirmwareFrame(fate.reason, frame, f"SENS_BOARD_ROT {prov.get('board_rotation')}")}
+        return {"rotation": FirmwareFrame(fate.reason, frame, px4_board_label(prov))}
     return {"rotation": fate.reason}
 
 

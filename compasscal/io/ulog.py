@@ -44,6 +44,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core.errors import LogFormatError
+from ..core.firmware import PX4_LEVEL_NAMES
 from ..data.preprocess import DISTINCT_IN_TIME
 from ..data.recording import GpsFix, Recording
 from .log import Attitude, Firmware, Imu, Log, LogFormat, MagStream, Series, series, sorted_unique
@@ -115,12 +116,21 @@ def read_ulog_log(path: str | os.PathLike) -> Log:
                 "ver_sw": _text(ulog.msg_info_dict.get("ver_sw")), "ver_hw": _text(ulog.msg_info_dict.get("ver_hw")),
                 # the rotation PX4 applies to raw sensor_accel (and internal magnetometers): exporters compose with it
                 "board_rotation": params.get("SENS_BOARD_ROT"),
+                # ... and the levelling PX4 applies on its left to every magnetometer (core.firmware.px4_level_matrix)
+                "board_level_deg": _board_level_deg(params),
                 # one row per sensor sample (repeats removed by time stamp): an unchanged reading is a real one
                 DISTINCT_IN_TIME: True}
     return Log(source=str(path), format=LogFormat.ULOG, streams=streams, firmware=Firmware.PX4,
                attitude=_attitude(topics), imu=_imu(topics), gps=gps, position=position, utc_at_zero=utc0,
                current_a=current, throttle=throttle, ground_course=ground, parameters=params, truncation=cut,
                notes=tuple(notes), info=tuple(info), metadata=metadata)
+
+
+def _board_level_deg(params: dict) -> list[float] | None:
+    """SENS_BOARD_X_OFF, _Y_OFF, _Z_OFF (deg) as logged, 0 (PX4's default) for one not logged; None where none is."""
+    if not any(n in params for n in PX4_LEVEL_NAMES):
+        return None
+    return [float(params.get(n, 0.0)) for n in PX4_LEVEL_NAMES]
 
 
 def _text(value: Any) -> str | None:
