@@ -48,6 +48,8 @@ the compensation already; PX4 export refuses such a residual (``compasscal.expor
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..data.calibration import Calibration
@@ -311,42 +313,59 @@ def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], insta
                     "without compensation" + (f"; {fate_why}." if fate == "zero" else "."))
     lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
              "the same signal"]
-    if onboard is not None and onboard[0] != motct:
-        _refuse_motct_change(onboard, motct, instance, written, written if motor_written is None else motor_written)
+    if onboard is not None:
+        refuse_type_change("ardupilot", onboard[0], motct, onboard[1], (instance,), written,
+                           written if motor_written is None else motor_written)
     return lines, []
 
 
-def _refuse_motct_change(onboard: tuple[int, dict[str, float]], motct: int, instance: int,
-                         written: tuple[int, ...], motor_written: tuple[int, ...]) -> None:
-    """ExportError naming the other compasses' nonzero COMPASS_MOTn that a COMPASS_MOTCT change would make act per
-    the new signal (a term in mGauss per unit throttle applied per ampere, tens of amps), unless they are zero or
-    the file writes those COMPASS_MOTn too (``motor_written``). A compass of the file (``written``) whose fit keeps
-    its onboard term writes none, so its term counts as the vehicle's."""
-    terms: dict[str, list[float]] = {}
-    for name, value in sorted(onboard[1].items()):
-        if name == "COMPASS_MOTCT" or "_" not in name[len("COMPASS_MOT"):]:
-            continue
-        prefix = name[:name.rindex("_")]
-        compass = int(prefix[len("COMPASS_MOT"):] or 1)
-        if compass != instance and compass not in motor_written:
-            terms.setdefault(prefix, []).append(value)
-    active = {prefix: values for prefix, values in terms.items() if any(values)}
+#: per firmware: the shared compensation type parameter, and a compass's X/Y/Z term parameters (its number, axis)
+_TYPE_NAME = {"ardupilot": "COMPASS_MOTCT", "px4": "CAL_MAG_COMP_TYP"}
+_TERM_NAME = {"ardupilot": re.compile(r"COMPASS_MOT(\d?)_([XYZ])$"), "px4": re.compile(r"CAL_MAG(\d)_([XYZ])COMP$")}
+
+
+def _term_label(firmware: str, compass: int | None) -> str:
+    """The name of compass ``compass``'s term (None: of any, "n")."""
+    number = "n" if compass is None else "" if compass == 1 and firmware == "ardupilot" else str(compass)
+    return f"COMPASS_MOT{number}" if firmware == "ardupilot" else f"CAL_MAG{number}_*COMP"
+
+
+def refuse_type_change(firmware: str, logged: int, new: int, params: dict[str, float], own: tuple[int, ...],
+                       written: tuple[int, ...], motor_written: tuple[int, ...]) -> None:
+    """ExportError naming the other compasses' nonzero terms (ArduPilot COMPASS_MOTn, PX4 CAL_MAGn_*COMP, as the
+    log recorded them in ``params``) that a change of the shared type parameter (COMPASS_MOTCT, CAL_MAG_COMP_TYP)
+    from ``logged`` to ``new`` would make act per the new signal (a term per unit throttle applied per ampere, tens
+    of amps; PX4 2 -> 3 another battery's current), unless they are zero or the file writes them too
+    (``motor_written``). ``own``: this compass's numbers (the slot written, and PX4's slot in the log). A compass of
+    the file (``written``) whose fit keeps its onboard term writes none, so its term counts as the vehicle's."""
+    if logged == new:
+        return
+    terms: dict[int, list[float]] = {}
+    for name, value in sorted(params.items()):
+        found = _TERM_NAME[firmware].match(name)
+        if found is not None:
+            terms.setdefault(int(found.group(1) or 1), []).append(float(value))
+    active = {k: v for k, v in terms.items() if any(v) and k not in own and k not in motor_written}
     if not active:
         return
-    names = {0: "off", 1: "throttle", 2: "current"}
-    shown = "; ".join(f"{prefix} ({', '.join(f'{v:g}' for v in values)})" for prefix, values in active.items())
-    refit = (f"refit this compass with --signal {names[onboard[0]]} (the log's COMPASS_MOTCT {onboard[0]})"
-             if onboard[0] in (1, 2) else "refit this compass without the term (--signal none)")
-    # compasses of the file writing no COMPASS_MOTn: their fits kept the onboard term
-    kept = [k for k in (int(p[len("COMPASS_MOT"):] or 1) for p in active) if k in written]
-    together = (f"compass {', '.join(map(str, kept))} of this file writes no COMPASS_MOTn (its fit has no "
-                "interference term and keeps the onboard one, which stays on the vehicle): fit it with compasscal "
-                "flight, which tests the term" if kept else
+    typ, signals = _TYPE_NAME[firmware], SIGNAL_OF[firmware]
+    names = {0: "off", **signals}
+    shown = "; ".join(f"{_term_label(firmware, k)} ({', '.join(f'{v:g}' for v in values)})"
+                      for k, values in active.items())
+    written_for = (ARDUPILOT_MOTCT if firmware == "ardupilot" else PX4_COMP_TYP).get(signals.get(logged, ""))
+    refit = (f"refit this compass with --signal {signals[logged]} (the log's {typ} {logged})"
+             if written_for == logged else "refit this compass without the term (--signal none)")
+    # compasses of the file writing no term: their fits kept the onboard term
+    kept = [k for k in active if k in written]
+    together = (f"compass {', '.join(map(str, kept))} of this file writes no {_term_label(firmware, None)} (its "
+                "fit has no interference term and keeps the onboard one, which stays on the vehicle): fit it with "
+                "compasscal flight, which tests the term" if kept else
                 "export every compass's calibration together (flight --instance all, then export --instance all)")
-    raise ExportError(f"COMPASS_MOTCT would change from {onboard[0]} ({names.get(onboard[0], '?')}, in the log) to "
-                      f"{motct} ({names.get(motct, '?')}), one for every compass, and the log's nonzero {shown} of "
-                      f"another compass would then act per {'A' if motct == 2 else 'unit throttle'}; nothing "
-                      f"written: {together}, or {refit}")
+    per = "A" if signals.get(new) == "current" else "unit throttle"
+    per += " of another battery" if signals.get(logged) == signals.get(new) else ""   # PX4 CAL_MAG_COMP_TYP 2 <-> 3
+    raise ExportError(f"{typ} would change from {logged} ({names.get(logged, '?')}, in the log) to {new} "
+                      f"({names.get(new, '?')}), one for every compass, and the log's nonzero {shown} of another "
+                      f"compass would then act per {per}; nothing written: {together}, or {refit}")
 
 
 def onboard_power_compensation(cal: Calibration) -> tuple[int | None, dict[str, float]] | None:
@@ -396,8 +415,11 @@ def px4_motor_params(form: AutopilotForm, *, index: int = 0) -> dict[str, float]
     return out
 
 
-def px4_motor_comment(form: AutopilotForm, params: dict[str, float], index: int) -> list[str]:
-    """The comment lines about CAL_MAG_COMP_TYP / CAL_MAG{index}_*COMP (see ``px4_motor_params``)."""
+def px4_motor_comment(form: AutopilotForm, params: dict[str, float], index: int, written: tuple[int, ...] = (),
+                      motor_written: tuple[int, ...] | None = None) -> list[str]:
+    """The comment lines about CAL_MAG_COMP_TYP / CAL_MAG{index}_*COMP (see ``px4_motor_params``); ExportError
+    where the CAL_MAG_COMP_TYP written differs from the log's while another slot's CAL_MAGn_*COMP is nonzero in the
+    log and not written by the file (``written``, ``motor_written``: as ``ardupilot_motor_comment``'s)."""
     cal = form.source
     name = f"CAL_MAG{index}_*COMP"
     onboard = onboard_power_compensation(cal)
@@ -407,6 +429,12 @@ def px4_motor_comment(form: AutopilotForm, params: dict[str, float], index: int)
         f"{'not recorded' if onboard[0] is None else onboard[0]}")
     if "CAL_MAG_COMP_TYP" in params:
         typ = int(params["CAL_MAG_COMP_TYP"])
+        prov = read_provenance(cal.metadata) or {}
+        logged_typ = (prov.get("onboard_parameters") or {}).get("CAL_MAG_COMP_TYP")
+        if logged_typ is not None and not prov.get("onboard_calibration_applied"):
+            refuse_type_change("px4", int(logged_typ), typ, prov.get("onboard_parameters") or {},
+                               (index,) if slot is None else (index, int(slot)), written,
+                               written if motor_written is None else motor_written)
         per = "kA of battery 0 current" if typ == 2 else "unit of throttle (0..1)"
         return [f"#   data += {name} * power (CAL_MAG_COMP_TYP {typ}: gauss per {per}), from the fit's interference "
                 "term; CAL_MAG_COMP_TYP is shared by every magnetometer"]

@@ -56,8 +56,8 @@ class ExportOptions:
     #: ArduPilot, several compasses in one file: the one COMPASS_MOTCT a compass writing zero COMPASS_MOTn takes (the
     #: signal of another compass's term; ``writer.export_calibrations``), None: its own
     shared_motct: int | None = None
-    #: ... and the compasses of that file writing their COMPASS_MOTn (a compass whose fit keeps the onboard term
-    #: writes none, so its term stays on the vehicle); None: every compass of the file
+    #: ... and the compasses of that file writing their COMPASS_MOTn (PX4: CAL_MAGn_*COMP; a compass whose fit keeps
+    #: the onboard term writes none, so its term stays on the vehicle); None: every compass of the file
     motor_written: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:

@@ -164,7 +164,8 @@ def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[lis
 
 
 def params_file_text(cal: Calibration, *, instance: int = 0, counts_per_gauss: float | None = None,
-                     options: ExportOptions = ExportOptions()) -> tuple[str, list[str]]:
+                     options: ExportOptions = ExportOptions(), written: tuple[int, ...] = ()) -> tuple[str, list[str]]:
+    """The .params text of slot ``instance`` and its warnings (``written``: the slots the same file writes)."""
     params, form = px4_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
     notes = list(form.notes) + check_autopilot_form(form, PX4_LIMITS) + unknown_mounting_note(cal, form, instance)
     who, who_notes = _compass_comment(cal, instance, params)
@@ -176,7 +177,7 @@ def params_file_text(cal: Calibration, *, instance: int = 0, counts_per_gauss: f
         "# PX4 applies (sensor_calibration/Magnetometer.hpp Correct): rotation * (scale * (data - OFF)),",
         "#   scale = [[XSCALE,XODIAG,YODIAG],[XODIAG,YSCALE,ZODIAG],[YODIAG,ZODIAG,ZSCALE]] (gauss)",
     ]
-    lines += px4_motor_comment(form, params, instance)
+    lines += px4_motor_comment(form, params, instance, written, options.motor_written)
     lines += _rotation_comment(form, instance)
     lines += px4_lag_params(cal)[1] if options.mag_delay else []
     undetermined = undetermined_lag_note(cal)    # said whether or not the delay is written (one per vehicle)

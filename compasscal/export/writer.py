@@ -17,7 +17,7 @@ from .firmware_input import resolve_rotation
 from .lag import px4_lag_params
 from .matlab import matlab_text
 from .options import EXPORT_FORMATS, ExportOptions, check_counts_per_gauss, check_instance
-from .px4 import params_file_text
+from .px4 import params_file_text, px4_parameters
 
 
 def export_text(cal: Calibration, fmt: str, *, instance: int | None = None, counts_per_gauss: float | None = None,
@@ -90,7 +90,8 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
                                           written=written, rotation_notes=said)
         else:
             notes += said
-            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)
+            text, found = params_file_text(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts,
+                                           written=written)
         texts.append(text)
         notes += found
     _write(path, "".join(texts))
@@ -147,7 +148,11 @@ def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | Non
         if opts.mag_delay:
             delay_written = lag["EKF2_MAG_DELAY"]
         planned.append((inst, opts, said))
-    return planned
+    # the slots writing their CAL_MAGn_*COMP: a CAL_MAG_COMP_TYP change leaves only the others' terms acting
+    # per the new signal (motor.refuse_type_change)
+    motor_written = tuple(inst for cal, (inst, opts, _) in zip(cals, planned) if f"CAL_MAG{inst}_XCOMP" in
+                          px4_parameters(cal, instance=inst, counts_per_gauss=counts_per_gauss, options=opts)[0])
+    return [(inst, replace(opts, motor_written=motor_written), said) for inst, opts, said in planned]
 
 def _shared_motct(cals: list[Calibration], instances: list[int], options: list[ExportOptions],
                   counts_per_gauss: float | None) -> tuple[int | None, tuple[int, ...]]:
