@@ -38,10 +38,10 @@ from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..data.provenance import read_provenance
-from ..geometry.orientations import CUSTOM_PX4, rotation_angle_deg, rotation_heading_cost_deg
+from ..core.firmware import rotation_loss
+from ..geometry.orientations import CUSTOM_PX4
 from .compass import compass_identity, describe_device_id
 from .firmware_input import board_rotation_matrix, px4_external, resolve_rotation
-from .rotation import ROTATION_TOL_DEG
 from .form import PX4_LIMITS, AutopilotForm, autopilot_form, check_autopilot_form
 from .lag import px4_lag_params, undetermined_lag_note
 from .motor import px4_motor_comment, px4_motor_params
@@ -133,10 +133,9 @@ def unknown_mounting_note(cal: Calibration, form: AutopilotForm, instance: int) 
     if external is not None:
         return []
     board = (prov or {}).get("board_rotation")
+    # in the frame CAL_MAGn_ROT acts in (before the levelling, which acts on either alike): core.firmware's rule
     applied = board_rotation_matrix(board) if board is not None else np.eye(3)
-    error = applied @ rot.fitted.T           # the firmware's body field = error @ compasscal's
-    lost = float(rotation_angle_deg(error))
-    cost = rotation_heading_cost_deg(error, rot.dip_deg) if lost >= ROTATION_TOL_DEG else 0.0
+    _, lost, cost = rotation_loss(applied, rot.fitted, rot.dip_deg)
     board_text = f"SENS_BOARD_ROT {int(board)} as logged" if board is not None else "SENS_BOARD_ROT 0 (assumed)"
     return [f"CAL_MAG{instance}_ROT is written for an external magnetometer; whether this one is internal is not "
             f"known ({why}): PX4 resets an internal one's CAL_MAGn_ROT to -1 and rotates it by SENS_BOARD_ROT "
