@@ -55,6 +55,15 @@ FIELD_MODEL_ERROR_NT = (137.0, 89.0, 141.0)
 #: the same error model's total intensity F, nT: a gap between the readings' strength and the model's beyond 3x it
 #: is named (the offsets take it up, whatever its cause)
 FIELD_MODEL_ERROR_F_NT = 138.0
+#: a still fit of readings with the onboard calibration applied (residual mode) is refused where its residual
+#: offsets exceed this share of the field, or the readings' strength differs from the model's by more than 3x the
+#: model's F error plus this share: the onboard calibration removed the hard iron, and its scale is the sensor's own
+#: gain (PX4 leaves the sphere's radius as fitted) or the field's at calibration (ArduPilot's COMPASS_SCALE), within
+#: a fifth of the field (an assumption, stated as one; no source gives a figure); a wrong site for the field model
+#: puts up to twice the field there (the field's strength is 250-650 mGauss over the Earth, its dip -90..90 deg).
+#: Raw readings hold the real hard iron, which the firmware accepts up to COMPASS_OFFS_MAX / MAG_MAX_OFFSET_LEN
+#: (export.form): their strength gap, never larger than the offsets, tells nothing more, so they are not judged here
+RESIDUAL_SHARE_MAX = 0.2
 #: the assumed date's error (years) the secular-variation term is stated for: the project's own tolerance for a
 #: --date that disagrees with the log (``samples.MAX_DATE_DISAGREEMENT_YR``)
 DATE_ERROR_YR = 1.0
@@ -167,6 +176,25 @@ def _check_strength(raw_strength: float, field_strength: float, samples: FlightS
                          f"{samples.units}: check the units (flight --units)")
 
 
+def _check_site(samples: FlightSamples, offsets: np.ndarray, gap: float, field_strength: float) -> None:
+    """FitRefused where a still fit of onboard-calibrated readings (residual mode) shows a field model that is not
+    the flight's (``RESIDUAL_SHARE_MAX``): offsets, or a strength gap, the onboard calibration cannot have left."""
+    if not samples.residual_mode:
+        return
+    mg = convert_field(1.0, samples.units, "mgauss")
+    size, allowed = float(np.linalg.norm(offsets)), RESIDUAL_SHARE_MAX * field_strength
+    gap_allowed = 3 * convert_field(FIELD_MODEL_ERROR_F_NT, "nT", samples.units) + allowed
+    if size <= allowed and abs(gap) <= gap_allowed:
+        return
+    what = (f"residual offsets of {size * mg:.0f} mGauss" if size > allowed else
+            f"a strength {gap * mg:+.0f} mGauss off the model field's")
+    raise FitRefused(f"the vehicle barely turned and its onboard-calibrated readings show {what} (more than "
+                     f"{100 * RESIDUAL_SHARE_MAX:g} % of the model's {field_strength * mg:.0f} mGauss field"
+                     + ("" if size > allowed else f" + 3x its {FIELD_MODEL_ERROR_F_NT * 1e-2:.1f} mGauss error")
+                     + "): the field model's site or date is not the flight's; check --lat/--lon/--alt and --date "
+                     "(or the log's GPS), or fly turns so the offsets are checked by rotation")
+
+
 def _lag(lag_s: float | None, firmware_lag_s: float | None, notes: list[str]) -> dict[str, Any]:
     """The lag a still flight is fitted at: given, else the firmware's own delay, else 0 -- never estimated (without
     rotation the expected field does not move with it)."""
@@ -231,6 +259,7 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
                  f"attitude get wrong at this attitude: assumed, not predicted, up to {assumed['level']:.2g} deg of "
                  "heading once the vehicle turns (stated apart under 'assumed')")
     notes.append(NOT_DETERMINED)
+    _check_site(samples, o, gap, field_strength)
     if abs(gap) > 3 * convert_field(FIELD_MODEL_ERROR_F_NT, "nT", samples.units):
         notes.append(f"the readings' strength differs from the model field's by {gap * mg:+.1f} mGauss (the model's "
                      f"published error: {FIELD_MODEL_ERROR_F_NT * 1e-2:.1f} mGauss rms): the offsets take it up at "

@@ -161,3 +161,37 @@ def test_readings_in_the_wrong_units_are_an_input_error():
     samples, _ = still_flight(10)
     with pytest.raises(InputError, match="times the model field's strength.*--units"):
         fit_any(replace(samples, raw=samples.raw * 1000.0))
+
+
+def _residual_samples(seed: int, residual_ut, site=None):
+    """The still flight as onboard-calibrated readings (residual mode: the hard iron and current term removed,
+    ``residual_ut`` left), the field model evaluated at ``site`` (lat, lon, alt km; None: the flight's own)."""
+    from dataclasses import replace
+
+    samples, current = still_flight(seed)
+    raw = samples.raw - OFFSET_UT - samples.signal[:, None] * COEF_UT_PER_A + np.asarray(residual_ut)
+    field_ned = samples.field_ned
+    if site is not None:
+        res = geomag_field(site[0], site[1], site[2], decimal_year(DATE))
+        f = np.array([float(res.north_nT), float(res.east_nT), float(res.down_nT)]) * 1e-3
+        field_ned = np.tile(f, (samples.raw.shape[0], 1))
+    return replace(samples, raw=raw, field_ned=field_ned, residual_mode=True)
+
+
+def test_a_wrong_site_under_onboard_calibrated_readings_is_refused():
+    """The referee's case (px4_sample.ulg, residual mode, --lat -35 --lon 149: 961 mGauss of offsets accepted at
+    0.07 deg predicted): onboard-calibrated readings leave small residual offsets; a field model of another site
+    puts up to twice the field there. Refused beyond RESIDUAL_SHARE_MAX of the field (offsets, or the strength gap
+    plus 3x the model's F error); the flight's own site, with a residual of 16 % of the field, is fitted."""
+    from compasscal.flight.still import RESIDUAL_SHARE_MAX
+
+    F = float(np.linalg.norm(_field_ned_ut()))
+    residual = np.array([0.0, 0.0, 0.16 * F])    # under RESIDUAL_SHARE_MAX (0.2) of the field
+    fit = fit_any(_residual_samples(11, residual))
+    assert np.all(np.abs(fit.offset - residual) <= 0.05)    # recovered (white noise: ~0.003 uT per axis)
+    for site in ((-SITE[0], SITE[1], SITE[2]), (SITE[0], SITE[1] + 180.0, SITE[2])):   # sign slip, wrong side
+        with pytest.raises(FitRefused, match=r"onboard-calibrated readings show .* field model's site or date is "
+                                             r"not the flight's; check --lat/--lon/--alt and --date"):
+            fit_any(_residual_samples(11, np.zeros(3), site))
+    with pytest.raises(FitRefused, match=f"more than {100 * RESIDUAL_SHARE_MAX:g} %"):
+        fit_any(_residual_samples(11, np.array([0.0, 0.25 * F, 0.0])))
