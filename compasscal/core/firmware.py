@@ -43,6 +43,16 @@ def ardupilot_text(vehicle_log: bool = False) -> str:
             "the rest)")
 
 
+#: how a message names each firmware
+FIRMWARE_NAMES = {"ardupilot": "ArduPilot", "px4": "PX4"}
+
+
+def a_firmware(name: Any) -> str:
+    """The firmware ``name`` ("ardupilot", "px4") as a message says it, with its article: "an ArduPilot", "a PX4"."""
+    shown = FIRMWARE_NAMES.get(str(name), str(name))
+    return f"{'an' if shown[:1].lower() in 'aeiou' else 'a'} {shown}"
+
+
 #: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
 #: (compasscal.geometry.orientations), so nothing can be composed with it
 NOT_A_ROTATION = 38
@@ -329,7 +339,7 @@ def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
     return px4_level_matrix(prov) @ r_board if prov.get("rotation_frame") == PX4_ATTITUDE_FRAME else r_board
 
 
-__all__ = ["ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
+__all__ = ["FIRMWARE_NAMES", "a_firmware", "ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
            "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame",
            "PX4_LEVEL_NAMES", "px4_level_matrix", "px4_board_label", "carried_frames"]

@@ -46,7 +46,8 @@ import numpy as np
 from ..data.axes import parse_axes
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
-from ..core.firmware import (CUSTOM_KINDS, PX4_ATTITUDE_FRAME, auto_writes_entry, not_an_orientation,  # noqa: F401
+from ..core.firmware import (CUSTOM_KINDS, FIRMWARE_NAMES, PX4_ATTITUDE_FRAME, a_firmware,  # noqa: F401
+                             auto_writes_entry, not_an_orientation,
                              carried_frames, px4_board_label, px4_external, px4_level_matrix,
                              rotation_fate)   # (px4_external: px4.py)
 from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
@@ -144,9 +145,9 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
                 "that mapping is part of the orientation written")
         return FirmwareInput(composed(cal, np.eye(3), a_mag, f"axes {mag_axes}"), True, notes=[note])
     if source != autopilot:
-        raise ResidualRefused(f"the calibration was fitted to a {source} log, whose readings are in {source}'s "
-                              f"frames and units; export it with --format {source}, or recalibrate from a "
-                              f"{autopilot} log")
+        raise ResidualRefused(f"the calibration was fitted to {a_firmware(source)} log, whose readings are in "
+                              f"{FIRMWARE_NAMES.get(source, source)}'s frames and units; export it with --format "
+                              f"{source}, or recalibrate from {a_firmware(autopilot)} log")
     if not (np.allclose(a_mag, np.eye(3)) and np.allclose(parse_axes(accel_axes, allow_left_handed=True), np.eye(3))):
         raise ResidualRefused(f"the {source} log was read with --axes {mag_axes} / --accel-axes {accel_axes}; the "
                               "log's axes are the autopilot's own, so its parameters would act in other axes: "

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..data.calibration import Calibration, Frame
 from ..core.errors import ExportError
+from ..core.firmware import a_firmware
 from ..data.provenance import read_provenance
 from ..core.units import convert_field
 from ..io.dataflash_correction import SCALE_RANGE, applied_scale
@@ -66,7 +67,7 @@ def identity_parameters(cal: Calibration, fmt: str, slot: int) -> tuple[Calibrat
         return cal, [note]
     found = _onboard_form(params, fmt, slot)
     if found is None:
-        raise ExportError(f"the calibration is 'identity' (keep the input as it is) of a {fmt} log whose onboard "
+        raise ExportError(f"the calibration is 'identity' (keep the input as it is) of {a_firmware(fmt)} log whose onboard "
                           "calibration was undone, but the log's parameters for that compass are not in the file: "
                           "writing zeros would wipe the vehicle's calibration; keep the vehicle's parameters as "
                           "they are")

@@ -8,6 +8,7 @@ import warnings
 from dataclasses import replace
 
 from ..core.atomic import write_text_atomic
+from ..core.firmware import a_firmware
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from .ardupilot import ardupilot_parameters, param_file_text
@@ -94,10 +95,39 @@ def export_calibrations(cals: list[Calibration], fmt: str, path: str | os.PathLi
                                            written=written)
         texts.append(text)
         notes += found
-    _write(path, "".join(texts))
+    _write(path, "".join(_shared_once(texts, fmt)))
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return notes
+
+
+#: the parameters one vehicle has one of, which several compasses' sections of one file would each write
+_SHARED = {"ardupilot": ("COMPASS_MOTCT",), "px4": ("CAL_MAG_COMP_TYP",)}
+
+
+def _shared_once(texts: list[str], fmt: str) -> list[str]:
+    """The sections of one parameter file with each shared parameter (``_SHARED``) set by the first section that
+    sets it only: the later ones set the same value (``file_options``), so their line becomes a comment saying so."""
+    seen: dict[str, str] = {}
+    out = []
+    for text in texts:
+        lines = []
+        for line in text.splitlines(keepends=True):
+            cells = line.rstrip("\n").split("," if fmt == "ardupilot" else "\t")
+            name = cells[0] if fmt == "ardupilot" else (cells[2] if len(cells) == 5 else "")
+            if line.startswith("#") or name not in _SHARED.get(fmt, ()):
+                lines.append(line)
+                continue
+            value = cells[1] if fmt == "ardupilot" else cells[3]
+            if name not in seen:
+                seen[name] = value
+                lines.append(line)
+            elif seen[name] != value:
+                raise ExportError(f"internal: the compasses of one file set {name} to {seen[name]} and {value}")
+            else:
+                lines.append(f"# {name} {value}: set once above (one for every compass)\n")
+        out.append("".join(lines))
+    return out
 
 
 def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | None = None,
@@ -119,7 +149,8 @@ def file_options(cals: list[Calibration], fmt: str, options: ExportOptions | Non
     for k, inst in enumerate(instances):
         if inst is None:
             who = compass_identity(cal=cals[k]).autopilot
-            why = (f"it is from a {who} log" if who and who != fmt else "no provenance from a log of that firmware")
+            why = (f"it is from {a_firmware(who)} log" if who and who != fmt else
+                   "no provenance from a log of that firmware")
             raise ExportError(f"calibration {k + 1} does not record which {fmt} compass it is from ({why}); export "
                               "it alone with --instance N")
     known = [int(i) for i in instances if i is not None]   # every one (checked above)

@@ -119,7 +119,8 @@ def test_residual_and_cross_autopilot_refused(tmp_path):
     # the residual stays usable where it is applied to the same calibrated stream
     export_calibration(make_cal(metadata={"provenance": applied}), "json", tmp_path / "r.json")
     px4 = {"source_format": "ulog", "autopilot": "px4", "onboard_calibration_applied": False}
-    with pytest.raises(ResidualRefused, match="fitted to a px4 log"):
+    with pytest.raises(ResidualRefused, match="fitted to a PX4 log, whose readings are in PX4's .* from an "
+                                              "ArduPilot log"):
         export_calibration(make_cal(metadata={"provenance": px4}), "ardupilot", tmp_path / "x.param")
 
 

@@ -133,7 +133,9 @@ def test_instance_all_writes_one_compass_motct(tmp_path, capsys):
     second = replace(second, metadata={"provenance": prov})
     export_calibrations([first, second], "ardupilot", tmp_path / "all.param")
     text = (tmp_path / "all.param").read_text()
-    assert re.findall(r"^COMPASS_MOTCT,(.*)$", text, re.M) == ["2", "2"]
+    # set once (the lead's referee: three compasses wrote COMPASS_MOTCT,2 three times); the other section says so
+    assert re.findall(r"^COMPASS_MOTCT,(.*)$", text, re.M) == ["2"]
+    assert "# COMPASS_MOTCT 2: set once above (one for every compass)" in text
     p = load_param_file(tmp_path / "all.param")
     assert [p[f"COMPASS_MOT2_{a}"] for a in "XYZ"] == [0.0, 0.0, 0.0] and p["COMPASS_MOT_X"] != 0.0
     # --json says what the file holds

@@ -61,8 +61,19 @@ def test_written_where_the_other_slots_terms_are_zero_or_written_by_the_same_fil
     first = _cal(THROTTLE_ON, interference=CURRENT_TERM)
     second = _cal(THROTTLE_ON, device_id=DEV_B, slot=1, instance=1, interference=CURRENT_TERM)
     export_calibrations([first, second], "px4", tmp_path / "all.params")
-    p = _params((tmp_path / "all.params").read_text())
+    text = (tmp_path / "all.params").read_text()
+    p = _params(text)
     assert p["CAL_MAG_COMP_TYP"] == 2 and p["CAL_MAG1_XCOMP"] == pytest.approx(-0.5)
+    assert text.count("\tCAL_MAG_COMP_TYP\t") == 1   # one per vehicle: set once in the file
+    assert "# CAL_MAG_COMP_TYP 2: set once above" in text
+
+
+def test_an_export_from_another_firmwares_log_names_it_properly(tmp_path):
+    # "an ArduPilot log", not "a ardupilot log"
+    cal = logged("ardupilot", 0, DEV_A, units="mgauss", strength=500.0)
+    with pytest.raises(ExportError, match=r"calibration 1 does not record which px4 compass it is from \(it is "
+                                          r"from an ArduPilot log\)"):
+        export_calibrations([cal], "px4", tmp_path / "x.params")
 
 
 def test_instance_all_refuses_under_a_slot_of_the_file_that_keeps_its_term(tmp_path):
