@@ -46,6 +46,8 @@ class FlightSamples:
     residual_mode: bool
     declination_deg: float
     notes: tuple[str, ...] = ()
+    #: where and when the model field was evaluated, as a message names it ("" where not known)
+    site: str = ""
 
     def expected_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The model field in the body frame; ``lag_s`` > 0: the magnetometer lags the attitude by that much."""
@@ -185,8 +187,10 @@ def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto
     slerp = AttitudeSlerp(log.attitude_t_s, log.attitude)
     if mag.residual_mode:
         notes.append(f"compass {instance}: {mag.topic} is calibrated onboard; the fit is a residual correction")
+    where = "given" if log.position is None or not with_fix(log.position.values).any() else "the log's GPS"
+    site = f"lat {pv[0, 0]:.2f}, lon {pv[0, 1]:.2f} ({where}), year {float(year):.2f}"
     return FlightSamples(t, raw, field_ned, slerp, s, signal, mag.units, mag.residual_mode,
-                         float(np.median(res.declination_deg)), tuple(notes))
+                         float(np.median(res.declination_deg)), tuple(notes), site)
 
 
 
