@@ -42,7 +42,7 @@ import numpy as np
 from compasscal.flight.scoring import N_BLOCKS, coverage_weights, time_blocks
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
 from compasscal.core.units import convert_field
-from compasscal.export.form import AutopilotLimits
+from compasscal.export.form import AutopilotLimits, autopilot_refusal
 from compasscal.io.dataflash_correction import SCALE_RANGE as FIRMWARE_SCALE_RANGE
 
 OFFSETS_RANGE_MGAUSS = 1500.0
@@ -93,9 +93,11 @@ def is_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str) ->
     return True
 
 
-def firmware_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str, limits: AutopilotLimits) -> bool:
-    """Whether the vehicle takes this fit as MAGFit writes it, by the limits compasscal's export checks on its own
-    calibrations (``export.form.check_autopilot_form``: diagonal, off-diagonal, an offset the autopilot refuses).
+def firmware_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str, limits: AutopilotLimits,
+                   field_strength: float) -> bool:
+    """Whether the vehicle takes this fit as MAGFit writes it, by the rule compasscal's export applies to its own
+    calibrations (``export.form.autopilot_refusal``: diagonal, off-diagonal, the raw field's radius PX4's calibrator
+    accepts, an offset the autopilot refuses); ``field_strength``: |corrected| the fit was made to, in ``units``.
     ArduPilot: MAGFit writes COMPASS_SCALE = the mean diagonal (scale and iron fits) and DIA / ODI = W / SCALE; the
     firmware applies COMPASS_SCALE only inside 0.85-1.4 (``io.dataflash_correction.SCALE_RANGE``,
     have_scale_factor), so outside it the vehicle applies another calibration: not valid. PX4 takes W itself."""
@@ -106,16 +108,8 @@ def firmware_valid(theta: np.ndarray, structure: str, with_motor: bool, units: s
         if not FIRMWARE_SCALE_RANGE[0] <= scale <= FIRMWARE_SCALE_RANGE[1]:
             return False
         M = W / scale
-    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(o))):
-        return False
-    diag, off = np.diag(M), M[np.triu_indices(3, 1)]
-    if limits.diag_range is not None and np.any((diag <= limits.diag_range[0]) | (diag >= limits.diag_range[1])):
-        return False
-    if limits.offdiag_max is not None and np.any(np.abs(off) >= limits.offdiag_max):
-        return False
-    ofs = convert_field(-o, units, limits.unit)
-    size = float(np.linalg.norm(ofs)) if limits.offset_norm else float(np.max(np.abs(ofs)))
-    return not (limits.offset_refused and size > limits.offset_max)
+    strength = float(convert_field(field_strength, units, limits.unit))
+    return autopilot_refusal(M, convert_field(-o, units, limits.unit), strength, limits) is None
 
 
 def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
@@ -124,6 +118,7 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
     MAGFit's coverage weights of these samples; ``limits``: also judged by the firmware's (``fw_valid``)."""
     w, _ = coverage_weights(expected)
     one = np.zeros(raw.shape[0], dtype=np.int64)
+    strength = float(np.mean(np.linalg.norm(expected, axis=1)))   # the field every fit is made to
     out = []
     for structure, motor in FITS:
         if motor and signal is None:
@@ -133,17 +128,19 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
         T, t0 = restriction(structure, m)
         G, H, _, _ = moments(phi, expected, w, one, 1)
         theta = solve_moments(G[0], H[0], T, t0)
-        fw = None if limits is None else firmware_valid(theta, structure, motor, units, limits)
+        fw = None if limits is None else firmware_valid(theta, structure, motor, units, limits, strength)
         out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m, fw))
     return out
 
 
 def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
-                  limits: AutopilotLimits | None = None) -> tuple[MagfitFit | None, dict[str, float]]:
+                  limits: AutopilotLimits | None = None,
+                  any_fit: bool = False) -> tuple[MagfitFit | None, dict[str, float]]:
     """MAGFit's fit of these samples chosen as compasscal's ``fit_flight`` chooses its model, on these samples
     alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
     plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
-    lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's) when fitted on all of them.
+    lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's) when fitted on all of them;
+    ``any_fit``: among all of them (no validity rule, as for compasscal's per-fold fits, which no export checks).
     (chosen fit or None when none is valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the
     lowest residual."""
     n = raw.shape[0]
@@ -158,5 +155,5 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
     w, _ = coverage_weights(expected)
     scores = {name: float(np.sqrt(np.sum(w * x * x) / np.sum(w))) for name, x in r.items()}
     valid = [mf for mf in magfit_fits(raw, expected, signal, units, limits)
-             if (mf.valid if limits is None else mf.fw_valid) and np.isfinite(scores[mf.name])]
+             if (any_fit or (mf.valid if limits is None else mf.fw_valid)) and np.isfinite(scores[mf.name])]
     return (min(valid, key=lambda mf: scores[mf.name]) if valid else None), scores

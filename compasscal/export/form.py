@@ -142,6 +142,9 @@ class AutopilotLimits:
     offset_norm: bool                        # True: compared with the vector length, else with each axis
     offset_source: str
     scale_source: str
+    # refused unless lo <= the raw field's radius < hi (``implied_raw_radius``, in ``unit``); None: not checked
+    radius_range: tuple[float, float] | None = None
+    radius_source: str = ""
 
 
 #: ArduPilot CompassCalibrator::fit_acceptable (diag 0.2..5, |offdiag| < 1, each |offset| < COMPASS_OFFS_MAX) and
@@ -152,42 +155,77 @@ ARDUPILOT_LIMITS = AutopilotLimits(
     offset_source="COMPASS_OFFS_MAX (default 1800 mGauss; the pre-arm check fails with 'Compass offsets too high')",
     scale_source="CompassCalibrator::fit_acceptable")
 
-#: PX4 commander mag_calibration.cpp check_calibration_result: non-finite values are an error, each |offset| >
-#: MAG_MAX_OFFSET_LEN 1.3 gauss only a warning ("mag with large offsets": it may saturate), a non-positive scale a
-#: warning; sensor_calibration/Magnetometer.cpp loads CAL_MAGn_* without range checks
+#: PX4 src/modules/commander/mag_calibration.cpp check_calibration_result (PX4-Autopilot, the 2013-2020 file: lines
+#: ~171-224): non-finite values are an error (~190), a sphere radius outside 0.2 <= r < 0.7 gauss is an error
+#: ("Retry calibration (mag %u sphere radius invalid)", ~197; "earth field between 0.25 and 0.65 Gauss"), a
+#: non-positive diagonal an error (~207), each |offset| > MAG_MAX_OFFSET_LEN 1.3 gauss only a warning ("mag with
+#: large offsets", ~219-222: the sensor may saturate). The radius is the sphere it fits to the raw readings before
+#: its ellipsoid, so its scale matrix is near identity; a calibration implying a raw field outside that range is one
+#: PX4's calibrator would never produce. sensor_calibration/Magnetometer.cpp loads CAL_MAGn_* without range checks
 PX4_LIMITS = AutopilotLimits(
     label="PX4", unit="gauss", diag_range=(0.0, math.inf), offdiag_max=None, offset_max=1.3,
     offset_refused=False, offset_norm=False,
     offset_source="MAG_MAX_OFFSET_LEN 1.3 gauss (mag_calibration.cpp: 'mag with large offsets', it may saturate)",
-    scale_source="mag_calibration.cpp check_calibration_result (scale must be positive)")
+    scale_source="mag_calibration.cpp check_calibration_result (scale must be positive)",
+    radius_range=(0.2, 0.7),
+    radius_source="mag_calibration.cpp check_calibration_result: 'sphere radius invalid' outside 0.2-0.7 gauss")
+
+
+def implied_raw_radius(matrix: np.ndarray, field_strength: float) -> float:
+    """The radius of the raw readings a calibration ``corrected = S (raw - o)`` implies, |corrected| / det(S)^(1/3)
+    (the sphere an autopilot's calibrator fits to the raw data; inf when det(S) <= 0)."""
+    det = float(np.linalg.det(matrix))
+    return float(field_strength) / det ** (1.0 / 3.0) if det > 0.0 else math.inf
+
+
+def autopilot_refusal(matrix: np.ndarray, offset: np.ndarray, field_strength: float,
+                      limits: AutopilotLimits) -> str | None:
+    """Why the autopilot would reject the calibration ``S = matrix``, ``o = offset``, output ``field_strength``
+    (all in ``limits.unit``), or None: the one rule of the export and of the benchmarks' peers."""
+    s, o = np.asarray(matrix, dtype=float), np.asarray(offset, dtype=float)
+    dia, odi, name = np.diag(s), s[np.triu_indices(3, 1)], limits.label
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(o)) and math.isfinite(field_strength)):
+        return f"{name}: the exported parameters are not all finite; recalibrate"
+    if limits.diag_range is not None:
+        lo, hi = limits.diag_range
+        if np.any(dia <= lo) or np.any(dia >= hi):
+            return (f"{name} would reject this calibration: diagonal {np.round(dia, 4).tolist()} outside "
+                    f"{lo:g} < diag < {hi:g} ({limits.scale_source}); check --units / --counts-per-gauss")
+    if limits.offdiag_max is not None and np.any(np.abs(odi) >= limits.offdiag_max):
+        return (f"{name} would reject this calibration: off-diagonal {np.round(odi, 4).tolist()} not "
+                f"|offdiag| < {limits.offdiag_max:g} ({limits.scale_source})")
+    if limits.radius_range is not None:
+        lo, hi = limits.radius_range
+        radius = implied_raw_radius(s, field_strength)
+        if not lo <= radius < hi:
+            return (f"{name} would reject this calibration: it implies raw readings of radius {radius:.3g} "
+                    f"{limits.unit} (field {field_strength:.3g} / scale det^(1/3)), outside {lo:g}-{hi:g} "
+                    f"{limits.unit} ({limits.radius_source}); check --units / --counts-per-gauss")
+    size = float(np.linalg.norm(o)) if limits.offset_norm else float(np.max(np.abs(o)))
+    if limits.offset_refused and size > limits.offset_max:
+        return (f"{name} would reject this calibration: offsets {np.round(o, 1).tolist()} {limits.unit} (length "
+                f"{size:.0f}) exceed {limits.offset_source}; check --counts-per-gauss / --units or move the sensor")
+    return None
 
 
 def check_autopilot_form(form: AutopilotForm, limits: AutopilotLimits) -> list[str]:
     """The one sanity check of every autopilot export: refuse what the autopilot itself would reject (ExportError
-    naming the limit), return warnings for what it would flag and for a matrix far from identity."""
+    naming the limit, ``autopilot_refusal``), return warnings for what it would flag and for a matrix far from
+    identity."""
     s, o = form.matrix, form.offset
+    why = autopilot_refusal(s, o, form.field_strength, limits)
+    if why is not None:
+        raise ExportError(why)
     dia = np.diag(s)
     odi = s[np.triu_indices(3, 1)]
     name = limits.label
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(o))):
-        raise ExportError(f"{name}: the exported parameters are not all finite; recalibrate")
-    if limits.diag_range is not None:
-        lo, hi = limits.diag_range
-        if np.any(dia <= lo) or np.any(dia >= hi):
-            raise ExportError(f"{name} would reject this calibration: diagonal {np.round(dia, 4).tolist()} outside "
-                              f"{lo:g} < diag < {hi:g} ({limits.scale_source}); check --units / --counts-per-gauss")
-    if limits.offdiag_max is not None and np.any(np.abs(odi) >= limits.offdiag_max):
-        raise ExportError(f"{name} would reject this calibration: off-diagonal {np.round(odi, 4).tolist()} not "
-                          f"|offdiag| < {limits.offdiag_max:g} ({limits.scale_source})")
     size = float(np.linalg.norm(o)) if limits.offset_norm else float(np.max(np.abs(o)))
     notes: list[str] = []
     if size > limits.offset_max:
         what = (f"offsets {np.round(o, 1).tolist()} {limits.unit} (length {size:.0f})" if limits.offset_norm
                 else f"offsets {np.round(o, 4).tolist()} {limits.unit}")
-        text = f"{name}: {what} exceed {limits.offset_source}; check --counts-per-gauss / --units or move the sensor"
-        if limits.offset_refused:
-            raise ExportError(f"{name} would reject this calibration: {text[len(name) + 2:]}")
-        notes.append(text)
+        notes.append(f"{name}: {what} exceed {limits.offset_source}; check --counts-per-gauss / --units or move "
+                     "the sensor")
     if (np.any(dia < _IDENTITY_DIAG[0]) or np.any(dia > _IDENTITY_DIAG[1])
             or np.any(np.abs(odi) > _IDENTITY_OFFDIAG)):
         notes.append(f"{name}: scale diagonal {np.round(dia, 4).tolist()} / off-diagonal {np.round(odi, 4).tolist()} "

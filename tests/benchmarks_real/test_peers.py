@@ -128,3 +128,16 @@ def test_magfit_fits_judged_by_the_firmwares_limits_beside_its_own_ranges():
         off = fits(b + np.array([mgauss / 10, 0.0, 0.0]) + noise, ARDUPILOT_LIMITS)["offsets"]
         assert not off.valid and off.fw_valid is ardupilot
         assert fits(b + np.array([mgauss / 10, 0.0, 0.0]) + noise, PX4_LIMITS)["offsets"].fw_valid
+
+
+def test_px4_rule_refuses_a_raw_field_its_calibrator_rejects():
+    """PX4's check_calibration_result errors on a sphere radius outside 0.2-0.7 gauss: MAGFit's px4_sample 'scale'
+    fit (W 0.0139 I, raw readings of radius 45 uT x 72 = 32 gauss implied) is not valid by the firmware's rule, nor
+    one implying 0.75 gauss (b / 0.6); 0.64 gauss (b / 0.7) is; the offsets fit (W = I) implies the field itself."""
+    rng = np.random.default_rng(11)
+    u = rng.normal(size=(N, 3))
+    b = R * u / np.linalg.norm(u, axis=1, keepdims=True)
+    noise = rng.normal(scale=SIGMA, size=(N, 3))
+    for gain, ok in ((72.0, False), (1 / 0.6, False), (1 / 0.7, True)):
+        f = {x.name: x for x in magfit_fits(b * gain + O + noise, b, None, "uT", PX4_LIMITS)}
+        assert f["scale"].fw_valid is ok and f["offsets"].fw_valid

@@ -55,6 +55,26 @@ def test_ardupilot_refuses_what_ardupilot_rejects(tmp_path):
     assert any("far from identity" in m for m in msgs)
 
 
+def test_px4_refuses_a_raw_field_its_calibrator_rejects(tmp_path):
+    # MAGFit's px4_sample 'scale' fit: W = 0.0139 I, offsets (7.81, 8.91, 35.69) gauss, output 0.48 gauss -> raw
+    # readings of radius 0.48 / 0.0139 = 34.5 gauss; PX4's check_calibration_result errors outside 0.2-0.7 gauss
+    magfit = make_cal(matrix=np.eye(3) * 0.0139, offset=(781.0, 891.0, 3569.0), strength=48.0)
+    with pytest.raises(ExportError, match=r"^PX4 would reject this calibration: it implies raw readings of radius "
+                                          r"34\.5 gauss .*outside 0\.2-0\.7 gauss \(mag_calibration\.cpp") as err:
+        export_calibration(magfit, "px4", tmp_path / "m.params")
+    assert "\n" not in str(err.value) and not (tmp_path / "m.params").exists()
+    # the radius is the raw field's: a gain of 2 in the sensor (S = 0.5 I, raw 0.96 gauss) is refused, a gain of
+    # 1.5 (raw 0.72 gauss) too, and 0.8 (raw 0.40 gauss) accepted; the limit is on [0.2, 0.7), not the output's
+    for gain, refused in ((2.0, True), (1.5, True), (0.8, False)):
+        cal = make_cal(matrix=np.eye(3) / gain, strength=48.0)
+        if refused:
+            with pytest.raises(ExportError, match=f"radius {0.48 * gain:.3g} gauss"):
+                export_calibration(cal, "px4", tmp_path / "g.params")
+        else:
+            export_calibration(cal, "px4", tmp_path / "g.params")
+            assert "CAL_MAG0_XSCALE" in (tmp_path / "g.params").read_text()
+
+
 def test_near_identity_exports_silently(tmp_path):
     for fmt, name in (("ardupilot", "a.param"), ("px4", "p.params")):
         assert caught_messages(lambda: export_calibration(make_cal(), fmt, tmp_path / name)) == []
