@@ -79,7 +79,7 @@ from compasscal.core.units import convert_field  # noqa: E402
 from peers.magfit import magfit_choice, magfit_fits  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 from realdata import data_relative  # noqa: E402
-from compasscal.export.form import ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotLimits  # noqa: E402
+from compasscal.export.form import ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotLimits, autopilot_refusal  # noqa: E402
 # the tables (flight_verdict and the per-fold names also for tests/benchmarks_real/test_bench_flight_verdicts.py)
 from flight_still_sweep import still_sweep  # noqa: E402
 from flight_tables import (MAGFIT_PER_FOLD, NOT_EXPORTABLE, PER_FOLD, PER_FOLD_VERDICT,  # noqa: E402,F401
@@ -143,7 +143,7 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
 
 def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None,
             unexportable: tuple[str, bool] | None = None, barred: dict[str, str] | None = None,
-            limits: AutopilotLimits = ARDUPILOT_LIMITS) -> dict:
+            limits: AutopilotLimits = ARDUPILOT_LIMITS, exported=None) -> dict:
     """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
     expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
     MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
@@ -156,7 +156,11 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
     samples it is given (as magfit.js checks only the whole-log fit), not on every fold's; MAGFit's own ranges are
     kept beside it (``own_valid``).
     ``barred``: the models the log's firmware cannot take (``workflow.not_expressible``), not candidates of the
-    per-fold choice, as of ``compasscal flight``'s (the same treatment as the headline)."""
+    per-fold choice, as of ``compasscal flight``'s (the same treatment as the headline).
+    The per-fold comparison holds both methods' fold fits to the firmware's rule: MAGFit's per-fold pick is among
+    its fits valid by ``limits`` on that fold, and ``exported(fit, training samples)`` refuses compasscal's per-fold
+    choice where it names a reason (``export_refusal``; on a residual-mode compass, whose every model the export
+    refuses for a reason of the log, ``parameter_refusal``: the same limits on the fit's values)."""
     b = samples.expected_body(lag_s)
     n = b.shape[0]
     block = time_blocks(n)
@@ -175,6 +179,9 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                 # fit_any: fit_flight, or the still-flight fit where the flight barely turned (scored the same)
                 fit = fit_any(subset(samples, train), structure=structure, with_signal=with_signal,
                               drop_disturbed=False, lag_s=lag_s, not_expressible=barred)
+                why = exported(fit, subset(samples, train)) if key == PER_FOLD and exported else None
+                if why:
+                    raise CompassCalError(f"the export refuses a fold's fit: {why}")
                 r.setdefault(key, np.full(n, np.nan))[test] = np.linalg.norm(
                     fit.apply(samples.raw[test], s_test) - b[test], axis=1)
                 if structure == "auto":   # noqa: the per-fold choice's models
@@ -187,7 +194,8 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
         for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units, limits):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
                                                                              - b[test], axis=1)
-        # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice)
+        # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice), among
+        # its fits valid on the fold, as compasscal's fold fit is held to ``exported``
         pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units, limits)
         if pick is None:
             r.setdefault(MAGFIT_PER_FOLD + "_refused", "no valid MAGFit fit on a fold's training blocks")
@@ -329,7 +337,11 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     why = None if whole is None else export_refusal(whole, samples, log, inst)
                     alt = exportable_choice(samples, L, whole, log, inst) if why else None
                     unexportable, chosen = (chosen, alt) if alt else (None, chosen)
-                    res = heldout(samples, L, onboard, chosen, unexportable, barred, limits)
+                    # compasscal's per-fold fits held to the export, or where it refuses the log to the firmware's
+                    # limits on the fit's values, as MAGFit's are
+                    exported = ((lambda f, s, L=L: parameter_refusal(f, s, L, limits)) if samples.residual_mode
+                                else (lambda f, s, log=log, inst=inst: export_refusal(f, s, log, inst)))
+                    res = heldout(samples, L, onboard, chosen, unexportable, barred, limits, exported)
                     done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
                                    _chosen=chosen, _unexportable=unexportable, _export_refused=why,
                                    _still=still and not alt, _refused=res["r"].get("compasscal_refused"))
@@ -367,6 +379,15 @@ def export_refusal(fit, samples, log, instance: int) -> str | None:
     except CompassCalError as err:
         return f"{type(err).__name__}: {err}"
     return None
+
+
+def parameter_refusal(fit, samples, lag_s: float, limits: AutopilotLimits) -> str | None:
+    """The firmware's limits on a fit's own values (``export.form.autopilot_refusal``, the rule MAGFit's fits are
+    held to, ``peers.magfit.firmware_valid``), for a compass whose every model the export refuses for a reason of the
+    log (PX4 residual mode), not of the fit; the field strength is the expected field's mean, as for MAGFit's."""
+    strength = float(np.mean(np.linalg.norm(samples.expected_body(lag_s), axis=1)))
+    return autopilot_refusal(fit.W, convert_field(fit.offset, fit.units, limits.unit),
+                             float(convert_field(strength, fit.units, limits.unit)), limits)
 
 
 def exportable_choice(samples, lag_s: float, whole, log, instance: int) -> tuple[str, bool] | None:

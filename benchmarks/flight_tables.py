@@ -18,18 +18,18 @@ MAGFIT_TOLERANCE_MG = 1.0
 
 
 def flight_verdict(m: dict, product_refused: str | None = None, ours: str = "compasscal",
-                   theirs: str | None = None) -> tuple[str, bool | None]:
+                   theirs: str | None = None, refused_by: str = "flight (predicted error)") -> tuple[str, bool | None]:
     """compasscal <= MAGFit's best valid + 1 mG (plain measure), or a refusal where MAGFit's best is no better than
     the onboard calibration -- a refusal on any of the five fits, or ``compasscal flight``'s own refusal of the whole
     flight at its default limit (``product_refused``: the tool a user runs gives no calibration, whatever the fold
     scores say) --; n/a without a valid MAGFit fit. ``ours`` / ``theirs``: the two columns compared (default
     compasscal with its whole-flight model against MAGFit's best valid fit; the per-fold verdict compares
-    ``PER_FOLD`` with ``MAGFIT_PER_FOLD``)."""
+    ``PER_FOLD`` with ``MAGFIT_PER_FOLD``); ``refused_by``: who refused it, in the text (``row_verdict``)."""
     best = m["best"] if theirs is None else (theirs if theirs in m else None)
     vs = "MAGFit" if theirs is None else "MAGFit per fold"
     if ours not in m or product_refused:
         ob = m.get("as logged", (np.nan,))[0]
-        tag = "refused" if ours not in m else "refused by flight (predicted error)"
+        tag = "refused" if ours not in m else f"refused by {refused_by}"
         if best is None:
             return f"{tag}; no valid MAGFit fit", True
         if m[best][0] >= ob:
@@ -46,10 +46,23 @@ def flight_verdict(m: dict, product_refused: str | None = None, ours: str = "com
 PER_FOLD_VERDICT = {"ours": PER_FOLD, "theirs": MAGFIT_PER_FOLD}
 
 
-def fit_only(m: dict) -> bool:
-    """True where ``compasscal export`` refuses every model of this compass (a refusal of the log, e.g. PX4 residual
-    mode): its fits are scored as fitted, so the row compares fits, not what a firmware applies."""
-    return bool(m.get("_export_refused")) and not m.get("_unexportable")
+def fit_only(r: dict) -> bool:
+    """True for a compass in PX4 residual mode (the readings already carry the onboard calibration, so ``compasscal
+    export`` refuses every model): its fits are scored as fitted, a comparison of fits, not of what a firmware
+    applies, tallied apart. Keyed on the row's ``residual_mode``, not on the export's refusals: any other compass
+    whose every model the export refuses gives the user no calibration, a refusal (``row_verdict``)."""
+    return bool(r.get("residual_mode"))
+
+
+def row_verdict(r: dict, key: str, **kw) -> tuple[str, bool | None]:
+    """``flight_verdict`` of row ``r``'s table ``key``: a refusal of ``compasscal flight`` (``product_refused``) or,
+    outside ``fit_only`` rows, of ``compasscal export`` for every model, is judged by the refusal rule."""
+    m = r[key]
+    if r.get("product_refused"):
+        return flight_verdict(m, r["product_refused"], **kw)
+    if not fit_only(r) and m.get("_export_refused") and not m.get("_unexportable"):
+        return flight_verdict(m, m["_export_refused"], refused_by="export (every model)", **kw)
+    return flight_verdict(m, **kw)
 
 
 def model_name(chosen: tuple[str, bool] | None, still: bool = False) -> str:
@@ -82,7 +95,7 @@ def real_table(rows: list[dict], key: str) -> list[str]:
         lag = {"firmware": r["fw_lag_ms"], "lag0": 0.0, "measured": r["lag_ms"]}[key]
         ne = m.get(NOT_EXPORTABLE)
         own = m.get("best_own")
-        only = "fit only: " if fit_only(m) else ""
+        only = "fit only: " if fit_only(r) else ""
         L.append(f"| {r['set']} | {r['log']} | {r['compass']}{mode} | {r['n']} | {lag:.0f} | "
                  + (f"export refuses {model_name(m['_unexportable'])}; best exportable "
                     if m.get("_unexportable") else "")
@@ -100,8 +113,7 @@ def real_table(rows: list[dict], key: str) -> list[str]:
                  + " / ".join(f"{m[f'compasscal {st}'][0]:.1f}" if f"compasscal {st}" in m else "refused"
                               for st in STRUCTURES) + " | "
                  + ("not resolved (still)" if r.get("still") else f"{r['lag_ms']:.0f}")
-                 + f" | {only}{flight_verdict(m, r.get('product_refused'))[0]} "
-                 f"| {only}{flight_verdict(m, r.get('product_refused'), **PER_FOLD_VERDICT)[0]} |")
+                 + f" | {only}{row_verdict(r, key)[0]} | {only}{row_verdict(r, key, **PER_FOLD_VERDICT)[0]} |")
     return L
 
 
@@ -113,19 +125,19 @@ def tally(rows: list[dict], key: str) -> list[str]:
         mine = [r for r in rows if r["set"] == which and "note" not in r]
         if not mine:
             continue
-        applied = [r for r in mine if not fit_only(r[key])]
-        only = [r for r in mine if fit_only(r[key])]
+        applied = [r for r in mine if not fit_only(r)]
+        only = [r for r in mine if fit_only(r)]
         for label, kw in (("compasscal <= MAGFit's best valid fit", {}),
                           ("additional, both choosing per fold: compasscal, choice per fold <= MAGFit, choice per "
                            "fold", PER_FOLD_VERDICT)):
-            got = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in applied]
+            got = [row_verdict(r, key, **kw)[1] for r in applied]
             judged = [g for g in got if g is not None]
             text = (f"**{which.capitalize()} logs**: {label} + {MAGFIT_TOLERANCE_MG:g} mG (or a refusal where "
                     f"MAGFit is no better than onboard), as the firmware applies it, on {sum(judged)} of {len(judged)} "
                     "compasses" + (f"; {len(got) - len(judged)} without a verdict (no valid MAGFit fit)"
                                    if len(got) > len(judged) else ""))
             if only:
-                o = [flight_verdict(r[key], r.get("product_refused"), **kw)[1] for r in only]
+                o = [row_verdict(r, key, **kw)[1] for r in only]
                 names = ", ".join(f"{r['log']} compass {r['compass']}" for r in only)
                 text += (f"; fit-only comparison (`compasscal export` refuses every model: {names}; scored as fitted, "
                          f"not what a firmware applies) on {sum(g is True for g in o)} of "
@@ -168,17 +180,25 @@ def real_section(real: list[dict]) -> list[str]:
              "weighted RMS (MAGFit's measure), Huber = compasscal's (disturbed samples count linearly), same "
              "threshold for all. *as logged*: the onboard calibration (ArduPilot DIA/ODI/OFS/SCALE undone and "
              "re-applied, the motor term left out; residual mode: the logged field). *MAGFit best valid*: MAGFit's "
-             "lowest fit among those the firmware takes, by the limits compasscal's own export is held to (ArduPilot "
-             "fit_acceptable's diagonal 0.2-5 and |off-diagonal| < 1, COMPASS_OFFS_MAX 1800 mG, COMPASS_SCALE "
-             "applied only inside 0.85-1.4; PX4: a positive scale), the one rule for both methods; *MAGFit best by "
+             "lowest fit among those the firmware's own calibrator would accept and the firmware applies, the rule "
+             "compasscal's own export is held to (ArduPilot: its onboard calibrator's fit_acceptable, diagonal 0.2-5 "
+             "and |off-diagonal| < 1 -- the firmware does not range-check DIA/ODI loaded from parameters --, the "
+             "pre-arm check on the offsets' length, COMPASS_OFFS_MAX 1800 mG, and COMPASS_SCALE, not applied outside "
+             "0.85-1.4; PX4: its calibrator's check_calibration_result, a positive diagonal and raw readings of "
+             "radius 0.2-0.7 gauss, the radius |output| / det(scale)^(1/3); an offset over 1.3 gauss it only warns "
+             "about), the one rule for both methods; *MAGFit best by "
              "its own ranges*: MAGFit's narrower validity (diagonal 0.8-1.2, |off-diagonal| < 0.2, offsets 1500 mG), "
-             "shown, not judged. *fit only*: `compasscal export` refuses every model of that compass (PX4 residual "
-             "mode: the readings already carry the onboard calibration), so its fits are scored as fitted and "
-             "tallied apart. *folds*: compasscal's model "
-             "in each of the five fits. *MAGFit, choice per fold*: in each fold MAGFit's valid fit with the lowest "
-             "held-back residual on that fold's training blocks (5 inner blocks, the criterion compasscal's own "
-             "choice uses), scored on the held-out block; the last column compares the two per-fold columns, an "
-             "additional verdict beside issue 20's (which compares with MAGFit's best valid fit).", "",
+             "shown, not judged. *fit only*: a PX4 compass in residual mode (the readings already carry the onboard "
+             "calibration, so `compasscal export` refuses every model): its fits are scored as fitted and tallied "
+             "apart; any other compass whose every model the export refuses is judged as a refusal. *folds*: "
+             "compasscal's model in each of the five fits. *MAGFit, choice per fold*: in each fold MAGFit's fit "
+             "with the lowest held-back residual on that fold's training blocks (5 inner blocks, the criterion "
+             "compasscal's own choice uses), scored on the held-out block; both methods' fold fits are held to the "
+             "firmware's rule (MAGFit's pick among its fits valid on that fold; compasscal's fold fit through "
+             "`compasscal export`, on fit-only rows through the same limits on its values, a refused fold a "
+             "refusal); the last "
+             "column compares the two per-fold columns, an additional verdict beside issue 20's (which compares "
+             "with MAGFit's best valid fit).", "",
              "### Headline: as the firmware applies it", "",
              "The expected field at the magnetometer delay the log's firmware applies when it fuses the compass "
              "(`compasscal.flight.lag.firmware_mag_delay_s`): ArduPilot's EKF compares a reading with its state "
@@ -219,8 +239,8 @@ def export_notes(real: list[dict]) -> list[str]:
             m = r.get(key)
             if isinstance(m, dict) and m.get("_export_refused"):
                 what = (f"the chosen {model_name(m['_unexportable'])}, scored beside the best exportable model"
-                        if m.get("_unexportable") else "every model (scored as fitted, as MAGFit's fits are: a fit-only "
-                        "comparison, tallied apart)")
+                        if m.get("_unexportable") else "every model (scored as fitted, as MAGFit's fits are: a "
+                        "fit-only comparison, tallied apart)" if fit_only(r) else "every model (judged as a refusal)")
                 seen.setdefault((r["log"], r["compass"], what, m["_export_refused"][:240]), []).append(label)
     return [f"- {log} compass {c}: `compasscal export` refuses {what} ({', '.join(tables)}): {why}"
             for (log, c, what, why), tables in seen.items()]

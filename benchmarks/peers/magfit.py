@@ -134,13 +134,11 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
 
 
 def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
-                  limits: AutopilotLimits | None = None,
-                  any_fit: bool = False) -> tuple[MagfitFit | None, dict[str, float]]:
+                  limits: AutopilotLimits | None = None) -> tuple[MagfitFit | None, dict[str, float]]:
     """MAGFit's fit of these samples chosen as compasscal's ``fit_flight`` chooses its model, on these samples
     alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
     plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
-    lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's) when fitted on all of them;
-    ``any_fit``: among all of them (no validity rule, as for compasscal's per-fold fits, which no export checks).
+    lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's) when fitted on all of them.
     (chosen fit or None when none is valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the
     lowest residual."""
     n = raw.shape[0]
@@ -155,5 +153,5 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
     w, _ = coverage_weights(expected)
     scores = {name: float(np.sqrt(np.sum(w * x * x) / np.sum(w))) for name, x in r.items()}
     valid = [mf for mf in magfit_fits(raw, expected, signal, units, limits)
-             if (any_fit or (mf.valid if limits is None else mf.fw_valid)) and np.isfinite(scores[mf.name])]
+             if (mf.valid if limits is None else mf.fw_valid) and np.isfinite(scores[mf.name])]
     return (min(valid, key=lambda mf: scores[mf.name]) if valid else None), scores

@@ -94,3 +94,26 @@ def test_magfit_validity_is_its_whole_fit_rule_not_every_folds(monkeypatch):
     res = BF.heldout(samples, 0.0, {}, None)
     for rule in ("valid", "own_valid"):
         assert res[rule]["offsets"] is True and res[rule]["scale"] is False
+
+
+def test_per_fold_comparison_holds_both_methods_to_the_firmwares_rule():
+    """compasscal's per-fold choice goes through ``exported`` (the export, or on a residual-mode compass the
+    firmware's limits on the fit's values) as MAGFit's per-fold pick is held to the limits on each fold: a refused
+    fold fit refuses the column (judged by the refusal rule), an accepted one is scored."""
+    import bench_flight as BF
+    from types import SimpleNamespace
+    import numpy as np
+    from compasscal.export.form import PX4_LIMITS
+    from compasscal.flight import simulated_log
+    from compasscal.simulation.flight import simulate_flight
+    samples = BF.prepare_samples(simulated_log(simulate_flight(seed=3, duration_s=120.0)[0]), 0)
+    res = BF.heldout(samples, 0.0, {}, None, exported=lambda fit, s: "offsets too high")
+    assert PER_FOLD not in res["r"] and res["r"][PER_FOLD + "_refused"].endswith("fold's fit: offsets too high")
+    res = BF.heldout(samples, 0.0, {}, None, exported=lambda fit, s: None)
+    assert np.isfinite(res["r"][PER_FOLD]).all()
+    # the values rule: PX4's raw radius 0.2-0.7 gauss; W = I at the simulated field passes, W = 0.0139 I does not
+    field = SimpleNamespace(expected_body=lambda lag: np.full((4, 3), 48.0 / np.sqrt(3)))   # |b| 48 uT
+    fit = SimpleNamespace(W=np.eye(3), offset=np.array([5.0, -3.0, 2.0]), units="uT")
+    assert BF.parameter_refusal(fit, field, 0.0, PX4_LIMITS) is None
+    fit.W = np.eye(3) * 0.0139
+    assert "radius 34.5 gauss" in BF.parameter_refusal(fit, field, 0.0, PX4_LIMITS)
