@@ -81,6 +81,7 @@ from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.pipeline.attitudes import YAW_ONLY_TILT_ROTATION_SHARE, horizontal_rotation_share  # noqa: E402
 
 import scoring as S  # noqa: E402
+from scoring import predicted_deg  # noqa: E402
 from realdata import REAL, body_to_ned, data_relative, static_level, yaw_pitch_tilt  # noqa: E402
 
 FIT_FRACTION = 0.6
@@ -237,21 +238,6 @@ def evaluate(case: Case, manifest: dict[str, str]) -> dict:
     return res
 
 
-def predicted_deg(cal: Calibration, level_only: bool = False, without_lag: bool = False) -> float:
-    """The predicted part (deg) target (c) compares: the worse of level and 30 deg tilt, or the level figure alone
-    for a car, which is scored on level driving (its tilt30 figure costs a tilt it never has). ``without_lag``: that
-    figure less the prediction's own lag part (``from_lag``; the parts add in quadrature, pipeline/prediction.py
-    ``_at_dip``), sqrt(pred^2 - from_lag^2): what the lag-removed table's realised is compared with."""
-    pred = (cal.quality or {}).get("predicted_heading_error_deg") or {}
-    values = [pred.get(k) for k in (("level",) if level_only else ("level", "tilt30"))]
-    values = [v for v in values if v is not None and np.isfinite(v)]
-    if not values:
-        return float("nan")
-    lag = pred.get("from_lag") if without_lag else None
-    lag = float(lag) if lag is not None and np.isfinite(lag) else 0.0
-    return float(np.sqrt(max(max(values) ** 2 - lag ** 2, 0.0)))
-
-
 def fmt(x, p: int = 2) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.{p}f}"
 
@@ -356,7 +342,8 @@ def lag_verdict(results: list[dict]) -> str:
             f"({100 * n_ok / len(ratios):.0f} %)" + (f" (misses: {', '.join(miss)})" if miss else "")
             + f", above {RATIO_NEVER:g}x on {sum(x > RATIO_NEVER for x in ratios)}; realised < predicted / "
             f"{RATIO_OK:g} on {len(over)}" + (f" ({', '.join(over)})" if over else "")
-            + f"; ratio {min(ratios):.2f}-{max(ratios):.2f}; not a target.")
+            + f"; ratio {min(ratios):.2f}-{max(ratios):.2f}" + "".join(S.lag_offsets(rows, RATIO_OK)) + "; not a target.")
+
 
 
 def ratio_sides(results: list[dict], ratios: list[float]) -> str:

@@ -33,6 +33,7 @@ sys.path.insert(0, str(HERE.parent))
 from compasscal import run_calibration  # noqa: E402
 from compasscal.data.calibration import Calibration  # noqa: E402
 from compasscal.core.errors import CompassCalError  # noqa: E402
+from compasscal.quality.figures import judged_heading_error_deg  # noqa: E402
 from compasscal.core.units import unit_to_ut  # noqa: E402
 from compasscal.export.options import ExportOptions  # noqa: E402
 from compasscal.export.form import autopilot_form  # noqa: E402
@@ -327,3 +328,34 @@ def lag_cost(case, lag_s: float) -> float:
         return float("nan")
     rate = heading_rate_deg_s(case)[case.truth["valid"]]
     return float(np.sqrt(np.mean((rate * lag_s) ** 2))) if rate.size else float("nan")
+
+
+# ------------------------------------------------------------------------------- the prediction (target (c))
+def predicted_deg(cal: Calibration, level_only: bool = False, without_lag: bool = False) -> float:
+    """The predicted part (deg) target (c) compares: the worse of level and 30 deg tilt, or the level figure alone
+    for a car, which is scored on level driving (its tilt30 figure costs a tilt it never has). ``without_lag``: that
+    figure less the prediction's own lag part, sqrt(pred^2 - from_lag^2) (the figure --max-heading-error judges,
+    ``quality.figures.judged_heading_error_deg``): what the lag-removed table's realised is compared with."""
+    pred = (cal.quality or {}).get("predicted_heading_error_deg") or {}
+    parts = {k: pred.get(k) for k in (("level",) if level_only else ("level", "tilt30"))}
+    if without_lag:
+        parts["from_lag"] = pred.get("from_lag")
+    value = judged_heading_error_deg(parts)
+    return float("nan") if value is None else value
+
+
+def lag_offsets(rows: list[dict], ratio_ok: float) -> list[str]:
+    """Where the headline's (c) passes and the lag-removed one misses: the headline rests on the lag part, predicted
+    sqrt(pred^2 - pred_no_lag^2) against realised sqrt(headline^2 - lag-removed^2) (the parts add in quadrature)."""
+    out = []
+    for r in rows:
+        if not (r.get("ratio", np.nan) <= ratio_ok < r["ratio_lag"]):
+            continue
+        mine = auto_name(r["case"])
+        head, rest = r["scores"][mine]["realised"], r["scores_lag"][mine]["realised"]
+        lag_pred = float(np.sqrt(max(r["pred"] ** 2 - r["pred_no_lag"] ** 2, 0.0)))
+        lag_real = float(np.sqrt(max(head ** 2 - rest ** 2, 0.0)))
+        out.append(f"; {r['case'].name}'s headline {r['ratio']:.1f}x rests on its lag part, predicted "
+                   f"{lag_pred:.2f} deg against {lag_real:.2f} realised (sqrt({head:.2f}^2 - {rest:.2f}^2)): "
+                   f"over-predicted, it offsets the rest's {r['ratio_lag']:.1f}x")
+    return out
