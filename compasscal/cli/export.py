@@ -34,8 +34,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "exactly as custom angles where its log shows the firmware has them (--rotation); if what the file "
                     "cannot carry costs more than --max-heading-error of heading, the export is refused (exit 3). "
                     "Parameters the autopilot itself would reject (ArduPilot: "
-                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max) are "
-                    "refused; ones it would flag (PX4: offsets over 1.3 gauss) and a matrix far from identity are "
+                    "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max; "
+                    "PX4: a non-positive diagonal, or raw readings of radius outside 0.2..0.7 gauss, which its "
+                    "calibrator rejects) are refused; ones it would flag (PX4: offsets over 1.3 gauss) and a matrix far from identity are "
                     "warned about.")
     parser.add_argument("calibration", metavar="CAL.json", nargs="+",
                         help="calibration file (compasscal/1); several with --instance all")
