@@ -191,9 +191,10 @@ def _check_site(samples: FlightSamples, offsets: np.ndarray, gap: float, field_s
     raise FitRefused(f"the vehicle barely turned and its onboard-calibrated readings show {what} (more than "
                      f"{100 * RESIDUAL_SHARE_MAX:g} % of the model's {field_strength * mg:.0f} mGauss field"
                      + ("" if size > allowed else f" + 3x its {FIELD_MODEL_ERROR_F_NT * 1e-2:.1f} mGauss error")
-                     + f"): the field model's site or date{f' ({samples.site})' if samples.site else ''} is not "
-                     "the flight's; check --lat/--lon/--alt and --date (or the log's GPS), or fly turns so the "
-                     "offsets are checked by rotation")
+                     + f"): either the field model's site or date{f' ({samples.site})' if samples.site else ''} "
+                     "is not the flight's (check --lat/--lon/--alt-km and --date, or the log's GPS), or the onboard "
+                     "calibration no longer holds (new hard iron near the compass); fly turns so the offsets are "
+                     "checked by rotation")
 
 
 def _lag(lag_s: float | None, firmware_lag_s: float | None, notes: list[str]) -> dict[str, Any]:

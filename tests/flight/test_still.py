@@ -191,8 +191,9 @@ def test_a_wrong_site_under_onboard_calibrated_readings_is_refused():
     assert np.all(np.abs(fit.offset - residual) <= 0.05)    # recovered (white noise: ~0.003 uT per axis)
     for site in ((-SITE[0], SITE[1], SITE[2]), (SITE[0], SITE[1] + 180.0, SITE[2])):   # sign slip, wrong side
         with pytest.raises(FitRefused, match=r"onboard-calibrated readings show .* field model's site or date "
-                                             r"\(lat .*, lon .*, year .*\) is not the flight's; check "
-                                             r"--lat/--lon/--alt and --date"):
+                                             r"\(lat .*, lon .*, year .*\) is not the flight's \(check "
+                                             r"--lat/--lon/--alt-km and --date.*or the onboard calibration "
+                                             r"no longer holds"):
             fit_any(_residual_samples(11, np.zeros(3), site))
     with pytest.raises(FitRefused, match=f"more than {100 * RESIDUAL_SHARE_MAX:g} %"):
         fit_any(_residual_samples(11, np.array([0.0, 0.25 * F, 0.0])))
