@@ -321,11 +321,12 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
     given = input_axes(args)
     for spec in given.values():
         parse_axes(spec)   # a bad --axes is refused with its own message (parse_axes')
-    fitted_kind = _reading_kind(prov.get("source_format") or "csv")
     extract = extracted if isinstance(extracted, dict) else {}
     log, remapped = extract.get("metadata"), dict(extract.get("remapped") or {})
+    of_source = _relative_to_source(prov, log if isinstance(log, dict) else {})
+    fitted_kind = _reading_kind(prov.get("source_format") or "csv") if of_source else "csv"
     relative = ""
-    if isinstance(log, dict):
+    if isinstance(log, dict) and of_source:
         # the source's readings (a log's or a CSV's) mapped: relative to the source, as the provenance of the source
         # (or of its table) records them
         given, input_format = log_relative_axes(remapped, given), str(log.get("format") or "csv")
@@ -335,16 +336,16 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
         return
     said = (f"the calibration was fitted to readings mapped with --axes {stored['mag']} --accel-axes "
             f"{stored['accel']}, these are read with --axes {given['mag']} --accel-axes {given['accel']}{relative}")
-    fix = f"pass --axes {stored['mag']} --accel-axes {stored['accel']}"
+    fix = f"pass --axes {_option(stored['mag'])} --accel-axes {_option(stored['accel'])}"
     if relative:   # the options map the table, which is its source mapped already: the fix undoes that first
         undo = (_undo(stored["mag"], remapped.get("axes")),
                 _undo(stored["accel"], remapped.get("accel_axes") or remapped.get("axes")))
         fix = ("drop --axes and --accel-axes (the table is mapped already)" if undo == ("x,y,z", "x,y,z")
-               else f"pass --axes {undo[0]} --accel-axes {undo[1]}")
+               else f"pass --axes {_option(undo[0])} --accel-axes {_option(undo[1])}")
     if fitted_kind == _reading_kind(input_format):
         raise InputError(f"{said}, which makes every calibrated sample wrong: {fix} (or recalibrate with the mapping "
                          "you mean)")
-    fitted_as = str(prov.get("source_format") or "csv")
+    fitted_as = str(prov.get("source_format") or "csv") if of_source else "csv"
     warnings.warn(f"{said} ({fitted_as} readings then {input_format}): if these hold the same readings as those "
                   f"(a table exported from the log, or the log of the table), every calibrated sample is wrong: "
                   f"{fix}; if their axes differ from those, map them so that the readings given are the fitted "
@@ -361,6 +362,31 @@ def _undo(stored: str, extracted_with: str | None) -> str:
         return stored
 
 
+def _option(spec: str) -> str:
+    """``spec`` as an option takes it: a left-handed mapping (which a stored or composed spec writes without it)
+    with its '!'."""
+    try:
+        mirrored = np.linalg.det(parse_axes(spec, allow_left_handed=True)) < 0
+    except InputError:   # a spec the file holds that no longer parses: as written
+        return spec
+    return f"{spec}!" if mirrored and not spec.rstrip().endswith("!") else spec
+
+
+def _relative_to_source(prov: dict, source: dict) -> bool:
+    """Whether a calibration's stored mapping (provenance ``prov``) is relative to a recording's reader, as the
+    source of an extracted table is read (``source``: the table's sidecar's metadata of it), rather than to a
+    table's columns: fitted to a log (its reader's axes), to an extracted table by name (the provenance's mapping is
+    its source's), or to the very CSV the table was extracted from (one fingerprint). A calibration fitted to a CSV
+    otherwise (a table on standard input, a copy without its sidecar) or an older file's ``input_axes`` of an
+    extracted table is relative to the table: re-basing it would advise mapping the table twice."""
+    if "extracted_table" in prov:
+        return isinstance(prov.get("axes"), dict)
+    if _reading_kind(prov.get("source_format") or "csv") != "csv":
+        return True
+    fingerprint = prov.get("fingerprint")
+    return isinstance(fingerprint, dict) and fingerprint == source.get("fingerprint")
+
+
 def _reading_kind(source_format: object) -> str:
     """Formats whose readers give the same axes: a live text stream's lines are a CSV's columns, a live MAVLink
     stream's messages a tlog's (``io.tlog``, the one MAVLink reader)."""
@@ -369,7 +395,8 @@ def _reading_kind(source_format: object) -> str:
 
 
 def _same_mapping(stored: str | None, given: str) -> bool:
-    mapping = parse_axes(given)   # a bad --axes is refused with its own message (parse_axes')
+    # the options were checked (a left-handed one needs its '!'); one composed with an extract mapping has none
+    mapping = parse_axes(given, allow_left_handed=True)
     try:
         return bool(np.array_equal(parse_axes(stored or "frd", allow_left_handed=True), mapping))
     except InputError:   # a spec the file holds that no longer parses: compared as written

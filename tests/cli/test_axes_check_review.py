@@ -1,0 +1,103 @@
+"""A reviewer's findings on the axes check of extracted tables (cli.common.require_same_axes): a table extracted
+with a left-handed mapping was refused by apply and heading as left-handed (the mapping composed with the extract's
+lost its '!'); a calibration fitted to a table on standard input (provenance source_format csv: relative to the
+table) was re-based onto the log, so apply on the table warned with advice that breaks every sample and --axes
+given again (mapping it twice) passed silently; an older file with only input_axes likewise."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import warnings
+from types import SimpleNamespace
+
+import pytest
+
+from compasscal.cli.common import require_same_axes
+from compasscal.cli.main import main
+from compasscal.core.errors import InputError
+from compasscal.simulation import simulate
+from _support.log_writers import write_dataflash
+
+MAPPED = "fitted to readings mapped with"
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    """A DataFlash log of a full rotation (magnetometer only)."""
+    folder = tmp_path_factory.mktemp("review")
+    sim = simulate(800, motion="sphere", noise_std=0.3, seed=11).recording
+    path, _ = write_dataflash(folder / "log.bin", {0: sim.mag * 10.0}, {"COMPASS_DEV_ID": 1.0})  # uT -> mGauss
+    return path
+
+
+FIT = ["--no-accel", "--model", "full", "--max-heading-error", "90", "-q"]
+
+
+def _run(argv, capsys) -> tuple[int, str]:
+    capsys.readouterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = main(argv)
+    return code, capsys.readouterr().err + "".join(f"warning: {w.message}\n" for w in caught)
+
+
+def _verbs(cal, table):
+    return (["apply", str(cal), str(table)], ["heading", "--cal", str(cal), str(table)])
+
+
+def test_a_table_extracted_left_handed_takes_its_own_calibration(log, tmp_path, capsys):
+    table, cal = tmp_path / "lh.csv", tmp_path / "lh.json"
+    assert main(["extract", str(log), "--axes", "x,y,-z!", "-o", str(table)]) == 0
+    assert main(["calibrate", str(table), *FIT, "-o", str(cal)]) == 0
+    for verb in _verbs(cal, table):
+        code, err = _run(verb + ["-o", str(tmp_path / "out.csv")], capsys)
+        assert code == 0 and "left-handed" not in err and MAPPED not in err, err
+    # the log read without the mapping is refused, and the fix it names is one the option accepts
+    code, err = _run(["apply", str(cal), str(log), "-o", str(tmp_path / "log.csv")], capsys)
+    assert code == 2 and "pass --axes x,y,-z! --accel-axes x,y,-z!" in err, err
+    assert main(["apply", str(cal), str(log), "--axes", "x,y,-z!", "-o", str(tmp_path / "log.csv")]) == 0
+
+
+def test_a_calibration_of_the_table_on_stdin_is_judged_relative_to_the_table(log, tmp_path, capsys, monkeypatch):
+    table, cal = tmp_path / "flu.csv", tmp_path / "stdin.json"
+    assert main(["extract", str(log), "--axes", "flu", "-o", str(table)]) == 0
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(table.read_bytes())))
+    assert main(["calibrate", "-", "--units", "mgauss", *FIT, "-o", str(cal)]) == 0
+    assert json.loads(cal.read_text())["provenance"]["source_format"] == "csv"
+    for verb in _verbs(cal, table):
+        code, err = _run(verb + ["-o", str(tmp_path / "once.csv")], capsys)
+        assert code == 0 and MAPPED not in err, err
+        out = tmp_path / "twice.csv"
+        code, err = _run(verb + ["--axes", "flu", "-o", str(out)], capsys)
+        assert code == 2 and MAPPED in err and "pass --axes frd --accel-axes frd" in err and not out.exists(), err
+
+
+EXTRACTED = {"metadata": {"format": "dataflash"}, "remapped": {"axes": "flu", "accel_axes": None}}
+
+
+def _args(axes=None) -> argparse.Namespace:
+    return argparse.Namespace(mag_axes=axes, accel_axes=None)
+
+
+def test_an_older_file_with_only_input_axes_of_a_table_is_judged_relative_to_it():
+    """Fitted to an extracted table by name before the provenance recorded its mapping: input_axes is the table's."""
+    cal = SimpleNamespace(metadata={"input_axes": {"mag": "frd", "accel": "frd"},
+                                    "provenance": {"source_format": "dataflash", "extracted_table": "flu.csv"}})
+    require_same_axes(cal, _args(), extracted=EXTRACTED)
+    with pytest.raises(InputError, match="pass --axes frd"):
+        require_same_axes(cal, _args("flu"), extracted=EXTRACTED)
+
+
+def test_a_calibration_of_the_log_itself_is_still_re_based():
+    """Fitted to the log (or to the CSV the table came from, by fingerprint): the table is the source mapped."""
+    for prov in ({"source_format": "dataflash", "axes": {"mag": "flu"}},
+                 {"source_format": "csv", "axes": {"mag": "flu"}, "fingerprint": {"sha256": "ab", "size_bytes": 1}}):
+        source = {"metadata": {"format": prov["source_format"], "fingerprint": {"sha256": "ab", "size_bytes": 1}},
+                  "remapped": {"axes": "flu"}}
+        cal = SimpleNamespace(metadata={"provenance": prov})
+        require_same_axes(cal, _args(), extracted=source)
+        with pytest.raises(InputError, match="drop --axes and --accel-axes"):
+            require_same_axes(cal, _args("flu"), extracted=source)
