@@ -31,6 +31,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.units import normalise_unit, unit_to_ut
+from ..data.axes import parse_axes
 from ..data.provenance import EXTRACTED_LOG
 from ..data.recording import GpsFix, Recording
 from .thinning import THINNED
@@ -148,6 +149,18 @@ def _mismatch(data: dict[str, Any], rec: Recording, table: str | os.PathLike) ->
     named = _named_unit(data)
     if rec.metadata.get("units_source") == "header" and named is not None and named != rec.units:
         return f"says the magnetometer unit is {named}, the table's header says {rec.units}"
+    why = _unpinned(data, table)
+    if why is not None or isinstance(data.get(TABLE), dict):
+        return why
+    warnings.warn(f"{Path(table).name}: its sidecar {sidecar_path(table).name} (from an older extract) records no "
+                  "fingerprint of its table: matched by the header and row count only; extract the log again to pin "
+                  "it", stacklevel=4)
+    return None
+
+
+def _unpinned(data: dict[str, Any], table: str | os.PathLike) -> str | None:
+    """Why ``table``'s bytes are not those the sidecar ``data`` fingerprints (an older sidecar without one: why its
+    header is not exactly extract's), None when they are."""
     wrote = data.get(TABLE)
     if isinstance(wrote, dict):
         expected = wrote.get("size_bytes")
@@ -160,10 +173,16 @@ def _mismatch(data: dict[str, Any], rec: Recording, table: str | os.PathLike) ->
         return None
     if _header_line(table) != _HEADER:
         return f"was written by an older extract, and the table's header is not exactly {_HEADER}"
-    warnings.warn(f"{Path(table).name}: its sidecar {sidecar_path(table).name} (from an older extract) records no "
-                  "fingerprint of its table: matched by the header and row count only; extract the log again to pin "
-                  "it", stacklevel=4)
     return None
+
+
+def _data_rows(table: str | os.PathLike) -> int | None:
+    """The rows below the header of the table (blank lines not counted), None when unreadable."""
+    try:
+        with open(table, "rb") as handle:
+            return sum(1 for line in handle if line.strip()) - 1
+    except OSError:
+        return None
 
 
 def accepted_sidecar(rec: Recording, table: str | os.PathLike) -> dict[str, Any] | None:
@@ -190,7 +209,7 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
         return rec
     side = sidecar_path(table)
     metadata = {**rec.metadata, "sidecar": str(side)}
-    log = _log_record(data)
+    log = _log_record(data, table)
     if log is not None:
         metadata[EXTRACTED_LOG] = log
     unit, source = rec.units, rec.metadata.get("units_source")
@@ -204,26 +223,36 @@ def with_sidecar(rec: Recording, table: str | os.PathLike) -> Recording:
     return replace(rec, units=unit, gps=gps, metadata=metadata)
 
 
-def _log_record(data: dict[str, Any]) -> dict[str, Any] | None:
-    """A sidecar's ``EXTRACTED_LOG`` record: the log's metadata and the mapping it was extracted with."""
+def _log_record(data: dict[str, Any], table: str | os.PathLike) -> dict[str, Any] | None:
+    """A sidecar's ``EXTRACTED_LOG`` record: the log's metadata and the mapping it was extracted with. InputError
+    naming the sidecar where that mapping is not one (a hand edit): every reading of the table depends on it."""
     if not isinstance(data.get("metadata"), dict):
         return None
-    return {"metadata": data["metadata"], "remapped": dict(data.get("remapped") or {})}
+    remapped = data.get("remapped") or {}
+    try:
+        if not isinstance(remapped, dict):
+            raise InputError("not an object")
+        for key in ("axes", "accel_axes"):
+            if remapped.get(key) is not None:
+                parse_axes(str(remapped[key]), allow_left_handed=True)
+    except InputError as err:
+        raise InputError(f"{sidecar_path(table)}: its \"remapped\" {json.dumps(remapped)} is not the mapping extract "
+                         f"writes ({err}): expected e.g. {{\"axes\": \"flu\", \"accel_axes\": null}}; extract the "
+                         "log again") from None
+    return {"metadata": data["metadata"], "remapped": dict(remapped)}
 
 
 def extracted_log(table: str | os.PathLike) -> dict[str, Any] | None:
-    """The ``EXTRACTED_LOG`` record of the sidecar beside ``table`` where it pins this table (its fingerprint is the
-    table's bytes), for a caller that does not read the table as a recording (``apply`` streams a CSV); None
-    otherwise: no sidecar, an older one without a fingerprint, or another table's. Nothing is warned."""
+    """The ``EXTRACTED_LOG`` record of the sidecar beside ``table`` where it is this table's as ``accepted_sidecar``
+    judges it (its fingerprint is the table's bytes; an older one's header and row count are the table's), for a
+    caller that does not read the table as a recording (``apply`` streams a CSV); None otherwise: no sidecar, or
+    another table's. Nothing is warned."""
     data = read_sidecar(table)
-    wrote = data.get(TABLE) if data is not None else None
-    if data is None or not isinstance(wrote, dict):
+    if data is None or _unpinned(data, table) is not None:
         return None
-    size = wrote.get("size_bytes")
-    found = table_fingerprint(table, size if isinstance(size, int) else None)
-    if found is None or (found["size_bytes"], found["sha256"]) != (size, wrote.get("sha256")):
+    if not isinstance(data.get(TABLE), dict) and data.get("samples") != _data_rows(table):
         return None
-    return _log_record(data)
+    return _log_record(data, table)
 
 
 def drop_stale_sidecar(table: str | os.PathLike) -> Path | None:

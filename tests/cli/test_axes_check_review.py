@@ -101,3 +101,40 @@ def test_a_calibration_of_the_log_itself_is_still_re_based():
         require_same_axes(cal, _args(), extracted=source)
         with pytest.raises(InputError, match="drop --axes and --accel-axes"):
             require_same_axes(cal, _args("flu"), extracted=source)
+
+
+def test_an_older_sidecar_without_a_fingerprint_is_judged_alike_by_apply_and_heading(log, tmp_path, capsys):
+    """An older extract's sidecar (no table fingerprint) is accepted by header and row count by calibrate and
+    heading; apply took the table as unextracted and warned the log's mapping onto it (harmful advice)."""
+    table, cal = tmp_path / "old.csv", tmp_path / "old.json"
+    assert main(["extract", str(log), "--axes", "flu", "-o", str(table)]) == 0
+    side = tmp_path / "old.csv.meta.json"
+    data = json.loads(side.read_text())
+    del data["table"]
+    side.write_text(json.dumps(data))
+    assert main(["calibrate", str(table), *FIT, "-o", str(cal)]) == 0
+    for verb in _verbs(cal, table):
+        code, err = _run(verb + ["-o", str(tmp_path / "out.csv")], capsys)
+        assert code == 0 and MAPPED not in err, err
+    # one row fewer: no longer this table's sidecar, for apply as for heading (the log's mapping is then warned)
+    lines = table.read_text().splitlines(keepends=True)
+    table.write_text("".join(lines[:-1]))
+    for verb in _verbs(cal, table):
+        code, err = _run(verb + ["-o", str(tmp_path / "cut.csv")], capsys)
+        assert code == 0 and "pass --axes x,-y,-z" in err, err
+
+
+@pytest.mark.parametrize("remapped", ["flu", {"axes": "qqq"}, {"axes": "flu", "accel_axes": 7}])
+def test_a_hand_edited_sidecar_mapping_is_one_line_naming_the_sidecar(log, tmp_path, capsys, remapped):
+    table, cal = tmp_path / "edited.csv", tmp_path / "c.json"
+    assert main(["extract", str(log), "--axes", "flu", "-o", str(table)]) == 0
+    assert main(["calibrate", str(table), *FIT, "-o", str(cal)]) == 0
+    side = tmp_path / "edited.csv.meta.json"
+    side.write_text(json.dumps({**json.loads(side.read_text()), "remapped": remapped}))
+    for argv in (["calibrate", str(table), *FIT, "-o", str(tmp_path / "c2.json")],
+                 ["heading", "--cal", str(cal), str(table), "-o", str(tmp_path / "h.csv")],
+                 ["apply", str(cal), str(table), "-o", str(tmp_path / "a.csv")]):
+        code, err = _run(argv, capsys)
+        errors = [line for line in err.splitlines() if ": error: " in line]
+        assert code == 2 and len(errors) == 1 and "edited.csv.meta.json" in errors[0] and "Traceback" not in err, err
+        assert "remapped" in errors[0] and "extract the log again" in errors[0]
