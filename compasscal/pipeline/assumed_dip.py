@@ -31,7 +31,8 @@ DIP_SPAN_DEG = (DEFAULT_DIP_DEG - 15.0, DEFAULT_DIP_DEG + 15.0)
 MEASURE_DIP = ("record with an accelerometer and hold the sensor still for a moment in each attitude (the dip is "
                "then measured); or give the site's dip with --dip-deg (its inclination from a field model: "
                "compasscal field --lat --lon --date), and the prediction is stated at it")
-#: Recording.metadata key run_calibration sets to |--dip-deg|: the site's dip the user gave (deg)
+#: Recording.metadata key run_calibration sets to --dip-deg, signed: the site's dip the user gave (deg); judge takes
+#: its magnitude (``check_given_dip``), the dip's sign is judged against the measured one's (``dip_sign``)
 GIVEN_DIP = "given_dip_deg"
 #: a given dip this far from the one the recording measures is warned about (deg): a field model's inclination is
 #: good to a fraction of a degree, a measured dip to about a degree (the accelerometer-to-magnetometer alignment), so

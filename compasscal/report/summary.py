@@ -101,8 +101,10 @@ def format_calibration(cal: Calibration) -> str:
     if dip and "level" in dip:  # the dip the recording does not measure: the figures over its span, apart
         rows.insert(at, ("  assumed dip", assumed_dip_text(dip)))
     elif pred.dip_source == "given" and pred.dip_deg is not None:   # the site's dip from the user: stated at it
-        rows.insert(at, ("  dip", f"{pred.dip_deg:g} deg given (--dip-deg), not measured: the predicted figure is "
-                                  "stated and judged at it"))
+        # the file keeps |--dip-deg| only (the sign was judged against the measured dip's, where one was measured)
+        rows.insert(at, ("  dip", f"{pred.dip_deg:g} deg given (|--dip-deg|: its sign, the hemisphere, does not "
+                                  "change the heading error), not measured: the predicted figure is stated and "
+                                  "judged at it"))
     elif dip:  # files before the whole prediction was stated over the span: its parameter part
         (lo, hi), (a, b) = dip["span_deg"], dip["level_from_parameters"]
         rows.insert(at, ("  assumed dip", f"{dip['dip_deg']:g} deg, not measured ({dip['term']}): at {lo:g}-{hi:g} "

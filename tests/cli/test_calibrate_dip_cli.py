@@ -24,7 +24,9 @@ def test_the_given_dip_is_stated_in_the_summary_and_the_file(mag_only_csv, tmp_p
     assert main(["calibrate", str(mag_only_csv), "--units", "uT", "--model", "full", "--dip-deg", "-45",
                  "-o", str(out_file)]) == 0
     out = capsys.readouterr().out
-    assert "45 deg given (--dip-deg), not measured" in out and "assumed dip" not in out
+    # -45 given: the magnitude is stated as that, not as if +45 had been given (review L2)
+    assert "45 deg given (|--dip-deg|: its sign, the hemisphere" in out and "assumed dip" not in out
+    assert "45 deg given (--dip-deg)" not in out
     pred = json.loads(out_file.read_text())["quality"]["predicted_heading_error_deg"]
     assert (pred["dip_source"], pred["dip_deg"], pred["dip_measured"]) == ("given", 45.0, False)
     assert main(["calibrate", str(mag_only_csv), "--units", "uT", "--model", "full", "-o", str(out_file)]) == 0
