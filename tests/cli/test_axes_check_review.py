@@ -138,3 +138,33 @@ def test_a_hand_edited_sidecar_mapping_is_one_line_naming_the_sidecar(log, tmp_p
         errors = [line for line in err.splitlines() if ": error: " in line]
         assert code == 2 and len(errors) == 1 and "edited.csv.meta.json" in errors[0] and "Traceback" not in err, err
         assert "remapped" in errors[0] and "extract the log again" in errors[0]
+
+
+def test_a_copy_of_an_extracted_table_is_told_both_readings():
+    """A table's calibration (its provenance's mapping the log's) on CSV readings without a sidecar (standard
+    input): they may be the table's copy (its own mapping, input_axes, is then what they need) or the log's readings
+    exported otherwise (the log's mapping): both are named, never only the one that maps a copy twice."""
+    cal = SimpleNamespace(metadata={"input_axes": {"mag": "frd", "accel": "frd"},
+                                    "provenance": {"source_format": "dataflash", "axes": {"mag": "flu"},
+                                                   "extracted_table": "flu.csv"}})
+    with pytest.warns(UserWarning) as said:
+        require_same_axes(cal, _args(), "csv")
+    (text,) = [str(w.message) for w in said]
+    assert "if these are that table or a copy of it" in text and "nothing to change" in text
+    assert "pass --axes flu --accel-axes flu" in text
+    with pytest.warns(UserWarning) as said:
+        require_same_axes(cal, _args("flu"), "csv")
+    (text,) = [str(w.message) for w in said]
+    assert "pass --axes frd --accel-axes frd (as it was fitted)" in text
+    with warnings.catch_warnings():   # the table itself, by name: judged relative to its log, nothing to say
+        warnings.simplefilter("error")
+        require_same_axes(cal, _args(), extracted=EXTRACTED)
+
+
+def test_a_copy_of_an_extracted_table_on_stdin_names_both_readings(log, tmp_path, capsys, monkeypatch):
+    table, cal = tmp_path / "flu.csv", tmp_path / "flu.json"
+    assert main(["extract", str(log), "--axes", "flu", "-o", str(table)]) == 0
+    assert main(["calibrate", str(table), *FIT, "-o", str(cal)]) == 0
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(table.read_bytes())))
+    code, err = _run(["apply", str(cal), "-", "-o", str(tmp_path / "out.csv")], capsys)
+    assert code == 0 and "flu.csv extracted from that log" in err and "nothing to change" in err, err
