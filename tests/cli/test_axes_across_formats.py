@@ -9,7 +9,6 @@ second time, which then passed); a live MAVLink stream is judged as a tlog (one 
 from __future__ import annotations
 
 import argparse
-import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -20,6 +19,7 @@ from compasscal.cli.main import main
 from compasscal.core.errors import InputError
 from compasscal.io import read_recording, write_table
 from compasscal.simulation import simulate
+from _support.cli_errors import run_told
 from _support.log_writers import write_dataflash
 
 MAPPED = "fitted to readings mapped with --axes flu --accel-axes flu"
@@ -41,13 +41,7 @@ def log_and_csv(tmp_path_factory):
     return log, csv, cal
 
 
-def _run(argv, capsys) -> tuple[int, str]:
-    """Exit code and what the user reads on standard error, warnings included (pytest records them in-process)."""
-    capsys.readouterr()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        code = main(argv)
-    return code, capsys.readouterr().err + "".join(f"warning: {w.message}\n" for w in caught)
+_run = run_told
 
 
 @pytest.mark.parametrize("verb", ["apply", "heading"])

@@ -19,6 +19,7 @@ from compasscal.cli.common import require_same_axes
 from compasscal.cli.main import main
 from compasscal.core.errors import InputError
 from compasscal.simulation import simulate
+from _support.cli_errors import run_told
 from _support.log_writers import write_dataflash
 
 MAPPED = "fitted to readings mapped with"
@@ -36,12 +37,7 @@ def log(tmp_path_factory):
 FIT = ["--no-accel", "--model", "full", "--max-heading-error", "90", "-q"]
 
 
-def _run(argv, capsys) -> tuple[int, str]:
-    capsys.readouterr()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        code = main(argv)
-    return code, capsys.readouterr().err + "".join(f"warning: {w.message}\n" for w in caught)
+_run = run_told
 
 
 def _verbs(cal, table):
