@@ -24,11 +24,12 @@ from typing import Callable
 import numpy as np
 
 from ..core.arrays import row_norms
+from ..core.errors import CompassCalError
 from ..estimators.base import FitResult
 from ..core.limits import EARTH_FIELD_UT
 from ..data.calibration import Frame
 from ..data.recording import Recording
-from .judge import Verdict, add_model_misfit, field_ut, judge
+from .judge import Verdict, field_ut, horizontal_share_sq_rms, judge
 
 #: the fit must lower the held-back field scatter below the identity's by more than this share to be handed out; a
 #: tie keeps the input (no change is the safer answer: the fit's parameters have to earn their place)
@@ -58,6 +59,38 @@ def held_back_rows(n: int) -> np.ndarray:
     return test
 
 
+def _split(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows the check uses (evenly spaced, as the rotation check) and its held-back mask (of all rows)."""
+    used = np.zeros(n, dtype=bool)
+    used[::max(1, math.ceil(n / IDENTITY_MAX_SAMPLES))] = True
+    return used, held_back_rows(n)
+
+
+def held_back_model_misfit(rec: Recording, refit: Callable[[np.ndarray], FitResult]) -> dict | None:
+    """The input's radial residual beyond the richest fit's on the identity check's held-back rows, the reference
+    fitted on its training rows (``refit(train_mask)``), as heading (``judge.misfit_heading_deg``'s conversion;
+    the excess clipped at 0; no (n - p) scaling: held-back, a fit's parameters add to its residual instead of
+    taking from it). On the rows it was fitted on a full fit absorbs what it would not describe elsewhere: there
+    the excess stated 2.83 of broad_01's 2.83 deg (tuning), where on held-back rows the full / full-accel fit left
+    more than the input (reviewer: 3.57 vs 2.21 %; broad_02 judging 2.70 vs 1.87). None where the fit fails."""
+    used, test = _split(len(rec))
+    try:
+        ref = refit(~test & used)
+    except CompassCalError:
+        return None
+    test &= used
+    mag = rec.mag[test]
+    r_id = row_norms(mag)
+    r_id = r_id - np.median(row_norms(rec.mag))   # the identity's field strength (``as_fit``)
+    body = ref.calibrated(mag)
+    r_ref = row_norms(body) - ref.field_strength
+    excess = math.sqrt(max(float(np.mean(r_id ** 2) - np.mean(r_ref ** 2)), 0.0))
+    share = horizontal_share_sq_rms(body)
+    share = share if math.isfinite(share) and share > 0 else 1.0
+    return {"from_model_misfit": math.degrees(math.sqrt(2.0) * excess / (ref.field_strength * share)),
+            "misfit_reference_model": ref.model, "model_misfit_rows": "held back"}
+
+
 def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
                    heading_cost: Callable[[FitResult | None], float] | None = None,
                    gate: Callable[[dict[str, float], FitResult], dict] | None = None) -> dict | None:
@@ -72,15 +105,17 @@ def identity_check(rec: Recording, refit: Callable[[np.ndarray], FitResult],
     f_ut = field_ut(float(np.median(row_norms(rec.mag))), rec.units)
     if f_ut is None or not EARTH_FIELD_UT[0] <= f_ut <= EARTH_FIELD_UT[1] or len(rec) < 2 * _BLOCKS:
         return None
-    n = len(rec)
-    used = np.zeros(n, dtype=bool)
-    used[::max(1, math.ceil(n / IDENTITY_MAX_SAMPLES))] = True   # evenly spaced, as the rotation check
-    test = held_back_rows(n)
+    used, test = _split(len(rec))
     fit = refit(~test & used)   # where these are choice.training_rows, auto's choice hands its fit over
     test &= used
     s_fit, s_id = _scatter(fit.calibrated(rec.mag[test])), _scatter(rec.mag[test])
     gain = 1.0 - s_fit / s_id if s_id > 0 else 0.0
+    rel = row_norms(rec.mag[test])
+    rel = rel / np.mean(rel) - 1.0
     out = {"scatter_fit_pct": 100 * s_fit, "scatter_identity_pct": 100 * s_id, "gain": gain,
+           # the standard error of the held-back scatter's square (independent rows): the resolution of the input's
+           # own misfit measure (``prediction.input_misfit_floor_pct``)
+           "scatter_identity_var_se": float(np.std(rel ** 2) / math.sqrt(rel.size)),
            "keep_input": bool(not gain > IDENTITY_MIN_GAIN), "threshold": IDENTITY_MIN_GAIN, "criterion": "field scatter"}
     if heading_cost is not None:
         c_fit, c_id = heading_cost(fit), heading_cost(None)
@@ -108,18 +143,21 @@ def as_fit(rec: Recording, n_samples: int) -> FitResult:
 
 
 def judged_as_candidate(rec: Recording, judged: Recording, static: np.ndarray, n_total: int | None,
-                        misfit_refs: dict[str, tuple[FitResult, Verdict]],
+                        held_back_misfit: dict | None,
                         max_heading_error_deg: float) -> tuple[FitResult, Verdict]:
     """The input kept as it stands (``as_fit`` of every row ``rec``), judged on the rows that judged the candidates
     (``judged``, its quasi-static mask ``static``) as each of them was (``judge.judge``: its residual figures, the
-    consistency check, the dip its own field measures against gravity), and its radial misfit beyond the fits the
-    candidates' misfit is measured against (``misfit_refs``, ``judge.add_model_misfit``): the parts its own
+    consistency check, the dip its own field measures against gravity), and its radial misfit beyond the richest
+    fit's on held-back rows (``held_back_misfit``, ``held_back_model_misfit``): the parts its own
     prediction is made of (``prediction.identity_prediction``), none of the fit the check turned down. Its refusal
     reasons are not used: what decides it is its prediction against --max-heading-error (``refusal.check_stated``)."""
     fit = as_fit(rec, len(judged))
-    verdicts = {"identity": judge(fit, judged, max_heading_error_deg, static, n_total)}
-    add_model_misfit({"identity": fit}, verdicts, max_heading_error_deg, misfit_refs)
-    return fit, verdicts["identity"]
+    # its model misfit on held-back rows, not the candidates' (``judge.add_model_misfit``: on the rows the reference
+    # was fitted on, where it absorbs what it would not describe elsewhere; ``held_back_model_misfit``)
+    verdict = judge(fit, judged, max_heading_error_deg, static, n_total)
+    if held_back_misfit is not None:
+        verdict.quality.setdefault("predicted_heading_error_deg", {}).update(held_back_misfit)
+    return fit, verdict
 
 
 def figures(check: dict) -> str:
@@ -144,5 +182,6 @@ def note(check: dict, chosen: str) -> str:
             f"it leaves in the field (none of the {chosen} fit's figures; its parameters' own uncertainty is unknown)")
 
 
-__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "identity_check", "as_fit",
+__all__ = ["IDENTITY_MIN_GAIN", "IDENTITY_HEADING_MIN_GAIN", "held_back_rows", "held_back_model_misfit",
+           "identity_check", "as_fit",
            "judged_as_candidate", "figures", "note"]

@@ -111,6 +111,22 @@ def input_misfit_deg(rec: Recording, scatter_pct: float) -> float:
     return math.degrees(math.sqrt(2.0 * max((scatter_pct / 100.0) ** 2 - noise, 0.0)))
 
 
+def input_misfit_floor_pct(rec: Recording, scatter_var_se: float) -> float:
+    """The smallest radial error (% of the field, RMS) ``input_misfit_deg`` resolves on these data: the 1-sigma of
+    the noise-subtracted held-back scatter where the input leaves nothing beyond the noise, sqrt(sigma(scatter^2 -
+    noise)), from the held-back scatter's square's standard error (``scatter_var_se``, ``identity.identity_check``)
+    and the white-noise estimate's (a MAD variance: efficiency 0.37 of the rows' second differences). The measure
+    is clipped at 0, so below this it states nothing of an error it cannot see (reviewer: a 0.5 % x-scale error,
+    100-200 samples, no gyro: 0.000 deg stated, 0.279 realised); the floor is what these data leave possible,
+    stated as predicted (``identity_prediction``)."""
+    parts = _stretches(len(rec))
+    norm = np.concatenate([row_norms(rec.mag[r]) for r in parts])
+    norm = norm[np.isfinite(norm)]
+    noise = white_noise_var(norm / np.median(norm)) if norm.size else 0.0
+    noise_se = noise * math.sqrt(2.0 / (0.37 * max(norm.size - 2, 1)))
+    return 100.0 * math.sqrt(math.hypot(scatter_var_se, noise_se))
+
+
 def structure_misfit_deg(field_body: np.ndarray, t_s: np.ndarray | None, field_strength: float, dip_deg: float,
                          window_s: float = STRUCTURE_WINDOW_S) -> dict | None:
     """What the calibrated field does that no steady field does, held over STRUCTURE_WINDOW_S windows, as heading
@@ -362,7 +378,7 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
 
 def identity_prediction(pred: dict, field_strength: float, lag_part_deg: float | None, unpredicted: list[str],
-                        input_misfit_deg: float, misfit: dict | None) -> dict:
+                        input_misfit_deg: float, misfit: dict | None, floor_pct: float = 0.0) -> dict:
     """The predicted heading error of the input returned as it stands (``identity``), from its own parts only:
     ``pred`` is the identity judged as a candidate (``identity.judged_as_candidate``), ``misfit`` its
     ``recording_misfit`` as logged, ``input_misfit_deg`` its held-back misfit (``input_misfit_deg``).
@@ -377,10 +393,13 @@ def identity_prediction(pred: dict, field_strength: float, lag_part_deg: float |
       part carries;
     * its misfit, by the rule every candidate's is stated by: the largest, once, of the measures of what it leaves
       in the field -- its held-back field scatter beyond the white noise (``from_input_misfit``, the measure the
-      identity check decides on where no gyro does), its radial residual beyond the richest usable fit's
-      (``from_model_misfit``: the same reference and conversion as every simpler candidate, ``judge.
-      add_model_misfit``; that fit is the misfit's noise floor, none of its parameters enter) and its residual's
-      1-s structure as logged (``from_residual_structure``, ``recording_misfit``);
+      identity check decides on where no gyro does), no less than what these data resolve of it (``floor_pct``,
+      ``input_misfit_floor_pct``, as heading at the dip stated, as the structure part converts a radial figure:
+      ``input_misfit_floor``; ``from_input_misfit_measured`` the measure itself; without the dip an offset of
+      0.5 % F at 100 samples realised 3.8x the sqrt(2) conversion), and its residual's 1-s structure as logged
+      (``from_residual_structure``,
+      ``recording_misfit``); not the radial residual beyond a full fit on the fit rows (``identity.
+      judged_as_candidate``: on held-back rows it is 0);
     * the lag's part (``lag_part_deg``, on the input's own field) and, in ``pipeline.run``, the residual beyond the
       noise of its own consistency check, as for every candidate;
     * the unknown magnetometer-to-body rotation apart (``assumed``, at W = I), never counted.
@@ -388,8 +407,14 @@ def identity_prediction(pred: dict, field_strength: float, lag_part_deg: float |
     Not the held-back heading criterion the identity check may decide on (``heading_cost_identity_deg``): an angle
     between field directions 1 s apart carried by the gyro, its white noise and the gyro's integration in it, which
     ranks the candidates and is no heading error."""
-    out = complete_prediction(pred, np.eye(3), np.zeros((12, 12)), field_strength, "sensor", lag_part_deg,
-                              unpredicted, input_misfit_deg, misfit=misfit)
+    def completed(input_deg: float) -> dict:
+        return complete_prediction(pred, np.eye(3), np.zeros((12, 12)), field_strength, "sensor", lag_part_deg,
+                                   unpredicted, input_deg, misfit=misfit)
+    out = completed(input_misfit_deg)
+    floor_deg = structure_heading_deg(floor_pct, out["dip_deg"])   # at the dip the figures are stated at
+    if floor_deg > input_misfit_deg:
+        out = completed(floor_deg)
+    out.update(input_misfit_floor=floor_deg, from_input_misfit_measured=input_misfit_deg)
     for key in ("level", "tilt30"):   # no parameter part: stated as none, not as a parameter part of 0
         out.pop(f"{key}_from_parameters", None)
     (out.get("assumed_dip") or {}).pop("level_from_parameters", None)
@@ -402,7 +427,7 @@ __all__ = ["MISALIGNMENT_PRIOR_DEG", "MEASURE_MISALIGNMENT", "STRUCTURE_WINDOW_S
            "directions", "vector_lag1",
            "ar1_factor",
            "score_meat", "correlation_factor", "white_noise_var",
-           "input_misfit_deg", "structure_misfit_deg",
+           "input_misfit_deg", "input_misfit_floor_pct", "structure_misfit_deg",
            "recording_misfit",
            "measured_parts", "MISFIT_MEASURES", "misfit_measures", "measured_misfit_deg", "at_worst_yaw",
            "unsupported_rotation", "structure_heading_deg", "rotation_covariance",

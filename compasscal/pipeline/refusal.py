@@ -54,6 +54,11 @@ def no_model(model: str, order: list[str], verdicts: dict[str, Verdict], cov: qu
     return FitRefused(f"no model is supported by the data ({reasons or 'too few samples'}){hint}{turn}")
 
 
+class IdentityRefused(FitRefused):
+    """The input kept as it stands refused on its own prediction: final (``pipeline.run``): every model lost to it on
+    held-back samples, so no other is tried (each would re-run the identity check and keep the input again)."""
+
+
 def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
     """--max-heading-error applies to the whole predicted heading error, not only its parameter part (issue 22),
     less the part the magnetometer's lag costs (``quality.judged_heading_error_deg``: no calibration removes it).
@@ -75,7 +80,7 @@ def check_stated(pred: dict, max_heading_error_deg: float, name: str) -> None:
     figure = (f"predicted heading error {stated:.3g} deg (at {at}, adding in quadrature: {parts}{others}) > "
               f"{max_heading_error_deg:g} deg{lag}{dip}")
     if name == "identity":   # the input kept as it stands, refused on its own prediction (pipeline.identity)
-        raise FitRefused("the input as it stands (no fit beat it on held-back samples) describes the field too "
+        raise IdentityRefused("the input as it stands (no fit beat it on held-back samples) describes the field too "
                          f"poorly: {figure}; record again away from steel and cables, fit a model by name (--model full, "
                          "sphere, ...: no identity check), or raise --max-heading-error")
     raise FitRefused(f"the data determine the {name} calibration too poorly: {figure}; {MORE_DATA}, or raise "
@@ -98,4 +103,4 @@ def for_input(refused: FitRefused, recording: Recording) -> FitRefused:
     return FitRefused(f"{refused}{hint}") if hint else refused
 
 
-__all__ = ["TURN_ONLY_HINT_COVERAGE", "turn_only_hint", "no_model", "check_stated", "require_samples", "for_input"]
+__all__ = ["IdentityRefused", "TURN_ONLY_HINT_COVERAGE", "turn_only_hint", "no_model", "check_stated", "require_samples", "for_input"]

@@ -296,6 +296,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     while True:   # auto: a model refused by its completed prediction gives way to the next (judge.late_refusal)
         try:
             return _finish(p, recording, model, lag_info, max_heading_error_deg, use_accel)
+        except refusal.IdentityRefused as exc:   # the input as it stands: final (every model lost to it)
+            raise refusal.for_input(refused or exc, recording) from None
         except FitRefused as exc:
             refused, rest = refused or exc, [n for n in p.usable if n != p.chosen] if model == "auto" else []
             rest = rest and late_refusal(p.chosen, str(exc), p.candidates, p.verdicts, rest, max_heading_error_deg)
@@ -365,8 +367,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             q["identity_check"] = check
             if check["keep_input"]:
                 notes.insert(0, identity.note(check, chosen))
-                own = identity.judged_as_candidate(rec, judged, p.judged()[1], None if p.sample is None else len(rec),
-                                                   p.misfit_refs, max_heading_error_deg)
+                own = identity.judged_as_candidate(
+                    rec, judged, p.judged()[1], None if p.sample is None else len(rec),
+                    identity.held_back_model_misfit(judged, lambda rows: refit(Model.FULL, rows)),
+                    max_heading_error_deg)
                 offset, matrix, name, frame = own[0].offset, own[0].matrix, Model.IDENTITY, Frame.SENSOR
                 field_strength = own[0].field_strength
                 # the record states the input's own figures (a copy: the turned-down fit's verdict keeps its own)
@@ -388,11 +392,18 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     if unpredicted:
         notes.append("the predicted heading error leaves out " + "; ".join(unpredicted))
     if own is not None:
+        id_check = q["identity_check"]
+        floor = prediction.input_misfit_floor_pct(rec, id_check.get("scatter_identity_var_se", 0.0))
+        measured = prediction.input_misfit_deg(rec, id_check["scatter_identity_pct"])
         q["predicted_heading_error_deg"] = prediction.identity_prediction(
-            base, stated_fit.field_strength, lag_deg, unpredicted,
-            prediction.input_misfit_deg(rec, q["identity_check"]["scatter_identity_pct"]),
+            base, stated_fit.field_strength, lag_deg, unpredicted, measured,
             prediction.recording_misfit(rec, stated_fit.calibrated, stated_fit.field_strength,
-                                        base.get("dip_deg_assumed")))
+                                        base.get("dip_deg_assumed")), floor)
+        floor_deg = q["predicted_heading_error_deg"]["input_misfit_floor"]
+        if floor_deg > measured:
+            notes.append(f"the input's held-back misfit ({measured:.2g} deg beyond the noise) is below what these data "
+                         f"resolve: it is stated at their resolution floor, {floor_deg:.2g} deg (the 1-sigma of that "
+                         "measure); record more samples to resolve a smaller error")
     else:
         misfit, meat = prediction.measured_parts(p.rec, fit, False, base.get("dip_deg_assumed"), p.sample)
         q["predicted_heading_error_deg"] = complete_prediction(
@@ -403,7 +414,12 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     notes += assumed_dip.given_dip_notes(q)
     notes += given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording)
     check = stated_q.get("model_check", {})
-    if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
+    if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO and own is not None:
+        # the identity's: the same quantity as its held-back misfit (what the input leaves in the field), so one of
+        # the measures of which the largest enters, once -- not added on top of the largest
+        pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]
+        _largest_with(pred, check["misfit_heading_deg"])
+    elif check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
         pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]
         for key in ("level", "tilt30"):
@@ -441,8 +457,26 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
                       covariance=None if own is not None else fit.covariance,   # the input's: not known
                       warnings=tuple(notes + list(stated_fit.warnings if own is not None else fit.warnings)),
                       metadata={"source": recording.source, "n_samples": len(rec)})
-    return CalibrationRun(calibration=cal, recording=rec, fit=fit, candidates=p.candidates, static_mask=p.static,
+    # the fit is what is handed out: the input's own where it is kept (not the turned-down fit, whose dip and
+    # parameter count the vehicle's bench would otherwise take with the input's W and offset)
+    return CalibrationRun(calibration=cal, recording=rec, fit=fit if own is None else own[0], candidates=p.candidates,
+                          static_mask=p.static,
                           coverage=p.coverage, notes=notes)
+
+
+def _largest_with(pred: dict, extra_deg: float) -> None:
+    """``pred``'s level / tilt30 (and over an assumed dip's span) with ``extra_deg`` among its misfit measures: the
+    largest of them enters, once (``prediction.measured_misfit_deg``)."""
+    span = pred.get("assumed_dip") or {}
+    for key in ("level", "tilt30"):
+        if pred.get(key) is not None:
+            m = prediction.measured_misfit_deg(pred, key)
+            pred[key] = math.sqrt(max(pred[key] ** 2 - m ** 2, 0.0) + max(m, extra_deg) ** 2)
+        if span.get(key):
+            structure = span.get("from_residual_structure") or [None] * len(span[key])
+            others = {k: v for k, v in pred.items() if k != "from_residual_structure"}
+            m_at = [max(prediction.measured_misfit_deg(others, key), s or 0.0) for s in structure]
+            span[key] = [math.sqrt(max(v ** 2 - m ** 2, 0.0) + max(m, extra_deg) ** 2) for v, m in zip(span[key], m_at)]
 
 
 def run_joint_or_full(recording: Recording, **options) -> CalibrationRun:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from compasscal import estimators, run_calibration
+from compasscal.core.errors import FitRefused
 from compasscal.data.preprocess import quasi_static_mask
 from compasscal.pipeline import identity, prediction
 from compasscal.pipeline import run as run_module
@@ -111,9 +112,8 @@ def test_the_identity_prediction_measures_a_known_error_of_the_input(scale_error
         S = np.diag([1.0 + scale_error, 1.0, 1.0])
         rec = replace(sim.recording, mag=sim.truth.calibration().apply(sim.recording.mag) @ S.T, gyro_rad_s=None)
         static = quasi_static_mask(rec)
-        full = estimators.get("full").fit(rec.mag)
-        fit, verdict = identity.judged_as_candidate(rec, rec, static, None, {"full": (full, judge(full, rec, 2.5,
-                                                                                                   static))}, 2.5)
+        held_back = identity.held_back_model_misfit(rec, lambda rows: estimators.get("full").fit(rec.mag[rows]))
+        fit, verdict = identity.judged_as_candidate(rec, rec, static, None, held_back, 2.5)
         base = verdict.quality["predicted_heading_error_deg"]
         test = identity.held_back_rows(len(rec))
         norm = np.linalg.norm(rec.mag[test], axis=1)
@@ -126,3 +126,54 @@ def test_the_identity_prediction_measures_a_known_error_of_the_input(scale_error
         stated = max(pred["level"], pred["tilt30"])
         assert pred["dip_measured"] and realised <= 2.0 * stated and stated <= 2.0 * realised, (seed, stated, realised)
         assert realised > 2.0 * pred["from_input_misfit"]
+
+
+@pytest.mark.parametrize("accel", [True, False])
+@pytest.mark.parametrize("n", [100, 200])
+def test_a_small_error_below_the_input_misfit_resolution_is_stated_at_the_floor(n, accel):
+    # reviewer H1: every measure is noise-subtracted and clipped at 0, so a real 0.5 % error at 100-200 samples (no
+    # gyro) was stated as 0.000 deg for 0.28 realised. The floor -- the 1-sigma of the held-back scatter measure,
+    # as heading at the dip stated -- is what these data leave possible: stated, named, and within target (c)'s band
+    cases = 0
+    for kind in ("scale", "offset"):
+        for seed in range(1, 7):
+            sim = simulate(n, motion="sphere", noise_std=NOISE_UT, seed=seed)
+            mag = sim.truth.calibration().apply(sim.recording.mag)
+            F = float(np.median(np.linalg.norm(mag, axis=1)))
+            S = np.diag([1.005, 1.0, 1.0]) if kind == "scale" else np.eye(3)
+            o = np.array([0.005 * F, 0.0, 0.0]) if kind == "offset" else np.zeros(3)
+            rec = replace(sim.recording, mag=mag @ S.T + o, gyro_rad_s=None, **({} if accel else {"accel_mps2": None}))
+            cal = run_calibration(rec).calibration
+            if cal.model != "identity":
+                continue
+            pred = cal.quality["predicted_heading_error_deg"]
+            pred = pred if isinstance(pred, dict) else pred.to_dict()
+            floor = pred.get("input_misfit_floor", (pred.get("extra") or {}).get("input_misfit_floor"))
+            assert floor is not None and floor > 0
+            realised = max(np.degrees(np.max(np.abs(quality.heading_difference(
+                (o, np.linalg.inv(S), cal.field_strength), (np.zeros(3), np.eye(3)), pred["dip_deg"], tilt))))
+                for tilt in (0.0, quality.PREDICTION_TILT_DEG))
+            stated = max(pred["level"], pred["tilt30"])
+            assert stated >= floor and realised <= 2.0 * stated and stated <= 2.0 * realised, (kind, seed, stated,
+                                                                                               realised)
+            cases += 1
+    assert cases >= 2   # auto kept the input on enough of them for the check to mean something
+
+
+def test_an_identity_refusal_is_final(monkeypatch):
+    # reviewer L2: a refused identity re-ran the identity check for every remaining model (each kept the input again)
+    # and appended its refusal to the chosen candidate's problems; it is the last word: one check, its own refusal
+    kept, rec = _kept((34, 36, 38))
+    pred = kept.calibration.quality["predicted_heading_error_deg"]
+    pred = pred if isinstance(pred, dict) else pred.to_dict()
+    limit = 0.9 * max(pred["level"], pred["tilt30"])   # the identity's own figure refused, not the fits' (< 0.04)
+    calls: list[int] = []
+    original = run_module.identity_check
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+    monkeypatch.setattr(run_module, "identity_check", counted)
+    with pytest.raises(FitRefused, match="the input as it stands") as refused:
+        run_calibration(rec, max_heading_error_deg=limit)
+    assert len(calls) == 1 and "calibration too poorly" not in str(refused.value)
