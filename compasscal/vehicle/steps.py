@@ -104,6 +104,12 @@ def bench_step(prep: Prepared, *, model: str = "full") -> Bench:
         raise FitRefused(f"{step}: the module was rotated through only {cov_pct:.0f}% of field directions{hint}; "
                          f"need >= {100 * BENCH_MIN_COVERAGE:.0f}% for its scale factors -- turn it about all three "
                          "axes, including upside down")
+    if run.calibration.model == "identity":
+        # the input kept as it stands has no covariance (its maker's parameters' uncertainty is unknown): the later
+        # steps would state the bench's part of their uncertainty as 0
+        raise FitRefused(f"{step}: auto kept the bench recording as it stands (already calibrated), whose "
+                         "parameters' uncertainty is unknown, so the vehicle's would be understated; use "
+                         "--bench-model full or axis")
     fit = run.fit
     cal = run.calibration
     W = cal.matrix
