@@ -177,3 +177,12 @@ def test_an_identity_refusal_is_final(monkeypatch):
     with pytest.raises(FitRefused, match="the input as it stands") as refused:
         run_calibration(rec, max_heading_error_deg=limit)
     assert len(calls) == 1 and "calibration too poorly" not in str(refused.value)
+
+
+def test_the_identity_residual_beyond_noise_is_one_of_the_largest_of_measures():
+    # reviewer M1: for the identity it is the same quantity as its held-back misfit: the largest enters, once
+    pred = {"level": np.hypot(1.0, 0.3), "tilt30": np.hypot(1.0, 0.3), "from_input_misfit": 1.0, "from_lag": 0.3}
+    run_module._largest_with(pred, 0.5)
+    assert pred["level"] == pytest.approx(np.hypot(1.0, 0.3)) and pred["tilt30"] == pytest.approx(np.hypot(1.0, 0.3))
+    run_module._largest_with(pred, 2.0)
+    assert pred["level"] == pytest.approx(np.hypot(2.0, 0.3)) and pred["tilt30"] == pytest.approx(np.hypot(2.0, 0.3))
