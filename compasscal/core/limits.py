@@ -51,18 +51,19 @@ MAX_FIT_SAMPLES = 1_000_000
 #: refuses a parameter file whose unexpressed mounting rotation costs more (--max-heading-error in each). The whole
 #: predicted figure (parameters, a simpler model's misfit, the gyro-measured rotation's uncertainty, an uncompensated lag;
 #: each candidate is first judged on its parameter part). What no fit can determine is assumed and stated apart,
-#: not refused on. Set on the tuning recordings of benchmarks/real/manifest.toml once the prediction came from the
-#: recording (issue 20); 1 deg refused broad_03, whose plain ellipsoid reaches 3.5 deg (target (a)). Today's tuning
-#: figures (the judged part, lag apart; benchmarks/real/bench_real.py, 2026-12-25): accepted ckexplorer 0.70,
-#: magcal_fixture_ab 1.42, broad_31 1.47, broad_03 1.72, broad_09 1.98, broad_35's magnet phase 2.25, each
-#: realised within 2x and beating or tying every baseline; refused broad_16 (full-accel 2.85), broad_35 (12.9),
-#: broad_27 (implausible field strength) and broad_01, whose input kept as it stands states 2.83 from its own misfit
-#: (pipeline.prediction.identity_prediction; 1.74 realised, the input tying the best peer) where it stated 2.48
-#: with the turned-down fit's parts. By the rule the value was set by, the tuning set now asks for >= 2.83: at 3.0
-#: bench_real's tuning table meets (a) on 10 of 10 and (b) on 7 of 7 (broad_01 the input, 2.98 predicted with its
-#: lag for 1.74 realised; broad_16 still refused). Not yet changed: it is the one default of calibrate, flight,
-#: vehicle and export, whose checks were not re-run at another value (left to the lead, issue 20).
-MAX_HEADING_ERROR_DEG = 2.5
+#: not refused on. The rule it is set by, on the tuning recordings of benchmarks/real/manifest.toml only (issue 20):
+#: the smallest value at which no tuning recording is refused where a plain ellipsoid reaches < 5 deg (target (a)),
+#: while every accepted one is realised within 2x its prediction (target (c)); 1 deg refused broad_03, whose plain
+#: ellipsoid reaches 3.5 deg. Today's tuning figures (the judged part, lag apart; benchmarks/real/bench_real.py,
+#: 2026-12-25): accepted ckexplorer 0.70, magcal_fixture_ab 1.42, broad_31 1.47, broad_03 1.72, broad_09 1.98,
+#: broad_35's magnet phase 2.25, and broad_01, whose input kept as it stands states 2.83 from its own misfit
+#: (pipeline.prediction.identity_prediction; 2.98 with its lag, 1.74 realised, the input tying the best peer), each
+#: realised within 2x and beating or tying every baseline; refused broad_16 (its full fit 21.7, full-accel's rotation
+#: unobserved; a plain ellipsoid 58 deg), broad_35 (12.9) and broad_27 (implausible field strength). broad_01 asks
+#: for >= 2.83 (at 2.5 it is refused where a plain ellipsoid reaches 4.0 deg, a miss of (a)); 3.0 is that, rounded
+#: up: the tuning table meets (a) on 10 of 10 and (b) on 7 of 7. The judging recordings were not used to choose it:
+#: what it does there is reported in benchmarks/real/results.md, not a reason for the value.
+MAX_HEADING_ERROR_DEG = 3.0
 
 
 __all__ = ["MAX_FIT_SAMPLES", "READING_MAGNITUDE_RANGE", "RESIDUAL_DOF_MIN", "EARTH_FIELD_UT", "EARTH_FIELD_WMM_UT", "DEFAULT_DIP_DEG", "DYNAMIC_SHARE",

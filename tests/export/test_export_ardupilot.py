@@ -85,7 +85,7 @@ def test_rotation_loss_refused_then_written_with_its_cost(tmp_path):
     cal = make_cal(matrix=r @ S_UT, frame="accelerometer", quality={"dip_deg": 65.0})
     path = tmp_path / "rot.param"
     with pytest.raises(RotationLossError, match=r"ROTATION_NONE nearest .* leaves 4\.000 deg unexpressed.*"
-                                                r"more than --max-heading-error 2.5 deg.*COMPASS_ORIENT = 101") as err:
+                                                r"more than --max-heading-error 3 deg.*COMPASS_ORIENT = 101") as err:
         export_calibration(cal, "ardupilot", path)
     assert err.value.exit_code == 3 and not path.exists()
     with pytest.warns(UserWarning, match="leaves 4.000 deg unexpressed"):

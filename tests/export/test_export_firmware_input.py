@@ -20,6 +20,9 @@ from test_export_mounting import ARDUPILOT_ROTATE, ardupilot_field, from_euler_f
 from test_export_px4 import load_qgc_params, px4_correct
 
 CUSTOM = ExportOptions(rotation="custom")
+#: the internal-magnetometer cases fit 3 deg beyond the board rotation, a loss of 3.000 deg: at the default limit
+#: (3 deg) not more than it, so the refusal's path is tested at an explicit 2.5
+CUSTOM_AT_2_5 = ExportOptions(rotation="custom", max_heading_error_deg=2.5)
 
 
 def ardupilot_log_cal(cal, orient, extern=1, instance=0, slot=None, old_file=False, custom="CUST_ROT_ENABLE"):
@@ -247,13 +250,13 @@ def px4_log_cal(truth, rot=None, device_id=None, board=0, custom=True):
 
 def test_internal_px4_magnetometer_rotation_is_a_loss(tmp_path):
     """PX4 resets an internal magnetometer's CAL_MAGn_ROT to -1 and uses SENS_BOARD_ROT (Magnetometer.cpp
-    ParametersUpdate): its fitted 3 deg is refused at a 2.5 deg limit even with --rotation custom, as ArduPilot's
+    ParametersUpdate): its fitted 3 deg is refused at a 2.5 deg limit (given: the default 3 is not exceeded by 3.000) even with --rotation custom, as ArduPilot's
     internal compass is, and written with --allow-rotation-loss as what PX4 applies, R_board S (raw - o)."""
     sim, truth = mounted(0, 0, 93.0)      # 3 deg beyond the board's yaw 90
     cal, r_board = px4_log_cal(truth, rot=-1, board=2)
     with pytest.raises(RotationLossError, match=r"internal magnetometer \(CAL_MAG1_ROT = -1 in the log\).*"
                                               r"SENS_BOARD_ROT.*costs up to 3\.000 deg") as err:
-        export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM, instance=1)
+        export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM_AT_2_5, instance=1)
     assert err.value.exit_code == 3 and not (tmp_path / "i.params").exists()
     lossy = ExportOptions(rotation="custom", allow_rotation_loss=True)
     with pytest.warns(UserWarning, match="internal magnetometer"):
@@ -312,7 +315,7 @@ def test_px4_device_id_is_internal_or_external_as_px4_takes_it(tmp_path, bus_typ
     elif external is False:
         with pytest.raises(RotationLossError, match=r"internal magnetometer \(a SIMULATION device id, which PX4 "
                                                   r"takes as internal\).*costs up to 3\.000 deg"):
-            export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM)
+            export_calibration(cal, "px4", tmp_path / "i.params", options=CUSTOM_AT_2_5)
     else:
         with pytest.warns(UserWarning, match="whether this one is internal is not known"):
             notes = export_calibration(cal, "px4", tmp_path / "u.params", options=CUSTOM)

@@ -21,7 +21,7 @@ from test_export_firmware_input import ardupilot_log_cal
 from test_export_mounting import ARDUPILOT_ROTATE, ardupilot_field, mounted
 
 #: a mounting 6 deg off every enum entry: the nearest (NONE) drops all of it, ~11 deg of heading at dip 60 (more
-#: than the 2.5 deg limit), so only custom angles carry it
+#: than the 3 deg limit), so only custom angles carry it
 OFF_GRID = (0.0, 6.0, 0.0)
 
 

@@ -33,12 +33,13 @@ def _replayed(path: str, **options) -> LiveSession:
 
 
 def test_refused_by_calibrate_is_refused_live_with_the_same_figure(capsys):
-    """Tuning recording broad_01 with --axes flu --model full: calibrate refuses it (2.67 deg > 2.5); live on the
-    thinned buffer said "accepted: save" at 0.76 deg (referee)."""
+    """Tuning recording broad_01 with --axes flu --model full: calibrate refuses it at --max-heading-error 2.5 (2.68
+    deg; the default is 3 since the limit was re-set, so the limit is given: the point is the refusal's path); live on
+    the thinned buffer said "accepted: save" at 0.76 deg (referee)."""
     path = str(shared_data("real/broad/broad_01_undisturbed_slow_rotation_A.csv"))
-    assert main(["calibrate", path, "--axes", "flu", "--model", "full", "-q"]) == 3
+    assert main(["calibrate", path, "--axes", "flu", "--model", "full", "--max-heading-error", "2.5", "-q"]) == 3
     refusal = capsys.readouterr().err.strip().splitlines()[-1]
-    session = _replayed(path, model="full", mag_axes="flu")
+    session = _replayed(path, model="full", mag_axes="flu", max_heading_error_deg=2.5)
     view = session.view
     assert view.state == "refused" and view.run is None
     assert view.reason and view.reason in refusal, (view.reason, refusal)   # calibrate's message, word for word
