@@ -75,12 +75,12 @@ def test_tilt_limited_without_accel_full_model_refused_and_auto_falls_back():
         calibrate(mag_only(sim), model="full", field_strength=50.0, max_heading_error_deg=1.0)
     with pytest.raises(FitRefused, match="sphere: these data bound the iron the sphere model leaves out too poorly"):
         calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=1.0)
-    # at the default threshold the axis model auto chooses is refused: the dip is not measured (no accelerometer),
-    # so its tilted figure is judged at the assumed span's upper end, 75 deg (2.72 deg; 1.59 at 60), and the refusal
-    # says so (pipeline.assumed_dip); allowing that, auto accepts a simpler model
+    # at 2.5 deg (the former default; the default 3 accepts it) the axis model auto chooses is refused: the dip is
+    # not measured (no accelerometer), so its tilted figure is judged at the assumed span's upper end, 75 deg (2.72
+    # deg; 1.59 at 60), and the refusal says so (pipeline.assumed_dip); allowing that, auto accepts a simpler model
     with pytest.raises(FitRefused, match="the dip is not measured, so it is judged at 75 deg"):
-        calibrate(mag_only(sim), field_strength=50.0)
-    cal = calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=3.0)  # whatever the data determine
+        calibrate(mag_only(sim), field_strength=50.0, max_heading_error_deg=2.5)
+    cal = calibrate(mag_only(sim), field_strength=50.0)  # the default 3 deg: whatever the data determine
     assert cal.model in ("sphere", "axis")
     assert any("auto: full model not used" in w for w in cal.warnings)
 

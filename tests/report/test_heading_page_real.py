@@ -3,7 +3,7 @@ nearly every sample flagged disturbed (the lab's field reads ~0.87 of IGRF's, th
 writes agrees: accepted, the same share, the same statement of what it means (was: "Refused" from 50 % on).
 
 broad_01 (undisturbed slow rotation; hand-held IMU, FLU axes, uT; Berlin 52.51 N 13.32 E, 2021-06-01), with the
-calibration of broad_03 (the same IMU: calibrate refuses broad_01 itself at the default 2.5 deg).
+calibration of broad_03 (the same IMU: calibrate refused broad_01 itself at the former default 2.5 deg).
 """
 
 from __future__ import annotations
