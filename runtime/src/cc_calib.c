@@ -36,7 +36,7 @@ void cc_cal_default_config(cc_cal_config *config, float field_strength, float uT
     config->field_strength = field_strength;
     config->uT_per_unit = uT_per_unit;
     config->max_residual_pct = 100.0f * CC_MODEL_MISFIT_LIMIT;
-    config->max_heading_error_deg = 2.5f;  /* compasscal.core.limits.MAX_HEADING_ERROR_DEG: the whole prediction */
+    config->max_heading_error_deg = 3.0f;  /* compasscal.core.limits.MAX_HEADING_ERROR_DEG: the whole prediction */
     config->max_dip_scatter_deg = CC_MODEL_MISFIT_LIMIT * (180.0f / CC_PI_F);
     config->dip_deg = NAN;                 /* not given: stated at CC_ASSUMED_DIP_DEG, as compasscal */
     config->fit_after_samples = 3U * (uint32_t)CC_CAL_SAMPLES;

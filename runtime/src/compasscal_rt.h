@@ -192,7 +192,7 @@ typedef struct {
     float uT_per_unit;             /* unit of the stream in uT (0.1 for mGauss, 100 for gauss); 0: counts */
     float max_residual_pct;        /* refuse above this RMS radial residual per reading (% of F); default 10
                                       (100 CC_MODEL_MISFIT_LIMIT) */
-    float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 2.5 (compasscal) */
+    float max_heading_error_deg;   /* refuse above this predicted 1-sigma heading error; default 3.0 (compasscal) */
     float max_dip_scatter_deg;     /* refuse a mounting whose robust dip std exceeds this (accel given); default
                                       5.73 (CC_MODEL_MISFIT_LIMIT rad) */
     float dip_deg;                 /* the site's dip, given (deg: the field model's inclination, cc_geomag_result's

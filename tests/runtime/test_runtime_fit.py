@@ -207,7 +207,7 @@ def test_zero_accel_between_slow_accel_readings_is_not_a_unit_error(runner):
     sim = simulate(2000, motion="sphere", noise_std=0.3, seed=1, dip_deg=60.0)
     accel = np.zeros_like(sim.recording.accel_mps2)
     accel[::20] = sim.recording.accel_mps2[::20]
-    defaults = f"10 2.5 {np.degrees(0.1):.9g} 60 2000 9.80665"
+    defaults = f"10 3.0 {np.degrees(0.1):.9g} 60 2000 9.80665"
     res = run_stream(runner, sim.recording.mag, accel, extra=defaults)
     assert res["state"] == "good", res
     # every 20th of the readings offered before the fit, and all of them at gravity
