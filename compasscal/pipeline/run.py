@@ -416,9 +416,10 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
     check = stated_q.get("model_check", {})
     if check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO and own is not None:
         # the identity's: the same quantity as its held-back misfit (what the input leaves in the field), so one of
-        # the measures of which the largest enters, once -- not added on top of the largest
-        pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]
+        # the measures of which the largest enters, once -- not added on top of the largest; stated as the input's
+        # own misfit (the larger of the two readings), so that the printed parts add to the figure
         _largest_with(pred, check["misfit_heading_deg"])
+        pred["from_input_misfit"] = max(pred.get("from_input_misfit") or 0.0, check["misfit_heading_deg"])
     elif check.get("residual_to_noise_variance_ratio", 0.0) > RESIDUAL_IN_PREDICTION_RATIO:
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
         pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]

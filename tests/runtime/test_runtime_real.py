@@ -112,7 +112,7 @@ def test_structure_includes_what_averaging_a_direction_hides(runner):
     the spacing widens) adds its radial difference from the sample's mean to pooled sums (cc_buffer.c,
     cc_within_add) and the structure includes that scatter less its noise (cc_noise.c).
 
-    Asserted: both refuse at compasscal's limit (2.5 deg), for the residual structure, with the device's default
+    Asserted: both refuse at compasscal's former limit (2.5 deg; 3 is the default now), for the residual structure, with the device's default
     collection (fit once the buffer is full and 900 readings were offered) and offered every reading; the device's
     parameter part alone passes. The two structure figures are reported, not bounded: they differ by how each
     weights the scatter (the device by readings, pooled sums: 196 bytes, not one float per sample, 1,200, beyond the
@@ -122,13 +122,15 @@ def test_structure_includes_what_averaging_a_direction_hides(runner):
     (1.08x)."""
     rec = read_recording(shared_data("real/tomisuarez_qmc5883l_filtered_raw.csv"), units="counts")
     F = run_calibration(rec, model="full", max_heading_error_deg=50.0).calibration.field_strength
-    for fit_after in (None, len(rec)):
-        extra = "" if fit_after is None else f"10 2.5 {np.degrees(0.1):.9g} nan {fit_after} 9.80665"
+    # the device's defaults (cc_cal_default_config: fit after 3 x CC_CAL_SAMPLES readings) but the former limit,
+    # 2.5 deg: the default is 3 now, which both sides pass at 2.59 / 2.54; the structure term is what is tested
+    for fit_after in (900, len(rec)):
+        extra = f"10 2.5 {np.degrees(0.1):.9g} nan {fit_after} 9.80665"
         res = run_stream(runner, rec.mag, field_strength=F, uT_per_unit=0.0, extra=extra)
         seen = res["seen"]
         same = dataclasses.replace(rec, mag=rec.mag[:seen], t_s=rec.t_s[:seen])
         with pytest.raises(FitRefused, match="residual structure"):
-            run_calibration(same, model="full")
+            run_calibration(same, model="full", max_heading_error_deg=2.5)
         assert (res["state"], res["reason"]) == ("refused", "field_not_steady"), res["status"]
         assert res["heading_error_from_parameters_deg"] <= 2.5 < res["heading_error_deg"], res
         py = run_calibration(same, model="full", max_heading_error_deg=50.0).calibration
