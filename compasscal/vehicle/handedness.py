@@ -33,10 +33,12 @@ _UNCHECKED = ("so the magnetometer's handedness is not checked: a magnetometer r
 NO_GYRO_NOTE = f"{STEP_NAMES['turn']} has no gyro, {_UNCHECKED}"
 #: how sure (standard errors) the slope of the gyro's yaw rate against the field's turn rate must be of its sign to
 #: decide the turn's sense whatever the gyro's bias: a right turn has slope +1, a mirror -1 (the field turns the other
-#: way round), and a bias shifts the intercept only. Simulated (tests/vehicle/test_vehicle_handedness.py, seeds 0-5):
-#: at one rate the slope is noise, |z| <= 1.9 in 12 turns (right and mirrored); at a rate varying 0.5-1.5x, |z| 17-26;
-#: a car's standing-and-circling turn (simulation.driving), |z| 28-250. 5 keeps a one-rate turn undecided (a 5-sigma
-#: slope by chance: 6e-7).
+#: way round), and a bias shifts the intercept only. The error is Newey-West's over disjoint windows and the bound the
+#: t quantile (n - 2 dof) of a normal's 5 sigma, a two-sided chance of 5.7e-7 were the slope noise. Simulated
+#: (tests/vehicle/test_vehicle_handedness.py, seeds 0-5, right and mirrored): at one rate the slope is noise, |z| <= 1.7
+#: in 12 turns; at a rate varying 0.5-1.5x, |z| 5.7-13.7 against a bound of 5.2 (162 windows). OLS's error over windows
+#: sharing end points claimed 17-26 there. The real car (vn100, 21 windows) has z 5.1 against 7.4: the slope leaves it
+#: to the heading's check (right turn accepted, mirror refused at 0.98x the field's rate).
 BIAS_SLOPE_SIGMA = 5.0
 #: a turn at one rate cannot tell a mirror from a gyro bias: the gyro reads w + b against the field's -w (mirror) or
 #: +w (right turn), so a right turn with bias b is a mirror's with bias b + 2w. Refused there only where the mirror
@@ -45,6 +47,8 @@ BIAS_SLOPE_SIGMA = 5.0
 #: field's rate telescopes over a turn, so its mean is as good as the turn's end points). A right turn is then refused
 #: only with a bias within 4 % of the turn rate of -2 turn rates (-0.1 rad/s at 3 deg/s is 8 % off: a note).
 MIRROR_RATE_TOL = 0.03 + 3 * 0.004
+#: a window's time span may differ from k sample steps by this share before it is dropped (a stalled or jumping clock)
+_SPAN_TOL = 0.5
 
 
 def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[str]:
@@ -71,7 +75,7 @@ def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[s
     # its first warning is the sign's (the mirror), else the rate's size (gyro units: a note, the heading is right)
     against = bool(problems) and problems[0].startswith(HEADING_AGAINST_GYRO)
     rates = _yaw_rates(rec, field_body, force)
-    sense = None if rates is None else _turn_sense(*rates)
+    sense = None if rates is None else _turn_sense(*rates[:2])
     if sense is not None and sense[0] < 0:
         _refuse_mirror(result, rec, f"{HEADING_AGAINST_GYRO}: the faster the gyro turns, the slower the field "
                                     f"does (slope {sense[0]:+.2f} +- {sense[1]:.2f}, a mirror's is -1 whatever the "
@@ -84,8 +88,13 @@ def check_turn_handedness(turn: Prepared | None, result: MethodResult) -> list[s
                 f"of one against the other {sense[0]:+.2f} +- {sense[1]:.2f}) is removed: calibrate the gyro's bias"]
     if against:
         if rates is not None:
-            # one turn rate: a mirror with an unbiased gyro turns as fast as the field, a bias b leaves |b| - rate
-            size = float(np.mean(np.abs(rates[1])) / max(float(np.mean(np.abs(rates[0]))), 1e-12))
+            # one turn rate: a mirror with an unbiased gyro turns as fast as the field, a bias b leaves |b| - rate;
+            # the total angles, so that no one window's rate weighs more than its time
+            with np.errstate(divide="ignore", invalid="ignore"):
+                size = float(np.sum(np.abs(rates[1]) * rates[2]) / np.sum(np.abs(rates[0]) * rates[2]))
+            if not math.isfinite(size):
+                return [f"{STEP_NAMES['turn']}: {problems[0]}, but the gyro's turn against the field's cannot be "
+                        f"measured (the field did not turn, or the time stamps do not advance), {_UNCHECKED}"]
             if abs(size - 1.0) > MIRROR_RATE_TOL:
                 return [f"{STEP_NAMES['turn']}: {problems[0]}, but at {size:.2f} times the field's rate, not as fast "
                         f"as a mirror would (1 within {MIRROR_RATE_TOL:.0%}): a gyro bias above the turn rate or a "
@@ -107,9 +116,12 @@ def _refuse_mirror(result: MethodResult, rec, finding: str) -> None:
                      f"not the magnetometer. {accel_kept(rec)}")
 
 
-def _yaw_rates(rec, field_body: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The rate the field turns in the body about the vertical (the other way round: the body's rate) and the raw
-    gyro's yaw rate (rad/s), over ~1 s steps taken a step apart (independent noise); None where too short."""
+def _yaw_rates(rec, field_body: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The rate the field turns in the body about the vertical (the other way round: the body's rate), the raw
+    gyro's yaw rate (rad/s) and each window's duration (s), over disjoint ~1 s windows (no end point shared, so the
+    noise of one does not come back negated in the next); None where too short. A window whose time stalled or
+    jumped (its span not within ``_SPAN_TOL`` of k steps) is dropped, as is any rate not finite: a stalled clock
+    made the field's rate infinite and the check accept a mirror (reviewer: 40 samples at one time stamp)."""
     t, w = rec.t_s, rec.gyro_rad_s
     if t is None or w is None or len(rec) < 20:
         return None
@@ -122,24 +134,45 @@ def _yaw_rates(rec, field_body: np.ndarray, force: np.ndarray) -> tuple[np.ndarr
     dt = float(np.median(np.diff(tt))) if tt.size > 1 else 0.0
     if not dt > 0:
         return None
-    k = int(max(1, min(round(1.0 / dt), tt.size // 4)))
-    field_rate = -(phi[k:] - phi[:-k]) / (tt[k:] - tt[:-k])
-    gyro_rate = np.convolve(np.asarray(w, dtype=float)[ok] @ down, np.ones(k) / k, mode="valid")[:field_rate.size]
-    if field_rate[::k].size < 10:
+    k = int(max(2, min(round(1.0 / dt) + 1, tt.size // 10)))
+    n = tt.size // k
+    first, last = np.arange(n) * k, np.arange(n) * k + k - 1
+    span_s = tt[last] - tt[first]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        field_rate = -(phi[last] - phi[first]) / span_s
+    gyro_rate = (np.asarray(w, dtype=float)[ok] @ down)[:n * k].reshape(n, k).mean(axis=1)
+    keep = ((np.abs(span_s / ((k - 1) * dt) - 1.0) <= _SPAN_TOL) & np.isfinite(field_rate)
+            & np.isfinite(gyro_rate))
+    if np.count_nonzero(keep) < 10:
         return None
-    return field_rate[::k], gyro_rate[::k]
+    return field_rate[keep], gyro_rate[keep], span_s[keep]
 
 
-def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray) -> tuple[float, float] | None:
-    """The slope of the gyro's yaw rate against the field's turn rate (``_yaw_rates``) and its standard error, where
-    its sign is sure (``BIAS_SLOPE_SIGMA``); None where the turn rate varies too little to tell a bias from a slope.
-    A bias moves the intercept only; a mirror turns the field the wrong way (slope -1), which no bias explains.
+def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray, span_s: np.ndarray | None = None
+                ) -> tuple[float, float] | None:
+    """The slope of the gyro's yaw rate against the field's turn rate (``_yaw_rates``) and its Newey-West standard
+    error, where its sign is sure (``BIAS_SLOPE_SIGMA``, as a t quantile for the windows there are); None where the
+    turn rate varies too little to tell a bias from a slope. A bias moves the intercept only; a mirror turns the
+    field the wrong way (slope -1), which no bias explains. The residuals of a drive are autocorrelated (a real car,
+    0.63 and 0.48 at lags 1 and 2), which OLS's error ignores (z 7.9 there against Newey-West's 5.3).
     (Noise in the field's rate attenuates the slope, 0.6-0.7 for 1 in the test's warped turn: its sign is kept.)"""
-    if not np.std(field_rate) > 0:
+    n = field_rate.size
+    if n < 10 or not np.std(field_rate) > 0:
         return None
-    coef, cov = np.polyfit(field_rate, gyro_rate, 1, cov=True)
-    slope, std = float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))
-    return (slope, std) if abs(slope) > BIAS_SLOPE_SIGMA * std else None
+    design = np.column_stack([field_rate, np.ones(n)])
+    coef, *_ = np.linalg.lstsq(design, gyro_rate, rcond=None)
+    score = design * (gyro_rate - design @ coef)[:, None]
+    lags = int(math.floor(4.0 * (n / 100.0) ** (2.0 / 9.0)))   # Newey and West's (1994) rule of thumb
+    meat = score.T @ score
+    for lag in range(1, lags + 1):
+        shared = score[lag:].T @ score[:-lag]
+        meat += (1.0 - lag / (lags + 1.0)) * (shared + shared.T)
+    bread = np.linalg.inv(design.T @ design)
+    slope, std = float(coef[0]), math.sqrt(max(float((bread @ meat @ bread)[0, 0]), 0.0))
+    from scipy.special import stdtrit   # here: importing scipy.special costs 0.3-0.7 s of start-up (issue 23)
+
+    sure = float(stdtrit(n - 2, 1.0 - 0.5 * math.erfc(BIAS_SLOPE_SIGMA / math.sqrt(2.0))))
+    return (slope, std) if abs(slope) > sure * std else None
 
 
 def check_dip_sign(preps: dict[str, Prepared | None], result: MethodResult, inclination_deg: float | None,

@@ -266,3 +266,58 @@ def test_without_a_site_the_bench_says_its_mirror(sim):
     right = run_vehicle({k: v for k, v in sim.recordings.items() if k not in ("reference", "bench_level")},
                         method="tilt-aware")
     assert not [n for n in right.notes if n.startswith("step 1 (--bench)")], right.notes
+
+
+# ------------------------------------------------------------------------------------------------ reviewer's fix-up
+def stalled(rec, start=500, count=40):
+    """``count`` samples sharing one time stamp (a logger's clock that stalled), as the reviewer's tstall.py."""
+    t_s = rec.t_s.copy()
+    t_s[start:start + count] = t_s[start]
+    return dataclasses.replace(rec, t_s=t_s)
+
+
+def test_a_stalled_clock_does_not_let_a_mirror_through(sim):
+    """40 of 2000 turn samples at one time stamp made the field's rate infinite, the slope undecidable and the rate
+    ratio 0.00, "not as fast as a mirror": a mirrored turn was accepted. The stalled windows are dropped now."""
+    turn = stalled(sim.recordings["turn"])
+    with pytest.raises(InputError, match="heading turns against the gyro's yaw rate.*as fast as the field turns"):
+        run_vehicle({"turn": mirrored(turn)}, method="turn-only", **SITE)
+    assert run_vehicle({"turn": turn}, method="turn-only", **SITE).notes == []
+    # every window's rate that is left is finite, none spans the stall
+    from compasscal.vehicle.handedness import _specific_force, _yaw_rates
+    fit = turn_only(prepare("turn", turn), SITE_OBJ)
+    rates = _yaw_rates(turn, (turn.mag - fit.offset) @ fit.matrix.T, _specific_force(prepare("turn", turn), fit))
+    assert rates is not None and all(np.isfinite(r).all() for r in rates) and rates[2].min() > 0
+
+
+def ar1(rng, n, rho):
+    out, shocks = np.zeros(n), rng.standard_normal(n)
+    for i in range(1, n):
+        out[i] = rho * out[i - 1] + shocks[i]
+    return out
+
+
+def test_the_slope_windows_are_disjoint_and_its_error_hac():
+    """Independent noise in the field's angle: windows sharing end points gave neighbouring rates a correlation of
+    -0.5 (OLS's error then wrong); disjoint ones none. And a slope of pure noise whose regressor and residuals are
+    both AR(1) at 0.9 (a drive's slowly changing rate and error): OLS's error is ~3x too small and passes the 5-sigma
+    bound in 17 of 200 seeds (measured); Newey-West's in 1 (a chance of 5.7e-7 each would give 0)."""
+    from compasscal.vehicle.handedness import _turn_sense, _yaw_rates
+    rng = np.random.default_rng(0)
+    n = 4000
+    t_s = np.arange(n) * 0.01
+    angle = 0.2 * t_s + 0.05 * rng.standard_normal(n)
+    field = np.column_stack([np.cos(-angle), np.sin(-angle), np.zeros(n)])
+    rec = type("R", (), {"t_s": t_s, "gyro_rad_s": np.tile([0.0, 0.0, 0.2], (n, 1)), "__len__": lambda self: n})()
+    field_rate, _, span_s = _yaw_rates(rec, field, np.tile([0.0, 0.0, -9.8], (n, 1)))
+    assert np.allclose(span_s, span_s[0])
+    lag1 = float(np.corrcoef(field_rate[:-1], field_rate[1:])[0, 1])
+    assert abs(lag1) < 3 / math.sqrt(field_rate.size), lag1   # none beyond its estimate's noise (3 sigma)
+    ols = hac = 0
+    for seed in range(200):
+        r = np.random.default_rng(seed)
+        x, e = ar1(r, 300, 0.9), ar1(r, 300, 0.9)
+        coef, cov = np.polyfit(x, e, 1, cov=True)
+        ols += bool(abs(coef[0]) > 5.15 * math.sqrt(cov[0, 0]))
+        hac += _turn_sense(x, e) is not None
+    assert ols >= 10 and hac <= 3, (ols, hac)
