@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..estimators.gravity import Prepared
+from ..geometry.heading import measured_dip_deg
 from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, check_conventions, gyro_disagreement,
                                    heading_rate, not_checked, unexplained_gyro)
 from ..pipeline.kinematic import gyro_agreement
@@ -175,19 +176,29 @@ def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray, span_s: np.ndarra
     return (slope, std) if abs(slope) > sure * std else None
 
 
+#: how far (deg) a recording's median dip may stray from the model inclination: calibrate's own bound
+#: (``heading.conventions``' dip check warns beyond it)
+DIP_AGREE_DEG = 15.0
+
+
 def check_dip_sign(preps: dict[str, Prepared | None], result: MethodResult, inclination_deg: float | None,
-                   bench: Bench | None = None) -> None:
+                   bench: Bench | None = None) -> list[str]:
     """Refuse (InputError, calibrate's dip-sign check) a calibration in the accelerometer's frame whose field dips
     against the site's model inclination on a mounted recording (the turn, the vehicle-level pose). Every recording
     read mirrored alike (the bench too) is fitted by the bench as the rotation nearest the mirror, 180 deg, with the
     dip reversed: the field comes out negated, which turns with the gyro as the true field does (no turn sees it)
     and puts every heading 180 deg off (paper, tilt-aware, known-heading accepted it so); known-heading's offset
-    then makes its one pose dip right, so the bench's own fit (``bench``, in its frame) is checked first."""
+    then makes its one pose dip right, so the bench's own fit (``bench``, in its frame) is checked first.
+    Also refused: a mounted recording whose dip strays over ``DIP_AGREE_DEG`` from the model where the bench's agrees
+    (the site is right, so that recording was read wrongly: a turn with z negated gave a z offset of -738 against
+    -43.5 and 63.5 deg of heading error, said only in a dropped warning). Else calibrate's warnings, as notes."""
     if inclination_deg is None:
-        return
+        return []
     fits = [] if bench is None or bench.frame != "accelerometer" else [("bench", bench.offset, bench.matrix)]
     if result.frame == "accelerometer":
         fits += [(key, result.offset, result.matrix) for key in ("turn", "vehicle_level")]
+    notes: list[str] = []
+    dips: dict[str, float] = {}
     for key, offset, matrix in fits:
         prep = preps.get(key)
         if prep is None or prep.recording.accel_mps2 is None:
@@ -195,10 +206,24 @@ def check_dip_sign(preps: dict[str, Prepared | None], result: MethodResult, incl
         rec = replace(prep.recording, gyro_rad_s=None)   # the gyro is the turn check's: the dip's sign alone here
         field_body = (np.asarray(rec.mag, dtype=float) - offset) @ matrix.T
         try:
-            check_conventions(rec, field_body=field_body, expected_inclination_deg=inclination_deg)
+            warned = check_conventions(rec, field_body=field_body, expected_inclination_deg=inclination_deg)
         except InputError as err:
             raise InputError(f"method {result.method}: {STEP_NAMES[key]}: {err}; or every recording was read "
                              "mirrored (two magnetometer columns swapped: --columns; one axis negated: --axes)") from None
+        notes += [f"{STEP_NAMES[key]}: {line}" for line in warned]
+        dip = measured_dip_deg(field_body, np.asarray(rec.accel_mps2, dtype=float))
+        if np.any(np.isfinite(dip)):
+            dips[key] = float(np.nanmedian(dip))
+    if "bench" in dips and abs(dips["bench"] - inclination_deg) <= DIP_AGREE_DEG:
+        for key in ("turn", "vehicle_level"):
+            if key in dips and abs(dips[key] - inclination_deg) > DIP_AGREE_DEG:
+                raise InputError(
+                    f"method {result.method}: {STEP_NAMES[key]}: the measured dip {dips[key]:+.1f} deg differs from "
+                    f"the model inclination {inclination_deg:+.1f} deg by more than {DIP_AGREE_DEG:g} deg where the "
+                    f"bench's ({dips['bench']:+.1f} deg) agrees, so the site is right and the turn (whose fit it is read "
+                    "with) or this recording was read wrongly: a magnetometer axis of the wrong sign (negate it: "
+                    "--axes, e.g. z as -z), columns swapped (--columns), or a recording of another sensor or mount")
+    return notes
 
 
 def _specific_force(turn: Prepared, result: MethodResult) -> np.ndarray:

@@ -359,7 +359,7 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     # every method, known-heading too: a turn given with it is the mounted compass's as well, and a mirror turns it
     # the wrong way round whichever step the calibration came from
     notes += check_turn_handedness(preps["turn"], result)
-    check_dip_sign(preps, result, None if site is None else wmm(site)["inclination_deg"], bench)
+    notes += check_dip_sign(preps, result, None if site is None else wmm(site)["inclination_deg"], bench)
     alternatives: dict[str, MethodResult | str] = {chosen: result}
     if compare:
         for name in METHODS:

@@ -321,3 +321,29 @@ def test_the_slope_windows_are_disjoint_and_its_error_hac():
         ols += bool(abs(coef[0]) > 5.15 * math.sqrt(cov[0, 0]))
         hac += _turn_sense(x, e) is not None
     assert ols >= 10 and hac <= 3, (ols, hac)
+
+
+def test_a_turn_with_z_negated_is_refused_by_the_vehicle_level_dip(sim):
+    """mz negated in the turn alone: no turn about the vertical sees z's sign, so tilt-aware took the turn's z offset
+    (-738 counts against the true -43.5) and 63.5 deg of heading error, said only in a dropped warning (the level
+    pose's dip +79.6 deg against the model's +59.5). The bench's dip agrees with the model there, so the site is right
+    and the turn is refused; the right recordings pass with no dip note."""
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    z_flipped = dataclasses.replace(recs["turn"], mag=recs["turn"].mag * [1.0, 1.0, -1.0])
+    with pytest.raises(InputError, match=r"method tilt-aware: step 4 \(--vehicle-level\): the measured dip \+\d+\.\d "
+                                         r"deg differs .* where the bench's \(\+59\.\d deg\) agrees"):
+        run_vehicle({**recs, "turn": z_flipped}, method="tilt-aware", **SITE)
+    right = run_vehicle(recs, method="tilt-aware", **SITE)
+    assert not [n for n in right.notes if "dip" in n], right.notes
+
+
+def test_the_dip_checks_warnings_are_passed_on(sim):
+    """Where the bench's dip strays from the model as well (the site given is wrong: 25 deg of inclination off), no
+    recording can be blamed: calibrate's warning on each is a note, not dropped and not a refusal."""
+    from compasscal.vehicle.handedness import check_dip_sign
+    recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
+    right = run_vehicle(recs, method="tilt-aware", **SITE)
+    preps = {k: prepare(k, v) for k, v in recs.items()}
+    notes = check_dip_sign(preps, right.result, site_field()[0] - 25.0)
+    assert any(n.startswith("step 4 (--vehicle-level): the measured dip") and "by more than 15 deg" in n
+               for n in notes), notes
