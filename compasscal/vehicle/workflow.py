@@ -313,6 +313,12 @@ def compare_to_reference(result: MethodResult, ref: Calibration) -> dict[str, An
             "reference_offset": ref.offset}
 
 
+def _bench_advice(line: str) -> str:
+    """calibrate's warning on the bench with its advice in vehicle's option: calibrate's fit with an accelerometer
+    (--model auto or full-accel) is vehicle's --bench-model full or auto (full: the joint fit where it holds up)."""
+    return line.replace("--model auto or full-accel", "--bench-model full or auto")
+
+
 def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None = None, lat: float | None = None,
                 lon: float | None = None, alt_km: float | None = None, date: Any = None,
                 heading_deg: float | None = None, heading_std_deg: float | None = None, gain: float | None = None,
@@ -351,8 +357,9 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     if method is None:
         notes.append(f"method {chosen} chosen ({'accelerometer data present' if chosen == 'tilt-aware' else 'default for the recordings given'})")
     bench = bench_step(preps["bench"], model=bench_model) if preps["bench"] is not None else None
-    if bench is not None:   # calibrate's warnings on it: a mirror fitted as a 180-deg mount, where no site refuses it
-        notes += [f"{STEP_NAMES['bench']}: {w}" for w in bench.run.calibration.warnings]
+    if bench is not None and chosen != "turn-only":   # calibrate's warnings on it: a mirror fitted as a 180-deg
+        # mount, where no site refuses it (turn-only does not use the bench: nothing of it to say)
+        notes += [f"{STEP_NAMES['bench']}: {_bench_advice(w)}" for w in bench.run.calibration.warnings]
     kw: dict[str, Any] = dict(heading_deg=heading_deg, heading_std_deg=heading_std_deg, gain=gain)
     result = run_method(chosen, preps, bench, site, **kw)
     judge(result, max_heading_error_deg)

@@ -347,3 +347,14 @@ def test_the_dip_checks_warnings_are_passed_on(sim):
     notes = check_dip_sign(preps, right.result, site_field()[0] - 25.0)
     assert any(n.startswith("step 4 (--vehicle-level): the measured dip") and "by more than 15 deg" in n
                for n in notes), notes
+
+
+def test_the_bench_notes_give_vehicles_option_and_not_for_turn_only(sim):
+    """A bench logged without its accelerometer: calibrate's advice (--model auto or full-accel) is given as vehicle's
+    --bench-model; turn-only, which does not use the bench, says nothing of it."""
+    recs = {k: dataclasses.replace(v, accel_mps2=None) if k == "bench" else v
+            for k, v in sim.recordings.items() if k != "reference"}
+    said = [n for n in run_vehicle(recs, method="paper", **SITE).notes if n.startswith("step 1 (--bench)")]
+    assert len(said) == 1 and "(--bench-model full or auto with ax, ay, az)" in said[0] and "--model " not in said[0]
+    notes = run_vehicle({"bench": recs["bench"], "turn": recs["turn"]}, method="turn-only", **SITE).notes
+    assert not [n for n in notes if n.startswith("step 1 (--bench)")], notes
