@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_outputs(files=[args.output], inputs=[args.calibration, args.input])
+    check_outputs(files=[args.output], inputs=[args.calibration, args.input], stdout_ok=True)
     cal = Calibration.load(args.calibration)
     options = ApplyOptions(columns=args.columns, units=args.units, accel_units=args.accel_units,
                            gyro_units=args.gyro_units, mag_axes=args.mag_axes, accel_axes=args.accel_axes,

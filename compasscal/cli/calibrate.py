@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     check_given_dip(args.dip_deg)   # run_calibration's own check and message, before the input is read
     to_stdout = args.json or args.output == "-"
     file_out = args.output if args.output and args.output != "-" else None
-    check_outputs(files=[file_out], dirs=[report_dir], inputs=[args.input])
+    check_outputs(files=[file_out], dirs=[report_dir], inputs=[args.input], stdout_ok=True)
     if args.example:
         given = [name for name, default in _INPUT_DEFAULTS.items() if getattr(args, name) != default]
         if given:

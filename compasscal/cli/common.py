@@ -14,7 +14,7 @@ import warnings
 from dataclasses import replace
 from typing import Callable, Iterator, TextIO
 
-from ..core.atomic import check_output, check_output_dir, output_target
+from ..core.atomic import check_output, check_output_dir, is_stdout, output_target
 from ..data.axes import ACCEL_SIGNS, parse_axes, to_body
 from ..data.calibration import Calibration
 from ..data.input_record import with_input_record
@@ -317,10 +317,15 @@ def refuse_empty_outputs(args: argparse.Namespace) -> None:
                              "variable?)")
 
 
-def check_outputs(files=(), dirs=(), inputs=()) -> None:
+def check_outputs(files=(), dirs=(), inputs=(), stdout_ok: bool = False) -> None:
     """Check every output before the first is written: each file writable atomically and none of them an input or
-    an input's sidecar (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped."""
+    an input's sidecar (InputError otherwise), each report folder creatable. ``None`` entries (options not given) are skipped.
+    ``-`` (standard output) only where ``stdout_ok``: the commands whose summary moves to standard error for it
+    (calibrate, apply, heading); the others print on standard output and write sidecars beside their files."""
     files = [f for f in files if f]
+    if not stdout_ok and any(is_stdout(f) for f in files):
+        raise InputError("-o -: this command writes files, not standard output (only calibrate, apply, heading and "
+                         "export write their result there); give a file name")
     inputs = [i for i in inputs if i]
     # an input table's sidecar (extract's .meta.json beside it) is read with it: writing over it loses its unit
     inputs += [side for side in map(sidecar_path, inputs) if side.exists()]

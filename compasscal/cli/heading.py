@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     to_stdout = is_stdout(args.output)
     if to_stdout and args.json:
         raise InputError("-o - and --json both write standard output: give the table a file name, or drop one")
-    check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording])
+    check_outputs(files=[args.output], dirs=[args.report], inputs=[args.cal, args.recording], stdout_ok=True)
     calibration = Calibration.load(args.cal)
     fitted = load_fitted_input(args, args.recording, calibration)
     recording = adopt_calibration_units(fitted.recording, calibration.units)

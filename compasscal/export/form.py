@@ -200,7 +200,8 @@ def autopilot_refusal(matrix: np.ndarray, offset: np.ndarray, field_strength: fl
         if not lo <= radius < hi:
             return (f"{name} would reject this calibration: it implies raw readings of radius {radius:.3g} "
                     f"{limits.unit} (field {field_strength:.3g} / scale det^(1/3)), outside {lo:g}-{hi:g} "
-                    f"{limits.unit} ({limits.radius_source}); check --units / --counts-per-gauss")
+                    f"{limits.unit} ({limits.radius_source}); check --units / --counts-per-gauss (near the range's ends: "
+                    "a strong-field site or a sensor whose gain reads high; PX4's own calibration would refuse it too)")
     size = float(np.linalg.norm(o)) if limits.offset_norm else float(np.max(np.abs(o)))
     if limits.offset_refused and size > limits.offset_max:
         return (f"{name} would reject this calibration: offsets {np.round(o, 1).tolist()} {limits.unit} (length "

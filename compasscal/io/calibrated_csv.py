@@ -17,6 +17,7 @@ import numpy as np
 
 from ..data.axes import as_specific_force, remap
 from ..data.calibration import Calibration
+from ..core.atomic import is_stdout
 from ..core.errors import InputError
 from ..data.recording import Recording, require_time_order
 from ..data.unit_factor import require_readings_unit
@@ -131,7 +132,8 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
     scatter = cal.scatter_warning(calibrated)   # the magnitude alike on the median, the spread another sensor's
     if scatter:
         warnings.warn(scatter, stacklevel=3)
-    warn_dropped_sidecar(output)   # an extracted table's sidecar at the path describes the table replaced
+    if not is_stdout(output):   # an extracted table's sidecar at the path describes the table replaced
+        warn_dropped_sidecar(output)
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
 
 

@@ -62,3 +62,22 @@ def test_refusal_after_the_last_row_writes_nothing_to_standard_output(sim):
     # the readings read as nT against a uT calibration: refused by the magnitude check once every row is written
     res = _run(["apply", "cal.json", "sim.csv", "--units", "nT", "-o", "-"], sim)
     assert res.returncode == 2 and res.stdout == b"", res.stderr
+
+
+@pytest.mark.parametrize("command", [
+    ["extract", "{log}"],
+    ["flight", "{log}"],
+    ["simulate", "-n", "400"],
+])
+def test_commands_that_write_files_refuse_dash(command, sim, tmp_path, capsys):
+    """Only calibrate, apply, heading and export put their result on standard output: the others print their
+    summary there and write sidecars beside their files, so ``-o -`` is refused before anything is read or written
+    (it made ``flight -o - > cal.json`` text plus JSON, and extract a stray ``./-.meta.json``)."""
+    from _support.shared_data import shared_data
+    log = str(shared_data("logs/ardupilot_plane_test.BIN"))
+    args = [a.format(log=log) for a in command]   # vehicle and live go through the same check_outputs
+    os.chdir(tmp_path)
+    assert main(args + ["-o", "-"]) == 2
+    err = capsys.readouterr().err
+    assert "-o -: this command writes files, not standard output" in err and "Traceback" not in err
+    assert os.listdir(tmp_path) == []
