@@ -66,11 +66,11 @@ MIN_DIRECTION_SPREAD_DEG = 10.0
 DISTURBED_FACTOR = 5.0
 DISTURBED_WINDOW_S = 2.0
 LAG_MAX_POINTS = 50000         # the orientation check uses at most this many samples, evenly spread
-#: the units check's fit uses at most this many samples, evenly spread: it tells readings in nT from readings in
-#: uT (a factor of 1000) by a fitted field strength that 50,000 samples give to ~1e-4
 #: the readings' median size over the expected field beyond which a unit error found at another right angle is
 #: corroborated: a hard iron of 2 F makes |raw| up to 3 F; the unit errors named are 10x (counts) to 1000x (nT)
 UNITS_RAW_FACTOR = 5.0
+#: the units check's fit uses at most this many samples, evenly spread: it tells readings in nT from readings in
+#: uT (a factor of 1000) by a fitted field strength that 50,000 samples give to ~1e-4
 UNITS_MAX_POINTS = 50000
 
 
@@ -235,8 +235,8 @@ def _check_units(samples: FlightSamples) -> None:
     # do not follow the attitude at all and the fit's own checks refuse them
     W = o = None
     field_strength = median(row_norms(b))
-    for _, _, R in right_angle_costs(features(samples.raw[rows], None), b, np.ones(n), "scale"):
-        prob = Problem(features(samples.raw[rows] @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
+    for _, _, R in right_angle_costs(features(raw := samples.raw[rows], None), b, np.ones(n), "scale"):
+        prob = Problem(features(raw @ R.T, None), b, np.ones(n), np.zeros(n, dtype=np.int64))
         theta, _, _ = robust_fit(prob, "scale")
         if theta[0] > 0:
             W, o, _ = unpack(theta, "scale", False)
@@ -247,7 +247,7 @@ def _check_units(samples: FlightSamples) -> None:
         # a right angle other than the logged axes is the mounting's business: a unit error also shows in the
         # readings' own size, whatever the attitude (readings that do not follow the attitude at all fit any
         # rotation with a meaningless scale: a simulated log tumbling under a yaw-only ATTITUDE was hinted nT)
-        size = median(row_norms(samples.raw[rows])) / field_strength
+        size = median(row_norms(raw)) / field_strength
         if 1.0 / UNITS_RAW_FACTOR < size < UNITS_RAW_FACTOR:
             return
     problems, _ = quality.judge_matrix(o, W, field_strength, samples.units, max_condition=np.inf)

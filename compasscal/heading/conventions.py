@@ -49,6 +49,9 @@ GYRO_TURNED_MIN_DEG = 10.0
 #: 0.034-0.133 for the right permutation, 0.55-1.14 for rescaling; no convention mends broad_27 (a phone vibrating
 #: beside the sensor: 0.85-1.0 with a sphere fit, which calibrate refuses); simulation 0.007-0.058 (sphere, tilt)
 GYRO_UNITS_GAIN = 0.3
+#: how far (deg) a recording's median dip may stray from the model inclination before the dip check warns (a
+#: disturbed field, a tilted mount or a wrong --axes); vehicle's mounted-recording check refuses beyond it
+DIP_AGREE_DEG = 15.0
 
 
 def check_conventions(recording: Recording, calibration: Calibration | None = None,
@@ -254,11 +257,11 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
     if opposite:
         # the site is known, so the sign is too: every heading is wrong (a mirrored tilt compensation), not a warning
         raise InputError(f"{said}, so every heading would be wrong: either {causes}")
-    if abs(median_dip - expected_inclination_deg) > 15.0:
+    if abs(median_dip - expected_inclination_deg) > DIP_AGREE_DEG:
         return [
             f"the measured dip {median_dip:+.1f} deg differs from the model inclination "
-            f"{expected_inclination_deg:+.1f} deg by more than 15 deg: a disturbed field, a tilted/misaligned "
-            "magnetometer, or a wrong --axes/--accel-axes"]
+            f"{expected_inclination_deg:+.1f} deg by more than {DIP_AGREE_DEG:g} deg: a disturbed field, a "
+            "tilted/misaligned magnetometer, or a wrong --axes/--accel-axes"]
     return []
 
 

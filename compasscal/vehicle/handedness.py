@@ -21,9 +21,10 @@ import numpy as np
 from ..core.errors import InputError
 from ..estimators.gravity import Prepared
 from ..geometry.heading import measured_dip_deg
-from ..heading.conventions import (HEADING_AGAINST_GYRO, accel_kept, check_conventions, gyro_disagreement,
-                                   heading_rate, not_checked, unexplained_gyro)
+from ..heading.conventions import (DIP_AGREE_DEG, HEADING_AGAINST_GYRO, accel_kept, check_conventions,
+                                   gyro_disagreement, heading_rate, not_checked, unexplained_gyro)
 from ..pipeline.kinematic import gyro_agreement
+from ..pipeline.residual_correlation import newey_west_block
 from .common import MethodResult
 from .steps import STEP_NAMES, Bench
 
@@ -163,7 +164,7 @@ def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray, span_s: np.ndarra
     design = np.column_stack([field_rate, np.ones(n)])
     coef, *_ = np.linalg.lstsq(design, gyro_rate, rcond=None)
     score = design * (gyro_rate - design @ coef)[:, None]
-    lags = int(math.floor(4.0 * (n / 100.0) ** (2.0 / 9.0)))   # Newey and West's (1994) rule of thumb
+    lags = newey_west_block(n)   # Newey and West's (1994) rule of thumb, as the residual's correlation takes it
     meat = score.T @ score
     for lag in range(1, lags + 1):
         shared = score[lag:].T @ score[:-lag]
@@ -176,9 +177,6 @@ def _turn_sense(field_rate: np.ndarray, gyro_rate: np.ndarray, span_s: np.ndarra
     return (slope, std) if abs(slope) > sure * std else None
 
 
-#: how far (deg) a recording's median dip may stray from the model inclination: calibrate's own bound
-#: (``heading.conventions``' dip check warns beyond it)
-DIP_AGREE_DEG = 15.0
 
 
 def check_dip_sign(preps: dict[str, Prepared | None], result: MethodResult, inclination_deg: float | None,
