@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .px4_release import px4_levels_external
-from ..geometry.orientations import (ARDUPILOT_EXTRA, CUSTOM_ARDUPILOT, ORIENTATIONS, Orientation, nearest_orientation,
+from ..geometry.orientations import (BY_VALUE, BY_VALUE_ARDUPILOT, CUSTOM_ARDUPILOT, Orientation, nearest_orientation,
                                      orientation_matrix, rotation_angle_deg, rotation_heading_cost_deg)
 
 #: the magnetometer delay each ArduPilot EKF assumes (ms), by EKF (AHRS_EKF_TYPE)
@@ -57,8 +57,8 @@ def a_firmware(name: Any) -> str:
 #: ROTATION_ROLL_90_PITCH_68_YAW_293: ArduPilot applies it as a hand-written matrix that is not a rotation
 #: (compasscal.geometry.orientations), so nothing can be composed with it
 NOT_A_ROTATION = 38
-_ARDUPILOT_VALUES = frozenset(o.value for o in (*ORIENTATIONS, *ARDUPILOT_EXTRA))
-_PX4_VALUES = frozenset(o.value for o in ORIENTATIONS)
+_ARDUPILOT_VALUES = frozenset(BY_VALUE_ARDUPILOT)
+_PX4_VALUES = frozenset(BY_VALUE)
 
 #: PX4's verdict on a magnetometer from its device id's bus_type (lib/drivers/device/Device.hpp DeviceBusType:
 #: UNKNOWN 0, I2C 1, SPI 2, UAVCAN 3, SIMULATION 4, SERIAL 5, MAVLINK 6), as src/lib/sensor_calibration/Utilities.cpp
@@ -68,6 +68,17 @@ _PX4_VALUES = frozenset(o.value for o in ORIENTATIONS)
 #: px4_spi_bus_external), which a log does not record: not known from the id.
 PX4_BUS_EXTERNAL = {0: (True, "UNKNOWN"), 3: (True, "UAVCAN"), 4: (False, "SIMULATION"), 5: (True, "SERIAL"),
                     6: (True, "MAVLINK")}
+
+
+def px4_lacks(params: Mapping[str, Any], slot: Any, name: str) -> bool:
+    """Whether the PX4 firmware of a log lacks CAL_MAG{slot}_{X,Y,Z}{name} ("ODIAG": a diagonal scale only, before
+    the sensor_calibration library; "COMP": no power compensation, before PX4 1.11), as its logged parameters
+    ``params`` show: the slot's CAL_MAGn_*OFF logged (so its parameters are), not every axis of ``name`` (a firmware
+    without them logs none of their names). False where the log records no such slot. The one test of
+    ``export.px4_compose``, ``export.px4`` and the benchmarks' MAGFit peer."""
+    if slot is None or f"CAL_MAG{slot}_XOFF" not in params:
+        return False
+    return not all(f"CAL_MAG{slot}_{a}{name}" in params for a in "XYZ")
 
 
 @dataclass(frozen=True)
@@ -291,7 +302,7 @@ def orientation_frames(autopilot: Any, orient: int | None) -> tuple[np.ndarray, 
     ``px4_rotation_fate``)."""
     if orient is None:
         raise ValueError("only a carried rotation fate has an orientation to compose with")
-    m = {o.value: o for o in (*ORIENTATIONS, *ARDUPILOT_EXTRA)}[int(orient)].matrix
+    m = BY_VALUE_ARDUPILOT[int(orient)].matrix
     return (m, np.eye(3)) if str(autopilot) == "px4" else (np.eye(3), m)
 
 
@@ -356,7 +367,7 @@ def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
     return px4_level_matrix(prov) @ r_board if prov.get("rotation_frame") == PX4_ATTITUDE_FRAME else r_board
 
 
-__all__ = ["FIRMWARE_NAMES", "a_firmware", "ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "ardupilot_text",
+__all__ = ["FIRMWARE_NAMES", "a_firmware", "ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "px4_lacks", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
            "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame",
            "PX4_LEVEL_NAMES", "px4_level_matrix", "px4_mag_level_matrix", "px4_board_label", "carried_frames"]

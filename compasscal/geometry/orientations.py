@@ -28,7 +28,8 @@ import numpy as np
 
 from .rotations import R_body_to_ned_from_euler, polar_decomposition, rotation_angle_deg
 
-__all__ = ["Orientation", "ORIENTATIONS", "ARDUPILOT_EXTRA", "CUSTOM_ARDUPILOT", "CUSTOM_PX4", "orientation_matrix",
+__all__ = ["Orientation", "ORIENTATIONS", "ARDUPILOT_EXTRA", "BY_VALUE", "BY_VALUE_ARDUPILOT", "CUSTOM_ARDUPILOT",
+           "CUSTOM_PX4", "orientation_matrix",
            "nearest_orientation", "rotation_angle_deg", "rotation_heading_cost_deg", "MatrixRotation",
            "classify_matrix"]
 
@@ -87,6 +88,9 @@ ORIENTATIONS: tuple[Orientation, ...] = tuple(Orientation(v, n, r, p, y) for v, 
 #: COMPASS_ORIENTn, never chosen as the nearest orientation
 ARDUPILOT_EXTRA: tuple[Orientation, ...] = (Orientation(41, "PITCH_7", 0, 7, 0), Orientation(42, "ROLL_45", 45, 0, 0),
                                             Orientation(43, "ROLL_315", 315, 0, 0))
+#: value -> entry: the shared enum (PX4's CAL_MAGn_ROT / SENS_BOARD_ROT take these), and with ArduPilot's own
+BY_VALUE: dict[int, Orientation] = {o.value: o for o in ORIENTATIONS}
+BY_VALUE_ARDUPILOT: dict[int, Orientation] = {**BY_VALUE, **{o.value: o for o in ARDUPILOT_EXTRA}}
 _MATRICES = np.stack([o.matrix for o in ORIENTATIONS])
 
 
