@@ -54,18 +54,16 @@ from ..core.firmware import (CUSTOM_KINDS, FIRMWARE_NAMES, PX4_ATTITUDE_FRAME, a
                              auto_writes_entry, not_an_orientation,
                              carried_frames, px4_board_label, px4_external, px4_level_matrix,
                              rotation_fate)   # (px4_external: px4.py)
-from ..geometry.orientations import ARDUPILOT_EXTRA, ORIENTATIONS
+from ..geometry.orientations import BY_VALUE, BY_VALUE_ARDUPILOT
 from ..data.provenance import (ardupilot_extern_parameter, ardupilot_parameter_slot, read_provenance,
                                recorded_axes)
-from ..core.limits import DEFAULT_DIP_DEG
+from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from .options import ExportOptions
-from .px4_compose import ResidualRefused, px4_composed
+from .px4_compose import ResidualRefused, composed_notes as cal_notes, px4_composed
 from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation
 
-_BY_VALUE = {o.value: o for o in ORIENTATIONS}
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
 _LOG_FORMATS = ("dataflash", "bin", "ulog", "ulg")
-_BY_VALUE_ARDUPILOT = {**_BY_VALUE, **{o.value: o for o in ARDUPILOT_EXTRA}}
 
 
 @dataclass(frozen=True)
@@ -88,7 +86,7 @@ class FirmwareInput:
     from_log: bool = False
 
 
-def _enum_matrix(value, what: str, table: dict = _BY_VALUE) -> np.ndarray:
+def _enum_matrix(value, what: str, table: dict = BY_VALUE) -> np.ndarray:
     try:
         return table[int(value)].matrix
     except (KeyError, TypeError, ValueError):
@@ -112,8 +110,10 @@ def composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -
                    metadata=meta, interference=interference)
 
 
-def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
-    """``cal`` for ``autopilot``'s raw input (see the module docstring); ResidualRefused when not exact."""
+def firmware_input(cal: Calibration, autopilot: str,
+                   max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> FirmwareInput:
+    """``cal`` for ``autopilot``'s raw input (see the module docstring); ResidualRefused when not exact
+    (``max_heading_error_deg``: what a composed residual may lose, ``px4_compose.px4_composed``)."""
     prov = read_provenance(cal.metadata)
     has_rotation = cal.frame == "accelerometer"
     flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
@@ -127,24 +127,24 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
     # no provenance (a live or older calibration): a plain table's, whose --axes mapping (input_axes) still counts
     prov = prov or {}
     source = prov.get("autopilot")
-    if prov.get("onboard_calibration_applied") and source == "px4" == autopilot and (
-            isinstance(flight, dict) or not has_rotation):
-        # the residual W maps into the logged readings' axes (a flight fit: the attitude's, which the logged body
-        # axes are): composed with the onboard calibration, a fit of raw sensor_mag into them
-        full = firmware_input(px4_composed(cal), autopilot)
-        slot = prov.get("calibration_slot")
-        return replace(full, notes=[f"the fit is a residual on top of the log's onboard calibration: it is written "
-                                    f"composed with the log's CAL_MAG{slot}_*, so these parameters replace the "
-                                    "vehicle's (they are not added to them); load them only on the vehicle whose "
-                                    "parameters the log recorded, unchanged since", *full.notes])
-    if prov.get("onboard_calibration_applied") and source == "px4" == autopilot:
-        raise ResidualRefused(
-            "the calibration is a residual on top of the stored parameters (fitted to PX4 readings that already had "
-            "the onboard calibration applied) with a rotation fitted against an accelerometer whose axes the file "
-            "does not place relative to the logged field's, so it cannot be composed with them: calibrate without "
-            "the rotation (--no-accel; export then composes it with the log's CAL_MAGn_*), fit the flight "
-            "('compasscal flight'), or use the residual with --format c/json")
     if prov.get("onboard_calibration_applied"):
+        if source == "px4" == autopilot and (isinstance(flight, dict) or not has_rotation):
+            # the residual W maps into the logged readings' axes (a flight fit: the attitude's, which the logged
+            # body axes are): composed with the onboard calibration, a fit of raw sensor_mag into them
+            full = firmware_input(px4_composed(cal, max_heading_error_deg), autopilot, max_heading_error_deg)
+            slot = prov.get("calibration_slot")
+            return replace(full, notes=[f"the fit is a residual on top of the log's onboard calibration: it is "
+                                        f"written composed with the log's CAL_MAG{slot}_*, so these parameters "
+                                        "replace the vehicle's (they are not added to them); load them only on the "
+                                        "vehicle whose parameters the log recorded, unchanged since",
+                                        *cal_notes(full.cal), *full.notes])
+        if source == "px4" == autopilot:
+            raise ResidualRefused(
+                "the calibration is a residual on top of the stored parameters (fitted to PX4 readings that already "
+                "had the onboard calibration applied) with a rotation fitted against an accelerometer whose axes the "
+                "file does not place relative to the logged field's, so it cannot be composed with them: calibrate "
+                "without the rotation (--no-accel; export then composes it with the log's CAL_MAGn_*), fit the "
+                "flight ('compasscal flight'), or use the residual with --format c/json")
         raise ResidualRefused(
             f"the calibration was fitted to {source or 'autopilot'} readings that already had the onboard "
             "calibration applied: it is a residual on top of the stored parameters, in a frame the log does not "
@@ -184,7 +184,7 @@ def firmware_input(cal: Calibration, autopilot: str) -> FirmwareInput:
         if fate.fate == "dropped":
             return FirmwareInput(cal, False, fate.reason, recorded)
         sfx = "" if recorded in (None, 1) else str(recorded)
-        r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", _BY_VALUE_ARDUPILOT)
+        r_cur = _enum_matrix(fate.orient, f"COMPASS_ORIENT{sfx}", BY_VALUE_ARDUPILOT)
         return FirmwareInput(composed(cal, np.eye(3), r_cur, f"COMPASS_ORIENT{sfx} {fate.orient}"),
                              True, recorded_instance=recorded, custom=fate.custom, custom_reason=fate.reason,
                              from_log=True)
@@ -292,7 +292,7 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
     if options.rotation == "enum" or (options.rotation == "custom" and options.custom_kind):
         return options, []
     try:
-        source = firmware_input(cal, autopilot)
+        source = firmware_input(cal, autopilot, options.max_heading_error_deg)
     except ResidualRefused:   # refused by the export itself (autopilot_form), with its reason
         return replace(options, rotation="enum" if options.rotation == "auto" else "custom",
                        custom_kind=options.custom_kind or "cust_rot"), []

@@ -95,7 +95,7 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     k = unit_factor(cal, target_unit, counts_per_gauss)
     dip_known = _dip_of(cal)
     dip = DEFAULT_DIP_DEG if dip_known is None else dip_known
-    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4")
+    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4", options.max_heading_error_deg)
     cal = source.cal
     rot, s = plan_rotation(cal.matrix, source.rotatable, options.rotation, dip, source.fixed_reason)
     offset = cal.offset * k
@@ -192,8 +192,11 @@ def radius_refusal(matrix: np.ndarray, field_strength: float, limits: AutopilotL
     """Why the autopilot's calibrator would reject the raw field's radius ``matrix`` and ``field_strength`` imply
     (``limits.radius_range``, PX4's sphere-radius check), or None."""
     radius = _raw_radius_outside(matrix, field_strength, limits)
-    if radius is None:
-        return None
+    return None if radius is None else _radius_text(radius, field_strength, limits)
+
+
+def _radius_text(radius: float, field_strength: float, limits: AutopilotLimits) -> str:
+    """``radius_refusal``'s sentence for the raw radius ``radius`` (outside ``limits.radius_range``)."""
     assert limits.radius_range is not None   # checked: a radius is outside it
     lo, hi = limits.radius_range
     return (f"{limits.label} would reject this calibration: it implies raw readings of radius {radius:.3g} "
@@ -248,15 +251,15 @@ def check_autopilot_form(form: AutopilotForm, limits: AutopilotLimits, allow_rad
         raise ExportError(why)
     radius = _raw_radius_outside(s, form.field_strength, limits)
     if radius is not None and not math.isfinite(radius):
-        raise ExportError(f"{radius_refusal(s, form.field_strength, limits)}: the scale matrix is mirrored or "
+        raise ExportError(f"{_radius_text(radius, form.field_strength, limits)}: the scale matrix is mirrored or "
                           "singular, which no override writes; check the calibration's --axes mapping")
     if (radius is not None and allow_radius and limits.unit == "gauss"
             and not OVERRIDE_RADIUS_GAUSS[0] <= radius <= OVERRIDE_RADIUS_GAUSS[1]):
-        raise ExportError(f"{radius_refusal(s, form.field_strength, limits)}, and beyond what {ALLOW_RADIUS_FLAG} "
+        raise ExportError(f"{_radius_text(radius, form.field_strength, limits)}, and beyond what {ALLOW_RADIUS_FLAG} "
                           f"writes ({OVERRIDE_RADIUS_GAUSS[0]:g}-{OVERRIDE_RADIUS_GAUSS[1]:g} gauss, Earth's field at a "
                           "raw gain within 2x): the readings' unit is wrong; check --units or --counts-per-gauss")
     if radius is not None and not allow_radius:
-        raise ExportError(f"{radius_refusal(s, form.field_strength, limits)}; nothing written: {name}'s parameter "
+        raise ExportError(f"{_radius_text(radius, form.field_strength, limits)}; nothing written: {name}'s parameter "
                           f"loader takes any positive scale, so to write it anyway pass {ALLOW_RADIUS_FLAG}")
     if radius is not None:
         assert limits.radius_range is not None   # a radius outside it

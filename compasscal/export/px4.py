@@ -38,7 +38,7 @@ from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..core.errors import ExportError
 from ..data.provenance import read_provenance
-from ..core.firmware import rotation_loss
+from ..core.firmware import px4_lacks, rotation_loss
 from ..geometry.orientations import CUSTOM_PX4
 from .compass import compass_identity, describe_device_id
 from .firmware_input import board_rotation_matrix, px4_external, resolve_rotation
@@ -78,7 +78,8 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
     form.notes[:0] = identity_notes + rotation_notes
     s, o = form.matrix, form.offset
     params: dict[str, float] = {}
-    device_id = compass_identity(cal).device_id
+    # (of the firmware's input: a composed residual of a stream without a device id has its slot's CAL_MAGn_ID)
+    device_id = compass_identity(form.source).device_id
     if device_id is not None:   # the slot applies to the sensor with this id (FindCurrentCalibrationIndex)
         params[f"CAL_MAG{instance}_ID"] = int(device_id)
     for i, axis in enumerate("XYZ"):
@@ -86,7 +87,7 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
     for i, axis in enumerate("XYZ"):
         params[f"CAL_MAG{instance}_{axis}SCALE"] = float(s[i, i])
     for axis, (i, j) in zip("XYZ", ((0, 1), (0, 2), (1, 2))):
-        if not lacks_odiag(cal):   # (px4_compose refuses off-diagonals such a firmware would lose)
+        if not lacks_odiag(cal):   # (px4_compose dropped, and costed, the off-diagonals such a firmware lacks)
             params[f"CAL_MAG{instance}_{axis}ODIAG"] = float(s[i, j])
     rot = form.rotation
     if rot.mode == "enum":
@@ -105,13 +106,12 @@ def px4_parameters(cal: Calibration, *, instance: int = 0, counts_per_gauss: flo
 
 
 def lacks_odiag(cal: Calibration) -> bool:
-    """Whether ``cal`` is a residual of a PX4 log whose firmware has no CAL_MAGn_*ODIAG (its slot's CAL_MAGn_*OFF
-    logged, no ODIAG; composed by ``px4_compose``, which refuses off-diagonals): the file then writes none, which
+    """Whether ``cal`` is a residual of a PX4 log whose firmware has no CAL_MAGn_*ODIAG (``core.firmware.px4_lacks``;
+    composed by ``px4_compose``, which drops the off-diagonals and costs them): the file then writes none, which
     that firmware would not take."""
     prov = read_provenance(cal.metadata) or {}
-    slot, params = prov.get("calibration_slot"), prov.get("onboard_parameters") or {}
     return (prov.get("autopilot") == "px4" and bool(prov.get("onboard_calibration_applied"))
-            and f"CAL_MAG{slot}_XOFF" in params and f"CAL_MAG{slot}_XODIAG" not in params)
+            and px4_lacks(prov.get("onboard_parameters") or {}, prov.get("calibration_slot"), "ODIAG"))
 
 
 def _rotation_comment(form: AutopilotForm, instance: int) -> list[str]:

@@ -6,12 +6,23 @@ before the rotation, is refused)::
 
     b = A S0 (r - o0)
 
-* PX4 1.11 and later, src/lib/sensor_calibration/Magnetometer.hpp ``Correct``: ``_rotation * (_scale * ((data +
-  _power * _power_compensation) - _offset))``; ``_scale`` the symmetric matrix of CAL_MAGn_{X,Y,Z}SCALE and
-  CAL_MAGn_{X,Y,Z}ODIAG, ``_offset`` CAL_MAGn_{X,Y,Z}OFF (Magnetometer.cpp ``ParametersUpdate``).
-* before it, the driver applied CAL_MAGn_* as set by MAGIOCSSCALE (e.g. src/drivers/hmc5883/hmc5883.cpp:
-  ``((xraw_f * _range_scale) - _scale.x_offset) * _scale.x_scale``: a diagonal S0, no CAL_MAGn_*ODIAG), and
-  src/modules/sensors/voted_sensors_update.cpp ``mag_poll`` rotated it: ``vect = _mag_rotation[i] * vect``.
+What S0, o0 and a power compensation are depends on the log's firmware, which its parameter list shows (a firmware
+without a parameter logs none of its names: ``core.firmware.px4_lacks``):
+
+* with CAL_MAGn_*ODIAG (the sensor_calibration library),
+  src/lib/sensor_calibration/Magnetometer.hpp ``Correct``: ``_rotation * (_scale * ((data + _power *
+  _power_compensation) - _offset))``; ``_scale`` the symmetric matrix of CAL_MAGn_{X,Y,Z}SCALE and
+  CAL_MAGn_{X,Y,Z}ODIAG, ``_offset`` CAL_MAGn_{X,Y,Z}OFF (Magnetometer.cpp ``ParametersUpdate``), the power term
+  CAL_MAGn_*COMP added to the raw reading before both.
+* without it (an older PX4: the shared px4_sample.ulg of 2016-2017, px4_esc_status_log.ulg of PX4 1.9), the driver
+  applied CAL_MAGn_* as set by MAGIOCSSCALE (e.g. src/drivers/hmc5883/hmc5883.cpp: ``((xraw_f * _range_scale) -
+  _scale.x_offset) * _scale.x_scale``: a diagonal S0) and src/modules/sensors/voted_sensors_update.cpp ``mag_poll``
+  rotated it: ``vect = _mag_rotation[i] * vect``; a scale with off-diagonals cannot be written, a diagonal one is
+  (its loss costed, below). Such a firmware has no CAL_MAGn_*COMP (before PX4 1.11, docs.px4.io "Compass Power
+  Compensation": "releases from v.1.11.0"), or, where it has (VehicleMagnetometer.cpp of 2020, still on the
+  driver's MAGIOCSSCALE: ``vect = vect + _power * _power_compensation[uorb_index]; vect =
+  _mag_rotation[uorb_index] * vect;``), adds it after the driver's scale, not where ``Correct`` adds the term
+  export writes: a fit's current term is refused for either.
 * ``A``: an internal magnetometer (CAL_MAGn_ROT -1) gets the board rotation with its levelling, ``R_level
   R(SENS_BOARD_ROT)`` in every version (voted_sensors_update.cpp ``parameters_update``: ``_board_rotation =
   board_rotation_offset * _board_rotation``; Magnetometer.cpp ``set_rotation``); an external one ``R(CAL_MAGn_ROT)``
@@ -20,13 +31,16 @@ before the rotation, is refused)::
 
 A residual fit ``W (b - h - c s)`` is then ``W A S0 (r - o0 - S0^-1 A^T h - S0^-1 A^T c s)``: a calibration of the
 raw reading with matrix ``W A S0`` (into the axes W maps into), offset ``o0 + S0^-1 A^T h`` and interference
-``S0^-1 A^T c``, which the exporter writes as it writes any fit of raw ``sensor_mag`` (its rotation into
-CAL_MAGn_ROT where PX4 takes one, what it cannot carry costed). ``px4_composed`` makes it, or refuses
-(ResidualRefused) naming what the log does not record: the slot's CAL_MAGn_* parameters, internal or external,
-SENS_BOARD_ROT, the release where an external magnetometer sits on a levelled board; or a correction PX4 applied
-that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias estimator MBE_ENABLE, an active power
-compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or one the firmware lacks the parameters for
-(CAL_MAGn_*ODIAG, CAL_MAGn_*COMP).
+``S0^-1 A^T c`` (``Correct``'s raw-reading term), which the exporter writes as it writes any fit of raw
+``sensor_mag`` (its rotation into CAL_MAGn_ROT where PX4 takes one, what it cannot carry costed). For a firmware
+without CAL_MAGn_*ODIAG the composed scale's off-diagonals are dropped and what that costs is judged as a rotation
+loss is: the worst heading change at level at the recording's dip, refused above --max-heading-error, stated
+below it. ``px4_composed`` makes it, or refuses (ResidualRefused) naming what the log does not record: the slot's
+CAL_MAGn_* parameters, internal or external, SENS_BOARD_ROT, the release where an external magnetometer sits on a
+levelled board; or a correction PX4 applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias
+estimator MBE_ENABLE, an active power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term
+the firmware cannot take (above). A stream without a device id (vehicle_magnetometer before PX4 1.10,
+sensor_combined) is the slot's sensor (the reader's rule, ``io.ulog``): the slot's logged CAL_MAGn_ID is written.
 """
 
 from __future__ import annotations
@@ -37,18 +51,19 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ExportError
-from ..core.firmware import PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, px4_external, px4_level_matrix, px4_mag_level_matrix
+from ..core.firmware import (PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, px4_external, px4_lacks, px4_level_matrix,
+                             px4_mag_level_matrix)
+from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.px4_release import PX4_LEVELS_EXTERNAL_SINCE, px4_levels_external, px4_release
 from ..core.units import convert_field
 from ..data.calibration import Calibration, Frame
 from ..data.provenance import read_provenance
-from ..geometry.orientations import CUSTOM_PX4, ORIENTATIONS, orientation_matrix
+from ..geometry.orientations import BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_heading_cost_deg
 from .onboard import _onboard_form
+from .rotation import calibration_dip_deg
 
-_BY_VALUE = {o.value: o for o in ORIENTATIONS}
-#: an off-diagonal this small (relative to the diagonal) is float32 rounding, not soft iron a firmware without
-#: CAL_MAGn_*ODIAG would lose
-_ODIAG_TOL = 1e-6
+#: metadata key of what the composition says (the export's warnings: ``composed_notes``)
+_NOTES = "composed_notes"
 _HOW = "export the residual with --format c/json and apply it on top of the stored calibration"
 
 
@@ -73,18 +88,18 @@ def _applied_rotation(prov: dict[str, Any], params: dict[str, Any], slot: int) -
                       f"CAL_MAG{slot}_ROT) is not known ({why})")
     if not external:
         board = prov.get("board_rotation")
-        if board is None or int(board) not in _BY_VALUE:
+        if board is None or int(board) not in BY_VALUE:
             raise _refuse("the log does not record SENS_BOARD_ROT as an orientation entry, the rotation PX4 "
                           f"applied to this internal magnetometer (SENS_BOARD_ROT {board})")
-        return px4_level_matrix(prov) @ _BY_VALUE[int(board)].matrix
+        return px4_level_matrix(prov) @ BY_VALUE[int(board)].matrix
     rot = params.get(f"CAL_MAG{slot}_ROT")
     if rot is not None and int(rot) == CUSTOM_PX4:
         names = [f"CAL_MAG{slot}_{a}" for a in ("ROLL", "PITCH", "YAW")]
         if not all(n in params for n in names):
             raise _refuse(f"the log does not record {' / '.join(names)}, the custom rotation of CAL_MAG{slot}_ROT 100")
         r = orientation_matrix(*(float(params[n]) for n in names))
-    elif rot is not None and int(rot) in _BY_VALUE:
-        r = _BY_VALUE[int(rot)].matrix
+    elif rot is not None and int(rot) in BY_VALUE:
+        r = BY_VALUE[int(rot)].matrix
     else:
         raise _refuse(f"the log does not record CAL_MAG{slot}_ROT" if rot is None
                       else f"CAL_MAG{slot}_ROT {rot} is no orientation entry")
@@ -101,10 +116,16 @@ def _applied_rotation(prov: dict[str, Any], params: dict[str, Any], slot: int) -
     return px4_mag_level_matrix(prov) @ r
 
 
-def px4_composed(cal: Calibration) -> Calibration:
+def composed_notes(cal: Calibration) -> list[str]:
+    """What ``px4_composed`` said of the calibration it made (warnings of the export), none for any other."""
+    return list(cal.metadata.get(_NOTES) or []) if isinstance(cal.metadata, dict) else []
+
+
+def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> Calibration:
     """The calibration of raw ``sensor_mag`` that the residual ``cal`` (fitted to PX4 readings with the onboard
     calibration applied) composed with the log's CAL_MAGn_* makes (module docstring), with the provenance of raw
-    readings, so that the exporter writes it as any fit of raw readings; ResidualRefused naming what is missing."""
+    readings, so that the exporter writes it as any fit of raw readings; ResidualRefused naming what is missing.
+    ``max_heading_error_deg``: what dropping off-diagonals a firmware without CAL_MAGn_*ODIAG cannot take may cost."""
     prov = dict(read_provenance(cal.metadata) or {})
     slot = prov.get("calibration_slot")
     if slot is None:
@@ -144,13 +165,19 @@ def px4_composed(cal: Calibration) -> Calibration:
         raise _refuse(f"the log's power compensation (CAL_MAG_COMP_TYP {int(params['CAL_MAG_COMP_TYP'])}, "
                       f"CAL_MAG{slot}_*COMP {', '.join(f'{v:g}' for v in comp)}) acted on the readings, which "
                       "compasscal does not compose")
+    no_odiag, no_comp = px4_lacks(params, slot, "ODIAG"), px4_lacks(params, slot, "COMP")
     # what the log's firmware cannot take of this model: said together, with the one refit that avoids both
     lacking, refit = [], []
-    if cal.interference is not None and f"CAL_MAG{slot}_XCOMP" not in params:
-        lacking.append(f"the fit has a {cal.interference['signal']} term but the log's PX4 has no "
-                       f"CAL_MAG{slot}_*COMP (power compensation) to write it to")
+    if cal.interference is not None and (no_comp or no_odiag):
+        # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from
+        # v.1.11.0"); with it but no ODIAG (VehicleMagnetometer.cpp on the driver's MAGIOCSSCALE: "vect = vect +
+        # _power * _power_compensation[uorb_index]; vect = _mag_rotation[uorb_index] * vect;") the term is added
+        # after the driver's scale S0, so a raw-reading term S0^-1 A^T c written as Correct() takes it is wrong
+        why = (f"no CAL_MAG{slot}_*COMP (power compensation) to write it to" if no_comp else
+               f"CAL_MAG{slot}_*COMP but no CAL_MAG{slot}_*ODIAG: a firmware that adds the power compensation after "
+               "its driver's scale, not to the raw reading as the written term is")
+        lacking.append(f"the fit has a {cal.interference['signal']} term but the log's PX4 has {why}")
         refit.append("--interference no")
-    has_odiag = all(f"CAL_MAG{slot}_{a}ODIAG" in params for a in "XYZ")
     found = _onboard_form(params, "px4", slot)          # S0, o0 as export writes them back for identity
     assert found is not None                            # (its OFF and SCALE are all there: checked above)
     s0, o0_gauss, _ = found
@@ -165,19 +192,36 @@ def px4_composed(cal: Calibration) -> Calibration:
     if interference is not None:
         c = back @ np.asarray(interference["coefficients"], dtype=np.float64)
         interference = {**interference, "coefficients": c.tolist()}
-    off = 0.0 if has_odiag else _off_diagonal(matrix, a, prov)
-    if off > _ODIAG_TOL:
-        lacking.append(f"the composed scale has off-diagonal terms (up to {off:.2g} of the diagonal) that the log's "
-                       f"PX4 cannot take (it has no CAL_MAG{slot}_*ODIAG: a diagonal scale only)")
-        refit.append("--model scale (or offsets)")
+    notes: list[str] = []
+    if no_odiag:
+        dip = calibration_dip_deg(cal)
+        dip = DEFAULT_DIP_DEG if dip is None else dip
+        error, cost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
+        matrix = error @ matrix
+        dropped = (f"the composed scale's off-diagonal terms, which the log's PX4 cannot take (it has no "
+                   f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), cost up to {cost:.3f} deg of heading at level "
+                   f"(dip {dip:.0f} deg) when dropped")
+        if cost > max_heading_error_deg:
+            # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
+            lacking.append(f"{dropped}, more than --max-heading-error {max_heading_error_deg:g} deg")
+            refit.append("--model scale (or offsets)")
+        elif cost >= ROTATION_TOL_DEG:
+            notes.append(f"{dropped} (within --max-heading-error {max_heading_error_deg:g} deg): the diagonal "
+                         "scale is written")
     if lacking:
         raise _refuse(" and ".join(lacking) + f" (refit with 'compasscal flight {' '.join(refit)}')")
+    if prov.get("device_id") is None and params.get(f"CAL_MAG{slot}_ID"):
+        # a stream without a device id is the slot's sensor (the reader's rule): PX4 applies the slot to the sensor
+        # whose id is CAL_MAGn_ID (FindCurrentCalibrationIndex), so the logged one is written
+        prov["device_id"] = int(params[f"CAL_MAG{slot}_ID"])
+        notes.append(f"the log's stream records no device id: CAL_MAG{slot}_ID is written as the log's "
+                     f"{prov['device_id']}, the sensor of the one slot in use when it recorded")
     # W maps into the logged readings' body axes, levelled as the attitude's (core.firmware.px4_rotation_fate)
     prov.update(onboard_calibration_applied=False, composed_with_onboard=True, rotation_frame=PX4_ATTITUDE_FRAME)
-    what = (f"the residual fit composed with the log's CAL_MAG{slot}_* (OFF, SCALE{', ODIAG' if has_odiag else ''}) "
+    what = (f"the residual fit composed with the log's CAL_MAG{slot}_* (OFF, SCALE{'' if no_odiag else ', ODIAG'}) "
             "and the rotation PX4 applied after them")
-    meta = {**cal.metadata, "provenance": prov, "composed_for_export": what}
-    if isinstance(meta.get("flight"), dict) and f"CAL_MAG{slot}_XCOMP" in params:
+    meta = {**cal.metadata, "provenance": prov, "composed_for_export": what, _NOTES: notes}
+    if isinstance(meta.get("flight"), dict) and not no_comp:
         # now a fit of the raw reading, the power compensation PX4 adds to it (export.motor) included; a firmware
         # without CAL_MAGn_*COMP keeps the mark, so that none is written
         meta["flight"] = {**meta["flight"], "residual_mode": False}
@@ -185,12 +229,40 @@ def px4_composed(cal: Calibration) -> Calibration:
                    frame=Frame.ACCELEROMETER, metadata=meta)
 
 
-def _off_diagonal(matrix: np.ndarray, a: np.ndarray, prov: dict) -> float:
-    """The largest off-diagonal of the scale a firmware without CAL_MAGn_*ODIAG (before PX4 1.11's
-    sensor_calibration: a diagonal scale) would have to take, relative to the diagonal: the composed calibration's
-    symmetric part in the frame CAL_MAGn_ROT acts in."""
-    external = px4_external(prov)[0]
-    m = matrix if external else a.T @ matrix      # an internal one keeps A on the left; an external one's rotation
-    _, sv, vt = np.linalg.svd(m)                  # is rewritten: its polar part is what CAL_MAGn_ROT will carry
-    sym = vt.T @ np.diag(sv) @ vt
-    return float(np.abs(sym - np.diag(np.diag(sym))).max() / np.abs(np.diag(sym)).max())
+def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarray, float] | None:
+    """For a residual ``w`` of a PX4 log (provenance ``prov``) whose firmware has no CAL_MAGn_*ODIAG: (E, cost), the
+    firmware's calibrated field being ``E`` applied to the one ``w`` gives once composed (``px4_composed`` drops the
+    off-diagonals it cannot take) and its worst heading change at level at ``dip_deg``; None where the firmware has
+    them or the log does not record what the composition needs (``px4_composed`` refuses that, naming it). The rule
+    the benchmarks hold every method's residual fits to (``benchmarks/bench_flight.py``)."""
+    slot, params = prov.get("calibration_slot"), prov.get("onboard_parameters") or {}
+    if slot is None or not prov.get("onboard_calibration_applied") or not px4_lacks(params, slot, "ODIAG"):
+        return None
+    found = _onboard_form(params, "px4", int(slot))
+    if found is None:
+        return None
+    try:
+        a = _applied_rotation(prov, params, int(slot))
+    except ResidualRefused:
+        return None
+    return _diagonal_loss(np.asarray(w, dtype=np.float64), a, found[0], prov, dip_deg)
+
+
+def _diagonal_loss(w: np.ndarray, a: np.ndarray, s0: np.ndarray, prov: dict,
+                   dip_deg: float) -> tuple[np.ndarray, float]:
+    """(E, cost) of ``px4_odiag_loss`` for the residual ``w`` composed as ``w A S0``: the scale the export writes, in
+    the frame CAL_MAGn_ROT acts in, with its off-diagonals dropped. An external magnetometer's rotation is rewritten
+    (CAL_MAGn_ROT): its scale is the polar factor; an internal one keeps A on the left and the export writes the
+    symmetric part of ``A^T w A S0`` (its rotation, which SENS_BOARD_ROT cannot carry, is costed apart)."""
+    matrix = w @ a @ s0
+    if px4_external(prov)[0] is False:
+        m = a.T @ matrix
+        sym = 0.5 * (m + m.T)
+        applied = a @ (m - sym + np.diag(np.diag(sym)))
+    else:
+        u, sv, vt = np.linalg.svd(matrix)
+        sym = vt.T @ np.diag(sv) @ vt                    # matrix = (u vt) sym
+        applied = (u @ vt) @ np.diag(np.diag(sym))
+    # the firmware's field from a raw reading is E applied to the wanted one: E = applied matrix^-1
+    error = applied @ np.linalg.inv(matrix)
+    return error, rotation_heading_cost_deg(error, dip_deg)

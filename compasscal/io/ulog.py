@@ -428,13 +428,20 @@ def _onboard_calibration(params: dict, device_id: int | None, applied: bool, cha
         # disabled one, voted_sensors_update.cpp), where exactly one is
         used = [n for n in range(4) if cal.get(f"CAL_MAG{n}_ID") and cal.get(f"CAL_MAG{n}_EN", 1) != 0]
         index = used[0] if len(used) == 1 else None
-    changed_cal = sorted({c[1] for c in changed if str(c[1]).startswith(("CAL_MAG", "SENS_BOARD_"))})
+    # pyulog lists every parameter message after the header as changed, also one repeating the value in effect
+    # (px4_sample.ulg: MPC_Z_VEL_MAX_DN 1.0 twice, as its initial value): only a new value is a change
+    now = dict(params)
+    changed_cal: set[str] = set()
+    for _, name, value in changed:
+        if str(name).startswith(("CAL_MAG", "SENS_BOARD_")) and value != now.get(name):
+            changed_cal.add(str(name))
+        now[name] = value
     # what else may act on a calibrated stream, as logged (absent: the firmware has no such parameter): the
     # thermal compensation's offset and the bias estimator's (VehicleMagnetometer.cpp Run: Correct(...) -
     # _calibration_estimator_bias), which no CAL_MAGn_* records (export.px4_compose refuses where one is on)
     other = {k: int(params[k]) for k in _OTHER_CORRECTIONS if k in params}
     return {"autopilot": "px4", "units": "gauss", "parameters": cal, "index": index, "applied": bool(applied),
-            "changed_during_log": changed_cal, "other_corrections": other}
+            "changed_during_log": sorted(changed_cal), "other_corrections": other}
 
 
 #: PX4 parameters that switch on a correction of the calibrated magnetometer beyond CAL_MAGn_*: the magnetometer

@@ -142,9 +142,48 @@ def test_firmware_without_odiag_gets_a_diagonal_scale_or_a_refusal(tmp_path):
     p = load_qgc_params(tmp_path / "p.params")
     assert not any(k.endswith("ODIAG") for k in p)    # that firmware has none
     assert np.abs(px4_applies(r, p, ENTRY[0]) - truth).max() < FLOAT32_GAUSS
-    with pytest.raises(ResidualRefused, match="off-diagonal .* no CAL_MAG0_\\*ODIAG.*--model scale"):
-        export_calibration(residual(K, H, params, board=7, level=[0, 0, 0]), "px4", tmp_path / "k.params")
+
+
+def level_heading_deg(field: np.ndarray) -> np.ndarray:
+    """Heading (deg) of body-frame fields at level: atan2(-y, x) (FRD)."""
+    return np.degrees(np.arctan2(-field[:, 1], field[:, 0]))
+
+
+def test_off_diagonals_a_firmware_without_odiag_lacks_are_judged_by_their_heading_cost(tmp_path):
+    """PX4 without CAL_MAGn_*ODIAG (a diagonal scale): a soft-iron residual on a levelled board is written with its
+    off-diagonals dropped where that costs no more than --max-heading-error (the cost stated, the parameters PX4's
+    way giving the heading within it at every yaw at level), else refused naming a refit the firmware takes (a scale
+    fit: written, nothing dropped). Before, any off-diagonal above 1e-6 of the diagonal was refused."""
+    from compasscal.export.options import ExportOptions
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=-1)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    a = euler(2.0, -1.0, 0.0) @ ENTRY[2]               # internal: R_level R(SENS_BOARD_ROT 2), 2-deg levelling
+    w = a @ K @ np.linalg.inv(s0) @ a.T                # the full scale K, off-diagonals up to 0.012
+    cal = residual(w, H, params, level=[2.0, -1.0, 0.0])   # no dip recorded: DEFAULT_DIP_DEG 60
+    notes = export_calibration(cal, "px4", tmp_path / "p.params")
+    stated = [n for n in notes if "off-diagonal terms" in n]
+    cost = float(stated[0].split("cost up to ")[1].split(" deg")[0])
+    assert len(stated) == 1 and 0.3 < cost < 3.0 and "(dip 60 deg)" in stated[0]
+    assert "WARNING: the composed scale's off-diagonal" in (tmp_path / "p.params").read_text()
+    p = load_qgc_params(tmp_path / "p.params")
+    assert not any(k.endswith("ODIAG") for k in p)
+    # the written parameters PX4's way against the wanted calibration, for the level field at every yaw (dip 60)
+    yaw = np.radians(np.arange(0.0, 360.0, 0.5))
+    body = 0.45 * np.column_stack([np.cos(np.radians(60)) * np.cos(yaw), -np.cos(np.radians(60)) * np.sin(yaw),
+                                   np.full_like(yaw, np.sin(np.radians(60)))])
+    logged = body @ np.linalg.inv(w).T + H             # what the residual maps to ``body``
+    raw = logged @ np.linalg.inv(a @ s0).T + O0
+    err = (level_heading_deg(px4_applies(raw, p, a)) - level_heading_deg(body) + 180.0) % 360.0 - 180.0
+    assert 0.5 * cost < np.abs(err).max() <= cost + 0.01   # the stated cost is the worst heading change
+    with pytest.raises(ResidualRefused, match="off-diagonal .* no CAL_MAG0_\\*ODIAG.*more than --max-heading-error "
+                                              "0.2 deg.*--model scale"):
+        export_calibration(cal, "px4", tmp_path / "k.params", options=ExportOptions(max_heading_error_deg=0.2))
     assert not (tmp_path / "k.params").exists()
+    # the refit named: a scale residual composes to a diagonal scale exactly, at the same limit
+    notes = export_calibration(residual(1.013 * np.eye(3), H, params, level=[2.0, -1.0, 0.0]), "px4",
+                               tmp_path / "s.params", options=ExportOptions(max_heading_error_deg=0.2))
+    assert not any("off-diagonal terms" in n for n in notes)
 
 
 @pytest.mark.parametrize("change,match", [
@@ -178,6 +217,55 @@ def test_reader_finds_the_slot_of_a_stream_without_device_id():
     assert got["index"] == 0 and got["other_corrections"] == {"TC_M_ENABLE": 0}
     assert _onboard_calibration({**params, "CAL_MAG1_EN": 1}, None, True, [])["index"] is None
     assert _onboard_calibration(params, None, False, [])["index"] is None      # a raw stream: by device id only
+
+
+def test_reader_counts_a_parameter_changed_only_where_its_value_changed():
+    """pyulog lists every parameter message after the header as changed, one that repeats the value in effect too
+    (px4_sample.ulg logs MPC_Z_VEL_MAX_DN 1.0, its initial value, twice): such a repeat of CAL_MAG0_* or
+    SENS_BOARD_* at the log's start is no change (the composed export refused it before); a new value is, also one
+    set back later."""
+    params = {"CAL_MAG0_ID": 396809, "CAL_MAG0_XOFF": 0.05, "SENS_BOARD_X_OFF": 1.5, "CAL_MAG0_EN": 1}
+    same = [(0, "CAL_MAG0_XOFF", 0.05), (0, "SENS_BOARD_X_OFF", 1.5), (4_000_000, "CAL_MAG0_XOFF", 0.05)]
+    assert _onboard_calibration(params, None, True, same)["changed_during_log"] == []
+    moved = same + [(9_000_000, "SENS_BOARD_X_OFF", 2.0), (9_500_000, "SENS_BOARD_X_OFF", 1.5)]
+    assert _onboard_calibration(params, None, True, moved)["changed_during_log"] == ["SENS_BOARD_X_OFF"]
+
+
+def test_stream_without_device_id_gets_its_slots_logged_id(tmp_path):
+    """vehicle_magnetometer before PX4 1.10 (and sensor_combined) records no device id; the reader takes the stream
+    as the sensor of the one slot in use, so the composed export writes that slot's logged CAL_MAGn_ID, which PX4
+    needs to apply the slot (FindCurrentCalibrationIndex), and says where it came from."""
+    cal = residual(1.01 * np.eye(3), H, onboard())
+    assert "device_id" not in cal.metadata["provenance"]
+    notes = export_calibration(cal, "px4", tmp_path / "p.params")
+    assert load_qgc_params(tmp_path / "p.params")["CAL_MAG0_ID"] == 396809
+    assert any("records no device id: CAL_MAG0_ID is written as the log's 396809" in n for n in notes)
+    notes = export_calibration(residual(1.01 * np.eye(3), H, onboard(), device_id=396809), "px4",
+                               tmp_path / "q.params")
+    assert load_qgc_params(tmp_path / "q.params")["CAL_MAG0_ID"] == 396809
+    assert not any("records no device id" in n for n in notes)
+
+
+@pytest.mark.parametrize("odiag,comp,match", [
+    (False, False, "no CAL_MAG0_\\*COMP \\(power compensation\\)"),
+    (False, True, "CAL_MAG0_\\*COMP but no CAL_MAG0_\\*ODIAG: a firmware that adds the power compensation after"),
+])
+def test_current_term_refused_where_the_firmware_cannot_take_it_as_written(tmp_path, odiag, comp, match):
+    """A current term goes into CAL_MAGn_*COMP as Correct() adds it, to the raw reading before offset and scale
+    (S0^-1 A^T c, tested with a levelled external magnetometer above). A firmware without CAL_MAGn_*COMP (before PX4
+    1.11) cannot take it; one with it but no ODIAG (VehicleMagnetometer on the driver's MAGIOCSSCALE) adds it after
+    the driver's scale: both refused, naming --interference no."""
+    params = onboard(odiag=odiag, rot=0)
+    if not comp:
+        for a in "XYZ":
+            params.pop(f"CAL_MAG0_{a}COMP")
+    s0 = np.diag(np.diag(S0))
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    cal = residual(1.01 * np.eye(3), H, params, board=0, level=[0, 0, 0],
+                   interference={"signal": "current", "coefficients": [1e-4, 0.0, 0.0], "units": "gauss per A"})
+    with pytest.raises(ResidualRefused, match=match + ".*--interference no"):
+        export_calibration(cal, "px4", tmp_path / "r.params")
+    assert not (tmp_path / "r.params").exists()
 
 
 def test_residual_identity_writes_the_onboard_calibration_back(tmp_path):
