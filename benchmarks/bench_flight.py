@@ -79,7 +79,7 @@ from compasscal.flight.scoring import N_BLOCKS as SCORING_BLOCKS, time_blocks  #
 from compasscal.flight import simulated_log  # noqa: E402
 from compasscal.simulation.flight import simulate_flight  # noqa: E402
 from compasscal.core.units import convert_field  # noqa: E402
-from peers.magfit import magfit_choice, magfit_fits, px4_untakeable  # noqa: E402
+from peers.magfit import applied, magfit_choice, magfit_fits, px4_untakeable, residual_loss  # noqa: E402
 from scoring import load_manifest  # noqa: E402
 from realdata import data_relative  # noqa: E402
 from compasscal.export.form import ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotLimits, autopilot_refusal  # noqa: E402
@@ -147,7 +147,7 @@ def onboard_field(samples, onboard: dict) -> np.ndarray | None:
 def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | None,
             unexportable: tuple[str, bool] | None = None, barred: dict[str, str] | None = None,
             limits: AutopilotLimits = ARDUPILOT_LIMITS, exported=None,
-            untakeable: frozenset[str] = frozenset()) -> dict:
+            untakeable: frozenset[str] = frozenset(), odiag_loss=None, exportable=None) -> dict:
     """Per-sample held-back residual norms of every method, all fitted on the same training blocks against the same
     expected field -- the one at ``lag_s`` (compasscal is given that lag: it fits the field the scoring uses, as
     MAGFit does) -- and scored against it on the held-back block. compasscal twice: choosing its model again on
@@ -164,9 +164,13 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
     The per-fold comparison holds both methods' fold fits to the firmware's rule: MAGFit's per-fold pick is among
     its fits valid by ``limits`` on that fold, and ``exported(fit, training samples)`` refuses compasscal's per-fold
     choice where it names a reason (``export_refusal``; on a fit-only compass -- residual mode, every model refused
-    for a reason of the log -- ``parameter_refusal``: the same limits on the fit's values).
+    for a reason of the log -- ``parameter_refusal``: the same limits on the fit's values), unless ``exportable(
+    training samples, fit)`` names the model it writes instead (``exportable_choice``, as the headline's).
     ``untakeable``: MAGFit's fits whose parameters the log's firmware lacks (``peers.magfit.px4_untakeable``), not valid, as
-    compasscal's export refuses such a model of its own."""
+    compasscal's export refuses such a model of its own. ``odiag_loss``: a PX4 residual whose firmware has no
+    CAL_MAGn_*ODIAG (``export.px4_compose.px4_odiag_loss``): every method's fits scored as that firmware applies them
+    (``applied``), MAGFit's not valid where what is dropped costs more than the export allows, as compasscal's export
+    refuses its own."""
     b = samples.expected_body(lag_s)
     n = b.shape[0]
     block = time_blocks(n)
@@ -186,14 +190,17 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
             try:
                 # fit_any: fit_flight, or the still-flight fit where the flight barely turned (scored the same)
                 fit = fit_any(subset(samples, train), structure=structure, with_signal=with_signal,
-                              drop_disturbed=False, lag_s=lag_s, not_expressible=(
-                                  {**(barred or {}), **_SOFT_IRON_BARRED} if key == PER_FOLD and "iron" in untakeable
-                                  else barred))
+                              drop_disturbed=False, lag_s=lag_s, not_expressible=barred)
                 why = exported(fit, subset(samples, train)) if key == PER_FOLD and exported else None
+                alt = exportable(subset(samples, train), fit) if why and exportable else None
+                if alt:   # the best model the export writes by compasscal's own rule, as the headline's
+                    fit = fit_any(subset(samples, train), structure=alt[0], with_signal=alt[1], drop_disturbed=False,
+                                  lag_s=lag_s, not_expressible=barred)
+                    why = exported(fit, subset(samples, train))
                 if why:
                     raise CompassCalError(f"the export refuses a fold's fit: {why}")
                 r.setdefault(key, np.full(n, np.nan))[test] = np.linalg.norm(
-                    fit.apply(samples.raw[test], s_test) - b[test], axis=1)
+                    applied(fit.apply(samples.raw[test], s_test), fit.W, odiag_loss) - b[test], axis=1)
                 if structure == "auto":   # noqa: the per-fold choice's models
                     models.append(model_name((fit.structure, fit.with_signal), isinstance(fit, StillFit)))
             except CompassCalError as err:
@@ -201,12 +208,12 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                 if key == PER_FOLD:
                     r.setdefault("compasscal_refused", str(err))
         s_train = None if samples.signal is None else samples.signal[train]
-        for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units, limits):
+        for mf in magfit_fits(samples.raw[train], b[train], s_train, samples.units, limits, odiag_loss):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(mf.apply(samples.raw[test], s_test)
                                                                              - b[test], axis=1)
         # MAGFit's fit chosen on this fold's training blocks by compasscal's inner criterion (magfit_choice), among
         # its fits valid on the fold, as compasscal's fold fit is held to ``exported``
-        pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units, limits, untakeable)
+        pick, _ = magfit_choice(samples.raw[train], b[train], s_train, samples.units, limits, untakeable, odiag_loss)
         if pick is None:
             r.setdefault(MAGFIT_PER_FOLD + "_refused", "no valid MAGFit fit on a fold's training blocks")
         else:
@@ -214,7 +221,7 @@ def heldout(samples, lag_s: float, onboard: dict, chosen: tuple[str, bool] | Non
                 pick.apply(samples.raw[test], s_test) - b[test], axis=1)
             mf_models.append(pick.name)
     own_valid: dict[str, bool] = {}
-    for mf in magfit_fits(samples.raw, b, samples.signal, samples.units, limits):
+    for mf in magfit_fits(samples.raw, b, samples.signal, samples.units, limits, odiag_loss):
         valid[mf.name], own_valid[mf.name] = bool(mf.fw_valid) and mf.name not in untakeable, mf.valid
     ob = onboard_field(samples, onboard)
     if ob is not None:
@@ -356,7 +363,10 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                     exported = ((lambda f, s, L=L: parameter_refusal(f, s, L, limits)) if fit_only
                                 else (lambda f, s, log=log, inst=inst: export_refusal(f, s, log, inst)))
                     res = heldout(samples, L, onboard, chosen, unexportable, barred, limits, exported,
-                                  px4_untakeable(log.mags[inst].onboard) if samples.residual_mode else frozenset())
+                                  px4_untakeable(log.mags[inst].onboard) if samples.residual_mode else frozenset(),
+                                  residual_loss(samples, log, inst, whole),
+                                  None if fit_only else (lambda s, f, L=L, log=log, inst=inst: exportable_choice(
+                                      s, L, f, log, inst)))
                     done[L] = dict(measures(res, w, delta, mg), _models=res["models"], _mf_models=res["mf_models"],
                                    _chosen=chosen, _unexportable=unexportable, _export_refused=why,
                                    _still=still and not alt, _refused=res["r"].get("compasscal_refused"),
@@ -383,10 +393,6 @@ def real_logs(only: list[str] | None = None) -> list[dict]:
                         "lag_cost_deg": lag_cost_deg(samples, lag_s - fw_lag_s)})
             rows.append(row)
     return rows
-
-
-#: the models a firmware without CAL_MAGn_*ODIAG cannot take (a soft-iron matrix, a rotation it cannot carry)
-_SOFT_IRON_BARRED = {st: "the log's PX4 has no CAL_MAGn_*ODIAG" for st in ("iron", "rotation")}
 
 
 def export_refusal(fit, samples, log, instance: int) -> str | None:

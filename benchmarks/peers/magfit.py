@@ -35,12 +35,19 @@ Fit set checked against magfit.js @04aa88d (``load``: "No motor comp" and "Batte
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from compasscal.flight.scoring import N_BLOCKS, coverage_weights, time_blocks
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
+from compasscal.core.firmware import px4_lacks
+from compasscal.export.px4_compose import px4_odiag_loss
+from compasscal.export.rotation import calibration_dip_deg
+from compasscal.flight.inputs import flight_provenance
+from compasscal.flight.workflow import to_calibration
+from compasscal.core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from compasscal.core.units import convert_field
 from compasscal.export.form import AutopilotLimits, autopilot_refusal
 from compasscal.io.dataflash_correction import SCALE_RANGE as FIRMWARE_SCALE_RANGE
@@ -65,6 +72,8 @@ class MagfitFit:
     t0: np.ndarray
     m: int
     fw_valid: bool | None = None
+    #: what the firmware applies to the corrected field, where it cannot take the fit exactly (``odiag_loss``)
+    error: np.ndarray | None = None
 
     @property
     def name(self) -> str:
@@ -72,7 +81,8 @@ class MagfitFit:
 
     def apply(self, raw: np.ndarray, signal: np.ndarray | None) -> np.ndarray:
         phi = features(raw, signal if self.with_motor else None)
-        return phi @ theta_matrix(self.theta, self.T, self.t0, self.m)
+        out = phi @ theta_matrix(self.theta, self.T, self.t0, self.m)
+        return out if self.error is None else out @ self.error.T
 
 
 def is_valid(theta: np.ndarray, structure: str, with_motor: bool, units: str) -> bool:
@@ -112,10 +122,19 @@ def firmware_valid(theta: np.ndarray, structure: str, with_motor: bool, units: s
     return autopilot_refusal(M, convert_field(-o, units, limits.unit), strength, limits) is None
 
 
+#: ``odiag_loss(W)``: (E, heading cost deg) where the log's firmware applies ``E`` times the fit's corrected field
+#: (a PX4 residual whose firmware has no CAL_MAGn_*ODIAG, ``compasscal.export.px4_compose.px4_odiag_loss``), None
+#: where it takes the fit as it is
+OdiagLoss = Callable[[np.ndarray], "tuple[np.ndarray, float] | None"]
+
+
 def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
-                limits: AutopilotLimits | None = None) -> list[MagfitFit]:
+                limits: AutopilotLimits | None = None, odiag_loss: OdiagLoss | None = None,
+                max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> list[MagfitFit]:
     """Every MAGFit fit of ``expected`` (n, 3) from ``raw`` (n, 3) (and the motor signal, when given), with
-    MAGFit's coverage weights of these samples; ``limits``: also judged by the firmware's (``fw_valid``)."""
+    MAGFit's coverage weights of these samples; ``limits``: also judged by the firmware's (``fw_valid``).
+    ``odiag_loss``: the fit applied as that firmware applies it (``MagfitFit.error``), not valid where what it drops
+    costs more than ``max_heading_error_deg`` -- the rule compasscal's export holds its own residuals to."""
     w, _ = coverage_weights(expected)
     one = np.zeros(raw.shape[0], dtype=np.int64)
     strength = float(np.mean(np.linalg.norm(expected, axis=1)))   # the field every fit is made to
@@ -129,35 +148,59 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
         G, H, _, _ = moments(phi, expected, w, one, 1)
         theta = solve_moments(G[0], H[0], T, t0)
         fw = None if limits is None else firmware_valid(theta, structure, motor, units, limits, strength)
-        out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m, fw))
+        lost = None if odiag_loss is None else odiag_loss(unpack(theta, structure, motor)[0])
+        if lost is not None and fw is not None:
+            fw = fw and lost[1] <= max_heading_error_deg
+        out.append(MagfitFit(structure, motor, is_valid(theta, structure, motor, units), theta, T, t0, m, fw,
+                             None if lost is None else lost[0]))
     return out
 
 
 def px4_untakeable(onboard: dict | None) -> frozenset[str]:
     """MAGFit's fits whose parameters a PX4 firmware lacks, as the parameters its log records (``onboard``: the
-    compass stream's) show: its slot's CAL_MAGn_*OFF logged but no CAL_MAGn_*ODIAG: no soft iron; no CAL_MAGn_*COMP:
-    no motor term (PX4 before 1.11). The rule ``compasscal.export.px4_compose`` holds compasscal's residual-mode
-    models to, the same for MAGFit's."""
+    compass stream's) show (``core.firmware.px4_lacks``): the motor term where it has no CAL_MAGn_*COMP (PX4 before
+    1.11) or adds it after its driver's scale (CAL_MAGn_*COMP without ODIAG). The rule ``compasscal.export.
+    px4_compose`` holds compasscal's residual-mode models to, the same for MAGFit's; the off-diagonals a firmware
+    without ODIAG cannot take are judged per fit by their heading cost (``magfit_fits``' ``odiag_loss``)."""
     onboard = onboard or {}
     params, slot = onboard.get("parameters") or {}, onboard.get("index")
-    if onboard.get("autopilot") != "px4" or slot is None or f"CAL_MAG{slot}_XOFF" not in params:
+    if onboard.get("autopilot") != "px4" or not (px4_lacks(params, slot, "COMP") or px4_lacks(params, slot, "ODIAG")):
         return frozenset()
-    out = set()
-    if f"CAL_MAG{slot}_XODIAG" not in params:
-        out |= {"iron", "iron + MOT"}
-    if f"CAL_MAG{slot}_XCOMP" not in params:
-        out |= {f"{fit} + MOT" for fit in ("offsets", "scale", "iron")}
-    return frozenset(out)
+    return frozenset(f"{fit} + MOT" for fit in ("offsets", "scale", "iron"))
+
+
+def applied(out: np.ndarray, w: np.ndarray, odiag_loss) -> np.ndarray:
+    """A fit's corrected field ``out`` (of the fit's matrix ``w``) as the firmware applies it: ``E`` times it where the
+    log's firmware cannot take the fit exactly (``odiag_loss``, ``OdiagLoss``), else as fitted."""
+    lost = None if odiag_loss is None else odiag_loss(w)
+    return out if lost is None else out @ lost[0].T
+
+
+def residual_loss(samples, log, instance: int, whole):
+    """``bench_flight.heldout``'s ``odiag_loss`` for a residual-mode compass of a PX4 log: W -> what its firmware
+    applies (``export.px4_compose.px4_odiag_loss`` at the dip export costs it at: the whole flight's (``whole``)
+    calibration's, else the model field's mean), None where the firmware takes every fit as it is; None for other
+    compasses."""
+    if not samples.residual_mode:
+        return None
+    prov = flight_provenance(log, instance)
+    dip = calibration_dip_deg(to_calibration(whole, samples, log, instance)) if whole is not None else None
+    dip = DEFAULT_DIP_DEG if dip is None else dip     # as export: ``px4_compose.px4_composed``
+    if px4_odiag_loss(np.eye(3), prov, dip) is None:
+        return None
+    return lambda w: px4_odiag_loss(w, prov, dip)
 
 
 def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None, units: str,
-                  limits: AutopilotLimits | None = None,
-                  untakeable: frozenset[str] = frozenset()) -> tuple[MagfitFit | None, dict[str, float]]:
+                  limits: AutopilotLimits | None = None, untakeable: frozenset[str] = frozenset(),
+                  odiag_loss: OdiagLoss | None = None) -> tuple[MagfitFit | None, dict[str, float]]:
     """MAGFit's fit of these samples chosen as compasscal's ``fit_flight`` chooses its model, on these samples
     alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
     plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
     lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's, and not one of
-    ``untakeable``, fits whose parameters the log's firmware lacks) when fitted on all of them.
+    ``untakeable``, fits whose parameters the log's firmware lacks, nor one whose off-diagonals it cannot take cost
+    more than the export allows, ``odiag_loss``, by which every fit is scored as that firmware applies it) when fitted
+    on all of them.
     (chosen fit or None when none is valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the
     lowest residual."""
     n = raw.shape[0]
@@ -166,12 +209,13 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
     for k in range(N_BLOCKS):
         test, train = block == k, block != k
         s_test = None if signal is None else signal[test]
-        for mf in magfit_fits(raw[train], expected[train], None if signal is None else signal[train], units):
+        for mf in magfit_fits(raw[train], expected[train], None if signal is None else signal[train], units,
+                              odiag_loss=odiag_loss):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(
                 mf.apply(raw[test], s_test) - expected[test], axis=1)
     w, _ = coverage_weights(expected)
     scores = {name: float(np.sqrt(np.sum(w * x * x) / np.sum(w))) for name, x in r.items()}
-    valid = [mf for mf in magfit_fits(raw, expected, signal, units, limits)
+    valid = [mf for mf in magfit_fits(raw, expected, signal, units, limits, odiag_loss)
              if (mf.valid if limits is None else mf.fw_valid) and np.isfinite(scores[mf.name])
              and mf.name not in untakeable]
     return (min(valid, key=lambda mf: scores[mf.name]) if valid else None), scores

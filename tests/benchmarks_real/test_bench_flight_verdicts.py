@@ -129,8 +129,12 @@ def test_residual_mode_is_fit_only_only_where_the_export_composes_no_model():
     assert not fit_only({"residual_mode": True, "fit_only": False})
     params = {"CAL_MAG0_XOFF": 0.0, "CAL_MAG0_XSCALE": 1.0}          # PX4 1.9: no ODIAG, no COMP
     onboard = {"autopilot": "px4", "index": 0, "parameters": params}
-    assert BF.px4_untakeable(onboard) == {"iron", "iron + MOT", "offsets + MOT", "scale + MOT"}
-    params.update(CAL_MAG0_XODIAG=0.0, CAL_MAG0_XCOMP=0.0)
+    motor = {"offsets + MOT", "scale + MOT", "iron + MOT"}
+    # soft iron is judged per fit by what dropping its off-diagonals costs (heldout's odiag_loss), not by name
+    assert BF.px4_untakeable(onboard) == motor
+    params.update({f"CAL_MAG0_{a}COMP": 0.0 for a in "XYZ"})          # COMP added after the driver's scale
+    assert BF.px4_untakeable(onboard) == motor
+    params.update({f"CAL_MAG0_{a}ODIAG": 0.0 for a in "XYZ"})
     assert BF.px4_untakeable(onboard) == frozenset()
 
 
@@ -139,8 +143,32 @@ def test_untakeable_fits_are_no_candidates_of_either_method():
     from compasscal.flight import simulated_log
     from compasscal.simulation.flight import simulate_flight
     samples = BF.prepare_samples(simulated_log(simulate_flight(seed=3, duration_s=120.0)[0]), 0)
-    untakeable = frozenset({"iron", "iron + MOT", "offsets + MOT", "scale + MOT"})
+    untakeable = frozenset({"iron + MOT", "offsets + MOT", "scale + MOT"})
     res = BF.heldout(samples, 0.0, {}, None, untakeable=untakeable)
     assert not any(res["valid"][name] for name in untakeable)
-    assert set(res["mf_models"]) <= {"offsets", "scale"}
-    assert not any(m.startswith(("iron", "rotation")) or "+ I" in m for m in res["models"]), res["models"]
+    assert not any("+ MOT" in m for m in res["mf_models"]) and not any("+ I" in m for m in res["models"])
+
+
+def test_off_diagonals_a_firmware_cannot_take_hold_both_methods_to_the_exports_rule():
+    """A PX4 residual whose firmware has no CAL_MAGn_*ODIAG (``odiag_loss``: the firmware applies E times a fit's
+    field, at a heading cost): every method's fits are scored as applied, MAGFit's not valid where the cost is above
+    the export's limit (as the export refuses compasscal's), and where the export refuses compasscal's per-fold
+    choice the model it writes by compasscal's rule (``exportable``) is scored instead, as in the headline."""
+    import bench_flight as BF
+    import numpy as np
+    from compasscal.flight import simulated_log
+    from compasscal.simulation.flight import simulate_flight
+    samples = BF.prepare_samples(simulated_log(simulate_flight(seed=3, duration_s=120.0)[0]), 0)
+    e = np.diag([1.05, 0.95, 1.0])                     # what the firmware applies to a fit with off-diagonals
+
+    def loss(w):                                       # off-diagonals cost 100 deg per unit: soft iron refused
+        off = float(np.abs(w - np.diag(np.diag(w))).max())
+        return None if off == 0.0 else (e, 100.0 * off)
+    plain = BF.heldout(samples, 0.0, {}, None)
+    res = BF.heldout(samples, 0.0, {}, None, odiag_loss=loss, exported=lambda f, s: "iron" if f.structure in (
+        "iron", "rotation") else None, exportable=lambda s, f: ("offsets", False))
+    assert plain["valid"]["iron"] and not res["valid"]["iron"] and res["valid"]["offsets"] == plain["valid"]["offsets"]
+    assert np.allclose(res["r"]["compasscal offsets"], plain["r"]["compasscal offsets"])   # diagonal: as fitted
+    assert not np.allclose(res["r"]["compasscal iron"], plain["r"]["compasscal iron"])     # scored as applied
+    assert not np.allclose(res["r"]["iron"], plain["r"]["iron"])
+    assert np.isfinite(res["r"][PER_FOLD]).all() and not any(m.startswith(("iron", "rotation")) for m in res["models"])
