@@ -154,6 +154,16 @@ def unknown_mounting_note(cal: Calibration, form: AutopilotForm, instance: int) 
             f"rotation and costs up to {cost:.3f} deg of heading at level (dip {rot.dip_deg:.0f} deg)"]
 
 
+def _correction_comment(cal: Calibration) -> list[str]:
+    """How the firmware applies the parameters: ``Correct`` of the sensor_calibration library, or, for a log whose
+    firmware has no CAL_MAGn_*ODIAG (``lacks_odiag``), its driver's diagonal scale (``export.px4_compose``)."""
+    if lacks_odiag(cal):
+        return ["# the log's PX4 has no CAL_MAGn_*ODIAG: its driver applies (MAGIOCSSCALE) scale * (data - OFF), "
+                "scale = diag(XSCALE, YSCALE, ZSCALE),", "#   and the sensors module the rotation after it (gauss)"]
+    return ["# PX4 applies (sensor_calibration/Magnetometer.hpp Correct): rotation * (scale * (data - OFF)),",
+            "#   scale = [[XSCALE,XODIAG,YODIAG],[XODIAG,YSCALE,ZODIAG],[YODIAG,ZODIAG,ZSCALE]] (gauss)"]
+
+
 def _compass_comment(cal: Calibration, instance: int, params: dict) -> tuple[list[str], list[str]]:
     who = compass_identity(cal)
     lines = [f"# slot: PX4 CAL_MAG{instance} (0-based); the calibration is of {who.describe('px4')}"]
@@ -187,8 +197,7 @@ def params_file_text(cal: Calibration, *, instance: int = 0, counts_per_gauss: f
         f"# compasscal {__version__}: magnetometer calibration for PX4 slot CAL_MAG{instance}",
         *who,
         f"# model {cal.model}, frame {cal.frame}, field strength {form.field_strength:.6g} gauss: {form.field_source}",
-        "# PX4 applies (sensor_calibration/Magnetometer.hpp Correct): rotation * (scale * (data - OFF)),",
-        "#   scale = [[XSCALE,XODIAG,YODIAG],[XODIAG,YSCALE,ZODIAG],[YODIAG,ZODIAG,ZSCALE]] (gauss)",
+        *_correction_comment(cal),
     ]
     lines += px4_motor_comment(form, params, instance, written, options.motor_written)
     lines += _rotation_comment(form, instance)

@@ -165,7 +165,9 @@ def test_off_diagonals_a_firmware_without_odiag_lacks_are_judged_by_their_headin
     stated = [n for n in notes if "off-diagonal terms" in n]
     cost = float(stated[0].split("cost up to ")[1].split(" deg")[0])
     assert len(stated) == 1 and 0.3 < cost < 3.0 and "(dip 60 deg)" in stated[0]
-    assert "WARNING: the composed scale's off-diagonal" in (tmp_path / "p.params").read_text()
+    text = (tmp_path / "p.params").read_text()
+    assert "WARNING: the composed scale's off-diagonal" in text and "Correct" not in text   # its driver's form
+    assert "scale = diag(XSCALE, YSCALE, ZSCALE)" in text
     p = load_qgc_params(tmp_path / "p.params")
     assert not any(k.endswith("ODIAG") for k in p)
     # the written parameters PX4's way against the wanted calibration, for the level field at every yaw (dip 60)
