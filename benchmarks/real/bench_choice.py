@@ -30,12 +30,14 @@ hands out (the check compares the chosen fit with the input; on BROAD the input 
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import math
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -89,13 +91,14 @@ def captured(rec):
     return (got[-1] if got else None), answer
 
 
-def candidates(case, rec) -> dict | None:
-    """Each candidate's realised heading (headline and lag removed) and criteria; None where auto chose nothing."""
+def candidates(case, rec, lag_s: Callable[[], float]) -> dict | None:
+    """Each candidate's realised heading (headline and with the recording's measured lag, ``lag_s()`` (s), removed)
+    and criteria; None where auto chose nothing."""
     got, answer = captured(rec)
     if got is None:
         return None
     r, names, bic, made, fits, default = got
-    lag = S.measured_lag_s(case, {"plain ellipsoid": fit_ellipsoid_algebraic(case.fit.mag, case.fit.units)})
+    lag = lag_s()
     out = {}
     for name in [AS_LOGGED] + names:
         fit = None if name == AS_LOGGED else fits[name]
@@ -111,13 +114,10 @@ def candidates(case, rec) -> dict | None:
 
 
 def dip_rule(models: dict) -> str:
-    """The model the dip criterion's rule (``choice._by_dip``) takes among ``models`` (on the variant with the gyro
-    what it would choose there: auto uses the kinematic criterion); "" where it cannot be evaluated for every one."""
-    if not all(math.isfinite(v["dip"]) for v in models.values()):
-        return ""
-    if not models[min(models, key=lambda n: (models[n]["dip"], C._PARAMS[n]))]["dip_n_eff"] >= C.DIP_MIN_SAMPLES:
-        return ""   # too few effective samples (``choice._by_dip``)
-    return C.simplest_unless(list(models), {n: v["dip"] for n, v in models.items()}, C.DIP_MIN_GAIN)
+    """The model the dip criterion's rule (``choice.dip_pick``, auto's without a gyro) takes among ``models`` (on the
+    variant with the gyro what it would choose there: auto uses the kinematic criterion); "" where it cannot decide."""
+    pick, _ = C.dip_pick({n: v["dip"] for n, v in models.items()}, lambda n: models[n]["dip_n_eff"])
+    return pick or ""
 
 
 def choice_rows(part: dict) -> list[str]:
@@ -257,9 +257,13 @@ def main(argv=None) -> int:
     results: dict = {v: {} for v in VARIANTS}
     for k, case in enumerate(cases, 1):
         t1 = time.perf_counter()
+        # one lag per recording (``scoring.measured_lag_s``), the same with the gyro column removed: measured once,
+        # where a variant first needs it (its ellipsoid may not fit where auto refuses both)
+        lag_s = functools.cache(lambda case=case: S.measured_lag_s(
+            case, {"plain ellipsoid": fit_ellipsoid_algebraic(case.fit.mag, case.fit.units)}))
         for variant in VARIANTS:
             rec = case.fit if variant == VARIANTS[0] else replace(case.fit, gyro_rad_s=None)
-            results[variant][case.name] = {"set": S.set_of(case.name, manifest), "res": candidates(case, rec)}
+            results[variant][case.name] = {"set": S.set_of(case.name, manifest), "res": candidates(case, rec, lag_s)}
         B.log(f"[{k}/{len(cases)}] {case.name}: {time.perf_counter() - t1:.1f} s")
     print(render(results, time.perf_counter() - t0, args.quick))
     return 0

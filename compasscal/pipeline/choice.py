@@ -14,7 +14,8 @@ Without a gyro, with an accelerometer: the same training fits, scored on the hel
 scatter of the angle between the calibrated field and gravity (``dip_cost``: the direction error across the field
 in the vertical plane, which ranks the heading error, the horizontal one, where the errors are seen over many
 orientations; it sees the magnetometer-to-accelerometer rotation that the field scatter cannot). With fewer than
-``DIP_MIN_SAMPLES`` such samples (effective ones: ``dip_n_eff``), or no accelerometer, the choice is as before.
+``DIP_MIN_SAMPLES`` such samples (effective ones: ``dip_n_eff``), or no accelerometer, the choice is as before
+(``dip_pick``).
 ``benchmarks/real/bench_choice.py`` counts, on the BROAD trials, the pairs of models each criterion orders as their
 realised heading does.
 """
@@ -31,6 +32,7 @@ from ..core.arrays import row_norms
 from ..data.preprocess import quasi_static_mask
 from ..data.recording import Recording
 from ..estimators.base import FitResult
+from ..geometry.heading import measured_dip_deg
 from . import kinematic
 from .identity import held_back_rows
 
@@ -144,7 +146,7 @@ def handed_out(made: Choice, rec: Recording, fit: FitResult | None) -> Callable[
     if fit.frame != "sensor" or not kinematic.usable(rec):
         return fit.calibrated
     cached = made.rotations.get(id(fit))
-    if cached is None or cached[0] is not fit:
+    if cached is None:   # the entry holds the fit: its id is not reused while the entry stands
         train = ~held_back_rows(len(rec)) if made.train is None else made.train
         cached = made.rotations[id(fit)] = (fit, kinematic.training_rotation(rec, fit.calibrated, train))
     R = cached[1]
@@ -170,15 +172,8 @@ def _held_back_static(made: Choice, rec: Recording) -> np.ndarray:
     return made.static_test
 
 
-def dip_angles_deg(field_body: np.ndarray, accel_mps2: np.ndarray) -> np.ndarray:
-    """Angle (deg) between each field vector and the gravity direction (down = -specific force): the dip."""
-    down = -np.asarray(accel_mps2, dtype=np.float64)
-    s = np.einsum("ij,ij->i", field_body, down) / (row_norms(field_body) * row_norms(down))
-    return np.degrees(np.arcsin(np.clip(s, -1.0, 1.0)))
-
-
 def dip_cost(made: Choice, rec: Recording, fit: FitResult | None) -> float:
-    """The held-back dip criterion (deg): the standard deviation of the dip angle (``dip_angles_deg``) of a training
+    """The held-back dip criterion (deg): the standard deviation of the dip angle (``measured_dip_deg``) of a training
     fit as auto would hand it out (``handed_out``; None: the input as logged), over the held-back quasi-static
     samples; NaN with fewer than DIP_MIN_SAMPLES of them.
 
@@ -200,7 +195,10 @@ def dip_cost(made: Choice, rec: Recording, fit: FitResult | None) -> float:
     0.74 against 1.80 tilt-compensated by the same biased accelerometer, which is what the device computes). No
     guard is applied: over the attitudes seen, the bias's tilt error is close to a rotation, which the fit cannot
     tell from a mounting one."""
-    dip = _held_back_dips(made, rec, fit)
+    return _dip_std(_held_back_dips(made, rec, fit))
+
+
+def _dip_std(dip: np.ndarray | None) -> float:
     return float("nan") if dip is None else float(np.std(dip))
 
 
@@ -209,7 +207,7 @@ def _held_back_dips(made: Choice, rec: Recording, fit: FitResult | None) -> np.n
     rows = _held_back_static(made, rec)
     if rec.accel_mps2 is None or int(rows.sum()) < DIP_MIN_SAMPLES:
         return None
-    dip = dip_angles_deg(handed_out(made, rec, fit)(rec.mag[rows]), rec.accel_mps2[rows])
+    dip = measured_dip_deg(handed_out(made, rec, fit)(rec.mag[rows]), rec.accel_mps2[rows])
     return dip[np.isfinite(dip)]
 
 
@@ -217,7 +215,10 @@ def dip_n_eff(made: Choice, rec: Recording, fit: FitResult | None) -> float:
     """The effective number of held-back dip samples of a fit: their count over the AR(1) inflation (1 + rho) /
     (1 - rho) of its dip deviations (rho their lag-1 autocorrelation, clipped to [0, 0.999]): consecutive samples
     at rest at one orientation carry one calibration error, not many. NaN where ``dip_cost`` is."""
-    dip = _held_back_dips(made, rec, fit)
+    return _n_eff(_held_back_dips(made, rec, fit))
+
+
+def _n_eff(dip: np.ndarray | None) -> float:
     if dip is None or dip.size < 2:
         return float("nan")
     r = dip - dip.mean()
@@ -242,8 +243,26 @@ def simplest_unless(names: list[str], costs: dict[str, float], min_gain: float) 
     9 % below the sphere) over full-accel (2.8 % below full, 12 % below the sphere), and bench_real's ckexplorer
     reads 2.32 deg for 2.22, so the step-by-step rule is not used."""
     simplest = min(names, key=lambda n: _PARAMS[n])
-    best = min(names, key=lambda n: (costs[n], _PARAMS[n]))
+    best = _lowest(names, costs)
     return best if 1.0 - costs[best] / costs[simplest] > min_gain else simplest
+
+
+def _lowest(names: list[str], costs: dict[str, float]) -> str:
+    """The model of lowest held-back cost, the simpler of a tie."""
+    return min(names, key=lambda n: (costs[n], _PARAMS[n]))
+
+
+def dip_pick(costs: dict[str, float], n_eff_of: Callable[[str], float]) -> tuple[str | None, float | None]:
+    """(the model the held-back dip rule takes among the usable models of ``costs``, their ``dip_cost``; the
+    effective sample count of the lowest-cost model's dips, ``n_eff_of(name)``: ``dip_n_eff``): the simplest unless
+    the lowest lowers the criterion by more than DIP_MIN_GAIN (``simplest_unless``). (None, None) where a cost is not
+    finite and positive, (None, n_eff) where n_eff is below DIP_MIN_SAMPLES: the rule cannot decide."""
+    if not all(math.isfinite(c) and c > 0 for c in costs.values()):
+        return None, None
+    n_eff = n_eff_of(_lowest(list(costs), costs))
+    if not n_eff >= DIP_MIN_SAMPLES:
+        return None, n_eff
+    return simplest_unless(list(costs), costs, DIP_MIN_GAIN), n_eff
 
 
 def _by_dip(rec: Recording, names: list[str], refit: Callable[[str, np.ndarray], FitResult], default: str,
@@ -261,19 +280,19 @@ def _by_dip(rec: Recording, names: list[str], refit: Callable[[str, np.ndarray],
                         "held-back dip criterion needs"}
         return made
     made.fits = {name: refit(name, train) for name in names}
-    costs = {name: dip_cost(made, rec, fit) for name, fit in made.fits.items()}
-    if not all(math.isfinite(c) and c > 0 for c in costs.values()):
+    dips = {name: _held_back_dips(made, rec, fit) for name, fit in made.fits.items()}   # once per fit
+    costs = {name: _dip_std(dip) for name, dip in dips.items()}
+    best, n_eff = dip_pick(costs, lambda name: _n_eff(dips[name]))
+    if n_eff is None:
         made.figures = {**before, "dip_cost_deg": costs,
                         "why": "the held-back dip criterion could not be evaluated for every model"}
         return made
-    n_eff = dip_n_eff(made, rec, made.fits[min(names, key=lambda n: (costs[n], _PARAMS[n]))])
-    if not n_eff >= DIP_MIN_SAMPLES:
+    if best is None:
         made.figures = {**before, "dip_cost_deg": costs, "n_dip_samples": n, "n_eff_dip_samples": n_eff,
                         "why": f"{n} quasi-static held-back samples count as {n_eff:.0f} independent ones, fewer than "
                         f"the {DIP_MIN_SAMPLES} the held-back dip criterion needs to resolve its "
                         f"{DIP_MIN_GAIN:.0%} margin"}
         return made
-    best = simplest_unless(names, costs, DIP_MIN_GAIN)
     made.chosen = best
     made.figures = {"criterion": "held-back dip", "chosen": best, "by_bic": before["by_bic"], "default": default,
                     "dip_cost_deg": costs, "n_dip_samples": n, "n_eff_dip_samples": n_eff}
@@ -383,5 +402,5 @@ def note(figures: dict) -> str | None:
 
 __all__ = ["HELD_BACK_CHOICE", "CHOICE_MAX_SAMPLES", "CHOICE_MIN_GAIN", "CHOICE_MIN_PAIR_STEPS",
            "CHOICE_MAX_FLOOR_SHARE", "DIP_CHOICE", "DIP_MIN_SAMPLES", "DIP_MIN_GAIN", "Choice", "training_rows",
-           "handed_out", "held_back_cost", "simplest_unless", "dip_angles_deg", "dip_cost", "dip_n_eff", "scatter_cost",
+           "handed_out", "held_back_cost", "simplest_unless", "dip_pick", "dip_cost", "dip_n_eff", "scatter_cost",
            "heading_cost", "identity_gate", "by_heading", "decidable", "note"]

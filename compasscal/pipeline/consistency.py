@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from ..geometry.heading import measured_dip_deg
 from .represent import scaled_dof
 
 #: largest field scatter (relative RMS of |b| - F) and dip-angle scatter (rad) a fit may leave: 0.1, i.e. 10 % of
@@ -152,19 +153,6 @@ def noise_floor(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(robust_std(d, axis=1) ** 2)) / math.sqrt(6.0))
 
 
-def _norms(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum("ij,ij->i", v, v))  # |v| per row, ~3x faster than np.linalg.norm(v, axis=1)
-
-
-def dip_angles_rad(field_body: np.ndarray, accel: np.ndarray) -> np.ndarray:
-    """Angle (rad) between each calibrated field vector and the down vector -accel (NaN where undefined)."""
-    b = np.asarray(field_body, dtype=np.float64)
-    f = np.asarray(accel, dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = -np.einsum("ij,ij->i", b, f) / (_norms(b) * _norms(f))
-    return np.arcsin(np.clip(s, -1.0, 1.0))
-
-
 def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: float, inflation: float,
                 accel_static: np.ndarray | None, n_total: int | None = None) -> dict:
     """The consistency figures of one fit: field and dip scatter against MODEL_MISFIT_LIMIT_RAD, the residual
@@ -197,7 +185,7 @@ def check_model(field_body: np.ndarray, residual: np.ndarray, field_strength: fl
         ok = np.isfinite(accel_static[:, 0] + accel_static[:, 1] + accel_static[:, 2] + field_body[:, 0] +
                          field_body[:, 1] + field_body[:, 2])
         if np.count_nonzero(ok) >= MIN_DIP_SAMPLES:
-            dip = dip_angles_rad(field_body[ok], accel_static[ok])
+            dip = np.radians(measured_dip_deg(field_body[ok], accel_static[ok]))
             dip = dip[np.isfinite(dip)]
             if dip.size >= MIN_DIP_SAMPLES:
                 out["dip_scatter_rad"] = float(robust_std(dip))
@@ -239,4 +227,4 @@ def misfit_warning(check: dict, allowed_deg: float) -> str | None:
 
 
 __all__ = ["MODEL_MISFIT_LIMIT_RAD", "RESIDUAL_TEST_ALPHA", "RESIDUAL_IN_PREDICTION_RATIO", "MIN_DIP_SAMPLES", "chi2_upper_quantile", "robust_std", "noise_floor",
-           "dip_angles_rad", "check_model", "model_problems", "misfit_warning"]
+           "check_model", "model_problems", "misfit_warning"]

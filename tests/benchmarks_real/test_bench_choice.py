@@ -60,3 +60,6 @@ def test_the_dip_rule_is_the_choices_own():
     models["full"]["dip_n_eff"] = choice.DIP_MIN_SAMPLES
     models["full"]["dip"] = math.nan
     assert BC.dip_rule(models) == ""            # not evaluated for every model: no rule
+    models["full"]["dip"] = 0.0
+    assert BC.dip_rule(models) == ""            # a cost of 0 is no measure either (choice.dip_pick's own guard)
+    assert choice.dip_pick({"sphere": 1.0, "full": 0.0}, lambda n: choice.DIP_MIN_SAMPLES) == (None, None)
