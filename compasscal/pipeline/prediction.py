@@ -346,11 +346,11 @@ def stated_dips(pred: dict, dip_measured: bool | None = None) -> tuple[float, fl
 
 def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray | None, field_strength: float,
                         frame: str, lag_part_deg: float | None, unpredicted: list[str],
-                        input_misfit_deg: float | Callable[[float], float] | None = None, *,
+                        input_misfit_deg: Callable[[float], float] | None = None, *,
                         misfit: dict | None = None,
                         meat: tuple[np.ndarray, np.ndarray, int] | None = None,
                         inflation_applied: float = 1.0, dip_measured: bool | None = None,
-                        rotation_covariance: np.ndarray | None = None, parameters: bool = True) -> dict:
+                        rotation_covariance: np.ndarray | None = None) -> dict:
     """``pred`` (the parameter and misfit parts) completed with what the recording measures and the list of what
     could not be predicted; ``level`` / ``tilt30`` become the predicted figures: what the recording tells, nothing
     assumed.
@@ -375,16 +375,16 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
 
     ``input_misfit_deg``: for the input returned as it stands (``identity``, ``identity_prediction``), what its own
     held-back residual costs (its field scatter beyond the white noise over the horizontal field, the function
-    ``input_misfit_deg``): a figure, or a function of the dip, stated at each dip of an assumed span as the
-    structure part is (``assumed_dip``'s ``from_input_misfit``).
+    ``input_misfit_deg``) as a function of the dip, stated at each dip of an assumed span as the structure part is
+    (``assumed_dip``'s ``from_input_misfit``).
 
     The unknown magnetometer-to-body rotation of a sensor-frame fit is assumed, not measured: it goes into
     ``assumed`` (its prior per axis, what it costs, the total with it, and how to measure it), never into
     ``level`` / ``tilt30``.
 
-    ``parameters`` False (with ``covariance`` None): the parameters were not estimated here (the input as it stands,
-    ``identity_prediction``): every part but the parameter part. Otherwise a fit without a covariance keeps
-    ``pred``'s figures (none are computed)."""
+    With ``input_misfit_deg`` (and ``covariance`` None) the parameters were not estimated here (the input as it
+    stands): every part but the parameter part. Otherwise a fit without a covariance keeps ``pred``'s figures (none
+    are computed)."""
     out = dict(pred)
     lag = lag_part_deg or 0.0
     out["from_lag"] = lag_part_deg
@@ -395,10 +395,10 @@ def complete_prediction(pred: dict, matrix: np.ndarray, covariance: np.ndarray |
     dip, base, measured, known = stated_dips(out, dip_measured)
     out.pop("dip_deg_assumed", None)
     out.update(dip_deg=dip, dip_measured=measured)
-    own = input_misfit_deg if callable(input_misfit_deg) else None   # a radial figure: at each dip it is stated at
-    if input_misfit_deg is not None:
-        out["from_input_misfit"] = own(dip) if own is not None else input_misfit_deg
-    if covariance is None and parameters:
+    own = input_misfit_deg   # the input as it stands: a radial figure, stated at each dip
+    if own is not None:
+        out["from_input_misfit"] = own(dip)
+    elif covariance is None:   # a fit without a covariance: nothing to compute
         return out
     parts = dict(out)   # judge's parts, at ``base``
     args = (base, matrix, covariance, field_strength, frame, lag, meat, inflation_applied, rotation_covariance, own)
@@ -464,7 +464,7 @@ def identity_prediction(pred: dict, field_strength: float, lag_part_deg: float |
     # judge's placeholders for a fit without a covariance (None): no parameter part, not a parameter part of None
     given = {k: v for k, v in pred.items() if k not in ("level_from_parameters", "tilt30_from_parameters")}
     out = complete_prediction(given, np.eye(3), None, field_strength, "sensor", lag_part_deg, unpredicted, own_deg,
-                              misfit=misfit, parameters=False)
+                              misfit=misfit)
     out.update(input_misfit_floor=floor_deg, from_input_misfit_measured=measured_deg)
     return out
 
