@@ -102,11 +102,16 @@ def _design(turn: Prepared, grav: TurnGravity, rows: np.ndarray, h: np.ndarray) 
         bias = np.asarray(grav.info.get("gyro_bias_removed_rad_s", np.zeros(3)), dtype=np.float64)
         w = (rec.gyro_rad_s - bias) @ grav.frame[2]
         t = np.asarray(rec.t_s, dtype=np.float64)
-        k = max(int(round(1.0 / max(float(np.median(np.diff(t))), 1e-3))), 1) if len(t) > 1 else 1
-        smooth = np.convolve(np.abs(w), np.ones(k) / k, mode="same")      # about 1 s: the gyro's noise out
+        smooth = _mean_1s(np.abs(w), t)
         dw = np.gradient(smooth, t) if len(t) > 1 else np.zeros_like(w)
         cols += [w[rows], (w * np.abs(w))[rows], dw[rows]]
     return np.column_stack(cols)
+
+
+def _mean_1s(x: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The running mean of ``x`` over about 1 s (the gyro's noise out), at each sample."""
+    k = max(int(round(1.0 / max(float(np.median(np.diff(t_s))), 1e-3))), 1) if len(t_s) > 1 else 1
+    return np.convolve(x, np.ones(k) / k, mode="same")
 
 
 def _mean_constraint(sin_i_lot: float, tilt: np.ndarray) -> float:
@@ -145,10 +150,9 @@ def _steady_rows(turn: Prepared, steady: dict[str, Any]) -> tuple[np.ndarray, np
     finite = np.isfinite(norm) & (norm > 0)
     # the rate over about 1 s (the gyro's noise out) within the band of its direction's median: the centripetal
     # acceleration goes with its square, and the direction's constant takes only its mean
-    k = max(int(round(1.0 / max(float(np.median(np.diff(rec.t_s))), 1e-3))), 1)
     picked = []
     for sel, axis in steady["axes"]:
-        rate = np.convolve(np.nan_to_num(gyro) @ axis, np.ones(k) / k, mode="same")
+        rate = _mean_1s(np.nan_to_num(gyro) @ axis, rec.t_s)
         med = float(np.median(rate[sel]))
         picked.append(sel & finite & (np.abs(rate - med) <= LOT_STEADY_BAND * abs(med)))
     rows = np.logical_or.reduce(picked)
