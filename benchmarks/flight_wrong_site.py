@@ -31,7 +31,7 @@ from compasscal.core.units import convert_field  # noqa: E402
 from compasscal.flight.inputs import read_flight  # noqa: E402
 from compasscal.flight.samples import with_fix  # noqa: E402
 
-DATA = HERE.parent.parent / "shared" / "data" / "logs"
+DATA = HERE.parent / ".." / "shared" / "data" / "logs"   # as bench_flight (../shared/data beside the checkout)
 #: the flown logs with raw readings (the other shared logs: too few samples, or PX4 residual mode)
 LOGS = [("tuning", "arduplane_sitl_vtol.tlog"), ("judging", "dronekit_la_log171.bin"),
         ("judging", "arduplane_423_center_0003.bin")]
