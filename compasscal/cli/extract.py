@@ -17,15 +17,12 @@ import argparse
 import json
 import sys
 
-from dataclasses import replace
-
 import numpy as np
 
 from ..data.recording import Recording
-from ..io.log import Log
-from ..io.sidecar import CURRENT_COLUMN, EXTRACT_COLUMNS as COLUMNS, TABLE, sidecar_path, warn_stream_table
-from .common import (STDIN_SOURCE, add_input_options, body_input, check_outputs, from_stdin, input_path, is_copied,
-                     load_input)
+from ..io.sidecar import CURRENT_COLUMN, EXTRACT_COLUMNS as COLUMNS, TABLE, sidecar_path
+from .common import add_input_options, body_input, check_outputs
+from .fitted_input import read_once
 from .parser import COMMANDS
 
 
@@ -63,36 +60,15 @@ def table_columns(rec, current_a: np.ndarray | None = None) -> dict[str, np.ndar
 def read_with_current(args: argparse.Namespace) -> tuple[Recording, np.ndarray | None]:
     """The input as ``load_input`` reads it, and for a log with a battery current, that current at each sample (A):
     ``io.recording_signal`` of the log read once, as apply and heading take a current term's signal from it. A CSV
-    is read by ``load_input`` and gives none (its current_a column is not read). Standard input or a pipe is
-    copied once and its copy read so: a log piped in keeps its current as a log named by its path does."""
-    from ..data.provenance import FINGERPRINT, recording_fingerprint
-    from ..io import detect_format, read_log
-
-    if not is_copied(args.log):
-        if detect_format(args.log) == "csv":
-            return load_input(args, args.log), None
-        return _with_current(args, read_log(args.log, units=args.units))
-    with input_path(args.log) as copy:   # a stream's format is told by its bytes: read from the one copy
-        if detect_format(copy) == "csv":
-            rec = load_input(args, copy, sidecar=False)   # a stream has no sidecar beside it
-            if args.log == "-":
-                return from_stdin(rec), None
-            warn_stream_table(rec, copy, args.log)
-            return replace(rec, source=args.log, metadata={FINGERPRINT: recording_fingerprint(copy),
-                                                           **(rec.metadata or {})}), None
-        log = read_log(copy, units=args.units)
-        # the copy is gone after this: its fingerprint identifies the recording (the sidecar records it)
-        fingerprint = recording_fingerprint(copy)
-    log = replace(log, source=STDIN_SOURCE if args.log == "-" else args.log)
-    rec, current_a = _with_current(args, log)
-    return replace(rec, metadata={**(rec.metadata or {}), FINGERPRINT: fingerprint}), current_a
-
-
-def _with_current(args: argparse.Namespace, log: Log) -> tuple[Recording, np.ndarray | None]:
-    """The recording of compass --instance of ``log`` (checked and mapped as ``load_input`` does) and its battery
-    current at each sample (A), None when the log has none."""
+    is read by ``load_input`` and gives none (its current_a column is not read). Read as ``read_once`` reads it:
+    a log piped in keeps its current as a log named by its path does, and its copy's fingerprint (the sidecar
+    records it)."""
     from ..io import recording_signal
 
+    log = read_once(args, args.log)
+    if isinstance(log, Recording):
+        return log, None
+    # the recording of compass --instance, checked and mapped as ``load_input`` does
     rec = body_input(args, lambda: log.recording(args.instance))
     return rec, None if log.current_a is None else recording_signal(log, "current", rec)
 

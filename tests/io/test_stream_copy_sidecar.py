@@ -81,3 +81,30 @@ def test_a_copy_is_read_without_looking_for_a_sidecar(table_alone):
     with pytest.warns(UserWarning, match="no sidecar t.csv.meta.json beside it"):
         as_table = read_recording(table)
     np.testing.assert_array_equal(as_copy.mag, as_table.mag)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs named pipes")
+@pytest.mark.parametrize("verb", ["calibrate", "heading"])
+def test_a_named_pipe_is_warned_about_once_by_its_name(table_alone, tmp_path, verb):
+    """A FIFO's copy has no sidecar beside it: heading (``cli.fitted_input.read_once``, extract's read too) warns
+    for it by the pipe's name as calibrate (``io.read_recording``) does; before, heading said nothing."""
+    import os
+    import threading
+
+    table, cal = table_alone
+    pipe = tmp_path / "t.fifo"
+    os.mkfifo(pipe)
+
+    def writer():
+        with open(pipe, "wb") as handle:
+            handle.write(table.read_bytes())
+    thread = threading.Thread(target=writer)
+    thread.start()
+    argv = {"calibrate": ["calibrate", str(pipe), "--no-accel", "--model", "full", "--max-heading-error", "90"],
+            "heading": ["heading", "--cal", str(cal), str(pipe)]}[verb]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(argv + ["-o", str(tmp_path / "out")]) == 0
+    thread.join()
+    said = [str(w.message) for w in caught if COUNTS in str(w.message)]
+    assert len(said) == 1 and said[0].startswith(f"{pipe}: no unit in its header"), said
