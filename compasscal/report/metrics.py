@@ -36,6 +36,12 @@ TURN_MAX_TILT_DEG = 20.0
 TURN_MAX_Z_SPREAD = 0.15
 #: and when the heading advances by at least this much in total
 TURN_MIN_SWEEP_DEG = 270.0
+#: ... at a constant rate: in each quarter of the time axis by at least this share of the fitted line's advance
+#: there (``turn_deviation``'s ``min_quarter_share``). In a uniform turn the calibrated heading's error e moves a
+#: quarter's advance by at most 2 e: at the smallest sweep (a quarter 67.5 deg) the share falls to 0.5 only where
+#: e > 17 deg, far beyond any calibration accepted. A vehicle's flight that turns back and forth (the ArduPlane SITL
+#: tlog: -1.5, its heading going back in two quarters) is no turn, whatever its fitted line sweeps.
+TURN_MIN_QUARTER_SHARE = 0.5
 
 
 # ------------------------------------------------------------------------------------------------ ellipse outlines
@@ -85,7 +91,9 @@ def headings(field: np.ndarray, accel: np.ndarray | None) -> tuple[np.ndarray, n
 
 def turn_deviation(heading_deg: np.ndarray, t: np.ndarray | None = None) -> dict[str, Any]:
     """Deviation of a heading series from uniform rotation: a line fitted to the unwrapped heading against time
-    (or sample index), and the residual's max |.| and RMS (deg)."""
+    (or sample index), and the residual's max |.| and RMS (deg); ``min_quarter_share``: the least, over the four
+    quarters of the time axis, of the heading's advance there in the line's direction over the line's advance
+    there (1 for a uniform turn; None where a quarter holds fewer than 2 samples: no rate there)."""
     h = np.asarray(heading_deg, dtype=np.float64)
     t = np.arange(h.size, dtype=np.float64) if t is None else np.asarray(t, dtype=np.float64)
     ok = np.isfinite(h) & np.isfinite(t)
@@ -102,7 +110,21 @@ def turn_deviation(heading_deg: np.ndarray, t: np.ndarray | None = None) -> dict
     resid = hu - np.polyval(coef, tt - tt[0])
     return {"max_deg": float(np.max(np.abs(resid))), "rms_deg": float(np.sqrt(np.mean(resid ** 2))),
             "rate_deg_per_unit": float(coef[0]), "sweep_deg": float(abs(coef[0]) * (tt[-1] - tt[0])),
-            "n": int(ok.sum()), "residual": resid, "t": tt}
+            "min_quarter_share": _min_quarter_share(hu, tt, float(coef[0])), "n": int(ok.sum()), "residual": resid,
+            "t": tt}
+
+
+def _min_quarter_share(hu: np.ndarray, t: np.ndarray, rate: float) -> float | None:
+    """``turn_deviation``'s ``min_quarter_share`` of the unwrapped heading ``hu`` at the (finite, ordered) ``t``."""
+    quarter = np.minimum(((t - t[0]) / (t[-1] - t[0]) * 4).astype(int), 3)
+    shares = []
+    for q in range(4):
+        idx = np.flatnonzero(quarter == q)
+        line = rate * (t[idx[-1]] - t[idx[0]]) if idx.size >= 2 else 0.0
+        if line == 0:
+            return None
+        shares.append((hu[idx[-1]] - hu[idx[0]]) / line)
+    return float(min(shares))
 
 
 def reference_deviation(heading_deg: np.ndarray, reference_deg: np.ndarray) -> dict[str, Any]:
@@ -214,10 +236,14 @@ def compute(run, data_ellipse: bool = True) -> dict[str, Any]:
         level = spread <= TURN_MAX_Z_SPREAD
         level_why = f"calibrated z spread {100 * spread:.1f}% of F"
     sweep = ta["sweep_deg"] or 0.0
-    is_turn = level and sweep >= TURN_MIN_SWEEP_DEG
-    turn_why = (f"level ({level_why}) and the heading sweeps {sweep:.0f} deg" if is_turn else
-                f"{level_why}; heading sweep {sweep:.0f} deg; a turn is level and sweeps >= "
-                f"{TURN_MIN_SWEEP_DEG:g} deg")
+    share = ta.get("min_quarter_share")
+    steady = share is not None and share >= TURN_MIN_QUARTER_SHARE
+    is_turn = level and sweep >= TURN_MIN_SWEEP_DEG and steady
+    least = "n/a" if share is None else f"{share:.2g}"
+    turn_why = (f"level ({level_why}) and the heading sweeps {sweep:.0f} deg at a constant rate" if is_turn else
+                f"{level_why}; heading sweep {sweep:.0f} deg, its least quarter {least} of the uniform rate's "
+                f"advance; a turn is level and sweeps >= {TURN_MIN_SWEEP_DEG:g} deg, each quarter at least "
+                f"{TURN_MIN_QUARTER_SHARE:g} of the uniform rate's advance")
     heading: dict[str, Any] = {"method": h_method, "time_axis": "t (s)" if t is not None else "sample",
                                "turn": {"applicable": bool(is_turn), "why": turn_why, "before": tb, "after": ta},
                                "reference": None, "before_deg": hb, "after_deg": ha, "t": t}
