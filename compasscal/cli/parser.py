@@ -50,12 +50,39 @@ class OneLineParser(argparse.ArgumentParser):
     def parse_args(self, args=None, namespace=None):
         """As argparse's, but words no option takes are the subcommand's error (``compasscal vehicle: error:``,
         pointing at its --help), not the top level's: argparse collects them across the subparsers and reports
-        them from the top (referee refb L7)."""
-        parsed, extras = self.parse_known_args(args, namespace)
+        them from the top (referee refb L7). An option before the command is named there too (``_options_first``)."""
+        words = sys.argv[1:] if args is None else list(args)
+        commands = self._subcommands()
+        if commands:
+            self._options_first(words, commands)
+        parsed, extras = self.parse_known_args(words, namespace)
         if extras:
             command = self._subcommands().get(getattr(parsed, "command", None) or "", self)
             command.error(f"unrecognized arguments: {' '.join(extras)}")
         return parsed
+
+    def _options_first(self, words: list[str], commands: dict[str, argparse.ArgumentParser]) -> None:
+        """The error for an option placed before the command, where only --help and --version go: argparse would
+        report it as the command's unknown one (``compasscal --quiet calibrate``: an option calibrate has), or take
+        the word after it for the command and name neither (``compasscal --bogus x calibrate``)."""
+        at = next((i for i, w in enumerate(words) if w in commands), len(words))
+        before = [w for w in words[:at] if w.startswith("-") and w != "-"]
+        # --help (anywhere: the help is shown, as argparse shows it) and --version before the command, or a prefix
+        # argparse expands to one, are argparse's own
+        if not before or any(w == "-h" or (len(w) > 2 and "--help".startswith(w)) for w in words) or \
+                any(len(w) > 2 and "--version".startswith(w) for w in before):
+            return
+        listed = " ".join(before)
+        if at == len(words):
+            self.error(f"unrecognized arguments: {listed}: only --help and --version go before a command; name one "
+                       f"of {', '.join(commands)} first, its options after it")
+        name, command = words[at], commands[words[at]]
+        unknown = [w for w in before if w.split("=", 1)[0] not in command._option_string_actions]
+        if unknown:
+            command.error(f"unrecognized arguments: {' '.join(unknown)}, before the command {name}, where only "
+                          "--help and --version go")
+        command.error(f"{listed} before the command: {name}'s options go after its name, "
+                      f"compasscal {name} ... {listed}")
 
     def _subcommands(self) -> dict[str, argparse.ArgumentParser]:
         for action in self._actions:
@@ -66,9 +93,13 @@ class OneLineParser(argparse.ArgumentParser):
 
 def named_command(argv: list[str]) -> str | None:
     """The subcommand ``argv`` names, or None (``--help``, ``--version``, nothing, or a word that is none): the
-    top-level parser takes no option with a value, so the first word that is not an option is the command."""
+    top-level parser takes no option with a value, so the first word that is not an option is the command, unless
+    an option was placed before it with its value (``--output c.json calibrate``): then the first word that is one,
+    loaded for the error that names the option (``OneLineParser._options_first``)."""
     word = next((w for w in argv if not w.startswith("-")), None)
-    return word if word in COMMANDS else None
+    if word in COMMANDS or word is None:
+        return word
+    return next((w for w in argv if w in COMMANDS), None)
 
 
 def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
