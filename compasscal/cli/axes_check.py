@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..data.axes import ACCEL_SIGNS, describe_axes, parse_axes
-from ..data.input_record import axes_used, read_sign, recorded_sign, then_sign
+from ..data.input_record import SPECIFIC_FORCE, axes_used, read_sign, recorded_sign, then_sign
 from ..data.provenance import TEXT_STREAM_FORMAT, log_relative_axes, recorded_axes
 
 
@@ -107,9 +107,13 @@ def _require_same_sign(metadata: dict, accel_sign: str | None, log: dict | None)
     # the option that gives the fitted sign: a table's, which extract signed already, undoes extract's first
     want = then_sign(read_sign(log), stored) if log is not None else stored
     where = " (relative to the recording the table was extracted from)" if log is not None else ""
+    # the other fix is the one the sign checks on the data name (``heading.conventions._sign_fix``): the sign given
+    # here, and a calibration fitted with it
+    typed = accel_sign or SPECIFIC_FORCE
     raise InputError(f"the calibration was fitted to readings whose accelerometer was read with --accel-sign {stored}, "
                      f"these are read as --accel-sign {given}{where}, which mirrors every tilt-compensated heading: "
-                     f"pass --accel-sign {want} (or recalibrate with the sign you mean)")
+                     f"pass --accel-sign {want}, or, where these readings need --accel-sign {typed} (a check of their "
+                     f"dip or gravity said so), recalibrate with it and keep it here")
 
 
 def _as_the_table(metadata: dict, prov: dict, given: dict[str, str]) -> str:

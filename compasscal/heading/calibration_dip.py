@@ -33,7 +33,8 @@ def against_calibration_dip(recording: Recording, calibration: Calibration, dip_
         return [f"{said} but is not its mirror: a disturbed field, or {other}"]
     if found != DIP_MIRRORED:
         return []
-    causes = (f"read it as the calibration's readings were ({mirrored_dip_causes(recording)}); or {other} (give "
+    causes = (f"read it as the calibration's readings were ({mirrored_dip_causes(recording, calibration)}); "
+              f"or {other} (give "
               "--lat/--lon/--date: the model's inclination then judges the sign)")
     if not accel_tilts:
         return [f"{said}, its mirror: the headings (--tilt level) do not use the accelerometer; either {causes}"]

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..data.axes import ACCEL_SIGN_KEY, describe_axes, parse_axes
 from ..data.calibration import Calibration
+from ..data.input_record import recorded_sign
 from ..core.errors import InputError
 from ..geometry.heading import heading_from_accel, measured_dip_deg
 from ..data.recording import Recording
@@ -83,13 +84,14 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     without it the readings are calibrated here by ``calibration``, which a calibration with an interference term
     cannot do (InputError: it needs the signal). Without either, only the gravity check runs.
     """
-    out = _gravity_up(recording)
+    out = _gravity_up(recording, calibration)
     if field_body is None:
         if calibration is None or recording.units != calibration.units:
             return out  # compute_heading reports the unit mismatch
         field_body = calibration.apply(recording.mag)
     if recording.accel_mps2 is not None and expected_inclination_deg is not None:
-        out.extend(_dip_sign(recording, field_body, expected_inclination_deg, refuse=accel_tilts))
+        out.extend(_dip_sign(recording, field_body, expected_inclination_deg, refuse=accel_tilts,
+                             calibration=calibration))
     figures = _agreement(recording, field_body)
     found = gyro_disagreement(recording, field_body, figures, sensor_frame)
     if found is None:
@@ -111,7 +113,7 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
     return out
 
 
-def _gravity_up(recording: Recording) -> list[str]:
+def _gravity_up(recording: Recording, calibration: Calibration | None = None) -> list[str]:
     f = recording.accel_mps2
     if f is None:
         return []
@@ -127,7 +129,7 @@ def _gravity_up(recording: Recording) -> list[str]:
         if fz > 0:
             return [
                 f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
-                f"about -9.8 at rest. Either {_axes_fix(recording)}, or {_sign_fix(recording)}"]
+                f"about -9.8 at rest. Either {_axes_fix(recording)}, or {_sign_fix(recording, 'it', calibration)}"]
     return []
 
 
@@ -147,9 +149,21 @@ def _accel_read_as(recording: Recording) -> tuple[bool, np.ndarray]:
     return recording.metadata.get(ACCEL_SIGN_KEY) == "gravity", _read_with(recording, "accel")
 
 
-def _sign_fix(recording: Recording, subject: str = "it") -> str:
-    """The accelerometer-sign cause and its fix: the flip of the --accel-sign the recording was read with."""
-    if _accel_read_as(recording)[0]:
+def _sign_fix(recording: Recording, subject: str = "it", calibration: Calibration | None = None) -> str:
+    """The accelerometer-sign cause and its fix: the flip of the --accel-sign the recording was read with; with a
+    ``calibration`` that records the sign its readings were read with, which refuses readings read with another
+    (``cli.axes_check``), that flip and a new calibration with it: the flip alone would be refused, and the refusal's
+    fix (the calibration's sign) would bring this check back."""
+    negated = _accel_read_as(recording)[0]
+    stored = None if calibration is None else recorded_sign(calibration.metadata)
+    if stored is not None:
+        flip, cause = (("drop --accel-sign gravity here and recalibrate without it", "logs specific force after "
+                        "all, which --accel-sign gravity negated") if negated else
+                       ("pass --accel-sign gravity here and recalibrate with it", "logs the gravity direction "
+                        "instead of specific force"))
+        return (f"{subject} {cause}: {flip} (the calibration records the accelerometer sign its readings were read "
+                "with, and refuses readings read with another)")
+    if negated:
         return (f"{subject} logs specific force after all, which --accel-sign gravity negated (drop --accel-sign "
                 "gravity: the default reads it as logged)")
     return (f"{subject} logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates "
@@ -222,14 +236,14 @@ def dip_sign_against(measured_dip_deg: float, expected_dip_deg: float) -> str | 
     return DIP_MIRRORED if mirrored else DIP_OPPOSITE
 
 
-def mirrored_dip_causes(recording: Recording) -> str:
+def mirrored_dip_causes(recording: Recording, calibration: Calibration | None = None) -> str:
     """The reading causes of a mirrored dip and their fixes (the accelerometer's sign, the magnetometer's z axis), in
-    terms of what ``recording`` was read with."""
-    return f"{_sign_fix(recording, 'the accelerometer')}, or {_mag_axes_fix(recording)}"
+    terms of what ``recording`` was read with (and the sign ``calibration`` records: ``_sign_fix``)."""
+    return f"{_sign_fix(recording, 'the accelerometer', calibration)}, or {_mag_axes_fix(recording)}"
 
 
 def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float,
-              refuse: bool = True) -> list[str]:
+              refuse: bool = True, calibration: Calibration | None = None) -> list[str]:
     """Warnings on the dip's sign against the site's model inclination; InputError for a mirrored one where
     ``refuse`` (the accelerometer tilts the headings: ``check_conventions``' ``accel_tilts``)."""
     accel = recording.accel_mps2
@@ -247,7 +261,7 @@ def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination
                 "(--accel-sign, the magnetometer's z axis) in a disturbed field"]
     said = (f"the measured dip {median_dip:+.1f} deg has the opposite sign of the site's model inclination "
             f"{expected_inclination_deg:+.1f} deg")
-    causes = f"{mirrored_dip_causes(recording)}, or the site is wrong (--lat is north positive)"
+    causes = f"{mirrored_dip_causes(recording, calibration)}, or the site is wrong (--lat is north positive)"
     if opposite and not refuse:
         # level headings take the horizontal field only: the accelerometer's sign changes none of them (review of
         # headsafe: the refusal fired with --tilt level), a magnetometer turned 180 deg about x mirrors them all
