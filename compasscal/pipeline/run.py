@@ -32,7 +32,7 @@ from .identity import identity_check
 from .inputs import check_field_strength, check_magnitude
 from .judge import (MAX_HEADING_ERROR_DEG, MIN_STATIC_SAMPLES, MORE_DATA, Verdict, add_model_misfit, late_refusal,
                     add_unresolved_iron, field_ut, judge, sound)
-from . import assumed_dip, choice, choice_notes, lag, model_order, prediction, refusal, samples
+from . import assumed_dip, choice, choice_notes, lag, model_order, prediction, refusal, samples, segments
 from . import represent as represented
 from .lag import LAG_MIN_SAMPLES, LAG_SIGNIFICANCE_SIGMA
 from .prediction import complete_prediction
@@ -440,7 +440,11 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             if pred.get("assumed_dip"):   # dip-free: at every dip of the span alike
                 span = pred["assumed_dip"]
                 span[key] = [math.hypot(v, check["misfit_heading_deg"]) for v in span[key]]
-    refusal.check_stated(pred, max_heading_error_deg, name)
+    try:
+        refusal.check_stated(pred, max_heading_error_deg, name)
+    except FitRefused as exc:   # a stretch recorded in another field is named, and what to do (``segments``)
+        raise segments.named_in(exc, segments.other_field_stretches(
+            (np.asarray(rec.mag, dtype=np.float64) - offset) @ np.asarray(matrix).T, rec.t_s, field_strength)) from None
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
     warning = misfit_warning(check, max(max_heading_error_deg, stated))
     if warning:  # a misfit the prediction does not carry, larger than what it states and than what is allowed
