@@ -11,12 +11,15 @@ falls on it. Tuning set: broad_01's whole file rests at its start and end in one
 below the file's median, where the same sensor directions (within 5 deg) read 1.0 % above it while it turns (and
 the rests' dip is 71.3-71.6 deg, 69 while it turns); the last block the check holds back (t 179-199 s) is that
 rest, 51 % of the held-back scatter's square (3.32 %: 5.51 deg stated), where bench_real's fitting part (its first
-60 %) holds back only turning blocks (1.95 %: 2.81 deg). Here its rests, t 0-37 s and 157-199 s, depart from the
-other visits of their direction by -4.6 and -5.1 % (6.9 and 7.7 robust sigma of every visit's departure, 0.66 %);
-without them (t 36-154 s) auto hands out full-accel at 1.43 deg predicted. The refusal names such stretches, and
-what to do, where it said only "record again". Of the other twelve BROAD trials only broad_24 (judging, not
-refused) has a stretch beyond SEGMENT_SIGMAS (its rests, 1.9 % below: 4.8-4.9 sigma); an attached magnet's phase
-(broad_33, 35) is not one: it changes every direction it visits, so its visits are their own reference.
+60 %) holds back only turning blocks (1.95 %: 2.81 deg). Not the seed's chance: 100 of the 120 choices of 3 of the
+10 blocks hold back some rest (median 5.4 deg), the other 20 state 2.9. Its rests, t 0-37 s and 157-199 s, depart
+from the other visits of their direction by -4.5 and -5.1 % (about 7 and 8 robust sigma of every visit's
+departure, 0.66 %); without them (t 37-157 s, what the refusal says to keep) auto hands out full-accel at 1.57 deg
+predicted (the lag's 1.10 in it), realised 1.63 on that span's last 40 % (in-sample: the fit saw those rows). The
+refusal names such stretches, and what to do, where it said only "record again". Of the other twelve BROAD trials
+only broad_24 (judging, not refused) has a stretch beyond SEGMENT_SIGMAS (its rests, 1.9 % below: 4.8-4.9 sigma);
+an attached magnet's phase (broad_33, 35) is not one: it changes every direction it visits, so its visits are their
+own reference.
 """
 
 from __future__ import annotations
@@ -116,16 +119,28 @@ def stretches_text(stretches: list[dict]) -> str:
                      f"{'below' if s['departure_pct'] < 0 else 'above'})" for s in stretches)
 
 
-def named_in(refused: FitRefused, stretches: list[dict]) -> FitRefused:
-    """``refused`` (its own class: ``refusal.IdentityRefused`` stays final) with the stretches named and what to do;
-    itself where there are none."""
+def longest_between(stretches: list[dict], first_s: float, last_s: float) -> tuple[float, float]:
+    """The longest span of the file (``first_s``-``last_s``) outside the stretches: what is left to calibrate on."""
+    edges = [first_s] + [e for st in sorted(stretches, key=lambda st: st["start_s"])
+                         for e in (st["start_s"], st["end_s"])] + [last_s]
+    spans = [(edges[i], edges[i + 1]) for i in range(0, len(edges), 2)]
+    return max(spans, key=lambda span: span[1] - span[0])
+
+
+def named_in(refused: FitRefused, stretches: list[dict], t_s: np.ndarray | None = None) -> FitRefused:
+    """``refused`` (its own class: ``refusal.IdentityRefused`` stays final) with the stretches named and what to do
+    (with the time stamps ``t_s``: the longest span left between them); itself where there are none."""
     if not stretches:
         return refused
+    keep = ""
+    if t_s is not None:
+        lo, hi = longest_between(stretches, float(np.nanmin(t_s)), float(np.nanmax(t_s)))
+        keep = f", e.g. keep t {math.ceil(lo):.0f}-{math.floor(hi):.0f} s"
     return type(refused)(
         f"{refused}; of what it leaves, {stretches_text(stretches)} read another |field| than the same sensor "
         "directions at other times of the file: recorded in another field (near steel or a magnet?), which no "
-        "calibration of the sensor describes: calibrate without those rows (cut them from the file)")
+        f"calibration of the sensor describes: calibrate without those rows (cut them from the file{keep})")
 
 
 __all__ = ["SEGMENT_MIN_S", "SEGMENT_SIGMAS", "VISIT_DEG", "MIN_OTHER_VISITS", "departures", "other_field_stretches",
-           "stretches_text", "named_in"]
+           "stretches_text", "longest_between", "named_in"]

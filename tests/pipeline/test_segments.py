@@ -2,6 +2,7 @@
 (``pipeline.segments``): broad_01's whole file (tuning) rests at its start and end in one pose reading |field| ~6 %
 below what the same sensor directions read while it turns, and was refused as "record again" only."""
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -75,3 +76,13 @@ def test_the_refusal_names_the_stretches_and_what_to_do():
     text = str(refused.value)
     end = f"{MOVE_S + 2 * REST_S:.0f}"
     assert f"t 0-{REST_S:.0f} s" in text and f"-{end} s" in text and "calibrate without those rows" in text, text
+    # and what to keep: the motion between the rests, to a window (1 s) and the rounding inwards at each end
+    keep = re.search(r"keep t (\d+)-(\d+) s", text)
+    assert keep, text
+    assert abs(int(keep.group(1)) - REST_S) <= 2 and abs(int(keep.group(2)) - (REST_S + MOVE_S)) <= 2, text
+
+
+def test_the_longest_span_between_stretches_is_kept():
+    stretches = [{"start_s": 0.0, "end_s": 37.0}, {"start_s": 157.0, "end_s": 199.0}]
+    assert segments.longest_between(stretches, 0.0, 199.0) == (37.0, 157.0)
+    assert segments.longest_between([{"start_s": 20.0, "end_s": 150.0}], 0.0, 199.0) == (150.0, 199.0)
