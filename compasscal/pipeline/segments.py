@@ -82,6 +82,8 @@ def departures(field_body: np.ndarray, t_s: np.ndarray, field_strength: float,
     t = np.asarray(t_s, dtype=np.float64)
     r = row_norms(b) / field_strength - 1.0
     ok = np.isfinite(r) & np.isfinite(t)
+    if not ok.any():
+        return {k: np.zeros(0) for k in ("mean", "first_s", "last_s", "cell", "rows", "departure")}
     v = _visits(r[ok], b[ok], t[ok], window_s)
     d = np.full(v["mean"].size, np.nan)
     for c in np.unique(v["cell"]):
@@ -99,7 +101,7 @@ def other_field_stretches(field_body: np.ndarray, t_s: np.ndarray | None, field_
     more than SEGMENT_SIGMAS robust standard deviations of all visits' departures: [{start_s, end_s, departure_pct}],
     in time order, at the recording's own time stamps (those a user cuts the file by); [] without time stamps or
     with too few visits to judge."""
-    if t_s is None or len(field_body) < 3:
+    if t_s is None or int(np.sum(np.isfinite(np.asarray(t_s, dtype=np.float64)))) < 3:
         return []
     v = departures(field_body, t_s, field_strength)
     d = v["departure"]

@@ -86,3 +86,11 @@ def test_the_longest_span_between_stretches_is_kept():
     stretches = [{"start_s": 0.0, "end_s": 37.0}, {"start_s": 157.0, "end_s": 199.0}]
     assert segments.longest_between(stretches, 0.0, 199.0) == (37.0, 157.0)
     assert segments.longest_between([{"start_s": 20.0, "end_s": 150.0}], 0.0, 199.0) == (150.0, 199.0)
+
+
+def test_without_time_stamps_or_finite_rows_nothing_is_named():
+    rec, _ = _rested(3, REST_SHARE)
+    assert segments.other_field_stretches(rec.mag, None, F_UT) == []
+    assert segments.other_field_stretches(np.full_like(rec.mag, np.nan), rec.t_s, F_UT) == []
+    refused = FitRefused("refused")
+    assert segments.named_in(refused, []) is refused
