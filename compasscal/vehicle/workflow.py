@@ -34,6 +34,7 @@ from .prediction import prediction_lines, vehicle_prediction
 from .steps import MAX_SCALE_RATIO, STEP_NAMES, Bench, bench_step, prepare
 from .tilt_aware import tilt_aware
 from .turn_only import turn_only
+from .z_sign import check_mounted_z_sign
 
 RECORDING_KEYS = ("bench", "bench_level", "turn", "vehicle_level", "reference")
 PATH_KEYS = RECORDING_KEYS + ("output", "report")
@@ -369,6 +370,9 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     notes += check_dip_sign(preps, result, None if site is None else wmm(site)["inclination_deg"], bench)
     if site is None:   # no dip sign to check: a known heading of the pose tells a negated field where the dip allows
         notes += check_reference_heading(preps["vehicle_level"], result, heading_deg)
+    # the bench against the mounted recordings: their z column logged negated turns alike and dips right at level
+    # (the dip check above refuses one mounted recording negated against the other, and names its dip)
+    notes += check_mounted_z_sign(preps, bench, result)
     alternatives: dict[str, MethodResult | str] = {chosen: result}
     if compare:
         for name in METHODS:

@@ -1,0 +1,162 @@
+"""The mounted recordings' z sign against the bench's: recordings logged by different loggers (one --axes applies to
+all) can give the turn and the vehicle-level pose with the magnetometer's z column negated against the bench's.
+Nothing else sees it: the vehicle's z hard iron absorbs -2 Bz (836 counts against 41 true, referee refb), which puts
+the level field right, the gyro's turn about the vertical is the same (``handedness``: z is not checked there), and
+the dip check passes -- while every heading at 20-90 deg of tilt is 26-82 deg wrong (0.085 deg was predicted).
+
+The recordings tell wherever the vehicle tilts: a mirror turns the tilted field's vertical part the wrong way, which
+no offset follows. So the two hypotheses are fitted alike, the mounted samples with z as given and with z negated,
+each with the bench's W, F and dip and its own vehicle offset and horizontal soft iron (the most the tilt-aware
+method fits; without it a 5 % soft iron, which both hypotheses mismodel, decided alone in simulation: 7.8 standard
+errors at 0.25 deg of tilt), and their per-sample whitened misfits (field strength and the field along gravity)
+compared: the mean difference over its Newey-West standard error (the residuals of a turn are autocorrelated: bumps,
+the slope). At zero tilt the two fit alike (|z| <= 2 in simulation), so the check states it cannot tell; a rotation
+alone cannot tell a mirror at all (the magnitude is a reflection's invariant), the gravity residual is what sees it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..geometry.attitude import tilt_deg_about
+from ..estimators.gravity import Prepared, accel_direction_noise, gyro_level_frame, turn_gravity
+from ..pipeline.residual_correlation import newey_west_meat
+from .common import MethodResult
+from .steps import STEP_NAMES, Bench
+from .tilt_aware import fit_horizontal_soft_iron
+from .whitening import fit_offset_with_gravity, whiten, whitening
+
+#: how many standard errors the mean misfit difference of the two hypotheses must reach to decide the z sign (a
+#: normal's 5 sigma, two-sided chance 5.7e-7, as ``handedness.BIAS_SLOPE_SIGMA``; the samples are thousands, so the
+#: t quantile is the normal's). Simulated (tests/vehicle/test_vehicle_z_sign.py and the sweep in its docstring):
+#: seeds 0-5, tilt 0-20 deg, 0 and 5 % vehicle soft iron, standing or circling at 2 m/s^2, the magnetometer mounted
+#: straight or turned 90 deg about x against the accelerometer: at 0 deg of tilt |z| <= 2.0 either sign; from 0.25
+#: deg of tilt up a straight mount's mirror gives +4.1 to +19 (a mount turned so that its z lies level, whose mirror
+#: the gyro's check sees, less), the right recordings -4.1 to -19 and never above +2.0.
+Z_SIGN_SIGMA = 5.0
+#: the magnetometer's z axis must point at least this much along the mounted vehicle's vertical (the cosine of 45
+#: deg, half way) for this check to judge it: a z axis lying level (a sensor on a side wall) negated is a mirror of
+#: the horizontal field, which turns the heading the wrong way round and the gyro's check (``handedness``) decides;
+#: the accelerometer sees only a mirror's vertical part. Simulated, z lying level (roll 90 deg), circling at 2 m/s^2
+#: (the turn's mean level frame): the right recordings' statistic reached +5.5 and +5.8 in 3 of 40 (seeds 100-119,
+#: tilt 1 and 3 deg), the two hypotheses fitting alike to 3 % of chi2; at 45 deg (roll) it stayed below -2.2 (20).
+Z_AXIS_MIN_VERTICAL = math.cos(math.radians(45.0))
+#: why the z sign goes unconfirmed: what it costs, and what the user can do
+_UNCONFIRMED = ("a magnetometer z column logged negated in them (another logger's convention) would fit as well, "
+                "its vehicle z hard iron absorbing twice the vertical field, and every tilted heading would be wrong; "
+                "check that every recording was logged with the same axes (one --axes applies to all)")
+
+
+def check_mounted_z_sign(preps: dict[str, Prepared | None], bench: Bench | None,
+                         result: MethodResult) -> list[str]:
+    """Refuse (InputError, one line) mounted recordings (the turn and the vehicle-level pose) whose magnetometer z
+    column fits the bench's calibration better negated than as given, by more than ``Z_SIGN_SIGMA`` standard errors;
+    a note where the recordings cannot tell (no bench dip, no turn with an accelerometer, too level a vehicle);
+    nothing where the z sign is confirmed, there is no bench (nothing to check it against) or the method is turn-only
+    (which does not use it)."""
+    turn, pose = preps.get("turn"), preps.get("vehicle_level")
+    if bench is None or result.method == "turn-only" or (turn is None and pose is None):
+        return []   # turn-only does not use the bench (nothing of it to say): its z is the field model's
+    where = f"the mounted recordings' z sign is not confirmed against {STEP_NAMES['bench']}'s"
+    if bench.dip_deg is None:
+        return [f"{where}: the bench has no accelerometer (no dip to hold them to); {_UNCONFIRMED}"]
+    if turn is None or not turn.has_gravity:
+        return [f"{where}: no turn with an accelerometer (a still pose fits either z sign with its own offset); "
+                f"{_UNCONFIRMED}"]
+    vertical = _z_axis_vertical_share(bench, turn)
+    if vertical < Z_AXIS_MIN_VERTICAL:
+        # mostly a mirror of the horizontal field: the heading turns the wrong way round, the gyro's check (above)
+        # decides it; what is left here is too small a signature, and the fits' own small asymmetries decided it
+        return []
+    found = _compare(bench, turn, pose, soft_iron="soft_iron_matrix" in result.quality)
+    if found is None:
+        return [f"{where}: too few usable samples to compare; {_UNCONFIRMED}"]
+    z, chi2, hard_iron = found
+    # the misfit decides where the hard iron agrees: the hypothesis needing the smaller vehicle hard iron (a z column
+    # negated asks for about twice the vertical field: 1.6 F in simulation, 836 counts against 41 in refb's case)
+    smaller = 1 if hard_iron[1] <= hard_iron[-1] else -1
+    fits = f"mz as given and negated fit {z:+.1f} standard errors apart ({Z_SIGN_SIGMA:g} decides)"
+    if z > Z_SIGN_SIGMA and smaller == -1:
+        raise InputError(
+            f"method {result.method}: the mounted recordings' magnetometer z axis looks negated against the bench's: "
+            f"with the bench's calibration they fit at chi2/dof {chi2[-1]:.2f} with mz negated against {chi2[1]:.2f} "
+            f"as given ({z:.1f} standard errors apart, over {Z_SIGN_SIGMA:g} decides), and negated the vehicle's "
+            f"hard iron is {hard_iron[-1]:.2f} F where as given it is {hard_iron[1]:.2f} F: every tilted heading would "
+            "be wrong; the recordings were logged with different z conventions -- check --axes / the logger's "
+            "convention (one --axes applies to every recording: log them alike, or negate mz in the files that differ)")
+    if z < -Z_SIGN_SIGMA and smaller == 1:
+        return []
+    if abs(z) > Z_SIGN_SIGMA:   # the misfit and the hard iron disagree: a model error decides the misfit, not z
+        return [f"{where}: {fits}, but the one the misfit prefers needs the larger vehicle hard iron "
+                f"({hard_iron[-1]:.2f} F negated, {hard_iron[1]:.2f} F as given), so a model error (the vehicle's "
+                f"soft iron, its acceleration) decided the misfit, not the sign; {_UNCONFIRMED}"]
+    return [f"{where}: the recordings do not tell it ({fits}; the accelerometer tilts up to "
+            f"{_tilt_deg(turn):.1f} deg, the vehicle itself less where it accelerates); {_UNCONFIRMED}"]
+
+
+def _compare(bench: Bench, turn: Prepared, pose: Prepared | None, *, soft_iron: bool = False
+             ) -> tuple[float, dict[int, float], dict[int, float]] | None:
+    """(the z-score of the mean per-sample misfit of z as given less that of z negated: > 0 where negated fits
+    better, the chi2/dof of each hypothesis, the vehicle's hard iron |W (o - o_bench)| / F each needs), or None where
+    too few samples are finite. The turn's gravity is tilt-aware's (per sample where reliable, else its level frame),
+    the pose's per sample; ``soft_iron``: each hypothesis with its horizontal soft iron, as tilt-aware fitted one."""
+    grav = gyro_level_frame(turn, turn_gravity(turn))
+    sigma_g = grav.sigma_rad if grav.mode == "mean level frame" else accel_direction_noise(turn)
+    parts = [(turn.mag, grav.down)] + ([] if pose is None else [(pose.mag, pose.down_rows)])
+    mag = np.vstack([np.asarray(m, dtype=float) for m, _ in parts])
+    down = np.vstack([d for _, d in parts])
+    ok = np.isfinite(mag).all(axis=1)
+    if np.count_nonzero(ok) < 20:
+        return None
+    mag, down = mag[ok], down[ok]
+    W, F, dip, sigma_raw = bench.matrix, bench.field_strength, float(bench.dip_deg or 0.0), bench.noise_std_raw
+    misfit: dict[int, np.ndarray] = {}
+    chi2: dict[int, float] = {}
+    hard_iron: dict[int, float] = {}
+    for sign in (1, -1):
+        m = mag * np.array([1.0, 1.0, float(sign)])
+        o, _, chi2[sign], _ = fit_offset_with_gravity(m, down, W, F, dip, sigma_raw, sigma_g)
+        S = np.eye(3)
+        if soft_iron:
+            o, S, _, chi2[sign] = fit_horizontal_soft_iron(m, down, W, F, dip, sigma_raw, sigma_g, o)
+        misfit[sign] = _misfit(m, down, o, S @ W, F, dip, sigma_raw, sigma_g)
+        # in the bench's convention (its offset is the sensor's own): what the vehicle adds
+        hard_iron[sign] = float(np.linalg.norm(W @ (o - bench.offset)) / F)
+    d = misfit[1] - misfit[-1]
+    if not np.isfinite(d).all():
+        return None
+    mean = float(np.mean(d))
+    se = math.sqrt(max(float(newey_west_meat((d - mean)[:, None])[0, 0]), 0.0)) / d.size
+    if not se > 0:
+        return None
+    return mean / se, chi2, hard_iron
+
+
+def _z_axis_vertical_share(bench: Bench, turn: Prepared) -> float:
+    """|cos| of the angle between the magnetometer's raw z axis in the bench's calibrated frame (W's z column: the
+    direction a raw z reading adds to the field) and the turn's mean down (its accelerometer's)."""
+    axis = bench.matrix[:, 2] / np.linalg.norm(bench.matrix[:, 2])
+    down = turn.down_rows[turn.gravity_rows()].mean(axis=0)
+    return float(abs(axis @ down) / np.linalg.norm(down))
+
+
+def _tilt_deg(turn: Prepared) -> float:
+    """The turn's largest tilt (95th percentile, deg) of its quasi-static gravity about their mean."""
+    d = turn.down_rows[turn.gravity_rows()]
+    return float(np.percentile(tilt_deg_about(d, d.mean(axis=0)), 95))
+
+
+def _misfit(mag: np.ndarray, down: np.ndarray, o: np.ndarray, W: np.ndarray, F: float, dip_deg: float,
+            sigma_raw: float, sigma_g: float) -> np.ndarray:
+    """Each sample's whitened squared misfit (field strength, and the field along gravity where it is known)."""
+    c = (mag - o) @ W.T
+    wts = whitening(c, down, W, sigma_raw, sigma_g)
+    has = wts[3]
+    g = np.where(has[:, None], down, 0.0)
+    e1, e2 = whiten(np.linalg.norm(c, axis=1) - F, np.sum(c * g, 1) - F * math.sin(math.radians(dip_deg)), *wts)
+    return e1 ** 2 + np.where(has, e2 ** 2, 0.0)
+
+
+__all__ = ["Z_SIGN_SIGMA", "check_mounted_z_sign"]
