@@ -2,7 +2,8 @@
 other way round while the vehicle turns, which no fit of a turn sees (the mirrored ellipse is as good an ellipse),
 so every heading comes out wrong (referee 2: turn-only with mx/my swapped, 0.11 deg predicted, 90-180 deg wrong).
 A gyro in the turn tells: the calibrated field must turn in the body as the gyro says. A turn about the vertical
-checks the horizontal axes only: the z axis's sign (a mirror in z) turns the heading alike and is not checked.
+checks the horizontal axes only: the z axis's sign (a mirror in z) turns the heading alike and is not checked
+here (``z_sign`` holds the mounted recordings' z against the bench's where the vehicle tilts).
 The check is calibrate's (``heading.conventions.gyro_disagreement`` on ``pipeline.kinematic.gyro_agreement``'s figures), refused here in
 either frame: a vehicle method's heading takes the field in the axes it was fitted in, so a magnetometer mounted
 turned against the IMU (which the gyro cannot tell from a mirror) needs --axes as much as a mirror does. A vehicle

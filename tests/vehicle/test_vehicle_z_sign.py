@@ -41,10 +41,13 @@ def sim():
     return simulate_vehicle(seed=3)
 
 
-def test_mounted_z_negated_is_refused_with_a_site(sim):
-    """Failed before the check: tilt-aware accepted it (0.085 deg predicted) with a z offset ~ -800 counts."""
-    with pytest.raises(InputError, match="z axis looks negated against the bench's") as err:
-        run_vehicle(mounted_negated(sim), **SITE)
+@pytest.mark.parametrize("method", ["tilt-aware", "paper", "known-heading"])
+def test_mounted_z_negated_is_refused_with_a_site(sim, method):
+    """Failed before the check: tilt-aware accepted it (0.085 deg predicted) with a z offset ~ -800 counts; every
+    method that uses the bench is held to it (known-heading with the pose's true heading)."""
+    with pytest.raises(InputError, match=f"method {method}: the mounted recordings' magnetometer z axis looks "
+                                         "negated against the bench's") as err:
+        run_vehicle(mounted_negated(sim), method=method, heading_deg=sim.truth["heading_deg"], **SITE)
     message = str(err.value)
     assert "\n" not in message and "--axes" in message and "logger" in message
 
