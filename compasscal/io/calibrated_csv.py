@@ -28,6 +28,9 @@ from .csv_stream import BLOCK_BYTES, CsvBlockWriter, NotPlain, iter_csv_recordin
 
 #: the magnitude check uses every this-many-th calibrated row of a streamed recording (its median is stable)
 _CHECK_EVERY = 8
+#: at most this many rows (3 MiB) held for the checks: a longer recording's stride doubles (2**17: every 8th row
+#: of up to 1,048,576 rows, as before; the median of 65,536 rows or more is stable to 0.5 % of the scatter)
+_CHECK_ROWS = 2 ** 17
 
 
 @dataclass(frozen=True)
@@ -113,7 +116,8 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
     last_t: float | None = None     # the time order is checked across the blocks, as read_recording checks it
     adopted: str | None = None
     stated: str | None = None   # the unit the readings were read in (the first block's: every block's is the same)
-    checked: list[np.ndarray] = []
+    # a stream's checks on a bounded sample (memory stays one block's); a recording read whole is checked whole
+    checked = EvenSample(_CHECK_ROWS, _CHECK_EVERY) if streamed else EvenSample(2 ** 62)
     writer = None
     from ..core.atomic import atomic_open  # looked up when writing (tests replace it)
 
@@ -130,12 +134,12 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
             if writer is None:
                 writer = CsvBlockWriter(handle, list(columns))
             writer.write(columns)
-            checked.append(out[::_CHECK_EVERY].copy() if streamed else out)  # a copy: a view keeps all of `out`
+            checked.add(out)
             rows += len(rec)
             missing += int(np.sum(~np.all(np.isfinite(out), axis=1)))
         if writer is None:
             raise InputError(f"{output}: nothing to write: the recording has no rows")
-        calibrated = np.concatenate(checked)
+        calibrated = checked.rows()
         # before the output is put in place; the unit check first: it names the unit that fits
         require_readings_unit(cal, calibrated, stated or cal.units)
         cal.check_magnitude(calibrated)
@@ -145,6 +149,31 @@ def _write(cal: Calibration, blocks: Iterable[Recording], output, *, streamed: b
     if not is_stdout(output):   # an extracted table's sidecar at the path describes the table replaced
         warn_dropped_sidecar(output)
     return ApplySummary(rows=rows, rows_missing=missing, adopted_units=adopted, streamed=streamed)
+
+
+class EvenSample:
+    """Every ``stride``-th of the rows added block by block (rows 0, stride, 2 stride, ... of them all), held in at
+    most ``cap`` rows: when more would be held, every other held row is dropped and the stride doubles, so the
+    sample stays evenly spread over the whole recording however long it is (a running check of a stream)."""
+
+    def __init__(self, cap: int, stride: int = 1) -> None:
+        self.cap, self.stride = max(1, cap), max(1, stride)
+        self._parts: list[np.ndarray] = []
+        self._held = self.seen = 0
+
+    def add(self, block: np.ndarray) -> None:
+        # a copy of a stride's rows: a view keeps all of `block` (every row: the block itself)
+        kept = block if self.stride == 1 else block[(-self.seen) % self.stride::self.stride].copy()
+        self._parts.append(kept)
+        self._held += len(kept)
+        self.seen += len(block)
+        while self._held > self.cap:   # the held rows are rows 0, stride, 2 stride, ...: [::2] keeps 2 stride's
+            held = np.concatenate(self._parts)[::2].copy()
+            self._parts, self._held, self.stride = [held], len(held), 2 * self.stride
+
+    def rows(self) -> np.ndarray:
+        """The rows held, in order; an empty (0, 3) array when none were added."""
+        return np.concatenate(self._parts) if self._parts else np.empty((0, 3))
 
 
 def _in_calibration_units(rec: Recording, cal: Calibration) -> np.ndarray:
