@@ -33,9 +33,10 @@ A residual fit ``W (b - h - c s)`` is then ``W A S0 (r - o0 - S0^-1 A^T h - S0^-
 raw reading with matrix ``W A S0`` (into the axes W maps into), offset ``o0 + S0^-1 A^T h`` and interference
 ``S0^-1 A^T c`` (``Correct``'s raw-reading term), which the exporter writes as it writes any fit of raw
 ``sensor_mag`` (its rotation into CAL_MAGn_ROT where PX4 takes one, what it cannot carry costed). For a firmware
-without CAL_MAGn_*ODIAG the composed scale's off-diagonals are dropped and what that costs is judged as a rotation
-loss is: the worst heading change at level at the recording's dip, refused above --max-heading-error, stated
-below it. ``px4_composed`` makes it, or refuses (ResidualRefused) naming what the log does not record: the slot's
+without CAL_MAGn_*ODIAG the composed matrix is written as that firmware applies it, a diagonal scale after the
+rotation it takes (an internal magnetometer's fixed A, an external one's nearest CAL_MAGn_ROT entry), and what the
+dropped off-diagonals and rotation cost together (``_diagonal_loss``) is judged once: the worst heading change at
+level at the recording's dip, refused above --max-heading-error, stated below it. ``px4_composed`` makes it, or refuses (ResidualRefused) naming what the log does not record: the slot's
 CAL_MAGn_* parameters, internal or external, SENS_BOARD_ROT, the release where an external magnetometer sits on a
 levelled board; or a correction PX4 applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias
 estimator MBE_ENABLE, an active power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term
@@ -51,14 +52,16 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ExportError
-from ..core.firmware import (PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, px4_external, px4_lacks, px4_level_matrix,
-                             px4_mag_level_matrix)
+from ..core.firmware import (PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, nearest_entry, px4_external, px4_lacks,
+                             px4_level_matrix, px4_mag_level_matrix)
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.px4_release import PX4_LEVELS_EXTERNAL_SINCE, px4_levels_external, px4_release
 from ..core.units import convert_field
 from ..data.calibration import Calibration, Frame
 from ..data.provenance import read_provenance
-from ..geometry.orientations import BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_heading_cost_deg
+from ..geometry.orientations import (BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_angle_deg,
+                                     rotation_heading_cost_deg)
+from ..geometry.rotations import polar_decomposition
 from .onboard import _onboard_form
 from .rotation import calibration_dip_deg
 
@@ -196,11 +199,13 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     if no_odiag:
         dip = calibration_dip_deg(cal)
         dip = DEFAULT_DIP_DEG if dip is None else dip
-        error, cost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
-        matrix = error @ matrix
+        matrix, _, cost, lost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
+        turn = ("SENS_BOARD_ROT (fixed) cannot carry" if px4_external(prov)[0] is False
+                else f"the nearest CAL_MAG{slot}_ROT entry leaves out")
         dropped = (f"the composed scale's off-diagonal terms, which the log's PX4 cannot take (it has no "
-                   f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), cost up to {cost:.3f} deg of heading at level "
-                   f"(dip {dip:.0f} deg) when dropped")
+                   f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), dropped together with the {lost:.3f} deg of "
+                   f"its rotation that {turn}, cost up to {cost:.3f} deg of heading at level in "
+                   f"total (dip {dip:.0f} deg)")
         if cost > max_heading_error_deg:
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
             lacking.append(f"{dropped}, more than --max-heading-error {max_heading_error_deg:g} deg")
@@ -245,24 +250,31 @@ def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarra
         a = _applied_rotation(prov, params, int(slot))
     except ResidualRefused:
         return None
-    return _diagonal_loss(np.asarray(w, dtype=np.float64), a, found[0], prov, dip_deg)
+    _, error, cost, _ = _diagonal_loss(np.asarray(w, dtype=np.float64), a, found[0], prov, dip_deg)
+    return error, cost
 
 
 def _diagonal_loss(w: np.ndarray, a: np.ndarray, s0: np.ndarray, prov: dict,
-                   dip_deg: float) -> tuple[np.ndarray, float]:
-    """(E, cost) of ``px4_odiag_loss`` for the residual ``w`` composed as ``w A S0``: the scale the export writes, in
-    the frame CAL_MAGn_ROT acts in, with its off-diagonals dropped. An external magnetometer's rotation is rewritten
-    (CAL_MAGn_ROT): its scale is the polar factor; an internal one keeps A on the left and the export writes the
-    symmetric part of ``A^T w A S0`` (its rotation, which SENS_BOARD_ROT cannot carry, is costed apart)."""
+                   dip_deg: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(applied, E, cost, lost_deg) of the residual ``w`` composed as ``M = w A S0`` for a firmware with a diagonal
+    scale only: ``applied`` what the export writes and that firmware applies to the raw reading, ``B D`` (B the
+    rotation it applies: an internal magnetometer's A, fixed by SENS_BOARD_ROT; an external one's ``L R(entry)``, the
+    orientation entry nearest M's rotation, a pre-1.11 firmware taking no custom angles, L its levelling), D the
+    diagonal minimising ``|B D M^-1 - I|`` (so the polar factor's dropped second-order off-diagonals are not
+    silent); ``E = applied M^-1`` the error of the firmware's field against the fit's, ``cost`` its worst heading
+    change at level at ``dip_deg``: the total of the dropped off-diagonals and the dropped or rounded rotation,
+    costed once; ``lost_deg`` the angle of the rotation part the firmware does not carry."""
     matrix = w @ a @ s0
     if px4_external(prov)[0] is False:
-        m = a.T @ matrix
-        sym = 0.5 * (m + m.T)
-        applied = a @ (m - sym + np.diag(np.diag(sym)))
+        fixed = a
     else:
-        u, sv, vt = np.linalg.svd(matrix)
-        sym = vt.T @ np.diag(sv) @ vt                    # matrix = (u vt) sym
-        applied = (u @ vt) @ np.diag(np.diag(sym))
-    # the firmware's field from a raw reading is E applied to the wanted one: E = applied matrix^-1
-    error = applied @ np.linalg.inv(matrix)
-    return error, rotation_heading_cost_deg(error, dip_deg)
+        level = px4_mag_level_matrix(prov)
+        r, _ = polar_decomposition(level.T @ matrix)
+        fixed = level @ nearest_entry(r, dip_deg)[0].matrix
+    inv = np.linalg.inv(matrix)
+    # E = sum_i d_i (B e_i)(e_i^T M^-1): linear in D's three entries, least squares against the identity
+    basis = np.stack([np.outer(fixed[:, i], inv[i]).ravel() for i in range(3)], axis=1)
+    applied = fixed @ np.diag(np.linalg.lstsq(basis, np.eye(3).ravel(), rcond=None)[0])
+    error = applied @ inv
+    lost = float(rotation_angle_deg(polar_decomposition(error)[0]))
+    return applied, error, rotation_heading_cost_deg(error, dip_deg), lost

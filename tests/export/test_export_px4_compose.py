@@ -319,3 +319,36 @@ def test_shared_residual_logs_export_what_the_fit_applies(tmp_path, name):
     rotation = ENTRY[p.get("CAL_MAG0_ROT", params["CAL_MAG0_ROT"])] if external else a
     assert not np.allclose([p[f"CAL_MAG0_{x}OFF"] for x in "XYZ"], [params[f"CAL_MAG0_{x}OFF"] for x in "XYZ"])
     assert np.abs(px4_applies(raw, p, rotation) - cal.apply(logged)).max() < FLOAT32_GAUSS
+
+
+@pytest.mark.parametrize("external", [False, True])
+def test_a_diagonal_only_firmware_costs_the_dropped_off_diagonals_and_rotation_together(tmp_path, external):
+    """Reviewer's case (rev1): W = Rz(2.8 deg) x soft iron 0.026 on a PX4 without CAL_MAGn_*ODIAG. Dropping the
+    off-diagonals and dropping (internal: SENS_BOARD_ROT is fixed) or rounding (external: the nearest CAL_MAG0_ROT
+    entry) the rotation each cost ~2.8 deg, together ~5.6 deg: costed once, in total, against --max-heading-error
+    (before, each alone passed the default 3 deg and the file stated 2.81 / 2.81). Above the limit refused; below
+    it written with the total stated, which is the worst heading error of the written parameters applied PX4's way
+    (to the 0.05 deg a 0.25-deg yaw grid and float32 parameters allow)."""
+    from compasscal.export.options import ExportOptions
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0 if external else -1)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    a = ENTRY[0] if external else ENTRY[2]
+    soft = 0.026
+    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
+    cal = residual(w, H, params, board=0 if external else 2, level=[0, 0, 0])
+    with pytest.raises(ResidualRefused, match="in total .*more than --max-heading-error 3 deg"):
+        export_calibration(cal, "px4", tmp_path / "k.params")
+    assert not (tmp_path / "k.params").exists()
+    notes = export_calibration(cal, "px4", tmp_path / "p.params", options=ExportOptions(max_heading_error_deg=5.7))
+    stated = [n for n in notes if "in total" in n]
+    assert len(stated) == 1 and not any("orientation" in n and "unexpressed" in n for n in notes)
+    total = float(stated[0].split("cost up to ")[1].split(" deg")[0])
+    p = load_qgc_params(tmp_path / "p.params")
+    applied_rotation = ENTRY[int(p["CAL_MAG0_ROT"])] if external else a
+    yaw = np.radians(np.arange(0.0, 360.0, 0.25))
+    body = 0.45 * np.column_stack([np.cos(np.radians(60)) * np.cos(yaw), -np.cos(np.radians(60)) * np.sin(yaw),
+                                   np.full_like(yaw, np.sin(np.radians(60)))])
+    raw = (body @ np.linalg.inv(w).T + H) @ np.linalg.inv(a @ s0).T + O0
+    err = (level_heading_deg(px4_applies(raw, p, applied_rotation)) - level_heading_deg(body) + 180.0) % 360.0 - 180.0
+    assert 5.0 < total < 5.7 and abs(np.abs(err).max() - total) < 0.05
