@@ -47,6 +47,7 @@ from .lag import px4_lag_params, undetermined_lag_note
 from .motor import px4_motor_comment, px4_motor_params
 from .onboard import identity_parameters
 from .options import ExportOptions, check_instance, fmt_float, set_above
+from .px4_compose import px4_diagonal_form
 
 MAX_SENSOR_COUNT = 4  # Magnetometer.hpp MAX_SENSOR_COUNT
 MAV_PARAM_TYPE_REAL32 = 9
@@ -158,8 +159,19 @@ def _correction_comment(cal: Calibration) -> list[str]:
     """How the firmware applies the parameters: ``Correct`` of the sensor_calibration library, or, for a log whose
     firmware has no CAL_MAGn_*ODIAG (``lacks_odiag``), its driver's diagonal scale (``export.px4_compose``)."""
     if lacks_odiag(cal):
-        return ["# the log's PX4 has no CAL_MAGn_*ODIAG: its driver applies (MAGIOCSSCALE) scale * (data - OFF), "
-                "scale = diag(XSCALE, YSCALE, ZSCALE),", "#   and the sensors module the rotation after it (gauss)"]
+        prov = read_provenance(cal.metadata) or {}
+        form = px4_diagonal_form(prov.get("onboard_parameters") or {}, prov.get("calibration_slot"))
+        diag = "scale = diag(XSCALE, YSCALE, ZSCALE)"
+        if form == "sensors":
+            return ["# the log's PX4 (CAL_MAGn_*COMP and _PRIO, no _ODIAG) applies (sensors module, "
+                    "MagnetometerCalibration::Correct):", f"#   rotation * (scale * ((data + power * COMP) - OFF)), "
+                    f"{diag} (gauss)"]
+        driver = [f"# the log's PX4 has no CAL_MAGn_*ODIAG: its driver applies (MAGIOCSSCALE) scale * (data - OFF), "
+                  f"{diag},", "#   and the sensors module the rotation after it (gauss)"]
+        if form == "unsure":
+            driver += ["#   (or, which its parameters do not tell, the sensors module's MagnetometerCalibration: "
+                       "rotation * (scale * ((data + power * COMP) - OFF)): the same for these parameters)"]
+        return driver
     return ["# PX4 applies (sensor_calibration/Magnetometer.hpp Correct): rotation * (scale * (data - OFF)),",
             "#   scale = [[XSCALE,XODIAG,YODIAG],[XODIAG,YSCALE,ZODIAG],[YODIAG,ZODIAG,ZSCALE]] (gauss)"]
 

@@ -19,10 +19,14 @@ without a parameter logs none of its names: ``core.firmware.px4_lacks``):
   _scale.x_offset) * _scale.x_scale``: a diagonal S0) and src/modules/sensors/voted_sensors_update.cpp ``mag_poll``
   rotated it: ``vect = _mag_rotation[i] * vect``; a scale with off-diagonals cannot be written, a diagonal one is
   (its loss costed, below). Such a firmware has no CAL_MAGn_*COMP (before PX4 1.11, docs.px4.io "Compass Power
-  Compensation": "releases from v.1.11.0"), or, where it has (VehicleMagnetometer.cpp of 2020, still on the
-  driver's MAGIOCSSCALE: ``vect = vect + _power * _power_compensation[uorb_index]; vect =
-  _mag_rotation[uorb_index] * vect;``), adds it after the driver's scale, not where ``Correct`` adds the term
-  export writes: a fit's current term is refused for either.
+  Compensation": "releases from v.1.11.0"): a fit's current term is refused.
+* without ODIAG but with CAL_MAGn_*COMP and CAL_MAGn_PRIO, the sensors module's MagnetometerCalibration
+  (src/modules/sensors/vehicle_magnetometer/MagnetometerCalibration.cpp ``Correct``: ``_rotation * (_scale * ((data
+  + _power * _power_compensation) - _offset))``, ``_scale`` diagonal; sensor_mag raw): ``Correct``'s form with a
+  diagonal scale, the current term written as for the library. With COMP but no PRIO it may be that class's first
+  form (CAL_MAGx_EN) or VehicleMagnetometer still on the driver's MAGIOCSSCALE (``vect = vect + _power *
+  _power_compensation[uorb_index]; vect = _mag_rotation[uorb_index] * vect;``: the term after the driver's scale),
+  which the parameters do not tell apart: a current term is refused, saying so (``px4_diagonal_form``).
 * ``A``: an internal magnetometer (CAL_MAGn_ROT -1) gets the board rotation with its levelling, ``R_level
   R(SENS_BOARD_ROT)`` in every version (voted_sensors_update.cpp ``parameters_update``: ``_board_rotation =
   board_rotation_offset * _board_rotation``; Magnetometer.cpp ``set_rotation``); an external one ``R(CAL_MAGn_ROT)``
@@ -36,11 +40,12 @@ raw reading with matrix ``W A S0`` (into the axes W maps into), offset ``o0 + S0
 without CAL_MAGn_*ODIAG the composed matrix is written as that firmware applies it, a diagonal scale after the
 rotation it takes (an internal magnetometer's fixed A, an external one's nearest CAL_MAGn_ROT entry), and what the
 dropped off-diagonals and rotation cost together (``_diagonal_loss``) is judged once: the worst heading change at
-level at the recording's dip, refused above --max-heading-error, stated below it. ``px4_composed`` makes it, or refuses (ResidualRefused) naming what the log does not record: the slot's
-CAL_MAGn_* parameters, internal or external, SENS_BOARD_ROT, the release where an external magnetometer sits on a
-levelled board; or a correction PX4 applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias
-estimator MBE_ENABLE, an active power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term
-the firmware cannot take (above). A stream without a device id (vehicle_magnetometer before PX4 1.10,
+level at the recording's dip, refused above --max-heading-error, stated below it. ``px4_composed`` makes it, or
+refuses (ResidualRefused) naming what the log does not record: the slot's CAL_MAGn_* parameters, internal or
+external, SENS_BOARD_ROT, the release where an external magnetometer sits on a levelled board; or a correction PX4
+applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias estimator MBE_ENABLE, an active
+power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term the firmware cannot take
+(above). A stream without a device id (vehicle_magnetometer before PX4 1.10,
 sensor_combined) is the slot's sensor (the reader's rule, ``io.ulog``): the slot's logged CAL_MAGn_ID is written.
 """
 
@@ -119,6 +124,23 @@ def _applied_rotation(prov: dict[str, Any], params: dict[str, Any], slot: int) -
     return px4_mag_level_matrix(prov) @ r
 
 
+def px4_diagonal_form(params: dict[str, Any], slot: Any) -> str | None:
+    """How a PX4 without CAL_MAGn_*ODIAG (a diagonal scale) applies CAL_MAG{slot}_*, as its logged parameters show
+    (None where it has ODIAG): "driver" without CAL_MAGn_*COMP (before PX4 1.11: the driver's MAGIOCSSCALE, the
+    sensors module rotating after it); "sensors" with COMP and CAL_MAGn_PRIO, the sensors module's
+    MagnetometerCalibration (vehicle_magnetometer/MagnetometerCalibration.cpp reads CAL_MAGx_PRIO; ``Correct``:
+    ``_rotation * (_scale * ((data + _power * _power_compensation) - _offset))``: the power term on the raw reading,
+    as export writes it); "unsure" with COMP but no PRIO: that class's first form (it read CAL_MAGx_EN) or
+    VehicleMagnetometer on the driver's MAGIOCSSCALE (``vect = vect + _power * _power_compensation[uorb_index];
+    vect = _mag_rotation[uorb_index] * vect;``: the term after the driver's scale), which the parameters do not
+    tell apart."""
+    if not px4_lacks(params, slot, "ODIAG"):
+        return None
+    if px4_lacks(params, slot, "COMP"):
+        return "driver"
+    return "sensors" if f"CAL_MAG{slot}_PRIO" in params else "unsure"
+
+
 def composed_notes(cal: Calibration) -> list[str]:
     """What ``px4_composed`` said of the calibration it made (warnings of the export), none for any other."""
     return list(cal.metadata.get(_NOTES) or []) if isinstance(cal.metadata, dict) else []
@@ -171,14 +193,14 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     no_odiag, no_comp = px4_lacks(params, slot, "ODIAG"), px4_lacks(params, slot, "COMP")
     # what the log's firmware cannot take of this model: said together, with the one refit that avoids both
     lacking, refit = [], []
-    if cal.interference is not None and (no_comp or no_odiag):
-        # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from
-        # v.1.11.0"); with it but no ODIAG (VehicleMagnetometer.cpp on the driver's MAGIOCSSCALE: "vect = vect +
-        # _power * _power_compensation[uorb_index]; vect = _mag_rotation[uorb_index] * vect;") the term is added
-        # after the driver's scale S0, so a raw-reading term S0^-1 A^T c written as Correct() takes it is wrong
+    unsure_comp = px4_diagonal_form(params, slot) == "unsure"
+    if cal.interference is not None and (no_comp or unsure_comp):
+        # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from v.1.11.0")
         why = (f"no CAL_MAG{slot}_*COMP (power compensation) to write it to" if no_comp else
-               f"CAL_MAG{slot}_*COMP but no CAL_MAG{slot}_*ODIAG: a firmware that adds the power compensation after "
-               "its driver's scale, not to the raw reading as the written term is")
+               f"CAL_MAG{slot}_*COMP but neither CAL_MAG{slot}_*ODIAG nor CAL_MAG{slot}_PRIO, which a firmware adding "
+               "the term to the raw reading (the sensors module's MagnetometerCalibration, as written) and one adding "
+               "it after its driver's scale (VehicleMagnetometer on MAGIOCSSCALE) both show: the log's parameters do "
+               "not tell which (its firmware's source at the logged ver_sw does)")
         lacking.append(f"the fit has a {cal.interference['signal']} term but the log's PX4 has {why}")
         refit.append("--interference no")
     found = _onboard_form(params, "px4", slot)          # S0, o0 as export writes them back for identity

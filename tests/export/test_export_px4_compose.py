@@ -250,13 +250,14 @@ def test_stream_without_device_id_gets_its_slots_logged_id(tmp_path):
 
 @pytest.mark.parametrize("odiag,comp,match", [
     (False, False, "no CAL_MAG0_\\*COMP \\(power compensation\\)"),
-    (False, True, "CAL_MAG0_\\*COMP but no CAL_MAG0_\\*ODIAG: a firmware that adds the power compensation after"),
+    (False, True, "CAL_MAG0_\\*COMP but neither CAL_MAG0_\\*ODIAG nor CAL_MAG0_PRIO, .*do not tell which"),
 ])
 def test_current_term_refused_where_the_firmware_cannot_take_it_as_written(tmp_path, odiag, comp, match):
     """A current term goes into CAL_MAGn_*COMP as Correct() adds it, to the raw reading before offset and scale
     (S0^-1 A^T c, tested with a levelled external magnetometer above). A firmware without CAL_MAGn_*COMP (before PX4
-    1.11) cannot take it; one with it but no ODIAG (VehicleMagnetometer on the driver's MAGIOCSSCALE) adds it after
-    the driver's scale: both refused, naming --interference no."""
+    1.11) cannot take it; one with it but neither ODIAG nor PRIO may add it after the driver's scale
+    (VehicleMagnetometer on MAGIOCSSCALE) or to the raw reading (MagnetometerCalibration's first form), which its
+    parameters do not tell: both refused, naming --interference no."""
     params = onboard(odiag=odiag, rot=0)
     if not comp:
         for a in "XYZ":
@@ -352,3 +353,27 @@ def test_a_diagonal_only_firmware_costs_the_dropped_off_diagonals_and_rotation_t
     raw = (body @ np.linalg.inv(w).T + H) @ np.linalg.inv(a @ s0).T + O0
     err = (level_heading_deg(px4_applies(raw, p, applied_rotation)) - level_heading_deg(body) + 180.0) % 360.0 - 180.0
     assert 5.0 < total < 5.7 and abs(np.abs(err).max() - total) < 0.05
+
+
+def test_current_term_written_for_the_sensors_modules_diagonal_calibration(tmp_path):
+    """CAL_MAGn_*COMP and _PRIO but no ODIAG: the sensors module's MagnetometerCalibration (Correct: R (S ((r + power
+    COMP) - OFF)), S diagonal), which takes the raw-reading term S0^-1 A^T c as written: the parameters PX4's way give
+    the truth to float32, and the file's header says that form, not the driver's. Before, refused ("adds the power
+    compensation after its driver's scale", false for this firmware)."""
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0, extra={"CAL_MAG0_PRIO": 75})
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    r = raw_readings(seed=11)
+    amps = np.linspace(5.0, 60.0, r.shape[0])
+    logged = (r - O0) @ s0.T                          # external, CAL_MAG0_ROT 0, board not levelled
+    c = np.array([1.2e-4, -2.0e-4, 0.6e-4])           # gauss per A, logged frame
+    w = np.diag([1.01, 0.98, 1.02])
+    truth = (logged - H - amps[:, None] * c) @ w.T
+    cal = residual(w, H, params, board=0, level=[0, 0, 0],
+                   interference={"signal": "current", "coefficients": c.tolist(), "units": "gauss per A"})
+    export_calibration(cal, "px4", tmp_path / "p.params")
+    text = (tmp_path / "p.params").read_text()
+    assert "MagnetometerCalibration::Correct" in text and "MAGIOCSSCALE" not in text
+    p = load_qgc_params(tmp_path / "p.params")
+    assert p["CAL_MAG_COMP_TYP"] == 2 and not any(k.endswith("ODIAG") for k in p)
+    assert np.abs(px4_applies(r, p, ENTRY[int(p["CAL_MAG0_ROT"])], amps) - truth).max() < FLOAT32_GAUSS
