@@ -43,7 +43,7 @@ import numpy as np
 from compasscal.flight.scoring import N_BLOCKS, coverage_weights, time_blocks
 from compasscal.flight.linear import features, moments, restriction, solve_moments, theta_matrix, unpack
 from compasscal.core.firmware import px4_lacks
-from compasscal.export.px4_compose import px4_odiag_loss
+from compasscal.export.px4_compose import px4_diagonal_form, px4_odiag_loss
 from compasscal.export.rotation import calibration_dip_deg
 from compasscal.flight.inputs import flight_provenance
 from compasscal.flight.workflow import to_calibration
@@ -159,12 +159,14 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
 def px4_untakeable(onboard: dict | None) -> frozenset[str]:
     """MAGFit's fits whose parameters a PX4 firmware lacks, as the parameters its log records (``onboard``: the
     compass stream's) show (``core.firmware.px4_lacks``): the motor term where it has no CAL_MAGn_*COMP (PX4 before
-    1.11) or adds it after its driver's scale (CAL_MAGn_*COMP without ODIAG). The rule ``compasscal.export.
-    px4_compose`` holds compasscal's residual-mode models to, the same for MAGFit's; the off-diagonals a firmware
-    without ODIAG cannot take are judged per fit by their heading cost (``magfit_fits``' ``odiag_loss``)."""
+    1.11) or its parameters do not tell where it adds it (``export.px4_compose.px4_diagonal_form`` "unsure"). The
+    rule ``compasscal.export.px4_compose`` holds compasscal's residual-mode models to, the same for MAGFit's; the
+    off-diagonals a firmware without ODIAG cannot take are judged per fit by their heading cost (``magfit_fits``'
+    ``odiag_loss``)."""
     onboard = onboard or {}
     params, slot = onboard.get("parameters") or {}, onboard.get("index")
-    if onboard.get("autopilot") != "px4" or not (px4_lacks(params, slot, "COMP") or px4_lacks(params, slot, "ODIAG")):
+    if onboard.get("autopilot") != "px4" or not (px4_lacks(params, slot, "COMP")
+                                                 or px4_diagonal_form(params, slot) == "unsure"):
         return frozenset()
     return frozenset(f"{fit} + MOT" for fit in ("offsets", "scale", "iron"))
 
@@ -198,9 +200,10 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
     alone: each of N_BLOCKS contiguous time blocks predicted by MAGFit's fits of the others, every fit scored by the
     plain RMS of its held-back residual weighted by the coverage weights of all these samples; the fit with the
     lowest score among those valid (MAGFit's ranges; with ``limits``, the firmware's, and not one of
-    ``untakeable``, fits whose parameters the log's firmware lacks, nor one whose off-diagonals it cannot take cost
-    more than the export allows, ``odiag_loss``, by which every fit is scored as that firmware applies it) when fitted
-    on all of them.
+    ``untakeable``, fits whose parameters the log's firmware lacks, nor one that firmware cannot take as fitted at a
+    cost above what the export allows, ``odiag_loss``) when fitted on all of them. The fits are ranked as fitted, as
+    compasscal's ``fit_flight`` ranks its models (it knows no firmware), and returned as that firmware applies them
+    (``odiag_loss``), as compasscal's per-fold fit is scored.
     (chosen fit or None when none is valid, {fit name: score}). No simpler-within rule: MAGFit's own pick is the
     lowest residual."""
     n = raw.shape[0]
@@ -209,8 +212,7 @@ def magfit_choice(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | No
     for k in range(N_BLOCKS):
         test, train = block == k, block != k
         s_test = None if signal is None else signal[test]
-        for mf in magfit_fits(raw[train], expected[train], None if signal is None else signal[train], units,
-                              odiag_loss=odiag_loss):
+        for mf in magfit_fits(raw[train], expected[train], None if signal is None else signal[train], units):
             r.setdefault(mf.name, np.full(n, np.nan))[test] = np.linalg.norm(
                 mf.apply(raw[test], s_test) - expected[test], axis=1)
     w, _ = coverage_weights(expected)

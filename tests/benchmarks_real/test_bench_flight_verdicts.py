@@ -132,8 +132,11 @@ def test_residual_mode_is_fit_only_only_where_the_export_composes_no_model():
     motor = {"offsets + MOT", "scale + MOT", "iron + MOT"}
     # soft iron is judged per fit by what dropping its off-diagonals costs (heldout's odiag_loss), not by name
     assert BF.px4_untakeable(onboard) == motor
-    params.update({f"CAL_MAG0_{a}COMP": 0.0 for a in "XYZ"})          # COMP added after the driver's scale
+    params.update({f"CAL_MAG0_{a}COMP": 0.0 for a in "XYZ"})          # where COMP is added: not told
     assert BF.px4_untakeable(onboard) == motor
+    params["CAL_MAG0_PRIO"] = 50                                       # the sensors module's: the raw reading
+    assert BF.px4_untakeable(onboard) == frozenset()
+    del params["CAL_MAG0_PRIO"]
     params.update({f"CAL_MAG0_{a}ODIAG": 0.0 for a in "XYZ"})
     assert BF.px4_untakeable(onboard) == frozenset()
 
@@ -159,7 +162,8 @@ def test_off_diagonals_a_firmware_cannot_take_hold_both_methods_to_the_exports_r
     from compasscal.flight import simulated_log
     from compasscal.simulation.flight import simulate_flight
     samples = BF.prepare_samples(simulated_log(simulate_flight(seed=3, duration_s=120.0)[0]), 0)
-    e = np.diag([1.05, 0.95, 1.0])                     # what the firmware applies to a fit with off-diagonals
+    # what the firmware applies to a fit with off-diagonals; not symmetric, so that a transposed E shows
+    e = np.array([[1.05, 0.03, 0.0], [-0.02, 0.95, 0.01], [0.0, 0.004, 1.0]])
 
     def loss(w):                                       # off-diagonals cost 100 deg per unit: soft iron refused
         off = float(np.abs(w - np.diag(np.diag(w))).max())
@@ -172,3 +176,12 @@ def test_off_diagonals_a_firmware_cannot_take_hold_both_methods_to_the_exports_r
     assert not np.allclose(res["r"]["compasscal iron"], plain["r"]["compasscal iron"])     # scored as applied
     assert not np.allclose(res["r"]["iron"], plain["r"]["iron"])
     assert np.isfinite(res["r"][PER_FOLD]).all() and not any(m.startswith(("iron", "rotation")) for m in res["models"])
+    # applied means E times each corrected field, for compasscal's fits (``applied``) and MAGFit's alike
+    out = np.random.default_rng(1).normal(size=(6, 3))
+    assert np.allclose(BF.applied(out, np.ones((3, 3)), loss), np.einsum("ij,nj->ni", e, out))
+    b = samples.expected_body(0.0)
+    as_fitted = {mf.name: mf for mf in BF.magfit_fits(samples.raw, b, samples.signal, samples.units)}
+    for mf in BF.magfit_fits(samples.raw, b, samples.signal, samples.units, odiag_loss=loss):
+        if mf.name == "iron":
+            x = as_fitted["iron"].apply(samples.raw, samples.signal)
+            assert np.allclose(mf.apply(samples.raw, samples.signal), np.einsum("ij,nj->ni", e, x))
