@@ -259,7 +259,8 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
 def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarray, float] | None:
     """For a residual ``w`` of a PX4 log (provenance ``prov``) whose firmware has no CAL_MAGn_*ODIAG: (E, cost), the
     firmware's calibrated field being ``E`` applied to the one ``w`` gives once composed (``px4_composed`` drops the
-    off-diagonals it cannot take) and its worst heading change at level at ``dip_deg``; None where the firmware has
+    off-diagonals it cannot take and writes the rotation it takes: ``_diagonal_loss``) and its worst heading change
+    at level at ``dip_deg``, the two losses' total; None where the firmware has
     them or the log does not record what the composition needs (``px4_composed`` refuses that, naming it). The rule
     the benchmarks hold every method's residual fits to (``benchmarks/bench_flight.py``)."""
     slot, params = prov.get("calibration_slot"), prov.get("onboard_parameters") or {}
