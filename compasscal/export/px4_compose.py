@@ -19,10 +19,14 @@ without a parameter logs none of its names: ``core.firmware.px4_lacks``):
   _scale.x_offset) * _scale.x_scale``: a diagonal S0) and src/modules/sensors/voted_sensors_update.cpp ``mag_poll``
   rotated it: ``vect = _mag_rotation[i] * vect``; a scale with off-diagonals cannot be written, a diagonal one is
   (its loss costed, below). Such a firmware has no CAL_MAGn_*COMP (before PX4 1.11, docs.px4.io "Compass Power
-  Compensation": "releases from v.1.11.0"), or, where it has (VehicleMagnetometer.cpp of 2020, still on the
-  driver's MAGIOCSSCALE: ``vect = vect + _power * _power_compensation[uorb_index]; vect =
-  _mag_rotation[uorb_index] * vect;``), adds it after the driver's scale, not where ``Correct`` adds the term
-  export writes: a fit's current term is refused for either.
+  Compensation": "releases from v.1.11.0"): a fit's current term is refused.
+* without ODIAG but with CAL_MAGn_*COMP and CAL_MAGn_PRIO, the sensors module's MagnetometerCalibration
+  (src/modules/sensors/vehicle_magnetometer/MagnetometerCalibration.cpp ``Correct``: ``_rotation * (_scale * ((data
+  + _power * _power_compensation) - _offset))``, ``_scale`` diagonal; sensor_mag raw): ``Correct``'s form with a
+  diagonal scale, the current term written as for the library. With COMP but no PRIO it may be that class's first
+  form (CAL_MAGx_EN) or VehicleMagnetometer still on the driver's MAGIOCSSCALE (``vect = vect + _power *
+  _power_compensation[uorb_index]; vect = _mag_rotation[uorb_index] * vect;``: the term after the driver's scale),
+  which the parameters do not tell apart: a current term is refused, saying so (``px4_diagonal_form``).
 * ``A``: an internal magnetometer (CAL_MAGn_ROT -1) gets the board rotation with its levelling, ``R_level
   R(SENS_BOARD_ROT)`` in every version (voted_sensors_update.cpp ``parameters_update``: ``_board_rotation =
   board_rotation_offset * _board_rotation``; Magnetometer.cpp ``set_rotation``); an external one ``R(CAL_MAGn_ROT)``
@@ -33,13 +37,15 @@ A residual fit ``W (b - h - c s)`` is then ``W A S0 (r - o0 - S0^-1 A^T h - S0^-
 raw reading with matrix ``W A S0`` (into the axes W maps into), offset ``o0 + S0^-1 A^T h`` and interference
 ``S0^-1 A^T c`` (``Correct``'s raw-reading term), which the exporter writes as it writes any fit of raw
 ``sensor_mag`` (its rotation into CAL_MAGn_ROT where PX4 takes one, what it cannot carry costed). For a firmware
-without CAL_MAGn_*ODIAG the composed scale's off-diagonals are dropped and what that costs is judged as a rotation
-loss is: the worst heading change at level at the recording's dip, refused above --max-heading-error, stated
-below it. ``px4_composed`` makes it, or refuses (ResidualRefused) naming what the log does not record: the slot's
-CAL_MAGn_* parameters, internal or external, SENS_BOARD_ROT, the release where an external magnetometer sits on a
-levelled board; or a correction PX4 applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias
-estimator MBE_ENABLE, an active power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term
-the firmware cannot take (above). A stream without a device id (vehicle_magnetometer before PX4 1.10,
+without CAL_MAGn_*ODIAG the composed matrix is written as that firmware applies it, a diagonal scale after the
+rotation it takes (an internal magnetometer's fixed A, an external one's nearest CAL_MAGn_ROT entry), and what the
+dropped off-diagonals and rotation cost together (``_diagonal_loss``) is judged once: the worst heading change at
+level at the recording's dip, refused above --max-heading-error, stated below it. ``px4_composed`` makes it, or
+refuses (ResidualRefused) naming what the log does not record: the slot's CAL_MAGn_* parameters, internal or
+external, SENS_BOARD_ROT, the release where an external magnetometer sits on a levelled board; or a correction PX4
+applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias estimator MBE_ENABLE, an active
+power compensation CAL_MAG_COMP_TYP with nonzero CAL_MAGn_*COMP), or a current term the firmware cannot take
+(above). A stream without a device id (vehicle_magnetometer before PX4 1.10,
 sensor_combined) is the slot's sensor (the reader's rule, ``io.ulog``): the slot's logged CAL_MAGn_ID is written.
 """
 
@@ -51,14 +57,16 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ExportError
-from ..core.firmware import (PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, px4_external, px4_lacks, px4_level_matrix,
-                             px4_mag_level_matrix)
+from ..core.firmware import (PX4_ATTITUDE_FRAME, ROTATION_TOL_DEG, nearest_entry, px4_external, px4_lacks,
+                             px4_level_matrix, px4_mag_level_matrix)
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.px4_release import PX4_LEVELS_EXTERNAL_SINCE, px4_levels_external, px4_release
 from ..core.units import convert_field
 from ..data.calibration import Calibration, Frame
 from ..data.provenance import read_provenance
-from ..geometry.orientations import BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_heading_cost_deg
+from ..geometry.orientations import (BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_angle_deg,
+                                     rotation_heading_cost_deg)
+from ..geometry.rotations import polar_decomposition
 from .onboard import _onboard_form
 from .rotation import calibration_dip_deg
 
@@ -116,6 +124,23 @@ def _applied_rotation(prov: dict[str, Any], params: dict[str, Any], slot: int) -
     return px4_mag_level_matrix(prov) @ r
 
 
+def px4_diagonal_form(params: dict[str, Any], slot: Any) -> str | None:
+    """How a PX4 without CAL_MAGn_*ODIAG (a diagonal scale) applies CAL_MAG{slot}_*, as its logged parameters show
+    (None where it has ODIAG): "driver" without CAL_MAGn_*COMP (before PX4 1.11: the driver's MAGIOCSSCALE, the
+    sensors module rotating after it); "sensors" with COMP and CAL_MAGn_PRIO, the sensors module's
+    MagnetometerCalibration (vehicle_magnetometer/MagnetometerCalibration.cpp reads CAL_MAGx_PRIO; ``Correct``:
+    ``_rotation * (_scale * ((data + _power * _power_compensation) - _offset))``: the power term on the raw reading,
+    as export writes it); "unsure" with COMP but no PRIO: that class's first form (it read CAL_MAGx_EN) or
+    VehicleMagnetometer on the driver's MAGIOCSSCALE (``vect = vect + _power * _power_compensation[uorb_index];
+    vect = _mag_rotation[uorb_index] * vect;``: the term after the driver's scale), which the parameters do not
+    tell apart."""
+    if not px4_lacks(params, slot, "ODIAG"):
+        return None
+    if px4_lacks(params, slot, "COMP"):
+        return "driver"
+    return "sensors" if f"CAL_MAG{slot}_PRIO" in params else "unsure"
+
+
 def composed_notes(cal: Calibration) -> list[str]:
     """What ``px4_composed`` said of the calibration it made (warnings of the export), none for any other."""
     return list(cal.metadata.get(_NOTES) or []) if isinstance(cal.metadata, dict) else []
@@ -168,14 +193,14 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     no_odiag, no_comp = px4_lacks(params, slot, "ODIAG"), px4_lacks(params, slot, "COMP")
     # what the log's firmware cannot take of this model: said together, with the one refit that avoids both
     lacking, refit = [], []
-    if cal.interference is not None and (no_comp or no_odiag):
-        # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from
-        # v.1.11.0"); with it but no ODIAG (VehicleMagnetometer.cpp on the driver's MAGIOCSSCALE: "vect = vect +
-        # _power * _power_compensation[uorb_index]; vect = _mag_rotation[uorb_index] * vect;") the term is added
-        # after the driver's scale S0, so a raw-reading term S0^-1 A^T c written as Correct() takes it is wrong
+    unsure_comp = px4_diagonal_form(params, slot) == "unsure"
+    if cal.interference is not None and (no_comp or unsure_comp):
+        # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from v.1.11.0")
         why = (f"no CAL_MAG{slot}_*COMP (power compensation) to write it to" if no_comp else
-               f"CAL_MAG{slot}_*COMP but no CAL_MAG{slot}_*ODIAG: a firmware that adds the power compensation after "
-               "its driver's scale, not to the raw reading as the written term is")
+               f"CAL_MAG{slot}_*COMP but neither CAL_MAG{slot}_*ODIAG nor CAL_MAG{slot}_PRIO, which a firmware adding "
+               "the term to the raw reading (the sensors module's MagnetometerCalibration, as written) and one adding "
+               "it after its driver's scale (VehicleMagnetometer on MAGIOCSSCALE) both show: the log's parameters do "
+               "not tell which (its firmware's source at the logged ver_sw does)")
         lacking.append(f"the fit has a {cal.interference['signal']} term but the log's PX4 has {why}")
         refit.append("--interference no")
     found = _onboard_form(params, "px4", slot)          # S0, o0 as export writes them back for identity
@@ -196,11 +221,13 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     if no_odiag:
         dip = calibration_dip_deg(cal)
         dip = DEFAULT_DIP_DEG if dip is None else dip
-        error, cost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
-        matrix = error @ matrix
+        matrix, _, cost, lost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
+        turn = ("SENS_BOARD_ROT (fixed) cannot carry" if px4_external(prov)[0] is False
+                else f"the nearest CAL_MAG{slot}_ROT entry leaves out")
         dropped = (f"the composed scale's off-diagonal terms, which the log's PX4 cannot take (it has no "
-                   f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), cost up to {cost:.3f} deg of heading at level "
-                   f"(dip {dip:.0f} deg) when dropped")
+                   f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), dropped together with the {lost:.3f} deg of "
+                   f"its rotation that {turn}, cost up to {cost:.3f} deg of heading at level in "
+                   f"total (dip {dip:.0f} deg)")
         if cost > max_heading_error_deg:
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
             lacking.append(f"{dropped}, more than --max-heading-error {max_heading_error_deg:g} deg")
@@ -232,7 +259,8 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
 def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarray, float] | None:
     """For a residual ``w`` of a PX4 log (provenance ``prov``) whose firmware has no CAL_MAGn_*ODIAG: (E, cost), the
     firmware's calibrated field being ``E`` applied to the one ``w`` gives once composed (``px4_composed`` drops the
-    off-diagonals it cannot take) and its worst heading change at level at ``dip_deg``; None where the firmware has
+    off-diagonals it cannot take and writes the rotation it takes: ``_diagonal_loss``) and its worst heading change
+    at level at ``dip_deg``, the two losses' total; None where the firmware has
     them or the log does not record what the composition needs (``px4_composed`` refuses that, naming it). The rule
     the benchmarks hold every method's residual fits to (``benchmarks/bench_flight.py``)."""
     slot, params = prov.get("calibration_slot"), prov.get("onboard_parameters") or {}
@@ -245,24 +273,31 @@ def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarra
         a = _applied_rotation(prov, params, int(slot))
     except ResidualRefused:
         return None
-    return _diagonal_loss(np.asarray(w, dtype=np.float64), a, found[0], prov, dip_deg)
+    _, error, cost, _ = _diagonal_loss(np.asarray(w, dtype=np.float64), a, found[0], prov, dip_deg)
+    return error, cost
 
 
 def _diagonal_loss(w: np.ndarray, a: np.ndarray, s0: np.ndarray, prov: dict,
-                   dip_deg: float) -> tuple[np.ndarray, float]:
-    """(E, cost) of ``px4_odiag_loss`` for the residual ``w`` composed as ``w A S0``: the scale the export writes, in
-    the frame CAL_MAGn_ROT acts in, with its off-diagonals dropped. An external magnetometer's rotation is rewritten
-    (CAL_MAGn_ROT): its scale is the polar factor; an internal one keeps A on the left and the export writes the
-    symmetric part of ``A^T w A S0`` (its rotation, which SENS_BOARD_ROT cannot carry, is costed apart)."""
+                   dip_deg: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(applied, E, cost, lost_deg) of the residual ``w`` composed as ``M = w A S0`` for a firmware with a diagonal
+    scale only: ``applied`` what the export writes and that firmware applies to the raw reading, ``B D`` (B the
+    rotation it applies: an internal magnetometer's A, fixed by SENS_BOARD_ROT; an external one's ``L R(entry)``, the
+    orientation entry nearest M's rotation, a pre-1.11 firmware taking no custom angles, L its levelling), D the
+    diagonal minimising ``|B D M^-1 - I|`` (so the polar factor's dropped second-order off-diagonals are not
+    silent); ``E = applied M^-1`` the error of the firmware's field against the fit's, ``cost`` its worst heading
+    change at level at ``dip_deg``: the total of the dropped off-diagonals and the dropped or rounded rotation,
+    costed once; ``lost_deg`` the angle of the rotation part the firmware does not carry."""
     matrix = w @ a @ s0
     if px4_external(prov)[0] is False:
-        m = a.T @ matrix
-        sym = 0.5 * (m + m.T)
-        applied = a @ (m - sym + np.diag(np.diag(sym)))
+        fixed = a
     else:
-        u, sv, vt = np.linalg.svd(matrix)
-        sym = vt.T @ np.diag(sv) @ vt                    # matrix = (u vt) sym
-        applied = (u @ vt) @ np.diag(np.diag(sym))
-    # the firmware's field from a raw reading is E applied to the wanted one: E = applied matrix^-1
-    error = applied @ np.linalg.inv(matrix)
-    return error, rotation_heading_cost_deg(error, dip_deg)
+        level = px4_mag_level_matrix(prov)
+        r, _ = polar_decomposition(level.T @ matrix)
+        fixed = level @ nearest_entry(r, dip_deg)[0].matrix
+    inv = np.linalg.inv(matrix)
+    # E = sum_i d_i (B e_i)(e_i^T M^-1): linear in D's three entries, least squares against the identity
+    basis = np.stack([np.outer(fixed[:, i], inv[i]).ravel() for i in range(3)], axis=1)
+    applied = fixed @ np.diag(np.linalg.lstsq(basis, np.eye(3).ravel(), rcond=None)[0])
+    error = applied @ inv
+    lost = float(rotation_angle_deg(polar_decomposition(error)[0]))
+    return applied, error, rotation_heading_cost_deg(error, dip_deg), lost

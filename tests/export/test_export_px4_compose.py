@@ -250,13 +250,14 @@ def test_stream_without_device_id_gets_its_slots_logged_id(tmp_path):
 
 @pytest.mark.parametrize("odiag,comp,match", [
     (False, False, "no CAL_MAG0_\\*COMP \\(power compensation\\)"),
-    (False, True, "CAL_MAG0_\\*COMP but no CAL_MAG0_\\*ODIAG: a firmware that adds the power compensation after"),
+    (False, True, "CAL_MAG0_\\*COMP but neither CAL_MAG0_\\*ODIAG nor CAL_MAG0_PRIO, .*do not tell which"),
 ])
 def test_current_term_refused_where_the_firmware_cannot_take_it_as_written(tmp_path, odiag, comp, match):
     """A current term goes into CAL_MAGn_*COMP as Correct() adds it, to the raw reading before offset and scale
     (S0^-1 A^T c, tested with a levelled external magnetometer above). A firmware without CAL_MAGn_*COMP (before PX4
-    1.11) cannot take it; one with it but no ODIAG (VehicleMagnetometer on the driver's MAGIOCSSCALE) adds it after
-    the driver's scale: both refused, naming --interference no."""
+    1.11) cannot take it; one with it but neither ODIAG nor PRIO may add it after the driver's scale
+    (VehicleMagnetometer on MAGIOCSSCALE) or to the raw reading (MagnetometerCalibration's first form), which its
+    parameters do not tell: both refused, naming --interference no."""
     params = onboard(odiag=odiag, rot=0)
     if not comp:
         for a in "XYZ":
@@ -319,3 +320,60 @@ def test_shared_residual_logs_export_what_the_fit_applies(tmp_path, name):
     rotation = ENTRY[p.get("CAL_MAG0_ROT", params["CAL_MAG0_ROT"])] if external else a
     assert not np.allclose([p[f"CAL_MAG0_{x}OFF"] for x in "XYZ"], [params[f"CAL_MAG0_{x}OFF"] for x in "XYZ"])
     assert np.abs(px4_applies(raw, p, rotation) - cal.apply(logged)).max() < FLOAT32_GAUSS
+
+
+@pytest.mark.parametrize("external", [False, True])
+def test_a_diagonal_only_firmware_costs_the_dropped_off_diagonals_and_rotation_together(tmp_path, external):
+    """Reviewer's case (rev1): W = Rz(2.8 deg) x soft iron 0.026 on a PX4 without CAL_MAGn_*ODIAG. Dropping the
+    off-diagonals and dropping (internal: SENS_BOARD_ROT is fixed) or rounding (external: the nearest CAL_MAG0_ROT
+    entry) the rotation each cost ~2.8 deg, together ~5.6 deg: costed once, in total, against --max-heading-error
+    (before, each alone passed the default 3 deg and the file stated 2.81 / 2.81). Above the limit refused; below
+    it written with the total stated, which is the worst heading error of the written parameters applied PX4's way
+    (to the 0.05 deg a 0.25-deg yaw grid and float32 parameters allow)."""
+    from compasscal.export.options import ExportOptions
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0 if external else -1)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    a = ENTRY[0] if external else ENTRY[2]
+    soft = 0.026
+    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
+    cal = residual(w, H, params, board=0 if external else 2, level=[0, 0, 0])
+    with pytest.raises(ResidualRefused, match="in total .*more than --max-heading-error 3 deg"):
+        export_calibration(cal, "px4", tmp_path / "k.params")
+    assert not (tmp_path / "k.params").exists()
+    notes = export_calibration(cal, "px4", tmp_path / "p.params", options=ExportOptions(max_heading_error_deg=5.7))
+    stated = [n for n in notes if "in total" in n]
+    assert len(stated) == 1 and not any("orientation" in n and "unexpressed" in n for n in notes)
+    total = float(stated[0].split("cost up to ")[1].split(" deg")[0])
+    p = load_qgc_params(tmp_path / "p.params")
+    applied_rotation = ENTRY[int(p["CAL_MAG0_ROT"])] if external else a
+    yaw = np.radians(np.arange(0.0, 360.0, 0.25))
+    body = 0.45 * np.column_stack([np.cos(np.radians(60)) * np.cos(yaw), -np.cos(np.radians(60)) * np.sin(yaw),
+                                   np.full_like(yaw, np.sin(np.radians(60)))])
+    raw = (body @ np.linalg.inv(w).T + H) @ np.linalg.inv(a @ s0).T + O0
+    err = (level_heading_deg(px4_applies(raw, p, applied_rotation)) - level_heading_deg(body) + 180.0) % 360.0 - 180.0
+    assert 5.0 < total < 5.7 and abs(np.abs(err).max() - total) < 0.05
+
+
+def test_current_term_written_for_the_sensors_modules_diagonal_calibration(tmp_path):
+    """CAL_MAGn_*COMP and _PRIO but no ODIAG: the sensors module's MagnetometerCalibration (Correct: R (S ((r + power
+    COMP) - OFF)), S diagonal), which takes the raw-reading term S0^-1 A^T c as written: the parameters PX4's way give
+    the truth to float32, and the file's header says that form, not the driver's. Before, refused ("adds the power
+    compensation after its driver's scale", false for this firmware)."""
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0, extra={"CAL_MAG0_PRIO": 75})
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    r = raw_readings(seed=11)
+    amps = np.linspace(5.0, 60.0, r.shape[0])
+    logged = (r - O0) @ s0.T                          # external, CAL_MAG0_ROT 0, board not levelled
+    c = np.array([1.2e-4, -2.0e-4, 0.6e-4])           # gauss per A, logged frame
+    w = np.diag([1.01, 0.98, 1.02])
+    truth = (logged - H - amps[:, None] * c) @ w.T
+    cal = residual(w, H, params, board=0, level=[0, 0, 0],
+                   interference={"signal": "current", "coefficients": c.tolist(), "units": "gauss per A"})
+    export_calibration(cal, "px4", tmp_path / "p.params")
+    text = (tmp_path / "p.params").read_text()
+    assert "MagnetometerCalibration::Correct" in text and "MAGIOCSSCALE" not in text
+    p = load_qgc_params(tmp_path / "p.params")
+    assert p["CAL_MAG_COMP_TYP"] == 2 and not any(k.endswith("ODIAG") for k in p)
+    assert np.abs(px4_applies(r, p, ENTRY[int(p["CAL_MAG0_ROT"])], amps) - truth).max() < FLOAT32_GAUSS
