@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.firmware import ardupilot_text
+from ..data.preprocess import Cleaned
 from ..data.provenance import is_vehicle_provenance, provenance_from_recording
 from ..data.recording import Recording
 from ..estimators.timing import kinematic_lag, shift_in_time
@@ -54,12 +55,13 @@ UNMEASURED_SLOW = ("the magnetometer's timing (too little fast rotation to measu
                    "beyond the searched range)")
 
 
-def measure(recording: Recording, fitted: Recording, field_body: np.ndarray) -> tuple[dict, float | None]:
+def measure(fitted: Recording, field_body: np.ndarray) -> tuple[dict, float | None]:
     """(lag figures for quality and notes, the lag to compensate or None) from a first fit's calibrated field
-    ``field_body`` on the cleaned recording ``fitted``."""
+    ``field_body`` on the cleaned recording ``fitted``: the rows the fit used, so that what the cleaning dropped
+    (rows recorded twice, NaN) decides nothing (``shifted`` resamples the same rows)."""
     if fitted.gyro_rad_s is None or fitted.t_s is None:
         return {}, None
-    if recording.metadata.get(THINNED):
+    if fitted.metadata.get(THINNED):
         # a thinned recording's rows are irregularly spaced in time, and the lag estimate from them is biased (a
         # spurious 2.5 ms "lag", compensated, moved the matrix 8 sigma from the full-data fit at 1 row in 107 kept)
         return {"unmeasured": UNMEASURED_THINNED}, None
@@ -70,15 +72,25 @@ def measure(recording: Recording, fitted: Recording, field_body: np.ndarray) -> 
     lag = estimate.lag_s
     info = {"lag_s": lag, "std_s": estimate.std_s, "sample_interval_s": dt, "compensated": False}
     compensate = abs(lag) >= max(LAG_MIN_SAMPLES * dt, LAG_SIGNIFICANCE_SIGMA * estimate.std_s) and \
-        recording.t_s is not None and bool(np.all(np.diff(recording.t_s) > 0))
+        bool(np.all(np.diff(fitted.t_s) > 0))
     return info, (lag if compensate else None)
 
 
 def shifted(recording: Recording, lag_s: float) -> Recording:
-    """The recording with its magnetometer resampled onto the other sensors' instants (extrapolated ends dropped)."""
+    """The (cleaned) recording with its magnetometer resampled onto the other sensors' instants (extrapolated ends
+    dropped)."""
     assert recording.t_s is not None  # a lag is measured only on a recording with time stamps
     mag, inside = shift_in_time(recording.mag, recording.t_s, lag_s)
     return replace(recording, mag=mag).select(inside)
+
+
+def shifted_cleaning(cleaned: Cleaned | None, lag_s: float) -> Cleaned:
+    """The cleaning of a first pass with its rows resampled (``shifted``), its notes kept: the compensated pass is
+    not cleaned again, and never resamples the input, whose NaN rows would spread to their neighbours in the
+    interpolation (counted as bad input: 584 for 292 NaN rows) and whose rows recorded twice would stop the
+    compensation by their repeated time stamps (every row of broad_03 twice: axis 2.7 deg for full-accel 1.5)."""
+    assert cleaned is not None   # every pass is made from a cleaning (``run._fit_pass``)
+    return replace(cleaned, recording=shifted(cleaned.recording, lag_s))
 
 
 def refused_note(lag_s: float, exc: Exception) -> str:
@@ -247,4 +259,5 @@ def heading_cost_deg(field_body: np.ndarray, gyro_rad_s: np.ndarray | None, acce
 
 
 __all__ = ["LAG_MIN_SAMPLES", "LAG_SIGNIFICANCE_SIGMA", "GRAVITY_WINDOW_S", "LAG_COST_MAX_SAMPLES",
-           "measure", "shifted", "refused_note", "lag_statement", "notes_and_cost", "down_in_body", "heading_cost_deg"]
+           "measure", "shifted", "shifted_cleaning", "refused_note", "lag_statement", "notes_and_cost", "down_in_body",
+           "heading_cost_deg"]

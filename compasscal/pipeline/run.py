@@ -20,7 +20,7 @@ from ..core.errors import FitRefused, InputError
 from ..estimators.base import FitResult
 from ..io.csv_stream import THINNED
 from ..core.limits import EARTH_FIELD_UT
-from ..data.preprocess import clean, quasi_static_mask
+from ..data.preprocess import Cleaned, clean, quasi_static_mask
 from ..data.recording import Recording
 from ..core.units import likely_units
 from .attitudes import is_yaw_only
@@ -84,6 +84,8 @@ class _Pass:
     sample_static: np.ndarray | None = None
     #: fits the rotation check made on its training rows of the judged rows (``rotation_supported``), for reuse
     train_fits: dict = field(default_factory=dict)
+    #: the cleaning ``rec`` came from (a redo and the lag-compensated pass start from it, not cleaned again)
+    cleaning: Cleaned | None = None
 
     def judged(self) -> tuple[Recording, np.ndarray]:
         """The rows that judge and choose: the representative sample of a long recording, else every row."""
@@ -105,8 +107,8 @@ def _fit(model: str, rec: Recording, static: np.ndarray, field_strength: float |
 
 
 def _fit_pass(recording: Recording, model: str, field_strength: float | None, use_accel: bool,
-              max_heading_error_deg: float, progress, represent: bool = True) -> _Pass:
-    cleaned = clean(recording)
+              max_heading_error_deg: float, progress, represent: bool = True, cleaned: Cleaned | None = None) -> _Pass:
+    cleaned = clean(recording) if cleaned is None else cleaned
     rec = cleaned.recording
     notes = list(cleaned.notes)
     static = quasi_static_mask(rec) if use_accel else np.zeros(len(rec), dtype=bool)
@@ -173,7 +175,8 @@ def _fit_pass(recording: Recording, model: str, field_strength: float | None, us
     # on the pass that is handed out (twice, it made auto 30 % slower on a lag-compensated 1e6-row recording)
     chosen = model_order.by_bic(usable, verdicts)
     p = _Pass(rec, static, notes, order, candidates, verdicts, cov_field, rotation_check, chosen,
-              choice.Choice(chosen, {}), usable, recording, misfit_refs, references, train_fits=train_fits)
+              choice.Choice(chosen, {}), usable, recording, misfit_refs, references, train_fits=train_fits,
+              cleaning=cleaned)
     return p if rows is None else replace(p, sample=judged, sample_static=judged_static)
 
 
@@ -199,7 +202,7 @@ def _on_every_row(p: _Pass, model: str, field_strength: float | None, use_accel:
                         {n: fv for n, fv in iron_refs.items() if n != p.chosen})   # as the sample judged them
     if not verdict.usable:
         return _choose(_fit_pass(p.source, model, field_strength, use_accel, max_heading_error_deg, None,
-                                 represent=False), model)
+                                 represent=False, cleaned=p.cleaning), model)
     return replace(p, candidates={**p.candidates, p.chosen: every}, verdicts={**p.verdicts, p.chosen: verdict},
                    notes=p.notes + [represented.sample_note(len(sample), len(p.rec))])
 
@@ -290,7 +293,7 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
     first = _fit_pass(recording, *args, progress)
     # the calibrated field only where a lag can be measured (gyro and time): 20 ms per 1e6 rows otherwise unused
     timed = first.rec.gyro_rad_s is not None and first.rec.t_s is not None
-    lag_info, compensate = lag.measure(recording, first.rec, first.candidates[first.chosen].calibrated(first.rec.mag)
+    lag_info, compensate = lag.measure(first.rec, first.candidates[first.chosen].calibrated(first.rec.mag)
                                        if timed else first.rec.mag)
     p = first
     if compensate is not None:
@@ -299,7 +302,8 @@ def run_calibration(recording: Recording, *, model: str = "auto", field_strength
         # to absorb the lag), and lag-removed (PX4: EKF2_MAG_DELAY) 1.9 deg worse (broad_31 3.02 -> 3.78, broad_35
         # magnet 3.69 -> 4.43, broad_03 2.43 -> 2.74): the rotation is the mounting only on time-aligned data
         try:
-            p = _fit_pass(lag.shifted(recording, compensate), *args, None)
+            again = lag.shifted_cleaning(first.cleaning, compensate)   # the cleaned rows, not the input's
+            p = _fit_pass(again.recording, *args, None, cleaned=again)
             lag_info["compensated"] = True
         except FitRefused as exc:
             first.notes.append(lag.refused_note(compensate, exc))

@@ -1,0 +1,64 @@
+"""What the cleaning drops decides nothing after it: the lag is measured and compensated on the cleaned rows (a
+referee's file with every row twice gave another model, the lag not compensated; NaN rows were counted twice with a
+gyro), and an inf cell is treated as a NaN one (no raw numpy warning). Simulated, a magnetometer one sample late."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from compasscal.pipeline import run_calibration
+from compasscal.simulation import simulate
+
+#: every this many rows carries a bad cell
+EVERY = 50
+
+
+@pytest.fixture(scope="module")
+def late():
+    """6000 samples at 100 Hz, hand-held rates, the magnetometer a whole sample late (compensated: it is ~100
+    of its standard errors and a whole sample)."""
+    rec = simulate(6000, motion="sphere", duration_s=60.0, seed=4).recording
+    return replace(rec, mag=rec.mag[:-1], t_s=rec.t_s[1:], accel_mps2=rec.accel_mps2[1:],
+                   gyro_rad_s=rec.gyro_rad_s[1:], reference_heading_deg=None)
+
+
+@pytest.fixture(scope="module")
+def original(late):
+    return run_calibration(late).calibration
+
+
+def _same_model(a, b) -> None:
+    assert (a.model, a.frame) == (b.model, b.frame)
+    # the same rows fitted the same way: equal to float precision, not within a tolerance
+    np.testing.assert_allclose(a.offset, b.offset, rtol=0, atol=1e-12 * a.field_strength)
+    np.testing.assert_allclose(a.matrix, b.matrix, rtol=0, atol=1e-12)
+    assert a.field_strength == pytest.approx(b.field_strength, rel=1e-12)
+    assert a.quality["mag_lag_s"] == pytest.approx(b.quality["mag_lag_s"], rel=1e-12)
+
+
+def test_every_row_twice_gives_the_model_of_the_rows_once(late, original):
+    twice = np.repeat(np.arange(len(late)), 2)
+    doubled = replace(late.select(twice), source="twice")
+    cal = run_calibration(doubled).calibration
+    assert original.quality["mag_lag_s"] is not None   # compensated on the original ...
+    _same_model(cal, original)                           # ... and so on the file with every row twice
+    assert cal.quality["dropped"] == {"duplicate": len(late)}
+    assert any(f"{len(late)} duplicated samples dropped" in w for w in cal.warnings)
+
+
+@pytest.fixture(scope="module")
+def with_nan(late):
+    mag = late.mag.copy()
+    mag[::EVERY, 0] = np.nan
+    return replace(late, mag=mag)
+
+
+def test_nan_rows_are_counted_once_with_a_gyro(late, with_nan):
+    cal = run_calibration(with_nan).calibration
+    bad = len(range(0, len(late), EVERY))
+    assert cal.quality["mag_lag_s"] is not None   # resampled, and the resampling lost none of the NaN rows' neighbours
+    assert cal.quality["dropped"] == {"nan_or_inf": bad}
+    assert cal.quality["n_samples"] == len(late) - bad - 1   # the one resampled row beyond the end is not input's
