@@ -97,6 +97,21 @@ def describe_axes(M: np.ndarray) -> str:
     return ",".join(parts)
 
 
+def in_body(values: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Rows of sensor vectors ``values`` (N, 3) in body axes, ``M @ v`` each (``parse_axes``' mapping). A signed
+    permutation (every axis spec) moves and negates columns: a NaN or inf cell stays where its axis goes, as it was
+    (a product would spread inf * 0 = NaN to the row, with numpy's raw "invalid value" warning); any other rotation
+    is multiplied out, a non-finite cell making its row NaN (dropped as such by the cleaning)."""
+    v = np.asarray(values, dtype=np.float64)
+    M = np.asarray(M, dtype=np.float64)
+    column = np.argmax(np.abs(M), axis=1)
+    sign = M[np.arange(3), column]
+    if np.array_equal(np.abs(sign), np.ones(3)) and np.count_nonzero(M) == 3:
+        return v[:, column] * sign
+    with np.errstate(invalid="ignore"):
+        return v @ M.T
+
+
 #: the ``Recording.metadata`` key of the axes a reader gave (its ``metadata["axes"]``, which ``remap`` replaces with
 #: the mapping applied)
 READER_AXES_KEY = "reader_axes"
@@ -113,19 +128,19 @@ def remap(recording: Recording, mag_axes: str | np.ndarray | None = None,
         accel_axes = mag_axes
     M_mag = parse_axes(mag_axes)
     M_acc = parse_axes(accel_axes)
-    accel = None if recording.accel_mps2 is None else recording.accel_mps2 @ M_acc.T
-    gyro = None if recording.gyro_rad_s is None else recording.gyro_rad_s @ M_acc.T
+    accel = None if recording.accel_mps2 is None else in_body(recording.accel_mps2, M_acc)
+    gyro = None if recording.gyro_rad_s is None else in_body(recording.gyro_rad_s, M_acc)
     metadata = dict(recording.metadata)
     if isinstance(metadata.get("axes"), str):   # the reader's own axes ("frd", "sensor", "flu"), kept for provenance
         metadata.setdefault(READER_AXES_KEY, metadata["axes"])
     metadata["axes"] = {"mag": describe_axes(M_mag), "accel": describe_axes(M_acc)}
-    return dataclasses.replace(recording, mag=recording.mag @ M_mag.T, accel_mps2=accel, gyro_rad_s=gyro,
+    return dataclasses.replace(recording, mag=in_body(recording.mag, M_mag), accel_mps2=accel, gyro_rad_s=gyro,
                                metadata=metadata)
 
 
 
 
-__all__ = ["parse_axes", "describe_axes", "remap", "READER_AXES_KEY", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "accel_sign_factor",
+__all__ = ["parse_axes", "describe_axes", "in_body", "remap", "READER_AXES_KEY", "ACCEL_SIGNS", "ACCEL_SIGN_KEY", "accel_sign_factor",
            "as_specific_force", "to_body"]
 
 

@@ -6,7 +6,7 @@ Thresholds are named so users and tests can see them, as in ArduPilot's CompassC
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -72,6 +72,7 @@ class Cleaned:
 def clean(rec: Recording) -> Cleaned:
     """Drop rows with NaN/inf or impossible magnetometer readings, isolated outliers, duplicated samples (a
     repeated block, or a time stamp and reading seen before), saturated readings and repeated (stuck) readings."""
+    rec = _inf_as_nan(rec)
     mag = rec.mag
     n = len(rec)
     notes: list[str] = []
@@ -133,6 +134,20 @@ _DROP_NOTES = {
     "saturated": "{n} saturated samples dropped (the field exceeded the sensor's range: reduce the hard iron near the "
                  "sensor or use a larger range)",
 }
+
+
+def _inf_as_nan(rec: Recording) -> Recording:
+    """The recording with an inf accelerometer or gyro cell made NaN: no sensor read it, as none read a NaN, and every
+    later step then treats the two alike (an inf gyro cell stopped the lag's measurement, an inf accelerometer cell
+    the gravity it averages, where a NaN cell costs only its row; two rows alike with an inf were duplicates where two
+    with a NaN are not). The magnetometer's inf and NaN are dropped alike, as nan_or_inf."""
+    def finite_or_nan(values: np.ndarray | None) -> np.ndarray | None:
+        return values if values is None or not np.isinf(values).any() else np.where(np.isinf(values), np.nan, values)
+
+    accel, gyro = finite_or_nan(rec.accel_mps2), finite_or_nan(rec.gyro_rad_s)
+    if accel is rec.accel_mps2 and gyro is rec.gyro_rad_s:
+        return rec
+    return replace(rec, accel_mps2=accel, gyro_rad_s=gyro)
 
 
 def _time_is_the_loggers(rec: Recording) -> bool:

@@ -31,7 +31,7 @@ from ..core.errors import FitRefused, InputError
 from ..core.limits import EARTH_FIELD_UT
 from ..core.memory import release_memory
 from ..core.units import unit_to_ut
-from ..data.axes import ACCEL_SIGN_KEY, accel_sign_factor, parse_axes, to_body
+from ..data.axes import ACCEL_SIGN_KEY, accel_sign_factor, in_body, parse_axes, to_body
 from ..data.calibration import Calibration, CalibrationQuality
 from ..data.input_record import SignalRange, axes_used, with_input_record
 from ..data.provenance import TEXT_STREAM_FORMAT
@@ -137,8 +137,9 @@ class LiveSession:
     def ingest(self, batch: Samples) -> None:
         """Take a batch from the source: map its axes to body FRD, append it to the stream the refit calibrates and
         offer it to the thinned buffer the page draws; the accelerometer as specific force (--accel-sign)."""
-        batch = Samples(batch.mag @ self._mag_axes.T, self._accel_sign * (batch.accel_mps2 @ self._accel_axes.T),
-                        batch.gyro_rad_s @ self._accel_axes.T, batch.units, batch.t_s)
+        accel = self._accel_sign * in_body(batch.accel_mps2, self._accel_axes)
+        batch = Samples(in_body(batch.mag, self._mag_axes), accel, in_body(batch.gyro_rad_s, self._accel_axes),
+                        batch.units, batch.t_s)
         now = time.monotonic()
         with self._lock:
             self.stream.append(batch)
@@ -196,6 +197,8 @@ class LiveSession:
             mag, accel, gyro, t_s = self.stream.snapshot()
             if fitted:
                 self._fit_version = self.stream.version
+        seconds = getattr(self.source, "seconds", None)   # text lines: their time column read as a file's is
+        t_s = t_s if seconds is None else seconds(t_s)
         has_accel = np.isfinite(accel).all(axis=1).any()
         has_gyro = np.isfinite(gyro).all(axis=1).any()
         # negated on arrival, recorded as calibrate's reading records it: the convention check then advises undoing it

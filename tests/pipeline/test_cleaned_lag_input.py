@@ -4,11 +4,13 @@ gyro), and an inf cell is treated as a NaN one (no raw numpy warning). Simulated
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from compasscal.data.axes import remap
 from compasscal.pipeline import run_calibration
 from compasscal.simulation import simulate
 
@@ -62,3 +64,22 @@ def test_nan_rows_are_counted_once_with_a_gyro(late, with_nan):
     assert cal.quality["mag_lag_s"] is not None   # resampled, and the resampling lost none of the NaN rows' neighbours
     assert cal.quality["dropped"] == {"nan_or_inf": bad}
     assert cal.quality["n_samples"] == len(late) - bad - 1   # the one resampled row beyond the end is not input's
+
+
+def test_inf_is_treated_as_nan_without_a_numpy_warning(late, with_nan):
+    """inf in the magnetometer (through an axis mapping) and in the accelerometer and gyro: the model of NaN there."""
+    def bad_cells(value: float):
+        mag, accel, gyro = late.mag.copy(), late.accel_mps2.copy(), late.gyro_rad_s.copy()
+        mag[::EVERY, 0] = value
+        accel[7::EVERY, 1] = value
+        gyro[13::EVERY, 2] = -value
+        return remap(replace(late, mag=mag, accel_mps2=accel, gyro_rad_s=gyro), "flu")
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with_inf = bad_cells(np.inf)
+        assert np.isinf(with_inf.mag[::EVERY, 0]).all() and np.isfinite(with_inf.mag[::EVERY, 1:]).all()
+        cal_inf = run_calibration(with_inf).calibration
+    cal_nan = run_calibration(bad_cells(np.nan)).calibration
+    _same_model(cal_inf, cal_nan)
+    assert cal_inf.quality["dropped"] == cal_nan.quality["dropped"] == {"nan_or_inf": len(range(0, len(late), EVERY))}
