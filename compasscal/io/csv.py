@@ -25,7 +25,7 @@ from .csv_lines import data_row_line
 from .table_write import LARGE_VALUE, LARGE_VALUE_DIGITS, write_table  # noqa: F401  (public here too)
 # the column naming, public here too (``from compasscal.io.csv import column_key, find_columns, ...``)
 from .csv_columns import (_AXES, _HEADING, _PATTERNS, _TIME, _UNIT_SUFFIX, _say_which, _select_columns,  # noqa: F401
-                          column_key, find_columns, unit_from_header)
+                          column_key, find_columns, time_column, unit_from_header)
 
 ACCEL_UNITS = ("auto", "g", "mps2")
 GYRO_UNITS = ("rad/s", "deg/s")
@@ -82,7 +82,17 @@ def _time_seconds(values: np.ndarray, name: str, path, evidence: TimeEvidence | 
 
 
 def time_scale(evidence: TimeEvidence, name: str, path) -> float:
-    """Seconds per unit of a time column: from its header, else inferred from the spacing (see _time_seconds)."""
+    """Seconds per unit of a time column: from its header, else inferred from the spacing (see _time_seconds), with
+    a warning naming the unit inferred."""
+    scale, inferred = time_scale_and_note(evidence, name)
+    if inferred:
+        warnings.warn(f"{Path(path).name}: {inferred}", stacklevel=5)
+    return scale
+
+
+def time_scale_and_note(evidence: TimeEvidence, name: str) -> tuple[float, str | None]:
+    """``time_scale``'s (seconds per unit, what to say of a unit inferred from the spacing, else None), for a reader
+    that says it its own way (``compasscal live``'s text lines: a note, not a warning from its thread)."""
     scale = _time_scale(name)
     steps = evidence.steps
     if scale == 1.0 and not _says_seconds(name) and steps.size >= MIN_STEPS_TO_INFER:
@@ -90,13 +100,11 @@ def time_scale(evidence: TimeEvidence, name: str, path) -> float:
         for factor, unit in _TIME_UNITS:
             if PLAUSIBLE_RATE_HZ[0] <= 1.0 / (spacing * factor) <= PLAUSIBLE_RATE_HZ[1]:
                 if factor != 1.0:
-                    warnings.warn(f"{Path(path).name}: column {name!r} read as {unit} (its median spacing "
-                                  f"{spacing:g} would be {1.0 / spacing:.3g} Hz in seconds, "
-                                  f"{1.0 / (spacing * factor):.3g} Hz in {unit}); name the column e.g. "
-                                  f"{name}_s or {name}_us to say which", stacklevel=5)
-                scale = factor
-                break
-    return scale
+                    return factor, (f"column {name!r} read as {unit} (its median spacing {spacing:g} would be "
+                                    f"{1.0 / spacing:.3g} Hz in seconds, {1.0 / (spacing * factor):.3g} Hz in {unit}); "
+                                    f"name the column e.g. {name}_s or {name}_us to say which")
+                return factor, None
+    return scale, None
 
 
 def _says_seconds(name: str) -> bool:
@@ -393,11 +401,9 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
                       "(no gx, gy, gz values): the option changes nothing; drop it, or name the gyro columns with "
                       "--columns", stacklevel=3)
     t = None
-    for name in _TIME:
-        if name in keys:
-            col = keys.index(name)
-            t = _time_seconds(column_block([col])[:, 0], header[col], path, time_evidence)
-            break
+    col = time_column(keys)
+    if col is not None:
+        t = _time_seconds(column_block([col])[:, 0], header[col], path, time_evidence)
     heading = None
     for name in _HEADING:
         if name in keys:

@@ -50,6 +50,13 @@ def find_columns(keys: list[str], quantity: str, strict: bool = False) -> list[i
     return None
 
 
+def time_column(keys: list[str]) -> int | None:
+    """The index of the time column among header ``keys`` (``column_key``'s): the first of ``_TIME`` the header has,
+    None without one. The one rule of every reader of a header (files, blocks, text lines arriving live)."""
+    name = next((k for k in _TIME if k in keys), None)
+    return None if name is None else keys.index(name)
+
+
 def column_names(columns: str) -> list[str]:
     """--columns' names, InputError unless 3 (mag), 6 (mag, accel) or 9 (mag, accel, gyro): checked per file by the
     reader and once per batch by fleet."""
@@ -67,8 +74,8 @@ def _select_columns(header: list[str], keys: list[str], columns: str | None, pat
         missing = [n for n in names if n not in header]
         if missing:
             raise InputError(f"{path}: column(s) {', '.join(missing)} not in header ({', '.join(header)})")
-        time_name = next((k for k in _TIME if k in keys), None)
-        refuse_reused_columns(names, None if time_name is None else header[keys.index(time_name)])
+        time_col = time_column(keys)
+        refuse_reused_columns(names, None if time_col is None else header[time_col])
         idx = [header.index(n) for n in names]
         selected = {"mag": idx[0:3], "accel": idx[3:6] or None, "gyro": idx[6:9] or None}
         refuse_other_quantity(header, selected, {q: find_columns(keys, q, strict=True) for q in _PATTERNS})

@@ -20,7 +20,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.units import normalise_unit
 from ..data.recording import require_time_order
-from .csv import _TIME, _decode, _parse_careful, _read_bytes, _read_numeric_fast, _time_seconds, unit_from_header
+from .csv import _decode, _parse_careful, _read_bytes, _read_numeric_fast, _time_seconds, time_column, unit_from_header
 from .csv_checks import unreadable_magnetometer_axis
 from .csv_lines import row_lines
 from .log import Attitude, Log, LogFormat, MagStream, series, sorted_unique
@@ -53,13 +53,12 @@ def read_csv_log(path: str | os.PathLike, *, units: str | None = None, flight: b
     n = mag.shape[0]
     unreadable_magnetometer_axis(mag, [header[i] for i in selected["mag"]], name)
     t = None
-    time_name = next((k for k in _TIME if k in keys), None)
-    if time_name is not None:
-        column = col(time_name)
-        assert column is not None  # the name is one of the keys
+    time_col = time_column(keys)
+    if time_col is not None:
+        column = column_block([time_col])[:, 0]
         if flight:
-            _flight_time_usable(column, header[keys.index(time_name)], name)
-        t = _time_seconds(column, header[keys.index(time_name)], path)
+            _flight_time_usable(column, header[time_col], name)
+        t = _time_seconds(column, header[time_col], path)
         require_time_order(t, name, line_of=row_lines(path))   # as read_recording: refused for every verb
     if t is None and flight:
         raise InputError(f"{name}: missing column(s) t (found: {', '.join(header)}); a flight CSV needs a time "

@@ -30,8 +30,8 @@ from ..data.recording import Recording, time_order_error
 from ..core.units import STANDARD_GRAVITY_MPS2
 # thin_recording, THINNED, thinning_keys: public here too (the thinned read's rows are thin_recording's)
 from .thinning import THINNED, _keep, _mark_thinned, _Repeats, thin_recording, thinning_keys, thinning_level
-from .csv import (_HEADING, _TIME, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _select_columns,
-                  column_key, plain_header, time_scale, unreadable_magnetometer_axis)
+from .csv import (_HEADING, LARGE_VALUE, LARGE_VALUE_DIGITS, TimeEvidence, _assemble, _select_columns,
+                  column_key, plain_header, time_column, time_scale, unreadable_magnetometer_axis)
 from .csv_lines import data_row_line
 
 #: files at least this large are read block by block (below it the whole-file reader is as fast and as lean)
@@ -92,10 +92,8 @@ def csv_layout(path: str | os.PathLike, columns: str | None = None) -> CsvLayout
     delimiter, header = plain
     keys = [column_key(h) for h in header]
     selected = _select_columns(header, keys, columns, path)
-    time_name = next((n for n in _TIME if n in keys), None)
     heading_name = next((n for n in _HEADING if n in keys), None)
-    return CsvLayout(str(path), header, keys, selected, delimiter, end + 1,
-                     None if time_name is None else keys.index(time_name),
+    return CsvLayout(str(path), header, keys, selected, delimiter, end + 1, time_column(keys),
                      None if heading_name is None else keys.index(heading_name))
 
 

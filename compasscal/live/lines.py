@@ -11,6 +11,13 @@ shown, never fatal):
   ``Uni:`` variant of the same nine values in m/s^2, rad/s and uT;
 * ``key=value`` pairs (``mx=1.2 my=-3 mz=40 ax=0 ...``, keys matched like CSV header names).
 
+Time: a CSV header's time column (``t``, ``time``, ``timestamp_us``, ...: the CSV reader's rule,
+``io.csv_columns.time_column``) is carried with each sample as the line holds it; ``LineParser.seconds`` makes the
+stream's column seconds as a file's is made (the unit its name says, else inferred from the spacing,
+``io.csv.time_scale``), so that the samples are timed as a replayed file's are (the lag's measurement and
+compensation, the gyro's criteria). Lines without one are untimed, said once in a note; so is a stamp below the one
+before it (a file is refused for it), from which on the time is dropped.
+
 Units: the magnetometer unit is ``--units`` (else the header's, else raw counts); MotionCal lines are in uT
 whatever the option says. The accelerometer unit is ``--accel-units`` or, with ``auto``, detected from the median
 magnitude of the first samples (as the CSV reader does); a stated unit is checked on those same samples by the
@@ -28,7 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError
-from ..io.csv import GYRO_UNITS, accel_scale, column_key, find_columns, unit_from_header
+from ..data.recording import time_order_error
+from ..io.csv import (GYRO_UNITS, accel_scale, column_key, find_columns, time_column, time_evidence,
+                      time_scale_and_note, unit_from_header)
 from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
 
 #: MotionCal's fixed scales of its "Raw:" integers (imuread.h: G_PER_COUNT = 1/8192, DEG_PER_SEC_PER_COUNT = 1/16,
@@ -40,6 +49,11 @@ MOTIONCAL_UT_PER_COUNT = 0.1
 ACCEL_DETECT_SAMPLES = 20
 #: malformed lines kept (the newest) to show the user what arrived
 MALFORMED_KEEP = 5
+#: said once where the samples arrive without time stamps
+UNTIMED_NOTE = ("the lines carry no time stamps (no t/time column in a CSV header): the samples are calibrated "
+                "untimed, so the magnetometer's lag behind the gyro is neither measured nor compensated and the "
+                "gyro's criteria (the model choice's, the rotation it measures) are not used; send a header with a "
+                "t column (seconds) to have them")
 
 _SPLIT = re.compile(r"[,;\t ]+")
 _KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
@@ -48,7 +62,8 @@ _KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
 @dataclass
 class Samples:
     """A batch of samples, one row each: ``mag`` in ``units``; accelerometer in m/s^2, gyro in rad/s (NaN rows
-    where a line had none); ``t_s`` the recording's time (s) of each row where the source has one (a replay)."""
+    where a line had none); ``t_s`` the recording's time of each row where the source has one (NaN where a row has
+    none): seconds from a replay, the time column's own unit from text lines (``LineParser.seconds``)."""
 
     mag: np.ndarray
     accel_mps2: np.ndarray
@@ -84,6 +99,8 @@ class LineParser:
         self.accel_scale: float | None = None  # set once the first samples have told (auto) or checked the unit
         self._accel_pending: list[np.ndarray] = []
         self.header: list[int] | None = None  # column indices: 3, 6 or 9 of them
+        self.time_col: int | None = None   # the header's time column (index among its cells), None: untimed
+        self.time_name: str | None = None  # its name, as the first header with one gave it
         self.lines = 0
         self.malformed = 0
         self.malformed_examples: list[str] = []
@@ -104,8 +121,10 @@ class LineParser:
         self.malformed_examples = (self.malformed_examples + [line[:80]])[-MALFORMED_KEEP:]
 
     def parse(self, lines: list[str]) -> Samples:
-        """Parse complete lines (without their line ends); return the samples they hold."""
+        """Parse complete lines (without their line ends); return the samples they hold, each with its time stamp
+        as the line has it (NaN without one; ``seconds`` makes them seconds)."""
         rows: list[list[float]] = []
+        times: list[float] = []
         motion: list[bool] = []  # MotionCal rows are already in uT, m/s^2, rad/s
         for raw in lines:
             line = raw.strip().strip("\x00")
@@ -124,6 +143,7 @@ class LineParser:
                              [v * MOTIONCAL_UT_PER_COUNT for v in values[6:9]]
                 self.motioncal = True
                 rows.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
+                times.append(np.nan)
                 motion.append(True)
                 continue
             if "=" in line or (":" in line and _KV.match(line)):
@@ -132,6 +152,7 @@ class LineParser:
                     self._bad(line)
                 else:
                     rows.append(row)
+                    times.append(np.nan)
                     motion.append(False)
                 continue
             cells = _SPLIT.split(line)
@@ -140,17 +161,20 @@ class LineParser:
                 if not self._take_header(cells):
                     self._bad(line)
                 continue
+            t = np.nan
             if self.header is not None:
                 if len(values) <= max(self.header):
                     self._bad(line)
                     continue
+                t = values[self.time_col] if self.time_col is not None and self.time_col < len(values) else np.nan
                 values = [values[i] for i in self.header]
             elif len(values) not in (3, 6, 9):
                 self._bad(line)
                 continue
             rows.append(values)
+            times.append(t)
             motion.append(False)
-        return self._assemble(rows, np.array(motion, dtype=bool))
+        return self._assemble(rows, np.array(motion, dtype=bool), times)
 
     def _take_header(self, cells: list[str]) -> bool:
         names = [c.strip() for c in cells if c.strip()]
@@ -169,7 +193,48 @@ class LineParser:
                 idx += gyro
         self.header = idx
         self.header_units = unit_from_header(names[idx[0]])
+        time_col = time_column(keys)
+        name = None if time_col is None else names[time_col]
+        if self.time_name is not None and name != self.time_name:
+            # one column, one unit: the stamps of another (or of none) are not the same time axis
+            self._say(f"a later header names the time column {name!r}, not {self.time_name!r}: the time is ignored "
+                      "from there on")
+            time_col = None
+        self.time_col, self.time_name = time_col, self.time_name or name
         return True
+
+    def seconds(self, t: np.ndarray | None) -> np.ndarray | None:
+        """The stream's time column ``t`` (as the lines held it, NaN where a row had none) in seconds, as a file's
+        column is read (``io.csv.time_scale``: the unit its name says, else inferred from the spacing), up to the
+        first stamp below the one before it (NaN from there); None where no row has a usable stamp. What this
+        finds (no time, an inferred unit, time going backwards) is said once in ``notes``."""
+        finite = np.isfinite(t) if t is not None else None
+        if t is None or finite is None or not finite.any():
+            self._say(UNTIMED_NOTE)
+            return None
+        evidence = time_evidence(t)
+        if evidence.n_finite < 2:   # one sample: nothing to tell yet
+            return None
+        if not evidence.span > 0:
+            self._say(f"column {self.time_name!r} is constant, not a time axis; it is ignored")
+            self._say(UNTIMED_NOTE)
+            return None
+        scale, inferred = time_scale_and_note(evidence, self.time_name or "t")
+        if inferred:
+            self._say(inferred)
+        t = t * scale if scale != 1.0 else t.copy()
+        index = np.flatnonzero(finite)
+        back = np.flatnonzero(t[index[1:]] < t[index[:-1]])
+        if back.size:
+            k = int(index[back[0] + 1])
+            self._say(f"{time_order_error('the lines', k + 2, t[index[back[0]]], t[k])}; the time is ignored from "
+                      "there on")
+            t[k:] = np.nan
+        return t
+
+    def _say(self, note: str) -> None:
+        if note not in self.notes:
+            self.notes.append(note)
 
     def _key_values(self, line: str) -> list[float] | None:
         pairs = _KV.findall(line)
@@ -184,9 +249,9 @@ class LineParser:
         idx = mag + (accel or []) + ((gyro or []) if accel else [])
         return [values[i] for i in idx]
 
-    def _assemble(self, rows: list[list[float]], motioncal: np.ndarray) -> Samples:
+    def _assemble(self, rows: list[list[float]], motioncal: np.ndarray, times: list[float]) -> Samples:
         """Rows of 3, 6 or 9 values (mag, accel, gyro), in arrival order -> arrays; NaN-padded where a row has
-        fewer. Rows not from MotionCal lines are scaled to m/s^2 and rad/s here."""
+        fewer. Rows not from MotionCal lines are scaled to m/s^2 and rad/s here; ``times`` as the lines hold them."""
         n = len(rows)
         if n == 0:
             return empty_samples(self.units)
@@ -199,7 +264,7 @@ class LineParser:
         if plain.any():
             table[plain, 6:9] *= self.gyro_scale
             table[plain, 3:6] = self._accel_mps2(table[plain, 3:6])
-        return Samples(table[:, 0:3], table[:, 3:6], table[:, 6:9], self.units)
+        return Samples(table[:, 0:3], table[:, 3:6], table[:, 6:9], self.units, np.array(times, dtype=np.float64))
 
     def _accel_mps2(self, accel: np.ndarray) -> np.ndarray:
         """Scale to m/s^2; hold the first samples until their magnitude tells the unit (auto) or agrees with the

@@ -117,6 +117,10 @@ class Source:
         """Recording metadata for the refit (a replay: its file's)."""
         return {}
 
+    def seconds(self, t: np.ndarray | None) -> np.ndarray | None:
+        """The stream's time column (``Samples.t_s`` of every row kept) in seconds: as it came (a replay's are)."""
+        return t
+
     def _guarded(self) -> None:
         try:
             self.run()
@@ -150,6 +154,10 @@ class _LineSource(Source):
     def __init__(self, sink: Sink, parser: LineParser | None = None) -> None:
         super().__init__(sink, parser)
         self._carry = b""
+
+    def seconds(self, t: np.ndarray | None) -> np.ndarray | None:
+        """The lines' time column in seconds, as a file's is read (``LineParser.seconds``)."""
+        return self.parser.seconds(t)
 
     def feed(self, data: bytes, final: bool = False) -> None:
         data = self._carry + data

@@ -1,0 +1,70 @@
+"""Text lines with a time column are timed as the same CSV file is (the CSV reader's column rule and unit); without
+one the stream is untimed and says so once (a referee: live --source stdin < broad_03 ended at sphere 1.78 deg where
+calibrate and live --source replay gave full-accel 1.5, the lines' t never read)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _support.shared_data import shared_data
+from compasscal.io import read_recording
+from compasscal.live import LiveOptions, LiveSession
+from compasscal.live.lines import UNTIMED_NOTE, LineParser
+from compasscal.live.sources import ReplaySource, StdinSource
+
+
+def _parsed(lines: list[str], **options) -> tuple[LineParser, np.ndarray | None]:
+    p = LineParser(units="uT", **options)
+    return p, p.seconds(p.parse(lines).t_s)
+
+
+def test_the_time_column_is_read_in_the_unit_its_name_says():
+    p, t = _parsed(["timestamp_us,mx,my,mz"] + [f"{1000 + 20000 * k},1,2,{k}" for k in range(30)])
+    np.testing.assert_allclose(t, 0.001 + 0.02 * np.arange(30), rtol=1e-12)
+    assert not p.notes, p.notes
+
+
+def test_a_unit_inferred_from_the_spacing_is_said_as_the_csv_reader_warns_it():
+    p, t = _parsed(["time,mx,my,mz"] + [f"{20 * k},1,2,{k}" for k in range(30)])   # ms: 50 Hz, not 0.05 Hz
+    np.testing.assert_allclose(t, 0.02 * np.arange(30), rtol=1e-12)
+    assert len(p.notes) == 1 and "column 'time' read as milliseconds" in p.notes[0]
+
+
+def test_lines_without_time_are_untimed_said_once():
+    p = LineParser(units="uT")
+    for _ in range(2):
+        assert p.seconds(p.parse(["mx,my,mz", "1,2,3", "4,5,6"]).t_s) is None
+        assert p.seconds(p.parse(["1,2,3", "mx=1 my=2 mz=3"]).t_s) is None
+    assert p.notes == [UNTIMED_NOTE]
+
+
+def test_time_going_backwards_is_dropped_from_there_said_once():
+    lines = ["t,mx,my,mz"] + [f"{0.01 * k:.2f},1,2,{k}" for k in range(10)] + ["0.05,1,2,3", "0.11,1,2,3"]
+    p = LineParser(units="uT")
+    t = p.seconds(p.parse(lines).t_s)
+    assert t is not None
+    np.testing.assert_allclose(t[:10], 0.01 * np.arange(10))
+    assert np.isnan(t[10:]).all()
+    p.seconds(p.parse(["0.12,1,2,3"]).t_s)
+    assert len(p.notes) == 1 and "time goes backwards at row 12 (t 0.09 s, then 0.05 s)" in p.notes[0]
+
+
+def test_stdin_lines_with_t_give_the_replay_s_calibration(tmp_path):
+    """Tuning recording broad_03 (--axes flu): its lines on stdin are calibrated as its replay is (full-accel, the
+    lag compensated), the same rows with the same time stamps."""
+    path = shared_data("real/broad/broad_03_undisturbed_slow_rotation_C.csv")
+    options = LiveOptions(refit_worker=False, mag_axes="flu")
+    replay = LiveSession(lambda sink: ReplaySource(sink, read_recording(path, units="uT"), speed=1e9), options)
+    replay.source.run()
+    with open(path, "rb") as stream:
+        lines = LiveSession(lambda sink: StdinSource(sink, LineParser(units="uT"), stream=stream), options)
+        lines.source.run()
+    a, b = replay.recording(), lines.recording()
+    np.testing.assert_array_equal(a.t_s, b.t_s)
+    np.testing.assert_array_equal(a.mag, b.mag)
+    cal_a, cal_b = replay.refit().run.calibration, lines.refit().run.calibration
+    assert cal_b.model == cal_a.model == "full-accel"
+    assert cal_b.quality["mag_lag_s"] is not None
+    np.testing.assert_allclose(cal_b.offset, cal_a.offset, rtol=0, atol=1e-9 * cal_a.field_strength)
+    np.testing.assert_allclose(cal_b.matrix, cal_a.matrix, rtol=0, atol=1e-9)
+    assert UNTIMED_NOTE not in lines.source.parser.notes
