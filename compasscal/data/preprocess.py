@@ -78,12 +78,14 @@ def clean(rec: Recording) -> Cleaned:
     notes: list[str] = []
     with np.errstate(invalid="ignore"):
         usable = every_column(np.abs(mag) < MAX_READING)   # NaN and inf compare false: one test for both reasons
-    every = bool(usable.all())   # the usual case: the readings as they are, no copy with the unusable zeroed
+    untimed = _untimed(rec) & usable
+    every = bool(usable.all()) and not untimed.any()   # the usual case: the readings as they are, no zeroed copy
     if every:
         bad_value = implausible = np.zeros(n, dtype=bool)
     else:
         bad_value = ~every_column(np.isfinite(mag))
         implausible = ~usable & ~bad_value
+        usable &= ~untimed
     # the magnetometer's columns, each contiguous, read once by the saturation and outlier checks (issue 23)
     columns = [np.ascontiguousarray(mag[:, j] if every else np.where(usable, mag[:, j], 0.0)) for j in range(3)]
     # clipping first: a plateau far out is a saturated sensor (with its own advice), not a scatter of glitches
@@ -111,7 +113,7 @@ def clean(rec: Recording) -> Cleaned:
     if longest + 1 >= STUCK_RUN:
         notes.append(f"magnetometer repeated the same reading {longest + 1} times in a row (stuck or not updating)")
     keep &= ~repeated
-    dropped = {"nan_or_inf": int(bad_value.sum()), "implausible": int(implausible.sum()),
+    dropped = {"nan_or_inf": int(bad_value.sum()), "no_time": int(untimed.sum()), "implausible": int(implausible.sum()),
                "outlier": int(outlier.sum()), "duplicate": int(duplicate.sum()), "saturated": int(saturated.sum()),
                "repeated": int(repeated.sum())}
     dropped = {k: v for k, v in dropped.items() if v}
@@ -126,6 +128,8 @@ def clean(rec: Recording) -> Cleaned:
 
 
 _DROP_NOTES = {
+    "no_time": "{n} samples without a finite time stamp (NaN or inf in the time column) dropped: the lag and the "
+               "gyro's criteria pair samples by their time",
     "implausible": f"{{n}} samples with a magnetometer value of {MAX_READING:g} or more dropped (no sensor reads that: "
                    "corrupted cells)",
     "outlier": f"{{n}} isolated outlier samples dropped (over {OUTLIER_RADII:g} times the typical field away from the "
@@ -134,6 +138,16 @@ _DROP_NOTES = {
     "saturated": "{n} saturated samples dropped (the field exceeded the sensor's range: reduce the hard iron near the "
                  "sensor or use a larger range)",
 }
+
+
+def _untimed(rec: Recording) -> np.ndarray:
+    """Rows of a timed recording whose time stamp is NaN or inf: dropped as a NaN reading is (one such stamp
+    stopped the lag's measurement and changed the model: broad_01 accepted at 2.6 deg, refused at 5.51 without
+    it). A recording without one finite stamp is untimed as it stands (no row dropped for it)."""
+    if rec.t_s is None:
+        return np.zeros(len(rec), dtype=bool)
+    finite = np.isfinite(rec.t_s)
+    return ~finite if finite.any() else np.zeros(len(rec), dtype=bool)
 
 
 def _inf_as_nan(rec: Recording) -> Recording:

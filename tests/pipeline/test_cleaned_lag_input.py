@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from compasscal.data.axes import remap
+from compasscal.data.preprocess import clean
 from compasscal.pipeline import run_calibration
 from compasscal.simulation import simulate
 
@@ -83,3 +84,24 @@ def test_inf_is_treated_as_nan_without_a_numpy_warning(late, with_nan):
     cal_nan = run_calibration(bad_cells(np.nan)).calibration
     _same_model(cal_inf, cal_nan)
     assert cal_inf.quality["dropped"] == cal_nan.quality["dropped"] == {"nan_or_inf": len(range(0, len(late), EVERY))}
+
+
+@pytest.mark.parametrize("stamp", [np.nan, np.inf, -np.inf])
+def test_a_row_without_a_finite_time_stamp_is_dropped_and_counted(late, stamp):
+    t = late.t_s.copy()
+    t[[100, 2000]] = stamp
+    cleaned = clean(replace(late, t_s=t))
+    assert cleaned.dropped == {"no_time": 2} and len(cleaned.recording) == len(late) - 2
+    assert any("2 samples without a finite time stamp" in n for n in cleaned.notes)
+    assert np.isfinite(cleaned.recording.t_s).all()
+
+
+def test_a_time_stamp_of_inf_changes_nothing_but_its_row(late):
+    """One t = inf made broad_01 accepted at 2.6 deg, the lag unmeasured, where the file without it is refused at
+    5.51 (a reviewer): now the model of the recording without that row."""
+    t = late.t_s.copy()
+    t[2000] = np.inf
+    keep = np.arange(len(late)) != 2000
+    cal = run_calibration(replace(late, t_s=t)).calibration
+    _same_model(cal, run_calibration(late.select(keep)).calibration)
+    assert cal.quality["dropped"] == {"no_time": 1}
