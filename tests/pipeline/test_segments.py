@@ -93,4 +93,80 @@ def test_without_time_stamps_or_finite_rows_nothing_is_named():
     assert segments.other_field_stretches(rec.mag, None, F_UT) == []
     assert segments.other_field_stretches(np.full_like(rec.mag, np.nan), rec.t_s, F_UT) == []
     refused = FitRefused("refused")
-    assert segments.named_in(refused, []) is refused
+    assert segments.named_in(refused, rec.mag, None, F_UT, {"level": 5.0, "from_input_misfit": 5.0}) is refused
+
+
+def test_a_non_finite_time_stamp_is_no_edge_of_the_file():
+    """Reviewer (segfix 1): one t = inf made named_in's "keep" span end at inf (OverflowError, a traceback)."""
+    rec, _ = _rested(3, REST_SHARE)
+    t = rec.t_s.copy()
+    t[len(t) // 2] = np.inf
+    with pytest.raises(FitRefused) as refused:
+        run_calibration(replace(rec, t_s=t), max_heading_error_deg=1.0)
+    keep = re.search(r"keep t (\d+)-(\d+) s", str(refused.value))
+    assert keep and abs(int(keep.group(2)) - (REST_S + MOVE_S)) <= 2, str(refused.value)
+
+
+#: a prediction whose misfit part is all of it, and one where the parameters dominate (too few orientations)
+MISFIT_PRED = {"level": 5.0, "from_residual_beyond_noise": 5.0}
+PARAMETER_PRED = {"level": 5.0, "level_from_parameters": 4.8, "from_residual_beyond_noise": 1.4}
+
+
+def test_a_refusal_the_stretches_do_not_explain_is_not_handed_a_cut():
+    """A "rotate through more orientations" refusal whose figure is the parameters' (misfit 1.4 of 5 deg) keeps its
+    own advice alone, although the rests are found; where the misfit is the figure the cut is named, said to come
+    first, with what share of the misfit the rows carry."""
+    rec, _ = _rested(3, REST_SHARE)
+    refused = FitRefused("the data determine the full calibration too poorly: ...; rotate the sensor through more "
+                         "orientations")
+    assert segments.other_field_stretches(rec.mag, rec.t_s, F_UT)
+    assert segments.named_in(refused, rec.mag, rec.t_s, F_UT, PARAMETER_PRED) is refused
+    text = str(segments.named_in(refused, rec.mag, rec.t_s, F_UT, MISFIT_PRED))
+    assert "Before any of that" in text and "calibrate without those rows first" in text, text
+    share = segments.misfit_share(rec.mag, rec.t_s, F_UT, segments.other_field_stretches(rec.mag, rec.t_s, F_UT))
+    assert f"they carry {100 * share:.0f} % of its squared" in text and share > 0.5, text
+    assert "compasscal extract" not in text
+    assert "write the log as CSV with compasscal extract" in str(
+        segments.named_in(refused, rec.mag, rec.t_s, F_UT, MISFIT_PRED, "ulog"))
+
+
+def test_stretches_of_few_rows_are_not_named():
+    """A time column that is a sample index (ckexplorer's t) reads as 1 Hz: every 25th row of the rested file makes
+    its 30-s rests 30 rows, below SEGMENT_MIN_ROWS, which are found without that minimum."""
+    rec, _ = _rested(3, REST_SHARE)
+    mag, t = rec.mag[::25], rec.t_s[::25]
+    assert segments.other_field_stretches(mag, t, F_UT) == []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(segments, "SEGMENT_MIN_ROWS", 0)
+        assert len(segments.other_field_stretches(mag, t, F_UT)) == 2
+
+
+def _refusal_of(capsys, out, path, *args) -> str:
+    """calibrate's refusal (exit 3) of ``path``, as printed."""
+    from compasscal.cli.main import main
+    try:
+        code = main(["calibrate", str(path), *args, "-q", "-o", str(out)])
+    except SystemExit as done:
+        code = done.code
+    assert code == 3 and not out.exists()
+    return capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_on_broad_01_tuning_the_rests_are_named_with_what_the_cut_keeps(capsys, tmp_path):
+    """SEGMENT_SIGMAS and MATERIAL_DROP were set on the tuning recordings (benchmarks/real/manifest.toml): broad_01's
+    rests (6.4-7.2 sigma) carry most of its stated misfit (60 % of the squared |field| misfit as it stands)."""
+    from _support.shared_data import shared_data
+    broad = shared_data("real/broad/broad_01_undisturbed_slow_rotation_A.csv")
+    text = _refusal_of(capsys, tmp_path / "b.json", broad, "--axes", "flu", "--units", "uT", "--max-heading-error", "3")
+    assert "t 0-37 s" in text and "t 157-199 s" in text and "keep t 37-157 s, 60 % of the file" in text, text
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_on_ckexplorer_tuning_short_stretches_that_do_not_explain_the_misfit_are_not_named(capsys, tmp_path):
+    """ckexplorer's five 10-36-row stretches at 4.1-4.6 sigma (its t a sample index) moved its 0.665 deg to 0.656
+    when cut: its "more orientations" refusal is not handed a cut, nor a "keep" of 41 % of the file."""
+    from _support.shared_data import shared_data
+    ck = shared_data("real/ckexplorer_acc_mag_log.csv")
+    text = _refusal_of(capsys, tmp_path / "c.json", ck, "--max-heading-error", "0.6")
+    assert "too poorly" in text and "another |field|" not in text and "keep t" not in text, text
