@@ -153,6 +153,20 @@ def longest_between(stretches: list[dict], first_s: float, last_s: float) -> tup
     return max(spans, key=lambda span: span[1] - span[0])
 
 
+def keep_text(stretches: list[dict], t_s: np.ndarray) -> str:
+    """What to keep: the longest span between the stretches (``longest_between``) with its share of the file where it
+    holds at least KEEP_SHARE_MIN of it, else "each of them" (cut each: keeping one span would throw most away)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    t = t[np.isfinite(t)]   # a non-finite stamp is no edge of the file
+    first, last = float(t.min()), float(t.max())
+    lo, hi = longest_between(stretches, first, last)
+    kept = (hi - lo) / (last - first) if last > first else 0.0
+    span = f"t {math.ceil(lo):.0f}-{math.floor(hi):.0f} s"
+    if kept >= KEEP_SHARE_MIN:
+        return f"e.g. keep {span}, {100 * kept:.0f} % of the file"
+    return f"each of them: the longest span between them, {span}, holds only {100 * kept:.0f} % of the file"
+
+
 def misfit_share(field_body: np.ndarray, t_s: np.ndarray, field_strength: float, stretches: list[dict]) -> float:
     """The stretches' rows' share of the calibrated field's squared radial residual (about the file's median |field|,
     over the rows with finite field and time): what cutting them takes out of the misfit."""
@@ -194,17 +208,9 @@ def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None
     after = math.sqrt(max(stated ** 2 - share * misfit ** 2, 0.0))
     if after > (1.0 - MATERIAL_DROP) * stated:
         return refused
-    t = np.asarray(t_s, dtype=np.float64)
-    t = t[np.isfinite(t)]   # a non-finite stamp is no edge of the file
-    first, last = float(t.min()), float(t.max())
-    lo, hi = longest_between(stretches, first, last)
-    kept = (hi - lo) / (last - first) if last > first else 0.0
-    where = (f"e.g. keep t {math.ceil(lo):.0f}-{math.floor(hi):.0f} s, {100 * kept:.0f} % of the file"
-             if kept >= KEEP_SHARE_MIN else
-             f"each of them: the longest span between them, t {math.ceil(lo):.0f}-{math.floor(hi):.0f} s, holds "
-             f"only {100 * kept:.0f} % of the file")
     cut = ("write the log as CSV with compasscal extract, then cut them from that file" if source_format in
            BINARY_FORMATS else "cut them from the file")
+    where = keep_text(stretches, t_s)
     return type(refused)(
         f"{refused}. Before any of that: in this calibration's field, {stretches_text(stretches)} read another |field| than "
         "the same sensor directions at other times of the file: recorded in another field (near steel or a "
@@ -215,4 +221,4 @@ def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None
 
 __all__ = ["SEGMENT_MIN_S", "SEGMENT_MIN_ROWS", "SEGMENT_SIGMAS", "MISFIT_DOMINATES", "MATERIAL_DROP",
            "KEEP_SHARE_MIN", "BINARY_FORMATS", "VISIT_DEG", "MIN_OTHER_VISITS", "departures", "other_field_stretches",
-           "stretches_text", "longest_between", "misfit_share", "misfit_part", "named_in"]
+           "stretches_text", "longest_between", "keep_text", "misfit_share", "misfit_part", "named_in"]

@@ -88,6 +88,15 @@ def test_the_longest_span_between_stretches_is_kept():
     assert segments.longest_between([{"start_s": 20.0, "end_s": 150.0}], 0.0, 199.0) == (150.0, 199.0)
 
 
+def test_keep_says_its_share_of_the_file_and_never_keeps_a_minority():
+    """Reviewer (segfix 4): with three stretches the longest span between them may be a small part of the file."""
+    two = [{"start_s": 0.0, "end_s": 37.0}, {"start_s": 157.0, "end_s": 199.0}]
+    assert segments.keep_text(two, np.array([0.0, np.inf, 199.0])) == "e.g. keep t 37-157 s, 60 % of the file"
+    three = [{"start_s": 0.0, "end_s": 10.0}, {"start_s": 40.0, "end_s": 50.0}, {"start_s": 80.0, "end_s": 100.0}]
+    text = segments.keep_text(three, np.linspace(0.0, 100.0, 101))
+    assert text.startswith("each of them") and "t 10-40 s, holds only 30 % of the file" in text, text
+
+
 def test_without_time_stamps_or_finite_rows_nothing_is_named():
     rec, _ = _rested(3, REST_SHARE)
     assert segments.other_field_stretches(rec.mag, None, F_UT) == []
