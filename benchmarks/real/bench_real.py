@@ -13,7 +13,8 @@ Every method is fitted on the same part and scored on the same samples the same 
   ``full``, ``full-accel``), as exported with ``--rotation custom`` (the Calibration's offset and matrix);
 * ``auto, default export``: auto as the default ``export`` (``--rotation auto``, ``enum`` here) writes it -- the nearest orientation
   entry, the rest of the fitted rotation dropped -- or that export's refusal (it refuses when the dropped part's worst
-  heading error at level exceeds ``ExportOptions.max_heading_error_deg``, 3 deg); target (b) is also stated for it;
+  heading error at level, with auto's own predicted error in quadrature (``export.rotation.written_error``), exceeds
+  ``ExportOptions.max_heading_error_deg``, 3 deg); target (b) is also stated for it;
 * ``as logged``: identity (BROAD is calibrated by its maker; the other sets are raw);
 * peers (``benchmarks/peers/``): ``plain ellipsoid`` (10-parameter least-squares quadric), ``Fang 2011`` (Fang et
   al., IEEE TIM 60(6) 2011, constrained least squares, as in the MAGYC package), ``Fang 2011 + alignment`` (where

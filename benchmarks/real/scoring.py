@@ -12,7 +12,8 @@ sample selection. Two treatments of the magnetometer's lag behind the gyro (and 
 * "auto" is the calibration as ``export --rotation custom`` writes it (the whole fitted rotation, as CUST_ROTn /
   custom angles); "auto, default export" is what the default ``--rotation auto`` (``enum`` here) writes: the nearest orientation
   entry (COMPASS_ORIENT / CAL_MAGn_ROT) with the rest of the rotation dropped, or the export's refusal when dropping
-  it costs more heading than ``ExportOptions().max_heading_error_deg``.
+  it, with the calibration's own predicted error (in quadrature, ``export.rotation.written_error``), is more heading
+  error than ``ExportOptions().max_heading_error_deg``.
 * lag removed: every method's held-back magnetometer resampled by *one* lag per recording, measured on the fitting
   part (``compasscal.estimators.timing.kinematic_lag_s``) with a method-independent field (the plain ellipsoid's,
   else the 2-D ellipse's, else as logged). The difference is what the unexported lag costs.
@@ -121,8 +122,8 @@ def _try(fn, *errors):
 def as_default_export(cal: Calibration) -> Calibration | str:
     """``cal`` as the firmware applies the default export (``--rotation auto``, ``enum`` here): the exporter's own form
     (``export.form.autopilot_form``), W = R S becoming E S with E the nearest orientation entry, in the
-    calibration's frame and scale; or the export's refusal (``RotationLossError``) where dropping R - E costs more
-    heading than its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
+    calibration's frame and scale; or the export's refusal (``RotationLossError``) where dropping R - E, with the
+    calibration's own predicted error (``export.rotation.written_error``), is more heading error than its limit, and then only ``--rotation custom`` (the "auto" column) writes the calibration."""
     # raw counts (some recordings are normalised, no LSB per gauss would pass the exporter's range check): the
     # form is taken as if the unit were uT; the scale is divided out below, the rotation plan does not see it
     as_ut = cal if unit_to_ut(cal.units) is not None else dataclasses.replace(cal, units="uT")

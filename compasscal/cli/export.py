@@ -34,7 +34,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "the rotation a calibration holds (frame accelerometer) is written as the nearest "
                     "COMPASS_ORIENTn / CAL_MAGn_ROT entry where that drops no more than --max-heading-error, else "
                     "exactly as custom angles where its log shows the firmware has them (--rotation); if what the file "
-                    "cannot carry costs more than --max-heading-error of heading, the export is refused (exit 3). "
+                    "cannot carry, with the calibration's own predicted heading error (in quadrature), exceeds "
+                    "--max-heading-error, the export is refused (exit 3). "
                     "Parameters the autopilot itself would reject (ArduPilot: "
                     "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max; "
                     "PX4: a non-positive diagonal, or raw readings of radius outside 0.2..0.7 gauss, which its "
@@ -76,8 +77,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "with COMPASS_CUS_ROLL, e.g. ArduPlane 4.2.3: COMPASS_ORIENTn=100 with "
                              "COMPASS_CUS_ROLL/PIT/YAW; PX4 1.15+: CAL_MAGn_ROT=100 with CAL_MAGn_ROLL/PITCH/YAW)")
     parser.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG, metavar="DEG",
-                        help="refuse (exit 3) when the rotation the file cannot carry costs more heading than this "
-                             "(deg at level, default %(default)s: the one heading limit, the same calibrate and "
+                        help="refuse (exit 3) when the heading error of what the file writes exceeds this: the "
+                             "calibration's predicted error and what the rotation it cannot carry costs, in "
+                             "quadrature (deg at level, default %(default)s: the one heading limit, the same calibrate and "
                              "flight refuse a calibration at)")
     parser.add_argument("--allow-rotation-loss", action="store_true",
                         help="write the file even then, stating the cost in it and on stderr")

@@ -22,7 +22,8 @@ from ..data.provenance import read_provenance
 from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .options import ExportOptions, unit_factor
 from .firmware_input import firmware_input
-from .rotation import FirmwareRotation, RotationLossError, calibration_dip_deg as _dip_of, describe_loss, plan_rotation
+from .rotation import (FirmwareRotation, RotationLossError, calibration_dip_deg as _dip_of, describe_loss, plan_rotation,
+                       written_error)
 
 #: heuristic (not an autopilot limit) shared by every autopilot format: a scale matrix this far from identity
 #: usually means the raw unit or the field strength the fit was scaled to is wrong
@@ -109,13 +110,15 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
         strength = model_strength
     notes: list[str] = list(source.notes)
     if rot.heading_cost_deg > 0.0:
-        text = describe_loss(rot, label)
+        # judged: the calibration's own predicted error with the drop's (rotation.written_error), not the drop alone
+        written = written_error(cal, rot)
+        text = f"{describe_loss(rot, label)}; {written.describe()}"
         fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
-        if rot.heading_cost_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
-            raise RotationLossError(f"{text}, more than --max-heading-error {options.max_heading_error_deg:g} deg; "
-                                    f"nothing written: {fix + ', or ' if fix else ''}pass --allow-rotation-loss to "
-                                    "write it anyway")
-        within = rot.heading_cost_deg <= options.max_heading_error_deg
+        if written.combined_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
+            raise RotationLossError(f"{text}: more than --max-heading-error {options.max_heading_error_deg:g} deg; "
+                                    f"nothing written: {fix + ', ' if fix else ''}raise --max-heading-error, or pass "
+                                    "--allow-rotation-loss to write it anyway")
+        within = written.combined_deg <= options.max_heading_error_deg
         notes.append(f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
                      + (f"; to carry it exactly {fix}" if fix else ""))
     if correction_frame == "body":

@@ -43,7 +43,8 @@ class ExportOptions:
     rotation: str = "auto"                  # "auto" (enum where it drops no more than the limit, else custom where
     #                                       the log's firmware takes it and a slot is free), "enum"
     #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
-    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the unexpressed rotation costs more (the
+    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the calibration's predicted error with what
+    #                                       the unexpressed rotation costs is more (rotation.written_error; the
     #                                       one heading limit, as calibrate/flight: core.limits)
     allow_rotation_loss: bool = False       # write it anyway, stating the cost
     allow_radius_out_of_range: bool = False  # PX4: write a raw radius its calibrator rejects, saying so

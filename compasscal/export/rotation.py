@@ -9,8 +9,10 @@ entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in 
   (``compasscal.export.firmware_input.resolve_rotation``): an enum entry loads at once, ArduPilot's CUST_ROTn_* only
   after CUST_ROT_ENABLE = 1 and a reboot.
 * ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
-  worst heading error at level is computed, and the export is refused above ``max_heading_error_deg`` unless
-  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning).
+  worst heading error at level is computed and, with the calibration's own predicted error (``written_error``: in
+  quadrature, the lag part apart), judged: the export is refused above ``max_heading_error_deg`` unless
+  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning). The choice of ``auto`` between
+  the entry and custom angles stays on the drop alone (``core.firmware.auto_writes_entry``, which flight counts by).
 * ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot with AP_CustomRotations: COMPASS_ORIENTn = 101 and
   CUST_ROT1_*; older ArduPilot, ArduPlane 4.2.3 among them: COMPASS_ORIENTn = 100 and COMPASS_CUS_ROLL/PIT/YAW; PX4
   1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.
@@ -31,7 +33,9 @@ from ..core.errors import ExportError
 from ..core.firmware import ROTATION_TOL_DEG, nearest_entry, rotation_loss  # noqa: F401
 from ..data.calibration import Calibration
 from ..geometry.rotations import polar_decomposition as geometry_polar
-from ..geometry.orientations import Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg
+from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
+                                     rotation_heading_errors_deg)
+from ..quality.figures import judged_heading_error_deg
 
 ROTATION_MODES = ("auto", "enum", "custom")
 
@@ -132,3 +136,55 @@ def describe_loss(rot: FirmwareRotation, label: str) -> str:
     return (f"{label}: the orientation {rot.nearest.label} nearest the calibration's {rot.fitted_deg:.2f} deg "
             f"mounting rotation leaves {rot.lost_deg:.3f} deg unexpressed, which costs up to "
             f"{rot.heading_cost_deg:.3f} deg of heading at level (dip {rot.dip_deg:.0f} deg)")
+
+
+@dataclass(frozen=True)
+class WrittenError:
+    """The predicted heading error of what the firmware applies (level, 1 sigma, worst over yaw): the calibration's
+    own stated figure with the error of the rotation the file drops (``written_error``)."""
+
+    stated_deg: float | None    # the calibration's level figure as judged (without its lag part); None: it states none
+    lag_deg: float              # the lag part left out of it (not judged, as calibrate and flight judge)
+    loss_worst_deg: float       # the dropped rotation's heading error: worst over yaw at level ...
+    loss_rms_deg: float         # ... and its RMS over yaw
+    combined_deg: float         # what --max-heading-error judges
+    combined_rms_deg: float     # the same with the loss's RMS over yaw in place of its worst
+    counted_by_flight: bool = False   # a flight file's level already counted its export's drop (kept apart here)
+
+    def describe(self) -> str:
+        if self.stated_deg is None:
+            return (f"the calibration states no predicted heading error, so only the dropped rotation is judged: "
+                    f"up to {self.loss_worst_deg:.2f} deg (RMS over yaw {self.loss_rms_deg:.2f} deg)")
+        lag = f", without its lag's {self.lag_deg:.2f} deg, not judged" if self.lag_deg else ""
+        flight = (", the flight's own count of the export's drop taken out (the parameters' part)"
+                  if self.counted_by_flight else "")
+        return (f"predicted heading error as written {self.combined_deg:.2f} deg at level (1 sigma at the worst "
+                f"heading; {self.combined_rms_deg:.2f} deg with the drop's RMS over yaw): the calibration's "
+                f"{self.stated_deg:.2f} deg{lag}{flight}, and the dropped rotation's error, a fixed function of "
+                f"heading, up to {self.loss_worst_deg:.2f} deg (RMS over yaw {self.loss_rms_deg:.2f} deg), in "
+                "quadrature (at each heading a random error and a fixed one add as squares)")
+
+
+def written_error(cal: Calibration, rot: FirmwareRotation) -> WrittenError:
+    """What --max-heading-error judges of an export: at each heading the firmware's error is the calibration's random
+    error (1 sigma s(psi), its worst over yaw the stated level figure, the lag part apart as ``quality.figures
+    .judged_heading_error_deg`` leaves it) plus the dropped rotation's fixed error d(psi) (``rot``'s error rotation
+    ``matrix fitted^T`` at level, ``rotation_heading_errors_deg``); its RMS there, sqrt(s^2 + d^2), is at most
+    sqrt(max s^2 + max d^2): the figure judged. Nothing is counted twice: the stated figure holds no part of the drop
+    (a flight file's ``level`` may: flight folds its default export's drop in, ``flight.rotation_left``, so its
+    ``level_from_parameters`` is taken, and the larger of the two figures judged)."""
+    d = rotation_heading_errors_deg(rot.matrix @ rot.fitted.T, rot.dip_deg) if rot.heading_cost_deg > 0.0 \
+        else np.zeros(1)
+    worst, rms = float(np.max(np.abs(d))), float(np.sqrt(np.mean(d ** 2)))
+    pred = cal.quality.predicted_heading_error_deg
+    level = None if pred is None else pred.level
+    if level is None or not math.isfinite(level):
+        return WrittenError(None, 0.0, worst, rms, worst, rms)
+    lag = pred.from_lag if pred.from_lag is not None and math.isfinite(pred.from_lag) else 0.0
+    stated = float(judged_heading_error_deg({"level": level, "from_lag": lag}) or 0.0)
+    flight = isinstance(cal.metadata, dict) and isinstance(cal.metadata.get("flight"), dict)
+    own = pred.level_from_parameters if flight else None
+    if own is not None and math.isfinite(own) and own < stated:
+        combined = max(stated, math.hypot(own, worst))
+        return WrittenError(float(own), lag, worst, rms, combined, max(stated, math.hypot(own, rms)), True)
+    return WrittenError(stated, lag, worst, rms, math.hypot(stated, worst), math.hypot(stated, rms))

@@ -30,7 +30,7 @@ from .rotations import R_body_to_ned_from_euler, polar_decomposition, rotation_a
 
 __all__ = ["Orientation", "ORIENTATIONS", "ARDUPILOT_EXTRA", "BY_VALUE", "BY_VALUE_ARDUPILOT", "CUSTOM_ARDUPILOT",
            "CUSTOM_PX4", "orientation_matrix",
-           "nearest_orientation", "rotation_angle_deg", "rotation_heading_cost_deg", "MatrixRotation",
+           "nearest_orientation", "rotation_angle_deg", "rotation_heading_cost_deg", "rotation_heading_errors_deg", "MatrixRotation",
            "classify_matrix"]
 
 #: (value, name, roll, pitch, yaw) of MAV_SENSOR_ORIENTATION 0..40 without 38, as both rotation.h files list them
@@ -104,7 +104,14 @@ def nearest_orientation(r: np.ndarray) -> tuple[Orientation, float]:
 
 def rotation_heading_cost_deg(error: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> float:
     """Worst heading change (deg) over every yaw at level flight when the body-frame field c is replaced by
-    ``error @ c``. At level with yaw psi, c = Rz(psi)^T b with b = (cos dip, 0, sin dip) (magnetic NED, unit
+    ``error @ c`` (``rotation_heading_errors_deg``)."""
+    return float(np.max(np.abs(rotation_heading_errors_deg(error, dip_deg, n_yaw))))
+
+
+def rotation_heading_errors_deg(error: np.ndarray, dip_deg: float, n_yaw: int = 3600) -> np.ndarray:
+    """The heading change (deg) at each of ``n_yaw`` evenly spaced yaws at level flight when the body-frame field c
+    is replaced by ``error @ c``: a fixed function of heading (its worst and RMS over yaw are what a dropped rotation
+    costs). At level with yaw psi, c = Rz(psi)^T b with b = (cos dip, 0, sin dip) (magnetic NED, unit
     strength); the heading of a level FRD vector v is atan2(-v_y, v_x). Vectorised over yaw."""
     psi = np.linspace(0.0, 2 * math.pi, n_yaw, endpoint=False)
     dip = math.radians(dip_deg)
@@ -113,7 +120,7 @@ def rotation_heading_cost_deg(error: np.ndarray, dip_deg: float, n_yaw: int = 36
     v = c @ np.asarray(error, dtype=np.float64).T
     err = np.arctan2(-v[:, 1], v[:, 0]) - np.arctan2(-c[:, 1], c[:, 0])
     err = (err + math.pi) % (2 * math.pi) - math.pi
-    return float(np.degrees(np.max(np.abs(err))))
+    return np.degrees(err)
 
 
 @dataclass(frozen=True)
