@@ -20,7 +20,7 @@ from ..geometry.orientations import rotation_heading_cost_deg
 from ..core.limits import DEFAULT_DIP_DEG, EARTH_FIELD_UT
 from ..data.provenance import read_provenance
 from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
-from .options import ExportOptions, unit_factor
+from .options import ExportOptions, below_resolution_as_zero, unit_factor
 from .firmware_input import firmware_input
 from .rotation import (FirmwareRotation, RotationLossError, calibration_dip_deg as _dip_of, describe_loss, plan_rotation,
                        written_error)
@@ -128,6 +128,9 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
         s = 0.5 * (s + s.T)
     elif correction_frame != "sensor":
         raise ValueError(f"correction_frame must be 'sensor' or 'body', not {correction_frame!r}")
+    # float noise (1e-24 where an entry is 0 but for rounding) written as 0: options.below_resolution_as_zero
+    offset = below_resolution_as_zero(offset, strength)
+    s = below_resolution_as_zero(s, float(np.max(np.abs(s))))
     return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit), field_strength=strength,
                          rotation=rot, field_source=field_source, source=cal, unit_factor=k, output_scale=scale,
                          notes=notes)

@@ -132,6 +132,20 @@ def check_instance(fmt: str, instance: int | None) -> None:
         raise ExportError(f"--instance {instance} is out of range for --format {fmt}: valid {lo}..{hi} ({what})")
 
 
+#: the resolution of a float32 parameter relative to the magnitude it acts with (the firmware computes in float32)
+FLOAT32_RESOLUTION = float(np.finfo(np.float32).eps)
+
+
+def below_resolution_as_zero(values: np.ndarray, scale: float) -> np.ndarray:
+    """``values`` with every entry below a float32 parameter's resolution at ``scale`` (``FLOAT32_RESOLUTION`` x
+    |scale|: the largest magnitude it is added to in the firmware's arithmetic, a matrix's largest entry, an offset's
+    field strength) set to 0: below it an entry changes nothing the firmware computes, and written it is float noise
+    (CAL_MAG0_ZODIAG 1.37e-24 from a composed residual, stop 39). The one rule of every parameter exporter
+    (``form.autopilot_form``, which ArduPilot's and PX4's take their values from)."""
+    values = np.asarray(values, dtype=np.float64)
+    return np.where(np.abs(values) < FLOAT32_RESOLUTION * abs(float(scale)), 0.0, values)
+
+
 def fmt_float(value: float) -> str:
     """A float written so float32 parsing reproduces it and float64 keeps 9 significant digits."""
     text = f"{float(value):.9g}"
