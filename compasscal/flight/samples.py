@@ -48,6 +48,8 @@ class FlightSamples:
     notes: tuple[str, ...] = ()
     #: where and when the model field was evaluated, as a message names it ("" where not known)
     site: str = ""
+    #: the field model the model field was evaluated with (``geomag.MODELS`` key; "" where not known)
+    field_model: str = ""
 
     def expected_body(self, lag_s: float = 0.0, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The model field in the body frame; ``lag_s`` > 0: the magnetometer lags the attitude by that much."""
@@ -197,7 +199,7 @@ def prepare_samples(log: FlightLog, instance: int, *, signal: str | None = "auto
     where = "given" if log.position is None or not with_fix(log.position.values).any() else "the log's GPS"
     site = f"lat {pv[0, 0]:.2f}, lon {pv[0, 1]:.2f} ({where}), year {float(year):.2f}"
     return FlightSamples(t, raw, field_ned, slerp, s, signal, mag.units, mag.residual_mode,
-                         float(np.median(res.declination_deg)), tuple(notes), site)
+                         float(np.median(res.declination_deg)), tuple(notes), site, model)
 
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from ..core.arrays import median, row_norms
 from ..core.errors import FitRefused, InputError
 from ..core.units import convert_field
-from ..geomag import automatic_model, decimal_year
+from ..geomag import automatic_model, decimal_year, error_model_basis
 from ..geomag import field as geomag_field
 from .choice import ModelScore, choose
 from .checks import MIN_DIRECTION_SPREAD_DEG, StillFlight, _signal_check, _Start
@@ -120,7 +120,7 @@ def attitude_offset_error(b_body: np.ndarray, error_rad: np.ndarray) -> np.ndarr
 
 
 def assumed_terms(f_ned: np.ndarray, attitude, units: str, *,
-                  date_rate_ned: np.ndarray | None = None) -> dict[str, Any]:
+                  date_rate_ned: np.ndarray | None = None, field_model: str = "wmm2025") -> dict[str, Any]:
     """The assumed terms of a still fit at the mean model field ``f_ned`` (samples' units) and the mean logged
     attitude ``attitude`` (body to NED); ``date_rate_ned``: the model field's rate (units per year) where the date
     is assumed (None: the log's own time was used, no term)."""
@@ -129,8 +129,9 @@ def assumed_terms(f_ned: np.ndarray, attitude, units: str, *,
     H = float(np.hypot(f_ned[0], f_ned[1]))
     terms = []
     sig = convert_field(np.asarray(FIELD_MODEL_ERROR_NT), "nT", units)
-    terms.append(_term("the field model's error (WMM2025 error model: X/Y/Z 137/89/141 nT rms, mostly the crustal "
-                       "field)", R.T @ np.diag(sig ** 2) @ R, H, units,
+    x, y, z = (f"{v:g}" for v in FIELD_MODEL_ERROR_NT)
+    terms.append(_term(f"the field model's error ({error_model_basis(field_model)}: X/Y/Z {x}/{y}/{z} nT rms, "
+                       "mostly the crustal field)", R.T @ np.diag(sig ** 2) @ R, H, units,
                        "measure the field on site with a reference magnetometer or a survey, or fly turns: offsets "
                        "from turns do not take up a constant field error"))
     if date_rate_ned is not None:
@@ -253,7 +254,8 @@ def fit_still(st: _Start, reason: str, *, structure: str = "auto", with_signal: 
     W1, o, c = unpack(theta, "offsets", chosen.with_signal)
     heading = heading_error_deg(cov_theta, "offsets", chosen.with_signal, b, s, W1, o, c)
     mean_att = samples.ned_to_body(lag["lag_s"]).inv().mean()    # body -> NED, the times clipped to the attitude's
-    assumed = assumed_terms(np.mean(samples.field_ned, axis=0), mean_att, samples.units, date_rate_ned=date_rate)
+    assumed = assumed_terms(np.mean(samples.field_ned, axis=0), mean_att, samples.units, date_rate_ned=date_rate,
+                            field_model=samples.field_model or "wmm2025")
     mg = convert_field(1.0, samples.units, "mgauss")
     gap = raw_strength - field_strength
     notes.append(f"{STILL_VERDICT}: the vehicle barely turned (the field direction varied by "

@@ -7,6 +7,6 @@ and I and the blackout/caution zone flags. Heights are above the WGS84 ellipsoid
 
 from .coefficients import MODELS
 from .dates import decimal_year
-from .model import AUTO_MODELS, FieldModelWarning, GeomagResult, automatic_model, field
+from .model import AUTO_MODELS, FieldModelWarning, GeomagResult, automatic_model, error_model_basis, field
 
-__all__ = ["AUTO_MODELS", "MODELS", "FieldModelWarning", "GeomagResult", "automatic_model", "decimal_year", "field"]
+__all__ = ["AUTO_MODELS", "MODELS", "FieldModelWarning", "GeomagResult", "automatic_model", "error_model_basis", "decimal_year", "field"]

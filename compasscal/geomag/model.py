@@ -29,6 +29,20 @@ GRID_LAT_DEG = 55.0         # grid variation is defined poleward of +-55 deg (po
 # to ~100 nT around 2025; the uncertainty of IGRF for past epochs is larger and not represented).
 _ERROR_MODELS = {"wmm2025": (0.26, 5417.0, 0.20), "wmmhr2025": (0.25, 5205.0, 0.19), "igrf14": (0.26, 5417.0, 0.20)}
 
+#: whose error model a field-model error term is stated with, for the model a fit used (``error_model_basis``)
+_ERROR_MODEL_BASIS = {
+    "wmm2025": "WMM2025, its error model",
+    "wmmhr2025": "WMMHR2025, with WMM2025's X/Y/Z error model (WMMHR2025's own, smaller, is not tabulated per "
+                 "component here)",
+    "igrf14": "IGRF-14, which publishes no error model: WMM2025's stands for it (IGRF and WMM agree to ~100 nT "
+              "around 2025, and for a past epoch it is a lower bound)"}
+
+
+def error_model_basis(model: str) -> str:
+    """The model a fit used and the error model its field-model error term is stated with (``_ERROR_MODEL_BASIS``):
+    a term must not quote WMM2025's error model as if the fit had used WMM2025."""
+    return _ERROR_MODEL_BASIS.get(str(model).lower(), f"{model}, with WMM2025's error model (it publishes none here)")
+
 
 #: points per block of the derived elements, written straight into the result arrays with a few reused (block,)
 #: scratch arrays: fresh temporaries per block cost glibc a heap trim and its page faults each time (at 8192 points,
