@@ -57,6 +57,7 @@ from ..core.errors import ExportError, InputError
 from ..data.provenance import ardupilot_parameter_slot, read_provenance
 from ..data.recording import Recording
 from .form import AutopilotForm
+from .motor_evidence import heldout_with_without, term_evidence
 
 #: the signal of each value of the firmwares' compensation type (0: off): ArduPilot COMPASS_MOTCT (AP_Compass.cpp:
 #: 1 throttle 0-1, 2 battery current in A), PX4 CAL_MAG_COMP_TYP (sensor_params_mag.c: 1 throttle, 2 battery 0's
@@ -222,11 +223,8 @@ def tested_signal(cal: Calibration) -> tuple[str, float, float] | None:
     signal = (cal.metadata.get("flight") or {}).get("signal")
     if cal.interference is not None or signal not in ARDUPILOT_MOTCT or not cal.model.startswith("flight-"):
         return None
-    chosen = cal.model[len("flight-"):]   # the structure chosen, scored with and without the term
-    scores = {m["model"]: float(m["heldout_residual_mgauss"]) for m in cal.quality.models or ()
-              if m.get("determined") and m.get("heldout_residual_mgauss") is not None}
-    with_term, without = scores.get(f"{chosen} + interference"), scores.get(chosen)
-    return None if with_term is None or without is None else (str(signal), with_term, without)
+    pair = heldout_with_without(cal)   # the structure chosen, scored with and without the term
+    return None if pair is None else (str(signal), *pair)
 
 
 def _why_no_term(cal: Calibration, chosen_none: str = "") -> str:
@@ -313,6 +311,9 @@ def ardupilot_motor_comment(form: AutopilotForm, params: dict[str, float], insta
                     "without compensation" + (f"; {fate_why}." if fate == "zero" else "."))
     lines = [head + why + " COMPASS_MOTCT is shared by every compass: the other compasses' COMPASS_MOT* must be for "
              "the same signal"]
+    if form.source.interference is not None:   # mot = -(mat E) c (ardupilot_motor_params), the fit's c in its units
+        lines.append(term_evidence(form.source, -(form.matrix @ form.rotation.matrix) * form.unit_factor,
+                                   [f"COMPASS_MOT{sfx}_{a}" for a in "XYZ"], f"mGauss per {per}"))
     if onboard is not None:
         refuse_type_change("ardupilot", onboard[0], motct, onboard[1], (instance,), written,
                            written if motor_written is None else motor_written)
@@ -437,8 +438,11 @@ def px4_motor_comment(form: AutopilotForm, params: dict[str, float], index: int,
                                (index,) if slot is None else (index, int(slot)), written,
                                written if motor_written is None else motor_written)
         per = "kA of battery 0 current" if typ == 2 else "unit of throttle (0..1)"
+        # comp = -c (x1000 per kA for current, px4_motor_params), the fit's c in its units
+        to_written = -np.eye(3) * form.unit_factor * (1000.0 if typ == 2 else 1.0)
         return [f"#   data += {name} * power (CAL_MAG_COMP_TYP {typ}: gauss per {per}), from the fit's interference "
-                "term; CAL_MAG_COMP_TYP is shared by every magnetometer"]
+                "term; CAL_MAG_COMP_TYP is shared by every magnetometer",
+                term_evidence(cal, to_written, [f"CAL_MAG{index}_{a}COMP" for a in "XYZ"], f"gauss per {per}")]
     fate, fate_why = onboard_fate(form)
     if fate == "keep" and any(params.get(f"CAL_MAG{index}_{a}COMP") for a in "XYZ"):
         return [f"# {name} = {logged}: this compass's power compensation, moved with it to CAL_MAG{index}, where the "
