@@ -178,7 +178,7 @@ def written_error(cal: Calibration, rot: FirmwareRotation) -> WrittenError:
     worst, rms = float(np.max(np.abs(d))), float(np.sqrt(np.mean(d ** 2)))
     pred = cal.quality.predicted_heading_error_deg
     level = None if pred is None else pred.level
-    if level is None or not math.isfinite(level):
+    if pred is None or level is None or not math.isfinite(level):
         return WrittenError(None, 0.0, worst, rms, worst, rms)
     lag = pred.from_lag if pred.from_lag is not None and math.isfinite(pred.from_lag) else 0.0
     stated = float(judged_heading_error_deg({"level": level, "from_lag": lag}) or 0.0)
