@@ -173,8 +173,15 @@ def written_error(cal: Calibration, rot: FirmwareRotation) -> WrittenError:
     sqrt(max s^2 + max d^2): the figure judged. Nothing is counted twice: the stated figure holds no part of the drop
     (a flight file's ``level`` may: flight folds its default export's drop in, ``flight.rotation_left``, so its
     ``level_from_parameters`` is taken, and the larger of the two figures judged)."""
-    d = rotation_heading_errors_deg(rot.matrix @ rot.fitted.T, rot.dip_deg) if rot.heading_cost_deg > 0.0 \
-        else np.zeros(1)
+    return error_with_prediction(cal, rot.matrix @ rot.fitted.T if rot.heading_cost_deg > 0.0 else None,
+                                 rot.dip_deg)
+
+
+def error_with_prediction(cal: Calibration, error: np.ndarray | None, dip_deg: float) -> WrittenError:
+    """``written_error`` for any fixed error rotation ``error`` (the firmware's body field = error @ the
+    calibration's; None: none) at ``dip_deg``: the one rule an export judges a drop by (px4_compose's dropped
+    off-diagonals can take it the same way)."""
+    d = np.zeros(1) if error is None else rotation_heading_errors_deg(error, dip_deg)
     worst, rms = float(np.max(np.abs(d))), float(np.sqrt(np.mean(d ** 2)))
     pred = cal.quality.predicted_heading_error_deg
     level = None if pred is None else pred.level
