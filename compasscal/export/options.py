@@ -43,7 +43,8 @@ class ExportOptions:
     rotation: str = "auto"                  # "auto" (enum where it drops no more than the limit, else custom where
     #                                       the log's firmware takes it and a slot is free), "enum"
     #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
-    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the unexpressed rotation costs more (the
+    max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the calibration's predicted error with what
+    #                                       the unexpressed rotation costs is more (rotation.written_error; the
     #                                       one heading limit, as calibrate/flight: core.limits)
     allow_rotation_loss: bool = False       # write it anyway, stating the cost
     allow_radius_out_of_range: bool = False  # PX4: write a raw radius its calibrator rejects, saying so
@@ -129,6 +130,20 @@ def check_instance(fmt: str, instance: int | None) -> None:
     lo, hi, what = INSTANCE_NUMBERING[fmt]
     if not lo <= instance <= hi:
         raise ExportError(f"--instance {instance} is out of range for --format {fmt}: valid {lo}..{hi} ({what})")
+
+
+#: the resolution of a float32 parameter relative to the magnitude it acts with (the firmware computes in float32)
+FLOAT32_RESOLUTION = float(np.finfo(np.float32).eps)
+
+
+def below_resolution_as_zero(values: np.ndarray, scale: float) -> np.ndarray:
+    """``values`` with every entry below a float32 parameter's resolution at ``scale`` (``FLOAT32_RESOLUTION`` x
+    |scale|: the largest magnitude it is added to in the firmware's arithmetic, a matrix's largest entry, an offset's
+    field strength) set to 0: below it an entry changes nothing the firmware computes, and written it is float noise
+    (CAL_MAG0_ZODIAG 1.37e-24 from a composed residual, stop 39). The one rule of every parameter exporter
+    (``form.autopilot_form``, which ArduPilot's and PX4's take their values from)."""
+    values = np.asarray(values, dtype=np.float64)
+    return np.where(np.abs(values) < FLOAT32_RESOLUTION * abs(float(scale)), 0.0, values)
 
 
 def fmt_float(value: float) -> str:
