@@ -68,7 +68,7 @@ from ..geometry.orientations import (BY_VALUE, CUSTOM_PX4, orientation_matrix, r
                                      rotation_heading_cost_deg)
 from ..geometry.rotations import polar_decomposition
 from .onboard import _onboard_form
-from .rotation import calibration_dip_deg
+from .rotation import calibration_dip_deg, error_with_prediction
 
 #: metadata key of what the composition says (the export's warnings: ``composed_notes``)
 _NOTES = "composed_notes"
@@ -221,20 +221,24 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     if no_odiag:
         dip = calibration_dip_deg(cal)
         dip = DEFAULT_DIP_DEG if dip is None else dip
-        matrix, _, cost, lost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
+        matrix, error, cost, lost = _diagonal_loss(cal.matrix, a, s0, prov, dip)
+        # judged as every export judges a drop: with the calibration's own predicted error (export.rotation); the
+        # composed matrix is what the firmware applies, so the later export step sees no drop left to judge
+        written = error_with_prediction(cal, error, dip)
         turn = ("SENS_BOARD_ROT (fixed) cannot carry" if px4_external(prov)[0] is False
                 else f"the nearest CAL_MAG{slot}_ROT entry leaves out")
         dropped = (f"the composed scale's off-diagonal terms, which the log's PX4 cannot take (it has no "
                    f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), dropped together with the {lost:.3f} deg of "
                    f"its rotation that {turn}, cost up to {cost:.3f} deg of heading at level in "
                    f"total (dip {dip:.0f} deg)")
-        if cost > max_heading_error_deg:
+        if written.combined_deg > max_heading_error_deg:
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
-            lacking.append(f"{dropped}, more than --max-heading-error {max_heading_error_deg:g} deg")
+            lacking.append(f"{dropped}; {written.describe()}, more than --max-heading-error "
+                           f"{max_heading_error_deg:g} deg")
             refit.append("--model scale (or offsets)")
         elif cost >= ROTATION_TOL_DEG:
-            notes.append(f"{dropped} (within --max-heading-error {max_heading_error_deg:g} deg): the diagonal "
-                         "scale is written")
+            notes.append(f"{dropped}; {written.describe()} (within --max-heading-error {max_heading_error_deg:g} "
+                         "deg): the diagonal scale is written")
     if lacking:
         raise _refuse(" and ".join(lacking) + f" (refit with 'compasscal flight {' '.join(refit)}')")
     if prov.get("device_id") is None and params.get(f"CAL_MAG{slot}_ID"):
