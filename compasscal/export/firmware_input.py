@@ -60,7 +60,7 @@ from ..data.provenance import (ardupilot_extern_parameter, ardupilot_parameter_s
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from .options import ExportOptions
 from .px4_compose import ResidualRefused, composed_notes as cal_notes, px4_composed
-from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation
+from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation, written_error
 
 #: flight log formats whose readings carry the firmware's orientation (tlog and CSV name no firmware)
 _LOG_FORMATS = ("dataflash", "bin", "ulog", "ulg")
@@ -272,10 +272,16 @@ def _free_slot(cal: Calibration, kind: str, preferred: int, taken: dict[int, str
 
 
 def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str]:
-    """The heading the nearest enum entry would drop from ``source``'s rotation (deg), and the sentence saying so."""
+    """What the nearest enum entry would leave of ``source``'s heading as the export judges it (deg: the drop with
+    the calibration's own predicted error, ``export.rotation.written_error``, so that auto takes the custom angles
+    wherever the entry would be refused), and the sentence saying so."""
     dip = calibration_dip_deg(source.cal)
     rot, _ = plan_rotation(source.cal.matrix, True, "enum", DEFAULT_DIP_DEG if dip is None else dip)
-    return rot.heading_cost_deg, describe_loss(rot, "the nearest orientation")
+    loss = describe_loss(rot, "the nearest orientation")
+    if rot.heading_cost_deg <= 0.0:
+        return 0.0, loss
+    written = written_error(source.cal, rot)
+    return written.combined_deg, loss if written.stated_deg is None else f"{loss}; {written.describe()}"
 
 
 def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,

@@ -231,7 +231,7 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
                    f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), dropped together with the {lost:.3f} deg of "
                    f"its rotation that {turn}, cost up to {cost:.3f} deg of heading at level in "
                    f"total (dip {dip:.0f} deg)")
-        if written.combined_deg > max_heading_error_deg:
+        if cost >= ROTATION_TOL_DEG and written.combined_deg > max_heading_error_deg:   # nothing dropped: nothing judged here
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
             lacking.append(f"{dropped}; {written.describe()}, more than --max-heading-error "
                            f"{max_heading_error_deg:g} deg")

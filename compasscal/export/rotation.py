@@ -11,8 +11,12 @@ entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in 
 * ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
   worst heading error at level is computed and, with the calibration's own predicted error (``written_error``: in
   quadrature, the lag part apart), judged: the export is refused above ``max_heading_error_deg`` unless
-  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning). The choice of ``auto`` between
-  the entry and custom angles stays on the drop alone (``core.firmware.auto_writes_entry``, which flight counts by).
+  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning). ``auto`` chooses between the
+  entry and custom angles on that same figure (``firmware_input._enum_cost`` into ``core.firmware.auto_writes_entry``),
+  so it never picks an entry only to refuse it; flight's count of the default export's drop
+  (``flight.rotation_left.export_left``) stays on the drop alone at the default limit: where the calibration's own
+  error tips the choice to custom angles, the flight file's prediction counts a drop the export does not make
+  (stated too high, not too low).
 * ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot with AP_CustomRotations: COMPASS_ORIENTn = 101 and
   CUST_ROT1_*; older ArduPilot, ArduPlane 4.2.3 among them: COMPASS_ORIENTn = 100 and COMPASS_CUS_ROLL/PIT/YAW; PX4
   1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.

@@ -399,3 +399,21 @@ def test_a_diagonal_only_firmwares_drop_is_judged_with_the_calibrations_own_erro
     assert not (tmp_path / "k.params").exists()
     notes = export_calibration(cal, "px4", tmp_path / "p.params", options=ExportOptions(max_heading_error_deg=6.0))
     assert any("as written 5.8" in n and "calibration's 1.50 deg" in n for n in notes)
+
+
+def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_path):
+    """A scale fit composes to a diagonal exactly: nothing is dropped, so its own stated error (3.5 deg, above the
+    default limit: a user who raised --max-heading-error at flight) is no reason to refuse it here (reviewer rev5:
+    it was refused naming '--model scale', the fit it was), as a firmware with ODIAG writes it."""
+    from dataclasses import replace
+    from compasscal.data.quality_record import PredictedHeadingError
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    cal = residual(1.01 * np.eye(3), H, params, board=0, level=[0, 0, 0])
+    cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
+        level=3.5, tilt30=3.6, from_lag=0.0, dip_deg=60.0)))
+    export_calibration(cal, "px4", tmp_path / "p.params")
+    p = load_qgc_params(tmp_path / "p.params")
+    assert all(f"CAL_MAG0_{x}ODIAG" not in p for x in "XYZ")
+    assert [p[f"CAL_MAG0_{x}SCALE"] for x in "XYZ"] == pytest.approx(list(1.01 * np.diag(s0)), rel=1e-6)

@@ -129,3 +129,26 @@ def test_live_defaults_to_the_export_default_and_bad_forms_name_the_fix():
     assert args.rotation == ExportOptions().rotation == "auto"
     with pytest.raises(ExportError, match="use cust_rot, compass_cus or px4, or leave it unset"):
         ExportOptions(custom_kind="cust")
+
+
+def test_auto_takes_custom_angles_where_the_entry_with_the_calibrations_own_error_is_over_the_limit(tmp_path):
+    """Auto judges the entry as the export does (export.rotation.written_error: the drop with the calibration's own
+    predicted error in quadrature), so an entry dropping 1.5 deg of yaw on a calibration stating 2.8 deg (together
+    ~3.2 deg, over 3) is not chosen only to be refused (reviewer rev5: exit 3, naming --rotation custom): the
+    firmware takes custom angles, so they are written, and what it applies is the calibration."""
+    from dataclasses import replace
+    from compasscal.data.quality_record import PredictedHeadingError
+    sim, truth = mounted(0, 0, 1.5)
+    cal, r_cur = ardupilot_log_cal(truth, orient=0)
+    cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
+        level=2.8, tilt30=3.0, from_lag=0.0, dip_deg=60.0)))
+    p, notes, _ = _export(tmp_path, cal)
+    assert any(k.startswith("CUST_ROT") for k in p) and p["COMPASS_ORIENT"] != 0
+    assert any("as custom angles" in n for n in notes)
+    s_raw = sim.recording.mag
+    assert rel_diff(ardupilot_field(s_raw * 10, p), cal.apply(s_raw @ r_cur.T) * 10) <= 2e-5
+    # a calibration stating little keeps the entry (the drop alone is within the limit)
+    quiet = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
+        level=0.5, tilt30=0.6, from_lag=0.0, dip_deg=60.0)))
+    p2, _, _ = _export(tmp_path, quiet, name="q.param")
+    assert p2["COMPASS_ORIENT"] == 0 and not any(k.startswith("CUST_ROT") for k in p2)
