@@ -367,12 +367,13 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
     # every method, known-heading too: a turn given with it is the mounted compass's as well, and a mirror turns it
     # the wrong way round whichever step the calibration came from
     notes += check_turn_handedness(preps["turn"], result)
-    notes += check_dip_sign(preps, result, None if site is None else wmm(site)["inclination_deg"], bench)
+    inclination_deg = None if site is None else wmm(site)["inclination_deg"]
+    notes += check_dip_sign(preps, result, inclination_deg, bench)
     if site is None:   # no dip sign to check: a known heading of the pose tells a negated field where the dip allows
         notes += check_reference_heading(preps["vehicle_level"], result, heading_deg)
     # the bench against the mounted recordings: their z column logged negated turns alike and dips right at level
     # (the dip check above refuses one mounted recording negated against the other, and names its dip)
-    notes += check_mounted_z_sign(preps, bench, result)
+    notes += check_mounted_z_sign(preps, bench, result, inclination_deg)
     alternatives: dict[str, MethodResult | str] = {chosen: result}
     if compare:
         for name in METHODS:

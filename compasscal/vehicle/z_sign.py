@@ -12,12 +12,15 @@ and their per-sample whitened misfits (field strength and the field along gravit
 its Newey-West standard error (the residuals of a turn are autocorrelated: bumps, the slope). A rotation alone
 cannot tell a mirror (the field strength is a reflection's invariant): the gravity residual is what sees it.
 
-The misfit decides only where the vehicle's hard iron agrees: the hypothesis it prefers must need the smaller one (z
-negated asks for about twice the vertical field: 1.65 F against the true 0.10 F in simulation). A model error
-decides the misfit otherwise: a real car's turn (vn100, circling with ~9.5 deg of apparent tilt, the turn's level
-frame), with turn-only's own calibration standing in for a bench, preferred z negated by +3.4 standard errors where
-negated needed 2.34 F of hard iron against 0.21 F as given (measured only; the car is a judging recording and no
-bound was set on it). At zero tilt the two fit alike (|z| <= 2 in simulation) and the check says it cannot tell."""
+The misfit decides alone where its gap is large as well as significant: the hypothesis it prefers must explain
+most of the other's misfit (chi2/dof at least ``Z_SIGN_CHI2_RATIO`` times smaller: a mirror at 3 deg of tilt fits at
+20 against 1). Where the gap is significant but small, the vehicle's hard iron breaks the tie: the hypothesis it
+prefers must also need the smaller one (z negated asks for about |2 Bz + 2 o_z + h_z|, which is the larger only
+while the sensor's z offset and the vehicle's z hard iron are small against the field). A real car's turn (vn100,
+circling with ~9.5 deg of apparent tilt, the turn's level frame), with turn-only's own calibration standing in for
+a bench, preferred z negated by +3.4 standard errors at a small gap, where negated needed 2.34 F of hard iron
+against 0.21 F as given (measured only; the car is a judging recording and no bound was set on it). At zero tilt
+the two fit alike (|z| <= 2 in simulation) and the check says it cannot tell."""
 
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..geometry.attitude import tilt_deg_about
+from ..heading.conventions import DIP_AGREE_DEG
 from ..estimators.gravity import Prepared, accel_direction_noise, gyro_level_frame, turn_gravity
 from ..pipeline.residual_correlation import newey_west_meat
 from .common import MethodResult
@@ -34,15 +38,23 @@ from .steps import STEP_NAMES, Bench
 from .tilt_aware import fit_horizontal_soft_iron
 from .whitening import fit_offset_with_gravity, whiten, whitening
 
-#: how many standard errors the mean misfit difference of the two hypotheses must reach to decide the z sign (a
-#: normal's 5 sigma, two-sided chance 5.7e-7, as ``handedness.BIAS_SLOPE_SIGMA``; the samples are thousands, so the
-#: t quantile is the normal's). Simulated (``simulate_vehicle``; tests/vehicle/test_vehicle_z_sign.py): seeds 0-5,
+#: how many standard errors the mean misfit difference of the two hypotheses must reach to decide the z sign: a
+#: heuristic bound, not a test's level (the per-sample misfits are not independent, and a model error -- the
+#: vehicle's soft iron, its acceleration -- grows the statistic like sqrt(n) as the noise does not; 5 as
+#: ``handedness.BIAS_SLOPE_SIGMA``). Simulated (``simulate_vehicle``; tests/vehicle/test_vehicle_z_sign.py): seeds 0-5,
 #: tilt 0-20 deg, 0 and 5 % vehicle soft iron, standing or circling at 2 m/s^2, the magnetometer straight on the
 #: accelerometer: at 0 deg of tilt |z| <= 2.0 either sign (a note); from 0.25 deg up the mirror +4.1 to +19 and the
 #: right recordings -4.1 to -19; a 2 deg error of the bench's dip, 2 % of F or of the z scale moved no sign. With
 #: tilt-aware's fit (seeds 200-203, tilt 0, 0.5, 3 deg, the same soft iron and circling): every mirror refused from
 #: 0.5 deg, every right one confirmed; at 0 deg both a note.
 Z_SIGN_SIGMA = 5.0
+#: how many times smaller the preferred hypothesis's chi2/dof must be for the misfit to decide the z sign without the
+#: hard iron's say (it explains at least half of the other's misfit). Simulated with model error (seeds 0-1, tilt 0.5
+#: and 3 deg, standing or circling at 2 m/s^2, 0 and 3 % vehicle soft iron, each with a 2 % z soft iron, an offset
+#: drift of 2 % of F, AR(1) noise or a bench in a 2 % stronger field; sensor z offset -2.5 and -415 counts): the
+#: right sign's ratio 4.9-22 at 3 deg, 1.05-1.80 at 0.5 deg (there the hard iron decides), and no model error moved
+#: the statistic to the wrong sign; a vehicle z hard iron of -1 F mirrored: 30 against 0.94.
+Z_SIGN_CHI2_RATIO = 2.0
 #: the magnetometer's z axis must point at least this much along the mounted vehicle's vertical (the cosine of 45
 #: deg, half way) for this check to judge it: a z axis lying level (a sensor on a side wall) negated is a mirror of
 #: the horizontal field, which turns the heading the wrong way round and the gyro's check (``handedness``) decides;
@@ -57,12 +69,12 @@ _UNCONFIRMED = ("a magnetometer z column logged negated in them (another logger'
 
 
 def check_mounted_z_sign(preps: dict[str, Prepared | None], bench: Bench | None,
-                         result: MethodResult) -> list[str]:
+                         result: MethodResult, inclination_deg: float | None = None) -> list[str]:
     """Refuse (InputError, one line) mounted recordings (the turn and the vehicle-level pose) whose magnetometer z
     column fits the bench's calibration better negated than as given, by more than ``Z_SIGN_SIGMA`` standard errors;
     a note where the recordings cannot tell (no bench dip, no turn with an accelerometer, too level a vehicle);
     nothing where the z sign is confirmed, there is no bench (nothing to check it against) or the method is turn-only
-    (which does not use it)."""
+    (which does not use it). ``inclination_deg``: the site's model inclination, to say which set is the odd one."""
     turn, pose = preps.get("turn"), preps.get("vehicle_level")
     if bench is None or result.method == "turn-only" or (turn is None and pose is None):
         return []   # turn-only does not use the bench (nothing of it to say): its z is the field model's
@@ -81,26 +93,41 @@ def check_mounted_z_sign(preps: dict[str, Prepared | None], bench: Bench | None,
     if found is None:
         return [f"{where}: too few usable samples to compare; {_UNCONFIRMED}"]
     z, chi2, hard_iron = found
-    # the misfit decides where the hard iron agrees: the hypothesis needing the smaller vehicle hard iron (a z column
-    # negated asks for about twice the vertical field: 1.6 F in simulation, 836 counts against 41 in refb's case)
+    # a large gap decides alone (it does not depend on the offsets); a small one only where the hard iron agrees: the
+    # hypothesis needing the smaller vehicle hard iron (z negated asks for about |2 Bz + 2 o_z + h_z|)
+    large = max(chi2[1], chi2[-1]) >= Z_SIGN_CHI2_RATIO * min(chi2[1], chi2[-1])
     smaller = 1 if hard_iron[1] <= hard_iron[-1] else -1
-    fits = f"mz as given and negated fit {z:+.1f} standard errors apart ({Z_SIGN_SIGMA:g} decides)"
-    if z > Z_SIGN_SIGMA and smaller == -1:
+    fits = (f"mz as given and negated fit at chi2/dof {chi2[1]:.2f} and {chi2[-1]:.2f}, {z:+.1f} standard errors apart "
+            f"({Z_SIGN_SIGMA:g} decides)")
+    if z > Z_SIGN_SIGMA and chi2[-1] < chi2[1] and (large or smaller == -1):
         raise InputError(
             f"method {result.method}: the mounted recordings' magnetometer z axis looks negated against the bench's: "
             f"with the bench's calibration they fit at chi2/dof {chi2[-1]:.2f} with mz negated against {chi2[1]:.2f} "
             f"as given ({z:.1f} standard errors apart, over {Z_SIGN_SIGMA:g} decides), and negated the vehicle's "
             f"hard iron is {hard_iron[-1]:.2f} F where as given it is {hard_iron[1]:.2f} F: every tilted heading would "
-            "be wrong; the recordings were logged with different z conventions -- check --axes / the logger's "
-            "convention (one --axes applies to every recording: log them alike, or negate mz in the files that differ)")
-    if z < -Z_SIGN_SIGMA and smaller == 1:
+            f"be wrong; {_odd_one(bench, inclination_deg)} -- check --axes / the logger's convention (one --axes "
+            "applies to every recording: log them alike, or negate mz in the files that differ)")
+    if z < -Z_SIGN_SIGMA and chi2[1] < chi2[-1] and (large or smaller == 1):
         return []
-    if abs(z) > Z_SIGN_SIGMA:   # the misfit and the hard iron disagree: a model error decides the misfit, not z
-        return [f"{where}: {fits}, but the one the misfit prefers needs the larger vehicle hard iron "
-                f"({hard_iron[-1]:.2f} F negated, {hard_iron[1]:.2f} F as given), so a model error (the vehicle's "
-                f"soft iron, its acceleration) decided the misfit, not the sign; {_UNCONFIRMED}"]
+    if abs(z) > Z_SIGN_SIGMA:   # significant, but a small gap that the hard iron contradicts: the sign is not told
+        prefers = "negated" if z > 0 else "as given"
+        return [f"{where}: {fits}, but the gap is small (under {Z_SIGN_CHI2_RATIO:g} times) and {prefers} needs the "
+                f"larger vehicle hard iron ({hard_iron[-1]:.2f} F negated, {hard_iron[1]:.2f} F as given): a model "
+                f"error (the vehicle's soft iron, its acceleration) can give a gap this small; {_UNCONFIRMED}"]
     return [f"{where}: the recordings do not tell it ({fits}; the accelerometer tilts up to "
             f"{_tilt_deg(turn):.1f} deg, the vehicle itself less where it accelerates); {_UNCONFIRMED}"]
+
+
+def _odd_one(bench: Bench, inclination_deg: float | None) -> str:
+    """Which set is the odd one, where the site's model inclination tells: the bench's measured dip agreeing with it
+    (the bench read right, the mounted recordings not). A bench whose dip is the site's negated was refused before
+    (``heading.conventions``: its dip has the wrong sign), so that case does not reach here."""
+    if inclination_deg is not None and bench.dip_deg is not None and \
+            abs(bench.dip_deg - inclination_deg) <= DIP_AGREE_DEG:
+        return (f"the bench's dip {bench.dip_deg:+.1f} deg agrees with the site's {inclination_deg:+.1f} deg, so the "
+                "mounted recordings (the turn, the vehicle-level pose) are the odd ones")
+    why = "no site" if inclination_deg is None else "the bench's dip does not agree with the site's"
+    return f"the recordings were logged with different z conventions ({why}: which set is the odd one is not told)"
 
 
 def _compare(bench: Bench, turn: Prepared, pose: Prepared | None, *, soft_iron: bool = False
@@ -166,4 +193,4 @@ def _misfit(mag: np.ndarray, down: np.ndarray, o: np.ndarray, W: np.ndarray, F: 
     return e1 ** 2 + np.where(has, e2 ** 2, 0.0)
 
 
-__all__ = ["Z_SIGN_SIGMA", "check_mounted_z_sign"]
+__all__ = ["Z_SIGN_CHI2_RATIO", "Z_SIGN_SIGMA", "check_mounted_z_sign"]

@@ -18,7 +18,7 @@ from compasscal.core.errors import InputError
 from compasscal.simulation.vehicle import SIM_SITE, heading_errors_deg
 from compasscal.vehicle import run_vehicle, simulate_vehicle
 from compasscal.vehicle.steps import bench_step, prepare
-from compasscal.vehicle.z_sign import Z_SIGN_SIGMA, _compare
+from compasscal.vehicle.z_sign import Z_SIGN_CHI2_RATIO, Z_SIGN_SIGMA, _compare
 
 SITE = {"lat": SIM_SITE["lat"], "lon": SIM_SITE["lon"], "alt_km": SIM_SITE["alt_km"], "date": SIM_SITE["date"]}
 MOUNTED = ("turn", "vehicle_level")
@@ -105,17 +105,45 @@ def test_a_z_axis_lying_level_is_the_gyros_to_judge():
     assert not any("z sign" in n for n in right.notes), right.notes
 
 
-def test_misfit_and_hard_iron_disagreeing_is_not_a_refusal(sim, monkeypatch):
-    """Where the misfit prefers the hypothesis that needs the larger vehicle hard iron, a model error (a car's
-    acceleration, its soft iron) decides the misfit, not the sign: a note that the sign is not confirmed. (A
-    real car's turn, with turn-only's calibration standing in for a bench, gave +3.4 standard errors for negated and
-    0.21 F against 2.34 F of hard iron.)"""
+def test_a_small_gap_the_hard_iron_contradicts_is_not_a_refusal(sim, monkeypatch):
+    """Where the misfit's gap is significant but small (chi2/dof 1.10 against 1.00, under ``Z_SIGN_CHI2_RATIO``) and
+    the hypothesis it prefers needs the larger vehicle hard iron, a model error (a car's acceleration, its soft iron)
+    can give it: a note that the sign is not confirmed. (A real car's turn, with turn-only's calibration standing in
+    for a bench, gave +3.4 standard errors for negated at chi2/dof 4.22 against 4.78, and 2.30 F against 0.02 F of
+    hard iron.)"""
     import compasscal.vehicle.z_sign as z_sign
     recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
-    monkeypatch.setattr(z_sign, "_compare", lambda *a, **k: (8.0, {1: 2.0, -1: 1.0}, {1: 0.2, -1: 2.3}))
+    monkeypatch.setattr(z_sign, "_compare", lambda *a, **k: (8.0, {1: 1.1, -1: 1.0}, {1: 0.2, -1: 2.3}))
     out = run_vehicle(recs, **SITE)
     said = [n for n in out.notes if "not confirmed" in n]
-    assert len(said) == 1 and "larger vehicle hard iron" in said[0], out.notes
+    assert len(said) == 1 and "larger vehicle hard iron" in said[0] and "gap is small" in said[0], out.notes
+
+
+def _with_vehicle(seed, sensor_z, hard_iron_z):
+    """simulate_vehicle (3 deg of tilt) with the sensor's z offset and the vehicle's z hard iron given (counts)."""
+    return simulate_vehicle(seed=seed, sensor_offset=(6.0, -4.0, sensor_z),
+                            total_offset=(18.5, 18.0, sensor_z + hard_iron_z))
+
+
+@pytest.mark.parametrize("sensor_z, hard_iron_z", [(-415.0, -41.0), (-2.5, -500.0)])
+def test_a_large_gap_decides_whatever_the_offsets(sensor_z, hard_iron_z):
+    """Failed before (reviewer rev3): the hard iron negated needs is ~|2 Bz + 2 o_z + h_z|, so a sensor z offset near
+    -Bz (-415 counts of F 504) made it the smaller for the right recordings too (a false note; the mirror only
+    noted), and a vehicle z hard iron of -500 counts (~ -1 F) made it the smaller for the mirror (accepted with a
+    note blaming a model error at chi2/dof 30 against 0.94; 12 deg wrong at 20 deg of tilt). A gap that size decides
+    alone: the mirror refused (naming the mounted recordings as the odd ones, the bench's dip agreeing with the
+    site's), the right recordings accepted without a note."""
+    s = _with_vehicle(3, sensor_z, hard_iron_z)
+    recs = {k: v for k, v in s.recordings.items() if k != "reference"}
+    bench = bench_step(prepare("bench", recs["bench"]))
+    mirror = _compare(bench, prepare("turn", negated_z(recs["turn"])),
+                      prepare("vehicle_level", negated_z(recs["vehicle_level"])))
+    assert mirror is not None and mirror[1][1] > 10 * Z_SIGN_CHI2_RATIO * mirror[1][-1], mirror
+    with pytest.raises(InputError, match="looks negated against the bench's") as err:
+        run_vehicle(mounted_negated(s), **SITE)
+    assert "mounted recordings (the turn, the vehicle-level pose) are the odd ones" in str(err.value)
+    right = run_vehicle(recs, **SITE)
+    assert not any("z sign" in n for n in right.notes), right.notes
 
 
 def test_a_level_vehicle_cannot_tell_and_says_so():
