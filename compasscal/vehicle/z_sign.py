@@ -103,10 +103,9 @@ def check_mounted_z_sign(preps: dict[str, Prepared | None], bench: Bench | None,
         raise InputError(
             f"method {result.method}: the mounted recordings' magnetometer z axis looks negated against the bench's: "
             f"with the bench's calibration they fit at chi2/dof {chi2[-1]:.2f} with mz negated against {chi2[1]:.2f} "
-            f"as given ({z:.1f} standard errors apart, over {Z_SIGN_SIGMA:g} decides), and negated the vehicle's "
-            f"hard iron is {hard_iron[-1]:.2f} F where as given it is {hard_iron[1]:.2f} F: every tilted heading would "
-            f"be wrong; {_odd_one(bench, inclination_deg)} -- check --axes / the logger's convention (one --axes "
-            "applies to every recording: log them alike, or negate mz in the files that differ)")
+            f"as given ({z:.1f} standard errors apart, over {Z_SIGN_SIGMA:g} decides){_hard_iron_says(hard_iron)}: "
+            f"every tilted heading would be wrong; {_odd_one(bench, inclination_deg)} -- check --axes / the logger's "
+            "convention (one --axes applies to every recording: log them alike, or negate mz in the files that differ)")
     if z < -Z_SIGN_SIGMA and chi2[1] < chi2[-1] and (large or smaller == 1):
         return []
     if abs(z) > Z_SIGN_SIGMA:   # significant, but a small gap that the hard iron contradicts: the sign is not told
@@ -116,6 +115,15 @@ def check_mounted_z_sign(preps: dict[str, Prepared | None], bench: Bench | None,
                 f"error (the vehicle's soft iron, its acceleration) can give a gap this small; {_UNCONFIRMED}"]
     return [f"{where}: the recordings do not tell it ({fits}; the accelerometer tilts up to "
             f"{_tilt_deg(turn):.1f} deg, the vehicle itself less where it accelerates); {_UNCONFIRMED}"]
+
+
+def _hard_iron_says(hard_iron: dict[int, float]) -> str:
+    """The refusal's word on the vehicle hard iron each sign needs: agreeing, or outvoted by a large misfit gap."""
+    said = f"{hard_iron[-1]:.2f} F negated, {hard_iron[1]:.2f} F as given"
+    if hard_iron[-1] <= hard_iron[1]:
+        return f", and negated needs the smaller vehicle hard iron ({said})"
+    return (f", a gap over {Z_SIGN_CHI2_RATIO:g} times that the vehicle hard iron ({said}: the larger negated, as a "
+            "sensor z offset near the vertical field or a large vehicle z hard iron gives) does not outvote")
 
 
 def _odd_one(bench: Bench, inclination_deg: float | None) -> str:

@@ -141,7 +141,10 @@ def test_a_large_gap_decides_whatever_the_offsets(sensor_z, hard_iron_z):
     assert mirror is not None and mirror[1][1] > 10 * Z_SIGN_CHI2_RATIO * mirror[1][-1], mirror
     with pytest.raises(InputError, match="looks negated against the bench's") as err:
         run_vehicle(mounted_negated(s), **SITE)
-    assert "mounted recordings (the turn, the vehicle-level pose) are the odd ones" in str(err.value)
+    said = str(err.value)
+    assert "mounted recordings (the turn, the vehicle-level pose) are the odd ones" in said, said
+    # in both the hard iron prefers as given (0.05 F against 0.10 F negated; 0.74 F against 0.99 F) and is outvoted
+    assert "does not outvote" in said, said
     right = run_vehicle(recs, **SITE)
     assert not any("z sign" in n for n in right.notes), right.notes
 
