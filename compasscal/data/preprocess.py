@@ -48,6 +48,10 @@ LOGGER_TIMED_FORMATS = ("dataflash",)
 #: Recording.metadata key a thinning reader sets: the longest run of readings equal to the one before, among all
 #: rows read (the rows kept may not show it)
 LONGEST_REPEAT = "longest_repeat_run"
+#: rows with a non-finite time stamp are dropped (counted, said) only where they are at most this share of the rows:
+#: a stray bad stamp in a timed recording; more is a recording that is not (wholly) timed, whose every row is kept
+#: and which is calibrated untimed, as one without a t column
+NO_TIME_DROP_SHARE = 0.01
 #: quasi-static: |accel| within this share of the recording's median |accel| ...
 STATIC_ACCEL_TOLERANCE = 0.02
 #: ... and body rate below this (rad/s), where a gyro is present: a hand-held calibration turns at 0.5-2 rad/s;
@@ -73,9 +77,10 @@ def clean(rec: Recording) -> Cleaned:
     """Drop rows with NaN/inf or impossible magnetometer readings, isolated outliers, duplicated samples (a
     repeated block, or a time stamp and reading seen before), saturated readings and repeated (stuck) readings."""
     rec = _inf_as_nan(rec)
+    notes: list[str] = []
+    rec = _untimed_if_mostly_unstamped(rec, notes)
     mag = rec.mag
     n = len(rec)
-    notes: list[str] = []
     with np.errstate(invalid="ignore"):
         usable = every_column(np.abs(mag) < MAX_READING)   # NaN and inf compare false: one test for both reasons
     untimed = _untimed(rec) & usable
@@ -143,11 +148,27 @@ _DROP_NOTES = {
 def _untimed(rec: Recording) -> np.ndarray:
     """Rows of a timed recording whose time stamp is NaN or inf: dropped as a NaN reading is (one such stamp
     stopped the lag's measurement and changed the model: broad_01 accepted at 2.6 deg, refused at 5.51 without
-    it). A recording without one finite stamp is untimed as it stands (no row dropped for it)."""
+    it). A recording without one finite stamp, or with more unstamped rows than NO_TIME_DROP_SHARE, is untimed as it
+    stands (``_untimed_if_mostly_unstamped``; no row dropped for it)."""
     if rec.t_s is None:
         return np.zeros(len(rec), dtype=bool)
     finite = np.isfinite(rec.t_s)
     return ~finite if finite.any() else np.zeros(len(rec), dtype=bool)
+
+
+def _untimed_if_mostly_unstamped(rec: Recording, notes: list[str]) -> Recording:
+    """The recording without its time column (t_s None) where more than NO_TIME_DROP_SHARE of its rows lack a finite
+    stamp: dropping them all lost a partly timed recording (10 stamps of 14231 rows: every other row dropped, the
+    fit refused, where untimed it gives full at 0.83 deg); said in ``notes``."""
+    if rec.t_s is None:
+        return rec
+    missing = int(np.count_nonzero(~np.isfinite(rec.t_s)))
+    if missing <= NO_TIME_DROP_SHARE * len(rec) or missing == len(rec):   # (no stamp at all: untimed as it stands)
+        return rec
+    notes.append(f"{missing} of {len(rec)} samples have no finite time stamp (over {NO_TIME_DROP_SHARE:.0%}: "
+                 "not a stray bad stamp): every sample is kept and the recording calibrated untimed, so the "
+                 "magnetometer's lag behind the gyro is not measured")
+    return replace(rec, t_s=None)
 
 
 def _inf_as_nan(rec: Recording) -> Recording:

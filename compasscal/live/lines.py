@@ -15,8 +15,9 @@ Time: a CSV header's time column (``t``, ``time``, ``timestamp_us``, ...: the CS
 ``io.csv_columns.time_column``) is carried with each sample as the line holds it; ``LineParser.seconds`` makes the
 stream's column seconds as a file's is made (the unit its name says, else inferred from the spacing,
 ``io.csv.time_scale``), so that the samples are timed as a replayed file's are (the lag's measurement and
-compensation, the gyro's criteria). Lines without one are untimed, said once in a note; so is a stamp below the one
-before it (a file is refused for it), from which on the time is dropped.
+compensation, the gyro's criteria). Lines without one are untimed, said once in a note. A stamp below the one before
+it (a file is refused for it) or a later header naming another time column (or none) makes the whole stream untimed
+from then on, said once: every sample is kept, the refit's t_s None (a NaN stamp would drop its row).
 
 Units: the magnetometer unit is ``--units`` (else the header's, else raw counts); MotionCal lines are in uT
 whatever the option says. The accelerometer unit is ``--accel-units`` or, with ``auto``, detected from the median
@@ -54,6 +55,10 @@ UNTIMED_NOTE = ("the lines carry no time stamps (no t/time column in a CSV heade
                 "untimed, so the magnetometer's lag behind the gyro is neither measured nor compensated and the "
                 "gyro's criteria (the model choice's, the rotation it measures) are not used; send a header with a "
                 "t column (seconds) to have them")
+
+#: said where the stream's time stops being one axis (the reason first)
+UNTIMED_FROM_NOW = ("the stream is calibrated untimed from then on, every sample kept (the magnetometer's lag behind "
+                    "the gyro is not measured)")
 
 _SPLIT = re.compile(r"[,;\t ]+")
 _KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
@@ -101,6 +106,9 @@ class LineParser:
         self.header: list[int] | None = None  # column indices: 3, 6 or 9 of them
         self.time_col: int | None = None   # the header's time column (index among its cells), None: untimed
         self.time_name: str | None = None  # its name, as the first header with one gave it
+        # the stream's time is not one axis (it went backwards, or a later header named another column): untimed
+        # for good, its rows kept (the reason said once in notes)
+        self.untimed = False
         self.lines = 0
         self.malformed = 0
         self.malformed_examples: list[str] = []
@@ -197,17 +205,19 @@ class LineParser:
         name = None if time_col is None else names[time_col]
         if self.time_name is not None and name != self.time_name:
             # one column, one unit: the stamps of another (or of none) are not the same time axis
-            self._say(f"a later header names the time column {name!r}, not {self.time_name!r}: the time is ignored "
-                      "from there on")
-            time_col = None
+            self._say(f"a later header names the time column {name!r}, not {self.time_name!r}: {UNTIMED_FROM_NOW}")
+            time_col, self.untimed = None, True
         self.time_col, self.time_name = time_col, self.time_name or name
         return True
 
     def seconds(self, t: np.ndarray | None) -> np.ndarray | None:
         """The stream's time column ``t`` (as the lines held it, NaN where a row had none) in seconds, as a file's
-        column is read (``io.csv.time_scale``: the unit its name says, else inferred from the spacing), up to the
-        first stamp below the one before it (NaN from there); None where no row has a usable stamp. What this
-        finds (no time, an inferred unit, time going backwards) is said once in ``notes``."""
+        column is read (``io.csv.time_scale``: the unit its name says, else inferred from the spacing); None where no
+        row has a usable stamp, and for good once a stamp falls below the one before it or a later header names
+        another time column: the whole stream untimed, every row kept. What this finds (no time, an inferred unit,
+        time going backwards) is said once in ``notes``."""
+        if self.untimed:
+            return None
         finite = np.isfinite(t) if t is not None else None
         if t is None or finite is None or not finite.any():
             self._say(UNTIMED_NOTE)
@@ -227,9 +237,9 @@ class LineParser:
         back = np.flatnonzero(t[index[1:]] < t[index[:-1]])
         if back.size:
             k = int(index[back[0] + 1])
-            self._say(f"{time_order_error('the lines', k + 2, t[index[back[0]]], t[k])}; the time is ignored from "
-                      "there on")
-            t[k:] = np.nan
+            self._say(f"{time_order_error('the lines', k + 2, t[index[back[0]]], t[k])}; {UNTIMED_FROM_NOW}")
+            self.untimed = True
+            return None
         return t
 
     def _say(self, note: str) -> None:

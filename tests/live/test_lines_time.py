@@ -9,7 +9,7 @@ import numpy as np
 from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.live import LiveOptions, LiveSession
-from compasscal.live.lines import UNTIMED_NOTE, LineParser
+from compasscal.live.lines import UNTIMED_FROM_NOW, UNTIMED_NOTE, LineParser
 from compasscal.live.sources import ReplaySource, StdinSource
 
 
@@ -38,15 +38,49 @@ def test_lines_without_time_are_untimed_said_once():
     assert p.notes == [UNTIMED_NOTE]
 
 
-def test_time_going_backwards_is_dropped_from_there_said_once():
+def test_time_going_backwards_makes_the_stream_untimed_for_good_said_once():
+    """A stamp below the one before: the whole stream untimed from then on (t_s None, every row kept), not NaN
+    stamps, which the cleaning drops as rows without a time (a reviewer's stream went from good to refused)."""
     lines = ["t,mx,my,mz"] + [f"{0.01 * k:.2f},1,2,{k}" for k in range(10)] + ["0.05,1,2,3", "0.11,1,2,3"]
     p = LineParser(units="uT")
-    t = p.seconds(p.parse(lines).t_s)
-    assert t is not None
-    np.testing.assert_allclose(t[:10], 0.01 * np.arange(10))
-    assert np.isnan(t[10:]).all()
-    p.seconds(p.parse(["0.12,1,2,3"]).t_s)
+    timed = p.seconds(p.parse(lines[:11]).t_s)
+    assert timed is not None
+    np.testing.assert_allclose(timed, 0.01 * np.arange(10))
+    samples = p.parse(lines[11:])
+    assert p.seconds(np.concatenate([timed, samples.t_s])) is None
+    assert p.seconds(p.parse(["0.12,1,2,3"]).t_s) is None   # the later rows are in order, the stream stays untimed
     assert len(p.notes) == 1 and "time goes backwards at row 12 (t 0.09 s, then 0.05 s)" in p.notes[0]
+    assert UNTIMED_FROM_NOW in p.notes[0]
+
+
+def test_a_later_header_with_another_time_column_makes_the_stream_untimed():
+    p = LineParser(units="uT")
+    first = p.parse(["t,mx,my,mz"] + [f"{0.01 * k:.2f},1,2,{k}" for k in range(10)]).t_s
+    assert p.seconds(first) is not None
+    later = p.parse(["time,mx,my,mz"] + [f"{0.1 + 0.01 * k:.2f},1,2,{k}" for k in range(10)]).t_s
+    assert p.seconds(np.concatenate([first, later])) is None and p.seconds(first) is None
+    assert p.notes == [f"a later header names the time column 'time', not 't': {UNTIMED_FROM_NOW}"]
+
+
+def test_stdin_lines_going_back_in_time_keep_every_row(tmp_path):
+    """Tuning recording broad_03's lines with t restarting at row 101 (a reviewer: good before, refused when the
+    stamps from there were NaN): every row reaches the refit, untimed."""
+    path = shared_data("real/broad/broad_03_undisturbed_slow_rotation_C.csv")
+    lines = path.read_text().splitlines()
+    cells = lines[101].split(",")
+    lines[101] = ",".join(["0.0001"] + cells[1:])
+    back = tmp_path / "back.csv"
+    back.write_text("\n".join(lines) + "\n")
+    options = LiveOptions(refit_worker=False, mag_axes="flu")
+    with open(back, "rb") as stream:
+        session = LiveSession(lambda sink: StdinSource(sink, LineParser(units="uT"), stream=stream), options)
+        session.source.run()
+    rec = session.recording()
+    assert rec.t_s is None and len(rec) == len(lines) - 1
+    cal = session.refit().run.calibration
+    dropped = cal.quality.get("dropped", {})
+    assert "no_time" not in dropped and cal.quality["mag_lag_s"] is None
+    assert cal.quality["n_samples"] == len(rec) - sum(dropped.values())
 
 
 def test_stdin_lines_with_t_give_the_replay_s_calibration(tmp_path):

@@ -105,3 +105,40 @@ def test_a_time_stamp_of_inf_changes_nothing_but_its_row(late):
     cal = run_calibration(replace(late, t_s=t)).calibration
     _same_model(cal, run_calibration(late.select(keep)).calibration)
     assert cal.quality["dropped"] == {"no_time": 1}
+
+
+def _stamps_missing(late, missing: int):
+    """``late`` with its last ``missing`` time stamps NaN (a recording timed only at its start)."""
+    t = late.t_s.copy()
+    t[len(late) - missing:] = np.nan
+    return replace(late, t_s=t)
+
+
+def test_a_partly_timed_recording_keeps_every_row_untimed(late):
+    """Ten stamps, then none (a reviewer's broad_01 with t cleared after row 11 lost 14225 of 14235 rows and was
+    refused): every row kept and calibrated as the recording without a t column, said once."""
+    partly = _stamps_missing(late, len(late) - 10)
+    cleaned = clean(partly)
+    assert cleaned.recording.t_s is None and len(cleaned.recording) == len(late) and not cleaned.dropped
+    said = [n for n in cleaned.notes if "no finite time stamp" in n]
+    assert said == [f"{len(late) - 10} of {len(late)} samples have no finite time stamp (over 1%: not a stray bad "
+                    "stamp): every sample is kept and the recording calibrated untimed, so the magnetometer's lag "
+                    "behind the gyro is not measured"]
+    cal, untimed = (run_calibration(r).calibration for r in (partly, replace(late, t_s=None)))
+    assert cal.quality["mag_lag_s"] is None and untimed.quality["mag_lag_s"] is None
+    assert cal.quality["n_samples"] == untimed.quality["n_samples"] == len(late)
+    assert (cal.model, cal.frame) == (untimed.model, untimed.frame)
+    np.testing.assert_allclose(cal.offset, untimed.offset, rtol=0, atol=1e-12 * cal.field_strength)
+    np.testing.assert_allclose(cal.matrix, untimed.matrix, rtol=0, atol=1e-12)
+    assert sum("no finite time stamp" in w for w in cal.warnings) == 1
+
+
+def test_unstamped_rows_are_dropped_up_to_the_share_then_the_recording_is_untimed(late):
+    """NO_TIME_DROP_SHARE (1 %) is the line: at most that share of rows without a stamp are dropped (stray bad
+    stamps), one more and every row is kept untimed."""
+    from compasscal.data.preprocess import NO_TIME_DROP_SHARE
+    most = int(NO_TIME_DROP_SHARE * len(late))
+    dropped = clean(_stamps_missing(late, most))
+    assert dropped.dropped == {"no_time": most} and np.isfinite(dropped.recording.t_s).all()
+    kept = clean(_stamps_missing(late, most + 1))
+    assert not kept.dropped and kept.recording.t_s is None and len(kept.recording) == len(late)
