@@ -271,17 +271,19 @@ def _free_slot(cal: Calibration, kind: str, preferred: int, taken: dict[int, str
     return None, f"{form} in use: " + "; ".join(f"slot {n}: {what}" for n, what in sorted(used.items()))
 
 
-def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str]:
+def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str, bool]:
     """What the nearest enum entry would leave of ``source``'s heading as the export judges it (deg: the drop with
     the calibration's own predicted error, ``export.rotation.written_error``, so that auto takes the custom angles
-    wherever the entry would be refused), and the sentence saying so."""
+    wherever the entry would be refused), the sentence saying so, and whether custom angles (which drop nothing)
+    would bring the figure within the limit: not where the calibration's own stated error is above it already."""
     dip = calibration_dip_deg(source.cal)
     rot, _ = plan_rotation(source.cal.matrix, True, "enum", DEFAULT_DIP_DEG if dip is None else dip)
     loss = describe_loss(rot, "the nearest orientation")
     if rot.heading_cost_deg <= 0.0:
-        return 0.0, loss
+        return 0.0, loss, True
     written = written_error(source.cal, rot)
-    return written.combined_deg, loss if written.stated_deg is None else f"{loss}; {written.describe()}"
+    cures = written.stated_deg is None or written.stated_deg <= options.max_heading_error_deg
+    return written.combined_deg, loss if written.stated_deg is None else f"{loss}; {written.describe()}", cures
 
 
 def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
@@ -308,8 +310,10 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
     if options.rotation == "auto":   # the rule: core.firmware.auto_writes_entry (flight counts what it drops)
         if not (rotation and source.custom):
             return replace(options, rotation="enum", custom_kind=kind), []
-        cost, loss = _enum_cost(source, options)
-        if auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
+        cost, loss, cures = _enum_cost(source, options)
+        # custom angles only where they cure it (rev6): a calibration stating more than the limit itself is judged
+        # on the entry (export then refuses it naming the limit), not moved to angles that need a reboot for nothing
+        if not cures or auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
             return replace(options, rotation="enum", custom_kind=kind), []
         slot, held = _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
         if slot is None:

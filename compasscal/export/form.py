@@ -113,14 +113,19 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
         # judged: the calibration's own predicted error with the drop's (rotation.written_error), not the drop alone
         written = written_error(cal, rot)
         text = f"{describe_loss(rot, label)}; {written.describe()}"
-        fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
+        own_over = written.stated_deg is not None and written.stated_deg > options.max_heading_error_deg
+        # custom angles drop nothing, but cannot cure a calibration whose own error is above the limit already
+        fix = "" if rot.mode == "keep" or own_over else f"set {custom_param} (--rotation custom)"
+        if own_over:
+            fix = (f"the calibration's own {written.stated_deg:.2f} deg is above it already (accepted where a "
+                   "higher --max-heading-error was given, which export needs too)")
         if written.combined_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
             raise RotationLossError(f"{text}: more than --max-heading-error {options.max_heading_error_deg:g} deg; "
                                     f"nothing written: {fix + ', ' if fix else ''}raise --max-heading-error, or pass "
                                     "--allow-rotation-loss to write it anyway")
         within = written.combined_deg <= options.max_heading_error_deg
         notes.append(f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
-                     + (f"; to carry it exactly {fix}" if fix else ""))
+                     + (f"; to carry it exactly {fix}" if fix and not own_over else ""))
     if correction_frame == "body":
         # ArduPilot corrects after rotating: M (E raw + OFS) = E S (raw - o) with M = E S E^T, OFS = -E o
         offset = rot.matrix @ offset
