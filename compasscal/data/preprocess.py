@@ -1,7 +1,5 @@
 """Cleaning before a fit: drop unusable samples (and count them), pick the quasi-static ones for gravity.
-
-Thresholds are named so users and tests can see them, as in ArduPilot's CompassCalibrator.
-"""
+Thresholds are named so users and tests can see them, as in ArduPilot's CompassCalibrator."""
 
 from __future__ import annotations
 
@@ -12,9 +10,10 @@ import numpy as np
 
 from ..core.arrays import every_column, median, row_norms
 from ..core.errors import FitRefused
+from ..core.units import STANDARD_GRAVITY_MPS2
+from .provenance import EXTRACTED_LOG
 from .recording import Recording
 from .shots import shot_mask
-from ..core.units import STANDARD_GRAVITY_MPS2
 
 #: a value at an axis' extreme that repeats in at least this share of samples is a clipped (saturated) reading
 SATURATION_PLATEAU_SHARE = 0.01
@@ -186,9 +185,11 @@ def _inf_as_nan(rec: Recording) -> Recording:
 
 
 def _time_is_the_loggers(rec: Recording) -> bool:
-    """True when the time stamps say when a log wrote the reading rather than when the sensor took it (DataFlash,
-    MAVLink messages), so that a new time stamp does not make an unchanged reading a new sample."""
-    return rec.metadata.get("format") in LOGGER_TIMED_FORMATS or "mavlink_message" in rec.metadata
+    """True when the time stamps say when a log wrote the reading, not when the sensor took it (DataFlash, MAVLink
+    messages; or a table extract wrote from such a log, by its sidecar): a new time stamp is then no new sample."""
+    log = rec.metadata.get(EXTRACTED_LOG)
+    meta = log["metadata"] if isinstance(log, dict) and isinstance(log.get("metadata"), dict) else rec.metadata
+    return meta.get("format") in LOGGER_TIMED_FORMATS or "mavlink_message" in meta
 
 
 def _outliers(mag: np.ndarray, usable: np.ndarray, columns: list[np.ndarray] | None = None) -> np.ndarray:
