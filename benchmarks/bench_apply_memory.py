@@ -49,10 +49,12 @@ def measured(command: list[str]) -> tuple[float, float]:
     """(peak resident size MiB, wall time s) of ``command`` run alone in its own process."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     start = time.perf_counter()
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    error = proc.stderr.read().decode() if proc.stderr else ""
+    with tempfile.TemporaryFile() as said:   # not a pipe: a child writing more than a pipe holds would block
+        proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=said)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - start
+        said.seek(0)
+        error = said.read().decode(errors="replace")
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(command)} failed ({proc.returncode}): {error.strip()}")

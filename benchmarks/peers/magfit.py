@@ -134,7 +134,8 @@ def magfit_fits(raw: np.ndarray, expected: np.ndarray, signal: np.ndarray | None
     """Every MAGFit fit of ``expected`` (n, 3) from ``raw`` (n, 3) (and the motor signal, when given), with
     MAGFit's coverage weights of these samples; ``limits``: also judged by the firmware's (``fw_valid``).
     ``odiag_loss``: the fit applied as that firmware applies it (``MagfitFit.error``), not valid where what it drops
-    costs more than ``max_heading_error_deg`` -- the rule compasscal's export holds its own residuals to."""
+    costs more than ``max_heading_error_deg`` (the drop alone: MAGFit states no predicted error, where compasscal's
+    export adds its own in quadrature, a stricter rule for compasscal)."""
     w, _ = coverage_weights(expected)
     one = np.zeros(raw.shape[0], dtype=np.int64)
     strength = float(np.mean(np.linalg.norm(expected, axis=1)))   # the field every fit is made to

@@ -77,9 +77,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "with COMPASS_CUS_ROLL, e.g. ArduPlane 4.2.3: COMPASS_ORIENTn=100 with "
                              "COMPASS_CUS_ROLL/PIT/YAW; PX4 1.15+: CAL_MAGn_ROT=100 with CAL_MAGn_ROLL/PITCH/YAW)")
     parser.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG, metavar="DEG",
-                        help="refuse (exit 3) when the heading error of what the file writes exceeds this: the "
-                             "calibration's predicted error and what the rotation it cannot carry costs, in "
-                             "quadrature (deg at level, default %(default)s: the one heading limit, the same calibrate and "
+                        help="refuse (exit 3) when the file drops part of the calibration (a rotation it cannot "
+                             "carry) and that, with the calibration's predicted error in quadrature, exceeds this "
+                             "(deg at level, default %(default)s: the one heading limit, the same calibrate and "
                              "flight refuse a calibration at)")
     parser.add_argument("--allow-rotation-loss", action="store_true",
                         help="write the file even then, stating the cost in it and on stderr")

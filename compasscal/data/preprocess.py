@@ -157,14 +157,15 @@ def _untimed(rec: Recording) -> np.ndarray:
 
 def _untimed_if_mostly_unstamped(rec: Recording, notes: list[str]) -> Recording:
     """The recording without its time column (t_s None) where more than NO_TIME_DROP_SHARE of its rows lack a finite
-    stamp: dropping them all lost a partly timed recording (10 stamps of 14231 rows: every other row dropped, the
-    fit refused, where untimed it gives full at 0.83 deg); said in ``notes``."""
+    stamp (10 stamps of 14231 rows: all others dropped, refused; untimed, full at 0.83 deg); said in ``notes``. Only
+    rows with a finite reading count (wholly NaN rows, 3 %, made a timed recording untimed: final read)."""
     if rec.t_s is None:
         return rec
-    missing = int(np.count_nonzero(~np.isfinite(rec.t_s)))
-    if missing <= NO_TIME_DROP_SHARE * len(rec) or missing == len(rec):   # (no stamp at all: untimed as it stands)
+    readable = every_column(np.isfinite(rec.mag))
+    missing, n = int(np.count_nonzero(~np.isfinite(rec.t_s) & readable)), int(readable.sum())
+    if missing <= NO_TIME_DROP_SHARE * n or missing == n:   # (no stamp at all: untimed as it stands)
         return rec
-    notes.append(f"{missing} of {len(rec)} samples have no finite time stamp (over {NO_TIME_DROP_SHARE:.0%}: "
+    notes.append(f"{missing} of {n} readable samples have no finite time stamp (over {NO_TIME_DROP_SHARE:.0%}: "
                  "not a stray bad stamp): every sample is kept and the recording calibrated untimed, so the "
                  "magnetometer's lag behind the gyro is not measured")
     return replace(rec, t_s=None)

@@ -59,6 +59,7 @@ from ..data.provenance import (ardupilot_extern_parameter, ardupilot_parameter_s
                                recorded_axes)
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from .options import ExportOptions
+from .motor_evidence import mapped_interference
 from .px4_compose import ResidualRefused, composed_notes as cal_notes, px4_composed
 from .rotation import RotationLossError, calibration_dip_deg, describe_loss, plan_rotation, written_error
 
@@ -102,12 +103,9 @@ def composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -
     """W' = left W right, o' = right^T o, c' = right^T c (right orthogonal): the same correction of raw
     s = right^T m, interference coefficients included."""
     meta = {**cal.metadata, "composed_for_export": what}
-    interference = cal.interference
-    if interference is not None:
-        c = right.T @ np.asarray(interference["coefficients"], dtype=np.float64)
-        interference = {**interference, "coefficients": c.tolist()}
+    cal = mapped_interference(cal, right.T)
     return replace(cal, matrix=left @ cal.matrix @ right, offset=right.T @ cal.offset, covariance=None,
-                   metadata=meta, interference=interference)
+                   metadata=meta)
 
 
 def firmware_input(cal: Calibration, autopilot: str,
@@ -313,7 +311,8 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
         cost, loss, cures = _enum_cost(source, options)
         # custom angles only where they cure it (rev6): a calibration stating more than the limit itself is judged
         # on the entry (export then refuses it naming the limit), not moved to angles that need a reboot for nothing
-        if not cures or auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
+        if (not cures and not options.allow_rotation_loss) or \
+                auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
             return replace(options, rotation="enum", custom_kind=kind), []
         slot, held = _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
         if slot is None:

@@ -4,9 +4,24 @@ held-back 27.4 -> 27.1 mGauss, set COMPASS_MOTCT 2 without a word of either)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..data.calibration import Calibration
+
+
+def mapped_interference(cal: Calibration, m: np.ndarray) -> Calibration:
+    """``cal`` with its interference coefficients re-expressed by ``m`` (c' = m c: an export writing them in other
+    axes) and their per-axis 1-sigma with them (independent, as ``term_evidence`` takes them), so that the sigmas
+    a file states belong to the axes it writes (final read: a COMPASS_ORIENT 2 log printed X's sigma for Y's)."""
+    if cal.interference is None:
+        return cal
+    c = m @ np.asarray(cal.interference["coefficients"], dtype=np.float64)
+    std = cal.quality.interference_std
+    quality = cal.quality if std is None else replace(cal.quality, interference_std=np.sqrt(
+        np.diag(m @ np.diag(np.asarray(std, dtype=np.float64) ** 2) @ m.T)))
+    return replace(cal, interference={**cal.interference, "coefficients": c.tolist()}, quality=quality)
 
 
 def heldout_with_without(cal: Calibration) -> tuple[float, float] | None:
@@ -38,5 +53,5 @@ def term_evidence(cal: Calibration, to_written: np.ndarray, names: list[str], un
     pair = heldout_with_without(cal)
     gain = "" if pair is None else (
         f"; held-back residual {pair[0]:.1f} mGauss with the term, {pair[1]:.1f} without "
-        f"({100 * (pair[1] - pair[0]) / pair[1]:.1f} % lower)")
+        f"({abs(100 * (pair[1] - pair[0]) / pair[1]):.1f} % {'lower' if pair[0] <= pair[1] else 'higher'})")
     return f"# the interference term written ({unit}, 1 sigma): {each}{gain}"

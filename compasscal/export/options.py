@@ -40,7 +40,7 @@ EARTH_FIELD_GAUSS = (EARTH_FIELD_UT[0] / 100.0, EARTH_FIELD_UT[1] / 100.0)
 class ExportOptions:
     """How an autopilot export treats what the firmware cannot express (see ``compasscal.export``)."""
 
-    rotation: str = "auto"                  # "auto" (enum where it drops no more than the limit, else custom where
+    rotation: str = "auto"                  # "auto" (enum where it is within the limit as written, else custom where
     #                                       the log's firmware takes it and a slot is free), "enum"
     #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the calibration's predicted error with what

@@ -39,8 +39,9 @@ raw reading with matrix ``W A S0`` (into the axes W maps into), offset ``o0 + S0
 ``sensor_mag`` (its rotation into CAL_MAGn_ROT where PX4 takes one, what it cannot carry costed). For a firmware
 without CAL_MAGn_*ODIAG the composed matrix is written as that firmware applies it, a diagonal scale after the
 rotation it takes (an internal magnetometer's fixed A, an external one's nearest CAL_MAGn_ROT entry), and what the
-dropped off-diagonals and rotation cost together (``_diagonal_loss``) is judged once: the worst heading change at
-level at the recording's dip, refused above --max-heading-error, stated below it. ``px4_composed`` makes it, or
+dropped off-diagonals and rotation cost together (``_diagonal_loss``) is judged once, with the calibration's own
+predicted error in quadrature (``export.rotation.error_with_prediction``, the rule of every drop): refused above
+--max-heading-error, stated below it. ``px4_composed`` makes it, or
 refuses (ResidualRefused) naming what the log does not record: the slot's CAL_MAGn_* parameters, internal or
 external, SENS_BOARD_ROT, the release where an external magnetometer sits on a levelled board; or a correction PX4
 applied that no CAL_MAGn_* records (thermal compensation TC_M_ENABLE, the bias estimator MBE_ENABLE, an active
@@ -67,6 +68,7 @@ from ..data.provenance import read_provenance
 from ..geometry.orientations import (BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_angle_deg,
                                      rotation_heading_cost_deg)
 from ..geometry.rotations import polar_decomposition
+from .motor_evidence import mapped_interference
 from .onboard import _onboard_form
 from .rotation import calibration_dip_deg, error_with_prediction
 
@@ -150,7 +152,7 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     """The calibration of raw ``sensor_mag`` that the residual ``cal`` (fitted to PX4 readings with the onboard
     calibration applied) composed with the log's CAL_MAGn_* makes (module docstring), with the provenance of raw
     readings, so that the exporter writes it as any fit of raw readings; ResidualRefused naming what is missing.
-    ``max_heading_error_deg``: what dropping off-diagonals a firmware without CAL_MAGn_*ODIAG cannot take may cost."""
+    ``max_heading_error_deg``: what that drop with the calibration's predicted error may reach."""
     prov = dict(read_provenance(cal.metadata) or {})
     slot = prov.get("calibration_slot")
     if slot is None:
@@ -213,10 +215,8 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     a = _applied_rotation(prov, params, slot)
     back = np.linalg.solve(s0, a.T)                      # S0^-1 A^T: the logged frame's vectors in the raw one's
     matrix = cal.matrix @ a @ s0
-    interference = cal.interference
-    if interference is not None:
-        c = back @ np.asarray(interference["coefficients"], dtype=np.float64)
-        interference = {**interference, "coefficients": c.tolist()}
+    mapped = mapped_interference(cal, back)
+    interference = mapped.interference
     notes: list[str] = []
     if no_odiag:
         dip = calibration_dip_deg(cal)
@@ -257,7 +257,7 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
         # without CAL_MAGn_*COMP keeps the mark, so that none is written
         meta["flight"] = {**meta["flight"], "residual_mode": False}
     return replace(cal, matrix=matrix, offset=o0 + back @ cal.offset, interference=interference, covariance=None,
-                   frame=Frame.ACCELEROMETER, metadata=meta)
+                   frame=Frame.ACCELEROMETER, metadata=meta, quality=mapped.quality)
 
 
 def px4_odiag_loss(w: np.ndarray, prov: dict, dip_deg: float) -> tuple[np.ndarray, float] | None:

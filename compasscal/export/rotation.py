@@ -4,7 +4,9 @@ compasscal's ``W = R S`` (polar decomposition) holds the rotation R from the mag
 accelerometer's, which compasscal takes as the vehicle's body axes (FRD). The autopilots rotate a compass with an
 entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in newer firmware, with custom Euler angles:
 
-* ``auto`` (default): ``enum`` where the nearest entry drops no more than ``max_heading_error_deg``, else
+* ``auto`` (default): ``enum`` where the nearest entry's figure as written (``written_error``: its drop with the
+  calibration's own predicted error) is within ``max_heading_error_deg``, or where the calibration's own error is
+  above it already (custom angles cannot cure that; with ``allow_rotation_loss`` they are still taken), else
   ``custom`` where the calibration's log shows its firmware has custom angles and a custom slot is free
   (``compasscal.export.firmware_input.resolve_rotation``): an enum entry loads at once, ArduPilot's CUST_ROTn_* only
   after CUST_ROT_ENABLE = 1 and a reboot.

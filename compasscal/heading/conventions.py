@@ -161,8 +161,9 @@ def _sign_fix(recording: Recording, subject: str = "it", calibration: Calibratio
                         "all, which --accel-sign gravity negated") if negated else
                        ("pass --accel-sign gravity here and recalibrate with it", "logs the gravity direction "
                         "instead of specific force"))
-        return (f"{subject} {cause}: {flip} (the calibration records the accelerometer sign its readings were read "
-                "with, and refuses readings read with another)")
+        return (f"{subject} {cause}: {flip} (recalibrate these readings, or others logged as they are, not ones logged "
+                "the other way; the calibration records the accelerometer sign its readings were read with, and "
+                "refuses readings read with another)")
     if negated:
         return (f"{subject} logs specific force after all, which --accel-sign gravity negated (drop --accel-sign "
                 "gravity: the default reads it as logged)")

@@ -140,7 +140,7 @@ def other_field_stretches(field_body: np.ndarray, t_s: np.ndarray | None, field_
 
 
 def stretches_text(stretches: list[dict]) -> str:
-    """'t 0-37 s (|field| 4.6 % below), t 157-199 s (...)' for a refusal."""
+    """'t 0-37 s (|field| 4.5 % below), t 157-199 s (...)' for a refusal."""
     return ", ".join(f"t {s['start_s']:.0f}-{s['end_s']:.0f} s (|field| {abs(s['departure_pct']):.1f} % "
                      f"{'below' if s['departure_pct'] < 0 else 'above'})" for s in stretches)
 

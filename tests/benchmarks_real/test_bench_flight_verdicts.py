@@ -181,7 +181,7 @@ def test_off_diagonals_a_firmware_cannot_take_hold_both_methods_to_the_exports_r
     assert np.allclose(BF.applied(out, np.ones((3, 3)), loss), np.einsum("ij,nj->ni", e, out))
     b = samples.expected_body(0.0)
     as_fitted = {mf.name: mf for mf in BF.magfit_fits(samples.raw, b, samples.signal, samples.units)}
-    for mf in BF.magfit_fits(samples.raw, b, samples.signal, samples.units, odiag_loss=loss):
-        if mf.name == "iron":
-            x = as_fitted["iron"].apply(samples.raw, samples.signal)
-            assert np.allclose(mf.apply(samples.raw, samples.signal), np.einsum("ij,nj->ni", e, x))
+    (mf,) = [m for m in BF.magfit_fits(samples.raw, b, samples.signal, samples.units, odiag_loss=loss)
+             if m.name == "iron"]
+    x = as_fitted["iron"].apply(samples.raw, samples.signal)
+    assert np.allclose(mf.apply(samples.raw, samples.signal), np.einsum("ij,nj->ni", e, x))

@@ -39,3 +39,23 @@ def test_each_coefficient_with_its_sigma_and_the_heldout_gain(tmp_path, fmt, nam
     for name, k, s in zip(names, K_UT, STD_UT):
         assert f"{name} {-k * per_unit:.3g} +- {s * per_unit:.2g} ({abs(k) / s:.1f} sigma)" in line
     assert "held-back residual 27.1 mGauss with the term, 27.4 without (1.1 % lower)" in line
+
+
+def test_the_sigmas_follow_the_coefficients_into_the_axes_the_file_writes():
+    """Where the export re-expresses the fit in the firmware's raw axes (a log's COMPASS_ORIENT 2, yaw 90: x and y
+    exchange), each sigma goes with its coefficient (final read, stop 39: X was printed +- 0.78 at 2.7 sigma where
+    its sigma is 3.0, 0.7 sigma: a weak term shown as strong)."""
+    from compasscal.export.firmware_input import composed
+    from compasscal.export.motor_evidence import term_evidence
+    std = np.array([0.078, 0.300, 0.064])
+    cal = _cal()
+    cal = Calibration(offset=cal.offset, matrix=cal.matrix, field_strength=cal.field_strength, units="uT",
+                      model=cal.model, frame="sensor", interference=cal.interference,
+                      quality={"interference_std": std.tolist(), "models": cal.quality.models})
+    yaw90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    out = composed(cal, np.eye(3), yaw90, "test")
+    np.testing.assert_allclose(out.interference["coefficients"], yaw90.T @ K_UT)
+    np.testing.assert_allclose(out.quality.interference_std, np.abs(yaw90.T) @ std)
+    line = term_evidence(out, np.eye(3), ["X", "Y", "Z"], "uT per A")
+    k_x, s_x = (yaw90.T @ K_UT)[0], (np.abs(yaw90.T) @ std)[0]
+    assert f"X {k_x:.3g} +- {s_x:.2g} ({abs(k_x) / s_x:.1f} sigma)" in line and s_x == pytest.approx(0.300)

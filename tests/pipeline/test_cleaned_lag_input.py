@@ -121,7 +121,7 @@ def test_a_partly_timed_recording_keeps_every_row_untimed(late):
     cleaned = clean(partly)
     assert cleaned.recording.t_s is None and len(cleaned.recording) == len(late) and not cleaned.dropped
     said = [n for n in cleaned.notes if "no finite time stamp" in n]
-    assert said == [f"{len(late) - 10} of {len(late)} samples have no finite time stamp (over 1%: not a stray bad "
+    assert said == [f"{len(late) - 10} of {len(late)} readable samples have no finite time stamp (over 1%: not a stray bad "
                     "stamp): every sample is kept and the recording calibrated untimed, so the magnetometer's lag "
                     "behind the gyro is not measured"]
     cal, untimed = (run_calibration(r).calibration for r in (partly, replace(late, t_s=None)))
@@ -142,3 +142,14 @@ def test_unstamped_rows_are_dropped_up_to_the_share_then_the_recording_is_untime
     assert dropped.dropped == {"no_time": most} and np.isfinite(dropped.recording.t_s).all()
     kept = clean(_stamps_missing(late, most + 1))
     assert not kept.dropped and kept.recording.t_s is None and len(kept.recording) == len(late)
+
+
+def test_wholly_nan_rows_do_not_make_a_timed_recording_untimed(late):
+    """Rows whose time stamp and reading are both NaN (3 %: every 33rd) are dropped as bad input and do not count as
+    'unstamped' rows of a partly timed recording (final read, stop 39: they made a timed recording untimed, its lag
+    unmeasured and its stated error 80x smaller)."""
+    t, mag = late.t_s.copy(), late.mag.copy()
+    t[::33], mag[::33] = np.nan, np.nan
+    cleaned = clean(replace(late, t_s=t, mag=mag))
+    assert cleaned.recording.t_s is not None and not [n for n in cleaned.notes if "no finite time stamp" in n]
+    assert cleaned.dropped.get("nan_or_inf") == len(t[::33])
