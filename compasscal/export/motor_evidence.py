@@ -41,13 +41,12 @@ def term_evidence(cal: Calibration, to_written: np.ndarray, names: list[str], un
     1-sigma (the fit's per-axis sigmas mapped the same way; the file records no correlations, so they are taken as
     independent), how many sigma each is, and the held-back residual with and without the term."""
     assert cal.interference is not None
-    c = np.asarray(cal.interference["coefficients"], dtype=np.float64)
-    written = to_written @ c
-    std = cal.quality.interference_std
-    if std is None:
+    mapped = mapped_interference(cal, to_written)     # the written coefficients and their sigmas, one mapping
+    assert mapped.interference is not None
+    written, sig = np.asarray(mapped.interference["coefficients"]), mapped.quality.interference_std
+    if sig is None:
         each = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, written)) + " (no 1-sigma recorded)"
     else:
-        sig = np.sqrt(np.diag(to_written @ np.diag(np.asarray(std, dtype=np.float64) ** 2) @ to_written.T))
         each = ", ".join(f"{n} {v:.3g} +- {s:.2g} ({abs(v) / s:.1f} sigma)" if s > 0 else f"{n} {v:.3g}"
                          for n, v, s in zip(names, written, sig))
     pair = heldout_with_without(cal)

@@ -3,15 +3,11 @@ the PX4 SITL log, 2022, fitted against IGRF-14, quoted the "WMM2025 error model"
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
 from compasscal.flight.still import FIELD_MODEL_ERROR_NT, assumed_terms
 
-SITL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "logs" / "px4_sitl_tagged_params.ulg"
 
 
 def _label(model: str) -> str:
@@ -29,10 +25,10 @@ def test_each_model_names_itself_and_the_error_model_applied():
     assert "WMMHR2025, with WMM2025's X/Y/Z error model" in _label("wmmhr2025")
 
 
-@pytest.mark.skipif(not SITL.exists(), reason="shared data not present")
 def test_the_sitl_flight_fitted_with_igrf_says_so():
+    from _support.shared_data import shared_data    # skips without ../shared/data, fails under CI
     from compasscal.flight import run_flight
-    result = run_flight(str(SITL))
+    result = run_flight(str(shared_data("logs/px4_sitl_tagged_params.ulg")))
     (fit,) = [r.fit for r in result.compasses.values()]
     terms = [t["term"] for t in fit.assumed["terms"]]
     assert any(t.startswith("the field model's error (IGRF-14,") for t in terms), terms
