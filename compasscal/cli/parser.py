@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 from typing import Iterable
 
@@ -58,13 +59,21 @@ class OneLineParser(argparse.ArgumentParser):
         parsed, extras = self.parse_known_args(words, namespace)
         if extras:
             command = self._subcommands().get(getattr(parsed, "command", None) or "", self)
-            command.error(f"unrecognized arguments: {' '.join(extras)}")
+            # after "--" every word is a file name to argparse (for a name starting with '-'): an option there is not
+            # one, which the bare "unrecognized" does not say
+            after = words[words.index("--") + 1:] if "--" in words else []
+            hint = ("; every word after -- is read as a file name, not an option: put the options before --"
+                    if any(w.startswith("-") and w in after for w in extras) else "")
+            command.error(f"unrecognized arguments: {' '.join(extras)}{hint}")
         return parsed
 
     def _options_first(self, words: list[str], commands: dict[str, argparse.ArgumentParser]) -> None:
         """The error for an option placed before the command, where only --help and --version go: argparse would
         report it as the command's unknown one (``compasscal --quiet calibrate``: an option calibrate has), or take
-        the word after it for the command and name neither (``compasscal --bogus x calibrate``)."""
+        the word after it for the command and name neither (``compasscal --bogus x calibrate``). An option of the
+        command is named with its value (``--output c.json``, ``-qo c.json``: read as the command reads them,
+        ``_as_the_command_reads``) in the command line that places them after it; a ``--`` before the command (which
+        would make every option after it a file name) is named, with the same command line without it."""
         at = next((i for i, w in enumerate(words) if w in commands), len(words))
         before = [w for w in words[:at] if w.startswith("-") and w != "-"]
         # --help (anywhere: the help is shown, as argparse shows it) and --version before the command, or a prefix
@@ -77,18 +86,81 @@ class OneLineParser(argparse.ArgumentParser):
             self.error(f"unrecognized arguments: {listed}: only --help and --version go before a command; name one "
                        f"of {', '.join(commands)} first, its options after it")
         name, command = words[at], commands[words[at]]
-        unknown = [w for w in before if w.split("=", 1)[0] not in command._option_string_actions]
+        moved, unknown = _as_the_command_reads(words[:at], command)
         if unknown:
             command.error(f"unrecognized arguments: {' '.join(unknown)}, before the command {name}, where only "
                           "--help and --version go")
-        command.error(f"{listed} before the command: {name}'s options go after its name, "
-                      f"compasscal {name} ... {listed}")
+        line = shlex.join(["compasscal", name, *words[at + 1:], *moved])
+        if "--" in words[:at]:
+            command.error(f"-- before the command {name}: it would make every word after it a file name, and "
+                          f"{name}'s options go after its name: drop it, {line}")
+        command.error(f"{' '.join(w for w in before if w != '--')} before the command: {name}'s options go after "
+                      f"its name, {line}")
 
     def _subcommands(self) -> dict[str, argparse.ArgumentParser]:
         for action in self._actions:
             if isinstance(action, argparse._SubParsersAction):
                 return dict(action.choices)
         return {}
+
+
+def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) -> tuple[list[str], list[str]]:
+    """``words`` (those before the command) as ``command`` would read them after its name: its options, each with
+    the value it takes (the next word, or the rest of a short flag's word: ``-qo c.json``, ``-oc.json``; a value
+    missing shown as its metavar), and the words that are none of its options. Words no option takes (a stray
+    value) are kept in place; ``--`` is dropped (the caller names it)."""
+    moved: list[str] = []
+    unknown: list[str] = []
+    options = command._option_string_actions
+    i = 0
+    while i < len(words):
+        word, i = words[i], i + 1
+        if word == "--" or not word.startswith("-") or word == "-":
+            moved.extend([] if word == "--" else [word])
+            continue
+        if word.startswith("--"):
+            action = _long_option(options, word.split("=", 1)[0])
+            if action is None:
+                unknown.append(word)
+            elif "=" in word or action.nargs == 0:
+                moved.append(word)
+            elif i < len(words) and words[i] != "--":
+                moved.extend([word, words[i]])
+                i += 1
+            else:
+                moved.extend([word, _metavar(action)])
+            continue
+        # short flags, combined as argparse combines them: each a flag until one that takes a value
+        for k, letter in enumerate(word[1:], start=1):
+            action = options.get(f"-{letter}")
+            if action is None:
+                unknown.append(word)
+                break
+            if action.nargs != 0:
+                rest = word[k + 1:]
+                if rest:
+                    moved.extend([f"-{letter}", rest])
+                elif i < len(words) and words[i] != "--":
+                    moved.extend([f"-{letter}", words[i]])
+                    i += 1
+                else:
+                    moved.extend([f"-{letter}", _metavar(action)])
+                break
+            moved.append(f"-{letter}")
+    return moved, unknown
+
+
+def _long_option(options: dict[str, argparse.Action], name: str) -> argparse.Action | None:
+    """The action of a long option, or of the one option it is a prefix of (as argparse expands ``--out``)."""
+    if name in options:
+        return options[name]
+    found = {action for option, action in options.items() if option.startswith("--") and option.startswith(name)}
+    return found.pop() if len(found) == 1 else None
+
+
+def _metavar(action: argparse.Action) -> str:
+    """What an option's value is called in its help (for a value missing)."""
+    return str(action.metavar or action.dest.upper())
 
 
 def named_command(argv: list[str]) -> str | None:

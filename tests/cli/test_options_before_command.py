@@ -4,10 +4,14 @@ error, with where it goes: argparse took the word after an unknown one for the c
 
 from __future__ import annotations
 
+import re
+import shlex
+
 import pytest
 
+from compasscal.cli.common import join_signed_axes
 from compasscal.cli.main import main
-from compasscal.cli.parser import named_command
+from compasscal.cli.parser import build_parser, named_command
 
 
 def _error(argv, capsys) -> str:
@@ -31,7 +35,63 @@ def test_an_unknown_option_before_the_command_is_named(argv, capsys):
 def test_an_option_of_the_command_placed_before_it_is_told_where_it_goes(option, capsys):
     line = _error([*option, "calibrate", "x.csv"], capsys)
     assert line.startswith(f"compasscal calibrate: error: {option[0]} before the command: calibrate's options go "
-                           f"after its name, compasscal calibrate ... {option[0]}"), line
+                           f"after its name, compasscal calibrate x.csv {' '.join(option)}"), line
+
+
+def _printed_command(line: str) -> list[str]:
+    """The command line an error prints as the fix (after 'compasscal', up to the help pointer)."""
+    found = re.search(r"(compasscal \w+ .*?) \(see 'compasscal", line)
+    assert found, line
+    return shlex.split(found.group(1))[1:]
+
+
+#: options before the command, with what calibrate must read from the command line the error prints (the value
+#: kept: argparse's parser for the top level took none of them, and ``--output c.json`` lost c.json in the fix)
+MEANT = [(["--output", "c.json"], {"output": "c.json"}), (["-o", "c.json"], {"output": "c.json"}),
+         (["--output=c.json"], {"output": "c.json"}), (["--out", "c.json"], {"output": "c.json"}),
+         (["-qo", "c.json"], {"quiet": True, "output": "c.json"}), (["-qoc.json"], {"quiet": True, "output": "c.json"}),
+         (["-oc.json"], {"output": "c.json"}), (["-q", "--units", "uT"], {"quiet": True, "units": "uT"}),
+         (["--axes", "-x,y,z"], {"mag_axes": "-x,y,z"}), (["--", "-q"], {"quiet": True})]
+
+
+@pytest.mark.parametrize("before, meant", MEANT)
+def test_the_printed_command_reads_as_the_user_meant(before, meant, capsys):
+    """Each option before the command, with its value, combined short flags too: one line, exit 2, naming the command
+    line that places them after it; that line, run, reads every value as the user meant (and the input too)."""
+    line = _error([*before, "calibrate", "x.csv"], capsys)
+    assert " before the command" in line, line
+    argv = _printed_command(line)
+    assert argv[:2] == ["calibrate", "x.csv"] and "--" not in argv, line
+    args = build_parser(load=["calibrate"]).parse_args(join_signed_axes(argv))
+    assert args.input == "x.csv"
+    for name, value in meant.items():
+        assert getattr(args, name) == value, (name, line)
+
+
+def test_a_value_missing_is_shown_as_its_metavar(capsys):
+    line = _error(["--output", "calibrate", "x.csv"], capsys)
+    assert "compasscal calibrate x.csv --output OUTPUT" in line, line
+
+
+def test_a_double_dash_before_the_command_is_named(capsys):
+    line = _error(["--", "calibrate", "x.csv", "-q"], capsys)
+    assert line.startswith("compasscal calibrate: error: -- before the command calibrate: it would make every word "
+                           "after it a file name"), line
+    assert "drop it, compasscal calibrate x.csv -q" in line
+
+
+def test_options_after_a_double_dash_are_said_to_be_file_names(capsys):
+    line = _error(["calibrate", "--", "x.csv", "-q"], capsys)
+    assert "unrecognized arguments: -q; every word after -- is read as a file name" in line, line
+    # a file name starting with '-' after -- is what -- is for: only options the parser cannot place are named
+    line = _error(["calibrate", "x.csv", "--bogus"], capsys)
+    assert "after --" not in line
+
+
+@pytest.mark.parametrize("word", ["-qz", "-zq"])
+def test_combined_flags_with_an_unknown_letter_are_named_whole(word, capsys):
+    line = _error([word, "calibrate", "x.csv"], capsys)
+    assert line.startswith(f"compasscal calibrate: error: unrecognized arguments: {word}, before the command"), line
 
 
 def test_without_a_command_the_option_is_named_with_the_commands(capsys):
