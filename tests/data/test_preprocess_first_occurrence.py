@@ -4,7 +4,7 @@ hash collision."""
 import numpy as np
 import pytest
 
-from compasscal.data import preprocess
+from compasscal.data import duplicates, preprocess
 from compasscal.data.preprocess import first_occurrence
 
 
@@ -31,7 +31,7 @@ def test_nan_rows_equal_only_themselves():
 
 
 def test_hash_collision_takes_the_exact_path(monkeypatch):
-    monkeypatch.setattr(preprocess, "_HASH_MULTIPLIER", np.uint64(0))   # every row hashes alike
+    monkeypatch.setattr(duplicates, "_HASH_MULTIPLIER", np.uint64(0))   # every row hashes alike
     rows = np.array([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [5.0, 6.0], [3.0, 4.0]])
     assert first_occurrence(rows).tolist() == [0, 1, 0, 3, 1]
 
