@@ -12,12 +12,16 @@ shown, never fatal):
 * ``key=value`` pairs (``mx=1.2 my=-3 mz=40 ax=0 ...``, keys matched like CSV header names).
 
 Time: a CSV header's time column (``t``, ``time``, ``timestamp_us``, ...: the CSV reader's rule,
-``io.csv_columns.time_column``) is carried with each sample as the line holds it; ``LineParser.seconds`` makes the
-stream's column seconds as a file's is made (the unit its name says, else inferred from the spacing,
-``io.csv.time_scale``), so that the samples are timed as a replayed file's are (the lag's measurement and
-compensation, the gyro's criteria). Lines without one are untimed, said once in a note. A stamp below the one before
-it (a file is refused for it) or a later header naming another time column (or none) makes the whole stream untimed
-from then on, said once: every sample is kept, the refit's t_s None (a NaN stamp would drop its row).
+``io.csv_columns.time_column``), or a key=value line's key of those names (``t=0.01 mx=...``), is carried with each
+sample as the line holds it; ``LineParser.seconds`` makes the stream's column seconds as a file's is made (the unit
+its name says, else inferred from the spacing, ``io.csv.time_scale``), so that the samples are timed as a replayed
+file's are (the lag's measurement and compensation, the gyro's criteria). MotionCal's lines have no time and no
+sample counter (MotionCal's serialdata.c reads exactly the nine values; Adafruit's Uni: lines carry the same nine),
+nor do positional numbers. A stream without stamps is untimed, said once in a note that names why and what it costs
+for the columns the stream has (``untimed_note``). A stamp below the one before it (a file is refused for it) or a
+later header or key naming another time column (or none) makes the whole stream untimed from then on, said once
+naming the input line (counted from the stream's first line, blank and comment lines included): every sample is
+kept, the refit's t_s None (a NaN stamp would drop its row).
 
 Units: the magnetometer unit is ``--units`` (else the header's, else raw counts); MotionCal lines are in uT
 whatever the option says. The accelerometer unit is ``--accel-units`` or, with ``auto``, detected from the median
@@ -36,7 +40,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError
-from ..data.recording import time_order_error
 from ..io.csv import (GYRO_UNITS, accel_scale, column_key, find_columns, time_column, time_evidence,
                       time_scale_and_note, unit_from_header)
 from ..core.units import STANDARD_GRAVITY_MPS2, normalise_unit
@@ -50,15 +53,38 @@ MOTIONCAL_UT_PER_COUNT = 0.1
 ACCEL_DETECT_SAMPLES = 20
 #: malformed lines kept (the newest) to show the user what arrived
 MALFORMED_KEEP = 5
-#: said once where the samples arrive without time stamps
-UNTIMED_NOTE = ("the lines carry no time stamps (no t/time column in a CSV header): the samples are calibrated "
-                "untimed, so the magnetometer's lag behind the gyro is neither measured nor compensated and the "
-                "gyro's criteria (the model choice's, the rotation it measures) are not used; send a header with a "
-                "t column (seconds) to have them")
+#: why a kind of line carries no time stamp (the untimed note names the kinds the stream sent)
+NO_TIME = {
+    "header": "the CSV header names no time column such as t, time or timestamp_us",
+    "positional": "positional numbers have no time",
+    "key=value": "the key=value lines have no t or time key",
+    "motioncal": "MotionCal's Raw:/Uni: lines hold nine values, accelerometer, gyro and magnetometer, with no time "
+                 "and no sample counter",
+}
+#: what an untimed stream costs with a gyro ...
+UNTIMED_COST_GYRO = ("the magnetometer's lag behind the gyro cannot be measured nor compensated and the gyro's "
+                     "criteria (the model choice's, the rotation it measures) are not used")
+#: ... and without one (no lag is measured without a gyro, timed or not)
+UNTIMED_COST_NO_GYRO = ("a stretch recorded in another field cannot be named by its time in a refusal, and the "
+                        "residual's structure is judged over 100-row windows rather than 1-s ones (with no gyro, "
+                        "no lag is measured either way)")
 
 #: said where the stream's time stops being one axis (the reason first)
 UNTIMED_FROM_NOW = ("the stream is calibrated untimed from then on, every sample kept (the magnetometer's lag behind "
                     "the gyro is not measured)")
+
+
+
+def untimed_note(kinds: list[str], gyro: bool) -> str:
+    """Said once where the samples arrive without time stamps: why (``NO_TIME`` of each kind of line the stream
+    sent without one), what it costs for the stream's columns (``gyro``: some row had a gyro reading), and how to
+    send them."""
+    why = "; ".join(NO_TIME[k] for k in kinds) or "no line held one"
+    send = ("send CSV lines with a header naming a t column (seconds) instead" if kinds == ["motioncal"] else
+            "send a CSV header with a t column (seconds), or t=... in key=value lines,")
+    return (f"the lines carry no time stamps ({why}): the samples are calibrated untimed, so "
+            f"{UNTIMED_COST_GYRO if gyro else UNTIMED_COST_NO_GYRO}; {send} to have them")
+
 
 _SPLIT = re.compile(r"[,;\t ]+")
 _KV = re.compile(r"([A-Za-z_][\w.\-\[\]]*)\s*[=:]\s*([-+0-9.eEinfINFaA]+)")
@@ -109,6 +135,11 @@ class LineParser:
         # the stream's time is not one axis (it went backwards, or a later header named another column): untimed
         # for good, its rows kept (the reason said once in notes)
         self.untimed = False
+        self.line_no = 0   # the input's lines so far, blank and comment lines included: what a user finds a line by
+        self._last_stamp: float | None = None   # the latest finite stamp, as the line held it (its order is kept)
+        self._no_time: dict[str, None] = {}      # the kinds of line that arrived without a stamp (NO_TIME's keys)
+        self._gyro_seen = False
+        self._untimed_said = False
         self.lines = 0
         self.malformed = 0
         self.malformed_examples: list[str] = []
@@ -135,6 +166,7 @@ class LineParser:
         times: list[float] = []
         motion: list[bool] = []  # MotionCal rows are already in uT, m/s^2, rad/s
         for raw in lines:
+            self.line_no += 1
             line = raw.strip().strip("\x00")
             if not line or line.startswith("#"):
                 continue
@@ -151,16 +183,16 @@ class LineParser:
                              [v * MOTIONCAL_UT_PER_COUNT for v in values[6:9]]
                 self.motioncal = True
                 rows.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
-                times.append(np.nan)
+                times.append(self._stamp(np.nan, "motioncal"))
                 motion.append(True)
                 continue
             if "=" in line or (":" in line and _KV.match(line)):
-                row = self._key_values(line)
-                if row is None:
+                parsed = self._key_values(line)
+                if parsed is None:
                     self._bad(line)
                 else:
-                    rows.append(row)
-                    times.append(np.nan)
+                    rows.append(parsed[0])
+                    times.append(self._stamp(parsed[1], "key=value"))
                     motion.append(False)
                 continue
             cells = _SPLIT.split(line)
@@ -180,9 +212,30 @@ class LineParser:
                 self._bad(line)
                 continue
             rows.append(values)
-            times.append(t)
+            times.append(self._stamp(t, "positional" if self.header is None else "header"))
             motion.append(False)
         return self._assemble(rows, np.array(motion, dtype=bool), times)
+
+    def _stamp(self, t: float, kind: str) -> float:
+        """A row's stamp ``t`` (NaN: the line had none, a line of ``kind``), its order checked against the stamp
+        before it as the line arrives: one below it makes the stream untimed for good, said naming the input line
+        (the refit's snapshot numbers rows by kept samples, not by the lines a user can find)."""
+        if not np.isfinite(t):
+            self._no_time.setdefault(kind)
+            return t
+        if self.untimed:
+            return t
+        if self._last_stamp is not None and t < self._last_stamp:
+            self._say(f"the lines: time goes backwards at input line {self.line_no} ({self.time_name} "
+                      f"{self._last_stamp:.9g}, then {t:.9g}, as the lines hold them); {UNTIMED_FROM_NOW}")
+            self.untimed = True
+        self._last_stamp = t
+        return t
+
+    def restart_time_order(self) -> None:
+        """Forget the latest stamp (the live session was reset: its rows are forgotten, so the stamps that follow
+        are compared only with each other); a stream already untimed stays so."""
+        self._last_stamp = None
 
     def _take_header(self, cells: list[str]) -> bool:
         names = [c.strip() for c in cells if c.strip()]
@@ -202,51 +255,56 @@ class LineParser:
         self.header = idx
         self.header_units = unit_from_header(names[idx[0]])
         time_col = time_column(keys)
-        name = None if time_col is None else names[time_col]
-        if self.time_name is not None and name != self.time_name:
-            # one column, one unit: the stamps of another (or of none) are not the same time axis
-            self._say(f"a later header names the time column {name!r}, not {self.time_name!r}: {UNTIMED_FROM_NOW}")
-            time_col, self.untimed = None, True
-        self.time_col, self.time_name = time_col, self.time_name or name
+        self.time_col = self._time_named(None if time_col is None else names[time_col], "header", time_col)
         return True
+
+    def _time_named(self, name: str | None, where: str, col: int | None) -> int | None:
+        """``col`` (a header's time column, or a key=value line's time key), None where ``name`` is not the stream's
+        time column: one column, one unit, so the stamps of another (or of none, in a header) are not the same time
+        axis -- the stream untimed from then on, said once."""
+        if self.time_name is not None and name != self.time_name and (name is not None or where == "header"):
+            self._say(f"a later {where} names the time column {name!r}, not {self.time_name!r}: {UNTIMED_FROM_NOW}")
+            self.untimed = True
+            return None
+        self.time_name = self.time_name or name
+        return col
 
     def seconds(self, t: np.ndarray | None) -> np.ndarray | None:
         """The stream's time column ``t`` (as the lines held it, NaN where a row had none) in seconds, as a file's
         column is read (``io.csv.time_scale``: the unit its name says, else inferred from the spacing); None where no
-        row has a usable stamp, and for good once a stamp falls below the one before it or a later header names
-        another time column: the whole stream untimed, every row kept. What this finds (no time, an inferred unit,
-        time going backwards) is said once in ``notes``."""
+        row has a usable stamp, and for good once a stamp fell below the one before it or a later header or key named
+        another time column (``_stamp``, ``_time_named``): the whole stream untimed, every row kept. What this finds
+        (no time, an inferred unit) is said once in ``notes``."""
         if self.untimed:
             return None
         finite = np.isfinite(t) if t is not None else None
         if t is None or finite is None or not finite.any():
-            self._say(UNTIMED_NOTE)
+            self._say_untimed()
             return None
         evidence = time_evidence(t)
         if evidence.n_finite < 2:   # one sample: nothing to tell yet
             return None
         if not evidence.span > 0:
             self._say(f"column {self.time_name!r} is constant, not a time axis; it is ignored")
-            self._say(UNTIMED_NOTE)
+            self._say_untimed()
             return None
         scale, inferred = time_scale_and_note(evidence, self.time_name or "t")
         if inferred:
             self._say(inferred)
-        t = t * scale if scale != 1.0 else t.copy()
-        index = np.flatnonzero(finite)
-        back = np.flatnonzero(t[index[1:]] < t[index[:-1]])
-        if back.size:
-            k = int(index[back[0] + 1])
-            self._say(f"{time_order_error('the lines', k + 2, t[index[back[0]]], t[k])}; {UNTIMED_FROM_NOW}")
-            self.untimed = True
-            return None
-        return t
+        return t * scale if scale != 1.0 else t.copy()   # (in order: ``_stamp`` checked each as it arrived)
+
+    def _say_untimed(self) -> None:
+        if not self._untimed_said:   # once: the kinds and columns seen so far (a later gyro does not say it again)
+            self._untimed_said = True
+            self._say(untimed_note(list(self._no_time), self._gyro_seen))
 
     def _say(self, note: str) -> None:
         if note not in self.notes:
             self.notes.append(note)
 
-    def _key_values(self, line: str) -> list[float] | None:
+    def _key_values(self, line: str) -> tuple[list[float], float] | None:
+        """(mag[, accel[, gyro]] values, the line's time stamp or NaN) of a key=value line; its time key found as a
+        CSV header's time column is (``time_column``)."""
         pairs = _KV.findall(line)
         if not pairs:
             return None
@@ -257,7 +315,10 @@ class LineParser:
             return None
         accel, gyro = find_columns(keys, "accel"), find_columns(keys, "gyro")
         idx = mag + (accel or []) + ((gyro or []) if accel else [])
-        return [values[i] for i in idx]
+        col = time_column(keys)
+        if col is not None:
+            col = self._time_named(pairs[col][0], "key", col)
+        return [values[i] for i in idx], (np.nan if col is None else values[col])
 
     def _assemble(self, rows: list[list[float]], motioncal: np.ndarray, times: list[float]) -> Samples:
         """Rows of 3, 6 or 9 values (mag, accel, gyro), in arrival order -> arrays; NaN-padded where a row has
@@ -270,6 +331,7 @@ class LineParser:
             sel = [i for i, r in enumerate(rows) if len(r) == width]
             if sel:
                 table[sel, :width] = np.array([rows[i] for i in sel], dtype=np.float64)
+        self._gyro_seen = self._gyro_seen or bool(np.isfinite(table[:, 6:9]).all(axis=1).any())
         plain = ~motioncal
         if plain.any():
             table[plain, 6:9] *= self.gyro_scale

@@ -128,6 +128,7 @@ class LiveSession:
         with self._lock:
             self.buffer.clear()
             self.stream.clear()
+            self.source.parser.restart_time_order()   # the rows kept from now on are compared with each other only
             self.view = FitView()
             self._fit_version = -1
             self._generation += 1

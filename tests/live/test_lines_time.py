@@ -9,7 +9,8 @@ import numpy as np
 from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.live import LiveOptions, LiveSession
-from compasscal.live.lines import UNTIMED_FROM_NOW, UNTIMED_NOTE, LineParser
+from compasscal.live.lines import (NO_TIME, UNTIMED_COST_GYRO, UNTIMED_COST_NO_GYRO, UNTIMED_FROM_NOW, LineParser,
+                                   untimed_note)
 from compasscal.live.sources import ReplaySource, StdinSource
 
 
@@ -35,7 +36,52 @@ def test_lines_without_time_are_untimed_said_once():
     for _ in range(2):
         assert p.seconds(p.parse(["mx,my,mz", "1,2,3", "4,5,6"]).t_s) is None
         assert p.seconds(p.parse(["1,2,3", "mx=1 my=2 mz=3"]).t_s) is None
-    assert p.notes == [UNTIMED_NOTE]
+    assert p.notes == [untimed_note(["header"], gyro=False)]   # (the kinds seen when it was first said)
+    p = LineParser(units="uT")
+    assert p.seconds(p.parse(["mx,my,mz", "1,2,3", "4,5,6", "1,2,3", "mx=1 my=2 mz=3"]).t_s) is None
+    assert all(NO_TIME[k] in p.notes[0] for k in ("header", "key=value")), p.notes
+
+
+def test_the_untimed_note_says_what_time_costs_for_the_stream_s_columns():
+    """A magnetometer-only stream has no gyro to lag behind (a referee: its untimed note spoke of the lag behind the
+    gyro and of the gyro's criteria); with a gyro, the lag is what is lost."""
+    mag_only = LineParser(units="uT")
+    assert mag_only.seconds(mag_only.parse(["1,2,3", "4,5,6"]).t_s) is None
+    assert len(mag_only.notes) == 1 and "gyro's criteria" not in mag_only.notes[0]
+    assert UNTIMED_COST_NO_GYRO in mag_only.notes[0] and "lag behind the gyro" not in mag_only.notes[0]
+    with_gyro = LineParser(units="uT", accel_units="mps2")
+    assert with_gyro.seconds(with_gyro.parse(["1,2,3,0,0,-9.8,0.1,0,0"] * 3).t_s) is None
+    assert len(with_gyro.notes) == 1 and UNTIMED_COST_GYRO in with_gyro.notes[0]
+
+
+def test_motioncal_lines_are_untimed_said_as_motioncal_s():
+    """MotionCal's Raw: lines hold exactly nine int16 values (its serialdata.c refuses any other count), no time nor
+    counter: the note names that format, not a CSV header the user never sent, and the lag it costs (a gyro)."""
+    p = LineParser()
+    assert p.seconds(p.parse(["Raw:0,0,8192,16,0,-32,250,-100,400"] * 3).t_s) is None
+    assert p.notes == [untimed_note(["motioncal"], gyro=True)]
+    assert NO_TIME["motioncal"] in p.notes[0] and "CSV header names" not in p.notes[0]
+    assert UNTIMED_COST_GYRO in p.notes[0]
+
+
+def test_key_value_lines_with_a_time_key_are_timed_as_a_csv_column():
+    """``t_us=... mx=...``: the key is the time column, in the unit its name says (a CSV header's rule); without
+    it (before) every row was untimed."""
+    p, t = _parsed([f"t_us={1000 + 20000 * k} mx=1 my=2 mz={k}" for k in range(30)])
+    np.testing.assert_allclose(t, 0.001 + 0.02 * np.arange(30), rtol=1e-12)
+    assert not p.notes, p.notes
+    p, t = _parsed([f"time={20 * k} mx=1 my=2 mz={k}" for k in range(30)])   # ms, inferred as a file's is
+    np.testing.assert_allclose(t, 0.02 * np.arange(30), rtol=1e-12)
+    assert len(p.notes) == 1 and "column 'time' read as milliseconds" in p.notes[0]
+
+
+def test_a_key_value_line_with_another_time_key_makes_the_stream_untimed():
+    p = LineParser(units="uT")
+    first = p.parse([f"t={0.01 * k:.2f} mx=1 my=2 mz={k}" for k in range(10)]).t_s
+    assert p.seconds(first) is not None
+    later = p.parse([f"time={0.1 + 0.01 * k:.2f} mx=1 my=2 mz={k}" for k in range(10)]).t_s
+    assert p.seconds(np.concatenate([first, later])) is None
+    assert p.notes == [f"a later key names the time column 'time', not 't': {UNTIMED_FROM_NOW}"]
 
 
 def test_time_going_backwards_makes_the_stream_untimed_for_good_said_once():
@@ -49,8 +95,33 @@ def test_time_going_backwards_makes_the_stream_untimed_for_good_said_once():
     samples = p.parse(lines[11:])
     assert p.seconds(np.concatenate([timed, samples.t_s])) is None
     assert p.seconds(p.parse(["0.12,1,2,3"]).t_s) is None   # the later rows are in order, the stream stays untimed
-    assert len(p.notes) == 1 and "time goes backwards at row 12 (t 0.09 s, then 0.05 s)" in p.notes[0]
+    assert len(p.notes) == 1 and "time goes backwards at input line 12 (t 0.09, then 0.05" in p.notes[0]
     assert UNTIMED_FROM_NOW in p.notes[0]
+
+
+def test_time_going_backwards_names_the_input_line_not_the_kept_sample():
+    """Comment, blank and malformed lines, a second header and MotionCal lines keep no sample: the note names the
+    line of the stream the user can find (before: the kept sample's number + 2, row 12 here for input line 19)."""
+    lines = (["# device v1.2", "t,mx,my,mz", ""] + [f"{0.01 * k:.2f},1,2,{k}" for k in range(5)]
+             + ["garbage", "# again", "t,mx,my,mz", "Raw:0,0,8192,16,0,-32,250,-100,400"]
+             + [f"{0.05 + 0.01 * k:.2f},1,2,{k}" for k in range(5)] + ["", "0.02,1,2,3"])
+    assert lines[18] == "0.02,1,2,3"
+    p = LineParser(units="uT")
+    half = p.parse(lines[:9])
+    samples = p.parse(lines[9:])
+    assert p.seconds(np.concatenate([half.t_s, samples.t_s])) is None
+    assert len(p.notes) == 1 and "time goes backwards at input line 19 (t 0.09, then 0.02" in p.notes[0], p.notes
+
+
+def test_a_reset_session_compares_the_stamps_after_it_only(tmp_path):
+    """Reset forgets every row: a stream whose stamps restart after it (the device restarted too) stays timed."""
+    options = LiveOptions(refit_worker=False)
+    session = LiveSession(lambda sink: StdinSource(sink, LineParser(units="uT"), stream=None), options)
+    session.source.feed("".join(["t,mx,my,mz\n"] + [f"{1 + 0.01 * k:.2f},1,2,{k}\n" for k in range(20)]).encode())
+    session.reset()
+    session.source.feed("".join(f"{0.01 * k:.2f},1,2,{k}\n" for k in range(20)).encode())
+    rec = session.recording()
+    assert rec.t_s is not None and len(rec) == 20 and not session.source.parser.notes
 
 
 def test_a_later_header_with_another_time_column_makes_the_stream_untimed():
@@ -101,4 +172,4 @@ def test_stdin_lines_with_t_give_the_replay_s_calibration(tmp_path):
     assert cal_b.quality["mag_lag_s"] is not None
     np.testing.assert_allclose(cal_b.offset, cal_a.offset, rtol=0, atol=1e-9 * cal_a.field_strength)
     np.testing.assert_allclose(cal_b.matrix, cal_a.matrix, rtol=0, atol=1e-9)
-    assert UNTIMED_NOTE not in lines.source.parser.notes
+    assert not [n for n in lines.source.parser.notes if "carry no time stamps" in n]
