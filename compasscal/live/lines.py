@@ -57,6 +57,7 @@ MALFORMED_KEEP = 5
 NO_TIME = {
     "header": "the CSV header names no time column such as t, time or timestamp_us",
     "positional": "positional numbers have no time",
+    "empty": "the time column's cells are empty or not numbers",
     "key=value": "the key=value lines have no t or time key",
     "motioncal": "MotionCal's Raw:/Uni: lines hold nine values, accelerometer, gyro and magnetometer, with no time "
                  "and no sample counter",
@@ -212,7 +213,8 @@ class LineParser:
                 self._bad(line)
                 continue
             rows.append(values)
-            times.append(self._stamp(t, "positional" if self.header is None else "header"))
+            times.append(self._stamp(t, "positional" if self.header is None else
+                                     "header" if self.time_col is None else "empty"))
             motion.append(False)
         return self._assemble(rows, np.array(motion, dtype=bool), times)
 

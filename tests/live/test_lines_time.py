@@ -40,6 +40,9 @@ def test_lines_without_time_are_untimed_said_once():
     p = LineParser(units="uT")
     assert p.seconds(p.parse(["mx,my,mz", "1,2,3", "4,5,6", "1,2,3", "mx=1 my=2 mz=3"]).t_s) is None
     assert all(NO_TIME[k] in p.notes[0] for k in ("header", "key=value")), p.notes
+    p = LineParser(units="uT")   # a time column, but no stamp in it: not "no time column"
+    assert p.seconds(p.parse(["t,mx,my,mz", ",1,2,3", "nan,4,5,6"]).t_s) is None
+    assert p.notes == [untimed_note(["empty"], gyro=False)]
 
 
 def test_the_untimed_note_says_what_time_costs_for_the_stream_s_columns():
