@@ -107,6 +107,22 @@ def time_scale_and_note(evidence: TimeEvidence, name: str) -> tuple[float, str |
     return scale, None
 
 
+#: Recording.metadata key of a time column that is a sample index, not a time (``TIME_IS_SAMPLE_INDEX``): read as
+#: seconds all the same (1 Hz), so that every step runs on it, but a text naming its values says "samples", not "s"
+TIME_UNIT = "time_unit"
+TIME_IS_SAMPLE_INDEX = "sample"
+
+
+def is_sample_index(values: np.ndarray, name: str, evidence: TimeEvidence) -> bool:
+    """A time column that counts samples: no unit in its name (a named one is a time) and whole numbers one apart
+    (ckexplorer's t: 0, 1, 2, ..., its README: "no timestamps"), judged on the median of at least MIN_STEPS_TO_INFER
+    spacings, as the unit is."""
+    if _time_scale(name) != 1.0 or _says_seconds(name) or evidence.steps.size < MIN_STEPS_TO_INFER:
+        return False
+    finite = values[np.isfinite(values)]
+    return median(evidence.steps) == 1.0 and bool(np.all(finite == np.round(finite)))
+
+
 def _says_seconds(name: str) -> bool:
     """The header names seconds explicitly ("t_s", "time [s]", "time_sec")."""
     return re.search(r"([_\s\-]s|\[s\]|\(s\)|sec|seconds)$", name.strip().lower()) is not None
@@ -379,7 +395,7 @@ def _parse_careful(text: str, path, columns: str | None):
 
 
 def _assemble(path, header, selected, keys, column_block, units, accel_units, gyro_units,
-              time_evidence: TimeEvidence | None = None) -> Recording:
+              evidence: TimeEvidence | None = None) -> Recording:
     mag = column_block(selected["mag"])
     accel = column_block(selected["accel"]) if selected.get("accel") else None
     gyro = column_block(selected["gyro"]) if selected.get("gyro") else None
@@ -400,10 +416,13 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
         warnings.warn(f"{Path(path).name}: --gyro-units {gyro_units} given, but the recording has no gyro readings "
                       "(no gx, gy, gz values): the option changes nothing; drop it, or name the gyro columns with "
                       "--columns", stacklevel=3)
-    t = None
+    t, counted = None, {}
     col = time_column(keys)
     if col is not None:
-        t = _time_seconds(column_block([col])[:, 0], header[col], path, time_evidence)
+        values = column_block([col])[:, 0]
+        t = _time_seconds(values, header[col], path, evidence)
+        if t is not None and is_sample_index(values, header[col], evidence or time_evidence(values)):
+            counted = {TIME_UNIT: TIME_IS_SAMPLE_INDEX}
     heading = None
     for name in _HEADING:
         if name in keys:
@@ -416,7 +435,7 @@ def _assemble(path, header, selected, keys, column_block, units, accel_units, gy
         unit_source = "default" if found is None else "header"
         unit = found or "counts"
     return Recording(mag=mag, units=unit, t_s=t, accel_mps2=accel, gyro_rad_s=gyro,
-                     reference_heading_deg=heading, source=str(path), metadata={"units_source": unit_source})
+                     reference_heading_deg=heading, source=str(path), metadata={"units_source": unit_source, **counted})
 
 
 #: median |accel| a recording can have in g and in m/s^2 (gravity, give or take a vehicle's accelerations): what

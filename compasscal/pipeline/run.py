@@ -448,7 +448,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
         refusal.check_stated(pred, max_heading_error_deg, name)
     except FitRefused as exc:   # a stretch recorded in another field is named, and what to do (``segments``)
         raise segments.named_in(exc, (np.asarray(rec.mag, dtype=np.float64) - offset) @ np.asarray(matrix).T,
-                                rec.t_s, field_strength, pred, recording.metadata.get("format")) from None
+                                rec.t_s, field_strength, pred, **segments.labels(recording.metadata)) from None
     stated = max((v for v in (pred.get("level"), pred.get("tilt30")) if v is not None), default=0.0)
     warning = misfit_warning(check, max(max_heading_error_deg, stated))
     if warning:  # a misfit the prediction does not carry, larger than what it states and than what is allowed

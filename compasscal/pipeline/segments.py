@@ -34,6 +34,7 @@ import numpy as np
 from ..core.arrays import row_norms
 from ..core.errors import FitRefused
 from ..data.quality_record import misfit_measures
+from ..io.csv import TIME_IS_SAMPLE_INDEX, TIME_UNIT
 from ..quality import figures as quality
 from .prediction import STRUCTURE_WINDOW_S
 
@@ -139,9 +140,20 @@ def other_field_stretches(field_body: np.ndarray, t_s: np.ndarray | None, field_
              "departure_pct": 100.0 * float(d[k])} for k in odd if math.isfinite(float(d[k]))]
 
 
-def stretches_text(stretches: list[dict]) -> str:
-    """'t 0-37 s (|field| 4.5 % below), t 157-199 s (...)' for a refusal."""
-    return ", ".join(f"t {s['start_s']:.0f}-{s['end_s']:.0f} s (|field| {abs(s['departure_pct']):.1f} % "
+def span_text(lo: float, hi: float, time_unit: str | None = None) -> str:
+    """'t 37-157 s', or 'samples 37-157' where the time column is a sample index (``time_unit``:
+    ``io.csv.TIME_IS_SAMPLE_INDEX``, what the reader recorded in ``metadata[TIME_UNIT]``; its values read as s)."""
+    return f"samples {lo:.0f}-{hi:.0f}" if time_unit == TIME_IS_SAMPLE_INDEX else f"t {lo:.0f}-{hi:.0f} s"
+
+
+def labels(metadata: dict) -> dict[str, str | None]:
+    """``named_in``'s words for a recording, from its reader's ``metadata``: its format and its time's unit."""
+    return {"source_format": metadata.get("format"), "time_unit": metadata.get(TIME_UNIT)}
+
+
+def stretches_text(stretches: list[dict], time_unit: str | None = None) -> str:
+    """'t 0-37 s (|field| 4.5 % below), t 157-199 s (...)' for a refusal ('samples 0-37 (...)': ``span_text``)."""
+    return ", ".join(f"{span_text(s['start_s'], s['end_s'], time_unit)} (|field| {abs(s['departure_pct']):.1f} % "
                      f"{'below' if s['departure_pct'] < 0 else 'above'})" for s in stretches)
 
 
@@ -153,15 +165,16 @@ def longest_between(stretches: list[dict], first_s: float, last_s: float) -> tup
     return max(spans, key=lambda span: span[1] - span[0])
 
 
-def keep_text(stretches: list[dict], t_s: np.ndarray) -> str:
+def keep_text(stretches: list[dict], t_s: np.ndarray, time_unit: str | None = None) -> str:
     """What to keep: the longest span between the stretches (``longest_between``) with its share of the file where it
-    holds at least KEEP_SHARE_MIN of it, else "each of them" (cut each: keeping one span would throw most away)."""
+    holds at least KEEP_SHARE_MIN of it, else "each of them" (cut each: keeping one span would throw most away); the
+    span in the time column's unit (``span_text``)."""
     t = np.asarray(t_s, dtype=np.float64)
     t = t[np.isfinite(t)]   # a non-finite stamp is no edge of the file
     first, last = float(t.min()), float(t.max())
     lo, hi = longest_between(stretches, first, last)
     kept = (hi - lo) / (last - first) if last > first else 0.0
-    span = f"t {math.ceil(lo):.0f}-{math.floor(hi):.0f} s"
+    span = span_text(math.ceil(lo), math.floor(hi), time_unit)
     if kept >= KEEP_SHARE_MIN:
         return f"e.g. keep {span}, {100 * kept:.0f} % of the file"
     return f"each of them: the longest span between them, {span}, holds only {100 * kept:.0f} % of the file"
@@ -195,11 +208,12 @@ def misfit_part(pred: dict) -> tuple[float | None, float]:
 
 
 def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None, field_strength: float,
-             pred: dict, source_format: str | None = None) -> FitRefused:
+             pred: dict, source_format: str | None = None, time_unit: str | None = None) -> FitRefused:
     """``refused`` (its own class: ``refusal.IdentityRefused`` stays final) with the stretches recorded in another
     field (``other_field_stretches`` of the calibrated ``field_body``) named and what to do first, where they matter
     to it: the misfit part dominates the stated figure (MISFIT_DOMINATES) and taking their share out of it lowers the
-    figure materially (MATERIAL_DROP); else ``refused`` itself (its own advice stands alone)."""
+    figure materially (MATERIAL_DROP); else ``refused`` itself (its own advice stands alone). ``source_format``,
+    ``time_unit``: the recording's (``labels``), for what to cut and in which unit to say where."""
     stretches = other_field_stretches(field_body, t_s, field_strength)
     stated, misfit = misfit_part(pred)
     if not stretches or t_s is None or stated is None or not stated > 0 or misfit ** 2 < MISFIT_DOMINATES * stated ** 2:
@@ -210,9 +224,9 @@ def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None
         return refused
     cut = ("write the log as CSV with compasscal extract, then cut them from that file" if source_format in
            BINARY_FORMATS else "cut them from the file")
-    where = keep_text(stretches, t_s)
+    where, which = keep_text(stretches, t_s, time_unit), stretches_text(stretches, time_unit)
     return type(refused)(
-        f"{refused}. Before any of that: in this calibration's field, {stretches_text(stretches)} read another |field| than "
+        f"{refused}. Before any of that: in this calibration's field, {which} read another |field| than "
         "the same sensor directions at other times of the file: recorded in another field (near steel or a "
         f"magnet?), which no calibration of the sensor describes; they carry {100 * share:.0f} % of its squared "
         f"|field| misfit, and without them the figure would be about {after:.2g} deg (estimated from that share, "
@@ -221,4 +235,4 @@ def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None
 
 __all__ = ["SEGMENT_MIN_S", "SEGMENT_MIN_ROWS", "SEGMENT_SIGMAS", "MISFIT_DOMINATES", "MATERIAL_DROP",
            "KEEP_SHARE_MIN", "BINARY_FORMATS", "VISIT_DEG", "MIN_OTHER_VISITS", "departures", "other_field_stretches",
-           "stretches_text", "longest_between", "keep_text", "misfit_share", "misfit_part", "named_in"]
+           "span_text", "labels", "stretches_text", "longest_between", "keep_text", "misfit_share", "misfit_part", "named_in"]
