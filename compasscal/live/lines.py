@@ -70,10 +70,10 @@ UNTIMED_COST_NO_GYRO = ("a stretch recorded in another field cannot be named by 
                         "residual's structure is judged over 100-row windows rather than 1-s ones (with no gyro, "
                         "no lag is measured either way)")
 
-#: said where the stream's time stops being one axis (the reason first)
-UNTIMED_FROM_NOW = ("the stream is calibrated untimed from then on, every sample kept (the magnetometer's lag behind "
-                    "the gyro is not measured)")
-
+#: said where the stream's time stops being one axis (the reason first) ...
+UNTIMED_FROM_NOW = "the stream is calibrated untimed from then on, every sample kept"
+#: ... and what that costs, where the stream has a gyro
+UNTIMED_FROM_NOW_GYRO = " (the magnetometer's lag behind the gyro is not measured)"
 
 
 def untimed_note(kinds: list[str], gyro: bool) -> str:
@@ -139,7 +139,7 @@ class LineParser:
         self.line_no = 0   # the input's lines so far, blank and comment lines included: what a user finds a line by
         self._last_stamp: float | None = None   # the latest finite stamp, as the line held it (its order is kept)
         self._no_time: dict[str, None] = {}      # the kinds of line that arrived without a stamp (NO_TIME's keys)
-        self._gyro_seen = False
+        self._gyro_seen = False   # some row had gyro values (nine values): what being untimed costs depends on it
         self._untimed_said = False
         self.lines = 0
         self.malformed = 0
@@ -184,7 +184,7 @@ class LineParser:
                              [v * MOTIONCAL_UT_PER_COUNT for v in values[6:9]]
                 self.motioncal = True
                 rows.append(values[6:9] + values[0:3] + values[3:6])  # reordered: mag, accel, gyro
-                times.append(self._stamp(np.nan, "motioncal"))
+                times.append(self._stamp(np.nan, "motioncal", True))
                 motion.append(True)
                 continue
             if "=" in line or (":" in line and _KV.match(line)):
@@ -193,7 +193,7 @@ class LineParser:
                     self._bad(line)
                 else:
                     rows.append(parsed[0])
-                    times.append(self._stamp(parsed[1], "key=value"))
+                    times.append(self._stamp(parsed[1], "key=value", len(parsed[0]) == 9))
                     motion.append(False)
                 continue
             cells = _SPLIT.split(line)
@@ -214,14 +214,16 @@ class LineParser:
                 continue
             rows.append(values)
             times.append(self._stamp(t, "positional" if self.header is None else
-                                     "header" if self.time_col is None else "empty"))
+                                     "header" if self.time_col is None else "empty", len(values) == 9))
             motion.append(False)
         return self._assemble(rows, np.array(motion, dtype=bool), times)
 
-    def _stamp(self, t: float, kind: str) -> float:
+    def _stamp(self, t: float, kind: str, gyro: bool) -> float:
         """A row's stamp ``t`` (NaN: the line had none, a line of ``kind``), its order checked against the stamp
         before it as the line arrives: one below it makes the stream untimed for good, said naming the input line
-        (the refit's snapshot numbers rows by kept samples, not by the lines a user can find)."""
+        (the refit's snapshot numbers rows by kept samples, not by the lines a user can find). ``gyro``: the row has
+        gyro values."""
+        self._gyro_seen = self._gyro_seen or gyro
         if not np.isfinite(t):
             self._no_time.setdefault(kind)
             return t
@@ -229,7 +231,7 @@ class LineParser:
             return t
         if self._last_stamp is not None and t < self._last_stamp:
             self._say(f"the lines: time goes backwards at input line {self.line_no} ({self.time_name} "
-                      f"{self._last_stamp:.9g}, then {t:.9g}, as the lines hold them); {UNTIMED_FROM_NOW}")
+                      f"{self._last_stamp:.9g}, then {t:.9g}, as the lines hold them); {self._from_now(gyro)}")
             self.untimed = True
         self._last_stamp = t
         return t
@@ -257,15 +259,17 @@ class LineParser:
         self.header = idx
         self.header_units = unit_from_header(names[idx[0]])
         time_col = time_column(keys)
-        self.time_col = self._time_named(None if time_col is None else names[time_col], "header", time_col)
+        self.time_col = self._time_named(None if time_col is None else names[time_col], "header", time_col,
+                                         len(idx) == 9)
         return True
 
-    def _time_named(self, name: str | None, where: str, col: int | None) -> int | None:
+    def _time_named(self, name: str | None, where: str, col: int | None, gyro: bool) -> int | None:
         """``col`` (a header's time column, or a key=value line's time key), None where ``name`` is not the stream's
         time column: one column, one unit, so the stamps of another (or of none, in a header) are not the same time
-        axis -- the stream untimed from then on, said once."""
+        axis -- the stream untimed from then on, said once (``gyro``: the header or line names gyro values)."""
         if self.time_name is not None and name != self.time_name and (name is not None or where == "header"):
-            self._say(f"a later {where} names the time column {name!r}, not {self.time_name!r}: {UNTIMED_FROM_NOW}")
+            self._say(f"a later {where} names the time column {name!r}, not {self.time_name!r}: "
+                      f"{self._from_now(gyro)}")
             self.untimed = True
             return None
         self.time_name = self.time_name or name
@@ -295,6 +299,10 @@ class LineParser:
             self._say(inferred)
         return t * scale if scale != 1.0 else t.copy()   # (in order: ``_stamp`` checked each as it arrived)
 
+    def _from_now(self, gyro: bool) -> str:
+        """UNTIMED_FROM_NOW, with what it costs where the stream has a gyro (this row's, or one before)."""
+        return UNTIMED_FROM_NOW + (UNTIMED_FROM_NOW_GYRO if gyro or self._gyro_seen else "")
+
     def _say_untimed(self) -> None:
         if not self._untimed_said:   # once: the kinds and columns seen so far (a later gyro does not say it again)
             self._untimed_said = True
@@ -319,7 +327,7 @@ class LineParser:
         idx = mag + (accel or []) + ((gyro or []) if accel else [])
         col = time_column(keys)
         if col is not None:
-            col = self._time_named(pairs[col][0], "key", col)
+            col = self._time_named(pairs[col][0], "key", col, len(idx) == 9)
         return [values[i] for i in idx], (np.nan if col is None else values[col])
 
     def _assemble(self, rows: list[list[float]], motioncal: np.ndarray, times: list[float]) -> Samples:
@@ -333,7 +341,6 @@ class LineParser:
             sel = [i for i, r in enumerate(rows) if len(r) == width]
             if sel:
                 table[sel, :width] = np.array([rows[i] for i in sel], dtype=np.float64)
-        self._gyro_seen = self._gyro_seen or bool(np.isfinite(table[:, 6:9]).all(axis=1).any())
         plain = ~motioncal
         if plain.any():
             table[plain, 6:9] *= self.gyro_scale

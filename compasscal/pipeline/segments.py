@@ -235,4 +235,5 @@ def named_in(refused: FitRefused, field_body: np.ndarray, t_s: np.ndarray | None
 
 __all__ = ["SEGMENT_MIN_S", "SEGMENT_MIN_ROWS", "SEGMENT_SIGMAS", "MISFIT_DOMINATES", "MATERIAL_DROP",
            "KEEP_SHARE_MIN", "BINARY_FORMATS", "VISIT_DEG", "MIN_OTHER_VISITS", "departures", "other_field_stretches",
-           "span_text", "labels", "stretches_text", "longest_between", "keep_text", "misfit_share", "misfit_part", "named_in"]
+           "span_text", "labels", "stretches_text", "longest_between", "keep_text", "misfit_share", "misfit_part",
+           "named_in"]

@@ -9,8 +9,8 @@ import numpy as np
 from _support.shared_data import shared_data
 from compasscal.io import read_recording
 from compasscal.live import LiveOptions, LiveSession
-from compasscal.live.lines import (NO_TIME, UNTIMED_COST_GYRO, UNTIMED_COST_NO_GYRO, UNTIMED_FROM_NOW, LineParser,
-                                   untimed_note)
+from compasscal.live.lines import (NO_TIME, UNTIMED_COST_GYRO, UNTIMED_COST_NO_GYRO, UNTIMED_FROM_NOW,
+                                   UNTIMED_FROM_NOW_GYRO, LineParser, untimed_note)
 from compasscal.live.sources import ReplaySource, StdinSource
 
 
@@ -114,6 +114,16 @@ def test_time_going_backwards_names_the_input_line_not_the_kept_sample():
     samples = p.parse(lines[9:])
     assert p.seconds(np.concatenate([half.t_s, samples.t_s])) is None
     assert len(p.notes) == 1 and "time goes backwards at input line 19 (t 0.09, then 0.02" in p.notes[0], p.notes
+    assert p.notes[0].endswith(UNTIMED_FROM_NOW + UNTIMED_FROM_NOW_GYRO)   # the MotionCal line had a gyro
+
+
+def test_time_going_backwards_speaks_of_the_gyro_only_where_the_stream_has_one():
+    for header, cells, gyro in (("t,mx,my,mz", "1,2,3", False),
+                                ("t,mx,my,mz,ax,ay,az,gx,gy,gz", "1,2,3,0,0,-9.8,0,0,0", True)):
+        p = LineParser(units="uT", accel_units="mps2")
+        p.parse([header, f"0.1,{cells}", f"0.2,{cells}", f"0.15,{cells}"])
+        assert len(p.notes) == 1 and p.notes[0].endswith(UNTIMED_FROM_NOW + (UNTIMED_FROM_NOW_GYRO if gyro else ""))
+        assert ("gyro" in p.notes[0]) == gyro, p.notes
 
 
 def test_a_reset_session_compares_the_stamps_after_it_only(tmp_path):
