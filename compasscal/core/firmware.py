@@ -342,14 +342,27 @@ def nearest_entry(r: np.ndarray, dip_deg: float) -> tuple[Orientation, np.ndarra
     return (entry, *rotation_loss(entry.matrix, r, dip_deg))
 
 
-def auto_writes_entry(custom: bool, entry_cost_deg: float, max_heading_error_deg: float) -> bool:
+def auto_writes_entry(custom: bool, entry_judged_deg: float, stated_deg: float | None,
+                      max_heading_error_deg: float) -> bool:
     """``--rotation auto``, the default export, for a rotation the firmware carries: the nearest orientation entry
-    where the firmware takes no custom angles (``custom`` false: the log's parameters show none,
-    ``custom_rotation``) or where that entry's level heading cost (``nearest_entry``) is within
-    ``max_heading_error_deg`` (an entry loads at once; ArduPilot's CUST_ROTn_* only after CUST_ROT_ENABLE = 1 and a
-    reboot); else the exact custom angles. The one rule ``export.firmware_input.resolve_rotation`` applies and
-    ``flight.rotation_left.export_left`` counts the drop of."""
-    return not custom or entry_cost_deg <= max_heading_error_deg
+    (True) where the firmware takes no custom angles (``custom`` false: the log's parameters show none,
+    ``custom_rotation``), where that entry's figure as written (``entry_judged_deg``: its level heading cost,
+    ``nearest_entry``, with the calibration's own stated error ``stated_deg`` in quadrature,
+    ``export.rotation.written_error``) is within ``max_heading_error_deg`` (an entry loads at once; ArduPilot's
+    CUST_ROTn_* only after CUST_ROT_ENABLE = 1 and a reboot), or where ``stated_deg`` alone is above it (custom
+    angles drop nothing but cannot cure that: export refuses either way, naming the limit); else the exact custom
+    angles (False). The one rule: ``export.firmware_input.resolve_rotation`` applies it and
+    ``flight.rotation_left.export_left`` counts the drop of what it writes, both on that figure."""
+    own_over = stated_deg is not None and stated_deg > max_heading_error_deg
+    return not custom or entry_judged_deg <= max_heading_error_deg or own_over
+
+
+#: a flight file's ``metadata["flight"]`` key naming what the rotation part of its level counts: DEFAULT_EXPORT_PART
+#: where it is the default export's drop (``flight.rotation_left.export_left``), which export then counts itself in
+#: its place (``export.rotation.error_with_prediction``); anything else (a rotation model the firmware cannot take,
+#: ``flight.rotation_left.rotation_left``, or a file that does not say) stays in the stated figure
+ROTATION_PART_FROM = "rotation_part_from"
+DEFAULT_EXPORT_PART = "default_export"
 
 
 def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
@@ -369,5 +382,5 @@ def dropped_frame(prov: Mapping[str, Any]) -> np.ndarray | None:
 
 __all__ = ["FIRMWARE_NAMES", "a_firmware", "ARDUPILOT_EKF_MAG_DELAY_MS", "CUSTOM_KINDS", "NOT_A_ROTATION", "PX4_ATTITUDE_FRAME", "PX4_BUS_EXTERNAL", "RotationFate", "px4_lacks", "ardupilot_text",
            "ardupilot_rotation_fate", "custom_rotation", "not_an_orientation", "orientation_frames", "px4_external", "px4_rotation_fate",
-           "rotation_fate", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame",
+           "rotation_fate", "ROTATION_PART_FROM", "DEFAULT_EXPORT_PART", "ROTATION_TOL_DEG", "rotation_loss", "nearest_entry", "auto_writes_entry", "dropped_frame",
            "PX4_LEVEL_NAMES", "px4_level_matrix", "px4_mag_level_matrix", "px4_board_label", "carried_frames"]

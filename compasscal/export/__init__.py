@@ -8,8 +8,11 @@ accept less:
   ``W = R S``: S goes into the matrix, R into the orientation parameter as the firmware can express it
   (``compasscal.export.rotation``: by default, ``rotation="auto"``, the exact Euler angles where the calibration's
   log shows its firmware has custom angles, else the nearest enum entry; ``"enum"`` / ``"custom"`` force either).
-  What the file cannot carry is measured as heading error; above ``max_heading_error_deg`` the export is refused
-  (RotationLossError, exit 3) unless ``allow_rotation_loss``. Each firmware applies the parameters in its own
+  What the file cannot carry is measured as heading error and judged with the calibration's own predicted error
+  (in quadrature): above ``max_heading_error_deg`` the export is refused (RotationLossError, exit 3) unless
+  ``allow_rotation_loss``, which waives the drop's part, never the calibration's own (a calibration stating more
+  than the limit is refused, PredictedErrorRefused, whether or not anything is dropped: export it at the limit it
+  was accepted at). Each firmware applies the parameters in its own
   frame: PX4 ``R (S (raw - off))`` in the sensor's axes, ArduPilot ``M (R raw + OFS)`` in the body's, so ArduPilot
   gets ``M = R S R^T`` and ``OFS = -R o``.
 * Units: ArduPilot works in mGauss, PX4 in gauss. A calibration in uT/nT/gauss/mgauss is converted; one in raw
@@ -47,12 +50,13 @@ from .form import (ARDUPILOT_LIMITS, PX4_LIMITS, AutopilotForm, AutopilotLimits,
 from .options import (COUNTS_PER_GAUSS_RANGE, EARTH_FIELD_GAUSS, EXPORT_FORMATS, INSTANCE_NUMBERING, ExportOptions,
                       check_counts_per_gauss, check_instance, fmt_float, unit_factor)
 from .firmware_input import ResidualRefused
-from .rotation import ROTATION_MODES, RotationLossError, polar_decomposition
+from .rotation import ROTATION_MODES, PredictedErrorRefused, RotationLossError, polar_decomposition
 from .writer import export_calibration, export_calibrations, export_text
 
 __all__ = ["EXPORT_FORMATS", "INSTANCE_NUMBERING", "COUNTS_PER_GAUSS_RANGE", "EARTH_FIELD_GAUSS", "ROTATION_MODES",
            "AutopilotForm", "AutopilotLimits", "ARDUPILOT_LIMITS", "PX4_LIMITS", "autopilot_form",
            "check_autopilot_form", "check_counts_per_gauss", "check_instance", "fmt_float", "unit_factor",
            "polar_decomposition", "heading_cost", "export_calibration", "ExportOptions", "RotationLossError",
+           "PredictedErrorRefused",
            "ResidualRefused", "CompassIdentity", "compass_identity", "recorded_instance", "export_calibrations",
            "export_text"]

@@ -108,10 +108,11 @@ def composed(cal: Calibration, left: np.ndarray, right: np.ndarray, what: str) -
                    metadata=meta)
 
 
-def firmware_input(cal: Calibration, autopilot: str,
-                   max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> FirmwareInput:
+def firmware_input(cal: Calibration, autopilot: str, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG,
+                   allow_rotation_loss: bool = False) -> FirmwareInput:
     """``cal`` for ``autopilot``'s raw input (see the module docstring); ResidualRefused when not exact
-    (``max_heading_error_deg``: what a composed residual may lose, ``px4_compose.px4_composed``)."""
+    (``max_heading_error_deg``: what a composed residual may lose unless ``allow_rotation_loss``,
+    ``px4_compose.px4_composed``)."""
     prov = read_provenance(cal.metadata)
     has_rotation = cal.frame == "accelerometer"
     flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
@@ -129,7 +130,8 @@ def firmware_input(cal: Calibration, autopilot: str,
         if source == "px4" == autopilot and (isinstance(flight, dict) or not has_rotation):
             # the residual W maps into the logged readings' axes (a flight fit: the attitude's, which the logged
             # body axes are): composed with the onboard calibration, a fit of raw sensor_mag into them
-            full = firmware_input(px4_composed(cal, max_heading_error_deg), autopilot, max_heading_error_deg)
+            full = firmware_input(px4_composed(cal, max_heading_error_deg, allow_rotation_loss), autopilot,
+                                  max_heading_error_deg, allow_rotation_loss)
             slot = prov.get("calibration_slot")
             return replace(full, notes=[f"the fit is a residual on top of the log's onboard calibration: it is "
                                         f"written composed with the log's CAL_MAG{slot}_*, so these parameters "
@@ -269,19 +271,26 @@ def _free_slot(cal: Calibration, kind: str, preferred: int, taken: dict[int, str
     return None, f"{form} in use: " + "; ".join(f"slot {n}: {what}" for n, what in sorted(used.items()))
 
 
-def _enum_cost(source: FirmwareInput, options: ExportOptions) -> tuple[float, str, bool]:
-    """What the nearest enum entry would leave of ``source``'s heading as the export judges it (deg: the drop with
-    the calibration's own predicted error, ``export.rotation.written_error``, so that auto takes the custom angles
-    wherever the entry would be refused), the sentence saying so, and whether custom angles (which drop nothing)
-    would bring the figure within the limit: not where the calibration's own stated error is above it already."""
+@dataclass(frozen=True)
+class EntryCost:
+    """What the nearest enum entry would leave of a calibration's heading, as the export judges it."""
+
+    judged_deg: float           # its drop with the calibration's own stated error (export.rotation.written_error)
+    stated_deg: float | None    # that stated error alone (None: the calibration states none)
+    text: str                   # the sentence saying so
+
+
+def _enum_cost(source: FirmwareInput) -> EntryCost:
+    """The nearest enum entry's ``EntryCost`` for ``source``: what ``core.firmware.auto_writes_entry`` decides on,
+    so that auto takes the custom angles wherever the entry would be refused for its drop."""
     dip = calibration_dip_deg(source.cal)
     rot, _ = plan_rotation(source.cal.matrix, True, "enum", DEFAULT_DIP_DEG if dip is None else dip)
     loss = describe_loss(rot, "the nearest orientation")
-    if rot.heading_cost_deg <= 0.0:
-        return 0.0, loss, True
     written = written_error(source.cal, rot)
-    cures = written.stated_deg is None or written.stated_deg <= options.max_heading_error_deg
-    return written.combined_deg, loss if written.stated_deg is None else f"{loss}; {written.describe()}", cures
+    if rot.heading_cost_deg <= 0.0:
+        return EntryCost(0.0, written.stated_deg, loss)
+    return EntryCost(written.combined_deg, written.stated_deg,
+                     loss if written.stated_deg is None else f"{loss}; {written.describe()}")
 
 
 def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
@@ -298,7 +307,7 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
     if options.rotation == "enum" or (options.rotation == "custom" and options.custom_kind):
         return options, []
     try:
-        source = firmware_input(cal, autopilot, options.max_heading_error_deg)
+        source = firmware_input(cal, autopilot, options.max_heading_error_deg, options.allow_rotation_loss)
     except ResidualRefused:   # refused by the export itself (autopilot_form), with its reason
         return replace(options, rotation="enum" if options.rotation == "auto" else "custom",
                        custom_kind=options.custom_kind or "cust_rot"), []
@@ -308,11 +317,9 @@ def resolve_rotation(cal: Calibration, autopilot: str, options: ExportOptions,
     if options.rotation == "auto":   # the rule: core.firmware.auto_writes_entry (flight counts what it drops)
         if not (rotation and source.custom):
             return replace(options, rotation="enum", custom_kind=kind), []
-        cost, loss, cures = _enum_cost(source, options)
-        # custom angles only where they cure it (rev6): a calibration stating more than the limit itself is judged
-        # on the entry (export then refuses it naming the limit), not moved to angles that need a reboot for nothing
-        if (not cures and not options.allow_rotation_loss) or \
-                auto_writes_entry(bool(source.custom), cost, options.max_heading_error_deg):
+        cost = _enum_cost(source)
+        loss = cost.text
+        if auto_writes_entry(bool(source.custom), cost.judged_deg, cost.stated_deg, options.max_heading_error_deg):
             return replace(options, rotation="enum", custom_kind=kind), []
         slot, held = _free_slot(cal, kind, options.custom_slot, dict(taken or {}))
         if slot is None:

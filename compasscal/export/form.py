@@ -22,8 +22,8 @@ from ..data.provenance import read_provenance
 from ..core.units import normalise_unit, physical_unit_ut, unit_to_ut
 from .options import ExportOptions, below_resolution_as_zero, unit_factor
 from .firmware_input import firmware_input
-from .rotation import (FirmwareRotation, RotationLossError, calibration_dip_deg as _dip_of, describe_loss, plan_rotation,
-                       written_error)
+from .rotation import (FirmwareRotation, PredictedErrorRefused, RotationLossError, calibration_dip_deg as _dip_of,
+                       describe_loss, plan_rotation, written_error)
 
 #: heuristic (not an autopilot limit) shared by every autopilot format: a scale matrix this far from identity
 #: usually means the raw unit or the field strength the fit was scaled to is wrong
@@ -96,9 +96,13 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     k = unit_factor(cal, target_unit, counts_per_gauss)
     dip_known = _dip_of(cal)
     dip = DEFAULT_DIP_DEG if dip_known is None else dip_known
-    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4", options.max_heading_error_deg)
+    source = firmware_input(cal, "ardupilot" if correction_frame == "body" else "px4", options.max_heading_error_deg,
+                            options.allow_rotation_loss)
     cal = source.cal
     rot, s = plan_rotation(cal.matrix, source.rotatable, options.rotation, dip, source.fixed_reason)
+    if rot.custom_rpy_deg is not None:   # float noise (-7e-15 deg) written as 0, as every parameter
+        rot = replace(rot, custom_rpy_deg=tuple(float(a) for a in below_resolution_as_zero(
+            np.asarray(rot.custom_rpy_deg), 180.0)))   # an Euler angle's largest magnitude
     offset = cal.offset * k
     strength = float(cal.field_strength) * k
     model_strength, field_source = _site_field(cal, target_unit)
@@ -109,23 +113,7 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
         s = s * scale
         strength = model_strength
     notes: list[str] = list(source.notes)
-    if rot.heading_cost_deg > 0.0:
-        # judged: the calibration's own predicted error with the drop's (rotation.written_error), not the drop alone
-        written = written_error(cal, rot)
-        text = f"{describe_loss(rot, label)}; {written.describe()}"
-        own_over = written.stated_deg is not None and written.stated_deg > options.max_heading_error_deg
-        # custom angles drop nothing, but cannot cure a calibration whose own error is above the limit already
-        fix = "" if rot.mode == "keep" or own_over else f"set {custom_param} (--rotation custom)"
-        if own_over:
-            fix = (f"the calibration's own {written.stated_deg:.2f} deg is above it already (accepted where a "
-                   "higher --max-heading-error was given, which export needs too)")
-        if written.combined_deg > options.max_heading_error_deg and not options.allow_rotation_loss:
-            raise RotationLossError(f"{text}: more than --max-heading-error {options.max_heading_error_deg:g} deg; "
-                                    f"nothing written: {fix + ', ' if fix else ''}raise --max-heading-error, or pass "
-                                    "--allow-rotation-loss to write it anyway")
-        within = written.combined_deg <= options.max_heading_error_deg
-        notes.append(f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
-                     + (f"; to carry it exactly {fix}" if fix and not own_over else ""))
+    notes += judge_written(cal, rot, options, label, custom_param)
     if correction_frame == "body":
         # ArduPilot corrects after rotating: M (E raw + OFS) = E S (raw - o) with M = E S E^T, OFS = -E o
         offset = rot.matrix @ offset
@@ -139,6 +127,41 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     return AutopilotForm(offset=offset, matrix=s, unit=normalise_unit(target_unit), field_strength=strength,
                          rotation=rot, field_source=field_source, source=cal, unit_factor=k, output_scale=scale,
                          notes=notes)
+
+
+def judge_written(cal: Calibration, rot: FirmwareRotation, options: ExportOptions, label: str,
+                  custom_param: str) -> list[str]:
+    """--max-heading-error's one rule: it judges what the firmware will apply, the calibration's own stated error
+    (level, without its lag part) with what the file drops (``rotation.written_error``, in quadrature), whether or not
+    anything is dropped: above the limit nothing is written (RotationLossError, PredictedErrorRefused for the stated
+    error alone; exit 3). --allow-rotation-loss waives
+    the drop's part (stated in the file), never the calibration's own: a calibration accepted at a higher limit
+    (calibrate/flight --max-heading-error 5) is exported at that limit too, for the firmware applies that error.
+    Returns the notes saying what is dropped and what it costs."""
+    written = written_error(cal, rot)
+    limit = options.max_heading_error_deg
+    dropped = rot.heading_cost_deg > 0.0
+    text = f"{describe_loss(rot, label)}; {written.describe()}" if dropped else ""
+    if written.stated_deg is not None and written.stated_deg > limit:
+        lag = f", without its lag's {written.lag_deg:.2f} deg" if written.lag_deg else ""
+        need = written.combined_deg if dropped and not options.allow_rotation_loss else written.stated_deg
+        raise PredictedErrorRefused(
+            f"{label}: the calibration's own predicted heading error {written.stated_deg:.2f} deg (level, 1 sigma"
+            f"{lag}) is above --max-heading-error {limit:g} deg{'; ' + text if dropped else ''}; nothing written: "
+            f"the firmware would apply that error; a calibration accepted at a higher limit (calibrate or flight "
+            f"--max-heading-error) needs it here too (--max-heading-error {math.ceil(need * 100) / 100:g} or more), "
+            "or recalibrate with better coverage")
+    if not dropped:
+        return []
+    # custom angles drop nothing: the fix where the firmware can take them
+    fix = "" if rot.mode == "keep" else f"set {custom_param} (--rotation custom)"
+    within = written.combined_deg <= limit
+    if not within and not options.allow_rotation_loss:
+        raise RotationLossError(f"{text}: more than --max-heading-error {limit:g} deg; nothing written: "
+                                f"{fix + ', ' if fix else ''}raise --max-heading-error, or pass --allow-rotation-loss "
+                                "to write it anyway")
+    return [f"{text} ({'within --max-heading-error' if within else 'written anyway: --allow-rotation-loss'})"
+            + (f"; to carry it exactly {fix}" if fix else "")]
 
 
 @dataclass(frozen=True)

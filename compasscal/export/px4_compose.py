@@ -148,11 +148,13 @@ def composed_notes(cal: Calibration) -> list[str]:
     return list(cal.metadata.get(_NOTES) or []) if isinstance(cal.metadata, dict) else []
 
 
-def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG) -> Calibration:
+def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ERROR_DEG,
+                 allow_rotation_loss: bool = False) -> Calibration:
     """The calibration of raw ``sensor_mag`` that the residual ``cal`` (fitted to PX4 readings with the onboard
     calibration applied) composed with the log's CAL_MAGn_* makes (module docstring), with the provenance of raw
     readings, so that the exporter writes it as any fit of raw readings; ResidualRefused naming what is missing.
-    ``max_heading_error_deg``: what that drop with the calibration's predicted error may reach."""
+    ``max_heading_error_deg``: what that drop with the calibration's predicted error may reach, unless
+    ``allow_rotation_loss`` (then written, its cost stated, as every drop export judges: ``form.judge_written``)."""
     prov = dict(read_provenance(cal.metadata) or {})
     slot = prov.get("calibration_slot")
     if slot is None:
@@ -231,14 +233,16 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
                    f"CAL_MAG{slot}_*ODIAG: a diagonal scale only), dropped together with the {lost:.3f} deg of "
                    f"its rotation that {turn}, cost up to {cost:.3f} deg of heading at level in "
                    f"total (dip {dip:.0f} deg)")
-        if cost >= ROTATION_TOL_DEG and written.combined_deg > max_heading_error_deg:   # nothing dropped: nothing judged here
+        over = written.combined_deg > max_heading_error_deg
+        if cost >= ROTATION_TOL_DEG and over and not allow_rotation_loss:   # nothing dropped: nothing judged here
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
             lacking.append(f"{dropped}; {written.describe()}, more than --max-heading-error "
-                           f"{max_heading_error_deg:g} deg")
+                           f"{max_heading_error_deg:g} deg (--allow-rotation-loss writes it anyway, its cost stated)")
             refit.append("--model scale (or offsets)")
         elif cost >= ROTATION_TOL_DEG:
-            notes.append(f"{dropped}; {written.describe()} (within --max-heading-error {max_heading_error_deg:g} "
-                         "deg): the diagonal scale is written")
+            judged = (f"more than --max-heading-error {max_heading_error_deg:g} deg, written anyway: "
+                      "--allow-rotation-loss" if over else f"within --max-heading-error {max_heading_error_deg:g} deg")
+            notes.append(f"{dropped}; {written.describe()} ({judged}): the diagonal scale is written")
     if lacking:
         raise _refuse(" and ".join(lacking) + f" (refit with 'compasscal flight {' '.join(refit)}')")
     if prov.get("device_id") is None and params.get(f"CAL_MAG{slot}_ID"):

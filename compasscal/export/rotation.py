@@ -36,7 +36,8 @@ from scipy.spatial.transform import Rotation
 
 from ..core.errors import ExportError
 # ROTATION_TOL_DEG: export.px4 imports it from here
-from ..core.firmware import ROTATION_TOL_DEG, nearest_entry, rotation_loss  # noqa: F401
+from ..core.firmware import (DEFAULT_EXPORT_PART, ROTATION_PART_FROM, ROTATION_TOL_DEG, nearest_entry,  # noqa: F401
+                             rotation_loss)
 from ..data.calibration import Calibration
 from ..geometry.rotations import polar_decomposition as geometry_polar
 from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
@@ -50,6 +51,12 @@ class RotationLossError(ExportError):
     """The firmware cannot express the calibration's rotation well enough: a refusal (exit 3), not bad input."""
 
     exit_code = 3
+
+
+class PredictedErrorRefused(RotationLossError):
+    """The calibration's own predicted heading error is above --max-heading-error: the firmware would apply that
+    error whatever the file drops (``form.judge_written``). A RotationLossError, so that every caller handling the
+    export's heading limit handles it (exit 3)."""
 
 
 @dataclass(frozen=True)
@@ -195,9 +202,17 @@ def error_with_prediction(cal: Calibration, error: np.ndarray | None, dip_deg: f
         return WrittenError(None, 0.0, worst, rms, worst, rms)
     lag = pred.from_lag if pred.from_lag is not None and math.isfinite(pred.from_lag) else 0.0
     stated = float(judged_heading_error_deg({"level": level, "from_lag": lag}) or 0.0)
-    flight = isinstance(cal.metadata, dict) and isinstance(cal.metadata.get("flight"), dict)
-    own = pred.level_from_parameters if flight else None
-    if own is not None and math.isfinite(own) and own < stated:
-        combined = max(stated, math.hypot(own, worst))
-        return WrittenError(float(own), lag, worst, rms, combined, max(stated, math.hypot(own, rms)), True)
+    flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
+    own = pred.level_from_parameters if isinstance(flight, dict) else None
+    if isinstance(flight, dict) and flight.get(ROTATION_PART_FROM) == DEFAULT_EXPORT_PART and own is not None \
+            and math.isfinite(own) and own < stated:
+        # the flight's level counts its default export's drop (flight.rotation_left.export_left, RMS over the
+        # flight): this export's own drop stands in its place, counted once; what the flight measured is kept as a
+        # floor where the export drops as much (the same entry), none where it drops nothing (custom angles)
+        floor = stated if error is not None else own
+        return WrittenError(float(own), lag, worst, rms, max(floor, math.hypot(own, worst)),
+                            max(floor, math.hypot(own, rms)), True)
+    # any other part of the level (a better rotation model the firmware cannot take: flight.rotation_left) is an
+    # error of the calibration itself, which the export's drop adds to
     return WrittenError(stated, lag, worst, rms, math.hypot(stated, worst), math.hypot(stated, rms))
+

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from compasscal.core.errors import CompassCalError
-from compasscal.export import ExportOptions, RotationLossError, export_calibration
+from compasscal.core.limits import MAX_HEADING_ERROR_DEG
+from compasscal.export import ExportOptions, PredictedErrorRefused, RotationLossError, export_calibration
 from compasscal.export.rotation import polar_decomposition
 from compasscal.flight import run_flight, simulated_log
 from compasscal.flight.fit import fit_flight, prepare_samples
@@ -156,6 +157,12 @@ def test_flight_then_the_default_export_never_refuses_a_rotation(tmp_path, name)
         for inst, r in result.compasses.items():
             try:
                 notes = export_calibration(r.calibration, fmt, tmp_path / f"{inst}.param")
+            except PredictedErrorRefused as err:
+                # a compass flight accepted only at the raised limit: export judges the calibration's own error too
+                # (at the default limit it refuses it for that, naming it, not for a rotation)
+                assert r.fit.predicted_heading_error_deg > MAX_HEADING_ERROR_DEG, str(err)
+                assert "calibration's own predicted heading error" in str(err)
+                continue
             except RotationLossError as err:
                 pytest.fail(f"{name} compass {inst}: flight chose {r.fit.structure}, the default export refused "
                             f"its rotation: {err}")

@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from compasscal.data.calibration import Calibration
-from compasscal.export import ResidualRefused, export_calibration
+from compasscal.export import ExportOptions, PredictedErrorRefused, ResidualRefused, export_calibration
 from compasscal.io.ulog import _onboard_calibration
 from test_export_px4 import load_qgc_params
 
@@ -402,9 +402,11 @@ def test_a_diagonal_only_firmwares_drop_is_judged_with_the_calibrations_own_erro
 
 
 def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_path):
-    """A scale fit composes to a diagonal exactly: nothing is dropped, so its own stated error (3.5 deg, above the
-    default limit: a user who raised --max-heading-error at flight) is no reason to refuse it here (reviewer rev5:
-    it was refused naming '--model scale', the fit it was), as a firmware with ODIAG writes it."""
+    """A scale fit composes to a diagonal exactly: nothing is dropped, so the composition judges nothing (reviewer
+    rev5: it was refused naming '--model scale', the fit it was). Its own stated error (3.5 deg, above the default
+    limit: a user who raised --max-heading-error at flight) is judged as every export judges it (exprule: one rule,
+    whether or not anything is dropped): refused at the default limit naming that error and the limit, written at
+    the limit it was accepted at, as a firmware with ODIAG writes it."""
     from dataclasses import replace
     from compasscal.data.quality_record import PredictedHeadingError
     s0 = np.diag(np.diag(S0))
@@ -413,7 +415,11 @@ def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_pa
     cal = residual(1.01 * np.eye(3), H, params, board=0, level=[0, 0, 0])
     cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
         level=3.5, tilt30=3.6, from_lag=0.0, dip_deg=60.0)))
-    export_calibration(cal, "px4", tmp_path / "p.params")
+    with pytest.raises(PredictedErrorRefused, match="calibration's own predicted heading error 3.50 deg") as e:
+        export_calibration(cal, "px4", tmp_path / "no.params")
+    assert "--model scale" not in str(e.value) and "--max-heading-error 3.5 or more" in str(e.value)
+    assert not (tmp_path / "no.params").exists()
+    export_calibration(cal, "px4", tmp_path / "p.params", options=ExportOptions(max_heading_error_deg=3.5))
     p = load_qgc_params(tmp_path / "p.params")
     assert all(f"CAL_MAG0_{x}ODIAG" not in p for x in "XYZ")
     assert [p[f"CAL_MAG0_{x}SCALE"] for x in "XYZ"] == pytest.approx(list(1.01 * np.diag(s0)), rel=1e-6)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from compasscal.core.errors import ExportError
-from compasscal.export import ExportOptions, RotationLossError, export_calibration
+from compasscal.export import ExportOptions, PredictedErrorRefused, RotationLossError, export_calibration
 from compasscal.export.rotation import polar_decomposition
 from compasscal.export.writer import export_calibrations
 from compasscal.geometry.orientations import rotation_heading_cost_deg
@@ -157,16 +157,26 @@ def test_auto_takes_custom_angles_where_the_entry_with_the_calibrations_own_erro
 def test_auto_keeps_the_entry_where_custom_angles_cannot_cure_the_calibrations_own_error(tmp_path):
     """A calibration stating 3.5 deg (above the 3-deg limit by itself: accepted where a higher limit was given) with
     a 0.05-deg drop: custom angles would drop nothing and still leave 3.5, so auto does not move to them (they need
-    CUST_ROT_ENABLE and a reboot for nothing; reviewer rev6); the entry is judged and refused naming the calibration's
-    own error and the limit, not --rotation custom; at the raised limit the entry is written."""
+    CUST_ROT_ENABLE and a reboot for nothing; reviewer rev6); the export is refused naming the calibration's own
+    error and the limit, not --rotation custom, as it is where nothing is dropped at all (exprule: one rule); with
+    --allow-rotation-loss too (it waives a drop, never the calibration's own error); at the raised limit the entry
+    is written."""
     from dataclasses import replace
     from compasscal.data.quality_record import PredictedHeadingError
     sim, truth = mounted(0, 0, 0.05)
     cal, _ = ardupilot_log_cal(truth, orient=0)
     cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
         level=3.5, tilt30=3.6, from_lag=0.0, dip_deg=60.0)))
-    with pytest.raises(RotationLossError, match="calibration's own 3.50 deg is above it already") as e:
-        _export(tmp_path, cal)
-    assert "--rotation custom" not in str(e.value) and not (tmp_path / "c.param").exists()
+    for kw in ({}, {"allow_rotation_loss": True}):
+        with pytest.raises(PredictedErrorRefused, match="calibration's own predicted heading error 3.50 deg") as e:
+            _export(tmp_path, cal, **kw)
+        assert "--rotation custom" not in str(e.value) and not (tmp_path / "c.param").exists()
+        assert "above --max-heading-error 3 deg" in str(e.value)
+    # the same calibration mounted exactly on the entry (nothing dropped): the same refusal, the same words
+    exact, _ = ardupilot_log_cal(mounted(0, 0, 0)[1], orient=0)
+    exact = replace(exact, quality=cal.quality)
+    with pytest.raises(PredictedErrorRefused, match="calibration's own predicted heading error 3.50 deg"):
+        _export(tmp_path, exact)
+    assert not (tmp_path / "c.param").exists()
     p, _, _ = _export(tmp_path, cal, name="r.param", max_heading_error_deg=4.0)
     assert p["COMPASS_ORIENT"] == 0 and not any(k.startswith("CUST_ROT") for k in p)
