@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core.firmware import RotationFate, auto_writes_entry, carried_frames, dropped_frame, nearest_entry, rotation_loss
+from ..core.firmware import (DEFAULT_EXPORT_PART, ROTATION_PART_FROM, RotationFate, auto_writes_entry, carried_frames,
+                             dropped_frame, nearest_entry, rotation_loss)
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
 from ..geometry.rotations import polar_decomposition
@@ -88,8 +89,9 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     E in its place and the heading turns by E R^T, whose RMS over ``samples`` through the logged attitude is
     counted as ``rms_deg`` (``with_rotation_left``). E is the nearest orientation entry (``core.firmware
     .nearest_entry`` of the composition ``core.firmware.carried_frames`` of the logged ``orient``) where
-    ``core.firmware.auto_writes_entry`` (export's own rule, at the dip export costs a flight file at,
-    DEFAULT_DIP_DEG: a flight file states none; ``stated_only`` where --rotation custom writes the angles exactly,
+    ``core.firmware.auto_writes_entry`` (export's own rule on export's own figure: the entry's cost with the fit's
+    predicted error in quadrature, at the dip export costs a flight file at, DEFAULT_DIP_DEG: a flight file states
+    none; ``stated_only`` where --rotation custom writes the angles exactly,
     the fix then), or the rotation the firmware applies itself where it drops the fitted one
     (``core.firmware.dropped_frame``). {} where export writes it exactly or refuses it."""
     if fit.structure != "rotation" and not fit.orientation.get("changed"):
@@ -99,11 +101,14 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     if fate.fate == "carried" and fate.orient is not None:
         left, right = carried_frames(prov, fate.orient)
         entry, _, _, cost = nearest_entry(left @ R @ right, DEFAULT_DIP_DEG)
-        if not auto_writes_entry(custom, cost, MAX_HEADING_ERROR_DEG):
+        own = float(fit.predicted_heading_error_deg)   # the calibration's stated figure, before this part
+        judged = float(np.hypot(own, cost))
+        if not auto_writes_entry(custom, judged, own, MAX_HEADING_ERROR_DEG):
             return {}
         E, written = left.T @ entry.matrix @ right.T, f"the nearest orientation {entry.label}"
-        why = (f"{written} (its worst level heading cost {cost:.2f} deg is within the default --max-heading-error "
-               f"{MAX_HEADING_ERROR_DEG:g} deg)" if custom else f"{written} (the firmware takes no custom angles)")
+        why = (f"{written} (its worst level heading cost {cost:.2f} deg with the fit's {own:.2f} deg, "
+               f"{judged:.2f} deg in quadrature, is within the default --max-heading-error {MAX_HEADING_ERROR_DEG:g} "
+               "deg)" if custom else f"{written} (the firmware takes no custom angles)")
     elif fate.fate == "dropped" and dropped_frame(prov) is not None:
         E, written, custom = dropped_frame(prov), "only the symmetric part", False
         why = f"{written} ({fate.reason})"
@@ -120,6 +125,7 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     fix = ("`compasscal export --rotation custom` writes it exactly as custom angles and removes that part"
            if custom else rotation_fixes(prov.get("autopilot")))
     return {"model": fit.structure, "rotation_deg": lost, "rms_deg": rms, "p95_deg": p95,
+            ROTATION_PART_FROM: DEFAULT_EXPORT_PART,   # export counts its own drop in its place
             "why": f"the default export writes {why}", "stated_only": custom, "fixes": fix,
             "turns": f"the calibration exported turns the heading from the fitted {fit.structure}'s",
             "note": (f"`compasscal export` with its default --rotation auto writes {why}, which turns the heading "

@@ -12,7 +12,8 @@ import numpy as np
 from ..data.calibration import Calibration, CalibrationQuality, Frame
 from ..data.recording import require_plausible_magnitude
 from ..core.errors import CompassCalError, FitRefused, InputError
-from ..core.firmware import carried_frames, custom_rotation, dropped_frame, px4_board_label, rotation_fate
+from ..core.firmware import (ROTATION_PART_FROM, carried_frames, custom_rotation, dropped_frame, px4_board_label,
+                             rotation_fate)
 from ..data.provenance import ardupilot_extern_parameter, ardupilot_parameter_slot
 from ..core.arrays import median
 from ..core.limits import MAX_HEADING_ERROR_DEG
@@ -84,8 +85,11 @@ def _window(samples: FlightSamples, start_s: float | None, end_s: float | None, 
                    signal=None if samples.signal is None else samples.signal[keep])
 
 
-def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int) -> Calibration:
-    """The fit as a compasscal/1 calibration (with the "interference" key when the model has the term)."""
+def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int,
+                   rotation_part_from: str = "") -> Calibration:
+    """The fit as a compasscal/1 calibration (with the "interference" key when the model has the term);
+    ``rotation_part_from``: what its rotation part counts (``core.firmware.ROTATION_PART_FROM``: the default
+    export's drop, which export counts itself in its place, or a model the firmware cannot take)."""
     interference = None
     if fit.with_signal:
         per = "per A" if fit.signal_name == "current" else "per unit throttle"
@@ -122,7 +126,7 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
         quality.update(verdict=STILL_VERDICT, still_flight=True)
     warnings = list(fit.notes)
     if fit.structure == "rotation" and log.firmware is not None:   # carried exactly (else not chosen): say how
-        kind, _ = custom_rotation(flight_provenance(log, instance))
+        kind, why_none = custom_rotation(flight_provenance(log, instance))
         how = {"cust_rot": "CUST_ROT_ENABLE: COMPASS_ORIENTn 101 with CUST_ROT1_*",
                "compass_cus": "COMPASS_CUS_ROLL: COMPASS_ORIENTn 100 with COMPASS_CUS_ROLL/PIT/YAW",
                "px4": "CAL_MAGn_ROLL: CAL_MAGn_ROT 100 with CAL_MAGn_ROLL/PITCH/YAW"}.get(kind)
@@ -134,7 +138,9 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
                          f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly by `compasscal export` "
                          f"with its default --rotation auto, as custom angles (the log's parameters hold {how})")
                         if how else f"the fitted {fit.rotation_deg:.1f} deg rotation is written exactly only as "
-                        "custom angles (`compasscal export --rotation custom`)")
+                        f"custom angles, which this log's firmware does not take ({why_none}): `compasscal export` "
+                        "writes the nearest orientation entry and judges what it drops against --max-heading-error; "
+                        f"to carry it exactly, {rotation_fixes(log.firmware)}")
     if samples.residual_mode:
         composed = (" (`compasscal export --format px4` composes it with the log's CAL_MAGn_* into parameters that "
                     "do replace them, where the log records all it needs)" if str(log.firmware) == "px4" else "")
@@ -144,7 +150,8 @@ def to_calibration(fit: FlightFit, samples: FlightSamples, log: FlightLog, insta
     meta = {"flight": {"source": log.source, "format": log.format, "instance": instance, "signal": samples.signal_name,
                        "attitude_source": log.attitude_source, "residual_mode": samples.residual_mode,
                        "orientation_zyx_deg": fit.orientation["euler_zyx_deg"],
-                       "orientation_changed": fit.orientation["changed"]},
+                       "orientation_changed": fit.orientation["changed"],
+                       **({ROTATION_PART_FROM: rotation_part_from} if rotation_part_from else {})},
             "input_axes": {"mag": "frd", "accel": "frd"},
             # which compass (firmware, instance, device id) and what its readings had been through, for export
             "provenance": flight_provenance(log, instance)}
@@ -457,7 +464,8 @@ def run_flight(path: str | os.PathLike, *, instances: str | int | list[int] = 0,
             refused[inst] = str(err)
             errors.append(err)
             continue
-        results[inst] = CompassResult(inst, fit, to_calibration(fit, samples, log, inst), samples,
+        part_from = str(left.get(ROTATION_PART_FROM, "rotation_left" if left else ""))
+        results[inst] = CompassResult(inst, fit, to_calibration(fit, samples, log, inst, part_from), samples,
                                       heading_vs_logged_yaw(fit, samples))
     if not results:
         # nothing calibrated: a refusal of the data (exit 3) when every compass was refused, else the input error
