@@ -35,7 +35,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "COMPASS_ORIENTn / CAL_MAGn_ROT entry where that drops no more than --max-heading-error, else "
                     "exactly as custom angles where its log shows the firmware has them (--rotation); if what the file "
                     "cannot carry, with the calibration's own predicted heading error (in quadrature), exceeds "
-                    "--max-heading-error, the export is refused (exit 3). "
+                    "--max-heading-error, the export is refused (exit 3), as is a calibration whose own error "
+                    "exceeds it with nothing dropped. "
                     "Parameters the autopilot itself would reject (ArduPilot: "
                     "diagonal outside 0.2..5, |off-diagonal| >= 1, offsets over COMPASS_OFFS_MAX, 1800 mGauss or --offsets-max; "
                     "PX4: a non-positive diagonal, or raw readings of radius outside 0.2..0.7 gauss, which its "
@@ -77,12 +78,15 @@ def register(subparsers) -> argparse.ArgumentParser:
                              "with COMPASS_CUS_ROLL, e.g. ArduPlane 4.2.3: COMPASS_ORIENTn=100 with "
                              "COMPASS_CUS_ROLL/PIT/YAW; PX4 1.15+: CAL_MAGn_ROT=100 with CAL_MAGn_ROLL/PITCH/YAW)")
     parser.add_argument("--max-heading-error", type=float, default=MAX_HEADING_ERROR_DEG, metavar="DEG",
-                        help="refuse (exit 3) when the file drops part of the calibration (a rotation it cannot "
-                             "carry) and that, with the calibration's predicted error in quadrature, exceeds this "
+                        help="refuse (exit 3) when what the firmware will apply errs more than this: the "
+                             "calibration's own predicted heading error with what the file drops (a rotation or "
+                             "off-diagonals it cannot carry) in quadrature, whether or not anything is dropped "
                              "(deg at level, default %(default)s: the one heading limit, the same calibrate and "
-                             "flight refuse a calibration at)")
+                             "flight refuse a calibration at; a calibration accepted at a higher limit needs it "
+                             "here too)")
     parser.add_argument("--allow-rotation-loss", action="store_true",
-                        help="write the file even then, stating the cost in it and on stderr")
+                        help="write the file even where what it drops takes it over the limit, stating the cost in "
+                             "it and on stderr (never a calibration whose own error is over the limit)")
     parser.add_argument(ALLOW_RADIUS_FLAG, action="store_true",
                         help="px4: write a calibration whose raw readings' radius (field / scale det^(1/3)) is "
                              "outside 0.2-0.7 gauss, which PX4's own calibrator rejects (mag_calibration.cpp "

@@ -44,9 +44,9 @@ class ExportOptions:
     #                                       the log's firmware takes it and a slot is free), "enum"
     #                                       (nearest COMPASS_ORIENT / CAL_MAGn_ROT entry) or "custom" (the exact angles)
     max_heading_error_deg: float = MAX_HEADING_ERROR_DEG  # refuse when the calibration's predicted error with what
-    #                                       the unexpressed rotation costs is more (rotation.written_error; the
-    #                                       one heading limit, as calibrate/flight: core.limits)
-    allow_rotation_loss: bool = False       # write it anyway, stating the cost
+    #                                       the file drops is more, whether or not it drops anything
+    #                                       (form.judge_written; the one heading limit, as calibrate/flight)
+    allow_rotation_loss: bool = False       # write a drop anyway, stating its cost (not the calibration's own error)
     allow_radius_out_of_range: bool = False  # PX4: write a raw radius its calibrator rejects, saying so
     offsets_max_mgauss: float | None = None  # ArduPilot COMPASS_OFFS_MAX (500..3000; default 1800)
     sysid: int = 1                          # QGroundControl .params vehicle id (MAV_SYS_ID)

@@ -6,19 +6,19 @@ entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in 
 
 * ``auto`` (default): ``enum`` where the nearest entry's figure as written (``written_error``: its drop with the
   calibration's own predicted error) is within ``max_heading_error_deg``, or where the calibration's own error is
-  above it already (custom angles cannot cure that; with ``allow_rotation_loss`` they are still taken), else
-  ``custom`` where the calibration's log shows its firmware has custom angles and a custom slot is free
-  (``compasscal.export.firmware_input.resolve_rotation``): an enum entry loads at once, ArduPilot's CUST_ROTn_* only
-  after CUST_ROT_ENABLE = 1 and a reboot.
+  above it already (custom angles cannot cure that: the export is refused either way), else ``custom`` where the
+  calibration's log shows its firmware has custom angles and a custom slot is free
+  (``compasscal.export.firmware_input.resolve_rotation``, deciding by ``core.firmware.auto_writes_entry`` alone):
+  an enum entry loads at once, ArduPilot's CUST_ROTn_* only after CUST_ROT_ENABLE = 1 and a reboot. Flight counts
+  the default export's drop (``flight.rotation_left.export_left``) by that same rule on that same figure.
 * ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
   worst heading error at level is computed and, with the calibration's own predicted error (``written_error``: in
-  quadrature, the lag part apart), judged: the export is refused above ``max_heading_error_deg`` unless
-  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning). ``auto`` chooses between the
-  entry and custom angles on that same figure (``firmware_input._enum_cost`` into ``core.firmware.auto_writes_entry``),
-  so it never picks an entry only to refuse it; flight's count of the default export's drop
-  (``flight.rotation_left.export_left``) stays on the drop alone at the default limit: where the calibration's own
-  error tips the choice to custom angles, the flight file's prediction counts a drop the export does not make
-  (stated too high, not too low).
+  quadrature, the lag part apart), judged.
+* The rule (``form.judge_written``): --max-heading-error judges what the firmware applies, that figure, whether or
+  not anything is dropped: above the limit nothing is written (exit 3). ``allow_rotation_loss`` waives a drop's
+  part (its cost stated in the file and as a warning), never the calibration's own error: a calibration accepted
+  at a higher limit (``calibrate --max-heading-error 5``) is refused at the default, naming its error and the
+  limit to export it at (``PredictedErrorRefused``), for the firmware would apply that error.
 * ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot with AP_CustomRotations: COMPASS_ORIENTn = 101 and
   CUST_ROT1_*; older ArduPilot, ArduPlane 4.2.3 among them: COMPASS_ORIENTn = 100 and COMPASS_CUS_ROLL/PIT/YAW; PX4
   1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.

@@ -21,7 +21,7 @@ from _support.export_helpers import make_cal
 from test_export_ardupilot import load_param_file
 from test_export_firmware_input import ardupilot_log_cal
 from test_export_mounting import ardupilot_field, mounted
-from test_export_px4_compose import H, S0, euler, onboard, residual
+from test_export_px4_compose import diagonal_only_residual
 
 DIP_DEG = 60.0
 OFF_DEG = 1.0   # about x off entry NONE: ~tan(60 deg) x 1 deg = 1.7 deg of heading at level, under the 3 deg limit
@@ -139,12 +139,7 @@ def test_custom_angles_below_a_float32_parameters_resolution_are_written_as_zero
 def test_px4_composes_a_drop_over_the_limit_with_allow_rotation_loss(tmp_path):
     """A diagonal-only PX4 firmware: the composed scale's dropped off-diagonals and rotation over the limit are
     refused, and written with --allow-rotation-loss, its cost stated (it was refused whatever the flag said)."""
-    s0 = np.diag(np.diag(S0))
-    params = onboard(odiag=False, rot=0)
-    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
-    soft = 0.026
-    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
-    cal = residual(w, H, params, board=0, level=[0, 0, 0])
+    cal = diagonal_only_residual()
     with pytest.raises(ResidualRefused, match="--allow-rotation-loss writes it anyway"):
         export_calibration(cal, "px4", tmp_path / "no.params")
     assert not (tmp_path / "no.params").exists()

@@ -379,19 +379,24 @@ def test_current_term_written_for_the_sensors_modules_diagonal_calibration(tmp_p
     assert np.abs(px4_applies(r, p, ENTRY[int(p["CAL_MAG0_ROT"])], amps) - truth).max() < FLOAT32_GAUSS
 
 
+def diagonal_only_residual() -> Calibration:
+    """The reviewer's case above: a residual whose composed scale's off-diagonals and 2.8 deg of yaw a diagonal-only
+    PX4 firmware (no CAL_MAG0_*ODIAG, CAL_MAG0_ROT 0) drops, 5.65 deg of heading at level in total."""
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    soft = 0.026
+    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
+    return residual(w, H, params, board=0, level=[0, 0, 0])
+
+
 def test_a_diagonal_only_firmwares_drop_is_judged_with_the_calibrations_own_error(tmp_path):
     """The total drop (5.65 deg, the reviewer's case above) is judged as every export judges a drop
     (export.rotation.error_with_prediction): with the calibration's own predicted 1.5 deg in quadrature,
     sqrt(1.5^2 + 5.65^2) = 5.85 deg, refused at a 5.7-deg limit the drop alone passes; written at 6 deg, stating it."""
     from dataclasses import replace
     from compasscal.data.quality_record import PredictedHeadingError
-    from compasscal.export.options import ExportOptions
-    s0 = np.diag(np.diag(S0))
-    params = onboard(odiag=False, rot=0)
-    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
-    soft = 0.026
-    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
-    cal = residual(w, H, params, board=0, level=[0, 0, 0])
+    cal = diagonal_only_residual()
     cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
         level=1.5, tilt30=2.0, from_lag=0.0, dip_deg=60.0)))
     with pytest.raises(ResidualRefused, match=r"as written 5\.8\d deg.*more than --max-heading-error 5\.7 deg"):
