@@ -101,8 +101,9 @@ def autopilot_form(cal: Calibration, target_unit: str, counts_per_gauss: float |
     cal = source.cal
     rot, s = plan_rotation(cal.matrix, source.rotatable, options.rotation, dip, source.fixed_reason)
     if rot.custom_rpy_deg is not None:   # float noise (-7e-15 deg) written as 0, as every parameter
-        rot = replace(rot, custom_rpy_deg=tuple(float(a) for a in below_resolution_as_zero(
-            np.asarray(rot.custom_rpy_deg), 180.0)))   # an Euler angle's largest magnitude
+        roll, pitch, yaw = (float(a) for a in below_resolution_as_zero(
+            np.asarray(rot.custom_rpy_deg), 180.0))   # at an Euler angle's largest magnitude
+        rot = replace(rot, custom_rpy_deg=(roll, pitch, yaw))
     offset = cal.offset * k
     strength = float(cal.field_strength) * k
     model_strength, field_source = _site_field(cal, target_unit)
@@ -144,13 +145,14 @@ def judge_written(cal: Calibration, rot: FirmwareRotation, options: ExportOption
     text = f"{describe_loss(rot, label)}; {written.describe()}" if dropped else ""
     if written.stated_deg is not None and written.stated_deg > limit:
         lag = f", without its lag's {written.lag_deg:.2f} deg" if written.lag_deg else ""
-        need = written.combined_deg if dropped and not options.allow_rotation_loss else written.stated_deg
+        need = math.ceil((written.combined_deg if dropped and not options.allow_rotation_loss
+                          else written.stated_deg) * 100) / 100
         raise PredictedErrorRefused(
             f"{label}: the calibration's own predicted heading error {written.stated_deg:.2f} deg (level, 1 sigma"
             f"{lag}) is above --max-heading-error {limit:g} deg{'; ' + text if dropped else ''}; nothing written: "
             f"the firmware would apply that error; a calibration accepted at a higher limit (calibrate or flight "
-            f"--max-heading-error) needs it here too (--max-heading-error {math.ceil(need * 100) / 100:g} or more), "
-            "or recalibrate with better coverage")
+            f"--max-heading-error) needs it here too (--max-heading-error {need:g} or more), "
+            "or recalibrate with better coverage", need)
     if not dropped:
         return []
     # custom angles drop nothing: the fix where the firmware can take them

@@ -56,7 +56,11 @@ class RotationLossError(ExportError):
 class PredictedErrorRefused(RotationLossError):
     """The calibration's own predicted heading error is above --max-heading-error: the firmware would apply that
     error whatever the file drops (``form.judge_written``). A RotationLossError, so that every caller handling the
-    export's heading limit handles it (exit 3)."""
+    export's heading limit handles it (exit 3); ``needed_deg``: the lowest --max-heading-error it is written at."""
+
+    def __init__(self, message: str, needed_deg: float) -> None:
+        super().__init__(message)
+        self.needed_deg = needed_deg
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import shlex
 from ..core.errors import ExportError
 from ..export import ExportOptions, export_text
 from ..export.compass import compass_identity
-from ..export.rotation import RotationLossError
+from ..export.rotation import PredictedErrorRefused, RotationLossError
 from .page import esc, field_vector
 
 #: a field strength in gauss typical of the Earth, to try an export of a calibration in raw counts: the rotation
@@ -24,7 +24,13 @@ def export_step(cal, fmt: str, label: str, cal_arg: str, out_name: str) -> str:
     trial = float(cal.field_strength) / _TRIAL_GAUSS if counts else None
     note = ""
     try:
-        export_text(cal, fmt, counts_per_gauss=trial)
+        try:
+            export_text(cal, fmt, counts_per_gauss=trial)
+        except PredictedErrorRefused as err:   # accepted at a higher limit: export judges it at that limit too
+            export_text(cal, fmt, counts_per_gauss=trial, options=ExportOptions(max_heading_error_deg=err.needed_deg))
+            options += f" --max-heading-error {err.needed_deg:g}"
+            note = (" (the calibration's own predicted heading error is above the default --max-heading-error: "
+                    "the firmware will apply it)")
     except RotationLossError:
         try:
             export_text(cal, fmt, counts_per_gauss=trial, options=ExportOptions(rotation="custom"))
