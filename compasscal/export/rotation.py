@@ -188,8 +188,10 @@ def written_error(cal: Calibration, rot: FirmwareRotation) -> WrittenError:
     .judged_heading_error_deg`` leaves it) plus the dropped rotation's fixed error d(psi) (``rot``'s error rotation
     ``matrix fitted^T`` at level, ``rotation_heading_errors_deg``); its RMS there, sqrt(s^2 + d^2), is at most
     sqrt(max s^2 + max d^2): the figure judged. Nothing is counted twice: the stated figure holds no part of the drop
-    (a flight file's ``level`` may: flight folds its default export's drop in, ``flight.rotation_left``, so its
-    ``level_from_parameters`` is taken, and the larger of the two figures judged)."""
+    (a flight file's ``level`` may: where flight marks its rotation part as the default export's drop,
+    ``core.firmware.ROTATION_PART_FROM``, its ``level_from_parameters`` is taken with this export's drop, the flight's
+    level kept as a floor where the export drops anything; a part from a rotation model the firmware cannot take, or
+    unmarked, stays in the stated figure and the drop adds to it)."""
     return error_with_prediction(cal, rot.matrix @ rot.fitted.T if rot.heading_cost_deg > 0.0 else None,
                                  rot.dip_deg)
 
