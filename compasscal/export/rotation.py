@@ -6,19 +6,19 @@ entry of the shared rotation enum (``compasscal.geometry.orientations``) or, in 
 
 * ``auto`` (default): ``enum`` where the nearest entry's figure as written (``written_error``: its drop with the
   calibration's own predicted error) is within ``max_heading_error_deg``, or where the calibration's own error is
-  above it already (custom angles cannot cure that; with ``allow_rotation_loss`` they are still taken), else
-  ``custom`` where the calibration's log shows its firmware has custom angles and a custom slot is free
-  (``compasscal.export.firmware_input.resolve_rotation``): an enum entry loads at once, ArduPilot's CUST_ROTn_* only
-  after CUST_ROT_ENABLE = 1 and a reboot.
+  above it already (custom angles cannot cure that: the export is refused either way), else ``custom`` where the
+  calibration's log shows its firmware has custom angles and a custom slot is free
+  (``compasscal.export.firmware_input.resolve_rotation``, deciding by ``core.firmware.auto_writes_entry`` alone):
+  an enum entry loads at once, ArduPilot's CUST_ROTn_* only after CUST_ROT_ENABLE = 1 and a reboot. Flight counts
+  the default export's drop (``flight.rotation_left.export_left``) by that same rule on that same figure.
 * ``enum``: the nearest enum entry E. What it cannot express, the rotation ``E R^T``, is dropped; its
   worst heading error at level is computed and, with the calibration's own predicted error (``written_error``: in
-  quadrature, the lag part apart), judged: the export is refused above ``max_heading_error_deg`` unless
-  ``allow_rotation_loss`` is set (then the cost is stated in the file and as a warning). ``auto`` chooses between the
-  entry and custom angles on that same figure (``firmware_input._enum_cost`` into ``core.firmware.auto_writes_entry``),
-  so it never picks an entry only to refuse it; flight's count of the default export's drop
-  (``flight.rotation_left.export_left``) stays on the drop alone at the default limit: where the calibration's own
-  error tips the choice to custom angles, the flight file's prediction counts a drop the export does not make
-  (stated too high, not too low).
+  quadrature, the lag part apart), judged.
+* The rule (``form.judge_written``): --max-heading-error judges what the firmware applies, that figure, whether or
+  not anything is dropped: above the limit nothing is written (exit 3). ``allow_rotation_loss`` waives a drop's
+  part (its cost stated in the file and as a warning), never the calibration's own error: a calibration accepted
+  at a higher limit (``calibrate --max-heading-error 5``) is refused at the default, naming its error and the
+  limit to export it at (``PredictedErrorRefused``), for the firmware would apply that error.
 * ``custom``: the exact rotation as roll/pitch/yaw (ArduPilot with AP_CustomRotations: COMPASS_ORIENTn = 101 and
   CUST_ROT1_*; older ArduPilot, ArduPlane 4.2.3 among them: COMPASS_ORIENTn = 100 and COMPASS_CUS_ROLL/PIT/YAW; PX4
   1.15+: CAL_MAGn_ROT = 100 and CAL_MAGn_ROLL/PITCH/YAW), rounded to float32 like the parameters.
@@ -36,7 +36,8 @@ from scipy.spatial.transform import Rotation
 
 from ..core.errors import ExportError
 # ROTATION_TOL_DEG: export.px4 imports it from here
-from ..core.firmware import ROTATION_TOL_DEG, nearest_entry, rotation_loss  # noqa: F401
+from ..core.firmware import (DEFAULT_EXPORT_PART, ROTATION_PART_FROM, ROTATION_TOL_DEG, nearest_entry,  # noqa: F401
+                             rotation_loss)
 from ..data.calibration import Calibration
 from ..geometry.rotations import polar_decomposition as geometry_polar
 from ..geometry.orientations import (Orientation, nearest_orientation, orientation_matrix, rotation_angle_deg,
@@ -50,6 +51,16 @@ class RotationLossError(ExportError):
     """The firmware cannot express the calibration's rotation well enough: a refusal (exit 3), not bad input."""
 
     exit_code = 3
+
+
+class PredictedErrorRefused(RotationLossError):
+    """The calibration's own predicted heading error is above --max-heading-error: the firmware would apply that
+    error whatever the file drops (``form.judge_written``). A RotationLossError, so that every caller handling the
+    export's heading limit handles it (exit 3); ``needed_deg``: the lowest --max-heading-error it is written at."""
+
+    def __init__(self, message: str, needed_deg: float) -> None:
+        super().__init__(message)
+        self.needed_deg = needed_deg
 
 
 @dataclass(frozen=True)
@@ -177,8 +188,10 @@ def written_error(cal: Calibration, rot: FirmwareRotation) -> WrittenError:
     .judged_heading_error_deg`` leaves it) plus the dropped rotation's fixed error d(psi) (``rot``'s error rotation
     ``matrix fitted^T`` at level, ``rotation_heading_errors_deg``); its RMS there, sqrt(s^2 + d^2), is at most
     sqrt(max s^2 + max d^2): the figure judged. Nothing is counted twice: the stated figure holds no part of the drop
-    (a flight file's ``level`` may: flight folds its default export's drop in, ``flight.rotation_left``, so its
-    ``level_from_parameters`` is taken, and the larger of the two figures judged)."""
+    (a flight file's ``level`` may: where flight marks its rotation part as the default export's drop,
+    ``core.firmware.ROTATION_PART_FROM``, its ``level_from_parameters`` is taken with this export's drop, the flight's
+    level kept as a floor where the export drops anything; a part from a rotation model the firmware cannot take, or
+    unmarked, stays in the stated figure and the drop adds to it)."""
     return error_with_prediction(cal, rot.matrix @ rot.fitted.T if rot.heading_cost_deg > 0.0 else None,
                                  rot.dip_deg)
 
@@ -195,9 +208,17 @@ def error_with_prediction(cal: Calibration, error: np.ndarray | None, dip_deg: f
         return WrittenError(None, 0.0, worst, rms, worst, rms)
     lag = pred.from_lag if pred.from_lag is not None and math.isfinite(pred.from_lag) else 0.0
     stated = float(judged_heading_error_deg({"level": level, "from_lag": lag}) or 0.0)
-    flight = isinstance(cal.metadata, dict) and isinstance(cal.metadata.get("flight"), dict)
-    own = pred.level_from_parameters if flight else None
-    if own is not None and math.isfinite(own) and own < stated:
-        combined = max(stated, math.hypot(own, worst))
-        return WrittenError(float(own), lag, worst, rms, combined, max(stated, math.hypot(own, rms)), True)
+    flight = cal.metadata.get("flight") if isinstance(cal.metadata, dict) else None
+    own = pred.level_from_parameters if isinstance(flight, dict) else None
+    if isinstance(flight, dict) and flight.get(ROTATION_PART_FROM) == DEFAULT_EXPORT_PART and own is not None \
+            and math.isfinite(own) and own < stated:
+        # the flight's level counts its default export's drop (flight.rotation_left.export_left, RMS over the
+        # flight): this export's own drop stands in its place, counted once; what the flight measured is kept as a
+        # floor where the export drops as much (the same entry), none where it drops nothing (custom angles)
+        floor = stated if error is not None else own
+        return WrittenError(float(own), lag, worst, rms, max(floor, math.hypot(own, worst)),
+                            max(floor, math.hypot(own, rms)), True)
+    # any other part of the level (a better rotation model the firmware cannot take: flight.rotation_left) is an
+    # error of the calibration itself, which the export's drop adds to
     return WrittenError(stated, lag, worst, rms, math.hypot(stated, worst), math.hypot(stated, rms))
+

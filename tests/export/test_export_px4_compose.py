@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from compasscal.data.calibration import Calibration
-from compasscal.export import ResidualRefused, export_calibration
+from compasscal.export import ExportOptions, PredictedErrorRefused, ResidualRefused, export_calibration
 from compasscal.io.ulog import _onboard_calibration
 from test_export_px4 import load_qgc_params
 
@@ -379,19 +379,24 @@ def test_current_term_written_for_the_sensors_modules_diagonal_calibration(tmp_p
     assert np.abs(px4_applies(r, p, ENTRY[int(p["CAL_MAG0_ROT"])], amps) - truth).max() < FLOAT32_GAUSS
 
 
+def diagonal_only_residual() -> Calibration:
+    """The reviewer's case above: a residual whose composed scale's off-diagonals and 2.8 deg of yaw a diagonal-only
+    PX4 firmware (no CAL_MAG0_*ODIAG, CAL_MAG0_ROT 0) drops, 5.65 deg of heading at level in total."""
+    s0 = np.diag(np.diag(S0))
+    params = onboard(odiag=False, rot=0)
+    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
+    soft = 0.026
+    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
+    return residual(w, H, params, board=0, level=[0, 0, 0])
+
+
 def test_a_diagonal_only_firmwares_drop_is_judged_with_the_calibrations_own_error(tmp_path):
     """The total drop (5.65 deg, the reviewer's case above) is judged as every export judges a drop
     (export.rotation.error_with_prediction): with the calibration's own predicted 1.5 deg in quadrature,
     sqrt(1.5^2 + 5.65^2) = 5.85 deg, refused at a 5.7-deg limit the drop alone passes; written at 6 deg, stating it."""
     from dataclasses import replace
     from compasscal.data.quality_record import PredictedHeadingError
-    from compasscal.export.options import ExportOptions
-    s0 = np.diag(np.diag(S0))
-    params = onboard(odiag=False, rot=0)
-    params.update({f"CAL_MAG0_{a}SCALE": s0[i, i] for i, a in enumerate("XYZ")})
-    soft = 0.026
-    w = euler(yaw=2.8) @ np.array([[1, soft, 0.3 * soft], [soft, 1, -0.5 * soft], [0.3 * soft, -0.5 * soft, 1]])
-    cal = residual(w, H, params, board=0, level=[0, 0, 0])
+    cal = diagonal_only_residual()
     cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
         level=1.5, tilt30=2.0, from_lag=0.0, dip_deg=60.0)))
     with pytest.raises(ResidualRefused, match=r"as written 5\.8\d deg.*more than --max-heading-error 5\.7 deg"):
@@ -402,9 +407,11 @@ def test_a_diagonal_only_firmwares_drop_is_judged_with_the_calibrations_own_erro
 
 
 def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_path):
-    """A scale fit composes to a diagonal exactly: nothing is dropped, so its own stated error (3.5 deg, above the
-    default limit: a user who raised --max-heading-error at flight) is no reason to refuse it here (reviewer rev5:
-    it was refused naming '--model scale', the fit it was), as a firmware with ODIAG writes it."""
+    """A scale fit composes to a diagonal exactly: nothing is dropped, so the composition judges nothing (reviewer
+    rev5: it was refused naming '--model scale', the fit it was). Its own stated error (3.5 deg, above the default
+    limit: a user who raised --max-heading-error at flight) is judged as every export judges it (exprule: one rule,
+    whether or not anything is dropped): refused at the default limit naming that error and the limit, written at
+    the limit it was accepted at, as a firmware with ODIAG writes it."""
     from dataclasses import replace
     from compasscal.data.quality_record import PredictedHeadingError
     s0 = np.diag(np.diag(S0))
@@ -413,7 +420,11 @@ def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_pa
     cal = residual(1.01 * np.eye(3), H, params, board=0, level=[0, 0, 0])
     cal = replace(cal, quality=replace(cal.quality, predicted_heading_error_deg=PredictedHeadingError(
         level=3.5, tilt30=3.6, from_lag=0.0, dip_deg=60.0)))
-    export_calibration(cal, "px4", tmp_path / "p.params")
+    with pytest.raises(PredictedErrorRefused, match="calibration's own predicted heading error 3.50 deg") as e:
+        export_calibration(cal, "px4", tmp_path / "no.params")
+    assert "--model scale" not in str(e.value) and "--max-heading-error 3.5 or more" in str(e.value)
+    assert not (tmp_path / "no.params").exists()
+    export_calibration(cal, "px4", tmp_path / "p.params", options=ExportOptions(max_heading_error_deg=3.5))
     p = load_qgc_params(tmp_path / "p.params")
     assert all(f"CAL_MAG0_{x}ODIAG" not in p for x in "XYZ")
     assert [p[f"CAL_MAG0_{x}SCALE"] for x in "XYZ"] == pytest.approx(list(1.01 * np.diag(s0)), rel=1e-6)
