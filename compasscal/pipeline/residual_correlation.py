@@ -21,10 +21,11 @@ def newey_west_block(n: int) -> int:
     return max(1, int(4.0 * (n / 100.0) ** (2.0 / 9.0)))
 
 
-def newey_west_meat(score: np.ndarray) -> np.ndarray:
+def newey_west_meat(score: np.ndarray, lags: int | None = None) -> np.ndarray:
     """Newey and West's long-run covariance of the rows of ``score`` (n, k): their sum of outer products plus the
-    Bartlett-weighted lags up to ``newey_west_block(n)`` (the sandwich's meat for a regression's scores)."""
-    lags = newey_west_block(len(score))
+    Bartlett-weighted lags up to ``lags`` (default ``newey_west_block(n)``; the sandwich's meat for a regression's
+    scores)."""
+    lags = newey_west_block(len(score)) if lags is None else max(0, int(lags))
     meat = score.T @ score
     for lag in range(1, lags + 1):
         shared = score[lag:].T @ score[:-lag]

@@ -105,18 +105,18 @@ def test_a_z_axis_lying_level_is_the_gyros_to_judge():
     assert not any("z sign" in n for n in right.notes), right.notes
 
 
-def test_a_small_gap_the_hard_iron_contradicts_is_not_a_refusal(sim, monkeypatch):
-    """Where the misfit's gap is significant but small (chi2/dof 1.10 against 1.00, under ``Z_SIGN_CHI2_RATIO``) and
-    the hypothesis it prefers needs the larger vehicle hard iron, a model error (a car's acceleration, its soft iron)
-    can give it: a note that the sign is not confirmed. (A real car's turn, with turn-only's calibration standing in
-    for a bench, gave +3.4 standard errors for negated at chi2/dof 4.22 against 4.78, and 2.30 F against 0.02 F of
-    hard iron.)"""
+@pytest.mark.parametrize("hard_iron", [{1: 0.2, -1: 2.3}, {1: 2.3, -1: 0.2}])
+def test_a_small_gap_is_not_a_refusal_whatever_the_hard_iron(sim, monkeypatch, hard_iron):
+    """Where the misfit's gap is significant but small (chi2/dof 1.10 against 1.00, under ``Z_SIGN_CHI2_RATIO``), a
+    model error can give it (the grid's: up to 1.26 times toward the wrong sign at over 5 standard errors): a note
+    that the sign is not confirmed, whichever sign the vehicle hard iron prefers (it misled both ways: the offsets
+    near -Bz or -F; tests/vehicle/test_z_sign_correlated.py)."""
     import compasscal.vehicle.z_sign as z_sign
     recs = {k: v for k, v in sim.recordings.items() if k != "reference"}
-    monkeypatch.setattr(z_sign, "_compare", lambda *a, **k: (8.0, {1: 1.1, -1: 1.0}, {1: 0.2, -1: 2.3}))
+    monkeypatch.setattr(z_sign, "_compare", lambda *a, **k: (8.0, {1: 1.1, -1: 1.0}, hard_iron))
     out = run_vehicle(recs, **SITE)
     said = [n for n in out.notes if "not confirmed" in n]
-    assert len(said) == 1 and "larger vehicle hard iron" in said[0] and "gap is small" in said[0], out.notes
+    assert len(said) == 1 and "a gap this small a model error gives" in said[0], out.notes
 
 
 def _with_vehicle(seed, sensor_z, hard_iron_z):
@@ -130,9 +130,9 @@ def test_a_large_gap_decides_whatever_the_offsets(sensor_z, hard_iron_z):
     """Failed before (reviewer rev3): the hard iron negated needs is ~|2 Bz + 2 o_z + h_z|, so a sensor z offset near
     -Bz (-415 counts of F 504) made it the smaller for the right recordings too (a false note; the mirror only
     noted), and a vehicle z hard iron of -500 counts (~ -1 F) made it the smaller for the mirror (accepted with a
-    note blaming a model error at chi2/dof 30 against 0.94; 12 deg wrong at 20 deg of tilt). A gap that size decides
-    alone: the mirror refused (naming the mounted recordings as the odd ones, the bench's dip agreeing with the
-    site's), the right recordings accepted without a note."""
+    note blaming a model error at chi2/dof 30 against 0.94; 12 deg wrong at 20 deg of tilt). The gap decides, the
+    hard iron does not: the mirror refused (naming the mounted recordings as the odd ones, the bench's dip agreeing
+    with the site's), the right recordings accepted without a note."""
     s = _with_vehicle(3, sensor_z, hard_iron_z)
     recs = {k: v for k, v in s.recordings.items() if k != "reference"}
     bench = bench_step(prepare("bench", recs["bench"]))
@@ -143,8 +143,6 @@ def test_a_large_gap_decides_whatever_the_offsets(sensor_z, hard_iron_z):
         run_vehicle(mounted_negated(s), **SITE)
     said = str(err.value)
     assert "mounted recordings (the turn, the vehicle-level pose) are the odd ones" in said, said
-    # in both the hard iron prefers as given (0.05 F against 0.10 F negated; 0.74 F against 0.99 F) and is outvoted
-    assert "does not outvote" in said, said
     right = run_vehicle(recs, **SITE)
     assert not any("z sign" in n for n in right.notes), right.notes
 
@@ -158,9 +156,11 @@ def test_a_level_vehicle_cannot_tell_and_says_so():
         out = run_vehicle(given, **SITE)
         said = [n for n in out.notes if "z sign is not confirmed" in n]
         assert len(said) == 1 and "do not tell it" in said[0] and "--axes" in said[0], out.notes
+        assert "deg of heading error at 20 deg of tilt" in said[0], said
 
 
-def test_without_a_bench_nothing_is_said(sim):
-    """Turn-only without a bench has nothing to hold the z sign against: its output is unchanged (the real car)."""
+def test_turn_only_without_a_bench_confirms_a_right_tilted_turn(sim):
+    """Turn-only without a bench holds the turn to its own fit (``z_sign``): a right turn with 3 deg of tilt is
+    confirmed, nothing said (the mirror: tests/vehicle/test_z_sign_correlated.py)."""
     out = run_vehicle({"turn": sim.recordings["turn"]}, method="turn-only", **SITE)
     assert not any("z sign" in n for n in out.notes), out.notes
