@@ -46,16 +46,17 @@ from .whitening import fit_offset_with_gravity, whiten, whitening
 
 #: how many standard errors the mean misfit difference of the two hypotheses must reach to decide the z sign: a
 #: heuristic bound, not a test's level (the per-sample misfits are correlated, and a model error grows the statistic
-#: like sqrt(n) as the noise does not: ``Z_SIGN_CHI2_RATIO`` guards that). On benchmarks/z_sign_grid.py's grid (its
-#: docstring: tilt 0-10 deg, white and AR(1) noise to phi 0.995, model errors, 500 and 2000 samples): a level
-#: vehicle without model error reached |z| 4.1 (AR(1) 0.995; the textbook bandwidth 7.7), white noise 2.0.
+#: like sqrt(n) as the noise does not: ``Z_SIGN_CHI2_RATIO`` guards that). On benchmarks/z_sign_grid.py's grid (1904
+#: rows, its docstring: tilt 0-10 deg, white and AR(1) noise to phi 0.995, model errors, 500 and 2000 samples): a
+#: level vehicle without model error reached |z| 4.05 (260 rows; AR(1) 0.995; the textbook bandwidth 7.7 there),
+#: with white noise 2.0; no right recording refused (952), no mirror confirmed.
 Z_SIGN_SIGMA = 5.0
-#: how many times smaller the preferred hypothesis's chi2/dof must be for the gap to decide the z sign. On the grid
-#: a model error gave a significant gap toward the wrong sign (up to 12.5 standard errors: the magnetometer turned 2 deg
-#: against the accelerometer, circling) at up to 1.26 times, and up to 1.43 times at 3.5 standard errors; the mirrors'
-#: ratio: 1.5-1.7 at 0.5 deg of tilt with white noise, 1.56-2.6 at 3 deg with AR(1) 0.99 noise 22 times the bench's
-#: variance (the reviewer's 1.77 there: the old 2 left it a note), 3.1-7 at 6 deg. Where the gap is significant but
-#: under this, a note.
+#: how many times smaller the preferred hypothesis's chi2/dof must be for the gap to decide the z sign. On the grid a
+#: model error gave a significant gap toward the wrong sign (to 12.5 standard errors: the magnetometer turned 2 deg
+#: against the accelerometer, circling) at up to 1.26 times, and up to 1.43 at 3.5 standard errors; a level vehicle
+#: 0.87-1.18. The mirrors' (no model error): 1.55-1.70 at 0.5 deg of tilt with white noise, 1.23-4.47 at 3 deg with
+#: AR(1) 0.99 noise 22 times the bench's variance (the reviewer's 1.77 there, which the old 2 left a note; it is 4.7
+#: standard errors, under 5: a note still), 3.7-6.6 at 6 deg. Significant but under this: a note.
 Z_SIGN_CHI2_RATIO = 1.5
 #: the magnetometer's z axis must point at least this much along the mounted vehicle's vertical (the cosine of 45
 #: deg, half way) for this check to judge it: a z axis lying level (a sensor on a side wall) negated is a mirror of
@@ -65,8 +66,9 @@ Z_SIGN_CHI2_RATIO = 1.5
 #: tilt 1 and 3 deg), the two hypotheses fitting alike to 3 % of chi2; at 45 deg (roll) it stayed below -2.2 (20)
 #: (measured with the textbook Newey-West bandwidth, before ``_mean_se``'s; tests/vehicle/test_vehicle_z_sign.py).
 Z_AXIS_MIN_VERTICAL = math.cos(math.radians(45.0))
-#: the turn's tilt from which the grid refused the mirrors (the note's advice): at 6 deg all but 1 of 22 with AR(1)
-#: 0.99 noise 22 times the bench's variance and all with less correlated noise; at 3 deg 12 of 32 with that noise
+#: the turn's tilt from which the grid refused the mirrors (the note's advice): at 6 deg 134 of 137 (the 3 left with
+#: AR(1) 0.99-0.995 noise 22-44 times the bench's variance and a model error), at 10 deg all; at 3 deg 10 of 20 with
+#: that noise and no model error, all 26 with the bench's noise or less correlated
 TELLS_TILT_DEG = 6.0
 
 
@@ -269,7 +271,7 @@ def _mean_se(d: np.ndarray) -> float:
     (1991) AR(1) plug-in bandwidth 1.1447 (a n)^(1/3), a = 4 rho^2 / ((1 - rho)^2 (1 + rho)^2), rho the lag-1
     correlation of ``d`` (clipped to [0, 0.999]), at least the textbook rule's (``newey_west_block``) and at most
     n / 4. The fixed textbook bandwidth (7 lags at 2200 samples) let the statistic's null grow with the noise's
-    correlation (level vehicle: |z| to 7.7 at AR(1) 0.995, ``Z_SIGN_SIGMA``'s grid); this one stays within 4.1."""
+    correlation (level vehicle: |z| to 7.7 at AR(1) 0.995, ``Z_SIGN_SIGMA``'s grid); this one stays within 4.05 (260 rows)."""
     x = d - float(np.mean(d))
     n = x.size
     xx = float(x @ x)

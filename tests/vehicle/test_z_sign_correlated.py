@@ -52,8 +52,8 @@ def test_a_model_error_with_a_misleading_hard_iron_does_not_refuse_right_recordi
 
 def test_the_statistics_null_grows_less_with_the_noises_correlation():
     """A level vehicle (nothing to tell) with AR(1) noise of phi 0.995: the textbook Newey-West bandwidth (7 lags)
-    put the gap 7.7 standard errors from zero, over ``Z_SIGN_SIGMA``; the AR(1) plug-in bandwidth 4.1 (the grid's
-    largest on a level vehicle, 200 runs: benchmarks/z_sign_grid.py null)."""
+    put the gap 7.7 standard errors from zero, over ``Z_SIGN_SIGMA``; the AR(1) plug-in bandwidth 4.05 (the grid's
+    largest on a level vehicle without model error, 260 rows: benchmarks/z_sign_grid.py)."""
     recs = grid.recordings(3, 0.0, 0.0, "as simulated", "0.995 add", "none", 2000)
     seen = {}
     real_se = z_sign._mean_se
