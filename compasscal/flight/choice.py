@@ -1,12 +1,11 @@
 """The flight fit's model choice: every candidate model's held-back score (``score_models``), the simplest within
 SIMPLER_WITHIN of the best (``choose``), among the models the log's firmware takes (``firmware_choice``), with a
-rotation the firmware takes only as its nearest orientation entry scored as that entry (``snapped_candidates``),
-less each group it adds that the noise cannot tell from zero (``pruned``: its Wald chi^2, ``added_terms``)."""
+rotation the firmware takes only as its nearest orientation entry scored as that entry (``snapped_candidates``).
+Moved out of ``fit`` unchanged but for the snapped rotation."""
 
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -28,14 +27,6 @@ from .scoring import Problem, _huber_delta, heldout_scores, robust_fit
 #: flat, 1 % within it; the choice per fold sums 58.17 / 59.56 / 59.56 / 59.19 / 58.02 / 58.11 (noisier). Swept
 #: with the uses of the same share: the yaw wander's (``fit.wander_kept``) and ``workflow.rotation_left``'s margin
 SIMPLER_WITHIN = 0.01
-
-#: a parameter group the held-back choice took (the interference term; the structure's step over the next simpler
-#: one) is kept only where its Wald chi^2 against zero, on the fit's own covariance, has a p-value below this
-#: (``pruned``): the false-alarm rate of a group that is not there, where the covariance is honest (measured on
-#: simulation, and the tuning logs' choices do not move: see ``pruned``)
-ADDED_TERMS_P = 0.05
-#: the structure each structure's added group is tested against (``added_terms``)
-SIMPLER = {"scale": "offsets", "iron": "scale", "rotation": "iron"}
 
 
 @dataclass
@@ -99,121 +90,13 @@ def choose(scores: list[ModelScore]) -> ModelScore:
     left out before (``without_disturbed``); the Huber measure ranked models otherwise where their heavy-weighted
     samples (rare field directions) decide it: arduplane_sitl_vtol compass 0 (a tuning log), one of the
     benchmark's folds took scale at a Huber 17.3 vs 17.4 for offsets, plain 19.9 vs 19.2, and predicted its
-    held-back block 3 mGauss worse. The gain it takes is not compared with the noise: ``fit.fit_flight`` then
-    drops each group the noise cannot tell from zero (``pruned``); the held-back margin alone had kept
-    dronekit_la_log171 compass 0's current term (27.4 -> 27.1 mGauss; p 0.16), and the export switched
-    COMPASS_MOTCT on for it."""
+    held-back block 3 mGauss worse."""
     usable = [sc for sc in scores if sc.determined and not sc.firmware]
     if not usable:
         raise FitRefused("no requested model is determined by this flight: " + "; ".join(
             sorted({sc.reason for sc in scores})) + "; fly yaw turns and banked turns, or choose --model offsets")
     best = min(sc.heldout_plain for sc in usable)
     return next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
-
-
-def chi2_sf(x: float, dof: int) -> float:
-    """P(chi^2_dof > x) for an integer number of degrees of freedom (the closed forms: a Poisson sum for even dof,
-    erfc and a half-integer sum for odd), without scipy.stats's import on every fit."""
-    if not np.isfinite(x):
-        return 0.0 if x > 0 else 1.0
-    x = max(float(x), 0.0)
-    if dof % 2 == 0:
-        term, total = 1.0, 1.0
-        for i in range(1, dof // 2):
-            term *= (x / 2) / i
-            total += term
-        return float(min(1.0, math.exp(-x / 2) * total))
-    total, term = math.erfc(math.sqrt(x / 2)), math.sqrt(2 * x / math.pi) * math.exp(-x / 2)
-    for i in range(1, (dof + 1) // 2):
-        total += term
-        term *= x / (2 * i + 1)
-    return float(min(1.0, total))
-
-
-def _contrasts(structure: str, n: int, with_signal: bool) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The groups of theta (``linear.restriction``'s layout, n entries) the model adds to simpler ones, each as
-    (C, c0) with the group zero where C theta = c0: the interference coefficients q; a scale's a - 1; the iron's
-    departure from a I (two diagonal differences, three off-diagonals: 5); the rotation's antisymmetric part (3)."""
-    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    rows: list[np.ndarray] = []
-
-    def row(*pairs: tuple[int, float]) -> np.ndarray:
-        r = np.zeros(n)
-        for i, v in pairs:
-            r[i] = v
-        return r
-    if structure == "scale":
-        rows, c0 = [row((0, 1.0))], [1.0]
-    elif structure == "iron":        # _SYM: xx, yy, zz, xy, xz, yz
-        rows = [row((0, 1.0), (1, -1.0)), row((0, 1.0), (2, -1.0)), row((3, 1.0)), row((4, 1.0)), row((5, 1.0))]
-        c0 = [0.0] * 5
-    elif structure == "rotation":    # row-major: the antisymmetric part W_ij - W_ji
-        rows = [row((1, 1.0), (3, -1.0)), row((2, 1.0), (6, -1.0)), row((5, 1.0), (7, -1.0))]
-        c0 = [0.0] * 3
-    if rows:
-        out[structure] = (np.array(rows), np.array(c0))
-    if with_signal:
-        out["interference"] = (np.eye(n)[n - 3:], np.zeros(3))
-    return out
-
-
-def added_terms(theta: np.ndarray, cov: np.ndarray, structure: str, with_signal: bool,
-                structural: bool = True) -> dict[str, tuple[float, int]]:
-    """Each group the model adds (``_contrasts``; the structure's step only where ``structural``): its Wald chi^2
-    against zero on the covariance ``cov`` of theta, and its degrees of freedom."""
-    out = {}
-    for name, (C, c0) in _contrasts(structure, theta.size, with_signal).items():
-        if name != "interference" and not structural:
-            continue
-        d = C @ theta - c0
-        V = C @ cov @ C.T
-        out[name] = (float(d @ np.linalg.pinv(V) @ d), int(C.shape[0]))
-    return out
-
-
-def pruned(chosen: ModelScore, scores: list[ModelScore], terms: dict[str, tuple[float, int]],
-           drop: tuple[bool, bool], units: str, notes: list[str]) -> ModelScore:
-    """One step of dropping from the held-back choice ``chosen`` what the noise cannot tell from zero: of the groups
-    its model adds (``terms``: ``added_terms`` of its fit) whose Wald p-value is ADDED_TERMS_P or more, the least
-    significant whose model without it is a candidate among ``scores`` gives that model (a note says why);
-    ``chosen`` where none does. ``drop``: whether the structure's step and the interference term are the choice's
-    to drop (not where the user asked for them). ``fit.fit_flight`` repeats it on each model it drops to.
-
-    Why not a paired comparison of the held-back residual: its scatter is dominated by a few heavily weighted
-    samples (rare field directions, up to 70x the mean weight), and with 5 held-back blocks it could tell none of
-    the gains apart, not even dronekit_la_log171 compass 2's 108 -> 74 mGauss (iron + current, 4 of 5 blocks lower;
-    the blocks' mean gain 1.6 standard errors; 50 batches with their correlation 1.5). The parameters' own
-    covariance (the formula widened for the residuals' correlation, plus the block jackknife, plus the lag's error
-    where the wander is not modelled: the one the predicted heading error is made of, which simulation confirms)
-    sees the whole flight.
-
-    Measured (2026-12-25). Simulated benchmark flights (600 s, no interference at all, seeds 0-23): the held-back
-    rule alone kept the zero current term on 2 (seeds 16 and 20, chi^2 3.96 and 0.63 on 3 dof), this rule on none;
-    the term fitted anyway (``with_signal=True``) has p < 0.05 on 2 of 24 (1.2 expected at the stated rate) and a
-    median p of 0.65: the covariance is honest to conservative, so ADDED_TERMS_P is the false-alarm rate at most.
-    A real term is kept wherever the held-back rule takes it: 0.3 uT at 40 A on 9 of 24 seeds (median chi^2 1750),
-    1 uT at 40 A on 12 of 12. Tuning logs (benchmarks/bench_flight.py --logs-only): no choice moves at the
-    firmware's delay, at no lag or at the measured lag (nor with ADDED_TERMS_P anywhere in 0.01-0.5: the value is
-    the stated false-alarm rate, not a fit to them); the choice per fold moves on two, both lower
-    (arduplane_sitl_vtol compass 0 at 60 ms 18.9 -> 17.8 mGauss, px4_esc_status 20.3 -> 19.9). Judging logs
-    (reported, not tuned on): dronekit_la_log171 compass 0 loses its current term (chi^2 4.53 on 3 dof, p 0.21,
-    at the firmware's 40 ms; 7.67, p 0.053, at no lag), arduplane_423_center_0003 its scale (p 0.18 at 60 ms, 0.09
-    at no lag; refused by the predicted heading error either way)."""
-    mg = convert_field(1.0, units, "mgauss")
-    weak = sorted(((chi2_sf(x, k), g, x, k) for g, (x, k) in terms.items()
-                   if (drop[1] if g == "interference" else drop[0])), reverse=True)
-    for p, g, x, k in (w for w in weak if w[0] >= ADDED_TERMS_P):
-        target = (chosen.structure, False, chosen.enum) if g == "interference" else (SIMPLER[g], chosen.with_signal,
-                                                                                       "")
-        simpler = next((sc for sc in scores if (sc.structure, sc.with_signal, sc.enum) == target and sc.determined
-                        and not sc.firmware), None)
-        if simpler is not None:
-            what = "the interference term" if g == "interference" else f"the {g} terms"
-            notes.append(f"{what} of {chosen.name} left out: chi^2 {x:.2f} on {k} dof from zero (p {p:.2f}, not "
-                         f"below {ADDED_TERMS_P:g}); held-back residual {simpler.heldout_plain * mg:.1f} mGauss "
-                         f"without, {chosen.heldout_plain * mg:.1f} with: {simpler.name} chosen")
-            return simpler
-    return chosen
 
 
 def firmware_choice(scores: list[ModelScore], not_expressible: Mapping[str, str] | None, units: str,
@@ -291,6 +174,5 @@ def snapped_note(chosen: ModelScore, units: str) -> str:
             "written)")
 
 
-__all__ = ["SIMPLER_WITHIN", "ADDED_TERMS_P", "ModelScore", "score_models", "choose", "chi2_sf", "added_terms",
-           "pruned", "firmware_choice", "snapped_candidates",
+__all__ = ["SIMPLER_WITHIN", "ModelScore", "score_models", "choose", "firmware_choice", "snapped_candidates",
            "with_snapped", "snapped_note", "calibrated"]

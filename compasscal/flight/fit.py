@@ -14,8 +14,7 @@ covariance is inflated by the effective-sample-size factor from the residuals' l
 Model choice: every model, each with and without the interference term, is scored by its plain coverage-weighted
 residual on held-back time blocks (5 contiguous blocks, each left out in turn, each fold weighted by the coverage
 of its training blocks alone; MAGFit's measure); the simplest
-model within 1 % of the best wins, less each parameter group it adds whose Wald chi^2 on the fit's covariance
-the noise can explain (``choice.pruned``; on a firmware that takes a rotation only as an orientation entry, the
+model within 1 % of the best wins (``choice``; on a firmware that takes a rotation only as an orientation entry, the
 rotation snapped to its nearest entry is a candidate of its own). The samples are prepared in ``samples``, checked
 in ``checks`` (disturbed segments, turns, units, what the signal and the attitudes determine), the coverage weights, the robust fit and the held-back scores are in ``scoring``, the uncertainty propagated in
 ``uncertainty``."""
@@ -32,7 +31,7 @@ from ..core.arrays import median, row_norms
 from ..geometry.quaternions import QuaternionRotations
 # the model choice (``choice``; SIMPLER_WITHIN and ModelScore are also imported from here by the benchmarks)
 from .choice import SIMPLER_WITHIN, ModelScore, calibrated, firmware_choice, score_models, snapped_candidates
-from .choice import added_terms, pruned, snapped_note, with_snapped
+from .choice import snapped_note, with_snapped
 from .checks import _Start, _start, check_options
 from .lag import estimate_lag, lag_summary, spread_rows, undetermined_note
 from .orientation import FirmwareFrame, check_orientation
@@ -114,10 +113,9 @@ def _orientation(st: _Start, s: np.ndarray | None, base: FirmwareFrame | None = 
 
 
 def wander_kept(with_wander: float, without: float) -> bool:
-    """Whether the yaw-wander nuisance is kept: the held-back margin of the model choice (``choice.choose``), its
-    held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than SIMPLER_WITHIN. Not the
-    choice's second test, the groups' Wald chi^2 (``choice.pruned``): the wander's knots are fitted under a prior
-    (``reference.YAW_PRIOR_DEG``), and no covariance of them is formed to test them against.
+    """Whether the yaw-wander nuisance is kept: the model choice's own rule for a more complex model
+    (``choice.choose``), its held-back plain residual ``with_wander`` lower than the fit's ``without`` by more than
+    SIMPLER_WITHIN.
 
     Set on the tuning logs (benchmarks/bench_flight.py, all three scorings): the rule it replaces kept the wander
     unless it was more than SIMPLER_WITHIN worse, so gains within the noise kept it. On arduplane_sitl_vtol
@@ -177,25 +175,6 @@ def _final(samples: FlightSamples, fit_at: float, chosen: ModelScore, fitted: tu
     notes.append(f"the logged yaw's wander is not modelled: with it the held-back residual is "
                  f"{yawed[5] / chosen.heldout_pooled - 1:+.1%}, not lower by more than {SIMPLER_WITHIN:.0%}")
     return theta, wr, None, None, chosen.heldout_rms, chosen.heldout_plain, yawed[-1], notes
-
-
-def _covariance(samples: FlightSamples, fit_at: float, chosen: ModelScore, fitted: tuple, final: tuple,
-                b: np.ndarray, lag: dict[str, Any], yaw_nuisance: bool) -> tuple:
-    """The covariance of the chosen model's theta (``fitted``: its problem, theta, Theta, weights; ``final``:
-    ``_final``'s): the formula widened for the residuals' correlation, plus the block jackknife, plus the lag's
-    error where the wander is not modelled (``uncertainty.lag_covariance``). Returns (cov, its parts, residual)."""
-    prob, _, Theta, _ = fitted
-    theta, wr, res, jack, _, _, yaw_info, _ = final
-    res = prob.phi @ Theta - b if res is None else res
-    jack = jackknife(prob, chosen.structure, wr) if jack is None else jack
-    cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
-    parts = {"formula": cov_theta - jack, "jackknife": jack}
-    # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
-    wander = yaw_nuisance and yaw_info.get("used", True)
-    if not wander and not lag.get("given") and fit_at == lag["lag_s"]:
-        parts["lag"] = lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
-        cov_theta = cov_theta + parts["lag"]
-    return cov_theta, parts, res
 
 
 def _snap_drop_deg(samples: FlightSamples, fit_at: float, chosen: ModelScore, final: tuple,
@@ -294,28 +273,23 @@ def fit_flight(samples: FlightSamples, *, structure: str = "auto", with_signal: 
             sc.firmware = (f"snapped to the nearest orientation {sc.enum}, the fitted rotation drops "
                            f"{chosen.snap_drop_deg:.2f} deg RMS of heading over the flight, more than the "
                            f"{limit:g} deg limit")
-    finish = (b, w_cov, delta, blocks, yaw_nuisance)
-    cov_theta, parts, res = _covariance(samples, fit_at, chosen, (snap_fits if chosen.enum else fits)[
-        (chosen.structure, chosen.with_signal)], final, b, lag, yaw_nuisance)
-    # the groups the held-back choice took that the noise cannot tell from zero are dropped (``choice.pruned``), each
-    # tested on the covariance the fit states (a snapped rotation is left as chosen: its snap was judged with it)
-    drop = (structure == "auto", with_signal is None)
-    while not chosen.enum:
-        simpler = pruned(chosen, scores, added_terms(final[0], cov_theta, chosen.structure, chosen.with_signal),
-                         drop, samples.units, choice_notes)
-        if simpler is chosen:
-            break
-        chosen = simpler
-        final = _final(samples, fit_at, chosen, fits[(chosen.structure, chosen.with_signal)], *finish)
-        cov_theta, parts, res = _covariance(samples, fit_at, chosen, fits[(chosen.structure, chosen.with_signal)],
-                                            final, b, lag, yaw_nuisance)
     notes += choice_notes + final[-1]
     if chosen.enum:   # fitted in the entry's axes, which replace the orientation check's
         fits, R0, R0_info = snap_fits, E, E_info
         notes.append(snapped_note(chosen, samples.units))
-    theta, wr, _, _, heldout, heldout_plain, yaw_info, _ = final
+    prob, _, Theta, _ = fits[(chosen.structure, chosen.with_signal)]
+    theta, wr, res, jack, heldout, heldout_plain, yaw_info, _ = final
+    res = prob.phi @ Theta - b if res is None else res
     W1, o1, c1 = unpack(theta, chosen.structure, chosen.with_signal)
     W, o, c = W1 @ R0, R0.T @ o1, R0.T @ c1
+    jack = jackknife(prob, chosen.structure, wr) if jack is None else jack
+    cov_theta = parameter_covariance(prob.phi, b, theta, chosen.structure, wr, res, jack)
+    parts = {"formula": cov_theta - jack, "jackknife": jack}
+    # the lag's error, which the wander's knots take up where it is kept (``uncertainty.lag_covariance``)
+    wander = yaw_nuisance and yaw_info.get("used", True)
+    if not wander and not lag.get("given") and fit_at == lag["lag_s"]:
+        parts["lag"] = lag_term(samples, prob.phi, fit_at, chosen.structure, wr, lag)
+        cov_theta = cov_theta + parts["lag"]
     cov12, c_std = propagate(theta, cov_theta, chosen.structure, chosen.with_signal, R0)
     heading = heading_error_deg(cov_theta, chosen.structure, chosen.with_signal, b, s, W1, o1, c1)
     split = {k: heading_error_deg(np.broadcast_to(v, cov_theta.shape), chosen.structure, chosen.with_signal, b, s,

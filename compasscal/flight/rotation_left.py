@@ -54,11 +54,7 @@ def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[Model
     written calibration over the samples ``samples`` (the fit's, ``fitted_samples``), through the logged attitude:
     its RMS (``rms_deg``, the part ``ROTATION_PART`` of the predicted error, ``with_rotation_left``) and 95th
     percentile; {} elsewhere."""
-    # the rotation with the chosen model's own interference term: the other's heading difference is that term's,
-    # which the choice left out or took (``choice.pruned``), not the rotation's (dronekit_la_log171 compass 0, its
-    # weak current term dropped: 4.0 deg "left" against rotation + interference)
-    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"
-              and sc.with_signal == fit.with_signal]
+    barred = [sc for sc in fit.scores if sc.firmware and sc.determined and sc.structure == "rotation"]
     scored = [sc for sc in fit.scores if (sc.structure, sc.with_signal, sc.enum)
               == (fit.structure, fit.with_signal, fit.orientation.get("enum", ""))]
     chosen = [sc.heldout_plain for sc in scored]

@@ -286,28 +286,3 @@ def test_the_refits_window_finds_what_the_whole_grid_does(monkeypatch):
     whole = fit_flight(samples)
     assert whole.lag_s == pytest.approx(fit.lag_s, abs=1e-12)
     assert whole.lag["std_s"] == pytest.approx(fit.lag["std_s"], abs=1e-12)
-
-
-def test_a_term_the_noise_cannot_tell_from_zero_is_left_out():
-    # no interference at all (seed 20): the held-back residual alone took the current term (the rule before
-    # ``choice.pruned``, the simplest within 1 % of the best, picks it), its coefficients 0.63 on 3 dof from zero
-    # (measured): left out. The rule before kept a zero term on 2 of seeds 0-23 (16 and 20), this one on none
-    from compasscal.flight.choice import SIMPLER_WITHIN
-    log, truth = simulate_flight(seed=20, interference_ut_at_40a=0.0)
-    fit = fit_flight(prepare_samples(log, 0))
-    assert not fit.with_signal and fit.structure == "rotation"
-    usable = [sc for sc in fit.scores if sc.determined and not sc.firmware]
-    best = min(sc.heldout_plain for sc in usable)
-    held_back_choice = next(sc for sc in usable if sc.heldout_plain <= best * (1 + SIMPLER_WITHIN))
-    assert held_back_choice.with_signal and held_back_choice.structure == "rotation"
-    assert any("interference term of rotation + interference left out: chi^2" in n for n in fit.notes), fit.notes
-
-
-def test_a_small_real_term_is_still_found():
-    # 1 uT at 40 A (25 nT/A, a tenth of the benchmark scenario's): chi^2 in the hundreds on seeds 0-11, kept on
-    # every one (measured); its coefficients within 4 of the fit's own standard deviations
-    log, truth = simulate_flight(seed=1, interference_ut_at_40a=1.0)
-    fit = fit_flight(prepare_samples(log, 0))
-    assert fit.with_signal and fit.structure == "rotation"
-    assert np.all(np.abs(fit.coefficients - truth.coefficients_ut_per_a) <= 4 * fit.coefficient_std + 1e-4)
-    assert not any("left out: chi^2" in n for n in fit.notes)
