@@ -197,6 +197,7 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
     no_odiag, no_comp = px4_lacks(params, slot, "ODIAG"), px4_lacks(params, slot, "COMP")
     # what the log's firmware cannot take of this model: said together, with the one refit that avoids both
     lacking, refit = [], []
+    waivable = False
     unsure_comp = px4_diagonal_form(params, slot) == "unsure"
     if cal.interference is not None and (no_comp or unsure_comp):
         # no CAL_MAGn_*COMP before PX4 1.11 (docs.px4.io v1.11 "Compass Power Compensation": "releases from v.1.11.0")
@@ -237,14 +238,18 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
         if cost >= ROTATION_TOL_DEG and over and not allow_rotation_loss:   # nothing dropped: nothing judged here
             # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
             lacking.append(f"{dropped}; {written.describe()}, more than --max-heading-error "
-                           f"{max_heading_error_deg:g} deg (--allow-rotation-loss writes it anyway, its cost stated)")
+                           f"{max_heading_error_deg:g} deg")
             refit.append("--model scale (or offsets)")
+            waivable = len(lacking) == 1     # the drop alone: --allow-rotation-loss waives it (nothing else can)
         elif cost >= ROTATION_TOL_DEG:
             judged = (f"more than --max-heading-error {max_heading_error_deg:g} deg, written anyway: "
                       "--allow-rotation-loss" if over else f"within --max-heading-error {max_heading_error_deg:g} deg")
             notes.append(f"{dropped}; {written.describe()} ({judged}): the diagonal scale is written")
     if lacking:
-        raise _refuse(" and ".join(lacking) + f" (refit with 'compasscal flight {' '.join(refit)}')")
+        # the flag is named only where it alone would write the file (rev2: named beside a current term the
+        # firmware cannot take, following it literally was refused again)
+        waive = " (--allow-rotation-loss writes it anyway, its cost stated)" if waivable else ""
+        raise _refuse(" and ".join(lacking) + f"{waive} (refit with 'compasscal flight {' '.join(refit)}')")
     if prov.get("device_id") is None and params.get(f"CAL_MAG{slot}_ID"):
         # a stream without a device id is the slot's sensor (the reader's rule): PX4 applies the slot to the sensor
         # whose id is CAL_MAGn_ID (FindCurrentCalibrationIndex), so the logged one is written

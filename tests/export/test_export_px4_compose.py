@@ -428,3 +428,20 @@ def test_a_diagonal_only_firmware_judges_nothing_where_nothing_is_dropped(tmp_pa
     p = load_qgc_params(tmp_path / "p.params")
     assert all(f"CAL_MAG0_{x}ODIAG" not in p for x in "XYZ")
     assert [p[f"CAL_MAG0_{x}SCALE"] for x in "XYZ"] == pytest.approx(list(1.01 * np.diag(s0)), rel=1e-6)
+
+
+def test_allow_rotation_loss_is_named_only_where_it_alone_would_write_the_file(tmp_path):
+    """A drop over the limit beside a current term the log's firmware cannot take (CAL_MAG0_*COMP without ODIAG or
+    PRIO): --allow-rotation-loss would be refused again, so the refusal names the refit only (reviewer rev2: the
+    px4_esc_status advice did not work when followed literally); the drop alone names the flag."""
+    from dataclasses import replace
+    cal = replace(diagonal_only_residual(),
+                  interference={"signal": "current", "coefficients": [1e-4, 0.0, 0.0], "units": "gauss per A"})
+    with pytest.raises(ResidualRefused, match="power compensation|COMP") as both:
+        export_calibration(cal, "px4", tmp_path / "no.params")
+    assert "--allow-rotation-loss" not in str(both.value) and "--interference no" in str(both.value)
+    with pytest.raises(ResidualRefused):   # followed literally, the flag does not write it
+        export_calibration(cal, "px4", tmp_path / "no.params", options=ExportOptions(allow_rotation_loss=True))
+    with pytest.raises(ResidualRefused, match="--allow-rotation-loss writes it anyway"):
+        export_calibration(diagonal_only_residual(), "px4", tmp_path / "no.params")
+    assert not (tmp_path / "no.params").exists()
