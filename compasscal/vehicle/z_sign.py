@@ -54,7 +54,8 @@ Z_SIGN_SIGMA = 5.0
 #: how many times smaller the preferred hypothesis's chi2/dof must be for the gap to decide the z sign. On the grid a
 #: model error gave a significant gap toward the wrong sign (to 12.5 standard errors: the magnetometer turned 2 deg
 #: against the accelerometer, circling) at up to 1.26 times, and up to 1.43 at 3.5 standard errors; a level vehicle
-#: 0.87-1.18. The mirrors' (no model error): 1.55-1.70 at 0.5 deg of tilt with white noise, 1.23-4.47 at 3 deg with
+#: 0.87-1.18; a reviewer's probe (rev3, 128 cases: 1-5 deg turns about x, y or z, standing or circling) reached 1.28
+#: with 2 deg about y (pitch), which the grid does not turn about: the margin to 1.5 is ~17 %. The mirrors' (no model error): 1.55-1.70 at 0.5 deg of tilt with white noise, 1.23-4.47 at 3 deg with
 #: AR(1) 0.99 noise 22 times the bench's variance (the reviewer's 1.77 there, which the old 2 left a note; it is 4.7
 #: standard errors, under 5: a note still), 3.7-6.6 at 6 deg. Significant but under this: a note.
 Z_SIGN_CHI2_RATIO = 1.5
@@ -66,7 +67,7 @@ Z_SIGN_CHI2_RATIO = 1.5
 #: tilt 1 and 3 deg), the two hypotheses fitting alike to 3 % of chi2; at 45 deg (roll) it stayed below -2.2 (20)
 #: (measured with the textbook Newey-West bandwidth, before ``_mean_se``'s; tests/vehicle/test_vehicle_z_sign.py).
 Z_AXIS_MIN_VERTICAL = math.cos(math.radians(45.0))
-#: the turn's tilt from which the grid refused the mirrors (the note's advice): at 6 deg 134 of 137 (the 3 left with
+#: the turn's tilt from which the grid refused the mirrors (the note's advice): at 6 deg 131 of 134 (the 3 left with
 #: AR(1) 0.99-0.995 noise 22-44 times the bench's variance and a model error), at 10 deg all; at 3 deg 10 of 20 with
 #: that noise and no model error, all 26 with the bench's noise or less correlated
 TELLS_TILT_DEG = 6.0
