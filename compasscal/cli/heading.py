@@ -13,6 +13,7 @@ from .common import (add_input_options, adopt_calibration_units, check_location,
                      require_same_axes, summary_stream)
 from .fitted_input import load_fitted_input
 from .parser import COMMANDS
+from ..heading.tilt_source import TILT_CHOICES
 
 
 def parse_date(text: str | None):
@@ -31,8 +32,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "heading", help=COMMANDS["heading"],
         description="Apply a calibration to a recording and compute per-sample magnetic heading (tilt from the "
-                    "accelerometer, level if there is none) and, with location and date (options or the log's GPS), "
-                    "true heading from the geomagnetic model; flag disturbed and unreliable samples.")
+                    "log's attitude, else the accelerometer, level if there is none: see --tilt) and, with location "
+                    "and date (options or the log's GPS), true heading from the geomagnetic model; flag disturbed and unreliable samples.")
     parser.add_argument("recording", help="recording (CSV or log); '-' reads a CSV from standard input")
     parser.add_argument("--cal", required=True, metavar="CAL.json", help="calibration file (compasscal/1)")
     parser.add_argument("--lat", type=float, default=None, help="latitude, deg (default: from the log's GPS)")
@@ -43,9 +44,12 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--model", default="auto", choices=("auto", "wmm2025", "wmmhr2025", "igrf14"),
                         help="geomagnetic model (default auto, as flight: WMM2025 in its window 2025-2030, else "
                              "IGRF-14, 1900-2030, stated in the notes)")
-    parser.add_argument("--tilt", default="accel", choices=("accel", "mean", "level"),
-                        help="pitch/roll per sample from the accelerometer (default), one mean level frame from its "
-                             "quasi-static samples (ground vehicles: accelerations fake tilt), or level")
+    parser.add_argument("--tilt", default="auto", choices=TILT_CHOICES,
+                        help="pitch/roll from the log's attitude (attitude: the default for a log with one; in "
+                             "flight the accelerometer does not measure tilt), per sample from the accelerometer "
+                             "(accel: the default otherwise), one mean level frame from its quasi-static samples "
+                             "(mean: the default for a calibration whose fit found per-sample tilt unreliable, "
+                             "a ground vehicle's), or level; auto picks as said")
     parser.add_argument("--allow-extrapolation", action="store_true",
                         help="evaluate the model outside its validity window (with a warning)")
     parser.add_argument("--field-tolerance-pct", type=float, default=None, metavar="PCT",
@@ -92,13 +96,14 @@ def run(args: argparse.Namespace) -> int:
     require_same_axes(calibration, args, recording.metadata.get("format") or "csv",
                       recording.metadata.get(EXTRACTED_LOG),
                       accel_tilts=recording.accel_mps2 is not None and args.tilt != "level")
+    attitude = logged_attitude(fitted, recording, calibration, args.tilt)
     signal = heading_signal(fitted.signal_source, recording, calibration, as_zero=args.signal_as_zero)
     table = compute_heading(
         recording, calibration, lat_deg=args.lat, lon_deg=args.lon, alt_km=args.alt_km, date=parse_date(args.date),
         model=args.model, allow_extrapolation=args.allow_extrapolation, tilt=args.tilt,
         field_tolerance_pct=FIELD_TOLERANCE_PCT if args.field_tolerance_pct is None else args.field_tolerance_pct,
         dip_tolerance_deg=DIP_TOLERANCE_DEG if args.dip_tolerance_deg is None else args.dip_tolerance_deg,
-        signal=signal)
+        signal=signal, attitude_down=attitude)
     # the report (which can still fail) before the table, the table last: no failure after a file is delivered
     lines = table.summary_lines()
     page = None
@@ -122,6 +127,39 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def logged_attitude(fitted, recording, calibration, tilt: str):
+    """The body's "down" per sample from the log's attitude (None for a CSV, a log without one, or a tilt that
+    does not use it: --tilt mean/level). The attitude is in body axes: a stream in a sensor's own axes (PX4's raw
+    sensor_mag) takes it only where the calibration maps into the attitude's axes (a PX4 flight fit's)."""
+    from ..data.provenance import read_provenance
+    from ..heading.tilt_source import attitude_down, log_times_s
+
+    if tilt in ("mean", "level"):
+        return None
+    att = fitted.log.attitude if fitted.log is not None else csv_attitude(fitted.path)
+    times = log_times_s(recording)
+    if att is None or att.t_s.size < 2 or times is None:
+        return None
+    body = (recording.metadata or {}).get("axes", "frd") == "frd"
+    if not body and (read_provenance(calibration.metadata) or {}).get("rotation_frame") != "attitude":
+        return None
+    return attitude_down(att, times)
+
+
+def csv_attitude(path: str):
+    """A CSV's attitude columns (qw..qz or roll, pitch, yaw, as ``flight`` reads them), None without them (or for
+    standard input, read once already)."""
+    from ..core.errors import CompassCalError
+    from ..io import read_log
+
+    if path == "-":
+        return None
+    try:
+        return read_log(path).attitude
+    except CompassCalError:   # a table that is no flight log: no attitude, the accelerometer's tilt
+        return None
+
+
 def summary_document(table, output, page) -> dict:
     """What ``heading --json`` prints: the figures of ``HeadingTable.summary_lines`` (NaN -> null)."""
     from ..data.calibration import jsonable
@@ -139,6 +177,7 @@ def summary_document(table, output, page) -> dict:
                                  if len(table) and np.any(np.isfinite(table.dip_error_deg)) else None),
         "disturbed_samples": int(np.sum(table.disturbed)), "disturbed_fraction": table.disturbed_fraction,
         "unreliable_samples": int(np.sum(table.unreliable)), "unreliable_fraction": table.unreliable_fraction,
-        "level_assumed": table.level_assumed, "thresholds": dict(table.thresholds),
+        "level_assumed": table.level_assumed, "tilt": table.tilt,
+        "tilt_heading_error_deg": table.tilt_heading_error_deg, "thresholds": dict(table.thresholds),
         "notes": list(table.notes), "warnings": list(table.warnings), "output": output,
         "report": None if page is None else str(page)})

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,9 @@ from ..data.provenance import EXTRACTED_LOG, FINGERPRINT, read_provenance, recor
 from .calibration_dip import against_calibration_dip
 from .conventions import check_conventions
 from .signal import apply_signal
+from .tilt_source import (accel_tilt_cost, down_from_pitch_roll, heading_from_down, predicted_calibration_error,
+                          level_frame_spread_deg, resolve_tilt,
+                          unreliable_tilt_reasons as _unreliable)
 from ..core.errors import FitRefused, InputError
 from ..geomag import AUTO_MODELS, automatic_model
 from ..geomag import field as geomag_field
@@ -37,14 +40,10 @@ from ..core.units import STANDARD_GRAVITY_MPS2, convert_field, unit_to_ut
 ACCEL_TOLERANCE_PCT = 5.0
 FIELD_TOLERANCE_PCT = 5.0
 #: where pitch and roll come from (see compute_heading)
-TILT_SOURCES = ("accel", "mean", "level")
+TILT_SOURCES = ("auto", "attitude", "accel", "mean", "level")
 #: one level frame is refused for a recording whose quasi-static samples tilt more than this (90th percentile):
 #: (a car circling at 0.2 g shows ~7 deg; a sensor really tilting 10 deg would be off by ~17 deg of heading)
 MEAN_FRAME_MAX_TILT_DEG = 12.0
-
-
-
-
 DIP_TOLERANCE_DEG = 5.0
 #: what the share of disturbed samples is, in the summary and on the heading page: stated, not judged. Neither
 #: ``heading`` nor its page refuses on it: a refusal from half on refused every BROAD trial with its site given,
@@ -85,6 +84,10 @@ class HeadingTable:
     reference_dip_deg: float | None = None
     reference_dip_source: str = ""
     level_assumed: bool = False
+    #: the tilt source applied ("attitude", "accel", "mean", "level"), and what --tilt accel costs where a better
+    #: one exists (RMS heading difference from it, deg; ``tilt_source.accel_tilt_cost``), else None
+    tilt: str = "accel"
+    tilt_heading_error_deg: float | None = None
     #: the calibration's predicted heading error at this recording's tilt (deg), None if the calibration has none
     calibration_heading_error_deg: float | None = None
     #: summary 1-sigma of the true heading (deg) at the recording's median tilt
@@ -165,7 +168,8 @@ class HeadingTable:
         if self.calibration_heading_error_deg is not None:
             lines.append(f"calibration's predicted heading error at this tilt: {self.calibration_heading_error_deg:.2f} deg")
         if self.heading_true_uncertainty_summary_deg is not None:
-            parts = ("calibration + declination, RSS" if self.calibration_heading_error_deg is not None
+            parts = ("calibration + tilt + declination, RSS" if self.tilt_heading_error_deg is not None
+                     else "calibration + declination, RSS" if self.calibration_heading_error_deg is not None
                      else "declination only: the calibration predicts no heading error, so this is a lower bound")
             lines.append(f"true-heading uncertainty (1 sigma, {parts}): "
                          f"{self.heading_true_uncertainty_summary_deg:.2f} deg")
@@ -224,27 +228,17 @@ def _scalar(value: Any) -> float:
     return float(np.mean(np.asarray(value, dtype=np.float64)))
 
 
-def _predicted_calibration_error(calibration: Calibration, tilt_deg: np.ndarray) -> np.ndarray | None:
-    """The calibration's predicted heading error per sample, interpolated linearly in tilt between its "level" and
-    "tilt30" figures (held at "tilt30" beyond 30 deg). None when the calibration carries no prediction."""
-    pred = calibration.quality.predicted_heading_error_deg
-    if pred is None:
-        return None
-    level, tilt30 = pred.level, pred.tilt30
-    known = [v for v in (level, tilt30) if v is not None and math.isfinite(v)]
-    if not known:
-        return None
-    low = level if level is not None and math.isfinite(level) else known[0]
-    high = tilt30 if tilt30 is not None and math.isfinite(tilt30) else low
-    frac = np.clip(np.nan_to_num(tilt_deg, nan=30.0) / 30.0, 0.0, 1.0)
-    return low + (high - low) * frac
-
-
 def _heading_with_tilt(recording: Recording, field_body: np.ndarray, tilt: str, level_assumed: bool,
-                       gimbal_limit_deg: float, accel_tolerance_pct: float, notes: list[str], warnings_: list[str]):
+                       gimbal_limit_deg: float, accel_tolerance_pct: float, notes: list[str], warnings_: list[str],
+                       attitude_down: np.ndarray | None = None):
     """The magnetic heading with pitch and roll from the chosen source (see ``compute_heading``'s ``tilt``)."""
     n = len(recording)
-    if level_assumed:
+    if tilt == "attitude":
+        if attitude_down is None:
+            raise InputError("--tilt attitude needs a log with an attitude (ArduPilot ATT/AHR2/XKQ, PX4 "
+                             "vehicle_attitude); this recording has none: use --tilt accel or --tilt mean")
+        res = heading_from_down(field_body, attitude_down, gimbal_limit_deg)
+    elif level_assumed:
         res = tilt_compensated_heading(field_body, np.zeros(n), np.zeros(n), gimbal_limit_deg=gimbal_limit_deg)
         notes.append(("no accelerometer: " if not recording.has_accel else "")
                      + "the sensor is assumed level (pitch = roll = 0); any tilt is a heading error")
@@ -255,12 +249,11 @@ def _heading_with_tilt(recording: Recording, field_body: np.ndarray, tilt: str, 
         frame = turn_gravity(prepared, "mean")
         if frame.mode != "mean level frame":
             raise InputError("--tilt mean needs quasi-static accelerometer samples; the recording has none")
-        spread = frame.info.get("tilt_of_all_quasi_static_deg", 0.0)
+        spread = level_frame_spread_deg(prepared, frame.frame[2])
         if spread > MEAN_FRAME_MAX_TILT_DEG:
             raise FitRefused(f"--tilt mean is for a vehicle that stays near level, but "
-                             f"{100 - LEVEL_FRAME_TILT_PERCENTILE:g}% of this recording's "
-                             f"quasi-static samples tilt more than {spread:.0f} deg from the mean frame: use "
-                             "--tilt accel")
+                             f"{100 - LEVEL_FRAME_TILT_PERCENTILE:g}% of this recording's quasi-static samples "
+                             f"not turning tilt more than {spread:.0f} deg from the mean frame: use --tilt accel")
         pitch, roll = pitch_roll_from_accel(-frame.frame[2])
         res = tilt_compensated_heading(field_body, np.full(n, float(pitch)), np.full(n, float(roll)),
                                        gimbal_limit_deg=gimbal_limit_deg)
@@ -275,7 +268,7 @@ def _heading_with_tilt(recording: Recording, field_body: np.ndarray, tilt: str, 
                                  gravity=g if math.isfinite(g) else STANDARD_GRAVITY_MPS2)
 
         moving = 1.0 - float(np.mean(quasi_static_mask(recording))) if n else 0.0
-        if moving > DYNAMIC_SHARE:
+        if moving > DYNAMIC_SHARE and attitude_down is None:
             warnings_.append(f"{100 * moving:.0f}% of samples are not quasi-static (|accel| within "
                              f"{100 * STATIC_ACCEL_TOLERANCE:g} % of the recording's g and turning slower than "
                              f"{STATIC_GYRO_RAD_S:g} rad/s), so their tilt is uncertain: on a ground "
@@ -351,13 +344,15 @@ def _expected_field(calibration: Calibration, geo, model: str, field_tolerance_p
 
 
 def _dip_error(recording: Recording, field_body: np.ndarray, inclination: float | None, model: str,
-               notes: list[str]) -> tuple[np.ndarray, float | None, str]:
+               notes: list[str], force: np.ndarray | None) -> tuple[np.ndarray, float | None, str]:
     """Measured dip minus the reference dip (the model's inclination, else the recording's median dip) per
-    sample, the reference and its source; NaN without an accelerometer."""
-    if recording.accel_mps2 is None:
+    sample, the reference and its source; NaN without a tilt. ``force``: the specific force of the tilt applied
+    (a mean frame's, an attitude's: the accelerometer's would flag a car's turns), else the accelerometer's."""
+    force = recording.accel_mps2 if force is None else force
+    if force is None:
         notes.append("no accelerometer: dip (disturbance indicator) not measurable")
         return np.full(len(recording), np.nan), None, ""
-    dip = measured_dip_deg(field_body, recording.accel_mps2)
+    dip = measured_dip_deg(field_body, force)
     if inclination is not None:
         return dip - inclination, inclination, f"{model} inclination"
     reference = float(np.nanmedian(dip)) if np.any(np.isfinite(dip)) else float("nan")
@@ -372,7 +367,7 @@ def _true_heading(res, calibration: Calibration, declination: float | None, dec_
     heading_true = true_unc = None
     cal_err_summary = unc_summary = None
     tilt_angle_deg = tilt_from_pitch_roll_deg(res.pitch_deg, res.roll_deg)
-    cal_err = _predicted_calibration_error(calibration, tilt_angle_deg)
+    cal_err = predicted_calibration_error(calibration, tilt_angle_deg)
     if cal_err is not None:
         cal_err_summary = float(np.nanmedian(cal_err)) if n else None
     else:
@@ -393,7 +388,8 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
                     dip_tolerance_deg: float = DIP_TOLERANCE_DEG, accel_tolerance_pct: float = ACCEL_TOLERANCE_PCT,
                     gimbal_limit_deg: float = GIMBAL_LIMIT_DEG, check: bool = True,
                     allow_extrapolation: bool = False, tilt: str = "accel",
-                    signal: np.ndarray | str | None = None) -> HeadingTable:
+                    signal: np.ndarray | str | None = None,
+                    attitude_down: np.ndarray | None = None) -> HeadingTable:
     """Per-sample magnetic (and, with location and date, true) heading of a recording in body FRD axes.
 
     Pitch and roll come from the accelerometer (quasi-static: samples whose |f| is more than
@@ -401,7 +397,9 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     (and the table says so). Location and date default to the recording's GPS fix. ``disturbed`` marks samples
     whose |b| differs from the expected field by more than ``field_tolerance_pct`` or whose dip differs from the
     reference dip by more than ``dip_tolerance_deg``. ``check`` adds ``compasscal.heading.conventions.check_conventions`` warnings.
-    ``tilt``: "accel" (pitch/roll per sample), "mean" (one level frame from the mean specific force of the
+    ``tilt``: "auto" (``tilt_source.resolve_tilt``: the logged attitude, a mean frame for a calibration that found
+    per-sample tilt unreliable, else the accelerometer), "attitude" (``attitude_down``, the body's down per sample
+    from a log's attitude), "accel" (pitch/roll per sample), "mean" (one level frame from the mean specific force of the
     quasi-static samples: better on a ground vehicle, whose accelerations fake tilt) or "level" (pitch = roll = 0).
     ``signal``: the current (A) or throttle per sample, required by a calibration with an interference term
     (``compasscal.heading.signal.heading_signal`` reads it from the recording's log as ``flight`` does), or
@@ -417,9 +415,23 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
         notes.append("calibration frame is 'sensor': a magnetometer-accelerometer misalignment is not corrected")
 
     n = len(recording)
-    level_assumed = not recording.has_accel or tilt == "level"
+    requested = tilt
+    tilt, why = resolve_tilt(tilt, attitude_down is not None, calibration, recording.has_accel)
+    notes += [why] if why else []
+    level_assumed = tilt != "attitude" and (not recording.has_accel or tilt == "level")
     res = _heading_with_tilt(recording, field_body, tilt, level_assumed, gimbal_limit_deg, accel_tolerance_pct,
-                             notes, warnings_)
+                             notes, warnings_, attitude_down)
+    tilt_cost = None
+    better = "attitude" if attitude_down is not None else "mean" if _unreliable(calibration) else None
+    if requested == "accel" and recording.has_accel and better:
+        try:
+            better_res = _heading_with_tilt(recording, field_body, better, False, gimbal_limit_deg,
+                                            accel_tolerance_pct, [], [], attitude_down)
+        except (FitRefused, InputError):
+            better_res = None   # no mean frame to compare with: nothing measured, nothing stated
+        if better_res is not None:
+            tilt_cost, off = accel_tilt_cost(res, better_res, better, warnings_)
+            res = replace(res, unreliable=res.unreliable | off)
 
     # ---- where and when: explicit arguments first, then the log's GPS fix
     geo, model = _field_model_at_site(recording, lat_deg, lon_deg, alt_km, date, model, allow_extrapolation, notes,
@@ -439,7 +451,9 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
             warnings_.append(scatter)
 
     # ---- dip
-    dip_error, reference_dip, reference_dip_source = _dip_error(recording, field_body, inclination, model, notes)
+    applied = -down_from_pitch_roll(res.pitch_deg, res.roll_deg) if tilt in ("mean", "attitude") else None
+    dip_error, reference_dip, reference_dip_source = _dip_error(recording, field_body, inclination, model, notes,
+                                                                applied)
 
     with np.errstate(invalid="ignore"):
         disturbed = (np.abs(field_ratio - 1.0) > field_tolerance_pct / 100.0) | (np.abs(dip_error) > dip_tolerance_deg)
@@ -448,16 +462,19 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
     # ---- true heading and its uncertainty
     heading_true, true_unc, cal_err_summary, unc_summary = _true_heading(res, calibration, declination, dec_unc,
                                                                          notes)
+    if tilt_cost is not None and math.isfinite(tilt_cost):
+        true_unc = None if true_unc is None else np.hypot(true_unc, tilt_cost)
+        unc_summary = None if unc_summary is None else float(math.hypot(unc_summary, tilt_cost))
 
     if check:
         # --tilt level: the accelerometer tilts no heading, so its sign is warned about, not refused
         warnings_.extend(check_conventions(recording, calibration, expected_inclination_deg=inclination,
-                                            field_body=field_body, accel_tilts=tilt != "level"))
+                                            field_body=field_body, accel_tilts=tilt in ("accel", "mean")))
         # a recorded sign compares option strings only: readings of another logger that store gravity, not
         # specific force, are mirrored in the data, which only the dip shows (reviewer rev6), so it is judged too
         if inclination is None:
             warnings_.extend(against_calibration_dip(recording, calibration, dip_error, reference_dip,
-                                                      tilt != "level"))
+                                                      tilt in ("accel", "mean")))
 
     return HeadingTable(
         heading_mag_deg=res.heading_deg, pitch_deg=res.pitch_deg, roll_deg=res.roll_deg, field_ratio=field_ratio,
@@ -466,6 +483,7 @@ def compute_heading(recording: Recording, calibration: Calibration, *, lat_deg: 
         declination_deg=declination, declination_uncertainty_deg=dec_unc, inclination_deg=inclination,
         expected_field=expected, expected_field_source=expected_source, field_units=units,
         reference_dip_deg=reference_dip, reference_dip_source=reference_dip_source, level_assumed=level_assumed,
+        tilt=tilt, tilt_heading_error_deg=tilt_cost,
         calibration_heading_error_deg=cal_err_summary, heading_true_uncertainty_summary_deg=unc_summary,
         model=model if geo is not None else None, notes=tuple(notes), warnings=tuple(dict.fromkeys(warnings_)),
         thresholds={"field_tolerance_pct": field_tolerance_pct, "dip_tolerance_deg": dip_tolerance_deg,
