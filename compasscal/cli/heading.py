@@ -10,7 +10,7 @@ import numpy as np
 from ..core.atomic import STDOUT_SHOWN, is_stdout
 from ..core.errors import InputError
 from .common import (add_input_options, adopt_calibration_units, check_location, check_number, check_outputs,
-                     require_same_axes, summary_stream)
+                     is_copied, require_same_axes, summary_stream)
 from .fitted_input import load_fitted_input
 from .parser import COMMANDS
 from ..heading.tilt_source import TILT_CHOICES
@@ -148,11 +148,11 @@ def logged_attitude(fitted, recording, calibration, tilt: str):
 
 def csv_attitude(path: str):
     """A CSV's attitude columns (qw..qz or roll, pitch, yaw, as ``flight`` reads them), None without them (or for
-    standard input, read once already)."""
+    standard input, a pipe or a device: read once already, gone)."""
     from ..core.errors import CompassCalError
     from ..io import read_log
 
-    if path == "-":
+    if is_copied(path):
         return None
     try:
         return read_log(path).attitude

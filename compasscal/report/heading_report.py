@@ -34,6 +34,9 @@ TITLE = "compasscal heading report"
 FLAGGED = "#d62728"
 #: true heading: another colour and line style than the magnetic heading (AFTER, solid)
 TRUE_HEADING = "#ff7f0e"
+#: where the pitch and roll drawn came from (``HeadingTable.tilt``)
+TILT_TITLES = {"accel": "from the accelerometer", "attitude": "from the log's attitude",
+               "mean": "from one mean level frame"}
 
 
 def _nanmedian(a: np.ndarray) -> float | None:
@@ -139,7 +142,7 @@ def attitude_plot(table: HeadingTable) -> MplFigure:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("pitch and roll " + ("(assumed level: no accelerometer)" if table.level_assumed
-                                      else "from the accelerometer"), fontsize=10)
+                                      else TILT_TITLES.get(table.tilt, "from the accelerometer")), fontsize=10)
     return fig
 
 
