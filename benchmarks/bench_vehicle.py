@@ -55,7 +55,7 @@ def run_all(seed: int, tilt_deg: float = 3.0, soft_iron: float = 0.0) -> tuple[d
         "tilt-aware": lambda: methods.tilt_aware(bench, p["turn"], p["vehicle_level"], p["bench_level"]),
         "turn-only (WMM)": lambda: methods.turn_only(p["turn"], SITE),
         "known heading": lambda: methods.known_heading(p["vehicle_level"], SITE, sim.truth["heading_deg"],
-                                                       bench=bench),
+                                                       bench=bench, turn=p["turn"]),
     }
     for name, fn in runs.items():
         t0 = time.perf_counter()

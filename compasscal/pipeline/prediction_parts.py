@@ -26,6 +26,7 @@ KEYED_PARTS = (
     ("between_circles", "the centre's change between circles"),
     ("heading_coverage", "headings counted unevenly (the vehicle standing)"),
     ("given_heading", "the given heading (--heading-std)"),
+    ("soft_iron", "the vehicle's soft iron the turn shows"),
 )
 #: the parts the same at every attitude that enter the figure in quadrature (``pipeline.run``, ``complete_prediction``)
 SHARED_PARTS = (("from_residual_beyond_noise", "residual beyond the noise"),

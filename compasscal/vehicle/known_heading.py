@@ -10,12 +10,12 @@ import numpy as np
 from ..core.errors import InputError
 from ..geometry.attitude import pitch_roll_from_accel
 from ..geometry.rotations import R_body_to_ned_from_euler
-from ..geometry.solvers import numeric_jacobian
+from ..geometry.solvers import gauss_newton, numeric_jacobian
 from ..estimators.gravity import Prepared
 from ..core.units import unit_to_ut
 from .common import FIELD_ERROR_F_NT, MethodResult, Site, bench_lines, fmt_vector, level_tilt_text, site_field
 from .prediction import MEASURE, term
-from .steps import Bench, full_covariance, level_step
+from .steps import SOFT_IRON_SCATTER_RATIO, Bench, full_covariance, level_step, soft_iron_check
 
 #: tilt uncertainty of the accelerometer's attitude for known-heading (deg): accelerometer calibration and mounting
 TILT_STD_DEG = 0.2
@@ -107,9 +107,87 @@ def _terms(J: np.ndarray, sd: np.ndarray, field_: dict, with_bench: bool) -> dic
     return out
 
 
+def _noise_raw(pose: Prepared, bench: Bench | None) -> tuple[float, str]:
+    """Per-axis raw noise: the bench's, else the standing pose's own scatter (the vehicle does not move)."""
+    if bench is not None:
+        return bench.noise_std_raw, "the bench noise"
+    resid = pose.mag - np.mean(pose.mag, axis=0)
+    return float(np.sqrt(np.mean(np.var(resid, axis=0)))), "the pose's noise"
+
+
+def turn_soft_iron(turn: Prepared | None, pose: Prepared, o: np.ndarray, W: np.ndarray, F: float,
+                   bench: Bench | None, H: float, warnings: list[str]) -> dict | None:
+    """What a turn shows that known-heading's model (W fixed, one offset) cannot represent: the vehicle's horizontal
+    soft iron, measured (``_soft_iron_harmonic``) to be counted in the prediction (``soft_iron_term``).
+
+    The turn's field strength is taken with the best offset for this W (so that the offset the given heading put
+    wrong, a first-harmonic scatter, does not count): what still scatters beyond the noise is the vehicle's soft
+    iron -- tilt-aware's check (``steps.soft_iron_check``, the same threshold, a warning naming the method that
+    fits it) -- which a single pose cannot see and which moves every other heading (referee refd: 5 % soft iron
+    accepted at 0.5 deg predicted, 5.6 deg worst). None without a turn (nothing to check it against)."""
+    if turn is None:
+        return None
+    sigma_raw, noise_name = _noise_raw(pose, bench)
+    mag = turn.mag[np.isfinite(turn.mag).all(axis=1)]
+
+    def residual(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = (mag - p) @ W.T
+        rho = np.linalg.norm(c, axis=1)
+        return rho - F, -((c / rho[:, None]) @ W)
+
+    o_turn = gauss_newton(residual, np.asarray(o, dtype=float), max_iter=30)[0]
+    si, warn = soft_iron_check(mag, o_turn, W, F, sigma_raw, horizontal=H)
+    e, e_se = _soft_iron_harmonic((mag - o_turn) @ W.T, F)
+    if warn:
+        fix = ("--method tilt-aware fits it from the turn" if bench is not None else
+               "the bench rotation (--bench, with the accelerometer) and --method tilt-aware fit it from the turn")
+        warnings.append(f"known-heading: the turn (step 3) shows soft iron, which one pose at a known heading cannot "
+                        f"correct: with the best offset for its W the field strength scatters "
+                        f"{si['scatter_ratio']:.1f}x {noise_name} (tilt-aware's {SOFT_IRON_SCATTER_RATIO:g}x), a "
+                        f"horizontal soft iron of {100 * math.hypot(*e):.1f} % swinging the heading by "
+                        f"+-{math.degrees(math.hypot(*e)):.1f} deg: counted in the prediction; {fix}, or calibrate "
+                        "against a full rotation of the mounted compass (--reference)")
+    return {**si, "noise_source": noise_name, "turn_offset": o_turn, "soft_iron_xx_yy_xy": e,
+            "soft_iron_std": e_se, "soft_iron_size": math.hypot(*e)}
+
+
+def _soft_iron_harmonic(c: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
+    """The horizontal soft iron E = [[a, b], [b, -a]] (sensor x/y) the turn's calibrated readings ``c`` show, and
+    its standard error: (I + E) stretches the horizontal field H by H (a cos 2psi + b sin 2psi), so |c| by
+    (H^2 / F) times that (first harmonic: the offset's error, fitted alongside). Its size e = |(a, b)| is the
+    heading error it makes (rad, amplitude), measured: the field-strength scatter sees it only beyond the noise."""
+    psi = np.arctan2(c[:, 1], c[:, 0])
+    X = np.column_stack([np.ones(len(c)), np.cos(psi), np.sin(psi), np.cos(2 * psi), np.sin(2 * psi)])
+    rho = np.linalg.norm(c, axis=1)
+    coef, *_ = np.linalg.lstsq(X, rho, rcond=None)
+    dof = max(len(rho) - X.shape[1], 1)
+    s2 = float(np.sum((rho - X @ coef) ** 2)) / dof
+    cov = s2 * np.linalg.inv(X.T @ X)
+    to_e = F / float(np.median(np.linalg.norm(c[:, :2], axis=1))) ** 2
+    return coef[3:] * to_e, np.sqrt(np.diag(cov)[3:]) * to_e
+
+
+def soft_iron_term(check: dict | None, pose_c: np.ndarray, W: np.ndarray) -> dict:
+    """The unmodelled soft iron's share (``MethodResult.terms``, measured): the change (offset, W) between this
+    calibration and the one with the turn's E (the offset at the pose absorbs E's error there, W - (I - E) W = E W),
+    each component of E widened by its standard error so that one hidden in the noise still counts."""
+    if check is None:
+        return {}
+    e, se = check["soft_iron_xx_yy_xy"], check["soft_iron_std"]
+    a, b = (np.sign(v) * math.hypot(v, s) for v, s in zip(e, se))
+    E = np.array([[a, b, 0.0], [b, -a, 0.0], [0.0, 0.0, 0.0]])
+    delta = np.concatenate([np.linalg.solve(W, E @ pose_c), (E @ W).ravel()])
+    size = math.hypot(a, b)
+    return {"soft_iron": term(delta, "measured", size, "relative",
+                              f"the vehicle's horizontal soft iron the turn shows ({100 * size:.2f} %, its "
+                              f"{math.degrees(size):.2f} deg heading swing that one pose cannot correct)",
+                              None)}
+
+
 # ================================================================================================== known heading
 def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float | None, *,
-                  heading_std_deg: float = 0.5, bench: Bench | None = None, gain: float | None = None) -> MethodResult:
+                  heading_std_deg: float = 0.5, bench: Bench | None = None, gain: float | None = None,
+                  turn: Prepared | None = None) -> MethodResult:
     """Offset from one pose at a known true heading: ``o = mean(m_i - W^-1 R_i^T b_ned)``.
 
     ``R_i = Rz(heading) Ry(pitch_i) Rx(roll_i)`` with pitch and roll from the accelerometer; ``b_ned`` the WMM field
@@ -118,6 +196,7 @@ def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float |
     WMM field rotated by the AHRS roll/pitch and the given yaw, with its additive sign (corrected = raw + offsets)
     and resets the diagonal/off-diagonal scale to identity; compasscal's offset is subtracted, so it is
     ``measurement - field``. W comes from the bench when there is one, else identity (the sensor's own scale).
+    A ``turn`` given with it is checked for the soft iron this model cannot represent (``turn_soft_iron``).
     """
     pose, heading_deg = _check_inputs(pose, heading_deg, heading_std_deg, gain)
     units = pose.recording.units
@@ -151,6 +230,7 @@ def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float |
     by_source = {name: np.abs(J[:, k] * sd[k]) for k, name in enumerate(_SOURCES)}
     cov12 = full_covariance(cov_o, J[:, 6:] if bench is not None else None, bench)
     H = F * math.cos(math.radians(inc))
+    turn_check = turn_soft_iron(turn, pose, o, W, F, bench, H, warnings)
     std = np.sqrt(np.diag(cov_o))
     warnings.append("known-heading: a single pose gives the hard-iron offset only; it cannot see soft iron or scale "
                     f"errors ({'taken from the bench' if bench is not None else 'assumed absent, as ArduPilot does'}), "
@@ -163,9 +243,24 @@ def known_heading(pose: Prepared | None, site: Site | None, heading_deg: float |
         f"known-heading: offset {fmt_vector(o, std)}; from the heading {fmt_vector(by_source['heading'])}, the declination "
         f"{fmt_vector(by_source['declination'])}",
     ]
-    terms = _terms(J, sd, field_, bench is not None)
+    if turn_check is not None:
+        steps.append(f"soft-iron check on the turn (step 3): with the best offset for W the field strength scatters "
+                     f"{turn_check['scatter_ratio']:.2f}x {turn_check['noise_source']} (soft iron beyond "
+                     f"{SOFT_IRON_SCATTER_RATIO:g}x); its horizontal soft iron "
+                     f"{100 * turn_check['soft_iron_size']:.2f} % (counted in the prediction)")
+    else:
+        warnings.append("known-heading: no turn (step 3) to check the vehicle's soft iron against: give --turn and "
+                        "the field strength over it shows soft iron this method would miss")
+    terms = {**_terms(J, sd, field_, bench is not None),
+             **soft_iron_term(turn_check, np.mean((mag - o) @ W.T, axis=0), W)}
+    if "soft_iron" in terms:
+        # the covariance holds every term (``vehicle_prediction`` takes the assumed ones back out)
+        d = terms["soft_iron"]["delta"]
+        cov12 = cov12 + np.outer(d, d)
+        cov_o = cov_o + np.outer(d[:3], d[:3])
     q = {"wmm": field_, "heading_deg": heading_deg, "heading_std_deg": heading_std_deg,
-         "pose_tilt_deg": level.tilt_mean_deg, "offset_std_by_source": by_source, "n_samples": int(len(mag))}
+         "pose_tilt_deg": level.tilt_mean_deg, "offset_std_by_source": by_source, "n_samples": int(len(mag)),
+         "turn_soft_iron": turn_check}
     return MethodResult(method="known-heading", offset=o, matrix=np.array(W, dtype=float), field_strength=F,
                         units=units, frame=frame, offset_cov=cov_o, covariance=cov12, dip_deg=inc,
                         sensor_offset=None if bench is None else bench.offset.copy(), steps=steps, warnings=warnings,

@@ -115,7 +115,8 @@ def site_term_text(name: str, sd_deg: float) -> str:
 
 #: which part of the predicted figure a measured term is stated in (``{level,tilt30}_from_<part>``); the rest: the
 #: level frame and the vehicle's tilt
-_PART = {"between_circles": "between_circles", "heading": "given_heading", "heading_coverage": "heading_coverage"}
+_PART = {"between_circles": "between_circles", "heading": "given_heading", "heading_coverage": "heading_coverage",
+         "soft_iron": "soft_iron"}
 
 
 def _worst_deg(var: np.ndarray) -> float:

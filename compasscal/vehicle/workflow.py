@@ -252,7 +252,7 @@ def run_method(name: str, preps: dict, bench: Bench | None, site: Site | None, *
         return turn_only(preps.get("turn"), site, gain=gain)
     if name == "known-heading":
         return known_heading(preps.get("vehicle_level"), site, heading_deg, heading_std_deg=heading_std_deg,
-                                     bench=bench, gain=gain)
+                             bench=bench, gain=gain, turn=preps.get("turn"))
     raise InputError(f"unknown method {name!r}; use one of {', '.join(METHODS)}")
 
 
@@ -262,7 +262,8 @@ _REMEDY = {
     "tilt-aware": "record a slower turn with the accelerometer and more bench orientations",
     "turn-only": ("drive slow, complete circles on level ground away from steel and traffic (the field must not "
                   "change between circles), add --bench for tilt-aware, or give --gain"),
-    "known-heading": "give a more accurate --heading (GNSS or a surveyed line) and record the pose longer",
+    "known-heading": ("give a more accurate --heading (GNSS or a surveyed line) and record the pose longer; the vehicle's "
+                      "soft iron, where the turn shows it (its warning), needs --method tilt-aware or --reference"),
 }
 
 
@@ -363,10 +364,11 @@ def run_vehicle(recordings: dict[str, Recording | None], *, method: str | None =
         notes += [f"{STEP_NAMES['bench']}: {_bench_advice(w)}" for w in bench.run.calibration.warnings]
     kw: dict[str, Any] = dict(heading_deg=heading_deg, heading_std_deg=heading_std_deg, gain=gain)
     result = run_method(chosen, preps, bench, site, **kw)
-    judge(result, max_heading_error_deg)
     # every method, known-heading too: a turn given with it is the mounted compass's as well, and a mirror turns it
-    # the wrong way round whichever step the calibration came from
+    # the wrong way round whichever step the calibration came from (before the judgement: known-heading counts the
+    # turn's soft iron, which a mirrored turn shows as a large one)
     notes += check_turn_handedness(preps["turn"], result)
+    judge(result, max_heading_error_deg)
     inclination_deg = None if site is None else wmm(site)["inclination_deg"]
     notes += check_dip_sign(preps, result, inclination_deg, bench)
     if site is None:   # no dip sign to check: a known heading of the pose tells a negated field where the dip allows
