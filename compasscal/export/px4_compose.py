@@ -66,7 +66,7 @@ from ..core.units import convert_field
 from ..data.calibration import Calibration, Frame
 from ..data.provenance import read_provenance
 from ..geometry.orientations import (BY_VALUE, CUSTOM_PX4, orientation_matrix, rotation_angle_deg,
-                                     rotation_heading_cost_deg)
+                                     rotation_heading_cost_deg, rotation_heading_errors_deg)
 from ..geometry.rotations import polar_decomposition
 from .motor_evidence import mapped_interference
 from .onboard import _onboard_form
@@ -235,16 +235,26 @@ def px4_composed(cal: Calibration, max_heading_error_deg: float = MAX_HEADING_ER
                    f"total (dip {dip:.0f} deg)")
         over = written.combined_deg > max_heading_error_deg
         if cost >= ROTATION_TOL_DEG and over and not allow_rotation_loss:   # nothing dropped: nothing judged here
-            # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0
+            # a scale (or offsets) fit composes to a diagonal scale exactly: W = k I gives A^T W A S0 = k S0; but it
+            # leaves the fit's rotation in the heading, which flight counts in its figure (given_model_left): named
+            # only where that rotation's RMS over yaw alone (the refit's figure is no lower) is within the limit
+            left_rms = float(np.sqrt(np.mean(rotation_heading_errors_deg(polar_decomposition(cal.matrix)[0].T,
+                                                                         dip) ** 2)))
             lacking.append(f"{dropped}; {written.describe()}, more than --max-heading-error "
                            f"{max_heading_error_deg:g} deg (--allow-rotation-loss writes it anyway, its cost stated)")
-            refit.append("--model scale (or offsets)")
+            if left_rms <= max_heading_error_deg:
+                refit.append("--model scale (or offsets)")
+            else:   # no refit passes: none is named
+                refit.clear()
+                lacking.append(f"a refit without a rotation (--model scale or offsets) would leave the fit's "
+                               f"rotation, {left_rms:.2f} deg of heading RMS over yaw, in its predicted error: more "
+                               "than the limit too")
         elif cost >= ROTATION_TOL_DEG:
             judged = (f"more than --max-heading-error {max_heading_error_deg:g} deg, written anyway: "
                       "--allow-rotation-loss" if over else f"within --max-heading-error {max_heading_error_deg:g} deg")
             notes.append(f"{dropped}; {written.describe()} ({judged}): the diagonal scale is written")
     if lacking:
-        raise _refuse(" and ".join(lacking) + f" (refit with 'compasscal flight {' '.join(refit)}')")
+        raise _refuse(" and ".join(lacking) + (f" (refit with 'compasscal flight {' '.join(refit)}')" if refit else ""))
     if prov.get("device_id") is None and params.get(f"CAL_MAG{slot}_ID"):
         # a stream without a device id is the slot's sensor (the reader's rule): PX4 applies the slot to the sensor
         # whose id is CAL_MAGn_ID (FindCurrentCalibrationIndex), so the logged one is written

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.firmware import (DEFAULT_EXPORT_PART, ROTATION_PART_FROM, RotationFate, auto_writes_entry, carried_frames,
                              dropped_frame, nearest_entry, rotation_loss)
+from ..core.errors import CompassCalError
 from ..core.limits import DEFAULT_DIP_DEG, MAX_HEADING_ERROR_DEG
 from ..core.units import convert_field
 from ..geometry.rotations import polar_decomposition
@@ -80,6 +81,33 @@ def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[Model
             f"{best.name} (held-back {out['heldout_mgauss']:.1f} against {out['chosen_heldout_mgauss']:.1f} mGauss, "
             f"a {rot.rotation_deg:.1f} deg {ROTATION_PART}: {out['why']})"))
     return out
+
+
+def given_model_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[], FlightFit]) -> dict[str, Any]:
+    """Where the model was given (--model offsets / scale / iron: no rotation model scored, so ``rotation_left``
+    has none to measure against), what the calibration written leaves of the mounting rotation the flight shows:
+    the rotation model with the fit's interference choice refitted (``refit``) on the same samples and, where it
+    fits better by more than the choice's own margin (``fit.SIMPLER_WITHIN``, the rule ``rotation_left`` and the
+    choice apply), the RMS over ``samples`` of the heading difference between it and the written calibration (the
+    part ``ROTATION_PART``, ``with_rotation_left``): a model that cannot carry a rotation does not hide the one it
+    leaves. {} for a rotation fit, a fit that scored a rotation model (``rotation_left``'s), or where the rotation
+    model does not fit better (or cannot be fitted)."""
+    if fit.structure == "rotation" or any(sc.structure == "rotation" for sc in fit.scores):
+        return {}
+    try:
+        rot = refit()
+    except CompassCalError:   # the flight does not determine the rotation model: nothing to measure against
+        return {}
+    if rot.structure != "rotation" or not rot.heldout_plain < fit.heldout_plain * (1 - SIMPLER_WITHIN):
+        return {}
+    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
+         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    mg = convert_field(1.0, fit.units, "mgauss")
+    name = "rotation" + (" + interference" if fit.with_signal else "")
+    return {"model": name, "heldout_mgauss": rot.heldout_plain * mg, "chosen_heldout_mgauss": fit.heldout_plain * mg,
+            "rotation_deg": rot.rotation_deg, "why": f"the model given, {fit.structure}, fits no rotation",
+            "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95)),
+            "turns": f"the calibration written ({fit.structure}) turns the heading from the better-fitting {name}'s"}
 
 
 def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any], fate: RotationFate) -> dict[str, Any]:

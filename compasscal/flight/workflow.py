@@ -26,7 +26,8 @@ from .fit import FlightFit, FlightSamples, prepare_samples
 from .inputs import FlightLog, flight_provenance, read_flight
 from .lag import lag_costs_deg, lag_determined
 from .orientation import EnumOnly, EnumSnap, FirmwareFrame
-from .rotation_left import ROTATION_PART, export_left, rotation_fixes, rotation_left, with_rotation_left
+from .rotation_left import (ROTATION_PART, export_left, given_model_left, rotation_fixes, rotation_left,
+                            with_rotation_left)
 from .reference import YAW_PRIOR_DEG
 from .samples import with_fix
 from .still import STILL_VERDICT, StillFit, date_rate_ned, fit_any
@@ -247,7 +248,8 @@ def check_heading_error(fit: FlightFit, instance: int, max_heading_error_deg: fl
 def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, instance: int,
                         refit: Callable[[ModelScore], FlightFit]) -> tuple[FlightFit, dict[str, Any]]:
     """``fit`` with the mounting rotation the log's firmware cannot carry counted in its predicted error
-    (``rotation_left`` over the samples the fit used, ``with_rotation_left``), and what is left (with its ``fixes``
+    (``rotation_left`` over the samples the fit used, ``with_rotation_left``; for a --model without a rotation,
+    against the rotation model refitted on them, ``given_model_left``), and what is left (with its ``fixes``
     for the log's firmware, for ``check_heading_error``; {} where nothing is), or else what the default export
     drops of the rotation the calibration holds (``export_left``, whatever the model, chosen or given by --model:
     the nearest entry, or the firmware's own rotation where it drops the fitted one; ``stated_only`` where
@@ -255,8 +257,14 @@ def count_rotation_left(fit: FlightFit, samples: FlightSamples, log: FlightLog, 
     if isinstance(fit, StillFit):
         return fit, {}
     used = fitted_samples(fit, samples)
-    left = rotation_left(fit, used, refit)
     prov = flight_provenance(log, instance)
+    given = given_model_left(fit, used, lambda: refit(ModelScore("rotation", fit.with_signal, np.nan, np.nan, True)))
+    if given:   # a --model without a rotation: the fix is the rotation model, where the firmware can take it
+        given["fixes"] = (rotation_fixes(prov.get("autopilot")) if "rotation" in not_expressible(log, instance) else
+                          "`compasscal flight` without --model (or with --model rotation) fits it, and export writes "
+                          "it; or raise --max-heading-error to accept the calibration with the rotation left in")
+        return with_rotation_left(fit, given), given
+    left = rotation_left(fit, used, refit)
     if left:
         left["fixes"] = rotation_fixes(prov.get("autopilot"))
     elif prov.get("autopilot") and not prov.get("onboard_calibration_applied"):
