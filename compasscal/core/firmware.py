@@ -81,6 +81,19 @@ def px4_lacks(params: Mapping[str, Any], slot: Any, name: str) -> bool:
     return not all(f"CAL_MAG{slot}_{a}{name}" in params for a in "XYZ")
 
 
+def ardupilot_lacks_compass_scale(prov: Mapping[str, Any]) -> bool:
+    """Whether the ArduPilot firmware of the log of provenance ``prov`` lacks COMPASS_SCALE{,2,3} (added in ArduPilot
+    4.0, PR #12899, "Added estimation of compass scale factor"; ArduCopter 3.3 has none), as its logged parameters
+    show: the parameters kept for the scale check (``scale_parameters``: every COMPASS_SCALEn, COMPASS_PRIOn_ID and
+    COMPASS_DEV_IDn the log has) hold a COMPASS_DEV_IDn, so the log recorded its compass parameters, but no
+    COMPASS_SCALEn (a firmware with them logs all three) and no COMPASS_PRIOn_ID (ArduPilot 4.1+, after the scale: a
+    firmware with them has it). False where the log or the file does not say."""
+    params = prov.get("scale_parameters") if prov.get("autopilot") == "ardupilot" else None
+    if not isinstance(params, Mapping) or not any(str(k).startswith("COMPASS_DEV_ID") for k in params):
+        return False
+    return not any(str(k).startswith(("COMPASS_SCALE", "COMPASS_PRIO")) for k in params)
+
+
 @dataclass(frozen=True)
 class RotationFate:
     """What a compass's firmware does with a fitted rotation (a calibration in frame "accelerometer"):

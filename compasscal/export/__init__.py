@@ -22,7 +22,8 @@ Scale convention (all formats): the exported matrix maps raw readings in the aut
 in the **same physical unit** (``|S (raw - o)|`` = the field strength in mGauss or gauss). W is dimensionless under a
 change of unit, so it is exported as it is (no renormalisation), the offsets are converted, and the exported
 parameters reproduce ``Calibration.apply`` exactly (to float32 precision). Diagonals are near 1 when the raw unit
-is already close to physical units; ArduPilot's COMPASS_SCALE is written as 1. When the calibration file records
+is already close to physical units; ArduPilot's COMPASS_SCALE is written as 1 (not at all for a firmware
+without it, before ArduPilot 4.0). When the calibration file records
 the site it was made at (``provenance.site``, from a log's GPS fix), S is scaled so that the field strength is the
 geomagnetic model's intensity there (what ArduPilot's ``fix_radius`` does) instead of the fitted radius; the file
 says which.

@@ -9,7 +9,9 @@ ArduPilot's correction (libraries/AP_Compass/AP_Compass_Backend.cpp, ``AP_Compas
     mag += motor_offset;                  // COMPASS_MOT* * current or throttle (COMPASS_MOTCT), compasscal.export.motor
 
 so with compasscal's ``W (raw - o)`` = ``R S (raw - o)`` and the firmware's rotation E (COMPASS_ORIENTn; see
-``compasscal.export.rotation``): OFS = -E o (mGauss, body axes), [DIA, ODI] = E S E^T, SCALE = 1, ORIENT = E.
+``compasscal.export.rotation``): OFS = -E o (mGauss, body axes), [DIA, ODI] = E S E^T, SCALE = 1, ORIENT = E;
+SCALE only where the log's firmware has it (ArduPilot 4.0+, PR #12899: ``core.firmware.ardupilot_lacks_compass_scale``;
+before it correct_field applies no scale factor, and the file's header says it is not written).
 Parameter names per compass (AP_Compass.cpp ``Compass::var_info``): "OFS", "OFS2", "OFS3", "DIA"/"DIA2"/"DIA3",
 "ODI"/"ODI2"/"ODI3", "SCALE"/"SCALE2"/"SCALE3"; vector parameters get _X/_Y/_Z.
 
@@ -38,6 +40,7 @@ from ..core.atomic import write_text_atomic
 from ..data.calibration import Calibration
 from ..data.provenance import ardupilot_extern_parameter, read_provenance
 from ..core.errors import ExportError
+from ..core.firmware import ardupilot_lacks_compass_scale
 from ..geometry.orientations import CUSTOM_ARDUPILOT
 from .compass import compass_identity, describe_device_id, onboard_device_id, slot_of_device
 from .firmware_input import resolve_rotation
@@ -88,7 +91,8 @@ def ardupilot_parameters(cal: Calibration, *, instance: int = 1, counts_per_gaus
         params[f"COMPASS_DIA{sfx}_{axis}"] = float(s[i, i])
     for axis, (i, j) in zip("XYZ", ((0, 1), (0, 2), (1, 2))):
         params[f"COMPASS_ODI{sfx}_{axis}"] = float(s[i, j])
-    params[f"COMPASS_SCALE{sfx}"] = 1.0
+    if not ardupilot_lacks_compass_scale(read_provenance(cal.metadata) or {}):   # a parameter the firmware has
+        params[f"COMPASS_SCALE{sfx}"] = 1.0
     rot = form.rotation
     if rot.mode == "enum":
         assert rot.nearest is not None  # an enum rotation has its entry
@@ -201,8 +205,10 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
     rotation_notes = list(rotation_notes or []) + resolved_notes
     params, form = ardupilot_parameters(cal, instance=instance, counts_per_gauss=counts_per_gauss, options=options)
     form.notes[:0] = rotation_notes
-    notes = list(form.notes) + check_autopilot_form(form, _limits(options)) + scale_side_effects(cal, instance, written)
     sfx = _suffix(instance)
+    no_scale = f"COMPASS_SCALE{sfx}" not in params   # the log's firmware has none (before ArduPilot 4.0)
+    notes = list(form.notes) + check_autopilot_form(form, _limits(options)) + (
+        [] if no_scale else scale_side_effects(cal, instance, written))
     who, who_notes = _compass_comment(cal, instance)
     notes += who_notes
     lines = [
@@ -210,8 +216,11 @@ def param_file_text(cal: Calibration, *, instance: int = 1, counts_per_gauss: fl
         *who,
         f"# model {cal.model}, frame {cal.frame}, field strength {form.field_strength:.6g} mGauss: {form.field_source}",
         "# ArduPilot applies (AP_Compass_Backend.cpp): field = rotate_field(raw) (COMPASS_ORIENT), then correct_field:",
-        "#   field += OFS; field *= SCALE;",
+        "#   field += OFS;" + ("" if no_scale else " field *= SCALE;"),
         "#   field = [[DIA_X,ODI_X,ODI_Y],[ODI_X,DIA_Y,ODI_Z],[ODI_Y,ODI_Z,DIA_Z]] * field   (mGauss, body axes)",
+        *([f"# COMPASS_SCALE{sfx} is not written: the log's parameters hold no COMPASS_SCALEn, so its firmware has "
+           "none (ArduPilot added it in 4.0) and applies no scale factor; DIA/ODI carry the whole scale"]
+          if no_scale else []),
     ]
     motor_lines, motor_notes = ardupilot_motor_comment(form, params, instance, written, options.motor_written)
     lines += motor_lines
