@@ -199,9 +199,15 @@ def run(args: argparse.Namespace) -> int:
     talk = summary_stream(args, stdout_taken=args.json)
     _print_result(result, talk)
     out = Path(args.output)
+    paths = ({inst: str(out / f"instance{inst}.json") for inst in result.compasses} if instance == "all"
+             else {int(instance): str(out)})
+    page = None
+    if args.report:   # before the files, as calibrate: a report that fails leaves no calibration behind
+        from ..report.flight_report import write_flight_report  # matplotlib: loaded only when needed
+        page = write_flight_report(result, args.report, calibration_paths=paths,
+                                   max_heading_error_deg=getattr(args, "max_heading_error", None))
     if instance == "all":
         out.mkdir(parents=True, exist_ok=True)
-        paths = {inst: str(out / f"instance{inst}.json") for inst in result.compasses}
         for inst, r in sorted(result.compasses.items()):
             r.calibration.save(paths[inst])
         # this log's files from an earlier run that this run did not write (a compass refused now): not left
@@ -213,13 +219,9 @@ def run(args: argparse.Namespace) -> int:
               "firmware's own slot from the file)" + (f"; removed {', '.join(p.name for p in stale)} of an earlier "
                                                       "run of this log" if stale else ""), file=talk)
     else:
-        paths = {int(instance): str(out)}
         result.compasses[int(instance)].calibration.save(out)
         print(f"calibration -> {out}", file=talk)
-    if args.report:
-        from ..report.flight_report import write_flight_report  # matplotlib: loaded only when needed
-        page = write_flight_report(result, args.report, calibration_paths=paths,
-                                   max_heading_error_deg=getattr(args, "max_heading_error", None))
+    if page is not None:
         print(f"report -> {page}", file=talk)
     if args.json:  # after the files: a closed pipe must not cost the user the calibration
         if instance == "all":

@@ -30,6 +30,7 @@ import os
 import re
 import secrets
 import stat
+import tempfile
 from pathlib import Path
 from typing import IO, Iterable, Iterator
 
@@ -110,7 +111,18 @@ def check_output_dir(path: str | os.PathLike) -> Path:
     if not existing.is_dir():
         raise InputError(f"{shown}: {existing} exists and is not a directory; give a folder for the report")
     _require_writable(shown, existing)
+    _require_creatable(shown, existing)
     return directory
+
+
+def _require_creatable(shown: str, folder: Path) -> None:
+    """A folder made and removed at once: os.access says yes to root everywhere, also in /proc or on a read-only
+    mount, where the report's own mkdir would fail only after the work (and after the other outputs)."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=f".{TMP_TAG}-check-", dir=folder))
+    except OSError as err:
+        raise InputError(f"{shown}: cannot create a folder in {folder} ({err.strerror or err}); give a folder "
+                         "you can write") from None
 
 
 def _require_writable(shown: str, folder: Path) -> None:
