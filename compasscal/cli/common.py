@@ -349,7 +349,7 @@ def summary_stream(args: argparse.Namespace, stdout_taken: bool = False, deliver
 
 
 #: options naming a file or folder to write, by their argparse dest
-_OUTPUT_OPTIONS = {"output": "-o/--output", "out": "--out"}
+_OUTPUT_OPTIONS = {"output": "-o/--output", "out": "-o/--out"}
 
 
 def refuse_empty_outputs(args: argparse.Namespace) -> None:

@@ -14,7 +14,7 @@ from ..fleet.tasks import JOBS, LOG_SUFFIXES, list_logs
 from ..flight.linear import STRUCTURES
 from ..pipeline import MAX_HEADING_ERROR_DEG, MODELS
 from .common import (Progress, _unit, add_accel_sign_option, add_dip_option, add_fit_options, add_reading_options,
-                     add_signal_range, check_number)
+                     add_signal_range, check_number, check_outputs)
 from .heading import parse_date
 from .parser import COMMANDS
 
@@ -35,9 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("inputs", nargs="*", metavar="LOGS",
                    help=f"folders (searched recursively for {'/'.join(LOG_SUFFIXES)}), globs (quote them; ** "
                         "recurses) or files; local paths or fsspec URLs (s3://bucket/logs/)")
-    p.add_argument("--out", metavar="DIR", help="the fleet dataset: results/*.parquet and calibrations/*.json")
+    p.add_argument("-o", "--out", metavar="DIR", help="the fleet dataset: results/*.parquet and calibrations/*.json")
     p.add_argument("--report", metavar="DIR", nargs="?", const="",
-                   help="write the fleet page (DIR/report/index.html) from the dataset in DIR (default: --out)")
+                   help="write the fleet page (DIR/report/index.html) from the dataset in DIR (default: --out; with LOGS, of --out's dataset only)")
     p.add_argument("--job", default="flight", choices=JOBS,
                    help="flight: in-flight fit from the logged attitude (default); calibrate: the calibration "
                         "manoeuvre fit of 'compasscal calibrate'")
@@ -178,10 +178,24 @@ def _report(directory: str) -> None:
     print(f"report -> {write_fleet_report(vehicles, os.path.join(directory, 'report'), rows=len(rows))}")
 
 
+def _check_report_with_batch(args: argparse.Namespace) -> None:
+    """With logs to calibrate, --report is the page of the dataset being written (--out's): another folder is
+    refused before the batch runs (minutes of work, then "no fleet results"), and so is a page folder that cannot
+    be created."""
+    if args.report and os.path.realpath(args.report) != os.path.realpath(args.out):
+        raise InputError(f"--report {args.report}: with logs to calibrate the page is of the --out dataset "
+                         f"({os.path.join(args.out, 'report', 'index.html')}): give --report alone (no folder), or "
+                         f"--report {args.out}; for another dataset's page run 'compasscal fleet --report DIR' apart")
+    if "://" not in args.out:
+        check_outputs(dirs=[os.path.join(args.out, "report")])
+
+
 def run(args: argparse.Namespace) -> int:
     if args.inputs:
         if not args.out:
             raise InputError("give --out DIR for the results (the fleet dataset)")
+        if args.report is not None:
+            _check_report_with_batch(args)
         _batch(args)
     elif args.report is None:
         raise InputError("give the logs to calibrate (folders, globs or files) with --out DIR, or --report DIR")

@@ -206,7 +206,7 @@ def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
 def _say_outputs_are_replaced(command: argparse.ArgumentParser) -> None:
     """Every command's -o and --report help ends with what happens to an existing output: one wording for all."""
     for action in command._actions:
-        if action.help and "-o" in action.option_strings:
+        if action.help and "-o" in action.option_strings and action.metavar != "DIR":   # fleet -o: a folder
             action.help = f"{action.help.rstrip('. ')}; {REPLACES}"
         elif action.help and "--report" in action.option_strings and action.metavar == "DIR":
             action.help = f"{action.help.rstrip('. ')}; {REPORT_REPLACES}"
