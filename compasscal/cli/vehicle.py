@@ -10,7 +10,7 @@ import argparse
 import json
 from dataclasses import replace
 
-from ..core.errors import InputError
+from ..core.errors import FitRefused, InputError
 from ..data.recording import Recording
 from ..pipeline import MAX_HEADING_ERROR_DEG
 from ..core.units import normalise_unit
@@ -105,6 +105,26 @@ def _merge(args: argparse.Namespace, plan: dict) -> argparse.Namespace:
     return merged
 
 
+def _write_refusal(recordings: dict[str, Recording | None], reason: str, directory: str) -> str:
+    """calibrate's refusal page (report.refusal_report), of the recording of the step the refusal names (the
+    steps' labels, vehicle.steps.STEP_NAMES, open their messages), else of the turn, with the vehicle's
+    next steps: a vehicle turn is no whole-sphere rotation, so calibrate's "hold it in the missing attitudes" is
+    not the advice."""
+    from ..report.page import esc
+    from ..report.refusal_report import write_refusal_report
+    from ..vehicle.steps import STEP_NAMES
+
+    given = {k: r for k, r in recordings.items() if r is not None}
+    # no step named (a method's own refusal, e.g. its predicted heading error): the turn, which every method fits
+    key = next((k for k in given if STEP_NAMES.get(k, k) in reason), "turn" if "turn" in given else next(iter(given)))
+    label = STEP_NAMES.get(key, key)
+    steps = [f"The reason above names what to record again; this page shows {esc(label)} as recorded.",
+             "Then: <code>compasscal vehicle ... --report DIR</code>; what each step and method needs: "
+             "<code>compasscal vehicle --help</code>."]
+    return str(write_refusal_report(given[key], reason, directory, title=f"Vehicle calibration refused ({label})",
+                                    next_steps=steps))
+
+
 def run(args: argparse.Namespace) -> int:
     from ..report.vehicle_report import write_vehicle_report
     from ..vehicle.workflow import RECORDING_KEYS, load_plan, run_vehicle
@@ -123,10 +143,17 @@ def run(args: argparse.Namespace) -> int:
     if not recordings:
         raise InputError("no recordings given: name them with --bench, --bench-level, --turn, --vehicle-level (or "
                          "in a TOML plan); see 'compasscal vehicle --help'")
-    vr = run_vehicle(recordings, method=a.method, lat=a.lat, lon=a.lon, alt_km=a.alt_km, date=a.date,
-                     heading_deg=a.heading_deg, heading_std_deg=a.heading_std_deg, gain=a.gain,
-                     field_model=a.field_model or "auto", bench_model=a.bench_model or "full",
-                     compare=bool(a.compare), max_heading_error_deg=a.max_heading_error)
+    try:
+        vr = run_vehicle(recordings, method=a.method, lat=a.lat, lon=a.lon, alt_km=a.alt_km, date=a.date,
+                         heading_deg=a.heading_deg, heading_std_deg=a.heading_std_deg, gain=a.gain,
+                         field_model=a.field_model or "auto", bench_model=a.bench_model or "full",
+                         compare=bool(a.compare), max_heading_error_deg=a.max_heading_error)
+    except FitRefused as why:
+        if not a.report:
+            raise
+        # the refusal gets its page, as calibrate's and flight's do; still exit 3
+        page = _write_refusal(recordings, str(why), a.report)
+        raise FitRefused(f"{why} (refusal report: {page})") from None
     # the mapping and provenance as calibrate records them, of the mounted compass's readings: the firmware that
     # applies the calibration (its onboard parameters, the instance export writes) is the vehicle's
     read = {k: r for k, r in recordings.items() if r is not None}

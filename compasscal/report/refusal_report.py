@@ -60,10 +60,12 @@ def _next_steps(cov: quality.Coverage, has_attitudes: bool) -> list[str]:
 
 
 def write_refusal_report(recording: Recording, reason: str, directory: str | os.PathLike, *,
-                         use_accel: bool = True, title: str | None = None) -> Path:
+                         use_accel: bool = True, title: str | None = None,
+                         next_steps: list[str] | None = None) -> Path:
     """Write the report of a refused calibration of ``recording`` into ``directory`` (``index.html`` and the PNG
-    figures, atomically): the refusal ``reason`` in the verdict box, which orientations to record, the coverage
-    map and the raw field components. Returns the page's path."""
+    figures, atomically): the refusal ``reason`` in the verdict box, which orientations to record (or, for a
+    command whose recording is no whole-sphere rotation, its own ``next_steps``, trusted HTML), the coverage map
+    and the raw field components. Returns the page's path."""
     rec, cov = refusal_coverage(recording, use_accel=use_accel)
     has_attitudes = cov.gravity_fraction is not None
     source = recording.source or "recording"
@@ -89,7 +91,8 @@ def write_refusal_report(recording: Recording, reason: str, directory: str | os.
     clauses = short_reasons(reason)
     headline = clauses[0] if clauses else str(reason)
     details = [esc(c) for c in clauses[1:]] + [f"No calibration was written; {len(rec)} samples after cleaning."]
-    verdict = verdict_html(False, headline, details, _next_steps(cov, has_attitudes))
+    verdict = verdict_html(False, headline, details,
+                           _next_steps(cov, has_attitudes) if next_steps is None else next_steps)
     sections = [
         Section("Coverage", table(rows, ["figure", "value"], cells_are_html=True)
                 + '<p class="note">No fit was accepted, so the field directions are the raw readings centred at '
