@@ -7,7 +7,7 @@ import datetime as _dt
 import json
 
 from ..core.errors import InputError
-from ..geomag import MODELS, decimal_year, field
+from ..geomag import MODELS, automatic_model, decimal_year, field
 from .common import check_location
 from .parser import COMMANDS
 
@@ -24,7 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "default 0")
     parser.add_argument("--date", default=None,
                         help="date as YYYY-MM-DD or decimal year (e.g. 2026.5); default today (UTC)")
-    parser.add_argument("--model", choices=MODELS, default="wmm2025", help="field model (default wmm2025)")
+    parser.add_argument("--model", choices=("auto",) + MODELS, default="auto",
+                        help="field model (default auto: WMM2025 in its window 2025-2030, else IGRF-14, as every "
+                             "other command chooses; the table names the one used)")
     parser.add_argument("--allow-extrapolation", action="store_true",
                         help="evaluate outside the model's validity window (with a warning) instead of failing")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the API field names")
@@ -43,18 +45,22 @@ def _parse_date(text: str | None) -> float:
 def run(args: argparse.Namespace) -> int:
     check_location(args.lat, args.lon, args.alt_km)
     date_yr = _parse_date(args.date)
-    result = field(args.lat, args.lon, args.alt_km, date_yr, model=args.model,
+    # auto: the rule flight, heading and export follow (geomag.automatic_model), so a 2023 date is IGRF-14, not
+    # refused as outside WMM2025
+    model, why = automatic_model(date_yr) if args.model == "auto" else (args.model, None)
+    why = why and why.replace("--field-model auto", "--model auto")   # this command's name of the option
+    result = field(args.lat, args.lon, args.alt_km, date_yr, model=model,
                    allow_extrapolation=args.allow_extrapolation)
     values = result.to_dict()
     if args.json:
         inputs = {"lat_deg": args.lat, "lon_deg": args.lon, "alt_km": args.alt_km, "date_decyear": date_yr}
-        print(json.dumps({**inputs, **values}))
+        print(json.dumps({**inputs, **values, **({"model_note": why} if why else {})}))
         return 0
-    print(_table(args, date_yr, values))
+    print(_table(args, date_yr, values, why))
     return 0
 
 
-def _table(args: argparse.Namespace, date_yr: float, v: dict) -> str:
+def _table(args: argparse.Namespace, date_yr: float, v: dict, model_note: str | None = None) -> str:
     ns = "N" if args.lat >= 0 else "S"
     ew = "E" if args.lon >= 0 else "W"
     lines = [
@@ -62,6 +68,7 @@ def _table(args: argparse.Namespace, date_yr: float, v: dict) -> str:
         f"  location  {abs(args.lat):.4f} {ns}  {abs(args.lon):.4f} {ew}  "
         f"{args.alt_km:g} km above the WGS84 ellipsoid",
         f"  date      {date_yr:.4f}",
+    ] + ([f"  model     {model_note}"] if model_note else []) + [
         "",
         f"  {'element':<26}{'value':>22}{'rate per year':>18}",
         f"  {'declination D':<26}{_angle(v['declination_deg'], v['declination_uncertainty_deg']):>22}"
