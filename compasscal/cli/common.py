@@ -265,12 +265,16 @@ _AXES_OPTIONS = ("--axes", "--accel-axes")
 def join_signed_axes(argv: list[str]) -> list[str]:
     """``--axes -x,y,z`` -> ``--axes=-x,y,z`` (also --accel-axes). argparse takes any word that starts with '-'
     and is not a negative number for an option, so it would stop at ``-x,y,z`` with "expected one argument";
-    this pre-pass joins the option and the following word when that word parses as an axis spec."""
+    this pre-pass joins the option and the following word when that word parses as an axis spec or has a comma
+    (``-x,-y``: refused then by the spec's own message, not argparse's)."""
     out: list[str] = []
     i = 0
     while i < len(argv):
         word = argv[i]
-        if word in _AXES_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and _is_spec(argv[i + 1]):
+        following = argv[i + 1] if i + 1 < len(argv) else ""
+        # a word with a comma is no option: a spec, maybe a bad one (-x,-y), which the spec parser then names
+        if word in _AXES_OPTIONS and following.startswith("-") and (
+                _is_spec(following) or ("," in following and not following.startswith("--"))):
             out.append(f"{word}={argv[i + 1]}")
             i += 2
             continue

@@ -40,12 +40,22 @@ OUTPUTS = ("Outputs (-o, --report, exports): " + REPLACES + ". A symlink is writ
            "directory, device, FIFO or read-only file is refused, and so is an output that is also an input.")
 
 
+def _axes_hint(message: str) -> str:
+    """argparse's "--axes: expected one argument" for ``--axes -x`` (a spec starting with '-' reads as an option;
+    a word with a comma is joined before parsing, ``common.join_signed_axes``): the fix is the '=' form."""
+    for option in ("--accel-axes", "--axes"):
+        if message == f"argument {option}: expected one argument":
+            return (f"{option} needs an axis spec (three signed sensor axes); one that starts with '-' goes "
+                    f"after '=': {option}=-x,y,z")
+    return message
+
+
 class OneLineParser(argparse.ArgumentParser):
     """A usage error is one line naming the problem and where the options are explained, not the usage block
     (12 lines for some commands, in which the one line that matters is easy to miss); exit 2 as argparse."""
 
     def error(self, message: str):
-        sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        sys.stderr.write(f"{self.prog}: error: {_axes_hint(message)} (see '{self.prog} --help')\n")
         raise SystemExit(2)
 
     def parse_args(self, args=None, namespace=None):
