@@ -67,7 +67,9 @@ def test_every_output_option_says_an_existing_file_is_replaced():
     said = 0
     for name in SUBCOMMANDS:
         for action in sub[name]._actions:
-            if "-o" in action.option_strings:
+            if "-o" in action.option_strings and action.metavar == "DIR":   # fleet -o: a folder, no file replaced
+                assert REPLACES not in action.help, (name, action.help)
+            elif "-o" in action.option_strings:
                 assert action.help.endswith(REPLACES), (name, action.help)
                 said += 1
             elif "--report" in action.option_strings and action.metavar == "DIR":
