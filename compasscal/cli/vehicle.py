@@ -152,8 +152,8 @@ def run(args: argparse.Namespace) -> int:
         if not a.report:
             raise
         # the refusal gets its page, as calibrate's and flight's do; still exit 3
-        page = _write_refusal(recordings, str(why), a.report)
-        raise FitRefused(f"{why} (refusal report: {page})") from None
+        refusal_page = _write_refusal(recordings, str(why), a.report)
+        raise FitRefused(f"{why} (refusal report: {refusal_page})") from None
     # the mapping and provenance as calibrate records them, of the mounted compass's readings: the firmware that
     # applies the calibration (its onboard parameters, the instance export writes) is the vehicle's
     read = {k: r for k, r in recordings.items() if r is not None}
