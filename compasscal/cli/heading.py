@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import warnings
 
 import numpy as np
 
@@ -139,6 +140,14 @@ def logged_attitude(fitted, recording, calibration, tilt: str):
     att = fitted.log.attitude if fitted.log is not None else csv_attitude(fitted.path)
     times = log_times_s(recording)
     if att is None or att.t_s.size < 2 or times is None:
+        return None
+    if fitted.log is None and tilt == "auto" and recording.accel_mps2 is not None:
+        # a table's quaternion columns name no frame (FLU->ENU and FRD->NED both write qw..qz): read as FRD->NED with
+        # an accelerometer at hand, a ROS-convention table flipped every pitch (reviewer rev4: 37.9 deg RMS against
+        # the accelerometer's 25.6), so only asked for, or where nothing else gives the tilt
+        warnings.warn("the table's attitude columns are not used for the tilt (their frame is not recorded; the "
+                      "accelerometer's tilt is applied): pass --tilt attitude if they are body FRD to NED",
+                      stacklevel=2)
         return None
     body = (recording.metadata or {}).get("axes", "frd") == "frd"
     if not body and (read_provenance(calibration.metadata) or {}).get("rotation_frame") != "attitude":

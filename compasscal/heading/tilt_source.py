@@ -45,7 +45,7 @@ def log_times_s(recording: Recording) -> np.ndarray | None:
 
 def attitude_down(attitude, t_log_s: np.ndarray) -> np.ndarray:
     """The body's "down" (n, 3) from a logged attitude (``io.log.Attitude``) at the log times ``t_log_s``; NaN rows
-    outside the attitude's span or farther than ATTITUDE_MAX_GAP_S from a logged attitude."""
+    outside the attitude's span or inside a gap between logged attitudes longer than ATTITUDE_MAX_GAP_S."""
     t = np.asarray(attitude.t_s, dtype=np.float64)
     q = np.asarray(attitude.R_body_to_ned.as_quat(scalar_first=True), dtype=np.float64)
     order = np.argsort(t, kind="stable")
@@ -57,8 +57,10 @@ def attitude_down(attitude, t_log_s: np.ndarray) -> np.ndarray:
         return out
     inside = (t_log_s >= t[0]) & (t_log_s <= t[-1])
     nearest = np.clip(np.searchsorted(t, t_log_s), 1, t.size - 1)
-    gap = np.minimum(np.abs(t_log_s - t[nearest - 1]), np.abs(t[nearest] - t_log_s))
-    rows = inside & (gap <= ATTITUDE_MAX_GAP_S)
+    # the interval a sample sits in, not the distance to its nearer end: a sample 1 s into a 20-s logging gap was
+    # slerped between attitudes 20 s apart (reviewer rev4: 24 deg RMS of heading, unflagged)
+    on_a_stamp = (t_log_s == t[nearest - 1]) | (t_log_s == t[nearest])
+    rows = inside & ((t[nearest] - t[nearest - 1] <= ATTITUDE_MAX_GAP_S) | on_a_stamp)
     if rows.any():
         slerp = AttitudeSlerp(t, QuaternionRotations(q))
         # R_body_to_ned^T (0, 0, 1): the NED down axis seen in the body

@@ -131,3 +131,24 @@ def test_logged_attitude_is_the_default_tilt_and_accel_states_its_cost():
     assert accel.tilt_heading_error_deg == pytest.approx(actual, rel=0.1)
     assert accel.unreliable_fraction > 0.9              # every sample tilts more than 2 deg off the attitude's
     assert any("in flight the accelerometer does not measure tilt" in w for w in accel.warnings)
+
+
+def test_an_attitude_is_not_slerped_across_a_logging_gap():
+    """A sample inside a gap between logged attitudes longer than ATTITUDE_MAX_GAP_S gets no attitude (NaN: the
+    tilt is unknown there), even within that limit of the gap's end (reviewer rev4: a sample 1 s into a 20-s gap
+    was slerped between attitudes 20 s apart, 24 deg RMS of heading, unflagged); inside short intervals it is
+    interpolated."""
+    from compasscal.geometry.quaternions import QuaternionRotations
+    from compasscal.heading.tilt_source import ATTITUDE_MAX_GAP_S, attitude_down
+    from compasscal.io.log import Attitude
+
+    t = np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(30.0, 40.0, 0.1)])    # 20 s without attitude
+    pitch = np.radians(np.where(t < 20, 10.0, -30.0))
+    q = np.column_stack([np.cos(pitch / 2), np.zeros_like(t), np.sin(pitch / 2), np.zeros_like(t)])
+    att = Attitude(t_s=t, R_body_to_ned=QuaternionRotations(q), source="test")
+    samples = np.array([5.05, 10.0 + 0.5 * ATTITUDE_MAX_GAP_S, 29.9, 30.0, 35.05])
+    down = attitude_down(att, samples)
+    assert np.isnan(down[1:3]).all()                        # inside the gap, near either end: unknown
+    assert np.isfinite(down[[0, 3, 4]]).all()
+    assert np.degrees(np.arcsin(-down[0, 0])) == pytest.approx(10.0, abs=1e-6)   # pitch 10 deg nose up
+    assert np.degrees(np.arcsin(-down[3, 0])) == pytest.approx(-30.0, abs=1e-6)
