@@ -88,22 +88,19 @@ def _axes_fix(recording: Recording, calibration: Calibration | None = None) -> s
             f"(--accel-axes, which follows --axes when not given): pass --accel-axes {_frame_name(_TURNED @ mapping)}")
 
 
-def _mag_axes_fix(recording: Recording, calibration: Calibration | None = None,
-                  fitted_frame: str | None = None) -> str:
+def _mag_axes_fix(recording: Recording, calibration: Calibration | None = None) -> str:
     """The magnetometer-axes cause of a mirrored dip and its fix, in terms of the mapping it was read with (--axes),
     the accelerometer kept as read (--axes alone would turn it too): that mapping turned 180 deg about x (frd <->
     flu: a z-up magnetometer), or, for a ``calibration`` in the accelerometer's frame fitted with this mapping (it
-    records it), or for a fit in that frame being made (``fitted_frame``: calibrate's), its z column negated: that
-    fit's rotation takes up any turn of the magnetometer, so a dip it leaves mirrored is a mirror (refitted with a
-    turned mapping it fits to the same mirror: calibrate --dip-deg went flu -> frd -> flu). With a calibration that
+    records it), its z column negated: that fit's rotation takes up any turn of the magnetometer, so a dip it leaves
+    mirrored is a mirror (refitted with a turned mapping it fits to the same mirror). With a calibration that
     records its mapping the fix is a recalibration with the new one (``_recalibrate``)."""
     mag, accel = _read_with(recording, "mag"), _read_with(recording, "accel")
-    fitted = calibration is not None and calibration.frame == Frame.ACCELEROMETER and _needs_recalibration(calibration)
-    if fitted or fitted_frame == Frame.ACCELEROMETER:
+    if calibration is not None and calibration.frame == Frame.ACCELEROMETER and _needs_recalibration(calibration):
         options = f"--axes {_frame_name(mag @ _Z_NEGATED)} --accel-axes {_frame_name(accel)}"
-        return ("the magnetometer's z axis is inverted against the accelerometer's (a mirror: the fit's rotation "
-                "into the accelerometer's axes takes up any turn of the magnetometer, not a mirror): "
-                + (_recalibrate(recording, options) if fitted else f"pass {_quoted(options)}"))
+        return ("the magnetometer's z axis is inverted against the accelerometer's (a mirror: the calibration's "
+                "rotation into the accelerometer's axes takes up any turn of the magnetometer, not a mirror): "
+                + _recalibrate(recording, options))
     options = f"--axes {_frame_name(_TURNED @ mag)} --accel-axes {_frame_name(accel)}"
     said = ("the magnetometer's z axis is inverted against the accelerometer's (a z-up magnetometer)"
             if np.allclose(mag, np.eye(3)) else
@@ -150,14 +147,12 @@ def _as_given(recording: Recording, reading: str) -> str:
     return describe_axes(mapping) + ("!" if np.linalg.det(mapping) < 0 else "")
 
 
-def mirrored_dip_causes(recording: Recording, calibration: Calibration | None = None,
-                        fitted_frame: str | None = None) -> str:
+def mirrored_dip_causes(recording: Recording, calibration: Calibration | None = None) -> str:
     """The reading causes of a mirrored dip and their fixes (the accelerometer's sign, the magnetometer's z axis), in
-    terms of what ``recording`` was read with (and the sign ``calibration`` records: ``_sign_fix``; ``fitted_frame``:
-    the frame of the fit calibrate is making, ``_mag_axes_fix``). Where a mostly
+    terms of what ``recording`` was read with (and the sign ``calibration`` records: ``_sign_fix``). Where a mostly
     level recording's accelerometer reads z ~ -g (specific force in FRD, as read), its sign is no cause: the
     magnetometer's is the one fix (its sign flipped would make the gravity check warn, and its fix lead back)."""
-    mag = _mag_axes_fix(recording, calibration, fitted_frame)
+    mag = _mag_axes_fix(recording, calibration)
     fz = level_accel_z(recording)
     if fz is not None and fz < 0:
         return (f"{mag} (the accelerometer's sign is right: it reads z = {fz:+.2f} m/s^2 in this mostly level "

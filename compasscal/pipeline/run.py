@@ -434,7 +434,7 @@ def _finish(p: _Pass, recording: Recording, model: str, lag_info: dict,
             rotation_covariance=prediction.rotation_covariance(fit, p.candidates[chosen]))
     pred = q["predicted_heading_error_deg"]
     notes += assumed_dip.given_dip_notes(q)
-    notes += given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording, frame)
+    notes += given_dip_sign(q, recording.metadata.get(assumed_dip.GIVEN_DIP), recording)
     if beyond_noise and own is None:   # the identity's is one reading of its own misfit (identity_prediction)
         # the residual's structure: far beyond the noise, what it leaves costs heading, and the prediction says so
         pred["from_residual_beyond_noise"] = check["misfit_heading_deg"]

@@ -174,17 +174,3 @@ def test_the_gravity_check_names_the_recalibration_and_following_it_succeeds(tmp
     steps, followed = _follow(argv, ["--units", "uT"], capsys)
     assert steps == 1 and "reads z = +9.8" in followed[0], followed
     assert "--axes flu --accel-axes flu" in followed[0]
-
-
-def test_calibrate_with_the_site_s_dip_names_the_mirror_not_a_turn(mirrored, tmp_path, capsys):
-    """calibrate --dip-deg on the mirrored table: it said "pass --axes frd --accel-axes flu", whose fit (its rotation
-    takes up the turn) measured the same mirrored dip and said "--axes flu or enu": a loop inside calibrate. The fix
-    named now is the mirror, and calibrate with it succeeds."""
-    table, _, _ = mirrored
-    argv = ["calibrate", str(table), "--units", "uT", "--dip-deg", "68", "-q", "-o", str(tmp_path / "c.json")]
-    for axes in (["--axes", "flu"], ["--axes", "frd", "--accel-axes", "flu"]):
-        code, lines = _run([*argv, *axes], capsys)
-        assert code == 2 and "opposite sign" in lines[0], lines
-        fix = PASS.search(lines[0])
-        assert fix, lines[0]
-        assert main([*argv, *shlex.split(fix.group(1))]) == 0, lines[0]
