@@ -5,7 +5,6 @@ by meaning and size."""
 from __future__ import annotations
 
 import argparse
-import shlex
 import warnings
 
 import numpy as np
@@ -80,33 +79,14 @@ def require_same_axes(calibration, args: argparse.Namespace, input_format: str =
         fix = ("drop --axes and --accel-axes (the table is mapped already)" if undo == ("x,y,z", "x,y,z")
                else f"pass --axes {_option(undo[0])} --accel-axes {_option(undo[1])}")
     if fitted_kind == _reading_kind(input_format):
-        raise InputError(f"{said}, which makes every calibrated sample wrong: {fix} (as it was fitted); or, where "
-                         f"these readings need {_typed(args)} (a check of their dip or gravity said so), "
-                         f"{_recalibrate_with(args)}")
+        raise InputError(f"{said}, which makes every calibrated sample wrong: {fix} (or recalibrate with the mapping "
+                         "you mean)")
     fitted_as = str(prov.get("source_format") or "csv") if of_source else "csv"
     table = _as_the_table(calibration.metadata, prov, given if not relative else input_axes(args))
     warnings.warn(f"{said} ({fitted_as} readings then {input_format}): {table}if these hold the same readings as "
                   f"those (a table exported from the log, or the log of the table), every calibrated sample is wrong: "
                   f"{fix}; if their axes differ from those, map them so that the readings given are the fitted "
                   "ones'", stacklevel=2)
-
-
-def _typed(args: argparse.Namespace) -> str:
-    """The mapping options as given (relative to what is read: a table's columns, a log's reader)."""
-    given = input_axes(args)
-    return f"--axes {_option(given['mag'])} --accel-axes {_option(given['accel'])}"
-
-
-def _recalibrate_with(args: argparse.Namespace) -> str:
-    """The other fix of a refused mapping, as one command: the readings fitted again with the options given, into
-    the calibration file given, then kept here; the fix the dip and gravity checks name too
-    (``heading.axes_advice._recalibrate``), so that following either does not lead back to the other."""
-    source = getattr(args, "recording", None) or getattr(args, "input", None) or "RECORDING"
-    cal = getattr(args, "cal", None) or getattr(args, "calibration", None) or "CAL.json"
-    sign = f" --accel-sign {args.accel_sign}" if getattr(args, "accel_sign", None) not in (None, SPECIFIC_FORCE) else ""
-    return (f"recalibrate with them and keep them here: compasscal calibrate {shlex.quote(str(source))} "
-            f"{' '.join(shlex.quote(w) for w in _typed(args).split())}{sign} -o {shlex.quote(str(cal))} (your other "
-            "options as before)")
 
 
 def _require_same_sign(metadata: dict, accel_sign: str | None, log: dict | None) -> None:
@@ -127,7 +107,7 @@ def _require_same_sign(metadata: dict, accel_sign: str | None, log: dict | None)
     # the option that gives the fitted sign: a table's, which extract signed already, undoes extract's first
     want = then_sign(read_sign(log), stored) if log is not None else stored
     where = " (relative to the recording the table was extracted from)" if log is not None else ""
-    # the other fix is the one the sign checks on the data name (``heading.axes_advice._sign_fix``): the sign given
+    # the other fix is the one the sign checks on the data name (``heading.conventions._sign_fix``): the sign given
     # here, and a calibration fitted with it
     typed = accel_sign or SPECIFIC_FORCE
     raise InputError(f"the calibration was fitted to readings whose accelerometer was read with --accel-sign {stored}, "

@@ -14,12 +14,15 @@ import re
 
 import numpy as np
 
+from ..data.axes import ACCEL_SIGN_KEY, describe_axes, parse_axes
 from ..data.calibration import Calibration
+from ..data.input_record import recorded_sign
 from ..core.errors import InputError
 from ..geometry.heading import heading_from_accel, measured_dip_deg
 from ..data.recording import Recording
-from .axes_advice import _as_given, _axes_fix, _sign_fix, accel_kept, level_accel_z, mirrored_dip_causes
 
+#: a sample counts as "level" when gravity is within this angle of the body z axis
+_LEVEL_DEG = 45.0
 #: the gyro explains how the calibrated field turns in the body (``kinematic.gyro_agreement``) when what it leaves,
 #: over pairs ``kinematic.PAIR_INTERVAL_S`` apart, is at most this share of how far the field turns in the body.
 #: Set on the tuning recordings (benchmarks/real/manifest.toml) with auto's fit, and on simulation with the true
@@ -111,13 +114,104 @@ def check_conventions(recording: Recording, calibration: Calibration | None = No
 
 
 def _gravity_up(recording: Recording, calibration: Calibration | None = None) -> list[str]:
-    fz = level_accel_z(recording)
-    if fz is not None and fz > 0:
-        return [
-            f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
-            f"about -9.8 at rest. Either {_axes_fix(recording, calibration)}, or "
-            f"{_sign_fix(recording, 'it', calibration)}"]
+    f = recording.accel_mps2
+    if f is None:
+        return []
+    f = f[np.all(np.isfinite(f), axis=1)]
+    if not f.size:
+        return []
+    norm = np.linalg.norm(f, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z_share = np.abs(f[:, 2]) / norm
+    level = z_share > np.cos(np.radians(_LEVEL_DEG))
+    if np.mean(level) > 0.5:
+        fz = float(np.median(f[level, 2]))
+        if fz > 0:
+            return [
+                f"the accelerometer reads z = {fz:+.2f} m/s^2 in a mostly level recording; FRD specific force reads "
+                f"about -9.8 at rest. Either {_axes_fix(recording)}, or {_sign_fix(recording, 'it', calibration)}"]
     return []
+
+
+def _read_with(recording: Recording, sensor: str) -> np.ndarray:
+    """The mapping the ``sensor``'s ("mag", "accel") axes were read with (--axes, --accel-axes, which follows
+    --axes; ``data.axes.remap`` records them); identity where none was."""
+    axes = recording.metadata.get("axes")
+    try:
+        return parse_axes(axes.get(sensor) if isinstance(axes, dict) else None, allow_left_handed=True)
+    except InputError:
+        return np.eye(3)
+
+
+def _accel_read_as(recording: Recording) -> tuple[bool, np.ndarray]:
+    """Whether the accelerometer was negated on reading (--accel-sign gravity, ``data.axes.as_specific_force``) and
+    the mapping its axes were read with (--accel-axes, which follows --axes; ``data.axes.remap``)."""
+    return recording.metadata.get(ACCEL_SIGN_KEY) == "gravity", _read_with(recording, "accel")
+
+
+def _sign_fix(recording: Recording, subject: str = "it", calibration: Calibration | None = None) -> str:
+    """The accelerometer-sign cause and its fix: the flip of the --accel-sign the recording was read with; with a
+    ``calibration`` that records the sign its readings were read with, which refuses readings read with another
+    (``cli.axes_check``), that flip and a new calibration with it: the flip alone would be refused, and the refusal's
+    fix (the calibration's sign) would bring this check back."""
+    negated = _accel_read_as(recording)[0]
+    stored = None if calibration is None else recorded_sign(calibration.metadata)
+    if stored is not None:
+        flip, cause = (("drop --accel-sign gravity here and recalibrate without it", "logs specific force after "
+                        "all, which --accel-sign gravity negated") if negated else
+                       ("pass --accel-sign gravity here and recalibrate with it", "logs the gravity direction "
+                        "instead of specific force"))
+        return (f"{subject} {cause}: {flip} (recalibrate these readings, or others logged as they are, not ones logged "
+                "the other way; the calibration records the accelerometer sign its readings were read with, and "
+                "refuses readings read with another)")
+    if negated:
+        return (f"{subject} logs specific force after all, which --accel-sign gravity negated (drop --accel-sign "
+                "gravity: the default reads it as logged)")
+    return (f"{subject} logs the gravity direction instead of specific force (pass --accel-sign gravity: it negates "
+            "the accelerometer only, the gyro is not affected)")
+
+
+#: where a sensor axis points in body FRD -> its letter in an axis spec (``data.axes.parse_axes``)
+_LETTERS: dict[tuple[int, ...], str] = {(1, 0, 0): "f", (-1, 0, 0): "b", (0, 1, 0): "r", (0, -1, 0): "l",
+                                        (0, 0, 1): "d", (0, 0, -1): "u"}
+
+
+def _frame_name(mapping: np.ndarray) -> str:
+    """An axis mapping's frame name (``flu``): where each sensor axis points, column by column."""
+    name = "".join(_LETTERS[tuple(int(round(v)) for v in mapping[:, j])] for j in range(3))
+    return name + ("!" if np.linalg.det(mapping) < 0 else "")   # a mirror is accepted only so (parse_axes)
+
+
+def _axes_fix(recording: Recording) -> str:
+    """The accelerometer-axes cause and its fix: its z axis the other way from the mapping it was read with, i.e.
+    that mapping turned 180 deg about x (frd <-> flu)."""
+    mapping = _accel_read_as(recording)[1]
+    if np.allclose(mapping, np.eye(3)):
+        return "its z axis points up (FLU/ENU sensor: pass --accel-axes flu or enu)"
+    given, turned = _frame_name(mapping), _frame_name(np.diag([1.0, -1.0, -1.0]) @ mapping)
+    return (f"its z axis points the other way from the mapping it was read with, {given} (--accel-axes, which "
+            f"follows --axes when not given): pass --accel-axes {turned}")
+
+
+def _mag_axes_fix(recording: Recording) -> str:
+    """The magnetometer-axes cause of a mirrored dip and its fix, in terms of the mapping it was read with (--axes):
+    its z axis the other way, i.e. that mapping turned 180 deg about x (frd <-> flu), the accelerometer kept as read
+    (--axes alone would turn it too)."""
+    mag, accel = _read_with(recording, "mag"), _frame_name(_read_with(recording, "accel"))
+    if np.allclose(mag, np.eye(3)):
+        return (f"the magnetometer's z axis is inverted against the accelerometer's (a z-up magnetometer needs --axes "
+                f"flu or enu, with --accel-axes {accel} to keep the accelerometer as read)")
+    return (f"the magnetometer's z axis points the other way from the mapping it was read with, --axes "
+            f"{_frame_name(mag)} (pass --axes {_frame_name(np.diag([1.0, -1.0, -1.0]) @ mag)} --accel-axes {accel}: "
+            "--axes alone turns the accelerometer too)")
+
+
+def _as_given(recording: Recording, reading: str) -> str:
+    """The --axes spec of the magnetometer read as ``reading`` ("y,x,z": a signed permutation of its axes as read,
+    ``kinematic``'s names) on top of the mapping it was read with: what --axes, which maps the raw columns, must
+    say (the bare ``reading`` where none was given); '!' marks a mirror, as parse_axes wants it."""
+    mapping = parse_axes(reading, allow_left_handed=True) @ _read_with(recording, "mag")
+    return describe_axes(mapping) + ("!" if np.linalg.det(mapping) < 0 else "")
 
 
 #: how many times closer to the mirror of the site's inclination than to it a measured dip of the opposite sign must
@@ -141,6 +235,12 @@ def dip_sign_against(measured_dip_deg: float, expected_dip_deg: float) -> str | 
     # times better than the model does, else warned
     mirrored = abs(measured_dip_deg + expected_dip_deg) * MIRROR_MARGIN < abs(measured_dip_deg - expected_dip_deg)
     return DIP_MIRRORED if mirrored else DIP_OPPOSITE
+
+
+def mirrored_dip_causes(recording: Recording, calibration: Calibration | None = None) -> str:
+    """The reading causes of a mirrored dip and their fixes (the accelerometer's sign, the magnetometer's z axis), in
+    terms of what ``recording`` was read with (and the sign ``calibration`` records: ``_sign_fix``)."""
+    return f"{_sign_fix(recording, 'the accelerometer', calibration)}, or {_mag_axes_fix(recording)}"
 
 
 def _dip_sign(recording: Recording, field_body: np.ndarray, expected_inclination_deg: float,
@@ -291,6 +391,13 @@ def _gyro_axes(recording: Recording, field_body: np.ndarray, figures: dict) -> s
             f"{found['residual_gyro_mapped_deg']:.3g} deg: the gyro's axes are mirrored against the magnetometer's "
             "and the accelerometer's (two gyro columns swapped or one of the wrong sign); check --columns (the "
             "gx,gy,gz order) or the logger's gyro axes")
+
+
+def accel_kept(recording: Recording) -> str:
+    """--axes alone sets --accel-axes too (``data.axes.remap``), which would turn the gyro with the magnetometer:
+    the --accel-axes that keeps the IMU's axes as they were read."""
+    return (f"Give --accel-axes as well ({_frame_name(_read_with(recording, 'accel'))} if the IMU's axes are right as "
+            "read): without it --axes turns the accelerometer and gyro too.")
 
 
 def _axes_named(figures: dict) -> bool:

@@ -46,14 +46,7 @@ def test_check_conventions_dip_of_wrong_sign():
     # the site's inclination known: every heading would be wrong, refused (referee H1), naming the options
     with pytest.raises(InputError, match="opposite sign") as err:
         check_conventions(rec, cal, expected_inclination_deg=65.0)
-    assert "--axes" in str(err.value)
-    # the recording is mostly level and its accelerometer reads z ~ -g, as FRD specific force does: its sign is no
-    # cause, and only the magnetometer's fix is named (the sign's would bring the gravity check's warning)
-    assert "--accel-sign" not in str(err.value) and "the accelerometer's sign is right" in str(err.value)
-    flipped = dataclasses.replace(rec, accel_mps2=-rec.accel_mps2)   # now gravity "up": the sign is a cause again
-    with pytest.raises(InputError, match="opposite sign") as err:
-        check_conventions(flipped, cal, expected_inclination_deg=-65.0)
-    assert "--accel-sign" in str(err.value)
+    assert "--axes" in str(err.value) and "--accel-sign" in str(err.value)
     # without the model's inclination the sign cannot be judged
     assert not any("opposite sign" in w for w in check_conventions(rec, cal))
 
