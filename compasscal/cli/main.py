@@ -144,14 +144,13 @@ def main(argv: list[str] | None = None) -> int:
             from ..core.atomic import forget_delivered
             from ..core.errors import CompassCalError
             from .common import Progress, join_signed_axes, refuse_empty_outputs
-            from .parser import build_parser, format_warning, named_command
+            from .parser import build_parser, format_warning, named_commands
 
             warnings.formatwarning = format_warning
             forget_delivered()
             words = join_signed_axes(sys.argv[1:] if argv is None else list(argv))
-            named = named_command(words)
             # only the command named is imported (the others are listed by name): --help starts at once
-            parser = build_parser(load=[named] if named else [])
+            parser = build_parser(load=named_commands(words))
             args = parser.parse_args(words)
             if not getattr(args, "func", None):
                 parser.print_help()

@@ -84,7 +84,11 @@ class OneLineParser(argparse.ArgumentParser):
         command is named with its value (``--output c.json``, ``-qo c.json``: read as the command reads them,
         ``_as_the_command_reads``) in the command line that places them after it; a ``--`` before the command (which
         would make every option after it a file name) is named, with the same command line without it."""
-        at = next((i for i, w in enumerate(words) if w in commands), len(words))
+        # the command is the first of its names that is no option's value (``--output heading calibrate``: heading
+        # is --output's, as calibrate reads the words before it); where each is one, the first (``--output
+        # calibrate x.csv``: the value is missing)
+        named = [i for i, w in enumerate(words) if w in commands]
+        at = next((i for i in named if not _wants_value(words[:i], commands[words[i]])), named[0] if named else len(words))
         before = [w for w in words[:at] if w.startswith("-") and w != "-"]
         # --help (anywhere: the help is shown, as argparse shows it) and --version before the command, or a prefix
         # argparse expands to one, are argparse's own
@@ -96,7 +100,7 @@ class OneLineParser(argparse.ArgumentParser):
             self.error(f"unrecognized arguments: {listed}: only --help and --version go before a command; name one "
                        f"of {', '.join(commands)} first, its options after it")
         name, command = words[at], commands[words[at]]
-        moved, unknown = _as_the_command_reads(words[:at], command)
+        moved, unknown, _ = _as_the_command_reads(words[:at], command)
         if unknown:
             command.error(f"unrecognized arguments: {' '.join(unknown)}, before the command {name}, where only "
                           "--help and --version go")
@@ -114,17 +118,24 @@ class OneLineParser(argparse.ArgumentParser):
         return {}
 
 
-def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) -> tuple[list[str], list[str]]:
+def _wants_value(words: list[str], command: argparse.ArgumentParser) -> bool:
+    """Whether the last of ``words``, as ``command`` reads them, is an option still wanting its value: the word after
+    them is that value, not a command."""
+    return bool(words) and words[-1] != "--" and _as_the_command_reads(words, command)[2]
+
+
+def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) -> tuple[list[str], list[str], bool]:
     """``words`` (those before the command) as ``command`` would read them after its name: its options, each with
     the value it takes (the next word, or the rest of a short flag's word: ``-qo c.json``, ``-oc.json``; a value
-    missing shown as its metavar), and the words that are none of its options. Words no option takes (a stray
-    value) are kept in place; ``--`` is dropped (the caller names it)."""
+    missing shown as its metavar), the words that are none of its options, and whether the last option's value
+    is missing. Words no option takes (a stray value) are kept in place; ``--`` is dropped (the caller names
+    it). ``-o=x`` is ``-o x``, as argparse reads it."""
     moved: list[str] = []
     unknown: list[str] = []
     options = command._option_string_actions
-    i = 0
+    i, missing = 0, False
     while i < len(words):
-        word, i = words[i], i + 1
+        word, i, missing = words[i], i + 1, False
         if word == "--" or not word.startswith("-") or word == "-":
             moved.extend([] if word == "--" else [word])
             continue
@@ -139,6 +150,7 @@ def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) ->
                 i += 1
             else:
                 moved.extend([word, _metavar(action)])
+                missing = True
             continue
         # short flags, combined as argparse combines them: each a flag until one that takes a value
         for k, letter in enumerate(word[1:], start=1):
@@ -148,6 +160,8 @@ def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) ->
                 break
             if action.nargs != 0:
                 rest = word[k + 1:]
+                if k == 1 and rest.startswith("="):   # argparse splits "-o=x" at its "=" (the option alone before it)
+                    rest = rest[1:]
                 if rest:
                     moved.extend([f"-{letter}", rest])
                 elif i < len(words) and words[i] != "--":
@@ -155,9 +169,10 @@ def _as_the_command_reads(words: list[str], command: argparse.ArgumentParser) ->
                     i += 1
                 else:
                     moved.extend([f"-{letter}", _metavar(action)])
+                    missing = True
                 break
             moved.append(f"-{letter}")
-    return moved, unknown
+    return moved, unknown, missing
 
 
 def _long_option(options: dict[str, argparse.Action], name: str) -> argparse.Action | None:
@@ -182,6 +197,23 @@ def named_command(argv: list[str]) -> str | None:
     if word in COMMANDS or word is None:
         return word
     return next((w for w in argv if w in COMMANDS), None)
+
+
+def named_commands(argv: list[str]) -> list[str]:
+    """The subcommands ``argv`` may name, to load (nothing for ``--help``, ``--version``, nothing, or a word that is
+    none): the top-level parser takes no option with a value, so the first word that is not an option is the
+    command, unless an option was placed before it, which may take it as its value (``--output heading calibrate``):
+    then the next that is one too, up to one after a word that is no option. ``OneLineParser._options_first`` tells
+    which is the command (the options' values known from its parser) in the error that names the option."""
+    found: list[str] = []
+    for k, word in enumerate(argv):
+        if word.startswith("-") or word not in COMMANDS:
+            continue
+        found.append(word)
+        before = argv[k - 1] if k else ""
+        if not (before.startswith("-") and before != "--" and "=" not in before):
+            break
+    return found
 
 
 def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:

@@ -51,7 +51,11 @@ MEANT = [(["--output", "c.json"], {"output": "c.json"}), (["-o", "c.json"], {"ou
          (["--output=c.json"], {"output": "c.json"}), (["--out", "c.json"], {"output": "c.json"}),
          (["-qo", "c.json"], {"quiet": True, "output": "c.json"}), (["-qoc.json"], {"quiet": True, "output": "c.json"}),
          (["-oc.json"], {"output": "c.json"}), (["-q", "--units", "uT"], {"quiet": True, "units": "uT"}),
-         (["--axes", "-x,y,z"], {"mag_axes": "-x,y,z"}), (["--", "-q"], {"quiet": True})]
+         (["--axes", "-x,y,z"], {"mag_axes": "-x,y,z"}), (["--", "-q"], {"quiet": True}),
+         # argparse reads "-o=x" as x (rev1 M2: the fix said "-o =x"); a value that is a command's name is the
+         # option's, not the command (rev1 M3: "--output heading calibrate" was read as the command heading)
+         (["-o=c.json"], {"output": "c.json"}), (["--output", "heading"], {"output": "heading"}),
+         (["-o", "heading"], {"output": "heading"}), (["-qo", "heading"], {"quiet": True, "output": "heading"})]
 
 
 @pytest.mark.parametrize("before, meant", MEANT)
