@@ -141,10 +141,12 @@ def logged_attitude(fitted, recording, calibration, tilt: str):
     times = log_times_s(recording)
     if att is None or att.t_s.size < 2 or times is None:
         return None
-    if fitted.log is None and tilt == "auto" and recording.accel_mps2 is not None:
+    flight_fit = isinstance((calibration.metadata or {}).get("flight"), dict)   # flight read them as FRD->NED
+    if fitted.log is None and tilt in ("auto", "accel") and recording.accel_mps2 is not None and not flight_fit:
         # a table's quaternion columns name no frame (FLU->ENU and FRD->NED both write qw..qz): read as FRD->NED with
         # an accelerometer at hand, a ROS-convention table flipped every pitch (reviewer rev4: 37.9 deg RMS against
-        # the accelerometer's 25.6), so only asked for, or where nothing else gives the tilt
+        # the accelerometer's 25.6), so only asked for, or where nothing else gives the tilt; nor is it --tilt accel's
+        # yardstick (finalB: 100 % flagged, 143 deg stated); a flight fit of the table read them as FRD->NED: taken
         warnings.warn("the table's attitude columns are not used for the tilt (their frame is not recorded; the "
                       "accelerometer's tilt is applied): pass --tilt attitude if they are body FRD to NED",
                       stacklevel=2)

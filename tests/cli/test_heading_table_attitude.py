@@ -40,3 +40,22 @@ def test_a_tables_quaternion_is_not_the_default_tilt_beside_an_accelerometer(tmp
                  "-q"]) == 0
     h2 = _rows(tmp_path / "h2.csv")
     assert [r["heading_mag_deg"] for r in h2] != [r["heading_mag_deg"] for r in h0]
+
+
+def test_explicit_accel_tilt_is_not_judged_against_a_tables_quaternion(tmp_path):
+    """--tilt accel on a table with qw..qz: the columns are no yardstick for its cost either (final reader finalB: an
+    FLU->ENU quaternion flagged 100 % of samples and stated 143 deg): the same table and summary as without them."""
+    rec = tmp_path / "rec.csv"
+    assert main(["simulate", "--scenario", "tilt", "--seed", "3", "-o", str(rec), "-q"]) == 0
+    assert main(["calibrate", str(rec), "-o", str(tmp_path / "cal.json"), "-q"]) == 0
+    rows = _rows(rec)
+    with open(tmp_path / "q.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*rows[0], "qw", "qx", "qy", "qz"])
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, "qw": 0.0, "qx": 1.0, "qy": 0.0, "qz": 0.0})   # upside down: every sample "off"
+    common = ["--cal", str(tmp_path / "cal.json"), "--lat", "45", "--lon", "10", "--date", "2026-01-01",
+              "--tilt", "accel", "-q"]
+    assert main(["heading", str(rec), *common, "-o", str(tmp_path / "h0.csv")]) == 0
+    assert main(["heading", str(tmp_path / "q.csv"), *common, "-o", str(tmp_path / "h1.csv")]) == 0
+    assert _rows(tmp_path / "h0.csv") == _rows(tmp_path / "h1.csv")
