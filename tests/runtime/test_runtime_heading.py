@@ -74,7 +74,7 @@ def test_true_heading_and_uncertainty_as_heading_table(runner):
     """True heading = magnetic + declination wrapped; uncertainty = hypot(calibration term at the tilt,
     declination uncertainty) with the calibration term interpolated in tilt as compasscal.heading.table does."""
     from compasscal.data.calibration import Calibration
-    from compasscal.heading.table import _predicted_calibration_error
+    from compasscal.heading.tilt_source import predicted_calibration_error
     cal = Calibration(offset=np.zeros(3), matrix=np.eye(3), field_strength=50.0, units="uT", model="full",
                       quality={"predicted_heading_error_deg": {"level": 0.4, "tilt30": 0.9}})
     tilts = np.array([0.0, 10.0, 29.0, 45.0])
@@ -84,7 +84,7 @@ def test_true_heading_and_uncertainty_as_heading_table(runner):
     lines += ["true 350 15.5 0.4 0.3", "true 10 -20 -1 0.5"]
     out = runner.run(lines)
     cal_err = floats(out[:4])[:, 5]
-    assert np.allclose(cal_err, _predicted_calibration_error(cal, tilts), atol=1e-5)
+    assert np.allclose(cal_err, predicted_calibration_error(cal, tilts), atol=1e-5)
     true1, unc1 = map(float, out[4].split())
     true2, unc2 = map(float, out[5].split())
     assert abs(true1 - 5.5) < 1e-4 and abs(unc1 - 0.5) < 1e-6
