@@ -27,6 +27,14 @@ def _heading_deg(ned: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(ned[:, 1], ned[:, 0]))
 
 
+def _turn_deg(samples: FlightSamples, body_a: np.ndarray, lag_a: float, body_b: np.ndarray,
+              lag_b: float) -> dict[str, float]:
+    """How far heading ``a`` turns from ``b`` over the flight, both through the logged attitude: the RMS and the
+    95th percentile of the wrapped difference (deg), ``rms_deg`` / ``p95_deg``."""
+    d = (_heading_deg(samples.to_ned(body_a, lag_a)) - _heading_deg(samples.to_ned(body_b, lag_b)) + 180) % 360 - 180
+    return {"rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95))}
+
+
 #: the part of flight's predicted heading error (``FlightFit.prediction_parts``) that a mounting rotation the
 #: firmware cannot carry costs (``rotation_left``)
 ROTATION_PART = "mounting rotation the firmware cannot carry"
@@ -68,12 +76,12 @@ def rotation_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[Model
     if not snapped and not best.heldout_plain < chosen[0] * (1 - SIMPLER_WITHIN):
         return {}
     rot = refit(best)
-    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
-         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    turn = _turn_deg(samples, rot.apply(samples.raw, samples.signal), rot.fitted_lag_s,
+                     fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)
     mg = convert_field(1.0, fit.units, "mgauss")
     out = {"model": best.name, "heldout_mgauss": best.heldout_plain * mg, "chosen_heldout_mgauss": chosen[0] * mg,
            "rotation_deg": rot.rotation_deg, "why": best.firmware.split(": the default export")[0].split("; ")[0],
-           "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95))}
+           **turn}
     if snapped:   # the drop that made it a candidate (fit._snap_drop_deg, the same measure, at the fit's own finish)
         out.update(rms_deg=float(scored[0].snap_drop_deg), note=(
             f"the rotation written as the nearest orientation {scored[0].enum} drops {scored[0].snap_drop_deg:.2f} "
@@ -100,13 +108,12 @@ def given_model_left(fit: FlightFit, samples: FlightSamples, refit: Callable[[],
         return {}
     if rot.structure != "rotation" or not rot.heldout_plain < fit.heldout_plain * (1 - SIMPLER_WITHIN):
         return {}
-    d = (_heading_deg(samples.to_ned(rot.apply(samples.raw, samples.signal), rot.fitted_lag_s))
-         - _heading_deg(samples.to_ned(fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)) + 180) % 360 - 180
+    turn = _turn_deg(samples, rot.apply(samples.raw, samples.signal), rot.fitted_lag_s,
+                     fit.apply(samples.raw, samples.signal), fit.fitted_lag_s)
     mg = convert_field(1.0, fit.units, "mgauss")
     name = "rotation" + (" + interference" if fit.with_signal else "")
     return {"model": name, "heldout_mgauss": rot.heldout_plain * mg, "chosen_heldout_mgauss": fit.heldout_plain * mg,
-            "rotation_deg": rot.rotation_deg, "why": f"the model given, {fit.structure}, fits no rotation",
-            "rms_deg": float(np.sqrt(np.mean(d ** 2))), "p95_deg": float(np.percentile(np.abs(d), 95)),
+            "rotation_deg": rot.rotation_deg, "why": f"the model given, {fit.structure}, fits no rotation", **turn,
             "turns": f"the calibration written ({fit.structure}) turns the heading from the better-fitting {name}'s"}
 
 
@@ -147,9 +154,8 @@ def export_left(fit: FlightFit, samples: FlightSamples, prov: Mapping[str, Any],
     if cost == 0.0:   # below ROTATION_TOL_DEG: written exactly (an entry that is the rotation)
         return {}
     cal = fit.apply(samples.raw, samples.signal)
-    d = (_heading_deg(samples.to_ned(cal @ error.T, fit.fitted_lag_s))
-         - _heading_deg(samples.to_ned(cal, fit.fitted_lag_s)) + 180) % 360 - 180
-    rms, p95 = float(np.sqrt(np.mean(d ** 2))), float(np.percentile(np.abs(d), 95))
+    turn = _turn_deg(samples, cal @ error.T, fit.fitted_lag_s, cal, fit.fitted_lag_s)
+    rms, p95 = turn["rms_deg"], turn["p95_deg"]
     fix = ("`compasscal export --rotation custom` writes it exactly as custom angles and removes that part"
            if custom else rotation_fixes(prov.get("autopilot")))
     return {"model": fit.structure, "rotation_deg": lost, "rms_deg": rms, "p95_deg": p95,
