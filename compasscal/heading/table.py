@@ -21,8 +21,8 @@ from ..data.provenance import EXTRACTED_LOG, FINGERPRINT, read_provenance, recor
 from .calibration_dip import against_calibration_dip
 from .conventions import check_conventions
 from .signal import apply_signal
-from .tilt_source import (accel_tilt_cost, down_from_pitch_roll, heading_from_down, predicted_calibration_error,
-                          level_frame_spread_deg, resolve_tilt,
+from .tilt_source import (TILT_CHOICES, accel_tilt_cost, down_from_pitch_roll, heading_from_down,
+                          predicted_calibration_error, level_frame_spread_deg, resolve_tilt,
                           unreliable_tilt_reasons as _unreliable)
 from ..core.errors import FitRefused, InputError
 from ..geomag import AUTO_MODELS, automatic_model
@@ -40,7 +40,7 @@ from ..core.units import STANDARD_GRAVITY_MPS2, convert_field, unit_to_ut
 ACCEL_TOLERANCE_PCT = 5.0
 FIELD_TOLERANCE_PCT = 5.0
 #: where pitch and roll come from (see compute_heading)
-TILT_SOURCES = ("auto", "attitude", "accel", "mean", "level")
+TILT_SOURCES = TILT_CHOICES    # the one list (tilt_source), the CLI's choices too
 #: one level frame is refused for a recording whose quasi-static samples tilt more than this (90th percentile):
 #: (a car circling at 0.2 g shows ~7 deg; a sensor really tilting 10 deg would be off by ~17 deg of heading)
 MEAN_FRAME_MAX_TILT_DEG = 12.0
